@@ -1,0 +1,36 @@
+# percept — set-up, demo and tests on a fresh Debian/Ubuntu machine.
+# Every target installs what it needs (the Vulkan loader and Mesa's software
+# Vulkan driver, lavapipe) when no Vulkan driver is present.
+
+SHELL := /bin/bash
+CARGO ?= cargo
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: demo test bench vulkan-driver toolchain
+
+demo: vulkan-driver toolchain
+	$(CARGO) build --release --bin percept
+	./target/release/percept info
+	./target/release/percept conformance
+
+test: vulkan-driver toolchain
+	$(CARGO) test --release
+
+bench: vulkan-driver toolchain
+	$(CARGO) run --release --bin percept -- bench
+
+# A Vulkan ICD manifest plus the loader (libvulkan.so.1) means a driver is there.
+vulkan-driver:
+	@if ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json >/dev/null 2>&1 \
+	    && /sbin/ldconfig -p | grep -q 'libvulkan.so.1'; then \
+	  echo "percept: Vulkan driver present"; \
+	else \
+	  echo "percept: no Vulkan driver found; installing Mesa's software Vulkan driver (lavapipe): apt-get install mesa-vulkan-drivers libvulkan1"; \
+	  command -v apt-get >/dev/null || { echo "percept: apt-get not found: install a Vulkan driver (e.g. Mesa lavapipe) and the Vulkan loader by hand" >&2; exit 1; }; \
+	  $(SUDO) apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 >/dev/null && \
+	  echo "percept: installed lavapipe"; \
+	fi
+
+toolchain:
+	@command -v $(CARGO) >/dev/null || { echo "percept: cargo not found: install Rust from https://rustup.rs" >&2; exit 1; }

@@ -1,0 +1,69 @@
+// Helpers shared by several shader families; pulled in with `//!include common`.
+
+// Uniform dims arrays: `array<vec4<u32>, 2>` holds up to 8 dims.
+fn dim_at(v: array<vec4<u32>, 2>, i: u32) -> u32 {
+    return v[i / 4u][i % 4u];
+}
+
+// The linear invocation index of a 1-D kernel whose grid may be folded into y
+// (see EncodeCtx::grid on the host).
+fn linear_index(gid: vec3<u32>, nwg: vec3<u32>, wg: u32) -> u32 {
+    return gid.x + gid.y * nwg.x * wg;
+}
+
+// NaN test on the bit pattern: immune to compilers that assume no NaNs.
+fn is_nan(x: f32) -> bool {
+    return (bitcast<u32>(x) & 0x7fffffffu) > 0x7f800000u;
+}
+
+// IEEE binary16 bits -> f32, exact (subnormals included).
+fn f16_bits_to_f32(h: u32) -> f32 {
+    let sign = (h & 0x8000u) << 16u;
+    let e = (h >> 10u) & 0x1fu;
+    let m = h & 0x3ffu;
+    if (e == 0x1fu) {
+        return bitcast<f32>(sign | 0x7f800000u | (m << 13u));
+    }
+    if (e == 0u) {
+        // m * 2^-24: exact, and a normal f32.
+        let mag = f32(m) * 5.9604644775390625e-8;
+        return bitcast<f32>(bitcast<u32>(mag) | sign);
+    }
+    return bitcast<f32>(sign | ((e + 112u) << 23u) | (m << 13u));
+}
+
+// f32 -> IEEE binary16 bits, round to nearest even, overflow to infinity,
+// NaN stays NaN (the same integer algorithm as tensor::f32_to_f16_bits).
+fn f32_to_f16_bits(x: f32) -> u32 {
+    let b = bitcast<u32>(x);
+    let sign = (b >> 16u) & 0x8000u;
+    let e = (b >> 23u) & 0xffu;
+    let m = b & 0x7fffffu;
+    if (e == 0xffu) {
+        var nan_bit = 0u;
+        if (m != 0u) { nan_bit = 0x200u; }
+        return sign | 0x7c00u | nan_bit | (m >> 13u);
+    }
+    let he = i32(e) - 127 + 15;
+    if (he >= 31) {
+        return sign | 0x7c00u;
+    }
+    if (he <= 0) {
+        if (14 - he > 24) {
+            return sign;
+        }
+        let mm = m | 0x800000u;
+        let shift = u32(14 - he);
+        var hm = mm >> shift;
+        let round_bit = 1u << (shift - 1u);
+        if ((mm & round_bit) != 0u && (mm & (3u * round_bit - 1u)) != 0u) {
+            hm = hm + 1u;
+        }
+        return sign | hm;
+    }
+    let base = sign | (u32(he) << 10u) | (m >> 13u);
+    if ((m & 0x1000u) != 0u && (m & 0x2fffu) != 0u) {
+        return base + 1u;
+    }
+    return base;
+}

@@ -1,0 +1,282 @@
+// Elementwise ops: unary maps, binary maps with NumPy broadcasting, casts.
+// The op is a pipeline constant (OP), so each op compiles to its own
+// branch-free pipeline. Codes match UnaryOp / BinaryOp in src/ops/elementwise.rs.
+//!include common
+
+struct Params {
+    n: u32,        // output elements
+    rank: u32,     // dims after coalescing (binary)
+    _pad0: u32,
+    _pad1: u32,
+    out_shape: array<vec4<u32>, 2>,
+    a_strides: array<vec4<u32>, 2>,
+    b_strides: array<vec4<u32>, 2>,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+
+@group(0) @binding(1) var<storage, read> xf: array<f32>;
+@group(0) @binding(2) var<storage, read_write> yf: array<f32>;
+@group(0) @binding(1) var<storage, read> xi: array<i32>;
+@group(0) @binding(2) var<storage, read_write> yi: array<i32>;
+
+@group(0) @binding(1) var<storage, read> af: array<f32>;
+@group(0) @binding(2) var<storage, read> bf: array<f32>;
+@group(0) @binding(3) var<storage, read_write> outf: array<f32>;
+@group(0) @binding(1) var<storage, read> ai: array<i32>;
+@group(0) @binding(2) var<storage, read> bi: array<i32>;
+@group(0) @binding(3) var<storage, read_write> oi: array<i32>;
+@group(0) @binding(1) var<storage, read> au: array<u32>;
+@group(0) @binding(2) var<storage, read> bu: array<u32>;
+@group(0) @binding(3) var<storage, read_write> ou: array<u32>;
+
+struct CastParams {
+    n_words: u32,  // output 32-bit words
+    n_elems: u32,  // output elements
+}
+@group(0) @binding(0) var<uniform> pc: CastParams;
+@group(0) @binding(1) var<storage, read> cast_in: array<u32>;
+@group(0) @binding(2) var<storage, read_write> cast_out: array<u32>;
+
+override OP: u32 = 0u;
+const WG: u32 = 256u;
+
+// ---- unary -------------------------------------------------------------
+
+// log(1 + t) accurate for small t (Goldberg's trick), t >= 0.
+fn log1p_pos(t: f32) -> f32 {
+    let u = 1.0 + t;
+    if (u == 1.0) {
+        return t;
+    }
+    return log(u) * (t / (u - 1.0));
+}
+
+fn sigmoid(x: f32) -> f32 {
+    if (x >= 0.0) {
+        return 1.0 / (1.0 + exp(-x));
+    }
+    let e = exp(x);
+    return e / (1.0 + e);
+}
+
+// tanh without overflow: an odd polynomial near 0 (where 1 - e^-2|x| cancels),
+// (1 - t) / (1 + t) with t = e^-2|x| elsewhere.
+fn tanh_stable(x: f32) -> f32 {
+    let a = abs(x);
+    if (a < 0.125) {
+        let x2 = x * x;
+        return x * (1.0 + x2 * (-0.33333333 + x2 * (0.13333333 + x2 * -0.053968254)));
+    }
+    let t = exp(-2.0 * a);
+    let r = (1.0 - t) / (1.0 + t);
+    return select(r, -r, x < 0.0);
+}
+
+fn unary_f32(x: f32) -> f32 {
+    switch OP {
+        case 0u: { return -x; }
+        case 1u: { return exp(x); }
+        case 2u: { return log(x); }
+        case 3u: { return sqrt(x); }
+        case 4u: { return abs(x); }
+        case 5u: { return select(x, 0.0, x < 0.0); }            // relu; NaN stays NaN
+        case 6u: { return sigmoid(x); }
+        case 7u: { return tanh_stable(x); }
+        case 8u: { return x * sigmoid(x); }                      // silu / swish
+        case 9u: {                                               // softplus
+            if (is_nan(x)) { return x; }
+            return max(x, 0.0) + log1p_pos(exp(-abs(x)));
+        }
+        default: { return x; }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn unary_f32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    yf[i] = unary_f32(xf[i]);
+}
+
+@compute @workgroup_size(WG)
+fn unary_i32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    let x = xi[i];
+    switch OP {
+        case 0u: { yi[i] = -x; }
+        case 4u: { yi[i] = select(x, -x, x < 0); }
+        case 5u: { yi[i] = select(x, 0, x < 0); }
+        default: { yi[i] = x; }
+    }
+}
+
+// ---- binary ------------------------------------------------------------
+
+// Offsets into a and b of output element i under broadcasting.
+fn broadcast_offsets(i: u32) -> vec2<u32> {
+    var rem = i;
+    var oa = 0u;
+    var ob = 0u;
+    for (var d = p.rank; d > 0u; d = d - 1u) {
+        let k = d - 1u;
+        let s = dim_at(p.out_shape, k);
+        let c = rem % s;
+        rem = rem / s;
+        oa = oa + c * dim_at(p.a_strides, k);
+        ob = ob + c * dim_at(p.b_strides, k);
+    }
+    return vec2<u32>(oa, ob);
+}
+
+// max/min propagate NaN (as torch.maximum does) and pick a on ties (so +-0 is deterministic).
+fn binary_f32(a: f32, b: f32) -> f32 {
+    switch OP {
+        case 0u: { return a + b; }
+        case 1u: { return a - b; }
+        case 2u: { return a * b; }
+        case 3u: { return a / b; }
+        case 4u: {
+            if (is_nan(a) || is_nan(b)) { return a + b; }
+            return select(a, b, b > a);
+        }
+        case 5u: {
+            if (is_nan(a) || is_nan(b)) { return a + b; }
+            return select(a, b, b < a);
+        }
+        default: { return a; }
+    }
+}
+
+// WGSL integer semantics: wrapping +, -, *; x / 0 = x and MIN / -1 = MIN.
+fn binary_i32(a: i32, b: i32) -> i32 {
+    switch OP {
+        case 0u: { return a + b; }
+        case 1u: { return a - b; }
+        case 2u: { return a * b; }
+        case 3u: {
+            if (b == 0 || (a == i32(-2147483648) && b == -1)) { return a; }
+            return a / b;
+        }
+        case 4u: { return select(a, b, b > a); }
+        case 5u: { return select(a, b, b < a); }
+        default: { return a; }
+    }
+}
+
+fn binary_u32(a: u32, b: u32) -> u32 {
+    switch OP {
+        case 0u: { return a + b; }
+        case 1u: { return a - b; }
+        case 2u: { return a * b; }
+        case 3u: {
+            if (b == 0u) { return a; }
+            return a / b;
+        }
+        case 4u: { return select(a, b, b > a); }
+        case 5u: { return select(a, b, b < a); }
+        default: { return a; }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn binary_f32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    let o = broadcast_offsets(i);
+    outf[i] = binary_f32(af[o.x], bf[o.y]);
+}
+
+// Both inputs have the output's shape: no index arithmetic.
+@compute @workgroup_size(WG)
+fn binary_f32_flat(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    outf[i] = binary_f32(af[i], bf[i]);
+}
+
+@compute @workgroup_size(WG)
+fn binary_i32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    let o = broadcast_offsets(i);
+    oi[i] = binary_i32(ai[o.x], bi[o.y]);
+}
+
+@compute @workgroup_size(WG)
+fn binary_u32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    let o = broadcast_offsets(i);
+    ou[i] = binary_u32(au[o.x], bu[o.y]);
+}
+
+// ---- cast --------------------------------------------------------------
+// Codes (SRC, DST): 0 f32, 1 f16, 2 u32, 3 i32. Every element goes through
+// f32 or stays integral; float -> int truncates toward zero and saturates,
+// NaN -> 0 (Rust's `as`); i32 <-> u32 keeps the bits.
+override SRC: u32 = 0u;
+override DST: u32 = 0u;
+
+fn load_src(j: u32) -> u32 {
+    if (SRC == 1u) {
+        return (cast_in[j / 2u] >> (16u * (j % 2u))) & 0xffffu;
+    }
+    return cast_in[j];
+}
+
+fn to_f32(bits: u32) -> f32 {
+    switch SRC {
+        case 0u: { return bitcast<f32>(bits); }
+        case 1u: { return f16_bits_to_f32(bits); }
+        case 2u: { return f32(bits); }
+        default: { return f32(bitcast<i32>(bits)); }
+    }
+}
+
+fn f32_to_i32_sat(x: f32) -> i32 {
+    if (is_nan(x)) { return 0; }
+    if (x >= 2147483648.0) { return i32(2147483647); }
+    if (x <= -2147483648.0) { return i32(-2147483648); }
+    return i32(x);
+}
+
+fn f32_to_u32_sat(x: f32) -> u32 {
+    if (is_nan(x) || x <= 0.0) { return 0u; }
+    if (x >= 4294967296.0) { return 4294967295u; }
+    return u32(x);
+}
+
+// One source element converted to the 32-bit destination dtype.
+fn convert32(bits: u32) -> u32 {
+    let int_src = SRC >= 2u;
+    if (DST == 0u) { return bitcast<u32>(to_f32(bits)); }
+    if (int_src) {
+        return bits; // i32 <-> u32 (and identity): two's complement bits
+    }
+    if (DST == 2u) { return f32_to_u32_sat(to_f32(bits)); }
+    return bitcast<u32>(f32_to_i32_sat(to_f32(bits)));
+}
+
+fn convert16(bits: u32) -> u32 {
+    if (SRC == 1u) { return bits; }
+    return f32_to_f16_bits(to_f32(bits));
+}
+
+// Each invocation writes one output word: one element, or two f16 elements.
+@compute @workgroup_size(WG)
+fn cast_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let w = linear_index(gid, nwg, WG);
+    if (w >= pc.n_words) { return; }
+    if (DST == 1u) {
+        let lo = convert16(load_src(2u * w));
+        var hi = 0u;
+        if (2u * w + 1u < pc.n_elems) {
+            hi = convert16(load_src(2u * w + 1u));
+        }
+        cast_out[w] = lo | (hi << 16u);
+    } else {
+        cast_out[w] = convert32(load_src(w));
+    }
+}

@@ -1,0 +1,87 @@
+// gather and scatter along an axis. Data is viewed as [outer, len, inner],
+// the (flattened) indices as [k_count]; out-of-range indices read 0 (gather)
+// or are skipped (scatter). Negative i32 indices count from the end.
+// Dtype-blind for 32-bit data (moved as u32 words); scatter-add is f32, i32
+// or u32 arithmetic chosen by DT.
+//!include common
+
+struct Params {
+    outer: u32,
+    len: u32,
+    inner: u32,
+    k_count: u32,
+    n: u32,          // elements of the output
+    signed_idx: u32, // 1 when indices are i32
+    _pad0: u32,
+    _pad1: u32,
+}
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> data: array<u32>;
+@group(0) @binding(2) var<storage, read> idx: array<u32>;
+@group(0) @binding(3) var<storage, read_write> gather_out: array<u32>;
+@group(0) @binding(3) var<storage, read> updates: array<u32>;
+@group(0) @binding(4) var<storage, read_write> scatter_out: array<u32>;
+
+const WG: u32 = 256u;
+// scatter: 0 = assign (last index wins), 1 = add in index order.
+override ADD: u32 = 0u;
+// scatter-add arithmetic: 0 f32, 2 u32, 3 i32.
+override DT: u32 = 0u;
+
+// Index k resolved against the axis length; 0xffffffff when out of range.
+fn resolve(k: u32) -> u32 {
+    let raw = idx[k];
+    if (p.signed_idx == 1u) {
+        let s = bitcast<i32>(raw);
+        let r = select(s, s + i32(p.len), s < 0);
+        if (r < 0 || r >= i32(p.len)) { return 0xffffffffu; }
+        return u32(r);
+    }
+    if (raw >= p.len) { return 0xffffffffu; }
+    return raw;
+}
+
+@compute @workgroup_size(WG)
+fn gather_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, WG);
+    if (o >= p.n) { return; }
+    let inner = o % p.inner;
+    let k = (o / p.inner) % p.k_count;
+    let outer = o / (p.inner * p.k_count);
+    let j = resolve(k);
+    var v = 0u;
+    if (j != 0xffffffffu) {
+        v = data[(outer * p.len + j) * p.inner + inner];
+    }
+    gather_out[o] = v;
+}
+
+fn add_bits(a: u32, b: u32) -> u32 {
+    switch DT {
+        case 0u: { return bitcast<u32>(bitcast<f32>(a) + bitcast<f32>(b)); }
+        default: { return a + b; } // two's complement: the same for i32 and u32
+    }
+}
+
+// One invocation per output element; it visits every index in order, so the
+// result does not depend on scheduling (cost: output elements x indices).
+@compute @workgroup_size(WG)
+fn scatter_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, WG);
+    if (o >= p.n) { return; }
+    let inner = o % p.inner;
+    let j = (o / p.inner) % p.len;
+    let outer = o / (p.inner * p.len);
+    var v = data[o];
+    for (var k = 0u; k < p.k_count; k = k + 1u) {
+        if (resolve(k) == j) {
+            let u = updates[(outer * p.k_count + k) * p.inner + inner];
+            if (ADD == 1u) {
+                v = add_bits(v, u);
+            } else {
+                v = u;
+            }
+        }
+    }
+    scatter_out[o] = v;
+}

@@ -1,0 +1,146 @@
+// Reductions over one axis of x viewed as [outer, len, inner]: sum, mean,
+// max, min (NaN-propagating), argmax, argmin (first index of the extreme; NaN
+// counts as the extreme). Codes match ReduceOp in src/ops/reduce.rs.
+// Deterministic: fixed summation order, Kahan-compensated sums.
+//!include common
+
+struct Params {
+    outer: u32,
+    len: u32,
+    inner: u32,
+    n_out: u32,
+}
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+// f32 results are stored as their bits, so one binding serves both output dtypes.
+@group(0) @binding(2) var<storage, read_write> y: array<u32>;
+
+override OP: u32 = 0u;
+const WG: u32 = 256u;
+const WG_TREE: u32 = 64u;
+
+// Running state of one reduction: value, Kahan compensation, index.
+struct Acc {
+    v: f32,
+    c: f32,
+    i: u32,
+}
+
+fn acc_init() -> Acc {
+    switch OP {
+        case 2u, 4u: { return Acc(bitcast<f32>(0xff800000u), 0.0, 0xffffffffu); } // -inf
+        case 3u, 5u: { return Acc(bitcast<f32>(0x7f800000u), 0.0, 0xffffffffu); } // +inf
+        default: { return Acc(0.0, 0.0, 0u); }
+    }
+}
+
+// Does (v, i) beat the current extreme (av, ai)? NaN beats numbers; ties go to the lower index.
+fn beats(v: f32, i: u32, av: f32, ai: u32, want_max: bool) -> bool {
+    let vn = is_nan(v);
+    let an = is_nan(av);
+    if (vn || an) {
+        return vn && (!an || i < ai);
+    }
+    if (v == av) {
+        return i < ai;
+    }
+    return select((v < av), (v > av), want_max);
+}
+
+fn acc_add(a: Acc, v: f32, i: u32) -> Acc {
+    switch OP {
+        case 0u, 1u: {
+            // Kahan: c carries the low bits lost by the last addition.
+            let yv = v - a.c;
+            let t = a.v + yv;
+            return Acc(t, (t - a.v) - yv, 0u);
+        }
+        case 2u, 4u: {
+            if (beats(v, i, a.v, a.i, true)) { return Acc(v, 0.0, i); }
+            return a;
+        }
+        default: {
+            if (beats(v, i, a.v, a.i, false)) { return Acc(v, 0.0, i); }
+            return a;
+        }
+    }
+}
+
+// Merges two partial states; index ties resolve by index, so merge order does not matter for arg ops.
+fn acc_merge(a: Acc, b: Acc) -> Acc {
+    switch OP {
+        case 0u, 1u: {
+            let yv = b.v - a.c - b.c;
+            let t = a.v + yv;
+            return Acc(t, (t - a.v) - yv, 0u);
+        }
+        default: {
+            if (b.i == 0xffffffffu) { return a; }
+            return acc_add(a, b.v, b.i);
+        }
+    }
+}
+
+fn store(o: u32, a: Acc) {
+    switch OP {
+        case 0u: { y[o] = bitcast<u32>(a.v); }
+        case 1u: { y[o] = bitcast<u32>(a.v / f32(p.len)); }
+        case 2u, 3u: { y[o] = bitcast<u32>(a.v); }
+        default: { y[o] = a.i; }
+    }
+}
+
+// One invocation per output: for many outputs (the usual case).
+@compute @workgroup_size(WG)
+fn reduce_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, WG);
+    if (o >= p.n_out) { return; }
+    let outer = o / p.inner;
+    let inner = o % p.inner;
+    let base = outer * p.len * p.inner + inner;
+    var a = acc_init();
+    for (var j = 0u; j < p.len; j = j + 1u) {
+        a = acc_add(a, x[base + j * p.inner], j);
+    }
+    store(o, a);
+}
+
+var<workgroup> tree_v: array<f32, WG_TREE>;
+var<workgroup> tree_c: array<f32, WG_TREE>;
+var<workgroup> tree_i: array<u32, WG_TREE>;
+
+// One workgroup per output: for few outputs over a long axis. Lane t takes a
+// contiguous chunk of the axis, then a fixed-shape tree merges the chunks in order.
+@compute @workgroup_size(WG_TREE)
+fn reduce_tree(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = wid.x + wid.y * nwg.x;
+    let t = lid.x;
+    let valid = o < p.n_out;
+    let oo = min(o, p.n_out - 1u);
+    let outer = oo / p.inner;
+    let inner = oo % p.inner;
+    let base = outer * p.len * p.inner + inner;
+    let chunk = (p.len + WG_TREE - 1u) / WG_TREE;
+    let j0 = min(t * chunk, p.len);
+    let j1 = min(j0 + chunk, p.len);
+    var a = acc_init();
+    for (var j = j0; j < j1; j = j + 1u) {
+        a = acc_add(a, x[base + j * p.inner], j);
+    }
+    tree_v[t] = a.v;
+    tree_c[t] = a.c;
+    tree_i[t] = a.i;
+    workgroupBarrier();
+    for (var s = WG_TREE / 2u; s > 0u; s = s / 2u) {
+        if (t < s) {
+            let m = acc_merge(Acc(tree_v[t], tree_c[t], tree_i[t]), Acc(tree_v[t + s], tree_c[t + s], tree_i[t + s]));
+            tree_v[t] = m.v;
+            tree_c[t] = m.c;
+            tree_i[t] = m.i;
+        }
+        workgroupBarrier();
+    }
+    if (t == 0u && valid) {
+        store(o, Acc(tree_v[0], tree_c[0], tree_i[0]));
+    }
+}

@@ -1,0 +1,278 @@
+//! `percept bench`: the adapter's FMA peak and copy bandwidth, then each
+//! kernel's time with its GFLOP/s or GB/s as a fraction of those roofs, all
+//! measured in one run on one adapter (named in the report).
+//!
+//! Timing: a case is compiled once; then `reps` copies of its dispatches go
+//! into one submit and the wall time is divided by `reps` (this hides the
+//! ~0.3 ms submit-and-wait cost of llvmpipe); the median of several such
+//! batches is reported.
+
+use crate::device::Device;
+use crate::graph::{Graph, GpuExecutor, Plan};
+use crate::ops::kernel::{PARAMS_BYTES, grid_1d};
+use crate::ops::testdata::{normal, uints};
+use crate::tensor::{DType, Tensor};
+use crate::{Error, Result};
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Clone, Debug)]
+pub struct BenchResult {
+    pub name: String,
+    pub seconds: f64,
+    pub gflops: Option<f64>,
+    pub gbytes: Option<f64>,
+    /// Fraction of the FMA peak (compute-bound cases) or of copy bandwidth.
+    pub roof_fraction: Option<f64>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Roofline {
+    pub fma_gflops: f64,
+    pub copy_gbs: f64,
+}
+
+/// Median of `batches` timings of `reps` runs each, after one warm-up batch.
+pub fn time_per_run(reps: usize, batches: usize, mut run: impl FnMut(usize) -> Result<()>) -> Result<f64> {
+    run(1)?;
+    let mut t = Vec::with_capacity(batches);
+    for _ in 0..batches {
+        let t0 = Instant::now();
+        run(reps)?;
+        t.push(t0.elapsed().as_secs_f64() / reps as f64);
+    }
+    t.sort_by(|a, b| a.total_cmp(b));
+    Ok(t[t.len() / 2])
+}
+
+/// Picks a repetition count so that one batch takes about `target` seconds.
+fn calibrate(target: f64, mut run: impl FnMut(usize) -> Result<()>) -> Result<usize> {
+    let t0 = Instant::now();
+    run(1)?;
+    let one = t0.elapsed().as_secs_f64().max(1e-6);
+    Ok(((target / one).ceil() as usize).clamp(1, 10_000))
+}
+
+/// Runs a raw probe kernel of shaders/bench.wgsl.
+struct Probe<'a> {
+    device: &'a Device,
+    pipeline: Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    groups: [u32; 3],
+}
+
+impl<'a> Probe<'a> {
+    fn new(device: &'a Device, entry: &'static str, params: [u32; 4], buffers: &[(u64, bool)], groups: [u32; 3]) -> Result<Probe<'a>> {
+        let writes: Vec<bool> = buffers.iter().map(|b| b.1).collect();
+        let (pipeline, bgl) = device.pipeline("bench", entry, &[], &writes)?;
+        let mut words = [0u8; PARAMS_BYTES];
+        words[..16].copy_from_slice(bytemuck::cast_slice(&params));
+        let uniform = device.device.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: PARAMS_BYTES as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        device.queue.write_buffer(&uniform, 0, &words);
+        let bufs: Vec<wgpu::Buffer> = buffers
+            .iter()
+            .map(|(bytes, _)| {
+                device.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: None,
+                    size: *bytes,
+                    usage: wgpu::BufferUsages::STORAGE,
+                    mapped_at_creation: false,
+                })
+            })
+            .collect();
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &uniform, offset: 0, size: None }),
+        }];
+        for (i, b) in bufs.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry { binding: 1 + i as u32, resource: b.as_entire_binding() });
+        }
+        let bind_group = device.scoped("probe bind group", || {
+            device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries })
+        })?;
+        Ok(Probe { device, pipeline, bind_group, groups })
+    }
+
+    fn run(&self, reps: usize) -> Result<()> {
+        let mut enc = self.device.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &self.bind_group, &[0]);
+            for _ in 0..reps {
+                pass.dispatch_workgroups(self.groups[0], self.groups[1], self.groups[2]);
+            }
+        }
+        self.device.queue.submit([enc.finish()]);
+        self.device.wait()
+    }
+}
+
+/// Measures the FMA peak and the copy bandwidth of `device`.
+pub fn roofline(device: &Device) -> Result<Roofline> {
+    let (threads, iters) = (64 * 1024u32, 256u32);
+    let fma = Probe::new(device, "fma_peak", [iters, 0, 0, 0], &[(threads as u64 * 16, true)], [threads / 64, 1, 1])?;
+    let t = time_per_run(4, 5, |r| fma.run(r))?;
+    let flops = threads as f64 * iters as f64 * 16.0 * 4.0 * 2.0;
+    let n4 = 4 << 20; // 64 MiB per side
+    let copy = Probe::new(
+        device,
+        "copy_bandwidth",
+        [0, n4, 0, 0],
+        &[(n4 as u64 * 16, false), (n4 as u64 * 16, true)],
+        grid_1d(n4 as usize, 256, device.limits.max_compute_workgroups_per_dimension),
+    )?;
+    let tc = time_per_run(2, 5, |r| copy.run(r))?;
+    Ok(Roofline { fma_gflops: flops / t / 1e9, copy_gbs: 2.0 * n4 as f64 * 16.0 / tc / 1e9 })
+}
+
+/// A bench case: a graph, its inputs, and what it moves or computes.
+pub struct Case {
+    pub name: String,
+    pub graph: Graph,
+    pub inputs: Vec<(String, Tensor)>,
+    /// Compute-bound (compare with the FMA roof) or memory-bound (copy roof).
+    pub compute_bound: bool,
+}
+
+fn single(name: &str, build: impl FnOnce(&mut Graph) -> Result<(Vec<(String, Tensor)>, crate::ValueId)>, compute_bound: bool) -> Result<Case> {
+    let mut g = Graph::new();
+    let (inputs, out) = build(&mut g)?;
+    g.output("out", out)?;
+    Ok(Case { name: name.to_string(), graph: g, inputs, compute_bound })
+}
+
+/// The engine-core cases.
+pub fn cases() -> Result<Vec<Case>> {
+    let mut v = Vec::new();
+    v.push(single("matmul 512x512x512", |g| {
+        let a = g.input("a", DType::F32, [512, 512])?;
+        let b = g.input("b", DType::F32, [512, 512])?;
+        Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul(a, b)?))
+    }, true)?);
+    v.push(single("matmul 512x512x512 b^T", |g| {
+        let a = g.input("a", DType::F32, [512, 512])?;
+        let b = g.input("b", DType::F32, [512, 512])?;
+        Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul_t(a, b, false, true)?))
+    }, true)?);
+    v.push(single("matmul batched 16x(64x64x64)", |g| {
+        let a = g.input("a", DType::F32, [16, 64, 64])?;
+        let b = g.input("b", DType::F32, [16, 64, 64])?;
+        Ok((vec![("a".into(), normal([16, 64, 64], 1)), ("b".into(), normal([16, 64, 64], 2))], g.matmul(a, b)?))
+    }, true)?);
+    v.push(single("matmul 1x1024 @ 1024x1000 (gemv)", |g| {
+        let a = g.input("a", DType::F32, [1, 1024])?;
+        let b = g.input("b", DType::F32, [1024, 1000])?;
+        Ok((vec![("a".into(), normal([1, 1024], 1)), ("b".into(), normal([1024, 1000], 2))], g.matmul(a, b)?))
+    }, false)?);
+    let n = 1 << 22;
+    v.push(single("add 4M f32", |g| {
+        let a = g.input("a", DType::F32, [n])?;
+        let b = g.input("b", DType::F32, [n])?;
+        Ok((vec![("a".into(), normal([n], 1)), ("b".into(), normal([n], 2))], g.add(a, b)?))
+    }, false)?);
+    v.push(single("add broadcast [2048,2048]+[2048]", |g| {
+        let a = g.input("a", DType::F32, [2048, 2048])?;
+        let b = g.input("b", DType::F32, [2048])?;
+        Ok((vec![("a".into(), normal([2048, 2048], 1)), ("b".into(), normal([2048], 2))], g.add(a, b)?))
+    }, false)?);
+    v.push(single("exp 4M f32", |g| {
+        let a = g.input("a", DType::F32, [n])?;
+        Ok((vec![("a".into(), normal([n], 1))], g.exp(a)?))
+    }, false)?);
+    v.push(single("sum rows [4096,1024] axis=1", |g| {
+        let a = g.input("a", DType::F32, [4096, 1024])?;
+        Ok((vec![("a".into(), normal([4096, 1024], 1))], g.sum(a, 1, false)?))
+    }, false)?);
+    v.push(single("sum all [4M] (tree)", |g| {
+        let a = g.input("a", DType::F32, [n])?;
+        Ok((vec![("a".into(), normal([n], 1))], g.sum(a, 0, false)?))
+    }, false)?);
+    v.push(single("softmax [4096,1000]", |g| {
+        let a = g.input("a", DType::F32, [4096, 1000])?;
+        Ok((vec![("a".into(), normal([4096, 1000], 1))], g.softmax(a, -1)?))
+    }, false)?);
+    v.push(single("permute [64,256,256] (2,0,1)", |g| {
+        let a = g.input("a", DType::F32, [64, 256, 256])?;
+        Ok((vec![("a".into(), normal([64, 256, 256], 1))], g.permute(a, &[2, 0, 1])?))
+    }, false)?);
+    v.push(single("gather [100000,64] rows by 50000 idx", |g| {
+        let a = g.input("a", DType::F32, [100_000, 64])?;
+        let i = g.input("i", DType::U32, [50_000])?;
+        Ok((vec![("a".into(), normal([100_000, 64], 1)), ("i".into(), uints([50_000], 100_000, 3))], g.gather(a, i, 0)?))
+    }, false)?);
+    v.push(single("random_normal 4M", |g| {
+        Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?))
+    }, false)?);
+    Ok(v)
+}
+
+/// Bytes a case's run reads and writes at least (inputs + outputs).
+fn min_bytes(g: &Graph) -> f64 {
+    let ins: u64 = g.values().iter().filter(|v| v.kind != crate::graph::ValueKind::Intermediate).map(|v| v.info.gpu_bytes()).sum();
+    let outs: u64 = g.outputs().iter().map(|(_, v)| g.info(*v).gpu_bytes()).sum();
+    (ins + outs) as f64
+}
+
+fn flops(g: &Graph) -> f64 {
+    g.nodes()
+        .iter()
+        .map(|n| {
+            let ins: Vec<_> = n.inputs.iter().map(|&v| g.info(v).clone()).collect();
+            n.op.flops(&ins)
+        })
+        .sum()
+}
+
+/// Times one case.
+pub fn run_case(device: &Arc<Device>, case: &Case, roof: &Roofline) -> Result<BenchResult> {
+    let plan = Plan::new(&case.graph)?;
+    let mut exe = GpuExecutor::new(device.clone(), &plan)?;
+    let feed: Vec<(&str, &Tensor)> = case.inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    exe.run(&feed)?;
+    let reps = calibrate(0.25, |r| exe.run_repeated(r))?;
+    let seconds = time_per_run(reps, 5, |r| exe.run_repeated(r))?;
+    let fl = flops(&case.graph);
+    let gflops = (fl > 0.0).then(|| fl / seconds / 1e9);
+    let gbytes = Some(min_bytes(&case.graph) / seconds / 1e9);
+    let roof_fraction = if case.compute_bound { gflops.map(|g| g / roof.fma_gflops) } else { gbytes.map(|b| b / roof.copy_gbs) };
+    Ok(BenchResult { name: case.name.clone(), seconds, gflops, gbytes, roof_fraction })
+}
+
+/// The engine's own cost per inference: a compiled 20-node graph on tiny
+/// tensors, inputs written, one submit, outputs read back.
+pub fn engine_overhead(device: &Arc<Device>) -> Result<BenchResult> {
+    let (g, x) = overhead_graph()?;
+    let plan = Plan::new(&g)?;
+    let mut exe = GpuExecutor::new(device.clone(), &plan)?;
+    let seconds = time_per_run(50, 5, |r| {
+        for _ in 0..r {
+            exe.run(&[("x", &x)])?;
+        }
+        Ok(())
+    })?;
+    Ok(BenchResult { name: "engine overhead: 20-node graph, one run".into(), seconds, gflops: None, gbytes: None, roof_fraction: None })
+}
+
+/// A chain of 20 small nodes (fill, matmul, add, tanh, five times) over [16, 16] tensors.
+pub fn overhead_graph() -> Result<(Graph, Tensor)> {
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [16, 16])?;
+    let mut h = x;
+    for i in 0..5 {
+        let w = g.fill(0.01 * (i + 1) as f64, DType::F32, [16, 16])?;
+        h = g.matmul(h, w)?;
+        h = g.add(h, x)?;
+        h = g.tanh(h)?;
+    }
+    g.output("y", h)?;
+    if g.nodes().len() != 20 {
+        return Err(Error::Invalid(format!("overhead graph has {} nodes", g.nodes().len())));
+    }
+    Ok((g, normal([16, 16], 7)))
+}

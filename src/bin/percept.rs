@@ -1,0 +1,284 @@
+//! The `percept` command line: info, op, conformance, bench.
+
+use clap::{Parser, Subcommand};
+use percept::conformance::{self, SampleResult};
+use percept::device::{Device, DeviceOptions};
+use percept::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
+use percept::ops::{self, Attrs};
+use percept::{Error, Result, Tensor, bench, npy};
+use serde_json::json;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(name = "percept", version, about = "A GPU compute engine of hand-written WGSL kernels for sensor-fusion perception models")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The adapter: name, driver, backend, device type, limits, features.
+    Info {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Runs one op on .npy inputs and writes DIR/out0.npy, DIR/out1.npy, ...
+    Op {
+        /// The op (see --list).
+        name: Option<String>,
+        /// Input files in the op's documented order.
+        #[arg(long = "in", value_name = "FILE.npy")]
+        inputs: Vec<PathBuf>,
+        /// Attribute NAME=VALUE (integers, floats, true/false, comma-separated lists).
+        #[arg(long = "attr", value_name = "NAME=VALUE")]
+        attrs: Vec<String>,
+        /// Output directory.
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// gpu (default) or cpu (the reference).
+        #[arg(long, default_value = "gpu")]
+        backend: String,
+        /// Print every op with its inputs, outputs and attributes.
+        #[arg(long)]
+        list: bool,
+    },
+    /// Runs every op's samples on this adapter against the CPU reference.
+    Conformance {
+        /// Only samples whose op or name contains this.
+        #[arg(long)]
+        filter: Option<String>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measures the FMA peak and copy bandwidth, then every kernel against them.
+    Bench {
+        #[arg(long)]
+        filter: Option<String>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Info { json } => info(json),
+        Command::Op { name, inputs, attrs, out, backend, list } => {
+            if list {
+                list_ops();
+                Ok(())
+            } else {
+                run_op(name, &inputs, &attrs, out, &backend)
+            }
+        }
+        Command::Conformance { filter, json } => conformance_cmd(filter.as_deref(), json),
+        Command::Bench { filter, json } => bench_cmd(filter.as_deref(), json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("percept: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn device() -> Result<Arc<Device>> {
+    Ok(Arc::new(Device::new()?))
+}
+
+fn info(as_json: bool) -> Result<()> {
+    let opts = DeviceOptions::from_env();
+    let all = Device::list_adapters(&opts)?;
+    let d = Device::with_options(&opts)?;
+    let i = &d.adapter_info;
+    let l = &d.limits;
+    let feature = |f: wgpu::Features| d.features.contains(f);
+    if as_json {
+        let v = json!({
+            "adapter": i.name, "driver": i.driver, "driver_info": i.driver_info,
+            "backend": format!("{:?}", i.backend), "device_type": format!("{:?}", i.device_type),
+            "subgroup_size": [i.subgroup_min_size, i.subgroup_max_size],
+            "features": {"shader_f16": feature(wgpu::Features::SHADER_F16), "subgroup": feature(wgpu::Features::SUBGROUP),
+                         "timestamp_query": feature(wgpu::Features::TIMESTAMP_QUERY)},
+            "limits": {"max_storage_buffer_binding_size": l.max_storage_buffer_binding_size, "max_buffer_size": l.max_buffer_size,
+                       "max_storage_buffers_per_shader_stage": l.max_storage_buffers_per_shader_stage,
+                       "max_compute_workgroups_per_dimension": l.max_compute_workgroups_per_dimension,
+                       "max_compute_invocations_per_workgroup": l.max_compute_invocations_per_workgroup,
+                       "max_compute_workgroup_storage_size": l.max_compute_workgroup_storage_size,
+                       "max_uniform_buffer_binding_size": l.max_uniform_buffer_binding_size,
+                       "min_uniform_buffer_offset_alignment": l.min_uniform_buffer_offset_alignment},
+            "adapters": all.iter().map(|a| json!({"name": a.name, "device_type": format!("{:?}", a.device_type)})).collect::<Vec<_>>(),
+        });
+        println!("{v}");
+        return Ok(());
+    }
+    println!("adapter      {}", i.name);
+    println!("driver       {} ({})", i.driver, i.driver_info);
+    println!("backend      {:?}", i.backend);
+    println!("device type  {:?}", i.device_type);
+    println!("subgroups    {}-{} lanes", i.subgroup_min_size, i.subgroup_max_size);
+    println!("features     shader_f16={} subgroup={} timestamp_query={}", feature(wgpu::Features::SHADER_F16), feature(wgpu::Features::SUBGROUP), feature(wgpu::Features::TIMESTAMP_QUERY));
+    println!("limits");
+    let mib = |b: u64| format!("{} MiB", b >> 20);
+    println!("  max_storage_buffer_binding_size      {}", mib(l.max_storage_buffer_binding_size as u64));
+    println!("  max_buffer_size                      {}", mib(l.max_buffer_size));
+    println!("  max_storage_buffers_per_shader_stage {}", l.max_storage_buffers_per_shader_stage);
+    println!("  max_compute_workgroups_per_dimension {}", l.max_compute_workgroups_per_dimension);
+    println!("  max_compute_invocations_per_workgroup {}", l.max_compute_invocations_per_workgroup);
+    println!("  max_compute_workgroup_storage_size   {} KiB", l.max_compute_workgroup_storage_size >> 10);
+    println!("  min_uniform_buffer_offset_alignment  {}", l.min_uniform_buffer_offset_alignment);
+    if all.len() > 1 {
+        println!("other adapters (choose with PERCEPT_ADAPTER=substring)");
+        for a in &all {
+            println!("  {} ({:?})", a.name, a.device_type);
+        }
+    }
+    Ok(())
+}
+
+fn list_ops() {
+    for s in ops::registry() {
+        println!("{:<16} {}", s.name, s.summary);
+        println!("{:<16}   inputs:  {}", "", if s.inputs.is_empty() { "(none)".to_string() } else { s.inputs.join(", ") });
+        println!("{:<16}   outputs: {}", "", s.outputs.join(", "));
+        for a in s.attrs {
+            println!("{:<16}   --attr {}: {}", "", a.name, a.doc);
+        }
+    }
+}
+
+/// Checks the number of input files against the op's documented inputs.
+fn check_arity(spec: &ops::OpSpec, n: usize) -> Result<()> {
+    let required = spec.inputs.iter().filter(|i| !i.ends_with('?') && !i.ends_with("...")).count();
+    let variadic = spec.inputs.iter().any(|i| i.ends_with("..."));
+    let max = if variadic { usize::MAX } else { spec.inputs.len() };
+    let min = if variadic { required.max(1) } else { required };
+    if n < min || n > max {
+        return Err(Error::Invalid(format!(
+            "{} takes inputs ({}), got {n} --in file(s)",
+            spec.name,
+            if spec.inputs.is_empty() { "none".to_string() } else { spec.inputs.join(", ") }
+        )));
+    }
+    Ok(())
+}
+
+fn run_op(name: Option<String>, inputs: &[PathBuf], attrs: &[String], out: Option<PathBuf>, backend: &str) -> Result<()> {
+    let name = name.ok_or_else(|| Error::Invalid("give an op name (percept op --list shows them)".into()))?;
+    let out = out.ok_or_else(|| Error::Invalid("give an output directory with --out DIR".into()))?;
+    let spec = ops::spec(&name)?;
+    check_arity(&spec, inputs.len())?;
+    let op = spec.instantiate(&Attrs::parse(&name, attrs)?)?;
+    let tensors = inputs.iter().map(npy::read).collect::<Result<Vec<Tensor>>>()?;
+    let mut g = Graph::new();
+    let mut ids = Vec::new();
+    for (i, t) in tensors.iter().enumerate() {
+        ids.push(g.input(&format!("in{i}"), t.dtype(), t.shape().clone())?);
+    }
+    let outs = g.apply(op, &ids)?;
+    for (i, v) in outs.iter().enumerate() {
+        g.output(&format!("out{i}"), *v)?;
+    }
+    let plan = Plan::new(&g)?;
+    let names: Vec<String> = (0..tensors.len()).map(|i| format!("in{i}")).collect();
+    let feed: Vec<(&str, &Tensor)> = names.iter().map(|s| s.as_str()).zip(tensors.iter()).collect();
+    let results = match backend {
+        "gpu" => GpuExecutor::new(device()?, &plan)?.run(&feed)?,
+        "cpu" => CpuExecutor::new(&plan).run(&feed)?,
+        other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
+    };
+    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    for (i, t) in results.into_tensors().iter().enumerate() {
+        let path = out.join(format!("out{i}.npy"));
+        npy::write(&path, t)?;
+        println!("{} {}", path.display(), t.info());
+    }
+    Ok(())
+}
+
+/// A one-line progress bar on stderr when it is a terminal.
+fn progress(label: &str, n: u64) -> indicatif::ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(n);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(label.to_string());
+    bar
+}
+
+fn conformance_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
+    let dev = device()?;
+    let total = ops::samples().len() as u64;
+    let bar = progress("conformance", total);
+    let t0 = std::time::Instant::now();
+    let results = conformance::run_all(&dev, filter, |i, n, r: &SampleResult| {
+        bar.set_length(n as u64);
+        bar.set_position(i as u64);
+        bar.set_message(r.name.clone());
+    })?;
+    bar.finish_and_clear();
+    let rows = conformance::summarize(&results);
+    let failed: Vec<&SampleResult> = results.iter().filter(|r| !r.passed()).collect();
+    if as_json {
+        for r in &results {
+            println!(
+                "{}",
+                json!({"op": r.op, "sample": r.name, "elements": r.elements, "max_abs_err": r.max_abs, "max_rel_err": r.max_rel,
+                       "tol_abs": r.tol.abs, "tol_rel": r.tol.rel, "pass": r.passed(), "failure": r.failure})
+            );
+        }
+    } else {
+        println!("conformance on {}", dev.label());
+        println!("{:<16} {:>5} {:>12} {:>12} {:>18} {}", "op", "cases", "worst abs", "worst rel", "tolerance abs/rel", "result");
+        for row in &rows {
+            let tol = if row.tol.abs == 0.0 && row.tol.rel == 0.0 { "exact bits".to_string() } else { format!("{:.0e}/{:.0e}", row.tol.abs, row.tol.rel) };
+            let verdict = if row.failed == 0 { "pass".to_string() } else { format!("FAIL ({} of {})", row.failed, row.cases) };
+            println!("{:<16} {:>5} {:>12.3e} {:>12.3e} {:>18} {}", row.op, row.cases, row.worst_abs, row.worst_rel, tol, verdict);
+        }
+        for r in &failed {
+            println!("FAILED {}: {}", r.name, r.failure.as_deref().unwrap_or(""));
+        }
+        println!("{} samples, {} failed, {:.1} s", results.len(), failed.len(), t0.elapsed().as_secs_f64());
+    }
+    if failed.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("{} conformance samples failed", failed.len()))) }
+}
+
+fn bench_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
+    let dev = device()?;
+    let roof = bench::roofline(&dev)?;
+    let cases: Vec<bench::Case> = bench::cases()?.into_iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))).collect();
+    if as_json {
+        println!("{}", json!({"adapter": dev.label(), "fma_peak_gflops": roof.fma_gflops, "copy_gbs": roof.copy_gbs}));
+    } else {
+        println!("bench on {}", dev.label());
+        println!("roofline: FMA peak {:.1} GFLOP/s, copy bandwidth {:.1} GB/s (measured now)", roof.fma_gflops, roof.copy_gbs);
+        println!("{:<44} {:>10} {:>10} {:>9} {:>8}", "kernel", "time", "GFLOP/s", "GB/s", "of roof");
+    }
+    let mut results = Vec::new();
+    for c in &cases {
+        results.push(bench::run_case(&dev, c, &roof)?);
+    }
+    if filter.is_none_or(|f| "engine overhead".contains(f)) {
+        results.push(bench::engine_overhead(&dev)?);
+    }
+    for r in &results {
+        if as_json {
+            println!("{}", json!({"kernel": r.name, "seconds": r.seconds, "gflops": r.gflops, "gbs": r.gbytes, "roof_fraction": r.roof_fraction}));
+        } else {
+            let f = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
+            let time = if r.seconds < 1e-3 { format!("{:.1} us", r.seconds * 1e6) } else { format!("{:.3} ms", r.seconds * 1e3) };
+            println!("{:<44} {:>10} {:>10} {:>9} {:>8}", r.name, time, f(r.gflops, 2), f(r.gbytes, 2), r.roof_fraction.map_or("-".into(), |x| format!("{:.0}%", x * 100.0)));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,503 @@
+//! Runs a `Plan` on the GPU: buffers from the memory plan, pipelines from the
+//! device cache, one bind group and one uniform block per dispatch, all made
+//! once at construction. `run` writes the inputs, encodes every dispatch into
+//! one command encoder, submits once and reads back only the outputs.
+
+use super::plan::{Placement, Plan};
+use super::{NodeId, Outputs, ValueId, ValueKind};
+use crate::device::Device;
+use crate::ops::kernel::{PARAMS_BYTES, Slot};
+use crate::ops::{Dispatch, EncodeCtx};
+use crate::tensor::{Tensor, TensorInfo};
+use crate::{Error, Result};
+use std::collections::{HashMap, HashSet};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+struct Encoded {
+    pipeline: Arc<wgpu::ComputePipeline>,
+    bind_group: wgpu::BindGroup,
+    uniform_offset: u32,
+    workgroups: [u32; 3],
+}
+
+struct Step {
+    node: NodeId,
+    dispatches: Vec<Encoded>,
+}
+
+/// Options of `GpuExecutor::run_debug`.
+#[derive(Clone, Debug, Default)]
+pub struct DebugOptions {
+    /// Write every node output as `DIR/NNN_op_outK.npy`.
+    pub dump_dir: Option<PathBuf>,
+    /// Check every node against its CPU reference on the GPU's own inputs.
+    pub check_cpu: bool,
+}
+
+/// What `run_debug` saw at one node.
+#[derive(Clone, Debug)]
+pub struct NodeReport {
+    pub step: usize,
+    pub op: &'static str,
+    pub outputs: Vec<String>,
+    /// Largest |gpu - cpu| over the node's float outputs (when checked).
+    pub max_abs_err: Option<f64>,
+    pub seconds: f64,
+}
+
+pub struct GpuExecutor {
+    device: Arc<Device>,
+    plan: Plan,
+    shared: Vec<wgpu::Buffer>,
+    dedicated: HashMap<ValueId, wgpu::Buffer>,
+    steps: Vec<Step>,
+    _uniforms: wgpu::Buffer,
+    staging: Vec<wgpu::Buffer>,
+    parameters_set: HashSet<ValueId>,
+}
+
+fn mib(b: u64) -> String {
+    format!("{:.1} MiB", b as f64 / (1 << 20) as f64)
+}
+
+impl GpuExecutor {
+    /// Allocates, compiles and binds everything the plan needs; refuses with a
+    /// clear error anything the adapter's limits do not allow.
+    pub fn new(device: Arc<Device>, plan: &Plan) -> Result<GpuExecutor> {
+        let plan = plan.clone();
+        let g = plan.graph();
+        let limits = &device.limits;
+        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
+        let make = |bytes: u64, what: &str| -> Result<wgpu::Buffer> {
+            if bytes > limits.max_buffer_size {
+                return Err(Error::Limit(format!(
+                    "{what} needs a buffer of {} but {} allows at most {} (max_buffer_size)",
+                    mib(bytes),
+                    device.adapter_info.name,
+                    mib(limits.max_buffer_size)
+                )));
+            }
+            device.scoped(what, || {
+                device.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: None,
+                    size: bytes,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            })
+        };
+        let shared = (plan.memory().slot_bytes.iter().enumerate())
+            .map(|(i, &b)| make(b, &format!("shared buffer {i}")))
+            .collect::<Result<Vec<_>>>()?;
+        let mut dedicated = HashMap::new();
+        for v in 0..g.values().len() {
+            if let Some(Placement::Dedicated(id)) = plan.placement(ValueId(v)) {
+                dedicated.insert(id, make(g.info(id).gpu_bytes(), &format!("value {}", g.label(id)))?);
+            }
+        }
+
+        // Build every dispatch, check it against the limits, lay out its uniforms.
+        let caps = device.caps();
+        let mut all: Vec<(usize, Dispatch)> = Vec::new();
+        for (step, &nid) in plan.schedule().iter().enumerate() {
+            let node = g.node(nid);
+            let ins: Vec<TensorInfo> = node.inputs.iter().map(|&v| g.info(v).clone()).collect();
+            let outs: Vec<TensorInfo> = node.outputs.iter().map(|&v| g.info(v).clone()).collect();
+            let cx = EncodeCtx { inputs: &ins, outputs: &outs, caps };
+            let here = |e: Error| Error::Invalid(format!("node {} ({}): {e}", nid.0, node.op.name()));
+            for d in node.op.encode(&cx).map_err(here)? {
+                if d.is_empty() {
+                    continue;
+                }
+                check_dispatch(&device, &plan, step, &d, &ins, &outs)?;
+                all.push((step, d));
+            }
+        }
+        let stride = (PARAMS_BYTES as u64).next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
+        let mut uniform_bytes = vec![0u8; (all.len().max(1) as u64 * stride) as usize];
+        for (i, (_, d)) in all.iter().enumerate() {
+            let at = i * stride as usize;
+            uniform_bytes[at..at + d.params.len() * 4].copy_from_slice(bytemuck::cast_slice(&d.params));
+        }
+        let uniforms = device.scoped("uniform buffer", || {
+            device.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("uniforms"),
+                size: uniform_bytes.len() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        })?;
+        device.queue.write_buffer(&uniforms, 0, &uniform_bytes);
+
+        let mut steps: Vec<Step> = plan.schedule().iter().map(|&n| Step { node: n, dispatches: Vec::new() }).collect();
+        for (i, (step, d)) in all.into_iter().enumerate() {
+            let nid = plan.schedule()[step];
+            let writes: Vec<bool> = d.bindings.iter().map(|b| b.write).collect();
+            let (pipeline, bgl) = device.pipeline(d.shader, d.entry, &d.constants, &writes)?;
+            let mut entries = vec![wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &uniforms,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(PARAMS_BYTES as u64),
+                }),
+            }];
+            let bufs: Vec<(&wgpu::Buffer, u64)> = d
+                .bindings
+                .iter()
+                .map(|b| resolve(&plan, &shared, &dedicated, step, b.slot))
+                .collect::<Result<_>>()?;
+            for (k, (buf, bytes)) in bufs.iter().enumerate() {
+                entries.push(wgpu::BindGroupEntry {
+                    binding: 1 + k as u32,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: buf,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(*bytes),
+                    }),
+                });
+            }
+            let what = format!("bind group of node {} ({})", nid.0, g.node(nid).op.name());
+            let bind_group = device.scoped(&what, || {
+                device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries })
+            })?;
+            steps[step].dispatches.push(Encoded {
+                pipeline,
+                bind_group,
+                uniform_offset: (i as u64 * stride) as u32,
+                workgroups: d.workgroups,
+            });
+        }
+
+        let staging = g
+            .outputs()
+            .iter()
+            .map(|(name, v)| {
+                device.scoped(&format!("read-back buffer of {name}"), || {
+                    device.device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some(name),
+                        size: g.info(*v).gpu_bytes(),
+                        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                        mapped_at_creation: false,
+                    })
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(GpuExecutor {
+            device,
+            plan,
+            shared,
+            dedicated,
+            steps,
+            _uniforms: uniforms,
+            staging,
+            parameters_set: HashSet::new(),
+        })
+    }
+
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+    pub fn device(&self) -> &Arc<Device> {
+        &self.device
+    }
+    /// Number of dispatches one run records.
+    pub fn dispatch_count(&self) -> usize {
+        self.steps.iter().map(|s| s.dispatches.len()).sum()
+    }
+
+    fn named(&self, name: &str, kinds: &[ValueKind]) -> Result<ValueId> {
+        let g = self.plan.graph();
+        match g.find(name) {
+            Some(v) if kinds.contains(&g.value(v).kind) => Ok(v),
+            Some(v) => Err(Error::Invalid(format!("'{name}' is a {:?}, not a {:?}", g.value(v).kind, kinds[0]))),
+            None => Err(Error::Invalid(format!("the graph has no {:?} named '{name}'", kinds[0]))),
+        }
+    }
+
+    fn write(&self, v: ValueId, t: &Tensor) -> Result<()> {
+        let g = self.plan.graph();
+        let info = g.info(v);
+        if t.info() != *info {
+            return Err(Error::Shape(format!("'{}' is {info}, got a {} tensor", g.label(v), t.info())));
+        }
+        self.device.queue.write_buffer(&self.dedicated[&v], 0, &t.to_gpu_bytes());
+        Ok(())
+    }
+
+    /// Sets a parameter (weights). Every parameter must be set before a run.
+    pub fn set_parameter(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        let v = self.named(name, &[ValueKind::Parameter])?;
+        self.write(v, t)?;
+        self.parameters_set.insert(v);
+        Ok(())
+    }
+
+    /// Sets a state buffer (state starts as zeros).
+    pub fn set_state(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        let v = self.named(name, &[ValueKind::State])?;
+        self.write(v, t)
+    }
+
+    /// Reads back a parameter or state buffer.
+    pub fn read_value(&self, name: &str) -> Result<Tensor> {
+        let v = self.named(name, &[ValueKind::Parameter, ValueKind::State, ValueKind::Input])?;
+        self.read_buffers(&[(&self.dedicated[&v], self.plan.graph().info(v).clone())])
+            .map(|mut v| v.remove(0))
+    }
+
+    fn write_inputs(&self, inputs: &[(&str, &Tensor)]) -> Result<()> {
+        let g = self.plan.graph();
+        let mut given = HashSet::new();
+        for (name, t) in inputs {
+            let v = self.named(name, &[ValueKind::Input])?;
+            self.write(v, t)?;
+            given.insert(v);
+        }
+        for (i, val) in g.values().iter().enumerate() {
+            let v = ValueId(i);
+            if val.kind == ValueKind::Input && !given.contains(&v) {
+                return Err(Error::Invalid(format!("input '{}' ({}) was not given", g.label(v), val.info)));
+            }
+            if val.kind == ValueKind::Parameter && !self.parameters_set.contains(&v) {
+                return Err(Error::Invalid(format!("parameter '{}' ({}) was never set", g.label(v), val.info)));
+            }
+        }
+        Ok(())
+    }
+
+    fn record(&self, pass: &mut wgpu::ComputePass<'_>, step: &Step) {
+        for d in &step.dispatches {
+            pass.set_pipeline(&d.pipeline);
+            pass.set_bind_group(0, &d.bind_group, &[d.uniform_offset]);
+            pass.dispatch_workgroups(d.workgroups[0], d.workgroups[1], d.workgroups[2]);
+        }
+    }
+
+    fn buffer_of(&self, v: ValueId, step: usize) -> Result<(&wgpu::Buffer, u64)> {
+        let _ = step;
+        match self.plan.placement(v) {
+            Some(Placement::Dedicated(id)) => Ok((&self.dedicated[&id], self.plan.graph().info(v).gpu_bytes())),
+            Some(Placement::Shared(s)) => Ok((&self.shared[s], self.plan.graph().info(v).gpu_bytes())),
+            None => Err(Error::Invalid(format!("value {} has no buffer", self.plan.graph().label(v)))),
+        }
+    }
+
+    /// One run: inputs written, every dispatch in one encoder, one submit,
+    /// outputs read back.
+    pub fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs> {
+        self.device.check_alive()?;
+        self.write_inputs(inputs)?;
+        let g = self.plan.graph();
+        let mut enc = self.device.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("run") });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+            for step in &self.steps {
+                self.record(&mut pass, step);
+            }
+        }
+        for ((_, v), staging) in g.outputs().iter().zip(&self.staging) {
+            let (buf, bytes) = self.buffer_of(*v, usize::MAX)?;
+            enc.copy_buffer_to_buffer(buf, 0, staging, 0, bytes);
+        }
+        self.device.scoped("submitting a run", || self.device.queue.submit([enc.finish()]))?;
+        let infos: Vec<(&wgpu::Buffer, TensorInfo)> =
+            g.outputs().iter().zip(&self.staging).map(|((_, v), s)| (s, g.info(*v).clone())).collect();
+        let tensors = self.map_staging(&infos)?;
+        Ok(Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()))
+    }
+
+    /// Maps read-back buffers (already filled by a submitted copy) and decodes them.
+    fn map_staging(&self, bufs: &[(&wgpu::Buffer, TensorInfo)]) -> Result<Vec<Tensor>> {
+        for (b, _) in bufs {
+            b.map_async(wgpu::MapMode::Read, .., |_| {});
+        }
+        self.device.wait()?;
+        let mut out = Vec::with_capacity(bufs.len());
+        for (b, info) in bufs {
+            let t = {
+                let view = b.get_mapped_range(..).map_err(|e| Error::Device(format!("mapping a read-back buffer: {e}")))?;
+                Tensor::from_gpu_bytes(info, &view)?
+            };
+            b.unmap();
+            out.push(t);
+        }
+        Ok(out)
+    }
+
+    /// Copies storage buffers to fresh read-back buffers and decodes them.
+    fn read_buffers(&self, bufs: &[(&wgpu::Buffer, TensorInfo)]) -> Result<Vec<Tensor>> {
+        let mut enc = self.device.device.create_command_encoder(&Default::default());
+        let mut stagings = Vec::new();
+        for (b, info) in bufs {
+            let s = self.device.device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: info.gpu_bytes(),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            enc.copy_buffer_to_buffer(b, 0, &s, 0, info.gpu_bytes());
+            stagings.push((s, info.clone()));
+        }
+        self.device.queue.submit([enc.finish()]);
+        let refs: Vec<(&wgpu::Buffer, TensorInfo)> = stagings.iter().map(|(s, i)| (s, i.clone())).collect();
+        self.map_staging(&refs)
+    }
+
+    /// Runs node by node (one submit each), reading back every node's outputs:
+    /// for finding which kernel goes wrong on a driver. Optionally dumps each
+    /// output as .npy and checks each node against its CPU reference, fed with
+    /// the GPU's own inputs so that errors do not accumulate.
+    pub fn run_debug(&mut self, inputs: &[(&str, &Tensor)], opts: &DebugOptions) -> Result<(Outputs, Vec<NodeReport>)> {
+        self.device.check_alive()?;
+        self.write_inputs(inputs)?;
+        if let Some(dir) = &opts.dump_dir {
+            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        }
+        let g = self.plan.graph();
+        let mut reports = Vec::new();
+        for (step_i, step) in self.steps.iter().enumerate() {
+            let node = g.node(step.node);
+            let t0 = std::time::Instant::now();
+            let mut enc = self.device.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                self.record(&mut pass, step);
+            }
+            self.device.scoped("submitting a node", || self.device.queue.submit([enc.finish()]))?;
+            self.device.wait()?;
+            let seconds = t0.elapsed().as_secs_f64();
+            let read = |vs: &[ValueId]| -> Result<Vec<Tensor>> {
+                let bufs: Vec<(&wgpu::Buffer, TensorInfo)> = vs
+                    .iter()
+                    .map(|&v| self.buffer_of(v, step_i).map(|(b, _)| (b, g.info(v).clone())))
+                    .collect::<Result<_>>()?;
+                self.read_buffers(&bufs)
+            };
+            let outs = read(&node.outputs)?;
+            let mut max_abs_err = None;
+            if opts.check_cpu {
+                let ins = read(&node.inputs)?;
+                let refs: Vec<&Tensor> = ins.iter().collect();
+                let want = node.op.cpu(&refs)?;
+                let mut worst = 0.0f64;
+                for (a, b) in outs.iter().zip(&want) {
+                    for (x, y) in a.to_f64_vec().iter().zip(b.to_f64_vec()) {
+                        if !(x.is_nan() && y.is_nan()) && x != &y {
+                            worst = worst.max((x - y).abs());
+                        }
+                    }
+                }
+                max_abs_err = Some(worst);
+            }
+            let mut names = Vec::new();
+            for (k, (&v, t)) in node.outputs.iter().zip(&outs).enumerate() {
+                names.push(g.label(v));
+                if let Some(dir) = &opts.dump_dir {
+                    let file = dir.join(format!("{step_i:03}_{}_out{k}.npy", node.op.name()));
+                    crate::npy::write(&file, t)?;
+                }
+            }
+            reports.push(NodeReport { step: step_i, op: node.op.name(), outputs: names, max_abs_err, seconds });
+        }
+        let outs: Vec<(&wgpu::Buffer, TensorInfo)> = g
+            .outputs()
+            .iter()
+            .map(|(_, v)| self.buffer_of(*v, usize::MAX).map(|(b, _)| (b, g.info(*v).clone())))
+            .collect::<Result<_>>()?;
+        let tensors = self.read_buffers(&outs)?;
+        Ok((Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()), reports))
+    }
+
+    /// Records `reps` copies of the whole run's dispatches into one submit and
+    /// waits: for benchmarks (no input writes, no read-back).
+    pub fn run_repeated(&self, reps: usize) -> Result<()> {
+        let mut enc = self.device.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = enc.begin_compute_pass(&Default::default());
+            for _ in 0..reps {
+                for step in &self.steps {
+                    self.record(&mut pass, step);
+                }
+            }
+        }
+        self.device.scoped("submitting a benchmark", || self.device.queue.submit([enc.finish()]))?;
+        self.device.wait()
+    }
+}
+
+/// The buffer and binding size behind a dispatch binding.
+fn resolve<'a>(
+    plan: &Plan,
+    shared: &'a [wgpu::Buffer],
+    dedicated: &'a HashMap<ValueId, wgpu::Buffer>,
+    step: usize,
+    slot: Slot,
+) -> Result<(&'a wgpu::Buffer, u64)> {
+    let g = plan.graph();
+    let node = g.node(plan.schedule()[step]);
+    let value = |v: ValueId| -> Result<(&'a wgpu::Buffer, u64)> {
+        let bytes = g.info(v).gpu_bytes();
+        match plan.placement(v) {
+            Some(Placement::Dedicated(id)) => Ok((&dedicated[&id], bytes)),
+            Some(Placement::Shared(s)) => Ok((&shared[s], bytes)),
+            None => Err(Error::Invalid(format!("value {} has no buffer", g.label(v)))),
+        }
+    };
+    let missing = || Error::Invalid(format!("node {} ({}) binds {slot:?}, which it does not have", plan.schedule()[step].0, node.op.name()));
+    match slot {
+        Slot::In(i) => value(*node.inputs.get(i).ok_or_else(missing)?),
+        Slot::Out(i) => value(*node.outputs.get(i).ok_or_else(missing)?),
+        Slot::Scratch(i) => {
+            let (info, s) = plan.scratch(step).get(i).ok_or_else(missing)?;
+            Ok((&shared[*s], info.gpu_bytes()))
+        }
+    }
+}
+
+/// Refuses a dispatch the adapter cannot run, naming the node and the limit.
+fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: &[TensorInfo], outs: &[TensorInfo]) -> Result<()> {
+    let limits = &device.limits;
+    let nid = plan.schedule()[step];
+    let op = plan.graph().node(nid).op.name();
+    let adapter = &device.adapter_info.name;
+    let at = format!("node {} ({op}, {}::{})", nid.0, d.shader, d.entry);
+    if d.params.len() * 4 > PARAMS_BYTES {
+        return Err(Error::Invalid(format!("{at}: {} bytes of uniforms exceed {PARAMS_BYTES}", d.params.len() * 4)));
+    }
+    if d.bindings.len() as u32 > limits.max_storage_buffers_per_shader_stage {
+        return Err(Error::Limit(format!(
+            "{at} binds {} storage buffers but {adapter} allows {} (max_storage_buffers_per_shader_stage)",
+            d.bindings.len(),
+            limits.max_storage_buffers_per_shader_stage
+        )));
+    }
+    for b in &d.bindings {
+        let info = match b.slot {
+            Slot::In(i) => ins.get(i),
+            Slot::Out(i) => outs.get(i),
+            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, _)| info),
+        };
+        let Some(info) = info else { continue };
+        let bytes = info.gpu_bytes();
+        if bytes > limits.max_storage_buffer_binding_size as u64 {
+            return Err(Error::Limit(format!(
+                "{at} binds {:?} = {info} ({}) but {adapter} allows storage bindings of at most {} (max_storage_buffer_binding_size)",
+                b.slot,
+                mib(bytes),
+                mib(limits.max_storage_buffer_binding_size as u64)
+            )));
+        }
+    }
+    for (axis, &n) in d.workgroups.iter().enumerate() {
+        if n > limits.max_compute_workgroups_per_dimension {
+            return Err(Error::Limit(format!(
+                "{at} dispatches {n} workgroups along {} but {adapter} allows {} (max_compute_workgroups_per_dimension)",
+                ["x", "y", "z"][axis],
+                limits.max_compute_workgroups_per_dimension
+            )));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,231 @@
+//! The static graph: values with known dtypes and shapes, and the op nodes
+//! that compute them. Shapes are inferred as nodes are added, so a bad shape
+//! is refused at build time with the node, the input and both shapes named.
+//!
+//! `Plan::new(&graph)` schedules it and plans its memory; `GpuExecutor` and
+//! `CpuExecutor` run a plan.
+
+pub mod cpu;
+pub mod gpu;
+pub mod memory;
+pub mod plan;
+
+pub use cpu::CpuExecutor;
+pub use gpu::GpuExecutor;
+pub use memory::MemoryPlan;
+pub use plan::Plan;
+
+use crate::ops::OpRef;
+use crate::tensor::{DType, Shape, Tensor, TensorInfo};
+use crate::{Error, Result};
+use std::fmt;
+
+/// A value of a graph.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ValueId(pub usize);
+
+/// A node of a graph.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct NodeId(pub usize);
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ValueKind {
+    /// Given anew on every run.
+    Input,
+    /// Named weights, set once (e.g. from safetensors).
+    Parameter,
+    /// Persistent buffers that runs update in place (BN running stats, optimizer moments).
+    State,
+    /// Produced by a node; lives only while needed.
+    Intermediate,
+}
+
+#[derive(Clone, Debug)]
+pub struct Value {
+    pub info: TensorInfo,
+    pub kind: ValueKind,
+    /// Inputs, parameters and state are named; intermediates may be.
+    pub name: Option<String>,
+    /// The node and output position that produce an intermediate.
+    pub producer: Option<(NodeId, usize)>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Node {
+    pub op: OpRef,
+    pub inputs: Vec<ValueId>,
+    pub outputs: Vec<ValueId>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct Graph {
+    values: Vec<Value>,
+    nodes: Vec<Node>,
+    outputs: Vec<(String, ValueId)>,
+}
+
+impl Graph {
+    pub fn new() -> Graph {
+        Graph::default()
+    }
+
+    pub fn values(&self) -> &[Value] {
+        &self.values
+    }
+    pub fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+    pub fn value(&self, v: ValueId) -> &Value {
+        &self.values[v.0]
+    }
+    pub fn node(&self, n: NodeId) -> &Node {
+        &self.nodes[n.0]
+    }
+    pub fn info(&self, v: ValueId) -> &TensorInfo {
+        &self.values[v.0].info
+    }
+    pub fn shape(&self, v: ValueId) -> &Shape {
+        &self.values[v.0].info.shape
+    }
+    pub fn dtype(&self, v: ValueId) -> DType {
+        self.values[v.0].info.dtype
+    }
+    /// Named outputs in the order they were declared.
+    pub fn outputs(&self) -> &[(String, ValueId)] {
+        &self.outputs
+    }
+
+    fn named(&mut self, name: &str, info: TensorInfo, kind: ValueKind) -> Result<ValueId> {
+        if name.is_empty() {
+            return Err(Error::Invalid("graph values need a non-empty name".into()));
+        }
+        if self.find(name).is_some() {
+            return Err(Error::Invalid(format!("the graph already has a value named '{name}'")));
+        }
+        self.values.push(Value { info, kind, name: Some(name.to_string()), producer: None });
+        Ok(ValueId(self.values.len() - 1))
+    }
+
+    /// A value given anew on every run.
+    pub fn input(&mut self, name: &str, dtype: DType, shape: impl Into<Shape>) -> Result<ValueId> {
+        self.named(name, TensorInfo::new(dtype, shape), ValueKind::Input)
+    }
+    /// A named weight (PyTorch-style dotted names: `backbone.block1.0.weight`).
+    pub fn parameter(&mut self, name: &str, dtype: DType, shape: impl Into<Shape>) -> Result<ValueId> {
+        self.named(name, TensorInfo::new(dtype, shape), ValueKind::Parameter)
+    }
+    /// A persistent buffer that survives between runs.
+    pub fn state(&mut self, name: &str, dtype: DType, shape: impl Into<Shape>) -> Result<ValueId> {
+        self.named(name, TensorInfo::new(dtype, shape), ValueKind::State)
+    }
+
+    /// The value called `name`, if any (inputs, parameters, state, named intermediates).
+    pub fn find(&self, name: &str) -> Option<ValueId> {
+        self.values.iter().position(|v| v.name.as_deref() == Some(name)).map(ValueId)
+    }
+
+    /// Declares `v` an output under `name`; outputs are what a run reads back.
+    pub fn output(&mut self, name: &str, v: ValueId) -> Result<()> {
+        self.check_id(v)?;
+        if self.outputs.iter().any(|(n, _)| n == name) {
+            return Err(Error::Invalid(format!("the graph already has an output named '{name}'")));
+        }
+        self.outputs.push((name.to_string(), v));
+        Ok(())
+    }
+
+    fn check_id(&self, v: ValueId) -> Result<()> {
+        if v.0 >= self.values.len() {
+            return Err(Error::Invalid(format!("value {} does not belong to this graph", v.0)));
+        }
+        Ok(())
+    }
+
+    /// Adds a node applying `op` to `inputs`; returns its outputs. Shapes are
+    /// inferred now: a mismatch is an error naming the node and its op.
+    pub fn apply(&mut self, op: OpRef, inputs: &[ValueId]) -> Result<Vec<ValueId>> {
+        for &v in inputs {
+            self.check_id(v)?;
+        }
+        let infos: Vec<TensorInfo> = inputs.iter().map(|&v| self.info(v).clone()).collect();
+        let node = NodeId(self.nodes.len());
+        let out_infos = op.infer(&infos).map_err(|e| {
+            let shapes: Vec<String> = infos.iter().map(|i| i.to_string()).collect();
+            Error::Shape(format!("node {} ({}) with inputs ({}): {e}", node.0, op.name(), shapes.join(", ")))
+        })?;
+        let outputs: Vec<ValueId> = out_infos
+            .into_iter()
+            .enumerate()
+            .map(|(k, info)| {
+                self.values.push(Value { info, kind: ValueKind::Intermediate, name: None, producer: Some((node, k)) });
+                ValueId(self.values.len() - 1)
+            })
+            .collect();
+        self.nodes.push(Node { op, inputs: inputs.to_vec(), outputs: outputs.clone() });
+        Ok(outputs)
+    }
+
+    /// `apply` for ops with exactly one output.
+    pub fn apply1(&mut self, op: OpRef, inputs: &[ValueId]) -> Result<ValueId> {
+        let name = op.name();
+        let out = self.apply(op, inputs)?;
+        match out.as_slice() {
+            [v] => Ok(*v),
+            _ => Err(Error::Invalid(format!("{name} has {} outputs, not one", out.len()))),
+        }
+    }
+
+    /// Gives an intermediate a name (shown by debug dumps and errors).
+    pub fn name_value(&mut self, v: ValueId, name: &str) -> Result<()> {
+        self.check_id(v)?;
+        if self.find(name).is_some() {
+            return Err(Error::Invalid(format!("the graph already has a value named '{name}'")));
+        }
+        self.values[v.0].name = Some(name.to_string());
+        Ok(())
+    }
+
+    /// A readable label for a value: its name, or `%id`.
+    pub fn label(&self, v: ValueId) -> String {
+        match &self.values[v.0].name {
+            Some(n) => n.clone(),
+            None => format!("%{}", v.0),
+        }
+    }
+}
+
+impl fmt::Display for Graph {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, v) in self.values.iter().enumerate() {
+            if v.kind != ValueKind::Intermediate {
+                writeln!(f, "{:?} {} : {}", v.kind, self.label(ValueId(i)), v.info)?;
+            }
+        }
+        for (i, n) in self.nodes.iter().enumerate() {
+            let ins: Vec<String> = n.inputs.iter().map(|&v| self.label(v)).collect();
+            let outs: Vec<String> = n.outputs.iter().map(|&v| format!("{} : {}", self.label(v), self.info(v))).collect();
+            writeln!(f, "node {i}: {} = {:?}({})", outs.join(", "), n.op, ins.join(", "))?;
+        }
+        for (name, v) in &self.outputs {
+            writeln!(f, "output {name} = {}", self.label(*v))?;
+        }
+        Ok(())
+    }
+}
+
+/// Named host tensors: what a run returns (outputs in declared order).
+#[derive(Clone, Debug, Default)]
+pub struct Outputs(pub Vec<(String, Tensor)>);
+
+impl Outputs {
+    pub fn get(&self, name: &str) -> Result<&Tensor> {
+        self.0
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, t)| t)
+            .ok_or_else(|| Error::Invalid(format!("no output named '{name}'")))
+    }
+    pub fn into_tensors(self) -> Vec<Tensor> {
+        self.0.into_iter().map(|(_, t)| t).collect()
+    }
+}

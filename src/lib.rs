@@ -1,0 +1,26 @@
+//! percept: a GPU compute engine whose every operator is a hand-written WGSL
+//! compute shader, scheduled by a static graph executor and checked against a
+//! plain-Rust CPU reference. See README.md and DESIGN.md.
+
+pub mod error;
+pub use error::{Error, Result};
+
+pub mod bench;
+pub mod conformance;
+pub mod device;
+pub mod fsutil;
+pub mod graph;
+pub mod npy;
+pub mod ops;
+pub mod rng;
+pub mod shaders;
+pub mod tensor;
+
+pub use device::Device;
+pub use graph::{CpuExecutor, Graph, GpuExecutor, Outputs, Plan, ValueId};
+pub use tensor::{DType, Data, Shape, Tensor, TensorInfo};
+
+// The README's code blocks run as doctests, so the embedding example there cannot rot.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+mod readme {}

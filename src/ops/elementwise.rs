@@ -1,0 +1,708 @@
+//! Elementwise ops: unary maps (neg, exp, log, sqrt, abs, relu, sigmoid, tanh,
+//! silu/swish, softplus), binary maps with NumPy broadcasting (add, sub, mul,
+//! div, max, min) and casts between the four dtypes. Kernels:
+//! shaders/elementwise.wgsl.
+//!
+//! Pinned behaviours:
+//! - max/min propagate NaN (as torch.maximum) and return `a` on ties, so
+//!   max(-0, +0) = -0 deterministically.
+//! - relu(NaN) = NaN; tanh and sigmoid never overflow to NaN; softplus is
+//!   max(x, 0) + log1p(exp(-|x|)).
+//! - Integer add/sub/mul wrap; x / 0 = x and i32::MIN / -1 = i32::MIN (WGSL's rules).
+//! - Casts: float -> int truncates toward zero and saturates, NaN -> 0 (Rust's
+//!   `as`); f32 -> f16 rounds to nearest even (overflow -> inf); i32 <-> u32
+//!   keeps the bits.
+
+use super::kernel::{Params, u32_of};
+use super::testdata::{extremes, ints, normal, uniform, uints};
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use crate::graph::{Graph, ValueId};
+use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo, f32_to_f16_bits};
+use crate::{Result, shape_err};
+use half::f16;
+use std::sync::Arc;
+
+// ---------------------------------------------------------------- unary --
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UnaryOp {
+    Neg = 0,
+    Exp = 1,
+    Log = 2,
+    Sqrt = 3,
+    Abs = 4,
+    Relu = 5,
+    Sigmoid = 6,
+    Tanh = 7,
+    Silu = 8,
+    Softplus = 9,
+}
+
+impl UnaryOp {
+    pub fn name(self) -> &'static str {
+        match self {
+            UnaryOp::Neg => "neg",
+            UnaryOp::Exp => "exp",
+            UnaryOp::Log => "log",
+            UnaryOp::Sqrt => "sqrt",
+            UnaryOp::Abs => "abs",
+            UnaryOp::Relu => "relu",
+            UnaryOp::Sigmoid => "sigmoid",
+            UnaryOp::Tanh => "tanh",
+            UnaryOp::Silu => "silu",
+            UnaryOp::Softplus => "softplus",
+        }
+    }
+    fn int_ok(self) -> bool {
+        matches!(self, UnaryOp::Neg | UnaryOp::Abs | UnaryOp::Relu)
+    }
+}
+
+pub fn sigmoid_ref(x: f32) -> f32 {
+    if x >= 0.0 {
+        1.0 / (1.0 + (-x).exp())
+    } else {
+        let e = x.exp();
+        e / (1.0 + e)
+    }
+}
+
+fn log1p_pos(t: f32) -> f32 {
+    let u = 1.0 + t;
+    if u == 1.0 { t } else { u.ln() * (t / (u - 1.0)) }
+}
+
+/// The f32 reference of a unary op (the formulas of the shader).
+pub fn unary_ref(op: UnaryOp, x: f32) -> f32 {
+    match op {
+        UnaryOp::Neg => -x,
+        UnaryOp::Exp => x.exp(),
+        UnaryOp::Log => x.ln(),
+        UnaryOp::Sqrt => x.sqrt(),
+        UnaryOp::Abs => x.abs(),
+        UnaryOp::Relu => {
+            if x < 0.0 {
+                0.0
+            } else {
+                x
+            }
+        }
+        UnaryOp::Sigmoid => sigmoid_ref(x),
+        UnaryOp::Tanh => {
+            if x.abs() < 0.125 {
+                let x2 = x * x;
+                return x * (1.0 + x2 * (-0.333_333_33 + x2 * (0.133_333_33 + x2 * -0.053_968_254)));
+            }
+            let t = (-2.0 * x.abs()).exp();
+            let r = (1.0 - t) / (1.0 + t);
+            if x < 0.0 { -r } else { r }
+        }
+        UnaryOp::Silu => x * sigmoid_ref(x),
+        UnaryOp::Softplus => {
+            if x.is_nan() {
+                x
+            } else {
+                x.max(0.0) + log1p_pos((-x.abs()).exp())
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Unary {
+    pub op: UnaryOp,
+}
+
+impl Op for Unary {
+    fn name(&self) -> &'static str {
+        self.op.name()
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs(self.name(), inputs, 1, 1)?;
+        let x = &inputs[0];
+        let ok = x.dtype == DType::F32 || (x.dtype == DType::I32 && self.op.int_ok());
+        if !ok {
+            let want = if self.op.int_ok() { "f32 or i32" } else { "f32" };
+            return Err(shape_err!("{}: input x is {x}, expected {want}", self.name()));
+        }
+        Ok(vec![x.clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        let data = match x.data() {
+            Data::F32(v) => Data::F32(v.iter().map(|&a| unary_ref(self.op, a)).collect()),
+            Data::I32(v) => Data::I32(
+                v.iter()
+                    .map(|&a| match self.op {
+                        UnaryOp::Neg => a.wrapping_neg(),
+                        UnaryOp::Abs => a.wrapping_abs(),
+                        _ => a.max(0),
+                    })
+                    .collect(),
+            ),
+            _ => return Err(shape_err!("{}: unsupported dtype {}", self.name(), x.dtype())),
+        };
+        Ok(vec![Tensor::new(x.shape().clone(), data)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.outputs[0].numel();
+        let entry = if cx.inputs[0].dtype == DType::I32 { "unary_i32_main" } else { "unary_f32_main" };
+        Ok(vec![
+            Dispatch::new("elementwise", entry)
+                .constant("OP", self.op as u32 as f64)
+                .params(Params::new().u32(u32_of(n, "elements")?).align4())
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
+    fn flops(&self, inputs: &[TensorInfo]) -> f64 {
+        inputs[0].numel() as f64
+    }
+}
+
+// --------------------------------------------------------------- binary --
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BinaryOp {
+    Add = 0,
+    Sub = 1,
+    Mul = 2,
+    Div = 3,
+    Max = 4,
+    Min = 5,
+}
+
+impl BinaryOp {
+    pub fn name(self) -> &'static str {
+        match self {
+            BinaryOp::Add => "add",
+            BinaryOp::Sub => "sub",
+            BinaryOp::Mul => "mul",
+            BinaryOp::Div => "div",
+            BinaryOp::Max => "max",
+            BinaryOp::Min => "min",
+        }
+    }
+}
+
+pub fn binary_f32_ref(op: BinaryOp, a: f32, b: f32) -> f32 {
+    match op {
+        BinaryOp::Add => a + b,
+        BinaryOp::Sub => a - b,
+        BinaryOp::Mul => a * b,
+        BinaryOp::Div => a / b,
+        BinaryOp::Max | BinaryOp::Min if a.is_nan() || b.is_nan() => a + b,
+        BinaryOp::Max => {
+            if b > a {
+                b
+            } else {
+                a
+            }
+        }
+        BinaryOp::Min => {
+            if b < a {
+                b
+            } else {
+                a
+            }
+        }
+    }
+}
+
+fn binary_i32_ref(op: BinaryOp, a: i32, b: i32) -> i32 {
+    match op {
+        BinaryOp::Add => a.wrapping_add(b),
+        BinaryOp::Sub => a.wrapping_sub(b),
+        BinaryOp::Mul => a.wrapping_mul(b),
+        BinaryOp::Div => {
+            if b == 0 || (a == i32::MIN && b == -1) {
+                a
+            } else {
+                a / b
+            }
+        }
+        BinaryOp::Max => a.max(b),
+        BinaryOp::Min => a.min(b),
+    }
+}
+
+fn binary_u32_ref(op: BinaryOp, a: u32, b: u32) -> u32 {
+    match op {
+        BinaryOp::Add => a.wrapping_add(b),
+        BinaryOp::Sub => a.wrapping_sub(b),
+        BinaryOp::Mul => a.wrapping_mul(b),
+        BinaryOp::Div => a.checked_div(b).unwrap_or(a),
+        BinaryOp::Max => a.max(b),
+        BinaryOp::Min => a.min(b),
+    }
+}
+
+/// NumPy broadcasting of two shapes.
+pub fn broadcast_shape(a: &Shape, b: &Shape) -> Option<Shape> {
+    let r = a.rank().max(b.rank());
+    let mut out = vec![0; r];
+    for i in 0..r {
+        let da = if i + a.rank() >= r { a.dims()[i + a.rank() - r] } else { 1 };
+        let db = if i + b.rank() >= r { b.dims()[i + b.rank() - r] } else { 1 };
+        out[i] = match (da, db) {
+            (x, y) if x == y => x,
+            (1, y) => y,
+            (x, 1) => x,
+            _ => return None,
+        };
+    }
+    Some(Shape::new(out))
+}
+
+/// Element strides of `input` read under broadcasting to `out` (0 on broadcast dims).
+pub fn broadcast_strides(input: &Shape, out: &Shape) -> Vec<usize> {
+    let r = out.rank();
+    let s = input.strides();
+    (0..r)
+        .map(|i| {
+            if i + input.rank() < r {
+                return 0;
+            }
+            let k = i + input.rank() - r;
+            if input.dims()[k] == 1 { 0 } else { s[k] }
+        })
+        .collect()
+}
+
+/// Drops size-1 dims and merges neighbours that are contiguous in every
+/// operand, so that most broadcasts index with one or two dims.
+pub fn coalesce(dims: &[usize], strides: &[Vec<usize>]) -> (Vec<usize>, Vec<Vec<usize>>) {
+    let mut d: Vec<usize> = Vec::new();
+    let mut s: Vec<Vec<usize>> = vec![Vec::new(); strides.len()];
+    for i in 0..dims.len() {
+        if dims[i] == 1 {
+            continue;
+        }
+        let mergeable = !d.is_empty()
+            && strides.iter().zip(&s).all(|(st, acc)| *acc.last().expect("non-empty") == st[i] * dims[i]);
+        if mergeable {
+            let last = d.len() - 1;
+            d[last] *= dims[i];
+            for (k, st) in strides.iter().enumerate() {
+                s[k][last] = st[i];
+            }
+        } else {
+            d.push(dims[i]);
+            for (k, st) in strides.iter().enumerate() {
+                s[k].push(st[i]);
+            }
+        }
+    }
+    (d, s)
+}
+
+#[derive(Debug, Clone)]
+pub struct Binary {
+    pub op: BinaryOp,
+}
+
+impl Op for Binary {
+    fn name(&self) -> &'static str {
+        self.op.name()
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs(self.name(), inputs, 2, 2)?;
+        let (a, b) = (&inputs[0], &inputs[1]);
+        if a.dtype != b.dtype {
+            return Err(shape_err!("{}: inputs a ({a}) and b ({b}) have different dtypes", self.name()));
+        }
+        if a.dtype == DType::F16 {
+            return Err(shape_err!("{}: f16 inputs are not supported; cast to f32", self.name()));
+        }
+        let out = broadcast_shape(&a.shape, &b.shape)
+            .ok_or_else(|| shape_err!("{}: shapes a {} and b {} do not broadcast", self.name(), a.shape, b.shape))?;
+        Ok(vec![TensorInfo::new(a.dtype, out)])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (a, b) = (inputs[0], inputs[1]);
+        let out = broadcast_shape(a.shape(), b.shape()).ok_or_else(|| shape_err!("{}: shapes do not broadcast", self.name()))?;
+        let (sa, sb) = (broadcast_strides(a.shape(), &out), broadcast_strides(b.shape(), &out));
+        let dims = out.dims().to_vec();
+        let offsets = |i: usize| {
+            let (mut rem, mut oa, mut ob) = (i, 0, 0);
+            for k in (0..dims.len()).rev() {
+                let c = rem % dims[k];
+                rem /= dims[k];
+                oa += c * sa[k];
+                ob += c * sb[k];
+            }
+            (oa, ob)
+        };
+        let n = out.numel();
+        let data = match (a.data(), b.data()) {
+            (Data::F32(x), Data::F32(y)) => Data::F32(
+                (0..n)
+                    .map(|i| {
+                        let (p, q) = offsets(i);
+                        binary_f32_ref(self.op, x[p], y[q])
+                    })
+                    .collect(),
+            ),
+            (Data::I32(x), Data::I32(y)) => Data::I32(
+                (0..n)
+                    .map(|i| {
+                        let (p, q) = offsets(i);
+                        binary_i32_ref(self.op, x[p], y[q])
+                    })
+                    .collect(),
+            ),
+            (Data::U32(x), Data::U32(y)) => Data::U32(
+                (0..n)
+                    .map(|i| {
+                        let (p, q) = offsets(i);
+                        binary_u32_ref(self.op, x[p], y[q])
+                    })
+                    .collect(),
+            ),
+            _ => return Err(shape_err!("{}: unsupported dtypes", self.name())),
+        };
+        Ok(vec![Tensor::new(out, data)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let out = &cx.outputs[0];
+        let n = out.numel();
+        let (a, b) = (&cx.inputs[0], &cx.inputs[1]);
+        let flat = a.shape == out.shape && b.shape == out.shape;
+        let entry = match (a.dtype, flat) {
+            (DType::F32, true) => "binary_f32_flat",
+            (DType::F32, false) => "binary_f32_main",
+            (DType::I32, _) => "binary_i32_main",
+            _ => "binary_u32_main",
+        };
+        let strides = vec![broadcast_strides(&a.shape, &out.shape), broadcast_strides(&b.shape, &out.shape)];
+        let (dims, st) = coalesce(out.shape.dims(), &strides);
+        if dims.len() > super::kernel::MAX_RANK {
+            return Err(shape_err!("{}: broadcast of rank {} exceeds {}", self.name(), dims.len(), super::kernel::MAX_RANK));
+        }
+        let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
+        let params = Params::new()
+            .u32(u32_of(n, "elements")?)
+            .u32(dims.len() as u32)
+            .dims(&to32(&dims)?)
+            .dims(&to32(&st[0])?)
+            .dims(&to32(&st[1])?);
+        Ok(vec![
+            Dispatch::new("elementwise", entry)
+                .constant("OP", self.op as u32 as f64)
+                .params(params)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
+    fn flops(&self, inputs: &[TensorInfo]) -> f64 {
+        broadcast_shape(&inputs[0].shape, &inputs[1].shape).map_or(0.0, |s| s.numel() as f64)
+    }
+}
+
+// ----------------------------------------------------------------- cast --
+
+#[derive(Debug, Clone)]
+pub struct Cast {
+    pub to: DType,
+}
+
+fn dtype_code(d: DType) -> u32 {
+    match d {
+        DType::F32 => 0,
+        DType::F16 => 1,
+        DType::U32 => 2,
+        DType::I32 => 3,
+    }
+}
+
+/// The f32 -> i32 conversion of the kernels (Rust's saturating `as`).
+fn cast_elems(t: &Tensor, to: DType) -> Data {
+    let as_f32: Option<Vec<f32>> = match t.data() {
+        Data::F32(v) => Some(v.clone()),
+        Data::F16(v) => Some(v.iter().map(|h| h.to_f32()).collect()),
+        _ => None,
+    };
+    match (to, t.data(), as_f32) {
+        (DType::F32, Data::U32(v), _) => Data::F32(v.iter().map(|&x| x as f32).collect()),
+        (DType::F32, Data::I32(v), _) => Data::F32(v.iter().map(|&x| x as f32).collect()),
+        (DType::F32, _, Some(f)) => Data::F32(f),
+        (DType::F16, Data::U32(v), _) => Data::F16(v.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x as f32))).collect()),
+        (DType::F16, Data::I32(v), _) => Data::F16(v.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x as f32))).collect()),
+        (DType::F16, Data::F16(v), _) => Data::F16(v.clone()),
+        (DType::F16, _, Some(f)) => Data::F16(f.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x))).collect()),
+        (DType::U32, Data::U32(v), _) => Data::U32(v.clone()),
+        (DType::U32, Data::I32(v), _) => Data::U32(v.iter().map(|&x| x as u32).collect()),
+        (DType::U32, _, Some(f)) => Data::U32(f.iter().map(|&x| x as u32).collect()),
+        (DType::I32, Data::I32(v), _) => Data::I32(v.clone()),
+        (DType::I32, Data::U32(v), _) => Data::I32(v.iter().map(|&x| x as i32).collect()),
+        (DType::I32, _, Some(f)) => Data::I32(f.iter().map(|&x| x as i32).collect()),
+        _ => unreachable!("every dtype pair is covered above"),
+    }
+}
+
+impl Op for Cast {
+    fn name(&self) -> &'static str {
+        "cast"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("cast", inputs, 1, 1)?;
+        Ok(vec![TensorInfo::new(self.to, inputs[0].shape.clone())])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        Ok(vec![Tensor::new(inputs[0].shape().clone(), cast_elems(inputs[0], self.to))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.outputs[0].numel();
+        let words = if self.to == DType::F16 { n.div_ceil(2) } else { n };
+        Ok(vec![
+            Dispatch::new("elementwise", "cast_main")
+                .constant("SRC", dtype_code(cx.inputs[0].dtype) as f64)
+                .constant("DST", dtype_code(self.to) as f64)
+                .params(Params::new().u32(u32_of(words, "words")?).u32(u32_of(n, "elements")?).align4())
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(cx.grid(words, 256)),
+        ])
+    }
+}
+
+// -------------------------------------------------------------- builder --
+
+impl Graph {
+    pub fn unary(&mut self, op: UnaryOp, x: ValueId) -> Result<ValueId> {
+        self.apply1(Arc::new(Unary { op }), &[x])
+    }
+    pub fn binary(&mut self, op: BinaryOp, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.apply1(Arc::new(Binary { op }), &[a, b])
+    }
+    pub fn add(&mut self, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.binary(BinaryOp::Add, a, b)
+    }
+    pub fn sub(&mut self, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.binary(BinaryOp::Sub, a, b)
+    }
+    pub fn mul(&mut self, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.binary(BinaryOp::Mul, a, b)
+    }
+    pub fn div(&mut self, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.binary(BinaryOp::Div, a, b)
+    }
+    pub fn maximum(&mut self, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.binary(BinaryOp::Max, a, b)
+    }
+    pub fn minimum(&mut self, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.binary(BinaryOp::Min, a, b)
+    }
+    pub fn neg(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Neg, x)
+    }
+    pub fn exp(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Exp, x)
+    }
+    pub fn log(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Log, x)
+    }
+    pub fn sqrt(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Sqrt, x)
+    }
+    pub fn abs(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Abs, x)
+    }
+    pub fn relu(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Relu, x)
+    }
+    pub fn sigmoid(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Sigmoid, x)
+    }
+    pub fn tanh(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Tanh, x)
+    }
+    pub fn silu(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Silu, x)
+    }
+    pub fn softplus(&mut self, x: ValueId) -> Result<ValueId> {
+        self.unary(UnaryOp::Softplus, x)
+    }
+    pub fn cast(&mut self, x: ValueId, to: DType) -> Result<ValueId> {
+        self.apply1(Arc::new(Cast { to }), &[x])
+    }
+}
+
+// ------------------------------------------------------------- registry --
+
+const UNARY: [UnaryOp; 10] = [
+    UnaryOp::Neg,
+    UnaryOp::Exp,
+    UnaryOp::Log,
+    UnaryOp::Sqrt,
+    UnaryOp::Abs,
+    UnaryOp::Relu,
+    UnaryOp::Sigmoid,
+    UnaryOp::Tanh,
+    UnaryOp::Silu,
+    UnaryOp::Softplus,
+];
+const BINARY: [BinaryOp; 6] = [BinaryOp::Add, BinaryOp::Sub, BinaryOp::Mul, BinaryOp::Div, BinaryOp::Max, BinaryOp::Min];
+
+fn unary_from_name(name: &str) -> Option<UnaryOp> {
+    if name == "swish" {
+        return Some(UnaryOp::Silu);
+    }
+    UNARY.into_iter().find(|u| u.name() == name)
+}
+
+macro_rules! unary_spec {
+    ($name:literal, $summary:literal) => {
+        OpSpec {
+            name: $name,
+            summary: $summary,
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[],
+            build: |_: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Unary { op: unary_from_name($name).expect("registered unary op") }))
+            },
+        }
+    };
+}
+
+macro_rules! binary_spec {
+    ($op:expr, $name:literal, $summary:literal) => {
+        OpSpec {
+            name: $name,
+            summary: $summary,
+            inputs: &["a", "b"],
+            outputs: &["out"],
+            attrs: &[],
+            build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(Binary { op: $op })) },
+        }
+    };
+}
+
+pub fn specs() -> Vec<OpSpec> {
+    vec![
+        unary_spec!("neg", "-x (f32, i32)"),
+        unary_spec!("exp", "e^x"),
+        unary_spec!("log", "natural log"),
+        unary_spec!("sqrt", "square root"),
+        unary_spec!("abs", "|x| (f32, i32)"),
+        unary_spec!("relu", "max(x, 0), NaN kept (f32, i32)"),
+        unary_spec!("sigmoid", "1 / (1 + e^-x), overflow-free"),
+        unary_spec!("tanh", "hyperbolic tangent, overflow-free"),
+        unary_spec!("silu", "x * sigmoid(x)"),
+        unary_spec!("swish", "x * sigmoid(x) (alias of silu)"),
+        unary_spec!("softplus", "log(1 + e^x), stable"),
+        binary_spec!(BinaryOp::Add, "add", "a + b, broadcasting (f32, i32, u32)"),
+        binary_spec!(BinaryOp::Sub, "sub", "a - b, broadcasting"),
+        binary_spec!(BinaryOp::Mul, "mul", "a * b, broadcasting"),
+        binary_spec!(BinaryOp::Div, "div", "a / b, broadcasting; integer x / 0 = x"),
+        binary_spec!(BinaryOp::Max, "max", "elementwise maximum, NaN-propagating"),
+        binary_spec!(BinaryOp::Min, "min", "elementwise minimum, NaN-propagating"),
+        OpSpec {
+            name: "cast",
+            summary: "convert dtype (float->int truncates and saturates, NaN->0)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[AttrSpec { name: "to", doc: "dtype: f32, f16, u32 or i32 (required)" }],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let to = a.string("to", "")?;
+                if to.is_empty() {
+                    return Err(crate::Error::Attr("cast: attribute 'to' (f32, f16, u32, i32) is required".into()));
+                }
+                Ok(Arc::new(Cast { to: DType::parse(&to)? }))
+            },
+        },
+    ]
+}
+
+// -------------------------------------------------------------- samples --
+
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    let shapes: [&[usize]; 5] = [&[7], &[1], &[0], &[3, 5, 17], &[100_003]];
+    for op in UNARY {
+        // WGSL lets exp/log/sqrt/division be a few ulp off; everything else is exact arithmetic around them.
+        let tol = match op {
+            UnaryOp::Neg | UnaryOp::Abs | UnaryOp::Relu => Tol::EXACT,
+            _ => Tol::new(1e-6, 2e-5),
+        };
+        let (lo, hi) = match op {
+            UnaryOp::Log | UnaryOp::Sqrt => (0.0, 50.0),
+            _ => (-20.0, 20.0),
+        };
+        for (k, s) in shapes.iter().enumerate() {
+            v.push(Sample {
+                name: format!("{} {:?}", op.name(), s),
+                op: Arc::new(Unary { op }),
+                inputs: vec![uniform(*s, lo, hi, 10 + k as u64)],
+                tol,
+            });
+        }
+        v.push(Sample { name: format!("{} extremes", op.name()), op: Arc::new(Unary { op }), inputs: vec![extremes()], tol });
+        if op.int_ok() {
+            let x = Tensor::from_i32([5], vec![i32::MIN, -7, 0, 7, i32::MAX]).expect("5 values");
+            v.push(Sample { name: format!("{} i32", op.name()), op: Arc::new(Unary { op }), inputs: vec![x], tol: Tol::EXACT });
+        }
+    }
+    let pairs: [(&[usize], &[usize]); 7] = [
+        (&[7], &[7]),
+        (&[3, 5], &[5]),
+        (&[2, 1, 4], &[3, 1]),
+        (&[], &[4, 3]),
+        (&[1], &[1]),
+        (&[0, 3], &[3]),
+        (&[257, 129], &[257, 1]),
+    ];
+    for op in BINARY {
+        let tol = if op == BinaryOp::Div { Tol::new(0.0, 4e-7) } else { Tol::EXACT };
+        for (k, (sa, sb)) in pairs.iter().enumerate() {
+            v.push(Sample {
+                name: format!("{} {:?} {:?}", op.name(), sa, sb),
+                op: Arc::new(Binary { op }),
+                inputs: vec![normal(*sa, 30 + k as u64), uniform(*sb, 0.5, 2.0, 40 + k as u64)],
+                tol,
+            });
+        }
+        // Every extreme against every extreme.
+        let e = extremes();
+        let n = e.numel();
+        let ea = e.clone().reshape([n, 1]).expect("same numel");
+        let eb = e.reshape([1, n]).expect("same numel");
+        v.push(Sample { name: format!("{} extremes", op.name()), op: Arc::new(Binary { op }), inputs: vec![ea, eb], tol });
+        let ia = Tensor::from_i32([6], vec![i32::MIN, i32::MIN, -7, 7, i32::MAX, 5]).expect("6 values");
+        let ib = Tensor::from_i32([6], vec![-1, 0, 2, -2, 1, 0]).expect("6 values");
+        v.push(Sample { name: format!("{} i32 edges", op.name()), op: Arc::new(Binary { op }), inputs: vec![ia, ib], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("{} i32 broadcast", op.name()),
+            op: Arc::new(Binary { op }),
+            inputs: vec![ints([4, 9], -1000, 1000, 50), ints([9], -5, 5, 51)],
+            tol: Tol::EXACT,
+        });
+        v.push(Sample {
+            name: format!("{} u32", op.name()),
+            op: Arc::new(Binary { op }),
+            inputs: vec![uints([33], u32::MAX, 52), uints([33], 7, 53)],
+            tol: Tol::EXACT,
+        });
+    }
+    for to in DType::ALL {
+        let sources = [
+            ("f32", extremes()),
+            ("f32 range", uniform([1001], -3e9, 3e9, 60)),
+            ("i32", ints([31], i32::MIN, i32::MAX, 61)),
+            ("u32", uints([31], u32::MAX, 62)),
+        ];
+        for (what, x) in sources {
+            // Integers above 2^24 round when they become floats; WGSL does not fix the direction.
+            let tol = if to.is_float() && !x.dtype().is_float() { Tol::new(0.0, 1.2e-7) } else { Tol::EXACT };
+            let tol = if to == DType::F16 && !x.dtype().is_float() { Tol::new(0.0, 1e-3) } else { tol };
+            v.push(Sample { name: format!("cast {what} -> {to}"), op: Arc::new(Cast { to }), inputs: vec![x], tol });
+        }
+        let h = Cast { to: DType::F16 }.cpu(&[&uniform([9], -70000.0, 70000.0, 63)]).expect("cast works").remove(0);
+        v.push(Sample { name: format!("cast f16 (odd count) -> {to}"), op: Arc::new(Cast { to }), inputs: vec![h], tol: Tol::EXACT });
+    }
+    v
+}

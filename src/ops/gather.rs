@@ -1,0 +1,289 @@
+//! gather and scatter along an axis (ONNX Gather / torch.index_select and
+//! their inverse, torch.index_copy / index_add). Kernels: shaders/gather.wgsl.
+//!
+//! gather(data, indices; axis): out = data.shape[:axis] + indices.shape +
+//! data.shape[axis+1:], out[o, k.., i] = data[o, indices[k..], i].
+//! scatter(data, indices, updates; axis, reduction): out = data with
+//! out[o, indices[k], i] = updates[o, k, i] (assign: the last k wins) or
+//! += updates[o, k, i] (add: summed in index order, deterministic).
+//!
+//! Pinned: indices are u32 or i32; negative i32 indices count from the end;
+//! out-of-range indices read 0 in gather and are skipped in scatter.
+//! The scatter kernel visits every index for every output element (cost
+//! outputs x indices): deterministic without float atomics.
+
+use super::kernel::{Params, u32_of};
+use super::reduce::split_axis;
+use super::testdata::{ints, normal, uints};
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use crate::graph::{Graph, ValueId};
+use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo};
+use crate::{Error, Result, shape_err};
+use std::sync::Arc;
+
+fn check_indices(op: &str, idx: &TensorInfo) -> Result<()> {
+    if !matches!(idx.dtype, DType::U32 | DType::I32) {
+        return Err(shape_err!("{op}: indices are {idx}, expected u32 or i32"));
+    }
+    Ok(())
+}
+
+fn check_data(op: &str, data: &TensorInfo) -> Result<()> {
+    if data.dtype == DType::F16 {
+        return Err(shape_err!("{op}: f16 data is not supported; cast to f32"));
+    }
+    Ok(())
+}
+
+/// Index values resolved against `len`: None when out of range.
+fn resolve_all(t: &Tensor, len: usize) -> Result<Vec<Option<usize>>> {
+    let n = len as i64;
+    Ok(match t.data() {
+        Data::U32(v) => v.iter().map(|&i| ((i as usize) < len).then_some(i as usize)).collect(),
+        Data::I32(v) => v
+            .iter()
+            .map(|&i| {
+                let r = if i < 0 { i as i64 + n } else { i as i64 };
+                (0..n).contains(&r).then_some(r as usize)
+            })
+            .collect(),
+        _ => return Err(shape_err!("indices must be u32 or i32")),
+    })
+}
+
+/// The indexed shape: data.shape[:axis] + indices.shape + data.shape[axis+1:].
+fn indexed_shape(data: &Shape, axis: usize, idx: &Shape) -> Shape {
+    let mut d = data.dims()[..axis].to_vec();
+    d.extend_from_slice(idx.dims());
+    d.extend_from_slice(&data.dims()[axis + 1..]);
+    Shape::new(d)
+}
+
+#[derive(Debug, Clone)]
+pub struct Gather {
+    pub axis: i64,
+}
+
+impl Op for Gather {
+    fn name(&self) -> &'static str {
+        "gather"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("gather", inputs, 2, 2)?;
+        check_data("gather", &inputs[0])?;
+        check_indices("gather", &inputs[1])?;
+        let axis = inputs[0].shape.axis(self.axis, "gather")?;
+        Ok(vec![TensorInfo::new(inputs[0].dtype, indexed_shape(&inputs[0].shape, axis, &inputs[1].shape))])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (data, idx) = (inputs[0], inputs[1]);
+        let axis = data.shape().axis(self.axis, "gather")?;
+        let (outer, len, inner) = split_axis(data.shape(), axis);
+        let ks = resolve_all(idx, len)?;
+        // Out-of-range indices read 0: gather from data with a zero appended.
+        let zero = Data::zeros(data.dtype(), 1);
+        let padded = Data::concat(&[data.data(), &zero]).ok_or_else(|| shape_err!("gather: dtype"))?;
+        let mut pick = Vec::with_capacity(outer * ks.len() * inner);
+        for o in 0..outer {
+            for k in &ks {
+                for i in 0..inner {
+                    pick.push(k.map_or(data.numel(), |j| (o * len + j) * inner + i));
+                }
+            }
+        }
+        Ok(vec![Tensor::new(indexed_shape(data.shape(), axis, idx.shape()), padded.gather(&pick))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let axis = cx.inputs[0].shape.axis(self.axis, "gather")?;
+        let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
+        let k = cx.inputs[1].numel();
+        let n = cx.outputs[0].numel();
+        u32_of(cx.inputs[0].numel(), "data elements")?;
+        let params = Params::new()
+            .u32(u32_of(outer, "outer")?)
+            .u32(u32_of(len, "axis length")?)
+            .u32(u32_of(inner.max(1), "inner")?)
+            .u32(u32_of(k.max(1), "indices")?)
+            .u32(u32_of(n, "elements")?)
+            .u32((cx.inputs[1].dtype == DType::I32) as u32)
+            .align4();
+        Ok(vec![
+            Dispatch::new("gather", "gather_main")
+                .params(params)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Scatter {
+    pub axis: i64,
+    pub add: bool,
+}
+
+impl Op for Scatter {
+    fn name(&self) -> &'static str {
+        "scatter"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("scatter", inputs, 3, 3)?;
+        let (data, idx, upd) = (&inputs[0], &inputs[1], &inputs[2]);
+        check_data("scatter", data)?;
+        check_indices("scatter", idx)?;
+        let axis = data.shape.axis(self.axis, "scatter")?;
+        let want = indexed_shape(&data.shape, axis, &idx.shape);
+        if upd.dtype != data.dtype || upd.shape != want {
+            return Err(shape_err!(
+                "scatter: updates are {upd}, expected {}{want} (data.shape[:axis] + indices.shape + data.shape[axis+1:])",
+                data.dtype
+            ));
+        }
+        Ok(vec![data.clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (data, idx, upd) = (inputs[0], inputs[1], inputs[2]);
+        let axis = data.shape().axis(self.axis, "scatter")?;
+        let (outer, len, inner) = split_axis(data.shape(), axis);
+        let ks = resolve_all(idx, len)?;
+        let kc = ks.len();
+        let mut out = data.data().clone();
+        for o in 0..outer {
+            for (k, j) in ks.iter().enumerate() {
+                let Some(j) = j else { continue };
+                for i in 0..inner {
+                    let (d, u) = ((o * len + j) * inner + i, (o * kc + k) * inner + i);
+                    match (&mut out, upd.data()) {
+                        (Data::F32(a), Data::F32(b)) => a[d] = if self.add { a[d] + b[u] } else { b[u] },
+                        (Data::I32(a), Data::I32(b)) => a[d] = if self.add { a[d].wrapping_add(b[u]) } else { b[u] },
+                        (Data::U32(a), Data::U32(b)) => a[d] = if self.add { a[d].wrapping_add(b[u]) } else { b[u] },
+                        _ => return Err(shape_err!("scatter: data and updates dtypes differ")),
+                    }
+                }
+            }
+        }
+        Ok(vec![Tensor::new(data.shape().clone(), out)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let axis = cx.inputs[0].shape.axis(self.axis, "scatter")?;
+        let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
+        let k = cx.inputs[1].numel();
+        let n = cx.outputs[0].numel();
+        u32_of(cx.inputs[2].numel(), "update elements")?;
+        let dt = match cx.inputs[0].dtype {
+            DType::F32 => 0.0,
+            DType::U32 => 2.0,
+            _ => 3.0,
+        };
+        let params = Params::new()
+            .u32(u32_of(outer, "outer")?)
+            .u32(u32_of(len, "axis length")?)
+            .u32(u32_of(inner.max(1), "inner")?)
+            .u32(u32_of(k, "indices")?)
+            .u32(u32_of(n, "elements")?)
+            .u32((cx.inputs[1].dtype == DType::I32) as u32)
+            .align4();
+        Ok(vec![
+            Dispatch::new("gather", "scatter_main")
+                .constant("ADD", if self.add { 1.0 } else { 0.0 })
+                .constant("DT", dt)
+                .params(params)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
+}
+
+impl Graph {
+    pub fn gather(&mut self, data: ValueId, indices: ValueId, axis: i64) -> Result<ValueId> {
+        self.apply1(Arc::new(Gather { axis }), &[data, indices])
+    }
+    /// data with updates written (add = false) or added (add = true) at indices along axis.
+    pub fn scatter(&mut self, data: ValueId, indices: ValueId, updates: ValueId, axis: i64, add: bool) -> Result<ValueId> {
+        self.apply1(Arc::new(Scatter { axis, add }), &[data, indices, updates])
+    }
+}
+
+pub fn specs() -> Vec<OpSpec> {
+    vec![
+        OpSpec {
+            name: "gather",
+            summary: "data[.., indices, ..] along an axis (out-of-range -> 0)",
+            inputs: &["data", "indices"],
+            outputs: &["out"],
+            attrs: &[AttrSpec { name: "axis", doc: "integer = 0" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Gather { axis: a.int("axis", 0)? })) },
+        },
+        OpSpec {
+            name: "scatter",
+            summary: "data with updates written or added at indices along an axis",
+            inputs: &["data", "indices", "updates"],
+            outputs: &["out"],
+            attrs: &[
+                AttrSpec { name: "axis", doc: "integer = 0" },
+                AttrSpec { name: "reduction", doc: "none | add = none (none: the last index wins)" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let add = match a.string("reduction", "none")?.as_str() {
+                    "none" => false,
+                    "add" => true,
+                    other => return Err(Error::Attr(format!("scatter: reduction={other} (expected none or add)"))),
+                };
+                Ok(Arc::new(Scatter { axis: a.int("axis", 0)?, add }))
+            },
+        },
+    ]
+}
+
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    let gathers: [(&[usize], i64, &[usize]); 6] =
+        [(&[10], 0, &[4]), (&[5, 7], 1, &[3, 2]), (&[5, 7], 0, &[9]), (&[3, 4, 5], 1, &[1]), (&[6, 3], 0, &[0]), (&[2, 300], -1, &[1000])];
+    for (k, (shape, axis, ishape)) in gathers.iter().enumerate() {
+        let len = shape[(*axis).rem_euclid(shape.len() as i64) as usize] as i32;
+        let seed = 600 + k as u64;
+        // i32 indices include negatives and out-of-range values on purpose.
+        for idx in [uints(*ishape, len as u32, seed), ints(*ishape, -len - 2, len + 2, seed)] {
+            v.push(Sample {
+                name: format!("gather {shape:?} axis={axis} idx {}{ishape:?}", idx.dtype()),
+                op: Arc::new(Gather { axis: *axis }),
+                inputs: vec![normal(*shape, seed), idx.clone()],
+                tol: Tol::EXACT,
+            });
+            v.push(Sample {
+                name: format!("gather i32 data {shape:?} axis={axis}"),
+                op: Arc::new(Gather { axis: *axis }),
+                inputs: vec![ints(*shape, -100, 100, seed), idx],
+                tol: Tol::EXACT,
+            });
+        }
+    }
+    let scatters: [(&[usize], i64, &[usize]); 4] = [(&[10], 0, &[6]), (&[4, 6], 1, &[9]), (&[5, 3], 0, &[12]), (&[2, 3, 4], 2, &[0])];
+    for (k, (shape, axis, ishape)) in scatters.iter().enumerate() {
+        let ax = (*axis).rem_euclid(shape.len() as i64) as usize;
+        let len = shape[ax] as i32;
+        let seed = 650 + k as u64;
+        let idx = ints(*ishape, -len - 1, len + 1, seed); // duplicates, negatives, out of range
+        let ushape = indexed_shape(&Shape::new(*shape), ax, &Shape::new(*ishape));
+        for add in [false, true] {
+            v.push(Sample {
+                name: format!("scatter {shape:?} axis={axis} add={add}"),
+                op: Arc::new(Scatter { axis: *axis, add }),
+                inputs: vec![normal(*shape, seed), idx.clone(), normal(ushape.clone(), seed + 1)],
+                tol: Tol::new(1e-6, 1e-6),
+            });
+            v.push(Sample {
+                name: format!("scatter u32 {shape:?} axis={axis} add={add}"),
+                op: Arc::new(Scatter { axis: *axis, add }),
+                inputs: vec![uints(*shape, 1000, seed), uints(*ishape, len as u32, seed + 2), uints(ushape.clone(), 1000, seed + 3)],
+                tol: Tol::EXACT,
+            });
+        }
+    }
+    v
+}

@@ -1,0 +1,162 @@
+//! What an op hands the GPU executor: dispatches of WGSL entry points with
+//! their uniforms and buffer bindings.
+
+use crate::Result;
+use crate::shape_err;
+use crate::tensor::TensorInfo;
+
+/// Bytes reserved for one dispatch's uniforms (64 words). Every shader's
+/// uniform struct must fit; the executor checks the words it is given.
+pub const PARAMS_BYTES: usize = 256;
+/// Most dims a kernel's uniforms carry (two vec4<u32>).
+pub const MAX_RANK: usize = 8;
+
+/// Which buffer a binding refers to, relative to the node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Slot {
+    In(usize),
+    Out(usize),
+    Scratch(usize),
+}
+
+/// A storage binding: `@binding(1 + position)` in the shader. Binding 0 is
+/// always the uniform block.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Binding {
+    pub slot: Slot,
+    pub write: bool,
+}
+
+impl Binding {
+    pub fn read(slot: Slot) -> Binding {
+        Binding { slot, write: false }
+    }
+    pub fn write(slot: Slot) -> Binding {
+        Binding { slot, write: true }
+    }
+}
+
+/// One `dispatch_workgroups` of one entry point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dispatch {
+    pub shader: &'static str,
+    pub entry: &'static str,
+    /// Pipeline-overridable constants; part of the pipeline key.
+    pub constants: Vec<(&'static str, f64)>,
+    pub params: Vec<u32>,
+    pub bindings: Vec<Binding>,
+    pub workgroups: [u32; 3],
+}
+
+impl Dispatch {
+    pub fn new(shader: &'static str, entry: &'static str) -> Dispatch {
+        Dispatch { shader, entry, constants: Vec::new(), params: Vec::new(), bindings: Vec::new(), workgroups: [1, 1, 1] }
+    }
+    pub fn constant(mut self, name: &'static str, v: f64) -> Dispatch {
+        self.constants.push((name, v));
+        self
+    }
+    pub fn params(mut self, p: Params) -> Dispatch {
+        self.params = p.0;
+        self
+    }
+    pub fn read(mut self, slot: Slot) -> Dispatch {
+        self.bindings.push(Binding::read(slot));
+        self
+    }
+    pub fn write(mut self, slot: Slot) -> Dispatch {
+        self.bindings.push(Binding::write(slot));
+        self
+    }
+    pub fn groups(mut self, g: [u32; 3]) -> Dispatch {
+        self.workgroups = g;
+        self
+    }
+    /// True when the dispatch has no work (an empty tensor): the executor skips it.
+    pub fn is_empty(&self) -> bool {
+        self.workgroups.contains(&0)
+    }
+}
+
+/// What the adapter offers that kernels may choose by.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Caps {
+    pub max_workgroups_per_dim: u32,
+    pub shader_f16: bool,
+    pub subgroups: bool,
+}
+
+impl Default for Caps {
+    /// The WebGPU defaults: what every adapter has.
+    fn default() -> Caps {
+        Caps { max_workgroups_per_dim: 65535, shader_f16: false, subgroups: false }
+    }
+}
+
+/// The shapes an op's dispatches are built for.
+pub struct EncodeCtx<'a> {
+    pub inputs: &'a [TensorInfo],
+    pub outputs: &'a [TensorInfo],
+    pub caps: Caps,
+}
+
+impl EncodeCtx<'_> {
+    /// Workgroups for `threads` invocations of a 1-D kernel with `wg` lanes per
+    /// group, folded into y when x would exceed the adapter's limit. Kernels
+    /// rebuild the linear index as `gid.x + gid.y * num_workgroups.x * wg`.
+    pub fn grid(&self, threads: usize, wg: u32) -> [u32; 3] {
+        grid_1d(threads, wg, self.caps.max_workgroups_per_dim)
+    }
+}
+
+pub fn grid_1d(threads: usize, wg: u32, max_dim: u32) -> [u32; 3] {
+    let groups = threads.div_ceil(wg as usize) as u64;
+    if groups == 0 {
+        return [0, 1, 1];
+    }
+    let x = groups.min(max_dim as u64);
+    let y = groups.div_ceil(x);
+    [x as u32, y.min(u32::MAX as u64) as u32, 1]
+}
+
+/// Builder for the uniform words of a dispatch, following WGSL's uniform
+/// layout: scalars take one word; `dims` arrays are `array<vec4<u32>, 2>` and
+/// start on a 16-byte boundary.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Params(pub Vec<u32>);
+
+impl Params {
+    pub fn new() -> Params {
+        Params(Vec::new())
+    }
+    pub fn u32(mut self, v: u32) -> Params {
+        self.0.push(v);
+        self
+    }
+    pub fn i32(self, v: i32) -> Params {
+        self.u32(v as u32)
+    }
+    pub fn f32(self, v: f32) -> Params {
+        self.u32(v.to_bits())
+    }
+    /// Pads to a 16-byte boundary (before a vec4 array, or at the end).
+    pub fn align4(mut self) -> Params {
+        while self.0.len() % 4 != 0 {
+            self.0.push(0);
+        }
+        self
+    }
+    /// `MAX_RANK` words holding `dims` (zero-filled), 16-byte aligned.
+    pub fn dims(self, dims: &[u32]) -> Params {
+        let mut p = self.align4();
+        for i in 0..MAX_RANK {
+            p.0.push(dims.get(i).copied().unwrap_or(0));
+        }
+        p
+    }
+}
+
+/// A size as a u32 uniform, or an error naming what overflowed.
+pub fn u32_of(v: usize, what: &str) -> Result<u32> {
+    u32::try_from(v).map_err(|_| shape_err!("{what} = {v} exceeds the 32-bit index range of the kernels"))
+}

@@ -1,0 +1,557 @@
+//! Data movement: slice, permute/transpose, concat, reshape. Dtype-blind
+//! kernels (shaders/layout.wgsl): 32-bit elements move as words, f16 as
+//! half-words with one invocation per destination word.
+//!
+//! Pinned: slice follows Python/ONNX rules (negative indices count from the
+//! end, out-of-range bounds clamp, negative steps walk backwards, empty
+//! results are legal); reshape accepts one -1; concat needs equal dtypes and
+//! equal dims off the axis.
+
+use super::kernel::{MAX_RANK, Params, u32_of};
+use super::testdata::{ints, normal, uniform};
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use crate::graph::{Graph, ValueId};
+use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo};
+use crate::{Error, Result, shape_err};
+use std::sync::Arc;
+
+// ------------------------------------------------------- strided copies --
+
+/// dst[dst_base + c . dst_strides] = src[src_base + c . src_strides] for every c in `dims`.
+struct StridedCopy {
+    dims: Vec<usize>,
+    src_base: i64,
+    src_strides: Vec<i64>,
+    dst_base: usize,
+    dst_strides: Vec<usize>,
+}
+
+impl StridedCopy {
+    /// The source index of each destination element, destination in row-major
+    /// order (the CPU reference of every op here; needs dst contiguous).
+    fn source_indices(&self) -> Vec<usize> {
+        let n: usize = self.dims.iter().product();
+        let mut out = Vec::with_capacity(n);
+        for i in 0..n {
+            let (mut rem, mut s) = (i, self.src_base);
+            for k in (0..self.dims.len()).rev() {
+                let c = rem % self.dims[k];
+                rem /= self.dims[k];
+                s += c as i64 * self.src_strides[k];
+            }
+            out.push(s as usize);
+        }
+        out
+    }
+
+    fn check_rank(&self, op: &str) -> Result<()> {
+        if self.dims.len() > MAX_RANK {
+            return Err(shape_err!("{op}: rank {} exceeds the kernels' {MAX_RANK}", self.dims.len()));
+        }
+        Ok(())
+    }
+
+    fn src_strides_i32(&self) -> Result<Vec<u32>> {
+        self.src_strides
+            .iter()
+            .map(|&s| i32::try_from(s).map(|v| v as u32).map_err(|_| shape_err!("stride {s} exceeds the 32-bit range")))
+            .collect()
+    }
+
+    /// The copy as a 32-bit dispatch over its own index space.
+    fn x32(&self, cx: &EncodeCtx, src: Slot, dst: Slot) -> Result<Dispatch> {
+        let n: usize = self.dims.iter().product();
+        let dims: Vec<u32> = self.dims.iter().map(|&d| u32_of(d, "dim")).collect::<Result<_>>()?;
+        let dst_strides: Vec<u32> = self.dst_strides.iter().map(|&d| u32_of(d, "stride")).collect::<Result<_>>()?;
+        let params = Params::new()
+            .u32(u32_of(n, "elements")?)
+            .u32(dims.len() as u32)
+            .i32(self.src_base as i32)
+            .u32(u32_of(self.dst_base, "offset")?)
+            .u32(0)
+            .u32(0)
+            .u32(0)
+            .u32(0)
+            .dims(&dims)
+            .dims(&self.src_strides_i32()?)
+            .dims(&dst_strides);
+        Ok(Dispatch::new("layout", "copy_x32").params(params).read(src).write(dst).groups(cx.grid(n, 256)))
+    }
+
+    /// The copy as a 16-bit dispatch over every word of a contiguous
+    /// destination of shape `self.dims`, writing only elements with
+    /// lo <= c[axis] < hi (source index taken with c[axis] - lo).
+    fn x16(&self, cx: &EncodeCtx, src: Slot, dst: Slot, axis: usize, lo: usize, hi: usize) -> Result<Dispatch> {
+        let n: usize = self.dims.iter().product();
+        let words = n.div_ceil(2);
+        let dims: Vec<u32> = self.dims.iter().map(|&d| u32_of(d, "dim")).collect::<Result<_>>()?;
+        let params = Params::new()
+            .u32(u32_of(words, "words")?)
+            .u32(dims.len() as u32)
+            .i32(self.src_base as i32)
+            .u32(0)
+            .u32(axis as u32)
+            .u32(u32_of(lo, "offset")?)
+            .u32(u32_of(hi, "offset")?)
+            .u32(u32_of(n, "elements")?)
+            .dims(&dims)
+            .dims(&self.src_strides_i32()?)
+            .dims(&[]);
+        Ok(Dispatch::new("layout", "copy_x16").params(params).read(src).write(dst).groups(cx.grid(words, 256)))
+    }
+
+    /// The whole copy for a contiguous destination, in the dtype's kernel.
+    fn encode(&self, cx: &EncodeCtx, dtype: DType, op: &str) -> Result<Vec<Dispatch>> {
+        self.check_rank(op)?;
+        let first = self.dims.first().copied().unwrap_or(1);
+        Ok(vec![if dtype == DType::F16 {
+            self.x16(cx, Slot::In(0), Slot::Out(0), 0, 0, first)?
+        } else {
+            self.x32(cx, Slot::In(0), Slot::Out(0))?
+        }])
+    }
+}
+
+fn contiguous(dims: &[usize]) -> Vec<i64> {
+    Shape::new(dims).strides().into_iter().map(|s| s as i64).collect()
+}
+
+// ---------------------------------------------------------------- slice --
+
+/// Python/ONNX slicing of one axis: (start, step, length) after normalisation.
+pub fn normalize_slice(n: usize, start: i64, end: i64, step: i64) -> (i64, i64, usize) {
+    let n = n as i64;
+    let norm = |v: i64| if v < 0 { v + n } else { v };
+    let (s, e) = (norm(start), norm(end));
+    if step > 0 {
+        let (s, e) = (s.clamp(0, n), e.clamp(0, n));
+        (s, step, if e > s { ((e - s + step - 1) / step) as usize } else { 0 })
+    } else {
+        let (s, e) = (s.clamp(-1, n - 1), e.clamp(-1, n - 1));
+        (s, step, if s > e { ((s - e + (-step) - 1) / (-step)) as usize } else { 0 })
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Slice {
+    pub starts: Vec<i64>,
+    pub ends: Vec<i64>,
+    /// Axes the starts/ends apply to (default: the first len(starts) axes).
+    pub axes: Vec<i64>,
+    pub steps: Vec<i64>,
+}
+
+impl Slice {
+    fn plan(&self, shape: &Shape) -> Result<StridedCopy> {
+        let r = shape.rank();
+        if self.starts.len() != self.ends.len() {
+            return Err(shape_err!("slice: {} starts but {} ends", self.starts.len(), self.ends.len()));
+        }
+        let axes: Vec<i64> = if self.axes.is_empty() { (0..self.starts.len() as i64).collect() } else { self.axes.clone() };
+        if axes.len() != self.starts.len() || (!self.steps.is_empty() && self.steps.len() != self.starts.len()) {
+            return Err(shape_err!("slice: starts, ends, axes and steps must have equal lengths"));
+        }
+        let in_strides = contiguous(shape.dims());
+        let mut dims = shape.dims().to_vec();
+        let mut src_strides = in_strides.clone();
+        let mut base = 0i64;
+        let mut seen = vec![false; r];
+        for (i, &ax) in axes.iter().enumerate() {
+            let a = shape.axis(ax, "slice")?;
+            if std::mem::replace(&mut seen[a], true) {
+                return Err(shape_err!("slice: axis {a} is given twice"));
+            }
+            let step = self.steps.get(i).copied().unwrap_or(1);
+            if step == 0 {
+                return Err(shape_err!("slice: step 0 on axis {a}"));
+            }
+            let (s, st, len) = normalize_slice(shape.dims()[a], self.starts[i], self.ends[i], step);
+            dims[a] = len;
+            if len > 0 {
+                base += s * in_strides[a];
+            }
+            src_strides[a] = st * in_strides[a];
+        }
+        let dst_strides = Shape::new(dims.clone()).strides();
+        Ok(StridedCopy { dims, src_base: base, src_strides, dst_base: 0, dst_strides })
+    }
+}
+
+impl Op for Slice {
+    fn name(&self) -> &'static str {
+        "slice"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("slice", inputs, 1, 1)?;
+        let c = self.plan(&inputs[0].shape)?;
+        Ok(vec![TensorInfo::new(inputs[0].dtype, c.dims)])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let c = self.plan(inputs[0].shape())?;
+        Ok(vec![Tensor::new(c.dims.clone(), inputs[0].data().gather(&c.source_indices()))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "slice")
+    }
+}
+
+// -------------------------------------------------------------- permute --
+
+#[derive(Debug, Clone)]
+pub struct Permute {
+    pub perm: Vec<usize>,
+}
+
+impl Permute {
+    fn plan(&self, shape: &Shape) -> Result<StridedCopy> {
+        let r = shape.rank();
+        let mut sorted = self.perm.clone();
+        sorted.sort_unstable();
+        if sorted != (0..r).collect::<Vec<_>>() {
+            return Err(shape_err!("permute: perm {:?} is not a permutation of 0..{r} for shape {shape}", self.perm));
+        }
+        let in_strides = contiguous(shape.dims());
+        let dims: Vec<usize> = self.perm.iter().map(|&p| shape.dims()[p]).collect();
+        let src_strides = self.perm.iter().map(|&p| in_strides[p]).collect();
+        let dst_strides = Shape::new(dims.clone()).strides();
+        Ok(StridedCopy { dims, src_base: 0, src_strides, dst_base: 0, dst_strides })
+    }
+}
+
+impl Op for Permute {
+    fn name(&self) -> &'static str {
+        "permute"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("permute", inputs, 1, 1)?;
+        Ok(vec![TensorInfo::new(inputs[0].dtype, self.plan(&inputs[0].shape)?.dims)])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let c = self.plan(inputs[0].shape())?;
+        Ok(vec![Tensor::new(c.dims.clone(), inputs[0].data().gather(&c.source_indices()))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "permute")
+    }
+}
+
+// -------------------------------------------------------------- reshape --
+
+#[derive(Debug, Clone)]
+pub struct Reshape {
+    /// Target dims; one may be -1 (inferred).
+    pub shape: Vec<i64>,
+}
+
+impl Reshape {
+    fn target(&self, from: &Shape) -> Result<Shape> {
+        let n = from.numel();
+        let known: i64 = self.shape.iter().filter(|&&d| d >= 0).product();
+        let holes = self.shape.iter().filter(|&&d| d == -1).count();
+        if holes > 1 || self.shape.iter().any(|&d| d < -1) {
+            return Err(shape_err!("reshape: target {:?} may hold one -1 and no other negative dim", self.shape));
+        }
+        let fill = if holes == 1 {
+            if known == 0 || n as i64 % known != 0 {
+                return Err(shape_err!("reshape: cannot infer the -1 in {:?} from {n} elements", self.shape));
+            }
+            n as i64 / known
+        } else {
+            0
+        };
+        let dims: Vec<usize> = self.shape.iter().map(|&d| if d == -1 { fill as usize } else { d as usize }).collect();
+        let to = Shape::new(dims);
+        if to.numel() != n {
+            return Err(shape_err!("reshape: {from} has {n} elements, target {to} has {}", to.numel()));
+        }
+        Ok(to)
+    }
+}
+
+impl Op for Reshape {
+    fn name(&self) -> &'static str {
+        "reshape"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("reshape", inputs, 1, 1)?;
+        Ok(vec![TensorInfo::new(inputs[0].dtype, self.target(&inputs[0].shape)?)])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        Ok(vec![inputs[0].clone().reshape(self.target(inputs[0].shape())?)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.inputs[0].numel();
+        let c = StridedCopy { dims: vec![n], src_base: 0, src_strides: vec![1], dst_base: 0, dst_strides: vec![1] };
+        c.encode(cx, cx.inputs[0].dtype, "reshape")
+    }
+}
+
+// --------------------------------------------------------------- concat --
+
+#[derive(Debug, Clone)]
+pub struct Concat {
+    pub axis: i64,
+}
+
+impl Concat {
+    fn check(&self, inputs: &[TensorInfo]) -> Result<(usize, Shape)> {
+        if inputs.is_empty() {
+            return Err(shape_err!("concat: needs at least one input"));
+        }
+        let first = &inputs[0];
+        let axis = first.shape.axis(self.axis, "concat")?;
+        let mut total = 0;
+        for (i, x) in inputs.iter().enumerate() {
+            if x.dtype != first.dtype {
+                return Err(shape_err!("concat: input {i} is {x} but input 0 is {first}"));
+            }
+            let same = x.shape.rank() == first.shape.rank()
+                && (0..x.shape.rank()).all(|d| d == axis || x.shape.dims()[d] == first.shape.dims()[d]);
+            if !same {
+                return Err(shape_err!("concat: input {i} has shape {} but input 0 has {} (only axis {axis} may differ)", x.shape, first.shape));
+            }
+            total += x.shape.dims()[axis];
+        }
+        let mut d = first.shape.dims().to_vec();
+        d[axis] = total;
+        Ok((axis, Shape::new(d)))
+    }
+}
+
+impl Op for Concat {
+    fn name(&self) -> &'static str {
+        "concat"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let (_, out) = self.check(inputs)?;
+        Ok(vec![TensorInfo::new(inputs[0].dtype, out)])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
+        let (axis, out) = self.check(&infos)?;
+        let parts: Vec<&Data> = inputs.iter().map(|t| t.data()).collect();
+        let flat = Data::concat(&parts).ok_or_else(|| shape_err!("concat: dtypes differ"))?;
+        // Where each input starts in `flat`, and its length along the axis.
+        let outer: usize = out.dims()[..axis].iter().product();
+        let inner: usize = out.dims()[axis + 1..].iter().product();
+        let mut idx = Vec::with_capacity(out.numel());
+        for o in 0..outer {
+            let mut start = 0;
+            for t in inputs {
+                let len = t.dims()[axis];
+                for j in 0..len * inner {
+                    idx.push(start + o * len * inner + j);
+                }
+                start += t.numel();
+            }
+        }
+        Ok(vec![Tensor::new(out, flat.gather(&idx))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let (axis, out) = self.check(cx.inputs)?;
+        let out_strides = out.strides();
+        let mut v = Vec::new();
+        let mut offset = 0;
+        for (i, x) in cx.inputs.iter().enumerate() {
+            let len = x.shape.dims()[axis];
+            let c = StridedCopy {
+                dims: x.shape.dims().to_vec(),
+                src_base: 0,
+                src_strides: contiguous(x.shape.dims()),
+                dst_base: offset * out_strides[axis],
+                dst_strides: out_strides.clone(),
+            };
+            c.check_rank("concat")?;
+            if len > 0 {
+                if x.dtype == DType::F16 {
+                    let whole = StridedCopy { dims: out.dims().to_vec(), ..c };
+                    v.push(whole.x16(cx, Slot::In(i), Slot::Out(0), axis, offset, offset + len)?);
+                } else {
+                    v.push(c.x32(cx, Slot::In(i), Slot::Out(0))?);
+                }
+            }
+            offset += len;
+        }
+        Ok(v)
+    }
+}
+
+// -------------------------------------------------------------- builder --
+
+impl Graph {
+    pub fn concat(&mut self, xs: &[ValueId], axis: i64) -> Result<ValueId> {
+        self.apply1(Arc::new(Concat { axis }), xs)
+    }
+    /// x[start:end:step] along `axis`.
+    pub fn slice(&mut self, x: ValueId, axis: i64, start: i64, end: i64, step: i64) -> Result<ValueId> {
+        self.apply1(Arc::new(Slice { starts: vec![start], ends: vec![end], axes: vec![axis], steps: vec![step] }), &[x])
+    }
+    pub fn permute(&mut self, x: ValueId, perm: &[usize]) -> Result<ValueId> {
+        self.apply1(Arc::new(Permute { perm: perm.to_vec() }), &[x])
+    }
+    /// Swaps two axes.
+    pub fn transpose(&mut self, x: ValueId, a: i64, b: i64) -> Result<ValueId> {
+        let s = self.shape(x).clone();
+        let (a, b) = (s.axis(a, "transpose")?, s.axis(b, "transpose")?);
+        let mut perm: Vec<usize> = (0..s.rank()).collect();
+        perm.swap(a, b);
+        self.permute(x, &perm)
+    }
+    pub fn reshape(&mut self, x: ValueId, shape: &[i64]) -> Result<ValueId> {
+        self.apply1(Arc::new(Reshape { shape: shape.to_vec() }), &[x])
+    }
+}
+
+// ------------------------------------------------------------- registry --
+
+fn usizes(a: &Attrs, name: &str, op: &str) -> Result<Vec<usize>> {
+    a.ints(name, &[])?
+        .into_iter()
+        .map(|v| usize::try_from(v).map_err(|_| Error::Attr(format!("{op}: {name} must be non-negative"))))
+        .collect()
+}
+
+pub fn specs() -> Vec<OpSpec> {
+    vec![
+        OpSpec {
+            name: "slice",
+            summary: "x[start:end:step] on some axes (Python/ONNX rules)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[
+                AttrSpec { name: "starts", doc: "list (required)" },
+                AttrSpec { name: "ends", doc: "list (required)" },
+                AttrSpec { name: "axes", doc: "list = 0..len(starts)" },
+                AttrSpec { name: "steps", doc: "list = all 1" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let starts = a.ints("starts", &[])?;
+                if starts.is_empty() {
+                    return Err(Error::Attr("slice: attributes 'starts' and 'ends' are required".into()));
+                }
+                Ok(Arc::new(Slice { starts, ends: a.ints("ends", &[])?, axes: a.ints("axes", &[])?, steps: a.ints("steps", &[])? }))
+            },
+        },
+        OpSpec {
+            name: "permute",
+            summary: "reorder axes: y.shape[i] = x.shape[perm[i]]",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[AttrSpec { name: "perm", doc: "list (required)" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Permute { perm: usizes(a, "perm", "permute")? })) },
+        },
+        OpSpec {
+            name: "transpose",
+            summary: "swap two axes (permute)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[AttrSpec { name: "dim0", doc: "integer = -2" }, AttrSpec { name: "dim1", doc: "integer = -1" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Transpose { dim0: a.int("dim0", -2)?, dim1: a.int("dim1", -1)? })) },
+        },
+        OpSpec {
+            name: "reshape",
+            summary: "same elements, new shape (one dim may be -1)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[AttrSpec { name: "shape", doc: "list (required)" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Reshape { shape: a.ints("shape", &[])? })) },
+        },
+        OpSpec {
+            name: "concat",
+            summary: "join inputs along an axis",
+            inputs: &["x..."],
+            outputs: &["y"],
+            attrs: &[AttrSpec { name: "axis", doc: "integer = 0" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Concat { axis: a.int("axis", 0)? })) },
+        },
+    ]
+}
+
+/// `transpose` as an op of its own (the CLI's form): a permute of two axes
+/// resolved against the input's rank.
+#[derive(Debug, Clone)]
+pub struct Transpose {
+    pub dim0: i64,
+    pub dim1: i64,
+}
+
+impl Transpose {
+    fn permute(&self, s: &Shape) -> Result<Permute> {
+        let (a, b) = (s.axis(self.dim0, "transpose")?, s.axis(self.dim1, "transpose")?);
+        let mut perm: Vec<usize> = (0..s.rank()).collect();
+        perm.swap(a, b);
+        Ok(Permute { perm })
+    }
+}
+
+impl Op for Transpose {
+    fn name(&self) -> &'static str {
+        "transpose"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("transpose", inputs, 1, 1)?;
+        self.permute(&inputs[0].shape)?.infer(inputs)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        self.permute(inputs[0].shape())?.cpu(inputs)
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        self.permute(&cx.inputs[0].shape)?.encode(cx)
+    }
+}
+
+// -------------------------------------------------------------- samples --
+
+fn half_tensor(shape: &[usize], seed: u64) -> Tensor {
+    let t = uniform(shape, -100.0, 100.0, seed);
+    let h = t.as_f32().expect("f32").iter().map(|&x| half::f16::from_f32(x)).collect();
+    Tensor::from_f16(shape, h).expect("same numel")
+}
+
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    // Each layout case is run for f32, i32 and f16 (odd sizes exercise the half-word path).
+    let inputs = |shape: &[usize], seed: u64| -> Vec<(&'static str, Tensor)> {
+        vec![("f32", normal(shape, seed)), ("i32", ints(shape, -1000, 1000, seed)), ("f16", half_tensor(shape, seed))]
+    };
+    let slices: Vec<(&[usize], Slice)> = vec![
+        (&[10], Slice { starts: vec![2], ends: vec![7], axes: vec![], steps: vec![] }),
+        (&[10], Slice { starts: vec![-3], ends: vec![100], axes: vec![], steps: vec![] }),
+        (&[10], Slice { starts: vec![8], ends: vec![1], axes: vec![], steps: vec![-3] }),
+        (&[10], Slice { starts: vec![-1], ends: vec![-100], axes: vec![], steps: vec![-1] }),
+        (&[4, 7, 5], Slice { starts: vec![1, 0], ends: vec![3, 5], axes: vec![0, 2], steps: vec![1, 2] }),
+        (&[4, 7, 5], Slice { starts: vec![3], ends: vec![3], axes: vec![1], steps: vec![] }),
+        (&[3, 9], Slice { starts: vec![1], ends: vec![8], axes: vec![-1], steps: vec![3] }),
+    ];
+    for (k, (shape, s)) in slices.into_iter().enumerate() {
+        for (d, x) in inputs(shape, 500 + k as u64) {
+            v.push(Sample { name: format!("slice {shape:?} {s:?} {d}"), op: Arc::new(s.clone()), inputs: vec![x], tol: Tol::EXACT });
+        }
+    }
+    let perms: [(&[usize], &[usize]); 5] = [(&[3, 5], &[1, 0]), (&[2, 3, 4], &[2, 0, 1]), (&[2, 3, 4, 5], &[3, 1, 0, 2]), (&[7], &[0]), (&[1, 33, 1], &[2, 1, 0])];
+    for (k, (shape, perm)) in perms.iter().enumerate() {
+        for (d, x) in inputs(shape, 520 + k as u64) {
+            v.push(Sample { name: format!("permute {shape:?} {perm:?} {d}"), op: Arc::new(Permute { perm: perm.to_vec() }), inputs: vec![x], tol: Tol::EXACT });
+        }
+    }
+    for (d, x) in inputs(&[2, 3, 5], 530) {
+        v.push(Sample { name: format!("transpose [2, 3, 5] {d}"), op: Arc::new(Transpose { dim0: 0, dim1: -1 }), inputs: vec![x], tol: Tol::EXACT });
+    }
+    for (d, x) in inputs(&[3, 7], 531) {
+        v.push(Sample { name: format!("reshape [3, 7] -> [7, -1] {d}"), op: Arc::new(Reshape { shape: vec![7, -1] }), inputs: vec![x], tol: Tol::EXACT });
+    }
+    let concats: [(&[&[usize]], i64); 5] = [
+        (&[&[3], &[4]], 0),
+        (&[&[2, 3], &[2, 1], &[2, 5]], 1),
+        (&[&[1, 3], &[3, 3]], 0),
+        (&[&[2, 3, 3], &[2, 0, 3], &[2, 1, 3]], 1),
+        (&[&[3, 2, 5], &[3, 2, 5]], -1),
+    ];
+    for (k, (shapes, axis)) in concats.iter().enumerate() {
+        for (di, d) in ["f32", "i32", "f16"].iter().enumerate() {
+            let xs: Vec<Tensor> = shapes.iter().enumerate().map(|(j, s)| inputs(s, 540 + 10 * k as u64 + j as u64).swap_remove(di).1).collect();
+            v.push(Sample { name: format!("concat {shapes:?} axis={axis} {d}"), op: Arc::new(Concat { axis: *axis }), inputs: xs, tol: Tol::EXACT });
+        }
+    }
+    v
+}

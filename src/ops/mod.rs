@@ -1,0 +1,156 @@
+//! Operators. A family lives in `src/ops/<family>.rs` and `shaders/<family>.wgsl`;
+//! it is registered by one line in `registry()` and `samples()` below.
+//!
+//! Every op provides `infer` (shapes), `cpu` (the reference, the oracle),
+//! `encode` (its dispatches) and conformance samples; see DESIGN.md.
+
+pub mod attrs;
+pub mod kernel;
+pub mod testdata;
+
+pub mod elementwise;
+pub mod fill;
+pub mod gather;
+pub mod layout;
+pub mod matmul;
+pub mod random;
+pub mod reduce;
+pub mod softmax;
+
+pub use attrs::{AttrValue, Attrs};
+pub use kernel::{Binding, Caps, Dispatch, EncodeCtx, Slot};
+
+use crate::tensor::{Tensor, TensorInfo};
+use crate::{Error, Result};
+use std::fmt;
+use std::sync::Arc;
+
+/// One operator instance: its attributes are fixed, its input shapes are not.
+pub trait Op: Send + Sync + fmt::Debug {
+    /// The registry name (`percept op NAME`).
+    fn name(&self) -> &'static str;
+
+    /// Output dtypes and shapes, or an error naming the input and the shapes.
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>>;
+
+    /// Scratch buffers the GPU kernels need (planned like intermediates).
+    fn scratch(&self, _inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        Vec::new()
+    }
+
+    /// The CPU reference: plain loops, the oracle for the kernels.
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>>;
+
+    /// The dispatches that compute the outputs on the GPU, in order.
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>>;
+
+    /// Floating-point operations of one run (for `percept bench`); 0 if not meaningful.
+    fn flops(&self, _inputs: &[TensorInfo]) -> f64 {
+        0.0
+    }
+}
+
+pub type OpRef = Arc<dyn Op>;
+
+/// How an op appears in the registry: what `percept op --list` prints and how
+/// `percept op NAME --attr ...` builds it.
+pub struct OpSpec {
+    pub name: &'static str,
+    pub summary: &'static str,
+    /// Input names in order; a trailing `?` marks an optional input, `...` a variadic one.
+    pub inputs: &'static [&'static str],
+    pub outputs: &'static [&'static str],
+    pub attrs: &'static [AttrSpec],
+    pub build: fn(&Attrs) -> Result<OpRef>,
+}
+
+pub struct AttrSpec {
+    pub name: &'static str,
+    /// Type and default as shown to users, e.g. "bool = false".
+    pub doc: &'static str,
+}
+
+impl OpSpec {
+    /// Builds the op after checking that every attribute given is one it knows.
+    pub fn instantiate(&self, attrs: &Attrs) -> Result<OpRef> {
+        for name in attrs.names() {
+            if !self.attrs.iter().any(|a| a.name == name) {
+                let known: Vec<&str> = self.attrs.iter().map(|a| a.name).collect();
+                return Err(Error::Attr(format!(
+                    "{}: unknown attribute '{name}' (known: {})",
+                    self.name,
+                    if known.is_empty() { "none".to_string() } else { known.join(", ") }
+                )));
+            }
+        }
+        (self.build)(attrs)
+    }
+}
+
+/// Every op the engine has.
+pub fn registry() -> Vec<OpSpec> {
+    let mut v = Vec::new();
+    v.extend(elementwise::specs());
+    v.extend(fill::specs());
+    v.extend(matmul::specs());
+    v.extend(reduce::specs());
+    v.extend(softmax::specs());
+    v.extend(layout::specs());
+    v.extend(gather::specs());
+    v.extend(random::specs());
+    v
+}
+
+/// Looks an op up by name.
+pub fn spec(name: &str) -> Result<OpSpec> {
+    registry()
+        .into_iter()
+        .find(|s| s.name == name)
+        .ok_or_else(|| Error::Invalid(format!("unknown op '{name}' (percept op --list shows them all)")))
+}
+
+/// A conformance case: one op applied to fixed inputs, GPU checked against CPU.
+pub struct Sample {
+    pub name: String,
+    pub op: OpRef,
+    pub inputs: Vec<Tensor>,
+    pub tol: Tol,
+}
+
+/// |gpu - cpu| <= abs + rel * |cpu| per element; NaN matches NaN, inf matches inf.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tol {
+    pub abs: f64,
+    pub rel: f64,
+}
+
+impl Tol {
+    pub const EXACT: Tol = Tol { abs: 0.0, rel: 0.0 };
+    pub fn new(abs: f64, rel: f64) -> Tol {
+        Tol { abs, rel }
+    }
+}
+
+/// Every op's conformance samples.
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    v.extend(elementwise::samples());
+    v.extend(fill::samples());
+    v.extend(matmul::samples());
+    v.extend(reduce::samples());
+    v.extend(softmax::samples());
+    v.extend(layout::samples());
+    v.extend(gather::samples());
+    v.extend(random::samples());
+    v
+}
+
+/// Checks the number of inputs an op received.
+pub fn expect_inputs(op: &str, inputs: &[TensorInfo], min: usize, max: usize) -> Result<()> {
+    let n = inputs.len();
+    if n < min || n > max {
+        let want = if min == max { format!("{min}") } else { format!("{min} to {max}") };
+        return Err(Error::Shape(format!("{op}: takes {want} inputs, got {n}")));
+    }
+    Ok(())
+}

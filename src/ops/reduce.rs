@@ -1,0 +1,245 @@
+//! Reductions over one axis: sum, mean, max, min, argmax, argmin.
+//! Kernels: shaders/reduce.wgsl.
+//!
+//! Pinned: max/min propagate NaN; argmax/argmin return the first index of the
+//! extreme, NaN counting as the extreme (as torch does), as u32; sum and mean
+//! over an empty axis give 0 and NaN; max/min/arg* over an empty axis are refused.
+//! GPU sums are Kahan-compensated in f32 (the reference sums in f64).
+
+use super::kernel::{Params, u32_of};
+use super::testdata::{extremes, normal, uniform};
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use crate::graph::{Graph, ValueId};
+use crate::tensor::{DType, Shape, Tensor, TensorInfo};
+use crate::{Result, shape_err};
+use std::sync::Arc;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReduceOp {
+    Sum = 0,
+    Mean = 1,
+    Max = 2,
+    Min = 3,
+    ArgMax = 4,
+    ArgMin = 5,
+}
+
+impl ReduceOp {
+    pub fn name(self) -> &'static str {
+        match self {
+            ReduceOp::Sum => "sum",
+            ReduceOp::Mean => "mean",
+            ReduceOp::Max => "reduce_max",
+            ReduceOp::Min => "reduce_min",
+            ReduceOp::ArgMax => "argmax",
+            ReduceOp::ArgMin => "argmin",
+        }
+    }
+    fn is_arg(self) -> bool {
+        matches!(self, ReduceOp::ArgMax | ReduceOp::ArgMin)
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Reduce {
+    pub op: ReduceOp,
+    pub axis: i64,
+    pub keepdims: bool,
+}
+
+/// [outer, len, inner] view of a reduction over `axis`.
+pub fn split_axis(shape: &Shape, axis: usize) -> (usize, usize, usize) {
+    let d = shape.dims();
+    (d[..axis].iter().product(), d[axis], d[axis + 1..].iter().product())
+}
+
+/// Does (v, i) beat the current extreme (best, bi)? NaN beats numbers; ties go to the lower index.
+fn beats(v: f32, i: usize, best: f32, bi: usize, want_max: bool) -> bool {
+    if v.is_nan() || best.is_nan() {
+        return v.is_nan() && (!best.is_nan() || i < bi);
+    }
+    if v == best {
+        return i < bi;
+    }
+    if want_max { v > best } else { v < best }
+}
+
+impl Reduce {
+    fn out_shape(&self, s: &Shape) -> Result<(usize, Shape)> {
+        let axis = s.axis(self.axis, self.op.name())?;
+        let mut d = s.dims().to_vec();
+        if self.keepdims {
+            d[axis] = 1;
+        } else {
+            d.remove(axis);
+        }
+        Ok((axis, Shape::new(d)))
+    }
+}
+
+impl Op for Reduce {
+    fn name(&self) -> &'static str {
+        self.op.name()
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs(self.name(), inputs, 1, 1)?;
+        let x = &inputs[0];
+        if x.dtype != DType::F32 {
+            return Err(shape_err!("{}: input x is {x}, expected f32", self.name()));
+        }
+        let (axis, out) = self.out_shape(&x.shape)?;
+        if x.shape.dims()[axis] == 0 && !matches!(self.op, ReduceOp::Sum | ReduceOp::Mean) {
+            return Err(shape_err!("{}: axis {axis} of {} is empty: there is no extreme", self.name(), x.shape));
+        }
+        let dtype = if self.op.is_arg() { DType::U32 } else { DType::F32 };
+        Ok(vec![TensorInfo::new(dtype, out)])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0].as_f32()?;
+        let (axis, out) = self.out_shape(inputs[0].shape())?;
+        let (outer, len, inner) = split_axis(inputs[0].shape(), axis);
+        let mut vals = Vec::with_capacity(outer * inner);
+        let mut idx = Vec::with_capacity(outer * inner);
+        for o in 0..outer {
+            for i in 0..inner {
+                let at = |j: usize| x[(o * len + j) * inner + i];
+                match self.op {
+                    ReduceOp::Sum | ReduceOp::Mean => {
+                        let s: f64 = (0..len).map(|j| at(j) as f64).sum();
+                        vals.push(if self.op == ReduceOp::Mean { (s / len as f64) as f32 } else { s as f32 });
+                    }
+                    _ => {
+                        let want_max = matches!(self.op, ReduceOp::Max | ReduceOp::ArgMax);
+                        let (mut best, mut bi) = (at(0), 0);
+                        for j in 1..len {
+                            if beats(at(j), j, best, bi, want_max) {
+                                best = at(j);
+                                bi = j;
+                            }
+                        }
+                        vals.push(best);
+                        idx.push(bi as u32);
+                    }
+                }
+            }
+        }
+        Ok(vec![if self.op.is_arg() { Tensor::from_u32(out, idx)? } else { Tensor::from_f32(out, vals)? }])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let axis = cx.inputs[0].shape.axis(self.axis, self.op.name())?;
+        let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
+        let n_out = outer * inner;
+        let params = Params::new()
+            .u32(u32_of(outer, "outer")?)
+            .u32(u32_of(len, "axis length")?)
+            .u32(u32_of(inner.max(1), "inner")?)
+            .u32(u32_of(n_out, "outputs")?);
+        u32_of(cx.inputs[0].numel(), "elements")?;
+        // Few outputs over a long axis: a workgroup each, so the axis is split over 64 lanes.
+        let tree = n_out < 2048 && len >= 256;
+        let (entry, groups) = if tree { ("reduce_tree", cx.grid(n_out, 1)) } else { ("reduce_rows", cx.grid(n_out, 256)) };
+        Ok(vec![
+            Dispatch::new("reduce", entry)
+                .constant("OP", self.op as u32 as f64)
+                .params(params)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(groups),
+        ])
+    }
+    fn flops(&self, inputs: &[TensorInfo]) -> f64 {
+        inputs[0].numel() as f64
+    }
+}
+
+impl Graph {
+    pub fn reduce(&mut self, op: ReduceOp, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
+        self.apply1(Arc::new(Reduce { op, axis, keepdims }), &[x])
+    }
+    pub fn sum(&mut self, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
+        self.reduce(ReduceOp::Sum, x, axis, keepdims)
+    }
+    pub fn mean(&mut self, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
+        self.reduce(ReduceOp::Mean, x, axis, keepdims)
+    }
+    pub fn reduce_max(&mut self, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
+        self.reduce(ReduceOp::Max, x, axis, keepdims)
+    }
+    pub fn reduce_min(&mut self, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
+        self.reduce(ReduceOp::Min, x, axis, keepdims)
+    }
+    pub fn argmax(&mut self, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
+        self.reduce(ReduceOp::ArgMax, x, axis, keepdims)
+    }
+    pub fn argmin(&mut self, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
+        self.reduce(ReduceOp::ArgMin, x, axis, keepdims)
+    }
+}
+
+const ALL: [ReduceOp; 6] = [ReduceOp::Sum, ReduceOp::Mean, ReduceOp::Max, ReduceOp::Min, ReduceOp::ArgMax, ReduceOp::ArgMin];
+
+const REDUCE_ATTRS: &[AttrSpec] = &[
+    AttrSpec { name: "axis", doc: "integer = -1 (negative counts from the end)" },
+    AttrSpec { name: "keepdims", doc: "bool = false" },
+];
+
+macro_rules! reduce_spec {
+    ($op:expr, $name:literal, $summary:literal) => {
+        OpSpec {
+            name: $name,
+            summary: $summary,
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: REDUCE_ATTRS,
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Reduce { op: $op, axis: a.int("axis", -1)?, keepdims: a.bool("keepdims", false)? }))
+            },
+        }
+    };
+}
+
+pub fn specs() -> Vec<OpSpec> {
+    vec![
+        reduce_spec!(ReduceOp::Sum, "sum", "sum over an axis"),
+        reduce_spec!(ReduceOp::Mean, "mean", "mean over an axis"),
+        reduce_spec!(ReduceOp::Max, "reduce_max", "maximum over an axis, NaN-propagating"),
+        reduce_spec!(ReduceOp::Min, "reduce_min", "minimum over an axis, NaN-propagating"),
+        reduce_spec!(ReduceOp::ArgMax, "argmax", "first index of the maximum (u32)"),
+        reduce_spec!(ReduceOp::ArgMin, "argmin", "first index of the minimum (u32)"),
+    ]
+}
+
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    let cases: [(&[usize], i64); 9] = [
+        (&[7], 0),
+        (&[1], 0),
+        (&[3, 5], -1),
+        (&[3, 5], 0),
+        (&[2, 3, 4], 1),
+        (&[5, 100_003], 1),
+        (&[1000, 37], 1),
+        (&[4, 300, 3], 1),
+        (&[0, 4], 1),
+    ];
+    for op in ALL {
+        let tol = if op.is_arg() { Tol::EXACT } else if matches!(op, ReduceOp::Max | ReduceOp::Min) { Tol::EXACT } else { Tol::new(1e-5, 1e-5) };
+        for (k, (s, axis)) in cases.iter().enumerate() {
+            v.push(Sample {
+                name: format!("{} {s:?} axis={axis}", op.name()),
+                op: Arc::new(Reduce { op, axis: *axis, keepdims: k % 2 == 0 }),
+                inputs: vec![normal(*s, 300 + k as u64)],
+                tol,
+            });
+        }
+        if !matches!(op, ReduceOp::Sum | ReduceOp::Mean) {
+            // Ties: values quantised to a few levels, so the first index must win.
+            let q = uniform([6, 50], 0.0, 4.0, 320).to_f64_vec().iter().map(|x| x.floor() as f32).collect();
+            let tied = Tensor::from_f32([6, 50], q).expect("300 values");
+            v.push(Sample { name: format!("{} ties", op.name()), op: Arc::new(Reduce { op, axis: 1, keepdims: false }), inputs: vec![tied.clone()], tol });
+            v.push(Sample { name: format!("{} ties (tree)", op.name()), op: Arc::new(Reduce { op, axis: 0, keepdims: false }), inputs: vec![tied.reshape([300, 1]).expect("same")], tol });
+        }
+        v.push(Sample { name: format!("{} extremes", op.name()), op: Arc::new(Reduce { op, axis: 0, keepdims: false }), inputs: vec![extremes()], tol });
+    }
+    v
+}

@@ -1,0 +1,35 @@
+//! Every shader parses and validates with naga, on any machine (no device).
+
+use percept::shaders;
+
+fn validate(stem: &str) -> Result<(), String> {
+    let src = shaders::source(stem).map_err(|e| e.to_string())?;
+    let module = naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string(&src))?;
+    let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+    v.validate(&module).map_err(|e| e.emit_to_string(&src))?;
+    Ok(())
+}
+
+#[test]
+fn every_shader_validates_with_naga() {
+    let stems: Vec<&str> = shaders::stems().collect();
+    // The families of the engine core must all be there (and the bench probes).
+    for want in ["common", "philox", "elementwise", "fill", "matmul", "reduce", "softmax", "layout", "gather", "random", "bench"] {
+        assert!(stems.contains(&want), "shaders/{want}.wgsl is missing");
+    }
+    let failures: Vec<String> = stems.iter().filter_map(|s| validate(s).err().map(|e| format!("shaders/{s}.wgsl:\n{e}"))).collect();
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn includes_expand_once() {
+    let src = shaders::source("random").unwrap();
+    assert_eq!(src.matches("fn philox4x32_10(").count(), 1);
+    assert_eq!(src.matches("fn linear_index(").count(), 1);
+    assert!(!src.lines().any(|l| l.trim_start().starts_with("//!include ")));
+}
+
+#[test]
+fn unknown_shader_is_an_error() {
+    assert!(shaders::source("no_such_family").is_err());
+}

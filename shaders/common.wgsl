@@ -1,9 +1,9 @@
 // Helpers shared by several shader families; pulled in with `//!include common`.
 
-// Uniform dims arrays: `array<vec4<u32>, 2>` holds up to 8 dims.
-fn dim_at(v: array<vec4<u32>, 2>, i: u32) -> u32 {
-    return v[i / 4u][i % 4u];
-}
+// Uniform dims arrays are `array<vec4<u32>, 2>` (up to 8 dims); kernels index
+// them in place as `p.dims[k / 4u][k % 4u]`: passing the array to a helper
+// function copies it to private memory per lane, which llvmpipe turned into a
+// 13x slowdown of broadcasting adds.
 
 // The linear invocation index of a 1-D kernel whose grid may be folded into y
 // (see EncodeCtx::grid on the host).

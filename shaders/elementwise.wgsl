@@ -113,6 +113,29 @@ fn unary_i32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
 }
 
 // ---- binary ------------------------------------------------------------
+// Three kernels: `_flat` (both inputs have the output's shape), `_grid` (up to
+// three dims after coalescing: the dims map onto the dispatch grid, so no
+// index arithmetic at all) and `_main` (any rank: a linear index decomposed
+// per element). On llvmpipe any loop or uniform branch before the loads made
+// a kernel 2-5x slower, which is why `_grid` exists.
+
+struct GridParams {
+    d2: u32,       // innermost dim (x, in WG chunks)
+    d1: u32,       // middle dim (y)
+    d0: u32,       // outer dim (z)
+    _pad: u32,
+    a_strides: vec4<u32>, // strides of a along (d2, d1, d0)
+    b_strides: vec4<u32>,
+}
+@group(0) @binding(0) var<uniform> g: GridParams;
+
+fn grid_offsets(wid: vec3<u32>, lid: vec3<u32>) -> vec4<u32> {
+    let c = wid.x * WG + lid.x;
+    let o = (wid.z * g.d1 + wid.y) * g.d2 + c;
+    let oa = c * g.a_strides.x + wid.y * g.a_strides.y + wid.z * g.a_strides.z;
+    let ob = c * g.b_strides.x + wid.y * g.b_strides.y + wid.z * g.b_strides.z;
+    return vec4<u32>(o, oa, ob, c);
+}
 
 // Offsets into a and b of output element i under broadcasting.
 fn broadcast_offsets(i: u32) -> vec2<u32> {
@@ -121,11 +144,11 @@ fn broadcast_offsets(i: u32) -> vec2<u32> {
     var ob = 0u;
     for (var d = p.rank; d > 0u; d = d - 1u) {
         let k = d - 1u;
-        let s = dim_at(p.out_shape, k);
+        let s = p.out_shape[k / 4u][k % 4u];
         let c = rem % s;
         rem = rem / s;
-        oa = oa + c * dim_at(p.a_strides, k);
-        ob = ob + c * dim_at(p.b_strides, k);
+        oa = oa + c * p.a_strides[k / 4u][k % 4u];
+        ob = ob + c * p.b_strides[k / 4u][k % 4u];
     }
     return vec2<u32>(oa, ob);
 }
@@ -181,6 +204,13 @@ fn binary_u32(a: u32, b: u32) -> u32 {
 }
 
 @compute @workgroup_size(WG)
+fn binary_f32_grid(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let q = grid_offsets(wid, lid);
+    if (q.w >= g.d2) { return; }
+    outf[q.x] = binary_f32(af[q.y], bf[q.z]);
+}
+
+@compute @workgroup_size(WG)
 fn binary_f32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg, WG);
     if (i >= p.n) { return; }
@@ -197,11 +227,25 @@ fn binary_f32_flat(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
 }
 
 @compute @workgroup_size(WG)
+fn binary_i32_grid(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let q = grid_offsets(wid, lid);
+    if (q.w >= g.d2) { return; }
+    oi[q.x] = binary_i32(ai[q.y], bi[q.z]);
+}
+
+@compute @workgroup_size(WG)
 fn binary_i32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg, WG);
     if (i >= p.n) { return; }
     let o = broadcast_offsets(i);
     oi[i] = binary_i32(ai[o.x], bi[o.y]);
+}
+
+@compute @workgroup_size(WG)
+fn binary_u32_grid(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let q = grid_offsets(wid, lid);
+    if (q.w >= g.d2) { return; }
+    ou[q.x] = binary_u32(au[q.y], bu[q.z]);
 }
 
 @compute @workgroup_size(WG)

@@ -28,6 +28,28 @@ struct Params {
 
 const WG: u32 = 256u;
 
+// copy_x32 over at most three dims laid onto the dispatch grid (x in WG
+// chunks, y, z): no per-element index arithmetic, no loop (see elementwise.wgsl).
+struct GridParams {
+    d2: u32,
+    d1: u32,
+    d0: u32,
+    src_base: i32,
+    src_strides: vec4<i32>, // along (d2, d1, d0)
+    dst_strides: vec4<u32>,
+    dst_base: u32,
+}
+@group(0) @binding(0) var<uniform> g: GridParams;
+
+@compute @workgroup_size(WG)
+fn copy_x32_grid(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let c = wid.x * WG + lid.x;
+    if (c >= g.d2) { return; }
+    let s = g.src_base + i32(c) * g.src_strides.x + i32(wid.y) * g.src_strides.y + i32(wid.z) * g.src_strides.z;
+    let d = g.dst_base + c * g.dst_strides.x + wid.y * g.dst_strides.y + wid.z * g.dst_strides.z;
+    dst[d] = src[u32(s)];
+}
+
 fn src_stride(k: u32) -> i32 {
     return p.src_strides[k / 4u][k % 4u];
 }
@@ -41,11 +63,11 @@ fn copy_x32(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     var d = p.dst_base;
     for (var k = p.rank; k > 0u; k = k - 1u) {
         let a = k - 1u;
-        let n = dim_at(p.dims, a);
+        let n = p.dims[a / 4u][a % 4u];
         let c = rem % n;
         rem = rem / n;
         s = s + i32(c) * src_stride(a);
-        d = d + c * dim_at(p.dst_strides, a);
+        d = d + c * p.dst_strides[a / 4u][a % 4u];
     }
     dst[d] = src[u32(s)];
 }
@@ -56,7 +78,7 @@ fn half_for(e: u32) -> u32 {
     var s = p.src_base;
     for (var k = p.rank; k > 0u; k = k - 1u) {
         let a = k - 1u;
-        let n = dim_at(p.dims, a);
+        let n = p.dims[a / 4u][a % 4u];
         var c = rem % n;
         rem = rem / n;
         if (a == p.axis) {

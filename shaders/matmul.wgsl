@@ -32,10 +32,6 @@ struct Params {
 
 override WGX: u32 = 16u;
 
-fn dim_at(v: array<vec4<u32>, 2>, i: u32) -> u32 {
-    return v[i / 4u][i % 4u];
-}
-
 // Element offsets of batch z's A and B matrices (broadcast dims have stride 0).
 fn batch_offsets(z: u32) -> vec2<u32> {
     var rem = z;
@@ -43,218 +39,1443 @@ fn batch_offsets(z: u32) -> vec2<u32> {
     var ob = 0u;
     for (var d = p.batch_rank; d > 0u; d = d - 1u) {
         let i = d - 1u;
-        let s = dim_at(p.batch_dims, i);
+        let s = p.batch_dims[i / 4u][i % 4u];
         let c = rem % s;
         rem = rem / s;
-        oa = oa + c * dim_at(p.a_batch_strides, i);
-        ob = ob + c * dim_at(p.b_batch_strides, i);
+        oa = oa + c * p.a_batch_strides[i / 4u][i % 4u];
+        ob = ob + c * p.b_batch_strides[i / 4u][i % 4u];
     }
     return vec2<u32>(oa, ob);
 }
 
 @compute @workgroup_size(WGX)
-fn matmul_v4_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+fn matmul_v4_r32c8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
     let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 1u;
-    let col0 = (wid.x * WGX + lid.x) * 1u;
+    let row0 = wid.y * 32u;
+    let col0 = (wid.x * WGX + lid.x) * 8u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
-    var acc0_0 = vec4<f32>(0.0);
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
-    }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_v4_r1c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let b_base4 = off.y / 4u;
-    let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 1u;
-    let col0 = (wid.x * WGX + lid.x) * 2u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
-    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
-    var acc0_0 = vec4<f32>(0.0);
-    var acc0_1 = vec4<f32>(0.0);
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let b1 = b4[bk + bc1];
-        let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
-        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
-    }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_v4_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let b_base4 = off.y / 4u;
-    let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 1u;
-    let col0 = (wid.x * WGX + lid.x) * 4u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
+    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
+    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
+    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
+    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
+    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
+    let ar8 = off.x + min(row0 + 8u, p.m - 1u) * p.a_row_stride;
+    let ar9 = off.x + min(row0 + 9u, p.m - 1u) * p.a_row_stride;
+    let ar10 = off.x + min(row0 + 10u, p.m - 1u) * p.a_row_stride;
+    let ar11 = off.x + min(row0 + 11u, p.m - 1u) * p.a_row_stride;
+    let ar12 = off.x + min(row0 + 12u, p.m - 1u) * p.a_row_stride;
+    let ar13 = off.x + min(row0 + 13u, p.m - 1u) * p.a_row_stride;
+    let ar14 = off.x + min(row0 + 14u, p.m - 1u) * p.a_row_stride;
+    let ar15 = off.x + min(row0 + 15u, p.m - 1u) * p.a_row_stride;
+    let ar16 = off.x + min(row0 + 16u, p.m - 1u) * p.a_row_stride;
+    let ar17 = off.x + min(row0 + 17u, p.m - 1u) * p.a_row_stride;
+    let ar18 = off.x + min(row0 + 18u, p.m - 1u) * p.a_row_stride;
+    let ar19 = off.x + min(row0 + 19u, p.m - 1u) * p.a_row_stride;
+    let ar20 = off.x + min(row0 + 20u, p.m - 1u) * p.a_row_stride;
+    let ar21 = off.x + min(row0 + 21u, p.m - 1u) * p.a_row_stride;
+    let ar22 = off.x + min(row0 + 22u, p.m - 1u) * p.a_row_stride;
+    let ar23 = off.x + min(row0 + 23u, p.m - 1u) * p.a_row_stride;
+    let ar24 = off.x + min(row0 + 24u, p.m - 1u) * p.a_row_stride;
+    let ar25 = off.x + min(row0 + 25u, p.m - 1u) * p.a_row_stride;
+    let ar26 = off.x + min(row0 + 26u, p.m - 1u) * p.a_row_stride;
+    let ar27 = off.x + min(row0 + 27u, p.m - 1u) * p.a_row_stride;
+    let ar28 = off.x + min(row0 + 28u, p.m - 1u) * p.a_row_stride;
+    let ar29 = off.x + min(row0 + 29u, p.m - 1u) * p.a_row_stride;
+    let ar30 = off.x + min(row0 + 30u, p.m - 1u) * p.a_row_stride;
+    let ar31 = off.x + min(row0 + 31u, p.m - 1u) * p.a_row_stride;
     let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
     let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
     let bc2 = b_base4 + min(col0 + 2u, p.n4 - 1u);
     let bc3 = b_base4 + min(col0 + 3u, p.n4 - 1u);
+    let bc4 = b_base4 + min(col0 + 4u, p.n4 - 1u);
+    let bc5 = b_base4 + min(col0 + 5u, p.n4 - 1u);
+    let bc6 = b_base4 + min(col0 + 6u, p.n4 - 1u);
+    let bc7 = b_base4 + min(col0 + 7u, p.n4 - 1u);
     var acc0_0 = vec4<f32>(0.0);
     var acc0_1 = vec4<f32>(0.0);
     var acc0_2 = vec4<f32>(0.0);
     var acc0_3 = vec4<f32>(0.0);
+    var acc0_4 = vec4<f32>(0.0);
+    var acc0_5 = vec4<f32>(0.0);
+    var acc0_6 = vec4<f32>(0.0);
+    var acc0_7 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc1_2 = vec4<f32>(0.0);
+    var acc1_3 = vec4<f32>(0.0);
+    var acc1_4 = vec4<f32>(0.0);
+    var acc1_5 = vec4<f32>(0.0);
+    var acc1_6 = vec4<f32>(0.0);
+    var acc1_7 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc2_2 = vec4<f32>(0.0);
+    var acc2_3 = vec4<f32>(0.0);
+    var acc2_4 = vec4<f32>(0.0);
+    var acc2_5 = vec4<f32>(0.0);
+    var acc2_6 = vec4<f32>(0.0);
+    var acc2_7 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    var acc3_2 = vec4<f32>(0.0);
+    var acc3_3 = vec4<f32>(0.0);
+    var acc3_4 = vec4<f32>(0.0);
+    var acc3_5 = vec4<f32>(0.0);
+    var acc3_6 = vec4<f32>(0.0);
+    var acc3_7 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0);
+    var acc4_1 = vec4<f32>(0.0);
+    var acc4_2 = vec4<f32>(0.0);
+    var acc4_3 = vec4<f32>(0.0);
+    var acc4_4 = vec4<f32>(0.0);
+    var acc4_5 = vec4<f32>(0.0);
+    var acc4_6 = vec4<f32>(0.0);
+    var acc4_7 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0);
+    var acc5_1 = vec4<f32>(0.0);
+    var acc5_2 = vec4<f32>(0.0);
+    var acc5_3 = vec4<f32>(0.0);
+    var acc5_4 = vec4<f32>(0.0);
+    var acc5_5 = vec4<f32>(0.0);
+    var acc5_6 = vec4<f32>(0.0);
+    var acc5_7 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0);
+    var acc6_1 = vec4<f32>(0.0);
+    var acc6_2 = vec4<f32>(0.0);
+    var acc6_3 = vec4<f32>(0.0);
+    var acc6_4 = vec4<f32>(0.0);
+    var acc6_5 = vec4<f32>(0.0);
+    var acc6_6 = vec4<f32>(0.0);
+    var acc6_7 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0);
+    var acc7_1 = vec4<f32>(0.0);
+    var acc7_2 = vec4<f32>(0.0);
+    var acc7_3 = vec4<f32>(0.0);
+    var acc7_4 = vec4<f32>(0.0);
+    var acc7_5 = vec4<f32>(0.0);
+    var acc7_6 = vec4<f32>(0.0);
+    var acc7_7 = vec4<f32>(0.0);
+    var acc8_0 = vec4<f32>(0.0);
+    var acc8_1 = vec4<f32>(0.0);
+    var acc8_2 = vec4<f32>(0.0);
+    var acc8_3 = vec4<f32>(0.0);
+    var acc8_4 = vec4<f32>(0.0);
+    var acc8_5 = vec4<f32>(0.0);
+    var acc8_6 = vec4<f32>(0.0);
+    var acc8_7 = vec4<f32>(0.0);
+    var acc9_0 = vec4<f32>(0.0);
+    var acc9_1 = vec4<f32>(0.0);
+    var acc9_2 = vec4<f32>(0.0);
+    var acc9_3 = vec4<f32>(0.0);
+    var acc9_4 = vec4<f32>(0.0);
+    var acc9_5 = vec4<f32>(0.0);
+    var acc9_6 = vec4<f32>(0.0);
+    var acc9_7 = vec4<f32>(0.0);
+    var acc10_0 = vec4<f32>(0.0);
+    var acc10_1 = vec4<f32>(0.0);
+    var acc10_2 = vec4<f32>(0.0);
+    var acc10_3 = vec4<f32>(0.0);
+    var acc10_4 = vec4<f32>(0.0);
+    var acc10_5 = vec4<f32>(0.0);
+    var acc10_6 = vec4<f32>(0.0);
+    var acc10_7 = vec4<f32>(0.0);
+    var acc11_0 = vec4<f32>(0.0);
+    var acc11_1 = vec4<f32>(0.0);
+    var acc11_2 = vec4<f32>(0.0);
+    var acc11_3 = vec4<f32>(0.0);
+    var acc11_4 = vec4<f32>(0.0);
+    var acc11_5 = vec4<f32>(0.0);
+    var acc11_6 = vec4<f32>(0.0);
+    var acc11_7 = vec4<f32>(0.0);
+    var acc12_0 = vec4<f32>(0.0);
+    var acc12_1 = vec4<f32>(0.0);
+    var acc12_2 = vec4<f32>(0.0);
+    var acc12_3 = vec4<f32>(0.0);
+    var acc12_4 = vec4<f32>(0.0);
+    var acc12_5 = vec4<f32>(0.0);
+    var acc12_6 = vec4<f32>(0.0);
+    var acc12_7 = vec4<f32>(0.0);
+    var acc13_0 = vec4<f32>(0.0);
+    var acc13_1 = vec4<f32>(0.0);
+    var acc13_2 = vec4<f32>(0.0);
+    var acc13_3 = vec4<f32>(0.0);
+    var acc13_4 = vec4<f32>(0.0);
+    var acc13_5 = vec4<f32>(0.0);
+    var acc13_6 = vec4<f32>(0.0);
+    var acc13_7 = vec4<f32>(0.0);
+    var acc14_0 = vec4<f32>(0.0);
+    var acc14_1 = vec4<f32>(0.0);
+    var acc14_2 = vec4<f32>(0.0);
+    var acc14_3 = vec4<f32>(0.0);
+    var acc14_4 = vec4<f32>(0.0);
+    var acc14_5 = vec4<f32>(0.0);
+    var acc14_6 = vec4<f32>(0.0);
+    var acc14_7 = vec4<f32>(0.0);
+    var acc15_0 = vec4<f32>(0.0);
+    var acc15_1 = vec4<f32>(0.0);
+    var acc15_2 = vec4<f32>(0.0);
+    var acc15_3 = vec4<f32>(0.0);
+    var acc15_4 = vec4<f32>(0.0);
+    var acc15_5 = vec4<f32>(0.0);
+    var acc15_6 = vec4<f32>(0.0);
+    var acc15_7 = vec4<f32>(0.0);
+    var acc16_0 = vec4<f32>(0.0);
+    var acc16_1 = vec4<f32>(0.0);
+    var acc16_2 = vec4<f32>(0.0);
+    var acc16_3 = vec4<f32>(0.0);
+    var acc16_4 = vec4<f32>(0.0);
+    var acc16_5 = vec4<f32>(0.0);
+    var acc16_6 = vec4<f32>(0.0);
+    var acc16_7 = vec4<f32>(0.0);
+    var acc17_0 = vec4<f32>(0.0);
+    var acc17_1 = vec4<f32>(0.0);
+    var acc17_2 = vec4<f32>(0.0);
+    var acc17_3 = vec4<f32>(0.0);
+    var acc17_4 = vec4<f32>(0.0);
+    var acc17_5 = vec4<f32>(0.0);
+    var acc17_6 = vec4<f32>(0.0);
+    var acc17_7 = vec4<f32>(0.0);
+    var acc18_0 = vec4<f32>(0.0);
+    var acc18_1 = vec4<f32>(0.0);
+    var acc18_2 = vec4<f32>(0.0);
+    var acc18_3 = vec4<f32>(0.0);
+    var acc18_4 = vec4<f32>(0.0);
+    var acc18_5 = vec4<f32>(0.0);
+    var acc18_6 = vec4<f32>(0.0);
+    var acc18_7 = vec4<f32>(0.0);
+    var acc19_0 = vec4<f32>(0.0);
+    var acc19_1 = vec4<f32>(0.0);
+    var acc19_2 = vec4<f32>(0.0);
+    var acc19_3 = vec4<f32>(0.0);
+    var acc19_4 = vec4<f32>(0.0);
+    var acc19_5 = vec4<f32>(0.0);
+    var acc19_6 = vec4<f32>(0.0);
+    var acc19_7 = vec4<f32>(0.0);
+    var acc20_0 = vec4<f32>(0.0);
+    var acc20_1 = vec4<f32>(0.0);
+    var acc20_2 = vec4<f32>(0.0);
+    var acc20_3 = vec4<f32>(0.0);
+    var acc20_4 = vec4<f32>(0.0);
+    var acc20_5 = vec4<f32>(0.0);
+    var acc20_6 = vec4<f32>(0.0);
+    var acc20_7 = vec4<f32>(0.0);
+    var acc21_0 = vec4<f32>(0.0);
+    var acc21_1 = vec4<f32>(0.0);
+    var acc21_2 = vec4<f32>(0.0);
+    var acc21_3 = vec4<f32>(0.0);
+    var acc21_4 = vec4<f32>(0.0);
+    var acc21_5 = vec4<f32>(0.0);
+    var acc21_6 = vec4<f32>(0.0);
+    var acc21_7 = vec4<f32>(0.0);
+    var acc22_0 = vec4<f32>(0.0);
+    var acc22_1 = vec4<f32>(0.0);
+    var acc22_2 = vec4<f32>(0.0);
+    var acc22_3 = vec4<f32>(0.0);
+    var acc22_4 = vec4<f32>(0.0);
+    var acc22_5 = vec4<f32>(0.0);
+    var acc22_6 = vec4<f32>(0.0);
+    var acc22_7 = vec4<f32>(0.0);
+    var acc23_0 = vec4<f32>(0.0);
+    var acc23_1 = vec4<f32>(0.0);
+    var acc23_2 = vec4<f32>(0.0);
+    var acc23_3 = vec4<f32>(0.0);
+    var acc23_4 = vec4<f32>(0.0);
+    var acc23_5 = vec4<f32>(0.0);
+    var acc23_6 = vec4<f32>(0.0);
+    var acc23_7 = vec4<f32>(0.0);
+    var acc24_0 = vec4<f32>(0.0);
+    var acc24_1 = vec4<f32>(0.0);
+    var acc24_2 = vec4<f32>(0.0);
+    var acc24_3 = vec4<f32>(0.0);
+    var acc24_4 = vec4<f32>(0.0);
+    var acc24_5 = vec4<f32>(0.0);
+    var acc24_6 = vec4<f32>(0.0);
+    var acc24_7 = vec4<f32>(0.0);
+    var acc25_0 = vec4<f32>(0.0);
+    var acc25_1 = vec4<f32>(0.0);
+    var acc25_2 = vec4<f32>(0.0);
+    var acc25_3 = vec4<f32>(0.0);
+    var acc25_4 = vec4<f32>(0.0);
+    var acc25_5 = vec4<f32>(0.0);
+    var acc25_6 = vec4<f32>(0.0);
+    var acc25_7 = vec4<f32>(0.0);
+    var acc26_0 = vec4<f32>(0.0);
+    var acc26_1 = vec4<f32>(0.0);
+    var acc26_2 = vec4<f32>(0.0);
+    var acc26_3 = vec4<f32>(0.0);
+    var acc26_4 = vec4<f32>(0.0);
+    var acc26_5 = vec4<f32>(0.0);
+    var acc26_6 = vec4<f32>(0.0);
+    var acc26_7 = vec4<f32>(0.0);
+    var acc27_0 = vec4<f32>(0.0);
+    var acc27_1 = vec4<f32>(0.0);
+    var acc27_2 = vec4<f32>(0.0);
+    var acc27_3 = vec4<f32>(0.0);
+    var acc27_4 = vec4<f32>(0.0);
+    var acc27_5 = vec4<f32>(0.0);
+    var acc27_6 = vec4<f32>(0.0);
+    var acc27_7 = vec4<f32>(0.0);
+    var acc28_0 = vec4<f32>(0.0);
+    var acc28_1 = vec4<f32>(0.0);
+    var acc28_2 = vec4<f32>(0.0);
+    var acc28_3 = vec4<f32>(0.0);
+    var acc28_4 = vec4<f32>(0.0);
+    var acc28_5 = vec4<f32>(0.0);
+    var acc28_6 = vec4<f32>(0.0);
+    var acc28_7 = vec4<f32>(0.0);
+    var acc29_0 = vec4<f32>(0.0);
+    var acc29_1 = vec4<f32>(0.0);
+    var acc29_2 = vec4<f32>(0.0);
+    var acc29_3 = vec4<f32>(0.0);
+    var acc29_4 = vec4<f32>(0.0);
+    var acc29_5 = vec4<f32>(0.0);
+    var acc29_6 = vec4<f32>(0.0);
+    var acc29_7 = vec4<f32>(0.0);
+    var acc30_0 = vec4<f32>(0.0);
+    var acc30_1 = vec4<f32>(0.0);
+    var acc30_2 = vec4<f32>(0.0);
+    var acc30_3 = vec4<f32>(0.0);
+    var acc30_4 = vec4<f32>(0.0);
+    var acc30_5 = vec4<f32>(0.0);
+    var acc30_6 = vec4<f32>(0.0);
+    var acc30_7 = vec4<f32>(0.0);
+    var acc31_0 = vec4<f32>(0.0);
+    var acc31_1 = vec4<f32>(0.0);
+    var acc31_2 = vec4<f32>(0.0);
+    var acc31_3 = vec4<f32>(0.0);
+    var acc31_4 = vec4<f32>(0.0);
+    var acc31_5 = vec4<f32>(0.0);
+    var acc31_6 = vec4<f32>(0.0);
+    var acc31_7 = vec4<f32>(0.0);
     for (var k = 0u; k < p.k; k = k + 1u) {
         let ak = k * p.a_k_stride;
         let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let b1 = b4[bk + bc1];
-        let b2 = b4[bk + bc2];
-        let b3 = b4[bk + bc3];
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let bv2 = b4[bk + bc2];
+        let bv3 = b4[bk + bc3];
+        let bv4 = b4[bk + bc4];
+        let bv5 = b4[bk + bc5];
+        let bv6 = b4[bk + bc6];
+        let bv7 = b4[bk + bc7];
         let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        acc0_2 = fma(a0, b2, acc0_2);
-        acc0_3 = fma(a0, b3, acc0_3);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
+        acc0_4 = fma(a0, bv4, acc0_4);
+        acc0_5 = fma(a0, bv5, acc0_5);
+        acc0_6 = fma(a0, bv6, acc0_6);
+        acc0_7 = fma(a0, bv7, acc0_7);
+        let a1 = vec4<f32>(a[ar1 + ak]);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
+        acc1_4 = fma(a1, bv4, acc1_4);
+        acc1_5 = fma(a1, bv5, acc1_5);
+        acc1_6 = fma(a1, bv6, acc1_6);
+        acc1_7 = fma(a1, bv7, acc1_7);
+        let a2 = vec4<f32>(a[ar2 + ak]);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
+        acc2_4 = fma(a2, bv4, acc2_4);
+        acc2_5 = fma(a2, bv5, acc2_5);
+        acc2_6 = fma(a2, bv6, acc2_6);
+        acc2_7 = fma(a2, bv7, acc2_7);
+        let a3 = vec4<f32>(a[ar3 + ak]);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
+        acc3_4 = fma(a3, bv4, acc3_4);
+        acc3_5 = fma(a3, bv5, acc3_5);
+        acc3_6 = fma(a3, bv6, acc3_6);
+        acc3_7 = fma(a3, bv7, acc3_7);
+        let a4 = vec4<f32>(a[ar4 + ak]);
+        acc4_0 = fma(a4, bv0, acc4_0);
+        acc4_1 = fma(a4, bv1, acc4_1);
+        acc4_2 = fma(a4, bv2, acc4_2);
+        acc4_3 = fma(a4, bv3, acc4_3);
+        acc4_4 = fma(a4, bv4, acc4_4);
+        acc4_5 = fma(a4, bv5, acc4_5);
+        acc4_6 = fma(a4, bv6, acc4_6);
+        acc4_7 = fma(a4, bv7, acc4_7);
+        let a5 = vec4<f32>(a[ar5 + ak]);
+        acc5_0 = fma(a5, bv0, acc5_0);
+        acc5_1 = fma(a5, bv1, acc5_1);
+        acc5_2 = fma(a5, bv2, acc5_2);
+        acc5_3 = fma(a5, bv3, acc5_3);
+        acc5_4 = fma(a5, bv4, acc5_4);
+        acc5_5 = fma(a5, bv5, acc5_5);
+        acc5_6 = fma(a5, bv6, acc5_6);
+        acc5_7 = fma(a5, bv7, acc5_7);
+        let a6 = vec4<f32>(a[ar6 + ak]);
+        acc6_0 = fma(a6, bv0, acc6_0);
+        acc6_1 = fma(a6, bv1, acc6_1);
+        acc6_2 = fma(a6, bv2, acc6_2);
+        acc6_3 = fma(a6, bv3, acc6_3);
+        acc6_4 = fma(a6, bv4, acc6_4);
+        acc6_5 = fma(a6, bv5, acc6_5);
+        acc6_6 = fma(a6, bv6, acc6_6);
+        acc6_7 = fma(a6, bv7, acc6_7);
+        let a7 = vec4<f32>(a[ar7 + ak]);
+        acc7_0 = fma(a7, bv0, acc7_0);
+        acc7_1 = fma(a7, bv1, acc7_1);
+        acc7_2 = fma(a7, bv2, acc7_2);
+        acc7_3 = fma(a7, bv3, acc7_3);
+        acc7_4 = fma(a7, bv4, acc7_4);
+        acc7_5 = fma(a7, bv5, acc7_5);
+        acc7_6 = fma(a7, bv6, acc7_6);
+        acc7_7 = fma(a7, bv7, acc7_7);
+        let a8 = vec4<f32>(a[ar8 + ak]);
+        acc8_0 = fma(a8, bv0, acc8_0);
+        acc8_1 = fma(a8, bv1, acc8_1);
+        acc8_2 = fma(a8, bv2, acc8_2);
+        acc8_3 = fma(a8, bv3, acc8_3);
+        acc8_4 = fma(a8, bv4, acc8_4);
+        acc8_5 = fma(a8, bv5, acc8_5);
+        acc8_6 = fma(a8, bv6, acc8_6);
+        acc8_7 = fma(a8, bv7, acc8_7);
+        let a9 = vec4<f32>(a[ar9 + ak]);
+        acc9_0 = fma(a9, bv0, acc9_0);
+        acc9_1 = fma(a9, bv1, acc9_1);
+        acc9_2 = fma(a9, bv2, acc9_2);
+        acc9_3 = fma(a9, bv3, acc9_3);
+        acc9_4 = fma(a9, bv4, acc9_4);
+        acc9_5 = fma(a9, bv5, acc9_5);
+        acc9_6 = fma(a9, bv6, acc9_6);
+        acc9_7 = fma(a9, bv7, acc9_7);
+        let a10 = vec4<f32>(a[ar10 + ak]);
+        acc10_0 = fma(a10, bv0, acc10_0);
+        acc10_1 = fma(a10, bv1, acc10_1);
+        acc10_2 = fma(a10, bv2, acc10_2);
+        acc10_3 = fma(a10, bv3, acc10_3);
+        acc10_4 = fma(a10, bv4, acc10_4);
+        acc10_5 = fma(a10, bv5, acc10_5);
+        acc10_6 = fma(a10, bv6, acc10_6);
+        acc10_7 = fma(a10, bv7, acc10_7);
+        let a11 = vec4<f32>(a[ar11 + ak]);
+        acc11_0 = fma(a11, bv0, acc11_0);
+        acc11_1 = fma(a11, bv1, acc11_1);
+        acc11_2 = fma(a11, bv2, acc11_2);
+        acc11_3 = fma(a11, bv3, acc11_3);
+        acc11_4 = fma(a11, bv4, acc11_4);
+        acc11_5 = fma(a11, bv5, acc11_5);
+        acc11_6 = fma(a11, bv6, acc11_6);
+        acc11_7 = fma(a11, bv7, acc11_7);
+        let a12 = vec4<f32>(a[ar12 + ak]);
+        acc12_0 = fma(a12, bv0, acc12_0);
+        acc12_1 = fma(a12, bv1, acc12_1);
+        acc12_2 = fma(a12, bv2, acc12_2);
+        acc12_3 = fma(a12, bv3, acc12_3);
+        acc12_4 = fma(a12, bv4, acc12_4);
+        acc12_5 = fma(a12, bv5, acc12_5);
+        acc12_6 = fma(a12, bv6, acc12_6);
+        acc12_7 = fma(a12, bv7, acc12_7);
+        let a13 = vec4<f32>(a[ar13 + ak]);
+        acc13_0 = fma(a13, bv0, acc13_0);
+        acc13_1 = fma(a13, bv1, acc13_1);
+        acc13_2 = fma(a13, bv2, acc13_2);
+        acc13_3 = fma(a13, bv3, acc13_3);
+        acc13_4 = fma(a13, bv4, acc13_4);
+        acc13_5 = fma(a13, bv5, acc13_5);
+        acc13_6 = fma(a13, bv6, acc13_6);
+        acc13_7 = fma(a13, bv7, acc13_7);
+        let a14 = vec4<f32>(a[ar14 + ak]);
+        acc14_0 = fma(a14, bv0, acc14_0);
+        acc14_1 = fma(a14, bv1, acc14_1);
+        acc14_2 = fma(a14, bv2, acc14_2);
+        acc14_3 = fma(a14, bv3, acc14_3);
+        acc14_4 = fma(a14, bv4, acc14_4);
+        acc14_5 = fma(a14, bv5, acc14_5);
+        acc14_6 = fma(a14, bv6, acc14_6);
+        acc14_7 = fma(a14, bv7, acc14_7);
+        let a15 = vec4<f32>(a[ar15 + ak]);
+        acc15_0 = fma(a15, bv0, acc15_0);
+        acc15_1 = fma(a15, bv1, acc15_1);
+        acc15_2 = fma(a15, bv2, acc15_2);
+        acc15_3 = fma(a15, bv3, acc15_3);
+        acc15_4 = fma(a15, bv4, acc15_4);
+        acc15_5 = fma(a15, bv5, acc15_5);
+        acc15_6 = fma(a15, bv6, acc15_6);
+        acc15_7 = fma(a15, bv7, acc15_7);
+        let a16 = vec4<f32>(a[ar16 + ak]);
+        acc16_0 = fma(a16, bv0, acc16_0);
+        acc16_1 = fma(a16, bv1, acc16_1);
+        acc16_2 = fma(a16, bv2, acc16_2);
+        acc16_3 = fma(a16, bv3, acc16_3);
+        acc16_4 = fma(a16, bv4, acc16_4);
+        acc16_5 = fma(a16, bv5, acc16_5);
+        acc16_6 = fma(a16, bv6, acc16_6);
+        acc16_7 = fma(a16, bv7, acc16_7);
+        let a17 = vec4<f32>(a[ar17 + ak]);
+        acc17_0 = fma(a17, bv0, acc17_0);
+        acc17_1 = fma(a17, bv1, acc17_1);
+        acc17_2 = fma(a17, bv2, acc17_2);
+        acc17_3 = fma(a17, bv3, acc17_3);
+        acc17_4 = fma(a17, bv4, acc17_4);
+        acc17_5 = fma(a17, bv5, acc17_5);
+        acc17_6 = fma(a17, bv6, acc17_6);
+        acc17_7 = fma(a17, bv7, acc17_7);
+        let a18 = vec4<f32>(a[ar18 + ak]);
+        acc18_0 = fma(a18, bv0, acc18_0);
+        acc18_1 = fma(a18, bv1, acc18_1);
+        acc18_2 = fma(a18, bv2, acc18_2);
+        acc18_3 = fma(a18, bv3, acc18_3);
+        acc18_4 = fma(a18, bv4, acc18_4);
+        acc18_5 = fma(a18, bv5, acc18_5);
+        acc18_6 = fma(a18, bv6, acc18_6);
+        acc18_7 = fma(a18, bv7, acc18_7);
+        let a19 = vec4<f32>(a[ar19 + ak]);
+        acc19_0 = fma(a19, bv0, acc19_0);
+        acc19_1 = fma(a19, bv1, acc19_1);
+        acc19_2 = fma(a19, bv2, acc19_2);
+        acc19_3 = fma(a19, bv3, acc19_3);
+        acc19_4 = fma(a19, bv4, acc19_4);
+        acc19_5 = fma(a19, bv5, acc19_5);
+        acc19_6 = fma(a19, bv6, acc19_6);
+        acc19_7 = fma(a19, bv7, acc19_7);
+        let a20 = vec4<f32>(a[ar20 + ak]);
+        acc20_0 = fma(a20, bv0, acc20_0);
+        acc20_1 = fma(a20, bv1, acc20_1);
+        acc20_2 = fma(a20, bv2, acc20_2);
+        acc20_3 = fma(a20, bv3, acc20_3);
+        acc20_4 = fma(a20, bv4, acc20_4);
+        acc20_5 = fma(a20, bv5, acc20_5);
+        acc20_6 = fma(a20, bv6, acc20_6);
+        acc20_7 = fma(a20, bv7, acc20_7);
+        let a21 = vec4<f32>(a[ar21 + ak]);
+        acc21_0 = fma(a21, bv0, acc21_0);
+        acc21_1 = fma(a21, bv1, acc21_1);
+        acc21_2 = fma(a21, bv2, acc21_2);
+        acc21_3 = fma(a21, bv3, acc21_3);
+        acc21_4 = fma(a21, bv4, acc21_4);
+        acc21_5 = fma(a21, bv5, acc21_5);
+        acc21_6 = fma(a21, bv6, acc21_6);
+        acc21_7 = fma(a21, bv7, acc21_7);
+        let a22 = vec4<f32>(a[ar22 + ak]);
+        acc22_0 = fma(a22, bv0, acc22_0);
+        acc22_1 = fma(a22, bv1, acc22_1);
+        acc22_2 = fma(a22, bv2, acc22_2);
+        acc22_3 = fma(a22, bv3, acc22_3);
+        acc22_4 = fma(a22, bv4, acc22_4);
+        acc22_5 = fma(a22, bv5, acc22_5);
+        acc22_6 = fma(a22, bv6, acc22_6);
+        acc22_7 = fma(a22, bv7, acc22_7);
+        let a23 = vec4<f32>(a[ar23 + ak]);
+        acc23_0 = fma(a23, bv0, acc23_0);
+        acc23_1 = fma(a23, bv1, acc23_1);
+        acc23_2 = fma(a23, bv2, acc23_2);
+        acc23_3 = fma(a23, bv3, acc23_3);
+        acc23_4 = fma(a23, bv4, acc23_4);
+        acc23_5 = fma(a23, bv5, acc23_5);
+        acc23_6 = fma(a23, bv6, acc23_6);
+        acc23_7 = fma(a23, bv7, acc23_7);
+        let a24 = vec4<f32>(a[ar24 + ak]);
+        acc24_0 = fma(a24, bv0, acc24_0);
+        acc24_1 = fma(a24, bv1, acc24_1);
+        acc24_2 = fma(a24, bv2, acc24_2);
+        acc24_3 = fma(a24, bv3, acc24_3);
+        acc24_4 = fma(a24, bv4, acc24_4);
+        acc24_5 = fma(a24, bv5, acc24_5);
+        acc24_6 = fma(a24, bv6, acc24_6);
+        acc24_7 = fma(a24, bv7, acc24_7);
+        let a25 = vec4<f32>(a[ar25 + ak]);
+        acc25_0 = fma(a25, bv0, acc25_0);
+        acc25_1 = fma(a25, bv1, acc25_1);
+        acc25_2 = fma(a25, bv2, acc25_2);
+        acc25_3 = fma(a25, bv3, acc25_3);
+        acc25_4 = fma(a25, bv4, acc25_4);
+        acc25_5 = fma(a25, bv5, acc25_5);
+        acc25_6 = fma(a25, bv6, acc25_6);
+        acc25_7 = fma(a25, bv7, acc25_7);
+        let a26 = vec4<f32>(a[ar26 + ak]);
+        acc26_0 = fma(a26, bv0, acc26_0);
+        acc26_1 = fma(a26, bv1, acc26_1);
+        acc26_2 = fma(a26, bv2, acc26_2);
+        acc26_3 = fma(a26, bv3, acc26_3);
+        acc26_4 = fma(a26, bv4, acc26_4);
+        acc26_5 = fma(a26, bv5, acc26_5);
+        acc26_6 = fma(a26, bv6, acc26_6);
+        acc26_7 = fma(a26, bv7, acc26_7);
+        let a27 = vec4<f32>(a[ar27 + ak]);
+        acc27_0 = fma(a27, bv0, acc27_0);
+        acc27_1 = fma(a27, bv1, acc27_1);
+        acc27_2 = fma(a27, bv2, acc27_2);
+        acc27_3 = fma(a27, bv3, acc27_3);
+        acc27_4 = fma(a27, bv4, acc27_4);
+        acc27_5 = fma(a27, bv5, acc27_5);
+        acc27_6 = fma(a27, bv6, acc27_6);
+        acc27_7 = fma(a27, bv7, acc27_7);
+        let a28 = vec4<f32>(a[ar28 + ak]);
+        acc28_0 = fma(a28, bv0, acc28_0);
+        acc28_1 = fma(a28, bv1, acc28_1);
+        acc28_2 = fma(a28, bv2, acc28_2);
+        acc28_3 = fma(a28, bv3, acc28_3);
+        acc28_4 = fma(a28, bv4, acc28_4);
+        acc28_5 = fma(a28, bv5, acc28_5);
+        acc28_6 = fma(a28, bv6, acc28_6);
+        acc28_7 = fma(a28, bv7, acc28_7);
+        let a29 = vec4<f32>(a[ar29 + ak]);
+        acc29_0 = fma(a29, bv0, acc29_0);
+        acc29_1 = fma(a29, bv1, acc29_1);
+        acc29_2 = fma(a29, bv2, acc29_2);
+        acc29_3 = fma(a29, bv3, acc29_3);
+        acc29_4 = fma(a29, bv4, acc29_4);
+        acc29_5 = fma(a29, bv5, acc29_5);
+        acc29_6 = fma(a29, bv6, acc29_6);
+        acc29_7 = fma(a29, bv7, acc29_7);
+        let a30 = vec4<f32>(a[ar30 + ak]);
+        acc30_0 = fma(a30, bv0, acc30_0);
+        acc30_1 = fma(a30, bv1, acc30_1);
+        acc30_2 = fma(a30, bv2, acc30_2);
+        acc30_3 = fma(a30, bv3, acc30_3);
+        acc30_4 = fma(a30, bv4, acc30_4);
+        acc30_5 = fma(a30, bv5, acc30_5);
+        acc30_6 = fma(a30, bv6, acc30_6);
+        acc30_7 = fma(a30, bv7, acc30_7);
+        let a31 = vec4<f32>(a[ar31 + ak]);
+        acc31_0 = fma(a31, bv0, acc31_0);
+        acc31_1 = fma(a31, bv1, acc31_1);
+        acc31_2 = fma(a31, bv2, acc31_2);
+        acc31_3 = fma(a31, bv3, acc31_3);
+        acc31_4 = fma(a31, bv4, acc31_4);
+        acc31_5 = fma(a31, bv5, acc31_5);
+        acc31_6 = fma(a31, bv6, acc31_6);
+        acc31_7 = fma(a31, bv7, acc31_7);
     }
     if (row0 + 0u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
         if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 2u] = acc0_2; }
         if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 3u] = acc0_3; }
-    }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_v4_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let b_base4 = off.y / 4u;
-    let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 4u;
-    let col0 = (wid.x * WGX + lid.x) * 1u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
-    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
-    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
-    var acc0_0 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0);
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        let a1 = vec4<f32>(a[ar1 + ak]);
-        acc1_0 = fma(a1, b0, acc1_0);
-        let a2 = vec4<f32>(a[ar2 + ak]);
-        acc2_0 = fma(a2, b0, acc2_0);
-        let a3 = vec4<f32>(a[ar3 + ak]);
-        acc3_0 = fma(a3, b0, acc3_0);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
-    }
-    if (row0 + 1u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
-    }
-    if (row0 + 2u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
-    }
-    if (row0 + 3u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
-    }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_v4_r4c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let b_base4 = off.y / 4u;
-    let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 4u;
-    let col0 = (wid.x * WGX + lid.x) * 2u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
-    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
-    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
-    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
-    var acc0_0 = vec4<f32>(0.0);
-    var acc0_1 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0);
-    var acc1_1 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0);
-    var acc2_1 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0);
-    var acc3_1 = vec4<f32>(0.0);
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let b1 = b4[bk + bc1];
-        let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        let a1 = vec4<f32>(a[ar1 + ak]);
-        acc1_0 = fma(a1, b0, acc1_0);
-        acc1_1 = fma(a1, b1, acc1_1);
-        let a2 = vec4<f32>(a[ar2 + ak]);
-        acc2_0 = fma(a2, b0, acc2_0);
-        acc2_1 = fma(a2, b1, acc2_1);
-        let a3 = vec4<f32>(a[ar3 + ak]);
-        acc3_0 = fma(a3, b0, acc3_0);
-        acc3_1 = fma(a3, b1, acc3_1);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
-        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 4u] = acc0_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 5u] = acc0_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 6u] = acc0_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 7u] = acc0_7; }
     }
     if (row0 + 1u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 1u] = acc1_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 2u] = acc1_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 3u] = acc1_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 4u] = acc1_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 5u] = acc1_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 6u] = acc1_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 7u] = acc1_7; }
     }
     if (row0 + 2u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 1u] = acc2_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 2u] = acc2_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 3u] = acc2_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 4u] = acc2_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 5u] = acc2_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 6u] = acc2_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 7u] = acc2_7; }
     }
     if (row0 + 3u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 1u] = acc3_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 2u] = acc3_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 3u] = acc3_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 4u] = acc3_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 5u] = acc3_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 6u] = acc3_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 7u] = acc3_7; }
+    }
+    if (row0 + 4u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 0u] = acc4_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 1u] = acc4_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 2u] = acc4_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 3u] = acc4_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 4u] = acc4_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 5u] = acc4_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 6u] = acc4_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 7u] = acc4_7; }
+    }
+    if (row0 + 5u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 0u] = acc5_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 1u] = acc5_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 2u] = acc5_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 3u] = acc5_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 4u] = acc5_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 5u] = acc5_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 6u] = acc5_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 7u] = acc5_7; }
+    }
+    if (row0 + 6u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 0u] = acc6_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 1u] = acc6_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 2u] = acc6_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 3u] = acc6_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 4u] = acc6_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 5u] = acc6_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 6u] = acc6_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 7u] = acc6_7; }
+    }
+    if (row0 + 7u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 0u] = acc7_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 1u] = acc7_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 2u] = acc7_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 3u] = acc7_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 4u] = acc7_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 5u] = acc7_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 6u] = acc7_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 7u] = acc7_7; }
+    }
+    if (row0 + 8u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 0u] = acc8_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 1u] = acc8_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 2u] = acc8_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 3u] = acc8_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 4u] = acc8_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 5u] = acc8_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 6u] = acc8_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 7u] = acc8_7; }
+    }
+    if (row0 + 9u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 0u] = acc9_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 1u] = acc9_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 2u] = acc9_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 3u] = acc9_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 4u] = acc9_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 5u] = acc9_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 6u] = acc9_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 7u] = acc9_7; }
+    }
+    if (row0 + 10u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 0u] = acc10_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 1u] = acc10_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 2u] = acc10_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 3u] = acc10_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 4u] = acc10_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 5u] = acc10_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 6u] = acc10_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 7u] = acc10_7; }
+    }
+    if (row0 + 11u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 0u] = acc11_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 1u] = acc11_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 2u] = acc11_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 3u] = acc11_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 4u] = acc11_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 5u] = acc11_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 6u] = acc11_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 7u] = acc11_7; }
+    }
+    if (row0 + 12u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 0u] = acc12_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 1u] = acc12_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 2u] = acc12_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 3u] = acc12_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 4u] = acc12_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 5u] = acc12_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 6u] = acc12_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 7u] = acc12_7; }
+    }
+    if (row0 + 13u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 0u] = acc13_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 1u] = acc13_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 2u] = acc13_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 3u] = acc13_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 4u] = acc13_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 5u] = acc13_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 6u] = acc13_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 7u] = acc13_7; }
+    }
+    if (row0 + 14u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 0u] = acc14_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 1u] = acc14_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 2u] = acc14_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 3u] = acc14_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 4u] = acc14_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 5u] = acc14_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 6u] = acc14_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 7u] = acc14_7; }
+    }
+    if (row0 + 15u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 0u] = acc15_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 1u] = acc15_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 2u] = acc15_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 3u] = acc15_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 4u] = acc15_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 5u] = acc15_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 6u] = acc15_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 7u] = acc15_7; }
+    }
+    if (row0 + 16u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 0u] = acc16_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 1u] = acc16_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 2u] = acc16_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 3u] = acc16_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 4u] = acc16_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 5u] = acc16_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 6u] = acc16_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 16u) * p.n4 + col0 + 7u] = acc16_7; }
+    }
+    if (row0 + 17u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 0u] = acc17_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 1u] = acc17_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 2u] = acc17_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 3u] = acc17_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 4u] = acc17_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 5u] = acc17_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 6u] = acc17_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 17u) * p.n4 + col0 + 7u] = acc17_7; }
+    }
+    if (row0 + 18u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 0u] = acc18_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 1u] = acc18_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 2u] = acc18_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 3u] = acc18_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 4u] = acc18_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 5u] = acc18_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 6u] = acc18_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 18u) * p.n4 + col0 + 7u] = acc18_7; }
+    }
+    if (row0 + 19u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 0u] = acc19_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 1u] = acc19_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 2u] = acc19_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 3u] = acc19_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 4u] = acc19_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 5u] = acc19_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 6u] = acc19_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 19u) * p.n4 + col0 + 7u] = acc19_7; }
+    }
+    if (row0 + 20u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 0u] = acc20_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 1u] = acc20_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 2u] = acc20_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 3u] = acc20_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 4u] = acc20_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 5u] = acc20_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 6u] = acc20_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 20u) * p.n4 + col0 + 7u] = acc20_7; }
+    }
+    if (row0 + 21u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 0u] = acc21_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 1u] = acc21_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 2u] = acc21_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 3u] = acc21_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 4u] = acc21_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 5u] = acc21_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 6u] = acc21_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 21u) * p.n4 + col0 + 7u] = acc21_7; }
+    }
+    if (row0 + 22u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 0u] = acc22_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 1u] = acc22_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 2u] = acc22_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 3u] = acc22_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 4u] = acc22_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 5u] = acc22_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 6u] = acc22_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 22u) * p.n4 + col0 + 7u] = acc22_7; }
+    }
+    if (row0 + 23u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 0u] = acc23_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 1u] = acc23_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 2u] = acc23_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 3u] = acc23_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 4u] = acc23_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 5u] = acc23_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 6u] = acc23_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 23u) * p.n4 + col0 + 7u] = acc23_7; }
+    }
+    if (row0 + 24u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 0u] = acc24_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 1u] = acc24_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 2u] = acc24_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 3u] = acc24_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 4u] = acc24_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 5u] = acc24_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 6u] = acc24_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 24u) * p.n4 + col0 + 7u] = acc24_7; }
+    }
+    if (row0 + 25u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 0u] = acc25_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 1u] = acc25_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 2u] = acc25_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 3u] = acc25_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 4u] = acc25_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 5u] = acc25_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 6u] = acc25_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 25u) * p.n4 + col0 + 7u] = acc25_7; }
+    }
+    if (row0 + 26u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 0u] = acc26_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 1u] = acc26_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 2u] = acc26_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 3u] = acc26_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 4u] = acc26_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 5u] = acc26_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 6u] = acc26_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 26u) * p.n4 + col0 + 7u] = acc26_7; }
+    }
+    if (row0 + 27u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 0u] = acc27_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 1u] = acc27_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 2u] = acc27_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 3u] = acc27_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 4u] = acc27_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 5u] = acc27_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 6u] = acc27_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 27u) * p.n4 + col0 + 7u] = acc27_7; }
+    }
+    if (row0 + 28u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 0u] = acc28_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 1u] = acc28_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 2u] = acc28_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 3u] = acc28_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 4u] = acc28_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 5u] = acc28_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 6u] = acc28_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 28u) * p.n4 + col0 + 7u] = acc28_7; }
+    }
+    if (row0 + 29u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 0u] = acc29_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 1u] = acc29_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 2u] = acc29_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 3u] = acc29_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 4u] = acc29_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 5u] = acc29_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 6u] = acc29_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 29u) * p.n4 + col0 + 7u] = acc29_7; }
+    }
+    if (row0 + 30u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 0u] = acc30_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 1u] = acc30_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 2u] = acc30_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 3u] = acc30_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 4u] = acc30_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 5u] = acc30_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 6u] = acc30_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 30u) * p.n4 + col0 + 7u] = acc30_7; }
+    }
+    if (row0 + 31u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 0u] = acc31_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 1u] = acc31_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 2u] = acc31_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 3u] = acc31_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 4u] = acc31_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 5u] = acc31_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 6u] = acc31_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 31u) * p.n4 + col0 + 7u] = acc31_7; }
     }
 }
 
 @compute @workgroup_size(WGX)
-fn matmul_v4_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+fn matmul_v4_r16c8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
     let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 4u;
+    let row0 = wid.y * 16u;
+    let col0 = (wid.x * WGX + lid.x) * 8u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
+    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
+    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
+    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
+    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
+    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
+    let ar8 = off.x + min(row0 + 8u, p.m - 1u) * p.a_row_stride;
+    let ar9 = off.x + min(row0 + 9u, p.m - 1u) * p.a_row_stride;
+    let ar10 = off.x + min(row0 + 10u, p.m - 1u) * p.a_row_stride;
+    let ar11 = off.x + min(row0 + 11u, p.m - 1u) * p.a_row_stride;
+    let ar12 = off.x + min(row0 + 12u, p.m - 1u) * p.a_row_stride;
+    let ar13 = off.x + min(row0 + 13u, p.m - 1u) * p.a_row_stride;
+    let ar14 = off.x + min(row0 + 14u, p.m - 1u) * p.a_row_stride;
+    let ar15 = off.x + min(row0 + 15u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
+    let bc2 = b_base4 + min(col0 + 2u, p.n4 - 1u);
+    let bc3 = b_base4 + min(col0 + 3u, p.n4 - 1u);
+    let bc4 = b_base4 + min(col0 + 4u, p.n4 - 1u);
+    let bc5 = b_base4 + min(col0 + 5u, p.n4 - 1u);
+    let bc6 = b_base4 + min(col0 + 6u, p.n4 - 1u);
+    let bc7 = b_base4 + min(col0 + 7u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc0_2 = vec4<f32>(0.0);
+    var acc0_3 = vec4<f32>(0.0);
+    var acc0_4 = vec4<f32>(0.0);
+    var acc0_5 = vec4<f32>(0.0);
+    var acc0_6 = vec4<f32>(0.0);
+    var acc0_7 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc1_2 = vec4<f32>(0.0);
+    var acc1_3 = vec4<f32>(0.0);
+    var acc1_4 = vec4<f32>(0.0);
+    var acc1_5 = vec4<f32>(0.0);
+    var acc1_6 = vec4<f32>(0.0);
+    var acc1_7 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc2_2 = vec4<f32>(0.0);
+    var acc2_3 = vec4<f32>(0.0);
+    var acc2_4 = vec4<f32>(0.0);
+    var acc2_5 = vec4<f32>(0.0);
+    var acc2_6 = vec4<f32>(0.0);
+    var acc2_7 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    var acc3_2 = vec4<f32>(0.0);
+    var acc3_3 = vec4<f32>(0.0);
+    var acc3_4 = vec4<f32>(0.0);
+    var acc3_5 = vec4<f32>(0.0);
+    var acc3_6 = vec4<f32>(0.0);
+    var acc3_7 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0);
+    var acc4_1 = vec4<f32>(0.0);
+    var acc4_2 = vec4<f32>(0.0);
+    var acc4_3 = vec4<f32>(0.0);
+    var acc4_4 = vec4<f32>(0.0);
+    var acc4_5 = vec4<f32>(0.0);
+    var acc4_6 = vec4<f32>(0.0);
+    var acc4_7 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0);
+    var acc5_1 = vec4<f32>(0.0);
+    var acc5_2 = vec4<f32>(0.0);
+    var acc5_3 = vec4<f32>(0.0);
+    var acc5_4 = vec4<f32>(0.0);
+    var acc5_5 = vec4<f32>(0.0);
+    var acc5_6 = vec4<f32>(0.0);
+    var acc5_7 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0);
+    var acc6_1 = vec4<f32>(0.0);
+    var acc6_2 = vec4<f32>(0.0);
+    var acc6_3 = vec4<f32>(0.0);
+    var acc6_4 = vec4<f32>(0.0);
+    var acc6_5 = vec4<f32>(0.0);
+    var acc6_6 = vec4<f32>(0.0);
+    var acc6_7 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0);
+    var acc7_1 = vec4<f32>(0.0);
+    var acc7_2 = vec4<f32>(0.0);
+    var acc7_3 = vec4<f32>(0.0);
+    var acc7_4 = vec4<f32>(0.0);
+    var acc7_5 = vec4<f32>(0.0);
+    var acc7_6 = vec4<f32>(0.0);
+    var acc7_7 = vec4<f32>(0.0);
+    var acc8_0 = vec4<f32>(0.0);
+    var acc8_1 = vec4<f32>(0.0);
+    var acc8_2 = vec4<f32>(0.0);
+    var acc8_3 = vec4<f32>(0.0);
+    var acc8_4 = vec4<f32>(0.0);
+    var acc8_5 = vec4<f32>(0.0);
+    var acc8_6 = vec4<f32>(0.0);
+    var acc8_7 = vec4<f32>(0.0);
+    var acc9_0 = vec4<f32>(0.0);
+    var acc9_1 = vec4<f32>(0.0);
+    var acc9_2 = vec4<f32>(0.0);
+    var acc9_3 = vec4<f32>(0.0);
+    var acc9_4 = vec4<f32>(0.0);
+    var acc9_5 = vec4<f32>(0.0);
+    var acc9_6 = vec4<f32>(0.0);
+    var acc9_7 = vec4<f32>(0.0);
+    var acc10_0 = vec4<f32>(0.0);
+    var acc10_1 = vec4<f32>(0.0);
+    var acc10_2 = vec4<f32>(0.0);
+    var acc10_3 = vec4<f32>(0.0);
+    var acc10_4 = vec4<f32>(0.0);
+    var acc10_5 = vec4<f32>(0.0);
+    var acc10_6 = vec4<f32>(0.0);
+    var acc10_7 = vec4<f32>(0.0);
+    var acc11_0 = vec4<f32>(0.0);
+    var acc11_1 = vec4<f32>(0.0);
+    var acc11_2 = vec4<f32>(0.0);
+    var acc11_3 = vec4<f32>(0.0);
+    var acc11_4 = vec4<f32>(0.0);
+    var acc11_5 = vec4<f32>(0.0);
+    var acc11_6 = vec4<f32>(0.0);
+    var acc11_7 = vec4<f32>(0.0);
+    var acc12_0 = vec4<f32>(0.0);
+    var acc12_1 = vec4<f32>(0.0);
+    var acc12_2 = vec4<f32>(0.0);
+    var acc12_3 = vec4<f32>(0.0);
+    var acc12_4 = vec4<f32>(0.0);
+    var acc12_5 = vec4<f32>(0.0);
+    var acc12_6 = vec4<f32>(0.0);
+    var acc12_7 = vec4<f32>(0.0);
+    var acc13_0 = vec4<f32>(0.0);
+    var acc13_1 = vec4<f32>(0.0);
+    var acc13_2 = vec4<f32>(0.0);
+    var acc13_3 = vec4<f32>(0.0);
+    var acc13_4 = vec4<f32>(0.0);
+    var acc13_5 = vec4<f32>(0.0);
+    var acc13_6 = vec4<f32>(0.0);
+    var acc13_7 = vec4<f32>(0.0);
+    var acc14_0 = vec4<f32>(0.0);
+    var acc14_1 = vec4<f32>(0.0);
+    var acc14_2 = vec4<f32>(0.0);
+    var acc14_3 = vec4<f32>(0.0);
+    var acc14_4 = vec4<f32>(0.0);
+    var acc14_5 = vec4<f32>(0.0);
+    var acc14_6 = vec4<f32>(0.0);
+    var acc14_7 = vec4<f32>(0.0);
+    var acc15_0 = vec4<f32>(0.0);
+    var acc15_1 = vec4<f32>(0.0);
+    var acc15_2 = vec4<f32>(0.0);
+    var acc15_3 = vec4<f32>(0.0);
+    var acc15_4 = vec4<f32>(0.0);
+    var acc15_5 = vec4<f32>(0.0);
+    var acc15_6 = vec4<f32>(0.0);
+    var acc15_7 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let bv2 = b4[bk + bc2];
+        let bv3 = b4[bk + bc3];
+        let bv4 = b4[bk + bc4];
+        let bv5 = b4[bk + bc5];
+        let bv6 = b4[bk + bc6];
+        let bv7 = b4[bk + bc7];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
+        acc0_4 = fma(a0, bv4, acc0_4);
+        acc0_5 = fma(a0, bv5, acc0_5);
+        acc0_6 = fma(a0, bv6, acc0_6);
+        acc0_7 = fma(a0, bv7, acc0_7);
+        let a1 = vec4<f32>(a[ar1 + ak]);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
+        acc1_4 = fma(a1, bv4, acc1_4);
+        acc1_5 = fma(a1, bv5, acc1_5);
+        acc1_6 = fma(a1, bv6, acc1_6);
+        acc1_7 = fma(a1, bv7, acc1_7);
+        let a2 = vec4<f32>(a[ar2 + ak]);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
+        acc2_4 = fma(a2, bv4, acc2_4);
+        acc2_5 = fma(a2, bv5, acc2_5);
+        acc2_6 = fma(a2, bv6, acc2_6);
+        acc2_7 = fma(a2, bv7, acc2_7);
+        let a3 = vec4<f32>(a[ar3 + ak]);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
+        acc3_4 = fma(a3, bv4, acc3_4);
+        acc3_5 = fma(a3, bv5, acc3_5);
+        acc3_6 = fma(a3, bv6, acc3_6);
+        acc3_7 = fma(a3, bv7, acc3_7);
+        let a4 = vec4<f32>(a[ar4 + ak]);
+        acc4_0 = fma(a4, bv0, acc4_0);
+        acc4_1 = fma(a4, bv1, acc4_1);
+        acc4_2 = fma(a4, bv2, acc4_2);
+        acc4_3 = fma(a4, bv3, acc4_3);
+        acc4_4 = fma(a4, bv4, acc4_4);
+        acc4_5 = fma(a4, bv5, acc4_5);
+        acc4_6 = fma(a4, bv6, acc4_6);
+        acc4_7 = fma(a4, bv7, acc4_7);
+        let a5 = vec4<f32>(a[ar5 + ak]);
+        acc5_0 = fma(a5, bv0, acc5_0);
+        acc5_1 = fma(a5, bv1, acc5_1);
+        acc5_2 = fma(a5, bv2, acc5_2);
+        acc5_3 = fma(a5, bv3, acc5_3);
+        acc5_4 = fma(a5, bv4, acc5_4);
+        acc5_5 = fma(a5, bv5, acc5_5);
+        acc5_6 = fma(a5, bv6, acc5_6);
+        acc5_7 = fma(a5, bv7, acc5_7);
+        let a6 = vec4<f32>(a[ar6 + ak]);
+        acc6_0 = fma(a6, bv0, acc6_0);
+        acc6_1 = fma(a6, bv1, acc6_1);
+        acc6_2 = fma(a6, bv2, acc6_2);
+        acc6_3 = fma(a6, bv3, acc6_3);
+        acc6_4 = fma(a6, bv4, acc6_4);
+        acc6_5 = fma(a6, bv5, acc6_5);
+        acc6_6 = fma(a6, bv6, acc6_6);
+        acc6_7 = fma(a6, bv7, acc6_7);
+        let a7 = vec4<f32>(a[ar7 + ak]);
+        acc7_0 = fma(a7, bv0, acc7_0);
+        acc7_1 = fma(a7, bv1, acc7_1);
+        acc7_2 = fma(a7, bv2, acc7_2);
+        acc7_3 = fma(a7, bv3, acc7_3);
+        acc7_4 = fma(a7, bv4, acc7_4);
+        acc7_5 = fma(a7, bv5, acc7_5);
+        acc7_6 = fma(a7, bv6, acc7_6);
+        acc7_7 = fma(a7, bv7, acc7_7);
+        let a8 = vec4<f32>(a[ar8 + ak]);
+        acc8_0 = fma(a8, bv0, acc8_0);
+        acc8_1 = fma(a8, bv1, acc8_1);
+        acc8_2 = fma(a8, bv2, acc8_2);
+        acc8_3 = fma(a8, bv3, acc8_3);
+        acc8_4 = fma(a8, bv4, acc8_4);
+        acc8_5 = fma(a8, bv5, acc8_5);
+        acc8_6 = fma(a8, bv6, acc8_6);
+        acc8_7 = fma(a8, bv7, acc8_7);
+        let a9 = vec4<f32>(a[ar9 + ak]);
+        acc9_0 = fma(a9, bv0, acc9_0);
+        acc9_1 = fma(a9, bv1, acc9_1);
+        acc9_2 = fma(a9, bv2, acc9_2);
+        acc9_3 = fma(a9, bv3, acc9_3);
+        acc9_4 = fma(a9, bv4, acc9_4);
+        acc9_5 = fma(a9, bv5, acc9_5);
+        acc9_6 = fma(a9, bv6, acc9_6);
+        acc9_7 = fma(a9, bv7, acc9_7);
+        let a10 = vec4<f32>(a[ar10 + ak]);
+        acc10_0 = fma(a10, bv0, acc10_0);
+        acc10_1 = fma(a10, bv1, acc10_1);
+        acc10_2 = fma(a10, bv2, acc10_2);
+        acc10_3 = fma(a10, bv3, acc10_3);
+        acc10_4 = fma(a10, bv4, acc10_4);
+        acc10_5 = fma(a10, bv5, acc10_5);
+        acc10_6 = fma(a10, bv6, acc10_6);
+        acc10_7 = fma(a10, bv7, acc10_7);
+        let a11 = vec4<f32>(a[ar11 + ak]);
+        acc11_0 = fma(a11, bv0, acc11_0);
+        acc11_1 = fma(a11, bv1, acc11_1);
+        acc11_2 = fma(a11, bv2, acc11_2);
+        acc11_3 = fma(a11, bv3, acc11_3);
+        acc11_4 = fma(a11, bv4, acc11_4);
+        acc11_5 = fma(a11, bv5, acc11_5);
+        acc11_6 = fma(a11, bv6, acc11_6);
+        acc11_7 = fma(a11, bv7, acc11_7);
+        let a12 = vec4<f32>(a[ar12 + ak]);
+        acc12_0 = fma(a12, bv0, acc12_0);
+        acc12_1 = fma(a12, bv1, acc12_1);
+        acc12_2 = fma(a12, bv2, acc12_2);
+        acc12_3 = fma(a12, bv3, acc12_3);
+        acc12_4 = fma(a12, bv4, acc12_4);
+        acc12_5 = fma(a12, bv5, acc12_5);
+        acc12_6 = fma(a12, bv6, acc12_6);
+        acc12_7 = fma(a12, bv7, acc12_7);
+        let a13 = vec4<f32>(a[ar13 + ak]);
+        acc13_0 = fma(a13, bv0, acc13_0);
+        acc13_1 = fma(a13, bv1, acc13_1);
+        acc13_2 = fma(a13, bv2, acc13_2);
+        acc13_3 = fma(a13, bv3, acc13_3);
+        acc13_4 = fma(a13, bv4, acc13_4);
+        acc13_5 = fma(a13, bv5, acc13_5);
+        acc13_6 = fma(a13, bv6, acc13_6);
+        acc13_7 = fma(a13, bv7, acc13_7);
+        let a14 = vec4<f32>(a[ar14 + ak]);
+        acc14_0 = fma(a14, bv0, acc14_0);
+        acc14_1 = fma(a14, bv1, acc14_1);
+        acc14_2 = fma(a14, bv2, acc14_2);
+        acc14_3 = fma(a14, bv3, acc14_3);
+        acc14_4 = fma(a14, bv4, acc14_4);
+        acc14_5 = fma(a14, bv5, acc14_5);
+        acc14_6 = fma(a14, bv6, acc14_6);
+        acc14_7 = fma(a14, bv7, acc14_7);
+        let a15 = vec4<f32>(a[ar15 + ak]);
+        acc15_0 = fma(a15, bv0, acc15_0);
+        acc15_1 = fma(a15, bv1, acc15_1);
+        acc15_2 = fma(a15, bv2, acc15_2);
+        acc15_3 = fma(a15, bv3, acc15_3);
+        acc15_4 = fma(a15, bv4, acc15_4);
+        acc15_5 = fma(a15, bv5, acc15_5);
+        acc15_6 = fma(a15, bv6, acc15_6);
+        acc15_7 = fma(a15, bv7, acc15_7);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 2u] = acc0_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 3u] = acc0_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 4u] = acc0_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 5u] = acc0_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 6u] = acc0_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 7u] = acc0_7; }
+    }
+    if (row0 + 1u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 1u] = acc1_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 2u] = acc1_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 3u] = acc1_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 4u] = acc1_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 5u] = acc1_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 6u] = acc1_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 7u] = acc1_7; }
+    }
+    if (row0 + 2u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 1u] = acc2_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 2u] = acc2_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 3u] = acc2_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 4u] = acc2_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 5u] = acc2_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 6u] = acc2_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 7u] = acc2_7; }
+    }
+    if (row0 + 3u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 1u] = acc3_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 2u] = acc3_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 3u] = acc3_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 4u] = acc3_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 5u] = acc3_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 6u] = acc3_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 7u] = acc3_7; }
+    }
+    if (row0 + 4u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 0u] = acc4_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 1u] = acc4_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 2u] = acc4_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 3u] = acc4_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 4u] = acc4_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 5u] = acc4_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 6u] = acc4_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 7u] = acc4_7; }
+    }
+    if (row0 + 5u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 0u] = acc5_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 1u] = acc5_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 2u] = acc5_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 3u] = acc5_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 4u] = acc5_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 5u] = acc5_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 6u] = acc5_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 7u] = acc5_7; }
+    }
+    if (row0 + 6u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 0u] = acc6_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 1u] = acc6_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 2u] = acc6_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 3u] = acc6_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 4u] = acc6_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 5u] = acc6_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 6u] = acc6_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 7u] = acc6_7; }
+    }
+    if (row0 + 7u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 0u] = acc7_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 1u] = acc7_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 2u] = acc7_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 3u] = acc7_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 4u] = acc7_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 5u] = acc7_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 6u] = acc7_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 7u] = acc7_7; }
+    }
+    if (row0 + 8u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 0u] = acc8_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 1u] = acc8_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 2u] = acc8_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 3u] = acc8_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 4u] = acc8_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 5u] = acc8_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 6u] = acc8_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 7u] = acc8_7; }
+    }
+    if (row0 + 9u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 0u] = acc9_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 1u] = acc9_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 2u] = acc9_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 3u] = acc9_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 4u] = acc9_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 5u] = acc9_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 6u] = acc9_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 7u] = acc9_7; }
+    }
+    if (row0 + 10u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 0u] = acc10_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 1u] = acc10_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 2u] = acc10_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 3u] = acc10_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 4u] = acc10_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 5u] = acc10_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 6u] = acc10_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 7u] = acc10_7; }
+    }
+    if (row0 + 11u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 0u] = acc11_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 1u] = acc11_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 2u] = acc11_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 3u] = acc11_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 4u] = acc11_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 5u] = acc11_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 6u] = acc11_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 7u] = acc11_7; }
+    }
+    if (row0 + 12u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 0u] = acc12_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 1u] = acc12_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 2u] = acc12_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 3u] = acc12_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 4u] = acc12_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 5u] = acc12_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 6u] = acc12_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 7u] = acc12_7; }
+    }
+    if (row0 + 13u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 0u] = acc13_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 1u] = acc13_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 2u] = acc13_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 3u] = acc13_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 4u] = acc13_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 5u] = acc13_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 6u] = acc13_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 7u] = acc13_7; }
+    }
+    if (row0 + 14u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 0u] = acc14_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 1u] = acc14_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 2u] = acc14_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 3u] = acc14_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 4u] = acc14_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 5u] = acc14_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 6u] = acc14_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 7u] = acc14_7; }
+    }
+    if (row0 + 15u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 0u] = acc15_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 1u] = acc15_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 2u] = acc15_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 3u] = acc15_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 4u] = acc15_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 5u] = acc15_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 6u] = acc15_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 7u] = acc15_7; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_v4_r16c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 16u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
     let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
     let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
     let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
+    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
+    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
+    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
+    let ar8 = off.x + min(row0 + 8u, p.m - 1u) * p.a_row_stride;
+    let ar9 = off.x + min(row0 + 9u, p.m - 1u) * p.a_row_stride;
+    let ar10 = off.x + min(row0 + 10u, p.m - 1u) * p.a_row_stride;
+    let ar11 = off.x + min(row0 + 11u, p.m - 1u) * p.a_row_stride;
+    let ar12 = off.x + min(row0 + 12u, p.m - 1u) * p.a_row_stride;
+    let ar13 = off.x + min(row0 + 13u, p.m - 1u) * p.a_row_stride;
+    let ar14 = off.x + min(row0 + 14u, p.m - 1u) * p.a_row_stride;
+    let ar15 = off.x + min(row0 + 15u, p.m - 1u) * p.a_row_stride;
     let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
     let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
     let bc2 = b_base4 + min(col0 + 2u, p.n4 - 1u);
@@ -275,33 +1496,141 @@ fn matmul_v4_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     var acc3_1 = vec4<f32>(0.0);
     var acc3_2 = vec4<f32>(0.0);
     var acc3_3 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0);
+    var acc4_1 = vec4<f32>(0.0);
+    var acc4_2 = vec4<f32>(0.0);
+    var acc4_3 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0);
+    var acc5_1 = vec4<f32>(0.0);
+    var acc5_2 = vec4<f32>(0.0);
+    var acc5_3 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0);
+    var acc6_1 = vec4<f32>(0.0);
+    var acc6_2 = vec4<f32>(0.0);
+    var acc6_3 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0);
+    var acc7_1 = vec4<f32>(0.0);
+    var acc7_2 = vec4<f32>(0.0);
+    var acc7_3 = vec4<f32>(0.0);
+    var acc8_0 = vec4<f32>(0.0);
+    var acc8_1 = vec4<f32>(0.0);
+    var acc8_2 = vec4<f32>(0.0);
+    var acc8_3 = vec4<f32>(0.0);
+    var acc9_0 = vec4<f32>(0.0);
+    var acc9_1 = vec4<f32>(0.0);
+    var acc9_2 = vec4<f32>(0.0);
+    var acc9_3 = vec4<f32>(0.0);
+    var acc10_0 = vec4<f32>(0.0);
+    var acc10_1 = vec4<f32>(0.0);
+    var acc10_2 = vec4<f32>(0.0);
+    var acc10_3 = vec4<f32>(0.0);
+    var acc11_0 = vec4<f32>(0.0);
+    var acc11_1 = vec4<f32>(0.0);
+    var acc11_2 = vec4<f32>(0.0);
+    var acc11_3 = vec4<f32>(0.0);
+    var acc12_0 = vec4<f32>(0.0);
+    var acc12_1 = vec4<f32>(0.0);
+    var acc12_2 = vec4<f32>(0.0);
+    var acc12_3 = vec4<f32>(0.0);
+    var acc13_0 = vec4<f32>(0.0);
+    var acc13_1 = vec4<f32>(0.0);
+    var acc13_2 = vec4<f32>(0.0);
+    var acc13_3 = vec4<f32>(0.0);
+    var acc14_0 = vec4<f32>(0.0);
+    var acc14_1 = vec4<f32>(0.0);
+    var acc14_2 = vec4<f32>(0.0);
+    var acc14_3 = vec4<f32>(0.0);
+    var acc15_0 = vec4<f32>(0.0);
+    var acc15_1 = vec4<f32>(0.0);
+    var acc15_2 = vec4<f32>(0.0);
+    var acc15_3 = vec4<f32>(0.0);
     for (var k = 0u; k < p.k; k = k + 1u) {
         let ak = k * p.a_k_stride;
         let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let b1 = b4[bk + bc1];
-        let b2 = b4[bk + bc2];
-        let b3 = b4[bk + bc3];
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let bv2 = b4[bk + bc2];
+        let bv3 = b4[bk + bc3];
         let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        acc0_2 = fma(a0, b2, acc0_2);
-        acc0_3 = fma(a0, b3, acc0_3);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
         let a1 = vec4<f32>(a[ar1 + ak]);
-        acc1_0 = fma(a1, b0, acc1_0);
-        acc1_1 = fma(a1, b1, acc1_1);
-        acc1_2 = fma(a1, b2, acc1_2);
-        acc1_3 = fma(a1, b3, acc1_3);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
         let a2 = vec4<f32>(a[ar2 + ak]);
-        acc2_0 = fma(a2, b0, acc2_0);
-        acc2_1 = fma(a2, b1, acc2_1);
-        acc2_2 = fma(a2, b2, acc2_2);
-        acc2_3 = fma(a2, b3, acc2_3);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
         let a3 = vec4<f32>(a[ar3 + ak]);
-        acc3_0 = fma(a3, b0, acc3_0);
-        acc3_1 = fma(a3, b1, acc3_1);
-        acc3_2 = fma(a3, b2, acc3_2);
-        acc3_3 = fma(a3, b3, acc3_3);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
+        let a4 = vec4<f32>(a[ar4 + ak]);
+        acc4_0 = fma(a4, bv0, acc4_0);
+        acc4_1 = fma(a4, bv1, acc4_1);
+        acc4_2 = fma(a4, bv2, acc4_2);
+        acc4_3 = fma(a4, bv3, acc4_3);
+        let a5 = vec4<f32>(a[ar5 + ak]);
+        acc5_0 = fma(a5, bv0, acc5_0);
+        acc5_1 = fma(a5, bv1, acc5_1);
+        acc5_2 = fma(a5, bv2, acc5_2);
+        acc5_3 = fma(a5, bv3, acc5_3);
+        let a6 = vec4<f32>(a[ar6 + ak]);
+        acc6_0 = fma(a6, bv0, acc6_0);
+        acc6_1 = fma(a6, bv1, acc6_1);
+        acc6_2 = fma(a6, bv2, acc6_2);
+        acc6_3 = fma(a6, bv3, acc6_3);
+        let a7 = vec4<f32>(a[ar7 + ak]);
+        acc7_0 = fma(a7, bv0, acc7_0);
+        acc7_1 = fma(a7, bv1, acc7_1);
+        acc7_2 = fma(a7, bv2, acc7_2);
+        acc7_3 = fma(a7, bv3, acc7_3);
+        let a8 = vec4<f32>(a[ar8 + ak]);
+        acc8_0 = fma(a8, bv0, acc8_0);
+        acc8_1 = fma(a8, bv1, acc8_1);
+        acc8_2 = fma(a8, bv2, acc8_2);
+        acc8_3 = fma(a8, bv3, acc8_3);
+        let a9 = vec4<f32>(a[ar9 + ak]);
+        acc9_0 = fma(a9, bv0, acc9_0);
+        acc9_1 = fma(a9, bv1, acc9_1);
+        acc9_2 = fma(a9, bv2, acc9_2);
+        acc9_3 = fma(a9, bv3, acc9_3);
+        let a10 = vec4<f32>(a[ar10 + ak]);
+        acc10_0 = fma(a10, bv0, acc10_0);
+        acc10_1 = fma(a10, bv1, acc10_1);
+        acc10_2 = fma(a10, bv2, acc10_2);
+        acc10_3 = fma(a10, bv3, acc10_3);
+        let a11 = vec4<f32>(a[ar11 + ak]);
+        acc11_0 = fma(a11, bv0, acc11_0);
+        acc11_1 = fma(a11, bv1, acc11_1);
+        acc11_2 = fma(a11, bv2, acc11_2);
+        acc11_3 = fma(a11, bv3, acc11_3);
+        let a12 = vec4<f32>(a[ar12 + ak]);
+        acc12_0 = fma(a12, bv0, acc12_0);
+        acc12_1 = fma(a12, bv1, acc12_1);
+        acc12_2 = fma(a12, bv2, acc12_2);
+        acc12_3 = fma(a12, bv3, acc12_3);
+        let a13 = vec4<f32>(a[ar13 + ak]);
+        acc13_0 = fma(a13, bv0, acc13_0);
+        acc13_1 = fma(a13, bv1, acc13_1);
+        acc13_2 = fma(a13, bv2, acc13_2);
+        acc13_3 = fma(a13, bv3, acc13_3);
+        let a14 = vec4<f32>(a[ar14 + ak]);
+        acc14_0 = fma(a14, bv0, acc14_0);
+        acc14_1 = fma(a14, bv1, acc14_1);
+        acc14_2 = fma(a14, bv2, acc14_2);
+        acc14_3 = fma(a14, bv3, acc14_3);
+        let a15 = vec4<f32>(a[ar15 + ak]);
+        acc15_0 = fma(a15, bv0, acc15_0);
+        acc15_1 = fma(a15, bv1, acc15_1);
+        acc15_2 = fma(a15, bv2, acc15_2);
+        acc15_3 = fma(a15, bv3, acc15_3);
     }
     if (row0 + 0u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
@@ -327,175 +1656,77 @@ fn matmul_v4_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
         if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 2u] = acc3_2; }
         if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 3u] = acc3_3; }
     }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_v4_r8c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let b_base4 = off.y / 4u;
-    let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 8u;
-    let col0 = (wid.x * WGX + lid.x) * 1u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
-    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
-    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
-    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
-    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
-    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
-    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
-    var acc0_0 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0);
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        let a1 = vec4<f32>(a[ar1 + ak]);
-        acc1_0 = fma(a1, b0, acc1_0);
-        let a2 = vec4<f32>(a[ar2 + ak]);
-        acc2_0 = fma(a2, b0, acc2_0);
-        let a3 = vec4<f32>(a[ar3 + ak]);
-        acc3_0 = fma(a3, b0, acc3_0);
-        let a4 = vec4<f32>(a[ar4 + ak]);
-        acc4_0 = fma(a4, b0, acc4_0);
-        let a5 = vec4<f32>(a[ar5 + ak]);
-        acc5_0 = fma(a5, b0, acc5_0);
-        let a6 = vec4<f32>(a[ar6 + ak]);
-        acc6_0 = fma(a6, b0, acc6_0);
-        let a7 = vec4<f32>(a[ar7 + ak]);
-        acc7_0 = fma(a7, b0, acc7_0);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
-    }
-    if (row0 + 1u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
-    }
-    if (row0 + 2u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
-    }
-    if (row0 + 3u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
-    }
-    if (row0 + 4u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 0u] = acc4_0; }
-    }
-    if (row0 + 5u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 0u] = acc5_0; }
-    }
-    if (row0 + 6u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 0u] = acc6_0; }
-    }
-    if (row0 + 7u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 0u] = acc7_0; }
-    }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_v4_r8c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let b_base4 = off.y / 4u;
-    let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
-    let row0 = wid.y * 8u;
-    let col0 = (wid.x * WGX + lid.x) * 2u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
-    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
-    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
-    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
-    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
-    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
-    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
-    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
-    var acc0_0 = vec4<f32>(0.0);
-    var acc0_1 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0);
-    var acc1_1 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0);
-    var acc2_1 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0);
-    var acc3_1 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0);
-    var acc4_1 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0);
-    var acc5_1 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0);
-    var acc6_1 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0);
-    var acc7_1 = vec4<f32>(0.0);
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let b1 = b4[bk + bc1];
-        let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        let a1 = vec4<f32>(a[ar1 + ak]);
-        acc1_0 = fma(a1, b0, acc1_0);
-        acc1_1 = fma(a1, b1, acc1_1);
-        let a2 = vec4<f32>(a[ar2 + ak]);
-        acc2_0 = fma(a2, b0, acc2_0);
-        acc2_1 = fma(a2, b1, acc2_1);
-        let a3 = vec4<f32>(a[ar3 + ak]);
-        acc3_0 = fma(a3, b0, acc3_0);
-        acc3_1 = fma(a3, b1, acc3_1);
-        let a4 = vec4<f32>(a[ar4 + ak]);
-        acc4_0 = fma(a4, b0, acc4_0);
-        acc4_1 = fma(a4, b1, acc4_1);
-        let a5 = vec4<f32>(a[ar5 + ak]);
-        acc5_0 = fma(a5, b0, acc5_0);
-        acc5_1 = fma(a5, b1, acc5_1);
-        let a6 = vec4<f32>(a[ar6 + ak]);
-        acc6_0 = fma(a6, b0, acc6_0);
-        acc6_1 = fma(a6, b1, acc6_1);
-        let a7 = vec4<f32>(a[ar7 + ak]);
-        acc7_0 = fma(a7, b0, acc7_0);
-        acc7_1 = fma(a7, b1, acc7_1);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
-        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
-    }
-    if (row0 + 1u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
-        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 1u] = acc1_1; }
-    }
-    if (row0 + 2u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
-        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 1u] = acc2_1; }
-    }
-    if (row0 + 3u < p.m) {
-        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
-        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 1u] = acc3_1; }
-    }
     if (row0 + 4u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 0u] = acc4_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 1u] = acc4_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 2u] = acc4_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 3u] = acc4_3; }
     }
     if (row0 + 5u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 0u] = acc5_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 1u] = acc5_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 2u] = acc5_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 3u] = acc5_3; }
     }
     if (row0 + 6u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 0u] = acc6_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 1u] = acc6_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 2u] = acc6_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 3u] = acc6_3; }
     }
     if (row0 + 7u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 0u] = acc7_0; }
         if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 1u] = acc7_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 2u] = acc7_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 3u] = acc7_3; }
+    }
+    if (row0 + 8u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 0u] = acc8_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 1u] = acc8_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 2u] = acc8_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 8u) * p.n4 + col0 + 3u] = acc8_3; }
+    }
+    if (row0 + 9u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 0u] = acc9_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 1u] = acc9_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 2u] = acc9_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 9u) * p.n4 + col0 + 3u] = acc9_3; }
+    }
+    if (row0 + 10u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 0u] = acc10_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 1u] = acc10_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 2u] = acc10_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 10u) * p.n4 + col0 + 3u] = acc10_3; }
+    }
+    if (row0 + 11u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 0u] = acc11_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 1u] = acc11_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 2u] = acc11_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 11u) * p.n4 + col0 + 3u] = acc11_3; }
+    }
+    if (row0 + 12u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 0u] = acc12_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 1u] = acc12_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 2u] = acc12_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 12u) * p.n4 + col0 + 3u] = acc12_3; }
+    }
+    if (row0 + 13u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 0u] = acc13_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 1u] = acc13_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 2u] = acc13_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 13u) * p.n4 + col0 + 3u] = acc13_3; }
+    }
+    if (row0 + 14u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 0u] = acc14_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 1u] = acc14_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 2u] = acc14_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 14u) * p.n4 + col0 + 3u] = acc14_3; }
+    }
+    if (row0 + 15u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 0u] = acc15_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 1u] = acc15_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 2u] = acc15_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 15u) * p.n4 + col0 + 3u] = acc15_3; }
     }
 }
 
@@ -554,50 +1785,50 @@ fn matmul_v4_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     for (var k = 0u; k < p.k; k = k + 1u) {
         let ak = k * p.a_k_stride;
         let bk = k * b_row4;
-        let b0 = b4[bk + bc0];
-        let b1 = b4[bk + bc1];
-        let b2 = b4[bk + bc2];
-        let b3 = b4[bk + bc3];
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let bv2 = b4[bk + bc2];
+        let bv3 = b4[bk + bc3];
         let a0 = vec4<f32>(a[ar0 + ak]);
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        acc0_2 = fma(a0, b2, acc0_2);
-        acc0_3 = fma(a0, b3, acc0_3);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
         let a1 = vec4<f32>(a[ar1 + ak]);
-        acc1_0 = fma(a1, b0, acc1_0);
-        acc1_1 = fma(a1, b1, acc1_1);
-        acc1_2 = fma(a1, b2, acc1_2);
-        acc1_3 = fma(a1, b3, acc1_3);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
         let a2 = vec4<f32>(a[ar2 + ak]);
-        acc2_0 = fma(a2, b0, acc2_0);
-        acc2_1 = fma(a2, b1, acc2_1);
-        acc2_2 = fma(a2, b2, acc2_2);
-        acc2_3 = fma(a2, b3, acc2_3);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
         let a3 = vec4<f32>(a[ar3 + ak]);
-        acc3_0 = fma(a3, b0, acc3_0);
-        acc3_1 = fma(a3, b1, acc3_1);
-        acc3_2 = fma(a3, b2, acc3_2);
-        acc3_3 = fma(a3, b3, acc3_3);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
         let a4 = vec4<f32>(a[ar4 + ak]);
-        acc4_0 = fma(a4, b0, acc4_0);
-        acc4_1 = fma(a4, b1, acc4_1);
-        acc4_2 = fma(a4, b2, acc4_2);
-        acc4_3 = fma(a4, b3, acc4_3);
+        acc4_0 = fma(a4, bv0, acc4_0);
+        acc4_1 = fma(a4, bv1, acc4_1);
+        acc4_2 = fma(a4, bv2, acc4_2);
+        acc4_3 = fma(a4, bv3, acc4_3);
         let a5 = vec4<f32>(a[ar5 + ak]);
-        acc5_0 = fma(a5, b0, acc5_0);
-        acc5_1 = fma(a5, b1, acc5_1);
-        acc5_2 = fma(a5, b2, acc5_2);
-        acc5_3 = fma(a5, b3, acc5_3);
+        acc5_0 = fma(a5, bv0, acc5_0);
+        acc5_1 = fma(a5, bv1, acc5_1);
+        acc5_2 = fma(a5, bv2, acc5_2);
+        acc5_3 = fma(a5, bv3, acc5_3);
         let a6 = vec4<f32>(a[ar6 + ak]);
-        acc6_0 = fma(a6, b0, acc6_0);
-        acc6_1 = fma(a6, b1, acc6_1);
-        acc6_2 = fma(a6, b2, acc6_2);
-        acc6_3 = fma(a6, b3, acc6_3);
+        acc6_0 = fma(a6, bv0, acc6_0);
+        acc6_1 = fma(a6, bv1, acc6_1);
+        acc6_2 = fma(a6, bv2, acc6_2);
+        acc6_3 = fma(a6, bv3, acc6_3);
         let a7 = vec4<f32>(a[ar7 + ak]);
-        acc7_0 = fma(a7, b0, acc7_0);
-        acc7_1 = fma(a7, b1, acc7_1);
-        acc7_2 = fma(a7, b2, acc7_2);
-        acc7_3 = fma(a7, b3, acc7_3);
+        acc7_0 = fma(a7, bv0, acc7_0);
+        acc7_1 = fma(a7, bv1, acc7_1);
+        acc7_2 = fma(a7, bv2, acc7_2);
+        acc7_3 = fma(a7, bv3, acc7_3);
     }
     if (row0 + 0u < p.m) {
         if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
@@ -650,114 +1881,460 @@ fn matmul_v4_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
 }
 
 @compute @workgroup_size(WGX)
-fn matmul_s_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+fn matmul_v4_r8c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
-    let row0 = wid.y * 1u;
-    let col0 = (wid.x * WGX + lid.x) * 1u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    var acc0_0 = 0.0;
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * p.b_row_stride;
-        let b0 = bs[bk + bc0];
-        let a0 = a[ar0 + ak];
-        acc0_0 = fma(a0, b0, acc0_0);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
-    }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_s_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
-    let row0 = wid.y * 1u;
-    let col0 = (wid.x * WGX + lid.x) * 4u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    let bc1 = off.y + min(col0 + 1u, p.n - 1u);
-    let bc2 = off.y + min(col0 + 2u, p.n - 1u);
-    let bc3 = off.y + min(col0 + 3u, p.n - 1u);
-    var acc0_0 = 0.0;
-    var acc0_1 = 0.0;
-    var acc0_2 = 0.0;
-    var acc0_3 = 0.0;
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * p.b_row_stride;
-        let b0 = bs[bk + bc0];
-        let b1 = bs[bk + bc1];
-        let b2 = bs[bk + bc2];
-        let b3 = bs[bk + bc3];
-        let a0 = a[ar0 + ak];
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        acc0_2 = fma(a0, b2, acc0_2);
-        acc0_3 = fma(a0, b3, acc0_3);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
-        if (col0 + 1u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 1u] = acc0_1; }
-        if (col0 + 2u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 2u] = acc0_2; }
-        if (col0 + 3u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 3u] = acc0_3; }
-    }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_s_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
-    let row0 = wid.y * 4u;
-    let col0 = (wid.x * WGX + lid.x) * 1u;
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 8u;
+    let col0 = (wid.x * WGX + lid.x) * 2u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
     let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
     let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
     let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    var acc0_0 = 0.0;
-    var acc1_0 = 0.0;
-    var acc2_0 = 0.0;
-    var acc3_0 = 0.0;
+    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
+    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
+    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
+    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0);
+    var acc4_1 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0);
+    var acc5_1 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0);
+    var acc6_1 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0);
+    var acc7_1 = vec4<f32>(0.0);
     for (var k = 0u; k < p.k; k = k + 1u) {
         let ak = k * p.a_k_stride;
-        let bk = k * p.b_row_stride;
-        let b0 = bs[bk + bc0];
-        let a0 = a[ar0 + ak];
-        acc0_0 = fma(a0, b0, acc0_0);
-        let a1 = a[ar1 + ak];
-        acc1_0 = fma(a1, b0, acc1_0);
-        let a2 = a[ar2 + ak];
-        acc2_0 = fma(a2, b0, acc2_0);
-        let a3 = a[ar3 + ak];
-        acc3_0 = fma(a3, b0, acc3_0);
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        let a1 = vec4<f32>(a[ar1 + ak]);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        let a2 = vec4<f32>(a[ar2 + ak]);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        let a3 = vec4<f32>(a[ar3 + ak]);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        let a4 = vec4<f32>(a[ar4 + ak]);
+        acc4_0 = fma(a4, bv0, acc4_0);
+        acc4_1 = fma(a4, bv1, acc4_1);
+        let a5 = vec4<f32>(a[ar5 + ak]);
+        acc5_0 = fma(a5, bv0, acc5_0);
+        acc5_1 = fma(a5, bv1, acc5_1);
+        let a6 = vec4<f32>(a[ar6 + ak]);
+        acc6_0 = fma(a6, bv0, acc6_0);
+        acc6_1 = fma(a6, bv1, acc6_1);
+        let a7 = vec4<f32>(a[ar7 + ak]);
+        acc7_0 = fma(a7, bv0, acc7_0);
+        acc7_1 = fma(a7, bv1, acc7_1);
     }
     if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
     }
     if (row0 + 1u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 1u) * p.n + col0 + 0u] = acc1_0; }
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 1u] = acc1_1; }
     }
     if (row0 + 2u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 2u) * p.n + col0 + 0u] = acc2_0; }
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 1u] = acc2_1; }
     }
     if (row0 + 3u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 0u] = acc3_0; }
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 1u] = acc3_1; }
+    }
+    if (row0 + 4u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 0u] = acc4_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 4u) * p.n4 + col0 + 1u] = acc4_1; }
+    }
+    if (row0 + 5u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 0u] = acc5_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 5u) * p.n4 + col0 + 1u] = acc5_1; }
+    }
+    if (row0 + 6u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 0u] = acc6_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 6u) * p.n4 + col0 + 1u] = acc6_1; }
+    }
+    if (row0 + 7u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 0u] = acc7_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 7u) * p.n4 + col0 + 1u] = acc7_1; }
     }
 }
 
 @compute @workgroup_size(WGX)
-fn matmul_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+fn matmul_v4_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
     let row0 = wid.y * 4u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
     let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
     let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
     let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
+    let bc2 = b_base4 + min(col0 + 2u, p.n4 - 1u);
+    let bc3 = b_base4 + min(col0 + 3u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc0_2 = vec4<f32>(0.0);
+    var acc0_3 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc1_2 = vec4<f32>(0.0);
+    var acc1_3 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc2_2 = vec4<f32>(0.0);
+    var acc2_3 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    var acc3_2 = vec4<f32>(0.0);
+    var acc3_3 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let bv2 = b4[bk + bc2];
+        let bv3 = b4[bk + bc3];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
+        let a1 = vec4<f32>(a[ar1 + ak]);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
+        let a2 = vec4<f32>(a[ar2 + ak]);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
+        let a3 = vec4<f32>(a[ar3 + ak]);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 2u] = acc0_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 3u] = acc0_3; }
+    }
+    if (row0 + 1u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 1u] = acc1_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 2u] = acc1_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 3u] = acc1_3; }
+    }
+    if (row0 + 2u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 1u] = acc2_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 2u] = acc2_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 3u] = acc2_3; }
+    }
+    if (row0 + 3u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 1u] = acc3_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 2u] = acc3_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 3u] = acc3_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_v4_r4c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 4u;
+    let col0 = (wid.x * WGX + lid.x) * 2u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
+    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
+    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        let a1 = vec4<f32>(a[ar1 + ak]);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        let a2 = vec4<f32>(a[ar2 + ak]);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        let a3 = vec4<f32>(a[ar3 + ak]);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
+    }
+    if (row0 + 1u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 1u] = acc1_1; }
+    }
+    if (row0 + 2u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 1u] = acc2_1; }
+    }
+    if (row0 + 3u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 1u] = acc3_1; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_v4_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 4u;
+    let col0 = (wid.x * WGX + lid.x) * 1u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
+    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
+    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        let a1 = vec4<f32>(a[ar1 + ak]);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        let a2 = vec4<f32>(a[ar2 + ak]);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        let a3 = vec4<f32>(a[ar3 + ak]);
+        acc3_0 = fma(a3, bv0, acc3_0);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+    }
+    if (row0 + 1u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 1u) * p.n4 + col0 + 0u] = acc1_0; }
+    }
+    if (row0 + 2u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 2u) * p.n4 + col0 + 0u] = acc2_0; }
+    }
+    if (row0 + 3u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 3u) * p.n4 + col0 + 0u] = acc3_0; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_v4_r1c8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 1u;
+    let col0 = (wid.x * WGX + lid.x) * 8u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
+    let bc2 = b_base4 + min(col0 + 2u, p.n4 - 1u);
+    let bc3 = b_base4 + min(col0 + 3u, p.n4 - 1u);
+    let bc4 = b_base4 + min(col0 + 4u, p.n4 - 1u);
+    let bc5 = b_base4 + min(col0 + 5u, p.n4 - 1u);
+    let bc6 = b_base4 + min(col0 + 6u, p.n4 - 1u);
+    let bc7 = b_base4 + min(col0 + 7u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc0_2 = vec4<f32>(0.0);
+    var acc0_3 = vec4<f32>(0.0);
+    var acc0_4 = vec4<f32>(0.0);
+    var acc0_5 = vec4<f32>(0.0);
+    var acc0_6 = vec4<f32>(0.0);
+    var acc0_7 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let bv2 = b4[bk + bc2];
+        let bv3 = b4[bk + bc3];
+        let bv4 = b4[bk + bc4];
+        let bv5 = b4[bk + bc5];
+        let bv6 = b4[bk + bc6];
+        let bv7 = b4[bk + bc7];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
+        acc0_4 = fma(a0, bv4, acc0_4);
+        acc0_5 = fma(a0, bv5, acc0_5);
+        acc0_6 = fma(a0, bv6, acc0_6);
+        acc0_7 = fma(a0, bv7, acc0_7);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 2u] = acc0_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 3u] = acc0_3; }
+        if (col0 + 4u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 4u] = acc0_4; }
+        if (col0 + 5u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 5u] = acc0_5; }
+        if (col0 + 6u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 6u] = acc0_6; }
+        if (col0 + 7u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 7u] = acc0_7; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_v4_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 1u;
+    let col0 = (wid.x * WGX + lid.x) * 4u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
+    let bc2 = b_base4 + min(col0 + 2u, p.n4 - 1u);
+    let bc3 = b_base4 + min(col0 + 3u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc0_2 = vec4<f32>(0.0);
+    var acc0_3 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let bv2 = b4[bk + bc2];
+        let bv3 = b4[bk + bc3];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
+        if (col0 + 2u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 2u] = acc0_2; }
+        if (col0 + 3u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 3u] = acc0_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_v4_r1c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 1u;
+    let col0 = (wid.x * WGX + lid.x) * 2u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    let bc1 = b_base4 + min(col0 + 1u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let bv1 = b4[bk + bc1];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 1u] = acc0_1; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_v4_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let b_base4 = off.y / 4u;
+    let b_row4 = p.b_row_stride / 4u;
+    let c_base4 = wid.z * p.m * p.n4;
+    let row0 = wid.y * 1u;
+    let col0 = (wid.x * WGX + lid.x) * 1u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let bc0 = b_base4 + min(col0 + 0u, p.n4 - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * b_row4;
+        let bv0 = b4[bk + bc0];
+        let a0 = vec4<f32>(a[ar0 + ak]);
+        acc0_0 = fma(a0, bv0, acc0_0);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n4) { c4[c_base4 + (row0 + 0u) * p.n4 + col0 + 0u] = acc0_0; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_s_r16c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let c_base = wid.z * p.m * p.n;
+    let row0 = wid.y * 16u;
+    let col0 = (wid.x * WGX + lid.x) * 4u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
+    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
+    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
+    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
+    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
+    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
+    let ar8 = off.x + min(row0 + 8u, p.m - 1u) * p.a_row_stride;
+    let ar9 = off.x + min(row0 + 9u, p.m - 1u) * p.a_row_stride;
+    let ar10 = off.x + min(row0 + 10u, p.m - 1u) * p.a_row_stride;
+    let ar11 = off.x + min(row0 + 11u, p.m - 1u) * p.a_row_stride;
+    let ar12 = off.x + min(row0 + 12u, p.m - 1u) * p.a_row_stride;
+    let ar13 = off.x + min(row0 + 13u, p.m - 1u) * p.a_row_stride;
+    let ar14 = off.x + min(row0 + 14u, p.m - 1u) * p.a_row_stride;
+    let ar15 = off.x + min(row0 + 15u, p.m - 1u) * p.a_row_stride;
     let bc0 = off.y + min(col0 + 0u, p.n - 1u);
     let bc1 = off.y + min(col0 + 1u, p.n - 1u);
     let bc2 = off.y + min(col0 + 2u, p.n - 1u);
@@ -778,33 +2355,141 @@ fn matmul_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     var acc3_1 = 0.0;
     var acc3_2 = 0.0;
     var acc3_3 = 0.0;
+    var acc4_0 = 0.0;
+    var acc4_1 = 0.0;
+    var acc4_2 = 0.0;
+    var acc4_3 = 0.0;
+    var acc5_0 = 0.0;
+    var acc5_1 = 0.0;
+    var acc5_2 = 0.0;
+    var acc5_3 = 0.0;
+    var acc6_0 = 0.0;
+    var acc6_1 = 0.0;
+    var acc6_2 = 0.0;
+    var acc6_3 = 0.0;
+    var acc7_0 = 0.0;
+    var acc7_1 = 0.0;
+    var acc7_2 = 0.0;
+    var acc7_3 = 0.0;
+    var acc8_0 = 0.0;
+    var acc8_1 = 0.0;
+    var acc8_2 = 0.0;
+    var acc8_3 = 0.0;
+    var acc9_0 = 0.0;
+    var acc9_1 = 0.0;
+    var acc9_2 = 0.0;
+    var acc9_3 = 0.0;
+    var acc10_0 = 0.0;
+    var acc10_1 = 0.0;
+    var acc10_2 = 0.0;
+    var acc10_3 = 0.0;
+    var acc11_0 = 0.0;
+    var acc11_1 = 0.0;
+    var acc11_2 = 0.0;
+    var acc11_3 = 0.0;
+    var acc12_0 = 0.0;
+    var acc12_1 = 0.0;
+    var acc12_2 = 0.0;
+    var acc12_3 = 0.0;
+    var acc13_0 = 0.0;
+    var acc13_1 = 0.0;
+    var acc13_2 = 0.0;
+    var acc13_3 = 0.0;
+    var acc14_0 = 0.0;
+    var acc14_1 = 0.0;
+    var acc14_2 = 0.0;
+    var acc14_3 = 0.0;
+    var acc15_0 = 0.0;
+    var acc15_1 = 0.0;
+    var acc15_2 = 0.0;
+    var acc15_3 = 0.0;
     for (var k = 0u; k < p.k; k = k + 1u) {
         let ak = k * p.a_k_stride;
         let bk = k * p.b_row_stride;
-        let b0 = bs[bk + bc0];
-        let b1 = bs[bk + bc1];
-        let b2 = bs[bk + bc2];
-        let b3 = bs[bk + bc3];
+        let bv0 = bs[bk + bc0];
+        let bv1 = bs[bk + bc1];
+        let bv2 = bs[bk + bc2];
+        let bv3 = bs[bk + bc3];
         let a0 = a[ar0 + ak];
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        acc0_2 = fma(a0, b2, acc0_2);
-        acc0_3 = fma(a0, b3, acc0_3);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
         let a1 = a[ar1 + ak];
-        acc1_0 = fma(a1, b0, acc1_0);
-        acc1_1 = fma(a1, b1, acc1_1);
-        acc1_2 = fma(a1, b2, acc1_2);
-        acc1_3 = fma(a1, b3, acc1_3);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
         let a2 = a[ar2 + ak];
-        acc2_0 = fma(a2, b0, acc2_0);
-        acc2_1 = fma(a2, b1, acc2_1);
-        acc2_2 = fma(a2, b2, acc2_2);
-        acc2_3 = fma(a2, b3, acc2_3);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
         let a3 = a[ar3 + ak];
-        acc3_0 = fma(a3, b0, acc3_0);
-        acc3_1 = fma(a3, b1, acc3_1);
-        acc3_2 = fma(a3, b2, acc3_2);
-        acc3_3 = fma(a3, b3, acc3_3);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
+        let a4 = a[ar4 + ak];
+        acc4_0 = fma(a4, bv0, acc4_0);
+        acc4_1 = fma(a4, bv1, acc4_1);
+        acc4_2 = fma(a4, bv2, acc4_2);
+        acc4_3 = fma(a4, bv3, acc4_3);
+        let a5 = a[ar5 + ak];
+        acc5_0 = fma(a5, bv0, acc5_0);
+        acc5_1 = fma(a5, bv1, acc5_1);
+        acc5_2 = fma(a5, bv2, acc5_2);
+        acc5_3 = fma(a5, bv3, acc5_3);
+        let a6 = a[ar6 + ak];
+        acc6_0 = fma(a6, bv0, acc6_0);
+        acc6_1 = fma(a6, bv1, acc6_1);
+        acc6_2 = fma(a6, bv2, acc6_2);
+        acc6_3 = fma(a6, bv3, acc6_3);
+        let a7 = a[ar7 + ak];
+        acc7_0 = fma(a7, bv0, acc7_0);
+        acc7_1 = fma(a7, bv1, acc7_1);
+        acc7_2 = fma(a7, bv2, acc7_2);
+        acc7_3 = fma(a7, bv3, acc7_3);
+        let a8 = a[ar8 + ak];
+        acc8_0 = fma(a8, bv0, acc8_0);
+        acc8_1 = fma(a8, bv1, acc8_1);
+        acc8_2 = fma(a8, bv2, acc8_2);
+        acc8_3 = fma(a8, bv3, acc8_3);
+        let a9 = a[ar9 + ak];
+        acc9_0 = fma(a9, bv0, acc9_0);
+        acc9_1 = fma(a9, bv1, acc9_1);
+        acc9_2 = fma(a9, bv2, acc9_2);
+        acc9_3 = fma(a9, bv3, acc9_3);
+        let a10 = a[ar10 + ak];
+        acc10_0 = fma(a10, bv0, acc10_0);
+        acc10_1 = fma(a10, bv1, acc10_1);
+        acc10_2 = fma(a10, bv2, acc10_2);
+        acc10_3 = fma(a10, bv3, acc10_3);
+        let a11 = a[ar11 + ak];
+        acc11_0 = fma(a11, bv0, acc11_0);
+        acc11_1 = fma(a11, bv1, acc11_1);
+        acc11_2 = fma(a11, bv2, acc11_2);
+        acc11_3 = fma(a11, bv3, acc11_3);
+        let a12 = a[ar12 + ak];
+        acc12_0 = fma(a12, bv0, acc12_0);
+        acc12_1 = fma(a12, bv1, acc12_1);
+        acc12_2 = fma(a12, bv2, acc12_2);
+        acc12_3 = fma(a12, bv3, acc12_3);
+        let a13 = a[ar13 + ak];
+        acc13_0 = fma(a13, bv0, acc13_0);
+        acc13_1 = fma(a13, bv1, acc13_1);
+        acc13_2 = fma(a13, bv2, acc13_2);
+        acc13_3 = fma(a13, bv3, acc13_3);
+        let a14 = a[ar14 + ak];
+        acc14_0 = fma(a14, bv0, acc14_0);
+        acc14_1 = fma(a14, bv1, acc14_1);
+        acc14_2 = fma(a14, bv2, acc14_2);
+        acc14_3 = fma(a14, bv3, acc14_3);
+        let a15 = a[ar15 + ak];
+        acc15_0 = fma(a15, bv0, acc15_0);
+        acc15_1 = fma(a15, bv1, acc15_1);
+        acc15_2 = fma(a15, bv2, acc15_2);
+        acc15_3 = fma(a15, bv3, acc15_3);
     }
     if (row0 + 0u < p.m) {
         if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
@@ -830,75 +2515,77 @@ fn matmul_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
         if (col0 + 2u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 2u] = acc3_2; }
         if (col0 + 3u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 3u] = acc3_3; }
     }
-}
-
-@compute @workgroup_size(WGX)
-fn matmul_s_r8c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
-    let row0 = wid.y * 8u;
-    let col0 = (wid.x * WGX + lid.x) * 1u;
-    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
-    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
-    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let ar4 = off.x + min(row0 + 4u, p.m - 1u) * p.a_row_stride;
-    let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
-    let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
-    let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    var acc0_0 = 0.0;
-    var acc1_0 = 0.0;
-    var acc2_0 = 0.0;
-    var acc3_0 = 0.0;
-    var acc4_0 = 0.0;
-    var acc5_0 = 0.0;
-    var acc6_0 = 0.0;
-    var acc7_0 = 0.0;
-    for (var k = 0u; k < p.k; k = k + 1u) {
-        let ak = k * p.a_k_stride;
-        let bk = k * p.b_row_stride;
-        let b0 = bs[bk + bc0];
-        let a0 = a[ar0 + ak];
-        acc0_0 = fma(a0, b0, acc0_0);
-        let a1 = a[ar1 + ak];
-        acc1_0 = fma(a1, b0, acc1_0);
-        let a2 = a[ar2 + ak];
-        acc2_0 = fma(a2, b0, acc2_0);
-        let a3 = a[ar3 + ak];
-        acc3_0 = fma(a3, b0, acc3_0);
-        let a4 = a[ar4 + ak];
-        acc4_0 = fma(a4, b0, acc4_0);
-        let a5 = a[ar5 + ak];
-        acc5_0 = fma(a5, b0, acc5_0);
-        let a6 = a[ar6 + ak];
-        acc6_0 = fma(a6, b0, acc6_0);
-        let a7 = a[ar7 + ak];
-        acc7_0 = fma(a7, b0, acc7_0);
-    }
-    if (row0 + 0u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
-    }
-    if (row0 + 1u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 1u) * p.n + col0 + 0u] = acc1_0; }
-    }
-    if (row0 + 2u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 2u) * p.n + col0 + 0u] = acc2_0; }
-    }
-    if (row0 + 3u < p.m) {
-        if (col0 + 0u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 0u] = acc3_0; }
-    }
     if (row0 + 4u < p.m) {
         if (col0 + 0u < p.n) { cs[c_base + (row0 + 4u) * p.n + col0 + 0u] = acc4_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 4u) * p.n + col0 + 1u] = acc4_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 4u) * p.n + col0 + 2u] = acc4_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 4u) * p.n + col0 + 3u] = acc4_3; }
     }
     if (row0 + 5u < p.m) {
         if (col0 + 0u < p.n) { cs[c_base + (row0 + 5u) * p.n + col0 + 0u] = acc5_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 5u) * p.n + col0 + 1u] = acc5_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 5u) * p.n + col0 + 2u] = acc5_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 5u) * p.n + col0 + 3u] = acc5_3; }
     }
     if (row0 + 6u < p.m) {
         if (col0 + 0u < p.n) { cs[c_base + (row0 + 6u) * p.n + col0 + 0u] = acc6_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 6u) * p.n + col0 + 1u] = acc6_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 6u) * p.n + col0 + 2u] = acc6_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 6u) * p.n + col0 + 3u] = acc6_3; }
     }
     if (row0 + 7u < p.m) {
         if (col0 + 0u < p.n) { cs[c_base + (row0 + 7u) * p.n + col0 + 0u] = acc7_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 7u) * p.n + col0 + 1u] = acc7_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 7u) * p.n + col0 + 2u] = acc7_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 7u) * p.n + col0 + 3u] = acc7_3; }
+    }
+    if (row0 + 8u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 8u) * p.n + col0 + 0u] = acc8_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 8u) * p.n + col0 + 1u] = acc8_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 8u) * p.n + col0 + 2u] = acc8_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 8u) * p.n + col0 + 3u] = acc8_3; }
+    }
+    if (row0 + 9u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 9u) * p.n + col0 + 0u] = acc9_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 9u) * p.n + col0 + 1u] = acc9_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 9u) * p.n + col0 + 2u] = acc9_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 9u) * p.n + col0 + 3u] = acc9_3; }
+    }
+    if (row0 + 10u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 10u) * p.n + col0 + 0u] = acc10_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 10u) * p.n + col0 + 1u] = acc10_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 10u) * p.n + col0 + 2u] = acc10_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 10u) * p.n + col0 + 3u] = acc10_3; }
+    }
+    if (row0 + 11u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 11u) * p.n + col0 + 0u] = acc11_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 11u) * p.n + col0 + 1u] = acc11_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 11u) * p.n + col0 + 2u] = acc11_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 11u) * p.n + col0 + 3u] = acc11_3; }
+    }
+    if (row0 + 12u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 12u) * p.n + col0 + 0u] = acc12_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 12u) * p.n + col0 + 1u] = acc12_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 12u) * p.n + col0 + 2u] = acc12_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 12u) * p.n + col0 + 3u] = acc12_3; }
+    }
+    if (row0 + 13u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 13u) * p.n + col0 + 0u] = acc13_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 13u) * p.n + col0 + 1u] = acc13_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 13u) * p.n + col0 + 2u] = acc13_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 13u) * p.n + col0 + 3u] = acc13_3; }
+    }
+    if (row0 + 14u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 14u) * p.n + col0 + 0u] = acc14_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 14u) * p.n + col0 + 1u] = acc14_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 14u) * p.n + col0 + 2u] = acc14_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 14u) * p.n + col0 + 3u] = acc14_3; }
+    }
+    if (row0 + 15u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 15u) * p.n + col0 + 0u] = acc15_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 15u) * p.n + col0 + 1u] = acc15_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 15u) * p.n + col0 + 2u] = acc15_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 15u) * p.n + col0 + 3u] = acc15_3; }
     }
 }
 
@@ -955,50 +2642,50 @@ fn matmul_s_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     for (var k = 0u; k < p.k; k = k + 1u) {
         let ak = k * p.a_k_stride;
         let bk = k * p.b_row_stride;
-        let b0 = bs[bk + bc0];
-        let b1 = bs[bk + bc1];
-        let b2 = bs[bk + bc2];
-        let b3 = bs[bk + bc3];
+        let bv0 = bs[bk + bc0];
+        let bv1 = bs[bk + bc1];
+        let bv2 = bs[bk + bc2];
+        let bv3 = bs[bk + bc3];
         let a0 = a[ar0 + ak];
-        acc0_0 = fma(a0, b0, acc0_0);
-        acc0_1 = fma(a0, b1, acc0_1);
-        acc0_2 = fma(a0, b2, acc0_2);
-        acc0_3 = fma(a0, b3, acc0_3);
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
         let a1 = a[ar1 + ak];
-        acc1_0 = fma(a1, b0, acc1_0);
-        acc1_1 = fma(a1, b1, acc1_1);
-        acc1_2 = fma(a1, b2, acc1_2);
-        acc1_3 = fma(a1, b3, acc1_3);
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
         let a2 = a[ar2 + ak];
-        acc2_0 = fma(a2, b0, acc2_0);
-        acc2_1 = fma(a2, b1, acc2_1);
-        acc2_2 = fma(a2, b2, acc2_2);
-        acc2_3 = fma(a2, b3, acc2_3);
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
         let a3 = a[ar3 + ak];
-        acc3_0 = fma(a3, b0, acc3_0);
-        acc3_1 = fma(a3, b1, acc3_1);
-        acc3_2 = fma(a3, b2, acc3_2);
-        acc3_3 = fma(a3, b3, acc3_3);
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
         let a4 = a[ar4 + ak];
-        acc4_0 = fma(a4, b0, acc4_0);
-        acc4_1 = fma(a4, b1, acc4_1);
-        acc4_2 = fma(a4, b2, acc4_2);
-        acc4_3 = fma(a4, b3, acc4_3);
+        acc4_0 = fma(a4, bv0, acc4_0);
+        acc4_1 = fma(a4, bv1, acc4_1);
+        acc4_2 = fma(a4, bv2, acc4_2);
+        acc4_3 = fma(a4, bv3, acc4_3);
         let a5 = a[ar5 + ak];
-        acc5_0 = fma(a5, b0, acc5_0);
-        acc5_1 = fma(a5, b1, acc5_1);
-        acc5_2 = fma(a5, b2, acc5_2);
-        acc5_3 = fma(a5, b3, acc5_3);
+        acc5_0 = fma(a5, bv0, acc5_0);
+        acc5_1 = fma(a5, bv1, acc5_1);
+        acc5_2 = fma(a5, bv2, acc5_2);
+        acc5_3 = fma(a5, bv3, acc5_3);
         let a6 = a[ar6 + ak];
-        acc6_0 = fma(a6, b0, acc6_0);
-        acc6_1 = fma(a6, b1, acc6_1);
-        acc6_2 = fma(a6, b2, acc6_2);
-        acc6_3 = fma(a6, b3, acc6_3);
+        acc6_0 = fma(a6, bv0, acc6_0);
+        acc6_1 = fma(a6, bv1, acc6_1);
+        acc6_2 = fma(a6, bv2, acc6_2);
+        acc6_3 = fma(a6, bv3, acc6_3);
         let a7 = a[ar7 + ak];
-        acc7_0 = fma(a7, b0, acc7_0);
-        acc7_1 = fma(a7, b1, acc7_1);
-        acc7_2 = fma(a7, b2, acc7_2);
-        acc7_3 = fma(a7, b3, acc7_3);
+        acc7_0 = fma(a7, bv0, acc7_0);
+        acc7_1 = fma(a7, bv1, acc7_1);
+        acc7_2 = fma(a7, bv2, acc7_2);
+        acc7_3 = fma(a7, bv3, acc7_3);
     }
     if (row0 + 0u < p.m) {
         if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
@@ -1047,6 +2734,189 @@ fn matmul_s_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
         if (col0 + 1u < p.n) { cs[c_base + (row0 + 7u) * p.n + col0 + 1u] = acc7_1; }
         if (col0 + 2u < p.n) { cs[c_base + (row0 + 7u) * p.n + col0 + 2u] = acc7_2; }
         if (col0 + 3u < p.n) { cs[c_base + (row0 + 7u) * p.n + col0 + 3u] = acc7_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let c_base = wid.z * p.m * p.n;
+    let row0 = wid.y * 4u;
+    let col0 = (wid.x * WGX + lid.x) * 4u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
+    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
+    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
+    let bc1 = off.y + min(col0 + 1u, p.n - 1u);
+    let bc2 = off.y + min(col0 + 2u, p.n - 1u);
+    let bc3 = off.y + min(col0 + 3u, p.n - 1u);
+    var acc0_0 = 0.0;
+    var acc0_1 = 0.0;
+    var acc0_2 = 0.0;
+    var acc0_3 = 0.0;
+    var acc1_0 = 0.0;
+    var acc1_1 = 0.0;
+    var acc1_2 = 0.0;
+    var acc1_3 = 0.0;
+    var acc2_0 = 0.0;
+    var acc2_1 = 0.0;
+    var acc2_2 = 0.0;
+    var acc2_3 = 0.0;
+    var acc3_0 = 0.0;
+    var acc3_1 = 0.0;
+    var acc3_2 = 0.0;
+    var acc3_3 = 0.0;
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * p.b_row_stride;
+        let bv0 = bs[bk + bc0];
+        let bv1 = bs[bk + bc1];
+        let bv2 = bs[bk + bc2];
+        let bv3 = bs[bk + bc3];
+        let a0 = a[ar0 + ak];
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
+        let a1 = a[ar1 + ak];
+        acc1_0 = fma(a1, bv0, acc1_0);
+        acc1_1 = fma(a1, bv1, acc1_1);
+        acc1_2 = fma(a1, bv2, acc1_2);
+        acc1_3 = fma(a1, bv3, acc1_3);
+        let a2 = a[ar2 + ak];
+        acc2_0 = fma(a2, bv0, acc2_0);
+        acc2_1 = fma(a2, bv1, acc2_1);
+        acc2_2 = fma(a2, bv2, acc2_2);
+        acc2_3 = fma(a2, bv3, acc2_3);
+        let a3 = a[ar3 + ak];
+        acc3_0 = fma(a3, bv0, acc3_0);
+        acc3_1 = fma(a3, bv1, acc3_1);
+        acc3_2 = fma(a3, bv2, acc3_2);
+        acc3_3 = fma(a3, bv3, acc3_3);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 1u] = acc0_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 2u] = acc0_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 3u] = acc0_3; }
+    }
+    if (row0 + 1u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 1u) * p.n + col0 + 0u] = acc1_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 1u) * p.n + col0 + 1u] = acc1_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 1u) * p.n + col0 + 2u] = acc1_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 1u) * p.n + col0 + 3u] = acc1_3; }
+    }
+    if (row0 + 2u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 2u) * p.n + col0 + 0u] = acc2_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 2u) * p.n + col0 + 1u] = acc2_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 2u) * p.n + col0 + 2u] = acc2_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 2u) * p.n + col0 + 3u] = acc2_3; }
+    }
+    if (row0 + 3u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 0u] = acc3_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 1u] = acc3_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 2u] = acc3_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 3u] = acc3_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_s_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let c_base = wid.z * p.m * p.n;
+    let row0 = wid.y * 4u;
+    let col0 = (wid.x * WGX + lid.x) * 1u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
+    let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
+    let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
+    var acc0_0 = 0.0;
+    var acc1_0 = 0.0;
+    var acc2_0 = 0.0;
+    var acc3_0 = 0.0;
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * p.b_row_stride;
+        let bv0 = bs[bk + bc0];
+        let a0 = a[ar0 + ak];
+        acc0_0 = fma(a0, bv0, acc0_0);
+        let a1 = a[ar1 + ak];
+        acc1_0 = fma(a1, bv0, acc1_0);
+        let a2 = a[ar2 + ak];
+        acc2_0 = fma(a2, bv0, acc2_0);
+        let a3 = a[ar3 + ak];
+        acc3_0 = fma(a3, bv0, acc3_0);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
+    }
+    if (row0 + 1u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 1u) * p.n + col0 + 0u] = acc1_0; }
+    }
+    if (row0 + 2u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 2u) * p.n + col0 + 0u] = acc2_0; }
+    }
+    if (row0 + 3u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 3u) * p.n + col0 + 0u] = acc3_0; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_s_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let c_base = wid.z * p.m * p.n;
+    let row0 = wid.y * 1u;
+    let col0 = (wid.x * WGX + lid.x) * 4u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
+    let bc1 = off.y + min(col0 + 1u, p.n - 1u);
+    let bc2 = off.y + min(col0 + 2u, p.n - 1u);
+    let bc3 = off.y + min(col0 + 3u, p.n - 1u);
+    var acc0_0 = 0.0;
+    var acc0_1 = 0.0;
+    var acc0_2 = 0.0;
+    var acc0_3 = 0.0;
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * p.b_row_stride;
+        let bv0 = bs[bk + bc0];
+        let bv1 = bs[bk + bc1];
+        let bv2 = bs[bk + bc2];
+        let bv3 = bs[bk + bc3];
+        let a0 = a[ar0 + ak];
+        acc0_0 = fma(a0, bv0, acc0_0);
+        acc0_1 = fma(a0, bv1, acc0_1);
+        acc0_2 = fma(a0, bv2, acc0_2);
+        acc0_3 = fma(a0, bv3, acc0_3);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
+        if (col0 + 1u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 1u] = acc0_1; }
+        if (col0 + 2u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 2u] = acc0_2; }
+        if (col0 + 3u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 3u] = acc0_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn matmul_s_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let off = batch_offsets(wid.z);
+    let c_base = wid.z * p.m * p.n;
+    let row0 = wid.y * 1u;
+    let col0 = (wid.x * WGX + lid.x) * 1u;
+    let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
+    var acc0_0 = 0.0;
+    for (var k = 0u; k < p.k; k = k + 1u) {
+        let ak = k * p.a_k_stride;
+        let bk = k * p.b_row_stride;
+        let bv0 = bs[bk + bc0];
+        let a0 = a[ar0 + ak];
+        acc0_0 = fma(a0, bv0, acc0_0);
+    }
+    if (row0 + 0u < p.m) {
+        if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
     }
 }
 

@@ -9,9 +9,11 @@ Run: python3 tools/gen_matmul.py > shaders/matmul.wgsl
 """
 
 # (rows per invocation, vec4 columns per invocation)
-ROWS = [1, 4, 8]
-VEC4_TILES = [(rm, cv) for rm in ROWS for cv in (1, 2, 4)]
-SCALAR_TILES = [(rm, cn) for rm in ROWS for cn in (1, 4)]
+# Chosen by measurement on llvmpipe (see src/ops/matmul.rs for the choice per
+# shape): bigger tiles do more FMAs per load and win despite register spills
+# (32x8 vec4: 30.6 GFLOP/s, 16x4: 26, 8x4: 21 at 512^3; WGX = 8).
+VEC4_TILES = [(32, 8), (16, 8), (16, 4), (8, 4), (8, 2), (4, 4), (4, 2), (4, 1), (1, 8), (1, 4), (1, 2), (1, 1)]
+SCALAR_TILES = [(16, 4), (8, 4), (4, 4), (4, 1), (1, 4), (1, 1)]
 
 out = []
 w = out.append
@@ -50,10 +52,6 @@ struct Params {
 
 override WGX: u32 = 16u;
 
-fn dim_at(v: array<vec4<u32>, 2>, i: u32) -> u32 {
-    return v[i / 4u][i % 4u];
-}
-
 // Element offsets of batch z's A and B matrices (broadcast dims have stride 0).
 fn batch_offsets(z: u32) -> vec2<u32> {
     var rem = z;
@@ -61,11 +59,11 @@ fn batch_offsets(z: u32) -> vec2<u32> {
     var ob = 0u;
     for (var d = p.batch_rank; d > 0u; d = d - 1u) {
         let i = d - 1u;
-        let s = dim_at(p.batch_dims, i);
+        let s = p.batch_dims[i / 4u][i % 4u];
         let c = rem % s;
         rem = rem / s;
-        oa = oa + c * dim_at(p.a_batch_strides, i);
-        ob = ob + c * dim_at(p.b_batch_strides, i);
+        oa = oa + c * p.a_batch_strides[i / 4u][i % 4u];
+        ob = ob + c * p.b_batch_strides[i / 4u][i % 4u];
     }
     return vec2<u32>(oa, ob);
 }
@@ -92,11 +90,11 @@ for rm, cv in VEC4_TILES:
     w("        let ak = k * p.a_k_stride;")
     w("        let bk = k * b_row4;")
     for v in range(cv):
-        w(f"        let b{v} = b4[bk + bc{v}];")
+        w(f"        let bv{v} = b4[bk + bc{v}];")
     for r in range(rm):
         w(f"        let a{r} = vec4<f32>(a[ar{r} + ak]);")
         for v in range(cv):
-            w(f"        acc{r}_{v} = fma(a{r}, b{v}, acc{r}_{v});")
+            w(f"        acc{r}_{v} = fma(a{r}, bv{v}, acc{r}_{v});")
     w("    }")
     for r in range(rm):
         w(f"    if (row0 + {r}u < p.m) {{")
@@ -125,11 +123,11 @@ for rm, cn in SCALAR_TILES:
     w("        let ak = k * p.a_k_stride;")
     w("        let bk = k * p.b_row_stride;")
     for v in range(cn):
-        w(f"        let b{v} = bs[bk + bc{v}];")
+        w(f"        let bv{v} = bs[bk + bc{v}];")
     for r in range(rm):
         w(f"        let a{r} = a[ar{r} + ak];")
         for v in range(cn):
-            w(f"        acc{r}_{v} = fma(a{r}, b{v}, acc{r}_{v});")
+            w(f"        acc{r}_{v} = fma(a{r}, bv{v}, acc{r}_{v});")
     w("    }")
     for r in range(rm):
         w(f"    if (row0 + {r}u < p.m) {{")

@@ -297,6 +297,29 @@ pub fn coalesce(dims: &[usize], strides: &[Vec<usize>]) -> (Vec<usize>, Vec<Vec<
     (d, s)
 }
 
+/// The uniforms and workgroups of a `_grid` kernel: up to three (coalesced)
+/// dims laid onto x (in 256-lane chunks), y and z, with two operands'
+/// strides. None when the dims do not fit the grid (then `_main` is used).
+pub fn grid_3d(dims: &[usize], strides: &[Vec<usize>], max_dim: u32) -> Option<(Params, [u32; 3])> {
+    if dims.len() > 3 {
+        return None;
+    }
+    let at = |v: &[usize], k: usize| if k < v.len() { v[v.len() - 1 - k] } else { 0 };
+    let dim = |k: usize| if k < dims.len() { dims[dims.len() - 1 - k] } else { 1 };
+    let (d2, d1, d0) = (dim(0), dim(1), dim(2));
+    let max = max_dim as usize;
+    let x = d2.div_ceil(256);
+    if x > max || d1 > max || d0 > max || d2 * d1 * d0 > u32::MAX as usize {
+        return None;
+    }
+    let mut p = Params::new().u32(d2 as u32).u32(d1 as u32).u32(d0 as u32).u32(0);
+    for s in strides {
+        p = p.u32(at(s, 0) as u32).u32(at(s, 1) as u32).u32(at(s, 2) as u32).u32(0);
+    }
+    let groups = if d2 * d1 * d0 == 0 { [0, 1, 1] } else { [x as u32, d1 as u32, d0 as u32] };
+    Some((p, groups))
+}
+
 #[derive(Debug, Clone)]
 pub struct Binary {
     pub op: BinaryOp,
@@ -377,25 +400,30 @@ impl Op for Binary {
         };
         let strides = vec![broadcast_strides(&a.shape, &out.shape), broadcast_strides(&b.shape, &out.shape)];
         let (dims, st) = coalesce(out.shape.dims(), &strides);
-        if dims.len() > super::kernel::MAX_RANK {
-            return Err(shape_err!("{}: broadcast of rank {} exceeds {}", self.name(), dims.len(), super::kernel::MAX_RANK));
-        }
-        let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(dims.len() as u32)
-            .dims(&to32(&dims)?)
-            .dims(&to32(&st[0])?)
-            .dims(&to32(&st[1])?);
-        Ok(vec![
-            Dispatch::new("elementwise", entry)
-                .constant("OP", self.op as u32 as f64)
-                .params(params)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .write(Slot::Out(0))
-                .groups(cx.grid(n, 256)),
-        ])
+        let d = Dispatch::new("elementwise", entry).constant("OP", self.op as u32 as f64);
+        let d = match grid_3d(&dims, &st, cx.caps.max_workgroups_per_dim) {
+            Some((params, groups)) if !flat => d.entry_point(match a.dtype {
+                DType::F32 => "binary_f32_grid",
+                DType::I32 => "binary_i32_grid",
+                _ => "binary_u32_grid",
+            })
+            .params(params)
+            .groups(groups),
+            _ => {
+                if dims.len() > super::kernel::MAX_RANK {
+                    return Err(shape_err!("{}: broadcast of rank {} exceeds {}", self.name(), dims.len(), super::kernel::MAX_RANK));
+                }
+                let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
+                let params = Params::new()
+                    .u32(u32_of(n, "elements")?)
+                    .u32(dims.len() as u32)
+                    .dims(&to32(&dims)?)
+                    .dims(&to32(&st[0])?)
+                    .dims(&to32(&st[1])?);
+                d.params(params).groups(cx.grid(n, 256))
+            }
+        };
+        Ok(vec![d.read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0))])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         broadcast_shape(&inputs[0].shape, &inputs[1].shape).map_or(0.0, |s| s.numel() as f64)
@@ -647,7 +675,9 @@ pub fn samples() -> Vec<Sample> {
             v.push(Sample { name: format!("{} i32", op.name()), op: Arc::new(Unary { op }), inputs: vec![x], tol: Tol::EXACT });
         }
     }
-    let pairs: [(&[usize], &[usize]); 7] = [
+    let pairs: [(&[usize], &[usize]); 9] = [
+        (&[2, 1, 3, 1, 5], &[1, 4, 1, 6, 1]), // rank 5 after coalescing: the general kernel
+        (&[70_000, 1], &[1, 2]),              // a dim beyond the grid limit: the general kernel
         (&[7], &[7]),
         (&[3, 5], &[5]),
         (&[2, 1, 4], &[3, 1]),

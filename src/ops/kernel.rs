@@ -52,6 +52,11 @@ impl Dispatch {
     pub fn new(shader: &'static str, entry: &'static str) -> Dispatch {
         Dispatch { shader, entry, constants: Vec::new(), params: Vec::new(), bindings: Vec::new(), workgroups: [1, 1, 1] }
     }
+    /// Switches to another entry point of the same shader.
+    pub fn entry_point(mut self, entry: &'static str) -> Dispatch {
+        self.entry = entry;
+        self
+    }
     pub fn constant(mut self, name: &'static str, v: f64) -> Dispatch {
         self.constants.push((name, v));
         self

@@ -58,8 +58,75 @@ impl StridedCopy {
             .collect()
     }
 
+    /// Merges neighbouring dims that are contiguous in both source and
+    /// destination, and drops size-1 dims (fewer dims, cheaper kernels).
+    fn coalesced(&self) -> StridedCopy {
+        let mut dims: Vec<usize> = Vec::new();
+        let (mut ss, mut ds): (Vec<i64>, Vec<usize>) = (Vec::new(), Vec::new());
+        for k in 0..self.dims.len() {
+            let (n, s, d) = (self.dims[k], self.src_strides[k], self.dst_strides[k]);
+            if n == 1 {
+                continue;
+            }
+            match (dims.last_mut(), ss.last_mut(), ds.last_mut()) {
+                (Some(ln), Some(ls), Some(ld)) if *ls == s * n as i64 && *ld == d * n => {
+                    *ln *= n;
+                    *ls = s;
+                    *ld = d;
+                }
+                _ => {
+                    dims.push(n);
+                    ss.push(s);
+                    ds.push(d);
+                }
+            }
+        }
+        StridedCopy { dims, src_base: self.src_base, src_strides: ss, dst_base: self.dst_base, dst_strides: ds }
+    }
+
+    /// The copy as a grid dispatch when it has at most three dims that fit.
+    fn x32_grid(&self, cx: &EncodeCtx, src: Slot, dst: Slot) -> Option<Dispatch> {
+        let c = self.coalesced();
+        let r = c.dims.len();
+        if r > 3 {
+            return None;
+        }
+        let dim = |k: usize| if k < r { c.dims[r - 1 - k] } else { 1 };
+        let ss = |k: usize| if k < r { c.src_strides[r - 1 - k] } else { 0 };
+        let dd = |k: usize| if k < r { c.dst_strides[r - 1 - k] } else { 0 };
+        let (d2, d1, d0) = (dim(0), dim(1), dim(2));
+        let max = cx.caps.max_workgroups_per_dim as usize;
+        let fits32 = |v: i64| i32::try_from(v).is_ok();
+        if d2.div_ceil(256) > max || d1 > max || d0 > max || !(0..3).all(|k| fits32(ss(k))) || !fits32(c.src_base) {
+            return None;
+        }
+        if (0..3).any(|k| dd(k) > u32::MAX as usize) || c.dst_base > u32::MAX as usize {
+            return None;
+        }
+        let p = Params::new()
+            .u32(d2 as u32)
+            .u32(d1 as u32)
+            .u32(d0 as u32)
+            .i32(c.src_base as i32)
+            .i32(ss(0) as i32)
+            .i32(ss(1) as i32)
+            .i32(ss(2) as i32)
+            .u32(0)
+            .u32(dd(0) as u32)
+            .u32(dd(1) as u32)
+            .u32(dd(2) as u32)
+            .u32(0)
+            .u32(c.dst_base as u32)
+            .align4();
+        let groups = if d2 * d1 * d0 == 0 { [0, 1, 1] } else { [d2.div_ceil(256) as u32, d1 as u32, d0 as u32] };
+        Some(Dispatch::new("layout", "copy_x32_grid").params(p).read(src).write(dst).groups(groups))
+    }
+
     /// The copy as a 32-bit dispatch over its own index space.
     fn x32(&self, cx: &EncodeCtx, src: Slot, dst: Slot) -> Result<Dispatch> {
+        if let Some(d) = self.x32_grid(cx, src, dst) {
+            return Ok(d);
+        }
         let n: usize = self.dims.iter().product();
         let dims: Vec<u32> = self.dims.iter().map(|&d| u32_of(d, "dim")).collect::<Result<_>>()?;
         let dst_strides: Vec<u32> = self.dst_strides.iter().map(|&d| u32_of(d, "stride")).collect::<Result<_>>()?;
@@ -528,7 +595,7 @@ pub fn samples() -> Vec<Sample> {
             v.push(Sample { name: format!("slice {shape:?} {s:?} {d}"), op: Arc::new(s.clone()), inputs: vec![x], tol: Tol::EXACT });
         }
     }
-    let perms: [(&[usize], &[usize]); 5] = [(&[3, 5], &[1, 0]), (&[2, 3, 4], &[2, 0, 1]), (&[2, 3, 4, 5], &[3, 1, 0, 2]), (&[7], &[0]), (&[1, 33, 1], &[2, 1, 0])];
+    let perms: [(&[usize], &[usize]); 6] = [(&[2, 3, 2, 3, 2], &[4, 2, 0, 3, 1]), (&[3, 5], &[1, 0]), (&[2, 3, 4], &[2, 0, 1]), (&[2, 3, 4, 5], &[3, 1, 0, 2]), (&[7], &[0]), (&[1, 33, 1], &[2, 1, 0])];
     for (k, (shape, perm)) in perms.iter().enumerate() {
         for (d, x) in inputs(shape, 520 + k as u64) {
             v.push(Sample { name: format!("permute {shape:?} {perm:?} {d}"), op: Arc::new(Permute { perm: perm.to_vec() }), inputs: vec![x], tol: Tol::EXACT });

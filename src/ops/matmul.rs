@@ -155,17 +155,8 @@ impl Op for Matmul {
             .dims(&scale(&bstrides[0], m * k)?)
             .dims(&scale(&bstrides[1], k * n)?);
         u32_of(nb * m * n, "output elements")?;
-        let rm = if m >= 32 { 8 } else if m >= 4 { 4 } else { 1 };
-        let (entry, cols) = if vec4 {
-            let n4 = n / 4;
-            let cv = if n4 >= 64 { 4 } else if n4 >= 32 { 2 } else { 1 };
-            (vec4_entry(rm, cv), 4 * cv)
-        } else {
-            let cn = if n >= 64 { 4 } else { 1 };
-            (scalar_entry(rm, cn), cn)
-        };
-        const WGX: usize = 16;
-        let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rm) as u32, u32_of(nb, "batch")?];
+        let (entry, rows, cols) = choose_tile(m, n, nb, vec4);
+        let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rows) as u32, u32_of(nb, "batch")?];
         dispatches.push(
             Dispatch::new("matmul", entry)
                 .constant("WGX", WGX as f64)
@@ -184,29 +175,54 @@ impl Op for Matmul {
     }
 }
 
-fn vec4_entry(rm: usize, cv: usize) -> &'static str {
-    match (rm, cv) {
-        (8, 4) => "matmul_v4_r8c4",
-        (8, 2) => "matmul_v4_r8c2",
-        (8, _) => "matmul_v4_r8c1",
-        (4, 4) => "matmul_v4_r4c4",
-        (4, 2) => "matmul_v4_r4c2",
-        (4, _) => "matmul_v4_r4c1",
-        (_, 4) => "matmul_v4_r1c4",
-        (_, 2) => "matmul_v4_r1c2",
-        _ => "matmul_v4_r1c1",
-    }
-}
+/// Lanes per workgroup along N.
+const WGX: usize = 8;
 
-fn scalar_entry(rm: usize, cn: usize) -> &'static str {
-    match (rm, cn) {
-        (8, 4) => "matmul_s_r8c4",
-        (8, _) => "matmul_s_r8c1",
-        (4, 4) => "matmul_s_r4c4",
-        (4, _) => "matmul_s_r4c1",
-        (_, 4) => "matmul_s_r1c4",
-        _ => "matmul_s_r1c1",
+/// (rows, vec4 columns, entry) per invocation, biggest first; must match
+/// VEC4_TILES in tools/gen_matmul.py.
+const VEC4_TILES: [(usize, usize, &str); 12] = [
+    (32, 8, "matmul_v4_r32c8"),
+    (16, 8, "matmul_v4_r16c8"),
+    (16, 4, "matmul_v4_r16c4"),
+    (8, 4, "matmul_v4_r8c4"),
+    (8, 2, "matmul_v4_r8c2"),
+    (4, 4, "matmul_v4_r4c4"),
+    (4, 2, "matmul_v4_r4c2"),
+    (4, 1, "matmul_v4_r4c1"),
+    (1, 8, "matmul_v4_r1c8"),
+    (1, 4, "matmul_v4_r1c4"),
+    (1, 2, "matmul_v4_r1c2"),
+    (1, 1, "matmul_v4_r1c1"),
+];
+/// (rows, columns, entry) of the scalar kernels (N % 4 != 0).
+const SCALAR_TILES: [(usize, usize, &str); 6] = [
+    (16, 4, "matmul_s_r16c4"),
+    (8, 4, "matmul_s_r8c4"),
+    (4, 4, "matmul_s_r4c4"),
+    (4, 1, "matmul_s_r4c1"),
+    (1, 4, "matmul_s_r1c4"),
+    (1, 1, "matmul_s_r1c1"),
+];
+
+/// The biggest tile that still gives the adapter enough workgroups to share
+/// out (at least 16) and wastes at most 30% of its work on padding.
+/// Returns (entry, rows, columns) per invocation.
+fn choose_tile(m: usize, n: usize, batches: usize, vec4: bool) -> (&'static str, usize, usize) {
+    let tiles: Vec<(usize, usize, &'static str)> = if vec4 {
+        VEC4_TILES.iter().map(|&(r, cv, e)| (r, 4 * cv, e)).collect()
+    } else {
+        SCALAR_TILES.to_vec()
+    };
+    for &(rows, cols, entry) in &tiles {
+        let (gx, gy) = (n.div_ceil(cols * WGX), m.div_ceil(rows));
+        let groups = gx * gy * batches;
+        let waste = (gx * cols * WGX * gy * rows) as f64 / (m * n) as f64;
+        if groups >= 16 && waste <= 1.3 {
+            return (entry, rows, cols);
+        }
     }
+    let &(rows, cols, entry) = tiles.last().expect("tiles");
+    (entry, rows, cols)
 }
 
 impl Graph {
@@ -253,6 +269,19 @@ pub fn samples() -> Vec<Sample> {
         (&[0, 4], &[4, 3]),
         (&[5, 0], &[0, 4]),
     ];
+    // (M, N) that reach each tile kernel (see choose_tile), at K = 9, no transposes.
+    let tiles: [(usize, usize); 16] = [
+        (4, 99), (7, 57), (31, 51), (27, 117), (64, 99), (4, 200), (8, 200), (17, 200),
+        (16, 100), (16, 200), (24, 300), (25, 256), (64, 200), (25, 1024), (256, 200), (128, 1024),
+    ];
+    for (i, &(m, n)) in tiles.iter().enumerate() {
+        v.push(Sample {
+            name: format!("matmul tile [{m}, 9] @ [9, {n}]"),
+            op: Arc::new(Matmul::default()),
+            inputs: vec![normal([m, 9], 150 + i as u64), normal([9, n], 250 + i as u64)],
+            tol: Tol::new(3e-5, 1e-5),
+        });
+    }
     for (i, (sa, sb)) in cases.iter().enumerate() {
         for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
             let tr = |s: &[usize], t: bool| {
@@ -273,4 +302,27 @@ pub fn samples() -> Vec<Sample> {
         }
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every generated kernel must be reached by some conformance sample.
+    #[test]
+    fn samples_reach_every_tile_kernel() {
+        let mut used = std::collections::BTreeSet::new();
+        for s in samples() {
+            let caps = crate::ops::Caps::default();
+            let ins: Vec<TensorInfo> = s.inputs.iter().map(|t| t.info()).collect();
+            let outs = s.op.infer(&ins).unwrap();
+            for d in s.op.encode(&EncodeCtx { inputs: &ins, outputs: &outs, caps }).unwrap() {
+                used.insert(d.entry);
+            }
+        }
+        let all: Vec<&str> = VEC4_TILES.iter().map(|t| t.2).chain(SCALAR_TILES.iter().map(|t| t.2)).collect();
+        let missing: Vec<&&str> = all.iter().filter(|e| !used.contains(**e)).collect();
+        assert!(missing.is_empty(), "no sample reaches {missing:?}");
+        assert!(used.contains("transpose_batched"));
+    }
 }

@@ -1,4 +1,10 @@
 // Helpers shared by several shader families; pulled in with `//!include common`.
+//
+// House rules for kernels, measured on llvmpipe:
+// - No `||` / `&&`: they compile to branches, and a branch inside a loop made
+//   a softmax over [8, 10] take 4.7 ms instead of 25 us. Use `|` / `&` on bools.
+// - No loops or uniform branches before the main loads of an elementwise
+//   kernel where the grid can do the indexing (see elementwise.wgsl).
 
 // Uniform dims arrays are `array<vec4<u32>, 2>` (up to 8 dims); kernels index
 // them in place as `p.dims[k / 4u][k % 4u]`: passing the array to a helper
@@ -56,13 +62,13 @@ fn f32_to_f16_bits(x: f32) -> u32 {
         let shift = u32(14 - he);
         var hm = mm >> shift;
         let round_bit = 1u << (shift - 1u);
-        if ((mm & round_bit) != 0u && (mm & (3u * round_bit - 1u)) != 0u) {
+        if (((mm & round_bit) != 0u) & ((mm & (3u * round_bit - 1u)) != 0u)) {
             hm = hm + 1u;
         }
         return sign | hm;
     }
     let base = sign | (u32(he) << 10u) | (m >> 13u);
-    if ((m & 0x1000u) != 0u && (m & 0x2fffu) != 0u) {
+    if (((m & 0x1000u) != 0u) & ((m & 0x2fffu) != 0u)) {
         return base + 1u;
     }
     return base;

@@ -161,11 +161,11 @@ fn binary_f32(a: f32, b: f32) -> f32 {
         case 2u: { return a * b; }
         case 3u: { return a / b; }
         case 4u: {
-            if (is_nan(a) || is_nan(b)) { return a + b; }
+            if (is_nan(a) | is_nan(b)) { return a + b; }
             return select(a, b, b > a);
         }
         case 5u: {
-            if (is_nan(a) || is_nan(b)) { return a + b; }
+            if (is_nan(a) | is_nan(b)) { return a + b; }
             return select(a, b, b < a);
         }
         default: { return a; }
@@ -179,7 +179,7 @@ fn binary_i32(a: i32, b: i32) -> i32 {
         case 1u: { return a - b; }
         case 2u: { return a * b; }
         case 3u: {
-            if (b == 0 || (a == i32(-2147483648) && b == -1)) { return a; }
+            if ((b == 0) | ((a == i32(-2147483648)) & (b == -1))) { return a; }
             return a / b;
         }
         case 4u: { return select(a, b, b > a); }
@@ -287,7 +287,7 @@ fn f32_to_i32_sat(x: f32) -> i32 {
 }
 
 fn f32_to_u32_sat(x: f32) -> u32 {
-    if (is_nan(x) || x <= 0.0) { return 0u; }
+    if (is_nan(x) | (x <= 0.0)) { return 0u; }
     if (x >= 4294967296.0) { return 4294967295u; }
     return u32(x);
 }

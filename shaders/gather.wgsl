@@ -34,7 +34,7 @@ fn resolve(k: u32) -> u32 {
     if (p.signed_idx == 1u) {
         let s = bitcast<i32>(raw);
         let r = select(s, s + i32(p.len), s < 0);
-        if (r < 0 || r >= i32(p.len)) { return 0xffffffffu; }
+        if ((r < 0) | (r >= i32(p.len))) { return 0xffffffffu; }
         return u32(r);
     }
     if (raw >= p.len) { return 0xffffffffu; }

@@ -82,7 +82,7 @@ fn half_for(e: u32) -> u32 {
         var c = rem % n;
         rem = rem / n;
         if (a == p.axis) {
-            if (c < p.lo || c >= p.hi) { return 0x10000u; }
+            if ((c < p.lo) | (c >= p.hi)) { return 0x10000u; }
             c = c - p.lo;
         }
         s = s + i32(c) * src_stride(a);

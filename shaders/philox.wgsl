@@ -63,7 +63,8 @@ fn portable_ln(a: f32, one: f32) -> f32 {
     for (var k = 11; k > 0; k = k - 1) {
         g = (g * f) * one + LN_G[k - 1];
     }
-    return (f32(e) * 0.69314718) * one + (f * g) * one;
+    // ln 2 split so that e * hi is exact (Cody-Waite).
+    return (f32(e) * 0.69314575) * one + ((f32(e) * 1.4286068e-6) * one + (f * g) * one);
 }
 
 fn portable_sqrt(a: f32, one: f32) -> f32 {

@@ -38,8 +38,8 @@ fn acc_init() -> Acc {
 fn beats(v: f32, i: u32, av: f32, ai: u32, want_max: bool) -> bool {
     let vn = is_nan(v);
     let an = is_nan(av);
-    if (vn || an) {
-        return vn && (!an || i < ai);
+    if (vn | an) {
+        return vn & (!an | (i < ai));
     }
     if (v == av) {
         return i < ai;
@@ -140,7 +140,7 @@ fn reduce_tree(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
         }
         workgroupBarrier();
     }
-    if (t == 0u && valid) {
+    if ((t == 0u) & valid) {
         store(o, Acc(tree_v[0], tree_c[0], tree_i[0]));
     }
 }

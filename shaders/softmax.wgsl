@@ -25,7 +25,7 @@ fn softmax_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     var nan = false;
     for (var j = 0u; j < p.len; j = j + 1u) {
         let v = x[base + j * p.inner];
-        nan = nan || is_nan(v);
+        nan = nan | is_nan(v); // `|`, not `||`: short-circuit branches in a loop cost llvmpipe ~200x here
         m = max(m, v);
     }
     var s = 0.0;
@@ -37,7 +37,7 @@ fn softmax_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     for (var j = 0u; j < p.len; j = j + 1u) {
         let d = x[base + j * p.inner] - m;
         var out = select(exp(d) / s, d - log_s, LOG);
-        if (nan || m == bitcast<f32>(0xff800000u)) { out = qnan; }
+        if (nan | (m == bitcast<f32>(0xff800000u))) { out = qnan; }
         y[base + j * p.inner] = out;
     }
 }

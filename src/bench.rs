@@ -197,6 +197,14 @@ pub fn cases() -> Result<Vec<Case>> {
         let a = g.input("a", DType::F32, [4096, 1000])?;
         Ok((vec![("a".into(), normal([4096, 1000], 1))], g.softmax(a, -1)?))
     }, false)?);
+    v.push(single("latency: softmax [8,10]", |g| {
+        let a = g.input("a", DType::F32, [8, 10])?;
+        Ok((vec![("a".into(), normal([8, 10], 1))], g.softmax(a, -1)?))
+    }, false)?);
+    v.push(single("latency: sum [8,10]", |g| {
+        let a = g.input("a", DType::F32, [8, 10])?;
+        Ok((vec![("a".into(), normal([8, 10], 1))], g.sum(a, -1, false)?))
+    }, false)?);
     v.push(single("permute [64,256,256] (2,0,1)", |g| {
         let a = g.input("a", DType::F32, [64, 256, 256])?;
         Ok((vec![("a".into(), normal([64, 256, 256], 1))], g.permute(a, &[2, 0, 1])?))

@@ -122,7 +122,9 @@ const LN_G: [f32; 12] = [
     0.107_418_02,
     -0.059_970_003,
 ];
-const LN2: f32 = std::f32::consts::LN_2;
+// ln 2 split so that e * LN2_HI is exact for every exponent (Cody-Waite).
+const LN2_HI: f32 = 0.693_145_75;
+const LN2_LO: f32 = 1.428_606_8e-6;
 
 /// Natural log of a positive normal float, from +, - and * only.
 pub fn portable_ln(a: f32) -> f32 {
@@ -138,7 +140,7 @@ pub fn portable_ln(a: f32) -> f32 {
     for k in (0..11).rev() {
         g = x(g * f) + LN_G[k];
     }
-    x(e as f32 * LN2) + x(f * g)
+    x(e as f32 * LN2_HI) + (x(e as f32 * LN2_LO) + x(f * g))
 }
 
 /// sqrt of a non-negative float via three Newton steps on 1/sqrt.

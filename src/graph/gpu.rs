@@ -87,16 +87,6 @@ impl GpuExecutor {
                 })
             })
         };
-        let shared = (plan.memory().slot_bytes.iter().enumerate())
-            .map(|(i, &b)| make(b, &format!("shared buffer {i}")))
-            .collect::<Result<Vec<_>>>()?;
-        let mut dedicated = HashMap::new();
-        for v in 0..g.values().len() {
-            if let Some(Placement::Dedicated(id)) = plan.placement(ValueId(v)) {
-                dedicated.insert(id, make(g.info(id).gpu_bytes(), &format!("value {}", g.label(id)))?);
-            }
-        }
-
         // Build every dispatch, check it against the limits, lay out its uniforms.
         let caps = device.caps();
         let mut all: Vec<(usize, Dispatch)> = Vec::new();
@@ -114,6 +104,17 @@ impl GpuExecutor {
                 all.push((step, d));
             }
         }
+        // Only now allocate: a plan the adapter cannot run is refused before any memory is taken.
+        let shared = (plan.memory().slot_bytes.iter().enumerate())
+            .map(|(i, &b)| make(b, &format!("shared buffer {i}")))
+            .collect::<Result<Vec<_>>>()?;
+        let mut dedicated = HashMap::new();
+        for v in 0..g.values().len() {
+            if let Some(Placement::Dedicated(id)) = plan.placement(ValueId(v)) {
+                dedicated.insert(id, make(g.info(id).gpu_bytes(), &format!("value {}", g.label(id)))?);
+            }
+        }
+
         let stride = (PARAMS_BYTES as u64).next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
         let mut uniform_bytes = vec![0u8; (all.len().max(1) as u64 * stride) as usize];
         for (i, (_, d)) in all.iter().enumerate() {

@@ -1,0 +1,143 @@
+//! The `percept` command line, run as a user would.
+
+mod common;
+
+use percept::ops::testdata::normal;
+use percept::{Tensor, npy};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn percept(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_percept")).args(args).output().expect("the binary runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("percept-cli-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A failure is one line on stderr, exit code 1, and never a panic.
+fn assert_clean_failure(out: &Output, want: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("percept:")).collect();
+    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(lines.len(), 1, "{err}");
+    assert!(lines[0].starts_with("percept: error: ") && lines[0].contains(want), "want '{want}' in: {err}");
+}
+
+#[test]
+fn op_list_names_every_engine_core_op() {
+    let out = percept(&["op", "--list"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    let ops: Vec<&str> = text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
+    for want in [
+        "add", "sub", "mul", "div", "max", "min", "neg", "exp", "log", "sqrt", "abs", "relu", "sigmoid", "tanh", "swish", "silu",
+        "softplus", "cast", "fill", "arange", "matmul", "sum", "mean", "reduce_max", "reduce_min", "argmax", "argmin", "softmax",
+        "log_softmax", "concat", "slice", "permute", "transpose", "reshape", "gather", "scatter", "random_uniform", "random_normal",
+    ] {
+        assert!(ops.contains(&want), "{want} missing from op --list");
+    }
+    assert!(text.contains("--attr transpose_a"), "attributes are listed");
+}
+
+fn write(dir: &Path, name: &str, t: &Tensor) -> String {
+    let p = dir.join(name);
+    npy::write(&p, t).unwrap();
+    p.to_string_lossy().into_owned()
+}
+
+#[test]
+fn op_runs_matmul_on_npy_files_on_both_backends() {
+    let dir = tmp("matmul");
+    let a = write(&dir, "a.npy", &normal([2, 3, 4], 1));
+    let b = write(&dir, "b.npy", &normal([5, 4], 2));
+    let mut results = Vec::new();
+    for backend in ["cpu", "gpu"] {
+        if backend == "gpu" && common::device().is_none() {
+            continue;
+        }
+        let out_dir = dir.join(backend);
+        let o = out_dir.to_string_lossy().into_owned();
+        let out = percept(&["op", "matmul", "--in", &a, "--in", &b, "--attr", "transpose_b=true", "--out", &o, "--backend", backend]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let t = npy::read(out_dir.join("out0.npy")).unwrap();
+        assert_eq!(t.dims(), &[2, 3, 5]);
+        results.push(t);
+    }
+    if results.len() == 2 {
+        let (c, g) = (results[0].as_f32().unwrap(), results[1].as_f32().unwrap());
+        assert!(c.iter().zip(g).all(|(x, y)| (x - y).abs() < 1e-5));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn op_with_attribute_lists_and_several_outputs_of_inputs() {
+    let dir = tmp("concat");
+    let x = write(&dir, "x.npy", &normal([2, 3], 1));
+    let y = write(&dir, "y.npy", &normal([2, 1], 2));
+    let o = dir.join("o").to_string_lossy().into_owned();
+    let out = percept(&["op", "concat", "--in", &x, "--in", &y, "--attr", "axis=-1", "--out", &o, "--backend", "cpu"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(npy::read(dir.join("o/out0.npy")).unwrap().dims(), &[2, 4]);
+    let out = percept(&["op", "slice", "--in", &x, "--attr", "starts=0,1", "--attr", "ends=2,3", "--out", &o, "--backend", "cpu"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(npy::read(dir.join("o/out0.npy")).unwrap().dims(), &[2, 2]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_input_gives_one_line_and_exit_code_one() {
+    let dir = tmp("bad");
+    let good = write(&dir, "good.npy", &normal([2, 2], 1));
+    let ints = write(&dir, "ints.npy", &Tensor::from_i32([2, 2], vec![1, 2, 3, 4]).unwrap());
+    let garbage = dir.join("garbage.npy");
+    std::fs::write(&garbage, b"definitely not numpy").unwrap();
+    let garbage = garbage.to_string_lossy().into_owned();
+    let o = dir.join("o").to_string_lossy().into_owned();
+    let cpu = ["--backend", "cpu", "--out", o.as_str()];
+    let with = |args: &[&str]| percept(&[args, &cpu[..]].concat());
+    assert_clean_failure(&with(&["op", "matmul", "--in", &garbage, "--in", &good]), "magic");
+    assert_clean_failure(&with(&["op", "matmul", "--in", "/no/such/file.npy", "--in", &good]), "/no/such/file.npy");
+    assert_clean_failure(&with(&["op", "matmul", "--in", &good]), "takes inputs (a, b), got 1");
+    assert_clean_failure(&with(&["op", "matmul", "--in", &good, "--in", &good, "--attr", "transpose_c=true"]), "unknown attribute 'transpose_c'");
+    assert_clean_failure(&with(&["op", "matmul", "--in", &good, "--in", &good, "--attr", "transpose_a=maybe"]), "true or false");
+    assert_clean_failure(&with(&["op", "matmul", "--in", &ints, "--in", &good]), "must be f32");
+    assert_clean_failure(&with(&["op", "nosuchop", "--in", &good]), "unknown op 'nosuchop'");
+    assert_clean_failure(&with(&["op", "sum", "--in", &good, "--attr", "axis"]), "not NAME=VALUE");
+    assert_clean_failure(&with(&["op", "sum", "--in", &good, "--attr", "axis=5"]), "out of range");
+    assert_clean_failure(&percept(&["op", "sum", "--in", &good, "--out", &o, "--backend", "tpu"]), "--backend tpu");
+    // Nothing was written for any of these.
+    assert!(!dir.join("o").join("out0.npy").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn info_names_the_adapter() {
+    if common::device().is_none() {
+        return;
+    }
+    let out = percept(&["info"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.starts_with("adapter") && text.contains("max_storage_buffer_binding_size"), "{text}");
+    let json = percept(&["info", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert!(v["adapter"].as_str().is_some_and(|s| !s.is_empty()));
+}
+
+#[test]
+fn conformance_command_filters_and_reports() {
+    if common::device().is_none() {
+        return;
+    }
+    let out = percept(&["conformance", "--filter", "softmax"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("log_softmax") && text.contains("pass") && !text.contains("matmul"), "{text}");
+    let out = percept(&["conformance", "--filter", "zzz_nothing"]);
+    assert_clean_failure(&out, "no conformance sample matches");
+}

@@ -1,0 +1,190 @@
+//! Golden tests of the pinned reference behaviours (DESIGN.md): each case has
+//! its expected values written out, and both the CPU reference and the GPU
+//! kernel (when an adapter is present) must produce exactly them.
+
+mod common;
+
+use half::f16;
+use percept::conformance::sample_graph;
+use percept::ops::elementwise::{Binary, BinaryOp, Cast, Unary, UnaryOp};
+use percept::ops::gather::{Gather, Scatter};
+use percept::ops::layout::Slice;
+use percept::ops::reduce::{Reduce, ReduceOp};
+use percept::ops::softmax::Softmax;
+use percept::ops::{OpRef, Sample, Tol};
+use percept::{CpuExecutor, DType, GpuExecutor, Plan, Tensor};
+use std::sync::Arc;
+
+/// Runs `op` on the CPU and (if present) the GPU; returns every result.
+fn run(op: OpRef, inputs: Vec<Tensor>) -> Vec<Tensor> {
+    let s = Sample { name: "golden".into(), op, inputs, tol: Tol::EXACT };
+    let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
+    let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
+    let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();
+    let mut out = vec![CpuExecutor::new(&plan).run(&feed).unwrap().into_tensors().remove(0)];
+    if let Some(dev) = common::device() {
+        out.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap().into_tensors().remove(0));
+    }
+    out
+}
+
+fn bits(t: &Tensor) -> Vec<u32> {
+    (0..t.numel()).map(|i| t.bits(i)).collect()
+}
+
+fn f32s(v: &[f32]) -> Tensor {
+    Tensor::from_f32([v.len()], v.to_vec()).unwrap()
+}
+
+fn assert_f32(op: OpRef, inputs: Vec<Tensor>, want: &[f32]) {
+    let name = op.name();
+    for (k, t) in run(op, inputs).iter().enumerate() {
+        let got = t.as_f32().unwrap();
+        for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+            let same = (g.is_nan() && w.is_nan()) || g.to_bits() == w.to_bits();
+            assert!(same, "{name} ({}) element {i}: got {g:?}, want {w:?}", ["cpu", "gpu"][k]);
+        }
+    }
+}
+
+#[test]
+fn max_min_propagate_nan_and_keep_a_on_ties() {
+    let a = f32s(&[f32::NAN, 1.0, -0.0, 0.0, 2.0]);
+    let b = f32s(&[1.0, f32::NAN, 0.0, -0.0, 3.0]);
+    assert_f32(Arc::new(Binary { op: BinaryOp::Max }), vec![a.clone(), b.clone()], &[f32::NAN, f32::NAN, -0.0, 0.0, 3.0]);
+    assert_f32(Arc::new(Binary { op: BinaryOp::Min }), vec![a, b], &[f32::NAN, f32::NAN, -0.0, 0.0, 2.0]);
+}
+
+#[test]
+fn unary_edge_values() {
+    let x = f32s(&[f32::NAN, -1.0, 0.0, -0.0, 1000.0, -1000.0]);
+    assert_f32(Arc::new(Unary { op: UnaryOp::Relu }), vec![x.clone()], &[f32::NAN, 0.0, 0.0, -0.0, 1000.0, 0.0]);
+    // tanh saturates exactly and keeps the sign of zero (other values are within tolerance, not pinned).
+    assert_f32(Arc::new(Unary { op: UnaryOp::Tanh }), vec![f32s(&[f32::NAN, 0.0, -0.0, 1000.0, -1000.0])], &[f32::NAN, 0.0, -0.0, 1.0, -1.0]);
+    assert_f32(Arc::new(Unary { op: UnaryOp::Sigmoid }), vec![f32s(&[1000.0, -1000.0, 0.0])], &[1.0, 0.0, 0.5]);
+    assert_f32(Arc::new(Unary { op: UnaryOp::Softplus }), vec![f32s(&[1000.0, -1000.0, f32::NAN])], &[1000.0, 0.0, f32::NAN]);
+}
+
+#[test]
+fn integer_arithmetic_wraps_and_division_by_zero_returns_the_dividend() {
+    let a = Tensor::from_i32([4], vec![7, i32::MIN, i32::MAX, -9]).unwrap();
+    let b = Tensor::from_i32([4], vec![0, -1, 1, 2]).unwrap();
+    for t in run(Arc::new(Binary { op: BinaryOp::Div }), vec![a.clone(), b.clone()]) {
+        assert_eq!(t.as_i32().unwrap(), &[7, i32::MIN, i32::MAX, -4]);
+    }
+    for t in run(Arc::new(Binary { op: BinaryOp::Add }), vec![a, b]) {
+        assert_eq!(t.as_i32().unwrap(), &[7, i32::MAX, i32::MIN, -7]);
+    }
+    let u = Tensor::from_u32([2], vec![5, 0]).unwrap();
+    let z = Tensor::from_u32([2], vec![0, 1]).unwrap();
+    for t in run(Arc::new(Binary { op: BinaryOp::Sub }), vec![z.clone(), u.clone()]) {
+        assert_eq!(t.as_u32().unwrap(), &[u32::MAX - 4, 1]);
+    }
+    for t in run(Arc::new(Binary { op: BinaryOp::Div }), vec![u, z]) {
+        assert_eq!(t.as_u32().unwrap(), &[5, 0]);
+    }
+}
+
+#[test]
+fn casts_truncate_saturate_and_round_to_nearest_even() {
+    let x = f32s(&[2.9, -2.9, 1e10, -1e10, f32::NAN, f32::INFINITY, -0.5]);
+    for t in run(Arc::new(Cast { to: DType::I32 }), vec![x.clone()]) {
+        assert_eq!(t.as_i32().unwrap(), &[2, -2, i32::MAX, i32::MIN, 0, i32::MAX, 0]);
+    }
+    for t in run(Arc::new(Cast { to: DType::U32 }), vec![x]) {
+        assert_eq!(t.as_u32().unwrap(), &[2, 0, u32::MAX, 0, 0, u32::MAX, 0]);
+    }
+    for t in run(Arc::new(Cast { to: DType::U32 }), vec![Tensor::from_i32([2], vec![-1, 5]).unwrap()]) {
+        assert_eq!(t.as_u32().unwrap(), &[u32::MAX, 5], "i32 -> u32 keeps the bits");
+    }
+    // f32 -> f16: ties to even (2049 -> 2048, 2051 -> 2052), overflow -> inf, subnormals kept.
+    let x = f32s(&[2049.0, 2051.0, 65520.0, 1e-7, -6e-8, 1.0 / 3.0]);
+    let want: Vec<u16> = [2048.0f32, 2052.0, f32::INFINITY, 1e-7, -6e-8, 1.0 / 3.0].iter().map(|&v| f16::from_f32(v).to_bits()).collect();
+    for t in run(Arc::new(Cast { to: DType::F16 }), vec![x]) {
+        let got: Vec<u16> = t.as_f16().unwrap().iter().map(|h| h.to_bits()).collect();
+        assert_eq!(got, want);
+    }
+}
+
+#[test]
+fn f16_conversion_matches_the_half_crate_everywhere() {
+    // Every f16 value round-trips, and a sweep of f32 values rounds as `half` does.
+    let all: Vec<f16> = (0..=u16::MAX).map(f16::from_bits).filter(|h| !h.is_nan()).collect();
+    let n = all.len();
+    let as_f32 = run(Arc::new(Cast { to: DType::F32 }), vec![Tensor::from_f16([n], all.clone()).unwrap()]);
+    for t in &as_f32 {
+        assert!(t.as_f32().unwrap().iter().zip(&all).all(|(a, h)| a.to_bits() == h.to_f32().to_bits()));
+    }
+    let sweep: Vec<f32> = (0..100_000u32).map(|i| f32::from_bits(0x3380_0000u32.wrapping_add(i.wrapping_mul(40_503)))).collect();
+    for t in run(Arc::new(Cast { to: DType::F16 }), vec![f32s(&sweep)]) {
+        for (h, x) in t.as_f16().unwrap().iter().zip(&sweep) {
+            assert_eq!(h.to_bits(), f16::from_f32(*x).to_bits(), "{x:e}");
+        }
+    }
+}
+
+#[test]
+fn argmax_takes_the_first_extreme_and_nan_wins() {
+    let x = Tensor::from_f32([3, 4], vec![1.0, 3.0, 3.0, 0.0, 2.0, f32::NAN, 5.0, f32::NAN, -1.0, -1.0, -1.0, -1.0]).unwrap();
+    for t in run(Arc::new(Reduce { op: ReduceOp::ArgMax, axis: 1, keepdims: false }), vec![x.clone()]) {
+        assert_eq!(t.as_u32().unwrap(), &[1, 1, 0]);
+    }
+    for t in run(Arc::new(Reduce { op: ReduceOp::ArgMin, axis: 1, keepdims: false }), vec![x.clone()]) {
+        assert_eq!(t.as_u32().unwrap(), &[3, 1, 0]);
+    }
+    for t in run(Arc::new(Reduce { op: ReduceOp::Max, axis: 1, keepdims: true }), vec![x]) {
+        assert_eq!(t.dims(), &[3, 1]);
+        let v = t.as_f32().unwrap();
+        assert!(v[0] == 3.0 && v[1].is_nan() && v[2] == -1.0);
+    }
+    // Mean of an empty axis is NaN, sum is 0.
+    let e = Tensor::zeros(DType::F32, [2, 0]);
+    for t in run(Arc::new(Reduce { op: ReduceOp::Sum, axis: 1, keepdims: false }), vec![e.clone()]) {
+        assert_eq!(t.as_f32().unwrap(), &[0.0, 0.0]);
+    }
+    for t in run(Arc::new(Reduce { op: ReduceOp::Mean, axis: 1, keepdims: false }), vec![e]) {
+        assert!(t.as_f32().unwrap().iter().all(|v| v.is_nan()));
+    }
+}
+
+#[test]
+fn softmax_of_an_all_minus_infinity_row_is_nan() {
+    let x = Tensor::from_f32([2, 2], vec![f32::NEG_INFINITY, f32::NEG_INFINITY, 0.0, f32::NEG_INFINITY]).unwrap();
+    for t in run(Arc::new(Softmax { axis: 1, log: false }), vec![x.clone()]) {
+        let v = t.as_f32().unwrap();
+        assert!(v[0].is_nan() && v[1].is_nan() && v[2] == 1.0 && v[3] == 0.0, "{v:?}");
+    }
+    for t in run(Arc::new(Softmax { axis: 1, log: true }), vec![x]) {
+        let v = t.as_f32().unwrap();
+        assert!(v[2] == 0.0 && v[3] == f32::NEG_INFINITY, "{v:?}");
+    }
+}
+
+#[test]
+fn slices_follow_python_rules() {
+    let x = Tensor::from_i32([6], (0..6).collect()).unwrap();
+    let cases: [(i64, i64, i64, &[i32]); 5] = [
+        (1, 4, 1, &[1, 2, 3]),
+        (-2, 100, 1, &[4, 5]),
+        (5, -100, -2, &[5, 3, 1]),
+        (4, 4, 1, &[]),
+        (-100, 2, 1, &[0, 1]),
+    ];
+    for (start, end, step, want) in cases {
+        let op = Slice { starts: vec![start], ends: vec![end], axes: vec![0], steps: vec![step] };
+        for t in run(Arc::new(op), vec![x.clone()]) {
+            assert_eq!(t.as_i32().unwrap(), want, "[{start}:{end}:{step}]");
+        }
+    }
+}
+
+#[test]
+fn gather_reads_zero_out_of_range_and_scatter_lets_the_last_index_win() {
+    let data = f32s(&[10.0, 20.0, 30.0]);
+    let idx = Tensor::from_i32([5], vec![2, -1, 3, -4, 0]).unwrap();
+    assert_f32(Arc::new(Gather { axis: 0 }), vec![data.clone(), idx], &[30.0, 30.0, 0.0, 0.0, 10.0]);
+    let idx = Tensor::from_u32([4], vec![1, 1, 7, 0]).unwrap();
+    let upd = f32s(&[1.0, 2.0, 3.0, 4.0]);
+    assert_f32(Arc::new(Scatter { axis: 0, add: false }), vec![data.clone(), idx.clone(), upd.clone()], &[4.0, 2.0, 30.0]);
+    assert_f32(Arc::new(Scatter { axis: 0, add: true }), vec![data, idx, upd], &[14.0, 23.0, 30.0]);
+}

@@ -1,0 +1,193 @@
+//! The static graph: shape errors at build time, scheduling, the memory plan,
+//! limit checks, the pipeline cache, debug runs, and CPU/GPU agreement.
+
+mod common;
+
+use percept::graph::gpu::DebugOptions;
+use percept::graph::memory::{Lifetime, MemoryPlan};
+use percept::ops::testdata::normal;
+use percept::{CpuExecutor, DType, Error, Graph, GpuExecutor, Plan, Tensor};
+
+#[test]
+fn bad_shapes_are_refused_when_the_node_is_added() {
+    let mut g = Graph::new();
+    let a = g.input("a", DType::F32, [2, 3]).unwrap();
+    let b = g.input("b", DType::F32, [4, 5]).unwrap();
+    let e = g.matmul(a, b).unwrap_err().to_string();
+    assert!(e.contains("node 0 (matmul)") && e.contains("[2, 3]") && e.contains("[4, 5]") && e.contains("K = 3"), "{e}");
+    let e = g.add(a, b).unwrap_err().to_string();
+    assert!(e.contains("do not broadcast"), "{e}");
+    let i = g.input("i", DType::I32, [3]).unwrap();
+    assert!(g.add(a, i).unwrap_err().to_string().contains("different dtypes"));
+    assert!(g.softmax(a, 2).unwrap_err().to_string().contains("axis 2 is out of range"));
+    assert!(g.input("a", DType::F32, [1]).is_err(), "duplicate names are refused");
+    assert!(g.reshape(a, &[4, -1]).is_err());
+    assert!(g.concat(&[a, b], 0).is_err());
+    assert!(Plan::new(&g).is_err(), "a graph without outputs");
+}
+
+#[test]
+fn memory_plan_shares_buffers_between_disjoint_lifetimes() {
+    // A chain a -> b -> c -> d: a and c can share, b and d can share.
+    let items = [
+        Lifetime { bytes: 100, first: 0, last: 1 },
+        Lifetime { bytes: 100, first: 1, last: 2 },
+        Lifetime { bytes: 100, first: 2, last: 3 },
+        Lifetime { bytes: 50, first: 3, last: 4 },
+    ];
+    let p = MemoryPlan::new(&items);
+    assert_eq!(p.unshared_bytes, 350);
+    assert_eq!(p.planned_bytes(), 200);
+    assert_eq!(p.slot_of[0], p.slot_of[2]);
+    assert_ne!(p.slot_of[0], p.slot_of[1]);
+    // Overlapping lifetimes never share.
+    for i in 0..items.len() {
+        for j in 0..i {
+            let overlap = items[i].first <= items[j].last && items[j].first <= items[i].last;
+            assert!(!(overlap && p.slot_of[i] == p.slot_of[j]), "{i} and {j} overlap but share");
+        }
+    }
+    assert_eq!(MemoryPlan::new(&items), p, "deterministic");
+}
+
+fn chain(n: usize) -> (Graph, Tensor) {
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [64, 33]).unwrap();
+    let mut h = x;
+    for i in 0..n {
+        h = match i % 3 {
+            0 => g.tanh(h).unwrap(),
+            1 => g.add(h, x).unwrap(),
+            _ => g.mul(h, h).unwrap(),
+        };
+    }
+    g.output("y", h).unwrap();
+    (g, normal([64, 33], 5))
+}
+
+#[test]
+fn a_long_chain_runs_in_a_few_buffers_and_stays_correct() {
+    let (g, x) = chain(12);
+    let plan = Plan::new(&g).unwrap();
+    let (planned, unshared) = plan.memory_report();
+    // 11 intermediates (the last is an output): two buffers suffice.
+    assert_eq!(unshared, 11 * 64 * 33 * 4);
+    assert_eq!(planned, 2 * 64 * 33 * 4);
+    let cpu = CpuExecutor::new(&plan).run(&[("x", &x)]).unwrap();
+    let Some(dev) = common::device() else { return };
+    let mut exe = GpuExecutor::new(dev, &plan).unwrap();
+    let gpu = exe.run(&[("x", &x)]).unwrap();
+    let (a, b) = (gpu.get("y").unwrap().as_f32().unwrap().to_vec(), cpu.get("y").unwrap().as_f32().unwrap().to_vec());
+    let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs() / q.abs().max(1.0)).fold(0f32, f32::max);
+    assert!(worst < 1e-4, "worst {worst}");
+    // Same inputs, same bits, every run.
+    let again = exe.run(&[("x", &x)]).unwrap();
+    assert!(again.get("y").unwrap().as_f32().unwrap().iter().zip(&a).all(|(p, q)| p.to_bits() == q.to_bits()));
+}
+
+#[test]
+fn only_nodes_the_outputs_need_are_scheduled() {
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [4]).unwrap();
+    let used = g.exp(x).unwrap();
+    let _unused = g.log(x).unwrap();
+    let also_used = g.neg(used).unwrap();
+    g.output("y", also_used).unwrap();
+    g.output("e", used).unwrap(); // an intermediate that is both output and consumed
+    let plan = Plan::new(&g).unwrap();
+    assert_eq!(plan.schedule().len(), 2);
+    let x_t = Tensor::from_f32([4], vec![0.0, 1.0, -1.0, 2.0]).unwrap();
+    let cpu = CpuExecutor::new(&plan).run(&[("x", &x_t)]).unwrap();
+    assert_eq!(cpu.get("e").unwrap().as_f32().unwrap()[1], 1f32.exp());
+    let Some(dev) = common::device() else { return };
+    let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&[("x", &x_t)]).unwrap();
+    assert_eq!(gpu.get("y").unwrap().as_f32().unwrap()[0], -1.0);
+    assert!((gpu.get("e").unwrap().as_f32().unwrap()[3] - 2f32.exp()).abs() < 1e-5);
+}
+
+#[test]
+fn bindings_beyond_the_adapter_limit_are_refused_before_allocating() {
+    let Some(dev) = common::device() else { return };
+    let limit = dev.limits.max_storage_buffer_binding_size as usize;
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [limit / 4 + 1]).unwrap();
+    let y = g.relu(x).unwrap();
+    g.output("y", y).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    match GpuExecutor::new(dev.clone(), &plan) {
+        Err(Error::Limit(msg)) => {
+            assert!(msg.contains("max_storage_buffer_binding_size") && msg.contains("node 0 (relu"), "{msg}")
+        }
+        Err(e) if limit >= 1 << 33 => assert!(e.to_string().contains("32-bit"), "{e}"),
+        other => panic!("expected a limit error, got {:?}", other.map(|_| ())),
+    }
+}
+
+#[test]
+fn pipelines_are_shared_across_shapes() {
+    let Some(dev) = common::device() else { return };
+    let run = |n: usize| {
+        let mut g = Graph::new();
+        let a = g.input("a", DType::F32, [n]).unwrap();
+        let b = g.input("b", DType::F32, [n]).unwrap();
+        let c = g.sub(a, b).unwrap();
+        g.output("c", c).unwrap();
+        let plan = Plan::new(&g).unwrap();
+        let t = normal([n], 1);
+        GpuExecutor::new(dev.clone(), &plan).unwrap().run(&[("a", &t), ("b", &t)]).unwrap();
+    };
+    run(10);
+    let before = dev.pipeline_count();
+    run(1000);
+    run(77);
+    assert_eq!(dev.pipeline_count(), before, "a new shape compiled a new pipeline");
+}
+
+#[test]
+fn inputs_and_parameters_are_checked_at_run_time() {
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [2, 3]).unwrap();
+    let w = g.parameter("fc.weight", DType::F32, [3, 4]).unwrap();
+    let y = g.matmul(x, w).unwrap();
+    g.output("y", y).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    let xt = normal([2, 3], 1);
+    let mut cpu = CpuExecutor::new(&plan);
+    assert!(cpu.run(&[("x", &xt)]).unwrap_err().to_string().contains("fc.weight"), "unset parameter");
+    assert!(cpu.set_parameter("fc.weight", &normal([4, 3], 1)).unwrap_err().to_string().contains("[3, 4]"));
+    cpu.set_parameter("fc.weight", &normal([3, 4], 2)).unwrap();
+    assert!(cpu.run(&[]).unwrap_err().to_string().contains("input 'x'"));
+    assert!(cpu.run(&[("x", &normal([3, 2], 1))]).is_err());
+    assert!(cpu.run(&[("nope", &xt)]).is_err());
+    let want = cpu.run(&[("x", &xt)]).unwrap();
+    let Some(dev) = common::device() else { return };
+    let mut gpu = GpuExecutor::new(dev, &plan).unwrap();
+    assert!(gpu.run(&[("x", &xt)]).unwrap_err().to_string().contains("never set"));
+    gpu.set_parameter("fc.weight", &normal([3, 4], 2)).unwrap();
+    let got = gpu.run(&[("x", &xt)]).unwrap();
+    for (a, b) in got.get("y").unwrap().as_f32().unwrap().iter().zip(want.get("y").unwrap().as_f32().unwrap()) {
+        assert!((a - b).abs() < 1e-5);
+    }
+    assert_eq!(gpu.read_value("fc.weight").unwrap(), normal([3, 4], 2));
+}
+
+#[test]
+fn debug_mode_runs_node_by_node_checks_and_dumps() {
+    let Some(dev) = common::device() else { return };
+    let (g, x) = chain(6);
+    let plan = Plan::new(&g).unwrap();
+    let mut exe = GpuExecutor::new(dev, &plan).unwrap();
+    let dir = std::env::temp_dir().join(format!("percept-dump-{}", std::process::id()));
+    let opts = DebugOptions { dump_dir: Some(dir.clone()), check_cpu: true };
+    let (outs, reports) = exe.run_debug(&[("x", &x)], &opts).unwrap();
+    assert_eq!(reports.len(), 6);
+    assert!(reports.iter().all(|r| r.max_abs_err.unwrap() < 1e-4), "{reports:?}");
+    let normal_run = exe.run(&[("x", &x)]).unwrap();
+    assert_eq!(outs.get("y").unwrap(), normal_run.get("y").unwrap(), "debug and normal runs agree");
+    let files: Vec<String> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(files.len(), 6);
+    assert!(files.contains(&"000_tanh_out0.npy".to_string()), "{files:?}");
+    let dumped = percept::npy::read(dir.join("005_mul_out0.npy")).unwrap();
+    assert_eq!(&dumped, normal_run.get("y").unwrap());
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,6 +1,9 @@
 // softmax and log_softmax over one axis of x viewed as [outer, len, inner]:
 // one invocation per row, three passes (max, sum of exp, write).
-// Rows that contain NaN, or are all -inf, give NaN (as torch does).
+// Rows that contain NaN, or are all -inf, give NaN (as torch does) with no
+// test of their own: a NaN, or -inf - -inf, makes the sum NaN, and every
+// output divides by it or subtracts its log. (An explicit NaN flag carried
+// through the first loop made llvmpipe ~170x slower on small rows.)
 //!include common
 
 struct Params {
@@ -22,22 +25,16 @@ fn softmax_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     if (r >= p.n_rows) { return; }
     let base = (r / p.inner) * p.len * p.inner + r % p.inner;
     var m = bitcast<f32>(0xff800000u);
-    var nan = false;
     for (var j = 0u; j < p.len; j = j + 1u) {
-        let v = x[base + j * p.inner];
-        nan = nan | is_nan(v); // `|`, not `||`: short-circuit branches in a loop cost llvmpipe ~200x here
-        m = max(m, v);
+        m = max(m, x[base + j * p.inner]);
     }
     var s = 0.0;
     for (var j = 0u; j < p.len; j = j + 1u) {
         s = s + exp(x[base + j * p.inner] - m);
     }
-    let qnan = bitcast<f32>(0x7fc00000u);
     let log_s = log(s);
     for (var j = 0u; j < p.len; j = j + 1u) {
         let d = x[base + j * p.inner] - m;
-        var out = select(exp(d) / s, d - log_s, LOG);
-        if (nan | (m == bitcast<f32>(0xff800000u))) { out = qnan; }
-        y[base + j * p.inner] = out;
+        y[base + j * p.inner] = select(exp(d) / s, d - log_s, LOG);
     }
 }

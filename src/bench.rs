@@ -201,6 +201,10 @@ pub fn cases() -> Result<Vec<Case>> {
         let a = g.input("a", DType::F32, [8, 10])?;
         Ok((vec![("a".into(), normal([8, 10], 1))], g.softmax(a, -1)?))
     }, false)?);
+    v.push(single("latency: softmax [8,10] wide logits", |g| {
+        let a = g.input("a", DType::F32, [8, 10])?;
+        Ok((vec![("a".into(), crate::ops::testdata::uniform([8, 10], -100.0, 100.0, 1))], g.softmax(a, -1)?))
+    }, false)?);
     v.push(single("latency: sum [8,10]", |g| {
         let a = g.input("a", DType::F32, [8, 10])?;
         Ok((vec![("a".into(), normal([8, 10], 1))], g.sum(a, -1, false)?))

@@ -18,6 +18,8 @@ pub struct SampleResult {
     pub max_abs: f64,
     pub max_rel: f64,
     pub tol: Tol,
+    /// Wall time of a second (warm) GPU run, submit and read-back included.
+    pub gpu_seconds: f64,
     /// Why it failed (None = passed).
     pub failure: Option<String>,
 }
@@ -84,12 +86,16 @@ pub fn compare(got: &Tensor, want: &Tensor, tol: Tol) -> (f64, f64, Option<Strin
 /// Runs one sample on `device` and on the CPU.
 pub fn run_sample(device: &Arc<Device>, s: &Sample) -> SampleResult {
     let op = s.op.name();
-    let mut r = SampleResult { name: s.name.clone(), op, elements: 0, max_abs: 0.0, max_rel: 0.0, tol: s.tol, failure: None };
+    let mut r = SampleResult { name: s.name.clone(), op, elements: 0, max_abs: 0.0, max_rel: 0.0, tol: s.tol, gpu_seconds: 0.0, failure: None };
     let outcome = (|| -> Result<(Vec<Tensor>, Vec<Tensor>)> {
         let plan = Plan::new(&sample_graph(s)?)?;
         let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
         let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();
-        let gpu = GpuExecutor::new(device.clone(), &plan)?.run(&feed)?;
+        let mut exe = GpuExecutor::new(device.clone(), &plan)?;
+        let gpu = exe.run(&feed)?;
+        let t0 = std::time::Instant::now();
+        exe.run(&feed)?;
+        r.gpu_seconds = t0.elapsed().as_secs_f64();
         let cpu = CpuExecutor::new(&plan).run(&feed)?;
         Ok((gpu.into_tensors(), cpu.into_tensors()))
     })();

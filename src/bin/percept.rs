@@ -53,6 +53,9 @@ enum Command {
         filter: Option<String>,
         #[arg(long)]
         json: bool,
+        /// Also list the slowest samples (warm GPU run, submit included).
+        #[arg(long)]
+        timings: bool,
     },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
@@ -75,7 +78,7 @@ fn main() -> ExitCode {
                 run_op(name, &inputs, &attrs, out, &backend)
             }
         }
-        Command::Conformance { filter, json } => conformance_cmd(filter.as_deref(), json),
+        Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
         Command::Bench { filter, json } => bench_cmd(filter.as_deref(), json),
     };
     match result {
@@ -216,7 +219,7 @@ fn progress(label: &str, n: u64) -> indicatif::ProgressBar {
     bar
 }
 
-fn conformance_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
+fn conformance_cmd(filter: Option<&str>, as_json: bool, timings: bool) -> Result<()> {
     let dev = device()?;
     let total = ops::samples().len() as u64;
     let bar = progress("conformance", total);
@@ -234,7 +237,7 @@ fn conformance_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
             println!(
                 "{}",
                 json!({"op": r.op, "sample": r.name, "elements": r.elements, "max_abs_err": r.max_abs, "max_rel_err": r.max_rel,
-                       "tol_abs": r.tol.abs, "tol_rel": r.tol.rel, "pass": r.passed(), "failure": r.failure})
+                       "tol_abs": r.tol.abs, "tol_rel": r.tol.rel, "gpu_seconds": r.gpu_seconds, "pass": r.passed(), "failure": r.failure})
             );
         }
     } else {
@@ -247,6 +250,14 @@ fn conformance_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
         }
         for r in &failed {
             println!("FAILED {}: {}", r.name, r.failure.as_deref().unwrap_or(""));
+        }
+        if timings {
+            let mut by_time: Vec<&SampleResult> = results.iter().collect();
+            by_time.sort_by(|a, b| b.gpu_seconds.total_cmp(&a.gpu_seconds));
+            println!("slowest samples (warm run, submit and read-back included):");
+            for r in by_time.iter().take(15) {
+                println!("  {:>9.3} ms  {:>9} elements  {}", r.gpu_seconds * 1e3, r.elements, r.name);
+            }
         }
         println!("{} samples, {} failed, {:.1} s", results.len(), failed.len(), t0.elapsed().as_secs_f64());
     }

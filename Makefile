@@ -1,23 +1,28 @@
-# percept — set-up, demo and tests on a fresh Debian/Ubuntu machine.
-# Every target installs what it needs (the Vulkan loader and Mesa's software
-# Vulkan driver, lavapipe) when no Vulkan driver is present.
+# percept: set-up, demo, tests and benchmarks on a fresh Debian/Ubuntu machine.
+# Every target first installs what is missing: the Vulkan loader and Mesa's
+# software Vulkan driver (lavapipe) when no Vulkan driver is present.
 
 SHELL := /bin/bash
 CARGO ?= cargo
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+PERCEPT := ./target/release/percept
 
 .PHONY: demo test bench vulkan-driver toolchain
 
+# The main job: the adapter, then the conformance suite on it.
 demo: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
-	./target/release/percept info
-	./target/release/percept conformance
+	$(PERCEPT) info
+	$(PERCEPT) conformance
 
+# The whole test suite (unit, integration, CLI, examples, README doctest).
 test: vulkan-driver toolchain
 	$(CARGO) test --release
 
 bench: vulkan-driver toolchain
-	$(CARGO) run --release --bin percept -- bench
+	$(CARGO) build --release --bin percept
+	$(PERCEPT) bench
+	$(CARGO) bench --bench kernels
 
 # A Vulkan ICD manifest plus the loader (libvulkan.so.1) means a driver is there.
 vulkan-driver:

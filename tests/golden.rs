@@ -28,10 +28,6 @@ fn run(op: OpRef, inputs: Vec<Tensor>) -> Vec<Tensor> {
     out
 }
 
-fn bits(t: &Tensor) -> Vec<u32> {
-    (0..t.numel()).map(|i| t.bits(i)).collect()
-}
-
 fn f32s(v: &[f32]) -> Tensor {
     Tensor::from_f32([v.len()], v.to_vec()).unwrap()
 }

@@ -6,7 +6,7 @@
 struct Params {
     n: u32,        // output elements
     rank: u32,     // dims after coalescing (binary)
-    _pad0: u32,
+    alpha: f32,    // pow: the exponent
     _pad1: u32,
     out_shape: array<vec4<u32>, 2>,
     a_strides: array<vec4<u32>, 2>,
@@ -52,6 +52,20 @@ fn log1p_pos(t: f32) -> f32 {
     return log(u) * (t / (u - 1.0));
 }
 
+// x^e with NumPy's signs: negative bases work for integral exponents.
+fn pow_signed(x: f32, e: f32) -> f32 {
+    if (e == 0.0) { return 1.0; }
+    if (is_nan(x)) { return x; } // llvmpipe's pow(NaN, e) is 0
+    if (x == 0.0) {
+        return select(bitcast<f32>(0x7f800000u), 0.0, e > 0.0);
+    }
+    let a = pow(abs(x), e);
+    if (x > 0.0) { return a; }
+    if (floor(e) != e) { return bitcast<f32>(0x7fc00000u); }
+    let odd = abs(e - 2.0 * floor(e / 2.0)) == 1.0;
+    return select(a, -a, odd);
+}
+
 fn sigmoid(x: f32) -> f32 {
     if (x >= 0.0) {
         return 1.0 / (1.0 + exp(-x));
@@ -88,6 +102,7 @@ fn unary_f32(x: f32) -> f32 {
             if (is_nan(x)) { return x; }
             return max(x, 0.0) + log1p_pos(exp(-abs(x)));
         }
+        case 10u: { return pow_signed(x, p.alpha); }
         default: { return x; }
     }
 }
@@ -110,6 +125,40 @@ fn unary_i32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
         case 5u: { yi[i] = select(x, 0, x < 0); }
         default: { yi[i] = x; }
     }
+}
+
+// ---- unary backward ------------------------------------------------------
+// dx from x, y = f(x) and the output gradient g (codes as in unary_f32).
+@group(0) @binding(1) var<storage, read> ub_x: array<f32>;
+@group(0) @binding(2) var<storage, read> ub_y: array<f32>;
+@group(0) @binding(3) var<storage, read> ub_g: array<f32>;
+@group(0) @binding(4) var<storage, read_write> ub_dx: array<f32>;
+
+fn unary_grad(x: f32, y: f32, g: f32) -> f32 {
+    switch OP {
+        case 0u: { return -g; }
+        case 1u: { return g * y; }
+        case 2u: { return g / x; }
+        case 3u: { return g / (2.0 * y); }
+        case 4u: { return g * sign(x); }
+        case 5u: { return select(0.0, g, x > 0.0); }
+        case 6u: { return g * y * (1.0 - y); }
+        case 7u: { return g * (1.0 - y * y); }
+        case 8u: {
+            let s = sigmoid(x);
+            return g * (s * (1.0 + x * (1.0 - s)));
+        }
+        case 9u: { return g * sigmoid(x); }
+        case 10u: { return g * p.alpha * pow_signed(x, p.alpha - 1.0); }
+        default: { return g; }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn unary_backward_f32(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    ub_dx[i] = unary_grad(ub_x[i], ub_y[i], ub_g[i]);
 }
 
 // ---- binary ------------------------------------------------------------
@@ -254,6 +303,31 @@ fn binary_u32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     if (i >= p.n) { return; }
     let o = broadcast_offsets(i);
     ou[i] = binary_u32(au[o.x], bu[o.y]);
+}
+
+// ---- max/min backward --------------------------------------------------
+// The output gradient goes to the operand the forward picked (a on ties and
+// NaN, b when strictly better), in the output's shape; the host sums it back
+// to each operand's shape.
+@group(0) @binding(1) var<storage, read> mb_a: array<f32>;
+@group(0) @binding(2) var<storage, read> mb_b: array<f32>;
+@group(0) @binding(3) var<storage, read> mb_g: array<f32>;
+@group(0) @binding(4) var<storage, read_write> mb_da: array<f32>;
+@group(0) @binding(5) var<storage, read_write> mb_db: array<f32>;
+
+@compute @workgroup_size(WG)
+fn maxmin_backward_f32(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    let o = broadcast_offsets(i);
+    let a = mb_a[o.x];
+    let b = mb_b[o.y];
+    // OP 4 = max, 5 = min (BinaryOp codes).
+    var pick_b = select((b < a), (b > a), OP == 4u);
+    pick_b = pick_b & !(is_nan(a) | is_nan(b));
+    let g = mb_g[i];
+    mb_da[i] = select(g, 0.0, pick_b);
+    mb_db[i] = select(0.0, g, pick_b);
 }
 
 // ---- cast --------------------------------------------------------------

@@ -30,7 +30,10 @@ override DT: u32 = 0u;
 
 // Index k resolved against the axis length; 0xffffffff when out of range.
 fn resolve(k: u32) -> u32 {
-    let raw = idx[k];
+    return resolve_raw(idx[k]);
+}
+
+fn resolve_raw(raw: u32) -> u32 {
     if (p.signed_idx == 1u) {
         let s = bitcast<i32>(raw);
         let r = select(s, s + i32(p.len), s < 0);
@@ -84,4 +87,70 @@ fn scatter_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
         }
     }
     scatter_out[o] = v;
+}
+
+// ---- scatter backward (reduction none) ----------------------------------
+// winners[j] = 1 + the last index position k writing target j, 0 if none.
+@group(0) @binding(1) var<storage, read> sw_idx: array<u32>;
+@group(0) @binding(2) var<storage, read_write> sw_winners: array<u32>;
+
+@compute @workgroup_size(WG)
+fn scatter_winners(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let j = linear_index(gid, nwg, WG);
+    if (j >= p.len) { return; }
+    var w = 0u;
+    for (var k = 0u; k < p.k_count; k = k + 1u) {
+        w = select(w, k + 1u, resolve_raw(sw_idx[k]) == j);
+    }
+    sw_winners[j] = w;
+}
+
+@group(0) @binding(1) var<storage, read> sb_winners: array<u32>;
+@group(0) @binding(2) var<storage, read> sb_dy: array<f32>;
+@group(0) @binding(3) var<storage, read_write> sb_d_data: array<f32>;
+
+@compute @workgroup_size(WG)
+fn scatter_backward_data(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, WG);
+    if (o >= p.n) { return; }
+    let j = (o / p.inner) % p.len;
+    sb_d_data[o] = select(sb_dy[o], 0.0, sb_winners[j] != 0u);
+}
+
+@group(0) @binding(1) var<storage, read> su_idx: array<u32>;
+@group(0) @binding(2) var<storage, read> su_winners: array<u32>;
+@group(0) @binding(3) var<storage, read> su_dy: array<f32>;
+@group(0) @binding(4) var<storage, read_write> su_d_upd: array<f32>;
+
+@compute @workgroup_size(WG)
+fn scatter_backward_updates(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, WG);
+    if (o >= p.n) { return; }
+    let inner = o % p.inner;
+    let k = (o / p.inner) % p.k_count;
+    let outer = o / (p.inner * p.k_count);
+    let j = resolve_raw(su_idx[k]);
+    var v = 0.0;
+    if (j != 0xffffffffu) {
+        if (su_winners[j] == k + 1u) {
+            v = su_dy[(outer * p.len + j) * p.inner + inner];
+        }
+    }
+    su_d_upd[o] = v;
+}
+
+// ---- one_hot ----------------------------------------------------------------
+// p.len = classes; out[k * classes + c] = (idx[k] == c).
+@group(0) @binding(1) var<storage, read> oh_idx: array<u32>;
+@group(0) @binding(2) var<storage, read_write> oh_out: array<f32>;
+
+@compute @workgroup_size(WG)
+fn one_hot(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, WG);
+    if (o >= p.n) { return; }
+    let c = o % p.len;
+    // Negative or too large: a zero row (labels use -1 for "ignore"), unlike gather.
+    let raw = oh_idx[o / p.len];
+    let neg = (p.signed_idx == 1u) & (bitcast<i32>(raw) < 0);
+    oh_out[o] = select(0.0, 1.0, (raw == c) & !neg);
 }

@@ -144,3 +144,28 @@ fn reduce_tree(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
         store(o, Acc(tree_v[0], tree_c[0], tree_i[0]));
     }
 }
+
+// ---- backward of reduce_max / reduce_min --------------------------------
+// dx[o, j, i] = dy[o, i] where j is the forward's argmax/argmin idx[o, i], else 0.
+@group(0) @binding(1) var<storage, read> as_idx: array<u32>;
+@group(0) @binding(2) var<storage, read> as_g: array<f32>;
+@group(0) @binding(3) var<storage, read_write> as_dx: array<f32>;
+
+struct ArgScatterParams {
+    len: u32,
+    inner: u32,
+    n: u32,   // elements of dx
+    _pad: u32,
+}
+@group(0) @binding(0) var<uniform> ap: ArgScatterParams;
+
+@compute @workgroup_size(WG)
+fn arg_scatter(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = linear_index(gid, nwg, WG);
+    if (e >= ap.n) { return; }
+    let inner = e % ap.inner;
+    let j = (e / ap.inner) % ap.len;
+    let outer = e / (ap.inner * ap.len);
+    let r = outer * ap.inner + inner;
+    as_dx[e] = select(0.0, as_g[r], as_idx[r] == j);
+}

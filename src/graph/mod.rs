@@ -5,6 +5,7 @@
 //! `Plan::new(&graph)` schedules it and plans its memory; `GpuExecutor` and
 //! `CpuExecutor` run a plan.
 
+pub mod autodiff;
 pub mod cpu;
 pub mod gpu;
 pub mod memory;

@@ -159,6 +159,165 @@ impl Op for Unary {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
     }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        if g.dtype(inputs[0]) != DType::F32 {
+            return Ok(vec![None]);
+        }
+        let dx = g.apply1(Arc::new(UnaryBackward { f: UnaryFn::Op(self.op) }), &[inputs[0], outputs[0], dy])?;
+        Ok(vec![Some(dx)])
+    }
+}
+
+// ------------------------------------------------------------------ pow --
+
+/// x^exponent for a fixed exponent. Pinned (as torch.pow): x^0 = 1 for every
+/// x, NaN otherwise stays NaN, negative bases need an integral exponent (else
+/// NaN), 0^-e = inf.
+#[derive(Debug, Clone)]
+pub struct Pow {
+    pub exponent: f32,
+}
+
+pub fn pow_ref(x: f32, e: f32) -> f32 {
+    if e == 0.0 {
+        return 1.0;
+    }
+    if x.is_nan() {
+        return x;
+    }
+    if x == 0.0 {
+        return if e > 0.0 { 0.0 } else { f32::INFINITY };
+    }
+    let a = x.abs().powf(e);
+    if x > 0.0 {
+        return a;
+    }
+    if e.floor() != e {
+        return f32::NAN;
+    }
+    let odd = (e - 2.0 * (e / 2.0).floor()).abs() == 1.0;
+    if odd { -a } else { a }
+}
+
+impl Op for Pow {
+    fn name(&self) -> &'static str {
+        "pow"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("pow", inputs, 1, 1)?;
+        if inputs[0].dtype != DType::F32 {
+            return Err(shape_err!("pow: input x is {}, expected f32", inputs[0]));
+        }
+        Ok(vec![inputs[0].clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let v = inputs[0].as_f32()?.iter().map(|&x| pow_ref(x, self.exponent)).collect();
+        Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), v)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.outputs[0].numel();
+        Ok(vec![
+            Dispatch::new("elementwise", "unary_f32_main")
+                .constant("OP", 10.0)
+                .params(Params::new().u32(u32_of(n, "elements")?).u32(0).f32(self.exponent).align4())
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        let dx = g.apply1(Arc::new(UnaryBackward { f: UnaryFn::Pow(self.exponent) }), &[inputs[0], outputs[0], dy])?;
+        Ok(vec![Some(dx)])
+    }
+}
+
+// ------------------------------------------------------- unary backward --
+
+/// The function a `UnaryBackward` differentiates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum UnaryFn {
+    Op(UnaryOp),
+    Pow(f32),
+}
+
+/// dx = f'(x) * g, from x, y = f(x) and g (one kernel for every unary op).
+/// Pinned: d|x|/dx and relu'(x) are 0 at x = 0 (as torch).
+#[derive(Debug, Clone)]
+pub struct UnaryBackward {
+    pub f: UnaryFn,
+}
+
+pub fn unary_grad_ref(f: UnaryFn, x: f32, y: f32, g: f32) -> f32 {
+    match f {
+        UnaryFn::Pow(e) => g * e * pow_ref(x, e - 1.0),
+        UnaryFn::Op(op) => match op {
+            UnaryOp::Neg => -g,
+            UnaryOp::Exp => g * y,
+            UnaryOp::Log => g / x,
+            UnaryOp::Sqrt => g / (2.0 * y),
+            UnaryOp::Abs => {
+                g * if x > 0.0 {
+                    1.0
+                } else if x < 0.0 {
+                    -1.0
+                } else {
+                    0.0
+                }
+            }
+            UnaryOp::Relu => {
+                if x > 0.0 {
+                    g
+                } else {
+                    0.0
+                }
+            }
+            UnaryOp::Sigmoid => g * y * (1.0 - y),
+            UnaryOp::Tanh => g * (1.0 - y * y),
+            UnaryOp::Silu => {
+                let s = sigmoid_ref(x);
+                g * (s * (1.0 + x * (1.0 - s)))
+            }
+            UnaryOp::Softplus => g * sigmoid_ref(x),
+        },
+    }
+}
+
+impl Op for UnaryBackward {
+    fn name(&self) -> &'static str {
+        "unary_backward"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("unary_backward", inputs, 3, 3)?;
+        let x = &inputs[0];
+        if x.dtype != DType::F32 || inputs.iter().any(|i| i != x) {
+            return Err(shape_err!("unary_backward: x, y and dy must be f32 of one shape, got {}, {}, {}", inputs[0], inputs[1], inputs[2]));
+        }
+        Ok(vec![x.clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (x, y, g) = (inputs[0].as_f32()?, inputs[1].as_f32()?, inputs[2].as_f32()?);
+        let v = (0..x.len()).map(|i| unary_grad_ref(self.f, x[i], y[i], g[i])).collect();
+        Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), v)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.outputs[0].numel();
+        let (code, alpha) = match self.f {
+            UnaryFn::Op(op) => (op as u32, 0.0),
+            UnaryFn::Pow(e) => (10, e),
+        };
+        Ok(vec![
+            Dispatch::new("elementwise", "unary_backward_f32")
+                .constant("OP", code as f64)
+                .params(Params::new().u32(u32_of(n, "elements")?).u32(0).f32(alpha).align4())
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
 }
 
 // --------------------------------------------------------------- binary --
@@ -428,6 +587,105 @@ impl Op for Binary {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         broadcast_shape(&inputs[0].shape, &inputs[1].shape).map_or(0.0, |s| s.numel() as f64)
     }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let (a, b) = (inputs[0], inputs[1]);
+        let Some(dy) = d[0] else { return Ok(vec![None, None]) };
+        if g.dtype(a) != DType::F32 {
+            return Ok(vec![None, None]);
+        }
+        let (sa, sb) = (g.shape(a).clone(), g.shape(b).clone());
+        let (da, db) = match self.op {
+            BinaryOp::Add => (dy, dy),
+            BinaryOp::Sub => (dy, g.neg(dy)?),
+            BinaryOp::Mul => (g.mul(dy, b)?, g.mul(dy, a)?),
+            BinaryOp::Div => {
+                let da = g.div(dy, b)?;
+                let t = g.mul(dy, outputs[0])?; // dy * a / b
+                let t = g.div(t, b)?;
+                (da, g.neg(t)?)
+            }
+            BinaryOp::Max | BinaryOp::Min => {
+                let v = g.apply(Arc::new(MaxMinBackward { op: self.op }), &[a, b, dy])?;
+                (v[0], v[1])
+            }
+        };
+        Ok(vec![Some(g.sum_to_shape(da, &sa)?), Some(g.sum_to_shape(db, &sb)?)])
+    }
+}
+
+/// The gradients of max/min in the output's shape: dy goes to the operand
+/// the forward picked (a on ties and NaN). Outputs (da, db) before summing
+/// back to the operands' shapes.
+#[derive(Debug, Clone)]
+pub struct MaxMinBackward {
+    pub op: BinaryOp,
+}
+
+impl Op for MaxMinBackward {
+    fn name(&self) -> &'static str {
+        "maxmin_backward"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("maxmin_backward", inputs, 3, 3)?;
+        if !matches!(self.op, BinaryOp::Max | BinaryOp::Min) {
+            return Err(shape_err!("maxmin_backward: op must be max or min"));
+        }
+        let out = broadcast_shape(&inputs[0].shape, &inputs[1].shape)
+            .ok_or_else(|| shape_err!("maxmin_backward: a {} and b {} do not broadcast", inputs[0].shape, inputs[1].shape))?;
+        let g = &inputs[2];
+        if inputs.iter().any(|i| i.dtype != DType::F32) || g.shape != out {
+            return Err(shape_err!("maxmin_backward: needs f32 a, b and dy of the broadcast shape {out}, got dy {g}"));
+        }
+        Ok(vec![g.clone(), g.clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (a, b, g) = (inputs[0].as_f32()?, inputs[1].as_f32()?, inputs[2].as_f32()?);
+        let out = inputs[2].shape().clone();
+        let (sa, sb) = (broadcast_strides(inputs[0].shape(), &out), broadcast_strides(inputs[1].shape(), &out));
+        let dims = out.dims().to_vec();
+        let (mut da, mut db) = (vec![0f32; g.len()], vec![0f32; g.len()]);
+        for i in 0..g.len() {
+            let (mut rem, mut oa, mut ob) = (i, 0, 0);
+            for k in (0..dims.len()).rev() {
+                let c = rem % dims[k];
+                rem /= dims[k];
+                oa += c * sa[k];
+                ob += c * sb[k];
+            }
+            let (x, y) = (a[oa], b[ob]);
+            let better = if self.op == BinaryOp::Max { y > x } else { y < x };
+            let pick_b = better && !x.is_nan() && !y.is_nan();
+            if pick_b { db[i] = g[i] } else { da[i] = g[i] }
+        }
+        Ok(vec![Tensor::from_f32(out.clone(), da)?, Tensor::from_f32(out, db)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let out = &cx.inputs[2].shape;
+        let n = out.numel();
+        let strides = vec![broadcast_strides(&cx.inputs[0].shape, out), broadcast_strides(&cx.inputs[1].shape, out)];
+        let (dims, st) = coalesce(out.dims(), &strides);
+        if dims.len() > super::kernel::MAX_RANK {
+            return Err(shape_err!("maxmin_backward: broadcast of rank {} exceeds {}", dims.len(), super::kernel::MAX_RANK));
+        }
+        let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
+        let params = Params::new()
+            .u32(u32_of(n, "elements")?)
+            .u32(dims.len() as u32)
+            .dims(&to32(&dims)?)
+            .dims(&to32(&st[0])?)
+            .dims(&to32(&st[1])?);
+        Ok(vec![
+            Dispatch::new("elementwise", "maxmin_backward_f32")
+                .constant("OP", self.op as u32 as f64)
+                .params(params)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
 }
 
 // ----------------------------------------------------------------- cast --
@@ -495,6 +753,16 @@ impl Op for Cast {
                 .groups(cx.grid(words, 256)),
         ])
     }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let from = g.dtype(inputs[0]);
+        match d[0] {
+            Some(dy) if from.is_float() && self.to.is_float() => {
+                let dy = if g.dtype(dy) == from { dy } else { g.cast(dy, from)? };
+                Ok(vec![Some(dy)])
+            }
+            _ => Ok(vec![None]),
+        }
+    }
 }
 
 // -------------------------------------------------------------- builder --
@@ -553,6 +821,10 @@ impl Graph {
     }
     pub fn softplus(&mut self, x: ValueId) -> Result<ValueId> {
         self.unary(UnaryOp::Softplus, x)
+    }
+    /// x^exponent.
+    pub fn pow(&mut self, x: ValueId, exponent: f32) -> Result<ValueId> {
+        self.apply1(Arc::new(Pow { exponent }), &[x])
     }
     pub fn cast(&mut self, x: ValueId, to: DType) -> Result<ValueId> {
         self.apply1(Arc::new(Cast { to }), &[x])
@@ -629,6 +901,54 @@ pub fn specs() -> Vec<OpSpec> {
         binary_spec!(BinaryOp::Div, "div", "a / b, broadcasting; integer x / 0 = x"),
         binary_spec!(BinaryOp::Max, "max", "elementwise maximum, NaN-propagating"),
         binary_spec!(BinaryOp::Min, "min", "elementwise minimum, NaN-propagating"),
+        OpSpec {
+            name: "pow",
+            summary: "x^exponent (negative bases need an integral exponent)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[AttrSpec { name: "exponent", doc: "number (required)" }],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let e = a.float("exponent", f64::NAN)?;
+                if e.is_nan() {
+                    return Err(crate::Error::Attr("pow: attribute 'exponent' is required".into()));
+                }
+                Ok(Arc::new(Pow { exponent: e as f32 }))
+            },
+        },
+        OpSpec {
+            name: "unary_backward",
+            summary: "dx = f'(x) dy for a unary op f (inputs x, y = f(x), dy)",
+            inputs: &["x", "y", "dy"],
+            outputs: &["dx"],
+            attrs: &[
+                AttrSpec { name: "op", doc: "a unary op name, or pow (required)" },
+                AttrSpec { name: "exponent", doc: "number: the exponent when op=pow" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let name = a.string("op", "")?;
+                let f = if name == "pow" {
+                    UnaryFn::Pow(a.float("exponent", 1.0)? as f32)
+                } else {
+                    UnaryFn::Op(unary_from_name(&name).ok_or_else(|| crate::Error::Attr(format!("unary_backward: op={name} is not a unary op")))?)
+                };
+                Ok(Arc::new(UnaryBackward { f }))
+            },
+        },
+        OpSpec {
+            name: "maxmin_backward",
+            summary: "gradients of max/min in the broadcast shape (inputs a, b, dy)",
+            inputs: &["a", "b", "dy"],
+            outputs: &["da", "db"],
+            attrs: &[AttrSpec { name: "op", doc: "max | min (required)" }],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let op = match a.string("op", "")?.as_str() {
+                    "max" => BinaryOp::Max,
+                    "min" => BinaryOp::Min,
+                    other => return Err(crate::Error::Attr(format!("maxmin_backward: op={other} (expected max or min)"))),
+                };
+                Ok(Arc::new(MaxMinBackward { op }))
+            },
+        },
         OpSpec {
             name: "cast",
             summary: "convert dtype (float->int truncates and saturates, NaN->0)",
@@ -717,6 +1037,49 @@ pub fn samples() -> Vec<Sample> {
             inputs: vec![uints([33], u32::MAX, 52), uints([33], 7, 53)],
             tol: Tol::EXACT,
         });
+    }
+    for (k, e) in [2.0f32, 3.0, 0.5, -1.0, 0.0, 2.5].into_iter().enumerate() {
+        let tol = Tol::new(1e-6, 1e-5);
+        let x = if e.fract() == 0.0 { uniform([257], -4.0, 4.0, 70 + k as u64) } else { uniform([257], 0.0, 4.0, 70 + k as u64) };
+        v.push(Sample { name: format!("pow {e}"), op: Arc::new(Pow { exponent: e }), inputs: vec![x], tol });
+        let edges = Tensor::from_f32([7], vec![0.0, -0.0, -2.0, 2.0, f32::NAN, f32::INFINITY, -3.0]).expect("7");
+        v.push(Sample { name: format!("pow {e} edges"), op: Arc::new(Pow { exponent: e }), inputs: vec![edges], tol });
+    }
+    let fns: Vec<UnaryFn> = UNARY.iter().map(|&u| UnaryFn::Op(u)).chain([UnaryFn::Pow(3.0), UnaryFn::Pow(0.5)]).collect();
+    for (k, f) in fns.into_iter().enumerate() {
+        for shape in [vec![1usize], vec![33, 17]] {
+            let (lo, hi) = match f {
+                UnaryFn::Op(UnaryOp::Log | UnaryOp::Sqrt) | UnaryFn::Pow(_) => (0.1, 5.0),
+                _ => (-5.0, 5.0),
+            };
+            let x = uniform(shape.clone(), lo, hi, 80 + k as u64);
+            let y = match f {
+                UnaryFn::Op(op) => Unary { op }.cpu(&[&x]),
+                UnaryFn::Pow(e) => Pow { exponent: e }.cpu(&[&x]),
+            }
+            .expect("forward runs")
+            .remove(0);
+            v.push(Sample {
+                name: format!("unary_backward {f:?} {shape:?}"),
+                op: Arc::new(UnaryBackward { f }),
+                inputs: vec![x, y, normal(shape.clone(), 90 + k as u64)],
+                tol: Tol::new(1e-6, 2e-5),
+            });
+        }
+    }
+    for op in [BinaryOp::Max, BinaryOp::Min] {
+        let cases: [(&[usize], &[usize]); 3] = [(&[7], &[7]), (&[3, 5], &[5]), (&[2, 1, 4], &[3, 1])];
+        for (k, (sa, sb)) in cases.iter().enumerate() {
+            let out = broadcast_shape(&Shape::new(*sa), &Shape::new(*sb)).expect("broadcasts");
+            // Values on a coarse grid, so ties occur and must go to a.
+            let q = |t: Tensor| Tensor::from_f32(t.shape().clone(), t.as_f32().expect("f32").iter().map(|x| (x * 2.0).round()).collect()).expect("same");
+            v.push(Sample {
+                name: format!("maxmin_backward {} {sa:?} {sb:?}", op.name()),
+                op: Arc::new(MaxMinBackward { op }),
+                inputs: vec![q(normal(*sa, 95 + k as u64)), q(normal(*sb, 96 + k as u64)), normal(out, 97)],
+                tol: Tol::EXACT,
+            });
+        }
     }
     for to in DType::ALL {
         let sources = [

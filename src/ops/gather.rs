@@ -116,6 +116,17 @@ impl Op for Gather {
                 .groups(cx.grid(n, 256)),
         ])
     }
+    /// d data = dy scattered (added) back to the rows it was read from,
+    /// deterministically; indices get no gradient.
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None, None]) };
+        let (data, idx) = (inputs[0], inputs[1]);
+        if g.dtype(data) != DType::F32 {
+            return Ok(vec![None, None]);
+        }
+        let zeros = g.fill(0.0, DType::F32, g.shape(data).clone())?;
+        Ok(vec![Some(g.scatter(zeros, idx, dy, self.axis, true)?), None])
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -197,11 +208,185 @@ impl Op for Scatter {
                 .groups(cx.grid(n, 256)),
         ])
     }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None, None, None]) };
+        let (data, idx, upd) = (inputs[0], inputs[1], inputs[2]);
+        if g.dtype(data) != DType::F32 {
+            return Ok(vec![None, None, None]);
+        }
+        if self.add {
+            // out = data + scattered updates: d data = dy, d updates = dy read back at the indices.
+            return Ok(vec![Some(dy), None, Some(g.gather(dy, idx, self.axis)?)]);
+        }
+        let v = g.apply(Arc::new(ScatterBackward { axis: self.axis }), &[idx, dy, upd])?;
+        Ok(vec![Some(v[0]), None, Some(v[1])])
+    }
+}
+
+/// The backward of `scatter` with reduction none: d data is dy where no
+/// valid index wrote, 0 where one did; d updates is dy at the target for the
+/// index that won (the last one hitting that target), 0 for overwritten ones.
+/// Inputs (indices, dy, updates); updates gives the shape only. Three
+/// dispatches: the winning index per target into scratch, then each gradient.
+#[derive(Debug, Clone)]
+pub struct ScatterBackward {
+    pub axis: i64,
+}
+
+impl ScatterBackward {
+    /// The last index position writing each target along the axis (None: no writer).
+    fn winners(idx: &Tensor, len: usize) -> Result<Vec<Option<usize>>> {
+        let mut last = vec![None; len];
+        for (k, j) in resolve_all(idx, len)?.into_iter().enumerate() {
+            if let Some(j) = j {
+                last[j] = Some(k);
+            }
+        }
+        Ok(last)
+    }
+}
+
+impl Op for ScatterBackward {
+    fn name(&self) -> &'static str {
+        "scatter_backward"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("scatter_backward", inputs, 3, 3)?;
+        let (idx, dy, upd) = (&inputs[0], &inputs[1], &inputs[2]);
+        check_indices("scatter_backward", idx)?;
+        let axis = dy.shape.axis(self.axis, "scatter_backward")?;
+        let want = indexed_shape(&dy.shape, axis, &idx.shape);
+        if dy.dtype != DType::F32 || upd.dtype != DType::F32 || upd.shape != want {
+            return Err(shape_err!("scatter_backward: needs f32 dy and updates of shape {want}, got {dy} and {upd}"));
+        }
+        Ok(vec![dy.clone(), upd.clone()])
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let len = inputs[1].shape.axis(self.axis, "scatter_backward").map_or(1, |a| inputs[1].shape.dims()[a]);
+        vec![TensorInfo::new(DType::U32, [len.max(1)])]
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (idx, dy) = (inputs[0], inputs[1].as_f32()?);
+        let axis = inputs[1].shape().axis(self.axis, "scatter_backward")?;
+        let (outer, len, inner) = split_axis(inputs[1].shape(), axis);
+        let kc = idx.numel();
+        let last = Self::winners(idx, len)?;
+        let ks = resolve_all(idx, len)?;
+        let mut d_data = dy.to_vec();
+        let mut d_upd = vec![0f32; outer * kc * inner];
+        for o in 0..outer {
+            for j in 0..len {
+                if last[j].is_some() {
+                    for i in 0..inner {
+                        d_data[(o * len + j) * inner + i] = 0.0;
+                    }
+                }
+            }
+            for (k, j) in ks.iter().enumerate() {
+                if let Some(j) = *j
+                    && last[j] == Some(k)
+                {
+                    for i in 0..inner {
+                        d_upd[(o * kc + k) * inner + i] = dy[(o * len + j) * inner + i];
+                    }
+                }
+            }
+        }
+        Ok(vec![Tensor::from_f32(inputs[1].shape().clone(), d_data)?, Tensor::from_f32(inputs[2].shape().clone(), d_upd)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let axis = cx.inputs[1].shape.axis(self.axis, "scatter_backward")?;
+        let (outer, len, inner) = split_axis(&cx.inputs[1].shape, axis);
+        let k = cx.inputs[0].numel();
+        let base = |n: usize| -> Result<Params> {
+            Ok(Params::new()
+                .u32(u32_of(outer, "outer")?)
+                .u32(u32_of(len, "axis length")?)
+                .u32(u32_of(inner.max(1), "inner")?)
+                .u32(u32_of(k, "indices")?)
+                .u32(u32_of(n, "elements")?)
+                .u32((cx.inputs[0].dtype == DType::I32) as u32)
+                .align4())
+        };
+        let (nd, nu) = (cx.outputs[0].numel(), cx.outputs[1].numel());
+        Ok(vec![
+            Dispatch::new("gather", "scatter_winners").params(base(len)?).read(Slot::In(0)).write(Slot::Scratch(0)).groups(cx.grid(len, 256)),
+            Dispatch::new("gather", "scatter_backward_data")
+                .params(base(nd)?)
+                .read(Slot::Scratch(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(nd, 256)),
+            Dispatch::new("gather", "scatter_backward_updates")
+                .params(base(nu)?)
+                .read(Slot::In(0))
+                .read(Slot::Scratch(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(1))
+                .groups(cx.grid(nu, 256)),
+        ])
+    }
+}
+
+// -------------------------------------------------------------- one_hot --
+
+/// f32 one-hot rows: out[.., c] = 1 where indices[..] == c, else 0; an
+/// out-of-range (or negative) index gives a row of zeros.
+#[derive(Debug, Clone)]
+pub struct OneHot {
+    pub classes: usize,
+}
+
+impl Op for OneHot {
+    fn name(&self) -> &'static str {
+        "one_hot"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("one_hot", inputs, 1, 1)?;
+        check_indices("one_hot", &inputs[0])?;
+        let mut d = inputs[0].shape.dims().to_vec();
+        d.push(self.classes);
+        Ok(vec![TensorInfo::new(DType::F32, d)])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let n = inputs[0].numel();
+        let c = self.classes;
+        let mut out = vec![0f32; n * c];
+        let raw: Vec<i64> = match inputs[0].data() {
+            Data::U32(v) => v.iter().map(|&x| x as i64).collect(),
+            Data::I32(v) => v.iter().map(|&x| x as i64).collect(),
+            _ => return Err(shape_err!("one_hot: indices must be u32 or i32")),
+        };
+        for (i, &j) in raw.iter().enumerate() {
+            if (0..c as i64).contains(&j) {
+                out[i * c + j as usize] = 1.0;
+            }
+        }
+        let mut d = inputs[0].dims().to_vec();
+        d.push(c);
+        Ok(vec![Tensor::from_f32(d, out)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.outputs[0].numel();
+        let params = Params::new()
+            .u32(1)
+            .u32(u32_of(self.classes.max(1), "classes")?)
+            .u32(1)
+            .u32(u32_of(cx.inputs[0].numel(), "indices")?)
+            .u32(u32_of(n, "elements")?)
+            .u32((cx.inputs[0].dtype == DType::I32) as u32)
+            .align4();
+        Ok(vec![Dispatch::new("gather", "one_hot").params(params).read(Slot::In(0)).write(Slot::Out(0)).groups(cx.grid(n, 256))])
+    }
 }
 
 impl Graph {
     pub fn gather(&mut self, data: ValueId, indices: ValueId, axis: i64) -> Result<ValueId> {
         self.apply1(Arc::new(Gather { axis }), &[data, indices])
+    }
+    /// f32 one-hot rows of `classes` columns.
+    pub fn one_hot(&mut self, indices: ValueId, classes: usize) -> Result<ValueId> {
+        self.apply1(Arc::new(OneHot { classes }), &[indices])
     }
     /// data with updates written (add = false) or added (add = true) at indices along axis.
     pub fn scatter(&mut self, data: ValueId, indices: ValueId, updates: ValueId, axis: i64, add: bool) -> Result<ValueId> {
@@ -211,6 +396,28 @@ impl Graph {
 
 pub fn specs() -> Vec<OpSpec> {
     vec![
+        OpSpec {
+            name: "one_hot",
+            summary: "f32 one-hot rows (out-of-range index: a zero row)",
+            inputs: &["indices"],
+            outputs: &["out"],
+            attrs: &[AttrSpec { name: "classes", doc: "integer (required)" }],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let c = a.usize("classes", 0)?;
+                if c == 0 {
+                    return Err(Error::Attr("one_hot: attribute 'classes' (> 0) is required".into()));
+                }
+                Ok(Arc::new(OneHot { classes: c }))
+            },
+        },
+        OpSpec {
+            name: "scatter_backward",
+            summary: "backward of scatter (reduction none): (d data, d updates) from indices, dy, updates",
+            inputs: &["indices", "dy", "updates"],
+            outputs: &["d_data", "d_updates"],
+            attrs: &[AttrSpec { name: "axis", doc: "integer = 0" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(ScatterBackward { axis: a.int("axis", 0)? })) },
+        },
         OpSpec {
             name: "gather",
             summary: "data[.., indices, ..] along an axis (out-of-range -> 0)",
@@ -262,6 +469,23 @@ pub fn samples() -> Vec<Sample> {
                 tol: Tol::EXACT,
             });
         }
+    }
+    for (k, (ishape, classes)) in [(vec![7usize], 5usize), (vec![3, 4], 10), (vec![0], 3)].into_iter().enumerate() {
+        let c = classes as i32;
+        v.push(Sample { name: format!("one_hot {ishape:?} classes={classes}"), op: Arc::new(OneHot { classes }), inputs: vec![ints(ishape.clone(), -2, c + 2, 670 + k as u64)], tol: Tol::EXACT });
+        v.push(Sample { name: format!("one_hot u32 {ishape:?}"), op: Arc::new(OneHot { classes }), inputs: vec![uints(ishape, classes as u32, 675 + k as u64)], tol: Tol::EXACT });
+    }
+    for (k, (shape, axis, ishape)) in [(vec![10usize], 0i64, vec![6usize]), (vec![4, 6], 1, vec![9]), (vec![5, 3], 0, vec![12])].into_iter().enumerate() {
+        let ax = axis.rem_euclid(shape.len() as i64) as usize;
+        let len = shape[ax] as i32;
+        let idx = ints(ishape.clone(), -len - 1, len + 1, 680 + k as u64);
+        let ushape = indexed_shape(&Shape::new(shape.clone()), ax, &Shape::new(ishape));
+        v.push(Sample {
+            name: format!("scatter_backward {shape:?} axis={axis}"),
+            op: Arc::new(ScatterBackward { axis }),
+            inputs: vec![idx, normal(shape, 690 + k as u64), normal(ushape, 695 + k as u64)],
+            tol: Tol::EXACT,
+        });
     }
     let scatters: [(&[usize], i64, &[usize]); 4] = [(&[10], 0, &[6]), (&[4, 6], 1, &[9]), (&[5, 3], 0, &[12]), (&[2, 3, 4], 2, &[0])];
     for (k, (shape, axis, ishape)) in scatters.iter().enumerate() {

@@ -260,6 +260,82 @@ impl Op for Slice {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "slice")
     }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        let shape = g.shape(inputs[0]).clone();
+        Ok(vec![Some(g.apply1(Arc::new(SliceBackward { slice: self.clone(), shape }), &[dy])?)])
+    }
+}
+
+/// The backward of `slice`: a tensor of the sliced input's shape, zero
+/// except where the slice read, which holds dy. Two dispatches: a fill, then
+/// a strided copy (negative steps are walked forwards, so every stride the
+/// copy writes with is positive). 32-bit dtypes.
+#[derive(Debug, Clone)]
+pub struct SliceBackward {
+    pub slice: Slice,
+    /// The shape of the forward's input (the output here).
+    pub shape: Shape,
+}
+
+impl SliceBackward {
+    /// dst[dst_base + c . dst_strides] = dy[src_base + c . src_strides] over the slice's dims.
+    fn plan(&self) -> Result<StridedCopy> {
+        let fwd = self.slice.plan(&self.shape)?;
+        let dy_strides = contiguous(&fwd.dims);
+        let (mut src_base, mut dst_base) = (0i64, fwd.src_base);
+        let mut src_strides = dy_strides.clone();
+        let mut dst_strides = Vec::with_capacity(fwd.dims.len());
+        for k in 0..fwd.dims.len() {
+            let (len, st) = (fwd.dims[k] as i64, fwd.src_strides[k]);
+            if st < 0 && len > 0 {
+                dst_base += (len - 1) * st;
+                src_base += (len - 1) * dy_strides[k];
+                src_strides[k] = -dy_strides[k];
+            }
+            dst_strides.push(st.unsigned_abs() as usize);
+        }
+        Ok(StridedCopy { dims: fwd.dims, src_base, src_strides, dst_base: dst_base as usize, dst_strides })
+    }
+}
+
+impl Op for SliceBackward {
+    fn name(&self) -> &'static str {
+        "slice_backward"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("slice_backward", inputs, 1, 1)?;
+        let fwd = self.slice.plan(&self.shape)?;
+        let dy = &inputs[0];
+        if dy.shape.dims() != fwd.dims.as_slice() || dy.dtype == DType::F16 {
+            return Err(shape_err!("slice_backward: dy is {dy}, expected a 32-bit tensor of shape {}", Shape::new(fwd.dims)));
+        }
+        Ok(vec![TensorInfo::new(dy.dtype, self.shape.clone())])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let fwd = self.slice.plan(&self.shape)?;
+        let dy = inputs[0].to_f64_vec();
+        let mut out = vec![0f64; self.shape.numel()];
+        for (i, &s) in fwd.source_indices().iter().enumerate() {
+            out[s] = dy[i];
+        }
+        let data = match inputs[0].dtype() {
+            DType::F32 => Data::F32(out.iter().map(|&v| v as f32).collect()),
+            DType::I32 => Data::I32(out.iter().map(|&v| v as i32).collect()),
+            _ => Data::U32(out.iter().map(|&v| v as u32).collect()),
+        };
+        Ok(vec![Tensor::new(self.shape.clone(), data)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = self.shape.numel();
+        let zero = Dispatch::new("fill", "fill_main")
+            .params(Params::new().u32(u32_of(n, "elements")?).u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0))
+            .write(Slot::Out(0))
+            .groups(cx.grid(n, 256));
+        let c = self.plan()?;
+        c.check_rank("slice_backward")?;
+        Ok(vec![zero, c.x32(cx, Slot::In(0), Slot::Out(0))?])
+    }
 }
 
 // -------------------------------------------------------------- permute --
@@ -299,6 +375,14 @@ impl Op for Permute {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "permute")
+    }
+    fn backward(&self, g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        let mut inverse = vec![0; self.perm.len()];
+        for (i, &p) in self.perm.iter().enumerate() {
+            inverse[p] = i;
+        }
+        Ok(vec![Some(g.permute(dy, &inverse)?)])
     }
 }
 
@@ -350,6 +434,53 @@ impl Op for Reshape {
         let n = cx.inputs[0].numel();
         let c = StridedCopy { dims: vec![n], src_base: 0, src_strides: vec![1], dst_base: 0, dst_strides: vec![1] };
         c.encode(cx, cx.inputs[0].dtype, "reshape")
+    }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        let back: Vec<i64> = g.shape(inputs[0]).dims().iter().map(|&x| x as i64).collect();
+        Ok(vec![Some(g.reshape(dy, &back)?)])
+    }
+}
+
+// --------------------------------------------------------------- expand --
+
+/// Broadcasts x to `shape` (NumPy rules: size-1 and missing leading dims repeat).
+#[derive(Debug, Clone)]
+pub struct Expand {
+    pub shape: Shape,
+}
+
+impl Expand {
+    fn plan(&self, from: &Shape) -> Result<StridedCopy> {
+        if super::elementwise::broadcast_shape(from, &self.shape).as_ref() != Some(&self.shape) {
+            return Err(shape_err!("expand: {from} does not broadcast to {}", self.shape));
+        }
+        let src_strides = super::elementwise::broadcast_strides(from, &self.shape).into_iter().map(|s| s as i64).collect();
+        let dims = self.shape.dims().to_vec();
+        Ok(StridedCopy { dst_strides: Shape::new(dims.clone()).strides(), dims, src_base: 0, src_strides, dst_base: 0 })
+    }
+}
+
+impl Op for Expand {
+    fn name(&self) -> &'static str {
+        "expand"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("expand", inputs, 1, 1)?;
+        self.plan(&inputs[0].shape)?;
+        Ok(vec![TensorInfo::new(inputs[0].dtype, self.shape.clone())])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let c = self.plan(inputs[0].shape())?;
+        Ok(vec![Tensor::new(self.shape.clone(), inputs[0].data().gather(&c.source_indices()))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "expand")
+    }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        let s = g.shape(inputs[0]).clone();
+        Ok(vec![Some(g.sum_to_shape(dy, &s)?)])
     }
 }
 
@@ -441,6 +572,18 @@ impl Op for Concat {
         }
         Ok(v)
     }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
+        let axis = g.shape(inputs[0]).axis(self.axis, "concat")? as i64;
+        let mut start = 0i64;
+        let mut out = Vec::with_capacity(inputs.len());
+        for &x in inputs {
+            let len = g.shape(x).dims()[axis as usize] as i64;
+            out.push(Some(g.slice(dy, axis, start, start + len, 1)?));
+            start += len;
+        }
+        Ok(out)
+    }
 }
 
 // -------------------------------------------------------------- builder --
@@ -463,6 +606,10 @@ impl Graph {
         let mut perm: Vec<usize> = (0..s.rank()).collect();
         perm.swap(a, b);
         self.permute(x, &perm)
+    }
+    /// x broadcast to `shape`.
+    pub fn expand(&mut self, x: ValueId, shape: &Shape) -> Result<ValueId> {
+        self.apply1(Arc::new(Expand { shape: shape.clone() }), &[x])
     }
     pub fn reshape(&mut self, x: ValueId, shape: &[i64]) -> Result<ValueId> {
         self.apply1(Arc::new(Reshape { shape: shape.to_vec() }), &[x])
@@ -524,6 +671,31 @@ pub fn specs() -> Vec<OpSpec> {
             build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Reshape { shape: a.ints("shape", &[])? })) },
         },
         OpSpec {
+            name: "expand",
+            summary: "broadcast x to a shape",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[AttrSpec { name: "shape", doc: "list (required)" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Expand { shape: Shape::new(usizes(a, "shape", "expand")?) })) },
+        },
+        OpSpec {
+            name: "slice_backward",
+            summary: "backward of slice: dy placed into zeros of the input shape",
+            inputs: &["dy"],
+            outputs: &["dx"],
+            attrs: &[
+                AttrSpec { name: "shape", doc: "list: the forward input's shape (required)" },
+                AttrSpec { name: "starts", doc: "list (required)" },
+                AttrSpec { name: "ends", doc: "list (required)" },
+                AttrSpec { name: "axes", doc: "list = 0..len(starts)" },
+                AttrSpec { name: "steps", doc: "list = all 1" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let slice = Slice { starts: a.ints("starts", &[])?, ends: a.ints("ends", &[])?, axes: a.ints("axes", &[])?, steps: a.ints("steps", &[])? };
+                Ok(Arc::new(SliceBackward { slice, shape: Shape::new(usizes(a, "shape", "slice_backward")?) }))
+            },
+        },
+        OpSpec {
             name: "concat",
             summary: "join inputs along an axis",
             inputs: &["x..."],
@@ -564,6 +736,10 @@ impl Op for Transpose {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.permute(&cx.inputs[0].shape)?.encode(cx)
+    }
+    fn backward(&self, g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        Ok(vec![Some(g.transpose(dy, self.dim0, self.dim1)?)])
     }
 }
 
@@ -606,6 +782,28 @@ pub fn samples() -> Vec<Sample> {
     }
     for (d, x) in inputs(&[3, 7], 531) {
         v.push(Sample { name: format!("reshape [3, 7] -> [7, -1] {d}"), op: Arc::new(Reshape { shape: vec![7, -1] }), inputs: vec![x], tol: Tol::EXACT });
+    }
+    let expands: [(&[usize], &[usize]); 4] = [(&[3, 1], &[3, 4]), (&[5], &[2, 3, 5]), (&[1], &[7]), (&[2, 1, 3], &[2, 4, 3])];
+    for (k, (from, to)) in expands.iter().enumerate() {
+        for (d, x) in inputs(from, 535 + k as u64) {
+            v.push(Sample { name: format!("expand {from:?} -> {to:?} {d}"), op: Arc::new(Expand { shape: Shape::new(*to) }), inputs: vec![x], tol: Tol::EXACT });
+        }
+    }
+    let backs: Vec<(&[usize], Slice)> = vec![
+        (&[10], Slice { starts: vec![2], ends: vec![7], axes: vec![], steps: vec![] }),
+        (&[10], Slice { starts: vec![8], ends: vec![1], axes: vec![], steps: vec![-3] }),
+        (&[4, 7, 5], Slice { starts: vec![1, 4], ends: vec![3, 0], axes: vec![0, 2], steps: vec![1, -2] }),
+        (&[4, 7, 5], Slice { starts: vec![3], ends: vec![3], axes: vec![1], steps: vec![] }),
+    ];
+    for (k, (shape, s)) in backs.into_iter().enumerate() {
+        let fwd = s.plan(&Shape::new(shape)).expect("valid slice");
+        let dy = normal(fwd.dims.clone(), 560 + k as u64);
+        v.push(Sample {
+            name: format!("slice_backward {shape:?} {s:?}"),
+            op: Arc::new(SliceBackward { slice: s, shape: Shape::new(shape) }),
+            inputs: vec![dy],
+            tol: Tol::EXACT,
+        });
     }
     let concats: [(&[&[usize]], i64); 5] = [
         (&[&[3], &[4]], 0),

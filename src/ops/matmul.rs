@@ -173,6 +173,18 @@ impl Op for Matmul {
         self.dims(&inputs[0].shape, &inputs[1].shape)
             .map_or(0.0, |d| 2.0 * (d.m * d.n * d.k * d.batch.numel()) as f64)
     }
+    /// With C = op(A) op(B): d op(A) = dC op(B)^T and d op(B) = op(A)^T dC,
+    /// transposed back where A or B was stored transposed, then summed over
+    /// broadcast batch dims.
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dc) = d[0] else { return Ok(vec![None, None]) };
+        let (a, b) = (inputs[0], inputs[1]);
+        let (ta, tb) = (self.transpose_a, self.transpose_b);
+        let da = if ta { g.matmul_t(b, dc, tb, true)? } else { g.matmul_t(dc, b, false, !tb)? };
+        let db = if tb { g.matmul_t(dc, a, true, ta)? } else { g.matmul_t(a, dc, !ta, false)? };
+        let (sa, sb) = (g.shape(a).clone(), g.shape(b).clone());
+        Ok(vec![Some(g.sum_to_shape(da, &sa)?), Some(g.sum_to_shape(db, &sb)?)])
+    }
 }
 
 /// Lanes per workgroup along N.

@@ -20,6 +20,7 @@ pub mod softmax;
 pub use attrs::{AttrValue, Attrs};
 pub use kernel::{Binding, Caps, Dispatch, EncodeCtx, Slot};
 
+use crate::graph::{Graph, ValueId};
 use crate::tensor::{Tensor, TensorInfo};
 use crate::{Error, Result};
 use std::fmt;
@@ -47,6 +48,28 @@ pub trait Op: Send + Sync + fmt::Debug {
     /// Floating-point operations of one run (for `percept bench`); 0 if not meaningful.
     fn flops(&self, _inputs: &[TensorInfo]) -> f64 {
         0.0
+    }
+
+    /// Appends the nodes that compute the gradient of each input from the
+    /// gradients of the outputs (None: that output gets no gradient).
+    /// Returns one entry per input: None where the input gets no gradient
+    /// (integer inputs, indices). Ops without a backward keep this default.
+    fn backward(
+        &self,
+        _g: &mut Graph,
+        _inputs: &[ValueId],
+        _outputs: &[ValueId],
+        _d_outputs: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
+        Err(Error::NotDifferentiable(self.name()))
+    }
+
+    /// Outputs written in place into an input's buffer, as (output, input)
+    /// pairs. The input must be a parameter or state value (or an earlier
+    /// in-place version of one); the node then runs for its side effect even
+    /// though no graph output needs it. Optimizer updates use this.
+    fn inplace(&self) -> Vec<(usize, usize)> {
+        Vec::new()
     }
 }
 

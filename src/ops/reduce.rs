@@ -65,7 +65,7 @@ fn beats(v: f32, i: usize, best: f32, bi: usize, want_max: bool) -> bool {
 }
 
 impl Reduce {
-    fn out_shape(&self, s: &Shape) -> Result<(usize, Shape)> {
+    pub fn out_shape(&self, s: &Shape) -> Result<(usize, Shape)> {
         let axis = s.axis(self.axis, self.op.name())?;
         let mut d = s.dims().to_vec();
         if self.keepdims {
@@ -150,6 +150,88 @@ impl Op for Reduce {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
     }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let x = inputs[0];
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        let shape = g.shape(x).clone();
+        let axis = shape.axis(self.axis, self.op.name())?;
+        let dx = match self.op {
+            ReduceOp::Sum | ReduceOp::Mean => {
+                let mut kept = shape.dims().to_vec();
+                kept[axis] = 1;
+                let dy = if self.keepdims { dy } else { g.reshape(dy, &kept.iter().map(|&d| d as i64).collect::<Vec<_>>())? };
+                let dy = if self.op == ReduceOp::Mean {
+                    let inv = g.scalar(1.0 / shape.dims()[axis] as f64)?;
+                    g.mul(dy, inv)?
+                } else {
+                    dy
+                };
+                g.expand(dy, &shape)?
+            }
+            ReduceOp::Max | ReduceOp::Min => {
+                // The gradient goes to the first extreme, the index argmax/argmin picks.
+                let arg = if self.op == ReduceOp::Max { ReduceOp::ArgMax } else { ReduceOp::ArgMin };
+                let idx = g.reduce(arg, x, self.axis, self.keepdims)?;
+                g.apply1(Arc::new(ArgScatter { axis, keepdims: self.keepdims }), &[x, idx, dy])?
+            }
+            ReduceOp::ArgMax | ReduceOp::ArgMin => return Ok(vec![None]),
+        };
+        Ok(vec![Some(dx)])
+    }
+}
+
+/// The backward of reduce_max / reduce_min over `axis`: dy at the index the
+/// forward's arg op picked, 0 elsewhere. Inputs (x, indices, dy); x gives the
+/// shape only.
+#[derive(Debug, Clone)]
+pub struct ArgScatter {
+    pub axis: usize,
+    pub keepdims: bool,
+}
+
+impl Op for ArgScatter {
+    fn name(&self) -> &'static str {
+        "arg_scatter"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("arg_scatter", inputs, 3, 3)?;
+        let (x, idx, g) = (&inputs[0], &inputs[1], &inputs[2]);
+        if self.axis >= x.shape.rank() {
+            return Err(shape_err!("arg_scatter: axis {} is out of range for {}", self.axis, x.shape));
+        }
+        let (_, reduced) = Reduce { op: ReduceOp::Sum, axis: self.axis as i64, keepdims: self.keepdims }.out_shape(&x.shape)?;
+        if idx.dtype != DType::U32 || idx.shape != reduced || g.dtype != DType::F32 || g.shape != reduced {
+            return Err(shape_err!("arg_scatter: needs u32 indices and f32 dy of shape {reduced}, got {idx} and {g}"));
+        }
+        Ok(vec![TensorInfo::new(DType::F32, x.shape.clone())])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (idx, g) = (inputs[1].as_u32()?, inputs[2].as_f32()?);
+        let (outer, len, inner) = split_axis(inputs[0].shape(), self.axis);
+        let mut dx = vec![0f32; outer * len * inner];
+        for o in 0..outer {
+            for i in 0..inner {
+                let r = o * inner + i;
+                let j = idx[r] as usize;
+                if j < len {
+                    dx[(o * len + j) * inner + i] = g[r];
+                }
+            }
+        }
+        Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), dx)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let (_, len, inner) = split_axis(&cx.inputs[0].shape, self.axis);
+        let n = cx.outputs[0].numel();
+        Ok(vec![
+            Dispatch::new("reduce", "arg_scatter")
+                .params(Params::new().u32(u32_of(len.max(1), "axis length")?).u32(u32_of(inner.max(1), "inner")?).u32(u32_of(n, "elements")?).u32(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
+    }
 }
 
 impl Graph {
@@ -200,6 +282,20 @@ macro_rules! reduce_spec {
 
 pub fn specs() -> Vec<OpSpec> {
     vec![
+        OpSpec {
+            name: "arg_scatter",
+            summary: "backward of reduce_max/min: dy at the picked indices, 0 elsewhere (inputs x, indices, dy)",
+            inputs: &["x", "indices", "dy"],
+            outputs: &["dx"],
+            attrs: &[AttrSpec { name: "axis", doc: "integer (required)" }, AttrSpec { name: "keepdims", doc: "bool = false" }],
+            build: |a: &Attrs| -> Result<OpRef> {
+                let axis = a.int("axis", -1)?;
+                if axis < 0 {
+                    return Err(crate::Error::Attr("arg_scatter: attribute 'axis' (non-negative) is required".into()));
+                }
+                Ok(Arc::new(ArgScatter { axis: axis as usize, keepdims: a.bool("keepdims", false)? }))
+            },
+        },
         reduce_spec!(ReduceOp::Sum, "sum", "sum over an axis"),
         reduce_spec!(ReduceOp::Mean, "mean", "mean over an axis"),
         reduce_spec!(ReduceOp::Max, "reduce_max", "maximum over an axis, NaN-propagating"),
@@ -211,6 +307,12 @@ pub fn specs() -> Vec<OpSpec> {
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
+    for (k, (shape, axis, keepdims)) in [(vec![7usize], 0usize, false), (vec![3, 5], 1, true), (vec![4, 6, 3], 1, false), (vec![5, 300], 0, false)].into_iter().enumerate() {
+        let x = normal(shape.clone(), 330 + k as u64);
+        let idx = Reduce { op: ReduceOp::ArgMax, axis: axis as i64, keepdims }.cpu(&[&x]).expect("argmax").remove(0);
+        let dy = normal(idx.shape().clone(), 340 + k as u64);
+        v.push(Sample { name: format!("arg_scatter {shape:?} axis={axis}"), op: Arc::new(ArgScatter { axis, keepdims }), inputs: vec![x, idx, dy], tol: Tol::EXACT });
+    }
     let cases: [(&[usize], i64); 9] = [
         (&[7], 0),
         (&[1], 0),

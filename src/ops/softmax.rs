@@ -73,6 +73,62 @@ impl Op for Softmax {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         5.0 * inputs[0].numel() as f64
     }
+    fn backward(&self, g: &mut Graph, _inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        Ok(vec![Some(g.apply1(Arc::new(SoftmaxBackward { axis: self.axis, log: self.log }), &[outputs[0], dy])?)])
+    }
+}
+
+/// The backward of softmax / log_softmax from the forward's output y and dy.
+#[derive(Debug, Clone)]
+pub struct SoftmaxBackward {
+    pub axis: i64,
+    pub log: bool,
+}
+
+impl Op for SoftmaxBackward {
+    fn name(&self) -> &'static str {
+        "softmax_backward"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("softmax_backward", inputs, 2, 2)?;
+        if inputs[0].dtype != DType::F32 || inputs[0] != inputs[1] {
+            return Err(shape_err!("softmax_backward: y and dy must be f32 of one shape, got {} and {}", inputs[0], inputs[1]));
+        }
+        inputs[0].shape.axis(self.axis, "softmax_backward")?;
+        Ok(vec![inputs[0].clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (y, g) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+        let axis = inputs[0].shape().axis(self.axis, "softmax_backward")?;
+        let (outer, len, inner) = split_axis(inputs[0].shape(), axis);
+        let mut dx = vec![0f32; y.len()];
+        for o in 0..outer {
+            for i in 0..inner {
+                let at = |j: usize| (o * len + j) * inner + i;
+                let s: f64 = (0..len).map(|j| if self.log { g[at(j)] as f64 } else { (g[at(j)] * y[at(j)]) as f64 }).sum();
+                for j in 0..len {
+                    let (yv, gv) = (y[at(j)] as f64, g[at(j)] as f64);
+                    dx[at(j)] = if self.log { gv - yv.exp() * s } else { yv * (gv - s) } as f32;
+                }
+            }
+        }
+        Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), dx)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let axis = cx.inputs[0].shape.axis(self.axis, "softmax_backward")?;
+        let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
+        let rows = outer * inner;
+        Ok(vec![
+            Dispatch::new("softmax", "softmax_backward_rows")
+                .constant("LOG", if self.log { 1.0 } else { 0.0 })
+                .params(Params::new().u32(u32_of(len, "axis length")?).u32(u32_of(inner.max(1), "inner")?).u32(u32_of(rows, "rows")?).u32(0))
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(rows, 256)),
+        ])
+    }
 }
 
 impl Graph {
@@ -88,6 +144,14 @@ const ATTRS: &[AttrSpec] = &[AttrSpec { name: "axis", doc: "integer = -1" }];
 
 pub fn specs() -> Vec<OpSpec> {
     vec![
+        OpSpec {
+            name: "softmax_backward",
+            summary: "backward of softmax / log_softmax from y and dy",
+            inputs: &["y", "dy"],
+            outputs: &["dx"],
+            attrs: &[AttrSpec { name: "axis", doc: "integer = -1" }, AttrSpec { name: "log", doc: "bool = false (true: log_softmax)" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(SoftmaxBackward { axis: a.int("axis", -1)?, log: a.bool("log", false)? })) },
+        },
         OpSpec {
             name: "softmax",
             summary: "exp(x - max) / sum over an axis",
@@ -109,6 +173,18 @@ pub fn specs() -> Vec<OpSpec> {
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
+    for log in [false, true] {
+        for (k, (shape, axis)) in [(vec![7usize], 0i64), (vec![3, 10], -1), (vec![2, 5, 3], 1)].into_iter().enumerate() {
+            let x = normal(shape.clone(), 420 + k as u64);
+            let y = Softmax { axis, log }.cpu(&[&x]).expect("softmax").remove(0);
+            v.push(Sample {
+                name: format!("softmax_backward {shape:?} axis={axis} log={log}"),
+                op: Arc::new(SoftmaxBackward { axis, log }),
+                inputs: vec![y, normal(shape, 430 + k as u64)],
+                tol: Tol::new(1e-6, 1e-5),
+            });
+        }
+    }
     for log in [false, true] {
         let cases: [(&[usize], i64); 6] = [(&[7], 0), (&[1], 0), (&[3, 10], -1), (&[3, 10], 0), (&[2, 5, 3], 1), (&[1000, 37], 1)];
         for (k, (s, axis)) in cases.iter().enumerate() {

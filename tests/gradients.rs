@@ -1,0 +1,163 @@
+//! Gradient checks for every differentiable op, over its conformance samples:
+//! the analytic gradient (the backward graph run by the CPU executor) against
+//! central finite differences of the CPU reference, and the GPU's gradient
+//! against the CPU's.
+
+mod common;
+
+use percept::ops::testdata::normal;
+use percept::ops::{Op, OpRef, Sample};
+use percept::{CpuExecutor, DType, Error, Graph, GpuExecutor, Plan, Tensor};
+use std::collections::BTreeSet;
+
+/// Ops whose gradients must be checked (everything differentiable in the engine core).
+const DIFFERENTIABLE: &[&str] = &[
+    "neg", "exp", "log", "sqrt", "abs", "relu", "sigmoid", "tanh", "silu", "softplus", "pow", "add", "sub", "mul", "div", "max",
+    "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
+    "transpose", "reshape", "expand", "gather", "scatter",
+];
+
+fn suitable(s: &Sample) -> bool {
+    let bad_name = ["extremes", "ties", "edges", "large logits", "-inf", "tile"].iter().any(|w| s.name.contains(w));
+    let finite = s.inputs.iter().all(|t| t.to_f64_vec().iter().all(|v| v.is_finite()));
+    let small = s.inputs.iter().all(|t| t.numel() <= 4000);
+    let has_float = s.inputs.iter().any(|t| t.dtype() == DType::F32 && t.numel() > 0);
+    !bad_name && finite && small && has_float && DIFFERENTIABLE.contains(&s.op.name())
+}
+
+/// loss = sum_o sum(out_o * proj_o) over the float outputs; returns the graph
+/// and the gradient value ids of the float inputs (None when the op has no backward).
+fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph, Vec<usize>), Error> {
+    let mut g = Graph::new();
+    let ins: Vec<_> = inputs.iter().enumerate().map(|(i, t)| g.input(&format!("in{i}"), t.dtype(), t.shape().clone())).collect::<Result<_, _>>()?;
+    let outs = g.apply(op.clone(), &ins)?;
+    let mut loss = g.scalar(0.0)?;
+    let mut k = 0;
+    for o in outs {
+        if g.dtype(o) != DType::F32 {
+            continue;
+        }
+        let p = g.input(&format!("proj{k}"), DType::F32, projections[k].shape().clone())?;
+        let t = g.mul(o, p)?;
+        let n = g.shape(t).numel() as i64;
+        let t = g.reshape(t, &[n])?;
+        let t = g.sum(t, 0, false)?;
+        loss = g.add(loss, t)?;
+        k += 1;
+    }
+    let float_inputs: Vec<usize> = (0..inputs.len()).filter(|&i| inputs[i].dtype() == DType::F32).collect();
+    let wrt: Vec<_> = float_inputs.iter().map(|&i| ins[i]).collect();
+    let grads = g.grad(loss, &wrt)?;
+    g.output("loss", loss)?;
+    for (i, d) in float_inputs.iter().zip(grads) {
+        g.output(&format!("d{i}"), d)?;
+    }
+    Ok((g, float_inputs))
+}
+
+fn projections(op: &dyn Op, inputs: &[Tensor], seed: u64) -> Vec<Tensor> {
+    let infos: Vec<_> = inputs.iter().map(|t| t.info()).collect();
+    op.infer(&infos).unwrap().iter().filter(|o| o.dtype == DType::F32).enumerate().map(|(k, o)| normal(o.shape.clone(), seed + k as u64)).collect()
+}
+
+/// The loss of the CPU reference at the given inputs, in f64.
+fn loss_at(op: &dyn Op, inputs: &[Tensor], proj: &[Tensor]) -> f64 {
+    let refs: Vec<&Tensor> = inputs.iter().collect();
+    let outs = op.cpu(&refs).unwrap();
+    outs.iter().filter(|o| o.dtype() == DType::F32).zip(proj).map(|(o, p)| o.to_f64_vec().iter().zip(p.to_f64_vec()).map(|(a, b)| a * b).sum::<f64>()).sum()
+}
+
+fn feed<'a>(inputs: &'a [Tensor], proj: &'a [Tensor], names: &'a [String]) -> Vec<(&'a str, &'a Tensor)> {
+    names.iter().map(|n| n.as_str()).zip(inputs.iter().chain(proj.iter())).collect()
+}
+
+#[test]
+fn gradients_match_finite_differences_and_gpu_matches_cpu() {
+    let dev = common::device();
+    let mut checked = BTreeSet::new();
+    let mut failures = Vec::new();
+    for (si, s) in percept::ops::samples().into_iter().filter(suitable).enumerate() {
+        let proj = projections(s.op.as_ref(), &s.inputs, 9000 + si as u64);
+        let (g, float_inputs) = build(&s.op, &s.inputs, &proj).unwrap_or_else(|e| panic!("{}: {e}", s.name));
+        let plan = Plan::new(&g).unwrap();
+        let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).chain((0..proj.len()).map(|k| format!("proj{k}"))).collect();
+        let cpu = CpuExecutor::new(&plan).run(&feed(&s.inputs, &proj, &names)).unwrap();
+        checked.insert(s.op.name());
+        // Central differences at up to 10 elements of every float input.
+        for &i in &float_inputs {
+            let analytic = cpu.get(&format!("d{i}")).unwrap().as_f32().unwrap().to_vec();
+            let n = s.inputs[i].numel();
+            for e in (0..n).step_by((n / 10).max(1)) {
+                let x = s.inputs[i].as_f32().unwrap()[e];
+                let h = 1e-3 * x.abs().max(1.0);
+                let mut at = |delta: f32| {
+                    let mut ins = s.inputs.clone();
+                    let mut v = ins[i].as_f32().unwrap().to_vec();
+                    v[e] = x + delta;
+                    ins[i] = Tensor::from_f32(ins[i].shape().clone(), v).unwrap();
+                    loss_at(s.op.as_ref(), &ins, &proj)
+                };
+                let fd = (at(h) - at(-h)) / (2.0 * h as f64);
+                let an = analytic[e] as f64;
+                if (fd - an).abs() > 1e-2 + 2e-2 * an.abs() {
+                    failures.push(format!("{} input {i} element {e}: analytic {an:.6}, finite difference {fd:.6}", s.name));
+                }
+            }
+        }
+        // The GPU runs the same gradient graph.
+        if let Some(dev) = &dev {
+            let gpu = GpuExecutor::new(dev.clone(), &plan).unwrap().run(&feed(&s.inputs, &proj, &names)).unwrap();
+            for &i in &float_inputs {
+                let (a, b) = (gpu.get(&format!("d{i}")).unwrap().as_f32().unwrap(), cpu.get(&format!("d{i}")).unwrap().as_f32().unwrap());
+                let worst = a.iter().zip(b).map(|(x, y)| ((x - y).abs() - 1e-4 - 1e-3 * y.abs()).max(0.0)).fold(0f32, f32::max);
+                if worst > 0.0 {
+                    failures.push(format!("{} input {i}: GPU gradient differs from CPU by {worst:e} beyond tolerance", s.name));
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{} gradient failures:\n{}", failures.len(), failures.join("\n"));
+    let missing: Vec<&&str> = DIFFERENTIABLE.iter().filter(|op| !checked.contains(**op)).collect();
+    assert!(missing.is_empty(), "no gradient check ran for {missing:?}");
+}
+
+#[test]
+fn non_differentiable_paths_are_refused_clearly() {
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [3, 4]).unwrap();
+    let i = g.argmax(x, 1, false).unwrap();
+    let f = g.cast(i, DType::F32).unwrap();
+    let l = g.sum(f, 0, false).unwrap();
+    // argmax's output is an integer: the path from x to the loss carries no gradient, so x gets zeros.
+    let d = g.grad(l, &[x]).unwrap();
+    assert_eq!(g.shape(d[0]).dims(), &[3, 4]);
+    // A loss that is not a scalar is refused.
+    let y = g.exp(x).unwrap();
+    assert!(g.grad(y, &[x]).unwrap_err().to_string().contains("single f32"));
+}
+
+#[test]
+fn shared_values_accumulate_and_broadcasts_reduce() {
+    // loss = sum(x * x + b) with x [2, 3], b [3]: dx = 2x, db = 2 (broadcast over 2 rows).
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [2, 3]).unwrap();
+    let b = g.input("b", DType::F32, [3]).unwrap();
+    let xx = g.mul(x, x).unwrap();
+    let y = g.add(xx, b).unwrap();
+    let y = g.reshape(y, &[6]).unwrap();
+    let l = g.sum(y, 0, false).unwrap();
+    let d = g.grad(l, &[x, b]).unwrap();
+    g.output("dx", d[0]).unwrap();
+    g.output("db", d[1]).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    let xv = Tensor::from_f32([2, 3], vec![1.0, -2.0, 3.0, 0.5, 0.0, -1.0]).unwrap();
+    let bv = Tensor::from_f32([3], vec![9.0, 9.0, 9.0]).unwrap();
+    let out = CpuExecutor::new(&plan).run(&[("x", &xv), ("b", &bv)]).unwrap();
+    assert_eq!(out.get("dx").unwrap().as_f32().unwrap(), &[2.0, -4.0, 6.0, 1.0, 0.0, -2.0]);
+    assert_eq!(out.get("db").unwrap().as_f32().unwrap(), &[2.0, 2.0, 2.0]);
+    if let Some(dev) = common::device() {
+        let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&[("x", &xv), ("b", &bv)]).unwrap();
+        assert_eq!(gpu.get("dx").unwrap(), out.get("dx").unwrap());
+        assert_eq!(gpu.get("db").unwrap(), out.get("db").unwrap());
+    }
+}

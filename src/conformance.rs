@@ -30,14 +30,24 @@ impl SampleResult {
     }
 }
 
-/// A one-node graph applying the sample's op to inputs `in0, in1, ...`.
+/// Inputs an op updates in place: they become state values of the sample graph.
+fn state_inputs(s: &Sample) -> Vec<usize> {
+    s.op.inplace().into_iter().map(|(_, i)| i).collect()
+}
+
+/// A one-node graph applying the sample's op to values `in0, in1, ...`
+/// (inputs, or state values where the op updates them in place).
 pub fn sample_graph(s: &Sample) -> Result<Graph> {
     let mut g = Graph::new();
+    let states = state_inputs(s);
     let ins = s
         .inputs
         .iter()
         .enumerate()
-        .map(|(i, t)| g.input(&format!("in{i}"), t.dtype(), t.shape().clone()))
+        .map(|(i, t)| {
+            let name = format!("in{i}");
+            if states.contains(&i) { g.state(&name, t.dtype(), t.shape().clone()) } else { g.input(&name, t.dtype(), t.shape().clone()) }
+        })
         .collect::<Result<Vec<_>>>()?;
     let outs = g.apply(s.op.clone(), &ins)?;
     for (i, v) in outs.into_iter().enumerate() {
@@ -89,14 +99,22 @@ pub fn run_sample(device: &Arc<Device>, s: &Sample) -> SampleResult {
     let mut r = SampleResult { name: s.name.clone(), op, elements: 0, max_abs: 0.0, max_rel: 0.0, tol: s.tol, gpu_seconds: 0.0, failure: None };
     let outcome = (|| -> Result<(Vec<Tensor>, Vec<Tensor>)> {
         let plan = Plan::new(&sample_graph(s)?)?;
+        let states = state_inputs(s);
         let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
-        let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();
+        let feed: Vec<(&str, &Tensor)> =
+            names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).enumerate().filter(|(i, _)| !states.contains(i)).map(|(_, f)| f).collect();
         let mut exe = GpuExecutor::new(device.clone(), &plan)?;
+        let mut cpu_exe = CpuExecutor::new(&plan);
+        for &i in &states {
+            exe.set_state(&names[i], &s.inputs[i])?;
+            cpu_exe.set_state(&names[i], &s.inputs[i])?;
+        }
         let gpu = exe.run(&feed)?;
+        let cpu = cpu_exe.run(&feed)?;
+        // A second, timed run (in-place ops then update twice; their outputs were read already).
         let t0 = std::time::Instant::now();
         exe.run(&feed)?;
         r.gpu_seconds = t0.elapsed().as_secs_f64();
-        let cpu = CpuExecutor::new(&plan).run(&feed)?;
         Ok((gpu.into_tensors(), cpu.into_tensors()))
     })();
     match outcome {

@@ -474,6 +474,23 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
             limits.max_storage_buffers_per_shader_stage
         )));
     }
+    // A buffer written by a dispatch may not be bound to it twice (an in-place
+    // op reads its parameter through the output binding).
+    let place = |slot: Slot| -> Option<Placement> {
+        let node = plan.graph().node(nid);
+        match slot {
+            Slot::In(i) => node.inputs.get(i).and_then(|&v| plan.placement(v)),
+            Slot::Out(i) => node.outputs.get(i).and_then(|&v| plan.placement(v)),
+            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(_, s)| Placement::Shared(*s)),
+        }
+    };
+    for (i, a) in d.bindings.iter().enumerate() {
+        for b in &d.bindings[..i] {
+            if (a.write || b.write) && place(a.slot).is_some() && place(a.slot) == place(b.slot) {
+                return Err(Error::Invalid(format!("{at}: binds one buffer twice ({:?} and {:?}) and writes it", b.slot, a.slot)));
+            }
+        }
+    }
     for b in &d.bindings {
         let info = match b.slot {
             Slot::In(i) => ins.get(i),

@@ -49,6 +49,9 @@ pub struct Value {
     pub name: Option<String>,
     /// The node and output position that produce an intermediate.
     pub producer: Option<(NodeId, usize)>,
+    /// For the output of an in-place update: the parameter or state value
+    /// whose buffer it overwrites (this value is its new version).
+    pub updates: Option<ValueId>,
 }
 
 #[derive(Clone, Debug)]
@@ -103,7 +106,7 @@ impl Graph {
         if self.find(name).is_some() {
             return Err(Error::Invalid(format!("the graph already has a value named '{name}'")));
         }
-        self.values.push(Value { info, kind, name: Some(name.to_string()), producer: None });
+        self.values.push(Value { info, kind, name: Some(name.to_string()), producer: None, updates: None });
         Ok(ValueId(self.values.len() - 1))
     }
 
@@ -154,16 +157,53 @@ impl Graph {
             let shapes: Vec<String> = infos.iter().map(|i| i.to_string()).collect();
             Error::Shape(format!("node {} ({}) with inputs ({}): {e}", node.0, op.name(), shapes.join(", ")))
         })?;
+        // In-place outputs must overwrite a persistent value (or a later version of one) of their own type.
+        let mut updates = vec![None; out_infos.len()];
+        for (o, i) in op.inplace() {
+            let (Some(info), Some(&x)) = (out_infos.get(o), inputs.get(i)) else {
+                return Err(Error::Invalid(format!("{}: in-place pair ({o}, {i}) is out of range", op.name())));
+            };
+            let base = self.persistent_base(x).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "node {} ({}): input {i} ({}) is updated in place, so it must be a parameter or state value",
+                    node.0,
+                    op.name(),
+                    self.label(x)
+                ))
+            })?;
+            if info != self.info(x) {
+                return Err(Error::Shape(format!("node {} ({}): in-place output {o} is {info} but input {i} is {}", node.0, op.name(), self.info(x))));
+            }
+            updates[o] = Some(base);
+        }
         let outputs: Vec<ValueId> = out_infos
             .into_iter()
             .enumerate()
             .map(|(k, info)| {
-                self.values.push(Value { info, kind: ValueKind::Intermediate, name: None, producer: Some((node, k)) });
+                self.values.push(Value { info, kind: ValueKind::Intermediate, name: None, producer: Some((node, k)), updates: updates[k] });
                 ValueId(self.values.len() - 1)
             })
             .collect();
         self.nodes.push(Node { op, inputs: inputs.to_vec(), outputs: outputs.clone() });
         Ok(outputs)
+    }
+
+    /// The parameter or state value whose buffer `v` lives in: itself, or the
+    /// value an in-place update of it overwrote. None for other values.
+    pub fn persistent_base(&self, v: ValueId) -> Option<ValueId> {
+        let val = &self.values[v.0];
+        match val.kind {
+            ValueKind::Parameter | ValueKind::State => Some(v),
+            _ => val.updates,
+        }
+    }
+
+    /// Nodes that update a parameter or state in place: they run even when no output needs them.
+    pub fn side_effect_nodes(&self) -> Vec<NodeId> {
+        (0..self.nodes.len())
+            .filter(|&i| self.nodes[i].outputs.iter().any(|o| self.values[o.0].updates.is_some()))
+            .map(NodeId)
+            .collect()
     }
 
     /// `apply` for ops with exactly one output.

@@ -32,7 +32,7 @@ pub struct Plan {
 impl Plan {
     /// Schedules the nodes the outputs need, computes lifetimes and plans memory.
     pub fn new(graph: &Graph) -> Result<Plan> {
-        if graph.outputs().is_empty() {
+        if graph.outputs().is_empty() && graph.side_effect_nodes().is_empty() {
             return Err(Error::Invalid("the graph has no outputs: declare some with Graph::output".into()));
         }
         let schedule = schedule(graph);
@@ -52,12 +52,13 @@ impl Plan {
             }
         }
         let is_output = |v: usize| graph.outputs().iter().any(|(_, o)| o.0 == v);
+        check_update_order(graph, &schedule)?;
 
         let mut items = Vec::new();
         let mut owners = Vec::new(); // Ok(value) or Err((step, k)) for scratch
         for v in 0..n_values {
             let val = &graph.values()[v];
-            if val.kind == ValueKind::Intermediate && first[v] != usize::MAX && !is_output(v) {
+            if val.kind == ValueKind::Intermediate && val.updates.is_none() && first[v] != usize::MAX && !is_output(v) {
                 items.push(Lifetime { bytes: val.info.gpu_bytes(), first: first[v], last: last[v] });
                 owners.push(Ok(v));
             }
@@ -86,7 +87,9 @@ impl Plan {
         }
         for v in 0..n_values {
             let val = &graph.values()[v];
-            if placement[v].is_none() && (val.kind != ValueKind::Intermediate || is_output(v)) {
+            if let Some(base) = val.updates {
+                placement[v] = Some(Placement::Dedicated(base));
+            } else if placement[v].is_none() && (val.kind != ValueKind::Intermediate || is_output(v)) {
                 placement[v] = Some(Placement::Dedicated(ValueId(v)));
             }
         }
@@ -116,11 +119,40 @@ impl Plan {
     }
 }
 
-/// Nodes the outputs depend on, in insertion order (which is topological:
-/// a node's inputs exist before it is added).
+/// An in-place update overwrites its parameter's buffer, so every reader of
+/// the old version must run before (or be) the updating node.
+fn check_update_order(graph: &Graph, schedule: &[NodeId]) -> Result<()> {
+    for (s, &nid) in schedule.iter().enumerate() {
+        let node = graph.node(nid);
+        for &o in &node.outputs {
+            let Some(base) = graph.value(o).updates else { continue };
+            // The version this node overwrites: its input living in the same buffer.
+            for &old in node.inputs.iter().filter(|&&i| graph.persistent_base(i) == Some(base)) {
+                if let Some(&reader) = schedule[s + 1..].iter().find(|&&r| graph.node(r).inputs.contains(&old)) {
+                    return Err(Error::Invalid(format!(
+                        "node {} ({}) reads '{}' after node {} ({}) updated it in place",
+                        reader.0,
+                        graph.node(reader).op.name(),
+                        graph.label(base),
+                        nid.0,
+                        node.op.name()
+                    )));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Nodes the outputs and the in-place updates depend on, in insertion order
+/// (which is topological: a node's inputs exist before it is added).
 fn schedule(graph: &Graph) -> Vec<NodeId> {
     let mut needed = vec![false; graph.nodes().len()];
     let mut stack: Vec<ValueId> = graph.outputs().iter().map(|(_, v)| *v).collect();
+    for n in graph.side_effect_nodes() {
+        needed[n.0] = true;
+        stack.extend(graph.node(n).inputs.iter().copied());
+    }
     let mut seen = vec![false; graph.values().len()];
     while let Some(v) = stack.pop() {
         if std::mem::replace(&mut seen[v.0], true) {

@@ -13,6 +13,7 @@ pub mod fill;
 pub mod gather;
 pub mod layout;
 pub mod matmul;
+pub mod optim;
 pub mod random;
 pub mod reduce;
 pub mod softmax;
@@ -121,6 +122,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(layout::specs());
     v.extend(gather::specs());
     v.extend(random::specs());
+    v.extend(optim::specs());
     v
 }
 
@@ -165,6 +167,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(layout::samples());
     v.extend(gather::samples());
     v.extend(random::samples());
+    v.extend(optim::samples());
     v
 }
 

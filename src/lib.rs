@@ -9,12 +9,16 @@ pub mod bench;
 pub mod conformance;
 pub mod device;
 pub mod fsutil;
+pub mod data;
 pub mod graph;
+pub mod models;
+pub mod nn;
 pub mod npy;
 pub mod ops;
 pub mod rng;
 pub mod shaders;
 pub mod tensor;
+pub mod train;
 
 pub use device::Device;
 pub use graph::{CpuExecutor, Graph, GpuExecutor, Outputs, Plan, ValueId};

@@ -5,6 +5,7 @@ use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
 use percept::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
 use percept::ops::{self, Attrs};
+use percept::models::digits_mlp;
 use percept::{Error, Result, Tensor, bench, npy};
 use serde_json::json;
 use std::io::IsTerminal;
@@ -57,6 +58,42 @@ enum Command {
         #[arg(long)]
         timings: bool,
     },
+    /// Trains a model (digits-mlp) and checkpoints it after every epoch.
+    Train {
+        /// The model: digits-mlp.
+        model: String,
+        #[arg(long)]
+        epochs: Option<usize>,
+        #[arg(long)]
+        batch: Option<usize>,
+        #[arg(long)]
+        lr: Option<f32>,
+        #[arg(long)]
+        hidden: Option<usize>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Checkpoint written after every epoch (default weights/MODEL.safetensors).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Metrics as JSON lines (appended).
+        #[arg(long)]
+        metrics: Option<PathBuf>,
+        /// Continue from a checkpoint of the same run.
+        #[arg(long)]
+        resume: Option<PathBuf>,
+        #[arg(long, default_value = "gpu")]
+        backend: String,
+    },
+    /// Evaluates a trained model on its test split.
+    Eval {
+        /// The model: digits-mlp.
+        model: String,
+        /// Checkpoint to read (default weights/MODEL.safetensors).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long, default_value = "gpu")]
+        backend: String,
+    },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
         #[arg(long)]
@@ -80,6 +117,10 @@ fn main() -> ExitCode {
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
         Command::Bench { filter, json } => bench_cmd(filter.as_deref(), json),
+        Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend } => {
+            train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
+        }
+        Command::Eval { model, weights, backend } => eval_cmd(&model, weights, &backend),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -290,6 +331,106 @@ fn bench_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
             let time = if r.seconds < 1e-3 { format!("{:.1} us", r.seconds * 1e6) } else { format!("{:.3} ms", r.seconds * 1e3) };
             println!("{:<44} {:>10} {:>10} {:>9} {:>8}", r.name, time, f(r.gflops, 2), f(r.gbytes, 2), r.roof_fraction.map_or("-".into(), |x| format!("{:.0}%", x * 100.0)));
         }
+    }
+    Ok(())
+}
+
+fn check_model(model: &str) -> Result<()> {
+    if model != digits_mlp::NAME {
+        return Err(Error::Invalid(format!("unknown model '{model}' (models: {})", digits_mlp::NAME)));
+    }
+    Ok(())
+}
+
+fn default_weights(model: &str) -> PathBuf {
+    PathBuf::from("weights").join(format!("{model}.safetensors"))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_cmd(
+    model: &str,
+    epochs: Option<usize>,
+    batch: Option<usize>,
+    lr: Option<f32>,
+    hidden: Option<usize>,
+    seed: u64,
+    out: Option<PathBuf>,
+    metrics: Option<PathBuf>,
+    resume: Option<PathBuf>,
+    backend: &str,
+) -> Result<()> {
+    check_model(model)?;
+    let d = digits_mlp::Config::default();
+    let cfg = digits_mlp::Config {
+        epochs: epochs.unwrap_or(d.epochs),
+        batch: batch.unwrap_or(d.batch),
+        lr: lr.unwrap_or(d.lr),
+        hidden: hidden.unwrap_or(d.hidden),
+        seed,
+    };
+    if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || !(cfg.lr > 0.0) {
+        return Err(Error::Invalid("--epochs, --batch and --hidden must be positive and --lr > 0".into()));
+    }
+    let out = out.unwrap_or_else(|| default_weights(model));
+    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let job = digits_mlp::TrainJob { cfg: cfg.clone(), out: out.clone(), metrics, resume, progress: true };
+    let train_plan = Plan::new(&digits_mlp::train_graph(&cfg)?)?;
+    let eval_plan = Plan::new(&digits_mlp::eval_graph(cfg.hidden, percept::data::digits::TEST_IMAGES)?)?;
+    let t0 = std::time::Instant::now();
+    let say = |s: &str| println!("{s}");
+    let (outcome, label) = match backend {
+        "gpu" => {
+            let dev = device()?;
+            let label = dev.label();
+            println!("training {model} on {label}: {} epochs, batch {}, Adam lr {}, seed {}", cfg.epochs, cfg.batch, cfg.lr, cfg.seed);
+            let mut exe = GpuExecutor::new(dev.clone(), &train_plan)?;
+            let mut eval = GpuExecutor::new(dev, &eval_plan)?;
+            (job.run(&mut exe, &mut eval, say)?, label)
+        }
+        "cpu" => {
+            println!("training {model} on the CPU reference: {} epochs, batch {}, Adam lr {}, seed {}", cfg.epochs, cfg.batch, cfg.lr, cfg.seed);
+            (job.run(&mut CpuExecutor::new(&train_plan), &mut CpuExecutor::new(&eval_plan), say)?, "CPU reference".to_string())
+        }
+        other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
+    };
+    println!(
+        "test accuracy {:.2}% after {} steps in {:.1} s on {label}; checkpoint {}",
+        outcome.test_accuracy * 100.0,
+        outcome.losses.len(),
+        t0.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn eval_cmd(model: &str, weights: Option<PathBuf>, backend: &str) -> Result<()> {
+    check_model(model)?;
+    let path = weights.unwrap_or_else(|| default_weights(model));
+    let ck = percept::train::Checkpoint::load(&path)?;
+    let cfg = digits_mlp::Config::from_metadata(&ck.metadata).map_err(|e| Error::file(&path, e.to_string()))?;
+    let data = percept::data::digits::load()?;
+    let (_, test) = percept::data::digits::split();
+    let plan = Plan::new(&digits_mlp::eval_graph(cfg.hidden, test.len())?)?;
+    let (acc, confusion) = match backend {
+        "gpu" => {
+            let mut exe = GpuExecutor::new(device()?, &plan)?;
+            percept::train::trainer::load_into(&mut exe, &ck, false).map_err(|e| Error::file(&path, e.to_string()))?;
+            digits_mlp::accuracy(&mut exe, &data, &test)?
+        }
+        "cpu" => {
+            let mut exe = CpuExecutor::new(&plan);
+            percept::train::trainer::load_into(&mut exe, &ck, false).map_err(|e| Error::file(&path, e.to_string()))?;
+            digits_mlp::accuracy(&mut exe, &data, &test)?
+        }
+        other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
+    };
+    println!("{model} ({}): test accuracy {:.2}% on {} held-out digits", path.display(), acc * 100.0, test.len());
+    println!("confusion matrix (rows: true digit, columns: predicted)");
+    println!("     {}", (0..10).map(|c| format!("{c:>4}")).collect::<String>());
+    for (t, row) in confusion.iter().enumerate() {
+        println!("  {t}: {}", row.iter().map(|n| format!("{n:>4}")).collect::<String>());
     }
     Ok(())
 }

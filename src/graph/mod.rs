@@ -270,3 +270,60 @@ impl Outputs {
         self.0.into_iter().map(|(_, t)| t).collect()
     }
 }
+
+/// What both executors offer, so that training loops and tools work with
+/// either (the CPU one is the reference in tests).
+pub trait Executor {
+    fn plan(&self) -> &Plan;
+    fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs>;
+    fn set_parameter(&mut self, name: &str, t: &Tensor) -> Result<()>;
+    fn set_state(&mut self, name: &str, t: &Tensor) -> Result<()>;
+    /// A parameter's or state's current value.
+    fn read_value(&self, name: &str) -> Result<Tensor>;
+
+    /// Names and infos of every parameter and state value: what a checkpoint holds.
+    fn persistent_values(&self) -> Vec<(String, TensorInfo, ValueKind)> {
+        let g = self.plan().graph();
+        g.values()
+            .iter()
+            .filter(|v| matches!(v.kind, ValueKind::Parameter | ValueKind::State))
+            .filter_map(|v| v.name.clone().map(|n| (n, v.info.clone(), v.kind)))
+            .collect()
+    }
+}
+
+impl Executor for GpuExecutor {
+    fn plan(&self) -> &Plan {
+        GpuExecutor::plan(self)
+    }
+    fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs> {
+        GpuExecutor::run(self, inputs)
+    }
+    fn set_parameter(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        GpuExecutor::set_parameter(self, name, t)
+    }
+    fn set_state(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        GpuExecutor::set_state(self, name, t)
+    }
+    fn read_value(&self, name: &str) -> Result<Tensor> {
+        GpuExecutor::read_value(self, name)
+    }
+}
+
+impl Executor for CpuExecutor {
+    fn plan(&self) -> &Plan {
+        CpuExecutor::plan(self)
+    }
+    fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs> {
+        CpuExecutor::run(self, inputs)
+    }
+    fn set_parameter(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        CpuExecutor::set_parameter(self, name, t)
+    }
+    fn set_state(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        CpuExecutor::set_state(self, name, t)
+    }
+    fn read_value(&self, name: &str) -> Result<Tensor> {
+        CpuExecutor::read_value(self, name)
+    }
+}

@@ -1,0 +1,3 @@
+//! Models built from layers and ops, with their training and evaluation.
+
+pub mod digits_mlp;

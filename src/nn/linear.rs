@@ -1,0 +1,56 @@
+//! A fully connected layer, torch.nn.Linear: y = x W^T + b with W [out, in]
+//! (`<name>.weight`) and b [out] (`<name>.bias`).
+
+use crate::graph::{Graph, ValueId};
+use crate::rng::RngStream;
+use crate::tensor::{DType, Tensor};
+use crate::Result;
+
+#[derive(Clone, Debug)]
+pub struct Linear {
+    pub name: String,
+    pub in_features: usize,
+    pub out_features: usize,
+    pub weight: ValueId,
+    pub bias: Option<ValueId>,
+}
+
+impl Linear {
+    /// Declares the layer's parameters in `g`.
+    pub fn new(g: &mut Graph, name: &str, in_features: usize, out_features: usize, bias: bool) -> Result<Linear> {
+        let weight = g.parameter(&format!("{name}.weight"), DType::F32, [out_features, in_features])?;
+        let bias = if bias { Some(g.parameter(&format!("{name}.bias"), DType::F32, [out_features])?) } else { None };
+        Ok(Linear { name: name.to_string(), in_features, out_features, weight, bias })
+    }
+
+    /// y = x W^T + b for x [.., in].
+    pub fn forward(&self, g: &mut Graph, x: ValueId) -> Result<ValueId> {
+        let y = g.matmul_t(x, self.weight, false, true)?;
+        match self.bias {
+            Some(b) => g.add(y, b),
+            None => Ok(y),
+        }
+    }
+
+    pub fn parameters(&self) -> Vec<ValueId> {
+        std::iter::once(self.weight).chain(self.bias).collect()
+    }
+
+    /// PyTorch's default initialisation: weight and bias uniform in
+    /// (-1/sqrt(in), 1/sqrt(in)) (kaiming_uniform with a = sqrt(5)), drawn
+    /// from Philox (seed, stream) so that it is reproducible everywhere.
+    pub fn init(&self, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        let bound = 1.0 / (self.in_features as f32).sqrt();
+        let draw = |n: usize, s: u32| -> Vec<f32> {
+            RngStream::new(seed, s).uniform(n).into_iter().map(|u| (2.0 * u - 1.0) * bound).collect()
+        };
+        let mut out = vec![(
+            format!("{}.weight", self.name),
+            Tensor::from_f32([self.out_features, self.in_features], draw(self.out_features * self.in_features, 2 * stream))?,
+        )];
+        if self.bias.is_some() {
+            out.push((format!("{}.bias", self.name), Tensor::from_f32([self.out_features], draw(self.out_features, 2 * stream + 1))?));
+        }
+        Ok(out)
+    }
+}

@@ -1,0 +1,205 @@
+//! The training loop: epochs of batches from a `DataSource`, the learning
+//! rate from a schedule, metrics as JSON lines, a progress bar with loss and
+//! throughput, an evaluation hook and a checkpoint after every epoch, and
+//! resumption from a checkpoint. Same seed, same data order and same adapter
+//! give a bit-identical loss curve, interrupted or not.
+
+use super::checkpoint::Checkpoint;
+use super::optimizer::{GRAD_NORM_OUTPUT, LR_INPUT, STEP_STATE};
+use super::schedule::LrSchedule;
+use crate::graph::{Executor, ValueKind};
+use crate::tensor::Tensor;
+use crate::{Error, Result};
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Where batches come from. A batch must depend only on (epoch, index), so
+/// that resumed runs see the same data as uninterrupted ones.
+pub trait DataSource {
+    /// Batches per epoch.
+    fn batches(&self) -> usize;
+    /// Samples per batch (for the throughput figure).
+    fn batch_size(&self) -> usize;
+    /// The graph inputs of batch `index` of `epoch`.
+    fn batch(&self, epoch: usize, index: usize) -> Result<Vec<(String, Tensor)>>;
+}
+
+#[derive(Clone, Debug)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub schedule: LrSchedule,
+    /// JSON lines: one per step and one per epoch (appended).
+    pub metrics: Option<PathBuf>,
+    /// Written (atomically) after every epoch.
+    pub checkpoint: Option<PathBuf>,
+    pub progress: bool,
+    /// Extra metadata stored in every checkpoint (model name, seed, ...).
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// How far a run has got: epochs completed and optimizer steps taken.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TrainState {
+    pub epoch: usize,
+    pub step: usize,
+}
+
+#[derive(Clone, Debug)]
+pub struct EpochReport {
+    pub epoch: usize,
+    pub mean_loss: f64,
+    pub metrics: Vec<(String, f64)>,
+    pub seconds: f64,
+}
+
+pub struct Trainer<'a, E: Executor> {
+    pub exe: &'a mut E,
+    pub cfg: TrainConfig,
+    pub state: TrainState,
+    /// Every step's loss, in order (this run only).
+    pub losses: Vec<f32>,
+}
+
+/// All parameters and state values of an executor, with metadata.
+pub fn checkpoint_of<E: Executor>(exe: &E, metadata: &BTreeMap<String, String>) -> Result<Checkpoint> {
+    let mut ck = Checkpoint { metadata: metadata.clone(), ..Checkpoint::new() };
+    for (name, _, _) in exe.persistent_values() {
+        ck.tensors.insert(name.clone(), exe.read_value(&name)?);
+    }
+    Ok(ck)
+}
+
+/// Sets an executor's parameters (and, with `with_state`, its state values)
+/// from a checkpoint after checking names, dtypes and shapes; every mismatch
+/// is reported at once. Without `with_state`, optimizer and other state
+/// entries in the file are ignored (for inference from a training checkpoint).
+pub fn load_into<E: Executor>(exe: &mut E, ck: &Checkpoint, with_state: bool) -> Result<()> {
+    let wanted: Vec<(String, crate::TensorInfo, ValueKind)> =
+        exe.persistent_values().into_iter().filter(|(_, _, k)| with_state || *k == ValueKind::Parameter).collect();
+    let expected: Vec<(String, crate::TensorInfo)> = wanted.iter().map(|(n, i, _)| (n.clone(), i.clone())).collect();
+    let mut view = ck.clone();
+    if !with_state {
+        // A training checkpoint holds more than the model needs: keep what the model names, plus strays it does not know.
+        view.tensors.retain(|n, _| expected.iter().any(|(e, _)| e == n) || !n.starts_with("optimizer.") && !is_state_name(exe, n));
+    }
+    view.check(&expected)?;
+    for (name, _, kind) in &wanted {
+        let t = &view.tensors[name];
+        match kind {
+            ValueKind::Parameter => exe.set_parameter(name, t)?,
+            _ => exe.set_state(name, t)?,
+        }
+    }
+    Ok(())
+}
+
+fn is_state_name<E: Executor>(exe: &E, name: &str) -> bool {
+    exe.persistent_values().iter().any(|(n, _, k)| n == name && *k == ValueKind::State)
+}
+
+impl<'a, E: Executor> Trainer<'a, E> {
+    pub fn new(exe: &'a mut E, cfg: TrainConfig) -> Trainer<'a, E> {
+        Trainer { exe, cfg, state: TrainState::default(), losses: Vec::new() }
+    }
+
+    /// Restores parameters, optimizer state and progress from a checkpoint.
+    pub fn resume(&mut self, ck: &Checkpoint) -> Result<()> {
+        load_into(self.exe, ck, true)?;
+        let get = |k: &str| -> Result<usize> {
+            ck.metadata
+                .get(k)
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| Error::Invalid(format!("checkpoint metadata has no '{k}': it was not written by a percept training run")))
+        };
+        self.state = TrainState { epoch: get("epoch")?, step: get("step")? };
+        // The optimizer's own counter must agree with the run's step count.
+        if let Ok(t) = self.exe.read_value(STEP_STATE)
+            && t.as_u32()?[0] as usize != self.state.step
+        {
+            return Err(Error::Invalid(format!("checkpoint step {} disagrees with {STEP_STATE} = {}", self.state.step, t.as_u32()?[0])));
+        }
+        Ok(())
+    }
+
+    fn log(&self, line: serde_json::Value) -> Result<()> {
+        let Some(path) = &self.cfg.metrics else { return Ok(()) };
+        let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| Error::io(path, e))?;
+        writeln!(f, "{line}").map_err(|e| Error::io(path, e))
+    }
+
+    fn bar(&self, data: &dyn DataSource) -> indicatif::ProgressBar {
+        if !self.cfg.progress || !std::io::stderr().is_terminal() {
+            return indicatif::ProgressBar::hidden();
+        }
+        let total = ((self.cfg.epochs - self.state.epoch.min(self.cfg.epochs)) * data.batches()) as u64;
+        let bar = indicatif::ProgressBar::new(total);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed}<{eta} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        bar
+    }
+
+    /// Trains from the current state to `cfg.epochs`, calling `eval` after
+    /// every epoch (its metrics go to the log and the report) and then
+    /// `on_epoch` with the epoch's report.
+    pub fn run(
+        &mut self,
+        data: &dyn DataSource,
+        mut eval: impl FnMut(usize, &mut E) -> Result<Vec<(String, f64)>>,
+        mut on_epoch: impl FnMut(&EpochReport),
+    ) -> Result<Vec<EpochReport>> {
+        if data.batches() == 0 {
+            return Err(Error::Invalid("the data source has no batches".into()));
+        }
+        let bar = self.bar(data);
+        let mut reports = Vec::new();
+        while self.state.epoch < self.cfg.epochs {
+            let epoch = self.state.epoch;
+            let t0 = Instant::now();
+            let mut sum = 0.0f64;
+            bar.set_prefix(format!("epoch {}/{}", epoch + 1, self.cfg.epochs));
+            for i in 0..data.batches() {
+                let lr = self.cfg.schedule.at(epoch, self.state.step);
+                let mut batch = data.batch(epoch, i)?;
+                batch.push((LR_INPUT.to_string(), Tensor::from_f32([1], vec![lr])?));
+                let feed: Vec<(&str, &Tensor)> = batch.iter().map(|(n, t)| (n.as_str(), t)).collect();
+                let out = self.exe.run(&feed)?;
+                let loss = out.get("loss")?.as_f32()?[0];
+                let grad_norm = out.get(GRAD_NORM_OUTPUT).ok().and_then(|t| t.as_f32().ok().map(|v| v[0]));
+                if !loss.is_finite() {
+                    return Err(Error::Invalid(format!("the loss became {loss} at epoch {epoch}, step {}", self.state.step)));
+                }
+                self.state.step += 1;
+                self.losses.push(loss);
+                sum += loss as f64;
+                self.log(json!({"kind": "step", "epoch": epoch, "batch": i, "step": self.state.step, "lr": lr, "loss": loss, "grad_norm": grad_norm}))?;
+                let rate = ((i + 1) * data.batch_size()) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+                bar.set_message(format!("loss {loss:.4}, {rate:.0} samples/s"));
+                bar.inc(1);
+            }
+            self.state.epoch += 1;
+            let metrics = eval(epoch, self.exe)?;
+            let report = EpochReport { epoch, mean_loss: sum / data.batches() as f64, metrics, seconds: t0.elapsed().as_secs_f64() };
+            let mut line = json!({"kind": "epoch", "epoch": epoch, "step": self.state.step, "loss": report.mean_loss, "seconds": report.seconds});
+            for (k, v) in &report.metrics {
+                line[k] = json!(v);
+            }
+            self.log(line)?;
+            if let Some(path) = &self.cfg.checkpoint {
+                let mut meta = self.cfg.metadata.clone();
+                meta.insert("epoch".into(), self.state.epoch.to_string());
+                meta.insert("step".into(), self.state.step.to_string());
+                checkpoint_of(self.exe, &meta)?.save(path)?;
+            }
+            bar.suspend(|| on_epoch(&report));
+            reports.push(report);
+        }
+        bar.finish_and_clear();
+        Ok(reports)
+    }
+}

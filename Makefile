@@ -9,11 +9,14 @@ PERCEPT := ./target/release/percept
 
 .PHONY: demo test bench vulkan-driver toolchain
 
-# The main job: the adapter, then the conformance suite on it.
+# The main job: the adapter, the conformance suite on it, then training the
+# digits classifier on real data and evaluating it.
 demo: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
 	$(PERCEPT) info
 	$(PERCEPT) conformance
+	$(PERCEPT) train digits-mlp --out target/demo/digits-mlp.safetensors --metrics target/demo/digits-mlp.metrics.jsonl
+	$(PERCEPT) eval digits-mlp --weights target/demo/digits-mlp.safetensors
 
 # The whole test suite (unit, integration, CLI, examples, README doctest).
 test: vulkan-driver toolchain

@@ -141,3 +141,31 @@ fn conformance_command_filters_and_reports() {
     let out = percept(&["conformance", "--filter", "zzz_nothing"]);
     assert_clean_failure(&out, "no conformance sample matches");
 }
+
+#[test]
+fn train_then_eval_digits_mlp_and_refuse_bad_checkpoints() {
+    let dir = tmp("train");
+    let ck = dir.join("d.safetensors").to_string_lossy().into_owned();
+    let metrics = dir.join("m.jsonl").to_string_lossy().into_owned();
+    let backend = if common::device().is_some() { "gpu" } else { "cpu" };
+    let out = percept(&["train", "digits-mlp", "--epochs", "3", "--hidden", "32", "--out", &ck, "--metrics", &metrics, "--backend", backend]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("epoch   3/3") && text.contains("test accuracy"), "{text}");
+    let out = percept(&["eval", "digits-mlp", "--weights", &ck, "--backend", backend]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("confusion matrix"));
+    // Resuming past the end trains nothing more and keeps the file valid.
+    let out = percept(&["train", "digits-mlp", "--epochs", "3", "--hidden", "32", "--out", &ck, "--resume", &ck, "--backend", backend]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Bad checkpoints.
+    let bad = dir.join("bad.safetensors");
+    std::fs::write(&bad, b"junk").unwrap();
+    let bad = bad.to_string_lossy().into_owned();
+    assert_clean_failure(&percept(&["eval", "digits-mlp", "--weights", &bad, "--backend", "cpu"]), "not a valid safetensors file");
+    assert_clean_failure(&percept(&["eval", "digits-mlp", "--weights", "/no/such.safetensors", "--backend", "cpu"]), "/no/such.safetensors");
+    assert_clean_failure(&percept(&["train", "digits-mlp", "--epochs", "4", "--hidden", "64", "--resume", &ck, "--out", &ck, "--backend", "cpu"]), "cannot resume a different run");
+    assert_clean_failure(&percept(&["train", "no-such-model"]), "unknown model 'no-such-model'");
+    assert_clean_failure(&percept(&["train", "digits-mlp", "--lr=-1", "--backend", "cpu"]), "--lr > 0");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

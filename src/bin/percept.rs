@@ -103,7 +103,29 @@ enum Command {
     },
 }
 
+/// Mesa's Vulkan driver prints "XDG_RUNTIME_DIR is invalid or not set" at
+/// every start when the variable is unset (headless machines, CI). It only
+/// wants a private directory, so give it one before any thread exists.
+fn quiet_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some() {
+        return;
+    }
+    let user = std::env::var("USER").unwrap_or_else(|_| "user".into());
+    let dir = std::env::temp_dir().join(format!("percept-runtime-{user}"));
+    if std::fs::create_dir_all(&dir).is_err() {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700));
+    }
+    // SAFETY: called first thing in main, before any other thread is started.
+    unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+}
+
 fn main() -> ExitCode {
+    quiet_runtime_dir();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info { json } => info(json),

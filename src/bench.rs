@@ -160,6 +160,11 @@ pub fn cases() -> Result<Vec<Case>> {
         let b = g.input("b", DType::F32, [512, 512])?;
         Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul_t(a, b, false, true)?))
     }, true)?);
+    v.push(single("matmul 64x576 @ 576x35200 (conv as GEMM)", |g| {
+        let a = g.input("a", DType::F32, [64, 576])?;
+        let b = g.input("b", DType::F32, [576, 35200])?;
+        Ok((vec![("a".into(), normal([64, 576], 1)), ("b".into(), normal([576, 35200], 2))], g.matmul(a, b)?))
+    }, true)?);
     v.push(single("matmul batched 16x(64x64x64)", |g| {
         let a = g.input("a", DType::F32, [16, 64, 64])?;
         let b = g.input("b", DType::F32, [16, 64, 64])?;
@@ -170,6 +175,19 @@ pub fn cases() -> Result<Vec<Case>> {
         let b = g.input("b", DType::F32, [1024, 1000])?;
         Ok((vec![("a".into(), normal([1, 1024], 1)), ("b".into(), normal([1024, 1000], 2))], g.matmul(a, b)?))
     }, false)?);
+    let conv = |name: &str, x: [usize; 4], w: [usize; 4], geom: crate::ops::conv::ConvGeom| {
+        single(name, move |g| {
+            let xi = g.input("x", DType::F32, x)?;
+            let wi = g.input("w", DType::F32, w)?;
+            let bi = g.input("b", DType::F32, [w[0]])?;
+            Ok((vec![("x".into(), normal(x, 1)), ("w".into(), normal(w, 2)), ("b".into(), normal([w[0]], 3))], g.conv2d(xi, wi, Some(bi), geom)?))
+        }, true)
+    };
+    use crate::ops::conv::ConvGeom;
+    let pad1 = ConvGeom { padding: [1, 1], ..ConvGeom::default() };
+    v.push(conv("conv2d 3x3 64->64 on 1x64x200x176", [1, 64, 200, 176], [64, 64, 3, 3], pad1)?);
+    v.push(conv("conv2d 1x1 256->64 on 1x256x100x88", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
+    v.push(conv("conv2d depthwise 5x5 on 1x128x32x32", [1, 128, 32, 32], [128, 1, 5, 5], ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() })?);
     let n = 1 << 22;
     v.push(single("add 4M f32", |g| {
         let a = g.input("a", DType::F32, [n])?;
@@ -239,6 +257,16 @@ fn flops(g: &Graph) -> f64 {
             n.op.flops(&ins)
         })
         .sum()
+}
+
+/// GPU time per dispatch of one run of a case (entry, workgroups, seconds).
+pub fn profile_case(device: &Arc<Device>, case: &Case) -> Result<Vec<crate::graph::gpu::DispatchTime>> {
+    let plan = Plan::new(&case.graph)?;
+    let mut exe = GpuExecutor::new(device.clone(), &plan)?;
+    let feed: Vec<(&str, &Tensor)> = case.inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    exe.run(&feed)?;
+    exe.profile()?; // warm-up
+    exe.profile()
 }
 
 /// Times one case.

@@ -100,6 +100,9 @@ enum Command {
         filter: Option<String>,
         #[arg(long)]
         json: bool,
+        /// Also print every dispatch's GPU time (timestamp queries).
+        #[arg(long)]
+        profile: bool,
     },
 }
 
@@ -138,7 +141,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
-        Command::Bench { filter, json } => bench_cmd(filter.as_deref(), json),
+        Command::Bench { filter, json, profile } => bench_cmd(filter.as_deref(), json, profile),
         Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend } => {
             train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
         }
@@ -327,7 +330,7 @@ fn conformance_cmd(filter: Option<&str>, as_json: bool, timings: bool) -> Result
     if failed.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("{} conformance samples failed", failed.len()))) }
 }
 
-fn bench_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
+fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
     let dev = device()?;
     let roof = bench::roofline(&dev)?;
     let cases: Vec<bench::Case> = bench::cases()?.into_iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))).collect();
@@ -341,6 +344,11 @@ fn bench_cmd(filter: Option<&str>, as_json: bool) -> Result<()> {
     let mut results = Vec::new();
     for c in &cases {
         results.push(bench::run_case(&dev, c, &roof)?);
+        if profile {
+            for t in bench::profile_case(&dev, c)? {
+                eprintln!("    {:>10.3} ms  {:<14} {:<28} {:?}", t.seconds * 1e3, t.op, t.entry, t.workgroups);
+            }
+        }
     }
     if filter.is_none_or(|f| "engine overhead".contains(f)) {
         results.push(bench::engine_overhead(&dev)?);

@@ -19,6 +19,17 @@ struct Encoded {
     bind_group: wgpu::BindGroup,
     uniform_offset: u32,
     workgroups: [u32; 3],
+    entry: &'static str,
+}
+
+/// GPU time of one dispatch, from timestamp queries (`GpuExecutor::profile`).
+#[derive(Clone, Debug)]
+pub struct DispatchTime {
+    pub step: usize,
+    pub op: &'static str,
+    pub entry: &'static str,
+    pub workgroups: [u32; 3],
+    pub seconds: f64,
 }
 
 struct Step {
@@ -168,6 +179,7 @@ impl GpuExecutor {
                 bind_group,
                 uniform_offset: (i as u64 * stride) as u32,
                 workgroups: d.workgroups,
+                entry: d.entry,
             });
         }
 
@@ -409,6 +421,63 @@ impl GpuExecutor {
             .collect::<Result<_>>()?;
         let tensors = self.read_buffers(&outs)?;
         Ok((Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()), reports))
+    }
+
+    /// GPU time of every dispatch of one run, from timestamps written before
+    /// and after each (needs TIMESTAMP_QUERY inside passes; lavapipe has it).
+    /// Inputs must have been written by an earlier `run`.
+    pub fn profile(&self) -> Result<Vec<DispatchTime>> {
+        if !self.device.has_timestamps() {
+            return Err(Error::Device(format!("{} offers no timestamp queries inside passes", self.device.adapter_info.name)));
+        }
+        let all: Vec<(usize, &Encoded)> = self.steps.iter().enumerate().flat_map(|(i, s)| s.dispatches.iter().map(move |d| (i, d))).collect();
+        let mut times = Vec::with_capacity(all.len());
+        // A query set holds at most 4096 timestamps: profile in chunks.
+        for chunk in all.chunks(2000) {
+            let count = 2 * chunk.len() as u32;
+            let qs = self.device.device.create_query_set(&wgpu::QuerySetDescriptor { label: None, ty: wgpu::QueryType::Timestamp, count });
+            let bytes = count as u64 * 8;
+            let resolve = self.device.device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: bytes,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let read = self.device.device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: bytes,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let mut enc = self.device.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                for (k, (_, d)) in chunk.iter().enumerate() {
+                    pass.write_timestamp(&qs, 2 * k as u32);
+                    pass.set_pipeline(&d.pipeline);
+                    pass.set_bind_group(0, &d.bind_group, &[d.uniform_offset]);
+                    pass.dispatch_workgroups(d.workgroups[0], d.workgroups[1], d.workgroups[2]);
+                    pass.write_timestamp(&qs, 2 * k as u32 + 1);
+                }
+            }
+            enc.resolve_query_set(&qs, 0..count, &resolve, 0);
+            enc.copy_buffer_to_buffer(&resolve, 0, &read, 0, bytes);
+            self.device.scoped("submitting a profile", || self.device.queue.submit([enc.finish()]))?;
+            read.map_async(wgpu::MapMode::Read, .., |_| {});
+            self.device.wait()?;
+            let ticks: Vec<u64> = {
+                let view = read.get_mapped_range(..).map_err(|e| Error::Device(format!("mapping timestamps: {e}")))?;
+                bytemuck::pod_collect_to_vec(&view)
+            };
+            let period = self.device.queue.get_timestamp_period() as f64 * 1e-9;
+            let g = self.plan.graph();
+            for (k, (step, d)) in chunk.iter().enumerate() {
+                let dt = ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period;
+                let op = g.node(self.steps[*step].node).op.name();
+                times.push(DispatchTime { step: *step, op, entry: d.entry, workgroups: d.workgroups, seconds: dt });
+            }
+        }
+        Ok(times)
     }
 
     /// Records `reps` copies of the whole run's dispatches into one submit and

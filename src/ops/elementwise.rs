@@ -456,6 +456,22 @@ pub fn coalesce(dims: &[usize], strides: &[Vec<usize>]) -> (Vec<usize>, Vec<Vec<
     (d, s)
 }
 
+/// Workgroups for a row kernel with 256-lane workgroups: x spans a row of
+/// `inner` elements, y and z hold the `rows` rows (row = y + z * groups_y).
+pub fn row_grid_3d(rows: usize, inner: usize, max_dim: u32) -> Result<[u32; 3]> {
+    if rows == 0 || inner == 0 {
+        return Ok([0, 1, 1]);
+    }
+    let max = max_dim as usize;
+    let x = inner.div_ceil(256);
+    let y = rows.min(max);
+    let z = rows.div_ceil(y);
+    if x > max || z > max {
+        return Err(shape_err!("{rows} rows of {inner} exceed the dispatch grid"));
+    }
+    Ok([x as u32, y as u32, z as u32])
+}
+
 /// The uniforms and workgroups of a `_grid` kernel: up to three (coalesced)
 /// dims laid onto x (in 256-lane chunks), y and z, with two operands'
 /// strides. None when the dims do not fit the grid (then `_main` is used).

@@ -5,6 +5,7 @@
 //! `encode` (its dispatches) and conformance samples; see DESIGN.md.
 
 pub mod attrs;
+pub mod conv;
 pub mod kernel;
 pub mod testdata;
 
@@ -123,6 +124,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(gather::specs());
     v.extend(random::specs());
     v.extend(optim::specs());
+    v.extend(conv::specs());
     v
 }
 
@@ -168,6 +170,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(gather::samples());
     v.extend(random::samples());
     v.extend(optim::samples());
+    v.extend(conv::samples());
     v
 }
 

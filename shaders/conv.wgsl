@@ -19979,6 +19979,953 @@ fn conv2d_v4_k5x5_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_inv
     }
 }
 
+// ---- weight gradient ------------------------------------------------------
+// dW[o, k] = sum over images and output pixels of dy[n, o, p] * im2col(x)[n, k, p],
+// k = (c, ky, kx): the same shifted copies of x as the forward pass, and dy
+// copied to rows of `pitch4` vec4s with zeros past w_out (the copies' extra
+// columns then meet zeros). Each invocation: RM output channels (uniform) x
+// CN taps, vec4 partial sums reduced at the end; the reduction over pixels
+// runs in a fixed order (deterministic).
+struct GradParams {
+    c_in: u32,
+    h_p: u32,
+    pitch4: u32,
+    c_out: u32,
+    h_out: u32,
+    kh: u32,
+    kw: u32,
+    stride_y: u32,
+    dil_y: u32,
+    cin_per_group: u32,
+    cout_per_group: u32,
+    k_total: u32,
+    batch: u32,
+    copy_stride4: u32,
+    _p0: u32,
+    _p1: u32,
+}
+@group(0) @binding(0) var<uniform> gq: GradParams;
+@group(0) @binding(1) var<storage, read> gx4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> gdy4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> gdw: array<f32>;
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 8u;
+    let grp = min(row0, gq.c_out - 1u) / gq.cout_per_group;
+    let plane4 = gq.h_p * gq.pitch4;
+    let taps = gq.kh * gq.kw;
+    let k0 = (wid.x * WGX + lid.x) * 4u;
+    let kk0 = min(k0 + 0u, gq.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane4 + (t0 / gq.kw) * gq.dil_y * gq.pitch4 + (t0 % gq.kw) * gq.copy_stride4;
+    let kk1 = min(k0 + 1u, gq.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane4 + (t1 / gq.kw) * gq.dil_y * gq.pitch4 + (t1 % gq.kw) * gq.copy_stride4;
+    let kk2 = min(k0 + 2u, gq.k_total - 1u);
+    let t2 = kk2 % taps;
+    let tap2 = (kk2 / taps) * plane4 + (t2 / gq.kw) * gq.dil_y * gq.pitch4 + (t2 % gq.kw) * gq.copy_stride4;
+    let kk3 = min(k0 + 3u, gq.k_total - 1u);
+    let t3 = kk3 % taps;
+    let tap3 = (kk3 / taps) * plane4 + (t3 / gq.kw) * gq.dil_y * gq.pitch4 + (t3 % gq.kw) * gq.copy_stride4;
+    let o0 = min(row0 + 0u, gq.c_out - 1u);
+    let o1 = min(row0 + 1u, gq.c_out - 1u);
+    let o2 = min(row0 + 2u, gq.c_out - 1u);
+    let o3 = min(row0 + 3u, gq.c_out - 1u);
+    let o4 = min(row0 + 4u, gq.c_out - 1u);
+    let o5 = min(row0 + 5u, gq.c_out - 1u);
+    let o6 = min(row0 + 6u, gq.c_out - 1u);
+    let o7 = min(row0 + 7u, gq.c_out - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc0_2 = vec4<f32>(0.0);
+    var acc0_3 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc1_2 = vec4<f32>(0.0);
+    var acc1_3 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc2_2 = vec4<f32>(0.0);
+    var acc2_3 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    var acc3_2 = vec4<f32>(0.0);
+    var acc3_3 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0);
+    var acc4_1 = vec4<f32>(0.0);
+    var acc4_2 = vec4<f32>(0.0);
+    var acc4_3 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0);
+    var acc5_1 = vec4<f32>(0.0);
+    var acc5_2 = vec4<f32>(0.0);
+    var acc5_3 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0);
+    var acc6_1 = vec4<f32>(0.0);
+    var acc6_2 = vec4<f32>(0.0);
+    var acc6_3 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0);
+    var acc7_1 = vec4<f32>(0.0);
+    var acc7_2 = vec4<f32>(0.0);
+    var acc7_3 = vec4<f32>(0.0);
+    for (var n = 0u; n < gq.batch; n = n + 1u) {
+        let img = (n * gq.c_in + grp * gq.cin_per_group) * plane4;
+        for (var oy = 0u; oy < gq.h_out; oy = oy + 1u) {
+            let xrow = img + oy * gq.stride_y * gq.pitch4;
+            let drow0 = ((n * gq.c_out + o0) * gq.h_out + oy) * gq.pitch4;
+            let drow1 = ((n * gq.c_out + o1) * gq.h_out + oy) * gq.pitch4;
+            let drow2 = ((n * gq.c_out + o2) * gq.h_out + oy) * gq.pitch4;
+            let drow3 = ((n * gq.c_out + o3) * gq.h_out + oy) * gq.pitch4;
+            let drow4 = ((n * gq.c_out + o4) * gq.h_out + oy) * gq.pitch4;
+            let drow5 = ((n * gq.c_out + o5) * gq.h_out + oy) * gq.pitch4;
+            let drow6 = ((n * gq.c_out + o6) * gq.h_out + oy) * gq.pitch4;
+            let drow7 = ((n * gq.c_out + o7) * gq.h_out + oy) * gq.pitch4;
+            for (var gx = 0u; gx < gq.pitch4; gx = gx + 1u) {
+                let xv0 = gx4[xrow + tap0 + gx];
+                let xv1 = gx4[xrow + tap1 + gx];
+                let xv2 = gx4[xrow + tap2 + gx];
+                let xv3 = gx4[xrow + tap3 + gx];
+                let d0 = gdy4[drow0 + gx];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                acc0_2 = fma(d0, xv2, acc0_2);
+                acc0_3 = fma(d0, xv3, acc0_3);
+                let d1 = gdy4[drow1 + gx];
+                acc1_0 = fma(d1, xv0, acc1_0);
+                acc1_1 = fma(d1, xv1, acc1_1);
+                acc1_2 = fma(d1, xv2, acc1_2);
+                acc1_3 = fma(d1, xv3, acc1_3);
+                let d2 = gdy4[drow2 + gx];
+                acc2_0 = fma(d2, xv0, acc2_0);
+                acc2_1 = fma(d2, xv1, acc2_1);
+                acc2_2 = fma(d2, xv2, acc2_2);
+                acc2_3 = fma(d2, xv3, acc2_3);
+                let d3 = gdy4[drow3 + gx];
+                acc3_0 = fma(d3, xv0, acc3_0);
+                acc3_1 = fma(d3, xv1, acc3_1);
+                acc3_2 = fma(d3, xv2, acc3_2);
+                acc3_3 = fma(d3, xv3, acc3_3);
+                let d4 = gdy4[drow4 + gx];
+                acc4_0 = fma(d4, xv0, acc4_0);
+                acc4_1 = fma(d4, xv1, acc4_1);
+                acc4_2 = fma(d4, xv2, acc4_2);
+                acc4_3 = fma(d4, xv3, acc4_3);
+                let d5 = gdy4[drow5 + gx];
+                acc5_0 = fma(d5, xv0, acc5_0);
+                acc5_1 = fma(d5, xv1, acc5_1);
+                acc5_2 = fma(d5, xv2, acc5_2);
+                acc5_3 = fma(d5, xv3, acc5_3);
+                let d6 = gdy4[drow6 + gx];
+                acc6_0 = fma(d6, xv0, acc6_0);
+                acc6_1 = fma(d6, xv1, acc6_1);
+                acc6_2 = fma(d6, xv2, acc6_2);
+                acc6_3 = fma(d6, xv3, acc6_3);
+                let d7 = gdy4[drow7 + gx];
+                acc7_0 = fma(d7, xv0, acc7_0);
+                acc7_1 = fma(d7, xv1, acc7_1);
+                acc7_2 = fma(d7, xv2, acc7_2);
+                acc7_3 = fma(d7, xv3, acc7_3);
+            }
+        }
+    }
+    if (row0 + 0u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 0u] = (acc0_0.x + acc0_0.y) + (acc0_0.z + acc0_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 1u] = (acc0_1.x + acc0_1.y) + (acc0_1.z + acc0_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 2u] = (acc0_2.x + acc0_2.y) + (acc0_2.z + acc0_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 3u] = (acc0_3.x + acc0_3.y) + (acc0_3.z + acc0_3.w); }
+    }
+    if (row0 + 1u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 0u] = (acc1_0.x + acc1_0.y) + (acc1_0.z + acc1_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 1u] = (acc1_1.x + acc1_1.y) + (acc1_1.z + acc1_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 2u] = (acc1_2.x + acc1_2.y) + (acc1_2.z + acc1_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 3u] = (acc1_3.x + acc1_3.y) + (acc1_3.z + acc1_3.w); }
+    }
+    if (row0 + 2u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 0u] = (acc2_0.x + acc2_0.y) + (acc2_0.z + acc2_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 1u] = (acc2_1.x + acc2_1.y) + (acc2_1.z + acc2_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 2u] = (acc2_2.x + acc2_2.y) + (acc2_2.z + acc2_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 3u] = (acc2_3.x + acc2_3.y) + (acc2_3.z + acc2_3.w); }
+    }
+    if (row0 + 3u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 0u] = (acc3_0.x + acc3_0.y) + (acc3_0.z + acc3_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 1u] = (acc3_1.x + acc3_1.y) + (acc3_1.z + acc3_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 2u] = (acc3_2.x + acc3_2.y) + (acc3_2.z + acc3_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 3u] = (acc3_3.x + acc3_3.y) + (acc3_3.z + acc3_3.w); }
+    }
+    if (row0 + 4u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 4u) * gq.k_total + k0 + 0u] = (acc4_0.x + acc4_0.y) + (acc4_0.z + acc4_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 4u) * gq.k_total + k0 + 1u] = (acc4_1.x + acc4_1.y) + (acc4_1.z + acc4_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 4u) * gq.k_total + k0 + 2u] = (acc4_2.x + acc4_2.y) + (acc4_2.z + acc4_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 4u) * gq.k_total + k0 + 3u] = (acc4_3.x + acc4_3.y) + (acc4_3.z + acc4_3.w); }
+    }
+    if (row0 + 5u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 5u) * gq.k_total + k0 + 0u] = (acc5_0.x + acc5_0.y) + (acc5_0.z + acc5_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 5u) * gq.k_total + k0 + 1u] = (acc5_1.x + acc5_1.y) + (acc5_1.z + acc5_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 5u) * gq.k_total + k0 + 2u] = (acc5_2.x + acc5_2.y) + (acc5_2.z + acc5_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 5u) * gq.k_total + k0 + 3u] = (acc5_3.x + acc5_3.y) + (acc5_3.z + acc5_3.w); }
+    }
+    if (row0 + 6u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 6u) * gq.k_total + k0 + 0u] = (acc6_0.x + acc6_0.y) + (acc6_0.z + acc6_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 6u) * gq.k_total + k0 + 1u] = (acc6_1.x + acc6_1.y) + (acc6_1.z + acc6_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 6u) * gq.k_total + k0 + 2u] = (acc6_2.x + acc6_2.y) + (acc6_2.z + acc6_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 6u) * gq.k_total + k0 + 3u] = (acc6_3.x + acc6_3.y) + (acc6_3.z + acc6_3.w); }
+    }
+    if (row0 + 7u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 7u) * gq.k_total + k0 + 0u] = (acc7_0.x + acc7_0.y) + (acc7_0.z + acc7_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 7u) * gq.k_total + k0 + 1u] = (acc7_1.x + acc7_1.y) + (acc7_1.z + acc7_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 7u) * gq.k_total + k0 + 2u] = (acc7_2.x + acc7_2.y) + (acc7_2.z + acc7_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 7u) * gq.k_total + k0 + 3u] = (acc7_3.x + acc7_3.y) + (acc7_3.z + acc7_3.w); }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 4u;
+    let grp = min(row0, gq.c_out - 1u) / gq.cout_per_group;
+    let plane4 = gq.h_p * gq.pitch4;
+    let taps = gq.kh * gq.kw;
+    let k0 = (wid.x * WGX + lid.x) * 4u;
+    let kk0 = min(k0 + 0u, gq.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane4 + (t0 / gq.kw) * gq.dil_y * gq.pitch4 + (t0 % gq.kw) * gq.copy_stride4;
+    let kk1 = min(k0 + 1u, gq.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane4 + (t1 / gq.kw) * gq.dil_y * gq.pitch4 + (t1 % gq.kw) * gq.copy_stride4;
+    let kk2 = min(k0 + 2u, gq.k_total - 1u);
+    let t2 = kk2 % taps;
+    let tap2 = (kk2 / taps) * plane4 + (t2 / gq.kw) * gq.dil_y * gq.pitch4 + (t2 % gq.kw) * gq.copy_stride4;
+    let kk3 = min(k0 + 3u, gq.k_total - 1u);
+    let t3 = kk3 % taps;
+    let tap3 = (kk3 / taps) * plane4 + (t3 / gq.kw) * gq.dil_y * gq.pitch4 + (t3 % gq.kw) * gq.copy_stride4;
+    let o0 = min(row0 + 0u, gq.c_out - 1u);
+    let o1 = min(row0 + 1u, gq.c_out - 1u);
+    let o2 = min(row0 + 2u, gq.c_out - 1u);
+    let o3 = min(row0 + 3u, gq.c_out - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc0_2 = vec4<f32>(0.0);
+    var acc0_3 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc1_2 = vec4<f32>(0.0);
+    var acc1_3 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc2_2 = vec4<f32>(0.0);
+    var acc2_3 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    var acc3_2 = vec4<f32>(0.0);
+    var acc3_3 = vec4<f32>(0.0);
+    for (var n = 0u; n < gq.batch; n = n + 1u) {
+        let img = (n * gq.c_in + grp * gq.cin_per_group) * plane4;
+        for (var oy = 0u; oy < gq.h_out; oy = oy + 1u) {
+            let xrow = img + oy * gq.stride_y * gq.pitch4;
+            let drow0 = ((n * gq.c_out + o0) * gq.h_out + oy) * gq.pitch4;
+            let drow1 = ((n * gq.c_out + o1) * gq.h_out + oy) * gq.pitch4;
+            let drow2 = ((n * gq.c_out + o2) * gq.h_out + oy) * gq.pitch4;
+            let drow3 = ((n * gq.c_out + o3) * gq.h_out + oy) * gq.pitch4;
+            for (var gx = 0u; gx < gq.pitch4; gx = gx + 1u) {
+                let xv0 = gx4[xrow + tap0 + gx];
+                let xv1 = gx4[xrow + tap1 + gx];
+                let xv2 = gx4[xrow + tap2 + gx];
+                let xv3 = gx4[xrow + tap3 + gx];
+                let d0 = gdy4[drow0 + gx];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                acc0_2 = fma(d0, xv2, acc0_2);
+                acc0_3 = fma(d0, xv3, acc0_3);
+                let d1 = gdy4[drow1 + gx];
+                acc1_0 = fma(d1, xv0, acc1_0);
+                acc1_1 = fma(d1, xv1, acc1_1);
+                acc1_2 = fma(d1, xv2, acc1_2);
+                acc1_3 = fma(d1, xv3, acc1_3);
+                let d2 = gdy4[drow2 + gx];
+                acc2_0 = fma(d2, xv0, acc2_0);
+                acc2_1 = fma(d2, xv1, acc2_1);
+                acc2_2 = fma(d2, xv2, acc2_2);
+                acc2_3 = fma(d2, xv3, acc2_3);
+                let d3 = gdy4[drow3 + gx];
+                acc3_0 = fma(d3, xv0, acc3_0);
+                acc3_1 = fma(d3, xv1, acc3_1);
+                acc3_2 = fma(d3, xv2, acc3_2);
+                acc3_3 = fma(d3, xv3, acc3_3);
+            }
+        }
+    }
+    if (row0 + 0u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 0u] = (acc0_0.x + acc0_0.y) + (acc0_0.z + acc0_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 1u] = (acc0_1.x + acc0_1.y) + (acc0_1.z + acc0_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 2u] = (acc0_2.x + acc0_2.y) + (acc0_2.z + acc0_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 3u] = (acc0_3.x + acc0_3.y) + (acc0_3.z + acc0_3.w); }
+    }
+    if (row0 + 1u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 0u] = (acc1_0.x + acc1_0.y) + (acc1_0.z + acc1_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 1u] = (acc1_1.x + acc1_1.y) + (acc1_1.z + acc1_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 2u] = (acc1_2.x + acc1_2.y) + (acc1_2.z + acc1_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 3u] = (acc1_3.x + acc1_3.y) + (acc1_3.z + acc1_3.w); }
+    }
+    if (row0 + 2u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 0u] = (acc2_0.x + acc2_0.y) + (acc2_0.z + acc2_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 1u] = (acc2_1.x + acc2_1.y) + (acc2_1.z + acc2_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 2u] = (acc2_2.x + acc2_2.y) + (acc2_2.z + acc2_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 3u] = (acc2_3.x + acc2_3.y) + (acc2_3.z + acc2_3.w); }
+    }
+    if (row0 + 3u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 0u] = (acc3_0.x + acc3_0.y) + (acc3_0.z + acc3_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 1u] = (acc3_1.x + acc3_1.y) + (acc3_1.z + acc3_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 2u] = (acc3_2.x + acc3_2.y) + (acc3_2.z + acc3_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 3u] = (acc3_3.x + acc3_3.y) + (acc3_3.z + acc3_3.w); }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_r4c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 4u;
+    let grp = min(row0, gq.c_out - 1u) / gq.cout_per_group;
+    let plane4 = gq.h_p * gq.pitch4;
+    let taps = gq.kh * gq.kw;
+    let k0 = (wid.x * WGX + lid.x) * 2u;
+    let kk0 = min(k0 + 0u, gq.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane4 + (t0 / gq.kw) * gq.dil_y * gq.pitch4 + (t0 % gq.kw) * gq.copy_stride4;
+    let kk1 = min(k0 + 1u, gq.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane4 + (t1 / gq.kw) * gq.dil_y * gq.pitch4 + (t1 % gq.kw) * gq.copy_stride4;
+    let o0 = min(row0 + 0u, gq.c_out - 1u);
+    let o1 = min(row0 + 1u, gq.c_out - 1u);
+    let o2 = min(row0 + 2u, gq.c_out - 1u);
+    let o3 = min(row0 + 3u, gq.c_out - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0);
+    var acc1_1 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0);
+    var acc2_1 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0);
+    var acc3_1 = vec4<f32>(0.0);
+    for (var n = 0u; n < gq.batch; n = n + 1u) {
+        let img = (n * gq.c_in + grp * gq.cin_per_group) * plane4;
+        for (var oy = 0u; oy < gq.h_out; oy = oy + 1u) {
+            let xrow = img + oy * gq.stride_y * gq.pitch4;
+            let drow0 = ((n * gq.c_out + o0) * gq.h_out + oy) * gq.pitch4;
+            let drow1 = ((n * gq.c_out + o1) * gq.h_out + oy) * gq.pitch4;
+            let drow2 = ((n * gq.c_out + o2) * gq.h_out + oy) * gq.pitch4;
+            let drow3 = ((n * gq.c_out + o3) * gq.h_out + oy) * gq.pitch4;
+            for (var gx = 0u; gx < gq.pitch4; gx = gx + 1u) {
+                let xv0 = gx4[xrow + tap0 + gx];
+                let xv1 = gx4[xrow + tap1 + gx];
+                let d0 = gdy4[drow0 + gx];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                let d1 = gdy4[drow1 + gx];
+                acc1_0 = fma(d1, xv0, acc1_0);
+                acc1_1 = fma(d1, xv1, acc1_1);
+                let d2 = gdy4[drow2 + gx];
+                acc2_0 = fma(d2, xv0, acc2_0);
+                acc2_1 = fma(d2, xv1, acc2_1);
+                let d3 = gdy4[drow3 + gx];
+                acc3_0 = fma(d3, xv0, acc3_0);
+                acc3_1 = fma(d3, xv1, acc3_1);
+            }
+        }
+    }
+    if (row0 + 0u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 0u] = (acc0_0.x + acc0_0.y) + (acc0_0.z + acc0_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 1u] = (acc0_1.x + acc0_1.y) + (acc0_1.z + acc0_1.w); }
+    }
+    if (row0 + 1u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 0u] = (acc1_0.x + acc1_0.y) + (acc1_0.z + acc1_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 1u) * gq.k_total + k0 + 1u] = (acc1_1.x + acc1_1.y) + (acc1_1.z + acc1_1.w); }
+    }
+    if (row0 + 2u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 0u] = (acc2_0.x + acc2_0.y) + (acc2_0.z + acc2_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 2u) * gq.k_total + k0 + 1u] = (acc2_1.x + acc2_1.y) + (acc2_1.z + acc2_1.w); }
+    }
+    if (row0 + 3u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 0u] = (acc3_0.x + acc3_0.y) + (acc3_0.z + acc3_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 3u) * gq.k_total + k0 + 1u] = (acc3_1.x + acc3_1.y) + (acc3_1.z + acc3_1.w); }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 1u;
+    let grp = min(row0, gq.c_out - 1u) / gq.cout_per_group;
+    let plane4 = gq.h_p * gq.pitch4;
+    let taps = gq.kh * gq.kw;
+    let k0 = (wid.x * WGX + lid.x) * 4u;
+    let kk0 = min(k0 + 0u, gq.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane4 + (t0 / gq.kw) * gq.dil_y * gq.pitch4 + (t0 % gq.kw) * gq.copy_stride4;
+    let kk1 = min(k0 + 1u, gq.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane4 + (t1 / gq.kw) * gq.dil_y * gq.pitch4 + (t1 % gq.kw) * gq.copy_stride4;
+    let kk2 = min(k0 + 2u, gq.k_total - 1u);
+    let t2 = kk2 % taps;
+    let tap2 = (kk2 / taps) * plane4 + (t2 / gq.kw) * gq.dil_y * gq.pitch4 + (t2 % gq.kw) * gq.copy_stride4;
+    let kk3 = min(k0 + 3u, gq.k_total - 1u);
+    let t3 = kk3 % taps;
+    let tap3 = (kk3 / taps) * plane4 + (t3 / gq.kw) * gq.dil_y * gq.pitch4 + (t3 % gq.kw) * gq.copy_stride4;
+    let o0 = min(row0 + 0u, gq.c_out - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    var acc0_1 = vec4<f32>(0.0);
+    var acc0_2 = vec4<f32>(0.0);
+    var acc0_3 = vec4<f32>(0.0);
+    for (var n = 0u; n < gq.batch; n = n + 1u) {
+        let img = (n * gq.c_in + grp * gq.cin_per_group) * plane4;
+        for (var oy = 0u; oy < gq.h_out; oy = oy + 1u) {
+            let xrow = img + oy * gq.stride_y * gq.pitch4;
+            let drow0 = ((n * gq.c_out + o0) * gq.h_out + oy) * gq.pitch4;
+            for (var gx = 0u; gx < gq.pitch4; gx = gx + 1u) {
+                let xv0 = gx4[xrow + tap0 + gx];
+                let xv1 = gx4[xrow + tap1 + gx];
+                let xv2 = gx4[xrow + tap2 + gx];
+                let xv3 = gx4[xrow + tap3 + gx];
+                let d0 = gdy4[drow0 + gx];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                acc0_2 = fma(d0, xv2, acc0_2);
+                acc0_3 = fma(d0, xv3, acc0_3);
+            }
+        }
+    }
+    if (row0 + 0u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 0u] = (acc0_0.x + acc0_0.y) + (acc0_0.z + acc0_0.w); }
+        if (k0 + 1u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 1u] = (acc0_1.x + acc0_1.y) + (acc0_1.z + acc0_1.w); }
+        if (k0 + 2u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 2u] = (acc0_2.x + acc0_2.y) + (acc0_2.z + acc0_2.w); }
+        if (k0 + 3u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 3u] = (acc0_3.x + acc0_3.y) + (acc0_3.z + acc0_3.w); }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 1u;
+    let grp = min(row0, gq.c_out - 1u) / gq.cout_per_group;
+    let plane4 = gq.h_p * gq.pitch4;
+    let taps = gq.kh * gq.kw;
+    let k0 = (wid.x * WGX + lid.x) * 1u;
+    let kk0 = min(k0 + 0u, gq.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane4 + (t0 / gq.kw) * gq.dil_y * gq.pitch4 + (t0 % gq.kw) * gq.copy_stride4;
+    let o0 = min(row0 + 0u, gq.c_out - 1u);
+    var acc0_0 = vec4<f32>(0.0);
+    for (var n = 0u; n < gq.batch; n = n + 1u) {
+        let img = (n * gq.c_in + grp * gq.cin_per_group) * plane4;
+        for (var oy = 0u; oy < gq.h_out; oy = oy + 1u) {
+            let xrow = img + oy * gq.stride_y * gq.pitch4;
+            let drow0 = ((n * gq.c_out + o0) * gq.h_out + oy) * gq.pitch4;
+            for (var gx = 0u; gx < gq.pitch4; gx = gx + 1u) {
+                let xv0 = gx4[xrow + tap0 + gx];
+                let d0 = gdy4[drow0 + gx];
+                acc0_0 = fma(d0, xv0, acc0_0);
+            }
+        }
+    }
+    if (row0 + 0u < gq.c_out) {
+        if (k0 + 0u < gq.k_total) { gdw[(row0 + 0u) * gq.k_total + k0 + 0u] = (acc0_0.x + acc0_0.y) + (acc0_0.z + acc0_0.w); }
+    }
+}
+
+// Scalar weight gradient (when the shifted copies would not fit a binding):
+// reads the zero-padded x directly, one pixel at a time.
+struct GradScalarParams {
+    c_in: u32,
+    h_p: u32,
+    w_p: u32,
+    c_out: u32,
+    h_out: u32,
+    w_out: u32,
+    kh: u32,
+    kw: u32,
+    stride_y: u32,
+    stride_x: u32,
+    dil_y: u32,
+    dil_x: u32,
+    cin_per_group: u32,
+    cout_per_group: u32,
+    k_total: u32,
+    batch: u32,
+}
+@group(0) @binding(0) var<uniform> gs: GradScalarParams;
+@group(0) @binding(1) var<storage, read> gs_x: array<f32>;
+@group(0) @binding(2) var<storage, read> gs_dy: array<f32>;
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_s_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 8u;
+    let grp = min(row0, gs.c_out - 1u) / gs.cout_per_group;
+    let plane = gs.h_p * gs.w_p;
+    let taps = gs.kh * gs.kw;
+    let k0 = (wid.x * WGX + lid.x) * 4u;
+    let kk0 = min(k0 + 0u, gs.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane + (t0 / gs.kw) * gs.dil_y * gs.w_p + (t0 % gs.kw) * gs.dil_x;
+    let kk1 = min(k0 + 1u, gs.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane + (t1 / gs.kw) * gs.dil_y * gs.w_p + (t1 % gs.kw) * gs.dil_x;
+    let kk2 = min(k0 + 2u, gs.k_total - 1u);
+    let t2 = kk2 % taps;
+    let tap2 = (kk2 / taps) * plane + (t2 / gs.kw) * gs.dil_y * gs.w_p + (t2 % gs.kw) * gs.dil_x;
+    let kk3 = min(k0 + 3u, gs.k_total - 1u);
+    let t3 = kk3 % taps;
+    let tap3 = (kk3 / taps) * plane + (t3 / gs.kw) * gs.dil_y * gs.w_p + (t3 % gs.kw) * gs.dil_x;
+    let o0 = min(row0 + 0u, gs.c_out - 1u);
+    let o1 = min(row0 + 1u, gs.c_out - 1u);
+    let o2 = min(row0 + 2u, gs.c_out - 1u);
+    let o3 = min(row0 + 3u, gs.c_out - 1u);
+    let o4 = min(row0 + 4u, gs.c_out - 1u);
+    let o5 = min(row0 + 5u, gs.c_out - 1u);
+    let o6 = min(row0 + 6u, gs.c_out - 1u);
+    let o7 = min(row0 + 7u, gs.c_out - 1u);
+    var acc0_0 = 0.0;
+    var acc0_1 = 0.0;
+    var acc0_2 = 0.0;
+    var acc0_3 = 0.0;
+    var acc1_0 = 0.0;
+    var acc1_1 = 0.0;
+    var acc1_2 = 0.0;
+    var acc1_3 = 0.0;
+    var acc2_0 = 0.0;
+    var acc2_1 = 0.0;
+    var acc2_2 = 0.0;
+    var acc2_3 = 0.0;
+    var acc3_0 = 0.0;
+    var acc3_1 = 0.0;
+    var acc3_2 = 0.0;
+    var acc3_3 = 0.0;
+    var acc4_0 = 0.0;
+    var acc4_1 = 0.0;
+    var acc4_2 = 0.0;
+    var acc4_3 = 0.0;
+    var acc5_0 = 0.0;
+    var acc5_1 = 0.0;
+    var acc5_2 = 0.0;
+    var acc5_3 = 0.0;
+    var acc6_0 = 0.0;
+    var acc6_1 = 0.0;
+    var acc6_2 = 0.0;
+    var acc6_3 = 0.0;
+    var acc7_0 = 0.0;
+    var acc7_1 = 0.0;
+    var acc7_2 = 0.0;
+    var acc7_3 = 0.0;
+    let pixels = gs.h_out * gs.w_out;
+    for (var n = 0u; n < gs.batch; n = n + 1u) {
+        let img = (n * gs.c_in + grp * gs.cin_per_group) * plane;
+        for (var oy = 0u; oy < gs.h_out; oy = oy + 1u) {
+            for (var ox = 0u; ox < gs.w_out; ox = ox + 1u) {
+                let at = img + oy * gs.stride_y * gs.w_p + ox * gs.stride_x;
+                let pix = oy * gs.w_out + ox;
+                let xv0 = gs_x[at + tap0];
+                let xv1 = gs_x[at + tap1];
+                let xv2 = gs_x[at + tap2];
+                let xv3 = gs_x[at + tap3];
+                let d0 = gs_dy[(n * gs.c_out + o0) * pixels + pix];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                acc0_2 = fma(d0, xv2, acc0_2);
+                acc0_3 = fma(d0, xv3, acc0_3);
+                let d1 = gs_dy[(n * gs.c_out + o1) * pixels + pix];
+                acc1_0 = fma(d1, xv0, acc1_0);
+                acc1_1 = fma(d1, xv1, acc1_1);
+                acc1_2 = fma(d1, xv2, acc1_2);
+                acc1_3 = fma(d1, xv3, acc1_3);
+                let d2 = gs_dy[(n * gs.c_out + o2) * pixels + pix];
+                acc2_0 = fma(d2, xv0, acc2_0);
+                acc2_1 = fma(d2, xv1, acc2_1);
+                acc2_2 = fma(d2, xv2, acc2_2);
+                acc2_3 = fma(d2, xv3, acc2_3);
+                let d3 = gs_dy[(n * gs.c_out + o3) * pixels + pix];
+                acc3_0 = fma(d3, xv0, acc3_0);
+                acc3_1 = fma(d3, xv1, acc3_1);
+                acc3_2 = fma(d3, xv2, acc3_2);
+                acc3_3 = fma(d3, xv3, acc3_3);
+                let d4 = gs_dy[(n * gs.c_out + o4) * pixels + pix];
+                acc4_0 = fma(d4, xv0, acc4_0);
+                acc4_1 = fma(d4, xv1, acc4_1);
+                acc4_2 = fma(d4, xv2, acc4_2);
+                acc4_3 = fma(d4, xv3, acc4_3);
+                let d5 = gs_dy[(n * gs.c_out + o5) * pixels + pix];
+                acc5_0 = fma(d5, xv0, acc5_0);
+                acc5_1 = fma(d5, xv1, acc5_1);
+                acc5_2 = fma(d5, xv2, acc5_2);
+                acc5_3 = fma(d5, xv3, acc5_3);
+                let d6 = gs_dy[(n * gs.c_out + o6) * pixels + pix];
+                acc6_0 = fma(d6, xv0, acc6_0);
+                acc6_1 = fma(d6, xv1, acc6_1);
+                acc6_2 = fma(d6, xv2, acc6_2);
+                acc6_3 = fma(d6, xv3, acc6_3);
+                let d7 = gs_dy[(n * gs.c_out + o7) * pixels + pix];
+                acc7_0 = fma(d7, xv0, acc7_0);
+                acc7_1 = fma(d7, xv1, acc7_1);
+                acc7_2 = fma(d7, xv2, acc7_2);
+                acc7_3 = fma(d7, xv3, acc7_3);
+            }
+        }
+    }
+    if (row0 + 0u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 0u] = acc0_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 1u] = acc0_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 2u] = acc0_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 3u] = acc0_3; }
+    }
+    if (row0 + 1u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 0u] = acc1_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 1u] = acc1_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 2u] = acc1_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 3u] = acc1_3; }
+    }
+    if (row0 + 2u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 0u] = acc2_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 1u] = acc2_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 2u] = acc2_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 3u] = acc2_3; }
+    }
+    if (row0 + 3u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 0u] = acc3_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 1u] = acc3_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 2u] = acc3_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 3u] = acc3_3; }
+    }
+    if (row0 + 4u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 4u) * gs.k_total + k0 + 0u] = acc4_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 4u) * gs.k_total + k0 + 1u] = acc4_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 4u) * gs.k_total + k0 + 2u] = acc4_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 4u) * gs.k_total + k0 + 3u] = acc4_3; }
+    }
+    if (row0 + 5u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 5u) * gs.k_total + k0 + 0u] = acc5_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 5u) * gs.k_total + k0 + 1u] = acc5_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 5u) * gs.k_total + k0 + 2u] = acc5_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 5u) * gs.k_total + k0 + 3u] = acc5_3; }
+    }
+    if (row0 + 6u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 6u) * gs.k_total + k0 + 0u] = acc6_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 6u) * gs.k_total + k0 + 1u] = acc6_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 6u) * gs.k_total + k0 + 2u] = acc6_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 6u) * gs.k_total + k0 + 3u] = acc6_3; }
+    }
+    if (row0 + 7u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 7u) * gs.k_total + k0 + 0u] = acc7_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 7u) * gs.k_total + k0 + 1u] = acc7_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 7u) * gs.k_total + k0 + 2u] = acc7_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 7u) * gs.k_total + k0 + 3u] = acc7_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 4u;
+    let grp = min(row0, gs.c_out - 1u) / gs.cout_per_group;
+    let plane = gs.h_p * gs.w_p;
+    let taps = gs.kh * gs.kw;
+    let k0 = (wid.x * WGX + lid.x) * 4u;
+    let kk0 = min(k0 + 0u, gs.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane + (t0 / gs.kw) * gs.dil_y * gs.w_p + (t0 % gs.kw) * gs.dil_x;
+    let kk1 = min(k0 + 1u, gs.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane + (t1 / gs.kw) * gs.dil_y * gs.w_p + (t1 % gs.kw) * gs.dil_x;
+    let kk2 = min(k0 + 2u, gs.k_total - 1u);
+    let t2 = kk2 % taps;
+    let tap2 = (kk2 / taps) * plane + (t2 / gs.kw) * gs.dil_y * gs.w_p + (t2 % gs.kw) * gs.dil_x;
+    let kk3 = min(k0 + 3u, gs.k_total - 1u);
+    let t3 = kk3 % taps;
+    let tap3 = (kk3 / taps) * plane + (t3 / gs.kw) * gs.dil_y * gs.w_p + (t3 % gs.kw) * gs.dil_x;
+    let o0 = min(row0 + 0u, gs.c_out - 1u);
+    let o1 = min(row0 + 1u, gs.c_out - 1u);
+    let o2 = min(row0 + 2u, gs.c_out - 1u);
+    let o3 = min(row0 + 3u, gs.c_out - 1u);
+    var acc0_0 = 0.0;
+    var acc0_1 = 0.0;
+    var acc0_2 = 0.0;
+    var acc0_3 = 0.0;
+    var acc1_0 = 0.0;
+    var acc1_1 = 0.0;
+    var acc1_2 = 0.0;
+    var acc1_3 = 0.0;
+    var acc2_0 = 0.0;
+    var acc2_1 = 0.0;
+    var acc2_2 = 0.0;
+    var acc2_3 = 0.0;
+    var acc3_0 = 0.0;
+    var acc3_1 = 0.0;
+    var acc3_2 = 0.0;
+    var acc3_3 = 0.0;
+    let pixels = gs.h_out * gs.w_out;
+    for (var n = 0u; n < gs.batch; n = n + 1u) {
+        let img = (n * gs.c_in + grp * gs.cin_per_group) * plane;
+        for (var oy = 0u; oy < gs.h_out; oy = oy + 1u) {
+            for (var ox = 0u; ox < gs.w_out; ox = ox + 1u) {
+                let at = img + oy * gs.stride_y * gs.w_p + ox * gs.stride_x;
+                let pix = oy * gs.w_out + ox;
+                let xv0 = gs_x[at + tap0];
+                let xv1 = gs_x[at + tap1];
+                let xv2 = gs_x[at + tap2];
+                let xv3 = gs_x[at + tap3];
+                let d0 = gs_dy[(n * gs.c_out + o0) * pixels + pix];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                acc0_2 = fma(d0, xv2, acc0_2);
+                acc0_3 = fma(d0, xv3, acc0_3);
+                let d1 = gs_dy[(n * gs.c_out + o1) * pixels + pix];
+                acc1_0 = fma(d1, xv0, acc1_0);
+                acc1_1 = fma(d1, xv1, acc1_1);
+                acc1_2 = fma(d1, xv2, acc1_2);
+                acc1_3 = fma(d1, xv3, acc1_3);
+                let d2 = gs_dy[(n * gs.c_out + o2) * pixels + pix];
+                acc2_0 = fma(d2, xv0, acc2_0);
+                acc2_1 = fma(d2, xv1, acc2_1);
+                acc2_2 = fma(d2, xv2, acc2_2);
+                acc2_3 = fma(d2, xv3, acc2_3);
+                let d3 = gs_dy[(n * gs.c_out + o3) * pixels + pix];
+                acc3_0 = fma(d3, xv0, acc3_0);
+                acc3_1 = fma(d3, xv1, acc3_1);
+                acc3_2 = fma(d3, xv2, acc3_2);
+                acc3_3 = fma(d3, xv3, acc3_3);
+            }
+        }
+    }
+    if (row0 + 0u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 0u] = acc0_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 1u] = acc0_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 2u] = acc0_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 3u] = acc0_3; }
+    }
+    if (row0 + 1u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 0u] = acc1_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 1u] = acc1_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 2u] = acc1_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 3u] = acc1_3; }
+    }
+    if (row0 + 2u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 0u] = acc2_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 1u] = acc2_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 2u] = acc2_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 3u] = acc2_3; }
+    }
+    if (row0 + 3u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 0u] = acc3_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 1u] = acc3_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 2u] = acc3_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 3u] = acc3_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_s_r4c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 4u;
+    let grp = min(row0, gs.c_out - 1u) / gs.cout_per_group;
+    let plane = gs.h_p * gs.w_p;
+    let taps = gs.kh * gs.kw;
+    let k0 = (wid.x * WGX + lid.x) * 2u;
+    let kk0 = min(k0 + 0u, gs.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane + (t0 / gs.kw) * gs.dil_y * gs.w_p + (t0 % gs.kw) * gs.dil_x;
+    let kk1 = min(k0 + 1u, gs.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane + (t1 / gs.kw) * gs.dil_y * gs.w_p + (t1 % gs.kw) * gs.dil_x;
+    let o0 = min(row0 + 0u, gs.c_out - 1u);
+    let o1 = min(row0 + 1u, gs.c_out - 1u);
+    let o2 = min(row0 + 2u, gs.c_out - 1u);
+    let o3 = min(row0 + 3u, gs.c_out - 1u);
+    var acc0_0 = 0.0;
+    var acc0_1 = 0.0;
+    var acc1_0 = 0.0;
+    var acc1_1 = 0.0;
+    var acc2_0 = 0.0;
+    var acc2_1 = 0.0;
+    var acc3_0 = 0.0;
+    var acc3_1 = 0.0;
+    let pixels = gs.h_out * gs.w_out;
+    for (var n = 0u; n < gs.batch; n = n + 1u) {
+        let img = (n * gs.c_in + grp * gs.cin_per_group) * plane;
+        for (var oy = 0u; oy < gs.h_out; oy = oy + 1u) {
+            for (var ox = 0u; ox < gs.w_out; ox = ox + 1u) {
+                let at = img + oy * gs.stride_y * gs.w_p + ox * gs.stride_x;
+                let pix = oy * gs.w_out + ox;
+                let xv0 = gs_x[at + tap0];
+                let xv1 = gs_x[at + tap1];
+                let d0 = gs_dy[(n * gs.c_out + o0) * pixels + pix];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                let d1 = gs_dy[(n * gs.c_out + o1) * pixels + pix];
+                acc1_0 = fma(d1, xv0, acc1_0);
+                acc1_1 = fma(d1, xv1, acc1_1);
+                let d2 = gs_dy[(n * gs.c_out + o2) * pixels + pix];
+                acc2_0 = fma(d2, xv0, acc2_0);
+                acc2_1 = fma(d2, xv1, acc2_1);
+                let d3 = gs_dy[(n * gs.c_out + o3) * pixels + pix];
+                acc3_0 = fma(d3, xv0, acc3_0);
+                acc3_1 = fma(d3, xv1, acc3_1);
+            }
+        }
+    }
+    if (row0 + 0u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 0u] = acc0_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 1u] = acc0_1; }
+    }
+    if (row0 + 1u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 0u] = acc1_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 1u) * gs.k_total + k0 + 1u] = acc1_1; }
+    }
+    if (row0 + 2u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 0u] = acc2_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 2u) * gs.k_total + k0 + 1u] = acc2_1; }
+    }
+    if (row0 + 3u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 0u] = acc3_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 3u) * gs.k_total + k0 + 1u] = acc3_1; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_s_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 1u;
+    let grp = min(row0, gs.c_out - 1u) / gs.cout_per_group;
+    let plane = gs.h_p * gs.w_p;
+    let taps = gs.kh * gs.kw;
+    let k0 = (wid.x * WGX + lid.x) * 4u;
+    let kk0 = min(k0 + 0u, gs.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane + (t0 / gs.kw) * gs.dil_y * gs.w_p + (t0 % gs.kw) * gs.dil_x;
+    let kk1 = min(k0 + 1u, gs.k_total - 1u);
+    let t1 = kk1 % taps;
+    let tap1 = (kk1 / taps) * plane + (t1 / gs.kw) * gs.dil_y * gs.w_p + (t1 % gs.kw) * gs.dil_x;
+    let kk2 = min(k0 + 2u, gs.k_total - 1u);
+    let t2 = kk2 % taps;
+    let tap2 = (kk2 / taps) * plane + (t2 / gs.kw) * gs.dil_y * gs.w_p + (t2 % gs.kw) * gs.dil_x;
+    let kk3 = min(k0 + 3u, gs.k_total - 1u);
+    let t3 = kk3 % taps;
+    let tap3 = (kk3 / taps) * plane + (t3 / gs.kw) * gs.dil_y * gs.w_p + (t3 % gs.kw) * gs.dil_x;
+    let o0 = min(row0 + 0u, gs.c_out - 1u);
+    var acc0_0 = 0.0;
+    var acc0_1 = 0.0;
+    var acc0_2 = 0.0;
+    var acc0_3 = 0.0;
+    let pixels = gs.h_out * gs.w_out;
+    for (var n = 0u; n < gs.batch; n = n + 1u) {
+        let img = (n * gs.c_in + grp * gs.cin_per_group) * plane;
+        for (var oy = 0u; oy < gs.h_out; oy = oy + 1u) {
+            for (var ox = 0u; ox < gs.w_out; ox = ox + 1u) {
+                let at = img + oy * gs.stride_y * gs.w_p + ox * gs.stride_x;
+                let pix = oy * gs.w_out + ox;
+                let xv0 = gs_x[at + tap0];
+                let xv1 = gs_x[at + tap1];
+                let xv2 = gs_x[at + tap2];
+                let xv3 = gs_x[at + tap3];
+                let d0 = gs_dy[(n * gs.c_out + o0) * pixels + pix];
+                acc0_0 = fma(d0, xv0, acc0_0);
+                acc0_1 = fma(d0, xv1, acc0_1);
+                acc0_2 = fma(d0, xv2, acc0_2);
+                acc0_3 = fma(d0, xv3, acc0_3);
+            }
+        }
+    }
+    if (row0 + 0u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 0u] = acc0_0; }
+        if (k0 + 1u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 1u] = acc0_1; }
+        if (k0 + 2u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 2u] = acc0_2; }
+        if (k0 + 3u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 3u] = acc0_3; }
+    }
+}
+
+@compute @workgroup_size(WGX)
+fn conv2d_wgrad_s_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row0 = wid.y * 1u;
+    let grp = min(row0, gs.c_out - 1u) / gs.cout_per_group;
+    let plane = gs.h_p * gs.w_p;
+    let taps = gs.kh * gs.kw;
+    let k0 = (wid.x * WGX + lid.x) * 1u;
+    let kk0 = min(k0 + 0u, gs.k_total - 1u);
+    let t0 = kk0 % taps;
+    let tap0 = (kk0 / taps) * plane + (t0 / gs.kw) * gs.dil_y * gs.w_p + (t0 % gs.kw) * gs.dil_x;
+    let o0 = min(row0 + 0u, gs.c_out - 1u);
+    var acc0_0 = 0.0;
+    let pixels = gs.h_out * gs.w_out;
+    for (var n = 0u; n < gs.batch; n = n + 1u) {
+        let img = (n * gs.c_in + grp * gs.cin_per_group) * plane;
+        for (var oy = 0u; oy < gs.h_out; oy = oy + 1u) {
+            for (var ox = 0u; ox < gs.w_out; ox = ox + 1u) {
+                let at = img + oy * gs.stride_y * gs.w_p + ox * gs.stride_x;
+                let pix = oy * gs.w_out + ox;
+                let xv0 = gs_x[at + tap0];
+                let d0 = gs_dy[(n * gs.c_out + o0) * pixels + pix];
+                acc0_0 = fma(d0, xv0, acc0_0);
+            }
+        }
+    }
+    if (row0 + 0u < gs.c_out) {
+        if (k0 + 0u < gs.k_total) { gdw[(row0 + 0u) * gs.k_total + k0 + 0u] = acc0_0; }
+    }
+}
+
+// ---- transposed convolution as a convolution ----------------------------
+// conv_transpose2d(x, W) = conv2d(zero-inserted x, flipped transposed W): the
+// input gets stride - 1 zeros between pixels and d (k - 1) - p zeros around
+// (a negative amount crops), the weight [Cin, Cout/g, kh, kw] becomes
+// [Cout, Cin/g, kh, kw] flipped in space.
+struct DilateParams {
+    h: u32,
+    w: u32,
+    h_z: u32,
+    w_z: u32,
+    stride_y: u32,
+    stride_x: u32,
+    off_y: i32,
+    off_x: i32,
+}
+@group(0) @binding(0) var<uniform> zp: DilateParams;
+@group(0) @binding(1) var<storage, read> zi: array<f32>;
+@group(0) @binding(2) var<storage, read_write> zo: array<f32>;
+
+// 8 x 8 workgroups over (columns, rows) of the zero-inserted image, z over planes.
+@compute @workgroup_size(8, 8)
+fn zero_insert(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let xo = wid.x * 8u + lid.x;
+    let yo = wid.y * 8u + lid.y;
+    if ((xo >= zp.w_z) | (yo >= zp.h_z)) { return; }
+    let plane = wid.z;
+    let ry = i32(yo) - zp.off_y;
+    let rx = i32(xo) - zp.off_x;
+    let sy = i32(zp.stride_y);
+    let sx = i32(zp.stride_x);
+    let iy = ry / sy;
+    let ix = rx / sx;
+    let on_grid = (ry >= 0) & (rx >= 0) & (ry % sy == 0) & (rx % sx == 0) & (iy < i32(zp.h)) & (ix < i32(zp.w));
+    let src = plane * zp.h * zp.w + u32(clamp(iy, 0, i32(zp.h) - 1)) * zp.w + u32(clamp(ix, 0, i32(zp.w) - 1));
+    zo[(plane * zp.h_z + yo) * zp.w_z + xo] = select(0.0, zi[src], on_grid);
+}
+
+struct FlipParams {
+    c_in: u32,          // the transposed convolution's input channels
+    cout_per_group: u32,
+    cin_per_group: u32,
+    taps: u32,          // kh * kw
+    n: u32,             // elements of the weight
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
+}
+@group(0) @binding(0) var<uniform> fp: FlipParams;
+@group(0) @binding(1) var<storage, read> fw_in: array<f32>;
+@group(0) @binding(2) var<storage, read_write> fw_out: array<f32>;
+
+// fw_out[co, ci_local, t] = fw_in[g * cin_per_group + ci_local, co_local, taps - 1 - t], g = co / cout_per_group.
+@compute @workgroup_size(256)
+fn flip_weights(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= fp.n) { return; }
+    let t = i % fp.taps;
+    let ci_local = (i / fp.taps) % fp.cin_per_group;
+    let co = i / (fp.taps * fp.cin_per_group);
+    let g = co / fp.cout_per_group;
+    let co_local = co % fp.cout_per_group;
+    let ci = g * fp.cin_per_group + ci_local;
+    fw_out[i] = fw_in[(ci * fp.cout_per_group + co_local) * fp.taps + (fp.taps - 1u - t)];
+}
+
 // ---- the shifted copies of the vec4 kernels ----
 // xs[((kx * planes + plane) * h_p + yo) * pitch + xo] = x[plane, yo - pad_y, xo * stride_x + kx * dil_x - pad_x] or 0.
 struct ShiftParams {
@@ -20051,6 +20998,40 @@ fn pad2d(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) li
     let inside = (xi >= 0) & (xi < i32(pp.w)) & (yi >= 0) & (yi < i32(pp.h));
     let src = plane * pp.h * pp.w + u32(clamp(yi, 0, i32(pp.h) - 1)) * pp.w + u32(clamp(xi, 0, i32(pp.w) - 1));
     pad_out[(plane * pp.h_p + yo) * pp.w_p + xo] = select(0.0, pad_in[src], inside);
+}
+
+// ---- the pixel shuffle of kernel == stride transposed convolutions ----
+// out[n, co, i kh + ry, j kw + rx] = ysrc[n, (co kh + ry) kw + rx, i w + j] + bias[co]
+struct ShuffleParams {
+    h: u32,
+    w: u32,
+    kh: u32,
+    kw: u32,
+    c_out: u32,
+    has_bias: u32,
+    _p0: u32,
+    _p1: u32,
+}
+@group(0) @binding(0) var<uniform> shp: ShuffleParams;
+@group(0) @binding(1) var<storage, read> sh_src: array<f32>;
+@group(0) @binding(2) var<storage, read> sh_bias: array<f32>;
+@group(0) @binding(3) var<storage, read_write> sh_out: array<f32>;
+
+// 8 x 8 workgroups over output (columns, rows); z over n * c_out (uniform channel, so the bias load is scalar).
+@compute @workgroup_size(8, 8)
+fn pixel_shuffle(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let x = wid.x * 8u + lid.x;
+    let y = wid.y * 8u + lid.y;
+    let wo = shp.w * shp.kw;
+    let ho = shp.h * shp.kh;
+    if ((x >= wo) | (y >= ho)) { return; }
+    let nc = wid.z;
+    let co = nc % shp.c_out;
+    let n = nc / shp.c_out;
+    let ch = (co * shp.kh + y % shp.kh) * shp.kw + x % shp.kw;
+    let src = (n * shp.c_out * shp.kh * shp.kw + ch) * shp.h * shp.w + (y / shp.kh) * shp.w + x / shp.kw;
+    let b = select(0.0, sh_bias[co], shp.has_bias == 1u);
+    sh_out[(nc * ho + y) * wo + x] = sh_src[src] + b;
 }
 
 // ---- bias of the matmul route (1x1 convolutions): y[(n, o, p)] += bias[o] ----

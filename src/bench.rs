@@ -188,6 +188,32 @@ pub fn cases() -> Result<Vec<Case>> {
     v.push(conv("conv2d 3x3 64->64 on 1x64x200x176", [1, 64, 200, 176], [64, 64, 3, 3], pad1)?);
     v.push(conv("conv2d 1x1 256->64 on 1x256x100x88", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
     v.push(conv("conv2d depthwise 5x5 on 1x128x32x32", [1, 128, 32, 32], [128, 1, 5, 5], ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() })?);
+    v.push(single("conv_transpose2d 2x2 s2 128->128 on 1x128x50x44", |g| {
+        let x = g.input("x", DType::F32, [1, 128, 50, 44])?;
+        let w = g.input("w", DType::F32, [128, 128, 2, 2])?;
+        let b = g.input("b", DType::F32, [128])?;
+        let feed = vec![("x".into(), normal([1, 128, 50, 44], 1)), ("w".into(), normal([128, 128, 2, 2], 2)), ("b".into(), normal([128], 3))];
+        Ok((feed, g.conv_transpose2d(x, w, Some(b), ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0])?))
+    }, true)?);
+    // The backward passes: dx and dW of each case from a given dy.
+    let backward = |name: &str, x: [usize; 4], w: [usize; 4], geom: ConvGeom| -> Result<Case> {
+        let mut g = Graph::new();
+        let xi = g.input("x", DType::F32, x)?;
+        let wi = g.input("w", DType::F32, w)?;
+        let y = g.conv2d(xi, wi, None, geom)?;
+        let ys = g.shape(y).clone();
+        let dy = g.input("dy", DType::F32, ys.clone())?;
+        let op = g.apply(std::sync::Arc::new(crate::ops::conv::Conv2dWeightGrad { geom, kernel: [w[2], w[3]], force: None }), &[xi, dy])?;
+        let out_pad = |a: usize| (x[2 + a] + 2 * geom.padding[a] - geom.dilation[a] * (w[2 + a] - 1) - 1) % geom.stride[a];
+        let dx = g.conv_transpose2d(dy, wi, None, geom, [out_pad(0), out_pad(1)])?;
+        g.output("dw", op[0])?;
+        g.output("dx", dx)?;
+        let inputs = vec![("x".into(), normal(x, 1)), ("w".into(), normal(w, 2)), ("dy".into(), normal(ys, 3))];
+        Ok(Case { name: name.to_string(), graph: g, inputs, compute_bound: true })
+    };
+    v.push(backward("conv2d 3x3 64->64 backward (dx + dW)", [1, 64, 200, 176], [64, 64, 3, 3], pad1)?);
+    v.push(backward("conv2d 1x1 256->64 backward (dx + dW)", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
+    v.push(backward("conv2d depthwise 5x5 backward (dx + dW)", [1, 128, 32, 32], [128, 1, 5, 5], ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() })?);
     let n = 1 << 22;
     v.push(single("add 4M f32", |g| {
         let a = g.input("a", DType::F32, [n])?;

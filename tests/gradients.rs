@@ -14,7 +14,7 @@ use std::collections::BTreeSet;
 const DIFFERENTIABLE: &[&str] = &[
     "neg", "exp", "log", "sqrt", "abs", "relu", "sigmoid", "tanh", "silu", "softplus", "pow", "add", "sub", "mul", "div", "max",
     "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
-    "transpose", "reshape", "expand", "gather", "scatter",
+    "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d",
 ];
 
 fn suitable(s: &Sample) -> bool {

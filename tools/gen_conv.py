@@ -17,6 +17,8 @@ Run: python3 tools/gen_conv.py > shaders/conv.wgsl
 CONV_TILES = [(16, 4), (8, 8), (8, 4), (4, 4), (1, 8), (1, 4), (1, 1)]
 # (output channels, vec4 pixel groups) per invocation of the vec4 kernels.
 CONV_V4_TILES = [(32, 8), (16, 8), (16, 4), (8, 4), (4, 4), (4, 2), (1, 8), (1, 4), (1, 2), (1, 1)]
+# (output channels, taps) per invocation of the weight-gradient kernels.
+WGRAD_TILES = [(8, 4), (4, 4), (4, 2), (1, 4), (1, 1)]
 # Kernel sizes whose taps are unrolled (the loop then runs over channels only),
 # with the tiles generated for each (5x5 is mostly depthwise: one channel per row).
 UNROLLED_TAPS = [((3, 3), CONV_V4_TILES), ((5, 5), [(4, 4), (1, 8), (1, 4), (1, 2), (1, 1)])]
@@ -208,7 +210,210 @@ for taps, tiles in UNROLLED_TAPS:
     for rm, cv in tiles:
         v4_kernel(rm, cv, taps)
 
-w("""// ---- the shifted copies of the vec4 kernels ----
+w("""// ---- weight gradient ------------------------------------------------------
+// dW[o, k] = sum over images and output pixels of dy[n, o, p] * im2col(x)[n, k, p],
+// k = (c, ky, kx): the same shifted copies of x as the forward pass, and dy
+// copied to rows of `pitch4` vec4s with zeros past w_out (the copies' extra
+// columns then meet zeros). Each invocation: RM output channels (uniform) x
+// CN taps, vec4 partial sums reduced at the end; the reduction over pixels
+// runs in a fixed order (deterministic).
+struct GradParams {
+    c_in: u32,
+    h_p: u32,
+    pitch4: u32,
+    c_out: u32,
+    h_out: u32,
+    kh: u32,
+    kw: u32,
+    stride_y: u32,
+    dil_y: u32,
+    cin_per_group: u32,
+    cout_per_group: u32,
+    k_total: u32,
+    batch: u32,
+    copy_stride4: u32,
+    _p0: u32,
+    _p1: u32,
+}
+@group(0) @binding(0) var<uniform> gq: GradParams;
+@group(0) @binding(1) var<storage, read> gx4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> gdy4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> gdw: array<f32>;
+""")
+
+for rm, cn in WGRAD_TILES:
+    w(f"@compute @workgroup_size(WGX)")
+    w(f"fn conv2d_wgrad_r{rm}c{cn}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {{")
+    w(f"    let row0 = wid.y * {rm}u;")
+    w("    let grp = min(row0, gq.c_out - 1u) / gq.cout_per_group;")
+    w("    let plane4 = gq.h_p * gq.pitch4;")
+    w("    let taps = gq.kh * gq.kw;")
+    w(f"    let k0 = (wid.x * WGX + lid.x) * {cn}u;")
+    for j in range(cn):
+        w(f"    let kk{j} = min(k0 + {j}u, gq.k_total - 1u);")
+        w(f"    let t{j} = kk{j} % taps;")
+        w(f"    let tap{j} = (kk{j} / taps) * plane4 + (t{j} / gq.kw) * gq.dil_y * gq.pitch4 + (t{j} % gq.kw) * gq.copy_stride4;")
+    for r in range(rm):
+        w(f"    let o{r} = min(row0 + {r}u, gq.c_out - 1u);")
+    for r in range(rm):
+        for j in range(cn):
+            w(f"    var acc{r}_{j} = vec4<f32>(0.0);")
+    w("    for (var n = 0u; n < gq.batch; n = n + 1u) {")
+    w("        let img = (n * gq.c_in + grp * gq.cin_per_group) * plane4;")
+    w("        for (var oy = 0u; oy < gq.h_out; oy = oy + 1u) {")
+    w("            let xrow = img + oy * gq.stride_y * gq.pitch4;")
+    for r in range(rm):
+        w(f"            let drow{r} = ((n * gq.c_out + o{r}) * gq.h_out + oy) * gq.pitch4;")
+    w("            for (var gx = 0u; gx < gq.pitch4; gx = gx + 1u) {")
+    for j in range(cn):
+        w(f"                let xv{j} = gx4[xrow + tap{j} + gx];")
+    for r in range(rm):
+        w(f"                let d{r} = gdy4[drow{r} + gx];")
+        for j in range(cn):
+            w(f"                acc{r}_{j} = fma(d{r}, xv{j}, acc{r}_{j});")
+    w("            }")
+    w("        }")
+    w("    }")
+    for r in range(rm):
+        w(f"    if (row0 + {r}u < gq.c_out) {{")
+        for j in range(cn):
+            w(f"        if (k0 + {j}u < gq.k_total) {{ gdw[(row0 + {r}u) * gq.k_total + k0 + {j}u] = (acc{r}_{j}.x + acc{r}_{j}.y) + (acc{r}_{j}.z + acc{r}_{j}.w); }}")
+        w("    }")
+    w("}")
+    w("")
+
+w("""// Scalar weight gradient (when the shifted copies would not fit a binding):
+// reads the zero-padded x directly, one pixel at a time.
+struct GradScalarParams {
+    c_in: u32,
+    h_p: u32,
+    w_p: u32,
+    c_out: u32,
+    h_out: u32,
+    w_out: u32,
+    kh: u32,
+    kw: u32,
+    stride_y: u32,
+    stride_x: u32,
+    dil_y: u32,
+    dil_x: u32,
+    cin_per_group: u32,
+    cout_per_group: u32,
+    k_total: u32,
+    batch: u32,
+}
+@group(0) @binding(0) var<uniform> gs: GradScalarParams;
+@group(0) @binding(1) var<storage, read> gs_x: array<f32>;
+@group(0) @binding(2) var<storage, read> gs_dy: array<f32>;
+""")
+
+for rm, cn in WGRAD_TILES:
+    w(f"@compute @workgroup_size(WGX)")
+    w(f"fn conv2d_wgrad_s_r{rm}c{cn}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {{")
+    w(f"    let row0 = wid.y * {rm}u;")
+    w("    let grp = min(row0, gs.c_out - 1u) / gs.cout_per_group;")
+    w("    let plane = gs.h_p * gs.w_p;")
+    w("    let taps = gs.kh * gs.kw;")
+    w(f"    let k0 = (wid.x * WGX + lid.x) * {cn}u;")
+    for j in range(cn):
+        w(f"    let kk{j} = min(k0 + {j}u, gs.k_total - 1u);")
+        w(f"    let t{j} = kk{j} % taps;")
+        w(f"    let tap{j} = (kk{j} / taps) * plane + (t{j} / gs.kw) * gs.dil_y * gs.w_p + (t{j} % gs.kw) * gs.dil_x;")
+    for r in range(rm):
+        w(f"    let o{r} = min(row0 + {r}u, gs.c_out - 1u);")
+    for r in range(rm):
+        for j in range(cn):
+            w(f"    var acc{r}_{j} = 0.0;")
+    w("    let pixels = gs.h_out * gs.w_out;")
+    w("    for (var n = 0u; n < gs.batch; n = n + 1u) {")
+    w("        let img = (n * gs.c_in + grp * gs.cin_per_group) * plane;")
+    w("        for (var oy = 0u; oy < gs.h_out; oy = oy + 1u) {")
+    w("            for (var ox = 0u; ox < gs.w_out; ox = ox + 1u) {")
+    w("                let at = img + oy * gs.stride_y * gs.w_p + ox * gs.stride_x;")
+    w("                let pix = oy * gs.w_out + ox;")
+    for j in range(cn):
+        w(f"                let xv{j} = gs_x[at + tap{j}];")
+    for r in range(rm):
+        w(f"                let d{r} = gs_dy[(n * gs.c_out + o{r}) * pixels + pix];")
+        for j in range(cn):
+            w(f"                acc{r}_{j} = fma(d{r}, xv{j}, acc{r}_{j});")
+    w("            }")
+    w("        }")
+    w("    }")
+    for r in range(rm):
+        w(f"    if (row0 + {r}u < gs.c_out) {{")
+        for j in range(cn):
+            w(f"        if (k0 + {j}u < gs.k_total) {{ gdw[(row0 + {r}u) * gs.k_total + k0 + {j}u] = acc{r}_{j}; }}")
+        w("    }")
+    w("}")
+    w("")
+
+w("""// ---- transposed convolution as a convolution ----------------------------
+// conv_transpose2d(x, W) = conv2d(zero-inserted x, flipped transposed W): the
+// input gets stride - 1 zeros between pixels and d (k - 1) - p zeros around
+// (a negative amount crops), the weight [Cin, Cout/g, kh, kw] becomes
+// [Cout, Cin/g, kh, kw] flipped in space.
+struct DilateParams {
+    h: u32,
+    w: u32,
+    h_z: u32,
+    w_z: u32,
+    stride_y: u32,
+    stride_x: u32,
+    off_y: i32,
+    off_x: i32,
+}
+@group(0) @binding(0) var<uniform> zp: DilateParams;
+@group(0) @binding(1) var<storage, read> zi: array<f32>;
+@group(0) @binding(2) var<storage, read_write> zo: array<f32>;
+
+// 8 x 8 workgroups over (columns, rows) of the zero-inserted image, z over planes.
+@compute @workgroup_size(8, 8)
+fn zero_insert(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let xo = wid.x * 8u + lid.x;
+    let yo = wid.y * 8u + lid.y;
+    if ((xo >= zp.w_z) | (yo >= zp.h_z)) { return; }
+    let plane = wid.z;
+    let ry = i32(yo) - zp.off_y;
+    let rx = i32(xo) - zp.off_x;
+    let sy = i32(zp.stride_y);
+    let sx = i32(zp.stride_x);
+    let iy = ry / sy;
+    let ix = rx / sx;
+    let on_grid = (ry >= 0) & (rx >= 0) & (ry % sy == 0) & (rx % sx == 0) & (iy < i32(zp.h)) & (ix < i32(zp.w));
+    let src = plane * zp.h * zp.w + u32(clamp(iy, 0, i32(zp.h) - 1)) * zp.w + u32(clamp(ix, 0, i32(zp.w) - 1));
+    zo[(plane * zp.h_z + yo) * zp.w_z + xo] = select(0.0, zi[src], on_grid);
+}
+
+struct FlipParams {
+    c_in: u32,          // the transposed convolution's input channels
+    cout_per_group: u32,
+    cin_per_group: u32,
+    taps: u32,          // kh * kw
+    n: u32,             // elements of the weight
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
+}
+@group(0) @binding(0) var<uniform> fp: FlipParams;
+@group(0) @binding(1) var<storage, read> fw_in: array<f32>;
+@group(0) @binding(2) var<storage, read_write> fw_out: array<f32>;
+
+// fw_out[co, ci_local, t] = fw_in[g * cin_per_group + ci_local, co_local, taps - 1 - t], g = co / cout_per_group.
+@compute @workgroup_size(256)
+fn flip_weights(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= fp.n) { return; }
+    let t = i % fp.taps;
+    let ci_local = (i / fp.taps) % fp.cin_per_group;
+    let co = i / (fp.taps * fp.cin_per_group);
+    let g = co / fp.cout_per_group;
+    let co_local = co % fp.cout_per_group;
+    let ci = g * fp.cin_per_group + ci_local;
+    fw_out[i] = fw_in[(ci * fp.cout_per_group + co_local) * fp.taps + (fp.taps - 1u - t)];
+}
+
+// ---- the shifted copies of the vec4 kernels ----
 // xs[((kx * planes + plane) * h_p + yo) * pitch + xo] = x[plane, yo - pad_y, xo * stride_x + kx * dil_x - pad_x] or 0.
 struct ShiftParams {
     h: u32,
@@ -280,6 +485,40 @@ fn pad2d(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) li
     let inside = (xi >= 0) & (xi < i32(pp.w)) & (yi >= 0) & (yi < i32(pp.h));
     let src = plane * pp.h * pp.w + u32(clamp(yi, 0, i32(pp.h) - 1)) * pp.w + u32(clamp(xi, 0, i32(pp.w) - 1));
     pad_out[(plane * pp.h_p + yo) * pp.w_p + xo] = select(0.0, pad_in[src], inside);
+}
+
+// ---- the pixel shuffle of kernel == stride transposed convolutions ----
+// out[n, co, i kh + ry, j kw + rx] = ysrc[n, (co kh + ry) kw + rx, i w + j] + bias[co]
+struct ShuffleParams {
+    h: u32,
+    w: u32,
+    kh: u32,
+    kw: u32,
+    c_out: u32,
+    has_bias: u32,
+    _p0: u32,
+    _p1: u32,
+}
+@group(0) @binding(0) var<uniform> shp: ShuffleParams;
+@group(0) @binding(1) var<storage, read> sh_src: array<f32>;
+@group(0) @binding(2) var<storage, read> sh_bias: array<f32>;
+@group(0) @binding(3) var<storage, read_write> sh_out: array<f32>;
+
+// 8 x 8 workgroups over output (columns, rows); z over n * c_out (uniform channel, so the bias load is scalar).
+@compute @workgroup_size(8, 8)
+fn pixel_shuffle(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let x = wid.x * 8u + lid.x;
+    let y = wid.y * 8u + lid.y;
+    let wo = shp.w * shp.kw;
+    let ho = shp.h * shp.kh;
+    if ((x >= wo) | (y >= ho)) { return; }
+    let nc = wid.z;
+    let co = nc % shp.c_out;
+    let n = nc / shp.c_out;
+    let ch = (co * shp.kh + y % shp.kh) * shp.kw + x % shp.kw;
+    let src = (n * shp.c_out * shp.kh * shp.kw + ch) * shp.h * shp.w + (y / shp.kh) * shp.w + x / shp.kw;
+    let b = select(0.0, sh_bias[co], shp.has_bias == 1u);
+    sh_out[(nc * ho + y) * wo + x] = sh_src[src] + b;
 }
 
 // ---- bias of the matmul route (1x1 convolutions): y[(n, o, p)] += bias[o] ----

@@ -356,6 +356,24 @@ impl Op for Conv2d {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         self.dims(inputs).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
     }
+    /// dx = conv_transpose2d(dy, W) (output_padding restores x's size),
+    /// dW = conv2d_weight_grad(x, dy), db = dy summed over N, H, W.
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
+        let (x, w) = (inputs[0], inputs[1]);
+        let xs = g.shape(x).dims().to_vec();
+        let ks = g.shape(w).dims().to_vec();
+        let geo = self.geom;
+        let op = |a: usize, len: usize, k: usize| (len + 2 * geo.padding[a] - geo.dilation[a] * (k - 1) - 1) % geo.stride[a];
+        let t = ConvTranspose2d { geom: geo, output_padding: [op(0, xs[2], ks[2]), op(1, xs[3], ks[3])] };
+        let dx = g.apply1(Arc::new(t), &[dy, w])?;
+        let dw = g.apply1(Arc::new(Conv2dWeightGrad { geom: geo, kernel: [ks[2], ks[3]], force: None }), &[x, dy])?;
+        let mut out = vec![Some(dx), Some(dw)];
+        if inputs.len() == 3 {
+            out.push(Some(channel_sum(g, dy)?));
+        }
+        Ok(out)
+    }
 }
 
 impl Conv2d {
@@ -489,11 +507,525 @@ impl Conv2d {
     }
 }
 
+// ------------------------------------------------------ weight gradient --
+
+/// The gradient of a conv2d's weight: dW[o, c, ky, kx] = sum over images and
+/// output pixels of dy[n, o, oy, ox] x_pad[n, g(o) cg + c, oy sy + ky dy, ox sx + kx dx].
+/// Inputs (x, dy); output [O, C / groups, kh, kw]. Deterministic: every
+/// output element sums its pixels in a fixed order in one invocation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Conv2dWeightGrad {
+    pub geom: ConvGeom,
+    pub kernel: [usize; 2],
+    /// None: choose the kernel; Some(entry): run that one (samples test every kernel).
+    pub force: Option<&'static str>,
+}
+
+const WGRAD_TILES: [(usize, usize, &str); 5] =
+    [(8, 4, "conv2d_wgrad_r8c4"), (4, 4, "conv2d_wgrad_r4c4"), (4, 2, "conv2d_wgrad_r4c2"), (1, 4, "conv2d_wgrad_r1c4"), (1, 1, "conv2d_wgrad_r1c1")];
+const WGRAD_S_TILES: [(usize, usize, &str); 5] = [
+    (8, 4, "conv2d_wgrad_s_r8c4"),
+    (4, 4, "conv2d_wgrad_s_r4c4"),
+    (4, 2, "conv2d_wgrad_s_r4c2"),
+    (1, 4, "conv2d_wgrad_s_r1c4"),
+    (1, 1, "conv2d_wgrad_s_r1c1"),
+];
+const WGRAD_WGX: usize = 8;
+
+fn choose_wgrad_tile(tiles: &[(usize, usize, &'static str)], o_per_group: usize, o: usize, k: usize) -> (usize, usize, &'static str) {
+    for &(rows, cols, entry) in tiles {
+        if o_per_group % rows != 0 {
+            continue;
+        }
+        let (gx, gy) = (k.div_ceil(cols * WGRAD_WGX), o.div_ceil(rows));
+        let waste = (gx * cols * WGRAD_WGX * gy * rows) as f64 / (k * o) as f64;
+        if gx * gy >= 16 && waste <= 1.3 {
+            return (rows, cols, entry);
+        }
+    }
+    tiles[tiles.len() - 1]
+}
+
+impl Conv2dWeightGrad {
+    fn dims(&self, inputs: &[TensorInfo]) -> Result<ConvDims> {
+        expect_inputs("conv2d_weight_grad", inputs, 2, 2)?;
+        let (x, dy) = (&inputs[0], &inputs[1]);
+        if x.dtype != DType::F32 || dy.dtype != DType::F32 || x.shape.rank() != 4 || dy.shape.rank() != 4 {
+            return Err(shape_err!("conv2d_weight_grad: x and dy must be f32 NCHW, got {x} and {dy}"));
+        }
+        let (xd, yd) = (x.shape.dims(), dy.shape.dims());
+        let o = yd[1];
+        let c = xd[1];
+        let g = self.geom.groups;
+        if c % g != 0 || o % g != 0 || xd[0] != yd[0] {
+            return Err(shape_err!("conv2d_weight_grad: x {} and dy {} do not match with groups = {g}", x.shape, dy.shape));
+        }
+        let fwd = Conv2d { geom: self.geom, force: None };
+        let w = TensorInfo::new(DType::F32, [o, c / g, self.kernel[0], self.kernel[1]]);
+        let d = fwd.dims(&[x.clone(), w])?;
+        if [d.n, d.o, d.ho, d.wo] != [yd[0], yd[1], yd[2], yd[3]] {
+            return Err(shape_err!("conv2d_weight_grad: dy is {} but the convolution of x {} gives [{}, {}, {}, {}]", dy.shape, x.shape, d.n, d.o, d.ho, d.wo));
+        }
+        Ok(d)
+    }
+
+    /// Elements of the column-padded copy of dy.
+    fn dy_elems(d: &ConvDims) -> usize {
+        d.n * d.o * d.ho * d.pitch()
+    }
+
+    fn vec4_path(&self, d: &ConvDims) -> bool {
+        match self.force {
+            Some(entry) => !entry.starts_with("conv2d_wgrad_s_"),
+            None => d.vec4_path(&self.geom) && Self::dy_elems(d) * 4 <= MIN_BINDING_BYTES && d.n * d.o <= 65535,
+        }
+    }
+}
+
+impl Op for Conv2dWeightGrad {
+    fn name(&self) -> &'static str {
+        "conv2d_weight_grad"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let d = self.dims(inputs)?;
+        Ok(vec![TensorInfo::new(DType::F32, [d.o, d.c / self.geom.groups, d.kh, d.kw])])
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let Ok(d) = self.dims(inputs) else { return Vec::new() };
+        let g = self.geom;
+        if self.vec4_path(&d) {
+            vec![TensorInfo::new(DType::F32, [d.shifted_elems(&g)]), TensorInfo::new(DType::F32, [Self::dy_elems(&d)])]
+        } else {
+            vec![TensorInfo::new(DType::F32, [d.n * d.c * (d.h + 2 * g.padding[0]) * (d.w + 2 * g.padding[1])])]
+        }
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
+        let d = self.dims(&infos)?;
+        let (x, dy) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+        let g = &self.geom;
+        let (cg, og) = (d.c / g.groups, d.o / g.groups);
+        let mut dw = vec![0f32; d.o * cg * d.kh * d.kw];
+        for o in 0..d.o {
+            let grp = o / og;
+            for ci in 0..cg {
+                for ky in 0..d.kh {
+                    for kx in 0..d.kw {
+                        let mut acc = 0f64;
+                        for n in 0..d.n {
+                            for oy in 0..d.ho {
+                                let iy = (oy * g.stride[0] + ky * g.dilation[0]) as isize - g.padding[0] as isize;
+                                if iy < 0 || iy >= d.h as isize {
+                                    continue;
+                                }
+                                for ox in 0..d.wo {
+                                    let ix = (ox * g.stride[1] + kx * g.dilation[1]) as isize - g.padding[1] as isize;
+                                    if ix < 0 || ix >= d.w as isize {
+                                        continue;
+                                    }
+                                    let xv = x[((n * d.c + grp * cg + ci) * d.h + iy as usize) * d.w + ix as usize] as f64;
+                                    acc += xv * dy[((n * d.o + o) * d.ho + oy) * d.wo + ox] as f64;
+                                }
+                            }
+                        }
+                        dw[((o * cg + ci) * d.kh + ky) * d.kw + kx] = acc as f32;
+                    }
+                }
+            }
+        }
+        Ok(vec![Tensor::from_f32([d.o, cg, d.kh, d.kw], dw)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let d = self.dims(cx.inputs)?;
+        let g = self.geom;
+        let (cg, og) = (d.c / g.groups, d.o / g.groups);
+        let k_total = cg * d.kh * d.kw;
+        let hp = d.h + 2 * g.padding[0];
+        let mut v = Vec::new();
+        if d.n * d.ho * d.wo == 0 {
+            // No pixels: the gradient is zero.
+            v.push(Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Out(0)).groups([(d.o * k_total).div_ceil(64) as u32, 1, 1]));
+            return Ok(v);
+        }
+        if self.vec4_path(&d) {
+            let pitch = d.pitch();
+            let planes = d.n * d.c;
+            let copy = |src: Slot, dst: Slot, h: usize, w: usize, rows: usize, pad: [usize; 2], sx: usize, dx: usize, kw: usize, planes: usize| {
+                let p = Params::new()
+                    .u32(h as u32)
+                    .u32(w as u32)
+                    .u32(rows as u32)
+                    .u32(pitch as u32)
+                    .u32(pad[0] as u32)
+                    .u32(pad[1] as u32)
+                    .u32(sx as u32)
+                    .u32(dx as u32)
+                    .u32(planes as u32)
+                    .u32(0)
+                    .align4();
+                Dispatch::new("conv", "shift_copy").params(p).read(src).write(dst).groups([(pitch / 4).div_ceil(8) as u32, rows.div_ceil(8) as u32, (kw * planes) as u32])
+            };
+            v.push(copy(Slot::In(0), Slot::Scratch(0), d.h, d.w, hp, g.padding, g.stride[1], g.dilation[1], d.kw, planes));
+            // dy with its rows padded to whole vec4s (a shifted copy with one tap, no shift).
+            v.push(copy(Slot::In(1), Slot::Scratch(1), d.ho, d.wo, d.ho, [0, 0], 1, 0, 1, d.n * d.o));
+            let pitch4 = pitch / 4;
+            let params = Params::new()
+                .u32(d.c as u32)
+                .u32(hp as u32)
+                .u32(pitch4 as u32)
+                .u32(d.o as u32)
+                .u32(d.ho as u32)
+                .u32(d.kh as u32)
+                .u32(d.kw as u32)
+                .u32(g.stride[0] as u32)
+                .u32(g.dilation[0] as u32)
+                .u32(cg as u32)
+                .u32(og as u32)
+                .u32(u32_of(k_total, "weight elements")?)
+                .u32(d.n as u32)
+                .u32(u32_of(planes * hp * pitch4, "copy size")?)
+                .u32(0)
+                .u32(0);
+            let (rows, cols, entry) = match self.force {
+                Some(f) => WGRAD_TILES.iter().copied().find(|t| t.2 == f).ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
+                None => choose_wgrad_tile(&WGRAD_TILES, og, d.o, k_total),
+            };
+            v.push(
+                Dispatch::new("conv", entry)
+                    .constant("WGX", WGRAD_WGX as f64)
+                    .params(params)
+                    .read(Slot::Scratch(0))
+                    .read(Slot::Scratch(1))
+                    .write(Slot::Out(0))
+                    .groups([k_total.div_ceil(cols * WGRAD_WGX) as u32, d.o.div_ceil(rows) as u32, 1]),
+            );
+            return Ok(v);
+        }
+        // Scalar path: pad x, read dy directly.
+        let wp = d.w + 2 * g.padding[1];
+        let planes = d.n * d.c;
+        if planes > cx.caps.max_workgroups_per_dim as usize {
+            return Err(shape_err!("conv2d_weight_grad: {planes} images x channels exceed the dispatch grid"));
+        }
+        u32_of(planes * hp * wp, "padded elements")?;
+        let pp = Params::new().u32(d.h as u32).u32(d.w as u32).u32(hp as u32).u32(wp as u32).u32(g.padding[0] as u32).u32(g.padding[1] as u32).u32(0).u32(0);
+        v.push(Dispatch::new("conv", "pad2d").params(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups([wp.div_ceil(8) as u32, hp.div_ceil(8) as u32, planes as u32]));
+        let params = Params::new()
+            .u32(d.c as u32)
+            .u32(hp as u32)
+            .u32(wp as u32)
+            .u32(d.o as u32)
+            .u32(d.ho as u32)
+            .u32(d.wo as u32)
+            .u32(d.kh as u32)
+            .u32(d.kw as u32)
+            .u32(g.stride[0] as u32)
+            .u32(g.stride[1] as u32)
+            .u32(g.dilation[0] as u32)
+            .u32(g.dilation[1] as u32)
+            .u32(cg as u32)
+            .u32(og as u32)
+            .u32(u32_of(k_total, "weight elements")?)
+            .u32(d.n as u32);
+        let (rows, cols, entry) = match self.force {
+            Some(f) => WGRAD_S_TILES.iter().copied().find(|t| t.2 == f).ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
+            None => choose_wgrad_tile(&WGRAD_S_TILES, og, d.o, k_total),
+        };
+        v.push(
+            Dispatch::new("conv", entry)
+                .constant("WGX", WGRAD_WGX as f64)
+                .params(params)
+                .read(Slot::Scratch(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups([k_total.div_ceil(cols * WGRAD_WGX) as u32, d.o.div_ceil(rows) as u32, 1]),
+        );
+        Ok(v)
+    }
+    fn flops(&self, inputs: &[TensorInfo]) -> f64 {
+        self.dims(inputs).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
+    }
+}
+
+// ------------------------------------------------------- conv_transpose2d --
+
+/// torch.nn.functional.conv_transpose2d: x [N, Cin, H, W], weight
+/// [Cin, Cout / groups, kh, kw], bias [Cout] optional; output height
+/// (H - 1) s - 2 p + d (kh - 1) + output_padding + 1. Computed as a conv2d
+/// (the fast kernels above) of the zero-inserted input with the flipped,
+/// transposed weight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ConvTranspose2d {
+    pub geom: ConvGeom,
+    pub output_padding: [usize; 2],
+}
+
+/// The shapes of one conv_transpose2d and of the conv2d that computes it.
+struct TransposeDims {
+    n: usize,
+    cin: usize,
+    h: usize,
+    w: usize,
+    cout: usize,
+    kh: usize,
+    kw: usize,
+    ho: usize,
+    wo: usize,
+    /// Zero-inserted input height and width, and the offsets of its first pixel.
+    hz: usize,
+    wz: usize,
+    off: [i64; 2],
+}
+
+impl ConvTranspose2d {
+    fn dims(&self, inputs: &[TensorInfo]) -> Result<TransposeDims> {
+        expect_inputs("conv_transpose2d", inputs, 2, 3)?;
+        self.geom.check("conv_transpose2d")?;
+        let (x, wt) = (&inputs[0], &inputs[1]);
+        if x.dtype != DType::F32 || wt.dtype != DType::F32 || x.shape.rank() != 4 || wt.shape.rank() != 4 {
+            return Err(shape_err!("conv_transpose2d: x must be f32 [N, Cin, H, W] and weight f32 [Cin, Cout/groups, kh, kw], got {x} and {wt}"));
+        }
+        let [n, cin, h, w] = [x.shape.dims()[0], x.shape.dims()[1], x.shape.dims()[2], x.shape.dims()[3]];
+        let [wc, cog, kh, kw] = [wt.shape.dims()[0], wt.shape.dims()[1], wt.shape.dims()[2], wt.shape.dims()[3]];
+        let gr = self.geom.groups;
+        if wc != cin || cin % gr != 0 || kh == 0 || kw == 0 {
+            return Err(shape_err!("conv_transpose2d: weight {} must be [Cin = {cin}, Cout/groups, kh, kw] with Cin divisible by groups = {gr}", wt.shape));
+        }
+        let cout = cog * gr;
+        if let Some(b) = inputs.get(2)
+            && (b.dtype != DType::F32 || b.shape.dims() != [cout])
+        {
+            return Err(shape_err!("conv_transpose2d: bias is {b}, expected f32[{cout}]"));
+        }
+        let g = &self.geom;
+        for a in 0..2 {
+            if self.output_padding[a] >= g.stride[a].max(g.dilation[a]) {
+                return Err(shape_err!("conv_transpose2d: output_padding {:?} must be smaller than stride or dilation", self.output_padding));
+            }
+        }
+        let out = |a: usize, len: usize, k: usize| -> Option<usize> {
+            let v = (len as i64 - 1) * g.stride[a] as i64 - 2 * g.padding[a] as i64 + (g.dilation[a] * (k - 1)) as i64 + self.output_padding[a] as i64 + 1;
+            (v > 0 && len > 0).then_some(v as usize)
+        };
+        let (ho, wo) = match (out(0, h, kh), out(1, w, kw)) {
+            (Some(a), Some(b)) => (a, b),
+            _ => return Err(shape_err!("conv_transpose2d: x {} with weight {} and {g:?} gives an empty output", x.shape, wt.shape)),
+        };
+        let off = [(g.dilation[0] * (kh - 1)) as i64 - g.padding[0] as i64, (g.dilation[1] * (kw - 1)) as i64 - g.padding[1] as i64];
+        Ok(TransposeDims { n, cin, h, w, cout, kh, kw, ho, wo, hz: ho + g.dilation[0] * (kh - 1), wz: wo + g.dilation[1] * (kw - 1), off })
+    }
+
+    /// Kernel equal to stride, no padding or dilation, one group: every output
+    /// pixel takes exactly one tap, so the transposed convolution is a matmul
+    /// W^T [Cout kh kw, Cin] @ x [Cin, H W] followed by a pixel shuffle
+    /// (PillarFlowNet's 2x2 stride-2 upsampling; 6x faster than zero insertion).
+    fn is_shuffle(&self, d: &TransposeDims) -> bool {
+        let g = &self.geom;
+        g.stride == [d.kh, d.kw] && g.padding == [0, 0] && g.dilation == [1, 1] && g.groups == 1 && self.output_padding == [0, 0]
+    }
+
+    fn encode_shuffle(&self, cx: &EncodeCtx, d: &TransposeDims) -> Result<Vec<Dispatch>> {
+        let (kk, hw) = (d.kh * d.kw, d.h * d.w);
+        let mm = super::matmul::Matmul { transpose_a: true, transpose_b: false };
+        let a = TensorInfo::new(DType::F32, [d.cin, d.cout * kk]);
+        let b = TensorInfo::new(DType::F32, [d.n, d.cin, hw]);
+        let y = TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]);
+        let mut v = Vec::new();
+        let inner = EncodeCtx { inputs: &[a, b], outputs: std::slice::from_ref(&y), caps: cx.caps };
+        for mut dispatch in mm.encode(&inner)? {
+            for bd in &mut dispatch.bindings {
+                bd.slot = match bd.slot {
+                    Slot::In(0) => Slot::In(1),
+                    Slot::In(1) => Slot::In(0),
+                    Slot::Out(0) => Slot::Scratch(0),
+                    other => other,
+                };
+            }
+            v.push(dispatch);
+        }
+        // [N, Cout, kh, kw, H, W] -> [N, Cout, H, kh, W, kw] (the output's layout), with the bias added.
+        let nc = d.n * d.cout;
+        if nc > cx.caps.max_workgroups_per_dim as usize {
+            return Err(shape_err!("conv_transpose2d: {nc} images x channels exceed the dispatch grid"));
+        }
+        let has_bias = cx.inputs.len() == 3;
+        let p = Params::new().u32(d.h as u32).u32(d.w as u32).u32(d.kh as u32).u32(d.kw as u32).u32(d.cout as u32).u32(has_bias as u32).u32(0).u32(0);
+        // Without a bias, the binding is the weight (any buffer; the kernel does not read it).
+        let bias = if has_bias { Slot::In(2) } else { Slot::In(1) };
+        v.push(
+            Dispatch::new("conv", "pixel_shuffle")
+                .params(p)
+                .read(Slot::Scratch(0))
+                .read(bias)
+                .write(Slot::Out(0))
+                .groups([d.wo.div_ceil(8) as u32, d.ho.div_ceil(8) as u32, nc as u32]),
+        );
+        Ok(v)
+    }
+
+    /// The conv2d over the zero-inserted input, and the infos it sees.
+    fn inner(&self, d: &TransposeDims, with_bias: bool) -> (Conv2d, Vec<TensorInfo>) {
+        let conv = Conv2d { geom: ConvGeom { stride: [1, 1], padding: [0, 0], dilation: self.geom.dilation, groups: self.geom.groups }, force: None };
+        let mut infos = vec![
+            TensorInfo::new(DType::F32, [d.n, d.cin, d.hz, d.wz]),
+            TensorInfo::new(DType::F32, [d.cout, d.cin / self.geom.groups, d.kh, d.kw]),
+        ];
+        if with_bias {
+            infos.push(TensorInfo::new(DType::F32, [d.cout]));
+        }
+        (conv, infos)
+    }
+}
+
+impl Op for ConvTranspose2d {
+    fn name(&self) -> &'static str {
+        "conv_transpose2d"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let d = self.dims(inputs)?;
+        Ok(vec![TensorInfo::new(DType::F32, [d.n, d.cout, d.ho, d.wo])])
+    }
+    /// Scratch 0: the zero-inserted input; 1: the flipped weight; then the inner conv2d's.
+    fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let Ok(d) = self.dims(inputs) else { return Vec::new() };
+        if self.is_shuffle(&d) {
+            return vec![TensorInfo::new(DType::F32, [d.n * d.cout * d.kh * d.kw * d.h * d.w])];
+        }
+        let (conv, infos) = self.inner(&d, inputs.len() == 3);
+        let mut v = vec![infos[0].clone(), infos[1].clone()];
+        v.extend(conv.scratch(&infos, outputs));
+        v
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
+        let d = self.dims(&infos)?;
+        let (x, wt) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+        let g = &self.geom;
+        let (cing, coutg) = (d.cin / g.groups, d.cout / g.groups);
+        let mut out = vec![0f64; d.n * d.cout * d.ho * d.wo];
+        for n in 0..d.n {
+            for ci in 0..d.cin {
+                let grp = ci / cing;
+                for iy in 0..d.h {
+                    for ix in 0..d.w {
+                        let xv = x[((n * d.cin + ci) * d.h + iy) * d.w + ix] as f64;
+                        for col in 0..coutg {
+                            let co = grp * coutg + col;
+                            for ky in 0..d.kh {
+                                let y = (iy * g.stride[0] + ky * g.dilation[0]) as isize - g.padding[0] as isize;
+                                if y < 0 || y >= d.ho as isize {
+                                    continue;
+                                }
+                                for kx in 0..d.kw {
+                                    let xo = (ix * g.stride[1] + kx * g.dilation[1]) as isize - g.padding[1] as isize;
+                                    if xo < 0 || xo >= d.wo as isize {
+                                        continue;
+                                    }
+                                    let wv = wt[((ci * coutg + col) * d.kh + ky) * d.kw + kx] as f64;
+                                    out[((n * d.cout + co) * d.ho + y as usize) * d.wo + xo as usize] += xv * wv;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(b) = inputs.get(2) {
+            let b = b.as_f32()?;
+            for (i, v) in out.iter_mut().enumerate() {
+                *v += b[(i / (d.ho * d.wo)) % d.cout] as f64;
+            }
+        }
+        Ok(vec![Tensor::from_f32([d.n, d.cout, d.ho, d.wo], out.into_iter().map(|v| v as f32).collect())?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let d = self.dims(cx.inputs)?;
+        if self.is_shuffle(&d) {
+            return self.encode_shuffle(cx, &d);
+        }
+        let g = self.geom;
+        let planes = d.n * d.cin;
+        if planes > cx.caps.max_workgroups_per_dim as usize {
+            return Err(shape_err!("conv_transpose2d: {planes} images x channels exceed the dispatch grid"));
+        }
+        u32_of(planes * d.hz * d.wz, "zero-inserted input elements")?;
+        let zp = Params::new()
+            .u32(d.h as u32)
+            .u32(d.w as u32)
+            .u32(d.hz as u32)
+            .u32(d.wz as u32)
+            .u32(g.stride[0] as u32)
+            .u32(g.stride[1] as u32)
+            .i32(d.off[0] as i32)
+            .i32(d.off[1] as i32);
+        let mut v = vec![Dispatch::new("conv", "zero_insert")
+            .params(zp)
+            .read(Slot::In(0))
+            .write(Slot::Scratch(0))
+            .groups([d.wz.div_ceil(8) as u32, d.hz.div_ceil(8) as u32, planes as u32])];
+        let taps = d.kh * d.kw;
+        let nw = d.cout * (d.cin / g.groups) * taps;
+        let fp = Params::new()
+            .u32(d.cin as u32)
+            .u32((d.cout / g.groups) as u32)
+            .u32((d.cin / g.groups) as u32)
+            .u32(taps as u32)
+            .u32(u32_of(nw, "weight elements")?)
+            .align4();
+        v.push(Dispatch::new("conv", "flip_weights").params(fp).read(Slot::In(1)).write(Slot::Scratch(1)).groups(cx.grid(nw, 256)));
+        let (conv, infos) = self.inner(&d, cx.inputs.len() == 3);
+        let inner_cx = EncodeCtx { inputs: &infos, outputs: cx.outputs, caps: cx.caps };
+        // The inner conv2d reads the zero-inserted input and flipped weight from our scratch.
+        let remap = |s: Slot| match s {
+            Slot::In(0) => Slot::Scratch(0),
+            Slot::In(1) => Slot::Scratch(1),
+            Slot::Scratch(i) => Slot::Scratch(2 + i),
+            other => other,
+        };
+        for mut dispatch in conv.encode(&inner_cx)? {
+            for b in &mut dispatch.bindings {
+                b.slot = remap(b.slot);
+            }
+            v.push(dispatch);
+        }
+        Ok(v)
+    }
+    fn flops(&self, inputs: &[TensorInfo]) -> f64 {
+        self.dims(inputs).map_or(0.0, |d| 2.0 * (d.n * d.cin * d.h * d.w * (d.cout / self.geom.groups) * d.kh * d.kw) as f64)
+    }
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
+        let (x, w) = (inputs[0], inputs[1]);
+        let ks = g.shape(w).dims().to_vec();
+        // The transposed convolution's adjoint is the convolution with the same weight.
+        let dx = g.conv2d(dy, w, None, self.geom)?;
+        let dw = g.apply1(Arc::new(Conv2dWeightGrad { geom: self.geom, kernel: [ks[2], ks[3]], force: None }), &[dy, x])?;
+        let mut out = vec![Some(dx), Some(dw)];
+        if inputs.len() == 3 {
+            out.push(Some(channel_sum(g, dy)?));
+        }
+        Ok(out)
+    }
+}
+
+/// The sum of an NCHW tensor over N, H and W: a bias gradient.
+fn channel_sum(g: &mut Graph, dy: ValueId) -> Result<ValueId> {
+    let s = g.shape(dy).dims().to_vec();
+    let flat = g.reshape(dy, &[s[0] as i64, s[1] as i64, (s[2] * s[3]) as i64])?;
+    let per_image = g.sum(flat, 2, false)?;
+    g.sum(per_image, 0, false)
+}
+
 impl Graph {
     /// conv2d(x, weight [, bias]).
     pub fn conv2d(&mut self, x: ValueId, weight: ValueId, bias: Option<ValueId>, geom: ConvGeom) -> Result<ValueId> {
         let ins: Vec<ValueId> = [x, weight].into_iter().chain(bias).collect();
         self.apply1(Arc::new(Conv2d { geom, force: None }), &ins)
+    }
+    /// conv_transpose2d(x, weight [, bias]).
+    pub fn conv_transpose2d(&mut self, x: ValueId, weight: ValueId, bias: Option<ValueId>, geom: ConvGeom, output_padding: [usize; 2]) -> Result<ValueId> {
+        let ins: Vec<ValueId> = [x, weight].into_iter().chain(bias).collect();
+        self.apply1(Arc::new(ConvTranspose2d { geom, output_padding }), &ins)
     }
 }
 
@@ -518,15 +1050,55 @@ const CONV_ATTRS: &[AttrSpec] = &[
     AttrSpec { name: "groups", doc: "integer = 1 (= channels: depthwise)" },
 ];
 
+const TRANSPOSE_ATTRS: &[AttrSpec] = &[
+    AttrSpec { name: "stride", doc: "pair = 1,1" },
+    AttrSpec { name: "padding", doc: "pair = 0,0" },
+    AttrSpec { name: "output_padding", doc: "pair = 0,0 (each < stride or dilation)" },
+    AttrSpec { name: "dilation", doc: "pair = 1,1" },
+    AttrSpec { name: "groups", doc: "integer = 1" },
+];
+
+const WGRAD_ATTRS: &[AttrSpec] = &[
+    AttrSpec { name: "kernel", doc: "pair (required): kh,kw" },
+    AttrSpec { name: "stride", doc: "pair = 1,1" },
+    AttrSpec { name: "padding", doc: "pair = 0,0" },
+    AttrSpec { name: "dilation", doc: "pair = 1,1" },
+    AttrSpec { name: "groups", doc: "integer = 1" },
+];
+
 pub fn specs() -> Vec<OpSpec> {
-    vec![OpSpec {
-        name: "conv2d",
-        summary: "2-D convolution, NCHW, weight [O, C/groups, kh, kw]",
-        inputs: &["x", "weight", "bias?"],
-        outputs: &["y"],
-        attrs: CONV_ATTRS,
-        build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Conv2d { geom: geom_attrs(a)?, force: None })) },
-    }]
+    vec![
+        OpSpec {
+            name: "conv2d",
+            summary: "2-D convolution, NCHW, weight [O, C/groups, kh, kw]",
+            inputs: &["x", "weight", "bias?"],
+            outputs: &["y"],
+            attrs: CONV_ATTRS,
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Conv2d { geom: geom_attrs(a)?, force: None })) },
+        },
+        OpSpec {
+            name: "conv_transpose2d",
+            summary: "transposed 2-D convolution, NCHW, weight [Cin, Cout/groups, kh, kw]",
+            inputs: &["x", "weight", "bias?"],
+            outputs: &["y"],
+            attrs: TRANSPOSE_ATTRS,
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(ConvTranspose2d { geom: geom_attrs(a)?, output_padding: pair(a, "output_padding", 0)? })) },
+        },
+        OpSpec {
+            name: "conv2d_weight_grad",
+            summary: "gradient of a conv2d's weight from x and dy",
+            inputs: &["x", "dy"],
+            outputs: &["dweight"],
+            attrs: WGRAD_ATTRS,
+            build: |a: &Attrs| -> Result<OpRef> {
+                let kernel = pair(a, "kernel", 0)?;
+                if kernel.contains(&0) {
+                    return Err(Error::Attr("conv2d_weight_grad: attribute 'kernel' (kh,kw) is required".into()));
+                }
+                Ok(Arc::new(Conv2dWeightGrad { geom: geom_attrs(a)?, kernel, force: None }))
+            },
+        },
+    ]
 }
 
 /// (x shape, weight shape, geometry, bias) cases shared by the conv samples.
@@ -564,6 +1136,54 @@ pub fn samples() -> Vec<Sample> {
             });
         }
     }
+    for (k, (xs, ws, geom, _)) in conv_cases().into_iter().enumerate() {
+        // The weight gradient of each conv case (x, dy of the conv's output shape).
+        let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
+        let pixels = (d.shape.dims()[0] * d.shape.dims()[2] * d.shape.dims()[3]) as f64;
+        for force in [None, Some("conv2d_wgrad_s_r1c1")] {
+            let op = Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], force };
+            v.push(Sample {
+                name: format!("conv2d_weight_grad x{xs:?} w{ws:?} {geom:?} kernel={}", force.unwrap_or("auto")),
+                op: Arc::new(op),
+                inputs: vec![normal(xs, 830 + k as u64), normal(d.shape.clone(), 840 + k as u64)],
+                tol: Tol::new(3e-6 * pixels.sqrt().max(1.0), 1e-5),
+            });
+        }
+    }
+    let transposes: [([usize; 4], [usize; 4], ConvGeom, [usize; 2], bool); 7] = [
+        ([1, 2, 4, 4], [2, 3, 2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], false),
+        ([2, 4, 5, 3], [4, 6, 3, 3], ConvGeom { stride: [2, 2], padding: [1, 1], ..ConvGeom::default() }, [1, 0], true),
+        ([1, 6, 4, 7], [6, 2, 3, 3], ConvGeom { stride: [1, 2], padding: [1, 2], dilation: [2, 1], groups: 3 }, [0, 1], false),
+        ([1, 3, 6, 6], [3, 5, 1, 1], ConvGeom::default(), [0, 0], true),
+        ([1, 4, 3, 5], [4, 4, 5, 5], ConvGeom { stride: [3, 3], padding: [4, 4], ..ConvGeom::default() }, [2, 2], false),
+        ([1, 8, 10, 9], [8, 1, 3, 3], ConvGeom { padding: [1, 1], groups: 8, ..ConvGeom::default() }, [0, 0], true),
+        ([1, 16, 7, 6], [16, 16, 2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], true),
+    ];
+    for (k, (xs, ws, geom, op, bias)) in transposes.into_iter().enumerate() {
+        let mut inputs = vec![normal(xs, 870 + k as u64), normal(ws, 880 + k as u64)];
+        if bias {
+            inputs.push(normal([ws[1] * geom.groups], 890 + k as u64));
+        }
+        v.push(Sample {
+            name: format!("conv_transpose2d x{xs:?} w{ws:?} {geom:?} output_padding={op:?} bias={bias}"),
+            op: Arc::new(ConvTranspose2d { geom, output_padding: op }),
+            inputs,
+            tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+        });
+    }
+    // Every weight-gradient kernel once.
+    for (k, &(rows, _, entry)) in WGRAD_TILES.iter().chain(&WGRAD_S_TILES).enumerate() {
+        let o = rows.max(8) * 2;
+        let geom = ConvGeom { stride: [1 + k % 2, 1], padding: [1, 1], dilation: [1, 1 + (k / 2) % 2], groups: 1 };
+        let (xs, ws) = ([2usize, 5, 9, 10], [o, 5, 3, 3]);
+        let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
+        v.push(Sample {
+            name: format!("conv2d_weight_grad kernel {entry} {geom:?}"),
+            op: Arc::new(Conv2dWeightGrad { geom, kernel: [3, 3], force: Some(entry) }),
+            inputs: vec![normal(xs, 900 + k as u64), normal(d.shape.clone(), 920 + k as u64)],
+            tol: Tol::new(3e-6 * ((d.shape.numel() / o) as f64).sqrt(), 1e-5),
+        });
+    }
     // Every tile kernel once, on a case its rows divide.
     let tables: [(&[(usize, usize, &'static str)], (usize, usize)); 4] =
         [(&CONV_TILES, (3, 3)), (&CONV_V4_TILES, (2, 3)), (&CONV_V4_K3_TILES, (3, 3)), (&CONV_V4_K5_TILES, (5, 5))];
@@ -597,9 +1217,9 @@ mod tests {
                 used.insert(d.entry);
             }
         }
-        let all = CONV_TILES.iter().chain(&CONV_V4_TILES).chain(&CONV_V4_K3_TILES).chain(&CONV_V4_K5_TILES);
+        let all = CONV_TILES.iter().chain(&CONV_V4_TILES).chain(&CONV_V4_K3_TILES).chain(&CONV_V4_K5_TILES).chain(&WGRAD_TILES).chain(&WGRAD_S_TILES);
         let mut missing: Vec<&str> = all.map(|t| t.2).filter(|e| !used.contains(e)).collect();
-        for e in ["bias_add_inplace", "zero_fill", "pad2d", "shift_copy"] {
+        for e in ["bias_add_inplace", "zero_fill", "pad2d", "shift_copy", "pixel_shuffle", "zero_insert", "flip_weights"] {
             if !used.contains(e) {
                 missing.push(e);
             }

@@ -14,7 +14,7 @@ use std::collections::BTreeSet;
 const DIFFERENTIABLE: &[&str] = &[
     "neg", "exp", "log", "sqrt", "abs", "relu", "sigmoid", "tanh", "silu", "softplus", "pow", "add", "sub", "mul", "div", "max",
     "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
-    "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d",
+    "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d", "batch_norm2d",
 ];
 
 fn suitable(s: &Sample) -> bool {
@@ -25,15 +25,36 @@ fn suitable(s: &Sample) -> bool {
     !bad_name && finite && small && has_float && DIFFERENTIABLE.contains(&s.op.name())
 }
 
+/// Inputs an op updates in place (batch norm's running statistics): state
+/// values, not differentiated.
+fn state_inputs(op: &OpRef) -> Vec<usize> {
+    op.inplace().into_iter().map(|(_, i)| i).collect()
+}
+
+/// The outputs the loss sees: every float output, or only the first for ops
+/// with in-place outputs (their other outputs are statistics, not differentiable).
+fn loss_outputs(op: &dyn Op, outs: usize) -> usize {
+    if op.inplace().is_empty() { outs } else { 1 }
+}
+
 /// loss = sum_o sum(out_o * proj_o) over the float outputs; returns the graph
 /// and the gradient value ids of the float inputs (None when the op has no backward).
 fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph, Vec<usize>), Error> {
     let mut g = Graph::new();
-    let ins: Vec<_> = inputs.iter().enumerate().map(|(i, t)| g.input(&format!("in{i}"), t.dtype(), t.shape().clone())).collect::<Result<_, _>>()?;
+    let states = state_inputs(op);
+    let ins: Vec<_> = inputs
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let name = format!("in{i}");
+            if states.contains(&i) { g.state(&name, t.dtype(), t.shape().clone()) } else { g.input(&name, t.dtype(), t.shape().clone()) }
+        })
+        .collect::<Result<_, _>>()?;
     let outs = g.apply(op.clone(), &ins)?;
+    let n_loss = loss_outputs(op.as_ref(), outs.len());
     let mut loss = g.scalar(0.0)?;
     let mut k = 0;
-    for o in outs {
+    for o in outs.into_iter().take(n_loss) {
         if g.dtype(o) != DType::F32 {
             continue;
         }
@@ -45,7 +66,7 @@ fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph
         loss = g.add(loss, t)?;
         k += 1;
     }
-    let float_inputs: Vec<usize> = (0..inputs.len()).filter(|&i| inputs[i].dtype() == DType::F32).collect();
+    let float_inputs: Vec<usize> = (0..inputs.len()).filter(|&i| inputs[i].dtype() == DType::F32 && !states.contains(&i)).collect();
     let wrt: Vec<_> = float_inputs.iter().map(|&i| ins[i]).collect();
     let grads = g.grad(loss, &wrt)?;
     g.output("loss", loss)?;
@@ -57,14 +78,17 @@ fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph
 
 fn projections(op: &dyn Op, inputs: &[Tensor], seed: u64) -> Vec<Tensor> {
     let infos: Vec<_> = inputs.iter().map(|t| t.info()).collect();
-    op.infer(&infos).unwrap().iter().filter(|o| o.dtype == DType::F32).enumerate().map(|(k, o)| normal(o.shape.clone(), seed + k as u64)).collect()
+    let outs = op.infer(&infos).unwrap();
+    let n = loss_outputs(op, outs.len());
+    outs.iter().take(n).filter(|o| o.dtype == DType::F32).enumerate().map(|(k, o)| normal(o.shape.clone(), seed + k as u64)).collect()
 }
 
 /// The loss of the CPU reference at the given inputs, in f64.
 fn loss_at(op: &dyn Op, inputs: &[Tensor], proj: &[Tensor]) -> f64 {
     let refs: Vec<&Tensor> = inputs.iter().collect();
     let outs = op.cpu(&refs).unwrap();
-    outs.iter().filter(|o| o.dtype() == DType::F32).zip(proj).map(|(o, p)| o.to_f64_vec().iter().zip(p.to_f64_vec()).map(|(a, b)| a * b).sum::<f64>()).sum()
+    let n = loss_outputs(op, outs.len());
+    outs.iter().take(n).filter(|o| o.dtype() == DType::F32).zip(proj).map(|(o, p)| o.to_f64_vec().iter().zip(p.to_f64_vec()).map(|(a, b)| a * b).sum::<f64>()).sum()
 }
 
 fn feed<'a>(inputs: &'a [Tensor], proj: &'a [Tensor], names: &'a [String]) -> Vec<(&'a str, &'a Tensor)> {
@@ -81,7 +105,14 @@ fn gradients_match_finite_differences_and_gpu_matches_cpu() {
         let (g, float_inputs) = build(&s.op, &s.inputs, &proj).unwrap_or_else(|e| panic!("{}: {e}", s.name));
         let plan = Plan::new(&g).unwrap();
         let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).chain((0..proj.len()).map(|k| format!("proj{k}"))).collect();
-        let cpu = CpuExecutor::new(&plan).run(&feed(&s.inputs, &proj, &names)).unwrap();
+        let states = state_inputs(&s.op);
+        let mut cpu_exe = CpuExecutor::new(&plan);
+        for &i in &states {
+            cpu_exe.set_state(&names[i], &s.inputs[i]).unwrap();
+        }
+        let full = feed(&s.inputs, &proj, &names);
+        let feed_now: Vec<(&str, &Tensor)> = full.iter().enumerate().filter(|(i, _)| !states.contains(i)).map(|(_, f)| *f).collect();
+        let cpu = cpu_exe.run(&feed_now).unwrap();
         checked.insert(s.op.name());
         // Central differences at up to 10 elements of every float input.
         for &i in &float_inputs {
@@ -106,7 +137,11 @@ fn gradients_match_finite_differences_and_gpu_matches_cpu() {
         }
         // The GPU runs the same gradient graph.
         if let Some(dev) = &dev {
-            let gpu = GpuExecutor::new(dev.clone(), &plan).unwrap().run(&feed(&s.inputs, &proj, &names)).unwrap();
+            let mut gpu_exe = GpuExecutor::new(dev.clone(), &plan).unwrap();
+            for &i in &states {
+                gpu_exe.set_state(&names[i], &s.inputs[i]).unwrap();
+            }
+            let gpu = gpu_exe.run(&feed_now).unwrap();
             for &i in &float_inputs {
                 let (a, b) = (gpu.get(&format!("d{i}")).unwrap().as_f32().unwrap(), cpu.get(&format!("d{i}")).unwrap().as_f32().unwrap());
                 let worst = a.iter().zip(b).map(|(x, y)| ((x - y).abs() - 1e-4 - 1e-3 * y.abs()).max(0.0)).fold(0f32, f32::max);

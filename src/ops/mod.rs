@@ -14,6 +14,7 @@ pub mod fill;
 pub mod gather;
 pub mod layout;
 pub mod matmul;
+pub mod norm;
 pub mod optim;
 pub mod random;
 pub mod reduce;
@@ -125,6 +126,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(random::specs());
     v.extend(optim::specs());
     v.extend(conv::specs());
+    v.extend(norm::specs());
     v
 }
 
@@ -171,6 +173,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(random::samples());
     v.extend(optim::samples());
     v.extend(conv::samples());
+    v.extend(norm::samples());
     v
 }
 

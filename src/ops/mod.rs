@@ -16,6 +16,7 @@ pub mod layout;
 pub mod matmul;
 pub mod norm;
 pub mod optim;
+pub mod pool;
 pub mod random;
 pub mod reduce;
 pub mod softmax;
@@ -127,6 +128,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(optim::specs());
     v.extend(conv::specs());
     v.extend(norm::specs());
+    v.extend(pool::specs());
     v
 }
 
@@ -174,6 +176,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(optim::samples());
     v.extend(conv::samples());
     v.extend(norm::samples());
+    v.extend(pool::samples());
     v
 }
 

@@ -184,3 +184,44 @@ fn gather_reads_zero_out_of_range_and_scatter_lets_the_last_index_win() {
     assert_f32(Arc::new(Scatter { axis: 0, add: false }), vec![data.clone(), idx.clone(), upd.clone()], &[4.0, 2.0, 30.0]);
     assert_f32(Arc::new(Scatter { axis: 0, add: true }), vec![data, idx, upd], &[14.0, 23.0, 30.0]);
 }
+
+#[test]
+fn upsampling_matches_pytorch_values() {
+    use percept::ops::resample::{Target, Upsample2d};
+    let x = Tensor::from_f32([1, 1, 2, 2], vec![0.0, 1.0, 2.0, 3.0]).unwrap();
+    // torch.nn.functional.interpolate(torch.arange(4.).view(1, 1, 2, 2), scale_factor=2, mode=...)
+    let bilinear = [0.0, 0.25, 0.75, 1.0, 0.5, 0.75, 1.25, 1.5, 1.5, 1.75, 2.25, 2.5, 2.0, 2.25, 2.75, 3.0];
+    let aligned = [0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0, 2.0 / 3.0, 1.0, 4.0 / 3.0, 5.0 / 3.0, 4.0 / 3.0, 5.0 / 3.0, 2.0, 7.0 / 3.0, 2.0, 7.0 / 3.0, 8.0 / 3.0, 3.0];
+    let nearest = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 2.0, 2.0, 3.0, 3.0];
+    for (up, want) in [
+        (Upsample2d { target: Target::Scale([2.0, 2.0]), bilinear: true, align_corners: false }, &bilinear),
+        (Upsample2d { target: Target::Size([4, 4]), bilinear: true, align_corners: true }, &aligned),
+        (Upsample2d { target: Target::Scale([2.0, 2.0]), bilinear: false, align_corners: false }, &nearest),
+    ] {
+        for t in run(Arc::new(up), vec![x.clone()]) {
+            for (a, b) in t.as_f32().unwrap().iter().zip(want.iter()) {
+                assert!((a - b).abs() < 1e-6, "{up:?}: {:?}", t.as_f32().unwrap());
+            }
+        }
+    }
+}
+
+#[test]
+fn max_pool_takes_the_first_maximum_and_its_index() {
+    use percept::ops::pool::{MaxPool2d, PoolGeom};
+    let x = Tensor::from_f32([1, 1, 2, 4], vec![5.0, 5.0, 1.0, f32::NAN, 2.0, 5.0, f32::NAN, 3.0]).unwrap();
+    let op: OpRef = Arc::new(MaxPool2d { geom: PoolGeom::square(2) });
+    let s = Sample { name: "golden".into(), op, inputs: vec![x], tol: Tol::EXACT };
+    let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
+    let feed = [("in0", &s.inputs[0])];
+    let mut results = vec![CpuExecutor::new(&plan).run(&feed).unwrap()];
+    if let Some(dev) = common::device() {
+        results.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap());
+    }
+    for out in results {
+        let y = out.get("out0").unwrap().as_f32().unwrap().to_vec();
+        assert!(y[0] == 5.0 && y[1].is_nan(), "{y:?}");
+        // The first 5 (index 0), and the first NaN (index 3) of the second window.
+        assert_eq!(out.get("out1").unwrap().as_u32().unwrap(), &[0, 3]);
+    }
+}

@@ -15,7 +15,7 @@ const DIFFERENTIABLE: &[&str] = &[
     "neg", "exp", "log", "sqrt", "abs", "relu", "sigmoid", "tanh", "silu", "softplus", "pow", "add", "sub", "mul", "div", "max",
     "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
     "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d", "batch_norm2d",
-    "max_pool2d", "avg_pool2d", "global_avg_pool2d",
+    "max_pool2d", "avg_pool2d", "global_avg_pool2d", "upsample_nearest2d", "upsample_bilinear2d",
 ];
 
 fn suitable(s: &Sample) -> bool {

@@ -19,6 +19,7 @@ pub mod optim;
 pub mod pool;
 pub mod random;
 pub mod reduce;
+pub mod resample;
 pub mod softmax;
 
 pub use attrs::{AttrValue, Attrs};
@@ -129,6 +130,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(conv::specs());
     v.extend(norm::specs());
     v.extend(pool::specs());
+    v.extend(resample::specs());
     v
 }
 
@@ -177,6 +179,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(conv::samples());
     v.extend(norm::samples());
     v.extend(pool::samples());
+    v.extend(resample::samples());
     v
 }
 

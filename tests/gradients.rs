@@ -16,6 +16,7 @@ const DIFFERENTIABLE: &[&str] = &[
     "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
     "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d", "batch_norm2d",
     "max_pool2d", "avg_pool2d", "global_avg_pool2d", "upsample_nearest2d", "upsample_bilinear2d",
+    "linear",
 ];
 
 fn suitable(s: &Sample) -> bool {

@@ -23,13 +23,9 @@ impl Linear {
         Ok(Linear { name: name.to_string(), in_features, out_features, weight, bias })
     }
 
-    /// y = x W^T + b for x [.., in].
+    /// y = x W^T + b for x [.., in] (the `linear` op).
     pub fn forward(&self, g: &mut Graph, x: ValueId) -> Result<ValueId> {
-        let y = g.matmul_t(x, self.weight, false, true)?;
-        match self.bias {
-            Some(b) => g.add(y, b),
-            None => Ok(y),
-        }
+        g.linear(x, self.weight, self.bias)
     }
 
     pub fn parameters(&self) -> Vec<ValueId> {

@@ -13,6 +13,7 @@ pub mod elementwise;
 pub mod fill;
 pub mod gather;
 pub mod layout;
+pub mod linear;
 pub mod matmul;
 pub mod norm;
 pub mod optim;
@@ -131,6 +132,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(norm::specs());
     v.extend(pool::specs());
     v.extend(resample::specs());
+    v.extend(linear::specs());
     v
 }
 
@@ -180,6 +182,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(norm::samples());
     v.extend(pool::samples());
     v.extend(resample::samples());
+    v.extend(linear::samples());
     v
 }
 

@@ -1,0 +1,42 @@
+//! Squeeze-and-Excitation (Hu et al. 2018) as torchvision.ops.SqueezeExcitation:
+//! global average pool, `<name>.fc1` (1x1 conv C -> squeeze), ReLU, `<name>.fc2`
+//! (1x1 conv squeeze -> C), sigmoid, then the input scaled per channel.
+//! Parameter names and shapes match torchvision's, so its weights load by name.
+
+use super::conv::Conv2d;
+use crate::graph::{Graph, ValueId};
+use crate::ops::conv::ConvGeom;
+use crate::tensor::Tensor;
+use crate::Result;
+
+#[derive(Clone, Debug)]
+pub struct SqueezeExcitation {
+    pub name: String,
+    pub fc1: Conv2d,
+    pub fc2: Conv2d,
+}
+
+impl SqueezeExcitation {
+    pub fn new(g: &mut Graph, name: &str, channels: usize, squeeze_channels: usize) -> Result<SqueezeExcitation> {
+        let fc1 = Conv2d::new(g, &format!("{name}.fc1"), channels, squeeze_channels, [1, 1], ConvGeom::default(), true)?;
+        let fc2 = Conv2d::new(g, &format!("{name}.fc2"), squeeze_channels, channels, [1, 1], ConvGeom::default(), true)?;
+        Ok(SqueezeExcitation { name: name.to_string(), fc1, fc2 })
+    }
+    /// x [N, C, H, W] -> x * sigmoid(fc2(relu(fc1(mean_hw(x))))).
+    pub fn forward(&self, g: &mut Graph, x: ValueId) -> Result<ValueId> {
+        let s = g.global_avg_pool2d(x)?;
+        let s = self.fc1.forward(g, s)?;
+        let s = g.relu(s)?;
+        let s = self.fc2.forward(g, s)?;
+        let s = g.sigmoid(s)?;
+        g.mul(x, s)
+    }
+    pub fn parameters(&self) -> Vec<ValueId> {
+        self.fc1.parameters().into_iter().chain(self.fc2.parameters()).collect()
+    }
+    pub fn init(&self, g: &Graph, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        let mut v = self.fc1.init(g, seed, 2 * stream)?;
+        v.extend(self.fc2.init(g, seed, 2 * stream + 1)?);
+        Ok(v)
+    }
+}

@@ -1,4 +1,5 @@
-//! Criterion benches of the engine core: matmul and elementwise throughput,
+//! Criterion benches: matmul, elementwise and convolution throughput (the
+//! conv cases of the dense-ops issue, forward and backward),
 //! and the engine's own overhead per inference (a compiled 20-node graph on
 //! small tensors: inputs written, one submit, outputs read back).
 //! `percept bench` prints the same kernels as fractions of the measured roofs.
@@ -20,7 +21,7 @@ fn kernels(c: &mut Criterion) {
     let mut group = c.benchmark_group(format!("kernels on {}", dev.adapter_info.name));
     group.sample_size(10).measurement_time(Duration::from_secs(3));
     for case in cases().expect("bench cases build") {
-        if !(case.name.starts_with("matmul") || case.name.starts_with("add") || case.name.starts_with("exp")) {
+        if !["matmul", "add", "exp", "conv"].iter().any(|p| case.name.starts_with(p)) {
             continue;
         }
         let plan = Plan::new(&case.graph).expect("plan");

@@ -127,6 +127,45 @@ fn unary_i32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     }
 }
 
+// ---- f16 storage ---------------------------------------------------------
+// f16 tensors are packed two per word; these kernels compute in f32 and write
+// one whole output word per invocation (two elements), so halves never race.
+@group(0) @binding(1) var<storage, read> hx: array<u32>;
+@group(0) @binding(2) var<storage, read_write> hy: array<u32>;
+@group(0) @binding(1) var<storage, read> ha: array<u32>;
+@group(0) @binding(2) var<storage, read> hb: array<u32>;
+@group(0) @binding(3) var<storage, read_write> hout: array<u32>;
+
+fn half_at(buf_word: u32, e: u32) -> f32 {
+    return f16_bits_to_f32((buf_word >> (16u * (e % 2u))) & 0xffffu);
+}
+
+@compute @workgroup_size(WG)
+fn unary_f16_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let w = linear_index(gid, nwg, WG);
+    if (2u * w >= p.n) { return; }
+    let word = hx[w];
+    let lo = f32_to_f16_bits(unary_f32(half_at(word, 0u)));
+    var hi = 0u;
+    if (2u * w + 1u < p.n) { hi = f32_to_f16_bits(unary_f32(half_at(word, 1u))); }
+    hy[w] = lo | (hi << 16u);
+}
+
+fn binary_f16_elem(e: u32) -> u32 {
+    let o = broadcast_offsets(e);
+    return f32_to_f16_bits(binary_f32(half_at(ha[o.x / 2u], o.x), half_at(hb[o.y / 2u], o.y)));
+}
+
+@compute @workgroup_size(WG)
+fn binary_f16_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let w = linear_index(gid, nwg, WG);
+    if (2u * w >= p.n) { return; }
+    let lo = binary_f16_elem(2u * w);
+    var hi = 0u;
+    if (2u * w + 1u < p.n) { hi = binary_f16_elem(2u * w + 1u); }
+    hout[w] = lo | (hi << 16u);
+}
+
 // ---- unary backward ------------------------------------------------------
 // dx from x, y = f(x) and the output gradient g (codes as in unary_f32).
 @group(0) @binding(1) var<storage, read> ub_x: array<f32>;

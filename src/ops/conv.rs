@@ -249,13 +249,19 @@ impl Op for Conv2d {
     fn name(&self) -> &'static str {
         "conv2d"
     }
+    /// f16 storage (inference): all float inputs f16, computed in f32, output f16.
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
-        let d = self.dims(inputs)?;
-        Ok(vec![TensorInfo::new(DType::F32, [d.n, d.o, d.ho, d.wo])])
+        let half = super::half::is_f16("conv2d", inputs)?;
+        let d = self.dims(&super::half::as_f32(inputs))?;
+        let out = vec![TensorInfo::new(DType::F32, [d.n, d.o, d.ho, d.wo])];
+        Ok(if half { super::half::outputs_f16(out) } else { out })
     }
     /// Scratch 0: the padded input (scalar path) or the shifted copies (vec4
     /// path); scratch 1: a zero bias when none is given.
-    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+    fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        if super::half::is_f16("conv2d", inputs).unwrap_or(false) {
+            return super::half::scratch(self, inputs, outputs);
+        }
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
         if self.is_pointwise(&d) {
             return Vec::new();
@@ -272,6 +278,9 @@ impl Op for Conv2d {
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
+        if super::half::is_f16("conv2d", &infos)? {
+            return super::half::cpu(self, inputs);
+        }
         let d = self.dims(&infos)?;
         let bias = match inputs.get(2) {
             Some(b) => Some(b.as_f32()?),
@@ -281,6 +290,9 @@ impl Op for Conv2d {
         Ok(vec![Tensor::from_f32([d.n, d.o, d.ho, d.wo], out)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        if super::half::is_f16("conv2d", cx.inputs)? {
+            return super::half::encode(self, cx);
+        }
         let d = self.dims(cx.inputs)?;
         if self.is_pointwise(&d) {
             return self.encode_pointwise(cx, d);
@@ -354,12 +366,15 @@ impl Op for Conv2d {
         Ok(v)
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
-        self.dims(inputs).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
+        self.dims(&super::half::as_f32(inputs)).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
     }
     /// dx = conv_transpose2d(dy, W) (output_padding restores x's size),
     /// dW = conv2d_weight_grad(x, dy), db = dy summed over N, H, W.
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
+        if g.dtype(inputs[0]) == DType::F16 {
+            return Err(Error::Invalid("conv2d: f16 storage is for inference; train in f32".into()));
+        }
         let (x, w) = (inputs[0], inputs[1]);
         let xs = g.shape(x).dims().to_vec();
         let ks = g.shape(w).dims().to_vec();
@@ -1169,6 +1184,21 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ConvTranspose2d { geom, output_padding: op }),
             inputs,
             tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+        });
+    }
+    // f16 storage (inference).
+    for (k, (xs, ws, geom, bias)) in conv_cases().into_iter().enumerate().filter(|(k, _)| k % 3 == 1) {
+        let half = |t: Tensor| super::half::cpu(&super::elementwise::Cast { to: DType::F16 }, &[&t]).expect("cast").remove(0);
+        let mut inputs = vec![half(normal(xs, 1300 + k as u64)), half(normal(ws, 1310 + k as u64))];
+        if bias {
+            inputs.push(half(normal([ws[0]], 1320 + k as u64)));
+        }
+        let taps = (ws[1] * ws[2] * ws[3]) as f64;
+        v.push(Sample {
+            name: format!("conv2d f16 x{xs:?} w{ws:?} {geom:?}"),
+            op: Arc::new(Conv2d { geom, force: None }),
+            inputs,
+            tol: Tol::new(1e-3 * taps.sqrt(), 2e-3),
         });
     }
     // Every weight-gradient kernel once.

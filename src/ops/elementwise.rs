@@ -120,9 +120,9 @@ impl Op for Unary {
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         expect_inputs(self.name(), inputs, 1, 1)?;
         let x = &inputs[0];
-        let ok = x.dtype == DType::F32 || (x.dtype == DType::I32 && self.op.int_ok());
+        let ok = x.dtype.is_float() || (x.dtype == DType::I32 && self.op.int_ok());
         if !ok {
-            let want = if self.op.int_ok() { "f32 or i32" } else { "f32" };
+            let want = if self.op.int_ok() { "f32, f16 or i32" } else { "f32 or f16" };
             return Err(shape_err!("{}: input x is {x}, expected {want}", self.name()));
         }
         Ok(vec![x.clone()])
@@ -131,6 +131,8 @@ impl Op for Unary {
         let x = inputs[0];
         let data = match x.data() {
             Data::F32(v) => Data::F32(v.iter().map(|&a| unary_ref(self.op, a)).collect()),
+            // f16 storage: computed in f32, rounded to nearest even.
+            Data::F16(v) => Data::F16(v.iter().map(|&a| f16::from_bits(f32_to_f16_bits(unary_ref(self.op, a.to_f32())))).collect()),
             Data::I32(v) => Data::I32(
                 v.iter()
                     .map(|&a| match self.op {
@@ -146,14 +148,18 @@ impl Op for Unary {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.outputs[0].numel();
-        let entry = if cx.inputs[0].dtype == DType::I32 { "unary_i32_main" } else { "unary_f32_main" };
+        let (entry, threads) = match cx.inputs[0].dtype {
+            DType::I32 => ("unary_i32_main", n),
+            DType::F16 => ("unary_f16_main", n.div_ceil(2)), // one word (two elements) per invocation
+            _ => ("unary_f32_main", n),
+        };
         Ok(vec![
             Dispatch::new("elementwise", entry)
                 .constant("OP", self.op as u32 as f64)
                 .params(Params::new().u32(u32_of(n, "elements")?).align4())
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
-                .groups(cx.grid(n, 256)),
+                .groups(cx.grid(threads, 256)),
         ])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
@@ -161,8 +167,10 @@ impl Op for Unary {
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
-        if g.dtype(inputs[0]) != DType::F32 {
-            return Ok(vec![None]);
+        match g.dtype(inputs[0]) {
+            DType::F32 => {}
+            DType::F16 => return Err(crate::Error::Invalid(format!("{}: f16 storage is for inference; train in f32", self.name()))),
+            _ => return Ok(vec![None]),
         }
         let dx = g.apply1(Arc::new(UnaryBackward { f: UnaryFn::Op(self.op) }), &[inputs[0], outputs[0], dy])?;
         Ok(vec![Some(dx)])
@@ -510,9 +518,6 @@ impl Op for Binary {
         if a.dtype != b.dtype {
             return Err(shape_err!("{}: inputs a ({a}) and b ({b}) have different dtypes", self.name()));
         }
-        if a.dtype == DType::F16 {
-            return Err(shape_err!("{}: f16 inputs are not supported; cast to f32", self.name()));
-        }
         let out = broadcast_shape(&a.shape, &b.shape)
             .ok_or_else(|| shape_err!("{}: shapes a {} and b {} do not broadcast", self.name(), a.shape, b.shape))?;
         Ok(vec![TensorInfo::new(a.dtype, out)])
@@ -558,6 +563,15 @@ impl Op for Binary {
                     })
                     .collect(),
             ),
+            // f16 storage: computed in f32, rounded to nearest even.
+            (Data::F16(x), Data::F16(y)) => Data::F16(
+                (0..n)
+                    .map(|i| {
+                        let (p, q) = offsets(i);
+                        f16::from_bits(f32_to_f16_bits(binary_f32_ref(self.op, x[p].to_f32(), y[q].to_f32())))
+                    })
+                    .collect(),
+            ),
             _ => return Err(shape_err!("{}: unsupported dtypes", self.name())),
         };
         Ok(vec![Tensor::new(out, data)?])
@@ -576,8 +590,9 @@ impl Op for Binary {
         let strides = vec![broadcast_strides(&a.shape, &out.shape), broadcast_strides(&b.shape, &out.shape)];
         let (dims, st) = coalesce(out.shape.dims(), &strides);
         let d = Dispatch::new("elementwise", entry).constant("OP", self.op as u32 as f64);
+        let f16 = a.dtype == DType::F16;
         let d = match grid_3d(&dims, &st, cx.caps.max_workgroups_per_dim) {
-            Some((params, groups)) if !flat => d.entry_point(match a.dtype {
+            Some((params, groups)) if !flat && !f16 => d.entry_point(match a.dtype {
                 DType::F32 => "binary_f32_grid",
                 DType::I32 => "binary_i32_grid",
                 _ => "binary_u32_grid",
@@ -595,7 +610,9 @@ impl Op for Binary {
                     .dims(&to32(&dims)?)
                     .dims(&to32(&st[0])?)
                     .dims(&to32(&st[1])?);
-                d.params(params).groups(cx.grid(n, 256))
+                // f16: one output word (two elements) per invocation.
+                let d = if f16 { d.entry_point("binary_f16_main") } else { d };
+                d.params(params).groups(cx.grid(if f16 { n.div_ceil(2) } else { n }, 256))
             }
         };
         Ok(vec![d.read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0))])
@@ -606,8 +623,10 @@ impl Op for Binary {
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let (a, b) = (inputs[0], inputs[1]);
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
-        if g.dtype(a) != DType::F32 {
-            return Ok(vec![None, None]);
+        match g.dtype(a) {
+            DType::F32 => {}
+            DType::F16 => return Err(crate::Error::Invalid(format!("{}: f16 storage is for inference; train in f32", self.name()))),
+            _ => return Ok(vec![None, None]),
         }
         let (sa, sb) = (g.shape(a).clone(), g.shape(b).clone());
         let (da, db) = match self.op {
@@ -1009,6 +1028,33 @@ pub fn samples() -> Vec<Sample> {
         if op.int_ok() {
             let x = Tensor::from_i32([5], vec![i32::MIN, -7, 0, 7, i32::MAX]).expect("5 values");
             v.push(Sample { name: format!("{} i32", op.name()), op: Arc::new(Unary { op }), inputs: vec![x], tol: Tol::EXACT });
+        }
+    }
+    // f16 storage: the same ops on half inputs, checked at f16's precision.
+    let half = |t: Tensor| -> Tensor {
+        let v = t.as_f32().expect("f32").iter().map(|&x| f16::from_bits(f32_to_f16_bits(x))).collect();
+        Tensor::from_f16(t.shape().clone(), v).expect("same shape")
+    };
+    for op in UNARY {
+        let (lo, hi) = if matches!(op, UnaryOp::Log | UnaryOp::Sqrt) { (0.0, 50.0) } else { (-8.0, 8.0) };
+        for (k, s) in [vec![7usize], vec![3, 5, 17], vec![1]].into_iter().enumerate() {
+            v.push(Sample {
+                name: format!("{} f16 {s:?}", op.name()),
+                op: Arc::new(Unary { op }),
+                inputs: vec![half(uniform(s, lo, hi, 15 + k as u64))],
+                tol: Tol::new(1e-3, 2e-3),
+            });
+        }
+        v.push(Sample { name: format!("{} f16 extremes", op.name()), op: Arc::new(Unary { op }), inputs: vec![half(extremes())], tol: Tol::new(1e-3, 2e-3) });
+    }
+    for op in BINARY {
+        for (k, (sa, sb)) in [(vec![7usize], vec![7usize]), (vec![3, 5], vec![5]), (vec![2, 1, 3], vec![4, 1]), (vec![9], vec![])].into_iter().enumerate() {
+            v.push(Sample {
+                name: format!("{} f16 {sa:?} {sb:?}", op.name()),
+                op: Arc::new(Binary { op }),
+                inputs: vec![half(normal(sa, 34 + k as u64)), half(uniform(sb, 0.5, 2.0, 44 + k as u64))],
+                tol: Tol::new(1e-3, 2e-3),
+            });
         }
     }
     let pairs: [(&[usize], &[usize]); 9] = [

@@ -38,17 +38,27 @@ impl Op for Linear {
     fn name(&self) -> &'static str {
         "linear"
     }
+    /// f16 storage (inference): all float inputs f16, computed in f32, output f16.
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
-        let (_, _, out) = dims(inputs)?;
+        let half = super::half::is_f16("linear", inputs)?;
+        let f = super::half::as_f32(inputs);
+        let (_, _, out) = dims(&f)?;
         let mut d = inputs[0].shape.dims().to_vec();
         *d.last_mut().expect("rank >= 1") = out;
-        Ok(vec![TensorInfo::new(DType::F32, d)])
+        let outs = vec![TensorInfo::new(DType::F32, d)];
+        Ok(if half { super::half::outputs_f16(outs) } else { outs })
     }
-    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+    fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        if super::half::is_f16("linear", inputs).unwrap_or(false) {
+            return super::half::scratch(self, inputs, outputs);
+        }
         vec![TensorInfo::new(DType::F32, [inputs[1].numel()])]
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
+        if super::half::is_f16("linear", &infos)? {
+            return super::half::cpu(self, inputs);
+        }
         let (rows, inn, out) = dims(&infos)?;
         let (x, w) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
         let b = match inputs.get(2) {
@@ -65,6 +75,9 @@ impl Op for Linear {
         Ok(vec![Tensor::from_f32(self.infer(&infos)?.remove(0).shape, y)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        if super::half::is_f16("linear", cx.inputs)? {
+            return super::half::encode(self, cx);
+        }
         let (rows, inn, out) = dims(cx.inputs)?;
         let mm = Matmul { transpose_a: false, transpose_b: true };
         let a = TensorInfo::new(DType::F32, [rows, inn]);
@@ -78,11 +91,14 @@ impl Op for Linear {
         Ok(v)
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
-        dims(inputs).map_or(0.0, |(r, i, o)| 2.0 * (r * i * o) as f64)
+        dims(&super::half::as_f32(inputs)).map_or(0.0, |(r, i, o)| 2.0 * (r * i * o) as f64)
     }
     /// dx = dy W, dW = dy^T x (rows flattened), db = dy summed over rows.
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
+        if g.dtype(inputs[0]) == DType::F16 {
+            return Err(crate::Error::Invalid("linear: f16 storage is for inference; train in f32".into()));
+        }
         let (x, w) = (inputs[0], inputs[1]);
         let infos: Vec<TensorInfo> = inputs.iter().map(|&v| g.info(v).clone()).collect();
         let (rows, inn, out) = dims(&infos)?;
@@ -126,7 +142,9 @@ pub fn samples() -> Vec<Sample> {
         if *bias {
             inputs.push(normal([*out], 1220 + k as u64));
         }
+        let half: Vec<Tensor> = inputs.iter().map(|t| super::half::cpu(&super::elementwise::Cast { to: DType::F16 }, &[t]).expect("cast").remove(0)).collect();
         v.push(Sample { name: format!("linear x{xs:?} out={out} bias={bias}"), op: Arc::new(Linear), inputs, tol: Tol::new(1e-5 * (inn as f64).sqrt(), 1e-5) });
+        v.push(Sample { name: format!("linear f16 x{xs:?} out={out} bias={bias}"), op: Arc::new(Linear), inputs: half, tol: Tol::new(1e-3 * (inn as f64).sqrt(), 2e-3) });
     }
     v
 }

@@ -12,6 +12,7 @@ pub mod testdata;
 pub mod elementwise;
 pub mod fill;
 pub mod gather;
+pub mod half;
 pub mod layout;
 pub mod linear;
 pub mod matmul;

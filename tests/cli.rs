@@ -169,3 +169,31 @@ fn train_then_eval_digits_mlp_and_refuse_bad_checkpoints() {
     assert_clean_failure(&percept(&["train", "digits-mlp", "--lr=-1", "--backend", "cpu"]), "--lr > 0");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn op_conv2d_takes_the_documented_attributes() {
+    let dir = tmp("conv");
+    let x = write(&dir, "x.npy", &normal([1, 4, 9, 8], 1));
+    let w = write(&dir, "w.npy", &normal([6, 2, 3, 3], 2));
+    let b = write(&dir, "b.npy", &normal([6], 3));
+    let o = dir.join("o").to_string_lossy().into_owned();
+    let mut outs = Vec::new();
+    for backend in ["cpu", "gpu"] {
+        if backend == "gpu" && common::device().is_none() {
+            continue;
+        }
+        let out = percept(&[
+            "op", "conv2d", "--in", &x, "--in", &w, "--in", &b, "--attr", "stride=2,1", "--attr", "padding=1,1", "--attr", "dilation=1,2",
+            "--attr", "groups=2", "--out", &o, "--backend", backend,
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let t = npy::read(dir.join("o/out0.npy")).unwrap();
+        assert_eq!(t.dims(), &[1, 6, 5, 6]);
+        outs.push(t);
+    }
+    if outs.len() == 2 {
+        assert!(outs[0].as_f32().unwrap().iter().zip(outs[1].as_f32().unwrap()).all(|(a, b)| (a - b).abs() < 1e-4));
+    }
+    assert_clean_failure(&percept(&["op", "conv2d", "--in", &x, "--in", &w, "--attr", "groups=3", "--out", &o, "--backend", "cpu"]), "groups = 3");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

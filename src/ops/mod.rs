@@ -23,6 +23,7 @@ pub mod random;
 pub mod reduce;
 pub mod resample;
 pub mod softmax;
+pub mod sort;
 
 pub use attrs::{AttrValue, Attrs};
 pub use kernel::{Binding, Caps, Dispatch, EncodeCtx, Slot};
@@ -134,6 +135,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(pool::specs());
     v.extend(resample::specs());
     v.extend(linear::specs());
+    v.extend(sort::specs());
     v
 }
 
@@ -184,6 +186,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(pool::samples());
     v.extend(resample::samples());
     v.extend(linear::samples());
+    v.extend(sort::samples());
     v
 }
 

@@ -1,0 +1,155 @@
+// Stable LSD radix sort of u32 keys with u32 payloads, 8-bit digits, in
+// blocks of 256 elements: per block a digit histogram (workgroup atomics:
+// counts, so the result does not depend on scheduling), one exclusive scan
+// over all (digit, block) counts in digit-major order, then a scatter in
+// which each element's rank among equal digits of its block is counted in
+// element order. No float atomics, no order dependence: deterministic.
+
+struct Params {
+    n: u32,          // elements
+    shift: u32,      // bit position of this pass's digit
+    n_blocks: u32,
+    first: u32,      // 1 on the first pass: payloads are the element indices
+}
+@group(0) @binding(0) var<uniform> p: Params;
+
+const BLOCK: u32 = 256u;
+const DIGITS: u32 = 256u;
+
+var<workgroup> hist: array<atomic<u32>, DIGITS>;
+var<workgroup> block_digits: array<u32, BLOCK>;
+
+fn digit(k: u32) -> u32 {
+    return (k >> p.shift) & 0xffu;
+}
+
+// counts[d * n_blocks + b] = elements of block b whose digit is d.
+@group(0) @binding(1) var<storage, read> c_keys: array<u32>;
+@group(0) @binding(2) var<storage, read_write> counts: array<u32>;
+
+@compute @workgroup_size(256)
+fn radix_count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = wid.x + wid.y * nwg.x;
+    let t = lid.x;
+    atomicStore(&hist[t], 0u);
+    workgroupBarrier();
+    let i = b * BLOCK + t;
+    if ((i < p.n) & (b < p.n_blocks)) {
+        atomicAdd(&hist[digit(c_keys[i])], 1u);
+    }
+    workgroupBarrier();
+    if (b < p.n_blocks) {
+        counts[t * p.n_blocks + b] = atomicLoad(&hist[t]);
+    }
+}
+
+// In-place exclusive scan of counts (256 * n_blocks values), one workgroup:
+// each lane scans a contiguous chunk, a tree combines the chunk totals.
+@group(0) @binding(1) var<storage, read_write> scan_data: array<u32>;
+var<workgroup> chunk_sum: array<u32, 256>;
+
+@compute @workgroup_size(256)
+fn radix_scan(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let t = lid.x;
+    let total = DIGITS * p.n_blocks;
+    let len = (total + 255u) / 256u;
+    let start = min(t * len, total);
+    let end = min(start + len, total);
+    var s = 0u;
+    for (var i = start; i < end; i = i + 1u) {
+        s = s + scan_data[i];
+    }
+    chunk_sum[t] = s;
+    workgroupBarrier();
+    // Inclusive Hillis-Steele scan of the 256 chunk totals.
+    for (var d = 1u; d < 256u; d = d * 2u) {
+        var v = chunk_sum[t];
+        if (t >= d) { v = v + chunk_sum[t - d]; }
+        workgroupBarrier();
+        chunk_sum[t] = v;
+        workgroupBarrier();
+    }
+    var run = select(0u, chunk_sum[max(t, 1u) - 1u], t > 0u);
+    for (var i = start; i < end; i = i + 1u) {
+        let c = scan_data[i];
+        scan_data[i] = run;
+        run = run + c;
+    }
+}
+
+// dest = offsets[digit * n_blocks + block] + (earlier elements of the block with the same digit).
+@group(0) @binding(1) var<storage, read> s_keys: array<u32>;
+@group(0) @binding(2) var<storage, read> s_vals: array<u32>;
+@group(0) @binding(3) var<storage, read> offsets: array<u32>;
+@group(0) @binding(4) var<storage, read_write> o_keys: array<u32>;
+@group(0) @binding(5) var<storage, read_write> o_vals: array<u32>;
+
+@compute @workgroup_size(256)
+fn radix_scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = wid.x + wid.y * nwg.x;
+    let t = lid.x;
+    let i = b * BLOCK + t;
+    let valid = (i < p.n) & (b < p.n_blocks);
+    var key = 0u;
+    if (valid) { key = s_keys[i]; }
+    let d = digit(key);
+    // Out-of-range lanes hold a digit no real element can match (256).
+    block_digits[t] = select(DIGITS, d, valid);
+    workgroupBarrier();
+    var rank = 0u;
+    for (var j = 0u; j < t; j = j + 1u) {
+        rank = rank + select(0u, 1u, block_digits[j] == d);
+    }
+    if (valid) {
+        let dest = offsets[d * p.n_blocks + b] + rank;
+        o_keys[dest] = key;
+        o_vals[dest] = select(s_vals[i], i, p.first == 1u);
+    }
+}
+
+// ---- key preparation and finishing (one element per invocation) ----
+struct PrepParams {
+    n: u32,
+    kind: u32,        // 0 u32, 1 i32, 2 f32
+    descending: u32,
+    row_len: u32,     // elements per sorted row
+}
+@group(0) @binding(0) var<uniform> pq: PrepParams;
+@group(0) @binding(1) var<storage, read> prep_in: array<u32>;
+@group(0) @binding(2) var<storage, read_write> prep_out: array<u32>;
+
+// Keys whose unsigned order is the wanted order: i32 with the sign bit flipped,
+// f32 with negatives' bits inverted (so -0 < +0 and NaN sorts above +inf),
+// all inverted for descending order (stability keeps equal keys in index order).
+@compute @workgroup_size(256)
+fn sort_prepare(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= pq.n) { return; }
+    var k = prep_in[i];
+    switch pq.kind {
+        case 1u: { k = k ^ 0x80000000u; }
+        case 2u: {
+            // Every NaN becomes the canonical quiet NaN first, so all NaNs are equal.
+            if ((k & 0x7fffffffu) > 0x7f800000u) { k = 0x7fc00000u; }
+            k = select(k | 0x80000000u, ~k, (k & 0x80000000u) != 0u);
+        }
+        default: {}
+    }
+    prep_out[i] = select(k, ~k, pq.descending == 1u);
+}
+
+// The row of each element (its payload / row_len), as the key of the row passes.
+@compute @workgroup_size(256)
+fn sort_rekey(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= pq.n) { return; }
+    prep_out[i] = prep_in[i] / pq.row_len;
+}
+
+// Payloads (global indices) to indices within their row.
+@compute @workgroup_size(256)
+fn sort_finish(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= pq.n) { return; }
+    prep_out[i] = prep_in[i] % pq.row_len;
+}

@@ -1,0 +1,186 @@
+//! `argsort`: the stable ascending (or descending) order of keys along the
+//! last axis, as u32 indices. A deterministic LSD radix sort
+//! (shaders/sort.wgsl) and the building block of the spatial grids, the
+//! scatter-adds and NMS of the point-cloud ops.
+//!
+//! Pinned: stable (equal keys keep index order, also when descending); f32
+//! order is -inf < ... < -0 < +0 < ... < +inf < NaN (every NaN equal).
+
+use super::kernel::{Params, u32_of};
+use super::testdata::{ints, normal, uints};
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use crate::graph::{Graph, ValueId};
+use crate::tensor::{DType, Data, Tensor, TensorInfo};
+use crate::{Result, shape_err};
+use std::sync::Arc;
+
+const BLOCK: usize = 256;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Argsort {
+    pub descending: bool,
+    /// Only the low `key_bits` bits of u32 keys matter (fewer radix passes); 32 otherwise.
+    pub key_bits: u32,
+}
+
+/// The u32 whose unsigned order is the keys' order (see the pinned rules).
+pub fn sortable_key(bits: u32, dtype: DType, descending: bool) -> u32 {
+    let k = match dtype {
+        DType::I32 => bits ^ 0x8000_0000,
+        DType::F32 => {
+            let b = if bits & 0x7fff_ffff > 0x7f80_0000 { 0x7fc0_0000 } else { bits };
+            if b & 0x8000_0000 != 0 { !b } else { b | 0x8000_0000 }
+        }
+        _ => bits,
+    };
+    if descending { !k } else { k }
+}
+
+impl Argsort {
+    fn bits(&self, dtype: DType) -> u32 {
+        if dtype == DType::U32 && !self.descending { self.key_bits.clamp(1, 32) } else { 32 }
+    }
+}
+
+/// Radix passes over `bits` bits of keys in scratch (keys_a, vals_a), ping-ponging
+/// with (keys_b, vals_b); returns the dispatches and whether the result ended in the b pair.
+/// `first` marks whether the first pass should take payloads as element indices.
+pub fn radix_passes(cx: &EncodeCtx, n: usize, bits: u32, slots: [Slot; 5], first: bool) -> Result<(Vec<Dispatch>, bool)> {
+    let [ka, va, kb, vb, counts] = slots;
+    let n_blocks = n.div_ceil(BLOCK);
+    let groups = cx.grid(n_blocks, 1);
+    let mut v = Vec::new();
+    let mut in_b = false;
+    for pass in 0..bits.div_ceil(8) {
+        let p = Params::new().u32(u32_of(n, "elements")?).u32(8 * pass).u32(n_blocks as u32).u32((first && pass == 0) as u32);
+        let (sk, sv, dk, dv) = if in_b { (kb, vb, ka, va) } else { (ka, va, kb, vb) };
+        v.push(Dispatch::new("sort", "radix_count").params(p.clone()).read(sk).write(counts).groups(groups));
+        v.push(Dispatch::new("sort", "radix_scan").params(p.clone()).write(counts).groups([1, 1, 1]));
+        v.push(Dispatch::new("sort", "radix_scatter").params(p).read(sk).read(sv).read(counts).write(dk).write(dv).groups(groups));
+        in_b = !in_b;
+    }
+    Ok((v, in_b))
+}
+
+/// Scratch of a radix sort of n elements: two key and two payload buffers, the counts.
+pub fn radix_scratch(n: usize) -> Vec<TensorInfo> {
+    let n1 = n.max(1);
+    let mut v = vec![TensorInfo::new(DType::U32, [n1]); 4];
+    v.push(TensorInfo::new(DType::U32, [256 * n1.div_ceil(BLOCK)]));
+    v
+}
+
+impl Op for Argsort {
+    fn name(&self) -> &'static str {
+        "argsort"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("argsort", inputs, 1, 1)?;
+        let k = &inputs[0];
+        if k.dtype == DType::F16 || k.shape.rank() == 0 {
+            return Err(shape_err!("argsort: keys are {k}, expected u32, i32 or f32 with at least one dim"));
+        }
+        u32_of(k.numel(), "elements")?;
+        Ok(vec![TensorInfo::new(DType::U32, k.shape.clone())])
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        radix_scratch(inputs[0].numel())
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let t = inputs[0];
+        let row = *t.dims().last().expect("rank >= 1");
+        let n = t.numel();
+        let mask = if self.bits(t.dtype()) >= 32 { u32::MAX } else { (1u32 << self.bits(t.dtype())) - 1 };
+        let keys: Vec<u32> = (0..n).map(|i| sortable_key(t.bits(i), t.dtype(), self.descending) & mask).collect();
+        let mut out = Vec::with_capacity(n);
+        for r in 0..n / row.max(1) {
+            let mut idx: Vec<u32> = (0..row as u32).collect();
+            idx.sort_by_key(|&i| keys[r * row + i as usize]); // stable
+            out.extend(idx);
+        }
+        Ok(vec![Tensor::new(t.shape().clone(), Data::U32(out))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let k = &cx.inputs[0];
+        let n = k.numel();
+        let row = *k.shape.dims().last().expect("rank >= 1");
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let rows = n / row;
+        let kind = match k.dtype {
+            DType::I32 => 1,
+            DType::F32 => 2,
+            _ => 0,
+        };
+        let prep = |kind: u32| Params::new().u32(n as u32).u32(kind).u32(self.descending as u32).u32(row as u32);
+        let s = |i| Slot::Scratch(i);
+        let mut v = vec![Dispatch::new("sort", "sort_prepare").params(prep(kind)).read(Slot::In(0)).write(s(0)).groups(cx.grid(n, 256))];
+        let (passes, in_b) = radix_passes(cx, n, self.bits(k.dtype), [s(0), s(1), s(2), s(3), s(4)], true)?;
+        v.extend(passes);
+        // Where the sorted (keys, payloads) are now, and the free pair.
+        let (keys, mut vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
+        let (free_keys, free_vals) = if in_b { (s(0), s(1)) } else { (s(2), s(3)) };
+        if rows > 1 {
+            // Then by row, stably, so each row's elements stay in key order:
+            // the row of each payload becomes the key in the free key buffer.
+            let p = Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32);
+            v.push(Dispatch::new("sort", "sort_rekey").params(p).read(vals).write(free_keys).groups(cx.grid(n, 256)));
+            let row_bits = (32 - ((rows - 1) as u32).leading_zeros()).max(1);
+            let slots = [free_keys, vals, keys, free_vals, s(4)];
+            let (passes, ended_in_b) = radix_passes(cx, n, row_bits, slots, false)?;
+            v.extend(passes);
+            vals = if ended_in_b { slots[3] } else { slots[1] };
+        }
+        v.push(Dispatch::new("sort", "sort_finish").params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32)).read(vv).write(Slot::Out(0)).groups(cx.grid(n, 256)));
+        Ok(v)
+    }
+}
+
+impl Graph {
+    /// The stable order of `keys` along the last axis (u32 indices).
+    pub fn argsort(&mut self, keys: ValueId, descending: bool) -> Result<ValueId> {
+        self.apply1(Arc::new(Argsort { descending, key_bits: 32 }), &[keys])
+    }
+}
+
+pub fn specs() -> Vec<OpSpec> {
+    vec![OpSpec {
+        name: "argsort",
+        summary: "stable order of keys along the last axis (radix sort; u32, i32, f32)",
+        inputs: &["keys"],
+        outputs: &["indices"],
+        attrs: &[AttrSpec { name: "descending", doc: "bool = false" }, AttrSpec { name: "key_bits", doc: "integer = 32 (u32 keys: only the low bits count)" }],
+        build: |a: &Attrs| -> Result<OpRef> {
+            let bits = a.usize("key_bits", 32)?;
+            if bits == 0 || bits > 32 {
+                return Err(crate::Error::Attr("argsort: key_bits must be 1..32".into()));
+            }
+            Ok(Arc::new(Argsort { descending: a.bool("descending", false)?, key_bits: bits as u32 }))
+        },
+    }]
+}
+
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    let shapes: [&[usize]; 6] = [&[1], &[7], &[256], &[1000], &[3, 257], &[70_001]];
+    for (k, s) in shapes.iter().enumerate() {
+        for descending in [false, true] {
+            let seed = 1400 + 10 * k as u64;
+            // Few distinct values, so stability is exercised.
+            let cases = [("u32", uints(*s, 50, seed)), ("i32", ints(*s, -20, 20, seed + 1)), ("f32", normal(*s, seed + 2))];
+            for (what, keys) in cases {
+                v.push(Sample {
+                    name: format!("argsort {what} {s:?} descending={descending}"),
+                    op: Arc::new(Argsort { descending, key_bits: 32 }),
+                    inputs: vec![keys],
+                    tol: Tol::EXACT,
+                });
+            }
+        }
+    }
+    let special = Tensor::from_f32([8], vec![0.0, -0.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1.0, -f32::NAN, -1.0]).expect("8");
+    v.push(Sample { name: "argsort f32 specials".into(), op: Arc::new(Argsort { descending: false, key_bits: 32 }), inputs: vec![special], tol: Tol::EXACT });
+    v.push(Sample { name: "argsort u32 12-bit keys".into(), op: Arc::new(Argsort { descending: false, key_bits: 12 }), inputs: vec![uints([5000], 4096, 1490)], tol: Tol::EXACT });
+    v
+}

@@ -132,7 +132,7 @@ impl Op for Argsort {
             v.extend(passes);
             vals = if ended_in_b { slots[3] } else { slots[1] };
         }
-        v.push(Dispatch::new("sort", "sort_finish").params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32)).read(vv).write(Slot::Out(0)).groups(cx.grid(n, 256)));
+        v.push(Dispatch::new("sort", "sort_finish").params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32)).read(vals).write(Slot::Out(0)).groups(cx.grid(n, 256)));
         Ok(v)
     }
 }

@@ -12,8 +12,8 @@ struct Params {
     k_count: u32,
     n: u32,          // elements of the output
     signed_idx: u32, // 1 when indices are i32
-    _pad0: u32,
-    _pad1: u32,
+    k0: u32,         // scatter: this dispatch's indices k0..k1 (llvmpipe's loop
+    k1: u32,         // budget, see kernel.rs LOOP_BUDGET); later chunks add to the output
 }
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> data: array<u32>;
@@ -75,8 +75,8 @@ fn scatter_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     let inner = o % p.inner;
     let j = (o / p.inner) % p.len;
     let outer = o / (p.inner * p.len);
-    var v = data[o];
-    for (var k = 0u; k < p.k_count; k = k + 1u) {
+    var v = select(scatter_out[o], data[o], p.k0 == 0u);
+    for (var k = p.k0; k < p.k1; k = k + 1u) {
         if (resolve(k) == j) {
             let u = updates[(outer * p.k_count + k) * p.inner + inner];
             if (ADD == 1u) {
@@ -98,8 +98,8 @@ fn scatter_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
 fn scatter_winners(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let j = linear_index(gid, nwg, WG);
     if (j >= p.len) { return; }
-    var w = 0u;
-    for (var k = 0u; k < p.k_count; k = k + 1u) {
+    var w = select(sw_winners[j], 0u, p.k0 == 0u);
+    for (var k = p.k0; k < p.k1; k = k + 1u) {
         w = select(w, k + 1u, resolve_raw(sw_idx[k]) == j);
     }
     sw_winners[j] = w;

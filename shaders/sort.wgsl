@@ -153,3 +153,33 @@ fn sort_finish(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     if (i >= pq.n) { return; }
     prep_out[i] = prep_in[i] % pq.row_len;
 }
+
+// ---- segments of sorted keys: start[k] .. end[k] are the sorted positions holding key k ----
+struct SegParams {
+    n: u32,        // sorted elements
+    n_keys: u32,   // keys 0..n_keys (larger keys have no segment)
+    _p0: u32,
+    _p1: u32,
+}
+@group(0) @binding(0) var<uniform> sg: SegParams;
+@group(0) @binding(1) var<storage, read> seg_keys: array<u32>;
+@group(0) @binding(2) var<storage, read_write> seg_start: array<u32>;
+@group(0) @binding(3) var<storage, read_write> seg_end: array<u32>;
+@group(0) @binding(1) var<storage, read_write> seg_clear: array<u32>;
+
+// Empty segments: start = end = 0 (cleared first, both arrays in one buffer pair).
+@compute @workgroup_size(256)
+fn segments_clear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i < arrayLength(&seg_clear)) { seg_clear[i] = 0u; }
+}
+
+@compute @workgroup_size(256)
+fn segments_mark(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= sg.n) { return; }
+    let k = seg_keys[i];
+    if (k >= sg.n_keys) { return; }
+    if ((i == 0u) || (seg_keys[max(i, 1u) - 1u] != k)) { seg_start[k] = i; }
+    if ((i + 1u == sg.n) || (seg_keys[min(i + 1u, sg.n - 1u)] != k)) { seg_end[k] = i + 1u; }
+}

@@ -12,7 +12,7 @@
 //! The scatter kernel visits every index for every output element (cost
 //! outputs x indices): deterministic without float atomics.
 
-use super::kernel::{Params, u32_of};
+use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::reduce::split_axis;
 use super::testdata::{ints, normal, uints};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
@@ -20,6 +20,12 @@ use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo};
 use crate::{Error, Result, shape_err};
 use std::sync::Arc;
+
+/// The index ranges of the dispatch chunks of a kernel that loops over all
+/// `k` indices (at least one, possibly empty, range).
+fn index_chunks(k: usize) -> impl Iterator<Item = (usize, usize)> {
+    (0..k.div_ceil(LOOP_BUDGET).max(1)).map(move |c| (c * LOOP_BUDGET, ((c + 1) * LOOP_BUDGET).min(k)))
+}
 
 fn check_indices(op: &str, idx: &TensorInfo) -> Result<()> {
     if !matches!(idx.dtype, DType::U32 | DType::I32) {
@@ -194,19 +200,22 @@ impl Op for Scatter {
             .u32(u32_of(inner.max(1), "inner")?)
             .u32(u32_of(k, "indices")?)
             .u32(u32_of(n, "elements")?)
-            .u32((cx.inputs[1].dtype == DType::I32) as u32)
-            .align4();
-        Ok(vec![
-            Dispatch::new("gather", "scatter_main")
-                .constant("ADD", if self.add { 1.0 } else { 0.0 })
-                .constant("DT", dt)
-                .params(params)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .read(Slot::In(2))
-                .write(Slot::Out(0))
-                .groups(cx.grid(n, 256)),
-        ])
+            .u32((cx.inputs[1].dtype == DType::I32) as u32);
+        // Chunks of indices, one dispatch each (llvmpipe's loop budget); later chunks add to the output.
+        index_chunks(k)
+            .map(|(k0, k1)| {
+                Dispatch::new("gather", "scatter_main")
+                    .constant("ADD", if self.add { 1.0 } else { 0.0 })
+                    .constant("DT", dt)
+                    .params(params.clone().u32(k0 as u32).u32(k1 as u32))
+                    .read(Slot::In(0))
+                    .read(Slot::In(1))
+                    .read(Slot::In(2))
+                    .write(Slot::Out(0))
+                    .groups(cx.grid(n, 256))
+            })
+            .map(Ok)
+            .collect()
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None, None]) };
@@ -309,8 +318,13 @@ impl Op for ScatterBackward {
                 .align4())
         };
         let (nd, nu) = (cx.outputs[0].numel(), cx.outputs[1].numel());
-        Ok(vec![
-            Dispatch::new("gather", "scatter_winners").params(base(len)?).read(Slot::In(0)).write(Slot::Scratch(0)).groups(cx.grid(len, 256)),
+        let mut v = Vec::new();
+        for (k0, k1) in index_chunks(k) {
+            let mut p = base(len)?;
+            p.0[6..8].copy_from_slice(&[k0 as u32, k1 as u32]);
+            v.push(Dispatch::new("gather", "scatter_winners").params(p).read(Slot::In(0)).write(Slot::Scratch(0)).groups(cx.grid(len, 256)));
+        }
+        v.extend([
             Dispatch::new("gather", "scatter_backward_data")
                 .params(base(nd)?)
                 .read(Slot::Scratch(0))
@@ -324,7 +338,8 @@ impl Op for ScatterBackward {
                 .read(Slot::In(1))
                 .write(Slot::Out(1))
                 .groups(cx.grid(nu, 256)),
-        ])
+        ]);
+        Ok(v)
     }
 }
 
@@ -449,6 +464,17 @@ pub fn specs() -> Vec<OpSpec> {
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
+    // More indices than one dispatch's loop budget: the scatter runs in chunks.
+    let many = uints([120_000], 50, 690);
+    for add in [false, true] {
+        v.push(Sample {
+            name: format!("scatter add={add} 120000 indices (chunked)"),
+            op: Arc::new(Scatter { axis: 0, add }),
+            inputs: vec![normal([50, 2], 691), many.clone(), normal([120_000, 2], 692)],
+            tol: Tol::new(1e-4, 1e-5),
+        });
+    }
+    v.push(Sample { name: "scatter_backward 120000 indices (chunked)".into(), op: Arc::new(ScatterBackward { axis: 0 }), inputs: vec![many, normal([50, 2], 693), normal([120_000, 2], 694)], tol: Tol::EXACT });
     let gathers: [(&[usize], i64, &[usize]); 6] =
         [(&[10], 0, &[4]), (&[5, 7], 1, &[3, 2]), (&[5, 7], 0, &[9]), (&[3, 4, 5], 1, &[1]), (&[6, 3], 0, &[0]), (&[2, 300], -1, &[1000])];
     for (k, (shape, axis, ishape)) in gathers.iter().enumerate() {

@@ -11,6 +11,13 @@ pub const PARAMS_BYTES: usize = 256;
 /// Most dims a kernel's uniforms carry (two vec4<u32>).
 pub const MAX_RANK: usize = 8;
 
+/// Loop iterations one invocation may run per dispatch. llvmpipe (Mesa's
+/// gallivm) ends every loop of an invocation once 65535 iterations have run
+/// in total, shared by all its loops, and says nothing: results are silently
+/// cut short. Kernels whose loops grow with the data split the work into
+/// dispatch chunks of at most this many iterations, or refuse sizes beyond it.
+pub const LOOP_BUDGET: usize = 50_000;
+
 /// Which buffer a binding refers to, relative to the node.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Slot {

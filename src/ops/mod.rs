@@ -16,8 +16,10 @@ pub mod half;
 pub mod layout;
 pub mod linear;
 pub mod matmul;
+pub mod neighbors;
 pub mod norm;
 pub mod optim;
+pub mod points;
 pub mod pool;
 pub mod random;
 pub mod reduce;
@@ -136,6 +138,8 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(resample::specs());
     v.extend(linear::specs());
     v.extend(sort::specs());
+    v.extend(points::specs());
+    v.extend(neighbors::specs());
     v
 }
 
@@ -187,6 +191,8 @@ pub fn samples() -> Vec<Sample> {
     v.extend(resample::samples());
     v.extend(linear::samples());
     v.extend(sort::samples());
+    v.extend(points::samples());
+    v.extend(neighbors::samples());
     v
 }
 

@@ -6,7 +6,7 @@
 //! over an empty axis give 0 and NaN; max/min/arg* over an empty axis are refused.
 //! GPU sums are Kahan-compensated in f32 (the reference sums in f64).
 
-use super::kernel::{Params, u32_of};
+use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::testdata::{extremes, normal, uniform};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
@@ -46,6 +46,9 @@ pub struct Reduce {
     pub axis: i64,
     pub keepdims: bool,
 }
+
+/// Lanes of a reduce_tree workgroup (WG_TREE in shaders/reduce.wgsl).
+const REDUCE_TREE_LANES: usize = 64;
 
 /// [outer, len, inner] view of a reduction over `axis`.
 pub fn split_axis(shape: &Shape, axis: usize) -> (usize, usize, usize) {
@@ -135,8 +138,13 @@ impl Op for Reduce {
             .u32(u32_of(inner.max(1), "inner")?)
             .u32(u32_of(n_out, "outputs")?);
         u32_of(cx.inputs[0].numel(), "elements")?;
-        // Few outputs over a long axis: a workgroup each, so the axis is split over 64 lanes.
-        let tree = n_out < 2048 && len >= 256;
+        // Few outputs over a long axis: a workgroup each, so the axis is split
+        // over the lanes; also for any axis too long for one invocation's loop
+        // budget (kernel.rs LOOP_BUDGET).
+        if len.div_ceil(REDUCE_TREE_LANES) > LOOP_BUDGET {
+            return Err(shape_err!("{}: axis length {len} exceeds {} (the kernels' loop budget); reduce in two steps", self.op.name(), REDUCE_TREE_LANES * LOOP_BUDGET));
+        }
+        let tree = (n_out < 2048 && len >= 256) || len > LOOP_BUDGET;
         let (entry, groups) = if tree { ("reduce_tree", cx.grid(n_out, 1)) } else { ("reduce_rows", cx.grid(n_out, 256)) };
         Ok(vec![
             Dispatch::new("reduce", entry)

@@ -3,7 +3,7 @@
 //! Pinned: computed as exp(x - max) / sum and (x - max) - log(sum); a row with
 //! a NaN, or with every element -inf, is all NaN (torch gives NaN too).
 
-use super::kernel::{Params, u32_of};
+use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::reduce::split_axis;
 use super::testdata::{extremes, normal, uniform};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
@@ -61,6 +61,7 @@ impl Op for Softmax {
         let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
         let rows = outer * inner;
         u32_of(cx.inputs[0].numel(), "elements")?;
+        check_row_len(self.name(), len)?;
         Ok(vec![
             Dispatch::new("softmax", "softmax_rows")
                 .constant("LOG", if self.log { 1.0 } else { 0.0 })
@@ -77,6 +78,15 @@ impl Op for Softmax {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         Ok(vec![Some(g.apply1(Arc::new(SoftmaxBackward { axis: self.axis, log: self.log }), &[outputs[0], dy])?)])
     }
+}
+
+/// One invocation walks its row three times: rows must fit the loop budget.
+fn check_row_len(op: &str, len: usize) -> Result<()> {
+    let max = LOOP_BUDGET / 3;
+    if len > max {
+        return Err(shape_err!("{op}: rows of {len} exceed the GPU kernel's {max} (the loop budget of kernel.rs); split the axis"));
+    }
+    Ok(())
 }
 
 /// The backward of softmax / log_softmax from the forward's output y and dy.
@@ -119,6 +129,7 @@ impl Op for SoftmaxBackward {
         let axis = cx.inputs[0].shape.axis(self.axis, "softmax_backward")?;
         let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
         let rows = outer * inner;
+        check_row_len("softmax_backward", len)?;
         Ok(vec![
             Dispatch::new("softmax", "softmax_backward_rows")
                 .constant("LOG", if self.log { 1.0 } else { 0.0 })

@@ -70,6 +70,43 @@ pub fn radix_scratch(n: usize) -> Vec<TensorInfo> {
     v
 }
 
+/// Sorts `n` u32 keys in `keys_slot` (values below `n_keys`; larger ones have
+/// no segment) and finds each key's segment of sorted positions. Scratch
+/// from `base`: the radix buffers (`radix_scratch(n)`), then seg_start and
+/// seg_end (`n_keys` each). Returns the dispatches and the slot of the sorted
+/// payloads (original positions).
+pub fn sort_segments(cx: &EncodeCtx, n: usize, n_keys: usize, keys_slot: Slot, base: usize) -> Result<(Vec<Dispatch>, Slot)> {
+    let s = |i: usize| Slot::Scratch(base + i);
+    let bits = (32 - (n_keys as u32).leading_zeros()).max(1);
+    let mut v = Vec::new();
+    // The radix passes read their keys from scratch 0: copy them there (payloads start as indices).
+    v.push(
+        Dispatch::new("sort", "sort_prepare")
+            .params(Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(1))
+            .read(keys_slot)
+            .write(s(0))
+            .groups(cx.grid(n, 256)),
+    );
+    let (passes, in_b) = radix_passes(cx, n, bits, [s(0), s(1), s(2), s(3), s(4)], true)?;
+    v.extend(passes);
+    let (keys, vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
+    let (start, end) = (s(5), s(6));
+    let clear = Params::new().u32(0).u32(0).u32(0).u32(0);
+    v.push(Dispatch::new("sort", "segments_clear").params(clear.clone()).write(start).groups(cx.grid(n_keys, 256)));
+    v.push(Dispatch::new("sort", "segments_clear").params(clear).write(end).groups(cx.grid(n_keys, 256)));
+    let sp = Params::new().u32(n as u32).u32(u32_of(n_keys, "keys")?).u32(0).u32(0);
+    v.push(Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(cx.grid(n, 256)));
+    Ok((v, vals))
+}
+
+/// Scratch of `sort_segments`.
+pub fn segments_scratch(n: usize, n_keys: usize) -> Vec<TensorInfo> {
+    let mut v = radix_scratch(n);
+    v.push(TensorInfo::new(DType::U32, [n_keys.max(1)]));
+    v.push(TensorInfo::new(DType::U32, [n_keys.max(1)]));
+    v
+}
+
 impl Op for Argsort {
     fn name(&self) -> &'static str {
         "argsort"
@@ -103,38 +140,54 @@ impl Op for Argsort {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let k = &cx.inputs[0];
         let n = k.numel();
-        let row = *k.shape.dims().last().expect("rank >= 1");
         if n == 0 {
             return Ok(Vec::new());
         }
-        let rows = n / row;
+        let row = *k.shape.dims().last().expect("rank >= 1");
         let kind = match k.dtype {
-            DType::I32 => 1,
-            DType::F32 => 2,
-            _ => 0,
+            DType::I32 => KeyKind::I32,
+            DType::F32 => KeyKind::F32,
+            _ => KeyKind::U32,
         };
-        let prep = |kind: u32| Params::new().u32(n as u32).u32(kind).u32(self.descending as u32).u32(row as u32);
-        let s = |i| Slot::Scratch(i);
-        let mut v = vec![Dispatch::new("sort", "sort_prepare").params(prep(kind)).read(Slot::In(0)).write(s(0)).groups(cx.grid(n, 256))];
-        let (passes, in_b) = radix_passes(cx, n, self.bits(k.dtype), [s(0), s(1), s(2), s(3), s(4)], true)?;
-        v.extend(passes);
-        // Where the sorted (keys, payloads) are now, and the free pair.
-        let (keys, mut vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
-        let (free_keys, free_vals) = if in_b { (s(0), s(1)) } else { (s(2), s(3)) };
-        if rows > 1 {
-            // Then by row, stably, so each row's elements stay in key order:
-            // the row of each payload becomes the key in the free key buffer.
-            let p = Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32);
-            v.push(Dispatch::new("sort", "sort_rekey").params(p).read(vals).write(free_keys).groups(cx.grid(n, 256)));
-            let row_bits = (32 - ((rows - 1) as u32).leading_zeros()).max(1);
-            let slots = [free_keys, vals, keys, free_vals, s(4)];
-            let (passes, ended_in_b) = radix_passes(cx, n, row_bits, slots, false)?;
-            v.extend(passes);
-            vals = if ended_in_b { slots[3] } else { slots[1] };
-        }
-        v.push(Dispatch::new("sort", "sort_finish").params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32)).read(vals).write(Slot::Out(0)).groups(cx.grid(n, 256)));
-        Ok(v)
+        sort_rows(cx, n, row, kind, self.descending, self.bits(k.dtype), Slot::In(0), 0, Slot::Out(0))
     }
+}
+
+/// How `sort_rows` reads its keys.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KeyKind {
+    U32 = 0,
+    I32 = 1,
+    F32 = 2,
+}
+
+/// The dispatches of a stable argsort of `n` keys (rows of `row`) from
+/// `keys` into `out` (indices within each row), with `radix_scratch(n)` at
+/// scratch `base`.
+#[allow(clippy::too_many_arguments)]
+pub fn sort_rows(cx: &EncodeCtx, n: usize, row: usize, kind: KeyKind, descending: bool, bits: u32, keys: Slot, base: usize, out: Slot) -> Result<Vec<Dispatch>> {
+    let rows = n / row.max(1);
+    let prep = Params::new().u32(u32_of(n, "elements")?).u32(kind as u32).u32(descending as u32).u32(u32_of(row, "row")?);
+    let s = |i| Slot::Scratch(base + i);
+    let mut v = vec![Dispatch::new("sort", "sort_prepare").params(prep).read(keys).write(s(0)).groups(cx.grid(n, 256))];
+    let (passes, in_b) = radix_passes(cx, n, bits, [s(0), s(1), s(2), s(3), s(4)], true)?;
+    v.extend(passes);
+    // Where the sorted (keys, payloads) are now, and the free pair.
+    let (sorted_keys, mut vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
+    let (free_keys, free_vals) = if in_b { (s(0), s(1)) } else { (s(2), s(3)) };
+    if rows > 1 {
+        // Then by row, stably, so each row's elements stay in key order:
+        // the row of each payload becomes the key in the free key buffer.
+        let p = Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32);
+        v.push(Dispatch::new("sort", "sort_rekey").params(p).read(vals).write(free_keys).groups(cx.grid(n, 256)));
+        let row_bits = (32 - ((rows - 1) as u32).leading_zeros()).max(1);
+        let slots = [free_keys, vals, sorted_keys, free_vals, s(4)];
+        let (passes, ended_in_b) = radix_passes(cx, n, row_bits, slots, false)?;
+        v.extend(passes);
+        vals = if ended_in_b { slots[3] } else { slots[1] };
+    }
+    v.push(Dispatch::new("sort", "sort_finish").params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32)).read(vals).write(out).groups(cx.grid(n, 256)));
+    Ok(v)
 }
 
 impl Graph {

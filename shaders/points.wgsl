@@ -1,0 +1,336 @@
+// Point-cloud operators (PointNet++ family): farthest point sampling, brute
+// force kNN and ball query, grouping, three-nearest interpolation, random
+// sampling without replacement. The spatial-grid kNN / ball query for large
+// clouds live in spatial_grid.wgsl.
+//
+// Distances are squared Euclidean, computed as ((dx dx) one + (dy dy) one) +
+// (dz dz) one with `one` a runtime 1.0, so no compiler fusion can make the
+// GPU's distances differ from the CPU reference's: index results are exact.
+//!include common
+//!include philox
+//!include topk
+
+struct Params {
+    b: u32,          // batch
+    n: u32,          // points per cloud
+    m: u32,          // queries (or samples) per cloud
+    k: u32,          // neighbours / samples per query
+    radius2: f32,
+    one: f32,
+    has_count: u32,  // 1: count[b] valid points per cloud
+    c: u32,          // feature channels
+    seed_lo: u32,
+    seed_hi: u32,
+    stream: u32,
+    j0: u32,         // this dispatch's chunk: points j0..j1 (kNN, ball query) or FPS steps
+    j1: u32,
+    first: u32,      // 1 on the first chunk
+    _p0: u32,
+    _p1: u32,
+}
+@group(0) @binding(0) var<uniform> p: Params;
+
+// Every loop here is bounded per dispatch: llvmpipe ends all loops of an
+// invocation once 65535 iterations have run in total (gallivm's loop
+// limiter), silently. Long scans are split into chunks, one dispatch each,
+// carrying their state in the output buffers.
+
+fn d2(a: vec3<f32>, b: vec3<f32>) -> f32 {
+    let d = a - b;
+    return ((d.x * d.x) * p.one + (d.y * d.y) * p.one) + (d.z * d.z) * p.one;
+}
+
+@group(0) @binding(1) var<storage, read> pts: array<f32>;
+@group(0) @binding(2) var<storage, read> count: array<u32>;
+
+// The kNN ranking distance: NaN ranks as +inf (then by index).
+fn rank_d2(a: vec3<f32>, b: vec3<f32>) -> f32 {
+    let d = d2(a, b);
+    return select(d, bitcast<f32>(0x7f800000u), is_nan(d));
+}
+
+fn point(b: u32, i: u32) -> vec3<f32> {
+    let at = (b * p.n + i) * 3u;
+    return vec3<f32>(pts[at], pts[at + 1u], pts[at + 2u]);
+}
+
+fn valid_count(b: u32) -> u32 {
+    return select(p.n, min(count[b], p.n), p.has_count == 1u);
+}
+
+// ---- farthest point sampling: one workgroup per cloud, steps j0..j1 per dispatch ----
+@group(0) @binding(3) var<storage, read_write> fps_dist: array<f32>;
+@group(0) @binding(4) var<storage, read_write> fps_out: array<u32>;
+var<workgroup> red_d: array<f32, 256>;
+var<workgroup> red_i: array<u32, 256>;
+
+// Start at index 0; each step takes the point farthest from the chosen set
+// (ties: lowest index); slots beyond the valid count repeat index 0. The
+// chosen set's distances persist in fps_dist between dispatches; the last
+// dispatch (j1 == m) fills the slots beyond the valid count.
+@compute @workgroup_size(256)
+fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let b = wid.x;
+    let t = lid.x;
+    let nv = valid_count(b);
+    if (p.first == 1u) {
+        for (var j = t; j < nv; j = j + 256u) {
+            fps_dist[b * p.n + j] = bitcast<f32>(0x7f800000u);
+        }
+        if (t == 0u) { fps_out[b * p.m] = 0u; }
+    }
+    // The last chosen point: from the previous dispatch, or index 0.
+    var sel = select(fps_out[b * p.m + max(p.j0, 1u) - 1u], 0u, p.first == 1u);
+    let steps = min(p.j1, nv);
+    for (var s = max(p.j0, 1u); s < steps; s = s + 1u) {
+        let q = point(b, sel);
+        var best = -1.0;
+        var best_i = 0u;
+        for (var j = t; j < nv; j = j + 256u) {
+            let d = min(fps_dist[b * p.n + j], d2(point(b, j), q));
+            fps_dist[b * p.n + j] = d;
+            // Strict: a lane visits its points in index order, so ties keep the lowest.
+            let better = d > best;
+            best = select(best, d, better);
+            best_i = select(best_i, j, better);
+        }
+        red_d[t] = best;
+        red_i[t] = best_i;
+        workgroupBarrier();
+        for (var w = 128u; w > 0u; w = w / 2u) {
+            if (t < w) {
+                let od = red_d[t + w];
+                let oi = red_i[t + w];
+                if ((od > red_d[t]) | ((od == red_d[t]) & (oi < red_i[t]))) {
+                    red_d[t] = od;
+                    red_i[t] = oi;
+                }
+            }
+            workgroupBarrier();
+        }
+        sel = red_i[0];
+        if (t == 0u) { fps_out[b * p.m + s] = sel; }
+        workgroupBarrier();
+    }
+    if (p.j1 == p.m) {
+        for (var s = max(nv, 1u) + t; s < p.m; s = s + 256u) {
+            fps_out[b * p.m + s] = 0u;
+        }
+    }
+}
+
+// ---- kNN, brute force: one invocation per query ----
+@group(0) @binding(3) var<storage, read> queries: array<f32>;
+@group(0) @binding(4) var<storage, read_write> knn_idx: array<u32>;
+@group(0) @binding(5) var<storage, read_write> knn_d2: array<f32>;
+
+fn query(b: u32, i: u32) -> vec3<f32> {
+    let at = (b * p.m + i) * 3u;
+    return vec3<f32>(queries[at], queries[at + 1u], queries[at + 2u]);
+}
+
+// Writes the sorted list, repeating the last neighbour into unfilled slots;
+// an empty cloud gives index 0 and distance +inf in every slot.
+fn knn_store(o: u32) {
+    let found = top_n;
+    let last = max(found, 1u) - 1u;
+    for (var s = 0u; s < p.k; s = s + 1u) {
+        let src_slot = min(s, last);
+        knn_idx[o * p.k + s] = select(0u, top_i[src_slot], found > 0u);
+        knn_d2[o * p.k + s] = select(bitcast<f32>(0x7f800000u), top_d[src_slot], found > 0u);
+    }
+}
+
+// The list of an earlier chunk: its length is where the first repeat starts
+// (neighbours are distinct points; repeats are the filler).
+fn knn_load(o: u32) {
+    top_n = p.k;
+    for (var s = 0u; s < p.k; s = s + 1u) {
+        top_i[s] = knn_idx[o * p.k + s];
+        top_d[s] = knn_d2[o * p.k + s];
+        if ((s > 0u) & (top_n == p.k)) {
+            if (top_i[s] == top_i[s - 1u]) { top_n = s; }
+        }
+    }
+}
+
+@compute @workgroup_size(64)
+fn knn_brute(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 64u);
+    if (o >= p.b * p.m) { return; }
+    let b = o / p.m;
+    let q = query(b, o % p.m);
+    let nv = valid_count(b);
+    top_n = 0u;
+    if (p.first == 0u) { knn_load(o); }
+    for (var j = p.j0; j < min(p.j1, nv); j = j + 1u) {
+        topk_insert(rank_d2(point(b, j), q), j, p.k);
+    }
+    knn_store(o);
+}
+
+// ---- ball query, brute force: the first k points (index order) with d2 < r2 ----
+@group(0) @binding(4) var<storage, read_write> bq_idx: array<u32>;
+@group(0) @binding(5) var<storage, read_write> bq_count: array<u32>;
+
+// Unfilled slots repeat the first hit; no hit: all slots 0, count 0. Earlier
+// chunks left their hits in bq_idx and their number in bq_count.
+@compute @workgroup_size(64)
+fn ball_query_brute(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 64u);
+    if (o >= p.b * p.m) { return; }
+    let b = o / p.m;
+    let q = query(b, o % p.m);
+    let nv = valid_count(b);
+    var found = select(bq_count[o], 0u, p.first == 1u);
+    for (var j = p.j0; (j < min(p.j1, nv)) & (found < p.k); j = j + 1u) {
+        if (d2(point(b, j), q) < p.radius2) {
+            bq_idx[o * p.k + found] = j;
+            found = found + 1u;
+        }
+    }
+    let first_hit = bq_idx[o * p.k];
+    for (var s = found; s < p.k; s = s + 1u) {
+        bq_idx[o * p.k + s] = select(first_hit, 0u, found == 0u);
+    }
+    bq_count[o] = found;
+}
+
+// ---- group_points: grouped[b, c, m, j] = features[b, c, idx[b, m, j]] (0 when idx >= n) ----
+@group(0) @binding(1) var<storage, read> g_feat: array<f32>;
+@group(0) @binding(2) var<storage, read> g_idx: array<u32>;
+@group(0) @binding(3) var<storage, read_write> g_out: array<f32>;
+
+@compute @workgroup_size(256)
+fn group_points(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 256u);
+    let mk = p.m * p.k;
+    if (o >= p.b * p.c * mk) { return; }
+    let b = o / (p.c * mk);
+    let bc = o / mk;
+    let slot = o % mk;
+    let i = g_idx[b * mk + slot];
+    g_out[o] = select(0.0, g_feat[bc * p.n + min(i, p.n - 1u)], i < p.n);
+}
+
+// ---- three_interpolate: out[b, c, m] = sum_j w[b, m, j] features[b, c, idx[b, m, j]] ----
+@group(0) @binding(3) var<storage, read> ti_w: array<f32>;
+
+@compute @workgroup_size(256)
+fn three_interpolate(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 256u);
+    if (o >= p.b * p.c * p.m) { return; }
+    let b = o / (p.c * p.m);
+    let bc = o / p.m;
+    let m = o % p.m;
+    var acc = 0.0;
+    for (var j = 0u; j < 3u; j = j + 1u) {
+        let s = (b * p.m + m) * 3u + j;
+        let i = g_idx[s];
+        let f = select(0.0, g_feat[bc * p.n + min(i, p.n - 1u)], i < p.n);
+        acc = acc + (ti_w[s] * f) * p.one;
+    }
+    ti_out[o] = acc;
+}
+@group(0) @binding(4) var<storage, read_write> ti_out: array<f32>;
+
+// ---- backward of both: a CSR of the index slots sorted by target point ----
+// seg_start/seg_end[b * n + i] delimit the sorted slots that read point i;
+// the slots hold flat positions (b * m + m_i) * k + j in increasing order, so
+// each sum runs in index order: deterministic, no float atomics. Dispatch
+// chunks take segment positions j0..j1 (the loop budget) and add to the sum
+// of the chunks before.
+@group(0) @binding(1) var<storage, read> bw_dy: array<f32>;
+@group(0) @binding(2) var<storage, read> bw_slots: array<u32>;
+@group(0) @binding(3) var<storage, read> bw_start: array<u32>;
+@group(0) @binding(4) var<storage, read> bw_end: array<u32>;
+@group(0) @binding(5) var<storage, read> bw_w: array<f32>;
+@group(0) @binding(6) var<storage, read_write> bw_out: array<f32>;
+@group(0) @binding(5) var<storage, read_write> bw_group_out: array<f32>;
+
+// d features [b, c, i] = sum over slots s reading i of dy[b, c, s] (group_points).
+@compute @workgroup_size(256)
+fn group_points_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 256u);
+    if (o >= p.b * p.c * p.n) { return; }
+    let b = o / (p.c * p.n);
+    let c = (o / p.n) % p.c;
+    let key = b * p.n + o % p.n;
+    let mk = p.m * p.k;
+    var acc = select(bw_group_out[o], 0.0, p.first == 1u);
+    let end = min(bw_end[key], bw_start[key] + p.j1);
+    for (var s = bw_start[key] + p.j0; s < end; s = s + 1u) {
+        let slot = bw_slots[s] - b * mk;
+        acc = acc + bw_dy[(b * p.c + c) * mk + slot];
+    }
+    bw_group_out[o] = acc;
+}
+
+// d features [b, c, i] = sum over slots (m, j) reading i of w[b, m, j] dy[b, c, m] (three_interpolate).
+@compute @workgroup_size(256)
+fn three_interpolate_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 256u);
+    if (o >= p.b * p.c * p.n) { return; }
+    let b = o / (p.c * p.n);
+    let c = (o / p.n) % p.c;
+    let key = b * p.n + o % p.n;
+    var acc = select(bw_out[o], 0.0, p.first == 1u);
+    let end = min(bw_end[key], bw_start[key] + p.j1);
+    for (var s = bw_start[key] + p.j0; s < end; s = s + 1u) {
+        let slot = bw_slots[s];
+        let m = (slot / 3u) % p.m;
+        acc = acc + (bw_w[slot] * bw_dy[(b * p.c + c) * p.m + m]) * p.one;
+    }
+    bw_out[o] = acc;
+}
+
+// Keys of the CSR: slot s of cloud b reading point i gets key b * n + i;
+// out-of-range indices get b_total * n (no segment).
+@group(0) @binding(1) var<storage, read> key_idx: array<u32>;
+@group(0) @binding(2) var<storage, read_write> key_out: array<u32>;
+
+@compute @workgroup_size(256)
+fn slot_keys(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = linear_index(gid, nwg, 256u);
+    let mk = p.m * p.k;
+    if (s >= p.b * mk) { return; }
+    let i = key_idx[s];
+    key_out[s] = select(p.b * p.n, (s / mk) * p.n + i, i < p.n);
+}
+
+// ---- random_sample: sort Philox keys per cloud, keep the first m ----
+@group(0) @binding(1) var<storage, read> rs_count: array<u32>;
+@group(0) @binding(2) var<storage, read_write> rs_keys: array<u32>;
+
+fn rs_valid(b: u32) -> u32 {
+    return select(p.n, min(rs_count[b], p.n), p.has_count == 1u);
+}
+
+// Key of point i of cloud b: Philox word b * n + i (the layout of src/rng.rs);
+// points beyond the valid count get 0xffffffff and, the sort being stable
+// and their indices larger, come after every valid point.
+@compute @workgroup_size(256)
+fn random_keys(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = linear_index(gid, nwg, 256u);
+    if (e >= p.b * p.n) { return; }
+    let b = e / p.n;
+    let w = philox4x32_10(vec4<u32>(e / 4u, p.stream, 0u, 0u), vec2<u32>(p.seed_lo, p.seed_hi));
+    rs_keys[e] = select(0xffffffffu, w[e % 4u], e % p.n < rs_valid(b));
+}
+
+@group(0) @binding(2) var<storage, read> rs_sorted: array<u32>;
+@group(0) @binding(3) var<storage, read_write> rs_out: array<u32>;
+
+// out[b, s] = the s-th point of the shuffled cloud; slots beyond the valid
+// count repeat the first sample; an empty cloud gives 0.
+@compute @workgroup_size(256)
+fn random_finish(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 256u);
+    if (o >= p.b * p.m) { return; }
+    let b = o / p.m;
+    let s = o % p.m;
+    let nv = rs_valid(b);
+    let first = rs_sorted[b * p.n];
+    let pick = rs_sorted[b * p.n + min(s, p.n - 1u)];
+    rs_out[o] = select(select(first, pick, s < nv), 0u, nv == 0u);
+}

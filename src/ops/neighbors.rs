@@ -1,0 +1,457 @@
+//! Neighbour search in point clouds: `knn`, `ball_query`, `three_nn`.
+//! Kernels: shaders/points.wgsl (brute force) and shaders/spatial_grid.wgsl
+//! (a uniform grid per cloud, points sorted by cell, for large clouds).
+//!
+//! Shapes: queries [B, M, 3], points [B, N, 3], optional count u32 [B] (the
+//! valid points of each padded cloud). Distances are squared Euclidean,
+//! ((dx dx + dy dy) + dz dz) in f32, bit-identical on CPU and GPU.
+//!
+//! Pinned:
+//! - kNN: neighbours ascending by (d2, index), the query itself included when
+//!   it is in the cloud; a NaN distance ranks as +inf; when k exceeds the
+//!   valid count the slots repeat the last neighbour; an empty cloud gives
+//!   index 0 and d2 = +inf in every slot. three_nn is kNN with k = 3.
+//! - Ball query: inside means d2 < r2 (strict); the first k hits in index
+//!   order; unfilled slots repeat the first hit; no hit -> all slots 0 and
+//!   count 0; count = min(hits, k).
+//! - The grid changes the cost, never the result: `algorithm=grid` and
+//!   `algorithm=brute` agree exactly.
+
+use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::points::PointParams;
+use super::sort::{segments_scratch, sort_segments};
+use super::testdata::{normal, uniform};
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use crate::graph::{Graph, ValueId};
+use crate::tensor::{DType, Tensor, TensorInfo};
+use crate::{Error, Result, shape_err};
+use std::sync::Arc;
+
+/// The most neighbours per query the kernels keep (their private lists).
+pub const KMAX: usize = 64;
+
+/// Clouds at least this large use the grid under `algorithm=auto`.
+pub const GRID_MIN_POINTS: usize = 2048;
+
+/// How neighbours are searched; the results are identical.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Search {
+    Auto,
+    Brute,
+    Grid,
+}
+
+impl Search {
+    pub fn parse(s: &str) -> Result<Search> {
+        match s {
+            "auto" => Ok(Search::Auto),
+            "brute" => Ok(Search::Brute),
+            "grid" => Ok(Search::Grid),
+            _ => Err(Error::Attr(format!("algorithm must be auto, brute or grid, got '{s}'"))),
+        }
+    }
+    fn grid(self, n: usize) -> bool {
+        match self {
+            Search::Auto => n >= GRID_MIN_POINTS,
+            Search::Brute => false,
+            Search::Grid => n > 0,
+        }
+    }
+}
+
+/// The squared distance as every kernel computes it.
+pub fn dist2(a: &[f32], b: &[f32]) -> f32 {
+    let (dx, dy, dz) = (a[0] - b[0], a[1] - b[1], a[2] - b[2]);
+    (dx * dx + dy * dy) + dz * dz
+}
+
+/// (B, N) of points [B, N, 3] f32.
+pub fn cloud_dims(op: &str, what: &str, t: &TensorInfo) -> Result<(usize, usize)> {
+    let d = t.shape.dims();
+    if t.dtype != DType::F32 || d.len() != 3 || d[2] != 3 {
+        return Err(shape_err!("{op}: {what} are {t}, expected f32 [B, N, 3]"));
+    }
+    Ok((d[0], d[1]))
+}
+
+/// Checks the optional count input (u32 [B]).
+pub fn check_count(op: &str, count: Option<&TensorInfo>, b: usize) -> Result<()> {
+    if let Some(c) = count
+        && (c.dtype != DType::U32 || c.shape.dims() != [b])
+    {
+        return Err(shape_err!("{op}: count is {c}, expected u32 [{b}] (valid points per cloud)"));
+    }
+    Ok(())
+}
+
+/// Valid points of each cloud (all N without a count input).
+pub fn valid_counts(count: Option<&Tensor>, b: usize, n: usize) -> Result<Vec<usize>> {
+    Ok(match count {
+        Some(c) => c.as_u32()?.iter().map(|&v| (v as usize).min(n)).collect(),
+        None => vec![n; b],
+    })
+}
+
+/// (B, M, N) after checking queries, points and the optional count.
+fn query_dims(op: &str, inputs: &[TensorInfo]) -> Result<(usize, usize, usize)> {
+    expect_inputs(op, inputs, 2, 3)?;
+    let (b, m) = cloud_dims(op, "queries", &inputs[0])?;
+    let (bp, n) = cloud_dims(op, "points", &inputs[1])?;
+    if b != bp {
+        return Err(shape_err!("{op}: queries {} and points {} have different batch sizes", inputs[0].shape, inputs[1].shape));
+    }
+    check_count(op, inputs.get(2), b)?;
+    u32_of(b * n.max(m) * 4, "coordinates")?;
+    Ok((b, m, n))
+}
+
+fn check_k(op: &str, k: usize) -> Result<()> {
+    if k == 0 || k > KMAX {
+        return Err(Error::Attr(format!("{op}: k must be 1..{KMAX}, got {k}")));
+    }
+    Ok(())
+}
+
+/// The CPU reference of kNN: (indices, d2), each [B, M, k].
+fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
+    let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+    let d = inputs[0].dims();
+    let (b, m, n) = (d[0], d[1], inputs[1].dims()[1]);
+    let counts = valid_counts(inputs.get(2).copied(), b, n)?;
+    let (mut idx, mut dist) = (Vec::with_capacity(b * m * k), Vec::with_capacity(b * m * k));
+    for (bi, &nv) in counts.iter().enumerate() {
+        for qi in 0..m {
+            let qq = &q[(bi * m + qi) * 3..][..3];
+            let mut all: Vec<(f32, u32)> = (0..nv)
+                .map(|j| {
+                    let d = dist2(&p[(bi * n + j) * 3..][..3], qq);
+                    (if d.is_nan() { f32::INFINITY } else { d }, j as u32)
+                })
+                .collect();
+            all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for s in 0..k {
+                match all.get(s.min(all.len().saturating_sub(1))) {
+                    Some(&(dd, j)) => {
+                        idx.push(j);
+                        dist.push(dd);
+                    }
+                    None => {
+                        idx.push(0);
+                        dist.push(f32::INFINITY);
+                    }
+                }
+            }
+        }
+    }
+    Ok((idx, dist))
+}
+
+/// Scratch of the grid path for B clouds of N points: the per-cloud grid,
+/// cell keys, the sort with its cell segments, the points in cell order.
+fn grid_scratch(b: usize, n: usize) -> Vec<TensorInfo> {
+    let cap = grid_cap(n);
+    let mut v = vec![TensorInfo::new(DType::U32, [b.max(1) * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
+    v.extend(segments_scratch(b * n, b * cap));
+    v.push(TensorInfo::new(DType::F32, [(b * n).max(1) * 4]));
+    v
+}
+
+/// Cells per cloud in the key space: about two points per cell.
+fn grid_cap(n: usize) -> usize {
+    (n / 2).max(1)
+}
+
+/// The dispatches that build the grids; returns them and the scratch slots
+/// (grid, sorted points, seg_start, seg_end) the query kernels read.
+fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Vec<Dispatch>, [Slot; 4])> {
+    if b > cx.caps.max_workgroups_per_dim as usize {
+        return Err(shape_err!("batch {b} exceeds the adapter's {} workgroups per dimension", cx.caps.max_workgroups_per_dim));
+    }
+    let cap = grid_cap(n);
+    u32_of(b * cap, "grid cells")?;
+    let s = Slot::Scratch;
+    let points = Slot::In(1);
+    let count = if cx.inputs.len() == 3 { Slot::In(2) } else { points };
+    let mut v = vec![
+        Dispatch::new("spatial_grid", "grid_bounds").params(params.clone()).read(points).read(count).write(s(0)).groups([b as u32, 1, 1]),
+        Dispatch::new("spatial_grid", "grid_keys").params(params.clone()).read(points).read(count).read(s(0)).write(s(1)).groups(cx.grid(b * n, 256)),
+    ];
+    let (sort, order) = sort_segments(cx, b * n, b * cap, s(1), 2)?;
+    v.extend(sort);
+    let sorted = s(9);
+    v.push(Dispatch::new("spatial_grid", "grid_gather").params(params.clone()).read(points).read(order).write(sorted).groups(cx.grid(b * n, 256)));
+    Ok((v, [s(0), sorted, s(7), s(8)]))
+}
+
+fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: bool) -> Params {
+    Params::new()
+        .u32(b as u32)
+        .u32(n as u32)
+        .u32(m as u32)
+        .u32(k as u32)
+        .f32(radius * radius)
+        .f32(1.0)
+        .u32(has_count as u32)
+        .u32(grid_cap(n) as u32)
+        .f32(radius)
+        .align4()
+}
+
+
+/// The dispatches of a kNN (entry knn_*) or ball query (ball_query_*).
+fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f32) -> Result<Vec<Dispatch>> {
+    let (b, m, n) = query_dims(if knn { "knn" } else { "ball_query" }, cx.inputs)?;
+    if b * m == 0 {
+        return Ok(Vec::new());
+    }
+    let has_count = cx.inputs.len() == 3;
+    let (o0, o1) = (Slot::Out(0), Slot::Out(1));
+    if search.grid(n) {
+        let p = grid_params(b, m, n, k, radius, has_count);
+        let (mut v, [grid, sorted, start, end]) = grid_build(cx, b, n, &p)?;
+        let entry = if knn { "knn_grid" } else { "ball_query_grid" };
+        v.push(Dispatch::new("spatial_grid", entry).params(p).read(Slot::In(0)).read(sorted).read(grid).read(start).read(end).write(o0).write(o1).groups(cx.grid(b * m, 64)));
+        return Ok(v);
+    }
+    let count = if has_count { Slot::In(2) } else { Slot::In(1) };
+    let entry = if knn { "knn_brute" } else { "ball_query_brute" };
+    // Chunks of points, one dispatch each (llvmpipe's loop budget); the lists
+    // carry over in the outputs.
+    let base = PointParams { b, n, m, k, radius, has_count, ..Default::default() };
+    base.chunks(n, LOOP_BUDGET - 4 * KMAX)
+        .into_iter()
+        .map(|c| Ok(Dispatch::new("points", entry).params(c.build()?).read(Slot::In(1)).read(count).read(Slot::In(0)).write(o0).write(o1).groups(cx.grid(b * m, 64))))
+        .collect()
+}
+
+/// k nearest neighbours of each query.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Knn {
+    pub k: usize,
+    pub search: Search,
+}
+
+impl Op for Knn {
+    fn name(&self) -> &'static str {
+        "knn"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let (b, m, _) = query_dims("knn", inputs)?;
+        check_k("knn", self.k)?;
+        u32_of(b * m * self.k, "output elements")?;
+        Ok(vec![TensorInfo::new(DType::U32, [b, m, self.k]), TensorInfo::new(DType::F32, [b, m, self.k])])
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let d = inputs[1].shape.dims();
+        if self.search.grid(d[1]) { grid_scratch(d[0], d[1]) } else { Vec::new() }
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let d = inputs[0].dims();
+        let (idx, dist) = knn_ref(inputs, self.k)?;
+        Ok(vec![Tensor::from_u32([d[0], d[1], self.k], idx)?, Tensor::from_f32([d[0], d[1], self.k], dist)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        encode_search(cx, self.search, true, self.k, 0.0)
+    }
+}
+
+/// The 3 nearest neighbours (PointNet++'s feature propagation): kNN with k = 3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ThreeNn {
+    pub search: Search,
+}
+
+impl ThreeNn {
+    fn knn(&self) -> Knn {
+        Knn { k: 3, search: self.search }
+    }
+}
+
+impl Op for ThreeNn {
+    fn name(&self) -> &'static str {
+        "three_nn"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        query_dims("three_nn", inputs)?;
+        self.knn().infer(inputs)
+    }
+    fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        self.knn().scratch(inputs, outputs)
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        self.knn().cpu(inputs)
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        self.knn().encode(cx)
+    }
+}
+
+/// The first k points (in index order) strictly within `radius` of each query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BallQuery {
+    pub radius: f32,
+    pub k: usize,
+    pub search: Search,
+}
+
+impl Op for BallQuery {
+    fn name(&self) -> &'static str {
+        "ball_query"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let (b, m, _) = query_dims("ball_query", inputs)?;
+        check_k("ball_query", self.k)?;
+        if !(self.radius > 0.0 && self.radius.is_finite()) {
+            return Err(Error::Attr(format!("ball_query: radius must be positive and finite, got {}", self.radius)));
+        }
+        u32_of(b * m * self.k, "output elements")?;
+        Ok(vec![TensorInfo::new(DType::U32, [b, m, self.k]), TensorInfo::new(DType::U32, [b, m])])
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let d = inputs[1].shape.dims();
+        if self.search.grid(d[1]) { grid_scratch(d[0], d[1]) } else { Vec::new() }
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+        let d = inputs[0].dims();
+        let (b, m, n, k) = (d[0], d[1], inputs[1].dims()[1], self.k);
+        let counts = valid_counts(inputs.get(2).copied(), b, n)?;
+        let r2 = self.radius * self.radius;
+        let (mut idx, mut cnt) = (Vec::with_capacity(b * m * k), Vec::with_capacity(b * m));
+        for (bi, &nv) in counts.iter().enumerate() {
+            for qi in 0..m {
+                let qq = &q[(bi * m + qi) * 3..][..3];
+                let hits: Vec<u32> = (0..nv).filter(|&j| dist2(&p[(bi * n + j) * 3..][..3], qq) < r2).take(k).map(|j| j as u32).collect();
+                let first = hits.first().copied().unwrap_or(0);
+                idx.extend((0..k).map(|s| hits.get(s).copied().unwrap_or(first)));
+                cnt.push(hits.len() as u32);
+            }
+        }
+        Ok(vec![Tensor::from_u32([b, m, k], idx)?, Tensor::from_u32([b, m], cnt)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        encode_search(cx, self.search, false, self.k, self.radius)
+    }
+}
+
+impl Graph {
+    /// (indices [B, M, k], d2 [B, M, k]) of the k nearest points of each query.
+    pub fn knn(&mut self, queries: ValueId, points: ValueId, count: Option<ValueId>, k: usize) -> Result<(ValueId, ValueId)> {
+        let inputs: Vec<ValueId> = [queries, points].into_iter().chain(count).collect();
+        let v = self.apply(Arc::new(Knn { k, search: Search::Auto }), &inputs)?;
+        Ok((v[0], v[1]))
+    }
+    /// (indices [B, M, k], count [B, M]) of the first k points within `radius`.
+    pub fn ball_query(&mut self, queries: ValueId, points: ValueId, count: Option<ValueId>, radius: f32, k: usize) -> Result<(ValueId, ValueId)> {
+        let inputs: Vec<ValueId> = [queries, points].into_iter().chain(count).collect();
+        let v = self.apply(Arc::new(BallQuery { radius, k, search: Search::Auto }), &inputs)?;
+        Ok((v[0], v[1]))
+    }
+    /// (indices [B, M, 3], d2 [B, M, 3]) of the three nearest points.
+    pub fn three_nn(&mut self, queries: ValueId, points: ValueId, count: Option<ValueId>) -> Result<(ValueId, ValueId)> {
+        let inputs: Vec<ValueId> = [queries, points].into_iter().chain(count).collect();
+        let v = self.apply(Arc::new(ThreeNn { search: Search::Auto }), &inputs)?;
+        Ok((v[0], v[1]))
+    }
+}
+
+const SEARCH_DOC: &str = "auto | brute | grid = auto (grid for clouds of 2048 points or more; same results)";
+
+pub fn specs() -> Vec<OpSpec> {
+    vec![
+        OpSpec {
+            name: "knn",
+            summary: "k nearest points of each query, ascending (d2, index)",
+            inputs: &["queries", "points", "count?"],
+            outputs: &["indices", "dist2"],
+            attrs: &[AttrSpec { name: "k", doc: "integer 1..64" }, AttrSpec { name: "algorithm", doc: SEARCH_DOC }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Knn { k: a.usize("k", 0)?, search: Search::parse(&a.string("algorithm", "auto")?)? })) },
+        },
+        OpSpec {
+            name: "ball_query",
+            summary: "first k points (index order) with d2 < radius^2 of each query",
+            inputs: &["queries", "points", "count?"],
+            outputs: &["indices", "count"],
+            attrs: &[AttrSpec { name: "radius", doc: "float > 0" }, AttrSpec { name: "k", doc: "integer 1..64" }, AttrSpec { name: "algorithm", doc: SEARCH_DOC }],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(BallQuery { radius: a.float("radius", 0.0)? as f32, k: a.usize("k", 0)?, search: Search::parse(&a.string("algorithm", "auto")?)? }))
+            },
+        },
+        OpSpec {
+            name: "three_nn",
+            summary: "3 nearest points of each query (for three_interpolate)",
+            inputs: &["queries", "points", "count?"],
+            outputs: &["indices", "dist2"],
+            attrs: &[AttrSpec { name: "algorithm", doc: SEARCH_DOC }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(ThreeNn { search: Search::parse(&a.string("algorithm", "auto")?)? })) },
+        },
+    ]
+}
+
+/// Points on a coarse integer lattice: many equal distances (the tie rules).
+pub fn lattice(shape: [usize; 3], seed: u64) -> Tensor {
+    let v = uniform(shape, -3.0, 3.0, seed).as_f32().expect("f32").iter().map(|x| x.round()).collect();
+    Tensor::from_f32(shape, v).expect("same shape")
+}
+
+/// A cloud whose z is 0 (LiDAR-like flat extents) or whose points lie on one line.
+fn degenerate(shape: [usize; 3], seed: u64, collinear: bool) -> Tensor {
+    let mut v = normal(shape, seed).as_f32().expect("f32").to_vec();
+    for p in v.chunks_mut(3) {
+        p[2] = 0.0;
+        if collinear {
+            p[1] = 2.0 * p[0];
+        }
+    }
+    Tensor::from_f32(shape, v).expect("same shape")
+}
+
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    let counts = Tensor::from_u32([3], vec![40, 0, 2]).expect("3");
+    // (name, queries, points, count)
+    let mut clouds: Vec<(String, Tensor, Tensor, Option<Tensor>)> = vec![
+        ("normal".into(), normal([2, 37, 3], 1500), normal([2, 300, 3], 1501), None),
+        ("lattice ties".into(), lattice([1, 50, 3], 1502), lattice([1, 200, 3], 1503), None),
+        ("padded, empty and tiny clouds".into(), normal([3, 9, 3], 1504), normal([3, 60, 3], 1505), Some(counts)),
+        ("flat".into(), normal([1, 40, 3], 1506), degenerate([1, 500, 3], 1507, false), None),
+        ("collinear".into(), normal([1, 40, 3], 1508), degenerate([1, 300, 3], 1509, true), None),
+        ("one point".into(), normal([1, 5, 3], 1510), normal([1, 1, 3], 1511), None),
+        ("identical points".into(), normal([1, 6, 3], 1512), Tensor::from_f32([1, 70, 3], vec![0.5; 210]).expect("70"), None),
+        ("queries outside".into(), uniform([1, 30, 3], 5.0, 9.0, 1513), uniform([1, 400, 3], -1.0, 1.0, 1514), None),
+    ];
+    // Queries that are cloud points: the query itself is its first neighbour.
+    let big = uniform([1, 5000, 3], -10.0, 10.0, 1515);
+    let some = Tensor::from_f32([1, 300, 3], big.as_f32().expect("f32")[..900].to_vec()).expect("300");
+    clouds.push(("self queries, 5000 points".into(), some, big, None));
+    clouds.push(("lidar-like 4000 points".into(), normal([1, 200, 3], 1516), degenerate([1, 4000, 3], 1517, false), None));
+    // Brute force over more points than one dispatch's loop budget (chunked).
+    let wide = uniform([1, 60_000, 3], -10.0, 10.0, 1518);
+    for k in [8, 64] {
+        v.push(Sample { name: format!("knn k={k} Brute 60000 points (chunked)"), op: Arc::new(Knn { k, search: Search::Brute }), inputs: vec![normal([1, 40, 3], 1519), wide.clone()], tol: Tol::EXACT });
+    }
+    v.push(Sample {
+        name: "ball_query r=0.8 k=64 Brute 60000 points (chunked)".into(),
+        op: Arc::new(BallQuery { radius: 0.8, k: 64, search: Search::Brute }),
+        inputs: vec![normal([1, 40, 3], 1520), wide],
+        tol: Tol::EXACT,
+    });
+    for (name, q, p, c) in clouds {
+        let inputs: Vec<Tensor> = [q, p].into_iter().chain(c).collect();
+        for search in [Search::Brute, Search::Grid] {
+            for k in [1, 3, 16, 64] {
+                v.push(Sample { name: format!("knn k={k} {search:?} {name}"), op: Arc::new(Knn { k, search }), inputs: inputs.clone(), tol: Tol::EXACT });
+            }
+            for (radius, k) in [(0.5, 8), (1.5, 32), (1.0, 64)] {
+                v.push(Sample {
+                    name: format!("ball_query r={radius} k={k} {search:?} {name}"),
+                    op: Arc::new(BallQuery { radius, k, search }),
+                    inputs: inputs.clone(),
+                    tol: Tol::EXACT,
+                });
+            }
+            v.push(Sample { name: format!("three_nn {search:?} {name}"), op: Arc::new(ThreeNn { search }), inputs: inputs.clone(), tol: Tol::EXACT });
+        }
+    }
+    v
+}

@@ -6,9 +6,11 @@
 pub mod conv;
 pub mod linear;
 pub mod norm;
+pub mod pillar;
 pub mod se;
 
 pub use conv::{Conv2d, ConvTranspose2d};
 pub use linear::Linear;
 pub use norm::BatchNorm2d;
+pub use pillar::PillarFeatureNet;
 pub use se::SqueezeExcitation;

@@ -63,6 +63,11 @@ impl Attrs {
         Attrs { op: op.to_string(), values: BTreeMap::new() }
     }
 
+    /// The op these attributes are for (for error messages).
+    pub fn op(&self) -> &str {
+        &self.op
+    }
+
     /// Parses `NAME=VALUE` strings.
     pub fn parse(op: &str, items: &[String]) -> Result<Attrs> {
         let mut a = Attrs::new(op);

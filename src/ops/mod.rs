@@ -19,6 +19,7 @@ pub mod matmul;
 pub mod neighbors;
 pub mod norm;
 pub mod optim;
+pub mod pillars;
 pub mod points;
 pub mod pool;
 pub mod random;
@@ -140,6 +141,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(sort::specs());
     v.extend(points::specs());
     v.extend(neighbors::specs());
+    v.extend(pillars::specs());
     v
 }
 
@@ -193,6 +195,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(sort::samples());
     v.extend(points::samples());
     v.extend(neighbors::samples());
+    v.extend(pillars::samples());
     v
 }
 

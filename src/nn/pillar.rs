@@ -1,0 +1,64 @@
+//! The pillar feature net of PointPillars (Lang et al. 2019) as PillarFlowNet
+//! uses it (dissertation ch. 3.3.1): per point, linear (9 -> C, no bias),
+//! batch norm (eps 1e-3, momentum 0.01, as OpenPCDet's PFNLayer), ReLU; then
+//! the per-pillar maximum scattered into the BEV pseudo-image [C, ny, nx]
+//! (`pillar_scatter_max`). Names follow OpenPCDet: `<name>.linear.weight`,
+//! `<name>.norm.{weight, bias, running_mean, running_var}`.
+//!
+//! Batch statistics run over every point of the sweep; out-of-range and
+//! dropped points carry zero features (as OpenPCDet's zero-padded pillar
+//! slots do) and are masked out of the maximum.
+
+use super::{BatchNorm2d, Linear};
+use crate::graph::{Graph, ValueId};
+use crate::ops::norm::BatchNorm2d as BatchNormOp;
+use crate::tensor::Tensor;
+use crate::Result;
+
+#[derive(Clone, Debug)]
+pub struct PillarFeatureNet {
+    pub name: String,
+    pub linear: Linear,
+    pub norm: BatchNorm2d,
+    pub nx: usize,
+    pub ny: usize,
+}
+
+impl PillarFeatureNet {
+    /// 9 input features (see `pillarize`) to `channels` (64 in PillarFlowNet).
+    pub fn new(g: &mut Graph, name: &str, channels: usize, nx: usize, ny: usize, training: bool) -> Result<PillarFeatureNet> {
+        let linear = Linear::new(g, &format!("{name}.linear"), 9, channels, false)?;
+        let mut norm = BatchNorm2d::new(g, &format!("{name}.norm"), channels, training)?;
+        norm.op = BatchNormOp { eps: 1e-3, momentum: 0.01, training };
+        Ok(PillarFeatureNet { name: name.to_string(), linear, norm, nx, ny })
+    }
+
+    /// features [N, 9] and pillar [N] (from `pillarize`) -> BEV [C, ny, nx].
+    pub fn forward(&self, g: &mut Graph, features: ValueId, pillar: ValueId) -> Result<ValueId> {
+        let n = g.shape(features).dims()[0] as i64;
+        let c = self.linear.out_features as i64;
+        let h = self.linear.forward(g, features)?;
+        // Batch norm over points: [N, C] viewed as [1, C, N, 1].
+        let t = g.transpose(h, 0, 1)?;
+        let t = g.reshape(t, &[1, c, n, 1])?;
+        let t = self.norm.forward(g, t)?;
+        let t = g.relu(t)?;
+        let t = g.reshape(t, &[c, n])?;
+        let t = g.transpose(t, 0, 1)?;
+        g.pillar_scatter_max(t, pillar, self.nx, self.ny)
+    }
+
+    pub fn parameters(&self) -> Vec<ValueId> {
+        self.linear.parameters().into_iter().chain(self.norm.parameters()).collect()
+    }
+
+    pub fn init(&self, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        let mut v = self.linear.init(seed, stream)?;
+        v.extend(self.norm.init()?);
+        Ok(v)
+    }
+
+    pub fn init_state(&self) -> Result<Vec<(String, Tensor)>> {
+        self.norm.init_state()
+    }
+}

@@ -5,6 +5,7 @@
 //! `encode` (its dispatches) and conformance samples; see DESIGN.md.
 
 pub mod attrs;
+pub mod boxes;
 pub mod conv;
 pub mod kernel;
 pub mod testdata;
@@ -12,6 +13,7 @@ pub mod testdata;
 pub mod elementwise;
 pub mod fill;
 pub mod gather;
+pub mod geometry;
 pub mod half;
 pub mod layout;
 pub mod linear;
@@ -142,6 +144,8 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(points::specs());
     v.extend(neighbors::specs());
     v.extend(pillars::specs());
+    v.extend(geometry::specs());
+    v.extend(boxes::specs());
     v
 }
 
@@ -196,6 +200,8 @@ pub fn samples() -> Vec<Sample> {
     v.extend(points::samples());
     v.extend(neighbors::samples());
     v.extend(pillars::samples());
+    v.extend(geometry::samples());
+    v.extend(boxes::samples());
     v
 }
 

@@ -1,0 +1,375 @@
+//! Rotated boxes: `bev_iou_rotated` (boxes x, y, l, w, yaw), `iou3d_rotated`
+//! (x, y, z, l, w, h, yaw with z the box centre) and `nms_rotated`.
+//! Kernels: shaders/boxes.wgsl.
+//!
+//! Pinned:
+//! - the BEV intersection is exact polygon clipping (Sutherland-Hodgman of
+//!   one rectangle by the other, edges inclusive); corners are (+-l/2, +-w/2)
+//!   rotated by yaw (counter-clockwise from x) about (x, y);
+//! - IoU = intersection / (area_a + area_b - intersection), 0 when the union
+//!   is 0 (degenerate boxes); coincident boxes give 1, contained ones the
+//!   area ratio, touching ones 0;
+//! - NMS is greedy by score (descending; ties to the lowest index; NaN scores
+//!   last), a box is suppressed when its IoU with a kept box is > threshold;
+//!   keep holds up to max_out original indices in order, then 0xFFFFFFFF;
+//!   count [1] is how many were kept. At most 16384 boxes (the N x N
+//!   suppression bitmask).
+
+use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::sort::{KeyKind, radix_scratch, sort_rows};
+use super::testdata::uniform;
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use crate::graph::{Graph, ValueId};
+use crate::tensor::{DType, Tensor, TensorInfo};
+use crate::{Error, Result, shape_err};
+use std::sync::Arc;
+
+/// Boxes `nms_rotated` accepts at most.
+pub const NMS_MAX_BOXES: usize = 16_384;
+
+/// A rectangle's corners (counter-clockwise) and area.
+#[derive(Clone, Copy, Debug)]
+pub struct Rect {
+    pub c: [[f32; 2]; 4],
+    pub area: f32,
+}
+
+impl Rect {
+    pub fn new(x: f32, y: f32, l: f32, w: f32, yaw: f32) -> Rect {
+        let (cs, sn) = (yaw.cos(), yaw.sin());
+        let hx = [0.5 * l, -0.5 * l, -0.5 * l, 0.5 * l];
+        let hy = [0.5 * w, 0.5 * w, -0.5 * w, -0.5 * w];
+        let c = std::array::from_fn(|k| [x + (hx[k] * cs - hy[k] * sn), y + (hx[k] * sn + hy[k] * cs)]);
+        Rect { c, area: (l * w).abs() }
+    }
+    /// A box row (x, y, l, w, yaw) or (x, y, z, l, w, h, yaw).
+    pub fn of(b: &[f32]) -> Rect {
+        if b.len() == 7 { Rect::new(b[0], b[1], b[3], b[4], b[6]) } else { Rect::new(b[0], b[1], b[2], b[3], b[4]) }
+    }
+}
+
+fn cross2(a: [f32; 2], b: [f32; 2]) -> f32 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn sub(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+/// Area of a ∩ b, clipping a by the edges of b (the kernel's algorithm).
+pub fn intersection_area(a: &Rect, b: &Rect) -> f32 {
+    if a.area <= 0.0 || b.area <= 0.0 {
+        return 0.0;
+    }
+    let mut poly: Vec<[f32; 2]> = a.c.to_vec();
+    for e in 0..4 {
+        let (e0, e1) = (b.c[e], b.c[(e + 1) % 4]);
+        let dir = sub(e1, e0);
+        let mut out = Vec::with_capacity(8);
+        for k in 0..poly.len() {
+            let (cur, nxt) = (poly[k], poly[(k + 1) % poly.len()]);
+            let (sc, sn) = (cross2(dir, sub(cur, e0)), cross2(dir, sub(nxt, e0)));
+            if sc >= 0.0 {
+                out.push(cur);
+            }
+            if (sc >= 0.0) != (sn >= 0.0) {
+                let t = sc / (sc - sn);
+                out.push([cur[0] + (nxt[0] - cur[0]) * t, cur[1] + (nxt[1] - cur[1]) * t]);
+            }
+        }
+        out.truncate(12);
+        poly = out;
+        if poly.is_empty() {
+            return 0.0;
+        }
+    }
+    let mut s = 0.0f32;
+    for k in 0..poly.len() {
+        s += cross2(poly[k], poly[(k + 1) % poly.len()]);
+    }
+    (0.5 * s).abs()
+}
+
+/// Do the circles through the corners of two rectangles meet?
+fn circles_meet(a: &Rect, b: &Rect) -> bool {
+    let centre = |r: &Rect| [0.5 * (r.c[0][0] + r.c[2][0]), 0.5 * (r.c[0][1] + r.c[2][1])];
+    let radius = |r: &Rect| 0.5 * (sub(r.c[0], r.c[2])[0].powi(2) + sub(r.c[0], r.c[2])[1].powi(2)).sqrt();
+    let d = sub(centre(a), centre(b));
+    (d[0] * d[0] + d[1] * d[1]).sqrt() <= radius(a) + radius(b)
+}
+
+pub fn iou_of(inter: f32, a: f32, b: f32) -> f32 {
+    let union = a + b - inter;
+    if union > 0.0 { inter / union } else { 0.0 }
+}
+
+/// IoU of two box rows (5 values: BEV; 7 values: 3D).
+pub fn box_iou(a: &[f32], b: &[f32]) -> f32 {
+    let (ra, rb) = (Rect::of(a), Rect::of(b));
+    let inter = intersection_area(&ra, &rb);
+    if a.len() == 7 {
+        let (ha, hb) = (a[5].abs(), b[5].abs());
+        let overlap = ((a[2] + 0.5 * ha).min(b[2] + 0.5 * hb) - (a[2] - 0.5 * ha).max(b[2] - 0.5 * hb)).max(0.0);
+        iou_of(inter * overlap, ra.area * ha, rb.area * hb)
+    } else {
+        iou_of(inter, ra.area, rb.area)
+    }
+}
+
+/// IoU matrix [N, M] of boxes with `dims` values each (5 or 7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct IouRotated {
+    pub dims: usize,
+}
+
+impl IouRotated {
+    fn op_name(&self) -> &'static str {
+        if self.dims == 7 { "iou3d_rotated" } else { "bev_iou_rotated" }
+    }
+}
+
+fn box_count(op: &str, what: &str, t: &TensorInfo, dims: usize) -> Result<usize> {
+    let d = t.shape.dims();
+    if t.dtype != DType::F32 || d.len() != 2 || d[1] != dims {
+        let layout = if dims == 7 { "x, y, z, l, w, h, yaw" } else { "x, y, l, w, yaw" };
+        return Err(shape_err!("{op}: {what} are {t}, expected f32 [N, {dims}] ({layout})"));
+    }
+    Ok(d[0])
+}
+
+impl Op for IouRotated {
+    fn name(&self) -> &'static str {
+        self.op_name()
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs(self.op_name(), inputs, 2, 2)?;
+        let n = box_count(self.op_name(), "boxes_a", &inputs[0], self.dims)?;
+        let m = box_count(self.op_name(), "boxes_b", &inputs[1], self.dims)?;
+        u32_of(n * m, "IoU elements")?;
+        Ok(vec![TensorInfo::new(DType::F32, [n, m])])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (a, b) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+        let (n, m, d) = (inputs[0].dims()[0], inputs[1].dims()[0], self.dims);
+        let mut out = Vec::with_capacity(n * m);
+        for i in 0..n {
+            for j in 0..m {
+                out.push(box_iou(&a[i * d..][..d], &b[j * d..][..d]));
+            }
+        }
+        Ok(vec![Tensor::from_f32([n, m], out)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let (n, m) = (cx.inputs[0].shape.dims()[0], cx.inputs[1].shape.dims()[0]);
+        let p = Params::new().u32(n as u32).u32(m as u32).u32(self.dims as u32).u32(0).f32(0.0).u32(0).u32(0).u32(0).f32(1.0).align4();
+        Ok(vec![Dispatch::new("boxes", "iou_matrix").params(p).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(n * m, 64))])
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NmsRotated {
+    pub iou_threshold: f32,
+    pub max_out: usize,
+}
+
+impl NmsRotated {
+    fn params(&self, n: usize, words: usize, c: (usize, usize), first: bool, last: bool) -> Params {
+        Params::new()
+            .u32(n as u32)
+            .u32(0)
+            .u32(5)
+            .u32(words as u32)
+            .f32(self.iou_threshold)
+            .u32(self.max_out as u32)
+            .u32(c.0 as u32)
+            .u32(c.1 as u32)
+            .f32(1.0)
+            .u32(first as u32)
+            .u32(last as u32)
+            .align4()
+    }
+    /// The greedy order: by score descending, NaN last, ties to the lowest index.
+    pub fn order(scores: &[f32]) -> Vec<usize> {
+        let key = |s: f32| if s.is_nan() { f32::NEG_INFINITY } else { s };
+        let mut order: Vec<usize> = (0..scores.len()).collect();
+        order.sort_by(|&a, &b| key(scores[b]).total_cmp(&key(scores[a])));
+        order
+    }
+}
+
+impl Op for NmsRotated {
+    fn name(&self) -> &'static str {
+        "nms_rotated"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("nms_rotated", inputs, 2, 2)?;
+        let n = box_count("nms_rotated", "boxes", &inputs[0], 5)?;
+        let s = &inputs[1];
+        if s.dtype != DType::F32 || s.shape.dims() != [n] {
+            return Err(shape_err!("nms_rotated: scores are {s}, expected f32 [{n}]"));
+        }
+        if n > NMS_MAX_BOXES {
+            return Err(shape_err!("nms_rotated: {n} boxes exceed {NMS_MAX_BOXES}; keep the top-scoring ones first"));
+        }
+        if self.max_out == 0 || !self.iou_threshold.is_finite() {
+            return Err(Error::Attr(format!("nms_rotated: max_out must be at least 1 and iou_threshold finite, got {} and {}", self.max_out, self.iou_threshold)));
+        }
+        Ok(vec![TensorInfo::new(DType::U32, [self.max_out]), TensorInfo::new(DType::U32, [1])])
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let n = inputs[0].shape.dims()[0].max(1);
+        let words = n.div_ceil(32);
+        let mut v = vec![TensorInfo::new(DType::F32, [n])];
+        v.extend(radix_scratch(n));
+        v.push(TensorInfo::new(DType::U32, [n]));
+        v.push(TensorInfo::new(DType::F32, [n * 12]));
+        v.push(TensorInfo::new(DType::U32, [n * words]));
+        v.push(TensorInfo::new(DType::U32, [words]));
+        v
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (boxes, scores) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+        let order = NmsRotated::order(scores);
+        let mut removed = vec![false; order.len()];
+        let mut keep = Vec::new();
+        for (s, &i) in order.iter().enumerate() {
+            if removed[s] || keep.len() >= self.max_out {
+                continue;
+            }
+            keep.push(i as u32);
+            let (a, ra) = (&boxes[i * 5..][..5], Rect::of(&boxes[i * 5..][..5]));
+            for (t, &j) in order.iter().enumerate().skip(s + 1) {
+                // The kernel's bounding-circle test: far pairs are not clipped.
+                let b = &boxes[j * 5..][..5];
+                if !circles_meet(&ra, &Rect::of(b)) {
+                    continue;
+                }
+                if box_iou(a, b) > self.iou_threshold {
+                    removed[t] = true;
+                }
+            }
+        }
+        let count = keep.len() as u32;
+        keep.resize(self.max_out, u32::MAX);
+        Ok(vec![Tensor::from_u32([self.max_out], keep)?, Tensor::from_u32([1], vec![count])?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.inputs[0].shape.dims()[0];
+        let words = n.div_ceil(32);
+        let s = Slot::Scratch;
+        let (keys, order, rects, mask, removed) = (s(0), s(6), s(7), s(8), s(9));
+        let p = self.params(n, words, (0, 0), true, true);
+        let (keep, count) = (Slot::Out(0), Slot::Out(1));
+        let mut v = Vec::new();
+        if n > 0 {
+            v.push(Dispatch::new("boxes", "nms_keys").params(p.clone()).read(Slot::In(1)).write(keys).groups(cx.grid(n, 256)));
+            v.extend(sort_rows(cx, n, n, KeyKind::F32, true, 32, keys, 1, order)?);
+            v.push(Dispatch::new("boxes", "nms_rects").params(p.clone()).read(Slot::In(0)).read(order).write(rects).groups(cx.grid(n, 256)));
+            v.push(Dispatch::new("boxes", "nms_mask").params(p).read(rects).write(mask).groups(cx.grid(n * words, 64)));
+        }
+        // Candidates per dispatch within the loop budget (each ORs words / 64 mask words per lane).
+        let per = (LOOP_BUDGET / (words / 64 + 4)).max(1);
+        let chunks = n.div_ceil(per).max(1);
+        for c in 0..chunks {
+            let range = (c * per, ((c + 1) * per).min(n));
+            let p = self.params(n, words, range, c == 0, c + 1 == chunks);
+            v.push(Dispatch::new("boxes", "nms_select").params(p).read(order).read(mask).write(removed).write(keep).write(count).groups([1, 1, 1]));
+        }
+        Ok(v)
+    }
+}
+
+impl Graph {
+    /// IoU [N, M] of rotated BEV boxes [N, 5] and [M, 5].
+    pub fn bev_iou_rotated(&mut self, a: ValueId, b: ValueId) -> Result<ValueId> {
+        self.apply1(Arc::new(IouRotated { dims: 5 }), &[a, b])
+    }
+    /// (keep [max_out], count [1]) of greedy rotated NMS.
+    pub fn nms_rotated(&mut self, boxes: ValueId, scores: ValueId, iou_threshold: f32, max_out: usize) -> Result<(ValueId, ValueId)> {
+        let v = self.apply(Arc::new(NmsRotated { iou_threshold, max_out }), &[boxes, scores])?;
+        Ok((v[0], v[1]))
+    }
+}
+
+pub fn specs() -> Vec<OpSpec> {
+    vec![
+        OpSpec {
+            name: "bev_iou_rotated",
+            summary: "IoU of rotated BEV boxes (x, y, l, w, yaw) by exact polygon clipping",
+            inputs: &["boxes_a", "boxes_b"],
+            outputs: &["iou"],
+            attrs: &[],
+            build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(IouRotated { dims: 5 })) },
+        },
+        OpSpec {
+            name: "iou3d_rotated",
+            summary: "3D IoU of boxes (x, y, z, l, w, h, yaw), z the box centre",
+            inputs: &["boxes_a", "boxes_b"],
+            outputs: &["iou"],
+            attrs: &[],
+            build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(IouRotated { dims: 7 })) },
+        },
+        OpSpec {
+            name: "nms_rotated",
+            summary: "greedy rotated NMS by score (ties to the lowest index)",
+            inputs: &["boxes", "scores"],
+            outputs: &["keep", "count"],
+            attrs: &[AttrSpec { name: "iou_threshold", doc: "float = 0.5 (suppress when IoU > it)" }, AttrSpec { name: "max_out", doc: "integer = 100" }],
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(NmsRotated { iou_threshold: a.float("iou_threshold", 0.5)? as f32, max_out: a.usize("max_out", 100)? })) },
+        },
+    ]
+}
+
+/// Random boxes [n, dims] in a `span` x `span` area, some overlapping.
+pub fn random_boxes(n: usize, dims: usize, span: f32, seed: u64) -> Tensor {
+    let u = uniform([n, dims], 0.0, 1.0, seed);
+    let u = u.as_f32().expect("f32");
+    let mut v = Vec::with_capacity(n * dims);
+    for i in 0..n {
+        let r = &u[i * dims..][..dims];
+        let (x, y, l, w, yaw) = (r[0] * span, r[1] * span, 1.0 + 4.0 * r[2], 0.5 + 2.0 * r[3], (r[dims - 1] - 0.5) * 7.0);
+        if dims == 7 {
+            v.extend([x, y, -1.0 + r[4], l, w, 1.0 + r[5], yaw]);
+        } else {
+            v.extend([x, y, l, w, yaw]);
+        }
+    }
+    Tensor::from_f32([n, dims], v).expect("shape")
+}
+
+pub fn samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    // Coincident, contained, touching, rotated copies and degenerate boxes first.
+    let special = Tensor::from_f32(
+        [6, 5],
+        vec![0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 2.0, 1.0, 0.3, 4.0, 0.0, 4.0, 2.0, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5707964, 1.0, 1.0, 0.0, 2.0, 0.0],
+    )
+    .expect("special");
+    v.push(Sample { name: "bev_iou_rotated special cases".into(), op: Arc::new(IouRotated { dims: 5 }), inputs: vec![special.clone(), special], tol: Tol::new(1e-5, 1e-5) });
+    for (n, m, seed) in [(1, 1, 1), (40, 30, 2), (200, 150, 3)] {
+        v.push(Sample {
+            name: format!("bev_iou_rotated {n}x{m}"),
+            op: Arc::new(IouRotated { dims: 5 }),
+            inputs: vec![random_boxes(n, 5, 12.0, 1900 + seed), random_boxes(m, 5, 12.0, 1950 + seed)],
+            tol: Tol::new(1e-5, 1e-5),
+        });
+        v.push(Sample {
+            name: format!("iou3d_rotated {n}x{m}"),
+            op: Arc::new(IouRotated { dims: 7 }),
+            inputs: vec![random_boxes(n, 7, 12.0, 1910 + seed), random_boxes(m, 7, 12.0, 1960 + seed)],
+            tol: Tol::new(1e-5, 1e-5),
+        });
+    }
+    for (n, thr, max_out, seed) in [(1, 0.5, 4, 1), (50, 0.3, 100, 2), (500, 0.5, 64, 3), (4096, 0.7, 500, 4)] {
+        let boxes = random_boxes(n, 5, (n as f32).sqrt() * 3.0, 1980 + seed);
+        // Quantised scores: many ties (the lowest index must win).
+        let scores = Tensor::from_f32([n], uniform([n], 0.0, 10.0, 1990 + seed).as_f32().expect("f32").iter().map(|x| x.floor()).collect()).expect("n");
+        v.push(Sample {
+            name: format!("nms_rotated N={n} thr={thr} max_out={max_out}"),
+            op: Arc::new(NmsRotated { iou_threshold: thr, max_out }),
+            inputs: vec![boxes, scores],
+            tol: Tol::EXACT,
+        });
+    }
+    v
+}

@@ -334,3 +334,26 @@ fn random_finish(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let pick = rs_sorted[b * p.n + min(s, p.n - 1u)];
     rs_out[o] = select(select(first, pick, s < nv), 0u, nv == 0u);
 }
+
+// ---- three_interpolate, gradient of the weights ----
+// dw[b, m, j] = sum_c dy[b, c, m] features[b, c, idx[b, m, j]], summed over c in order.
+@group(0) @binding(1) var<storage, read> wg_dy: array<f32>;
+@group(0) @binding(2) var<storage, read> wg_feat: array<f32>;
+@group(0) @binding(3) var<storage, read> wg_idx: array<u32>;
+@group(0) @binding(4) var<storage, read_write> wg_out: array<f32>;
+
+@compute @workgroup_size(256)
+fn three_interpolate_weight_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = linear_index(gid, nwg, 256u);
+    if (s >= p.b * p.m * 3u) { return; }
+    let b = s / (p.m * 3u);
+    let m = (s / 3u) % p.m;
+    let i = wg_idx[s];
+    var acc = 0.0;
+    if (i < p.n) {
+        for (var c = 0u; c < p.c; c = c + 1u) {
+            acc = acc + (wg_dy[(b * p.c + c) * p.m + m] * wg_feat[(b * p.c + c) * p.n + i]) * p.one;
+        }
+    }
+    wg_out[s] = acc;
+}

@@ -16,7 +16,7 @@ const DIFFERENTIABLE: &[&str] = &[
     "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
     "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d", "batch_norm2d",
     "max_pool2d", "avg_pool2d", "global_avg_pool2d", "upsample_nearest2d", "upsample_bilinear2d",
-    "linear",
+    "linear", "group_points", "three_interpolate", "pillar_scatter_max",
 ];
 
 fn suitable(s: &Sample) -> bool {
@@ -123,7 +123,7 @@ fn gradients_match_finite_differences_and_gpu_matches_cpu() {
             for e in (0..n).step_by((n / 10).max(1)) {
                 let x = s.inputs[i].as_f32().unwrap()[e];
                 let h = 1e-3 * x.abs().max(1.0);
-                let mut at = |delta: f32| {
+                let at = |delta: f32| {
                     let mut ins = s.inputs.clone();
                     let mut v = ins[i].as_f32().unwrap().to_vec();
                     v[e] = x + delta;

@@ -495,10 +495,11 @@ pub fn samples() -> Vec<Sample> {
         // Quantised features: ties inside cells (the lowest index gets the gradient).
         let f = Tensor::from_f32([n, c], uniform([n, c], -3.0, 3.0, 1711 + n as u64).as_f32().expect("f32").iter().map(|x| x.round()).collect()).expect("same");
         let op = PillarScatterMax { nx, ny };
-        v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}"), op: Arc::new(op), inputs: vec![f.clone(), pillar.clone()], tol: Tol::EXACT });
+        v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny} ties"), op: Arc::new(op), inputs: vec![f.clone(), pillar.clone()], tol: Tol::EXACT });
+        v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}"), op: Arc::new(op), inputs: vec![normal([n, c], 1713 + n as u64), pillar.clone()], tol: Tol::EXACT });
         let bev = op.cpu(&[&f, &pillar]).expect("forward").remove(0);
         v.push(Sample {
-            name: format!("pillar_scatter_max_backward N={n} C={c} grid {nx}x{ny}"),
+            name: format!("pillar_scatter_max_backward N={n} C={c} grid {nx}x{ny} ties"),
             op: Arc::new(PillarScatterMaxBackward { nx, ny }),
             inputs: vec![f, pillar, bev.clone(), normal(bev.shape().clone(), 1712 + n as u64)],
             tol: Tol::EXACT,

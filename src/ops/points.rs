@@ -324,12 +324,69 @@ impl Op for ThreeInterpolate {
                 .groups(cx.grid(b * c * m, 256)),
         ])
     }
-    /// Differentiable in the features; indices and weights get no gradient
-    /// (the weights come from distances of fixed points in PointNet++).
+    /// Differentiable in the features and the weights; indices get none.
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None, None]) };
         let n = g.shape(inputs[0]).dims()[2];
-        Ok(vec![Some(g.apply1(Arc::new(GatherBackward { n, weighted: true }), &[dy, inputs[1], inputs[2]])?), None, None])
+        let df = g.apply1(Arc::new(GatherBackward { n, weighted: true }), &[dy, inputs[1], inputs[2]])?;
+        let dw = g.apply1(Arc::new(ThreeInterpolateWeightGrad), &[dy, inputs[0], inputs[1]])?;
+        Ok(vec![Some(df), None, Some(dw)])
+    }
+}
+
+/// d weights [B, M, 3] of three_interpolate from (dy [B, C, M], features, indices):
+/// sum over channels (in order) of dy times the neighbour's feature.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ThreeInterpolateWeightGrad;
+
+impl Op for ThreeInterpolateWeightGrad {
+    fn name(&self) -> &'static str {
+        "three_interpolate_weight_grad"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let op = "three_interpolate_weight_grad";
+        expect_inputs(op, inputs, 3, 3)?;
+        let (b, c, n) = feature_dims(op, &inputs[1])?;
+        let (m, _) = index_dims(op, &inputs[2], b, Some(3))?;
+        if inputs[0].dtype != DType::F32 || inputs[0].shape.dims() != [b, c, m] {
+            return Err(shape_err!("{op}: dy is {}, expected f32 [{b}, {c}, {m}]", inputs[0]));
+        }
+        if c > LOOP_BUDGET {
+            return Err(shape_err!("{op}: {c} channels exceed the loop budget {LOOP_BUDGET}"));
+        }
+        u32_of(b * c * n.max(m), "elements")?;
+        Ok(vec![TensorInfo::new(DType::F32, [b, m, 3])])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let (dy, f, idx) = (inputs[0].as_f32()?, inputs[1].as_f32()?, inputs[2].as_u32()?);
+        let [b, c, n] = [inputs[1].dims()[0], inputs[1].dims()[1], inputs[1].dims()[2]];
+        let m = inputs[2].dims()[1];
+        let mut out = Vec::with_capacity(b * m * 3);
+        for s in 0..b * m * 3 {
+            let (bi, mi) = (s / (m * 3), (s / 3) % m);
+            let mut acc = 0.0f32;
+            if (idx[s] as usize) < n {
+                for ci in 0..c {
+                    acc += dy[(bi * c + ci) * m + mi] * f[(bi * c + ci) * n + idx[s] as usize];
+                }
+            }
+            out.push(acc);
+        }
+        Ok(vec![Tensor::from_f32([b, m, 3], out)?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let (b, c, n) = feature_dims("three_interpolate_weight_grad", &cx.inputs[1])?;
+        let m = cx.inputs[2].shape.dims()[1];
+        let p = PointParams { b, n, m, k: 3, c, ..Default::default() }.build()?;
+        Ok(vec![
+            Dispatch::new("points", "three_interpolate_weight_grad")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(cx.grid(b * m * 3, 256)),
+        ])
     }
 }
 
@@ -530,8 +587,9 @@ pub fn samples() -> Vec<Sample> {
         let f = normal([b, c, n], 1620 + n as u64);
         let idx = uints([b, m, 3], n as u32 + 2, 1621 + n as u64);
         let w = uniform([b, m, 3], 0.0, 1.0, 1622 + n as u64);
-        v.push(Sample { name: format!("three_interpolate [{b},{c},{n}] m={m}"), op: Arc::new(ThreeInterpolate), inputs: vec![f, idx.clone(), w.clone()], tol: Tol::EXACT });
+        v.push(Sample { name: format!("three_interpolate [{b},{c},{n}] m={m}"), op: Arc::new(ThreeInterpolate), inputs: vec![f.clone(), idx.clone(), w.clone()], tol: Tol::EXACT });
         let dy = normal([b, c, m], 1623 + n as u64);
+        v.push(Sample { name: format!("three_interpolate_weight_grad [{b},{c},{n}] m={m}"), op: Arc::new(ThreeInterpolateWeightGrad), inputs: vec![dy.clone(), f, idx.clone()], tol: Tol::new(1e-6, 1e-6) });
         v.push(Sample { name: format!("three_interpolate_backward [{b},{c},{n}] m={m}"), op: Arc::new(GatherBackward { n, weighted: true }), inputs: vec![dy, idx, w], tol: Tol::EXACT });
     }
     v

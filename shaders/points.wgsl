@@ -10,6 +10,8 @@
 //!include philox
 //!include topk
 
+const NONE_IDX: u32 = 0xffffffffu;
+
 struct Params {
     b: u32,          // batch
     n: u32,          // points per cloud
@@ -136,8 +138,8 @@ fn knn_store(o: u32) {
     let last = max(found, 1u) - 1u;
     for (var s = 0u; s < p.k; s = s + 1u) {
         let src_slot = min(s, last);
-        knn_idx[o * p.k + s] = select(0u, top_i[src_slot], found > 0u);
-        knn_d2[o * p.k + s] = select(bitcast<f32>(0x7f800000u), top_d[src_slot], found > 0u);
+        knn_idx[o * p.k + s] = select(0u, top_i_at(src_slot), found > 0u);
+        knn_d2[o * p.k + s] = select(bitcast<f32>(0x7f800000u), top_d_at(src_slot), found > 0u);
     }
 }
 
@@ -145,13 +147,14 @@ fn knn_store(o: u32) {
 // (neighbours are distinct points; repeats are the filler).
 fn knn_load(o: u32) {
     top_n = p.k;
+    var prev = NONE_IDX;
     for (var s = 0u; s < p.k; s = s + 1u) {
-        top_i[s] = knn_idx[o * p.k + s];
-        top_d[s] = knn_d2[o * p.k + s];
-        if ((s > 0u) & (top_n == p.k)) {
-            if (top_i[s] == top_i[s - 1u]) { top_n = s; }
-        }
+        let i = knn_idx[o * p.k + s];
+        topk_set(s, knn_d2[o * p.k + s], i, p.k);
+        if ((s > 0u) & (top_n == p.k) & (i == prev)) { top_n = s; }
+        prev = i;
     }
+    // The bar of a list that is not full is never read (top_n < k admits all).
 }
 
 @compute @workgroup_size(64)
@@ -161,7 +164,7 @@ fn knn_brute(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     let b = o / p.m;
     let q = query(b, o % p.m);
     let nv = valid_count(b);
-    top_n = 0u;
+    topk_clear();
     if (p.first == 0u) { knn_load(o); }
     for (var j = p.j0; j < min(p.j1, nv); j = j + 1u) {
         topk_insert(rank_d2(point(b, j), q), j, p.k);

@@ -103,6 +103,9 @@ enum Command {
         /// Also print every dispatch's GPU time (timestamp queries).
         #[arg(long)]
         profile: bool,
+        /// The point-cloud and geometry suite (N = 1k..128k, CPU reference and kiddo beside).
+        #[arg(long)]
+        points: bool,
     },
 }
 
@@ -141,7 +144,8 @@ fn main() -> ExitCode {
             }
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
-        Command::Bench { filter, json, profile } => bench_cmd(filter.as_deref(), json, profile),
+        Command::Bench { filter, json, profile, points: true } => bench_points_cmd(filter.as_deref(), json, profile),
+        Command::Bench { filter, json, profile, points: false } => bench_cmd(filter.as_deref(), json, profile),
         Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend } => {
             train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
         }
@@ -363,6 +367,51 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn bench_points_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
+    use bench::points;
+    let dev = device()?;
+    let cases = points::cases(filter)?;
+    if as_json {
+        println!("{}", json!({"adapter": dev.label(), "cpu_threads": 1}));
+    } else {
+        println!("point bench on {} (CPU reference and kiddo: one thread of this machine)", dev.label());
+        println!("{:<58} {:>11} {:>11} {:>8} {:>22}", "kernel", "GPU", "CPU ref", "CPU/GPU", "kiddo build + queries");
+    }
+    let ms = |s: f64| if s < 1e-3 { format!("{:.1} us", s * 1e6) } else { format!("{:.2} ms", s * 1e3) };
+    let bar = progress_bar(cases.len() as u64, as_json);
+    for c in &cases {
+        bar.set_message(c.name.clone());
+        let r = points::run_point_case(&dev, c)?;
+        if profile {
+            for t in bench::profile_dispatches(&dev, &c.graph, &c.inputs)? {
+                bar.suspend(|| eprintln!("    {:>10.3} ms  {:<22} {:<28} {:?}", t.seconds * 1e3, t.op, t.entry, t.workgroups));
+            }
+        }
+        if as_json {
+            let kiddo = r.kiddo_seconds.map(|(b, q)| json!({"build": b, "queries": q}));
+            bar.suspend(|| println!("{}", json!({"kernel": r.name, "n": r.n, "gpu_seconds": r.gpu_seconds, "cpu_seconds": r.cpu_seconds, "kiddo_seconds": kiddo})));
+        } else {
+            let cpu = r.cpu_seconds.map_or("-".into(), ms);
+            let ratio = r.cpu_seconds.map_or("-".into(), |c| format!("{:.1}x", c / r.gpu_seconds));
+            let kiddo = r.kiddo_seconds.map_or("-".into(), |(b, q)| format!("{} + {}", ms(b), ms(q)));
+            bar.suspend(|| println!("{:<58} {:>11} {:>11} {:>8} {:>22}", r.name, ms(r.gpu_seconds), cpu, ratio, kiddo));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
+
+/// A progress bar on stderr (hidden for JSON output and when stderr is not a terminal).
+fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {
+    if hidden {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").expect("template"));
+    bar
 }
 
 fn check_model(model: &str) -> Result<()> {

@@ -19,7 +19,7 @@
 
 use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::points::PointParams;
-use super::sort::{segments_scratch, sort_segments};
+use super::sort::{radix_passes, radix_scratch, segments_scratch, sort_segments};
 use super::testdata::{normal, uniform};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
@@ -148,11 +148,13 @@ fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
 
 /// Scratch of the grid path for B clouds of N points: the per-cloud grid,
 /// cell keys, the sort with its cell segments, the points in cell order.
-fn grid_scratch(b: usize, n: usize) -> Vec<TensorInfo> {
+fn grid_scratch(b: usize, n: usize, m: usize) -> Vec<TensorInfo> {
     let cap = grid_cap(n);
     let mut v = vec![TensorInfo::new(DType::U32, [b.max(1) * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
     v.extend(segments_scratch(b * n, b * cap));
     v.push(TensorInfo::new(DType::F32, [(b * n).max(1) * 4]));
+    // The queries' cell keys and their sort (slots 10..14).
+    v.extend(radix_scratch(b * m));
     v
 }
 
@@ -209,8 +211,27 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
     if search.grid(n) {
         let p = grid_params(b, m, n, k, radius, has_count);
         let (mut v, [grid, sorted, start, end]) = grid_build(cx, b, n, &p)?;
+        // Queries in cell order (see grid_query_keys).
+        let s = Slot::Scratch;
+        v.push(Dispatch::new("spatial_grid", "grid_query_keys").params(p.clone()).read(Slot::In(0)).read(grid).write(s(10)).groups(cx.grid(b * m, 256)));
+        let bits = 32 - ((b * grid_cap(n)) as u32).leading_zeros();
+        let (passes, in_b) = radix_passes(cx, b * m, bits.max(1), [s(10), s(11), s(12), s(13), s(14)], true)?;
+        v.extend(passes);
+        let order = if in_b { s(13) } else { s(11) };
         let entry = if knn { "knn_grid" } else { "ball_query_grid" };
-        v.push(Dispatch::new("spatial_grid", entry).params(p).read(Slot::In(0)).read(sorted).read(grid).read(start).read(end).write(o0).write(o1).groups(cx.grid(b * m, 64)));
+        v.push(
+            Dispatch::new("spatial_grid", entry)
+                .params(p)
+                .read(Slot::In(0))
+                .read(sorted)
+                .read(grid)
+                .read(start)
+                .read(end)
+                .write(o0)
+                .write(o1)
+                .read(order)
+                .groups(cx.grid(b * m, 64)),
+        );
         return Ok(v);
     }
     let count = if has_count { Slot::In(2) } else { Slot::In(1) };
@@ -243,7 +264,7 @@ impl Op for Knn {
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
-        if self.search.grid(d[1]) { grid_scratch(d[0], d[1]) } else { Vec::new() }
+        if self.search.grid(d[1]) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let d = inputs[0].dims();
@@ -309,7 +330,7 @@ impl Op for BallQuery {
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
-        if self.search.grid(d[1]) { grid_scratch(d[0], d[1]) } else { Vec::new() }
+        if self.search.grid(d[1]) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);

@@ -7,6 +7,8 @@
 //! ~0.3 ms submit-and-wait cost of llvmpipe); the median of several such
 //! batches is reported.
 
+pub mod points;
+
 use crate::device::Device;
 use crate::graph::{Graph, GpuExecutor, Plan};
 use crate::ops::kernel::{PARAMS_BYTES, grid_1d};
@@ -46,7 +48,7 @@ pub fn time_per_run(reps: usize, batches: usize, mut run: impl FnMut(usize) -> R
 }
 
 /// Picks a repetition count so that one batch takes about `target` seconds.
-fn calibrate(target: f64, mut run: impl FnMut(usize) -> Result<()>) -> Result<usize> {
+pub(crate) fn calibrate(target: f64, mut run: impl FnMut(usize) -> Result<()>) -> Result<usize> {
     let t0 = Instant::now();
     run(1)?;
     let one = t0.elapsed().as_secs_f64().max(1e-6);
@@ -287,9 +289,14 @@ fn flops(g: &Graph) -> f64 {
 
 /// GPU time per dispatch of one run of a case (entry, workgroups, seconds).
 pub fn profile_case(device: &Arc<Device>, case: &Case) -> Result<Vec<crate::graph::gpu::DispatchTime>> {
-    let plan = Plan::new(&case.graph)?;
+    profile_dispatches(device, &case.graph, &case.inputs)
+}
+
+/// GPU time per dispatch of one run of `graph` on `inputs`.
+pub fn profile_dispatches(device: &Arc<Device>, graph: &Graph, inputs: &[(String, Tensor)]) -> Result<Vec<crate::graph::gpu::DispatchTime>> {
+    let plan = Plan::new(graph)?;
     let mut exe = GpuExecutor::new(device.clone(), &plan)?;
-    let feed: Vec<(&str, &Tensor)> = case.inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
     exe.run(&feed)?;
     exe.profile()?; // warm-up
     exe.profile()

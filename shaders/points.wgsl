@@ -61,45 +61,79 @@ fn valid_count(b: u32) -> u32 {
 }
 
 // ---- farthest point sampling: one workgroup per cloud, steps j0..j1 per dispatch ----
-@group(0) @binding(3) var<storage, read_write> fps_dist: array<f32>;
+// State per cloud in structure-of-arrays form, [x | y | z | distance to the
+// chosen set], each n4 = ceil(n / 4) vec4s: every lane loads four points per
+// component at once (3x faster on llvmpipe than one point per iteration,
+// whose loads became gathers). Padding slots hold distance -1: never chosen.
+@group(0) @binding(3) var<storage, read_write> fps_soa: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> fps_out: array<u32>;
-var<workgroup> red_d: array<f32, 256>;
-var<workgroup> red_i: array<u32, 256>;
+const FPS_WG: u32 = 64u;
+var<workgroup> red_d: array<f32, FPS_WG>;
+var<workgroup> red_i: array<u32, FPS_WG>;
 
 // Start at index 0; each step takes the point farthest from the chosen set
 // (ties: lowest index); slots beyond the valid count repeat index 0. The
-// chosen set's distances persist in fps_dist between dispatches; the last
+// chosen set's distances persist in fps_soa between dispatches; the last
 // dispatch (j1 == m) fills the slots beyond the valid count.
-@compute @workgroup_size(256)
+@compute @workgroup_size(FPS_WG)
 fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let b = wid.x;
     let t = lid.x;
     let nv = valid_count(b);
+    let n4 = (p.n + 3u) / 4u;
+    let nv4 = (nv + 3u) / 4u;
+    let xs = b * 4u * n4;
+    let ys = xs + n4;
+    let zs = ys + n4;
+    let ds = zs + n4;
     if (p.first == 1u) {
-        for (var j = t; j < nv; j = j + 256u) {
-            fps_dist[b * p.n + j] = bitcast<f32>(0x7f800000u);
+        for (var j = t; j < nv4; j = j + FPS_WG) {
+            var c = array<vec3<f32>, 4>();
+            var d = vec4<f32>(-1.0);
+            for (var e = 0u; e < 4u; e = e + 1u) {
+                let i = 4u * j + e;
+                c[e] = point(b, min(i, nv - 1u));
+                d[e] = select(-1.0, bitcast<f32>(0x7f800000u), i < nv);
+            }
+            fps_soa[xs + j] = vec4<f32>(c[0].x, c[1].x, c[2].x, c[3].x);
+            fps_soa[ys + j] = vec4<f32>(c[0].y, c[1].y, c[2].y, c[3].y);
+            fps_soa[zs + j] = vec4<f32>(c[0].z, c[1].z, c[2].z, c[3].z);
+            fps_soa[ds + j] = d;
         }
         if (t == 0u) { fps_out[b * p.m] = 0u; }
     }
+    storageBarrier();
+    workgroupBarrier();
     // The last chosen point: from the previous dispatch, or index 0.
     var sel = select(fps_out[b * p.m + max(p.j0, 1u) - 1u], 0u, p.first == 1u);
     let steps = min(p.j1, nv);
     for (var s = max(p.j0, 1u); s < steps; s = s + 1u) {
         let q = point(b, sel);
-        var best = -1.0;
-        var best_i = 0u;
-        for (var j = t; j < nv; j = j + 256u) {
-            let d = min(fps_dist[b * p.n + j], d2(point(b, j), q));
-            fps_dist[b * p.n + j] = d;
-            // Strict: a lane visits its points in index order, so ties keep the lowest.
-            let better = d > best;
-            best = select(best, d, better);
-            best_i = select(best_i, j, better);
+        // Per lane and vector component the farthest so far; strict, and each
+        // component sees its points in index order, so ties keep the lowest.
+        var best4 = vec4<f32>(-1.0);
+        var idx4 = vec4<u32>(0u);
+        for (var j = t; j < nv4; j = j + FPS_WG) {
+            let dx = fps_soa[xs + j] - vec4<f32>(q.x);
+            let dy = fps_soa[ys + j] - vec4<f32>(q.y);
+            let dz = fps_soa[zs + j] - vec4<f32>(q.z);
+            let d = min(fps_soa[ds + j], ((dx * dx) * p.one + (dy * dy) * p.one) + (dz * dz) * p.one);
+            fps_soa[ds + j] = d;
+            let better = d > best4;
+            best4 = select(best4, d, better);
+            idx4 = select(idx4, vec4<u32>(4u * j) + vec4<u32>(0u, 1u, 2u, 3u), better);
+        }
+        var best = best4.x;
+        var best_i = idx4.x;
+        for (var e = 1u; e < 4u; e = e + 1u) {
+            let better = (best4[e] > best) | ((best4[e] == best) & (idx4[e] < best_i));
+            best = select(best, best4[e], better);
+            best_i = select(best_i, idx4[e], better);
         }
         red_d[t] = best;
         red_i[t] = best_i;
         workgroupBarrier();
-        for (var w = 128u; w > 0u; w = w / 2u) {
+        for (var w = FPS_WG / 2u; w > 0u; w = w / 2u) {
             if (t < w) {
                 let od = red_d[t + w];
                 let oi = red_i[t + w];
@@ -115,7 +149,7 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
         workgroupBarrier();
     }
     if (p.j1 == p.m) {
-        for (var s = max(nv, 1u) + t; s < p.m; s = s + 256u) {
+        for (var s = max(nv, 1u) + t; s < p.m; s = s + FPS_WG) {
             fps_out[b * p.m + s] = 0u;
         }
     }

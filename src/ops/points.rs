@@ -30,6 +30,9 @@ use std::sync::Arc;
 /// The Philox stream of random_sample's keys (separate from the fills').
 pub const RANDOM_SAMPLE_STREAM: u32 = 0x5A11;
 
+/// Lanes of the FPS workgroup (FPS_WG in shaders/points.wgsl).
+const FPS_LANES: usize = 64;
+
 /// points.wgsl's uniforms.
 #[derive(Default, Clone)]
 pub(crate) struct PointParams {
@@ -96,7 +99,9 @@ impl Op for Fps {
         Ok(vec![TensorInfo::new(DType::U32, [b, self.m])])
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
-        vec![TensorInfo::new(DType::F32, [inputs[0].numel() / 3])]
+        // Structure of arrays per cloud: x, y, z, distance, each ceil(n / 4) vec4s.
+        let (b, n) = (inputs[0].shape.dims()[0], inputs[0].shape.dims()[1]);
+        vec![TensorInfo::new(DType::F32, [(b * 16 * n.div_ceil(4)).max(4)])]
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let p = inputs[0].as_f32()?;
@@ -128,8 +133,9 @@ impl Op for Fps {
         }
         let has_count = cx.inputs.len() == 2;
         let count = if has_count { Slot::In(1) } else { Slot::In(0) };
-        // Each step loops over the cloud in 256 lanes and reduces in 8 rounds.
-        let steps_per_dispatch = LOOP_BUDGET / (n.div_ceil(256) + 12);
+        // Each step loops over the cloud, four points per lane and iteration,
+        // merges 4 components and reduces in 6 rounds.
+        let steps_per_dispatch = LOOP_BUDGET / (n.div_ceil(4 * FPS_LANES) + 12);
         let base = PointParams { b, n, m: self.m, has_count, ..Default::default() };
         base.chunks(self.m, steps_per_dispatch)
             .into_iter()

@@ -142,7 +142,8 @@ fn nms_keys(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     nk_keys[i] = select(s, bitcast<f32>(0xff800000u), is_nan(s));
 }
 
-// Boxes in score order as rectangles: 8 corner coordinates and the area.
+// Boxes in score order as rectangles: 8 corner coordinates, the area, and
+// the centre and radius of the circle through the corners.
 @group(0) @binding(1) var<storage, read> ns_boxes: array<f32>;
 @group(0) @binding(2) var<storage, read> ns_order: array<u32>;
 @group(0) @binding(3) var<storage, read_write> ns_rects: array<f32>;
@@ -158,6 +159,11 @@ fn nms_rects(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
         ns_rects[s * 12u + 2u * k + 1u] = r.c[k].y;
     }
     ns_rects[s * 12u + 8u] = r.area;
+    // The circle through the corners: far pairs are rejected by it alone.
+    let c = 0.5 * (r.c[0] + r.c[2]);
+    ns_rects[s * 12u + 9u] = c.x;
+    ns_rects[s * 12u + 10u] = c.y;
+    ns_rects[s * 12u + 11u] = 0.5 * length(r.c[0] - r.c[2]);
 }
 
 @group(0) @binding(1) var<storage, read> nm_rects: array<f32>;
@@ -179,21 +185,23 @@ fn nms_mask(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     if (o >= p.n * p.words) { return; }
     let s = o / p.words;
     let w = o % p.words;
-    let a = sorted_rect(s);
-    // A bounding circle around the corners rejects far pairs without clipping.
-    let ca = 0.5 * (a.c[0] + a.c[2]);
-    let ra = 0.5 * length(a.c[0] - a.c[2]);
+    // Words wholly at or below the diagonal hold no later candidate.
+    if (w * 32u + 31u <= s) {
+        nm_mask[o] = 0u;
+        return;
+    }
+    let ca = vec3<f32>(nm_rects[s * 12u + 9u], nm_rects[s * 12u + 10u], nm_rects[s * 12u + 11u]);
     var bits = 0u;
     for (var t = 0u; t < 32u; t = t + 1u) {
         let j = w * 32u + t;
-        if ((j > s) & (j < p.n)) {
-            let b = sorted_rect(j);
-            let cb = 0.5 * (b.c[0] + b.c[2]);
-            let rb = 0.5 * length(b.c[0] - b.c[2]);
-            if (length(ca - cb) <= ra + rb) {
-                let iou = iou_of(intersection_area(a, b), a.area, b.area);
-                bits = bits | select(0u, 1u << t, iou > p.threshold);
-            }
+        let jj = min(j, p.n - 1u);
+        let cb = vec3<f32>(nm_rects[jj * 12u + 9u], nm_rects[jj * 12u + 10u], nm_rects[jj * 12u + 11u]);
+        let dc = ca.xy - cb.xy;
+        let reach = ca.z + cb.z;
+        // Circles apart: IoU 0, no clipping (most pairs).
+        if ((j > s) & (j < p.n) & (dot(dc, dc) <= reach * reach)) {
+            let iou = iou_of(intersection_area(sorted_rect(s), sorted_rect(j)), nm_rects[s * 12u + 8u], nm_rects[j * 12u + 8u]);
+            bits = bits | select(0u, 1u << t, iou > p.threshold);
         }
     }
     nm_mask[o] = bits;

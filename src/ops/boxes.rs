@@ -90,12 +90,17 @@ pub fn intersection_area(a: &Rect, b: &Rect) -> f32 {
     (0.5 * s).abs()
 }
 
-/// Do the circles through the corners of two rectangles meet?
+/// Do the circles through the corners of two rectangles meet? (The kernel's
+/// test, squared: centres no farther apart than the sum of the radii.)
 fn circles_meet(a: &Rect, b: &Rect) -> bool {
     let centre = |r: &Rect| [0.5 * (r.c[0][0] + r.c[2][0]), 0.5 * (r.c[0][1] + r.c[2][1])];
-    let radius = |r: &Rect| 0.5 * (sub(r.c[0], r.c[2])[0].powi(2) + sub(r.c[0], r.c[2])[1].powi(2)).sqrt();
+    let radius = |r: &Rect| {
+        let d = sub(r.c[0], r.c[2]);
+        0.5 * (d[0] * d[0] + d[1] * d[1]).sqrt()
+    };
     let d = sub(centre(a), centre(b));
-    (d[0] * d[0] + d[1] * d[1]).sqrt() <= radius(a) + radius(b)
+    let reach = radius(a) + radius(b);
+    d[0] * d[0] + d[1] * d[1] <= reach * reach
 }
 
 pub fn iou_of(inter: f32, a: f32, b: f32) -> f32 {

@@ -31,7 +31,7 @@ use std::sync::Arc;
 pub const KMAX: usize = 64;
 
 /// Clouds at least this large use the grid under `algorithm=auto`.
-pub const GRID_MIN_POINTS: usize = 2048;
+pub const GRID_MIN_POINTS: usize = 512;
 
 /// How neighbours are searched; the results are identical.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -376,7 +376,7 @@ impl Graph {
     }
 }
 
-const SEARCH_DOC: &str = "auto | brute | grid = auto (grid for clouds of 2048 points or more; same results)";
+const SEARCH_DOC: &str = "auto | brute | grid = auto (grid for clouds of 512 points or more; same results)";
 
 pub fn specs() -> Vec<OpSpec> {
     vec![

@@ -197,3 +197,41 @@ fn op_conv2d_takes_the_documented_attributes() {
     assert_clean_failure(&percept(&["op", "conv2d", "--in", &x, "--in", &w, "--attr", "groups=3", "--out", &o, "--backend", "cpu"]), "groups = 3");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn point_ops_are_listed_and_run_with_their_documented_attributes() {
+    let out = percept(&["op", "--list"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let ops: Vec<&str> = text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
+    for want in [
+        "fps", "knn", "ball_query", "group_points", "three_nn", "three_interpolate", "random_sample", "pillarize", "pillar_scatter_max", "mean_shift",
+        "kabsch", "pose_distance", "bev_iou_rotated", "iou3d_rotated", "nms_rotated", "unproject_depth",
+    ] {
+        assert!(ops.contains(&want), "{want} missing from op --list");
+    }
+    let dir = tmp("points");
+    let cloud = write(&dir, "cloud.npy", &normal([1, 300, 3], 1));
+    let sweep = write(&dir, "sweep.npy", &percept::ops::pillars::synthetic_sweep(500, 2));
+    let o = dir.join("o").to_string_lossy().into_owned();
+    let runs: [(&[&str], &[usize]); 4] = [
+        (&["op", "knn", "--in", &cloud, "--in", &cloud, "--attr", "k=8"], &[1, 300, 8]),
+        (&["op", "ball_query", "--in", &cloud, "--in", &cloud, "--attr", "radius=0.5", "--attr", "k=16"], &[1, 300, 16]),
+        (&["op", "fps", "--in", &cloud, "--attr", "m=40"], &[1, 40]),
+        (&["op", "pillarize", "--in", &sweep, "--attr", "range=0,-4,-3,10,4,1", "--attr", "pillar_size=0.5,0.5", "--attr", "max_points=8", "--attr", "seed=3"], &[500, 9]),
+    ];
+    for (args, dims) in runs {
+        for backend in ["cpu", "gpu"] {
+            if backend == "gpu" && common::device().is_none() {
+                continue;
+            }
+            let mut a = args.to_vec();
+            a.extend(["--out", &o, "--backend", backend]);
+            let out = percept(&a);
+            assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+            assert_eq!(npy::read(dir.join("o/out0.npy")).unwrap().dims(), dims);
+        }
+    }
+    assert_clean_failure(&percept(&["op", "knn", "--in", &cloud, "--in", &cloud, "--attr", "k=65", "--out", &o, "--backend", "cpu"]), "k must be 1..64");
+    assert_clean_failure(&percept(&["op", "pillarize", "--in", &sweep, "--attr", "range=0,0,0", "--attr", "pillar_size=1,1", "--out", &o, "--backend", "cpu"]), "range needs 6 numbers");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

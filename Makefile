@@ -25,6 +25,7 @@ test: vulkan-driver toolchain
 bench: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
 	$(PERCEPT) bench
+	$(PERCEPT) bench --points
 	$(CARGO) bench --bench kernels
 
 # A Vulkan ICD manifest plus the loader (libvulkan.so.1) means a driver is there.

@@ -30,8 +30,11 @@ use std::sync::Arc;
 /// The most neighbours per query the kernels keep (their private lists).
 pub const KMAX: usize = 64;
 
-/// Clouds at least this large use the grid under `algorithm=auto`.
-pub const GRID_MIN_POINTS: usize = 512;
+/// Clouds at least this large use the grid under `algorithm=auto` (kNN:
+/// brute force costs N insertions per query; ball query: brute force stops
+/// after k hits, so it wins for longer). Measured on llvmpipe, bench --points.
+pub const GRID_MIN_POINTS_KNN: usize = 512;
+pub const GRID_MIN_POINTS_BALL: usize = 2048;
 
 /// How neighbours are searched; the results are identical.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,9 +53,9 @@ impl Search {
             _ => Err(Error::Attr(format!("algorithm must be auto, brute or grid, got '{s}'"))),
         }
     }
-    fn grid(self, n: usize) -> bool {
+    fn grid(self, n: usize, knn: bool) -> bool {
         match self {
-            Search::Auto => n >= GRID_MIN_POINTS,
+            Search::Auto => n >= if knn { GRID_MIN_POINTS_KNN } else { GRID_MIN_POINTS_BALL },
             Search::Brute => false,
             Search::Grid => n > 0,
         }
@@ -208,7 +211,7 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
     }
     let has_count = cx.inputs.len() == 3;
     let (o0, o1) = (Slot::Out(0), Slot::Out(1));
-    if search.grid(n) {
+    if search.grid(n, knn) {
         let p = grid_params(b, m, n, k, radius, has_count);
         let (mut v, [grid, sorted, start, end]) = grid_build(cx, b, n, &p)?;
         // Queries in cell order (see grid_query_keys).
@@ -264,7 +267,7 @@ impl Op for Knn {
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
-        if self.search.grid(d[1]) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
+        if self.search.grid(d[1], true) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let d = inputs[0].dims();
@@ -330,7 +333,7 @@ impl Op for BallQuery {
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
-        if self.search.grid(d[1]) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
+        if self.search.grid(d[1], false) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
@@ -376,7 +379,7 @@ impl Graph {
     }
 }
 
-const SEARCH_DOC: &str = "auto | brute | grid = auto (grid for clouds of 512 points or more; same results)";
+const SEARCH_DOC: &str = "auto | brute | grid = auto (grid from 512 points for kNN, 2048 for ball query; same results)";
 
 pub fn specs() -> Vec<OpSpec> {
     vec![

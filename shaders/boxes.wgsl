@@ -4,13 +4,13 @@
 //!include common
 
 const NONE: u32 = 0xffffffffu;
-const MAXV: u32 = 12u;  // clipped polygon vertices (at most 8; slack for ties)
+const MAXV: u32 = 12u;  // clip buffer slots (a clip of 8 vertices yields at most 9 entries; slack)
 
 struct Params {
     n: u32,          // boxes a (NMS: boxes)
     m: u32,          // boxes b
     dims: u32,       // 5 (x, y, l, w, yaw) or 7 (x, y, z, l, w, h, yaw)
-    words: u32,      // NMS: mask words per row
+    _words: u32,
     threshold: f32,  // NMS IoU threshold
     max_out: u32,
     c0: u32,         // NMS: this dispatch's candidates c0..c1
@@ -48,7 +48,11 @@ fn cross2(a: vec2<f32>, b: vec2<f32>) -> f32 {
 var<private> poly: array<vec2<f32>, MAXV>;
 var<private> tmp: array<vec2<f32>, MAXV>;
 
-// Area of a ∩ b: a clipped by the four edges of b (inside = left of the edge, inclusive).
+// Area of a ∩ b: a clipped by the four edges of b (inside = left of the
+// edge, inclusive). Its loops run at most LOOPS_PER_CLIP iterations (4 + 4
+// edges x (8 vertices + 9 copies) + 8): NMS budgets them against llvmpipe's
+// loop limiter. (A loop-free version with runtime slot indices made NMS of
+// 4096 boxes 3x slower on llvmpipe: 318 against 97 ms.)
 fn intersection_area(a: Rect, b: Rect) -> f32 {
     if ((a.area <= 0.0) | (b.area <= 0.0)) { return 0.0; }
     var n = 4u;
@@ -73,14 +77,16 @@ fn intersection_area(a: Rect, b: Rect) -> f32 {
                 m = m + 1u;
             }
         }
-        n = min(m, MAXV);
+        n = min(m, 8u);
         for (var k = 0u; k < n; k = k + 1u) { poly[k] = tmp[k]; }
         if (n == 0u) { return 0.0; }
     }
-    var s = 0.0;
+    // Eight terms (0 past the last vertex) in a fixed order, as the CPU reference.
+    var t = array<f32, 8>(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for (var k = 0u; k < n; k = k + 1u) {
-        s = s + cross2(poly[k], poly[(k + 1u) % n]);
+        t[min(k, 7u)] = cross2(poly[k], poly[(k + 1u) % n]);
     }
+    let s = ((((t[0] + t[1]) + t[2]) + t[3]) + ((t[4] + t[5]) + t[6])) + t[7];
     return abs(0.5 * s);
 }
 
@@ -166,84 +172,72 @@ fn nms_rects(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     ns_rects[s * 12u + 11u] = 0.5 * length(r.c[0] - r.c[2]);
 }
 
-@group(0) @binding(1) var<storage, read> nm_rects: array<f32>;
-@group(0) @binding(2) var<storage, read_write> nm_mask: array<u32>;
+@group(0) @binding(1) var<storage, read> g_order: array<u32>;
+@group(0) @binding(2) var<storage, read> g_rects: array<f32>;
+@group(0) @binding(3) var<storage, read_write> g_removed: array<u32>;
+@group(0) @binding(4) var<storage, read_write> g_keep: array<u32>;
+@group(0) @binding(5) var<storage, read_write> g_count: array<u32>;
 
 fn sorted_rect(s: u32) -> Rect {
     var r: Rect;
-    for (var k = 0u; k < 4u; k = k + 1u) {
-        r.c[k] = vec2<f32>(nm_rects[s * 12u + 2u * k], nm_rects[s * 12u + 2u * k + 1u]);
-    }
-    r.area = nm_rects[s * 12u + 8u];
+    let o = s * 12u;
+    r.c[0] = vec2<f32>(g_rects[o], g_rects[o + 1u]);
+    r.c[1] = vec2<f32>(g_rects[o + 2u], g_rects[o + 3u]);
+    r.c[2] = vec2<f32>(g_rects[o + 4u], g_rects[o + 5u]);
+    r.c[3] = vec2<f32>(g_rects[o + 6u], g_rects[o + 7u]);
+    r.area = g_rects[o + 8u];
     return r;
 }
 
-// mask[s * words + w] bit t: candidate s suppresses the later candidate 32 w + t.
-@compute @workgroup_size(64)
-fn nms_mask(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let o = linear_index(gid, nwg, 64u);
-    if (o >= p.n * p.words) { return; }
-    let s = o / p.words;
-    let w = o % p.words;
-    // Words wholly at or below the diagonal hold no later candidate.
-    if (w * 32u + 31u <= s) {
-        nm_mask[o] = 0u;
-        return;
-    }
-    let ca = vec3<f32>(nm_rects[s * 12u + 9u], nm_rects[s * 12u + 10u], nm_rects[s * 12u + 11u]);
-    var bits = 0u;
-    for (var t = 0u; t < 32u; t = t + 1u) {
-        let j = w * 32u + t;
-        let jj = min(j, p.n - 1u);
-        let cb = vec3<f32>(nm_rects[jj * 12u + 9u], nm_rects[jj * 12u + 10u], nm_rects[jj * 12u + 11u]);
-        let dc = ca.xy - cb.xy;
-        let reach = ca.z + cb.z;
-        // Circles apart: IoU 0, no clipping (most pairs).
-        if ((j > s) & (j < p.n) & (dot(dc, dc) <= reach * reach)) {
-            let iou = iou_of(intersection_area(sorted_rect(s), sorted_rect(j)), nm_rects[s * 12u + 8u], nm_rects[j * 12u + 8u]);
-            bits = bits | select(0u, 1u << t, iou > p.threshold);
-        }
-    }
-    nm_mask[o] = bits;
+fn circle(s: u32) -> vec3<f32> {
+    return vec3<f32>(g_rects[s * 12u + 9u], g_rects[s * 12u + 10u], g_rects[s * 12u + 11u]);
 }
 
-// Greedy selection in score order by one workgroup, candidates c0..c1 per
-// dispatch (the loop budget); the removed set and the count carry over.
-@group(0) @binding(1) var<storage, read> sel_order: array<u32>;
-@group(0) @binding(2) var<storage, read> sel_mask: array<u32>;
-@group(0) @binding(3) var<storage, read_write> sel_removed: array<u32>;
-@group(0) @binding(4) var<storage, read_write> sel_keep: array<u32>;
-@group(0) @binding(5) var<storage, read_write> sel_count: array<u32>;
+var<workgroup> wg_count: u32;
 
-const MAX_WORDS: u32 = 512u;
-var<workgroup> removed: array<u32, MAX_WORDS>;
-
+// Greedy NMS in score order by one workgroup, as the CPU does it: each kept
+// candidate's 64 lanes test the later candidates (the circle through the
+// corners first, clipping only for pairs whose circles meet) and mark the
+// suppressed ones. Candidates c0..c1 per dispatch (the loop budget); the
+// removed flags and the count carry over in buffers. Work: kept x N tests,
+// no N x N mask.
 @compute @workgroup_size(64)
-fn nms_select(@builtin(local_invocation_id) lid: vec3<u32>) {
+fn nms_greedy(@builtin(local_invocation_id) lid: vec3<u32>) {
     let t = lid.x;
-    for (var w = t; w < p.words; w = w + 64u) {
-        removed[w] = select(sel_removed[w], 0u, p.first == 1u);
+    if (p.first == 1u) {
+        for (var j = t; j < p.n; j = j + 64u) { g_removed[j] = 0u; }
     }
-    var count = select(sel_count[0], 0u, p.first == 1u);
+    if (t == 0u) { wg_count = select(g_count[0], 0u, p.first == 1u); }
+    storageBarrier();
     workgroupBarrier();
     for (var c = p.c0; c < p.c1; c = c + 1u) {
-        let gone = ((removed[c / 32u] >> (c % 32u)) & 1u) == 1u;
+        let count = workgroupUniformLoad(&wg_count);
+        let gone = g_removed[c] == 1u;
         if ((!gone) & (count < p.max_out)) {
-            if (t == 0u) { sel_keep[count] = sel_order[c]; }
-            count = count + 1u;
-            for (var w = c / 32u + t; w < p.words; w = w + 64u) {
-                removed[w] = removed[w] | sel_mask[c * p.words + w];
+            let a = sorted_rect(c);
+            let ca = circle(c);
+            for (var j = c + 1u + t; j < p.n; j = j + 64u) {
+                let cb = circle(j);
+                let dc = ca.xy - cb.xy;
+                let reach = ca.z + cb.z;
+                if ((g_removed[j] == 0u) & (dot(dc, dc) <= reach * reach)) {
+                    let iou = iou_of(intersection_area(a, sorted_rect(j)), a.area, g_rects[j * 12u + 8u]);
+                    if (iou > p.threshold) { g_removed[j] = 1u; }
+                }
+            }
+            if (t == 0u) {
+                g_keep[count] = g_order[c];
+                wg_count = count + 1u;
             }
         }
+        storageBarrier();
         workgroupBarrier();
     }
-    for (var w = t; w < p.words; w = w + 64u) {
-        sel_removed[w] = removed[w];
-    }
+    let count = workgroupUniformLoad(&wg_count);
     if (p.last == 1u) {
         for (var s = count + t; s < p.max_out; s = s + 64u) {
-            sel_keep[s] = NONE;
+            g_keep[s] = NONE;
         }
     }
-    if (t == 0u) { sel_count[0] = count; }
+    if (t == 0u) { g_count[0] = count; }
 }

@@ -12,8 +12,7 @@
 //! - NMS is greedy by score (descending; ties to the lowest index; NaN scores
 //!   last), a box is suppressed when its IoU with a kept box is > threshold;
 //!   keep holds up to max_out original indices in order, then 0xFFFFFFFF;
-//!   count [1] is how many were kept. At most 16384 boxes (the N x N
-//!   suppression bitmask).
+//!   count [1] is how many were kept.
 
 use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::sort::{KeyKind, radix_scratch, sort_rows};
@@ -24,8 +23,8 @@ use crate::tensor::{DType, Tensor, TensorInfo};
 use crate::{Error, Result, shape_err};
 use std::sync::Arc;
 
-/// Boxes `nms_rotated` accepts at most.
-pub const NMS_MAX_BOXES: usize = 16_384;
+/// Loop iterations of one clipping in shaders/boxes.wgsl at most.
+const LOOPS_PER_CLIP: usize = 4 + 4 * (8 + 9) + 8;
 
 /// A rectangle's corners (counter-clockwise) and area.
 #[derive(Clone, Copy, Debug)]
@@ -77,16 +76,16 @@ pub fn intersection_area(a: &Rect, b: &Rect) -> f32 {
                 out.push([cur[0] + (nxt[0] - cur[0]) * t, cur[1] + (nxt[1] - cur[1]) * t]);
             }
         }
-        out.truncate(12);
+        out.truncate(8);
         poly = out;
         if poly.is_empty() {
             return 0.0;
         }
     }
-    let mut s = 0.0f32;
-    for k in 0..poly.len() {
-        s += cross2(poly[k], poly[(k + 1) % poly.len()]);
-    }
+    // The kernel's summation order over 8 terms (0 past the last vertex).
+    let n = poly.len();
+    let t = |k: usize| if k < n { cross2(poly[k], poly[(k + 1) % n]) } else { 0.0 };
+    let s = ((((t(0) + t(1)) + t(2)) + t(3)) + ((t(4) + t(5)) + t(6))) + t(7);
     (0.5 * s).abs()
 }
 
@@ -178,12 +177,12 @@ pub struct NmsRotated {
 }
 
 impl NmsRotated {
-    fn params(&self, n: usize, words: usize, c: (usize, usize), first: bool, last: bool) -> Params {
+    fn params(&self, n: usize, c: (usize, usize), first: bool, last: bool) -> Params {
         Params::new()
             .u32(n as u32)
             .u32(0)
             .u32(5)
-            .u32(words as u32)
+            .u32(0)
             .f32(self.iou_threshold)
             .u32(self.max_out as u32)
             .u32(c.0 as u32)
@@ -213,9 +212,7 @@ impl Op for NmsRotated {
         if s.dtype != DType::F32 || s.shape.dims() != [n] {
             return Err(shape_err!("nms_rotated: scores are {s}, expected f32 [{n}]"));
         }
-        if n > NMS_MAX_BOXES {
-            return Err(shape_err!("nms_rotated: {n} boxes exceed {NMS_MAX_BOXES}; keep the top-scoring ones first"));
-        }
+        u32_of(n * 12, "box elements")?;
         if self.max_out == 0 || !self.iou_threshold.is_finite() {
             return Err(Error::Attr(format!("nms_rotated: max_out must be at least 1 and iou_threshold finite, got {} and {}", self.max_out, self.iou_threshold)));
         }
@@ -223,13 +220,11 @@ impl Op for NmsRotated {
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let n = inputs[0].shape.dims()[0].max(1);
-        let words = n.div_ceil(32);
         let mut v = vec![TensorInfo::new(DType::F32, [n])];
         v.extend(radix_scratch(n));
         v.push(TensorInfo::new(DType::U32, [n]));
         v.push(TensorInfo::new(DType::F32, [n * 12]));
-        v.push(TensorInfo::new(DType::U32, [n * words]));
-        v.push(TensorInfo::new(DType::U32, [words]));
+        v.push(TensorInfo::new(DType::U32, [n]));
         v
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -260,25 +255,24 @@ impl Op for NmsRotated {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.dims()[0];
-        let words = n.div_ceil(32);
         let s = Slot::Scratch;
-        let (keys, order, rects, mask, removed) = (s(0), s(6), s(7), s(8), s(9));
-        let p = self.params(n, words, (0, 0), true, true);
+        let (keys, order, rects, removed) = (s(0), s(6), s(7), s(8));
+        let p = self.params(n, (0, 0), true, true);
         let (keep, count) = (Slot::Out(0), Slot::Out(1));
         let mut v = Vec::new();
         if n > 0 {
             v.push(Dispatch::new("boxes", "nms_keys").params(p.clone()).read(Slot::In(1)).write(keys).groups(cx.grid(n, 256)));
             v.extend(sort_rows(cx, n, n, KeyKind::F32, true, 32, keys, 1, order)?);
-            v.push(Dispatch::new("boxes", "nms_rects").params(p.clone()).read(Slot::In(0)).read(order).write(rects).groups(cx.grid(n, 256)));
-            v.push(Dispatch::new("boxes", "nms_mask").params(p).read(rects).write(mask).groups(cx.grid(n * words, 64)));
+            v.push(Dispatch::new("boxes", "nms_rects").params(p).read(Slot::In(0)).read(order).write(rects).groups(cx.grid(n, 256)));
         }
-        // Candidates per dispatch within the loop budget (each ORs words / 64 mask words per lane).
-        let per = (LOOP_BUDGET / (words / 64 + 4)).max(1);
+        // Candidates per dispatch within the loop budget: a kept one tests
+        // N / 64 later ones per lane, each possibly clipped (worst case).
+        let per = (LOOP_BUDGET / ((n / 64 + 1) * (LOOPS_PER_CLIP + 2) + 4)).max(1);
         let chunks = n.div_ceil(per).max(1);
         for c in 0..chunks {
             let range = (c * per, ((c + 1) * per).min(n));
-            let p = self.params(n, words, range, c == 0, c + 1 == chunks);
-            v.push(Dispatch::new("boxes", "nms_select").params(p).read(order).read(mask).write(removed).write(keep).write(count).groups([1, 1, 1]));
+            let p = self.params(n, range, c == 0, c + 1 == chunks);
+            v.push(Dispatch::new("boxes", "nms_greedy").params(p).read(order).read(rects).write(removed).write(keep).write(count).groups([1, 1, 1]));
         }
         Ok(v)
     }

@@ -425,3 +425,43 @@ fn three_nn_matches_knn_with_three() {
         assert_eq!(x, y);
     }
 }
+
+#[test]
+fn empty_clouds_and_empty_box_lists_give_empty_or_filled_outputs() {
+    let none = Tensor::from_f32([1, 0, 3], vec![]).unwrap();
+    let q = pts(1, &[[0.0; 3], [1.0; 3]]);
+    for search in [Search::Brute, Search::Grid] {
+        for out in run(Arc::new(Knn { k: 3, search }), vec![q.clone(), none.clone()]) {
+            assert_eq!(u32s(&out[0]), [0; 6]);
+            assert!(f32v(&out[1]).iter().all(|d| *d == f32::INFINITY));
+        }
+        for out in run(Arc::new(BallQuery { radius: 1.0, k: 2, search }), vec![q.clone(), none.clone()]) {
+            assert_eq!(u32s(&out[0]), [0; 4]);
+            assert_eq!(u32s(&out[1]), [0, 0]);
+        }
+        // No queries: empty outputs.
+        for out in run(Arc::new(Knn { k: 3, search }), vec![Tensor::from_f32([1, 0, 3], vec![]).unwrap(), q.clone()]) {
+            assert_eq!(out[0].dims(), &[1, 0, 3]);
+        }
+    }
+    for out in run(Arc::new(Fps { m: 3 }), vec![none.clone()]) {
+        assert_eq!(u32s(&out[0]), [0, 0, 0]);
+    }
+    let grid = PillarGrid { range: [0.0, 0.0, -1.0, 2.0, 2.0, 1.0], size: [1.0, 1.0] };
+    for out in run(Arc::new(Pillarize { grid, max_points: 4, seed: 0 }), vec![Tensor::from_f32([0, 4], vec![]).unwrap()]) {
+        assert_eq!(out[0].dims(), &[0, 9]);
+        assert_eq!(out[1].dims(), &[0]);
+    }
+    for out in run(Arc::new(PillarScatterMax { nx: 2, ny: 1 }), vec![Tensor::from_f32([0, 3], vec![]).unwrap(), Tensor::from_u32([0], vec![]).unwrap()]) {
+        assert_eq!(f32v(&out[0]), [0.0; 6]);
+    }
+    let no_boxes = Tensor::from_f32([0, 5], vec![]).unwrap();
+    for out in run(Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 3 }), vec![no_boxes.clone(), Tensor::from_f32([0], vec![]).unwrap()]) {
+        assert_eq!(u32s(&out[0]), [u32::MAX; 3]);
+        assert_eq!(u32s(&out[1]), [0]);
+    }
+    let one = Tensor::from_f32([1, 5], vec![0.0, 0.0, 1.0, 1.0, 0.0]).unwrap();
+    for out in run(Arc::new(IouRotated { dims: 5 }), vec![no_boxes, one]) {
+        assert_eq!(out[0].dims(), &[0, 1]);
+    }
+}

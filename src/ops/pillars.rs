@@ -262,8 +262,7 @@ impl PillarScatterMax {
         if self.nx == 0 || self.ny == 0 {
             return Err(Error::Attr(format!("pillar_scatter_max: grid must be positive, got ({}, {})", self.nx, self.ny)));
         }
-        u32_of(self.nx * self.ny, "cells")
-            .map(|c| c as usize)
+        u32_of(self.nx * self.ny, "cells").map(|c| c as usize)
     }
     /// The CPU maximum (None for empty cells), [C * cells].
     fn max_ref(&self, f: &[f32], pillar: &[u32], n: usize, c: usize) -> Vec<Option<f32>> {

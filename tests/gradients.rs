@@ -16,8 +16,13 @@ const DIFFERENTIABLE: &[&str] = &[
     "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
     "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d", "batch_norm2d",
     "max_pool2d", "avg_pool2d", "global_avg_pool2d", "upsample_nearest2d", "upsample_bilinear2d",
-    "linear", "group_points", "three_interpolate", "pillar_scatter_max",
+    "linear", "group_points", "three_interpolate", "pillar_scatter_max", "gaussian_sample", "gaussian_kl", "bernoulli_nll",
+    "logistic_mixture_nll",
 ];
+
+/// Float inputs an op deliberately gives no gradient: (op, input). The
+/// mixture likelihood's data is discretised, so it is not differentiated.
+const NOT_DIFFERENTIATED: &[(&str, usize)] = &[("logistic_mixture_nll", 1)];
 
 fn suitable(s: &Sample) -> bool {
     let bad_name = ["extremes", "ties", "edges", "large logits", "-inf", "tile"].iter().any(|w| s.name.contains(w));
@@ -68,7 +73,9 @@ fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph
         loss = g.add(loss, t)?;
         k += 1;
     }
-    let float_inputs: Vec<usize> = (0..inputs.len()).filter(|&i| inputs[i].dtype() == DType::F32 && !states.contains(&i)).collect();
+    let float_inputs: Vec<usize> = (0..inputs.len())
+        .filter(|&i| inputs[i].dtype() == DType::F32 && !states.contains(&i) && !NOT_DIFFERENTIATED.contains(&(op.name(), i)))
+        .collect();
     let wrt: Vec<_> = float_inputs.iter().map(|&i| ins[i]).collect();
     let grads = g.grad(loss, &wrt)?;
     g.output("loss", loss)?;

@@ -29,6 +29,7 @@ pub mod reduce;
 pub mod resample;
 pub mod softmax;
 pub mod sort;
+pub mod vae;
 
 pub use attrs::{AttrValue, Attrs};
 pub use kernel::{Binding, Caps, Dispatch, EncodeCtx, Slot};
@@ -146,6 +147,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(pillars::specs());
     v.extend(geometry::specs());
     v.extend(boxes::specs());
+    v.extend(vae::specs());
     v
 }
 
@@ -202,6 +204,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(pillars::samples());
     v.extend(geometry::samples());
     v.extend(boxes::samples());
+    v.extend(vae::samples());
     v
 }
 

@@ -5,7 +5,7 @@ use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
 use percept::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
 use percept::ops::{self, Attrs};
-use percept::models::digits_mlp;
+use percept::models::{digits_mlp, fusionvae};
 use percept::{Error, Result, Tensor, bench, npy};
 use serde_json::json;
 use std::io::IsTerminal;
@@ -18,6 +18,32 @@ use std::sync::Arc;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+/// `percept train fusionvae` options.
+#[derive(clap::Args)]
+struct FusionTrainArgs {
+    /// fusionvae: fusion-mnist (bundled), fusion-fashion or fusion-occlusion (need `make fashion-mnist`).
+    #[arg(long, default_value = "fusion-mnist")]
+    dataset: String,
+    /// fusionvae: fusionvae, cvae, cvae-s, fcn or fcn-s.
+    #[arg(long, default_value = "fusionvae")]
+    arch: String,
+    /// fusionvae: max-add, mean-add, bayes-add, max-all, mean-all or bayes-all (Table 5.6).
+    #[arg(long, default_value = "max-add")]
+    agg: String,
+    /// fusionvae: y (q(z|y)) or xy (q(z|x,y)) (Table 5.5).
+    #[arg(long, default_value = "y")]
+    posterior: String,
+    /// fusionvae: bernoulli, or logistic[M] (discretised logistic mixture).
+    #[arg(long, default_value = "bernoulli")]
+    likelihood: String,
+    /// fusionvae: tiny or paper (Table 5.1's latent groups).
+    #[arg(long, default_value = "paper")]
+    config: String,
+    /// fusionvae: optimizer steps.
+    #[arg(long, default_value_t = 2000)]
+    steps: usize,
 }
 
 #[derive(Subcommand)]
@@ -58,16 +84,19 @@ enum Command {
         #[arg(long)]
         timings: bool,
     },
-    /// Trains a model (digits-mlp) and checkpoints it after every epoch.
+    /// Trains a model (digits-mlp or fusionvae) and checkpoints it after every epoch.
     Train {
-        /// The model: digits-mlp.
+        /// The model: digits-mlp or fusionvae.
         model: String,
+        /// digits-mlp: epochs over the training split.
         #[arg(long)]
         epochs: Option<usize>,
         #[arg(long)]
         batch: Option<usize>,
+        /// digits-mlp: Adam's learning rate.
         #[arg(long)]
         lr: Option<f32>,
+        /// digits-mlp: hidden units.
         #[arg(long)]
         hidden: Option<usize>,
         #[arg(long, default_value_t = 0)]
@@ -83,14 +112,46 @@ enum Command {
         resume: Option<PathBuf>,
         #[arg(long, default_value = "gpu")]
         backend: String,
+        #[command(flatten)]
+        fusion: FusionTrainArgs,
     },
     /// Evaluates a trained model on its test split.
     Eval {
-        /// The model: digits-mlp.
+        /// The model: digits-mlp or fusionvae.
         model: String,
-        /// Checkpoint to read (default weights/MODEL.safetensors).
+        /// Checkpoint to read (default weights/MODEL.safetensors); fusionvae takes several for one table.
         #[arg(long)]
-        weights: Option<PathBuf>,
+        weights: Vec<PathBuf>,
+        #[arg(long, default_value = "gpu")]
+        backend: String,
+        /// fusionvae: fusion-mnist, fusion-fashion or fusion-occlusion (default: the checkpoint's).
+        #[arg(long)]
+        dataset: Option<String>,
+        /// fusionvae: samples per task for the NLL and MSE_min.
+        #[arg(long, default_value_t = 16)]
+        samples: usize,
+        /// fusionvae: test targets (from the start of the test split).
+        #[arg(long, default_value_t = 200)]
+        images: usize,
+        /// fusionvae: print the table as JSON.
+        #[arg(long)]
+        json: bool,
+        /// fusionvae: also write a Fig. 5.3-style PNG (one per checkpoint).
+        #[arg(long)]
+        picture: Option<PathBuf>,
+    },
+    /// Completes up to three corrupted images with a FusionVAE checkpoint.
+    Fuse {
+        #[arg(long)]
+        weights: PathBuf,
+        /// An input image (PNG or any common format, any size; converted to 32x32 grey). Up to three; none samples the prior.
+        #[arg(long = "in", value_name = "IMAGE")]
+        inputs: Vec<PathBuf>,
+        #[arg(long, default_value_t = 4)]
+        samples: usize,
+        /// The output grid (PNG): the inputs, then the samples.
+        #[arg(long)]
+        out: PathBuf,
         #[arg(long, default_value = "gpu")]
         backend: String,
     },
@@ -146,10 +207,41 @@ fn main() -> ExitCode {
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
         Command::Bench { filter, json, profile, points: true } => bench_points_cmd(filter.as_deref(), json, profile),
         Command::Bench { filter, json, profile, points: false } => bench_cmd(filter.as_deref(), json, profile),
-        Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend } => {
+        Command::Train { model, fusion, batch, seed, out, metrics, resume, backend, .. } if model == fusionvae::NAME => {
+            let args = fusionvae::commands::TrainArgs {
+                dataset: fusion.dataset,
+                arch: fusion.arch,
+                agg: fusion.agg,
+                posterior: fusion.posterior,
+                likelihood: fusion.likelihood,
+                config: fusion.config,
+                steps: fusion.steps,
+                batch: batch.unwrap_or(32),
+                seed,
+                out: out.unwrap_or_else(|| default_weights("fusionvae-fusion-mnist")),
+                metrics,
+                resume,
+            };
+            backend_device(&backend).and_then(|d| fusionvae::commands::train(&args, d))
+        }
+        Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => {
             train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
         }
-        Command::Eval { model, weights, backend } => eval_cmd(&model, weights, &backend),
+        Command::Eval { model, weights, backend, dataset, samples, images, json, picture } if model == fusionvae::NAME => {
+            let weights = if weights.is_empty() { vec![default_weights("fusionvae-fusion-mnist")] } else { weights };
+            let args = fusionvae::commands::EvalArgs { weights, dataset, samples, images, json, picture };
+            backend_device(&backend).and_then(|d| fusionvae::commands::evaluate(&args, d))
+        }
+        Command::Eval { model, weights, backend, .. } => {
+            if weights.len() > 1 {
+                Err(Error::Invalid(format!("{model} takes one --weights")))
+            } else {
+                eval_cmd(&model, weights.into_iter().next(), &backend)
+            }
+        }
+        Command::Fuse { weights, inputs, samples, out, backend } => {
+            backend_device(&backend).and_then(|d| fusionvae::commands::fuse(&weights, &inputs, samples, &out, d))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -157,6 +249,15 @@ fn main() -> ExitCode {
             eprintln!("percept: error: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The device for `--backend gpu`, None for `--backend cpu` (the reference).
+fn backend_device(backend: &str) -> Result<Option<Arc<Device>>> {
+    match backend {
+        "gpu" => Ok(Some(device()?)),
+        "cpu" => Ok(None),
+        other => Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
     }
 }
 
@@ -416,7 +517,7 @@ fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {
 
 fn check_model(model: &str) -> Result<()> {
     if model != digits_mlp::NAME {
-        return Err(Error::Invalid(format!("unknown model '{model}' (models: {})", digits_mlp::NAME)));
+        return Err(Error::Invalid(format!("unknown model '{model}' (models: {}, {})", digits_mlp::NAME, fusionvae::NAME)));
     }
     Ok(())
 }

@@ -2,3 +2,6 @@
 //! packages that ship it (see the README's data section).
 
 pub mod digits;
+pub mod fusion;
+pub mod idx;
+pub mod mnist;

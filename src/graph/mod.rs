@@ -327,3 +327,52 @@ impl Executor for CpuExecutor {
         CpuExecutor::read_value(self, name)
     }
 }
+
+/// Either executor, chosen at run time (`--backend gpu|cpu`).
+pub enum AnyExecutor {
+    Gpu(GpuExecutor),
+    Cpu(CpuExecutor),
+}
+
+impl AnyExecutor {
+    /// A GPU executor on `device`, or the CPU reference when `device` is None.
+    pub fn new(device: Option<&std::sync::Arc<crate::Device>>, plan: &Plan) -> Result<AnyExecutor> {
+        Ok(match device {
+            Some(d) => AnyExecutor::Gpu(GpuExecutor::new(d.clone(), plan)?),
+            None => AnyExecutor::Cpu(CpuExecutor::new(plan)),
+        })
+    }
+}
+
+impl Executor for AnyExecutor {
+    fn plan(&self) -> &Plan {
+        match self {
+            AnyExecutor::Gpu(e) => e.plan(),
+            AnyExecutor::Cpu(e) => e.plan(),
+        }
+    }
+    fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs> {
+        match self {
+            AnyExecutor::Gpu(e) => e.run(inputs),
+            AnyExecutor::Cpu(e) => e.run(inputs),
+        }
+    }
+    fn set_parameter(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        match self {
+            AnyExecutor::Gpu(e) => e.set_parameter(name, t),
+            AnyExecutor::Cpu(e) => e.set_parameter(name, t),
+        }
+    }
+    fn set_state(&mut self, name: &str, t: &Tensor) -> Result<()> {
+        match self {
+            AnyExecutor::Gpu(e) => e.set_state(name, t),
+            AnyExecutor::Cpu(e) => e.set_state(name, t),
+        }
+    }
+    fn read_value(&self, name: &str) -> Result<Tensor> {
+        match self {
+            AnyExecutor::Gpu(e) => e.read_value(name),
+            AnyExecutor::Cpu(e) => e.read_value(name),
+        }
+    }
+}

@@ -1,3 +1,4 @@
 //! Models built from layers and ops, with their training and evaluation.
 
 pub mod digits_mlp;
+pub mod fusionvae;

@@ -614,6 +614,38 @@ impl Graph {
     pub fn reshape(&mut self, x: ValueId, shape: &[i64]) -> Result<ValueId> {
         self.apply1(Arc::new(Reshape { shape: shape.to_vec() }), &[x])
     }
+    /// `x` itself, through which no gradient flows (PyTorch's `detach`): for
+    /// coefficients computed from values that the loss must not push on,
+    /// such as the KL balancing weights of a VAE.
+    pub fn stop_gradient(&mut self, x: ValueId) -> Result<ValueId> {
+        self.apply1(Arc::new(StopGradient), &[x])
+    }
+}
+
+/// The identity without a gradient (see `Graph::stop_gradient`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StopGradient;
+
+impl Op for StopGradient {
+    fn name(&self) -> &'static str {
+        "stop_gradient"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("stop_gradient", inputs, 1, 1)?;
+        Ok(vec![inputs[0].clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        Ok(vec![inputs[0].clone()])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.inputs[0].numel();
+        let c = StridedCopy { dims: vec![n], src_base: 0, src_strides: vec![1], dst_base: 0, dst_strides: vec![1] };
+        c.encode(cx, cx.inputs[0].dtype, "stop_gradient")
+    }
+    /// Deliberately none: the input is treated as a constant.
+    fn backward(&self, _g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], _d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        Ok(vec![None])
+    }
 }
 
 // ------------------------------------------------------------- registry --
@@ -627,6 +659,14 @@ fn usizes(a: &Attrs, name: &str, op: &str) -> Result<Vec<usize>> {
 
 pub fn specs() -> Vec<OpSpec> {
     vec![
+        OpSpec {
+            name: "stop_gradient",
+            summary: "identity through which no gradient flows (detach)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[],
+            build: |_| Ok(Arc::new(StopGradient)),
+        },
         OpSpec {
             name: "slice",
             summary: "x[start:end:step] on some axes (Python/ONNX rules)",
@@ -753,6 +793,9 @@ fn half_tensor(shape: &[usize], seed: u64) -> Tensor {
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
+    for (shape, seed) in [(vec![5], 1u64), (vec![3, 4, 5], 2), (vec![0], 3)] {
+        v.push(Sample { name: format!("stop_gradient {shape:?}"), op: Arc::new(StopGradient), inputs: vec![normal(shape.clone(), 40 + seed)], tol: Tol::EXACT });
+    }
     // Each layout case is run for f32, i32 and f16 (odd sizes exercise the half-word path).
     let inputs = |shape: &[usize], seed: u64| -> Vec<(&'static str, Tensor)> {
         vec![("f32", normal(shape, seed)), ("i32", ints(shape, -1000, 1000, seed)), ("f16", half_tensor(shape, seed))]

@@ -1,0 +1,185 @@
+//! What `percept train fusionvae`, `percept eval fusionvae` and `percept
+//! fuse` do, behind the command line's argument parsing.
+
+use super::eval::{self, EvalOptions, Row};
+use super::graph::{self, Mode};
+use super::job::{TrainJob, load_for_inference};
+use super::{Aggregation, Arch, Config, Likelihood, Posterior, Size, picture};
+use crate::data::fusion::{FusionKind, FusionSource};
+use crate::data::mnist::Split;
+use crate::graph::{AnyExecutor, Plan};
+use crate::train::Checkpoint;
+use crate::{Device, Error, Result};
+use serde_json::json;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Options of `percept train fusionvae`.
+pub struct TrainArgs {
+    pub dataset: String,
+    pub arch: String,
+    pub agg: String,
+    pub posterior: String,
+    pub likelihood: String,
+    pub config: String,
+    pub steps: usize,
+    pub batch: usize,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub metrics: Option<PathBuf>,
+    pub resume: Option<PathBuf>,
+}
+
+impl TrainArgs {
+    pub fn config(&self) -> Result<Config> {
+        if self.steps == 0 || self.batch == 0 {
+            return Err(Error::Invalid("--steps and --batch must be positive".into()));
+        }
+        let mut cfg = Config::new(FusionKind::parse(&self.dataset)?, Arch::parse(&self.arch)?, Size::parse(&self.config)?, self.steps)?;
+        cfg.agg = Aggregation::parse(&self.agg)?;
+        cfg.posterior = Posterior::parse(&self.posterior)?;
+        cfg.likelihood = Likelihood::parse(&self.likelihood)?;
+        cfg.batch = self.batch;
+        cfg.seed = self.seed;
+        if cfg.arch != Arch::FusionVae && (cfg.agg != Aggregation::MAX_ADD || cfg.posterior != Posterior::Target) {
+            return Err(Error::Invalid("--agg and --posterior are FusionVAE ablations; the baselines use max aggregation".into()));
+        }
+        Ok(cfg)
+    }
+}
+
+fn adapter_label(device: Option<&Arc<Device>>) -> String {
+    device.map(|d| d.label()).unwrap_or_else(|| "the CPU reference".to_string())
+}
+
+pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
+    let cfg = args.config()?;
+    if let Some(dir) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let built = graph::build(&cfg, Mode::Train, cfg.batch)?;
+    println!(
+        "training {} ({}, {} parameters, width {}) on {} with {}: {} steps of batch {}, AdaMax {} -> {} (cosine), KL warm-up {} steps, seed {}",
+        cfg.arch.label(),
+        cfg.size.name,
+        built.parameters,
+        cfg.width,
+        cfg.dataset.name(),
+        adapter_label(device.as_ref()),
+        cfg.steps,
+        cfg.batch,
+        cfg.lr_max,
+        cfg.lr_min,
+        cfg.warmup,
+        cfg.seed
+    );
+    let plan = Plan::new(&built.graph)?;
+    let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;
+    let job = TrainJob { cfg, out: args.out.clone(), metrics: args.metrics.clone(), resume: args.resume.clone(), progress: true };
+    let outcome = job.run(&mut exe, |s| println!("{s}"))?;
+    println!("{} steps in {:.1} s; weights {}", outcome.losses.len(), outcome.seconds, args.out.display());
+    Ok(())
+}
+
+/// Options of `percept eval fusionvae`.
+pub struct EvalArgs {
+    pub weights: Vec<PathBuf>,
+    pub dataset: Option<String>,
+    pub samples: usize,
+    pub images: usize,
+    pub json: bool,
+    pub picture: Option<PathBuf>,
+}
+
+/// A checkpoint's config, with errors naming the file.
+pub fn load(path: &Path) -> Result<(Checkpoint, Config)> {
+    let ck = Checkpoint::load(path)?;
+    let cfg = Config::from_metadata(&ck.metadata).map_err(|e| Error::file(path, e.to_string()))?;
+    Ok((ck, cfg))
+}
+
+/// Executors of one graph mode with a checkpoint's weights.
+fn loaded(cfg: &Config, ck: &Checkpoint, path: &Path, mode: Mode, batch: usize, device: Option<&Arc<Device>>) -> Result<AnyExecutor> {
+    let plan = Plan::new(&graph::build(cfg, mode, batch)?.graph)?;
+    let mut exe = AnyExecutor::new(device, &plan)?;
+    load_for_inference(&mut exe, ck, mode == Mode::Generate).map_err(|e| Error::file(path, e.to_string()))?;
+    Ok(exe)
+}
+
+pub const EVAL_BATCH: usize = 50;
+
+pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
+    if args.weights.is_empty() {
+        return Err(Error::Invalid("give at least one --weights checkpoint".into()));
+    }
+    if args.samples == 0 || args.images == 0 {
+        return Err(Error::Invalid("--samples and --images must be positive".into()));
+    }
+    let mut rows: Vec<Row> = Vec::new();
+    let mut dataset = None;
+    for path in &args.weights {
+        let (ck, cfg) = load(path)?;
+        let kind = match &args.dataset {
+            Some(d) => FusionKind::parse(d)?,
+            None => cfg.dataset,
+        };
+        if *dataset.get_or_insert(kind) != kind {
+            return Err(Error::Invalid("all --weights of one table must be evaluated on one dataset".into()));
+        }
+        let source = FusionSource::load(kind, Split::Test)?;
+        let tasks = eval::eval_tasks(&source, args.images);
+        let batch = EVAL_BATCH.min(tasks.len());
+        let opts = EvalOptions { images: tasks.len(), samples: args.samples, batch };
+        let mut score = loaded(&cfg, &ck, path, Mode::Score, batch, device.as_ref())?;
+        let mut generate = loaded(&cfg, &ck, path, Mode::Generate, batch, device.as_ref())?;
+        let runs = 4 * tasks.len().div_ceil(batch) * args.samples * if cfg.arch.latent() { 2 } else { 1 };
+        let bar = if args.json || !std::io::stderr().is_terminal() { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(runs as u64) };
+        bar.set_message(cfg.arch.label());
+        let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || bar.inc(1))?;
+        bar.finish_and_clear();
+        if let Some(pic) = &args.picture {
+            let img = picture::figure(&mut generate, batch, &tasks, 2)?;
+            let file = if args.weights.len() == 1 { pic.clone() } else { suffixed(pic, cfg.arch.name()) };
+            picture::save_png(&img, &file)?;
+            if !args.json {
+                println!("picture: {}", file.display());
+            }
+        }
+        rows.push(row);
+    }
+    let kind = dataset.expect("one checkpoint at least");
+    let images = args.images.min(FusionSource::load(kind, Split::Test)?.target_count());
+    if args.json {
+        let v = json!({"dataset": kind.name(), "images": images, "samples": args.samples, "adapter": adapter_label(device.as_ref()), "rows": rows.iter().map(Row::to_json).collect::<Vec<_>>()});
+        println!("{v}");
+    } else {
+        print!("{}", eval::table(&rows, args.samples, images, kind.name()));
+        println!("(on {})", adapter_label(device.as_ref()));
+    }
+    Ok(())
+}
+
+/// grid.png + "cvae" -> grid-cvae.png
+fn suffixed(path: &Path, tag: &str) -> PathBuf {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    path.with_file_name(format!("{stem}-{tag}{ext}"))
+}
+
+/// `percept fuse`: completions of up to three user images.
+pub fn fuse(weights: &Path, inputs: &[PathBuf], samples: usize, out: &Path, device: Option<Arc<Device>>) -> Result<()> {
+    if samples == 0 {
+        return Err(Error::Invalid("--samples must be positive".into()));
+    }
+    if inputs.len() > crate::data::fusion::MAX_VIEWS {
+        return Err(Error::Invalid(format!("at most {} --in images, got {}", crate::data::fusion::MAX_VIEWS, inputs.len())));
+    }
+    let views: Vec<_> = inputs.iter().map(|p| picture::load_view(p)).collect::<Result<_>>()?;
+    let (ck, cfg) = load(weights)?;
+    let mut generate = loaded(&cfg, &ck, weights, Mode::Generate, 1, device.as_ref())?;
+    let (img, _) = picture::fuse(&mut generate, &views, samples)?;
+    picture::save_png(&img, out)?;
+    println!("{} samples from {} view(s) with {} ({}): {}", samples, views.len(), cfg.arch.label(), weights.display(), out.display());
+    Ok(())
+}

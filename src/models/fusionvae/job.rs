@@ -1,0 +1,192 @@
+//! Training FusionVAE (sec. 5.4.4-5.4.5): an endless stream of fusion tasks,
+//! K drawn uniformly from 0..=3 per batch, AdaMax with a cosine learning
+//! rate from 1e-2 to 1e-4, KL warm-up (beta 0 -> 1 over `warmup` steps) with
+//! KL balancing during the warm-up. A step is one graph, one submit.
+
+use super::graph::{self, BALANCE, BETA, Mode, OFFSET, PRESENT, TARGET, VIEWS};
+use super::Config;
+use crate::data::fusion::{FusionSource, MAX_VIEWS, Task, views_of_batch};
+use crate::data::mnist::{PIXELS, SIDE, Split};
+use crate::graph::Executor;
+use crate::tensor::Tensor;
+use crate::train::trainer::{DataSource, EpochReport, checkpoint_of};
+use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
+use crate::{Error, Result};
+
+/// Steps between checkpoints and epoch lines (the stream itself has no epochs).
+pub const STEPS_PER_EPOCH: usize = 50;
+
+/// The graph inputs for a list of tasks with the first `k` views present;
+/// `offset` selects the latent noise.
+pub fn task_inputs(tasks: &[Task], k: usize, offset: u64, with_target: bool) -> Result<Vec<(String, Tensor)>> {
+    let b = tasks.len();
+    let mut views = vec![0.0f32; b * MAX_VIEWS * PIXELS];
+    let mut present = vec![0.0f32; b * MAX_VIEWS];
+    for (i, t) in tasks.iter().enumerate() {
+        for v in 0..k.min(MAX_VIEWS) {
+            views[(i * MAX_VIEWS + v) * PIXELS..][..PIXELS].copy_from_slice(&t.views[v]);
+            present[i * MAX_VIEWS + v] = 1.0;
+        }
+    }
+    let mut out = vec![
+        (VIEWS.to_string(), Tensor::from_f32([b * MAX_VIEWS, 1, SIDE, SIDE], views)?),
+        (PRESENT.to_string(), Tensor::from_f32([b, MAX_VIEWS, 1, 1, 1], present)?),
+        (OFFSET.to_string(), Tensor::from_u32([2], vec![offset as u32, (offset >> 32) as u32])?),
+    ];
+    if with_target {
+        let target: Vec<f32> = tasks.iter().flat_map(|t| t.target).collect();
+        out.push((TARGET.to_string(), Tensor::from_f32([b, 1, SIDE, SIDE], target)?));
+    }
+    Ok(out)
+}
+
+/// The live training stream: batch (epoch, index) is global step s =
+/// epoch * STEPS_PER_EPOCH + index, tasks s*B .. s*B+B-1 of the seed's stream.
+pub struct TaskStream {
+    pub source: FusionSource,
+    pub cfg: Config,
+}
+
+impl TaskStream {
+    pub fn steps_per_epoch(cfg: &Config) -> usize {
+        if cfg.steps % STEPS_PER_EPOCH == 0 { STEPS_PER_EPOCH } else { cfg.steps }
+    }
+    /// KL weight beta and the KL balancing switch at a step.
+    pub fn warmup(cfg: &Config, step: usize) -> (f32, f32) {
+        let beta = ((step + 1) as f32 / cfg.warmup.max(1) as f32).min(1.0);
+        (beta, if step < cfg.warmup { 1.0 } else { 0.0 })
+    }
+}
+
+impl DataSource for TaskStream {
+    fn batches(&self) -> usize {
+        TaskStream::steps_per_epoch(&self.cfg)
+    }
+    fn batch_size(&self) -> usize {
+        self.cfg.batch
+    }
+    fn batch(&self, epoch: usize, index: usize) -> Result<Vec<(String, Tensor)>> {
+        let step = epoch * self.batches() + index;
+        let b = self.cfg.batch as u64;
+        let tasks: Vec<Task> = (0..b).map(|i| self.source.task(self.cfg.seed, step as u64 * b + i, None)).collect();
+        let k = views_of_batch(self.cfg.seed, step as u64);
+        let mut inputs = task_inputs(&tasks, k, step as u64, true)?;
+        if self.cfg.arch.latent() {
+            let (beta, balance) = TaskStream::warmup(&self.cfg, step);
+            inputs.push((BETA.to_string(), Tensor::from_f32(crate::Shape::scalar(), vec![beta])?));
+            inputs.push((BALANCE.to_string(), Tensor::from_f32(crate::Shape::scalar(), vec![balance])?));
+        }
+        Ok(inputs)
+    }
+}
+
+/// Loads a checkpoint (training or inference) into an evaluation executor:
+/// parameters and BN statistics; optimizer state is ignored; every other
+/// mismatch is reported at once. `partial`: the graph uses only part of the
+/// model (generation has no target encoder), so unused tensors are fine.
+pub fn load_for_inference<E: Executor>(exe: &mut E, ck: &Checkpoint, partial: bool) -> Result<()> {
+    let wanted = exe.persistent_values();
+    let mut view = ck.clone();
+    view.tensors.retain(|n, _| wanted.iter().any(|(w, _, _)| w == n) || !(partial || n.starts_with("optimizer.")));
+    let expected: Vec<(String, crate::TensorInfo)> = wanted.iter().map(|(n, i, _)| (n.clone(), i.clone())).collect();
+    view.check(&expected)?;
+    for (name, _, kind) in &wanted {
+        match kind {
+            crate::graph::ValueKind::Parameter => exe.set_parameter(name, &view.tensors[name])?,
+            _ => exe.set_state(name, &view.tensors[name])?,
+        }
+    }
+    Ok(())
+}
+
+/// The checkpoint without optimizer state: what `percept eval` and `fuse` need.
+pub fn inference_checkpoint(ck: &Checkpoint) -> Checkpoint {
+    let mut out = ck.clone();
+    out.tensors.retain(|n, _| !n.starts_with("optimizer."));
+    out
+}
+
+/// Steps of the learning-rate ramp: 5% of the run.
+pub fn lr_warmup(steps: usize) -> usize {
+    (steps / 20).max(1)
+}
+
+pub struct TrainJob {
+    pub cfg: Config,
+    pub out: std::path::PathBuf,
+    pub metrics: Option<std::path::PathBuf>,
+    pub resume: Option<std::path::PathBuf>,
+    pub progress: bool,
+}
+
+pub struct TrainOutcome {
+    pub reports: Vec<EpochReport>,
+    pub losses: Vec<f32>,
+    pub seconds: f64,
+}
+
+impl TrainJob {
+    /// Trains on `exe` (a plan of `graph::build(cfg, Mode::Train, cfg.batch)`),
+    /// checkpointing after every epoch; the final file at `out` holds the
+    /// parameters and BN statistics only.
+    pub fn run<T: Executor>(&self, exe: &mut T, mut say: impl FnMut(&str)) -> Result<TrainOutcome> {
+        let t0 = std::time::Instant::now();
+        let source = FusionSource::load(self.cfg.dataset, Split::Train)?;
+        let stream = TaskStream { source, cfg: self.cfg.clone() };
+        let spe = TaskStream::steps_per_epoch(&self.cfg);
+        let mut meta = self.cfg.metadata();
+        meta.insert("parameters".into(), graph::parameter_count(&self.cfg)?.to_string());
+        let tcfg = TrainConfig {
+            epochs: self.cfg.steps / spe,
+            schedule: LrSchedule::WarmupCosine { warmup_steps: lr_warmup(self.cfg.steps), from: self.cfg.lr_max, to: self.cfg.lr_min, total_steps: self.cfg.steps },
+            metrics: self.metrics.clone(),
+            checkpoint: Some(self.out.clone()),
+            progress: self.progress,
+            metadata: meta.clone(),
+        };
+        let mut trainer = Trainer::new(exe, tcfg);
+        match &self.resume {
+            Some(path) => {
+                let ck = Checkpoint::load(path)?;
+                check_same_run(&self.cfg, &ck.metadata)?;
+                trainer.resume(&ck)?;
+                say(&format!("resumed from {} after step {}", path.display(), trainer.state.step));
+            }
+            None => {
+                // The scoring graph declares every parameter (both encoders) and BN statistic.
+                let built = graph::build(&self.cfg, Mode::Score, 1)?;
+                for (name, t) in built.init {
+                    match trainer.exe.set_parameter(&name, &t) {
+                        Ok(()) => {}
+                        Err(_) => trainer.exe.set_state(&name, &t)?,
+                    }
+                }
+            }
+        }
+        let steps = self.cfg.steps;
+        let reports = trainer.run(
+            &stream,
+            |epoch, _| {
+                let (beta, _) = TaskStream::warmup(&stream.cfg, (epoch + 1) * spe - 1);
+                Ok(vec![("beta".to_string(), beta as f64)])
+            },
+            |r| say(&format!("step {:>6}/{steps}  loss {:.4} nats/dim  beta {:.2}  {:.1} s", (r.epoch + 1) * spe, r.mean_loss, r.metrics[0].1, r.seconds)),
+        )?;
+        let mut final_meta = meta;
+        final_meta.insert("epoch".into(), trainer.state.epoch.to_string());
+        final_meta.insert("step".into(), trainer.state.step.to_string());
+        final_meta.insert("train_seconds".into(), format!("{:.0}", t0.elapsed().as_secs_f64()));
+        inference_checkpoint(&checkpoint_of(trainer.exe, &final_meta)?).save(&self.out)?;
+        Ok(TrainOutcome { reports, losses: trainer.losses.clone(), seconds: t0.elapsed().as_secs_f64() })
+    }
+}
+
+fn check_same_run(cfg: &Config, meta: &std::collections::BTreeMap<String, String>) -> Result<()> {
+    let want = cfg.metadata();
+    let diff: Vec<String> = ["arch", "agg", "posterior", "likelihood", "config", "width", "batch", "steps", "seed", "dataset"]
+        .iter()
+        .filter(|k| meta.get(**k) != want.get(**k))
+        .map(|k| format!("{k}: checkpoint {:?}, now {:?}", meta.get(*k), want.get(*k)))
+        .collect();
+    if diff.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("cannot resume a different run: {}", diff.join("; ")))) }
+}

@@ -235,3 +235,46 @@ fn point_ops_are_listed_and_run_with_their_documented_attributes() {
     assert_clean_failure(&percept(&["op", "pillarize", "--in", &sweep, "--attr", "range=0,0,0", "--attr", "pillar_size=1,1", "--out", &o, "--backend", "cpu"]), "range needs 6 numbers");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn fusionvae_train_eval_fuse_and_refuse_bad_input() {
+    let dir = tmp("fusionvae");
+    let ck = dir.join("tiny.safetensors");
+    let ck_s = ck.to_str().unwrap();
+    let out = percept(&["train", "fusionvae", "--config", "tiny", "--steps", "4", "--batch", "4", "--out", ck_s]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("training FusionVAE (tiny"));
+    let out = percept(&["eval", "fusionvae", "--weights", ck_s, "--images", "4", "--samples", "2", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["rows"][0]["model"], "FusionVAE");
+    assert_eq!(v["rows"][0]["mse_min"].as_array().unwrap().len(), 5);
+    // fuse: a user's PNG of any size and colour type.
+    let png = dir.join("view.png");
+    let img = image::RgbImage::from_fn(57, 41, |x, y| image::Rgb([(x * 4) as u8, (y * 6) as u8, 200]));
+    img.save(&png).unwrap();
+    let grid = dir.join("grid.png");
+    let out = percept(&["fuse", "--weights", ck_s, "--in", png.to_str().unwrap(), "--samples", "3", "--out", grid.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let g = image::open(&grid).unwrap();
+    assert!(g.width() > 3 * 96 && g.height() > 2 * 96);
+    // Bad input: one line, exit code 1, nothing written.
+    let junk = dir.join("junk.png");
+    std::fs::write(&junk, b"not an image").unwrap();
+    let none = dir.join("none.png");
+    let out = percept(&["fuse", "--weights", ck_s, "--in", junk.to_str().unwrap(), "--out", none.to_str().unwrap()]);
+    assert_clean_failure(&out, "not a readable image");
+    assert!(!none.exists());
+    let four: Vec<&str> = ["--in", png.to_str().unwrap()].repeat(4);
+    let mut args = vec!["fuse", "--weights", ck_s, "--out", none.to_str().unwrap()];
+    args.extend(four);
+    assert_clean_failure(&percept(&args), "at most 3");
+    assert_clean_failure(&percept(&["train", "fusionvae", "--arch", "resnet", "--out", none.to_str().unwrap()]), "unknown architecture 'resnet'");
+    assert_clean_failure(&percept(&["train", "fusionvae", "--dataset", "cifar", "--out", none.to_str().unwrap()]), "unknown dataset 'cifar'");
+    assert_clean_failure(&percept(&["eval", "fusionvae", "--weights", junk.to_str().unwrap()]), "junk.png");
+    let digits = dir.join("digits.safetensors");
+    let out = percept(&["train", "digits-mlp", "--epochs", "1", "--out", digits.to_str().unwrap()]);
+    assert!(out.status.success());
+    assert_clean_failure(&percept(&["eval", "fusionvae", "--weights", digits.to_str().unwrap()]), "not a fusionvae checkpoint");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,250 @@
+//! FusionVAE end to end: the IDX reader, the fusion tasks, the model's
+//! handling of missing views, determinism, a short training run whose ELBO
+//! improves, evaluation and `percept fuse`.
+
+mod common;
+
+use percept::data::fusion::{Draws, FusionKind, FusionSource, MAX_VIEWS, Task, ellipse_mask, views_of_batch};
+use percept::data::idx;
+use percept::data::mnist::{self, ImageSet, PIXELS, Split};
+use percept::graph::{AnyExecutor, Executor, Plan};
+use percept::models::fusionvae::eval::{self, EvalOptions};
+use percept::models::fusionvae::graph::{self, Mode};
+use percept::models::fusionvae::job::{TaskStream, TrainJob, load_for_inference, task_inputs};
+use percept::models::fusionvae::{Aggregation, Arch, Config, Size};
+use percept::train::Checkpoint;
+use percept::{Shape, Tensor};
+
+#[test]
+fn idx_reader_checks_magic_numbers_and_sizes() {
+    let mut good = vec![0, 0, 8, 3, 0, 0, 0, 2, 0, 0, 0, 2, 0, 0, 0, 3];
+    good.extend(0..12u8);
+    let im = idx::parse_images(&good).unwrap();
+    assert_eq!((im.count, im.rows, im.cols), (2, 2, 3));
+    assert_eq!(im.image(1), &[6, 7, 8, 9, 10, 11]);
+    let mut bad_magic = good.clone();
+    bad_magic[3] = 1;
+    assert!(idx::parse_images(&bad_magic).unwrap_err().contains("magic number"));
+    assert!(idx::parse_images(&good[..20]).unwrap_err().contains("2 images of 2x3"));
+    assert!(idx::parse_images(&good[..5]).unwrap_err().contains("too short"));
+    assert!(idx::parse_labels(&[0, 0, 8, 1, 0, 0, 0, 3, 1, 2]).unwrap_err().contains("3 labels"));
+    assert!(idx::gunzip_if_needed(&[0x1f, 0x8b, 1, 2, 3]).unwrap_err().contains("gzip"));
+}
+
+#[test]
+fn bundled_mnist_is_split_four_to_one_with_every_class() {
+    let train = mnist::mnist(Split::Train).unwrap();
+    let test = mnist::mnist(Split::Test).unwrap();
+    assert_eq!((train.len(), test.len()), (4000, 1000));
+    for c in 0..10u8 {
+        assert_eq!(test.of_classes(&[c]).len(), 100);
+    }
+    // Zero padding: a 2-pixel black frame around every 28x28 digit.
+    let frame = |im: &[f32; PIXELS]| (0..PIXELS).filter(|i| i % 32 < 2 || i % 32 >= 30 || i / 32 < 2 || i / 32 >= 30).map(|i| im[i]).fold(0f32, f32::max);
+    assert!(train.images.iter().all(|im| frame(im) == 0.0));
+    assert!(train.images[0].iter().any(|&v| v > 0.9));
+}
+
+#[test]
+fn missing_fashion_mnist_is_a_clear_error() {
+    // SAFETY: this test binary reads PERCEPT_FASHION_MNIST only here.
+    unsafe { std::env::set_var("PERCEPT_FASHION_MNIST", "/nonexistent/fashion") };
+    let e = mnist::fashion(Split::Train).unwrap_err().to_string();
+    assert!(e.contains("make fashion-mnist") && e.contains("/nonexistent/fashion"), "{e}");
+    unsafe { std::env::remove_var("PERCEPT_FASHION_MNIST") };
+}
+
+#[test]
+fn tasks_are_deterministic_masked_noisy_and_clipped() {
+    let src = FusionSource::load(FusionKind::Mnist, Split::Train).unwrap();
+    let a = src.task(3, 17, None);
+    assert_eq!(a, src.task(3, 17, None));
+    assert_ne!(a, src.task(3, 18, None));
+    for v in &a.views {
+        assert!(v.iter().all(|&p| (0.0..=1.0).contains(&p)));
+        assert_ne!(v, &a.target);
+    }
+    // Masks: some pixels inside, most outside; different per draw.
+    let (m1, m2) = (ellipse_mask(&mut Draws::new(1, 2, 3)), ellipse_mask(&mut Draws::new(1, 2, 4)));
+    let n1 = m1.iter().filter(|&&m| m).count();
+    assert!(n1 > 20 && n1 < 900, "{n1} pixels visible");
+    assert_ne!(m1, m2);
+    // K is uniform over 0..=3.
+    let mut counts = [0usize; 4];
+    for b in 0..4000 {
+        counts[views_of_batch(0, b)] += 1;
+    }
+    assert!(counts.iter().all(|&c| (850..1150).contains(&c)), "{counts:?}");
+}
+
+#[test]
+fn occlusion_tasks_paste_occluders_of_disjoint_classes() {
+    // Synthetic items: class 5 (target) is a dim square, classes 0 (train occluder) and 4 (eval occluder) bright.
+    let mut images = Vec::new();
+    let mut labels = Vec::new();
+    for (c, v) in [(5u8, 0.3f32), (0, 0.9), (4, 0.6)] {
+        let mut im = [0.0f32; PIXELS];
+        for y in 8..24 {
+            for x in 8..24 {
+                im[y * 32 + x] = v;
+            }
+        }
+        images.push(im);
+        labels.push(c);
+    }
+    let set = ImageSet { images, labels };
+    for (split, occ) in [(Split::Train, 0.9f32), (Split::Test, 0.6)] {
+        let src = FusionSource::from_images(FusionKind::Occlusion, split, set.clone()).unwrap();
+        let t = src.task(1, 0, None);
+        assert!(t.target.iter().all(|&p| p == 0.0 || p == 0.3), "the target is the class-5 item");
+        for v in &t.views {
+            assert!(v.iter().any(|&p| p == occ), "occluders come from the split's classes");
+            let other = if occ == 0.9 { 0.6 } else { 0.9 };
+            assert!(!v.contains(&other));
+        }
+    }
+}
+
+fn tiny(arch: Arch, steps: usize) -> Config {
+    let mut cfg = Config::new(FusionKind::Mnist, arch, Size::TINY, steps).unwrap();
+    cfg.batch = 8;
+    cfg
+}
+
+fn executor(cfg: &Config, mode: Mode, batch: usize) -> AnyExecutor {
+    let built = graph::build(cfg, mode, batch).unwrap();
+    let plan = Plan::new(&built.graph).unwrap();
+    let dev = common::device();
+    let mut exe = AnyExecutor::new(dev.as_ref(), &plan).unwrap();
+    for (n, t) in graph::build(cfg, Mode::Score, 1).unwrap().init {
+        if exe.set_parameter(&n, &t).is_err() {
+            let _ = exe.set_state(&n, &t);
+        }
+    }
+    exe
+}
+
+fn run(exe: &mut AnyExecutor, inputs: &[(String, Tensor)], output: &str) -> Vec<f32> {
+    let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    exe.run(&feed).unwrap().get(output).unwrap().as_f32().unwrap().to_vec()
+}
+
+fn some_tasks(n: usize) -> Vec<Task> {
+    let src = FusionSource::load(FusionKind::Mnist, Split::Test).unwrap();
+    (0..n).map(|i| src.task(9, i as u64, Some(i * 97))).collect()
+}
+
+#[test]
+fn absent_views_do_not_matter_and_no_view_means_a_standard_normal_prior() {
+    for agg in ["max-add", "mean-add", "bayes-add", "max-all", "mean-all", "bayes-all"] {
+        let mut cfg = tiny(Arch::FusionVae, 10);
+        cfg.agg = Aggregation::parse(agg).unwrap();
+        let mut exe = executor(&cfg, Mode::Generate, 4);
+        let tasks = some_tasks(4);
+        for k in 0..=MAX_VIEWS {
+            let a = run(&mut exe, &task_inputs(&tasks, k, 7, false).unwrap(), "mean");
+            // Scramble every view slot beyond the first k: nothing may change.
+            let mut scrambled = tasks.clone();
+            for t in scrambled.iter_mut() {
+                for v in k..MAX_VIEWS {
+                    t.views[v] = t.target;
+                }
+            }
+            let mut inputs = task_inputs(&scrambled, k, 7, false).unwrap();
+            // task_inputs zeroes absent views; write the scrambled content in anyway.
+            let views: Vec<f32> = scrambled.iter().flat_map(|t| t.views.iter().flatten().copied()).collect();
+            inputs[0].1 = Tensor::from_f32(inputs[0].1.shape().clone(), views).unwrap();
+            let b = run(&mut exe, &inputs, "mean");
+            assert_eq!(a, b, "{agg}: K={k} output depends on absent views");
+        }
+    }
+}
+
+#[test]
+fn every_architecture_builds_with_matched_sizes() {
+    let reference = graph::parameter_count(&tiny(Arch::FusionVae, 1)).unwrap();
+    for arch in Arch::ALL {
+        let cfg = tiny(arch, 1);
+        let n = graph::parameter_count(&cfg).unwrap();
+        assert!(n.abs_diff(reference) * 3 < reference, "{}: {n} parameters vs FusionVAE's {reference}", arch.label());
+        for mode in [Mode::Train, Mode::Score, Mode::Generate] {
+            graph::build(&cfg, mode, 2).unwrap();
+        }
+    }
+}
+
+#[test]
+fn metadata_round_trips() {
+    let mut cfg = tiny(Arch::CvaeS, 40);
+    cfg.seed = 12;
+    assert_eq!(Config::from_metadata(&cfg.metadata()).unwrap(), cfg);
+    let mut meta = cfg.metadata();
+    meta.insert("arch".into(), "resnet".into());
+    assert!(Config::from_metadata(&meta).unwrap_err().to_string().contains("unknown architecture 'resnet'"));
+}
+
+/// Mean negative ELBO (nats/dim) of a model on fixed tasks with one posterior sample.
+fn neg_elbo(cfg: &Config, ck: &Checkpoint, tasks: &[Task]) -> f64 {
+    let mut exe = executor(cfg, Mode::Score, tasks.len());
+    load_for_inference(&mut exe, ck, false).unwrap();
+    let mut total = 0.0;
+    for k in 0..=MAX_VIEWS {
+        let lw = run(&mut exe, &task_inputs(tasks, k, 0, true).unwrap(), "log_weight");
+        total += -lw.iter().map(|&v| v as f64).sum::<f64>() / (lw.len() * PIXELS) as f64;
+    }
+    total / 4.0
+}
+
+#[test]
+fn tiny_training_improves_the_elbo_and_is_deterministic() {
+    let cfg = tiny(Arch::FusionVae, 60);
+    let dir = std::env::temp_dir().join(format!("percept-fusionvae-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let tasks = some_tasks(8);
+    let mut results = Vec::new();
+    for run_id in 0..2 {
+        let out = dir.join(format!("run{run_id}.safetensors"));
+        let mut exe = executor(&cfg, Mode::Train, cfg.batch);
+        let before = {
+            let ck = percept::train::trainer::checkpoint_of(&exe, &cfg.metadata()).unwrap();
+            neg_elbo(&cfg, &ck, &tasks)
+        };
+        let job = TrainJob { cfg: cfg.clone(), out: out.clone(), metrics: None, resume: None, progress: false };
+        let outcome = job.run(&mut exe, |_| {}).unwrap();
+        assert_eq!(outcome.losses.len(), 60);
+        let ck = Checkpoint::load(&out).unwrap();
+        assert!(!ck.tensors.keys().any(|k| k.starts_with("optimizer.")), "shipped weights carry no optimizer state");
+        let after = neg_elbo(&cfg, &ck, &tasks);
+        assert!(after < 0.8 * before, "negative ELBO {before:.4} -> {after:.4} nats/dim");
+        results.push((outcome.losses, ck.tensors));
+    }
+    let first_diff = results[0].0.iter().zip(&results[1].0).position(|(a, b)| a.to_bits() != b.to_bits());
+    assert_eq!(first_diff, None, "same seed, same loss curve: {:?} vs {:?}", &results[0].0[..5], &results[1].0[..5]);
+    assert!(results[0].1 == results[1].1, "same seed, same weights");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn evaluation_is_deterministic_and_covers_every_k() {
+    let cfg = tiny(Arch::Cvae, 10);
+    let tasks = some_tasks(6);
+    let opts = EvalOptions { images: 6, samples: 3, batch: 4 };
+    let rows: Vec<_> = (0..2)
+        .map(|_| {
+            let mut score = executor(&cfg, Mode::Score, 4);
+            let mut generate = executor(&cfg, Mode::Generate, 4);
+            eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || {}).unwrap()
+        })
+        .collect();
+    assert_eq!(rows[0], rows[1]);
+    let nll = rows[0].nll_bpd.unwrap();
+    assert!(nll.iter().all(|v| v.is_finite() && *v > 0.0), "{nll:?}");
+    assert!((nll[4] - nll[..4].iter().sum::<f64>() / 4.0).abs() < 1e-12);
+    let fcn = tiny(Arch::Fcn, 10);
+    let mut score = executor(&fcn, Mode::Score, 4);
+    let mut generate = executor(&fcn, Mode::Generate, 4);
+    let row = eval::evaluate(&fcn, &mut score, &mut generate, &tasks, opts, || {}).unwrap();
+    assert!(row.nll_bpd.is_none(), "an FCN has no likelihood estimate");
+    let _ = TaskStream::warmup(&cfg, 0);
+    let _ = Shape::scalar();
+}

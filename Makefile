@@ -7,16 +7,21 @@ CARGO ?= cargo
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 PERCEPT := ./target/release/percept
 
-.PHONY: demo test bench vulkan-driver toolchain
+FASHION_DIR := /usr/share/datasets/fashion-mnist
 
-# The main job: the adapter, the conformance suite on it, then training the
-# digits classifier on real data and evaluating it.
+.PHONY: demo test bench vulkan-driver toolchain fashion-mnist
+
+# The main job: the adapter, the conformance suite on it, training the digits
+# classifier on real data and evaluating it, then FusionVAE with the shipped
+# weights on the bundled MNIST digits: a results table and the Fig. 5.3 picture.
 demo: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
 	$(PERCEPT) info
 	$(PERCEPT) conformance
 	$(PERCEPT) train digits-mlp --out target/demo/digits-mlp.safetensors --metrics target/demo/digits-mlp.metrics.jsonl
 	$(PERCEPT) eval digits-mlp --weights target/demo/digits-mlp.safetensors
+	$(PERCEPT) eval fusionvae --weights weights/fusionvae-fusion-mnist.safetensors --images 40 --samples 4 \
+	    --picture target/demo/fusionvae-fusion-mnist.png
 
 # The whole test suite (unit, integration, CLI, examples, README doctest).
 test: vulkan-driver toolchain
@@ -39,6 +44,18 @@ vulkan-driver:
 	  $(SUDO) apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 >/dev/null && \
 	  echo "percept: installed lavapipe"; \
+	fi
+
+# Fashion-MNIST (FusionFashion, FusionOcclusion): Debian's dataset-fashion-mnist (MIT).
+fashion-mnist:
+	@if [ -f $(FASHION_DIR)/train-images-idx3-ubyte.gz ]; then \
+	  echo "percept: Fashion-MNIST present in $(FASHION_DIR)"; \
+	else \
+	  echo "percept: installing Fashion-MNIST: apt-get install dataset-fashion-mnist (31 MB)"; \
+	  command -v apt-get >/dev/null || { echo "percept: apt-get not found: put the Fashion-MNIST IDX files in a directory and set PERCEPT_FASHION_MNIST" >&2; exit 1; }; \
+	  $(SUDO) apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq --no-install-recommends dataset-fashion-mnist >/dev/null && \
+	  echo "percept: installed Fashion-MNIST in $(FASHION_DIR)"; \
 	fi
 
 toolchain:

@@ -267,6 +267,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.push(single("random_normal 4M", |g| {
         Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?))
     }, false)?);
+    v.extend(vae_cases()?);
     Ok(v)
 }
 
@@ -296,17 +297,31 @@ pub fn profile_case(device: &Arc<Device>, case: &Case) -> Result<Vec<crate::grap
 pub fn profile_dispatches(device: &Arc<Device>, graph: &Graph, inputs: &[(String, Tensor)]) -> Result<Vec<crate::graph::gpu::DispatchTime>> {
     let plan = Plan::new(graph)?;
     let mut exe = GpuExecutor::new(device.clone(), &plan)?;
-    let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let feed = set_persistent(&mut exe, graph, inputs)?;
     exe.run(&feed)?;
     exe.profile()?; // warm-up
     exe.profile()
+}
+
+/// Sets the entries of `inputs` that name parameters or state values (model
+/// cases carry their weights that way); returns the rest as the run's feed.
+fn set_persistent<'a>(exe: &mut GpuExecutor, graph: &Graph, inputs: &'a [(String, Tensor)]) -> Result<Vec<(&'a str, &'a Tensor)>> {
+    let mut feed = Vec::new();
+    for (name, t) in inputs {
+        match graph.find(name).map(|v| graph.value(v).kind) {
+            Some(crate::graph::ValueKind::Parameter) => exe.set_parameter(name, t)?,
+            Some(crate::graph::ValueKind::State) => exe.set_state(name, t)?,
+            _ => feed.push((name.as_str(), t)),
+        }
+    }
+    Ok(feed)
 }
 
 /// Times one case.
 pub fn run_case(device: &Arc<Device>, case: &Case, roof: &Roofline) -> Result<BenchResult> {
     let plan = Plan::new(&case.graph)?;
     let mut exe = GpuExecutor::new(device.clone(), &plan)?;
-    let feed: Vec<(&str, &Tensor)> = case.inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let feed = set_persistent(&mut exe, &case.graph, &case.inputs)?;
     exe.run(&feed)?;
     let reps = calibrate(0.25, |r| exe.run_repeated(r))?;
     let seconds = time_per_run(reps, 5, |r| exe.run_repeated(r))?;
@@ -348,4 +363,61 @@ pub fn overhead_graph() -> Result<(Graph, Tensor)> {
         return Err(Error::Invalid(format!("overhead graph has {} nodes", g.nodes().len())));
     }
     Ok((g, normal([16, 16], 7)))
+}
+
+/// The VAE ops (FusionVAE's latent layer and likelihoods) and whole FusionVAE
+/// graphs: a training step and a generation pass of the shipped config.
+pub fn vae_cases() -> Result<Vec<Case>> {
+    use crate::models::fusionvae::{Arch, Config, Size, graph, job};
+    let mut v = Vec::new();
+    let n = 1 << 20;
+    v.push(single("gaussian_sample 1M (Philox + reparameterisation)", |g| {
+        let mu = g.input("mu", DType::F32, [n])?;
+        let ls = g.input("ls", DType::F32, [n])?;
+        let off = g.input("off", DType::U32, [2])?;
+        let feed = vec![("mu".into(), normal([n], 1)), ("ls".into(), normal([n], 2)), ("off".into(), Tensor::from_u32([2], vec![7, 0])?)];
+        Ok((feed, g.gaussian_sample(mu, ls, off, 1, 0)?))
+    }, false)?);
+    v.push(single("gaussian_kl 1M", |g| {
+        let x: Vec<_> = (0..4).map(|i| g.input(&format!("x{i}"), DType::F32, [n])).collect::<Result<_>>()?;
+        let feed = (0..4).map(|i| (format!("x{i}"), normal([n], 10 + i as u64))).collect();
+        Ok((feed, g.gaussian_kl(x[0], x[1], x[2], x[3])?))
+    }, false)?);
+    v.push(single("bernoulli_nll 1M", |g| {
+        let l = g.input("l", DType::F32, [n])?;
+        let x = g.input("x", DType::F32, [n])?;
+        Ok((vec![("l".into(), normal([n], 1)), ("x".into(), crate::ops::testdata::uniform([n], 0.0, 1.0, 2))], g.bernoulli_nll(l, x)?))
+    }, false)?);
+    v.push(single("logistic_mixture_nll M=10 C=3 on 16x3x32x32", |g| {
+        let p = g.input("p", DType::F32, [16, 100, 32, 32])?;
+        let x = g.input("x", DType::F32, [16, 3, 32, 32])?;
+        let feed = vec![("p".into(), normal([16, 100, 32, 32], 1)), ("x".into(), crate::ops::testdata::uniform([16, 3, 32, 32], 0.0, 1.0, 2))];
+        Ok((feed, g.logistic_mixture_nll(p, x, 10, 256)?))
+    }, false)?);
+    let cfg = Config::new(crate::data::fusion::FusionKind::Mnist, Arch::FusionVae, Size::PAPER, 800)?;
+    let tasks: Vec<_> = {
+        let src = crate::data::fusion::FusionSource::load(cfg.dataset, crate::data::mnist::Split::Test)?;
+        (0..50).map(|i| src.task(1, i, None)).collect()
+    };
+    let mut train = graph::build(&cfg, graph::Mode::Train, 16)?;
+    let mut feed = job::task_inputs(&tasks[..16], 2, 0, true)?;
+    for (name, value) in [(graph::BETA, 1.0f32), (graph::BALANCE, 0.0), (crate::train::optimizer::LR_INPUT, 0.0)] {
+        let shape = if name == crate::train::optimizer::LR_INPUT { crate::Shape::new([1]) } else { crate::Shape::scalar() };
+        feed.push((name.to_string(), Tensor::from_f32(shape, vec![value])?));
+    }
+    let params = std::mem::take(&mut train.init);
+    v.push(model_case("fusionvae paper: training step, batch 16, K=2", train.graph, feed, params)?);
+    let mut generate = graph::build(&cfg, graph::Mode::Generate, 50)?;
+    let params = std::mem::take(&mut generate.init);
+    let feed = job::task_inputs(&tasks, 2, 0, false)?;
+    v.push(model_case("fusionvae paper: generation, batch 50, K=2", generate.graph, feed, params)?);
+    Ok(v)
+}
+
+/// A whole model graph as a case: parameters and state become inputs' peers
+/// through `Case::inputs` (the bench sets them before timing).
+fn model_case(name: &str, graph: Graph, inputs: Vec<(String, Tensor)>, params: Vec<(String, Tensor)>) -> Result<Case> {
+    let mut all = inputs;
+    all.extend(params);
+    Ok(Case { name: name.to_string(), graph, inputs: all, compute_bound: true })
 }

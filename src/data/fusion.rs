@@ -8,7 +8,7 @@
 //!   fixed standard deviation of 0.1 is added and the result clipped to [0, 1].
 //! - FusionOcclusion (the T-LESS role): each view pastes 5-8 items cut out of
 //!   other images (pixels above 0.15, like the paper's edge-detector cut-outs)
-//!   with a random flip, rotation, scale (0.4-0.7) and position over the
+//!   with a random flip, rotation, scale (0.25-0.45) and position over the
 //!   target. Occluders come from classes disjoint between training and
 //!   evaluation, as in the paper (see `OCCLUSION_*`).
 
@@ -118,7 +118,7 @@ pub fn masked_view(target: &[f32; PIXELS], d: &mut Draws) -> [f32; PIXELS] {
 pub fn paste_occluder(canvas: &mut [f32; PIXELS], item: &[f32; PIXELS], d: &mut Draws) {
     let flip = d.uniform() < 0.5;
     let (s, c) = d.range(0.0, 2.0 * std::f32::consts::PI).sin_cos();
-    let scale = d.range(0.4, 0.7);
+    let scale = d.range(0.25, 0.45);
     let (tx, ty) = (d.range(4.0, 28.0), d.range(4.0, 28.0));
     let half = SIDE as f32 / 2.0;
     for (i, px) in canvas.iter_mut().enumerate() {

@@ -11,6 +11,7 @@ pub mod device;
 pub mod fsutil;
 pub mod data;
 pub mod graph;
+pub mod metrics;
 pub mod models;
 pub mod nn;
 pub mod npy;
@@ -19,6 +20,7 @@ pub mod rng;
 pub mod shaders;
 pub mod tensor;
 pub mod train;
+pub mod viz;
 
 pub use device::Device;
 pub use graph::{CpuExecutor, Graph, GpuExecutor, Outputs, Plan, ValueId};

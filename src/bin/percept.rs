@@ -128,10 +128,10 @@ enum Command {
         #[arg(long)]
         dataset: Option<String>,
         /// fusionvae: samples per task for the NLL and MSE_min.
-        #[arg(long, default_value_t = 16)]
+        #[arg(long, default_value_t = 10)]
         samples: usize,
-        /// fusionvae: test targets (from the start of the test split).
-        #[arg(long, default_value_t = 200)]
+        /// fusionvae: test targets (spread evenly over the test split).
+        #[arg(long, default_value_t = 100)]
         images: usize,
         /// fusionvae: print the table as JSON.
         #[arg(long)]

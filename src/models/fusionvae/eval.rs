@@ -9,7 +9,8 @@
 //! The test tasks are fixed: targets spread evenly over the test split, views
 //! from (EVAL_TASK_SEED, i), the same for every K and every architecture.
 
-use super::graph::{self, LOG2_E};
+use super::graph;
+use crate::metrics::generative::{mse, nll_bits_per_dim};
 use super::job::task_inputs;
 use super::Config;
 use crate::data::fusion::{FusionSource, Task};
@@ -59,14 +60,6 @@ fn with_average(v: [f64; 4]) -> [f64; 5] {
     [v[0], v[1], v[2], v[3], v.iter().sum::<f64>() / 4.0]
 }
 
-fn log_sum_exp(v: &[f64]) -> f64 {
-    let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if m == f64::NEG_INFINITY {
-        return m;
-    }
-    m + v.iter().map(|x| (x - m).exp()).sum::<f64>().ln()
-}
-
 /// Runs both metrics. `score` and `generate` are executors of the Score and
 /// Generate graphs for `opts.batch` tasks with the weights loaded; `tick`
 /// is called after every graph run (progress).
@@ -79,7 +72,7 @@ pub fn evaluate<S: Executor, G: Executor>(
     mut tick: impl FnMut(),
 ) -> Result<Row> {
     let mut nll = [0.0f64; 4];
-    let mut mse = [0.0f64; 4];
+    let mut mse_min = [0.0f64; 4];
     let b = opts.batch;
     let count = tasks.len();
     for k in 0..4 {
@@ -107,27 +100,25 @@ pub fn evaluate<S: Executor, G: Executor>(
                 let mean = out.get("mean")?.as_f32()?;
                 for (i, t) in chunk.iter().enumerate() {
                     let m = &mean[i * PIXELS..(i + 1) * PIXELS];
-                    let e = m.iter().zip(&t.target).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>() / PIXELS as f64;
-                    best[i] = best[i].min(e);
+                    best[i] = best[i].min(mse(m, &t.target));
                 }
                 tick();
             }
             for i in 0..chunk.len() {
                 if cfg.arch.latent() {
-                    let ll = log_sum_exp(&log_w[i]) - (opts.samples as f64).ln();
-                    nll[k] += -ll * LOG2_E / PIXELS as f64;
+                    nll[k] += nll_bits_per_dim(&log_w[i], PIXELS);
                 }
-                mse[k] += best[i];
+                mse_min[k] += best[i];
             }
         }
         nll[k] /= count as f64;
-        mse[k] /= count as f64;
+        mse_min[k] /= count as f64;
     }
     Ok(Row {
         label: cfg.arch.label().to_string(),
         parameters: graph::parameter_count(cfg)?,
         nll_bpd: cfg.arch.latent().then(|| with_average(nll)),
-        mse_min: with_average(mse),
+        mse_min: with_average(mse_min),
     })
 }
 

@@ -32,8 +32,6 @@ pub const OFFSET: &str = "offset";
 pub const BETA: &str = "beta";
 pub const BALANCE: &str = "balance";
 
-/// Bits per nat, for bits-per-dimension figures.
-pub const LOG2_E: f64 = std::f64::consts::LOG2_E;
 /// Absent views get (present - 1) * ABSENT_GAP = -1e4 added before a max aggregation.
 const ABSENT_GAP: f64 = 1e4;
 /// Log standard deviations are squashed into (-BOUND, BOUND) by BOUND tanh(x / BOUND).

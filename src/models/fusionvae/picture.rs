@@ -1,6 +1,6 @@
 //! Pictures: the Fig. 5.3-style grid (rows K = 0..3: the views, the target,
-//! samples) and `percept fuse`'s completions of a user's images. Tiles are
-//! 32x32 grey images drawn 3x; a missing view is a dark blue tile.
+//! samples) and `percept fuse`'s completions of a user's images, drawn by
+//! `viz::grid` (a missing view is a dark blue tile).
 
 use super::job::task_inputs;
 use crate::data::fusion::{MAX_VIEWS, Task};
@@ -8,43 +8,16 @@ use crate::data::mnist::{PIXELS, SIDE};
 use crate::graph::Executor;
 use crate::tensor::Tensor;
 use crate::{Error, Result};
-use image::{Rgb, RgbImage};
+use crate::viz;
+use image::RgbImage;
 use std::path::Path;
 
-const ZOOM: u32 = 3;
-const GAP: u32 = 4;
-const EMPTY: Rgb<u8> = Rgb([24, 28, 64]);
-const BACKGROUND: Rgb<u8> = Rgb([255, 255, 255]);
-
-/// Tiles in rows (None: an empty slot), separated by gaps; an extra gap
-/// before column `split` sets the inputs apart from the outputs.
-pub fn grid(rows: &[Vec<Option<[f32; PIXELS]>>], split: usize) -> RgbImage {
-    let cols = rows.iter().map(Vec::len).max().unwrap_or(0) as u32;
-    let tile = SIDE as u32 * ZOOM;
-    let extra = if split > 0 && (split as u32) < cols { 2 * GAP } else { 0 };
-    let w = cols * (tile + GAP) + GAP + extra;
-    let h = rows.len() as u32 * (tile + GAP) + GAP;
-    let mut img = RgbImage::from_pixel(w.max(1), h.max(1), BACKGROUND);
-    for (r, row) in rows.iter().enumerate() {
-        for (c, t) in row.iter().enumerate() {
-            let x0 = GAP + c as u32 * (tile + GAP) + if c >= split { extra } else { 0 };
-            let y0 = GAP + r as u32 * (tile + GAP);
-            for y in 0..tile {
-                for x in 0..tile {
-                    let px = match t {
-                        Some(im) => {
-                            let v = (im[(y / ZOOM) as usize * SIDE + (x / ZOOM) as usize].clamp(0.0, 1.0) * 255.0).round() as u8;
-                            Rgb([v, v, v])
-                        }
-                        None => EMPTY,
-                    };
-                    img.put_pixel(x0 + x, y0 + y, px);
-                }
-            }
-        }
-    }
-    img
+fn tiles(rows: &[Vec<Option<[f32; PIXELS]>>], split: usize) -> RgbImage {
+    let refs: Vec<Vec<Option<&[f32]>>> = rows.iter().map(|r| r.iter().map(|t| t.as_ref().map(|a| &a[..])).collect()).collect();
+    viz::grid(&refs, SIDE, split)
 }
+
+pub use viz::save_png;
 
 /// `samples` mean images for each task given its first `k` views (offsets 0..samples).
 pub fn sample_means<G: Executor>(generate: &mut G, batch: usize, tasks: &[Task], k: usize, samples: usize) -> Result<Vec<Vec<[f32; PIXELS]>>> {
@@ -80,14 +53,7 @@ pub fn figure<G: Executor>(generate: &mut G, batch: usize, tasks: &[Task], per_k
             rows.push(row);
         }
     }
-    Ok(grid(&rows, MAX_VIEWS))
-}
-
-/// Writes a PNG atomically.
-pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
-    let mut bytes = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| Error::file(path, format!("cannot encode PNG: {e}")))?;
-    crate::fsutil::write_atomic(path, bytes.get_ref())
+    Ok(tiles(&rows, MAX_VIEWS))
 }
 
 /// A user's image as a 32x32 grey view in [0, 1]: any size or colour type is
@@ -118,5 +84,5 @@ pub fn fuse<G: Executor>(generate: &mut G, views: &[[f32; PIXELS]], samples: usi
     for chunk in means.chunks(4) {
         rows.push(chunk.iter().copied().map(Some).collect());
     }
-    Ok((grid(&rows, 0), means))
+    Ok((tiles(&rows, 0), means))
 }

@@ -1,0 +1,3 @@
+//! Evaluation metrics shared by the models.
+
+pub mod generative;

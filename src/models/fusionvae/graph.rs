@@ -238,6 +238,7 @@ fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u6
         _ => None,
     };
     let h = net.zeros_parameter("h", &[1, width, 4, 4])?;
+    // `feat`: the generator's feature map, grown from h group by group.
     let mut feat = net.g.expand(h, &Shape::new([batch, width, 4, 4]))?;
     let agg_kind = cfg.agg.kind;
     if cfg.arch != Arch::FusionVae {

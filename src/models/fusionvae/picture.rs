@@ -43,8 +43,10 @@ pub fn sample_means<G: Executor>(generate: &mut G, batch: usize, tasks: &[Task],
 /// Fig. 5.3: for K = 0..3, `per_k` rows of [views (K shown), target, 3 samples].
 pub fn figure<G: Executor>(generate: &mut G, batch: usize, tasks: &[Task], per_k: usize) -> Result<RgbImage> {
     let mut rows = Vec::new();
+    let shown = (MAX_VIEWS + 1) * per_k;
     for k in 0..=MAX_VIEWS {
-        let chosen: Vec<Task> = tasks.iter().skip(k * per_k).take(per_k).cloned().collect();
+        // Tasks spread over the list (the test targets are sorted by class).
+        let chosen: Vec<Task> = (0..per_k).map(|j| tasks[(k * per_k + j) * tasks.len() / shown].clone()).collect();
         let samples = sample_means(generate, batch, &chosen, k, 3)?;
         for (t, s) in chosen.iter().zip(samples) {
             let mut row: Vec<Option<[f32; PIXELS]>> = (0..MAX_VIEWS).map(|v| (v < k).then_some(t.views[v])).collect();

@@ -115,18 +115,32 @@ pub fn evaluate<S: Executor, G: Executor>(
         mse_min[k] /= count as f64;
     }
     Ok(Row {
-        label: cfg.arch.label().to_string(),
+        label: label(cfg),
         parameters: graph::parameter_count(cfg)?,
         nll_bpd: cfg.arch.latent().then(|| with_average(nll)),
         mse_min: with_average(mse_min),
     })
 }
 
+/// The table's name for a configuration: the architecture, plus the ablation
+/// settings where they differ from FusionVAE's (Tables 5.5, 5.6).
+pub fn label(cfg: &Config) -> String {
+    let mut extra = Vec::new();
+    if cfg.agg != super::Aggregation::MAX_ADD {
+        extra.push(cfg.agg.name().to_string());
+    }
+    if cfg.posterior != super::Posterior::Target {
+        extra.push(format!("q({})", if cfg.posterior == super::Posterior::TargetAndViews { "x,y" } else { "y" }));
+    }
+    if extra.is_empty() { cfg.arch.label().to_string() } else { format!("{} {}", cfg.arch.label(), extra.join(" ")) }
+}
+
 /// The rows as a Table 5.2-style text table (values in 10^-2, as the dissertation prints them).
 pub fn table(rows: &[Row], samples: usize, images: usize, dataset: &str) -> String {
+    let lw = rows.iter().map(|r| r.label.len()).max().unwrap_or(0).max(10);
     let mut s = format!("{dataset}: {images} test targets, {samples} samples each; values in 10^-2\n");
-    s.push_str(&format!("{:<10} {:>9} | {:^39} | {:^39}\n", "", "", "NLL (bits/dim)", "MSE_min"));
-    s.push_str(&format!("{:<10} {:>9} |", "model", "params"));
+    s.push_str(&format!("{:<lw$} {:>9} | {:^39} | {:^39}\n", "", "", "NLL (bits/dim)", "MSE_min"));
+    s.push_str(&format!("{:<lw$} {:>9} |", "model", "params"));
     for _ in 0..2 {
         for h in ["K=0", "K=1", "K=2", "K=3", "avg"] {
             s.push_str(&format!(" {h:>7}"));
@@ -135,7 +149,7 @@ pub fn table(rows: &[Row], samples: usize, images: usize, dataset: &str) -> Stri
     }
     s.push('\n');
     for r in rows {
-        s.push_str(&format!("{:<10} {:>9} |", r.label, r.parameters));
+        s.push_str(&format!("{:<lw$} {:>9} |", r.label, r.parameters));
         match r.nll_bpd {
             Some(v) => v.iter().for_each(|x| s.push_str(&format!(" {:>7.2}", x * 100.0))),
             None => (0..5).for_each(|_| s.push_str(&format!(" {:>7}", "-"))),

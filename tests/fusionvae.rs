@@ -13,7 +13,7 @@ use percept::models::fusionvae::graph::{self, Mode};
 use percept::models::fusionvae::job::{TaskStream, TrainJob, load_for_inference, task_inputs};
 use percept::models::fusionvae::{Aggregation, Arch, Config, Size};
 use percept::train::Checkpoint;
-use percept::{Shape, Tensor};
+use percept::Tensor;
 
 #[test]
 fn idx_reader_checks_magic_numbers_and_sizes() {
@@ -245,6 +245,14 @@ fn evaluation_is_deterministic_and_covers_every_k() {
     let mut generate = executor(&fcn, Mode::Generate, 4);
     let row = eval::evaluate(&fcn, &mut score, &mut generate, &tasks, opts, || {}).unwrap();
     assert!(row.nll_bpd.is_none(), "an FCN has no likelihood estimate");
-    let _ = TaskStream::warmup(&cfg, 0);
-    let _ = Shape::scalar();
+}
+
+#[test]
+fn kl_warm_up_ramps_beta_and_balances_only_meanwhile() {
+    let cfg = tiny(Arch::FusionVae, 100);
+    assert_eq!(cfg.warmup, 30);
+    assert_eq!(TaskStream::warmup(&cfg, 0), (1.0 / 30.0, 1.0));
+    assert_eq!(TaskStream::warmup(&cfg, 14), (0.5, 1.0));
+    assert_eq!(TaskStream::warmup(&cfg, 29), (1.0, 1.0));
+    assert_eq!(TaskStream::warmup(&cfg, 30), (1.0, 0.0));
 }

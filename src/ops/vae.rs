@@ -193,7 +193,7 @@ impl Op for GaussianKlBackward {
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let v: Vec<&[f32]> = inputs.iter().map(|t| t.as_f32()).collect::<Result<_>>()?;
         let n = v[0].len();
-        let mut out = vec![Vec::with_capacity(n); 4];
+        let mut out: Vec<Vec<f32>> = (0..4).map(|_| Vec::with_capacity(n)).collect();
         for i in 0..n {
             let g = v[4][i];
             let (d, r, t) = kl_terms(v[0][i], v[1][i], v[2][i], v[3][i]);

@@ -56,7 +56,7 @@ pub struct Built {
 }
 
 /// The seed of the latent noise in evaluation graphs (the run offset varies it).
-pub const EVAL_NOISE_SEED: u64 = 0x5A3B_1E5;
+pub const EVAL_NOISE_SEED: u64 = 0x05A3_B1E5;
 
 struct Inputs {
     views: ValueId,
@@ -262,7 +262,8 @@ fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u6
         let a = aggregate(net.g, agg_kind, ctx[fi], inp)?;
         // The prior p_l(z | x, z_<l).
         let (mu_p, ls_p) = if agg_kind == AggKind::Bayes {
-            let per_view_in = if first { ctx[fi] } else if cfg.agg.all { ctx[fi] } else { add_to_views(net.g, ctx[fi], feat)? };
+            // Add: each view's features plus the generator's; All (and the first group): the views alone.
+            let per_view_in = if first || cfg.agg.all { ctx[fi] } else { add_to_views(net.g, ctx[fi], feat)? };
             let base = if !first && cfg.agg.all {
                 let t = net.g.silu(feat)?;
                 let raw = net.conv(&format!("{name}.prior_gen"), t, 2 * z_ch, 3, 1, 1)?;

@@ -49,7 +49,7 @@ pub struct TaskStream {
 
 impl TaskStream {
     pub fn steps_per_epoch(cfg: &Config) -> usize {
-        if cfg.steps % STEPS_PER_EPOCH == 0 { STEPS_PER_EPOCH } else { cfg.steps }
+        if cfg.steps.is_multiple_of(STEPS_PER_EPOCH) { STEPS_PER_EPOCH } else { cfg.steps }
     }
     /// KL weight beta and the KL balancing switch at a step.
     pub fn warmup(cfg: &Config, step: usize) -> (f32, f32) {

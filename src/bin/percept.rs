@@ -101,7 +101,7 @@ enum Command {
         hidden: Option<usize>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Checkpoint written after every epoch (default weights/MODEL.safetensors).
+        /// Checkpoint written after every epoch (default weights/MODEL.safetensors; fusionvae: weights/ARCH-DATASET.safetensors).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Metrics as JSON lines (appended).
@@ -218,7 +218,7 @@ fn main() -> ExitCode {
                 steps: fusion.steps,
                 batch: batch.unwrap_or(32),
                 seed,
-                out: out.unwrap_or_else(|| default_weights("fusionvae-fusion-mnist")),
+                out,
                 metrics,
                 resume,
             };

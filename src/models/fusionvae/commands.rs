@@ -26,7 +26,8 @@ pub struct TrainArgs {
     pub steps: usize,
     pub batch: usize,
     pub seed: u64,
-    pub out: PathBuf,
+    /// Default: weights/ARCH-DATASET.safetensors (the shipped files' names).
+    pub out: Option<PathBuf>,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
 }
@@ -55,7 +56,8 @@ fn adapter_label(device: Option<&Arc<Device>>) -> String {
 
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     let cfg = args.config()?;
-    if let Some(dir) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("weights").join(format!("{}-{}.safetensors", cfg.arch.name(), cfg.dataset.name())));
+    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     }
     let built = graph::build(&cfg, Mode::Train, cfg.batch)?;
@@ -76,9 +78,9 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     );
     let plan = Plan::new(&built.graph)?;
     let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;
-    let job = TrainJob { cfg, out: args.out.clone(), metrics: args.metrics.clone(), resume: args.resume.clone(), progress: true };
+    let job = TrainJob { cfg, out: out.clone(), metrics: args.metrics.clone(), resume: args.resume.clone(), progress: true };
     let outcome = job.run(&mut exe, |s| println!("{s}"))?;
-    println!("{} steps in {:.1} s; weights {}", outcome.losses.len(), outcome.seconds, args.out.display());
+    println!("{} steps in {:.1} s; weights {}", outcome.losses.len(), outcome.seconds, out.display());
     Ok(())
 }
 

@@ -40,8 +40,40 @@ fn same_f32(op: &str, inputs: &[TensorInfo], names: &[&str]) -> Result<()> {
     Ok(())
 }
 
+/// The uniforms of every vae.wgsl kernel (its `Params` struct): `n`
+/// elements or pixels, the Philox key and stream (sampling), the mixture's
+/// components, channels, plane size and bins (likelihood).
+struct VaeParams {
+    n: usize,
+    stream: u32,
+    seed: u64,
+    mix: usize,
+    chans: usize,
+    plane: usize,
+    bins: u32,
+}
+
+impl VaeParams {
+    fn elementwise(n: usize) -> VaeParams {
+        VaeParams { n, stream: 0, seed: 0, mix: 0, chans: 0, plane: 1, bins: 0 }
+    }
+    fn build(&self) -> Result<Params> {
+        Ok(Params::new()
+            .u32(u32_of(self.n, "elements")?)
+            .u32(self.stream)
+            .u32(self.seed as u32)
+            .u32((self.seed >> 32) as u32)
+            .f32(1.0)
+            .u32(self.mix as u32)
+            .u32(self.chans as u32)
+            .u32(u32_of(self.plane, "plane")?)
+            .f32(self.bins as f32)
+            .align4())
+    }
+}
+
 fn elementwise_params(n: usize) -> Result<Params> {
-    Ok(Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0).f32(1.0).u32(0).u32(0).u32(1).f32(0.0).align4())
+    VaeParams::elementwise(n).build()
 }
 
 fn softplus(x: f32) -> f32 {
@@ -100,17 +132,7 @@ impl Op for GaussianSample {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.numel();
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(self.stream)
-            .u32(self.seed as u32)
-            .u32((self.seed >> 32) as u32)
-            .f32(1.0)
-            .u32(0)
-            .u32(0)
-            .u32(1)
-            .f32(0.0)
-            .align4();
+        let params = VaeParams { stream: self.stream, seed: self.seed, ..VaeParams::elementwise(n) }.build()?;
         Ok(vec![
             Dispatch::new("vae", "gaussian_sample")
                 .params(params)
@@ -431,17 +453,7 @@ fn channel_logp(xc: f32, mu: f32, ls_raw: f32, bins: f32) -> (f32, f32, f32) {
 fn mixture_encode(cx: &EncodeCtx, mixtures: usize, bins: u32, entry: &'static str, reads: usize) -> Result<Vec<Dispatch>> {
     let (n, c, plane) = mixture_dims(entry, mixtures, bins, &cx.inputs[0], &cx.inputs[1])?;
     let pixels = n * plane;
-    let params = Params::new()
-        .u32(u32_of(pixels, "pixels")?)
-        .u32(0)
-        .u32(0)
-        .u32(0)
-        .f32(1.0)
-        .u32(mixtures as u32)
-        .u32(c as u32)
-        .u32(u32_of(plane, "plane")?)
-        .f32(bins as f32)
-        .align4();
+    let params = VaeParams { mix: mixtures, chans: c, plane, bins, ..VaeParams::elementwise(pixels) }.build()?;
     let mut d = Dispatch::new("vae", entry).params(params);
     for i in 0..reads {
         d = d.read(Slot::In(i));

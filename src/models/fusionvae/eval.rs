@@ -11,12 +11,11 @@
 
 use super::graph;
 use crate::metrics::generative::{mse, nll_bits_per_dim};
-use super::job::task_inputs;
+use super::job::run_tasks;
 use super::Config;
 use crate::data::fusion::{FusionSource, Task};
 use crate::data::mnist::PIXELS;
 use crate::graph::Executor;
-use crate::tensor::Tensor;
 use crate::Result;
 use serde_json::json;
 
@@ -77,26 +76,19 @@ pub fn evaluate<S: Executor, G: Executor>(
     let count = tasks.len();
     for k in 0..4 {
         for chunk in tasks.chunks(b) {
-            // Pad the last chunk with copies of its first task (results ignored).
-            let mut padded = chunk.to_vec();
-            padded.resize(b, chunk[0].clone());
             let mut log_w = vec![Vec::with_capacity(opts.samples); chunk.len()];
             let mut best = vec![f64::INFINITY; chunk.len()];
             for s in 0..opts.samples {
                 let offset = (k * opts.samples + s) as u64;
                 if cfg.arch.latent() {
-                    let inputs = task_inputs(&padded, k, offset, true)?;
-                    let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
-                    let out = score.run(&feed)?;
+                    let out = run_tasks(score, b, chunk, k, offset, true)?;
                     let lw = out.get("log_weight")?.as_f32()?;
                     for (i, w) in log_w.iter_mut().enumerate() {
                         w.push(lw[i] as f64);
                     }
                     tick();
                 }
-                let inputs = task_inputs(&padded, k, offset, false)?;
-                let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
-                let out = generate.run(&feed)?;
+                let out = run_tasks(generate, b, chunk, k, offset, false)?;
                 let mean = out.get("mean")?.as_f32()?;
                 for (i, t) in chunk.iter().enumerate() {
                     let m = &mean[i * PIXELS..(i + 1) * PIXELS];

@@ -103,50 +103,40 @@ fn per_view(g: &mut Graph, f: ValueId) -> Result<ValueId> {
     g.reshape(f, &[d[0] / MAX_VIEWS as i64, MAX_VIEWS as i64, d[1], d[2], d[3]])
 }
 
-/// Max or mean over the present views: [B*3, C, h, w] -> [B, C, h, w]; 0 where none is present.
-fn aggregate(g: &mut Graph, kind: AggKind, f: ValueId, inp: &Inputs) -> Result<ValueId> {
-    let f = per_view(g, f)?;
+/// Max or mean over the present views: [B*3, C, h, w] -> [B, C, h, w].
+/// Without `with`: 0 where no view is present. With the generator's
+/// features `with` (the `All` variants): they join the views as one more,
+/// always present, member of the aggregate.
+fn aggregate(g: &mut Graph, kind: AggKind, f: ValueId, with: Option<ValueId>, inp: &Inputs) -> Result<ValueId> {
+    let pv = per_view(g, f)?;
+    let one = g.scalar(1.0)?;
     match kind {
         AggKind::Max | AggKind::Bayes => {
-            let (one, absent) = (g.scalar(1.0)?, g.scalar(ABSENT_GAP)?);
-            let missing = g.sub(inp.present, one)?;
-            let bias = g.mul(missing, absent)?;
-            let f = g.add(f, bias)?;
-            let m = g.reduce_max(f, 1, false)?;
-            g.mul(m, inp.any)
-        }
-        AggKind::Mean => {
-            let w = g.mul(f, inp.present)?;
-            let s = g.sum(w, 1, false)?;
-            let count = g.sum(inp.present, 1, false)?;
-            let one = g.scalar(1.0)?;
-            let count = g.maximum(count, one)?;
-            g.div(s, count)
-        }
-    }
-}
-
-/// Max or mean over the present views and the generator's features (the `All` variants).
-fn aggregate_with(g: &mut Graph, kind: AggKind, f: ValueId, feat: ValueId, inp: &Inputs) -> Result<ValueId> {
-    match kind {
-        AggKind::Max | AggKind::Bayes => {
-            let pv = per_view(g, f)?;
-            let (one, absent) = (g.scalar(1.0)?, g.scalar(ABSENT_GAP)?);
+            let absent = g.scalar(ABSENT_GAP)?;
             let missing = g.sub(inp.present, one)?;
             let bias = g.mul(missing, absent)?;
             let pv = g.add(pv, bias)?;
             let m = g.reduce_max(pv, 1, false)?;
-            g.maximum(m, feat)
+            match with {
+                Some(feat) => g.maximum(m, feat),
+                None => g.mul(m, inp.any),
+            }
         }
         AggKind::Mean => {
-            let pv = per_view(g, f)?;
             let w = g.mul(pv, inp.present)?;
             let s = g.sum(w, 1, false)?;
-            let s = g.add(s, feat)?;
             let count = g.sum(inp.present, 1, false)?;
-            let one = g.scalar(1.0)?;
-            let count = g.add(count, one)?;
-            g.div(s, count)
+            match with {
+                Some(feat) => {
+                    let s = g.add(s, feat)?;
+                    let count = g.add(count, one)?;
+                    g.div(s, count)
+                }
+                None => {
+                    let count = g.maximum(count, one)?;
+                    g.div(s, count)
+                }
+            }
         }
     }
 }
@@ -243,7 +233,7 @@ fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u6
     let agg_kind = cfg.agg.kind;
     if cfg.arch != Arch::FusionVae {
         // The baselines' decoders see the aggregated views directly.
-        let a = aggregate(net.g, AggKind::Max, ctx[3], inp)?;
+        let a = aggregate(net.g, AggKind::Max, ctx[3], None, inp)?;
         feat = net.g.add(feat, a)?;
     }
     let (mut kls, mut log_ratio) = (Vec::new(), None::<ValueId>);
@@ -259,7 +249,7 @@ fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u6
         let name = format!("group{l}");
         let first = l == 0;
         let z_ch = cfg.size.latent;
-        let a = aggregate(net.g, agg_kind, ctx[fi], inp)?;
+        let a = aggregate(net.g, agg_kind, ctx[fi], None, inp)?;
         // The prior p_l(z | x, z_<l).
         let (mu_p, ls_p) = if agg_kind == AggKind::Bayes {
             // Add: each view's features plus the generator's; All (and the first group): the views alone.
@@ -276,7 +266,7 @@ fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u6
             let prior_in = if first {
                 a
             } else if cfg.agg.all {
-                aggregate_with(net.g, agg_kind, ctx[fi], feat, inp)?
+                aggregate(net.g, agg_kind, ctx[fi], Some(feat), inp)?
             } else {
                 net.g.add(a, feat)?
             };
@@ -326,14 +316,14 @@ fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u6
         feat = net.up("gen.up8", feat, w[2])?;
     }
     if cfg.arch.skips() {
-        let a = aggregate(net.g, AggKind::Max, ctx[2], inp)?;
+        let a = aggregate(net.g, AggKind::Max, ctx[2], None, inp)?;
         feat = net.g.add(feat, a)?;
     }
     feat = net.decoder_cell("gen.cell8", feat, 2)?;
     for (fi, res) in [(1usize, 16), (0, 32)] {
         feat = net.up(&format!("gen.up{res}"), feat, w[fi])?;
         if cfg.arch.skips() {
-            let a = aggregate(net.g, AggKind::Max, ctx[fi], inp)?;
+            let a = aggregate(net.g, AggKind::Max, ctx[fi], None, inp)?;
             feat = net.g.add(feat, a)?;
         }
         feat = net.decoder_cell(&format!("gen.cell{res}"), feat, 2)?;

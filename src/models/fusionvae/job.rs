@@ -40,6 +40,16 @@ pub fn task_inputs(tasks: &[Task], k: usize, offset: u64, with_target: bool) -> 
     Ok(out)
 }
 
+/// Runs `exe` on `tasks` (at most `batch`; the graph's static batch is filled
+/// with copies of the first task, whose results the caller ignores).
+pub fn run_tasks<E: Executor>(exe: &mut E, batch: usize, tasks: &[Task], k: usize, offset: u64, with_target: bool) -> Result<crate::graph::Outputs> {
+    let mut padded = tasks.to_vec();
+    padded.resize(batch, tasks[0].clone());
+    let inputs = task_inputs(&padded, k, offset, with_target)?;
+    let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    exe.run(&feed)
+}
+
 /// The live training stream: batch (epoch, index) is global step s =
 /// epoch * STEPS_PER_EPOCH + index, tasks s*B .. s*B+B-1 of the seed's stream.
 pub struct TaskStream {

@@ -2,11 +2,10 @@
 //! samples) and `percept fuse`'s completions of a user's images, drawn by
 //! `viz::grid` (a missing view is a dark blue tile).
 
-use super::job::task_inputs;
+use super::job::run_tasks;
 use crate::data::fusion::{MAX_VIEWS, Task};
 use crate::data::mnist::{PIXELS, SIDE};
 use crate::graph::Executor;
-use crate::tensor::Tensor;
 use crate::{Error, Result};
 use crate::viz;
 use image::RgbImage;
@@ -23,12 +22,8 @@ pub use viz::save_png;
 pub fn sample_means<G: Executor>(generate: &mut G, batch: usize, tasks: &[Task], k: usize, samples: usize) -> Result<Vec<Vec<[f32; PIXELS]>>> {
     let mut out = vec![Vec::new(); tasks.len()];
     for (ci, chunk) in tasks.chunks(batch).enumerate() {
-        let mut padded = chunk.to_vec();
-        padded.resize(batch, chunk[0].clone());
         for s in 0..samples {
-            let inputs = task_inputs(&padded, k, 1000 + s as u64, false)?;
-            let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
-            let res = generate.run(&feed)?;
+            let res = run_tasks(generate, batch, chunk, k, 1000 + s as u64, false)?;
             let mean = res.get("mean")?.as_f32()?;
             for i in 0..chunk.len() {
                 let mut im = [0.0f32; PIXELS];

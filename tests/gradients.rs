@@ -17,12 +17,13 @@ const DIFFERENTIABLE: &[&str] = &[
     "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d", "batch_norm2d",
     "max_pool2d", "avg_pool2d", "global_avg_pool2d", "upsample_nearest2d", "upsample_bilinear2d",
     "linear", "group_points", "three_interpolate", "pillar_scatter_max", "gaussian_sample", "gaussian_kl", "bernoulli_nll",
-    "logistic_mixture_nll",
+    "logistic_mixture_nll", "box_decode", "box_residual_delta",
 ];
 
 /// Float inputs an op deliberately gives no gradient: (op, input). The
-/// mixture likelihood's data is discretised, so it is not differentiated.
-const NOT_DIFFERENTIATED: &[(&str, usize)] = &[("logistic_mixture_nll", 1)];
+/// mixture likelihood's data is discretised, so it is not differentiated;
+/// box_decode's anchors are constants of the head.
+const NOT_DIFFERENTIATED: &[(&str, usize)] = &[("logistic_mixture_nll", 1), ("box_decode", 0)];
 
 fn suitable(s: &Sample) -> bool {
     let bad_name = ["extremes", "ties", "edges", "large logits", "-inf", "tile"].iter().any(|w| s.name.contains(w));

@@ -17,7 +17,10 @@ fn every_shader_validates_with_naga() {
     for want in ["common", "philox", "elementwise", "fill", "matmul", "reduce", "softmax", "layout", "gather", "random", "bench"] {
         assert!(stems.contains(&want), "shaders/{want}.wgsl is missing");
     }
-    let failures: Vec<String> = stems.iter().filter_map(|s| validate(s).err().map(|e| format!("shaders/{s}.wgsl:\n{e}"))).collect();
+    // Fragments (rect.wgsl) read their includer's uniforms; they are validated inside those.
+    let whole: Vec<&str> = stems.iter().copied().filter(|s| !shaders::source(s).is_ok_and(|src| src.starts_with("// fragment"))).collect();
+    assert!(whole.len() + 1 >= stems.len(), "only rect.wgsl is a fragment");
+    let failures: Vec<String> = whole.iter().filter_map(|s| validate(s).err().map(|e| format!("shaders/{s}.wgsl:\n{e}"))).collect();
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 

@@ -155,6 +155,22 @@ enum Command {
         #[arg(long, default_value = "gpu")]
         backend: String,
     },
+    /// Simulates LiDAR sequences (64-beam sensor, moving traffic, ego-motion) in the KITTI tracking layout.
+    SynthLidar {
+        /// Output directory (gets velodyne/, label_02/, calib/, oxts/).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 4)]
+        sequences: usize,
+        /// Sweeps per sequence (10 Hz).
+        #[arg(long, default_value_t = 10)]
+        frames: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Index of the first sequence (its folder name): a test split can continue after the training one.
+        #[arg(long, default_value_t = 0)]
+        first: usize,
+    },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
         #[arg(long)]
@@ -205,6 +221,7 @@ fn main() -> ExitCode {
             }
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
+        Command::SynthLidar { out, sequences, frames, seed, first } => synth_lidar(&out, sequences, frames, seed, first),
         Command::Bench { filter, json, profile, points: true } => bench_points_cmd(filter.as_deref(), json, profile),
         Command::Bench { filter, json, profile, points: false } => bench_cmd(filter.as_deref(), json, profile),
         Command::Train { model, fusion, batch, seed, out, metrics, resume, backend, .. } if model == fusionvae::NAME => {
@@ -612,5 +629,21 @@ fn eval_cmd(model: &str, weights: Option<PathBuf>, backend: &str) -> Result<()> 
     for (t, row) in confusion.iter().enumerate() {
         println!("  {t}: {}", row.iter().map(|n| format!("{n:>4}")).collect::<String>());
     }
+    Ok(())
+}
+
+fn synth_lidar(out: &std::path::Path, sequences: usize, frames: usize, seed: u64, first: usize) -> Result<()> {
+    use percept::data::lidar_sim::{SynthOptions, write_dataset};
+    let bar = if std::io::stderr().is_terminal() { indicatif::ProgressBar::new((sequences * frames) as u64) } else { indicatif::ProgressBar::hidden() };
+    bar.set_style(indicatif::ProgressStyle::with_template("sweeps [{bar:30}] {pos}/{len} {elapsed}<{eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    let t0 = std::time::Instant::now();
+    let points = write_dataset(out, SynthOptions { sequences, frames, seed, first }, |done, _| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    println!(
+        "wrote {sequences} sequences x {frames} sweeps ({:.0} returns per sweep on average) to {} in {:.1} s (seed {seed})",
+        points as f64 / (sequences * frames) as f64,
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
     Ok(())
 }

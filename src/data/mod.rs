@@ -4,4 +4,6 @@
 pub mod digits;
 pub mod fusion;
 pub mod idx;
+pub mod kitti;
+pub mod lidar_sim;
 pub mod mnist;

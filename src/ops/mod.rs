@@ -4,6 +4,7 @@
 //! Every op provides `infer` (shapes), `cpu` (the reference, the oracle),
 //! `encode` (its dispatches) and conformance samples; see DESIGN.md.
 
+pub mod anchors;
 pub mod attrs;
 pub mod boxes;
 pub mod conv;
@@ -147,6 +148,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(pillars::specs());
     v.extend(geometry::specs());
     v.extend(boxes::specs());
+    v.extend(anchors::specs());
     v.extend(vae::specs());
     v
 }
@@ -204,6 +206,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(pillars::samples());
     v.extend(geometry::samples());
     v.extend(boxes::samples());
+    v.extend(anchors::samples());
     v.extend(vae::samples());
     v
 }

@@ -16,7 +16,7 @@
 //! Scales: 32x32 (width/2 channels), 16x16, 8x8 and 4x4 (width channels).
 //! Latent groups sit at 4x4 and 8x8 (Table 5.1).
 
-use super::net::Net;
+use crate::nn::Net;
 use super::{AggKind, Arch, Config, Likelihood, Posterior};
 use crate::data::fusion::MAX_VIEWS;
 use crate::data::mnist::{PIXELS, SIDE};

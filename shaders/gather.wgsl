@@ -89,6 +89,32 @@ fn scatter_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     scatter_out[o] = v;
 }
 
+// ---- scatter-add over sorted indices --------------------------------------
+// order: original index positions sorted stably by target; start/end: each
+// target's segment of order. Sums in index order, like scatter_main.
+@group(0) @binding(1) var<storage, read> sa_data: array<u32>;
+@group(0) @binding(2) var<storage, read> sa_order: array<u32>;
+@group(0) @binding(3) var<storage, read> sa_updates: array<u32>;
+@group(0) @binding(4) var<storage, read> sa_start: array<u32>;
+@group(0) @binding(5) var<storage, read> sa_end: array<u32>;
+@group(0) @binding(6) var<storage, read_write> sa_out: array<u32>;
+
+@compute @workgroup_size(WG)
+fn scatter_add_sorted(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, WG);
+    if (o >= p.n) { return; }
+    let inner = o % p.inner;
+    let j = (o / p.inner) % p.len;
+    let outer = o / (p.inner * p.len);
+    var v = select(sa_out[o], sa_data[o], p.k0 == 0u);
+    let s0 = sa_start[j] + p.k0;
+    let s1 = min(sa_end[j], sa_start[j] + p.k1);
+    for (var s = s0; s < s1; s = s + 1u) {
+        v = add_bits(v, sa_updates[(outer * p.k_count + sa_order[s]) * p.inner + inner]);
+    }
+    sa_out[o] = v;
+}
+
 // ---- scatter backward (reduction none) ----------------------------------
 // winners[j] = 1 + the last index position k writing target j, 0 if none.
 @group(0) @binding(1) var<storage, read> sw_idx: array<u32>;

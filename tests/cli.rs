@@ -278,3 +278,44 @@ fn fusionvae_train_eval_fuse_and_refuse_bad_input() {
     assert_clean_failure(&percept(&["eval", "fusionvae", "--weights", digits.to_str().unwrap()]), "not a fusionvae checkpoint");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
+    let dir = tmp("pfn");
+    let data = dir.join("data");
+    let d = data.to_string_lossy().into_owned();
+    let out = percept(&["synth-lidar", "--out", &d, "--sequences", "1", "--frames", "2", "--seed", "4"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let w = dir.join("w.safetensors").to_string_lossy().into_owned();
+    let out = percept(&["train", "pillarflownet", "--data", &d, "--epochs", "1", "--out", &w]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = percept(&["eval", "pillarflownet", "--weights", &w, "--data", &d, "--json", "--no-baselines"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(report["pairs"], 1);
+    assert!(report["methods"][0]["flow"]["dynamic"]["aee"].is_number());
+    let t0 = data.join("velodyne/0000/000000.bin").to_string_lossy().into_owned();
+    let t1 = data.join("velodyne/0000/000001.bin").to_string_lossy().into_owned();
+    let gt = data.join("label_02/0000.txt").to_string_lossy().into_owned();
+    let res = dir.join("res");
+    let r = res.to_string_lossy().into_owned();
+    let out = percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &r, "--gt", &gt]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let flow = npy::read(res.join("flow.npy")).unwrap();
+    let rows = std::fs::metadata(&t0).unwrap().len() as usize / 16;
+    assert_eq!(flow.dims(), &[rows, 3]);
+    assert!(image::open(res.join("bev.png")).unwrap().width() > 1000, "truth and prediction side by side");
+    assert!(res.join("boxes.txt").is_file());
+    // A truncated sweep, a text file and a missing one: one line each, nothing written.
+    let bad = dir.join("bad.bin");
+    std::fs::write(&bad, [0u8; 21]).unwrap();
+    let nowhere = dir.join("none");
+    let n = nowhere.to_string_lossy().into_owned();
+    let b = bad.to_string_lossy().into_owned();
+    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &b, "--frame", &t1, "--out", &n]), "16-byte records");
+    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--out", &n]), "two sweeps");
+    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", "missing.bin", "--out", &n]), "missing.bin");
+    assert!(!nowhere.exists(), "nothing written for bad input");
+    assert_clean_failure(&percept(&["train", "pillarflownet", "--data", &d, "--mode", "both", "--out", &n]), "unknown --mode");
+    assert_clean_failure(&percept(&["eval", "pillarflownet", "--weights", &t0, "--data", &d]), "");
+}

@@ -7,6 +7,7 @@
 //! ~0.3 ms submit-and-wait cost of llvmpipe); the median of several such
 //! batches is reported.
 
+pub mod pillarflownet;
 pub mod points;
 
 use crate::device::Device;
@@ -268,6 +269,7 @@ pub fn cases() -> Result<Vec<Case>> {
         Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?))
     }, false)?);
     v.extend(vae_cases()?);
+    v.extend(pillarflownet::cases()?);
     Ok(v)
 }
 
@@ -416,7 +418,7 @@ pub fn vae_cases() -> Result<Vec<Case>> {
 
 /// A whole model graph as a case: parameters and state become inputs' peers
 /// through `Case::inputs` (the bench sets them before timing).
-fn model_case(name: &str, graph: Graph, inputs: Vec<(String, Tensor)>, params: Vec<(String, Tensor)>) -> Result<Case> {
+pub(crate) fn model_case(name: &str, graph: Graph, inputs: Vec<(String, Tensor)>, params: Vec<(String, Tensor)>) -> Result<Case> {
     let mut all = inputs;
     all.extend(params);
     Ok(Case { name: name.to_string(), graph, inputs: all, compute_bound: true })

@@ -5,7 +5,7 @@ use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
 use percept::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
 use percept::ops::{self, Attrs};
-use percept::models::{digits_mlp, fusionvae};
+use percept::models::{digits_mlp, fusionvae, pillarflownet};
 use percept::{Error, Result, Tensor, bench, npy};
 use serde_json::json;
 use std::io::IsTerminal;
@@ -38,12 +38,29 @@ struct FusionTrainArgs {
     /// fusionvae: bernoulli, or logistic[M] (discretised logistic mixture).
     #[arg(long, default_value = "bernoulli")]
     likelihood: String,
-    /// fusionvae: tiny or paper (Table 5.1's latent groups).
-    #[arg(long, default_value = "paper")]
-    config: String,
+    /// tiny or paper (fusionvae: Table 5.1's latent groups, default paper; pillarflownet: default tiny).
+    #[arg(long)]
+    config: Option<String>,
     /// fusionvae: optimizer steps.
     #[arg(long, default_value_t = 2000)]
     steps: usize,
+}
+
+/// `percept train pillarflownet` options.
+#[derive(clap::Args)]
+struct PillarTrainArgs {
+    /// pillarflownet: a KITTI tracking directory (velodyne/, label_02/, calib/, oxts/), e.g. from `percept synth-lidar`.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// pillarflownet: mt (multi-task), det or flow (single task).
+    #[arg(long, default_value = "mt")]
+    mode: String,
+    /// pillarflownet: train without mirroring, rotation and object pasting.
+    #[arg(long)]
+    no_augment: bool,
+    /// pillarflownet: use only this many (shuffled) pairs per epoch.
+    #[arg(long)]
+    max_pairs: Option<usize>,
 }
 
 #[derive(Subcommand)]
@@ -114,6 +131,8 @@ enum Command {
         backend: String,
         #[command(flatten)]
         fusion: FusionTrainArgs,
+        #[command(flatten)]
+        pillar: PillarTrainArgs,
     },
     /// Evaluates a trained model on its test split.
     Eval {
@@ -136,9 +155,42 @@ enum Command {
         /// fusionvae: print the table as JSON.
         #[arg(long)]
         json: bool,
-        /// fusionvae: also write a Fig. 5.3-style PNG (one per checkpoint).
+        /// fusionvae: also write a Fig. 5.3-style PNG (one per checkpoint); pillarflownet: a BEV of the first pair.
         #[arg(long)]
         picture: Option<PathBuf>,
+        /// pillarflownet: a KITTI tracking directory (the test split).
+        #[arg(long)]
+        data: Option<PathBuf>,
+        /// pillarflownet: evaluate only the first this many pairs.
+        #[arg(long)]
+        max_pairs: Option<usize>,
+        /// pillarflownet: leave out the zero-flow and ICP baselines.
+        #[arg(long)]
+        no_baselines: bool,
+    },
+    /// Runs a trained model on your own data: pillarflownet on two KITTI velodyne sweeps.
+    Infer {
+        /// The model: pillarflownet.
+        model: String,
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// A KITTI velodyne .bin (float32 x, y, z, reflectance); twice: t0 then t1.
+        #[arg(long = "frame", value_name = "FILE.bin")]
+        frames: Vec<PathBuf>,
+        /// Output directory: boxes.txt (KITTI labels with scores), flow.npy, bev.png.
+        #[arg(long)]
+        out: PathBuf,
+        /// Ground-truth labels to draw beside the prediction (KITTI object or tracking format).
+        #[arg(long)]
+        gt: Option<PathBuf>,
+        /// The frame of a tracking-format --gt file.
+        #[arg(long, default_value_t = 0)]
+        gt_frame: usize,
+        /// KITTI calibration (Tr_velo_cam, R_rect) for the camera-frame labels; default KITTI's usual mount.
+        #[arg(long)]
+        calib: Option<PathBuf>,
+        #[arg(long, default_value = "gpu")]
+        backend: String,
     },
     /// Completes up to three corrupted images with a FusionVAE checkpoint.
     Fuse {
@@ -183,6 +235,9 @@ enum Command {
         /// The point-cloud and geometry suite (N = 1k..128k, CPU reference and kiddo beside).
         #[arg(long)]
         points: bool,
+        /// PillarFlowNet's forward pass by stage (tiny and paper configs) with the memory plan.
+        #[arg(long)]
+        stages: bool,
     },
 }
 
@@ -222,8 +277,9 @@ fn main() -> ExitCode {
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
         Command::SynthLidar { out, sequences, frames, seed, first } => synth_lidar(&out, sequences, frames, seed, first),
-        Command::Bench { filter, json, profile, points: true } => bench_points_cmd(filter.as_deref(), json, profile),
-        Command::Bench { filter, json, profile, points: false } => bench_cmd(filter.as_deref(), json, profile),
+        Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
+        Command::Bench { filter, json, profile, points: true, .. } => bench_points_cmd(filter.as_deref(), json, profile),
+        Command::Bench { filter, json, profile, points: false, .. } => bench_cmd(filter.as_deref(), json, profile),
         Command::Train { model, fusion, batch, seed, out, metrics, resume, backend, .. } if model == fusionvae::NAME => {
             let args = fusionvae::commands::TrainArgs {
                 dataset: fusion.dataset,
@@ -231,7 +287,7 @@ fn main() -> ExitCode {
                 agg: fusion.agg,
                 posterior: fusion.posterior,
                 likelihood: fusion.likelihood,
-                config: fusion.config,
+                config: fusion.config.unwrap_or_else(|| "paper".into()),
                 steps: fusion.steps,
                 batch: batch.unwrap_or(32),
                 seed,
@@ -241,10 +297,39 @@ fn main() -> ExitCode {
             };
             backend_device(&backend).and_then(|d| fusionvae::commands::train(&args, d))
         }
+        Command::Train { model, fusion, pillar, epochs, lr, seed, out, metrics, resume, backend, .. } if model == pillarflownet::NAME => {
+            let args = pillarflownet::commands::TrainArgs {
+                data: pillar.data.unwrap_or_else(|| PathBuf::from("data/lidar/train")),
+                config: fusion.config.unwrap_or_else(|| "tiny".into()),
+                mode: pillar.mode,
+                epochs: epochs.unwrap_or(10),
+                lr: lr.unwrap_or(1e-3),
+                seed,
+                no_augment: pillar.no_augment,
+                max_pairs: pillar.max_pairs,
+                out,
+                metrics,
+                resume,
+            };
+            backend_device(&backend).and_then(|d| pillarflownet::commands::train(&args, d))
+        }
         Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => {
             train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
         }
-        Command::Eval { model, weights, backend, dataset, samples, images, json, picture } if model == fusionvae::NAME => {
+        Command::Eval { model, weights, backend, json, picture, data, max_pairs, no_baselines, .. } if model == pillarflownet::NAME => {
+            let weights = if weights.is_empty() { vec![default_weights("pillarflownet-tiny")] } else { weights };
+            let args = pillarflownet::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/lidar/test")), max_pairs, json, no_baselines, picture };
+            backend_device(&backend).and_then(|d| pillarflownet::commands::evaluate(&args, d))
+        }
+        Command::Infer { model, weights, frames, out, gt, gt_frame, calib, backend } => {
+            if model != pillarflownet::NAME {
+                Err(Error::Invalid(format!("infer knows {} only, not '{model}'", pillarflownet::NAME)))
+            } else {
+                let args = pillarflownet::commands::InferArgs { weights: weights.unwrap_or_else(|| default_weights("pillarflownet-tiny")), frames, out, gt, gt_frame, calib };
+                backend_device(&backend).and_then(|d| pillarflownet::commands::infer(&args, d))
+            }
+        }
+        Command::Eval { model, weights, backend, dataset, samples, images, json, picture, .. } if model == fusionvae::NAME => {
             let weights = if weights.is_empty() { vec![default_weights("fusionvae-fusion-mnist")] } else { weights };
             let args = fusionvae::commands::EvalArgs { weights, dataset, samples, images, json, picture };
             backend_device(&backend).and_then(|d| fusionvae::commands::evaluate(&args, d))
@@ -452,6 +537,31 @@ fn conformance_cmd(filter: Option<&str>, as_json: bool, timings: bool) -> Result
     if failed.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("{} conformance samples failed", failed.len()))) }
 }
 
+fn bench_stages_cmd(as_json: bool) -> Result<()> {
+    let dev = device()?;
+    let reports = bench::pillarflownet::stage_reports(&dev)?;
+    let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+    if !as_json {
+        println!("PillarFlowNet forward pass (MT) on {}, one simulated frame pair", dev.label());
+    }
+    for r in &reports {
+        let gpu: f64 = r.stages.iter().map(|(_, s)| s).sum();
+        if as_json {
+            let stages: serde_json::Map<String, serde_json::Value> = r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
+            println!("{}", json!({"adapter": dev.label(), "config": r.config, "grid": [r.grid.0, r.grid.1], "stages_ms": stages, "gpu_ms": gpu * 1e3, "wall_ms": r.wall_seconds * 1e3, "planned_bytes": r.planned_bytes, "unshared_bytes": r.unshared_bytes, "dispatches": r.dispatches}));
+            continue;
+        }
+        println!("\n{} ({} x {} pillars), {} dispatches:", r.config, r.grid.0, r.grid.1, r.dispatches);
+        for (name, s) in &r.stages {
+            println!("  {:<16} {:>10.1} ms  {:>5.1}%", name, s * 1e3, 100.0 * s / gpu.max(1e-12));
+        }
+        println!("  {:<16} {:>10.1} ms  (sum of dispatch times)", "GPU total", gpu * 1e3);
+        println!("  {:<16} {:>10.1} ms  (inputs written, one submit, outputs read)", "wall clock", r.wall_seconds * 1e3);
+        println!("  memory plan: {:.1} MiB of intermediates and scratch ({:.1} MiB without sharing)", mib(r.planned_bytes), mib(r.unshared_bytes));
+    }
+    Ok(())
+}
+
 fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
     let dev = device()?;
     let roof = bench::roofline(&dev)?;
@@ -534,7 +644,7 @@ fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {
 
 fn check_model(model: &str) -> Result<()> {
     if model != digits_mlp::NAME {
-        return Err(Error::Invalid(format!("unknown model '{model}' (models: {}, {})", digits_mlp::NAME, fusionvae::NAME)));
+        return Err(Error::Invalid(format!("unknown model '{model}' (models: {}, {}, {})", digits_mlp::NAME, fusionvae::NAME, pillarflownet::NAME)));
     }
     Ok(())
 }

@@ -223,14 +223,17 @@ pub fn read_labels(path: &Path) -> Result<Vec<Label>> {
     parse_labels(&text, &path.display().to_string())
 }
 
-/// One label line (KITTI's formatting: two decimals, scores with four).
+/// One label line: KITTI's fields and order, two decimals for the image
+/// fields and four for the 3D box (KITTI itself writes two; four keep
+/// centimetre-thin ground returns on the right side of a simulated box's
+/// bottom face, and every KITTI reader parses them).
 pub fn format_label(l: &Label, tracking: bool) -> String {
     let mut s = String::new();
     if tracking {
         s.push_str(&format!("{} {} ", l.frame, l.track));
     }
     s.push_str(&format!(
-        "{} {:.2} {} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2} {:.2}",
+        "{} {:.2} {} {:.2} {:.2} {:.2} {:.2} {:.2} {:.4} {:.4} {:.4} {:.4} {:.4} {:.4} {:.4}",
         l.kind,
         l.truncated,
         l.occluded,

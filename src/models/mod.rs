@@ -2,3 +2,4 @@
 
 pub mod digits_mlp;
 pub mod fusionvae;
+pub mod pillarflownet;

@@ -9,11 +9,15 @@
 //!
 //! Pinned: indices are u32 or i32; negative i32 indices count from the end;
 //! out-of-range indices read 0 in gather and are skipped in scatter.
-//! The scatter kernel visits every index for every output element (cost
-//! outputs x indices): deterministic without float atomics.
+//! Scatter is deterministic without float atomics: small problems visit
+//! every index for every output element (cost outputs x indices); large
+//! u32-indexed scatter-adds (a gather's backward over 131072 LiDAR points)
+//! sort the indices first (stable radix sort, `sort_segments`) and sum each
+//! target's segment, in the same index order: the bits are the same.
 
 use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::reduce::split_axis;
+use super::sort::{segments_scratch, sort_segments};
 use super::testdata::{ints, normal, uints};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
@@ -141,6 +145,15 @@ pub struct Scatter {
     pub add: bool,
 }
 
+/// Above this many (output element, index) visits a u32 scatter-add sorts its indices.
+pub const SORTED_SCATTER_MIN_WORK: usize = 1 << 24;
+
+impl Scatter {
+    fn sorted(&self, inputs: &[TensorInfo]) -> bool {
+        self.add && inputs[1].dtype == DType::U32 && inputs[0].numel().saturating_mul(inputs[1].numel()) > SORTED_SCATTER_MIN_WORK
+    }
+}
+
 impl Op for Scatter {
     fn name(&self) -> &'static str {
         "scatter"
@@ -159,6 +172,14 @@ impl Op for Scatter {
             ));
         }
         Ok(vec![data.clone()])
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        if !self.sorted(inputs) {
+            return Vec::new();
+        }
+        let axis = inputs[0].shape.axis(self.axis, "scatter").unwrap_or(0);
+        let (_, len, _) = split_axis(&inputs[0].shape, axis);
+        segments_scratch(inputs[1].numel(), len)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (data, idx, upd) = (inputs[0], inputs[1], inputs[2]);
@@ -201,6 +222,26 @@ impl Op for Scatter {
             .u32(u32_of(k, "indices")?)
             .u32(u32_of(n, "elements")?)
             .u32((cx.inputs[1].dtype == DType::I32) as u32);
+        if self.sorted(cx.inputs) {
+            // Sort the indices, then each output element sums its target's segment
+            // (chunks of LOOP_BUDGET segment positions per dispatch).
+            let (mut v, order) = sort_segments(cx, k, len, Slot::In(1), 0)?;
+            for (k0, k1) in index_chunks(k) {
+                v.push(
+                    Dispatch::new("gather", "scatter_add_sorted")
+                        .constant("DT", dt)
+                        .params(params.clone().u32(k0 as u32).u32(k1 as u32))
+                        .read(Slot::In(0))
+                        .read(order)
+                        .read(Slot::In(2))
+                        .read(Slot::Scratch(5))
+                        .read(Slot::Scratch(6))
+                        .write(Slot::Out(0))
+                        .groups(cx.grid(n, 256)),
+                );
+            }
+            return Ok(v);
+        }
         // Chunks of indices, one dispatch each (llvmpipe's loop budget); later chunks add to the output.
         index_chunks(k)
             .map(|(k0, k1)| {
@@ -474,6 +515,19 @@ pub fn samples() -> Vec<Sample> {
             tol: Tol::new(1e-4, 1e-5),
         });
     }
+    // Large u32 scatter-adds take the sorted path; its sums keep index order, so they match the CPU exactly.
+    v.push(Sample {
+        name: "scatter add=true sorted: [35200, 3] <- 131072 indices (some out of range)".into(),
+        op: Arc::new(Scatter { axis: 0, add: true }),
+        inputs: vec![normal([35_200, 3], 695), uints([131_072], 36_000, 696), normal([131_072, 3], 697)],
+        tol: Tol::EXACT,
+    });
+    v.push(Sample {
+        name: "scatter add=true sorted: one target of 120000 indices (chunked segment)".into(),
+        op: Arc::new(Scatter { axis: 0, add: true }),
+        inputs: vec![normal([200, 1], 698), Tensor::from_u32([120_000], vec![3; 120_000]).expect("idx"), normal([120_000, 1], 699)],
+        tol: Tol::EXACT,
+    });
     v.push(Sample { name: "scatter_backward 120000 indices (chunked)".into(), op: Arc::new(ScatterBackward { axis: 0 }), inputs: vec![many, normal([50, 2], 693), normal([120_000, 2], 694)], tol: Tol::EXACT });
     let gathers: [(&[usize], i64, &[usize]); 6] =
         [(&[10], 0, &[4]), (&[5, 7], 1, &[3, 2]), (&[5, 7], 0, &[9]), (&[3, 4, 5], 1, &[1]), (&[6, 3], 0, &[0]), (&[2, 300], -1, &[1000])];

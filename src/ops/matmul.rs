@@ -135,7 +135,28 @@ impl Op for Matmul {
             b_slot = Slot::Scratch(0);
         }
         let strides = vec![broadcast_strides(&d.a_batch, &d.batch), broadcast_strides(&d.b_batch, &d.batch)];
-        let (bdims, bstrides) = coalesce(d.batch.dims(), &strides);
+        let (mut bdims, mut bstrides) = coalesce(d.batch.dims(), &strides);
+        let (mut m, mut nb) = (m, nb);
+        // Tall products (a linear layer over 131072 points) need more row
+        // workgroups than an adapter allows along y: split the rows into
+        // `split` equal blocks that become an innermost batch dim (A and C are
+        // contiguous row-major, B is shared by the blocks).
+        let (_, rows, _) = choose_tile(m, n, nb, n % 4 == 0);
+        let max_dim = cx.caps.max_workgroups_per_dim as usize;
+        if m.div_ceil(rows) > max_dim {
+            let split = (2..=m).find(|s| m % s == 0 && (m / s).div_ceil(rows) <= max_dim).filter(|_| !self.transpose_a);
+            let Some(split) = split else {
+                return Err(shape_err!("matmul: M = {m} rows need more than {max_dim} workgroups and cannot be split evenly (use a multiple of a power of two)"));
+            };
+            for s in bstrides.iter_mut().flat_map(|v| v.iter_mut()) {
+                *s *= split;
+            }
+            bdims.push(split);
+            bstrides[0].push(1);
+            bstrides[1].push(0);
+            m /= split;
+            nb *= split;
+        }
         if bdims.len() > MAX_RANK {
             return Err(shape_err!("matmul: {} batch dims after merging exceed {MAX_RANK}", bdims.len()));
         }
@@ -294,6 +315,13 @@ pub fn samples() -> Vec<Sample> {
             tol: Tol::new(3e-5, 1e-5),
         });
     }
+    // More row workgroups than an adapter allows along y: the rows are split into a batch dim.
+    v.push(Sample {
+        name: "matmul tall [131072, 9] @ [9, 16] (row split)".into(),
+        op: Arc::new(Matmul::default()),
+        inputs: vec![normal([131072, 9], 177), normal([9, 16], 277)],
+        tol: Tol::new(3e-5, 1e-5),
+    });
     for (i, (sa, sb)) in cases.iter().enumerate() {
         for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
             let tr = |s: &[usize], t: bool| {

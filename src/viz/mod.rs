@@ -1,5 +1,7 @@
-//! PNG pictures: image grids (FusionVAE's Fig. 5.3, `percept fuse`).
+//! PNG pictures: image grids (FusionVAE's Fig. 5.3, `percept fuse`) and
+//! bird's-eye views of LiDAR scenes (PillarFlowNet's Fig. 3.1).
 
+pub mod bev;
 pub mod grid;
 
 pub use grid::{grid, save_png};

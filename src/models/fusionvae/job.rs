@@ -9,7 +9,8 @@ use crate::data::fusion::{FusionSource, MAX_VIEWS, Task, views_of_batch};
 use crate::data::mnist::{PIXELS, SIDE, Split};
 use crate::graph::Executor;
 use crate::tensor::Tensor;
-use crate::train::trainer::{DataSource, EpochReport, checkpoint_of};
+use crate::train::trainer::{DataSource, EpochReport, checkpoint_of, inference_checkpoint};
+pub use crate::train::trainer::load_for_inference;
 use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
 use crate::{Error, Result};
 
@@ -88,32 +89,6 @@ impl DataSource for TaskStream {
         }
         Ok(inputs)
     }
-}
-
-/// Loads a checkpoint (training or inference) into an evaluation executor:
-/// parameters and BN statistics; optimizer state is ignored; every other
-/// mismatch is reported at once. `partial`: the graph uses only part of the
-/// model (generation has no target encoder), so unused tensors are fine.
-pub fn load_for_inference<E: Executor>(exe: &mut E, ck: &Checkpoint, partial: bool) -> Result<()> {
-    let wanted = exe.persistent_values();
-    let mut view = ck.clone();
-    view.tensors.retain(|n, _| wanted.iter().any(|(w, _, _)| w == n) || !(partial || n.starts_with("optimizer.")));
-    let expected: Vec<(String, crate::TensorInfo)> = wanted.iter().map(|(n, i, _)| (n.clone(), i.clone())).collect();
-    view.check(&expected)?;
-    for (name, _, kind) in &wanted {
-        match kind {
-            crate::graph::ValueKind::Parameter => exe.set_parameter(name, &view.tensors[name])?,
-            _ => exe.set_state(name, &view.tensors[name])?,
-        }
-    }
-    Ok(())
-}
-
-/// The checkpoint without optimizer state: what `percept eval` and `fuse` need.
-pub fn inference_checkpoint(ck: &Checkpoint) -> Checkpoint {
-    let mut out = ck.clone();
-    out.tensors.retain(|n, _| !n.starts_with("optimizer."));
-    out
 }
 
 /// Steps of the learning-rate ramp: 5% of the run.

@@ -1,0 +1,90 @@
+//! PillarFlowNet as bench cases: a training step of the tiny config and
+//! forward passes of both configs on a simulated frame pair (run `percept
+//! bench --filter pillarflownet --profile` for every dispatch's time).
+
+use super::{Case, model_case};
+use crate::models::pillarflownet::frames::{FramePair, network_inputs, training_inputs};
+use crate::models::pillarflownet::graph::{self, Purpose};
+use crate::models::pillarflownet::{Config, Mode};
+use crate::tensor::Tensor;
+use crate::Result;
+
+/// The simulated pair every case runs on (cropped).
+pub fn bench_pair() -> FramePair {
+    let mut pair = FramePair::simulated(7, 0, 0);
+    pair.crop();
+    pair
+}
+
+pub fn cases() -> Result<Vec<Case>> {
+    let pair = bench_pair();
+    let mut v = Vec::new();
+    let tiny = Config::new("tiny", Mode::MultiTask)?;
+    let mut train = graph::build(&tiny, Purpose::Train)?;
+    let mut feed = training_inputs(&tiny, &pair)?;
+    feed.extend(graph::constant_inputs(&tiny, Purpose::Train)?);
+    feed.push((crate::train::optimizer::LR_INPUT.to_string(), Tensor::from_f32([1], vec![0.0])?));
+    let params = std::mem::take(&mut train.init);
+    v.push(model_case("pillarflownet tiny: training step (MT)", train.graph, feed, params)?);
+    for size in ["tiny", "paper"] {
+        let cfg = Config::new(size, Mode::MultiTask)?;
+        let mut infer = graph::build(&cfg, Purpose::Infer)?;
+        let mut feed = network_inputs(&cfg, &pair)?;
+        feed.extend(graph::constant_inputs(&cfg, Purpose::Infer)?);
+        let params = std::mem::take(&mut infer.init);
+        v.push(model_case(&format!("pillarflownet {size}: forward + decoding + NMS"), infer.graph, feed, params)?);
+    }
+    Ok(v)
+}
+
+/// One config's forward pass split by stage (GPU time of its dispatches,
+/// from timestamp queries), its wall-clock time per run (inputs written,
+/// one submit, outputs read back) and the memory plan's intermediate bytes.
+pub struct StageReport {
+    pub config: &'static str,
+    pub grid: (usize, usize),
+    pub stages: Vec<(&'static str, f64)>,
+    pub wall_seconds: f64,
+    pub planned_bytes: u64,
+    pub unshared_bytes: u64,
+    pub dispatches: usize,
+}
+
+pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<StageReport>> {
+    use crate::graph::{GpuExecutor, Plan};
+    let pair = bench_pair();
+    let mut out = Vec::new();
+    for size in ["tiny", "paper"] {
+        let cfg = Config::new(size, Mode::MultiTask)?;
+        let built = graph::build(&cfg, Purpose::Infer)?;
+        let plan = Plan::new(&built.graph)?;
+        let mut exe = GpuExecutor::new(device.clone(), &plan)?;
+        for (name, t) in &built.init {
+            if exe.set_parameter(name, t).is_err() {
+                exe.set_state(name, t)?;
+            }
+        }
+        let mut inputs = network_inputs(&cfg, &pair)?;
+        inputs.extend(graph::constant_inputs(&cfg, Purpose::Infer)?);
+        let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
+        exe.run(&feed)?;
+        let runs = if size == "tiny" { 5 } else { 2 };
+        let t0 = std::time::Instant::now();
+        for _ in 0..runs {
+            exe.run(&feed)?;
+        }
+        let wall_seconds = t0.elapsed().as_secs_f64() / runs as f64;
+        let times = exe.profile()?;
+        let mut stages: Vec<(&'static str, f64)> = graph::STAGES.iter().map(|s| (*s, 0.0)).collect();
+        for t in &times {
+            let node = plan.schedule()[t.step].0;
+            let stage = graph::stage_of(&built.stages, node, t.op);
+            if let Some(e) = stages.iter_mut().find(|(s, _)| *s == stage) {
+                e.1 += t.seconds;
+            }
+        }
+        let (planned_bytes, unshared_bytes) = plan.memory_report();
+        out.push(StageReport { config: cfg.size, grid: cfg.dims(), stages, wall_seconds, planned_bytes, unshared_bytes, dispatches: times.len() });
+    }
+    Ok(out)
+}

@@ -1,0 +1,237 @@
+//! What `percept train pillarflownet`, `percept eval pillarflownet` and
+//! `percept infer pillarflownet` do, behind the command line's parsing.
+
+use super::detect::Detector;
+use super::frames::{FramePair, Object};
+use super::graph::{self, Purpose};
+use super::job::TrainJob;
+use super::{Config, Mode, eval, picture};
+use crate::data::kitti::{self, Box7, Label};
+use crate::fsutil::write_atomic;
+use crate::graph::{AnyExecutor, Plan};
+use crate::tensor::Tensor;
+use crate::{Device, Error, Result};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub struct TrainArgs {
+    pub data: PathBuf,
+    pub config: String,
+    pub mode: String,
+    pub epochs: usize,
+    pub lr: f32,
+    pub seed: u64,
+    pub no_augment: bool,
+    pub max_pairs: Option<usize>,
+    pub out: Option<PathBuf>,
+    pub metrics: Option<PathBuf>,
+    pub resume: Option<PathBuf>,
+}
+
+fn adapter_label(device: Option<&Arc<Device>>) -> String {
+    device.map(|d| d.label()).unwrap_or_else(|| "the CPU reference".to_string())
+}
+
+fn bar(len: usize, what: &str) -> indicatif::ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}<{{eta}}"))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    b
+}
+
+pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
+    if args.epochs == 0 {
+        return Err(Error::Invalid("--epochs must be positive".into()));
+    }
+    let mut cfg = Config::new(&args.config, Mode::parse(&args.mode)?)?;
+    cfg.seed = args.seed;
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("weights").join(format!("pillarflownet-{}-{}.safetensors", cfg.size, cfg.mode.name())));
+    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    }
+    let built = graph::build(&cfg, Purpose::Train)?;
+    let (nx, ny) = cfg.dims();
+    println!(
+        "training PillarFlowNet {} ({}, {} parameters; {nx} x {ny} pillars of {} m, {} anchors) on {} with {}: {} epochs, Adam {} x0.85 every 10 epochs, seed {}",
+        cfg.size,
+        cfg.mode.label(),
+        built.parameters,
+        cfg.pillar,
+        cfg.anchors(),
+        args.data.display(),
+        adapter_label(device.as_ref()),
+        args.epochs,
+        args.lr,
+        cfg.seed
+    );
+    let plan = Plan::new(&built.graph)?;
+    let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;
+    let job = TrainJob {
+        cfg,
+        data: args.data.clone(),
+        epochs: args.epochs,
+        lr: args.lr,
+        augment: !args.no_augment,
+        limit: args.max_pairs,
+        out: out.clone(),
+        metrics: args.metrics.clone(),
+        resume: args.resume.clone(),
+        progress: true,
+    };
+    let outcome = job.run(&mut exe, |s| println!("{s}"))?;
+    let first = outcome.losses.iter().take(20).sum::<f32>() / outcome.losses.len().clamp(1, 20) as f32;
+    let last = outcome.losses.iter().rev().take(20).sum::<f32>() / outcome.losses.len().clamp(1, 20) as f32;
+    println!(
+        "trained {} steps in {:.0} s ({:.2} s per pair); loss over the first and last 20 steps {first:.4} -> {last:.4}; wrote {}",
+        outcome.losses.len(),
+        outcome.seconds,
+        outcome.seconds / outcome.losses.len().max(1) as f64,
+        out.display()
+    );
+    Ok(())
+}
+
+pub struct EvalArgs {
+    pub weights: Vec<PathBuf>,
+    pub data: PathBuf,
+    pub max_pairs: Option<usize>,
+    pub json: bool,
+    pub no_baselines: bool,
+    pub picture: Option<PathBuf>,
+}
+
+pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
+    let set_len = super::frames::PairSet::open(&args.data)?.pairs.len();
+    let n = args.max_pairs.unwrap_or(set_len).min(set_len);
+    let b = bar(n, "pairs");
+    let report = eval::evaluate(&args.weights, &args.data, args.max_pairs, !args.no_baselines, device.as_ref(), |d, _| b.set_position(d as u64))?;
+    b.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report.json()).map_err(|e| Error::Invalid(e.to_string()))?);
+    } else {
+        print!("{}", report.tables());
+        println!("\ntime per pair on {} (network: submit to read-back, host crop and post-processing excluded):", adapter_label(device.as_ref()));
+        for m in &report.methods {
+            if m.ms_per_pair > 0.0 {
+                println!("  {:<40} {:.0} ms", m.method, m.ms_per_pair);
+            }
+        }
+    }
+    if let Some(path) = &args.picture {
+        let w = args.weights.first().ok_or_else(|| Error::Invalid("--picture needs a --weights".into()))?;
+        let mut det = Detector::load(w, device.as_ref())?;
+        let set = super::frames::PairSet::open(&args.data)?;
+        let mut pair = set.load(0)?;
+        pair.crop();
+        pair.limit(det.cfg.max_points);
+        let p = det.predict(&pair)?;
+        let boxes: Vec<Box7> = p.detections.iter().map(|d| d.bbox).collect();
+        let (truth, _) = pair.vehicles();
+        picture::write(path, &pair.points0, &p.flow, &boxes, Some((&pair.flow, &truth)))?;
+        if !args.json {
+            println!("wrote {} (pair {}: ground truth left, prediction right)", path.display(), pair.name);
+        }
+    }
+    Ok(())
+}
+
+/// Ground-truth boxes from a label file: KITTI object format (15 fields, 16
+/// with a score) or tracking format (17/18; the lines of `frame`).
+pub fn read_gt(path: &Path, frame: usize, calib: &kitti::Calib) -> Result<Vec<Box7>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let object_format = text.lines().find(|l| !l.trim().is_empty()).is_some_and(|l| matches!(l.split_whitespace().count(), 15 | 16));
+    let text = if object_format { text.lines().map(|l| if l.trim().is_empty() { String::new() } else { format!("{frame} -1 {l}") }).collect::<Vec<_>>().join("\n") } else { text };
+    let labels = kitti::parse_labels(&text, &path.display().to_string())?;
+    Ok(labels.iter().filter(|l| l.frame == frame && l.is_vehicle()).map(|l| calib.label_to_box(l)).collect())
+}
+
+pub struct InferArgs {
+    pub weights: PathBuf,
+    pub frames: Vec<PathBuf>,
+    pub out: PathBuf,
+    pub gt: Option<PathBuf>,
+    pub gt_frame: usize,
+    pub calib: Option<PathBuf>,
+}
+
+pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
+    if args.frames.len() != 2 {
+        return Err(Error::Invalid(format!("infer takes two sweeps (--frame t0.bin --frame t1.bin), got {}", args.frames.len())));
+    }
+    let sweep0 = kitti::read_velodyne(&args.frames[0])?;
+    let sweep1 = kitti::read_velodyne(&args.frames[1])?;
+    let calib = match &args.calib {
+        Some(p) => kitti::read_calib(p)?,
+        None => kitti::default_calib(),
+    };
+    let gt = args.gt.as_ref().map(|p| read_gt(p, args.gt_frame, &calib)).transpose()?;
+    let mut det = Detector::load(&args.weights, device.as_ref())?;
+    // Remember which file rows survive the crop, to write the flow back in file order.
+    let inside: Vec<usize> = (0..sweep0.len()).filter(|&i| (0..3).all(|a| sweep0[i][a] >= super::RANGE[a] && sweep0[i][a] < super::RANGE[a + 3])).collect();
+    let mut pair = FramePair {
+        name: args.frames[0].display().to_string(),
+        points0: sweep0.clone(),
+        points1: sweep1,
+        flow: vec![[0.0; 3]; sweep0.len()],
+        dynamic: vec![false; sweep0.len()],
+        objects: Vec::<Object>::new(),
+    };
+    pair.crop();
+    if pair.points0.is_empty() || pair.points1.is_empty() {
+        return Err(Error::Invalid(format!(
+            "no points of {} lie in the crop [0, 70.4] x [-40, 40] x [-3, 1] m (LiDAR frame: x forward, z up, sensor at the origin)",
+            if pair.points0.is_empty() { args.frames[0].display() } else { args.frames[1].display() }
+        )));
+    }
+    let subsampled = pair.points0.len() > det.cfg.max_points;
+    pair.limit(det.cfg.max_points);
+    let t0 = std::time::Instant::now();
+    let pred = det.predict(&pair)?;
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    // Boxes in KITTI object label format (camera coordinates via the calibration), with scores.
+    let mut text = String::new();
+    for d in &pred.detections {
+        let l: Label = calib.box_to_label(&d.bbox, 0, -1, "Car", Some(d.score));
+        text.push_str(&kitti::format_label(&l, false));
+        text.push('\n');
+    }
+    let boxes_path = args.out.join("boxes.txt");
+    write_atomic(&boxes_path, text.as_bytes())?;
+    // Flow per row of t0.bin; NaN outside the crop (and for rows the subsampling dropped).
+    let mut flow = vec![f32::NAN; sweep0.len() * 3];
+    if det.cfg.mode.flows() && !subsampled {
+        for (k, &row) in inside.iter().enumerate() {
+            flow[3 * row..3 * row + 3].copy_from_slice(&pred.flow[k]);
+        }
+    }
+    let flow_path = args.out.join("flow.npy");
+    crate::npy::write(&flow_path, &Tensor::from_f32([sweep0.len(), 3], flow)?)?;
+    let bev_path = args.out.join("bev.png");
+    let boxes: Vec<Box7> = pred.detections.iter().map(|d| d.bbox).collect();
+    let gt_flow = vec![[0.0f32; 3]; 0];
+    let truth = gt.as_ref().map(|g| (gt_flow.as_slice(), g.as_slice()));
+    picture::write(&bev_path, &pair.points0, &pred.flow, &boxes, truth)?;
+    println!(
+        "{} detections, flow for {} points ({} of {} in the crop) in {ms:.0} ms on {}; wrote {}, {} and {}",
+        pred.detections.len(),
+        pred.flow.len(),
+        pair.points0.len(),
+        sweep0.len(),
+        adapter_label(device.as_ref()),
+        boxes_path.display(),
+        flow_path.display(),
+        bev_path.display()
+    );
+    if subsampled {
+        println!("note: more than {} points in the crop; the network saw a subset and flow.npy is NaN for every row", det.cfg.max_points);
+    }
+    Ok(())
+}

@@ -1,0 +1,202 @@
+//! `percept eval pillarflownet`: Tables 3.2 (AEE, ACD), 3.3 (inlier and
+//! outlier rates) and 3.4 (AP) on a KITTI tracking directory, for one or
+//! more checkpoints beside the zero-flow and ICP baselines.
+
+use super::detect::Detector;
+use super::frames::PairSet;
+use super::icp::Icp;
+use super::Config;
+use crate::metrics::detection::{FrameBoxes, IouKind, average_precision};
+use crate::metrics::scene_flow::FlowMetrics;
+use crate::{Device, Result};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// One method's results: flow metrics (None: it does not estimate flow) and detection frames.
+pub struct MethodResult {
+    pub method: String,
+    pub mode: String,
+    pub flow: Option<FlowMetrics>,
+    pub detection: Option<Vec<FrameBoxes>>,
+    /// Mean network time per pair (ms), submit to read-back (printed, never in the JSON).
+    pub ms_per_pair: f64,
+}
+
+pub struct Report {
+    pub data: PathBuf,
+    pub pairs: usize,
+    pub points: u64,
+    pub dynamic_points: u64,
+    pub vehicles: usize,
+    pub methods: Vec<MethodResult>,
+}
+
+/// Evaluates the checkpoints (and the baselines when `baselines`) on every
+/// pair of `data` (the first `max_pairs` when given); `progress(done, total)`.
+pub fn evaluate(weights: &[PathBuf], data: &Path, max_pairs: Option<usize>, baselines: bool, device: Option<&Arc<Device>>, mut progress: impl FnMut(usize, usize)) -> Result<Report> {
+    let set = PairSet::open(data)?;
+    let pairs = max_pairs.unwrap_or(usize::MAX).min(set.pairs.len());
+    let mut detectors: Vec<(String, Detector)> = Vec::new();
+    for w in weights {
+        let d = Detector::load(w, device)?;
+        let label = format!("PillarFlowNet {} ({})", d.cfg.size, w.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+        detectors.push((label, d));
+    }
+    let capacity = detectors.iter().map(|(_, d)| d.cfg.max_points).max().unwrap_or(Config::new("tiny", super::Mode::MultiTask)?.max_points);
+    let mut icp = if baselines { Some(Icp::new(capacity, device)?) } else { None };
+    let mut methods: Vec<MethodResult> = Vec::new();
+    if baselines {
+        for name in ["Zero flow", "ICP (rigid ego-motion)"] {
+            methods.push(MethodResult { method: name.into(), mode: "-".into(), flow: Some(FlowMetrics::default()), detection: None, ms_per_pair: 0.0 });
+        }
+    }
+    for (label, d) in &detectors {
+        methods.push(MethodResult {
+            method: label.clone(),
+            mode: d.cfg.mode.label().into(),
+            flow: d.cfg.mode.flows().then(FlowMetrics::default),
+            detection: d.cfg.mode.detects().then(Vec::new),
+            ms_per_pair: 0.0,
+        });
+    }
+    let (mut points, mut dynamic_points, mut vehicles) = (0u64, 0u64, 0usize);
+    for i in 0..pairs {
+        let mut pair = set.load(i)?;
+        pair.crop();
+        pair.limit(capacity);
+        points += pair.points0.len() as u64;
+        dynamic_points += pair.dynamic.iter().filter(|d| **d).count() as u64;
+        let (truth, ignored) = pair.vehicles();
+        vehicles += truth.len();
+        let mut m = 0;
+        if let Some(icp) = icp.as_mut() {
+            let zero = vec![[0.0f32; 3]; pair.points0.len()];
+            methods[0].flow.as_mut().expect("flow").add_frame(&zero, &pair.flow, &pair.dynamic);
+            let t0 = std::time::Instant::now();
+            let f = icp.flow(&pair.points0, &pair.points1)?;
+            methods[1].ms_per_pair += t0.elapsed().as_secs_f64() * 1e3;
+            methods[1].flow.as_mut().expect("flow").add_frame(&f, &pair.flow, &pair.dynamic);
+            m = 2;
+        }
+        for (_, d) in detectors.iter_mut() {
+            let t0 = std::time::Instant::now();
+            let p = d.predict(&pair)?;
+            let r = &mut methods[m];
+            r.ms_per_pair += t0.elapsed().as_secs_f64() * 1e3;
+            if let Some(f) = r.flow.as_mut() {
+                f.add_frame(&p.flow, &pair.flow, &pair.dynamic);
+            }
+            if let Some(frames) = r.detection.as_mut() {
+                frames.push(FrameBoxes { detections: p.detections.iter().map(|d| (d.bbox, d.score)).collect(), truth: truth.clone(), ignored: ignored.clone() });
+            }
+            m += 1;
+        }
+        progress(i + 1, pairs);
+    }
+    for r in &mut methods {
+        r.ms_per_pair /= pairs.max(1) as f64;
+    }
+    Ok(Report { data: data.to_path_buf(), pairs, points, dynamic_points, vehicles, methods })
+}
+
+fn cm(v: f64) -> String {
+    if v.is_nan() { "-".into() } else { format!("{:.1} cm", 100.0 * v) }
+}
+fn pct(v: f64) -> String {
+    if v.is_nan() { "-".into() } else { format!("{:.1} %", 100.0 * v) }
+}
+fn ap_pct(v: Option<f64>) -> String {
+    v.map(|x| format!("{:.1} %", 100.0 * x)).unwrap_or_else(|| "-".into())
+}
+
+/// AP at (3D 0.7, 3D 0.5, BEV 0.7, BEV 0.5).
+pub fn aps(frames: &[FrameBoxes]) -> [Option<f64>; 4] {
+    [
+        average_precision(frames, IouKind::Full3d, 0.7),
+        average_precision(frames, IouKind::Full3d, 0.5),
+        average_precision(frames, IouKind::Bev, 0.7),
+        average_precision(frames, IouKind::Bev, 0.5),
+    ]
+}
+
+impl Report {
+    pub fn tables(&self) -> String {
+        let mut s = format!(
+            "{} frame pairs of {} ({} points of first sweeps, {:.1}% dynamic; {} vehicles with >= {} points)\n",
+            self.pairs,
+            self.data.display(),
+            self.points,
+            100.0 * self.dynamic_points as f64 / self.points.max(1) as f64,
+            self.vehicles,
+            super::MIN_BOX_POINTS
+        );
+        let w = self.methods.iter().map(|m| m.method.len()).max().unwrap_or(10).max(10);
+        s.push_str("\nScene flow (Table 3.2): average endpoint error and average cosine distance (eps 0.05 m)\n");
+        s.push_str(&format!("{:<w$} {:<4} {:>9} {:>9} {:>9} {:>7} {:>7} {:>7}\n", "method", "mode", "AEE all", "static", "dynamic", "ACD all", "static", "dynamic"));
+        for m in &self.methods {
+            if let Some(f) = &m.flow {
+                s.push_str(&format!(
+                    "{:<w$} {:<4} {:>9} {:>9} {:>9} {:>7.3} {:>7.3} {:>7.3}\n",
+                    m.method,
+                    m.mode,
+                    cm(f.all.aee()),
+                    cm(f.stat.aee()),
+                    cm(f.dynamic.aee()),
+                    f.all.acd(),
+                    f.stat.acd(),
+                    f.dynamic.acd()
+                ));
+            }
+        }
+        s.push_str("\nScene flow (Table 3.3): inliers (EE < 10 cm) and outliers (EE > 30 cm)\n");
+        s.push_str(&format!("{:<w$} {:<4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}\n", "method", "mode", "in all", "static", "dynamic", "out all", "static", "dynamic"));
+        for m in &self.methods {
+            if let Some(f) = &m.flow {
+                s.push_str(&format!(
+                    "{:<w$} {:<4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}\n",
+                    m.method,
+                    m.mode,
+                    pct(f.all.inlier_rate()),
+                    pct(f.stat.inlier_rate()),
+                    pct(f.dynamic.inlier_rate()),
+                    pct(f.all.outlier_rate()),
+                    pct(f.stat.outlier_rate()),
+                    pct(f.dynamic.outlier_rate())
+                ));
+            }
+        }
+        s.push_str("\n3D detection of cars and vans (Table 3.4): AP over 40 recall points\n");
+        s.push_str(&format!("{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n", "method", "mode", "3D @0.7", "3D @0.5", "BEV @0.7", "BEV @0.5"));
+        for m in &self.methods {
+            if let Some(frames) = &m.detection {
+                let a = aps(frames);
+                s.push_str(&format!("{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n", m.method, m.mode, ap_pct(a[0]), ap_pct(a[1]), ap_pct(a[2]), ap_pct(a[3])));
+            }
+        }
+        s
+    }
+
+    pub fn json(&self) -> Value {
+        let num = |v: f64| if v.is_nan() { Value::Null } else { json!(v) };
+        let methods: Vec<Value> = self
+            .methods
+            .iter()
+            .map(|m| {
+                // No timings here: the JSON must reproduce bit for bit.
+                let mut o = json!({"method": m.method, "mode": m.mode});
+                if let Some(f) = &m.flow {
+                    for (name, g) in [("all", &f.all), ("static", &f.stat), ("dynamic", &f.dynamic)] {
+                        o["flow"][name] = json!({"aee": num(g.aee()), "acd": num(g.acd()), "inliers": num(g.inlier_rate()), "outliers": num(g.outlier_rate()), "points": g.points});
+                    }
+                }
+                if let Some(frames) = &m.detection {
+                    let a = aps(frames);
+                    o["detection"] = json!({"ap3d_0.7": a[0], "ap3d_0.5": a[1], "ap_bev_0.7": a[2], "ap_bev_0.5": a[3]});
+                }
+                o
+            })
+            .collect();
+        json!({"data": self.data.display().to_string(), "pairs": self.pairs, "points": self.points, "dynamic_points": self.dynamic_points, "vehicles": self.vehicles, "methods": methods})
+    }
+}

@@ -1,0 +1,143 @@
+//! Training PillarFlowNet (sec. 3.4): batch 1, one frame pair per step, pairs
+//! shuffled per epoch, augmented (sec. 3.5.2) unless switched off, Adam at
+//! 1e-3 decayed by 0.85 every 10 epochs, gradients clipped to norm 10.
+
+use super::augment::{self, Cutout};
+use super::frames::{PairSet, training_inputs};
+use super::graph::{self, Purpose};
+use super::Config;
+use crate::graph::Executor;
+use crate::rng::RngStream;
+use crate::tensor::Tensor;
+use crate::train::trainer::{DataSource, EpochReport, checkpoint_of};
+use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
+use crate::{Error, Result};
+use std::path::PathBuf;
+
+/// Every this many training pairs one is scanned for moving objects to paste.
+const DATABASE_STRIDE: usize = 4;
+const DATABASE_MAX: usize = 400;
+
+/// Frame pairs in a per-epoch order, augmented, as graph inputs.
+pub struct PairStream {
+    pub set: PairSet,
+    pub cfg: Config,
+    pub db: Vec<Cutout>,
+    pub augment: bool,
+    /// Use only the first this many pairs of each epoch's order (quick runs, tests).
+    pub limit: Option<usize>,
+}
+
+impl PairStream {
+    /// Pair indices of an epoch: sorted by Philox keys of (seed, epoch).
+    pub fn order(&self, epoch: usize) -> Vec<usize> {
+        let rng = RngStream::new(self.cfg.seed ^ 0x0de2, epoch as u32);
+        let mut keys: Vec<(u32, usize)> = (0..self.set.pairs.len()).map(|i| (rng.word(i as u64), i)).collect();
+        keys.sort_unstable();
+        keys.into_iter().map(|(_, i)| i).collect()
+    }
+}
+
+impl DataSource for PairStream {
+    fn batches(&self) -> usize {
+        self.limit.unwrap_or(usize::MAX).min(self.set.pairs.len())
+    }
+    fn batch_size(&self) -> usize {
+        1
+    }
+    fn batch(&self, epoch: usize, index: usize) -> Result<Vec<(String, Tensor)>> {
+        let i = self.order(epoch)[index];
+        let mut pair = self.set.load(i)?;
+        if self.augment {
+            augment::augment(&mut pair, &self.db, self.cfg.seed, epoch, i);
+        }
+        pair.crop();
+        pair.limit(self.cfg.max_points);
+        let mut inputs = training_inputs(&self.cfg, &pair)?;
+        inputs.extend(graph::constant_inputs(&self.cfg, Purpose::Train)?);
+        Ok(inputs)
+    }
+}
+
+pub struct TrainJob {
+    pub cfg: Config,
+    pub data: PathBuf,
+    pub epochs: usize,
+    pub lr: f32,
+    pub augment: bool,
+    pub limit: Option<usize>,
+    pub out: PathBuf,
+    pub metrics: Option<PathBuf>,
+    pub resume: Option<PathBuf>,
+    pub progress: bool,
+}
+
+pub struct TrainOutcome {
+    pub reports: Vec<EpochReport>,
+    pub losses: Vec<f32>,
+    pub seconds: f64,
+    pub pairs: usize,
+}
+
+impl TrainJob {
+    pub fn stream(&self) -> Result<PairStream> {
+        let set = PairSet::open(&self.data)?;
+        let db = if self.augment { augment::database(&set, DATABASE_STRIDE, DATABASE_MAX)? } else { Vec::new() };
+        Ok(PairStream { set, cfg: self.cfg.clone(), db, augment: self.augment, limit: self.limit })
+    }
+
+    /// Trains on `exe` (a plan of `graph::build(cfg, Purpose::Train)`),
+    /// checkpointing to `out` after every epoch (optimizer state included, so
+    /// that `--resume` continues bit-identically).
+    pub fn run<T: Executor>(&self, exe: &mut T, mut say: impl FnMut(&str)) -> Result<TrainOutcome> {
+        let t0 = std::time::Instant::now();
+        let stream = self.stream()?;
+        say(&format!(
+            "{} training pairs from {} sequences in {}; {} moving objects to paste",
+            stream.batches(),
+            stream.set.sequences.len(),
+            self.data.display(),
+            stream.db.len()
+        ));
+        let mut meta: std::collections::BTreeMap<String, String> = self.cfg.metadata().into_iter().collect();
+        meta.insert("epochs".into(), self.epochs.to_string());
+        meta.insert("augment".into(), self.augment.to_string());
+        meta.insert("data".into(), self.data.display().to_string());
+        let tcfg = TrainConfig {
+            epochs: self.epochs,
+            schedule: LrSchedule::ExpDecay { lr: self.lr, factor: 0.85, every_epochs: 10 },
+            metrics: self.metrics.clone(),
+            checkpoint: Some(self.out.clone()),
+            progress: self.progress,
+            metadata: meta.clone(),
+        };
+        let mut trainer = Trainer::new(exe, tcfg);
+        match &self.resume {
+            Some(path) => {
+                let ck = Checkpoint::load(path)?;
+                let same = ["model", "config", "mode", "seed"].iter().all(|k| ck.metadata.get(*k) == meta.get(*k));
+                if !same {
+                    return Err(Error::file(path, "is a checkpoint of a different run (model, config, mode or seed differ)"));
+                }
+                trainer.resume(&ck)?;
+                say(&format!("resumed from {} after step {}", path.display(), trainer.state.step));
+            }
+            None => {
+                for (name, t) in graph::build(&self.cfg, Purpose::Train)?.init {
+                    match trainer.exe.set_parameter(&name, &t) {
+                        Ok(()) => {}
+                        Err(_) => trainer.exe.set_state(&name, &t)?,
+                    }
+                }
+            }
+        }
+        let epochs = self.epochs;
+        let reports = trainer.run(&stream, |_, _| Ok(Vec::new()), |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)))?;
+        let mut final_meta = meta;
+        final_meta.insert("epoch".into(), trainer.state.epoch.to_string());
+        final_meta.insert("step".into(), trainer.state.step.to_string());
+        final_meta.insert("train_seconds".into(), format!("{:.0}", t0.elapsed().as_secs_f64()));
+        checkpoint_of(trainer.exe, &final_meta)?.save(&self.out)?;
+        Ok(TrainOutcome { reports, losses: trainer.losses.clone(), seconds: t0.elapsed().as_secs_f64(), pairs: stream.batches() })
+    }
+}

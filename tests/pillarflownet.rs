@@ -1,0 +1,248 @@
+//! PillarFlowNet end to end: the KITTI readers and writers, scene-flow ground
+//! truth, the LiDAR simulator, augmentations, anchor assignment, the ICP
+//! baseline and metrics, and a tiny training run whose loss falls.
+
+mod common;
+
+use percept::data::kitti::{self, Box7, Rigid};
+use percept::data::lidar_sim::{self, SynthOptions};
+use percept::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
+use percept::models::pillarflownet::frames::{FramePair, PairSet};
+use percept::models::pillarflownet::graph::{self as pgraph, Purpose};
+use percept::models::pillarflownet::job::TrainJob;
+use percept::models::pillarflownet::{Config, Mode, augment, eval, icp::Icp};
+use percept::ops::anchors::{UNMATCHED, anchor_grid};
+use percept::{DType, Tensor};
+use std::path::PathBuf;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("percept-pfn-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn readers_name_the_file_and_line_of_bad_input() {
+    assert!(kitti::parse_velodyne(&[0u8; 17]).unwrap_err().contains("16-byte records"));
+    let mut nan = vec![0u8; 32];
+    nan[16..20].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert!(kitti::parse_velodyne(&nan).unwrap_err().contains("point 1 is not finite"));
+    assert_eq!(kitti::parse_velodyne(&[0u8; 32]).unwrap().len(), 2);
+    let good = "0 1 Car 0 0 -1.5 0 0 0 0 1.5 1.6 3.9 0.5 1.6 20.0 -1.57";
+    let e = kitti::parse_labels(&format!("{good}\n0 1 Car 0 0\n"), "label_02/0001.txt").unwrap_err().to_string();
+    assert!(e.starts_with("label_02/0001.txt:2: 5 fields"), "{e}");
+    let e = kitti::parse_labels(&good.replace("3.9", "x"), "l.txt").unwrap_err().to_string();
+    assert!(e.contains("l.txt:1:") && e.contains("'x' is not a finite number"), "{e}");
+    let e = kitti::parse_labels(&good.replace(" 1.5 1.6 3.9", " 1.5 1.6 0"), "l.txt").unwrap_err().to_string();
+    assert!(e.contains("sizes must be positive"), "{e}");
+    let e = kitti::parse_calib("P2: 1 2 3\n", "calib/0000.txt").unwrap_err().to_string();
+    assert!(e.contains("no Tr_velo_cam"), "{e}");
+    let e = kitti::parse_oxts("1 2 3\n", "oxts/0000.txt").unwrap_err().to_string();
+    assert!(e.starts_with("oxts/0000.txt:1: 3 values"), "{e}");
+}
+
+#[test]
+fn labels_calibration_and_poses_round_trip() {
+    let calib = kitti::default_calib();
+    let dir = tmp("roundtrip");
+    kitti::write_calib(&dir.join("calib.txt"), &calib).unwrap();
+    let back = kitti::read_calib(&dir.join("calib.txt")).unwrap();
+    let b: Box7 = [12.3, -4.5, -0.9, 4.1, 1.7, 1.5, 0.7];
+    let l = calib.box_to_label(&b, 3, 7, "Car", None);
+    let parsed = kitti::parse_labels(&kitti::format_label(&l, true), "x").unwrap();
+    let r = back.label_to_box(&parsed[0]);
+    for k in 0..7 {
+        assert!((r[k] - b[k]).abs() < 0.011, "{r:?} vs {b:?}");
+    }
+    assert_eq!((parsed[0].frame, parsed[0].track), (3, 7));
+    // Poses through oxts (Mercator, IMU mount) and back: millimetres.
+    let poses: Vec<Rigid> = (0..5).map(|i| Rigid::from_yaw(0.05 * i as f64, [12.0 * i as f64, 0.7 * i as f64, 1.73])).collect();
+    let rel: Vec<Rigid> = poses.iter().map(|p| poses[0].inverse().compose(p)).collect();
+    kitti::write_oxts(&dir.join("oxts.txt"), &kitti::oxts_from_poses(&rel, &calib, 49.0, 8.4)).unwrap();
+    let got = kitti::poses_from_oxts(&kitti::read_oxts(&dir.join("oxts.txt")).unwrap(), &calib);
+    for (a, b) in got.iter().zip(&rel) {
+        for r in 0..3 {
+            for c in 0..4 {
+                assert!((a.0[r][c] - b.0[r][c]).abs() < 2e-3, "{a:?} vs {b:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn scene_flow_moves_static_points_by_the_ego_motion_and_box_points_with_their_box() {
+    let pose0 = Rigid::IDENTITY;
+    let pose1 = Rigid::from_yaw(0.0, [1.0, 0.0, 0.0]);
+    // The car moves 2 m forward in the world: 1 m in the ego's frame.
+    let b0 = (5, "Car".to_string(), [10.0, 0.0, -1.0, 4.0, 2.0, 2.0, 0.0]);
+    let b1 = (5, "Car".to_string(), [11.0, 0.0, -1.0, 4.0, 2.0, 2.0, 0.0]);
+    let pts = [[20.0, 5.0, -1.7, 0.1], [10.5, 0.2, -0.5, 0.4]];
+    let (flow, dynamic) = kitti::scene_flow(&pts, &[b0], &[b1], &pose0, &pose1);
+    assert_eq!(dynamic, vec![false, true]);
+    for (got, want) in flow.iter().zip([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]) {
+        for k in 0..3 {
+            assert!((got[k] - want[k]).abs() < 1e-5, "{flow:?}");
+        }
+    }
+}
+
+#[test]
+fn the_simulator_is_deterministic_and_writes_what_the_readers_read() {
+    let (a, b) = (tmp("sim-a"), tmp("sim-b"));
+    let opt = SynthOptions { sequences: 1, frames: 3, seed: 5, first: 2 };
+    let pa = lidar_sim::write_dataset(&a, opt, |_, _| {}).unwrap();
+    let pb = lidar_sim::write_dataset(&b, opt, |_, _| {}).unwrap();
+    assert_eq!(pa, pb);
+    for f in ["velodyne/0002/000001.bin", "label_02/0002.txt", "oxts/0002.txt", "calib/0002.txt"] {
+        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f}");
+    }
+    let per_sweep = pa / 3;
+    assert!((90_000..180_000).contains(&per_sweep), "{per_sweep} returns per sweep");
+    let set = PairSet::open(&a).unwrap();
+    assert_eq!(set.pairs.len(), 2);
+    let mut pair = set.load(0).unwrap();
+    pair.crop();
+    let (targets, _) = pair.vehicles();
+    assert!(targets.len() >= 3, "{} vehicles to detect", targets.len());
+    // The disk round trip agrees with the in-memory simulation (labels carry four decimals).
+    let mut mem = FramePair::simulated(5, 2, 0);
+    mem.crop();
+    assert_eq!(mem.points0, pair.points0);
+    // Points near a box face may change sides with the rounding; the rest agree to centimetres.
+    let errs: Vec<f32> = mem.flow.iter().zip(&pair.flow).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)).collect();
+    let off = errs.iter().filter(|e| **e > 0.05).count();
+    assert!(errs.len() > 50_000 && off * 200 < errs.len(), "{off} of {} flows differ by more than 5 cm", errs.len());
+    assert!(mem.dynamic.iter().filter(|d| **d).count() > 500);
+}
+
+#[test]
+fn augmentations_transform_points_flow_and_boxes_together() {
+    let mut pair = FramePair::simulated(3, 0, 0);
+    let inside = |p: &FramePair| -> Vec<usize> { p.objects.iter().map(|o| p.points_in(&o.box0)).collect() };
+    let before = inside(&pair);
+    let speeds: Vec<f32> = pair.flow.iter().map(|f| (f[0] * f[0] + f[1] * f[1]).sqrt()).collect();
+    augment::mirror(&mut pair);
+    augment::rotate(&mut pair, 0.4);
+    // Points stay inside their boxes (up to float rounding on a face).
+    for (a, b) in inside(&pair).iter().zip(&before) {
+        assert!(a.abs_diff(*b) <= 1 + b / 100, "{a} vs {b}");
+    }
+    for (f, s) in pair.flow.iter().zip(&speeds) {
+        assert!(((f[0] * f[0] + f[1] * f[1]).sqrt() - s).abs() < 1e-4);
+    }
+    // Pasting: the new objects' points are dynamic and lie in their boxes.
+    let set_objects = pair.objects.len();
+    let donor = FramePair::simulated(3, 1, 0);
+    let dir = tmp("paste");
+    lidar_sim::write_dataset(&dir, SynthOptions { sequences: 1, frames: 2, seed: 3, first: 1 }, |_, _| {}).unwrap();
+    let db = augment::database(&PairSet::open(&dir).unwrap(), 1, 50).unwrap();
+    assert!(!db.is_empty() && donor.objects.len() > 3);
+    let mut d = percept::data::fusion::Draws::new(1, 2, 3);
+    augment::paste(&mut pair, &db, &mut d);
+    assert!(pair.objects.len() > set_objects, "something was pasted");
+    for o in &pair.objects[set_objects..] {
+        let idx: Vec<usize> = (0..pair.points0.len()).filter(|&i| kitti::inside_box(&o.box0, [pair.points0[i][0], pair.points0[i][1], pair.points0[i][2]])).collect();
+        assert!(!idx.is_empty() && idx.iter().all(|&i| pair.dynamic[i]));
+        assert!(percept::models::pillarflownet::in_range(&o.box0));
+    }
+    assert_eq!(pair.points0.len(), pair.flow.len());
+    assert_eq!(pair.points0.len(), pair.dynamic.len());
+}
+
+/// Runs anchor_targets on the CPU reference and, when there is an adapter, on the GPU.
+fn assign(anchors: &Tensor, gt: &Tensor) -> Vec<Vec<Tensor>> {
+    let mut g = Graph::new();
+    let a = g.input("a", DType::F32, anchors.shape().clone()).unwrap();
+    let b = g.input("g", DType::F32, gt.shape().clone()).unwrap();
+    let (l, w, t, m) = g.anchor_targets(a, b, 0.6, 0.45).unwrap();
+    for (n, v) in [("labels", l), ("weights", w), ("targets", t), ("matched", m)] {
+        g.output(n, v).unwrap();
+    }
+    let plan = Plan::new(&g).unwrap();
+    let feed = [("a", anchors), ("g", gt)];
+    let mut runs = vec![CpuExecutor::new(&plan).run(&feed).unwrap().into_tensors()];
+    if let Some(dev) = common::device() {
+        runs.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap().into_tensors());
+    }
+    runs
+}
+
+#[test]
+fn anchor_assignment_follows_the_pinned_rules() {
+    // Five anchors 1 m apart along x (yaw 0) and one at 90°.
+    let anchors = anchor_grid([0.0, -0.5], [1.0, 1.0], 5, 1, [3.9, 1.6, 1.56], -1.0, &[0.0]).unwrap();
+    let mut rows = anchors.as_f32().unwrap().to_vec();
+    rows.extend([20.0, 0.0, -1.0, 3.9, 1.6, 1.56, std::f32::consts::FRAC_PI_2]);
+    let anchors = Tensor::from_f32([6, 7], rows).unwrap();
+    // A box on anchor 0 (IoU 1); a box at 90° 1.2 m along its length from
+    // anchor 5 (IoU 2.7 / 5.1 = 0.53 < 0.6: positive only as that box's best
+    // anchor); and a zero padding row, which matches nothing.
+    let gt = Tensor::from_f32([3, 7], vec![0.5, 0.0, -1.0, 3.9, 1.6, 1.56, 0.0, 20.0, 1.2, -1.0, 3.9, 1.6, 1.56, std::f32::consts::FRAC_PI_2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
+    for out in assign(&anchors, &gt) {
+        let (labels, weights, targets, matched) = (out[0].as_f32().unwrap(), out[1].as_f32().unwrap(), out[2].as_f32().unwrap(), out[3].as_u32().unwrap());
+        // IoU of a 3.9 m box shifted by 1 m: 2.9 / 4.9 = 0.59 (ignored); by 2 m: 0.32 (negative).
+        assert_eq!(labels, &[1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+        assert_eq!(weights, &[1.0, 0.0, 1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(matched, &[0, UNMATCHED, UNMATCHED, UNMATCHED, UNMATCHED, 1]);
+        assert!(targets[..7].iter().all(|v| v.abs() < 1e-6), "a box on its anchor has a zero code");
+        let diag = (3.9f32 * 3.9 + 1.6 * 1.6).sqrt();
+        assert!((targets[5 * 7 + 1] - 1.2 / diag).abs() < 1e-6);
+        assert!(targets[7..5 * 7].iter().all(|v| *v == 0.0));
+    }
+}
+
+#[test]
+fn icp_recovers_the_ego_motion_of_a_static_scene() {
+    let Some(dev) = common::device() else { return };
+    let mut pair = FramePair::simulated(11, 4, 0);
+    pair.crop();
+    let mut icp = Icp::new(81_920, Some(&dev)).unwrap();
+    let flow = icp.flow(&pair.points0, &pair.points1).unwrap();
+    let mut m = percept::metrics::scene_flow::FlowMetrics::default();
+    m.add_frame(&flow, &pair.flow, &pair.dynamic);
+    let mut zero = percept::metrics::scene_flow::FlowMetrics::default();
+    zero.add_frame(&vec![[0.0; 3]; flow.len()], &pair.flow, &pair.dynamic);
+    assert!(m.stat.aee() < 0.08, "ICP static AEE {} m", m.stat.aee());
+    assert!(zero.stat.aee() > 2.0 * m.stat.aee(), "zero flow {} vs ICP {}", zero.stat.aee(), m.stat.aee());
+}
+
+fn small_dataset(name: &str, sequences: usize, frames: usize) -> PathBuf {
+    let dir = tmp(name);
+    lidar_sim::write_dataset(&dir, SynthOptions { sequences, frames, seed: 21, first: 0 }, |_, _| {}).unwrap();
+    dir
+}
+
+fn train(data: &PathBuf, epochs: usize, out: &str) -> Vec<f32> {
+    let dev = common::device();
+    let cfg = Config::new("tiny", Mode::MultiTask).unwrap();
+    let built = pgraph::build(&cfg, Purpose::Train).unwrap();
+    let plan = Plan::new(&built.graph).unwrap();
+    let job = TrainJob { cfg, data: data.clone(), epochs, lr: 1e-3, augment: false, limit: None, out: data.join(out), metrics: None, resume: None, progress: false };
+    match dev {
+        Some(d) => job.run(&mut GpuExecutor::new(d, &plan).unwrap(), |_| {}).unwrap().losses,
+        None => Vec::new(),
+    }
+}
+
+#[test]
+fn tiny_training_lowers_the_loss_and_repeats_bit_for_bit() {
+    if common::device().is_none() {
+        return;
+    }
+    let data = small_dataset("train", 1, 3);
+    let losses = train(&data, 10, "a.safetensors");
+    assert_eq!(losses.len(), 20);
+    let first: f32 = losses[..4].iter().sum::<f32>() / 4.0;
+    let last: f32 = losses[16..].iter().sum::<f32>() / 4.0;
+    assert!(last < 0.7 * first, "loss {first} -> {last}: {losses:?}");
+    let again = train(&data, 2, "b.safetensors");
+    assert_eq!(again, losses[..4].to_vec(), "same seed, same data: same bits");
+    // The checkpoint evaluates (baselines beside), deterministically.
+    let w = vec![data.join("a.safetensors")];
+    let dev = common::device();
+    let r1 = eval::evaluate(&w, &data, Some(1), true, dev.as_ref(), |_, _| {}).unwrap().json();
+    let r2 = eval::evaluate(&w, &data, Some(1), true, dev.as_ref(), |_, _| {}).unwrap().json();
+    assert_eq!(r1, r2);
+    assert_eq!(r1["methods"].as_array().unwrap().len(), 3);
+}

@@ -12,8 +12,11 @@ FASHION_DIR := /usr/share/datasets/fashion-mnist
 .PHONY: demo test bench vulkan-driver toolchain fashion-mnist
 
 # The main job: the adapter, the conformance suite on it, training the digits
-# classifier on real data and evaluating it, then FusionVAE with the shipped
-# weights on the bundled MNIST digits: a results table and the Fig. 5.3 picture.
+# classifier on real data and evaluating it, FusionVAE with the shipped
+# weights on the bundled MNIST digits (a results table and the Fig. 5.3
+# picture), then PillarFlowNet with the shipped weights on the first 4 pairs
+# of the simulated test split (the bundled simulator, fixed seeds): Tables
+# 3.2-3.4 with the zero-flow and ICP baselines and a bird's-eye view.
 demo: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
 	$(PERCEPT) info
@@ -22,6 +25,9 @@ demo: vulkan-driver toolchain
 	$(PERCEPT) eval digits-mlp --weights target/demo/digits-mlp.safetensors
 	$(PERCEPT) eval fusionvae --weights weights/fusionvae-fusion-mnist.safetensors --images 40 --samples 4 \
 	    --picture target/demo/fusionvae-fusion-mnist.png
+	$(PERCEPT) synth-lidar --out target/demo/lidar-test --sequences 4 --frames 11 --seed 2 --first 100
+	$(PERCEPT) eval pillarflownet --weights weights/pillarflownet-tiny.safetensors --data target/demo/lidar-test --max-pairs 4 \
+	    --picture target/demo/pillarflownet-bev.png
 
 # The whole test suite (unit, integration, CLI, examples, README doctest).
 test: vulkan-driver toolchain

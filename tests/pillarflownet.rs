@@ -197,7 +197,7 @@ fn icp_recovers_the_ego_motion_of_a_static_scene() {
     let Some(dev) = common::device() else { return };
     let mut pair = FramePair::simulated(11, 4, 0);
     pair.crop();
-    let mut icp = Icp::new(81_920, Some(&dev)).unwrap();
+    let mut icp = Icp::new(Some(&dev)).unwrap();
     let flow = icp.flow(&pair.points0, &pair.points1).unwrap();
     let mut m = percept::metrics::scene_flow::FlowMetrics::default();
     m.add_frame(&flow, &pair.flow, &pair.dynamic);

@@ -48,6 +48,7 @@ pub struct StageReport {
     pub planned_bytes: u64,
     pub unshared_bytes: u64,
     pub dispatches: usize,
+    pub parameters: usize,
 }
 
 pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<StageReport>> {
@@ -84,7 +85,7 @@ pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<Stage
             }
         }
         let (planned_bytes, unshared_bytes) = plan.memory_report();
-        out.push(StageReport { config: cfg.size, grid: cfg.dims(), stages, wall_seconds, planned_bytes, unshared_bytes, dispatches: times.len() });
+        out.push(StageReport { config: cfg.size, grid: cfg.dims(), stages, wall_seconds, planned_bytes, unshared_bytes, dispatches: times.len(), parameters: built.parameters });
     }
     Ok(out)
 }

@@ -548,10 +548,10 @@ fn bench_stages_cmd(as_json: bool) -> Result<()> {
         let gpu: f64 = r.stages.iter().map(|(_, s)| s).sum();
         if as_json {
             let stages: serde_json::Map<String, serde_json::Value> = r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
-            println!("{}", json!({"adapter": dev.label(), "config": r.config, "grid": [r.grid.0, r.grid.1], "stages_ms": stages, "gpu_ms": gpu * 1e3, "wall_ms": r.wall_seconds * 1e3, "planned_bytes": r.planned_bytes, "unshared_bytes": r.unshared_bytes, "dispatches": r.dispatches}));
+            println!("{}", json!({"adapter": dev.label(), "config": r.config, "grid": [r.grid.0, r.grid.1], "stages_ms": stages, "gpu_ms": gpu * 1e3, "wall_ms": r.wall_seconds * 1e3, "planned_bytes": r.planned_bytes, "unshared_bytes": r.unshared_bytes, "dispatches": r.dispatches, "parameters": r.parameters}));
             continue;
         }
-        println!("\n{} ({} x {} pillars), {} dispatches:", r.config, r.grid.0, r.grid.1, r.dispatches);
+        println!("\n{} ({} x {} pillars, {} parameters), {} dispatches:", r.config, r.grid.0, r.grid.1, r.parameters, r.dispatches);
         for (name, s) in &r.stages {
             println!("  {:<16} {:>10.1} ms  {:>5.1}%", name, s * 1e3, 100.0 * s / gpu.max(1e-12));
         }

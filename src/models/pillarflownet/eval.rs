@@ -44,7 +44,7 @@ pub fn evaluate(weights: &[PathBuf], data: &Path, max_pairs: Option<usize>, base
         detectors.push((label, d));
     }
     let capacity = detectors.iter().map(|(_, d)| d.cfg.max_points).max().unwrap_or(Config::new("tiny", super::Mode::MultiTask)?.max_points);
-    let mut icp = if baselines { Some(Icp::new(capacity, device)?) } else { None };
+    let mut icp = if baselines { Some(Icp::new(device)?) } else { None };
     let mut methods: Vec<MethodResult> = Vec::new();
     if baselines {
         for name in ["Zero flow", "ICP (rigid ego-motion)"] {

@@ -6,8 +6,15 @@
 //!
 //! Ground returns are dropped first (within 0.3 m of the ground plane below
 //! the sensor): their rings travel with the sensor and would pin the fit to
-//! zero motion. Pairs farther apart than a radius that shrinks from 2 m to
-//! 0.3 m over the iterations get weight 0.
+//! zero motion. Pairs farther apart than a radius that shrinks from 1.5 m to
+//! 0.2 m over 20 iterations get weight 0.
+//!
+//! Known weakness, measured on the simulated streets: a facade parallel to
+//! the motion is hit by each laser at the same point in the sensor's frame in
+//! both sweeps, so at zero motion more points find a neighbour within 5 cm
+//! than at the true motion (435 against 175 of 885 in the first test pair)
+//! and point-to-point ICP stalls short of the forward motion. Point-to-plane
+//! ICP would not see this; it is not what this baseline is.
 
 use crate::data::lidar_sim::SENSOR_HEIGHT;
 use crate::graph::{AnyExecutor, Executor, Graph, Plan};
@@ -17,17 +24,24 @@ use crate::{Device, Result};
 use std::sync::Arc;
 
 pub const ITERATIONS: usize = 20;
-/// Source points (a fixed Philox subset of the non-ground points).
-pub const SOURCE_POINTS: usize = 8192;
+/// Source and target points: fixed Philox subsets of the non-ground points.
+pub const SOURCE_POINTS: usize = 1024;
+pub const TARGET_POINTS: usize = 16384;
 const GROUND_MARGIN: f32 = 0.3;
-const RADIUS_START: f32 = 2.0;
-const RADIUS_END: f32 = 0.3;
+const RADIUS_START: f32 = 1.5;
+const RADIUS_END: f32 = 0.2;
 
 pub struct Icp {
     knn: AnyExecutor,
     fit: AnyExecutor,
-    /// Target points the knn graph takes (padded with a count).
-    capacity: usize,
+}
+
+/// A fixed Philox subset of `n` of the points (with repeats when there are fewer).
+fn subset(points: &[[f32; 3]], n: usize, stream: u32) -> Vec<[f32; 3]> {
+    let rng = RngStream::new(0x1c9, stream);
+    let mut keys: Vec<(u32, usize)> = (0..points.len()).map(|i| (rng.word(i as u64), i)).collect();
+    keys.sort_unstable();
+    (0..n).map(|k| points[keys[k % keys.len()].1]).collect()
 }
 
 fn not_ground(p: &[f32; 4]) -> bool {
@@ -35,12 +49,11 @@ fn not_ground(p: &[f32; 4]) -> bool {
 }
 
 impl Icp {
-    pub fn new(capacity: usize, device: Option<&Arc<Device>>) -> Result<Icp> {
+    pub fn new(device: Option<&Arc<Device>>) -> Result<Icp> {
         let mut g = Graph::new();
         let src = g.input("src", DType::F32, [1, SOURCE_POINTS, 3])?;
-        let dst = g.input("dst", DType::F32, [1, capacity, 3])?;
-        let count = g.input("count", DType::U32, [1])?;
-        let (idx, d2) = g.knn(src, dst, Some(count), 1)?;
+        let dst = g.input("dst", DType::F32, [1, TARGET_POINTS, 3])?;
+        let (idx, d2) = g.knn(src, dst, None, 1)?;
         g.output("idx", idx)?;
         g.output("d2", d2)?;
         let knn = AnyExecutor::new(device, &Plan::new(&g)?)?;
@@ -52,38 +65,38 @@ impl Icp {
         g.output("r", r)?;
         g.output("t", t)?;
         let fit = AnyExecutor::new(device, &Plan::new(&g)?)?;
-        Ok(Icp { knn, fit, capacity })
+        Ok(Icp { knn, fit })
     }
 
     /// (R row-major, t) taking first-sweep coordinates to second-sweep ones.
     pub fn align(&mut self, sweep0: &[[f32; 4]], sweep1: &[[f32; 4]]) -> Result<([f64; 9], [f64; 3])> {
         let src_all: Vec<[f32; 3]> = sweep0.iter().filter(|p| not_ground(p)).map(|p| [p[0], p[1], p[2]]).collect();
-        let mut dst: Vec<[f32; 3]> = sweep1.iter().filter(|p| not_ground(p)).map(|p| [p[0], p[1], p[2]]).collect();
-        let mut rot = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-        let mut tr = [0.0; 3];
-        if src_all.is_empty() || dst.is_empty() {
-            return Ok((rot, tr));
+        let dst_all: Vec<[f32; 3]> = sweep1.iter().filter(|p| not_ground(p)).map(|p| [p[0], p[1], p[2]]).collect();
+        let identity = ([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], [0.0; 3]);
+        if src_all.is_empty() || dst_all.is_empty() {
+            return Ok(identity);
         }
-        // A fixed subset of the source (with repeats when there are fewer points).
-        let rng = RngStream::new(0x1c9, 0);
-        let mut keys: Vec<(u32, usize)> = (0..src_all.len()).map(|i| (rng.word(i as u64), i)).collect();
-        keys.sort_unstable();
-        let src: Vec<[f32; 3]> = (0..SOURCE_POINTS).map(|k| src_all[keys[k % keys.len()].1]).collect();
-        dst.truncate(self.capacity);
-        let count = dst.len();
-        let mut dst_rows: Vec<f32> = dst.iter().flatten().copied().collect();
-        dst_rows.resize(self.capacity * 3, 0.0);
-        let dst_t = Tensor::from_f32([1, self.capacity, 3], dst_rows)?;
-        let count_t = Tensor::from_u32([1], vec![count as u32])?;
-        for it in 0..ITERATIONS {
-            let radius = RADIUS_START + (RADIUS_END - RADIUS_START) * it as f32 / (ITERATIONS - 1) as f32;
+        let src = subset(&src_all, SOURCE_POINTS, 0);
+        let dst = subset(&dst_all, TARGET_POINTS, 1);
+        let dst_t = Tensor::from_f32([1, TARGET_POINTS, 3], dst.iter().flatten().copied().collect())?;
+        Ok(self.iterate(&src, &dst, &dst_t, identity, ITERATIONS, [RADIUS_START, RADIUS_END])?.0)
+    }
+
+    /// `iterations` ICP steps from `start`, the pair radius going linearly
+    /// from radius[0] to radius[1]; returns the pose and the final pairs within the radius.
+    fn iterate(&mut self, src: &[[f32; 3]], dst: &[[f32; 3]], dst_t: &Tensor, start: ([f64; 9], [f64; 3]), iterations: usize, radius: [f32; 2]) -> Result<(([f64; 9], [f64; 3]), usize)> {
+        let (mut rot, mut tr) = start;
+        let mut inliers = 0;
+        for it in 0..iterations {
+            let r = radius[0] + (radius[1] - radius[0]) * it as f32 / (iterations.max(2) - 1) as f32;
             let moved: Vec<[f32; 3]> = src.iter().map(|p| apply(&rot, &tr, p)).collect();
             let src_t = Tensor::from_f32([1, SOURCE_POINTS, 3], moved.iter().flatten().copied().collect())?;
-            let out = self.knn.run(&[("src", &src_t), ("dst", &dst_t), ("count", &count_t)])?;
+            let out = self.knn.run(&[("src", &src_t), ("dst", dst_t)])?;
             let (idx, d2) = (out.get("idx")?.as_u32()?.to_vec(), out.get("d2")?.as_f32()?.to_vec());
-            let matched: Vec<f32> = idx.iter().flat_map(|&i| dst[(i as usize).min(count - 1)]).collect();
-            let w: Vec<f32> = d2.iter().map(|&d| if d < radius * radius { 1.0 } else { 0.0 }).collect();
-            if w.iter().sum::<f32>() < 3.0 {
+            let matched: Vec<f32> = idx.iter().flat_map(|&i| dst[(i as usize).min(TARGET_POINTS - 1)]).collect();
+            let w: Vec<f32> = d2.iter().map(|&d| if d < r * r { 1.0 } else { 0.0 }).collect();
+            inliers = w.iter().filter(|v| **v > 0.0).count();
+            if inliers < 3 {
                 break;
             }
             // Fit the increment from the moved source, then compose it onto the estimate.
@@ -92,19 +105,18 @@ impl Icp {
                 ("dst", &Tensor::from_f32([1, SOURCE_POINTS, 3], matched)?),
                 ("w", &Tensor::from_f32([1, SOURCE_POINTS], w)?),
             ])?;
-            let (r, t) = (out.get("r")?.as_f32()?, out.get("t")?.as_f32()?);
-            let r: [f64; 9] = std::array::from_fn(|k| r[k] as f64);
+            let (dr, dt) = (out.get("r")?.as_f32()?, out.get("t")?.as_f32()?);
+            let dr: [f64; 9] = std::array::from_fn(|k| dr[k] as f64);
             let mut nr = [0.0; 9];
             for i in 0..3 {
                 for j in 0..3 {
-                    nr[3 * i + j] = (0..3).map(|k| r[3 * i + k] * rot[3 * k + j]).sum();
+                    nr[3 * i + j] = (0..3).map(|k| dr[3 * i + k] * rot[3 * k + j]).sum();
                 }
             }
-            let nt: [f64; 3] = std::array::from_fn(|i| (0..3).map(|k| r[3 * i + k] * tr[k]).sum::<f64>() + t[i] as f64);
+            tr = std::array::from_fn(|i| (0..3).map(|k| dr[3 * i + k] * tr[k]).sum::<f64>() + dt[i] as f64);
             rot = nr;
-            tr = nt;
         }
-        Ok((rot, tr))
+        Ok(((rot, tr), inliers))
     }
 
     /// The rigid flow of every first-sweep point.

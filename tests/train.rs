@@ -88,10 +88,18 @@ fn focal_loss_follows_eq_3_4() {
     let t = g.input("t", DType::F32, [4]).unwrap();
     let w = g.input("w", DType::F32, [4]).unwrap();
     let l = g.focal_loss(x, t, w, alpha as f32, gamma as f32).unwrap();
+    // RetinaNet's normaliser: the negatives' sum over N_pos (2) too.
+    let l2 = g.focal_loss_with(x, t, w, alpha as f32, gamma as f32, percept::train::losses::FocalNorm::Positives).unwrap();
     g.output("l", l).unwrap();
+    g.output("l2", l2).unwrap();
     for got in scalar_both(&g, &[("x", &logits), ("t", &targets), ("w", &weights)]) {
         assert!((got as f64 - want).abs() < 1e-6, "focal {got} vs {want}");
     }
+    let want2 = -alpha / 2.0 * pos - (1.0 - alpha) / 2.0 * neg;
+    let feed = [("x", &logits), ("t", &targets), ("w", &weights)];
+    let plan = percept::Plan::new(&g).unwrap();
+    let got2 = percept::CpuExecutor::new(&plan).run(&feed).unwrap().get("l2").unwrap().as_f32().unwrap()[0];
+    assert!((got2 as f64 - want2).abs() < 1e-6, "focal (positives) {got2} vs {want2}");
 }
 
 #[test]
@@ -106,6 +114,10 @@ fn loss_gradients_match_finite_differences() {
         ("focal", |g, a, b| {
             let w = g.fill(1.0, DType::F32, [3, 5]).unwrap();
             g.focal_loss(a, b, w, 0.25, 2.0).unwrap()
+        }),
+        ("focal (N_pos)", |g, a, b| {
+            let w = g.fill(1.0, DType::F32, [3, 5]).unwrap();
+            g.focal_loss_with(a, b, w, 0.25, 2.0, percept::train::losses::FocalNorm::Positives).unwrap()
         }),
     ];
     let x = normal([3, 5], 1);

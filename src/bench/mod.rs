@@ -143,7 +143,7 @@ pub struct Case {
     pub compute_bound: bool,
 }
 
-fn single(name: &str, build: impl FnOnce(&mut Graph) -> Result<(Vec<(String, Tensor)>, crate::ValueId)>, compute_bound: bool) -> Result<Case> {
+pub(crate) fn single(name: &str, build: impl FnOnce(&mut Graph) -> Result<(Vec<(String, Tensor)>, crate::ValueId)>, compute_bound: bool) -> Result<Case> {
     let mut g = Graph::new();
     let (inputs, out) = build(&mut g)?;
     g.output("out", out)?;

@@ -108,7 +108,7 @@ pub fn read_velodyne(path: &Path) -> Result<Vec<[f32; 4]>> {
 }
 
 pub fn parse_velodyne(bytes: &[u8]) -> Result<Vec<[f32; 4]>, String> {
-    if bytes.len() % 16 != 0 {
+    if !bytes.len().is_multiple_of(16) {
         return Err(format!(
             "{} bytes is not a whole number of points (a KITTI velodyne file holds 16-byte records: float32 x, y, z, reflectance)",
             bytes.len()

@@ -93,7 +93,7 @@ mod tests {
         assert_eq!(average_precision(&[half], IouKind::Bev, 0.5), Some(0.5));
         // A higher-scored false positive halves the precision.
         let fp = FrameBoxes { detections: vec![(car(30.0), 0.95), (car(0.0), 0.9)], truth: vec![car(0.0)], ignored: vec![] };
-        assert_eq!(average_precision(&[fp.clone()], IouKind::Bev, 0.5), Some(0.5));
+        assert_eq!(average_precision(std::slice::from_ref(&fp), IouKind::Bev, 0.5), Some(0.5));
         // ... unless it matches an ignored box.
         let ig = FrameBoxes { ignored: vec![car(30.0)], ..fp };
         assert_eq!(average_precision(&[ig], IouKind::Bev, 0.5), Some(1.0));
@@ -104,7 +104,7 @@ mod tests {
     fn a_shifted_box_passes_bev_05_but_not_3d_07() {
         // 1 m shift along a 3.9 m box: IoU = 2.9 / 4.9 = 0.59.
         let f = FrameBoxes { detections: vec![(car(1.0), 0.9)], truth: vec![car(0.0)], ignored: vec![] };
-        assert_eq!(average_precision(&[f.clone()], IouKind::Bev, 0.5), Some(1.0));
+        assert_eq!(average_precision(std::slice::from_ref(&f), IouKind::Bev, 0.5), Some(1.0));
         assert_eq!(average_precision(&[f], IouKind::Full3d, 0.7), Some(0.0));
     }
 }

@@ -12,8 +12,8 @@
 //! - `box_residual_delta(pred, target)` = pred - target on columns 0-5 and
 //!   sin(pred - target) on column 6;
 //! - `anchor_targets`: IoU is the exact rotated BEV IoU; an anchor's box is the
-//!   one of highest IoU (lowest index on ties); it is positive when that IoU is
-//!   >= pos_iou or when it holds some box's highest IoU (> 0, ties all count),
+//!   one of highest IoU (lowest index on ties); it is positive when that IoU
+//!   reaches pos_iou or when it holds some box's highest IoU (> 0, ties all count),
 //!   negative when not positive and below neg_iou, ignored otherwise
 //!   (weight 0). Ground-truth rows with zero length or width are padding: they
 //!   match nothing. Outputs: labels (1 positive, else 0), weights (1 positive
@@ -253,7 +253,9 @@ impl Op for AnchorTargets {
         if gd[0] == 0 || gd[0] > MAX_GT {
             return Err(shape_err!("anchor_targets: gt has {} rows; it takes 1 to {MAX_GT} (pad with zero rows: zero-size boxes match nothing)", gd[0]));
         }
-        if !(self.neg_iou <= self.pos_iou) || !(0.0..=1.0).contains(&self.pos_iou) {
+        // Written so that NaN thresholds fail too.
+        let ordered = self.neg_iou >= 0.0 && self.neg_iou <= self.pos_iou && self.pos_iou <= 1.0;
+        if !ordered {
             return Err(shape_err!("anchor_targets: needs 0 <= neg_iou <= pos_iou <= 1, got {} and {}", self.neg_iou, self.pos_iou));
         }
         u32_of(a * gd[0], "anchor x box pairs")?;

@@ -6,6 +6,16 @@ use crate::graph::{Graph, ValueId};
 use crate::tensor::DType;
 use crate::{Result, shape_err};
 
+/// What divides the negatives' sum in the focal loss.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FocalNorm {
+    /// Eq. 3.4 as printed: positives by N_pos, negatives by N_neg.
+    PerClass,
+    /// RetinaNet, SECOND and OpenPCDet: both sums by N_pos, so that every hard
+    /// negative weighs as much as a positive, however many anchors there are.
+    Positives,
+}
+
 impl Graph {
     /// The sum of every element, as a scalar.
     pub fn sum_all(&mut self, x: ValueId) -> Result<ValueId> {
@@ -103,6 +113,11 @@ impl Graph {
     /// weight per anchor (1 to count it, 0 to ignore it). N_pos and N_neg are
     /// the weighted counts, at least 1.
     pub fn focal_loss(&mut self, logits: ValueId, targets: ValueId, weights: ValueId, alpha: f32, gamma: f32) -> Result<ValueId> {
+        self.focal_loss_with(logits, targets, weights, alpha, gamma, FocalNorm::PerClass)
+    }
+
+    /// Focal loss with the choice of normaliser (see `FocalNorm`).
+    pub fn focal_loss_with(&mut self, logits: ValueId, targets: ValueId, weights: ValueId, alpha: f32, gamma: f32, norm: FocalNorm) -> Result<ValueId> {
         self.same_shape("focal_loss", logits, targets)?;
         self.same_shape("focal_loss", logits, weights)?;
         let p = self.sigmoid(logits)?;
@@ -122,8 +137,15 @@ impl Graph {
         let neg_terms = self.mul(pg, neg_log_q)?;
         let neg_terms = self.mul(neg_terms, neg_w)?;
         let (sp, sn) = (self.sum_all(pos_terms)?, self.sum_all(neg_terms)?);
-        let (np, nn) = (self.sum_all(pos_w)?, self.sum_all(neg_w)?);
-        let (np, nn) = (self.maximum(np, one)?, self.maximum(nn, one)?);
+        let np = self.sum_all(pos_w)?;
+        let np = self.maximum(np, one)?;
+        let nn = match norm {
+            FocalNorm::PerClass => {
+                let nn = self.sum_all(neg_w)?;
+                self.maximum(nn, one)?
+            }
+            FocalNorm::Positives => np,
+        };
         let a = self.scalar(alpha as f64)?;
         let b = self.scalar(1.0 - alpha as f64)?;
         let lp = self.div(sp, np)?;

@@ -220,10 +220,9 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
     let truth = gt.as_ref().map(|g| (gt_flow.as_slice(), g.as_slice()));
     picture::write(&bev_path, &pair.points0, &pred.flow, &boxes, truth)?;
     println!(
-        "{} detections, flow for {} points ({} of {} in the crop) in {ms:.0} ms on {}; wrote {}, {} and {}",
+        "{} detections and the flow of the {} of {} points in the crop, in {ms:.0} ms on {}; wrote {}, {} and {}",
         pred.detections.len(),
         pred.flow.len(),
-        pair.points0.len(),
         sweep0.len(),
         adapter_label(device.as_ref()),
         boxes_path.display(),

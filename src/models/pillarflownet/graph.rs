@@ -13,7 +13,10 @@
 //! - Anchor head at half resolution: 1x1 convs to 2 logits (one per anchor
 //!   orientation; bias at the focal prior -log(99)) and 2 x 7 residuals.
 //!
-//! Training loss: focal (eq. 3.4) + 2 x (smooth L1 with sin(Δθ), eq. 3.5)
+//! Training loss: focal (eq. 3.4, but both sums divided by the positives'
+//! count as in RetinaNet and OpenPCDet: divided by N_neg = 17,600 anchors the
+//! hard negatives weighed nothing and a first run fired on every building
+//! front, BEV AP 2% after 600 steps) + 2 x (smooth L1 with sin(Δθ), eq. 3.5)
 //! for detection, δ-weighted L1 (eq. 3.6) for flow, combined by learnable
 //! homoscedastic uncertainties (eq. 3.2) in the multi-task mode; Adam.
 //! Inference: sigmoid scores, box decoding, top-k, rotated NMS on the GPU.
@@ -23,6 +26,7 @@ use crate::graph::{Graph, ValueId};
 use crate::nn::Net;
 use crate::tensor::{DType, Tensor};
 use crate::train::Optimizer;
+use crate::train::losses::FocalNorm;
 use crate::Result;
 
 pub const POINTS0: &str = "points0";
@@ -202,7 +206,7 @@ pub fn build(cfg: &Config, purpose: Purpose) -> Result<Built> {
             if let (Some(cls), Some(reg), Some(anchors)) = (heads.cls, heads.reg, anchors) {
                 let gt = g.input(GT_BOXES, DType::F32, [MAX_BOXES, 7])?;
                 let (labels, weights, targets, _) = g.anchor_targets(anchors, gt, POS_IOU, NEG_IOU)?;
-                let l_cls = g.focal_loss(cls, labels, weights, FOCAL_ALPHA, FOCAL_GAMMA)?;
+                let l_cls = g.focal_loss_with(cls, labels, weights, FOCAL_ALPHA, FOCAL_GAMMA, FocalNorm::Positives)?;
                 let l_reg = regression_loss(&mut g, reg, targets, labels)?;
                 let positives = g.sum_all(labels)?;
                 g.output("l_cls", l_cls)?;

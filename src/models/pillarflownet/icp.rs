@@ -31,6 +31,9 @@ const GROUND_MARGIN: f32 = 0.3;
 const RADIUS_START: f32 = 1.5;
 const RADIUS_END: f32 = 0.2;
 
+/// A rigid transform: R row-major and t.
+pub type Pose = ([f64; 9], [f64; 3]);
+
 pub struct Icp {
     knn: AnyExecutor,
     fit: AnyExecutor,
@@ -69,10 +72,10 @@ impl Icp {
     }
 
     /// (R row-major, t) taking first-sweep coordinates to second-sweep ones.
-    pub fn align(&mut self, sweep0: &[[f32; 4]], sweep1: &[[f32; 4]]) -> Result<([f64; 9], [f64; 3])> {
+    pub fn align(&mut self, sweep0: &[[f32; 4]], sweep1: &[[f32; 4]]) -> Result<Pose> {
         let src_all: Vec<[f32; 3]> = sweep0.iter().filter(|p| not_ground(p)).map(|p| [p[0], p[1], p[2]]).collect();
         let dst_all: Vec<[f32; 3]> = sweep1.iter().filter(|p| not_ground(p)).map(|p| [p[0], p[1], p[2]]).collect();
-        let identity = ([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], [0.0; 3]);
+        let identity: Pose = ([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], [0.0; 3]);
         if src_all.is_empty() || dst_all.is_empty() {
             return Ok(identity);
         }
@@ -84,7 +87,7 @@ impl Icp {
 
     /// `iterations` ICP steps from `start`, the pair radius going linearly
     /// from radius[0] to radius[1]; returns the pose and the final pairs within the radius.
-    fn iterate(&mut self, src: &[[f32; 3]], dst: &[[f32; 3]], dst_t: &Tensor, start: ([f64; 9], [f64; 3]), iterations: usize, radius: [f32; 2]) -> Result<(([f64; 9], [f64; 3]), usize)> {
+    fn iterate(&mut self, src: &[[f32; 3]], dst: &[[f32; 3]], dst_t: &Tensor, start: Pose, iterations: usize, radius: [f32; 2]) -> Result<(Pose, usize)> {
         let (mut rot, mut tr) = start;
         let mut inliers = 0;
         for it in 0..iterations {

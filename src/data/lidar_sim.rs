@@ -5,9 +5,11 @@
 //! a ground plane, buildings, poles and trees, parked cars, moving cars and
 //! vans in lanes, cyclists and pedestrians, while the ego vehicle drives with
 //! a gentle weave. First hit wins (occlusion), ranges get Gaussian noise
-//! (2 cm), 40% of the returns drop out (dark and specular surfaces) and weak far
-//! returns fade (a return
-//! at range r is kept with chance 0.6 exp(-r / 50 m)); nothing returns beyond 120 m.
+//! (2 cm), 40% of the returns drop out (dark and specular surfaces) and weak
+//! far returns fade: a return at range r is kept with chance
+//! 0.6 exp(-r / 50 m), and nothing returns beyond 120 m. The ray casting runs
+//! on the CPU (two threads, primitives bucketed by azimuth): about 30 ms per
+//! sweep, so a compute shader would not pay for its upload here.
 //! `percept synth-lidar` writes the KITTI tracking layout (`kitti.rs`), so
 //! everything downstream reads simulated and real data alike.
 //!

@@ -144,7 +144,8 @@ impl Op for Matmul {
         let (_, rows, _) = choose_tile(m, n, nb, n % 4 == 0);
         let max_dim = cx.caps.max_workgroups_per_dim as usize;
         if m.div_ceil(rows) > max_dim {
-            let split = (2..=m).find(|s| m % s == 0 && (m / s).div_ceil(rows) <= max_dim).filter(|_| !self.transpose_a);
+            // Blocks of at most max_dim rows fit whichever tile is chosen below.
+            let split = (2..=m).find(|s| m % s == 0 && m / s <= max_dim).filter(|_| !self.transpose_a);
             let Some(split) = split else {
                 return Err(shape_err!("matmul: M = {m} rows need more than {max_dim} workgroups and cannot be split evenly (use a multiple of a power of two)"));
             };

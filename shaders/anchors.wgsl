@@ -25,23 +25,29 @@ struct Params {
 @group(0) @binding(2) var<storage, read> bc_in: array<f32>;
 @group(0) @binding(3) var<storage, read_write> bc_out: array<f32>;
 
+// The residual code of box b against anchor a (eq. 3.1):
 // (x_g - x_a) / d_a, (y_g - y_a) / d_a, (z_g - z_a) / h_a, log(l_g / l_a), log(w_g / w_a), log(h_g / h_a), yaw_g - yaw_a.
+// Constant indices only, so the arrays stay in registers.
+fn code_of(a: array<f32, 7>, b: array<f32, 7>) -> array<f32, 7> {
+    let diag = sqrt(a[3] * a[3] + a[4] * a[4]);
+    return array<f32, 7>((b[0] - a[0]) / diag, (b[1] - a[1]) / diag, (b[2] - a[2]) / a[5], log(b[3] / a[3]), log(b[4] / a[4]), log(b[5] / a[5]), b[6] - a[6]);
+}
+
 @compute @workgroup_size(64)
 fn box_encode(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg, 64u);
     if (i >= p.n) { return; }
     let o = i * 7u;
-    let la = bc_anchors[o + 3u];
-    let wa = bc_anchors[o + 4u];
-    let ha = bc_anchors[o + 5u];
-    let diag = sqrt(la * la + wa * wa);
-    bc_out[o] = (bc_in[o] - bc_anchors[o]) / diag;
-    bc_out[o + 1u] = (bc_in[o + 1u] - bc_anchors[o + 1u]) / diag;
-    bc_out[o + 2u] = (bc_in[o + 2u] - bc_anchors[o + 2u]) / ha;
-    bc_out[o + 3u] = log(bc_in[o + 3u] / la);
-    bc_out[o + 4u] = log(bc_in[o + 4u] / wa);
-    bc_out[o + 5u] = log(bc_in[o + 5u] / ha);
-    bc_out[o + 6u] = bc_in[o + 6u] - bc_anchors[o + 6u];
+    let a = array<f32, 7>(bc_anchors[o], bc_anchors[o + 1u], bc_anchors[o + 2u], bc_anchors[o + 3u], bc_anchors[o + 4u], bc_anchors[o + 5u], bc_anchors[o + 6u]);
+    let b = array<f32, 7>(bc_in[o], bc_in[o + 1u], bc_in[o + 2u], bc_in[o + 3u], bc_in[o + 4u], bc_in[o + 5u], bc_in[o + 6u]);
+    let c = code_of(a, b);
+    bc_out[o] = c[0];
+    bc_out[o + 1u] = c[1];
+    bc_out[o + 2u] = c[2];
+    bc_out[o + 3u] = c[3];
+    bc_out[o + 4u] = c[4];
+    bc_out[o + 5u] = c[5];
+    bc_out[o + 6u] = c[6];
 }
 
 @compute @workgroup_size(64)
@@ -183,17 +189,16 @@ fn assign(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let o = a * 7u;
     if (pos) {
         let q = arg * 7u;
-        let la = at_anchors[o + 3u];
-        let wa = at_anchors[o + 4u];
-        let ha = at_anchors[o + 5u];
-        let diag = sqrt(la * la + wa * wa);
-        as_targets[o] = (at_gt[q] - at_anchors[o]) / diag;
-        as_targets[o + 1u] = (at_gt[q + 1u] - at_anchors[o + 1u]) / diag;
-        as_targets[o + 2u] = (at_gt[q + 2u] - at_anchors[o + 2u]) / ha;
-        as_targets[o + 3u] = log(at_gt[q + 3u] / la);
-        as_targets[o + 4u] = log(at_gt[q + 4u] / wa);
-        as_targets[o + 5u] = log(at_gt[q + 5u] / ha);
-        as_targets[o + 6u] = at_gt[q + 6u] - at_anchors[o + 6u];
+        let an = array<f32, 7>(at_anchors[o], at_anchors[o + 1u], at_anchors[o + 2u], at_anchors[o + 3u], at_anchors[o + 4u], at_anchors[o + 5u], at_anchors[o + 6u]);
+        let gt = array<f32, 7>(at_gt[q], at_gt[q + 1u], at_gt[q + 2u], at_gt[q + 3u], at_gt[q + 4u], at_gt[q + 5u], at_gt[q + 6u]);
+        let c = code_of(an, gt);
+        as_targets[o] = c[0];
+        as_targets[o + 1u] = c[1];
+        as_targets[o + 2u] = c[2];
+        as_targets[o + 3u] = c[3];
+        as_targets[o + 4u] = c[4];
+        as_targets[o + 5u] = c[5];
+        as_targets[o + 6u] = c[6];
     } else {
         for (var k = 0u; k < 7u; k = k + 1u) { as_targets[o + k] = 0.0; }
     }

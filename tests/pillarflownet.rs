@@ -150,6 +150,44 @@ fn augmentations_transform_points_flow_and_boxes_together() {
     assert_eq!(pair.points0.len(), pair.dynamic.len());
 }
 
+#[test]
+fn box_coding_is_seconds_residual_code_and_inverts() {
+    // An anchor and a box 1 m ahead, 0.4 m up, 10% longer, turned by 0.3 rad.
+    let anchor = [10.0f32, 2.0, -1.0, 3.9, 1.6, 1.56, 0.0];
+    let b = [11.0f32, 2.0, -0.6, 4.29, 1.6, 1.56, 0.3];
+    let mut g = Graph::new();
+    let a = g.input("a", DType::F32, [1, 7]).unwrap();
+    let x = g.input("b", DType::F32, [1, 7]).unwrap();
+    let code = g.box_encode(a, x).unwrap();
+    let back = g.box_decode(a, code).unwrap();
+    let delta = g.box_residual_delta(code, x).unwrap();
+    for (n, v) in [("code", code), ("back", back), ("delta", delta)] {
+        g.output(n, v).unwrap();
+    }
+    let plan = Plan::new(&g).unwrap();
+    let (ta, tb) = (Tensor::from_f32([1, 7], anchor.to_vec()).unwrap(), Tensor::from_f32([1, 7], b.to_vec()).unwrap());
+    let feed = [("a", &ta), ("b", &tb)];
+    let mut runs = vec![CpuExecutor::new(&plan).run(&feed).unwrap()];
+    if let Some(dev) = common::device() {
+        runs.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap());
+    }
+    let diag = (3.9f32 * 3.9 + 1.6 * 1.6).sqrt();
+    for out in runs {
+        let c = out.get("code").unwrap().as_f32().unwrap();
+        let want = [1.0 / diag, 0.0, 0.4 / 1.56, 1.1f32.ln(), 0.0, 0.0, 0.3];
+        for k in 0..7 {
+            assert!((c[k] - want[k]).abs() < 1e-6, "code {c:?} vs {want:?}");
+        }
+        let r = out.get("back").unwrap().as_f32().unwrap();
+        for k in 0..7 {
+            assert!((r[k] - b[k]).abs() < 1e-5, "decode(encode(b)) = {r:?}");
+        }
+        // The angle column of the residual difference is a sine: sin(0.3 - 0.3) = 0 for the code's own angle.
+        let d = out.get("delta").unwrap().as_f32().unwrap();
+        assert!((d[6] - (0.3f32 - 0.3).sin()).abs() < 1e-7 && (d[0] - (c[0] - b[0])).abs() < 1e-6);
+    }
+}
+
 /// Runs anchor_targets on the CPU reference and, when there is an adapter, on the GPU.
 fn assign(anchors: &Tensor, gt: &Tensor) -> Vec<Vec<Tensor>> {
     let mut g = Graph::new();
@@ -241,8 +279,9 @@ fn tiny_training_lowers_the_loss_and_repeats_bit_for_bit() {
     // The checkpoint evaluates (baselines beside), deterministically.
     let w = vec![data.join("a.safetensors")];
     let dev = common::device();
-    let r1 = eval::evaluate(&w, &data, Some(1), true, dev.as_ref(), |_, _| {}).unwrap().json();
-    let r2 = eval::evaluate(&w, &data, Some(1), true, dev.as_ref(), |_, _| {}).unwrap().json();
+    let set = PairSet::open(&data).unwrap();
+    let r1 = eval::evaluate(&w, &set, Some(1), true, dev.as_ref(), |_, _| {}).unwrap().json();
+    let r2 = eval::evaluate(&w, &set, Some(1), true, dev.as_ref(), |_, _| {}).unwrap().json();
     assert_eq!(r1, r2);
     assert_eq!(r1["methods"].as_array().unwrap().len(), 3);
 }

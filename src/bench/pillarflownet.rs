@@ -30,6 +30,14 @@ fn op_cases() -> Result<Vec<Case>> {
         let y = g.input("g", DType::F32, [64, 7])?;
         Ok((vec![("a".into(), an), ("g".into(), gtc)], g.anchor_targets(x, y, 0.6, 0.45)?.2))
     }, false)?);
+    let (an, boxes) = (anchors.clone(), gt.clone());
+    v.push(single(&format!("box_encode {a}"), move |g| {
+        let x = g.input("a", DType::F32, [a, 7])?;
+        let b = g.input("b", DType::F32, [a, 7])?;
+        // Every anchor against the first box (any box row works for the cost).
+        let rows: Vec<f32> = (0..a).flat_map(|_| boxes.as_f32().expect("f32")[..7].to_vec()).collect();
+        Ok((vec![("a".into(), an), ("b".into(), Tensor::from_f32([a, 7], rows)?)], g.box_encode(x, b)?))
+    }, false)?);
     let an = anchors.clone();
     v.push(single(&format!("box_decode {a}"), move |g| {
         let x = g.input("a", DType::F32, [a, 7])?;
@@ -95,11 +103,7 @@ pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<Stage
         let built = graph::build(&cfg, Purpose::Infer)?;
         let plan = Plan::new(&built.graph)?;
         let mut exe = GpuExecutor::new(device.clone(), &plan)?;
-        for (name, t) in &built.init {
-            if exe.set_parameter(name, t).is_err() {
-                exe.set_state(name, t)?;
-            }
-        }
+        crate::train::trainer::set_values(&mut exe, &built.init)?;
         let mut inputs = network_inputs(&cfg, &pair)?;
         inputs.extend(graph::constant_inputs(&cfg, Purpose::Infer)?);
         let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();

@@ -9,6 +9,7 @@
 //! r is the best precision at any recall >= r; AP is the mean over
 //! r = 1/40, 2/40, ..., 1.
 
+use crate::ops::anchors::bev_iou7;
 use crate::ops::boxes::box_iou;
 
 pub type Box7 = [f32; 7];
@@ -30,7 +31,7 @@ pub enum IouKind {
 pub fn iou(kind: IouKind, a: &Box7, b: &Box7) -> f32 {
     match kind {
         IouKind::Full3d => box_iou(a, b),
-        IouKind::Bev => box_iou(&[a[0], a[1], a[3], a[4], a[6]], &[b[0], b[1], b[3], b[4], b[6]]),
+        IouKind::Bev => bev_iou7(a, b),
     }
 }
 

@@ -70,16 +70,20 @@ fn map_rows(a: &Tensor, b: &Tensor, f: impl Fn(&[f32], &[f32]) -> [f32; 7]) -> R
     Tensor::from_f32(a.shape().clone(), out)
 }
 
-fn row_dispatch(entry: &'static str, cx: &EncodeCtx, reads: usize, writes: usize) -> Result<Vec<Dispatch>> {
-    let a = cx.inputs[0].shape.dims()[0];
-    let mut d = Dispatch::new("anchors", entry).params(params(a, 0, (0, 0), 0.0, 0.0));
+/// One invocation per item (rows for the coding kernels, elements for the delta kernels).
+fn per_item(entry: &'static str, cx: &EncodeCtx, items: usize, reads: usize, writes: usize) -> Result<Vec<Dispatch>> {
+    let mut d = Dispatch::new("anchors", entry).params(params(items, 0, (0, 0), 0.0, 0.0));
     for i in 0..reads {
         d = d.read(Slot::In(i));
     }
     for o in 0..writes {
         d = d.write(Slot::Out(o));
     }
-    Ok(vec![d.groups(cx.grid(a, 64))])
+    Ok(vec![d.groups(cx.grid(items, 64))])
+}
+
+fn rows(cx: &EncodeCtx) -> usize {
+    cx.inputs[0].shape.dims()[0]
 }
 
 /// (anchors [A, 7], boxes [A, 7]) -> codes [A, 7]. Targets only: no gradient.
@@ -99,7 +103,7 @@ impl Op for BoxEncode {
         Ok(vec![map_rows(inputs[0], inputs[1], encode_row)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        row_dispatch("box_encode", cx, 2, 1)
+        per_item("box_encode", cx, rows(cx), 2, 1)
     }
 }
 
@@ -120,7 +124,7 @@ impl Op for BoxDecode {
         Ok(vec![map_rows(inputs[0], inputs[1], decode_row)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        row_dispatch("box_decode", cx, 2, 1)
+        per_item("box_decode", cx, rows(cx), 2, 1)
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
@@ -152,7 +156,7 @@ impl Op for BoxDecodeBackward {
         Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), out)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        row_dispatch("box_decode_backward", cx, 3, 1)
+        per_item("box_decode_backward", cx, rows(cx), 3, 1)
     }
 }
 
@@ -163,18 +167,6 @@ pub struct BoxResidualDelta;
 fn delta_ref(i: usize, p: f32, t: f32) -> f32 {
     let d = p - t;
     if i % 7 == 6 { d.sin() } else { d }
-}
-
-fn elementwise(entry: &'static str, cx: &EncodeCtx, reads: usize, writes: usize) -> Result<Vec<Dispatch>> {
-    let n = cx.inputs[0].shape.numel();
-    let mut d = Dispatch::new("anchors", entry).params(params(n, 0, (0, 0), 0.0, 0.0));
-    for i in 0..reads {
-        d = d.read(Slot::In(i));
-    }
-    for o in 0..writes {
-        d = d.write(Slot::Out(o));
-    }
-    Ok(vec![d.groups(cx.grid(n, 64))])
 }
 
 impl Op for BoxResidualDelta {
@@ -192,7 +184,7 @@ impl Op for BoxResidualDelta {
         Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), out)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        elementwise("residual_delta", cx, 2, 1)
+        per_item("residual_delta", cx, cx.inputs[0].shape.numel(), 2, 1)
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
@@ -222,7 +214,7 @@ impl Op for BoxResidualDeltaBackward {
         Ok(vec![Tensor::from_f32(s.clone(), dp)?, Tensor::from_f32(s, dt)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        elementwise("residual_delta_backward", cx, 3, 2)
+        per_item("residual_delta_backward", cx, cx.inputs[0].shape.numel(), 3, 2)
     }
 }
 

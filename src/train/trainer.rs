@@ -122,6 +122,19 @@ pub fn inference_checkpoint(ck: &Checkpoint) -> Checkpoint {
     out
 }
 
+/// Sets named initial values (a model's `init` list) as parameters or state
+/// values, by what the executor says each name is.
+pub fn set_values<E: Executor>(exe: &mut E, values: &[(String, Tensor)]) -> Result<()> {
+    let kinds = exe.persistent_values();
+    for (name, t) in values {
+        match kinds.iter().find(|(n, _, _)| n == name).map(|(_, _, k)| *k) {
+            Some(ValueKind::Parameter) => exe.set_parameter(name, t)?,
+            _ => exe.set_state(name, t)?,
+        }
+    }
+    Ok(())
+}
+
 fn is_state_name<E: Executor>(exe: &E, name: &str) -> bool {
     exe.persistent_values().iter().any(|(n, _, k)| n == name && *k == ValueKind::State)
 }

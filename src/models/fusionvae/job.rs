@@ -9,7 +9,7 @@ use crate::data::fusion::{FusionSource, MAX_VIEWS, Task, views_of_batch};
 use crate::data::mnist::{PIXELS, SIDE, Split};
 use crate::graph::Executor;
 use crate::tensor::Tensor;
-use crate::train::trainer::{DataSource, EpochReport, checkpoint_of, inference_checkpoint};
+use crate::train::trainer::{DataSource, EpochReport, checkpoint_of, inference_checkpoint, set_values};
 pub use crate::train::trainer::load_for_inference;
 use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
 use crate::{Error, Result};
@@ -139,13 +139,7 @@ impl TrainJob {
             }
             None => {
                 // The scoring graph declares every parameter (both encoders) and BN statistic.
-                let built = graph::build(&self.cfg, Mode::Score, 1)?;
-                for (name, t) in built.init {
-                    match trainer.exe.set_parameter(&name, &t) {
-                        Ok(()) => {}
-                        Err(_) => trainer.exe.set_state(&name, &t)?,
-                    }
-                }
+                set_values(trainer.exe, &graph::build(&self.cfg, Mode::Score, 1)?.init)?;
             }
         }
         let steps = self.cfg.steps;

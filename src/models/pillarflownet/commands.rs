@@ -108,10 +108,10 @@ pub struct EvalArgs {
 }
 
 pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
-    let set_len = super::frames::PairSet::open(&args.data)?.pairs.len();
-    let n = args.max_pairs.unwrap_or(set_len).min(set_len);
+    let set = super::frames::PairSet::open(&args.data)?;
+    let n = args.max_pairs.unwrap_or(set.pairs.len()).min(set.pairs.len());
     let b = bar(n, "pairs");
-    let report = eval::evaluate(&args.weights, &args.data, args.max_pairs, !args.no_baselines, device.as_ref(), |d, _| b.set_position(d as u64))?;
+    let report = eval::evaluate(&args.weights, &set, args.max_pairs, !args.no_baselines, device.as_ref(), |d, _| b.set_position(d as u64))?;
     b.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report.json()).map_err(|e| Error::Invalid(e.to_string()))?);
@@ -125,13 +125,7 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         }
     }
     if let Some(path) = &args.picture {
-        let w = args.weights.first().ok_or_else(|| Error::Invalid("--picture needs a --weights".into()))?;
-        let mut det = Detector::load(w, device.as_ref())?;
-        let set = super::frames::PairSet::open(&args.data)?;
-        let mut pair = set.load(0)?;
-        pair.crop();
-        pair.limit(det.cfg.max_points);
-        let p = det.predict(&pair)?;
+        let (pair, p) = report.first.as_ref().ok_or_else(|| Error::Invalid("--picture needs a --weights".into()))?;
         let boxes: Vec<Box7> = p.detections.iter().map(|d| d.bbox).collect();
         let (truth, _) = pair.vehicles();
         picture::write(path, &pair.points0, &p.flow, &boxes, Some((&pair.flow, &truth)))?;

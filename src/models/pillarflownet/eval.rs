@@ -2,15 +2,15 @@
 //! outlier rates) and 3.4 (AP) on a KITTI tracking directory, for one or
 //! more checkpoints beside the zero-flow and ICP baselines.
 
-use super::detect::Detector;
-use super::frames::PairSet;
+use super::detect::{Detector, Prediction};
+use super::frames::{FramePair, PairSet};
 use super::icp::Icp;
 use super::Config;
 use crate::metrics::detection::{FrameBoxes, IouKind, average_precision};
 use crate::metrics::scene_flow::FlowMetrics;
 use crate::{Device, Result};
 use serde_json::{Value, json};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 /// One method's results: flow metrics (None: it does not estimate flow) and detection frames.
@@ -30,12 +30,13 @@ pub struct Report {
     pub dynamic_points: u64,
     pub vehicles: usize,
     pub methods: Vec<MethodResult>,
+    /// The first pair and the first checkpoint's prediction of it (for `--picture`).
+    pub first: Option<(FramePair, Prediction)>,
 }
 
 /// Evaluates the checkpoints (and the baselines when `baselines`) on every
-/// pair of `data` (the first `max_pairs` when given); `progress(done, total)`.
-pub fn evaluate(weights: &[PathBuf], data: &Path, max_pairs: Option<usize>, baselines: bool, device: Option<&Arc<Device>>, mut progress: impl FnMut(usize, usize)) -> Result<Report> {
-    let set = PairSet::open(data)?;
+/// pair of `set` (the first `max_pairs` when given); `progress(done, total)`.
+pub fn evaluate(weights: &[PathBuf], set: &PairSet, max_pairs: Option<usize>, baselines: bool, device: Option<&Arc<Device>>, mut progress: impl FnMut(usize, usize)) -> Result<Report> {
     let pairs = max_pairs.unwrap_or(usize::MAX).min(set.pairs.len());
     let mut detectors: Vec<(String, Detector)> = Vec::new();
     for w in weights {
@@ -61,6 +62,7 @@ pub fn evaluate(weights: &[PathBuf], data: &Path, max_pairs: Option<usize>, base
         });
     }
     let (mut points, mut dynamic_points, mut vehicles) = (0u64, 0u64, 0usize);
+    let mut first = None;
     for i in 0..pairs {
         let mut pair = set.load(i)?;
         pair.crop();
@@ -90,6 +92,9 @@ pub fn evaluate(weights: &[PathBuf], data: &Path, max_pairs: Option<usize>, base
             if let Some(frames) = r.detection.as_mut() {
                 frames.push(FrameBoxes { detections: p.detections.iter().map(|d| (d.bbox, d.score)).collect(), truth: truth.clone(), ignored: ignored.clone() });
             }
+            if first.is_none() {
+                first = Some((pair.clone(), p));
+            }
             m += 1;
         }
         progress(i + 1, pairs);
@@ -97,7 +102,7 @@ pub fn evaluate(weights: &[PathBuf], data: &Path, max_pairs: Option<usize>, base
     for r in &mut methods {
         r.ms_per_pair /= pairs.max(1) as f64;
     }
-    Ok(Report { data: data.to_path_buf(), pairs, points, dynamic_points, vehicles, methods })
+    Ok(Report { data: set.dir.root.clone(), pairs, points, dynamic_points, vehicles, methods, first })
 }
 
 fn cm(v: f64) -> String {

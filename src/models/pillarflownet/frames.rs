@@ -93,6 +93,11 @@ impl FramePair {
     }
 }
 
+/// The first frame's objects with their boxes in the second frame (same track id).
+fn objects_of(b0: &[(i64, String, Box7)], b1: &[(i64, String, Box7)]) -> Vec<Object> {
+    b0.iter().map(|(id, kind, b)| Object { track: *id, kind: kind.clone(), box0: *b, box1: b1.iter().find(|(j, _, _)| j == id).map(|(_, _, x)| *x) }).collect()
+}
+
 /// Keeps v[i] where keep[i] (rows past the mask are dropped).
 pub fn retain_mask<T>(v: &mut Vec<T>, keep: &[bool]) {
     let mut k = keep.iter();
@@ -125,11 +130,7 @@ impl PairSet {
         let points1 = seq.sweep(f + 1)?;
         let (b0, b1) = (seq.boxes(f), seq.boxes(f + 1));
         let (flow, dynamic) = scene_flow(&points0, &b0, &b1, &seq.poses[f], &seq.poses[f + 1]);
-        let objects = b0
-            .iter()
-            .map(|(id, kind, b)| Object { track: *id, kind: kind.clone(), box0: *b, box1: b1.iter().find(|(j, _, _)| j == id).map(|(_, _, x)| *x) })
-            .collect();
-        Ok(FramePair { name: format!("{}/{:06}", seq.name, f), points0, points1, flow, dynamic, objects })
+        Ok(FramePair { name: format!("{}/{:06}", seq.name, f), points0, points1, flow, dynamic, objects: objects_of(&b0, &b1) })
     }
 }
 
@@ -150,8 +151,7 @@ impl FramePair {
         let points0 = lidar_sim::sweep(&scene, f, seed, sequence);
         let points1 = lidar_sim::sweep(&scene, f + 1, seed, sequence);
         let (flow, dynamic) = scene_flow(&points0, &b0, &b1, &scene.ego_pose(f), &scene.ego_pose(f + 1));
-        let objects = b0.iter().map(|(id, kind, b)| Object { track: *id, kind: kind.clone(), box0: *b, box1: b1.iter().find(|(j, _, _)| j == id).map(|(_, _, x)| *x) }).collect();
-        FramePair { name: format!("simulated {sequence}/{f}"), points0, points1, flow, dynamic, objects }
+        FramePair { name: format!("simulated {sequence}/{f}"), points0, points1, flow, dynamic, objects: objects_of(&b0, &b1) }
     }
 }
 

@@ -9,7 +9,7 @@ use super::Config;
 use crate::graph::Executor;
 use crate::rng::RngStream;
 use crate::tensor::Tensor;
-use crate::train::trainer::{DataSource, EpochReport, checkpoint_of};
+use crate::train::trainer::{DataSource, EpochReport, checkpoint_of, set_values};
 use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
 use crate::{Error, Result};
 use std::path::PathBuf;
@@ -26,6 +26,8 @@ pub struct PairStream {
     pub augment: bool,
     /// Use only the first this many pairs of each epoch's order (quick runs, tests).
     pub limit: Option<usize>,
+    /// The anchors: the same every step.
+    pub constants: Vec<(String, Tensor)>,
 }
 
 impl PairStream {
@@ -54,7 +56,7 @@ impl DataSource for PairStream {
         pair.crop();
         pair.limit(self.cfg.max_points);
         let mut inputs = training_inputs(&self.cfg, &pair)?;
-        inputs.extend(graph::constant_inputs(&self.cfg, Purpose::Train)?);
+        inputs.extend(self.constants.iter().cloned());
         Ok(inputs)
     }
 }
@@ -83,7 +85,8 @@ impl TrainJob {
     pub fn stream(&self) -> Result<PairStream> {
         let set = PairSet::open(&self.data)?;
         let db = if self.augment { augment::database(&set, DATABASE_STRIDE, DATABASE_MAX)? } else { Vec::new() };
-        Ok(PairStream { set, cfg: self.cfg.clone(), db, augment: self.augment, limit: self.limit })
+        let constants = graph::constant_inputs(&self.cfg, Purpose::Train)?;
+        Ok(PairStream { set, cfg: self.cfg.clone(), db, augment: self.augment, limit: self.limit, constants })
     }
 
     /// Trains on `exe` (a plan of `graph::build(cfg, Purpose::Train)`),
@@ -122,14 +125,7 @@ impl TrainJob {
                 trainer.resume(&ck)?;
                 say(&format!("resumed from {} after step {}", path.display(), trainer.state.step));
             }
-            None => {
-                for (name, t) in graph::build(&self.cfg, Purpose::Train)?.init {
-                    match trainer.exe.set_parameter(&name, &t) {
-                        Ok(()) => {}
-                        Err(_) => trainer.exe.set_state(&name, &t)?,
-                    }
-                }
-            }
+            None => set_values(trainer.exe, &graph::build(&self.cfg, Purpose::Train)?.init)?,
         }
         let epochs = self.epochs;
         let reports = trainer.run(&stream, |_, _| Ok(Vec::new()), |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)))?;

@@ -2,6 +2,7 @@
 // The op is a pipeline constant (OP), so each op compiles to its own
 // branch-free pipeline. Codes match UnaryOp / BinaryOp in src/ops/elementwise.rs.
 //!include common
+//!include elementwise_math
 
 struct Params {
     n: u32,        // output elements
@@ -43,65 +44,18 @@ const WG: u32 = 256u;
 
 // ---- unary -------------------------------------------------------------
 
-// log(1 + t) accurate for small t (Goldberg's trick), t >= 0.
-fn log1p_pos(t: f32) -> f32 {
-    let u = 1.0 + t;
-    if (u == 1.0) {
-        return t;
-    }
-    return log(u) * (t / (u - 1.0));
-}
-
-// x^e with NumPy's signs: negative bases work for integral exponents.
-fn pow_signed(x: f32, e: f32) -> f32 {
-    if (e == 0.0) { return 1.0; }
-    if (is_nan(x)) { return x; } // llvmpipe's pow(NaN, e) is 0
-    if (x == 0.0) {
-        return select(bitcast<f32>(0x7f800000u), 0.0, e > 0.0);
-    }
-    let a = pow(abs(x), e);
-    if (x > 0.0) { return a; }
-    if (floor(e) != e) { return bitcast<f32>(0x7fc00000u); }
-    let odd = abs(e - 2.0 * floor(e / 2.0)) == 1.0;
-    return select(a, -a, odd);
-}
-
-fn sigmoid(x: f32) -> f32 {
-    if (x >= 0.0) {
-        return 1.0 / (1.0 + exp(-x));
-    }
-    let e = exp(x);
-    return e / (1.0 + e);
-}
-
-// tanh without overflow: an odd polynomial near 0 (where 1 - e^-2|x| cancels),
-// (1 - t) / (1 + t) with t = e^-2|x| elsewhere.
-fn tanh_stable(x: f32) -> f32 {
-    let a = abs(x);
-    if (a < 0.125) {
-        let x2 = x * x;
-        return x * (1.0 + x2 * (-0.33333333 + x2 * (0.13333333 + x2 * -0.053968254)));
-    }
-    let t = exp(-2.0 * a);
-    let r = (1.0 - t) / (1.0 + t);
-    return select(r, -r, x < 0.0);
-}
-
 fn unary_f32(x: f32) -> f32 {
     switch OP {
-        case 0u: { return -x; }
-        case 1u: { return exp(x); }
-        case 2u: { return log(x); }
-        case 3u: { return sqrt(x); }
-        case 4u: { return abs(x); }
-        case 5u: { return select(x, 0.0, x < 0.0); }            // relu; NaN stays NaN
+        case 0u: { return ew_neg(x); }
+        case 1u: { return ew_exp(x); }
+        case 2u: { return ew_log(x); }
+        case 3u: { return ew_sqrt(x); }
+        case 4u: { return ew_abs(x); }
+        case 5u: { return ew_relu(x); }
         case 6u: { return sigmoid(x); }
         case 7u: { return tanh_stable(x); }
-        case 8u: { return x * sigmoid(x); }                      // silu / swish
-        case 9u: {                                               // softplus
-            if (is_nan(x)) { return x; }
-            return max(x, 0.0) + log1p_pos(exp(-abs(x)));
-        }
+        case 8u: { return ew_silu(x); }
+        case 9u: { return ew_softplus(x); }
         case 10u: { return pow_signed(x, p.alpha); }
         default: { return x; }
     }
@@ -175,20 +129,17 @@ fn binary_f16_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
 
 fn unary_grad(x: f32, y: f32, g: f32) -> f32 {
     switch OP {
-        case 0u: { return -g; }
-        case 1u: { return g * y; }
-        case 2u: { return g / x; }
-        case 3u: { return g / (2.0 * y); }
-        case 4u: { return g * sign(x); }
-        case 5u: { return select(0.0, g, x > 0.0); }
-        case 6u: { return g * y * (1.0 - y); }
-        case 7u: { return g * (1.0 - y * y); }
-        case 8u: {
-            let s = sigmoid(x);
-            return g * (s * (1.0 + x * (1.0 - s)));
-        }
-        case 9u: { return g * sigmoid(x); }
-        case 10u: { return g * p.alpha * pow_signed(x, p.alpha - 1.0); }
+        case 0u: { return ew_grad_neg(x, y, g); }
+        case 1u: { return ew_grad_exp(x, y, g); }
+        case 2u: { return ew_grad_log(x, y, g); }
+        case 3u: { return ew_grad_sqrt(x, y, g); }
+        case 4u: { return ew_grad_abs(x, y, g); }
+        case 5u: { return ew_grad_relu(x, y, g); }
+        case 6u: { return ew_grad_sigmoid(x, y, g); }
+        case 7u: { return ew_grad_tanh(x, y, g); }
+        case 8u: { return ew_grad_silu(x, y, g); }
+        case 9u: { return ew_grad_softplus(x, y, g); }
+        case 10u: { return ew_grad_pow(x, y, g, p.alpha); }
         default: { return g; }
     }
 }
@@ -241,21 +192,14 @@ fn broadcast_offsets(i: u32) -> vec2<u32> {
     return vec2<u32>(oa, ob);
 }
 
-// max/min propagate NaN (as torch.maximum does) and pick a on ties (so +-0 is deterministic).
 fn binary_f32(a: f32, b: f32) -> f32 {
     switch OP {
-        case 0u: { return a + b; }
-        case 1u: { return a - b; }
-        case 2u: { return a * b; }
-        case 3u: { return a / b; }
-        case 4u: {
-            if (is_nan(a) | is_nan(b)) { return a + b; }
-            return select(a, b, b > a);
-        }
-        case 5u: {
-            if (is_nan(a) | is_nan(b)) { return a + b; }
-            return select(a, b, b < a);
-        }
+        case 0u: { return ew_add(a, b); }
+        case 1u: { return ew_sub(a, b); }
+        case 2u: { return ew_mul(a, b); }
+        case 3u: { return ew_div(a, b); }
+        case 4u: { return ew_max(a, b); }
+        case 5u: { return ew_min(a, b); }
         default: { return a; }
     }
 }

@@ -39,15 +39,23 @@ impl DeviceOptions {
 /// and which storage bindings are written.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 struct PipelineKey {
-    shader: &'static str,
+    module: ModuleKey,
     entry: &'static str,
     constants: Vec<(&'static str, u64)>,
     writes: Vec<bool>,
 }
 
+/// A shader module: a file of shaders/ by stem, or WGSL generated at run
+/// time (fused kernels), keyed by its text.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+enum ModuleKey {
+    File(&'static str),
+    Generated(Arc<str>),
+}
+
 #[derive(Default)]
 struct Caches {
-    modules: HashMap<&'static str, Arc<wgpu::ShaderModule>>,
+    modules: HashMap<ModuleKey, Arc<wgpu::ShaderModule>>,
     layouts: HashMap<Vec<bool>, (Arc<wgpu::BindGroupLayout>, Arc<wgpu::PipelineLayout>)>,
     pipelines: HashMap<PipelineKey, Arc<wgpu::ComputePipeline>>,
 }
@@ -239,19 +247,22 @@ impl Device {
         self.check_alive()
     }
 
-    fn module(&self, caches: &mut Caches, shader: &'static str) -> Result<Arc<wgpu::ShaderModule>> {
-        if let Some(m) = caches.modules.get(shader) {
+    fn module(&self, caches: &mut Caches, key: &ModuleKey, shader: &'static str) -> Result<Arc<wgpu::ShaderModule>> {
+        if let Some(m) = caches.modules.get(key) {
             return Ok(m.clone());
         }
-        let src = shaders::source(shader)?;
-        let m = self.scoped(&format!("shaders/{shader}.wgsl"), || {
+        let (src, what) = match key {
+            ModuleKey::File(stem) => (shaders::source(stem)?, format!("shaders/{stem}.wgsl")),
+            ModuleKey::Generated(text) => (text.to_string(), format!("generated {shader} kernel")),
+        };
+        let m = self.scoped(&what, || {
             self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(shader),
                 source: wgpu::ShaderSource::Wgsl(src.into()),
             })
         })?;
         let m = Arc::new(m);
-        caches.modules.insert(shader, m.clone());
+        caches.modules.insert(key.clone(), m.clone());
         Ok(m)
     }
 
@@ -294,16 +305,23 @@ impl Device {
 
     /// The pipeline for an entry point with given constants and binding
     /// access, compiled once per device, and its bind group layout.
+    /// `generated`: the module's WGSL when it is generated at run time
+    /// (`shader` then only names its family in messages).
     pub fn pipeline(
         &self,
         shader: &'static str,
+        generated: Option<&Arc<str>>,
         entry: &'static str,
         constants: &[(&'static str, f64)],
         writes: &[bool],
     ) -> Result<(Arc<wgpu::ComputePipeline>, Arc<wgpu::BindGroupLayout>)> {
         let mut caches = self.caches.lock().map_err(|_| Error::Device("pipeline cache poisoned".into()))?;
+        let module_key = match generated {
+            Some(text) => ModuleKey::Generated(text.clone()),
+            None => ModuleKey::File(shader),
+        };
         let key = PipelineKey {
-            shader,
+            module: module_key.clone(),
             entry,
             constants: constants.iter().map(|(n, v)| (*n, v.to_bits())).collect(),
             writes: writes.to_vec(),
@@ -312,7 +330,7 @@ impl Device {
         if let Some(p) = caches.pipelines.get(&key) {
             return Ok((p.clone(), bgl));
         }
-        let module = self.module(&mut caches, shader)?;
+        let module = self.module(&mut caches, &module_key, shader)?;
         let p = self.scoped(&format!("pipeline {shader}::{entry}"), || {
             self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(entry),

@@ -23,7 +23,7 @@ pub mod train;
 pub mod viz;
 
 pub use device::Device;
-pub use graph::{CpuExecutor, Graph, GpuExecutor, Outputs, Plan, ValueId};
+pub use graph::{CpuExecutor, Graph, GpuExecutor, Outputs, Plan, PlanOptions, ValueId};
 pub use tensor::{DType, Data, Shape, Tensor, TensorInfo};
 
 // The README's code blocks run as doctests, so the embedding example there cannot rot.

@@ -6,7 +6,7 @@ mod common;
 use percept::graph::gpu::DebugOptions;
 use percept::graph::memory::{Lifetime, MemoryPlan};
 use percept::ops::testdata::normal;
-use percept::{CpuExecutor, DType, Error, Graph, GpuExecutor, Plan, Tensor};
+use percept::{CpuExecutor, DType, Error, Graph, GpuExecutor, Plan, PlanOptions, Tensor};
 
 #[test]
 fn bad_shapes_are_refused_when_the_node_is_added() {
@@ -68,7 +68,8 @@ fn chain(n: usize) -> (Graph, Tensor) {
 #[test]
 fn a_long_chain_runs_in_a_few_buffers_and_stays_correct() {
     let (g, x) = chain(12);
-    let plan = Plan::new(&g).unwrap();
+    // Unfused, so that every node has its own output to place (tests/fusion.rs covers the fused plan).
+    let plan = Plan::with_options(&g, PlanOptions::NONE).unwrap();
     let (planned, unshared) = plan.memory_report();
     // 11 intermediates (the last is an output): two buffers suffice.
     assert_eq!(unshared, 11 * 64 * 33 * 4);
@@ -175,7 +176,7 @@ fn inputs_and_parameters_are_checked_at_run_time() {
 fn debug_mode_runs_node_by_node_checks_and_dumps() {
     let Some(dev) = common::device() else { return };
     let (g, x) = chain(6);
-    let plan = Plan::new(&g).unwrap();
+    let plan = Plan::with_options(&g, PlanOptions::NONE).unwrap();
     let mut exe = GpuExecutor::new(dev, &plan).unwrap();
     let dir = std::env::temp_dir().join(format!("percept-dump-{}", std::process::id()));
     let opts = DebugOptions { dump_dir: Some(dir.clone()), check_cpu: true };

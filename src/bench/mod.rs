@@ -67,7 +67,7 @@ struct Probe<'a> {
 impl<'a> Probe<'a> {
     fn new(device: &'a Device, entry: &'static str, params: [u32; 4], buffers: &[(u64, bool)], groups: [u32; 3]) -> Result<Probe<'a>> {
         let writes: Vec<bool> = buffers.iter().map(|b| b.1).collect();
-        let (pipeline, bgl) = device.pipeline("bench", entry, &[], &writes)?;
+        let (pipeline, bgl) = device.pipeline("bench", None, entry, &[], &writes)?;
         let mut words = [0u8; PARAMS_BYTES];
         words[..16].copy_from_slice(bytemuck::cast_slice(&params));
         let uniform = device.device.create_buffer(&wgpu::BufferDescriptor {

@@ -117,7 +117,7 @@ pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<Stage
         let times = exe.profile()?;
         let mut stages: Vec<(&'static str, f64)> = graph::STAGES.iter().map(|s| (*s, 0.0)).collect();
         for t in &times {
-            let node = plan.schedule()[t.step].0;
+            let node = plan.origin(plan.gpu_schedule()[t.step]).0;
             let stage = graph::stage_of(&built.stages, node, t.op);
             if let Some(e) = stages.iter_mut().find(|(s, _)| *s == stage) {
                 e.1 += t.seconds;

@@ -3,7 +3,7 @@
 //! once at construction. `run` writes the inputs, encodes every dispatch into
 //! one command encoder, submits once and reads back only the outputs.
 
-use super::plan::{Placement, Plan};
+use super::plan::{Buffer, Placement, Plan};
 use super::{NodeId, Outputs, ValueId, ValueKind};
 use crate::device::Device;
 use crate::ops::kernel::{PARAMS_BYTES, Slot};
@@ -30,6 +30,8 @@ pub struct DispatchTime {
     pub entry: &'static str,
     pub workgroups: [u32; 3],
     pub seconds: f64,
+    /// The node's input shapes, e.g. "f32[16, 8, 32, 32], f32[8, 8, 3, 3]".
+    pub shapes: String,
 }
 
 struct Step {
@@ -77,7 +79,7 @@ impl GpuExecutor {
     /// clear error anything the adapter's limits do not allow.
     pub fn new(device: Arc<Device>, plan: &Plan) -> Result<GpuExecutor> {
         let plan = plan.clone();
-        let g = plan.graph();
+        let g = plan.gpu_graph();
         let limits = &device.limits;
         let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
         let make = |bytes: u64, what: &str| -> Result<wgpu::Buffer> {
@@ -101,7 +103,7 @@ impl GpuExecutor {
         // Build every dispatch, check it against the limits, lay out its uniforms.
         let caps = device.caps();
         let mut all: Vec<(usize, Dispatch)> = Vec::new();
-        for (step, &nid) in plan.schedule().iter().enumerate() {
+        for (step, &nid) in plan.gpu_schedule().iter().enumerate() {
             let node = g.node(nid);
             let ins: Vec<TensorInfo> = node.inputs.iter().map(|&v| g.info(v).clone()).collect();
             let outs: Vec<TensorInfo> = node.outputs.iter().map(|&v| g.info(v).clone()).collect();
@@ -121,7 +123,9 @@ impl GpuExecutor {
             .collect::<Result<Vec<_>>>()?;
         let mut dedicated = HashMap::new();
         for v in 0..g.values().len() {
-            if let Some(Placement::Dedicated(id)) = plan.placement(ValueId(v)) {
+            if let Some(Placement { buffer: Buffer::Dedicated(id), .. }) = plan.placement(ValueId(v))
+                && !dedicated.contains_key(&id)
+            {
                 dedicated.insert(id, make(g.info(id).gpu_bytes(), &format!("value {}", g.label(id)))?);
             }
         }
@@ -142,11 +146,11 @@ impl GpuExecutor {
         })?;
         device.queue.write_buffer(&uniforms, 0, &uniform_bytes);
 
-        let mut steps: Vec<Step> = plan.schedule().iter().map(|&n| Step { node: n, dispatches: Vec::new() }).collect();
+        let mut steps: Vec<Step> = plan.gpu_schedule().iter().map(|&n| Step { node: n, dispatches: Vec::new() }).collect();
         for (i, (step, d)) in all.into_iter().enumerate() {
-            let nid = plan.schedule()[step];
+            let nid = plan.gpu_schedule()[step];
             let writes: Vec<bool> = d.bindings.iter().map(|b| b.write).collect();
-            let (pipeline, bgl) = device.pipeline(d.shader, d.entry, &d.constants, &writes)?;
+            let (pipeline, bgl) = device.pipeline(d.shader, d.generated.as_ref(), d.entry, &d.constants, &writes)?;
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
                 resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
@@ -155,17 +159,17 @@ impl GpuExecutor {
                     size: wgpu::BufferSize::new(PARAMS_BYTES as u64),
                 }),
             }];
-            let bufs: Vec<(&wgpu::Buffer, u64)> = d
+            let bufs: Vec<(&wgpu::Buffer, u64, u64)> = d
                 .bindings
                 .iter()
                 .map(|b| resolve(&plan, &shared, &dedicated, step, b.slot))
                 .collect::<Result<_>>()?;
-            for (k, (buf, bytes)) in bufs.iter().enumerate() {
+            for (k, (buf, offset, bytes)) in bufs.iter().enumerate() {
                 entries.push(wgpu::BindGroupEntry {
                     binding: 1 + k as u32,
                     resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                         buffer: buf,
-                        offset: 0,
+                        offset: *offset,
                         size: wgpu::BufferSize::new(*bytes),
                     }),
                 });
@@ -221,7 +225,7 @@ impl GpuExecutor {
     }
 
     fn named(&self, name: &str, kinds: &[ValueKind]) -> Result<ValueId> {
-        let g = self.plan.graph();
+        let g = self.plan.gpu_graph();
         match g.find(name) {
             Some(v) if kinds.contains(&g.value(v).kind) => Ok(v),
             Some(v) => Err(Error::Invalid(format!("'{name}' is a {:?}, not a {:?}", g.value(v).kind, kinds[0]))),
@@ -230,7 +234,7 @@ impl GpuExecutor {
     }
 
     fn write(&self, v: ValueId, t: &Tensor) -> Result<()> {
-        let g = self.plan.graph();
+        let g = self.plan.gpu_graph();
         let info = g.info(v);
         if t.info() != *info {
             return Err(Error::Shape(format!("'{}' is {info}, got a {} tensor", g.label(v), t.info())));
@@ -256,12 +260,12 @@ impl GpuExecutor {
     /// Reads back a parameter or state buffer.
     pub fn read_value(&self, name: &str) -> Result<Tensor> {
         let v = self.named(name, &[ValueKind::Parameter, ValueKind::State, ValueKind::Input])?;
-        self.read_buffers(&[(&self.dedicated[&v], self.plan.graph().info(v).clone())])
+        self.read_buffers(&[(&self.dedicated[&v], 0, self.plan.gpu_graph().info(v).clone())])
             .map(|mut v| v.remove(0))
     }
 
     fn write_inputs(&self, inputs: &[(&str, &Tensor)]) -> Result<()> {
-        let g = self.plan.graph();
+        let g = self.plan.gpu_graph();
         let mut given = HashSet::new();
         for (name, t) in inputs {
             let v = self.named(name, &[ValueKind::Input])?;
@@ -288,12 +292,14 @@ impl GpuExecutor {
         }
     }
 
-    fn buffer_of(&self, v: ValueId, step: usize) -> Result<(&wgpu::Buffer, u64)> {
-        let _ = step;
+    /// The buffer, byte offset and byte size of a value.
+    fn buffer_of(&self, v: ValueId) -> Result<(&wgpu::Buffer, u64, u64)> {
+        let g = self.plan.gpu_graph();
+        let bytes = g.info(v).gpu_bytes();
         match self.plan.placement(v) {
-            Some(Placement::Dedicated(id)) => Ok((&self.dedicated[&id], self.plan.graph().info(v).gpu_bytes())),
-            Some(Placement::Shared(s)) => Ok((&self.shared[s], self.plan.graph().info(v).gpu_bytes())),
-            None => Err(Error::Invalid(format!("value {} has no buffer", self.plan.graph().label(v)))),
+            Some(Placement { buffer: Buffer::Dedicated(id), offset }) => Ok((&self.dedicated[&id], offset, bytes)),
+            Some(Placement { buffer: Buffer::Shared(s), offset }) => Ok((&self.shared[s], offset, bytes)),
+            None => Err(Error::Invalid(format!("value {} has no buffer", g.label(v)))),
         }
     }
 
@@ -302,7 +308,7 @@ impl GpuExecutor {
     pub fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs> {
         self.device.check_alive()?;
         self.write_inputs(inputs)?;
-        let g = self.plan.graph();
+        let g = self.plan.gpu_graph();
         let mut enc = self.device.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("run") });
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
@@ -311,8 +317,8 @@ impl GpuExecutor {
             }
         }
         for ((_, v), staging) in g.outputs().iter().zip(&self.staging) {
-            let (buf, bytes) = self.buffer_of(*v, usize::MAX)?;
-            enc.copy_buffer_to_buffer(buf, 0, staging, 0, bytes);
+            let (buf, offset, bytes) = self.buffer_of(*v)?;
+            enc.copy_buffer_to_buffer(buf, offset, staging, 0, bytes);
         }
         self.device.scoped("submitting a run", || self.device.queue.submit([enc.finish()]))?;
         let infos: Vec<(&wgpu::Buffer, TensorInfo)> =
@@ -340,17 +346,17 @@ impl GpuExecutor {
     }
 
     /// Copies storage buffers to fresh read-back buffers and decodes them.
-    fn read_buffers(&self, bufs: &[(&wgpu::Buffer, TensorInfo)]) -> Result<Vec<Tensor>> {
+    fn read_buffers(&self, bufs: &[(&wgpu::Buffer, u64, TensorInfo)]) -> Result<Vec<Tensor>> {
         let mut enc = self.device.device.create_command_encoder(&Default::default());
         let mut stagings = Vec::new();
-        for (b, info) in bufs {
+        for (b, offset, info) in bufs {
             let s = self.device.device.create_buffer(&wgpu::BufferDescriptor {
                 label: None,
                 size: info.gpu_bytes(),
                 usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
-            enc.copy_buffer_to_buffer(b, 0, &s, 0, info.gpu_bytes());
+            enc.copy_buffer_to_buffer(b, *offset, &s, 0, info.gpu_bytes());
             stagings.push((s, info.clone()));
         }
         self.device.queue.submit([enc.finish()]);
@@ -368,7 +374,7 @@ impl GpuExecutor {
         if let Some(dir) = &opts.dump_dir {
             std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
         }
-        let g = self.plan.graph();
+        let g = self.plan.gpu_graph();
         let mut reports = Vec::new();
         for (step_i, step) in self.steps.iter().enumerate() {
             let node = g.node(step.node);
@@ -382,9 +388,9 @@ impl GpuExecutor {
             self.device.wait()?;
             let seconds = t0.elapsed().as_secs_f64();
             let read = |vs: &[ValueId]| -> Result<Vec<Tensor>> {
-                let bufs: Vec<(&wgpu::Buffer, TensorInfo)> = vs
+                let bufs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = vs
                     .iter()
-                    .map(|&v| self.buffer_of(v, step_i).map(|(b, _)| (b, g.info(v).clone())))
+                    .map(|&v| self.buffer_of(v).map(|(b, offset, _)| (b, offset, g.info(v).clone())))
                     .collect::<Result<_>>()?;
                 self.read_buffers(&bufs)
             };
@@ -414,10 +420,10 @@ impl GpuExecutor {
             }
             reports.push(NodeReport { step: step_i, op: node.op.name(), outputs: names, max_abs_err, seconds });
         }
-        let outs: Vec<(&wgpu::Buffer, TensorInfo)> = g
+        let outs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = g
             .outputs()
             .iter()
-            .map(|(_, v)| self.buffer_of(*v, usize::MAX).map(|(b, _)| (b, g.info(*v).clone())))
+            .map(|(_, v)| self.buffer_of(*v).map(|(b, offset, _)| (b, offset, g.info(*v).clone())))
             .collect::<Result<_>>()?;
         let tensors = self.read_buffers(&outs)?;
         Ok((Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()), reports))
@@ -470,11 +476,12 @@ impl GpuExecutor {
                 bytemuck::pod_collect_to_vec(&view)
             };
             let period = self.device.queue.get_timestamp_period() as f64 * 1e-9;
-            let g = self.plan.graph();
+            let g = self.plan.gpu_graph();
             for (k, (step, d)) in chunk.iter().enumerate() {
                 let dt = ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period;
-                let op = g.node(self.steps[*step].node).op.name();
-                times.push(DispatchTime { step: *step, op, entry: d.entry, workgroups: d.workgroups, seconds: dt });
+                let node = g.node(self.steps[*step].node);
+                let shapes = node.inputs.iter().map(|&v| g.info(v).to_string()).collect::<Vec<_>>().join(", ");
+                times.push(DispatchTime { step: *step, op: node.op.name(), entry: d.entry, workgroups: d.workgroups, seconds: dt, shapes });
             }
         }
         Ok(times)
@@ -497,40 +504,41 @@ impl GpuExecutor {
     }
 }
 
-/// The buffer and binding size behind a dispatch binding.
+/// The buffer, byte offset and binding size behind a dispatch binding.
 fn resolve<'a>(
     plan: &Plan,
     shared: &'a [wgpu::Buffer],
     dedicated: &'a HashMap<ValueId, wgpu::Buffer>,
     step: usize,
     slot: Slot,
-) -> Result<(&'a wgpu::Buffer, u64)> {
-    let g = plan.graph();
-    let node = g.node(plan.schedule()[step]);
-    let value = |v: ValueId| -> Result<(&'a wgpu::Buffer, u64)> {
+) -> Result<(&'a wgpu::Buffer, u64, u64)> {
+    let g = plan.gpu_graph();
+    let node = g.node(plan.gpu_schedule()[step]);
+    let value = |v: ValueId| -> Result<(&'a wgpu::Buffer, u64, u64)> {
         let bytes = g.info(v).gpu_bytes();
         match plan.placement(v) {
-            Some(Placement::Dedicated(id)) => Ok((&dedicated[&id], bytes)),
-            Some(Placement::Shared(s)) => Ok((&shared[s], bytes)),
+            Some(Placement { buffer: Buffer::Dedicated(id), offset }) => Ok((&dedicated[&id], offset, bytes)),
+            Some(Placement { buffer: Buffer::Shared(s), offset }) => Ok((&shared[s], offset, bytes)),
             None => Err(Error::Invalid(format!("value {} has no buffer", g.label(v)))),
         }
     };
-    let missing = || Error::Invalid(format!("node {} ({}) binds {slot:?}, which it does not have", plan.schedule()[step].0, node.op.name()));
+    let missing = || Error::Invalid(format!("node {} ({}) binds {slot:?}, which it does not have", plan.gpu_schedule()[step].0, node.op.name()));
     match slot {
         Slot::In(i) => value(*node.inputs.get(i).ok_or_else(missing)?),
         Slot::Out(i) => value(*node.outputs.get(i).ok_or_else(missing)?),
         Slot::Scratch(i) => {
             let (info, s) = plan.scratch(step).get(i).ok_or_else(missing)?;
-            Ok((&shared[*s], info.gpu_bytes()))
+            Ok((&shared[*s], 0, info.gpu_bytes()))
         }
+        Slot::Pack(_) => Err(missing()),
     }
 }
 
 /// Refuses a dispatch the adapter cannot run, naming the node and the limit.
 fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: &[TensorInfo], outs: &[TensorInfo]) -> Result<()> {
     let limits = &device.limits;
-    let nid = plan.schedule()[step];
-    let op = plan.graph().node(nid).op.name();
+    let nid = plan.gpu_schedule()[step];
+    let op = plan.gpu_graph().node(nid).op.name();
     let adapter = &device.adapter_info.name;
     let at = format!("node {} ({op}, {}::{})", nid.0, d.shader, d.entry);
     if d.params.len() * 4 > PARAMS_BYTES {
@@ -545,12 +553,14 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
     }
     // A buffer written by a dispatch may not be bound to it twice (an in-place
     // op reads its parameter through the output binding).
-    let place = |slot: Slot| -> Option<Placement> {
-        let node = plan.graph().node(nid);
+    // Views share their input's buffer, so buffers (not placements) are compared.
+    let place = |slot: Slot| -> Option<Buffer> {
+        let node = plan.gpu_graph().node(nid);
         match slot {
-            Slot::In(i) => node.inputs.get(i).and_then(|&v| plan.placement(v)),
-            Slot::Out(i) => node.outputs.get(i).and_then(|&v| plan.placement(v)),
-            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(_, s)| Placement::Shared(*s)),
+            Slot::In(i) => node.inputs.get(i).and_then(|&v| plan.placement(v)).map(|p| p.buffer),
+            Slot::Out(i) => node.outputs.get(i).and_then(|&v| plan.placement(v)).map(|p| p.buffer),
+            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(_, s)| Buffer::Shared(*s)),
+            Slot::Pack(_) => None,
         }
     };
     for (i, a) in d.bindings.iter().enumerate() {
@@ -565,6 +575,7 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
             Slot::In(i) => ins.get(i),
             Slot::Out(i) => outs.get(i),
             Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, _)| info),
+            Slot::Pack(_) => None,
         };
         let Some(info) = info else { continue };
         let bytes = info.gpu_bytes();

@@ -7,6 +7,7 @@
 
 pub mod autodiff;
 pub mod cpu;
+pub mod fusion;
 pub mod gpu;
 pub mod memory;
 pub mod plan;
@@ -14,7 +15,7 @@ pub mod plan;
 pub use cpu::CpuExecutor;
 pub use gpu::GpuExecutor;
 pub use memory::MemoryPlan;
-pub use plan::Plan;
+pub use plan::{LoweringReport, Plan, PlanOptions, VIEW_ALIGN};
 
 use crate::ops::OpRef;
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};

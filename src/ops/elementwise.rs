@@ -13,6 +13,7 @@
 //!   `as`); f32 -> f16 rounds to nearest even (overflow -> inf); i32 <-> u32
 //!   keeps the bits.
 
+use super::fused::Elementwise;
 use super::kernel::{Params, u32_of};
 use super::testdata::{extremes, ints, normal, uniform, uints};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
@@ -165,6 +166,9 @@ impl Op for Unary {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
     }
+    fn elementwise(&self) -> Option<Elementwise> {
+        Some(Elementwise::Unary(self.op))
+    }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         match g.dtype(inputs[0]) {
@@ -233,6 +237,9 @@ impl Op for Pow {
                 .write(Slot::Out(0))
                 .groups(cx.grid(n, 256)),
         ])
+    }
+    fn elementwise(&self) -> Option<Elementwise> {
+        Some(Elementwise::Pow(self.exponent))
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
@@ -325,6 +332,9 @@ impl Op for UnaryBackward {
                 .write(Slot::Out(0))
                 .groups(cx.grid(n, 256)),
         ])
+    }
+    fn elementwise(&self) -> Option<Elementwise> {
+        Some(Elementwise::UnaryGrad(self.f))
     }
 }
 
@@ -619,6 +629,9 @@ impl Op for Binary {
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         broadcast_shape(&inputs[0].shape, &inputs[1].shape).map_or(0.0, |s| s.numel() as f64)
+    }
+    fn elementwise(&self) -> Option<Elementwise> {
+        Some(Elementwise::Binary(self.op))
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let (a, b) = (inputs[0], inputs[1]);

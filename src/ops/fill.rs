@@ -68,6 +68,9 @@ impl Op for Fill {
                 .groups(cx.grid(words, 256)),
         ])
     }
+    fn elementwise(&self) -> Option<super::fused::Elementwise> {
+        Some(super::fused::Elementwise::Constant(self.value))
+    }
 }
 
 #[derive(Debug, Clone)]

@@ -77,6 +77,8 @@ pub fn encode(inner: &dyn Op, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
             Slot::In(i) => input_slot(i),
             Slot::Out(j) => Slot::Scratch(first_out + j),
             Slot::Scratch(k) => Slot::Scratch(first_inner + k),
+            // f16 storage wraps single-tensor ops only.
+            pack @ Slot::Pack(_) => pack,
         }));
     }
     let to16 = Cast { to: DType::F16 };

@@ -3,6 +3,7 @@
 
 use crate::Result;
 use crate::shape_err;
+use std::sync::Arc;
 use crate::tensor::TensorInfo;
 
 /// Bytes reserved for one dispatch's uniforms (64 words). Every shader's
@@ -24,6 +25,29 @@ pub enum Slot {
     In(usize),
     Out(usize),
     Scratch(usize),
+    /// The node's k-th packed input range (`Op::packed_inputs`): every
+    /// member at once, laid out by `pack_layout`.
+    Pack(usize),
+}
+
+/// Members of a packed input range start on this byte boundary (WebGPU's
+/// largest storage offset alignment, so a member can also be bound alone).
+pub const PACK_ALIGN: u64 = 256;
+
+/// Byte offsets of the members of a packed range and the pack's whole size.
+/// The gaps between members are zero (the plan gives packs buffers of their
+/// own that nothing else writes), so a kernel may run over the whole pack.
+pub fn pack_layout(members: &[TensorInfo]) -> (Vec<u64>, u64) {
+    let mut at = 0u64;
+    let offsets = members
+        .iter()
+        .map(|m| {
+            let o = at;
+            at += m.gpu_bytes().next_multiple_of(PACK_ALIGN);
+            o
+        })
+        .collect();
+    (offsets, at.max(PACK_ALIGN))
 }
 
 /// A storage binding: `@binding(1 + position)` in the shader. Binding 0 is
@@ -46,7 +70,10 @@ impl Binding {
 /// One `dispatch_workgroups` of one entry point.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dispatch {
+    /// The shader family: shaders/<shader>.wgsl, or the family of a generated kernel.
     pub shader: &'static str,
+    /// WGSL generated at run time (fused kernels), cached by its text; None for files.
+    pub generated: Option<Arc<str>>,
     pub entry: &'static str,
     /// Pipeline-overridable constants; part of the pipeline key.
     pub constants: Vec<(&'static str, f64)>,
@@ -57,7 +84,11 @@ pub struct Dispatch {
 
 impl Dispatch {
     pub fn new(shader: &'static str, entry: &'static str) -> Dispatch {
-        Dispatch { shader, entry, constants: Vec::new(), params: Vec::new(), bindings: Vec::new(), workgroups: [1, 1, 1] }
+        Dispatch { shader, generated: None, entry, constants: Vec::new(), params: Vec::new(), bindings: Vec::new(), workgroups: [1, 1, 1] }
+    }
+    /// A dispatch of a kernel generated at run time: `source` is its whole WGSL.
+    pub fn generated(family: &'static str, source: Arc<str>, entry: &'static str) -> Dispatch {
+        Dispatch { generated: Some(source), ..Dispatch::new(family, entry) }
     }
     /// Switches to another entry point of the same shader.
     pub fn entry_point(mut self, entry: &'static str) -> Dispatch {

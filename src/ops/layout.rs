@@ -260,6 +260,19 @@ impl Op for Slice {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "slice")
     }
+    /// A slice that is one contiguous run of the input (every dim before the
+    /// sliced ones has size 1 in the output, every later one is whole, steps
+    /// are 1) is a view when its start falls on a binding-offset boundary.
+    fn view(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Option<u64> {
+        let c = self.plan(&inputs[0].shape).ok()?;
+        let out = &outputs[0];
+        if out.numel() == 0 || c.src_base < 0 {
+            return None;
+        }
+        let contiguous = Shape::new(c.dims.clone()).strides().iter().zip(&c.src_strides).zip(&c.dims).all(|((&d, &s), &n)| n == 1 || d as i64 == s);
+        let offset = c.src_base as u64 * inputs[0].dtype.size() as u64;
+        (contiguous && offset % crate::graph::VIEW_ALIGN == 0).then_some(offset)
+    }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let shape = g.shape(inputs[0]).clone();
@@ -435,6 +448,9 @@ impl Op for Reshape {
         let c = StridedCopy { dims: vec![n], src_base: 0, src_strides: vec![1], dst_base: 0, dst_strides: vec![1] };
         c.encode(cx, cx.inputs[0].dtype, "reshape")
     }
+    fn view(&self, _inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Option<u64> {
+        Some(0)
+    }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let back: Vec<i64> = g.shape(inputs[0]).dims().iter().map(|&x| x as i64).collect();
@@ -476,6 +492,10 @@ impl Op for Expand {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "expand")
+    }
+    /// An expand that only adds or keeps size-1 dims repeats nothing.
+    fn view(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Option<u64> {
+        (inputs[0].numel() == outputs[0].numel()).then_some(0)
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
@@ -642,9 +662,39 @@ impl Op for StopGradient {
         let c = StridedCopy { dims: vec![n], src_base: 0, src_strides: vec![1], dst_base: 0, dst_strides: vec![1] };
         c.encode(cx, cx.inputs[0].dtype, "stop_gradient")
     }
+    fn view(&self, _inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Option<u64> {
+        Some(0)
+    }
     /// Deliberately none: the input is treated as a constant.
     fn backward(&self, _g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], _d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         Ok(vec![None])
+    }
+}
+
+/// The identity as a real copy into a buffer of its own (never a view): the
+/// GPU plan inserts it where a value must live in two places, e.g. one
+/// gradient shared by two parameters of one packed optimizer step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Copy;
+
+impl Op for Copy {
+    fn name(&self) -> &'static str {
+        "copy"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("copy", inputs, 1, 1)?;
+        Ok(vec![inputs[0].clone()])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        Ok(vec![inputs[0].clone()])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let n = cx.inputs[0].numel();
+        let c = StridedCopy { dims: vec![n], src_base: 0, src_strides: vec![1], dst_base: 0, dst_strides: vec![1] };
+        c.encode(cx, cx.inputs[0].dtype, "copy")
+    }
+    fn backward(&self, _g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        Ok(vec![d[0]])
     }
 }
 
@@ -666,6 +716,14 @@ pub fn specs() -> Vec<OpSpec> {
             outputs: &["y"],
             attrs: &[],
             build: |_| Ok(Arc::new(StopGradient)),
+        },
+        OpSpec {
+            name: "copy",
+            summary: "identity as a copy into a buffer of its own (never a view)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[],
+            build: |_| Ok(Arc::new(Copy)),
         },
         OpSpec {
             name: "slice",
@@ -795,6 +853,7 @@ pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     for (shape, seed) in [(vec![5], 1u64), (vec![3, 4, 5], 2), (vec![0], 3)] {
         v.push(Sample { name: format!("stop_gradient {shape:?}"), op: Arc::new(StopGradient), inputs: vec![normal(shape.clone(), 40 + seed)], tol: Tol::EXACT });
+        v.push(Sample { name: format!("copy {shape:?}"), op: Arc::new(Copy), inputs: vec![normal(shape.clone(), 50 + seed)], tol: Tol::EXACT });
     }
     // Each layout case is run for f32, i32 and f16 (odd sizes exercise the half-word path).
     let inputs = |shape: &[usize], seed: u64| -> Vec<(&'static str, Tensor)> {

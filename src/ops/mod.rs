@@ -13,6 +13,7 @@ pub mod testdata;
 
 pub mod elementwise;
 pub mod fill;
+pub mod fused;
 pub mod gather;
 pub mod geometry;
 pub mod half;
@@ -77,6 +78,30 @@ pub trait Op: Send + Sync + fmt::Debug {
         _d_outputs: &[Option<ValueId>],
     ) -> Result<Vec<Option<ValueId>>> {
         Err(Error::NotDifferentiable(self.name()))
+    }
+
+    /// Some(byte offset) when output 0 is nothing but the bytes of input 0
+    /// from that offset on (reshape, a contiguous slice): the GPU plan then
+    /// lets the output alias the input's buffer instead of running a copy
+    /// (`Plan`'s views). The CPU executor runs `cpu` as always.
+    fn view(&self, _inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Option<u64> {
+        None
+    }
+
+    /// What the op computes per element, when it is an f32 elementwise map
+    /// the GPU plan may fuse with its neighbours (src/graph/fusion.rs). The
+    /// plan only fuses nodes whose inputs and output are all f32.
+    fn elementwise(&self) -> Option<fused::Elementwise> {
+        None
+    }
+
+    /// Ranges of inputs the GPU plan lays out back to back in one buffer of
+    /// their own (`kernel::pack_layout`), so that one binding,
+    /// `Slot::Pack(k)` for the k-th range, covers every member: a
+    /// multi-tensor kernel (the optimizer's update over all parameters) then
+    /// runs as one dispatch. The CPU executor passes the members one by one.
+    fn packed_inputs(&self) -> Vec<std::ops::Range<usize>> {
+        Vec::new()
     }
 
     /// Outputs written in place into an input's buffer, as (output, input)
@@ -208,6 +233,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(boxes::samples());
     v.extend(anchors::samples());
     v.extend(vae::samples());
+    v.extend(fused::samples());
     v
 }
 

@@ -1,0 +1,537 @@
+//! Fused elementwise kernels: a chain of f32 elementwise nodes (unary maps,
+//! broadcasting binary maps, unary backward, constants) computed in one
+//! generated WGSL kernel, one invocation per output element. The GPU plan
+//! builds these (src/graph/fusion.rs); graphs never contain them as built.
+//!
+//! - The CPU reference runs every fused node's own reference in order, so a
+//!   fused node computes exactly what the unfused chain computes on the CPU.
+//! - The kernel calls, per fused node, the same function of
+//!   shaders/elementwise_math.wgsl that the unfused kernel calls, in the same
+//!   order, and keeps every intermediate an f32: it rounds like the unfused
+//!   chain on the GPU (tests/fusion.rs compares the two bit for bit).
+//! - Kernels are cached by structure (which function on which operand, how
+//!   each input is indexed, the rank after coalescing); sizes, strides,
+//!   division magic numbers and constants travel in the uniforms.
+//! - Inputs are read under NumPy broadcasting to the output's shape: the
+//!   output's linear index is split into coordinates over the dims that stay
+//!   after coalescing (with exact multiply-high divisions, see fused.wgsl),
+//!   and each input that is neither full-shape nor a single value gets its
+//!   own strides.
+
+use super::elementwise::{BinaryOp, UnaryFn, UnaryOp, broadcast_strides, coalesce};
+use super::kernel::{PARAMS_BYTES, Params, u32_of};
+use super::testdata::{extremes, normal, uniform};
+use super::{Dispatch, EncodeCtx, Op, OpRef, Sample, Slot, Tol};
+use crate::tensor::{DType, Shape, Tensor, TensorInfo};
+use crate::{Result, shape_err};
+use std::fmt::Write;
+use std::sync::Arc;
+
+/// What an elementwise op computes, as fusion sees it (`Op::elementwise`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Elementwise {
+    Unary(UnaryOp),
+    /// x^e (the `pow` op).
+    Pow(f32),
+    Binary(BinaryOp),
+    /// dx = f'(x) g from (x, y = f(x), g): `unary_backward`.
+    UnaryGrad(UnaryFn),
+    /// A constant of the op's output shape: `fill`.
+    Constant(f64),
+}
+
+/// Inputs of a fused kernel at most (plus one output: WebGPU's guaranteed 8 storage bindings).
+pub const MAX_INPUTS: usize = 7;
+/// Dims after coalescing at most (three exact divisions per element).
+pub const MAX_RANK: usize = 4;
+/// Fused nodes per kernel at most (keeps generated shaders small).
+pub const MAX_STEPS: usize = 48;
+
+/// An argument of a fused node.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Operand {
+    /// The kernel's input k.
+    Input(usize),
+    /// Constant k.
+    Const(usize),
+    /// The result of fused node k (an earlier one).
+    Step(usize),
+}
+
+/// One node of the chain.
+#[derive(Clone, Debug)]
+pub struct FusedStep {
+    /// The node's own op: its CPU reference computes this step.
+    pub op: OpRef,
+    pub kind: Elementwise,
+    pub args: Vec<Operand>,
+    /// The node's output (it broadcasts to the kernel's output shape).
+    pub out: TensorInfo,
+}
+
+/// A fill folded into the kernel: its op (for the CPU) and its value.
+#[derive(Clone, Debug)]
+pub struct FusedConst {
+    pub op: OpRef,
+    pub value: f64,
+}
+
+/// A chain of elementwise nodes as one op; its output is the last step's.
+#[derive(Clone, Debug)]
+pub struct Fused {
+    pub steps: Vec<FusedStep>,
+    pub consts: Vec<FusedConst>,
+}
+
+/// How the kernel indexes one input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum Access {
+    /// The output's shape: the output's own index.
+    Full,
+    /// One element, read by every invocation.
+    Single,
+    /// Broadcast: its strides over the coalesced dims.
+    Strided,
+}
+
+/// The index layout of one kernel: the coalesced dims and each input's access.
+struct Layout {
+    dims: Vec<usize>,
+    access: Vec<Access>,
+    /// Per input: strides over `dims` (meaningful for `Strided`).
+    strides: Vec<Vec<usize>>,
+}
+
+impl Layout {
+    fn new(out: &Shape, inputs: &[TensorInfo]) -> Layout {
+        let access: Vec<Access> = inputs
+            .iter()
+            .map(|i| if i.shape == *out { Access::Full } else if i.shape.numel() == 1 { Access::Single } else { Access::Strided })
+            .collect();
+        let mut all = vec![out.strides()];
+        all.extend(inputs.iter().map(|i| broadcast_strides(&i.shape, out)));
+        let (dims, strides) = coalesce(out.dims(), &all);
+        Layout { dims, access, strides: strides[1..].to_vec() }
+    }
+
+    fn rank(&self) -> usize {
+        self.dims.len()
+    }
+
+    fn strided(&self) -> usize {
+        self.access.iter().filter(|&&a| a == Access::Strided).count()
+    }
+
+    /// Uniform words: n and padding, one vec4 per division, one vec4 of
+    /// strides per strided input, then the constants.
+    fn words(&self, consts: usize) -> usize {
+        4 * self.first_stride_vec() + 4 * self.strided() + consts
+    }
+
+    /// The uniform vec4 that holds the first input's strides: after n and the divisions.
+    fn first_stride_vec(&self) -> usize {
+        self.rank().max(1)
+    }
+}
+
+/// Whether a chain with this output and these inputs fits one kernel.
+pub fn fits(out: &Shape, inputs: &[TensorInfo], consts: usize, steps: usize) -> bool {
+    let layout = Layout::new(out, inputs);
+    inputs.len() <= MAX_INPUTS && steps <= MAX_STEPS && layout.rank() <= MAX_RANK && layout.words(consts) * 4 <= PARAMS_BYTES
+}
+
+/// Granlund-Montgomery magic numbers for exact u32 division by `d` (see `udiv` in fused.wgsl).
+pub fn division_magic(d: u32) -> [u32; 4] {
+    let d = d.max(1);
+    let l = 32 - (d - 1).leading_zeros(); // ceil(log2 d), 0 for d = 1
+    let m = (((1u64 << 32) * ((1u64 << l) - d as u64)) / d as u64 + 1) as u32;
+    let s1 = l.min(1);
+    [d, m, s1, l - s1]
+}
+
+/// The host twin of `udiv` in fused.wgsl (tested against `/`).
+pub fn udiv_magic(n: u32, q: [u32; 4]) -> u32 {
+    let t = ((q[1] as u64 * n as u64) >> 32) as u32;
+    (t + ((n - t) >> q[2])) >> q[3]
+}
+
+impl Elementwise {
+    /// The WGSL expression of this node applied to `args`.
+    fn wgsl(&self, args: &[String]) -> String {
+        let a = |k: usize| args[k].as_str();
+        match *self {
+            Elementwise::Unary(op) => {
+                let f = match op {
+                    UnaryOp::Sigmoid => "sigmoid".to_string(),
+                    UnaryOp::Tanh => "tanh_stable".to_string(),
+                    other => format!("ew_{}", other.name()),
+                };
+                format!("{f}({})", a(0))
+            }
+            Elementwise::Pow(e) => format!("pow_signed({}, {})", a(0), f32_literal(e)),
+            Elementwise::Binary(op) => format!("ew_{}({}, {})", op.name(), a(0), a(1)),
+            Elementwise::UnaryGrad(UnaryFn::Op(op)) => format!("ew_grad_{}({}, {}, {})", op.name(), a(0), a(1), a(2)),
+            Elementwise::UnaryGrad(UnaryFn::Pow(e)) => format!("ew_grad_pow({}, {}, {}, {})", a(0), a(1), a(2), f32_literal(e)),
+            Elementwise::Constant(_) => unreachable!("constants are operands, not steps"),
+        }
+    }
+
+    fn arity(&self) -> usize {
+        match self {
+            Elementwise::Unary(_) | Elementwise::Pow(_) => 1,
+            Elementwise::Binary(_) => 2,
+            Elementwise::UnaryGrad(_) => 3,
+            Elementwise::Constant(_) => 0,
+        }
+    }
+}
+
+/// An exact WGSL f32 literal (through the bits, so no decimal rounding).
+fn f32_literal(v: f32) -> String {
+    format!("bitcast<f32>({}u)", v.to_bits())
+}
+
+impl Fused {
+    fn out_info(&self) -> Result<&TensorInfo> {
+        self.steps.last().map(|s| &s.out).ok_or_else(|| shape_err!("fused: no steps"))
+    }
+
+    /// "silu(add(x0, 0.1))": the chain as an expression (for profiles and errors).
+    pub fn describe(&self) -> String {
+        fn expr(f: &Fused, o: Operand) -> String {
+            match o {
+                Operand::Input(k) => format!("x{k}"),
+                Operand::Const(k) => format!("{}", f.consts[k].value),
+                Operand::Step(k) => {
+                    let s = &f.steps[k];
+                    let args: Vec<String> = s.args.iter().map(|&a| expr(f, a)).collect();
+                    format!("{}({})", s.op.name(), args.join(", "))
+                }
+            }
+        }
+        expr(self, Operand::Step(self.steps.len() - 1))
+    }
+
+    /// The kernel's WGSL for this chain and input layout.
+    fn source(&self, layout: &Layout) -> Result<String> {
+        let n_in = layout.access.len();
+        let mut s = crate::shaders::source("fused")?;
+        let words = layout.words(self.consts.len()).div_ceil(4).max(1);
+        writeln!(s, "@group(0) @binding(0) var<uniform> p: array<vec4<u32>, {words}>;").ok();
+        for k in 0..n_in {
+            writeln!(s, "@group(0) @binding({}) var<storage, read> x{k}: array<f32>;", 1 + k).ok();
+        }
+        writeln!(s, "@group(0) @binding({}) var<storage, read_write> y: array<f32>;", 1 + n_in).ok();
+        s.push_str("\n@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
+        s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
+        // Coordinates over the coalesced dims, innermost first: c{r-1} = i % d, then on.
+        let r = layout.rank();
+        if layout.strided() > 0 {
+            let mut q = "i".to_string();
+            for k in (1..r).rev() {
+                let slot = r - k; // division slot: 1 for the innermost dim
+                writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = {q} - q{k} * p[{slot}].x;").ok();
+                q = format!("q{k}");
+            }
+            writeln!(s, "    let c0 = {q};").ok();
+        }
+        let mut next_stride_vec = layout.first_stride_vec();
+        for (k, a) in layout.access.iter().enumerate() {
+            let index = match a {
+                Access::Full => "i".to_string(),
+                Access::Single => "0u".to_string(),
+                Access::Strided => {
+                    let v = next_stride_vec;
+                    next_stride_vec += 1;
+                    let terms: Vec<String> = (0..r).map(|d| format!("c{d} * p[{v}][{d}]")).collect();
+                    terms.join(" + ")
+                }
+            };
+            writeln!(s, "    let a{k} = x{k}[{index}];").ok();
+        }
+        let const_word0 = 4 * next_stride_vec;
+        for (j, st) in self.steps.iter().enumerate() {
+            let args: Vec<String> = st
+                .args
+                .iter()
+                .map(|&o| match o {
+                    Operand::Input(k) => format!("a{k}"),
+                    Operand::Step(k) => format!("t{k}"),
+                    Operand::Const(k) => {
+                        let w = const_word0 + k;
+                        format!("bitcast<f32>(p[{}][{}])", w / 4, w % 4)
+                    }
+                })
+                .collect();
+            writeln!(s, "    let t{j} = {};", st.kind.wgsl(&args)).ok();
+        }
+        writeln!(s, "    y[i] = t{};\n}}", self.steps.len() - 1).ok();
+        Ok(s)
+    }
+}
+
+impl Op for Fused {
+    fn name(&self) -> &'static str {
+        "fused"
+    }
+    /// Checks every step's op on the shapes it sees, and that the chain is well formed.
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let out = self.out_info()?.clone();
+        for (j, st) in self.steps.iter().enumerate() {
+            if st.args.len() != st.kind.arity() {
+                return Err(shape_err!("fused: step {j} ({}) has {} operands, needs {}", st.op.name(), st.args.len(), st.kind.arity()));
+            }
+            let mut infos = Vec::new();
+            for &a in &st.args {
+                infos.push(match a {
+                    Operand::Input(k) => inputs.get(k).cloned().ok_or_else(|| shape_err!("fused: step {j} reads input {k} of {}", inputs.len()))?,
+                    Operand::Const(k) => self.consts.get(k).ok_or_else(|| shape_err!("fused: step {j} reads constant {k}"))?.op.infer(&[])?.remove(0),
+                    Operand::Step(k) if k < j => self.steps[k].out.clone(),
+                    Operand::Step(k) => return Err(shape_err!("fused: step {j} reads step {k}, which is not earlier")),
+                });
+            }
+            let got = st.op.infer(&infos)?;
+            if got.first() != Some(&st.out) || st.out.dtype != DType::F32 {
+                return Err(shape_err!("fused: step {j} ({}) gives {:?}, recorded as {}", st.op.name(), got, st.out));
+            }
+        }
+        if inputs.iter().any(|i| i.dtype != DType::F32) {
+            return Err(shape_err!("fused: inputs must be f32"));
+        }
+        Ok(vec![out])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let consts: Vec<Tensor> = self.consts.iter().map(|c| c.op.cpu(&[]).map(|mut v| v.remove(0))).collect::<Result<_>>()?;
+        let mut done: Vec<Tensor> = Vec::with_capacity(self.steps.len());
+        for st in &self.steps {
+            let args: Vec<&Tensor> = st
+                .args
+                .iter()
+                .map(|&a| match a {
+                    Operand::Input(k) => inputs[k],
+                    Operand::Const(k) => &consts[k],
+                    Operand::Step(k) => &done[k],
+                })
+                .collect();
+            let out = st.op.cpu(&args)?.remove(0);
+            done.push(out);
+        }
+        Ok(vec![done.pop().ok_or_else(|| shape_err!("fused: no steps"))?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let out = self.out_info()?;
+        let n = out.numel();
+        let layout = Layout::new(&out.shape, cx.inputs);
+        if layout.rank() > MAX_RANK || layout.words(self.consts.len()) * 4 > PARAMS_BYTES {
+            return Err(shape_err!("fused: {} does not fit one kernel ({} dims after coalescing)", self.describe(), layout.rank()));
+        }
+        let mut p = Params::new().u32(u32_of(n, "elements")?).align4();
+        let r = layout.rank();
+        // Divisors innermost first (slot 1 divides by the innermost dim).
+        for k in (1..r).rev() {
+            for w in division_magic(u32_of(layout.dims[k], "dimension")?) {
+                p = p.u32(w);
+            }
+        }
+        for (k, a) in layout.access.iter().enumerate() {
+            if *a == Access::Strided {
+                for d in 0..4 {
+                    p = p.u32(u32_of(layout.strides[k].get(d).copied().unwrap_or(0), "stride")?);
+                }
+            }
+        }
+        for c in &self.consts {
+            p = p.f32(c.value as f32);
+        }
+        let source: Arc<str> = Arc::from(self.source(&layout)?);
+        let mut d = Dispatch::generated("fused", source, "main").params(p).groups(cx.grid(n, 256));
+        for k in 0..cx.inputs.len() {
+            d = d.read(Slot::In(k));
+        }
+        Ok(vec![d.write(Slot::Out(0))])
+    }
+    fn flops(&self, _inputs: &[TensorInfo]) -> f64 {
+        self.out_info().map_or(0.0, |o| (o.numel() * self.steps.len()) as f64)
+    }
+}
+
+// ---------------------------------------------------------------- samples --
+
+/// Builds a chain for the samples: `steps` as (op, args) with shapes inferred.
+fn chain(inputs: &[TensorInfo], consts: &[(f64, Shape)], steps: Vec<(OpRef, Elementwise, Vec<Operand>)>) -> Fused {
+    let consts: Vec<FusedConst> = consts
+        .iter()
+        .map(|(v, s)| FusedConst { op: Arc::new(super::fill::Fill { value: *v, dtype: DType::F32, shape: s.clone() }), value: *v })
+        .collect();
+    let mut f = Fused { steps: Vec::new(), consts };
+    for (op, kind, args) in steps {
+        let infos: Vec<TensorInfo> = args
+            .iter()
+            .map(|&a| match a {
+                Operand::Input(k) => inputs[k].clone(),
+                Operand::Const(k) => f.consts[k].op.infer(&[]).expect("fill infers").remove(0),
+                Operand::Step(k) => f.steps[k].out.clone(),
+            })
+            .collect();
+        let out = op.infer(&infos).expect("sample chain is well formed").remove(0);
+        f.steps.push(FusedStep { op, kind, args, out });
+    }
+    f
+}
+
+fn unary(op: UnaryOp) -> (OpRef, Elementwise) {
+    (Arc::new(super::elementwise::Unary { op }), Elementwise::Unary(op))
+}
+fn binary(op: BinaryOp) -> (OpRef, Elementwise) {
+    (Arc::new(super::elementwise::Binary { op }), Elementwise::Binary(op))
+}
+
+/// Conformance: fused chains against the CPU run of the nodes they replace.
+pub fn samples() -> Vec<Sample> {
+    use Operand::{Const, Input, Step};
+    let mut v = Vec::new();
+    let mut push = |name: &str, inputs: Vec<Tensor>, consts: &[(f64, Shape)], steps: Vec<((OpRef, Elementwise), Vec<Operand>)>, tol: Tol| {
+        let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
+        let f = chain(&infos, consts, steps.into_iter().map(|((op, k), a)| (op, k, a)).collect());
+        v.push(Sample { name: format!("fused {name}: {}", f.describe()), op: Arc::new(f), inputs, tol });
+    };
+    // BN-apply + swish + residual, the NVAE cell's tail: x * s + b, silu, * 0.1, + r.
+    for (k, s) in [[16usize, 8, 32, 32], [3, 5, 7, 11], [1, 1, 1, 1]].iter().enumerate() {
+        let c = [1, s[1], 1, 1];
+        let ins = vec![normal(*s, 1 + k as u64), normal(c, 2), normal(c, 3), normal(*s, 4)];
+        push(
+            &format!("{s:?}"),
+            ins,
+            &[(0.1, Shape::scalar())],
+            vec![
+                (binary(BinaryOp::Mul), vec![Input(0), Input(1)]),
+                (binary(BinaryOp::Add), vec![Step(0), Input(2)]),
+                (unary(UnaryOp::Silu), vec![Step(1)]),
+                (binary(BinaryOp::Mul), vec![Step(2), Const(0)]),
+                (binary(BinaryOp::Add), vec![Input(3), Step(3)]),
+            ],
+            Tol::new(1e-6, 2e-5),
+        );
+    }
+    // Exact arithmetic only: bits must match the CPU.
+    push(
+        "exact [2,3,5,7] with [3,1,7] and [5,1]",
+        vec![normal([2, 3, 5, 7], 5), normal([3, 1, 7], 6), normal([5, 1], 7)],
+        &[(-2.5, Shape::new([1]))],
+        vec![
+            (binary(BinaryOp::Sub), vec![Input(0), Input(1)]),
+            (binary(BinaryOp::Max), vec![Step(0), Input(2)]),
+            (binary(BinaryOp::Mul), vec![Step(1), Const(0)]),
+            (binary(BinaryOp::Min), vec![Step(2), Input(0)]),
+            (unary(UnaryOp::Relu), vec![Step(3)]),
+            (unary(UnaryOp::Neg), vec![Step(4)]),
+        ],
+        Tol::EXACT,
+    );
+    // A value used twice (e * e), a scalar input, a prime-length vector.
+    push(
+        "reuse [100003] with a single element",
+        vec![normal([100_003], 8), normal([1], 9)],
+        &[],
+        vec![(binary(BinaryOp::Sub), vec![Input(0), Input(1)]), (binary(BinaryOp::Mul), vec![Step(0), Step(0)]), (unary(UnaryOp::Exp), vec![Step(1)])],
+        Tol::new(1e-6, 2e-5),
+    );
+    // Extremes (NaN, infinities, signed zeros) through max/min and tanh.
+    push(
+        "extremes",
+        vec![extremes(), extremes()],
+        &[(0.0, Shape::scalar())],
+        vec![(binary(BinaryOp::Max), vec![Input(0), Const(0)]), (binary(BinaryOp::Min), vec![Step(0), Input(1)]), (unary(UnaryOp::Tanh), vec![Step(1)])],
+        Tol::new(1e-6, 2e-5),
+    );
+    // Rank 4 after coalescing (every input broadcasts differently), seven inputs.
+    let shapes: [&[usize]; 7] = [&[2, 3, 4, 5], &[2, 1, 4, 1], &[1, 3, 1, 5], &[2, 3, 1, 1], &[1, 1, 4, 5], &[5], &[2, 3, 4, 5]];
+    push(
+        "rank 4, seven inputs",
+        shapes.iter().enumerate().map(|(k, s)| normal(*s, 20 + k as u64)).collect(),
+        &[],
+        vec![
+            (binary(BinaryOp::Add), vec![Input(0), Input(1)]),
+            (binary(BinaryOp::Mul), vec![Step(0), Input(2)]),
+            (binary(BinaryOp::Sub), vec![Step(1), Input(3)]),
+            (binary(BinaryOp::Add), vec![Step(2), Input(4)]),
+            (binary(BinaryOp::Div), vec![Step(3), Input(5)]),
+            (binary(BinaryOp::Max), vec![Step(4), Input(6)]),
+        ],
+        Tol::new(0.0, 4e-7),
+    );
+    // Backward chains: silu's gradient times a broadcast scale, tanh's from its output.
+    push(
+        "unary backward",
+        vec![normal([4, 6, 9], 30), normal([4, 6, 9], 31), normal([6, 1], 32)],
+        &[],
+        vec![
+            (unary(UnaryOp::Silu), vec![Input(0)]),
+            ((Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Op(UnaryOp::Silu) }), Elementwise::UnaryGrad(UnaryFn::Op(UnaryOp::Silu))), vec![Input(0), Step(0), Input(1)]),
+            (binary(BinaryOp::Mul), vec![Step(1), Input(2)]),
+            (unary(UnaryOp::Tanh), vec![Step(2)]),
+            ((Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Op(UnaryOp::Tanh) }), Elementwise::UnaryGrad(UnaryFn::Op(UnaryOp::Tanh))), vec![Step(2), Step(3), Input(1)]),
+        ],
+        Tol::new(1e-6, 2e-5),
+    );
+    push(
+        "pow and its gradient",
+        vec![uniform([257], 0.1, 3.0, 40), normal([257], 41)],
+        &[],
+        vec![
+            ((Arc::new(super::elementwise::Pow { exponent: 2.5 }), Elementwise::Pow(2.5)), vec![Input(0)]),
+            ((Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Pow(2.5) }), Elementwise::UnaryGrad(UnaryFn::Pow(2.5))), vec![Input(0), Step(0), Input(1)]),
+        ],
+        Tol::new(1e-5, 1e-5),
+    );
+    // Empty output: no dispatch, an empty tensor.
+    push("empty", vec![normal([0, 3], 50), normal([3], 51)], &[], vec![(binary(BinaryOp::Add), vec![Input(0), Input(1)]), (unary(UnaryOp::Exp), vec![Step(0)])], Tol::EXACT);
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn magic_division_is_exact() {
+        let rng = crate::rng::RngStream::new(7, 0);
+        let mut at = 0u64;
+        let mut next = || {
+            at += 1;
+            rng.word(at)
+        };
+        let mut divisors: Vec<u32> = (1..=4100).collect();
+        divisors.extend([u32::MAX, u32::MAX - 1, 1 << 31, (1 << 31) + 1, 641, 65535, 65536, 65537]);
+        for _ in 0..2000 {
+            divisors.push(next().max(1));
+        }
+        for &d in &divisors {
+            let q = division_magic(d);
+            let mut ns = vec![0u32, 1, d - 1, d, d.wrapping_add(1), u32::MAX, u32::MAX - 1, u32::MAX / d * d, (u32::MAX / d * d).wrapping_sub(1)];
+            for _ in 0..64 {
+                ns.push(next());
+            }
+            for n in ns {
+                assert_eq!(udiv_magic(n, q), n / d, "{n} / {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn generated_kernels_validate_with_naga() {
+        for s in samples() {
+            let infos: Vec<TensorInfo> = s.inputs.iter().map(|t| t.info()).collect();
+            let f = s.op.as_ref();
+            let caps = crate::ops::Caps::default();
+            let outs = f.infer(&infos).unwrap();
+            let cx = EncodeCtx { inputs: &infos, outputs: &outs, caps };
+            for d in f.encode(&cx).unwrap() {
+                let src = d.generated.expect("generated");
+                let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(&src)));
+                let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+                v.validate(&module).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(&src)));
+            }
+        }
+    }
+}

@@ -119,3 +119,53 @@ fn step_increment(@builtin(global_invocation_id) gid: vec3<u32>) {
         bias_out[1] = one_minus_pow(p.beta2, t);
     }
 }
+
+// ---- sum of squares (the squared global gradient norm) -------------------
+// Pass 1: each workgroup sums 4096 elements (SUM_SQUARES_CHUNK): lane l adds
+// x[base + j 256 + l]^2 for j = 0..15 in order, then the lanes' sums meet in
+// a fixed tree. Pass 2: one workgroup sums the partial sums the same way.
+// Deterministic: the order never depends on timing.
+@group(0) @binding(1) var<storage, read> ss_in: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ss_out: array<f32>;
+var<workgroup> ss_tree: array<f32, 256>;
+
+fn ss_reduce(lid: u32, v: f32) -> f32 {
+    ss_tree[lid] = v;
+    workgroupBarrier();
+    for (var half = 128u; half > 0u; half = half / 2u) {
+        if (lid < half) {
+            ss_tree[lid] = ss_tree[lid] + ss_tree[lid + half];
+        }
+        workgroupBarrier();
+    }
+    return ss_tree[0];
+}
+
+@compute @workgroup_size(256)
+fn sum_squares_partial(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let w = wid.x + wid.y * nwg.x;
+    let base = w * 4096u + lid.x;
+    var acc = 0.0;
+    for (var j = 0u; j < 16u; j = j + 1u) {
+        let i = base + j * 256u;
+        let x = select(0.0, ss_in[min(i, p.n - 1u)], i < p.n);
+        acc = acc + x * x;
+    }
+    let total = ss_reduce(lid.x, acc);
+    // Grids folded into y may have a few workgroups past the last chunk.
+    if ((lid.x == 0u) & (w < max((p.n + 4095u) / 4096u, 1u))) {
+        ss_out[w] = total;
+    }
+}
+
+@compute @workgroup_size(256)
+fn sum_squares_final(@builtin(local_invocation_id) lid: vec3<u32>) {
+    var acc = 0.0;
+    for (var i = lid.x; i < p.n; i = i + 256u) {
+        acc = acc + ss_in[i];
+    }
+    let total = ss_reduce(lid.x, acc);
+    if (lid.x == 0u) {
+        ss_out[0] = total;
+    }
+}

@@ -131,7 +131,8 @@ fn fusionvae_training_steps_are_bit_identical_with_and_without_lowering() {
     let built = graph::build(&cfg, Mode::Train, 4).unwrap();
     let lowered = Plan::new(&built.graph).unwrap();
     let r = lowered.lowering();
-    assert!(r.views > 20 && r.fused_kernels > 20 && r.gpu_nodes * 4 < r.nodes * 3, "{r:?}");
+    // No copies were needed for the packed optimizer step: every node is accounted for.
+    assert!(r.views > 20 && r.fused_kernels > 20 && r.gpu_nodes <= r.nodes - r.views - (r.fused_nodes - r.fused_kernels), "{r:?}");
     let src = FusionSource::load(FusionKind::Mnist, Split::Test).unwrap();
     let tasks: Vec<_> = (0..4).map(|i| src.task(3, i, None)).collect();
     let mut feed = task_inputs(&tasks, 2, 0, true).unwrap();

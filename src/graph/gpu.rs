@@ -39,6 +39,23 @@ struct Step {
     dispatches: Vec<Encoded>,
 }
 
+/// Every buffer the plan places values in.
+struct Buffers {
+    shared: Vec<wgpu::Buffer>,
+    dedicated: HashMap<ValueId, wgpu::Buffer>,
+    packs: Vec<wgpu::Buffer>,
+}
+
+impl Buffers {
+    fn get(&self, b: Buffer) -> &wgpu::Buffer {
+        match b {
+            Buffer::Shared(s) => &self.shared[s],
+            Buffer::Dedicated(v) => &self.dedicated[&v],
+            Buffer::Pack(k) => &self.packs[k],
+        }
+    }
+}
+
 /// Options of `GpuExecutor::run_debug`.
 #[derive(Clone, Debug, Default)]
 pub struct DebugOptions {
@@ -62,8 +79,7 @@ pub struct NodeReport {
 pub struct GpuExecutor {
     device: Arc<Device>,
     plan: Plan,
-    shared: Vec<wgpu::Buffer>,
-    dedicated: HashMap<ValueId, wgpu::Buffer>,
+    buffers: Buffers,
     steps: Vec<Step>,
     _uniforms: wgpu::Buffer,
     staging: Vec<wgpu::Buffer>,
@@ -129,6 +145,11 @@ impl GpuExecutor {
                 dedicated.insert(id, make(g.info(id).gpu_bytes(), &format!("value {}", g.label(id)))?);
             }
         }
+        // Packs are buffers of their own: created zeroed, written only inside their members.
+        let packs = (plan.packs().packs.iter().enumerate())
+            .map(|(i, p)| make(p.bytes, &format!("packed buffer {i} ({} members)", p.members.len())))
+            .collect::<Result<Vec<_>>>()?;
+        let buffers = Buffers { shared, dedicated, packs };
 
         let stride = (PARAMS_BYTES as u64).next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
         let mut uniform_bytes = vec![0u8; (all.len().max(1) as u64 * stride) as usize];
@@ -162,7 +183,7 @@ impl GpuExecutor {
             let bufs: Vec<(&wgpu::Buffer, u64, u64)> = d
                 .bindings
                 .iter()
-                .map(|b| resolve(&plan, &shared, &dedicated, step, b.slot))
+                .map(|b| resolve(&plan, &buffers, step, b.slot))
                 .collect::<Result<_>>()?;
             for (k, (buf, offset, bytes)) in bufs.iter().enumerate() {
                 entries.push(wgpu::BindGroupEntry {
@@ -204,8 +225,7 @@ impl GpuExecutor {
         Ok(GpuExecutor {
             device,
             plan,
-            shared,
-            dedicated,
+            buffers,
             steps,
             _uniforms: uniforms,
             staging,
@@ -239,7 +259,8 @@ impl GpuExecutor {
         if t.info() != *info {
             return Err(Error::Shape(format!("'{}' is {info}, got a {} tensor", g.label(v), t.info())));
         }
-        self.device.queue.write_buffer(&self.dedicated[&v], 0, &t.to_gpu_bytes());
+        let (buf, offset, _) = self.buffer_of(v)?;
+        self.device.queue.write_buffer(buf, offset, &t.to_gpu_bytes());
         Ok(())
     }
 
@@ -260,7 +281,8 @@ impl GpuExecutor {
     /// Reads back a parameter or state buffer.
     pub fn read_value(&self, name: &str) -> Result<Tensor> {
         let v = self.named(name, &[ValueKind::Parameter, ValueKind::State, ValueKind::Input])?;
-        self.read_buffers(&[(&self.dedicated[&v], 0, self.plan.gpu_graph().info(v).clone())])
+        let (buf, offset, _) = self.buffer_of(v)?;
+        self.read_buffers(&[(buf, offset, self.plan.gpu_graph().info(v).clone())])
             .map(|mut v| v.remove(0))
     }
 
@@ -297,8 +319,7 @@ impl GpuExecutor {
         let g = self.plan.gpu_graph();
         let bytes = g.info(v).gpu_bytes();
         match self.plan.placement(v) {
-            Some(Placement { buffer: Buffer::Dedicated(id), offset }) => Ok((&self.dedicated[&id], offset, bytes)),
-            Some(Placement { buffer: Buffer::Shared(s), offset }) => Ok((&self.shared[s], offset, bytes)),
+            Some(Placement { buffer, offset }) => Ok((self.buffers.get(buffer), offset, bytes)),
             None => Err(Error::Invalid(format!("value {} has no buffer", g.label(v)))),
         }
     }
@@ -507,8 +528,7 @@ impl GpuExecutor {
 /// The buffer, byte offset and binding size behind a dispatch binding.
 fn resolve<'a>(
     plan: &Plan,
-    shared: &'a [wgpu::Buffer],
-    dedicated: &'a HashMap<ValueId, wgpu::Buffer>,
+    buffers: &'a Buffers,
     step: usize,
     slot: Slot,
 ) -> Result<(&'a wgpu::Buffer, u64, u64)> {
@@ -517,8 +537,7 @@ fn resolve<'a>(
     let value = |v: ValueId| -> Result<(&'a wgpu::Buffer, u64, u64)> {
         let bytes = g.info(v).gpu_bytes();
         match plan.placement(v) {
-            Some(Placement { buffer: Buffer::Dedicated(id), offset }) => Ok((&dedicated[&id], offset, bytes)),
-            Some(Placement { buffer: Buffer::Shared(s), offset }) => Ok((&shared[s], offset, bytes)),
+            Some(Placement { buffer, offset }) => Ok((buffers.get(buffer), offset, bytes)),
             None => Err(Error::Invalid(format!("value {} has no buffer", g.label(v)))),
         }
     };
@@ -528,9 +547,12 @@ fn resolve<'a>(
         Slot::Out(i) => value(*node.outputs.get(i).ok_or_else(missing)?),
         Slot::Scratch(i) => {
             let (info, s) = plan.scratch(step).get(i).ok_or_else(missing)?;
-            Ok((&shared[*s], 0, info.gpu_bytes()))
+            Ok((&buffers.shared[*s], 0, info.gpu_bytes()))
         }
-        Slot::Pack(_) => Err(missing()),
+        Slot::Pack(k) => {
+            let p = plan.packs().of_range(g, plan.gpu_schedule()[step], k).ok_or_else(missing)?;
+            Ok((&buffers.packs[p], 0, plan.packs().packs[p].bytes))
+        }
     }
 }
 
@@ -553,38 +575,44 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
     }
     // A buffer written by a dispatch may not be bound to it twice (an in-place
     // op reads its parameter through the output binding).
-    // Views share their input's buffer, so buffers (not placements) are compared.
-    let place = |slot: Slot| -> Option<Buffer> {
+    // Byte ranges, not values, are compared: views share their input's
+    // buffer and packed members share their pack.
+    let place = |slot: Slot| -> Option<(Buffer, u64, u64)> {
         let node = plan.gpu_graph().node(nid);
+        let value = |v: Option<&ValueId>| v.and_then(|&v| plan.placement(v).map(|p| (p.buffer, p.offset, p.offset + plan.gpu_graph().info(v).gpu_bytes())));
         match slot {
-            Slot::In(i) => node.inputs.get(i).and_then(|&v| plan.placement(v)).map(|p| p.buffer),
-            Slot::Out(i) => node.outputs.get(i).and_then(|&v| plan.placement(v)).map(|p| p.buffer),
-            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(_, s)| Buffer::Shared(*s)),
-            Slot::Pack(_) => None,
+            Slot::In(i) => value(node.inputs.get(i)),
+            Slot::Out(i) => value(node.outputs.get(i)),
+            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, s)| (Buffer::Shared(*s), 0, info.gpu_bytes())),
+            Slot::Pack(k) => plan.packs().of_range(plan.gpu_graph(), nid, k).map(|p| (Buffer::Pack(p), 0, plan.packs().packs[p].bytes)),
         }
     };
     for (i, a) in d.bindings.iter().enumerate() {
         for b in &d.bindings[..i] {
-            if (a.write || b.write) && place(a.slot).is_some() && place(a.slot) == place(b.slot) {
-                return Err(Error::Invalid(format!("{at}: binds one buffer twice ({:?} and {:?}) and writes it", b.slot, a.slot)));
+            let (Some(pa), Some(pb)) = (place(a.slot), place(b.slot)) else { continue };
+            if (a.write || b.write) && pa.0 == pb.0 && pa.1 < pb.2 && pb.1 < pa.2 {
+                return Err(Error::Invalid(format!("{at}: binds overlapping bytes of one buffer twice ({:?} and {:?}) and writes them", b.slot, a.slot)));
             }
         }
     }
     for b in &d.bindings {
-        let info = match b.slot {
-            Slot::In(i) => ins.get(i),
-            Slot::Out(i) => outs.get(i),
-            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, _)| info),
-            Slot::Pack(_) => None,
-        };
-        let Some(info) = info else { continue };
-        let bytes = info.gpu_bytes();
-        if bytes > limits.max_storage_buffer_binding_size as u64 {
+        let (what, bytes) = match b.slot {
+            Slot::In(i) => ins.get(i).map(|i| (i.to_string(), i.gpu_bytes())),
+            Slot::Out(i) => outs.get(i).map(|i| (i.to_string(), i.gpu_bytes())),
+            Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, _)| (info.to_string(), info.gpu_bytes())),
+            Slot::Pack(k) => {
+                let p = plan.packs().of_range(plan.gpu_graph(), nid, k).map(|p| &plan.packs().packs[p]);
+                let p = p.ok_or_else(|| Error::Invalid(format!("{at}: binds packed range {k}, which the plan did not pack")))?;
+                Some((format!("a pack of {} tensors", p.members.len()), p.bytes))
+            }
+        }
+        .ok_or_else(|| Error::Invalid(format!("{at}: binds {:?}, which the node does not have", b.slot)))?;
+        if bytes > limits.max_storage_buffer_binding_size {
             return Err(Error::Limit(format!(
-                "{at} binds {:?} = {info} ({}) but {adapter} allows storage bindings of at most {} (max_storage_buffer_binding_size)",
+                "{at} binds {:?} = {what} ({}) but {adapter} allows storage bindings of at most {} (max_storage_buffer_binding_size)",
                 b.slot,
                 mib(bytes),
-                mib(limits.max_storage_buffer_binding_size as u64)
+                mib(limits.max_storage_buffer_binding_size)
             )));
         }
     }

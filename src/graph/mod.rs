@@ -10,6 +10,7 @@ pub mod cpu;
 pub mod fusion;
 pub mod gpu;
 pub mod memory;
+pub mod pack;
 pub mod plan;
 
 pub use cpu::CpuExecutor;

@@ -29,6 +29,8 @@ pub enum Buffer {
     Dedicated(ValueId),
     /// A shared buffer of the memory plan.
     Shared(usize),
+    /// A packed buffer (`Op::packed_inputs`): members at their offsets.
+    Pack(usize),
 }
 
 /// Where a value's bytes live on the GPU: a buffer and a byte offset into it
@@ -90,6 +92,7 @@ pub struct Plan {
     /// Per GPU step: the shared buffer of each scratch buffer of the node.
     scratch: Vec<Vec<(TensorInfo, usize)>>,
     memory: MemoryPlan,
+    packs: super::pack::Packs,
     report: LoweringReport,
 }
 
@@ -107,9 +110,11 @@ impl Plan {
         }
         let schedule = schedule(graph);
         check_update_order(graph, &schedule)?;
-        let lowered = if options.fuse { super::fusion::fuse_elementwise(graph, &schedule)? } else { super::fusion::unfused(graph) };
+        let mut lowered = if options.fuse { super::fusion::fuse_elementwise(graph, &schedule)? } else { super::fusion::unfused(graph) };
+        super::pack::separate(&mut lowered)?;
         let all_steps = self::schedule(&lowered.graph);
-        let views = if options.views { Views::find(&lowered.graph, &all_steps) } else { Views::none(lowered.graph.values().len()) };
+        let packs = super::pack::plan(&lowered.graph, &all_steps);
+        let views = if options.views { Views::find(&lowered.graph, &all_steps, &packs.member_of) } else { Views::none(lowered.graph.values().len()) };
         let steps: Vec<NodeId> = all_steps.iter().copied().filter(|n| !views.is_alias_node(&lowered.graph, *n)).collect();
         let g = &lowered.graph;
         let n_values = g.values().len();
@@ -140,7 +145,8 @@ impl Plan {
         let mut owners = Vec::new(); // Ok(value) or Err((step, k)) for scratch
         for v in 0..n_values {
             let val = &g.values()[v];
-            if val.kind == ValueKind::Intermediate && val.updates.is_none() && first[v] != usize::MAX && !dedicated_root[v] && views.alias[v].is_none() {
+            let placed_elsewhere = dedicated_root[v] || views.alias[v].is_some() || packs.member_of[v].is_some();
+            if val.kind == ValueKind::Intermediate && val.updates.is_none() && first[v] != usize::MAX && !placed_elsewhere {
                 items.push(Lifetime { bytes: val.info.gpu_bytes(), first: first[v], last: last[v] });
                 owners.push(Ok(v));
             }
@@ -167,21 +173,29 @@ impl Plan {
                 Err((step, k)) => scratch[step].push((scratch_infos[step][k].clone(), memory.slot_of[i])),
             }
         }
+        // Where each value that owns bytes starts: its buffer and offset.
+        let mut own_at: Vec<Option<Placement>> = own.iter().map(|b| b.map(|buffer| Placement { buffer, offset: 0 })).collect();
         for v in 0..n_values {
             let val = &g.values()[v];
-            if views.alias[v].is_some() {
+            if views.alias[v].is_some() || val.updates.is_some() {
                 continue;
             }
-            if let Some(base) = val.updates {
-                own[v] = Some(Buffer::Dedicated(base));
-            } else if own[v].is_none() && (val.kind != ValueKind::Intermediate || is_output(v) || dedicated_root[v]) {
-                own[v] = Some(Buffer::Dedicated(ValueId(v)));
+            if let Some((k, offset)) = packs.member_of[v] {
+                own_at[v] = Some(Placement { buffer: Buffer::Pack(k), offset });
+            } else if own_at[v].is_none() && (val.kind != ValueKind::Intermediate || is_output(v) || dedicated_root[v]) {
+                own_at[v] = Some(Placement { buffer: Buffer::Dedicated(ValueId(v)), offset: 0 });
+            }
+        }
+        // An in-place update's output lives where the value it overwrites lives.
+        for v in 0..n_values {
+            if let Some(base) = g.values()[v].updates {
+                own_at[v] = own_at[base.0];
             }
         }
         let placement: Vec<Option<Placement>> = (0..n_values)
             .map(|v| {
                 let (root, offset) = views.root(ValueId(v));
-                own[root.0].map(|buffer| Placement { buffer, offset })
+                own_at[root.0].map(|p| Placement { buffer: p.buffer, offset: p.offset + offset })
             })
             .collect();
         let report = LoweringReport {
@@ -191,7 +205,7 @@ impl Plan {
             fused_nodes: lowered.fused_nodes,
             gpu_nodes: steps.len(),
         };
-        Ok(Plan { graph: Arc::new(graph.clone()), schedule, lowered: Arc::new(lowered.graph), steps, origin: lowered.origin, placement, scratch, memory, report })
+        Ok(Plan { graph: Arc::new(graph.clone()), schedule, lowered: Arc::new(lowered.graph), steps, origin: lowered.origin, placement, scratch, memory, packs, report })
     }
 
     /// The graph as built (what the CPU executor runs).
@@ -230,6 +244,10 @@ impl Plan {
     pub fn memory_report(&self) -> (u64, u64) {
         (self.memory.planned_bytes(), self.memory.unshared_bytes)
     }
+    /// The packed buffers (`Op::packed_inputs`).
+    pub fn packs(&self) -> &super::pack::Packs {
+        &self.packs
+    }
     /// How many nodes became views or fused kernels.
     pub fn lowering(&self) -> LoweringReport {
         self.report
@@ -247,14 +265,15 @@ impl Views {
     /// Every node whose op declares a view becomes an alias, unless its bytes
     /// would change under a reader: a parameter or state updated in place
     /// while a view of its old version is still read stays a copy.
-    fn find(g: &Graph, steps: &[NodeId]) -> Views {
+    fn find(g: &Graph, steps: &[NodeId], packed: &[Option<(usize, u64)>]) -> Views {
         let n_values = g.values().len();
         let mut alias: Vec<Option<(ValueId, u64)>> = vec![None; n_values];
         let mut view_node = vec![false; g.nodes().len()];
         for &nid in steps {
             let node = g.node(nid);
             let (Some(&input), [out]) = (node.inputs.first(), node.outputs.as_slice()) else { continue };
-            if g.value(*out).updates.is_some() || g.dtype(input) != g.dtype(*out) {
+            // A packed value owns its place in the pack: it is never an alias.
+            if g.value(*out).updates.is_some() || g.dtype(input) != g.dtype(*out) || packed[out.0].is_some() {
                 continue;
             }
             let infos = |vs: &[ValueId]| vs.iter().map(|&v| g.info(v).clone()).collect::<Vec<_>>();

@@ -1,6 +1,7 @@
 //! Wiring an optimizer into a training graph: gradients of the loss, the step
-//! counter, gradient-norm clipping, and one in-place update node per
-//! parameter (kernels in src/ops/optim.rs). After `minimize` the graph is one
+//! counter, gradient-norm clipping, and the in-place updates (kernels in
+//! src/ops/optim.rs): the parameters are packed, so one `sum_squares` node
+//! and one update node cover them all (one per 128 MiB of parameters). After `minimize` the graph is one
 //! whole training step: forward, backward and update, one Plan, one submit.
 //!
 //! Names: the step counter is state `optimizer.step`, each parameter's
@@ -10,7 +11,10 @@
 //! clipping is output `grad_norm`.
 
 use crate::graph::{Graph, ValueId, ValueKind};
-use crate::ops::optim::{Rule, StepIncrement, Update};
+use crate::ops::kernel::pack_layout;
+use crate::ops::optim::{Rule, StepIncrement, SumSquares, Update};
+use crate::tensor::TensorInfo;
+use std::ops::Range;
 use crate::tensor::DType;
 use crate::{Error, Result};
 use std::sync::Arc;
@@ -18,6 +22,28 @@ use std::sync::Arc;
 pub const LR_INPUT: &str = "optimizer.lr";
 pub const STEP_STATE: &str = "optimizer.step";
 pub const GRAD_NORM_OUTPUT: &str = "grad_norm";
+
+/// Largest pack of parameters one update binds: WebGPU's guaranteed
+/// storage binding size, so the packs bind on every adapter.
+pub const MAX_PACK_BYTES: u64 = 128 << 20;
+
+/// Consecutive runs of `params` whose packs stay within `MAX_PACK_BYTES`
+/// (a parameter larger than that gets a run of its own, unpacked).
+fn pack_chunks(g: &Graph, params: &[ValueId]) -> Vec<Range<usize>> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for end in 1..=params.len() {
+        let infos: Vec<TensorInfo> = params[start..end].iter().map(|&p| g.info(p).clone()).collect();
+        if end - start > 1 && pack_layout(&infos).1 > MAX_PACK_BYTES {
+            out.push(start..end - 1);
+            start = end - 1;
+        }
+    }
+    if start < params.len() {
+        out.push(start..params.len());
+    }
+    out
+}
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Optimizer {
@@ -65,15 +91,23 @@ impl Optimizer {
         let stepped = g.apply(Arc::new(StepIncrement { beta1: b1, beta2: b2 }), &[step0])?;
         let (step, bias) = (stepped[0], stepped[1]);
 
+        // The parameters in packs of at most MAX_PACK_BYTES (one update and
+        // one sum of squares each: a handful of dispatches for any model).
+        let chunks = pack_chunks(g, params);
+
         // Global gradient norm, and the clipping scale min(1, max / (norm + 1e-6)).
-        let mut total = g.scalar(0.0)?;
-        for &d in &grads {
-            let sq = g.mul(d, d)?;
-            let n = g.shape(sq).numel() as i64;
-            let flat = g.reshape(sq, &[n])?;
-            let s = g.sum(flat, 0, false)?;
-            total = g.add(total, s)?;
+        let mut total: Option<ValueId> = None;
+        for c in &chunks {
+            let s = g.apply1(Arc::new(SumSquares { members: c.len() }), &grads[c.clone()])?;
+            total = Some(match total {
+                Some(t) => g.add(t, s)?,
+                None => s,
+            });
         }
+        let total = match total {
+            Some(t) => t,
+            None => g.fill(0.0, DType::F32, [1])?,
+        };
         let norm = g.sqrt(total)?;
         g.output(GRAD_NORM_OUTPUT, norm)?;
         let scale = match self.clip_grad_norm {
@@ -85,21 +119,23 @@ impl Optimizer {
                 let one = g.scalar(1.0)?;
                 g.minimum(r, one)?
             }
-            None => g.scalar(1.0)?,
+            None => g.fill(1.0, DType::F32, [1])?,
         };
-        let scale = g.reshape(scale, &[1])?;
         let lr = g.input(LR_INPUT, DType::F32, [1])?;
         let hyper = g.concat(&[lr, scale], 0)?;
 
-        let update = Arc::new(Update { rule: self.rule, weight_decay: self.weight_decay });
-        for (&p, &d) in params.iter().zip(&grads) {
-            let name = g.label(p);
-            let mut ins = vec![p, d];
+        for c in chunks {
+            let members = &params[c.clone()];
+            let mut ins: Vec<ValueId> = members.to_vec();
+            ins.extend_from_slice(&grads[c]);
             for suffix in self.rule.state_names() {
-                ins.push(g.state(&format!("optimizer.{name}.{suffix}"), DType::F32, g.shape(p).clone())?);
+                for &p in members {
+                    let name = g.label(p);
+                    ins.push(g.state(&format!("optimizer.{name}.{suffix}"), DType::F32, g.shape(p).clone())?);
+                }
             }
             ins.extend([step, bias, hyper]);
-            g.apply(update.clone(), &ins)?;
+            g.apply(Arc::new(Update { rule: self.rule, weight_decay: self.weight_decay, members: members.len() }), &ins)?;
         }
         Ok(())
     }

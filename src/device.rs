@@ -201,6 +201,7 @@ impl Device {
             max_workgroups_per_dim: self.limits.max_compute_workgroups_per_dimension,
             shader_f16: self.features.contains(wgpu::Features::SHADER_F16),
             subgroups: self.features.contains(wgpu::Features::SUBGROUP),
+            subgroup_min: if self.features.contains(wgpu::Features::SUBGROUP) { self.adapter_info.subgroup_min_size } else { 0 },
         }
     }
 

@@ -7,9 +7,10 @@
 //! checks): each invocation keeps RM output channels x CN output pixels in
 //! registers. Weights are PyTorch's: [O, C / groups, kh, kw].
 
+use super::conv_direct::{self, Direct};
 use super::kernel::{Params, u32_of};
 use super::testdata::normal;
-use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
+use super::{AttrSpec, Attrs, Caps, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
 use crate::{Error, Result, shape_err};
@@ -263,7 +264,7 @@ impl Op for Conv2d {
             return super::half::scratch(self, inputs, outputs);
         }
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
-        if self.is_pointwise(&d) {
+        if self.is_pointwise(&d) || self.direct(&d).is_some() {
             return Vec::new();
         }
         let [py, px] = self.geom.padding;
@@ -296,6 +297,10 @@ impl Op for Conv2d {
         let d = self.dims(cx.inputs)?;
         if self.is_pointwise(&d) {
             return self.encode_pointwise(cx, d);
+        }
+        if let Some(direct) = self.direct(&d) {
+            let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
+            return conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), caps_for(self.force, cx.caps));
         }
         if self.use_vec4(&d) {
             return self.encode_vec4(cx, d);
@@ -391,12 +396,37 @@ impl Op for Conv2d {
     }
 }
 
+/// The direct kernels' view of a convolution (src/ops/conv_direct.rs), when
+/// they take it: kernels up to 7x7, strides up to 4, no dilation. A forced
+/// kernel other than "direct" / "direct-plain" skips them.
+fn direct_of(force: Option<&'static str>, geom: &ConvGeom, d: &ConvDims) -> Option<Direct> {
+    if force.is_some_and(|f| !f.starts_with("direct")) || geom.dilation != [1, 1] {
+        return None;
+    }
+    let direct = Direct::conv(d.n, d.c, d.h, d.w, d.o, d.kh, d.kw, d.ho, d.wo, geom.stride, geom.padding, geom.groups);
+    direct.supported().then_some(direct)
+}
+
+/// The adapter's capabilities as a kernel sees them: "direct-plain" (samples
+/// only) turns off the loads lanes share through subgroups.
+fn caps_for(force: Option<&'static str>, caps: Caps) -> Caps {
+    if force == Some("direct-plain") { Caps { subgroups: false, subgroup_min: 0, ..caps } } else { caps }
+}
+
 impl Conv2d {
     /// A 1x1, stride-1, unpadded, ungrouped convolution is a batched matmul
     /// W [O, C] @ x[n] [C, H W]: the matmul kernels run it with no copy.
     fn is_pointwise(&self, d: &ConvDims) -> bool {
         let g = &self.geom;
         self.force.is_none() && d.kh == 1 && d.kw == 1 && g.stride == [1, 1] && g.padding == [0, 0] && g.groups == 1
+    }
+
+    /// The direct kernel (src/ops/conv_direct.rs), when it takes this
+    /// convolution: any kernel size up to 7x7 and stride up to 4, without
+    /// dilation. `force: Some("direct")` pins it, any other forced kernel
+    /// skips it.
+    fn direct(&self, d: &ConvDims) -> Option<Direct> {
+        direct_of(self.force, &self.geom, d)
     }
 
     fn use_vec4(&self, d: &ConvDims) -> bool {
@@ -589,6 +619,11 @@ impl Conv2dWeightGrad {
         d.n * d.o * d.ho * d.pitch()
     }
 
+    /// The direct weight-gradient kernel, when it takes this convolution (see `Conv2d::direct`).
+    fn direct(&self, d: &ConvDims) -> Option<Direct> {
+        direct_of(self.force, &self.geom, d)
+    }
+
     fn vec4_path(&self, d: &ConvDims) -> bool {
         match self.force {
             Some(entry) => !entry.starts_with("conv2d_wgrad_s_"),
@@ -608,6 +643,10 @@ impl Op for Conv2dWeightGrad {
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
         let g = self.geom;
+        if let Some(direct) = self.direct(&d) {
+            // The chunks' partial sums (when the pixels are split).
+            return vec![TensorInfo::new(DType::F32, [conv_direct::wgrad_scratch(&direct).max(1)])];
+        }
         if self.vec4_path(&d) {
             vec![TensorInfo::new(DType::F32, [d.shifted_elems(&g)]), TensorInfo::new(DType::F32, [Self::dy_elems(&d)])]
         } else {
@@ -661,6 +700,9 @@ impl Op for Conv2dWeightGrad {
             // No pixels: the gradient is zero.
             v.push(Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Out(0)).groups([(d.o * k_total).div_ceil(64) as u32, 1, 1]));
             return Ok(v);
+        }
+        if let Some(direct) = self.direct(&d) {
+            return conv_direct::encode_wgrad(&direct, Slot::In(0), Slot::In(1), Slot::Out(0), Slot::Scratch(0), caps_for(self.force, cx.caps));
         }
         if self.vec4_path(&d) {
             let pitch = d.pitch();
@@ -878,6 +920,17 @@ impl ConvTranspose2d {
         Ok(v)
     }
 
+    /// The direct kernel for a stride-1 transposed convolution (no zero
+    /// insertion, no flipped copy of the weight).
+    fn direct(&self, d: &TransposeDims) -> Option<Direct> {
+        let g = &self.geom;
+        if g.stride != [1, 1] || g.dilation != [1, 1] {
+            return None;
+        }
+        let direct = Direct::transposed(d.n, d.cin, d.h, d.w, d.cout, d.kh, d.kw, d.ho, d.wo, g.padding, g.groups)?;
+        direct.supported().then_some(direct)
+    }
+
     /// The conv2d over the zero-inserted input, and the infos it sees.
     fn inner(&self, d: &TransposeDims, with_bias: bool) -> (Conv2d, Vec<TensorInfo>) {
         let conv = Conv2d { geom: ConvGeom { stride: [1, 1], padding: [0, 0], dilation: self.geom.dilation, groups: self.geom.groups }, force: None };
@@ -905,6 +958,9 @@ impl Op for ConvTranspose2d {
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
         if self.is_shuffle(&d) {
             return vec![TensorInfo::new(DType::F32, [d.n * d.cout * d.kh * d.kw * d.h * d.w])];
+        }
+        if self.direct(&d).is_some() {
+            return Vec::new();
         }
         let (conv, infos) = self.inner(&d, inputs.len() == 3);
         let mut v = vec![infos[0].clone(), infos[1].clone()];
@@ -957,6 +1013,10 @@ impl Op for ConvTranspose2d {
         let d = self.dims(cx.inputs)?;
         if self.is_shuffle(&d) {
             return self.encode_shuffle(cx, &d);
+        }
+        if let Some(direct) = self.direct(&d) {
+            let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
+            return conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps);
         }
         let g = self.geom;
         let planes = d.n * d.cin;
@@ -1182,6 +1242,53 @@ pub fn samples() -> Vec<Sample> {
         v.push(Sample {
             name: format!("conv_transpose2d x{xs:?} w{ws:?} {geom:?} output_padding={op:?} bias={bias}"),
             op: Arc::new(ConvTranspose2d { geom, output_padding: op }),
+            inputs,
+            tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+        });
+    }
+    // The direct kernels on the shapes they were made for (FusionVAE's cells,
+    // depthwise 5x5, strided, 7x7 narrower than a pixel group, grouped, 64
+    // channels), with loads shared through subgroups and without.
+    let g = |s: usize, p: usize, groups: usize| ConvGeom { stride: [s, s], padding: [p, p], dilation: [1, 1], groups };
+    let direct_cases: [([usize; 4], [usize; 4], ConvGeom, bool); 8] = [
+        ([3, 8, 32, 32], [8, 8, 3, 3], g(1, 1, 1), true),
+        ([5, 16, 4, 4], [20, 16, 3, 3], g(1, 1, 1), true),
+        ([4, 32, 8, 8], [32, 1, 5, 5], g(1, 2, 32), true),
+        ([2, 8, 9, 7], [16, 8, 3, 3], g(2, 1, 1), false),
+        ([1, 3, 5, 3], [4, 3, 7, 7], g(1, 3, 1), true),
+        ([2, 12, 6, 5], [12, 4, 3, 3], g(1, 1, 3), false),
+        ([1, 64, 11, 13], [64, 64, 3, 3], g(1, 1, 1), true),
+        ([6, 8, 40, 36], [8, 8, 3, 3], g(1, 1, 1), false),
+    ];
+    for (k, (xs, ws, geom, bias)) in direct_cases.into_iter().enumerate() {
+        let mut inputs = vec![normal(xs, 1400 + k as u64), normal(ws, 1410 + k as u64)];
+        if bias {
+            inputs.push(normal([ws[0]], 1420 + k as u64));
+        }
+        let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
+        let pixels = (d.shape.dims()[0] * d.shape.dims()[2] * d.shape.dims()[3]) as f64;
+        for force in ["direct", "direct-plain"] {
+            v.push(Sample {
+                name: format!("conv2d {force} x{xs:?} w{ws:?} {geom:?} bias={bias}"),
+                op: Arc::new(Conv2d { geom, force: Some(force) }),
+                inputs: inputs.clone(),
+                tol: Tol::new(2e-6 * ((ws[1] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+            });
+            v.push(Sample {
+                name: format!("conv2d_weight_grad {force} x{xs:?} w{ws:?} {geom:?}"),
+                op: Arc::new(Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], force: Some(force) }),
+                inputs: vec![normal(xs, 1430 + k as u64), normal(d.shape.clone(), 1440 + k as u64)],
+                tol: Tol::new(3e-6 * pixels.sqrt().max(1.0), 1e-5),
+            });
+        }
+    }
+    // Stride-1 transposed convolutions (the input gradients of those convs) take the direct kernel with a flipped weight.
+    for (k, (xs, ws, pad, groups)) in [([2usize, 6, 7, 5], [6usize, 4, 3, 3], 1usize, 1usize), ([1, 8, 10, 9], [8, 1, 5, 5], 2, 8), ([1, 4, 5, 5], [4, 2, 3, 3], 0, 1), ([3, 20, 4, 4], [20, 16, 3, 3], 1, 1)].into_iter().enumerate() {
+        let geom = ConvGeom { padding: [pad, pad], groups, ..ConvGeom::default() };
+        let inputs = vec![normal(xs, 1450 + k as u64), normal(ws, 1460 + k as u64), normal([ws[1] * groups], 1470 + k as u64)];
+        v.push(Sample {
+            name: format!("conv_transpose2d direct x{xs:?} w{ws:?} {geom:?}"),
+            op: Arc::new(ConvTranspose2d { geom, output_padding: [0, 0] }),
             inputs,
             tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
         });

@@ -127,12 +127,23 @@ pub struct Caps {
     pub max_workgroups_per_dim: u32,
     pub shader_f16: bool,
     pub subgroups: bool,
+    /// The smallest subgroup the adapter may run (0 without subgroups).
+    pub subgroup_min: u32,
+}
+
+impl Caps {
+    /// Lanes that share loads through `subgroupBroadcast` in generated
+    /// kernels: 8 where every subgroup has at least 8 lanes, else 0 (then
+    /// each lane loads for itself).
+    pub fn broadcast_lanes(&self) -> usize {
+        if self.subgroups && self.subgroup_min >= 8 { 8 } else { 0 }
+    }
 }
 
 impl Default for Caps {
     /// The WebGPU defaults: what every adapter has.
     fn default() -> Caps {
-        Caps { max_workgroups_per_dim: 65535, shader_f16: false, subgroups: false }
+        Caps { max_workgroups_per_dim: 65535, shader_f16: false, subgroups: false, subgroup_min: 0 }
     }
 }
 

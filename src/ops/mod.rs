@@ -8,6 +8,7 @@ pub mod anchors;
 pub mod attrs;
 pub mod boxes;
 pub mod conv;
+pub mod conv_direct;
 pub mod kernel;
 pub mod testdata;
 
@@ -78,6 +79,17 @@ pub trait Op: Send + Sync + fmt::Debug {
         _d_outputs: &[Option<ValueId>],
     ) -> Result<Vec<Option<ValueId>>> {
         Err(Error::NotDifferentiable(self.name()))
+    }
+
+    /// An equivalent of this node for the GPU, made of other nodes (the
+    /// plan's first lowering pass, before fusion): appends them to `g` and
+    /// returns the values that stand for this node's outputs, in order; None
+    /// keeps the node. batch_norm2d becomes its statistics pass plus an
+    /// elementwise normalisation that fuses with the activation after it.
+    /// The CPU executor always runs the node itself, so the replacement must
+    /// compute the same values (within the node's tolerance).
+    fn lower(&self, _g: &mut Graph, _inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
+        Ok(None)
     }
 
     /// Some(byte offset) when output 0 is nothing but the bytes of input 0

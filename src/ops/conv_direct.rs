@@ -1,0 +1,423 @@
+//! Direct convolution kernels, generated per structure (kernel size,
+//! stride, tile, weight layout): the conv family's kernels for the small
+//! channel counts and small images of FusionVAE and the detection heads.
+//!
+//! Why: the vec4 kernels of conv.rs read shifted, padded copies of the input
+//! (kw copies per convolution) and tile one image at a time. At 8-32
+//! channels on 4x4 to 32x32 images the copies cost more than the
+//! convolution, and most lanes idle on small images (a FusionVAE training
+//! step spent 270 of 1250 ms in shift copies and 230 ms in 1x1-tile kernels).
+//! These kernels read the input in place with bounds checks, fold the batch
+//! into the pixel grid, and keep R output channels x P pixels per lane.
+//!
+//! - Forward (and every stride-1 transposed convolution, the input gradient
+//!   of a stride-1 conv2d included): lanes run over groups of P consecutive
+//!   output pixels of one row, batch and rows folded into one index; a
+//!   workgroup's R output channels share every weight load (the address is
+//!   the same on all lanes). Weights are addressed through strides, so the
+//!   transposed, flipped weight of a conv_transpose2d is read in place.
+//! - Weight gradient: lanes run over input channels, all lanes walk the
+//!   same pixels (so the output gradient's loads are shared), each lane
+//!   keeps R output channels x kh kw taps; the pixels are split into chunks
+//!   over the grid's z and a second pass sums the chunks in a fixed order.
+//!   Depthwise convolutions (one channel per group) put groups on the lanes.
+//!
+//! Every tile size and the structure live here once: the dispatch code and
+//! the WGSL generator read the same `Tile`.
+
+use super::kernel::{Caps, Dispatch, LOOP_BUDGET, Params, Slot, u32_of};
+use super::fused::division_magic;
+use crate::{Result, shape_err};
+use std::fmt::Write;
+use std::sync::Arc;
+
+/// An "effective" convolution as the direct kernel computes it: input
+/// [n, c_in, h, w], output [n, c_out, h_out, w_out], groups, and where the
+/// weight of (output channel, input channel, tap) sits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Direct {
+    pub n: usize,
+    pub c_in: usize,
+    pub h: usize,
+    pub w: usize,
+    pub c_out: usize,
+    pub h_out: usize,
+    pub w_out: usize,
+    pub kh: usize,
+    pub kw: usize,
+    pub stride: [usize; 2],
+    pub pad: [usize; 2],
+    pub groups: usize,
+    /// Weight offset = group s_g + out_local s_out + in_local s_in + tap,
+    /// with the taps reversed when `flip` (transposed convolutions).
+    pub s_out: usize,
+    pub s_in: usize,
+    pub s_g: usize,
+    pub flip: bool,
+}
+
+impl Direct {
+    /// conv2d's own weight [O, C/g, kh, kw].
+    #[allow(clippy::too_many_arguments)]
+    pub fn conv(n: usize, c: usize, h: usize, w: usize, o: usize, kh: usize, kw: usize, ho: usize, wo: usize, stride: [usize; 2], pad: [usize; 2], groups: usize) -> Direct {
+        let (cg, og, t) = (c / groups, o / groups, kh * kw);
+        Direct { n, c_in: c, h, w, c_out: o, h_out: ho, w_out: wo, kh, kw, stride, pad, groups, s_out: cg * t, s_in: t, s_g: og * cg * t, flip: false }
+    }
+
+    /// A stride-1 transposed convolution of x [n, cin, h, w] with weight
+    /// [cin, cout/g, kh, kw] and padding p: the convolution of x padded by
+    /// k - 1 - p with the flipped weight, input and output channels swapped.
+    #[allow(clippy::too_many_arguments)]
+    pub fn transposed(n: usize, cin: usize, h: usize, w: usize, cout: usize, kh: usize, kw: usize, ho: usize, wo: usize, pad: [usize; 2], groups: usize) -> Option<Direct> {
+        let (cig, cog, t) = (cin / groups, cout / groups, kh * kw);
+        let py = (kh - 1).checked_sub(pad[0])?;
+        let px = (kw - 1).checked_sub(pad[1])?;
+        Some(Direct { n, c_in: cin, h, w, c_out: cout, h_out: ho, w_out: wo, kh, kw, stride: [1, 1], pad: [py, px], groups, s_out: t, s_in: cog * t, s_g: cig * cog * t, flip: true })
+    }
+
+    fn cin_g(&self) -> usize {
+        self.c_in / self.groups
+    }
+    fn cout_g(&self) -> usize {
+        self.c_out / self.groups
+    }
+
+    /// Whether the direct kernels take this convolution: sizes in range, and
+    /// the loops within llvmpipe's loop budget.
+    pub fn supported(&self) -> bool {
+        let ok_k = (1..=7).contains(&self.kh) && (1..=7).contains(&self.kw) && (1..=4).contains(&self.stride[0]) && (1..=4).contains(&self.stride[1]);
+        let sizes = [self.n * self.c_in * self.h * self.w, self.n * self.c_out * self.h_out * self.w_out];
+        ok_k && self.cin_g() <= LOOP_BUDGET && sizes.iter().all(|&s| s > 0 && s < u32::MAX as usize) && self.c_in % self.groups == 0 && self.c_out % self.groups == 0
+    }
+}
+
+/// One kernel's compile-time structure.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Tile {
+    /// Output channels per workgroup (forward) or per lane (weight gradient).
+    pub rows: usize,
+    /// Consecutive output pixels per lane.
+    pub cols: usize,
+    pub kh: usize,
+    pub kw: usize,
+    pub sy: usize,
+    pub sx: usize,
+    pub flip: bool,
+    pub bias: bool,
+    /// Lanes sharing loads by `subgroupBroadcast` (8), or 0: every lane
+    /// loads for itself. On llvmpipe a load costs the same whether or not
+    /// its address differs between lanes (each is a gather), while a
+    /// broadcast is nearly free: 8 lanes loading 8 weights at once and
+    /// broadcasting them made a probe of 32 FMAs per 8 weights 3x faster.
+    pub share: usize,
+}
+
+/// Lanes per workgroup of the forward kernel.
+const FWD_WG: usize = 64;
+/// Lanes per workgroup of the weight-gradient kernel (one SIMD row on llvmpipe).
+const WGRAD_WG: usize = 8;
+
+fn tap(t: &Tile, ky: usize, kx: usize) -> usize {
+    if t.flip { (t.kh - 1 - ky) * t.kw + (t.kw - 1 - kx) } else { ky * t.kw + kx }
+}
+
+fn subgroup_arg(t: &Tile) -> &'static str {
+    if t.share > 0 { ", @builtin(subgroup_invocation_id) sid: u32" } else { "" }
+}
+
+/// Input columns a lane reads per row: P pixels at stride sx, kw taps.
+fn span(t: &Tile) -> usize {
+    (t.cols - 1) * t.sx + t.kw
+}
+
+const PARAMS_STRUCT: &str = "struct DirectParams {
+    c_in: u32, h: u32, w: u32, c_out: u32,
+    h_out: u32, w_out: u32, cin_g: u32, cout_g: u32,
+    pad_y: u32, pad_x: u32, groups_x: u32, n_groups: u32,
+    s_out: u32, s_in: u32, s_g: u32, chunk: u32,
+    div_gx: vec4<u32>,
+    div_ho: vec4<u32>,
+}
+@group(0) @binding(0) var<uniform> q: DirectParams;
+";
+
+/// The uniforms both kernels share.
+fn params(d: &Direct, t: &Tile, chunk: usize) -> Result<Params> {
+    let groups_x = d.w_out.div_ceil(t.cols);
+    let n_groups = d.n * d.h_out * groups_x;
+    let u = |v: usize, what: &str| u32_of(v, what);
+    let mut p = Params::new()
+        .u32(u(d.c_in, "channels")?)
+        .u32(u(d.h, "height")?)
+        .u32(u(d.w, "width")?)
+        .u32(u(d.c_out, "channels")?)
+        .u32(u(d.h_out, "height")?)
+        .u32(u(d.w_out, "width")?)
+        .u32(u(d.cin_g(), "channels")?)
+        .u32(u(d.cout_g(), "channels")?)
+        .u32(u(d.pad[0], "padding")?)
+        .u32(u(d.pad[1], "padding")?)
+        .u32(u(groups_x, "pixel groups")?)
+        .u32(u(n_groups, "pixel groups")?)
+        .u32(u(d.s_out, "weight stride")?)
+        .u32(u(d.s_in, "weight stride")?)
+        .u32(u(d.s_g, "weight stride")?)
+        .u32(u(chunk, "chunk")?);
+    for v in division_magic(groups_x as u32).into_iter().chain(division_magic(d.h_out as u32)) {
+        p = p.u32(v);
+    }
+    Ok(p)
+}
+
+/// Per-lane pixel coordinates and the row/column bounds of its input window.
+fn window(s: &mut String, t: &Tile, gi: &str) {
+    writeln!(s, "    let tq = udiv({gi}, q.div_gx);\n    let gx = {gi} - tq * q.groups_x;\n    let n = udiv(tq, q.div_ho);\n    let oy = tq - n * q.h_out;").ok();
+    writeln!(s, "    let ox0 = gx * {}u;\n    let iy0 = i32(oy * {}u) - i32(q.pad_y);\n    let ix0 = i32(ox0 * {}u) - i32(q.pad_x);", t.cols, t.sy, t.sx).ok();
+    for j in 0..span(t) {
+        writeln!(s, "    let cx{j} = ix0 + {j};\n    let okx{j} = (cx{j} >= 0) & (cx{j} < i32(q.w));\n    let xj{j} = u32(clamp(cx{j}, 0, i32(q.w) - 1));").ok();
+    }
+    for ky in 0..t.kh {
+        writeln!(s, "    let cy{ky} = iy0 + {ky};\n    let oky{ky} = (cy{ky} >= 0) & (cy{ky} < i32(q.h));\n    let yo{ky} = u32(clamp(cy{ky}, 0, i32(q.h) - 1)) * q.w;").ok();
+    }
+}
+
+/// Loads the input row `ky` of the window at plane offset `plane` as v{ky}_{j}.
+fn load_row(s: &mut String, t: &Tile, ky: usize, plane: &str) {
+    for j in 0..span(t) {
+        writeln!(s, "        let v{ky}_{j} = select(0.0, x[{plane} + yo{ky} + xj{j}], oky{ky} & okx{j});").ok();
+    }
+}
+
+/// `count` values named {prefix}{e}: loaded by every lane (`one(e)` is the
+/// load of element e), or with `share` lanes each loading one element per
+/// round (`lane_load(expr)` loads the element whose index is expr, clamped
+/// to the last) and `subgroupBroadcast` handing each to every lane.
+fn shared_loads(s: &mut String, share: usize, count: usize, prefix: &str, one: impl Fn(usize) -> String, lane_load: impl Fn(&str) -> String) {
+    if share == 0 {
+        for e in 0..count {
+            writeln!(s, "        let {prefix}{e} = {};", one(e)).ok();
+        }
+        return;
+    }
+    for round in 0..count.div_ceil(share) {
+        let idx = format!("min({}u + sid, {}u)", round * share, count - 1);
+        writeln!(s, "        let {prefix}l{round} = {};", lane_load(&idx)).ok();
+        for k in 0..share.min(count - round * share) {
+            writeln!(s, "        let {prefix}{} = subgroupBroadcast({prefix}l{round}, {k}u);", round * share + k).ok();
+        }
+    }
+}
+
+/// The forward kernel's WGSL.
+pub fn forward_source(t: &Tile) -> Result<String> {
+    let mut s = crate::shaders::source("common")?;
+    s.push_str(PARAMS_STRUCT);
+    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: array<f32>;\n");
+    let out_binding = if t.bias {
+        s.push_str("@group(0) @binding(3) var<storage, read> bias: array<f32>;\n");
+        4
+    } else {
+        3
+    };
+    writeln!(s, "@group(0) @binding({out_binding}) var<storage, read_write> y: array<f32>;\n").ok();
+    writeln!(s, "@compute @workgroup_size({FWD_WG})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
+    writeln!(s, "    let lane = wid.x * {FWD_WG}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
+    window(&mut s, t, "gi");
+    writeln!(s, "    let o0 = wid.y * {}u;\n    let grp = o0 / q.cout_g;", t.rows).ok();
+    writeln!(s, "    let plane = q.h * q.w;\n    let xbase = (n * q.c_in + grp * q.cin_g) * plane;\n    let wbase = grp * q.s_g + (o0 - grp * q.cout_g) * q.s_out;").ok();
+    for r in 0..t.rows {
+        for p in 0..t.cols {
+            writeln!(s, "    var a{r}_{p} = 0.0;").ok();
+        }
+    }
+    s.push_str("    for (var c = 0u; c < q.cin_g; c = c + 1u) {\n        let xp = xbase + c * plane;\n        let wc = wbase + c * q.s_in;\n");
+    for ky in 0..t.kh {
+        load_row(&mut s, t, ky, "xp");
+        // Row ky's weights, R x kw of them: element e = r kw + kx.
+        shared_loads(&mut s, t.share, t.rows * t.kw, &format!("w{ky}_"), |e| {
+            let (r, kx) = (e / t.kw, e % t.kw);
+            format!("wt[wc + {r}u * q.s_out + {}u]", tap(t, ky, kx))
+        }, |lane| {
+            // The lane's element: runtime row and tap (kw is a constant, so the divisions are cheap).
+            let kw = t.kw;
+            let tap = if t.flip { format!("{}u - {lane} % {kw}u", (t.kh - 1 - ky) * kw + kw - 1) } else { format!("{}u + {lane} % {kw}u", ky * kw) };
+            format!("wt[wc + ({lane} / {kw}u) * q.s_out + {tap}]")
+        });
+        for kx in 0..t.kw {
+            for r in 0..t.rows {
+                writeln!(s, "        let w{ky}_{kx}_{r} = w{ky}_{};", r * t.kw + kx).ok();
+            }
+            for r in 0..t.rows {
+                for p in 0..t.cols {
+                    writeln!(s, "        a{r}_{p} = fma(w{ky}_{kx}_{r}, v{ky}_{}, a{r}_{p});", p * t.sx + kx).ok();
+                }
+            }
+        }
+    }
+    s.push_str("    }\n    if (live) {\n        let hw = q.h_out * q.w_out;\n        let ob = ((n * q.c_out + o0) * q.h_out + oy) * q.w_out + ox0;\n");
+    for r in 0..t.rows {
+        let b = if t.bias { format!(" + bias[o0 + {r}u]") } else { String::new() };
+        for p in 0..t.cols {
+            writeln!(s, "        if (ox0 + {p}u < q.w_out) {{ y[ob + {r}u * hw + {p}u] = a{r}_{p}{b}; }}").ok();
+        }
+    }
+    s.push_str("    }\n}\n");
+    Ok(s)
+}
+
+/// Output channels per workgroup and pixels per lane for a forward convolution.
+pub fn forward_tile(d: &Direct, bias: bool, share: usize) -> Tile {
+    let og = d.cout_g();
+    let rows = [16, 8, 4, 2, 1].into_iter().find(|r| og % r == 0).unwrap_or(1);
+    // One channel per group (depthwise): more pixels per lane instead.
+    let cols = if rows == 1 && d.w_out >= 8 { 8 } else { 4 };
+    Tile { rows, cols, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: d.flip, bias, share }
+}
+
+/// The forward dispatch: x (input), weight, optional bias, output.
+pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
+    let max_dim = caps.max_workgroups_per_dim;
+    let t = forward_tile(d, bias.is_some(), caps.broadcast_lanes());
+    let p = params(d, &t, 0)?;
+    let groups_x = d.w_out.div_ceil(t.cols);
+    let lanes = d.n * d.h_out * groups_x;
+    let gx = lanes.div_ceil(FWD_WG);
+    let gy = d.c_out / t.rows;
+    if gx > max_dim as usize || gy > max_dim as usize {
+        return Err(shape_err!("conv2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
+    }
+    let src: Arc<str> = Arc::from(forward_source(&t)?);
+    let mut dsp = Dispatch::generated("conv", src, "main").params(p).read(x).read(weight);
+    if let Some(b) = bias {
+        dsp = dsp.read(b);
+    }
+    Ok(vec![dsp.write(out).groups([gx as u32, gy as u32, 1])])
+}
+
+// ------------------------------------------------------ weight gradient --
+
+/// Whether lanes run over groups (depthwise) rather than input channels.
+fn wgrad_depthwise(d: &Direct) -> bool {
+    d.cin_g() == 1 && d.cout_g() == 1
+}
+
+/// Output channels per lane of the weight gradient.
+pub fn wgrad_tile(d: &Direct, share: usize) -> Tile {
+    let og = d.cout_g();
+    let taps = d.kh * d.kw;
+    // R x taps accumulators per lane: at most ~80 (spilling beyond that cost more than it saved).
+    let rows = [8, 4, 2, 1].into_iter().find(|&r| og % r == 0 && r * taps <= 80).unwrap_or(1);
+    Tile { rows, cols: 4, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: false, bias: false, share }
+}
+
+/// Pixel groups per chunk and the number of chunks (the grid's z).
+fn wgrad_chunks(d: &Direct, t: &Tile, lanes_xy: usize) -> (usize, usize) {
+    let n_groups = d.n * d.h_out * d.w_out.div_ceil(t.cols);
+    // Enough workgroups for both cores and balance, each chunk under the loop budget.
+    let want = (64 / lanes_xy.max(1)).clamp(1, 64);
+    let chunks = want.max(n_groups.div_ceil(LOOP_BUDGET / 2)).min(n_groups.max(1));
+    let per = n_groups.div_ceil(chunks);
+    (per, n_groups.div_ceil(per.max(1)).max(1))
+}
+
+/// Elements of the partial sums the first pass writes (0: written straight to dW).
+pub fn wgrad_scratch(d: &Direct) -> usize {
+    // The tile's rows (hence the chunking) do not depend on sharing.
+    let t = wgrad_tile(d, 0);
+    let (lanes, blocks) = wgrad_grid(d, &t);
+    let (_, chunks) = wgrad_chunks(d, &t, lanes * blocks);
+    if chunks == 1 { 0 } else { chunks * d.c_out * d.cin_g() * d.kh * d.kw }
+}
+
+/// (lane workgroups along x, channel blocks along y).
+fn wgrad_grid(d: &Direct, t: &Tile) -> (usize, usize) {
+    if wgrad_depthwise(d) { (d.groups.div_ceil(WGRAD_WG), 1) } else { (d.cin_g().div_ceil(WGRAD_WG), d.c_out / t.rows) }
+}
+
+/// The weight-gradient kernel's WGSL: writes dW (or its chunk's partial sums) as [O, C/g, kh, kw].
+pub fn wgrad_source(t: &Tile, depthwise: bool) -> Result<String> {
+    let mut s = crate::shaders::source("common")?;
+    s.push_str(PARAMS_STRUCT);
+    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> dy: array<f32>;\n@group(0) @binding(3) var<storage, read_write> dw: array<f32>;\n\n");
+    writeln!(s, "@compute @workgroup_size({WGRAD_WG})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
+    let taps = t.kh * t.kw;
+    if depthwise {
+        // Lanes over groups: channel = group, one output channel each.
+        writeln!(s, "    let lane = wid.x * {WGRAD_WG}u + lid.x;\n    let live = lane < q.c_out;\n    let o0 = min(lane, q.c_out - 1u);\n    let cl = 0u;\n    let cin = o0;").ok();
+    } else {
+        writeln!(s, "    let lane = wid.x * {WGRAD_WG}u + lid.x;\n    let live = lane < q.cin_g;\n    let cl = min(lane, q.cin_g - 1u);").ok();
+        writeln!(s, "    let o0 = wid.y * {}u;\n    let grp = o0 / q.cout_g;\n    let cin = grp * q.cin_g + cl;", t.rows).ok();
+    }
+    for r in 0..t.rows {
+        for k in 0..taps {
+            writeln!(s, "    var a{r}_{k} = 0.0;").ok();
+        }
+    }
+    s.push_str("    let plane = q.h * q.w;\n    let hw_out = q.h_out * q.w_out;\n");
+    s.push_str("    let first = wid.z * q.chunk;\n    let last = min(first + q.chunk, q.n_groups);\n");
+    s.push_str("    for (var gi = first; gi < last; gi = gi + 1u) {\n");
+    // The window, inside the loop (indented one level more).
+    let mut w = String::new();
+    window(&mut w, t, "gi");
+    for line in w.lines() {
+        writeln!(s, "    {line}").ok();
+    }
+    s.push_str("        let xp = (n * q.c_in + cin) * plane;\n        let db = (n * q.c_out + o0) * hw_out + oy * q.w_out + ox0;\n");
+    // R x P output-gradient values, element e = r P + p, the same on every
+    // lane (except for depthwise kernels, whose lanes are channels). Pixels
+    // past the row's end read its last one and then count 0.
+    let cols = t.cols;
+    let share = if depthwise { 0 } else { t.share };
+    shared_loads(&mut s, share, t.rows * cols, "dl", |e| format!("dy[db + {}u * hw_out + min({}u, q.w_out - 1u - ox0)]", e / cols, e % cols), |lane| {
+        format!("dy[db + ({lane} / {cols}u) * hw_out + min({lane} % {cols}u, q.w_out - 1u - ox0)]")
+    });
+    for r in 0..t.rows {
+        for p in 0..t.cols {
+            writeln!(s, "        let d{r}_{p} = select(0.0, dl{}, ox0 + {p}u < q.w_out);", r * cols + p).ok();
+        }
+    }
+    for ky in 0..t.kh {
+        load_row(&mut s, t, ky, "xp");
+        for kx in 0..t.kw {
+            let k = ky * t.kw + kx;
+            for r in 0..t.rows {
+                for p in 0..t.cols {
+                    writeln!(s, "        a{r}_{k} = fma(d{r}_{p}, v{ky}_{}, a{r}_{k});", p * t.sx + kx).ok();
+                }
+            }
+        }
+    }
+    s.push_str("    }\n    if (live) {\n");
+    // Output [O, C/g, taps] (chunk z at z * O * C/g * taps).
+    writeln!(s, "        let ob = wid.z * q.c_out * q.cin_g * {taps}u + (o0 * q.cin_g + cl) * {taps}u;").ok();
+    for r in 0..t.rows {
+        for k in 0..taps {
+            writeln!(s, "        dw[ob + {r}u * q.cin_g * {taps}u + {k}u] = a{r}_{k};").ok();
+        }
+    }
+    s.push_str("    }\n}\n");
+    Ok(s)
+}
+
+/// The weight-gradient dispatches: x, dy -> dW [O, C/g, kh, kw], through
+/// `partial` (scratch of `wgrad_scratch` elements) when the pixels are chunked.
+pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, partial: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
+    let max_dim = caps.max_workgroups_per_dim;
+    let t = wgrad_tile(d, caps.broadcast_lanes());
+    let depthwise = wgrad_depthwise(d);
+    let (gx, gy) = wgrad_grid(d, &t);
+    let (per, chunks) = wgrad_chunks(d, &t, gx * gy);
+    if gx > max_dim as usize || gy > max_dim as usize || chunks > max_dim as usize {
+        return Err(shape_err!("conv2d_weight_grad: {gx} x {gy} x {chunks} workgroups exceed the dispatch grid"));
+    }
+    let p = params(d, &t, per)?;
+    let src: Arc<str> = Arc::from(wgrad_source(&t, depthwise)?);
+    let first_out = if chunks == 1 { out } else { partial };
+    let mut v = vec![Dispatch::generated("conv", src, "main").params(p).read(x).read(dy).write(first_out).groups([gx as u32, gy as u32, chunks as u32])];
+    if chunks > 1 {
+        let m = d.c_out * d.cin_g() * d.kh * d.kw;
+        let p = Params::new().u32(u32_of(m, "weight elements")?).u32(chunks as u32).u32(0).u32(0);
+        v.push(Dispatch::new("conv_direct", "sum_chunks").params(p).read(partial).write(out).groups(super::kernel::grid_1d(m, 64, max_dim)));
+    }
+    Ok(v)
+}

@@ -29,12 +29,14 @@ fn pow_signed(x: f32, e: f32) -> f32 {
     return select(a, -a, odd);
 }
 
+// 1 / (1 + e^-x) for x >= 0, e^x / (1 + e^x) below, so that nothing
+// overflows; written without a branch (one exp, one division, a select):
+// llvmpipe runs both sides of a branch whose lanes disagree, which made the
+// branchy form twice as expensive. Same operations, same bits.
 fn sigmoid(x: f32) -> f32 {
-    if (x >= 0.0) {
-        return 1.0 / (1.0 + exp(-x));
-    }
-    let e = exp(x);
-    return e / (1.0 + e);
+    let e = exp(-abs(x));
+    let d = 1.0 + e;
+    return select(e / d, 1.0 / d, x >= 0.0);
 }
 
 // tanh without overflow: an odd polynomial near 0 (where 1 - e^-2|x| cancels),

@@ -11,6 +11,7 @@ struct Params {
     momentum: f32,
     _p0: u32,
     _p1: u32,
+    div_hw: vec4<u32>, // magic numbers of a division by hw (udiv in common.wgsl)
 }
 @group(0) @binding(0) var<uniform> p: Params;
 
@@ -50,12 +51,14 @@ fn bn_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id)
     let m = p.n * p.hw;
     var s = 0.0;
     for (var i = t; i < m; i = i + WG_TREE) {
-        s = s + st_x[((i / p.hw) * p.c + ch) * p.hw + i % p.hw];
+        let b = udiv(i, p.div_hw);
+        s = s + st_x[(b * p.c + ch) * p.hw + (i - b * p.hw)];
     }
     let mean = tree_sum2(t, s, 0.0).x / f32(m);
     var q = 0.0;
     for (var i = t; i < m; i = i + WG_TREE) {
-        let d = st_x[((i / p.hw) * p.c + ch) * p.hw + i % p.hw] - mean;
+        let b = udiv(i, p.div_hw);
+        let d = st_x[(b * p.c + ch) * p.hw + (i - b * p.hw)] - mean;
         q = q + d * d;
     }
     let var_b = tree_sum2(t, q, 0.0).x / f32(m);
@@ -108,7 +111,8 @@ fn bn_backward_reduce(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invo
     var sd = 0.0;
     var sdx = 0.0;
     for (var i = t; i < m; i = i + WG_TREE) {
-        let at = ((i / p.hw) * p.c + ch) * p.hw + i % p.hw;
+        let b = udiv(i, p.div_hw);
+        let at = (b * p.c + ch) * p.hw + (i - b * p.hw);
         let dy = bw_dy[at];
         sd = sd + dy;
         sdx = sdx + dy * ((bw_x[at] - mean) * invstd);

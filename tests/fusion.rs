@@ -131,8 +131,10 @@ fn fusionvae_training_steps_are_bit_identical_with_and_without_lowering() {
     let built = graph::build(&cfg, Mode::Train, 4).unwrap();
     let lowered = Plan::new(&built.graph).unwrap();
     let r = lowered.lowering();
-    // No copies were needed for the packed optimizer step: every node is accounted for.
-    assert!(r.views > 20 && r.fused_kernels > 20 && r.gpu_nodes <= r.nodes - r.views - (r.fused_nodes - r.fused_kernels), "{r:?}");
+    assert!(r.views > 20 && r.fused_kernels > 20 && r.gpu_nodes * 100 < r.nodes * 85, "{r:?}");
+    // The packed optimizer step needed no copies; batch norms came apart into their statistics and fused kernels.
+    let ops: Vec<&str> = lowered.gpu_schedule().iter().map(|&n| lowered.gpu_graph().node(n).op.name()).collect();
+    assert!(!ops.contains(&"copy") && !ops.contains(&"batch_norm2d") && ops.contains(&"batch_norm2d_stats"), "{ops:?}");
     let src = FusionSource::load(FusionKind::Mnist, Split::Test).unwrap();
     let tasks: Vec<_> = (0..4).map(|i| src.task(3, i, None)).collect();
     let mut feed = task_inputs(&tasks, 2, 0, true).unwrap();
@@ -155,3 +157,4 @@ fn fusionvae_training_steps_are_bit_identical_with_and_without_lowering() {
     assert_eq!(runs[0].0, runs[1].0, "losses");
     assert!(runs[0].1 == runs[1].1, "weights after three steps differ");
 }
+

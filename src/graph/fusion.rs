@@ -1,13 +1,20 @@
-//! Elementwise fusion, the first lowering pass of `Plan`: maximal chains of
-//! f32 elementwise nodes become one `Fused` node each (src/ops/fused.rs), so
-//! that a chain costs one dispatch and writes only its last value.
+//! Elementwise fusion, a lowering pass of `Plan`: maximal chains of f32
+//! elementwise nodes become one `Fused` node each (src/ops/fused.rs), so
+//! that a chain costs one dispatch and writes only the values other nodes
+//! read.
 //!
 //! A chain grows from a root (walking the schedule backwards, so each chain
-//! starts at its last node) into the producers of its operands while
+//! starts at its last node) into the producers of its operands, cheapest
+//! first (the producer adding the fewest kernel inputs), while
 //! - the producer is an elementwise node that no other chain took,
-//! - every reader of the value it produces is already in the chain (so the
-//!   value is needed nowhere else) and the value is not a graph output,
-//! - the chain still fits one kernel (inputs, constants, steps, rank).
+//! - the chain still fits one kernel (bindings, constants, steps, rank),
+//! - the value it produces is read only inside the chain, or has the root's
+//!   shape: then it becomes one more output of the kernel (BN-apply feeds
+//!   both the swish after it and, in training, the swish's backward),
+//! - and every other reader of such an extra output comes after the root:
+//!   the fused node takes the root's place in the order, so each reader
+//!   still runs after its producer (and no cycle through outside nodes can
+//!   form).
 //!
 //! Fills are folded in as constants (and stay nodes only while something
 //! else reads them). Values keep their ids; fused-away intermediates simply
@@ -45,102 +52,177 @@ fn kind_of(g: &Graph, n: NodeId) -> Option<Elementwise> {
     (f32_only && g.value(*out).updates.is_none() && node.op.inplace().is_empty()).then_some(kind)
 }
 
+fn fusable(g: &Graph, n: NodeId) -> bool {
+    matches!(kind_of(g, n), Some(k) if !matches!(k, Elementwise::Constant(_)))
+}
+
 /// The constant a value is, when a fill produced it.
 fn constant_of(g: &Graph, v: ValueId) -> Option<NodeId> {
     let (p, _) = g.value(v).producer?;
     matches!(kind_of(g, p), Some(Elementwise::Constant(_))).then_some(p)
 }
 
-/// A chain's external inputs and constants, in order of first use.
-fn chain_io(g: &Graph, members: &BTreeSet<NodeId>) -> (Vec<ValueId>, Vec<ValueId>) {
-    let (mut inputs, mut consts) = (Vec::new(), Vec::new());
-    for &m in members {
-        for &v in &g.node(m).inputs {
-            let inside = g.value(v).producer.is_some_and(|(p, _)| members.contains(&p));
-            if inside {
-                continue;
-            }
-            let list = if constant_of(g, v).is_some() { &mut consts } else { &mut inputs };
-            if !list.contains(&v) {
-                list.push(v);
-            }
-        }
-    }
-    (inputs, consts)
+/// Who reads what, among the scheduled nodes.
+struct Uses {
+    readers: Vec<Vec<NodeId>>,
+    is_output: Vec<bool>,
 }
 
-/// Whether `members` still make one kernel.
-fn chain_fits(g: &Graph, members: &BTreeSet<NodeId>, root_out: ValueId) -> bool {
-    let (inputs, consts) = chain_io(g, members);
-    let infos: Vec<TensorInfo> = inputs.iter().map(|&v| g.info(v).clone()).collect();
-    fused::fits(g.shape(root_out), &infos, consts.len(), members.len())
+/// A chain under construction.
+struct Chain {
+    members: BTreeSet<NodeId>,
+    root: NodeId,
 }
 
-/// Fuses the elementwise chains among the scheduled nodes.
-pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId]) -> Result<Lowered> {
-    let g = graph;
-    let mut readers: Vec<Vec<NodeId>> = vec![Vec::new(); g.values().len()];
-    for &n in schedule {
-        for &v in &g.node(n).inputs {
-            if !readers[v.0].contains(&n) {
-                readers[v.0].push(n);
-            }
-        }
+impl Chain {
+    fn root_out(&self, g: &Graph) -> ValueId {
+        g.node(self.root).outputs[0]
     }
-    let mut is_output = vec![false; g.values().len()];
-    for (_, v) in g.outputs() {
-        is_output[v.0] = true;
-    }
-    let mut taken = vec![false; g.nodes().len()];
-    let mut chains: Vec<BTreeSet<NodeId>> = Vec::new();
-    for &root in schedule.iter().rev() {
-        if taken[root.0] || !matches!(kind_of(g, root), Some(k) if !matches!(k, Elementwise::Constant(_))) {
-            continue;
-        }
-        let root_out = g.node(root).outputs[0];
-        let mut members = BTreeSet::from([root]);
-        loop {
-            let mut grown = false;
-            let snapshot: Vec<NodeId> = members.iter().copied().collect();
-            for m in snapshot {
-                for &v in &g.node(m).inputs {
-                    let Some((p, _)) = g.value(v).producer else { continue };
-                    let fusable = matches!(kind_of(g, p), Some(k) if !matches!(k, Elementwise::Constant(_)));
-                    if members.contains(&p) || !fusable || taken[p.0] || is_output[v.0] {
-                        continue;
-                    }
-                    if !readers[v.0].iter().all(|r| members.contains(r)) {
-                        continue;
-                    }
-                    members.insert(p);
-                    if chain_fits(g, &members, root_out) {
-                        grown = true;
-                    } else {
-                        members.remove(&p);
-                    }
+
+    /// External inputs and constants, in order of first use.
+    fn io(&self, g: &Graph) -> (Vec<ValueId>, Vec<ValueId>) {
+        let (mut inputs, mut consts) = (Vec::new(), Vec::new());
+        for &m in &self.members {
+            for &v in &g.node(m).inputs {
+                if g.value(v).producer.is_some_and(|(p, _)| self.members.contains(&p)) {
+                    continue;
+                }
+                let list = if constant_of(g, v).is_some() { &mut consts } else { &mut inputs };
+                if !list.contains(&v) {
+                    list.push(v);
                 }
             }
-            if !grown {
-                break;
-            }
         }
-        let (_, consts) = chain_io(g, &members);
-        if (members.len() >= 2 || !consts.is_empty()) && chain_fits(g, &members, root_out) {
-            for &m in &members {
-                taken[m.0] = true;
-            }
-            chains.push(members);
-        }
+        (inputs, consts)
     }
-    build(g, chains)
+
+    /// Member values read outside the chain (besides the root's): extra outputs.
+    fn extra_outputs(&self, g: &Graph, uses: &Uses) -> Vec<ValueId> {
+        self.members
+            .iter()
+            .filter(|&&m| m != self.root)
+            .map(|&m| g.node(m).outputs[0])
+            .filter(|v| uses.is_output[v.0] || uses.readers[v.0].iter().any(|r| !self.members.contains(r)))
+            .collect()
+    }
+
+    /// Every condition for one kernel: size, output shapes, and a place in the order.
+    fn valid(&self, g: &Graph, uses: &Uses, max_bindings: usize) -> bool {
+        let (inputs, consts) = self.io(g);
+        let extra = self.extra_outputs(g, uses);
+        let shape = g.shape(self.root_out(g));
+        if extra.iter().any(|&v| g.shape(v) != shape) {
+            return false;
+        }
+        let infos: Vec<TensorInfo> = inputs.iter().map(|&v| g.info(v).clone()).collect();
+        if !fused::fits(shape, &infos, 1 + extra.len(), consts.len(), self.members.len(), max_bindings) {
+            return false;
+        }
+        extra.iter().all(|&v| uses.readers[v.0].iter().filter(|r| !self.members.contains(r)).all(|r| r.0 > self.root.0))
+    }
 }
 
-/// The lowered graph: each chain's root replaced by its fused node, the
+/// Fuses the elementwise chains among the scheduled nodes; kernels bind at
+/// most `max_bindings` buffers.
+pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId], max_bindings: usize) -> Result<Lowered> {
+    let g = graph;
+    let mut uses = Uses { readers: vec![Vec::new(); g.values().len()], is_output: vec![false; g.values().len()] };
+    for &n in schedule {
+        for &v in &g.node(n).inputs {
+            if !uses.readers[v.0].contains(&n) {
+                uses.readers[v.0].push(n);
+            }
+        }
+    }
+    for (_, v) in g.outputs() {
+        uses.is_output[v.0] = true;
+    }
+    let mut taken = vec![false; g.nodes().len()];
+    let mut chains: Vec<Chain> = Vec::new();
+    for &root in schedule.iter().rev() {
+        if taken[root.0] || !fusable(g, root) {
+            continue;
+        }
+        let mut chain = Chain { members: BTreeSet::from([root]), root };
+        loop {
+            let inputs_now = chain.io(g).0.len();
+            let mut best: Option<(usize, NodeId)> = None;
+            let candidates: BTreeSet<NodeId> =
+                chain.members.iter().flat_map(|&m| g.node(m).inputs.iter().filter_map(|&v| g.value(v).producer.map(|(p, _)| p))).collect();
+            for p in candidates {
+                if chain.members.contains(&p) || taken[p.0] || !fusable(g, p) {
+                    continue;
+                }
+                chain.members.insert(p);
+                if chain.valid(g, &uses, max_bindings) {
+                    let cost = chain.io(g).0.len().saturating_sub(inputs_now);
+                    if best.is_none_or(|b| (cost, p) < b) {
+                        best = Some((cost, p));
+                    }
+                }
+                chain.members.remove(&p);
+            }
+            match best {
+                Some((_, p)) => {
+                    chain.members.insert(p);
+                }
+                None => break,
+            }
+        }
+        let (_, consts) = chain.io(g);
+        if chain.members.len() >= 2 || !consts.is_empty() {
+            for &m in &chain.members {
+                taken[m.0] = true;
+            }
+            chains.push(chain);
+        }
+    }
+    build(g, &uses, chains)
+}
+
+/// The fused node of a chain.
+fn fused_node(g: &Graph, uses: &Uses, chain: &Chain) -> super::Node {
+    let (inputs, consts) = chain.io(g);
+    let order: Vec<NodeId> = chain.members.iter().copied().collect();
+    let step_of = |p: NodeId| order.iter().position(|&o| o == p).expect("member");
+    let mut steps = Vec::with_capacity(order.len());
+    for &m in &order {
+        let mn = g.node(m);
+        let args = mn
+            .inputs
+            .iter()
+            .map(|&v| match g.value(v).producer {
+                Some((p, _)) if chain.members.contains(&p) => Operand::Step(step_of(p)),
+                _ => match consts.iter().position(|&c| c == v) {
+                    Some(k) => Operand::Const(k),
+                    None => Operand::Input(inputs.iter().position(|&x| x == v).expect("chain input")),
+                },
+            })
+            .collect();
+        let kind = kind_of(g, m).expect("members are elementwise");
+        steps.push(FusedStep { op: mn.op.clone(), kind, args, out: g.info(mn.outputs[0]).clone() });
+    }
+    let consts = consts
+        .iter()
+        .map(|&v| {
+            let p = constant_of(g, v).expect("constant");
+            let Some(Elementwise::Constant(value)) = kind_of(g, p) else { unreachable!("constant_of checked the kind") };
+            FusedConst { op: g.node(p).op.clone(), value }
+        })
+        .collect();
+    let extra_values = chain.extra_outputs(g, uses);
+    let extra = extra_values.iter().map(|&v| step_of(g.value(v).producer.expect("member output").0)).collect();
+    let mut outputs = vec![chain.root_out(g)];
+    outputs.extend(extra_values);
+    super::Node { op: Arc::new(Fused { steps, consts, extra }), inputs, outputs }
+}
+
+/// The lowered graph: each chain's fused node in its root's place, the
 /// other members dropped.
-fn build(g: &Graph, chains: Vec<BTreeSet<NodeId>>) -> Result<Lowered> {
+fn build(g: &Graph, uses: &Uses, chains: Vec<Chain>) -> Result<Lowered> {
     let mut chain_of: Vec<Option<usize>> = vec![None; g.nodes().len()];
-    for (c, members) in chains.iter().enumerate() {
-        for &m in members {
+    for (c, chain) in chains.iter().enumerate() {
+        for &m in &chain.members {
             chain_of[m.0] = Some(c);
         }
     }
@@ -149,47 +231,15 @@ fn build(g: &Graph, chains: Vec<BTreeSet<NodeId>>) -> Result<Lowered> {
     let mut origin = Vec::new();
     let mut fused_nodes = 0;
     for (i, node) in g.nodes().iter().enumerate() {
-        let n = NodeId(i);
-        let Some(c) = chain_of[i] else {
-            out.nodes.push(node.clone());
-            origin.push(n);
-            continue;
-        };
-        let members = &chains[c];
-        let root = *members.iter().next_back().expect("chains are not empty");
-        if n != root {
-            continue;
+        match chain_of[i] {
+            None => out.nodes.push(node.clone()),
+            Some(c) if chains[c].root.0 == i => {
+                out.nodes.push(fused_node(g, uses, &chains[c]));
+                fused_nodes += chains[c].members.len();
+            }
+            Some(_) => continue,
         }
-        let (inputs, consts) = chain_io(g, members);
-        let order: Vec<NodeId> = members.iter().copied().collect();
-        let mut steps = Vec::with_capacity(order.len());
-        for &m in &order {
-            let mn = g.node(m);
-            let args = mn
-                .inputs
-                .iter()
-                .map(|&v| match g.value(v).producer {
-                    Some((p, _)) if members.contains(&p) => Operand::Step(order.iter().position(|&o| o == p).expect("member")),
-                    _ => match consts.iter().position(|&c| c == v) {
-                        Some(k) => Operand::Const(k),
-                        None => Operand::Input(inputs.iter().position(|&x| x == v).expect("chain input")),
-                    },
-                })
-                .collect();
-            let kind = kind_of(g, m).expect("members are elementwise");
-            steps.push(FusedStep { op: mn.op.clone(), kind, args, out: g.info(mn.outputs[0]).clone() });
-        }
-        let consts = consts
-            .iter()
-            .map(|&v| {
-                let p = constant_of(g, v).expect("constant");
-                let Some(Elementwise::Constant(value)) = kind_of(g, p) else { unreachable!("constant_of checked the kind") };
-                FusedConst { op: g.node(p).op.clone(), value }
-            })
-            .collect();
-        fused_nodes += order.len();
-        out.nodes.push(super::Node { op: Arc::new(Fused { steps, consts }), inputs, outputs: node.outputs.clone() });
-        origin.push(n);
+        origin.push(NodeId(i));
     }
     // Producers point into the new node list; fused-away values have none.
     for v in &mut out.values {

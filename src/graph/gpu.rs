@@ -94,7 +94,14 @@ impl GpuExecutor {
     /// Allocates, compiles and binds everything the plan needs; refuses with a
     /// clear error anything the adapter's limits do not allow.
     pub fn new(device: Arc<Device>, plan: &Plan) -> Result<GpuExecutor> {
-        let plan = plan.clone();
+        // Fused kernels bind at most the plan's max_bindings buffers: plan
+        // again for an adapter that allows fewer.
+        let allowed = device.limits.max_storage_buffers_per_shader_stage as usize;
+        let plan = if plan.options().fuse && plan.options().max_bindings > allowed {
+            Plan::with_options(plan.graph(), super::PlanOptions { max_bindings: allowed, ..plan.options() })?
+        } else {
+            plan.clone()
+        };
         let g = plan.gpu_graph();
         let limits = &device.limits;
         let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;

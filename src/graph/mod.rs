@@ -8,6 +8,7 @@
 pub mod autodiff;
 pub mod cpu;
 pub mod fusion;
+pub mod lower;
 pub mod gpu;
 pub mod memory;
 pub mod pack;

@@ -59,21 +59,25 @@ pub struct LoweringReport {
 /// model's speed and bits with and without them).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PlanOptions {
-    /// Fuse chains of elementwise nodes into generated kernels.
+    /// Replace nodes by their lowerings (`Op::lower`), then fuse chains of
+    /// elementwise nodes into generated kernels.
     pub fuse: bool,
     /// Let view nodes alias their input's buffer instead of copying.
     pub views: bool,
+    /// Storage buffers a fused kernel may bind (the GPU executor plans again
+    /// with its adapter's limit when that is lower).
+    pub max_bindings: usize,
 }
 
 impl Default for PlanOptions {
     fn default() -> PlanOptions {
-        PlanOptions { fuse: true, views: true }
+        PlanOptions { fuse: true, views: true, max_bindings: crate::ops::fused::MAX_BINDINGS }
     }
 }
 
 impl PlanOptions {
     /// Neither pass: every node runs its own kernels, as the graph was built.
-    pub const NONE: PlanOptions = PlanOptions { fuse: false, views: false };
+    pub const NONE: PlanOptions = PlanOptions { fuse: false, views: false, max_bindings: crate::ops::fused::MAX_BINDINGS };
 }
 
 /// A compiled graph.
@@ -94,6 +98,7 @@ pub struct Plan {
     memory: MemoryPlan,
     packs: super::pack::Packs,
     report: LoweringReport,
+    options: PlanOptions,
 }
 
 impl Plan {
@@ -110,7 +115,15 @@ impl Plan {
         }
         let schedule = schedule(graph);
         check_update_order(graph, &schedule)?;
-        let mut lowered = if options.fuse { super::fusion::fuse_elementwise(graph, &schedule)? } else { super::fusion::unfused(graph) };
+        let mut lowered = if options.fuse {
+            // Ops with elementwise parts (batch_norm2d) first come apart, so that fusion sees those parts.
+            let decomposed = super::lower::decompose(graph, &schedule)?;
+            let mut fused = super::fusion::fuse_elementwise(&decomposed.graph, &self::schedule(&decomposed.graph), options.max_bindings)?;
+            fused.origin = fused.origin.iter().map(|n| decomposed.origin[n.0]).collect();
+            fused
+        } else {
+            super::fusion::unfused(graph)
+        };
         super::pack::separate(&mut lowered)?;
         let all_steps = self::schedule(&lowered.graph);
         let packs = super::pack::plan(&lowered.graph, &all_steps);
@@ -205,7 +218,7 @@ impl Plan {
             fused_nodes: lowered.fused_nodes,
             gpu_nodes: steps.len(),
         };
-        Ok(Plan { graph: Arc::new(graph.clone()), schedule, lowered: Arc::new(lowered.graph), steps, origin: lowered.origin, placement, scratch, memory, packs, report })
+        Ok(Plan { graph: Arc::new(graph.clone()), schedule, lowered: Arc::new(lowered.graph), steps, origin: lowered.origin, placement, scratch, memory, packs, report, options })
     }
 
     /// The graph as built (what the CPU executor runs).
@@ -243,6 +256,10 @@ impl Plan {
     /// Bytes of intermediates and scratch after sharing, and without it.
     pub fn memory_report(&self) -> (u64, u64) {
         (self.memory.planned_bytes(), self.memory.unshared_bytes)
+    }
+    /// The options it was lowered with.
+    pub fn options(&self) -> PlanOptions {
+        self.options
     }
     /// The packed buffers (`Op::packed_inputs`).
     pub fn packs(&self) -> &super::pack::Packs {

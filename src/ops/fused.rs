@@ -40,8 +40,10 @@ pub enum Elementwise {
     Constant(f64),
 }
 
-/// Inputs of a fused kernel at most (plus one output: WebGPU's guaranteed 8 storage bindings).
-pub const MAX_INPUTS: usize = 7;
+/// Storage bindings (inputs and outputs) of a fused kernel at most, by
+/// default: every native adapter we know offers 16 (lavapipe 32); the GPU
+/// executor plans again with fewer where an adapter allows fewer.
+pub const MAX_BINDINGS: usize = 16;
 /// Dims after coalescing at most (three exact divisions per element).
 pub const MAX_RANK: usize = 4;
 /// Fused nodes per kernel at most (keeps generated shaders small).
@@ -76,11 +78,14 @@ pub struct FusedConst {
     pub value: f64,
 }
 
-/// A chain of elementwise nodes as one op; its output is the last step's.
+/// A chain of elementwise nodes as one op. Its outputs are the last step's
+/// result, then the `extra` steps' (values the chain computes that other
+/// nodes also read; each has the last step's shape).
 #[derive(Clone, Debug)]
 pub struct Fused {
     pub steps: Vec<FusedStep>,
     pub consts: Vec<FusedConst>,
+    pub extra: Vec<usize>,
 }
 
 /// How the kernel indexes one input.
@@ -134,10 +139,11 @@ impl Layout {
     }
 }
 
-/// Whether a chain with this output and these inputs fits one kernel.
-pub fn fits(out: &Shape, inputs: &[TensorInfo], consts: usize, steps: usize) -> bool {
+/// Whether a chain with this output shape, these inputs and `outputs`
+/// outputs fits one kernel of at most `max_bindings` storage bindings.
+pub fn fits(out: &Shape, inputs: &[TensorInfo], outputs: usize, consts: usize, steps: usize, max_bindings: usize) -> bool {
     let layout = Layout::new(out, inputs);
-    inputs.len() <= MAX_INPUTS && steps <= MAX_STEPS && layout.rank() <= MAX_RANK && layout.words(consts) * 4 <= PARAMS_BYTES
+    inputs.len() + outputs <= max_bindings && steps <= MAX_STEPS && layout.rank() <= MAX_RANK && layout.words(consts) * 4 <= PARAMS_BYTES
 }
 
 /// Granlund-Montgomery magic numbers for exact u32 division by `d` (see `udiv` in fused.wgsl).
@@ -196,6 +202,11 @@ impl Fused {
         self.steps.last().map(|s| &s.out).ok_or_else(|| shape_err!("fused: no steps"))
     }
 
+    /// The steps whose results are the outputs, in output order.
+    fn output_steps(&self) -> Vec<usize> {
+        std::iter::once(self.steps.len().saturating_sub(1)).chain(self.extra.iter().copied()).collect()
+    }
+
     /// "silu(add(x0, 0.1))": the chain as an expression (for profiles and errors).
     pub fn describe(&self) -> String {
         fn expr(f: &Fused, o: Operand) -> String {
@@ -221,7 +232,9 @@ impl Fused {
         for k in 0..n_in {
             writeln!(s, "@group(0) @binding({}) var<storage, read> x{k}: array<f32>;", 1 + k).ok();
         }
-        writeln!(s, "@group(0) @binding({}) var<storage, read_write> y: array<f32>;", 1 + n_in).ok();
+        for k in 0..self.output_steps().len() {
+            writeln!(s, "@group(0) @binding({}) var<storage, read_write> y{k}: array<f32>;", 1 + n_in + k).ok();
+        }
         s.push_str("\n@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
         s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
         // Coordinates over the coalesced dims, innermost first: c{r-1} = i % d, then on.
@@ -265,7 +278,10 @@ impl Fused {
                 .collect();
             writeln!(s, "    let t{j} = {};", st.kind.wgsl(&args)).ok();
         }
-        writeln!(s, "    y[i] = t{};\n}}", self.steps.len() - 1).ok();
+        for (k, step) in self.output_steps().into_iter().enumerate() {
+            writeln!(s, "    y{k}[i] = t{step};").ok();
+        }
+        s.push_str("}\n");
         Ok(s)
     }
 }
@@ -298,7 +314,15 @@ impl Op for Fused {
         if inputs.iter().any(|i| i.dtype != DType::F32) {
             return Err(shape_err!("fused: inputs must be f32"));
         }
-        Ok(vec![out])
+        let mut outs = vec![out.clone()];
+        for &k in &self.extra {
+            let st = self.steps.get(k).ok_or_else(|| shape_err!("fused: extra output {k} is not a step"))?;
+            if st.out != out {
+                return Err(shape_err!("fused: extra output {k} is {} but the chain's output is {out}", st.out));
+            }
+            outs.push(st.out.clone());
+        }
+        Ok(outs)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let consts: Vec<Tensor> = self.consts.iter().map(|c| c.op.cpu(&[]).map(|mut v| v.remove(0))).collect::<Result<_>>()?;
@@ -316,7 +340,7 @@ impl Op for Fused {
             let out = st.op.cpu(&args)?.remove(0);
             done.push(out);
         }
-        Ok(vec![done.pop().ok_or_else(|| shape_err!("fused: no steps"))?])
+        Ok(self.output_steps().into_iter().map(|k| done[k].clone()).collect())
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let out = self.out_info()?;
@@ -348,7 +372,10 @@ impl Op for Fused {
         for k in 0..cx.inputs.len() {
             d = d.read(Slot::In(k));
         }
-        Ok(vec![d.write(Slot::Out(0))])
+        for k in 0..self.output_steps().len() {
+            d = d.write(Slot::Out(k));
+        }
+        Ok(vec![d])
     }
     fn flops(&self, _inputs: &[TensorInfo]) -> f64 {
         self.out_info().map_or(0.0, |o| (o.numel() * self.steps.len()) as f64)
@@ -363,7 +390,7 @@ fn chain(inputs: &[TensorInfo], consts: &[(f64, Shape)], steps: Vec<(OpRef, Elem
         .iter()
         .map(|(v, s)| FusedConst { op: Arc::new(super::fill::Fill { value: *v, dtype: DType::F32, shape: s.clone() }), value: *v })
         .collect();
-    let mut f = Fused { steps: Vec::new(), consts };
+    let mut f = Fused { steps: Vec::new(), consts, extra: Vec::new() };
     for (op, kind, args) in steps {
         let infos: Vec<TensorInfo> = args
             .iter()
@@ -486,6 +513,18 @@ pub fn samples() -> Vec<Sample> {
     );
     // Empty output: no dispatch, an empty tensor.
     push("empty", vec![normal([0, 3], 50), normal([3], 51)], &[], vec![(binary(BinaryOp::Add), vec![Input(0), Input(1)]), (unary(UnaryOp::Exp), vec![Step(0)])], Tol::EXACT);
+    // Two outputs: BN-apply and its swish (both read later, as in training).
+    {
+        let ins = vec![normal([3, 8, 5, 5], 60), normal([1, 8, 1, 1], 61), normal([1, 8, 1, 1], 62)];
+        let infos: Vec<TensorInfo> = ins.iter().map(|t| t.info()).collect();
+        let mut f = chain(&infos, &[], vec![
+            { let (op, k) = binary(BinaryOp::Mul); (op, k, vec![Input(0), Input(1)]) },
+            { let (op, k) = binary(BinaryOp::Add); (op, k, vec![Step(0), Input(2)]) },
+            { let (op, k) = unary(UnaryOp::Silu); (op, k, vec![Step(1)]) },
+        ]);
+        f.extra = vec![1];
+        v.push(Sample { name: format!("fused two outputs: {}", f.describe()), op: Arc::new(f), inputs: ins, tol: Tol::new(1e-6, 2e-5) });
+    }
     v
 }
 

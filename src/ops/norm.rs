@@ -47,7 +47,12 @@ fn nchw(op: &str, inputs: &[TensorInfo], per_channel: &[usize]) -> Result<(usize
 
 fn params(n: usize, c: usize, hw: usize, training: bool, eps: f32, momentum: f32) -> Result<Params> {
     u32_of(n * c * hw, "elements")?;
-    Ok(Params::new().u32(n as u32).u32(c as u32).u32(hw as u32).u32(training as u32).f32(eps).f32(momentum).u32(0).u32(0))
+    let mut p = Params::new().u32(n as u32).u32(c as u32).u32(hw as u32).u32(training as u32).f32(eps).f32(momentum).u32(0).u32(0);
+    // The reductions split a (batch, pixel) index by hw without a division per element.
+    for w in super::fused::division_magic(hw.max(1) as u32) {
+        p = p.u32(w);
+    }
+    Ok(p)
 }
 
 /// Workgroups of the per-pixel kernels: x over pixels, y over channels, z over the batch.
@@ -141,6 +146,18 @@ impl Op for BatchNorm2d {
             norm.read(Slot::Out(3)).read(Slot::Out(4)).write(Slot::Out(0)).groups(pixel_grid(cx, n, c, hw)?),
         ])
     }
+    /// The statistics pass (training) and an elementwise normalisation with
+    /// bn_normalize's exact operations, which fusion joins to what follows.
+    fn lower(&self, g: &mut Graph, inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
+        let [x, gamma, beta, rm, rv] = [inputs[0], inputs[1], inputs[2], inputs[3], inputs[4]];
+        if self.training {
+            let s = g.apply(Arc::new(BatchNormStats { eps: self.eps, momentum: self.momentum }), &[x, rm, rv])?;
+            let y = normalize(g, x, gamma, beta, s[2], s[3])?;
+            return Ok(Some(vec![y, s[0], s[1], s[2], s[3]]));
+        }
+        let invstd = invstd_of(g, rv, self.eps)?;
+        Ok(Some(vec![normalize(g, x, gamma, beta, rm, invstd)?]))
+    }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         if d.len() > 1 && d[1..].iter().any(|o| o.is_some()) {
             return Err(crate::Error::Invalid("batch_norm2d: gradients flow through y only, not through its statistics outputs".into()));
@@ -168,6 +185,119 @@ impl Op for BatchNorm2d {
         let minus_half = g.scalar(-0.5)?;
         let d_rv = g.mul(u, minus_half)?;
         Ok(vec![Some(v[0]), Some(v[1]), Some(v[2]), Some(d_rm), Some(d_rv)])
+    }
+}
+
+/// [C] -> [1, C, 1, 1]: a per-channel value that broadcasts over NCHW.
+fn per_channel(g: &mut Graph, v: ValueId) -> Result<ValueId> {
+    let c = g.shape(v).dims()[0] as i64;
+    g.reshape(v, &[1, c, 1, 1])
+}
+
+/// gamma ((x - mean) invstd) + beta, per-channel values of shape [C]: the
+/// operations of bn_normalize in its order (so the bits are the same).
+fn normalize(g: &mut Graph, x: ValueId, gamma: ValueId, beta: ValueId, mean: ValueId, invstd: ValueId) -> Result<ValueId> {
+    let (gamma, beta, mean, invstd) = (per_channel(g, gamma)?, per_channel(g, beta)?, per_channel(g, mean)?, per_channel(g, invstd)?);
+    let centred = g.sub(x, mean)?;
+    let xhat = g.mul(centred, invstd)?;
+    let scaled = g.mul(gamma, xhat)?;
+    g.add(scaled, beta)
+}
+
+/// 1 / sqrt(var + eps), elementwise (bn_invstd's operations).
+fn invstd_of(g: &mut Graph, var: ValueId, eps: f32) -> Result<ValueId> {
+    let e = g.scalar(eps as f64)?;
+    let t = g.add(var, e)?;
+    let t = g.sqrt(t)?;
+    let one = g.scalar(1.0)?;
+    g.div(one, t)
+}
+
+/// batch_norm2d's statistics pass alone (its lowering for the GPU): inputs
+/// (x, running_mean, running_var), outputs (running_mean, running_var,
+/// mean, invstd), the running statistics updated in place.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchNormStats {
+    pub eps: f32,
+    pub momentum: f32,
+}
+
+impl Op for BatchNormStats {
+    fn name(&self) -> &'static str {
+        "batch_norm2d_stats"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("batch_norm2d_stats", inputs, 3, 3)?;
+        let (n, c, hw) = nchw("batch_norm2d_stats", inputs, &[1, 2])?;
+        if n * hw == 0 {
+            return Err(shape_err!("batch_norm2d_stats: needs at least one value per channel, x is {}", inputs[0].shape));
+        }
+        Ok(vec![TensorInfo::new(DType::F32, [c]); 4])
+    }
+    fn inplace(&self) -> Vec<(usize, usize)> {
+        vec![(0, 1), (1, 2)]
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        // The full op's reference, without y (gamma 1 and beta 0 do not change the statistics).
+        let c = inputs[0].shape().dims()[1];
+        let ones = Tensor::from_f32([c], vec![1.0; c])?;
+        let zeros = Tensor::from_f32([c], vec![0.0; c])?;
+        let bn = BatchNorm2d { eps: self.eps, momentum: self.momentum, training: true };
+        let mut out = bn.cpu(&[inputs[0], &ones, &zeros, inputs[1], inputs[2]])?;
+        out.remove(0);
+        Ok(out)
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let (n, c, hw) = nchw("batch_norm2d_stats", cx.inputs, &[1, 2])?;
+        let p = params(n, c, hw, true, self.eps, self.momentum)?;
+        Ok(vec![Dispatch::new("norm", "bn_stats")
+            .params(p)
+            .read(Slot::In(0))
+            .write(Slot::Out(0))
+            .write(Slot::Out(1))
+            .write(Slot::Out(2))
+            .write(Slot::Out(3))
+            .groups([u32_of(c, "channels")?, 1, 1])])
+    }
+}
+
+/// batch_norm2d_backward's reduction alone (its lowering for the GPU):
+/// inputs (x, dy, mean, invstd), outputs (dweight, dbias).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BatchNormBackwardReduce;
+
+impl Op for BatchNormBackwardReduce {
+    fn name(&self) -> &'static str {
+        "batch_norm2d_backward_reduce"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("batch_norm2d_backward_reduce", inputs, 4, 4)?;
+        let (_, c, _) = nchw("batch_norm2d_backward_reduce", inputs, &[2, 3])?;
+        if inputs[1] != inputs[0] {
+            return Err(shape_err!("batch_norm2d_backward_reduce: dy is {} but x is {}", inputs[1], inputs[0]));
+        }
+        Ok(vec![TensorInfo::new(DType::F32, [c]); 2])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let c = inputs[0].shape().dims()[1];
+        let gamma = Tensor::from_f32([c], vec![1.0; c])?;
+        let full = BatchNormBackward { batch_stats: true, eps: 0.0 };
+        let mut out = full.cpu(&[inputs[0], inputs[1], &gamma, inputs[2], inputs[3]])?;
+        out.remove(0);
+        Ok(out)
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let (n, c, hw) = nchw("batch_norm2d_backward_reduce", cx.inputs, &[2, 3])?;
+        let p = params(n, c, hw, true, 0.0, 0.0)?;
+        Ok(vec![Dispatch::new("norm", "bn_backward_reduce")
+            .params(p)
+            .read(Slot::In(0))
+            .read(Slot::In(1))
+            .read(Slot::In(2))
+            .read(Slot::In(3))
+            .write(Slot::Out(0))
+            .write(Slot::Out(1))
+            .groups([u32_of(c, "channels")?, 1, 1])])
     }
 }
 
@@ -229,6 +359,14 @@ impl Op for BatchNormBackward {
             Tensor::from_f32([c], db.iter().map(|&v| v as f32).collect())?,
         ])
     }
+    /// The reduction (dweight, dbias), then an elementwise dx that fusion can join.
+    fn lower(&self, g: &mut Graph, inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
+        let [x, dy, gamma, mean, stat] = [inputs[0], inputs[1], inputs[2], inputs[3], inputs[4]];
+        let invstd = if self.batch_stats { stat } else { invstd_of(g, stat, self.eps)? };
+        let sums = g.apply(Arc::new(BatchNormBackwardReduce), &[x, dy, mean, invstd])?;
+        let dx = self.dx(g, x, dy, gamma, mean, invstd, self.batch_stats.then_some((sums[0], sums[1])))?;
+        Ok(Some(vec![dx, sums[0], sums[1]]))
+    }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d_backward", cx.inputs, &[2, 3, 4])?;
         let p = params(n, c, hw, self.batch_stats, self.eps, 0.0)?;
@@ -264,6 +402,27 @@ impl Op for BatchNormBackward {
                 .groups(pixel_grid(cx, n, c, hw)?),
         );
         Ok(v)
+    }
+}
+
+impl BatchNormBackward {
+    /// dx from per-channel values of shape [C], with bn_backward_dx's operations in its order.
+    #[allow(clippy::too_many_arguments)]
+    fn dx(&self, g: &mut Graph, x: ValueId, dy: ValueId, gamma: ValueId, mean: ValueId, invstd: ValueId, sums: Option<(ValueId, ValueId)>) -> Result<ValueId> {
+        let (gamma, invstd_c) = (per_channel(g, gamma)?, per_channel(g, invstd)?);
+        let scale = g.mul(gamma, invstd_c)?;
+        let Some((dgamma, dbeta)) = sums else { return g.mul(scale, dy) };
+        let d = g.shape(x).dims().to_vec();
+        let m = g.scalar((d[0] * d[2] * d[3]) as f64)?;
+        let (mean, dgamma, dbeta) = (per_channel(g, mean)?, per_channel(g, dgamma)?, per_channel(g, dbeta)?);
+        let centred = g.sub(x, mean)?;
+        let xhat = g.mul(centred, invstd_c)?;
+        let b = g.div(dbeta, m)?;
+        let t = g.sub(dy, b)?;
+        let u = g.mul(xhat, dgamma)?;
+        let u = g.div(u, m)?;
+        let t = g.sub(t, u)?;
+        g.mul(scale, t)
     }
 }
 

@@ -169,3 +169,88 @@ fn arg_scatter(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let r = outer * ap.inner + inner;
     as_dx[e] = select(0.0, as_g[r], as_idx[r] == j);
 }
+
+// ---- sum_to: x summed back to a shape it broadcasts from ------------------
+// The kept dims and the summed dims of x, each merged to at most three, with
+// their strides; an output element's summands are walked in row-major order
+// of the summed dims. Two forms: one lane per output (few summands each) and
+// one workgroup per output (lanes take every 64th summand, Kahan-compensated,
+// then a fixed tree): deterministic either way.
+struct SumToParams {
+    outputs: u32,
+    count: u32,          // summands per output
+    _p0: u32,
+    _p1: u32,
+    kept: vec4<u32>,     // kept dims (innermost last), 1 where unused
+    kept_stride: vec4<u32>,
+    red: vec4<u32>,      // summed dims
+    red_stride: vec4<u32>,
+    div_k2: vec4<u32>,   // magic numbers: / kept.z, / kept.y
+    div_k1: vec4<u32>,
+    div_r2: vec4<u32>,   // / red.z, / red.y
+    div_r1: vec4<u32>,
+}
+@group(0) @binding(0) var<uniform> sq: SumToParams;
+@group(0) @binding(1) var<storage, read> st_in: array<f32>;
+@group(0) @binding(2) var<storage, read_write> st_out: array<f32>;
+
+// Offset in x of output element o's first summand.
+fn sum_to_base(o: u32) -> u32 {
+    let q2 = udiv(o, sq.div_k2);
+    let c2 = o - q2 * sq.kept.z;
+    let c0 = udiv(q2, sq.div_k1);
+    let c1 = q2 - c0 * sq.kept.y;
+    return c0 * sq.kept_stride.x + c1 * sq.kept_stride.y + c2 * sq.kept_stride.z;
+}
+
+// Offset of summand r from the first one.
+fn sum_to_offset(r: u32) -> u32 {
+    let q2 = udiv(r, sq.div_r2);
+    let c2 = r - q2 * sq.red.z;
+    let c0 = udiv(q2, sq.div_r1);
+    let c1 = q2 - c0 * sq.red.y;
+    return c0 * sq.red_stride.x + c1 * sq.red_stride.y + c2 * sq.red_stride.z;
+}
+
+@compute @workgroup_size(64)
+fn sum_to_lanes(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 64u);
+    if (o >= sq.outputs) { return; }
+    let base = sum_to_base(o);
+    var s = 0.0;
+    var c = 0.0;
+    for (var r = 0u; r < sq.count; r = r + 1u) {
+        let y = st_in[base + sum_to_offset(r)] - c;
+        let t = s + y;
+        c = (t - s) - y;
+        s = t;
+    }
+    st_out[o] = s;
+}
+
+var<workgroup> st_tree: array<f32, 64>;
+
+@compute @workgroup_size(64)
+fn sum_to_groups(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let o = min(wid.x + wid.y * nwg.x, sq.outputs - 1u);
+    let base = sum_to_base(o);
+    var s = 0.0;
+    var c = 0.0;
+    for (var r = lid.x; r < sq.count; r = r + 64u) {
+        let y = st_in[base + sum_to_offset(r)] - c;
+        let t = s + y;
+        c = (t - s) - y;
+        s = t;
+    }
+    st_tree[lid.x] = s;
+    workgroupBarrier();
+    for (var half = 32u; half > 0u; half = half / 2u) {
+        if (lid.x < half) {
+            st_tree[lid.x] = st_tree[lid.x] + st_tree[lid.x + half];
+        }
+        workgroupBarrier();
+    }
+    if ((lid.x == 0u) & (wid.x + wid.y * nwg.x < sq.outputs)) {
+        st_out[o] = st_tree[0];
+    }
+}

@@ -53,8 +53,8 @@ fn the_plan_reports_views_and_fused_chains() {
     assert_eq!(r.nodes, 12, "{r:?}");
     // reshape x2 and the aligned slice are views; the slice at 192 bytes is not.
     assert_eq!(r.views, 3, "{r:?}");
-    // mul-add-silu (3 nodes), mul-add with the 0.1 fill (2 + the constant), and sub alone: two kernels.
-    assert_eq!((r.fused_kernels, r.fused_nodes), (2, 5), "{r:?}");
+    // mul-add-silu (3 nodes), mul-add with the 0.1 fill (2 + the constant), and sub alone (a one-step kernel).
+    assert_eq!((r.fused_kernels, r.fused_nodes), (3, 6), "{r:?}");
     let none = Plan::with_options(&g, PlanOptions::NONE).unwrap().lowering();
     assert_eq!((none.views, none.fused_kernels, none.gpu_nodes), (0, 0, 12), "{none:?}");
     assert_eq!(r.gpu_nodes, 5, "{r:?}"); // fused x2, matmul, slice copy, sub; the fill is folded away
@@ -83,7 +83,7 @@ fn debug_runs_check_fused_kernels_against_the_cpu() {
     let feed: Vec<(&str, &Tensor)> = feed.iter().map(|(n, t)| (*n, t)).collect();
     let mut exe = GpuExecutor::new(dev, &Plan::new(&g).unwrap()).unwrap();
     let (_, reports) = exe.run_debug(&feed, &DebugOptions { dump_dir: None, check_cpu: true }).unwrap();
-    assert_eq!(reports.iter().filter(|r| r.op == "fused").count(), 2, "{reports:?}");
+    assert_eq!(reports.iter().filter(|r| r.op == "fused").count(), 3, "{reports:?}");
     assert!(reports.iter().all(|r| r.max_abs_err.unwrap() < 1e-5), "{reports:?}");
 }
 

@@ -206,7 +206,7 @@ pub fn cases() -> Result<Vec<Case>> {
         let y = g.conv2d(xi, wi, None, geom)?;
         let ys = g.shape(y).clone();
         let dy = g.input("dy", DType::F32, ys.clone())?;
-        let op = g.apply(std::sync::Arc::new(crate::ops::conv::Conv2dWeightGrad { geom, kernel: [w[2], w[3]], force: None }), &[xi, dy])?;
+        let op = g.apply(std::sync::Arc::new(crate::ops::conv::Conv2dWeightGrad { geom, kernel: [w[2], w[3]], bias: false, force: None }), &[xi, dy])?;
         let out_pad = |a: usize| (x[2 + a] + 2 * geom.padding[a] - geom.dilation[a] * (w[2 + a] - 1) - 1) % geom.stride[a];
         let dx = g.conv_transpose2d(dy, wi, None, geom, [out_pad(0), out_pad(1)])?;
         g.output("dw", op[0])?;
@@ -268,6 +268,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.push(single("random_normal 4M", |g| {
         Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?))
     }, false)?);
+    v.extend(fused_cases()?);
     v.extend(vae_cases()?);
     v.extend(pillarflownet::cases()?);
     Ok(v)
@@ -365,6 +366,30 @@ pub fn overhead_graph() -> Result<(Graph, Tensor)> {
         return Err(Error::Invalid(format!("overhead graph has {} nodes", g.nodes().len())));
     }
     Ok((g, normal([16, 16], 7)))
+}
+
+/// Fused elementwise kernels: BN-apply + swish as FusionVAE runs it (per-channel
+/// operands broadcast over NCHW), and the same chain on full-size operands.
+pub fn fused_cases() -> Result<Vec<Case>> {
+    let mut v = Vec::new();
+    for per_channel in [true, false] {
+        let name = if per_channel { "fused BN-apply + swish 48x8x32x32 (per-channel operands)" } else { "fused BN-apply + swish 48x8x32x32 (full-size operands)" };
+        v.push(single(name, |g| {
+            let x = g.input("x", DType::F32, [48, 8, 32, 32])?;
+            let ps: [usize; 4] = if per_channel { [1, 8, 1, 1] } else { [48, 8, 32, 32] };
+            let names = ["mean", "invstd", "gamma", "beta"];
+            let vals: Vec<crate::ValueId> = names.iter().map(|n| g.input(n, DType::F32, ps)).collect::<Result<_>>()?;
+            let t = g.sub(x, vals[0])?;
+            let t = g.mul(t, vals[1])?;
+            let t = g.mul(vals[2], t)?;
+            let t = g.add(t, vals[3])?;
+            let y = g.silu(t)?;
+            let mut feed = vec![("x".to_string(), normal([48, 8, 32, 32], 1))];
+            feed.extend(names.iter().enumerate().map(|(k, n)| (n.to_string(), normal(ps, 2 + k as u64))));
+            Ok((feed, y))
+        }, false)?);
+    }
+    Ok(v)
 }
 
 /// The VAE ops (FusionVAE's latent layer and likelihoods) and whole FusionVAE

@@ -578,7 +578,8 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
         results.push(bench::run_case(&dev, c, &roof)?);
         if profile {
             for t in bench::profile_case(&dev, c)? {
-                eprintln!("    {:>10.3} ms  {:<14} {:<28} {:?}  {}", t.seconds * 1e3, t.op, t.entry, t.workgroups, t.shapes);
+                let label: String = t.label.chars().take(80).collect();
+                eprintln!("    {:>10.3} ms  {:<14} {:<28} {:?}  {}  {label}", t.seconds * 1e3, t.op, t.entry, t.workgroups, t.shapes);
             }
         }
     }

@@ -95,6 +95,10 @@ impl Graph {
         if xs.rank() < target.rank() {
             return Err(shape_err!("sum_to_shape: {xs} has fewer dims than {target}"));
         }
+        // One dispatch where the sum_to kernel takes it.
+        if crate::ops::reduce::SumTo::fits(&xs, target) {
+            return self.apply1(std::sync::Arc::new(crate::ops::reduce::SumTo::new(target.clone())), &[x]);
+        }
         let lead = xs.rank() - target.rank();
         let mut v = x;
         if lead > 0 {

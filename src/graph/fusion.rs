@@ -16,6 +16,9 @@
 //!   still runs after its producer (and no cycle through outside nodes can
 //!   form).
 //!
+//! Lone elementwise nodes become one-step chains too: the generated kernel
+//! moves four elements per lane where the static kernels move one.
+//!
 //! Fills are folded in as constants (and stay nodes only while something
 //! else reads them). Values keep their ids; fused-away intermediates simply
 //! lose their producer.
@@ -169,8 +172,9 @@ pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId], max_bindings: usize)
                 None => break,
             }
         }
-        let (_, consts) = chain.io(g);
-        if chain.members.len() >= 2 || !consts.is_empty() {
+        // Even one node alone runs better as a generated kernel (four
+        // elements per lane where the shape allows), if it fits one.
+        if chain.valid(g, &uses, max_bindings) {
             for &m in &chain.members {
                 taken[m.0] = true;
             }

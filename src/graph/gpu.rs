@@ -32,6 +32,8 @@ pub struct DispatchTime {
     pub seconds: f64,
     /// The node's input shapes, e.g. "f32[16, 8, 32, 32], f32[8, 8, 3, 3]".
     pub shapes: String,
+    /// The node's label (a fused kernel: the chain it computes).
+    pub label: String,
 }
 
 struct Step {
@@ -131,7 +133,7 @@ impl GpuExecutor {
             let ins: Vec<TensorInfo> = node.inputs.iter().map(|&v| g.info(v).clone()).collect();
             let outs: Vec<TensorInfo> = node.outputs.iter().map(|&v| g.info(v).clone()).collect();
             let cx = EncodeCtx { inputs: &ins, outputs: &outs, caps };
-            let here = |e: Error| Error::Invalid(format!("node {} ({}): {e}", nid.0, node.op.name()));
+            let here = |e: Error| Error::Invalid(format!("node {} ({}): {e}", nid.0, node.op.label()));
             for d in node.op.encode(&cx).map_err(here)? {
                 if d.is_empty() {
                     continue;
@@ -509,7 +511,7 @@ impl GpuExecutor {
                 let dt = ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period;
                 let node = g.node(self.steps[*step].node);
                 let shapes = node.inputs.iter().map(|&v| g.info(v).to_string()).collect::<Vec<_>>().join(", ");
-                times.push(DispatchTime { step: *step, op: node.op.name(), entry: d.entry, workgroups: d.workgroups, seconds: dt, shapes });
+                times.push(DispatchTime { step: *step, op: node.op.name(), entry: d.entry, workgroups: d.workgroups, seconds: dt, shapes, label: node.op.label() });
             }
         }
         Ok(times)
@@ -567,7 +569,7 @@ fn resolve<'a>(
 fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: &[TensorInfo], outs: &[TensorInfo]) -> Result<()> {
     let limits = &device.limits;
     let nid = plan.gpu_schedule()[step];
-    let op = plan.gpu_graph().node(nid).op.name();
+    let op = plan.gpu_graph().node(nid).op.label();
     let adapter = &device.adapter_info.name;
     let at = format!("node {} ({op}, {}::{})", nid.0, d.shader, d.entry);
     if d.params.len() * 4 > PARAMS_BYTES {

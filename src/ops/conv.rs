@@ -387,10 +387,10 @@ impl Op for Conv2d {
         let op = |a: usize, len: usize, k: usize| (len + 2 * geo.padding[a] - geo.dilation[a] * (k - 1) - 1) % geo.stride[a];
         let t = ConvTranspose2d { geom: geo, output_padding: [op(0, xs[2], ks[2]), op(1, xs[3], ks[3])] };
         let dx = g.apply1(Arc::new(t), &[dy, w])?;
-        let dw = g.apply1(Arc::new(Conv2dWeightGrad { geom: geo, kernel: [ks[2], ks[3]], force: None }), &[x, dy])?;
-        let mut out = vec![Some(dx), Some(dw)];
+        let grads = g.apply(Arc::new(Conv2dWeightGrad { geom: geo, kernel: [ks[2], ks[3]], bias: inputs.len() == 3, force: None }), &[x, dy])?;
+        let mut out = vec![Some(dx), Some(grads[0])];
         if inputs.len() == 3 {
-            out.push(Some(channel_sum(g, dy)?));
+            out.push(Some(grads[1]));
         }
         Ok(out)
     }
@@ -562,6 +562,9 @@ impl Conv2d {
 pub struct Conv2dWeightGrad {
     pub geom: ConvGeom,
     pub kernel: [usize; 2],
+    /// Also output the bias gradient (dy summed over N, H, W), from the same
+    /// pass over dy where the direct kernel runs.
+    pub bias: bool,
     /// None: choose the kernel; Some(entry): run that one (samples test every kernel).
     pub force: Option<&'static str>,
 }
@@ -632,65 +635,9 @@ impl Conv2dWeightGrad {
     }
 }
 
-impl Op for Conv2dWeightGrad {
-    fn name(&self) -> &'static str {
-        "conv2d_weight_grad"
-    }
-    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
-        let d = self.dims(inputs)?;
-        Ok(vec![TensorInfo::new(DType::F32, [d.o, d.c / self.geom.groups, d.kh, d.kw])])
-    }
-    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
-        let Ok(d) = self.dims(inputs) else { return Vec::new() };
-        let g = self.geom;
-        if let Some(direct) = self.direct(&d) {
-            // The chunks' partial sums (when the pixels are split).
-            return vec![TensorInfo::new(DType::F32, [conv_direct::wgrad_scratch(&direct).max(1)])];
-        }
-        if self.vec4_path(&d) {
-            vec![TensorInfo::new(DType::F32, [d.shifted_elems(&g)]), TensorInfo::new(DType::F32, [Self::dy_elems(&d)])]
-        } else {
-            vec![TensorInfo::new(DType::F32, [d.n * d.c * (d.h + 2 * g.padding[0]) * (d.w + 2 * g.padding[1])])]
-        }
-    }
-    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
-        let d = self.dims(&infos)?;
-        let (x, dy) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
-        let g = &self.geom;
-        let (cg, og) = (d.c / g.groups, d.o / g.groups);
-        let mut dw = vec![0f32; d.o * cg * d.kh * d.kw];
-        for o in 0..d.o {
-            let grp = o / og;
-            for ci in 0..cg {
-                for ky in 0..d.kh {
-                    for kx in 0..d.kw {
-                        let mut acc = 0f64;
-                        for n in 0..d.n {
-                            for oy in 0..d.ho {
-                                let iy = (oy * g.stride[0] + ky * g.dilation[0]) as isize - g.padding[0] as isize;
-                                if iy < 0 || iy >= d.h as isize {
-                                    continue;
-                                }
-                                for ox in 0..d.wo {
-                                    let ix = (ox * g.stride[1] + kx * g.dilation[1]) as isize - g.padding[1] as isize;
-                                    if ix < 0 || ix >= d.w as isize {
-                                        continue;
-                                    }
-                                    let xv = x[((n * d.c + grp * cg + ci) * d.h + iy as usize) * d.w + ix as usize] as f64;
-                                    acc += xv * dy[((n * d.o + o) * d.ho + oy) * d.wo + ox] as f64;
-                                }
-                            }
-                        }
-                        dw[((o * cg + ci) * d.kh + ky) * d.kw + kx] = acc as f32;
-                    }
-                }
-            }
-        }
-        Ok(vec![Tensor::from_f32([d.o, cg, d.kh, d.kw], dw)?])
-    }
-    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        let d = self.dims(cx.inputs)?;
+impl Conv2dWeightGrad {
+    /// dW by the shifted-copy (vec4) or the scalar kernels.
+    fn encode_weights(&self, cx: &EncodeCtx, d: ConvDims) -> Result<Vec<Dispatch>> {
         let g = self.geom;
         let (cg, og) = (d.c / g.groups, d.o / g.groups);
         let k_total = cg * d.kh * d.kw;
@@ -700,9 +647,6 @@ impl Op for Conv2dWeightGrad {
             // No pixels: the gradient is zero.
             v.push(Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Out(0)).groups([(d.o * k_total).div_ceil(64) as u32, 1, 1]));
             return Ok(v);
-        }
-        if let Some(direct) = self.direct(&d) {
-            return conv_direct::encode_wgrad(&direct, Slot::In(0), Slot::In(1), Slot::Out(0), Slot::Scratch(0), caps_for(self.force, cx.caps));
         }
         if self.vec4_path(&d) {
             let pitch = d.pitch();
@@ -799,6 +743,101 @@ impl Op for Conv2dWeightGrad {
         );
         Ok(v)
     }
+}
+
+impl Op for Conv2dWeightGrad {
+    fn name(&self) -> &'static str {
+        "conv2d_weight_grad"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        let d = self.dims(inputs)?;
+        let mut out = vec![TensorInfo::new(DType::F32, [d.o, d.c / self.geom.groups, d.kh, d.kw])];
+        if self.bias {
+            out.push(TensorInfo::new(DType::F32, [d.o]));
+        }
+        Ok(out)
+    }
+    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let Ok(d) = self.dims(inputs) else { return Vec::new() };
+        let g = self.geom;
+        if let Some(direct) = self.direct(&d) {
+            // The chunks' partial sums (when the pixels are split).
+            return vec![TensorInfo::new(DType::F32, [conv_direct::wgrad_scratch(&direct, self.bias).max(1)])];
+        }
+        if self.vec4_path(&d) {
+            vec![TensorInfo::new(DType::F32, [d.shifted_elems(&g)]), TensorInfo::new(DType::F32, [Self::dy_elems(&d)])]
+        } else {
+            vec![TensorInfo::new(DType::F32, [d.n * d.c * (d.h + 2 * g.padding[0]) * (d.w + 2 * g.padding[1])])]
+        }
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
+        let d = self.dims(&infos)?;
+        let (x, dy) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
+        let g = &self.geom;
+        let (cg, og) = (d.c / g.groups, d.o / g.groups);
+        let mut dw = vec![0f32; d.o * cg * d.kh * d.kw];
+        for o in 0..d.o {
+            let grp = o / og;
+            for ci in 0..cg {
+                for ky in 0..d.kh {
+                    for kx in 0..d.kw {
+                        let mut acc = 0f64;
+                        for n in 0..d.n {
+                            for oy in 0..d.ho {
+                                let iy = (oy * g.stride[0] + ky * g.dilation[0]) as isize - g.padding[0] as isize;
+                                if iy < 0 || iy >= d.h as isize {
+                                    continue;
+                                }
+                                for ox in 0..d.wo {
+                                    let ix = (ox * g.stride[1] + kx * g.dilation[1]) as isize - g.padding[1] as isize;
+                                    if ix < 0 || ix >= d.w as isize {
+                                        continue;
+                                    }
+                                    let xv = x[((n * d.c + grp * cg + ci) * d.h + iy as usize) * d.w + ix as usize] as f64;
+                                    acc += xv * dy[((n * d.o + o) * d.ho + oy) * d.wo + ox] as f64;
+                                }
+                            }
+                        }
+                        dw[((o * cg + ci) * d.kh + ky) * d.kw + kx] = acc as f32;
+                    }
+                }
+            }
+        }
+        let mut out = vec![Tensor::from_f32([d.o, cg, d.kh, d.kw], dw)?];
+        if self.bias {
+            let hw = d.ho * d.wo;
+            let db = (0..d.o).map(|o| (0..d.n).flat_map(|n| dy[(n * d.o + o) * hw..][..hw].iter()).map(|&v| v as f64).sum::<f64>() as f32).collect();
+            out.push(Tensor::from_f32([d.o], db)?);
+        }
+        Ok(out)
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let d = self.dims(cx.inputs)?;
+        if d.n * d.ho * d.wo > 0
+            && let Some(direct) = self.direct(&d)
+        {
+            return conv_direct::encode_wgrad(&direct, Slot::In(0), Slot::In(1), Slot::Out(0), self.bias.then_some(Slot::Out(1)), Slot::Scratch(0), caps_for(self.force, cx.caps));
+        }
+        let mut v = self.encode_weights(cx, d)?;
+        if self.bias {
+            // The other kernels leave the bias gradient to one sum_to pass over dy.
+            let sum = super::reduce::SumTo { shape: crate::tensor::Shape::new([d.o, 1, 1]), out: crate::tensor::Shape::new([d.o]) };
+            let dy = std::slice::from_ref(&cx.inputs[1]);
+            let db = std::slice::from_ref(&cx.outputs[1]);
+            for mut dispatch in sum.encode(&EncodeCtx { inputs: dy, outputs: db, caps: cx.caps })? {
+                for b in &mut dispatch.bindings {
+                    b.slot = match b.slot {
+                        Slot::In(0) => Slot::In(1),
+                        Slot::Out(0) => Slot::Out(1),
+                        other => other,
+                    };
+                }
+                v.push(dispatch);
+            }
+        }
+        Ok(v)
+    }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         self.dims(inputs).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
     }
@@ -881,6 +920,11 @@ impl ConvTranspose2d {
         g.stride == [d.kh, d.kw] && g.padding == [0, 0] && g.dilation == [1, 1] && g.groups == 1 && self.output_padding == [0, 0]
     }
 
+    /// The pixel shuffle of a 1x1 kernel without bias moves nothing.
+    fn shuffle_is_identity(d: &TransposeDims, bias: bool) -> bool {
+        d.kh * d.kw == 1 && !bias
+    }
+
     fn encode_shuffle(&self, cx: &EncodeCtx, d: &TransposeDims) -> Result<Vec<Dispatch>> {
         let (kk, hw) = (d.kh * d.kw, d.h * d.w);
         let mm = super::matmul::Matmul { transpose_a: true, transpose_b: false };
@@ -889,16 +933,21 @@ impl ConvTranspose2d {
         let y = TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]);
         let mut v = Vec::new();
         let inner = EncodeCtx { inputs: &[a, b], outputs: std::slice::from_ref(&y), caps: cx.caps };
+        // A 1x1 kernel without bias: the product is already the output's layout.
+        let direct = Self::shuffle_is_identity(d, cx.inputs.len() == 3);
         for mut dispatch in mm.encode(&inner)? {
             for bd in &mut dispatch.bindings {
                 bd.slot = match bd.slot {
                     Slot::In(0) => Slot::In(1),
                     Slot::In(1) => Slot::In(0),
-                    Slot::Out(0) => Slot::Scratch(0),
+                    Slot::Out(0) if !direct => Slot::Scratch(0),
                     other => other,
                 };
             }
             v.push(dispatch);
+        }
+        if direct {
+            return Ok(v);
         }
         // [N, Cout, kh, kw, H, W] -> [N, Cout, H, kh, W, kw] (the output's layout), with the bias added.
         let nc = d.n * d.cout;
@@ -957,6 +1006,9 @@ impl Op for ConvTranspose2d {
     fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
         if self.is_shuffle(&d) {
+            if Self::shuffle_is_identity(&d, inputs.len() == 3) {
+                return Vec::new();
+            }
             return vec![TensorInfo::new(DType::F32, [d.n * d.cout * d.kh * d.kw * d.h * d.w])];
         }
         if self.direct(&d).is_some() {
@@ -1074,7 +1126,7 @@ impl Op for ConvTranspose2d {
         let ks = g.shape(w).dims().to_vec();
         // The transposed convolution's adjoint is the convolution with the same weight.
         let dx = g.conv2d(dy, w, None, self.geom)?;
-        let dw = g.apply1(Arc::new(Conv2dWeightGrad { geom: self.geom, kernel: [ks[2], ks[3]], force: None }), &[dy, x])?;
+        let dw = g.apply1(Arc::new(Conv2dWeightGrad { geom: self.geom, kernel: [ks[2], ks[3]], bias: false, force: None }), &[dy, x])?;
         let mut out = vec![Some(dx), Some(dw)];
         if inputs.len() == 3 {
             out.push(Some(channel_sum(g, dy)?));
@@ -1086,6 +1138,12 @@ impl Op for ConvTranspose2d {
 /// The sum of an NCHW tensor over N, H and W: a bias gradient.
 fn channel_sum(g: &mut Graph, dy: ValueId) -> Result<ValueId> {
     let s = g.shape(dy).dims().to_vec();
+    // [C, 1, 1] (which NumPy aligns with C, H, W), then a view as [C].
+    let per_channel = crate::tensor::Shape::new([s[1], 1, 1]);
+    if super::reduce::SumTo::fits(g.shape(dy), &per_channel) {
+        let op = super::reduce::SumTo { shape: per_channel, out: crate::tensor::Shape::new([s[1]]) };
+        return g.apply1(Arc::new(op), &[dy]);
+    }
     let flat = g.reshape(dy, &[s[0] as i64, s[1] as i64, (s[2] * s[3]) as i64])?;
     let per_image = g.sum(flat, 2, false)?;
     g.sum(per_image, 0, false)
@@ -1135,6 +1193,7 @@ const TRANSPOSE_ATTRS: &[AttrSpec] = &[
 
 const WGRAD_ATTRS: &[AttrSpec] = &[
     AttrSpec { name: "kernel", doc: "pair (required): kh,kw" },
+    AttrSpec { name: "bias", doc: "bool = false (also output the bias gradient, dy summed over N, H, W)" },
     AttrSpec { name: "stride", doc: "pair = 1,1" },
     AttrSpec { name: "padding", doc: "pair = 0,0" },
     AttrSpec { name: "dilation", doc: "pair = 1,1" },
@@ -1170,7 +1229,7 @@ pub fn specs() -> Vec<OpSpec> {
                 if kernel.contains(&0) {
                     return Err(Error::Attr("conv2d_weight_grad: attribute 'kernel' (kh,kw) is required".into()));
                 }
-                Ok(Arc::new(Conv2dWeightGrad { geom: geom_attrs(a)?, kernel, force: None }))
+                Ok(Arc::new(Conv2dWeightGrad { geom: geom_attrs(a)?, kernel, bias: a.bool("bias", false)?, force: None }))
             },
         },
     ]
@@ -1216,7 +1275,7 @@ pub fn samples() -> Vec<Sample> {
         let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
         let pixels = (d.shape.dims()[0] * d.shape.dims()[2] * d.shape.dims()[3]) as f64;
         for force in [None, Some("conv2d_wgrad_s_r1c1")] {
-            let op = Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], force };
+            let op = Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], bias: k % 2 == 1, force };
             v.push(Sample {
                 name: format!("conv2d_weight_grad x{xs:?} w{ws:?} {geom:?} kernel={}", force.unwrap_or("auto")),
                 op: Arc::new(op),
@@ -1276,7 +1335,7 @@ pub fn samples() -> Vec<Sample> {
             });
             v.push(Sample {
                 name: format!("conv2d_weight_grad {force} x{xs:?} w{ws:?} {geom:?}"),
-                op: Arc::new(Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], force: Some(force) }),
+                op: Arc::new(Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], bias: k % 2 == 0, force: Some(force) }),
                 inputs: vec![normal(xs, 1430 + k as u64), normal(d.shape.clone(), 1440 + k as u64)],
                 tol: Tol::new(3e-6 * pixels.sqrt().max(1.0), 1e-5),
             });
@@ -1316,7 +1375,7 @@ pub fn samples() -> Vec<Sample> {
         let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
         v.push(Sample {
             name: format!("conv2d_weight_grad kernel {entry} {geom:?}"),
-            op: Arc::new(Conv2dWeightGrad { geom, kernel: [3, 3], force: Some(entry) }),
+            op: Arc::new(Conv2dWeightGrad { geom, kernel: [3, 3], bias: false, force: Some(entry) }),
             inputs: vec![normal(xs, 900 + k as u64), normal(d.shape.clone(), 920 + k as u64)],
             tol: Tol::new(3e-6 * ((d.shape.numel() / o) as f64).sqrt(), 1e-5),
         });

@@ -313,20 +313,24 @@ pub fn wgrad_tile(d: &Direct, share: usize) -> Tile {
 /// Pixel groups per chunk and the number of chunks (the grid's z).
 fn wgrad_chunks(d: &Direct, t: &Tile, lanes_xy: usize) -> (usize, usize) {
     let n_groups = d.n * d.h_out * d.w_out.div_ceil(t.cols);
-    // Enough workgroups for both cores and balance, each chunk under the loop budget.
-    let want = (64 / lanes_xy.max(1)).clamp(1, 64);
+    // Enough workgroups for both cores and balance, chunks of at least 256
+    // pixel groups (a second pass costs more than it saves below that), each
+    // under the loop budget.
+    let want = (64 / lanes_xy.max(1)).clamp(1, 64).min(n_groups / 256).max(1);
     let chunks = want.max(n_groups.div_ceil(LOOP_BUDGET / 2)).min(n_groups.max(1));
     let per = n_groups.div_ceil(chunks);
     (per, n_groups.div_ceil(per.max(1)).max(1))
 }
 
-/// Elements of the partial sums the first pass writes (0: written straight to dW).
-pub fn wgrad_scratch(d: &Direct) -> usize {
+/// Elements of the partial sums the first pass writes (0: written straight
+/// to the outputs): per chunk, dW and (with `bias`) the bias gradient.
+pub fn wgrad_scratch(d: &Direct, bias: bool) -> usize {
     // The tile's rows (hence the chunking) do not depend on sharing.
     let t = wgrad_tile(d, 0);
     let (lanes, blocks) = wgrad_grid(d, &t);
     let (_, chunks) = wgrad_chunks(d, &t, lanes * blocks);
-    if chunks == 1 { 0 } else { chunks * d.c_out * d.cin_g() * d.kh * d.kw }
+    let block = d.c_out * d.cin_g() * d.kh * d.kw + if bias { d.c_out } else { 0 };
+    if chunks == 1 { 0 } else { chunks * block }
 }
 
 /// (lane workgroups along x, channel blocks along y).
@@ -334,11 +338,17 @@ fn wgrad_grid(d: &Direct, t: &Tile) -> (usize, usize) {
     if wgrad_depthwise(d) { (d.groups.div_ceil(WGRAD_WG), 1) } else { (d.cin_g().div_ceil(WGRAD_WG), d.c_out / t.rows) }
 }
 
-/// The weight-gradient kernel's WGSL: writes dW (or its chunk's partial sums) as [O, C/g, kh, kw].
-pub fn wgrad_source(t: &Tile, depthwise: bool) -> Result<String> {
+/// The weight-gradient kernel's WGSL: writes dW as [O, C/g, kh, kw] and,
+/// with `t.bias`, the bias gradient [O] after it (into one partial block per
+/// chunk when `chunked`, else into the two outputs).
+pub fn wgrad_source(t: &Tile, depthwise: bool, chunked: bool) -> Result<String> {
     let mut s = crate::shaders::source("common")?;
     s.push_str(PARAMS_STRUCT);
-    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> dy: array<f32>;\n@group(0) @binding(3) var<storage, read_write> dw: array<f32>;\n\n");
+    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> dy: array<f32>;\n@group(0) @binding(3) var<storage, read_write> dw: array<f32>;\n");
+    if t.bias && !chunked {
+        s.push_str("@group(0) @binding(4) var<storage, read_write> dbias: array<f32>;\n");
+    }
+    s.push('\n');
     writeln!(s, "@compute @workgroup_size({WGRAD_WG})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
     let taps = t.kh * t.kw;
     if depthwise {
@@ -351,6 +361,9 @@ pub fn wgrad_source(t: &Tile, depthwise: bool) -> Result<String> {
     for r in 0..t.rows {
         for k in 0..taps {
             writeln!(s, "    var a{r}_{k} = 0.0;").ok();
+        }
+        if t.bias {
+            writeln!(s, "    var b{r} = 0.0;").ok();
         }
     }
     s.push_str("    let plane = q.h * q.w;\n    let hw_out = q.h_out * q.w_out;\n");
@@ -374,6 +387,9 @@ pub fn wgrad_source(t: &Tile, depthwise: bool) -> Result<String> {
     for r in 0..t.rows {
         for p in 0..t.cols {
             writeln!(s, "        let d{r}_{p} = select(0.0, dl{}, ox0 + {p}u < q.w_out);", r * cols + p).ok();
+            if t.bias {
+                writeln!(s, "        b{r} = b{r} + d{r}_{p};").ok();
+            }
         }
     }
     for ky in 0..t.kh {
@@ -388,22 +404,35 @@ pub fn wgrad_source(t: &Tile, depthwise: bool) -> Result<String> {
         }
     }
     s.push_str("    }\n    if (live) {\n");
-    // Output [O, C/g, taps] (chunk z at z * O * C/g * taps).
-    writeln!(s, "        let ob = wid.z * q.c_out * q.cin_g * {taps}u + (o0 * q.cin_g + cl) * {taps}u;").ok();
+    // dW [O, C/g, taps], then [O] of bias gradient; chunk z's block at z * block.
+    let bias_words = if t.bias { "q.c_out" } else { "0u" };
+    writeln!(s, "        let mw = q.c_out * q.cin_g * {taps}u;\n        let zb = wid.z * (mw + {bias_words});").ok();
+    writeln!(s, "        let ob = zb + (o0 * q.cin_g + cl) * {taps}u;").ok();
     for r in 0..t.rows {
         for k in 0..taps {
             writeln!(s, "        dw[ob + {r}u * q.cin_g * {taps}u + {k}u] = a{r}_{k};").ok();
         }
     }
+    if t.bias {
+        // Every lane summed the same output gradients; one lane per output channel writes.
+        let writer = if depthwise { "true" } else { "lane == 0u" };
+        let (buf, at) = if chunked { ("dw", "zb + mw + o0") } else { ("dbias", "o0") };
+        writeln!(s, "        if ({writer}) {{").ok();
+        for r in 0..t.rows {
+            writeln!(s, "            {buf}[{at} + {r}u] = b{r};").ok();
+        }
+        s.push_str("        }\n");
+    }
     s.push_str("    }\n}\n");
     Ok(s)
 }
 
-/// The weight-gradient dispatches: x, dy -> dW [O, C/g, kh, kw], through
-/// `partial` (scratch of `wgrad_scratch` elements) when the pixels are chunked.
-pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, partial: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
+/// The weight-gradient dispatches: x, dy -> dW [O, C/g, kh, kw] (and the
+/// bias gradient into `bias` when given), through `partial` (scratch of
+/// `wgrad_scratch` elements) when the pixels are chunked.
+pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, bias: Option<Slot>, partial: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
     let max_dim = caps.max_workgroups_per_dim;
-    let t = wgrad_tile(d, caps.broadcast_lanes());
+    let t = Tile { bias: bias.is_some(), ..wgrad_tile(d, caps.broadcast_lanes()) };
     let depthwise = wgrad_depthwise(d);
     let (gx, gy) = wgrad_grid(d, &t);
     let (per, chunks) = wgrad_chunks(d, &t, gx * gy);
@@ -411,13 +440,23 @@ pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, partial: Slot, cap
         return Err(shape_err!("conv2d_weight_grad: {gx} x {gy} x {chunks} workgroups exceed the dispatch grid"));
     }
     let p = params(d, &t, per)?;
-    let src: Arc<str> = Arc::from(wgrad_source(&t, depthwise)?);
-    let first_out = if chunks == 1 { out } else { partial };
-    let mut v = vec![Dispatch::generated("conv", src, "main").params(p).read(x).read(dy).write(first_out).groups([gx as u32, gy as u32, chunks as u32])];
-    if chunks > 1 {
-        let m = d.c_out * d.cin_g() * d.kh * d.kw;
-        let p = Params::new().u32(u32_of(m, "weight elements")?).u32(chunks as u32).u32(0).u32(0);
-        v.push(Dispatch::new("conv_direct", "sum_chunks").params(p).read(partial).write(out).groups(super::kernel::grid_1d(m, 64, max_dim)));
+    let chunked = chunks > 1;
+    let src: Arc<str> = Arc::from(wgrad_source(&t, depthwise, chunked)?);
+    let mut first = Dispatch::generated("conv", src, "main").params(p).read(x).read(dy).write(if chunked { partial } else { out });
+    if let (Some(b), false) = (bias, chunked) {
+        first = first.write(b);
+    }
+    let mut v = vec![first.groups([gx as u32, gy as u32, chunks as u32])];
+    if chunked {
+        let mw = d.c_out * d.cin_g() * d.kh * d.kw;
+        let m = mw + if bias.is_some() { d.c_out } else { 0 };
+        let p = Params::new().u32(u32_of(m, "weight elements")?).u32(chunks as u32).u32(u32_of(mw, "weight elements")?).u32(0);
+        let second = Dispatch::new("conv_direct", if bias.is_some() { "sum_chunks_bias" } else { "sum_chunks" }).params(p).read(partial).write(out);
+        let second = match bias {
+            Some(b) => second.write(b),
+            None => second,
+        };
+        v.push(second.groups(super::kernel::grid_1d(m, 64, max_dim)));
     }
     Ok(v)
 }

@@ -38,6 +38,8 @@ pub enum Elementwise {
     UnaryGrad(UnaryFn),
     /// A constant of the op's output shape: `fill`.
     Constant(f64),
+    /// The input itself, broadcast to the op's output shape: `expand`.
+    Broadcast,
 }
 
 /// Storage bindings (inputs and outputs) of a fused kernel at most, by
@@ -105,6 +107,11 @@ struct Layout {
     access: Vec<Access>,
     /// Per input: strides over `dims` (meaningful for `Strided`).
     strides: Vec<Vec<usize>>,
+    /// Four consecutive elements per lane (the innermost dim is a multiple
+    /// of 4): full-size inputs and outputs move as vec4, and a per-channel
+    /// input is read once for all four. On llvmpipe every load is a gather,
+    /// so BN-apply + swish over 48x8x32x32 ran 2x faster this way.
+    vec4: bool,
 }
 
 impl Layout {
@@ -116,7 +123,22 @@ impl Layout {
         let mut all = vec![out.strides()];
         all.extend(inputs.iter().map(|i| broadcast_strides(&i.shape, out)));
         let (dims, strides) = coalesce(out.dims(), &all);
-        Layout { dims, access, strides: strides[1..].to_vec() }
+        let vec4 = dims.last().is_some_and(|&d| d % 4 == 0);
+        Layout { dims, access, strides: strides[1..].to_vec(), vec4 }
+    }
+
+    /// Elements per lane.
+    fn width(&self) -> usize {
+        if self.vec4 { 4 } else { 1 }
+    }
+
+    /// Whether input k changes along the innermost dim (then a vec4 load in vec4 mode).
+    fn varies_inside(&self, k: usize) -> bool {
+        match self.access[k] {
+            Access::Full => true,
+            Access::Single => false,
+            Access::Strided => self.strides[k].last().is_some_and(|&s| s != 0),
+        }
     }
 
     fn rank(&self) -> usize {
@@ -179,12 +201,14 @@ impl Elementwise {
             Elementwise::UnaryGrad(UnaryFn::Op(op)) => format!("ew_grad_{}({}, {}, {})", op.name(), a(0), a(1), a(2)),
             Elementwise::UnaryGrad(UnaryFn::Pow(e)) => format!("ew_grad_pow({}, {}, {}, {})", a(0), a(1), a(2), f32_literal(e)),
             Elementwise::Constant(_) => unreachable!("constants are operands, not steps"),
+            // The kernel reads every operand under broadcasting already.
+            Elementwise::Broadcast => a(0).to_string(),
         }
     }
 
     fn arity(&self) -> usize {
         match self {
-            Elementwise::Unary(_) | Elementwise::Pow(_) => 1,
+            Elementwise::Unary(_) | Elementwise::Pow(_) | Elementwise::Broadcast => 1,
             Elementwise::Binary(_) => 2,
             Elementwise::UnaryGrad(_) => 3,
             Elementwise::Constant(_) => 0,
@@ -223,63 +247,81 @@ impl Fused {
         expr(self, Operand::Step(self.steps.len() - 1))
     }
 
-    /// The kernel's WGSL for this chain and input layout.
+    /// The kernel's WGSL for this chain and input layout. In vec4 mode each
+    /// lane computes four consecutive elements with the same scalar
+    /// functions, component by component (so the bits do not change).
     fn source(&self, layout: &Layout) -> Result<String> {
         let n_in = layout.access.len();
+        let w = layout.width();
         let mut s = crate::shaders::source("fused")?;
         let words = layout.words(self.consts.len()).div_ceil(4).max(1);
         writeln!(s, "@group(0) @binding(0) var<uniform> p: array<vec4<u32>, {words}>;").ok();
+        let ty = |wide: bool| if wide { "vec4<f32>" } else { "f32" };
         for k in 0..n_in {
-            writeln!(s, "@group(0) @binding({}) var<storage, read> x{k}: array<f32>;", 1 + k).ok();
+            writeln!(s, "@group(0) @binding({}) var<storage, read> x{k}: array<{}>;", 1 + k, ty(layout.vec4 && layout.varies_inside(k))).ok();
         }
         for k in 0..self.output_steps().len() {
-            writeln!(s, "@group(0) @binding({}) var<storage, read_write> y{k}: array<f32>;", 1 + n_in + k).ok();
+            writeln!(s, "@group(0) @binding({}) var<storage, read_write> y{k}: array<{}>;", 1 + n_in + k, ty(layout.vec4)).ok();
         }
         s.push_str("\n@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
-        s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
-        // Coordinates over the coalesced dims, innermost first: c{r-1} = i % d, then on.
+        // j: the lane's index (of a vec4 in vec4 mode), i: its first element.
+        writeln!(s, "    let j = linear_index(gid, nwg, 256u);\n    if (j >= p[0].x) {{ return; }}\n    let i = j * {w}u;").ok();
+        // Coordinates over the coalesced dims, innermost first. In vec4 mode
+        // the first division is of j by d / 4 (the host's magic numbers).
         let r = layout.rank();
         if layout.strided() > 0 {
-            let mut q = "i".to_string();
+            let mut q = "j".to_string();
             for k in (1..r).rev() {
                 let slot = r - k; // division slot: 1 for the innermost dim
-                writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = {q} - q{k} * p[{slot}].x;").ok();
+                let scale = if slot == 1 { w } else { 1 };
+                writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = ({q} - q{k} * p[{slot}].x) * {scale}u;").ok();
                 q = format!("q{k}");
             }
-            writeln!(s, "    let c0 = {q};").ok();
+            let scale = if r == 1 { w } else { 1 };
+            writeln!(s, "    let c0 = {q} * {scale}u;").ok();
         }
         let mut next_stride_vec = layout.first_stride_vec();
         for (k, a) in layout.access.iter().enumerate() {
+            let wide = layout.vec4 && layout.varies_inside(k);
             let index = match a {
-                Access::Full => "i".to_string(),
+                Access::Full => "j".to_string(),
                 Access::Single => "0u".to_string(),
                 Access::Strided => {
                     let v = next_stride_vec;
                     next_stride_vec += 1;
                     let terms: Vec<String> = (0..r).map(|d| format!("c{d} * p[{v}][{d}]")).collect();
-                    terms.join(" + ")
+                    // A vec4 load indexes vec4s: the offset is a multiple of 4.
+                    if wide && !matches!(a, Access::Full) { format!("({}) / 4u", terms.join(" + ")) } else { terms.join(" + ") }
                 }
             };
             writeln!(s, "    let a{k} = x{k}[{index}];").ok();
         }
         let const_word0 = 4 * next_stride_vec;
-        for (j, st) in self.steps.iter().enumerate() {
-            let args: Vec<String> = st
-                .args
-                .iter()
-                .map(|&o| match o {
-                    Operand::Input(k) => format!("a{k}"),
-                    Operand::Step(k) => format!("t{k}"),
-                    Operand::Const(k) => {
-                        let w = const_word0 + k;
-                        format!("bitcast<f32>(p[{}][{}])", w / 4, w % 4)
-                    }
-                })
-                .collect();
-            writeln!(s, "    let t{j} = {};", st.kind.wgsl(&args)).ok();
+        let lanes = if layout.vec4 { vec![".x", ".y", ".z", ".w"] } else { vec![""] };
+        for (c, comp) in lanes.iter().enumerate() {
+            for (st_i, st) in self.steps.iter().enumerate() {
+                let args: Vec<String> = st
+                    .args
+                    .iter()
+                    .map(|&o| match o {
+                        Operand::Input(k) if layout.vec4 && layout.varies_inside(k) => format!("a{k}{comp}"),
+                        Operand::Input(k) => format!("a{k}"),
+                        Operand::Step(k) => format!("t{k}_{c}"),
+                        Operand::Const(k) => {
+                            let w = const_word0 + k;
+                            format!("bitcast<f32>(p[{}][{}])", w / 4, w % 4)
+                        }
+                    })
+                    .collect();
+                writeln!(s, "    let t{st_i}_{c} = {};", st.kind.wgsl(&args)).ok();
+            }
         }
         for (k, step) in self.output_steps().into_iter().enumerate() {
-            writeln!(s, "    y{k}[i] = t{step};").ok();
+            if layout.vec4 {
+                writeln!(s, "    y{k}[j] = vec4<f32>(t{step}_0, t{step}_1, t{step}_2, t{step}_3);").ok();
+            } else {
+                writeln!(s, "    y{k}[j] = t{step}_0;").ok();
+            }
         }
         s.push_str("}\n");
         Ok(s)
@@ -289,6 +331,9 @@ impl Fused {
 impl Op for Fused {
     fn name(&self) -> &'static str {
         "fused"
+    }
+    fn label(&self) -> String {
+        format!("fused {}", self.describe())
     }
     /// Checks every step's op on the shapes it sees, and that the chain is well formed.
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
@@ -349,11 +394,13 @@ impl Op for Fused {
         if layout.rank() > MAX_RANK || layout.words(self.consts.len()) * 4 > PARAMS_BYTES {
             return Err(shape_err!("fused: {} does not fit one kernel ({} dims after coalescing)", self.describe(), layout.rank()));
         }
-        let mut p = Params::new().u32(u32_of(n, "elements")?).align4();
+        let lanes = n / layout.width();
+        let mut p = Params::new().u32(u32_of(lanes, "elements")?).align4();
         let r = layout.rank();
-        // Divisors innermost first (slot 1 divides by the innermost dim).
+        // Divisors innermost first (slot 1 divides by the innermost dim, in vec4s in vec4 mode).
         for k in (1..r).rev() {
-            for w in division_magic(u32_of(layout.dims[k], "dimension")?) {
+            let d = if k == r - 1 { layout.dims[k] / layout.width() } else { layout.dims[k] };
+            for w in division_magic(u32_of(d, "dimension")?) {
                 p = p.u32(w);
             }
         }
@@ -368,7 +415,7 @@ impl Op for Fused {
             p = p.f32(c.value as f32);
         }
         let source: Arc<str> = Arc::from(self.source(&layout)?);
-        let mut d = Dispatch::generated("fused", source, "main").params(p).groups(cx.grid(n, 256));
+        let mut d = Dispatch::generated("fused", source, "main").params(p).groups(cx.grid(lanes, 256));
         for k in 0..cx.inputs.len() {
             d = d.read(Slot::In(k));
         }

@@ -497,6 +497,11 @@ impl Op for Expand {
     fn view(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Option<u64> {
         (inputs[0].numel() == outputs[0].numel()).then_some(0)
     }
+    /// Fused kernels read their operands under broadcasting: an expand
+    /// feeding one costs nothing there.
+    fn elementwise(&self) -> Option<super::fused::Elementwise> {
+        Some(super::fused::Elementwise::Broadcast)
+    }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let s = g.shape(inputs[0]).clone();

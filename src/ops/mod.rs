@@ -48,6 +48,12 @@ pub trait Op: Send + Sync + fmt::Debug {
     /// The registry name (`percept op NAME`).
     fn name(&self) -> &'static str;
 
+    /// What profiles and errors call this node: its name, or for a node
+    /// the plan made (a fused kernel) what it stands for.
+    fn label(&self) -> String {
+        self.name().to_string()
+    }
+
     /// Output dtypes and shapes, or an error naming the input and the shapes.
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>>;
 

@@ -242,6 +242,149 @@ impl Op for ArgScatter {
     }
 }
 
+/// x summed to `shape`, a shape x broadcasts from (NumPy rules): each output
+/// element is the sum of the elements of x that broadcasting copies it to.
+/// One dispatch for what `sum_to_shape` would otherwise do axis by axis (the
+/// bias gradient of a convolution: [N, C, H, W] -> [C]).
+#[derive(Debug, Clone)]
+pub struct SumTo {
+    /// The shape summed to (x broadcasts from it).
+    pub shape: Shape,
+    /// The output's shape: `shape`, or any shape with as many elements
+    /// (a bias gradient sums to [C, 1, 1] and comes out as [C]).
+    pub out: Shape,
+}
+
+impl SumTo {
+    pub fn new(shape: Shape) -> SumTo {
+        SumTo { out: shape.clone(), shape }
+    }
+}
+
+/// The dims of x, merged into alternating kept / summed runs.
+struct SumToLayout {
+    kept: Vec<(usize, usize)>,
+    red: Vec<(usize, usize)>,
+    count: usize,
+    outputs: usize,
+}
+
+/// Summands per output above which a workgroup (not a lane) sums one output.
+const SUM_TO_LANE_MAX: usize = 64;
+
+impl SumTo {
+    fn layout(&self, x: &Shape) -> Result<SumToLayout> {
+        let r = x.rank();
+        if self.shape.rank() > r || super::elementwise::broadcast_shape(&self.shape, x).as_ref() != Some(x) {
+            return Err(shape_err!("sum_to: {x} is not a broadcast of {}", self.shape));
+        }
+        let lead = r - self.shape.rank();
+        let strides = x.strides();
+        // (dim, stride, summed) of x's dims longer than 1, neighbours of one kind merged.
+        let mut runs: Vec<(usize, usize, bool)> = Vec::new();
+        for k in 0..r {
+            let n = x.dims()[k];
+            if n == 1 {
+                continue;
+            }
+            let summed = k < lead || self.shape.dims()[k - lead] == 1;
+            match runs.last_mut() {
+                Some(last) if last.2 == summed && last.1 == strides[k] * n => {
+                    last.0 *= n;
+                    last.1 = strides[k];
+                }
+                _ => runs.push((n, strides[k], summed)),
+            }
+        }
+        let kept: Vec<(usize, usize)> = runs.iter().filter(|r| !r.2).map(|r| (r.0, r.1)).collect();
+        let red: Vec<(usize, usize)> = runs.iter().filter(|r| r.2).map(|r| (r.0, r.1)).collect();
+        let count = red.iter().map(|r| r.0).product();
+        Ok(SumToLayout { outputs: kept.iter().map(|k| k.0).product(), kept, red, count })
+    }
+
+    /// Whether one dispatch can do it: at most three kept and three summed runs, within the loop budget.
+    pub fn fits(x: &Shape, shape: &Shape) -> bool {
+        SumTo::new(shape.clone()).layout(x).is_ok_and(|l| l.kept.len() <= 3 && l.red.len() <= 3 && l.count.div_ceil(64) <= LOOP_BUDGET && l.count <= u32::MAX as usize)
+    }
+}
+
+impl Op for SumTo {
+    fn name(&self) -> &'static str {
+        "sum_to"
+    }
+    fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
+        expect_inputs("sum_to", inputs, 1, 1)?;
+        if inputs[0].dtype != DType::F32 {
+            return Err(shape_err!("sum_to: x is {}, expected f32", inputs[0]));
+        }
+        self.layout(&inputs[0].shape)?;
+        if self.out.numel() != self.shape.numel() {
+            return Err(shape_err!("sum_to: output {} does not hold the {} elements of {}", self.out, self.shape.numel(), self.shape));
+        }
+        Ok(vec![TensorInfo::new(DType::F32, self.out.clone())])
+    }
+    fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
+        let x = inputs[0];
+        let xs = x.shape();
+        let strides = super::elementwise::broadcast_strides(&self.shape, xs);
+        let v = x.as_f32()?;
+        let mut acc = vec![0f64; self.shape.numel()];
+        let dims = xs.dims();
+        for (i, &val) in v.iter().enumerate() {
+            let (mut rem, mut o) = (i, 0);
+            for k in (0..dims.len()).rev() {
+                o += (rem % dims[k]) * strides[k];
+                rem /= dims[k];
+            }
+            acc[o] += val as f64;
+        }
+        Ok(vec![Tensor::from_f32(self.out.clone(), acc.into_iter().map(|a| a as f32).collect())?])
+    }
+    fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        let l = self.layout(&cx.inputs[0].shape)?;
+        if l.kept.len() > 3 || l.red.len() > 3 || l.count.div_ceil(64) > LOOP_BUDGET {
+            return Err(shape_err!("sum_to: {} to {} needs more than one pass", cx.inputs[0].shape, self.shape));
+        }
+        // Right-aligned into three slots (dims 1 and stride 0 where unused).
+        let slots = |runs: &[(usize, usize)]| -> ([u32; 3], [u32; 3]) {
+            let (mut d, mut s) = ([1u32; 3], [0u32; 3]);
+            for (k, &(n, st)) in runs.iter().rev().enumerate() {
+                d[2 - k] = n as u32;
+                s[2 - k] = st as u32;
+            }
+            (d, s)
+        };
+        let (kd, ks) = slots(&l.kept);
+        let (rd, rs) = slots(&l.red);
+        let mut p = Params::new().u32(u32_of(l.outputs, "outputs")?).u32(u32_of(l.count, "summands")?).u32(0).u32(0);
+        for v in [kd, ks, rd, rs] {
+            p = p.u32(v[0]).u32(v[1]).u32(v[2]).u32(0);
+        }
+        for d in [kd[2], kd[1], rd[2], rd[1]] {
+            for w in super::fused::division_magic(d) {
+                p = p.u32(w);
+            }
+        }
+        let lanes = l.count <= SUM_TO_LANE_MAX;
+        let (entry, groups) = if lanes { ("sum_to_lanes", cx.grid(l.outputs, 64)) } else { ("sum_to_groups", super::kernel::grid_1d(l.outputs, 1, cx.caps.max_workgroups_per_dim)) };
+        if l.outputs == 0 {
+            return Ok(Vec::new());
+        }
+        Ok(vec![Dispatch::new("reduce", entry).params(p).read(Slot::In(0)).write(Slot::Out(0)).groups(groups)])
+    }
+    fn flops(&self, inputs: &[TensorInfo]) -> f64 {
+        inputs[0].numel() as f64
+    }
+    /// Every summand gets the gradient of its sum: dy broadcast back.
+    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+        let Some(dy) = d[0] else { return Ok(vec![None]) };
+        let xs = g.shape(inputs[0]).clone();
+        let dims: Vec<i64> = self.shape.dims().iter().map(|&d| d as i64).collect();
+        let dy = g.reshape(dy, &dims)?;
+        Ok(vec![Some(g.expand(dy, &xs)?)])
+    }
+}
+
 impl Graph {
     pub fn reduce(&mut self, op: ReduceOp, x: ValueId, axis: i64, keepdims: bool) -> Result<ValueId> {
         self.apply1(Arc::new(Reduce { op, axis, keepdims }), &[x])
@@ -315,6 +458,26 @@ pub fn specs() -> Vec<OpSpec> {
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
+    // sum_to: bias gradients, broadcast backward shapes, both kernels, a loop-heavy case.
+    let cases: [(&[usize], &[usize]); 8] = [
+        (&[16, 8, 4, 4], &[8, 1, 1]),
+        (&[48, 8, 32, 32], &[1, 8, 1, 1]),
+        (&[4, 3, 5, 7], &[3, 1, 7]),
+        (&[2, 3, 4, 5, 6], &[1, 4, 1, 6]),
+        (&[7, 1, 9], &[1, 1]),
+        (&[5, 6], &[5, 6]),
+        (&[1000, 3], &[3]),
+        (&[0, 4], &[4]),
+    ];
+    for (k, (x, to)) in cases.into_iter().enumerate() {
+        let count = (x.iter().product::<usize>() / to.iter().product::<usize>().max(1)) as f64;
+        v.push(Sample {
+            name: format!("sum_to {x:?} -> {to:?}"),
+            op: Arc::new(SumTo::new(Shape::new(to))),
+            inputs: vec![normal(x, 600 + k as u64)],
+            tol: Tol::new(1e-6 * count.sqrt(), 1e-6),
+        });
+    }
     for (k, (shape, axis, keepdims)) in [(vec![7usize], 0usize, false), (vec![3, 5], 1, true), (vec![4, 6, 3], 1, false), (vec![5, 300], 0, false)].into_iter().enumerate() {
         let x = normal(shape.clone(), 330 + k as u64);
         let idx = Reduce { op: ReduceOp::ArgMax, axis: axis as i64, keepdims }.cpu(&[&x]).expect("argmax").remove(0);

@@ -11,7 +11,8 @@ struct Params {
     momentum: f32,
     _p0: u32,
     _p1: u32,
-    div_hw: vec4<u32>, // magic numbers of a division by hw (udiv in common.wgsl)
+    div_hw: vec4<u32>,  // magic numbers of a division by hw (udiv in common.wgsl)
+    div_hw4: vec4<u32>, // ... and by hw / 4 (the vec4 kernels)
 }
 @group(0) @binding(0) var<uniform> p: Params;
 
@@ -72,6 +73,43 @@ fn bn_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id)
     }
 }
 
+// The same with four pixels per load (hw a multiple of 4): on llvmpipe a
+// load costs the same for one element or a vec4, so these read 4x less often.
+@group(0) @binding(1) var<storage, read> st_x4: array<vec4<f32>>;
+
+fn hsum(v: vec4<f32>) -> f32 {
+    return (v.x + v.y) + (v.z + v.w);
+}
+
+@compute @workgroup_size(WG_TREE)
+fn bn_stats4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let ch = wid.x;
+    let t = lid.x;
+    let hw4 = p.hw / 4u;
+    let m4 = p.n * hw4;
+    let m = p.n * p.hw;
+    var s = 0.0;
+    for (var i = t; i < m4; i = i + WG_TREE) {
+        let b = udiv(i, p.div_hw4);
+        s = s + hsum(st_x4[(b * p.c + ch) * hw4 + (i - b * hw4)]);
+    }
+    let mean = tree_sum2(t, s, 0.0).x / f32(m);
+    var q = 0.0;
+    for (var i = t; i < m4; i = i + WG_TREE) {
+        let b = udiv(i, p.div_hw4);
+        let d = st_x4[(b * p.c + ch) * hw4 + (i - b * hw4)] - vec4<f32>(mean);
+        q = q + hsum(d * d);
+    }
+    let var_b = tree_sum2(t, q, 0.0).x / f32(m);
+    if (t == 0u) {
+        st_mean[ch] = mean;
+        st_invstd[ch] = 1.0 / sqrt(var_b + p.eps);
+        let unbiased = var_b * f32(m) / f32(max(m, 2u) - 1u);
+        st_rmean[ch] = (1.0 - p.momentum) * st_rmean[ch] + p.momentum * mean;
+        st_rvar[ch] = (1.0 - p.momentum) * st_rvar[ch] + p.momentum * unbiased;
+    }
+}
+
 // ---- normalisation: y = gamma (x - mean) invstd + beta ----
 @group(0) @binding(1) var<storage, read> nm_x: array<f32>;
 @group(0) @binding(2) var<storage, read> nm_gamma: array<f32>;
@@ -116,6 +154,33 @@ fn bn_backward_reduce(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invo
         let dy = bw_dy[at];
         sd = sd + dy;
         sdx = sdx + dy * ((bw_x[at] - mean) * invstd);
+    }
+    let r = tree_sum2(t, sd, sdx);
+    if (t == 0u) {
+        bw_dbeta[ch] = r.x;
+        bw_dgamma[ch] = r.y;
+    }
+}
+
+@group(0) @binding(1) var<storage, read> bw_x4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bw_dy4: array<vec4<f32>>;
+
+@compute @workgroup_size(WG_TREE)
+fn bn_backward_reduce4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let ch = wid.x;
+    let t = lid.x;
+    let hw4 = p.hw / 4u;
+    let m4 = p.n * hw4;
+    let mean = vec4<f32>(bw_mean[ch]);
+    let invstd = vec4<f32>(bw_invstd[ch]);
+    var sd = 0.0;
+    var sdx = 0.0;
+    for (var i = t; i < m4; i = i + WG_TREE) {
+        let b = udiv(i, p.div_hw4);
+        let at = (b * p.c + ch) * hw4 + (i - b * hw4);
+        let dy = bw_dy4[at];
+        sd = sd + hsum(dy);
+        sdx = sdx + hsum(dy * ((bw_x4[at] - mean) * invstd));
     }
     let r = tree_sum2(t, sd, sdx);
     if (t == 0u) {

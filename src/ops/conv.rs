@@ -373,6 +373,19 @@ impl Op for Conv2d {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         self.dims(&super::half::as_f32(inputs)).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
     }
+    /// A pointwise convolution with a bias runs as the matmul and a separate
+    /// bias add: as an elementwise node, the add fuses with what follows
+    /// (the ReLU and sigmoid of a squeeze-excitation block).
+    fn lower(&self, g: &mut Graph, inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
+        let infos: Vec<TensorInfo> = inputs.iter().map(|&v| g.info(v).clone()).collect();
+        let Ok(d) = self.dims(&infos) else { return Ok(None) };
+        if inputs.len() != 3 || !self.is_pointwise(&d) || infos[0].dtype != DType::F32 {
+            return Ok(None);
+        }
+        let y = g.apply1(Arc::new(*self), &inputs[..2])?;
+        let b = g.reshape(inputs[2], &[1, d.o as i64, 1, 1])?;
+        Ok(Some(vec![g.add(y, b)?]))
+    }
     /// dx = conv_transpose2d(dy, W) (output_padding restores x's size),
     /// dW = conv2d_weight_grad(x, dy), db = dy summed over N, H, W.
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {

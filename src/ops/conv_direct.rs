@@ -96,8 +96,14 @@ impl Direct {
 pub struct Tile {
     /// Output channels per workgroup (forward) or per lane (weight gradient).
     pub rows: usize,
-    /// Consecutive output pixels per lane.
+    /// Consecutive output pixels per lane along a row.
     pub cols: usize,
+    /// Lanes per workgroup (the forward kernel; the weight gradient's are fixed).
+    pub wg: usize,
+    /// Output rows per lane: the input rows the taps of neighbouring output
+    /// rows share are loaded once (a 3x3 window over two rows reads 4 input
+    /// rows instead of 6).
+    pub orows: usize,
     pub kh: usize,
     pub kw: usize,
     pub sy: usize,
@@ -112,8 +118,15 @@ pub struct Tile {
     pub share: usize,
 }
 
-/// Lanes per workgroup of the forward kernel.
+/// Lanes per workgroup of the forward kernel, at most: fewer (down to one
+/// SIMD row of 8) where a channel block has fewer pixel groups, so that no
+/// lane idles through the whole loop on small images.
 const FWD_WG: usize = 64;
+
+/// The forward kernel's workgroup size for `lanes` pixel groups.
+fn forward_wg(lanes: usize) -> usize {
+    lanes.next_power_of_two().clamp(8, FWD_WG)
+}
 /// Lanes per workgroup of the weight-gradient kernel (one SIMD row on llvmpipe).
 const WGRAD_WG: usize = 8;
 
@@ -130,13 +143,18 @@ fn span(t: &Tile) -> usize {
     (t.cols - 1) * t.sx + t.kw
 }
 
+/// Input rows a lane reads: its output rows at stride sy, kh taps.
+fn span_y(t: &Tile) -> usize {
+    (t.orows - 1) * t.sy + t.kh
+}
+
 const PARAMS_STRUCT: &str = "struct DirectParams {
     c_in: u32, h: u32, w: u32, c_out: u32,
     h_out: u32, w_out: u32, cin_g: u32, cout_g: u32,
     pad_y: u32, pad_x: u32, groups_x: u32, n_groups: u32,
     s_out: u32, s_in: u32, s_g: u32, chunk: u32,
-    div_gx: vec4<u32>,
-    div_ho: vec4<u32>,
+    div_gx: vec4<u32>,   // magic numbers of / groups_x
+    div_hg: vec4<u32>,   // ... of / row groups (h_out / orows, rounded up); .x is the count
 }
 @group(0) @binding(0) var<uniform> q: DirectParams;
 ";
@@ -144,7 +162,8 @@ const PARAMS_STRUCT: &str = "struct DirectParams {
 /// The uniforms both kernels share.
 fn params(d: &Direct, t: &Tile, chunk: usize) -> Result<Params> {
     let groups_x = d.w_out.div_ceil(t.cols);
-    let n_groups = d.n * d.h_out * groups_x;
+    let row_groups = d.h_out.div_ceil(t.orows);
+    let n_groups = d.n * row_groups * groups_x;
     let u = |v: usize, what: &str| u32_of(v, what);
     let mut p = Params::new()
         .u32(u(d.c_in, "channels")?)
@@ -163,7 +182,7 @@ fn params(d: &Direct, t: &Tile, chunk: usize) -> Result<Params> {
         .u32(u(d.s_in, "weight stride")?)
         .u32(u(d.s_g, "weight stride")?)
         .u32(u(chunk, "chunk")?);
-    for v in division_magic(groups_x as u32).into_iter().chain(division_magic(d.h_out as u32)) {
+    for v in division_magic(groups_x as u32).into_iter().chain(division_magic(row_groups as u32)) {
         p = p.u32(v);
     }
     Ok(p)
@@ -171,20 +190,20 @@ fn params(d: &Direct, t: &Tile, chunk: usize) -> Result<Params> {
 
 /// Per-lane pixel coordinates and the row/column bounds of its input window.
 fn window(s: &mut String, t: &Tile, gi: &str) {
-    writeln!(s, "    let tq = udiv({gi}, q.div_gx);\n    let gx = {gi} - tq * q.groups_x;\n    let n = udiv(tq, q.div_ho);\n    let oy = tq - n * q.h_out;").ok();
+    writeln!(s, "    let tq = udiv({gi}, q.div_gx);\n    let gx = {gi} - tq * q.groups_x;\n    let n = udiv(tq, q.div_hg);\n    let oy = (tq - n * q.div_hg.x) * {}u;", t.orows).ok();
     writeln!(s, "    let ox0 = gx * {}u;\n    let iy0 = i32(oy * {}u) - i32(q.pad_y);\n    let ix0 = i32(ox0 * {}u) - i32(q.pad_x);", t.cols, t.sy, t.sx).ok();
     for j in 0..span(t) {
         writeln!(s, "    let cx{j} = ix0 + {j};\n    let okx{j} = (cx{j} >= 0) & (cx{j} < i32(q.w));\n    let xj{j} = u32(clamp(cx{j}, 0, i32(q.w) - 1));").ok();
     }
-    for ky in 0..t.kh {
-        writeln!(s, "    let cy{ky} = iy0 + {ky};\n    let oky{ky} = (cy{ky} >= 0) & (cy{ky} < i32(q.h));\n    let yo{ky} = u32(clamp(cy{ky}, 0, i32(q.h) - 1)) * q.w;").ok();
+    for jy in 0..span_y(t) {
+        writeln!(s, "    let cy{jy} = iy0 + {jy};\n    let oky{jy} = (cy{jy} >= 0) & (cy{jy} < i32(q.h));\n    let yo{jy} = u32(clamp(cy{jy}, 0, i32(q.h) - 1)) * q.w;").ok();
     }
 }
 
-/// Loads the input row `ky` of the window at plane offset `plane` as v{ky}_{j}.
-fn load_row(s: &mut String, t: &Tile, ky: usize, plane: &str) {
+/// Loads input row `jy` of the window at plane offset `plane` as v{jy}_{j}.
+fn load_row(s: &mut String, t: &Tile, jy: usize, plane: &str) {
     for j in 0..span(t) {
-        writeln!(s, "        let v{ky}_{j} = select(0.0, x[{plane} + yo{ky} + xj{j}], oky{ky} & okx{j});").ok();
+        writeln!(s, "        let v{jy}_{j} = select(0.0, x[{plane} + yo{jy} + xj{j}], oky{jy} & okx{j});").ok();
     }
 }
 
@@ -220,36 +239,42 @@ pub fn forward_source(t: &Tile) -> Result<String> {
         3
     };
     writeln!(s, "@group(0) @binding({out_binding}) var<storage, read_write> y: array<f32>;\n").ok();
-    writeln!(s, "@compute @workgroup_size({FWD_WG})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
-    writeln!(s, "    let lane = wid.x * {FWD_WG}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
+    let wg = t.wg;
+    writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
+    writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
     window(&mut s, t, "gi");
     writeln!(s, "    let o0 = wid.y * {}u;\n    let grp = o0 / q.cout_g;", t.rows).ok();
     writeln!(s, "    let plane = q.h * q.w;\n    let xbase = (n * q.c_in + grp * q.cin_g) * plane;\n    let wbase = grp * q.s_g + (o0 - grp * q.cout_g) * q.s_out;").ok();
     for r in 0..t.rows {
-        for p in 0..t.cols {
-            writeln!(s, "    var a{r}_{p} = 0.0;").ok();
+        for py in 0..t.orows {
+            for p in 0..t.cols {
+                writeln!(s, "    var a{r}_{py}_{p} = 0.0;").ok();
+            }
         }
     }
     s.push_str("    for (var c = 0u; c < q.cin_g; c = c + 1u) {\n        let xp = xbase + c * plane;\n        let wc = wbase + c * q.s_in;\n");
-    for ky in 0..t.kh {
-        load_row(&mut s, t, ky, "xp");
-        // Row ky's weights, R x kw of them: element e = r kw + kx.
-        shared_loads(&mut s, t.share, t.rows * t.kw, &format!("w{ky}_"), |e| {
-            let (r, kx) = (e / t.kw, e % t.kw);
-            format!("wt[wc + {r}u * q.s_out + {}u]", tap(t, ky, kx))
-        }, |lane| {
-            // The lane's element: runtime row and tap (kw is a constant, so the divisions are cheap).
-            let kw = t.kw;
-            let tap = if t.flip { format!("{}u - {lane} % {kw}u", (t.kh - 1 - ky) * kw + kw - 1) } else { format!("{}u + {lane} % {kw}u", ky * kw) };
-            format!("wt[wc + ({lane} / {kw}u) * q.s_out + {tap}]")
-        });
-        for kx in 0..t.kw {
-            for r in 0..t.rows {
-                writeln!(s, "        let w{ky}_{kx}_{r} = w{ky}_{};", r * t.kw + kx).ok();
-            }
-            for r in 0..t.rows {
-                for p in 0..t.cols {
-                    writeln!(s, "        a{r}_{p} = fma(w{ky}_{kx}_{r}, v{ky}_{}, a{r}_{p});", p * t.sx + kx).ok();
+    // This channel's weights, R x kh kw of them: element e = r T + tap (in
+    // the window's order; `tap` maps it to memory, flipped or not).
+    let taps = t.kh * t.kw;
+    shared_loads(&mut s, t.share, t.rows * taps, "w", |e| {
+        let (r, k) = (e / taps, e % taps);
+        format!("wt[wc + {r}u * q.s_out + {}u]", tap(t, k / t.kw, k % t.kw))
+    }, |lane| {
+        // The lane's element: runtime row and tap (the divisions are by constants).
+        let tap = if t.flip { format!("{}u - {lane} % {taps}u", taps - 1) } else { format!("{lane} % {taps}u") };
+        format!("wt[wc + ({lane} / {taps}u) * q.s_out + {tap}]")
+    });
+    // Input rows one by one; each feeds every (output row, kernel row) pair that reads it.
+    for jy in 0..span_y(t) {
+        load_row(&mut s, t, jy, "xp");
+        for py in 0..t.orows {
+            let Some(ky) = (jy).checked_sub(py * t.sy).filter(|&ky| ky < t.kh) else { continue };
+            for kx in 0..t.kw {
+                for r in 0..t.rows {
+                    let w = r * taps + ky * t.kw + kx;
+                    for p in 0..t.cols {
+                        writeln!(s, "        a{r}_{py}_{p} = fma(w{w}, v{jy}_{}, a{r}_{py}_{p});", p * t.sx + kx).ok();
+                    }
                 }
             }
         }
@@ -257,8 +282,10 @@ pub fn forward_source(t: &Tile) -> Result<String> {
     s.push_str("    }\n    if (live) {\n        let hw = q.h_out * q.w_out;\n        let ob = ((n * q.c_out + o0) * q.h_out + oy) * q.w_out + ox0;\n");
     for r in 0..t.rows {
         let b = if t.bias { format!(" + bias[o0 + {r}u]") } else { String::new() };
-        for p in 0..t.cols {
-            writeln!(s, "        if (ox0 + {p}u < q.w_out) {{ y[ob + {r}u * hw + {p}u] = a{r}_{p}{b}; }}").ok();
+        for py in 0..t.orows {
+            for p in 0..t.cols {
+                writeln!(s, "        if ((oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out)) {{ y[ob + {r}u * hw + {py}u * q.w_out + {p}u] = a{r}_{py}_{p}{b}; }}").ok();
+            }
         }
     }
     s.push_str("    }\n}\n");
@@ -271,7 +298,9 @@ pub fn forward_tile(d: &Direct, bias: bool, share: usize) -> Tile {
     let rows = [16, 8, 4, 2, 1].into_iter().find(|r| og % r == 0).unwrap_or(1);
     // One channel per group (depthwise): more pixels per lane instead.
     let cols = if rows == 1 && d.w_out >= 8 { 8 } else { 4 };
-    Tile { rows, cols, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: d.flip, bias, share }
+    let orows = if d.h_out >= 4 && d.kh > d.stride[0] { if rows == 1 { 4 } else { 2 } } else { 1 };
+    let wg = forward_wg(d.n * d.h_out.div_ceil(orows) * d.w_out.div_ceil(cols));
+    Tile { rows, cols, orows, wg, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: d.flip, bias, share }
 }
 
 /// The forward dispatch: x (input), weight, optional bias, output.
@@ -280,8 +309,8 @@ pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out
     let t = forward_tile(d, bias.is_some(), caps.broadcast_lanes());
     let p = params(d, &t, 0)?;
     let groups_x = d.w_out.div_ceil(t.cols);
-    let lanes = d.n * d.h_out * groups_x;
-    let gx = lanes.div_ceil(FWD_WG);
+    let lanes = d.n * d.h_out.div_ceil(t.orows) * groups_x;
+    let gx = lanes.div_ceil(t.wg);
     let gy = d.c_out / t.rows;
     if gx > max_dim as usize || gy > max_dim as usize {
         return Err(shape_err!("conv2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
@@ -307,12 +336,13 @@ pub fn wgrad_tile(d: &Direct, share: usize) -> Tile {
     let taps = d.kh * d.kw;
     // R x taps accumulators per lane: at most ~80 (spilling beyond that cost more than it saved).
     let rows = [8, 4, 2, 1].into_iter().find(|&r| og % r == 0 && r * taps <= 80).unwrap_or(1);
-    Tile { rows, cols: 4, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: false, bias: false, share }
+    let orows = if d.h_out >= 4 && d.kh > d.stride[0] { 2 } else { 1 };
+    Tile { rows, cols: 4, orows, wg: WGRAD_WG, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: false, bias: false, share }
 }
 
 /// Pixel groups per chunk and the number of chunks (the grid's z).
 fn wgrad_chunks(d: &Direct, t: &Tile, lanes_xy: usize) -> (usize, usize) {
-    let n_groups = d.n * d.h_out * d.w_out.div_ceil(t.cols);
+    let n_groups = d.n * d.h_out.div_ceil(t.orows) * d.w_out.div_ceil(t.cols);
     // Enough workgroups for both cores and balance, chunks of at least 256
     // pixel groups (a second pass costs more than it saves below that), each
     // under the loop budget.
@@ -376,29 +406,36 @@ pub fn wgrad_source(t: &Tile, depthwise: bool, chunked: bool) -> Result<String> 
         writeln!(s, "    {line}").ok();
     }
     s.push_str("        let xp = (n * q.c_in + cin) * plane;\n        let db = (n * q.c_out + o0) * hw_out + oy * q.w_out + ox0;\n");
-    // R x P output-gradient values, element e = r P + p, the same on every
-    // lane (except for depthwise kernels, whose lanes are channels). Pixels
-    // past the row's end read its last one and then count 0.
-    let cols = t.cols;
+    // R x PY x P output-gradient values, element e = (r PY + py) P + p, the
+    // same on every lane (except for depthwise kernels, whose lanes are
+    // channels). Pixels past the image's edge read its last row / column
+    // and then count 0.
+    let (cols, orows) = (t.cols, t.orows);
     let share = if depthwise { 0 } else { t.share };
-    shared_loads(&mut s, share, t.rows * cols, "dl", |e| format!("dy[db + {}u * hw_out + min({}u, q.w_out - 1u - ox0)]", e / cols, e % cols), |lane| {
-        format!("dy[db + ({lane} / {cols}u) * hw_out + min({lane} % {cols}u, q.w_out - 1u - ox0)]")
+    let at = |r: String, py: String, p: String| format!("dy[db + {r} * hw_out + min({py}, q.h_out - 1u - oy) * q.w_out + min({p}, q.w_out - 1u - ox0)]");
+    shared_loads(&mut s, share, t.rows * orows * cols, "dl", |e| at(format!("{}u", e / (orows * cols)), format!("{}u", e / cols % orows), format!("{}u", e % cols)), |lane| {
+        at(format!("({lane} / {}u)", orows * cols), format!("({lane} / {cols}u % {orows}u)"), format!("({lane} % {cols}u)"))
     });
     for r in 0..t.rows {
-        for p in 0..t.cols {
-            writeln!(s, "        let d{r}_{p} = select(0.0, dl{}, ox0 + {p}u < q.w_out);", r * cols + p).ok();
-            if t.bias {
-                writeln!(s, "        b{r} = b{r} + d{r}_{p};").ok();
+        for py in 0..orows {
+            for p in 0..cols {
+                writeln!(s, "        let d{r}_{py}_{p} = select(0.0, dl{}, (oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out));", (r * orows + py) * cols + p).ok();
+                if t.bias {
+                    writeln!(s, "        b{r} = b{r} + d{r}_{py}_{p};").ok();
+                }
             }
         }
     }
-    for ky in 0..t.kh {
-        load_row(&mut s, t, ky, "xp");
-        for kx in 0..t.kw {
-            let k = ky * t.kw + kx;
-            for r in 0..t.rows {
-                for p in 0..t.cols {
-                    writeln!(s, "        a{r}_{k} = fma(d{r}_{p}, v{ky}_{}, a{r}_{k});", p * t.sx + kx).ok();
+    for jy in 0..span_y(t) {
+        load_row(&mut s, t, jy, "xp");
+        for py in 0..orows {
+            let Some(ky) = jy.checked_sub(py * t.sy).filter(|&ky| ky < t.kh) else { continue };
+            for kx in 0..t.kw {
+                let k = ky * t.kw + kx;
+                for r in 0..t.rows {
+                    for p in 0..cols {
+                        writeln!(s, "        a{r}_{k} = fma(d{r}_{py}_{p}, v{jy}_{}, a{r}_{k});", p * t.sx + kx).ok();
+                    }
                 }
             }
         }

@@ -48,11 +48,16 @@ fn nchw(op: &str, inputs: &[TensorInfo], per_channel: &[usize]) -> Result<(usize
 fn params(n: usize, c: usize, hw: usize, training: bool, eps: f32, momentum: f32) -> Result<Params> {
     u32_of(n * c * hw, "elements")?;
     let mut p = Params::new().u32(n as u32).u32(c as u32).u32(hw as u32).u32(training as u32).f32(eps).f32(momentum).u32(0).u32(0);
-    // The reductions split a (batch, pixel) index by hw without a division per element.
-    for w in super::fused::division_magic(hw.max(1) as u32) {
+    // The reductions split a (batch, pixel) index by hw (or hw / 4) without a division per element.
+    for w in super::fused::division_magic(hw.max(1) as u32).into_iter().chain(super::fused::division_magic((hw / 4).max(1) as u32)) {
         p = p.u32(w);
     }
     Ok(p)
+}
+
+/// The statistics kernels read four pixels per load when planes allow.
+fn reduce_entry(hw: usize, scalar: &'static str, vec4: &'static str) -> &'static str {
+    if hw % 4 == 0 { vec4 } else { scalar }
 }
 
 /// Workgroups of the per-pixel kernels: x over pixels, y over channels, z over the batch.
@@ -135,7 +140,7 @@ impl Op for BatchNorm2d {
             return Ok(vec![norm.read(Slot::In(3)).read(Slot::In(4)).write(Slot::Out(0)).groups(pixel_grid(cx, n, c, hw)?)]);
         }
         Ok(vec![
-            Dispatch::new("norm", "bn_stats")
+            Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4"))
                 .params(p)
                 .read(Slot::In(0))
                 .write(Slot::Out(1))
@@ -250,7 +255,7 @@ impl Op for BatchNormStats {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d_stats", cx.inputs, &[1, 2])?;
         let p = params(n, c, hw, true, self.eps, self.momentum)?;
-        Ok(vec![Dispatch::new("norm", "bn_stats")
+        Ok(vec![Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4"))
             .params(p)
             .read(Slot::In(0))
             .write(Slot::Out(0))
@@ -289,7 +294,7 @@ impl Op for BatchNormBackwardReduce {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d_backward_reduce", cx.inputs, &[2, 3])?;
         let p = params(n, c, hw, true, 0.0, 0.0)?;
-        Ok(vec![Dispatch::new("norm", "bn_backward_reduce")
+        Ok(vec![Dispatch::new("norm", reduce_entry(hw, "bn_backward_reduce", "bn_backward_reduce4"))
             .params(p)
             .read(Slot::In(0))
             .read(Slot::In(1))
@@ -378,7 +383,7 @@ impl Op for BatchNormBackward {
             Slot::Scratch(0)
         };
         v.push(
-            Dispatch::new("norm", "bn_backward_reduce")
+            Dispatch::new("norm", reduce_entry(hw, "bn_backward_reduce", "bn_backward_reduce4"))
                 .params(p.clone())
                 .read(Slot::In(0))
                 .read(Slot::In(1))

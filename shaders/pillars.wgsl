@@ -130,9 +130,20 @@ struct ScatterParams {
     n: u32,        // points
     c: u32,        // channels
     cells: u32,    // nx * ny
-    _p0: u32,
+    cf: u32,       // 1: features are [C, N] (channels first), 0: [N, C]
 }
 @group(0) @binding(0) var<uniform> sp: ScatterParams;
+
+// The per-(point, channel) kernels run on a 2-D grid: x over points in
+// 256-lane rows, y over channels (no division per element).
+fn sp_point(wid: vec3<u32>, lid: vec3<u32>) -> u32 {
+    return wid.x * 256u + lid.x;
+}
+
+// Index of (point e, channel c) in the features.
+fn sp_feature(e: u32, c: u32) -> u32 {
+    return select(e * sp.c + c, c * sp.n + e, sp.cf == 1u);
+}
 
 fn order_key(v: f32) -> u32 {
     let b = select(bitcast<u32>(v), 0x7fc00000u, is_nan(v));
@@ -157,14 +168,13 @@ fn scatter_max_clear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
 
 // One invocation per (point, channel); points without a pillar are skipped.
 @compute @workgroup_size(256)
-fn scatter_max_points(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_index(gid, nwg, 256u);
-    if (i >= sp.n * sp.c) { return; }
-    let e = i / sp.c;
-    let c = i % sp.c;
+fn scatter_max_points(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let e = sp_point(wid, lid);
+    let c = wid.y;
+    if (e >= sp.n) { return; }
     let cell = sm_pillar[e];
     if (cell >= sp.cells) { return; }
-    atomicMax(&bev_keys[c * sp.cells + cell], order_key(sm_feat[i]));
+    atomicMax(&bev_keys[c * sp.cells + cell], order_key(sm_feat[sp_feature(e, c)]));
 }
 
 @group(0) @binding(1) var<storage, read_write> bev_final: array<u32>;
@@ -189,14 +199,13 @@ fn same_value(a: f32, b: f32) -> bool {
 }
 
 @compute @workgroup_size(256)
-fn scatter_max_argmin(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_index(gid, nwg, 256u);
-    if (i >= sp.n * sp.c) { return; }
-    let e = i / sp.c;
-    let c = i % sp.c;
+fn scatter_max_argmin(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let e = sp_point(wid, lid);
+    let c = wid.y;
+    if (e >= sp.n) { return; }
     let cell = bw_pillar[e];
     if (cell >= sp.cells) { return; }
-    if (same_value(bw_feat[i], bw_bev[c * sp.cells + cell])) {
+    if (same_value(bw_feat[sp_feature(e, c)], bw_bev[c * sp.cells + cell])) {
         atomicMin(&bw_arg[c * sp.cells + cell], e);
     }
 }
@@ -215,12 +224,11 @@ fn scatter_max_arg_clear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin
 @group(0) @binding(4) var<storage, read_write> g_dx: array<f32>;
 
 @compute @workgroup_size(256)
-fn scatter_max_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_index(gid, nwg, 256u);
-    if (i >= sp.n * sp.c) { return; }
-    let e = i / sp.c;
-    let c = i % sp.c;
+fn scatter_max_grad(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let e = sp_point(wid, lid);
+    let c = wid.y;
+    if (e >= sp.n) { return; }
     let cell = g_pillar[e];
     let at = c * sp.cells + min(cell, sp.cells - 1u);
-    g_dx[i] = select(0.0, g_dy[at], (cell < sp.cells) & (g_arg[at] == e));
+    g_dx[sp_feature(e, c)] = select(0.0, g_dy[at], (cell < sp.cells) & (g_arg[at] == e));
 }

@@ -230,7 +230,7 @@ fn pillarize_bins_half_open_caps_pillars_and_computes_nine_features() {
 fn pillar_scatter_max_leaves_empty_cells_zero_and_masks_points_without_pillar() {
     let f = Tensor::from_f32([4, 2], vec![-3.0, 1.0, -2.0, 5.0, 100.0, 100.0, -1.0, -1.0]).unwrap();
     let pillar = Tensor::from_u32([4], vec![1, 1, NO_PILLAR, 2]).unwrap();
-    for out in run(Arc::new(PillarScatterMax { nx: 2, ny: 2 }), vec![f, pillar]) {
+    for out in run(Arc::new(PillarScatterMax { nx: 2, ny: 2, channels_first: false }), vec![f, pillar]) {
         // Channel 0: cell 1 max(-3, -2) = -2, cell 2 -1; channel 1: 5 and -1; cells 0 and 3 empty.
         assert_eq!(f32v(&out[0]), [0.0, -2.0, -1.0, 0.0, 0.0, 5.0, -1.0, 0.0]);
     }
@@ -452,7 +452,7 @@ fn empty_clouds_and_empty_box_lists_give_empty_or_filled_outputs() {
         assert_eq!(out[0].dims(), &[0, 9]);
         assert_eq!(out[1].dims(), &[0]);
     }
-    for out in run(Arc::new(PillarScatterMax { nx: 2, ny: 1 }), vec![Tensor::from_f32([0, 3], vec![]).unwrap(), Tensor::from_u32([0], vec![]).unwrap()]) {
+    for out in run(Arc::new(PillarScatterMax { nx: 2, ny: 1, channels_first: false }), vec![Tensor::from_f32([0, 3], vec![]).unwrap(), Tensor::from_u32([0], vec![]).unwrap()]) {
         assert_eq!(f32v(&out[0]), [0.0; 6]);
     }
     let no_boxes = Tensor::from_f32([0, 5], vec![]).unwrap();

@@ -36,3 +36,40 @@ fn includes_expand_once() {
 fn unknown_shader_is_an_error() {
     assert!(shaders::source("no_such_family").is_err());
 }
+
+/// Kernels generated at run time (fused chains, direct convolutions, strided
+/// copies) validate too: every conformance sample's dispatches, encoded for
+/// the WebGPU defaults and for an adapter with subgroups, without a device.
+#[test]
+fn every_generated_kernel_validates_with_naga() {
+    use percept::ops::{Caps, EncodeCtx};
+    let with_subgroups = Caps { subgroups: true, subgroup_min: 8, ..Caps::default() };
+    let mut seen = std::collections::HashSet::new();
+    let mut failures = Vec::new();
+    for s in percept::ops::samples() {
+        let ins: Vec<percept::TensorInfo> = s.inputs.iter().map(|t| t.info()).collect();
+        let Ok(outs) = s.op.infer(&ins) else { continue };
+        for caps in [Caps::default(), with_subgroups] {
+            let Ok(dispatches) = s.op.encode(&EncodeCtx { inputs: &ins, outputs: &outs, caps }) else { continue };
+            for d in dispatches {
+                let Some(src) = d.generated else { continue };
+                if !seen.insert(src.clone()) {
+                    continue;
+                }
+                let module = match naga::front::wgsl::parse_str(&src) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        failures.push(format!("{}: {}", s.name, e.emit_to_string(&src)));
+                        continue;
+                    }
+                };
+                let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+                if let Err(e) = v.validate(&module) {
+                    failures.push(format!("{}: {}", s.name, e.emit_to_string(&src)));
+                }
+            }
+        }
+    }
+    assert!(seen.len() > 50, "only {} generated kernels", seen.len());
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

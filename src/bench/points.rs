@@ -162,7 +162,7 @@ fn sweep_case(name: String) -> Result<PointCase> {
     let mut g = Graph::new();
     let p = g.input("points", DType::F32, [n, 4])?;
     let pillarize = Arc::new(Pillarize { grid, max_points: 100, seed: 1 });
-    let scatter = Arc::new(PillarScatterMax { nx, ny });
+    let scatter = Arc::new(PillarScatterMax { nx, ny, channels_first: false });
     let v = g.apply(pillarize.clone(), &[p])?;
     let bev = g.apply1(scatter.clone(), &[v[0], v[1]])?;
     g.output("bev", bev)?;

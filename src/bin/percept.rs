@@ -579,7 +579,8 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
         if profile {
             for t in bench::profile_case(&dev, c)? {
                 let label: String = t.label.chars().take(80).collect();
-                eprintln!("    {:>10.3} ms  {:<14} {:<28} {:?}  {}  {label}", t.seconds * 1e3, t.op, t.entry, t.workgroups, t.shapes);
+                let shapes: String = t.shapes.chars().take(120).collect();
+                eprintln!("    {:>10.3} ms  {:<14} {:<28} {:?}  {shapes}  {label}", t.seconds * 1e3, t.op, t.entry, t.workgroups);
             }
         }
     }

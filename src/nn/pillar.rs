@@ -34,18 +34,18 @@ impl PillarFeatureNet {
     }
 
     /// features [N, 9] and pillar [N] (from `pillarize`) -> BEV [C, ny, nx].
+    /// Channels first throughout: h^T = W features^T [C, N] is what the
+    /// batch norm over points needs ([1, C, N, 1], a view) and what the
+    /// scatter reads, so no transpose is ever copied.
     pub fn forward(&self, g: &mut Graph, features: ValueId, pillar: ValueId) -> Result<ValueId> {
         let n = g.shape(features).dims()[0] as i64;
         let c = self.linear.out_features as i64;
-        let h = self.linear.forward(g, features)?;
-        // Batch norm over points: [N, C] viewed as [1, C, N, 1].
-        let t = g.transpose(h, 0, 1)?;
-        let t = g.reshape(t, &[1, c, n, 1])?;
+        let h = g.matmul_t(self.linear.weight, features, false, true)?;
+        let t = g.reshape(h, &[1, c, n, 1])?;
         let t = self.norm.forward(g, t)?;
         let t = g.relu(t)?;
         let t = g.reshape(t, &[c, n])?;
-        let t = g.transpose(t, 0, 1)?;
-        g.pillar_scatter_max(t, pillar, self.nx, self.ny)
+        g.pillar_scatter_max_cf(t, pillar, self.nx, self.ny)
     }
 
     pub fn parameters(&self) -> Vec<ValueId> {

@@ -603,21 +603,4 @@ mod tests {
             }
         }
     }
-
-    #[test]
-    fn generated_kernels_validate_with_naga() {
-        for s in samples() {
-            let infos: Vec<TensorInfo> = s.inputs.iter().map(|t| t.info()).collect();
-            let f = s.op.as_ref();
-            let caps = crate::ops::Caps::default();
-            let outs = f.infer(&infos).unwrap();
-            let cx = EncodeCtx { inputs: &infos, outputs: &outs, caps };
-            for d in f.encode(&cx).unwrap() {
-                let src = d.generated.expect("generated");
-                let module = naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(&src)));
-                let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
-                v.validate(&module).unwrap_or_else(|e| panic!("{}: {}", s.name, e.emit_to_string(&src)));
-            }
-        }
-    }
 }

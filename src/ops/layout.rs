@@ -122,8 +122,51 @@ impl StridedCopy {
         Some(Dispatch::new("layout", "copy_x32_grid").params(p).read(src).write(dst).groups(groups))
     }
 
+    /// The copy as one lane per element with the coordinates split by
+    /// exact multiply-high divisions (a generated kernel per rank): for
+    /// copies whose innermost dim is short, where the grid kernel's 256-lane
+    /// rows would idle (the flow head's [3, 35200] transpose took 26 ms on
+    /// it), and for ranks it does not take.
+    fn x32_lanes(&self, cx: &EncodeCtx, src: Slot, dst: Slot) -> Option<Dispatch> {
+        let c = self.coalesced();
+        let r = c.dims.len();
+        let n: usize = c.dims.iter().product();
+        let fits32 = |v: i64| i32::try_from(v).is_ok();
+        if r > 4 || n == 0 || n > u32::MAX as usize || !c.src_strides.iter().all(|&v| fits32(v)) || !fits32(c.src_base) || c.dst_strides.iter().chain([&c.dst_base]).any(|&v| v > u32::MAX as usize) {
+            return None;
+        }
+        let mut p = Params::new().u32(n as u32).i32(c.src_base as i32).u32(c.dst_base as u32).u32(0);
+        // Divisors innermost first; then source and destination strides (vec4 each).
+        for k in (1..r).rev() {
+            for w in super::fused::division_magic(c.dims[k] as u32) {
+                p = p.u32(w);
+            }
+        }
+        let stride = |v: &[i64]| -> [u32; 4] {
+            let mut a = [0u32; 4];
+            for (k, &x) in v.iter().enumerate() {
+                a[k] = x as i32 as u32;
+            }
+            a
+        };
+        for w in stride(&c.src_strides).into_iter().chain(stride(&c.dst_strides.iter().map(|&v| v as i64).collect::<Vec<_>>())) {
+            p = p.u32(w);
+        }
+        let src_code = lanes_copy_source(r).ok()?;
+        Some(Dispatch::generated("layout", Arc::from(src_code), "main").params(p).read(src).write(dst).groups(cx.grid(n, 256)))
+    }
+
     /// The copy as a 32-bit dispatch over its own index space.
     fn x32(&self, cx: &EncodeCtx, src: Slot, dst: Slot) -> Result<Dispatch> {
+        let inner = self.coalesced().dims.last().copied().unwrap_or(1);
+        if inner >= 128
+            && let Some(d) = self.x32_grid(cx, src, dst)
+        {
+            return Ok(d);
+        }
+        if let Some(d) = self.x32_lanes(cx, src, dst) {
+            return Ok(d);
+        }
         if let Some(d) = self.x32_grid(cx, src, dst) {
             return Ok(d);
         }
@@ -177,6 +220,31 @@ impl StridedCopy {
             self.x32(cx, Slot::In(0), Slot::Out(0))?
         }])
     }
+}
+
+/// The WGSL of `StridedCopy::x32_lanes` for `rank` coalesced dims.
+fn lanes_copy_source(rank: usize) -> Result<String> {
+    use std::fmt::Write;
+    let mut s = crate::shaders::source("common")?;
+    let vecs = 1 + rank.saturating_sub(1) + 2;
+    writeln!(s, "@group(0) @binding(0) var<uniform> p: array<vec4<u32>, {vecs}>;").ok();
+    s.push_str("@group(0) @binding(1) var<storage, read> src: array<u32>;\n@group(0) @binding(2) var<storage, read_write> dst: array<u32>;\n");
+    s.push_str("@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
+    s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
+    let mut q = "i".to_string();
+    for k in (1..rank).rev() {
+        let slot = rank - k;
+        writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = {q} - q{k} * p[{slot}].x;").ok();
+        q = format!("q{k}");
+    }
+    writeln!(s, "    let c0 = {q};").ok();
+    let (sv, dv) = (rank.max(1), rank.max(1) + 1);
+    let src_terms: Vec<String> = (0..rank).map(|k| format!("i32(c{k}) * bitcast<i32>(p[{sv}][{k}])")).collect();
+    let dst_terms: Vec<String> = (0..rank).map(|k| format!("c{k} * p[{dv}][{k}]")).collect();
+    writeln!(s, "    let si = bitcast<i32>(p[0].y) + {};", if src_terms.is_empty() { "0".into() } else { src_terms.join(" + ") }).ok();
+    writeln!(s, "    let di = p[0].z + {};", if dst_terms.is_empty() { "0u".into() } else { dst_terms.join(" + ") }).ok();
+    s.push_str("    dst[di] = src[u32(si)];\n}\n");
+    Ok(s)
 }
 
 fn contiguous(dims: &[usize]) -> Vec<i64> {

@@ -227,22 +227,32 @@ impl Op for Pillarize {
     }
 }
 
-fn scatter_params(n: usize, c: usize, cells: usize) -> Result<Params> {
+fn scatter_params(n: usize, c: usize, cells: usize, channels_first: bool) -> Result<Params> {
     u32_of(c * cells, "BEV elements")?;
     u32_of(n * c, "feature elements")?;
-    Ok(Params::new().u32(n as u32).u32(c as u32).u32(cells as u32).u32(0))
+    Ok(Params::new().u32(n as u32).u32(c as u32).u32(cells as u32).u32(channels_first as u32))
 }
 
-/// (N, C) after checking features [N, C] f32 and pillar u32 [N].
-fn scatter_dims(op: &str, f: &TensorInfo, pillar: &TensorInfo) -> Result<(usize, usize)> {
+/// The 2-D grid of the per-(point, channel) kernels: points along x, channels along y.
+fn point_grid(cx: &EncodeCtx, n: usize, c: usize) -> Result<[u32; 3]> {
+    let max = cx.caps.max_workgroups_per_dim as usize;
+    if n.div_ceil(256) > max || c > max {
+        return Err(shape_err!("pillar_scatter_max: {n} points x {c} channels exceed the dispatch grid"));
+    }
+    Ok(if n * c == 0 { [0, 1, 1] } else { [n.div_ceil(256) as u32, c as u32, 1] })
+}
+
+/// (N, C) after checking features [N, C] (or [C, N] channels first) f32 and pillar u32 [N].
+fn scatter_dims(op: &str, f: &TensorInfo, pillar: &TensorInfo, channels_first: bool) -> Result<(usize, usize)> {
     let d = f.shape.dims();
     if f.dtype != DType::F32 || d.len() != 2 {
-        return Err(shape_err!("{op}: features are {f}, expected f32 [N, C]"));
+        return Err(shape_err!("{op}: features are {f}, expected f32 {}", if channels_first { "[C, N]" } else { "[N, C]" }));
     }
-    if pillar.dtype != DType::U32 || pillar.shape.dims() != [d[0]] {
-        return Err(shape_err!("{op}: pillar is {pillar}, expected u32 [{}]", d[0]));
+    let (n, c) = if channels_first { (d[1], d[0]) } else { (d[0], d[1]) };
+    if pillar.dtype != DType::U32 || pillar.shape.dims() != [n] {
+        return Err(shape_err!("{op}: pillar is {pillar}, expected u32 [{n}]"));
     }
-    Ok((d[0], d[1]))
+    Ok((n, c))
 }
 
 /// Same value for the max's gradient: equal, or both NaN.
@@ -255,6 +265,8 @@ fn same_value(a: f32, b: f32) -> bool {
 pub struct PillarScatterMax {
     pub nx: usize,
     pub ny: usize,
+    /// Features are [C, N] (as a batch norm over points leaves them), not [N, C].
+    pub channels_first: bool,
 }
 
 impl PillarScatterMax {
@@ -266,6 +278,7 @@ impl PillarScatterMax {
     }
     /// The CPU maximum (None for empty cells), [C * cells].
     fn max_ref(&self, f: &[f32], pillar: &[u32], n: usize, c: usize) -> Vec<Option<f32>> {
+        let at = |e: usize, ch: usize| if self.channels_first { ch * n + e } else { e * c + ch };
         let cells = self.nx * self.ny;
         let mut best: Vec<Option<f32>> = vec![None; c * cells];
         for e in 0..n {
@@ -274,7 +287,7 @@ impl PillarScatterMax {
                 continue;
             }
             for ch in 0..c {
-                let v = f[e * c + ch];
+                let v = f[at(e, ch)];
                 let b = &mut best[ch * cells + cell];
                 *b = Some(match *b {
                     None => v,
@@ -296,31 +309,31 @@ impl Op for PillarScatterMax {
     }
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         expect_inputs("pillar_scatter_max", inputs, 2, 2)?;
-        let (n, c) = scatter_dims("pillar_scatter_max", &inputs[0], &inputs[1])?;
+        let (n, c) = scatter_dims("pillar_scatter_max", &inputs[0], &inputs[1], self.channels_first)?;
         let cells = self.cells()?;
-        scatter_params(n, c, cells)?;
+        scatter_params(n, c, cells, self.channels_first)?;
         Ok(vec![TensorInfo::new(DType::F32, [c, self.ny, self.nx])])
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (f, pillar) = (inputs[0].as_f32()?, inputs[1].as_u32()?);
-        let (n, c) = (inputs[0].dims()[0], inputs[0].dims()[1]);
+        let (n, c) = scatter_dims("pillar_scatter_max", &inputs[0].info(), &inputs[1].info(), self.channels_first)?;
         let out = self.max_ref(f, pillar, n, c).into_iter().map(|v| v.map_or(0.0, |v| if v.is_nan() { f32::NAN } else { v })).collect();
         Ok(vec![Tensor::from_f32([c, self.ny, self.nx], out)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        let (n, c) = scatter_dims("pillar_scatter_max", &cx.inputs[0], &cx.inputs[1])?;
+        let (n, c) = scatter_dims("pillar_scatter_max", &cx.inputs[0], &cx.inputs[1], self.channels_first)?;
         let cells = self.cells()?;
-        let p = scatter_params(n, c, cells)?;
+        let p = scatter_params(n, c, cells, self.channels_first)?;
         let out = Slot::Out(0);
         Ok(vec![
             Dispatch::new("pillars", "scatter_max_clear").params(p.clone()).write(out).groups(cx.grid(c * cells, 256)),
-            Dispatch::new("pillars", "scatter_max_points").params(p.clone()).read(Slot::In(0)).read(Slot::In(1)).write(out).groups(cx.grid(n * c, 256)),
+            Dispatch::new("pillars", "scatter_max_points").params(p.clone()).read(Slot::In(0)).read(Slot::In(1)).write(out).groups(point_grid(cx, n, c)?),
             Dispatch::new("pillars", "scatter_max_finish").params(p).write(out).groups(cx.grid(c * cells, 256)),
         ])
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
-        let dx = g.apply1(Arc::new(PillarScatterMaxBackward { nx: self.nx, ny: self.ny }), &[inputs[0], inputs[1], outputs[0], dy])?;
+        let dx = g.apply1(Arc::new(PillarScatterMaxBackward { nx: self.nx, ny: self.ny, channels_first: self.channels_first }), &[inputs[0], inputs[1], outputs[0], dy])?;
         Ok(vec![Some(dx), None])
     }
 }
@@ -331,6 +344,8 @@ impl Op for PillarScatterMax {
 pub struct PillarScatterMaxBackward {
     pub nx: usize,
     pub ny: usize,
+    /// The features' layout (see `PillarScatterMax`); d features has it too.
+    pub channels_first: bool,
 }
 
 impl Op for PillarScatterMaxBackward {
@@ -339,21 +354,22 @@ impl Op for PillarScatterMaxBackward {
     }
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         expect_inputs("pillar_scatter_max_backward", inputs, 4, 4)?;
-        let (n, c) = scatter_dims("pillar_scatter_max_backward", &inputs[0], &inputs[1])?;
+        let (_, c) = scatter_dims("pillar_scatter_max_backward", &inputs[0], &inputs[1], self.channels_first)?;
         let want = TensorInfo::new(DType::F32, [c, self.ny, self.nx]);
         for (what, t) in [("bev", &inputs[2]), ("dy", &inputs[3])] {
             if *t != want {
                 return Err(shape_err!("pillar_scatter_max_backward: {what} is {t}, expected {want}"));
             }
         }
-        Ok(vec![TensorInfo::new(DType::F32, [n, c])])
+        Ok(vec![inputs[0].clone()])
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         vec![TensorInfo::new(DType::U32, [inputs[2].numel()])]
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (f, pillar, bev, dy) = (inputs[0].as_f32()?, inputs[1].as_u32()?, inputs[2].as_f32()?, inputs[3].as_f32()?);
-        let (n, c) = (inputs[0].dims()[0], inputs[0].dims()[1]);
+        let (n, c) = scatter_dims("pillar_scatter_max_backward", &inputs[0].info(), &inputs[1].info(), self.channels_first)?;
+        let fi = |e: usize, ch: usize| if self.channels_first { ch * n + e } else { e * c + ch };
         let cells = self.nx * self.ny;
         let mut winner = vec![u32::MAX; c * cells];
         for e in 0..n {
@@ -363,7 +379,7 @@ impl Op for PillarScatterMaxBackward {
             }
             for ch in 0..c {
                 let at = ch * cells + cell;
-                if same_value(f[e * c + ch], bev[at]) && winner[at] == u32::MAX {
+                if same_value(f[fi(e, ch)], bev[at]) && winner[at] == u32::MAX {
                     winner[at] = e as u32;
                 }
             }
@@ -377,21 +393,21 @@ impl Op for PillarScatterMaxBackward {
             for ch in 0..c {
                 let at = ch * cells + cell;
                 if winner[at] == e as u32 {
-                    dx[e * c + ch] = dy[at];
+                    dx[fi(e, ch)] = dy[at];
                 }
             }
         }
-        Ok(vec![Tensor::from_f32([n, c], dx)?])
+        Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), dx)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        let (n, c) = scatter_dims("pillar_scatter_max_backward", &cx.inputs[0], &cx.inputs[1])?;
+        let (n, c) = scatter_dims("pillar_scatter_max_backward", &cx.inputs[0], &cx.inputs[1], self.channels_first)?;
         let cells = self.nx * self.ny;
-        let p = scatter_params(n, c, cells)?;
+        let p = scatter_params(n, c, cells, self.channels_first)?;
         let arg = Slot::Scratch(0);
         Ok(vec![
             Dispatch::new("pillars", "scatter_max_arg_clear").params(p.clone()).write(arg).groups(cx.grid(c * cells, 256)),
-            Dispatch::new("pillars", "scatter_max_argmin").params(p.clone()).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(arg).groups(cx.grid(n * c, 256)),
-            Dispatch::new("pillars", "scatter_max_grad").params(p).read(Slot::In(1)).read(arg).read(Slot::In(3)).write(Slot::Out(0)).groups(cx.grid(n * c, 256)),
+            Dispatch::new("pillars", "scatter_max_argmin").params(p.clone()).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(arg).groups(point_grid(cx, n, c)?),
+            Dispatch::new("pillars", "scatter_max_grad").params(p).read(Slot::In(1)).read(arg).read(Slot::In(3)).write(Slot::Out(0)).groups(point_grid(cx, n, c)?),
         ])
     }
 }
@@ -404,7 +420,11 @@ impl Graph {
     }
     /// The BEV pseudo-image [C, ny, nx] of per-point features [N, C].
     pub fn pillar_scatter_max(&mut self, features: ValueId, pillar: ValueId, nx: usize, ny: usize) -> Result<ValueId> {
-        self.apply1(Arc::new(PillarScatterMax { nx, ny }), &[features, pillar])
+        self.apply1(Arc::new(PillarScatterMax { nx, ny, channels_first: false }), &[features, pillar])
+    }
+    /// The same from channels-first features [C, N].
+    pub fn pillar_scatter_max_cf(&mut self, features: ValueId, pillar: ValueId, nx: usize, ny: usize) -> Result<ValueId> {
+        self.apply1(Arc::new(PillarScatterMax { nx, ny, channels_first: true }), &[features, pillar])
     }
 }
 
@@ -439,11 +459,12 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "per-cell max of point features [N,C] into the BEV image [C,ny,nx]; empty cells 0",
             inputs: &["features", "pillar"],
             outputs: &["bev"],
-            attrs: &[AttrSpec { name: "grid", doc: "nx,ny" }],
+            attrs: &[AttrSpec { name: "grid", doc: "nx,ny" }, AttrSpec { name: "channels_first", doc: "bool = false (features [C,N])" }],
             build: |a: &Attrs| -> Result<OpRef> {
                 let g = a.ints("grid", &[])?;
+                let channels_first = a.bool("channels_first", false)?;
                 match g[..] {
-                    [nx, ny] if nx > 0 && ny > 0 => Ok(Arc::new(PillarScatterMax { nx: nx as usize, ny: ny as usize })),
+                    [nx, ny] if nx > 0 && ny > 0 => Ok(Arc::new(PillarScatterMax { nx: nx as usize, ny: ny as usize, channels_first })),
                     _ => Err(Error::Attr(format!("pillar_scatter_max: grid needs two positive integers nx,ny, got {g:?}"))),
                 }
             },
@@ -493,19 +514,25 @@ pub fn samples() -> Vec<Sample> {
         let pillar = Tensor::from_u32([n], pillar).expect("n");
         // Quantised features: ties inside cells (the lowest index gets the gradient).
         let f = Tensor::from_f32([n, c], uniform([n, c], -3.0, 3.0, 1711 + n as u64).as_f32().expect("f32").iter().map(|x| x.round()).collect()).expect("same");
-        let op = PillarScatterMax { nx, ny };
-        v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny} ties"), op: Arc::new(op), inputs: vec![f.clone(), pillar.clone()], tol: Tol::EXACT });
-        v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}"), op: Arc::new(op), inputs: vec![normal([n, c], 1713 + n as u64), pillar.clone()], tol: Tol::EXACT });
-        let bev = op.cpu(&[&f, &pillar]).expect("forward").remove(0);
-        v.push(Sample {
-            name: format!("pillar_scatter_max_backward N={n} C={c} grid {nx}x{ny} ties"),
-            op: Arc::new(PillarScatterMaxBackward { nx, ny }),
-            inputs: vec![f, pillar, bev.clone(), normal(bev.shape().clone(), 1712 + n as u64)],
-            tol: Tol::EXACT,
-        });
+        for channels_first in [false, true] {
+            // The same values in the other layout: [C, N].
+            let layout = |t: &Tensor| if channels_first { super::layout::Permute { perm: vec![1, 0] }.cpu(&[t]).expect("transpose").remove(0) } else { t.clone() };
+            let tag = if channels_first { " channels first" } else { "" };
+            let op = PillarScatterMax { nx, ny, channels_first };
+            let fl = layout(&f);
+            v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny} ties{tag}"), op: Arc::new(op), inputs: vec![fl.clone(), pillar.clone()], tol: Tol::EXACT });
+            v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}{tag}"), op: Arc::new(op), inputs: vec![layout(&normal([n, c], 1713 + n as u64)), pillar.clone()], tol: Tol::EXACT });
+            let bev = op.cpu(&[&fl, &pillar]).expect("forward").remove(0);
+            v.push(Sample {
+                name: format!("pillar_scatter_max_backward N={n} C={c} grid {nx}x{ny} ties{tag}"),
+                op: Arc::new(PillarScatterMaxBackward { nx, ny, channels_first }),
+                inputs: vec![fl, pillar.clone(), bev.clone(), normal(bev.shape().clone(), 1712 + n as u64)],
+                tol: Tol::EXACT,
+            });
+        }
     }
     let special = Tensor::from_f32([4, 1], vec![-0.0, 0.0, f32::NAN, -5.0]).expect("4");
     let pil = Tensor::from_u32([4], vec![0, 0, 1, 1]).expect("4");
-    v.push(Sample { name: "pillar_scatter_max signed zeros and NaN".into(), op: Arc::new(PillarScatterMax { nx: 3, ny: 1 }), inputs: vec![special, pil], tol: Tol::EXACT });
+    v.push(Sample { name: "pillar_scatter_max signed zeros and NaN".into(), op: Arc::new(PillarScatterMax { nx: 3, ny: 1, channels_first: false }), inputs: vec![special, pil], tol: Tol::EXACT });
     v
 }

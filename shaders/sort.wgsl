@@ -90,6 +90,15 @@ fn radix_scan(@builtin(local_invocation_id) lid: vec3<u32>) {
 @group(0) @binding(4) var<storage, read_write> o_keys: array<u32>;
 @group(0) @binding(5) var<storage, read_write> o_vals: array<u32>;
 
+// An element's rank among the equal digits before it in its block, in two
+// parts: the earlier 16-lane groups' counts of its digit (a byte-per-digit
+// histogram per group, built with workgroup atomics: counts only, so no
+// order dependence), and the earlier lanes of its own group (the packed
+// digits, four per word). On llvmpipe this is ~3x less work per element
+// than counting every earlier lane of the block.
+const GROUP: u32 = 16u;
+var<workgroup> group_hist: array<atomic<u32>, 1024>; // [16 groups][256 digits / 4], a byte per digit
+
 @compute @workgroup_size(256)
 fn radix_scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let b = wid.x + wid.y * nwg.x;
@@ -99,20 +108,27 @@ fn radix_scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     var key = 0u;
     if (valid) { key = s_keys[i]; }
     let d = digit(key);
-    // The block's digits packed four to a word (element 4w + j in byte j), so
-    // each lane counts its earlier equal digits four at a time: 3.5x faster
-    // on llvmpipe than one at a time. Out-of-range lanes come after every
-    // valid one, so their bytes are never counted.
+    for (var w = t; w < 1024u; w = w + BLOCK) {
+        atomicStore(&group_hist[w], 0u);
+    }
+    // Out-of-range lanes come after every valid one, so their digits never count.
     block_digits[t] = d;
     workgroupBarrier();
     if (t < BLOCK / 4u) {
         let o = 4u * t;
         packed[t] = block_digits[o] | (block_digits[o + 1u] << 8u) | (block_digits[o + 2u] << 16u) | (block_digits[o + 3u] << 24u);
     }
+    let g = t / GROUP;
+    atomicAdd(&group_hist[g * 64u + d / 4u], 1u << (8u * (d % 4u)));
     workgroupBarrier();
-    let pattern = d * 0x01010101u;
     var rank = 0u;
-    for (var w = 0u; w < t / 4u; w = w + 1u) {
+    for (var e = 0u; e < g; e = e + 1u) {
+        rank = rank + ((atomicLoad(&group_hist[e * 64u + d / 4u]) >> (8u * (d % 4u))) & 0xffu);
+    }
+    // Earlier lanes of the group: whole words, then the lanes before t in t's word.
+    let pattern = d * 0x01010101u;
+    let first_word = g * (GROUP / 4u);
+    for (var w = first_word; w < t / 4u; w = w + 1u) {
         rank = rank + countOneBits(zero_bytes(packed[w] ^ pattern));
     }
     let rest = t % 4u;

@@ -933,6 +933,16 @@ impl ConvTranspose2d {
         g.stride == [d.kh, d.kw] && g.padding == [0, 0] && g.dilation == [1, 1] && g.groups == 1 && self.output_padding == [0, 0]
     }
 
+    /// The direct upsampling kernel for kernel = stride > 1 (1x1 kernels stay a
+    /// plain matmul, which already writes the output's layout).
+    fn upsample(&self, d: &TransposeDims) -> Option<conv_direct::Upsample> {
+        if !self.is_shuffle(d) || d.kh != d.kw || d.kh < 2 {
+            return None;
+        }
+        let up = conv_direct::Upsample { n: d.n, c_in: d.cin, h: d.h, w: d.w, c_out: d.cout, k: d.kh };
+        up.supported().then_some(up)
+    }
+
     /// The pixel shuffle of a 1x1 kernel without bias moves nothing.
     fn shuffle_is_identity(d: &TransposeDims, bias: bool) -> bool {
         d.kh * d.kw == 1 && !bias
@@ -1018,6 +1028,9 @@ impl Op for ConvTranspose2d {
     /// Scratch 0: the zero-inserted input; 1: the flipped weight; then the inner conv2d's.
     fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
+        if self.upsample(&d).is_some() {
+            return Vec::new();
+        }
         if self.is_shuffle(&d) {
             if Self::shuffle_is_identity(&d, inputs.len() == 3) {
                 return Vec::new();
@@ -1076,6 +1089,10 @@ impl Op for ConvTranspose2d {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.dims(cx.inputs)?;
+        if let Some(up) = self.upsample(&d) {
+            let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
+            return conv_direct::encode_upsample(&up, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps);
+        }
         if self.is_shuffle(&d) {
             return self.encode_shuffle(cx, &d);
         }
@@ -1297,7 +1314,10 @@ pub fn samples() -> Vec<Sample> {
             });
         }
     }
-    let transposes: [([usize; 4], [usize; 4], ConvGeom, [usize; 2], bool); 7] = [
+    let transposes: [([usize; 4], [usize; 4], ConvGeom, [usize; 2], bool); 9] = [
+        // Kernel = stride: the direct upsampling kernel (PillarFlowNet's 4x4 stride 4, FusionVAE's 2x2).
+        ([2, 8, 5, 7], [8, 16, 4, 4], ConvGeom { stride: [4, 4], ..ConvGeom::default() }, [0, 0], true),
+        ([1, 32, 3, 9], [32, 12, 2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], true),
         ([1, 2, 4, 4], [2, 3, 2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], false),
         ([2, 4, 5, 3], [4, 6, 3, 3], ConvGeom { stride: [2, 2], padding: [1, 1], ..ConvGeom::default() }, [1, 0], true),
         ([1, 6, 4, 7], [6, 2, 3, 3], ConvGeom { stride: [1, 2], padding: [1, 2], dilation: [2, 1], groups: 3 }, [0, 1], false),

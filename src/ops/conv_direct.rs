@@ -497,3 +497,137 @@ pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, bias: Option<Slot>
     }
     Ok(v)
 }
+
+// ------------------------------------------ stride = kernel transposed --
+
+/// A transposed convolution whose kernel equals its stride (k x k, stride
+/// k, no padding, one group: PillarFlowNet's and FusionVAE's upsampling):
+/// every output pixel takes exactly one tap, y[n, o, iy k + ty, ix k + tx]
+/// = b[o] + sum_c x[n, c, iy, ix] W[c, o, ty, tx]. Lanes run over P input
+/// pixels of a row (batch folded in), a workgroup over R output channels;
+/// each lane writes its pixels' k x k output blocks. One load of x per
+/// input channel feeds R k^2 P FMAs, and the weights of (c, R channels) are
+/// one contiguous run, loaded once per 8 lanes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Upsample {
+    pub n: usize,
+    pub c_in: usize,
+    pub h: usize,
+    pub w: usize,
+    pub c_out: usize,
+    pub k: usize,
+}
+
+impl Upsample {
+    fn direct(&self) -> Direct {
+        let k = self.k;
+        Direct {
+            n: self.n,
+            c_in: self.c_in,
+            h: self.h,
+            w: self.w,
+            c_out: self.c_out,
+            h_out: self.h,
+            w_out: self.w,
+            kh: k,
+            kw: k,
+            stride: [k, k],
+            pad: [0, 0],
+            groups: 1,
+            s_out: k * k,
+            s_in: self.c_out * k * k,
+            s_g: 0,
+            flip: false,
+        }
+    }
+
+    /// Whether the kernel takes it (sizes in range, loops within the budget).
+    pub fn supported(&self) -> bool {
+        (1..=4).contains(&self.k) && self.c_in <= LOOP_BUDGET && self.n * self.c_in * self.h * self.w > 0 && self.n * self.c_out * self.h * self.w * self.k * self.k < u32::MAX as usize
+    }
+
+    fn tile(&self, bias: bool, share: usize) -> Tile {
+        let kk = self.k * self.k;
+        // R k^2 P accumulators per lane: about 128.
+        let rows = [16, 8, 4, 2, 1].into_iter().find(|&r| self.c_out % r == 0 && r * kk <= 64).unwrap_or(1);
+        let cols = if rows * kk * 4 <= 128 { 4 } else { 2 };
+        let wg = forward_wg(self.n * self.h * self.w.div_ceil(cols));
+        Tile { rows, cols, orows: 1, wg, kh: self.k, kw: self.k, sy: self.k, sx: self.k, flip: false, bias, share }
+    }
+}
+
+/// The upsampling kernel's WGSL.
+pub fn upsample_source(t: &Tile) -> Result<String> {
+    let mut s = crate::shaders::source("common")?;
+    s.push_str(PARAMS_STRUCT);
+    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: array<f32>;\n");
+    let out_binding = if t.bias {
+        s.push_str("@group(0) @binding(3) var<storage, read> bias: array<f32>;\n");
+        4
+    } else {
+        3
+    };
+    writeln!(s, "@group(0) @binding({out_binding}) var<storage, read_write> y: array<f32>;\n").ok();
+    let (wg, k, kk) = (t.wg, t.kh, t.kh * t.kw);
+    writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
+    writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
+    writeln!(s, "    let tq = udiv(gi, q.div_gx);\n    let gx = gi - tq * q.groups_x;\n    let n = udiv(tq, q.div_hg);\n    let iy = tq - n * q.div_hg.x;\n    let ix0 = gx * {}u;", t.cols).ok();
+    writeln!(s, "    let o0 = wid.y * {}u;\n    let plane = q.h * q.w;\n    let xrow = n * q.c_in * plane + iy * q.w;\n    let wbase = o0 * {kk}u;", t.rows).ok();
+    for p in 0..t.cols {
+        writeln!(s, "    let okx{p} = ix0 + {p}u < q.w;\n    let xj{p} = min(ix0 + {p}u, q.w - 1u);").ok();
+    }
+    for e in 0..t.rows * kk * t.cols {
+        writeln!(s, "    var a{e} = 0.0;").ok();
+    }
+    s.push_str("    for (var c = 0u; c < q.c_in; c = c + 1u) {\n        let xp = xrow + c * plane;\n        let wc = wbase + c * q.s_in;\n");
+    for p in 0..t.cols {
+        writeln!(s, "        let v{p} = select(0.0, x[xp + xj{p}], okx{p});").ok();
+    }
+    // The R k^2 weights of channel c: one contiguous run (element e = r k^2 + tap).
+    let count = t.rows * kk;
+    shared_loads(&mut s, t.share, count, "w", |e| format!("wt[wc + {e}u]"), |lane| format!("wt[wc + {lane}]"));
+    for r in 0..t.rows {
+        for tap in 0..kk {
+            for p in 0..t.cols {
+                let a = (r * kk + tap) * t.cols + p;
+                writeln!(s, "        a{a} = fma(w{}, v{p}, a{a});", r * kk + tap).ok();
+            }
+        }
+    }
+    s.push_str("    }\n    if (live) {\n        let hw = q.h_out * q.w_out;\n");
+    writeln!(s, "        let ob = (n * q.c_out + o0) * hw + iy * {k}u * q.w_out + ix0 * {k}u;").ok();
+    for r in 0..t.rows {
+        let b = if t.bias { format!(" + bias[o0 + {r}u]") } else { String::new() };
+        for tap in 0..kk {
+            let (ty, tx) = (tap / k, tap % k);
+            for p in 0..t.cols {
+                let a = (r * kk + tap) * t.cols + p;
+                writeln!(s, "        if (okx{p}) {{ y[ob + {r}u * hw + {ty}u * q.w_out + {}u] = a{a}{b}; }}", p * k + tx).ok();
+            }
+        }
+    }
+    s.push_str("    }\n}\n");
+    Ok(s)
+}
+
+/// The upsampling dispatch: x, weight [Cin, Cout, k, k], optional bias, output.
+pub fn encode_upsample(u: &Upsample, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
+    let t = u.tile(bias.is_some(), caps.broadcast_lanes());
+    // The pixel decomposition runs over the input pixels; the output sizes
+    // (words 4 and 5) are k times larger.
+    let mut p = params(&u.direct(), &t, 0)?;
+    p.0[4] = u32_of(u.h * u.k, "height")?;
+    p.0[5] = u32_of(u.w * u.k, "width")?;
+    let lanes = u.n * u.h * u.w.div_ceil(t.cols);
+    let (gx, gy) = (lanes.div_ceil(t.wg), u.c_out / t.rows);
+    let max = caps.max_workgroups_per_dim as usize;
+    if gx > max || gy > max {
+        return Err(shape_err!("conv_transpose2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
+    }
+    let src: Arc<str> = Arc::from(upsample_source(&t)?);
+    let mut dsp = Dispatch::generated("conv", src, "main").params(p).read(x).read(weight);
+    if let Some(b) = bias {
+        dsp = dsp.read(b);
+    }
+    Ok(vec![dsp.write(out).groups([gx as u32, gy as u32, 1])])
+}

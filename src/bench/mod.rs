@@ -27,6 +27,46 @@ pub struct BenchResult {
     pub gbytes: Option<f64>,
     /// Fraction of the FMA peak (compute-bound cases) or of copy bandwidth.
     pub roof_fraction: Option<f64>,
+    /// Whole-model cases: what one run does.
+    pub accounting: Option<Accounting>,
+}
+
+/// What one run of a whole model does on the GPU, and where its time goes.
+#[derive(Clone, Debug)]
+pub struct Accounting {
+    pub dispatches: usize,
+    pub lowering: crate::graph::LoweringReport,
+    /// Bytes the GPU nodes read and write (their inputs' and outputs' sizes).
+    pub bytes_moved: u64,
+    pub flops: f64,
+    /// Intermediates and scratch after the memory plan's sharing.
+    pub planned_bytes: u64,
+    /// GPU time per op family (timestamp queries), largest first.
+    pub families: Vec<(String, f64)>,
+}
+
+/// The accounting of one case (one profiled run).
+fn account(device: &Arc<Device>, case: &Case, plan: &Plan, exe: &GpuExecutor) -> Result<Accounting> {
+    let g = plan.gpu_graph();
+    let bytes_moved = plan
+        .gpu_schedule()
+        .iter()
+        .map(|&n| {
+            let node = g.node(n);
+            node.inputs.iter().chain(&node.outputs).map(|&v| g.info(v).gpu_bytes()).sum::<u64>()
+        })
+        .sum();
+    let mut families: Vec<(String, f64)> = Vec::new();
+    if device.has_timestamps() {
+        for t in exe.profile()? {
+            match families.iter_mut().find(|(f, _)| f == t.op) {
+                Some(e) => e.1 += t.seconds,
+                None => families.push((t.op.to_string(), t.seconds)),
+            }
+        }
+        families.sort_by(|a, b| b.1.total_cmp(&a.1));
+    }
+    Ok(Accounting { dispatches: exe.dispatch_count(), lowering: plan.lowering(), bytes_moved, flops: flops(&case.graph), planned_bytes: plan.memory_report().0, families })
 }
 
 #[derive(Clone, Debug)]
@@ -141,13 +181,15 @@ pub struct Case {
     pub inputs: Vec<(String, Tensor)>,
     /// Compute-bound (compare with the FMA roof) or memory-bound (copy roof).
     pub compute_bound: bool,
+    /// A whole model: the bench also reports its accounting (`Accounting`).
+    pub model: bool,
 }
 
 pub(crate) fn single(name: &str, build: impl FnOnce(&mut Graph) -> Result<(Vec<(String, Tensor)>, crate::ValueId)>, compute_bound: bool) -> Result<Case> {
     let mut g = Graph::new();
     let (inputs, out) = build(&mut g)?;
     g.output("out", out)?;
-    Ok(Case { name: name.to_string(), graph: g, inputs, compute_bound })
+    Ok(Case { name: name.to_string(), graph: g, inputs, compute_bound, model: false })
 }
 
 /// The engine-core cases.
@@ -212,7 +254,7 @@ pub fn cases() -> Result<Vec<Case>> {
         g.output("dw", op[0])?;
         g.output("dx", dx)?;
         let inputs = vec![("x".into(), normal(x, 1)), ("w".into(), normal(w, 2)), ("dy".into(), normal(ys, 3))];
-        Ok(Case { name: name.to_string(), graph: g, inputs, compute_bound: true })
+        Ok(Case { name: name.to_string(), graph: g, inputs, compute_bound: true, model: false })
     };
     v.push(backward("conv2d 3x3 64->64 backward (dx + dW)", [1, 64, 200, 176], [64, 64, 3, 3], pad1)?);
     v.push(backward("conv2d 1x1 256->64 backward (dx + dW)", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
@@ -236,9 +278,11 @@ pub fn cases() -> Result<Vec<Case>> {
         let a = g.input("a", DType::F32, [4096, 1024])?;
         Ok((vec![("a".into(), normal([4096, 1024], 1))], g.sum(a, 1, false)?))
     }, false)?);
-    v.push(single("sum all [4M] (tree)", |g| {
-        let a = g.input("a", DType::F32, [n])?;
-        Ok((vec![("a".into(), normal([n], 1))], g.sum(a, 0, false)?))
+    // 3M: one reduction pass takes at most the loop budget's 3.2M elements.
+    let m = 3_000_000;
+    v.push(single("sum all [3M] (tree)", |g| {
+        let a = g.input("a", DType::F32, [m])?;
+        Ok((vec![("a".into(), normal([m], 1))], g.sum(a, 0, false)?))
     }, false)?);
     v.push(single("softmax [4096,1000]", |g| {
         let a = g.input("a", DType::F32, [4096, 1000])?;
@@ -332,7 +376,8 @@ pub fn run_case(device: &Arc<Device>, case: &Case, roof: &Roofline) -> Result<Be
     let gflops = (fl > 0.0).then(|| fl / seconds / 1e9);
     let gbytes = Some(min_bytes(&case.graph) / seconds / 1e9);
     let roof_fraction = if case.compute_bound { gflops.map(|g| g / roof.fma_gflops) } else { gbytes.map(|b| b / roof.copy_gbs) };
-    Ok(BenchResult { name: case.name.clone(), seconds, gflops, gbytes, roof_fraction })
+    let accounting = if case.model { Some(account(device, case, &plan, &exe)?) } else { None };
+    Ok(BenchResult { name: case.name.clone(), seconds, gflops, gbytes, roof_fraction, accounting })
 }
 
 /// The engine's own cost per inference: a compiled 20-node graph on tiny
@@ -347,7 +392,7 @@ pub fn engine_overhead(device: &Arc<Device>) -> Result<BenchResult> {
         }
         Ok(())
     })?;
-    Ok(BenchResult { name: "engine overhead: 20-node graph, one run".into(), seconds, gflops: None, gbytes: None, roof_fraction: None })
+    Ok(BenchResult { name: "engine overhead: 20-node graph, one run".into(), seconds, gflops: None, gbytes: None, roof_fraction: None, accounting: None })
 }
 
 /// A chain of 20 small nodes (fill, matmul, add, tanh, five times) over [16, 16] tensors.
@@ -446,5 +491,5 @@ pub fn vae_cases() -> Result<Vec<Case>> {
 pub(crate) fn model_case(name: &str, graph: Graph, inputs: Vec<(String, Tensor)>, params: Vec<(String, Tensor)>) -> Result<Case> {
     let mut all = inputs;
     all.extend(params);
-    Ok(Case { name: name.to_string(), graph, inputs: all, compute_bound: true })
+    Ok(Case { name: name.to_string(), graph, inputs: all, compute_bound: true, model: true })
 }

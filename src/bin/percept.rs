@@ -589,14 +589,45 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
     }
     for r in &results {
         if as_json {
-            println!("{}", json!({"kernel": r.name, "seconds": r.seconds, "gflops": r.gflops, "gbs": r.gbytes, "roof_fraction": r.roof_fraction}));
+            let acc = r.accounting.as_ref().map(|a| {
+                let fam: serde_json::Map<String, serde_json::Value> = a.families.iter().map(|(f, t)| (f.clone(), json!(t))).collect();
+                json!({"dispatches": a.dispatches, "nodes": a.lowering.nodes, "gpu_nodes": a.lowering.gpu_nodes, "views": a.lowering.views,
+                    "fused_kernels": a.lowering.fused_kernels, "fused_nodes": a.lowering.fused_nodes, "bytes_moved": a.bytes_moved,
+                    "flops": a.flops, "planned_bytes": a.planned_bytes, "family_seconds": fam})
+            });
+            println!("{}", json!({"kernel": r.name, "seconds": r.seconds, "gflops": r.gflops, "gbs": r.gbytes, "roof_fraction": r.roof_fraction, "accounting": acc}));
         } else {
             let f = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
             let time = if r.seconds < 1e-3 { format!("{:.1} us", r.seconds * 1e6) } else { format!("{:.3} ms", r.seconds * 1e3) };
             println!("{:<44} {:>10} {:>10} {:>9} {:>8}", r.name, time, f(r.gflops, 2), f(r.gbytes, 2), r.roof_fraction.map_or("-".into(), |x| format!("{:.0}%", x * 100.0)));
+            if let Some(a) = &r.accounting {
+                print_accounting(a);
+            }
         }
     }
     Ok(())
+}
+
+/// A whole model's run: dispatches, lowering, traffic and where the GPU time goes.
+fn print_accounting(a: &bench::Accounting) {
+    let l = &a.lowering;
+    println!(
+        "    {} dispatches; {} nodes -> {} on the GPU ({} views, {} nodes fused into {} kernels); {:.1} MiB moved, {:.2} GFLOP, memory plan {:.1} MiB",
+        a.dispatches,
+        l.nodes,
+        l.gpu_nodes,
+        l.views,
+        l.fused_nodes,
+        l.fused_kernels,
+        a.bytes_moved as f64 / (1 << 20) as f64,
+        a.flops / 1e9,
+        a.planned_bytes as f64 / (1 << 20) as f64
+    );
+    let total: f64 = a.families.iter().map(|f| f.1).sum();
+    if total > 0.0 {
+        let parts: Vec<String> = a.families.iter().take(8).map(|(f, t)| format!("{f} {:.0}%", 100.0 * t / total)).collect();
+        println!("    GPU time by op ({:.1} ms in all): {}", total * 1e3, parts.join(", "));
+    }
 }
 
 fn bench_points_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {

@@ -380,6 +380,72 @@ impl SliceBackward {
     }
 }
 
+impl SliceBackward {
+    /// Steps of 1 on at most four dims: one pass over the output, each
+    /// element dy's value inside the slice and 0 outside (a generated kernel;
+    /// otherwise a fill, then a strided copy).
+    fn one_pass(&self, cx: &EncodeCtx) -> Result<Option<Dispatch>> {
+        let r = self.shape.rank();
+        let n = self.shape.numel();
+        let steps_one = self.slice.steps.iter().all(|&s| s == 1);
+        if r == 0 || r > 4 || n == 0 || !steps_one || cx.inputs[0].dtype == DType::F16 {
+            return Ok(None);
+        }
+        let fwd = self.slice.plan(&self.shape)?;
+        if fwd.dims.iter().product::<usize>() == 0 {
+            return Ok(None); // an empty dy: nothing to read, the fill alone is the answer
+        }
+        // Per dim: where the slice starts and how long it is (the whole dim when not sliced).
+        let in_strides = contiguous(self.shape.dims());
+        let mut start = vec![0u32; r];
+        let mut rem = fwd.src_base;
+        for k in 0..r {
+            start[k] = (rem / in_strides[k]) as u32;
+            rem %= in_strides[k];
+        }
+        let dy_strides = contiguous(&fwd.dims);
+        let mut p = Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0);
+        for k in (1..r).rev() {
+            for w in super::fused::division_magic(u32_of(self.shape.dims()[k], "dim")?) {
+                p = p.u32(w);
+            }
+        }
+        let quad = |v: &[u32]| -> [u32; 4] { std::array::from_fn(|k| v.get(k).copied().unwrap_or(0)) };
+        let lens: Vec<u32> = fwd.dims.iter().map(|&d| d as u32).collect();
+        let dys: Vec<u32> = dy_strides.iter().map(|&d| d as u32).collect();
+        for w in quad(&start).into_iter().chain(quad(&lens)).chain(quad(&dys)) {
+            p = p.u32(w);
+        }
+        let src: Arc<str> = Arc::from(slice_backward_source(r)?);
+        Ok(Some(Dispatch::generated("layout", src, "main").params(p).read(Slot::In(0)).write(Slot::Out(0)).groups(cx.grid(n, 256))))
+    }
+}
+
+/// The WGSL of `SliceBackward::one_pass` for `rank` dims.
+fn slice_backward_source(rank: usize) -> Result<String> {
+    use std::fmt::Write;
+    let mut s = crate::shaders::source("common")?;
+    let base = rank.max(1); // vec4 of the starts; lengths and dy strides follow
+    writeln!(s, "@group(0) @binding(0) var<uniform> p: array<vec4<u32>, {}>;", base + 3).ok();
+    s.push_str("@group(0) @binding(1) var<storage, read> dy: array<u32>;\n@group(0) @binding(2) var<storage, read_write> dx: array<u32>;\n");
+    s.push_str("@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
+    s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
+    let mut q = "i".to_string();
+    for k in (1..rank).rev() {
+        let slot = rank - k;
+        writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = {q} - q{k} * p[{slot}].x;").ok();
+        q = format!("q{k}");
+    }
+    writeln!(s, "    let c0 = {q};").ok();
+    // Inside iff start <= c < start + len on every dim (as u32: c - start wraps below start).
+    let inside: Vec<String> = (0..rank).map(|k| format!("(c{k} - p[{base}][{k}] < p[{}][{k}])", base + 1)).collect();
+    let at: Vec<String> = (0..rank).map(|k| format!("(c{k} - p[{base}][{k}]) * p[{}][{k}]", base + 2)).collect();
+    writeln!(s, "    let inside = {};", inside.join(" & ")).ok();
+    writeln!(s, "    let src = select(0u, {}, inside);", at.join(" + ")).ok();
+    s.push_str("    dx[i] = select(0u, dy[src], inside);\n}\n");
+    Ok(s)
+}
+
 impl Op for SliceBackward {
     fn name(&self) -> &'static str {
         "slice_backward"
@@ -408,6 +474,9 @@ impl Op for SliceBackward {
         Ok(vec![Tensor::new(self.shape.clone(), data)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
+        if let Some(d) = self.one_pass(cx)? {
+            return Ok(vec![d]);
+        }
         let n = self.shape.numel();
         let zero = Dispatch::new("fill", "fill_main")
             .params(Params::new().u32(u32_of(n, "elements")?).u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0))
@@ -969,6 +1038,10 @@ pub fn samples() -> Vec<Sample> {
         (&[10], Slice { starts: vec![8], ends: vec![1], axes: vec![], steps: vec![-3] }),
         (&[4, 7, 5], Slice { starts: vec![1, 4], ends: vec![3, 0], axes: vec![0, 2], steps: vec![1, -2] }),
         (&[4, 7, 5], Slice { starts: vec![3], ends: vec![3], axes: vec![1], steps: vec![] }),
+        // Steps of 1 up to rank 4 take the one-pass generated kernel; rank 5 the fill + copy.
+        (&[4, 7, 5], Slice { starts: vec![1, 2, 1], ends: vec![3, 6, 5], axes: vec![], steps: vec![] }),
+        (&[2, 3, 4, 5], Slice { starts: vec![1, 3], ends: vec![3, 5], axes: vec![1, 3], steps: vec![] }),
+        (&[2, 1, 3, 2, 4], Slice { starts: vec![1], ends: vec![3], axes: vec![4], steps: vec![] }),
     ];
     for (k, (shape, s)) in backs.into_iter().enumerate() {
         let fwd = s.plan(&Shape::new(shape)).expect("valid slice");

@@ -155,6 +155,281 @@ fn fps(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid:
     }
 }
 
+// ---- farthest point sampling for large clouds: buckets with bounds ----
+// The points of a cloud in Morton order, cut into buckets of 32 (8 vec4s)
+// and groups of 8 buckets, each with its box and the farthest of its points
+// from the chosen set (distance, then lowest index). A new point q lowers the
+// distance of a point p only when d2(p, q) < d(p), and d2(p, q) computed in
+// f32 is never below the box bound computed the same way (every step rounds
+// monotonically), so a bucket or group whose bound is >= its farthest
+// distance keeps all its distances and its maximum exactly: the result is
+// bit for bit the brute-force scan's. Buckets with a non-finite coordinate
+// are always rescanned. Late steps touch a few buckets near q instead of
+// every point.
+const FB_POINTS: u32 = 32u;
+const FB_VEC4S: u32 = 8u;
+const FB_GROUP: u32 = 8u;
+
+fn finite3(v: vec3<f32>) -> bool {
+    let e = bitcast<vec3<u32>>(v) & vec3<u32>(0x7f800000u);
+    return all(e != vec3<u32>(0x7f800000u));
+}
+
+// The bound of a box (lo, hi) from q: d2 to its nearest point, rounded as d2 is.
+fn box_bound(lo: vec3<f32>, hi: vec3<f32>, q: vec3<f32>) -> f32 {
+    let g = max(max(lo - q, q - hi), vec3<f32>(0.0));
+    return ((g.x * g.x) * p.one + (g.y * g.y) * p.one) + (g.z * g.z) * p.one;
+}
+
+// (distance, index) pairs: the larger distance, ties to the lower index.
+fn farther(d: f32, i: u32, than_d: f32, than_i: u32) -> bool {
+    return (d > than_d) | ((d == than_d) & (i < than_i));
+}
+
+// Per cloud the box of its finite valid points (lo, hi), one workgroup each.
+@group(0) @binding(3) var<storage, read_write> fb_bounds: array<vec4<f32>>;
+var<workgroup> red_lo: array<vec3<f32>, 256>;
+var<workgroup> red_hi: array<vec3<f32>, 256>;
+
+@compute @workgroup_size(256)
+fn fps_bounds(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let b = wid.x;
+    let t = lid.x;
+    let nv = valid_count(b);
+    var lo = vec3<f32>(bitcast<f32>(0x7f800000u));
+    var hi = -lo;
+    for (var i = t; i < nv; i = i + 256u) {
+        let q = point(b, i);
+        if (finite3(q)) {
+            lo = min(lo, q);
+            hi = max(hi, q);
+        }
+    }
+    red_lo[t] = lo;
+    red_hi[t] = hi;
+    workgroupBarrier();
+    for (var w = 128u; w > 0u; w = w / 2u) {
+        if (t < w) {
+            red_lo[t] = min(red_lo[t], red_lo[t + w]);
+            red_hi[t] = max(red_hi[t], red_hi[t + w]);
+        }
+        workgroupBarrier();
+    }
+    if (t == 0u) {
+        fb_bounds[2u * b] = vec4<f32>(red_lo[0], 0.0);
+        fb_bounds[2u * b + 1u] = vec4<f32>(red_hi[0], 0.0);
+    }
+}
+
+// 10 bits per axis interleaved (x lowest); invalid slots sort last.
+@group(0) @binding(3) var<storage, read> fk_bounds: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> fk_keys: array<u32>;
+
+fn spread10(v: u32) -> u32 {
+    var x = v & 0x3ffu;
+    x = (x | (x << 16u)) & 0x030000ffu;
+    x = (x | (x << 8u)) & 0x0300f00fu;
+    x = (x | (x << 4u)) & 0x030c30c3u;
+    x = (x | (x << 2u)) & 0x09249249u;
+    return x;
+}
+
+@compute @workgroup_size(256)
+fn fps_keys(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, 256u);
+    if (i >= p.b * p.n) { return; }
+    let b = i / p.n;
+    let j = i - b * p.n;
+    var key = 0xffffffffu;
+    if (j < valid_count(b)) {
+        let q = point(b, j);
+        let lo = fk_bounds[2u * b].xyz;
+        let span = max(fk_bounds[2u * b + 1u].xyz - lo, vec3<f32>(1e-30));
+        // Non-finite points: the last valid key (their buckets are rescanned anyway).
+        var c = vec3<u32>(1023u);
+        if (finite3(q)) {
+            c = vec3<u32>(clamp((q - lo) / span * 1023.0, vec3<f32>(0.0), vec3<f32>(1023.0)));
+        }
+        key = spread10(c.x) | (spread10(c.y) << 1u) | (spread10(c.z) << 2u);
+    }
+    fk_keys[i] = key;
+}
+
+// Lays out one group of buckets per lane: coordinates and distances in
+// fps_soa's [x | y | z | d] vec4 form in sorted order, the original indices,
+// per bucket and group the box (w of lo: 1 when a coordinate is not finite)
+// and the farthest point (every valid distance starts at +inf: the lowest
+// index). Padding slots have distance -1 and index NONE_IDX, empty buckets
+// an empty box: never chosen, never rescanned.
+@group(0) @binding(3) var<storage, read> fp_order: array<u32>;
+@group(0) @binding(4) var<storage, read_write> fp_soa: array<f32>;
+@group(0) @binding(5) var<storage, read_write> fp_idx: array<u32>;
+@group(0) @binding(6) var<storage, read_write> fp_box: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> fp_stat: array<vec2<u32>>;
+@group(0) @binding(8) var<storage, read_write> fp_gbox: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read_write> fp_gstat: array<vec2<u32>>;
+
+@compute @workgroup_size(64)
+fn fps_prepare(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let o = linear_index(gid, nwg, 64u);
+    let nb = p.k; // buckets per cloud, a multiple of FB_GROUP
+    let ng = nb / FB_GROUP;
+    if (o >= p.b * ng) { return; }
+    let b = o / ng;
+    let g = o - b * ng;
+    let nv = valid_count(b);
+    let n4 = nb * FB_VEC4S;
+    let xs = 16u * b * n4; // in floats: [x | y | z | d] of 4 n4 floats each
+    let inf = bitcast<f32>(0x7f800000u);
+    var glo = vec3<f32>(inf);
+    var ghi = -glo;
+    var gbad = 0.0;
+    var gfirst = NONE_IDX;
+    for (var k = g * FB_GROUP; k < (g + 1u) * FB_GROUP; k = k + 1u) {
+        var lo = vec3<f32>(inf);
+        var hi = -lo;
+        var bad = 0.0;
+        var first = NONE_IDX;
+        for (var e = k * FB_POINTS; e < (k + 1u) * FB_POINTS; e = e + 1u) {
+            var q = vec3<f32>(0.0);
+            var d = -1.0;
+            var idx = NONE_IDX;
+            if (e < nv) {
+                idx = fp_order[b * p.n + e];
+                q = point(b, idx);
+                d = inf;
+                lo = min(lo, q);
+                hi = max(hi, q);
+                bad = select(bad, 1.0, !finite3(q));
+                first = min(first, idx);
+            }
+            fp_soa[xs + e] = q.x;
+            fp_soa[xs + 4u * n4 + e] = q.y;
+            fp_soa[xs + 8u * n4 + e] = q.z;
+            fp_soa[xs + 12u * n4 + e] = d;
+            fp_idx[4u * b * n4 + e] = idx;
+        }
+        let at = b * nb + k;
+        fp_box[2u * at] = vec4<f32>(lo, bad);
+        fp_box[2u * at + 1u] = vec4<f32>(hi, 0.0);
+        fp_stat[at] = vec2<u32>(bitcast<u32>(select(-1.0, inf, first != NONE_IDX)), first);
+        glo = min(glo, lo);
+        ghi = max(ghi, hi);
+        gbad = max(gbad, bad);
+        gfirst = min(gfirst, first);
+    }
+    fp_gbox[2u * o] = vec4<f32>(glo, gbad);
+    fp_gbox[2u * o + 1u] = vec4<f32>(ghi, 0.0);
+    fp_gstat[o] = vec2<u32>(bitcast<u32>(select(-1.0, inf, gfirst != NONE_IDX)), gfirst);
+}
+
+@group(0) @binding(5) var<storage, read> fb_idx: array<vec4<u32>>;
+@group(0) @binding(6) var<storage, read> fb_box: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> fb_stat: array<vec2<u32>>;
+@group(0) @binding(8) var<storage, read> fb_gbox: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read_write> fb_gstat: array<vec2<u32>>;
+
+// One bucket against q: rescanned when its bound is below its farthest
+// distance (or a coordinate is not finite); its (distance bits, index).
+fn fps_bucket(b: u32, n4: u32, at: u32, k: u32, q: vec3<f32>, rescan_all: bool) -> vec2<u32> {
+    let lo = fb_box[2u * at];
+    var st = fb_stat[at];
+    if (!(box_bound(lo.xyz, fb_box[2u * at + 1u].xyz, q) >= bitcast<f32>(st.x)) | (lo.w != 0.0) | rescan_all) {
+        let xs = b * 4u * n4;
+        var m4 = vec4<f32>(-1.0);
+        var i4 = vec4<u32>(NONE_IDX);
+        for (var e = k * FB_VEC4S; e < (k + 1u) * FB_VEC4S; e = e + 1u) {
+            let dx = fps_soa[xs + e] - vec4<f32>(q.x);
+            let dy = fps_soa[xs + n4 + e] - vec4<f32>(q.y);
+            let dz = fps_soa[xs + 2u * n4 + e] - vec4<f32>(q.z);
+            let d = min(fps_soa[xs + 3u * n4 + e], ((dx * dx) * p.one + (dy * dy) * p.one) + (dz * dz) * p.one);
+            fps_soa[xs + 3u * n4 + e] = d;
+            let oi = fb_idx[b * n4 + e];
+            let better = (d > m4) | ((d == m4) & (oi < i4));
+            m4 = select(m4, d, better);
+            i4 = select(i4, oi, better);
+        }
+        var bm = m4.x;
+        var bi = i4.x;
+        for (var c = 1u; c < 4u; c = c + 1u) {
+            let better = farther(m4[c], i4[c], bm, bi);
+            bm = select(bm, m4[c], better);
+            bi = select(bi, i4[c], better);
+        }
+        st = vec2<u32>(bitcast<u32>(bm), bi);
+        fb_stat[at] = st;
+    }
+    return st;
+}
+
+// The steps j0..j1 of one cloud per workgroup (p.k buckets per cloud). One
+// subgroup's worth of lanes: llvmpipe's barriers cost more than the bound
+// tests a wider workgroup would share.
+const FB_WG: u32 = 8u;
+var<workgroup> fb_red_d: array<f32, FB_WG>;
+var<workgroup> fb_red_i: array<u32, FB_WG>;
+
+@compute @workgroup_size(FB_WG)
+fn fps_buckets(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let b = wid.x;
+    let t = lid.x;
+    let nv = valid_count(b);
+    let nb = p.k;
+    let ngv = (nv + FB_POINTS * FB_GROUP - 1u) / (FB_POINTS * FB_GROUP);
+    let n4 = nb * FB_VEC4S;
+    let gb = b * (nb / FB_GROUP);
+    if ((p.first == 1u) & (t == 0u)) { fps_out[b * p.m] = 0u; }
+    var sel = select(fps_out[b * p.m + max(p.j0, 1u) - 1u], 0u, p.first == 1u);
+    let steps = min(p.j1, nv);
+    for (var s = max(p.j0, 1u); s < steps; s = s + 1u) {
+        let q = point(b, sel);
+        let rescan_all = !finite3(q);
+        var best = -1.0;
+        var best_i = NONE_IDX;
+        for (var g = t; g < ngv; g = g + FB_WG) {
+            let lo = fb_gbox[2u * (gb + g)];
+            var gs = fb_gstat[gb + g];
+            if (!(box_bound(lo.xyz, fb_gbox[2u * (gb + g) + 1u].xyz, q) >= bitcast<f32>(gs.x)) | (lo.w != 0.0) | rescan_all) {
+                var gm = -1.0;
+                var gi = NONE_IDX;
+                for (var k = g * FB_GROUP; k < (g + 1u) * FB_GROUP; k = k + 1u) {
+                    let st = fps_bucket(b, n4, b * nb + k, k, q, rescan_all);
+                    let better = farther(bitcast<f32>(st.x), st.y, gm, gi);
+                    gm = select(gm, bitcast<f32>(st.x), better);
+                    gi = select(gi, st.y, better);
+                }
+                gs = vec2<u32>(bitcast<u32>(gm), gi);
+                fb_gstat[gb + g] = gs;
+            }
+            let better = farther(bitcast<f32>(gs.x), gs.y, best, best_i);
+            best = select(best, bitcast<f32>(gs.x), better);
+            best_i = select(best_i, gs.y, better);
+        }
+        fb_red_d[t] = best;
+        fb_red_i[t] = best_i;
+        workgroupBarrier();
+        for (var w = FB_WG / 2u; w > 0u; w = w / 2u) {
+            if (t < w) {
+                let od = fb_red_d[t + w];
+                let oi = fb_red_i[t + w];
+                if (farther(od, oi, fb_red_d[t], fb_red_i[t])) {
+                    fb_red_d[t] = od;
+                    fb_red_i[t] = oi;
+                }
+            }
+            workgroupBarrier();
+        }
+        sel = fb_red_i[0];
+        if (t == 0u) { fps_out[b * p.m + s] = sel; }
+        workgroupBarrier();
+    }
+    if (p.j1 == p.m) {
+        for (var s = max(nv, 1u) + t; s < p.m; s = s + FB_WG) {
+            fps_out[b * p.m + s] = 0u;
+        }
+    }
+}
+
 // ---- kNN, brute force: one invocation per query ----
 @group(0) @binding(3) var<storage, read> queries: array<f32>;
 @group(0) @binding(4) var<storage, read_write> knn_idx: array<u32>;

@@ -99,9 +99,29 @@ impl Op for Fps {
         Ok(vec![TensorInfo::new(DType::U32, [b, self.m])])
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
-        // Structure of arrays per cloud: x, y, z, distance, each ceil(n / 4) vec4s.
         let (b, n) = (inputs[0].shape.dims()[0], inputs[0].shape.dims()[1]);
-        vec![TensorInfo::new(DType::F32, [(b * 16 * n.div_ceil(4)).max(4)])]
+        if !Fps::bucketed(n) {
+            // Structure of arrays per cloud: x, y, z, distance, each ceil(n / 4) vec4s.
+            return vec![TensorInfo::new(DType::F32, [(b * 16 * n.div_ceil(4)).max(4)])];
+        }
+        // [x | y | z | d] in bucket order, the original indices, per bucket and
+        // per group its box (two vec4s) and farthest point, the sort's keys,
+        // scratch and order, and the clouds' bounds.
+        let nb = Fps::buckets(n);
+        let ng = nb / FPS_GROUP;
+        let mut v = vec![
+            TensorInfo::new(DType::F32, [b * 4 * nb * FPS_BUCKET]),
+            TensorInfo::new(DType::U32, [b * nb * FPS_BUCKET]),
+            TensorInfo::new(DType::F32, [b * nb * 8]),
+            TensorInfo::new(DType::U32, [b * nb * 2]),
+            TensorInfo::new(DType::U32, [b * n]),
+        ];
+        v.extend(radix_scratch(b * n));
+        v.push(TensorInfo::new(DType::U32, [b * n]));
+        v.push(TensorInfo::new(DType::F32, [b * 8]));
+        v.push(TensorInfo::new(DType::F32, [b * ng * 8]));
+        v.push(TensorInfo::new(DType::U32, [b * ng * 2]));
+        v
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let p = inputs[0].as_f32()?;
@@ -133,6 +153,9 @@ impl Op for Fps {
         }
         let has_count = cx.inputs.len() == 2;
         let count = if has_count { Slot::In(1) } else { Slot::In(0) };
+        if Fps::bucketed(n) {
+            return self.encode_bucketed(cx, b, n, has_count, count);
+        }
         // Each step loops over the cloud, four points per lane and iteration,
         // merges 4 components and reduces in 6 rounds.
         let steps_per_dispatch = LOOP_BUDGET / (n.div_ceil(4 * FPS_LANES) + 12);
@@ -141,6 +164,53 @@ impl Op for Fps {
             .into_iter()
             .map(|c| Ok(Dispatch::new("points", "fps").params(c.build()?).read(Slot::In(0)).read(count).write(Slot::Scratch(0)).write(Slot::Out(0)).groups([b as u32, 1, 1])))
             .collect()
+    }
+}
+
+/// Lanes of the bucketed FPS workgroup (FB_WG in shaders/points.wgsl).
+const FPS_BUCKET_LANES: usize = 8;
+
+/// Points per FPS bucket and buckets per group (FB_POINTS, FB_GROUP in shaders/points.wgsl).
+const FPS_BUCKET: usize = 32;
+const FPS_GROUP: usize = 8;
+
+impl Fps {
+    /// Clouds from this size on are sampled through buckets: below it the
+    /// sort costs more than the scans it saves. Above 256 x LOOP_BUDGET
+    /// points the bounds pass would outrun the loop limiter.
+    fn bucketed(n: usize) -> bool {
+        (2048..=256 * LOOP_BUDGET).contains(&n)
+    }
+
+    /// Bucket slots per cloud: whole groups.
+    fn buckets(n: usize) -> usize {
+        n.div_ceil(FPS_BUCKET * FPS_GROUP) * FPS_GROUP
+    }
+
+    /// Bounds, Morton keys, a per-cloud sort, the bucket layout, then the steps.
+    fn encode_bucketed(&self, cx: &EncodeCtx, b: usize, n: usize, has_count: bool, count: Slot) -> Result<Vec<Dispatch>> {
+        let s = Slot::Scratch;
+        let (soa, idx, boxes, stat, keys, order, bounds, gboxes, gstat) = (s(0), s(1), s(2), s(3), s(4), s(10), s(11), s(12), s(13));
+        let nb = Fps::buckets(n);
+        let ng = nb / FPS_GROUP;
+        let base = PointParams { b, n, m: self.m, k: nb, has_count, ..Default::default() };
+        let p = base.build()?;
+        let mut v = vec![
+            Dispatch::new("points", "fps_bounds").params(p.clone()).read(Slot::In(0)).read(count).write(bounds).groups([b as u32, 1, 1]),
+            Dispatch::new("points", "fps_keys").params(p.clone()).read(Slot::In(0)).read(count).read(bounds).write(keys).groups(cx.grid(b * n, 256)),
+        ];
+        v.extend(sort_rows(cx, b * n, n, KeyKind::U32, false, 32, keys, 5, order)?);
+        let prepare = Dispatch::new("points", "fps_prepare").params(p).read(Slot::In(0)).read(count).read(order);
+        v.push(prepare.write(soa).write(idx).write(boxes).write(stat).write(gboxes).write(gstat).groups(cx.grid(b * ng, 64)));
+        // Per step and lane, worst case: its groups, each with 8 bucket tests,
+        // 8 vec4 scans and a 4-way merge per bucket; then 3 reduction rounds.
+        let per_group = 1 + FPS_GROUP * (1 + FPS_BUCKET / 4 + 3);
+        let steps_per_dispatch = LOOP_BUDGET / (ng.div_ceil(FPS_BUCKET_LANES) * per_group + 4);
+        for c in base.chunks(self.m, steps_per_dispatch) {
+            let step = Dispatch::new("points", "fps_buckets").params(c.build()?).read(Slot::In(0)).read(count).write(soa).write(Slot::Out(0));
+            v.push(step.read(idx).read(boxes).write(stat).read(gboxes).write(gstat).groups([b as u32, 1, 1]));
+        }
+        Ok(v)
     }
 }
 
@@ -568,6 +638,11 @@ pub fn samples() -> Vec<Sample> {
         ("large", uniform([1, 3000, 3], -5.0, 5.0, 1604), None, 700),
         // Steps over several dispatches (the loop budget).
         ("chunked steps", uniform([1, 20_000, 3], -5.0, 5.0, 1605), None, 2500),
+        ("m > n, two dispatches", normal([1, 1500, 3], 1606), None, 4000),
+        // Clouds of 2048 points and more take the bucketed kernels.
+        ("buckets: lattice ties, batch 2", lattice([2, 2500, 3], 1607), None, 300),
+        ("buckets: padded, empty-ish and m > count", normal([3, 2100, 3], 1608), Some(Tensor::from_u32([3], vec![2100, 1, 2047]).expect("3")), 2090),
+        ("buckets: identical points", Tensor::from_f32([1, 2048, 3], vec![0.5; 2048 * 3]).expect("2048"), None, 10),
     ];
     for (name, pts, count, m) in fps_cases {
         v.push(Sample { name: format!("fps m={m} {name}"), op: Arc::new(Fps { m }), inputs: [pts].into_iter().chain(count).collect(), tol: Tol::EXACT });

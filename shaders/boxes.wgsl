@@ -100,6 +100,105 @@ fn nms_rects(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     ns_rects[s * 12u + 11u] = 0.5 * length(r.c[0] - r.c[2]);
 }
 
+// ---- NMS's spatial blocks ----
+// The candidates in Morton order of their circle centres, cut into blocks of
+// 64 with the box around their circles: a kept candidate tests only the
+// candidates of the blocks its circle can reach, instead of every later one.
+const NMS_BLOCK: u32 = 64u;
+
+fn finite2(v: vec2<f32>) -> bool {
+    let e = bitcast<vec2<u32>>(v) & vec2<u32>(0x7f800000u);
+    return all(e != vec2<u32>(0x7f800000u));
+}
+
+// The box of the finite circle centres (one workgroup).
+@group(0) @binding(1) var<storage, read> nb_rects: array<f32>;
+@group(0) @binding(2) var<storage, read_write> nb_bounds: array<vec4<f32>>;
+var<workgroup> nb_lo: array<vec2<f32>, 256>;
+var<workgroup> nb_hi: array<vec2<f32>, 256>;
+
+@compute @workgroup_size(256)
+fn nms_bounds(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let t = lid.x;
+    var lo = vec2<f32>(bitcast<f32>(0x7f800000u));
+    var hi = -lo;
+    for (var s = t; s < p.n; s = s + 256u) {
+        let c = vec2<f32>(nb_rects[s * 12u + 9u], nb_rects[s * 12u + 10u]);
+        if (finite2(c)) {
+            lo = min(lo, c);
+            hi = max(hi, c);
+        }
+    }
+    nb_lo[t] = lo;
+    nb_hi[t] = hi;
+    workgroupBarrier();
+    for (var w = 128u; w > 0u; w = w / 2u) {
+        if (t < w) {
+            nb_lo[t] = min(nb_lo[t], nb_lo[t + w]);
+            nb_hi[t] = max(nb_hi[t], nb_hi[t + w]);
+        }
+        workgroupBarrier();
+    }
+    if (t == 0u) { nb_bounds[0] = vec4<f32>(nb_lo[0], nb_hi[0]); }
+}
+
+// 16 bits per axis interleaved; non-finite centres last.
+@group(0) @binding(2) var<storage, read> nm_bounds: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> nm_keys: array<u32>;
+
+fn spread16(v: u32) -> u32 {
+    var x = v & 0xffffu;
+    x = (x | (x << 8u)) & 0x00ff00ffu;
+    x = (x | (x << 4u)) & 0x0f0f0f0fu;
+    x = (x | (x << 2u)) & 0x33333333u;
+    x = (x | (x << 1u)) & 0x55555555u;
+    return x;
+}
+
+@compute @workgroup_size(256)
+fn nms_morton(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = linear_index(gid, nwg, 256u);
+    if (s >= p.n) { return; }
+    let c = vec2<f32>(nb_rects[s * 12u + 9u], nb_rects[s * 12u + 10u]);
+    var key = 0xffffffffu;
+    if (finite2(c)) {
+        let b = nm_bounds[0];
+        let span = max(b.zw - b.xy, vec2<f32>(1e-30));
+        let q = vec2<u32>(clamp((c - b.xy) / span * 65535.0, vec2<f32>(0.0), vec2<f32>(65535.0)));
+        key = spread16(q.x) | (spread16(q.y) << 1u);
+    }
+    nm_keys[s] = key;
+}
+
+// One lane per block: its entries (centre, radius, sorted position) and the
+// box around their circles; a block with a non-finite circle gets an
+// unbounded box (always tested).
+@group(0) @binding(2) var<storage, read> nb_morder: array<u32>;
+@group(0) @binding(3) var<storage, read_write> nb_ent: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> nb_box: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn nms_blocks(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let k = linear_index(gid, nwg, 64u);
+    if (k >= p.m) { return; }
+    let inf = bitcast<f32>(0x7f800000u);
+    var lo = vec2<f32>(inf);
+    var hi = -lo;
+    var bad = false;
+    for (var e = k * NMS_BLOCK; e < (k + 1u) * NMS_BLOCK; e = e + 1u) {
+        var en = vec4<f32>(0.0, 0.0, -1.0, bitcast<f32>(NONE));
+        if (e < p.n) {
+            let s = nb_morder[e];
+            en = vec4<f32>(nb_rects[s * 12u + 9u], nb_rects[s * 12u + 10u], nb_rects[s * 12u + 11u], bitcast<f32>(s));
+            lo = min(lo, en.xy - vec2<f32>(en.z));
+            hi = max(hi, en.xy + vec2<f32>(en.z));
+            bad = bad | !finite2(en.xy) | !finite2(en.zz);
+        }
+        nb_ent[e] = en;
+    }
+    nb_box[k] = select(vec4<f32>(lo, hi), vec4<f32>(-inf, -inf, inf, inf), bad);
+}
+
 @group(0) @binding(1) var<storage, read> g_order: array<u32>;
 @group(0) @binding(2) var<storage, read> g_rects: array<f32>;
 @group(0) @binding(3) var<storage, read_write> g_removed: array<u32>;
@@ -121,51 +220,118 @@ fn circle(s: u32) -> vec3<f32> {
     return vec3<f32>(g_rects[s * 12u + 9u], g_rects[s * 12u + 10u], g_rects[s * 12u + 11u]);
 }
 
-var<workgroup> wg_count: u32;
+@group(0) @binding(6) var<storage, read> g_ent: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> g_box: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> g_state: array<u32>;
 
-// Greedy NMS in score order by one workgroup, as the CPU does it: each kept
-// candidate's 64 lanes test the later candidates (the circle through the
-// corners first, clipping only for pairs whose circles meet) and mark the
-// suppressed ones. Candidates c0..c1 per dispatch (the loop budget); the
-// removed flags and the count carry over in buffers. Work: kept x N tests,
-// no N x N mask.
-@compute @workgroup_size(64)
+// A kept candidate's circle cannot reach any circle of block box b (with a
+// relative margin far above the rounding of the exact circle test).
+fn block_apart(b: vec4<f32>, ca: vec3<f32>) -> bool {
+    let margin = 1e-5 * (abs(ca.x) + abs(ca.y) + ca.z + abs(b.x) + abs(b.y) + abs(b.z) + abs(b.w)) + 1e-30;
+    let reach = ca.z + margin;
+    return (b.x > ca.x + reach) | (b.z < ca.x - reach) | (b.y > ca.y + reach) | (b.w < ca.y - reach);
+}
+
+// Loop iterations of one clipping at most (LOOPS_PER_CLIP in src/ops/boxes.rs).
+const LOOPS_PER_CLIP: u32 = 80u;
+const NMS_WG: u32 = 64u;
+const NMS_MAX_BLOCKS: u32 = 2048u;
+var<workgroup> wg_c: u32;
+var<workgroup> wg_count: u32;
+var<workgroup> wg_hits: atomic<u32>;
+var<workgroup> wg_nhits: u32;
+var<workgroup> wg_list: array<u32, NMS_MAX_BLOCKS>;
+
+// Greedy NMS in score order by one workgroup, as the CPU does it: lane 0
+// finds the next candidate not yet removed, the lanes test the blocks its
+// circle can reach, then every candidate of those blocks later in the order
+// (the circle test first, clipping only for pairs whose circles meet), four
+// blocks per round. Work: kept x nearby candidates, no N x N mask. Each
+// dispatch goes on while its worst case fits the loop budget (c0 is the
+// iterations it may start a candidate with); where it stopped carries over
+// in g_state, and a dispatch that finds the work done returns at once.
+@compute @workgroup_size(NMS_WG)
 fn nms_greedy(@builtin(local_invocation_id) lid: vec3<u32>) {
     let t = lid.x;
+    let nb = p.m;
+    let limit = p.c0;
+    var used = 0u;
     if (p.first == 1u) {
-        for (var j = t; j < p.n; j = j + 64u) { g_removed[j] = 0u; }
+        for (var j = t; j < p.n; j = j + NMS_WG) { g_removed[j] = 0u; }
+        used = p.n / NMS_WG + 1u;
+        if (t == 0u) {
+            g_state[0] = 0u;
+            g_state[1] = 0u;
+        }
     }
-    if (t == 0u) { wg_count = select(g_count[0], 0u, p.first == 1u); }
     storageBarrier();
     workgroupBarrier();
-    for (var c = p.c0; c < p.c1; c = c + 1u) {
-        let count = workgroupUniformLoad(&wg_count);
-        let gone = g_removed[c] == 1u;
-        if ((!gone) & (count < p.max_out)) {
-            let a = sorted_rect(c);
-            let ca = circle(c);
-            for (var j = c + 1u + t; j < p.n; j = j + 64u) {
-                let cb = circle(j);
-                let dc = ca.xy - cb.xy;
-                let reach = ca.z + cb.z;
-                if ((g_removed[j] == 0u) & (dot(dc, dc) <= reach * reach)) {
-                    let iou = iou_of(intersection_area(a, sorted_rect(j)), a.area, g_rects[j * 12u + 8u]);
-                    if (iou > p.threshold) { g_removed[j] = 1u; }
-                }
-            }
-            if (t == 0u) {
-                g_keep[count] = g_order[c];
-                wg_count = count + 1u;
+    if (t == 0u) {
+        wg_c = g_state[0];
+        wg_count = g_state[1];
+    }
+    var c = workgroupUniformLoad(&wg_c);
+    var count = workgroupUniformLoad(&wg_count);
+    loop {
+        if ((c >= p.n) | (count >= p.max_out) | (used > limit)) { break; }
+        // The next candidate not removed, scanning as far as the budget allows.
+        if (t == 0u) {
+            let stop = min(p.n, c + (limit - used) + 1u);
+            var s = c;
+            while ((s < stop) && (g_removed[s] == 1u)) { s = s + 1u; }
+            // Found (bit 31) and where the scan ended, in one word (N <= 2^17).
+            wg_c = s | select(0u, 0x80000000u, s < stop);
+            atomicStore(&wg_hits, 0u);
+        }
+        let scanned = workgroupUniformLoad(&wg_c);
+        let s = scanned & 0x7fffffffu;
+        let found = scanned >> 31u;
+        used = used + (s - c) + 1u;
+        c = s;
+        if (found == 0u) { continue; }
+        let a = sorted_rect(c);
+        let ca = circle(c);
+        for (var k = t; k < nb; k = k + NMS_WG) {
+            if (!block_apart(g_box[k], ca)) {
+                wg_list[atomicAdd(&wg_hits, 1u)] = k;
             }
         }
+        workgroupBarrier();
+        if (t == 0u) { wg_nhits = atomicLoad(&wg_hits); }
+        let hits = workgroupUniformLoad(&wg_nhits);
+        let per_round = NMS_WG / NMS_BLOCK;
+        let rounds = (hits + per_round - 1u) / per_round;
+        for (var r = 0u; r < rounds; r = r + 1u) {
+            let slot = per_round * r + t / NMS_BLOCK;
+            if (slot < hits) {
+                let e = wg_list[slot] * NMS_BLOCK + t % NMS_BLOCK;
+                let en = g_ent[e];
+                let j = bitcast<u32>(en.w);
+                if ((e < p.n) & (j > c) & (j < p.n)) {
+                    let dc = ca.xy - en.xy;
+                    let reach = ca.z + en.z;
+                    if ((g_removed[j] == 0u) & (dot(dc, dc) <= reach * reach)) {
+                        let iou = iou_of(intersection_area(a, sorted_rect(j)), a.area, g_rects[j * 12u + 8u]);
+                        if (iou > p.threshold) { g_removed[j] = 1u; }
+                    }
+                }
+            }
+        }
+        if (t == 0u) { g_keep[count] = g_order[c]; }
+        count = count + 1u;
+        c = c + 1u;
+        used = used + (nb + NMS_WG - 1u) / NMS_WG + rounds * (LOOPS_PER_CLIP + 2u) + 2u;
         storageBarrier();
         workgroupBarrier();
     }
-    let count = workgroupUniformLoad(&wg_count);
+    if (t == 0u) {
+        g_state[0] = c;
+        g_state[1] = count;
+    }
     if (p.last == 1u) {
-        for (var s = count + t; s < p.max_out; s = s + 64u) {
+        for (var s = count + t; s < p.max_out; s = s + NMS_WG) {
             g_keep[s] = NONE;
         }
+        if (t == 0u) { g_count[0] = count; }
     }
-    if (t == 0u) { g_count[0] = count; }
 }

@@ -416,6 +416,16 @@ fn nms_is_greedy_by_score_with_ties_to_the_lowest_index() {
 }
 
 #[test]
+fn nms_refuses_more_boxes_than_its_block_list_holds() {
+    let n = NmsRotated::MAX_BOXES + 1;
+    let mut g = Graph::new();
+    let boxes = g.input("boxes", percept::DType::F32, [n, 5]).unwrap();
+    let scores = g.input("scores", percept::DType::F32, [n]).unwrap();
+    let err = g.nms_rotated(boxes, scores, 0.5, 10).unwrap_err().to_string();
+    assert!(err.contains("exceed the limit of 131072"), "{err}");
+}
+
+#[test]
 fn three_nn_matches_knn_with_three() {
     let q = normal([2, 20, 3], 3300);
     let p = normal([2, 50, 3], 3301);

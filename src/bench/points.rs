@@ -116,11 +116,14 @@ pub fn cases(filter: Option<&str>) -> Result<Vec<PointCase>> {
         let dst = Tensor::from_f32([64, 8, 3], src.as_f32()?.iter().zip(normal([64, 8, 3], 4201).as_f32()?).map(|(a, b)| a + 0.01 * b).collect())?;
         v.push(one_op(name, 64 * 8, Arc::new(Kabsch), vec![("src".into(), src), ("dst".into(), dst)], None)?);
     }
-    let name = "nms_rotated 4096 boxes (iou 0.5, max 500)".to_string();
-    if keep(&name) {
-        let boxes = random_boxes(4096, 5, 200.0, 4300);
-        let scores = uniform([4096], 0.0, 1.0, 4301);
-        v.push(one_op(name, 4096, Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 500 }), vec![("boxes".into(), boxes), ("scores".into(), scores)], None)?);
+    // Same density of boxes (one per ~10 m^2) at both sizes.
+    for (n, span) in [(4096, 200.0), (16384, 400.0)] {
+        let name = format!("nms_rotated {n} boxes (iou 0.5, max 500)");
+        if keep(&name) {
+            let boxes = random_boxes(n, 5, span, 4300);
+            let scores = uniform([n], 0.0, 1.0, 4301);
+            v.push(one_op(name, n, Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 500 }), vec![("boxes".into(), boxes), ("scores".into(), scores)], None)?);
+        }
     }
     Ok(v)
 }

@@ -12,7 +12,13 @@
 //! - NMS is greedy by score (descending; ties to the lowest index; NaN scores
 //!   last), a box is suppressed when its IoU with a kept box is > threshold;
 //!   keep holds up to max_out original indices in order, then 0xFFFFFFFF;
-//!   count [1] is how many were kept.
+//!   count [1] is how many were kept; at most `NmsRotated::MAX_BOXES` boxes
+//!   (131072), more are refused.
+//!
+//! The GPU's greedy pass tests a kept box only against the boxes of the
+//! spatial blocks (64 boxes in Morton order of their centres) its circle can
+//! reach, so its work is kept x nearby boxes; the pairs it tests get the same
+//! circle test and clipping as the CPU's, so the result is the same bits.
 
 use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::sort::{KeyKind, radix_scratch, sort_rows};
@@ -25,6 +31,11 @@ use std::sync::Arc;
 
 /// Loop iterations of one clipping in shaders/boxes.wgsl at most.
 const LOOPS_PER_CLIP: usize = 4 + 4 * (8 + 9) + 8;
+
+/// Candidates per spatial block of NMS, and lanes of its greedy workgroup
+/// (NMS_BLOCK, NMS_WG in shaders/boxes.wgsl).
+const NMS_BLOCK: usize = 64;
+const NMS_LANES: usize = 64;
 
 /// A rectangle's corners (counter-clockwise) and area.
 #[derive(Clone, Copy, Debug)]
@@ -177,16 +188,21 @@ pub struct NmsRotated {
 }
 
 impl NmsRotated {
-    fn params(&self, n: usize, c: (usize, usize), first: bool, last: bool) -> Params {
+    /// Boxes refused beyond this: the greedy kernel lists the blocks a kept
+    /// box can reach in workgroup memory (NMS_MAX_BLOCKS x NMS_BLOCK).
+    pub const MAX_BOXES: usize = 2048 * NMS_BLOCK;
+
+    /// `m` carries the block count, `c0` the loop budget a dispatch may start a candidate within.
+    fn params(&self, n: usize, blocks: usize, limit: usize, first: bool, last: bool) -> Params {
         Params::new()
             .u32(n as u32)
-            .u32(0)
+            .u32(blocks as u32)
             .u32(5)
             .u32(0)
             .f32(self.iou_threshold)
             .u32(self.max_out as u32)
-            .u32(c.0 as u32)
-            .u32(c.1 as u32)
+            .u32(limit as u32)
+            .u32(0)
             .f32(1.0)
             .u32(first as u32)
             .u32(last as u32)
@@ -213,18 +229,31 @@ impl Op for NmsRotated {
             return Err(shape_err!("nms_rotated: scores are {s}, expected f32 [{n}]"));
         }
         u32_of(n * 12, "box elements")?;
+        if n > NmsRotated::MAX_BOXES {
+            return Err(shape_err!("nms_rotated: {n} boxes exceed the limit of {} (take the top-scoring ones first)", NmsRotated::MAX_BOXES));
+        }
         if self.max_out == 0 || !self.iou_threshold.is_finite() {
             return Err(Error::Attr(format!("nms_rotated: max_out must be at least 1 and iou_threshold finite, got {} and {}", self.max_out, self.iou_threshold)));
         }
         Ok(vec![TensorInfo::new(DType::U32, [self.max_out]), TensorInfo::new(DType::U32, [1])])
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        // Score keys, the sorts' scratch, the score order, the rectangles, the
+        // removed flags; Morton keys and order, block entries and boxes, the
+        // carried state and the centres' bounds.
         let n = inputs[0].shape.dims()[0].max(1);
+        let blocks = n.div_ceil(NMS_BLOCK);
         let mut v = vec![TensorInfo::new(DType::F32, [n])];
         v.extend(radix_scratch(n));
         v.push(TensorInfo::new(DType::U32, [n]));
         v.push(TensorInfo::new(DType::F32, [n * 12]));
         v.push(TensorInfo::new(DType::U32, [n]));
+        v.push(TensorInfo::new(DType::U32, [n]));
+        v.push(TensorInfo::new(DType::U32, [n]));
+        v.push(TensorInfo::new(DType::F32, [blocks * NMS_BLOCK * 4]));
+        v.push(TensorInfo::new(DType::F32, [blocks * 4]));
+        v.push(TensorInfo::new(DType::U32, [4]));
+        v.push(TensorInfo::new(DType::F32, [4]));
         v
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -257,22 +286,35 @@ impl Op for NmsRotated {
         let n = cx.inputs[0].shape.dims()[0];
         let s = Slot::Scratch;
         let (keys, order, rects, removed) = (s(0), s(6), s(7), s(8));
-        let p = self.params(n, (0, 0), true, true);
+        let (mkeys, morder, entries, boxes, state, bounds) = (s(9), s(10), s(11), s(12), s(13), s(14));
+        let blocks = n.div_ceil(NMS_BLOCK);
+        let p = self.params(n, blocks, 0, true, true);
         let (keep, count) = (Slot::Out(0), Slot::Out(1));
         let mut v = Vec::new();
         if n > 0 {
             v.push(Dispatch::new("boxes", "nms_keys").params(p.clone()).read(Slot::In(1)).write(keys).groups(cx.grid(n, 256)));
             v.extend(sort_rows(cx, n, n, KeyKind::F32, true, 32, keys, 1, order)?);
-            v.push(Dispatch::new("boxes", "nms_rects").params(p).read(Slot::In(0)).read(order).write(rects).groups(cx.grid(n, 256)));
+            v.push(Dispatch::new("boxes", "nms_rects").params(p.clone()).read(Slot::In(0)).read(order).write(rects).groups(cx.grid(n, 256)));
+            // The spatial blocks: Morton order of the circle centres.
+            v.push(Dispatch::new("boxes", "nms_bounds").params(p.clone()).read(rects).write(bounds).groups([1, 1, 1]));
+            v.push(Dispatch::new("boxes", "nms_morton").params(p.clone()).read(rects).read(bounds).write(mkeys).groups(cx.grid(n, 256)));
+            v.extend(sort_rows(cx, n, n, KeyKind::U32, false, 32, mkeys, 1, morder)?);
+            v.push(Dispatch::new("boxes", "nms_blocks").params(p).read(rects).read(morder).write(entries).write(boxes).groups(cx.grid(blocks, 64)));
         }
-        // Candidates per dispatch within the loop budget: a kept one tests
-        // N / 64 later ones per lane, each possibly clipped (worst case).
-        let per = (LOOP_BUDGET / ((n / 64 + 1) * (LOOPS_PER_CLIP + 2) + 4)).max(1);
-        let chunks = n.div_ceil(per).max(1);
-        for c in 0..chunks {
-            let range = (c * per, ((c + 1) * per).min(n));
-            let p = self.params(n, range, c == 0, c + 1 == chunks);
-            v.push(Dispatch::new("boxes", "nms_greedy").params(p).read(order).read(rects).write(removed).write(keep).write(count).groups([1, 1, 1]));
+        // The greedy pass stops a dispatch before a candidate whose worst case
+        // (block tests, then every block in reach, each pair clipped) could
+        // outrun the loop budget. Dispatches for the worst case of all the
+        // work: the first's initialisation, scanning every candidate, and
+        // min(N, max_out) kept ones at their worst; the ones after the work is
+        // done return at once.
+        let worst_kept = 4 + blocks.div_ceil(NMS_LANES) + blocks.div_ceil(NMS_LANES / NMS_BLOCK) * (LOOPS_PER_CLIP + 2);
+        let limit = LOOP_BUDGET - worst_kept - 4;
+        let work = n / NMS_LANES + 1 + 2 * n + n.min(self.max_out) * worst_kept;
+        let dispatches = work.div_ceil(limit - 1) + 1;
+        for d in 0..dispatches {
+            let p = self.params(n, blocks, limit, d == 0, d + 1 == dispatches);
+            let greedy = Dispatch::new("boxes", "nms_greedy").params(p).read(order).read(rects).write(removed).write(keep).write(count);
+            v.push(greedy.read(entries).read(boxes).write(state).groups([1, 1, 1]));
         }
         Ok(v)
     }
@@ -370,5 +412,26 @@ pub fn samples() -> Vec<Sample> {
             tol: Tol::EXACT,
         });
     }
+    // Every box within reach of every other (all blocks tested, most pairs
+    // clipped, few suppressed): the greedy pass stops and resumes over
+    // several dispatches under the loop budget.
+    let crowded = random_boxes(6000, 5, 10.0, 1985);
+    v.push(Sample {
+        name: "nms_rotated N=6000 crowded thr=0.9 max_out=300 (resumed over dispatches)".into(),
+        op: Arc::new(NmsRotated { iou_threshold: 0.9, max_out: 300 }),
+        inputs: vec![crowded, uniform([6000], 0.0, 1.0, 1986)],
+        tol: Tol::EXACT,
+    });
+    // Non-finite coordinates: their blocks are always tested, their pairs never meet.
+    let mut odd = random_boxes(300, 5, 40.0, 1987).as_f32().expect("f32").to_vec();
+    for (row, col, x) in [(3, 0, f32::NAN), (70, 1, f32::INFINITY), (150, 2, f32::NAN), (151, 4, f32::NEG_INFINITY)] {
+        odd[row * 5 + col] = x;
+    }
+    v.push(Sample {
+        name: "nms_rotated N=300 with non-finite boxes".into(),
+        op: Arc::new(NmsRotated { iou_threshold: 0.2, max_out: 400 }),
+        inputs: vec![Tensor::from_f32([300, 5], odd).expect("300"), uniform([300], 0.0, 1.0, 1988)],
+        tol: Tol::EXACT,
+    });
     v
 }

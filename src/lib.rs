@@ -2,6 +2,10 @@
 //! compute shader, scheduled by a static graph executor and checked against a
 //! plain-Rust CPU reference. See README.md and DESIGN.md.
 
+// The CPU references index several arrays with one loop variable, as the
+// kernels they mirror do; the op tables are literal tuples of shapes.
+#![allow(clippy::needless_range_loop, clippy::type_complexity)]
+
 pub mod error;
 pub use error::{Error, Result};
 

@@ -111,11 +111,11 @@ fn x(p: f32) -> f32 {
 const LN_G: [f32; 12] = [
     1.0,
     -0.5,
-    0.333_333_31,
+    0.333_333_3,
     -0.249_999_33,
     0.200_001_09,
     -0.166_704_83,
-    0.142_856_49,
+    0.142_856_5,
     -0.124_106_22,
     0.110_193_51,
     -0.108_794_4,
@@ -163,6 +163,7 @@ pub fn portable_sincos_2pi(v: f32) -> (f32, f32) {
     let t = q4 - (q4 as u32) as f32; // [0, 1), exact
     let t2 = x(t * t);
     // sin(pi/2 t) = t S(t^2), cos(pi/2 t) = C(t^2): Taylor, |error| < 1e-9.
+    #[allow(clippy::approx_constant)] // a fitted polynomial coefficient, not pi / 2
     const S: [f32; 7] = [
         1.570_796_3,
         -0.645_964_1,

@@ -98,7 +98,7 @@ fn occlusion_tasks_paste_occluders_of_disjoint_classes() {
         let t = src.task(1, 0, None);
         assert!(t.target.iter().all(|&p| p == 0.0 || p == 0.3), "the target is the class-5 item");
         for v in &t.views {
-            assert!(v.iter().any(|&p| p == occ), "occluders come from the split's classes");
+            assert!(v.contains(&occ), "occluders come from the split's classes");
             let other = if occ == 0.9 { 0.6 } else { 0.9 };
             assert!(!v.contains(&other));
         }

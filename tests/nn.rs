@@ -1,3 +1,5 @@
+// Test helpers return (graph, inputs, parameters) tuples.
+#![allow(clippy::type_complexity)]
 //! The nn layers: PyTorch names, shapes and initialisation; SE against a
 //! hand computation; and a small convolutional network with batch norm
 //! trained on the digits, on the CPU reference and the GPU.

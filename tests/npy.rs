@@ -16,14 +16,12 @@ fn header(descr: &str, fortran: bool, shape: &str) -> Vec<u8> {
 
 #[test]
 fn round_trips_every_dtype_and_rank() {
-    let cases = vec![
-        Tensor::from_f32([2, 3], vec![1.0, -2.5, f32::NAN, f32::INFINITY, 0.0, -0.0]).unwrap(),
+    let cases = [Tensor::from_f32([2, 3], vec![1.0, -2.5, f32::NAN, f32::INFINITY, 0.0, -0.0]).unwrap(),
         Tensor::from_f16([3], vec![f16::from_f32(1.5), f16::MAX, f16::from_f32(-0.25)]).unwrap(),
         Tensor::from_u32([1, 1, 2], vec![0, u32::MAX]).unwrap(),
         Tensor::from_i32([4], vec![i32::MIN, -1, 0, i32::MAX]).unwrap(),
         Tensor::scalar_f32(3.25),
-        Tensor::zeros(percept::DType::F32, [0, 5]),
-    ];
+        Tensor::zeros(percept::DType::F32, [0, 5])];
     let dir = std::env::temp_dir().join(format!("percept-npy-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     for (i, t) in cases.iter().enumerate() {

@@ -251,12 +251,12 @@ fn small_dataset(name: &str, sequences: usize, frames: usize) -> PathBuf {
     dir
 }
 
-fn train(data: &PathBuf, epochs: usize, out: &str) -> Vec<f32> {
+fn train(data: &std::path::Path, epochs: usize, out: &str) -> Vec<f32> {
     let dev = common::device();
     let cfg = Config::new("tiny", Mode::MultiTask).unwrap();
     let built = pgraph::build(&cfg, Purpose::Train).unwrap();
     let plan = Plan::new(&built.graph).unwrap();
-    let job = TrainJob { cfg, data: data.clone(), epochs, lr: 1e-3, augment: false, limit: None, out: data.join(out), metrics: None, resume: None, progress: false };
+    let job = TrainJob { cfg, data: data.to_path_buf(), epochs, lr: 1e-3, augment: false, limit: None, out: data.join(out), metrics: None, resume: None, progress: false };
     match dev {
         Some(d) => job.run(&mut GpuExecutor::new(d, &plan).unwrap(), |_| {}).unwrap().losses,
         None => Vec::new(),

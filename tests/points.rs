@@ -139,8 +139,8 @@ fn knn_and_ball_query_agree_exactly_with_kiddo() {
         let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&entries).unwrap();
         for qi in 0..m {
             let p = [q[(b * m + qi) * 3], q[(b * m + qi) * 3 + 1], q[(b * m + qi) * 3 + 2]];
-            let want: Vec<u32> = tree.query(&p).nearest_n::<SquaredEuclidean<f32>>(NonZero::new(k).unwrap()).execute().iter().map(|r| r.item as u32).collect();
-            let mut hits: Vec<u32> = tree.query(&p).within::<SquaredEuclidean<f32>>(radius * radius).exclusive_boundaries().execute().iter().map(|r| r.item as u32).collect();
+            let want: Vec<u32> = tree.query(&p).nearest_n::<SquaredEuclidean<f32>>(NonZero::new(k).unwrap()).execute().iter().map(|r| r.item).collect();
+            let mut hits: Vec<u32> = tree.query(&p).within::<SquaredEuclidean<f32>>(radius * radius).exclusive_boundaries().execute().iter().map(|r| r.item).collect();
             hits.sort_unstable();
             hits.truncate(32);
             let o = (b * m + qi) * k;

@@ -63,6 +63,8 @@ struct PillarTrainArgs {
     max_pairs: Option<usize>,
 }
 
+// Parsed once per process: the size difference of its variants does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// The adapter: name, driver, backend, device type, limits, features.
@@ -401,7 +403,7 @@ fn info(as_json: bool) -> Result<()> {
     println!("features     shader_f16={} subgroup={} timestamp_query={}", feature(wgpu::Features::SHADER_F16), feature(wgpu::Features::SUBGROUP), feature(wgpu::Features::TIMESTAMP_QUERY));
     println!("limits");
     let mib = |b: u64| format!("{} MiB", b >> 20);
-    println!("  max_storage_buffer_binding_size      {}", mib(l.max_storage_buffer_binding_size as u64));
+    println!("  max_storage_buffer_binding_size      {}", mib(l.max_storage_buffer_binding_size));
     println!("  max_buffer_size                      {}", mib(l.max_buffer_size));
     println!("  max_storage_buffers_per_shader_stage {}", l.max_storage_buffers_per_shader_stage);
     println!("  max_compute_workgroups_per_dimension {}", l.max_compute_workgroups_per_dimension);
@@ -515,7 +517,7 @@ fn conformance_cmd(filter: Option<&str>, as_json: bool, timings: bool) -> Result
         }
     } else {
         println!("conformance on {}", dev.label());
-        println!("{:<16} {:>5} {:>12} {:>12} {:>18} {}", "op", "cases", "worst abs", "worst rel", "tolerance abs/rel", "result");
+        println!("{:<16} {:>5} {:>12} {:>12} {:>18} result", "op", "cases", "worst abs", "worst rel", "tolerance abs/rel");
         for row in &rows {
             let tol = if row.tol.abs == 0.0 && row.tol.rel == 0.0 { "exact bits".to_string() } else { format!("{:.0e}/{:.0e}", row.tol.abs, row.tol.rel) };
             let verdict = if row.failed == 0 { "pass".to_string() } else { format!("FAIL ({} of {})", row.failed, row.cases) };
@@ -708,7 +710,7 @@ fn train_cmd(
         hidden: hidden.unwrap_or(d.hidden),
         seed,
     };
-    if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || !(cfg.lr > 0.0) {
+    if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 {
         return Err(Error::Invalid("--epochs, --batch and --hidden must be positive and --lr > 0".into()));
     }
     let out = out.unwrap_or_else(|| default_weights(model));

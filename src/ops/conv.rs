@@ -218,7 +218,7 @@ fn v4_tiles(kernel: (usize, usize)) -> &'static [(usize, usize, &'static str)] {
 fn choose_v4_tile(o_per_group: usize, o: usize, groups: usize, batch: usize, kernel: (usize, usize)) -> (usize, usize, &'static str) {
     let tiles = v4_tiles(kernel);
     for &(rows, cols, entry) in tiles {
-        if o_per_group % rows != 0 {
+        if !o_per_group.is_multiple_of(rows) {
             continue;
         }
         let (gx, gy) = (groups.div_ceil(cols * CONV_V4_WGX), o.div_ceil(rows));
@@ -234,7 +234,7 @@ fn choose_v4_tile(o_per_group: usize, o: usize, groups: usize, batch: usize, ker
 /// at least 16 workgroups with at most 30% padding waste.
 fn choose_conv_tile(o_per_group: usize, o: usize, pixels: usize, batch: usize) -> (usize, usize, &'static str) {
     for &(rows, cols, entry) in &CONV_TILES {
-        if o_per_group % rows != 0 {
+        if !o_per_group.is_multiple_of(rows) {
             continue;
         }
         let (gx, gy) = (pixels.div_ceil(cols * CONV_WGX), o.div_ceil(rows));
@@ -595,7 +595,7 @@ const WGRAD_WGX: usize = 8;
 
 fn choose_wgrad_tile(tiles: &[(usize, usize, &'static str)], o_per_group: usize, o: usize, k: usize) -> (usize, usize, &'static str) {
     for &(rows, cols, entry) in tiles {
-        if o_per_group % rows != 0 {
+        if !o_per_group.is_multiple_of(rows) {
             continue;
         }
         let (gx, gy) = (k.div_ceil(cols * WGRAD_WGX), o.div_ceil(rows));

@@ -87,7 +87,7 @@ impl Direct {
     pub fn supported(&self) -> bool {
         let ok_k = (1..=7).contains(&self.kh) && (1..=7).contains(&self.kw) && (1..=4).contains(&self.stride[0]) && (1..=4).contains(&self.stride[1]);
         let sizes = [self.n * self.c_in * self.h * self.w, self.n * self.c_out * self.h_out * self.w_out];
-        ok_k && self.cin_g() <= LOOP_BUDGET && sizes.iter().all(|&s| s > 0 && s < u32::MAX as usize) && self.c_in % self.groups == 0 && self.c_out % self.groups == 0
+        ok_k && self.cin_g() <= LOOP_BUDGET && sizes.iter().all(|&s| s > 0 && s < u32::MAX as usize) && self.c_in.is_multiple_of(self.groups) && self.c_out.is_multiple_of(self.groups)
     }
 }
 
@@ -295,7 +295,7 @@ pub fn forward_source(t: &Tile) -> Result<String> {
 /// Output channels per workgroup and pixels per lane for a forward convolution.
 pub fn forward_tile(d: &Direct, bias: bool, share: usize) -> Tile {
     let og = d.cout_g();
-    let rows = [16, 8, 4, 2, 1].into_iter().find(|r| og % r == 0).unwrap_or(1);
+    let rows = [16, 8, 4, 2, 1].into_iter().find(|r| og.is_multiple_of(*r)).unwrap_or(1);
     // One channel per group (depthwise): more pixels per lane instead.
     let cols = if rows == 1 && d.w_out >= 8 { 8 } else { 4 };
     let orows = if d.h_out >= 4 && d.kh > d.stride[0] { if rows == 1 { 4 } else { 2 } } else { 1 };
@@ -335,7 +335,7 @@ pub fn wgrad_tile(d: &Direct, share: usize) -> Tile {
     let og = d.cout_g();
     let taps = d.kh * d.kw;
     // R x taps accumulators per lane: at most ~80 (spilling beyond that cost more than it saved).
-    let rows = [8, 4, 2, 1].into_iter().find(|&r| og % r == 0 && r * taps <= 80).unwrap_or(1);
+    let rows = [8, 4, 2, 1].into_iter().find(|&r| og.is_multiple_of(r) && r * taps <= 80).unwrap_or(1);
     let orows = if d.h_out >= 4 && d.kh > d.stride[0] { 2 } else { 1 };
     Tile { rows, cols: 4, orows, wg: WGRAD_WG, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: false, bias: false, share }
 }
@@ -549,7 +549,7 @@ impl Upsample {
     fn tile(&self, bias: bool, share: usize) -> Tile {
         let kk = self.k * self.k;
         // R k^2 P accumulators per lane: about 128.
-        let rows = [16, 8, 4, 2, 1].into_iter().find(|&r| self.c_out % r == 0 && r * kk <= 64).unwrap_or(1);
+        let rows = [16, 8, 4, 2, 1].into_iter().find(|&r| self.c_out.is_multiple_of(r) && r * kk <= 64).unwrap_or(1);
         let cols = if rows * kk * 4 <= 128 { 4 } else { 2 };
         let wg = forward_wg(self.n * self.h * self.w.div_ceil(cols));
         Tile { rows, cols, orows: 1, wg, kh: self.k, kw: self.k, sy: self.k, sx: self.k, flip: false, bias, share }

@@ -183,7 +183,7 @@ impl Op for MeanShift {
             v.push(Dispatch::new("geometry", "mean_shift_step").params(p.clone()).read(pts).read(cur).write(next).write(shift).read(done).groups(cx.grid(b * n, 64)));
             v.push(Dispatch::new("geometry", "mean_shift_check").params(p).read(shift).write(done).groups([b as u32, 1, 1]));
         }
-        let modes = if self.max_iter % 2 == 0 { s(0) } else { s(1) };
+        let modes = if self.max_iter.is_multiple_of(2) { s(0) } else { s(1) };
         v.push(Dispatch::new("geometry", "mean_shift_count").params(p0.clone()).read(pts).read(mask).read(modes).write(counts).groups(cx.grid(b * n, 64)));
         v.push(
             Dispatch::new("geometry", "mean_shift_select")
@@ -206,6 +206,7 @@ impl Op for MeanShift {
 pub struct Kabsch;
 
 /// Horn's fit in f64: (R row-major, t, degenerate).
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // !(a > b) is also true for NaN, on purpose
 pub fn horn_fit(src: &[[f64; 3]], dst: &[[f64; 3]], w: Option<&[f64]>) -> ([f64; 9], [f64; 3], bool) {
     let k = src.len();
     let wt = |i: usize| w.map_or(1.0, |w| w[i].max(0.0));

@@ -195,7 +195,7 @@ impl Params {
     }
     /// Pads to a 16-byte boundary (before a vec4 array, or at the end).
     pub fn align4(mut self) -> Params {
-        while self.0.len() % 4 != 0 {
+        while !self.0.len().is_multiple_of(4) {
             self.0.push(0);
         }
         self

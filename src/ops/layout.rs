@@ -339,7 +339,7 @@ impl Op for Slice {
         }
         let contiguous = Shape::new(c.dims.clone()).strides().iter().zip(&c.src_strides).zip(&c.dims).all(|((&d, &s), &n)| n == 1 || d as i64 == s);
         let offset = c.src_base as u64 * inputs[0].dtype.size() as u64;
-        (contiguous && offset % crate::graph::VIEW_ALIGN == 0).then_some(offset)
+        (contiguous && offset.is_multiple_of(crate::graph::VIEW_ALIGN)).then_some(offset)
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };

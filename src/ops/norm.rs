@@ -57,7 +57,7 @@ fn params(n: usize, c: usize, hw: usize, training: bool, eps: f32, momentum: f32
 
 /// The statistics kernels read four pixels per load when planes allow.
 fn reduce_entry(hw: usize, scalar: &'static str, vec4: &'static str) -> &'static str {
-    if hw % 4 == 0 { vec4 } else { scalar }
+    if hw.is_multiple_of(4) { vec4 } else { scalar }
 }
 
 /// Workgroups of the per-pixel kernels: x over pixels, y over channels, z over the batch.

@@ -70,6 +70,7 @@ impl Update {
     }
 
     /// The reference update of every element: returns (param, states).
+    #[allow(clippy::too_many_arguments)]
     fn reference(&self, w: &[f32], g: &[f32], states: &[&[f32]], t: u32, bias: &[f32], lr: f32, scale: f32) -> (Vec<f32>, Vec<Vec<f32>>) {
         let wd = self.weight_decay;
         let n = w.len();
@@ -264,7 +265,7 @@ impl Op for SumSquares {
         Ok(vec![TensorInfo::new(DType::F32, [1])])
     }
     fn packed_inputs(&self) -> Vec<std::ops::Range<usize>> {
-        if self.members > 1 { vec![0..self.members] } else { Vec::new() }
+        if self.members > 1 { std::iter::once(0..self.members).collect() } else { Vec::new() }
     }
     /// The partial sums of the first pass.
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {

@@ -47,11 +47,10 @@ impl Op for RandomFill {
     }
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         expect_inputs(self.name(), inputs, 0, 1)?;
-        if let Some(o) = inputs.first() {
-            if o.dtype != DType::U32 || o.shape.dims() != [2] {
+        if let Some(o) = inputs.first()
+            && (o.dtype != DType::U32 || o.shape.dims() != [2]) {
                 return Err(shape_err!("{}: input offset is {o}, expected u32[2] (low word, high word)", self.name()));
             }
-        }
         Ok(vec![TensorInfo::new(DType::F32, self.shape.clone())])
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {

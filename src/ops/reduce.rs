@@ -496,7 +496,7 @@ pub fn samples() -> Vec<Sample> {
         (&[0, 4], 1),
     ];
     for op in ALL {
-        let tol = if op.is_arg() { Tol::EXACT } else if matches!(op, ReduceOp::Max | ReduceOp::Min) { Tol::EXACT } else { Tol::new(1e-5, 1e-5) };
+        let tol = if op.is_arg() || matches!(op, ReduceOp::Max | ReduceOp::Min) { Tol::EXACT } else { Tol::new(1e-5, 1e-5) };
         for (k, (s, axis)) in cases.iter().enumerate() {
             v.push(Sample {
                 name: format!("{} {s:?} axis={axis}", op.name()),

@@ -219,11 +219,10 @@ impl<'a, E: Executor> Trainer<'a, E> {
                 let mut line = json!({"kind": "step", "epoch": epoch, "batch": i, "step": self.state.step, "lr": lr, "loss": loss, "grad_norm": grad_norm});
                 // The step graph's other small f32 outputs (FusionVAE's recon, kl, kl_groups) go along.
                 for (name, t) in &out.0 {
-                    if name != "loss" && name != GRAD_NORM_OUTPUT && t.numel() <= 16 {
-                        if let Ok(v) = t.as_f32() {
+                    if name != "loss" && name != GRAD_NORM_OUTPUT && t.numel() <= 16
+                        && let Ok(v) = t.as_f32() {
                             line[name] = if v.len() == 1 { json!(v[0]) } else { json!(v) };
                         }
-                    }
                 }
                 self.log(line)?;
                 let rate = ((i + 1) * data.batch_size()) as f64 / t0.elapsed().as_secs_f64().max(1e-9);

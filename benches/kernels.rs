@@ -86,9 +86,7 @@ fn overhead(c: &mut Criterion) {
     let (g, x) = overhead_graph().expect("graph");
     let plan = Plan::new(&g).expect("plan");
     let mut exe = GpuExecutor::new(dev.clone(), &plan).expect("compile");
-    c.bench_function(&format!("engine overhead: 20-node graph, one run, {}", dev.adapter_info.name), |b| {
-        b.iter(|| exe.run(&[("x", &x)]).expect("run"))
-    });
+    c.bench_function(&format!("engine overhead: 20-node graph, one run, {}", dev.adapter_info.name), |b| b.iter(|| exe.run(&[("x", &x)]).expect("run")));
 }
 
 criterion_group!(benches, kernels, points, overhead);

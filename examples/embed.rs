@@ -4,7 +4,7 @@
 //! Run: cargo run --release --example embed
 
 use percept::ops::testdata::normal;
-use percept::{DType, Device, Graph, GpuExecutor, Plan, Result, Tensor};
+use percept::{DType, Device, GpuExecutor, Graph, Plan, Result, Tensor};
 use std::sync::Arc;
 use std::time::Instant;
 

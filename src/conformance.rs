@@ -3,7 +3,7 @@
 //! tolerance. `percept conformance` prints it as a table; tests assert it.
 
 use crate::device::Device;
-use crate::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
+use crate::graph::{CpuExecutor, GpuExecutor, Graph, Plan};
 use crate::ops::{Sample, Tol};
 use crate::tensor::Tensor;
 use crate::{Error, Result};
@@ -79,7 +79,13 @@ pub fn compare(got: &Tensor, want: &Tensor, tol: Tol) -> (f64, f64, Option<Strin
         } else {
             (a - b).abs() <= tol.abs + tol.rel * b.abs()
         };
-        let err = if a == b { 0.0 } else if a.is_finite() && b.is_finite() { (a - b).abs() } else { f64::INFINITY };
+        let err = if a == b {
+            0.0
+        } else if a.is_finite() && b.is_finite() {
+            (a - b).abs()
+        } else {
+            f64::INFINITY
+        };
         max_abs = max_abs.max(err);
         if b != 0.0 && err.is_finite() {
             max_rel = max_rel.max(err / b.abs());
@@ -101,8 +107,7 @@ pub fn run_sample(device: &Arc<Device>, s: &Sample) -> SampleResult {
         let plan = Plan::new(&sample_graph(s)?)?;
         let states = state_inputs(s);
         let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
-        let feed: Vec<(&str, &Tensor)> =
-            names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).enumerate().filter(|(i, _)| !states.contains(i)).map(|(_, f)| f).collect();
+        let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).enumerate().filter(|(i, _)| !states.contains(i)).map(|(_, f)| f).collect();
         let mut exe = GpuExecutor::new(device.clone(), &plan)?;
         let mut cpu_exe = CpuExecutor::new(&plan);
         for &i in &states {
@@ -136,10 +141,7 @@ pub fn run_sample(device: &Arc<Device>, s: &Sample) -> SampleResult {
 
 /// Every sample whose op or name contains `filter`.
 pub fn run_all(device: &Arc<Device>, filter: Option<&str>, mut progress: impl FnMut(usize, usize, &SampleResult)) -> Result<Vec<SampleResult>> {
-    let samples: Vec<Sample> = crate::ops::samples()
-        .into_iter()
-        .filter(|s| filter.is_none_or(|f| s.name.contains(f) || s.op.name().contains(f)))
-        .collect();
+    let samples: Vec<Sample> = crate::ops::samples().into_iter().filter(|s| filter.is_none_or(|f| s.name.contains(f) || s.op.name().contains(f))).collect();
     if samples.is_empty() {
         return Err(Error::Invalid(format!("no conformance sample matches '{}'", filter.unwrap_or(""))));
     }

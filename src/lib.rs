@@ -11,9 +11,9 @@ pub use error::{Error, Result};
 
 pub mod bench;
 pub mod conformance;
+pub mod data;
 pub mod device;
 pub mod fsutil;
-pub mod data;
 pub mod graph;
 pub mod metrics;
 pub mod models;
@@ -27,7 +27,7 @@ pub mod train;
 pub mod viz;
 
 pub use device::Device;
-pub use graph::{CpuExecutor, Graph, GpuExecutor, Outputs, Plan, PlanOptions, ValueId};
+pub use graph::{CpuExecutor, GpuExecutor, Graph, Outputs, Plan, PlanOptions, ValueId};
 pub use tensor::{DType, Data, Shape, Tensor, TensorInfo};
 
 // The README's code blocks run as doctests, so the embedding example there cannot rot.

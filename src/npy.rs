@@ -72,10 +72,7 @@ pub fn decode(bytes: &[u8]) -> Result<Tensor, String> {
         }
         _ => return Err(format!("unsupported .npy format version {major}.{minor} (1.0-3.0 are read)")),
     };
-    let data_start = header_start
-        .checked_add(header_len)
-        .filter(|&e| e <= bytes.len())
-        .ok_or("truncated .npy header")?;
+    let data_start = header_start.checked_add(header_len).filter(|&e| e <= bytes.len()).ok_or("truncated .npy header")?;
     let header = std::str::from_utf8(&bytes[header_start..data_start]).map_err(|_| "the .npy header is not text")?;
     let h = parse_header(header)?;
     let numel = h.shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or("shape too large")?;
@@ -83,20 +80,11 @@ pub fn decode(bytes: &[u8]) -> Result<Tensor, String> {
     let body = &bytes[data_start..];
     let need = numel.checked_mul(item).ok_or("shape too large")?;
     if body.len() != need {
-        return Err(format!(
-            "shape {} of {} needs {need} data bytes, the file has {}",
-            Shape::new(h.shape.clone()),
-            h.descr,
-            body.len()
-        ));
+        return Err(format!("shape {} of {} needs {need} data bytes, the file has {}", Shape::new(h.shape.clone()), h.descr, body.len()));
     }
     let data = h.kind.decode(body, h.big_endian)?;
     let t = Tensor::new(h.shape.clone(), data).map_err(|e| e.to_string())?;
-    if h.fortran_order && h.shape.len() > 1 {
-        Ok(fortran_to_c(&t))
-    } else {
-        Ok(t)
-    }
+    if h.fortran_order && h.shape.len() > 1 { Ok(fortran_to_c(&t)) } else { Ok(t) }
 }
 
 /// The element types a file may hold.

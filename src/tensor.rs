@@ -35,10 +35,7 @@ impl DType {
         }
     }
     pub fn parse(s: &str) -> Result<DType> {
-        DType::ALL
-            .into_iter()
-            .find(|d| d.name() == s)
-            .ok_or_else(|| Error::Attr(format!("unknown dtype '{s}' (expected f32, f16, u32 or i32)")))
+        DType::ALL.into_iter().find(|d| d.name() == s).ok_or_else(|| Error::Attr(format!("unknown dtype '{s}' (expected f32, f16, u32 or i32)")))
     }
     pub fn is_float(self) -> bool {
         matches!(self, DType::F32 | DType::F16)
@@ -224,11 +221,7 @@ impl Tensor {
     pub fn new(shape: impl Into<Shape>, data: Data) -> Result<Tensor> {
         let shape = shape.into();
         if shape.numel() != data.len() {
-            return Err(shape_err!(
-                "tensor of shape {shape} needs {} elements, got {}",
-                shape.numel(),
-                data.len()
-            ));
+            return Err(shape_err!("tensor of shape {shape} needs {} elements, got {}", shape.numel(), data.len()));
         }
         Ok(Tensor { shape, data })
     }

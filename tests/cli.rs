@@ -34,9 +34,44 @@ fn op_list_names_every_engine_core_op() {
     let text = String::from_utf8_lossy(&out.stdout);
     let ops: Vec<&str> = text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
     for want in [
-        "add", "sub", "mul", "div", "max", "min", "neg", "exp", "log", "sqrt", "abs", "relu", "sigmoid", "tanh", "swish", "silu",
-        "softplus", "cast", "fill", "arange", "matmul", "sum", "mean", "reduce_max", "reduce_min", "argmax", "argmin", "softmax",
-        "log_softmax", "concat", "slice", "permute", "transpose", "reshape", "gather", "scatter", "random_uniform", "random_normal",
+        "add",
+        "sub",
+        "mul",
+        "div",
+        "max",
+        "min",
+        "neg",
+        "exp",
+        "log",
+        "sqrt",
+        "abs",
+        "relu",
+        "sigmoid",
+        "tanh",
+        "swish",
+        "silu",
+        "softplus",
+        "cast",
+        "fill",
+        "arange",
+        "matmul",
+        "sum",
+        "mean",
+        "reduce_max",
+        "reduce_min",
+        "argmax",
+        "argmin",
+        "softmax",
+        "log_softmax",
+        "concat",
+        "slice",
+        "permute",
+        "transpose",
+        "reshape",
+        "gather",
+        "scatter",
+        "random_uniform",
+        "random_normal",
     ] {
         assert!(ops.contains(&want), "{want} missing from op --list");
     }
@@ -183,8 +218,26 @@ fn op_conv2d_takes_the_documented_attributes() {
             continue;
         }
         let out = percept(&[
-            "op", "conv2d", "--in", &x, "--in", &w, "--in", &b, "--attr", "stride=2,1", "--attr", "padding=1,1", "--attr", "dilation=1,2",
-            "--attr", "groups=2", "--out", &o, "--backend", backend,
+            "op",
+            "conv2d",
+            "--in",
+            &x,
+            "--in",
+            &w,
+            "--in",
+            &b,
+            "--attr",
+            "stride=2,1",
+            "--attr",
+            "padding=1,1",
+            "--attr",
+            "dilation=1,2",
+            "--attr",
+            "groups=2",
+            "--out",
+            &o,
+            "--backend",
+            backend,
         ]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let t = npy::read(dir.join("o/out0.npy")).unwrap();
@@ -204,8 +257,22 @@ fn point_ops_are_listed_and_run_with_their_documented_attributes() {
     let text = String::from_utf8_lossy(&out.stdout);
     let ops: Vec<&str> = text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
     for want in [
-        "fps", "knn", "ball_query", "group_points", "three_nn", "three_interpolate", "random_sample", "pillarize", "pillar_scatter_max", "mean_shift",
-        "kabsch", "pose_distance", "bev_iou_rotated", "iou3d_rotated", "nms_rotated", "unproject_depth",
+        "fps",
+        "knn",
+        "ball_query",
+        "group_points",
+        "three_nn",
+        "three_interpolate",
+        "random_sample",
+        "pillarize",
+        "pillar_scatter_max",
+        "mean_shift",
+        "kabsch",
+        "pose_distance",
+        "bev_iou_rotated",
+        "iou3d_rotated",
+        "nms_rotated",
+        "unproject_depth",
     ] {
         assert!(ops.contains(&want), "{want} missing from op --list");
     }

@@ -8,8 +8,7 @@ use percept::conformance;
 fn every_sample_matches_the_cpu_reference() {
     let Some(dev) = common::device() else { return };
     let results = conformance::run_all(&dev, None, |_, _, _| {}).expect("samples exist");
-    let failed: Vec<String> =
-        results.iter().filter(|r| !r.passed()).map(|r| format!("{}: {}", r.name, r.failure.as_deref().unwrap_or(""))).collect();
+    let failed: Vec<String> = results.iter().filter(|r| !r.passed()).map(|r| format!("{}: {}", r.name, r.failure.as_deref().unwrap_or(""))).collect();
     assert!(failed.is_empty(), "{} of {} samples failed on {}:\n{}", failed.len(), results.len(), dev.label(), failed.join("\n"));
     // Every registered op has samples.
     let ops: std::collections::BTreeSet<&str> = results.iter().map(|r| r.op).collect();
@@ -24,8 +23,8 @@ fn every_sample_matches_the_cpu_reference() {
 
 #[test]
 fn the_comparison_catches_differences() {
-    use percept::ops::Tol;
     use percept::Tensor;
+    use percept::ops::Tol;
     let a = Tensor::from_f32([3], vec![1.0, f32::NAN, f32::INFINITY]).unwrap();
     let same = a.clone();
     assert!(conformance::compare(&a, &same, Tol::EXACT).2.is_none());

@@ -13,7 +13,7 @@ use percept::models::fusionvae::{Arch, Config, Size};
 use percept::ops::testdata::normal;
 use percept::train::Optimizer;
 use percept::train::optimizer::LR_INPUT;
-use percept::{CpuExecutor, DType, Graph, GpuExecutor, Plan, PlanOptions, Shape, Tensor};
+use percept::{CpuExecutor, DType, GpuExecutor, Graph, Plan, PlanOptions, Shape, Tensor};
 
 fn bits(t: &Tensor) -> Vec<u32> {
     t.as_f32().unwrap().iter().map(|v| v.to_bits()).collect()
@@ -157,4 +157,3 @@ fn fusionvae_training_steps_are_bit_identical_with_and_without_lowering() {
     assert_eq!(runs[0].0, runs[1].0, "losses");
     assert!(runs[0].1 == runs[1].1, "weights after three steps differ");
 }
-

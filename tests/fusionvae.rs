@@ -4,6 +4,7 @@
 
 mod common;
 
+use percept::Tensor;
 use percept::data::fusion::{Draws, FusionKind, FusionSource, MAX_VIEWS, Task, ellipse_mask, views_of_batch};
 use percept::data::idx;
 use percept::data::mnist::{self, ImageSet, PIXELS, Split};
@@ -13,7 +14,6 @@ use percept::models::fusionvae::graph::{self, Mode};
 use percept::models::fusionvae::job::{TaskStream, TrainJob, load_for_inference, task_inputs};
 use percept::models::fusionvae::{Aggregation, Arch, Config, Size};
 use percept::train::Checkpoint;
-use percept::Tensor;
 
 #[test]
 fn idx_reader_checks_magic_numbers_and_sizes() {

@@ -159,13 +159,7 @@ fn softmax_of_an_all_minus_infinity_row_is_nan() {
 #[test]
 fn slices_follow_python_rules() {
     let x = Tensor::from_i32([6], (0..6).collect()).unwrap();
-    let cases: [(i64, i64, i64, &[i32]); 5] = [
-        (1, 4, 1, &[1, 2, 3]),
-        (-2, 100, 1, &[4, 5]),
-        (5, -100, -2, &[5, 3, 1]),
-        (4, 4, 1, &[]),
-        (-100, 2, 1, &[0, 1]),
-    ];
+    let cases: [(i64, i64, i64, &[i32]); 5] = [(1, 4, 1, &[1, 2, 3]), (-2, 100, 1, &[4, 5]), (5, -100, -2, &[5, 3, 1]), (4, 4, 1, &[]), (-100, 2, 1, &[0, 1])];
     for (start, end, step, want) in cases {
         let op = Slice { starts: vec![start], ends: vec![end], axes: vec![0], steps: vec![step] };
         for t in run(Arc::new(op), vec![x.clone()]) {

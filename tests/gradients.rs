@@ -7,17 +7,61 @@ mod common;
 
 use percept::ops::testdata::normal;
 use percept::ops::{Op, OpRef, Sample};
-use percept::{CpuExecutor, DType, Error, Graph, GpuExecutor, Plan, Tensor};
+use percept::{CpuExecutor, DType, Error, GpuExecutor, Graph, Plan, Tensor};
 use std::collections::BTreeSet;
 
 /// Ops whose gradients must be checked (everything differentiable in the engine core).
 const DIFFERENTIABLE: &[&str] = &[
-    "neg", "exp", "log", "sqrt", "abs", "relu", "sigmoid", "tanh", "silu", "softplus", "pow", "add", "sub", "mul", "div", "max",
-    "min", "matmul", "sum", "mean", "reduce_max", "reduce_min", "softmax", "log_softmax", "slice", "concat", "permute",
-    "transpose", "reshape", "expand", "gather", "scatter", "conv2d", "conv_transpose2d", "batch_norm2d",
-    "max_pool2d", "avg_pool2d", "global_avg_pool2d", "upsample_nearest2d", "upsample_bilinear2d",
-    "linear", "group_points", "three_interpolate", "pillar_scatter_max", "gaussian_sample", "gaussian_kl", "bernoulli_nll",
-    "logistic_mixture_nll", "box_decode", "box_residual_delta",
+    "neg",
+    "exp",
+    "log",
+    "sqrt",
+    "abs",
+    "relu",
+    "sigmoid",
+    "tanh",
+    "silu",
+    "softplus",
+    "pow",
+    "add",
+    "sub",
+    "mul",
+    "div",
+    "max",
+    "min",
+    "matmul",
+    "sum",
+    "mean",
+    "reduce_max",
+    "reduce_min",
+    "softmax",
+    "log_softmax",
+    "slice",
+    "concat",
+    "permute",
+    "transpose",
+    "reshape",
+    "expand",
+    "gather",
+    "scatter",
+    "conv2d",
+    "conv_transpose2d",
+    "batch_norm2d",
+    "max_pool2d",
+    "avg_pool2d",
+    "global_avg_pool2d",
+    "upsample_nearest2d",
+    "upsample_bilinear2d",
+    "linear",
+    "group_points",
+    "three_interpolate",
+    "pillar_scatter_max",
+    "gaussian_sample",
+    "gaussian_kl",
+    "bernoulli_nll",
+    "logistic_mixture_nll",
+    "box_decode",
+    "box_residual_delta",
 ];
 
 /// Float inputs an op deliberately gives no gradient: (op, input). The
@@ -74,9 +118,7 @@ fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph
         loss = g.add(loss, t)?;
         k += 1;
     }
-    let float_inputs: Vec<usize> = (0..inputs.len())
-        .filter(|&i| inputs[i].dtype() == DType::F32 && !states.contains(&i) && !NOT_DIFFERENTIATED.contains(&(op.name(), i)))
-        .collect();
+    let float_inputs: Vec<usize> = (0..inputs.len()).filter(|&i| inputs[i].dtype() == DType::F32 && !states.contains(&i) && !NOT_DIFFERENTIATED.contains(&(op.name(), i))).collect();
     let wrt: Vec<_> = float_inputs.iter().map(|&i| ins[i]).collect();
     let grads = g.grad(loss, &wrt)?;
     g.output("loss", loss)?;

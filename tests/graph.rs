@@ -6,7 +6,7 @@ mod common;
 use percept::graph::gpu::DebugOptions;
 use percept::graph::memory::{Lifetime, MemoryPlan};
 use percept::ops::testdata::normal;
-use percept::{CpuExecutor, DType, Error, Graph, GpuExecutor, Plan, PlanOptions, Tensor};
+use percept::{CpuExecutor, DType, Error, GpuExecutor, Graph, Plan, PlanOptions, Tensor};
 
 #[test]
 fn bad_shapes_are_refused_when_the_node_is_added() {
@@ -29,12 +29,7 @@ fn bad_shapes_are_refused_when_the_node_is_added() {
 #[test]
 fn memory_plan_shares_buffers_between_disjoint_lifetimes() {
     // A chain a -> b -> c -> d: a and c can share, b and d can share.
-    let items = [
-        Lifetime { bytes: 100, first: 0, last: 1 },
-        Lifetime { bytes: 100, first: 1, last: 2 },
-        Lifetime { bytes: 100, first: 2, last: 3 },
-        Lifetime { bytes: 50, first: 3, last: 4 },
-    ];
+    let items = [Lifetime { bytes: 100, first: 0, last: 1 }, Lifetime { bytes: 100, first: 1, last: 2 }, Lifetime { bytes: 100, first: 2, last: 3 }, Lifetime { bytes: 50, first: 3, last: 4 }];
     let p = MemoryPlan::new(&items);
     assert_eq!(p.unshared_bytes, 350);
     assert_eq!(p.planned_bytes(), 200);

@@ -11,7 +11,7 @@ use percept::nn::{BatchNorm2d, Conv2d, ConvTranspose2d, Linear, SqueezeExcitatio
 use percept::ops::conv::ConvGeom;
 use percept::ops::testdata::normal;
 use percept::train::Optimizer;
-use percept::{CpuExecutor, DType, Graph, GpuExecutor, Plan, Tensor};
+use percept::{CpuExecutor, DType, GpuExecutor, Graph, Plan, Tensor};
 
 #[test]
 fn layers_use_pytorch_names_shapes_and_init_bounds() {

@@ -16,12 +16,14 @@ fn header(descr: &str, fortran: bool, shape: &str) -> Vec<u8> {
 
 #[test]
 fn round_trips_every_dtype_and_rank() {
-    let cases = [Tensor::from_f32([2, 3], vec![1.0, -2.5, f32::NAN, f32::INFINITY, 0.0, -0.0]).unwrap(),
+    let cases = [
+        Tensor::from_f32([2, 3], vec![1.0, -2.5, f32::NAN, f32::INFINITY, 0.0, -0.0]).unwrap(),
         Tensor::from_f16([3], vec![f16::from_f32(1.5), f16::MAX, f16::from_f32(-0.25)]).unwrap(),
         Tensor::from_u32([1, 1, 2], vec![0, u32::MAX]).unwrap(),
         Tensor::from_i32([4], vec![i32::MIN, -1, 0, i32::MAX]).unwrap(),
         Tensor::scalar_f32(3.25),
-        Tensor::zeros(percept::DType::F32, [0, 5])];
+        Tensor::zeros(percept::DType::F32, [0, 5]),
+    ];
     let dir = std::env::temp_dir().join(format!("percept-npy-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     for (i, t) in cases.iter().enumerate() {
@@ -79,11 +81,14 @@ fn malformed_files_are_refused_with_a_reason() {
         (good[..20].to_vec(), "truncated"),
         (good[..good.len() - 1].to_vec(), "data bytes"),
         ([good.clone(), vec![0]].concat(), "data bytes"),
-        ({
-            let mut b = good.clone();
-            b[6] = 9;
-            b
-        }, "version"),
+        (
+            {
+                let mut b = good.clone();
+                b[6] = 9;
+                b
+            },
+            "version",
+        ),
         ([header("<f8", false, "(1,)"), vec![0; 8]].concat(), "float64"),
         ([header("|b1", false, "(1,)"), vec![0; 1]].concat(), "not supported"),
         ([header("<f4", false, "(2, x)"), vec![0; 8]].concat(), "malformed"),

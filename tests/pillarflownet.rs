@@ -6,7 +6,7 @@ mod common;
 
 use percept::data::kitti::{self, Box7, Rigid};
 use percept::data::lidar_sim::{self, SynthOptions};
-use percept::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
+use percept::graph::{CpuExecutor, GpuExecutor, Graph, Plan};
 use percept::models::pillarflownet::frames::{FramePair, PairSet};
 use percept::models::pillarflownet::graph::{self as pgraph, Purpose};
 use percept::models::pillarflownet::job::TrainJob;

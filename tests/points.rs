@@ -377,11 +377,31 @@ fn rotated_iou_of_coincident_contained_touching_and_turned_boxes() {
     let b = Tensor::from_f32(
         [5, 5],
         vec![
-            0.0, 0.0, 4.0, 2.0, 0.3, // coincident
-            0.0, 0.0, 2.0, 1.0, 0.3, // contained: 2 / 8
-            4.0 * 0.955_336_5, 4.0 * 0.295_520_2, 4.0, 2.0, 0.3, // touching end to end
-            0.0, 0.0, 4.0, 2.0, 0.3 + std::f32::consts::PI, // turned half a turn: the same box
-            0.0, 0.0, 0.0, 2.0, 0.0, // zero area
+            0.0,
+            0.0,
+            4.0,
+            2.0,
+            0.3, // coincident
+            0.0,
+            0.0,
+            2.0,
+            1.0,
+            0.3, // contained: 2 / 8
+            4.0 * 0.955_336_5,
+            4.0 * 0.295_520_2,
+            4.0,
+            2.0,
+            0.3, // touching end to end
+            0.0,
+            0.0,
+            4.0,
+            2.0,
+            0.3 + std::f32::consts::PI, // turned half a turn: the same box
+            0.0,
+            0.0,
+            0.0,
+            2.0,
+            0.0, // zero area
         ],
     )
     .unwrap();

@@ -8,7 +8,7 @@ use percept::models::digits_mlp::{self, Config, TrainJob};
 use percept::ops::testdata::{normal, uniform};
 use percept::train::trainer::{checkpoint_of, load_into};
 use percept::train::{Checkpoint, LrSchedule, Optimizer};
-use percept::{CpuExecutor, DType, Graph, GpuExecutor, Plan, Tensor};
+use percept::{CpuExecutor, DType, GpuExecutor, Graph, Plan, Tensor};
 use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {

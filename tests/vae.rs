@@ -7,7 +7,7 @@ use percept::conformance::sample_graph;
 use percept::ops::random::{Distribution, RandomFill};
 use percept::ops::vae::{BernoulliNll, GaussianKl, GaussianSample, LogisticMixtureNll};
 use percept::ops::{OpRef, Sample, Tol};
-use percept::{CpuExecutor, DType, Graph, GpuExecutor, Plan, Shape, Tensor};
+use percept::{CpuExecutor, DType, GpuExecutor, Graph, Plan, Shape, Tensor};
 use std::sync::Arc;
 
 fn run(op: OpRef, inputs: Vec<Tensor>) -> Vec<Tensor> {
@@ -42,12 +42,7 @@ fn gaussian_kl_is_zero_for_equal_gaussians_and_matches_the_formula() {
     // KL(N(1, e^0.5^2) || N(-1, e^-0.3^2)) = lp - lq + (sq^2 + d^2) / (2 sp^2) - 1/2
     let (mq, lq, mp, lp) = (1.0f64, 0.5f64, -1.0f64, -0.3f64);
     let kl = lp - lq + ((2.0 * lq).exp() + (mq - mp).powi(2)) / (2.0 * (2.0 * lp).exp()) - 0.5;
-    assert_close(
-        Arc::new(GaussianKl),
-        vec![f32s(&[0.3, 1.0, 0.0]), f32s(&[-2.0, 0.5, 0.0]), f32s(&[0.3, -1.0, 0.0]), f32s(&[-2.0, -0.3, 0.0])],
-        &[0.0, kl, 0.0],
-        1e-6,
-    );
+    assert_close(Arc::new(GaussianKl), vec![f32s(&[0.3, 1.0, 0.0]), f32s(&[-2.0, 0.5, 0.0]), f32s(&[0.3, -1.0, 0.0]), f32s(&[-2.0, -0.3, 0.0])], &[0.0, kl, 0.0], 1e-6);
 }
 
 #[test]
@@ -78,7 +73,14 @@ fn logistic_mixture_of_one_component_is_the_bin_mass() {
         .map(|&x| {
             let c = 2.0 * x - 1.0 - mu;
             let (hi, lo) = (sigmoid((c + 1.0 / 255.0) / s), sigmoid((c - 1.0 / 255.0) / s));
-            -(if x == 0.0 { hi } else if x == 1.0 { 1.0 - lo } else { hi - lo }).ln()
+            -(if x == 0.0 {
+                hi
+            } else if x == 1.0 {
+                1.0 - lo
+            } else {
+                hi - lo
+            })
+            .ln()
         })
         .collect();
     let n = xs.len();

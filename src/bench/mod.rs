@@ -11,7 +11,7 @@ pub mod pillarflownet;
 pub mod points;
 
 use crate::device::Device;
-use crate::graph::{Graph, GpuExecutor, Plan};
+use crate::graph::{GpuExecutor, Graph, Plan};
 use crate::ops::kernel::{PARAMS_BYTES, grid_1d};
 use crate::ops::testdata::{normal, uints};
 use crate::tensor::{DType, Tensor};
@@ -119,25 +119,13 @@ impl<'a> Probe<'a> {
         device.queue.write_buffer(&uniform, 0, &words);
         let bufs: Vec<wgpu::Buffer> = buffers
             .iter()
-            .map(|(bytes, _)| {
-                device.device.create_buffer(&wgpu::BufferDescriptor {
-                    label: None,
-                    size: *bytes,
-                    usage: wgpu::BufferUsages::STORAGE,
-                    mapped_at_creation: false,
-                })
-            })
+            .map(|(bytes, _)| device.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: *bytes, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false }))
             .collect();
-        let mut entries = vec![wgpu::BindGroupEntry {
-            binding: 0,
-            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &uniform, offset: 0, size: None }),
-        }];
+        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &uniform, offset: 0, size: None }) }];
         for (i, b) in bufs.iter().enumerate() {
             entries.push(wgpu::BindGroupEntry { binding: 1 + i as u32, resource: b.as_entire_binding() });
         }
-        let bind_group = device.scoped("probe bind group", || {
-            device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries })
-        })?;
+        let bind_group = device.scoped("probe bind group", || device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries }))?;
         Ok(Probe { device, pipeline, bind_group, groups })
     }
 
@@ -163,13 +151,7 @@ pub fn roofline(device: &Device) -> Result<Roofline> {
     let t = time_per_run(4, 5, |r| fma.run(r))?;
     let flops = threads as f64 * iters as f64 * 16.0 * 4.0 * 2.0;
     let n4 = 4 << 20; // 64 MiB per side
-    let copy = Probe::new(
-        device,
-        "copy_bandwidth",
-        [0, n4, 0, 0],
-        &[(n4 as u64 * 16, false), (n4 as u64 * 16, true)],
-        grid_1d(n4 as usize, 256, device.limits.max_compute_workgroups_per_dimension),
-    )?;
+    let copy = Probe::new(device, "copy_bandwidth", [0, n4, 0, 0], &[(n4 as u64 * 16, false), (n4 as u64 * 16, true)], grid_1d(n4 as usize, 256, device.limits.max_compute_workgroups_per_dimension))?;
     let tc = time_per_run(2, 5, |r| copy.run(r))?;
     Ok(Roofline { fma_gflops: flops / t / 1e9, copy_gbs: 2.0 * n4 as f64 * 16.0 / tc / 1e9 })
 }
@@ -195,51 +177,79 @@ pub(crate) fn single(name: &str, build: impl FnOnce(&mut Graph) -> Result<(Vec<(
 /// The engine-core cases.
 pub fn cases() -> Result<Vec<Case>> {
     let mut v = Vec::new();
-    v.push(single("matmul 512x512x512", |g| {
-        let a = g.input("a", DType::F32, [512, 512])?;
-        let b = g.input("b", DType::F32, [512, 512])?;
-        Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul(a, b)?))
-    }, true)?);
-    v.push(single("matmul 512x512x512 b^T", |g| {
-        let a = g.input("a", DType::F32, [512, 512])?;
-        let b = g.input("b", DType::F32, [512, 512])?;
-        Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul_t(a, b, false, true)?))
-    }, true)?);
-    v.push(single("matmul 64x576 @ 576x35200 (conv as GEMM)", |g| {
-        let a = g.input("a", DType::F32, [64, 576])?;
-        let b = g.input("b", DType::F32, [576, 35200])?;
-        Ok((vec![("a".into(), normal([64, 576], 1)), ("b".into(), normal([576, 35200], 2))], g.matmul(a, b)?))
-    }, true)?);
-    v.push(single("matmul batched 16x(64x64x64)", |g| {
-        let a = g.input("a", DType::F32, [16, 64, 64])?;
-        let b = g.input("b", DType::F32, [16, 64, 64])?;
-        Ok((vec![("a".into(), normal([16, 64, 64], 1)), ("b".into(), normal([16, 64, 64], 2))], g.matmul(a, b)?))
-    }, true)?);
-    v.push(single("matmul 1x1024 @ 1024x1000 (gemv)", |g| {
-        let a = g.input("a", DType::F32, [1, 1024])?;
-        let b = g.input("b", DType::F32, [1024, 1000])?;
-        Ok((vec![("a".into(), normal([1, 1024], 1)), ("b".into(), normal([1024, 1000], 2))], g.matmul(a, b)?))
-    }, false)?);
+    v.push(single(
+        "matmul 512x512x512",
+        |g| {
+            let a = g.input("a", DType::F32, [512, 512])?;
+            let b = g.input("b", DType::F32, [512, 512])?;
+            Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul(a, b)?))
+        },
+        true,
+    )?);
+    v.push(single(
+        "matmul 512x512x512 b^T",
+        |g| {
+            let a = g.input("a", DType::F32, [512, 512])?;
+            let b = g.input("b", DType::F32, [512, 512])?;
+            Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul_t(a, b, false, true)?))
+        },
+        true,
+    )?);
+    v.push(single(
+        "matmul 64x576 @ 576x35200 (conv as GEMM)",
+        |g| {
+            let a = g.input("a", DType::F32, [64, 576])?;
+            let b = g.input("b", DType::F32, [576, 35200])?;
+            Ok((vec![("a".into(), normal([64, 576], 1)), ("b".into(), normal([576, 35200], 2))], g.matmul(a, b)?))
+        },
+        true,
+    )?);
+    v.push(single(
+        "matmul batched 16x(64x64x64)",
+        |g| {
+            let a = g.input("a", DType::F32, [16, 64, 64])?;
+            let b = g.input("b", DType::F32, [16, 64, 64])?;
+            Ok((vec![("a".into(), normal([16, 64, 64], 1)), ("b".into(), normal([16, 64, 64], 2))], g.matmul(a, b)?))
+        },
+        true,
+    )?);
+    v.push(single(
+        "matmul 1x1024 @ 1024x1000 (gemv)",
+        |g| {
+            let a = g.input("a", DType::F32, [1, 1024])?;
+            let b = g.input("b", DType::F32, [1024, 1000])?;
+            Ok((vec![("a".into(), normal([1, 1024], 1)), ("b".into(), normal([1024, 1000], 2))], g.matmul(a, b)?))
+        },
+        false,
+    )?);
     let conv = |name: &str, x: [usize; 4], w: [usize; 4], geom: crate::ops::conv::ConvGeom| {
-        single(name, move |g| {
-            let xi = g.input("x", DType::F32, x)?;
-            let wi = g.input("w", DType::F32, w)?;
-            let bi = g.input("b", DType::F32, [w[0]])?;
-            Ok((vec![("x".into(), normal(x, 1)), ("w".into(), normal(w, 2)), ("b".into(), normal([w[0]], 3))], g.conv2d(xi, wi, Some(bi), geom)?))
-        }, true)
+        single(
+            name,
+            move |g| {
+                let xi = g.input("x", DType::F32, x)?;
+                let wi = g.input("w", DType::F32, w)?;
+                let bi = g.input("b", DType::F32, [w[0]])?;
+                Ok((vec![("x".into(), normal(x, 1)), ("w".into(), normal(w, 2)), ("b".into(), normal([w[0]], 3))], g.conv2d(xi, wi, Some(bi), geom)?))
+            },
+            true,
+        )
     };
     use crate::ops::conv::ConvGeom;
     let pad1 = ConvGeom { padding: [1, 1], ..ConvGeom::default() };
     v.push(conv("conv2d 3x3 64->64 on 1x64x200x176", [1, 64, 200, 176], [64, 64, 3, 3], pad1)?);
     v.push(conv("conv2d 1x1 256->64 on 1x256x100x88", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
     v.push(conv("conv2d depthwise 5x5 on 1x128x32x32", [1, 128, 32, 32], [128, 1, 5, 5], ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() })?);
-    v.push(single("conv_transpose2d 2x2 s2 128->128 on 1x128x50x44", |g| {
-        let x = g.input("x", DType::F32, [1, 128, 50, 44])?;
-        let w = g.input("w", DType::F32, [128, 128, 2, 2])?;
-        let b = g.input("b", DType::F32, [128])?;
-        let feed = vec![("x".into(), normal([1, 128, 50, 44], 1)), ("w".into(), normal([128, 128, 2, 2], 2)), ("b".into(), normal([128], 3))];
-        Ok((feed, g.conv_transpose2d(x, w, Some(b), ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0])?))
-    }, true)?);
+    v.push(single(
+        "conv_transpose2d 2x2 s2 128->128 on 1x128x50x44",
+        |g| {
+            let x = g.input("x", DType::F32, [1, 128, 50, 44])?;
+            let w = g.input("w", DType::F32, [128, 128, 2, 2])?;
+            let b = g.input("b", DType::F32, [128])?;
+            let feed = vec![("x".into(), normal([1, 128, 50, 44], 1)), ("w".into(), normal([128, 128, 2, 2], 2)), ("b".into(), normal([128], 3))];
+            Ok((feed, g.conv_transpose2d(x, w, Some(b), ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0])?))
+        },
+        true,
+    )?);
     // The backward passes: dx and dW of each case from a given dy.
     let backward = |name: &str, x: [usize; 4], w: [usize; 4], geom: ConvGeom| -> Result<Case> {
         let mut g = Graph::new();
@@ -260,58 +270,100 @@ pub fn cases() -> Result<Vec<Case>> {
     v.push(backward("conv2d 1x1 256->64 backward (dx + dW)", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
     v.push(backward("conv2d depthwise 5x5 backward (dx + dW)", [1, 128, 32, 32], [128, 1, 5, 5], ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() })?);
     let n = 1 << 22;
-    v.push(single("add 4M f32", |g| {
-        let a = g.input("a", DType::F32, [n])?;
-        let b = g.input("b", DType::F32, [n])?;
-        Ok((vec![("a".into(), normal([n], 1)), ("b".into(), normal([n], 2))], g.add(a, b)?))
-    }, false)?);
-    v.push(single("add broadcast [2048,2048]+[2048]", |g| {
-        let a = g.input("a", DType::F32, [2048, 2048])?;
-        let b = g.input("b", DType::F32, [2048])?;
-        Ok((vec![("a".into(), normal([2048, 2048], 1)), ("b".into(), normal([2048], 2))], g.add(a, b)?))
-    }, false)?);
-    v.push(single("exp 4M f32", |g| {
-        let a = g.input("a", DType::F32, [n])?;
-        Ok((vec![("a".into(), normal([n], 1))], g.exp(a)?))
-    }, false)?);
-    v.push(single("sum rows [4096,1024] axis=1", |g| {
-        let a = g.input("a", DType::F32, [4096, 1024])?;
-        Ok((vec![("a".into(), normal([4096, 1024], 1))], g.sum(a, 1, false)?))
-    }, false)?);
+    v.push(single(
+        "add 4M f32",
+        |g| {
+            let a = g.input("a", DType::F32, [n])?;
+            let b = g.input("b", DType::F32, [n])?;
+            Ok((vec![("a".into(), normal([n], 1)), ("b".into(), normal([n], 2))], g.add(a, b)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "add broadcast [2048,2048]+[2048]",
+        |g| {
+            let a = g.input("a", DType::F32, [2048, 2048])?;
+            let b = g.input("b", DType::F32, [2048])?;
+            Ok((vec![("a".into(), normal([2048, 2048], 1)), ("b".into(), normal([2048], 2))], g.add(a, b)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "exp 4M f32",
+        |g| {
+            let a = g.input("a", DType::F32, [n])?;
+            Ok((vec![("a".into(), normal([n], 1))], g.exp(a)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "sum rows [4096,1024] axis=1",
+        |g| {
+            let a = g.input("a", DType::F32, [4096, 1024])?;
+            Ok((vec![("a".into(), normal([4096, 1024], 1))], g.sum(a, 1, false)?))
+        },
+        false,
+    )?);
     // 3M: one reduction pass takes at most the loop budget's 3.2M elements.
     let m = 3_000_000;
-    v.push(single("sum all [3M] (tree)", |g| {
-        let a = g.input("a", DType::F32, [m])?;
-        Ok((vec![("a".into(), normal([m], 1))], g.sum(a, 0, false)?))
-    }, false)?);
-    v.push(single("softmax [4096,1000]", |g| {
-        let a = g.input("a", DType::F32, [4096, 1000])?;
-        Ok((vec![("a".into(), normal([4096, 1000], 1))], g.softmax(a, -1)?))
-    }, false)?);
-    v.push(single("latency: softmax [8,10]", |g| {
-        let a = g.input("a", DType::F32, [8, 10])?;
-        Ok((vec![("a".into(), normal([8, 10], 1))], g.softmax(a, -1)?))
-    }, false)?);
-    v.push(single("latency: softmax [8,10] wide logits", |g| {
-        let a = g.input("a", DType::F32, [8, 10])?;
-        Ok((vec![("a".into(), crate::ops::testdata::uniform([8, 10], -100.0, 100.0, 1))], g.softmax(a, -1)?))
-    }, false)?);
-    v.push(single("latency: sum [8,10]", |g| {
-        let a = g.input("a", DType::F32, [8, 10])?;
-        Ok((vec![("a".into(), normal([8, 10], 1))], g.sum(a, -1, false)?))
-    }, false)?);
-    v.push(single("permute [64,256,256] (2,0,1)", |g| {
-        let a = g.input("a", DType::F32, [64, 256, 256])?;
-        Ok((vec![("a".into(), normal([64, 256, 256], 1))], g.permute(a, &[2, 0, 1])?))
-    }, false)?);
-    v.push(single("gather [100000,64] rows by 50000 idx", |g| {
-        let a = g.input("a", DType::F32, [100_000, 64])?;
-        let i = g.input("i", DType::U32, [50_000])?;
-        Ok((vec![("a".into(), normal([100_000, 64], 1)), ("i".into(), uints([50_000], 100_000, 3))], g.gather(a, i, 0)?))
-    }, false)?);
-    v.push(single("random_normal 4M", |g| {
-        Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?))
-    }, false)?);
+    v.push(single(
+        "sum all [3M] (tree)",
+        |g| {
+            let a = g.input("a", DType::F32, [m])?;
+            Ok((vec![("a".into(), normal([m], 1))], g.sum(a, 0, false)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "softmax [4096,1000]",
+        |g| {
+            let a = g.input("a", DType::F32, [4096, 1000])?;
+            Ok((vec![("a".into(), normal([4096, 1000], 1))], g.softmax(a, -1)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "latency: softmax [8,10]",
+        |g| {
+            let a = g.input("a", DType::F32, [8, 10])?;
+            Ok((vec![("a".into(), normal([8, 10], 1))], g.softmax(a, -1)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "latency: softmax [8,10] wide logits",
+        |g| {
+            let a = g.input("a", DType::F32, [8, 10])?;
+            Ok((vec![("a".into(), crate::ops::testdata::uniform([8, 10], -100.0, 100.0, 1))], g.softmax(a, -1)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "latency: sum [8,10]",
+        |g| {
+            let a = g.input("a", DType::F32, [8, 10])?;
+            Ok((vec![("a".into(), normal([8, 10], 1))], g.sum(a, -1, false)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "permute [64,256,256] (2,0,1)",
+        |g| {
+            let a = g.input("a", DType::F32, [64, 256, 256])?;
+            Ok((vec![("a".into(), normal([64, 256, 256], 1))], g.permute(a, &[2, 0, 1])?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "gather [100000,64] rows by 50000 idx",
+        |g| {
+            let a = g.input("a", DType::F32, [100_000, 64])?;
+            let i = g.input("i", DType::U32, [50_000])?;
+            Ok((vec![("a".into(), normal([100_000, 64], 1)), ("i".into(), uints([50_000], 100_000, 3))], g.gather(a, i, 0)?))
+        },
+        false,
+    )?);
+    v.push(single("random_normal 4M", |g| Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?)), false)?);
     v.extend(fused_cases()?);
     v.extend(vae_cases()?);
     v.extend(pillarflownet::cases()?);
@@ -419,20 +471,24 @@ pub fn fused_cases() -> Result<Vec<Case>> {
     let mut v = Vec::new();
     for per_channel in [true, false] {
         let name = if per_channel { "fused BN-apply + swish 48x8x32x32 (per-channel operands)" } else { "fused BN-apply + swish 48x8x32x32 (full-size operands)" };
-        v.push(single(name, |g| {
-            let x = g.input("x", DType::F32, [48, 8, 32, 32])?;
-            let ps: [usize; 4] = if per_channel { [1, 8, 1, 1] } else { [48, 8, 32, 32] };
-            let names = ["mean", "invstd", "gamma", "beta"];
-            let vals: Vec<crate::ValueId> = names.iter().map(|n| g.input(n, DType::F32, ps)).collect::<Result<_>>()?;
-            let t = g.sub(x, vals[0])?;
-            let t = g.mul(t, vals[1])?;
-            let t = g.mul(vals[2], t)?;
-            let t = g.add(t, vals[3])?;
-            let y = g.silu(t)?;
-            let mut feed = vec![("x".to_string(), normal([48, 8, 32, 32], 1))];
-            feed.extend(names.iter().enumerate().map(|(k, n)| (n.to_string(), normal(ps, 2 + k as u64))));
-            Ok((feed, y))
-        }, false)?);
+        v.push(single(
+            name,
+            |g| {
+                let x = g.input("x", DType::F32, [48, 8, 32, 32])?;
+                let ps: [usize; 4] = if per_channel { [1, 8, 1, 1] } else { [48, 8, 32, 32] };
+                let names = ["mean", "invstd", "gamma", "beta"];
+                let vals: Vec<crate::ValueId> = names.iter().map(|n| g.input(n, DType::F32, ps)).collect::<Result<_>>()?;
+                let t = g.sub(x, vals[0])?;
+                let t = g.mul(t, vals[1])?;
+                let t = g.mul(vals[2], t)?;
+                let t = g.add(t, vals[3])?;
+                let y = g.silu(t)?;
+                let mut feed = vec![("x".to_string(), normal([48, 8, 32, 32], 1))];
+                feed.extend(names.iter().enumerate().map(|(k, n)| (n.to_string(), normal(ps, 2 + k as u64))));
+                Ok((feed, y))
+            },
+            false,
+        )?);
     }
     Ok(v)
 }
@@ -443,29 +499,45 @@ pub fn vae_cases() -> Result<Vec<Case>> {
     use crate::models::fusionvae::{Arch, Config, Size, graph, job};
     let mut v = Vec::new();
     let n = 1 << 20;
-    v.push(single("gaussian_sample 1M (Philox + reparameterisation)", |g| {
-        let mu = g.input("mu", DType::F32, [n])?;
-        let ls = g.input("ls", DType::F32, [n])?;
-        let off = g.input("off", DType::U32, [2])?;
-        let feed = vec![("mu".into(), normal([n], 1)), ("ls".into(), normal([n], 2)), ("off".into(), Tensor::from_u32([2], vec![7, 0])?)];
-        Ok((feed, g.gaussian_sample(mu, ls, off, 1, 0)?))
-    }, false)?);
-    v.push(single("gaussian_kl 1M", |g| {
-        let x: Vec<_> = (0..4).map(|i| g.input(&format!("x{i}"), DType::F32, [n])).collect::<Result<_>>()?;
-        let feed = (0..4).map(|i| (format!("x{i}"), normal([n], 10 + i as u64))).collect();
-        Ok((feed, g.gaussian_kl(x[0], x[1], x[2], x[3])?))
-    }, false)?);
-    v.push(single("bernoulli_nll 1M", |g| {
-        let l = g.input("l", DType::F32, [n])?;
-        let x = g.input("x", DType::F32, [n])?;
-        Ok((vec![("l".into(), normal([n], 1)), ("x".into(), crate::ops::testdata::uniform([n], 0.0, 1.0, 2))], g.bernoulli_nll(l, x)?))
-    }, false)?);
-    v.push(single("logistic_mixture_nll M=10 C=3 on 16x3x32x32", |g| {
-        let p = g.input("p", DType::F32, [16, 100, 32, 32])?;
-        let x = g.input("x", DType::F32, [16, 3, 32, 32])?;
-        let feed = vec![("p".into(), normal([16, 100, 32, 32], 1)), ("x".into(), crate::ops::testdata::uniform([16, 3, 32, 32], 0.0, 1.0, 2))];
-        Ok((feed, g.logistic_mixture_nll(p, x, 10, 256)?))
-    }, false)?);
+    v.push(single(
+        "gaussian_sample 1M (Philox + reparameterisation)",
+        |g| {
+            let mu = g.input("mu", DType::F32, [n])?;
+            let ls = g.input("ls", DType::F32, [n])?;
+            let off = g.input("off", DType::U32, [2])?;
+            let feed = vec![("mu".into(), normal([n], 1)), ("ls".into(), normal([n], 2)), ("off".into(), Tensor::from_u32([2], vec![7, 0])?)];
+            Ok((feed, g.gaussian_sample(mu, ls, off, 1, 0)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "gaussian_kl 1M",
+        |g| {
+            let x: Vec<_> = (0..4).map(|i| g.input(&format!("x{i}"), DType::F32, [n])).collect::<Result<_>>()?;
+            let feed = (0..4).map(|i| (format!("x{i}"), normal([n], 10 + i as u64))).collect();
+            Ok((feed, g.gaussian_kl(x[0], x[1], x[2], x[3])?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "bernoulli_nll 1M",
+        |g| {
+            let l = g.input("l", DType::F32, [n])?;
+            let x = g.input("x", DType::F32, [n])?;
+            Ok((vec![("l".into(), normal([n], 1)), ("x".into(), crate::ops::testdata::uniform([n], 0.0, 1.0, 2))], g.bernoulli_nll(l, x)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "logistic_mixture_nll M=10 C=3 on 16x3x32x32",
+        |g| {
+            let p = g.input("p", DType::F32, [16, 100, 32, 32])?;
+            let x = g.input("x", DType::F32, [16, 3, 32, 32])?;
+            let feed = vec![("p".into(), normal([16, 100, 32, 32], 1)), ("x".into(), crate::ops::testdata::uniform([16, 3, 32, 32], 0.0, 1.0, 2))];
+            Ok((feed, g.logistic_mixture_nll(p, x, 10, 256)?))
+        },
+        false,
+    )?);
     let cfg = Config::new(crate::data::fusion::FusionKind::Mnist, Arch::FusionVae, Size::PAPER, 800)?;
     let tasks: Vec<_> = {
         let src = crate::data::fusion::FusionSource::load(cfg.dataset, crate::data::mnist::Split::Test)?;

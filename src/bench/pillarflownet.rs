@@ -3,11 +3,11 @@
 //! bench --filter pillarflownet --profile` for every dispatch's time).
 
 use super::{Case, model_case, single};
+use crate::Result;
 use crate::models::pillarflownet::frames::{FramePair, network_inputs, training_inputs};
 use crate::models::pillarflownet::graph::{self, Purpose};
 use crate::models::pillarflownet::{Config, Mode};
 use crate::tensor::Tensor;
-use crate::Result;
 
 /// The simulated pair every case runs on (cropped).
 pub fn bench_pair() -> FramePair {
@@ -25,37 +25,57 @@ fn op_cases() -> Result<Vec<Case>> {
     let (anchors, gt) = scene_sample(88, 100, 40, 24, 7);
     let a = anchors.dims()[0];
     let (an, gtc) = (anchors.clone(), gt.clone());
-    v.push(single(&format!("anchor_targets {a} anchors x 64 boxes"), move |g| {
-        let x = g.input("a", DType::F32, [a, 7])?;
-        let y = g.input("g", DType::F32, [64, 7])?;
-        Ok((vec![("a".into(), an), ("g".into(), gtc)], g.anchor_targets(x, y, 0.6, 0.45)?.2))
-    }, false)?);
+    v.push(single(
+        &format!("anchor_targets {a} anchors x 64 boxes"),
+        move |g| {
+            let x = g.input("a", DType::F32, [a, 7])?;
+            let y = g.input("g", DType::F32, [64, 7])?;
+            Ok((vec![("a".into(), an), ("g".into(), gtc)], g.anchor_targets(x, y, 0.6, 0.45)?.2))
+        },
+        false,
+    )?);
     let (an, boxes) = (anchors.clone(), gt.clone());
-    v.push(single(&format!("box_encode {a}"), move |g| {
-        let x = g.input("a", DType::F32, [a, 7])?;
-        let b = g.input("b", DType::F32, [a, 7])?;
-        // Every anchor against the first box (any box row works for the cost).
-        let rows: Vec<f32> = (0..a).flat_map(|_| boxes.as_f32().expect("f32")[..7].to_vec()).collect();
-        Ok((vec![("a".into(), an), ("b".into(), Tensor::from_f32([a, 7], rows)?)], g.box_encode(x, b)?))
-    }, false)?);
+    v.push(single(
+        &format!("box_encode {a}"),
+        move |g| {
+            let x = g.input("a", DType::F32, [a, 7])?;
+            let b = g.input("b", DType::F32, [a, 7])?;
+            // Every anchor against the first box (any box row works for the cost).
+            let rows: Vec<f32> = (0..a).flat_map(|_| boxes.as_f32().expect("f32")[..7].to_vec()).collect();
+            Ok((vec![("a".into(), an), ("b".into(), Tensor::from_f32([a, 7], rows)?)], g.box_encode(x, b)?))
+        },
+        false,
+    )?);
     let an = anchors.clone();
-    v.push(single(&format!("box_decode {a}"), move |g| {
-        let x = g.input("a", DType::F32, [a, 7])?;
-        let r = g.input("r", DType::F32, [a, 7])?;
-        Ok((vec![("a".into(), an), ("r".into(), normal([a, 7], 8))], g.box_decode(x, r)?))
-    }, false)?);
-    v.push(single(&format!("box_residual_delta {a}"), move |g| {
-        let p = g.input("p", DType::F32, [a, 7])?;
-        let t = g.input("t", DType::F32, [a, 7])?;
-        Ok((vec![("p".into(), normal([a, 7], 9)), ("t".into(), normal([a, 7], 10))], g.box_residual_delta(p, t)?))
-    }, false)?);
-    v.push(single("scatter-add sorted [35200, 3] <- 131072 rows (flow gather backward)", |g| {
-        let d = g.input("d", DType::F32, [35_200, 3])?;
-        let i = g.input("i", DType::U32, [131_072])?;
-        let u = g.input("u", DType::F32, [131_072, 3])?;
-        let feed = vec![("d".into(), normal([35_200, 3], 11)), ("i".into(), uints([131_072], 35_200, 12)), ("u".into(), normal([131_072, 3], 13))];
-        Ok((feed, g.scatter(d, i, u, 0, true)?))
-    }, false)?);
+    v.push(single(
+        &format!("box_decode {a}"),
+        move |g| {
+            let x = g.input("a", DType::F32, [a, 7])?;
+            let r = g.input("r", DType::F32, [a, 7])?;
+            Ok((vec![("a".into(), an), ("r".into(), normal([a, 7], 8))], g.box_decode(x, r)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        &format!("box_residual_delta {a}"),
+        move |g| {
+            let p = g.input("p", DType::F32, [a, 7])?;
+            let t = g.input("t", DType::F32, [a, 7])?;
+            Ok((vec![("p".into(), normal([a, 7], 9)), ("t".into(), normal([a, 7], 10))], g.box_residual_delta(p, t)?))
+        },
+        false,
+    )?);
+    v.push(single(
+        "scatter-add sorted [35200, 3] <- 131072 rows (flow gather backward)",
+        |g| {
+            let d = g.input("d", DType::F32, [35_200, 3])?;
+            let i = g.input("i", DType::U32, [131_072])?;
+            let u = g.input("u", DType::F32, [131_072, 3])?;
+            let feed = vec![("d".into(), normal([35_200, 3], 11)), ("i".into(), uints([131_072], 35_200, 12)), ("u".into(), normal([131_072, 3], 13))];
+            Ok((feed, g.scatter(d, i, u, 0, true)?))
+        },
+        false,
+    )?);
     Ok(v)
 }
 

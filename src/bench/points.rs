@@ -5,17 +5,17 @@
 //! run on one adapter.
 
 use super::{calibrate, time_per_run};
+use crate::Result;
 use crate::device::Device;
-use crate::graph::{Graph, GpuExecutor, Plan};
+use crate::graph::{GpuExecutor, Graph, Plan};
+use crate::ops::OpRef;
 use crate::ops::boxes::{NmsRotated, random_boxes};
 use crate::ops::geometry::{Kabsch, MeanShift, vote_clusters};
 use crate::ops::neighbors::{BallQuery, Knn, Search, ThreeNn};
 use crate::ops::pillars::{PillarGrid, PillarScatterMax, Pillarize};
 use crate::ops::points::Fps;
 use crate::ops::testdata::{normal, uniform};
-use crate::ops::OpRef;
 use crate::tensor::{DType, Tensor};
-use crate::Result;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use std::num::NonZero;
 use std::sync::Arc;

@@ -3,9 +3,9 @@
 use clap::{Parser, Subcommand};
 use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
-use percept::graph::{CpuExecutor, Graph, GpuExecutor, Plan};
-use percept::ops::{self, Attrs};
+use percept::graph::{CpuExecutor, GpuExecutor, Graph, Plan};
 use percept::models::{digits_mlp, fusionvae, pillarflownet};
+use percept::ops::{self, Attrs};
 use percept::{Error, Result, Tensor, bench, npy};
 use serde_json::json;
 use std::io::IsTerminal;
@@ -315,9 +315,7 @@ fn main() -> ExitCode {
             };
             backend_device(&backend).and_then(|d| pillarflownet::commands::train(&args, d))
         }
-        Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => {
-            train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
-        }
+        Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend),
         Command::Eval { model, weights, backend, json, picture, data, max_pairs, no_baselines, .. } if model == pillarflownet::NAME => {
             let weights = if weights.is_empty() { vec![default_weights("pillarflownet-tiny")] } else { weights };
             let args = pillarflownet::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/lidar/test")), max_pairs, json, no_baselines, picture };
@@ -343,9 +341,7 @@ fn main() -> ExitCode {
                 eval_cmd(&model, weights.into_iter().next(), &backend)
             }
         }
-        Command::Fuse { weights, inputs, samples, out, backend } => {
-            backend_device(&backend).and_then(|d| fusionvae::commands::fuse(&weights, &inputs, samples, &out, d))
-        }
+        Command::Fuse { weights, inputs, samples, out, backend } => backend_device(&backend).and_then(|d| fusionvae::commands::fuse(&weights, &inputs, samples, &out, d)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -437,11 +433,7 @@ fn check_arity(spec: &ops::OpSpec, n: usize) -> Result<()> {
     let max = if variadic { usize::MAX } else { spec.inputs.len() };
     let min = if variadic { required.max(1) } else { required };
     if n < min || n > max {
-        return Err(Error::Invalid(format!(
-            "{} takes inputs ({}), got {n} --in file(s)",
-            spec.name,
-            if spec.inputs.is_empty() { "none".to_string() } else { spec.inputs.join(", ") }
-        )));
+        return Err(Error::Invalid(format!("{} takes inputs ({}), got {n} --in file(s)", spec.name, if spec.inputs.is_empty() { "none".to_string() } else { spec.inputs.join(", ") })));
     }
     Ok(())
 }
@@ -485,11 +477,7 @@ fn progress(label: &str, n: u64) -> indicatif::ProgressBar {
         return indicatif::ProgressBar::hidden();
     }
     let bar = indicatif::ProgressBar::new(n);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    bar.set_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed} {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
     bar.set_prefix(label.to_string());
     bar
 }
@@ -550,7 +538,10 @@ fn bench_stages_cmd(as_json: bool) -> Result<()> {
         let gpu: f64 = r.stages.iter().map(|(_, s)| s).sum();
         if as_json {
             let stages: serde_json::Map<String, serde_json::Value> = r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
-            println!("{}", json!({"adapter": dev.label(), "config": r.config, "grid": [r.grid.0, r.grid.1], "stages_ms": stages, "gpu_ms": gpu * 1e3, "wall_ms": r.wall_seconds * 1e3, "planned_bytes": r.planned_bytes, "unshared_bytes": r.unshared_bytes, "dispatches": r.dispatches, "parameters": r.parameters}));
+            println!(
+                "{}",
+                json!({"adapter": dev.label(), "config": r.config, "grid": [r.grid.0, r.grid.1], "stages_ms": stages, "gpu_ms": gpu * 1e3, "wall_ms": r.wall_seconds * 1e3, "planned_bytes": r.planned_bytes, "unshared_bytes": r.unshared_bytes, "dispatches": r.dispatches, "parameters": r.parameters})
+            );
             continue;
         }
         println!("\n{} ({} x {} pillars, {} parameters), {} dispatches:", r.config, r.grid.0, r.grid.1, r.parameters, r.dispatches);
@@ -703,13 +694,7 @@ fn train_cmd(
 ) -> Result<()> {
     check_model(model)?;
     let d = digits_mlp::Config::default();
-    let cfg = digits_mlp::Config {
-        epochs: epochs.unwrap_or(d.epochs),
-        batch: batch.unwrap_or(d.batch),
-        lr: lr.unwrap_or(d.lr),
-        hidden: hidden.unwrap_or(d.hidden),
-        seed,
-    };
+    let cfg = digits_mlp::Config { epochs: epochs.unwrap_or(d.epochs), batch: batch.unwrap_or(d.batch), lr: lr.unwrap_or(d.lr), hidden: hidden.unwrap_or(d.hidden), seed };
     if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 {
         return Err(Error::Invalid("--epochs, --batch and --hidden must be positive and --lr > 0".into()));
     }
@@ -737,13 +722,7 @@ fn train_cmd(
         }
         other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
     };
-    println!(
-        "test accuracy {:.2}% after {} steps in {:.1} s on {label}; checkpoint {}",
-        outcome.test_accuracy * 100.0,
-        outcome.losses.len(),
-        t0.elapsed().as_secs_f64(),
-        out.display()
-    );
+    println!("test accuracy {:.2}% after {} steps in {:.1} s on {label}; checkpoint {}", outcome.test_accuracy * 100.0, outcome.losses.len(), t0.elapsed().as_secs_f64(), out.display());
     Ok(())
 }
 

@@ -35,11 +35,7 @@ impl Rigid {
         let (sr, cr) = roll.sin_cos();
         let (sp, cp) = pitch.sin_cos();
         let (sy, cy) = yaw.sin_cos();
-        Rigid([
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, t[0]],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, t[1]],
-            [-sp, cp * sr, cp * cr, t[2]],
-        ])
+        Rigid([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, t[0]], [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, t[1]], [-sp, cp * sr, cp * cr, t[2]]])
     }
     pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
         let m = &self.0;
@@ -109,10 +105,7 @@ pub fn read_velodyne(path: &Path) -> Result<Vec<[f32; 4]>> {
 
 pub fn parse_velodyne(bytes: &[u8]) -> Result<Vec<[f32; 4]>, String> {
     if !bytes.len().is_multiple_of(16) {
-        return Err(format!(
-            "{} bytes is not a whole number of points (a KITTI velodyne file holds 16-byte records: float32 x, y, z, reflectance)",
-            bytes.len()
-        ));
+        return Err(format!("{} bytes is not a whole number of points (a KITTI velodyne file holds 16-byte records: float32 x, y, z, reflectance)", bytes.len()));
     }
     let mut pts = Vec::with_capacity(bytes.len() / 16);
     for (i, rec) in bytes.chunks_exact(16).enumerate() {
@@ -187,10 +180,7 @@ pub fn parse_labels(text: &str, file: &str) -> Result<Vec<Label>> {
         let f: Vec<&str> = line.split_whitespace().collect();
         let bad = |m: String| Error::Invalid(format!("{file}:{}: {m}", n + 1));
         if f.len() != 17 && f.len() != 18 {
-            return Err(bad(format!(
-                "{} fields; a tracking label line has 17 (frame track type truncated occluded alpha bbox[4] h w l x y z rotation_y) or 18 with a score",
-                f.len()
-            )));
+            return Err(bad(format!("{} fields; a tracking label line has 17 (frame track type truncated occluded alpha bbox[4] h w l x y z rotation_y) or 18 with a score", f.len())));
         }
         let frame = f[0].parse::<usize>().map_err(|_| bad(format!("frame '{}' is not a non-negative integer", f[0])))?;
         let track = f[1].parse::<i64>().map_err(|_| bad(format!("track id '{}' is not an integer", f[1])))?;
@@ -234,21 +224,7 @@ pub fn format_label(l: &Label, tracking: bool) -> String {
     }
     s.push_str(&format!(
         "{} {:.2} {} {:.2} {:.2} {:.2} {:.2} {:.2} {:.4} {:.4} {:.4} {:.4} {:.4} {:.4} {:.4}",
-        l.kind,
-        l.truncated,
-        l.occluded,
-        l.alpha,
-        l.bbox[0],
-        l.bbox[1],
-        l.bbox[2],
-        l.bbox[3],
-        l.hwl[0],
-        l.hwl[1],
-        l.hwl[2],
-        l.location[0],
-        l.location[1],
-        l.location[2],
-        l.rotation_y
+        l.kind, l.truncated, l.occluded, l.alpha, l.bbox[0], l.bbox[1], l.bbox[2], l.bbox[3], l.hwl[0], l.hwl[1], l.hwl[2], l.location[0], l.location[1], l.location[2], l.rotation_y
     ));
     if let Some(sc) = l.score {
         s.push_str(&format!(" {sc:.4}"));
@@ -311,8 +287,8 @@ fn calib_from_lines(lines: Vec<(String, Vec<f64>)>, file: &str) -> Result<Calib>
         }
         Ok(None)
     };
-    let tr = find(&["Tr_velo_cam", "Tr_velo_to_cam"], 12)?
-        .ok_or_else(|| Error::Invalid(format!("{file}: no Tr_velo_cam (or Tr_velo_to_cam) line: LiDAR boxes need the velodyne -> camera transform")))?;
+    let tr =
+        find(&["Tr_velo_cam", "Tr_velo_to_cam"], 12)?.ok_or_else(|| Error::Invalid(format!("{file}: no Tr_velo_cam (or Tr_velo_to_cam) line: LiDAR boxes need the velodyne -> camera transform")))?;
     let r = find(&["R_rect", "R0_rect"], 9)?.unwrap_or_else(|| vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
     let imu = find(&["Tr_imu_velo", "Tr_imu_to_velo"], 12)?.map(|v| rigid_of(&v)).unwrap_or(Rigid::IDENTITY);
     let rr = Rigid([[r[0], r[1], r[2], 0.0], [r[3], r[4], r[5], 0.0], [r[6], r[7], r[8], 0.0]]);
@@ -407,11 +383,7 @@ pub fn parse_oxts(text: &str, file: &str) -> Result<Vec<Oxts>> {
         }
         let mut o = [0.0; 30];
         for (k, s) in vals.iter().enumerate() {
-            o[k] = s
-                .parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| Error::Invalid(format!("{file}:{}: value {} '{s}' is not a finite number", n + 1, k + 1)))?;
+            o[k] = s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| Error::Invalid(format!("{file}:{}: value {} '{s}' is not a finite number", n + 1, k + 1)))?;
         }
         out.push(Oxts(o));
     }
@@ -510,12 +482,8 @@ impl KittiDir {
     /// Sequence names (velodyne's sub-folders), sorted.
     pub fn sequences(&self) -> Result<Vec<String>> {
         let dir = self.root.join("velodyne");
-        let mut names: Vec<String> = std::fs::read_dir(&dir)
-            .map_err(|e| Error::io(&dir, e))?
-            .filter_map(|e| e.ok())
-            .filter(|e| e.path().is_dir())
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .collect();
+        let mut names: Vec<String> =
+            std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))?.filter_map(|e| e.ok()).filter(|e| e.path().is_dir()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
         names.sort();
         if names.is_empty() {
             return Err(Error::file(&dir, "holds no sequence folders"));

@@ -191,7 +191,13 @@ pub fn scene(seed: u64, index: usize, frames: usize) -> Scene {
         let side = if d.uniform() < 0.5 { 1.0 } else { -1.0 };
         let crossing = d.uniform() < 0.15;
         let (x, y) = (d.range(x0, x1), if crossing { d.range(-9.0, 9.0) } else { side * d.range(12.5, 14.5) });
-        let heading = if crossing { side * PI * 0.5 } else if d.uniform() < 0.5 { 0.0 } else { PI };
+        let heading = if crossing {
+            side * PI * 0.5
+        } else if d.uniform() < 0.5 {
+            0.0
+        } else {
+            PI
+        };
         let speed = if d.uniform() < 0.2 { 0.0 } else { d.range(0.8, 1.7) };
         let h = d.range(1.55, 1.9);
         let b = [x, y, 0.5 * h, d.range(0.5, 0.8), d.range(0.5, 0.7), h, heading];

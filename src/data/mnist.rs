@@ -83,10 +83,7 @@ pub fn fashion(split: Split) -> Result<ImageSet> {
     let images = dir.join(format!("{prefix}-images-idx3-ubyte.gz"));
     let labels = dir.join(format!("{prefix}-labels-idx1-ubyte.gz"));
     if !images.exists() {
-        return Err(Error::Invalid(format!(
-            "Fashion-MNIST not found at {} (set PERCEPT_FASHION_MNIST, or run `make fashion-mnist`, which installs Debian's dataset-fashion-mnist)",
-            images.display()
-        )));
+        return Err(Error::Invalid(format!("Fashion-MNIST not found at {} (set PERCEPT_FASHION_MNIST, or run `make fashion-mnist`, which installs Debian's dataset-fashion-mnist)", images.display())));
     }
     let (im, lb) = idx::read_labelled(&images, &labels)?;
     pad_to_32(&im, &lb, 0..im.count)

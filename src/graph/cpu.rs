@@ -16,11 +16,7 @@ pub struct CpuExecutor {
 impl CpuExecutor {
     pub fn new(plan: &Plan) -> CpuExecutor {
         let g = plan.graph();
-        let persistent = (0..g.values().len())
-            .map(ValueId)
-            .filter(|&v| g.value(v).kind == ValueKind::State)
-            .map(|v| (v, Tensor::zeros(g.dtype(v), g.shape(v).clone())))
-            .collect();
+        let persistent = (0..g.values().len()).map(ValueId).filter(|&v| g.value(v).kind == ValueKind::State).map(|v| (v, Tensor::zeros(g.dtype(v), g.shape(v).clone()))).collect();
         CpuExecutor { plan: plan.clone(), persistent }
     }
 
@@ -30,9 +26,7 @@ impl CpuExecutor {
 
     fn set(&mut self, name: &str, t: &Tensor, kind: ValueKind) -> Result<()> {
         let g = self.plan.graph();
-        let v = g.find(name).filter(|&v| g.value(v).kind == kind).ok_or_else(|| {
-            Error::Invalid(format!("the graph has no {kind:?} named '{name}'"))
-        })?;
+        let v = g.find(name).filter(|&v| g.value(v).kind == kind).ok_or_else(|| Error::Invalid(format!("the graph has no {kind:?} named '{name}'")))?;
         if t.info() != *g.info(v) {
             return Err(Error::Shape(format!("'{name}' is {}, got a {} tensor", g.info(v), t.info())));
         }
@@ -49,20 +43,14 @@ impl CpuExecutor {
     /// A parameter or state tensor.
     pub fn read_value(&self, name: &str) -> Result<Tensor> {
         let g = self.plan.graph();
-        g.find(name)
-            .and_then(|v| self.persistent.get(&v))
-            .cloned()
-            .ok_or_else(|| Error::Invalid(format!("no parameter or state named '{name}' has a value")))
+        g.find(name).and_then(|v| self.persistent.get(&v)).cloned().ok_or_else(|| Error::Invalid(format!("no parameter or state named '{name}' has a value")))
     }
 
     pub fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs> {
         let g = self.plan.graph();
         let mut env: HashMap<ValueId, Tensor> = HashMap::new();
         for (name, t) in inputs {
-            let v = g
-                .find(name)
-                .filter(|&v| g.value(v).kind == ValueKind::Input)
-                .ok_or_else(|| Error::Invalid(format!("the graph has no Input named '{name}'")))?;
+            let v = g.find(name).filter(|&v| g.value(v).kind == ValueKind::Input).ok_or_else(|| Error::Invalid(format!("the graph has no Input named '{name}'")))?;
             if t.info() != *g.info(v) {
                 return Err(Error::Shape(format!("'{name}' is {}, got a {} tensor", g.info(v), t.info())));
             }

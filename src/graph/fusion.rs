@@ -101,12 +101,7 @@ impl Chain {
 
     /// Member values read outside the chain (besides the root's): extra outputs.
     fn extra_outputs(&self, g: &Graph, uses: &Uses) -> Vec<ValueId> {
-        self.members
-            .iter()
-            .filter(|&&m| m != self.root)
-            .map(|&m| g.node(m).outputs[0])
-            .filter(|v| uses.is_output[v.0] || uses.readers[v.0].iter().any(|r| !self.members.contains(r)))
-            .collect()
+        self.members.iter().filter(|&&m| m != self.root).map(|&m| g.node(m).outputs[0]).filter(|v| uses.is_output[v.0] || uses.readers[v.0].iter().any(|r| !self.members.contains(r))).collect()
     }
 
     /// Every condition for one kernel: size, output shapes, and a place in the order.
@@ -150,8 +145,7 @@ pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId], max_bindings: usize)
         loop {
             let inputs_now = chain.io(g).0.len();
             let mut best: Option<(usize, NodeId)> = None;
-            let candidates: BTreeSet<NodeId> =
-                chain.members.iter().flat_map(|&m| g.node(m).inputs.iter().filter_map(|&v| g.value(v).producer.map(|(p, _)| p))).collect();
+            let candidates: BTreeSet<NodeId> = chain.members.iter().flat_map(|&m| g.node(m).inputs.iter().filter_map(|&v| g.value(v).producer.map(|(p, _)| p))).collect();
             for p in candidates {
                 if chain.members.contains(&p) || taken[p.0] || !fusable(g, p) {
                     continue;

@@ -99,31 +99,16 @@ impl GpuExecutor {
         // Fused kernels bind at most the plan's max_bindings buffers: plan
         // again for an adapter that allows fewer.
         let allowed = device.limits.max_storage_buffers_per_shader_stage as usize;
-        let plan = if plan.options().fuse && plan.options().max_bindings > allowed {
-            Plan::with_options(plan.graph(), super::PlanOptions { max_bindings: allowed, ..plan.options() })?
-        } else {
-            plan.clone()
-        };
+        let plan =
+            if plan.options().fuse && plan.options().max_bindings > allowed { Plan::with_options(plan.graph(), super::PlanOptions { max_bindings: allowed, ..plan.options() })? } else { plan.clone() };
         let g = plan.gpu_graph();
         let limits = &device.limits;
         let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
         let make = |bytes: u64, what: &str| -> Result<wgpu::Buffer> {
             if bytes > limits.max_buffer_size {
-                return Err(Error::Limit(format!(
-                    "{what} needs a buffer of {} but {} allows at most {} (max_buffer_size)",
-                    mib(bytes),
-                    device.adapter_info.name,
-                    mib(limits.max_buffer_size)
-                )));
+                return Err(Error::Limit(format!("{what} needs a buffer of {} but {} allows at most {} (max_buffer_size)", mib(bytes), device.adapter_info.name, mib(limits.max_buffer_size))));
             }
-            device.scoped(what, || {
-                device.device.create_buffer(&wgpu::BufferDescriptor {
-                    label: None,
-                    size: bytes,
-                    usage,
-                    mapped_at_creation: false,
-                })
-            })
+            device.scoped(what, || device.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: bytes, usage, mapped_at_creation: false }))
         };
         // Build every dispatch, check it against the limits, lay out its uniforms.
         let caps = device.caps();
@@ -143,9 +128,7 @@ impl GpuExecutor {
             }
         }
         // Only now allocate: a plan the adapter cannot run is refused before any memory is taken.
-        let shared = (plan.memory().slot_bytes.iter().enumerate())
-            .map(|(i, &b)| make(b, &format!("shared buffer {i}")))
-            .collect::<Result<Vec<_>>>()?;
+        let shared = (plan.memory().slot_bytes.iter().enumerate()).map(|(i, &b)| make(b, &format!("shared buffer {i}"))).collect::<Result<Vec<_>>>()?;
         let mut dedicated = HashMap::new();
         for v in 0..g.values().len() {
             if let Some(Placement { buffer: Buffer::Dedicated(id), .. }) = plan.placement(ValueId(v))
@@ -155,9 +138,7 @@ impl GpuExecutor {
             }
         }
         // Packs are buffers of their own: created zeroed, written only inside their members.
-        let packs = (plan.packs().packs.iter().enumerate())
-            .map(|(i, p)| make(p.bytes, &format!("packed buffer {i} ({} members)", p.members.len())))
-            .collect::<Result<Vec<_>>>()?;
+        let packs = (plan.packs().packs.iter().enumerate()).map(|(i, p)| make(p.bytes, &format!("packed buffer {i} ({} members)", p.members.len()))).collect::<Result<Vec<_>>>()?;
         let buffers = Buffers { shared, dedicated, packs };
 
         let stride = (PARAMS_BYTES as u64).next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
@@ -183,38 +164,18 @@ impl GpuExecutor {
             let (pipeline, bgl) = device.pipeline(d.shader, d.generated.as_ref(), d.entry, &d.constants, &writes)?;
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &uniforms,
-                    offset: 0,
-                    size: wgpu::BufferSize::new(PARAMS_BYTES as u64),
-                }),
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &uniforms, offset: 0, size: wgpu::BufferSize::new(PARAMS_BYTES as u64) }),
             }];
-            let bufs: Vec<(&wgpu::Buffer, u64, u64)> = d
-                .bindings
-                .iter()
-                .map(|b| resolve(&plan, &buffers, step, b.slot))
-                .collect::<Result<_>>()?;
+            let bufs: Vec<(&wgpu::Buffer, u64, u64)> = d.bindings.iter().map(|b| resolve(&plan, &buffers, step, b.slot)).collect::<Result<_>>()?;
             for (k, (buf, offset, bytes)) in bufs.iter().enumerate() {
                 entries.push(wgpu::BindGroupEntry {
                     binding: 1 + k as u32,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: buf,
-                        offset: *offset,
-                        size: wgpu::BufferSize::new(*bytes),
-                    }),
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: buf, offset: *offset, size: wgpu::BufferSize::new(*bytes) }),
                 });
             }
             let what = format!("bind group of node {} ({})", nid.0, g.node(nid).op.name());
-            let bind_group = device.scoped(&what, || {
-                device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries })
-            })?;
-            steps[step].dispatches.push(Encoded {
-                pipeline,
-                bind_group,
-                uniform_offset: (i as u64 * stride) as u32,
-                workgroups: d.workgroups,
-                entry: d.entry,
-            });
+            let bind_group = device.scoped(&what, || device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries }))?;
+            steps[step].dispatches.push(Encoded { pipeline, bind_group, uniform_offset: (i as u64 * stride) as u32, workgroups: d.workgroups, entry: d.entry });
         }
 
         let staging = g
@@ -231,15 +192,7 @@ impl GpuExecutor {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(GpuExecutor {
-            device,
-            plan,
-            buffers,
-            steps,
-            _uniforms: uniforms,
-            staging,
-            parameters_set: HashSet::new(),
-        })
+        Ok(GpuExecutor { device, plan, buffers, steps, _uniforms: uniforms, staging, parameters_set: HashSet::new() })
     }
 
     pub fn plan(&self) -> &Plan {
@@ -291,8 +244,7 @@ impl GpuExecutor {
     pub fn read_value(&self, name: &str) -> Result<Tensor> {
         let v = self.named(name, &[ValueKind::Parameter, ValueKind::State, ValueKind::Input])?;
         let (buf, offset, _) = self.buffer_of(v)?;
-        self.read_buffers(&[(buf, offset, self.plan.gpu_graph().info(v).clone())])
-            .map(|mut v| v.remove(0))
+        self.read_buffers(&[(buf, offset, self.plan.gpu_graph().info(v).clone())]).map(|mut v| v.remove(0))
     }
 
     fn write_inputs(&self, inputs: &[(&str, &Tensor)]) -> Result<()> {
@@ -351,8 +303,7 @@ impl GpuExecutor {
             enc.copy_buffer_to_buffer(buf, offset, staging, 0, bytes);
         }
         self.device.scoped("submitting a run", || self.device.queue.submit([enc.finish()]))?;
-        let infos: Vec<(&wgpu::Buffer, TensorInfo)> =
-            g.outputs().iter().zip(&self.staging).map(|((_, v), s)| (s, g.info(*v).clone())).collect();
+        let infos: Vec<(&wgpu::Buffer, TensorInfo)> = g.outputs().iter().zip(&self.staging).map(|((_, v), s)| (s, g.info(*v).clone())).collect();
         let tensors = self.map_staging(&infos)?;
         Ok(Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()))
     }
@@ -418,10 +369,7 @@ impl GpuExecutor {
             self.device.wait()?;
             let seconds = t0.elapsed().as_secs_f64();
             let read = |vs: &[ValueId]| -> Result<Vec<Tensor>> {
-                let bufs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = vs
-                    .iter()
-                    .map(|&v| self.buffer_of(v).map(|(b, offset, _)| (b, offset, g.info(v).clone())))
-                    .collect::<Result<_>>()?;
+                let bufs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = vs.iter().map(|&v| self.buffer_of(v).map(|(b, offset, _)| (b, offset, g.info(v).clone()))).collect::<Result<_>>()?;
                 self.read_buffers(&bufs)
             };
             let outs = read(&node.outputs)?;
@@ -450,11 +398,7 @@ impl GpuExecutor {
             }
             reports.push(NodeReport { step: step_i, op: node.op.name(), outputs: names, max_abs_err, seconds });
         }
-        let outs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = g
-            .outputs()
-            .iter()
-            .map(|(_, v)| self.buffer_of(*v).map(|(b, offset, _)| (b, offset, g.info(*v).clone())))
-            .collect::<Result<_>>()?;
+        let outs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = g.outputs().iter().map(|(_, v)| self.buffer_of(*v).map(|(b, offset, _)| (b, offset, g.info(*v).clone()))).collect::<Result<_>>()?;
         let tensors = self.read_buffers(&outs)?;
         Ok((Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()), reports))
     }
@@ -479,12 +423,8 @@ impl GpuExecutor {
                 usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
             });
-            let read = self.device.device.create_buffer(&wgpu::BufferDescriptor {
-                label: None,
-                size: bytes,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            });
+            let read =
+                self.device.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: bytes, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
             let mut enc = self.device.device.create_command_encoder(&Default::default());
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
@@ -535,12 +475,7 @@ impl GpuExecutor {
 }
 
 /// The buffer, byte offset and binding size behind a dispatch binding.
-fn resolve<'a>(
-    plan: &Plan,
-    buffers: &'a Buffers,
-    step: usize,
-    slot: Slot,
-) -> Result<(&'a wgpu::Buffer, u64, u64)> {
+fn resolve<'a>(plan: &Plan, buffers: &'a Buffers, step: usize, slot: Slot) -> Result<(&'a wgpu::Buffer, u64, u64)> {
     let g = plan.gpu_graph();
     let node = g.node(plan.gpu_schedule()[step]);
     let value = |v: ValueId| -> Result<(&'a wgpu::Buffer, u64, u64)> {

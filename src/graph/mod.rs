@@ -8,8 +8,8 @@
 pub mod autodiff;
 pub mod cpu;
 pub mod fusion;
-pub mod lower;
 pub mod gpu;
+pub mod lower;
 pub mod memory;
 pub mod pack;
 pub mod plan;
@@ -166,14 +166,9 @@ impl Graph {
             let (Some(info), Some(&x)) = (out_infos.get(o), inputs.get(i)) else {
                 return Err(Error::Invalid(format!("{}: in-place pair ({o}, {i}) is out of range", op.name())));
             };
-            let base = self.persistent_base(x).ok_or_else(|| {
-                Error::Invalid(format!(
-                    "node {} ({}): input {i} ({}) is updated in place, so it must be a parameter or state value",
-                    node.0,
-                    op.name(),
-                    self.label(x)
-                ))
-            })?;
+            let base = self
+                .persistent_base(x)
+                .ok_or_else(|| Error::Invalid(format!("node {} ({}): input {i} ({}) is updated in place, so it must be a parameter or state value", node.0, op.name(), self.label(x))))?;
             if info != self.info(x) {
                 return Err(Error::Shape(format!("node {} ({}): in-place output {o} is {info} but input {i} is {}", node.0, op.name(), self.info(x))));
             }
@@ -203,10 +198,7 @@ impl Graph {
 
     /// Nodes that update a parameter or state in place: they run even when no output needs them.
     pub fn side_effect_nodes(&self) -> Vec<NodeId> {
-        (0..self.nodes.len())
-            .filter(|&i| self.nodes[i].outputs.iter().any(|o| self.values[o.0].updates.is_some()))
-            .map(NodeId)
-            .collect()
+        (0..self.nodes.len()).filter(|&i| self.nodes[i].outputs.iter().any(|o| self.values[o.0].updates.is_some())).map(NodeId).collect()
     }
 
     /// `apply` for ops with exactly one output.
@@ -263,11 +255,7 @@ pub struct Outputs(pub Vec<(String, Tensor)>);
 
 impl Outputs {
     pub fn get(&self, name: &str) -> Result<&Tensor> {
-        self.0
-            .iter()
-            .find(|(n, _)| n == name)
-            .map(|(_, t)| t)
-            .ok_or_else(|| Error::Invalid(format!("no output named '{name}'")))
+        self.0.iter().find(|(n, _)| n == name).map(|(_, t)| t).ok_or_else(|| Error::Invalid(format!("no output named '{name}'")))
     }
     pub fn into_tensors(self) -> Vec<Tensor> {
         self.0.into_iter().map(|(_, t)| t).collect()
@@ -287,11 +275,7 @@ pub trait Executor {
     /// Names and infos of every parameter and state value: what a checkpoint holds.
     fn persistent_values(&self) -> Vec<(String, TensorInfo, ValueKind)> {
         let g = self.plan().graph();
-        g.values()
-            .iter()
-            .filter(|v| matches!(v.kind, ValueKind::Parameter | ValueKind::State))
-            .filter_map(|v| v.name.clone().map(|n| (n, v.info.clone(), v.kind)))
-            .collect()
+        g.values().iter().filter(|v| matches!(v.kind, ValueKind::Parameter | ValueKind::State)).filter_map(|v| v.name.clone().map(|n| (n, v.info.clone(), v.kind))).collect()
     }
 }
 

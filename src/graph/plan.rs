@@ -151,7 +151,7 @@ impl Plan {
         // A root any graph output aliases gets a buffer of its own (outputs are read after the run).
         let mut dedicated_root = vec![false; n_values];
         for (_, o) in g.outputs() {
-            dedicated_root[views.root(*o).0 .0] = true;
+            dedicated_root[views.root(*o).0.0] = true;
         }
 
         let mut items = Vec::new();
@@ -211,13 +211,7 @@ impl Plan {
                 own_at[root.0].map(|p| Placement { buffer: p.buffer, offset: p.offset + offset })
             })
             .collect();
-        let report = LoweringReport {
-            nodes: schedule.len(),
-            views: views.count,
-            fused_kernels: lowered.fused_kernels,
-            fused_nodes: lowered.fused_nodes,
-            gpu_nodes: steps.len(),
-        };
+        let report = LoweringReport { nodes: schedule.len(), views: views.count, fused_kernels: lowered.fused_kernels, fused_nodes: lowered.fused_nodes, gpu_nodes: steps.len() };
         Ok(Plan { graph: Arc::new(graph.clone()), schedule, lowered: Arc::new(lowered.graph), steps, origin: lowered.origin, placement, scratch, memory, packs, report, options })
     }
 

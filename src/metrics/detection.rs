@@ -64,7 +64,11 @@ pub fn average_precision(frames: &[FrameBoxes], kind: IouKind, threshold: f32) -
     let (mut tp, mut fp) = (0usize, 0usize);
     let mut curve: Vec<(f64, f64)> = Vec::with_capacity(scored.len());
     for (_, hit) in scored {
-        if hit { tp += 1 } else { fp += 1 }
+        if hit {
+            tp += 1
+        } else {
+            fp += 1
+        }
         curve.push((tp as f64 / positives as f64, tp as f64 / (tp + fp) as f64));
     }
     let ap = (1..=40)

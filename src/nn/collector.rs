@@ -5,10 +5,10 @@
 //! their own (FusionVAE's NVAE cells, PillarFlowNet's backbone).
 
 use super::{BatchNorm2d, Conv2d, ConvTranspose2d, PillarFeatureNet, SqueezeExcitation};
+use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::conv::ConvGeom;
 use crate::tensor::{DType, Tensor};
-use crate::Result;
 
 enum Layer {
     Conv(Conv2d),

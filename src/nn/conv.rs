@@ -3,11 +3,11 @@
 //! default initialisation (kaiming_uniform with a = sqrt(5): uniform in
 //! +-1/sqrt(fan_in), the bias too).
 
+use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::conv::ConvGeom;
 use crate::rng::RngStream;
 use crate::tensor::{DType, Shape, Tensor};
-use crate::Result;
 
 /// Uniform in (-bound, bound) from Philox (seed, stream).
 pub(crate) fn uniform_init(shape: impl Into<Shape>, bound: f32, seed: u64, stream: u32) -> Result<Tensor> {
@@ -62,16 +62,7 @@ pub struct ConvTranspose2d {
 impl ConvTranspose2d {
     /// ConvTranspose2d(in, out, kernel, ...): weight [in, out / groups, kh, kw].
     #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        g: &mut Graph,
-        name: &str,
-        in_channels: usize,
-        out_channels: usize,
-        kernel: [usize; 2],
-        geom: ConvGeom,
-        output_padding: [usize; 2],
-        bias: bool,
-    ) -> Result<ConvTranspose2d> {
+    pub fn new(g: &mut Graph, name: &str, in_channels: usize, out_channels: usize, kernel: [usize; 2], geom: ConvGeom, output_padding: [usize; 2], bias: bool) -> Result<ConvTranspose2d> {
         let weight = g.parameter(&format!("{name}.weight"), DType::F32, [in_channels, out_channels / geom.groups.max(1), kernel[0], kernel[1]])?;
         let bias = if bias { Some(g.parameter(&format!("{name}.bias"), DType::F32, [out_channels])?) } else { None };
         Ok(ConvTranspose2d { name: name.to_string(), geom, output_padding, weight, bias })

@@ -3,10 +3,10 @@
 //! `<name>.running_var` (ones). A training graph uses batch statistics and
 //! updates the running ones in place; an evaluation graph reads them.
 
+use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::norm::BatchNorm2d as BatchNormOp;
 use crate::tensor::{DType, Tensor};
-use crate::Result;
 
 #[derive(Clone, Debug)]
 pub struct BatchNorm2d {

@@ -10,10 +10,10 @@
 //! slots do) and are masked out of the maximum.
 
 use super::{BatchNorm2d, Linear};
+use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::norm::BatchNorm2d as BatchNormOp;
 use crate::tensor::Tensor;
-use crate::Result;
 
 #[derive(Clone, Debug)]
 pub struct PillarFeatureNet {

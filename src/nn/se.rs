@@ -4,10 +4,10 @@
 //! Parameter names and shapes match torchvision's, so its weights load by name.
 
 use super::conv::Conv2d;
+use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::conv::ConvGeom;
 use crate::tensor::Tensor;
-use crate::Result;
 
 #[derive(Clone, Debug)]
 pub struct SqueezeExcitation {

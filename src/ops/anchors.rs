@@ -413,10 +413,16 @@ pub fn samples() -> Vec<Sample> {
             // Labels and indices exact; codes to float rounding (log, division).
             tol: Tol::new(1e-5, 1e-5),
         });
-        let boxes = Tensor::from_f32([a, 7], (0..a).flat_map(|i| decode_row(&anchors.as_f32().expect("f32")[i * 7..][..7], &codes(a, 2400 + seed).as_f32().expect("f32")[i * 7..][..7])).collect()).expect("boxes");
+        let boxes = Tensor::from_f32([a, 7], (0..a).flat_map(|i| decode_row(&anchors.as_f32().expect("f32")[i * 7..][..7], &codes(a, 2400 + seed).as_f32().expect("f32")[i * 7..][..7])).collect())
+            .expect("boxes");
         v.push(Sample { name: format!("box_encode {a}"), op: Arc::new(BoxEncode), inputs: vec![anchors.clone(), boxes], tol: Tol::new(1e-5, 1e-5) });
         v.push(Sample { name: format!("box_decode {a}"), op: Arc::new(BoxDecode), inputs: vec![anchors.clone(), codes(a, 2500 + seed)], tol: Tol::new(1e-5, 1e-5) });
-        v.push(Sample { name: format!("box_decode_backward {a}"), op: Arc::new(BoxDecodeBackward), inputs: vec![anchors.clone(), codes(a, 2600 + seed), codes(a, 2650 + seed)], tol: Tol::new(1e-5, 1e-5) });
+        v.push(Sample {
+            name: format!("box_decode_backward {a}"),
+            op: Arc::new(BoxDecodeBackward),
+            inputs: vec![anchors.clone(), codes(a, 2600 + seed), codes(a, 2650 + seed)],
+            tol: Tol::new(1e-5, 1e-5),
+        });
         let (p, t) = (uniform([a, 7], -4.0, 4.0, 2700 + seed), uniform([a, 7], -4.0, 4.0, 2750 + seed));
         v.push(Sample { name: format!("box_residual_delta {a}"), op: Arc::new(BoxResidualDelta), inputs: vec![p.clone(), t.clone()], tol: Tol::new(1e-5, 1e-5) });
         v.push(Sample { name: format!("box_residual_delta_backward {a}"), op: Arc::new(BoxResidualDeltaBackward), inputs: vec![p, t, codes(a, 2800 + seed)], tol: Tol::new(1e-5, 1e-5) });

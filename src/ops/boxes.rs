@@ -194,19 +194,7 @@ impl NmsRotated {
 
     /// `m` carries the block count, `c0` the loop budget a dispatch may start a candidate within.
     fn params(&self, n: usize, blocks: usize, limit: usize, first: bool, last: bool) -> Params {
-        Params::new()
-            .u32(n as u32)
-            .u32(blocks as u32)
-            .u32(5)
-            .u32(0)
-            .f32(self.iou_threshold)
-            .u32(self.max_out as u32)
-            .u32(limit as u32)
-            .u32(0)
-            .f32(1.0)
-            .u32(first as u32)
-            .u32(last as u32)
-            .align4()
+        Params::new().u32(n as u32).u32(blocks as u32).u32(5).u32(0).f32(self.iou_threshold).u32(self.max_out as u32).u32(limit as u32).u32(0).f32(1.0).u32(first as u32).u32(last as u32).align4()
     }
     /// The greedy order: by score descending, NaN last, ties to the lowest index.
     pub fn order(scores: &[f32]) -> Vec<usize> {
@@ -381,11 +369,9 @@ pub fn random_boxes(n: usize, dims: usize, span: f32, seed: u64) -> Tensor {
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     // Coincident, contained, touching, rotated copies and degenerate boxes first.
-    let special = Tensor::from_f32(
-        [6, 5],
-        vec![0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 2.0, 1.0, 0.3, 4.0, 0.0, 4.0, 2.0, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5707964, 1.0, 1.0, 0.0, 2.0, 0.0],
-    )
-    .expect("special");
+    let special =
+        Tensor::from_f32([6, 5], vec![0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 2.0, 1.0, 0.3, 4.0, 0.0, 4.0, 2.0, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5707964, 1.0, 1.0, 0.0, 2.0, 0.0])
+            .expect("special");
     v.push(Sample { name: "bev_iou_rotated special cases".into(), op: Arc::new(IouRotated { dims: 5 }), inputs: vec![special.clone(), special], tol: Tol::new(1e-5, 1e-5) });
     for (n, m, seed) in [(1, 1, 1), (40, 30, 2), (200, 150, 3)] {
         v.push(Sample {
@@ -405,12 +391,7 @@ pub fn samples() -> Vec<Sample> {
         let boxes = random_boxes(n, 5, (n as f32).sqrt() * 3.0, 1980 + seed);
         // Quantised scores: many ties (the lowest index must win).
         let scores = Tensor::from_f32([n], uniform([n], 0.0, 10.0, 1990 + seed).as_f32().expect("f32").iter().map(|x| x.floor()).collect()).expect("n");
-        v.push(Sample {
-            name: format!("nms_rotated N={n} thr={thr} max_out={max_out}"),
-            op: Arc::new(NmsRotated { iou_threshold: thr, max_out }),
-            inputs: vec![boxes, scores],
-            tol: Tol::EXACT,
-        });
+        v.push(Sample { name: format!("nms_rotated N={n} thr={thr} max_out={max_out}"), op: Arc::new(NmsRotated { iou_threshold: thr, max_out }), inputs: vec![boxes, scores], tol: Tol::EXACT });
     }
     // Every box within reach of every other (all blocks tested, most pairs
     // clipped, few suppressed): the greedy pass stops and resumes over

@@ -82,7 +82,12 @@ impl Conv2d {
         let [o, cg, kh, kw] = [wt.shape.dims()[0], wt.shape.dims()[1], wt.shape.dims()[2], wt.shape.dims()[3]];
         let g = self.geom.groups;
         if c % g != 0 || o % g != 0 || cg != c / g {
-            return Err(shape_err!("conv2d: with groups = {g}, x {} needs C divisible by groups and weight [O, C/groups = {}, kh, kw] with O divisible by groups; weight is {}", x.shape, c / g.max(1), wt.shape));
+            return Err(shape_err!(
+                "conv2d: with groups = {g}, x {} needs C divisible by groups and weight [O, C/groups = {}, kh, kw] with O divisible by groups; weight is {}",
+                x.shape,
+                c / g.max(1),
+                wt.shape
+            ));
         }
         if kh == 0 || kw == 0 {
             return Err(shape_err!("conv2d: empty kernel {}", wt.shape));
@@ -138,15 +143,8 @@ pub fn conv2d_ref(x: &[f32], wt: &[f32], bias: Option<&[f32]>, d: [usize; 9], ge
 }
 
 /// (rows = output channels, columns = pixels, entry) per invocation, biggest first; must match CONV_TILES in tools/gen_conv.py.
-const CONV_TILES: [(usize, usize, &str); 7] = [
-    (16, 4, "conv2d_r16c4"),
-    (8, 8, "conv2d_r8c8"),
-    (8, 4, "conv2d_r8c4"),
-    (4, 4, "conv2d_r4c4"),
-    (1, 8, "conv2d_r1c8"),
-    (1, 4, "conv2d_r1c4"),
-    (1, 1, "conv2d_r1c1"),
-];
+const CONV_TILES: [(usize, usize, &str); 7] =
+    [(16, 4, "conv2d_r16c4"), (8, 8, "conv2d_r8c8"), (8, 4, "conv2d_r8c4"), (4, 4, "conv2d_r4c4"), (1, 8, "conv2d_r1c8"), (1, 4, "conv2d_r1c4"), (1, 1, "conv2d_r1c1")];
 const CONV_WGX: usize = 16;
 
 /// (rows, vec4 pixel groups, entry) of the vec4 kernels; must match CONV_V4_TILES in tools/gen_conv.py.
@@ -176,13 +174,8 @@ const CONV_V4_K3_TILES: [(usize, usize, &str); 10] = [
     (1, 1, "conv2d_v4_k3x3_r1c1"),
 ];
 /// The 5x5 unrolled tiles (depthwise convolutions, mostly).
-const CONV_V4_K5_TILES: [(usize, usize, &str); 5] = [
-    (4, 4, "conv2d_v4_k5x5_r4c4"),
-    (1, 8, "conv2d_v4_k5x5_r1c8"),
-    (1, 4, "conv2d_v4_k5x5_r1c4"),
-    (1, 2, "conv2d_v4_k5x5_r1c2"),
-    (1, 1, "conv2d_v4_k5x5_r1c1"),
-];
+const CONV_V4_K5_TILES: [(usize, usize, &str); 5] =
+    [(4, 4, "conv2d_v4_k5x5_r4c4"), (1, 8, "conv2d_v4_k5x5_r1c8"), (1, 4, "conv2d_v4_k5x5_r1c4"), (1, 2, "conv2d_v4_k5x5_r1c2"), (1, 1, "conv2d_v4_k5x5_r1c1")];
 const CONV_V4_WGX: usize = 8;
 /// The smallest max_storage_buffer_binding_size WebGPU allows: the shifted
 /// copies of the vec4 path must fit it on every adapter.
@@ -315,15 +308,7 @@ impl Op for Conv2d {
                 return Err(shape_err!("conv2d: {planes} images x channels exceed the dispatch grid"));
             }
             u32_of(planes * hp * wp, "padded elements")?;
-            let pp = Params::new()
-                .u32(u32_of(d.h, "H")?)
-                .u32(u32_of(d.w, "W")?)
-                .u32(u32_of(hp, "H")?)
-                .u32(u32_of(wp, "W")?)
-                .u32(g.padding[0] as u32)
-                .u32(g.padding[1] as u32)
-                .u32(0)
-                .u32(0);
+            let pp = Params::new().u32(u32_of(d.h, "H")?).u32(u32_of(d.w, "W")?).u32(u32_of(hp, "H")?).u32(u32_of(wp, "W")?).u32(g.padding[0] as u32).u32(g.padding[1] as u32).u32(0).u32(0);
             let groups = [wp.div_ceil(8) as u32, hp.div_ceil(8) as u32, planes as u32];
             v.push(Dispatch::new("conv", "pad2d").params(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups(groups));
             x_slot = Slot::Scratch(0);
@@ -358,16 +343,11 @@ impl Op for Conv2d {
         if pixels == 0 || d.n == 0 {
             return Ok(v);
         }
-        v.push(
-            Dispatch::new("conv", entry)
-                .constant("WGX", CONV_WGX as f64)
-                .params(params)
-                .read(x_slot)
-                .read(Slot::In(1))
-                .read(bias_slot)
-                .write(Slot::Out(0))
-                .groups([pixels.div_ceil(cols * CONV_WGX) as u32, d.o.div_ceil(rows) as u32, u32_of(d.n, "batch")?]),
-        );
+        v.push(Dispatch::new("conv", entry).constant("WGX", CONV_WGX as f64).params(params).read(x_slot).read(Slot::In(1)).read(bias_slot).write(Slot::Out(0)).groups([
+            pixels.div_ceil(cols * CONV_WGX) as u32,
+            d.o.div_ceil(rows) as u32,
+            u32_of(d.n, "batch")?,
+        ]));
         Ok(v)
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
@@ -551,16 +531,11 @@ impl Conv2d {
         };
         // Depthwise-like tiles (one channel per invocation) do little work per lane: wider workgroups amortise their start-up.
         let wgx = if rows == 1 { 32 } else { CONV_V4_WGX };
-        v.push(
-            Dispatch::new("conv", entry)
-                .constant("WGX", wgx as f64)
-                .params(params)
-                .read(Slot::Scratch(0))
-                .read(Slot::In(1))
-                .read(bias)
-                .write(Slot::Out(0))
-                .groups([n_groups.div_ceil(cols * wgx) as u32, d.o.div_ceil(rows) as u32, u32_of(d.n, "batch")?]),
-        );
+        v.push(Dispatch::new("conv", entry).constant("WGX", wgx as f64).params(params).read(Slot::Scratch(0)).read(Slot::In(1)).read(bias).write(Slot::Out(0)).groups([
+            n_groups.div_ceil(cols * wgx) as u32,
+            d.o.div_ceil(rows) as u32,
+            u32_of(d.n, "batch")?,
+        ]));
         Ok(v)
     }
 }
@@ -582,15 +557,9 @@ pub struct Conv2dWeightGrad {
     pub force: Option<&'static str>,
 }
 
-const WGRAD_TILES: [(usize, usize, &str); 5] =
-    [(8, 4, "conv2d_wgrad_r8c4"), (4, 4, "conv2d_wgrad_r4c4"), (4, 2, "conv2d_wgrad_r4c2"), (1, 4, "conv2d_wgrad_r1c4"), (1, 1, "conv2d_wgrad_r1c1")];
-const WGRAD_S_TILES: [(usize, usize, &str); 5] = [
-    (8, 4, "conv2d_wgrad_s_r8c4"),
-    (4, 4, "conv2d_wgrad_s_r4c4"),
-    (4, 2, "conv2d_wgrad_s_r4c2"),
-    (1, 4, "conv2d_wgrad_s_r1c4"),
-    (1, 1, "conv2d_wgrad_s_r1c1"),
-];
+const WGRAD_TILES: [(usize, usize, &str); 5] = [(8, 4, "conv2d_wgrad_r8c4"), (4, 4, "conv2d_wgrad_r4c4"), (4, 2, "conv2d_wgrad_r4c2"), (1, 4, "conv2d_wgrad_r1c4"), (1, 1, "conv2d_wgrad_r1c1")];
+const WGRAD_S_TILES: [(usize, usize, &str); 5] =
+    [(8, 4, "conv2d_wgrad_s_r8c4"), (4, 4, "conv2d_wgrad_s_r4c4"), (4, 2, "conv2d_wgrad_s_r4c2"), (1, 4, "conv2d_wgrad_s_r1c4"), (1, 1, "conv2d_wgrad_s_r1c1")];
 const WGRAD_WGX: usize = 8;
 
 fn choose_wgrad_tile(tiles: &[(usize, usize, &'static str)], o_per_group: usize, o: usize, k: usize) -> (usize, usize, &'static str) {
@@ -665,18 +634,8 @@ impl Conv2dWeightGrad {
             let pitch = d.pitch();
             let planes = d.n * d.c;
             let copy = |src: Slot, dst: Slot, h: usize, w: usize, rows: usize, pad: [usize; 2], sx: usize, dx: usize, kw: usize, planes: usize| {
-                let p = Params::new()
-                    .u32(h as u32)
-                    .u32(w as u32)
-                    .u32(rows as u32)
-                    .u32(pitch as u32)
-                    .u32(pad[0] as u32)
-                    .u32(pad[1] as u32)
-                    .u32(sx as u32)
-                    .u32(dx as u32)
-                    .u32(planes as u32)
-                    .u32(0)
-                    .align4();
+                let p =
+                    Params::new().u32(h as u32).u32(w as u32).u32(rows as u32).u32(pitch as u32).u32(pad[0] as u32).u32(pad[1] as u32).u32(sx as u32).u32(dx as u32).u32(planes as u32).u32(0).align4();
                 Dispatch::new("conv", "shift_copy").params(p).read(src).write(dst).groups([(pitch / 4).div_ceil(8) as u32, rows.div_ceil(8) as u32, (kw * planes) as u32])
             };
             v.push(copy(Slot::In(0), Slot::Scratch(0), d.h, d.w, hp, g.padding, g.stride[1], g.dilation[1], d.kw, planes));
@@ -704,15 +663,11 @@ impl Conv2dWeightGrad {
                 Some(f) => WGRAD_TILES.iter().copied().find(|t| t.2 == f).ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
                 None => choose_wgrad_tile(&WGRAD_TILES, og, d.o, k_total),
             };
-            v.push(
-                Dispatch::new("conv", entry)
-                    .constant("WGX", WGRAD_WGX as f64)
-                    .params(params)
-                    .read(Slot::Scratch(0))
-                    .read(Slot::Scratch(1))
-                    .write(Slot::Out(0))
-                    .groups([k_total.div_ceil(cols * WGRAD_WGX) as u32, d.o.div_ceil(rows) as u32, 1]),
-            );
+            v.push(Dispatch::new("conv", entry).constant("WGX", WGRAD_WGX as f64).params(params).read(Slot::Scratch(0)).read(Slot::Scratch(1)).write(Slot::Out(0)).groups([
+                k_total.div_ceil(cols * WGRAD_WGX) as u32,
+                d.o.div_ceil(rows) as u32,
+                1,
+            ]));
             return Ok(v);
         }
         // Scalar path: pad x, read dy directly.
@@ -745,15 +700,11 @@ impl Conv2dWeightGrad {
             Some(f) => WGRAD_S_TILES.iter().copied().find(|t| t.2 == f).ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
             None => choose_wgrad_tile(&WGRAD_S_TILES, og, d.o, k_total),
         };
-        v.push(
-            Dispatch::new("conv", entry)
-                .constant("WGX", WGRAD_WGX as f64)
-                .params(params)
-                .read(Slot::Scratch(0))
-                .read(Slot::In(1))
-                .write(Slot::Out(0))
-                .groups([k_total.div_ceil(cols * WGRAD_WGX) as u32, d.o.div_ceil(rows) as u32, 1]),
-        );
+        v.push(Dispatch::new("conv", entry).constant("WGX", WGRAD_WGX as f64).params(params).read(Slot::Scratch(0)).read(Slot::In(1)).write(Slot::Out(0)).groups([
+            k_total.div_ceil(cols * WGRAD_WGX) as u32,
+            d.o.div_ceil(rows) as u32,
+            1,
+        ]));
         Ok(v)
     }
 }
@@ -981,14 +932,7 @@ impl ConvTranspose2d {
         let p = Params::new().u32(d.h as u32).u32(d.w as u32).u32(d.kh as u32).u32(d.kw as u32).u32(d.cout as u32).u32(has_bias as u32).u32(0).u32(0);
         // Without a bias, the binding is the weight (any buffer; the kernel does not read it).
         let bias = if has_bias { Slot::In(2) } else { Slot::In(1) };
-        v.push(
-            Dispatch::new("conv", "pixel_shuffle")
-                .params(p)
-                .read(Slot::Scratch(0))
-                .read(bias)
-                .write(Slot::Out(0))
-                .groups([d.wo.div_ceil(8) as u32, d.ho.div_ceil(8) as u32, nc as u32]),
-        );
+        v.push(Dispatch::new("conv", "pixel_shuffle").params(p).read(Slot::Scratch(0)).read(bias).write(Slot::Out(0)).groups([d.wo.div_ceil(8) as u32, d.ho.div_ceil(8) as u32, nc as u32]));
         Ok(v)
     }
 
@@ -1006,10 +950,7 @@ impl ConvTranspose2d {
     /// The conv2d over the zero-inserted input, and the infos it sees.
     fn inner(&self, d: &TransposeDims, with_bias: bool) -> (Conv2d, Vec<TensorInfo>) {
         let conv = Conv2d { geom: ConvGeom { stride: [1, 1], padding: [0, 0], dilation: self.geom.dilation, groups: self.geom.groups }, force: None };
-        let mut infos = vec![
-            TensorInfo::new(DType::F32, [d.n, d.cin, d.hz, d.wz]),
-            TensorInfo::new(DType::F32, [d.cout, d.cin / self.geom.groups, d.kh, d.kw]),
-        ];
+        let mut infos = vec![TensorInfo::new(DType::F32, [d.n, d.cin, d.hz, d.wz]), TensorInfo::new(DType::F32, [d.cout, d.cin / self.geom.groups, d.kh, d.kw])];
         if with_bias {
             infos.push(TensorInfo::new(DType::F32, [d.cout]));
         }
@@ -1106,29 +1047,11 @@ impl Op for ConvTranspose2d {
             return Err(shape_err!("conv_transpose2d: {planes} images x channels exceed the dispatch grid"));
         }
         u32_of(planes * d.hz * d.wz, "zero-inserted input elements")?;
-        let zp = Params::new()
-            .u32(d.h as u32)
-            .u32(d.w as u32)
-            .u32(d.hz as u32)
-            .u32(d.wz as u32)
-            .u32(g.stride[0] as u32)
-            .u32(g.stride[1] as u32)
-            .i32(d.off[0] as i32)
-            .i32(d.off[1] as i32);
-        let mut v = vec![Dispatch::new("conv", "zero_insert")
-            .params(zp)
-            .read(Slot::In(0))
-            .write(Slot::Scratch(0))
-            .groups([d.wz.div_ceil(8) as u32, d.hz.div_ceil(8) as u32, planes as u32])];
+        let zp = Params::new().u32(d.h as u32).u32(d.w as u32).u32(d.hz as u32).u32(d.wz as u32).u32(g.stride[0] as u32).u32(g.stride[1] as u32).i32(d.off[0] as i32).i32(d.off[1] as i32);
+        let mut v = vec![Dispatch::new("conv", "zero_insert").params(zp).read(Slot::In(0)).write(Slot::Scratch(0)).groups([d.wz.div_ceil(8) as u32, d.hz.div_ceil(8) as u32, planes as u32])];
         let taps = d.kh * d.kw;
         let nw = d.cout * (d.cin / g.groups) * taps;
-        let fp = Params::new()
-            .u32(d.cin as u32)
-            .u32((d.cout / g.groups) as u32)
-            .u32((d.cin / g.groups) as u32)
-            .u32(taps as u32)
-            .u32(u32_of(nw, "weight elements")?)
-            .align4();
+        let fp = Params::new().u32(d.cin as u32).u32((d.cout / g.groups) as u32).u32((d.cin / g.groups) as u32).u32(taps as u32).u32(u32_of(nw, "weight elements")?).align4();
         v.push(Dispatch::new("conv", "flip_weights").params(fp).read(Slot::In(1)).write(Slot::Scratch(1)).groups(cx.grid(nw, 256)));
         let (conv, infos) = self.inner(&d, cx.inputs.len() == 3);
         let inner_cx = EncodeCtx { inputs: &infos, outputs: cx.outputs, caps: cx.caps };
@@ -1375,7 +1298,9 @@ pub fn samples() -> Vec<Sample> {
         }
     }
     // Stride-1 transposed convolutions (the input gradients of those convs) take the direct kernel with a flipped weight.
-    for (k, (xs, ws, pad, groups)) in [([2usize, 6, 7, 5], [6usize, 4, 3, 3], 1usize, 1usize), ([1, 8, 10, 9], [8, 1, 5, 5], 2, 8), ([1, 4, 5, 5], [4, 2, 3, 3], 0, 1), ([3, 20, 4, 4], [20, 16, 3, 3], 1, 1)].into_iter().enumerate() {
+    for (k, (xs, ws, pad, groups)) in
+        [([2usize, 6, 7, 5], [6usize, 4, 3, 3], 1usize, 1usize), ([1, 8, 10, 9], [8, 1, 5, 5], 2, 8), ([1, 4, 5, 5], [4, 2, 3, 3], 0, 1), ([3, 20, 4, 4], [20, 16, 3, 3], 1, 1)].into_iter().enumerate()
+    {
         let geom = ConvGeom { padding: [pad, pad], groups, ..ConvGeom::default() };
         let inputs = vec![normal(xs, 1450 + k as u64), normal(ws, 1460 + k as u64), normal([ws[1] * groups], 1470 + k as u64)];
         v.push(Sample {
@@ -1393,12 +1318,7 @@ pub fn samples() -> Vec<Sample> {
             inputs.push(half(normal([ws[0]], 1320 + k as u64)));
         }
         let taps = (ws[1] * ws[2] * ws[3]) as f64;
-        v.push(Sample {
-            name: format!("conv2d f16 x{xs:?} w{ws:?} {geom:?}"),
-            op: Arc::new(Conv2d { geom, force: None }),
-            inputs,
-            tol: Tol::new(1e-3 * taps.sqrt(), 2e-3),
-        });
+        v.push(Sample { name: format!("conv2d f16 x{xs:?} w{ws:?} {geom:?}"), op: Arc::new(Conv2d { geom, force: None }), inputs, tol: Tol::new(1e-3 * taps.sqrt(), 2e-3) });
     }
     // Every weight-gradient kernel once.
     for (k, &(rows, _, entry)) in WGRAD_TILES.iter().chain(&WGRAD_S_TILES).enumerate() {
@@ -1414,8 +1334,7 @@ pub fn samples() -> Vec<Sample> {
         });
     }
     // Every tile kernel once, on a case its rows divide.
-    let tables: [(&[(usize, usize, &'static str)], (usize, usize)); 4] =
-        [(&CONV_TILES, (3, 3)), (&CONV_V4_TILES, (2, 3)), (&CONV_V4_K3_TILES, (3, 3)), (&CONV_V4_K5_TILES, (5, 5))];
+    let tables: [(&[(usize, usize, &'static str)], (usize, usize)); 4] = [(&CONV_TILES, (3, 3)), (&CONV_V4_TILES, (2, 3)), (&CONV_V4_K3_TILES, (3, 3)), (&CONV_V4_K5_TILES, (5, 5))];
     for (t, (tiles, (kh, kw))) in tables.into_iter().enumerate() {
         for (k, &(rows, _, entry)) in tiles.iter().enumerate() {
             let o = rows.max(16) * 2;

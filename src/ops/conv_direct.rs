@@ -25,8 +25,8 @@
 //! Every tile size and the structure live here once: the dispatch code and
 //! the WGSL generator read the same `Tile`.
 
-use super::kernel::{Caps, Dispatch, LOOP_BUDGET, Params, Slot, u32_of};
 use super::fused::division_magic;
+use super::kernel::{Caps, Dispatch, LOOP_BUDGET, Params, Slot, u32_of};
 use crate::{Result, shape_err};
 use std::fmt::Write;
 use std::sync::Arc;
@@ -256,14 +256,21 @@ pub fn forward_source(t: &Tile) -> Result<String> {
     // This channel's weights, R x kh kw of them: element e = r T + tap (in
     // the window's order; `tap` maps it to memory, flipped or not).
     let taps = t.kh * t.kw;
-    shared_loads(&mut s, t.share, t.rows * taps, "w", |e| {
-        let (r, k) = (e / taps, e % taps);
-        format!("wt[wc + {r}u * q.s_out + {}u]", tap(t, k / t.kw, k % t.kw))
-    }, |lane| {
-        // The lane's element: runtime row and tap (the divisions are by constants).
-        let tap = if t.flip { format!("{}u - {lane} % {taps}u", taps - 1) } else { format!("{lane} % {taps}u") };
-        format!("wt[wc + ({lane} / {taps}u) * q.s_out + {tap}]")
-    });
+    shared_loads(
+        &mut s,
+        t.share,
+        t.rows * taps,
+        "w",
+        |e| {
+            let (r, k) = (e / taps, e % taps);
+            format!("wt[wc + {r}u * q.s_out + {}u]", tap(t, k / t.kw, k % t.kw))
+        },
+        |lane| {
+            // The lane's element: runtime row and tap (the divisions are by constants).
+            let tap = if t.flip { format!("{}u - {lane} % {taps}u", taps - 1) } else { format!("{lane} % {taps}u") };
+            format!("wt[wc + ({lane} / {taps}u) * q.s_out + {tap}]")
+        },
+    );
     // Input rows one by one; each feeds every (output row, kernel row) pair that reads it.
     for jy in 0..span_y(t) {
         load_row(&mut s, t, jy, "xp");
@@ -413,9 +420,14 @@ pub fn wgrad_source(t: &Tile, depthwise: bool, chunked: bool) -> Result<String> 
     let (cols, orows) = (t.cols, t.orows);
     let share = if depthwise { 0 } else { t.share };
     let at = |r: String, py: String, p: String| format!("dy[db + {r} * hw_out + min({py}, q.h_out - 1u - oy) * q.w_out + min({p}, q.w_out - 1u - ox0)]");
-    shared_loads(&mut s, share, t.rows * orows * cols, "dl", |e| at(format!("{}u", e / (orows * cols)), format!("{}u", e / cols % orows), format!("{}u", e % cols)), |lane| {
-        at(format!("({lane} / {}u)", orows * cols), format!("({lane} / {cols}u % {orows}u)"), format!("({lane} % {cols}u)"))
-    });
+    shared_loads(
+        &mut s,
+        share,
+        t.rows * orows * cols,
+        "dl",
+        |e| at(format!("{}u", e / (orows * cols)), format!("{}u", e / cols % orows), format!("{}u", e % cols)),
+        |lane| at(format!("({lane} / {}u)", orows * cols), format!("({lane} / {cols}u % {orows}u)"), format!("({lane} % {cols}u)")),
+    );
     for r in 0..t.rows {
         for py in 0..orows {
             for p in 0..cols {

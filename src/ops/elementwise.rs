@@ -15,7 +15,7 @@
 
 use super::fused::Elementwise;
 use super::kernel::{Params, u32_of};
-use super::testdata::{extremes, ints, normal, uniform, uints};
+use super::testdata::{extremes, ints, normal, uints, uniform};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo, f32_to_f16_bits};
@@ -456,8 +456,7 @@ pub fn coalesce(dims: &[usize], strides: &[Vec<usize>]) -> (Vec<usize>, Vec<Vec<
         if dims[i] == 1 {
             continue;
         }
-        let mergeable = !d.is_empty()
-            && strides.iter().zip(&s).all(|(st, acc)| *acc.last().expect("non-empty") == st[i] * dims[i]);
+        let mergeable = !d.is_empty() && strides.iter().zip(&s).all(|(st, acc)| *acc.last().expect("non-empty") == st[i] * dims[i]);
         if mergeable {
             let last = d.len() - 1;
             d[last] *= dims[i];
@@ -528,8 +527,7 @@ impl Op for Binary {
         if a.dtype != b.dtype {
             return Err(shape_err!("{}: inputs a ({a}) and b ({b}) have different dtypes", self.name()));
         }
-        let out = broadcast_shape(&a.shape, &b.shape)
-            .ok_or_else(|| shape_err!("{}: shapes a {} and b {} do not broadcast", self.name(), a.shape, b.shape))?;
+        let out = broadcast_shape(&a.shape, &b.shape).ok_or_else(|| shape_err!("{}: shapes a {} and b {} do not broadcast", self.name(), a.shape, b.shape))?;
         Ok(vec![TensorInfo::new(a.dtype, out)])
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -602,24 +600,20 @@ impl Op for Binary {
         let d = Dispatch::new("elementwise", entry).constant("OP", self.op as u32 as f64);
         let f16 = a.dtype == DType::F16;
         let d = match grid_3d(&dims, &st, cx.caps.max_workgroups_per_dim) {
-            Some((params, groups)) if !flat && !f16 => d.entry_point(match a.dtype {
-                DType::F32 => "binary_f32_grid",
-                DType::I32 => "binary_i32_grid",
-                _ => "binary_u32_grid",
-            })
-            .params(params)
-            .groups(groups),
+            Some((params, groups)) if !flat && !f16 => d
+                .entry_point(match a.dtype {
+                    DType::F32 => "binary_f32_grid",
+                    DType::I32 => "binary_i32_grid",
+                    _ => "binary_u32_grid",
+                })
+                .params(params)
+                .groups(groups),
             _ => {
                 if dims.len() > super::kernel::MAX_RANK {
                     return Err(shape_err!("{}: broadcast of rank {} exceeds {}", self.name(), dims.len(), super::kernel::MAX_RANK));
                 }
                 let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
-                let params = Params::new()
-                    .u32(u32_of(n, "elements")?)
-                    .u32(dims.len() as u32)
-                    .dims(&to32(&dims)?)
-                    .dims(&to32(&st[0])?)
-                    .dims(&to32(&st[1])?);
+                let params = Params::new().u32(u32_of(n, "elements")?).u32(dims.len() as u32).dims(&to32(&dims)?).dims(&to32(&st[0])?).dims(&to32(&st[1])?);
                 // f16: one output word (two elements) per invocation.
                 let d = if f16 { d.entry_point("binary_f16_main") } else { d };
                 d.params(params).groups(cx.grid(if f16 { n.div_ceil(2) } else { n }, 256))
@@ -678,8 +672,7 @@ impl Op for MaxMinBackward {
         if !matches!(self.op, BinaryOp::Max | BinaryOp::Min) {
             return Err(shape_err!("maxmin_backward: op must be max or min"));
         }
-        let out = broadcast_shape(&inputs[0].shape, &inputs[1].shape)
-            .ok_or_else(|| shape_err!("maxmin_backward: a {} and b {} do not broadcast", inputs[0].shape, inputs[1].shape))?;
+        let out = broadcast_shape(&inputs[0].shape, &inputs[1].shape).ok_or_else(|| shape_err!("maxmin_backward: a {} and b {} do not broadcast", inputs[0].shape, inputs[1].shape))?;
         let g = &inputs[2];
         if inputs.iter().any(|i| i.dtype != DType::F32) || g.shape != out {
             return Err(shape_err!("maxmin_backward: needs f32 a, b and dy of the broadcast shape {out}, got dy {g}"));
@@ -716,12 +709,7 @@ impl Op for MaxMinBackward {
             return Err(shape_err!("maxmin_backward: broadcast of rank {} exceeds {}", dims.len(), super::kernel::MAX_RANK));
         }
         let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(dims.len() as u32)
-            .dims(&to32(&dims)?)
-            .dims(&to32(&st[0])?)
-            .dims(&to32(&st[1])?);
+        let params = Params::new().u32(u32_of(n, "elements")?).u32(dims.len() as u32).dims(&to32(&dims)?).dims(&to32(&st[0])?).dims(&to32(&st[1])?);
         Ok(vec![
             Dispatch::new("elementwise", "maxmin_backward_f32")
                 .constant("OP", self.op as u32 as f64)
@@ -881,18 +869,7 @@ impl Graph {
 
 // ------------------------------------------------------------- registry --
 
-const UNARY: [UnaryOp; 10] = [
-    UnaryOp::Neg,
-    UnaryOp::Exp,
-    UnaryOp::Log,
-    UnaryOp::Sqrt,
-    UnaryOp::Abs,
-    UnaryOp::Relu,
-    UnaryOp::Sigmoid,
-    UnaryOp::Tanh,
-    UnaryOp::Silu,
-    UnaryOp::Softplus,
-];
+const UNARY: [UnaryOp; 10] = [UnaryOp::Neg, UnaryOp::Exp, UnaryOp::Log, UnaryOp::Sqrt, UnaryOp::Abs, UnaryOp::Relu, UnaryOp::Sigmoid, UnaryOp::Tanh, UnaryOp::Silu, UnaryOp::Softplus];
 const BINARY: [BinaryOp; 6] = [BinaryOp::Add, BinaryOp::Sub, BinaryOp::Mul, BinaryOp::Div, BinaryOp::Max, BinaryOp::Min];
 
 fn unary_from_name(name: &str) -> Option<UnaryOp> {
@@ -910,23 +887,14 @@ macro_rules! unary_spec {
             inputs: &["x"],
             outputs: &["y"],
             attrs: &[],
-            build: |_: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(Unary { op: unary_from_name($name).expect("registered unary op") }))
-            },
+            build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(Unary { op: unary_from_name($name).expect("registered unary op") })) },
         }
     };
 }
 
 macro_rules! binary_spec {
     ($op:expr, $name:literal, $summary:literal) => {
-        OpSpec {
-            name: $name,
-            summary: $summary,
-            inputs: &["a", "b"],
-            outputs: &["out"],
-            attrs: &[],
-            build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(Binary { op: $op })) },
-        }
+        OpSpec { name: $name, summary: $summary, inputs: &["a", "b"], outputs: &["out"], attrs: &[], build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(Binary { op: $op })) } }
     };
 }
 
@@ -968,10 +936,7 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "dx = f'(x) dy for a unary op f (inputs x, y = f(x), dy)",
             inputs: &["x", "y", "dy"],
             outputs: &["dx"],
-            attrs: &[
-                AttrSpec { name: "op", doc: "a unary op name, or pow (required)" },
-                AttrSpec { name: "exponent", doc: "number: the exponent when op=pow" },
-            ],
+            attrs: &[AttrSpec { name: "op", doc: "a unary op name, or pow (required)" }, AttrSpec { name: "exponent", doc: "number: the exponent when op=pow" }],
             build: |a: &Attrs| -> Result<OpRef> {
                 let name = a.string("op", "")?;
                 let f = if name == "pow" {
@@ -1030,12 +995,7 @@ pub fn samples() -> Vec<Sample> {
             _ => (-20.0, 20.0),
         };
         for (k, s) in shapes.iter().enumerate() {
-            v.push(Sample {
-                name: format!("{} {:?}", op.name(), s),
-                op: Arc::new(Unary { op }),
-                inputs: vec![uniform(*s, lo, hi, 10 + k as u64)],
-                tol,
-            });
+            v.push(Sample { name: format!("{} {:?}", op.name(), s), op: Arc::new(Unary { op }), inputs: vec![uniform(*s, lo, hi, 10 + k as u64)], tol });
         }
         v.push(Sample { name: format!("{} extremes", op.name()), op: Arc::new(Unary { op }), inputs: vec![extremes()], tol });
         if op.int_ok() {
@@ -1051,12 +1011,7 @@ pub fn samples() -> Vec<Sample> {
     for op in UNARY {
         let (lo, hi) = if matches!(op, UnaryOp::Log | UnaryOp::Sqrt) { (0.0, 50.0) } else { (-8.0, 8.0) };
         for (k, s) in [vec![7usize], vec![3, 5, 17], vec![1]].into_iter().enumerate() {
-            v.push(Sample {
-                name: format!("{} f16 {s:?}", op.name()),
-                op: Arc::new(Unary { op }),
-                inputs: vec![half(uniform(s, lo, hi, 15 + k as u64))],
-                tol: Tol::new(1e-3, 2e-3),
-            });
+            v.push(Sample { name: format!("{} f16 {s:?}", op.name()), op: Arc::new(Unary { op }), inputs: vec![half(uniform(s, lo, hi, 15 + k as u64))], tol: Tol::new(1e-3, 2e-3) });
         }
         v.push(Sample { name: format!("{} f16 extremes", op.name()), op: Arc::new(Unary { op }), inputs: vec![half(extremes())], tol: Tol::new(1e-3, 2e-3) });
     }
@@ -1084,12 +1039,7 @@ pub fn samples() -> Vec<Sample> {
     for op in BINARY {
         let tol = if op == BinaryOp::Div { Tol::new(0.0, 4e-7) } else { Tol::EXACT };
         for (k, (sa, sb)) in pairs.iter().enumerate() {
-            v.push(Sample {
-                name: format!("{} {:?} {:?}", op.name(), sa, sb),
-                op: Arc::new(Binary { op }),
-                inputs: vec![normal(*sa, 30 + k as u64), uniform(*sb, 0.5, 2.0, 40 + k as u64)],
-                tol,
-            });
+            v.push(Sample { name: format!("{} {:?} {:?}", op.name(), sa, sb), op: Arc::new(Binary { op }), inputs: vec![normal(*sa, 30 + k as u64), uniform(*sb, 0.5, 2.0, 40 + k as u64)], tol });
         }
         // Every extreme against every extreme.
         let e = extremes();
@@ -1100,18 +1050,8 @@ pub fn samples() -> Vec<Sample> {
         let ia = Tensor::from_i32([6], vec![i32::MIN, i32::MIN, -7, 7, i32::MAX, 5]).expect("6 values");
         let ib = Tensor::from_i32([6], vec![-1, 0, 2, -2, 1, 0]).expect("6 values");
         v.push(Sample { name: format!("{} i32 edges", op.name()), op: Arc::new(Binary { op }), inputs: vec![ia, ib], tol: Tol::EXACT });
-        v.push(Sample {
-            name: format!("{} i32 broadcast", op.name()),
-            op: Arc::new(Binary { op }),
-            inputs: vec![ints([4, 9], -1000, 1000, 50), ints([9], -5, 5, 51)],
-            tol: Tol::EXACT,
-        });
-        v.push(Sample {
-            name: format!("{} u32", op.name()),
-            op: Arc::new(Binary { op }),
-            inputs: vec![uints([33], u32::MAX, 52), uints([33], 7, 53)],
-            tol: Tol::EXACT,
-        });
+        v.push(Sample { name: format!("{} i32 broadcast", op.name()), op: Arc::new(Binary { op }), inputs: vec![ints([4, 9], -1000, 1000, 50), ints([9], -5, 5, 51)], tol: Tol::EXACT });
+        v.push(Sample { name: format!("{} u32", op.name()), op: Arc::new(Binary { op }), inputs: vec![uints([33], u32::MAX, 52), uints([33], 7, 53)], tol: Tol::EXACT });
     }
     for (k, e) in [2.0f32, 3.0, 0.5, -1.0, 0.0, 2.5].into_iter().enumerate() {
         let tol = Tol::new(1e-6, 1e-5);
@@ -1134,12 +1074,7 @@ pub fn samples() -> Vec<Sample> {
             }
             .expect("forward runs")
             .remove(0);
-            v.push(Sample {
-                name: format!("unary_backward {f:?} {shape:?}"),
-                op: Arc::new(UnaryBackward { f }),
-                inputs: vec![x, y, normal(shape.clone(), 90 + k as u64)],
-                tol: Tol::new(1e-6, 2e-5),
-            });
+            v.push(Sample { name: format!("unary_backward {f:?} {shape:?}"), op: Arc::new(UnaryBackward { f }), inputs: vec![x, y, normal(shape.clone(), 90 + k as u64)], tol: Tol::new(1e-6, 2e-5) });
         }
     }
     for op in [BinaryOp::Max, BinaryOp::Min] {
@@ -1157,12 +1092,7 @@ pub fn samples() -> Vec<Sample> {
         }
     }
     for to in DType::ALL {
-        let sources = [
-            ("f32", extremes()),
-            ("f32 range", uniform([1001], -3e9, 3e9, 60)),
-            ("i32", ints([31], i32::MIN, i32::MAX, 61)),
-            ("u32", uints([31], u32::MAX, 62)),
-        ];
+        let sources = [("f32", extremes()), ("f32 range", uniform([1001], -3e9, 3e9, 60)), ("i32", ints([31], i32::MIN, i32::MAX, 61)), ("u32", uints([31], u32::MAX, 62))];
         for (what, x) in sources {
             // Integers above 2^24 round when they become floats; WGSL does not fix the direction.
             let tol = if to.is_float() && !x.dtype().is_float() { Tol::new(0.0, 1.2e-7) } else { Tol::EXACT };

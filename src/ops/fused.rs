@@ -118,7 +118,15 @@ impl Layout {
     fn new(out: &Shape, inputs: &[TensorInfo]) -> Layout {
         let access: Vec<Access> = inputs
             .iter()
-            .map(|i| if i.shape == *out { Access::Full } else if i.shape.numel() == 1 { Access::Single } else { Access::Strided })
+            .map(|i| {
+                if i.shape == *out {
+                    Access::Full
+                } else if i.shape.numel() == 1 {
+                    Access::Single
+                } else {
+                    Access::Strided
+                }
+            })
             .collect();
         let mut all = vec![out.strides()];
         all.extend(inputs.iter().map(|i| broadcast_strides(&i.shape, out)));
@@ -433,10 +441,7 @@ impl Op for Fused {
 
 /// Builds a chain for the samples: `steps` as (op, args) with shapes inferred.
 fn chain(inputs: &[TensorInfo], consts: &[(f64, Shape)], steps: Vec<(OpRef, Elementwise, Vec<Operand>)>) -> Fused {
-    let consts: Vec<FusedConst> = consts
-        .iter()
-        .map(|(v, s)| FusedConst { op: Arc::new(super::fill::Fill { value: *v, dtype: DType::F32, shape: s.clone() }), value: *v })
-        .collect();
+    let consts: Vec<FusedConst> = consts.iter().map(|(v, s)| FusedConst { op: Arc::new(super::fill::Fill { value: *v, dtype: DType::F32, shape: s.clone() }), value: *v }).collect();
     let mut f = Fused { steps: Vec::new(), consts, extra: Vec::new() };
     for (op, kind, args) in steps {
         let infos: Vec<TensorInfo> = args
@@ -564,11 +569,24 @@ pub fn samples() -> Vec<Sample> {
     {
         let ins = vec![normal([3, 8, 5, 5], 60), normal([1, 8, 1, 1], 61), normal([1, 8, 1, 1], 62)];
         let infos: Vec<TensorInfo> = ins.iter().map(|t| t.info()).collect();
-        let mut f = chain(&infos, &[], vec![
-            { let (op, k) = binary(BinaryOp::Mul); (op, k, vec![Input(0), Input(1)]) },
-            { let (op, k) = binary(BinaryOp::Add); (op, k, vec![Step(0), Input(2)]) },
-            { let (op, k) = unary(UnaryOp::Silu); (op, k, vec![Step(1)]) },
-        ]);
+        let mut f = chain(
+            &infos,
+            &[],
+            vec![
+                {
+                    let (op, k) = binary(BinaryOp::Mul);
+                    (op, k, vec![Input(0), Input(1)])
+                },
+                {
+                    let (op, k) = binary(BinaryOp::Add);
+                    (op, k, vec![Step(0), Input(2)])
+                },
+                {
+                    let (op, k) = unary(UnaryOp::Silu);
+                    (op, k, vec![Step(1)])
+                },
+            ],
+        );
         f.extra = vec![1];
         v.push(Sample { name: format!("fused two outputs: {}", f.describe()), op: Arc::new(f), inputs: ins, tol: Tol::new(1e-6, 2e-5) });
     }

@@ -117,14 +117,7 @@ impl Op for Gather {
             .u32(u32_of(n, "elements")?)
             .u32((cx.inputs[1].dtype == DType::I32) as u32)
             .align4();
-        Ok(vec![
-            Dispatch::new("gather", "gather_main")
-                .params(params)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .write(Slot::Out(0))
-                .groups(cx.grid(n, 256)),
-        ])
+        Ok(vec![Dispatch::new("gather", "gather_main").params(params).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(n, 256))])
     }
     /// d data = dy scattered (added) back to the rows it was read from,
     /// deterministically; indices get no gradient.
@@ -166,10 +159,7 @@ impl Op for Scatter {
         let axis = data.shape.axis(self.axis, "scatter")?;
         let want = indexed_shape(&data.shape, axis, &idx.shape);
         if upd.dtype != data.dtype || upd.shape != want {
-            return Err(shape_err!(
-                "scatter: updates are {upd}, expected {}{want} (data.shape[:axis] + indices.shape + data.shape[axis+1:])",
-                data.dtype
-            ));
+            return Err(shape_err!("scatter: updates are {upd}, expected {}{want} (data.shape[:axis] + indices.shape + data.shape[axis+1:])", data.dtype));
         }
         Ok(vec![data.clone()])
     }
@@ -366,19 +356,8 @@ impl Op for ScatterBackward {
             v.push(Dispatch::new("gather", "scatter_winners").params(p).read(Slot::In(0)).write(Slot::Scratch(0)).groups(cx.grid(len, 256)));
         }
         v.extend([
-            Dispatch::new("gather", "scatter_backward_data")
-                .params(base(nd)?)
-                .read(Slot::Scratch(0))
-                .read(Slot::In(1))
-                .write(Slot::Out(0))
-                .groups(cx.grid(nd, 256)),
-            Dispatch::new("gather", "scatter_backward_updates")
-                .params(base(nu)?)
-                .read(Slot::In(0))
-                .read(Slot::Scratch(0))
-                .read(Slot::In(1))
-                .write(Slot::Out(1))
-                .groups(cx.grid(nu, 256)),
+            Dispatch::new("gather", "scatter_backward_data").params(base(nd)?).read(Slot::Scratch(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(nd, 256)),
+            Dispatch::new("gather", "scatter_backward_updates").params(base(nu)?).read(Slot::In(0)).read(Slot::Scratch(0)).read(Slot::In(1)).write(Slot::Out(1)).groups(cx.grid(nu, 256)),
         ]);
         Ok(v)
     }
@@ -487,10 +466,7 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "data with updates written or added at indices along an axis",
             inputs: &["data", "indices", "updates"],
             outputs: &["out"],
-            attrs: &[
-                AttrSpec { name: "axis", doc: "integer = 0" },
-                AttrSpec { name: "reduction", doc: "none | add = none (none: the last index wins)" },
-            ],
+            attrs: &[AttrSpec { name: "axis", doc: "integer = 0" }, AttrSpec { name: "reduction", doc: "none | add = none (none: the last index wins)" }],
             build: |a: &Attrs| -> Result<OpRef> {
                 let add = match a.string("reduction", "none")?.as_str() {
                     "none" => false,
@@ -528,9 +504,13 @@ pub fn samples() -> Vec<Sample> {
         inputs: vec![normal([200, 1], 698), Tensor::from_u32([120_000], vec![3; 120_000]).expect("idx"), normal([120_000, 1], 699)],
         tol: Tol::EXACT,
     });
-    v.push(Sample { name: "scatter_backward 120000 indices (chunked)".into(), op: Arc::new(ScatterBackward { axis: 0 }), inputs: vec![many, normal([50, 2], 693), normal([120_000, 2], 694)], tol: Tol::EXACT });
-    let gathers: [(&[usize], i64, &[usize]); 6] =
-        [(&[10], 0, &[4]), (&[5, 7], 1, &[3, 2]), (&[5, 7], 0, &[9]), (&[3, 4, 5], 1, &[1]), (&[6, 3], 0, &[0]), (&[2, 300], -1, &[1000])];
+    v.push(Sample {
+        name: "scatter_backward 120000 indices (chunked)".into(),
+        op: Arc::new(ScatterBackward { axis: 0 }),
+        inputs: vec![many, normal([50, 2], 693), normal([120_000, 2], 694)],
+        tol: Tol::EXACT,
+    });
+    let gathers: [(&[usize], i64, &[usize]); 6] = [(&[10], 0, &[4]), (&[5, 7], 1, &[3, 2]), (&[5, 7], 0, &[9]), (&[3, 4, 5], 1, &[1]), (&[6, 3], 0, &[0]), (&[2, 300], -1, &[1000])];
     for (k, (shape, axis, ishape)) in gathers.iter().enumerate() {
         let len = shape[(*axis).rem_euclid(shape.len() as i64) as usize] as i32;
         let seed = 600 + k as u64;
@@ -542,12 +522,7 @@ pub fn samples() -> Vec<Sample> {
                 inputs: vec![normal(*shape, seed), idx.clone()],
                 tol: Tol::EXACT,
             });
-            v.push(Sample {
-                name: format!("gather i32 data {shape:?} axis={axis}"),
-                op: Arc::new(Gather { axis: *axis }),
-                inputs: vec![ints(*shape, -100, 100, seed), idx],
-                tol: Tol::EXACT,
-            });
+            v.push(Sample { name: format!("gather i32 data {shape:?} axis={axis}"), op: Arc::new(Gather { axis: *axis }), inputs: vec![ints(*shape, -100, 100, seed), idx], tol: Tol::EXACT });
         }
     }
     for (k, (ishape, classes)) in [(vec![7usize], 5usize), (vec![3, 4], 10), (vec![0], 3)].into_iter().enumerate() {

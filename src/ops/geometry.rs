@@ -67,17 +67,7 @@ impl MeanShift {
     fn params(&self, b: usize, n: usize, has_mask: bool, iter: usize) -> Params {
         let bw2 = self.bandwidth * self.bandwidth;
         let stop = self.bandwidth * 1e-3;
-        Params::new()
-            .u32(b as u32)
-            .u32(n as u32)
-            .u32(has_mask as u32)
-            .u32(self.blurring as u32)
-            .f32(1.0 / (2.0 * bw2))
-            .f32(bw2)
-            .f32(stop * stop)
-            .f32(1.0)
-            .u32(iter as u32)
-            .align4()
+        Params::new().u32(b as u32).u32(n as u32).u32(has_mask as u32).u32(self.blurring as u32).f32(1.0 / (2.0 * bw2)).f32(bw2).f32(stop * stop).f32(1.0).u32(iter as u32).align4()
     }
 }
 
@@ -185,17 +175,7 @@ impl Op for MeanShift {
         }
         let modes = if self.max_iter.is_multiple_of(2) { s(0) } else { s(1) };
         v.push(Dispatch::new("geometry", "mean_shift_count").params(p0.clone()).read(pts).read(mask).read(modes).write(counts).groups(cx.grid(b * n, 64)));
-        v.push(
-            Dispatch::new("geometry", "mean_shift_select")
-                .params(p0)
-                .read(pts)
-                .read(mask)
-                .read(modes)
-                .read(counts)
-                .write(Slot::Out(0))
-                .write(Slot::Out(1))
-                .groups([b as u32, 1, 1]),
-        );
+        v.push(Dispatch::new("geometry", "mean_shift_select").params(p0).read(pts).read(mask).read(modes).read(counts).write(Slot::Out(0)).write(Slot::Out(1)).groups([b as u32, 1, 1]));
         Ok(v)
     }
 }
@@ -352,17 +332,7 @@ impl Op for Kabsch {
         let has_w = cx.inputs.len() == 3;
         let p = Params::new().u32(b as u32).u32(k as u32).u32(has_w as u32).f32(1.0);
         let w = if has_w { Slot::In(2) } else { Slot::In(0) };
-        Ok(vec![
-            Dispatch::new("geometry", "kabsch")
-                .params(p)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .read(w)
-                .write(Slot::Out(0))
-                .write(Slot::Out(1))
-                .write(Slot::Out(2))
-                .groups(cx.grid(b, 64)),
-        ])
+        Ok(vec![Dispatch::new("geometry", "kabsch").params(p).read(Slot::In(0)).read(Slot::In(1)).read(w).write(Slot::Out(0)).write(Slot::Out(1)).write(Slot::Out(2)).groups(cx.grid(b, 64))])
     }
 }
 
@@ -384,7 +354,9 @@ impl Op for PoseDistance {
             return Err(shape_err!("pose_distance: model points are {m}, expected f32 [P, 3] with P >= 1"));
         }
         let b = inputs[1].shape.dims().first().copied().unwrap_or(0);
-        for (what, t, dims) in [("pred rotation", &inputs[1], vec![b, 3, 3]), ("pred translation", &inputs[2], vec![b, 3]), ("gt rotation", &inputs[3], vec![b, 3, 3]), ("gt translation", &inputs[4], vec![b, 3])] {
+        for (what, t, dims) in
+            [("pred rotation", &inputs[1], vec![b, 3, 3]), ("pred translation", &inputs[2], vec![b, 3]), ("gt rotation", &inputs[3], vec![b, 3, 3]), ("gt translation", &inputs[4], vec![b, 3])]
+        {
             check_f32("pose_distance", what, t, &dims)?;
         }
         let pts = m.shape.dims()[0];
@@ -509,16 +481,7 @@ impl Op for UnprojectDepth {
         let d = cx.inputs[0].shape.dims();
         let n = d[0] * d[1] * d[2];
         let p = Params::new().u32(d[0] as u32).u32(d[1] as u32).u32(d[2] as u32).f32(1.0);
-        Ok(vec![
-            Dispatch::new("geometry", "unproject_depth")
-                .params(p)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .read(Slot::In(2))
-                .write(Slot::Out(0))
-                .write(Slot::Out(1))
-                .groups(cx.grid(n, 256)),
-        ])
+        Ok(vec![Dispatch::new("geometry", "unproject_depth").params(p).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).write(Slot::Out(1)).groups(cx.grid(n, 256))])
     }
 }
 
@@ -544,11 +507,7 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "Gaussian mean shift over votes [B,N,3]: the mode with most inliers",
             inputs: &["points", "mask?"],
             outputs: &["mode", "inliers"],
-            attrs: &[
-                AttrSpec { name: "bandwidth", doc: "float > 0" },
-                AttrSpec { name: "max_iter", doc: "integer = 300" },
-                AttrSpec { name: "variant", doc: "standard | blurring = standard" },
-            ],
+            attrs: &[AttrSpec { name: "bandwidth", doc: "float > 0" }, AttrSpec { name: "max_iter", doc: "integer = 300" }, AttrSpec { name: "variant", doc: "standard | blurring = standard" }],
             build: |a: &Attrs| -> Result<OpRef> {
                 let blurring = match a.string("variant", "standard")?.as_str() {
                     "standard" => false,
@@ -628,7 +587,12 @@ pub fn samples() -> Vec<Sample> {
     }
     let pts = vote_clusters(2, 200, &centres, 0.05, 1810);
     let mask = Tensor::from_u32([2, 200], (0..400).map(|i| if i >= 200 { 0 } else { (i % 3 != 0) as u32 }).collect()).expect("mask");
-    v.push(Sample { name: "mean_shift masked (one cloud empty)".into(), op: Arc::new(MeanShift { bandwidth: 0.3, max_iter: 300, blurring: false }), inputs: vec![pts, mask], tol: Tol::new(1e-4, 1e-4) });
+    v.push(Sample {
+        name: "mean_shift masked (one cloud empty)".into(),
+        op: Arc::new(MeanShift { bandwidth: 0.3, max_iter: 300, blurring: false }),
+        inputs: vec![pts, mask],
+        tol: Tol::new(1e-4, 1e-4),
+    });
     // Fits: exact rigid motions with noise, weights, a reflection, collinear and coincident points.
     let src = normal([6, 8, 3], 1820);
     let s = src.as_f32().expect("f32");

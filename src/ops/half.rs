@@ -96,14 +96,7 @@ pub fn encode(inner: &dyn Op, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
 
 /// The CPU reference on f16 storage: widen, run the f32 reference, round.
 pub fn cpu(inner: &dyn Op, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-    let widened: Vec<Tensor> = inputs
-        .iter()
-        .map(|t| if t.dtype() == DType::F16 { Cast { to: DType::F32 }.cpu(&[t]).map(|mut v| v.remove(0)) } else { Ok((*t).clone()) })
-        .collect::<Result<_>>()?;
+    let widened: Vec<Tensor> = inputs.iter().map(|t| if t.dtype() == DType::F16 { Cast { to: DType::F32 }.cpu(&[t]).map(|mut v| v.remove(0)) } else { Ok((*t).clone()) }).collect::<Result<_>>()?;
     let refs: Vec<&Tensor> = widened.iter().collect();
-    inner
-        .cpu(&refs)?
-        .iter()
-        .map(|o| if o.dtype() == DType::F32 { Cast { to: DType::F16 }.cpu(&[o]).map(|mut v| v.remove(0)) } else { Ok(o.clone()) })
-        .collect()
+    inner.cpu(&refs)?.iter().map(|o| if o.dtype() == DType::F32 { Cast { to: DType::F16 }.cpu(&[o]).map(|mut v| v.remove(0)) } else { Ok(o.clone()) }).collect()
 }

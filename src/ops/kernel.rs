@@ -3,8 +3,8 @@
 
 use crate::Result;
 use crate::shape_err;
-use std::sync::Arc;
 use crate::tensor::TensorInfo;
+use std::sync::Arc;
 
 /// Bytes reserved for one dispatch's uniforms (64 words). Every shader's
 /// uniform struct must fit; the executor checks the words it is given.

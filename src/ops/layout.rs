@@ -52,10 +52,7 @@ impl StridedCopy {
     }
 
     fn src_strides_i32(&self) -> Result<Vec<u32>> {
-        self.src_strides
-            .iter()
-            .map(|&s| i32::try_from(s).map(|v| v as u32).map_err(|_| shape_err!("stride {s} exceeds the 32-bit range")))
-            .collect()
+        self.src_strides.iter().map(|&s| i32::try_from(s).map(|v| v as u32).map_err(|_| shape_err!("stride {s} exceeds the 32-bit range"))).collect()
     }
 
     /// Merges neighbouring dims that are contiguous in both source and
@@ -214,11 +211,7 @@ impl StridedCopy {
     fn encode(&self, cx: &EncodeCtx, dtype: DType, op: &str) -> Result<Vec<Dispatch>> {
         self.check_rank(op)?;
         let first = self.dims.first().copied().unwrap_or(1);
-        Ok(vec![if dtype == DType::F16 {
-            self.x16(cx, Slot::In(0), Slot::Out(0), 0, 0, first)?
-        } else {
-            self.x32(cx, Slot::In(0), Slot::Out(0))?
-        }])
+        Ok(vec![if dtype == DType::F16 { self.x16(cx, Slot::In(0), Slot::Out(0), 0, 0, first)? } else { self.x32(cx, Slot::In(0), Slot::Out(0))? }])
     }
 }
 
@@ -478,10 +471,7 @@ impl Op for SliceBackward {
             return Ok(vec![d]);
         }
         let n = self.shape.numel();
-        let zero = Dispatch::new("fill", "fill_main")
-            .params(Params::new().u32(u32_of(n, "elements")?).u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0))
-            .write(Slot::Out(0))
-            .groups(cx.grid(n, 256));
+        let zero = Dispatch::new("fill", "fill_main").params(Params::new().u32(u32_of(n, "elements")?).u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0)).write(Slot::Out(0)).groups(cx.grid(n, 256));
         let c = self.plan()?;
         c.check_rank("slice_backward")?;
         Ok(vec![zero, c.x32(cx, Slot::In(0), Slot::Out(0))?])
@@ -665,8 +655,7 @@ impl Concat {
             if x.dtype != first.dtype {
                 return Err(shape_err!("concat: input {i} is {x} but input 0 is {first}"));
             }
-            let same = x.shape.rank() == first.shape.rank()
-                && (0..x.shape.rank()).all(|d| d == axis || x.shape.dims()[d] == first.shape.dims()[d]);
+            let same = x.shape.rank() == first.shape.rank() && (0..x.shape.rank()).all(|d| d == axis || x.shape.dims()[d] == first.shape.dims()[d]);
             if !same {
                 return Err(shape_err!("concat: input {i} has shape {} but input 0 has {} (only axis {axis} may differ)", x.shape, first.shape));
             }
@@ -714,13 +703,7 @@ impl Op for Concat {
         let mut offset = 0;
         for (i, x) in cx.inputs.iter().enumerate() {
             let len = x.shape.dims()[axis];
-            let c = StridedCopy {
-                dims: x.shape.dims().to_vec(),
-                src_base: 0,
-                src_strides: contiguous(x.shape.dims()),
-                dst_base: offset * out_strides[axis],
-                dst_strides: out_strides.clone(),
-            };
+            let c = StridedCopy { dims: x.shape.dims().to_vec(), src_base: 0, src_strides: contiguous(x.shape.dims()), dst_base: offset * out_strides[axis], dst_strides: out_strides.clone() };
             c.check_rank("concat")?;
             if len > 0 {
                 if x.dtype == DType::F16 {
@@ -843,30 +826,13 @@ impl Op for Copy {
 // ------------------------------------------------------------- registry --
 
 fn usizes(a: &Attrs, name: &str, op: &str) -> Result<Vec<usize>> {
-    a.ints(name, &[])?
-        .into_iter()
-        .map(|v| usize::try_from(v).map_err(|_| Error::Attr(format!("{op}: {name} must be non-negative"))))
-        .collect()
+    a.ints(name, &[])?.into_iter().map(|v| usize::try_from(v).map_err(|_| Error::Attr(format!("{op}: {name} must be non-negative")))).collect()
 }
 
 pub fn specs() -> Vec<OpSpec> {
     vec![
-        OpSpec {
-            name: "stop_gradient",
-            summary: "identity through which no gradient flows (detach)",
-            inputs: &["x"],
-            outputs: &["y"],
-            attrs: &[],
-            build: |_| Ok(Arc::new(StopGradient)),
-        },
-        OpSpec {
-            name: "copy",
-            summary: "identity as a copy into a buffer of its own (never a view)",
-            inputs: &["x"],
-            outputs: &["y"],
-            attrs: &[],
-            build: |_| Ok(Arc::new(Copy)),
-        },
+        OpSpec { name: "stop_gradient", summary: "identity through which no gradient flows (detach)", inputs: &["x"], outputs: &["y"], attrs: &[], build: |_| Ok(Arc::new(StopGradient)) },
+        OpSpec { name: "copy", summary: "identity as a copy into a buffer of its own (never a view)", inputs: &["x"], outputs: &["y"], attrs: &[], build: |_| Ok(Arc::new(Copy)) },
         OpSpec {
             name: "slice",
             summary: "x[start:end:step] on some axes (Python/ONNX rules)",
@@ -998,9 +964,7 @@ pub fn samples() -> Vec<Sample> {
         v.push(Sample { name: format!("copy {shape:?}"), op: Arc::new(Copy), inputs: vec![normal(shape.clone(), 50 + seed)], tol: Tol::EXACT });
     }
     // Each layout case is run for f32, i32 and f16 (odd sizes exercise the half-word path).
-    let inputs = |shape: &[usize], seed: u64| -> Vec<(&'static str, Tensor)> {
-        vec![("f32", normal(shape, seed)), ("i32", ints(shape, -1000, 1000, seed)), ("f16", half_tensor(shape, seed))]
-    };
+    let inputs = |shape: &[usize], seed: u64| -> Vec<(&'static str, Tensor)> { vec![("f32", normal(shape, seed)), ("i32", ints(shape, -1000, 1000, seed)), ("f16", half_tensor(shape, seed))] };
     let slices: Vec<(&[usize], Slice)> = vec![
         (&[10], Slice { starts: vec![2], ends: vec![7], axes: vec![], steps: vec![] }),
         (&[10], Slice { starts: vec![-3], ends: vec![100], axes: vec![], steps: vec![] }),
@@ -1015,7 +979,8 @@ pub fn samples() -> Vec<Sample> {
             v.push(Sample { name: format!("slice {shape:?} {s:?} {d}"), op: Arc::new(s.clone()), inputs: vec![x], tol: Tol::EXACT });
         }
     }
-    let perms: [(&[usize], &[usize]); 6] = [(&[2, 3, 2, 3, 2], &[4, 2, 0, 3, 1]), (&[3, 5], &[1, 0]), (&[2, 3, 4], &[2, 0, 1]), (&[2, 3, 4, 5], &[3, 1, 0, 2]), (&[7], &[0]), (&[1, 33, 1], &[2, 1, 0])];
+    let perms: [(&[usize], &[usize]); 6] =
+        [(&[2, 3, 2, 3, 2], &[4, 2, 0, 3, 1]), (&[3, 5], &[1, 0]), (&[2, 3, 4], &[2, 0, 1]), (&[2, 3, 4, 5], &[3, 1, 0, 2]), (&[7], &[0]), (&[1, 33, 1], &[2, 1, 0])];
     for (k, (shape, perm)) in perms.iter().enumerate() {
         for (d, x) in inputs(shape, 520 + k as u64) {
             v.push(Sample { name: format!("permute {shape:?} {perm:?} {d}"), op: Arc::new(Permute { perm: perm.to_vec() }), inputs: vec![x], tol: Tol::EXACT });
@@ -1046,20 +1011,10 @@ pub fn samples() -> Vec<Sample> {
     for (k, (shape, s)) in backs.into_iter().enumerate() {
         let fwd = s.plan(&Shape::new(shape)).expect("valid slice");
         let dy = normal(fwd.dims.clone(), 560 + k as u64);
-        v.push(Sample {
-            name: format!("slice_backward {shape:?} {s:?}"),
-            op: Arc::new(SliceBackward { slice: s, shape: Shape::new(shape) }),
-            inputs: vec![dy],
-            tol: Tol::EXACT,
-        });
+        v.push(Sample { name: format!("slice_backward {shape:?} {s:?}"), op: Arc::new(SliceBackward { slice: s, shape: Shape::new(shape) }), inputs: vec![dy], tol: Tol::EXACT });
     }
-    let concats: [(&[&[usize]], i64); 5] = [
-        (&[&[3], &[4]], 0),
-        (&[&[2, 3], &[2, 1], &[2, 5]], 1),
-        (&[&[1, 3], &[3, 3]], 0),
-        (&[&[2, 3, 3], &[2, 0, 3], &[2, 1, 3]], 1),
-        (&[&[3, 2, 5], &[3, 2, 5]], -1),
-    ];
+    let concats: [(&[&[usize]], i64); 5] =
+        [(&[&[3], &[4]], 0), (&[&[2, 3], &[2, 1], &[2, 5]], 1), (&[&[1, 3], &[3, 3]], 0), (&[&[2, 3, 3], &[2, 0, 3], &[2, 1, 3]], 1), (&[&[3, 2, 5], &[3, 2, 5]], -1)];
     for (k, (shapes, axis)) in concats.iter().enumerate() {
         for (di, d) in ["f32", "i32", "f16"].iter().enumerate() {
             let xs: Vec<Tensor> = shapes.iter().enumerate().map(|(j, s)| inputs(s, 540 + 10 * k as u64 + j as u64).swap_remove(di).1).collect();

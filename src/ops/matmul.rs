@@ -36,9 +36,7 @@ struct Dims {
 impl Matmul {
     fn dims(&self, a: &Shape, b: &Shape) -> Result<Dims> {
         if a.rank() < 2 || b.rank() < 2 {
-            return Err(shape_err!(
-                "matmul: inputs need at least 2 dims (a is {a}, b is {b}); reshape vectors to [1, K] or [K, 1]"
-            ));
+            return Err(shape_err!("matmul: inputs need at least 2 dims (a is {a}, b is {b}); reshape vectors to [1, K] or [K, 1]"));
         }
         let (ra, rb) = (a.rank(), b.rank());
         let (m, ka) = if self.transpose_a { (a.dims()[ra - 1], a.dims()[ra - 2]) } else { (a.dims()[ra - 2], a.dims()[ra - 1]) };
@@ -52,8 +50,7 @@ impl Matmul {
         }
         let a_batch = Shape::new(&a.dims()[..ra - 2]);
         let b_batch = Shape::new(&b.dims()[..rb - 2]);
-        let batch = broadcast_shape(&a_batch, &b_batch)
-            .ok_or_else(|| shape_err!("matmul: batch dims of a {a} and b {b} do not broadcast"))?;
+        let batch = broadcast_shape(&a_batch, &b_batch).ok_or_else(|| shape_err!("matmul: batch dims of a {a} and b {b} do not broadcast"))?;
         Ok(Dims { m, k: ka, n, batch, a_batch, b_batch })
     }
 }
@@ -125,13 +122,11 @@ impl Op for Matmul {
             // [.., N, K] -> [.., K, N] into scratch.
             let batches = d.b_batch.numel();
             let tp = Params::new().u32(u32_of(n, "N")?).u32(u32_of(k, "K")?).u32(u32_of(batches, "batches")?).u32(0);
-            dispatches.push(
-                Dispatch::new("matmul", "transpose_batched")
-                    .params(tp)
-                    .read(Slot::In(1))
-                    .write(Slot::Scratch(0))
-                    .groups([k.div_ceil(16) as u32, n.div_ceil(16) as u32, u32_of(batches, "batches")?]),
-            );
+            dispatches.push(Dispatch::new("matmul", "transpose_batched").params(tp).read(Slot::In(1)).write(Slot::Scratch(0)).groups([
+                k.div_ceil(16) as u32,
+                n.div_ceil(16) as u32,
+                u32_of(batches, "batches")?,
+            ]));
             b_slot = Slot::Scratch(0);
         }
         let strides = vec![broadcast_strides(&d.a_batch, &d.batch), broadcast_strides(&d.b_batch, &d.batch)];
@@ -179,21 +174,12 @@ impl Op for Matmul {
         u32_of(nb * m * n, "output elements")?;
         let (entry, rows, cols) = choose_tile(m, n, nb, vec4);
         let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rows) as u32, u32_of(nb, "batch")?];
-        dispatches.push(
-            Dispatch::new("matmul", entry)
-                .constant("WGX", WGX as f64)
-                .params(params)
-                .read(Slot::In(0))
-                .read(b_slot)
-                .write(Slot::Out(0))
-                .groups(groups),
-        );
+        dispatches.push(Dispatch::new("matmul", entry).constant("WGX", WGX as f64).params(params).read(Slot::In(0)).read(b_slot).write(Slot::Out(0)).groups(groups));
         Ok(dispatches)
     }
 
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
-        self.dims(&inputs[0].shape, &inputs[1].shape)
-            .map_or(0.0, |d| 2.0 * (d.m * d.n * d.k * d.batch.numel()) as f64)
+        self.dims(&inputs[0].shape, &inputs[1].shape).map_or(0.0, |d| 2.0 * (d.m * d.n * d.k * d.batch.numel()) as f64)
     }
     /// With C = op(A) op(B): d op(A) = dC op(B)^T and d op(B) = op(A)^T dC,
     /// transposed back where A or B was stored transposed, then summed over
@@ -229,24 +215,14 @@ const VEC4_TILES: [(usize, usize, &str); 12] = [
     (1, 1, "matmul_v4_r1c1"),
 ];
 /// (rows, columns, entry) of the scalar kernels (N % 4 != 0).
-const SCALAR_TILES: [(usize, usize, &str); 6] = [
-    (16, 4, "matmul_s_r16c4"),
-    (8, 4, "matmul_s_r8c4"),
-    (4, 4, "matmul_s_r4c4"),
-    (4, 1, "matmul_s_r4c1"),
-    (1, 4, "matmul_s_r1c4"),
-    (1, 1, "matmul_s_r1c1"),
-];
+const SCALAR_TILES: [(usize, usize, &str); 6] =
+    [(16, 4, "matmul_s_r16c4"), (8, 4, "matmul_s_r8c4"), (4, 4, "matmul_s_r4c4"), (4, 1, "matmul_s_r4c1"), (1, 4, "matmul_s_r1c4"), (1, 1, "matmul_s_r1c1")];
 
 /// The biggest tile that still gives the adapter enough workgroups to share
 /// out (at least 16) and wastes at most 30% of its work on padding.
 /// Returns (entry, rows, columns) per invocation.
 fn choose_tile(m: usize, n: usize, batches: usize, vec4: bool) -> (&'static str, usize, usize) {
-    let tiles: Vec<(usize, usize, &'static str)> = if vec4 {
-        VEC4_TILES.iter().map(|&(r, cv, e)| (r, 4 * cv, e)).collect()
-    } else {
-        SCALAR_TILES.to_vec()
-    };
+    let tiles: Vec<(usize, usize, &'static str)> = if vec4 { VEC4_TILES.iter().map(|&(r, cv, e)| (r, 4 * cv, e)).collect() } else { SCALAR_TILES.to_vec() };
     for &(rows, cols, entry) in &tiles {
         let (gx, gy) = (n.div_ceil(cols * WGX), m.div_ceil(rows));
         let groups = gx * gy * batches;
@@ -276,13 +252,8 @@ pub fn specs() -> Vec<OpSpec> {
         summary: "batched a @ b over leading (broadcast) dims",
         inputs: &["a", "b"],
         outputs: &["out"],
-        attrs: &[
-            AttrSpec { name: "transpose_a", doc: "bool = false: use a^T (last two dims)" },
-            AttrSpec { name: "transpose_b", doc: "bool = false: use b^T (last two dims)" },
-        ],
-        build: |a: &Attrs| -> Result<OpRef> {
-            Ok(Arc::new(Matmul { transpose_a: a.bool("transpose_a", false)?, transpose_b: a.bool("transpose_b", false)? }))
-        },
+        attrs: &[AttrSpec { name: "transpose_a", doc: "bool = false: use a^T (last two dims)" }, AttrSpec { name: "transpose_b", doc: "bool = false: use b^T (last two dims)" }],
+        build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Matmul { transpose_a: a.bool("transpose_a", false)?, transpose_b: a.bool("transpose_b", false)? })) },
     }]
 }
 
@@ -304,10 +275,8 @@ pub fn samples() -> Vec<Sample> {
         (&[5, 0], &[0, 4]),
     ];
     // (M, N) that reach each tile kernel (see choose_tile), at K = 9, no transposes.
-    let tiles: [(usize, usize); 16] = [
-        (4, 99), (7, 57), (31, 51), (27, 117), (64, 99), (4, 200), (8, 200), (17, 200),
-        (16, 100), (16, 200), (24, 300), (25, 256), (64, 200), (25, 1024), (256, 200), (128, 1024),
-    ];
+    let tiles: [(usize, usize); 16] =
+        [(4, 99), (7, 57), (31, 51), (27, 117), (64, 99), (4, 200), (8, 200), (17, 200), (16, 100), (16, 200), (24, 300), (25, 256), (64, 200), (25, 1024), (256, 200), (128, 1024)];
     for (i, &(m, n)) in tiles.iter().enumerate() {
         v.push(Sample {
             name: format!("matmul tile [{m}, 9] @ [9, {n}]"),

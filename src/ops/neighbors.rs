@@ -191,19 +191,8 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Ve
 }
 
 fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: bool) -> Params {
-    Params::new()
-        .u32(b as u32)
-        .u32(n as u32)
-        .u32(m as u32)
-        .u32(k as u32)
-        .f32(radius * radius)
-        .f32(1.0)
-        .u32(has_count as u32)
-        .u32(grid_cap(n) as u32)
-        .f32(radius)
-        .align4()
+    Params::new().u32(b as u32).u32(n as u32).u32(m as u32).u32(k as u32).f32(radius * radius).f32(1.0).u32(has_count as u32).u32(grid_cap(n) as u32).f32(radius).align4()
 }
-
 
 /// The dispatches of a kNN (entry knn_*) or ball query (ball_query_*).
 fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f32) -> Result<Vec<Dispatch>> {
@@ -224,19 +213,7 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         v.extend(passes);
         let order = if in_b { s(13) } else { s(11) };
         let entry = if knn { "knn_grid" } else { "ball_query_grid" };
-        v.push(
-            Dispatch::new("spatial_grid", entry)
-                .params(p)
-                .read(Slot::In(0))
-                .read(sorted)
-                .read(grid)
-                .read(start)
-                .read(end)
-                .write(o0)
-                .write(o1)
-                .read(order)
-                .groups(cx.grid(b * m, 64)),
-        );
+        v.push(Dispatch::new("spatial_grid", entry).params(p).read(Slot::In(0)).read(sorted).read(grid).read(start).read(end).write(o0).write(o1).read(order).groups(cx.grid(b * m, 64)));
         return Ok(v);
     }
     let count = if has_count { Slot::In(2) } else { Slot::In(1) };
@@ -399,9 +376,7 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["queries", "points", "count?"],
             outputs: &["indices", "count"],
             attrs: &[AttrSpec { name: "radius", doc: "float > 0" }, AttrSpec { name: "k", doc: "integer 1..64" }, AttrSpec { name: "algorithm", doc: SEARCH_DOC }],
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(BallQuery { radius: a.float("radius", 0.0)? as f32, k: a.usize("k", 0)?, search: Search::parse(&a.string("algorithm", "auto")?)? }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(BallQuery { radius: a.float("radius", 0.0)? as f32, k: a.usize("k", 0)?, search: Search::parse(&a.string("algorithm", "auto")?)? })) },
         },
         OpSpec {
             name: "three_nn",
@@ -454,7 +429,12 @@ pub fn samples() -> Vec<Sample> {
     // Brute force over more points than one dispatch's loop budget (chunked).
     let wide = uniform([1, 60_000, 3], -10.0, 10.0, 1518);
     for k in [8, 64] {
-        v.push(Sample { name: format!("knn k={k} Brute 60000 points (chunked)"), op: Arc::new(Knn { k, search: Search::Brute }), inputs: vec![normal([1, 40, 3], 1519), wide.clone()], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("knn k={k} Brute 60000 points (chunked)"),
+            op: Arc::new(Knn { k, search: Search::Brute }),
+            inputs: vec![normal([1, 40, 3], 1519), wide.clone()],
+            tol: Tol::EXACT,
+        });
     }
     v.push(Sample {
         name: "ball_query r=0.8 k=64 Brute 60000 points (chunked)".into(),
@@ -469,12 +449,7 @@ pub fn samples() -> Vec<Sample> {
                 v.push(Sample { name: format!("knn k={k} {search:?} {name}"), op: Arc::new(Knn { k, search }), inputs: inputs.clone(), tol: Tol::EXACT });
             }
             for (radius, k) in [(0.5, 8), (1.5, 32), (1.0, 64)] {
-                v.push(Sample {
-                    name: format!("ball_query r={radius} k={k} {search:?} {name}"),
-                    op: Arc::new(BallQuery { radius, k, search }),
-                    inputs: inputs.clone(),
-                    tol: Tol::EXACT,
-                });
+                v.push(Sample { name: format!("ball_query r={radius} k={k} {search:?} {name}"), op: Arc::new(BallQuery { radius, k, search }), inputs: inputs.clone(), tol: Tol::EXACT });
             }
             v.push(Sample { name: format!("three_nn {search:?} {name}"), op: Arc::new(ThreeNn { search }), inputs: inputs.clone(), tol: Tol::EXACT });
         }

@@ -255,14 +255,11 @@ impl Op for BatchNormStats {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d_stats", cx.inputs, &[1, 2])?;
         let p = params(n, c, hw, true, self.eps, self.momentum)?;
-        Ok(vec![Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4"))
-            .params(p)
-            .read(Slot::In(0))
-            .write(Slot::Out(0))
-            .write(Slot::Out(1))
-            .write(Slot::Out(2))
-            .write(Slot::Out(3))
-            .groups([u32_of(c, "channels")?, 1, 1])])
+        Ok(vec![Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4")).params(p).read(Slot::In(0)).write(Slot::Out(0)).write(Slot::Out(1)).write(Slot::Out(2)).write(Slot::Out(3)).groups([
+            u32_of(c, "channels")?,
+            1,
+            1,
+        ])])
     }
 }
 
@@ -294,15 +291,17 @@ impl Op for BatchNormBackwardReduce {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d_backward_reduce", cx.inputs, &[2, 3])?;
         let p = params(n, c, hw, true, 0.0, 0.0)?;
-        Ok(vec![Dispatch::new("norm", reduce_entry(hw, "bn_backward_reduce", "bn_backward_reduce4"))
-            .params(p)
-            .read(Slot::In(0))
-            .read(Slot::In(1))
-            .read(Slot::In(2))
-            .read(Slot::In(3))
-            .write(Slot::Out(0))
-            .write(Slot::Out(1))
-            .groups([u32_of(c, "channels")?, 1, 1])])
+        Ok(vec![
+            Dispatch::new("norm", reduce_entry(hw, "bn_backward_reduce", "bn_backward_reduce4"))
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .read(Slot::In(3))
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .groups([u32_of(c, "channels")?, 1, 1]),
+        ])
     }
 }
 
@@ -358,11 +357,7 @@ impl Op for BatchNormBackward {
                 }
             })
             .collect();
-        Ok(vec![
-            Tensor::from_f32(inputs[0].shape().clone(), dx)?,
-            Tensor::from_f32([c], dg.iter().map(|&v| v as f32).collect())?,
-            Tensor::from_f32([c], db.iter().map(|&v| v as f32).collect())?,
-        ])
+        Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), dx)?, Tensor::from_f32([c], dg.iter().map(|&v| v as f32).collect())?, Tensor::from_f32([c], db.iter().map(|&v| v as f32).collect())?])
     }
     /// The reduction (dweight, dbias), then an elementwise dx that fusion can join.
     fn lower(&self, g: &mut Graph, inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
@@ -451,9 +446,7 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "momentum", doc: "number = 0.1" },
                 AttrSpec { name: "training", doc: "bool = true (false: running statistics, one output)" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(BatchNorm2d { eps: a.float("eps", 1e-5)? as f32, momentum: a.float("momentum", 0.1)? as f32, training: a.bool("training", true)? }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(BatchNorm2d { eps: a.float("eps", 1e-5)? as f32, momentum: a.float("momentum", 0.1)? as f32, training: a.bool("training", true)? })) },
         },
         OpSpec {
             name: "batch_norm2d_backward",
@@ -461,9 +454,7 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["x", "dy", "weight", "mean", "invstd_or_running_var"],
             outputs: &["dx", "dweight", "dbias"],
             attrs: &[AttrSpec { name: "batch_stats", doc: "bool = true" }, AttrSpec { name: "eps", doc: "number = 1e-5" }],
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(BatchNormBackward { batch_stats: a.bool("batch_stats", true)?, eps: a.float("eps", 1e-5)? as f32 }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(BatchNormBackward { batch_stats: a.bool("batch_stats", true)?, eps: a.float("eps", 1e-5)? as f32 })) },
         },
     ]
 }
@@ -487,9 +478,7 @@ pub fn samples() -> Vec<Sample> {
             });
         }
         // Backward from the statistics the forward computes.
-        let fwd = BatchNorm2d::default()
-            .cpu(&[&x, &per(seed + 1, 0.5, 1.5), &per(seed + 2, -1.0, 1.0), &per(seed + 3, 0.0, 1.0), &per(seed + 4, 0.5, 2.0)])
-            .expect("forward runs");
+        let fwd = BatchNorm2d::default().cpu(&[&x, &per(seed + 1, 0.5, 1.5), &per(seed + 2, -1.0, 1.0), &per(seed + 3, 0.0, 1.0), &per(seed + 4, 0.5, 2.0)]).expect("forward runs");
         for batch_stats in [true, false] {
             let stat = if batch_stats { fwd[4].clone() } else { per(seed + 4, 0.5, 2.0) };
             v.push(Sample {

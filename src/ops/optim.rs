@@ -146,10 +146,7 @@ impl Op for Update {
         let (step, bias, hyper) = (&inputs[t], &inputs[t + 1], &inputs[t + 2]);
         let f32x2 = |t: &TensorInfo| t.dtype == DType::F32 && t.numel() == 2;
         if step.dtype != DType::U32 || step.numel() != 1 || !f32x2(bias) || !f32x2(hyper) {
-            return Err(shape_err!(
-                "{}: step must be u32[1], bias f32[2] and hyper f32[2] (lr, grad scale), got {step}, {bias} and {hyper}",
-                self.name()
-            ));
+            return Err(shape_err!("{}: step must be u32[1], bias f32[2] and hyper f32[2] (lr, grad scale), got {step}, {bias} and {hyper}", self.name()));
         }
         let mut out = inputs[..m].to_vec();
         for s in 0..k {
@@ -201,29 +198,13 @@ impl Op for Update {
             ((bytes / 4) as usize, Slot::Pack(0), Slot::Pack(1), Box::new(|s| Slot::Pack(2 + s)))
         };
         let (entry, b1, b2, eps, nesterov, decoupled) = match self.rule {
-            Rule::Sgd { momentum, dampening, nesterov } => {
-                (if k == 0 { "sgd_plain_update" } else { "sgd_update" }, momentum, dampening, 0.0, nesterov, false)
-            }
+            Rule::Sgd { momentum, dampening, nesterov } => (if k == 0 { "sgd_plain_update" } else { "sgd_update" }, momentum, dampening, 0.0, nesterov, false),
             Rule::Adam { beta1, beta2, eps, decoupled } => ("adam_update", beta1, beta2, eps, false, decoupled),
             Rule::Adamax { beta1, beta2, eps } => ("adamax_update", beta1, beta2, eps, false, false),
         };
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(nesterov as u32)
-            .u32(decoupled as u32)
-            .u32(0)
-            .f32(b1)
-            .f32(b2)
-            .f32(eps)
-            .f32(self.weight_decay);
+        let params = Params::new().u32(u32_of(n, "elements")?).u32(nesterov as u32).u32(decoupled as u32).u32(0).f32(b1).f32(b2).f32(eps).f32(self.weight_decay);
         let t = self.tail();
-        let mut d = Dispatch::new("optim", entry)
-            .params(params)
-            .read(grad)
-            .read(Slot::In(t))
-            .read(Slot::In(t + 1))
-            .read(Slot::In(t + 2))
-            .write(param);
+        let mut d = Dispatch::new("optim", entry).params(params).read(grad).read(Slot::In(t)).read(Slot::In(t + 1)).read(Slot::In(t + 2)).write(param);
         for s in 0..k {
             d = d.write(state(s));
         }
@@ -399,9 +380,7 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["counter"],
             outputs: &["counter", "bias"],
             attrs: &[AttrSpec { name: "beta1", doc: "number = 0.9" }, AttrSpec { name: "beta2", doc: "number = 0.999" }],
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(StepIncrement { beta1: a.float("beta1", 0.9)? as f32, beta2: a.float("beta2", 0.999)? as f32 }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(StepIncrement { beta1: a.float("beta1", 0.9)? as f32, beta2: a.float("beta2", 0.999)? as f32 })) },
         },
     ]
 }

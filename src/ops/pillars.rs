@@ -212,17 +212,7 @@ impl Op for Pillarize {
         let sp = Params::new().u32(n as u32).u32(cells as u32).u32(0).u32(0);
         v.push(Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(g));
         v.push(Dispatch::new("pillars", "pillar_assign").params(p.clone()).read(keys).read(vals).read(start).write(Slot::Out(1)).groups(g));
-        v.push(
-            Dispatch::new("pillars", "pillar_features")
-                .params(p)
-                .read(Slot::In(0))
-                .read(Slot::Out(1))
-                .read(vals)
-                .read(start)
-                .read(end)
-                .write(Slot::Out(0))
-                .groups(g),
-        );
+        v.push(Dispatch::new("pillars", "pillar_features").params(p).read(Slot::In(0)).read(Slot::Out(1)).read(vals).read(start).read(end).write(Slot::Out(0)).groups(g));
         Ok(v)
     }
 }
@@ -294,7 +284,11 @@ impl PillarScatterMax {
                     Some(o) if o.is_nan() || v.is_nan() => f32::NAN,
                     // +0 beats -0, as the order keys of the kernel.
                     Some(o) => {
-                        if v > o || (v == o && v.is_sign_positive()) { v } else { o }
+                        if v > o || (v == o && v.is_sign_positive()) {
+                            v
+                        } else {
+                            o
+                        }
                     }
                 });
             }
@@ -521,7 +515,12 @@ pub fn samples() -> Vec<Sample> {
             let op = PillarScatterMax { nx, ny, channels_first };
             let fl = layout(&f);
             v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny} ties{tag}"), op: Arc::new(op), inputs: vec![fl.clone(), pillar.clone()], tol: Tol::EXACT });
-            v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}{tag}"), op: Arc::new(op), inputs: vec![layout(&normal([n, c], 1713 + n as u64)), pillar.clone()], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}{tag}"),
+                op: Arc::new(op),
+                inputs: vec![layout(&normal([n, c], 1713 + n as u64)), pillar.clone()],
+                tol: Tol::EXACT,
+            });
             let bev = op.cpu(&[&fl, &pillar]).expect("forward").remove(0);
             v.push(Sample {
                 name: format!("pillar_scatter_max_backward N={n} C={c} grid {nx}x{ny} ties{tag}"),

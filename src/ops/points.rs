@@ -390,15 +390,7 @@ impl Op for ThreeInterpolate {
         let (b, c, n) = feature_dims("three_interpolate", &cx.inputs[0])?;
         let m = cx.inputs[1].shape.dims()[1];
         let p = PointParams { b, n, m, k: 3, c, ..Default::default() }.build()?;
-        Ok(vec![
-            Dispatch::new("points", "three_interpolate")
-                .params(p)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .read(Slot::In(2))
-                .write(Slot::Out(0))
-                .groups(cx.grid(b * c * m, 256)),
-        ])
+        Ok(vec![Dispatch::new("points", "three_interpolate").params(p).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(cx.grid(b * c * m, 256))])
     }
     /// Differentiable in the features and the weights; indices get none.
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
@@ -454,15 +446,7 @@ impl Op for ThreeInterpolateWeightGrad {
         let (b, c, n) = feature_dims("three_interpolate_weight_grad", &cx.inputs[1])?;
         let m = cx.inputs[2].shape.dims()[1];
         let p = PointParams { b, n, m, k: 3, c, ..Default::default() }.build()?;
-        Ok(vec![
-            Dispatch::new("points", "three_interpolate_weight_grad")
-                .params(p)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .read(Slot::In(2))
-                .write(Slot::Out(0))
-                .groups(cx.grid(b * m * 3, 256)),
-        ])
+        Ok(vec![Dispatch::new("points", "three_interpolate_weight_grad").params(p).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(cx.grid(b * m * 3, 256))])
     }
 }
 
@@ -600,11 +584,7 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "m distinct random indices below n (or count[b]) per cloud, Philox-seeded",
             inputs: &["count?"],
             outputs: &["indices"],
-            attrs: &[
-                AttrSpec { name: "n", doc: "integer >= 1 (points per cloud)" },
-                AttrSpec { name: "m", doc: "integer >= 1 (samples)" },
-                AttrSpec { name: "seed", doc: "integer = 0" },
-            ],
+            attrs: &[AttrSpec { name: "n", doc: "integer >= 1 (points per cloud)" }, AttrSpec { name: "m", doc: "integer >= 1 (samples)" }, AttrSpec { name: "seed", doc: "integer = 0" }],
             build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(RandomSample { n: a.usize("n", 0)?, m: a.usize("m", 0)?, seed: a.u64("seed", 0)? })) },
         },
         OpSpec {
@@ -648,12 +628,7 @@ pub fn samples() -> Vec<Sample> {
         v.push(Sample { name: format!("fps m={m} {name}"), op: Arc::new(Fps { m }), inputs: [pts].into_iter().chain(count).collect(), tol: Tol::EXACT });
     }
     for (n, m, count) in [(10, 10, None), (1000, 37, None), (64, 20, Some(counts.clone())), (1, 3, None), (300, 300, Some(Tensor::from_u32([2], vec![300, 299]).expect("2")))] {
-        v.push(Sample {
-            name: format!("random_sample n={n} m={m} count={}", count.is_some()),
-            op: Arc::new(RandomSample { n, m, seed: 7 }),
-            inputs: count.into_iter().collect(),
-            tol: Tol::EXACT,
-        });
+        v.push(Sample { name: format!("random_sample n={n} m={m} count={}", count.is_some()), op: Arc::new(RandomSample { n, m, seed: 7 }), inputs: count.into_iter().collect(), tol: Tol::EXACT });
     }
     // Indices with repeats and out-of-range entries (n + 5); the last case
     // reads 3 points from 65536 slots, so its segments span several chunks.
@@ -670,7 +645,12 @@ pub fn samples() -> Vec<Sample> {
         let w = uniform([b, m, 3], 0.0, 1.0, 1622 + n as u64);
         v.push(Sample { name: format!("three_interpolate [{b},{c},{n}] m={m}"), op: Arc::new(ThreeInterpolate), inputs: vec![f.clone(), idx.clone(), w.clone()], tol: Tol::EXACT });
         let dy = normal([b, c, m], 1623 + n as u64);
-        v.push(Sample { name: format!("three_interpolate_weight_grad [{b},{c},{n}] m={m}"), op: Arc::new(ThreeInterpolateWeightGrad), inputs: vec![dy.clone(), f, idx.clone()], tol: Tol::new(1e-6, 1e-6) });
+        v.push(Sample {
+            name: format!("three_interpolate_weight_grad [{b},{c},{n}] m={m}"),
+            op: Arc::new(ThreeInterpolateWeightGrad),
+            inputs: vec![dy.clone(), f, idx.clone()],
+            tol: Tol::new(1e-6, 1e-6),
+        });
         v.push(Sample { name: format!("three_interpolate_backward [{b},{c},{n}] m={m}"), op: Arc::new(GatherBackward { n, weighted: true }), inputs: vec![dy, idx, w], tol: Tol::EXACT });
     }
     v

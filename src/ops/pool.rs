@@ -139,14 +139,7 @@ impl Op for MaxPool2d {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.geom.dims("max_pool2d", &cx.inputs[0])?;
-        Ok(vec![
-            Dispatch::new("pool", "max_pool2d")
-                .params(self.geom.params(&d, false)?)
-                .read(Slot::In(0))
-                .write(Slot::Out(0))
-                .write(Slot::Out(1))
-                .groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?),
-        ])
+        Ok(vec![Dispatch::new("pool", "max_pool2d").params(self.geom.params(&d, false)?).read(Slot::In(0)).write(Slot::Out(0)).write(Slot::Out(1)).groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?)])
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
@@ -192,14 +185,12 @@ impl Op for MaxPoolBackward {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.geom.dims("max_pool2d_backward", &cx.inputs[0])?;
-        Ok(vec![
-            Dispatch::new("pool", "max_pool2d_backward")
-                .params(self.geom.params(&d, false)?)
-                .read(Slot::In(1))
-                .read(Slot::In(2))
-                .write(Slot::Out(0))
-                .groups(plane_grid(cx, d[0] * d[1], d[2], d[3])?),
-        ])
+        Ok(vec![Dispatch::new("pool", "max_pool2d_backward").params(self.geom.params(&d, false)?).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(plane_grid(
+            cx,
+            d[0] * d[1],
+            d[2],
+            d[3],
+        )?)])
     }
 }
 
@@ -250,13 +241,7 @@ impl Op for AvgPool2d {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.check(&cx.inputs[0])?;
-        Ok(vec![
-            Dispatch::new("pool", "avg_pool2d")
-                .params(self.geom.params(&d, self.count_include_pad)?)
-                .read(Slot::In(0))
-                .write(Slot::Out(0))
-                .groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?),
-        ])
+        Ok(vec![Dispatch::new("pool", "avg_pool2d").params(self.geom.params(&d, self.count_include_pad)?).read(Slot::In(0)).write(Slot::Out(0)).groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?)])
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
@@ -300,13 +285,12 @@ impl Op for AvgPoolBackward {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.pool.check(&cx.inputs[0])?;
-        Ok(vec![
-            Dispatch::new("pool", "avg_pool2d_backward")
-                .params(self.pool.geom.params(&d, self.pool.count_include_pad)?)
-                .read(Slot::In(1))
-                .write(Slot::Out(0))
-                .groups(plane_grid(cx, d[0] * d[1], d[2], d[3])?),
-        ])
+        Ok(vec![Dispatch::new("pool", "avg_pool2d_backward").params(self.pool.geom.params(&d, self.pool.count_include_pad)?).read(Slot::In(1)).write(Slot::Out(0)).groups(plane_grid(
+            cx,
+            d[0] * d[1],
+            d[2],
+            d[3],
+        )?)])
     }
 }
 
@@ -417,9 +401,7 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "padding", doc: "pair = 0,0 (at most kernel / 2)" },
                 AttrSpec { name: "count_include_pad", doc: "bool = true" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? })) },
         },
         OpSpec {
             name: "global_avg_pool2d",
@@ -448,9 +430,7 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "padding", doc: "pair = 0,0" },
                 AttrSpec { name: "count_include_pad", doc: "bool = true" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(AvgPoolBackward { pool: AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? } }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(AvgPoolBackward { pool: AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? } })) },
         },
     ]
 }

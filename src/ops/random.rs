@@ -48,9 +48,10 @@ impl Op for RandomFill {
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         expect_inputs(self.name(), inputs, 0, 1)?;
         if let Some(o) = inputs.first()
-            && (o.dtype != DType::U32 || o.shape.dims() != [2]) {
-                return Err(shape_err!("{}: input offset is {o}, expected u32[2] (low word, high word)", self.name()));
-            }
+            && (o.dtype != DType::U32 || o.shape.dims() != [2])
+        {
+            return Err(shape_err!("{}: input offset is {o}, expected u32[2] (low word, high word)", self.name()));
+        }
         Ok(vec![TensorInfo::new(DType::F32, self.shape.clone())])
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -91,14 +92,8 @@ impl Op for RandomFill {
             .u32(with_offset as u32)
             .align4();
         let normal = matches!(self.dist, Distribution::Normal { .. });
-        let d = if with_offset {
-            Dispatch::new("random", "random_offset_main").read(Slot::In(0))
-        } else {
-            Dispatch::new("random", "random_main")
-        };
-        Ok(vec![
-            d.constant("NORMAL", if normal { 1.0 } else { 0.0 }).params(params).write(Slot::Out(0)).groups(cx.grid(blocks, 64)),
-        ])
+        let d = if with_offset { Dispatch::new("random", "random_offset_main").read(Slot::In(0)) } else { Dispatch::new("random", "random_main") };
+        Ok(vec![d.constant("NORMAL", if normal { 1.0 } else { 0.0 }).params(params).write(Slot::Out(0)).groups(cx.grid(blocks, 64))])
     }
 }
 
@@ -118,13 +113,7 @@ fn common(a: &Attrs, dist: Distribution) -> Result<OpRef> {
         return Err(Error::Attr("random: attribute 'shape' (non-negative dims) is required".into()));
     }
     let stream = u32::try_from(a.u64("stream", 0)?).map_err(|_| Error::Attr("random: stream must fit in 32 bits".into()))?;
-    Ok(Arc::new(RandomFill {
-        dist,
-        shape: Shape::new(dims.into_iter().map(|d| d as usize).collect::<Vec<_>>()),
-        seed: a.u64("seed", 0)?,
-        stream,
-        offset: a.u64("offset", 0)?,
-    }))
+    Ok(Arc::new(RandomFill { dist, shape: Shape::new(dims.into_iter().map(|d| d as usize).collect::<Vec<_>>()), seed: a.u64("seed", 0)?, stream, offset: a.u64("offset", 0)? }))
 }
 
 const ATTRS_U: &[AttrSpec] = &[
@@ -152,9 +141,7 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["offset?"],
             outputs: &["out"],
             attrs: ATTRS_U,
-            build: |a: &Attrs| -> Result<OpRef> {
-                common(a, Distribution::Uniform { low: a.float("low", 0.0)? as f32, high: a.float("high", 1.0)? as f32 })
-            },
+            build: |a: &Attrs| -> Result<OpRef> { common(a, Distribution::Uniform { low: a.float("low", 0.0)? as f32, high: a.float("high", 1.0)? as f32 }) },
         },
         OpSpec {
             name: "random_normal",
@@ -162,16 +149,15 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["offset?"],
             outputs: &["out"],
             attrs: ATTRS_N,
-            build: |a: &Attrs| -> Result<OpRef> {
-                common(a, Distribution::Normal { mean: a.float("mean", 0.0)? as f32, std: a.float("std", 1.0)? as f32 })
-            },
+            build: |a: &Attrs| -> Result<OpRef> { common(a, Distribution::Normal { mean: a.float("mean", 0.0)? as f32, std: a.float("std", 1.0)? as f32 }) },
         },
     ]
 }
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
-    let dists = [Distribution::Uniform { low: 0.0, high: 1.0 }, Distribution::Uniform { low: -3.0, high: 5.0 }, Distribution::Normal { mean: 0.0, std: 1.0 }, Distribution::Normal { mean: 2.0, std: 0.5 }];
+    let dists =
+        [Distribution::Uniform { low: 0.0, high: 1.0 }, Distribution::Uniform { low: -3.0, high: 5.0 }, Distribution::Normal { mean: 0.0, std: 1.0 }, Distribution::Normal { mean: 2.0, std: 0.5 }];
     for (k, dist) in dists.into_iter().enumerate() {
         for (shape, seed, stream, offset) in [(vec![7], 1, 0, 0), (vec![1], 2, 3, 0), (vec![33, 65], 0xDEAD_BEEF_1234, 7, 1 << 40), (vec![100_003], 9, 1, 5), (vec![0], 1, 0, 0)] {
             let op = RandomFill { dist, shape: Shape::new(shape.clone()), seed, stream, offset };

@@ -132,11 +132,7 @@ impl Op for Reduce {
         let axis = cx.inputs[0].shape.axis(self.axis, self.op.name())?;
         let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
         let n_out = outer * inner;
-        let params = Params::new()
-            .u32(u32_of(outer, "outer")?)
-            .u32(u32_of(len, "axis length")?)
-            .u32(u32_of(inner.max(1), "inner")?)
-            .u32(u32_of(n_out, "outputs")?);
+        let params = Params::new().u32(u32_of(outer, "outer")?).u32(u32_of(len, "axis length")?).u32(u32_of(inner.max(1), "inner")?).u32(u32_of(n_out, "outputs")?);
         u32_of(cx.inputs[0].numel(), "elements")?;
         // Few outputs over a long axis: a workgroup each, so the axis is split
         // over the lanes; also for any axis too long for one invocation's loop
@@ -146,14 +142,7 @@ impl Op for Reduce {
         }
         let tree = (n_out < 2048 && len >= 256) || len > LOOP_BUDGET;
         let (entry, groups) = if tree { ("reduce_tree", cx.grid(n_out, 1)) } else { ("reduce_rows", cx.grid(n_out, 256)) };
-        Ok(vec![
-            Dispatch::new("reduce", entry)
-                .constant("OP", self.op as u32 as f64)
-                .params(params)
-                .read(Slot::In(0))
-                .write(Slot::Out(0))
-                .groups(groups),
-        ])
+        Ok(vec![Dispatch::new("reduce", entry).constant("OP", self.op as u32 as f64).params(params).read(Slot::In(0)).write(Slot::Out(0)).groups(groups)])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
@@ -411,10 +400,7 @@ impl Graph {
 
 const ALL: [ReduceOp; 6] = [ReduceOp::Sum, ReduceOp::Mean, ReduceOp::Max, ReduceOp::Min, ReduceOp::ArgMax, ReduceOp::ArgMin];
 
-const REDUCE_ATTRS: &[AttrSpec] = &[
-    AttrSpec { name: "axis", doc: "integer = -1 (negative counts from the end)" },
-    AttrSpec { name: "keepdims", doc: "bool = false" },
-];
+const REDUCE_ATTRS: &[AttrSpec] = &[AttrSpec { name: "axis", doc: "integer = -1 (negative counts from the end)" }, AttrSpec { name: "keepdims", doc: "bool = false" }];
 
 macro_rules! reduce_spec {
     ($op:expr, $name:literal, $summary:literal) => {
@@ -424,9 +410,7 @@ macro_rules! reduce_spec {
             inputs: &["x"],
             outputs: &["y"],
             attrs: REDUCE_ATTRS,
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(Reduce { op: $op, axis: a.int("axis", -1)?, keepdims: a.bool("keepdims", false)? }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Reduce { op: $op, axis: a.int("axis", -1)?, keepdims: a.bool("keepdims", false)? })) },
         }
     };
 }
@@ -471,12 +455,7 @@ pub fn samples() -> Vec<Sample> {
     ];
     for (k, (x, to)) in cases.into_iter().enumerate() {
         let count = (x.iter().product::<usize>() / to.iter().product::<usize>().max(1)) as f64;
-        v.push(Sample {
-            name: format!("sum_to {x:?} -> {to:?}"),
-            op: Arc::new(SumTo::new(Shape::new(to))),
-            inputs: vec![normal(x, 600 + k as u64)],
-            tol: Tol::new(1e-6 * count.sqrt(), 1e-6),
-        });
+        v.push(Sample { name: format!("sum_to {x:?} -> {to:?}"), op: Arc::new(SumTo::new(Shape::new(to))), inputs: vec![normal(x, 600 + k as u64)], tol: Tol::new(1e-6 * count.sqrt(), 1e-6) });
     }
     for (k, (shape, axis, keepdims)) in [(vec![7usize], 0usize, false), (vec![3, 5], 1, true), (vec![4, 6, 3], 1, false), (vec![5, 300], 0, false)].into_iter().enumerate() {
         let x = normal(shape.clone(), 330 + k as u64);
@@ -484,26 +463,11 @@ pub fn samples() -> Vec<Sample> {
         let dy = normal(idx.shape().clone(), 340 + k as u64);
         v.push(Sample { name: format!("arg_scatter {shape:?} axis={axis}"), op: Arc::new(ArgScatter { axis, keepdims }), inputs: vec![x, idx, dy], tol: Tol::EXACT });
     }
-    let cases: [(&[usize], i64); 9] = [
-        (&[7], 0),
-        (&[1], 0),
-        (&[3, 5], -1),
-        (&[3, 5], 0),
-        (&[2, 3, 4], 1),
-        (&[5, 100_003], 1),
-        (&[1000, 37], 1),
-        (&[4, 300, 3], 1),
-        (&[0, 4], 1),
-    ];
+    let cases: [(&[usize], i64); 9] = [(&[7], 0), (&[1], 0), (&[3, 5], -1), (&[3, 5], 0), (&[2, 3, 4], 1), (&[5, 100_003], 1), (&[1000, 37], 1), (&[4, 300, 3], 1), (&[0, 4], 1)];
     for op in ALL {
         let tol = if op.is_arg() || matches!(op, ReduceOp::Max | ReduceOp::Min) { Tol::EXACT } else { Tol::new(1e-5, 1e-5) };
         for (k, (s, axis)) in cases.iter().enumerate() {
-            v.push(Sample {
-                name: format!("{} {s:?} axis={axis}", op.name()),
-                op: Arc::new(Reduce { op, axis: *axis, keepdims: k % 2 == 0 }),
-                inputs: vec![normal(*s, 300 + k as u64)],
-                tol,
-            });
+            v.push(Sample { name: format!("{} {s:?} axis={axis}", op.name()), op: Arc::new(Reduce { op, axis: *axis, keepdims: k % 2 == 0 }), inputs: vec![normal(*s, 300 + k as u64)], tol });
         }
         if !matches!(op, ReduceOp::Sum | ReduceOp::Mean) {
             // Ties: values quantised to a few levels, so the first index must win.

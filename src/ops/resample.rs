@@ -70,15 +70,7 @@ impl Upsample2d {
 
     fn params(&self, g: &Geometry) -> Result<Params> {
         u32_of(g.d[0] * g.d[1] * g.d[4] * g.d[5], "output elements")?;
-        Ok(Params::new()
-            .u32(g.d[2] as u32)
-            .u32(g.d[3] as u32)
-            .u32(g.d[4] as u32)
-            .u32(g.d[5] as u32)
-            .u32(self.align_corners as u32)
-            .u32(0)
-            .f32(g.scale[0])
-            .f32(g.scale[1]))
+        Ok(Params::new().u32(g.d[2] as u32).u32(g.d[3] as u32).u32(g.d[4] as u32).u32(g.d[5] as u32).u32(self.align_corners as u32).u32(0).f32(g.scale[0]).f32(g.scale[1]))
     }
 
     /// (lower index, upper index, weight of the upper) of output o, as the shader computes it.
@@ -145,13 +137,7 @@ impl Op for Upsample2d {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let g = self.geometry(&cx.inputs[0])?;
         let entry = if self.bilinear { "upsample_bilinear" } else { "upsample_nearest" };
-        Ok(vec![
-            Dispatch::new("resample", entry)
-                .params(self.params(&g)?)
-                .read(Slot::In(0))
-                .write(Slot::Out(0))
-                .groups(Self::grid(cx, g.d[0] * g.d[1], g.d[4], g.d[5])?),
-        ])
+        Ok(vec![Dispatch::new("resample", entry).params(self.params(&g)?).read(Slot::In(0)).write(Slot::Out(0)).groups(Self::grid(cx, g.d[0] * g.d[1], g.d[4], g.d[5])?)])
     }
     fn backward(&self, gr: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
@@ -208,13 +194,7 @@ impl Op for UpsampleBackward {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let g = self.up.geometry(&cx.inputs[0])?;
         let entry = if self.up.bilinear { "upsample_bilinear_backward" } else { "upsample_nearest_backward" };
-        Ok(vec![
-            Dispatch::new("resample", entry)
-                .params(self.up.params(&g)?)
-                .read(Slot::In(1))
-                .write(Slot::Out(0))
-                .groups(Upsample2d::grid(cx, g.d[0] * g.d[1], g.d[2], g.d[3])?),
-        ])
+        Ok(vec![Dispatch::new("resample", entry).params(self.up.params(&g)?).read(Slot::In(1)).write(Slot::Out(0)).groups(Upsample2d::grid(cx, g.d[0] * g.d[1], g.d[2], g.d[3])?)])
     }
 }
 
@@ -259,9 +239,7 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "scale", doc: "one or two factors (instead of size)" },
                 AttrSpec { name: "align_corners", doc: "bool = false" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> {
-                Ok(Arc::new(Upsample2d { target: target_attrs(a, "upsample_bilinear2d")?, bilinear: true, align_corners: a.bool("align_corners", false)? }))
-            },
+            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Upsample2d { target: target_attrs(a, "upsample_bilinear2d")?, bilinear: true, align_corners: a.bool("align_corners", false)? })) },
         },
     ]
 }
@@ -283,12 +261,7 @@ pub fn samples() -> Vec<Sample> {
             let name = format!("{} {s:?} {target:?} align_corners={align_corners}", up.name_str());
             v.push(Sample { name: name.clone(), op: Arc::new(up), inputs: vec![x.clone()], tol: Tol::new(1e-6, 1e-5) });
             let y = up.cpu(&[&x]).expect("forward").remove(0);
-            v.push(Sample {
-                name: format!("{name} backward"),
-                op: Arc::new(UpsampleBackward { up }),
-                inputs: vec![x.clone(), normal(y.shape().clone(), 1150 + k as u64)],
-                tol: Tol::new(2e-6, 1e-5),
-            });
+            v.push(Sample { name: format!("{name} backward"), op: Arc::new(UpsampleBackward { up }), inputs: vec![x.clone(), normal(y.shape().clone(), 1150 + k as u64)], tol: Tol::new(2e-6, 1e-5) });
         }
     }
     v

@@ -221,12 +221,7 @@ pub fn samples() -> Vec<Sample> {
             tol: Tol::new(1e-6, 1e-5),
         });
         let neg_inf = Tensor::from_f32([2, 3], vec![f32::NEG_INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY, 0.0, f32::NEG_INFINITY, 1.0]).expect("6");
-        v.push(Sample {
-            name: format!("{} -inf rows", if log { "log_softmax" } else { "softmax" }),
-            op: Arc::new(Softmax { axis: 1, log }),
-            inputs: vec![neg_inf],
-            tol: Tol::new(1e-6, 1e-5),
-        });
+        v.push(Sample { name: format!("{} -inf rows", if log { "log_softmax" } else { "softmax" }), op: Arc::new(Softmax { axis: 1, log }), inputs: vec![neg_inf], tol: Tol::new(1e-6, 1e-5) });
     }
     v
 }

@@ -80,13 +80,7 @@ pub fn sort_segments(cx: &EncodeCtx, n: usize, n_keys: usize, keys_slot: Slot, b
     let bits = (32 - (n_keys as u32).leading_zeros()).max(1);
     let mut v = Vec::new();
     // The radix passes read their keys from scratch 0: copy them there (payloads start as indices).
-    v.push(
-        Dispatch::new("sort", "sort_prepare")
-            .params(Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(1))
-            .read(keys_slot)
-            .write(s(0))
-            .groups(cx.grid(n, 256)),
-    );
+    v.push(Dispatch::new("sort", "sort_prepare").params(Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(1)).read(keys_slot).write(s(0)).groups(cx.grid(n, 256)));
     let (passes, in_b) = radix_passes(cx, n, bits, [s(0), s(1), s(2), s(3), s(4)], true)?;
     v.extend(passes);
     let (keys, vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
@@ -223,12 +217,7 @@ pub fn samples() -> Vec<Sample> {
             // Few distinct values, so stability is exercised.
             let cases = [("u32", uints(*s, 50, seed)), ("i32", ints(*s, -20, 20, seed + 1)), ("f32", normal(*s, seed + 2))];
             for (what, keys) in cases {
-                v.push(Sample {
-                    name: format!("argsort {what} {s:?} descending={descending}"),
-                    op: Arc::new(Argsort { descending, key_bits: 32 }),
-                    inputs: vec![keys],
-                    tol: Tol::EXACT,
-                });
+                v.push(Sample { name: format!("argsort {what} {s:?} descending={descending}"), op: Arc::new(Argsort { descending, key_bits: 32 }), inputs: vec![keys], tol: Tol::EXACT });
             }
         }
     }

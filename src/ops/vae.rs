@@ -8,8 +8,8 @@
 //! (Bernoulli) or per pixel (mixture), so losses sum them.
 
 use super::kernel::{Params, u32_of};
-use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use super::testdata::{normal, uniform};
+use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::rng::RngStream;
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -133,15 +133,7 @@ impl Op for GaussianSample {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.numel();
         let params = VaeParams { stream: self.stream, seed: self.seed, ..VaeParams::elementwise(n) }.build()?;
-        Ok(vec![
-            Dispatch::new("vae", "gaussian_sample")
-                .params(params)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .read(Slot::In(2))
-                .write(Slot::Out(0))
-                .groups(cx.grid(n.div_ceil(4), 64)),
-        ])
+        Ok(vec![Dispatch::new("vae", "gaussian_sample").params(params).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(cx.grid(n.div_ceil(4), 64))])
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dz) = d[0] else { return Ok(vec![None, None, None]) };
@@ -264,14 +256,7 @@ impl Op for BernoulliNll {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.numel();
-        Ok(vec![
-            Dispatch::new("vae", "bernoulli_nll")
-                .params(elementwise_params(n)?)
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .write(Slot::Out(0))
-                .groups(cx.grid(n, 64)),
-        ])
+        Ok(vec![Dispatch::new("vae", "bernoulli_nll").params(elementwise_params(n)?).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(n, 64))])
     }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
@@ -582,8 +567,7 @@ impl Graph {
 
 // ---------------------------------------------------------------- registry
 
-const MIX_ATTRS: &[AttrSpec] =
-    &[AttrSpec { name: "mixtures", doc: "integer (required): components M" }, AttrSpec { name: "bins", doc: "integer = 256: discretisation levels" }];
+const MIX_ATTRS: &[AttrSpec] = &[AttrSpec { name: "mixtures", doc: "integer (required): components M" }, AttrSpec { name: "bins", doc: "integer = 256: discretisation levels" }];
 
 fn mix_attrs(a: &Attrs) -> Result<(usize, u32)> {
     let m = a.u64("mixtures", 0)? as usize;
@@ -665,7 +649,21 @@ pub fn specs() -> Vec<OpSpec> {
 /// both edge bins present.
 fn image_data(shape: [usize; 4], seed: u64) -> Tensor {
     let u = uniform(shape, 0.0, 1.0, seed);
-    let v: Vec<f32> = u.as_f32().expect("f32").iter().enumerate().map(|(i, &x)| if i % 7 == 0 { 0.0 } else if i % 11 == 0 { 1.0 } else { (x * 255.0).round() / 255.0 }).collect();
+    let v: Vec<f32> = u
+        .as_f32()
+        .expect("f32")
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| {
+            if i % 7 == 0 {
+                0.0
+            } else if i % 11 == 0 {
+                1.0
+            } else {
+                (x * 255.0).round() / 255.0
+            }
+        })
+        .collect();
     Tensor::from_f32(shape, v).expect("numel")
 }
 
@@ -715,12 +713,7 @@ pub fn samples() -> Vec<Sample> {
         }
         let dy = normal([shape[0], shape[2], shape[3]], 130 + seed);
         let tol = Tol::new(2e-4, 2e-4);
-        v.push(Sample {
-            name: format!("logistic_mixture_nll M={m} C={c} {shape:?} bins={bins}"),
-            op: Arc::new(LogisticMixtureNll { mixtures: m, bins }),
-            inputs: vec![par.clone(), x.clone()],
-            tol,
-        });
+        v.push(Sample { name: format!("logistic_mixture_nll M={m} C={c} {shape:?} bins={bins}"), op: Arc::new(LogisticMixtureNll { mixtures: m, bins }), inputs: vec![par.clone(), x.clone()], tol });
         v.push(Sample {
             name: format!("logistic_mixture_nll_backward M={m} C={c} {shape:?} bins={bins}"),
             op: Arc::new(LogisticMixtureNllBackward { mixtures: m, bins }),

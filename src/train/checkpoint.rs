@@ -35,8 +35,7 @@ impl Checkpoint {
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut header = serde_json::Map::new();
         if !self.metadata.is_empty() {
-            let m: serde_json::Map<String, serde_json::Value> =
-                self.metadata.iter().map(|(k, v)| (k.clone(), serde_json::Value::String(v.clone()))).collect();
+            let m: serde_json::Map<String, serde_json::Value> = self.metadata.iter().map(|(k, v)| (k.clone(), serde_json::Value::String(v.clone()))).collect();
             header.insert("__metadata__".into(), serde_json::Value::Object(m));
         }
         let mut data = Vec::new();
@@ -45,10 +44,7 @@ impl Checkpoint {
             bytes.truncate(t.numel() * t.dtype().size());
             let begin = data.len();
             data.extend_from_slice(&bytes);
-            header.insert(
-                name.clone(),
-                serde_json::json!({"dtype": dtype_name(t.dtype()), "shape": t.dims(), "data_offsets": [begin, data.len()]}),
-            );
+            header.insert(name.clone(), serde_json::json!({"dtype": dtype_name(t.dtype()), "shape": t.dims(), "data_offsets": [begin, data.len()]}));
         }
         // serde_json's map is a BTreeMap here (no preserve_order feature): keys come out sorted.
         let mut h = serde_json::Value::Object(header).to_string().into_bytes();
@@ -121,10 +117,6 @@ impl Checkpoint {
                 problems.push(format!("unexpected {name}"));
             }
         }
-        if problems.is_empty() {
-            Ok(())
-        } else {
-            Err(Error::Invalid(format!("checkpoint does not match the model: {}", problems.join("; "))))
-        }
+        if problems.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("checkpoint does not match the model: {}", problems.join("; ")))) }
     }
 }

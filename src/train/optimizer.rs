@@ -13,10 +13,10 @@
 use crate::graph::{Graph, ValueId, ValueKind};
 use crate::ops::kernel::pack_layout;
 use crate::ops::optim::{Rule, StepIncrement, SumSquares, Update};
-use crate::tensor::TensorInfo;
-use std::ops::Range;
 use crate::tensor::DType;
+use crate::tensor::TensorInfo;
 use crate::{Error, Result};
+use std::ops::Range;
 use std::sync::Arc;
 
 pub const LR_INPUT: &str = "optimizer.lr";

@@ -6,14 +6,27 @@
 pub enum LrSchedule {
     Constant(f32),
     /// lr * factor^(epoch / every): PillarFlowNet uses 1e-3, x0.85 every 10 epochs.
-    ExpDecay { lr: f32, factor: f32, every_epochs: usize },
+    ExpDecay {
+        lr: f32,
+        factor: f32,
+        every_epochs: usize,
+    },
     /// Cosine annealing from `from` to `to` over `total_steps` (then `to`):
     /// FusionVAE anneals 1e-2 to 1e-4.
-    Cosine { from: f32, to: f32, total_steps: usize },
+    Cosine {
+        from: f32,
+        to: f32,
+        total_steps: usize,
+    },
     /// A linear ramp from 0 to `from` over `warmup_steps`, then the cosine
     /// from `from` to `to` over the remaining steps (NVAE's warm-up, which
     /// keeps a hierarchical VAE's first AdaMax steps at 1e-2 from diverging).
-    WarmupCosine { warmup_steps: usize, from: f32, to: f32, total_steps: usize },
+    WarmupCosine {
+        warmup_steps: usize,
+        from: f32,
+        to: f32,
+        total_steps: usize,
+    },
 }
 
 impl LrSchedule {

@@ -77,8 +77,7 @@ pub fn checkpoint_of<E: Executor>(exe: &E, metadata: &BTreeMap<String, String>) 
 /// is reported at once. Without `with_state`, optimizer and other state
 /// entries in the file are ignored (for inference from a training checkpoint).
 pub fn load_into<E: Executor>(exe: &mut E, ck: &Checkpoint, with_state: bool) -> Result<()> {
-    let wanted: Vec<(String, crate::TensorInfo, ValueKind)> =
-        exe.persistent_values().into_iter().filter(|(_, _, k)| with_state || *k == ValueKind::Parameter).collect();
+    let wanted: Vec<(String, crate::TensorInfo, ValueKind)> = exe.persistent_values().into_iter().filter(|(_, _, k)| with_state || *k == ValueKind::Parameter).collect();
     let expected: Vec<(String, crate::TensorInfo)> = wanted.iter().map(|(n, i, _)| (n.clone(), i.clone())).collect();
     let mut view = ck.clone();
     if !with_state {
@@ -148,10 +147,7 @@ impl<'a, E: Executor> Trainer<'a, E> {
     pub fn resume(&mut self, ck: &Checkpoint) -> Result<()> {
         load_into(self.exe, ck, true)?;
         let get = |k: &str| -> Result<usize> {
-            ck.metadata
-                .get(k)
-                .and_then(|v| v.parse().ok())
-                .ok_or_else(|| Error::Invalid(format!("checkpoint metadata has no '{k}': it was not written by a percept training run")))
+            ck.metadata.get(k).and_then(|v| v.parse().ok()).ok_or_else(|| Error::Invalid(format!("checkpoint metadata has no '{k}': it was not written by a percept training run")))
         };
         self.state = TrainState { epoch: get("epoch")?, step: get("step")? };
         // The optimizer's own counter must agree with the run's step count.
@@ -176,9 +172,7 @@ impl<'a, E: Executor> Trainer<'a, E> {
         let total = ((self.cfg.epochs - self.state.epoch.min(self.cfg.epochs)) * data.batches()) as u64;
         let bar = indicatif::ProgressBar::new(total);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed}<{eta} {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed}<{eta} {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
         );
         bar
     }
@@ -186,12 +180,7 @@ impl<'a, E: Executor> Trainer<'a, E> {
     /// Trains from the current state to `cfg.epochs`, calling `eval` after
     /// every epoch (its metrics go to the log and the report) and then
     /// `on_epoch` with the epoch's report.
-    pub fn run(
-        &mut self,
-        data: &dyn DataSource,
-        mut eval: impl FnMut(usize, &mut E) -> Result<Vec<(String, f64)>>,
-        mut on_epoch: impl FnMut(&EpochReport),
-    ) -> Result<Vec<EpochReport>> {
+    pub fn run(&mut self, data: &dyn DataSource, mut eval: impl FnMut(usize, &mut E) -> Result<Vec<(String, f64)>>, mut on_epoch: impl FnMut(&EpochReport)) -> Result<Vec<EpochReport>> {
         if data.batches() == 0 {
             return Err(Error::Invalid("the data source has no batches".into()));
         }
@@ -219,10 +208,13 @@ impl<'a, E: Executor> Trainer<'a, E> {
                 let mut line = json!({"kind": "step", "epoch": epoch, "batch": i, "step": self.state.step, "lr": lr, "loss": loss, "grad_norm": grad_norm});
                 // The step graph's other small f32 outputs (FusionVAE's recon, kl, kl_groups) go along.
                 for (name, t) in &out.0 {
-                    if name != "loss" && name != GRAD_NORM_OUTPUT && t.numel() <= 16
-                        && let Ok(v) = t.as_f32() {
-                            line[name] = if v.len() == 1 { json!(v[0]) } else { json!(v) };
-                        }
+                    if name != "loss"
+                        && name != GRAD_NORM_OUTPUT
+                        && t.numel() <= 16
+                        && let Ok(v) = t.as_f32()
+                    {
+                        line[name] = if v.len() == 1 { json!(v[0]) } else { json!(v) };
+                    }
                 }
                 self.log(line)?;
                 let rate = ((i + 1) * data.batch_size()) as f64 / t0.elapsed().as_secs_f64().max(1e-9);

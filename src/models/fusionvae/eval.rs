@@ -9,14 +9,14 @@
 //! The test tasks are fixed: targets spread evenly over the test split, views
 //! from (EVAL_TASK_SEED, i), the same for every K and every architecture.
 
-use super::graph;
-use crate::metrics::generative::{mse, nll_bits_per_dim};
-use super::job::run_tasks;
 use super::Config;
+use super::graph;
+use super::job::run_tasks;
+use crate::Result;
 use crate::data::fusion::{FusionSource, Task};
 use crate::data::mnist::PIXELS;
 use crate::graph::Executor;
-use crate::Result;
+use crate::metrics::generative::{mse, nll_bits_per_dim};
 use serde_json::json;
 
 /// The seed of the evaluation tasks' masks, noise and occluders.
@@ -62,14 +62,7 @@ fn with_average(v: [f64; 4]) -> [f64; 5] {
 /// Runs both metrics. `score` and `generate` are executors of the Score and
 /// Generate graphs for `opts.batch` tasks with the weights loaded; `tick`
 /// is called after every graph run (progress).
-pub fn evaluate<S: Executor, G: Executor>(
-    cfg: &Config,
-    score: &mut S,
-    generate: &mut G,
-    tasks: &[Task],
-    opts: EvalOptions,
-    mut tick: impl FnMut(),
-) -> Result<Row> {
+pub fn evaluate<S: Executor, G: Executor>(cfg: &Config, score: &mut S, generate: &mut G, tasks: &[Task], opts: EvalOptions, mut tick: impl FnMut()) -> Result<Row> {
     let mut nll = [0.0f64; 4];
     let mut mse_min = [0.0f64; 4];
     let b = opts.batch;
@@ -106,12 +99,7 @@ pub fn evaluate<S: Executor, G: Executor>(
         nll[k] /= count as f64;
         mse_min[k] /= count as f64;
     }
-    Ok(Row {
-        label: label(cfg),
-        parameters: graph::parameter_count(cfg)?,
-        nll_bpd: cfg.arch.latent().then(|| with_average(nll)),
-        mse_min: with_average(mse_min),
-    })
+    Ok(Row { label: label(cfg), parameters: graph::parameter_count(cfg)?, nll_bpd: cfg.arch.latent().then(|| with_average(nll)), mse_min: with_average(mse_min) })
 }
 
 /// The table's name for a configuration: the architecture, plus the ablation

@@ -16,14 +16,14 @@
 //! Scales: 32x32 (width/2 channels), 16x16, 8x8 and 4x4 (width channels).
 //! Latent groups sit at 4x4 and 8x8 (Table 5.1).
 
-use crate::nn::Net;
 use super::{AggKind, Arch, Config, Likelihood, Posterior};
+use crate::Result;
 use crate::data::fusion::MAX_VIEWS;
 use crate::data::mnist::{PIXELS, SIDE};
 use crate::graph::{Graph, ValueId};
+use crate::nn::Net;
 use crate::tensor::{DType, Shape, Tensor};
 use crate::train::Optimizer;
-use crate::Result;
 
 pub const VIEWS: &str = "views";
 pub const TARGET: &str = "target";

@@ -3,14 +3,14 @@
 //! rate from 1e-2 to 1e-4, KL warm-up (beta 0 -> 1 over `warmup` steps) with
 //! KL balancing during the warm-up. A step is one graph, one submit.
 
-use super::graph::{self, BALANCE, BETA, Mode, OFFSET, PRESENT, TARGET, VIEWS};
 use super::Config;
+use super::graph::{self, BALANCE, BETA, Mode, OFFSET, PRESENT, TARGET, VIEWS};
 use crate::data::fusion::{FusionSource, MAX_VIEWS, Task, views_of_batch};
 use crate::data::mnist::{PIXELS, SIDE, Split};
 use crate::graph::Executor;
 use crate::tensor::Tensor;
-use crate::train::trainer::{DataSource, EpochReport, checkpoint_of, inference_checkpoint, set_values};
 pub use crate::train::trainer::load_for_inference;
+use crate::train::trainer::{DataSource, EpochReport, checkpoint_of, inference_checkpoint, set_values};
 use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
 use crate::{Error, Result};
 

@@ -97,9 +97,7 @@ impl Aggregation {
     }
     pub fn parse(s: &str) -> Result<Aggregation> {
         let all = [AggKind::Max, AggKind::Mean, AggKind::Bayes].into_iter().flat_map(|kind| [false, true].map(|all| Aggregation { kind, all }));
-        all.into_iter().find(|a| a.name() == s).ok_or_else(|| {
-            Error::Invalid(format!("unknown aggregation '{s}' (max-add, mean-add, bayes-add, max-all, mean-all, bayes-all)"))
-        })
+        all.into_iter().find(|a| a.name() == s).ok_or_else(|| Error::Invalid(format!("unknown aggregation '{s}' (max-add, mean-add, bayes-add, max-all, mean-all, bayes-all)")))
     }
 }
 

@@ -1,9 +1,9 @@
 //! The NVAE residual cells FusionVAE is made of, as blocks of the layer
 //! collector (`crate::nn::collector::Net`).
 
+use crate::Result;
 use crate::graph::ValueId;
 use crate::nn::collector::Net;
-use crate::Result;
 
 impl Net<'_> {
     /// NVAE encoder cell: x + 0.1 SE(conv3(swish(BN(conv3(swish(BN(x))))))).
@@ -42,5 +42,4 @@ impl Net<'_> {
         let t = self.g.mul(t, k)?;
         self.g.add(x, t)
     }
-
 }

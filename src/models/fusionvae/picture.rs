@@ -6,8 +6,8 @@ use super::job::run_tasks;
 use crate::data::fusion::{MAX_VIEWS, Task};
 use crate::data::mnist::{PIXELS, SIDE};
 use crate::graph::Executor;
-use crate::{Error, Result};
 use crate::viz;
+use crate::{Error, Result};
 use image::RgbImage;
 use std::path::Path;
 

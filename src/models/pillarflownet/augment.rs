@@ -7,10 +7,10 @@
 //! are removed and pasted objects cast no shadows.
 
 use super::frames::{FramePair, Object, PairSet};
+use crate::Result;
 use crate::data::fusion::Draws;
 use crate::data::kitti::{Box7, inside_box, wrap_angle};
 use crate::ops::anchors::bev_iou7;
-use crate::Result;
 
 pub const MAX_ROTATION: f32 = std::f32::consts::FRAC_PI_4;
 const AUGMENT_STREAM: u32 = 0xa06;

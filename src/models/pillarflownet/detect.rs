@@ -3,9 +3,9 @@
 //! threshold) and the per-point flow, plus stage timings for `percept bench`
 //! style reports.
 
+use super::Config;
 use super::frames::{FramePair, network_inputs};
 use super::graph::{self, Built, Purpose};
-use super::Config;
 use crate::data::kitti::Box7;
 use crate::graph::{AnyExecutor, Executor, Plan};
 use crate::tensor::Tensor;

@@ -2,10 +2,10 @@
 //! outlier rates) and 3.4 (AP) on a KITTI tracking directory, for one or
 //! more checkpoints beside the zero-flow and ICP baselines.
 
+use super::Config;
 use super::detect::{Detector, Prediction};
 use super::frames::{FramePair, PairSet};
 use super::icp::Icp;
-use super::Config;
 use crate::metrics::detection::{FrameBoxes, IouKind, average_precision};
 use crate::metrics::scene_flow::FlowMetrics;
 use crate::{Device, Result};
@@ -117,12 +117,7 @@ fn ap_pct(v: Option<f64>) -> String {
 
 /// AP at (3D 0.7, 3D 0.5, BEV 0.7, BEV 0.5).
 pub fn aps(frames: &[FrameBoxes]) -> [Option<f64>; 4] {
-    [
-        average_precision(frames, IouKind::Full3d, 0.7),
-        average_precision(frames, IouKind::Full3d, 0.5),
-        average_precision(frames, IouKind::Bev, 0.7),
-        average_precision(frames, IouKind::Bev, 0.5),
-    ]
+    [average_precision(frames, IouKind::Full3d, 0.7), average_precision(frames, IouKind::Full3d, 0.5), average_precision(frames, IouKind::Bev, 0.7), average_precision(frames, IouKind::Bev, 0.5)]
 }
 
 impl Report {

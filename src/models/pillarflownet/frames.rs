@@ -141,11 +141,7 @@ impl FramePair {
         use crate::data::lidar_sim;
         let scene = lidar_sim::scene(seed, sequence, f + 2);
         let labelled = |frame: usize| -> Vec<(i64, String, Box7)> {
-            lidar_sim::boxes_at(&scene, frame)
-                .into_iter()
-                .zip(&scene.actors)
-                .filter_map(|(b, a)| a.kind.label().map(|k| (a.track, k.to_string(), b)))
-                .collect()
+            lidar_sim::boxes_at(&scene, frame).into_iter().zip(&scene.actors).filter_map(|(b, a)| a.kind.label().map(|k| (a.track, k.to_string(), b))).collect()
         };
         let (b0, b1) = (labelled(f), labelled(f + 1));
         let points0 = lidar_sim::sweep(&scene, f, seed, sequence);
@@ -168,11 +164,7 @@ pub fn network_inputs(cfg: &Config, pair: &FramePair) -> Result<Vec<(String, Ten
     let grid = cfg.grid();
     let mut cells: Vec<u32> = pair.points0.iter().map(|p| grid.cell(&p[..3]).unwrap_or(u32::MAX)).collect();
     cells.resize(n, u32::MAX);
-    Ok(vec![
-        (POINTS0.to_string(), sweep_tensor(&pair.points0, n)?),
-        (POINTS1.to_string(), sweep_tensor(&pair.points1, n)?),
-        (CELLS0.to_string(), Tensor::from_u32([n], cells)?),
-    ])
+    Ok(vec![(POINTS0.to_string(), sweep_tensor(&pair.points0, n)?), (POINTS1.to_string(), sweep_tensor(&pair.points1, n)?), (CELLS0.to_string(), Tensor::from_u32([n], cells)?)])
 }
 
 /// Network inputs plus the training targets.

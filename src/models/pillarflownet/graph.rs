@@ -22,12 +22,12 @@
 //! Inference: sigmoid scores, box decoding, top-k, rotated NMS on the GPU.
 
 use super::{Config, FOCAL_ALPHA, FOCAL_GAMMA, LAMBDA_CLS, LAMBDA_REG, MAX_BOXES, Mode, NEG_IOU, POS_IOU, SMOOTH_L1_BETA};
+use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::nn::Net;
 use crate::tensor::{DType, Tensor};
 use crate::train::Optimizer;
 use crate::train::losses::FocalNorm;
-use crate::Result;
 
 pub const POINTS0: &str = "points0";
 pub const POINTS1: &str = "points1";
@@ -191,11 +191,8 @@ pub fn build(cfg: &Config, purpose: Purpose) -> Result<Built> {
     let mut net = Net::new(&mut g, purpose == Purpose::Train);
     let mut stages = Vec::new();
     let heads = forward(&mut net, cfg, points0, points1, cells0, &mut stages)?;
-    let sigmas = if purpose == Purpose::Train && cfg.mode == Mode::MultiTask {
-        Some((net.filled_parameter("loss.sigma_od", &[1], 1.0)?, net.filled_parameter("loss.sigma_sf", &[1], 1.0)?))
-    } else {
-        None
-    };
+    let sigmas =
+        if purpose == Purpose::Train && cfg.mode == Mode::MultiTask { Some((net.filled_parameter("loss.sigma_od", &[1], 1.0)?, net.filled_parameter("loss.sigma_sf", &[1], 1.0)?)) } else { None };
     let params = net.parameters();
     let init = net.init(cfg.seed)?;
     drop(net);

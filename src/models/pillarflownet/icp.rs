@@ -103,11 +103,7 @@ impl Icp {
                 break;
             }
             // Fit the increment from the moved source, then compose it onto the estimate.
-            let out = self.fit.run(&[
-                ("src", &src_t),
-                ("dst", &Tensor::from_f32([1, SOURCE_POINTS, 3], matched)?),
-                ("w", &Tensor::from_f32([1, SOURCE_POINTS], w)?),
-            ])?;
+            let out = self.fit.run(&[("src", &src_t), ("dst", &Tensor::from_f32([1, SOURCE_POINTS, 3], matched)?), ("w", &Tensor::from_f32([1, SOURCE_POINTS], w)?)])?;
             let (dr, dt) = (out.get("r")?.as_f32()?, out.get("t")?.as_f32()?);
             let dr: [f64; 9] = std::array::from_fn(|k| dr[k] as f64);
             let mut nr = [0.0; 9];

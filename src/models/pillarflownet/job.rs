@@ -2,10 +2,10 @@
 //! shuffled per epoch, augmented (sec. 3.5.2) unless switched off, Adam at
 //! 1e-3 decayed by 0.85 every 10 epochs, gradients clipped to norm 10.
 
+use super::Config;
 use super::augment::{self, Cutout};
 use super::frames::{PairSet, training_inputs};
 use super::graph::{self, Purpose};
-use super::Config;
 use crate::graph::Executor;
 use crate::rng::RngStream;
 use crate::tensor::Tensor;
@@ -95,13 +95,7 @@ impl TrainJob {
     pub fn run<T: Executor>(&self, exe: &mut T, mut say: impl FnMut(&str)) -> Result<TrainOutcome> {
         let t0 = std::time::Instant::now();
         let stream = self.stream()?;
-        say(&format!(
-            "{} training pairs from {} sequences in {}; {} moving objects to paste",
-            stream.batches(),
-            stream.set.sequences.len(),
-            self.data.display(),
-            stream.db.len()
-        ));
+        say(&format!("{} training pairs from {} sequences in {}; {} moving objects to paste", stream.batches(), stream.set.sequences.len(), self.data.display(), stream.db.len()));
         let mut meta: std::collections::BTreeMap<String, String> = self.cfg.metadata().into_iter().collect();
         meta.insert("epochs".into(), self.epochs.to_string());
         meta.insert("augment".into(), self.augment.to_string());

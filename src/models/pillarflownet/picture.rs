@@ -4,10 +4,10 @@
 //! and true boxes (green) beside the prediction.
 
 use super::RANGE;
+use crate::Result;
 use crate::data::kitti::Box7;
 use crate::viz::bev::{Canvas, View, flow_colour};
 use crate::viz::save_png;
-use crate::Result;
 use image::RgbImage;
 use std::path::Path;
 

@@ -6,7 +6,7 @@
 use super::plan::{Buffer, Placement, Plan};
 use super::{NodeId, Outputs, ValueId, ValueKind};
 use crate::device::Device;
-use crate::ops::kernel::{PARAMS_BYTES, Slot};
+use crate::ops::kernel::{FAULT_WORDS, PARAMS_BYTES, Slot};
 use crate::ops::{Dispatch, EncodeCtx};
 use crate::tensor::{Tensor, TensorInfo};
 use crate::{Error, Result};
@@ -46,7 +46,13 @@ struct Buffers {
     shared: Vec<wgpu::Buffer>,
     dedicated: HashMap<ValueId, wgpu::Buffer>,
     packs: Vec<wgpu::Buffer>,
+    /// The fault regions of the steps that bind `Slot::Fault`, FAULT_WORDS
+    /// words each, and the byte offset of each such step's region.
+    fault: Option<wgpu::Buffer>,
+    fault_at: HashMap<usize, u64>,
 }
+
+const FAULT_BYTES: u64 = (FAULT_WORDS * 4) as u64;
 
 impl Buffers {
     fn get(&self, b: Buffer) -> &wgpu::Buffer {
@@ -85,6 +91,8 @@ pub struct GpuExecutor {
     steps: Vec<Step>,
     _uniforms: wgpu::Buffer,
     staging: Vec<wgpu::Buffer>,
+    /// Read-back of the fault regions (when any step has one).
+    fault_staging: Option<wgpu::Buffer>,
     parameters_set: HashSet<ValueId>,
 }
 
@@ -139,7 +147,27 @@ impl GpuExecutor {
         }
         // Packs are buffers of their own: created zeroed, written only inside their members.
         let packs = (plan.packs().packs.iter().enumerate()).map(|(i, p)| make(p.bytes, &format!("packed buffer {i} ({} members)", p.members.len()))).collect::<Result<Vec<_>>>()?;
-        let buffers = Buffers { shared, dedicated, packs };
+        // One fault region per step whose dispatches bind Slot::Fault.
+        let mut fault_at = HashMap::new();
+        for (step, d) in &all {
+            if d.bindings.iter().any(|b| b.slot == Slot::Fault) && !fault_at.contains_key(step) {
+                fault_at.insert(*step, fault_at.len() as u64 * FAULT_BYTES);
+            }
+        }
+        let fault_bytes = fault_at.len() as u64 * FAULT_BYTES;
+        let fault = if fault_at.is_empty() { None } else { Some(make(fault_bytes, "fault words")?) };
+        let fault_staging = match fault {
+            None => None,
+            Some(_) => Some(device.scoped("read-back buffer of the fault words", || {
+                device.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some("faults"),
+                    size: fault_bytes,
+                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                })
+            })?),
+        };
+        let buffers = Buffers { shared, dedicated, packs, fault, fault_at };
 
         let stride = (PARAMS_BYTES as u64).next_multiple_of(limits.min_uniform_buffer_offset_alignment as u64);
         let mut uniform_bytes = vec![0u8; (all.len().max(1) as u64 * stride) as usize];
@@ -192,7 +220,7 @@ impl GpuExecutor {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(GpuExecutor { device, plan, buffers, steps, _uniforms: uniforms, staging, parameters_set: HashSet::new() })
+        Ok(GpuExecutor { device, plan, buffers, steps, _uniforms: uniforms, staging, fault_staging, parameters_set: HashSet::new() })
     }
 
     pub fn plan(&self) -> &Plan {
@@ -292,6 +320,7 @@ impl GpuExecutor {
         self.write_inputs(inputs)?;
         let g = self.plan.gpu_graph();
         let mut enc = self.device.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("run") });
+        self.clear_faults(&mut enc);
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
             for step in &self.steps {
@@ -302,10 +331,41 @@ impl GpuExecutor {
             let (buf, offset, bytes) = self.buffer_of(*v)?;
             enc.copy_buffer_to_buffer(buf, offset, staging, 0, bytes);
         }
+        let mut infos: Vec<(&wgpu::Buffer, TensorInfo)> = g.outputs().iter().zip(&self.staging).map(|((_, v), s)| (s, g.info(*v).clone())).collect();
+        if let (Some(fault), Some(staging)) = (&self.buffers.fault, &self.fault_staging) {
+            enc.copy_buffer_to_buffer(fault, 0, staging, 0, fault.size());
+            infos.push((staging, TensorInfo::new(crate::tensor::DType::U32, [(fault.size() / 4) as usize])));
+        }
         self.device.scoped("submitting a run", || self.device.queue.submit([enc.finish()]))?;
-        let infos: Vec<(&wgpu::Buffer, TensorInfo)> = g.outputs().iter().zip(&self.staging).map(|((_, v), s)| (s, g.info(*v).clone())).collect();
-        let tensors = self.map_staging(&infos)?;
+        let mut tensors = self.map_staging(&infos)?;
+        if self.buffers.fault.is_some() {
+            let words = tensors.pop().expect("the fault words were read back");
+            self.check_faults(words.as_u32()?, None)?;
+        }
         Ok(Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()))
+    }
+
+    /// Zeroes every fault region (the start of each run).
+    fn clear_faults(&self, enc: &mut wgpu::CommandEncoder) {
+        if let Some(fault) = &self.buffers.fault {
+            enc.clear_buffer(fault, 0, None);
+        }
+    }
+
+    /// The error of the first step (or of `only` that step) whose kernels
+    /// wrote a fault code: a run that could not finish returns no outputs.
+    fn check_faults(&self, words: &[u32], only: Option<usize>) -> Result<()> {
+        let g = self.plan.gpu_graph();
+        let mut faulted: Vec<(usize, u64)> = self.buffers.fault_at.iter().map(|(&s, &at)| (s, at)).filter(|(s, _)| only.is_none_or(|o| o == *s)).collect();
+        faulted.sort_unstable();
+        for (step, at) in faulted {
+            let code = words[(at / 4) as usize];
+            if code != 0 {
+                let node = g.node(self.steps[step].node);
+                return Err(Error::Invalid(format!("node {} ({}): {}", self.steps[step].node.0, node.op.label(), node.op.fault_message(code))));
+            }
+        }
+        Ok(())
     }
 
     /// Maps read-back buffers (already filled by a submitted copy) and decodes them.
@@ -361,6 +421,9 @@ impl GpuExecutor {
             let node = g.node(step.node);
             let t0 = std::time::Instant::now();
             let mut enc = self.device.device.create_command_encoder(&Default::default());
+            if step_i == 0 {
+                self.clear_faults(&mut enc);
+            }
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 self.record(&mut pass, step);
@@ -372,6 +435,12 @@ impl GpuExecutor {
                 let bufs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = vs.iter().map(|&v| self.buffer_of(v).map(|(b, offset, _)| (b, offset, g.info(v).clone()))).collect::<Result<_>>()?;
                 self.read_buffers(&bufs)
             };
+            if let Some(fault) = &self.buffers.fault
+                && self.buffers.fault_at.contains_key(&step_i)
+            {
+                let words = self.read_buffers(&[(fault, 0, TensorInfo::new(crate::tensor::DType::U32, [(fault.size() / 4) as usize]))])?;
+                self.check_faults(words[0].as_u32()?, Some(step_i))?;
+            }
             let outs = read(&node.outputs)?;
             let mut max_abs_err = None;
             if opts.check_cpu {
@@ -426,6 +495,7 @@ impl GpuExecutor {
             let read =
                 self.device.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: bytes, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
             let mut enc = self.device.device.create_command_encoder(&Default::default());
+            self.clear_faults(&mut enc);
             {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 for (k, (_, d)) in chunk.iter().enumerate() {
@@ -461,6 +531,7 @@ impl GpuExecutor {
     /// waits: for benchmarks (no input writes, no read-back).
     pub fn run_repeated(&self, reps: usize) -> Result<()> {
         let mut enc = self.device.device.create_command_encoder(&Default::default());
+        self.clear_faults(&mut enc);
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
             for _ in 0..reps {
@@ -497,6 +568,10 @@ fn resolve<'a>(plan: &Plan, buffers: &'a Buffers, step: usize, slot: Slot) -> Re
             let p = plan.packs().of_range(g, plan.gpu_schedule()[step], k).ok_or_else(missing)?;
             Ok((&buffers.packs[p], 0, plan.packs().packs[p].bytes))
         }
+        Slot::Fault => match (&buffers.fault, buffers.fault_at.get(&step)) {
+            (Some(f), Some(&at)) => Ok((f, at, FAULT_BYTES)),
+            _ => Err(missing()),
+        },
     }
 }
 
@@ -529,6 +604,8 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
             Slot::Out(i) => value(node.outputs.get(i)),
             Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, s)| (Buffer::Shared(*s), 0, info.gpu_bytes())),
             Slot::Pack(k) => plan.packs().of_range(plan.gpu_graph(), nid, k).map(|p| (Buffer::Pack(p), 0, plan.packs().packs[p].bytes)),
+            // The executor's own buffer: nothing else is bound to it.
+            Slot::Fault => None,
         }
     };
     for (i, a) in d.bindings.iter().enumerate() {
@@ -549,6 +626,7 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
                 let p = p.ok_or_else(|| Error::Invalid(format!("{at}: binds packed range {k}, which the plan did not pack")))?;
                 Some((format!("a pack of {} tensors", p.members.len()), p.bytes))
             }
+            Slot::Fault => Some(("the fault words".to_string(), FAULT_BYTES)),
         }
         .ok_or_else(|| Error::Invalid(format!("{at}: binds {:?}, which the node does not have", b.slot)))?;
         if bytes > limits.max_storage_buffer_binding_size {

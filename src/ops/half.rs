@@ -78,7 +78,7 @@ pub fn encode(inner: &dyn Op, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
             Slot::Out(j) => Slot::Scratch(first_out + j),
             Slot::Scratch(k) => Slot::Scratch(first_inner + k),
             // f16 storage wraps single-tensor ops only.
-            pack @ Slot::Pack(_) => pack,
+            own @ (Slot::Pack(_) | Slot::Fault) => own,
         }));
     }
     let to16 = Cast { to: DType::F16 };

@@ -28,7 +28,17 @@ pub enum Slot {
     /// The node's k-th packed input range (`Op::packed_inputs`): every
     /// member at once, laid out by `pack_layout`.
     Pack(usize),
+    /// The node's fault words (`FAULT_WORDS` u32, zeroed before every run):
+    /// word 0 is a fault code the executor turns into an error after the run
+    /// (`Op::fault_message`), so a kernel that cannot finish fails loudly
+    /// instead of returning a partial answer; the other words are the op's
+    /// own run-time counters (e.g. a work estimate).
+    Fault,
 }
+
+/// u32 words of one node's fault region (`Slot::Fault`); 256 bytes, so every
+/// region starts on the storage offset alignment.
+pub const FAULT_WORDS: usize = 64;
 
 /// Members of a packed input range start on this byte boundary (WebGPU's
 /// largest storage offset alignment, so a member can also be bound alone).

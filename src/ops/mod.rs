@@ -68,6 +68,13 @@ pub trait Op: Send + Sync + fmt::Debug {
     /// The dispatches that compute the outputs on the GPU, in order.
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>>;
 
+    /// The error of a run whose kernels wrote fault `code` (non-zero) into
+    /// the node's `Slot::Fault` word 0. Only ops that bind `Slot::Fault`
+    /// need to say more than this.
+    fn fault_message(&self, code: u32) -> String {
+        format!("{}: a kernel reported fault code {code}", self.label())
+    }
+
     /// Floating-point operations of one run (for `percept bench`); 0 if not meaningful.
     fn flops(&self, _inputs: &[TensorInfo]) -> f64 {
         0.0

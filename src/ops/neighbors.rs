@@ -17,7 +17,15 @@
 //!   order; unfilled slots repeat the first hit; no hit -> all slots 0 and
 //!   count 0; count = min(hits, k).
 //! - The grid changes the cost, never the result: `algorithm=grid` and
-//!   `algorithm=brute` agree exactly.
+//!   `algorithm=brute` agree exactly, also for dense cells, far outliers and
+//!   piles of identical points (its searches resume over as many dispatches
+//!   as a query's worst case needs).
+//! - Work is bounded: a search visits at most `MAX_SEARCH_VISITS` points in
+//!   all. Brute force (and the CPU reference) is refused before it runs when
+//!   B M N exceeds it; the grid fails the run with an error, before any
+//!   search, when the points in the queries' own cells (which every query
+//!   scans) already exceed it. `algorithm=grid` takes clouds of at most
+//!   `GRID_MAX_POINTS`; `auto` uses brute force beyond.
 
 use super::kernel::{LOOP_BUDGET, Params, u32_of};
 use super::points::PointParams;
@@ -38,6 +46,22 @@ pub const KMAX: usize = 64;
 pub const GRID_MIN_POINTS_KNN: usize = 512;
 pub const GRID_MIN_POINTS_BALL: usize = 2048;
 
+/// The most points (with repeats) all the queries of one search may visit:
+/// 2^32, about a minute of brute-force kNN on llvmpipe (2 cores).
+pub const MAX_SEARCH_VISITS: u64 = 1 << 32;
+
+/// The largest cloud the grid takes: its bounds pass loops over n / 256
+/// points twice per lane, under the loop budget.
+pub const GRID_MAX_POINTS: usize = 1 << 22;
+
+/// Loop iterations of one grid query per dispatch: the budget less the
+/// list's restore and store loops (KMAX each).
+const GRID_QUERY_BUDGET: usize = LOOP_BUDGET - 2 * KMAX - 8;
+
+/// Fault codes of the grid searches (spatial_grid.wgsl).
+const FAULT_WORK: u32 = 1;
+const FAULT_UNFINISHED: u32 = 2;
+
 /// How neighbours are searched; the results are identical.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Search {
@@ -57,7 +81,7 @@ impl Search {
     }
     fn grid(self, n: usize, knn: bool) -> bool {
         match self {
-            Search::Auto => n >= if knn { GRID_MIN_POINTS_KNN } else { GRID_MIN_POINTS_BALL },
+            Search::Auto => n >= if knn { GRID_MIN_POINTS_KNN } else { GRID_MIN_POINTS_BALL } && n <= GRID_MAX_POINTS,
             Search::Brute => false,
             Search::Grid => n > 0,
         }
@@ -110,6 +134,31 @@ fn query_dims(op: &str, inputs: &[TensorInfo]) -> Result<(usize, usize, usize)> 
     Ok((b, m, n))
 }
 
+/// Refuses a grid over a cloud larger than the grid takes, and brute force
+/// (the GPU's or the CPU reference's) over more pairs than the work limit.
+fn check_work(op: &str, search: Search, knn: bool, (b, m, n): (usize, usize, usize), cpu: bool) -> Result<()> {
+    if search == Search::Grid && n > GRID_MAX_POINTS {
+        return Err(shape_err!("{op}: algorithm=grid takes clouds of at most {GRID_MAX_POINTS} points, got {n}"));
+    }
+    let pairs = (b as u64) * (m as u64) * (n as u64);
+    if (cpu || !search.grid(n, knn)) && pairs > MAX_SEARCH_VISITS {
+        let how = if cpu { "the CPU reference (brute force)" } else { "brute force" };
+        return Err(Error::Attr(format!("{op}: {how} would compare {b} x {m} x {n} = {pairs} query-point pairs, more than the limit of {MAX_SEARCH_VISITS}; use fewer queries or points")));
+    }
+    Ok(())
+}
+
+/// The error of a grid search that failed its run (spatial_grid.wgsl's codes).
+fn grid_fault(op: &str, code: u32) -> String {
+    match code {
+        FAULT_WORK => format!(
+            "{op}: the grid search would visit more than {MAX_SEARCH_VISITS} points: the queries' own grid cells alone hold more (a pile of identical or densely clustered points); use fewer queries, or spread or subsample the points"
+        ),
+        FAULT_UNFINISHED => format!("{op}: a grid search did not finish within its dispatches (an engine bug: please report it); no result was returned"),
+        _ => format!("{op}: the grid search failed with fault code {code}"),
+    }
+}
+
 fn check_k(op: &str, k: usize) -> Result<()> {
     if k == 0 || k > KMAX {
         return Err(Error::Attr(format!("{op}: k must be 1..{KMAX}, got {k}")));
@@ -122,6 +171,7 @@ fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
     let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
     let d = inputs[0].dims();
     let (b, m, n) = (d[0], d[1], inputs[1].dims()[1]);
+    check_work("knn", Search::Brute, true, (b, m, n), true)?;
     let counts = valid_counts(inputs.get(2).copied(), b, n)?;
     let (mut idx, mut dist) = (Vec::with_capacity(b * m * k), Vec::with_capacity(b * m * k));
     for (bi, &nv) in counts.iter().enumerate() {
@@ -151,11 +201,12 @@ fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
     Ok((idx, dist))
 }
 
-/// Scratch of the grid path for B clouds of N points: the per-cloud grid,
-/// cell keys, the sort with its cell segments, the points in cell order.
+/// Scratch of the grid path for B clouds of N points and M queries: the
+/// per-cloud grid followed by the query cursors (8 words each), cell keys,
+/// the sort with its cell segments, the points in cell order.
 fn grid_scratch(b: usize, n: usize, m: usize) -> Vec<TensorInfo> {
     let cap = grid_cap(n);
-    let mut v = vec![TensorInfo::new(DType::U32, [b.max(1) * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
+    let mut v = vec![TensorInfo::new(DType::U32, [b.max(1) * 8 + b * m * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
     v.extend(segments_scratch(b * n, b * cap));
     v.push(TensorInfo::new(DType::F32, [(b * n).max(1) * 4]));
     // The queries' cell keys and their sort (slots 10..14).
@@ -191,7 +242,28 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Ve
 }
 
 fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: bool) -> Params {
-    Params::new().u32(b as u32).u32(n as u32).u32(m as u32).u32(k as u32).f32(radius * radius).f32(1.0).u32(has_count as u32).u32(grid_cap(n) as u32).f32(radius).align4()
+    let work_limit = (MAX_SEARCH_VISITS / 16) as u32;
+    Params::new()
+        .u32(b as u32)
+        .u32(n as u32)
+        .u32(m as u32)
+        .u32(k as u32)
+        .f32(radius * radius)
+        .f32(1.0)
+        .u32(has_count as u32)
+        .u32(grid_cap(n) as u32)
+        .f32(radius)
+        .u32(GRID_QUERY_BUDGET as u32)
+        .u32(work_limit)
+        .align4()
+}
+
+/// Dispatches of a grid search: a query's iterations (one point, or one
+/// step to the next cell or row) are at most its cloud's n points plus the
+/// cells and the rows of all shells (each at most `cap`, the walk's x axis
+/// being the grid's longest) plus one shell step per axis cell.
+fn grid_search_dispatches(n: usize) -> usize {
+    (n + 2 * grid_cap(n) + 1024 + 8).div_ceil(GRID_QUERY_BUDGET)
 }
 
 /// The dispatches of a kNN (entry knn_*) or ball query (ball_query_*).
@@ -207,13 +279,18 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         let (mut v, [grid, sorted, start, end]) = grid_build(cx, b, n, &p)?;
         // Queries in cell order (see grid_query_keys).
         let s = Slot::Scratch;
-        v.push(Dispatch::new("spatial_grid", "grid_query_keys").params(p.clone()).read(Slot::In(0)).read(grid).write(s(10)).groups(cx.grid(b * m, 256)));
+        let queries = cx.grid(b * m, 256);
+        v.push(Dispatch::new("spatial_grid", "grid_query_keys").params(p.clone()).read(Slot::In(0)).read(grid).write(s(10)).read(start).read(end).write(Slot::Fault).groups(queries));
         let bits = 32 - ((b * grid_cap(n)) as u32).leading_zeros();
         let (passes, in_b) = radix_passes(cx, b * m, bits.max(1), [s(10), s(11), s(12), s(13), s(14)], true)?;
         v.extend(passes);
         let order = if in_b { s(13) } else { s(11) };
+        v.push(Dispatch::new("spatial_grid", "grid_cursor_init").params(p.clone()).read(Slot::Fault).write(grid).groups(queries));
+        // The search resumes from the cursors for a query's worst case.
         let entry = if knn { "knn_grid" } else { "ball_query_grid" };
-        v.push(Dispatch::new("spatial_grid", entry).params(p).read(Slot::In(0)).read(sorted).read(grid).read(start).read(end).write(o0).write(o1).read(order).groups(cx.grid(b * m, 64)));
+        let search = Dispatch::new("spatial_grid", entry).params(p.clone()).read(Slot::In(0)).read(sorted).write(grid).read(start).read(end).write(o0).write(o1).read(order).groups(cx.grid(b * m, 64));
+        v.extend(std::iter::repeat_n(search, grid_search_dispatches(n)));
+        v.push(Dispatch::new("spatial_grid", "grid_check").params(p).write(Slot::Fault).read(grid).groups(queries));
         return Ok(v);
     }
     let count = if has_count { Slot::In(2) } else { Slot::In(1) };
@@ -239,8 +316,9 @@ impl Op for Knn {
         "knn"
     }
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
-        let (b, m, _) = query_dims("knn", inputs)?;
+        let (b, m, n) = query_dims("knn", inputs)?;
         check_k("knn", self.k)?;
+        check_work("knn", self.search, true, (b, m, n), false)?;
         u32_of(b * m * self.k, "output elements")?;
         Ok(vec![TensorInfo::new(DType::U32, [b, m, self.k]), TensorInfo::new(DType::F32, [b, m, self.k])])
     }
@@ -255,6 +333,9 @@ impl Op for Knn {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         encode_search(cx, self.search, true, self.k, 0.0)
+    }
+    fn fault_message(&self, code: u32) -> String {
+        grid_fault("knn", code)
     }
 }
 
@@ -287,6 +368,9 @@ impl Op for ThreeNn {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.knn().encode(cx)
     }
+    fn fault_message(&self, code: u32) -> String {
+        grid_fault("three_nn", code)
+    }
 }
 
 /// The first k points (in index order) strictly within `radius` of each query.
@@ -302,8 +386,9 @@ impl Op for BallQuery {
         "ball_query"
     }
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
-        let (b, m, _) = query_dims("ball_query", inputs)?;
+        let (b, m, n) = query_dims("ball_query", inputs)?;
         check_k("ball_query", self.k)?;
+        check_work("ball_query", self.search, false, (b, m, n), false)?;
         if !(self.radius > 0.0 && self.radius.is_finite()) {
             return Err(Error::Attr(format!("ball_query: radius must be positive and finite, got {}", self.radius)));
         }
@@ -318,6 +403,7 @@ impl Op for BallQuery {
         let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
         let d = inputs[0].dims();
         let (b, m, n, k) = (d[0], d[1], inputs[1].dims()[1], self.k);
+        check_work("ball_query", Search::Brute, false, (b, m, n), true)?;
         let counts = valid_counts(inputs.get(2).copied(), b, n)?;
         let r2 = self.radius * self.radius;
         let (mut idx, mut cnt) = (Vec::with_capacity(b * m * k), Vec::with_capacity(b * m));
@@ -334,6 +420,9 @@ impl Op for BallQuery {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         encode_search(cx, self.search, false, self.k, self.radius)
+    }
+    fn fault_message(&self, code: u32) -> String {
+        grid_fault("ball_query", code)
     }
 }
 
@@ -442,6 +531,7 @@ pub fn samples() -> Vec<Sample> {
         inputs: vec![normal([1, 40, 3], 1520), wide],
         tol: Tol::EXACT,
     });
+    v.extend(crowded_samples());
     for (name, q, p, c) in clouds {
         let inputs: Vec<Tensor> = [q, p].into_iter().chain(c).collect();
         for search in [Search::Brute, Search::Grid] {
@@ -454,5 +544,48 @@ pub fn samples() -> Vec<Sample> {
             v.push(Sample { name: format!("three_nn {search:?} {name}"), op: Arc::new(ThreeNn { search }), inputs: inputs.clone(), tol: Tol::EXACT });
         }
     }
+    v
+}
+
+/// A cloud of `spread` points uniform in [-10, 10]^3 followed by `dense`
+/// points in a cube of side 0.02 at the origin: the cube is one grid cell.
+fn dense_cell(spread: usize, dense: usize, seed: u64) -> Tensor {
+    let mut v = uniform([1, spread, 3], -10.0, 10.0, seed).as_f32().expect("f32").to_vec();
+    v.extend(uniform([1, dense, 3], 0.0, 0.02, seed + 1).as_f32().expect("f32").iter());
+    Tensor::from_f32([1, spread + dense, 3], v).expect("same length")
+}
+
+/// The grid's hard cases (issue: silent wrong answers): one far outlier that
+/// would stretch the grid, dense cells of 50k and 200k points whose scans
+/// outrun one dispatch's loop budget, and a pile of identical points. Grid
+/// and brute force must agree exactly; the CPU reference is the oracle.
+fn crowded_samples() -> Vec<Sample> {
+    let mut v = Vec::new();
+    let mut push = |name: String, inputs: Vec<Tensor>, ks: &[usize], balls: &[(f32, usize)]| {
+        for &k in ks {
+            v.push(Sample { name: format!("knn k={k} Grid {name}"), op: Arc::new(Knn { k, search: Search::Grid }), inputs: inputs.clone(), tol: Tol::EXACT });
+        }
+        for &(radius, k) in balls {
+            v.push(Sample { name: format!("ball_query r={radius} k={k} Grid {name}"), op: Arc::new(BallQuery { radius, k, search: Search::Grid }), inputs: inputs.clone(), tol: Tol::EXACT });
+        }
+    };
+    // A LiDAR-like flat sweep of 134k points (40 m spread) and one point at (5000, 5000, 0).
+    let mut sweep: Vec<f32> = degenerate([1, 134_000, 3], 1530, false).as_f32().expect("f32").iter().map(|x| x * 40.0).collect();
+    sweep.extend([5000.0, 5000.0, 0.0]);
+    let sweep = Tensor::from_f32([1, 134_001, 3], sweep).expect("134001");
+    let sweep_q: Vec<f32> = normal([1, 64, 3], 1531).as_f32().expect("f32").iter().map(|x| x * 40.0).collect();
+    let mut sweep_q = sweep_q;
+    sweep_q.extend([4999.0, 5000.5, 0.0]);
+    push("134000-point sweep with one far outlier".into(), vec![Tensor::from_f32([1, 65, 3], sweep_q).expect("65"), sweep], &[1, 16], &[(2.0, 32)]);
+    for dense in [50_000, 200_000] {
+        // Queries in and next to the dense cube, and far away.
+        let mut q = uniform([1, 12, 3], -0.01, 0.03, 1532).as_f32().expect("f32").to_vec();
+        q.extend(uniform([1, 4, 3], -10.0, 10.0, 1533).as_f32().expect("f32").iter());
+        let inputs = vec![Tensor::from_f32([1, 16, 3], q).expect("16"), dense_cell(10_000, dense, 1534)];
+        push(format!("dense cell of {dense} points"), inputs, &[3, 64], &[(0.004, 5), (0.5, 64)]);
+    }
+    // 70000 identical points: one cell, every distance tied.
+    let pile = Tensor::from_f32([1, 70_000, 3], vec![0.25; 210_000]).expect("70000");
+    push("70000 identical points".into(), vec![uniform([1, 6, 3], 0.0, 0.5, 1535), pile], &[1, 16], &[(0.3, 64)]);
     v
 }

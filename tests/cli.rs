@@ -125,6 +125,29 @@ fn op_with_attribute_lists_and_several_outputs_of_inputs() {
 }
 
 #[test]
+fn op_outputs_are_written_all_or_none() {
+    let dir = tmp("outset");
+    let q = write(&dir, "q.npy", &normal([1, 5, 3], 1));
+    let p = write(&dir, "p.npy", &normal([1, 50, 3], 2));
+    let res = dir.join("res");
+    let r = res.to_string_lossy().into_owned();
+    // An earlier result, and a directory where the second output must go.
+    std::fs::create_dir_all(res.join("out1.npy")).unwrap();
+    std::fs::write(res.join("out0.npy"), "earlier").unwrap();
+    assert_clean_failure(&percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &r, "--backend", "cpu"]), "out1.npy: is a directory");
+    assert_eq!(std::fs::read_to_string(res.join("out0.npy")).unwrap(), "earlier", "out0.npy is not replaced without out1.npy");
+    std::fs::remove_dir(res.join("out1.npy")).unwrap();
+    let out = percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &r, "--backend", "cpu"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(npy::read(res.join("out0.npy")).unwrap().dims(), &[1, 5, 4]);
+    assert_eq!(npy::read(res.join("out1.npy")).unwrap().dims(), &[1, 5, 4]);
+    assert_eq!(std::fs::read_dir(&res).unwrap().count(), 2, "no staging directory left behind");
+    // --out naming a file.
+    assert_clean_failure(&percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &q, "--backend", "cpu"]), "q.npy: exists and is not a directory");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn bad_input_gives_one_line_and_exit_code_one() {
     let dir = tmp("bad");
     let good = write(&dir, "good.npy", &normal([2, 2], 1));
@@ -373,6 +396,14 @@ fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
     assert_eq!(flow.dims(), &[rows, 3]);
     assert!(image::open(res.join("bev.png")).unwrap().width() > 1000, "truth and prediction side by side");
     assert!(res.join("boxes.txt").is_file());
+    // A run that fails before its set is complete leaves the earlier set whole
+    // (here bev.png cannot be replaced: a directory took its name).
+    std::fs::write(res.join("boxes.txt"), "earlier").unwrap();
+    std::fs::remove_file(res.join("bev.png")).unwrap();
+    std::fs::create_dir(res.join("bev.png")).unwrap();
+    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &r]), "is a directory");
+    assert_eq!(std::fs::read_to_string(res.join("boxes.txt")).unwrap(), "earlier");
+    assert_eq!(std::fs::read_dir(&res).unwrap().count(), 3, "no staging directory left behind");
     // A truncated sweep, a text file and a missing one: one line each, nothing written.
     let bad = dir.join("bad.bin");
     std::fs::write(&bad, [0u8; 21]).unwrap();

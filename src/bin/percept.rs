@@ -462,11 +462,17 @@ fn run_op(name: Option<String>, inputs: &[PathBuf], attrs: &[String], out: Optio
         "cpu" => CpuExecutor::new(&plan).run(&feed)?,
         other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
     };
-    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    // All outputs or none: staged, then moved into --out together.
+    let set = percept::fsutil::OutputSet::create(&out)?;
+    let mut written = Vec::new();
     for (i, t) in results.into_tensors().iter().enumerate() {
-        let path = out.join(format!("out{i}.npy"));
-        npy::write(&path, t)?;
-        println!("{} {}", path.display(), t.info());
+        let name = format!("out{i}.npy");
+        npy::write(&set.path(&name)?, t)?;
+        written.push(format!("{} {}", set.final_path(&name).display(), t.info()));
+    }
+    set.commit()?;
+    for line in written {
+        println!("{line}");
     }
     Ok(())
 }

@@ -415,32 +415,31 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
         return Err(Error::Invalid("synth-lidar: needs at least one sequence of at least two frames".into()));
     }
     let calib = kitti::default_calib();
-    for sub in ["velodyne", "label_02", "calib", "oxts"] {
-        std::fs::create_dir_all(out.join(sub)).map_err(|e| Error::io(out.join(sub), e))?;
-    }
+    // The whole dataset or nothing: staged, then moved under `out` at the end.
+    let set = crate::fsutil::OutputSet::create(out)?;
     let mut points = 0u64;
     let total = opt.sequences * opt.frames;
     for s in 0..opt.sequences {
         let index = opt.first + s;
         let name = format!("{index:04}");
         let sc = scene(opt.seed, index, opt.frames);
-        let dir = out.join("velodyne").join(&name);
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        let dir = Path::new("velodyne").join(&name);
         let mut labels = Vec::new();
         let mut poses = Vec::new();
         for f in 0..opt.frames {
             let pts = sweep(&sc, f, opt.seed, index);
             points += pts.len() as u64;
-            kitti::write_velodyne(&dir.join(format!("{f:06}.bin")), &pts)?;
+            kitti::write_velodyne(&set.path(dir.join(format!("{f:06}.bin")))?, &pts)?;
             labels.extend(labels_at(&sc, f, &calib));
             poses.push(sc.ego_pose(f));
             progress(s * opt.frames + f + 1, total);
         }
         let first = poses[0].inverse();
         let rel: Vec<Rigid> = poses.iter().map(|p| first.compose(p)).collect();
-        kitti::write_labels(&out.join("label_02").join(format!("{name}.txt")), &labels, true)?;
-        kitti::write_calib(&out.join("calib").join(format!("{name}.txt")), &calib)?;
-        kitti::write_oxts(&out.join("oxts").join(format!("{name}.txt")), &kitti::oxts_from_poses(&rel, &calib, 49.0 + 0.01 * index as f64, 8.4))?;
+        kitti::write_labels(&set.path(Path::new("label_02").join(format!("{name}.txt")))?, &labels, true)?;
+        kitti::write_calib(&set.path(Path::new("calib").join(format!("{name}.txt")))?, &calib)?;
+        kitti::write_oxts(&set.path(Path::new("oxts").join(format!("{name}.txt")))?, &kitti::oxts_from_poses(&rel, &calib, 49.0 + 0.01 * index as f64, 8.4))?;
     }
+    set.commit()?;
     Ok(points)
 }

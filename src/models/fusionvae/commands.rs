@@ -119,6 +119,7 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         return Err(Error::Invalid("--samples and --images must be positive".into()));
     }
     let mut rows: Vec<Row> = Vec::new();
+    let mut pictures = Vec::new();
     let mut dataset = None;
     for path in &args.weights {
         let (ck, cfg) = load(path)?;
@@ -143,12 +144,16 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         if let Some(pic) = &args.picture {
             let img = picture::figure(&mut generate, batch, &tasks, 2)?;
             let file = if args.weights.len() == 1 { pic.clone() } else { suffixed(pic, cfg.arch.name()) };
-            picture::save_png(&img, &file)?;
-            if !args.json {
-                println!("picture: {}", file.display());
-            }
+            pictures.push((file, img));
         }
         rows.push(row);
+    }
+    // Pictures only once every model is evaluated: a failed run writes none.
+    for (file, img) in &pictures {
+        picture::save_png(img, file)?;
+        if !args.json {
+            println!("picture: {}", file.display());
+        }
     }
     let kind = dataset.expect("one checkpoint at least");
     let images = args.images.min(FusionSource::load(kind, Split::Test)?.target_count());

@@ -187,7 +187,8 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
     let t0 = std::time::Instant::now();
     let pred = det.predict(&pair)?;
     let ms = t0.elapsed().as_secs_f64() * 1e3;
-    std::fs::create_dir_all(&args.out).map_err(|e| Error::io(&args.out, e))?;
+    // boxes.txt, flow.npy and bev.png as one set: all of this run's, or the previous ones.
+    let set = crate::fsutil::OutputSet::create(&args.out)?;
     // Boxes in KITTI object label format (camera coordinates via the calibration), with scores.
     let mut text = String::new();
     for d in &pred.detections {
@@ -195,8 +196,7 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
         text.push_str(&kitti::format_label(&l, false));
         text.push('\n');
     }
-    let boxes_path = args.out.join("boxes.txt");
-    write_atomic(&boxes_path, text.as_bytes())?;
+    write_atomic(&set.path("boxes.txt")?, text.as_bytes())?;
     // Flow per row of t0.bin; NaN outside the crop (and for rows the subsampling dropped).
     let mut flow = vec![f32::NAN; sweep0.len() * 3];
     if det.cfg.mode.flows() && !subsampled {
@@ -204,13 +204,13 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
             flow[3 * row..3 * row + 3].copy_from_slice(&pred.flow[k]);
         }
     }
-    let flow_path = args.out.join("flow.npy");
-    crate::npy::write(&flow_path, &Tensor::from_f32([sweep0.len(), 3], flow)?)?;
-    let bev_path = args.out.join("bev.png");
+    crate::npy::write(&set.path("flow.npy")?, &Tensor::from_f32([sweep0.len(), 3], flow)?)?;
     let boxes: Vec<Box7> = pred.detections.iter().map(|d| d.bbox).collect();
     let gt_flow = vec![[0.0f32; 3]; 0];
     let truth = gt.as_ref().map(|g| (gt_flow.as_slice(), g.as_slice()));
-    picture::write(&bev_path, &pair.points0, &pred.flow, &boxes, truth)?;
+    picture::write(&set.path("bev.png")?, &pair.points0, &pred.flow, &boxes, truth)?;
+    let (boxes_path, flow_path, bev_path) = (set.final_path("boxes.txt"), set.final_path("flow.npy"), set.final_path("bev.png"));
+    set.commit()?;
     println!(
         "{} detections and the flow of the {} of {} points in the crop, in {ms:.0} ms on {}; wrote {}, {} and {}",
         pred.detections.len(),

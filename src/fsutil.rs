@@ -24,6 +24,21 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// Checks, before any long work, that a file can be written at `path` later
+/// (a training run's checkpoint): not a directory, its parent directory made
+/// and writable. Nothing is left behind.
+pub fn check_writable_file(path: &Path, what: &str) -> Result<()> {
+    if path.is_dir() {
+        return Err(Error::file(path, format!("is a directory; {what} is a file: give a file path such as {}", path.join("model.safetensors").display())));
+    }
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, format!("cannot create the directory for {what}: {e}")))?;
+    let probe = dir.join(format!(".percept-probe-{}.tmp", std::process::id()));
+    std::fs::write(&probe, b"").map_err(|e| Error::file(dir, format!("cannot write {what} here: {e}")))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
 /// A set of files a run writes into one directory, all or nothing: they are
 /// written into a staging directory (inside `dir` when it exists, else beside
 /// it, so always on the same file system) and moved into `dir` by `commit`

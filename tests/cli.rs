@@ -213,9 +213,17 @@ fn train_then_eval_digits_mlp_and_refuse_bad_checkpoints() {
     let out = percept(&["eval", "digits-mlp", "--weights", &ck, "--backend", backend]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("confusion matrix"));
-    // Resuming past the end trains nothing more and keeps the file valid.
-    let out = percept(&["train", "digits-mlp", "--epochs", "3", "--hidden", "32", "--out", &ck, "--resume", &ck, "--backend", backend]);
+    // Resuming a complete run trains nothing, says so with the real accuracy,
+    // and gives another --out a copy.
+    let acc = |text: &str| text.lines().find_map(|l| l.strip_prefix("test accuracy ").map(|r| r.split('%').next().unwrap().to_string())).unwrap();
+    let trained = acc(&text);
+    let copy = dir.join("copy.safetensors").to_string_lossy().into_owned();
+    let out = percept(&["train", "digits-mlp", "--epochs", "3", "--hidden", "32", "--out", &copy, "--resume", &ck, "--backend", backend]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let resumed = String::from_utf8_lossy(&out.stdout);
+    assert!(resumed.contains("already complete: epoch 3 of 3"), "{resumed}");
+    assert_eq!(acc(&resumed), trained, "{resumed}");
+    assert_eq!(std::fs::read(&copy).unwrap(), std::fs::read(&ck).unwrap());
     // Bad checkpoints.
     let bad = dir.join("bad.safetensors");
     std::fs::write(&bad, b"junk").unwrap();
@@ -224,6 +232,14 @@ fn train_then_eval_digits_mlp_and_refuse_bad_checkpoints() {
     assert_clean_failure(&percept(&["eval", "digits-mlp", "--weights", "/no/such.safetensors", "--backend", "cpu"]), "/no/such.safetensors");
     assert_clean_failure(&percept(&["train", "digits-mlp", "--epochs", "4", "--hidden", "64", "--resume", &ck, "--out", &ck, "--backend", "cpu"]), "cannot resume a different run");
     assert_clean_failure(&percept(&["train", "no-such-model"]), "unknown model 'no-such-model'");
+    // --out naming a directory is refused before any training.
+    assert_clean_failure(&percept(&["train", "digits-mlp", "--epochs", "1", "--out", &dir.to_string_lossy(), "--backend", "cpu"]), "is a directory; the checkpoint (--out) is a file");
+    // Without --out a run writes under runs/ of the working directory, never over weights/.
+    let cwd = tmp("train-cwd");
+    let out = Command::new(env!("CARGO_BIN_EXE_percept")).args(["train", "digits-mlp", "--epochs", "1", "--hidden", "8", "--backend", "cpu"]).current_dir(&cwd).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(cwd.join("runs/digits-mlp.safetensors").is_file() && !cwd.join("weights").exists());
+    std::fs::remove_dir_all(&cwd).unwrap();
     assert_clean_failure(&percept(&["train", "digits-mlp", "--lr=-1", "--backend", "cpu"]), "--lr > 0");
     std::fs::remove_dir_all(&dir).unwrap();
 }

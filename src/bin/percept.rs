@@ -120,7 +120,7 @@ enum Command {
         hidden: Option<usize>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Checkpoint written after every epoch (default weights/MODEL.safetensors; fusionvae: weights/ARCH-DATASET.safetensors).
+        /// Checkpoint written after every epoch (default runs/MODEL.safetensors; fusionvae: runs/ARCH-DATASET.safetensors); the shipped weights/ change only when named here.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Metrics as JSON lines (appended).
@@ -685,6 +685,12 @@ fn default_weights(model: &str) -> PathBuf {
     PathBuf::from("weights").join(format!("{model}.safetensors"))
 }
 
+/// Where training writes without --out: under runs/, never over the shipped
+/// weights (those change only when --out names them).
+fn default_run_output(model: &str) -> PathBuf {
+    PathBuf::from("runs").join(format!("{model}.safetensors"))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn train_cmd(
     model: &str,
@@ -704,10 +710,8 @@ fn train_cmd(
     if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 {
         return Err(Error::Invalid("--epochs, --batch and --hidden must be positive and --lr > 0".into()));
     }
-    let out = out.unwrap_or_else(|| default_weights(model));
-    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    }
+    let out = out.unwrap_or_else(|| default_run_output(model));
+    percept::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
     let job = digits_mlp::TrainJob { cfg: cfg.clone(), out: out.clone(), metrics, resume, progress: true };
     let train_plan = Plan::new(&digits_mlp::train_graph(&cfg)?)?;
     let eval_plan = Plan::new(&digits_mlp::eval_graph(cfg.hidden, percept::data::digits::TEST_IMAGES)?)?;

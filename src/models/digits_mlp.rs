@@ -211,6 +211,20 @@ impl TrainJob {
             }
         }
         let epochs = self.cfg.epochs;
+        if trainer.state.epoch >= epochs {
+            // Nothing left to train: report the checkpoint's real accuracy,
+            // and give --out a copy when it names another file.
+            copy_parameters(trainer.exe, eval)?;
+            let (acc, _) = accuracy(eval, &data, &test)?;
+            say(&format!("the run is already complete: epoch {} of {epochs}; nothing to train", trainer.state.epoch));
+            if let Some(path) = &self.resume
+                && path != &self.out
+            {
+                let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+                crate::fsutil::write_atomic(&self.out, &bytes)?;
+            }
+            return Ok(TrainOutcome { reports: Vec::new(), losses: Vec::new(), test_accuracy: acc });
+        }
         let mut last = 0.0;
         let reports = trainer.run(
             &batches,

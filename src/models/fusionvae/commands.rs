@@ -26,7 +26,7 @@ pub struct TrainArgs {
     pub steps: usize,
     pub batch: usize,
     pub seed: u64,
-    /// Default: weights/ARCH-DATASET.safetensors (the shipped files' names).
+    /// Default: runs/ARCH-DATASET.safetensors (the shipped weights/ files change only when named).
     pub out: Option<PathBuf>,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
@@ -56,10 +56,8 @@ fn adapter_label(device: Option<&Arc<Device>>) -> String {
 
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     let cfg = args.config()?;
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("weights").join(format!("{}-{}.safetensors", cfg.arch.name(), cfg.dataset.name())));
-    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    }
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-{}.safetensors", cfg.arch.name(), cfg.dataset.name())));
+    crate::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
     let built = graph::build(&cfg, Mode::Train, cfg.batch)?;
     println!(
         "training {} ({}, {} parameters, width {}) on {} with {}: {} steps of batch {}, AdaMax {} -> {} (cosine), KL warm-up {} steps, seed {}",

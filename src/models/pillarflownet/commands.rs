@@ -50,10 +50,8 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     }
     let mut cfg = Config::new(&args.config, Mode::parse(&args.mode)?)?;
     cfg.seed = args.seed;
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("weights").join(format!("pillarflownet-{}-{}.safetensors", cfg.size, cfg.mode.name())));
-    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    }
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("pillarflownet-{}-{}.safetensors", cfg.size, cfg.mode.name())));
+    crate::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
     let built = graph::build(&cfg, Purpose::Train)?;
     let (nx, ny) = cfg.dims();
     println!(

@@ -37,8 +37,11 @@ fn ms_point(b: u32, j: u32) -> vec3<f32> {
     return vec3<f32>(ms_pts[at], ms_pts[at + 1u], ms_pts[at + 2u]);
 }
 
+// Valid: not masked out, and finite (a NaN or infinite vote does not vote).
 fn ms_valid(b: u32, j: u32) -> bool {
-    return (p.has_mask == 0u) | (ms_mask[b * p.n + j] != 0u);
+    let q = ms_point(b, j);
+    let finite = (abs(q.x) <= 3.4028235e38) & (abs(q.y) <= 3.4028235e38) & (abs(q.z) <= 3.4028235e38);
+    return finite & ((p.has_mask == 0u) | (ms_mask[b * p.n + j] != 0u));
 }
 
 @group(0) @binding(3) var<storage, read_write> ms_init_modes: array<vec4<f32>>;
@@ -77,7 +80,8 @@ fn mean_shift_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     var den = 0.0;
     for (var j = 0u; j < p.n; j = j + 1u) {
         let other = ms_cur[b * p.n + j];
-        let a = select(ms_point(b, j), other.xyz, p.blurring == 1u);
+        // Invalid points add exactly 0 (their coordinates may be NaN).
+        let a = select(vec3<f32>(0.0), select(ms_point(b, j), other.xyz, p.blurring == 1u), other.w != 0.0);
         let w = select(0.0, exp(-d2(c.xyz, a) * p.inv_2bw2), other.w != 0.0);
         num = num + a * w;
         den = den + w;
@@ -188,14 +192,32 @@ struct FitParams {
 @group(0) @binding(5) var<storage, read_write> fit_trans: array<f32>;
 @group(0) @binding(6) var<storage, read_write> fit_degenerate: array<u32>;
 
-fn fit_point(buf: u32, b: u32, i: u32) -> vec3<f32> {
+fn fit_raw(buf: u32, b: u32, i: u32) -> vec3<f32> {
     let at = (b * fp.k + i) * 3u;
     if (buf == 0u) { return vec3<f32>(fit_src[at], fit_src[at + 1u], fit_src[at + 2u]); }
     return vec3<f32>(fit_dst[at], fit_dst[at + 1u], fit_dst[at + 2u]);
 }
 
+fn finite3(v: vec3<f32>) -> bool {
+    return (abs(v.x) <= 3.4028235e38) & (abs(v.y) <= 3.4028235e38) & (abs(v.z) <= 3.4028235e38);
+}
+
+fn fit_raw_weight(b: u32, i: u32) -> f32 {
+    return select(1.0, fit_w[b * fp.k + i], fp.has_weights == 1u);
+}
+
+// A correspondence with a non-finite coordinate or weight takes no part:
+// weight 0 and both points read as 0 (so that NaN * 0 adds nothing).
+fn fit_ok(b: u32, i: u32) -> bool {
+    return finite3(fit_raw(0u, b, i)) & finite3(fit_raw(1u, b, i)) & (abs(fit_raw_weight(b, i)) <= 3.4028235e38);
+}
+
+fn fit_point(buf: u32, b: u32, i: u32) -> vec3<f32> {
+    return select(vec3<f32>(0.0), fit_raw(buf, b, i), fit_ok(b, i));
+}
+
 fn fit_weight(b: u32, i: u32) -> f32 {
-    return select(1.0, max(fit_w[b * fp.k + i], 0.0), fp.has_weights == 1u);
+    return select(0.0, max(fit_raw_weight(b, i), 0.0), fit_ok(b, i));
 }
 
 // Is the 3x3 scatter matrix (xx, yy, zz, xy, xz, yz) of rank below 2? Its

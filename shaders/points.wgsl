@@ -60,6 +60,25 @@ fn valid_count(b: u32) -> u32 {
     return select(p.n, min(count[b], p.n), p.has_count == 1u);
 }
 
+// ---- the first non-finite coordinate among the valid points (ops that
+// refuse them): fault word 0 = 1, word 1 = the largest ~(b * n + i), so the
+// lowest flat index wins whatever order the lanes run in, word 2 = n ----
+@group(0) @binding(3) var<storage, read_write> nf_fault: array<atomic<u32>>;
+
+@compute @workgroup_size(256)
+fn points_finite(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = linear_index(gid, nwg, 256u);
+    if (e >= p.b * p.n) { return; }
+    let b = e / p.n;
+    let q = point(b, e % p.n);
+    let finite = (abs(q.x) <= 3.4028235e38) & (abs(q.y) <= 3.4028235e38) & (abs(q.z) <= 3.4028235e38);
+    if (!finite & (e % p.n < valid_count(b))) {
+        atomicMax(&nf_fault[0], 1u);
+        atomicMax(&nf_fault[1], ~e);
+        atomicMax(&nf_fault[2], p.n);
+    }
+}
+
 // ---- farthest point sampling: one workgroup per cloud, steps j0..j1 per dispatch ----
 // State per cloud in structure-of-arrays form, [x | y | z | distance to the
 // chosen set], each n4 = ceil(n / 4) vec4s: every lane loads four points per

@@ -263,6 +263,25 @@ fn mean_shift_finds_the_biggest_cluster_and_its_inliers() {
     }
 }
 
+#[test]
+fn mean_shift_ignores_non_finite_votes_like_masked_ones() {
+    // The cluster of the test above plus a NaN, an infinite and a half-NaN vote.
+    let mut v: Vec<[f32; 3]> = (0..6).map(|i| [1.0 + 0.01 * i as f32, 0.0, 0.0]).collect();
+    v.extend([[f32::NAN; 3], [f32::INFINITY, 0.0, 0.0], [1.0, f32::NAN, 0.0], [-1.0, 0.0, 0.0]]);
+    for blurring in [false, true] {
+        for out in run(Arc::new(MeanShift { bandwidth: 0.2, max_iter: 300, blurring }), vec![pts(1, &v)]) {
+            let mode = f32v(&out[0]);
+            assert!((mode[0] - 1.025).abs() < 1e-3 && mode[1].abs() < 1e-3, "{mode:?}");
+            assert_eq!(u32s(&out[1]), [1, 1, 1, 1, 1, 1, 0, 0, 0, 0]);
+        }
+    }
+    // Nothing but NaN: no valid vote, mode 0 and no inliers.
+    for out in run(Arc::new(MeanShift { bandwidth: 0.2, max_iter: 300, blurring: false }), vec![pts(1, &[[f32::NAN; 3]; 4])]) {
+        assert_eq!(f32v(&out[0]), [0.0; 3]);
+        assert_eq!(u32s(&out[1]), [0; 4]);
+    }
+}
+
 /// The Kabsch-Umeyama fit by nalgebra's SVD (f64): R = V diag(1, 1, det) U^T.
 fn svd_fit(src: &[[f64; 3]], dst: &[[f64; 3]], w: &[f64]) -> (nalgebra::Matrix3<f64>, nalgebra::Vector3<f64>) {
     use nalgebra::{Matrix3, Vector3};
@@ -521,4 +540,69 @@ fn grid_search_refuses_a_pile_too_large_to_search_and_brute_force_beyond_the_lim
     let big = g.input("big", percept::DType::F32, [1, 5_000_000, 3]).unwrap();
     let err = g.apply(Arc::new(Knn { k: 1, search: Search::Grid }), &[q, big]).err().expect("refused").to_string();
     assert!(err.contains("at most 4194304 points"), "{err}");
+}
+
+#[test]
+fn fps_refuses_a_non_finite_valid_point_and_names_it() {
+    // Point 5 of cloud 1 is NaN: refused on both executors with the same words.
+    let mut v = normal([2, 40, 3], 7).as_f32().unwrap().to_vec();
+    v[(40 + 5) * 3 + 1] = f32::NAN;
+    v[(40 + 30) * 3] = f32::INFINITY;
+    let p = Tensor::from_f32([2, 40, 3], v.clone()).unwrap();
+    for n in [40, 3000] {
+        // Also the bucketed path (n >= 2048): the same cloud padded with finite points.
+        let mut w = v.clone();
+        let p = if n == 40 {
+            p.clone()
+        } else {
+            let mut big = normal([2, n, 3], 8).as_f32().unwrap().to_vec();
+            big[..120].copy_from_slice(&w[..120]);
+            big[n * 3..n * 3 + 120].copy_from_slice(&w.split_off(120));
+            Tensor::from_f32([2, n, 3], big).unwrap()
+        };
+        let s = Sample { name: "fps".into(), op: Arc::new(Fps { m: 8 }), inputs: vec![p], tol: Tol::EXACT };
+        let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
+        let feed: Vec<(&str, &Tensor)> = vec![("in0", &s.inputs[0])];
+        let want = "fps: point 5 of cloud 1 has a non-finite coordinate";
+        let cpu = CpuExecutor::new(&plan).run(&feed).err().expect("refused").to_string();
+        assert!(cpu.contains(want), "{cpu}");
+        if let Some(dev) = common::device() {
+            let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&feed).err().expect("the run fails").to_string();
+            assert!(gpu.contains(want), "{gpu}");
+        }
+    }
+    // Past the count, a NaN is not a point of the cloud: no error.
+    let mut v = normal([1, 10, 3], 9).as_f32().unwrap().to_vec();
+    v[27] = f32::NAN;
+    let count = Tensor::from_u32([1], vec![9]).unwrap();
+    for out in run(Arc::new(Fps { m: 4 }), vec![Tensor::from_f32([1, 10, 3], v).unwrap(), count]) {
+        assert!(u32s(&out[0]).iter().all(|&i| i < 9));
+    }
+}
+
+#[test]
+fn kabsch_ignores_correspondences_with_non_finite_values() {
+    // Six good correspondences of a known motion plus a NaN source, an
+    // infinite destination and a NaN weight: the fit equals the fit of the six.
+    let src = normal([1, 9, 3], 3300).as_f32().unwrap().to_vec();
+    let r = rotation_zyx(0.4, -0.2, 0.9);
+    let mut dst = Vec::new();
+    for i in 0..9 {
+        for a in 0..3 {
+            dst.push((0..3).map(|c| r[a * 3 + c] * src[i * 3 + c] as f64).sum::<f64>() as f32 + 0.25);
+        }
+    }
+    let mut src_bad = src.clone();
+    src_bad[6 * 3] = f32::NAN;
+    dst[7 * 3 + 2] = f32::INFINITY;
+    let mut w = vec![1.0f32; 9];
+    w[8] = f32::NAN;
+    let bad = run(Arc::new(Kabsch), vec![Tensor::from_f32([1, 9, 3], src_bad).unwrap(), Tensor::from_f32([1, 9, 3], dst.clone()).unwrap(), Tensor::from_f32([1, 9], w).unwrap()]);
+    let good = run(Arc::new(Kabsch), vec![Tensor::from_f32([1, 6, 3], src[..18].to_vec()).unwrap(), Tensor::from_f32([1, 6, 3], dst[..18].to_vec()).unwrap()]);
+    for (b, g) in bad.iter().zip(&good) {
+        for (x, y) in f32v(&b[0]).iter().chain(&f32v(&b[1])).zip(f32v(&g[0]).iter().chain(&f32v(&g[1]))) {
+            assert!(x.is_finite() && (x - y).abs() < 1e-5, "{x} vs {y}");
+        }
+        assert_eq!(u32s(&b[2]), [0], "not degenerate");
+    }
 }

@@ -359,10 +359,10 @@ impl GpuExecutor {
         let mut faulted: Vec<(usize, u64)> = self.buffers.fault_at.iter().map(|(&s, &at)| (s, at)).filter(|(s, _)| only.is_none_or(|o| o == *s)).collect();
         faulted.sort_unstable();
         for (step, at) in faulted {
-            let code = words[(at / 4) as usize];
-            if code != 0 {
+            let region = &words[(at / 4) as usize..][..FAULT_WORDS];
+            if region[0] != 0 {
                 let node = g.node(self.steps[step].node);
-                return Err(Error::Invalid(format!("node {} ({}): {}", self.steps[step].node.0, node.op.label(), node.op.fault_message(code))));
+                return Err(Error::Invalid(format!("node {} ({}): {}", self.steps[step].node.0, node.op.label(), node.op.fault_message(region))));
             }
         }
         Ok(())

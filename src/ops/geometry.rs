@@ -12,11 +12,15 @@
 //!   winner is the mode with most valid input points strictly within the
 //!   bandwidth, ties to the lowest index; inliers: valid points strictly
 //!   within the bandwidth of the winner. No valid point: mode 0, no inliers.
+//!   Valid: mask nonzero (when given) and all three coordinates finite, so
+//!   a NaN or infinite vote is ignored like a masked one.
 //! - Fit: Horn's quaternion method (no scale, det R = +1 by construction, the
 //!   reflection case gives the best proper rotation); negative weights count
 //!   as 0; degenerate input (zero total weight, or source or destination of
 //!   rank below 2: fewer than three non-collinear points) sets the flag and
-//!   gives R = I, t = weighted centroid difference — never NaN.
+//!   gives R = I, t = weighted centroid difference — never NaN. A
+//!   correspondence with a non-finite coordinate or weight counts with
+//!   weight 0 (so NaN input never reaches the result).
 //! - ADD: mean_i |(R x_i + t) - (R' x_i + t')|; ADD-S: mean_i min_j
 //!   |(R x_i + t) - (R' x_j + t')|; AUC of accuracy vs threshold up to 0.1 m.
 //! - Unprojection: pixel (u, v) = (column, row); y_n = (v - cy) / fy,
@@ -110,7 +114,8 @@ impl Op for MeanShift {
         let stop = self.bandwidth * 1e-3;
         let (mut modes_out, mut inliers) = (Vec::with_capacity(b * 3), vec![0u32; b * n]);
         for bi in 0..b {
-            let valid: Vec<bool> = (0..n).map(|j| mask.is_none_or(|m| m[bi * n + j] != 0)).collect();
+            // Non-finite votes are invalid, like masked ones.
+            let valid: Vec<bool> = (0..n).map(|j| mask.is_none_or(|m| m[bi * n + j] != 0) && at3(pts, bi * n + j).iter().all(|v| v.is_finite())).collect();
             let input: Vec<[f32; 3]> = (0..n).map(|j| at3(pts, bi * n + j)).collect();
             let mut cur = input.clone();
             for _ in 0..self.max_iter {
@@ -189,7 +194,12 @@ pub struct Kabsch;
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // !(a > b) is also true for NaN, on purpose
 pub fn horn_fit(src: &[[f64; 3]], dst: &[[f64; 3]], w: Option<&[f64]>) -> ([f64; 9], [f64; 3], bool) {
     let k = src.len();
-    let wt = |i: usize| w.map_or(1.0, |w| w[i].max(0.0));
+    // A correspondence with a non-finite coordinate or weight takes no part
+    // (weight 0, points read as 0), as in the kernel.
+    let ok: Vec<bool> = (0..k).map(|i| src[i].iter().chain(&dst[i]).all(|v| v.is_finite()) && w.is_none_or(|w| w[i].is_finite())).collect();
+    let zeroed = |p: &[[f64; 3]]| -> Vec<[f64; 3]> { p.iter().zip(&ok).map(|(q, &ok)| if ok { *q } else { [0.0; 3] }).collect() };
+    let (src, dst) = (&zeroed(src)[..], &zeroed(dst)[..]);
+    let wt = |i: usize| if ok[i] { w.map_or(1.0, |w| w[i].max(0.0)) } else { 0.0 };
     let ws: f64 = (0..k).map(wt).sum();
     let mut cs = [0.0; 3];
     let mut cd = [0.0; 3];
@@ -593,6 +603,24 @@ pub fn samples() -> Vec<Sample> {
         inputs: vec![pts, mask],
         tol: Tol::new(1e-4, 1e-4),
     });
+    // Non-finite votes are ignored like masked ones (both modes); a cloud of
+    // nothing but NaN has no valid point: mode 0, no inliers.
+    let mut bad = vote_clusters(2, 120, &centres, 0.05, 1811).as_f32().expect("f32").to_vec();
+    for (k, j) in [3usize, 40, 77, 119].into_iter().enumerate() {
+        bad[j * 3 + k % 3] = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::NAN][k];
+    }
+    for x in &mut bad[360..] {
+        *x = f32::NAN;
+    }
+    let bad = Tensor::from_f32([2, 120, 3], bad).expect("bad");
+    for blurring in [false, true] {
+        v.push(Sample {
+            name: format!("mean_shift non-finite votes (one cloud all NaN) blurring={blurring}"),
+            op: Arc::new(MeanShift { bandwidth: 0.3, max_iter: 300, blurring }),
+            inputs: vec![bad.clone()],
+            tol: Tol::new(1e-4, 1e-4),
+        });
+    }
     // Fits: exact rigid motions with noise, weights, a reflection, collinear and coincident points.
     let src = normal([6, 8, 3], 1820);
     let s = src.as_f32().expect("f32");

@@ -68,11 +68,12 @@ pub trait Op: Send + Sync + fmt::Debug {
     /// The dispatches that compute the outputs on the GPU, in order.
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>>;
 
-    /// The error of a run whose kernels wrote fault `code` (non-zero) into
-    /// the node's `Slot::Fault` word 0. Only ops that bind `Slot::Fault`
-    /// need to say more than this.
-    fn fault_message(&self, code: u32) -> String {
-        format!("{}: a kernel reported fault code {code}", self.label())
+    /// The error of a run whose kernels wrote a fault code (non-zero) into
+    /// word 0 of the node's `Slot::Fault` region; `words` is the whole region
+    /// (the other words hold what the kernels recorded, e.g. an index). Only
+    /// ops that bind `Slot::Fault` need to say more than this.
+    fn fault_message(&self, words: &[u32]) -> String {
+        format!("{}: a kernel reported fault code {}", self.label(), words[0])
     }
 
     /// Floating-point operations of one run (for `percept bench`); 0 if not meaningful.

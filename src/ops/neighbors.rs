@@ -334,8 +334,8 @@ impl Op for Knn {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         encode_search(cx, self.search, true, self.k, 0.0)
     }
-    fn fault_message(&self, code: u32) -> String {
-        grid_fault("knn", code)
+    fn fault_message(&self, words: &[u32]) -> String {
+        grid_fault("knn", words[0])
     }
 }
 
@@ -368,8 +368,8 @@ impl Op for ThreeNn {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.knn().encode(cx)
     }
-    fn fault_message(&self, code: u32) -> String {
-        grid_fault("three_nn", code)
+    fn fault_message(&self, words: &[u32]) -> String {
+        grid_fault("three_nn", words[0])
     }
 }
 
@@ -421,8 +421,8 @@ impl Op for BallQuery {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         encode_search(cx, self.search, false, self.k, self.radius)
     }
-    fn fault_message(&self, code: u32) -> String {
-        grid_fault("ball_query", code)
+    fn fault_message(&self, words: &[u32]) -> String {
+        grid_fault("ball_query", words[0])
     }
 }
 

@@ -5,7 +5,8 @@
 //! Pinned:
 //! - FPS starts at index 0, uses squared Euclidean distance, breaks ties to
 //!   the lowest index and skips no point; when m exceeds the valid count the
-//!   remaining slots repeat index 0. Coordinates must be finite.
+//!   remaining slots repeat index 0. A valid point with a non-finite
+//!   coordinate is refused (CPU: an error; GPU: the run fails), naming it.
 //! - random_sample draws without replacement: the valid points of each cloud
 //!   ordered by Philox keys (stable, so equal keys keep index order), the
 //!   first m kept; slots beyond the valid count repeat the first sample; an
@@ -127,6 +128,7 @@ impl Op for Fps {
         let p = inputs[0].as_f32()?;
         let (b, n) = (inputs[0].dims()[0], inputs[0].dims()[1]);
         let counts = valid_counts(inputs.get(1).copied(), b, n)?;
+        check_finite("fps", p, &counts, n)?;
         let mut out = vec![0u32; b * self.m];
         for (bi, &nv) in counts.iter().enumerate() {
             let pt = |j: usize| &p[(bi * n + j) * 3..][..3];
@@ -153,9 +155,46 @@ impl Op for Fps {
         }
         let has_count = cx.inputs.len() == 2;
         let count = if has_count { Slot::In(1) } else { Slot::In(0) };
-        if Fps::bucketed(n) {
-            return self.encode_bucketed(cx, b, n, has_count, count);
+        // Non-finite coordinates fail the run (fault_message names the first).
+        let check = finite_check(cx, b, n, has_count, count)?;
+        let mut v = if Fps::bucketed(n) { self.encode_bucketed(cx, b, n, has_count, count)? } else { self.encode_brute(b, n, has_count, count)? };
+        v.insert(0, check);
+        Ok(v)
+    }
+    fn fault_message(&self, words: &[u32]) -> String {
+        non_finite_message("fps", words)
+    }
+}
+
+/// The dispatch that fails a run whose valid points [B, N, 3] (input 0)
+/// have a non-finite coordinate: `Slot::Fault` words as points_finite writes them.
+pub(crate) fn finite_check(cx: &EncodeCtx, b: usize, n: usize, has_count: bool, count: Slot) -> Result<Dispatch> {
+    let p = PointParams { b, n, has_count, ..Default::default() }.build()?;
+    Ok(Dispatch::new("points", "points_finite").params(p).read(Slot::In(0)).read(count).write(Slot::Fault).groups(cx.grid(b * n, 256)))
+}
+
+/// The CPU side of `finite_check`: the same refusal, the same message.
+pub(crate) fn check_finite(op: &str, points: &[f32], counts: &[usize], n: usize) -> Result<()> {
+    for (b, &nv) in counts.iter().enumerate() {
+        if let Some(i) = (0..nv).find(|&i| points[(b * n + i) * 3..][..3].iter().any(|v| !v.is_finite())) {
+            return Err(Error::Invalid(non_finite_text(op, b, i)));
         }
+    }
+    Ok(())
+}
+
+fn non_finite_text(op: &str, b: usize, i: usize) -> String {
+    format!("{op}: point {i} of cloud {b} has a non-finite coordinate (NaN or infinity); remove it, or leave it out with the count input")
+}
+
+/// The message of points_finite's fault words.
+pub(crate) fn non_finite_message(op: &str, words: &[u32]) -> String {
+    let (e, n) = ((!words[1]) as usize, (words[2] as usize).max(1));
+    non_finite_text(op, e / n, e % n)
+}
+
+impl Fps {
+    fn encode_brute(&self, b: usize, n: usize, has_count: bool, count: Slot) -> Result<Vec<Dispatch>> {
         // Each step loops over the cloud, four points per lane and iteration,
         // merges 4 components and reduces in 6 rounds.
         let steps_per_dispatch = LOOP_BUDGET / (n.div_ceil(4 * FPS_LANES) + 12);

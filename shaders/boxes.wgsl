@@ -28,15 +28,39 @@ struct Params {
 @group(0) @binding(2) var<storage, read> boxes_b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> iou_out: array<f32>;
 
-fn box_rect(from_a: bool, i: u32) -> Rect {
-    let o = i * p.dims;
-    let v = select(boxes_b[o], boxes_a[o], from_a);
-    let y = select(boxes_b[o + 1u], boxes_a[o + 1u], from_a);
+fn box_value(from_a: bool, i: u32, k: u32) -> f32 {
+    return select(boxes_b[i * p.dims + k], boxes_a[i * p.dims + k], from_a);
+}
+
+// Valid: positive sizes (l, w; h in 3D) and every value finite.
+fn box_valid(from_a: bool, i: u32) -> bool {
+    var ok = true;
+    for (var k = 0u; k < p.dims; k = k + 1u) {
+        ok = ok & (abs(box_value(from_a, i, k)) <= 3.4028235e38);
+    }
     let li = select(2u, 3u, p.dims == 7u);
-    let l = select(boxes_b[o + li], boxes_a[o + li], from_a);
-    let w = select(boxes_b[o + li + 1u], boxes_a[o + li + 1u], from_a);
-    let yaw = select(boxes_b[o + p.dims - 1u], boxes_a[o + p.dims - 1u], from_a);
-    return rect(v, y, l, w, yaw);
+    ok = ok & (box_value(from_a, i, li) > 0.0) & (box_value(from_a, i, li + 1u) > 0.0);
+    return ok & ((p.dims == 5u) | (box_value(from_a, i, 5u) > 0.0));
+}
+
+// The power of two that brings the pair's largest magnitude (all values but
+// the yaw) to [1, 2), as pair_scale in boxes.rs: exact, and no overflow.
+fn pair_scale(i: u32, j: u32) -> f32 {
+    var m = 0.0;
+    for (var k = 0u; k + 1u < p.dims; k = k + 1u) {
+        m = max(m, max(abs(box_value(true, i, k)), abs(box_value(false, j, k))));
+    }
+    let e = i32((bitcast<u32>(m) >> 23u)) - 127;
+    return bitcast<f32>(u32(127 - e) << 23u);
+}
+
+fn box_rect(from_a: bool, i: u32, s: f32) -> Rect {
+    let li = select(2u, 3u, p.dims == 7u);
+    let v = box_value(from_a, i, 0u) * s;
+    let y = box_value(from_a, i, 1u) * s;
+    let l = box_value(from_a, i, li) * s;
+    let w = box_value(from_a, i, li + 1u) * s;
+    return rect(v, y, l, w, box_value(from_a, i, p.dims - 1u));
 }
 
 @compute @workgroup_size(64)
@@ -45,16 +69,21 @@ fn iou_matrix(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if (o >= p.n * p.m) { return; }
     let i = o / p.m;
     let j = o % p.m;
-    let a = box_rect(true, i);
-    let b = box_rect(false, j);
+    if (!box_valid(true, i) | !box_valid(false, j)) {
+        iou_out[o] = 0.0;
+        return;
+    }
+    let s = pair_scale(i, j);
+    let a = box_rect(true, i, s);
+    let b = box_rect(false, j, s);
     var inter = intersection_area(a, b);
     var va = a.area;
     var vb = b.area;
     if (p.dims == 7u) {
-        let za = boxes_a[i * 7u + 2u];
-        let ha = abs(boxes_a[i * 7u + 5u]);
-        let zb = boxes_b[j * 7u + 2u];
-        let hb = abs(boxes_b[j * 7u + 5u]);
+        let za = boxes_a[i * 7u + 2u] * s;
+        let ha = boxes_a[i * 7u + 5u] * s;
+        let zb = boxes_b[j * 7u + 2u] * s;
+        let hb = boxes_b[j * 7u + 5u] * s;
         let overlap = max(0.0, min(za + 0.5 * ha, zb + 0.5 * hb) - max(za - 0.5 * ha, zb - 0.5 * hb));
         inter = inter * overlap;
         va = va * ha;

@@ -606,3 +606,39 @@ fn kabsch_ignores_correspondences_with_non_finite_values() {
         assert_eq!(u32s(&b[2]), [0], "not degenerate");
     }
 }
+
+#[test]
+fn rotated_iou_is_zero_for_invalid_boxes_symmetric_and_exact_for_huge_ones() {
+    let iou = |dims: usize, a: Vec<f32>, b: Vec<f32>| -> Vec<Vec<f32>> {
+        let (n, m) = (a.len() / dims, b.len() / dims);
+        run(Arc::new(IouRotated { dims }), vec![Tensor::from_f32([n, dims], a).unwrap(), Tensor::from_f32([m, dims], b).unwrap()]).iter().map(|o| f32v(&o[0])).collect()
+    };
+    let good = vec![0.0, 0.0, 2.0, 1.0, 0.3];
+    // A negative length, a zero width, NaN and infinite values: IoU 0 in both argument orders.
+    for bad in [vec![0.0, 0.0, -2.0, 1.0, 0.3], vec![0.0, 0.0, 2.0, 0.0, 0.3], vec![f32::NAN, 0.0, 2.0, 1.0, 0.3], vec![0.0, 0.0, f32::INFINITY, 1.0, 0.3], vec![0.0, 0.0, 2.0, 1.0, f32::NAN]] {
+        for (x, y) in [(good.clone(), bad.clone()), (bad.clone(), good.clone()), (bad.clone(), bad.clone())] {
+            for out in iou(5, x, y) {
+                assert_eq!(out, [0.0], "{bad:?}");
+            }
+        }
+    }
+    // Huge and tiny but finite boxes: coincident gives 1, half-overlapping 1/3, on both executors.
+    for scale in [1e30f32, 1e-30, 1.0] {
+        let a = vec![0.0, 0.0, 2.0 * scale, 2.0 * scale, 0.0];
+        let b = vec![scale, 0.0, 2.0 * scale, 2.0 * scale, 0.0];
+        for out in iou(5, [a.clone(), a.clone()].concat(), [a.clone(), b].concat()) {
+            assert_eq!(out[0], 1.0, "scale {scale}");
+            assert!((out[1] - 1.0 / 3.0).abs() < 1e-6, "scale {scale}: {}", out[1]);
+        }
+    }
+    // 3D: a negative height is invalid; a huge box has IoU 1 with itself.
+    let a3 = vec![0.0, 0.0, 0.0, 2.0, 1.0, 1.5, 0.2];
+    let neg_h = vec![0.0, 0.0, 0.0, 2.0, 1.0, -1.5, 0.2];
+    for out in iou(7, [a3.clone(), neg_h.clone()].concat(), [neg_h, a3.clone()].concat()) {
+        assert_eq!(out, [0.0, 1.0, 0.0, 0.0]);
+    }
+    let huge: Vec<f32> = a3.iter().enumerate().map(|(k, v)| if k == 6 { *v } else { v * 1e30 }).collect();
+    for out in iou(7, huge.clone(), huge) {
+        assert!((out[0] - 1.0).abs() < 1e-6, "{out:?}");
+    }
+}

@@ -9,6 +9,13 @@
 //! - IoU = intersection / (area_a + area_b - intersection), 0 when the union
 //!   is 0 (degenerate boxes); coincident boxes give 1, contained ones the
 //!   area ratio, touching ones 0;
+//! - a box is valid when its sizes (l, w; and h in 3D) are positive and all
+//!   its values finite; an invalid box has area 0 and IoU 0 with every box,
+//!   itself included (so IoU is symmetric in its arguments whatever the
+//!   input); IoU computes each pair scaled by a power of two that brings its
+//!   largest magnitude to [1, 2), which changes no bit of ordinary boxes and
+//!   keeps huge or tiny but finite ones exact (a 1e30 m box has IoU 1 with
+//!   itself); NMS clips in the boxes' own units;
 //! - NMS is greedy by score (descending; ties to the lowest index; NaN scores
 //!   last), a box is suppressed when its IoU with a kept box is > threshold;
 //!   keep holds up to max_out original indices in order, then 0xFFFFFFFF;
@@ -50,7 +57,8 @@ impl Rect {
         let hx = [0.5 * l, -0.5 * l, -0.5 * l, 0.5 * l];
         let hy = [0.5 * w, 0.5 * w, -0.5 * w, -0.5 * w];
         let c = std::array::from_fn(|k| [x + (hx[k] * cs - hy[k] * sn), y + (hx[k] * sn + hy[k] * cs)]);
-        Rect { c, area: (l * w).abs() }
+        let valid = l > 0.0 && w > 0.0 && [x, y, l, w, yaw].iter().all(|v| v.is_finite());
+        Rect { c, area: if valid { l * w } else { 0.0 } }
     }
     /// A box row (x, y, l, w, yaw) or (x, y, z, l, w, h, yaw).
     pub fn of(b: &[f32]) -> Rect {
@@ -118,12 +126,40 @@ pub fn iou_of(inter: f32, a: f32, b: f32) -> f32 {
     if union > 0.0 { inter / union } else { 0.0 }
 }
 
+/// Is a box row valid: positive sizes, every value finite?
+pub fn box_valid(r: &[f32]) -> bool {
+    let sizes: &[f32] = if r.len() == 7 { &r[3..6] } else { &r[2..4] };
+    r.iter().all(|v| v.is_finite()) && sizes.iter().all(|&v| v > 0.0)
+}
+
+/// The power of two that brings the largest magnitude of a pair of valid
+/// box rows (all but the yaw) to [1, 2): IoU is scale-free, and scaling by a
+/// power of two rounds exactly, so only overflow and underflow change.
+pub fn pair_scale(a: &[f32], b: &[f32]) -> f32 {
+    let m = a[..a.len() - 1].iter().chain(&b[..b.len() - 1]).fold(0.0f32, |m, v| m.max(v.abs()));
+    // floor(log2 m) from the exponent bits (subnormals count as 2^-127).
+    let e = (m.to_bits() >> 23) as i32 - 127;
+    f32::from_bits(((127 - e) as u32) << 23)
+}
+
+/// The BEV IoU of two rectangles in their own units (NMS).
+pub fn rect_iou(a: &Rect, b: &Rect) -> f32 {
+    iou_of(intersection_area(a, b), a.area, b.area)
+}
+
 /// IoU of two box rows (5 values: BEV; 7 values: 3D).
 pub fn box_iou(a: &[f32], b: &[f32]) -> f32 {
+    if !box_valid(a) || !box_valid(b) {
+        return 0.0;
+    }
+    let s = pair_scale(a, b);
+    let yaw = a.len() - 1;
+    let scaled = |r: &[f32]| -> Vec<f32> { r.iter().enumerate().map(|(k, &v)| if k == yaw { v } else { v * s }).collect() };
+    let (a, b) = (&scaled(a)[..], &scaled(b)[..]);
     let (ra, rb) = (Rect::of(a), Rect::of(b));
     let inter = intersection_area(&ra, &rb);
     if a.len() == 7 {
-        let (ha, hb) = (a[5].abs(), b[5].abs());
+        let (ha, hb) = (a[5], b[5]);
         let overlap = ((a[2] + 0.5 * ha).min(b[2] + 0.5 * hb) - (a[2] - 0.5 * ha).max(b[2] - 0.5 * hb)).max(0.0);
         iou_of(inter * overlap, ra.area * ha, rb.area * hb)
     } else {
@@ -254,14 +290,14 @@ impl Op for NmsRotated {
                 continue;
             }
             keep.push(i as u32);
-            let (a, ra) = (&boxes[i * 5..][..5], Rect::of(&boxes[i * 5..][..5]));
+            let ra = Rect::of(&boxes[i * 5..][..5]);
             for (t, &j) in order.iter().enumerate().skip(s + 1) {
                 // The kernel's bounding-circle test: far pairs are not clipped.
                 let b = &boxes[j * 5..][..5];
                 if !circles_meet(&ra, &Rect::of(b)) {
                     continue;
                 }
-                if box_iou(a, b) > self.iou_threshold {
+                if rect_iou(&ra, &Rect::of(b)) > self.iou_threshold {
                     removed[t] = true;
                 }
             }

@@ -148,6 +148,23 @@ fn op_outputs_are_written_all_or_none() {
 }
 
 #[test]
+fn work_is_bounded_by_documented_limits() {
+    let dir = tmp("limits");
+    let p = write(&dir, "p.npy", &normal([1, 50, 3], 3));
+    let o = dir.join("o").to_string_lossy().into_owned();
+    // Refused before anything is allocated, in one line each.
+    assert_clean_failure(&percept(&["op", "mean_shift", "--in", &p, "--attr", "bandwidth=0.1", "--attr", "max_iter=1000000000", "--out", &o]), "max_iter 1..10000");
+    assert_clean_failure(&percept(&["op", "fps", "--in", &p, "--attr", "m=2000000", "--out", &o]), "m must be 1..1048576");
+    assert_clean_failure(&percept(&["op", "random_sample", "--attr", "n=1000000000", "--attr", "m=4", "--out", &o]), "n and m must be 1..67108864");
+    assert_clean_failure(&percept(&["op", "knn", "--in", &p, "--in", &p, "--attr", "k=65", "--out", &o]), "k must be 1..64");
+    assert_clean_failure(&percept(&["fuse", "--weights", "weights/fusionvae-fusion-mnist.safetensors", "--samples", "100000", "--out", &dir.join("f.png").to_string_lossy()]), "--samples must be 1..256");
+    assert_clean_failure(&percept(&["eval", "fusionvae", "--samples", "1000000"]), "--samples is at most 10000");
+    assert_clean_failure(&percept(&["eval", "pillarflownet", "--data", &dir.to_string_lossy(), "--max-pairs", "0"]), "--max-pairs must be positive");
+    assert!(!dir.join("o").exists(), "nothing written");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn bad_input_gives_one_line_and_exit_code_one() {
     let dir = tmp("bad");
     let good = write(&dir, "good.npy", &normal([2, 2], 1));

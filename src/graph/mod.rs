@@ -14,6 +14,9 @@ pub mod memory;
 pub mod pack;
 pub mod plan;
 
+/// The largest value a graph may hold: 4 GiB (the kernels index 32-bit words).
+pub const MAX_VALUE_BYTES: u64 = 1 << 32;
+
 pub use cpu::CpuExecutor;
 pub use gpu::GpuExecutor;
 pub use memory::MemoryPlan;
@@ -148,7 +151,8 @@ impl Graph {
         Ok(())
     }
 
-    /// Adds a node applying `op` to `inputs`; returns its outputs. Shapes are
+    /// Adds a node applying `op` to `inputs`; returns its outputs. Outputs
+    /// larger than `MAX_VALUE_BYTES` are refused. Shapes are
     /// inferred now: a mismatch is an error naming the node and its op.
     pub fn apply(&mut self, op: OpRef, inputs: &[ValueId]) -> Result<Vec<ValueId>> {
         for &v in inputs {
@@ -160,6 +164,13 @@ impl Graph {
             let shapes: Vec<String> = infos.iter().map(|i| i.to_string()).collect();
             Error::Shape(format!("node {} ({}) with inputs ({}): {e}", node.0, op.name(), shapes.join(", ")))
         })?;
+        // Bounded memory: no value larger than the kernels can index (a size
+        // attribute such as n = 10^9 is refused here, before any allocation).
+        for (k, info) in out_infos.iter().enumerate() {
+            if info.gpu_bytes() > MAX_VALUE_BYTES {
+                return Err(Error::Shape(format!("node {} ({}): output {k} would be {info} = {} bytes, more than the limit of {MAX_VALUE_BYTES} (4 GiB)", node.0, op.name(), info.gpu_bytes())));
+            }
+        }
         // In-place outputs must overwrite a persistent value (or a later version of one) of their own type.
         let mut updates = vec![None; out_infos.len()];
         for (o, i) in op.inplace() {

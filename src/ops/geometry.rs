@@ -68,6 +68,10 @@ pub struct MeanShift {
 }
 
 impl MeanShift {
+    /// The most iterations (two dispatches each, encoded up front): mean
+    /// shift converges in tens; PVN3D stops at 300.
+    pub const MAX_ITER: usize = 10_000;
+
     fn params(&self, b: usize, n: usize, has_mask: bool, iter: usize) -> Params {
         let bw2 = self.bandwidth * self.bandwidth;
         let stop = self.bandwidth * 1e-3;
@@ -87,8 +91,13 @@ impl Op for MeanShift {
         {
             return Err(shape_err!("mean_shift: mask is {m}, expected u32 [{b}, {n}] (nonzero = valid)"));
         }
-        if !(self.bandwidth > 0.0 && self.bandwidth.is_finite()) || self.max_iter == 0 {
-            return Err(Error::Attr(format!("mean_shift: bandwidth must be positive and max_iter at least 1, got {} and {}", self.bandwidth, self.max_iter)));
+        if !(self.bandwidth > 0.0 && self.bandwidth.is_finite()) || self.max_iter == 0 || self.max_iter > MeanShift::MAX_ITER {
+            return Err(Error::Attr(format!(
+                "mean_shift: bandwidth must be positive and max_iter 1..{}, got {} and {}",
+                MeanShift::MAX_ITER,
+                self.bandwidth,
+                self.max_iter
+            )));
         }
         budget("mean_shift", "points per cloud", n)?;
         u32_of(b * n * 4, "elements")?;
@@ -517,7 +526,7 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "Gaussian mean shift over votes [B,N,3]: the mode with most inliers",
             inputs: &["points", "mask?"],
             outputs: &["mode", "inliers"],
-            attrs: &[AttrSpec { name: "bandwidth", doc: "float > 0" }, AttrSpec { name: "max_iter", doc: "integer = 300" }, AttrSpec { name: "variant", doc: "standard | blurring = standard" }],
+            attrs: &[AttrSpec { name: "bandwidth", doc: "float > 0" }, AttrSpec { name: "max_iter", doc: "integer 1..10000 = 300" }, AttrSpec { name: "variant", doc: "standard | blurring = standard" }],
             build: |a: &Attrs| -> Result<OpRef> {
                 let blurring = match a.string("variant", "standard")?.as_str() {
                     "standard" => false,

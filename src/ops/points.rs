@@ -84,6 +84,12 @@ pub struct Fps {
     pub m: usize,
 }
 
+impl Fps {
+    /// The most samples per cloud: the steps are serial and encoded up front
+    /// (thousands of dispatches at this size).
+    pub const MAX_SAMPLES: usize = 1 << 20;
+}
+
 impl Op for Fps {
     fn name(&self) -> &'static str {
         "fps"
@@ -92,8 +98,8 @@ impl Op for Fps {
         expect_inputs("fps", inputs, 1, 2)?;
         let (b, n) = cloud_dims("fps", "points", &inputs[0])?;
         check_count("fps", inputs.get(1), b)?;
-        if self.m == 0 {
-            return Err(Error::Attr("fps: m must be at least 1".into()));
+        if self.m == 0 || self.m > Fps::MAX_SAMPLES {
+            return Err(Error::Attr(format!("fps: m must be 1..{}, got {}", Fps::MAX_SAMPLES, self.m)));
         }
         u32_of(b * n * 3, "coordinates")?;
         u32_of(b * self.m, "output elements")?;
@@ -278,8 +284,8 @@ impl Op for RandomSample {
         {
             return Err(shape_err!("random_sample: count is {c}, expected u32 [B]"));
         }
-        if self.n == 0 || self.m == 0 {
-            return Err(Error::Attr(format!("random_sample: n and m must be at least 1, got n={} m={}", self.n, self.m)));
+        if self.n == 0 || self.m == 0 || self.n > Fps::MAX_SAMPLES * 64 || self.m > Fps::MAX_SAMPLES * 64 {
+            return Err(Error::Attr(format!("random_sample: n and m must be 1..{}, got n={} m={}", Fps::MAX_SAMPLES * 64, self.n, self.m)));
         }
         let b = Self::batch(inputs);
         u32_of(b * self.n, "keys")?;
@@ -615,7 +621,7 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "farthest point sampling from index 0, ties to the lowest index",
             inputs: &["points", "count?"],
             outputs: &["indices"],
-            attrs: &[AttrSpec { name: "m", doc: "integer >= 1 (samples per cloud)" }],
+            attrs: &[AttrSpec { name: "m", doc: "integer 1..1048576 (samples per cloud)" }],
             build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Fps { m: a.usize("m", 0)? })) },
         },
         OpSpec {
@@ -623,7 +629,7 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "m distinct random indices below n (or count[b]) per cloud, Philox-seeded",
             inputs: &["count?"],
             outputs: &["indices"],
-            attrs: &[AttrSpec { name: "n", doc: "integer >= 1 (points per cloud)" }, AttrSpec { name: "m", doc: "integer >= 1 (samples)" }, AttrSpec { name: "seed", doc: "integer = 0" }],
+            attrs: &[AttrSpec { name: "n", doc: "integer 1..67108864 (points per cloud)" }, AttrSpec { name: "m", doc: "integer 1..67108864 (samples)" }, AttrSpec { name: "seed", doc: "integer = 0" }],
             build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(RandomSample { n: a.usize("n", 0)?, m: a.usize("m", 0)?, seed: a.u64("seed", 0)? })) },
         },
         OpSpec {

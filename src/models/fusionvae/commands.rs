@@ -109,12 +109,21 @@ fn loaded(cfg: &Config, ck: &Checkpoint, path: &Path, mode: Mode, batch: usize, 
 
 pub const EVAL_BATCH: usize = 50;
 
+/// Most samples per task of `eval fusionvae` (importance samples for the
+/// NLL; the dissertation used 1000) and of `fuse` (each one is a tile of
+/// its picture): bounded work, as every size a user can give.
+pub const MAX_EVAL_SAMPLES: usize = 10_000;
+pub const MAX_FUSE_SAMPLES: usize = 256;
+
 pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
     if args.weights.is_empty() {
         return Err(Error::Invalid("give at least one --weights checkpoint".into()));
     }
     if args.samples == 0 || args.images == 0 {
         return Err(Error::Invalid("--samples and --images must be positive".into()));
+    }
+    if args.samples > MAX_EVAL_SAMPLES {
+        return Err(Error::Invalid(format!("--samples is at most {MAX_EVAL_SAMPLES} per task (the dissertation's FusionMNIST used 1000), got {}", args.samples)));
     }
     let mut rows: Vec<Row> = Vec::new();
     let mut pictures = Vec::new();
@@ -174,8 +183,8 @@ fn suffixed(path: &Path, tag: &str) -> PathBuf {
 
 /// `percept fuse`: completions of up to three user images.
 pub fn fuse(weights: &Path, inputs: &[PathBuf], samples: usize, out: &Path, device: Option<Arc<Device>>) -> Result<()> {
-    if samples == 0 {
-        return Err(Error::Invalid("--samples must be positive".into()));
+    if samples == 0 || samples > MAX_FUSE_SAMPLES {
+        return Err(Error::Invalid(format!("--samples must be 1..{MAX_FUSE_SAMPLES} (the picture shows each one), got {samples}")));
     }
     if inputs.len() > crate::data::fusion::MAX_VIEWS {
         return Err(Error::Invalid(format!("at most {} --in images, got {}", crate::data::fusion::MAX_VIEWS, inputs.len())));

@@ -48,6 +48,9 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     if args.epochs == 0 {
         return Err(Error::Invalid("--epochs must be positive".into()));
     }
+    if args.max_pairs == Some(0) {
+        return Err(Error::Invalid("--max-pairs must be positive (it limits the training pairs)".into()));
+    }
     let mut cfg = Config::new(&args.config, Mode::parse(&args.mode)?)?;
     cfg.seed = args.seed;
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("pillarflownet-{}-{}.safetensors", cfg.size, cfg.mode.name())));
@@ -104,7 +107,13 @@ pub struct EvalArgs {
 }
 
 pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
+    if args.max_pairs == Some(0) {
+        return Err(Error::Invalid("--max-pairs must be positive (it limits the pairs evaluated)".into()));
+    }
     let set = super::frames::PairSet::open(&args.data)?;
+    if set.pairs.is_empty() {
+        return Err(Error::file(&args.data, "holds no frame pairs to evaluate"));
+    }
     let n = args.max_pairs.unwrap_or(set.pairs.len()).min(set.pairs.len());
     let b = bar(n, "pairs");
     let report = eval::evaluate(&args.weights, &set, args.max_pairs, !args.no_baselines, device.as_ref(), |d, _| b.set_position(d as u64))?;

@@ -68,19 +68,33 @@ pub struct Device {
     caches: Mutex<Caches>,
 }
 
+/// "vulkan", "vulkan, metal": backend names for messages.
+fn backend_names(b: wgpu::Backends) -> String {
+    let names: Vec<&str> =
+        [(wgpu::Backends::VULKAN, "vulkan"), (wgpu::Backends::METAL, "metal"), (wgpu::Backends::DX12, "dx12"), (wgpu::Backends::GL, "gl"), (wgpu::Backends::BROWSER_WEBGPU, "webgpu")]
+            .into_iter()
+            .filter(|(f, _)| b.contains(*f))
+            .map(|(_, n)| n)
+            .collect();
+    if names.is_empty() { "no".to_string() } else { names.join(", ") }
+}
+
 fn parse_backend(name: Option<&str>) -> Result<wgpu::Backends> {
     let b = match name.map(|s| s.to_ascii_lowercase()).as_deref() {
         None | Some("vulkan") | Some("vk") => wgpu::Backends::VULKAN,
         Some("metal") => wgpu::Backends::METAL,
         Some("dx12") => wgpu::Backends::DX12,
         Some("all") => wgpu::Backends::all(),
+        Some("cpu") => {
+            return Err(Error::Invalid("PERCEPT_BACKEND=cpu: PERCEPT_BACKEND picks the GPU API (vulkan, metal, dx12 or all); for the CPU reference give --backend cpu".into()));
+        }
         Some(other) => {
-            return Err(Error::Invalid(format!("PERCEPT_BACKEND={other}: expected vulkan, metal, dx12 or all")));
+            return Err(Error::Invalid(format!("PERCEPT_BACKEND={other}: expected vulkan, metal, dx12 or all (for the CPU reference: --backend cpu)")));
         }
     };
     let compiled = wgpu::Instance::enabled_backend_features();
     if !compiled.intersects(b) {
-        return Err(Error::NoAdapter(format!("PERCEPT_BACKEND={}: this build of percept has only the {compiled:?} backend(s)", name.unwrap_or("vulkan"))));
+        return Err(Error::NoAdapter(format!("PERCEPT_BACKEND={}: this build of percept has only the {} backend(s)", name.unwrap_or("vulkan"), backend_names(compiled))));
     }
     Ok(b & compiled)
 }
@@ -118,7 +132,7 @@ impl Device {
         let instance = wgpu::Instance::new(wgpu::InstanceDescriptor { backends, ..wgpu::InstanceDescriptor::new_without_display_handle() });
         let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
         if adapters.is_empty() {
-            return Err(Error::NoAdapter(format!("no GPU adapter found for backend {backends:?}: {INSTALL_HINT}")));
+            return Err(Error::NoAdapter(format!("no GPU adapter found for the {} backend: {INSTALL_HINT}", backend_names(backends))));
         }
         if let Some(want) = &opts.adapter {
             let w = want.to_lowercase();

@@ -157,10 +157,42 @@ fn work_is_bounded_by_documented_limits() {
     assert_clean_failure(&percept(&["op", "fps", "--in", &p, "--attr", "m=2000000", "--out", &o]), "m must be 1..1048576");
     assert_clean_failure(&percept(&["op", "random_sample", "--attr", "n=1000000000", "--attr", "m=4", "--out", &o]), "n and m must be 1..67108864");
     assert_clean_failure(&percept(&["op", "knn", "--in", &p, "--in", &p, "--attr", "k=65", "--out", &o]), "k must be 1..64");
-    assert_clean_failure(&percept(&["fuse", "--weights", "weights/fusionvae-fusion-mnist.safetensors", "--samples", "100000", "--out", &dir.join("f.png").to_string_lossy()]), "--samples must be 1..256");
+    assert_clean_failure(
+        &percept(&["fuse", "--weights", "weights/fusionvae-fusion-mnist.safetensors", "--samples", "100000", "--out", &dir.join("f.png").to_string_lossy()]),
+        "--samples must be 1..256",
+    );
     assert_clean_failure(&percept(&["eval", "fusionvae", "--samples", "1000000"]), "--samples is at most 10000");
     assert_clean_failure(&percept(&["eval", "pillarflownet", "--data", &dir.to_string_lossy(), "--max-pairs", "0"]), "--max-pairs must be positive");
     assert!(!dir.join("o").exists(), "nothing written");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn messages_say_what_is_wrong_without_debug_formatting_and_in_place_ops_run() {
+    let dir = tmp("messages");
+    let x = write(&dir, "x.npy", &normal([2, 3, 4, 4], 1));
+    let w = write(&dir, "w.npy", &normal([4, 3, 3, 3], 2));
+    let c = write(&dir, "c.npy", &normal([3], 3));
+    let o = dir.join("o").to_string_lossy().into_owned();
+    let out = percept(&["op", "conv2d", "--in", &x, "--in", &w, "--attr", "stride=0", "--out", &o, "--backend", "cpu"]);
+    assert_clean_failure(&out, "got stride=0,0 padding=0,0 dilation=1,1 groups=1");
+    let fv = "weights/fusionvae-fusion-mnist.safetensors";
+    assert_clean_failure(&percept(&["eval", "digits-mlp", "--weights", fv, "--backend", "cpu"]), "its model is 'fusionvae'");
+    assert_clean_failure(
+        &percept(&["train", "digits-mlp", "--batch", "100000", "--out", &dir.join("d.safetensors").to_string_lossy(), "--backend", "cpu"]),
+        "--batch 100000 is larger than the 1437 training digits",
+    );
+    let env = Command::new(env!("CARGO_BIN_EXE_percept")).args(["info"]).env("PERCEPT_BACKEND", "cpu").output().unwrap();
+    assert_clean_failure(&env, "give --backend cpu");
+    for out in [&out, &env] {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("Some(") && !err.contains("None") && !err.contains(" { ") && !err.contains("Backends("), "{err}");
+    }
+    // An op that updates inputs in place (batch_norm2d's running statistics) runs from the shell.
+    let v = write(&dir, "v.npy", &Tensor::from_f32([3], vec![1.0; 3]).unwrap());
+    let out = percept(&["op", "batch_norm2d", "--in", &x, "--in", &c, "--in", &c, "--in", &c, "--in", &v, "--attr", "training=true", "--out", &o, "--backend", "cpu"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(npy::read(dir.join("o/out4.npy")).unwrap().dims(), &[3]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
-use percept::graph::{CpuExecutor, GpuExecutor, Graph, Plan};
+use percept::graph::{AnyExecutor, CpuExecutor, Executor, GpuExecutor, Graph, Plan};
 use percept::models::{digits_mlp, fusionvae, pillarflownet};
 use percept::ops::{self, Attrs};
 use percept::{Error, Result, Tensor, bench, npy};
@@ -447,8 +447,12 @@ fn run_op(name: Option<String>, inputs: &[PathBuf], attrs: &[String], out: Optio
     let tensors = inputs.iter().map(npy::read).collect::<Result<Vec<Tensor>>>()?;
     let mut g = Graph::new();
     let mut ids = Vec::new();
+    // Inputs an op updates in place (batch_norm2d's running statistics in
+    // training) are state values, set before the run; the rest are inputs.
+    let in_place: Vec<usize> = op.inplace().iter().map(|&(_, i)| i).collect();
     for (i, t) in tensors.iter().enumerate() {
-        ids.push(g.input(&format!("in{i}"), t.dtype(), t.shape().clone())?);
+        let name = format!("in{i}");
+        ids.push(if in_place.contains(&i) { g.state(&name, t.dtype(), t.shape().clone())? } else { g.input(&name, t.dtype(), t.shape().clone())? });
     }
     let outs = g.apply(op, &ids)?;
     for (i, v) in outs.iter().enumerate() {
@@ -456,12 +460,16 @@ fn run_op(name: Option<String>, inputs: &[PathBuf], attrs: &[String], out: Optio
     }
     let plan = Plan::new(&g)?;
     let names: Vec<String> = (0..tensors.len()).map(|i| format!("in{i}")).collect();
-    let feed: Vec<(&str, &Tensor)> = names.iter().map(|s| s.as_str()).zip(tensors.iter()).collect();
-    let results = match backend {
-        "gpu" => GpuExecutor::new(device()?, &plan)?.run(&feed)?,
-        "cpu" => CpuExecutor::new(&plan).run(&feed)?,
+    let feed: Vec<(&str, &Tensor)> = names.iter().map(|s| s.as_str()).zip(tensors.iter()).enumerate().filter(|(i, _)| !in_place.contains(i)).map(|(_, f)| f).collect();
+    let mut exe = match backend {
+        "gpu" => AnyExecutor::Gpu(GpuExecutor::new(device()?, &plan)?),
+        "cpu" => AnyExecutor::Cpu(CpuExecutor::new(&plan)),
         other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
     };
+    for &i in &in_place {
+        exe.set_state(&names[i], &tensors[i])?;
+    }
+    let results = exe.run(&feed)?;
     // All outputs or none: staged, then moved into --out together.
     let set = percept::fsutil::OutputSet::create(&out)?;
     let mut written = Vec::new();
@@ -709,6 +717,10 @@ fn train_cmd(
     let cfg = digits_mlp::Config { epochs: epochs.unwrap_or(d.epochs), batch: batch.unwrap_or(d.batch), lr: lr.unwrap_or(d.lr), hidden: hidden.unwrap_or(d.hidden), seed };
     if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 {
         return Err(Error::Invalid("--epochs, --batch and --hidden must be positive and --lr > 0".into()));
+    }
+    let train_digits = percept::data::digits::split().0.len();
+    if cfg.batch > train_digits {
+        return Err(Error::Invalid(format!("--batch {} is larger than the {train_digits} training digits", cfg.batch)));
     }
     let out = out.unwrap_or_else(|| default_run_output(model));
     percept::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;

@@ -49,7 +49,7 @@ impl Config {
     /// The model part of a checkpoint's metadata (hidden size).
     pub fn from_metadata(meta: &BTreeMap<String, String>) -> Result<Config> {
         if meta.get("model").map(String::as_str) != Some(NAME) {
-            return Err(Error::Invalid(format!("the checkpoint is not a {NAME} checkpoint (model = {:?})", meta.get("model"))));
+            return Err(Error::Invalid(format!("the checkpoint is not a {NAME} checkpoint (its model is {})", meta.get("model").map_or("not recorded".to_string(), |m| format!("'{m}'")))));
         }
         let hidden = meta.get("hidden").and_then(|h| h.parse().ok()).ok_or_else(|| Error::Invalid("checkpoint metadata has no hidden size".into()))?;
         Ok(Config { hidden, ..Config::default() })

@@ -25,6 +25,15 @@ pub struct ConvGeom {
     pub groups: usize,
 }
 
+impl std::fmt::Display for ConvGeom {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [sh, sw] = self.stride;
+        let [ph, pw] = self.padding;
+        let [dh, dw] = self.dilation;
+        write!(f, "stride={sh},{sw} padding={ph},{pw} dilation={dh},{dw} groups={}", self.groups)
+    }
+}
+
 impl Default for ConvGeom {
     fn default() -> ConvGeom {
         ConvGeom { stride: [1, 1], padding: [0, 0], dilation: [1, 1], groups: 1 }
@@ -41,7 +50,7 @@ impl ConvGeom {
 
     fn check(&self, op: &str) -> Result<()> {
         if self.stride.contains(&0) || self.dilation.contains(&0) || self.groups == 0 {
-            return Err(shape_err!("{op}: stride, dilation and groups must be positive, got {self:?}"));
+            return Err(shape_err!("{op}: stride, dilation and groups must be positive, got {self}"));
         }
         Ok(())
     }
@@ -337,7 +346,7 @@ impl Op for Conv2d {
             .u32((cg * d.kh * d.kw) as u32);
         let (rows, cols, entry) = match self.forced(&CONV_TILES) {
             Some(t) => t,
-            None if self.force.is_some() => return Err(shape_err!("conv2d: unknown kernel {:?}", self.force)),
+            None if self.force.is_some() => return Err(shape_err!("conv2d: unknown kernel '{}'", self.force.unwrap_or_default())),
             None => choose_conv_tile(og, d.o, pixels, d.n),
         };
         if pixels == 0 || d.n == 0 {
@@ -526,7 +535,7 @@ impl Conv2d {
         // A forced kernel: the general ones take any size, the unrolled ones only theirs.
         let (rows, cols, entry) = match self.forced(&CONV_V4_TILES).or_else(|| self.forced(v4_tiles((d.kh, d.kw)))) {
             Some(t) => t,
-            None if self.force.is_some() => return Err(shape_err!("conv2d: kernel {:?} does not fit a {}x{} kernel", self.force, d.kh, d.kw)),
+            None if self.force.is_some() => return Err(shape_err!("conv2d: kernel '{}' does not fit a {}x{} kernel", self.force.unwrap_or_default(), d.kh, d.kw)),
             None => choose_v4_tile(og, d.o, n_groups, d.n, (d.kh, d.kw)),
         };
         // Depthwise-like tiles (one channel per invocation) do little work per lane: wider workgroups amortise their start-up.

@@ -92,12 +92,7 @@ impl Op for MeanShift {
             return Err(shape_err!("mean_shift: mask is {m}, expected u32 [{b}, {n}] (nonzero = valid)"));
         }
         if !(self.bandwidth > 0.0 && self.bandwidth.is_finite()) || self.max_iter == 0 || self.max_iter > MeanShift::MAX_ITER {
-            return Err(Error::Attr(format!(
-                "mean_shift: bandwidth must be positive and max_iter 1..{}, got {} and {}",
-                MeanShift::MAX_ITER,
-                self.bandwidth,
-                self.max_iter
-            )));
+            return Err(Error::Attr(format!("mean_shift: bandwidth must be positive and max_iter 1..{}, got {} and {}", MeanShift::MAX_ITER, self.bandwidth, self.max_iter)));
         }
         budget("mean_shift", "points per cloud", n)?;
         u32_of(b * n * 4, "elements")?;
@@ -526,7 +521,11 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "Gaussian mean shift over votes [B,N,3]: the mode with most inliers",
             inputs: &["points", "mask?"],
             outputs: &["mode", "inliers"],
-            attrs: &[AttrSpec { name: "bandwidth", doc: "float > 0" }, AttrSpec { name: "max_iter", doc: "integer 1..10000 = 300" }, AttrSpec { name: "variant", doc: "standard | blurring = standard" }],
+            attrs: &[
+                AttrSpec { name: "bandwidth", doc: "float > 0" },
+                AttrSpec { name: "max_iter", doc: "integer 1..10000 = 300" },
+                AttrSpec { name: "variant", doc: "standard | blurring = standard" },
+            ],
             build: |a: &Attrs| -> Result<OpRef> {
                 let blurring = match a.string("variant", "standard")?.as_str() {
                     "standard" => false,

@@ -629,7 +629,11 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "m distinct random indices below n (or count[b]) per cloud, Philox-seeded",
             inputs: &["count?"],
             outputs: &["indices"],
-            attrs: &[AttrSpec { name: "n", doc: "integer 1..67108864 (points per cloud)" }, AttrSpec { name: "m", doc: "integer 1..67108864 (samples)" }, AttrSpec { name: "seed", doc: "integer = 0" }],
+            attrs: &[
+                AttrSpec { name: "n", doc: "integer 1..67108864 (points per cloud)" },
+                AttrSpec { name: "m", doc: "integer 1..67108864 (samples)" },
+                AttrSpec { name: "seed", doc: "integer = 0" },
+            ],
             build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(RandomSample { n: a.usize("n", 0)?, m: a.usize("m", 0)?, seed: a.u64("seed", 0)? })) },
         },
         OpSpec {

@@ -182,7 +182,7 @@ impl<'a, E: Executor> Trainer<'a, E> {
     /// `on_epoch` with the epoch's report.
     pub fn run(&mut self, data: &dyn DataSource, mut eval: impl FnMut(usize, &mut E) -> Result<Vec<(String, f64)>>, mut on_epoch: impl FnMut(&EpochReport)) -> Result<Vec<EpochReport>> {
         if data.batches() == 0 {
-            return Err(Error::Invalid("the data source has no batches".into()));
+            return Err(Error::Invalid("the training data gives no batch: is --batch larger than the training set?".into()));
         }
         let bar = self.bar(data);
         let mut reports = Vec::new();

@@ -252,7 +252,7 @@ impl Config {
 
     pub fn from_metadata(meta: &BTreeMap<String, String>) -> Result<Config> {
         if meta.get("model").map(String::as_str) != Some(NAME) {
-            return Err(Error::Invalid(format!("not a {NAME} checkpoint (model = {:?})", meta.get("model"))));
+            return Err(Error::Invalid(format!("not a {NAME} checkpoint (its model is {})", meta.get("model").map_or("not recorded".to_string(), |m| format!("'{m}'")))));
         }
         let get = |k: &str| meta.get(k).ok_or_else(|| Error::Invalid(format!("checkpoint metadata has no '{k}'")));
         let num = |k: &str| -> Result<usize> { get(k)?.parse().map_err(|_| Error::Invalid(format!("checkpoint metadata '{k}' is not a number"))) };

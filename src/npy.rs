@@ -178,10 +178,12 @@ fn parse_header(text: &str) -> Result<Header, String> {
     let descr = descr.ok_or("the .npy header has no 'descr'")?;
     let fortran_order = fortran.ok_or("the .npy header has no 'fortran_order'")?;
     let shape = shape.ok_or("the .npy header has no 'shape'")?;
-    let (order, code) = descr.split_at(descr.len().min(1));
+    // By characters: the header is text, and its first character need not be ASCII.
+    let order = descr.chars().next().unwrap_or(' ');
+    let code = &descr[order.len_utf8().min(descr.len())..];
     let big_endian = match order {
-        "<" | "|" | "=" => false,
-        ">" => true,
+        '<' | '|' | '=' => false,
+        '>' => true,
         _ => return Err(format!("cannot read dtype '{descr}'")),
     };
     let kind = match code {

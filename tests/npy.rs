@@ -104,3 +104,16 @@ fn malformed_files_are_refused_with_a_reason() {
     let e = npy::read("/nonexistent/x.npy").unwrap_err().to_string();
     assert!(e.contains("/nonexistent/x.npy"), "{e}");
 }
+
+#[test]
+fn a_dtype_starting_with_a_multibyte_character_is_refused_not_a_panic() {
+    // Found by tests/fuzz.rs: the header's descr began with U+061D.
+    let mut bytes = percept::npy::encode(&percept::Tensor::from_f32([2], vec![1.0, 2.0]).unwrap());
+    let at = bytes.windows(3).position(|w| w == b"<f4").unwrap();
+    bytes.splice(at..at, "\u{61d}".bytes());
+    // Keep the header length consistent with the longer text.
+    let len = u16::from_le_bytes([bytes[8], bytes[9]]) + 2;
+    bytes[8..10].copy_from_slice(&len.to_le_bytes());
+    let err = percept::npy::decode(&bytes).unwrap_err();
+    assert!(err.contains("cannot read dtype"), "{err}");
+}

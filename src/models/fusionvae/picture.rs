@@ -53,11 +53,26 @@ pub fn figure<G: Executor>(generate: &mut G, batch: usize, tasks: &[Task], per_k
     Ok(tiles(&rows, MAX_VIEWS))
 }
 
+/// The largest side of an image `load_view` decodes.
+pub const MAX_VIEW_SIDE: u32 = 8192;
+
 /// A user's image as a 32x32 grey view in [0, 1]: any size or colour type is
 /// converted to grey and resized (triangle filter).
 pub fn load_view(path: &Path) -> Result<[f32; PIXELS]> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let img = image::load_from_memory(&bytes).map_err(|e| Error::file(path, format!("not a readable image: {e}")))?;
+    view_from_bytes(&bytes).map_err(|m| Error::file(path, m))
+}
+
+/// `load_view` on the bytes of an image file (PNG or any common format).
+pub fn view_from_bytes(bytes: &[u8]) -> std::result::Result<[f32; PIXELS], String> {
+    // The size first, from the header: a view is shrunk to 32x32 anyway, so
+    // a huge image is refused before it is decoded.
+    let reader = || image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| format!("not a readable image: {e}"));
+    let (w, h) = reader()?.into_dimensions().map_err(|e| format!("not a readable image: {e}"))?;
+    if w.max(h) > MAX_VIEW_SIDE {
+        return Err(format!("is {w}x{h} pixels; views may be at most {MAX_VIEW_SIDE} pixels on a side"));
+    }
+    let img = reader()?.decode().map_err(|e| format!("not a readable image: {e}"))?;
     let grey = image::imageops::resize(&img.to_luma8(), SIDE as u32, SIDE as u32, image::imageops::FilterType::Triangle);
     let mut out = [0.0f32; PIXELS];
     for (o, p) in out.iter_mut().zip(grey.pixels()) {

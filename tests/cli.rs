@@ -402,6 +402,8 @@ fn fusionvae_train_eval_fuse_and_refuse_bad_input() {
     let out = percept(&["eval", "fusionvae", "--weights", ck_s, "--images", "4", "--samples", "2", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let again = percept(&["eval", "fusionvae", "--weights", ck_s, "--images", "4", "--samples", "2", "--json"]);
+    assert!(again.stdout == out.stdout, "eval --json differs between two runs");
     assert_eq!(v["rows"][0]["model"], "FusionVAE");
     assert_eq!(v["rows"][0]["mse_min"].as_array().unwrap().len(), 5);
     // fuse: a user's PNG of any size and colour type.
@@ -461,6 +463,16 @@ fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
     assert_eq!(flow.dims(), &[rows, 3]);
     assert!(image::open(res.join("bev.png")).unwrap().width() > 1000, "truth and prediction side by side");
     assert!(res.join("boxes.txt").is_file());
+    // Same inputs and weights: the same bytes, run after run (outputs and the JSON report).
+    let again = dir.join("again");
+    let out = percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &again.to_string_lossy(), "--gt", &gt]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["boxes.txt", "flow.npy", "bev.png"] {
+        assert!(std::fs::read(res.join(f)).unwrap() == std::fs::read(again.join(f)).unwrap(), "{f} differs between two runs");
+    }
+    let eval_twice = percept(&["eval", "pillarflownet", "--weights", &w, "--data", &d, "--json", "--no-baselines"]);
+    assert!(eval_twice.status.success());
+    assert!(eval_twice.stdout == percept(&["eval", "pillarflownet", "--weights", &w, "--data", &d, "--json", "--no-baselines"]).stdout, "eval --json differs between two runs");
     // A run that fails before its set is complete leaves the earlier set whole
     // (here bev.png cannot be replaced: a directory took its name).
     std::fs::write(res.join("boxes.txt"), "earlier").unwrap();

@@ -525,20 +525,20 @@ fn grid_search_refuses_a_pile_too_large_to_search_and_brute_force_beyond_the_lim
     let s = Sample { name: "pile".into(), op: Arc::new(Knn { k: 4, search: Search::Grid }), inputs: vec![pile.clone(), pile], tol: Tol::EXACT };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let feed: Vec<(&str, &Tensor)> = vec![("in0", &s.inputs[0]), ("in1", &s.inputs[1])];
-    let cpu = CpuExecutor::new(&plan).run(&feed).err().expect("the CPU reference refuses").to_string();
+    let cpu = CpuExecutor::new(&plan).run(&feed).expect_err("the CPU reference refuses").to_string();
     assert!(cpu.contains("more than the limit of 4294967296"), "{cpu}");
     if let Some(dev) = common::device() {
-        let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&feed).err().expect("the grid search fails the run").to_string();
+        let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&feed).expect_err("the grid search fails the run").to_string();
         assert!(gpu.contains("would visit more than 4294967296 points") && gpu.contains("identical"), "{gpu}");
     }
     // Brute force is refused when the graph is built.
     let mut g = Graph::new();
     let q = g.input("q", percept::DType::F32, [1, 70_000, 3]).unwrap();
     let p = g.input("p", percept::DType::F32, [1, 70_000, 3]).unwrap();
-    let err = g.apply(Arc::new(Knn { k: 1, search: Search::Brute }), &[q, p]).err().expect("refused").to_string();
+    let err = g.apply(Arc::new(Knn { k: 1, search: Search::Brute }), &[q, p]).expect_err("refused").to_string();
     assert!(err.contains("brute force would compare 1 x 70000 x 70000"), "{err}");
     let big = g.input("big", percept::DType::F32, [1, 5_000_000, 3]).unwrap();
-    let err = g.apply(Arc::new(Knn { k: 1, search: Search::Grid }), &[q, big]).err().expect("refused").to_string();
+    let err = g.apply(Arc::new(Knn { k: 1, search: Search::Grid }), &[q, big]).expect_err("refused").to_string();
     assert!(err.contains("at most 4194304 points"), "{err}");
 }
 
@@ -564,10 +564,10 @@ fn fps_refuses_a_non_finite_valid_point_and_names_it() {
         let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
         let feed: Vec<(&str, &Tensor)> = vec![("in0", &s.inputs[0])];
         let want = "fps: point 5 of cloud 1 has a non-finite coordinate";
-        let cpu = CpuExecutor::new(&plan).run(&feed).err().expect("refused").to_string();
+        let cpu = CpuExecutor::new(&plan).run(&feed).expect_err("refused").to_string();
         assert!(cpu.contains(want), "{cpu}");
         if let Some(dev) = common::device() {
-            let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&feed).err().expect("the run fails").to_string();
+            let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&feed).expect_err("the run fails").to_string();
             assert!(gpu.contains(want), "{gpu}");
         }
     }

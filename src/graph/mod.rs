@@ -327,6 +327,7 @@ impl Executor for CpuExecutor {
 }
 
 /// Either executor, chosen at run time (`--backend gpu|cpu`).
+#[allow(clippy::large_enum_variant, reason = "a few executors per program, each held for its plan's lifetime: the size does not matter, an indirection on every call would")]
 pub enum AnyExecutor {
     Gpu(GpuExecutor),
     Cpu(CpuExecutor),

@@ -12,6 +12,7 @@ use std::collections::BTreeSet;
 
 /// Ops whose gradients must be checked (everything differentiable in the engine core).
 const DIFFERENTIABLE: &[&str] = &[
+    "se_gate",
     "neg",
     "exp",
     "log",

@@ -7,6 +7,7 @@ use super::conv::Conv2d;
 use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::conv::ConvGeom;
+use crate::ops::se::SeGate;
 use crate::tensor::Tensor;
 
 #[derive(Clone, Debug)]
@@ -22,8 +23,20 @@ impl SqueezeExcitation {
         let fc2 = Conv2d::new(g, &format!("{name}.fc2"), squeeze_channels, channels, [1, 1], ConvGeom::default(), true)?;
         Ok(SqueezeExcitation { name: name.to_string(), fc1, fc2 })
     }
-    /// x [N, C, H, W] -> x * sigmoid(fc2(relu(fc1(mean_hw(x))))).
+    /// x [N, C, H, W] -> x * sigmoid(fc2(relu(fc1(mean_hw(x))))). The pooling
+    /// and the gate are one `se_gate` node (one dispatch forward, two
+    /// backward) where its fused kernels take the sizes, else the chain of
+    /// layers (the same parameters either way).
     pub fn forward(&self, g: &mut Graph, x: ValueId) -> Result<ValueId> {
+        let d = g.shape(x).dims().to_vec();
+        let squeeze = g.shape(self.fc1.weight).dims()[0];
+        if let (Some(b1), Some(b2)) = (self.fc1.bias, self.fc2.bias)
+            && d.len() == 4
+            && SeGate::fits(d[0], d[1], squeeze, d[2] * d[3])
+        {
+            let (gate, _) = g.se_gate(x, self.fc1.weight, b1, self.fc2.weight, b2)?;
+            return g.mul(x, gate);
+        }
         let s = g.global_avg_pool2d(x)?;
         let s = self.fc1.forward(g, s)?;
         let s = g.relu(s)?;

@@ -30,6 +30,7 @@ pub mod pool;
 pub mod random;
 pub mod reduce;
 pub mod resample;
+pub mod se;
 pub mod softmax;
 pub mod sort;
 pub mod vae;
@@ -191,6 +192,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(boxes::specs());
     v.extend(anchors::specs());
     v.extend(vae::specs());
+    v.extend(se::specs());
     v
 }
 
@@ -246,6 +248,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(boxes::samples());
     v.extend(anchors::samples());
     v.extend(vae::samples());
+    v.extend(se::samples());
     v.extend(fused::samples());
     v
 }

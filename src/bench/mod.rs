@@ -250,6 +250,25 @@ pub fn cases() -> Result<Vec<Case>> {
         },
         true,
     )?);
+    v.push(single(
+        "se_gate (pool + excitation) 48x16x32x32, S=4",
+        |g| {
+            let x = g.input("x", DType::F32, [48, 16, 32, 32])?;
+            let w1 = g.input("w1", DType::F32, [4, 16, 1, 1])?;
+            let b1 = g.input("b1", DType::F32, [4])?;
+            let w2 = g.input("w2", DType::F32, [16, 4, 1, 1])?;
+            let b2 = g.input("b2", DType::F32, [16])?;
+            let feed = vec![
+                ("x".into(), normal([48, 16, 32, 32], 1)),
+                ("w1".into(), normal([4, 16, 1, 1], 2)),
+                ("b1".into(), normal([4], 3)),
+                ("w2".into(), normal([16, 4, 1, 1], 4)),
+                ("b2".into(), normal([16], 5)),
+            ];
+            Ok((feed, g.se_gate(x, w1, b1, w2, b2)?.0))
+        },
+        false,
+    )?);
     // The backward passes: dx and dW of each case from a given dy.
     let backward = |name: &str, x: [usize; 4], w: [usize; 4], geom: ConvGeom| -> Result<Case> {
         let mut g = Graph::new();

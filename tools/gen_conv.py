@@ -358,14 +358,20 @@ struct DilateParams {
     w: u32,
     h_z: u32,
     w_z: u32,
-    stride_y: u32,
-    stride_x: u32,
-    off_y: i32,
-    off_x: i32,
+    bias_y: u32,        // stride B - offset: yo + bias_y is never negative
+    bias_x: u32,
+    base_y: u32,        // B: (yo + bias_y) / stride - B is the input row
+    base_x: u32,
 }
 @group(0) @binding(0) var<uniform> zp: DilateParams;
 @group(0) @binding(1) var<storage, read> zi: array<f32>;
 @group(0) @binding(2) var<storage, read_write> zo: array<f32>;
+// The strides as pipeline constants, in unsigned arithmetic: llvmpipe turns
+// a division by a known constant into a multiply, where a signed division
+// by a uniform ran lane by lane (7.0 ms for a 48 x 16 x 35 x 35 image, at
+// a tenth of the copy bandwidth).
+override ZSY: u32 = 1u;
+override ZSX: u32 = 1u;
 
 // 8 x 8 workgroups over (columns, rows) of the zero-inserted image, z over planes.
 @compute @workgroup_size(8, 8)
@@ -374,15 +380,14 @@ fn zero_insert(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     let yo = wid.y * 8u + lid.y;
     if ((xo >= zp.w_z) | (yo >= zp.h_z)) { return; }
     let plane = wid.z;
-    let ry = i32(yo) - zp.off_y;
-    let rx = i32(xo) - zp.off_x;
-    let sy = i32(zp.stride_y);
-    let sx = i32(zp.stride_x);
-    let iy = ry / sy;
-    let ix = rx / sx;
-    let on_grid = (ry >= 0) & (rx >= 0) & (ry % sy == 0) & (rx % sx == 0) & (iy < i32(zp.h)) & (ix < i32(zp.w));
-    let src = plane * zp.h * zp.w + u32(clamp(iy, 0, i32(zp.h) - 1)) * zp.w + u32(clamp(ix, 0, i32(zp.w) - 1));
-    zo[(plane * zp.h_z + yo) * zp.w_z + xo] = select(0.0, zi[src], on_grid);
+    let ty = yo + zp.bias_y;
+    let tx = xo + zp.bias_x;
+    let qy = ty / ZSY;
+    let qx = tx / ZSX;
+    let on_grid = (ty == qy * ZSY) & (tx == qx * ZSX) & (qy >= zp.base_y) & (qx >= zp.base_x) & (qy - zp.base_y < zp.h) & (qx - zp.base_x < zp.w);
+    let iy = min(qy - min(qy, zp.base_y), zp.h - 1u);
+    let ix = min(qx - min(qx, zp.base_x), zp.w - 1u);
+    zo[(plane * zp.h_z + yo) * zp.w_z + xo] = select(0.0, zi[(plane * zp.h + iy) * zp.w + ix], on_grid);
 }
 
 struct FlipParams {

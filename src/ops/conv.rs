@@ -1056,8 +1056,15 @@ impl Op for ConvTranspose2d {
             return Err(shape_err!("conv_transpose2d: {planes} images x channels exceed the dispatch grid"));
         }
         u32_of(planes * d.hz * d.wz, "zero-inserted input elements")?;
-        let zp = Params::new().u32(d.h as u32).u32(d.w as u32).u32(d.hz as u32).u32(d.wz as u32).u32(g.stride[0] as u32).u32(g.stride[1] as u32).i32(d.off[0] as i32).i32(d.off[1] as i32);
-        let mut v = vec![Dispatch::new("conv", "zero_insert").params(zp).read(Slot::In(0)).write(Slot::Scratch(0)).groups([d.wz.div_ceil(8) as u32, d.hz.div_ceil(8) as u32, planes as u32])];
+        // yo + bias is never negative: bias = stride B - offset, B = ceil(max(offset, 0) / stride).
+        let (base_y, base_x) = ((d.off[0].max(0) as usize).div_ceil(g.stride[0]), (d.off[1].max(0) as usize).div_ceil(g.stride[1]));
+        let (bias_y, bias_x) = ((g.stride[0] * base_y) as i64 - d.off[0], (g.stride[1] * base_x) as i64 - d.off[1]);
+        let zp = Params::new().u32(d.h as u32).u32(d.w as u32).u32(d.hz as u32).u32(d.wz as u32).u32(bias_y as u32).u32(bias_x as u32).u32(base_y as u32).u32(base_x as u32);
+        let mut v = vec![Dispatch::new("conv", "zero_insert").params(zp).constant("ZSY", g.stride[0] as f64).constant("ZSX", g.stride[1] as f64).read(Slot::In(0)).write(Slot::Scratch(0)).groups([
+            d.wz.div_ceil(8) as u32,
+            d.hz.div_ceil(8) as u32,
+            planes as u32,
+        ])];
         let taps = d.kh * d.kw;
         let nw = d.cout * (d.cin / g.groups) * taps;
         let fp = Params::new().u32(d.cin as u32).u32((d.cout / g.groups) as u32).u32((d.cin / g.groups) as u32).u32(taps as u32).u32(u32_of(nw, "weight elements")?).align4();

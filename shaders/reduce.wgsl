@@ -203,8 +203,13 @@ fn sum_to_base(o: u32) -> u32 {
     return c0 * sq.kept_stride.x + c1 * sq.kept_stride.y + c2 * sq.kept_stride.z;
 }
 
+// 1 when the summands are one run of consecutive elements (set per
+// pipeline): then the offset is r itself, without the two divisions.
+override ST_CONTIGUOUS: u32 = 0u;
+
 // Offset of summand r from the first one.
 fn sum_to_offset(r: u32) -> u32 {
+    if (ST_CONTIGUOUS == 1u) { return r; }
     let q2 = udiv(r, sq.div_r2);
     let c2 = r - q2 * sq.red.z;
     let c0 = udiv(q2, sq.div_r1);

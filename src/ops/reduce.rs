@@ -359,7 +359,10 @@ impl Op for SumTo {
         if l.outputs == 0 {
             return Ok(Vec::new());
         }
-        Ok(vec![Dispatch::new("reduce", entry).params(p).read(Slot::In(0)).write(Slot::Out(0)).groups(groups)])
+        // One run of consecutive summands (e.g. [N, C, H, W] -> [N, C, 1, 1]):
+        // a pipeline constant lets the kernel skip the two divisions per summand.
+        let contiguous = l.red.len() == 1 && l.red[0].1 == 1;
+        Ok(vec![Dispatch::new("reduce", entry).params(p).constant("ST_CONTIGUOUS", contiguous as u32 as f64).read(Slot::In(0)).write(Slot::Out(0)).groups(groups)])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
@@ -443,12 +446,15 @@ pub fn specs() -> Vec<OpSpec> {
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     // sum_to: bias gradients, broadcast backward shapes, both kernels, a loop-heavy case.
-    let cases: [(&[usize], &[usize]); 8] = [
+    let cases: [(&[usize], &[usize]); 10] = [
         (&[16, 8, 4, 4], &[8, 1, 1]),
         (&[48, 8, 32, 32], &[1, 8, 1, 1]),
         (&[4, 3, 5, 7], &[3, 1, 7]),
         (&[2, 3, 4, 5, 6], &[1, 4, 1, 6]),
         (&[7, 1, 9], &[1, 1]),
+        // One contiguous run of summands (an SE block's d gate): both forms.
+        (&[6, 5, 3, 3], &[6, 5, 1, 1]),
+        (&[2, 3, 40, 40], &[2, 3, 1, 1]),
         (&[5, 6], &[5, 6]),
         (&[1000, 3], &[3]),
         (&[0, 4], &[4]),

@@ -8,7 +8,7 @@ use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::conv::ConvGeom;
 use crate::ops::se::SeGate;
-use crate::tensor::Tensor;
+use crate::tensor::{DType, Tensor};
 
 #[derive(Clone, Debug)]
 pub struct SqueezeExcitation {
@@ -32,6 +32,7 @@ impl SqueezeExcitation {
         let squeeze = g.shape(self.fc1.weight).dims()[0];
         if let (Some(b1), Some(b2)) = (self.fc1.bias, self.fc2.bias)
             && d.len() == 4
+            && g.dtype(x) == DType::F32
             && SeGate::fits(d[0], d[1], squeeze, d[2] * d[3])
         {
             let (gate, _) = g.se_gate(x, self.fc1.weight, b1, self.fc2.weight, b2)?;

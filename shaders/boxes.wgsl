@@ -36,7 +36,7 @@ fn box_value(from_a: bool, i: u32, k: u32) -> f32 {
 fn box_valid(from_a: bool, i: u32) -> bool {
     var ok = true;
     for (var k = 0u; k < p.dims; k = k + 1u) {
-        ok = ok & (abs(box_value(from_a, i, k)) <= 3.4028235e38);
+        ok = ok & is_finite(box_value(from_a, i, k));
     }
     let li = select(2u, 3u, p.dims == 7u);
     ok = ok & (box_value(from_a, i, li) > 0.0) & (box_value(from_a, i, li + 1u) > 0.0);

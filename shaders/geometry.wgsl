@@ -39,9 +39,7 @@ fn ms_point(b: u32, j: u32) -> vec3<f32> {
 
 // Valid: not masked out, and finite (a NaN or infinite vote does not vote).
 fn ms_valid(b: u32, j: u32) -> bool {
-    let q = ms_point(b, j);
-    let finite = (abs(q.x) <= 3.4028235e38) & (abs(q.y) <= 3.4028235e38) & (abs(q.z) <= 3.4028235e38);
-    return finite & ((p.has_mask == 0u) | (ms_mask[b * p.n + j] != 0u));
+    return is_finite3(ms_point(b, j)) & ((p.has_mask == 0u) | (ms_mask[b * p.n + j] != 0u));
 }
 
 @group(0) @binding(3) var<storage, read_write> ms_init_modes: array<vec4<f32>>;
@@ -198,10 +196,6 @@ fn fit_raw(buf: u32, b: u32, i: u32) -> vec3<f32> {
     return vec3<f32>(fit_dst[at], fit_dst[at + 1u], fit_dst[at + 2u]);
 }
 
-fn finite3(v: vec3<f32>) -> bool {
-    return (abs(v.x) <= 3.4028235e38) & (abs(v.y) <= 3.4028235e38) & (abs(v.z) <= 3.4028235e38);
-}
-
 fn fit_raw_weight(b: u32, i: u32) -> f32 {
     return select(1.0, fit_w[b * fp.k + i], fp.has_weights == 1u);
 }
@@ -209,7 +203,7 @@ fn fit_raw_weight(b: u32, i: u32) -> f32 {
 // A correspondence with a non-finite coordinate or weight takes no part:
 // weight 0 and both points read as 0 (so that NaN * 0 adds nothing).
 fn fit_ok(b: u32, i: u32) -> bool {
-    return finite3(fit_raw(0u, b, i)) & finite3(fit_raw(1u, b, i)) & (abs(fit_raw_weight(b, i)) <= 3.4028235e38);
+    return is_finite3(fit_raw(0u, b, i)) & is_finite3(fit_raw(1u, b, i)) & is_finite(fit_raw_weight(b, i));
 }
 
 fn fit_point(buf: u32, b: u32, i: u32) -> vec3<f32> {

@@ -45,6 +45,16 @@ fn tree_sum2(t: u32, a: f32, b: f32) -> vec2<f32> {
 @group(0) @binding(5) var<storage, read_write> st_invstd: array<f32>;
 
 // One workgroup per channel; two passes (mean, then centred squares) for accuracy.
+// Channel ch's batch statistics and the running ones (m values per channel).
+fn write_stats(ch: u32, mean: f32, var_b: f32, m: u32) {
+    st_mean[ch] = mean;
+    st_invstd[ch] = 1.0 / sqrt(var_b + p.eps);
+    // PyTorch: the running variance takes the unbiased batch variance.
+    let unbiased = var_b * f32(m) / f32(max(m, 2u) - 1u);
+    st_rmean[ch] = (1.0 - p.momentum) * st_rmean[ch] + p.momentum * mean;
+    st_rvar[ch] = (1.0 - p.momentum) * st_rvar[ch] + p.momentum * unbiased;
+}
+
 @compute @workgroup_size(WG_TREE)
 fn bn_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let ch = wid.x;
@@ -63,14 +73,7 @@ fn bn_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id)
         q = q + d * d;
     }
     let var_b = tree_sum2(t, q, 0.0).x / f32(m);
-    if (t == 0u) {
-        st_mean[ch] = mean;
-        st_invstd[ch] = 1.0 / sqrt(var_b + p.eps);
-        // PyTorch: the running variance takes the unbiased batch variance.
-        let unbiased = var_b * f32(m) / f32(max(m, 2u) - 1u);
-        st_rmean[ch] = (1.0 - p.momentum) * st_rmean[ch] + p.momentum * mean;
-        st_rvar[ch] = (1.0 - p.momentum) * st_rvar[ch] + p.momentum * unbiased;
-    }
+    if (t == 0u) { write_stats(ch, mean, var_b, m); }
 }
 
 // The same with four pixels per load (hw a multiple of 4): on llvmpipe a
@@ -101,13 +104,7 @@ fn bn_stats4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id
         q = q + hsum(d * d);
     }
     let var_b = tree_sum2(t, q, 0.0).x / f32(m);
-    if (t == 0u) {
-        st_mean[ch] = mean;
-        st_invstd[ch] = 1.0 / sqrt(var_b + p.eps);
-        let unbiased = var_b * f32(m) / f32(max(m, 2u) - 1u);
-        st_rmean[ch] = (1.0 - p.momentum) * st_rmean[ch] + p.momentum * mean;
-        st_rvar[ch] = (1.0 - p.momentum) * st_rvar[ch] + p.momentum * unbiased;
-    }
+    if (t == 0u) { write_stats(ch, mean, var_b, m); }
 }
 
 // ---- normalisation: y = gamma (x - mean) invstd + beta ----

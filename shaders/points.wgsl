@@ -71,8 +71,7 @@ fn points_finite(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     if (e >= p.b * p.n) { return; }
     let b = e / p.n;
     let q = point(b, e % p.n);
-    let finite = (abs(q.x) <= 3.4028235e38) & (abs(q.y) <= 3.4028235e38) & (abs(q.z) <= 3.4028235e38);
-    if (!finite & (e % p.n < valid_count(b))) {
+    if (!is_finite3(q) & (e % p.n < valid_count(b))) {
         atomicMax(&nf_fault[0], 1u);
         atomicMax(&nf_fault[1], ~e);
         atomicMax(&nf_fault[2], p.n);
@@ -189,11 +188,6 @@ const FB_POINTS: u32 = 32u;
 const FB_VEC4S: u32 = 8u;
 const FB_GROUP: u32 = 8u;
 
-fn finite3(v: vec3<f32>) -> bool {
-    let e = bitcast<vec3<u32>>(v) & vec3<u32>(0x7f800000u);
-    return all(e != vec3<u32>(0x7f800000u));
-}
-
 // The bound of a box (lo, hi) from q: d2 to its nearest point, rounded as d2 is.
 fn box_bound(lo: vec3<f32>, hi: vec3<f32>, q: vec3<f32>) -> f32 {
     let g = max(max(lo - q, q - hi), vec3<f32>(0.0));
@@ -219,7 +213,7 @@ fn fps_bounds(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     var hi = -lo;
     for (var i = t; i < nv; i = i + 256u) {
         let q = point(b, i);
-        if (finite3(q)) {
+        if (is_finite3(q)) {
             lo = min(lo, q);
             hi = max(hi, q);
         }
@@ -266,7 +260,7 @@ fn fps_keys(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
         let span = max(fk_bounds[2u * b + 1u].xyz - lo, vec3<f32>(1e-30));
         // Non-finite points: the last valid key (their buckets are rescanned anyway).
         var c = vec3<u32>(1023u);
-        if (finite3(q)) {
+        if (is_finite3(q)) {
             c = vec3<u32>(clamp((q - lo) / span * 1023.0, vec3<f32>(0.0), vec3<f32>(1023.0)));
         }
         key = spread10(c.x) | (spread10(c.y) << 1u) | (spread10(c.z) << 2u);
@@ -319,7 +313,7 @@ fn fps_prepare(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
                 d = inf;
                 lo = min(lo, q);
                 hi = max(hi, q);
-                bad = select(bad, 1.0, !finite3(q));
+                bad = select(bad, 1.0, !is_finite3(q));
                 first = min(first, idx);
             }
             fp_soa[xs + e] = q.x;
@@ -402,7 +396,7 @@ fn fps_buckets(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     let steps = min(p.j1, nv);
     for (var s = max(p.j0, 1u); s < steps; s = s + 1u) {
         let q = point(b, sel);
-        let rescan_all = !finite3(q);
+        let rescan_all = !is_finite3(q);
         var best = -1.0;
         var best_i = NONE_IDX;
         for (var g = t; g < ngv; g = g + FB_WG) {

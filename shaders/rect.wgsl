@@ -23,7 +23,7 @@ fn rect(x: f32, y: f32, l: f32, w: f32, yaw: f32) -> Rect {
         r.c[k] = vec2<f32>(x + ((hx[k] * cs) * p.one - (hy[k] * sn) * p.one), y + ((hx[k] * sn) * p.one + (hy[k] * cs) * p.one));
     }
     // Invalid (a size not positive, a value not finite): area 0, IoU 0.
-    let finite = (abs(x) <= 3.4028235e38) & (abs(y) <= 3.4028235e38) & (abs(yaw) <= 3.4028235e38) & (l <= 3.4028235e38) & (w <= 3.4028235e38);
+    let finite = is_finite(x) & is_finite(y) & is_finite(yaw) & is_finite(l) & is_finite(w);
     r.area = select(0.0, l * w, finite & (l > 0.0) & (w > 0.0));
     return r;
 }

@@ -112,10 +112,6 @@ var<workgroup> sum_y: array<f32, 256>;
 var<workgroup> sum_z: array<f32, 256>;
 var<workgroup> finite_n: array<u32, 256>;
 
-fn is_finite_point(q: vec3<f32>) -> bool {
-    return (abs(q.x) < 3e38) & (abs(q.y) < 3e38) & (abs(q.z) < 3e38);
-}
-
 // Workgroup tree reductions over the 256 lanes (fixed order: deterministic).
 fn reduce_box(t: u32) {
     for (var w = 128u; w > 0u; w = w / 2u) {
@@ -152,7 +148,7 @@ fn grid_bounds(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     for (var j = t; j < nv; j = j + 256u) {
         let q = point(b, j);
         // Non-finite points stay out of the box (they are clamped into edge cells).
-        let ok = is_finite_point(q);
+        let ok = is_finite3(q);
         lo = select(lo, min(lo, q), ok);
         hi = select(hi, max(hi, q), ok);
         sum = select(sum, sum + q, ok);
@@ -172,7 +168,7 @@ fn grid_bounds(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     for (var j = t; j < nv; j = j + 256u) {
         let q = point(b, j);
         let d = q - mean;
-        sq = select(sq, sq + d * d, is_finite_point(q));
+        sq = select(sq, sq + d * d, is_finite3(q));
     }
     sum_x[t] = sq.x; sum_y[t] = sq.y; sum_z[t] = sq.z;
     workgroupBarrier();

@@ -227,8 +227,9 @@ fn shared_loads(s: &mut String, share: usize, count: usize, prefix: &str, one: i
     }
 }
 
-/// The forward kernel's WGSL.
-pub fn forward_source(t: &Tile) -> Result<String> {
+/// The shared start of the forward and upsampling kernels: the uniforms and
+/// the bindings x, weight, (bias,) y.
+fn input_weight_output_header(t: &Tile) -> Result<String> {
     let mut s = crate::shaders::source("common")?;
     s.push_str(PARAMS_STRUCT);
     s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: array<f32>;\n");
@@ -239,6 +240,12 @@ pub fn forward_source(t: &Tile) -> Result<String> {
         3
     };
     writeln!(s, "@group(0) @binding({out_binding}) var<storage, read_write> y: array<f32>;\n").ok();
+    Ok(s)
+}
+
+/// The forward kernel's WGSL.
+pub fn forward_source(t: &Tile) -> Result<String> {
+    let mut s = input_weight_output_header(t)?;
     let wg = t.wg;
     writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
     writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
@@ -570,16 +577,7 @@ impl Upsample {
 
 /// The upsampling kernel's WGSL.
 pub fn upsample_source(t: &Tile) -> Result<String> {
-    let mut s = crate::shaders::source("common")?;
-    s.push_str(PARAMS_STRUCT);
-    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: array<f32>;\n");
-    let out_binding = if t.bias {
-        s.push_str("@group(0) @binding(3) var<storage, read> bias: array<f32>;\n");
-        4
-    } else {
-        3
-    };
-    writeln!(s, "@group(0) @binding({out_binding}) var<storage, read_write> y: array<f32>;\n").ok();
+    let mut s = input_weight_output_header(t)?;
     let (wg, k, kk) = (t.wg, t.kh, t.kh * t.kw);
     writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
     writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();

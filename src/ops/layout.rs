@@ -215,6 +215,19 @@ impl StridedCopy {
     }
 }
 
+/// WGSL that splits the flat index `i` into coordinates c0..c{rank-1}
+/// (row-major), dividing by the magic numbers in uniform vec4s 1..rank-1.
+fn write_coords(s: &mut String, rank: usize) {
+    use std::fmt::Write;
+    let mut q = "i".to_string();
+    for k in (1..rank).rev() {
+        let slot = rank - k;
+        writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = {q} - q{k} * p[{slot}].x;").ok();
+        q = format!("q{k}");
+    }
+    writeln!(s, "    let c0 = {q};").ok();
+}
+
 /// The WGSL of `StridedCopy::x32_lanes` for `rank` coalesced dims.
 fn lanes_copy_source(rank: usize) -> Result<String> {
     use std::fmt::Write;
@@ -224,13 +237,7 @@ fn lanes_copy_source(rank: usize) -> Result<String> {
     s.push_str("@group(0) @binding(1) var<storage, read> src: array<u32>;\n@group(0) @binding(2) var<storage, read_write> dst: array<u32>;\n");
     s.push_str("@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
     s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
-    let mut q = "i".to_string();
-    for k in (1..rank).rev() {
-        let slot = rank - k;
-        writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = {q} - q{k} * p[{slot}].x;").ok();
-        q = format!("q{k}");
-    }
-    writeln!(s, "    let c0 = {q};").ok();
+    write_coords(&mut s, rank);
     let (sv, dv) = (rank.max(1), rank.max(1) + 1);
     let src_terms: Vec<String> = (0..rank).map(|k| format!("i32(c{k}) * bitcast<i32>(p[{sv}][{k}])")).collect();
     let dst_terms: Vec<String> = (0..rank).map(|k| format!("c{k} * p[{dv}][{k}]")).collect();
@@ -423,13 +430,7 @@ fn slice_backward_source(rank: usize) -> Result<String> {
     s.push_str("@group(0) @binding(1) var<storage, read> dy: array<u32>;\n@group(0) @binding(2) var<storage, read_write> dx: array<u32>;\n");
     s.push_str("@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
     s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
-    let mut q = "i".to_string();
-    for k in (1..rank).rev() {
-        let slot = rank - k;
-        writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = {q} - q{k} * p[{slot}].x;").ok();
-        q = format!("q{k}");
-    }
-    writeln!(s, "    let c0 = {q};").ok();
+    write_coords(&mut s, rank);
     // Inside iff start <= c < start + len on every dim (as u32: c - start wraps below start).
     let inside: Vec<String> = (0..rank).map(|k| format!("(c{k} - p[{base}][{k}] < p[{}][{k}])", base + 1)).collect();
     let at: Vec<String> = (0..rank).map(|k| format!("(c{k} - p[{base}][{k}]) * p[{}][{k}]", base + 2)).collect();

@@ -173,3 +173,59 @@ fn a_small_cnn_with_batch_norm_learns_the_digits() {
         }
     }
 }
+
+#[test]
+fn se_gate_equals_the_layer_chain_keeps_nan_and_refuses_sizes_beyond_its_kernels() {
+    use percept::ops::se::SeGate;
+    use std::sync::Arc;
+    // The fused gate against pool -> 1x1 conv -> relu -> 1x1 conv -> sigmoid
+    // (the unfused SE block), both outputs, on the CPU reference and the GPU.
+    let (n, c, s) = (5, 12, 3);
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [n, c, 6, 7]).unwrap();
+    let w1 = g.input("w1", DType::F32, [s, c, 1, 1]).unwrap();
+    let b1 = g.input("b1", DType::F32, [s]).unwrap();
+    let w2 = g.input("w2", DType::F32, [c, s, 1, 1]).unwrap();
+    let b2 = g.input("b2", DType::F32, [c]).unwrap();
+    let (gate, pooled) = g.se_gate(x, w1, b1, w2, b2).unwrap();
+    let p = g.global_avg_pool2d(x).unwrap();
+    let h = g.conv2d(p, w1, Some(b1), ConvGeom::default()).unwrap();
+    let h = g.relu(h).unwrap();
+    let z = g.conv2d(h, w2, Some(b2), ConvGeom::default()).unwrap();
+    let chain = g.sigmoid(z).unwrap();
+    for (name, v) in [("gate", gate), ("pooled", pooled), ("chain", chain), ("chain_pooled", p)] {
+        g.output(name, v).unwrap();
+    }
+    let plan = Plan::new(&g).unwrap();
+    let mut xv = normal([n, c, 6, 7], 1).as_f32().unwrap().to_vec();
+    xv[3 * 42 + 5] = f32::NAN; // sample 0, channel 3: its pooled value and every gate of sample 0 are NaN
+    let feed_t = [Tensor::from_f32([n, c, 6, 7], xv).unwrap(), normal([s, c, 1, 1], 2), normal([s], 3), normal([c, s, 1, 1], 4), normal([c], 5)];
+    let feed: Vec<(&str, &Tensor)> = ["x", "w1", "b1", "w2", "b2"].into_iter().zip(feed_t.iter()).collect();
+    let mut runs = vec![CpuExecutor::new(&plan).run(&feed).unwrap()];
+    if let Some(dev) = common::device() {
+        runs.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap());
+    }
+    for out in &runs {
+        for (fused, unfused) in [("gate", "chain"), ("pooled", "chain_pooled")] {
+            let (a, b) = (out.get(fused).unwrap().as_f32().unwrap().to_vec(), out.get(unfused).unwrap().as_f32().unwrap().to_vec());
+            for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+                assert!((x.is_nan() && y.is_nan()) || (x - y).abs() < 1e-5, "{fused} {k}: {x} vs {y}");
+            }
+        }
+        let gate = out.get("gate").unwrap().as_f32().unwrap();
+        assert!(gate[..c].iter().all(|v| v.is_nan()) && gate[c..].iter().all(|v| v.is_finite()), "relu keeps NaN, other samples are untouched");
+    }
+    // Beyond the fused kernels: refused when the graph is built, naming the limit.
+    let mut g = Graph::new();
+    let big = SeGate::MAX_WEIGHTS + 1;
+    let ins = [
+        g.input("x", DType::F32, [1, big, 1, 1]).unwrap(),
+        g.input("w1", DType::F32, [1, big, 1, 1]).unwrap(),
+        g.input("b1", DType::F32, [1]).unwrap(),
+        g.input("w2", DType::F32, [big, 1, 1, 1]).unwrap(),
+        g.input("b2", DType::F32, [big]).unwrap(),
+    ];
+    let err = g.apply(Arc::new(SeGate), &ins).expect_err("refused").to_string();
+    assert!(err.contains("beyond the fused kernels") && err.contains("use the unfused layers"), "{err}");
+    assert!(!SeGate::fits(1, big, 1, 1) && SeGate::fits(48, 16, 4, 1024));
+}

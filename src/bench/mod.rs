@@ -269,6 +269,21 @@ pub fn cases() -> Result<Vec<Case>> {
         },
         false,
     )?);
+    v.push(single(
+        "se_gate_backward (every gradient of the gate) N=48 C=16 S=4",
+        |g| {
+            let shapes: [(&str, Vec<usize>); 6] = [("p", vec![48, 16, 1, 1]), ("w1", vec![4, 16, 1, 1]), ("b1", vec![4]), ("w2", vec![16, 4, 1, 1]), ("b2", vec![16]), ("dg", vec![48, 16, 1, 1])];
+            let mut ins = Vec::new();
+            let mut feed = Vec::new();
+            for (k, (name, shape)) in shapes.into_iter().enumerate() {
+                ins.push(g.input(name, DType::F32, shape.clone())?);
+                feed.push((name.to_string(), normal(shape, 10 + k as u64)));
+            }
+            let grads = g.apply(std::sync::Arc::new(crate::ops::se::SeGateBackward), &ins)?;
+            Ok((feed, grads[1]))
+        },
+        false,
+    )?);
     // The backward passes: dx and dW of each case from a given dy.
     let backward = |name: &str, x: [usize; 4], w: [usize; 4], geom: ConvGeom| -> Result<Case> {
         let mut g = Graph::new();

@@ -18,6 +18,10 @@ struct Params {
     a_k_stride: u32,
     b_row_stride: u32,   // elements between rows of B (k)
     n4: u32,             // n / 4 (vec4 kernels)
+    a_base: u32,         // element offsets of this dispatch's A, B and C (split-K:
+    b_base: u32,         // each chunk of K is its own dispatch, offset to its first
+    c_base: u32,         // k, writing its partial product at c_base)
+    _pad0: u32,
     batch_dims: array<vec4<u32>, 2>,
     a_batch_strides: array<vec4<u32>, 2>,
     b_batch_strides: array<vec4<u32>, 2>,
@@ -35,8 +39,8 @@ override WGX: u32 = 16u;
 // Element offsets of batch z's A and B matrices (broadcast dims have stride 0).
 fn batch_offsets(z: u32) -> vec2<u32> {
     var rem = z;
-    var oa = 0u;
-    var ob = 0u;
+    var oa = p.a_base;
+    var ob = p.b_base;
     for (var d = p.batch_rank; d > 0u; d = d - 1u) {
         let i = d - 1u;
         let s = p.batch_dims[i / 4u][i % 4u];
@@ -53,7 +57,7 @@ fn matmul_v4_r32c8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 32u;
     let col0 = (wid.x * WGX + lid.x) * 8u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -979,7 +983,7 @@ fn matmul_v4_r16c8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 16u;
     let col0 = (wid.x * WGX + lid.x) * 8u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -1457,7 +1461,7 @@ fn matmul_v4_r16c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 16u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -1735,7 +1739,7 @@ fn matmul_v4_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 8u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -1885,7 +1889,7 @@ fn matmul_v4_r8c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 8u;
     let col0 = (wid.x * WGX + lid.x) * 2u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -1983,7 +1987,7 @@ fn matmul_v4_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 4u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2069,7 +2073,7 @@ fn matmul_v4_r4c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 4u;
     let col0 = (wid.x * WGX + lid.x) * 2u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2127,7 +2131,7 @@ fn matmul_v4_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 4u;
     let col0 = (wid.x * WGX + lid.x) * 1u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2171,7 +2175,7 @@ fn matmul_v4_r1c8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 8u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2229,7 +2233,7 @@ fn matmul_v4_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2267,7 +2271,7 @@ fn matmul_v4_r1c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 2u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2295,7 +2299,7 @@ fn matmul_v4_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let off = batch_offsets(wid.z);
     let b_base4 = off.y / 4u;
     let b_row4 = p.b_row_stride / 4u;
-    let c_base4 = wid.z * p.m * p.n4;
+    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 1u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2316,7 +2320,7 @@ fn matmul_v4_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
 @compute @workgroup_size(WGX)
 fn matmul_s_r16c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
+    let c_base = p.c_base + wid.z * p.m * p.n;
     let row0 = wid.y * 16u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2592,7 +2596,7 @@ fn matmul_s_r16c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
 @compute @workgroup_size(WGX)
 fn matmul_s_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
+    let c_base = p.c_base + wid.z * p.m * p.n;
     let row0 = wid.y * 8u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2740,7 +2744,7 @@ fn matmul_s_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
 @compute @workgroup_size(WGX)
 fn matmul_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
+    let c_base = p.c_base + wid.z * p.m * p.n;
     let row0 = wid.y * 4u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2824,7 +2828,7 @@ fn matmul_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
 @compute @workgroup_size(WGX)
 fn matmul_s_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
+    let c_base = p.c_base + wid.z * p.m * p.n;
     let row0 = wid.y * 4u;
     let col0 = (wid.x * WGX + lid.x) * 1u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2866,7 +2870,7 @@ fn matmul_s_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
 @compute @workgroup_size(WGX)
 fn matmul_s_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
+    let c_base = p.c_base + wid.z * p.m * p.n;
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2902,7 +2906,7 @@ fn matmul_s_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
 @compute @workgroup_size(WGX)
 fn matmul_s_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let off = batch_offsets(wid.z);
-    let c_base = wid.z * p.m * p.n;
+    let c_base = p.c_base + wid.z * p.m * p.n;
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 1u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
@@ -2918,6 +2922,28 @@ fn matmul_s_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     if (row0 + 0u < p.m) {
         if (col0 + 0u < p.n) { cs[c_base + (row0 + 0u) * p.n + col0 + 0u] = acc0_0; }
     }
+}
+
+// Split-K: out[i] = the chunks' partial products of element i, summed in chunk order.
+struct ChunkParams {
+    total: u32,   // elements of the product
+    chunks: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+@group(0) @binding(0) var<uniform> kp: ChunkParams;
+@group(0) @binding(1) var<storage, read> k_parts: array<f32>;
+@group(0) @binding(2) var<storage, read_write> k_sum: array<f32>;
+
+@compute @workgroup_size(256)
+fn matmul_sum_chunks(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= kp.total) { return; }
+    var s = 0.0;
+    for (var c = 0u; c < kp.chunks; c = c + 1u) {
+        s = s + k_parts[c * kp.total + i];
+    }
+    k_sum[i] = s;
 }
 
 // B^T -> B for the transpose_b case: out[z][k][n] = in[z][n][k] (in is [Z, N, K]).

@@ -79,17 +79,43 @@ fn pillar_assign(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     pillar_out[as_vals[s]] = select(NONE, cell, valid & (rank < p.t_max));
 }
 
+// ---- the mean of each pillar's kept points, at its first sorted position ----
+@group(0) @binding(1) var<storage, read> m_pts: array<f32>;
+@group(0) @binding(2) var<storage, read> m_keys: array<u32>;
+@group(0) @binding(3) var<storage, read> m_vals: array<u32>;
+@group(0) @binding(4) var<storage, read> m_end: array<u32>;
+@group(0) @binding(5) var<storage, read_write> m_mean: array<f32>;
+
+// One invocation per sorted position; the first of each pillar sums its kept
+// points in sorted order (once per pillar, not once per point).
+@compute @workgroup_size(256)
+fn pillar_means(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s0 = linear_index(gid, nwg, 256u);
+    if (s0 >= p.n) { return; }
+    let cell = m_keys[s0];
+    if ((cell >= n_cells()) | ((s0 > 0u) && (m_keys[max(s0, 1u) - 1u] == cell))) { return; }
+    let s1 = min(m_end[cell], s0 + p.t_max);
+    var sum = vec3<f32>(0.0);
+    for (var s = s0; s < s1; s = s + 1u) {
+        let i = m_vals[s];
+        sum = sum + vec3<f32>(m_pts[i * 4u], m_pts[i * 4u + 1u], m_pts[i * 4u + 2u]);
+    }
+    let mean = sum / f32(s1 - s0);
+    m_mean[s0 * 3u] = mean.x;
+    m_mean[s0 * 3u + 1u] = mean.y;
+    m_mean[s0 * 3u + 2u] = mean.z;
+}
+
 // ---- the 9 features of each kept point ----
 @group(0) @binding(1) var<storage, read> f_pts: array<f32>;
 @group(0) @binding(2) var<storage, read> f_pillar: array<u32>;
-@group(0) @binding(3) var<storage, read> f_vals: array<u32>;
+@group(0) @binding(3) var<storage, read> f_mean: array<f32>;
 @group(0) @binding(4) var<storage, read> f_start: array<u32>;
-@group(0) @binding(5) var<storage, read> f_end: array<u32>;
-@group(0) @binding(6) var<storage, read_write> f_out: array<f32>;
+@group(0) @binding(5) var<storage, read_write> f_out: array<f32>;
 
 // x, y, z, r, offsets to the mean of the pillar's kept points (summed in
-// their sorted order), x/y offsets to the pillar centre. Points that are out
-// of range or beyond the cap get zeros.
+// their sorted order by pillar_means), x/y offsets to the pillar centre.
+// Points that are out of range or beyond the cap get zeros.
 @compute @workgroup_size(256)
 fn pillar_features(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let e = linear_index(gid, nwg, 256u);
@@ -100,14 +126,8 @@ fn pillar_features(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
         for (var j = 0u; j < 9u; j = j + 1u) { f_out[o + j] = 0.0; }
         return;
     }
-    let s0 = f_start[cell];
-    let s1 = min(f_end[cell], s0 + p.t_max);
-    var sum = vec3<f32>(0.0);
-    for (var s = s0; s < s1; s = s + 1u) {
-        let i = f_vals[s];
-        sum = sum + vec3<f32>(f_pts[i * 4u], f_pts[i * 4u + 1u], f_pts[i * 4u + 2u]);
-    }
-    let mean = sum / f32(s1 - s0);
+    let m = f_start[cell] * 3u;
+    let mean = vec3<f32>(f_mean[m], f_mean[m + 1u], f_mean[m + 2u]);
     let q = vec4<f32>(f_pts[e * 4u], f_pts[e * 4u + 1u], f_pts[e * 4u + 2u], f_pts[e * 4u + 3u]);
     let cx = p.lo.x + ((f32(cell % p.nx) + 0.5) * p.size.x) * p.one;
     let cy = p.lo.y + ((f32(cell / p.nx) + 0.5) * p.size.y) * p.one;

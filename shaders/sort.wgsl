@@ -1,9 +1,17 @@
 // Stable LSD radix sort of u32 keys with u32 payloads, 8-bit digits, in
-// blocks of 256 elements: per block a digit histogram (workgroup atomics:
-// counts, so the result does not depend on scheduling), one exclusive scan
+// blocks of 256 elements: per block a digit histogram, one exclusive scan
 // over all (digit, block) counts in digit-major order, then a scatter in
 // which each element's rank among equal digits of its block is counted in
-// element order. No float atomics, no order dependence: deterministic.
+// element order. Only integer counts, no order dependence: deterministic.
+//
+// A block is one workgroup of 8 lanes (one SIMD group on llvmpipe, so its
+// two barriers switch no coroutines), each lane walking a contiguous chunk
+// of 128 elements in order and counting its digits in its own row of
+// workgroup memory (16 bits per digit, two digits per word). An element's
+// rank is then the earlier lanes' counts of its digit (a prefix over the
+// rows) plus the count before it in its own chunk. On llvmpipe this is
+// several times faster than one element per lane of a 256-lane workgroup,
+// whose ranks needed per-group atomics and barriers across 32 SIMD groups.
 
 struct Params {
     n: u32,          // elements
@@ -13,39 +21,69 @@ struct Params {
 }
 @group(0) @binding(0) var<uniform> p: Params;
 
-const BLOCK: u32 = 256u;
+const BLOCK: u32 = 1024u;    // sort.rs: BLOCK
 const DIGITS: u32 = 256u;
+const LANES: u32 = 8u;
+const CHUNK: u32 = 128u;     // BLOCK / LANES elements per lane
+const ROW: u32 = 128u;       // words per lane row: 256 digits, 16 bits each
+const ROW_PER_LANE: u32 = 16u; // ROW / LANES: the words each lane totals
 
-var<workgroup> hist: array<atomic<u32>, DIGITS>;
-var<workgroup> block_digits: array<u32, BLOCK>;
-var<workgroup> packed: array<u32, 64>;
-
-// 0x80 in every byte of v that is zero, 0 elsewhere (exact, no borrows).
-fn zero_bytes(v: u32) -> u32 {
-    return ~(((v & 0x7f7f7f7fu) + 0x7f7f7f7fu) | v | 0x7f7f7f7fu);
-}
+// rows[lane * ROW + d / 2], half d % 2: the lane's count of digit d (<= 128;
+// sums over all 8 lanes <= 1024, so packed halves never carry).
+var<workgroup> rows: array<u32, 1024>;
+// The rank of each element of the block among equal digits of its own chunk.
+var<workgroup> chunk_rank: array<u32, BLOCK>;
 
 fn digit(k: u32) -> u32 {
     return (k >> p.shift) & 0xffu;
+}
+
+fn block_of(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return wid.x + wid.y * nwg.x;
+}
+
+fn clear_row(l: u32) {
+    for (var w = 0u; w < ROW; w = w + 1u) {
+        rows[l * ROW + w] = 0u;
+    }
+}
+
+fn half_of(w: u32, d: u32) -> u32 {
+    return (w >> (16u * (d % 2u))) & 0xffffu;
 }
 
 // counts[d * n_blocks + b] = elements of block b whose digit is d.
 @group(0) @binding(1) var<storage, read> c_keys: array<u32>;
 @group(0) @binding(2) var<storage, read_write> counts: array<u32>;
 
-@compute @workgroup_size(256)
+@compute @workgroup_size(8)
 fn radix_count(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let b = wid.x + wid.y * nwg.x;
-    let t = lid.x;
-    atomicStore(&hist[t], 0u);
-    workgroupBarrier();
-    let i = b * BLOCK + t;
-    if ((i < p.n) & (b < p.n_blocks)) {
-        atomicAdd(&hist[digit(c_keys[i])], 1u);
+    let b = block_of(wid, nwg);
+    let l = lid.x;
+    clear_row(l);
+    let base = b * BLOCK + l * CHUNK;
+    if (b < p.n_blocks) {
+        for (var j = 0u; j < CHUNK; j = j + 1u) {
+            let i = base + j;
+            if (i < p.n) {
+                let d = digit(c_keys[i]);
+                let at = l * ROW + d / 2u;
+                rows[at] = rows[at] + (1u << (16u * (d % 2u)));
+            }
+        }
     }
     workgroupBarrier();
     if (b < p.n_blocks) {
-        counts[t * p.n_blocks + b] = atomicLoad(&hist[t]);
+        // Lane l totals words 16l .. 16l + 15 (digits 32l .. 32l + 31) over the rows.
+        for (var k = 0u; k < ROW_PER_LANE; k = k + 1u) {
+            let w = l * ROW_PER_LANE + k;
+            var t = 0u;
+            for (var m = 0u; m < LANES; m = m + 1u) {
+                t = t + rows[m * ROW + w];
+            }
+            counts[(2u * w) * p.n_blocks + b] = t & 0xffffu;
+            counts[(2u * w + 1u) * p.n_blocks + b] = t >> 16u;
+        }
     }
 }
 
@@ -90,54 +128,49 @@ fn radix_scan(@builtin(local_invocation_id) lid: vec3<u32>) {
 @group(0) @binding(4) var<storage, read_write> o_keys: array<u32>;
 @group(0) @binding(5) var<storage, read_write> o_vals: array<u32>;
 
-// An element's rank among the equal digits before it in its block, in two
-// parts: the earlier 16-lane groups' counts of its digit (a byte-per-digit
-// histogram per group, built with workgroup atomics: counts only, so no
-// order dependence), and the earlier lanes of its own group (the packed
-// digits, four per word). On llvmpipe this is ~3x less work per element
-// than counting every earlier lane of the block.
-const GROUP: u32 = 16u;
-var<workgroup> group_hist: array<atomic<u32>, 1024>; // [16 groups][256 digits / 4], a byte per digit
-
-@compute @workgroup_size(256)
+@compute @workgroup_size(8)
 fn radix_scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let b = wid.x + wid.y * nwg.x;
-    let t = lid.x;
-    let i = b * BLOCK + t;
-    let valid = (i < p.n) & (b < p.n_blocks);
-    var key = 0u;
-    if (valid) { key = s_keys[i]; }
-    let d = digit(key);
-    for (var w = t; w < 1024u; w = w + BLOCK) {
-        atomicStore(&group_hist[w], 0u);
+    let b = block_of(wid, nwg);
+    let l = lid.x;
+    clear_row(l);
+    let valid_block = b < p.n_blocks;
+    let base = b * BLOCK + l * CHUNK;
+    // Each element's rank in its own chunk, counting the chunk's digits.
+    if (valid_block) {
+        for (var j = 0u; j < CHUNK; j = j + 1u) {
+            let i = base + j;
+            if (i < p.n) {
+                let d = digit(s_keys[i]);
+                let at = l * ROW + d / 2u;
+                let w = rows[at];
+                chunk_rank[l * CHUNK + j] = half_of(w, d);
+                rows[at] = w + (1u << (16u * (d % 2u)));
+            }
+        }
     }
-    // Out-of-range lanes come after every valid one, so their digits never count.
-    block_digits[t] = d;
     workgroupBarrier();
-    if (t < BLOCK / 4u) {
-        let o = 4u * t;
-        packed[t] = block_digits[o] | (block_digits[o + 1u] << 8u) | (block_digits[o + 2u] << 16u) | (block_digits[o + 3u] << 24u);
+    // Rows to exclusive prefixes over the lanes (packed halves, <= 7 x 128: no carries).
+    for (var k = 0u; k < ROW_PER_LANE; k = k + 1u) {
+        let w = l * ROW_PER_LANE + k;
+        var run = 0u;
+        for (var m = 0u; m < LANES; m = m + 1u) {
+            let v = rows[m * ROW + w];
+            rows[m * ROW + w] = run;
+            run = run + v;
+        }
     }
-    let g = t / GROUP;
-    atomicAdd(&group_hist[g * 64u + d / 4u], 1u << (8u * (d % 4u)));
     workgroupBarrier();
-    var rank = 0u;
-    for (var e = 0u; e < g; e = e + 1u) {
-        rank = rank + ((atomicLoad(&group_hist[e * 64u + d / 4u]) >> (8u * (d % 4u))) & 0xffu);
-    }
-    // Earlier lanes of the group: whole words, then the lanes before t in t's word.
-    let pattern = d * 0x01010101u;
-    let first_word = g * (GROUP / 4u);
-    for (var w = first_word; w < t / 4u; w = w + 1u) {
-        rank = rank + countOneBits(zero_bytes(packed[w] ^ pattern));
-    }
-    let rest = t % 4u;
-    let last = zero_bytes(packed[t / 4u] ^ pattern) & ((1u << (8u * rest)) - 1u);
-    rank = rank + select(0u, countOneBits(last), rest > 0u);
-    if (valid) {
-        let dest = offsets[d * p.n_blocks + b] + rank;
-        o_keys[dest] = key;
-        o_vals[dest] = select(s_vals[i], i, p.first == 1u);
+    if (valid_block) {
+        for (var j = 0u; j < CHUNK; j = j + 1u) {
+            let i = base + j;
+            if (i < p.n) {
+                let key = s_keys[i];
+                let d = digit(key);
+                let dest = offsets[d * p.n_blocks + b] + half_of(rows[l * ROW + d / 2u], d) + chunk_rank[l * CHUNK + j];
+                o_keys[dest] = key;
+                o_vals[dest] = select(s_vals[i], i, p.first == 1u);
+            }
+        }
     }
 }
 

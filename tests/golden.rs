@@ -219,3 +219,16 @@ fn max_pool_takes_the_first_maximum_and_its_index() {
         assert_eq!(out.get("out1").unwrap().as_u32().unwrap(), &[0, 3]);
     }
 }
+
+/// A product whose K is longer than one invocation may loop on llvmpipe
+/// (65535 iterations in all) sums every step: split-K dispatches. Before the
+/// split a [2, 81920] @ [81920, 3] product of ones gave 65534 on the GPU.
+#[test]
+fn matmul_with_a_long_inner_dim_sums_every_step() {
+    use percept::ops::matmul::Matmul;
+    for (k, tb) in [(81920usize, false), (131072, true), (70001, false)] {
+        let a = Tensor::from_f32([2, k], vec![1.0; 2 * k]).unwrap();
+        let b = Tensor::from_f32(if tb { [3, k] } else { [k, 3] }, vec![1.0; 3 * k]).unwrap();
+        assert_f32(Arc::new(Matmul { transpose_a: false, transpose_b: tb }), vec![a, b], &[k as f32; 6]);
+    }
+}

@@ -38,6 +38,10 @@ struct Params {
     a_k_stride: u32,
     b_row_stride: u32,   // elements between rows of B (k)
     n4: u32,             // n / 4 (vec4 kernels)
+    a_base: u32,         // element offsets of this dispatch's A, B and C (split-K:
+    b_base: u32,         // each chunk of K is its own dispatch, offset to its first
+    c_base: u32,         // k, writing its partial product at c_base)
+    _pad0: u32,
     batch_dims: array<vec4<u32>, 2>,
     a_batch_strides: array<vec4<u32>, 2>,
     b_batch_strides: array<vec4<u32>, 2>,
@@ -55,8 +59,8 @@ override WGX: u32 = 16u;
 // Element offsets of batch z's A and B matrices (broadcast dims have stride 0).
 fn batch_offsets(z: u32) -> vec2<u32> {
     var rem = z;
-    var oa = 0u;
-    var ob = 0u;
+    var oa = p.a_base;
+    var ob = p.b_base;
     for (var d = p.batch_rank; d > 0u; d = d - 1u) {
         let i = d - 1u;
         let s = p.batch_dims[i / 4u][i % 4u];
@@ -76,7 +80,7 @@ for rm, cv in VEC4_TILES:
     w("    let off = batch_offsets(wid.z);")
     w("    let b_base4 = off.y / 4u;")
     w("    let b_row4 = p.b_row_stride / 4u;")
-    w("    let c_base4 = wid.z * p.m * p.n4;")
+    w("    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;")
     w(f"    let row0 = wid.y * {rm}u;")
     w(f"    let col0 = (wid.x * WGX + lid.x) * {cv}u;")
     for r in range(rm):
@@ -109,7 +113,7 @@ for rm, cn in SCALAR_TILES:
     w(f"@compute @workgroup_size(WGX)")
     w(f"fn {name}(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {{")
     w("    let off = batch_offsets(wid.z);")
-    w("    let c_base = wid.z * p.m * p.n;")
+    w("    let c_base = p.c_base + wid.z * p.m * p.n;")
     w(f"    let row0 = wid.y * {rm}u;")
     w(f"    let col0 = (wid.x * WGX + lid.x) * {cn}u;")
     for r in range(rm):
@@ -137,7 +141,29 @@ for rm, cn in SCALAR_TILES:
     w("}")
     w("")
 
-w("""// B^T -> B for the transpose_b case: out[z][k][n] = in[z][n][k] (in is [Z, N, K]).
+w("""// Split-K: out[i] = the chunks' partial products of element i, summed in chunk order.
+struct ChunkParams {
+    total: u32,   // elements of the product
+    chunks: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+@group(0) @binding(0) var<uniform> kp: ChunkParams;
+@group(0) @binding(1) var<storage, read> k_parts: array<f32>;
+@group(0) @binding(2) var<storage, read_write> k_sum: array<f32>;
+
+@compute @workgroup_size(256)
+fn matmul_sum_chunks(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * 256u;
+    if (i >= kp.total) { return; }
+    var s = 0.0;
+    for (var c = 0u; c < kp.chunks; c = c + 1u) {
+        s = s + k_parts[c * kp.total + i];
+    }
+    k_sum[i] = s;
+}
+
+// B^T -> B for the transpose_b case: out[z][k][n] = in[z][n][k] (in is [Z, N, K]).
 struct TransposeParams {
     rows: u32,   // N
     cols: u32,   // K

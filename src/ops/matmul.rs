@@ -72,8 +72,18 @@ impl Op for Matmul {
         Ok(vec![TensorInfo::new(DType::F32, out)])
     }
 
-    fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
-        if self.transpose_b { vec![TensorInfo::new(DType::F32, [inputs[1].numel()])] } else { Vec::new() }
+    fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
+        let mut v = Vec::new();
+        if self.transpose_b {
+            v.push(TensorInfo::new(DType::F32, [inputs[1].numel()]));
+        }
+        if let Ok(d) = self.dims(&inputs[0].shape, &inputs[1].shape)
+            && d.k > K_CHUNK
+        {
+            // The chunks' partial products, summed by matmul_sum_chunks.
+            v.push(TensorInfo::new(DType::F32, [d.k.div_ceil(K_CHUNK) * outputs[0].numel().max(1)]));
+        }
+        v
     }
 
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -158,23 +168,48 @@ impl Op for Matmul {
         }
         let scale = |v: &[usize], by: usize| v.iter().map(|&s| u32_of(s * by, "batch stride")).collect::<Result<Vec<u32>>>();
         let (a_rs, a_ks) = if self.transpose_a { (1, m) } else { (k, 1) };
+        let (a_bs, b_bs) = (scale(&bstrides[0], m * k)?, scale(&bstrides[1], k * n)?);
+        // Split-K: a long K becomes `chunks` products of at most K_CHUNK steps,
+        // one dispatch each (A and B offset to the chunk's first k), written
+        // to scratch and summed in chunk order. Separate dispatches, not a
+        // batch dim: llvmpipe's loop limiter also cut chunks that were
+        // workgroups of one dispatch (a [1, 70000] @ [70000, 4] product of
+        // ones in three z workgroups summed to 65533).
+        let chunks = k.div_ceil(K_CHUNK).max(1);
+        if chunks > MAX_K_CHUNKS {
+            return Err(shape_err!("matmul: K = {k} exceeds {} (the longest inner dim a product sums)", K_CHUNK * MAX_K_CHUNKS));
+        }
+        let k_step = k.div_ceil(chunks);
         let vec4 = n % 4 == 0;
-        let params = Params::new()
-            .u32(u32_of(m, "M")?)
-            .u32(u32_of(n, "N")?)
-            .u32(u32_of(k, "K")?)
-            .u32(bdims.len() as u32)
-            .u32(u32_of(a_rs, "stride")?)
-            .u32(u32_of(a_ks, "stride")?)
-            .u32(u32_of(n, "stride")?)
-            .u32(u32_of(n / 4, "N/4")?)
-            .dims(&bdims.iter().map(|&x| x as u32).collect::<Vec<_>>())
-            .dims(&scale(&bstrides[0], m * k)?)
-            .dims(&scale(&bstrides[1], k * n)?);
-        u32_of(nb * m * n, "output elements")?;
+        let total = nb * m * n;
+        u32_of(total * chunks, "output elements")?;
         let (entry, rows, cols) = choose_tile(m, n, nb, vec4);
         let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rows) as u32, u32_of(nb, "batch")?];
-        dispatches.push(Dispatch::new("matmul", entry).constant("WGX", WGX as f64).params(params).read(Slot::In(0)).read(b_slot).write(Slot::Out(0)).groups(groups));
+        let product = if chunks > 1 { Slot::Scratch(self.transpose_b as usize) } else { Slot::Out(0) };
+        for c in 0..chunks {
+            let (k0, k1) = (c * k_step, ((c + 1) * k_step).min(k));
+            let params = Params::new()
+                .u32(u32_of(m, "M")?)
+                .u32(u32_of(n, "N")?)
+                .u32(u32_of(k1 - k0, "K")?)
+                .u32(bdims.len() as u32)
+                .u32(u32_of(a_rs, "stride")?)
+                .u32(u32_of(a_ks, "stride")?)
+                .u32(u32_of(n, "stride")?)
+                .u32(u32_of(n / 4, "N/4")?)
+                .u32(u32_of(k0 * a_ks, "A offset")?)
+                .u32(u32_of(k0 * n, "B offset")?)
+                .u32(u32_of(c * total, "C offset")?)
+                .u32(0)
+                .dims(&bdims.iter().map(|&x| x as u32).collect::<Vec<_>>())
+                .dims(&a_bs)
+                .dims(&b_bs);
+            dispatches.push(Dispatch::new("matmul", entry).constant("WGX", WGX as f64).params(params).read(Slot::In(0)).read(b_slot).write(product).groups(groups));
+        }
+        if chunks > 1 {
+            let sp = Params::new().u32(u32_of(total, "output elements")?).u32(chunks as u32).u32(0).u32(0);
+            dispatches.push(Dispatch::new("matmul", "matmul_sum_chunks").params(sp).read(product).write(Slot::Out(0)).groups(cx.grid(total, 256)));
+        }
         Ok(dispatches)
     }
 
@@ -197,6 +232,14 @@ impl Op for Matmul {
 
 /// Lanes per workgroup along N.
 const WGX: usize = 8;
+
+/// K steps one invocation sums at most: a longer K is split into chunks
+/// (llvmpipe ends an invocation's loops after 65535 iterations in all and
+/// silently returns what it has: a [16, 81920] @ [81920, 9] product of ones
+/// gave 65534 everywhere before the split).
+pub const K_CHUNK: usize = 32768;
+/// Chunks of one product at most (K <= 2^25, ~33.5M).
+const MAX_K_CHUNKS: usize = 1024;
 
 /// (rows, vec4 columns, entry) per invocation, biggest first; must match
 /// VEC4_TILES in tools/gen_matmul.py.
@@ -292,6 +335,19 @@ pub fn samples() -> Vec<Sample> {
         inputs: vec![normal([131072, 9], 177), normal([9, 16], 277)],
         tol: Tol::new(3e-5, 1e-5),
     });
+    // K longer than one dispatch may loop (split-K: one dispatch per chunk,
+    // summed in order). An f32 running sum of 70001 unit-variance products
+    // (partial sums ~ 265) drifts ~ sqrt(K) eps 265 ~ 4e-3 from the f64 reference.
+    for (i, (ta, tb)) in [(false, false), (true, true)].into_iter().enumerate() {
+        let k = 70001;
+        let (sa, sb) = (if ta { [k, 3] } else { [3, k] }, if tb { [5, k] } else { [k, 5] });
+        v.push(Sample {
+            name: format!("matmul split-K {sa:?} @ {sb:?} ta={ta} tb={tb}"),
+            op: Arc::new(Matmul { transpose_a: ta, transpose_b: tb }),
+            inputs: vec![normal(sa, 180 + i as u64), normal(sb, 280 + i as u64)],
+            tol: Tol::new(8e-3, 1e-5),
+        });
+    }
     for (i, (sa, sb)) in cases.iter().enumerate() {
         for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
             let tr = |s: &[usize], t: bool| {

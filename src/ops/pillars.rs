@@ -136,6 +136,8 @@ impl Op for Pillarize {
         v.extend(radix_scratch(n));
         v.push(TensorInfo::new(DType::U32, [cells]));
         v.push(TensorInfo::new(DType::U32, [cells]));
+        // Each pillar's mean, at its first sorted position.
+        v.push(TensorInfo::new(DType::F32, [n.max(1), 3]));
         v
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
@@ -212,7 +214,9 @@ impl Op for Pillarize {
         let sp = Params::new().u32(n as u32).u32(cells as u32).u32(0).u32(0);
         v.push(Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(g));
         v.push(Dispatch::new("pillars", "pillar_assign").params(p.clone()).read(keys).read(vals).read(start).write(Slot::Out(1)).groups(g));
-        v.push(Dispatch::new("pillars", "pillar_features").params(p).read(Slot::In(0)).read(Slot::Out(1)).read(vals).read(start).read(end).write(Slot::Out(0)).groups(g));
+        let mean = s(8);
+        v.push(Dispatch::new("pillars", "pillar_means").params(p.clone()).read(Slot::In(0)).read(keys).read(vals).read(end).write(mean).groups(g));
+        v.push(Dispatch::new("pillars", "pillar_features").params(p).read(Slot::In(0)).read(Slot::Out(1)).read(mean).read(start).write(Slot::Out(0)).groups(g));
         Ok(v)
     }
 }

@@ -14,7 +14,8 @@ use crate::tensor::{DType, Data, Tensor, TensorInfo};
 use crate::{Result, shape_err};
 use std::sync::Arc;
 
-const BLOCK: usize = 256;
+/// Elements per radix block (shaders/sort.wgsl: BLOCK).
+const BLOCK: usize = 1024;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Argsort {

@@ -157,3 +157,102 @@ fn fusionvae_training_steps_are_bit_identical_with_and_without_lowering() {
     assert_eq!(runs[0].0, runs[1].0, "losses");
     assert!(runs[0].1 == runs[1].1, "weights after three steps differ");
 }
+
+/// conv -> batch norm (inference) -> ReLU, and conv (+ bias) -> residual add
+/// -> ReLU: each conv takes its chain as an epilogue (one dispatch), with
+/// the same bits as the unlowered plan and the CPU's values within 1e-5.
+#[test]
+fn conv_epilogues_give_the_bits_of_the_separate_kernels() {
+    use percept::ops::conv::ConvGeom;
+    use percept::ops::norm::BatchNorm2d;
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [2, 8, 12, 10]).unwrap();
+    let w = g.input("w", DType::F32, [16, 8, 3, 3]).unwrap();
+    let gamma = g.input("gamma", DType::F32, [16]).unwrap();
+    let beta = g.input("beta", DType::F32, [16]).unwrap();
+    let mean = g.input("mean", DType::F32, [16]).unwrap();
+    let var = g.input("var", DType::F32, [16]).unwrap();
+    let w2 = g.input("w2", DType::F32, [16, 16, 3, 3]).unwrap();
+    let b2 = g.input("b2", DType::F32, [16]).unwrap();
+    let same = ConvGeom { padding: [1, 1], ..ConvGeom::default() };
+    let c = g.conv2d(x, w, None, same).unwrap();
+    let bn = BatchNorm2d { training: false, ..BatchNorm2d::default() };
+    let t = g.batch_norm2d(c, gamma, beta, mean, var, bn).unwrap();
+    let t = g.relu(t).unwrap();
+    let c2 = g.conv2d(t, w2, Some(b2), same).unwrap();
+    let r = g.add(c2, t).unwrap();
+    let y = g.relu(r).unwrap();
+    g.output("y", y).unwrap();
+    let var_t = Tensor::from_f32([16], normal([16], 15).as_f32().unwrap().iter().map(|v| v.abs() + 0.1).collect()).unwrap();
+    let feed_t = [
+        ("x", normal([2, 8, 12, 10], 10)),
+        ("w", normal([16, 8, 3, 3], 11)),
+        ("gamma", normal([16], 12)),
+        ("beta", normal([16], 13)),
+        ("mean", normal([16], 14)),
+        ("var", var_t),
+        ("w2", normal([16, 16, 3, 3], 16)),
+        ("b2", normal([16], 17)),
+    ];
+    let feed: Vec<(&str, &Tensor)> = feed_t.iter().map(|(n, t)| (*n, t)).collect();
+    let plan = Plan::new(&g).unwrap();
+    assert_eq!(plan.lowering().epilogues, 2, "{:?}", plan.lowering());
+    let cpu = CpuExecutor::new(&plan).run(&feed).unwrap();
+    let Some(dev) = common::device() else { return };
+    let mut exe = GpuExecutor::new(dev.clone(), &plan).unwrap();
+    let lowered = exe.run(&feed).unwrap();
+    let plain = GpuExecutor::new(dev, &Plan::with_options(&g, PlanOptions::NONE).unwrap()).unwrap().run(&feed).unwrap();
+    assert_eq!(bits(lowered.get("y").unwrap()), bits(plain.get("y").unwrap()));
+    for (a, b) in lowered.get("y").unwrap().as_f32().unwrap().iter().zip(cpu.get("y").unwrap().as_f32().unwrap()) {
+        assert!((a - b).abs() <= 1e-4 + 1e-5 * b.abs(), "{a} vs {b}");
+    }
+    let (_, reports) = exe.run_debug(&feed, &DebugOptions { dump_dir: None, check_cpu: true }).unwrap();
+    let epilogues: Vec<_> = reports.iter().filter(|r| r.op == "epilogue").collect();
+    assert_eq!(epilogues.len(), 2, "{reports:?}");
+    assert!(epilogues.iter().all(|r| r.max_abs_err.unwrap() < 1e-4), "{reports:?}");
+}
+
+/// A concat of intermediates along its outermost non-1 axis costs nothing:
+/// each producer writes straight into its place in the output. Inputs that
+/// must live elsewhere (a graph output) or an outer dim > 1 keep the copy.
+#[test]
+fn concat_inputs_are_written_in_place() {
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [1, 4, 8, 8]).unwrap();
+    let a = g.relu(x).unwrap();
+    let b = g.sigmoid(x).unwrap();
+    let c = g.concat(&[a, b], 1).unwrap(); // [1, 8, 8, 8]: two runs of 1 KiB
+    let y = g.tanh(c).unwrap();
+    g.output("y", y).unwrap();
+    // Batch 2: the inputs interleave in the output, so this one copies.
+    let x2 = g.input("x2", DType::F32, [2, 4, 8, 8]).unwrap();
+    let a2 = g.neg(x2).unwrap();
+    let b2 = g.exp(x2).unwrap();
+    let c2 = g.concat(&[a2, b2], 1).unwrap();
+    g.output("c2", c2).unwrap();
+    // An input that is also a graph output needs its own buffer: a copy.
+    let d = g.neg(x).unwrap();
+    let e = g.exp(x).unwrap();
+    let c3 = g.concat(&[d, e], 1).unwrap();
+    let z = g.tanh(c3).unwrap();
+    g.output("z", z).unwrap();
+    g.output("d", d).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    assert_eq!(plan.lowering().placed, 1, "{:?}", plan.lowering());
+    let (pa, pc) = (plan.placement(a).unwrap(), plan.placement(c).unwrap());
+    let pb = plan.placement(b).unwrap();
+    assert_eq!((pa.buffer, pa.offset), (pc.buffer, pc.offset));
+    assert_eq!((pb.buffer, pb.offset), (pc.buffer, pc.offset + 4 * 4 * 8 * 8));
+    let feed_t = [("x", normal([1, 4, 8, 8], 20)), ("x2", normal([2, 4, 8, 8], 21))];
+    let feed: Vec<(&str, &Tensor)> = feed_t.iter().map(|(n, t)| (*n, t)).collect();
+    let cpu = CpuExecutor::new(&plan).run(&feed).unwrap();
+    let Some(dev) = common::device() else { return };
+    let lowered = GpuExecutor::new(dev.clone(), &plan).unwrap().run(&feed).unwrap();
+    let plain = GpuExecutor::new(dev, &Plan::with_options(&g, PlanOptions::NONE).unwrap()).unwrap().run(&feed).unwrap();
+    for name in ["y", "c2", "z", "d"] {
+        assert_eq!(bits(lowered.get(name).unwrap()), bits(plain.get(name).unwrap()), "{name}");
+        for (p, q) in lowered.get(name).unwrap().as_f32().unwrap().iter().zip(cpu.get(name).unwrap().as_f32().unwrap()) {
+            assert!((p - q).abs() <= 1e-6 + 1e-6 * q.abs(), "{name}: {p} vs {q}");
+        }
+    }
+}

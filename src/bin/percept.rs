@@ -599,7 +599,7 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
             let acc = r.accounting.as_ref().map(|a| {
                 let fam: serde_json::Map<String, serde_json::Value> = a.families.iter().map(|(f, t)| (f.clone(), json!(t))).collect();
                 json!({"dispatches": a.dispatches, "nodes": a.lowering.nodes, "gpu_nodes": a.lowering.gpu_nodes, "views": a.lowering.views,
-                    "fused_kernels": a.lowering.fused_kernels, "fused_nodes": a.lowering.fused_nodes, "bytes_moved": a.bytes_moved,
+                    "fused_kernels": a.lowering.fused_kernels, "fused_nodes": a.lowering.fused_nodes, "epilogues": a.lowering.epilogues, "placed_concats": a.lowering.placed, "bytes_moved": a.bytes_moved,
                     "flops": a.flops, "planned_bytes": a.planned_bytes, "family_seconds": fam})
             });
             println!("{}", json!({"kernel": r.name, "seconds": r.seconds, "gflops": r.gflops, "gbs": r.gbytes, "roof_fraction": r.roof_fraction, "accounting": acc}));
@@ -619,13 +619,15 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
 fn print_accounting(a: &bench::Accounting) {
     let l = &a.lowering;
     println!(
-        "    {} dispatches; {} nodes -> {} on the GPU ({} views, {} nodes fused into {} kernels); {:.1} MiB moved, {:.2} GFLOP, memory plan {:.1} MiB",
+        "    {} dispatches; {} nodes -> {} on the GPU ({} views, {} concats written in place, {} nodes fused into {} kernels, {} of them conv epilogues); {:.1} MiB moved, {:.2} GFLOP, memory plan {:.1} MiB",
         a.dispatches,
         l.nodes,
         l.gpu_nodes,
         l.views,
+        l.placed,
         l.fused_nodes,
         l.fused_kernels,
+        l.epilogues,
         a.bytes_moved as f64 / (1 << 20) as f64,
         a.flops / 1e9,
         a.planned_bytes as f64 / (1 << 20) as f64

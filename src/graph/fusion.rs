@@ -35,6 +35,8 @@ pub struct Lowered {
     pub graph: Graph,
     pub fused_kernels: usize,
     pub fused_nodes: usize,
+    /// Fused kernels that became the epilogue of the node producing their input.
+    pub epilogues: usize,
     /// Per node of `graph`: the node of the built graph it stands for (a
     /// fused kernel: the last node of its chain).
     pub origin: Vec<NodeId>,
@@ -42,7 +44,7 @@ pub struct Lowered {
 
 /// The graph unchanged (the `fuse: false` plan option).
 pub fn unfused(graph: &Graph) -> Lowered {
-    Lowered { graph: graph.clone(), fused_kernels: 0, fused_nodes: 0, origin: (0..graph.nodes().len()).map(NodeId).collect() }
+    Lowered { graph: graph.clone(), fused_kernels: 0, fused_nodes: 0, epilogues: 0, origin: (0..graph.nodes().len()).map(NodeId).collect() }
 }
 
 /// What fusion sees of a node: its elementwise kind when every input and
@@ -178,8 +180,8 @@ pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId], max_bindings: usize)
     build(g, &uses, chains)
 }
 
-/// The fused node of a chain.
-fn fused_node(g: &Graph, uses: &Uses, chain: &Chain) -> super::Node {
+/// The fused node of a chain, and its op.
+fn fused_node(g: &Graph, uses: &Uses, chain: &Chain) -> (Fused, super::Node) {
     let (inputs, consts) = chain.io(g);
     let order: Vec<NodeId> = chain.members.iter().copied().collect();
     let step_of = |p: NodeId| order.iter().position(|&o| o == p).expect("member");
@@ -212,16 +214,51 @@ fn fused_node(g: &Graph, uses: &Uses, chain: &Chain) -> super::Node {
     let extra = extra_values.iter().map(|&v| step_of(g.value(v).producer.expect("member output").0)).collect();
     let mut outputs = vec![chain.root_out(g)];
     outputs.extend(extra_values);
-    super::Node { op: Arc::new(Fused { steps, consts, extra }), inputs, outputs }
+    let op = Fused { steps, consts, extra };
+    (op.clone(), super::Node { op: Arc::new(op), inputs, outputs })
+}
+
+/// The node whose only output a fused node can take as its epilogue (the
+/// main kernel applies the chain as it stores): a producer of one of the
+/// chain's inputs that `takes_epilogue`, whose output nothing else reads,
+/// with every other input of the chain one an epilogue can index.
+/// Returns the producer and the position of its output among the inputs.
+fn epilogue_host(g: &Graph, uses: &Uses, chain: &Chain, node: &super::Node, chain_of: &[Option<usize>]) -> Option<(NodeId, usize)> {
+    if node.outputs.len() != 1 {
+        return None;
+    }
+    let out_shape = g.shape(node.outputs[0]);
+    node.inputs.iter().enumerate().find_map(|(k, &v)| {
+        let (p, _) = g.value(v).producer?;
+        let host = g.node(p);
+        let alone = host.outputs.len() == 1 && !uses.is_output[v.0] && uses.readers[v.0].iter().all(|r| chain.members.contains(r));
+        let infos: Vec<TensorInfo> = host.inputs.iter().map(|&i| g.info(i).clone()).collect();
+        let indexable = node.inputs.iter().enumerate().all(|(j, &u)| j == k || fused::EpilogueRead::of(g.info(u), g.shape(v)).is_some());
+        let fits = g.shape(v) == out_shape && g.dtype(v) == DType::F32 && host.op.inplace().is_empty() && g.value(v).updates.is_none();
+        (chain_of[p.0].is_none() && alone && fits && indexable && host.op.takes_epilogue(&infos)).then_some((p, k))
+    })
 }
 
 /// The lowered graph: each chain's fused node in its root's place, the
-/// other members dropped.
+/// other members dropped; a chain that is the epilogue of its input's
+/// producer takes that producer along (one node, at the root's place).
 fn build(g: &Graph, uses: &Uses, chains: Vec<Chain>) -> Result<Lowered> {
     let mut chain_of: Vec<Option<usize>> = vec![None; g.nodes().len()];
     for (c, chain) in chains.iter().enumerate() {
         for &m in &chain.members {
             chain_of[m.0] = Some(c);
+        }
+    }
+    let fused: Vec<(Fused, super::Node)> = chains.iter().map(|c| fused_node(g, uses, c)).collect();
+    // Each chain's epilogue host, if any (a host serves one chain).
+    let mut hosted: Vec<Option<(NodeId, usize)>> = vec![None; chains.len()];
+    let mut is_host = vec![false; g.nodes().len()];
+    for (c, chain) in chains.iter().enumerate() {
+        if let Some((p, k)) = epilogue_host(g, uses, chain, &fused[c].1, &chain_of)
+            && !is_host[p.0]
+        {
+            is_host[p.0] = true;
+            hosted[c] = Some((p, k));
         }
     }
     let mut out = g.clone();
@@ -230,10 +267,14 @@ fn build(g: &Graph, uses: &Uses, chains: Vec<Chain>) -> Result<Lowered> {
     let mut fused_nodes = 0;
     for (i, node) in g.nodes().iter().enumerate() {
         match chain_of[i] {
+            None if is_host[i] => continue,
             None => out.nodes.push(node.clone()),
             Some(c) if chains[c].root.0 == i => {
-                out.nodes.push(fused_node(g, uses, &chains[c]));
                 fused_nodes += chains[c].members.len();
+                out.nodes.push(match hosted[c] {
+                    None => fused[c].1.clone(),
+                    Some((p, k)) => with_epilogue(g.node(p), &fused[c].0, &fused[c].1, k),
+                });
             }
             Some(_) => continue,
         }
@@ -248,5 +289,16 @@ fn build(g: &Graph, uses: &Uses, chains: Vec<Chain>) -> Result<Lowered> {
             out.values[o.0].producer = Some((NodeId(i), k));
         }
     }
-    Ok(Lowered { graph: out, fused_kernels: chains.len(), fused_nodes, origin })
+    let epilogues = hosted.iter().filter(|h| h.is_some()).count();
+    Ok(Lowered { graph: out, fused_kernels: chains.len(), fused_nodes, epilogues, origin })
+}
+
+/// The host node with the fused chain as its epilogue: the host's inputs,
+/// then the chain's other inputs; the chain's output.
+fn with_epilogue(host: &super::Node, chain: &Fused, fused: &super::Node, value_input: usize) -> super::Node {
+    let chain = chain.clone();
+    let mut inputs = host.inputs.clone();
+    inputs.extend(fused.inputs.iter().enumerate().filter(|&(j, _)| j != value_input).map(|(_, &v)| v));
+    let op = crate::ops::epilogue::WithEpilogue { main: host.op.clone(), main_inputs: host.inputs.len(), chain, value_input };
+    super::Node { op: Arc::new(op), inputs, outputs: fused.outputs.clone() }
 }

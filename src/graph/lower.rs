@@ -52,5 +52,5 @@ pub fn decompose(graph: &Graph, schedule: &[NodeId]) -> Result<Lowered> {
             out.values[o.0].producer = Some((NodeId(i), k));
         }
     }
-    Ok(Lowered { graph: out, fused_kernels: 0, fused_nodes: 0, origin })
+    Ok(Lowered { graph: out, fused_kernels: 0, fused_nodes: 0, epilogues: 0, origin })
 }

@@ -48,9 +48,13 @@ pub struct LoweringReport {
     pub nodes: usize,
     /// View nodes that became aliases (no dispatch, no buffer).
     pub views: usize,
+    /// Concats whose inputs are written in place by their producers (no dispatch).
+    pub placed: usize,
     /// Generated kernels that replace chains of elementwise nodes, and the nodes they replace.
     pub fused_kernels: usize,
     pub fused_nodes: usize,
+    /// Fused kernels that became the epilogue of the kernel producing their input.
+    pub epilogues: usize,
     /// Nodes the GPU runs.
     pub gpu_nodes: usize,
 }
@@ -127,20 +131,25 @@ impl Plan {
         super::pack::separate(&mut lowered)?;
         let all_steps = self::schedule(&lowered.graph);
         let packs = super::pack::plan(&lowered.graph, &all_steps);
-        let views = if options.views { Views::find(&lowered.graph, &all_steps, &packs.member_of) } else { Views::none(lowered.graph.values().len()) };
-        let steps: Vec<NodeId> = all_steps.iter().copied().filter(|n| !views.is_alias_node(&lowered.graph, *n)).collect();
+        let mut views = if options.views { Views::find(&lowered.graph, &all_steps, &packs.member_of) } else { Views::none(lowered.graph.values().len()) };
+        if options.views {
+            views.place_inputs(&lowered.graph, &all_steps, &packs.member_of);
+        }
+        let steps: Vec<NodeId> = all_steps.iter().copied().filter(|n| !views.is_alias_node(&lowered.graph, *n) && !views.elided.contains(n)).collect();
         let g = &lowered.graph;
         let n_values = g.values().len();
 
-        // Lifetimes of buffers: from the step that writes a value to the last
-        // step that reads it or any view of it (through its root).
+        // Lifetimes of buffers: from the first step that writes a value (or
+        // an input placed in it) to the last step that reads it or any view
+        // of it (through its root).
         let mut first = vec![usize::MAX; n_values];
         let mut last = vec![0usize; n_values];
         for (step, &nid) in steps.iter().enumerate() {
             let node = g.node(nid);
             for &v in &node.outputs {
-                first[v.0] = step;
-                last[v.0] = last[v.0].max(step);
+                let r = views.root(v).0;
+                first[r.0] = first[r.0].min(step);
+                last[r.0] = last[r.0].max(step);
             }
             for &v in &node.inputs {
                 let r = views.root(v).0;
@@ -211,7 +220,15 @@ impl Plan {
                 own_at[root.0].map(|p| Placement { buffer: p.buffer, offset: p.offset + offset })
             })
             .collect();
-        let report = LoweringReport { nodes: schedule.len(), views: views.count, fused_kernels: lowered.fused_kernels, fused_nodes: lowered.fused_nodes, gpu_nodes: steps.len() };
+        let report = LoweringReport {
+            nodes: schedule.len(),
+            views: views.count,
+            placed: views.elided.len(),
+            fused_kernels: lowered.fused_kernels,
+            fused_nodes: lowered.fused_nodes,
+            epilogues: lowered.epilogues,
+            gpu_nodes: steps.len(),
+        };
         Ok(Plan { graph: Arc::new(graph.clone()), schedule, lowered: Arc::new(lowered.graph), steps, origin: lowered.origin, placement, scratch, memory, packs, report, options })
     }
 
@@ -265,11 +282,15 @@ impl Plan {
     }
 }
 
-/// The view nodes of a lowered graph that alias their input's buffer.
+/// The view nodes of a lowered graph that alias their input's buffer, and
+/// the concats whose inputs live inside their output.
 struct Views {
-    /// Per value: Some((input value, byte offset)) when it is an alias.
+    /// Per value: Some((value, byte offset)) when it lives in that value's
+    /// buffer: a view's input, or the concat output an input is placed in.
     alias: Vec<Option<(ValueId, u64)>>,
     count: usize,
+    /// Concat nodes dropped because their producers write in place.
+    elided: Vec<NodeId>,
 }
 
 impl Views {
@@ -316,7 +337,7 @@ impl Views {
         }
         // Un-alias views read after their root was overwritten, until none is.
         loop {
-            let mut views = Views { alias: alias.clone(), count: 0 };
+            let mut views = Views { alias: alias.clone(), count: 0, elided: Vec::new() };
             let mut changed = false;
             let end = steps.len();
             let mut reads: Vec<(ValueId, usize)> = Vec::new();
@@ -349,7 +370,48 @@ impl Views {
     }
 
     fn none(n_values: usize) -> Views {
-        Views { alias: vec![None; n_values], count: 0 }
+        Views { alias: vec![None; n_values], count: 0, elided: Vec::new() }
+    }
+
+    /// Concats (`Op::placed_inputs`) whose every input can be written by its
+    /// producer straight into the output: each input becomes an alias of the
+    /// output at its offset and the concat runs nothing. An input qualifies
+    /// when a step writes it, it lives nowhere else yet (not a view, a pack
+    /// member, a graph output, persistent, or placed by another concat),
+    /// appears once, and its offset is aligned for binding.
+    fn place_inputs(&mut self, g: &Graph, steps: &[NodeId], packed: &[Option<(usize, u64)>]) {
+        let mut written = vec![false; g.values().len()];
+        for &nid in steps {
+            for &v in &g.node(nid).outputs {
+                written[v.0] = true;
+            }
+        }
+        let is_output = |v: ValueId| g.outputs().iter().any(|(_, o)| *o == v);
+        for &nid in steps {
+            let node = g.node(nid);
+            let ([out], false) = (node.outputs.as_slice(), node.inputs.is_empty()) else { continue };
+            let infos = |vs: &[ValueId]| vs.iter().map(|&v| g.info(v).clone()).collect::<Vec<_>>();
+            let Some(offsets) = node.op.placed_inputs(&infos(&node.inputs), &infos(&node.outputs)) else { continue };
+            let out_free = self.alias[out.0].is_none() && packed[out.0].is_none() && g.value(*out).updates.is_none();
+            let placeable = |i: usize, v: ValueId| {
+                let val = g.value(v);
+                written[v.0]
+                    && val.kind == ValueKind::Intermediate
+                    && val.updates.is_none()
+                    && self.alias[v.0].is_none()
+                    && packed[v.0].is_none()
+                    && !is_output(v)
+                    && !self.alias.iter().any(|a| a.is_some_and(|(r, _)| r == v))
+                    && node.inputs.iter().filter(|&&u| u == v).count() == 1
+                    && offsets[i].is_multiple_of(VIEW_ALIGN)
+            };
+            if out_free && node.inputs.iter().enumerate().all(|(i, &v)| placeable(i, v)) {
+                for (&v, &at) in node.inputs.iter().zip(&offsets) {
+                    self.alias[v.0] = Some((*out, at));
+                }
+                self.elided.push(nid);
+            }
+        }
     }
 
     /// The value whose buffer `v` lives in, and the byte offset into it.
@@ -362,8 +424,11 @@ impl Views {
         (r, off)
     }
 
+    /// A view node: its output aliases its own input (a producer whose
+    /// output is placed in a concat still runs).
     fn is_alias_node(&self, g: &Graph, n: NodeId) -> bool {
-        g.node(n).outputs.first().is_some_and(|o| self.alias[o.0].is_some())
+        let node = g.node(n);
+        node.outputs.first().is_some_and(|o| self.alias[o.0].is_some_and(|(r, _)| node.inputs.first() == Some(&r)))
     }
 }
 

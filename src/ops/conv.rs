@@ -292,6 +292,17 @@ impl Op for Conv2d {
         let out = conv2d_ref(inputs[0].as_f32()?, inputs[1].as_f32()?, bias, [d.n, d.c, d.h, d.w, d.o, d.kh, d.kw, d.ho, d.wo], &self.geom);
         Ok(vec![Tensor::from_f32([d.n, d.o, d.ho, d.wo], out)?])
     }
+    /// The direct kernels (f32, no dilation) apply an epilogue as they store.
+    fn takes_epilogue(&self, inputs: &[TensorInfo]) -> bool {
+        let f32_only = inputs.iter().all(|i| i.dtype == DType::F32);
+        f32_only && self.dims(inputs).is_ok_and(|d| !self.is_pointwise(&d) && self.direct(&d).is_some())
+    }
+    fn encode_with_epilogue(&self, cx: &EncodeCtx, epilogue: &super::fused::Epilogue) -> Result<Vec<Dispatch>> {
+        let d = self.dims(cx.inputs)?;
+        let direct = self.direct(&d).filter(|_| !self.is_pointwise(&d)).ok_or_else(|| shape_err!("conv2d: no direct kernel for these shapes, so no epilogue"))?;
+        let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
+        conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), caps_for(self.force, cx.caps), Some(epilogue))
+    }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         if super::half::is_f16("conv2d", cx.inputs)? {
             return super::half::encode(self, cx);
@@ -302,7 +313,7 @@ impl Op for Conv2d {
         }
         if let Some(direct) = self.direct(&d) {
             let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
-            return conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), caps_for(self.force, cx.caps));
+            return conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), caps_for(self.force, cx.caps), None);
         }
         if self.use_vec4(&d) {
             return self.encode_vec4(cx, d);
@@ -949,10 +960,10 @@ impl ConvTranspose2d {
     /// insertion, no flipped copy of the weight).
     fn direct(&self, d: &TransposeDims) -> Option<Direct> {
         let g = &self.geom;
-        if g.stride != [1, 1] || g.dilation != [1, 1] {
+        if g.dilation != [1, 1] {
             return None;
         }
-        let direct = Direct::transposed(d.n, d.cin, d.h, d.w, d.cout, d.kh, d.kw, d.ho, d.wo, g.padding, g.groups)?;
+        let direct = Direct::transposed(d.n, d.cin, d.h, d.w, d.cout, d.kh, d.kw, d.ho, d.wo, g.stride, g.padding, g.groups)?;
         direct.supported().then_some(direct)
     }
 
@@ -1048,7 +1059,7 @@ impl Op for ConvTranspose2d {
         }
         if let Some(direct) = self.direct(&d) {
             let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
-            return conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps);
+            return conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps, None);
         }
         let g = self.geom;
         let planes = d.n * d.cin;
@@ -1322,6 +1333,26 @@ pub fn samples() -> Vec<Sample> {
         v.push(Sample {
             name: format!("conv_transpose2d direct x{xs:?} w{ws:?} {geom:?}"),
             op: Arc::new(ConvTranspose2d { geom, output_padding: [0, 0] }),
+            inputs,
+            tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+        });
+    }
+    // Strided transposed convolutions (the input gradients of strided convs)
+    // take the direct kernel over the input dilated in place (no zero-inserted copy).
+    for (k, (xs, ws, stride, pad, out_pad, groups)) in [
+        ([3usize, 16, 8, 8], [16usize, 8, 3, 3], [2usize, 2], 1usize, [1usize, 1], 1usize),
+        ([2, 6, 5, 7], [6, 4, 3, 3], [2, 3], 1, [0, 2], 2),
+        ([1, 4, 4, 3], [4, 3, 5, 5], [3, 2], 2, [2, 1], 1),
+        ([2, 8, 9, 9], [8, 1, 3, 3], [2, 2], 1, [1, 0], 8),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let geom = ConvGeom { stride, padding: [pad, pad], groups, ..ConvGeom::default() };
+        let inputs = vec![normal(xs, 1480 + k as u64), normal(ws, 1490 + k as u64), normal([ws[1] * groups], 1500 + k as u64)];
+        v.push(Sample {
+            name: format!("conv_transpose2d direct dilated x{xs:?} w{ws:?} {geom:?} output_padding={out_pad:?}"),
+            op: Arc::new(ConvTranspose2d { geom, output_padding: out_pad }),
             inputs,
             tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
         });

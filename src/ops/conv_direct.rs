@@ -25,7 +25,7 @@
 //! Every tile size and the structure live here once: the dispatch code and
 //! the WGSL generator read the same `Tile`.
 
-use super::fused::division_magic;
+use super::fused::{Epilogue, division_magic};
 use super::kernel::{Caps, Dispatch, LOOP_BUDGET, Params, Slot, u32_of};
 use crate::{Result, shape_err};
 use std::fmt::Write;
@@ -54,6 +54,10 @@ pub struct Direct {
     pub s_in: usize,
     pub s_g: usize,
     pub flip: bool,
+    /// Input dilation: the kernel reads the input as if s - 1 zeros sat
+    /// between its pixels (a strided transposed convolution is the
+    /// convolution of its zero-inserted input), with no zero-inserted copy.
+    pub dilate: [usize; 2],
 }
 
 impl Direct {
@@ -61,18 +65,20 @@ impl Direct {
     #[allow(clippy::too_many_arguments)]
     pub fn conv(n: usize, c: usize, h: usize, w: usize, o: usize, kh: usize, kw: usize, ho: usize, wo: usize, stride: [usize; 2], pad: [usize; 2], groups: usize) -> Direct {
         let (cg, og, t) = (c / groups, o / groups, kh * kw);
-        Direct { n, c_in: c, h, w, c_out: o, h_out: ho, w_out: wo, kh, kw, stride, pad, groups, s_out: cg * t, s_in: t, s_g: og * cg * t, flip: false }
+        Direct { n, c_in: c, h, w, c_out: o, h_out: ho, w_out: wo, kh, kw, stride, pad, groups, s_out: cg * t, s_in: t, s_g: og * cg * t, flip: false, dilate: [1, 1] }
     }
 
-    /// A stride-1 transposed convolution of x [n, cin, h, w] with weight
-    /// [cin, cout/g, kh, kw] and padding p: the convolution of x padded by
-    /// k - 1 - p with the flipped weight, input and output channels swapped.
+    /// A transposed convolution of x [n, cin, h, w] with weight [cin,
+    /// cout/g, kh, kw], stride s and padding p: the convolution of x, dilated
+    /// by s and padded by k - 1 - p, with the flipped weight, input and
+    /// output channels swapped (out[o] = sum_k w[k - 1 - j] V[o + j - (k - 1 - p)]
+    /// with V[t] = x[t / s] where s divides t).
     #[allow(clippy::too_many_arguments)]
-    pub fn transposed(n: usize, cin: usize, h: usize, w: usize, cout: usize, kh: usize, kw: usize, ho: usize, wo: usize, pad: [usize; 2], groups: usize) -> Option<Direct> {
+    pub fn transposed(n: usize, cin: usize, h: usize, w: usize, cout: usize, kh: usize, kw: usize, ho: usize, wo: usize, stride: [usize; 2], pad: [usize; 2], groups: usize) -> Option<Direct> {
         let (cig, cog, t) = (cin / groups, cout / groups, kh * kw);
         let py = (kh - 1).checked_sub(pad[0])?;
         let px = (kw - 1).checked_sub(pad[1])?;
-        Some(Direct { n, c_in: cin, h, w, c_out: cout, h_out: ho, w_out: wo, kh, kw, stride: [1, 1], pad: [py, px], groups, s_out: t, s_in: cog * t, s_g: cig * cog * t, flip: true })
+        Some(Direct { n, c_in: cin, h, w, c_out: cout, h_out: ho, w_out: wo, kh, kw, stride: [1, 1], pad: [py, px], groups, s_out: t, s_in: cog * t, s_g: cig * cog * t, flip: true, dilate: stride })
     }
 
     fn cin_g(&self) -> usize {
@@ -85,7 +91,8 @@ impl Direct {
     /// Whether the direct kernels take this convolution: sizes in range, and
     /// the loops within llvmpipe's loop budget.
     pub fn supported(&self) -> bool {
-        let ok_k = (1..=7).contains(&self.kh) && (1..=7).contains(&self.kw) && (1..=4).contains(&self.stride[0]) && (1..=4).contains(&self.stride[1]);
+        let in_range = |v: [usize; 2]| v.iter().all(|s| (1..=4).contains(s));
+        let ok_k = (1..=7).contains(&self.kh) && (1..=7).contains(&self.kw) && in_range(self.stride) && in_range(self.dilate);
         let sizes = [self.n * self.c_in * self.h * self.w, self.n * self.c_out * self.h_out * self.w_out];
         ok_k && self.cin_g() <= LOOP_BUDGET && sizes.iter().all(|&s| s > 0 && s < u32::MAX as usize) && self.c_in.is_multiple_of(self.groups) && self.c_out.is_multiple_of(self.groups)
     }
@@ -108,6 +115,9 @@ pub struct Tile {
     pub kw: usize,
     pub sy: usize,
     pub sx: usize,
+    /// Input dilation (`Direct::dilate`): 1 reads the input as it is.
+    pub dy: usize,
+    pub dx: usize,
     pub flip: bool,
     pub bias: bool,
     /// Lanes sharing loads by `subgroupBroadcast` (8), or 0: every lane
@@ -193,10 +203,21 @@ fn window(s: &mut String, t: &Tile, gi: &str) {
     writeln!(s, "    let tq = udiv({gi}, q.div_gx);\n    let gx = {gi} - tq * q.groups_x;\n    let n = udiv(tq, q.div_hg);\n    let oy = (tq - n * q.div_hg.x) * {}u;", t.orows).ok();
     writeln!(s, "    let ox0 = gx * {}u;\n    let iy0 = i32(oy * {}u) - i32(q.pad_y);\n    let ix0 = i32(ox0 * {}u) - i32(q.pad_x);", t.cols, t.sy, t.sx).ok();
     for j in 0..span(t) {
-        writeln!(s, "    let cx{j} = ix0 + {j};\n    let okx{j} = (cx{j} >= 0) & (cx{j} < i32(q.w));\n    let xj{j} = u32(clamp(cx{j}, 0, i32(q.w) - 1));").ok();
+        if t.dx == 1 {
+            writeln!(s, "    let cx{j} = ix0 + {j};\n    let okx{j} = (cx{j} >= 0) & (cx{j} < i32(q.w));\n    let xj{j} = u32(clamp(cx{j}, 0, i32(q.w) - 1));").ok();
+        } else {
+            // A dilated input: column c holds x[c / d] where d divides c, zero elsewhere.
+            let d = t.dx;
+            writeln!(s, "    let cx{j} = ix0 + {j};\n    let ux{j} = u32(max(cx{j}, 0));\n    let okx{j} = (cx{j} >= 0) & (ux{j} % {d}u == 0u) & (ux{j} / {d}u < q.w);\n    let xj{j} = min(ux{j} / {d}u, q.w - 1u);").ok();
+        }
     }
     for jy in 0..span_y(t) {
-        writeln!(s, "    let cy{jy} = iy0 + {jy};\n    let oky{jy} = (cy{jy} >= 0) & (cy{jy} < i32(q.h));\n    let yo{jy} = u32(clamp(cy{jy}, 0, i32(q.h) - 1)) * q.w;").ok();
+        if t.dy == 1 {
+            writeln!(s, "    let cy{jy} = iy0 + {jy};\n    let oky{jy} = (cy{jy} >= 0) & (cy{jy} < i32(q.h));\n    let yo{jy} = u32(clamp(cy{jy}, 0, i32(q.h) - 1)) * q.w;").ok();
+        } else {
+            let d = t.dy;
+            writeln!(s, "    let cy{jy} = iy0 + {jy};\n    let uy{jy} = u32(max(cy{jy}, 0));\n    let oky{jy} = (cy{jy} >= 0) & (uy{jy} % {d}u == 0u) & (uy{jy} / {d}u < q.h);\n    let yo{jy} = min(uy{jy} / {d}u, q.h - 1u) * q.w;").ok();
+        }
     }
 }
 
@@ -228,9 +249,10 @@ fn shared_loads(s: &mut String, share: usize, count: usize, prefix: &str, one: i
 }
 
 /// The shared start of the forward and upsampling kernels: the uniforms and
-/// the bindings x, weight, (bias,) y.
-fn input_weight_output_header(t: &Tile) -> Result<String> {
-    let mut s = crate::shaders::source("common")?;
+/// the bindings x, weight, (bias,) y, then an epilogue's (with the
+/// elementwise functions it calls).
+fn input_weight_output_header(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
+    let mut s = crate::shaders::source(if epilogue.is_some() { "fused" } else { "common" })?;
     s.push_str(PARAMS_STRUCT);
     s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: array<f32>;\n");
     let out_binding = if t.bias {
@@ -240,12 +262,15 @@ fn input_weight_output_header(t: &Tile) -> Result<String> {
         3
     };
     writeln!(s, "@group(0) @binding({out_binding}) var<storage, read_write> y: array<f32>;\n").ok();
+    if let Some(ep) = epilogue {
+        s.push_str(&ep.source(out_binding + 1)?);
+    }
     Ok(s)
 }
 
-/// The forward kernel's WGSL.
-pub fn forward_source(t: &Tile) -> Result<String> {
-    let mut s = input_weight_output_header(t)?;
+/// The forward kernel's WGSL, with the epilogue applied to each stored value if given.
+pub fn forward_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
+    let mut s = input_weight_output_header(t, epilogue)?;
     let wg = t.wg;
     writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
     writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
@@ -296,9 +321,16 @@ pub fn forward_source(t: &Tile) -> Result<String> {
     s.push_str("    }\n    if (live) {\n        let hw = q.h_out * q.w_out;\n        let ob = ((n * q.c_out + o0) * q.h_out + oy) * q.w_out + ox0;\n");
     for r in 0..t.rows {
         let b = if t.bias { format!(" + bias[o0 + {r}u]") } else { String::new() };
+        let prefix = format!("e{r}_");
+        if let Some(ep) = epilogue {
+            s.push_str(&ep.channel_loads(&format!("o0 + {r}u"), &prefix));
+        }
         for py in 0..t.orows {
             for p in 0..t.cols {
-                writeln!(s, "        if ((oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out)) {{ y[ob + {r}u * hw + {py}u * q.w_out + {p}u] = a{r}_{py}_{p}{b}; }}").ok();
+                let at = format!("ob + {r}u * hw + {py}u * q.w_out + {p}u");
+                let value = format!("a{r}_{py}_{p}{b}");
+                let value = epilogue.map_or(value.clone(), |ep| ep.call(&value, &prefix, &at));
+                writeln!(s, "        if ((oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out)) {{ y[{at}] = {value}; }}").ok();
             }
         }
     }
@@ -314,11 +346,12 @@ pub fn forward_tile(d: &Direct, bias: bool, share: usize) -> Tile {
     let cols = if rows == 1 && d.w_out >= 8 { 8 } else { 4 };
     let orows = if d.h_out >= 4 && d.kh > d.stride[0] { if rows == 1 { 4 } else { 2 } } else { 1 };
     let wg = forward_wg(d.n * d.h_out.div_ceil(orows) * d.w_out.div_ceil(cols));
-    Tile { rows, cols, orows, wg, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: d.flip, bias, share }
+    Tile { rows, cols, orows, wg, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], dy: d.dilate[0], dx: d.dilate[1], flip: d.flip, bias, share }
 }
 
-/// The forward dispatch: x (input), weight, optional bias, output.
-pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
+/// The forward dispatch: x (input), weight, optional bias, output, and an
+/// optional epilogue applied to each output value before it is stored.
+pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps, epilogue: Option<&Epilogue>) -> Result<Vec<Dispatch>> {
     let max_dim = caps.max_workgroups_per_dim;
     let t = forward_tile(d, bias.is_some(), caps.broadcast_lanes());
     let p = params(d, &t, 0)?;
@@ -329,12 +362,16 @@ pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out
     if gx > max_dim as usize || gy > max_dim as usize {
         return Err(shape_err!("conv2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
     }
-    let src: Arc<str> = Arc::from(forward_source(&t)?);
+    let src: Arc<str> = Arc::from(forward_source(&t, epilogue)?);
     let mut dsp = Dispatch::generated("conv", src, "main").params(p).read(x).read(weight);
     if let Some(b) = bias {
         dsp = dsp.read(b);
     }
-    Ok(vec![dsp.write(out).groups([gx as u32, gy as u32, 1])])
+    dsp = dsp.write(out);
+    for &slot in epilogue.map_or(&[][..], |e| e.slots) {
+        dsp = dsp.read(slot);
+    }
+    Ok(vec![dsp.groups([gx as u32, gy as u32, 1])])
 }
 
 // ------------------------------------------------------ weight gradient --
@@ -351,7 +388,7 @@ pub fn wgrad_tile(d: &Direct, share: usize) -> Tile {
     // R x taps accumulators per lane: at most ~80 (spilling beyond that cost more than it saved).
     let rows = [8, 4, 2, 1].into_iter().find(|&r| og.is_multiple_of(r) && r * taps <= 80).unwrap_or(1);
     let orows = if d.h_out >= 4 && d.kh > d.stride[0] { 2 } else { 1 };
-    Tile { rows, cols: 4, orows, wg: WGRAD_WG, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], flip: false, bias: false, share }
+    Tile { rows, cols: 4, orows, wg: WGRAD_WG, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], dy: 1, dx: 1, flip: false, bias: false, share }
 }
 
 /// Pixel groups per chunk and the number of chunks (the grid's z).
@@ -557,6 +594,7 @@ impl Upsample {
             s_in: self.c_out * k * k,
             s_g: 0,
             flip: false,
+            dilate: [1, 1],
         }
     }
 
@@ -571,13 +609,13 @@ impl Upsample {
         let rows = [16, 8, 4, 2, 1].into_iter().find(|&r| self.c_out.is_multiple_of(r) && r * kk <= 64).unwrap_or(1);
         let cols = if rows * kk * 4 <= 128 { 4 } else { 2 };
         let wg = forward_wg(self.n * self.h * self.w.div_ceil(cols));
-        Tile { rows, cols, orows: 1, wg, kh: self.k, kw: self.k, sy: self.k, sx: self.k, flip: false, bias, share }
+        Tile { rows, cols, orows: 1, wg, kh: self.k, kw: self.k, sy: self.k, sx: self.k, dy: 1, dx: 1, flip: false, bias, share }
     }
 }
 
 /// The upsampling kernel's WGSL.
 pub fn upsample_source(t: &Tile) -> Result<String> {
-    let mut s = input_weight_output_header(t)?;
+    let mut s = input_weight_output_header(t, None)?;
     let (wg, k, kk) = (t.wg, t.kh, t.kh * t.kw);
     writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
     writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();

@@ -336,6 +336,136 @@ impl Fused {
     }
 }
 
+/// How an epilogue reads one of its chain's inputs (`Fused::epilogue`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EpilogueRead {
+    /// The value the kernel is about to write (the main op's output).
+    Value,
+    /// One element, the same for every output element.
+    Single,
+    /// One element per channel (shape [1, C, 1, 1] against [N, C, H, W]).
+    Channel,
+    /// The output's own shape: the element at the output's index (a residual).
+    Full,
+}
+
+/// A fused chain applied by another kernel to each value before it stores
+/// it (src/ops/epilogue.rs): the chain, how it reads each input, and the
+/// slots of the inputs it binds (every input but the value, in order).
+pub struct Epilogue<'a> {
+    pub chain: &'a Fused,
+    pub reads: &'a [EpilogueRead],
+    pub slots: &'a [Slot],
+}
+
+impl Epilogue<'_> {
+    /// WGSL for the epilogue's storage bindings, numbered from
+    /// `first_binding` in the order of `slots`, and for
+    /// `fn epilogue(v, <one f32 per Single or Channel input>, idx) -> f32`.
+    pub fn source(&self, first_binding: usize) -> Result<String> {
+        self.chain.epilogue_source(self.reads, first_binding)
+    }
+
+    /// Loads of the operands that are the same for a whole output channel
+    /// `ch` (an expression) into `{prefix}{k}`: once per channel a lane
+    /// stores, not once per value (every load is a gather on llvmpipe).
+    pub fn channel_loads(&self, ch: &str, prefix: &str) -> String {
+        let mut s = String::new();
+        for (k, r) in self.reads.iter().enumerate() {
+            let at = match r {
+                EpilogueRead::Single => "0u".to_string(),
+                EpilogueRead::Channel => ch.to_string(),
+                EpilogueRead::Value | EpilogueRead::Full => continue,
+            };
+            writeln!(s, "        let {prefix}{k} = ep{k}[{at}];").ok();
+        }
+        s
+    }
+
+    /// The call that maps `value`, stored at output index `idx`, with the
+    /// channel's operands loaded by `channel_loads` under `prefix`.
+    pub fn call(&self, value: &str, prefix: &str, idx: &str) -> String {
+        let mut args = vec![value.to_string()];
+        for (k, r) in self.reads.iter().enumerate() {
+            if matches!(r, EpilogueRead::Single | EpilogueRead::Channel) {
+                args.push(format!("{prefix}{k}"));
+            }
+        }
+        args.push(idx.to_string());
+        format!("epilogue({})", args.join(", "))
+    }
+}
+
+impl EpilogueRead {
+    /// How input `info` of a chain over `out` is read, if an epilogue can read it.
+    pub fn of(info: &TensorInfo, out: &Shape) -> Option<EpilogueRead> {
+        if info.dtype != DType::F32 {
+            return None;
+        }
+        if info.shape == *out {
+            return Some(EpilogueRead::Full);
+        }
+        if info.shape.numel() == 1 {
+            return Some(EpilogueRead::Single);
+        }
+        let channel_only = out.rank() == 4 && broadcast_strides(&info.shape, out) == [0, 1, 0, 0] && info.shape.numel() == out.dims()[1];
+        channel_only.then_some(EpilogueRead::Channel)
+    }
+}
+
+impl Fused {
+    /// The chain as an epilogue whose input `value` is the kernel's own
+    /// result, each other input read as `reads` says. It calls the same
+    /// elementwise_math functions in the same order as the fused kernel, so
+    /// the bits equal the main kernel followed by that kernel. Needs the
+    /// `fused` preamble (elementwise_math) in the shader.
+    fn epilogue_source(&self, reads: &[EpilogueRead], first_binding: usize) -> Result<String> {
+        if !self.extra.is_empty() || reads.iter().filter(|r| **r == EpilogueRead::Value).count() != 1 {
+            return Err(shape_err!("fused: {} cannot be an epilogue (one value input, one output)", self.describe()));
+        }
+        let mut s = String::new();
+        let mut binding = first_binding;
+        for (k, r) in reads.iter().enumerate() {
+            if *r != EpilogueRead::Value {
+                writeln!(s, "@group(0) @binding({binding}) var<storage, read> ep{k}: array<f32>;").ok();
+                binding += 1;
+            }
+        }
+        let params: Vec<String> = reads.iter().enumerate().filter(|(_, r)| matches!(r, EpilogueRead::Single | EpilogueRead::Channel)).map(|(k, _)| format!("c{k}: f32, ")).collect();
+        writeln!(s, "\nfn epilogue(v: f32, {}idx: u32) -> f32 {{", params.concat()).ok();
+        for (k, r) in reads.iter().enumerate() {
+            let read = match r {
+                EpilogueRead::Value => "v".to_string(),
+                EpilogueRead::Single | EpilogueRead::Channel => format!("c{k}"),
+                EpilogueRead::Full => format!("ep{k}[idx]"),
+            };
+            writeln!(s, "    let a{k} = {read};").ok();
+        }
+        for (st_i, st) in self.steps.iter().enumerate() {
+            let args: Vec<String> = st
+                .args
+                .iter()
+                .map(|&o| match o {
+                    Operand::Input(k) => format!("a{k}"),
+                    Operand::Step(k) => format!("t{k}"),
+                    // The fused kernel reads f32(value) from its uniforms: the same bits.
+                    Operand::Const(k) => f32_literal(self.consts[k].value as f32),
+                })
+                .collect();
+            writeln!(s, "    let t{st_i} = {};", st.kind.wgsl(&args)).ok();
+        }
+        writeln!(
+            s,
+            "    return t{};
+}}
+",
+            self.steps.len() - 1
+        )
+        .ok();
+        Ok(s)
+    }
+}
+
 impl Op for Fused {
     fn name(&self) -> &'static str {
         "fused"
@@ -440,7 +570,7 @@ impl Op for Fused {
 // ---------------------------------------------------------------- samples --
 
 /// Builds a chain for the samples: `steps` as (op, args) with shapes inferred.
-fn chain(inputs: &[TensorInfo], consts: &[(f64, Shape)], steps: Vec<(OpRef, Elementwise, Vec<Operand>)>) -> Fused {
+pub(super) fn chain(inputs: &[TensorInfo], consts: &[(f64, Shape)], steps: Vec<(OpRef, Elementwise, Vec<Operand>)>) -> Fused {
     let consts: Vec<FusedConst> = consts.iter().map(|(v, s)| FusedConst { op: Arc::new(super::fill::Fill { value: *v, dtype: DType::F32, shape: s.clone() }), value: *v }).collect();
     let mut f = Fused { steps: Vec::new(), consts, extra: Vec::new() };
     for (op, kind, args) in steps {
@@ -458,10 +588,10 @@ fn chain(inputs: &[TensorInfo], consts: &[(f64, Shape)], steps: Vec<(OpRef, Elem
     f
 }
 
-fn unary(op: UnaryOp) -> (OpRef, Elementwise) {
+pub(super) fn unary(op: UnaryOp) -> (OpRef, Elementwise) {
     (Arc::new(super::elementwise::Unary { op }), Elementwise::Unary(op))
 }
-fn binary(op: BinaryOp) -> (OpRef, Elementwise) {
+pub(super) fn binary(op: BinaryOp) -> (OpRef, Elementwise) {
     (Arc::new(super::elementwise::Binary { op }), Elementwise::Binary(op))
 }
 

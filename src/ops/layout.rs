@@ -718,6 +718,21 @@ impl Op for Concat {
         }
         Ok(v)
     }
+    /// With every dim before the axis 1, input i is one contiguous run of
+    /// the output (32-bit dtypes: no rounding of sizes to whole words).
+    fn placed_inputs(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Option<Vec<u64>> {
+        let (axis, out) = self.check(inputs).ok()?;
+        if out.dims()[..axis].iter().any(|&d| d != 1) || inputs[0].dtype.size() != 4 {
+            return None;
+        }
+        let mut at = 0u64;
+        let mut offsets = Vec::with_capacity(inputs.len());
+        for x in inputs {
+            offsets.push(at);
+            at += x.gpu_bytes();
+        }
+        Some(offsets)
+    }
     fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
         let axis = g.shape(inputs[0]).axis(self.axis, "concat")? as i64;

@@ -13,6 +13,7 @@ pub mod kernel;
 pub mod testdata;
 
 pub mod elementwise;
+pub mod epilogue;
 pub mod fill;
 pub mod fused;
 pub mod gather;
@@ -109,6 +110,15 @@ pub trait Op: Send + Sync + fmt::Debug {
         None
     }
 
+    /// Some(byte offset of each input) when output 0 is nothing but the
+    /// inputs' bytes laid side by side at those offsets (a concat whose
+    /// outer dims are all 1): the GPU plan may then have each input's
+    /// producer write straight into its place in the output and drop this
+    /// node (`Plan`'s placed inputs). The CPU executor runs `cpu` as always.
+    fn placed_inputs(&self, _inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Option<Vec<u64>> {
+        None
+    }
+
     /// What the op computes per element, when it is an f32 elementwise map
     /// the GPU plan may fuse with its neighbours (src/graph/fusion.rs). The
     /// plan only fuses nodes whose inputs and output are all f32.
@@ -131,6 +141,22 @@ pub trait Op: Send + Sync + fmt::Debug {
     /// though no graph output needs it. Optimizer updates use this.
     fn inplace(&self) -> Vec<(usize, usize)> {
         Vec::new()
+    }
+
+    /// Whether the kernel that writes output 0 can apply an elementwise
+    /// epilogue as it writes (`encode_with_epilogue`): then the GPU plan
+    /// folds the fused chain that alone reads output 0 into this node
+    /// (src/graph/epilogue.rs), saving that chain's dispatch and a round
+    /// trip of the output through memory.
+    fn takes_epilogue(&self, _inputs: &[TensorInfo]) -> bool {
+        false
+    }
+
+    /// `encode` with `epilogue` applied to every element of output 0 before
+    /// it is stored; its inputs bind after this op's own bindings. Only
+    /// called where `takes_epilogue` said yes.
+    fn encode_with_epilogue(&self, _cx: &EncodeCtx, _epilogue: &fused::Epilogue) -> Result<Vec<Dispatch>> {
+        Err(Error::Invalid(format!("{} takes no epilogue", self.name())))
     }
 }
 
@@ -250,6 +276,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(vae::samples());
     v.extend(se::samples());
     v.extend(fused::samples());
+    v.extend(epilogue::samples());
     v
 }
 

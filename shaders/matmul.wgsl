@@ -2,7 +2,8 @@
 //
 // C[b] = A[b] @ B[b] for row-major C [.., M, N]. A is read through strides
 // (row stride, k stride), so A^T costs nothing; B is read as [K, N] with unit
-// column stride (the host transposes B into scratch first when asked for B^T).
+// column stride (the host transposes B into scratch first when asked for B^T,
+// except for a short K, where the scalar kernels read B^T in place).
 // Each invocation computes an RM x (4*CV) tile (vec4 kernels, N % 4 == 0) or
 // an RM x CN tile (scalar kernels). The RM rows of a workgroup come from
 // workgroup_id.y, so every A load is uniform across the lanes of a workgroup;
@@ -21,7 +22,7 @@ struct Params {
     a_base: u32,         // element offsets of this dispatch's A, B and C (split-K:
     b_base: u32,         // each chunk of K is its own dispatch, offset to its first
     c_base: u32,         // k, writing its partial product at c_base)
-    _pad0: u32,
+    b_col_stride: u32,   // elements between columns of B: 1, or K for a B^T read in place (scalar kernels)
     batch_dims: array<vec4<u32>, 2>,
     a_batch_strides: array<vec4<u32>, 2>,
     b_batch_strides: array<vec4<u32>, 2>,
@@ -2339,10 +2340,10 @@ fn matmul_s_r16c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
     let ar13 = off.x + min(row0 + 13u, p.m - 1u) * p.a_row_stride;
     let ar14 = off.x + min(row0 + 14u, p.m - 1u) * p.a_row_stride;
     let ar15 = off.x + min(row0 + 15u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    let bc1 = off.y + min(col0 + 1u, p.n - 1u);
-    let bc2 = off.y + min(col0 + 2u, p.n - 1u);
-    let bc3 = off.y + min(col0 + 3u, p.n - 1u);
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u) * p.b_col_stride;
+    let bc1 = off.y + min(col0 + 1u, p.n - 1u) * p.b_col_stride;
+    let bc2 = off.y + min(col0 + 2u, p.n - 1u) * p.b_col_stride;
+    let bc3 = off.y + min(col0 + 3u, p.n - 1u) * p.b_col_stride;
     var acc0_0 = 0.0;
     var acc0_1 = 0.0;
     var acc0_2 = 0.0;
@@ -2607,10 +2608,10 @@ fn matmul_s_r8c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     let ar5 = off.x + min(row0 + 5u, p.m - 1u) * p.a_row_stride;
     let ar6 = off.x + min(row0 + 6u, p.m - 1u) * p.a_row_stride;
     let ar7 = off.x + min(row0 + 7u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    let bc1 = off.y + min(col0 + 1u, p.n - 1u);
-    let bc2 = off.y + min(col0 + 2u, p.n - 1u);
-    let bc3 = off.y + min(col0 + 3u, p.n - 1u);
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u) * p.b_col_stride;
+    let bc1 = off.y + min(col0 + 1u, p.n - 1u) * p.b_col_stride;
+    let bc2 = off.y + min(col0 + 2u, p.n - 1u) * p.b_col_stride;
+    let bc3 = off.y + min(col0 + 3u, p.n - 1u) * p.b_col_stride;
     var acc0_0 = 0.0;
     var acc0_1 = 0.0;
     var acc0_2 = 0.0;
@@ -2751,10 +2752,10 @@ fn matmul_s_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
     let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
     let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    let bc1 = off.y + min(col0 + 1u, p.n - 1u);
-    let bc2 = off.y + min(col0 + 2u, p.n - 1u);
-    let bc3 = off.y + min(col0 + 3u, p.n - 1u);
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u) * p.b_col_stride;
+    let bc1 = off.y + min(col0 + 1u, p.n - 1u) * p.b_col_stride;
+    let bc2 = off.y + min(col0 + 2u, p.n - 1u) * p.b_col_stride;
+    let bc3 = off.y + min(col0 + 3u, p.n - 1u) * p.b_col_stride;
     var acc0_0 = 0.0;
     var acc0_1 = 0.0;
     var acc0_2 = 0.0;
@@ -2835,7 +2836,7 @@ fn matmul_s_r4c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     let ar1 = off.x + min(row0 + 1u, p.m - 1u) * p.a_row_stride;
     let ar2 = off.x + min(row0 + 2u, p.m - 1u) * p.a_row_stride;
     let ar3 = off.x + min(row0 + 3u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u) * p.b_col_stride;
     var acc0_0 = 0.0;
     var acc1_0 = 0.0;
     var acc2_0 = 0.0;
@@ -2874,10 +2875,10 @@ fn matmul_s_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 4u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
-    let bc1 = off.y + min(col0 + 1u, p.n - 1u);
-    let bc2 = off.y + min(col0 + 2u, p.n - 1u);
-    let bc3 = off.y + min(col0 + 3u, p.n - 1u);
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u) * p.b_col_stride;
+    let bc1 = off.y + min(col0 + 1u, p.n - 1u) * p.b_col_stride;
+    let bc2 = off.y + min(col0 + 2u, p.n - 1u) * p.b_col_stride;
+    let bc3 = off.y + min(col0 + 3u, p.n - 1u) * p.b_col_stride;
     var acc0_0 = 0.0;
     var acc0_1 = 0.0;
     var acc0_2 = 0.0;
@@ -2910,7 +2911,7 @@ fn matmul_s_r1c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
     let row0 = wid.y * 1u;
     let col0 = (wid.x * WGX + lid.x) * 1u;
     let ar0 = off.x + min(row0 + 0u, p.m - 1u) * p.a_row_stride;
-    let bc0 = off.y + min(col0 + 0u, p.n - 1u);
+    let bc0 = off.y + min(col0 + 0u, p.n - 1u) * p.b_col_stride;
     var acc0_0 = 0.0;
     for (var k = 0u; k < p.k; k = k + 1u) {
         let ak = k * p.a_k_stride;

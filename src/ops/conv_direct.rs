@@ -344,7 +344,7 @@ pub fn forward_tile(d: &Direct, bias: bool, share: usize) -> Tile {
     let rows = [16, 8, 4, 2, 1].into_iter().find(|r| og.is_multiple_of(*r)).unwrap_or(1);
     // One channel per group (depthwise): more pixels per lane instead.
     let cols = if rows == 1 && d.w_out >= 8 { 8 } else { 4 };
-    let orows = if d.h_out >= 4 && d.kh > d.stride[0] { if rows == 1 { 4 } else { 2 } } else { 1 };
+    let orows = if d.h_out >= 4 && d.kh > d.stride[0] { if rows == 1 { if d.h_out >= 16 { 8 } else { 4 } } else { 2 } } else { 1 };
     let wg = forward_wg(d.n * d.h_out.div_ceil(orows) * d.w_out.div_ceil(cols));
     Tile { rows, cols, orows, wg, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], dy: d.dilate[0], dx: d.dilate[1], flip: d.flip, bias, share }
 }

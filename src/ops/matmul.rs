@@ -74,12 +74,11 @@ impl Op for Matmul {
 
     fn scratch(&self, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let mut v = Vec::new();
-        if self.transpose_b {
+        let Ok(d) = self.dims(&inputs[0].shape, &inputs[1].shape) else { return v };
+        if self.transpose_b && !self.reads_bt_in_place(d.k) {
             v.push(TensorInfo::new(DType::F32, [inputs[1].numel()]));
         }
-        if let Ok(d) = self.dims(&inputs[0].shape, &inputs[1].shape)
-            && d.k > K_CHUNK
-        {
+        if d.k > K_CHUNK {
             // The chunks' partial products, summed by matmul_sum_chunks.
             v.push(TensorInfo::new(DType::F32, [d.k.div_ceil(K_CHUNK) * outputs[0].numel().max(1)]));
         }
@@ -128,7 +127,8 @@ impl Op for Matmul {
         }
         let mut dispatches = Vec::new();
         let mut b_slot = Slot::In(1);
-        if self.transpose_b {
+        let bt_in_place = self.reads_bt_in_place(k);
+        if self.transpose_b && !bt_in_place {
             // [.., N, K] -> [.., K, N] into scratch.
             let batches = d.b_batch.numel();
             let tp = Params::new().u32(u32_of(n, "N")?).u32(u32_of(k, "K")?).u32(u32_of(batches, "batches")?).u32(0);
@@ -180,12 +180,14 @@ impl Op for Matmul {
             return Err(shape_err!("matmul: K = {k} exceeds {} (the longest inner dim a product sums)", K_CHUNK * MAX_K_CHUNKS));
         }
         let k_step = k.div_ceil(chunks);
-        let vec4 = n % 4 == 0;
+        // B^T read in place: rows of B (k) one element apart, columns K apart; scalar kernels.
+        let (b_rs, b_cs) = if bt_in_place { (1, k) } else { (n, 1) };
+        let vec4 = n % 4 == 0 && !bt_in_place;
         let total = nb * m * n;
         u32_of(total * chunks, "output elements")?;
         let (entry, rows, cols) = choose_tile(m, n, nb, vec4);
         let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rows) as u32, u32_of(nb, "batch")?];
-        let product = if chunks > 1 { Slot::Scratch(self.transpose_b as usize) } else { Slot::Out(0) };
+        let product = if chunks > 1 { Slot::Scratch((self.transpose_b && !bt_in_place) as usize) } else { Slot::Out(0) };
         for c in 0..chunks {
             let (k0, k1) = (c * k_step, ((c + 1) * k_step).min(k));
             let params = Params::new()
@@ -195,12 +197,12 @@ impl Op for Matmul {
                 .u32(bdims.len() as u32)
                 .u32(u32_of(a_rs, "stride")?)
                 .u32(u32_of(a_ks, "stride")?)
-                .u32(u32_of(n, "stride")?)
+                .u32(u32_of(b_rs, "stride")?)
                 .u32(u32_of(n / 4, "N/4")?)
                 .u32(u32_of(k0 * a_ks, "A offset")?)
-                .u32(u32_of(k0 * n, "B offset")?)
+                .u32(u32_of(k0 * b_rs, "B offset")?)
                 .u32(u32_of(c * total, "C offset")?)
-                .u32(0)
+                .u32(u32_of(b_cs, "stride")?)
                 .dims(&bdims.iter().map(|&x| x as u32).collect::<Vec<_>>())
                 .dims(&a_bs)
                 .dims(&b_bs);
@@ -232,6 +234,17 @@ impl Op for Matmul {
 
 /// Lanes per workgroup along N.
 const WGX: usize = 8;
+
+/// K up to which a B^T is read in place (each column's K values are one
+/// short contiguous run) instead of transposed into scratch first: the
+/// pillar encoder's [16, 9] @ [N, 9]^T spent as long transposing as multiplying.
+const SHORT_K: usize = 16;
+
+impl Matmul {
+    fn reads_bt_in_place(&self, k: usize) -> bool {
+        self.transpose_b && k <= SHORT_K
+    }
+}
 
 /// K steps one invocation sums at most: a longer K is split into chunks
 /// (llvmpipe ends an invocation's loops after 65535 iterations in all and

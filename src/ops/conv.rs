@@ -1048,11 +1048,26 @@ impl Op for ConvTranspose2d {
         }
         Ok(vec![Tensor::from_f32([d.n, d.cout, d.ho, d.wo], out.into_iter().map(|v| v as f32).collect())?])
     }
+    /// The direct and upsampling kernels apply an epilogue as they store.
+    fn takes_epilogue(&self, inputs: &[TensorInfo]) -> bool {
+        self.dims(inputs).is_ok_and(|d| self.upsample(&d).is_some() || (!self.is_shuffle(&d) && self.direct(&d).is_some()))
+    }
+    fn encode_with_epilogue(&self, cx: &EncodeCtx, epilogue: &super::fused::Epilogue) -> Result<Vec<Dispatch>> {
+        let d = self.dims(cx.inputs)?;
+        let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
+        if let Some(up) = self.upsample(&d) {
+            return conv_direct::encode_upsample(&up, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps, Some(epilogue));
+        }
+        match self.direct(&d).filter(|_| !self.is_shuffle(&d)) {
+            Some(direct) => conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps, Some(epilogue)),
+            None => Err(shape_err!("conv_transpose2d: no direct kernel for these shapes, so no epilogue")),
+        }
+    }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.dims(cx.inputs)?;
         if let Some(up) = self.upsample(&d) {
             let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
-            return conv_direct::encode_upsample(&up, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps);
+            return conv_direct::encode_upsample(&up, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps, None);
         }
         if self.is_shuffle(&d) {
             return self.encode_shuffle(cx, &d);

@@ -613,9 +613,9 @@ impl Upsample {
     }
 }
 
-/// The upsampling kernel's WGSL.
-pub fn upsample_source(t: &Tile) -> Result<String> {
-    let mut s = input_weight_output_header(t, None)?;
+/// The upsampling kernel's WGSL, with the epilogue applied to each stored value if given.
+pub fn upsample_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
+    let mut s = input_weight_output_header(t, epilogue)?;
     let (wg, k, kk) = (t.wg, t.kh, t.kh * t.kw);
     writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
     writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
@@ -646,11 +646,18 @@ pub fn upsample_source(t: &Tile) -> Result<String> {
     writeln!(s, "        let ob = (n * q.c_out + o0) * hw + iy * {k}u * q.w_out + ix0 * {k}u;").ok();
     for r in 0..t.rows {
         let b = if t.bias { format!(" + bias[o0 + {r}u]") } else { String::new() };
+        let prefix = format!("e{r}_");
+        if let Some(ep) = epilogue {
+            s.push_str(&ep.channel_loads(&format!("o0 + {r}u"), &prefix));
+        }
         for tap in 0..kk {
             let (ty, tx) = (tap / k, tap % k);
             for p in 0..t.cols {
                 let a = (r * kk + tap) * t.cols + p;
-                writeln!(s, "        if (okx{p}) {{ y[ob + {r}u * hw + {ty}u * q.w_out + {}u] = a{a}{b}; }}", p * k + tx).ok();
+                let at = format!("ob + {r}u * hw + {ty}u * q.w_out + {}u", p * k + tx);
+                let value = format!("a{a}{b}");
+                let value = epilogue.map_or(value.clone(), |ep| ep.call(&value, &prefix, &at));
+                writeln!(s, "        if (okx{p}) {{ y[{at}] = {value}; }}").ok();
             }
         }
     }
@@ -658,8 +665,9 @@ pub fn upsample_source(t: &Tile) -> Result<String> {
     Ok(s)
 }
 
-/// The upsampling dispatch: x, weight [Cin, Cout, k, k], optional bias, output.
-pub fn encode_upsample(u: &Upsample, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
+/// The upsampling dispatch: x, weight [Cin, Cout, k, k], optional bias,
+/// output, and an optional epilogue applied to each value before it is stored.
+pub fn encode_upsample(u: &Upsample, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps, epilogue: Option<&Epilogue>) -> Result<Vec<Dispatch>> {
     let t = u.tile(bias.is_some(), caps.broadcast_lanes());
     // The pixel decomposition runs over the input pixels; the output sizes
     // (words 4 and 5) are k times larger.
@@ -672,10 +680,14 @@ pub fn encode_upsample(u: &Upsample, x: Slot, weight: Slot, bias: Option<Slot>, 
     if gx > max || gy > max {
         return Err(shape_err!("conv_transpose2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
     }
-    let src: Arc<str> = Arc::from(upsample_source(&t)?);
+    let src: Arc<str> = Arc::from(upsample_source(&t, epilogue)?);
     let mut dsp = Dispatch::generated("conv", src, "main").params(p).read(x).read(weight);
     if let Some(b) = bias {
         dsp = dsp.read(b);
     }
-    Ok(vec![dsp.write(out).groups([gx as u32, gy as u32, 1])])
+    dsp = dsp.write(out);
+    for &slot in epilogue.map_or(&[][..], |e| e.slots) {
+        dsp = dsp.read(slot);
+    }
+    Ok(vec![dsp.groups([gx as u32, gy as u32, 1])])
 }

@@ -160,5 +160,38 @@ pub fn samples() -> Vec<super::Sample> {
         let op = WithEpilogue { main: Arc::new(conv), main_inputs: 3, chain: res, value_input: 1 };
         v.push(super::Sample { name: format!("epilogue conv2d 3x3 [{n}, {c}, {h}, {w}] -> {o} with bias + scaled residual"), op: Arc::new(op), inputs, tol: super::Tol::new(1e-4, 1e-5) });
     }
+    // conv_transpose2d: the upsampling kernel (kernel = stride 2) and the direct
+    // kernel over a dilated input (3x3 stride 2), each with a channel affine + ReLU.
+    for (k, (geom, ks, out_pad)) in
+        [(ConvGeom { stride: [2, 2], ..ConvGeom::default() }, 2usize, [0usize, 0usize]), (ConvGeom { stride: [2, 2], padding: [1, 1], ..ConvGeom::default() }, 3, [1, 1])].into_iter().enumerate()
+    {
+        let (n, c, h, w, o) = (2usize, 8usize, 5usize, 6usize, 4usize);
+        let conv = super::conv::ConvTranspose2d { geom, output_padding: out_pad };
+        let y = conv.infer(&[TensorInfo::new(crate::tensor::DType::F32, [n, c, h, w]), TensorInfo::new(crate::tensor::DType::F32, [c, o, ks, ks])]).expect("valid case").remove(0);
+        let ch = [1, o, 1, 1];
+        let infos = [y.clone(), TensorInfo::new(y.dtype, ch), TensorInfo::new(y.dtype, ch)];
+        let affine = chain(
+            &infos,
+            &[],
+            vec![
+                {
+                    let (op, e) = binary(BinaryOp::Mul);
+                    (op, e, vec![Input(0), Input(1)])
+                },
+                {
+                    let (op, e) = binary(BinaryOp::Add);
+                    (op, e, vec![Step(0), Input(2)])
+                },
+                {
+                    let (op, e) = unary(UnaryOp::Relu);
+                    (op, e, vec![Step(1)])
+                },
+            ],
+        );
+        let seed = 90 + 10 * k as u64;
+        let inputs = vec![normal([n, c, h, w], seed), normal([c, o, ks, ks], seed + 1), normal([o], seed + 2), normal(ch, seed + 3), normal(ch, seed + 4)];
+        let op = WithEpilogue { main: Arc::new(conv), main_inputs: 3, chain: affine, value_input: 0 };
+        v.push(super::Sample { name: format!("epilogue conv_transpose2d {ks}x{ks} stride 2 [{n}, {c}, {h}, {w}] -> {o} + affine + relu"), op: Arc::new(op), inputs, tol: super::Tol::new(1e-4, 1e-5) });
+    }
     v
 }

@@ -256,3 +256,69 @@ fn concat_inputs_are_written_in_place() {
         }
     }
 }
+
+/// A conv whose only reader comes after an in-place update of the conv's
+/// weight keeps its own kernel: as an epilogue host it would move to the
+/// reader's place and read the updated weight (the CPU reads the old one).
+#[test]
+fn a_conv_is_no_epilogue_host_across_an_update_of_its_weight() {
+    use percept::ops::conv::ConvGeom;
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [1, 4, 6, 6]).unwrap();
+    let w = g.parameter("w", DType::F32, [4, 4, 3, 3]).unwrap();
+    let same = ConvGeom { padding: [1, 1], ..ConvGeom::default() };
+    let early = g.conv2d(x, w, None, same).unwrap(); // reads the old w
+    let y = g.conv2d(x, w, None, same).unwrap();
+    let sq = g.mul(y, y).unwrap();
+    let flat = g.reshape(sq, &[144]).unwrap();
+    let loss = g.sum(flat, 0, false).unwrap();
+    g.output("loss", loss).unwrap();
+    Optimizer::sgd(0.0).minimize(&mut g, loss, &[w]).unwrap();
+    let late = g.relu(early).unwrap(); // added after the update of w
+    g.output("late", late).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    let xt = normal([1, 4, 6, 6], 30);
+    let wt = normal([4, 4, 3, 3], 31);
+    let lr = Tensor::from_f32([1], vec![0.5]).unwrap();
+    let feed = [("x", &xt), (LR_INPUT, &lr)];
+    let mut cpu = CpuExecutor::new(&plan);
+    cpu.set_parameter("w", &wt).unwrap();
+    let want = cpu.run(&feed).unwrap();
+    let Some(dev) = common::device() else { return };
+    let mut gpu = GpuExecutor::new(dev, &plan).unwrap();
+    gpu.set_parameter("w", &wt).unwrap();
+    let got = gpu.run(&feed).unwrap();
+    assert_ne!(gpu.read_value("w").unwrap(), wt, "the update ran");
+    for (a, b) in got.get("late").unwrap().as_f32().unwrap().iter().zip(want.get("late").unwrap().as_f32().unwrap()) {
+        assert!((a - b).abs() <= 1e-5 + 1e-5 * b.abs(), "late: {a} vs {b} (the conv read the updated weight)");
+    }
+}
+
+/// The same for elementwise chains: a node reading a parameter does not
+/// join a chain whose root comes after an in-place update of it.
+#[test]
+fn a_chain_does_not_move_a_read_of_a_parameter_past_its_update() {
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [3, 4]).unwrap();
+    let p = g.parameter("p", DType::F32, [3, 4]).unwrap();
+    let early = g.mul(x, p).unwrap(); // reads the old p
+    let t = g.mul(x, p).unwrap();
+    let flat = g.reshape(t, &[12]).unwrap();
+    let loss = g.sum(flat, 0, false).unwrap();
+    g.output("loss", loss).unwrap();
+    Optimizer::sgd(0.0).minimize(&mut g, loss, &[p]).unwrap();
+    let late = g.relu(early).unwrap(); // added after the update of p
+    g.output("late", late).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    let (xt, pt) = (normal([3, 4], 40), normal([3, 4], 41));
+    let lr = Tensor::from_f32([1], vec![0.5]).unwrap();
+    let feed = [("x", &xt), (LR_INPUT, &lr)];
+    let mut cpu = CpuExecutor::new(&plan);
+    cpu.set_parameter("p", &pt).unwrap();
+    let want = cpu.run(&feed).unwrap();
+    let Some(dev) = common::device() else { return };
+    let mut gpu = GpuExecutor::new(dev, &plan).unwrap();
+    gpu.set_parameter("p", &pt).unwrap();
+    let got = gpu.run(&feed).unwrap();
+    assert_eq!(bits(got.get("late").unwrap()), bits(want.get("late").unwrap()), "the chain read the updated parameter");
+}

@@ -232,3 +232,20 @@ fn matmul_with_a_long_inner_dim_sums_every_step() {
         assert_f32(Arc::new(Matmul { transpose_a: false, transpose_b: tb }), vec![a, b], &[k as f32; 6]);
     }
 }
+
+/// The ops that run a matmul inside (linear, 1x1 conv2d, 1x1
+/// conv_transpose2d) size its split-K scratch too: a K over 32768 sums
+/// every step there as well.
+#[test]
+fn long_inner_dims_inside_linear_and_pointwise_convs_sum_every_step() {
+    use percept::ops::conv::{Conv2d, ConvGeom, ConvTranspose2d};
+    use percept::ops::linear::Linear;
+    let k = 33_000usize;
+    let ones = |shape: &[usize]| Tensor::from_f32(shape.to_vec(), vec![1.0; shape.iter().product()]).unwrap();
+    assert_f32(Arc::new(Linear), vec![ones(&[2, k]), ones(&[3, k])], &[k as f32; 6]);
+    let conv = Conv2d { geom: ConvGeom::default(), force: None };
+    assert_f32(Arc::new(conv), vec![ones(&[1, k, 1, 2]), ones(&[2, k, 1, 1])], &[k as f32; 4]);
+    let bias = Tensor::from_f32([2], vec![0.5, 0.5]).unwrap();
+    let up = ConvTranspose2d { geom: ConvGeom::default(), output_padding: [0, 0] };
+    assert_f32(Arc::new(up), vec![ones(&[1, k, 1, 2]), ones(&[k, 2, 1, 1]), bias], &[k as f32 + 0.5; 4]);
+}

@@ -67,10 +67,23 @@ fn constant_of(g: &Graph, v: ValueId) -> Option<NodeId> {
     matches!(kind_of(g, p), Some(Elementwise::Constant(_))).then_some(p)
 }
 
-/// Who reads what, among the scheduled nodes.
+/// Who reads what, among the scheduled nodes, and where parameters and
+/// state are updated in place.
 struct Uses {
     readers: Vec<Vec<NodeId>>,
     is_output: Vec<bool>,
+    /// Per persistent base value: the nodes that update it in place, in order.
+    updates: std::collections::HashMap<ValueId, Vec<NodeId>>,
+}
+
+impl Uses {
+    /// Whether a node after `from` and up to `to` updates in place a
+    /// parameter or state that `node` reads. Fused nodes run at their
+    /// chain's root (and an epilogue host at its chain's): moved past such
+    /// an update, a read would see the new bytes where the CPU reads the old.
+    fn updated_between(&self, g: &Graph, node: &super::Node, from: NodeId, to: NodeId) -> bool {
+        node.inputs.iter().filter_map(|&v| g.persistent_base(v)).any(|b| self.updates.get(&b).is_some_and(|at| at.iter().any(|u| from < *u && *u <= to)))
+    }
 }
 
 /// A chain under construction.
@@ -118,7 +131,8 @@ impl Chain {
         if !fused::fits(shape, &infos, 1 + extra.len(), consts.len(), self.members.len(), max_bindings) {
             return false;
         }
-        extra.iter().all(|&v| uses.readers[v.0].iter().filter(|r| !self.members.contains(r)).all(|r| r.0 > self.root.0))
+        let order_kept = extra.iter().all(|&v| uses.readers[v.0].iter().filter(|r| !self.members.contains(r)).all(|r| r.0 > self.root.0));
+        order_kept && !self.members.iter().any(|&m| uses.updated_between(g, g.node(m), m, self.root))
     }
 }
 
@@ -126,11 +140,17 @@ impl Chain {
 /// most `max_bindings` buffers.
 pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId], max_bindings: usize) -> Result<Lowered> {
     let g = graph;
-    let mut uses = Uses { readers: vec![Vec::new(); g.values().len()], is_output: vec![false; g.values().len()] };
+    let mut uses = Uses { readers: vec![Vec::new(); g.values().len()], is_output: vec![false; g.values().len()], updates: Default::default() };
     for &n in schedule {
-        for &v in &g.node(n).inputs {
+        let node = g.node(n);
+        for &v in &node.inputs {
             if !uses.readers[v.0].contains(&n) {
                 uses.readers[v.0].push(n);
+            }
+        }
+        for (_, i) in node.op.inplace() {
+            if let Some(b) = node.inputs.get(i).and_then(|&v| g.persistent_base(v)) {
+                uses.updates.entry(b).or_default().push(n);
             }
         }
     }
@@ -235,7 +255,7 @@ fn epilogue_host(g: &Graph, uses: &Uses, chain: &Chain, node: &super::Node, chai
         let infos: Vec<TensorInfo> = host.inputs.iter().map(|&i| g.info(i).clone()).collect();
         let indexable = node.inputs.iter().enumerate().all(|(j, &u)| j == k || fused::EpilogueRead::of(g.info(u), g.shape(v)).is_some());
         let fits = g.shape(v) == out_shape && g.dtype(v) == DType::F32 && host.op.inplace().is_empty() && g.value(v).updates.is_none();
-        (chain_of[p.0].is_none() && alone && fits && indexable && host.op.takes_epilogue(&infos)).then_some((p, k))
+        (chain_of[p.0].is_none() && alone && fits && indexable && !uses.updated_between(g, host, p, chain.root) && host.op.takes_epilogue(&infos)).then_some((p, k))
     })
 }
 

@@ -266,7 +266,12 @@ impl Op for Conv2d {
             return super::half::scratch(self, inputs, outputs);
         }
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
-        if self.is_pointwise(&d) || self.direct(&d).is_some() {
+        if self.is_pointwise(&d) {
+            // The matmul's own (split-K partial sums for C > 32768).
+            let (mm, ab, out) = Self::pointwise_matmul(&d);
+            return mm.scratch(&ab, std::slice::from_ref(&out));
+        }
+        if self.direct(&d).is_some() {
             return Vec::new();
         }
         let [py, px] = self.geom.padding;
@@ -454,13 +459,18 @@ impl Conv2d {
         self.force.and_then(|f| tiles.iter().copied().find(|t| t.2 == f))
     }
 
-    fn encode_pointwise(&self, cx: &EncodeCtx, d: ConvDims) -> Result<Vec<Dispatch>> {
+    /// The matmul a pointwise convolution is, and the infos it sees: weight [O, C] @ x [N, C, H W].
+    fn pointwise_matmul(d: &ConvDims) -> (super::matmul::Matmul, [TensorInfo; 2], TensorInfo) {
         let pixels = d.h * d.w;
         let a = TensorInfo::new(DType::F32, [d.o, d.c]);
         let b = TensorInfo::new(DType::F32, [d.n, d.c, pixels]);
-        let out = TensorInfo::new(DType::F32, [d.n, d.o, pixels]);
-        let mm = super::matmul::Matmul::default();
-        let inner = EncodeCtx { inputs: &[a, b], outputs: std::slice::from_ref(&out), caps: cx.caps };
+        (super::matmul::Matmul::default(), [a, b], TensorInfo::new(DType::F32, [d.n, d.o, pixels]))
+    }
+
+    fn encode_pointwise(&self, cx: &EncodeCtx, d: ConvDims) -> Result<Vec<Dispatch>> {
+        let pixels = d.h * d.w;
+        let (mm, ab, out) = Self::pointwise_matmul(&d);
+        let inner = EncodeCtx { inputs: &ab, outputs: std::slice::from_ref(&out), caps: cx.caps };
         // The matmul's a is our weight (input 1) and its b our x (input 0).
         let swap = |s: Slot| match s {
             Slot::In(0) => Slot::In(1),
@@ -919,22 +929,29 @@ impl ConvTranspose2d {
         d.kh * d.kw == 1 && !bias
     }
 
-    fn encode_shuffle(&self, cx: &EncodeCtx, d: &TransposeDims) -> Result<Vec<Dispatch>> {
+    /// The matmul of the pixel-shuffle path and the infos it sees: W^T [Cout kh kw, Cin] @ x [N, Cin, H W].
+    fn shuffle_matmul(d: &TransposeDims) -> (super::matmul::Matmul, [TensorInfo; 2], TensorInfo) {
         let (kk, hw) = (d.kh * d.kw, d.h * d.w);
-        let mm = super::matmul::Matmul { transpose_a: true, transpose_b: false };
         let a = TensorInfo::new(DType::F32, [d.cin, d.cout * kk]);
         let b = TensorInfo::new(DType::F32, [d.n, d.cin, hw]);
-        let y = TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]);
+        (super::matmul::Matmul { transpose_a: true, transpose_b: false }, [a, b], TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]))
+    }
+
+    fn encode_shuffle(&self, cx: &EncodeCtx, d: &TransposeDims) -> Result<Vec<Dispatch>> {
+        let (mm, ab, y) = Self::shuffle_matmul(d);
         let mut v = Vec::new();
-        let inner = EncodeCtx { inputs: &[a, b], outputs: std::slice::from_ref(&y), caps: cx.caps };
+        let inner = EncodeCtx { inputs: &ab, outputs: std::slice::from_ref(&y), caps: cx.caps };
         // A 1x1 kernel without bias: the product is already the output's layout.
         let direct = Self::shuffle_is_identity(d, cx.inputs.len() == 3);
+        // The matmul's scratch follows the product's (see `scratch`).
+        let own = usize::from(!direct);
         for mut dispatch in mm.encode(&inner)? {
             for bd in &mut dispatch.bindings {
                 bd.slot = match bd.slot {
                     Slot::In(0) => Slot::In(1),
                     Slot::In(1) => Slot::In(0),
                     Slot::Out(0) if !direct => Slot::Scratch(0),
+                    Slot::Scratch(i) => Slot::Scratch(own + i),
                     other => other,
                 };
             }
@@ -993,10 +1010,11 @@ impl Op for ConvTranspose2d {
             return Vec::new();
         }
         if self.is_shuffle(&d) {
-            if Self::shuffle_is_identity(&d, inputs.len() == 3) {
-                return Vec::new();
-            }
-            return vec![TensorInfo::new(DType::F32, [d.n * d.cout * d.kh * d.kw * d.h * d.w])];
+            // The product before the pixel shuffle (unless it already is the output), then the matmul's own.
+            let (mm, ab, y) = Self::shuffle_matmul(&d);
+            let mut v = if Self::shuffle_is_identity(&d, inputs.len() == 3) { Vec::new() } else { vec![y.clone()] };
+            v.extend(mm.scratch(&ab, std::slice::from_ref(&y)));
+            return v;
         }
         if self.direct(&d).is_some() {
             return Vec::new();

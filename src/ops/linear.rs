@@ -52,7 +52,14 @@ impl Op for Linear {
         if super::half::is_f16("linear", inputs).unwrap_or(false) {
             return super::half::scratch(self, inputs, outputs);
         }
-        vec![TensorInfo::new(DType::F32, [inputs[1].numel()])]
+        // The matmul's own (a transposed weight, split-K partial sums).
+        match dims(inputs) {
+            Ok((rows, inn, out)) => {
+                let (a, y) = (TensorInfo::new(DType::F32, [rows, inn]), TensorInfo::new(DType::F32, [rows, out]));
+                Matmul { transpose_a: false, transpose_b: true }.scratch(&[a, inputs[1].clone()], &[y])
+            }
+            Err(_) => Vec::new(),
+        }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();

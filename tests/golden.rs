@@ -229,7 +229,7 @@ fn matmul_with_a_long_inner_dim_sums_every_step() {
     for (k, tb) in [(81920usize, false), (131072, true), (70001, false)] {
         let a = Tensor::from_f32([2, k], vec![1.0; 2 * k]).unwrap();
         let b = Tensor::from_f32(if tb { [3, k] } else { [k, 3] }, vec![1.0; 3 * k]).unwrap();
-        assert_f32(Arc::new(Matmul { transpose_a: false, transpose_b: tb }), vec![a, b], &[k as f32; 6]);
+        assert_f32(Arc::new(Matmul { transpose_a: false, transpose_b: tb, plain: false }), vec![a, b], &[k as f32; 6]);
     }
 }
 

@@ -934,7 +934,7 @@ impl ConvTranspose2d {
         let (kk, hw) = (d.kh * d.kw, d.h * d.w);
         let a = TensorInfo::new(DType::F32, [d.cin, d.cout * kk]);
         let b = TensorInfo::new(DType::F32, [d.n, d.cin, hw]);
-        (super::matmul::Matmul { transpose_a: true, transpose_b: false }, [a, b], TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]))
+        (super::matmul::Matmul { transpose_a: true, transpose_b: false, plain: false }, [a, b], TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]))
     }
 
     fn encode_shuffle(&self, cx: &EncodeCtx, d: &TransposeDims) -> Result<Vec<Dispatch>> {

@@ -56,7 +56,7 @@ impl Op for Linear {
         match dims(inputs) {
             Ok((rows, inn, out)) => {
                 let (a, y) = (TensorInfo::new(DType::F32, [rows, inn]), TensorInfo::new(DType::F32, [rows, out]));
-                Matmul { transpose_a: false, transpose_b: true }.scratch(&[a, inputs[1].clone()], &[y])
+                Matmul { transpose_a: false, transpose_b: true, plain: false }.scratch(&[a, inputs[1].clone()], &[y])
             }
             Err(_) => Vec::new(),
         }
@@ -86,7 +86,7 @@ impl Op for Linear {
             return super::half::encode(self, cx);
         }
         let (rows, inn, out) = dims(cx.inputs)?;
-        let mm = Matmul { transpose_a: false, transpose_b: true };
+        let mm = Matmul { transpose_a: false, transpose_b: true, plain: false };
         let a = TensorInfo::new(DType::F32, [rows, inn]);
         let y = TensorInfo::new(DType::F32, [rows, out]);
         let mut v = mm.encode(&EncodeCtx { inputs: &[a, cx.inputs[1].clone()], outputs: std::slice::from_ref(&y), caps: cx.caps })?;

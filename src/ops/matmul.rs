@@ -6,7 +6,11 @@
 //! llvmpipe workgroup-memory tiling measured ~8x slower). When N % 4 == 0 each
 //! invocation keeps RM x 4CV outputs in vec4 accumulators; otherwise scalar
 //! tiles. transpose_a is free (A is read through strides); transpose_b is a
-//! transpose into scratch first, then the same kernels.
+//! transpose into scratch first, then the same kernels (a B^T with K <= 16
+//! is read in place). Where subgroups have 8+ lanes the tiles come from
+//! shaders/matmul_shared.wgsl: each A value is loaded by one lane and
+//! broadcast (a uniform load costs like a gather on llvmpipe: 1.5x at
+//! 512^3). K > 32768 is split into one dispatch per chunk (the loop limiter).
 
 use super::elementwise::{broadcast_shape, broadcast_strides, coalesce};
 use super::kernel::{MAX_RANK, Params, u32_of};
@@ -21,6 +25,9 @@ use std::sync::Arc;
 pub struct Matmul {
     pub transpose_a: bool,
     pub transpose_b: bool,
+    /// Every lane loads its own A values even where subgroups could share
+    /// them (conformance samples test both kernel sets).
+    pub plain: bool,
 }
 
 /// The shapes a matmul works on.
@@ -188,6 +195,8 @@ impl Op for Matmul {
         let (entry, rows, cols) = choose_tile(m, n, nb, vec4);
         let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rows) as u32, u32_of(nb, "batch")?];
         let product = if chunks > 1 { Slot::Scratch((self.transpose_b && !bt_in_place) as usize) } else { Slot::Out(0) };
+        // A loaded once per 8 lanes and broadcast where subgroups have 8+ lanes (the workgroup is one).
+        let family = if cx.caps.broadcast_lanes() == WGX && !self.plain { "matmul_shared" } else { "matmul" };
         for c in 0..chunks {
             let (k0, k1) = (c * k_step, ((c + 1) * k_step).min(k));
             let params = Params::new()
@@ -206,7 +215,7 @@ impl Op for Matmul {
                 .dims(&bdims.iter().map(|&x| x as u32).collect::<Vec<_>>())
                 .dims(&a_bs)
                 .dims(&b_bs);
-            dispatches.push(Dispatch::new("matmul", entry).constant("WGX", WGX as f64).params(params).read(Slot::In(0)).read(b_slot).write(product).groups(groups));
+            dispatches.push(Dispatch::new(family, entry).constant("WGX", WGX as f64).params(params).read(Slot::In(0)).read(b_slot).write(product).groups(groups));
         }
         if chunks > 1 {
             let sp = Params::new().u32(u32_of(total, "output elements")?).u32(chunks as u32).u32(0).u32(0);
@@ -298,7 +307,7 @@ impl Graph {
     }
     /// op(a) @ op(b) where op transposes the last two dims when asked.
     pub fn matmul_t(&mut self, a: ValueId, b: ValueId, transpose_a: bool, transpose_b: bool) -> Result<ValueId> {
-        self.apply1(Arc::new(Matmul { transpose_a, transpose_b }), &[a, b])
+        self.apply1(Arc::new(Matmul { transpose_a, transpose_b, plain: false }), &[a, b])
     }
 }
 
@@ -309,7 +318,7 @@ pub fn specs() -> Vec<OpSpec> {
         inputs: &["a", "b"],
         outputs: &["out"],
         attrs: &[AttrSpec { name: "transpose_a", doc: "bool = false: use a^T (last two dims)" }, AttrSpec { name: "transpose_b", doc: "bool = false: use b^T (last two dims)" }],
-        build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Matmul { transpose_a: a.bool("transpose_a", false)?, transpose_b: a.bool("transpose_b", false)? })) },
+        build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Matmul { transpose_a: a.bool("transpose_a", false)?, transpose_b: a.bool("transpose_b", false)?, plain: false })) },
     }]
 }
 
@@ -334,12 +343,15 @@ pub fn samples() -> Vec<Sample> {
     let tiles: [(usize, usize); 16] =
         [(4, 99), (7, 57), (31, 51), (27, 117), (64, 99), (4, 200), (8, 200), (17, 200), (16, 100), (16, 200), (24, 300), (25, 256), (64, 200), (25, 1024), (256, 200), (128, 1024)];
     for (i, &(m, n)) in tiles.iter().enumerate() {
-        v.push(Sample {
-            name: format!("matmul tile [{m}, 9] @ [9, {n}]"),
-            op: Arc::new(Matmul::default()),
-            inputs: vec![normal([m, 9], 150 + i as u64), normal([9, n], 250 + i as u64)],
-            tol: Tol::new(3e-5, 1e-5),
-        });
+        // Each tile with A shared by subgroup broadcasts (where the adapter has them) and without.
+        for plain in [false, true] {
+            v.push(Sample {
+                name: format!("matmul tile [{m}, 9] @ [9, {n}]{}", if plain { " plain" } else { "" }),
+                op: Arc::new(Matmul { plain, ..Matmul::default() }),
+                inputs: vec![normal([m, 9], 150 + i as u64), normal([9, n], 250 + i as u64)],
+                tol: Tol::new(3e-5, 1e-5),
+            });
+        }
     }
     // More row workgroups than an adapter allows along y: the rows are split into a batch dim.
     v.push(Sample {
@@ -356,7 +368,7 @@ pub fn samples() -> Vec<Sample> {
         let (sa, sb) = (if ta { [k, 3] } else { [3, k] }, if tb { [5, k] } else { [k, 5] });
         v.push(Sample {
             name: format!("matmul split-K {sa:?} @ {sb:?} ta={ta} tb={tb}"),
-            op: Arc::new(Matmul { transpose_a: ta, transpose_b: tb }),
+            op: Arc::new(Matmul { transpose_a: ta, transpose_b: tb, plain: false }),
             inputs: vec![normal(sa, 180 + i as u64), normal(sb, 280 + i as u64)],
             tol: Tol::new(8e-3, 1e-5),
         });
@@ -374,7 +386,7 @@ pub fn samples() -> Vec<Sample> {
             let k = sa[sa.len() - 1] as f64;
             v.push(Sample {
                 name: format!("matmul {sa:?} @ {sb:?} ta={ta} tb={tb}"),
-                op: Arc::new(Matmul { transpose_a: ta, transpose_b: tb }),
+                op: Arc::new(Matmul { transpose_a: ta, transpose_b: tb, plain: false }),
                 inputs: vec![normal(tr(sa, ta), 100 + i as u64), normal(tr(sb, tb), 200 + i as u64)],
                 tol: Tol::new(1e-5 * k.sqrt().max(1.0), 1e-5),
             });

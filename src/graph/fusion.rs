@@ -22,6 +22,15 @@
 //! Fills are folded in as constants (and stay nodes only while something
 //! else reads them). Values keep their ids; fused-away intermediates simply
 //! lose their producer.
+//!
+//! No member may read a parameter or state that an in-place update changes
+//! between the member's place and the root's (it would read the new bytes).
+//!
+//! Epilogues: a chain whose input is the only use of a convolution's output
+//! (`Op::takes_epilogue`) and whose other inputs are single, per-channel or
+//! full-shape values becomes that convolution's epilogue: one
+//! `WithEpilogue` node at the root's place (src/ops/epilogue.rs), the same
+//! bits as the two kernels.
 
 use super::{Graph, NodeId, ValueId};
 use crate::Result;

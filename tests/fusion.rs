@@ -276,19 +276,7 @@ fn a_conv_is_no_epilogue_host_across_an_update_of_its_weight() {
     Optimizer::sgd(0.0).minimize(&mut g, loss, &[w]).unwrap();
     let late = g.relu(early).unwrap(); // added after the update of w
     g.output("late", late).unwrap();
-    let plan = Plan::new(&g).unwrap();
-    let xt = normal([1, 4, 6, 6], 30);
-    let wt = normal([4, 4, 3, 3], 31);
-    let lr = Tensor::from_f32([1], vec![0.5]).unwrap();
-    let feed = [("x", &xt), (LR_INPUT, &lr)];
-    let mut cpu = CpuExecutor::new(&plan);
-    cpu.set_parameter("w", &wt).unwrap();
-    let want = cpu.run(&feed).unwrap();
-    let Some(dev) = common::device() else { return };
-    let mut gpu = GpuExecutor::new(dev, &plan).unwrap();
-    gpu.set_parameter("w", &wt).unwrap();
-    let got = gpu.run(&feed).unwrap();
-    assert_ne!(gpu.read_value("w").unwrap(), wt, "the update ran");
+    let Some((want, got)) = one_step_on_both(&g, "w", &normal([4, 4, 3, 3], 31), normal([1, 4, 6, 6], 30)) else { return };
     for (a, b) in got.get("late").unwrap().as_f32().unwrap().iter().zip(want.get("late").unwrap().as_f32().unwrap()) {
         assert!((a - b).abs() <= 1e-5 + 1e-5 * b.abs(), "late: {a} vs {b} (the conv read the updated weight)");
     }
@@ -309,16 +297,23 @@ fn a_chain_does_not_move_a_read_of_a_parameter_past_its_update() {
     Optimizer::sgd(0.0).minimize(&mut g, loss, &[p]).unwrap();
     let late = g.relu(early).unwrap(); // added after the update of p
     g.output("late", late).unwrap();
-    let plan = Plan::new(&g).unwrap();
-    let (xt, pt) = (normal([3, 4], 40), normal([3, 4], 41));
-    let lr = Tensor::from_f32([1], vec![0.5]).unwrap();
-    let feed = [("x", &xt), (LR_INPUT, &lr)];
-    let mut cpu = CpuExecutor::new(&plan);
-    cpu.set_parameter("p", &pt).unwrap();
-    let want = cpu.run(&feed).unwrap();
-    let Some(dev) = common::device() else { return };
-    let mut gpu = GpuExecutor::new(dev, &plan).unwrap();
-    gpu.set_parameter("p", &pt).unwrap();
-    let got = gpu.run(&feed).unwrap();
+    let Some((want, got)) = one_step_on_both(&g, "p", &normal([3, 4], 41), normal([3, 4], 40)) else { return };
     assert_eq!(bits(got.get("late").unwrap()), bits(want.get("late").unwrap()), "the chain read the updated parameter");
+}
+
+/// One run of a graph with an SGD update of `param` (lr 0.5) from `value`,
+/// input "x" fed: the CPU's outputs and, with an adapter, the GPU's (after
+/// checking that the update changed the parameter there).
+fn one_step_on_both(g: &Graph, param: &str, value: &Tensor, x: Tensor) -> Option<(percept::graph::Outputs, percept::graph::Outputs)> {
+    let plan = Plan::new(g).unwrap();
+    let lr = Tensor::from_f32([1], vec![0.5]).unwrap();
+    let feed = [("x", &x), (LR_INPUT, &lr)];
+    let mut cpu = CpuExecutor::new(&plan);
+    cpu.set_parameter(param, value).unwrap();
+    let want = cpu.run(&feed).unwrap();
+    let mut gpu = GpuExecutor::new(common::device()?, &plan).unwrap();
+    gpu.set_parameter(param, value).unwrap();
+    let got = gpu.run(&feed).unwrap();
+    assert_ne!(&gpu.read_value(param).unwrap(), value, "the update ran");
+    Some((want, got))
 }

@@ -103,6 +103,8 @@ pub fn samples() -> Vec<super::Sample> {
     use super::testdata::normal;
     use crate::tensor::Shape;
     use std::sync::Arc;
+    // One chain step: (op, kind) and its operands.
+    let step = |(op, e): (super::OpRef, super::fused::Elementwise), args: Vec<super::fused::Operand>| (op, e, args);
     let mut v = Vec::new();
     for (k, &(n, c, h, w, o)) in [(2usize, 8usize, 12usize, 10usize, 16usize), (1, 3, 5, 7, 4), (3, 16, 9, 9, 8)].iter().enumerate() {
         let conv = Conv2d { geom: ConvGeom { padding: [1, 1], ..ConvGeom::default() }, force: None };
@@ -114,26 +116,11 @@ pub fn samples() -> Vec<super::Sample> {
             &infos,
             &[],
             vec![
-                {
-                    let (op, e) = binary(BinaryOp::Sub);
-                    (op, e, vec![Input(0), Input(1)])
-                },
-                {
-                    let (op, e) = binary(BinaryOp::Mul);
-                    (op, e, vec![Step(0), Input(2)])
-                },
-                {
-                    let (op, e) = binary(BinaryOp::Mul);
-                    (op, e, vec![Input(3), Step(1)])
-                },
-                {
-                    let (op, e) = binary(BinaryOp::Add);
-                    (op, e, vec![Step(2), Input(4)])
-                },
-                {
-                    let (op, e) = unary(UnaryOp::Relu);
-                    (op, e, vec![Step(3)])
-                },
+                step(binary(BinaryOp::Sub), vec![Input(0), Input(1)]),
+                step(binary(BinaryOp::Mul), vec![Step(0), Input(2)]),
+                step(binary(BinaryOp::Mul), vec![Input(3), Step(1)]),
+                step(binary(BinaryOp::Add), vec![Step(2), Input(4)]),
+                step(unary(UnaryOp::Relu), vec![Step(3)]),
             ],
         );
         let seed = 40 + 10 * k as u64;
@@ -142,20 +129,7 @@ pub fn samples() -> Vec<super::Sample> {
         v.push(super::Sample { name: format!("epilogue conv2d 3x3 [{n}, {c}, {h}, {w}] -> {o} + batch norm + relu"), op: Arc::new(op), inputs, tol: super::Tol::new(1e-4, 1e-5) });
         // r + 0.5 * (y + bias): a scaled residual on a biased conv.
         let infos = [TensorInfo::new(y.dtype, [n, o, h, w]), y.clone()];
-        let res = chain(
-            &infos,
-            &[(0.5, Shape::scalar())],
-            vec![
-                {
-                    let (op, e) = binary(BinaryOp::Mul);
-                    (op, e, vec![Input(1), Const(0)])
-                },
-                {
-                    let (op, e) = binary(BinaryOp::Add);
-                    (op, e, vec![Input(0), Step(0)])
-                },
-            ],
-        );
+        let res = chain(&infos, &[(0.5, Shape::scalar())], vec![step(binary(BinaryOp::Mul), vec![Input(1), Const(0)]), step(binary(BinaryOp::Add), vec![Input(0), Step(0)])]);
         let inputs = vec![normal([n, c, h, w], seed + 6), normal([o, c, 3, 3], seed + 7), normal([o], seed + 8), normal([n, o, h, w], seed + 9)];
         let op = WithEpilogue { main: Arc::new(conv), main_inputs: 3, chain: res, value_input: 1 };
         v.push(super::Sample { name: format!("epilogue conv2d 3x3 [{n}, {c}, {h}, {w}] -> {o} with bias + scaled residual"), op: Arc::new(op), inputs, tol: super::Tol::new(1e-4, 1e-5) });
@@ -170,24 +144,7 @@ pub fn samples() -> Vec<super::Sample> {
         let y = conv.infer(&[TensorInfo::new(crate::tensor::DType::F32, [n, c, h, w]), TensorInfo::new(crate::tensor::DType::F32, [c, o, ks, ks])]).expect("valid case").remove(0);
         let ch = [1, o, 1, 1];
         let infos = [y.clone(), TensorInfo::new(y.dtype, ch), TensorInfo::new(y.dtype, ch)];
-        let affine = chain(
-            &infos,
-            &[],
-            vec![
-                {
-                    let (op, e) = binary(BinaryOp::Mul);
-                    (op, e, vec![Input(0), Input(1)])
-                },
-                {
-                    let (op, e) = binary(BinaryOp::Add);
-                    (op, e, vec![Step(0), Input(2)])
-                },
-                {
-                    let (op, e) = unary(UnaryOp::Relu);
-                    (op, e, vec![Step(1)])
-                },
-            ],
-        );
+        let affine = chain(&infos, &[], vec![step(binary(BinaryOp::Mul), vec![Input(0), Input(1)]), step(binary(BinaryOp::Add), vec![Step(0), Input(2)]), step(unary(UnaryOp::Relu), vec![Step(1)])]);
         let seed = 90 + 10 * k as u64;
         let inputs = vec![normal([n, c, h, w], seed), normal([c, o, ks, ks], seed + 1), normal([o], seed + 2), normal(ch, seed + 3), normal(ch, seed + 4)];
         let op = WithEpilogue { main: Arc::new(conv), main_inputs: 3, chain: affine, value_input: 0 };

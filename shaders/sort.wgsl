@@ -1,5 +1,5 @@
 // Stable LSD radix sort of u32 keys with u32 payloads, 8-bit digits, in
-// blocks of 256 elements: per block a digit histogram, one exclusive scan
+// blocks of 1024 elements: per block a digit histogram, one exclusive scan
 // over all (digit, block) counts in digit-major order, then a scatter in
 // which each element's rank among equal digits of its block is counted in
 // element order. Only integer counts, no order dependence: deterministic.

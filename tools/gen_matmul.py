@@ -32,9 +32,14 @@ SID = ", @builtin(subgroup_invocation_id) sid: u32" if SHARED else ""
 
 
 def a_rows(rm):
-    """Shared mode: lane sid loads rows row0 + 8 j + sid (clamped) of A."""
-    for j in range((rm + 7) // 8):
-        w(f"    let arl{j} = off.x + min(row0 + {8 * j}u + sid, p.m - 1u) * p.a_row_stride;")
+    """Where the lane's A rows start: each of the RM rows (clamped), or in
+    shared mode rows row0 + 8 j + sid, the ones this lane loads for all."""
+    if SHARED:
+        for j in range((rm + 7) // 8):
+            w(f"    let arl{j} = off.x + min(row0 + {8 * j}u + sid, p.m - 1u) * p.a_row_stride;")
+    else:
+        for r in range(rm):
+            w(f"    let ar{r} = off.x + min(row0 + {r}u, p.m - 1u) * p.a_row_stride;")
 
 
 def a_loads(rm):
@@ -114,11 +119,7 @@ for rm, cv in VEC4_TILES:
     w("    let c_base4 = p.c_base / 4u + wid.z * p.m * p.n4;")
     w(f"    let row0 = wid.y * {rm}u;")
     w(f"    let col0 = (wid.x * WGX + lid.x) * {cv}u;")
-    for r in range(rm):
-        if not SHARED:
-            w(f"    let ar{r} = off.x + min(row0 + {r}u, p.m - 1u) * p.a_row_stride;")
-    if SHARED:
-        a_rows(rm)
+    a_rows(rm)
     for v in range(cv):
         w(f"    let bc{v} = b_base4 + min(col0 + {v}u, p.n4 - 1u);")
     for r in range(rm):
@@ -151,11 +152,7 @@ for rm, cn in SCALAR_TILES:
     w("    let c_base = p.c_base + wid.z * p.m * p.n;")
     w(f"    let row0 = wid.y * {rm}u;")
     w(f"    let col0 = (wid.x * WGX + lid.x) * {cn}u;")
-    for r in range(rm):
-        if not SHARED:
-            w(f"    let ar{r} = off.x + min(row0 + {r}u, p.m - 1u) * p.a_row_stride;")
-    if SHARED:
-        a_rows(rm)
+    a_rows(rm)
     for v in range(cn):
         w(f"    let bc{v} = off.y + min(col0 + {v}u, p.n - 1u) * p.b_col_stride;")
     for r in range(rm):

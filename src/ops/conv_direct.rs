@@ -268,6 +268,28 @@ fn input_weight_output_header(t: &Tile, epilogue: Option<&Epilogue>) -> Result<S
     Ok(s)
 }
 
+/// The bindings of `input_weight_output_header`, in its order.
+fn bind_header(d: Dispatch, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, epilogue: Option<&Epilogue>) -> Dispatch {
+    let mut d = d.read(x).read(weight);
+    if let Some(b) = bias {
+        d = d.read(b);
+    }
+    d = d.write(out);
+    for &slot in epilogue.map_or(&[][..], |e| e.slots) {
+        d = d.read(slot);
+    }
+    d
+}
+
+/// What a kernel stores for `value` at output index `at`: the value, or the
+/// epilogue of it (with the channel operands loaded under `prefix`).
+fn stored(epilogue: Option<&Epilogue>, value: String, prefix: &str, at: &str) -> String {
+    match epilogue {
+        Some(ep) => ep.call(&value, prefix, at),
+        None => value,
+    }
+}
+
 /// The forward kernel's WGSL, with the epilogue applied to each stored value if given.
 pub fn forward_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
     let mut s = input_weight_output_header(t, epilogue)?;
@@ -329,7 +351,7 @@ pub fn forward_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
             for p in 0..t.cols {
                 let at = format!("ob + {r}u * hw + {py}u * q.w_out + {p}u");
                 let value = format!("a{r}_{py}_{p}{b}");
-                let value = epilogue.map_or(value.clone(), |ep| ep.call(&value, &prefix, &at));
+                let value = stored(epilogue, value, &prefix, &at);
                 writeln!(s, "        if ((oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out)) {{ y[{at}] = {value}; }}").ok();
             }
         }
@@ -363,15 +385,7 @@ pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out
         return Err(shape_err!("conv2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
     }
     let src: Arc<str> = Arc::from(forward_source(&t, epilogue)?);
-    let mut dsp = Dispatch::generated("conv", src, "main").params(p).read(x).read(weight);
-    if let Some(b) = bias {
-        dsp = dsp.read(b);
-    }
-    dsp = dsp.write(out);
-    for &slot in epilogue.map_or(&[][..], |e| e.slots) {
-        dsp = dsp.read(slot);
-    }
-    Ok(vec![dsp.groups([gx as u32, gy as u32, 1])])
+    Ok(vec![bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue).groups([gx as u32, gy as u32, 1])])
 }
 
 // ------------------------------------------------------ weight gradient --
@@ -656,7 +670,7 @@ pub fn upsample_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> 
                 let a = (r * kk + tap) * t.cols + p;
                 let at = format!("ob + {r}u * hw + {ty}u * q.w_out + {}u", p * k + tx);
                 let value = format!("a{a}{b}");
-                let value = epilogue.map_or(value.clone(), |ep| ep.call(&value, &prefix, &at));
+                let value = stored(epilogue, value, &prefix, &at);
                 writeln!(s, "        if (okx{p}) {{ y[{at}] = {value}; }}").ok();
             }
         }
@@ -681,13 +695,5 @@ pub fn encode_upsample(u: &Upsample, x: Slot, weight: Slot, bias: Option<Slot>, 
         return Err(shape_err!("conv_transpose2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
     }
     let src: Arc<str> = Arc::from(upsample_source(&t, epilogue)?);
-    let mut dsp = Dispatch::generated("conv", src, "main").params(p).read(x).read(weight);
-    if let Some(b) = bias {
-        dsp = dsp.read(b);
-    }
-    dsp = dsp.write(out);
-    for &slot in epilogue.map_or(&[][..], |e| e.slots) {
-        dsp = dsp.read(slot);
-    }
-    Ok(vec![dsp.groups([gx as u32, gy as u32, 1])])
+    Ok(vec![bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue).groups([gx as u32, gy as u32, 1])])
 }

@@ -87,7 +87,8 @@ impl Op for WithEpilogue {
         self.main.encode_with_epilogue(&inner, &Epilogue { chain: &self.chain, reads: &reads, slots: &slots })
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
-        self.main.flops(&inputs[..self.main_inputs]) + self.chain.flops(&self.chain_inputs(inputs, self.main_output(inputs).unwrap_or_else(|_| inputs[0].clone())))
+        let chain = self.main_output(inputs).map_or(0.0, |y| self.chain.flops(&self.chain_inputs(inputs, y)));
+        self.main.flops(&inputs[..self.main_inputs]) + chain
     }
 }
 

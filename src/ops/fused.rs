@@ -387,7 +387,7 @@ impl Epilogue<'_> {
     pub fn call(&self, value: &str, prefix: &str, idx: &str) -> String {
         let mut args = vec![value.to_string()];
         for (k, r) in self.reads.iter().enumerate() {
-            if matches!(r, EpilogueRead::Single | EpilogueRead::Channel) {
+            if r.is_parameter() {
                 args.push(format!("{prefix}{k}"));
             }
         }
@@ -397,6 +397,12 @@ impl Epilogue<'_> {
 }
 
 impl EpilogueRead {
+    /// Passed to `fn epilogue` as a parameter (loaded once per channel by
+    /// `Epilogue::channel_loads`) rather than read inside it.
+    fn is_parameter(&self) -> bool {
+        matches!(self, EpilogueRead::Single | EpilogueRead::Channel)
+    }
+
     /// How input `info` of a chain over `out` is read, if an epilogue can read it.
     pub fn of(info: &TensorInfo, out: &Shape) -> Option<EpilogueRead> {
         if info.dtype != DType::F32 {
@@ -431,7 +437,7 @@ impl Fused {
                 binding += 1;
             }
         }
-        let params: Vec<String> = reads.iter().enumerate().filter(|(_, r)| matches!(r, EpilogueRead::Single | EpilogueRead::Channel)).map(|(k, _)| format!("c{k}: f32, ")).collect();
+        let params: Vec<String> = reads.iter().enumerate().filter(|(_, r)| r.is_parameter()).map(|(k, _)| format!("c{k}: f32, ")).collect();
         writeln!(s, "\nfn epilogue(v: f32, {}idx: u32) -> f32 {{", params.concat()).ok();
         for (k, r) in reads.iter().enumerate() {
             let read = match r {

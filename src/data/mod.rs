@@ -1,9 +1,13 @@
 //! Datasets and readers. Nothing is downloaded at run time: data comes from
 //! packages that ship it (see the README's data section).
 
+pub mod bop;
 pub mod digits;
 pub mod fusion;
 pub mod idx;
 pub mod kitti;
 pub mod lidar_sim;
+pub mod mesh;
 pub mod mnist;
+pub mod shapes;
+pub mod ycb_objects;

@@ -225,6 +225,22 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         first: usize,
     },
+    /// Renders multi-view RGB-D pose scenes (YCB-like objects settled by physics) as a BOP dataset.
+    SynthRgbd {
+        /// Output directory (gets models/, train/, test/, camera.json).
+        #[arg(long)]
+        out: PathBuf,
+        /// fixcam (3 fixed cameras), wigglecam (fixcam with displaced cameras), movingcam (4 cameras, one per quadrant), symmovcam (movingcam with 8-16 of all 21 objects).
+        #[arg(long, default_value = "fixcam")]
+        preset: String,
+        #[arg(long, default_value_t = 10)]
+        scenes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Image size WIDTHxHEIGHT (YCB-Video's intrinsics scaled).
+        #[arg(long, default_value = "640x480")]
+        size: String,
+    },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
         #[arg(long)]
@@ -279,6 +295,7 @@ fn main() -> ExitCode {
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
         Command::SynthLidar { out, sequences, frames, seed, first } => synth_lidar(&out, sequences, frames, seed, first),
+        Command::SynthRgbd { out, preset, scenes, seed, size } => synth_rgbd(&out, &preset, scenes, seed, &size),
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
         Command::Bench { filter, json, profile, points: true, .. } => bench_points_cmd(filter.as_deref(), json, profile),
         Command::Bench { filter, json, profile, points: false, .. } => bench_cmd(filter.as_deref(), json, profile),
@@ -790,6 +807,34 @@ fn synth_lidar(out: &std::path::Path, sequences: usize, frames: usize, seed: u64
     println!(
         "wrote {sequences} sequences x {frames} sweeps ({:.0} returns per sweep on average) to {} in {:.1} s (seed {seed})",
         points as f64 / (sequences * frames) as f64,
+        out.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize)> {
+    let bad = || Error::Invalid(format!("--size '{s}': expected WIDTHxHEIGHT, e.g. 640x480"));
+    let (w, h) = s.split_once('x').ok_or_else(bad)?;
+    Ok((w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?))
+}
+
+fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str) -> Result<()> {
+    use percept::data::rgbd_scene::Preset;
+    use percept::data::rgbd_sim::{SynthOptions, test_scenes, write_dataset};
+    let preset = Preset::parse(preset)?;
+    let (width, height) = parse_size(size)?;
+    let bar = if std::io::stderr().is_terminal() { indicatif::ProgressBar::new(scenes as u64) } else { indicatif::ProgressBar::hidden() };
+    bar.set_style(indicatif::ProgressStyle::with_template("scenes [{bar:30}] {pos}/{len} {elapsed}<{eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    let t0 = std::time::Instant::now();
+    write_dataset(out, SynthOptions { preset, scenes, seed, width, height }, |done, _| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    let n_test = test_scenes(scenes);
+    println!(
+        "wrote {scenes} {} scenes ({} train, {n_test} test) x {} views at {width}x{height} to {} in {:.1} s (seed {seed})",
+        preset.name(),
+        scenes - n_test,
+        preset.views(),
         out.display(),
         t0.elapsed().as_secs_f64()
     );

@@ -9,5 +9,8 @@ pub mod kitti;
 pub mod lidar_sim;
 pub mod mesh;
 pub mod mnist;
+pub mod raster;
+pub mod rgbd_scene;
+pub mod rgbd_sim;
 pub mod shapes;
 pub mod ycb_objects;

@@ -162,7 +162,7 @@ fn banana() -> Mesh {
     let radii: Vec<f32> = (0..=n)
         .map(|i| {
             let s = i as f32 / n as f32;
-            0.004 + 0.017 * (PI * s).sin().powf(0.6) * (1.0 - 0.35 * s)
+            0.004 + 0.017 * (PI * s).sin().max(0.0).powf(0.6) * (1.0 - 0.35 * s)
         })
         .collect();
     tube(&path, &radii, 16, |k, _| match k {
@@ -322,6 +322,7 @@ mod tests {
                 assert!(hi[a] - lo[a] > 0.005 && hi[a] - lo[a] < 0.3, "{} is object-sized: {lo:?} {hi:?}", o.name);
             }
             assert_eq!(o.mesh.colors.len(), o.mesh.vertices.len());
+            assert!(o.mesh.vertices.iter().flatten().all(|x| x.is_finite()), "{} has a non-finite vertex", o.name);
         }
         assert!(catalog_object(0).is_none() && catalog_object(22).is_none());
     }

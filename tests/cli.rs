@@ -494,3 +494,52 @@ fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
     assert_clean_failure(&percept(&["train", "pillarflownet", "--data", &d, "--mode", "both", "--out", &n]), "unknown --mode");
     assert_clean_failure(&percept(&["eval", "pillarflownet", "--weights", &t0, "--data", &d]), "");
 }
+
+/// MV6D as a user runs it: synth-rgbd, train (one epoch on two scenes), eval
+/// with the baselines, pose with its BOP CSV and overlays, and bad input.
+#[test]
+fn mv6d_synth_train_eval_pose_and_bad_input() {
+    let d = tmp("mv6d");
+    let data = d.join("fixcam");
+    let _ = std::fs::remove_dir_all(&data);
+    let out = percept(&["synth-rgbd", "--out", data.to_str().unwrap(), "--preset", "fixcam", "--scenes", "3", "--size", "160x120", "--seed", "4"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("2 train, 1 test"));
+    let w = d.join("mv6d.safetensors");
+    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", w.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("trained 2 steps"), "{}", String::from_utf8_lossy(&out.stdout));
+    let out = percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "1,3", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = report["rows"].as_array().unwrap();
+    let methods: Vec<&str> = rows.iter().map(|r| r["method"].as_str().unwrap()).collect();
+    assert_eq!(methods, vec!["MV6D", "single view (PVN3D)", "late fusion, known cameras (CosyPose-like)", "MV6D"]);
+    for r in rows {
+        let auc = r["add_s_auc"].as_f64().unwrap();
+        assert!((0.0..=100.0).contains(&auc));
+    }
+    let scene = data.join("test/000002");
+    let res = d.join("pose");
+    let out = percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", scene.to_str().unwrap(), "--views", "2,0", "--out", res.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = std::fs::read_to_string(res.join("results.csv")).unwrap();
+    assert!(csv.starts_with("scene_id,im_id,obj_id,score,R,t,time\n"));
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!((f.len(), f[0], f[1]), (7, "2", "2"), "{line}");
+        assert_eq!(f[4].split(' ').count(), 9);
+        assert_eq!(f[5].split(' ').count(), 3);
+    }
+    assert!(res.join("overlay_000002.png").exists() && res.join("overlay_000000.png").exists());
+    // Bad input: one line each, and nothing half-written.
+    let bad = d.join("pose-bad");
+    assert_clean_failure(&percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", scene.to_str().unwrap(), "--views", "0,5", "--out", bad.to_str().unwrap()]), "not 5");
+    assert!(!bad.exists());
+    assert_clean_failure(&percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", d.to_str().unwrap(), "--out", bad.to_str().unwrap()]), "6 digits");
+    assert_clean_failure(&percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "4"]), "--views 4");
+    assert_clean_failure(&percept(&["synth-rgbd", "--out", bad.to_str().unwrap(), "--preset", "tablecam"]), "unknown --preset");
+    assert_clean_failure(&percept(&["synth-rgbd", "--out", bad.to_str().unwrap(), "--size", "160by120"]), "--size");
+    assert_clean_failure(&percept(&["eval", "mv6d", "--weights", data.join("camera.json").to_str().unwrap(), "--data", data.to_str().unwrap()]), "camera.json");
+    std::fs::remove_dir_all(d).unwrap();
+}

@@ -249,3 +249,33 @@ fn long_inner_dims_inside_linear_and_pointwise_convs_sum_every_step() {
     let up = ConvTranspose2d { geom: ConvGeom::default(), output_padding: [0, 0] };
     assert_f32(Arc::new(up), vec![ones(&[1, k, 1, 2]), ones(&[k, 2, 1, 1]), bias], &[k as f32 + 0.5; 4]);
 }
+
+/// A pointwise conv2d's weight gradient runs as one matmul on the GPU (the
+/// plan's lowering): with small integers every partial sum is exact, so the
+/// lowered kernel must give the CPU reference's bits, for one image (read in
+/// place) and for several (permuted first), with and without the bias output.
+#[test]
+fn pointwise_weight_gradient_lowered_to_a_matmul_matches_the_reference() {
+    use percept::ops::conv::{Conv2dWeightGrad, ConvGeom};
+    let ints = |shape: &[usize], salt: usize| {
+        let n: usize = shape.iter().product();
+        Tensor::from_f32(shape.to_vec(), (0..n).map(|i| ((i * 7 + salt * 3) % 5) as f32 - 2.0).collect()).unwrap()
+    };
+    for (n, c, o, h, w, bias) in [(1usize, 5usize, 3usize, 70usize, 1usize, false), (2, 4, 6, 3, 5, true), (3, 1, 2, 9, 9, true)] {
+        let x = ints(&[n, c, h, w], 1);
+        let dy = ints(&[n, o, h, w], 2);
+        let (xs, ds) = (x.as_f32().unwrap(), dy.as_f32().unwrap());
+        let mut want = vec![0.0f32; o * c];
+        for oi in 0..o {
+            for ci in 0..c {
+                for b in 0..n {
+                    for p in 0..h * w {
+                        want[oi * c + ci] += ds[(b * o + oi) * h * w + p] * xs[(b * c + ci) * h * w + p];
+                    }
+                }
+            }
+        }
+        let op = Conv2dWeightGrad { geom: ConvGeom::default(), kernel: [1, 1], bias, force: None };
+        assert_f32(Arc::new(op), vec![x, dy], &want);
+    }
+}

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 fn generate(preset: Preset, scenes: usize, seed: u64, tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("percept-rgbd-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    write_dataset(&dir, SynthOptions { preset, scenes, seed, width: 160, height: 120 }, |_, _| {}).unwrap();
+    write_dataset(&dir, SynthOptions { preset, scenes, seed, width: 160, height: 120, only: None }, |_, _| {}).unwrap();
     dir
 }
 
@@ -120,8 +120,15 @@ fn fixcam_depth_masks_and_poses_agree_through_the_bop_reader() {
     for f in ["train/000000/rgb/000001.png", "train/000000/depth/000002.png", "train/000000/scene_gt.json", "models/obj_000010.ply"] {
         assert!(std::fs::read(dir.join(f)).unwrap() == std::fs::read(again.join(f)).unwrap(), "{f} differs between two runs");
     }
-    std::fs::remove_dir_all(dir).unwrap();
-    std::fs::remove_dir_all(again).unwrap();
+    // --only test writes the same test scenes and nothing of train.
+    let only = std::env::temp_dir().join(format!("percept-rgbd-only-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&only);
+    write_dataset(&only, SynthOptions { preset: Preset::FixCam, scenes: 2, seed: 5, width: 160, height: 120, only: Some("test") }, |_, _| {}).unwrap();
+    assert!(!only.join("train").exists());
+    assert!(std::fs::read(dir.join("test/000001/rgb/000000.png")).unwrap() == std::fs::read(only.join("test/000001/rgb/000000.png")).unwrap());
+    for d in [dir, again, only] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
@@ -185,9 +192,9 @@ fn movingcam_puts_one_camera_in_each_quadrant_and_symmovcam_draws_8_to_16_of_21(
 #[test]
 fn bad_options_and_missing_files_give_one_line_errors() {
     let dir = std::env::temp_dir().join(format!("percept-rgbd-bad-{}", std::process::id()));
-    let e = write_dataset(&dir, SynthOptions { preset: Preset::FixCam, scenes: 0, seed: 0, width: 160, height: 120 }, |_, _| {}).unwrap_err().to_string();
+    let e = write_dataset(&dir, SynthOptions { preset: Preset::FixCam, scenes: 0, seed: 0, width: 160, height: 120, only: None }, |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("--scenes"), "{e}");
-    let e = write_dataset(&dir, SynthOptions { preset: Preset::FixCam, scenes: 1, seed: 0, width: 8, height: 120 }, |_, _| {}).unwrap_err().to_string();
+    let e = write_dataset(&dir, SynthOptions { preset: Preset::FixCam, scenes: 1, seed: 0, width: 8, height: 120, only: None }, |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("--size"), "{e}");
     assert!(!dir.exists(), "nothing written on a refused run");
     assert!(Preset::parse("fixcam2").unwrap_err().to_string().contains("unknown --preset"));

@@ -7,6 +7,7 @@
 //! ~0.3 ms submit-and-wait cost of llvmpipe); the median of several such
 //! batches is reported.
 
+pub mod mv6d;
 pub mod pillarflownet;
 pub mod points;
 
@@ -401,6 +402,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.extend(fused_cases()?);
     v.extend(vae_cases()?);
     v.extend(pillarflownet::cases()?);
+    v.extend(mv6d::cases()?);
     Ok(v)
 }
 

@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
 use percept::graph::{AnyExecutor, CpuExecutor, Executor, GpuExecutor, Graph, Plan};
-use percept::models::{digits_mlp, fusionvae, pillarflownet};
+use percept::models::{digits_mlp, fusionvae, mv6d, pillarflownet};
 use percept::ops::{self, Attrs};
 use percept::{Error, Result, Tensor, bench, npy};
 use serde_json::json;
@@ -61,6 +61,16 @@ struct PillarTrainArgs {
     /// pillarflownet: use only this many (shuffled) pairs per epoch.
     #[arg(long)]
     max_pairs: Option<usize>,
+}
+
+#[derive(clap::Args)]
+struct PoseTrainArgs {
+    /// mv6d: views per sample (the camera lists of sec. 4.6.3).
+    #[arg(long)]
+    views: Option<usize>,
+    /// mv6d: use only the first this many scenes of the split.
+    #[arg(long)]
+    max_scenes: Option<usize>,
 }
 
 // Parsed once per process: the size difference of its variants does not matter.
@@ -135,6 +145,8 @@ enum Command {
         fusion: FusionTrainArgs,
         #[command(flatten)]
         pillar: PillarTrainArgs,
+        #[command(flatten)]
+        pose: PoseTrainArgs,
     },
     /// Evaluates a trained model on its test split.
     Eval {
@@ -166,9 +178,15 @@ enum Command {
         /// pillarflownet: evaluate only the first this many pairs.
         #[arg(long)]
         max_pairs: Option<usize>,
-        /// pillarflownet: leave out the zero-flow and ICP baselines.
+        /// pillarflownet: leave out the zero-flow and ICP baselines; mv6d: the single-view and late-fusion ones.
         #[arg(long)]
         no_baselines: bool,
+        /// mv6d: view counts to evaluate, e.g. 1,2,3 (default: every view of the scenes).
+        #[arg(long, value_delimiter = ',')]
+        views: Vec<usize>,
+        /// mv6d: evaluate only the first this many test scenes.
+        #[arg(long)]
+        max_scenes: Option<usize>,
     },
     /// Runs a trained model on your own data: pillarflownet on two KITTI velodyne sweeps.
     Infer {
@@ -225,6 +243,23 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         first: usize,
     },
+    /// Estimates the 6D pose of every object of a BOP scene from several RGB-D views (MV6D).
+    Pose {
+        /// An mv6d checkpoint (default weights/mv6d-tiny.safetensors).
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// A scene directory of a BOP dataset (DATASET/SPLIT/000123) with known camera poses.
+        #[arg(long)]
+        scene: PathBuf,
+        /// The views to fuse, the first is the reference camera, e.g. 0,1,2.
+        #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
+        views: Vec<usize>,
+        /// Output directory: results.csv (BOP results format) and overlay_IM.png per view.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value = "gpu")]
+        backend: String,
+    },
     /// Renders multi-view RGB-D pose scenes (YCB-like objects settled by physics) as a BOP dataset.
     SynthRgbd {
         /// Output directory (gets models/, train/, test/, camera.json).
@@ -240,6 +275,9 @@ enum Command {
         /// Image size WIDTHxHEIGHT (YCB-Video's intrinsics scaled).
         #[arg(long, default_value = "640x480")]
         size: String,
+        /// Write only the train or the test scenes (the same ones a full run writes there).
+        #[arg(long)]
+        only: Option<String>,
     },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
@@ -295,7 +333,11 @@ fn main() -> ExitCode {
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
         Command::SynthLidar { out, sequences, frames, seed, first } => synth_lidar(&out, sequences, frames, seed, first),
-        Command::SynthRgbd { out, preset, scenes, seed, size } => synth_rgbd(&out, &preset, scenes, seed, &size),
+        Command::Pose { weights, scene, views, out, backend } => {
+            let args = mv6d::commands::PoseArgs { weights: weights.unwrap_or_else(|| default_weights("mv6d-tiny")), scene, views, out };
+            backend_device(&backend).and_then(|d| mv6d::commands::pose(&args, d))
+        }
+        Command::SynthRgbd { out, preset, scenes, seed, size, only } => synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref()),
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
         Command::Bench { filter, json, profile, points: true, .. } => bench_points_cmd(filter.as_deref(), json, profile),
         Command::Bench { filter, json, profile, points: false, .. } => bench_cmd(filter.as_deref(), json, profile),
@@ -332,7 +374,28 @@ fn main() -> ExitCode {
             };
             backend_device(&backend).and_then(|d| pillarflownet::commands::train(&args, d))
         }
+        Command::Train { model, fusion, pillar, pose, epochs, lr, seed, out, metrics, resume, backend, .. } if model == mv6d::NAME => {
+            let args = mv6d::commands::TrainArgs {
+                data: pillar.data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")),
+                config: fusion.config.unwrap_or_else(|| "tiny".into()),
+                views: pose.views.unwrap_or(3),
+                epochs: epochs.unwrap_or(10),
+                lr: lr.unwrap_or(1e-3),
+                seed,
+                max_scenes: pose.max_scenes,
+                out,
+                metrics,
+                resume,
+            };
+            backend_device(&backend).and_then(|d| mv6d::commands::train(&args, d))
+        }
         Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend),
+        Command::Eval { model, weights, backend, json, data, no_baselines, views, max_scenes, .. } if model == mv6d::NAME => {
+            let weights = weights.into_iter().next().unwrap_or_else(|| default_weights("mv6d-tiny"));
+            let views = if views.is_empty() { vec![1, 2, 3] } else { views };
+            let args = mv6d::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")), views, max_scenes, json, no_baselines };
+            backend_device(&backend).and_then(|d| mv6d::commands::evaluate(&args, d))
+        }
         Command::Eval { model, weights, backend, json, picture, data, max_pairs, no_baselines, .. } if model == pillarflownet::NAME => {
             let weights = if weights.is_empty() { vec![default_weights("pillarflownet-tiny")] } else { weights };
             let args = pillarflownet::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/lidar/test")), max_pairs, json, no_baselines, picture };
@@ -819,21 +882,32 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
     Ok((w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?))
 }
 
-fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str) -> Result<()> {
+fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str, only: Option<&str>) -> Result<()> {
     use percept::data::rgbd_scene::Preset;
     use percept::data::rgbd_sim::{SynthOptions, test_scenes, write_dataset};
     let preset = Preset::parse(preset)?;
     let (width, height) = parse_size(size)?;
+    let only = match only {
+        None => None,
+        Some("train") => Some("train"),
+        Some("test") => Some("test"),
+        Some(other) => return Err(Error::Invalid(format!("--only '{other}': expected train or test"))),
+    };
     let bar = if std::io::stderr().is_terminal() { indicatif::ProgressBar::new(scenes as u64) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(indicatif::ProgressStyle::with_template("scenes [{bar:30}] {pos}/{len} {elapsed}<{eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
     let t0 = std::time::Instant::now();
-    write_dataset(out, SynthOptions { preset, scenes, seed, width, height }, |done, _| bar.set_position(done as u64))?;
+    write_dataset(out, SynthOptions { preset, scenes, seed, width, height, only }, |done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     let n_test = test_scenes(scenes);
+    let (n_train, n_test) = match only {
+        Some("train") => (scenes - n_test, 0),
+        Some(_) => (0, n_test),
+        None => (scenes - n_test, n_test),
+    };
     println!(
-        "wrote {scenes} {} scenes ({} train, {n_test} test) x {} views at {width}x{height} to {} in {:.1} s (seed {seed})",
+        "wrote {} {} scenes ({n_train} train, {n_test} test) x {} views at {width}x{height} to {} in {:.1} s (seed {seed})",
+        n_train + n_test,
         preset.name(),
-        scenes - n_test,
         preset.views(),
         out.display(),
         t0.elapsed().as_secs_f64()

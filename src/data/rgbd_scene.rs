@@ -198,7 +198,8 @@ fn settle(objects: &[&CatalogObject], d: &mut Draws) -> Result<Vec<Rigid>> {
     let v = |p: Vec3| Vector::new(p.x, p.y, p.z);
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::new(0.0, 0.0, -9.81);
-    world.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.05)), ColliderBuilder::cuboid(3.0, 3.0, 0.05).friction(0.8));
+    // A thick table, and continuous collision detection on every object: a thin can falling a metre must not tunnel through the bowl.
+    world.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)), ColliderBuilder::cuboid(3.0, 3.0, 0.5).friction(0.8));
     let bowl = bowl_mesh([0; 3]);
     let verts: Vec<Vector> = bowl.vertices.iter().map(|&p| v(Vec3::from(p))).collect();
     let bowl_collider = ColliderBuilder::trimesh(verts, bowl.faces.clone()).map_err(|e| Error::Invalid(format!("synth-rgbd: the bowl mesh is not a valid collider: {e:?}")))?;
@@ -208,7 +209,7 @@ fn settle(objects: &[&CatalogObject], d: &mut Draws) -> Result<Vec<Rigid>> {
         let hull = ColliderBuilder::convex_hull(&hull_points(&o.mesh)).ok_or_else(|| Error::Invalid(format!("synth-rgbd: object {} has no convex hull", o.name)))?;
         let q = random_rotation(d);
         let pos = Vec3::new(0.05 * d.normal(), 0.05 * d.normal(), 0.12 + 0.09 * i as f32);
-        let body = RigidBodyBuilder::dynamic().translation(v(pos)).build();
+        let body = RigidBodyBuilder::dynamic().translation(v(pos)).ccd_enabled(true).build();
         let (h, _) = world.insert(body, hull.density(400.0).friction(0.7).restitution(0.05));
         world.bodies[h].set_rotation(Rotation::from_xyzw(q.x, q.y, q.z, q.w), true);
         handles.push(h);

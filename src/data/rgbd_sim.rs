@@ -43,6 +43,8 @@ pub struct SynthOptions {
     pub seed: u64,
     pub width: usize,
     pub height: usize,
+    /// Write only the scenes of this split ("train" or "test"; the same scenes a full run writes there).
+    pub only: Option<&'static str>,
 }
 
 /// YCB-Video's intrinsics scaled to `width x height` (pixel centres kept: u' = s (u + 0.5) - 0.5).
@@ -218,8 +220,11 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
     crate::fsutil::write_atomic(&set.path("camera.json")?, serde_json::to_string_pretty(&camera).unwrap_or_default().as_bytes())?;
     let n_test = test_scenes(opt.scenes);
     for s in 0..opt.scenes {
-        let scene = make_scene(opt.preset, opt.seed, s as u64, &catalog)?;
         let split = if s >= opt.scenes - n_test { "test" } else { "train" };
+        if opt.only.is_some_and(|o| o != split) {
+            continue;
+        }
+        let scene = make_scene(opt.preset, opt.seed, s as u64, &catalog)?;
         let mut noise = Draws::new(opt.seed, NOISE_STREAM + opt.preset as u32, s as u64);
         write_scene(&set, &format!("{split}/{s:06}"), &scene, &catalog, &cam, &mut noise)?;
         progress(s + 1, opt.scenes);

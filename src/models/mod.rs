@@ -2,4 +2,5 @@
 
 pub mod digits_mlp;
 pub mod fusionvae;
+pub mod mv6d;
 pub mod pillarflownet;

@@ -751,6 +751,38 @@ impl Op for Conv2dWeightGrad {
         }
         Ok(out)
     }
+    /// A pointwise convolution's weight gradient is one matmul, dy [O, N P] x
+    /// x [C, N P]^T (both read in place when N = 1, else permuted first): the
+    /// tiled matmul runs it about 10x faster than the direct kernel, which
+    /// gives every output element a serial loop over all N P pixels
+    /// (measured on MV6D's point-wise MLPs: 1 GFLOP in 600 ms before).
+    fn lower(&self, g: &mut Graph, inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
+        let geom = self.geom;
+        let pointwise = self.kernel == [1, 1] && geom.stride == [1, 1] && geom.padding == [0, 0] && geom.dilation == [1, 1] && geom.groups == 1;
+        if !pointwise || self.force.is_some() {
+            return Ok(None);
+        }
+        let (x, dy) = (inputs[0], inputs[1]);
+        let (xd, dd) = (g.shape(x).dims().to_vec(), g.shape(dy).dims().to_vec());
+        let (n, c, o, p) = (xd[0] as i64, xd[1] as i64, dd[1] as i64, (xd[2] * xd[3]) as i64);
+        if n * p == 0 {
+            return Ok(None);
+        }
+        let rows = |g: &mut Graph, t: ValueId, ch: i64| -> Result<ValueId> {
+            let t = g.reshape(t, &[n, ch, p])?;
+            let t = if n == 1 { t } else { g.permute(t, &[1, 0, 2])? };
+            g.reshape(t, &[ch, n * p])
+        };
+        let dy2 = rows(g, dy, o)?;
+        let x2 = rows(g, x, c)?;
+        let dw = g.matmul_t(dy2, x2, false, true)?;
+        let dw = g.reshape(dw, &[o, c, 1, 1])?;
+        if !self.bias {
+            return Ok(Some(vec![dw]));
+        }
+        let db = g.sum(dy2, 1, false)?;
+        Ok(Some(vec![dw, db]))
+    }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
         let g = self.geom;

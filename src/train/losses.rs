@@ -179,4 +179,28 @@ impl Graph {
         }
         self.add(total, log_prod)
     }
+
+    /// Softmax focal loss (Lin et al. 2017, multi-class as in PVN3D): the
+    /// mean over rows of -(1 - p_t)^gamma log p_t, with p_t the softmax
+    /// probability of the row's class; logits [N, C], labels [N] (u32).
+    pub fn softmax_focal_loss(&mut self, logits: ValueId, labels: ValueId, gamma: f32) -> Result<ValueId> {
+        let s = self.shape(logits).clone();
+        if s.rank() != 2 || self.shape(labels).dims() != [s.dims()[0]] {
+            return Err(shape_err!("softmax_focal_loss: logits must be [N, C] and labels [N], got {} and {}", s, self.shape(labels)));
+        }
+        let lp = self.log_softmax(logits, -1)?;
+        let onehot = self.one_hot(labels, s.dims()[1])?;
+        let picked = self.mul(lp, onehot)?;
+        let log_pt = self.sum(picked, 1, false)?;
+        let pt = self.exp(log_pt)?;
+        let one = self.scalar(1.0)?;
+        let q = self.sub(one, pt)?;
+        // p_t <= 1, so q >= 0 but for rounding; relu keeps pow's base non-negative.
+        let q = self.relu(q)?;
+        let w = self.pow(q, gamma)?;
+        let terms = self.mul(w, log_pt)?;
+        let total = self.sum_all(terms)?;
+        let neg_mean = self.scalar(-1.0 / s.dims()[0].max(1) as f64)?;
+        self.mul(total, neg_mean)
+    }
 }

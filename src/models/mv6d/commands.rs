@@ -1,0 +1,213 @@
+//! What `percept train mv6d`, `percept eval mv6d` and `percept pose` do,
+//! behind the command line's parsing.
+
+use super::graph::{self, Purpose};
+use super::job::{TrainJob, dataset_objects, load_split};
+use super::{Config, eval};
+use crate::graph::{AnyExecutor, Plan};
+use crate::train::trainer::DataSource;
+use crate::{Device, Error, Result};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+pub struct TrainArgs {
+    pub data: PathBuf,
+    pub config: String,
+    pub views: usize,
+    pub epochs: usize,
+    pub lr: f32,
+    pub seed: u64,
+    pub max_scenes: Option<usize>,
+    pub out: Option<PathBuf>,
+    pub metrics: Option<PathBuf>,
+    pub resume: Option<PathBuf>,
+}
+
+pub(crate) fn adapter_label(device: Option<&Arc<Device>>) -> String {
+    device.map(|d| d.label()).unwrap_or_else(|| "the CPU reference".to_string())
+}
+
+pub(crate) fn bar(len: usize, what: &str) -> indicatif::ProgressBar {
+    if !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(len as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}<{{eta}}")).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
+    );
+    b
+}
+
+/// The model config for a dataset: its objects, its image size.
+pub fn config_for(size: &str, data: &std::path::Path, seed: u64) -> Result<Config> {
+    let mut cfg = Config::new(size, dataset_objects(data)?)?;
+    let cam = data.join("camera.json");
+    if cam.exists() {
+        let text = std::fs::read_to_string(&cam).map_err(|e| Error::io(&cam, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::file(&cam, format!("is not valid JSON: {e}")))?;
+        let dim = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize).ok_or_else(|| Error::file(&cam, format!("field '{k}' is missing")));
+        cfg.width = dim("width")?;
+        cfg.height = dim("height")?;
+    }
+    cfg.seed = seed;
+    Ok(cfg)
+}
+
+pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
+    if args.epochs == 0 || args.views == 0 {
+        return Err(Error::Invalid("--epochs and --views must be positive".into()));
+    }
+    let cfg = config_for(&args.config, &args.data, args.seed)?;
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("mv6d-{}.safetensors", cfg.size)));
+    crate::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
+    let job = TrainJob {
+        cfg: cfg.clone(),
+        data: args.data.clone(),
+        views: args.views,
+        epochs: args.epochs,
+        lr: args.lr,
+        max_scenes: args.max_scenes,
+        out: out.clone(),
+        metrics: args.metrics.clone(),
+        resume: args.resume.clone(),
+        progress: true,
+    };
+    let b = bar(0, "loading scenes");
+    let stream = job.stream(|d, n| {
+        b.set_length(n as u64);
+        b.set_position(d as u64)
+    })?;
+    b.finish_and_clear();
+    let built = graph::build(&cfg, args.views, Purpose::Train)?;
+    println!(
+        "training MV6D {} ({} parameters; {} classes, {}x{} images, {} points per view, {} views) on {} samples of {} with {}: {} epochs, Adam {} x0.9 every 10 epochs, seed {}",
+        cfg.size,
+        built.parameters,
+        cfg.classes(),
+        cfg.width,
+        cfg.height,
+        cfg.points_per_view,
+        args.views,
+        stream.batches(),
+        args.data.display(),
+        adapter_label(device.as_ref()),
+        args.epochs,
+        args.lr,
+        cfg.seed
+    );
+    let plan = Plan::new(&built.graph)?;
+    let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;
+    let outcome = job.run(&mut exe, &stream, |s| println!("{s}"))?;
+    let first = outcome.losses.iter().take(50).sum::<f32>() / outcome.losses.len().clamp(1, 50) as f32;
+    let last = outcome.losses.iter().rev().take(50).sum::<f32>() / outcome.losses.len().clamp(1, 50) as f32;
+    println!(
+        "trained {} steps in {:.0} s ({:.2} s per sample); loss over the first and last 50 steps {first:.4} -> {last:.4}; wrote {}",
+        outcome.losses.len(),
+        outcome.seconds,
+        outcome.seconds / outcome.losses.len().max(1) as f64,
+        out.display()
+    );
+    Ok(())
+}
+
+pub struct EvalArgs {
+    pub weights: PathBuf,
+    pub data: PathBuf,
+    pub views: Vec<usize>,
+    pub max_scenes: Option<usize>,
+    pub json: bool,
+    pub no_baselines: bool,
+}
+
+pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
+    let b = bar(0, "loading scenes");
+    let scenes = load_split(&args.data, "test", args.max_scenes, |d, n| {
+        b.set_length(n as u64);
+        b.set_position(d as u64)
+    })?;
+    b.finish_and_clear();
+    let b = bar(scenes.len() * args.views.len(), "scenes");
+    let report = eval::evaluate(&args.weights, &args.data, &scenes, &args.views, !args.no_baselines, device.clone(), |d| b.set_position(d as u64))?;
+    b.finish_and_clear();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report.json()).unwrap_or_default());
+    } else {
+        println!("{}", report.table(&adapter_label(device.as_ref())));
+    }
+    Ok(())
+}
+
+pub struct PoseArgs {
+    pub weights: PathBuf,
+    pub scene: PathBuf,
+    pub views: Vec<usize>,
+    pub out: PathBuf,
+}
+
+/// `percept pose`: every object's pose in one scene from the chosen views;
+/// writes OUT/results.csv (the BOP results format: scene_id, im_id, obj_id,
+/// score, R row-major, t in mm, time in s; poses in the first chosen view's
+/// camera) and OUT/overlay_IM.png per view, all or nothing.
+pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
+    use super::pose::PoseStage;
+    use super::sample::{load_models, load_scene};
+    use crate::data::raster::Pinhole;
+    let (ck, cfg) = eval::open_weights(&args.weights)?;
+    let scene = load_scene(&args.scene)?;
+    if args.views.is_empty() {
+        return Err(Error::Invalid("--views needs at least one view index, e.g. 0,1,2".into()));
+    }
+    if let Some(&v) = args.views.iter().find(|&&v| v >= scene.views.len()) {
+        return Err(Error::Invalid(format!("--views: scene {} has views 0..{}, not {v}", args.scene.display(), scene.views.len() - 1)));
+    }
+    let mut unique = args.views.clone();
+    unique.sort_unstable();
+    unique.dedup();
+    if unique.len() != args.views.len() {
+        return Err(Error::Invalid("--views names a view twice".into()));
+    }
+    let dataset = args.scene.parent().and_then(|p| p.parent()).ok_or_else(|| Error::file(&args.scene, "is not inside a BOP dataset (DATASET/SPLIT/SCENE)"))?;
+    let models = load_models(dataset, &cfg.objects)?;
+    let meshes = super::picture::load_meshes(dataset, &cfg.objects)?;
+    let set = crate::fsutil::OutputSet::create(&args.out)?;
+    let t0 = std::time::Instant::now();
+    let mut net = eval::Network::load(&ck, &cfg, args.views.len(), device.as_ref())?;
+    let mut stage = PoseStage::new(device.clone());
+    // One untimed run builds the pipelines; the reported time is a second run.
+    net.votes(&scene, &args.views, &models)?;
+    let t1 = std::time::Instant::now();
+    let votes = net.votes(&scene, &args.views, &models)?;
+    let estimates = stage.run(&votes, &cfg.objects, &models)?;
+    let seconds = t1.elapsed().as_secs_f64();
+    let reference = &scene.views[args.views[0]];
+    let mut csv = String::from("scene_id,im_id,obj_id,score,R,t,time\n");
+    for e in &estimates {
+        let r = e.pose.r_rows().map(|x| format!("{x:.6}")).join(" ");
+        let t = e.pose.t.to_array().map(|x| format!("{:.3}", x * 1000.0)).join(" ");
+        csv += &format!("{},{},{},{:.4},{r},{t},{seconds:.4}\n", scene.id, args.views[0], e.obj_id, e.score);
+    }
+    crate::fsutil::write_atomic(&set.path("results.csv")?, csv.as_bytes())?;
+    for &v in &args.views {
+        let view = &scene.views[v];
+        let to_view = view.w2c.after(&reference.w2c.inverse());
+        let cam = Pinhole { fx: view.k[0], fy: view.k[1], cx: view.k[2], cy: view.k[3], width: view.width, height: view.height };
+        let est: Vec<(u32, crate::data::rgbd_scene::Rigid)> = estimates.iter().map(|e| (e.obj_id, to_view.after(&e.pose))).collect();
+        let rgb = crate::data::bop::Rgb8 { width: view.width, height: view.height, data: view.rgb.clone() };
+        let img = super::picture::overlay(&rgb, &cam, &meshes, &view.gt, &est);
+        crate::data::bop::write_rgb(&set.path(format!("overlay_{v:06}.png"))?, &img)?;
+    }
+    set.commit()?;
+    println!(
+        "{} objects in scene {} from views {:?} in {:.0} ms ({}, after {:.1} s of set-up); wrote {}/results.csv and {} overlays (green: ground truth)",
+        estimates.len(),
+        scene.id,
+        args.views,
+        seconds * 1000.0,
+        adapter_label(device.as_ref()),
+        (t1 - t0).as_secs_f64(),
+        args.out.display(),
+        args.views.len()
+    );
+    Ok(())
+}

@@ -16,7 +16,11 @@ FASHION_DIR := /usr/share/datasets/fashion-mnist
 # weights on the bundled MNIST digits (a results table and the Fig. 5.3
 # picture), then PillarFlowNet with the shipped weights on the first 4 pairs
 # of the simulated test split (the bundled simulator, fixed seeds): Tables
-# 3.2-3.4 with the zero-flow and ICP baselines and a bird's-eye view.
+# 3.2-3.4 with the zero-flow and ICP baselines and a bird's-eye view; then
+# MV6D with the shipped weights on 4 held-out fixcam scenes (the test split
+# of the training set's generator run): Table 4.4's metrics with the
+# single-view and late-fusion baselines, and one scene's poses (BOP CSV and
+# overlays).
 demo: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
 	$(PERCEPT) info
@@ -28,6 +32,11 @@ demo: vulkan-driver toolchain
 	$(PERCEPT) synth-lidar --out target/demo/lidar-test --sequences 4 --frames 11 --seed 2 --first 100
 	$(PERCEPT) eval pillarflownet --weights weights/pillarflownet-tiny.safetensors --data target/demo/lidar-test --max-pairs 4 \
 	    --picture target/demo/pillarflownet-bev.png
+	$(PERCEPT) synth-rgbd --out target/demo/fixcam --preset fixcam --scenes 300 --seed 0 --size 160x120 --only test \
+	    --picture target/demo/mv6d-fixcam-scene.png
+	$(PERCEPT) eval mv6d --weights weights/mv6d-tiny.safetensors --data target/demo/fixcam --views 1,3 --max-scenes 4
+	$(PERCEPT) pose --weights weights/mv6d-tiny.safetensors --scene target/demo/fixcam/test/000270 --views 0,1,2 \
+	    --out target/demo/mv6d-pose
 
 # The whole test suite (unit, integration, CLI, examples, README doctest).
 test: vulkan-driver toolchain

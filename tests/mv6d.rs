@@ -25,6 +25,7 @@ fn small_config() -> Config {
     cfg.fp = vec![vec![32], vec![32]];
     cfg.branch = 16;
     cfg.cnn = vec![16, 32];
+    cfg.cnn_blocks = vec![1, 1];
     cfg.fusion_point = 16;
     cfg.fusion_global = 32;
     cfg.head = vec![32];
@@ -173,4 +174,15 @@ fn image_sizes_the_visual_branch_cannot_halve_are_refused() {
     cfg.width = 78;
     let e = graph::build(&cfg, 1, Purpose::Infer).err().unwrap().to_string();
     assert!(e.contains("multiples of 4"), "{e}");
+}
+
+#[test]
+fn the_paper_config_builds_with_table_b1s_sizes() {
+    let cfg = Config::new("paper", (1..=21).collect()).unwrap();
+    let built = graph::build(&cfg, 3, Purpose::Infer).unwrap();
+    // DenseFusion's 1792 channels: 256 (point + pixel) + 512 (point-wise) + 1024 (global).
+    let widest = built.graph.values().iter().filter(|v| v.info.shape.rank() == 4).map(|v| v.info.shape.dims()[1]).max().unwrap();
+    assert_eq!(widest, 1792);
+    println!("mv6d paper: {} parameters (the dissertation: 39.2 M)", built.parameters);
+    assert!(built.parameters > 20_000_000 && built.parameters < 60_000_000, "{}", built.parameters);
 }

@@ -278,6 +278,9 @@ enum Command {
         /// Write only the train or the test scenes (the same ones a full run writes there).
         #[arg(long)]
         only: Option<String>,
+        /// Also write a contact sheet of the first scene written (RGB, depth, masks of every view) as PNG.
+        #[arg(long)]
+        picture: Option<PathBuf>,
     },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
@@ -337,7 +340,7 @@ fn main() -> ExitCode {
             let args = mv6d::commands::PoseArgs { weights: weights.unwrap_or_else(|| default_weights("mv6d-tiny")), scene, views, out };
             backend_device(&backend).and_then(|d| mv6d::commands::pose(&args, d))
         }
-        Command::SynthRgbd { out, preset, scenes, seed, size, only } => synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref()),
+        Command::SynthRgbd { out, preset, scenes, seed, size, only, picture } => synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref()),
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
         Command::Bench { filter, json, profile, points: true, .. } => bench_points_cmd(filter.as_deref(), json, profile),
         Command::Bench { filter, json, profile, points: false, .. } => bench_cmd(filter.as_deref(), json, profile),
@@ -646,6 +649,23 @@ fn bench_stages_cmd(as_json: bool) -> Result<()> {
         println!("  {:<16} {:>10.1} ms  (inputs written, one submit, outputs read)", "wall clock", r.wall_seconds * 1e3);
         println!("  memory plan: {:.1} MiB of intermediates and scratch ({:.1} MiB without sharing)", mib(r.planned_bytes), mib(r.unshared_bytes));
     }
+    let mv = bench::mv6d::stage_reports(&dev)?;
+    if !as_json {
+        println!("\nMV6D tiny on {} (Table 4.7's shape), one fixcam scene at 160x120, wall clock per run:", dev.label());
+        println!("  {:>5} {:>7} {:>14} {:>12} {:>9}   GPU time by stage", "views", "points", "network (ms)", "pose (ms)", "objects");
+    }
+    for r in &mv {
+        if as_json {
+            let stages: serde_json::Map<String, serde_json::Value> = r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
+            println!(
+                "{}",
+                json!({"adapter": dev.label(), "model": "mv6d tiny", "views": r.views, "points": r.points, "network_ms": r.network_seconds * 1e3, "pose_ms": r.pose_seconds * 1e3, "objects": r.objects, "stages_ms": stages, "parameters": r.parameters})
+            );
+            continue;
+        }
+        let stages: Vec<String> = r.stages.iter().map(|(n, s)| format!("{n} {:.1}", s * 1e3)).collect();
+        println!("  {:>5} {:>7} {:>14.1} {:>12.1} {:>9}   {}", r.views, r.points, r.network_seconds * 1e3, r.pose_seconds * 1e3, r.objects, stages.join(", "));
+    }
     Ok(())
 }
 
@@ -882,7 +902,7 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
     Ok((w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?))
 }
 
-fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str, only: Option<&str>) -> Result<()> {
+fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str, only: Option<&str>, picture: Option<&std::path::Path>) -> Result<()> {
     use percept::data::rgbd_scene::Preset;
     use percept::data::rgbd_sim::{SynthOptions, test_scenes, write_dataset};
     let preset = Preset::parse(preset)?;
@@ -912,5 +932,12 @@ fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, siz
         out.display(),
         t0.elapsed().as_secs_f64()
     );
+    if let Some(p) = picture {
+        let split = if n_train > 0 { "train" } else { "test" };
+        let first = percept::data::bop::scene_dirs(&out.join(split))?.remove(0);
+        let sheet = mv6d::picture::scene_sheet(&mv6d::sample::load_scene(&first)?)?;
+        percept::data::bop::write_rgb(p, &sheet)?;
+        println!("wrote {} (scene {}: RGB, depth and visible masks of every view)", p.display(), first.display());
+    }
     Ok(())
 }

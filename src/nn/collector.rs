@@ -59,6 +59,13 @@ impl<'g> Net<'g> {
         Ok(y)
     }
 
+    /// A k x k convolution without bias, batch norm, ReLU: `<name>.conv`, `<name>.bn`.
+    pub fn conv_bn_relu(&mut self, name: &str, x: ValueId, out: usize, k: usize, stride: usize) -> Result<ValueId> {
+        let t = self.conv_with(&format!("{name}.conv"), x, out, k, stride, 1, false)?;
+        let t = self.bn(&format!("{name}.bn"), t)?;
+        self.g.relu(t)
+    }
+
     /// A 2x2 stride-2 transposed convolution: doubles the resolution.
     pub fn up(&mut self, name: &str, x: ValueId, out: usize) -> Result<ValueId> {
         self.up_by(name, x, out, 2, true)

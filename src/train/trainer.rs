@@ -159,6 +159,22 @@ impl<'a, E: Executor> Trainer<'a, E> {
         Ok(())
     }
 
+    /// Continues the run of the checkpoint at `resume` when given (its
+    /// metadata must agree with this run's on every key of `same`), else
+    /// starts from `init`. Returns the step resumed after (None: a fresh start).
+    pub fn resume_or_init(&mut self, resume: Option<&std::path::Path>, same: &[&str], init: impl FnOnce() -> Result<Vec<(String, Tensor)>>) -> Result<Option<usize>> {
+        let Some(path) = resume else {
+            set_values(self.exe, &init()?)?;
+            return Ok(None);
+        };
+        let ck = Checkpoint::load(path)?;
+        if let Some(k) = same.iter().find(|k| ck.metadata.get(**k) != self.cfg.metadata.get(**k)) {
+            return Err(Error::file(path, format!("cannot resume a different run: its '{k}' differs ({} must all agree)", same.join(", "))));
+        }
+        self.resume(&ck)?;
+        Ok(Some(self.state.step))
+    }
+
     fn log(&self, line: serde_json::Value) -> Result<()> {
         let Some(path) = &self.cfg.metrics else { return Ok(()) };
         let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| Error::io(path, e))?;

@@ -175,7 +175,8 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
     let mut net = eval::Network::load(&ck, &cfg, args.views.len(), device.as_ref())?;
     let mut stage = PoseStage::new(device.clone());
     // One untimed run builds the pipelines; the reported time is a second run.
-    net.votes(&scene, &args.views, &models)?;
+    let warm = net.votes(&scene, &args.views, &models)?;
+    stage.run(&warm, &cfg.objects, &models)?;
     let t1 = std::time::Instant::now();
     let votes = net.votes(&scene, &args.views, &models)?;
     let estimates = stage.run(&votes, &cfg.objects, &models)?;

@@ -253,7 +253,9 @@ impl Report {
         for (k, methods) in &self.rows {
             for m in methods {
                 let [a, b, c] = m.metrics(&self.models, None);
-                s += &format!("{:<46} {:>6} {:>12.1} {:>13.1} {:>14.1}\n", m.name, k, a, b, c);
+                // The single-view baseline sees the first of the k views only.
+                let used = if m.name.starts_with("single") { format!("1 of {k}") } else { k.to_string() };
+                s += &format!("{:<46} {:>6} {:>12.1} {:>13.1} {:>14.1}\n", m.name, used, a, b, c);
             }
         }
         if let Some((k, methods)) = self.rows.last() {

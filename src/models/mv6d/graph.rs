@@ -7,10 +7,12 @@
 //!   propagation back to every point by `three_nn` / `three_interpolate`
 //!   and MLPs; `branch` channels per point.
 //! - `visual_branch`: a CNN over all views at once (views folded into the
-//!   batch, sec. 4.7): stride-2 stages with a residual block each, then a
+//!   batch, sec. 4.7): stride-2 stages of residual blocks (`paper`:
+//!   ResNet-34's widths and 3-4-6-3 blocks; `tiny`: 3 stages of one), then a
 //!   decoder with skip connections to half resolution; `branch` channels per
-//!   pixel. (`tiny`: 3 stages; the dissertation's PSPNet on a ResNet-34
-//!   would start from ImageNet weights, which cannot be downloaded here.)
+//!   pixel. Not the dissertation's PSPNet: no pyramid pooling module and a
+//!   3x3 stride-2 stem instead of ResNet's 7x7 and max pool; its ImageNet
+//!   weights could not be downloaded here anyway, so it trains from scratch.
 //! - `dense_fusion`: each point takes its own view's pixel feature; point
 //!   and pixel features (concatenated), point-wise MLPs of each, and a global
 //!   feature (MLP + average pooling) broadcast to every point, all
@@ -45,16 +47,10 @@ pub struct Built {
 /// Gradients are clipped to this global norm.
 pub const GRAD_CLIP: f32 = 10.0;
 
-fn conv_bn_relu(net: &mut Net, name: &str, x: ValueId, out: usize, k: usize, stride: usize) -> Result<ValueId> {
-    let t = net.conv_with(&format!("{name}.conv"), x, out, k, stride, 1, false)?;
-    let t = net.bn(&format!("{name}.bn"), t)?;
-    net.g.relu(t)
-}
-
 /// A point-wise MLP over [1, C, N, K] (1x1 convolutions + BN + ReLU).
 fn shared_mlp(net: &mut Net, name: &str, mut x: ValueId, widths: &[usize]) -> Result<ValueId> {
     for (i, &w) in widths.iter().enumerate() {
-        x = conv_bn_relu(net, &format!("{name}.{i}"), x, w, 1, 1)?;
+        x = net.conv_bn_relu(&format!("{name}.{i}"), x, w, 1, 1)?;
     }
     Ok(x)
 }
@@ -62,7 +58,7 @@ fn shared_mlp(net: &mut Net, name: &str, mut x: ValueId, widths: &[usize]) -> Re
 /// A ResNet basic block at constant width.
 fn residual_block(net: &mut Net, name: &str, x: ValueId) -> Result<ValueId> {
     let c = net.channels(x);
-    let t = conv_bn_relu(net, &format!("{name}.0"), x, c, 3, 1)?;
+    let t = net.conv_bn_relu(&format!("{name}.0"), x, c, 3, 1)?;
     let t = net.conv_with(&format!("{name}.1.conv"), t, c, 3, 1, 1, false)?;
     let t = net.bn(&format!("{name}.1.bn"), t)?;
     let t = net.g.add(t, x)?;
@@ -113,7 +109,7 @@ pub fn geometric_branch(net: &mut Net, cfg: &Config, xyz: ValueId, feats: ValueI
         let widths = &cfg.fp[(levels.len() - 2 - li).min(cfg.fp.len() - 1)];
         let mut h = shared_mlp(net, &format!("geometric.fp{li}"), cat, widths)?;
         if li == 0 {
-            h = conv_bn_relu(net, "geometric.out", h, cfg.branch, 1, 1)?;
+            h = net.conv_bn_relu("geometric.out", h, cfg.branch, 1, 1)?;
         }
         let c = net.g.shape(h).dims()[1];
         f = net.g.reshape(h, &[1, c as i64, dn as i64])?;
@@ -126,17 +122,21 @@ pub fn visual_branch(net: &mut Net, cfg: &Config, images: ValueId) -> Result<Val
     let mut skips = Vec::new();
     let mut x = images;
     for (i, &c) in cfg.cnn.iter().enumerate() {
-        x = conv_bn_relu(net, &format!("visual.stage{i}.down"), x, c, 3, 2)?;
-        x = residual_block(net, &format!("visual.stage{i}.res"), x)?;
+        x = net.conv_bn_relu(&format!("visual.stage{i}.down"), x, c, 3, 2)?;
+        for b in 0..cfg.cnn_blocks.get(i).copied().unwrap_or(1) {
+            // The first block keeps the name it had when every stage had one.
+            let name = if b == 0 { format!("visual.stage{i}.res") } else { format!("visual.stage{i}.res{b}") };
+            x = residual_block(net, &name, x)?;
+        }
         skips.push(x);
     }
     for i in (0..cfg.cnn.len() - 1).rev() {
         let c = cfg.cnn[i].max(cfg.branch);
         let up = net.up(&format!("visual.up{i}.deconv"), x, c)?;
         let cat = net.g.concat(&[up, skips[i]], 1)?;
-        x = conv_bn_relu(net, &format!("visual.up{i}.fuse"), cat, c, 3, 1)?;
+        x = net.conv_bn_relu(&format!("visual.up{i}.fuse"), cat, c, 3, 1)?;
     }
-    conv_bn_relu(net, "visual.out", x, cfg.branch, 1, 1)
+    net.conv_bn_relu("visual.out", x, cfg.branch, 1, 1)
 }
 
 /// DenseFusion (Fig. 4.3): geometric [1, C, N], pixel features [V, C, h, w], each point's pixel [N] -> [1, D, N, 1].
@@ -152,10 +152,10 @@ pub fn dense_fusion(net: &mut Net, cfg: &Config, geometric: ValueId, pixels: Val
     let colour = net.g.reshape(p, &[1, c, n, 1])?;
     let geo = net.g.reshape(geometric, &[1, cfg.branch as i64, n, 1])?;
     let both = net.g.concat(&[geo, colour], 1)?;
-    let geo2 = conv_bn_relu(net, "fusion.geometric", geo, cfg.fusion_point, 1, 1)?;
-    let colour2 = conv_bn_relu(net, "fusion.colour", colour, cfg.fusion_point, 1, 1)?;
+    let geo2 = net.conv_bn_relu("fusion.geometric", geo, cfg.fusion_point, 1, 1)?;
+    let colour2 = net.conv_bn_relu("fusion.colour", colour, cfg.fusion_point, 1, 1)?;
     let point_wise = net.g.concat(&[geo2, colour2], 1)?;
-    let g = conv_bn_relu(net, "fusion.global", point_wise, cfg.fusion_global, 1, 1)?;
+    let g = net.conv_bn_relu("fusion.global", point_wise, cfg.fusion_global, 1, 1)?;
     let g = net.g.global_avg_pool2d(g)?;
     let g = net.g.expand(g, &crate::tensor::Shape::new(vec![1, cfg.fusion_global, n as usize, 1]))?;
     net.g.concat(&[both, point_wise, g], 1)

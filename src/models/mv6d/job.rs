@@ -13,8 +13,8 @@ use crate::data::bop::scene_dirs;
 use crate::graph::Executor;
 use crate::rng::RngStream;
 use crate::tensor::Tensor;
-use crate::train::trainer::{DataSource, EpochReport, checkpoint_of, set_values};
-use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
+use crate::train::trainer::{DataSource, EpochReport, checkpoint_of};
+use crate::train::{LrSchedule, TrainConfig, Trainer};
 use crate::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -131,17 +131,10 @@ impl TrainJob {
             metadata: meta.clone(),
         };
         let mut trainer = Trainer::new(exe, tcfg);
-        match &self.resume {
-            Some(path) => {
-                let ck = Checkpoint::load(path)?;
-                let same = ["model", "config", "objects", "width", "height", "seed", "views"].iter().all(|k| ck.metadata.get(*k) == meta.get(*k));
-                if !same {
-                    return Err(Error::file(path, "is a checkpoint of a different run (model, config, objects, size, seed or views differ)"));
-                }
-                trainer.resume(&ck)?;
-                say(&format!("resumed from {} after step {}", path.display(), trainer.state.step));
-            }
-            None => set_values(trainer.exe, &graph::build(&self.cfg, self.views, Purpose::Train)?.init)?,
+        if let Some(step) =
+            trainer.resume_or_init(self.resume.as_deref(), &["model", "config", "objects", "width", "height", "seed", "views"], || Ok(graph::build(&self.cfg, self.views, Purpose::Train)?.init))?
+        {
+            say(&format!("resumed from {} after step {step}", self.resume.as_ref().map(|p| p.display().to_string()).unwrap_or_default()));
         }
         let epochs = self.epochs;
         let reports = trainer.run(stream, |_, _| Ok(Vec::new()), |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)))?;

@@ -47,8 +47,9 @@ pub struct Config {
     pub fp: Vec<Vec<usize>>,
     /// Channels per point of each branch (paper 128).
     pub branch: usize,
-    /// CNN encoder widths (each stage halves the resolution).
+    /// CNN encoder widths (each stage halves the resolution) and residual blocks per stage.
     pub cnn: Vec<usize>,
+    pub cnn_blocks: Vec<usize>,
     /// DenseFusion: the point-wise widths (paper 256) and the global width (paper 1024).
     pub fusion_point: usize,
     pub fusion_global: usize,
@@ -71,6 +72,7 @@ impl Config {
                 fp: vec![vec![64], vec![64]],
                 branch: 64,
                 cnn: vec![32, 64, 128],
+                cnn_blocks: vec![1, 1, 1],
                 fusion_point: 128,
                 fusion_global: 256,
                 head: vec![128, 64],
@@ -90,7 +92,9 @@ impl Config {
                 ],
                 fp: vec![vec![256, 256], vec![256, 256], vec![256, 128], vec![128, 128]],
                 branch: 128,
+                // ResNet-34's widths and block counts.
                 cnn: vec![64, 128, 256, 512],
+                cnn_blocks: vec![3, 4, 6, 3],
                 fusion_point: 256,
                 fusion_global: 1024,
                 head: vec![1024, 512, 128],

@@ -88,3 +88,31 @@ pub fn side_by_side(images: &[Rgb8]) -> Result<Rgb8> {
     }
     Ok(Rgb8 { width: w, height: h, data })
 }
+
+/// A scene's views as a contact sheet: the RGB images above, the depth maps
+/// (hue from red near to blue far, black where the sensor gave none) and the
+/// visible instance masks below.
+pub fn scene_sheet(scene: &super::sample::LoadedScene) -> Result<Rgb8> {
+    let mut rows = [Vec::new(), Vec::new(), Vec::new()];
+    for v in &scene.views {
+        let (w, h) = (v.width, v.height);
+        rows[0].push(enlarge(&Rgb8 { width: w, height: h, data: v.rgb.clone() }, 320));
+        let valid: Vec<f32> = v.depth.iter().copied().filter(|&d| d > 0.0).collect();
+        let (lo, hi) = valid.iter().fold((f32::INFINITY, 0.0f32), |(a, b), &d| (a.min(d), b.max(d)));
+        let depth: Vec<u8> = v.depth.iter().flat_map(|&d| if d > 0.0 { crate::viz::bev::hsv(0.66 * (d - lo) / (hi - lo).max(1e-6), 0.8, 1.0) } else { [0; 3] }).collect();
+        rows[1].push(enlarge(&Rgb8 { width: w, height: h, data: depth }, 320));
+        let masks: Vec<u8> = v.instance.iter().flat_map(|&i| if i == 0 { [30; 3] } else { crate::viz::bev::hsv((i as f32 * 0.618).fract(), 0.7, 1.0) }).collect();
+        rows[2].push(enlarge(&Rgb8 { width: w, height: h, data: masks }, 320));
+    }
+    let rows: Vec<Rgb8> = rows.iter().map(|r| side_by_side(r)).collect::<Result<_>>()?;
+    let w = rows[0].width;
+    let mut data = Vec::new();
+    for (i, r) in rows.iter().enumerate() {
+        data.extend_from_slice(&r.data);
+        if i + 1 < rows.len() {
+            data.extend(std::iter::repeat_n(255u8, w * 4 * 3));
+        }
+    }
+    let h = data.len() / (w * 3);
+    Ok(Rgb8 { width: w, height: h, data })
+}

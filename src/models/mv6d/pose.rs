@@ -97,18 +97,32 @@ impl PoseStage {
         if present.is_empty() {
             return Ok(Vec::new());
         }
+        // Each class's points gathered into its own row (padded, masked): mean
+        // shift costs rows x width^2 per iteration, so rows of all N points
+        // would cost (N / class size)^2 times more for the same answer.
         let m = present.len();
-        let (mut ctr, mut mask, mut kps, mut model) = (Vec::with_capacity(m * n * 3), Vec::with_capacity(m * n), Vec::with_capacity(m * KEYPOINTS * n * 3), Vec::new());
+        let members: Vec<Vec<usize>> = present.iter().map(|&(class, _, _)| (0..n).filter(|&i| votes.class[i] as usize == class).collect()).collect();
+        let width = members.iter().map(Vec::len).max().unwrap_or(1).next_multiple_of(64);
+        let (mut ctr, mut mask, mut kps, mut model) = (Vec::with_capacity(m * width * 3), Vec::with_capacity(m * width), Vec::with_capacity(m * KEYPOINTS * width * 3), Vec::new());
         let p = |i: usize| Vec3::new(votes.xyz[i * 3], votes.xyz[i * 3 + 1], votes.xyz[i * 3 + 2]);
-        for &(class, obj, _) in &present {
-            for i in 0..n {
-                ctr.extend((p(i) + Vec3::from_slice(&votes.ctr_offsets[i * 3..i * 3 + 3])).to_array());
-                mask.push((votes.class[i] as usize == class) as u32);
+        for (j, &(_, obj, _)) in present.iter().enumerate() {
+            let idx = &members[j];
+            for s in 0..width {
+                match idx.get(s) {
+                    Some(&i) => ctr.extend((p(i) + Vec3::from_slice(&votes.ctr_offsets[i * 3..i * 3 + 3])).to_array()),
+                    None => ctr.extend([0.0; 3]),
+                }
+                mask.push((s < idx.len()) as u32);
             }
             for k in 0..KEYPOINTS {
-                for i in 0..n {
-                    let o = (i * KEYPOINTS + k) * 3;
-                    kps.extend((p(i) + Vec3::from_slice(&votes.kp_offsets[o..o + 3])).to_array());
+                for s in 0..width {
+                    match idx.get(s) {
+                        Some(&i) => {
+                            let o = (i * KEYPOINTS + k) * 3;
+                            kps.extend((p(i) + Vec3::from_slice(&votes.kp_offsets[o..o + 3])).to_array());
+                        }
+                        None => kps.extend([0.0; 3]),
+                    }
                 }
             }
             let mdl = &models[&obj];
@@ -116,6 +130,7 @@ impl PoseStage {
                 model.extend(kp.to_array());
             }
         }
+        let n = width;
         let exe = match self.plans.entry((m, n)) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::btree_map::Entry::Vacant(e) => {

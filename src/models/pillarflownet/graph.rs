@@ -84,12 +84,6 @@ struct Heads {
     reg: Option<ValueId>,
 }
 
-fn conv_bn_relu(net: &mut Net, name: &str, x: ValueId, out: usize, k: usize, stride: usize) -> Result<ValueId> {
-    let t = net.conv_with(&format!("{name}.conv"), x, out, k, stride, 1, false)?;
-    let t = net.bn(&format!("{name}.bn"), t)?;
-    net.g.relu(t)
-}
-
 fn up_bn_relu(net: &mut Net, name: &str, x: ValueId, out: usize, k: usize) -> Result<ValueId> {
     let t = net.up_by(&format!("{name}.deconv"), x, out, k, false)?;
     let t = net.bn(&format!("{name}.bn"), t)?;
@@ -116,7 +110,7 @@ fn forward(net: &mut Net, cfg: &Config, points0: ValueId, points1: ValueId, cell
     for (b, &(c, layers)) in cfg.blocks.iter().enumerate() {
         for l in 0..layers.max(1) {
             let stride = if b > 0 && l == 0 { 2 } else { 1 };
-            t = conv_bn_relu(net, &format!("backbone.block{b}.{l}"), t, c, 3, stride)?;
+            t = net.conv_bn_relu(&format!("backbone.block{b}.{l}"), t, c, 3, stride)?;
         }
         outs.push(t);
     }
@@ -126,7 +120,7 @@ fn forward(net: &mut Net, cfg: &Config, points0: ValueId, points1: ValueId, cell
         let u3 = up_bn_relu(net, "flow_up.2", outs[2], u, 4)?;
         let f = net.g.concat(&[outs[0], u2, u3], 1)?;
         mark(net, "heads");
-        let f = conv_bn_relu(net, "flow_head.0", f, u, 3, 1)?;
+        let f = net.conv_bn_relu("flow_head.0", f, u, 3, 1)?;
         let f = net.conv("flow_head.out", f, 3, 1, 1, 1)?;
         // [1, 3, ny, nx] -> [ny * nx, 3] -> each point's pillar row (0 outside the grid).
         let f = net.g.reshape(f, &[3, (ny * nx) as i64])?;

@@ -200,6 +200,15 @@ fn bad_options_and_missing_files_give_one_line_errors() {
     assert!(Preset::parse("fixcam2").unwrap_err().to_string().contains("unknown --preset"));
     let d = generate(Preset::FixCam, 1, 0, "missing");
     let s = scene(&d, "train", 0);
+    // An object id the models do not list is refused with both facts named.
+    let gt_path = d.join("train/000000/scene_gt.json");
+    let text = std::fs::read_to_string(&gt_path).unwrap();
+    let first_id = s.gt[&0][0].obj_id;
+    std::fs::write(&gt_path, text.replacen(&format!("\"obj_id\": {first_id}\n"), "\"obj_id\": 99\n", 1)).unwrap();
+    let loaded = percept::models::mv6d::sample::load_scene(&d.join("train/000000")).unwrap();
+    let e = percept::models::mv6d::sample::check_object_ids(&d, &[loaded]).unwrap_err().to_string();
+    assert!(e.contains("has no object 99") && e.contains("models_info.json") && e.contains("scene 0 view 0"), "{e}");
+    std::fs::write(&gt_path, text).unwrap();
     let e = s.view(7).unwrap_err().to_string();
     assert!(e.contains("has no view 7") && e.contains("[0, 1, 2]"), "{e}");
     std::fs::remove_file(d.join("train/000000/depth/000001.png")).unwrap();

@@ -168,6 +168,7 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
         return Err(Error::Invalid("--views names a view twice".into()));
     }
     let dataset = args.scene.parent().and_then(|p| p.parent()).ok_or_else(|| Error::file(&args.scene, "is not inside a BOP dataset (DATASET/SPLIT/SCENE)"))?;
+    super::sample::check_object_ids(dataset, std::slice::from_ref(&scene))?;
     let models = load_models(dataset, &cfg.objects)?;
     let meshes = super::picture::load_meshes(dataset, &cfg.objects)?;
     let set = crate::fsutil::OutputSet::create(&args.out)?;

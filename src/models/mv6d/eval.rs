@@ -200,6 +200,7 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
     if let Some(&k) = view_counts.iter().find(|&&k| k == 0 || k > most) {
         return Err(Error::Invalid(format!("--views {k}: the test scenes have {most} views (give 1..{most})")));
     }
+    super::sample::check_object_ids(dataset, scenes)?;
     let models = load_models(dataset, &cfg.objects)?;
     let mut stage = PoseStage::new(device.clone());
     let mut single = Network::load(&ck, &cfg, 1, device.as_ref())?;

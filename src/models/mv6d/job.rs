@@ -112,6 +112,7 @@ pub struct TrainOutcome {
 impl TrainJob {
     pub fn stream(&self, mut progress: impl FnMut(usize, usize)) -> Result<SampleStream> {
         let scenes = load_split(&self.data, "train", self.max_scenes, &mut progress)?;
+        super::sample::check_object_ids(&self.data, &scenes)?;
         let models = load_models(&self.data, &self.cfg.objects)?;
         SampleStream::new(&self.cfg, scenes, models, self.views, true)
     }

@@ -194,6 +194,20 @@ pub fn load_scene(dir: &Path) -> Result<LoadedScene> {
     Ok(LoadedScene { id: scene.id, views })
 }
 
+/// Refuses scenes whose ground truth names an object the dataset's models_info.json does not list.
+pub fn check_object_ids(dataset: &Path, scenes: &[LoadedScene]) -> Result<()> {
+    let path = dataset.join("models/models_info.json");
+    let known = bop::read_models_info(&path)?;
+    for s in scenes {
+        for (vi, v) in s.views.iter().enumerate() {
+            if let Some((id, _)) = v.gt.iter().find(|(id, _)| !known.contains_key(id)) {
+                return Err(Error::file(&path, format!("has no object {id}, which scene {} view {vi} names in its scene_gt.json", s.id)));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Everything the graph and the pose stage need of one sample.
 #[derive(Clone, Debug)]
 pub struct Sample {

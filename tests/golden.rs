@@ -279,3 +279,30 @@ fn pointwise_weight_gradient_lowered_to_a_matmul_matches_the_reference() {
         assert_f32(Arc::new(op), vec![x, dy], &want);
     }
 }
+
+/// depth_normals' pinned cases on both executors: a plane's normal, zero
+/// where there is no depth, the ray where a pixel has no neighbour.
+#[test]
+fn depth_normals_of_a_plane_a_hole_and_a_lone_pixel() {
+    use percept::ops::normals::DepthNormals;
+    let (w, h) = (8usize, 6usize);
+    let k = [10.0f32, 0.0, 3.5, 0.0, 10.0, 2.5, 0.0, 0.0, 1.0];
+    // The plane z = 2 (facing the camera): the normal is (0, 0, -1) everywhere but at the holes.
+    let mut depth = vec![2.0f32; w * h];
+    depth[9] = 0.0; // a hole: normal 0
+    for i in [w * 4 + 5, w * 4 + 7, w * 3 + 6, w * 5 + 6] {
+        depth[i] = f32::NAN; // around (6, 4): a lone pixel
+    }
+    let inputs = vec![Tensor::from_f32([1, h, w], depth).unwrap(), Tensor::from_f32([1, 3, 3], k.to_vec()).unwrap()];
+    for (which, t) in run(Arc::new(DepthNormals), inputs).iter().enumerate() {
+        let n = t.as_f32().unwrap();
+        let at = |x: usize, y: usize| [n[(y * w + x) * 3], n[(y * w + x) * 3 + 1], n[(y * w + x) * 3 + 2]];
+        assert_eq!(at(0, 0), [0.0, 0.0, -1.0], "executor {which}");
+        assert_eq!(at(3, 3), [0.0, 0.0, -1.0], "executor {which}");
+        assert_eq!(at(1, 1), [0.0; 3], "executor {which}: no depth");
+        let p = [(6.0 - 3.5) / 10.0 * 2.0, (4.0 - 2.5) / 10.0 * 2.0, 2.0f32];
+        let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        let lone = at(6, 4);
+        assert!((0..3).all(|a| (lone[a] + p[a] / l).abs() < 1e-6), "executor {which}: {lone:?}");
+    }
+}

@@ -13,7 +13,18 @@ use crate::models::mv6d::sample::{build_sample, inputs, synthetic_scene};
 use crate::tensor::Tensor;
 
 pub fn cases() -> Result<Vec<Case>> {
-    let mut v = Vec::new();
+    let mut v = vec![super::single(
+        "depth_normals 3 x 480 x 640",
+        |g| {
+            use crate::tensor::DType;
+            let d = g.input("d", DType::F32, [3, 480, 640])?;
+            let k = g.input("k", DType::F32, [3, 3, 3])?;
+            let depth = crate::ops::testdata::uniform([3, 480, 640], 0.5, 1.5, 1860);
+            let ks = Tensor::from_f32([3, 3, 3], [1066.8f32, 0.0, 313.0, 0.0, 1067.5, 241.3, 0.0, 0.0, 1.0].repeat(3))?;
+            Ok((vec![("d".into(), depth), ("k".into(), ks)], g.depth_normals(d, k)?))
+        },
+        false,
+    )?];
     // The paper config on one view: with three, its 1792-channel fused features (38,400 points) exceed lavapipe's 128 MiB binding.
     for (size, views, train) in [("tiny", 3, true), ("tiny", 1, false), ("tiny", 3, false), ("paper", 1, false)] {
         let cfg = Config::new(size, FIXCAM_OBJECTS.to_vec())?;

@@ -24,6 +24,7 @@ pub mod linear;
 pub mod matmul;
 pub mod neighbors;
 pub mod norm;
+pub mod normals;
 pub mod optim;
 pub mod pillars;
 pub mod points;
@@ -215,6 +216,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(neighbors::specs());
     v.extend(pillars::specs());
     v.extend(geometry::specs());
+    v.extend(normals::specs());
     v.extend(boxes::specs());
     v.extend(anchors::specs());
     v.extend(vae::specs());
@@ -271,6 +273,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(neighbors::samples());
     v.extend(pillars::samples());
     v.extend(geometry::samples());
+    v.extend(normals::samples());
     v.extend(boxes::samples());
     v.extend(anchors::samples());
     v.extend(vae::samples());

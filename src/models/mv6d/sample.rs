@@ -236,26 +236,11 @@ fn unproject(v: &LoadedView, x: usize, y: usize) -> Option<Vec3> {
     (z > 0.0).then(|| Vec3::new((x as f32 - v.k[2]) / v.k[0] * z, (y as f32 - v.k[3]) / v.k[1] * z, z))
 }
 
-/// The depth map's normal at (x, y) in the view's frame, facing the camera.
+/// The depth map's normal at (x, y) in the view's frame, facing the camera
+/// (the `depth_normals` op's reference, so loader and op agree).
 pub fn depth_normal(v: &LoadedView, x: usize, y: usize) -> Vec3 {
-    let p = unproject(v, x, y).unwrap_or(Vec3::Z);
-    let at = |dx: i64, dy: i64| -> Option<Vec3> {
-        let (xx, yy) = (x as i64 + dx, y as i64 + dy);
-        if xx < 0 || yy < 0 || xx >= v.width as i64 || yy >= v.height as i64 { None } else { unproject(v, xx as usize, yy as usize) }
-    };
-    let diff = |a: Option<Vec3>, b: Option<Vec3>| match (a, b) {
-        (Some(a), Some(b)) => Some(a - b),
-        (Some(a), None) => Some(a - p),
-        (None, Some(b)) => Some(p - b),
-        _ => None,
-    };
-    let (du, dv) = (diff(at(1, 0), at(-1, 0)), diff(at(0, 1), at(0, -1)));
-    let n = match (du, dv) {
-        (Some(a), Some(b)) => a.cross(b).normalize_or_zero(),
-        _ => Vec3::ZERO,
-    };
-    let n = if n == Vec3::ZERO { -p.normalize_or_zero() } else { n };
-    if n.dot(p) > 0.0 { -n } else { n }
+    let k = [v.k[0], 0.0, v.k[2], 0.0, v.k[1], v.k[3], 0.0, 0.0, 1.0];
+    Vec3::from(crate::ops::normals::normal_at(&v.depth, v.width, v.height, &k, x, y))
 }
 
 /// RGB augmentation of one view in place (values in [0, 1], [H, W, 3]).

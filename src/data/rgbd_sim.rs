@@ -32,7 +32,7 @@ pub const YCBV_K: [f32; 4] = [1066.778, 1067.487, 312.9869, 241.3109];
 pub const DEPTH_SCALE: f64 = 0.1;
 pub const GRAZING_COS: f32 = 0.12;
 pub const DROPOUT: f32 = 0.005;
-/// The most scenes one command writes (a bound on the work; about 1 s per fixcam scene at 640x480).
+/// The most scenes one command writes (a bound on the work; about 0.65 s per fixcam scene at 640x480).
 pub const MAX_SCENES: usize = 100_000;
 const NOISE_STREAM: u32 = 0x6d78;
 

@@ -2,9 +2,10 @@
 //! non-symmetric and ADD-S (eq. 4.7) for symmetric objects (ADD(-S)), ADD-S
 //! for all, each as the area under the accuracy-threshold curve up to 10 cm
 //! (the YCB-Video protocol) and as the share below 2 cm; per object and for
-//! all; per view count. An object counts in a scene when it shows at least
-//! `MIN_VISIBLE_PIXELS` pixels in any of the scene's views, for every method
-//! and view count alike, so a method that cannot see it scores it a miss.
+//! all; per view count. An object counts in a scene when it covers at least
+//! `MIN_VISIBLE_SHARE` of the pixels of any of the scene's views (60 pixels
+//! at 160x120), for every method and view count alike, so a method that
+//! cannot see it scores it a miss. One instance per class, as in MV-YCB.
 //!
 //! Methods, same data and code paths (sec. 4.8):
 //! - single view: the network on the first view alone (= PVN3D, sec. 4.8.1);
@@ -33,7 +34,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-pub const MIN_VISIBLE_PIXELS: usize = 60;
+pub const MIN_VISIBLE_SHARE: f64 = 60.0 / 19_200.0;
 /// Late fusion keeps the views whose hypothesis lies within this mean keypoint distance (m) of the chosen one.
 pub const AGREE: f32 = 0.02;
 /// Thresholds of the metrics (m).
@@ -84,7 +85,7 @@ pub fn scene_objects(scene: &LoadedScene, cfg: &Config) -> Vec<(u32, Rigid)> {
         .filter(|(id, _)| {
             scene.views.iter().any(|v| {
                 let Some(gi) = v.gt.iter().position(|(g, _)| g == id) else { return false };
-                v.instance.iter().filter(|&&p| p as usize == gi + 1).count() >= MIN_VISIBLE_PIXELS
+                v.instance.iter().filter(|&&p| p as usize == gi + 1).count() as f64 >= MIN_VISIBLE_SHARE * v.instance.len() as f64
             })
         })
         .copied()

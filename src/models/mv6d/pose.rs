@@ -27,6 +27,8 @@ pub const BANDWIDTH: f32 = 0.04;
 pub const MAX_ITER: usize = 100;
 /// A class needs this many points to get a pose.
 pub const MIN_POINTS: usize = 8;
+/// Pose-stage plans kept at once.
+const MAX_PLANS: usize = 32;
 
 /// One object's estimate in the reference camera's frame.
 #[derive(Clone, Debug)]
@@ -131,6 +133,10 @@ impl PoseStage {
             }
         }
         let n = width;
+        // Plans are kept per (objects, row width); a long evaluation meets many, so the cache is bounded.
+        if self.plans.len() >= MAX_PLANS && !self.plans.contains_key(&(m, n)) {
+            self.plans.clear();
+        }
         let exe = match self.plans.entry((m, n)) {
             std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
             std::collections::btree_map::Entry::Vacant(e) => {

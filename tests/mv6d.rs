@@ -186,3 +186,13 @@ fn the_paper_config_builds_with_table_b1s_sizes() {
     println!("mv6d paper: {} parameters (the dissertation: 39.2 M)", built.parameters);
     assert!(built.parameters > 20_000_000 && built.parameters < 60_000_000, "{}", built.parameters);
 }
+
+#[test]
+fn views_without_camera_poses_serve_single_view_samples_only() {
+    let cfg = small_config();
+    let (mut scene, models) = synthetic_scene(Preset::FixCam, 6, 0, cfg.width, cfg.height).unwrap();
+    scene.views[1].known_pose = false;
+    assert!(build_sample(&cfg, &scene, &[1], &models, 1, false).is_ok());
+    let e = build_sample(&cfg, &scene, &[0, 1], &models, 1, false).unwrap_err().to_string();
+    assert!(e.contains("view 1 has no camera pose") && e.contains("cam_R_w2c"), "{e}");
+}

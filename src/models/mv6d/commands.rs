@@ -148,7 +148,8 @@ pub struct PoseArgs {
 /// `percept pose`: every object's pose in one scene from the chosen views;
 /// writes OUT/results.csv (the BOP results format: scene_id, im_id, obj_id,
 /// score, R row-major, t in mm, time in s; poses in the first chosen view's
-/// camera) and OUT/overlay_IM.png per view, all or nothing.
+/// camera), OUT/overlay_IM.png per view and OUT/overlays.png (all views
+/// side by side), all or nothing.
 pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
     use super::pose::PoseStage;
     use super::sample::{load_models, load_scene};
@@ -190,6 +191,7 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
         csv += &format!("{},{},{},{:.4},{r},{t},{seconds:.4}\n", scene.id, args.views[0], e.obj_id, e.score);
     }
     crate::fsutil::write_atomic(&set.path("results.csv")?, csv.as_bytes())?;
+    let mut overlays = Vec::new();
     for &v in &args.views {
         let view = &scene.views[v];
         let to_view = view.w2c.after(&reference.w2c.inverse());
@@ -198,10 +200,12 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
         let rgb = crate::data::bop::Rgb8 { width: view.width, height: view.height, data: view.rgb.clone() };
         let img = super::picture::overlay(&rgb, &cam, &meshes, &view.gt, &est);
         crate::data::bop::write_rgb(&set.path(format!("overlay_{v:06}.png"))?, &img)?;
+        overlays.push(img);
     }
+    crate::data::bop::write_rgb(&set.path("overlays.png")?, &super::picture::side_by_side(&overlays)?)?;
     set.commit()?;
     println!(
-        "{} objects in scene {} from views {:?} in {:.0} ms ({}, after {:.1} s of set-up); wrote {}/results.csv and {} overlays (green: ground truth)",
+        "{} objects in scene {} from views {:?} in {:.0} ms ({}, after {:.1} s of set-up); wrote {}/results.csv, {} overlays and overlays.png (green: ground truth)",
         estimates.len(),
         scene.id,
         args.views,

@@ -125,6 +125,7 @@ pub fn synthetic_scene(preset: crate::data::rgbd_scene::Preset, seed: u64, index
             instance: r.ids,
             k: [cam.fx, cam.fy, cam.cx, cam.cy],
             w2c: scene.cameras[v].stored_w2c,
+            known_pose: true,
             gt: scene.objects.iter().map(|(id, m2w)| (*id, actual.after(m2w))).collect(),
         });
     }
@@ -143,8 +144,10 @@ pub struct LoadedView {
     pub instance: Vec<u16>,
     /// fx, fy, cx, cy.
     pub k: [f32; 4],
-    /// World to camera as stored (the known camera pose).
+    /// World to camera as stored (the known camera pose; identity when the dataset gives none).
     pub w2c: Rigid,
+    /// Whether scene_camera.json gave the pose (multi-view samples need it).
+    pub known_pose: bool,
     /// (object id, model to this camera): the true poses.
     pub gt: Vec<(u32, Rigid)>,
 }
@@ -162,10 +165,9 @@ pub fn load_scene(dir: &Path) -> Result<LoadedScene> {
     for im in scene.image_ids() {
         let v = scene.view(im)?;
         let (w, h) = (v.rgb.width, v.rgb.height);
-        let (r, t) = match (v.camera.r_w2c, v.camera.t_w2c_m) {
-            (Some(r), Some(t)) => (r, t),
-            _ => return Err(Error::file(dir.join("scene_camera.json"), format!("image {im} has no camera pose (cam_R_w2c, cam_t_w2c): multi-view fusion needs known cameras"))),
-        };
+        // A dataset of single views (YCB-V, LM-O) may give no camera poses: fine for one view.
+        let known_pose = v.camera.r_w2c.is_some() && v.camera.t_w2c_m.is_some();
+        let (r, t) = (v.camera.r_w2c.unwrap_or([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]), v.camera.t_w2c_m.unwrap_or([0.0; 3]));
         let mut instance = vec![0u16; w * h];
         for (gi, _) in v.gt.iter().enumerate() {
             let p = dir.join("mask_visib").join(bop::mask_name(im, gi));
@@ -188,6 +190,7 @@ pub fn load_scene(dir: &Path) -> Result<LoadedScene> {
             instance,
             k: [k[0] as f32, k[4] as f32, k[2] as f32, k[5] as f32],
             w2c: Rigid::from_rows(&r, &t),
+            known_pose,
             gt: v.gt.iter().map(|g| (g.obj_id, Rigid::from_rows(&g.r_m2c, &g.t_m2c_m))).collect(),
         });
     }
@@ -300,6 +303,9 @@ pub fn build_sample(cfg: &Config, scene: &LoadedScene, views: &[usize], models: 
         let Some(view) = scene.views.get(v) else {
             return Err(Error::Invalid(format!("scene {}: has no view {v} (it has {})", scene.id, scene.views.len())));
         };
+        if views.len() > 1 && !view.known_pose {
+            return Err(Error::Invalid(format!("scene {} view {v} has no camera pose (cam_R_w2c, cam_t_w2c in scene_camera.json): fusing several views needs known cameras", scene.id)));
+        }
         if (view.width, view.height) != (cfg.width, cfg.height) {
             return Err(Error::Invalid(format!(
                 "scene {} view {v} is {}x{}, the model takes {}x{} (generate the data with --size {}x{})",
@@ -456,7 +462,7 @@ mod tests {
                 depth[y * w + x] = 1.0 / (1.0 - 0.5 * a);
             }
         }
-        let v = LoadedView { width: w, height: h, rgb: vec![0; w * h * 3], depth, instance: vec![0; w * h], k, w2c: Rigid { r: glam::Mat3::IDENTITY, t: Vec3::ZERO }, gt: vec![] };
+        let v = LoadedView { width: w, height: h, rgb: vec![0; w * h * 3], depth, instance: vec![0; w * h], k, w2c: Rigid { r: glam::Mat3::IDENTITY, t: Vec3::ZERO }, known_pose: true, gt: vec![] };
         let want = Vec3::new(0.5, 0.0, -1.0).normalize();
         for (x, y) in [(20, 15), (0, 0), (39, 29)] {
             let n = depth_normal(&v, x, y);

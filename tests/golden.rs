@@ -250,12 +250,12 @@ fn long_inner_dims_inside_linear_and_pointwise_convs_sum_every_step() {
     assert_f32(Arc::new(up), vec![ones(&[1, k, 1, 2]), ones(&[k, 2, 1, 1]), bias], &[k as f32 + 0.5; 4]);
 }
 
-/// A pointwise conv2d's weight gradient runs as one matmul on the GPU (the
-/// plan's lowering): with small integers every partial sum is exact, so the
-/// lowered kernel must give the CPU reference's bits, for one image (read in
-/// place) and for several (permuted first), with and without the bias output.
+/// A pointwise conv2d's weight gradient runs as a matmul on the GPU (then a
+/// sum over images): with small integers every partial sum is exact, so it
+/// must give the CPU reference's bits, for one image and for several, with
+/// and without the bias output.
 #[test]
-fn pointwise_weight_gradient_lowered_to_a_matmul_matches_the_reference() {
+fn pointwise_weight_gradient_by_matmul_matches_the_reference() {
     use percept::ops::conv::{Conv2dWeightGrad, ConvGeom};
     let ints = |shape: &[usize], salt: usize| {
         let n: usize = shape.iter().product();

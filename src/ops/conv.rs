@@ -648,6 +648,73 @@ impl Conv2dWeightGrad {
 }
 
 impl Conv2dWeightGrad {
+    /// A pointwise convolution (1x1, stride 1, no padding, one group) with
+    /// pixels: its weight gradient is a matmul, chosen here rather than in a
+    /// plan lowering so that every plan of a graph gives the same bits.
+    fn pointwise(&self, d: &ConvDims) -> bool {
+        let g = self.geom;
+        self.force.is_none() && self.kernel == [1, 1] && g.stride == [1, 1] && g.padding == [0, 0] && g.dilation == [1, 1] && g.groups == 1 && d.n * d.h * d.w > 0
+    }
+
+    /// The matmul: dy [N, O, P] x x [N, C, P]^T -> [N, O, C] (summed over N after).
+    fn pointwise_matmul(d: &ConvDims) -> (super::matmul::Matmul, [TensorInfo; 2], TensorInfo) {
+        let pixels = d.h * d.w;
+        let a = TensorInfo::new(DType::F32, [d.n, d.o, pixels]);
+        let b = TensorInfo::new(DType::F32, [d.n, d.c, pixels]);
+        (super::matmul::Matmul { transpose_a: false, transpose_b: true, plain: false }, [a, b], TensorInfo::new(DType::F32, [d.n, d.o, d.c]))
+    }
+
+    /// The tiled matmul's dispatches (the direct kernel gave every output
+    /// element a serial loop over all N P pixels: MV6D's 640 x 256 gradient
+    /// over 3072 points took 600 ms, the whole training step 3.24 -> 1.28 s),
+    /// then the sum over images and the bias gradient.
+    fn encode_pointwise(&self, cx: &EncodeCtx, d: ConvDims) -> Result<Vec<Dispatch>> {
+        let (mm, ab, out) = Self::pointwise_matmul(&d);
+        let inner_scratch = mm.scratch(&ab, std::slice::from_ref(&out)).len();
+        let product = if d.n > 1 { Slot::Scratch(inner_scratch) } else { Slot::Out(0) };
+        // The matmul's a is dy (our input 1), its b is x (our input 0).
+        let remap = |s: Slot| match s {
+            Slot::In(0) => Slot::In(1),
+            Slot::In(1) => Slot::In(0),
+            Slot::Out(0) => product,
+            other => other,
+        };
+        let inner = EncodeCtx { inputs: &ab, outputs: std::slice::from_ref(&out), caps: cx.caps };
+        let mut v: Vec<Dispatch> = mm
+            .encode(&inner)?
+            .into_iter()
+            .map(|mut dispatch| {
+                for b in &mut dispatch.bindings {
+                    b.slot = remap(b.slot);
+                }
+                dispatch
+            })
+            .collect();
+        let sum_into = |x: TensorInfo, to: [usize; 3], out_shape: Vec<usize>, src: Slot, dst: Slot, v: &mut Vec<Dispatch>| -> Result<()> {
+            let sum = super::reduce::SumTo { shape: crate::tensor::Shape::new(to), out: crate::tensor::Shape::new(out_shape.clone()) };
+            let ins = [x];
+            let outs = [TensorInfo::new(DType::F32, out_shape)];
+            for mut dispatch in sum.encode(&EncodeCtx { inputs: &ins, outputs: &outs, caps: cx.caps })? {
+                for b in &mut dispatch.bindings {
+                    b.slot = match b.slot {
+                        Slot::In(0) => src,
+                        Slot::Out(0) => dst,
+                        other => other,
+                    };
+                }
+                v.push(dispatch);
+            }
+            Ok(())
+        };
+        if d.n > 1 {
+            sum_into(out.clone(), [1, d.o, d.c], vec![d.o, d.c, 1, 1], product, Slot::Out(0), &mut v)?;
+        }
+        if self.bias {
+            sum_into(cx.inputs[1].clone(), [d.o, 1, 1], vec![d.o], Slot::In(1), Slot::Out(1), &mut v)?;
+        }
+        Ok(v)
+    }
+
     /// dW by the shifted-copy (vec4) or the scalar kernels.
     fn encode_weights(&self, cx: &EncodeCtx, d: ConvDims) -> Result<Vec<Dispatch>> {
         let g = self.geom;
@@ -751,41 +818,17 @@ impl Op for Conv2dWeightGrad {
         }
         Ok(out)
     }
-    /// A pointwise convolution's weight gradient is one matmul, dy [O, N P] x
-    /// x [C, N P]^T (both read in place when N = 1, else permuted first): the
-    /// tiled matmul runs it about 10x faster than the direct kernel, which
-    /// gives every output element a serial loop over all N P pixels
-    /// (measured on MV6D's point-wise MLPs: 1 GFLOP in 600 ms before).
-    fn lower(&self, g: &mut Graph, inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
-        let geom = self.geom;
-        let pointwise = self.kernel == [1, 1] && geom.stride == [1, 1] && geom.padding == [0, 0] && geom.dilation == [1, 1] && geom.groups == 1;
-        if !pointwise || self.force.is_some() {
-            return Ok(None);
-        }
-        let (x, dy) = (inputs[0], inputs[1]);
-        let (xd, dd) = (g.shape(x).dims().to_vec(), g.shape(dy).dims().to_vec());
-        let (n, c, o, p) = (xd[0] as i64, xd[1] as i64, dd[1] as i64, (xd[2] * xd[3]) as i64);
-        if n * p == 0 {
-            return Ok(None);
-        }
-        let rows = |g: &mut Graph, t: ValueId, ch: i64| -> Result<ValueId> {
-            let t = g.reshape(t, &[n, ch, p])?;
-            let t = if n == 1 { t } else { g.permute(t, &[1, 0, 2])? };
-            g.reshape(t, &[ch, n * p])
-        };
-        let dy2 = rows(g, dy, o)?;
-        let x2 = rows(g, x, c)?;
-        let dw = g.matmul_t(dy2, x2, false, true)?;
-        let dw = g.reshape(dw, &[o, c, 1, 1])?;
-        if !self.bias {
-            return Ok(Some(vec![dw]));
-        }
-        let db = g.sum(dy2, 1, false)?;
-        Ok(Some(vec![dw, db]))
-    }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let Ok(d) = self.dims(inputs) else { return Vec::new() };
         let g = self.geom;
+        if self.pointwise(&d) {
+            let (mm, ab, out) = Self::pointwise_matmul(&d);
+            let mut v = mm.scratch(&ab, std::slice::from_ref(&out));
+            if d.n > 1 {
+                v.push(out);
+            }
+            return v;
+        }
         if let Some(direct) = self.direct(&d) {
             // The chunks' partial sums (when the pixels are split).
             return vec![TensorInfo::new(DType::F32, [conv_direct::wgrad_scratch(&direct, self.bias).max(1)])];
@@ -840,6 +883,9 @@ impl Op for Conv2dWeightGrad {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.dims(cx.inputs)?;
+        if self.pointwise(&d) {
+            return self.encode_pointwise(cx, d);
+        }
         if d.n * d.ho * d.wo > 0
             && let Some(direct) = self.direct(&d)
         {

@@ -277,7 +277,16 @@ pub fn make_scene(preset: Preset, seed: u64, index: u64, catalog: &[CatalogObjec
     }
     pool.truncate(count);
     let objs: Vec<&CatalogObject> = pool.iter().map(|&id| &catalog[id as usize - 1]).collect();
-    let poses = settle(&objs, &mut d)?;
+    // A drop whose physics throws an object off the table is dropped again
+    // with the next draws (still a function of seed and index), twice at most.
+    let mut attempt = 0;
+    let poses = loop {
+        match settle(&objs, &mut d) {
+            Ok(p) => break p,
+            Err(e) if attempt == 2 => return Err(e),
+            Err(_) => attempt += 1,
+        }
+    };
     let light_dir = Vec3::new(d.normal(), d.normal(), 1.5 + d.uniform()).normalize();
     let tint = [d.range(0.85, 1.15), d.range(0.85, 1.15), d.range(0.85, 1.15)];
     let level = d.range(0.65, 0.9);

@@ -30,7 +30,8 @@ fn has_depth(z: f32) -> bool {
     z > 0.0 && z < 3e38
 }
 
-fn point_at(k: &[f32], x: usize, y: usize, z: f32) -> [f32; 3] {
+/// The camera-frame point of pixel (x, y) at depth z (`unproject_depth`'s formula; `k` row-major 3x3).
+pub fn point_at(k: &[f32], x: usize, y: usize, z: f32) -> [f32; 3] {
     let yn = (y as f32 - k[5]) / k[4];
     let xn = (x as f32 - k[2] - k[1] * yn) / k[0];
     [xn * z, yn * z, z]

@@ -8,6 +8,7 @@ use super::{Aggregation, Arch, Config, Likelihood, Posterior, Size, picture};
 use crate::data::fusion::{FusionKind, FusionSource};
 use crate::data::mnist::Split;
 use crate::graph::{AnyExecutor, Plan};
+use crate::models::cli_support::adapter_label;
 use crate::train::Checkpoint;
 use crate::{Device, Error, Result};
 use serde_json::json;
@@ -48,10 +49,6 @@ impl TrainArgs {
         }
         Ok(cfg)
     }
-}
-
-fn adapter_label(device: Option<&Arc<Device>>) -> String {
-    device.map(|d| d.label()).unwrap_or_else(|| "the CPU reference".to_string())
 }
 
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {

@@ -5,9 +5,9 @@ use super::graph::{self, Purpose};
 use super::job::{TrainJob, dataset_objects, load_split};
 use super::{Config, eval};
 use crate::graph::{AnyExecutor, Plan};
+use crate::models::cli_support::{adapter_label, bar};
 use crate::train::trainer::DataSource;
 use crate::{Device, Error, Result};
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -22,21 +22,6 @@ pub struct TrainArgs {
     pub out: Option<PathBuf>,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
-}
-
-pub(crate) fn adapter_label(device: Option<&Arc<Device>>) -> String {
-    device.map(|d| d.label()).unwrap_or_else(|| "the CPU reference".to_string())
-}
-
-pub(crate) fn bar(len: usize, what: &str) -> indicatif::ProgressBar {
-    if !std::io::stderr().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let b = indicatif::ProgressBar::new(len as u64);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}<{{eta}}")).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
-    );
-    b
 }
 
 /// The model config for a dataset: its objects, its image size.

@@ -208,6 +208,8 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
     let mut nets: BTreeMap<usize, Network> = BTreeMap::new();
     let mut rows = Vec::new();
     let mut done = 0;
+    // Single-view estimates per (scene, view): the same for every view count, so computed once.
+    let mut single_view: BTreeMap<(usize, usize), Vec<Estimate>> = BTreeMap::new();
     for &k in view_counts {
         if k > 1 && !nets.contains_key(&k) {
             nets.insert(k, Network::load(&ck, &cfg, k, device.as_ref())?);
@@ -215,7 +217,7 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
         let mut mv = MethodScores { name: "MV6D".into(), ..Default::default() };
         let mut sv = MethodScores { name: "single view (PVN3D)".into(), ..Default::default() };
         let mut lf = MethodScores { name: "late fusion, known cameras (CosyPose-like)".into(), ..Default::default() };
-        for scene in scenes {
+        for (si, scene) in scenes.iter().enumerate() {
             let views: Vec<usize> = (0..k).collect();
             let truth = scene_objects(scene, &cfg);
             let net = if k == 1 { &mut single } else { nets.get_mut(&k).expect("built above") };
@@ -225,8 +227,14 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
             if baselines && k > 1 {
                 let mut per_view = Vec::new();
                 for &view in &views {
-                    let v1 = single.votes(scene, &[view], &models)?;
-                    per_view.push((view, stage.run(&v1, &cfg.objects, &models)?));
+                    let est = match single_view.entry((si, view)) {
+                        std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+                        std::collections::btree_map::Entry::Vacant(e) => {
+                            let v1 = single.votes(scene, &[view], &models)?;
+                            e.insert(stage.run(&v1, &cfg.objects, &models)?)
+                        }
+                    };
+                    per_view.push((view, est.clone()));
                 }
                 sv_est = per_view[0].1.clone();
                 lf_est = late_fusion(scene, &per_view, &models);

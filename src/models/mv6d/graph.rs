@@ -27,22 +27,10 @@ use super::{Config, FOCAL_GAMMA, KEYPOINTS, LAMBDA_CTR, LAMBDA_KP, LAMBDA_SEM};
 use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::nn::Net;
-use crate::tensor::{DType, Tensor};
+use crate::tensor::DType;
 use crate::train::Optimizer;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Purpose {
-    Train,
-    Infer,
-}
-
-pub struct Built {
-    pub graph: Graph,
-    pub parameters: usize,
-    pub init: Vec<(String, Tensor)>,
-    /// (first node, stage) in build order, for the per-stage timings.
-    pub stages: Vec<(usize, &'static str)>,
-}
+pub use crate::models::{Built, Purpose};
 
 /// Gradients are clipped to this global norm.
 pub const GRAD_CLIP: f32 = 10.0;

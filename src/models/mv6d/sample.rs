@@ -234,16 +234,20 @@ pub struct Sample {
     pub gt: Vec<(u32, Rigid)>,
 }
 
+/// The view's intrinsics as a row-major 3x3 (no skew).
+fn k_matrix(v: &LoadedView) -> [f32; 9] {
+    [v.k[0], 0.0, v.k[2], 0.0, v.k[1], v.k[3], 0.0, 0.0, 1.0]
+}
+
 fn unproject(v: &LoadedView, x: usize, y: usize) -> Option<Vec3> {
     let z = *v.depth.get(y * v.width + x)?;
-    (z > 0.0).then(|| Vec3::new((x as f32 - v.k[2]) / v.k[0] * z, (y as f32 - v.k[3]) / v.k[1] * z, z))
+    (z > 0.0).then(|| Vec3::from(crate::ops::normals::point_at(&k_matrix(v), x, y, z)))
 }
 
 /// The depth map's normal at (x, y) in the view's frame, facing the camera
 /// (the `depth_normals` op's reference, so loader and op agree).
 pub fn depth_normal(v: &LoadedView, x: usize, y: usize) -> Vec3 {
-    let k = [v.k[0], 0.0, v.k[2], 0.0, v.k[1], v.k[3], 0.0, 0.0, 1.0];
-    Vec3::from(crate::ops::normals::normal_at(&v.depth, v.width, v.height, &k, x, y))
+    Vec3::from(crate::ops::normals::normal_at(&v.depth, v.width, v.height, &k_matrix(v), x, y))
 }
 
 /// RGB augmentation of one view in place (values in [0, 1], [H, W, 3]).

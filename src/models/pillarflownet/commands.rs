@@ -9,9 +9,9 @@ use super::{Config, Mode, eval, picture};
 use crate::data::kitti::{self, Box7, Label};
 use crate::fsutil::write_atomic;
 use crate::graph::{AnyExecutor, Plan};
+use crate::models::cli_support::{adapter_label, bar};
 use crate::tensor::Tensor;
 use crate::{Device, Error, Result};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -27,21 +27,6 @@ pub struct TrainArgs {
     pub out: Option<PathBuf>,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
-}
-
-fn adapter_label(device: Option<&Arc<Device>>) -> String {
-    device.map(|d| d.label()).unwrap_or_else(|| "the CPU reference".to_string())
-}
-
-fn bar(len: usize, what: &str) -> indicatif::ProgressBar {
-    if !std::io::stderr().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let b = indicatif::ProgressBar::new(len as u64);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}<{{eta}}")).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
-    );
-    b
 }
 
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {

@@ -50,19 +50,7 @@ pub const PILLAR_SEED: u64 = 0x5eed;
 /// Gradients are clipped to this global norm (OpenPCDet's PointPillars recipe).
 pub const GRAD_CLIP: f32 = 10.0;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Purpose {
-    Train,
-    Infer,
-}
-
-pub struct Built {
-    pub graph: Graph,
-    pub parameters: usize,
-    pub init: Vec<(String, Tensor)>,
-    /// (first node, stage) in build order, for the per-stage timings (`stage_of`).
-    pub stages: Vec<(usize, &'static str)>,
-}
+pub use crate::models::{Built, Purpose};
 
 /// The stages of the speed breakdown.
 pub const STAGES: [&str; 6] = ["pillarize", "encoders", "scatter", "backbone", "heads", "decoding + NMS"];

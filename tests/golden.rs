@@ -306,3 +306,27 @@ fn depth_normals_of_a_plane_a_hole_and_a_lone_pixel() {
         assert!((0..3).all(|a| (lone[a] + p[a] / l).abs() < 1e-6), "executor {which}: {lone:?}");
     }
 }
+
+/// adaptive_avg_pool2d follows torch's windows: 1 x 7 into 3 averages columns
+/// 0..3, 2..5 and 4..7 (overlapping); 1 x 2 into 5 repeats and blends; the
+/// backward sums each pixel's share of every window holding it; a window
+/// past the loop budget is refused, not cut short.
+#[test]
+fn adaptive_avg_pool_overlaps_windows_as_torch_and_refuses_huge_ones() {
+    use percept::ops::adaptive_pool::{AdaptiveAvgPool2d, AdaptiveAvgPoolBackward};
+    let x = Tensor::from_f32([1, 1, 1, 7], vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
+    assert_f32(Arc::new(AdaptiveAvgPool2d { out: [1, 3] }), vec![x.clone()], &[1.0, 3.0, 5.0]);
+    let two = Tensor::from_f32([1, 1, 1, 2], vec![2.0, 4.0]).unwrap();
+    assert_f32(Arc::new(AdaptiveAvgPool2d { out: [1, 5] }), vec![two], &[2.0, 2.0, 3.0, 4.0, 4.0]);
+    // Columns 2 and 4 lie in two windows of 3: 1/3 + 1/3 of dy = 3 each.
+    let dy = Tensor::from_f32([1, 1, 1, 3], vec![3.0, 3.0, 3.0]).unwrap();
+    assert_f32(Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: [1, 3] } }), vec![x, dy], &[1.0, 1.0, 2.0, 1.0, 2.0, 1.0, 1.0]);
+    if let Some(dev) = common::device() {
+        let mut g = percept::Graph::new();
+        let big = g.input("x", percept::DType::F32, [1, 1, 480, 640]).unwrap();
+        let y = g.adaptive_avg_pool2d(big, 1, 1).unwrap();
+        g.output("y", y).unwrap();
+        let e = GpuExecutor::new(dev, &Plan::new(&g).unwrap()).err().expect("a 480 x 640 window exceeds the loop budget").to_string();
+        assert!(e.contains("loop budget") && e.contains("two steps"), "{e}");
+    }
+}

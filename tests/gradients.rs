@@ -50,6 +50,7 @@ const DIFFERENTIABLE: &[&str] = &[
     "batch_norm2d",
     "max_pool2d",
     "avg_pool2d",
+    "adaptive_avg_pool2d",
     "global_avg_pool2d",
     "upsample_nearest2d",
     "upsample_bilinear2d",

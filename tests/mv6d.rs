@@ -180,9 +180,12 @@ fn image_sizes_the_visual_branch_cannot_halve_are_refused() {
 fn the_paper_config_builds_with_table_b1s_sizes() {
     let cfg = Config::new("paper", (1..=21).collect()).unwrap();
     let built = graph::build(&cfg, 3, Purpose::Infer).unwrap();
-    // DenseFusion's 1792 channels: 256 (point + pixel) + 512 (point-wise) + 1024 (global).
-    let widest = built.graph.values().iter().filter(|v| v.info.shape.rank() == 4).map(|v| v.info.shape.dims()[1]).max().unwrap();
-    assert_eq!(widest, 1792);
+    // DenseFusion's 1792 channels per point: 256 (point + pixel) + 512 (point-wise) + 1024 (global).
+    let n = 3 * cfg.points_per_view;
+    let widest_per_point = built.graph.values().iter().filter(|v| v.info.shape.rank() == 4 && v.info.shape.dims()[2] == n).map(|v| v.info.shape.dims()[1]).max().unwrap();
+    assert_eq!(widest_per_point, 1792);
+    // PSPNet's pyramid: the 512-channel map and its four bins (1, 2, 3, 6), concatenated.
+    assert!(built.graph.values().iter().any(|v| v.info.shape.dims() == [3, 2560, 30, 40]), "the pyramid pooling module's concat");
     println!("mv6d paper: {} parameters (the dissertation: 39.2 M)", built.parameters);
     assert!(built.parameters > 20_000_000 && built.parameters < 60_000_000, "{}", built.parameters);
 }

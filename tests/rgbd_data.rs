@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 fn generate(preset: Preset, scenes: usize, seed: u64, tag: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("percept-rgbd-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    write_dataset(&dir, SynthOptions { preset, scenes, seed, width: 160, height: 120, only: None }, |_, _| {}).unwrap();
+    write_dataset(&dir, SynthOptions::new(preset, scenes, seed, 160, 120), |_, _| {}).unwrap();
     dir
 }
 
@@ -59,20 +59,11 @@ fn world_from_camera(s: &Scene, im: u32) -> Rigid {
     Rigid::from_rows(&c.r_w2c.unwrap(), &c.t_w2c_m.unwrap()).inverse()
 }
 
-#[test]
-fn fixcam_depth_masks_and_poses_agree_through_the_bop_reader() {
-    let dir = generate(Preset::FixCam, 2, 5, "fix");
-    assert!(dir.join("train/000000").is_dir() && dir.join("test/000001").is_dir(), "90/10 split, at least one test scene");
-    let models = bop::read_models_info(&dir.join("models/models_info.json")).unwrap();
-    assert_eq!(models.len(), 21);
-    let s = scene(&dir, "train", 0);
-    assert_eq!(s.image_ids(), vec![0, 1, 2]);
-    let gt_ids: Vec<u32> = s.gt[&0].iter().map(|g| g.obj_id).collect();
-    let mut sorted = gt_ids.clone();
-    sorted.sort();
-    assert_eq!(sorted, percept::data::ycb_objects::FIXCAM_OBJECTS.to_vec(), "one instance of each of the 11 objects");
+/// Unprojected sensor depth on every visible object's mask lies on the posed
+/// PLY model (90 % of the pixels within 8 mm); returns the ids checked, per view.
+fn depth_lies_on_the_models(dir: &Path, s: &Scene) -> Vec<u32> {
     let info = s.gt_info.as_ref().unwrap();
-    let mut checked = 0;
+    let mut checked = Vec::new();
     for im in s.image_ids() {
         let v = s.view(im).unwrap();
         let k = v.camera.k;
@@ -104,10 +95,26 @@ fn fixcam_depth_masks_and_poses_agree_through_the_bop_reader() {
                 near += (d < 0.008) as usize;
             }
             assert!(total > 0 && near * 10 >= total * 9, "view {im}, object {}: only {near} of {total} depth pixels lie on the model", g.obj_id);
-            checked += 1;
+            checked.push(g.obj_id);
         }
     }
-    assert!(checked >= 15, "only {checked} visible objects were checked");
+    checked
+}
+
+#[test]
+fn fixcam_depth_masks_and_poses_agree_through_the_bop_reader() {
+    let dir = generate(Preset::FixCam, 2, 5, "fix");
+    assert!(dir.join("train/000000").is_dir() && dir.join("test/000001").is_dir(), "90/10 split, at least one test scene");
+    let models = bop::read_models_info(&dir.join("models/models_info.json")).unwrap();
+    assert_eq!(models.len(), 22, "YCB-Video's 21 and the bunny");
+    let s = scene(&dir, "train", 0);
+    assert_eq!(s.image_ids(), vec![0, 1, 2]);
+    let gt_ids: Vec<u32> = s.gt[&0].iter().map(|g| g.obj_id).collect();
+    let mut sorted = gt_ids.clone();
+    sorted.sort();
+    assert_eq!(sorted, percept::data::ycb_objects::FIXCAM_OBJECTS.to_vec(), "one instance of each of the 11 objects");
+    let checked = depth_lies_on_the_models(&dir, &s);
+    assert!(checked.len() >= 15, "only {} visible objects were checked", checked.len());
     // Fixed cameras: every view's ground truth names the same world pose.
     for (a, b) in s.gt[&0].iter().zip(&s.gt[&1]) {
         let wa = world_from_camera(&s, 0).after(&Rigid::from_rows(&a.r_m2c, &a.t_m2c_m));
@@ -123,7 +130,7 @@ fn fixcam_depth_masks_and_poses_agree_through_the_bop_reader() {
     // --only test writes the same test scenes and nothing of train.
     let only = std::env::temp_dir().join(format!("percept-rgbd-only-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&only);
-    write_dataset(&only, SynthOptions { preset: Preset::FixCam, scenes: 2, seed: 5, width: 160, height: 120, only: Some("test") }, |_, _| {}).unwrap();
+    write_dataset(&only, SynthOptions { only: Some("test"), ..SynthOptions::new(Preset::FixCam, 2, 5, 160, 120) }, |_, _| {}).unwrap();
     assert!(!only.join("train").exists());
     assert!(std::fs::read(dir.join("test/000001/rgb/000000.png")).unwrap() == std::fs::read(only.join("test/000001/rgb/000000.png")).unwrap());
     for d in [dir, again, only] {
@@ -153,7 +160,7 @@ fn wigglecam_keeps_fixcams_scenes_and_stored_poses_but_renders_displaced_cameras
 }
 
 #[test]
-fn movingcam_puts_one_camera_in_each_quadrant_and_symmovcam_draws_8_to_16_of_21() {
+fn movingcam_puts_one_camera_in_each_quadrant_and_symmovcam_draws_8_to_16_of_all() {
     let dir = generate(Preset::MovingCam, 2, 3, "mov");
     for split in ["train", "test"] {
         let id = if split == "train" { 0 } else { 1 };
@@ -175,7 +182,7 @@ fn movingcam_puts_one_camera_in_each_quadrant_and_symmovcam_draws_8_to_16_of_21(
     for (split, id) in [("train", 0), ("train", 1), ("test", 2)] {
         let s = scene(&dir, split, id);
         let ids: Vec<u32> = s.gt[&0].iter().map(|g| g.obj_id).collect();
-        assert!((8..=16).contains(&ids.len()) && ids.iter().all(|i| (1..=21).contains(i)), "{ids:?}");
+        assert!((8..=16).contains(&ids.len()) && ids.iter().all(|i| (1..=22).contains(i)), "{ids:?}");
         let mut unique = ids.clone();
         unique.sort();
         unique.dedup();
@@ -190,11 +197,37 @@ fn movingcam_puts_one_camera_in_each_quadrant_and_symmovcam_draws_8_to_16_of_21(
 }
 
 #[test]
+fn the_scanned_bunny_settles_and_renders_like_the_procedural_objects() {
+    let dir = std::env::temp_dir().join(format!("percept-rgbd-bunny-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let objects = vec![percept::data::ycb_objects::BUNNY, 1, 2];
+    write_dataset(&dir, SynthOptions { objects: Some(objects.clone()), ..SynthOptions::new(Preset::FixCam, 1, 2, 160, 120) }, |_, _| {}).unwrap();
+    let s = scene(&dir, "train", 0);
+    let mut ids: Vec<u32> = s.gt[&0].iter().map(|g| g.obj_id).collect();
+    ids.sort();
+    assert_eq!(ids, vec![1, 2, 22]);
+    let checked = depth_lies_on_the_models(&dir, &s);
+    assert!(checked.iter().filter(|&&i| i == 22).count() >= 2, "the bunny is seen in at least two views: {checked:?}");
+    let models = bop::read_models_info(&dir.join("models/models_info.json")).unwrap();
+    let bunny = &models[&22];
+    assert!(bunny.symmetries_discrete.is_empty() && bunny.symmetries_continuous.is_empty());
+    assert!((bunny.diameter - 150.0).abs() < 60.0, "a figurine-sized scan: diameter {} mm", bunny.diameter);
+    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("dataset_info.json")).unwrap()).unwrap();
+    assert_eq!(info["objects"], serde_json::json!(objects));
+    std::fs::remove_dir_all(&dir).unwrap();
+    for (bad, says) in [(vec![99], "99 is not an object id"), (vec![1, 1], "distinct"), (vec![], "distinct")] {
+        let e = write_dataset(&dir, SynthOptions { objects: Some(bad), ..SynthOptions::new(Preset::FixCam, 1, 0, 160, 120) }, |_, _| {}).unwrap_err().to_string();
+        assert!(e.contains(says), "{e}");
+        assert!(!dir.exists());
+    }
+}
+
+#[test]
 fn bad_options_and_missing_files_give_one_line_errors() {
     let dir = std::env::temp_dir().join(format!("percept-rgbd-bad-{}", std::process::id()));
-    let e = write_dataset(&dir, SynthOptions { preset: Preset::FixCam, scenes: 0, seed: 0, width: 160, height: 120, only: None }, |_, _| {}).unwrap_err().to_string();
+    let e = write_dataset(&dir, SynthOptions::new(Preset::FixCam, 0, 0, 160, 120), |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("--scenes"), "{e}");
-    let e = write_dataset(&dir, SynthOptions { preset: Preset::FixCam, scenes: 1, seed: 0, width: 8, height: 120, only: None }, |_, _| {}).unwrap_err().to_string();
+    let e = write_dataset(&dir, SynthOptions::new(Preset::FixCam, 1, 0, 8, 120), |_, _| {}).unwrap_err().to_string();
     assert!(e.contains("--size"), "{e}");
     assert!(!dir.exists(), "nothing written on a refused run");
     assert!(Preset::parse("fixcam2").unwrap_err().to_string().contains("unknown --preset"));

@@ -25,6 +25,28 @@ pub fn cases() -> Result<Vec<Case>> {
         },
         false,
     )?];
+    // PSPNet's pyramid pooling on the paper config's deepest map (3 views of 512 x 30 x 40): the finest bin, and its backward.
+    v.push(super::single(
+        "adaptive_avg_pool2d 3x512x30x40 -> 6x6",
+        |g| {
+            use crate::tensor::DType;
+            let x = g.input("x", DType::F32, [3, 512, 30, 40])?;
+            Ok((vec![("x".into(), crate::ops::testdata::normal([3, 512, 30, 40], 1870))], g.adaptive_avg_pool2d(x, 6, 6)?))
+        },
+        false,
+    )?);
+    v.push(super::single(
+        "adaptive_avg_pool2d_backward 6x6 -> 3x512x30x40",
+        |g| {
+            use crate::ops::adaptive_pool::{AdaptiveAvgPool2d, AdaptiveAvgPoolBackward};
+            use crate::tensor::DType;
+            let x = g.input("x", DType::F32, [3, 512, 30, 40])?;
+            let dy = g.input("dy", DType::F32, [3, 512, 6, 6])?;
+            let feed = vec![("x".into(), crate::ops::testdata::normal([3, 512, 30, 40], 1871)), ("dy".into(), crate::ops::testdata::normal([3, 512, 6, 6], 1872))];
+            Ok((feed, g.apply1(std::sync::Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: [6, 6] } }), &[x, dy])?))
+        },
+        false,
+    )?);
     // The paper config on one view: with three, its 1792-channel fused features (38,400 points) exceed lavapipe's 128 MiB binding.
     for (size, views, train) in [("tiny", 3, true), ("tiny", 1, false), ("tiny", 3, false), ("paper", 1, false)] {
         let cfg = Config::new(size, FIXCAM_OBJECTS.to_vec())?;

@@ -65,12 +65,15 @@ struct PillarTrainArgs {
 
 #[derive(clap::Args)]
 struct PoseTrainArgs {
-    /// mv6d: views per sample (the camera lists of sec. 4.6.3).
-    #[arg(long)]
-    views: Option<usize>,
+    /// mv6d: views per sample (the camera lists of sec. 4.6.3); several, e.g. 1,2,3,4, take turns step by step.
+    #[arg(long, value_delimiter = ',')]
+    views: Vec<usize>,
     /// mv6d: use only the first this many scenes of the split.
     #[arg(long)]
     max_scenes: Option<usize>,
+    /// mv6d: start from this checkpoint's weights with a fresh optimizer (fine-tuning; --resume continues a run instead).
+    #[arg(long, conflicts_with = "resume")]
+    init: Option<PathBuf>,
 }
 
 // Parsed once per process: the size difference of its variants does not matter.
@@ -265,7 +268,7 @@ enum Command {
         /// Output directory (gets models/, train/, test/, camera.json).
         #[arg(long)]
         out: PathBuf,
-        /// fixcam (3 fixed cameras), wigglecam (fixcam with displaced cameras), movingcam (4 cameras, one per quadrant), symmovcam (movingcam with 8-16 of all 21 objects).
+        /// fixcam (3 fixed cameras), wigglecam (fixcam with displaced cameras), movingcam (4 cameras, one per quadrant), symmovcam (movingcam with 8-16 of all 22 objects).
         #[arg(long, default_value = "fixcam")]
         preset: String,
         #[arg(long, default_value_t = 10)]
@@ -281,6 +284,9 @@ enum Command {
         /// Also write a contact sheet of the first scene written (RGB, depth, masks of every view) as PNG.
         #[arg(long)]
         picture: Option<PathBuf>,
+        /// The object ids scenes hold instead of the preset's (symmovcam draws 8-16 of them), e.g. 1,2,22: 1-21 YCB-Video's, 22 the Stanford bunny.
+        #[arg(long, value_delimiter = ',')]
+        objects: Vec<u32>,
     },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
@@ -340,7 +346,7 @@ fn main() -> ExitCode {
             let args = mv6d::commands::PoseArgs { weights: weights.unwrap_or_else(|| default_weights("mv6d-tiny")), scene, views, out };
             backend_device(&backend).and_then(|d| mv6d::commands::pose(&args, d))
         }
-        Command::SynthRgbd { out, preset, scenes, seed, size, only, picture } => synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref()),
+        Command::SynthRgbd { out, preset, scenes, seed, size, only, picture, objects } => synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref(), objects),
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
         Command::Bench { filter, json, profile, points: true, .. } => bench_points_cmd(filter.as_deref(), json, profile),
         Command::Bench { filter, json, profile, points: false, .. } => bench_cmd(filter.as_deref(), json, profile),
@@ -381,7 +387,7 @@ fn main() -> ExitCode {
             let args = mv6d::commands::TrainArgs {
                 data: pillar.data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")),
                 config: fusion.config.unwrap_or_else(|| "tiny".into()),
-                views: pose.views.unwrap_or(3),
+                views: if pose.views.is_empty() { vec![3] } else { pose.views },
                 epochs: epochs.unwrap_or(10),
                 lr: lr.unwrap_or(1e-3),
                 seed,
@@ -389,6 +395,7 @@ fn main() -> ExitCode {
                 out,
                 metrics,
                 resume,
+                init: pose.init,
             };
             backend_device(&backend).and_then(|d| mv6d::commands::train(&args, d))
         }
@@ -902,7 +909,8 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
     Ok((w.trim().parse().map_err(|_| bad())?, h.trim().parse().map_err(|_| bad())?))
 }
 
-fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str, only: Option<&str>, picture: Option<&std::path::Path>) -> Result<()> {
+#[allow(clippy::too_many_arguments)]
+fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str, only: Option<&str>, picture: Option<&std::path::Path>, objects: Vec<u32>) -> Result<()> {
     use percept::data::rgbd_scene::Preset;
     use percept::data::rgbd_sim::{SynthOptions, test_scenes, write_dataset};
     let preset = Preset::parse(preset)?;
@@ -916,7 +924,8 @@ fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, siz
     let bar = if std::io::stderr().is_terminal() { indicatif::ProgressBar::new(scenes as u64) } else { indicatif::ProgressBar::hidden() };
     bar.set_style(indicatif::ProgressStyle::with_template("scenes [{bar:30}] {pos}/{len} {elapsed}<{eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
     let t0 = std::time::Instant::now();
-    write_dataset(out, SynthOptions { preset, scenes, seed, width, height, only }, |done, _| bar.set_position(done as u64))?;
+    let objects = if objects.is_empty() { None } else { Some(objects) };
+    write_dataset(out, SynthOptions { preset, scenes, seed, width, height, only, objects }, |done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     let n_test = test_scenes(scenes);
     let (n_train, n_test) = match only {

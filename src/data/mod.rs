@@ -12,5 +12,6 @@ pub mod mnist;
 pub mod raster;
 pub mod rgbd_scene;
 pub mod rgbd_sim;
+pub mod scanned_meshes;
 pub mod shapes;
 pub mod ycb_objects;

@@ -14,7 +14,7 @@
 //!   while the stored poses stay the nominal ones (an inaccurate calibration);
 //! - movingcam: the 11 objects, 4 cameras, one per quadrant of azimuth, at a
 //!   random elevation and distance on a sphere around the scene;
-//! - symmovcam: movingcam's cameras, 8-16 objects drawn from all 21.
+//! - symmovcam: movingcam's cameras, 8-16 objects drawn from all of the catalogue.
 //!
 //! A scene is a function of (seed, scene index) only; wigglecam draws its
 //! offsets from a stream of its own, so it shows fixcam's scenes.
@@ -264,13 +264,17 @@ fn cameras(preset: Preset, seed: u64, index: u64, d: &mut Draws) -> Vec<SceneCam
     }
 }
 
-/// Scene `index` of a preset, with the catalogue `catalog` (index = id - 1).
-pub fn make_scene(preset: Preset, seed: u64, index: u64, catalog: &[CatalogObject]) -> Result<Scene> {
+/// Scene `index` of a preset, with the catalogue `catalog` (index = id - 1),
+/// its objects drawn from `pool` (the preset's `object_pool` unless the user chose).
+pub fn make_scene(preset: Preset, seed: u64, index: u64, catalog: &[CatalogObject], pool: &[u32]) -> Result<Scene> {
     // Wigglecam shows fixcam's scenes: both draw from the same stream.
     let stream_preset = if preset == Preset::WiggleCam { Preset::FixCam } else { preset };
     let mut d = Draws::new(seed, SCENE_STREAM + stream_preset as u32, index << 16);
-    let mut pool = preset.object_pool();
-    let count = if preset == Preset::SymMovCam { d.int(8, 16) } else { pool.len() };
+    let mut pool = pool.to_vec();
+    if let Some(&bad) = pool.iter().find(|&&id| id == 0 || id as usize > catalog.len()) {
+        return Err(Error::Invalid(format!("synth-rgbd: object id {bad} is not in the catalogue (1..={})", catalog.len())));
+    }
+    let count = if preset == Preset::SymMovCam { d.int(8.min(pool.len()), 16.min(pool.len())) } else { pool.len() };
     // A seeded shuffle: the drop order (and for symmovcam the choice) varies per scene.
     for i in (1..pool.len()).rev() {
         pool.swap(i, d.int(0, i));

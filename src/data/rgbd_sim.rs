@@ -36,7 +36,7 @@ pub const DROPOUT: f32 = 0.005;
 pub const MAX_SCENES: usize = 100_000;
 const NOISE_STREAM: u32 = 0x6d78;
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct SynthOptions {
     pub preset: Preset,
     pub scenes: usize,
@@ -45,6 +45,15 @@ pub struct SynthOptions {
     pub height: usize,
     /// Write only the scenes of this split ("train" or "test"; the same scenes a full run writes there).
     pub only: Option<&'static str>,
+    /// The object ids scenes hold (symmovcam: draw from), instead of the preset's.
+    pub objects: Option<Vec<u32>>,
+}
+
+impl SynthOptions {
+    /// `preset`'s defaults for the rest: every scene, the preset's objects.
+    pub fn new(preset: Preset, scenes: usize, seed: u64, width: usize, height: usize) -> SynthOptions {
+        SynthOptions { preset, scenes, seed, width, height, only: None, objects: None }
+    }
 }
 
 /// YCB-Video's intrinsics scaled to `width x height` (pixel centres kept: u' = s (u + 0.5) - 0.5).
@@ -213,6 +222,16 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
         return Err(Error::Invalid(format!("synth-rgbd: --size {}x{} is outside 32x24..4096x4096", opt.width, opt.height)));
     }
     let catalog: Vec<CatalogObject> = ALL_OBJECTS.filter_map(catalog_object).collect();
+    let pool = opt.objects.clone().unwrap_or_else(|| opt.preset.object_pool());
+    let mut distinct = pool.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    if pool.is_empty() || distinct.len() != pool.len() {
+        return Err(Error::Invalid(format!("synth-rgbd: --objects must list distinct object ids, got {pool:?}")));
+    }
+    if let Some(&bad) = pool.iter().find(|&&id| !ALL_OBJECTS.contains(&id)) {
+        return Err(Error::Invalid(format!("synth-rgbd: --objects: {bad} is not an object id of the catalogue ({}..={})", ALL_OBJECTS.start(), ALL_OBJECTS.end())));
+    }
     let cam = pinhole(opt.width, opt.height);
     let set = OutputSet::create(out)?;
     write_models(&set, &catalog)?;
@@ -224,13 +243,13 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
         if opt.only.is_some_and(|o| o != split) {
             continue;
         }
-        let scene = make_scene(opt.preset, opt.seed, s as u64, &catalog)?;
+        let scene = make_scene(opt.preset, opt.seed, s as u64, &catalog, &pool)?;
         let mut noise = Draws::new(opt.seed, NOISE_STREAM + opt.preset as u32, s as u64);
         write_scene(&set, &format!("{split}/{s:06}"), &scene, &catalog, &cam, &mut noise)?;
         progress(s + 1, opt.scenes);
     }
     let meta = json!({"generator": "percept synth-rgbd", "preset": opt.preset.name(), "scenes": opt.scenes, "test_scenes": n_test, "seed": opt.seed,
-                      "views": opt.preset.views(), "width": opt.width, "height": opt.height, "objects": opt.preset.object_pool()});
+                      "views": opt.preset.views(), "width": opt.width, "height": opt.height, "objects": pool});
     crate::fsutil::write_atomic(&set.path("dataset_info.json")?, serde_json::to_string_pretty(&meta).unwrap_or_default().as_bytes())?;
     set.commit()
 }

@@ -10,7 +10,9 @@
 //! (their rotation group follows from their extents, `box_symmetries`).
 //! FixCam, WiggleCam and MovingCam use the 11 non-symmetric objects of
 //! `FIXCAM_OBJECTS` (the dissertation does not list which 11: ours);
-//! SymMovCam draws from all 21.
+//! SymMovCam draws from all of them. After the YCB set, id 22 is a real
+//! scan: the Stanford bunny (`scanned_meshes`), non-symmetric, in scenes
+//! that ask for it (`synth-rgbd --objects`, and SymMovCam's draws).
 //!
 //! Keypoints (PVN3D): 8 by farthest-point sampling over the mesh vertices,
 //! seeded by the model centre (the origin: every model is centred on its
@@ -48,7 +50,7 @@ impl Symmetries {
 }
 
 pub struct CatalogObject {
-    /// The BOP / YCB-Video object id (1..21).
+    /// The BOP / YCB-Video object id (1..21; 22 the scanned bunny).
     pub id: u32,
     pub name: &'static str,
     /// Metres, centred on its bounding box.
@@ -58,8 +60,10 @@ pub struct CatalogObject {
 
 /// The 11 non-symmetric objects of the FixCam, WiggleCam and MovingCam presets.
 pub const FIXCAM_OBJECTS: [u32; 11] = [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 14];
-/// Object ids of the catalogue.
-pub const ALL_OBJECTS: std::ops::RangeInclusive<u32> = 1..=21;
+/// Object ids of the catalogue: YCB-Video's 21, then the scanned meshes.
+pub const ALL_OBJECTS: std::ops::RangeInclusive<u32> = 1..=22;
+/// The Stanford bunny's id.
+pub const BUNNY: u32 = 22;
 pub const KEYPOINTS: usize = 8;
 
 /// The non-identity rotations of the cube group that map a plain box of
@@ -258,7 +262,9 @@ fn object(id: u32) -> (&'static str, Mesh, Symmetries) {
             let size = [0.05, 0.075, 0.065];
             ("foam_brick", cuboid(size, 6, |_| rgb(0xe05020)), Symmetries { discrete: box_symmetries(size), continuous: vec![] })
         }
-        _ => unreachable!("catalogue ids are 1..=21"),
+        // The module is compiled in and its parse is unit-tested (scanned_meshes), so this cannot fail at run time.
+        BUNNY => ("stanford_bunny", super::scanned_meshes::stanford_bunny().expect("the shipped bunny parses"), none),
+        _ => unreachable!("catalogue ids are 1..=22"),
     }
 }
 
@@ -266,7 +272,7 @@ fn half_turn_z() -> DiscreteSymmetry {
     DiscreteSymmetry { rotation: [-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0], translation: [0.0; 3] }
 }
 
-/// The catalogue object `id` (1..=21), None for any other id.
+/// The catalogue object `id` (1..=22), None for any other id.
 pub fn catalog_object(id: u32) -> Option<CatalogObject> {
     if !ALL_OBJECTS.contains(&id) {
         return None;
@@ -324,7 +330,7 @@ mod tests {
             assert_eq!(o.mesh.colors.len(), o.mesh.vertices.len());
             assert!(o.mesh.vertices.iter().flatten().all(|x| x.is_finite()), "{} has a non-finite vertex", o.name);
         }
-        assert!(catalog_object(0).is_none() && catalog_object(22).is_none());
+        assert!(catalog_object(0).is_none() && catalog_object(23).is_none());
     }
 
     #[test]

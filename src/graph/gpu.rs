@@ -4,7 +4,7 @@
 //! one command encoder, submits once and reads back only the outputs.
 
 use super::plan::{Buffer, Placement, Plan};
-use super::{NodeId, Outputs, ValueId, ValueKind};
+use super::{Executor, NodeId, Outputs, ValueId, ValueKind};
 use crate::device::Device;
 use crate::ops::kernel::{FAULT_WORDS, PARAMS_BYTES, Slot};
 use crate::ops::{Dispatch, EncodeCtx};
@@ -273,6 +273,33 @@ impl GpuExecutor {
         let v = self.named(name, &[ValueKind::Parameter, ValueKind::State, ValueKind::Input])?;
         let (buf, offset, _) = self.buffer_of(v)?;
         self.read_buffers(&[(buf, offset, self.plan.gpu_graph().info(v).clone())]).map(|mut v| v.remove(0))
+    }
+
+    /// Copies every parameter and state value of `other` (an executor of
+    /// another plan of the same model on the same device) into this one's
+    /// buffers: one buffer-to-buffer copy each, no read back.
+    pub fn copy_persistent_from(&mut self, other: &GpuExecutor) -> Result<()> {
+        if !Arc::ptr_eq(&self.device, &other.device) {
+            return Err(Error::Invalid("persistent values can only be copied between executors of one device".into()));
+        }
+        let mut enc = self.device.device.create_command_encoder(&Default::default());
+        let mut set = Vec::new();
+        for (name, info, kind) in Executor::persistent_values(other) {
+            let dst = self.named(&name, &[kind])?;
+            let here = self.plan.gpu_graph().info(dst);
+            if *here != info {
+                return Err(Error::Shape(format!("'{name}' is {here} here but {info} in the executor it is copied from")));
+            }
+            let (from, from_offset, bytes) = other.buffer_of(other.named(&name, &[kind])?)?;
+            let (to, to_offset, _) = self.buffer_of(dst)?;
+            enc.copy_buffer_to_buffer(from, from_offset, to, to_offset, bytes);
+            if kind == ValueKind::Parameter {
+                set.push(dst);
+            }
+        }
+        self.device.queue.submit([enc.finish()]);
+        self.parameters_set.extend(set);
+        Ok(())
     }
 
     fn write_inputs(&self, inputs: &[(&str, &Tensor)]) -> Result<()> {

@@ -7,6 +7,7 @@
 
 pub mod autodiff;
 pub mod cpu;
+pub mod family;
 pub mod fusion;
 pub mod gpu;
 pub mod lower;
@@ -18,6 +19,7 @@ pub mod plan;
 pub const MAX_VALUE_BYTES: u64 = 1 << 32;
 
 pub use cpu::CpuExecutor;
+pub use family::PlanFamily;
 pub use gpu::GpuExecutor;
 pub use memory::MemoryPlan;
 pub use plan::{LoweringReport, Plan, PlanOptions, VIEW_ALIGN};
@@ -288,6 +290,22 @@ pub trait Executor {
         let g = self.plan().graph();
         g.values().iter().filter(|v| matches!(v.kind, ValueKind::Parameter | ValueKind::State)).filter_map(|v| v.name.clone().map(|n| (n, v.info.clone(), v.kind))).collect()
     }
+
+    /// Takes every parameter and state value of `other`, an executor of
+    /// another plan of the same model (`PlanFamily` switching plans).
+    fn take_persistent_from(&mut self, other: &Self) -> Result<()>
+    where
+        Self: Sized,
+    {
+        for (name, _, kind) in other.persistent_values() {
+            let t = other.read_value(&name)?;
+            match kind {
+                ValueKind::Parameter => self.set_parameter(&name, &t)?,
+                _ => self.set_state(&name, &t)?,
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Executor for GpuExecutor {
@@ -305,6 +323,9 @@ impl Executor for GpuExecutor {
     }
     fn read_value(&self, name: &str) -> Result<Tensor> {
         GpuExecutor::read_value(self, name)
+    }
+    fn take_persistent_from(&mut self, other: &Self) -> Result<()> {
+        self.copy_persistent_from(other)
     }
 }
 
@@ -372,6 +393,13 @@ impl Executor for AnyExecutor {
         match self {
             AnyExecutor::Gpu(e) => e.read_value(name),
             AnyExecutor::Cpu(e) => e.read_value(name),
+        }
+    }
+    fn take_persistent_from(&mut self, other: &Self) -> Result<()> {
+        match (self, other) {
+            (AnyExecutor::Gpu(a), AnyExecutor::Gpu(b)) => a.copy_persistent_from(b),
+            (AnyExecutor::Cpu(a), AnyExecutor::Cpu(b)) => a.take_persistent_from(b),
+            _ => Err(Error::Invalid("persistent values can only be copied between executors of one backend".into())),
         }
     }
 }

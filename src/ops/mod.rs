@@ -12,6 +12,7 @@ pub mod conv_direct;
 pub mod kernel;
 pub mod testdata;
 
+pub mod adaptive_pool;
 pub mod elementwise;
 pub mod epilogue;
 pub mod fill;
@@ -209,6 +210,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(conv::specs());
     v.extend(norm::specs());
     v.extend(pool::specs());
+    v.extend(adaptive_pool::specs());
     v.extend(resample::specs());
     v.extend(linear::specs());
     v.extend(sort::specs());
@@ -266,6 +268,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(conv::samples());
     v.extend(norm::samples());
     v.extend(pool::samples());
+    v.extend(adaptive_pool::samples());
     v.extend(resample::samples());
     v.extend(linear::samples());
     v.extend(sort::samples());

@@ -76,7 +76,7 @@ impl PoolGeom {
 }
 
 /// 8 x 8 workgroups over (columns, rows) of `hw`, z over planes.
-fn plane_grid(cx: &EncodeCtx, planes: usize, h: usize, w: usize) -> Result<[u32; 3]> {
+pub(super) fn plane_grid(cx: &EncodeCtx, planes: usize, h: usize, w: usize) -> Result<[u32; 3]> {
     if planes > cx.caps.max_workgroups_per_dim as usize {
         return Err(shape_err!("pooling: {planes} planes exceed the dispatch grid"));
     }

@@ -4,7 +4,7 @@
 use super::graph::{self, Purpose};
 use super::job::{TrainJob, dataset_objects, load_split};
 use super::{Config, eval};
-use crate::graph::{AnyExecutor, Plan};
+use crate::graph::{AnyExecutor, Plan, PlanFamily};
 use crate::models::cli_support::{adapter_label, bar};
 use crate::train::trainer::DataSource;
 use crate::{Device, Error, Result};
@@ -14,7 +14,8 @@ use std::sync::Arc;
 pub struct TrainArgs {
     pub data: PathBuf,
     pub config: String,
-    pub views: usize,
+    /// View counts; several take turns (`job`'s variable view counts).
+    pub views: Vec<usize>,
     pub epochs: usize,
     pub lr: f32,
     pub seed: u64,
@@ -22,6 +23,7 @@ pub struct TrainArgs {
     pub out: Option<PathBuf>,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
+    pub init: Option<PathBuf>,
 }
 
 /// The model config for a dataset: its objects, its image size.
@@ -40,22 +42,24 @@ pub fn config_for(size: &str, data: &std::path::Path, seed: u64) -> Result<Confi
 }
 
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
-    if args.epochs == 0 || args.views == 0 {
-        return Err(Error::Invalid("--epochs and --views must be positive".into()));
+    if args.epochs == 0 {
+        return Err(Error::Invalid("--epochs must be positive".into()));
     }
+    let counts = super::job::view_counts(&args.views)?;
     let cfg = config_for(&args.config, &args.data, args.seed)?;
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("mv6d-{}.safetensors", cfg.size)));
     crate::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
     let job = TrainJob {
         cfg: cfg.clone(),
         data: args.data.clone(),
-        views: args.views,
+        views: counts.clone(),
         epochs: args.epochs,
         lr: args.lr,
         max_scenes: args.max_scenes,
         out: out.clone(),
         metrics: args.metrics.clone(),
         resume: args.resume.clone(),
+        init: args.init.clone(),
         progress: true,
     };
     let b = bar(0, "loading scenes");
@@ -64,7 +68,7 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
         b.set_position(d as u64)
     })?;
     b.finish_and_clear();
-    let built = graph::build(&cfg, args.views, Purpose::Train)?;
+    let built = graph::build(&cfg, counts[0], Purpose::Train)?;
     println!(
         "training MV6D {} ({} parameters; {} classes, {}x{} images, {} points per view, {} views) on {} samples of {} with {}: {} epochs, Adam {} x0.9 every 10 epochs, seed {}",
         cfg.size,
@@ -73,7 +77,7 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
         cfg.width,
         cfg.height,
         cfg.points_per_view,
-        args.views,
+        counts.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" or "),
         stream.batches(),
         args.data.display(),
         adapter_label(device.as_ref()),
@@ -81,8 +85,11 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
         args.lr,
         cfg.seed
     );
-    let plan = Plan::new(&built.graph)?;
-    let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;
+    let mut members = vec![AnyExecutor::new(device.as_ref(), &Plan::new(&built.graph)?)?];
+    for &c in &counts[1..] {
+        members.push(AnyExecutor::new(device.as_ref(), &Plan::new(&graph::build(&cfg, c, Purpose::Train)?.graph)?)?);
+    }
+    let mut exe = PlanFamily::new(members)?;
     let outcome = job.run(&mut exe, &stream, |s| println!("{s}"))?;
     let first = outcome.losses.iter().take(50).sum::<f32>() / outcome.losses.len().clamp(1, 50) as f32;
     let last = outcome.losses.iter().rev().take(50).sum::<f32>() / outcome.losses.len().clamp(1, 50) as f32;

@@ -10,9 +10,11 @@
 //!   batch, sec. 4.7): stride-2 stages of residual blocks (`paper`:
 //!   ResNet-34's widths and 3-4-6-3 blocks; `tiny`: 3 stages of one), then a
 //!   decoder with skip connections to half resolution; `branch` channels per
-//!   pixel. Not the dissertation's PSPNet: no pyramid pooling module and a
-//!   3x3 stride-2 stem instead of ResNet's 7x7 and max pool; its ImageNet
-//!   weights could not be downloaded here anyway, so it trains from scratch.
+//!   pixel. `paper` adds PSPNet's pyramid pooling module on the deepest map
+//!   (`pyramid_pooling`); unlike the dissertation's PSPNet the encoder is
+//!   not dilated (it reaches 1/16, not 1/8) and starts with a 3x3 stride-2
+//!   convolution instead of ResNet's 7x7 and max pool; its ImageNet weights
+//!   could not be downloaded here anyway, so it trains from scratch.
 //! - `dense_fusion`: each point takes its own view's pixel feature; point
 //!   and pixel features (concatenated), point-wise MLPs of each, and a global
 //!   feature (MLP + average pooling) broadcast to every point, all
@@ -105,6 +107,26 @@ pub fn geometric_branch(net: &mut Net, cfg: &Config, xyz: ValueId, feats: ValueI
     Ok(f)
 }
 
+/// PSPNet's pyramid pooling module (Zhao et al. 2017) as PVN3D's PSPModule
+/// has it: per bin count b, adaptive average pooling to b x b and a 1x1
+/// convolution (C -> C, no bias, no norm), bilinear upsampling back to the
+/// map's size; the input and every bin concatenated, then a 1x1 convolution
+/// to `out` with ReLU (the bottleneck).
+pub fn pyramid_pooling(net: &mut Net, x: ValueId, bins: &[usize], out: usize) -> Result<ValueId> {
+    use crate::ops::resample::Target;
+    let d = net.g.shape(x).dims().to_vec();
+    let (c, h, w) = (d[1], d[2], d[3]);
+    let mut parts = vec![x];
+    for &b in bins {
+        let pooled = net.g.adaptive_avg_pool2d(x, b, b)?;
+        let stage = net.conv_with(&format!("visual.pyramid.bin{b}"), pooled, c, 1, 1, 1, false)?;
+        parts.push(net.g.upsample_bilinear2d(stage, Target::Size([h, w]), false)?);
+    }
+    let cat = net.g.concat(&parts, 1)?;
+    let y = net.conv("visual.pyramid.bottleneck", cat, out, 1, 1, 1)?;
+    net.g.relu(y)
+}
+
 /// The CNN shared over the views: images [V, 3, H, W] -> [V, branch, H/2, W/2].
 pub fn visual_branch(net: &mut Net, cfg: &Config, images: ValueId) -> Result<ValueId> {
     let mut skips = Vec::new();
@@ -117,6 +139,9 @@ pub fn visual_branch(net: &mut Net, cfg: &Config, images: ValueId) -> Result<Val
             x = residual_block(net, &name, x)?;
         }
         skips.push(x);
+    }
+    if !cfg.pyramid.is_empty() {
+        x = pyramid_pooling(net, x, &cfg.pyramid, cfg.pyramid_out)?;
     }
     for i in (0..cfg.cnn.len() - 1).rev() {
         let c = cfg.cnn[i].max(cfg.branch);

@@ -5,6 +5,16 @@
 //! augmentation every epoch, Adam with gradients clipped to norm 10, the
 //! learning rate decayed by 0.9 every 10 epochs. The scenes are read into
 //! memory once (a tiny fixcam set of 300 scenes is about 70 MB).
+//!
+//! Variable view counts (`--views 1,2,3,4`): every step has one view count,
+//! and the counts take turns along the epoch's shuffled order, so each count
+//! gets an equal number of steps (to one) and each scene meets every count
+//! over the epochs. A static plan holds one shape, so there is one training
+//! plan per count, gathered in a `PlanFamily` that moves the weights, BN
+//! statistics and Adam moments to whichever plan runs. The dissertation also
+//! puts more samples into the batches of fewer views; here a batch is one
+//! scene whatever its view count (the graph has no batch axis), so a step
+//! of one view costs about a third of a step of three.
 
 use super::Config;
 use super::graph::{self, Purpose};
@@ -47,21 +57,46 @@ pub struct SampleStream {
     pub cfg: Config,
     pub scenes: Vec<LoadedScene>,
     pub models: BTreeMap<u32, ObjectModel>,
-    /// Per scene, its camera lists.
-    pub items: Vec<Vec<Vec<usize>>>,
+    /// The view counts that take turns, ascending.
+    pub counts: Vec<usize>,
+    /// Per scene and view count (as `counts`), its camera lists.
+    pub items: Vec<Vec<Vec<Vec<usize>>>>,
     pub augment: bool,
 }
 
+/// `--views`' counts checked: positive, distinct, sorted.
+pub fn view_counts(counts: &[usize]) -> Result<Vec<usize>> {
+    let mut c = counts.to_vec();
+    c.sort_unstable();
+    c.dedup();
+    if c.is_empty() || c[0] == 0 || c.len() != counts.len() {
+        return Err(Error::Invalid(format!("--views must list distinct positive view counts, e.g. 3 or 1,2,3; got {counts:?}")));
+    }
+    Ok(c)
+}
+
 impl SampleStream {
-    pub fn new(cfg: &Config, scenes: Vec<LoadedScene>, models: BTreeMap<u32, ObjectModel>, views: usize, augment: bool) -> Result<SampleStream> {
+    pub fn new(cfg: &Config, scenes: Vec<LoadedScene>, models: BTreeMap<u32, ObjectModel>, counts: &[usize], augment: bool) -> Result<SampleStream> {
+        let counts = view_counts(counts)?;
+        let most = *counts.last().expect("view_counts is never empty");
         let mut items = Vec::new();
         for s in &scenes {
-            if s.views.len() < views {
-                return Err(Error::Invalid(format!("scene {} has {} views, fewer than --views {views}", s.id, s.views.len())));
+            if s.views.len() < most {
+                return Err(Error::Invalid(format!("scene {} has {} views, fewer than --views {most}", s.id, s.views.len())));
             }
-            items.push(view_lists(s.views.len(), views));
+            items.push(counts.iter().map(|&c| view_lists(s.views.len(), c)).collect());
         }
-        Ok(SampleStream { cfg: cfg.clone(), scenes, models, items, augment })
+        Ok(SampleStream { cfg: cfg.clone(), scenes, models, counts, items, augment })
+    }
+
+    /// The cameras of step `index` of `epoch`: (scene, views).
+    pub fn pick(&self, epoch: usize, index: usize) -> (usize, &[usize]) {
+        let si = self.order(epoch)[index];
+        let k = self.counts.len();
+        // One count: the list turns with the epoch (as the shipped fixcam run had it).
+        let count = if k == 1 { 0 } else { (index + epoch) % k };
+        let lists = &self.items[si][count];
+        (si, &lists[(epoch / k + si) % lists.len()])
     }
 
     fn order(&self, epoch: usize) -> Vec<usize> {
@@ -80,9 +115,7 @@ impl DataSource for SampleStream {
         1
     }
     fn batch(&self, epoch: usize, index: usize) -> Result<Vec<(String, Tensor)>> {
-        let si = self.order(epoch)[index];
-        let lists = &self.items[si];
-        let views = &lists[(epoch + si) % lists.len()];
+        let (si, views) = self.pick(epoch, index);
         let draw = self.cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((epoch as u64) << 32) ^ index as u64;
         let s = build_sample(&self.cfg, &self.scenes[si], views, &self.models, draw, self.augment)?;
         inputs(&self.cfg, &s, true)
@@ -92,14 +125,43 @@ impl DataSource for SampleStream {
 pub struct TrainJob {
     pub cfg: Config,
     pub data: PathBuf,
-    pub views: usize,
+    /// View counts; several take turns (one plan each).
+    pub views: Vec<usize>,
     pub epochs: usize,
     pub lr: f32,
     pub max_scenes: Option<usize>,
     pub out: PathBuf,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
+    /// Starts from this checkpoint's weights and BN statistics with a fresh
+    /// optimizer and step count (fine-tuning, e.g. a fixcam model on movingcam).
+    pub init: Option<PathBuf>,
     pub progress: bool,
+}
+
+/// The fresh initial values `fresh` (every parameter and BN statistic of the
+/// model) replaced by those of the checkpoint at `path`, which must be of the
+/// same model, size, objects and image size; optimizer state is left behind.
+pub fn init_from(path: &Path, cfg: &Config, fresh: Vec<(String, Tensor)>) -> Result<Vec<(String, Tensor)>> {
+    let ck = crate::train::Checkpoint::load(path)?;
+    let theirs = Config::from_metadata(&ck.metadata, path)?;
+    if theirs.size != cfg.size || theirs.objects != cfg.objects || (theirs.width, theirs.height) != (cfg.width, cfg.height) {
+        return Err(Error::file(
+            path,
+            format!(
+                "--init needs a checkpoint of the same network: it is {} for objects {:?} at {}x{}, this run is {} for {:?} at {}x{}",
+                theirs.size, theirs.objects, theirs.width, theirs.height, cfg.size, cfg.objects, cfg.width, cfg.height
+            ),
+        ));
+    }
+    fresh
+        .into_iter()
+        .map(|(name, t)| match ck.tensors.get(&name) {
+            Some(c) if c.info() == t.info() => Ok((name, c.clone())),
+            Some(c) => Err(Error::file(path, format!("'{name}' is {} there, the model needs {}", c.info(), t.info()))),
+            None => Err(Error::file(path, format!("has no '{name}'"))),
+        })
+        .collect()
 }
 
 pub struct TrainOutcome {
@@ -114,15 +176,18 @@ impl TrainJob {
         let scenes = load_split(&self.data, "train", self.max_scenes, &mut progress)?;
         super::sample::check_object_ids(&self.data, &scenes)?;
         let models = load_models(&self.data, &self.cfg.objects)?;
-        SampleStream::new(&self.cfg, scenes, models, self.views, true)
+        SampleStream::new(&self.cfg, scenes, models, &self.views, true)
     }
 
     pub fn run<T: Executor>(&self, exe: &mut T, stream: &SampleStream, mut say: impl FnMut(&str)) -> Result<TrainOutcome> {
         let t0 = std::time::Instant::now();
         let mut meta: BTreeMap<String, String> = self.cfg.metadata().into_iter().collect();
-        meta.insert("views".into(), self.views.to_string());
+        meta.insert("views".into(), self.views.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(","));
         meta.insert("epochs".into(), self.epochs.to_string());
         meta.insert("data".into(), self.data.display().to_string());
+        if let Some(init) = &self.init {
+            meta.insert("init".into(), init.display().to_string());
+        }
         let tcfg = TrainConfig {
             epochs: self.epochs,
             schedule: LrSchedule::ExpDecay { lr: self.lr, factor: 0.9, every_epochs: 10 },
@@ -132,9 +197,13 @@ impl TrainJob {
             metadata: meta.clone(),
         };
         let mut trainer = Trainer::new(exe, tcfg);
-        if let Some(step) =
-            trainer.resume_or_init(self.resume.as_deref(), &["model", "config", "objects", "width", "height", "seed", "views"], || Ok(graph::build(&self.cfg, self.views, Purpose::Train)?.init))?
-        {
+        if let Some(step) = trainer.resume_or_init(self.resume.as_deref(), &["model", "config", "objects", "width", "height", "seed", "views"], || {
+            let fresh = graph::build(&self.cfg, self.views[0], Purpose::Train)?.init;
+            match &self.init {
+                Some(path) => init_from(path, &self.cfg, fresh),
+                None => Ok(fresh),
+            }
+        })? {
             say(&format!("resumed from {} after step {step}", self.resume.as_ref().map(|p| p.display().to_string()).unwrap_or_default()));
         }
         let epochs = self.epochs;

@@ -50,6 +50,11 @@ pub struct Config {
     /// CNN encoder widths (each stage halves the resolution) and residual blocks per stage.
     pub cnn: Vec<usize>,
     pub cnn_blocks: Vec<usize>,
+    /// PSPNet's pyramid pooling on the deepest feature map: the bin counts
+    /// (paper 1, 2, 3, 6, as PSPNet and PVN3D) and the width after it (paper
+    /// 1024); no bins, no module.
+    pub pyramid: Vec<usize>,
+    pub pyramid_out: usize,
     /// DenseFusion: the point-wise widths (paper 256) and the global width (paper 1024).
     pub fusion_point: usize,
     pub fusion_global: usize,
@@ -73,6 +78,8 @@ impl Config {
                 branch: 64,
                 cnn: vec![32, 64, 128],
                 cnn_blocks: vec![1, 1, 1],
+                pyramid: vec![],
+                pyramid_out: 0,
                 fusion_point: 128,
                 fusion_global: 256,
                 head: vec![128, 64],
@@ -95,6 +102,8 @@ impl Config {
                 // ResNet-34's widths and block counts.
                 cnn: vec![64, 128, 256, 512],
                 cnn_blocks: vec![3, 4, 6, 3],
+                pyramid: vec![1, 2, 3, 6],
+                pyramid_out: 1024,
                 fusion_point: 256,
                 fusion_global: 1024,
                 head: vec![1024, 512, 128],

@@ -110,7 +110,7 @@ pub fn synthetic_scene(preset: crate::data::rgbd_scene::Preset, seed: u64, index
     use crate::data::rgbd_sim::{pinhole, render_view};
     use crate::data::ycb_objects::{ALL_OBJECTS, catalog_object};
     let catalog: Vec<_> = ALL_OBJECTS.filter_map(catalog_object).collect();
-    let scene = crate::data::rgbd_scene::make_scene(preset, seed, index, &catalog)?;
+    let scene = crate::data::rgbd_scene::make_scene(preset, seed, index, &catalog, &preset.object_pool())?;
     let cam = pinhole(width, height);
     let mut noise = Draws::new(seed, 0x6d79, index);
     let mut views = Vec::new();

@@ -509,6 +509,27 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
     let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", w.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("trained 2 steps"), "{}", String::from_utf8_lossy(&out.stdout));
+    // Fine-tuning from those weights with view counts 1 and 3 taking turns.
+    let tuned = d.join("tuned.safetensors");
+    let refused = d.join("bad.safetensors");
+    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--views", "1,3", "--init", w.to_str().unwrap(), "--out", tuned.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("1 or 3 views"), "{}", String::from_utf8_lossy(&out.stdout));
+    let ck = percept::train::Checkpoint::load(&tuned).unwrap();
+    assert_eq!((ck.metadata["views"].as_str(), ck.metadata["step"].as_str()), ("1,3", "2"), "a fresh optimizer: its own step count");
+    for (args, says) in [
+        (vec!["--views", "0"], "distinct positive"),
+        (vec!["--views", "3,3"], "distinct positive"),
+        (vec!["--views", "4"], "fewer than --views 4"),
+        (vec!["--init", data.join("camera.json").to_str().unwrap()], "camera.json"),
+    ] {
+        let mut a = vec!["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", refused.to_str().unwrap()];
+        a.extend(args);
+        assert_clean_failure(&percept(&a), says);
+    }
+    // Continuing a run and starting from other weights exclude each other (clap's usage error).
+    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--init", w.to_str().unwrap(), "--resume", w.to_str().unwrap()]);
+    assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
     let out = percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "1,3", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();

@@ -540,6 +540,12 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
         let auc = r["add_s_auc"].as_f64().unwrap();
         assert!((0.0..=100.0).contains(&auc));
     }
+    // The baselines from separately trained single-view weights.
+    let out = percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--baseline-weights", tuned.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "2", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["baseline_weights"].as_str(), tuned.to_str());
+    assert_eq!(report["rows"].as_array().unwrap().len(), 3);
     let scene = data.join("test/000002");
     let res = d.join("pose");
     let out = percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", scene.to_str().unwrap(), "--views", "2,0", "--out", res.to_str().unwrap()]);

@@ -190,6 +190,9 @@ enum Command {
         /// mv6d: evaluate only the first this many test scenes.
         #[arg(long)]
         max_scenes: Option<usize>,
+        /// mv6d: run the single-view and late-fusion baselines with this separately trained single-view network (e.g. trained with --views 1) instead of the evaluated weights.
+        #[arg(long, conflicts_with = "no_baselines")]
+        baseline_weights: Option<PathBuf>,
     },
     /// Runs a trained model on your own data: pillarflownet on two KITTI velodyne sweeps.
     Infer {
@@ -400,10 +403,10 @@ fn main() -> ExitCode {
             backend_device(&backend).and_then(|d| mv6d::commands::train(&args, d))
         }
         Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend),
-        Command::Eval { model, weights, backend, json, data, no_baselines, views, max_scenes, .. } if model == mv6d::NAME => {
+        Command::Eval { model, weights, backend, json, data, no_baselines, views, max_scenes, baseline_weights, .. } if model == mv6d::NAME => {
             let weights = weights.into_iter().next().unwrap_or_else(|| default_weights("mv6d-tiny"));
             let views = if views.is_empty() { vec![1, 2, 3] } else { views };
-            let args = mv6d::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")), views, max_scenes, json, no_baselines };
+            let args = mv6d::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")), views, max_scenes, json, no_baselines, baseline_weights };
             backend_device(&backend).and_then(|d| mv6d::commands::evaluate(&args, d))
         }
         Command::Eval { model, weights, backend, json, picture, data, max_pairs, no_baselines, .. } if model == pillarflownet::NAME => {

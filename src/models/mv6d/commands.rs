@@ -110,6 +110,8 @@ pub struct EvalArgs {
     pub max_scenes: Option<usize>,
     pub json: bool,
     pub no_baselines: bool,
+    /// A separately trained single-view network for the baselines.
+    pub baseline_weights: Option<PathBuf>,
 }
 
 pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
@@ -120,7 +122,12 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
     })?;
     b.finish_and_clear();
     let b = bar(scenes.len() * args.views.len(), "scenes");
-    let report = eval::evaluate(&args.weights, &args.data, &scenes, &args.views, !args.no_baselines, device.clone(), |d| b.set_position(d as u64))?;
+    let baselines = match (&args.baseline_weights, args.no_baselines) {
+        (_, true) => eval::Baselines::None,
+        (Some(p), false) => eval::Baselines::Weights(p),
+        (None, false) => eval::Baselines::SameWeights,
+    };
+    let report = eval::evaluate(&args.weights, &args.data, &scenes, &args.views, baselines, device.clone(), |d| b.set_position(d as u64))?;
     b.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report.json()).unwrap_or_default());

@@ -183,6 +183,8 @@ pub struct Report {
     /// (view count, methods).
     pub rows: Vec<(usize, Vec<MethodScores>)>,
     pub weights: String,
+    /// The baselines' own single-view weights (None: the evaluated weights on single views).
+    pub baseline_weights: Option<String>,
 }
 
 fn names(dataset: &Path) -> BTreeMap<u32, String> {
@@ -191,8 +193,17 @@ fn names(dataset: &Path) -> BTreeMap<u32, String> {
     v.as_object().map(|m| m.iter().filter_map(|(k, e)| Some((k.parse().ok()?, e.get("name")?.as_str()?.to_string()))).collect()).unwrap_or_default()
 }
 
+/// Which networks the baselines run: none, the evaluated one on single
+/// views, or a separately trained single-view network (PVN3D trained as such).
+#[derive(Clone, Copy, Debug)]
+pub enum Baselines<'a> {
+    None,
+    SameWeights,
+    Weights(&'a Path),
+}
+
 /// Evaluates `weights` on `scenes` for each view count; `progress(done)` after every scene and view count.
-pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_counts: &[usize], baselines: bool, device: Option<Arc<Device>>, mut progress: impl FnMut(usize)) -> Result<Report> {
+pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_counts: &[usize], baselines: Baselines, device: Option<Arc<Device>>, mut progress: impl FnMut(usize)) -> Result<Report> {
     let (ck, cfg) = open_weights(weights)?;
     if scenes.is_empty() {
         return Err(Error::file(dataset.join("test"), "holds no scenes to evaluate"));
@@ -205,6 +216,25 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
     let models = load_models(dataset, &cfg.objects)?;
     let mut stage = PoseStage::new(device.clone());
     let mut single = Network::load(&ck, &cfg, 1, device.as_ref())?;
+    // The baselines' single-view network: these weights, or others of the same classes and image size.
+    let mut baseline_net = match baselines {
+        Baselines::Weights(path) => {
+            let (bck, bcfg) = open_weights(path)?;
+            if bcfg.objects != cfg.objects || (bcfg.width, bcfg.height) != (cfg.width, cfg.height) {
+                return Err(Error::file(
+                    path,
+                    format!("the baseline weights are for objects {:?} at {}x{}, the evaluated ones for {:?} at {}x{}", bcfg.objects, bcfg.width, bcfg.height, cfg.objects, cfg.width, cfg.height),
+                ));
+            }
+            Some(Network::load(&bck, &bcfg, 1, device.as_ref())?)
+        }
+        _ => None,
+    };
+    let baseline_weights = match baselines {
+        Baselines::Weights(p) => Some(p.display().to_string()),
+        _ => None,
+    };
+    let baselines = !matches!(baselines, Baselines::None);
     let mut nets: BTreeMap<usize, Network> = BTreeMap::new();
     let mut rows = Vec::new();
     let mut done = 0;
@@ -230,7 +260,7 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
                     let est = match single_view.entry((si, view)) {
                         std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
                         std::collections::btree_map::Entry::Vacant(e) => {
-                            let v1 = single.votes(scene, &[view], &models)?;
+                            let v1 = baseline_net.as_mut().unwrap_or(&mut single).votes(scene, &[view], &models)?;
                             e.insert(stage.run(&v1, &cfg.objects, &models)?)
                         }
                     };
@@ -253,12 +283,15 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
         let methods = if baselines && k > 1 { vec![sv, lf, mv] } else { vec![mv] };
         rows.push((k, methods));
     }
-    Ok(Report { scenes: scenes.len(), objects: cfg.objects.clone(), names: names(dataset), models, rows, weights: weights.display().to_string() })
+    Ok(Report { scenes: scenes.len(), objects: cfg.objects.clone(), names: names(dataset), models, rows, weights: weights.display().to_string(), baseline_weights })
 }
 
 impl Report {
     pub fn table(&self, adapter: &str) -> String {
         let mut s = format!("MV6D evaluation of {} on {} test scenes ({adapter}); ADD(-S): ADD-S for symmetric objects\n", self.weights, self.scenes);
+        if let Some(b) = &self.baseline_weights {
+            s += &format!("single view and late fusion run the single-view network {b}\n");
+        }
         s += &format!("{:<46} {:>6} {:>12} {:>13} {:>14}\n", "method", "views", "ADD-S AUC", "ADD(-S) AUC", "ADD(-S) <2cm");
         for (k, methods) in &self.rows {
             for m in methods {
@@ -304,6 +337,6 @@ impl Report {
                 })
             })
             .collect();
-        json!({"weights": self.weights, "scenes": self.scenes, "rows": rows})
+        json!({"weights": self.weights, "baseline_weights": self.baseline_weights, "scenes": self.scenes, "rows": rows})
     }
 }

@@ -502,25 +502,30 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
     let d = tmp("mv6d");
     let data = d.join("fixcam");
     let _ = std::fs::remove_dir_all(&data);
-    let out = percept(&["synth-rgbd", "--out", data.to_str().unwrap(), "--preset", "fixcam", "--scenes", "3", "--size", "160x120", "--seed", "4"]);
+    let out = percept(&["synth-rgbd", "--out", data.to_str().unwrap(), "--preset", "fixcam", "--scenes", "4", "--size", "160x120", "--seed", "4"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("2 train, 1 test"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("3 train, 1 test"));
     let w = d.join("mv6d.safetensors");
     let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", w.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("trained 2 steps"), "{}", String::from_utf8_lossy(&out.stdout));
-    // Fine-tuning from those weights with view counts 1 and 3 taking turns.
+    assert!(String::from_utf8_lossy(&out.stdout).contains("trained 3 steps"), "{}", String::from_utf8_lossy(&out.stdout));
+    // Fine-tuning from those weights with view counts 2 and 3 taking turns: a step of 2 scenes x 2 views, then 1 x 3.
     let tuned = d.join("tuned.safetensors");
     let refused = d.join("bad.safetensors");
-    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--views", "1,3", "--init", w.to_str().unwrap(), "--out", tuned.to_str().unwrap()]);
+    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--views", "2,3", "--init", w.to_str().unwrap(), "--out", tuned.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("1 or 3 views"), "{}", String::from_utf8_lossy(&out.stdout));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("2 or 3 views") && String::from_utf8_lossy(&out.stdout).contains("2 steps per epoch of 2 x 2 or 1 x 3"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
     let ck = percept::train::Checkpoint::load(&tuned).unwrap();
-    assert_eq!((ck.metadata["views"].as_str(), ck.metadata["step"].as_str()), ("1,3", "2"), "a fresh optimizer: its own step count");
+    assert_eq!((ck.metadata["views"].as_str(), ck.metadata["step"].as_str()), ("2,3", "2"), "a fresh optimizer: its own step count");
     for (args, says) in [
         (vec!["--views", "0"], "distinct positive"),
         (vec!["--views", "3,3"], "distinct positive"),
         (vec!["--views", "4"], "fewer than --views 4"),
+        (vec!["--views", "1,3"], "deals 4 scenes per round of steps, but the split has 3"),
         (vec!["--init", data.join("camera.json").to_str().unwrap()], "camera.json"),
     ] {
         let mut a = vec!["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", refused.to_str().unwrap()];
@@ -546,7 +551,7 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["baseline_weights"].as_str(), tuned.to_str());
     assert_eq!(report["rows"].as_array().unwrap().len(), 3);
-    let scene = data.join("test/000002");
+    let scene = data.join("test/000003");
     let res = d.join("pose");
     let out = percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", scene.to_str().unwrap(), "--views", "2,0", "--out", res.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -554,7 +559,7 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
     assert!(csv.starts_with("scene_id,im_id,obj_id,score,R,t,time\n"));
     for line in csv.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
-        assert_eq!((f.len(), f[0], f[1]), (7, "2", "2"), "{line}");
+        assert_eq!((f.len(), f[0], f[1]), (7, "3", "2"), "{line}");
         assert_eq!(f[4].split(' ').count(), 9);
         assert_eq!(f[5].split(' ').count(), 3);
     }

@@ -199,3 +199,73 @@ fn views_without_camera_poses_serve_single_view_samples_only() {
     let e = build_sample(&cfg, &scene, &[0, 1], &models, 1, false).unwrap_err().to_string();
     assert!(e.contains("view 1 has no camera pose") && e.contains("cam_R_w2c"), "{e}");
 }
+
+/// A batch of scenes (`build_batched`, fewer-view steps hold more scenes) is
+/// the scenes one by one: in inference every layer but training's batch norm
+/// is per scene, so the outputs are each scene's own.
+#[test]
+fn a_batch_of_scenes_infers_each_scene_as_alone() {
+    use percept::models::mv6d::sample::batch_inputs;
+    let cfg = small_config();
+    let (scene, models) = synthetic_scene(Preset::FixCam, 8, 0, cfg.width, cfg.height).unwrap();
+    let (other, _) = synthetic_scene(Preset::FixCam, 8, 1, cfg.width, cfg.height).unwrap();
+    let samples = [build_sample(&cfg, &scene, &[1, 2], &models, 3, false).unwrap(), build_sample(&cfg, &other, &[0, 1], &models, 4, false).unwrap()];
+    let init = graph::build(&cfg, 2, Purpose::Infer).unwrap().init;
+    for dev in [None, common::device()] {
+        let run = |batch: usize, feed_t: Vec<(String, Tensor)>| {
+            let built = graph::build_batched(&cfg, batch, 2, Purpose::Infer).unwrap();
+            let mut exe = AnyExecutor::new(dev.as_ref(), &Plan::new(&built.graph).unwrap()).unwrap();
+            percept::train::trainer::set_values(&mut exe, &init).unwrap();
+            let feed: Vec<(&str, &Tensor)> = feed_t.iter().map(|(k, t)| (k.as_str(), t)).collect();
+            let out = exe.run(&feed).unwrap();
+            (out.get("kp_offsets").unwrap().as_f32().unwrap().to_vec(), out.get("class").unwrap().as_u32().unwrap().to_vec())
+        };
+        let (kp, class) = run(2, batch_inputs(&cfg, &[&samples[0], &samples[1]], false).unwrap());
+        let mut alone = (Vec::new(), Vec::new());
+        for s in &samples {
+            let (k, c) = run(1, inputs(&cfg, s, false).unwrap());
+            alone.0.extend(k);
+            alone.1.extend(c);
+        }
+        let worst = kp.iter().zip(&alone.0).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-5, "{}: batch vs alone differ by {worst}", if dev.is_some() { "gpu" } else { "cpu" });
+        assert_eq!(class, alone.1);
+    }
+    let e = batch_inputs(&cfg, &[&samples[0], &build_sample(&cfg, &scene, &[0], &models, 3, false).unwrap()], false).unwrap_err().to_string();
+    assert!(e.contains("mixes samples of 2 and 1 views"), "{e}");
+}
+
+/// The variable-view sampler deals each epoch's shuffled scenes out: every
+/// count gets the same number of steps, fewer views more scenes per step,
+/// no scene twice in an epoch.
+#[test]
+fn the_view_count_sampler_balances_counts_and_deals_every_scene_once() {
+    use percept::models::mv6d::job::{SampleStream, scenes_per_step};
+    assert_eq!(scenes_per_step(&[1, 2, 3, 4]), vec![4, 2, 1, 1]);
+    assert_eq!(scenes_per_step(&[3]), vec![1]);
+    let cfg = small_config();
+    let scenes: Vec<_> = (0..19).map(|i| synthetic_scene(Preset::MovingCam, 9, i, cfg.width, cfg.height).unwrap().0).collect();
+    let models = synthetic_scene(Preset::MovingCam, 9, 0, cfg.width, cfg.height).unwrap().1;
+    let stream = SampleStream::new(&cfg, scenes, models, &[1, 2, 3, 4], false).unwrap();
+    use percept::train::DataSource;
+    // 19 scenes, 8 per round of four steps: 2 rounds, 3 scenes wait for the next epoch.
+    assert_eq!(stream.batches(), 8);
+    for epoch in 0..3 {
+        let mut seen = std::collections::BTreeSet::new();
+        let mut per_count = [0usize; 4];
+        for i in 0..stream.batches() {
+            let (count, picks) = stream.pick(epoch, i);
+            per_count[count] += 1;
+            assert_eq!(picks.len(), [4, 2, 1, 1][count]);
+            for (_, si, views) in picks {
+                assert!(seen.insert(si), "epoch {epoch}: scene {si} twice");
+                assert_eq!(views.len(), count + 1);
+            }
+        }
+        assert_eq!(per_count, [2, 2, 2, 2]);
+        assert_eq!(seen.len(), 16);
+    }
+    let inputs = stream.batch(0, 0).unwrap();
+    let xyz = &inputs.iter().find(|(n, _)| n == "xyz").unwrap().1;
+    assert_eq!(xyz.shape().dims()[1] * xyz.shape().dims()[0] % cfg.points_per_view, 0);
+}

@@ -69,8 +69,10 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     })?;
     b.finish_and_clear();
     let built = graph::build(&cfg, counts[0], Purpose::Train)?;
+    let per_step = super::job::scenes_per_step(&counts);
+    let steps: Vec<String> = counts.iter().zip(&per_step).map(|(c, b)| format!("{b} x {c}")).collect();
     println!(
-        "training MV6D {} ({} parameters; {} classes, {}x{} images, {} points per view, {} views) on {} samples of {} with {}: {} epochs, Adam {} x0.9 every 10 epochs, seed {}",
+        "training MV6D {} ({} parameters; {} classes, {}x{} images, {} points per view, {} {}) on {} scenes of {}, {} steps per epoch of {} scenes x views, with {}: {} epochs, Adam {} x0.9 every 10 epochs, seed {}",
         cfg.size,
         built.parameters,
         cfg.classes(),
@@ -78,23 +80,26 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
         cfg.height,
         cfg.points_per_view,
         counts.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" or "),
-        stream.batches(),
+        if counts == [1] { "view" } else { "views" },
+        stream.scenes.len(),
         args.data.display(),
+        stream.batches(),
+        steps.join(" or "),
         adapter_label(device.as_ref()),
         args.epochs,
         args.lr,
         cfg.seed
     );
-    let mut members = vec![AnyExecutor::new(device.as_ref(), &Plan::new(&built.graph)?)?];
-    for &c in &counts[1..] {
-        members.push(AnyExecutor::new(device.as_ref(), &Plan::new(&graph::build(&cfg, c, Purpose::Train)?.graph)?)?);
+    let mut members = Vec::new();
+    for (&c, &b) in counts.iter().zip(&per_step) {
+        members.push(AnyExecutor::new(device.as_ref(), &Plan::new(&graph::build_batched(&cfg, b, c, Purpose::Train)?.graph)?)?);
     }
     let mut exe = PlanFamily::new(members)?;
     let outcome = job.run(&mut exe, &stream, |s| println!("{s}"))?;
     let first = outcome.losses.iter().take(50).sum::<f32>() / outcome.losses.len().clamp(1, 50) as f32;
     let last = outcome.losses.iter().rev().take(50).sum::<f32>() / outcome.losses.len().clamp(1, 50) as f32;
     println!(
-        "trained {} steps in {:.0} s ({:.2} s per sample); loss over the first and last 50 steps {first:.4} -> {last:.4}; wrote {}",
+        "trained {} steps in {:.0} s ({:.2} s per step); loss over the first and last 50 steps {first:.4} -> {last:.4}; wrote {}",
         outcome.losses.len(),
         outcome.seconds,
         outcome.seconds / outcome.losses.len().max(1) as f64,

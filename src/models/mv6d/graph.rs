@@ -55,21 +55,21 @@ fn residual_block(net: &mut Net, name: &str, x: ValueId) -> Result<ValueId> {
     net.g.relu(t)
 }
 
-/// PointNet++ MSG (sec. 4.4.1): xyz [1, N, 3], features [1, C, N] -> [1, branch, N].
+/// PointNet++ MSG (sec. 4.4.1): xyz [B, N, 3], features [B, C, N] -> [B, branch, N].
 pub fn geometric_branch(net: &mut Net, cfg: &Config, xyz: ValueId, feats: ValueId) -> Result<ValueId> {
-    let n = net.g.shape(xyz).dims()[1];
+    let d = net.g.shape(xyz).dims().to_vec();
+    let (b, n) = (d[0] as i64, d[1]);
     // Level 0 is the input cloud; each set abstraction adds a level.
     let mut levels: Vec<(ValueId, ValueId, usize)> = vec![(xyz, feats, n)];
     for (li, (m, scales, widths)) in cfg.sa.iter().enumerate() {
-        let (pxyz, pfeat, pn) = *levels.last().expect("level 0 exists");
+        let (pxyz, pfeat, _) = *levels.last().expect("level 0 exists");
         let idx = net.g.fps(pxyz, None, *m)?;
-        let idx = net.g.reshape(idx, &[*m as i64])?;
-        let flat = net.g.reshape(pxyz, &[pn as i64, 3])?;
-        let centres = net.g.gather(flat, idx, 0)?;
-        let centres = net.g.reshape(centres, &[1, *m as i64, 3])?;
+        // Each cloud's centres, gathered per batch entry: [B, 3, m, 1].
+        let idx = net.g.reshape(idx, &[b, *m as i64, 1])?;
         let xyz_t = net.g.transpose(pxyz, 1, 2)?;
-        let centres_t = net.g.transpose(centres, 1, 2)?;
-        let centres_t = net.g.reshape(centres_t, &[1, 3, *m as i64, 1])?;
+        let centres_t = net.g.group_points(xyz_t, idx)?;
+        let centres = net.g.reshape(centres_t, &[b, 3, *m as i64])?;
+        let centres = net.g.transpose(centres, 1, 2)?;
         let mut outs = Vec::new();
         for (si, &(radius, k)) in scales.iter().enumerate() {
             let (nbr, _) = net.g.ball_query(centres, pxyz, None, radius, k)?;
@@ -95,14 +95,14 @@ pub fn geometric_branch(net: &mut Net, cfg: &Config, xyz: ValueId, feats: ValueI
         let up = net.g.three_interpolate(f, idx, wts)?;
         let cat = net.g.concat(&[up, skip], 1)?;
         let c = net.g.shape(cat).dims()[1];
-        let cat = net.g.reshape(cat, &[1, c as i64, dn as i64, 1])?;
+        let cat = net.g.reshape(cat, &[b, c as i64, dn as i64, 1])?;
         let widths = &cfg.fp[(levels.len() - 2 - li).min(cfg.fp.len() - 1)];
         let mut h = shared_mlp(net, &format!("geometric.fp{li}"), cat, widths)?;
         if li == 0 {
             h = net.conv_bn_relu("geometric.out", h, cfg.branch, 1, 1)?;
         }
         let c = net.g.shape(h).dims()[1];
-        f = net.g.reshape(h, &[1, c as i64, dn as i64])?;
+        f = net.g.reshape(h, &[b, c as i64, dn as i64])?;
     }
     Ok(f)
 }
@@ -152,39 +152,43 @@ pub fn visual_branch(net: &mut Net, cfg: &Config, images: ValueId) -> Result<Val
     net.conv_bn_relu("visual.out", x, cfg.branch, 1, 1)
 }
 
-/// DenseFusion (Fig. 4.3): geometric [1, C, N], pixel features [V, C, h, w], each point's pixel [N] -> [1, D, N, 1].
+/// DenseFusion (Fig. 4.3): geometric [B, C, N], pixel features [B V, C, h, w], each point's pixel [B N] -> [B, D, N, 1].
 pub fn dense_fusion(net: &mut Net, cfg: &Config, geometric: ValueId, pixels: ValueId, pixel_of_point: ValueId) -> Result<ValueId> {
-    let n = net.g.shape(geometric).dims()[2] as i64;
+    let gd = net.g.shape(geometric).dims().to_vec();
+    let (b, n) = (gd[0] as i64, gd[2] as i64);
     let d = net.g.shape(pixels).dims().to_vec();
     let (v, c, hw) = (d[0] as i64, d[1] as i64, (d[2] * d[3]) as i64);
     let p = net.g.reshape(pixels, &[v, c, hw])?;
     let p = net.g.permute(p, &[0, 2, 1])?;
     let p = net.g.reshape(p, &[v * hw, c])?;
     let p = net.g.gather(p, pixel_of_point, 0)?;
-    let p = net.g.transpose(p, 0, 1)?;
-    let colour = net.g.reshape(p, &[1, c, n, 1])?;
-    let geo = net.g.reshape(geometric, &[1, cfg.branch as i64, n, 1])?;
+    let p = net.g.reshape(p, &[b, n, c])?;
+    let p = net.g.permute(p, &[0, 2, 1])?;
+    let colour = net.g.reshape(p, &[b, c, n, 1])?;
+    let geo = net.g.reshape(geometric, &[b, cfg.branch as i64, n, 1])?;
     let both = net.g.concat(&[geo, colour], 1)?;
     let geo2 = net.conv_bn_relu("fusion.geometric", geo, cfg.fusion_point, 1, 1)?;
     let colour2 = net.conv_bn_relu("fusion.colour", colour, cfg.fusion_point, 1, 1)?;
     let point_wise = net.g.concat(&[geo2, colour2], 1)?;
     let g = net.conv_bn_relu("fusion.global", point_wise, cfg.fusion_global, 1, 1)?;
     let g = net.g.global_avg_pool2d(g)?;
-    let g = net.g.expand(g, &crate::tensor::Shape::new(vec![1, cfg.fusion_global, n as usize, 1]))?;
+    let g = net.g.expand(g, &crate::tensor::Shape::new(vec![b as usize, cfg.fusion_global, n as usize, 1]))?;
     net.g.concat(&[both, point_wise, g], 1)
 }
 
-/// One head: the MLP then a plain 1x1 convolution to `out` channels -> [N, out].
+/// One head: the MLP then a plain 1x1 convolution to `out` channels -> [B N, out].
 fn head(net: &mut Net, cfg: &Config, name: &str, x: ValueId, out: usize) -> Result<ValueId> {
     let h = shared_mlp(net, name, x, &cfg.head)?;
     let y = net.conv(&format!("{name}.out"), h, out, 1, 1, 1)?;
-    let n = net.g.shape(y).dims()[2] as i64;
-    let y = net.g.reshape(y, &[out as i64, n])?;
-    net.g.transpose(y, 0, 1)
+    let d = net.g.shape(y).dims().to_vec();
+    let (b, n) = (d[0] as i64, d[2] as i64);
+    let y = net.g.reshape(y, &[b, out as i64, n])?;
+    let y = net.g.permute(y, &[0, 2, 1])?;
+    net.g.reshape(y, &[b * n, out as i64])
 }
 
 pub struct Heads {
-    /// [N, KEYPOINTS, 3], [N, 3], [N, classes].
+    /// [B N, KEYPOINTS, 3], [B N, 3], [B N, classes] (batch entry by batch entry).
     pub kp_offsets: ValueId,
     pub ctr_offsets: ValueId,
     pub semantic: ValueId,
@@ -232,6 +236,13 @@ pub fn loss(g: &mut Graph, h: &Heads, label: ValueId, kp_target: ValueId, ctr_ta
 
 /// The network for `views` views of a scene, for training or inference.
 pub fn build(cfg: &Config, views: usize, purpose: Purpose) -> Result<Built> {
+    build_batched(cfg, 1, views, purpose)
+}
+
+/// The network for a batch of `batch` scenes of `views` views each: inputs
+/// stacked scene after scene (`sample::batch_inputs`), batch norm over the
+/// whole batch in training, every other layer per scene.
+pub fn build_batched(cfg: &Config, batch: usize, views: usize, purpose: Purpose) -> Result<Built> {
     let m = 1usize << cfg.cnn.len();
     if !cfg.width.is_multiple_of(m) || !cfg.height.is_multiple_of(m) || cfg.width == 0 || cfg.height == 0 {
         return Err(crate::Error::Invalid(format!(
@@ -242,15 +253,15 @@ pub fn build(cfg: &Config, views: usize, purpose: Purpose) -> Result<Built> {
             cfg.height
         )));
     }
-    if views == 0 {
-        return Err(crate::Error::Invalid("mv6d: a graph needs at least one view".into()));
+    if views == 0 || batch == 0 {
+        return Err(crate::Error::Invalid("mv6d: a graph needs at least one view and one scene".into()));
     }
     let mut g = Graph::new();
     let n = cfg.points_per_view * views;
-    let xyz = g.input("xyz", DType::F32, [1, n, 3])?;
-    let feats = g.input("feats", DType::F32, [1, 6, n])?;
-    let pixel = g.input("pixel", DType::U32, [n])?;
-    let images = g.input("images", DType::F32, [views, 3, cfg.height, cfg.width])?;
+    let xyz = g.input("xyz", DType::F32, [batch, n, 3])?;
+    let feats = g.input("feats", DType::F32, [batch, 6, n])?;
+    let pixel = g.input("pixel", DType::U32, [batch * n])?;
+    let images = g.input("images", DType::F32, [batch * views, 3, cfg.height, cfg.width])?;
     let mut net = Net::new(&mut g, purpose == Purpose::Train);
     let mut stages = vec![(net.g.nodes().len(), "geometric branch")];
     let geometric = geometric_branch(&mut net, cfg, xyz, feats)?;
@@ -265,10 +276,10 @@ pub fn build(cfg: &Config, views: usize, purpose: Purpose) -> Result<Built> {
     let parameters = params.iter().map(|&p| g.shape(p).numel()).sum();
     match purpose {
         Purpose::Train => {
-            let label = g.input("label", DType::U32, [n])?;
-            let kp_target = g.input("kp_target", DType::F32, [n, KEYPOINTS, 3])?;
-            let ctr_target = g.input("ctr_target", DType::F32, [n, 3])?;
-            let weight = g.input("obj_weight", DType::F32, [n])?;
+            let label = g.input("label", DType::U32, [batch * n])?;
+            let kp_target = g.input("kp_target", DType::F32, [batch * n, KEYPOINTS, 3])?;
+            let ctr_target = g.input("ctr_target", DType::F32, [batch * n, 3])?;
+            let weight = g.input("obj_weight", DType::F32, [batch * n])?;
             let (total, [l_kp, l_sem, l_ctr]) = loss(&mut g, &h, label, kp_target, ctr_target, weight)?;
             let total = g.reshape(total, &[])?;
             g.output("l_kp", l_kp)?;

@@ -6,19 +6,21 @@
 //! learning rate decayed by 0.9 every 10 epochs. The scenes are read into
 //! memory once (a tiny fixcam set of 300 scenes is about 70 MB).
 //!
-//! Variable view counts (`--views 1,2,3,4`): every step has one view count,
-//! and the counts take turns along the epoch's shuffled order, so each count
-//! gets an equal number of steps (to one) and each scene meets every count
-//! over the epochs. A static plan holds one shape, so there is one training
-//! plan per count, gathered in a `PlanFamily` that moves the weights, BN
-//! statistics and Adam moments to whichever plan runs. The dissertation also
-//! puts more samples into the batches of fewer views; here a batch is one
-//! scene whatever its view count (the graph has no batch axis), so a step
-//! of one view costs about a third of a step of three.
+//! Variable view counts (`--views 1,2,3,4`, sec. 4.6.3's batch sampler):
+//! every step has one view count, the counts take turns, and each count
+//! gets the same number of steps per epoch. A step of fewer views holds
+//! more scenes, `scenes_per_step`: round(most views / its views), so that
+//! every batch has about the same number of points (1, 2, 3, 4 views: 4, 2,
+//! 1, 1 scenes). The epoch's shuffled scenes are dealt out in that order, so
+//! every scene is seen once per epoch (the few left over by the rounding
+//! wait for the next shuffle) and meets every count over the epochs. A
+//! static plan holds one shape, so there is one training plan per count,
+//! gathered in a `PlanFamily` that moves the weights, BN statistics and Adam
+//! moments to whichever plan runs.
 
 use super::Config;
 use super::graph::{self, Purpose};
-use super::sample::{LoadedScene, ObjectModel, build_sample, inputs, load_models, load_scene, view_lists};
+use super::sample::{LoadedScene, ObjectModel, batch_inputs, build_sample, load_models, load_scene, view_lists};
 use crate::data::bop::scene_dirs;
 use crate::graph::Executor;
 use crate::rng::RngStream;
@@ -57,11 +59,18 @@ pub struct SampleStream {
     pub cfg: Config,
     pub scenes: Vec<LoadedScene>,
     pub models: BTreeMap<u32, ObjectModel>,
-    /// The view counts that take turns, ascending.
+    /// The view counts that take turns, ascending, and the scenes a step of each holds.
     pub counts: Vec<usize>,
+    pub scenes_per_step: Vec<usize>,
     /// Per scene and view count (as `counts`), its camera lists.
     pub items: Vec<Vec<Vec<Vec<usize>>>>,
     pub augment: bool,
+}
+
+/// Scenes per step for each view count: about the same number of points in every step.
+pub fn scenes_per_step(counts: &[usize]) -> Vec<usize> {
+    let most = counts.iter().copied().max().unwrap_or(1);
+    counts.iter().map(|&c| ((most as f64 / c as f64).round() as usize).max(1)).collect()
 }
 
 /// `--views`' counts checked: positive, distinct, sorted.
@@ -86,17 +95,36 @@ impl SampleStream {
             }
             items.push(counts.iter().map(|&c| view_lists(s.views.len(), c)).collect());
         }
-        Ok(SampleStream { cfg: cfg.clone(), scenes, models, counts, items, augment })
+        let scenes_per_step = scenes_per_step(&counts);
+        if scenes.len() < scenes_per_step.iter().sum() {
+            return Err(Error::Invalid(format!("--views {counts:?} deals {} scenes per round of steps, but the split has {}", scenes_per_step.iter().sum::<usize>(), scenes.len())));
+        }
+        Ok(SampleStream { cfg: cfg.clone(), scenes, models, counts, scenes_per_step, items, augment })
     }
 
-    /// The cameras of step `index` of `epoch`: (scene, views).
-    pub fn pick(&self, epoch: usize, index: usize) -> (usize, &[usize]) {
-        let si = self.order(epoch)[index];
+    /// Steps per view count in an epoch.
+    fn rounds(&self) -> usize {
+        self.scenes.len() / self.scenes_per_step.iter().sum::<usize>()
+    }
+
+    /// Step `index` of `epoch`: its view count (index into `counts`) and
+    /// (position in the epoch's order, scene, views) of each of its scenes.
+    pub fn pick(&self, epoch: usize, index: usize) -> (usize, Vec<(usize, usize, &[usize])>) {
         let k = self.counts.len();
         // One count: the list turns with the epoch (as the shipped fixcam run had it).
-        let count = if k == 1 { 0 } else { (index + epoch) % k };
-        let lists = &self.items[si][count];
-        (si, &lists[(epoch / k + si) % lists.len()])
+        let count_of = |i: usize| if k == 1 { 0 } else { (i + epoch) % k };
+        let round = index / k;
+        let first = round * self.scenes_per_step.iter().sum::<usize>() + (round * k..index).map(|i| self.scenes_per_step[count_of(i)]).sum::<usize>();
+        let count = count_of(index);
+        let order = self.order(epoch);
+        let picks = (first..first + self.scenes_per_step[count])
+            .map(|pos| {
+                let si = order[pos];
+                let lists = &self.items[si][count];
+                (pos, si, lists[(epoch / k + si) % lists.len()].as_slice())
+            })
+            .collect();
+        (count, picks)
     }
 
     fn order(&self, epoch: usize) -> Vec<usize> {
@@ -109,16 +137,20 @@ impl SampleStream {
 
 impl DataSource for SampleStream {
     fn batches(&self) -> usize {
-        self.items.len()
+        self.rounds() * self.counts.len()
     }
     fn batch_size(&self) -> usize {
-        1
+        (self.scenes_per_step.iter().sum::<usize>() as f64 / self.counts.len() as f64).round().max(1.0) as usize
     }
     fn batch(&self, epoch: usize, index: usize) -> Result<Vec<(String, Tensor)>> {
-        let (si, views) = self.pick(epoch, index);
-        let draw = self.cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((epoch as u64) << 32) ^ index as u64;
-        let s = build_sample(&self.cfg, &self.scenes[si], views, &self.models, draw, self.augment)?;
-        inputs(&self.cfg, &s, true)
+        let (_, picks) = self.pick(epoch, index);
+        let mut samples = Vec::with_capacity(picks.len());
+        for (pos, si, views) in picks {
+            // Each scene's draws follow from its place in the epoch (for one scene per step: the step).
+            let draw = self.cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((epoch as u64) << 32) ^ pos as u64;
+            samples.push(build_sample(&self.cfg, &self.scenes[si], views, &self.models, draw, self.augment)?);
+        }
+        batch_inputs(&self.cfg, &samples.iter().collect::<Vec<_>>(), true)
     }
 }
 
@@ -213,6 +245,6 @@ impl TrainJob {
         final_meta.insert("step".into(), trainer.state.step.to_string());
         final_meta.insert("train_seconds".into(), format!("{:.0}", t0.elapsed().as_secs_f64()));
         checkpoint_of(trainer.exe, &final_meta)?.save(&self.out)?;
-        Ok(TrainOutcome { reports, losses: trainer.losses.clone(), seconds: t0.elapsed().as_secs_f64(), samples: stream.batches() })
+        Ok(TrainOutcome { reports, losses: trainer.losses.clone(), seconds: t0.elapsed().as_secs_f64(), samples: stream.rounds() * stream.scenes_per_step.iter().sum::<usize>() })
     }
 }

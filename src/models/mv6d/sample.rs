@@ -398,19 +398,34 @@ pub fn build_sample(cfg: &Config, scene: &LoadedScene, views: &[usize], models: 
 
 /// The graph inputs of a sample (names as in `graph`).
 pub fn inputs(cfg: &Config, s: &Sample, training: bool) -> Result<Vec<(String, Tensor)>> {
-    let n = s.pixel.len();
-    let v = s.views.len();
+    batch_inputs(cfg, &[s], training)
+}
+
+/// The inputs of a batch graph (`graph::build_batched`): the samples, all of
+/// one view count, stacked one after the other; each point's pixel index
+/// moves past the earlier samples' feature maps.
+pub fn batch_inputs(cfg: &Config, samples: &[&Sample], training: bool) -> Result<Vec<(String, Tensor)>> {
+    let first = samples.first().ok_or_else(|| Error::Invalid("mv6d: a batch needs at least one sample".into()))?;
+    let (n, v) = (first.pixel.len(), first.views.len());
+    if let Some(s) = samples.iter().find(|s| s.pixel.len() != n || s.views.len() != v) {
+        return Err(Error::Invalid(format!("mv6d: a batch mixes samples of {} and {} views", v, s.views.len())));
+    }
+    let b = samples.len();
+    let (fw, fh) = cfg.feature_dims();
+    let maps = (v * fw * fh) as u32;
+    let cat = |f: &dyn Fn(&Sample) -> &Vec<f32>| samples.iter().flat_map(|s| f(s).iter().copied()).collect::<Vec<f32>>();
+    let pixel: Vec<u32> = samples.iter().enumerate().flat_map(|(i, s)| s.pixel.iter().map(move |&p| p + i as u32 * maps)).collect();
     let mut out = vec![
-        ("xyz".to_string(), Tensor::from_f32([1, n, 3], s.xyz.clone())?),
-        ("feats".to_string(), Tensor::from_f32([1, 6, n], s.feats.clone())?),
-        ("pixel".to_string(), Tensor::from_u32([n], s.pixel.clone())?),
-        ("images".to_string(), Tensor::from_f32([v, 3, cfg.height, cfg.width], s.images.clone())?),
+        ("xyz".to_string(), Tensor::from_f32([b, n, 3], cat(&|s| &s.xyz))?),
+        ("feats".to_string(), Tensor::from_f32([b, 6, n], cat(&|s| &s.feats))?),
+        ("pixel".to_string(), Tensor::from_u32([b * n], pixel)?),
+        ("images".to_string(), Tensor::from_f32([b * v, 3, cfg.height, cfg.width], cat(&|s| &s.images))?),
     ];
     if training {
-        out.push(("label".to_string(), Tensor::from_u32([n], s.label.clone())?));
-        out.push(("kp_target".to_string(), Tensor::from_f32([n, KEYPOINTS, 3], s.kp_target.clone())?));
-        out.push(("ctr_target".to_string(), Tensor::from_f32([n, 3], s.ctr_target.clone())?));
-        out.push(("obj_weight".to_string(), Tensor::from_f32([n], s.obj_weight.clone())?));
+        out.push(("label".to_string(), Tensor::from_u32([b * n], samples.iter().flat_map(|s| s.label.iter().copied()).collect())?));
+        out.push(("kp_target".to_string(), Tensor::from_f32([b * n, KEYPOINTS, 3], cat(&|s| &s.kp_target))?));
+        out.push(("ctr_target".to_string(), Tensor::from_f32([b * n, 3], cat(&|s| &s.ctr_target))?));
+        out.push(("obj_weight".to_string(), Tensor::from_f32([b * n], cat(&|s| &s.obj_weight))?));
     }
     Ok(out)
 }

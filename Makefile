@@ -20,7 +20,8 @@ FASHION_DIR := /usr/share/datasets/fashion-mnist
 # MV6D with the shipped weights on 4 held-out fixcam scenes (the test split
 # of the training set's generator run): Table 4.4's metrics with the
 # single-view and late-fusion baselines, and one scene's poses (BOP CSV and
-# overlays).
+# overlays); and the MV6D fine-tuned on movingcam with 1-4 views on 4 of its
+# held-out scenes, by view count.
 demo: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
 	$(PERCEPT) info
@@ -37,6 +38,8 @@ demo: vulkan-driver toolchain
 	$(PERCEPT) eval mv6d --weights weights/mv6d-tiny.safetensors --data target/demo/fixcam --views 1,3 --max-scenes 4
 	$(PERCEPT) pose --weights weights/mv6d-tiny.safetensors --scene target/demo/fixcam/test/000270 --views 0,1,2 \
 	    --out target/demo/mv6d-pose
+	$(PERCEPT) synth-rgbd --out target/demo/movingcam --preset movingcam --scenes 300 --seed 0 --size 160x120 --only test
+	$(PERCEPT) eval mv6d --weights weights/mv6d-tiny-movingcam.safetensors --data target/demo/movingcam --views 1,2,4 --max-scenes 4
 
 # The whole test suite (unit, integration, CLI, examples, README doctest).
 test: vulkan-driver toolchain

@@ -19,7 +19,8 @@ FASHION_DIR := /usr/share/datasets/fashion-mnist
 # 3.2-3.4 with the zero-flow and ICP baselines and a bird's-eye view; then
 # MV6D with the shipped weights on 4 held-out fixcam scenes (the test split
 # of the training set's generator run): Table 4.4's metrics with the
-# single-view and late-fusion baselines, and one scene's poses (BOP CSV and
+# single-view and late-fusion baselines (from the network trained on single
+# views), and one scene's poses (BOP CSV and
 # overlays); and the MV6D fine-tuned on movingcam with 1-4 views on 4 of its
 # held-out scenes, by view count.
 demo: vulkan-driver toolchain
@@ -35,7 +36,8 @@ demo: vulkan-driver toolchain
 	    --picture target/demo/pillarflownet-bev.png
 	$(PERCEPT) synth-rgbd --out target/demo/fixcam --preset fixcam --scenes 300 --seed 0 --size 160x120 --only test \
 	    --picture target/demo/mv6d-fixcam-scene.png
-	$(PERCEPT) eval mv6d --weights weights/mv6d-tiny.safetensors --data target/demo/fixcam --views 1,3 --max-scenes 4
+	$(PERCEPT) eval mv6d --weights weights/mv6d-tiny.safetensors --baseline-weights weights/mv6d-tiny-single.safetensors \
+	    --data target/demo/fixcam --views 1,3 --max-scenes 4
 	$(PERCEPT) pose --weights weights/mv6d-tiny.safetensors --scene target/demo/fixcam/test/000270 --views 0,1,2 \
 	    --out target/demo/mv6d-pose
 	$(PERCEPT) synth-rgbd --out target/demo/movingcam --preset movingcam --scenes 300 --seed 0 --size 160x120 --only test

@@ -219,6 +219,12 @@ impl TrainJob {
         meta.insert("data".into(), self.data.display().to_string());
         if let Some(init) = &self.init {
             meta.insert("init".into(), init.display().to_string());
+        } else if let Some(resumed) = &self.resume {
+            // A resumed fine-tuning run keeps the record of where it started.
+            let ck = crate::train::Checkpoint::load(resumed)?;
+            if let Some(init) = ck.metadata.get("init") {
+                meta.insert("init".into(), init.clone());
+            }
         }
         let tcfg = TrainConfig {
             epochs: self.epochs,

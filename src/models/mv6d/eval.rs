@@ -217,7 +217,7 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
     let mut stage = PoseStage::new(device.clone());
     let mut single = Network::load(&ck, &cfg, 1, device.as_ref())?;
     // The baselines' single-view network: these weights, or others of the same classes and image size.
-    let mut baseline_net = match baselines {
+    let (mut baseline_net, baseline_weights) = match baselines {
         Baselines::Weights(path) => {
             let (bck, bcfg) = open_weights(path)?;
             if bcfg.objects != cfg.objects || (bcfg.width, bcfg.height) != (cfg.width, cfg.height) {
@@ -226,13 +226,9 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
                     format!("the baseline weights are for objects {:?} at {}x{}, the evaluated ones for {:?} at {}x{}", bcfg.objects, bcfg.width, bcfg.height, cfg.objects, cfg.width, cfg.height),
                 ));
             }
-            Some(Network::load(&bck, &bcfg, 1, device.as_ref())?)
+            (Some(Network::load(&bck, &bcfg, 1, device.as_ref())?), Some(path.display().to_string()))
         }
-        _ => None,
-    };
-    let baseline_weights = match baselines {
-        Baselines::Weights(p) => Some(p.display().to_string()),
-        _ => None,
+        _ => (None, None),
     };
     let baselines = !matches!(baselines, Baselines::None);
     let mut nets: BTreeMap<usize, Network> = BTreeMap::new();

@@ -9,7 +9,7 @@ PERCEPT := ./target/release/percept
 
 FASHION_DIR := /usr/share/datasets/fashion-mnist
 
-.PHONY: demo test bench vulkan-driver toolchain fashion-mnist
+.PHONY: demo test lint lint-tools bench vulkan-driver toolchain fashion-mnist
 
 # The main job: the adapter, the conformance suite on it, training the digits
 # classifier on real data and evaluating it, FusionVAE with the shipped
@@ -43,9 +43,29 @@ demo: vulkan-driver toolchain
 	$(PERCEPT) synth-rgbd --out target/demo/movingcam --preset movingcam --scenes 300 --seed 0 --size 160x120 --only test
 	$(PERCEPT) eval mv6d --weights weights/mv6d-tiny-movingcam.safetensors --data target/demo/movingcam --views 1,2,4 --max-scenes 4
 
-# The whole test suite (unit, integration, CLI, examples, README doctest).
-test: vulkan-driver toolchain
+# The lint gates, then the whole test suite (unit, integration, CLI, examples,
+# README doctest).
+test: vulkan-driver toolchain lint
 	$(CARGO) test --release
+
+# Formatting, clippy with warnings as errors, and no hand-written line over
+# 120 characters (rustfmt cannot shorten strings and comments, so it is
+# checked here).
+RUST_SOURCES := src tests benches examples build.rs
+lint: toolchain lint-tools
+	$(CARGO) fmt --check
+	$(CARGO) clippy --all-targets --quiet -- -D warnings
+	@long=$$(find $(RUST_SOURCES) -name '*.rs' -print0 | xargs -0 awk 'length > 120 {print FILENAME ":" FNR ": " length " characters"}'); \
+	if [ -n "$$long" ]; then echo "$$long"; echo "percept: lines over 120 characters (see above)" >&2; exit 1; fi
+
+# rustfmt and clippy come with rustup's default profile; add them where a
+# minimal profile left them out.
+lint-tools:
+	@if ! $(CARGO) fmt --version >/dev/null 2>&1 || ! $(CARGO) clippy --version >/dev/null 2>&1; then \
+	  command -v rustup >/dev/null || { echo "percept: cargo fmt and cargo clippy are needed: install the rustfmt and clippy components" >&2; exit 1; }; \
+	  echo "percept: adding the rustfmt and clippy components: rustup component add rustfmt clippy"; \
+	  rustup component add rustfmt clippy; \
+	fi
 
 bench: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept

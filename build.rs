@@ -5,14 +5,19 @@ use std::fmt::Write;
 fn main() {
     let dir = std::path::Path::new("shaders");
     println!("cargo:rerun-if-changed=shaders");
-    let mut names: Vec<String> =
-        std::fs::read_dir(dir).expect("shaders/ exists").filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".wgsl")).collect();
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .expect("shaders/ exists")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".wgsl"))
+        .collect();
     names.sort();
     let mut out = String::from("pub const SOURCES: &[(&str, &str)] = &[\n");
     for n in &names {
         println!("cargo:rerun-if-changed=shaders/{n}");
         let stem = n.trim_end_matches(".wgsl");
-        writeln!(out, "    ({stem:?}, include_str!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/shaders/{n}\"))),").unwrap();
+        writeln!(out, "    ({stem:?}, include_str!(concat!(env!(\"CARGO_MANIFEST_DIR\"), \"/shaders/{n}\"))),")
+            .unwrap();
     }
     out.push_str("];\n");
     let dest = std::path::Path::new(&std::env::var("OUT_DIR").unwrap()).join("shader_sources.rs");

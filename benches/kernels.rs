@@ -30,7 +30,12 @@ fn kernels(c: &mut Criterion) {
         let mut exe = GpuExecutor::new(dev.clone(), &plan).expect("compile");
         let feed: Vec<(&str, &Tensor)> = case.inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
         exe.run(&feed).expect("run");
-        let flops: f64 = case.graph.nodes().iter().map(|n| n.op.flops(&n.inputs.iter().map(|&v| case.graph.info(v).clone()).collect::<Vec<_>>())).sum();
+        let flops: f64 = case
+            .graph
+            .nodes()
+            .iter()
+            .map(|n| n.op.flops(&n.inputs.iter().map(|&v| case.graph.info(v).clone()).collect::<Vec<_>>()))
+            .sum();
         group.throughput(Throughput::Elements(flops as u64));
         // Time per run inside one submit of many runs (the submit cost is the overhead bench's business).
         group.bench_function(&case.name, |b| {
@@ -49,7 +54,12 @@ fn points(c: &mut Criterion) {
     let dev = device();
     let mut group = c.benchmark_group(format!("points on {}", dev.adapter_info.name));
     group.sample_size(10).measurement_time(Duration::from_secs(3));
-    let keep = |name: &str| name.ends_with("N=16384") || name.starts_with("pillarize") || name.starts_with("kabsch") || name.starts_with("mean_shift");
+    let keep = |name: &str| {
+        name.ends_with("N=16384")
+            || name.starts_with("pillarize")
+            || name.starts_with("kabsch")
+            || name.starts_with("mean_shift")
+    };
     for case in percept::bench::points::cases(None).expect("point cases").into_iter().filter(|c| keep(&c.name)) {
         let plan = Plan::new(&case.graph).expect("plan");
         let mut exe = GpuExecutor::new(dev.clone(), &plan).expect("compile");
@@ -69,13 +79,26 @@ fn points(c: &mut Criterion) {
     group.bench_function("kiddo knn k=16 M=N, N=16384 (build + queries, one thread)", |b| {
         b.iter(|| {
             let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&entries).unwrap();
-            entries.iter().map(|q| tree.query(q).nearest_n::<SquaredEuclidean<f32>>(std::num::NonZero::new(16).unwrap()).execute().len()).sum::<usize>()
+            entries
+                .iter()
+                .map(|q| {
+                    tree.query(q)
+                        .nearest_n::<SquaredEuclidean<f32>>(std::num::NonZero::new(16).unwrap())
+                        .execute()
+                        .len()
+                })
+                .sum::<usize>()
         })
     });
     group.bench_function("kiddo radius r=2, N=16384 (build + queries, one thread)", |b| {
         b.iter(|| {
             let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&entries).unwrap();
-            entries.iter().map(|q| tree.query(q).within::<SquaredEuclidean<f32>>(4.0).exclusive_boundaries().unsorted().execute().len()).sum::<usize>()
+            entries
+                .iter()
+                .map(|q| {
+                    tree.query(q).within::<SquaredEuclidean<f32>>(4.0).exclusive_boundaries().unsorted().execute().len()
+                })
+                .sum::<usize>()
         })
     });
     group.finish();
@@ -86,7 +109,9 @@ fn overhead(c: &mut Criterion) {
     let (g, x) = overhead_graph().expect("graph");
     let plan = Plan::new(&g).expect("plan");
     let mut exe = GpuExecutor::new(dev.clone(), &plan).expect("compile");
-    c.bench_function(&format!("engine overhead: 20-node graph, one run, {}", dev.adapter_info.name), |b| b.iter(|| exe.run(&[("x", &x)]).expect("run")));
+    c.bench_function(&format!("engine overhead: 20-node graph, one run, {}", dev.adapter_info.name), |b| {
+        b.iter(|| exe.run(&[("x", &x)]).expect("run"))
+    });
 }
 
 criterion_group!(benches, kernels, points, overhead);

@@ -29,10 +29,19 @@ fn main() -> Result<()> {
     let (planned, unshared) = plan.memory_report();
     let device = Arc::new(Device::new()?);
     let mut model = GpuExecutor::new(device.clone(), &plan)?;
-    println!("{}: {} dispatches, intermediates {planned} bytes planned ({unshared} unshared)", device.label(), model.dispatch_count());
+    println!(
+        "{}: {} dispatches, intermediates {planned} bytes planned ({unshared} unshared)",
+        device.label(),
+        model.dispatch_count()
+    );
 
     // Weights (here random; normally read from a checkpoint).
-    for (name, shape, seed) in [("fc1.weight", vec![64, 128], 1), ("fc1.bias", vec![128], 2), ("fc2.weight", vec![128, 10], 3), ("fc2.bias", vec![10], 4)] {
+    for (name, shape, seed) in [
+        ("fc1.weight", vec![64, 128], 1),
+        ("fc1.bias", vec![128], 2),
+        ("fc2.weight", vec![128, 10], 3),
+        ("fc2.bias", vec![10], 4),
+    ] {
         model.set_parameter(name, &normal(shape, seed))?;
     }
 

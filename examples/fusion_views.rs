@@ -12,7 +12,9 @@ use percept::data::mnist::{SIDE, Split};
 use std::path::PathBuf;
 
 fn save(path: &std::path::Path, im: &[f32]) -> percept::Result<()> {
-    let img = image::GrayImage::from_fn(SIDE as u32, SIDE as u32, |x, y| image::Luma([(im[y as usize * SIDE + x as usize] * 255.0).round() as u8]));
+    let img = image::GrayImage::from_fn(SIDE as u32, SIDE as u32, |x, y| {
+        image::Luma([(im[y as usize * SIDE + x as usize] * 255.0).round() as u8])
+    });
     let rgb = image::DynamicImage::ImageLuma8(img).to_rgb8();
     percept::viz::save_png(&rgb, path)
 }
@@ -23,7 +25,8 @@ fn main() -> percept::Result<()> {
     let index: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(123);
     std::fs::create_dir_all(&dir).map_err(|e| percept::Error::io(&dir, e))?;
     let src = FusionSource::load(FusionKind::Mnist, Split::Test)?;
-    let task = src.task(percept::models::fusionvae::eval::EVAL_TASK_SEED, index as u64, Some(index % src.target_count()));
+    let task =
+        src.task(percept::models::fusionvae::eval::EVAL_TASK_SEED, index as u64, Some(index % src.target_count()));
     save(&dir.join("target.png"), &task.target)?;
     for (v, view) in task.views.iter().enumerate() {
         save(&dir.join(format!("view{}.png", v + 1)), view)?;

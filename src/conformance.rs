@@ -46,7 +46,11 @@ pub fn sample_graph(s: &Sample) -> Result<Graph> {
         .enumerate()
         .map(|(i, t)| {
             let name = format!("in{i}");
-            if states.contains(&i) { g.state(&name, t.dtype(), t.shape().clone()) } else { g.input(&name, t.dtype(), t.shape().clone()) }
+            if states.contains(&i) {
+                g.state(&name, t.dtype(), t.shape().clone())
+            } else {
+                g.input(&name, t.dtype(), t.shape().clone())
+            }
         })
         .collect::<Result<Vec<_>>>()?;
     let outs = g.apply(s.op.clone(), &ins)?;
@@ -102,12 +106,28 @@ pub fn compare(got: &Tensor, want: &Tensor, tol: Tol) -> (f64, f64, Option<Strin
 /// Runs one sample on `device` and on the CPU.
 pub fn run_sample(device: &Arc<Device>, s: &Sample) -> SampleResult {
     let op = s.op.name();
-    let mut r = SampleResult { name: s.name.clone(), op, elements: 0, max_abs: 0.0, max_rel: 0.0, tol: s.tol, gpu_seconds: 0.0, failure: None };
+    let mut r = SampleResult {
+        name: s.name.clone(),
+        op,
+        elements: 0,
+        max_abs: 0.0,
+        max_rel: 0.0,
+        tol: s.tol,
+        gpu_seconds: 0.0,
+        failure: None,
+    };
     let outcome = (|| -> Result<(Vec<Tensor>, Vec<Tensor>)> {
         let plan = Plan::new(&sample_graph(s)?)?;
         let states = state_inputs(s);
         let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
-        let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).enumerate().filter(|(i, _)| !states.contains(i)).map(|(_, f)| f).collect();
+        let feed: Vec<(&str, &Tensor)> = names
+            .iter()
+            .map(|n| n.as_str())
+            .zip(s.inputs.iter())
+            .enumerate()
+            .filter(|(i, _)| !states.contains(i))
+            .map(|(_, f)| f)
+            .collect();
         let mut exe = GpuExecutor::new(device.clone(), &plan)?;
         let mut cpu_exe = CpuExecutor::new(&plan);
         for &i in &states {
@@ -140,8 +160,15 @@ pub fn run_sample(device: &Arc<Device>, s: &Sample) -> SampleResult {
 }
 
 /// Every sample whose op or name contains `filter`.
-pub fn run_all(device: &Arc<Device>, filter: Option<&str>, mut progress: impl FnMut(usize, usize, &SampleResult)) -> Result<Vec<SampleResult>> {
-    let samples: Vec<Sample> = crate::ops::samples().into_iter().filter(|s| filter.is_none_or(|f| s.name.contains(f) || s.op.name().contains(f))).collect();
+pub fn run_all(
+    device: &Arc<Device>,
+    filter: Option<&str>,
+    mut progress: impl FnMut(usize, usize, &SampleResult),
+) -> Result<Vec<SampleResult>> {
+    let samples: Vec<Sample> = crate::ops::samples()
+        .into_iter()
+        .filter(|s| filter.is_none_or(|f| s.name.contains(f) || s.op.name().contains(f)))
+        .collect();
     if samples.is_empty() {
         return Err(Error::Invalid(format!("no conformance sample matches '{}'", filter.unwrap_or(""))));
     }

@@ -15,8 +15,9 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-const INSTALL_HINT: &str = "install a Vulkan driver: on Debian/Ubuntu `sudo apt-get install mesa-vulkan-drivers libvulkan1` \
-     gives the software driver lavapipe (`make demo` and `make test` do this for you), or install your GPU vendor's driver";
+const INSTALL_HINT: &str = "install a Vulkan driver: on Debian/Ubuntu \
+     `sudo apt-get install mesa-vulkan-drivers libvulkan1` gives the software driver lavapipe \
+     (`make demo` and `make test` do this for you), or install your GPU vendor's driver";
 
 #[derive(Clone, Debug, Default)]
 pub struct DeviceOptions {
@@ -28,7 +29,10 @@ pub struct DeviceOptions {
 
 impl DeviceOptions {
     pub fn from_env() -> DeviceOptions {
-        DeviceOptions { adapter: std::env::var("PERCEPT_ADAPTER").ok().filter(|s| !s.is_empty()), backend: std::env::var("PERCEPT_BACKEND").ok().filter(|s| !s.is_empty()) }
+        DeviceOptions {
+            adapter: std::env::var("PERCEPT_ADAPTER").ok().filter(|s| !s.is_empty()),
+            backend: std::env::var("PERCEPT_BACKEND").ok().filter(|s| !s.is_empty()),
+        }
     }
 }
 
@@ -70,12 +74,17 @@ pub struct Device {
 
 /// "vulkan", "vulkan, metal": backend names for messages.
 fn backend_names(b: wgpu::Backends) -> String {
-    let names: Vec<&str> =
-        [(wgpu::Backends::VULKAN, "vulkan"), (wgpu::Backends::METAL, "metal"), (wgpu::Backends::DX12, "dx12"), (wgpu::Backends::GL, "gl"), (wgpu::Backends::BROWSER_WEBGPU, "webgpu")]
-            .into_iter()
-            .filter(|(f, _)| b.contains(*f))
-            .map(|(_, n)| n)
-            .collect();
+    let names: Vec<&str> = [
+        (wgpu::Backends::VULKAN, "vulkan"),
+        (wgpu::Backends::METAL, "metal"),
+        (wgpu::Backends::DX12, "dx12"),
+        (wgpu::Backends::GL, "gl"),
+        (wgpu::Backends::BROWSER_WEBGPU, "webgpu"),
+    ]
+    .into_iter()
+    .filter(|(f, _)| b.contains(*f))
+    .map(|(_, n)| n)
+    .collect();
     if names.is_empty() { "no".to_string() } else { names.join(", ") }
 }
 
@@ -86,15 +95,25 @@ fn parse_backend(name: Option<&str>) -> Result<wgpu::Backends> {
         Some("dx12") => wgpu::Backends::DX12,
         Some("all") => wgpu::Backends::all(),
         Some("cpu") => {
-            return Err(Error::Invalid("PERCEPT_BACKEND=cpu: PERCEPT_BACKEND picks the GPU API (vulkan, metal, dx12 or all); for the CPU reference give --backend cpu".into()));
+            return Err(Error::Invalid(
+                "PERCEPT_BACKEND=cpu: PERCEPT_BACKEND picks the GPU API (vulkan, metal, dx12 or \
+                all); for the CPU reference give --backend cpu"
+                    .into(),
+            ));
         }
         Some(other) => {
-            return Err(Error::Invalid(format!("PERCEPT_BACKEND={other}: expected vulkan, metal, dx12 or all (for the CPU reference: --backend cpu)")));
+            return Err(Error::Invalid(format!(
+                "PERCEPT_BACKEND={other}: expected vulkan, metal, dx12 or all (for the CPU reference: --backend cpu)"
+            )));
         }
     };
     let compiled = wgpu::Instance::enabled_backend_features();
     if !compiled.intersects(b) {
-        return Err(Error::NoAdapter(format!("PERCEPT_BACKEND={}: this build of percept has only the {} backend(s)", name.unwrap_or("vulkan"), backend_names(compiled))));
+        return Err(Error::NoAdapter(format!(
+            "PERCEPT_BACKEND={}: this build of percept has only the {} backend(s)",
+            name.unwrap_or("vulkan"),
+            backend_names(compiled)
+        )));
     }
     Ok(b & compiled)
 }
@@ -123,23 +142,35 @@ impl Device {
     /// Every adapter the chosen backend(s) can see.
     pub fn list_adapters(opts: &DeviceOptions) -> Result<Vec<wgpu::AdapterInfo>> {
         let backends = parse_backend(opts.backend.as_deref())?;
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor { backends, ..wgpu::InstanceDescriptor::new_without_display_handle() });
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
         Ok(pollster::block_on(instance.enumerate_adapters(backends)).iter().map(|a| a.get_info()).collect())
     }
 
     pub fn with_options(opts: &DeviceOptions) -> Result<Device> {
         let backends = parse_backend(opts.backend.as_deref())?;
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor { backends, ..wgpu::InstanceDescriptor::new_without_display_handle() });
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
         let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
         if adapters.is_empty() {
-            return Err(Error::NoAdapter(format!("no GPU adapter found for the {} backend: {INSTALL_HINT}", backend_names(backends))));
+            return Err(Error::NoAdapter(format!(
+                "no GPU adapter found for the {} backend: {INSTALL_HINT}",
+                backend_names(backends)
+            )));
         }
         if let Some(want) = &opts.adapter {
             let w = want.to_lowercase();
             let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
             adapters.retain(|a| a.get_info().name.to_lowercase().contains(&w));
             if adapters.is_empty() {
-                return Err(Error::NoAdapter(format!("PERCEPT_ADAPTER={want} matches none of the adapters: {}", names.join("; "))));
+                return Err(Error::NoAdapter(format!(
+                    "PERCEPT_ADAPTER={want} matches none of the adapters: {}",
+                    names.join("; ")
+                )));
             }
         }
         adapters.sort_by_key(|a| type_rank(a.get_info().device_type));
@@ -148,8 +179,11 @@ impl Device {
     }
 
     fn open(adapter: wgpu::Adapter) -> Result<Device> {
-        let wanted =
-            wgpu::Features::SHADER_F16 | wgpu::Features::SUBGROUP | wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let wanted = wgpu::Features::SHADER_F16
+            | wgpu::Features::SUBGROUP
+            | wgpu::Features::TIMESTAMP_QUERY
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
         let features = adapter.features() & wanted;
         let request = |features: wgpu::Features, limits: wgpu::Limits| {
             pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -164,8 +198,9 @@ impl Device {
         let (device, queue, features, limits) = match request(features, adapter.limits()) {
             Ok((d, q)) => (d, q, features, adapter.limits()),
             Err(first) => {
-                let (d, q) =
-                    request(wgpu::Features::empty(), wgpu::Limits::default()).map_err(|e| Error::Device(format!("cannot open {}: {first}; with default limits: {e}", adapter.get_info().name)))?;
+                let (d, q) = request(wgpu::Features::empty(), wgpu::Limits::default()).map_err(|e| {
+                    Error::Device(format!("cannot open {}: {first}; with default limits: {e}", adapter.get_info().name))
+                })?;
                 (d, q, wgpu::Features::empty(), wgpu::Limits::default())
             }
         };
@@ -175,7 +210,15 @@ impl Device {
         // Errors outside an error scope would otherwise panic inside wgpu; they
         // are reported where they happen through error scopes instead.
         device.on_uncaptured_error(Arc::new(|e| eprintln!("percept: uncaptured GPU error: {e}")));
-        Ok(Device { adapter_info: adapter.get_info(), device, queue, limits, features, lost, caches: Mutex::new(Caches::default()) })
+        Ok(Device {
+            adapter_info: adapter.get_info(),
+            device,
+            queue,
+            limits,
+            features,
+            lost,
+            caches: Mutex::new(Caches::default()),
+        })
     }
 
     /// What kernels may rely on.
@@ -184,7 +227,11 @@ impl Device {
             max_workgroups_per_dim: self.limits.max_compute_workgroups_per_dimension,
             shader_f16: self.features.contains(wgpu::Features::SHADER_F16),
             subgroups: self.features.contains(wgpu::Features::SUBGROUP),
-            subgroup_min: if self.features.contains(wgpu::Features::SUBGROUP) { self.adapter_info.subgroup_min_size } else { 0 },
+            subgroup_min: if self.features.contains(wgpu::Features::SUBGROUP) {
+                self.adapter_info.subgroup_min_size
+            } else {
+                0
+            },
         }
     }
 
@@ -225,7 +272,9 @@ impl Device {
 
     /// Waits for all submitted work.
     pub fn wait(&self) -> Result<()> {
-        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| Error::Device(format!("waiting for the GPU: {e}")))?;
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Device(format!("waiting for the GPU: {e}")))?;
         self.check_alive()
     }
 
@@ -237,7 +286,12 @@ impl Device {
             ModuleKey::File(stem) => (shaders::source(stem)?, format!("shaders/{stem}.wgsl")),
             ModuleKey::Generated(text) => (text.to_string(), format!("generated {shader} kernel")),
         };
-        let m = self.scoped(&what, || self.device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some(shader), source: wgpu::ShaderSource::Wgsl(src.into()) }))?;
+        let m = self.scoped(&what, || {
+            self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(shader),
+                source: wgpu::ShaderSource::Wgsl(src.into()),
+            })
+        })?;
         let m = Arc::new(m);
         caches.modules.insert(key.clone(), m.clone());
         Ok(m)
@@ -250,19 +304,32 @@ impl Device {
         let mut entries = vec![wgpu::BindGroupLayoutEntry {
             binding: 0,
             visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: true, min_binding_size: wgpu::BufferSize::new(PARAMS_BYTES as u64) },
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: true,
+                min_binding_size: wgpu::BufferSize::new(PARAMS_BYTES as u64),
+            },
             count: None,
         }];
         for (i, &w) in writes.iter().enumerate() {
             entries.push(wgpu::BindGroupLayoutEntry {
                 binding: 1 + i as u32,
                 visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only: !w }, has_dynamic_offset: false, min_binding_size: None },
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only: !w },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
                 count: None,
             });
         }
-        let bgl = self.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
-        let pl = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: None, bind_group_layouts: &[Some(&bgl)], immediate_size: 0 });
+        let bgl =
+            self.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor { label: None, entries: &entries });
+        let pl = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: None,
+            bind_group_layouts: &[Some(&bgl)],
+            immediate_size: 0,
+        });
         let l = (Arc::new(bgl), Arc::new(pl));
         caches.layouts.insert(writes.to_vec(), l.clone());
         l
@@ -285,7 +352,12 @@ impl Device {
             Some(text) => ModuleKey::Generated(text.clone()),
             None => ModuleKey::File(shader),
         };
-        let key = PipelineKey { module: module_key.clone(), entry, constants: constants.iter().map(|(n, v)| (*n, v.to_bits())).collect(), writes: writes.to_vec() };
+        let key = PipelineKey {
+            module: module_key.clone(),
+            entry,
+            constants: constants.iter().map(|(n, v)| (*n, v.to_bits())).collect(),
+            writes: writes.to_vec(),
+        };
         let (bgl, pl) = self.layout(&mut caches, writes);
         if let Some(p) = caches.pipelines.get(&key) {
             return Ok((p.clone(), bgl));

@@ -29,10 +29,17 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 /// and writable. Nothing is left behind.
 pub fn check_writable_file(path: &Path, what: &str) -> Result<()> {
     if path.is_dir() {
-        return Err(Error::file(path, format!("is a directory; {what} is a file: give a file path such as {}", path.join("model.safetensors").display())));
+        return Err(Error::file(
+            path,
+            format!(
+                "is a directory; {what} is a file: give a file path such as {}",
+                path.join("model.safetensors").display()
+            ),
+        ));
     }
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| Error::file(dir, format!("cannot create the directory for {what}: {e}")))?;
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Error::file(dir, format!("cannot create the directory for {what}: {e}")))?;
     let probe = dir.join(format!(".percept-probe-{}.tmp", std::process::id()));
     std::fs::write(&probe, b"").map_err(|e| Error::file(dir, format!("cannot write {what} here: {e}")))?;
     let _ = std::fs::remove_file(&probe);
@@ -59,7 +66,11 @@ impl OutputSet {
         let tag = format!(".percept-staging-{}", std::process::id());
         let (stage, fresh) = if dir.exists() {
             if !dir.is_dir() {
-                return Err(Error::file(dir, "exists and is not a directory (the outputs go into a directory: give a new or an existing directory)"));
+                return Err(Error::file(
+                    dir,
+                    "exists and is not a directory (the outputs go into a directory: give a new or an existing \
+                        directory)",
+                ));
             }
             (dir.join(tag), false)
         } else {
@@ -105,7 +116,10 @@ impl OutputSet {
         for rel in &files {
             let target = self.dir.join(rel);
             if target.is_dir() {
-                return Err(Error::file(&target, "is a directory; the run wrote a file of that name, so nothing was written"));
+                return Err(Error::file(
+                    &target,
+                    "is a directory; the run wrote a file of that name, so nothing was written",
+                ));
             }
         }
         for rel in &files {
@@ -131,7 +145,10 @@ impl Drop for OutputSet {
 /// The files under `root/rel`, as paths relative to `root`.
 fn staged_files(root: &Path, rel: &Path, out: &mut Vec<std::path::PathBuf>) -> Result<()> {
     let dir = root.join(rel);
-    let mut entries: Vec<_> = std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))?.collect::<std::io::Result<_>>().map_err(|e| Error::io(&dir, e))?;
+    let mut entries: Vec<_> = std::fs::read_dir(&dir)
+        .map_err(|e| Error::io(&dir, e))?
+        .collect::<std::io::Result<_>>()
+        .map_err(|e| Error::io(&dir, e))?;
     entries.sort_by_key(|e| e.file_name());
     for e in entries {
         let r = rel.join(e.file_name());

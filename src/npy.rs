@@ -72,7 +72,8 @@ pub fn decode(bytes: &[u8]) -> Result<Tensor, String> {
         }
         _ => return Err(format!("unsupported .npy format version {major}.{minor} (1.0-3.0 are read)")),
     };
-    let data_start = header_start.checked_add(header_len).filter(|&e| e <= bytes.len()).ok_or("truncated .npy header")?;
+    let data_start =
+        header_start.checked_add(header_len).filter(|&e| e <= bytes.len()).ok_or("truncated .npy header")?;
     let header = std::str::from_utf8(&bytes[header_start..data_start]).map_err(|_| "the .npy header is not text")?;
     let h = parse_header(header)?;
     let numel = h.shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or("shape too large")?;
@@ -80,7 +81,12 @@ pub fn decode(bytes: &[u8]) -> Result<Tensor, String> {
     let body = &bytes[data_start..];
     let need = numel.checked_mul(item).ok_or("shape too large")?;
     if body.len() != need {
-        return Err(format!("shape {} of {} needs {need} data bytes, the file has {}", Shape::new(h.shape.clone()), h.descr, body.len()));
+        return Err(format!(
+            "shape {} of {} needs {need} data bytes, the file has {}",
+            Shape::new(h.shape.clone()),
+            h.descr,
+            body.len()
+        ));
     }
     let data = h.kind.decode(body, h.big_endian)?;
     let t = Tensor::new(h.shape.clone(), data).map_err(|e| e.to_string())?;
@@ -164,7 +170,10 @@ fn parse_header(text: &str) -> Result<Header, String> {
         let key = p.string()?;
         p.expect(b':')?;
         match key.as_str() {
-            "descr" => descr = Some(p.string().map_err(|_| "only simple dtypes are supported, not structured ones".to_string())?),
+            "descr" => {
+                descr =
+                    Some(p.string().map_err(|_| "only simple dtypes are supported, not structured ones".to_string())?)
+            }
             "fortran_order" => fortran = Some(p.boolean()?),
             "shape" => shape = Some(p.int_tuple()?),
             other => return Err(format!("unexpected key '{other}' in the .npy header")),
@@ -220,7 +229,11 @@ impl Lexer<'_> {
         }
     }
     fn expect(&mut self, c: u8) -> Result<(), String> {
-        if self.eat(c) { Ok(()) } else { Err(format!("malformed .npy header: expected '{}' at byte {}", c as char, self.i)) }
+        if self.eat(c) {
+            Ok(())
+        } else {
+            Err(format!("malformed .npy header: expected '{}' at byte {}", c as char, self.i))
+        }
     }
     fn string(&mut self) -> Result<String, String> {
         self.skip_ws();
@@ -229,7 +242,8 @@ impl Lexer<'_> {
             return Err(format!("malformed .npy header: expected a string at byte {}", self.i));
         }
         let start = self.i + 1;
-        let end = self.s[start..].iter().position(|&c| c == q).ok_or("malformed .npy header: unterminated string")? + start;
+        let end =
+            self.s[start..].iter().position(|&c| c == q).ok_or("malformed .npy header: unterminated string")? + start;
         self.i = end + 1;
         Ok(String::from_utf8_lossy(&self.s[start..end]).into_owned())
     }
@@ -256,7 +270,8 @@ impl Lexer<'_> {
                 self.i += 1;
             }
             let digits = std::str::from_utf8(&self.s[start..self.i]).unwrap_or("");
-            let d = digits.parse::<usize>().map_err(|_| format!("malformed .npy header: bad dimension at byte {start}"))?;
+            let d =
+                digits.parse::<usize>().map_err(|_| format!("malformed .npy header: bad dimension at byte {start}"))?;
             dims.push(d);
             if !self.eat(b',') {
                 self.expect(b')')?;

@@ -13,7 +13,11 @@ pub fn stems() -> impl Iterator<Item = &'static str> {
 }
 
 fn raw(stem: &str) -> Result<&'static str> {
-    SOURCES.iter().find(|(s, _)| *s == stem).map(|(_, src)| *src).ok_or_else(|| invalid!("no shader named '{stem}' (shaders/{stem}.wgsl)"))
+    SOURCES
+        .iter()
+        .find(|(s, _)| *s == stem)
+        .map(|(_, src)| *src)
+        .ok_or_else(|| invalid!("no shader named '{stem}' (shaders/{stem}.wgsl)"))
 }
 
 /// The source of shaders/STEM.wgsl with its includes expanded (each at most once).

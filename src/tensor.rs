@@ -35,7 +35,10 @@ impl DType {
         }
     }
     pub fn parse(s: &str) -> Result<DType> {
-        DType::ALL.into_iter().find(|d| d.name() == s).ok_or_else(|| Error::Attr(format!("unknown dtype '{s}' (expected f32, f16, u32 or i32)")))
+        DType::ALL
+            .into_iter()
+            .find(|d| d.name() == s)
+            .ok_or_else(|| Error::Attr(format!("unknown dtype '{s}' (expected f32, f16, u32 or i32)")))
     }
     pub fn is_float(self) -> bool {
         matches!(self, DType::F32 | DType::F16)

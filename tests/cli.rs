@@ -32,7 +32,8 @@ fn op_list_names_every_engine_core_op() {
     let out = percept(&["op", "--list"]);
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    let ops: Vec<&str> = text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
+    let ops: Vec<&str> =
+        text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
     for want in [
         "add",
         "sub",
@@ -96,7 +97,20 @@ fn op_runs_matmul_on_npy_files_on_both_backends() {
         }
         let out_dir = dir.join(backend);
         let o = out_dir.to_string_lossy().into_owned();
-        let out = percept(&["op", "matmul", "--in", &a, "--in", &b, "--attr", "transpose_b=true", "--out", &o, "--backend", backend]);
+        let out = percept(&[
+            "op",
+            "matmul",
+            "--in",
+            &a,
+            "--in",
+            &b,
+            "--attr",
+            "transpose_b=true",
+            "--out",
+            &o,
+            "--backend",
+            backend,
+        ]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let t = npy::read(out_dir.join("out0.npy")).unwrap();
         assert_eq!(t.dims(), &[2, 3, 5]);
@@ -118,7 +132,20 @@ fn op_with_attribute_lists_and_several_outputs_of_inputs() {
     let out = percept(&["op", "concat", "--in", &x, "--in", &y, "--attr", "axis=-1", "--out", &o, "--backend", "cpu"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(npy::read(dir.join("o/out0.npy")).unwrap().dims(), &[2, 4]);
-    let out = percept(&["op", "slice", "--in", &x, "--attr", "starts=0,1", "--attr", "ends=2,3", "--out", &o, "--backend", "cpu"]);
+    let out = percept(&[
+        "op",
+        "slice",
+        "--in",
+        &x,
+        "--attr",
+        "starts=0,1",
+        "--attr",
+        "ends=2,3",
+        "--out",
+        &o,
+        "--backend",
+        "cpu",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(npy::read(dir.join("o/out0.npy")).unwrap().dims(), &[2, 2]);
     std::fs::remove_dir_all(&dir).unwrap();
@@ -134,8 +161,15 @@ fn op_outputs_are_written_all_or_none() {
     // An earlier result, and a directory where the second output must go.
     std::fs::create_dir_all(res.join("out1.npy")).unwrap();
     std::fs::write(res.join("out0.npy"), "earlier").unwrap();
-    assert_clean_failure(&percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &r, "--backend", "cpu"]), "out1.npy: is a directory");
-    assert_eq!(std::fs::read_to_string(res.join("out0.npy")).unwrap(), "earlier", "out0.npy is not replaced without out1.npy");
+    assert_clean_failure(
+        &percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &r, "--backend", "cpu"]),
+        "out1.npy: is a directory",
+    );
+    assert_eq!(
+        std::fs::read_to_string(res.join("out0.npy")).unwrap(),
+        "earlier",
+        "out0.npy is not replaced without out1.npy"
+    );
     std::fs::remove_dir(res.join("out1.npy")).unwrap();
     let out = percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &r, "--backend", "cpu"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -143,7 +177,10 @@ fn op_outputs_are_written_all_or_none() {
     assert_eq!(npy::read(res.join("out1.npy")).unwrap().dims(), &[1, 5, 4]);
     assert_eq!(std::fs::read_dir(&res).unwrap().count(), 2, "no staging directory left behind");
     // --out naming a file.
-    assert_clean_failure(&percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &q, "--backend", "cpu"]), "q.npy: exists and is not a directory");
+    assert_clean_failure(
+        &percept(&["op", "knn", "--in", &q, "--in", &p, "--attr", "k=4", "--out", &q, "--backend", "cpu"]),
+        "q.npy: exists and is not a directory",
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -153,16 +190,50 @@ fn work_is_bounded_by_documented_limits() {
     let p = write(&dir, "p.npy", &normal([1, 50, 3], 3));
     let o = dir.join("o").to_string_lossy().into_owned();
     // Refused before anything is allocated, in one line each.
-    assert_clean_failure(&percept(&["op", "mean_shift", "--in", &p, "--attr", "bandwidth=0.1", "--attr", "max_iter=1000000000", "--out", &o]), "max_iter 1..10000");
-    assert_clean_failure(&percept(&["op", "fps", "--in", &p, "--attr", "m=2000000", "--out", &o]), "m must be 1..1048576");
-    assert_clean_failure(&percept(&["op", "random_sample", "--attr", "n=1000000000", "--attr", "m=4", "--out", &o]), "n and m must be 1..67108864");
-    assert_clean_failure(&percept(&["op", "knn", "--in", &p, "--in", &p, "--attr", "k=65", "--out", &o]), "k must be 1..64");
     assert_clean_failure(
-        &percept(&["fuse", "--weights", "weights/fusionvae-fusion-mnist.safetensors", "--samples", "100000", "--out", &dir.join("f.png").to_string_lossy()]),
+        &percept(&[
+            "op",
+            "mean_shift",
+            "--in",
+            &p,
+            "--attr",
+            "bandwidth=0.1",
+            "--attr",
+            "max_iter=1000000000",
+            "--out",
+            &o,
+        ]),
+        "max_iter 1..10000",
+    );
+    assert_clean_failure(
+        &percept(&["op", "fps", "--in", &p, "--attr", "m=2000000", "--out", &o]),
+        "m must be 1..1048576",
+    );
+    assert_clean_failure(
+        &percept(&["op", "random_sample", "--attr", "n=1000000000", "--attr", "m=4", "--out", &o]),
+        "n and m must be 1..67108864",
+    );
+    assert_clean_failure(
+        &percept(&["op", "knn", "--in", &p, "--in", &p, "--attr", "k=65", "--out", &o]),
+        "k must be 1..64",
+    );
+    assert_clean_failure(
+        &percept(&[
+            "fuse",
+            "--weights",
+            "weights/fusionvae-fusion-mnist.safetensors",
+            "--samples",
+            "100000",
+            "--out",
+            &dir.join("f.png").to_string_lossy(),
+        ]),
         "--samples must be 1..256",
     );
     assert_clean_failure(&percept(&["eval", "fusionvae", "--samples", "1000000"]), "--samples is at most 10000");
-    assert_clean_failure(&percept(&["eval", "pillarflownet", "--data", &dir.to_string_lossy(), "--max-pairs", "0"]), "--max-pairs must be positive");
+    assert_clean_failure(
+        &percept(&["eval", "pillarflownet", "--data", &dir.to_string_lossy(), "--max-pairs", "0"]),
+        "--max-pairs must be positive",
+    );
     assert!(!dir.join("o").exists(), "nothing written");
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -177,20 +248,55 @@ fn messages_say_what_is_wrong_without_debug_formatting_and_in_place_ops_run() {
     let out = percept(&["op", "conv2d", "--in", &x, "--in", &w, "--attr", "stride=0", "--out", &o, "--backend", "cpu"]);
     assert_clean_failure(&out, "got stride=0,0 padding=0,0 dilation=1,1 groups=1");
     let fv = "weights/fusionvae-fusion-mnist.safetensors";
-    assert_clean_failure(&percept(&["eval", "digits-mlp", "--weights", fv, "--backend", "cpu"]), "its model is 'fusionvae'");
     assert_clean_failure(
-        &percept(&["train", "digits-mlp", "--batch", "100000", "--out", &dir.join("d.safetensors").to_string_lossy(), "--backend", "cpu"]),
+        &percept(&["eval", "digits-mlp", "--weights", fv, "--backend", "cpu"]),
+        "its model is 'fusionvae'",
+    );
+    assert_clean_failure(
+        &percept(&[
+            "train",
+            "digits-mlp",
+            "--batch",
+            "100000",
+            "--out",
+            &dir.join("d.safetensors").to_string_lossy(),
+            "--backend",
+            "cpu",
+        ]),
         "--batch 100000 is larger than the 1437 training digits",
     );
-    let env = Command::new(env!("CARGO_BIN_EXE_percept")).args(["info"]).env("PERCEPT_BACKEND", "cpu").output().unwrap();
+    let env =
+        Command::new(env!("CARGO_BIN_EXE_percept")).args(["info"]).env("PERCEPT_BACKEND", "cpu").output().unwrap();
     assert_clean_failure(&env, "give --backend cpu");
     for out in [&out, &env] {
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!err.contains("Some(") && !err.contains("None") && !err.contains(" { ") && !err.contains("Backends("), "{err}");
+        assert!(
+            !err.contains("Some(") && !err.contains("None") && !err.contains(" { ") && !err.contains("Backends("),
+            "{err}"
+        );
     }
     // An op that updates inputs in place (batch_norm2d's running statistics) runs from the shell.
     let v = write(&dir, "v.npy", &Tensor::from_f32([3], vec![1.0; 3]).unwrap());
-    let out = percept(&["op", "batch_norm2d", "--in", &x, "--in", &c, "--in", &c, "--in", &c, "--in", &v, "--attr", "training=true", "--out", &o, "--backend", "cpu"]);
+    let out = percept(&[
+        "op",
+        "batch_norm2d",
+        "--in",
+        &x,
+        "--in",
+        &c,
+        "--in",
+        &c,
+        "--in",
+        &c,
+        "--in",
+        &v,
+        "--attr",
+        "training=true",
+        "--out",
+        &o,
+        "--backend",
+        "cpu",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(npy::read(dir.join("o/out4.npy")).unwrap().dims(), &[3]);
     std::fs::remove_dir_all(&dir).unwrap();
@@ -210,8 +316,14 @@ fn bad_input_gives_one_line_and_exit_code_one() {
     assert_clean_failure(&with(&["op", "matmul", "--in", &garbage, "--in", &good]), "magic");
     assert_clean_failure(&with(&["op", "matmul", "--in", "/no/such/file.npy", "--in", &good]), "/no/such/file.npy");
     assert_clean_failure(&with(&["op", "matmul", "--in", &good]), "takes inputs (a, b), got 1");
-    assert_clean_failure(&with(&["op", "matmul", "--in", &good, "--in", &good, "--attr", "transpose_c=true"]), "unknown attribute 'transpose_c'");
-    assert_clean_failure(&with(&["op", "matmul", "--in", &good, "--in", &good, "--attr", "transpose_a=maybe"]), "true or false");
+    assert_clean_failure(
+        &with(&["op", "matmul", "--in", &good, "--in", &good, "--attr", "transpose_c=true"]),
+        "unknown attribute 'transpose_c'",
+    );
+    assert_clean_failure(
+        &with(&["op", "matmul", "--in", &good, "--in", &good, "--attr", "transpose_a=maybe"]),
+        "true or false",
+    );
     assert_clean_failure(&with(&["op", "matmul", "--in", &ints, "--in", &good]), "must be f32");
     assert_clean_failure(&with(&["op", "nosuchop", "--in", &good]), "unknown op 'nosuchop'");
     assert_clean_failure(&with(&["op", "sum", "--in", &good, "--attr", "axis"]), "not NAME=VALUE");
@@ -255,7 +367,20 @@ fn train_then_eval_digits_mlp_and_refuse_bad_checkpoints() {
     let ck = dir.join("d.safetensors").to_string_lossy().into_owned();
     let metrics = dir.join("m.jsonl").to_string_lossy().into_owned();
     let backend = if common::device().is_some() { "gpu" } else { "cpu" };
-    let out = percept(&["train", "digits-mlp", "--epochs", "3", "--hidden", "32", "--out", &ck, "--metrics", &metrics, "--backend", backend]);
+    let out = percept(&[
+        "train",
+        "digits-mlp",
+        "--epochs",
+        "3",
+        "--hidden",
+        "32",
+        "--out",
+        &ck,
+        "--metrics",
+        &metrics,
+        "--backend",
+        backend,
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("epoch   3/3") && text.contains("test accuracy"), "{text}");
@@ -264,10 +389,27 @@ fn train_then_eval_digits_mlp_and_refuse_bad_checkpoints() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("confusion matrix"));
     // Resuming a complete run trains nothing, says so with the real accuracy,
     // and gives another --out a copy.
-    let acc = |text: &str| text.lines().find_map(|l| l.strip_prefix("test accuracy ").map(|r| r.split('%').next().unwrap().to_string())).unwrap();
+    let acc = |text: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix("test accuracy ").map(|r| r.split('%').next().unwrap().to_string()))
+            .unwrap()
+    };
     let trained = acc(&text);
     let copy = dir.join("copy.safetensors").to_string_lossy().into_owned();
-    let out = percept(&["train", "digits-mlp", "--epochs", "3", "--hidden", "32", "--out", &copy, "--resume", &ck, "--backend", backend]);
+    let out = percept(&[
+        "train",
+        "digits-mlp",
+        "--epochs",
+        "3",
+        "--hidden",
+        "32",
+        "--out",
+        &copy,
+        "--resume",
+        &ck,
+        "--backend",
+        backend,
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let resumed = String::from_utf8_lossy(&out.stdout);
     assert!(resumed.contains("already complete: epoch 3 of 3"), "{resumed}");
@@ -277,15 +419,44 @@ fn train_then_eval_digits_mlp_and_refuse_bad_checkpoints() {
     let bad = dir.join("bad.safetensors");
     std::fs::write(&bad, b"junk").unwrap();
     let bad = bad.to_string_lossy().into_owned();
-    assert_clean_failure(&percept(&["eval", "digits-mlp", "--weights", &bad, "--backend", "cpu"]), "not a valid safetensors file");
-    assert_clean_failure(&percept(&["eval", "digits-mlp", "--weights", "/no/such.safetensors", "--backend", "cpu"]), "/no/such.safetensors");
-    assert_clean_failure(&percept(&["train", "digits-mlp", "--epochs", "4", "--hidden", "64", "--resume", &ck, "--out", &ck, "--backend", "cpu"]), "cannot resume a different run");
+    assert_clean_failure(
+        &percept(&["eval", "digits-mlp", "--weights", &bad, "--backend", "cpu"]),
+        "not a valid safetensors file",
+    );
+    assert_clean_failure(
+        &percept(&["eval", "digits-mlp", "--weights", "/no/such.safetensors", "--backend", "cpu"]),
+        "/no/such.safetensors",
+    );
+    assert_clean_failure(
+        &percept(&[
+            "train",
+            "digits-mlp",
+            "--epochs",
+            "4",
+            "--hidden",
+            "64",
+            "--resume",
+            &ck,
+            "--out",
+            &ck,
+            "--backend",
+            "cpu",
+        ]),
+        "cannot resume a different run",
+    );
     assert_clean_failure(&percept(&["train", "no-such-model"]), "unknown model 'no-such-model'");
     // --out naming a directory is refused before any training.
-    assert_clean_failure(&percept(&["train", "digits-mlp", "--epochs", "1", "--out", &dir.to_string_lossy(), "--backend", "cpu"]), "is a directory; the checkpoint (--out) is a file");
+    assert_clean_failure(
+        &percept(&["train", "digits-mlp", "--epochs", "1", "--out", &dir.to_string_lossy(), "--backend", "cpu"]),
+        "is a directory; the checkpoint (--out) is a file",
+    );
     // Without --out a run writes under runs/ of the working directory, never over weights/.
     let cwd = tmp("train-cwd");
-    let out = Command::new(env!("CARGO_BIN_EXE_percept")).args(["train", "digits-mlp", "--epochs", "1", "--hidden", "8", "--backend", "cpu"]).current_dir(&cwd).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_percept"))
+        .args(["train", "digits-mlp", "--epochs", "1", "--hidden", "8", "--backend", "cpu"])
+        .current_dir(&cwd)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(cwd.join("runs/digits-mlp.safetensors").is_file() && !cwd.join("weights").exists());
     std::fs::remove_dir_all(&cwd).unwrap();
@@ -335,7 +506,10 @@ fn op_conv2d_takes_the_documented_attributes() {
     if outs.len() == 2 {
         assert!(outs[0].as_f32().unwrap().iter().zip(outs[1].as_f32().unwrap()).all(|(a, b)| (a - b).abs() < 1e-4));
     }
-    assert_clean_failure(&percept(&["op", "conv2d", "--in", &x, "--in", &w, "--attr", "groups=3", "--out", &o, "--backend", "cpu"]), "groups = 3");
+    assert_clean_failure(
+        &percept(&["op", "conv2d", "--in", &x, "--in", &w, "--attr", "groups=3", "--out", &o, "--backend", "cpu"]),
+        "groups = 3",
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -343,7 +517,8 @@ fn op_conv2d_takes_the_documented_attributes() {
 fn point_ops_are_listed_and_run_with_their_documented_attributes() {
     let out = percept(&["op", "--list"]);
     let text = String::from_utf8_lossy(&out.stdout);
-    let ops: Vec<&str> = text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
+    let ops: Vec<&str> =
+        text.lines().filter(|l| !l.starts_with(' ')).filter_map(|l| l.split_whitespace().next()).collect();
     for want in [
         "fps",
         "knn",
@@ -370,9 +545,28 @@ fn point_ops_are_listed_and_run_with_their_documented_attributes() {
     let o = dir.join("o").to_string_lossy().into_owned();
     let runs: [(&[&str], &[usize]); 4] = [
         (&["op", "knn", "--in", &cloud, "--in", &cloud, "--attr", "k=8"], &[1, 300, 8]),
-        (&["op", "ball_query", "--in", &cloud, "--in", &cloud, "--attr", "radius=0.5", "--attr", "k=16"], &[1, 300, 16]),
+        (
+            &["op", "ball_query", "--in", &cloud, "--in", &cloud, "--attr", "radius=0.5", "--attr", "k=16"],
+            &[1, 300, 16],
+        ),
         (&["op", "fps", "--in", &cloud, "--attr", "m=40"], &[1, 40]),
-        (&["op", "pillarize", "--in", &sweep, "--attr", "range=0,-4,-3,10,4,1", "--attr", "pillar_size=0.5,0.5", "--attr", "max_points=8", "--attr", "seed=3"], &[500, 9]),
+        (
+            &[
+                "op",
+                "pillarize",
+                "--in",
+                &sweep,
+                "--attr",
+                "range=0,-4,-3,10,4,1",
+                "--attr",
+                "pillar_size=0.5,0.5",
+                "--attr",
+                "max_points=8",
+                "--attr",
+                "seed=3",
+            ],
+            &[500, 9],
+        ),
     ];
     for (args, dims) in runs {
         for backend in ["cpu", "gpu"] {
@@ -386,8 +580,27 @@ fn point_ops_are_listed_and_run_with_their_documented_attributes() {
             assert_eq!(npy::read(dir.join("o/out0.npy")).unwrap().dims(), dims);
         }
     }
-    assert_clean_failure(&percept(&["op", "knn", "--in", &cloud, "--in", &cloud, "--attr", "k=65", "--out", &o, "--backend", "cpu"]), "k must be 1..64");
-    assert_clean_failure(&percept(&["op", "pillarize", "--in", &sweep, "--attr", "range=0,0,0", "--attr", "pillar_size=1,1", "--out", &o, "--backend", "cpu"]), "range needs 6 numbers");
+    assert_clean_failure(
+        &percept(&["op", "knn", "--in", &cloud, "--in", &cloud, "--attr", "k=65", "--out", &o, "--backend", "cpu"]),
+        "k must be 1..64",
+    );
+    assert_clean_failure(
+        &percept(&[
+            "op",
+            "pillarize",
+            "--in",
+            &sweep,
+            "--attr",
+            "range=0,0,0",
+            "--attr",
+            "pillar_size=1,1",
+            "--out",
+            &o,
+            "--backend",
+            "cpu",
+        ]),
+        "range needs 6 numbers",
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -411,7 +624,17 @@ fn fusionvae_train_eval_fuse_and_refuse_bad_input() {
     let img = image::RgbImage::from_fn(57, 41, |x, y| image::Rgb([(x * 4) as u8, (y * 6) as u8, 200]));
     img.save(&png).unwrap();
     let grid = dir.join("grid.png");
-    let out = percept(&["fuse", "--weights", ck_s, "--in", png.to_str().unwrap(), "--samples", "3", "--out", grid.to_str().unwrap()]);
+    let out = percept(&[
+        "fuse",
+        "--weights",
+        ck_s,
+        "--in",
+        png.to_str().unwrap(),
+        "--samples",
+        "3",
+        "--out",
+        grid.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let g = image::open(&grid).unwrap();
     assert!(g.width() > 3 * 96 && g.height() > 2 * 96);
@@ -426,13 +649,22 @@ fn fusionvae_train_eval_fuse_and_refuse_bad_input() {
     let mut args = vec!["fuse", "--weights", ck_s, "--out", none.to_str().unwrap()];
     args.extend(four);
     assert_clean_failure(&percept(&args), "at most 3");
-    assert_clean_failure(&percept(&["train", "fusionvae", "--arch", "resnet", "--out", none.to_str().unwrap()]), "unknown architecture 'resnet'");
-    assert_clean_failure(&percept(&["train", "fusionvae", "--dataset", "cifar", "--out", none.to_str().unwrap()]), "unknown dataset 'cifar'");
+    assert_clean_failure(
+        &percept(&["train", "fusionvae", "--arch", "resnet", "--out", none.to_str().unwrap()]),
+        "unknown architecture 'resnet'",
+    );
+    assert_clean_failure(
+        &percept(&["train", "fusionvae", "--dataset", "cifar", "--out", none.to_str().unwrap()]),
+        "unknown dataset 'cifar'",
+    );
     assert_clean_failure(&percept(&["eval", "fusionvae", "--weights", junk.to_str().unwrap()]), "junk.png");
     let digits = dir.join("digits.safetensors");
     let out = percept(&["train", "digits-mlp", "--epochs", "1", "--out", digits.to_str().unwrap()]);
     assert!(out.status.success());
-    assert_clean_failure(&percept(&["eval", "fusionvae", "--weights", digits.to_str().unwrap()]), "not a fusionvae checkpoint");
+    assert_clean_failure(
+        &percept(&["eval", "fusionvae", "--weights", digits.to_str().unwrap()]),
+        "not a fusionvae checkpoint",
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -456,7 +688,8 @@ fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
     let gt = data.join("label_02/0000.txt").to_string_lossy().into_owned();
     let res = dir.join("res");
     let r = res.to_string_lossy().into_owned();
-    let out = percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &r, "--gt", &gt]);
+    let out =
+        percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &r, "--gt", &gt]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let flow = npy::read(res.join("flow.npy")).unwrap();
     let rows = std::fs::metadata(&t0).unwrap().len() as usize / 16;
@@ -465,20 +698,43 @@ fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
     assert!(res.join("boxes.txt").is_file());
     // Same inputs and weights: the same bytes, run after run (outputs and the JSON report).
     let again = dir.join("again");
-    let out = percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &again.to_string_lossy(), "--gt", &gt]);
+    let out = percept(&[
+        "infer",
+        "pillarflownet",
+        "--weights",
+        &w,
+        "--frame",
+        &t0,
+        "--frame",
+        &t1,
+        "--out",
+        &again.to_string_lossy(),
+        "--gt",
+        &gt,
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in ["boxes.txt", "flow.npy", "bev.png"] {
-        assert!(std::fs::read(res.join(f)).unwrap() == std::fs::read(again.join(f)).unwrap(), "{f} differs between two runs");
+        assert!(
+            std::fs::read(res.join(f)).unwrap() == std::fs::read(again.join(f)).unwrap(),
+            "{f} differs between two runs"
+        );
     }
     let eval_twice = percept(&["eval", "pillarflownet", "--weights", &w, "--data", &d, "--json", "--no-baselines"]);
     assert!(eval_twice.status.success());
-    assert!(eval_twice.stdout == percept(&["eval", "pillarflownet", "--weights", &w, "--data", &d, "--json", "--no-baselines"]).stdout, "eval --json differs between two runs");
+    assert!(
+        eval_twice.stdout
+            == percept(&["eval", "pillarflownet", "--weights", &w, "--data", &d, "--json", "--no-baselines"]).stdout,
+        "eval --json differs between two runs"
+    );
     // A run that fails before its set is complete leaves the earlier set whole
     // (here bev.png cannot be replaced: a directory took its name).
     std::fs::write(res.join("boxes.txt"), "earlier").unwrap();
     std::fs::remove_file(res.join("bev.png")).unwrap();
     std::fs::create_dir(res.join("bev.png")).unwrap();
-    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &r]), "is a directory");
+    assert_clean_failure(
+        &percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", &t1, "--out", &r]),
+        "is a directory",
+    );
     assert_eq!(std::fs::read_to_string(res.join("boxes.txt")).unwrap(), "earlier");
     assert_eq!(std::fs::read_dir(&res).unwrap().count(), 3, "no staging directory left behind");
     // A truncated sweep, a text file and a missing one: one line each, nothing written.
@@ -487,11 +743,23 @@ fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
     let nowhere = dir.join("none");
     let n = nowhere.to_string_lossy().into_owned();
     let b = bad.to_string_lossy().into_owned();
-    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &b, "--frame", &t1, "--out", &n]), "16-byte records");
-    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--out", &n]), "two sweeps");
-    assert_clean_failure(&percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", "missing.bin", "--out", &n]), "missing.bin");
+    assert_clean_failure(
+        &percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &b, "--frame", &t1, "--out", &n]),
+        "16-byte records",
+    );
+    assert_clean_failure(
+        &percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--out", &n]),
+        "two sweeps",
+    );
+    assert_clean_failure(
+        &percept(&["infer", "pillarflownet", "--weights", &w, "--frame", &t0, "--frame", "missing.bin", "--out", &n]),
+        "missing.bin",
+    );
     assert!(!nowhere.exists(), "nothing written for bad input");
-    assert_clean_failure(&percept(&["train", "pillarflownet", "--data", &d, "--mode", "both", "--out", &n]), "unknown --mode");
+    assert_clean_failure(
+        &percept(&["train", "pillarflownet", "--data", &d, "--mode", "both", "--out", &n]),
+        "unknown --mode",
+    );
     assert_clean_failure(&percept(&["eval", "pillarflownet", "--weights", &t0, "--data", &d]), "");
 }
 
@@ -502,25 +770,60 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
     let d = tmp("mv6d");
     let data = d.join("fixcam");
     let _ = std::fs::remove_dir_all(&data);
-    let out = percept(&["synth-rgbd", "--out", data.to_str().unwrap(), "--preset", "fixcam", "--scenes", "4", "--size", "160x120", "--seed", "4"]);
+    let out = percept(&[
+        "synth-rgbd",
+        "--out",
+        data.to_str().unwrap(),
+        "--preset",
+        "fixcam",
+        "--scenes",
+        "4",
+        "--size",
+        "160x120",
+        "--seed",
+        "4",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("3 train, 1 test"));
     let w = d.join("mv6d.safetensors");
-    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", w.to_str().unwrap()]);
+    let out =
+        percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", w.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("trained 3 steps"), "{}", String::from_utf8_lossy(&out.stdout));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("trained 3 steps"),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
     // Fine-tuning from those weights with view counts 2 and 3 taking turns: a step of 2 scenes x 2 views, then 1 x 3.
     let tuned = d.join("tuned.safetensors");
     let refused = d.join("bad.safetensors");
-    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--views", "2,3", "--init", w.to_str().unwrap(), "--out", tuned.to_str().unwrap()]);
+    let out = percept(&[
+        "train",
+        "mv6d",
+        "--data",
+        data.to_str().unwrap(),
+        "--epochs",
+        "1",
+        "--views",
+        "2,3",
+        "--init",
+        w.to_str().unwrap(),
+        "--out",
+        tuned.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(
-        String::from_utf8_lossy(&out.stdout).contains("2 or 3 views") && String::from_utf8_lossy(&out.stdout).contains("2 steps per epoch of 2 x 2 or 1 x 3"),
+        String::from_utf8_lossy(&out.stdout).contains("2 or 3 views")
+            && String::from_utf8_lossy(&out.stdout).contains("2 steps per epoch of 2 x 2 or 1 x 3"),
         "{}",
         String::from_utf8_lossy(&out.stdout)
     );
     let ck = percept::train::Checkpoint::load(&tuned).unwrap();
-    assert_eq!((ck.metadata["views"].as_str(), ck.metadata["step"].as_str()), ("2,3", "2"), "a fresh optimizer: its own step count");
+    assert_eq!(
+        (ck.metadata["views"].as_str(), ck.metadata["step"].as_str()),
+        ("2,3", "2"),
+        "a fresh optimizer: its own step count"
+    );
     for (args, says) in [
         (vec!["--views", "0"], "distinct positive"),
         (vec!["--views", "3,3"], "distinct positive"),
@@ -528,14 +831,44 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
         (vec!["--views", "1,3"], "deals 4 scenes per round of steps, but the split has 3"),
         (vec!["--init", data.join("camera.json").to_str().unwrap()], "camera.json"),
     ] {
-        let mut a = vec!["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--out", refused.to_str().unwrap()];
+        let mut a = vec![
+            "train",
+            "mv6d",
+            "--data",
+            data.to_str().unwrap(),
+            "--epochs",
+            "1",
+            "--out",
+            refused.to_str().unwrap(),
+        ];
         a.extend(args);
         assert_clean_failure(&percept(&a), says);
     }
     // Continuing a run and starting from other weights exclude each other (clap's usage error).
-    let out = percept(&["train", "mv6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--init", w.to_str().unwrap(), "--resume", w.to_str().unwrap()]);
+    let out = percept(&[
+        "train",
+        "mv6d",
+        "--data",
+        data.to_str().unwrap(),
+        "--epochs",
+        "1",
+        "--init",
+        w.to_str().unwrap(),
+        "--resume",
+        w.to_str().unwrap(),
+    ]);
     assert!(out.status.code() == Some(2) && String::from_utf8_lossy(&out.stderr).contains("cannot be used with"));
-    let out = percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "1,3", "--json"]);
+    let out = percept(&[
+        "eval",
+        "mv6d",
+        "--weights",
+        w.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--views",
+        "1,3",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = report["rows"].as_array().unwrap();
@@ -546,14 +879,36 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
         assert!((0.0..=100.0).contains(&auc));
     }
     // The baselines from separately trained single-view weights.
-    let out = percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--baseline-weights", tuned.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "2", "--json"]);
+    let out = percept(&[
+        "eval",
+        "mv6d",
+        "--weights",
+        w.to_str().unwrap(),
+        "--baseline-weights",
+        tuned.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--views",
+        "2",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(report["baseline_weights"].as_str(), tuned.to_str());
     assert_eq!(report["rows"].as_array().unwrap().len(), 3);
     let scene = data.join("test/000003");
     let res = d.join("pose");
-    let out = percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", scene.to_str().unwrap(), "--views", "2,0", "--out", res.to_str().unwrap()]);
+    let out = percept(&[
+        "pose",
+        "--weights",
+        w.to_str().unwrap(),
+        "--scene",
+        scene.to_str().unwrap(),
+        "--views",
+        "2,0",
+        "--out",
+        res.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let csv = std::fs::read_to_string(res.join("results.csv")).unwrap();
     assert!(csv.starts_with("scene_id,im_id,obj_id,score,R,t,time\n"));
@@ -566,12 +921,52 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
     assert!(res.join("overlay_000002.png").exists() && res.join("overlay_000000.png").exists());
     // Bad input: one line each, and nothing half-written.
     let bad = d.join("pose-bad");
-    assert_clean_failure(&percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", scene.to_str().unwrap(), "--views", "0,5", "--out", bad.to_str().unwrap()]), "not 5");
+    assert_clean_failure(
+        &percept(&[
+            "pose",
+            "--weights",
+            w.to_str().unwrap(),
+            "--scene",
+            scene.to_str().unwrap(),
+            "--views",
+            "0,5",
+            "--out",
+            bad.to_str().unwrap(),
+        ]),
+        "not 5",
+    );
     assert!(!bad.exists());
-    assert_clean_failure(&percept(&["pose", "--weights", w.to_str().unwrap(), "--scene", d.to_str().unwrap(), "--out", bad.to_str().unwrap()]), "6 digits");
-    assert_clean_failure(&percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "4"]), "--views 4");
-    assert_clean_failure(&percept(&["synth-rgbd", "--out", bad.to_str().unwrap(), "--preset", "tablecam"]), "unknown --preset");
+    assert_clean_failure(
+        &percept(&[
+            "pose",
+            "--weights",
+            w.to_str().unwrap(),
+            "--scene",
+            d.to_str().unwrap(),
+            "--out",
+            bad.to_str().unwrap(),
+        ]),
+        "6 digits",
+    );
+    assert_clean_failure(
+        &percept(&["eval", "mv6d", "--weights", w.to_str().unwrap(), "--data", data.to_str().unwrap(), "--views", "4"]),
+        "--views 4",
+    );
+    assert_clean_failure(
+        &percept(&["synth-rgbd", "--out", bad.to_str().unwrap(), "--preset", "tablecam"]),
+        "unknown --preset",
+    );
     assert_clean_failure(&percept(&["synth-rgbd", "--out", bad.to_str().unwrap(), "--size", "160by120"]), "--size");
-    assert_clean_failure(&percept(&["eval", "mv6d", "--weights", data.join("camera.json").to_str().unwrap(), "--data", data.to_str().unwrap()]), "camera.json");
+    assert_clean_failure(
+        &percept(&[
+            "eval",
+            "mv6d",
+            "--weights",
+            data.join("camera.json").to_str().unwrap(),
+            "--data",
+            data.to_str().unwrap(),
+        ]),
+        "camera.json",
+    );
     std::fs::remove_dir_all(d).unwrap();
 }

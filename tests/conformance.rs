@@ -8,8 +8,19 @@ use percept::conformance;
 fn every_sample_matches_the_cpu_reference() {
     let Some(dev) = common::device() else { return };
     let results = conformance::run_all(&dev, None, |_, _, _| {}).expect("samples exist");
-    let failed: Vec<String> = results.iter().filter(|r| !r.passed()).map(|r| format!("{}: {}", r.name, r.failure.as_deref().unwrap_or(""))).collect();
-    assert!(failed.is_empty(), "{} of {} samples failed on {}:\n{}", failed.len(), results.len(), dev.label(), failed.join("\n"));
+    let failed: Vec<String> = results
+        .iter()
+        .filter(|r| !r.passed())
+        .map(|r| format!("{}: {}", r.name, r.failure.as_deref().unwrap_or("")))
+        .collect();
+    assert!(
+        failed.is_empty(),
+        "{} of {} samples failed on {}:\n{}",
+        failed.len(),
+        results.len(),
+        dev.label(),
+        failed.join("\n")
+    );
     // Every registered op has samples.
     let ops: std::collections::BTreeSet<&str> = results.iter().map(|r| r.op).collect();
     for spec in percept::ops::registry() {

@@ -41,7 +41,12 @@ fn cell_graph() -> (Graph, Vec<(&'static str, Tensor)>) {
     g.output("y", y).unwrap();
     g.output("both", both).unwrap();
     g.output("flat", flat).unwrap(); // a graph output that is a view of an intermediate
-    let feed = vec![("x", normal([4, 8, 6], 1)), ("s", normal([1, 8, 1], 2)), ("b", normal([1, 8, 1], 3)), ("w", normal([6, 6], 4))];
+    let feed = vec![
+        ("x", normal([4, 8, 6], 1)),
+        ("s", normal([1, 8, 1], 2)),
+        ("b", normal([1, 8, 1], 3)),
+        ("w", normal([6, 6], 4)),
+    ];
     (g, feed)
 }
 
@@ -70,7 +75,8 @@ fn lowered_and_unlowered_plans_give_the_same_bits_and_match_the_cpu() {
     let plain = GpuExecutor::new(dev, &Plan::with_options(&g, PlanOptions::NONE).unwrap()).unwrap().run(&feed).unwrap();
     for name in ["y", "both", "flat"] {
         assert_eq!(bits(lowered.get(name).unwrap()), bits(plain.get(name).unwrap()), "{name}");
-        for (a, b) in lowered.get(name).unwrap().as_f32().unwrap().iter().zip(cpu.get(name).unwrap().as_f32().unwrap()) {
+        for (a, b) in lowered.get(name).unwrap().as_f32().unwrap().iter().zip(cpu.get(name).unwrap().as_f32().unwrap())
+        {
             assert!((a - b).abs() <= 1e-5 + 1e-5 * b.abs(), "{name}: {a} vs {b}");
         }
     }
@@ -183,7 +189,8 @@ fn conv_epilogues_give_the_bits_of_the_separate_kernels() {
     let r = g.add(c2, t).unwrap();
     let y = g.relu(r).unwrap();
     g.output("y", y).unwrap();
-    let var_t = Tensor::from_f32([16], normal([16], 15).as_f32().unwrap().iter().map(|v| v.abs() + 0.1).collect()).unwrap();
+    let var_t =
+        Tensor::from_f32([16], normal([16], 15).as_f32().unwrap().iter().map(|v| v.abs() + 0.1).collect()).unwrap();
     let feed_t = [
         ("x", normal([2, 8, 12, 10], 10)),
         ("w", normal([16, 8, 3, 3], 11)),
@@ -251,7 +258,8 @@ fn concat_inputs_are_written_in_place() {
     let plain = GpuExecutor::new(dev, &Plan::with_options(&g, PlanOptions::NONE).unwrap()).unwrap().run(&feed).unwrap();
     for name in ["y", "c2", "z", "d"] {
         assert_eq!(bits(lowered.get(name).unwrap()), bits(plain.get(name).unwrap()), "{name}");
-        for (p, q) in lowered.get(name).unwrap().as_f32().unwrap().iter().zip(cpu.get(name).unwrap().as_f32().unwrap()) {
+        for (p, q) in lowered.get(name).unwrap().as_f32().unwrap().iter().zip(cpu.get(name).unwrap().as_f32().unwrap())
+        {
             assert!((p - q).abs() <= 1e-6 + 1e-6 * q.abs(), "{name}: {p} vs {q}");
         }
     }
@@ -276,7 +284,9 @@ fn a_conv_is_no_epilogue_host_across_an_update_of_its_weight() {
     Optimizer::sgd(0.0).minimize(&mut g, loss, &[w]).unwrap();
     let late = g.relu(early).unwrap(); // added after the update of w
     g.output("late", late).unwrap();
-    let Some((want, got)) = one_step_on_both(&g, "w", &normal([4, 4, 3, 3], 31), normal([1, 4, 6, 6], 30)) else { return };
+    let Some((want, got)) = one_step_on_both(&g, "w", &normal([4, 4, 3, 3], 31), normal([1, 4, 6, 6], 30)) else {
+        return;
+    };
     for (a, b) in got.get("late").unwrap().as_f32().unwrap().iter().zip(want.get("late").unwrap().as_f32().unwrap()) {
         assert!((a - b).abs() <= 1e-5 + 1e-5 * b.abs(), "late: {a} vs {b} (the conv read the updated weight)");
     }
@@ -304,7 +314,12 @@ fn a_chain_does_not_move_a_read_of_a_parameter_past_its_update() {
 /// One run of a graph with an SGD update of `param` (lr 0.5) from `value`,
 /// input "x" fed: the CPU's outputs and, with an adapter, the GPU's (after
 /// checking that the update changed the parameter there).
-fn one_step_on_both(g: &Graph, param: &str, value: &Tensor, x: Tensor) -> Option<(percept::graph::Outputs, percept::graph::Outputs)> {
+fn one_step_on_both(
+    g: &Graph,
+    param: &str,
+    value: &Tensor,
+    x: Tensor,
+) -> Option<(percept::graph::Outputs, percept::graph::Outputs)> {
     let plan = Plan::new(g).unwrap();
     let lr = Tensor::from_f32([1], vec![0.5]).unwrap();
     let feed = [("x", &x), (LR_INPUT, &lr)];

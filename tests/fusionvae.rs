@@ -40,7 +40,12 @@ fn bundled_mnist_is_split_four_to_one_with_every_class() {
         assert_eq!(test.of_classes(&[c]).len(), 100);
     }
     // Zero padding: a 2-pixel black frame around every 28x28 digit.
-    let frame = |im: &[f32; PIXELS]| (0..PIXELS).filter(|i| i % 32 < 2 || i % 32 >= 30 || i / 32 < 2 || i / 32 >= 30).map(|i| im[i]).fold(0f32, f32::max);
+    let frame = |im: &[f32; PIXELS]| {
+        (0..PIXELS)
+            .filter(|i| i % 32 < 2 || i % 32 >= 30 || i / 32 < 2 || i / 32 >= 30)
+            .map(|i| im[i])
+            .fold(0f32, f32::max)
+    };
     assert!(train.images.iter().all(|im| frame(im) == 0.0));
     assert!(train.images[0].iter().any(|&v| v > 0.9));
 }

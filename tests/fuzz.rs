@@ -35,8 +35,25 @@ impl Rng {
     }
 }
 
-const TOKENS: &[&str] = &["nan", "inf", "-inf", "-1e39", "1e308", "99999999999999999999", "-0", " ", "\n", "\t", "e", "-", "0x10", "1.5.2", ""];
-const WORDS: &[u32] = &[0, 1, 0x7f, 0x80, 0xff, 0xffff, 0x7fff_ffff, 0x8000_0000, 0xffff_ffff, 0x0803, 0x0801, 1 << 20, 1 << 30];
+const TOKENS: &[&str] = &[
+    "nan",
+    "inf",
+    "-inf",
+    "-1e39",
+    "1e308",
+    "99999999999999999999",
+    "-0",
+    " ",
+    "\n",
+    "\t",
+    "e",
+    "-",
+    "0x10",
+    "1.5.2",
+    "",
+];
+const WORDS: &[u32] =
+    &[0, 1, 0x7f, 0x80, 0xff, 0xffff, 0x7fff_ffff, 0x8000_0000, 0xffff_ffff, 0x0803, 0x0801, 1 << 20, 1 << 30];
 
 fn mutate(rng: &mut Rng, seed: &[u8]) -> Vec<u8> {
     let mut b = seed.to_vec();
@@ -91,7 +108,8 @@ fn scale() -> usize {
 /// Runs `execs` mutated inputs through `read`; returns (executions, refusals).
 fn fuzz(name: &str, seeds: &[Vec<u8>], execs: usize, mut read: impl FnMut(&[u8]) -> bool) -> (usize, usize) {
     let execs = execs * scale();
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ name.bytes().fold(0u64, |h, c| h.wrapping_mul(31).wrapping_add(c as u64)));
+    let mut rng =
+        Rng(0x9e37_79b9_7f4a_7c15 ^ name.bytes().fold(0u64, |h, c| h.wrapping_mul(31).wrapping_add(c as u64)));
     let (mut refused, mut crashes) = (0, Vec::new());
     for s in seeds {
         assert!(catch_unwind(AssertUnwindSafe(|| read(s))).unwrap_or(false), "{name}: a seed must be accepted");
@@ -125,7 +143,11 @@ fn text(b: &[u8]) -> String {
 
 #[test]
 fn npy_reader() {
-    let seeds = vec![npy::encode(&normal([2, 3], 1)), npy::encode(&Tensor::from_u32([4], vec![1, 2, 3, 4]).unwrap()), npy::encode(&normal([1, 2, 2, 2], 2))];
+    let seeds = vec![
+        npy::encode(&normal([2, 3], 1)),
+        npy::encode(&Tensor::from_u32([4], vec![1, 2, 3, 4]).unwrap()),
+        npy::encode(&normal([1, 2, 2, 2], 2)),
+    ];
     fuzz("npy", &seeds, 400_000, |b| npy::decode(b).is_ok());
 }
 

@@ -47,7 +47,11 @@ fn assert_f32(op: OpRef, inputs: Vec<Tensor>, want: &[f32]) {
 fn max_min_propagate_nan_and_keep_a_on_ties() {
     let a = f32s(&[f32::NAN, 1.0, -0.0, 0.0, 2.0]);
     let b = f32s(&[1.0, f32::NAN, 0.0, -0.0, 3.0]);
-    assert_f32(Arc::new(Binary { op: BinaryOp::Max }), vec![a.clone(), b.clone()], &[f32::NAN, f32::NAN, -0.0, 0.0, 3.0]);
+    assert_f32(
+        Arc::new(Binary { op: BinaryOp::Max }),
+        vec![a.clone(), b.clone()],
+        &[f32::NAN, f32::NAN, -0.0, 0.0, 3.0],
+    );
     assert_f32(Arc::new(Binary { op: BinaryOp::Min }), vec![a, b], &[f32::NAN, f32::NAN, -0.0, 0.0, 2.0]);
 }
 
@@ -56,9 +60,17 @@ fn unary_edge_values() {
     let x = f32s(&[f32::NAN, -1.0, 0.0, -0.0, 1000.0, -1000.0]);
     assert_f32(Arc::new(Unary { op: UnaryOp::Relu }), vec![x.clone()], &[f32::NAN, 0.0, 0.0, -0.0, 1000.0, 0.0]);
     // tanh saturates exactly and keeps the sign of zero (other values are within tolerance, not pinned).
-    assert_f32(Arc::new(Unary { op: UnaryOp::Tanh }), vec![f32s(&[f32::NAN, 0.0, -0.0, 1000.0, -1000.0])], &[f32::NAN, 0.0, -0.0, 1.0, -1.0]);
+    assert_f32(
+        Arc::new(Unary { op: UnaryOp::Tanh }),
+        vec![f32s(&[f32::NAN, 0.0, -0.0, 1000.0, -1000.0])],
+        &[f32::NAN, 0.0, -0.0, 1.0, -1.0],
+    );
     assert_f32(Arc::new(Unary { op: UnaryOp::Sigmoid }), vec![f32s(&[1000.0, -1000.0, 0.0])], &[1.0, 0.0, 0.5]);
-    assert_f32(Arc::new(Unary { op: UnaryOp::Softplus }), vec![f32s(&[1000.0, -1000.0, f32::NAN])], &[1000.0, 0.0, f32::NAN]);
+    assert_f32(
+        Arc::new(Unary { op: UnaryOp::Softplus }),
+        vec![f32s(&[1000.0, -1000.0, f32::NAN])],
+        &[1000.0, 0.0, f32::NAN],
+    );
 }
 
 #[test]
@@ -95,7 +107,10 @@ fn casts_truncate_saturate_and_round_to_nearest_even() {
     }
     // f32 -> f16: ties to even (2049 -> 2048, 2051 -> 2052), overflow -> inf, subnormals kept.
     let x = f32s(&[2049.0, 2051.0, 65520.0, 1e-7, -6e-8, 1.0 / 3.0]);
-    let want: Vec<u16> = [2048.0f32, 2052.0, f32::INFINITY, 1e-7, -6e-8, 1.0 / 3.0].iter().map(|&v| f16::from_f32(v).to_bits()).collect();
+    let want: Vec<u16> = [2048.0f32, 2052.0, f32::INFINITY, 1e-7, -6e-8, 1.0 / 3.0]
+        .iter()
+        .map(|&v| f16::from_f32(v).to_bits())
+        .collect();
     for t in run(Arc::new(Cast { to: DType::F16 }), vec![x]) {
         let got: Vec<u16> = t.as_f16().unwrap().iter().map(|h| h.to_bits()).collect();
         assert_eq!(got, want);
@@ -111,7 +126,8 @@ fn f16_conversion_matches_the_half_crate_everywhere() {
     for t in &as_f32 {
         assert!(t.as_f32().unwrap().iter().zip(&all).all(|(a, h)| a.to_bits() == h.to_f32().to_bits()));
     }
-    let sweep: Vec<f32> = (0..100_000u32).map(|i| f32::from_bits(0x3380_0000u32.wrapping_add(i.wrapping_mul(40_503)))).collect();
+    let sweep: Vec<f32> =
+        (0..100_000u32).map(|i| f32::from_bits(0x3380_0000u32.wrapping_add(i.wrapping_mul(40_503)))).collect();
     for t in run(Arc::new(Cast { to: DType::F16 }), vec![f32s(&sweep)]) {
         for (h, x) in t.as_f16().unwrap().iter().zip(&sweep) {
             assert_eq!(h.to_bits(), f16::from_f32(*x).to_bits(), "{x:e}");
@@ -121,7 +137,8 @@ fn f16_conversion_matches_the_half_crate_everywhere() {
 
 #[test]
 fn argmax_takes_the_first_extreme_and_nan_wins() {
-    let x = Tensor::from_f32([3, 4], vec![1.0, 3.0, 3.0, 0.0, 2.0, f32::NAN, 5.0, f32::NAN, -1.0, -1.0, -1.0, -1.0]).unwrap();
+    let x = Tensor::from_f32([3, 4], vec![1.0, 3.0, 3.0, 0.0, 2.0, f32::NAN, 5.0, f32::NAN, -1.0, -1.0, -1.0, -1.0])
+        .unwrap();
     for t in run(Arc::new(Reduce { op: ReduceOp::ArgMax, axis: 1, keepdims: false }), vec![x.clone()]) {
         assert_eq!(t.as_u32().unwrap(), &[1, 1, 0]);
     }
@@ -159,7 +176,13 @@ fn softmax_of_an_all_minus_infinity_row_is_nan() {
 #[test]
 fn slices_follow_python_rules() {
     let x = Tensor::from_i32([6], (0..6).collect()).unwrap();
-    let cases: [(i64, i64, i64, &[i32]); 5] = [(1, 4, 1, &[1, 2, 3]), (-2, 100, 1, &[4, 5]), (5, -100, -2, &[5, 3, 1]), (4, 4, 1, &[]), (-100, 2, 1, &[0, 1])];
+    let cases: [(i64, i64, i64, &[i32]); 5] = [
+        (1, 4, 1, &[1, 2, 3]),
+        (-2, 100, 1, &[4, 5]),
+        (5, -100, -2, &[5, 3, 1]),
+        (4, 4, 1, &[]),
+        (-100, 2, 1, &[0, 1]),
+    ];
     for (start, end, step, want) in cases {
         let op = Slice { starts: vec![start], ends: vec![end], axes: vec![0], steps: vec![step] };
         for t in run(Arc::new(op), vec![x.clone()]) {
@@ -175,7 +198,11 @@ fn gather_reads_zero_out_of_range_and_scatter_lets_the_last_index_win() {
     assert_f32(Arc::new(Gather { axis: 0 }), vec![data.clone(), idx], &[30.0, 30.0, 0.0, 0.0, 10.0]);
     let idx = Tensor::from_u32([4], vec![1, 1, 7, 0]).unwrap();
     let upd = f32s(&[1.0, 2.0, 3.0, 4.0]);
-    assert_f32(Arc::new(Scatter { axis: 0, add: false }), vec![data.clone(), idx.clone(), upd.clone()], &[4.0, 2.0, 30.0]);
+    assert_f32(
+        Arc::new(Scatter { axis: 0, add: false }),
+        vec![data.clone(), idx.clone(), upd.clone()],
+        &[4.0, 2.0, 30.0],
+    );
     assert_f32(Arc::new(Scatter { axis: 0, add: true }), vec![data, idx, upd], &[14.0, 23.0, 30.0]);
 }
 
@@ -185,7 +212,24 @@ fn upsampling_matches_pytorch_values() {
     let x = Tensor::from_f32([1, 1, 2, 2], vec![0.0, 1.0, 2.0, 3.0]).unwrap();
     // torch.nn.functional.interpolate(torch.arange(4.).view(1, 1, 2, 2), scale_factor=2, mode=...)
     let bilinear = [0.0, 0.25, 0.75, 1.0, 0.5, 0.75, 1.25, 1.5, 1.5, 1.75, 2.25, 2.5, 2.0, 2.25, 2.75, 3.0];
-    let aligned = [0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0, 2.0 / 3.0, 1.0, 4.0 / 3.0, 5.0 / 3.0, 4.0 / 3.0, 5.0 / 3.0, 2.0, 7.0 / 3.0, 2.0, 7.0 / 3.0, 8.0 / 3.0, 3.0];
+    let aligned = [
+        0.0,
+        1.0 / 3.0,
+        2.0 / 3.0,
+        1.0,
+        2.0 / 3.0,
+        1.0,
+        4.0 / 3.0,
+        5.0 / 3.0,
+        4.0 / 3.0,
+        5.0 / 3.0,
+        2.0,
+        7.0 / 3.0,
+        2.0,
+        7.0 / 3.0,
+        8.0 / 3.0,
+        3.0,
+    ];
     let nearest = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 2.0, 2.0, 3.0, 3.0, 2.0, 2.0, 3.0, 3.0];
     for (up, want) in [
         (Upsample2d { target: Target::Scale([2.0, 2.0]), bilinear: true, align_corners: false }, &bilinear),
@@ -261,7 +305,9 @@ fn pointwise_weight_gradient_by_matmul_matches_the_reference() {
         let n: usize = shape.iter().product();
         Tensor::from_f32(shape.to_vec(), (0..n).map(|i| ((i * 7 + salt * 3) % 5) as f32 - 2.0).collect()).unwrap()
     };
-    for (n, c, o, h, w, bias) in [(1usize, 5usize, 3usize, 70usize, 1usize, false), (2, 4, 6, 3, 5, true), (3, 1, 2, 9, 9, true)] {
+    for (n, c, o, h, w, bias) in
+        [(1usize, 5usize, 3usize, 70usize, 1usize, false), (2, 4, 6, 3, 5, true), (3, 1, 2, 9, 9, true)]
+    {
         let x = ints(&[n, c, h, w], 1);
         let dy = ints(&[n, o, h, w], 2);
         let (xs, ds) = (x.as_f32().unwrap(), dy.as_f32().unwrap());
@@ -320,13 +366,20 @@ fn adaptive_avg_pool_overlaps_windows_as_torch_and_refuses_huge_ones() {
     assert_f32(Arc::new(AdaptiveAvgPool2d { out: [1, 5] }), vec![two], &[2.0, 2.0, 3.0, 4.0, 4.0]);
     // Columns 2 and 4 lie in two windows of 3: 1/3 + 1/3 of dy = 3 each.
     let dy = Tensor::from_f32([1, 1, 1, 3], vec![3.0, 3.0, 3.0]).unwrap();
-    assert_f32(Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: [1, 3] } }), vec![x, dy], &[1.0, 1.0, 2.0, 1.0, 2.0, 1.0, 1.0]);
+    assert_f32(
+        Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: [1, 3] } }),
+        vec![x, dy],
+        &[1.0, 1.0, 2.0, 1.0, 2.0, 1.0, 1.0],
+    );
     if let Some(dev) = common::device() {
         let mut g = percept::Graph::new();
         let big = g.input("x", percept::DType::F32, [1, 1, 480, 640]).unwrap();
         let y = g.adaptive_avg_pool2d(big, 1, 1).unwrap();
         g.output("y", y).unwrap();
-        let e = GpuExecutor::new(dev, &Plan::new(&g).unwrap()).err().expect("a 480 x 640 window exceeds the loop budget").to_string();
+        let e = GpuExecutor::new(dev, &Plan::new(&g).unwrap())
+            .err()
+            .expect("a 480 x 640 window exceeds the loop budget")
+            .to_string();
         assert!(e.contains("loop budget") && e.contains("two steps"), "{e}");
     }
 }

@@ -101,7 +101,11 @@ fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph
         .enumerate()
         .map(|(i, t)| {
             let name = format!("in{i}");
-            if states.contains(&i) { g.state(&name, t.dtype(), t.shape().clone()) } else { g.input(&name, t.dtype(), t.shape().clone()) }
+            if states.contains(&i) {
+                g.state(&name, t.dtype(), t.shape().clone())
+            } else {
+                g.input(&name, t.dtype(), t.shape().clone())
+            }
         })
         .collect::<Result<_, _>>()?;
     let outs = g.apply(op.clone(), &ins)?;
@@ -120,7 +124,11 @@ fn build(op: &OpRef, inputs: &[Tensor], projections: &[Tensor]) -> Result<(Graph
         loss = g.add(loss, t)?;
         k += 1;
     }
-    let float_inputs: Vec<usize> = (0..inputs.len()).filter(|&i| inputs[i].dtype() == DType::F32 && !states.contains(&i) && !NOT_DIFFERENTIATED.contains(&(op.name(), i))).collect();
+    let float_inputs: Vec<usize> = (0..inputs.len())
+        .filter(|&i| {
+            inputs[i].dtype() == DType::F32 && !states.contains(&i) && !NOT_DIFFERENTIATED.contains(&(op.name(), i))
+        })
+        .collect();
     let wrt: Vec<_> = float_inputs.iter().map(|&i| ins[i]).collect();
     let grads = g.grad(loss, &wrt)?;
     g.output("loss", loss)?;
@@ -134,7 +142,12 @@ fn projections(op: &dyn Op, inputs: &[Tensor], seed: u64) -> Vec<Tensor> {
     let infos: Vec<_> = inputs.iter().map(|t| t.info()).collect();
     let outs = op.infer(&infos).unwrap();
     let n = loss_outputs(op, outs.len());
-    outs.iter().take(n).filter(|o| o.dtype == DType::F32).enumerate().map(|(k, o)| normal(o.shape.clone(), seed + k as u64)).collect()
+    outs.iter()
+        .take(n)
+        .filter(|o| o.dtype == DType::F32)
+        .enumerate()
+        .map(|(k, o)| normal(o.shape.clone(), seed + k as u64))
+        .collect()
 }
 
 /// The loss of the CPU reference at the given inputs, in f64.
@@ -142,7 +155,12 @@ fn loss_at(op: &dyn Op, inputs: &[Tensor], proj: &[Tensor]) -> f64 {
     let refs: Vec<&Tensor> = inputs.iter().collect();
     let outs = op.cpu(&refs).unwrap();
     let n = loss_outputs(op, outs.len());
-    outs.iter().take(n).filter(|o| o.dtype() == DType::F32).zip(proj).map(|(o, p)| o.to_f64_vec().iter().zip(p.to_f64_vec()).map(|(a, b)| a * b).sum::<f64>()).sum()
+    outs.iter()
+        .take(n)
+        .filter(|o| o.dtype() == DType::F32)
+        .zip(proj)
+        .map(|(o, p)| o.to_f64_vec().iter().zip(p.to_f64_vec()).map(|(a, b)| a * b).sum::<f64>())
+        .sum()
 }
 
 fn feed<'a>(inputs: &'a [Tensor], proj: &'a [Tensor], names: &'a [String]) -> Vec<(&'a str, &'a Tensor)> {
@@ -158,14 +176,16 @@ fn gradients_match_finite_differences_and_gpu_matches_cpu() {
         let proj = projections(s.op.as_ref(), &s.inputs, 9000 + si as u64);
         let (g, float_inputs) = build(&s.op, &s.inputs, &proj).unwrap_or_else(|e| panic!("{}: {e}", s.name));
         let plan = Plan::new(&g).unwrap();
-        let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).chain((0..proj.len()).map(|k| format!("proj{k}"))).collect();
+        let names: Vec<String> =
+            (0..s.inputs.len()).map(|i| format!("in{i}")).chain((0..proj.len()).map(|k| format!("proj{k}"))).collect();
         let states = state_inputs(&s.op);
         let mut cpu_exe = CpuExecutor::new(&plan);
         for &i in &states {
             cpu_exe.set_state(&names[i], &s.inputs[i]).unwrap();
         }
         let full = feed(&s.inputs, &proj, &names);
-        let feed_now: Vec<(&str, &Tensor)> = full.iter().enumerate().filter(|(i, _)| !states.contains(i)).map(|(_, f)| *f).collect();
+        let feed_now: Vec<(&str, &Tensor)> =
+            full.iter().enumerate().filter(|(i, _)| !states.contains(i)).map(|(_, f)| *f).collect();
         let cpu = cpu_exe.run(&feed_now).unwrap();
         checked.insert(s.op.name());
         // Central differences at up to 10 elements of every float input.
@@ -185,7 +205,8 @@ fn gradients_match_finite_differences_and_gpu_matches_cpu() {
                 let fd = (at(h) - at(-h)) / (2.0 * h as f64);
                 let an = analytic[e] as f64;
                 if (fd - an).abs() > 1e-2 + 2e-2 * an.abs() {
-                    failures.push(format!("{} input {i} element {e}: analytic {an:.6}, finite difference {fd:.6}", s.name));
+                    failures
+                        .push(format!("{} input {i} element {e}: analytic {an:.6}, finite difference {fd:.6}", s.name));
                 }
             }
         }
@@ -197,10 +218,17 @@ fn gradients_match_finite_differences_and_gpu_matches_cpu() {
             }
             let gpu = gpu_exe.run(&feed_now).unwrap();
             for &i in &float_inputs {
-                let (a, b) = (gpu.get(&format!("d{i}")).unwrap().as_f32().unwrap(), cpu.get(&format!("d{i}")).unwrap().as_f32().unwrap());
-                let worst = a.iter().zip(b).map(|(x, y)| ((x - y).abs() - 1e-4 - 1e-3 * y.abs()).max(0.0)).fold(0f32, f32::max);
+                let (a, b) = (
+                    gpu.get(&format!("d{i}")).unwrap().as_f32().unwrap(),
+                    cpu.get(&format!("d{i}")).unwrap().as_f32().unwrap(),
+                );
+                let worst =
+                    a.iter().zip(b).map(|(x, y)| ((x - y).abs() - 1e-4 - 1e-3 * y.abs()).max(0.0)).fold(0f32, f32::max);
                 if worst > 0.0 {
-                    failures.push(format!("{} input {i}: GPU gradient differs from CPU by {worst:e} beyond tolerance", s.name));
+                    failures.push(format!(
+                        "{} input {i}: GPU gradient differs from CPU by {worst:e} beyond tolerance",
+                        s.name
+                    ));
                 }
             }
         }

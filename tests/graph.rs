@@ -14,7 +14,10 @@ fn bad_shapes_are_refused_when_the_node_is_added() {
     let a = g.input("a", DType::F32, [2, 3]).unwrap();
     let b = g.input("b", DType::F32, [4, 5]).unwrap();
     let e = g.matmul(a, b).unwrap_err().to_string();
-    assert!(e.contains("node 0 (matmul)") && e.contains("[2, 3]") && e.contains("[4, 5]") && e.contains("K = 3"), "{e}");
+    assert!(
+        e.contains("node 0 (matmul)") && e.contains("[2, 3]") && e.contains("[4, 5]") && e.contains("K = 3"),
+        "{e}"
+    );
     let e = g.add(a, b).unwrap_err().to_string();
     assert!(e.contains("do not broadcast"), "{e}");
     let i = g.input("i", DType::I32, [3]).unwrap();
@@ -29,7 +32,12 @@ fn bad_shapes_are_refused_when_the_node_is_added() {
 #[test]
 fn memory_plan_shares_buffers_between_disjoint_lifetimes() {
     // A chain a -> b -> c -> d: a and c can share, b and d can share.
-    let items = [Lifetime { bytes: 100, first: 0, last: 1 }, Lifetime { bytes: 100, first: 1, last: 2 }, Lifetime { bytes: 100, first: 2, last: 3 }, Lifetime { bytes: 50, first: 3, last: 4 }];
+    let items = [
+        Lifetime { bytes: 100, first: 0, last: 1 },
+        Lifetime { bytes: 100, first: 1, last: 2 },
+        Lifetime { bytes: 100, first: 2, last: 3 },
+        Lifetime { bytes: 50, first: 3, last: 4 },
+    ];
     let p = MemoryPlan::new(&items);
     assert_eq!(p.unshared_bytes, 350);
     assert_eq!(p.planned_bytes(), 200);
@@ -181,7 +189,8 @@ fn debug_mode_runs_node_by_node_checks_and_dumps() {
     assert!(reports.iter().all(|r| r.max_abs_err.unwrap() < 1e-4), "{reports:?}");
     let normal_run = exe.run(&[("x", &x)]).unwrap();
     assert_eq!(outs.get("y").unwrap(), normal_run.get("y").unwrap(), "debug and normal runs agree");
-    let files: Vec<String> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let files: Vec<String> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     assert_eq!(files.len(), 6);
     assert!(files.contains(&"000_tanh_out0.npy".to_string()), "{files:?}");
     let dumped = percept::npy::read(dir.join("005_mul_out0.npy")).unwrap();

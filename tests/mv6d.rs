@@ -33,7 +33,12 @@ fn small_config() -> Config {
 }
 
 fn perfect_votes(s: &percept::models::mv6d::sample::Sample) -> PointVotes {
-    PointVotes { xyz: s.xyz.clone(), kp_offsets: s.kp_target.clone(), ctr_offsets: s.ctr_target.clone(), class: s.label.clone() }
+    PointVotes {
+        xyz: s.xyz.clone(),
+        kp_offsets: s.kp_target.clone(),
+        ctr_offsets: s.ctr_target.clone(),
+        class: s.label.clone(),
+    }
 }
 
 #[test]
@@ -57,7 +62,11 @@ fn targets_point_from_every_object_point_to_its_keypoints() {
         let c = p + Vec3::from_slice(&s.ctr_target[i * 3..i * 3 + 3]);
         assert!(c.distance(pose.t) < 1e-4, "point {i}: centre vote {c} vs {}", pose.t);
         // A labelled point lies near its model (within the model's diameter of the centre).
-        assert!(p.distance(pose.t) < models[&obj].diameter, "point {i} is {} from its object's centre", p.distance(pose.t));
+        assert!(
+            p.distance(pose.t) < models[&obj].diameter,
+            "point {i} is {} from its object's centre",
+            p.distance(pose.t)
+        );
     }
     // Same draw, same sample; another draw, other points.
     let again = build_sample(&cfg, &scene, &[1, 2, 0], &models, 4, false).unwrap();
@@ -117,7 +126,8 @@ fn softmax_focal_loss_matches_its_formula() {
     }
     want /= 2.0;
     let plan = Plan::new(&g).unwrap();
-    let (xt, yt) = (Tensor::from_f32([2, 3], logits.to_vec()).unwrap(), Tensor::from_u32([2], labels.to_vec()).unwrap());
+    let (xt, yt) =
+        (Tensor::from_f32([2, 3], logits.to_vec()).unwrap(), Tensor::from_u32([2], labels.to_vec()).unwrap());
     for dev in [None, common::device()] {
         let mut exe = AnyExecutor::new(dev.as_ref(), &plan).unwrap();
         let got = exe.run(&[("x", &xt), ("y", &yt)]).unwrap().get("l").unwrap().as_f32().unwrap()[0];
@@ -160,10 +170,16 @@ fn inference_is_deterministic_and_poses_land_in_the_reference_frame() {
         let feed_t = inputs(&cfg, &s, false).unwrap();
         let feed: Vec<(&str, &Tensor)> = feed_t.iter().map(|(k, t)| (k.as_str(), t)).collect();
         let out = exe.run(&feed).unwrap();
-        (out.get("kp_offsets").unwrap().as_f32().unwrap().to_vec(), out.get("class").unwrap().as_u32().unwrap().to_vec())
+        (
+            out.get("kp_offsets").unwrap().as_f32().unwrap().to_vec(),
+            out.get("class").unwrap().as_u32().unwrap().to_vec(),
+        )
     };
     let (a, b) = (run(), run());
-    assert!(a.0.iter().zip(&b.0).all(|(x, y)| x.to_bits() == y.to_bits()) && a.1 == b.1, "same inputs and weights, same bits");
+    assert!(
+        a.0.iter().zip(&b.0).all(|(x, y)| x.to_bits() == y.to_bits()) && a.1 == b.1,
+        "same inputs and weights, same bits"
+    );
     assert_eq!(a.0.len(), 3 * cfg.points_per_view * KEYPOINTS * 3);
     assert!(a.1.iter().all(|&c| (c as usize) < cfg.classes()));
 }
@@ -182,10 +198,20 @@ fn the_paper_config_builds_with_table_b1s_sizes() {
     let built = graph::build(&cfg, 3, Purpose::Infer).unwrap();
     // DenseFusion's 1792 channels per point: 256 (point + pixel) + 512 (point-wise) + 1024 (global).
     let n = 3 * cfg.points_per_view;
-    let widest_per_point = built.graph.values().iter().filter(|v| v.info.shape.rank() == 4 && v.info.shape.dims()[2] == n).map(|v| v.info.shape.dims()[1]).max().unwrap();
+    let widest_per_point = built
+        .graph
+        .values()
+        .iter()
+        .filter(|v| v.info.shape.rank() == 4 && v.info.shape.dims()[2] == n)
+        .map(|v| v.info.shape.dims()[1])
+        .max()
+        .unwrap();
     assert_eq!(widest_per_point, 1792);
     // PSPNet's pyramid: the 512-channel map and its four bins (1, 2, 3, 6), concatenated.
-    assert!(built.graph.values().iter().any(|v| v.info.shape.dims() == [3, 2560, 30, 40]), "the pyramid pooling module's concat");
+    assert!(
+        built.graph.values().iter().any(|v| v.info.shape.dims() == [3, 2560, 30, 40]),
+        "the pyramid pooling module's concat"
+    );
     println!("mv6d paper: {} parameters (the dissertation: 39.2 M)", built.parameters);
     assert!(built.parameters > 20_000_000 && built.parameters < 60_000_000, "{}", built.parameters);
 }
@@ -209,7 +235,10 @@ fn a_batch_of_scenes_infers_each_scene_as_alone() {
     let cfg = small_config();
     let (scene, models) = synthetic_scene(Preset::FixCam, 8, 0, cfg.width, cfg.height).unwrap();
     let (other, _) = synthetic_scene(Preset::FixCam, 8, 1, cfg.width, cfg.height).unwrap();
-    let samples = [build_sample(&cfg, &scene, &[1, 2], &models, 3, false).unwrap(), build_sample(&cfg, &other, &[0, 1], &models, 4, false).unwrap()];
+    let samples = [
+        build_sample(&cfg, &scene, &[1, 2], &models, 3, false).unwrap(),
+        build_sample(&cfg, &other, &[0, 1], &models, 4, false).unwrap(),
+    ];
     let init = graph::build(&cfg, 2, Purpose::Infer).unwrap().init;
     for dev in [None, common::device()] {
         let run = |batch: usize, feed_t: Vec<(String, Tensor)>| {
@@ -218,7 +247,10 @@ fn a_batch_of_scenes_infers_each_scene_as_alone() {
             percept::train::trainer::set_values(&mut exe, &init).unwrap();
             let feed: Vec<(&str, &Tensor)> = feed_t.iter().map(|(k, t)| (k.as_str(), t)).collect();
             let out = exe.run(&feed).unwrap();
-            (out.get("kp_offsets").unwrap().as_f32().unwrap().to_vec(), out.get("class").unwrap().as_u32().unwrap().to_vec())
+            (
+                out.get("kp_offsets").unwrap().as_f32().unwrap().to_vec(),
+                out.get("class").unwrap().as_u32().unwrap().to_vec(),
+            )
         };
         let (kp, class) = run(2, batch_inputs(&cfg, &[&samples[0], &samples[1]], false).unwrap());
         let mut alone = (Vec::new(), Vec::new());
@@ -231,7 +263,9 @@ fn a_batch_of_scenes_infers_each_scene_as_alone() {
         assert!(worst <= 1e-5, "{}: batch vs alone differ by {worst}", if dev.is_some() { "gpu" } else { "cpu" });
         assert_eq!(class, alone.1);
     }
-    let e = batch_inputs(&cfg, &[&samples[0], &build_sample(&cfg, &scene, &[0], &models, 3, false).unwrap()], false).unwrap_err().to_string();
+    let e = batch_inputs(&cfg, &[&samples[0], &build_sample(&cfg, &scene, &[0], &models, 3, false).unwrap()], false)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("mixes samples of 2 and 1 views"), "{e}");
 }
 
@@ -244,7 +278,8 @@ fn the_view_count_sampler_balances_counts_and_deals_every_scene_once() {
     assert_eq!(scenes_per_step(&[1, 2, 3, 4]), vec![4, 2, 1, 1]);
     assert_eq!(scenes_per_step(&[3]), vec![1]);
     let cfg = small_config();
-    let scenes: Vec<_> = (0..19).map(|i| synthetic_scene(Preset::MovingCam, 9, i, cfg.width, cfg.height).unwrap().0).collect();
+    let scenes: Vec<_> =
+        (0..19).map(|i| synthetic_scene(Preset::MovingCam, 9, i, cfg.width, cfg.height).unwrap().0).collect();
     let models = synthetic_scene(Preset::MovingCam, 9, 0, cfg.width, cfg.height).unwrap().1;
     let stream = SampleStream::new(&cfg, scenes, models, &[1, 2, 3, 4], false).unwrap();
     use percept::train::DataSource;

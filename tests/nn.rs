@@ -17,7 +17,17 @@ use percept::{CpuExecutor, DType, GpuExecutor, Graph, Plan, Tensor};
 fn layers_use_pytorch_names_shapes_and_init_bounds() {
     let mut g = Graph::new();
     let c = Conv2d::new(&mut g, "enc.0", 6, 8, [3, 3], ConvGeom { groups: 2, ..ConvGeom::default() }, true).unwrap();
-    let t = ConvTranspose2d::new(&mut g, "up", 8, 4, [2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], false).unwrap();
+    let t = ConvTranspose2d::new(
+        &mut g,
+        "up",
+        8,
+        4,
+        [2, 2],
+        ConvGeom { stride: [2, 2], ..ConvGeom::default() },
+        [0, 0],
+        false,
+    )
+    .unwrap();
     let bn = BatchNorm2d::new(&mut g, "bn1", 8, true).unwrap();
     let se = SqueezeExcitation::new(&mut g, "se", 8, 2).unwrap();
     let fc = Linear::new(&mut g, "head", 8, 3, true).unwrap();
@@ -31,7 +41,9 @@ fn layers_use_pytorch_names_shapes_and_init_bounds() {
     assert_eq!(named("se.fc2.bias"), "f32[8]");
     assert_eq!(named("head.weight"), "f32[3, 8]");
     // Uniform in +-1/sqrt(fan_in), fan_in = in / groups * kh * kw (ConvTranspose2d: out / groups * kh * kw).
-    for (tensors, fan_in) in [(c.init(&g, 1, 0).unwrap(), 27.0f32), (t.init(&g, 1, 1).unwrap(), 16.0), (fc.init(1, 2).unwrap(), 8.0)] {
+    for (tensors, fan_in) in
+        [(c.init(&g, 1, 0).unwrap(), 27.0f32), (t.init(&g, 1, 1).unwrap(), 16.0), (fc.init(1, 2).unwrap(), 8.0)]
+    {
         let bound = 1.0 / fan_in.sqrt();
         for (name, t) in tensors {
             let v = t.as_f32().unwrap();
@@ -61,8 +73,10 @@ fn squeeze_excitation_scales_channels() {
     let xs = xv.as_f32().unwrap();
     let mut want = vec![0f32; xs.len()];
     for n in 0..2 {
-        let mean: Vec<f32> = (0..3).map(|c| xs[(n * 3 + c) * 20..(n * 3 + c + 1) * 20].iter().sum::<f32>() / 20.0).collect();
-        let h: Vec<f32> = (0..2).map(|j| (b1[j] + (0..3).map(|c| w1[j * 3 + c] * mean[c]).sum::<f32>()).max(0.0)).collect();
+        let mean: Vec<f32> =
+            (0..3).map(|c| xs[(n * 3 + c) * 20..(n * 3 + c + 1) * 20].iter().sum::<f32>() / 20.0).collect();
+        let h: Vec<f32> =
+            (0..2).map(|j| (b1[j] + (0..3).map(|c| w1[j * 3 + c] * mean[c]).sum::<f32>()).max(0.0)).collect();
         for c in 0..3 {
             let s = 1.0 / (1.0 + (-(b2[c] + (0..2).map(|j| w2[c * 2 + j] * h[j]).sum::<f32>())).exp());
             for k in 0..20 {
@@ -154,18 +168,24 @@ fn a_small_cnn_with_batch_norm_learns_the_digits() {
         // Evaluation with the learned running statistics.
         for (n, _, _) in eval.persistent_values() {
             let v = exe.read_value(&n).unwrap();
-            if n.ends_with("running_mean") || n.ends_with("running_var") { eval.set_state(&n, &v).unwrap() } else { eval.set_parameter(&n, &v).unwrap() }
+            if n.ends_with("running_mean") || n.ends_with("running_var") {
+                eval.set_state(&n, &v).unwrap()
+            } else {
+                eval.set_parameter(&n, &v).unwrap()
+            }
         }
         let (x, y) = data.rows(&test).unwrap();
         let out = eval.run(&[("x", &x.reshape([test.len(), 1, 8, 8]).unwrap())]).unwrap();
-        let right = out.get("class").unwrap().as_u32().unwrap().iter().zip(y.as_u32().unwrap()).filter(|(a, b)| a == b).count();
+        let right =
+            out.get("class").unwrap().as_u32().unwrap().iter().zip(y.as_u32().unwrap()).filter(|(a, b)| a == b).count();
         (losses, right as f64 / test.len() as f64)
     };
     let (cpu_losses, cpu_acc) = run(&mut CpuExecutor::new(&tp), &mut CpuExecutor::new(&ep));
     assert!(cpu_acc > 0.85, "CPU test accuracy {cpu_acc}");
     assert!(cpu_losses.last().unwrap() < &(cpu_losses[0] * 0.5), "{:?}", &cpu_losses[..5]);
     if let Some(dev) = common::device() {
-        let (gpu_losses, gpu_acc) = run(&mut GpuExecutor::new(dev.clone(), &tp).unwrap(), &mut GpuExecutor::new(dev, &ep).unwrap());
+        let (gpu_losses, gpu_acc) =
+            run(&mut GpuExecutor::new(dev.clone(), &tp).unwrap(), &mut GpuExecutor::new(dev, &ep).unwrap());
         assert!(gpu_acc > 0.85, "GPU test accuracy {gpu_acc}");
         // The first steps agree closely (later ones drift apart by float rounding).
         for (a, b) in cpu_losses.iter().zip(&gpu_losses).take(5) {
@@ -199,7 +219,13 @@ fn se_gate_equals_the_layer_chain_keeps_nan_and_refuses_sizes_beyond_its_kernels
     let plan = Plan::new(&g).unwrap();
     let mut xv = normal([n, c, 6, 7], 1).as_f32().unwrap().to_vec();
     xv[3 * 42 + 5] = f32::NAN; // sample 0, channel 3: its pooled value and every gate of sample 0 are NaN
-    let feed_t = [Tensor::from_f32([n, c, 6, 7], xv).unwrap(), normal([s, c, 1, 1], 2), normal([s], 3), normal([c, s, 1, 1], 4), normal([c], 5)];
+    let feed_t = [
+        Tensor::from_f32([n, c, 6, 7], xv).unwrap(),
+        normal([s, c, 1, 1], 2),
+        normal([s], 3),
+        normal([c, s, 1, 1], 4),
+        normal([c], 5),
+    ];
     let feed: Vec<(&str, &Tensor)> = ["x", "w1", "b1", "w2", "b2"].into_iter().zip(feed_t.iter()).collect();
     let mut runs = vec![CpuExecutor::new(&plan).run(&feed).unwrap()];
     if let Some(dev) = common::device() {
@@ -207,13 +233,19 @@ fn se_gate_equals_the_layer_chain_keeps_nan_and_refuses_sizes_beyond_its_kernels
     }
     for out in &runs {
         for (fused, unfused) in [("gate", "chain"), ("pooled", "chain_pooled")] {
-            let (a, b) = (out.get(fused).unwrap().as_f32().unwrap().to_vec(), out.get(unfused).unwrap().as_f32().unwrap().to_vec());
+            let (a, b) = (
+                out.get(fused).unwrap().as_f32().unwrap().to_vec(),
+                out.get(unfused).unwrap().as_f32().unwrap().to_vec(),
+            );
             for (k, (x, y)) in a.iter().zip(&b).enumerate() {
                 assert!((x.is_nan() && y.is_nan()) || (x - y).abs() < 1e-5, "{fused} {k}: {x} vs {y}");
             }
         }
         let gate = out.get("gate").unwrap().as_f32().unwrap();
-        assert!(gate[..c].iter().all(|v| v.is_nan()) && gate[c..].iter().all(|v| v.is_finite()), "relu keeps NaN, other samples are untouched");
+        assert!(
+            gate[..c].iter().all(|v| v.is_nan()) && gate[c..].iter().all(|v| v.is_finite()),
+            "relu keeps NaN, other samples are untouched"
+        );
     }
     // Beyond the fused kernels: refused when the graph is built, naming the limit.
     let mut g = Graph::new();

@@ -4,7 +4,10 @@ use half::f16;
 use percept::{Data, Tensor, npy};
 
 fn header(descr: &str, fortran: bool, shape: &str) -> Vec<u8> {
-    let mut h = format!("{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape}, }}", if fortran { "True" } else { "False" });
+    let mut h = format!(
+        "{{'descr': '{descr}', 'fortran_order': {}, 'shape': {shape}, }}",
+        if fortran { "True" } else { "False" }
+    );
     let pad = (10 + h.len() + 1).next_multiple_of(64) - (10 + h.len() + 1);
     h.push_str(&" ".repeat(pad));
     h.push('\n');
@@ -37,7 +40,11 @@ fn round_trips_every_dtype_and_rank() {
         assert_eq!(npy::read(&path).unwrap().info(), t.info());
     }
     // No temporary files are left behind by the atomic writes.
-    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
     assert!(leftovers.is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -98,7 +105,8 @@ fn malformed_files_are_refused_with_a_reason() {
         let err = npy::decode(&bytes).expect_err(want);
         assert!(err.contains(want), "expected '{want}' in: {err}");
     }
-    let structured = b"\x93NUMPY\x01\x00\x40\x00{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (1,), }          \n";
+    let structured =
+        b"\x93NUMPY\x01\x00\x40\x00{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (1,), }          \n";
     assert!(npy::decode(structured).is_err());
     // Reading a missing file names it.
     let e = npy::read("/nonexistent/x.npy").unwrap_err().to_string();

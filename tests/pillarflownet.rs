@@ -57,7 +57,8 @@ fn labels_calibration_and_poses_round_trip() {
     }
     assert_eq!((parsed[0].frame, parsed[0].track), (3, 7));
     // Poses through oxts (Mercator, IMU mount) and back: millimetres.
-    let poses: Vec<Rigid> = (0..5).map(|i| Rigid::from_yaw(0.05 * i as f64, [12.0 * i as f64, 0.7 * i as f64, 1.73])).collect();
+    let poses: Vec<Rigid> =
+        (0..5).map(|i| Rigid::from_yaw(0.05 * i as f64, [12.0 * i as f64, 0.7 * i as f64, 1.73])).collect();
     let rel: Vec<Rigid> = poses.iter().map(|p| poses[0].inverse().compose(p)).collect();
     kitti::write_oxts(&dir.join("oxts.txt"), &kitti::oxts_from_poses(&rel, &calib, 49.0, 8.4)).unwrap();
     let got = kitti::poses_from_oxts(&kitti::read_oxts(&dir.join("oxts.txt")).unwrap(), &calib);
@@ -110,7 +111,8 @@ fn the_simulator_is_deterministic_and_writes_what_the_readers_read() {
     mem.crop();
     assert_eq!(mem.points0, pair.points0);
     // Points near a box face may change sides with the rounding; the rest agree to centimetres.
-    let errs: Vec<f32> = mem.flow.iter().zip(&pair.flow).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)).collect();
+    let errs: Vec<f32> =
+        mem.flow.iter().zip(&pair.flow).map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).abs()).fold(0.0, f32::max)).collect();
     let off = errs.iter().filter(|e| **e > 0.05).count();
     assert!(errs.len() > 50_000 && off * 200 < errs.len(), "{off} of {} flows differ by more than 5 cm", errs.len());
     assert!(mem.dynamic.iter().filter(|d| **d).count() > 500);
@@ -142,7 +144,9 @@ fn augmentations_transform_points_flow_and_boxes_together() {
     augment::paste(&mut pair, &db, &mut d);
     assert!(pair.objects.len() > set_objects, "something was pasted");
     for o in &pair.objects[set_objects..] {
-        let idx: Vec<usize> = (0..pair.points0.len()).filter(|&i| kitti::inside_box(&o.box0, [pair.points0[i][0], pair.points0[i][1], pair.points0[i][2]])).collect();
+        let idx: Vec<usize> = (0..pair.points0.len())
+            .filter(|&i| kitti::inside_box(&o.box0, [pair.points0[i][0], pair.points0[i][1], pair.points0[i][2]]))
+            .collect();
         assert!(!idx.is_empty() && idx.iter().all(|&i| pair.dynamic[i]));
         assert!(percept::models::pillarflownet::in_range(&o.box0));
     }
@@ -216,9 +220,36 @@ fn anchor_assignment_follows_the_pinned_rules() {
     // A box on anchor 0 (IoU 1); a box at 90° 1.2 m along its length from
     // anchor 5 (IoU 2.7 / 5.1 = 0.53 < 0.6: positive only as that box's best
     // anchor); and a zero padding row, which matches nothing.
-    let gt = Tensor::from_f32([3, 7], vec![0.5, 0.0, -1.0, 3.9, 1.6, 1.56, 0.0, 20.0, 1.2, -1.0, 3.9, 1.6, 1.56, std::f32::consts::FRAC_PI_2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]).unwrap();
+    let gt = Tensor::from_f32(
+        [3, 7],
+        vec![
+            0.5,
+            0.0,
+            -1.0,
+            3.9,
+            1.6,
+            1.56,
+            0.0,
+            20.0,
+            1.2,
+            -1.0,
+            3.9,
+            1.6,
+            1.56,
+            std::f32::consts::FRAC_PI_2,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        ],
+    )
+    .unwrap();
     for out in assign(&anchors, &gt) {
-        let (labels, weights, targets, matched) = (out[0].as_f32().unwrap(), out[1].as_f32().unwrap(), out[2].as_f32().unwrap(), out[3].as_u32().unwrap());
+        let (labels, weights, targets, matched) =
+            (out[0].as_f32().unwrap(), out[1].as_f32().unwrap(), out[2].as_f32().unwrap(), out[3].as_u32().unwrap());
         // IoU of a 3.9 m box shifted by 1 m: 2.9 / 4.9 = 0.59 (ignored); by 2 m: 0.32 (negative).
         assert_eq!(labels, &[1.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
         assert_eq!(weights, &[1.0, 0.0, 1.0, 1.0, 1.0, 1.0]);
@@ -256,7 +287,18 @@ fn train(data: &std::path::Path, epochs: usize, out: &str) -> Vec<f32> {
     let cfg = Config::new("tiny", Mode::MultiTask).unwrap();
     let built = pgraph::build(&cfg, Purpose::Train).unwrap();
     let plan = Plan::new(&built.graph).unwrap();
-    let job = TrainJob { cfg, data: data.to_path_buf(), epochs, lr: 1e-3, augment: false, limit: None, out: data.join(out), metrics: None, resume: None, progress: false };
+    let job = TrainJob {
+        cfg,
+        data: data.to_path_buf(),
+        epochs,
+        lr: 1e-3,
+        augment: false,
+        limit: None,
+        out: data.join(out),
+        metrics: None,
+        resume: None,
+        progress: false,
+    };
     match dev {
         Some(d) => job.run(&mut GpuExecutor::new(d, &plan).unwrap(), |_| {}).unwrap().losses,
         None => Vec::new(),

@@ -102,7 +102,8 @@ fn training_through_a_family_equals_moving_the_values_by_hand() {
     let (family, manual, losses) = both_ways(None);
     assert_same_bits(&family, &manual, "cpu");
     // The values did move: the Adam step counter counts every step of every plan.
-    let step = family.iter().find(|(n, _)| n == percept::train::optimizer::STEP_STATE).expect("the step counter persists");
+    let step =
+        family.iter().find(|(n, _)| n == percept::train::optimizer::STEP_STATE).expect("the step counter persists");
     assert_eq!(step.1.as_u32().unwrap()[0] as usize, BATCHES.len());
     assert!(losses.iter().all(|l| l.is_finite()));
     if let Some(dev) = common::device() {
@@ -124,7 +125,10 @@ fn a_family_refuses_plans_of_different_models_and_unknown_shapes() {
     let y = net.conv("other", x, 3, 1, 1, 1).unwrap();
     drop(net);
     g.output("y", y).unwrap();
-    let members = vec![AnyExecutor::new(None, &Plan::new(&a).unwrap()).unwrap(), AnyExecutor::new(None, &Plan::new(&g).unwrap()).unwrap()];
+    let members = vec![
+        AnyExecutor::new(None, &Plan::new(&a).unwrap()).unwrap(),
+        AnyExecutor::new(None, &Plan::new(&g).unwrap()).unwrap(),
+    ];
     let err = PlanFamily::new(members).err().expect("different models are refused").to_string();
     assert!(err.contains("must be of one model"), "{err}");
 

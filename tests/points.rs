@@ -85,7 +85,9 @@ fn ball_query_is_strict_in_index_order_and_fills_with_the_first_hit() {
     let cloud = pts(1, &[[1.0, 0.0, 0.0], [0.5, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0; 3]]);
     let q = pts(1, &[[0.0; 3], [10.0, 10.0, 10.0]]);
     for search in [Search::Brute, Search::Grid] {
-        for (k, out) in run(Arc::new(BallQuery { radius: 1.0, k: 5, search }), vec![q.clone(), cloud.clone()]).iter().enumerate() {
+        for (k, out) in
+            run(Arc::new(BallQuery { radius: 1.0, k: 5, search }), vec![q.clone(), cloud.clone()]).iter().enumerate()
+        {
             assert_eq!(u32s(&out[0]), [1, 3, 4, 1, 1, 0, 0, 0, 0, 0], "{} {search:?}", WHO[k]);
             assert_eq!(u32s(&out[1]), [3, 0], "{} {search:?}", WHO[k]);
         }
@@ -135,12 +137,26 @@ fn knn_and_ball_query_agree_exactly_with_kiddo() {
     let ball = run(Arc::new(BallQuery { radius, k: 32, search: Search::Auto }), vec![queries.clone(), cloud.clone()]);
     let brute = run(Arc::new(Knn { k, search: Search::Brute }), vec![queries.clone(), cloud.clone()]);
     for b in 0..2 {
-        let entries: Vec<[f32; 3]> = (0..n).map(|i| [c[(b * n + i) * 3], c[(b * n + i) * 3 + 1], c[(b * n + i) * 3 + 2]]).collect();
+        let entries: Vec<[f32; 3]> =
+            (0..n).map(|i| [c[(b * n + i) * 3], c[(b * n + i) * 3 + 1], c[(b * n + i) * 3 + 2]]).collect();
         let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&entries).unwrap();
         for qi in 0..m {
             let p = [q[(b * m + qi) * 3], q[(b * m + qi) * 3 + 1], q[(b * m + qi) * 3 + 2]];
-            let want: Vec<u32> = tree.query(&p).nearest_n::<SquaredEuclidean<f32>>(NonZero::new(k).unwrap()).execute().iter().map(|r| r.item).collect();
-            let mut hits: Vec<u32> = tree.query(&p).within::<SquaredEuclidean<f32>>(radius * radius).exclusive_boundaries().execute().iter().map(|r| r.item).collect();
+            let want: Vec<u32> = tree
+                .query(&p)
+                .nearest_n::<SquaredEuclidean<f32>>(NonZero::new(k).unwrap())
+                .execute()
+                .iter()
+                .map(|r| r.item)
+                .collect();
+            let mut hits: Vec<u32> = tree
+                .query(&p)
+                .within::<SquaredEuclidean<f32>>(radius * radius)
+                .exclusive_boundaries()
+                .execute()
+                .iter()
+                .map(|r| r.item)
+                .collect();
             hits.sort_unstable();
             hits.truncate(32);
             let o = (b * m + qi) * k;
@@ -213,7 +229,8 @@ fn pillarize_bins_half_open_caps_pillars_and_computes_nine_features() {
         assert!(f[27..45].iter().all(|&x| x == 0.0), "dropped points have zero features");
     }
     // T = 1: each pillar keeps one point; which one depends on the seed only.
-    let crowded = Tensor::from_f32([40, 4], (0..40).flat_map(|i| [0.1 + 0.02 * i as f32, 0.5, 0.0, 0.0]).collect()).unwrap();
+    let crowded =
+        Tensor::from_f32([40, 4], (0..40).flat_map(|i| [0.1 + 0.02 * i as f32, 0.5, 0.0, 0.0]).collect()).unwrap();
     let kept = |seed| {
         let outs = run(Arc::new(Pillarize { grid, max_points: 1, seed }), vec![crowded.clone()]);
         let v: Vec<Vec<u32>> = outs.iter().map(|o| u32s(&o[1])).collect();
@@ -276,7 +293,9 @@ fn mean_shift_ignores_non_finite_votes_like_masked_ones() {
         }
     }
     // Nothing but NaN: no valid vote, mode 0 and no inliers.
-    for out in run(Arc::new(MeanShift { bandwidth: 0.2, max_iter: 300, blurring: false }), vec![pts(1, &[[f32::NAN; 3]; 4])]) {
+    for out in
+        run(Arc::new(MeanShift { bandwidth: 0.2, max_iter: 300, blurring: false }), vec![pts(1, &[[f32::NAN; 3]; 4])])
+    {
         assert_eq!(f32v(&out[0]), [0.0; 3]);
         assert_eq!(u32s(&out[1]), [0; 4]);
     }
@@ -288,7 +307,9 @@ fn svd_fit(src: &[[f64; 3]], dst: &[[f64; 3]], w: &[f64]) -> (nalgebra::Matrix3<
     let ws: f64 = w.iter().sum();
     let cs = src.iter().zip(w).fold(Vector3::zeros(), |a, (s, w)| a + Vector3::from(*s) * *w) / ws;
     let cd = dst.iter().zip(w).fold(Vector3::zeros(), |a, (d, w)| a + Vector3::from(*d) * *w) / ws;
-    let h = src.iter().zip(dst).zip(w).fold(Matrix3::zeros(), |a, ((s, d), w)| a + (Vector3::from(*s) - cs) * (Vector3::from(*d) - cd).transpose() * *w);
+    let h = src.iter().zip(dst).zip(w).fold(Matrix3::zeros(), |a, ((s, d), w)| {
+        a + (Vector3::from(*s) - cs) * (Vector3::from(*d) - cd).transpose() * *w
+    });
     let svd = h.svd(true, true);
     let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
     let det = (vt.transpose() * u.transpose()).determinant().signum();
@@ -308,7 +329,11 @@ fn kabsch_agrees_with_an_svd_fit_and_flags_degenerate_input() {
         for i in 0..8 {
             let x = &s[(b * 8 + i) * 3..][..3];
             for a in 0..3 {
-                let y = r[a * 3] * x[0] as f64 + r[a * 3 + 1] * x[1] as f64 + r[a * 3 + 2] * x[2] as f64 + 0.5 + 0.02 * z[(b * 8 + i) * 3 + a] as f64;
+                let y = r[a * 3] * x[0] as f64
+                    + r[a * 3 + 1] * x[1] as f64
+                    + r[a * 3 + 2] * x[2] as f64
+                    + 0.5
+                    + 0.02 * z[(b * 8 + i) * 3 + a] as f64;
                 // Problem 5 is a mirror image: the fit must stay a rotation.
                 dst.push(if b == 5 && a == 2 { -y as f32 } else { y as f32 });
             }
@@ -332,7 +357,13 @@ fn kabsch_agrees_with_an_svd_fit_and_flags_degenerate_input() {
         for (k, out) in outs.iter().enumerate() {
             let (rg, tg) = (f32v(&out[0]), f32v(&out[1]));
             for i in 0..9 {
-                assert!((rg[b * 9 + i] as f64 - r_svd[(i / 3, i % 3)]).abs() < 1e-5, "{} rotation {b}: {} vs {}", WHO[k], rg[b * 9 + i], r_svd[(i / 3, i % 3)]);
+                assert!(
+                    (rg[b * 9 + i] as f64 - r_svd[(i / 3, i % 3)]).abs() < 1e-5,
+                    "{} rotation {b}: {} vs {}",
+                    WHO[k],
+                    rg[b * 9 + i],
+                    r_svd[(i / 3, i % 3)]
+                );
             }
             for a in 0..3 {
                 assert!((tg[b * 3 + a] as f64 - t_svd[a]).abs() < 1e-5, "{} translation {b}", WHO[k]);
@@ -364,7 +395,10 @@ fn add_s_forgives_a_symmetry_that_add_does_not() {
     let turn = Tensor::from_f32([1, 3, 3], vec![0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).unwrap();
     let t = Tensor::from_f32([1, 3], vec![0.1, 0.2, 0.3]).unwrap();
     for (symmetric, want) in [(false, 2f32.sqrt()), (true, 0.0)] {
-        for out in run(Arc::new(PoseDistance { symmetric }), vec![model.clone(), turn.clone(), t.clone(), eye.clone(), t.clone()]) {
+        for out in run(
+            Arc::new(PoseDistance { symmetric }),
+            vec![model.clone(), turn.clone(), t.clone(), eye.clone(), t.clone()],
+        ) {
             let d = f32v(&out[0])[0];
             assert!((d - want).abs() < 1e-6, "symmetric={symmetric}: {d}");
         }
@@ -382,7 +416,11 @@ fn add_s_forgives_a_symmetry_that_add_does_not() {
 fn unprojection_follows_the_pinhole_model() {
     let depth = Tensor::from_f32([1, 2, 2], vec![2.0, 0.0, 1.0, -1.0]).unwrap();
     let k = Tensor::from_f32([1, 3, 3], vec![2.0, 0.0, 0.5, 0.0, 4.0, 0.5, 0.0, 0.0, 1.0]).unwrap();
-    let pose = Tensor::from_f32([1, 4, 4], vec![1.0, 0.0, 0.0, 10.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).unwrap();
+    let pose = Tensor::from_f32(
+        [1, 4, 4],
+        vec![1.0, 0.0, 0.0, 10.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+    )
+    .unwrap();
     for out in run(Arc::new(UnprojectDepth), vec![depth, k, pose]) {
         // (u, v) = (0, 0), z = 2: x = (0 - 0.5) / 2 * 2 = -0.5, y = (0 - 0.5) / 4 * 2 = -0.25; then x + 10.
         assert_eq!(f32v(&out[0]), [9.5, -0.25, 2.0, 0.0, 0.0, 0.0, 9.75, 0.125, 1.0, 0.0, 0.0, 0.0]);
@@ -441,7 +479,11 @@ fn rotated_iou_of_coincident_contained_touching_and_turned_boxes() {
 #[test]
 fn nms_is_greedy_by_score_with_ties_to_the_lowest_index() {
     // Boxes 0 and 1 coincide with equal scores: 0 is kept, 1 suppressed; box 2 overlaps 0 by 1/3 (kept at 0.5).
-    let boxes = Tensor::from_f32([4, 5], vec![0.0, 0.0, 2.0, 2.0, 0.0, 0.0, 0.0, 2.0, 2.0, 0.0, 1.0, 0.0, 2.0, 2.0, 0.0, 10.0, 10.0, 1.0, 1.0, 0.0]).unwrap();
+    let boxes = Tensor::from_f32(
+        [4, 5],
+        vec![0.0, 0.0, 2.0, 2.0, 0.0, 0.0, 0.0, 2.0, 2.0, 0.0, 1.0, 0.0, 2.0, 2.0, 0.0, 10.0, 10.0, 1.0, 1.0, 0.0],
+    )
+    .unwrap();
     let scores = Tensor::from_f32([4], vec![0.9, 0.9, 0.95, f32::NAN]).unwrap();
     for out in run(Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 5 }), vec![boxes.clone(), scores.clone()]) {
         assert_eq!(u32s(&out[0]), [2, 0, 3, u32::MAX, u32::MAX]);
@@ -497,15 +539,23 @@ fn empty_clouds_and_empty_box_lists_give_empty_or_filled_outputs() {
         assert_eq!(u32s(&out[0]), [0, 0, 0]);
     }
     let grid = PillarGrid { range: [0.0, 0.0, -1.0, 2.0, 2.0, 1.0], size: [1.0, 1.0] };
-    for out in run(Arc::new(Pillarize { grid, max_points: 4, seed: 0 }), vec![Tensor::from_f32([0, 4], vec![]).unwrap()]) {
+    for out in
+        run(Arc::new(Pillarize { grid, max_points: 4, seed: 0 }), vec![Tensor::from_f32([0, 4], vec![]).unwrap()])
+    {
         assert_eq!(out[0].dims(), &[0, 9]);
         assert_eq!(out[1].dims(), &[0]);
     }
-    for out in run(Arc::new(PillarScatterMax { nx: 2, ny: 1, channels_first: false }), vec![Tensor::from_f32([0, 3], vec![]).unwrap(), Tensor::from_u32([0], vec![]).unwrap()]) {
+    for out in run(
+        Arc::new(PillarScatterMax { nx: 2, ny: 1, channels_first: false }),
+        vec![Tensor::from_f32([0, 3], vec![]).unwrap(), Tensor::from_u32([0], vec![]).unwrap()],
+    ) {
         assert_eq!(f32v(&out[0]), [0.0; 6]);
     }
     let no_boxes = Tensor::from_f32([0, 5], vec![]).unwrap();
-    for out in run(Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 3 }), vec![no_boxes.clone(), Tensor::from_f32([0], vec![]).unwrap()]) {
+    for out in run(
+        Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 3 }),
+        vec![no_boxes.clone(), Tensor::from_f32([0], vec![]).unwrap()],
+    ) {
         assert_eq!(u32s(&out[0]), [u32::MAX; 3]);
         assert_eq!(u32s(&out[1]), [0]);
     }
@@ -522,13 +572,19 @@ fn grid_search_refuses_a_pile_too_large_to_search_and_brute_force_beyond_the_lim
     // CPU reference refuses the B M N pairs; neither returns a partial answer.
     let n = 200_000;
     let pile = Tensor::from_f32([1, n, 3], vec![1.5; 3 * n]).unwrap();
-    let s = Sample { name: "pile".into(), op: Arc::new(Knn { k: 4, search: Search::Grid }), inputs: vec![pile.clone(), pile], tol: Tol::EXACT };
+    let s = Sample {
+        name: "pile".into(),
+        op: Arc::new(Knn { k: 4, search: Search::Grid }),
+        inputs: vec![pile.clone(), pile],
+        tol: Tol::EXACT,
+    };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let feed: Vec<(&str, &Tensor)> = vec![("in0", &s.inputs[0]), ("in1", &s.inputs[1])];
     let cpu = CpuExecutor::new(&plan).run(&feed).expect_err("the CPU reference refuses").to_string();
     assert!(cpu.contains("more than the limit of 4294967296"), "{cpu}");
     if let Some(dev) = common::device() {
-        let gpu = GpuExecutor::new(dev, &plan).unwrap().run(&feed).expect_err("the grid search fails the run").to_string();
+        let gpu =
+            GpuExecutor::new(dev, &plan).unwrap().run(&feed).expect_err("the grid search fails the run").to_string();
         assert!(gpu.contains("would visit more than 4294967296 points") && gpu.contains("identical"), "{gpu}");
     }
     // Brute force is refused when the graph is built.
@@ -597,8 +653,21 @@ fn kabsch_ignores_correspondences_with_non_finite_values() {
     dst[7 * 3 + 2] = f32::INFINITY;
     let mut w = vec![1.0f32; 9];
     w[8] = f32::NAN;
-    let bad = run(Arc::new(Kabsch), vec![Tensor::from_f32([1, 9, 3], src_bad).unwrap(), Tensor::from_f32([1, 9, 3], dst.clone()).unwrap(), Tensor::from_f32([1, 9], w).unwrap()]);
-    let good = run(Arc::new(Kabsch), vec![Tensor::from_f32([1, 6, 3], src[..18].to_vec()).unwrap(), Tensor::from_f32([1, 6, 3], dst[..18].to_vec()).unwrap()]);
+    let bad = run(
+        Arc::new(Kabsch),
+        vec![
+            Tensor::from_f32([1, 9, 3], src_bad).unwrap(),
+            Tensor::from_f32([1, 9, 3], dst.clone()).unwrap(),
+            Tensor::from_f32([1, 9], w).unwrap(),
+        ],
+    );
+    let good = run(
+        Arc::new(Kabsch),
+        vec![
+            Tensor::from_f32([1, 6, 3], src[..18].to_vec()).unwrap(),
+            Tensor::from_f32([1, 6, 3], dst[..18].to_vec()).unwrap(),
+        ],
+    );
     for (b, g) in bad.iter().zip(&good) {
         for (x, y) in f32v(&b[0]).iter().chain(&f32v(&b[1])).zip(f32v(&g[0]).iter().chain(&f32v(&g[1]))) {
             assert!(x.is_finite() && (x - y).abs() < 1e-5, "{x} vs {y}");
@@ -611,11 +680,23 @@ fn kabsch_ignores_correspondences_with_non_finite_values() {
 fn rotated_iou_is_zero_for_invalid_boxes_symmetric_and_exact_for_huge_ones() {
     let iou = |dims: usize, a: Vec<f32>, b: Vec<f32>| -> Vec<Vec<f32>> {
         let (n, m) = (a.len() / dims, b.len() / dims);
-        run(Arc::new(IouRotated { dims }), vec![Tensor::from_f32([n, dims], a).unwrap(), Tensor::from_f32([m, dims], b).unwrap()]).iter().map(|o| f32v(&o[0])).collect()
+        run(
+            Arc::new(IouRotated { dims }),
+            vec![Tensor::from_f32([n, dims], a).unwrap(), Tensor::from_f32([m, dims], b).unwrap()],
+        )
+        .iter()
+        .map(|o| f32v(&o[0]))
+        .collect()
     };
     let good = vec![0.0, 0.0, 2.0, 1.0, 0.3];
     // A negative length, a zero width, NaN and infinite values: IoU 0 in both argument orders.
-    for bad in [vec![0.0, 0.0, -2.0, 1.0, 0.3], vec![0.0, 0.0, 2.0, 0.0, 0.3], vec![f32::NAN, 0.0, 2.0, 1.0, 0.3], vec![0.0, 0.0, f32::INFINITY, 1.0, 0.3], vec![0.0, 0.0, 2.0, 1.0, f32::NAN]] {
+    for bad in [
+        vec![0.0, 0.0, -2.0, 1.0, 0.3],
+        vec![0.0, 0.0, 2.0, 0.0, 0.3],
+        vec![f32::NAN, 0.0, 2.0, 1.0, 0.3],
+        vec![0.0, 0.0, f32::INFINITY, 1.0, 0.3],
+        vec![0.0, 0.0, 2.0, 1.0, f32::NAN],
+    ] {
         for (x, y) in [(good.clone(), bad.clone()), (bad.clone(), good.clone()), (bad.clone(), bad.clone())] {
             for out in iou(5, x, y) {
                 assert_eq!(out, [0.0], "{bad:?}");

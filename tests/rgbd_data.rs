@@ -94,7 +94,11 @@ fn depth_lies_on_the_models(dir: &Path, s: &Scene) -> Vec<u32> {
                 total += 1;
                 near += (d < 0.008) as usize;
             }
-            assert!(total > 0 && near * 10 >= total * 9, "view {im}, object {}: only {near} of {total} depth pixels lie on the model", g.obj_id);
+            assert!(
+                total > 0 && near * 10 >= total * 9,
+                "view {im}, object {}: only {near} of {total} depth pixels lie on the model",
+                g.obj_id
+            );
             checked.push(g.obj_id);
         }
     }
@@ -104,7 +108,10 @@ fn depth_lies_on_the_models(dir: &Path, s: &Scene) -> Vec<u32> {
 #[test]
 fn fixcam_depth_masks_and_poses_agree_through_the_bop_reader() {
     let dir = generate(Preset::FixCam, 2, 5, "fix");
-    assert!(dir.join("train/000000").is_dir() && dir.join("test/000001").is_dir(), "90/10 split, at least one test scene");
+    assert!(
+        dir.join("train/000000").is_dir() && dir.join("test/000001").is_dir(),
+        "90/10 split, at least one test scene"
+    );
     let models = bop::read_models_info(&dir.join("models/models_info.json")).unwrap();
     assert_eq!(models.len(), 22, "YCB-Video's 21 and the bunny");
     let s = scene(&dir, "train", 0);
@@ -124,15 +131,31 @@ fn fixcam_depth_masks_and_poses_agree_through_the_bop_reader() {
     }
     // Determinism: the same options give the same bytes.
     let again = generate(Preset::FixCam, 2, 5, "fix-again");
-    for f in ["train/000000/rgb/000001.png", "train/000000/depth/000002.png", "train/000000/scene_gt.json", "models/obj_000010.ply"] {
-        assert!(std::fs::read(dir.join(f)).unwrap() == std::fs::read(again.join(f)).unwrap(), "{f} differs between two runs");
+    for f in [
+        "train/000000/rgb/000001.png",
+        "train/000000/depth/000002.png",
+        "train/000000/scene_gt.json",
+        "models/obj_000010.ply",
+    ] {
+        assert!(
+            std::fs::read(dir.join(f)).unwrap() == std::fs::read(again.join(f)).unwrap(),
+            "{f} differs between two runs"
+        );
     }
     // --only test writes the same test scenes and nothing of train.
     let only = std::env::temp_dir().join(format!("percept-rgbd-only-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&only);
-    write_dataset(&only, SynthOptions { only: Some("test"), ..SynthOptions::new(Preset::FixCam, 2, 5, 160, 120) }, |_, _| {}).unwrap();
+    write_dataset(
+        &only,
+        SynthOptions { only: Some("test"), ..SynthOptions::new(Preset::FixCam, 2, 5, 160, 120) },
+        |_, _| {},
+    )
+    .unwrap();
     assert!(!only.join("train").exists());
-    assert!(std::fs::read(dir.join("test/000001/rgb/000000.png")).unwrap() == std::fs::read(only.join("test/000001/rgb/000000.png")).unwrap());
+    assert!(
+        std::fs::read(dir.join("test/000001/rgb/000000.png")).unwrap()
+            == std::fs::read(only.join("test/000001/rgb/000000.png")).unwrap()
+    );
     for d in [dir, again, only] {
         std::fs::remove_dir_all(d).unwrap();
     }
@@ -144,13 +167,17 @@ fn wigglecam_keeps_fixcams_scenes_and_stored_poses_but_renders_displaced_cameras
     let wig = generate(Preset::WiggleCam, 1, 9, "w-wig");
     let (a, b) = (scene(&fix, "train", 0), scene(&wig, "train", 0));
     assert_eq!(a.cameras, b.cameras, "the stored (nominal) camera poses are fixcam's");
-    assert_ne!(std::fs::read(fix.join("train/000000/rgb/000000.png")).unwrap(), std::fs::read(wig.join("train/000000/rgb/000000.png")).unwrap());
+    assert_ne!(
+        std::fs::read(fix.join("train/000000/rgb/000000.png")).unwrap(),
+        std::fs::read(wig.join("train/000000/rgb/000000.png")).unwrap()
+    );
     // The true object poses in each camera differ by a few centimetres at most.
     let mut max = 0.0f32;
     for im in 0..3 {
         for (x, y) in a.gt[&im].iter().zip(&b.gt[&im]) {
             assert_eq!(x.obj_id, y.obj_id);
-            let d = Vec3::from_array(x.t_m2c_m.map(|v| v as f32)).distance(Vec3::from_array(y.t_m2c_m.map(|v| v as f32)));
+            let d =
+                Vec3::from_array(x.t_m2c_m.map(|v| v as f32)).distance(Vec3::from_array(y.t_m2c_m.map(|v| v as f32)));
             max = max.max(d);
         }
     }
@@ -188,7 +215,11 @@ fn movingcam_puts_one_camera_in_each_quadrant_and_symmovcam_draws_8_to_16_of_all
         unique.dedup();
         assert_eq!(unique.len(), ids.len(), "one instance per class");
     }
-    assert!(!models[&13].symmetries_continuous.is_empty() && models[&19].symmetries_discrete.len() == 1 && models[&16].symmetries_discrete.len() == 7);
+    assert!(
+        !models[&13].symmetries_continuous.is_empty()
+            && models[&19].symmetries_discrete.len() == 1
+            && models[&16].symmetries_discrete.len() == 7
+    );
     // Stored symmetries are proper rotations with mm translations, row-major.
     let s = &models[&19].symmetries_discrete[0];
     let r = Mat3::from_cols_array(&[s[0], s[4], s[8], s[1], s[5], s[9], s[2], s[6], s[10]].map(|x| x as f32));
@@ -201,7 +232,12 @@ fn the_scanned_bunny_settles_and_renders_like_the_procedural_objects() {
     let dir = std::env::temp_dir().join(format!("percept-rgbd-bunny-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let objects = vec![percept::data::ycb_objects::BUNNY, 1, 2];
-    write_dataset(&dir, SynthOptions { objects: Some(objects.clone()), ..SynthOptions::new(Preset::FixCam, 1, 2, 160, 120) }, |_, _| {}).unwrap();
+    write_dataset(
+        &dir,
+        SynthOptions { objects: Some(objects.clone()), ..SynthOptions::new(Preset::FixCam, 1, 2, 160, 120) },
+        |_, _| {},
+    )
+    .unwrap();
     let s = scene(&dir, "train", 0);
     let mut ids: Vec<u32> = s.gt[&0].iter().map(|g| g.obj_id).collect();
     ids.sort();
@@ -212,11 +248,18 @@ fn the_scanned_bunny_settles_and_renders_like_the_procedural_objects() {
     let bunny = &models[&22];
     assert!(bunny.symmetries_discrete.is_empty() && bunny.symmetries_continuous.is_empty());
     assert!((bunny.diameter - 150.0).abs() < 60.0, "a figurine-sized scan: diameter {} mm", bunny.diameter);
-    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("dataset_info.json")).unwrap()).unwrap();
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("dataset_info.json")).unwrap()).unwrap();
     assert_eq!(info["objects"], serde_json::json!(objects));
     std::fs::remove_dir_all(&dir).unwrap();
     for (bad, says) in [(vec![99], "99 is not an object id"), (vec![1, 1], "distinct"), (vec![], "distinct")] {
-        let e = write_dataset(&dir, SynthOptions { objects: Some(bad), ..SynthOptions::new(Preset::FixCam, 1, 0, 160, 120) }, |_, _| {}).unwrap_err().to_string();
+        let e = write_dataset(
+            &dir,
+            SynthOptions { objects: Some(bad), ..SynthOptions::new(Preset::FixCam, 1, 0, 160, 120) },
+            |_, _| {},
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains(says), "{e}");
         assert!(!dir.exists());
     }

@@ -14,13 +14,27 @@ fn validate(stem: &str) -> Result<(), String> {
 fn every_shader_validates_with_naga() {
     let stems: Vec<&str> = shaders::stems().collect();
     // The families of the engine core must all be there (and the bench probes).
-    for want in ["common", "philox", "elementwise", "fill", "matmul", "reduce", "softmax", "layout", "gather", "random", "bench"] {
+    for want in [
+        "common",
+        "philox",
+        "elementwise",
+        "fill",
+        "matmul",
+        "reduce",
+        "softmax",
+        "layout",
+        "gather",
+        "random",
+        "bench",
+    ] {
         assert!(stems.contains(&want), "shaders/{want}.wgsl is missing");
     }
     // Fragments (rect.wgsl) read their includer's uniforms; they are validated inside those.
-    let whole: Vec<&str> = stems.iter().copied().filter(|s| !shaders::source(s).is_ok_and(|src| src.starts_with("// fragment"))).collect();
+    let whole: Vec<&str> =
+        stems.iter().copied().filter(|s| !shaders::source(s).is_ok_and(|src| src.starts_with("// fragment"))).collect();
     assert!(whole.len() + 1 >= stems.len(), "only rect.wgsl is a fragment");
-    let failures: Vec<String> = whole.iter().filter_map(|s| validate(s).err().map(|e| format!("shaders/{s}.wgsl:\n{e}"))).collect();
+    let failures: Vec<String> =
+        whole.iter().filter_map(|s| validate(s).err().map(|e| format!("shaders/{s}.wgsl:\n{e}"))).collect();
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
@@ -63,7 +77,8 @@ fn every_generated_kernel_validates_with_naga() {
                         continue;
                     }
                 };
-                let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+                let mut v =
+                    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
                 if let Err(e) = v.validate(&module) {
                     failures.push(format!("{}: {}", s.name, e.emit_to_string(&src)));
                 }

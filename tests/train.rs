@@ -89,7 +89,8 @@ fn focal_loss_follows_eq_3_4() {
     let w = g.input("w", DType::F32, [4]).unwrap();
     let l = g.focal_loss(x, t, w, alpha as f32, gamma as f32).unwrap();
     // RetinaNet's normaliser: the negatives' sum over N_pos (2) too.
-    let l2 = g.focal_loss_with(x, t, w, alpha as f32, gamma as f32, percept::train::losses::FocalNorm::Positives).unwrap();
+    let l2 =
+        g.focal_loss_with(x, t, w, alpha as f32, gamma as f32, percept::train::losses::FocalNorm::Positives).unwrap();
     g.output("l", l).unwrap();
     g.output("l2", l2).unwrap();
     for got in scalar_both(&g, &[("x", &logits), ("t", &targets), ("w", &weights)]) {
@@ -121,7 +122,9 @@ fn loss_gradients_match_finite_differences() {
         }),
     ];
     let x = normal([3, 5], 1);
-    let t = Tensor::from_f32([3, 5], uniform([3, 5], 0.0, 1.0, 2).as_f32().unwrap().iter().map(|v| v.round()).collect()).unwrap();
+    let t =
+        Tensor::from_f32([3, 5], uniform([3, 5], 0.0, 1.0, 2).as_f32().unwrap().iter().map(|v| v.round()).collect())
+            .unwrap();
     for (name, build) in builds {
         let make = |with_grad: bool| {
             let mut g = Graph::new();
@@ -158,7 +161,11 @@ fn schedules_decay_as_the_papers_train() {
     assert_eq!(pfn.at(9, 123), 1e-3);
     assert!((pfn.at(10, 0) - 0.85e-3).abs() < 1e-9 && (pfn.at(25, 0) - 1e-3 * 0.85f32.powi(2)).abs() < 1e-9);
     let vae = LrSchedule::Cosine { from: 1e-2, to: 1e-4, total_steps: 1000 };
-    assert!((vae.at(0, 0) - 1e-2).abs() < 1e-9 && (vae.at(0, 1000) - 1e-4).abs() < 1e-9 && (vae.at(0, 5000) - 1e-4).abs() < 1e-9);
+    assert!(
+        (vae.at(0, 0) - 1e-2).abs() < 1e-9
+            && (vae.at(0, 1000) - 1e-4).abs() < 1e-9
+            && (vae.at(0, 5000) - 1e-4).abs() < 1e-9
+    );
     assert!((vae.at(0, 500) - (1e-2 + 1e-4) / 2.0).abs() < 1e-7);
 }
 
@@ -207,13 +214,18 @@ fn sgd_with_clipping_takes_the_expected_step() {
 
 #[test]
 fn every_optimizer_decreases_a_loss_on_cpu_and_gpu_alike() {
-    for opt in [Optimizer::sgd(0.9), Optimizer::adam(), Optimizer::adamax(), Optimizer::adam().with_weight_decay(0.01)] {
+    for opt in [Optimizer::sgd(0.9), Optimizer::adam(), Optimizer::adamax(), Optimizer::adam().with_weight_decay(0.01)]
+    {
         let plan = Plan::new(&toy(&opt)).unwrap();
         let x = Tensor::from_f32([1, 3], vec![0.5, -1.0, 2.0]).unwrap();
         let lr = Tensor::from_f32([1], vec![0.05]).unwrap();
         let curve = |exe: &mut dyn Executor| -> Vec<f32> {
             exe.set_parameter("w", &Tensor::zeros(DType::F32, [3, 1])).unwrap();
-            (0..20).map(|_| exe.run(&[("x", &x), ("optimizer.lr", &lr)]).unwrap().get("loss").unwrap().as_f32().unwrap()[0]).collect()
+            (0..20)
+                .map(|_| {
+                    exe.run(&[("x", &x), ("optimizer.lr", &lr)]).unwrap().get("loss").unwrap().as_f32().unwrap()[0]
+                })
+                .collect()
         };
         let cpu = curve(&mut CpuExecutor::new(&plan));
         assert!(cpu[19] < 0.5 * cpu[0], "{opt:?}: {cpu:?}");
@@ -245,7 +257,10 @@ fn learnable_loss_weights_get_gradients() {
     for _ in 0..2000 {
         exe.run(&[("optimizer.lr", &lr)]).unwrap();
     }
-    let (a, b) = (exe.read_value("sigma_od").unwrap().as_f32().unwrap()[0], exe.read_value("sigma_sf").unwrap().as_f32().unwrap()[0]);
+    let (a, b) = (
+        exe.read_value("sigma_od").unwrap().as_f32().unwrap()[0],
+        exe.read_value("sigma_sf").unwrap().as_f32().unwrap()[0],
+    );
     // d/ds (L/(2 s^2) + 2 log s) = 0 at s^2 = L / 2.
     assert!((a * a - 2.0).abs() < 0.05 && (b * b - 0.125).abs() < 0.01, "sigmas {a} {b}");
 }
@@ -261,7 +276,8 @@ fn reading_a_parameter_after_its_update_is_refused() {
     // Updating an input (not a parameter) in place is refused when the node is added.
     let mut g = Graph::new();
     let x = g.input("x", DType::U32, [1]).unwrap();
-    let err = g.apply(std::sync::Arc::new(percept::ops::optim::StepIncrement { beta1: 0.9, beta2: 0.9 }), &[x]).unwrap_err();
+    let err =
+        g.apply(std::sync::Arc::new(percept::ops::optim::StepIncrement { beta1: 0.9, beta2: 0.9 }), &[x]).unwrap_err();
     assert!(err.to_string().contains("must be a parameter or state"), "{err}");
 }
 
@@ -294,7 +310,13 @@ fn checkpoints_round_trip_and_bad_ones_are_explained() {
         ("fc2.weight".to_string(), percept::TensorInfo::new(DType::F32, [1])),
     ];
     let e = ck.check(&expected).unwrap_err().to_string();
-    for want in ["fc1.weight is f32[3, 2] but the model needs f32[2, 3]", "fc1.bias is f32[3] but the model needs u32[3]", "missing fc2.weight", "unexpected idx", "unexpected half"] {
+    for want in [
+        "fc1.weight is f32[3, 2] but the model needs f32[2, 3]",
+        "fc1.bias is f32[3] but the model needs u32[3]",
+        "missing fc2.weight",
+        "unexpected idx",
+        "unexpected half",
+    ] {
         assert!(e.contains(want), "'{want}' not in: {e}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
@@ -309,11 +331,21 @@ fn training_is_reproducible_and_resumes_exactly() {
     let dir = tmp("resume");
     let run = |epochs: usize, out: &str, resume: Option<&str>, gpu: bool| -> Vec<f32> {
         let cfg = quick(epochs);
-        let job = TrainJob { cfg: cfg.clone(), out: dir.join(out), metrics: None, resume: resume.map(|r| dir.join(r)), progress: false };
+        let job = TrainJob {
+            cfg: cfg.clone(),
+            out: dir.join(out),
+            metrics: None,
+            resume: resume.map(|r| dir.join(r)),
+            progress: false,
+        };
         let plan = Plan::new(&digits_mlp::train_graph(&cfg).unwrap()).unwrap();
         let eval = Plan::new(&digits_mlp::eval_graph(cfg.hidden, 360).unwrap()).unwrap();
         let outcome = match common::device().filter(|_| gpu) {
-            Some(dev) => job.run(&mut GpuExecutor::new(dev.clone(), &plan).unwrap(), &mut GpuExecutor::new(dev, &eval).unwrap(), |_| {}),
+            Some(dev) => job.run(
+                &mut GpuExecutor::new(dev.clone(), &plan).unwrap(),
+                &mut GpuExecutor::new(dev, &eval).unwrap(),
+                |_| {},
+            ),
             None => job.run(&mut CpuExecutor::new(&plan), &mut CpuExecutor::new(&eval), |_| {}),
         };
         outcome.unwrap().losses
@@ -325,16 +357,29 @@ fn training_is_reproducible_and_resumes_exactly() {
         let full = run(3, "full.st", None, gpu);
         let again = run(3, "again.st", None, gpu);
         assert_eq!(full, again, "same seed, same loss curve (gpu={gpu})");
-        assert_eq!(std::fs::read(dir.join("full.st")).unwrap(), std::fs::read(dir.join("again.st")).unwrap(), "identical checkpoints");
+        assert_eq!(
+            std::fs::read(dir.join("full.st")).unwrap(),
+            std::fs::read(dir.join("again.st")).unwrap(),
+            "identical checkpoints"
+        );
         let first = run(1, "part.st", None, gpu);
         let rest = run(3, "resumed.st", Some("part.st"), gpu);
         let stitched: Vec<f32> = first.iter().chain(&rest).copied().collect();
-        assert!(stitched.iter().zip(&full).all(|(a, b)| a.to_bits() == b.to_bits()) && stitched.len() == full.len(), "resumed curve differs (gpu={gpu})");
+        assert!(
+            stitched.iter().zip(&full).all(|(a, b)| a.to_bits() == b.to_bits()) && stitched.len() == full.len(),
+            "resumed curve differs (gpu={gpu})"
+        );
         assert_eq!(std::fs::read(dir.join("full.st")).unwrap(), std::fs::read(dir.join("resumed.st")).unwrap());
     }
     // Resuming a different run is refused.
     let cfg = Config { seed: 5, ..quick(3) };
-    let job = TrainJob { cfg: cfg.clone(), out: dir.join("x.st"), metrics: None, resume: Some(dir.join("part.st")), progress: false };
+    let job = TrainJob {
+        cfg: cfg.clone(),
+        out: dir.join("x.st"),
+        metrics: None,
+        resume: Some(dir.join("part.st")),
+        progress: false,
+    };
     let plan = Plan::new(&digits_mlp::train_graph(&cfg).unwrap()).unwrap();
     let eval = Plan::new(&digits_mlp::eval_graph(cfg.hidden, 360).unwrap()).unwrap();
     let e = job.run(&mut CpuExecutor::new(&plan), &mut CpuExecutor::new(&eval), |_| {}).err().unwrap().to_string();
@@ -346,11 +391,21 @@ fn training_is_reproducible_and_resumes_exactly() {
 fn digits_mlp_reaches_95_percent_on_the_test_split() {
     let dir = tmp("digits");
     let cfg = Config::default();
-    let job = TrainJob { cfg: cfg.clone(), out: dir.join("d.st"), metrics: Some(dir.join("m.jsonl")), resume: None, progress: false };
+    let job = TrainJob {
+        cfg: cfg.clone(),
+        out: dir.join("d.st"),
+        metrics: Some(dir.join("m.jsonl")),
+        resume: None,
+        progress: false,
+    };
     let plan = Plan::new(&digits_mlp::train_graph(&cfg).unwrap()).unwrap();
     let eval_plan = Plan::new(&digits_mlp::eval_graph(cfg.hidden, 360).unwrap()).unwrap();
     let outcome = match common::device() {
-        Some(dev) => job.run(&mut GpuExecutor::new(dev.clone(), &plan).unwrap(), &mut GpuExecutor::new(dev, &eval_plan).unwrap(), |_| {}),
+        Some(dev) => job.run(
+            &mut GpuExecutor::new(dev.clone(), &plan).unwrap(),
+            &mut GpuExecutor::new(dev, &eval_plan).unwrap(),
+            |_| {},
+        ),
         None => job.run(&mut CpuExecutor::new(&plan), &mut CpuExecutor::new(&eval_plan), |_| {}),
     }
     .unwrap();

@@ -32,7 +32,11 @@ fn assert_close(op: OpRef, inputs: Vec<Tensor>, want: &[f64], tol: f64) {
         let got = t.as_f32().unwrap();
         assert_eq!(got.len(), want.len());
         for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
-            assert!((g as f64 - w).abs() <= tol * (1.0 + w.abs()), "{name} ({}) element {i}: got {g}, want {w}", ["cpu", "gpu"][k]);
+            assert!(
+                (g as f64 - w).abs() <= tol * (1.0 + w.abs()),
+                "{name} ({}) element {i}: got {g}, want {w}",
+                ["cpu", "gpu"][k]
+            );
         }
     }
 }
@@ -42,7 +46,12 @@ fn gaussian_kl_is_zero_for_equal_gaussians_and_matches_the_formula() {
     // KL(N(1, e^0.5^2) || N(-1, e^-0.3^2)) = lp - lq + (sq^2 + d^2) / (2 sp^2) - 1/2
     let (mq, lq, mp, lp) = (1.0f64, 0.5f64, -1.0f64, -0.3f64);
     let kl = lp - lq + ((2.0 * lq).exp() + (mq - mp).powi(2)) / (2.0 * (2.0 * lp).exp()) - 0.5;
-    assert_close(Arc::new(GaussianKl), vec![f32s(&[0.3, 1.0, 0.0]), f32s(&[-2.0, 0.5, 0.0]), f32s(&[0.3, -1.0, 0.0]), f32s(&[-2.0, -0.3, 0.0])], &[0.0, kl, 0.0], 1e-6);
+    assert_close(
+        Arc::new(GaussianKl),
+        vec![f32s(&[0.3, 1.0, 0.0]), f32s(&[-2.0, 0.5, 0.0]), f32s(&[0.3, -1.0, 0.0]), f32s(&[-2.0, -0.3, 0.0])],
+        &[0.0, kl, 0.0],
+        1e-6,
+    );
 }
 
 #[test]
@@ -98,10 +107,17 @@ fn logistic_mixture_weights_components_by_softmax() {
     // Two identical components with different logits give the same likelihood as one.
     let n = 3;
     let one: Vec<f32> = [vec![0.0; n], vec![0.2; n], vec![-2.0; n]].concat();
-    let two: Vec<f32> = [vec![1.5; n], vec![-0.7; n], vec![0.2; n], vec![0.2; n], vec![-2.0; n], vec![-2.0; n]].concat();
+    let two: Vec<f32> =
+        [vec![1.5; n], vec![-0.7; n], vec![0.2; n], vec![0.2; n], vec![-2.0; n], vec![-2.0; n]].concat();
     let x = Tensor::from_f32([1, 1, 1, n], vec![0.2, 0.6, 0.61]).unwrap();
-    let a = run(Arc::new(LogisticMixtureNll { mixtures: 1, bins: 256 }), vec![Tensor::from_f32([1, 3, 1, n], one).unwrap(), x.clone()]);
-    let b = run(Arc::new(LogisticMixtureNll { mixtures: 2, bins: 256 }), vec![Tensor::from_f32([1, 6, 1, n], two).unwrap(), x]);
+    let a = run(
+        Arc::new(LogisticMixtureNll { mixtures: 1, bins: 256 }),
+        vec![Tensor::from_f32([1, 3, 1, n], one).unwrap(), x.clone()],
+    );
+    let b = run(
+        Arc::new(LogisticMixtureNll { mixtures: 2, bins: 256 }),
+        vec![Tensor::from_f32([1, 6, 1, n], two).unwrap(), x],
+    );
     for (ta, tb) in a.iter().zip(&b) {
         for (p, q) in ta.as_f32().unwrap().iter().zip(tb.as_f32().unwrap()) {
             assert!((p - q).abs() < 1e-5, "{p} vs {q}");
@@ -116,9 +132,14 @@ fn gaussian_sample_noise_is_random_normal_bit_for_bit() {
     let (seed, stream, offset) = (77u64, 3u32, 5u64);
     let z = run(
         Arc::new(GaussianSample { seed, stream }),
-        vec![Tensor::from_f32([n], vec![0.0; n]).unwrap(), Tensor::from_f32([n], vec![0.0; n]).unwrap(), Tensor::from_u32([2], vec![offset as u32, 0]).unwrap()],
+        vec![
+            Tensor::from_f32([n], vec![0.0; n]).unwrap(),
+            Tensor::from_f32([n], vec![0.0; n]).unwrap(),
+            Tensor::from_u32([2], vec![offset as u32, 0]).unwrap(),
+        ],
     );
-    let eps = RandomFill { dist: Distribution::Normal { mean: 0.0, std: 1.0 }, shape: Shape::new([n]), seed, stream, offset };
+    let eps =
+        RandomFill { dist: Distribution::Normal { mean: 0.0, std: 1.0 }, shape: Shape::new([n]), seed, stream, offset };
     let want = percept::ops::Op::cpu(&eps, &[]).unwrap().remove(0);
     for t in &z {
         let got: Vec<u32> = t.as_f32().unwrap().iter().map(|v| v.to_bits()).collect();

@@ -67,7 +67,14 @@ fn account(device: &Arc<Device>, case: &Case, plan: &Plan, exe: &GpuExecutor) ->
         }
         families.sort_by(|a, b| b.1.total_cmp(&a.1));
     }
-    Ok(Accounting { dispatches: exe.dispatch_count(), lowering: plan.lowering(), bytes_moved, flops: flops(&case.graph), planned_bytes: plan.memory_report().0, families })
+    Ok(Accounting {
+        dispatches: exe.dispatch_count(),
+        lowering: plan.lowering(),
+        bytes_moved,
+        flops: flops(&case.graph),
+        planned_bytes: plan.memory_report().0,
+        families,
+    })
 }
 
 #[derive(Clone, Debug)]
@@ -106,7 +113,13 @@ struct Probe<'a> {
 }
 
 impl<'a> Probe<'a> {
-    fn new(device: &'a Device, entry: &'static str, params: [u32; 4], buffers: &[(u64, bool)], groups: [u32; 3]) -> Result<Probe<'a>> {
+    fn new(
+        device: &'a Device,
+        entry: &'static str,
+        params: [u32; 4],
+        buffers: &[(u64, bool)],
+        groups: [u32; 3],
+    ) -> Result<Probe<'a>> {
         let writes: Vec<bool> = buffers.iter().map(|b| b.1).collect();
         let (pipeline, bgl) = device.pipeline("bench", None, entry, &[], &writes)?;
         let mut words = [0u8; PARAMS_BYTES];
@@ -120,13 +133,25 @@ impl<'a> Probe<'a> {
         device.queue.write_buffer(&uniform, 0, &words);
         let bufs: Vec<wgpu::Buffer> = buffers
             .iter()
-            .map(|(bytes, _)| device.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: *bytes, usage: wgpu::BufferUsages::STORAGE, mapped_at_creation: false }))
+            .map(|(bytes, _)| {
+                device.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: None,
+                    size: *bytes,
+                    usage: wgpu::BufferUsages::STORAGE,
+                    mapped_at_creation: false,
+                })
+            })
             .collect();
-        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &uniform, offset: 0, size: None }) }];
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &uniform, offset: 0, size: None }),
+        }];
         for (i, b) in bufs.iter().enumerate() {
             entries.push(wgpu::BindGroupEntry { binding: 1 + i as u32, resource: b.as_entire_binding() });
         }
-        let bind_group = device.scoped("probe bind group", || device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries }))?;
+        let bind_group = device.scoped("probe bind group", || {
+            device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries })
+        })?;
         Ok(Probe { device, pipeline, bind_group, groups })
     }
 
@@ -152,7 +177,13 @@ pub fn roofline(device: &Device) -> Result<Roofline> {
     let t = time_per_run(4, 5, |r| fma.run(r))?;
     let flops = threads as f64 * iters as f64 * 16.0 * 4.0 * 2.0;
     let n4 = 4 << 20; // 64 MiB per side
-    let copy = Probe::new(device, "copy_bandwidth", [0, n4, 0, 0], &[(n4 as u64 * 16, false), (n4 as u64 * 16, true)], grid_1d(n4 as usize, 256, device.limits.max_compute_workgroups_per_dimension))?;
+    let copy = Probe::new(
+        device,
+        "copy_bandwidth",
+        [0, n4, 0, 0],
+        &[(n4 as u64 * 16, false), (n4 as u64 * 16, true)],
+        grid_1d(n4 as usize, 256, device.limits.max_compute_workgroups_per_dimension),
+    )?;
     let tc = time_per_run(2, 5, |r| copy.run(r))?;
     Ok(Roofline { fma_gflops: flops / t / 1e9, copy_gbs: 2.0 * n4 as f64 * 16.0 / tc / 1e9 })
 }
@@ -168,7 +199,11 @@ pub struct Case {
     pub model: bool,
 }
 
-pub(crate) fn single(name: &str, build: impl FnOnce(&mut Graph) -> Result<(Vec<(String, Tensor)>, crate::ValueId)>, compute_bound: bool) -> Result<Case> {
+pub(crate) fn single(
+    name: &str,
+    build: impl FnOnce(&mut Graph) -> Result<(Vec<(String, Tensor)>, crate::ValueId)>,
+    compute_bound: bool,
+) -> Result<Case> {
     let mut g = Graph::new();
     let (inputs, out) = build(&mut g)?;
     g.output("out", out)?;
@@ -192,7 +227,10 @@ pub fn cases() -> Result<Vec<Case>> {
         |g| {
             let a = g.input("a", DType::F32, [512, 512])?;
             let b = g.input("b", DType::F32, [512, 512])?;
-            Ok((vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))], g.matmul_t(a, b, false, true)?))
+            Ok((
+                vec![("a".into(), normal([512, 512], 1)), ("b".into(), normal([512, 512], 2))],
+                g.matmul_t(a, b, false, true)?,
+            ))
         },
         true,
     )?);
@@ -230,7 +268,10 @@ pub fn cases() -> Result<Vec<Case>> {
                 let xi = g.input("x", DType::F32, x)?;
                 let wi = g.input("w", DType::F32, w)?;
                 let bi = g.input("b", DType::F32, [w[0]])?;
-                Ok((vec![("x".into(), normal(x, 1)), ("w".into(), normal(w, 2)), ("b".into(), normal([w[0]], 3))], g.conv2d(xi, wi, Some(bi), geom)?))
+                Ok((
+                    vec![("x".into(), normal(x, 1)), ("w".into(), normal(w, 2)), ("b".into(), normal([w[0]], 3))],
+                    g.conv2d(xi, wi, Some(bi), geom)?,
+                ))
             },
             true,
         )
@@ -239,14 +280,23 @@ pub fn cases() -> Result<Vec<Case>> {
     let pad1 = ConvGeom { padding: [1, 1], ..ConvGeom::default() };
     v.push(conv("conv2d 3x3 64->64 on 1x64x200x176", [1, 64, 200, 176], [64, 64, 3, 3], pad1)?);
     v.push(conv("conv2d 1x1 256->64 on 1x256x100x88", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
-    v.push(conv("conv2d depthwise 5x5 on 1x128x32x32", [1, 128, 32, 32], [128, 1, 5, 5], ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() })?);
+    v.push(conv(
+        "conv2d depthwise 5x5 on 1x128x32x32",
+        [1, 128, 32, 32],
+        [128, 1, 5, 5],
+        ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() },
+    )?);
     v.push(single(
         "conv_transpose2d 2x2 s2 128->128 on 1x128x50x44",
         |g| {
             let x = g.input("x", DType::F32, [1, 128, 50, 44])?;
             let w = g.input("w", DType::F32, [128, 128, 2, 2])?;
             let b = g.input("b", DType::F32, [128])?;
-            let feed = vec![("x".into(), normal([1, 128, 50, 44], 1)), ("w".into(), normal([128, 128, 2, 2], 2)), ("b".into(), normal([128], 3))];
+            let feed = vec![
+                ("x".into(), normal([1, 128, 50, 44], 1)),
+                ("w".into(), normal([128, 128, 2, 2], 2)),
+                ("b".into(), normal([128], 3)),
+            ];
             Ok((feed, g.conv_transpose2d(x, w, Some(b), ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0])?))
         },
         true,
@@ -273,7 +323,14 @@ pub fn cases() -> Result<Vec<Case>> {
     v.push(single(
         "se_gate_backward (every gradient of the gate) N=48 C=16 S=4",
         |g| {
-            let shapes: [(&str, Vec<usize>); 6] = [("p", vec![48, 16, 1, 1]), ("w1", vec![4, 16, 1, 1]), ("b1", vec![4]), ("w2", vec![16, 4, 1, 1]), ("b2", vec![16]), ("dg", vec![48, 16, 1, 1])];
+            let shapes: [(&str, Vec<usize>); 6] = [
+                ("p", vec![48, 16, 1, 1]),
+                ("w1", vec![4, 16, 1, 1]),
+                ("b1", vec![4]),
+                ("w2", vec![16, 4, 1, 1]),
+                ("b2", vec![16]),
+                ("dg", vec![48, 16, 1, 1]),
+            ];
             let mut ins = Vec::new();
             let mut feed = Vec::new();
             for (k, (name, shape)) in shapes.into_iter().enumerate() {
@@ -293,8 +350,17 @@ pub fn cases() -> Result<Vec<Case>> {
         let y = g.conv2d(xi, wi, None, geom)?;
         let ys = g.shape(y).clone();
         let dy = g.input("dy", DType::F32, ys.clone())?;
-        let op = g.apply(std::sync::Arc::new(crate::ops::conv::Conv2dWeightGrad { geom, kernel: [w[2], w[3]], bias: false, force: None }), &[xi, dy])?;
-        let out_pad = |a: usize| (x[2 + a] + 2 * geom.padding[a] - geom.dilation[a] * (w[2 + a] - 1) - 1) % geom.stride[a];
+        let op = g.apply(
+            std::sync::Arc::new(crate::ops::conv::Conv2dWeightGrad {
+                geom,
+                kernel: [w[2], w[3]],
+                bias: false,
+                force: None,
+            }),
+            &[xi, dy],
+        )?;
+        let out_pad =
+            |a: usize| (x[2 + a] + 2 * geom.padding[a] - geom.dilation[a] * (w[2 + a] - 1) - 1) % geom.stride[a];
         let dx = g.conv_transpose2d(dy, wi, None, geom, [out_pad(0), out_pad(1)])?;
         g.output("dw", op[0])?;
         g.output("dx", dx)?;
@@ -303,7 +369,12 @@ pub fn cases() -> Result<Vec<Case>> {
     };
     v.push(backward("conv2d 3x3 64->64 backward (dx + dW)", [1, 64, 200, 176], [64, 64, 3, 3], pad1)?);
     v.push(backward("conv2d 1x1 256->64 backward (dx + dW)", [1, 256, 100, 88], [64, 256, 1, 1], ConvGeom::default())?);
-    v.push(backward("conv2d depthwise 5x5 backward (dx + dW)", [1, 128, 32, 32], [128, 1, 5, 5], ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() })?);
+    v.push(backward(
+        "conv2d depthwise 5x5 backward (dx + dW)",
+        [1, 128, 32, 32],
+        [128, 1, 5, 5],
+        ConvGeom { padding: [2, 2], groups: 128, ..ConvGeom::default() },
+    )?);
     let n = 1 << 22;
     v.push(single(
         "add 4M f32",
@@ -394,11 +465,18 @@ pub fn cases() -> Result<Vec<Case>> {
         |g| {
             let a = g.input("a", DType::F32, [100_000, 64])?;
             let i = g.input("i", DType::U32, [50_000])?;
-            Ok((vec![("a".into(), normal([100_000, 64], 1)), ("i".into(), uints([50_000], 100_000, 3))], g.gather(a, i, 0)?))
+            Ok((
+                vec![("a".into(), normal([100_000, 64], 1)), ("i".into(), uints([50_000], 100_000, 3))],
+                g.gather(a, i, 0)?,
+            ))
         },
         false,
     )?);
-    v.push(single("random_normal 4M", |g| Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?)), false)?);
+    v.push(single(
+        "random_normal 4M",
+        |g| Ok((vec![], g.random(crate::ops::random::Distribution::Normal { mean: 0.0, std: 1.0 }, [n], 1, 0)?)),
+        false,
+    )?);
     v.extend(fused_cases()?);
     v.extend(vae_cases()?);
     v.extend(pillarflownet::cases()?);
@@ -408,7 +486,8 @@ pub fn cases() -> Result<Vec<Case>> {
 
 /// Bytes a case's run reads and writes at least (inputs + outputs).
 fn min_bytes(g: &Graph) -> f64 {
-    let ins: u64 = g.values().iter().filter(|v| v.kind != crate::graph::ValueKind::Intermediate).map(|v| v.info.gpu_bytes()).sum();
+    let ins: u64 =
+        g.values().iter().filter(|v| v.kind != crate::graph::ValueKind::Intermediate).map(|v| v.info.gpu_bytes()).sum();
     let outs: u64 = g.outputs().iter().map(|(_, v)| g.info(*v).gpu_bytes()).sum();
     (ins + outs) as f64
 }
@@ -429,7 +508,11 @@ pub fn profile_case(device: &Arc<Device>, case: &Case) -> Result<Vec<crate::grap
 }
 
 /// GPU time per dispatch of one run of `graph` on `inputs`.
-pub fn profile_dispatches(device: &Arc<Device>, graph: &Graph, inputs: &[(String, Tensor)]) -> Result<Vec<crate::graph::gpu::DispatchTime>> {
+pub fn profile_dispatches(
+    device: &Arc<Device>,
+    graph: &Graph,
+    inputs: &[(String, Tensor)],
+) -> Result<Vec<crate::graph::gpu::DispatchTime>> {
     let plan = Plan::new(graph)?;
     let mut exe = GpuExecutor::new(device.clone(), &plan)?;
     let feed = set_persistent(&mut exe, graph, inputs)?;
@@ -440,7 +523,11 @@ pub fn profile_dispatches(device: &Arc<Device>, graph: &Graph, inputs: &[(String
 
 /// Sets the entries of `inputs` that name parameters or state values (model
 /// cases carry their weights that way); returns the rest as the run's feed.
-fn set_persistent<'a>(exe: &mut GpuExecutor, graph: &Graph, inputs: &'a [(String, Tensor)]) -> Result<Vec<(&'a str, &'a Tensor)>> {
+fn set_persistent<'a>(
+    exe: &mut GpuExecutor,
+    graph: &Graph,
+    inputs: &'a [(String, Tensor)],
+) -> Result<Vec<(&'a str, &'a Tensor)>> {
     let mut feed = Vec::new();
     for (name, t) in inputs {
         match graph.find(name).map(|v| graph.value(v).kind) {
@@ -463,7 +550,8 @@ pub fn run_case(device: &Arc<Device>, case: &Case, roof: &Roofline) -> Result<Be
     let fl = flops(&case.graph);
     let gflops = (fl > 0.0).then(|| fl / seconds / 1e9);
     let gbytes = Some(min_bytes(&case.graph) / seconds / 1e9);
-    let roof_fraction = if case.compute_bound { gflops.map(|g| g / roof.fma_gflops) } else { gbytes.map(|b| b / roof.copy_gbs) };
+    let roof_fraction =
+        if case.compute_bound { gflops.map(|g| g / roof.fma_gflops) } else { gbytes.map(|b| b / roof.copy_gbs) };
     let accounting = if case.model { Some(account(device, case, &plan, &exe)?) } else { None };
     Ok(BenchResult { name: case.name.clone(), seconds, gflops, gbytes, roof_fraction, accounting })
 }
@@ -480,7 +568,14 @@ pub fn engine_overhead(device: &Arc<Device>) -> Result<BenchResult> {
         }
         Ok(())
     })?;
-    Ok(BenchResult { name: "engine overhead: 20-node graph, one run".into(), seconds, gflops: None, gbytes: None, roof_fraction: None, accounting: None })
+    Ok(BenchResult {
+        name: "engine overhead: 20-node graph, one run".into(),
+        seconds,
+        gflops: None,
+        gbytes: None,
+        roof_fraction: None,
+        accounting: None,
+    })
 }
 
 /// A chain of 20 small nodes (fill, matmul, add, tanh, five times) over [16, 16] tensors.
@@ -506,14 +601,19 @@ pub fn overhead_graph() -> Result<(Graph, Tensor)> {
 pub fn fused_cases() -> Result<Vec<Case>> {
     let mut v = Vec::new();
     for per_channel in [true, false] {
-        let name = if per_channel { "fused BN-apply + swish 48x8x32x32 (per-channel operands)" } else { "fused BN-apply + swish 48x8x32x32 (full-size operands)" };
+        let name = if per_channel {
+            "fused BN-apply + swish 48x8x32x32 (per-channel operands)"
+        } else {
+            "fused BN-apply + swish 48x8x32x32 (full-size operands)"
+        };
         v.push(single(
             name,
             |g| {
                 let x = g.input("x", DType::F32, [48, 8, 32, 32])?;
                 let ps: [usize; 4] = if per_channel { [1, 8, 1, 1] } else { [48, 8, 32, 32] };
                 let names = ["mean", "invstd", "gamma", "beta"];
-                let vals: Vec<crate::ValueId> = names.iter().map(|n| g.input(n, DType::F32, ps)).collect::<Result<_>>()?;
+                let vals: Vec<crate::ValueId> =
+                    names.iter().map(|n| g.input(n, DType::F32, ps)).collect::<Result<_>>()?;
                 let t = g.sub(x, vals[0])?;
                 let t = g.mul(t, vals[1])?;
                 let t = g.mul(vals[2], t)?;
@@ -541,7 +641,11 @@ pub fn vae_cases() -> Result<Vec<Case>> {
             let mu = g.input("mu", DType::F32, [n])?;
             let ls = g.input("ls", DType::F32, [n])?;
             let off = g.input("off", DType::U32, [2])?;
-            let feed = vec![("mu".into(), normal([n], 1)), ("ls".into(), normal([n], 2)), ("off".into(), Tensor::from_u32([2], vec![7, 0])?)];
+            let feed = vec![
+                ("mu".into(), normal([n], 1)),
+                ("ls".into(), normal([n], 2)),
+                ("off".into(), Tensor::from_u32([2], vec![7, 0])?),
+            ];
             Ok((feed, g.gaussian_sample(mu, ls, off, 1, 0)?))
         },
         false,
@@ -560,7 +664,10 @@ pub fn vae_cases() -> Result<Vec<Case>> {
         |g| {
             let l = g.input("l", DType::F32, [n])?;
             let x = g.input("x", DType::F32, [n])?;
-            Ok((vec![("l".into(), normal([n], 1)), ("x".into(), crate::ops::testdata::uniform([n], 0.0, 1.0, 2))], g.bernoulli_nll(l, x)?))
+            Ok((
+                vec![("l".into(), normal([n], 1)), ("x".into(), crate::ops::testdata::uniform([n], 0.0, 1.0, 2))],
+                g.bernoulli_nll(l, x)?,
+            ))
         },
         false,
     )?);
@@ -569,7 +676,10 @@ pub fn vae_cases() -> Result<Vec<Case>> {
         |g| {
             let p = g.input("p", DType::F32, [16, 100, 32, 32])?;
             let x = g.input("x", DType::F32, [16, 3, 32, 32])?;
-            let feed = vec![("p".into(), normal([16, 100, 32, 32], 1)), ("x".into(), crate::ops::testdata::uniform([16, 3, 32, 32], 0.0, 1.0, 2))];
+            let feed = vec![
+                ("p".into(), normal([16, 100, 32, 32], 1)),
+                ("x".into(), crate::ops::testdata::uniform([16, 3, 32, 32], 0.0, 1.0, 2)),
+            ];
             Ok((feed, g.logistic_mixture_nll(p, x, 10, 256)?))
         },
         false,
@@ -582,7 +692,8 @@ pub fn vae_cases() -> Result<Vec<Case>> {
     let mut train = graph::build(&cfg, graph::Mode::Train, 16)?;
     let mut feed = job::task_inputs(&tasks[..16], 2, 0, true)?;
     for (name, value) in [(graph::BETA, 1.0f32), (graph::BALANCE, 0.0), (crate::train::optimizer::LR_INPUT, 0.0)] {
-        let shape = if name == crate::train::optimizer::LR_INPUT { crate::Shape::new([1]) } else { crate::Shape::scalar() };
+        let shape =
+            if name == crate::train::optimizer::LR_INPUT { crate::Shape::new([1]) } else { crate::Shape::scalar() };
         feed.push((name.to_string(), Tensor::from_f32(shape, vec![value])?));
     }
     let params = std::mem::take(&mut train.init);
@@ -596,7 +707,12 @@ pub fn vae_cases() -> Result<Vec<Case>> {
 
 /// A whole model graph as a case: parameters and state become inputs' peers
 /// through `Case::inputs` (the bench sets them before timing).
-pub(crate) fn model_case(name: &str, graph: Graph, inputs: Vec<(String, Tensor)>, params: Vec<(String, Tensor)>) -> Result<Case> {
+pub(crate) fn model_case(
+    name: &str,
+    graph: Graph,
+    inputs: Vec<(String, Tensor)>,
+    params: Vec<(String, Tensor)>,
+) -> Result<Case> {
     let mut all = inputs;
     all.extend(params);
     Ok(Case { name: name.to_string(), graph, inputs: all, compute_bound: true, model: true })

@@ -25,13 +25,17 @@ pub fn cases() -> Result<Vec<Case>> {
         },
         false,
     )?];
-    // PSPNet's pyramid pooling on the paper config's deepest map (3 views of 512 x 30 x 40): the finest bin, and its backward.
+    // PSPNet's pyramid pooling on the paper config's deepest map (3 views of 512 x 30 x 40): the finest bin, and its
+    // backward.
     v.push(super::single(
         "adaptive_avg_pool2d 3x512x30x40 -> 6x6",
         |g| {
             use crate::tensor::DType;
             let x = g.input("x", DType::F32, [3, 512, 30, 40])?;
-            Ok((vec![("x".into(), crate::ops::testdata::normal([3, 512, 30, 40], 1870))], g.adaptive_avg_pool2d(x, 6, 6)?))
+            Ok((
+                vec![("x".into(), crate::ops::testdata::normal([3, 512, 30, 40], 1870))],
+                g.adaptive_avg_pool2d(x, 6, 6)?,
+            ))
         },
         false,
     )?);
@@ -42,12 +46,22 @@ pub fn cases() -> Result<Vec<Case>> {
             use crate::tensor::DType;
             let x = g.input("x", DType::F32, [3, 512, 30, 40])?;
             let dy = g.input("dy", DType::F32, [3, 512, 6, 6])?;
-            let feed = vec![("x".into(), crate::ops::testdata::normal([3, 512, 30, 40], 1871)), ("dy".into(), crate::ops::testdata::normal([3, 512, 6, 6], 1872))];
-            Ok((feed, g.apply1(std::sync::Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: [6, 6] } }), &[x, dy])?))
+            let feed = vec![
+                ("x".into(), crate::ops::testdata::normal([3, 512, 30, 40], 1871)),
+                ("dy".into(), crate::ops::testdata::normal([3, 512, 6, 6], 1872)),
+            ];
+            Ok((
+                feed,
+                g.apply1(
+                    std::sync::Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: [6, 6] } }),
+                    &[x, dy],
+                )?,
+            ))
         },
         false,
     )?);
-    // The paper config on one view: with three, its 1792-channel fused features (38,400 points) exceed lavapipe's 128 MiB binding.
+    // The paper config on one view: with three, its 1792-channel fused features (38,400 points) exceed lavapipe's 128
+    // MiB binding.
     for (size, views, train) in [("tiny", 3, true), ("tiny", 1, false), ("tiny", 3, false), ("paper", 1, false)] {
         let cfg = Config::new(size, FIXCAM_OBJECTS.to_vec())?;
         let (scene, models) = synthetic_scene(Preset::FixCam, 7, 0, cfg.width, cfg.height)?;
@@ -61,7 +75,12 @@ pub fn cases() -> Result<Vec<Case>> {
         }
         let what = if train { "training step" } else { "forward" };
         let params = std::mem::take(&mut built.init);
-        v.push(model_case(&format!("mv6d {size}: {what}, {views} views x {} points", cfg.points_per_view), built.graph, feed, params)?);
+        v.push(model_case(
+            &format!("mv6d {size}: {what}, {views} views x {} points", cfg.points_per_view),
+            built.graph,
+            feed,
+            params,
+        )?);
     }
     Ok(v)
 }
@@ -106,12 +125,23 @@ pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<Stage
         let mut stages: Vec<(&'static str, f64)> = built.stages.iter().map(|(_, s)| (*s, 0.0)).collect();
         for t in exe.profile()? {
             let node = plan.origin(plan.gpu_schedule()[t.step]).0;
-            let stage = built.stages.iter().rev().find(|(start, _)| *start <= node).map(|(_, s)| *s).unwrap_or("geometric branch");
+            let stage = built
+                .stages
+                .iter()
+                .rev()
+                .find(|(start, _)| *start <= node)
+                .map(|(_, s)| *s)
+                .unwrap_or("geometric branch");
             if let Some(e) = stages.iter_mut().find(|(s, _)| *s == stage) {
                 e.1 += t.seconds;
             }
         }
-        let votes = PointVotes { xyz: s.xyz.clone(), kp_offsets: s.kp_target.clone(), ctr_offsets: s.ctr_target.clone(), class: s.label.clone() };
+        let votes = PointVotes {
+            xyz: s.xyz.clone(),
+            kp_offsets: s.kp_target.clone(),
+            ctr_offsets: s.ctr_target.clone(),
+            class: s.label.clone(),
+        };
         let mut stage = PoseStage::new(Some(device.clone()));
         let objects = stage.run(&votes, &cfg.objects, &models)?.len();
         let t1 = std::time::Instant::now();
@@ -119,7 +149,15 @@ pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<Stage
             stage.run(&votes, &cfg.objects, &models)?;
         }
         let pose_seconds = t1.elapsed().as_secs_f64() / runs as f64;
-        out.push(StageReport { views, points: s.pixel.len(), stages, network_seconds, pose_seconds, objects, parameters: built.parameters });
+        out.push(StageReport {
+            views,
+            points: s.pixel.len(),
+            stages,
+            network_seconds,
+            pose_seconds,
+            objects,
+            parameters: built.parameters,
+        });
     }
     Ok(out)
 }

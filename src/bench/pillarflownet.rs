@@ -71,7 +71,11 @@ fn op_cases() -> Result<Vec<Case>> {
             let d = g.input("d", DType::F32, [35_200, 3])?;
             let i = g.input("i", DType::U32, [131_072])?;
             let u = g.input("u", DType::F32, [131_072, 3])?;
-            let feed = vec![("d".into(), normal([35_200, 3], 11)), ("i".into(), uints([131_072], 35_200, 12)), ("u".into(), normal([131_072, 3], 13))];
+            let feed = vec![
+                ("d".into(), normal([35_200, 3], 11)),
+                ("i".into(), uints([131_072], 35_200, 12)),
+                ("u".into(), normal([131_072, 3], 13)),
+            ];
             Ok((feed, g.scatter(d, i, u, 0, true)?))
         },
         false,
@@ -144,7 +148,16 @@ pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<Stage
             }
         }
         let (planned_bytes, unshared_bytes) = plan.memory_report();
-        out.push(StageReport { config: cfg.size, grid: cfg.dims(), stages, wall_seconds, planned_bytes, unshared_bytes, dispatches: times.len(), parameters: built.parameters });
+        out.push(StageReport {
+            config: cfg.size,
+            grid: cfg.dims(),
+            stages,
+            wall_seconds,
+            planned_bytes,
+            unshared_bytes,
+            dispatches: times.len(),
+            parameters: built.parameters,
+        });
     }
     Ok(out)
 }

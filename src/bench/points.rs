@@ -88,17 +88,35 @@ pub fn cases(filter: Option<&str>) -> Result<Vec<PointCase>> {
         let name = format!("knn k=16 M=N, N={n}");
         if keep(&name) {
             let op = Arc::new(Knn { k: 16, search: Search::Auto });
-            v.push(one_op(name, n, op, vec![("queries".into(), cloud.clone()), ("points".into(), cloud.clone())], Some(Kiddo::Knn(16)))?);
+            v.push(one_op(
+                name,
+                n,
+                op,
+                vec![("queries".into(), cloud.clone()), ("points".into(), cloud.clone())],
+                Some(Kiddo::Knn(16)),
+            )?);
         }
         let name = format!("ball_query r=2 (~33 hits) k=32 M=N, N={n}");
         if keep(&name) {
             let op = Arc::new(BallQuery { radius: 2.0, k: 32, search: Search::Auto });
-            v.push(one_op(name, n, op, vec![("queries".into(), cloud.clone()), ("points".into(), cloud.clone())], Some(Kiddo::Radius(2.0)))?);
+            v.push(one_op(
+                name,
+                n,
+                op,
+                vec![("queries".into(), cloud.clone()), ("points".into(), cloud.clone())],
+                Some(Kiddo::Radius(2.0)),
+            )?);
         }
         let name = format!("three_nn M=N from N/4, N={n}");
         if keep(&name) {
             let sparse = Tensor::from_f32([1, n / 4, 3], cloud.as_f32()?[..n / 4 * 3].to_vec())?;
-            v.push(one_op(name, n, Arc::new(ThreeNn { search: Search::Auto }), vec![("queries".into(), cloud.clone()), ("points".into(), sparse)], Some(Kiddo::Knn(3)))?);
+            v.push(one_op(
+                name,
+                n,
+                Arc::new(ThreeNn { search: Search::Auto }),
+                vec![("queries".into(), cloud.clone()), ("points".into(), sparse)],
+                Some(Kiddo::Knn(3)),
+            )?);
         }
     }
     let name = "pillarize + pillar_scatter_max (C=9) on a 120k-point sweep".to_string();
@@ -108,12 +126,21 @@ pub fn cases(filter: Option<&str>) -> Result<Vec<PointCase>> {
     let name = "mean_shift on 2k votes (bw 0.05)".to_string();
     if keep(&name) {
         let votes = vote_clusters(1, 2048, &[[0.1, 0.2, 0.5], [-0.2, 0.1, 0.6], [0.3, -0.3, 0.7]], 0.01, 4100);
-        v.push(one_op(name, 2048, Arc::new(MeanShift { bandwidth: 0.05, max_iter: 300, blurring: false }), vec![("votes".into(), votes)], None)?);
+        v.push(one_op(
+            name,
+            2048,
+            Arc::new(MeanShift { bandwidth: 0.05, max_iter: 300, blurring: false }),
+            vec![("votes".into(), votes)],
+            None,
+        )?);
     }
     let name = "kabsch 64 objects x 8 keypoints".to_string();
     if keep(&name) {
         let src = normal([64, 8, 3], 4200);
-        let dst = Tensor::from_f32([64, 8, 3], src.as_f32()?.iter().zip(normal([64, 8, 3], 4201).as_f32()?).map(|(a, b)| a + 0.01 * b).collect())?;
+        let dst = Tensor::from_f32(
+            [64, 8, 3],
+            src.as_f32()?.iter().zip(normal([64, 8, 3], 4201).as_f32()?).map(|(a, b)| a + 0.01 * b).collect(),
+        )?;
         v.push(one_op(name, 64 * 8, Arc::new(Kabsch), vec![("src".into(), src), ("dst".into(), dst)], None)?);
     }
     // Same density of boxes (one per ~10 m^2) at both sizes.
@@ -122,7 +149,13 @@ pub fn cases(filter: Option<&str>) -> Result<Vec<PointCase>> {
         if keep(&name) {
             let boxes = random_boxes(n, 5, span, 4300);
             let scores = uniform([n], 0.0, 1.0, 4301);
-            v.push(one_op(name, n, Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 500 }), vec![("boxes".into(), boxes), ("scores".into(), scores)], None)?);
+            v.push(one_op(
+                name,
+                n,
+                Arc::new(NmsRotated { iou_threshold: 0.5, max_out: 500 }),
+                vec![("boxes".into(), boxes), ("scores".into(), scores)],
+                None,
+            )?);
         }
     }
     Ok(v)
@@ -170,7 +203,15 @@ fn sweep_case(name: String) -> Result<PointCase> {
     let bev = g.apply1(scatter.clone(), &[v[0], v[1]])?;
     g.output("bev", bev)?;
     // The CPU timing runs the same two references, the second on the first's outputs.
-    Ok(PointCase { name, n, graph: g, inputs: vec![("points".into(), sweep(n, 4400))], cpu_ops: vec![(pillarize, vec![0]), (scatter, vec![1, 2])], kiddo: None, cpu_any_size: true })
+    Ok(PointCase {
+        name,
+        n,
+        graph: g,
+        inputs: vec![("points".into(), sweep(n, 4400))],
+        cpu_ops: vec![(pillarize, vec![0]), (scatter, vec![1, 2])],
+        kiddo: None,
+        cpu_any_size: true,
+    })
 }
 
 /// The CPU references of a case, once (inputs of later ops may be earlier outputs).
@@ -190,7 +231,8 @@ fn time_kiddo(case: &PointCase, peer: Kiddo) -> Result<(f64, f64)> {
     let (q, p) = (case.inputs[0].1.as_f32()?, case.inputs[1].1.as_f32()?);
     let entries: Vec<[f32; 3]> = p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
     let t0 = Instant::now();
-    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&entries).map_err(|e| crate::Error::Invalid(format!("kiddo: {e:?}")))?;
+    let tree: ImmutableKdTree<f32, 3> =
+        ImmutableKdTree::new_from_slice(&entries).map_err(|e| crate::Error::Invalid(format!("kiddo: {e:?}")))?;
     let build = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let mut checksum = 0u64;
@@ -203,7 +245,15 @@ fn time_kiddo(case: &PointCase, peer: Kiddo) -> Result<(f64, f64)> {
             }
             Kiddo::Radius(radius) => {
                 // Ball query semantics: all hits, then the 32 lowest indices.
-                let mut hits: Vec<u32> = tree.query(&pt).within::<SquaredEuclidean<f32>>(radius * radius).exclusive_boundaries().unsorted().execute().iter().map(|r| r.item).collect();
+                let mut hits: Vec<u32> = tree
+                    .query(&pt)
+                    .within::<SquaredEuclidean<f32>>(radius * radius)
+                    .exclusive_boundaries()
+                    .unsorted()
+                    .execute()
+                    .iter()
+                    .map(|r| r.item)
+                    .collect();
                 hits.sort_unstable();
                 hits.truncate(32);
                 checksum += hits.len() as u64;

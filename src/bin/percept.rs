@@ -14,7 +14,11 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 #[derive(Parser)]
-#[command(name = "percept", version, about = "A GPU compute engine of hand-written WGSL kernels for sensor-fusion perception models")]
+#[command(
+    name = "percept",
+    version,
+    about = "A GPU compute engine of hand-written WGSL kernels for sensor-fusion perception models"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -49,7 +53,8 @@ struct FusionTrainArgs {
 /// `percept train pillarflownet` options.
 #[derive(clap::Args)]
 struct PillarTrainArgs {
-    /// pillarflownet: a KITTI tracking directory (velodyne/, label_02/, calib/, oxts/), e.g. from `percept synth-lidar`.
+    /// pillarflownet: a KITTI tracking directory (velodyne/, label_02/, calib/, oxts/), e.g. from `percept
+    /// synth-lidar`.
     #[arg(long)]
     data: Option<PathBuf>,
     /// pillarflownet: mt (multi-task), det or flow (single task).
@@ -71,7 +76,8 @@ struct PoseTrainArgs {
     /// mv6d: use only the first this many scenes of the split.
     #[arg(long)]
     max_scenes: Option<usize>,
-    /// mv6d: start from this checkpoint's weights with a fresh optimizer (fine-tuning; --resume continues a run instead).
+    /// mv6d: start from this checkpoint's weights with a fresh optimizer (fine-tuning; --resume continues a run
+    /// instead).
     #[arg(long, conflicts_with = "resume")]
     init: Option<PathBuf>,
 }
@@ -133,7 +139,8 @@ enum Command {
         hidden: Option<usize>,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Checkpoint written after every epoch (default runs/MODEL.safetensors; fusionvae: runs/ARCH-DATASET.safetensors); the shipped weights/ change only when named here.
+        /// Checkpoint written after every epoch (default runs/MODEL.safetensors; fusionvae:
+        /// runs/ARCH-DATASET.safetensors); the shipped weights/ change only when named here.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Metrics as JSON lines (appended).
@@ -190,7 +197,8 @@ enum Command {
         /// mv6d: evaluate only the first this many test scenes.
         #[arg(long)]
         max_scenes: Option<usize>,
-        /// mv6d: run the single-view and late-fusion baselines with this separately trained single-view network (e.g. trained with --views 1) instead of the evaluated weights.
+        /// mv6d: run the single-view and late-fusion baselines with this separately trained single-view network (e.g.
+        /// trained with --views 1) instead of the evaluated weights.
         #[arg(long, conflicts_with = "no_baselines")]
         baseline_weights: Option<PathBuf>,
     },
@@ -222,7 +230,8 @@ enum Command {
     Fuse {
         #[arg(long)]
         weights: PathBuf,
-        /// An input image (PNG or any common format, any size; converted to 32x32 grey). Up to three; none samples the prior.
+        /// An input image (PNG or any common format, any size; converted to 32x32 grey). Up to three; none samples the
+        /// prior.
         #[arg(long = "in", value_name = "IMAGE")]
         inputs: Vec<PathBuf>,
         #[arg(long, default_value_t = 4)]
@@ -271,7 +280,8 @@ enum Command {
         /// Output directory (gets models/, train/, test/, camera.json).
         #[arg(long)]
         out: PathBuf,
-        /// fixcam (3 fixed cameras), wigglecam (fixcam with displaced cameras), movingcam (4 cameras, one per quadrant), symmovcam (movingcam with 8-16 of all 22 objects).
+        /// fixcam (3 fixed cameras), wigglecam (fixcam with displaced cameras), movingcam (4 cameras, one per
+        /// quadrant), symmovcam (movingcam with 8-16 of all 22 objects).
         #[arg(long, default_value = "fixcam")]
         preset: String,
         #[arg(long, default_value_t = 10)]
@@ -287,7 +297,8 @@ enum Command {
         /// Also write a contact sheet of the first scene written (RGB, depth, masks of every view) as PNG.
         #[arg(long)]
         picture: Option<PathBuf>,
-        /// The object ids scenes hold instead of the preset's (symmovcam draws 8-16 of them), e.g. 1,2,22: 1-21 YCB-Video's, 22 the Stanford bunny.
+        /// The object ids scenes hold instead of the preset's (symmovcam draws 8-16 of them), e.g. 1,2,22: 1-21
+        /// YCB-Video's, 22 the Stanford bunny.
         #[arg(long, value_delimiter = ',')]
         objects: Vec<u32>,
     },
@@ -344,16 +355,29 @@ fn main() -> ExitCode {
             }
         }
         Command::Conformance { filter, json, timings } => conformance_cmd(filter.as_deref(), json, timings),
-        Command::SynthLidar { out, sequences, frames, seed, first } => synth_lidar(&out, sequences, frames, seed, first),
+        Command::SynthLidar { out, sequences, frames, seed, first } => {
+            synth_lidar(&out, sequences, frames, seed, first)
+        }
         Command::Pose { weights, scene, views, out, backend } => {
-            let args = mv6d::commands::PoseArgs { weights: weights.unwrap_or_else(|| default_weights("mv6d-tiny")), scene, views, out };
+            let args = mv6d::commands::PoseArgs {
+                weights: weights.unwrap_or_else(|| default_weights("mv6d-tiny")),
+                scene,
+                views,
+                out,
+            };
             backend_device(&backend).and_then(|d| mv6d::commands::pose(&args, d))
         }
-        Command::SynthRgbd { out, preset, scenes, seed, size, only, picture, objects } => synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref(), objects),
+        Command::SynthRgbd { out, preset, scenes, seed, size, only, picture, objects } => {
+            synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref(), objects)
+        }
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
-        Command::Bench { filter, json, profile, points: true, .. } => bench_points_cmd(filter.as_deref(), json, profile),
+        Command::Bench { filter, json, profile, points: true, .. } => {
+            bench_points_cmd(filter.as_deref(), json, profile)
+        }
         Command::Bench { filter, json, profile, points: false, .. } => bench_cmd(filter.as_deref(), json, profile),
-        Command::Train { model, fusion, batch, seed, out, metrics, resume, backend, .. } if model == fusionvae::NAME => {
+        Command::Train { model, fusion, batch, seed, out, metrics, resume, backend, .. }
+            if model == fusionvae::NAME =>
+        {
             let args = fusionvae::commands::TrainArgs {
                 dataset: fusion.dataset,
                 arch: fusion.arch,
@@ -370,7 +394,9 @@ fn main() -> ExitCode {
             };
             backend_device(&backend).and_then(|d| fusionvae::commands::train(&args, d))
         }
-        Command::Train { model, fusion, pillar, epochs, lr, seed, out, metrics, resume, backend, .. } if model == pillarflownet::NAME => {
+        Command::Train { model, fusion, pillar, epochs, lr, seed, out, metrics, resume, backend, .. }
+            if model == pillarflownet::NAME =>
+        {
             let args = pillarflownet::commands::TrainArgs {
                 data: pillar.data.unwrap_or_else(|| PathBuf::from("data/lidar/train")),
                 config: fusion.config.unwrap_or_else(|| "tiny".into()),
@@ -386,7 +412,9 @@ fn main() -> ExitCode {
             };
             backend_device(&backend).and_then(|d| pillarflownet::commands::train(&args, d))
         }
-        Command::Train { model, fusion, pillar, pose, epochs, lr, seed, out, metrics, resume, backend, .. } if model == mv6d::NAME => {
+        Command::Train { model, fusion, pillar, pose, epochs, lr, seed, out, metrics, resume, backend, .. }
+            if model == mv6d::NAME =>
+        {
             let args = mv6d::commands::TrainArgs {
                 data: pillar.data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")),
                 config: fusion.config.unwrap_or_else(|| "tiny".into()),
@@ -402,27 +430,66 @@ fn main() -> ExitCode {
             };
             backend_device(&backend).and_then(|d| mv6d::commands::train(&args, d))
         }
-        Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend),
-        Command::Eval { model, weights, backend, json, data, no_baselines, views, max_scenes, baseline_weights, .. } if model == mv6d::NAME => {
+        Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => {
+            train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
+        }
+        Command::Eval {
+            model,
+            weights,
+            backend,
+            json,
+            data,
+            no_baselines,
+            views,
+            max_scenes,
+            baseline_weights,
+            ..
+        } if model == mv6d::NAME => {
             let weights = weights.into_iter().next().unwrap_or_else(|| default_weights("mv6d-tiny"));
             let views = if views.is_empty() { vec![1, 2, 3] } else { views };
-            let args = mv6d::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")), views, max_scenes, json, no_baselines, baseline_weights };
+            let args = mv6d::commands::EvalArgs {
+                weights,
+                data: data.unwrap_or_else(|| PathBuf::from("data/rgbd/fixcam")),
+                views,
+                max_scenes,
+                json,
+                no_baselines,
+                baseline_weights,
+            };
             backend_device(&backend).and_then(|d| mv6d::commands::evaluate(&args, d))
         }
-        Command::Eval { model, weights, backend, json, picture, data, max_pairs, no_baselines, .. } if model == pillarflownet::NAME => {
+        Command::Eval { model, weights, backend, json, picture, data, max_pairs, no_baselines, .. }
+            if model == pillarflownet::NAME =>
+        {
             let weights = if weights.is_empty() { vec![default_weights("pillarflownet-tiny")] } else { weights };
-            let args = pillarflownet::commands::EvalArgs { weights, data: data.unwrap_or_else(|| PathBuf::from("data/lidar/test")), max_pairs, json, no_baselines, picture };
+            let args = pillarflownet::commands::EvalArgs {
+                weights,
+                data: data.unwrap_or_else(|| PathBuf::from("data/lidar/test")),
+                max_pairs,
+                json,
+                no_baselines,
+                picture,
+            };
             backend_device(&backend).and_then(|d| pillarflownet::commands::evaluate(&args, d))
         }
         Command::Infer { model, weights, frames, out, gt, gt_frame, calib, backend } => {
             if model != pillarflownet::NAME {
                 Err(Error::Invalid(format!("infer knows {} only, not '{model}'", pillarflownet::NAME)))
             } else {
-                let args = pillarflownet::commands::InferArgs { weights: weights.unwrap_or_else(|| default_weights("pillarflownet-tiny")), frames, out, gt, gt_frame, calib };
+                let args = pillarflownet::commands::InferArgs {
+                    weights: weights.unwrap_or_else(|| default_weights("pillarflownet-tiny")),
+                    frames,
+                    out,
+                    gt,
+                    gt_frame,
+                    calib,
+                };
                 backend_device(&backend).and_then(|d| pillarflownet::commands::infer(&args, d))
             }
         }
-        Command::Eval { model, weights, backend, dataset, samples, images, json, picture, .. } if model == fusionvae::NAME => {
+        Command::Eval { model, weights, backend, dataset, samples, images, json, picture, .. }
+            if model == fusionvae::NAME =>
+        {
             let weights = if weights.is_empty() { vec![default_weights("fusionvae-fusion-mnist")] } else { weights };
             let args = fusionvae::commands::EvalArgs { weights, dataset, samples, images, json, picture };
             backend_device(&backend).and_then(|d| fusionvae::commands::evaluate(&args, d))
@@ -434,7 +501,9 @@ fn main() -> ExitCode {
                 eval_cmd(&model, weights.into_iter().next(), &backend)
             }
         }
-        Command::Fuse { weights, inputs, samples, out, backend } => backend_device(&backend).and_then(|d| fusionvae::commands::fuse(&weights, &inputs, samples, &out, d)),
+        Command::Fuse { weights, inputs, samples, out, backend } => {
+            backend_device(&backend).and_then(|d| fusionvae::commands::fuse(&weights, &inputs, samples, &out, d))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -470,16 +539,19 @@ fn info(as_json: bool) -> Result<()> {
             "adapter": i.name, "driver": i.driver, "driver_info": i.driver_info,
             "backend": format!("{:?}", i.backend), "device_type": format!("{:?}", i.device_type),
             "subgroup_size": [i.subgroup_min_size, i.subgroup_max_size],
-            "features": {"shader_f16": feature(wgpu::Features::SHADER_F16), "subgroup": feature(wgpu::Features::SUBGROUP),
+            "features": {"shader_f16": feature(wgpu::Features::SHADER_F16),
+                "subgroup": feature(wgpu::Features::SUBGROUP),
                          "timestamp_query": feature(wgpu::Features::TIMESTAMP_QUERY)},
-            "limits": {"max_storage_buffer_binding_size": l.max_storage_buffer_binding_size, "max_buffer_size": l.max_buffer_size,
+            "limits": {"max_storage_buffer_binding_size": l.max_storage_buffer_binding_size,
+                "max_buffer_size": l.max_buffer_size,
                        "max_storage_buffers_per_shader_stage": l.max_storage_buffers_per_shader_stage,
                        "max_compute_workgroups_per_dimension": l.max_compute_workgroups_per_dimension,
                        "max_compute_invocations_per_workgroup": l.max_compute_invocations_per_workgroup,
                        "max_compute_workgroup_storage_size": l.max_compute_workgroup_storage_size,
                        "max_uniform_buffer_binding_size": l.max_uniform_buffer_binding_size,
                        "min_uniform_buffer_offset_alignment": l.min_uniform_buffer_offset_alignment},
-            "adapters": all.iter().map(|a| json!({"name": a.name, "device_type": format!("{:?}", a.device_type)})).collect::<Vec<_>>(),
+            "adapters": all.iter().map(|a| json!({"name": a.name,
+                "device_type": format!("{:?}", a.device_type)})).collect::<Vec<_>>(),
         });
         println!("{v}");
         return Ok(());
@@ -489,7 +561,12 @@ fn info(as_json: bool) -> Result<()> {
     println!("backend      {:?}", i.backend);
     println!("device type  {:?}", i.device_type);
     println!("subgroups    {}-{} lanes", i.subgroup_min_size, i.subgroup_max_size);
-    println!("features     shader_f16={} subgroup={} timestamp_query={}", feature(wgpu::Features::SHADER_F16), feature(wgpu::Features::SUBGROUP), feature(wgpu::Features::TIMESTAMP_QUERY));
+    println!(
+        "features     shader_f16={} subgroup={} timestamp_query={}",
+        feature(wgpu::Features::SHADER_F16),
+        feature(wgpu::Features::SUBGROUP),
+        feature(wgpu::Features::TIMESTAMP_QUERY)
+    );
     println!("limits");
     let mib = |b: u64| format!("{} MiB", b >> 20);
     println!("  max_storage_buffer_binding_size      {}", mib(l.max_storage_buffer_binding_size));
@@ -511,7 +588,11 @@ fn info(as_json: bool) -> Result<()> {
 fn list_ops() {
     for s in ops::registry() {
         println!("{:<16} {}", s.name, s.summary);
-        println!("{:<16}   inputs:  {}", "", if s.inputs.is_empty() { "(none)".to_string() } else { s.inputs.join(", ") });
+        println!(
+            "{:<16}   inputs:  {}",
+            "",
+            if s.inputs.is_empty() { "(none)".to_string() } else { s.inputs.join(", ") }
+        );
         println!("{:<16}   outputs: {}", "", s.outputs.join(", "));
         for a in s.attrs {
             println!("{:<16}   --attr {}: {}", "", a.name, a.doc);
@@ -526,12 +607,22 @@ fn check_arity(spec: &ops::OpSpec, n: usize) -> Result<()> {
     let max = if variadic { usize::MAX } else { spec.inputs.len() };
     let min = if variadic { required.max(1) } else { required };
     if n < min || n > max {
-        return Err(Error::Invalid(format!("{} takes inputs ({}), got {n} --in file(s)", spec.name, if spec.inputs.is_empty() { "none".to_string() } else { spec.inputs.join(", ") })));
+        return Err(Error::Invalid(format!(
+            "{} takes inputs ({}), got {n} --in file(s)",
+            spec.name,
+            if spec.inputs.is_empty() { "none".to_string() } else { spec.inputs.join(", ") }
+        )));
     }
     Ok(())
 }
 
-fn run_op(name: Option<String>, inputs: &[PathBuf], attrs: &[String], out: Option<PathBuf>, backend: &str) -> Result<()> {
+fn run_op(
+    name: Option<String>,
+    inputs: &[PathBuf],
+    attrs: &[String],
+    out: Option<PathBuf>,
+    backend: &str,
+) -> Result<()> {
     let name = name.ok_or_else(|| Error::Invalid("give an op name (percept op --list shows them)".into()))?;
     let out = out.ok_or_else(|| Error::Invalid("give an output directory with --out DIR".into()))?;
     let spec = ops::spec(&name)?;
@@ -545,7 +636,11 @@ fn run_op(name: Option<String>, inputs: &[PathBuf], attrs: &[String], out: Optio
     let in_place: Vec<usize> = op.inplace().iter().map(|&(_, i)| i).collect();
     for (i, t) in tensors.iter().enumerate() {
         let name = format!("in{i}");
-        ids.push(if in_place.contains(&i) { g.state(&name, t.dtype(), t.shape().clone())? } else { g.input(&name, t.dtype(), t.shape().clone())? });
+        ids.push(if in_place.contains(&i) {
+            g.state(&name, t.dtype(), t.shape().clone())?
+        } else {
+            g.input(&name, t.dtype(), t.shape().clone())?
+        });
     }
     let outs = g.apply(op, &ids)?;
     for (i, v) in outs.iter().enumerate() {
@@ -553,7 +648,14 @@ fn run_op(name: Option<String>, inputs: &[PathBuf], attrs: &[String], out: Optio
     }
     let plan = Plan::new(&g)?;
     let names: Vec<String> = (0..tensors.len()).map(|i| format!("in{i}")).collect();
-    let feed: Vec<(&str, &Tensor)> = names.iter().map(|s| s.as_str()).zip(tensors.iter()).enumerate().filter(|(i, _)| !in_place.contains(i)).map(|(_, f)| f).collect();
+    let feed: Vec<(&str, &Tensor)> = names
+        .iter()
+        .map(|s| s.as_str())
+        .zip(tensors.iter())
+        .enumerate()
+        .filter(|(i, _)| !in_place.contains(i))
+        .map(|(_, f)| f)
+        .collect();
     let mut exe = match backend {
         "gpu" => AnyExecutor::Gpu(GpuExecutor::new(device()?, &plan)?),
         "cpu" => AnyExecutor::Cpu(CpuExecutor::new(&plan)),
@@ -584,7 +686,11 @@ fn progress(label: &str, n: u64) -> indicatif::ProgressBar {
         return indicatif::ProgressBar::hidden();
     }
     let bar = indicatif::ProgressBar::new(n);
-    bar.set_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed} {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
     bar.set_prefix(label.to_string());
     bar
 }
@@ -606,17 +712,30 @@ fn conformance_cmd(filter: Option<&str>, as_json: bool, timings: bool) -> Result
         for r in &results {
             println!(
                 "{}",
-                json!({"op": r.op, "sample": r.name, "elements": r.elements, "max_abs_err": r.max_abs, "max_rel_err": r.max_rel,
-                       "tol_abs": r.tol.abs, "tol_rel": r.tol.rel, "gpu_seconds": r.gpu_seconds, "pass": r.passed(), "failure": r.failure})
+                json!({"op": r.op, "sample": r.name, "elements": r.elements, "max_abs_err": r.max_abs,
+                    "max_rel_err": r.max_rel,
+                       "tol_abs": r.tol.abs, "tol_rel": r.tol.rel, "gpu_seconds": r.gpu_seconds, "pass": r.passed(),
+                           "failure": r.failure})
             );
         }
     } else {
         println!("conformance on {}", dev.label());
-        println!("{:<16} {:>5} {:>12} {:>12} {:>18} result", "op", "cases", "worst abs", "worst rel", "tolerance abs/rel");
+        println!(
+            "{:<16} {:>5} {:>12} {:>12} {:>18} result",
+            "op", "cases", "worst abs", "worst rel", "tolerance abs/rel"
+        );
         for row in &rows {
-            let tol = if row.tol.abs == 0.0 && row.tol.rel == 0.0 { "exact bits".to_string() } else { format!("{:.0e}/{:.0e}", row.tol.abs, row.tol.rel) };
-            let verdict = if row.failed == 0 { "pass".to_string() } else { format!("FAIL ({} of {})", row.failed, row.cases) };
-            println!("{:<16} {:>5} {:>12.3e} {:>12.3e} {:>18} {}", row.op, row.cases, row.worst_abs, row.worst_rel, tol, verdict);
+            let tol = if row.tol.abs == 0.0 && row.tol.rel == 0.0 {
+                "exact bits".to_string()
+            } else {
+                format!("{:.0e}/{:.0e}", row.tol.abs, row.tol.rel)
+            };
+            let verdict =
+                if row.failed == 0 { "pass".to_string() } else { format!("FAIL ({} of {})", row.failed, row.cases) };
+            println!(
+                "{:<16} {:>5} {:>12.3e} {:>12.3e} {:>18} {}",
+                row.op, row.cases, row.worst_abs, row.worst_rel, tol, verdict
+            );
         }
         for r in &failed {
             println!("FAILED {}: {}", r.name, r.failure.as_deref().unwrap_or(""));
@@ -644,37 +763,68 @@ fn bench_stages_cmd(as_json: bool) -> Result<()> {
     for r in &reports {
         let gpu: f64 = r.stages.iter().map(|(_, s)| s).sum();
         if as_json {
-            let stages: serde_json::Map<String, serde_json::Value> = r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
+            let stages: serde_json::Map<String, serde_json::Value> =
+                r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
             println!(
                 "{}",
-                json!({"adapter": dev.label(), "config": r.config, "grid": [r.grid.0, r.grid.1], "stages_ms": stages, "gpu_ms": gpu * 1e3, "wall_ms": r.wall_seconds * 1e3, "planned_bytes": r.planned_bytes, "unshared_bytes": r.unshared_bytes, "dispatches": r.dispatches, "parameters": r.parameters})
+                json!({"adapter": dev.label(), "config": r.config, "grid": [r.grid.0, r.grid.1], "stages_ms": stages,
+                    "gpu_ms": gpu * 1e3, "wall_ms": r.wall_seconds * 1e3, "planned_bytes": r.planned_bytes,
+                        "unshared_bytes": r.unshared_bytes, "dispatches": r.dispatches, "parameters": r.parameters})
             );
             continue;
         }
-        println!("\n{} ({} x {} pillars, {} parameters), {} dispatches:", r.config, r.grid.0, r.grid.1, r.parameters, r.dispatches);
+        println!(
+            "\n{} ({} x {} pillars, {} parameters), {} dispatches:",
+            r.config, r.grid.0, r.grid.1, r.parameters, r.dispatches
+        );
         for (name, s) in &r.stages {
             println!("  {:<16} {:>10.1} ms  {:>5.1}%", name, s * 1e3, 100.0 * s / gpu.max(1e-12));
         }
         println!("  {:<16} {:>10.1} ms  (sum of dispatch times)", "GPU total", gpu * 1e3);
-        println!("  {:<16} {:>10.1} ms  (inputs written, one submit, outputs read)", "wall clock", r.wall_seconds * 1e3);
-        println!("  memory plan: {:.1} MiB of intermediates and scratch ({:.1} MiB without sharing)", mib(r.planned_bytes), mib(r.unshared_bytes));
+        println!(
+            "  {:<16} {:>10.1} ms  (inputs written, one submit, outputs read)",
+            "wall clock",
+            r.wall_seconds * 1e3
+        );
+        println!(
+            "  memory plan: {:.1} MiB of intermediates and scratch ({:.1} MiB without sharing)",
+            mib(r.planned_bytes),
+            mib(r.unshared_bytes)
+        );
     }
     let mv = bench::mv6d::stage_reports(&dev)?;
     if !as_json {
-        println!("\nMV6D tiny on {} (Table 4.7's shape), one fixcam scene at 160x120, wall clock per run:", dev.label());
-        println!("  {:>5} {:>7} {:>14} {:>12} {:>9}   GPU time by stage", "views", "points", "network (ms)", "pose (ms)", "objects");
+        println!(
+            "\nMV6D tiny on {} (Table 4.7's shape), one fixcam scene at 160x120, wall clock per run:",
+            dev.label()
+        );
+        println!(
+            "  {:>5} {:>7} {:>14} {:>12} {:>9}   GPU time by stage",
+            "views", "points", "network (ms)", "pose (ms)", "objects"
+        );
     }
     for r in &mv {
         if as_json {
-            let stages: serde_json::Map<String, serde_json::Value> = r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
+            let stages: serde_json::Map<String, serde_json::Value> =
+                r.stages.iter().map(|(n, s)| (n.to_string(), json!(s * 1e3))).collect();
             println!(
                 "{}",
-                json!({"adapter": dev.label(), "model": "mv6d tiny", "views": r.views, "points": r.points, "network_ms": r.network_seconds * 1e3, "pose_ms": r.pose_seconds * 1e3, "objects": r.objects, "stages_ms": stages, "parameters": r.parameters})
+                json!({"adapter": dev.label(), "model": "mv6d tiny", "views": r.views, "points": r.points,
+                    "network_ms": r.network_seconds * 1e3, "pose_ms": r.pose_seconds * 1e3, "objects": r.objects,
+                        "stages_ms": stages, "parameters": r.parameters})
             );
             continue;
         }
         let stages: Vec<String> = r.stages.iter().map(|(n, s)| format!("{n} {:.1}", s * 1e3)).collect();
-        println!("  {:>5} {:>7} {:>14.1} {:>12.1} {:>9}   {}", r.views, r.points, r.network_seconds * 1e3, r.pose_seconds * 1e3, r.objects, stages.join(", "));
+        println!(
+            "  {:>5} {:>7} {:>14.1} {:>12.1} {:>9}   {}",
+            r.views,
+            r.points,
+            r.network_seconds * 1e3,
+            r.pose_seconds * 1e3,
+            r.objects,
+            stages.join(", ")
+        );
     }
     Ok(())
 }
@@ -682,12 +832,16 @@ fn bench_stages_cmd(as_json: bool) -> Result<()> {
 fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
     let dev = device()?;
     let roof = bench::roofline(&dev)?;
-    let cases: Vec<bench::Case> = bench::cases()?.into_iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))).collect();
+    let cases: Vec<bench::Case> =
+        bench::cases()?.into_iter().filter(|c| filter.is_none_or(|f| c.name.contains(f))).collect();
     if as_json {
         println!("{}", json!({"adapter": dev.label(), "fma_peak_gflops": roof.fma_gflops, "copy_gbs": roof.copy_gbs}));
     } else {
         println!("bench on {}", dev.label());
-        println!("roofline: FMA peak {:.1} GFLOP/s, copy bandwidth {:.1} GB/s (measured now)", roof.fma_gflops, roof.copy_gbs);
+        println!(
+            "roofline: FMA peak {:.1} GFLOP/s, copy bandwidth {:.1} GB/s (measured now)",
+            roof.fma_gflops, roof.copy_gbs
+        );
         println!("{:<44} {:>10} {:>10} {:>9} {:>8}", "kernel", "time", "GFLOP/s", "GB/s", "of roof");
     }
     let mut results = Vec::new();
@@ -697,7 +851,13 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
             for t in bench::profile_case(&dev, c)? {
                 let label: String = t.label.chars().take(80).collect();
                 let shapes: String = t.shapes.chars().take(120).collect();
-                eprintln!("    {:>10.3} ms  {:<14} {:<28} {:?}  {shapes}  {label}", t.seconds * 1e3, t.op, t.entry, t.workgroups);
+                eprintln!(
+                    "    {:>10.3} ms  {:<14} {:<28} {:?}  {shapes}  {label}",
+                    t.seconds * 1e3,
+                    t.op,
+                    t.entry,
+                    t.workgroups
+                );
             }
         }
     }
@@ -707,16 +867,35 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
     for r in &results {
         if as_json {
             let acc = r.accounting.as_ref().map(|a| {
-                let fam: serde_json::Map<String, serde_json::Value> = a.families.iter().map(|(f, t)| (f.clone(), json!(t))).collect();
-                json!({"dispatches": a.dispatches, "nodes": a.lowering.nodes, "gpu_nodes": a.lowering.gpu_nodes, "views": a.lowering.views,
-                    "fused_kernels": a.lowering.fused_kernels, "fused_nodes": a.lowering.fused_nodes, "epilogues": a.lowering.epilogues, "placed_concats": a.lowering.placed, "bytes_moved": a.bytes_moved,
+                let fam: serde_json::Map<String, serde_json::Value> =
+                    a.families.iter().map(|(f, t)| (f.clone(), json!(t))).collect();
+                json!({"dispatches": a.dispatches, "nodes": a.lowering.nodes, "gpu_nodes": a.lowering.gpu_nodes,
+                    "views": a.lowering.views,
+                    "fused_kernels": a.lowering.fused_kernels, "fused_nodes": a.lowering.fused_nodes,
+                        "epilogues": a.lowering.epilogues, "placed_concats": a.lowering.placed,
+                            "bytes_moved": a.bytes_moved,
                     "flops": a.flops, "planned_bytes": a.planned_bytes, "family_seconds": fam})
             });
-            println!("{}", json!({"kernel": r.name, "seconds": r.seconds, "gflops": r.gflops, "gbs": r.gbytes, "roof_fraction": r.roof_fraction, "accounting": acc}));
+            println!(
+                "{}",
+                json!({"kernel": r.name, "seconds": r.seconds, "gflops": r.gflops, "gbs": r.gbytes,
+                    "roof_fraction": r.roof_fraction, "accounting": acc})
+            );
         } else {
             let f = |v: Option<f64>, p: usize| v.map_or("-".to_string(), |x| format!("{x:.p$}"));
-            let time = if r.seconds < 1e-3 { format!("{:.1} us", r.seconds * 1e6) } else { format!("{:.3} ms", r.seconds * 1e3) };
-            println!("{:<44} {:>10} {:>10} {:>9} {:>8}", r.name, time, f(r.gflops, 2), f(r.gbytes, 2), r.roof_fraction.map_or("-".into(), |x| format!("{:.0}%", x * 100.0)));
+            let time = if r.seconds < 1e-3 {
+                format!("{:.1} us", r.seconds * 1e6)
+            } else {
+                format!("{:.3} ms", r.seconds * 1e3)
+            };
+            println!(
+                "{:<44} {:>10} {:>10} {:>9} {:>8}",
+                r.name,
+                time,
+                f(r.gflops, 2),
+                f(r.gbytes, 2),
+                r.roof_fraction.map_or("-".into(), |x| format!("{:.0}%", x * 100.0))
+            );
             if let Some(a) = &r.accounting {
                 print_accounting(a);
             }
@@ -729,7 +908,8 @@ fn bench_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Result<()> {
 fn print_accounting(a: &bench::Accounting) {
     let l = &a.lowering;
     println!(
-        "    {} dispatches; {} nodes -> {} on the GPU ({} views, {} concats written in place, {} nodes fused into {} kernels, {} of them conv epilogues); {:.1} MiB moved, {:.2} GFLOP, memory plan {:.1} MiB",
+        "    {} dispatches; {} nodes -> {} on the GPU ({} views, {} concats written in place, {} nodes fused into {} \
+            kernels, {} of them conv epilogues); {:.1} MiB moved, {:.2} GFLOP, memory plan {:.1} MiB",
         a.dispatches,
         l.nodes,
         l.gpu_nodes,
@@ -744,7 +924,8 @@ fn print_accounting(a: &bench::Accounting) {
     );
     let total: f64 = a.families.iter().map(|f| f.1).sum();
     if total > 0.0 {
-        let parts: Vec<String> = a.families.iter().take(8).map(|(f, t)| format!("{f} {:.0}%", 100.0 * t / total)).collect();
+        let parts: Vec<String> =
+            a.families.iter().take(8).map(|(f, t)| format!("{f} {:.0}%", 100.0 * t / total)).collect();
         println!("    GPU time by op ({:.1} ms in all): {}", total * 1e3, parts.join(", "));
     }
 }
@@ -766,12 +947,20 @@ fn bench_points_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Resul
         let r = points::run_point_case(&dev, c)?;
         if profile {
             for t in bench::profile_dispatches(&dev, &c.graph, &c.inputs)? {
-                bar.suspend(|| eprintln!("    {:>10.3} ms  {:<22} {:<28} {:?}", t.seconds * 1e3, t.op, t.entry, t.workgroups));
+                bar.suspend(|| {
+                    eprintln!("    {:>10.3} ms  {:<22} {:<28} {:?}", t.seconds * 1e3, t.op, t.entry, t.workgroups)
+                });
             }
         }
         if as_json {
             let kiddo = r.kiddo_seconds.map(|(b, q)| json!({"build": b, "queries": q}));
-            bar.suspend(|| println!("{}", json!({"kernel": r.name, "n": r.n, "gpu_seconds": r.gpu_seconds, "cpu_seconds": r.cpu_seconds, "kiddo_seconds": kiddo})));
+            bar.suspend(|| {
+                println!(
+                    "{}",
+                    json!({"kernel": r.name, "n": r.n, "gpu_seconds": r.gpu_seconds,
+                "cpu_seconds": r.cpu_seconds, "kiddo_seconds": kiddo})
+                )
+            });
         } else {
             let cpu = r.cpu_seconds.map_or("-".into(), ms);
             let ratio = r.cpu_seconds.map_or("-".into(), |c| format!("{:.1}x", c / r.gpu_seconds));
@@ -796,7 +985,12 @@ fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {
 
 fn check_model(model: &str) -> Result<()> {
     if model != digits_mlp::NAME {
-        return Err(Error::Invalid(format!("unknown model '{model}' (models: {}, {}, {})", digits_mlp::NAME, fusionvae::NAME, pillarflownet::NAME)));
+        return Err(Error::Invalid(format!(
+            "unknown model '{model}' (models: {}, {}, {})",
+            digits_mlp::NAME,
+            fusionvae::NAME,
+            pillarflownet::NAME
+        )));
     }
     Ok(())
 }
@@ -826,7 +1020,13 @@ fn train_cmd(
 ) -> Result<()> {
     check_model(model)?;
     let d = digits_mlp::Config::default();
-    let cfg = digits_mlp::Config { epochs: epochs.unwrap_or(d.epochs), batch: batch.unwrap_or(d.batch), lr: lr.unwrap_or(d.lr), hidden: hidden.unwrap_or(d.hidden), seed };
+    let cfg = digits_mlp::Config {
+        epochs: epochs.unwrap_or(d.epochs),
+        batch: batch.unwrap_or(d.batch),
+        lr: lr.unwrap_or(d.lr),
+        hidden: hidden.unwrap_or(d.hidden),
+        seed,
+    };
     if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 {
         return Err(Error::Invalid("--epochs, --batch and --hidden must be positive and --lr > 0".into()));
     }
@@ -845,18 +1045,33 @@ fn train_cmd(
         "gpu" => {
             let dev = device()?;
             let label = dev.label();
-            println!("training {model} on {label}: {} epochs, batch {}, Adam lr {}, seed {}", cfg.epochs, cfg.batch, cfg.lr, cfg.seed);
+            println!(
+                "training {model} on {label}: {} epochs, batch {}, Adam lr {}, seed {}",
+                cfg.epochs, cfg.batch, cfg.lr, cfg.seed
+            );
             let mut exe = GpuExecutor::new(dev.clone(), &train_plan)?;
             let mut eval = GpuExecutor::new(dev, &eval_plan)?;
             (job.run(&mut exe, &mut eval, say)?, label)
         }
         "cpu" => {
-            println!("training {model} on the CPU reference: {} epochs, batch {}, Adam lr {}, seed {}", cfg.epochs, cfg.batch, cfg.lr, cfg.seed);
-            (job.run(&mut CpuExecutor::new(&train_plan), &mut CpuExecutor::new(&eval_plan), say)?, "CPU reference".to_string())
+            println!(
+                "training {model} on the CPU reference: {} epochs, batch {}, Adam lr {}, seed {}",
+                cfg.epochs, cfg.batch, cfg.lr, cfg.seed
+            );
+            (
+                job.run(&mut CpuExecutor::new(&train_plan), &mut CpuExecutor::new(&eval_plan), say)?,
+                "CPU reference".to_string(),
+            )
         }
         other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
     };
-    println!("test accuracy {:.2}% after {} steps in {:.1} s on {label}; checkpoint {}", outcome.test_accuracy * 100.0, outcome.losses.len(), t0.elapsed().as_secs_f64(), out.display());
+    println!(
+        "test accuracy {:.2}% after {} steps in {:.1} s on {label}; checkpoint {}",
+        outcome.test_accuracy * 100.0,
+        outcome.losses.len(),
+        t0.elapsed().as_secs_f64(),
+        out.display()
+    );
     Ok(())
 }
 
@@ -892,13 +1107,23 @@ fn eval_cmd(model: &str, weights: Option<PathBuf>, backend: &str) -> Result<()> 
 
 fn synth_lidar(out: &std::path::Path, sequences: usize, frames: usize, seed: u64, first: usize) -> Result<()> {
     use percept::data::lidar_sim::{SynthOptions, write_dataset};
-    let bar = if std::io::stderr().is_terminal() { indicatif::ProgressBar::new((sequences * frames) as u64) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(indicatif::ProgressStyle::with_template("sweeps [{bar:30}] {pos}/{len} {elapsed}<{eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    let bar = if std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::new((sequences * frames) as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("sweeps [{bar:30}] {pos}/{len} {elapsed}<{eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
     let t0 = std::time::Instant::now();
-    let points = write_dataset(out, SynthOptions { sequences, frames, seed, first }, |done, _| bar.set_position(done as u64))?;
+    let points =
+        write_dataset(out, SynthOptions { sequences, frames, seed, first }, |done, _| bar.set_position(done as u64))?;
     bar.finish_and_clear();
     println!(
-        "wrote {sequences} sequences x {frames} sweeps ({:.0} returns per sweep on average) to {} in {:.1} s (seed {seed})",
+        "wrote {sequences} sequences x {frames} sweeps ({:.0} returns per sweep on average) to {} in {:.1} s (seed \
+            {seed})",
         points as f64 / (sequences * frames) as f64,
         out.display(),
         t0.elapsed().as_secs_f64()
@@ -913,7 +1138,16 @@ fn parse_size(s: &str) -> Result<(usize, usize)> {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, size: &str, only: Option<&str>, picture: Option<&std::path::Path>, objects: Vec<u32>) -> Result<()> {
+fn synth_rgbd(
+    out: &std::path::Path,
+    preset: &str,
+    scenes: usize,
+    seed: u64,
+    size: &str,
+    only: Option<&str>,
+    picture: Option<&std::path::Path>,
+    objects: Vec<u32>,
+) -> Result<()> {
     use percept::data::rgbd_scene::Preset;
     use percept::data::rgbd_sim::{SynthOptions, test_scenes, write_dataset};
     let preset = Preset::parse(preset)?;
@@ -924,11 +1158,21 @@ fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, siz
         Some("test") => Some("test"),
         Some(other) => return Err(Error::Invalid(format!("--only '{other}': expected train or test"))),
     };
-    let bar = if std::io::stderr().is_terminal() { indicatif::ProgressBar::new(scenes as u64) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(indicatif::ProgressStyle::with_template("scenes [{bar:30}] {pos}/{len} {elapsed}<{eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    let bar = if std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::new(scenes as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("scenes [{bar:30}] {pos}/{len} {elapsed}<{eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
     let t0 = std::time::Instant::now();
     let objects = if objects.is_empty() { None } else { Some(objects) };
-    write_dataset(out, SynthOptions { preset, scenes, seed, width, height, only, objects }, |done, _| bar.set_position(done as u64))?;
+    write_dataset(out, SynthOptions { preset, scenes, seed, width, height, only, objects }, |done, _| {
+        bar.set_position(done as u64)
+    })?;
     bar.finish_and_clear();
     let n_test = test_scenes(scenes);
     let (n_train, n_test) = match only {
@@ -937,7 +1181,8 @@ fn synth_rgbd(out: &std::path::Path, preset: &str, scenes: usize, seed: u64, siz
         None => (scenes - n_test, n_test),
     };
     println!(
-        "wrote {} {} scenes ({n_train} train, {n_test} test) x {} views at {width}x{height} to {} in {:.1} s (seed {seed})",
+        "wrote {} {} scenes ({n_train} train, {n_test} test) x {} views at {width}x{height} to {} in {:.1} s (seed \
+            {seed})",
         n_train + n_test,
         preset.name(),
         preset.views(),

@@ -130,7 +130,10 @@ pub fn read_scene_camera(path: &Path) -> Result<BTreeMap<u32, CameraInfo>> {
         let r_w2c = if e.has("cam_R_w2c") { Some(e.nums::<9>("cam_R_w2c")?) } else { None };
         let t_w2c_m = if e.has("cam_t_w2c") { Some(e.nums::<3>("cam_t_w2c")?.map(|x| x / 1000.0)) } else { None };
         if r_w2c.is_some() != t_w2c_m.is_some() {
-            return Err(e.err(if r_w2c.is_some() { "cam_t_w2c" } else { "cam_R_w2c" }, "is missing (extrinsics need both cam_R_w2c and cam_t_w2c)"));
+            return Err(e.err(
+                if r_w2c.is_some() { "cam_t_w2c" } else { "cam_R_w2c" },
+                "is missing (extrinsics need both cam_R_w2c and cam_t_w2c)",
+            ));
         }
         let depth_scale = if e.has("depth_scale") { e.num("depth_scale")? } else { 1.0 };
         if depth_scale <= 0.0 {
@@ -169,7 +172,11 @@ pub fn read_scene_gt(path: &Path) -> Result<BTreeMap<u32, Vec<GtObject>>> {
             if obj_id < 1.0 || obj_id.fract() != 0.0 || obj_id > u32::MAX as f64 {
                 return Err(e.err("obj_id", "must be a positive integer"));
             }
-            objs.push(GtObject { obj_id: obj_id as u32, r_m2c: e.nums::<9>("cam_R_m2c")?, t_m2c_m: e.nums::<3>("cam_t_m2c")?.map(|x| x / 1000.0) });
+            objs.push(GtObject {
+                obj_id: obj_id as u32,
+                r_m2c: e.nums::<9>("cam_R_m2c")?,
+                t_m2c_m: e.nums::<3>("cam_t_m2c")?.map(|x| x / 1000.0),
+            });
         }
         out.insert(image_id(path, &key)?, objs);
     }
@@ -179,7 +186,10 @@ pub fn read_scene_gt(path: &Path) -> Result<BTreeMap<u32, Vec<GtObject>>> {
 pub fn write_scene_gt(path: &Path, gt: &BTreeMap<u32, Vec<GtObject>>) -> Result<()> {
     let mut m = Map::new();
     for (id, objs) in gt {
-        let v: Vec<Value> = objs.iter().map(|o| json!({"cam_R_m2c": o.r_m2c, "cam_t_m2c": o.t_m2c_m.map(|x| x * 1000.0), "obj_id": o.obj_id})).collect();
+        let v: Vec<Value> = objs
+            .iter()
+            .map(|o| json!({"cam_R_m2c": o.r_m2c, "cam_t_m2c": o.t_m2c_m.map(|x| x * 1000.0), "obj_id": o.obj_id}))
+            .collect();
         m.insert(id.to_string(), Value::Array(v));
     }
     write_json(path, &Value::Object(m))
@@ -219,7 +229,8 @@ pub fn write_scene_gt_info(path: &Path, info: &BTreeMap<u32, Vec<GtInfo>>) -> Re
         let v: Vec<Value> = infos
             .iter()
             .map(|g| {
-                json!({"bbox_obj": g.bbox_obj, "bbox_visib": g.bbox_visib, "px_count_all": g.px_count_all, "px_count_valid": g.px_count_valid,
+                json!({"bbox_obj": g.bbox_obj, "bbox_visib": g.bbox_visib, "px_count_all": g.px_count_all,
+                    "px_count_valid": g.px_count_valid,
                        "px_count_visib": g.px_count_visib, "visib_fract": g.visib_fract})
             })
             .collect();
@@ -237,7 +248,10 @@ pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, ModelInfo>> {
         if let Some(d) = e.obj.get("symmetries_discrete") {
             let a = d.as_array().ok_or_else(|| e.err("symmetries_discrete", "is not a list"))?;
             for m in a {
-                discrete.push(nums_of::<16>(m).ok_or_else(|| e.err("symmetries_discrete", "must hold 4x4 matrices as lists of 16 numbers"))?);
+                discrete
+                    .push(nums_of::<16>(m).ok_or_else(|| {
+                        e.err("symmetries_discrete", "must hold 4x4 matrices as lists of 16 numbers")
+                    })?);
             }
         }
         let mut continuous = Vec::new();
@@ -246,7 +260,9 @@ pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, ModelInfo>> {
             for s in a {
                 let axis = s.get("axis").and_then(nums_of::<3>);
                 let offset = s.get("offset").and_then(nums_of::<3>);
-                let (Some(axis), Some(offset)) = (axis, offset) else { return Err(e.err("symmetries_continuous", "entries need 'axis' and 'offset' as 3 numbers each")) };
+                let (Some(axis), Some(offset)) = (axis, offset) else {
+                    return Err(e.err("symmetries_continuous", "entries need 'axis' and 'offset' as 3 numbers each"));
+                };
                 if axis.iter().all(|&x| x == 0.0) {
                     return Err(e.err("symmetries_continuous", "has a zero axis"));
                 }
@@ -272,12 +288,14 @@ pub fn read_models_info(path: &Path) -> Result<BTreeMap<u32, ModelInfo>> {
 pub fn write_models_info(path: &Path, models: &BTreeMap<u32, ModelInfo>) -> Result<()> {
     let mut m = Map::new();
     for (id, i) in models {
-        let mut e = json!({"diameter": i.diameter, "min_x": i.min[0], "min_y": i.min[1], "min_z": i.min[2], "size_x": i.size[0], "size_y": i.size[1], "size_z": i.size[2]});
+        let mut e = json!({"diameter": i.diameter, "min_x": i.min[0], "min_y": i.min[1], "min_z": i.min[2],
+            "size_x": i.size[0], "size_y": i.size[1], "size_z": i.size[2]});
         if !i.symmetries_discrete.is_empty() {
             e["symmetries_discrete"] = json!(i.symmetries_discrete);
         }
         if !i.symmetries_continuous.is_empty() {
-            e["symmetries_continuous"] = Value::Array(i.symmetries_continuous.iter().map(|(a, o)| json!({"axis": a, "offset": o})).collect());
+            e["symmetries_continuous"] =
+                Value::Array(i.symmetries_continuous.iter().map(|(a, o)| json!({"axis": a, "offset": o})).collect());
         }
         m.insert(id.to_string(), e);
     }
@@ -297,12 +315,18 @@ pub struct Rgb8 {
 fn encode_png(path: &Path, w: usize, h: usize, color: image::ExtendedColorType, bytes: &[u8]) -> Result<()> {
     let mut buf = Vec::new();
     let enc = image::codecs::png::PngEncoder::new(&mut buf);
-    image::ImageEncoder::write_image(enc, bytes, w as u32, h as u32, color).map_err(|e| Error::file(path, format!("cannot encode PNG: {e}")))?;
+    image::ImageEncoder::write_image(enc, bytes, w as u32, h as u32, color)
+        .map_err(|e| Error::file(path, format!("cannot encode PNG: {e}")))?;
     crate::fsutil::write_atomic(path, &buf)
 }
 
 fn open_image(path: &Path) -> Result<image::DynamicImage> {
-    image::ImageReader::open(path).map_err(|e| Error::io(path, e))?.with_guessed_format().map_err(|e| Error::io(path, e))?.decode().map_err(|e| Error::file(path, format!("cannot decode image: {e}")))
+    image::ImageReader::open(path)
+        .map_err(|e| Error::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?
+        .decode()
+        .map_err(|e| Error::file(path, format!("cannot decode image: {e}")))
 }
 
 pub fn write_rgb(path: &Path, img: &Rgb8) -> Result<()> {
@@ -324,7 +348,10 @@ pub fn write_depth(path: &Path, w: usize, h: usize, depth: &[u16]) -> Result<()>
 pub fn read_depth(path: &Path) -> Result<(usize, usize, Vec<u16>)> {
     match open_image(path)? {
         image::DynamicImage::ImageLuma16(img) => Ok((img.width() as usize, img.height() as usize, img.into_raw())),
-        other => Err(Error::file(path, format!("depth must be a 16-bit single-channel PNG, this one is {:?}", other.color()))),
+        other => Err(Error::file(
+            path,
+            format!("depth must be a 16-bit single-channel PNG, this one is {:?}", other.color()),
+        )),
     }
 }
 
@@ -373,16 +400,26 @@ pub fn mask_name(im_id: u32, gt_index: usize) -> String {
 impl Scene {
     pub fn load(dir: &Path) -> Result<Scene> {
         if !dir.is_dir() {
-            return Err(Error::file(dir, "is not a scene directory (BOP: SPLIT/000000/ with scene_camera.json and scene_gt.json)"));
+            return Err(Error::file(
+                dir,
+                "is not a scene directory (BOP: SPLIT/000000/ with scene_camera.json and scene_gt.json)",
+            ));
         }
-        let id = dir.file_name().and_then(|n| n.to_str()).and_then(|n| n.parse().ok()).ok_or_else(|| Error::file(dir, "a scene directory's name must be its id (6 digits)"))?;
+        let id = dir
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.parse().ok())
+            .ok_or_else(|| Error::file(dir, "a scene directory's name must be its id (6 digits)"))?;
         let cameras = read_scene_camera(&dir.join("scene_camera.json"))?;
         let gt = read_scene_gt(&dir.join("scene_gt.json"))?;
         let info_path = dir.join("scene_gt_info.json");
         let gt_info = if info_path.exists() { Some(read_scene_gt_info(&info_path)?) } else { None };
         for im in gt.keys() {
             if !cameras.contains_key(im) {
-                return Err(Error::file(dir.join("scene_gt.json"), format!("image {im} has no entry in scene_camera.json")));
+                return Err(Error::file(
+                    dir.join("scene_gt.json"),
+                    format!("image {im} has no entry in scene_camera.json"),
+                ));
             }
         }
         Ok(Scene { dir: dir.to_path_buf(), id, cameras, gt, gt_info })
@@ -394,7 +431,9 @@ impl Scene {
 
     /// Reads image `im_id` (RGB, depth) with its camera and ground truth.
     pub fn view(&self, im_id: u32) -> Result<View> {
-        let camera = self.cameras.get(&im_id).cloned().ok_or_else(|| Error::file(&self.dir, format!("has no view {im_id} (its views are {:?})", self.image_ids())))?;
+        let camera = self.cameras.get(&im_id).cloned().ok_or_else(|| {
+            Error::file(&self.dir, format!("has no view {im_id} (its views are {:?})", self.image_ids()))
+        })?;
         let rgb = read_rgb(&self.dir.join("rgb").join(image_name(im_id)))?;
         let dpath = self.dir.join("depth").join(image_name(im_id));
         let (w, h, raw) = read_depth(&dpath)?;
@@ -410,8 +449,15 @@ impl Scene {
 /// The scene directories of a split directory, sorted by id.
 pub fn scene_dirs(split: &Path) -> Result<Vec<PathBuf>> {
     let rd = std::fs::read_dir(split).map_err(|e| Error::io(split, e))?;
-    let mut dirs: Vec<PathBuf> =
-        rd.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.len() == 6 && n.bytes().all(|b| b.is_ascii_digit()))).collect();
+    let mut dirs: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_dir()
+                && p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.len() == 6 && n.bytes().all(|b| b.is_ascii_digit()))
+        })
+        .collect();
     dirs.sort();
     if dirs.is_empty() {
         return Err(Error::file(split, "holds no scene directories (6-digit names, as BOP's 000000/)"));
@@ -431,21 +477,33 @@ mod tests {
     }
 
     /// Files exactly as the BOP toolkit documents them (ycbv test scene 48, image 1, trimmed).
-    const SCENE_CAMERA: &str = r#"{"1": {"cam_K": [1066.778, 0.0, 312.9869, 0.0, 1067.487, 241.3109, 0.0, 0.0, 1.0], "depth_scale": 0.1,
+    const SCENE_CAMERA: &str = r#"{"1": {"cam_K": [1066.778, 0.0, 312.9869, 0.0, 1067.487, 241.3109, 0.0, 0.0, 1.0],
+        "depth_scale": 0.1,
         "cam_R_w2c": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], "cam_t_w2c": [0.0, 0.0, 0.0]}}"#;
-    const SCENE_GT: &str = r#"{"1": [{"cam_R_m2c": [0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0], "cam_t_m2c": [-80.5, 21.3, 750.0], "obj_id": 2},
-        {"cam_R_m2c": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], "cam_t_m2c": [10.0, -5.0, 800.0], "obj_id": 12}]}"#;
-    const SCENE_GT_INFO: &str = r#"{"1": [{"bbox_obj": [219, 165, 107, 84], "bbox_visib": [219, 165, 107, 84], "px_count_all": 6231, "px_count_valid": 6231, "px_count_visib": 6231, "visib_fract": 1.0},
-        {"bbox_obj": [-1, -1, -1, -1], "bbox_visib": [-1, -1, -1, -1], "px_count_all": 0, "px_count_valid": 0, "px_count_visib": 0, "visib_fract": 0.0}]}"#;
-    const MODELS_INFO: &str = r#"{"1": {"diameter": 172.063, "min_x": -51.0, "min_y": -51.0, "min_z": -70.0, "size_x": 102.0, "size_y": 102.0, "size_z": 140.0,
+    const SCENE_GT: &str = r#"{"1": [{"cam_R_m2c": [0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+        "cam_t_m2c": [-80.5, 21.3, 750.0], "obj_id": 2},
+        {"cam_R_m2c": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], "cam_t_m2c": [10.0, -5.0, 800.0],
+        "obj_id": 12}]}"#;
+    const SCENE_GT_INFO: &str = r#"{"1": [{"bbox_obj": [219, 165, 107, 84], "bbox_visib": [219, 165, 107, 84],
+        "px_count_all": 6231, "px_count_valid": 6231, "px_count_visib": 6231, "visib_fract": 1.0},
+        {"bbox_obj": [-1, -1, -1, -1], "bbox_visib": [-1, -1, -1, -1], "px_count_all": 0, "px_count_valid": 0,
+        "px_count_visib": 0, "visib_fract": 0.0}]}"#;
+    const MODELS_INFO: &str = r#"{"1": {"diameter": 172.063, "min_x": -51.0, "min_y": -51.0, "min_z": -70.0,
+        "size_x": 102.0, "size_y": 102.0, "size_z": 140.0,
         "symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]},
-        "16": {"diameter": 231.2, "min_x": -42.5, "min_y": -42.5, "min_z": -100.0, "size_x": 85.0, "size_y": 85.0, "size_z": 200.0,
+        "16": {"diameter": 231.2, "min_x": -42.5, "min_y": -42.5, "min_z": -100.0, "size_x": 85.0, "size_y": 85.0,
+        "size_z": 200.0,
         "symmetries_discrete": [[-1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]]}}"#;
 
     #[test]
     fn documented_files_read_and_round_trip() {
         let d = scratch("rt");
-        for (name, text) in [("scene_camera.json", SCENE_CAMERA), ("scene_gt.json", SCENE_GT), ("scene_gt_info.json", SCENE_GT_INFO), ("models_info.json", MODELS_INFO)] {
+        for (name, text) in [
+            ("scene_camera.json", SCENE_CAMERA),
+            ("scene_gt.json", SCENE_GT),
+            ("scene_gt_info.json", SCENE_GT_INFO),
+            ("models_info.json", MODELS_INFO),
+        ] {
             std::fs::write(d.join(name), text).unwrap();
         }
         let cams = read_scene_camera(&d.join("scene_camera.json")).unwrap();
@@ -481,7 +539,10 @@ mod tests {
         for (text, want) in [
             ("[1, 2]", "not a JSON object"),
             ("{\"0\": {\"cam_K\": [1, 2]}}", "entry '0': field 'cam_K' must be a list of 9"),
-            ("{\"0\": {\"cam_K\": [1,0,0,0,1,0,0,0,1], \"cam_R_w2c\": [1,0,0,0,1,0,0,0,1]}}", "field 'cam_t_w2c' is missing"),
+            (
+                "{\"0\": {\"cam_K\": [1,0,0,0,1,0,0,0,1], \"cam_R_w2c\": [1,0,0,0,1,0,0,0,1]}}",
+                "field 'cam_t_w2c' is missing",
+            ),
             ("{\"x\": {\"cam_K\": [1,0,0,0,1,0,0,0,1]}}", "key 'x' is not an image id"),
             ("{\"0\": {\"cam_K\": [1,0,0,0,1,0,0,0,1], \"depth_scale\": 0}}", "'depth_scale' must be positive"),
             ("{\"0\": ", "is not valid JSON"),
@@ -491,11 +552,27 @@ mod tests {
             assert!(e.contains(want) && e.contains("scene_camera.json"), "{e}");
         }
         let p = d.join("scene_gt.json");
-        std::fs::write(&p, r#"{"0": [{"obj_id": 0, "cam_R_m2c": [1,0,0,0,1,0,0,0,1], "cam_t_m2c": [0,0,1]}]}"#).unwrap();
-        assert!(read_scene_gt(&p).unwrap_err().to_string().contains("entry '0/0': field 'obj_id' must be a positive integer"));
+        std::fs::write(&p, r#"{"0": [{"obj_id": 0, "cam_R_m2c": [1,0,0,0,1,0,0,0,1], "cam_t_m2c": [0,0,1]}]}"#)
+            .unwrap();
+        assert!(
+            read_scene_gt(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("entry '0/0': field 'obj_id' must be a positive integer")
+        );
         let p = d.join("models_info.json");
-        std::fs::write(&p, r#"{"3": {"diameter": 10, "min_x": 0, "min_y": 0, "min_z": 0, "size_x": 1, "size_y": 1, "size_z": 1, "symmetries_discrete": [[1, 0]]}}"#).unwrap();
-        assert!(read_models_info(&p).unwrap_err().to_string().contains("entry '3': field 'symmetries_discrete' must hold 4x4"));
+        std::fs::write(
+            &p,
+            r#"{"3": {"diameter": 10, "min_x": 0, "min_y": 0, "min_z": 0, "size_x": 1, "size_y": 1,
+            "size_z": 1, "symmetries_discrete": [[1, 0]]}}"#,
+        )
+        .unwrap();
+        assert!(
+            read_models_info(&p)
+                .unwrap_err()
+                .to_string()
+                .contains("entry '3': field 'symmetries_discrete' must hold 4x4")
+        );
         std::fs::remove_dir_all(d).unwrap();
     }
 

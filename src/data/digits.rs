@@ -48,8 +48,15 @@ impl Digits {
 /// All 1797 images, validated.
 pub fn load() -> Result<Digits> {
     let ds = smartcore::dataset::digits::load_dataset();
-    if ds.num_samples != IMAGES || ds.num_features != PIXELS || ds.data.len() != IMAGES * PIXELS || ds.target.len() != IMAGES {
-        return Err(Error::Invalid(format!("the digits data in the smartcore crate has {} samples of {} features, expected {IMAGES} of {PIXELS}", ds.num_samples, ds.num_features)));
+    if ds.num_samples != IMAGES
+        || ds.num_features != PIXELS
+        || ds.data.len() != IMAGES * PIXELS
+        || ds.target.len() != IMAGES
+    {
+        return Err(Error::Invalid(format!(
+            "the digits data in the smartcore crate has {} samples of {} features, expected {IMAGES} of {PIXELS}",
+            ds.num_samples, ds.num_features
+        )));
     }
     if ds.data.iter().any(|&v| !(0.0..=16.0).contains(&v)) {
         return Err(Error::Invalid("the digits data has pixels outside 0..16".into()));

@@ -46,7 +46,9 @@ impl FusionKind {
         }
     }
     pub fn parse(s: &str) -> Result<FusionKind> {
-        FusionKind::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| Error::Invalid(format!("unknown dataset '{s}' (datasets: fusion-mnist, fusion-fashion, fusion-occlusion)")))
+        FusionKind::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
+            Error::Invalid(format!("unknown dataset '{s}' (datasets: fusion-mnist, fusion-fashion, fusion-occlusion)"))
+        })
     }
 }
 

@@ -58,7 +58,10 @@ pub fn parse_images(b: &[u8]) -> std::result::Result<Images, String> {
     let (count, rows, cols) = (be32(b, 4) as usize, be32(b, 8) as usize, be32(b, 12) as usize);
     let want = count.checked_mul(rows).and_then(|v| v.checked_mul(cols)).ok_or("IDX image header sizes overflow")?;
     if b.len() - 16 != want {
-        return Err(format!("IDX header says {count} images of {rows}x{cols} ({want} bytes) but the file has {} bytes of pixels", b.len() - 16));
+        return Err(format!(
+            "IDX header says {count} images of {rows}x{cols} ({want} bytes) but the file has {} bytes of pixels",
+            b.len() - 16
+        ));
     }
     Ok(Images { count, rows, cols, pixels: b[16..].to_vec() })
 }
@@ -84,7 +87,10 @@ pub fn read_labelled(images: &Path, labels: &Path) -> Result<(Images, Vec<u8>)> 
     let im = parse_images(&read_maybe_gz(images)?).map_err(|m| Error::file(images, m))?;
     let lb = parse_labels(&read_maybe_gz(labels)?).map_err(|m| Error::file(labels, m))?;
     if lb.len() != im.count {
-        return Err(Error::file(labels, format!("{} labels for {} images in {}", lb.len(), im.count, images.display())));
+        return Err(Error::file(
+            labels,
+            format!("{} labels for {} images in {}", lb.len(), im.count, images.display()),
+        ));
     }
     Ok((im, lb))
 }

@@ -35,7 +35,11 @@ impl Rigid {
         let (sr, cr) = roll.sin_cos();
         let (sp, cp) = pitch.sin_cos();
         let (sy, cy) = yaw.sin_cos();
-        Rigid([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, t[0]], [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, t[1]], [-sp, cp * sr, cp * cr, t[2]]])
+        Rigid([
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr, t[0]],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr, t[1]],
+            [-sp, cp * sr, cp * cr, t[2]],
+        ])
     }
     pub fn apply(&self, p: [f64; 3]) -> [f64; 3] {
         let m = &self.0;
@@ -105,11 +109,16 @@ pub fn read_velodyne(path: &Path) -> Result<Vec<[f32; 4]>> {
 
 pub fn parse_velodyne(bytes: &[u8]) -> Result<Vec<[f32; 4]>, String> {
     if !bytes.len().is_multiple_of(16) {
-        return Err(format!("{} bytes is not a whole number of points (a KITTI velodyne file holds 16-byte records: float32 x, y, z, reflectance)", bytes.len()));
+        return Err(format!(
+            "{} bytes is not a whole number of points (a KITTI velodyne file holds 16-byte records: float32 x, y, z, \
+                reflectance)",
+            bytes.len()
+        ));
     }
     let mut pts = Vec::with_capacity(bytes.len() / 16);
     for (i, rec) in bytes.chunks_exact(16).enumerate() {
-        let p: [f32; 4] = std::array::from_fn(|k| f32::from_le_bytes([rec[4 * k], rec[4 * k + 1], rec[4 * k + 2], rec[4 * k + 3]]));
+        let p: [f32; 4] =
+            std::array::from_fn(|k| f32::from_le_bytes([rec[4 * k], rec[4 * k + 1], rec[4 * k + 2], rec[4 * k + 3]]));
         if p.iter().any(|v| !v.is_finite()) {
             return Err(format!("point {i} is not finite ({p:?}); is this a KITTI velodyne file?"));
         }
@@ -164,7 +173,11 @@ impl Label {
 fn parse_fields<const N: usize>(f: &[&str], what: &str) -> Result<[f32; N], String> {
     let mut out = [0.0; N];
     for (k, s) in f.iter().enumerate() {
-        out[k] = s.parse::<f32>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("{what} '{s}' is not a finite number"))?;
+        out[k] = s
+            .parse::<f32>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{what} '{s}' is not a finite number"))?;
     }
     Ok(out)
 }
@@ -180,16 +193,24 @@ pub fn parse_labels(text: &str, file: &str) -> Result<Vec<Label>> {
         let f: Vec<&str> = line.split_whitespace().collect();
         let bad = |m: String| Error::Invalid(format!("{file}:{}: {m}", n + 1));
         if f.len() != 17 && f.len() != 18 {
-            return Err(bad(format!("{} fields; a tracking label line has 17 (frame track type truncated occluded alpha bbox[4] h w l x y z rotation_y) or 18 with a score", f.len())));
+            return Err(bad(format!(
+                "{} fields; a tracking label line has 17 (frame track type truncated occluded alpha bbox[4] h w l x y \
+                    z rotation_y) or 18 with a score",
+                f.len()
+            )));
         }
-        let frame = f[0].parse::<usize>().map_err(|_| bad(format!("frame '{}' is not a non-negative integer", f[0])))?;
+        let frame =
+            f[0].parse::<usize>().map_err(|_| bad(format!("frame '{}' is not a non-negative integer", f[0])))?;
         let track = f[1].parse::<i64>().map_err(|_| bad(format!("track id '{}' is not an integer", f[1])))?;
         let occluded = f[4].parse::<i32>().map_err(|_| bad(format!("occluded '{}' is not an integer", f[4])))?;
         let v: [f32; 12] = parse_fields(&[&[f[3]][..], &f[5..16]].concat(), "value").map_err(bad)?;
         let rotation_y: [f32; 1] = parse_fields(&f[16..17], "rotation_y").map_err(bad)?;
         let score = if f.len() == 18 { Some(parse_fields::<1>(&f[17..18], "score").map_err(bad)?[0]) } else { None };
         if f[2] != "DontCare" && (v[6] <= 0.0 || v[7] <= 0.0 || v[8] <= 0.0) {
-            return Err(bad(format!("{} box has size h w l = {} {} {}; sizes must be positive", f[2], v[6], v[7], v[8])));
+            return Err(bad(format!(
+                "{} box has size h w l = {} {} {}; sizes must be positive",
+                f[2], v[6], v[7], v[8]
+            )));
         }
         out.push(Label {
             frame,
@@ -224,7 +245,21 @@ pub fn format_label(l: &Label, tracking: bool) -> String {
     }
     s.push_str(&format!(
         "{} {:.2} {} {:.2} {:.2} {:.2} {:.2} {:.2} {:.4} {:.4} {:.4} {:.4} {:.4} {:.4} {:.4}",
-        l.kind, l.truncated, l.occluded, l.alpha, l.bbox[0], l.bbox[1], l.bbox[2], l.bbox[3], l.hwl[0], l.hwl[1], l.hwl[2], l.location[0], l.location[1], l.location[2], l.rotation_y
+        l.kind,
+        l.truncated,
+        l.occluded,
+        l.alpha,
+        l.bbox[0],
+        l.bbox[1],
+        l.bbox[2],
+        l.bbox[3],
+        l.hwl[0],
+        l.hwl[1],
+        l.hwl[2],
+        l.location[0],
+        l.location[1],
+        l.location[2],
+        l.rotation_y
     ));
     if let Some(sc) = l.score {
         s.push_str(&format!(" {sc:.4}"));
@@ -287,8 +322,11 @@ fn calib_from_lines(lines: Vec<(String, Vec<f64>)>, file: &str) -> Result<Calib>
         }
         Ok(None)
     };
-    let tr =
-        find(&["Tr_velo_cam", "Tr_velo_to_cam"], 12)?.ok_or_else(|| Error::Invalid(format!("{file}: no Tr_velo_cam (or Tr_velo_to_cam) line: LiDAR boxes need the velodyne -> camera transform")))?;
+    let tr = find(&["Tr_velo_cam", "Tr_velo_to_cam"], 12)?.ok_or_else(|| {
+        Error::Invalid(format!(
+            "{file}: no Tr_velo_cam (or Tr_velo_to_cam) line: LiDAR boxes need the velodyne -> camera transform"
+        ))
+    })?;
     let r = find(&["R_rect", "R0_rect"], 9)?.unwrap_or_else(|| vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
     let imu = find(&["Tr_imu_velo", "Tr_imu_to_velo"], 12)?.map(|v| rigid_of(&v)).unwrap_or(Rigid::IDENTITY);
     let rr = Rigid([[r[0], r[1], r[2], 0.0], [r[3], r[4], r[5], 0.0], [r[6], r[7], r[8], 0.0]]);
@@ -306,7 +344,9 @@ pub fn parse_calib(text: &str, file: &str) -> Result<Calib> {
         let mut it = line.split_whitespace();
         let key = it.next().unwrap_or("").trim_end_matches(':').to_string();
         let vals: Result<Vec<f64>, _> = it.map(|s| s.parse::<f64>()).collect();
-        let vals = vals.map_err(|_| Error::Invalid(format!("{file}:{}: '{key}' is followed by something that is not a number", n + 1)))?;
+        let vals = vals.map_err(|_| {
+            Error::Invalid(format!("{file}:{}: '{key}' is followed by something that is not a number", n + 1))
+        })?;
         lines.push((key, vals));
     }
     calib_from_lines(lines, file)
@@ -379,11 +419,17 @@ pub fn parse_oxts(text: &str, file: &str) -> Result<Vec<Oxts>> {
         }
         let vals: Vec<&str> = line.split_whitespace().collect();
         if vals.len() != 30 {
-            return Err(Error::Invalid(format!("{file}:{}: {} values; an oxts line has 30 (lat lon alt roll pitch yaw ...)", n + 1, vals.len())));
+            return Err(Error::Invalid(format!(
+                "{file}:{}: {} values; an oxts line has 30 (lat lon alt roll pitch yaw ...)",
+                n + 1,
+                vals.len()
+            )));
         }
         let mut o = [0.0; 30];
         for (k, s) in vals.iter().enumerate() {
-            o[k] = s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| Error::Invalid(format!("{file}:{}: value {} '{s}' is not a finite number", n + 1, k + 1)))?;
+            o[k] = s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+                Error::Invalid(format!("{file}:{}: value {} '{s}' is not a finite number", n + 1, k + 1))
+            })?;
         }
         out.push(Oxts(o));
     }
@@ -442,7 +488,8 @@ pub fn oxts_from_poses(poses: &[Rigid], calib: &Calib, lat0: f64, lon0: f64) -> 
 pub fn write_oxts(path: &Path, oxts: &[Oxts]) -> Result<()> {
     let mut text = String::new();
     for o in oxts {
-        let vals: Vec<String> = o.0.iter().enumerate().map(|(k, v)| if k < 2 { format!("{v:.13}") } else { format!("{v:.10}") }).collect();
+        let vals: Vec<String> =
+            o.0.iter().enumerate().map(|(k, v)| if k < 2 { format!("{v:.13}") } else { format!("{v:.10}") }).collect();
         text.push_str(&vals.join(" "));
         text.push('\n');
     }
@@ -476,14 +523,22 @@ impl KittiDir {
                 return Ok(KittiDir { root });
             }
         }
-        Err(Error::file(dir, "no velodyne/ folder here (expected the KITTI tracking layout: velodyne/, label_02/, calib/, oxts/; `percept synth-lidar` writes one)"))
+        Err(Error::file(
+            dir,
+            "no velodyne/ folder here (expected the KITTI tracking layout: velodyne/, label_02/, calib/, oxts/; \
+                `percept synth-lidar` writes one)",
+        ))
     }
 
     /// Sequence names (velodyne's sub-folders), sorted.
     pub fn sequences(&self) -> Result<Vec<String>> {
         let dir = self.root.join("velodyne");
-        let mut names: Vec<String> =
-            std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))?.filter_map(|e| e.ok()).filter(|e| e.path().is_dir()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .map_err(|e| Error::io(&dir, e))?
+            .filter_map(|e| e.ok())
+            .filter(|e| e.path().is_dir())
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
         names.sort();
         if names.is_empty() {
             return Err(Error::file(&dir, "holds no sequence folders"));
@@ -529,7 +584,11 @@ impl Sequence {
     }
     /// The LiDAR-frame boxes of a frame, with their track ids and kinds.
     pub fn boxes(&self, frame: usize) -> Vec<(i64, String, Box7)> {
-        self.labels[frame].iter().filter(|l| l.is_object()).map(|l| (l.track, l.kind.clone(), self.calib.label_to_box(l))).collect()
+        self.labels[frame]
+            .iter()
+            .filter(|l| l.is_object())
+            .map(|l| (l.track, l.kind.clone(), self.calib.label_to_box(l)))
+            .collect()
     }
 }
 
@@ -539,7 +598,13 @@ impl Sequence {
 /// first sweep's LiDAR frame: (where the point is seen from the second pose) - p.
 /// Also returns which points are dynamic (inside a box, as the metrics define it).
 /// A box whose track ends at t0 moves with the scene.
-pub fn scene_flow(points: &[[f32; 4]], boxes0: &[(i64, String, Box7)], boxes1: &[(i64, String, Box7)], pose0: &Rigid, pose1: &Rigid) -> (Vec<[f32; 3]>, Vec<bool>) {
+pub fn scene_flow(
+    points: &[[f32; 4]],
+    boxes0: &[(i64, String, Box7)],
+    boxes1: &[(i64, String, Box7)],
+    pose0: &Rigid,
+    pose1: &Rigid,
+) -> (Vec<[f32; 3]>, Vec<bool>) {
     let ego = pose1.inverse().compose(pose0);
     let motions: Vec<(Box7, Rigid)> = boxes0
         .iter()

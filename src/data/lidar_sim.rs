@@ -119,7 +119,10 @@ fn vehicle(kind: Kind, track: i64, x: f32, y: f32, yaw: f32, speed: f32, d: &mut
     } else {
         // A body to 60% of the height and a narrower cabin set back a little.
         let body_h = 0.6 * h - 0.15;
-        vec![[0.0, 0.0, -0.5 * h + 0.15 + 0.5 * body_h, l, w, body_h], [-0.1 * l, 0.0, 0.5 * h - 0.2 * h, 0.5 * l, 0.9 * w, 0.4 * h]]
+        vec![
+            [0.0, 0.0, -0.5 * h + 0.15 + 0.5 * body_h, l, w, body_h],
+            [-0.1 * l, 0.0, 0.5 * h - 0.2 * h, 0.5 * l, 0.9 * w, 0.4 * h],
+        ]
     };
     let (s, c) = yaw.sin_cos();
     Actor { kind, track, start: [x, y, 0.5 * h, l, w, h, yaw], velocity: [speed * c, speed * s], parts }
@@ -164,7 +167,11 @@ pub fn scene(seed: u64, index: usize, frames: usize) -> Scene {
         while x < x1 {
             if d.uniform() < 0.7 {
                 let angled = d.uniform() < 0.2;
-                let (y, yaw) = if angled { (side * 11.2, side * d.range(0.9, 1.3)) } else { (side * 10.0, if d.uniform() < 0.5 { 0.0 } else { PI } + d.range(-0.08, 0.08)) };
+                let (y, yaw) = if angled {
+                    (side * 11.2, side * d.range(0.9, 1.3))
+                } else {
+                    (side * 10.0, if d.uniform() < 0.5 { 0.0 } else { PI } + d.range(-0.08, 0.08))
+                };
                 let kind = if d.uniform() < 0.15 { Kind::Van } else { Kind::Car };
                 let id = next();
                 actors.push(vehicle(kind, id, x, y, yaw, 0.0, &mut d));
@@ -212,7 +219,15 @@ pub fn scene(seed: u64, index: usize, frames: usize) -> Scene {
             if d.uniform() < 0.85 {
                 let setback = d.range(16.0, 24.0);
                 let depth = d.range(6.0, 14.0);
-                let b = [x + 0.5 * len, side * (setback + 0.5 * depth), 0.0, len, depth, d.range(6.0, 20.0), d.range(-0.05, 0.05)];
+                let b = [
+                    x + 0.5 * len,
+                    side * (setback + 0.5 * depth),
+                    0.0,
+                    len,
+                    depth,
+                    d.range(6.0, 20.0),
+                    d.range(-0.05, 0.05),
+                ];
                 let b = [b[0], b[1], 0.5 * b[5], b[3], b[4], b[5], b[6]];
                 actors.push(solid(Kind::Building, -1, b, [0.0, 0.0]));
             }
@@ -238,7 +253,8 @@ impl Scene {
     /// The ego's LiDAR -> world pose at frame `f` (position integrated in 10 ms steps).
     pub fn ego_pose(&self, f: usize) -> Rigid {
         let (mut x, mut y) = (0.0f64, 0.0f64);
-        let yaw_at = |t: f64| self.weave_amplitude as f64 * (std::f64::consts::TAU * t / self.weave_period as f64).sin();
+        let yaw_at =
+            |t: f64| self.weave_amplitude as f64 * (std::f64::consts::TAU * t / self.weave_period as f64).sin();
         let steps = f * 10;
         for k in 0..steps {
             let t = (k as f64 + 0.5) * 0.01;
@@ -316,7 +332,13 @@ pub fn sweep(scene: &Scene, f: usize, seed: u64, index: usize) -> Vec<[f32; 4]> 
         }
         for p in &a.parts {
             let centre = [b[0] + p[0] * c - p[1] * s, b[1] + p[0] * s + p[1] * c, b[2] + p[2]];
-            let slab = Slab { centre, cos: c, sin: s, half: [0.5 * p[3], 0.5 * p[4], 0.5 * p[5]], reflectance: a.kind.reflectance() };
+            let slab = Slab {
+                centre,
+                cos: c,
+                sin: s,
+                half: [0.5 * p[3], 0.5 * p[4], 0.5 * p[5]],
+                reflectance: a.kind.reflectance(),
+            };
             // Azimuths of the corners (a box never contains the sensor here) bound the buckets it can be hit from.
             let az: Vec<f32> = (0..4)
                 .map(|k| {
@@ -369,7 +391,12 @@ pub fn sweep(scene: &Scene, f: usize, seed: u64, index: usize) -> Vec<[f32; 4]> 
                     continue;
                 }
                 let range = best + RANGE_NOISE * noise;
-                out.push([range * dir[0], range * dir[1], range * dir[2], (refl + 0.1 * (shade - 0.5)).clamp(0.0, 1.0)]);
+                out.push([
+                    range * dir[0],
+                    range * dir[1],
+                    range * dir[2],
+                    (refl + 0.1 * (shade - 0.5)).clamp(0.0, 1.0),
+                ]);
             }
         }
         out
@@ -438,7 +465,10 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
         let rel: Vec<Rigid> = poses.iter().map(|p| first.compose(p)).collect();
         kitti::write_labels(&set.path(Path::new("label_02").join(format!("{name}.txt")))?, &labels, true)?;
         kitti::write_calib(&set.path(Path::new("calib").join(format!("{name}.txt")))?, &calib)?;
-        kitti::write_oxts(&set.path(Path::new("oxts").join(format!("{name}.txt")))?, &kitti::oxts_from_poses(&rel, &calib, 49.0 + 0.01 * index as f64, 8.4))?;
+        kitti::write_oxts(
+            &set.path(Path::new("oxts").join(format!("{name}.txt")))?,
+            &kitti::oxts_from_poses(&rel, &calib, 49.0 + 0.01 * index as f64, 8.4),
+        )?;
     }
     set.commit()?;
     Ok(points)

@@ -78,10 +78,16 @@ impl Mesh {
 
     fn check(&self, path: &Path) -> Result<()> {
         if self.vertices.is_empty() || self.faces.is_empty() {
-            return Err(Error::file(path, format!("PLY has {} vertices and {} faces: a model needs both", self.vertices.len(), self.faces.len())));
+            return Err(Error::file(
+                path,
+                format!("PLY has {} vertices and {} faces: a model needs both", self.vertices.len(), self.faces.len()),
+            ));
         }
         if let Some(f) = self.faces.iter().find(|f| f.iter().any(|&i| i as usize >= self.vertices.len())) {
-            return Err(Error::file(path, format!("PLY face {f:?} names a vertex beyond the {} vertices", self.vertices.len())));
+            return Err(Error::file(
+                path,
+                format!("PLY face {f:?} names a vertex beyond the {} vertices", self.vertices.len()),
+            ));
         }
         if self.vertices.iter().flatten().any(|x| !x.is_finite()) {
             return Err(Error::file(path, "PLY vertex position is not finite"));
@@ -94,7 +100,10 @@ impl Mesh {
 pub fn write_ply(path: &Path, mesh: &Mesh) -> Result<()> {
     let normals = mesh.vertex_normals();
     let mut out = format!(
-        "ply\nformat binary_little_endian 1.0\ncomment written by percept\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
+        "ply\nformat binary_little_endian 1.0\ncomment written by percept\nelement vertex {}\n\
+            property float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\n\
+            property float nz\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n\
+            element face {}\nproperty list uchar int vertex_indices\nend_header\n",
         mesh.vertices.len(),
         mesh.faces.len()
     )
@@ -193,23 +202,31 @@ fn parse_header(path: &Path, text: &str) -> Result<(bool, Vec<Element>)> {
         match w.as_slice() {
             ["format", "ascii", _] => binary = Some(false),
             ["format", "binary_little_endian", _] => binary = Some(true),
-            ["format", other, ..] => return Err(bad(format!("PLY format '{other}' is not supported (ascii or binary_little_endian)"))),
+            ["format", other, ..] => {
+                return Err(bad(format!("PLY format '{other}' is not supported (ascii or binary_little_endian)")));
+            }
             ["element", name, count] => {
-                let count: usize = count.parse().map_err(|_| bad(format!("PLY element '{name}' has a bad count '{count}'")))?;
+                let count: usize =
+                    count.parse().map_err(|_| bad(format!("PLY element '{name}' has a bad count '{count}'")))?;
                 if count > MAX_ELEMENTS {
-                    return Err(bad(format!("PLY element '{name}' has {count} entries, more than the {MAX_ELEMENTS} a model may have")));
+                    return Err(bad(format!(
+                        "PLY element '{name}' has {count} entries, more than the {MAX_ELEMENTS} a model may have"
+                    )));
                 }
                 elements.push(Element { name: name.to_string(), count, props: Vec::new() });
             }
             ["property", "list", c, t, name] => {
                 let e = elements.last_mut().ok_or_else(|| bad("PLY property before any element".into()))?;
                 let (c, t) = (Scalar::parse(c), Scalar::parse(t));
-                let (Some(c), Some(t)) = (c, t) else { return Err(bad(format!("PLY list property '{name}' has an unknown type"))) };
+                let (Some(c), Some(t)) = (c, t) else {
+                    return Err(bad(format!("PLY list property '{name}' has an unknown type")));
+                };
                 e.props.push(Property { name: name.to_string(), scalar: t, list_count: Some(c) });
             }
             ["property", t, name] => {
                 let e = elements.last_mut().ok_or_else(|| bad("PLY property before any element".into()))?;
-                let scalar = Scalar::parse(t).ok_or_else(|| bad(format!("PLY property '{name}' has an unknown type '{t}'")))?;
+                let scalar =
+                    Scalar::parse(t).ok_or_else(|| bad(format!("PLY property '{name}' has an unknown type '{t}'")))?;
                 e.props.push(Property { name: name.to_string(), scalar, list_count: None });
             }
             ["end_header"] => break,
@@ -251,7 +268,10 @@ pub fn read_ply(path: &Path) -> Result<Mesh> {
     if !bytes.starts_with(b"ply") {
         return Err(Error::file(path, "not a PLY file (the first line is not 'ply')"));
     }
-    let end = bytes.windows(11).position(|w| w == b"end_header\n" || w == b"end_header\r").ok_or_else(|| Error::file(path, "PLY header has no 'end_header' line"))?;
+    let end = bytes
+        .windows(11)
+        .position(|w| w == b"end_header\n" || w == b"end_header\r")
+        .ok_or_else(|| Error::file(path, "PLY header has no 'end_header' line"))?;
     let header = String::from_utf8_lossy(&bytes[..end + 11]).to_string();
     let (binary, elements) = parse_header(path, &header)?;
     let mut body = end + 11;
@@ -264,7 +284,11 @@ pub fn read_ply(path: &Path) -> Result<Mesh> {
     for e in &elements {
         let col = |n: &str| e.props.iter().position(|p| p.name == n && p.list_count.is_none());
         let (x, y, z) = (col("x"), col("y"), col("z"));
-        let (r, g, b) = (col("red").or(col("diffuse_red")), col("green").or(col("diffuse_green")), col("blue").or(col("diffuse_blue")));
+        let (r, g, b) = (
+            col("red").or(col("diffuse_red")),
+            col("green").or(col("diffuse_green")),
+            col("blue").or(col("diffuse_blue")),
+        );
         if e.name == "vertex" && (x.is_none() || y.is_none() || z.is_none()) {
             return Err(Error::file(path, "PLY vertex element lacks one of the properties x, y, z"));
         }
@@ -336,7 +360,10 @@ mod tests {
     #[test]
     fn ascii_with_quads_extra_properties_and_no_colour_reads() {
         let p = tmp("ascii");
-        let text = "ply\nformat ascii 1.0\ncomment TextureFile obj.png\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nproperty float texture_u\nproperty float texture_v\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0 0 0\n1 0 0 1 0\n1 1 0 1 1\n0 1 0 0 1\n4 0 1 2 3\n";
+        let text = "ply\nformat ascii 1.0\ncomment TextureFile obj.png\nelement vertex 4\nproperty float x\n\
+            property float y\nproperty float z\nproperty float texture_u\nproperty float texture_v\n\
+            element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0 0 0\n1 0 0 1 0\n\
+            1 1 0 1 1\n0 1 0 0 1\n4 0 1 2 3\n";
         std::fs::write(&p, text).unwrap();
         let m = read_ply(&p).unwrap();
         assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
@@ -351,12 +378,22 @@ mod tests {
         for (text, want) in [
             ("plx\n", "not a PLY file"),
             ("ply\nformat binary_big_endian 1.0\nend_header\n", "binary_big_endian"),
-            ("ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n", "ends inside vertex 1"),
             (
-                "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n3 0 1 2\n",
+                "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\n\
+            property float z\nend_header\n0 0 0\n",
+                "ends inside vertex 1",
+            ),
+            (
+                "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n\
+            property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n\
+            3 0 1 2\n",
                 "beyond the 1 vertices",
             ),
-            ("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float z\nend_header\n0 0\n", "lacks one of the properties"),
+            (
+                "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float z\nend_header\n0 0\n\
+            ",
+                "lacks one of the properties",
+            ),
         ] {
             std::fs::write(&p, text).unwrap();
             let e = read_ply(&p).unwrap_err().to_string();

@@ -73,7 +73,9 @@ pub fn mnist(split: Split) -> Result<ImageSet> {
 
 /// Where Fashion-MNIST is looked for.
 pub fn fashion_dir() -> PathBuf {
-    std::env::var_os("PERCEPT_FASHION_MNIST").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("/usr/share/datasets/fashion-mnist"))
+    std::env::var_os("PERCEPT_FASHION_MNIST")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/usr/share/datasets/fashion-mnist"))
 }
 
 /// Fashion-MNIST from Debian's package; a clear error when it is missing.
@@ -83,7 +85,11 @@ pub fn fashion(split: Split) -> Result<ImageSet> {
     let images = dir.join(format!("{prefix}-images-idx3-ubyte.gz"));
     let labels = dir.join(format!("{prefix}-labels-idx1-ubyte.gz"));
     if !images.exists() {
-        return Err(Error::Invalid(format!("Fashion-MNIST not found at {} (set PERCEPT_FASHION_MNIST, or run `make fashion-mnist`, which installs Debian's dataset-fashion-mnist)", images.display())));
+        return Err(Error::Invalid(format!(
+            "Fashion-MNIST not found at {} (set PERCEPT_FASHION_MNIST, or run `make fashion-mnist`, which installs \
+                Debian's dataset-fashion-mnist)",
+            images.display()
+        )));
     }
     let (im, lb) = idx::read_labelled(&images, &labels)?;
     pad_to_32(&im, &lb, 0..im.count)

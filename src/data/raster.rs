@@ -86,7 +86,12 @@ fn project(cam: &Pinhole, placed: &[Placed]) -> Vec<Tri> {
             }
             let s = |p: Vec3| [cam.fx * p.x / p.z + cam.cx, cam.fy * p.y / p.z + cam.cy, p.z];
             let col = |i: u32| pl.mesh.colors.get(i as usize).map_or([0.6; 3], |c| c.map(|x| x as f32 / 255.0));
-            tris.push(Tri { p: [s(a), s(b), s(c)], c: [col(f[0]), col(f[1]), col(f[2])], n: n.normalize().into(), id: pl.id });
+            tris.push(Tri {
+                p: [s(a), s(b), s(c)],
+                c: [col(f[0]), col(f[1]), col(f[2])],
+                n: n.normalize().into(),
+                id: pl.id,
+            });
         }
     }
     tris
@@ -183,7 +188,14 @@ pub fn rasterize(cam: &Pinhole, placed: &[Placed], threads: usize) -> Frame {
             .collect();
         handles.into_iter().map(|h| h.join().expect("a raster thread panicked")).collect()
     });
-    let mut f = Frame { width: w, height: h, depth: Vec::with_capacity(w * h), ids: Vec::with_capacity(w * h), albedo: Vec::with_capacity(w * h), normal: Vec::with_capacity(w * h) };
+    let mut f = Frame {
+        width: w,
+        height: h,
+        depth: Vec::with_capacity(w * h),
+        ids: Vec::with_capacity(w * h),
+        albedo: Vec::with_capacity(w * h),
+        normal: Vec::with_capacity(w * h),
+    };
     for p in parts {
         f.depth.extend(p.depth);
         f.ids.extend(p.ids);
@@ -222,7 +234,10 @@ mod tests {
     fn nearer_wins_and_threads_do_not_change_the_picture() {
         let a = cuboid([0.3, 0.3, 0.1], 3, |_| [0, 255, 0]);
         let b = cuboid([0.1, 0.1, 0.1], 3, |_| [0, 0, 255]);
-        let placed = [Placed { mesh: &a, r: Mat3::from_rotation_y(0.3), t: Vec3::new(0.0, 0.0, 1.5), id: 1 }, Placed { mesh: &b, r: Mat3::from_rotation_x(0.5), t: Vec3::new(0.05, 0.0, 1.0), id: 2 }];
+        let placed = [
+            Placed { mesh: &a, r: Mat3::from_rotation_y(0.3), t: Vec3::new(0.0, 0.0, 1.5), id: 1 },
+            Placed { mesh: &b, r: Mat3::from_rotation_x(0.5), t: Vec3::new(0.05, 0.0, 1.0), id: 2 },
+        ];
         let one = rasterize(&cam(), &placed, 1);
         assert_eq!(one, rasterize(&cam(), &placed, 3));
         let i = 24 * 64 + 35;

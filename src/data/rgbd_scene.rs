@@ -102,7 +102,10 @@ impl Rigid {
         c.map(|x| x as f64)
     }
     pub fn from_rows(r: &[f64; 9], t: &[f64; 3]) -> Rigid {
-        Rigid { r: Mat3::from_cols_array(&r.map(|x| x as f32)).transpose(), t: Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32) }
+        Rigid {
+            r: Mat3::from_cols_array(&r.map(|x| x as f32)).transpose(),
+            t: Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32),
+        }
     }
 }
 
@@ -189,7 +192,9 @@ fn hull_points(mesh: &Mesh) -> Vec<rapier3d::prelude::Vector> {
     let mut keys: Vec<[i32; 3]> = mesh.vertices.iter().map(|p| p.map(|x| (x * 1e5).round() as i32)).collect();
     keys.sort_unstable();
     keys.dedup();
-    keys.into_iter().map(|k| rapier3d::prelude::Vector::new(k[0] as f32 * 1e-5, k[1] as f32 * 1e-5, k[2] as f32 * 1e-5)).collect()
+    keys.into_iter()
+        .map(|k| rapier3d::prelude::Vector::new(k[0] as f32 * 1e-5, k[1] as f32 * 1e-5, k[2] as f32 * 1e-5))
+        .collect()
 }
 
 /// Drops the objects into the bowl and lets them settle: their model-to-world poses.
@@ -198,15 +203,21 @@ fn settle(objects: &[&CatalogObject], d: &mut Draws) -> Result<Vec<Rigid>> {
     let v = |p: Vec3| Vector::new(p.x, p.y, p.z);
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::new(0.0, 0.0, -9.81);
-    // A thick table, and continuous collision detection on every object: a thin can falling a metre must not tunnel through the bowl.
-    world.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)), ColliderBuilder::cuboid(3.0, 3.0, 0.5).friction(0.8));
+    // A thick table, and continuous collision detection on every object: a thin can falling a metre must not tunnel
+    // through the bowl.
+    world.insert(
+        RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)),
+        ColliderBuilder::cuboid(3.0, 3.0, 0.5).friction(0.8),
+    );
     let bowl = bowl_mesh([0; 3]);
     let verts: Vec<Vector> = bowl.vertices.iter().map(|&p| v(Vec3::from(p))).collect();
-    let bowl_collider = ColliderBuilder::trimesh(verts, bowl.faces.clone()).map_err(|e| Error::Invalid(format!("synth-rgbd: the bowl mesh is not a valid collider: {e:?}")))?;
+    let bowl_collider = ColliderBuilder::trimesh(verts, bowl.faces.clone())
+        .map_err(|e| Error::Invalid(format!("synth-rgbd: the bowl mesh is not a valid collider: {e:?}")))?;
     world.insert(RigidBodyBuilder::fixed(), bowl_collider.friction(0.8));
     let mut handles = Vec::new();
     for (i, o) in objects.iter().enumerate() {
-        let hull = ColliderBuilder::convex_hull(&hull_points(&o.mesh)).ok_or_else(|| Error::Invalid(format!("synth-rgbd: object {} has no convex hull", o.name)))?;
+        let hull = ColliderBuilder::convex_hull(&hull_points(&o.mesh))
+            .ok_or_else(|| Error::Invalid(format!("synth-rgbd: object {} has no convex hull", o.name)))?;
         let q = random_rotation(d);
         let pos = Vec3::new(0.05 * d.normal(), 0.05 * d.normal(), 0.12 + 0.09 * i as f32);
         let body = RigidBodyBuilder::dynamic().translation(v(pos)).ccd_enabled(true).build();
@@ -272,7 +283,10 @@ pub fn make_scene(preset: Preset, seed: u64, index: u64, catalog: &[CatalogObjec
     let mut d = Draws::new(seed, SCENE_STREAM + stream_preset as u32, index << 16);
     let mut pool = pool.to_vec();
     if let Some(&bad) = pool.iter().find(|&&id| id == 0 || id as usize > catalog.len()) {
-        return Err(Error::Invalid(format!("synth-rgbd: object id {bad} is not in the catalogue (1..={})", catalog.len())));
+        return Err(Error::Invalid(format!(
+            "synth-rgbd: object id {bad} is not in the catalogue (1..={})",
+            catalog.len()
+        )));
     }
     let count = if preset == Preset::SymMovCam { d.int(8.min(pool.len()), 16.min(pool.len())) } else { pool.len() };
     // A seeded shuffle: the drop order (and for symmovcam the choice) varies per scene.
@@ -298,7 +312,15 @@ pub fn make_scene(preset: Preset, seed: u64, index: u64, catalog: &[CatalogObjec
     let bowl_color = [d.int(120, 240) as u8, d.int(120, 240) as u8, d.int(120, 240) as u8];
     let ambient = d.range(0.25, 0.4);
     let cams = cameras(preset, seed, index, &mut d);
-    Ok(Scene { objects: pool.into_iter().zip(poses).collect(), cameras: cams, light_dir, light: tint.map(|t| t * level), ambient, table_color, bowl_color })
+    Ok(Scene {
+        objects: pool.into_iter().zip(poses).collect(),
+        cameras: cams,
+        light_dir,
+        light: tint.map(|t| t * level),
+        ambient,
+        table_color,
+        bowl_color,
+    })
 }
 
 #[cfg(test)]

@@ -59,7 +59,14 @@ impl SynthOptions {
 /// YCB-Video's intrinsics scaled to `width x height` (pixel centres kept: u' = s (u + 0.5) - 0.5).
 pub fn pinhole(width: usize, height: usize) -> Pinhole {
     let (sx, sy) = (width as f32 / 640.0, height as f32 / 480.0);
-    Pinhole { fx: YCBV_K[0] * sx, fy: YCBV_K[1] * sy, cx: (YCBV_K[2] + 0.5) * sx - 0.5, cy: (YCBV_K[3] + 0.5) * sy - 0.5, width, height }
+    Pinhole {
+        fx: YCBV_K[0] * sx,
+        fy: YCBV_K[1] * sy,
+        cx: (YCBV_K[2] + 0.5) * sx - 0.5,
+        cy: (YCBV_K[3] + 0.5) * sy - 0.5,
+        width,
+        height,
+    }
 }
 
 /// Everything rendered for one view.
@@ -78,16 +85,26 @@ fn srgb(x: f32) -> u8 {
 }
 
 /// Renders view `v` of a scene as the camera really is (`actual_w2c`).
-pub fn render_view(scene: &Scene, catalog: &[CatalogObject], cam: &Pinhole, v: usize, noise: &mut Draws) -> RenderedView {
+pub fn render_view(
+    scene: &Scene,
+    catalog: &[CatalogObject],
+    cam: &Pinhole,
+    v: usize,
+    noise: &mut Draws,
+) -> RenderedView {
     let w2c = scene.cameras[v].actual_w2c;
     let (table, bowl) = (table_mesh(scene.table_color), bowl_mesh(scene.bowl_color));
-    let mut placed = vec![Placed { mesh: &table, r: w2c.r, t: w2c.t, id: 0 }, Placed { mesh: &bowl, r: w2c.r, t: w2c.t, id: 0 }];
+    let mut placed =
+        vec![Placed { mesh: &table, r: w2c.r, t: w2c.t, id: 0 }, Placed { mesh: &bowl, r: w2c.r, t: w2c.t, id: 0 }];
     for (i, (id, m2w)) in scene.objects.iter().enumerate() {
         let m2c = w2c.after(m2w);
         placed.push(Placed { mesh: &catalog[*id as usize - 1].mesh, r: m2c.r, t: m2c.t, id: i as u16 + 1 });
     }
     let frame = rasterize(cam, &placed, 2);
-    let full_masks = placed[2..].iter().map(|p| rasterize(cam, &[Placed { id: 1, ..*p }], 2).ids.into_iter().map(|i| i == 1).collect()).collect();
+    let full_masks = placed[2..]
+        .iter()
+        .map(|p| rasterize(cam, &[Placed { id: 1, ..*p }], 2).ids.into_iter().map(|i| i == 1).collect())
+        .collect();
     let light_c = w2c.r * scene.light_dir;
     let (rgb, depth_m) = shade(&frame, cam, light_c, scene, noise);
     RenderedView { rgb, depth_m, ids: frame.ids, full_masks }
@@ -146,9 +163,28 @@ fn write_models(set: &OutputSet, catalog: &[CatalogObject]) -> Result<()> {
         let discrete = o.symmetries.discrete.iter().map(|s| {
             let r = s.rotation;
             let t = s.translation;
-            [r[0], r[1], r[2], t[0] * 1000.0, r[3], r[4], r[5], t[1] * 1000.0, r[6], r[7], r[8], t[2] * 1000.0, 0.0, 0.0, 0.0, 1.0].map(|x| x as f64)
+            [
+                r[0],
+                r[1],
+                r[2],
+                t[0] * 1000.0,
+                r[3],
+                r[4],
+                r[5],
+                t[1] * 1000.0,
+                r[6],
+                r[7],
+                r[8],
+                t[2] * 1000.0,
+                0.0,
+                0.0,
+                0.0,
+                1.0,
+            ]
+            .map(|x| x as f64)
         });
-        let continuous = o.symmetries.continuous.iter().map(|s| (s.axis.map(|x| x as f64), s.offset.map(|x| x as f64 * 1000.0)));
+        let continuous =
+            o.symmetries.continuous.iter().map(|s| (s.axis.map(|x| x as f64), s.offset.map(|x| x as f64 * 1000.0)));
         infos.insert(
             o.id,
             ModelInfo {
@@ -163,22 +199,39 @@ fn write_models(set: &OutputSet, catalog: &[CatalogObject]) -> Result<()> {
         kps.insert(o.id.to_string(), json!({"name": o.name, "keypoints": k[..k.len() - 1], "center": k[k.len() - 1]}));
     }
     bop::write_models_info(&set.path("models/models_info.json")?, &infos)?;
-    let text = serde_json::to_string_pretty(&serde_json::Value::Object(kps)).map_err(|e| Error::Invalid(e.to_string()))?;
+    let text =
+        serde_json::to_string_pretty(&serde_json::Value::Object(kps)).map_err(|e| Error::Invalid(e.to_string()))?;
     crate::fsutil::write_atomic(&set.path("models/keypoints.json")?, text.as_bytes())
 }
 
 /// Writes one scene's directory `rel` (e.g. train/000003).
-fn write_scene(set: &OutputSet, rel: &str, scene: &Scene, catalog: &[CatalogObject], cam: &Pinhole, noise: &mut Draws) -> Result<()> {
+fn write_scene(
+    set: &OutputSet,
+    rel: &str,
+    scene: &Scene,
+    catalog: &[CatalogObject],
+    cam: &Pinhole,
+    noise: &mut Draws,
+) -> Result<()> {
     let (w, h) = (cam.width, cam.height);
     let (mut cams, mut gts, mut infos) = (BTreeMap::new(), BTreeMap::new(), BTreeMap::new());
     for v in 0..scene.cameras.len() {
         let im = v as u32;
         let view = render_view(scene, catalog, cam, v, noise);
         bop::write_rgb(&set.path(format!("{rel}/rgb/{}", bop::image_name(im)))?, &view.rgb)?;
-        let raw: Vec<u16> = view.depth_m.iter().map(|&d| (d as f64 * 1000.0 / DEPTH_SCALE).round().min(65535.0) as u16).collect();
+        let raw: Vec<u16> =
+            view.depth_m.iter().map(|&d| (d as f64 * 1000.0 / DEPTH_SCALE).round().min(65535.0) as u16).collect();
         bop::write_depth(&set.path(format!("{rel}/depth/{}", bop::image_name(im)))?, w, h, &raw)?;
         let stored = scene.cameras[v].stored_w2c;
-        cams.insert(im, CameraInfo { k: cam.k(), r_w2c: Some(stored.r_rows()), t_w2c_m: Some(stored.t.to_array().map(|x| x as f64)), depth_scale: DEPTH_SCALE });
+        cams.insert(
+            im,
+            CameraInfo {
+                k: cam.k(),
+                r_w2c: Some(stored.r_rows()),
+                t_w2c_m: Some(stored.t.to_array().map(|x| x as f64)),
+                depth_scale: DEPTH_SCALE,
+            },
+        );
         let actual = scene.cameras[v].actual_w2c;
         let (mut gt, mut info) = (Vec::new(), Vec::new());
         for (i, (id, m2w)) in scene.objects.iter().enumerate() {
@@ -219,7 +272,10 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
         return Err(Error::Invalid(format!("synth-rgbd: --scenes must be 1..{MAX_SCENES}, got {}", opt.scenes)));
     }
     if opt.width < 32 || opt.height < 24 || opt.width > 4096 || opt.height > 4096 {
-        return Err(Error::Invalid(format!("synth-rgbd: --size {}x{} is outside 32x24..4096x4096", opt.width, opt.height)));
+        return Err(Error::Invalid(format!(
+            "synth-rgbd: --size {}x{} is outside 32x24..4096x4096",
+            opt.width, opt.height
+        )));
     }
     let catalog: Vec<CatalogObject> = ALL_OBJECTS.filter_map(catalog_object).collect();
     let pool = opt.objects.clone().unwrap_or_else(|| opt.preset.object_pool());
@@ -230,13 +286,21 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
         return Err(Error::Invalid(format!("synth-rgbd: --objects must list distinct object ids, got {pool:?}")));
     }
     if let Some(&bad) = pool.iter().find(|&&id| !ALL_OBJECTS.contains(&id)) {
-        return Err(Error::Invalid(format!("synth-rgbd: --objects: {bad} is not an object id of the catalogue ({}..={})", ALL_OBJECTS.start(), ALL_OBJECTS.end())));
+        return Err(Error::Invalid(format!(
+            "synth-rgbd: --objects: {bad} is not an object id of the catalogue ({}..={})",
+            ALL_OBJECTS.start(),
+            ALL_OBJECTS.end()
+        )));
     }
     let cam = pinhole(opt.width, opt.height);
     let set = OutputSet::create(out)?;
     write_models(&set, &catalog)?;
-    let camera = json!({"cx": cam.cx, "cy": cam.cy, "depth_scale": DEPTH_SCALE, "fx": cam.fx, "fy": cam.fy, "height": cam.height, "width": cam.width});
-    crate::fsutil::write_atomic(&set.path("camera.json")?, serde_json::to_string_pretty(&camera).unwrap_or_default().as_bytes())?;
+    let camera = json!({"cx": cam.cx, "cy": cam.cy, "depth_scale": DEPTH_SCALE, "fx": cam.fx, "fy": cam.fy,
+        "height": cam.height, "width": cam.width});
+    crate::fsutil::write_atomic(
+        &set.path("camera.json")?,
+        serde_json::to_string_pretty(&camera).unwrap_or_default().as_bytes(),
+    )?;
     let n_test = test_scenes(opt.scenes);
     for s in 0..opt.scenes {
         let split = if s >= opt.scenes - n_test { "test" } else { "train" };
@@ -248,8 +312,12 @@ pub fn write_dataset(out: &Path, opt: SynthOptions, mut progress: impl FnMut(usi
         write_scene(&set, &format!("{split}/{s:06}"), &scene, &catalog, &cam, &mut noise)?;
         progress(s + 1, opt.scenes);
     }
-    let meta = json!({"generator": "percept synth-rgbd", "preset": opt.preset.name(), "scenes": opt.scenes, "test_scenes": n_test, "seed": opt.seed,
+    let meta = json!({"generator": "percept \
+        synth-rgbd", "preset": opt.preset.name(), "scenes": opt.scenes, "test_scenes": n_test, "seed": opt.seed,
                       "views": opt.preset.views(), "width": opt.width, "height": opt.height, "objects": pool});
-    crate::fsutil::write_atomic(&set.path("dataset_info.json")?, serde_json::to_string_pretty(&meta).unwrap_or_default().as_bytes())?;
+    crate::fsutil::write_atomic(
+        &set.path("dataset_info.json")?,
+        serde_json::to_string_pretty(&meta).unwrap_or_default().as_bytes(),
+    )?;
     set.commit()
 }

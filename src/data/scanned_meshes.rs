@@ -27,10 +27,15 @@ fn exported_array<'a>(js: &'a str, field: &str) -> Result<&'a str> {
 
 /// Positions and triangles of a `bunny`-style module, as the file has them.
 pub fn parse_mesh_module(js: &str) -> Result<(Vec<[f32; 3]>, Vec<[u32; 3]>)> {
-    let positions: Vec<[f32; 3]> = serde_json::from_str(exported_array(js, "positions")?).map_err(|e| Error::Invalid(format!("the bunny module's positions: {e}")))?;
-    let cells: Vec<[u32; 3]> = serde_json::from_str(exported_array(js, "cells")?).map_err(|e| Error::Invalid(format!("the bunny module's cells: {e}")))?;
+    let positions: Vec<[f32; 3]> = serde_json::from_str(exported_array(js, "positions")?)
+        .map_err(|e| Error::Invalid(format!("the bunny module's positions: {e}")))?;
+    let cells: Vec<[u32; 3]> = serde_json::from_str(exported_array(js, "cells")?)
+        .map_err(|e| Error::Invalid(format!("the bunny module's cells: {e}")))?;
     if let Some(c) = cells.iter().find(|c| c.iter().any(|&i| i as usize >= positions.len())) {
-        return Err(Error::Invalid(format!("the bunny module's cell {c:?} names a vertex past its {} positions", positions.len())));
+        return Err(Error::Invalid(format!(
+            "the bunny module's cell {c:?} names a vertex past its {} positions",
+            positions.len()
+        )));
     }
     Ok((positions, cells))
 }

@@ -48,7 +48,8 @@ fn grid_faces(m: &mut Mesh, base: u32, cols: usize, rows: usize, flip: bool) {
     let w = cols as u32 + 1;
     for j in 0..rows as u32 {
         for i in 0..cols as u32 {
-            let (a, b, c, d) = (base + j * w + i, base + j * w + i + 1, base + (j + 1) * w + i + 1, base + (j + 1) * w + i);
+            let (a, b, c, d) =
+                (base + j * w + i, base + j * w + i + 1, base + (j + 1) * w + i + 1, base + (j + 1) * w + i);
             if flip {
                 m.faces.push([a, c, b]);
                 m.faces.push([a, d, c]);

@@ -142,8 +142,11 @@ fn bowl() -> Mesh {
 /// A mug: an open cylinder with a floor, a handle on +x and a logo on -x.
 fn mug() -> Mesh {
     let (r, h, wall) = (0.04, 0.085, 0.005);
-    let profile = [(0.0, 0.0), (r, 0.0), (r, h * 0.5), (r, h), (r - wall, h), (r - wall, h * 0.5), (r - wall, wall), (0.0, wall)];
-    let mut m = lathe(&profile, 48, |t, k| if (2.6..3.7).contains(&t) && (1..=3).contains(&k) { rgb(0xf2f2f2) } else { rgb(0xb03030) });
+    let profile =
+        [(0.0, 0.0), (r, 0.0), (r, h * 0.5), (r, h), (r - wall, h), (r - wall, h * 0.5), (r - wall, wall), (0.0, wall)];
+    let mut m = lathe(&profile, 48, |t, k| {
+        if (2.6..3.7).contains(&t) && (1..=3).contains(&k) { rgb(0xf2f2f2) } else { rgb(0xb03030) }
+    });
     let path: Vec<Vec3> = (0..=12)
         .map(|i| {
             let a = -FRAC_PI_2 + PI * i as f32 / 12.0;
@@ -191,22 +194,72 @@ fn clamp(scale: f32, color: u32) -> Mesh {
 
 fn object(id: u32) -> (&'static str, Mesh, Symmetries) {
     let none = Symmetries::default();
-    let about_z = || Symmetries { discrete: vec![], continuous: vec![ContinuousSymmetry { axis: [0.0, 0.0, 1.0], offset: [0.0; 3] }] };
+    let about_z = || Symmetries {
+        discrete: vec![],
+        continuous: vec![ContinuousSymmetry { axis: [0.0, 0.0, 1.0], offset: [0.0; 3] }],
+    };
     match id {
         1 => ("master_chef_can", labelled_can(0.051, 0.14, 0x1f4fa0, 0x2a6ad0, 0xe0c020), none),
-        2 => ("cracker_box", printed_box([0.16, 0.06, 0.21], [0xc02020, 0xa01818, 0xe04040, 0xffd040, 0xf0f0f0, 0x802020], 0xffe060, 0x2030a0), none),
-        3 => ("sugar_box", printed_box([0.09, 0.045, 0.175], [0xf0e050, 0xd8c840, 0xfafafa, 0x40a040, 0x3050c0, 0xe0e0e0], 0x2050c0, 0xd02020), none),
+        2 => (
+            "cracker_box",
+            printed_box(
+                [0.16, 0.06, 0.21],
+                [0xc02020, 0xa01818, 0xe04040, 0xffd040, 0xf0f0f0, 0x802020],
+                0xffe060,
+                0x2030a0,
+            ),
+            none,
+        ),
+        3 => (
+            "sugar_box",
+            printed_box(
+                [0.09, 0.045, 0.175],
+                [0xf0e050, 0xd8c840, 0xfafafa, 0x40a040, 0x3050c0, 0xe0e0e0],
+                0x2050c0,
+                0xd02020,
+            ),
+            none,
+        ),
         4 => ("tomato_soup_can", labelled_can(0.034, 0.10, 0xd02020, 0xf4f4f4, 0xe8c040), none),
         5 => {
-            let mut m = cuboid([0.095, 0.058, 0.16], 8, |p| if p.face == 2 && p.v > 0.4 && p.v < 0.8 { rgb(0x6a4010) } else { rgb(0xf0c020) });
+            let mut m = cuboid([0.095, 0.058, 0.16], 8, |p| {
+                if p.face == 2 && p.v > 0.4 && p.v < 0.8 { rgb(0x6a4010) } else { rgb(0xf0c020) }
+            });
             let cap = cylinder(0.013, 0.035, 24, 2, |_, _, _| rgb(0xe8a010));
             m.append(&transformed(&cap, Mat3::IDENTITY, Vec3::new(0.025, 0.0, 0.0975)));
             ("mustard_bottle", m, none)
         }
         6 => ("tuna_fish_can", labelled_can(0.043, 0.033, 0x2050a0, 0x2050a0, 0xf0f0f0), none),
-        7 => ("pudding_box", printed_box([0.11, 0.089, 0.035], [0x7a4a2a, 0x5a3a20, 0xe8e0d0, 0x6a3a1a, 0x8a5a3a, 0x4a2a10], 0xf0e0a0, 0x203080), none),
-        8 => ("gelatin_box", printed_box([0.085, 0.07, 0.028], [0xd04080, 0xb03060, 0xf4f4f4, 0xe060a0, 0xa02050, 0xf0c0d0], 0xffffff, 0x3040a0), none),
-        9 => ("potted_meat_can", printed_box([0.10, 0.058, 0.083], [0x3060b0, 0x204080, 0xe8e020, 0xf0f0f0, 0xb0b0b8, 0x909098], 0xd03030, 0xf0f0f0), none),
+        7 => (
+            "pudding_box",
+            printed_box(
+                [0.11, 0.089, 0.035],
+                [0x7a4a2a, 0x5a3a20, 0xe8e0d0, 0x6a3a1a, 0x8a5a3a, 0x4a2a10],
+                0xf0e0a0,
+                0x203080,
+            ),
+            none,
+        ),
+        8 => (
+            "gelatin_box",
+            printed_box(
+                [0.085, 0.07, 0.028],
+                [0xd04080, 0xb03060, 0xf4f4f4, 0xe060a0, 0xa02050, 0xf0c0d0],
+                0xffffff,
+                0x3040a0,
+            ),
+            none,
+        ),
+        9 => (
+            "potted_meat_can",
+            printed_box(
+                [0.10, 0.058, 0.083],
+                [0x3060b0, 0x204080, 0xe8e020, 0xf0f0f0, 0xb0b0b8, 0x909098],
+                0xd03030,
+                0xf0f0f0,
+            ),
+            none,
+        ),
         10 => ("banana", banana(), none),
         11 => {
             let profile = [(0.0, 0.0), (0.06, 0.0), (0.07, 0.08), (0.065, 0.17), (0.055, 0.2), (0.0, 0.2)];
@@ -223,7 +276,9 @@ fn object(id: u32) -> (&'static str, Mesh, Symmetries) {
             ("pitcher_base", m, none)
         }
         12 => {
-            let mut m = cuboid([0.10, 0.065, 0.20], 10, |p| if p.face == 2 && p.v > 0.3 && p.v < 0.6 { rgb(0x2070d0) } else { rgb(0xf4f4f4) });
+            let mut m = cuboid([0.10, 0.065, 0.20], 10, |p| {
+                if p.face == 2 && p.v > 0.3 && p.v < 0.6 { rgb(0x2070d0) } else { rgb(0xf4f4f4) }
+            });
             let cap = cylinder(0.018, 0.05, 24, 2, |_, _, _| rgb(0x2040a0));
             m.append(&transformed(&cap, Mat3::IDENTITY, Vec3::new(-0.025, 0.0, 0.125)));
             ("bleach_cleanser", m, none)
@@ -240,7 +295,11 @@ fn object(id: u32) -> (&'static str, Mesh, Symmetries) {
         }
         16 => {
             let size = [0.085, 0.085, 0.2];
-            ("wood_block", cuboid(size, 8, |_| rgb(0xc8a060)), Symmetries { discrete: box_symmetries(size), continuous: vec![] })
+            (
+                "wood_block",
+                cuboid(size, 8, |_| rgb(0xc8a060)),
+                Symmetries { discrete: box_symmetries(size), continuous: vec![] },
+            )
         }
         17 => {
             let mut m = cuboid([0.11, 0.018, 0.006], 4, |_| rgb(0xc0c0c8));
@@ -257,10 +316,18 @@ fn object(id: u32) -> (&'static str, Mesh, Symmetries) {
         }
         18 => ("large_marker", marker(0.009, 0.12, 0x202020, 0x202020), about_z()),
         19 => ("large_clamp", clamp(1.0, 0x303030), Symmetries { discrete: vec![half_turn_z()], continuous: vec![] }),
-        20 => ("extra_large_clamp", clamp(1.4, 0x303030), Symmetries { discrete: vec![half_turn_z()], continuous: vec![] }),
+        20 => (
+            "extra_large_clamp",
+            clamp(1.4, 0x303030),
+            Symmetries { discrete: vec![half_turn_z()], continuous: vec![] },
+        ),
         21 => {
             let size = [0.05, 0.075, 0.065];
-            ("foam_brick", cuboid(size, 6, |_| rgb(0xe05020)), Symmetries { discrete: box_symmetries(size), continuous: vec![] })
+            (
+                "foam_brick",
+                cuboid(size, 6, |_| rgb(0xe05020)),
+                Symmetries { discrete: box_symmetries(size), continuous: vec![] },
+            )
         }
         // The module is compiled in and its parse is unit-tested (scanned_meshes), so this cannot fail at run time.
         BUNNY => ("stanford_bunny", super::scanned_meshes::stanford_bunny().expect("the shipped bunny parses"), none),
@@ -294,7 +361,8 @@ pub fn keypoints(mesh: &Mesh, centre: [f32; 3]) -> Vec<[f32; 3]> {
     let mut out = Vec::with_capacity(KEYPOINTS + 1);
     for _ in 0..KEYPOINTS.min(pts.len()) {
         // Ties to the lowest index, so the choice is deterministic.
-        let (best, _) = dist.iter().enumerate().fold((0, -1.0f32), |(bi, bd), (i, &d)| if d > bd { (i, d) } else { (bi, bd) });
+        let (best, _) =
+            dist.iter().enumerate().fold((0, -1.0f32), |(bi, bd), (i, &d)| if d > bd { (i, d) } else { (bi, bd) });
         out.push(pts[best].into());
         for (d, p) in dist.iter_mut().zip(&pts) {
             *d = d.min(p.distance_squared(pts[best]));

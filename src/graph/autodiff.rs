@@ -48,11 +48,19 @@ impl Graph {
                 continue;
             }
             let d_in = node.op.backward(self, &node.inputs, &node.outputs, &d_out).map_err(|e| match e {
-                Error::NotDifferentiable(op) => Error::Invalid(format!("grad: node {i} ({op}) lies between the loss and a value it is differentiated by, but has no backward")),
+                Error::NotDifferentiable(op) => Error::Invalid(format!(
+                    "grad: node {i} ({op}) lies between the loss \
+                    and a value it is differentiated by, but has no backward"
+                )),
                 other => other,
             })?;
             if d_in.len() != node.inputs.len() {
-                return Err(Error::Invalid(format!("{}: backward returned {} gradients for {} inputs", node.op.name(), d_in.len(), node.inputs.len())));
+                return Err(Error::Invalid(format!(
+                    "{}: backward returned {} gradients for {} inputs",
+                    node.op.name(),
+                    d_in.len(),
+                    node.inputs.len()
+                )));
             }
             grads.resize(self.values().len(), None);
             for (&x, d) in node.inputs.iter().zip(d_in) {
@@ -61,7 +69,12 @@ impl Graph {
                     continue;
                 }
                 if self.shape(d) != self.shape(x) {
-                    return Err(Error::Invalid(format!("{}: backward gave a gradient of shape {} for an input of shape {}", node.op.name(), self.shape(d), self.shape(x))));
+                    return Err(Error::Invalid(format!(
+                        "{}: backward gave a gradient of shape {} for an input of shape {}",
+                        node.op.name(),
+                        self.shape(d),
+                        self.shape(x)
+                    )));
                 }
                 grads[x.0] = Some(match grads[x.0] {
                     Some(acc) => self.add(acc, d)?,

@@ -16,7 +16,11 @@ pub struct CpuExecutor {
 impl CpuExecutor {
     pub fn new(plan: &Plan) -> CpuExecutor {
         let g = plan.graph();
-        let persistent = (0..g.values().len()).map(ValueId).filter(|&v| g.value(v).kind == ValueKind::State).map(|v| (v, Tensor::zeros(g.dtype(v), g.shape(v).clone()))).collect();
+        let persistent = (0..g.values().len())
+            .map(ValueId)
+            .filter(|&v| g.value(v).kind == ValueKind::State)
+            .map(|v| (v, Tensor::zeros(g.dtype(v), g.shape(v).clone())))
+            .collect();
         CpuExecutor { plan: plan.clone(), persistent }
     }
 
@@ -26,7 +30,10 @@ impl CpuExecutor {
 
     fn set(&mut self, name: &str, t: &Tensor, kind: ValueKind) -> Result<()> {
         let g = self.plan.graph();
-        let v = g.find(name).filter(|&v| g.value(v).kind == kind).ok_or_else(|| Error::Invalid(format!("the graph has no {kind:?} named '{name}'")))?;
+        let v = g
+            .find(name)
+            .filter(|&v| g.value(v).kind == kind)
+            .ok_or_else(|| Error::Invalid(format!("the graph has no {kind:?} named '{name}'")))?;
         if t.info() != *g.info(v) {
             return Err(Error::Shape(format!("'{name}' is {}, got a {} tensor", g.info(v), t.info())));
         }
@@ -43,14 +50,20 @@ impl CpuExecutor {
     /// A parameter or state tensor.
     pub fn read_value(&self, name: &str) -> Result<Tensor> {
         let g = self.plan.graph();
-        g.find(name).and_then(|v| self.persistent.get(&v)).cloned().ok_or_else(|| Error::Invalid(format!("no parameter or state named '{name}' has a value")))
+        g.find(name)
+            .and_then(|v| self.persistent.get(&v))
+            .cloned()
+            .ok_or_else(|| Error::Invalid(format!("no parameter or state named '{name}' has a value")))
     }
 
     pub fn run(&mut self, inputs: &[(&str, &Tensor)]) -> Result<Outputs> {
         let g = self.plan.graph();
         let mut env: HashMap<ValueId, Tensor> = HashMap::new();
         for (name, t) in inputs {
-            let v = g.find(name).filter(|&v| g.value(v).kind == ValueKind::Input).ok_or_else(|| Error::Invalid(format!("the graph has no Input named '{name}'")))?;
+            let v = g
+                .find(name)
+                .filter(|&v| g.value(v).kind == ValueKind::Input)
+                .ok_or_else(|| Error::Invalid(format!("the graph has no Input named '{name}'")))?;
             if t.info() != *g.info(v) {
                 return Err(Error::Shape(format!("'{name}' is {}, got a {} tensor", g.info(v), t.info())));
             }
@@ -75,8 +88,11 @@ impl CpuExecutor {
                 .iter()
                 .map(|v| env.get(v).or_else(|| self.persistent.get(v)))
                 .collect::<Option<_>>()
-                .ok_or_else(|| Error::Invalid(format!("node {} ({}) has an input with no value", nid.0, node.op.name())))?;
-            let outs = node.op.cpu(&ins).map_err(|e| Error::Invalid(format!("node {} ({}): {e}", nid.0, node.op.name())))?;
+                .ok_or_else(|| {
+                    Error::Invalid(format!("node {} ({}) has an input with no value", nid.0, node.op.name()))
+                })?;
+            let outs =
+                node.op.cpu(&ins).map_err(|e| Error::Invalid(format!("node {} ({}): {e}", nid.0, node.op.name())))?;
             for (&v, t) in node.outputs.iter().zip(outs) {
                 // An in-place update replaces its parameter or state for the next run too.
                 if let Some(base) = g.value(v).updates {

@@ -23,8 +23,13 @@ impl<E: Executor> PlanFamily<E> {
         let want = first.persistent_values();
         for (i, m) in members.iter().enumerate().skip(1) {
             let have = m.persistent_values();
-            if let Some((n, info, _)) = want.iter().find(|w| !have.contains(w)).or_else(|| have.iter().find(|h| !want.contains(h))) {
-                return Err(Error::Invalid(format!("plan {i} of the family differs from plan 0 in its parameter or state '{n}' ({info}): the plans must be of one model")));
+            if let Some((n, info, _)) =
+                want.iter().find(|w| !have.contains(w)).or_else(|| have.iter().find(|h| !want.contains(h)))
+            {
+                return Err(Error::Invalid(format!(
+                    "plan {i} of the family differs from plan 0 in its parameter or state '{n}' ({info}): the plans \
+                        must be of one model"
+                )));
             }
         }
         Ok(PlanFamily { members, active: 0 })
@@ -38,7 +43,9 @@ impl<E: Executor> PlanFamily<E> {
     fn member_for(&self, inputs: &[(&str, &Tensor)]) -> Result<usize> {
         let fits = |e: &E| {
             let g = e.plan().graph();
-            inputs.iter().all(|(name, t)| g.find(name).is_some_and(|v| g.value(v).kind == ValueKind::Input && g.info(v) == &t.info()))
+            inputs.iter().all(|(name, t)| {
+                g.find(name).is_some_and(|v| g.value(v).kind == ValueKind::Input && g.info(v) == &t.info())
+            })
         };
         if fits(&self.members[self.active]) {
             return Ok(self.active);

@@ -53,7 +53,13 @@ pub struct Lowered {
 
 /// The graph unchanged (the `fuse: false` plan option).
 pub fn unfused(graph: &Graph) -> Lowered {
-    Lowered { graph: graph.clone(), fused_kernels: 0, fused_nodes: 0, epilogues: 0, origin: (0..graph.nodes().len()).map(NodeId).collect() }
+    Lowered {
+        graph: graph.clone(),
+        fused_kernels: 0,
+        fused_nodes: 0,
+        epilogues: 0,
+        origin: (0..graph.nodes().len()).map(NodeId).collect(),
+    }
 }
 
 /// What fusion sees of a node: its elementwise kind when every input and
@@ -91,7 +97,10 @@ impl Uses {
     /// chain's root (and an epilogue host at its chain's): moved past such
     /// an update, a read would see the new bytes where the CPU reads the old.
     fn updated_between(&self, g: &Graph, node: &super::Node, from: NodeId, to: NodeId) -> bool {
-        node.inputs.iter().filter_map(|&v| g.persistent_base(v)).any(|b| self.updates.get(&b).is_some_and(|at| at.iter().any(|u| from < *u && *u <= to)))
+        node.inputs
+            .iter()
+            .filter_map(|&v| g.persistent_base(v))
+            .any(|b| self.updates.get(&b).is_some_and(|at| at.iter().any(|u| from < *u && *u <= to)))
     }
 }
 
@@ -125,7 +134,12 @@ impl Chain {
 
     /// Member values read outside the chain (besides the root's): extra outputs.
     fn extra_outputs(&self, g: &Graph, uses: &Uses) -> Vec<ValueId> {
-        self.members.iter().filter(|&&m| m != self.root).map(|&m| g.node(m).outputs[0]).filter(|v| uses.is_output[v.0] || uses.readers[v.0].iter().any(|r| !self.members.contains(r))).collect()
+        self.members
+            .iter()
+            .filter(|&&m| m != self.root)
+            .map(|&m| g.node(m).outputs[0])
+            .filter(|v| uses.is_output[v.0] || uses.readers[v.0].iter().any(|r| !self.members.contains(r)))
+            .collect()
     }
 
     /// Every condition for one kernel: size, output shapes, and a place in the order.
@@ -140,7 +154,9 @@ impl Chain {
         if !fused::fits(shape, &infos, 1 + extra.len(), consts.len(), self.members.len(), max_bindings) {
             return false;
         }
-        let order_kept = extra.iter().all(|&v| uses.readers[v.0].iter().filter(|r| !self.members.contains(r)).all(|r| r.0 > self.root.0));
+        let order_kept = extra
+            .iter()
+            .all(|&v| uses.readers[v.0].iter().filter(|r| !self.members.contains(r)).all(|r| r.0 > self.root.0));
         order_kept && !self.members.iter().any(|&m| uses.updated_between(g, g.node(m), m, self.root))
     }
 }
@@ -149,7 +165,11 @@ impl Chain {
 /// most `max_bindings` buffers.
 pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId], max_bindings: usize) -> Result<Lowered> {
     let g = graph;
-    let mut uses = Uses { readers: vec![Vec::new(); g.values().len()], is_output: vec![false; g.values().len()], updates: Default::default() };
+    let mut uses = Uses {
+        readers: vec![Vec::new(); g.values().len()],
+        is_output: vec![false; g.values().len()],
+        updates: Default::default(),
+    };
     for &n in schedule {
         let node = g.node(n);
         for &v in &node.inputs {
@@ -176,7 +196,11 @@ pub fn fuse_elementwise(graph: &Graph, schedule: &[NodeId], max_bindings: usize)
         loop {
             let inputs_now = chain.io(g).0.len();
             let mut best: Option<(usize, NodeId)> = None;
-            let candidates: BTreeSet<NodeId> = chain.members.iter().flat_map(|&m| g.node(m).inputs.iter().filter_map(|&v| g.value(v).producer.map(|(p, _)| p))).collect();
+            let candidates: BTreeSet<NodeId> = chain
+                .members
+                .iter()
+                .flat_map(|&m| g.node(m).inputs.iter().filter_map(|&v| g.value(v).producer.map(|(p, _)| p)))
+                .collect();
             for p in candidates {
                 if chain.members.contains(&p) || taken[p.0] || !fusable(g, p) {
                     continue;
@@ -235,7 +259,9 @@ fn fused_node(g: &Graph, uses: &Uses, chain: &Chain) -> (Fused, super::Node) {
         .iter()
         .map(|&v| {
             let p = constant_of(g, v).expect("constant");
-            let Some(Elementwise::Constant(value)) = kind_of(g, p) else { unreachable!("constant_of checked the kind") };
+            let Some(Elementwise::Constant(value)) = kind_of(g, p) else {
+                unreachable!("constant_of checked the kind")
+            };
             FusedConst { op: g.node(p).op.clone(), value }
         })
         .collect();
@@ -252,7 +278,13 @@ fn fused_node(g: &Graph, uses: &Uses, chain: &Chain) -> (Fused, super::Node) {
 /// chain's inputs that `takes_epilogue`, whose output nothing else reads,
 /// with every other input of the chain one an epilogue can index.
 /// Returns the producer and the position of its output among the inputs.
-fn epilogue_host(g: &Graph, uses: &Uses, chain: &Chain, node: &super::Node, chain_of: &[Option<usize>]) -> Option<(NodeId, usize)> {
+fn epilogue_host(
+    g: &Graph,
+    uses: &Uses,
+    chain: &Chain,
+    node: &super::Node,
+    chain_of: &[Option<usize>],
+) -> Option<(NodeId, usize)> {
     if node.outputs.len() != 1 {
         return None;
     }
@@ -260,11 +292,26 @@ fn epilogue_host(g: &Graph, uses: &Uses, chain: &Chain, node: &super::Node, chai
     node.inputs.iter().enumerate().find_map(|(k, &v)| {
         let (p, _) = g.value(v).producer?;
         let host = g.node(p);
-        let alone = host.outputs.len() == 1 && !uses.is_output[v.0] && uses.readers[v.0].iter().all(|r| chain.members.contains(r));
+        let alone = host.outputs.len() == 1
+            && !uses.is_output[v.0]
+            && uses.readers[v.0].iter().all(|r| chain.members.contains(r));
         let infos: Vec<TensorInfo> = host.inputs.iter().map(|&i| g.info(i).clone()).collect();
-        let indexable = node.inputs.iter().enumerate().all(|(j, &u)| j == k || fused::EpilogueRead::of(g.info(u), g.shape(v)).is_some());
-        let fits = g.shape(v) == out_shape && g.dtype(v) == DType::F32 && host.op.inplace().is_empty() && g.value(v).updates.is_none();
-        (chain_of[p.0].is_none() && alone && fits && indexable && !uses.updated_between(g, host, p, chain.root) && host.op.takes_epilogue(&infos)).then_some((p, k))
+        let indexable = node
+            .inputs
+            .iter()
+            .enumerate()
+            .all(|(j, &u)| j == k || fused::EpilogueRead::of(g.info(u), g.shape(v)).is_some());
+        let fits = g.shape(v) == out_shape
+            && g.dtype(v) == DType::F32
+            && host.op.inplace().is_empty()
+            && g.value(v).updates.is_none();
+        (chain_of[p.0].is_none()
+            && alone
+            && fits
+            && indexable
+            && !uses.updated_between(g, host, p, chain.root)
+            && host.op.takes_epilogue(&infos))
+        .then_some((p, k))
     })
 }
 
@@ -328,6 +375,11 @@ fn with_epilogue(host: &super::Node, chain: &Fused, fused: &super::Node, value_i
     let chain = chain.clone();
     let mut inputs = host.inputs.clone();
     inputs.extend(fused.inputs.iter().enumerate().filter(|&(j, _)| j != value_input).map(|(_, &v)| v));
-    let op = crate::ops::epilogue::WithEpilogue { main: host.op.clone(), main_inputs: host.inputs.len(), chain, value_input };
+    let op = crate::ops::epilogue::WithEpilogue {
+        main: host.op.clone(),
+        main_inputs: host.inputs.len(),
+        chain,
+        value_input,
+    };
     super::Node { op: Arc::new(op), inputs, outputs: fused.outputs.clone() }
 }

@@ -107,16 +107,31 @@ impl GpuExecutor {
         // Fused kernels bind at most the plan's max_bindings buffers: plan
         // again for an adapter that allows fewer.
         let allowed = device.limits.max_storage_buffers_per_shader_stage as usize;
-        let plan =
-            if plan.options().fuse && plan.options().max_bindings > allowed { Plan::with_options(plan.graph(), super::PlanOptions { max_bindings: allowed, ..plan.options() })? } else { plan.clone() };
+        let plan = if plan.options().fuse && plan.options().max_bindings > allowed {
+            Plan::with_options(plan.graph(), super::PlanOptions { max_bindings: allowed, ..plan.options() })?
+        } else {
+            plan.clone()
+        };
         let g = plan.gpu_graph();
         let limits = &device.limits;
         let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
         let make = |bytes: u64, what: &str| -> Result<wgpu::Buffer> {
             if bytes > limits.max_buffer_size {
-                return Err(Error::Limit(format!("{what} needs a buffer of {} but {} allows at most {} (max_buffer_size)", mib(bytes), device.adapter_info.name, mib(limits.max_buffer_size))));
+                return Err(Error::Limit(format!(
+                    "{what} needs a buffer of {} but {} allows at most {} (max_buffer_size)",
+                    mib(bytes),
+                    device.adapter_info.name,
+                    mib(limits.max_buffer_size)
+                )));
             }
-            device.scoped(what, || device.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: bytes, usage, mapped_at_creation: false }))
+            device.scoped(what, || {
+                device.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: None,
+                    size: bytes,
+                    usage,
+                    mapped_at_creation: false,
+                })
+            })
         };
         // Build every dispatch, check it against the limits, lay out its uniforms.
         let caps = device.caps();
@@ -136,7 +151,9 @@ impl GpuExecutor {
             }
         }
         // Only now allocate: a plan the adapter cannot run is refused before any memory is taken.
-        let shared = (plan.memory().slot_bytes.iter().enumerate()).map(|(i, &b)| make(b, &format!("shared buffer {i}"))).collect::<Result<Vec<_>>>()?;
+        let shared = (plan.memory().slot_bytes.iter().enumerate())
+            .map(|(i, &b)| make(b, &format!("shared buffer {i}")))
+            .collect::<Result<Vec<_>>>()?;
         let mut dedicated = HashMap::new();
         for v in 0..g.values().len() {
             if let Some(Placement { buffer: Buffer::Dedicated(id), .. }) = plan.placement(ValueId(v))
@@ -146,7 +163,9 @@ impl GpuExecutor {
             }
         }
         // Packs are buffers of their own: created zeroed, written only inside their members.
-        let packs = (plan.packs().packs.iter().enumerate()).map(|(i, p)| make(p.bytes, &format!("packed buffer {i} ({} members)", p.members.len()))).collect::<Result<Vec<_>>>()?;
+        let packs = (plan.packs().packs.iter().enumerate())
+            .map(|(i, p)| make(p.bytes, &format!("packed buffer {i} ({} members)", p.members.len())))
+            .collect::<Result<Vec<_>>>()?;
         // One fault region per step whose dispatches bind Slot::Fault.
         let mut fault_at = HashMap::new();
         for (step, d) in &all {
@@ -185,25 +204,47 @@ impl GpuExecutor {
         })?;
         device.queue.write_buffer(&uniforms, 0, &uniform_bytes);
 
-        let mut steps: Vec<Step> = plan.gpu_schedule().iter().map(|&n| Step { node: n, dispatches: Vec::new() }).collect();
+        let mut steps: Vec<Step> =
+            plan.gpu_schedule().iter().map(|&n| Step { node: n, dispatches: Vec::new() }).collect();
         for (i, (step, d)) in all.into_iter().enumerate() {
             let nid = plan.gpu_schedule()[step];
             let writes: Vec<bool> = d.bindings.iter().map(|b| b.write).collect();
             let (pipeline, bgl) = device.pipeline(d.shader, d.generated.as_ref(), d.entry, &d.constants, &writes)?;
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &uniforms, offset: 0, size: wgpu::BufferSize::new(PARAMS_BYTES as u64) }),
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &uniforms,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(PARAMS_BYTES as u64),
+                }),
             }];
-            let bufs: Vec<(&wgpu::Buffer, u64, u64)> = d.bindings.iter().map(|b| resolve(&plan, &buffers, step, b.slot)).collect::<Result<_>>()?;
+            let bufs: Vec<(&wgpu::Buffer, u64, u64)> =
+                d.bindings.iter().map(|b| resolve(&plan, &buffers, step, b.slot)).collect::<Result<_>>()?;
             for (k, (buf, offset, bytes)) in bufs.iter().enumerate() {
                 entries.push(wgpu::BindGroupEntry {
                     binding: 1 + k as u32,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: buf, offset: *offset, size: wgpu::BufferSize::new(*bytes) }),
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: buf,
+                        offset: *offset,
+                        size: wgpu::BufferSize::new(*bytes),
+                    }),
                 });
             }
             let what = format!("bind group of node {} ({})", nid.0, g.node(nid).op.name());
-            let bind_group = device.scoped(&what, || device.device.create_bind_group(&wgpu::BindGroupDescriptor { label: None, layout: &bgl, entries: &entries }))?;
-            steps[step].dispatches.push(Encoded { pipeline, bind_group, uniform_offset: (i as u64 * stride) as u32, workgroups: d.workgroups, entry: d.entry });
+            let bind_group = device.scoped(&what, || {
+                device.device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: None,
+                    layout: &bgl,
+                    entries: &entries,
+                })
+            })?;
+            steps[step].dispatches.push(Encoded {
+                pipeline,
+                bind_group,
+                uniform_offset: (i as u64 * stride) as u32,
+                workgroups: d.workgroups,
+                entry: d.entry,
+            });
         }
 
         let staging = g
@@ -220,7 +261,16 @@ impl GpuExecutor {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(GpuExecutor { device, plan, buffers, steps, _uniforms: uniforms, staging, fault_staging, parameters_set: HashSet::new() })
+        Ok(GpuExecutor {
+            device,
+            plan,
+            buffers,
+            steps,
+            _uniforms: uniforms,
+            staging,
+            fault_staging,
+            parameters_set: HashSet::new(),
+        })
     }
 
     pub fn plan(&self) -> &Plan {
@@ -288,7 +338,9 @@ impl GpuExecutor {
             let dst = self.named(&name, &[kind])?;
             let here = self.plan.gpu_graph().info(dst);
             if *here != info {
-                return Err(Error::Shape(format!("'{name}' is {here} here but {info} in the executor it is copied from")));
+                return Err(Error::Shape(format!(
+                    "'{name}' is {here} here but {info} in the executor it is copied from"
+                )));
             }
             let (from, from_offset, bytes) = other.buffer_of(other.named(&name, &[kind])?)?;
             let (to, to_offset, _) = self.buffer_of(dst)?;
@@ -358,7 +410,8 @@ impl GpuExecutor {
             let (buf, offset, bytes) = self.buffer_of(*v)?;
             enc.copy_buffer_to_buffer(buf, offset, staging, 0, bytes);
         }
-        let mut infos: Vec<(&wgpu::Buffer, TensorInfo)> = g.outputs().iter().zip(&self.staging).map(|((_, v), s)| (s, g.info(*v).clone())).collect();
+        let mut infos: Vec<(&wgpu::Buffer, TensorInfo)> =
+            g.outputs().iter().zip(&self.staging).map(|((_, v), s)| (s, g.info(*v).clone())).collect();
         if let (Some(fault), Some(staging)) = (&self.buffers.fault, &self.fault_staging) {
             enc.copy_buffer_to_buffer(fault, 0, staging, 0, fault.size());
             infos.push((staging, TensorInfo::new(crate::tensor::DType::U32, [(fault.size() / 4) as usize])));
@@ -383,13 +436,24 @@ impl GpuExecutor {
     /// wrote a fault code: a run that could not finish returns no outputs.
     fn check_faults(&self, words: &[u32], only: Option<usize>) -> Result<()> {
         let g = self.plan.gpu_graph();
-        let mut faulted: Vec<(usize, u64)> = self.buffers.fault_at.iter().map(|(&s, &at)| (s, at)).filter(|(s, _)| only.is_none_or(|o| o == *s)).collect();
+        let mut faulted: Vec<(usize, u64)> = self
+            .buffers
+            .fault_at
+            .iter()
+            .map(|(&s, &at)| (s, at))
+            .filter(|(s, _)| only.is_none_or(|o| o == *s))
+            .collect();
         faulted.sort_unstable();
         for (step, at) in faulted {
             let region = &words[(at / 4) as usize..][..FAULT_WORDS];
             if region[0] != 0 {
                 let node = g.node(self.steps[step].node);
-                return Err(Error::Invalid(format!("node {} ({}): {}", self.steps[step].node.0, node.op.label(), node.op.fault_message(region))));
+                return Err(Error::Invalid(format!(
+                    "node {} ({}): {}",
+                    self.steps[step].node.0,
+                    node.op.label(),
+                    node.op.fault_message(region)
+                )));
             }
         }
         Ok(())
@@ -404,7 +468,8 @@ impl GpuExecutor {
         let mut out = Vec::with_capacity(bufs.len());
         for (b, info) in bufs {
             let t = {
-                let view = b.get_mapped_range(..).map_err(|e| Error::Device(format!("mapping a read-back buffer: {e}")))?;
+                let view =
+                    b.get_mapped_range(..).map_err(|e| Error::Device(format!("mapping a read-back buffer: {e}")))?;
                 Tensor::from_gpu_bytes(info, &view)?
             };
             b.unmap();
@@ -459,13 +524,20 @@ impl GpuExecutor {
             self.device.wait()?;
             let seconds = t0.elapsed().as_secs_f64();
             let read = |vs: &[ValueId]| -> Result<Vec<Tensor>> {
-                let bufs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = vs.iter().map(|&v| self.buffer_of(v).map(|(b, offset, _)| (b, offset, g.info(v).clone()))).collect::<Result<_>>()?;
+                let bufs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = vs
+                    .iter()
+                    .map(|&v| self.buffer_of(v).map(|(b, offset, _)| (b, offset, g.info(v).clone())))
+                    .collect::<Result<_>>()?;
                 self.read_buffers(&bufs)
             };
             if let Some(fault) = &self.buffers.fault
                 && self.buffers.fault_at.contains_key(&step_i)
             {
-                let words = self.read_buffers(&[(fault, 0, TensorInfo::new(crate::tensor::DType::U32, [(fault.size() / 4) as usize]))])?;
+                let words = self.read_buffers(&[(
+                    fault,
+                    0,
+                    TensorInfo::new(crate::tensor::DType::U32, [(fault.size() / 4) as usize]),
+                )])?;
                 self.check_faults(words[0].as_u32()?, Some(step_i))?;
             }
             let outs = read(&node.outputs)?;
@@ -494,7 +566,11 @@ impl GpuExecutor {
             }
             reports.push(NodeReport { step: step_i, op: node.op.name(), outputs: names, max_abs_err, seconds });
         }
-        let outs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = g.outputs().iter().map(|(_, v)| self.buffer_of(*v).map(|(b, offset, _)| (b, offset, g.info(*v).clone()))).collect::<Result<_>>()?;
+        let outs: Vec<(&wgpu::Buffer, u64, TensorInfo)> = g
+            .outputs()
+            .iter()
+            .map(|(_, v)| self.buffer_of(*v).map(|(b, offset, _)| (b, offset, g.info(*v).clone())))
+            .collect::<Result<_>>()?;
         let tensors = self.read_buffers(&outs)?;
         Ok((Outputs(g.outputs().iter().map(|(n, _)| n.clone()).zip(tensors).collect()), reports))
     }
@@ -504,14 +580,22 @@ impl GpuExecutor {
     /// Inputs must have been written by an earlier `run`.
     pub fn profile(&self) -> Result<Vec<DispatchTime>> {
         if !self.device.has_timestamps() {
-            return Err(Error::Device(format!("{} offers no timestamp queries inside passes", self.device.adapter_info.name)));
+            return Err(Error::Device(format!(
+                "{} offers no timestamp queries inside passes",
+                self.device.adapter_info.name
+            )));
         }
-        let all: Vec<(usize, &Encoded)> = self.steps.iter().enumerate().flat_map(|(i, s)| s.dispatches.iter().map(move |d| (i, d))).collect();
+        let all: Vec<(usize, &Encoded)> =
+            self.steps.iter().enumerate().flat_map(|(i, s)| s.dispatches.iter().map(move |d| (i, d))).collect();
         let mut times = Vec::with_capacity(all.len());
         // A query set holds at most 4096 timestamps: profile in chunks.
         for chunk in all.chunks(2000) {
             let count = 2 * chunk.len() as u32;
-            let qs = self.device.device.create_query_set(&wgpu::QuerySetDescriptor { label: None, ty: wgpu::QueryType::Timestamp, count });
+            let qs = self.device.device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: None,
+                ty: wgpu::QueryType::Timestamp,
+                count,
+            });
             let bytes = count as u64 * 8;
             let resolve = self.device.device.create_buffer(&wgpu::BufferDescriptor {
                 label: None,
@@ -519,8 +603,12 @@ impl GpuExecutor {
                 usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
             });
-            let read =
-                self.device.device.create_buffer(&wgpu::BufferDescriptor { label: None, size: bytes, usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
+            let read = self.device.device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: bytes,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
             let mut enc = self.device.device.create_command_encoder(&Default::default());
             self.clear_faults(&mut enc);
             {
@@ -548,7 +636,15 @@ impl GpuExecutor {
                 let dt = ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period;
                 let node = g.node(self.steps[*step].node);
                 let shapes = node.inputs.iter().map(|&v| g.info(v).to_string()).collect::<Vec<_>>().join(", ");
-                times.push(DispatchTime { step: *step, op: node.op.name(), entry: d.entry, workgroups: d.workgroups, seconds: dt, shapes, label: node.op.label() });
+                times.push(DispatchTime {
+                    step: *step,
+                    op: node.op.name(),
+                    entry: d.entry,
+                    workgroups: d.workgroups,
+                    seconds: dt,
+                    shapes,
+                    label: node.op.label(),
+                });
             }
         }
         Ok(times)
@@ -583,7 +679,13 @@ fn resolve<'a>(plan: &Plan, buffers: &'a Buffers, step: usize, slot: Slot) -> Re
             None => Err(Error::Invalid(format!("value {} has no buffer", g.label(v)))),
         }
     };
-    let missing = || Error::Invalid(format!("node {} ({}) binds {slot:?}, which it does not have", plan.gpu_schedule()[step].0, node.op.name()));
+    let missing = || {
+        Error::Invalid(format!(
+            "node {} ({}) binds {slot:?}, which it does not have",
+            plan.gpu_schedule()[step].0,
+            node.op.name()
+        ))
+    };
     match slot {
         Slot::In(i) => value(*node.inputs.get(i).ok_or_else(missing)?),
         Slot::Out(i) => value(*node.outputs.get(i).ok_or_else(missing)?),
@@ -603,7 +705,14 @@ fn resolve<'a>(plan: &Plan, buffers: &'a Buffers, step: usize, slot: Slot) -> Re
 }
 
 /// Refuses a dispatch the adapter cannot run, naming the node and the limit.
-fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: &[TensorInfo], outs: &[TensorInfo]) -> Result<()> {
+fn check_dispatch(
+    device: &Device,
+    plan: &Plan,
+    step: usize,
+    d: &Dispatch,
+    ins: &[TensorInfo],
+    outs: &[TensorInfo],
+) -> Result<()> {
     let limits = &device.limits;
     let nid = plan.gpu_schedule()[step];
     let op = plan.gpu_graph().node(nid).op.label();
@@ -625,12 +734,19 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
     // buffer and packed members share their pack.
     let place = |slot: Slot| -> Option<(Buffer, u64, u64)> {
         let node = plan.gpu_graph().node(nid);
-        let value = |v: Option<&ValueId>| v.and_then(|&v| plan.placement(v).map(|p| (p.buffer, p.offset, p.offset + plan.gpu_graph().info(v).gpu_bytes())));
+        let value = |v: Option<&ValueId>| {
+            v.and_then(|&v| {
+                plan.placement(v).map(|p| (p.buffer, p.offset, p.offset + plan.gpu_graph().info(v).gpu_bytes()))
+            })
+        };
         match slot {
             Slot::In(i) => value(node.inputs.get(i)),
             Slot::Out(i) => value(node.outputs.get(i)),
             Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, s)| (Buffer::Shared(*s), 0, info.gpu_bytes())),
-            Slot::Pack(k) => plan.packs().of_range(plan.gpu_graph(), nid, k).map(|p| (Buffer::Pack(p), 0, plan.packs().packs[p].bytes)),
+            Slot::Pack(k) => plan
+                .packs()
+                .of_range(plan.gpu_graph(), nid, k)
+                .map(|p| (Buffer::Pack(p), 0, plan.packs().packs[p].bytes)),
             // The executor's own buffer: nothing else is bound to it.
             Slot::Fault => None,
         }
@@ -639,7 +755,10 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
         for b in &d.bindings[..i] {
             let (Some(pa), Some(pb)) = (place(a.slot), place(b.slot)) else { continue };
             if (a.write || b.write) && pa.0 == pb.0 && pa.1 < pb.2 && pb.1 < pa.2 {
-                return Err(Error::Invalid(format!("{at}: binds overlapping bytes of one buffer twice ({:?} and {:?}) and writes them", b.slot, a.slot)));
+                return Err(Error::Invalid(format!(
+                    "{at}: binds overlapping bytes of one buffer twice ({:?} and {:?}) and writes them",
+                    b.slot, a.slot
+                )));
             }
         }
     }
@@ -650,7 +769,9 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
             Slot::Scratch(i) => plan.scratch(step).get(i).map(|(info, _)| (info.to_string(), info.gpu_bytes())),
             Slot::Pack(k) => {
                 let p = plan.packs().of_range(plan.gpu_graph(), nid, k).map(|p| &plan.packs().packs[p]);
-                let p = p.ok_or_else(|| Error::Invalid(format!("{at}: binds packed range {k}, which the plan did not pack")))?;
+                let p = p.ok_or_else(|| {
+                    Error::Invalid(format!("{at}: binds packed range {k}, which the plan did not pack"))
+                })?;
                 Some((format!("a pack of {} tensors", p.members.len()), p.bytes))
             }
             Slot::Fault => Some(("the fault words".to_string(), FAULT_BYTES)),
@@ -658,7 +779,8 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
         .ok_or_else(|| Error::Invalid(format!("{at}: binds {:?}, which the node does not have", b.slot)))?;
         if bytes > limits.max_storage_buffer_binding_size {
             return Err(Error::Limit(format!(
-                "{at} binds {:?} = {what} ({}) but {adapter} allows storage bindings of at most {} (max_storage_buffer_binding_size)",
+                "{at} binds {:?} = {what} ({}) but {adapter} allows storage bindings of at most {} \
+                    (max_storage_buffer_binding_size)",
                 b.slot,
                 mib(bytes),
                 mib(limits.max_storage_buffer_binding_size)
@@ -668,7 +790,8 @@ fn check_dispatch(device: &Device, plan: &Plan, step: usize, d: &Dispatch, ins: 
     for (axis, &n) in d.workgroups.iter().enumerate() {
         if n > limits.max_compute_workgroups_per_dimension {
             return Err(Error::Limit(format!(
-                "{at} dispatches {n} workgroups along {} but {adapter} allows {} (max_compute_workgroups_per_dimension)",
+                "{at} dispatches {n} workgroups along {} but {adapter} allows {} \
+                    (max_compute_workgroups_per_dimension)",
                 ["x", "y", "z"][axis],
                 limits.max_compute_workgroups_per_dimension
             )));

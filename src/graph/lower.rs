@@ -26,13 +26,22 @@ pub fn decompose(graph: &Graph, schedule: &[NodeId]) -> Result<Lowered> {
             continue;
         };
         if stand_ins.len() != node.outputs.len() {
-            return Err(Error::Invalid(format!("node {i} ({}): its lowering gives {} values for {} outputs", node.op.name(), stand_ins.len(), node.outputs.len())));
+            return Err(Error::Invalid(format!(
+                "node {i} ({}): its lowering gives {} values for {} outputs",
+                node.op.name(),
+                stand_ins.len(),
+                node.outputs.len()
+            )));
         }
         // The new nodes compute the node's own output values: rename each stand-in.
         for (&new, &old) in stand_ins.iter().zip(&node.outputs) {
             let made_here = out.nodes[start..].iter().any(|n| n.outputs.contains(&new));
             if !made_here || out.info(new) != out.info(old) {
-                return Err(Error::Invalid(format!("node {i} ({}): its lowering does not compute output {}", node.op.name(), out.label(old))));
+                return Err(Error::Invalid(format!(
+                    "node {i} ({}): its lowering does not compute output {}",
+                    node.op.name(),
+                    out.label(old)
+                )));
             }
             for n in &mut out.nodes[start..] {
                 for v in n.inputs.iter_mut().chain(n.outputs.iter_mut()) {

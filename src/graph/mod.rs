@@ -170,7 +170,13 @@ impl Graph {
         // attribute such as n = 10^9 is refused here, before any allocation).
         for (k, info) in out_infos.iter().enumerate() {
             if info.gpu_bytes() > MAX_VALUE_BYTES {
-                return Err(Error::Shape(format!("node {} ({}): output {k} would be {info} = {} bytes, more than the limit of {MAX_VALUE_BYTES} (4 GiB)", node.0, op.name(), info.gpu_bytes())));
+                return Err(Error::Shape(format!(
+                    "node {} ({}): output {k} would be {info} = {} bytes, more than the limit of {MAX_VALUE_BYTES} (4 \
+                        GiB)",
+                    node.0,
+                    op.name(),
+                    info.gpu_bytes()
+                )));
             }
         }
         // In-place outputs must overwrite a persistent value (or a later version of one) of their own type.
@@ -179,11 +185,21 @@ impl Graph {
             let (Some(info), Some(&x)) = (out_infos.get(o), inputs.get(i)) else {
                 return Err(Error::Invalid(format!("{}: in-place pair ({o}, {i}) is out of range", op.name())));
             };
-            let base = self
-                .persistent_base(x)
-                .ok_or_else(|| Error::Invalid(format!("node {} ({}): input {i} ({}) is updated in place, so it must be a parameter or state value", node.0, op.name(), self.label(x))))?;
+            let base = self.persistent_base(x).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "node {} ({}): input {i} ({}) is updated in place, so it must be a parameter or state value",
+                    node.0,
+                    op.name(),
+                    self.label(x)
+                ))
+            })?;
             if info != self.info(x) {
-                return Err(Error::Shape(format!("node {} ({}): in-place output {o} is {info} but input {i} is {}", node.0, op.name(), self.info(x))));
+                return Err(Error::Shape(format!(
+                    "node {} ({}): in-place output {o} is {info} but input {i} is {}",
+                    node.0,
+                    op.name(),
+                    self.info(x)
+                )));
             }
             updates[o] = Some(base);
         }
@@ -191,7 +207,13 @@ impl Graph {
             .into_iter()
             .enumerate()
             .map(|(k, info)| {
-                self.values.push(Value { info, kind: ValueKind::Intermediate, name: None, producer: Some((node, k)), updates: updates[k] });
+                self.values.push(Value {
+                    info,
+                    kind: ValueKind::Intermediate,
+                    name: None,
+                    producer: Some((node, k)),
+                    updates: updates[k],
+                });
                 ValueId(self.values.len() - 1)
             })
             .collect();
@@ -211,7 +233,10 @@ impl Graph {
 
     /// Nodes that update a parameter or state in place: they run even when no output needs them.
     pub fn side_effect_nodes(&self) -> Vec<NodeId> {
-        (0..self.nodes.len()).filter(|&i| self.nodes[i].outputs.iter().any(|o| self.values[o.0].updates.is_some())).map(NodeId).collect()
+        (0..self.nodes.len())
+            .filter(|&i| self.nodes[i].outputs.iter().any(|o| self.values[o.0].updates.is_some()))
+            .map(NodeId)
+            .collect()
     }
 
     /// `apply` for ops with exactly one output.
@@ -252,7 +277,8 @@ impl fmt::Display for Graph {
         }
         for (i, n) in self.nodes.iter().enumerate() {
             let ins: Vec<String> = n.inputs.iter().map(|&v| self.label(v)).collect();
-            let outs: Vec<String> = n.outputs.iter().map(|&v| format!("{} : {}", self.label(v), self.info(v))).collect();
+            let outs: Vec<String> =
+                n.outputs.iter().map(|&v| format!("{} : {}", self.label(v), self.info(v))).collect();
             writeln!(f, "node {i}: {} = {:?}({})", outs.join(", "), n.op, ins.join(", "))?;
         }
         for (name, v) in &self.outputs {
@@ -268,7 +294,11 @@ pub struct Outputs(pub Vec<(String, Tensor)>);
 
 impl Outputs {
     pub fn get(&self, name: &str) -> Result<&Tensor> {
-        self.0.iter().find(|(n, _)| n == name).map(|(_, t)| t).ok_or_else(|| Error::Invalid(format!("no output named '{name}'")))
+        self.0
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, t)| t)
+            .ok_or_else(|| Error::Invalid(format!("no output named '{name}'")))
     }
     pub fn into_tensors(self) -> Vec<Tensor> {
         self.0.into_iter().map(|(_, t)| t).collect()
@@ -288,7 +318,11 @@ pub trait Executor {
     /// Names and infos of every parameter and state value: what a checkpoint holds.
     fn persistent_values(&self) -> Vec<(String, TensorInfo, ValueKind)> {
         let g = self.plan().graph();
-        g.values().iter().filter(|v| matches!(v.kind, ValueKind::Parameter | ValueKind::State)).filter_map(|v| v.name.clone().map(|n| (n, v.info.clone(), v.kind))).collect()
+        g.values()
+            .iter()
+            .filter(|v| matches!(v.kind, ValueKind::Parameter | ValueKind::State))
+            .filter_map(|v| v.name.clone().map(|n| (n, v.info.clone(), v.kind)))
+            .collect()
     }
 
     /// Takes every parameter and state value of `other`, an executor of
@@ -348,7 +382,11 @@ impl Executor for CpuExecutor {
 }
 
 /// Either executor, chosen at run time (`--backend gpu|cpu`).
-#[allow(clippy::large_enum_variant, reason = "a few executors per program, each held for its plan's lifetime: the size does not matter, an indirection on every call would")]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "a few executors per program, each held for its plan's lifetime: the size does not matter, an indirection \
+        on every call would"
+)]
 pub enum AnyExecutor {
     Gpu(GpuExecutor),
     Cpu(CpuExecutor),

@@ -59,10 +59,16 @@ pub fn separate(lowered: &mut Lowered) -> Result<()> {
         let mut node = node.clone();
         for range in node.op.packed_inputs() {
             let Some(&first) = node.inputs.get(range.start) else {
-                return Err(Error::Invalid(format!("node {i} ({}): packed range {range:?} is out of its inputs", node.op.name())));
+                return Err(Error::Invalid(format!(
+                    "node {i} ({}): packed range {range:?} is out of its inputs",
+                    node.op.name()
+                )));
             };
             if range.end > node.inputs.len() {
-                return Err(Error::Invalid(format!("node {i} ({}): packed range {range:?} is out of its inputs", node.op.name())));
+                return Err(Error::Invalid(format!(
+                    "node {i} ({}): packed range {range:?} is out of its inputs",
+                    node.op.name()
+                )));
             }
             // The same members in the same order as an earlier range share its pack.
             if packed_lists.iter().any(|l: &Vec<ValueId>| l.as_slice() == &node.inputs[range.clone()]) {
@@ -77,13 +83,23 @@ pub fn separate(lowered: &mut Lowered) -> Result<()> {
                             "node {i} ({}): '{}' cannot join the packed parameters and state of input {k}: it is {}",
                             node.op.name(),
                             g.label(v),
-                            if claimed[v.0] { "packed twice" } else { "not a parameter or state (or is an updated version of one)" }
+                            if claimed[v.0] {
+                                "packed twice"
+                            } else {
+                                "not a parameter or state (or is an updated version of one)"
+                            }
                         )));
                     }
                 } else if claimed.get(v.0).copied().unwrap_or(false) || !is_plain_intermediate(g, v) {
                     // A copy that this pack owns.
                     let c = ValueId(values.len());
-                    values.push(Value { info: g.info(v).clone(), kind: ValueKind::Intermediate, name: None, producer: None, updates: None });
+                    values.push(Value {
+                        info: g.info(v).clone(),
+                        kind: ValueKind::Intermediate,
+                        name: None,
+                        producer: None,
+                        updates: None,
+                    });
                     claimed.push(false);
                     nodes.push(Node { op: Arc::new(Copy), inputs: vec![v], outputs: vec![c] });
                     origin.push(lowered.origin[i]);

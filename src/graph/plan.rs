@@ -81,7 +81,8 @@ impl Default for PlanOptions {
 
 impl PlanOptions {
     /// Neither pass: every node runs its own kernels, as the graph was built.
-    pub const NONE: PlanOptions = PlanOptions { fuse: false, views: false, max_bindings: crate::ops::fused::MAX_BINDINGS };
+    pub const NONE: PlanOptions =
+        PlanOptions { fuse: false, views: false, max_bindings: crate::ops::fused::MAX_BINDINGS };
 }
 
 /// A compiled graph.
@@ -122,7 +123,11 @@ impl Plan {
         let mut lowered = if options.fuse {
             // Ops with elementwise parts (batch_norm2d) first come apart, so that fusion sees those parts.
             let decomposed = super::lower::decompose(graph, &schedule)?;
-            let mut fused = super::fusion::fuse_elementwise(&decomposed.graph, &self::schedule(&decomposed.graph), options.max_bindings)?;
+            let mut fused = super::fusion::fuse_elementwise(
+                &decomposed.graph,
+                &self::schedule(&decomposed.graph),
+                options.max_bindings,
+            )?;
             fused.origin = fused.origin.iter().map(|n| decomposed.origin[n.0]).collect();
             fused
         } else {
@@ -131,11 +136,19 @@ impl Plan {
         super::pack::separate(&mut lowered)?;
         let all_steps = self::schedule(&lowered.graph);
         let packs = super::pack::plan(&lowered.graph, &all_steps);
-        let mut views = if options.views { Views::find(&lowered.graph, &all_steps, &packs.member_of) } else { Views::none(lowered.graph.values().len()) };
+        let mut views = if options.views {
+            Views::find(&lowered.graph, &all_steps, &packs.member_of)
+        } else {
+            Views::none(lowered.graph.values().len())
+        };
         if options.views {
             views.place_inputs(&lowered.graph, &all_steps, &packs.member_of);
         }
-        let steps: Vec<NodeId> = all_steps.iter().copied().filter(|n| !views.is_alias_node(&lowered.graph, *n) && !views.elided.contains(n)).collect();
+        let steps: Vec<NodeId> = all_steps
+            .iter()
+            .copied()
+            .filter(|n| !views.is_alias_node(&lowered.graph, *n) && !views.elided.contains(n))
+            .collect();
         let g = &lowered.graph;
         let n_values = g.values().len();
 
@@ -168,7 +181,11 @@ impl Plan {
         for v in 0..n_values {
             let val = &g.values()[v];
             let placed_elsewhere = dedicated_root[v] || views.alias[v].is_some() || packs.member_of[v].is_some();
-            if val.kind == ValueKind::Intermediate && val.updates.is_none() && first[v] != usize::MAX && !placed_elsewhere {
+            if val.kind == ValueKind::Intermediate
+                && val.updates.is_none()
+                && first[v] != usize::MAX
+                && !placed_elsewhere
+            {
                 items.push(Lifetime { bytes: val.info.gpu_bytes(), first: first[v], last: last[v] });
                 owners.push(Ok(v));
             }
@@ -196,7 +213,8 @@ impl Plan {
             }
         }
         // Where each value that owns bytes starts: its buffer and offset.
-        let mut own_at: Vec<Option<Placement>> = own.iter().map(|b| b.map(|buffer| Placement { buffer, offset: 0 })).collect();
+        let mut own_at: Vec<Option<Placement>> =
+            own.iter().map(|b| b.map(|buffer| Placement { buffer, offset: 0 })).collect();
         for v in 0..n_values {
             let val = &g.values()[v];
             if views.alias[v].is_some() || val.updates.is_some() {
@@ -204,7 +222,8 @@ impl Plan {
             }
             if let Some((k, offset)) = packs.member_of[v] {
                 own_at[v] = Some(Placement { buffer: Buffer::Pack(k), offset });
-            } else if own_at[v].is_none() && (val.kind != ValueKind::Intermediate || is_output(v) || dedicated_root[v]) {
+            } else if own_at[v].is_none() && (val.kind != ValueKind::Intermediate || is_output(v) || dedicated_root[v])
+            {
                 own_at[v] = Some(Placement { buffer: Buffer::Dedicated(ValueId(v)), offset: 0 });
             }
         }
@@ -229,7 +248,19 @@ impl Plan {
             epilogues: lowered.epilogues,
             gpu_nodes: steps.len(),
         };
-        Ok(Plan { graph: Arc::new(graph.clone()), schedule, lowered: Arc::new(lowered.graph), steps, origin: lowered.origin, placement, scratch, memory, packs, report, options })
+        Ok(Plan {
+            graph: Arc::new(graph.clone()),
+            schedule,
+            lowered: Arc::new(lowered.graph),
+            steps,
+            origin: lowered.origin,
+            placement,
+            scratch,
+            memory,
+            packs,
+            report,
+            options,
+        })
     }
 
     /// The graph as built (what the CPU executor runs).

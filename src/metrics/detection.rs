@@ -46,7 +46,10 @@ pub fn average_precision(frames: &[FrameBoxes], kind: IouKind, threshold: f32) -
         let mut used = vec![false; f.truth.len()];
         for i in order {
             let (d, score) = &f.detections[i];
-            let best = (0..f.truth.len()).filter(|&g| !used[g]).map(|g| (iou(kind, d, &f.truth[g]), g)).max_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
+            let best = (0..f.truth.len())
+                .filter(|&g| !used[g])
+                .map(|g| (iou(kind, d, &f.truth[g]), g))
+                .max_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
             match best {
                 Some((v, g)) if v >= threshold => {
                     used[g] = true;
@@ -91,13 +94,18 @@ mod tests {
 
     #[test]
     fn perfect_detections_give_one_and_misses_lower_it() {
-        let perfect = FrameBoxes { detections: vec![(car(0.0), 0.9), (car(10.0), 0.8)], truth: vec![car(0.0), car(10.0)], ignored: vec![] };
+        let perfect = FrameBoxes {
+            detections: vec![(car(0.0), 0.9), (car(10.0), 0.8)],
+            truth: vec![car(0.0), car(10.0)],
+            ignored: vec![],
+        };
         assert_eq!(average_precision(&[perfect], IouKind::Full3d, 0.7), Some(1.0));
         // Half the boxes found: precision 1 up to recall 0.5, then nothing: 20 of 40 points.
         let half = FrameBoxes { detections: vec![(car(0.0), 0.9)], truth: vec![car(0.0), car(10.0)], ignored: vec![] };
         assert_eq!(average_precision(&[half], IouKind::Bev, 0.5), Some(0.5));
         // A higher-scored false positive halves the precision.
-        let fp = FrameBoxes { detections: vec![(car(30.0), 0.95), (car(0.0), 0.9)], truth: vec![car(0.0)], ignored: vec![] };
+        let fp =
+            FrameBoxes { detections: vec![(car(30.0), 0.95), (car(0.0), 0.9)], truth: vec![car(0.0)], ignored: vec![] };
         assert_eq!(average_precision(std::slice::from_ref(&fp), IouKind::Bev, 0.5), Some(0.5));
         // ... unless it matches an ignored box.
         let ig = FrameBoxes { ignored: vec![car(30.0)], ..fp };

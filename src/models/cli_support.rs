@@ -17,7 +17,9 @@ pub fn bar(len: usize, what: &str) -> indicatif::ProgressBar {
     }
     let b = indicatif::ProgressBar::new(len as u64);
     b.set_style(
-        indicatif::ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}<{{eta}}")).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}<{{eta}}"))
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
     );
     b
 }

@@ -49,9 +49,15 @@ impl Config {
     /// The model part of a checkpoint's metadata (hidden size).
     pub fn from_metadata(meta: &BTreeMap<String, String>) -> Result<Config> {
         if meta.get("model").map(String::as_str) != Some(NAME) {
-            return Err(Error::Invalid(format!("the checkpoint is not a {NAME} checkpoint (its model is {})", meta.get("model").map_or("not recorded".to_string(), |m| format!("'{m}'")))));
+            return Err(Error::Invalid(format!(
+                "the checkpoint is not a {NAME} checkpoint (its model is {})",
+                meta.get("model").map_or("not recorded".to_string(), |m| format!("'{m}'"))
+            )));
         }
-        let hidden = meta.get("hidden").and_then(|h| h.parse().ok()).ok_or_else(|| Error::Invalid("checkpoint metadata has no hidden size".into()))?;
+        let hidden = meta
+            .get("hidden")
+            .and_then(|h| h.parse().ok())
+            .ok_or_else(|| Error::Invalid("checkpoint metadata has no hidden size".into()))?;
         Ok(Config { hidden, ..Config::default() })
     }
 }
@@ -123,7 +129,8 @@ impl DataSource for Batches {
     }
     fn batch(&self, epoch: usize, index: usize) -> Result<Vec<(String, Tensor)>> {
         let order = digits::permutation(self.train.len(), self.seed, 1 + epoch as u32);
-        let idx: Vec<usize> = order[index * self.batch..(index + 1) * self.batch].iter().map(|&k| self.train[k]).collect();
+        let idx: Vec<usize> =
+            order[index * self.batch..(index + 1) * self.batch].iter().map(|&k| self.train[k]).collect();
         let (x, y) = self.data.rows(&idx)?;
         Ok(vec![("x".into(), x), ("y".into(), y)])
     }
@@ -184,7 +191,12 @@ pub struct TrainOutcome {
 impl TrainJob {
     /// Runs the job on the given executors (training plan and evaluation plan),
     /// printing one line per epoch through `say`.
-    pub fn run<T: Executor, V: Executor>(&self, exe: &mut T, eval: &mut V, mut say: impl FnMut(&str)) -> Result<TrainOutcome> {
+    pub fn run<T: Executor, V: Executor>(
+        &self,
+        exe: &mut T,
+        eval: &mut V,
+        mut say: impl FnMut(&str),
+    ) -> Result<TrainOutcome> {
         let data = digits::load()?;
         let (train, test) = digits::split();
         let batches = Batches { data: data.clone(), train, batch: self.cfg.batch, seed: self.cfg.seed };
@@ -202,7 +214,12 @@ impl TrainJob {
                 let ck = Checkpoint::load(path)?;
                 check_same_run(&self.cfg, &ck.metadata)?;
                 trainer.resume(&ck)?;
-                say(&format!("resumed from {} after epoch {} (step {})", path.display(), trainer.state.epoch, trainer.state.step));
+                say(&format!(
+                    "resumed from {} after epoch {} (step {})",
+                    path.display(),
+                    trainer.state.epoch,
+                    trainer.state.step
+                ));
             }
             None => {
                 for (name, t) in init_params(&self.cfg)? {
@@ -234,7 +251,15 @@ impl TrainJob {
                 last = acc;
                 Ok(vec![("test_accuracy".to_string(), acc)])
             },
-            |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  test accuracy {:.2}%  {:.2} s", r.epoch + 1, r.mean_loss, r.metrics[0].1 * 100.0, r.seconds)),
+            |r| {
+                say(&format!(
+                    "epoch {:>3}/{epochs}  loss {:.4}  test accuracy {:.2}%  {:.2} s",
+                    r.epoch + 1,
+                    r.mean_loss,
+                    r.metrics[0].1 * 100.0,
+                    r.seconds
+                ))
+            },
         )?;
         Ok(TrainOutcome { reports, losses: trainer.losses.clone(), test_accuracy: last })
     }
@@ -249,5 +274,9 @@ fn check_same_run(cfg: &Config, meta: &BTreeMap<String, String>) -> Result<()> {
             diff.push(format!("{key}: checkpoint {:?}, now {:?}", meta.get(key), want.get(key)));
         }
     }
-    if diff.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("cannot resume a different run: {}", diff.join("; ")))) }
+    if diff.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::Invalid(format!("cannot resume a different run: {}", diff.join("; "))))
+    }
 }

@@ -44,13 +44,30 @@ impl<'g> Net<'g> {
     }
 
     /// A k x k convolution with 'same' padding (for odd k) and the given stride and groups.
-    pub fn conv(&mut self, name: &str, x: ValueId, out: usize, k: usize, stride: usize, groups: usize) -> Result<ValueId> {
+    pub fn conv(
+        &mut self,
+        name: &str,
+        x: ValueId,
+        out: usize,
+        k: usize,
+        stride: usize,
+        groups: usize,
+    ) -> Result<ValueId> {
         self.conv_with(name, x, out, k, stride, groups, true)
     }
 
     /// As `conv`, with or without a bias (none before a batch norm).
     #[allow(clippy::too_many_arguments)]
-    pub fn conv_with(&mut self, name: &str, x: ValueId, out: usize, k: usize, stride: usize, groups: usize, bias: bool) -> Result<ValueId> {
+    pub fn conv_with(
+        &mut self,
+        name: &str,
+        x: ValueId,
+        out: usize,
+        k: usize,
+        stride: usize,
+        groups: usize,
+        bias: bool,
+    ) -> Result<ValueId> {
         let cin = self.channels(x);
         let geom = ConvGeom { stride: [stride; 2], padding: [k / 2; 2], dilation: [1, 1], groups };
         let c = Conv2d::new(self.g, name, cin, out, [k, k], geom, bias)?;
@@ -82,7 +99,15 @@ impl<'g> Net<'g> {
     }
 
     /// A pillar feature net (sweep features -> BEV pseudo-image).
-    pub fn pillar_net(&mut self, name: &str, features: ValueId, pillar: ValueId, channels: usize, nx: usize, ny: usize) -> Result<ValueId> {
+    pub fn pillar_net(
+        &mut self,
+        name: &str,
+        features: ValueId,
+        pillar: ValueId,
+        channels: usize,
+        nx: usize,
+        ny: usize,
+    ) -> Result<ValueId> {
         let pfn = PillarFeatureNet::new(self.g, name, channels, nx, ny, self.training)?;
         let y = pfn.forward(self.g, features, pillar)?;
         self.layers.push(Layer::Pfn(pfn));
@@ -153,7 +178,10 @@ impl<'g> Net<'g> {
                     v.extend(p.init(seed, stream_of(&p.name))?);
                     v.extend(p.init_state()?);
                 }
-                Layer::Filled(name, p, x) => v.push((name.clone(), Tensor::from_f32(self.g.shape(*p).clone(), vec![*x; self.g.shape(*p).numel()])?)),
+                Layer::Filled(name, p, x) => v.push((
+                    name.clone(),
+                    Tensor::from_f32(self.g.shape(*p).clone(), vec![*x; self.g.shape(*p).numel()])?,
+                )),
             }
         }
         for (name, x) in &self.bias_overrides {

@@ -26,8 +26,20 @@ pub struct Conv2d {
 
 impl Conv2d {
     /// Conv2d(in, out, kernel, geom, bias): weight [out, in / groups, kh, kw].
-    pub fn new(g: &mut Graph, name: &str, in_channels: usize, out_channels: usize, kernel: [usize; 2], geom: ConvGeom, bias: bool) -> Result<Conv2d> {
-        let weight = g.parameter(&format!("{name}.weight"), DType::F32, [out_channels, in_channels / geom.groups.max(1), kernel[0], kernel[1]])?;
+    pub fn new(
+        g: &mut Graph,
+        name: &str,
+        in_channels: usize,
+        out_channels: usize,
+        kernel: [usize; 2],
+        geom: ConvGeom,
+        bias: bool,
+    ) -> Result<Conv2d> {
+        let weight = g.parameter(
+            &format!("{name}.weight"),
+            DType::F32,
+            [out_channels, in_channels / geom.groups.max(1), kernel[0], kernel[1]],
+        )?;
         let bias = if bias { Some(g.parameter(&format!("{name}.bias"), DType::F32, [out_channels])?) } else { None };
         Ok(Conv2d { name: name.to_string(), geom, weight, bias })
     }
@@ -62,8 +74,21 @@ pub struct ConvTranspose2d {
 impl ConvTranspose2d {
     /// ConvTranspose2d(in, out, kernel, ...): weight [in, out / groups, kh, kw].
     #[allow(clippy::too_many_arguments)]
-    pub fn new(g: &mut Graph, name: &str, in_channels: usize, out_channels: usize, kernel: [usize; 2], geom: ConvGeom, output_padding: [usize; 2], bias: bool) -> Result<ConvTranspose2d> {
-        let weight = g.parameter(&format!("{name}.weight"), DType::F32, [in_channels, out_channels / geom.groups.max(1), kernel[0], kernel[1]])?;
+    pub fn new(
+        g: &mut Graph,
+        name: &str,
+        in_channels: usize,
+        out_channels: usize,
+        kernel: [usize; 2],
+        geom: ConvGeom,
+        output_padding: [usize; 2],
+        bias: bool,
+    ) -> Result<ConvTranspose2d> {
+        let weight = g.parameter(
+            &format!("{name}.weight"),
+            DType::F32,
+            [in_channels, out_channels / geom.groups.max(1), kernel[0], kernel[1]],
+        )?;
         let bias = if bias { Some(g.parameter(&format!("{name}.bias"), DType::F32, [out_channels])?) } else { None };
         Ok(ConvTranspose2d { name: name.to_string(), geom, output_padding, weight, bias })
     }

@@ -37,10 +37,21 @@ impl Linear {
     /// from Philox (seed, stream) so that it is reproducible everywhere.
     pub fn init(&self, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
         let bound = 1.0 / (self.in_features as f32).sqrt();
-        let draw = |n: usize, s: u32| -> Vec<f32> { RngStream::new(seed, s).uniform(n).into_iter().map(|u| (2.0 * u - 1.0) * bound).collect() };
-        let mut out = vec![(format!("{}.weight", self.name), Tensor::from_f32([self.out_features, self.in_features], draw(self.out_features * self.in_features, 2 * stream))?)];
+        let draw = |n: usize, s: u32| -> Vec<f32> {
+            RngStream::new(seed, s).uniform(n).into_iter().map(|u| (2.0 * u - 1.0) * bound).collect()
+        };
+        let mut out = vec![(
+            format!("{}.weight", self.name),
+            Tensor::from_f32(
+                [self.out_features, self.in_features],
+                draw(self.out_features * self.in_features, 2 * stream),
+            )?,
+        )];
         if self.bias.is_some() {
-            out.push((format!("{}.bias", self.name), Tensor::from_f32([self.out_features], draw(self.out_features, 2 * stream + 1))?));
+            out.push((
+                format!("{}.bias", self.name),
+                Tensor::from_f32([self.out_features], draw(self.out_features, 2 * stream + 1))?,
+            ));
         }
         Ok(out)
     }

@@ -26,7 +26,14 @@ pub struct PillarFeatureNet {
 
 impl PillarFeatureNet {
     /// 9 input features (see `pillarize`) to `channels` (64 in PillarFlowNet).
-    pub fn new(g: &mut Graph, name: &str, channels: usize, nx: usize, ny: usize, training: bool) -> Result<PillarFeatureNet> {
+    pub fn new(
+        g: &mut Graph,
+        name: &str,
+        channels: usize,
+        nx: usize,
+        ny: usize,
+        training: bool,
+    ) -> Result<PillarFeatureNet> {
         let linear = Linear::new(g, &format!("{name}.linear"), 9, channels, false)?;
         let mut norm = BatchNorm2d::new(g, &format!("{name}.norm"), channels, training)?;
         norm.op = BatchNormOp { eps: 1e-3, momentum: 0.01, training };

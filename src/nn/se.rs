@@ -19,8 +19,10 @@ pub struct SqueezeExcitation {
 
 impl SqueezeExcitation {
     pub fn new(g: &mut Graph, name: &str, channels: usize, squeeze_channels: usize) -> Result<SqueezeExcitation> {
-        let fc1 = Conv2d::new(g, &format!("{name}.fc1"), channels, squeeze_channels, [1, 1], ConvGeom::default(), true)?;
-        let fc2 = Conv2d::new(g, &format!("{name}.fc2"), squeeze_channels, channels, [1, 1], ConvGeom::default(), true)?;
+        let fc1 =
+            Conv2d::new(g, &format!("{name}.fc1"), channels, squeeze_channels, [1, 1], ConvGeom::default(), true)?;
+        let fc2 =
+            Conv2d::new(g, &format!("{name}.fc2"), squeeze_channels, channels, [1, 1], ConvGeom::default(), true)?;
         Ok(SqueezeExcitation { name: name.to_string(), fc1, fc2 })
     }
     /// x [N, C, H, W] -> x * sigmoid(fc2(relu(fc1(mean_hw(x))))). The pooling

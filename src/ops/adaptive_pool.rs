@@ -51,7 +51,8 @@ impl AdaptiveAvgPool2d {
         let (rows, cols) = (d[2].div_ceil(d[4]) + 1, d[3].div_ceil(d[5]) + 1);
         if rows * (cols + 1) > LOOP_BUDGET {
             return Err(Error::Limit(format!(
-                "{op}: windows of up to {rows} x {cols} pixels ({}x{} -> {}x{}) exceed the kernels' loop budget of {LOOP_BUDGET} iterations; pool in two steps",
+                "{op}: windows of up to {rows} x {cols} pixels ({}x{} -> {}x{}) exceed the kernels' loop budget of \
+                    {LOOP_BUDGET} iterations; pool in two steps",
                 d[2], d[3], d[4], d[5]
             )));
         }
@@ -98,12 +99,24 @@ impl Op for AdaptiveAvgPool2d {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.dims("adaptive_avg_pool2d", &cx.inputs[0])?;
         self.check_budget("adaptive_avg_pool2d", &d)?;
-        Ok(vec![Dispatch::new("adaptive_pool", "adaptive_avg_pool2d").params(Self::params(&d)?).read(Slot::In(0)).write(Slot::Out(0)).groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?)])
+        Ok(vec![
+            Dispatch::new("adaptive_pool", "adaptive_avg_pool2d")
+                .params(Self::params(&d)?)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?),
+        ])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].shape.numel() as f64
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         Ok(vec![Some(g.apply1(Arc::new(AdaptiveAvgPoolBackward { pool: *self }), &[inputs[0], dy])?)])
     }
@@ -123,7 +136,14 @@ impl Op for AdaptiveAvgPoolBackward {
         expect_inputs("adaptive_avg_pool2d_backward", inputs, 2, 2)?;
         let d = self.pool.dims("adaptive_avg_pool2d_backward", &inputs[0])?;
         if inputs[1].dtype != DType::F32 || inputs[1].shape.dims() != [d[0], d[1], d[4], d[5]] {
-            return Err(shape_err!("adaptive_avg_pool2d_backward: dy is {}, expected f32[{}, {}, {}, {}]", inputs[1], d[0], d[1], d[4], d[5]));
+            return Err(shape_err!(
+                "adaptive_avg_pool2d_backward: dy is {}, expected f32[{}, {}, {}, {}]",
+                inputs[1],
+                d[0],
+                d[1],
+                d[4],
+                d[5]
+            ));
         }
         Ok(vec![inputs[0].clone()])
     }
@@ -165,14 +185,18 @@ impl Op for AdaptiveAvgPoolBackward {
         // A pixel lies in at most ceil(Ho / H) + 1 windows per axis.
         let (rows, cols) = (d[4].div_ceil(d[2]) + 1, d[5].div_ceil(d[3]) + 1);
         if rows * (cols + 1) > LOOP_BUDGET {
-            return Err(Error::Limit(format!("adaptive_avg_pool2d_backward: {}x{} -> {}x{} overlaps windows beyond the kernels' loop budget", d[2], d[3], d[4], d[5])));
+            return Err(Error::Limit(format!(
+                "adaptive_avg_pool2d_backward: {}x{} -> {}x{} overlaps windows beyond the kernels' loop budget",
+                d[2], d[3], d[4], d[5]
+            )));
         }
-        Ok(vec![Dispatch::new("adaptive_pool", "adaptive_avg_pool2d_backward").params(AdaptiveAvgPool2d::params(&d)?).read(Slot::In(1)).write(Slot::Out(0)).groups(plane_grid(
-            cx,
-            d[0] * d[1],
-            d[2],
-            d[3],
-        )?)])
+        Ok(vec![
+            Dispatch::new("adaptive_pool", "adaptive_avg_pool2d_backward")
+                .params(AdaptiveAvgPool2d::params(&d)?)
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(plane_grid(cx, d[0] * d[1], d[2], d[3])?),
+        ])
     }
 }
 
@@ -185,7 +209,10 @@ impl Graph {
 
 fn out_attr(a: &Attrs) -> Result<[usize; 2]> {
     let v = a.ints("out", &[])?;
-    let v: Vec<usize> = v.into_iter().map(|x| usize::try_from(x).map_err(|_| Error::Attr("out must be positive".into()))).collect::<Result<_>>()?;
+    let v: Vec<usize> = v
+        .into_iter()
+        .map(|x| usize::try_from(x).map_err(|_| Error::Attr("out must be positive".into())))
+        .collect::<Result<_>>()?;
     match v.as_slice() {
         [s] => Ok([*s, *s]),
         [h, w] => Ok([*h, *w]),
@@ -209,7 +236,9 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["x", "dy"],
             outputs: &["dx"],
             attrs: &[AttrSpec { name: "out", doc: "pair (required): out_h, out_w" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: out_attr(a)? } })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(AdaptiveAvgPoolBackward { pool: AdaptiveAvgPool2d { out: out_attr(a)? } }))
+            },
         },
     ]
 }
@@ -217,13 +246,25 @@ pub fn specs() -> Vec<OpSpec> {
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     // Dividing, overlapping (7 -> 3, 10 -> 6), global, upsampling (2 -> 5) and PSPNet's bins on a 15 x 20 map.
-    let cases: [([usize; 4], [usize; 2]); 7] =
-        [([1, 1, 4, 4], [2, 2]), ([2, 3, 7, 10], [3, 6]), ([1, 4, 9, 9], [1, 1]), ([1, 2, 2, 3], [5, 4]), ([1, 8, 15, 20], [6, 6]), ([1, 8, 15, 20], [3, 3]), ([3, 1, 1, 1], [2, 1])];
+    let cases: [([usize; 4], [usize; 2]); 7] = [
+        ([1, 1, 4, 4], [2, 2]),
+        ([2, 3, 7, 10], [3, 6]),
+        ([1, 4, 9, 9], [1, 1]),
+        ([1, 2, 2, 3], [5, 4]),
+        ([1, 8, 15, 20], [6, 6]),
+        ([1, 8, 15, 20], [3, 3]),
+        ([3, 1, 1, 1], [2, 1]),
+    ];
     for (k, (s, out)) in cases.into_iter().enumerate() {
         let seed = 1900 + 10 * k as u64;
         let x = normal(s, seed);
         let pool = AdaptiveAvgPool2d { out };
-        v.push(Sample { name: format!("adaptive_avg_pool2d {s:?} -> {out:?}"), op: Arc::new(pool), inputs: vec![x.clone()], tol: Tol::new(1e-6, 1e-5) });
+        v.push(Sample {
+            name: format!("adaptive_avg_pool2d {s:?} -> {out:?}"),
+            op: Arc::new(pool),
+            inputs: vec![x.clone()],
+            tol: Tol::new(1e-6, 1e-5),
+        });
         v.push(Sample {
             name: format!("adaptive_avg_pool2d_backward {s:?} -> {out:?}"),
             op: Arc::new(AdaptiveAvgPoolBackward { pool }),
@@ -242,7 +283,10 @@ mod tests {
     fn windows_follow_torch_and_cover_every_pixel() {
         // torch: adaptive_avg_pool2d over 7 rows into 3 -> rows 0..3, 2..5, 4..7.
         assert_eq!((0..3).map(|o| adaptive_window(o, 7, 3)).collect::<Vec<_>>(), vec![(0, 3), (2, 5), (4, 7)]);
-        assert_eq!((0..5).map(|o| adaptive_window(o, 2, 5)).collect::<Vec<_>>(), vec![(0, 1), (0, 1), (0, 2), (1, 2), (1, 2)]);
+        assert_eq!(
+            (0..5).map(|o| adaptive_window(o, 2, 5)).collect::<Vec<_>>(),
+            vec![(0, 1), (0, 1), (0, 2), (1, 2), (1, 2)]
+        );
         for (n, m) in [(15, 6), (20, 3), (1, 4), (9, 9)] {
             let w: Vec<_> = (0..m).map(|o| adaptive_window(o, n, m)).collect();
             assert!(w.iter().all(|&(a, b)| a < b && b <= n) && w[0].0 == 0 && w[m - 1].1 == n);

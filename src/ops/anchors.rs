@@ -40,7 +40,10 @@ fn rows7(op: &str, inputs: &[TensorInfo], names: &[&str]) -> Result<usize> {
     for (t, name) in inputs.iter().zip(names) {
         let d = t.shape.dims();
         if t.dtype != DType::F32 || d.len() != 2 || d[1] != 7 || t.shape != first.shape {
-            return Err(shape_err!("{op}: {name} is {t}, expected f32 [A, 7] rows (x, y, z, l, w, h, yaw) like {}", first));
+            return Err(shape_err!(
+                "{op}: {name} is {t}, expected f32 [A, 7] rows (x, y, z, l, w, h, yaw) like {}",
+                first
+            ));
         }
     }
     let a = first.shape.dims()[0];
@@ -55,13 +58,29 @@ fn params(n: usize, m: usize, c: (usize, usize), pos: f32, neg: f32) -> Params {
 /// The residual code of `b` against anchor `a` (eq. 3.1).
 pub fn encode_row(a: &[f32], b: &[f32]) -> [f32; 7] {
     let diag = (a[3] * a[3] + a[4] * a[4]).sqrt();
-    [(b[0] - a[0]) / diag, (b[1] - a[1]) / diag, (b[2] - a[2]) / a[5], (b[3] / a[3]).ln(), (b[4] / a[4]).ln(), (b[5] / a[5]).ln(), b[6] - a[6]]
+    [
+        (b[0] - a[0]) / diag,
+        (b[1] - a[1]) / diag,
+        (b[2] - a[2]) / a[5],
+        (b[3] / a[3]).ln(),
+        (b[4] / a[4]).ln(),
+        (b[5] / a[5]).ln(),
+        b[6] - a[6],
+    ]
 }
 
 /// The box of code `r` against anchor `a`.
 pub fn decode_row(a: &[f32], r: &[f32]) -> [f32; 7] {
     let diag = (a[3] * a[3] + a[4] * a[4]).sqrt();
-    [r[0] * diag + a[0], r[1] * diag + a[1], r[2] * a[5] + a[2], r[3].exp() * a[3], r[4].exp() * a[4], r[5].exp() * a[5], r[6] + a[6]]
+    [
+        r[0] * diag + a[0],
+        r[1] * diag + a[1],
+        r[2] * a[5] + a[2],
+        r[3].exp() * a[3],
+        r[4].exp() * a[4],
+        r[5].exp() * a[5],
+        r[6] + a[6],
+    ]
 }
 
 fn map_rows(a: &Tensor, b: &Tensor, f: impl Fn(&[f32], &[f32]) -> [f32; 7]) -> Result<Tensor> {
@@ -126,7 +145,13 @@ impl Op for BoxDecode {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         per_item("box_decode", cx, rows(cx), 2, 1)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
         let dx = g.apply1(Arc::new(BoxDecodeBackward), &[inputs[0], inputs[1], dy])?;
         Ok(vec![None, Some(dx)])
@@ -151,7 +176,15 @@ impl Op for BoxDecodeBackward {
         let mut out = Vec::with_capacity(a.len());
         for ((a, r), g) in a.chunks_exact(7).zip(r.chunks_exact(7)).zip(g.chunks_exact(7)) {
             let diag = (a[3] * a[3] + a[4] * a[4]).sqrt();
-            out.extend([g[0] * diag, g[1] * diag, g[2] * a[5], g[3] * (r[3].exp() * a[3]), g[4] * (r[4].exp() * a[4]), g[5] * (r[5].exp() * a[5]), g[6]]);
+            out.extend([
+                g[0] * diag,
+                g[1] * diag,
+                g[2] * a[5],
+                g[3] * (r[3].exp() * a[3]),
+                g[4] * (r[4].exp() * a[4]),
+                g[5] * (r[5].exp() * a[5]),
+                g[6],
+            ]);
         }
         Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), out)?])
     }
@@ -186,7 +219,13 @@ impl Op for BoxResidualDelta {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         per_item("residual_delta", cx, cx.inputs[0].shape.numel(), 2, 1)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
         let v = g.apply(Arc::new(BoxResidualDeltaBackward), &[inputs[0], inputs[1], dy])?;
         Ok(vec![Some(v[0]), Some(v[1])])
@@ -240,15 +279,26 @@ impl Op for AnchorTargets {
         let a = rows7("anchor_targets", &inputs[..1], &["anchors"])?;
         let gd = inputs[1].shape.dims();
         if inputs[1].dtype != DType::F32 || gd.len() != 2 || gd[1] != 7 {
-            return Err(shape_err!("anchor_targets: gt is {}, expected f32 [G, 7] rows (x, y, z, l, w, h, yaw)", inputs[1]));
+            return Err(shape_err!(
+                "anchor_targets: gt is {}, expected f32 [G, 7] rows (x, y, z, l, w, h, yaw)",
+                inputs[1]
+            ));
         }
         if gd[0] == 0 || gd[0] > MAX_GT {
-            return Err(shape_err!("anchor_targets: gt has {} rows; it takes 1 to {MAX_GT} (pad with zero rows: zero-size boxes match nothing)", gd[0]));
+            return Err(shape_err!(
+                "anchor_targets: gt has {} rows; it takes 1 to {MAX_GT} (pad with zero rows: zero-size boxes match \
+                    nothing)",
+                gd[0]
+            ));
         }
         // Written so that NaN thresholds fail too.
         let ordered = self.neg_iou >= 0.0 && self.neg_iou <= self.pos_iou && self.pos_iou <= 1.0;
         if !ordered {
-            return Err(shape_err!("anchor_targets: needs 0 <= neg_iou <= pos_iou <= 1, got {} and {}", self.neg_iou, self.pos_iou));
+            return Err(shape_err!(
+                "anchor_targets: needs 0 <= neg_iou <= pos_iou <= 1, got {} and {}",
+                self.neg_iou,
+                self.pos_iou
+            ));
         }
         u32_of(a * gd[0], "anchor x box pairs")?;
         let v = |s: Vec<usize>, d: DType| TensorInfo::new(d, s);
@@ -263,7 +313,8 @@ impl Op for AnchorTargets {
         let (a, m) = (anchors.len() / 7, gt.len() / 7);
         let iou: Vec<f32> = (0..a * m).map(|o| bev_iou7(&anchors[o / m * 7..][..7], &gt[o % m * 7..][..7])).collect();
         let best: Vec<f32> = (0..m).map(|g| (0..a).map(|i| iou[i * m + g]).fold(0.0, f32::max)).collect();
-        let (mut labels, mut weights, mut targets, mut matched) = (vec![0.0; a], vec![0.0; a], vec![0.0; a * 7], vec![UNMATCHED; a]);
+        let (mut labels, mut weights, mut targets, mut matched) =
+            (vec![0.0; a], vec![0.0; a], vec![0.0; a * 7], vec![UNMATCHED; a]);
         for i in 0..a {
             let (mut top, mut arg, mut forced) = (0.0f32, None, false);
             for g in 0..m {
@@ -283,17 +334,35 @@ impl Op for AnchorTargets {
                 targets[i * 7..][..7].copy_from_slice(&encode_row(&anchors[i * 7..][..7], &gt[g * 7..][..7]));
             }
         }
-        Ok(vec![Tensor::from_f32([a], labels)?, Tensor::from_f32([a], weights)?, Tensor::from_f32([a, 7], targets)?, Tensor::from_u32([a], matched)?])
+        Ok(vec![
+            Tensor::from_f32([a], labels)?,
+            Tensor::from_f32([a], weights)?,
+            Tensor::from_f32([a, 7], targets)?,
+            Tensor::from_u32([a], matched)?,
+        ])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (a, m) = (cx.inputs[0].shape.dims()[0], cx.inputs[1].shape.dims()[0]);
         let p = |c: (usize, usize)| params(a, m, c, self.pos_iou, self.neg_iou);
-        let mut v = vec![Dispatch::new("anchors", "anchor_iou").params(p((0, 0))).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Scratch(0)).groups(cx.grid(a * m, 64))];
+        let mut v = vec![
+            Dispatch::new("anchors", "anchor_iou")
+                .params(p((0, 0)))
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Scratch(0))
+                .groups(cx.grid(a * m, 64)),
+        ];
         // Each box's best IoU, LOOP_BUDGET anchors per dispatch (llvmpipe's loop limiter).
         let mut c0 = 0;
         while c0 < a {
             let c1 = (c0 + LOOP_BUDGET).min(a);
-            v.push(Dispatch::new("anchors", "gt_best").params(p((c0, c1))).read(Slot::Scratch(0)).write(Slot::Scratch(1)).groups(cx.grid(m, 64)));
+            v.push(
+                Dispatch::new("anchors", "gt_best")
+                    .params(p((c0, c1)))
+                    .read(Slot::Scratch(0))
+                    .write(Slot::Scratch(1))
+                    .groups(cx.grid(m, 64)),
+            );
             c0 = c1;
         }
         v.push(
@@ -324,7 +393,13 @@ impl Graph {
         self.apply1(Arc::new(BoxResidualDelta), &[pred, target])
     }
     /// (labels, weights, targets, matched); see the module notes.
-    pub fn anchor_targets(&mut self, anchors: ValueId, gt: ValueId, pos_iou: f32, neg_iou: f32) -> Result<(ValueId, ValueId, ValueId, ValueId)> {
+    pub fn anchor_targets(
+        &mut self,
+        anchors: ValueId,
+        gt: ValueId,
+        pos_iou: f32,
+        neg_iou: f32,
+    ) -> Result<(ValueId, ValueId, ValueId, ValueId)> {
         let v = self.apply(Arc::new(AnchorTargets { pos_iou, neg_iou }), &[anchors, gt])?;
         Ok((v[0], v[1], v[2], v[3]))
     }
@@ -333,12 +408,28 @@ impl Graph {
 /// Anchors on a BEV grid, rows in (cell, rotation) order — cell = iy * nx + ix
 /// with centres at (x0 + (ix + 0.5) dx, y0 + (iy + 0.5) dy) — as the detection
 /// head's [rotations, ny, nx] maps are laid out after a transpose.
-pub fn anchor_grid(origin: [f32; 2], cell: [f32; 2], nx: usize, ny: usize, size: [f32; 3], z: f32, rotations: &[f32]) -> Result<Tensor> {
+pub fn anchor_grid(
+    origin: [f32; 2],
+    cell: [f32; 2],
+    nx: usize,
+    ny: usize,
+    size: [f32; 3],
+    z: f32,
+    rotations: &[f32],
+) -> Result<Tensor> {
     let mut v = Vec::with_capacity(nx * ny * rotations.len() * 7);
     for iy in 0..ny {
         for ix in 0..nx {
             for &r in rotations {
-                v.extend([origin[0] + (ix as f32 + 0.5) * cell[0], origin[1] + (iy as f32 + 0.5) * cell[1], z, size[0], size[1], size[2], r]);
+                v.extend([
+                    origin[0] + (ix as f32 + 0.5) * cell[0],
+                    origin[1] + (iy as f32 + 0.5) * cell[1],
+                    z,
+                    size[0],
+                    size[1],
+                    size[2],
+                    r,
+                ]);
             }
         }
     }
@@ -376,15 +467,32 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "positive / negative / ignored anchors and regression targets by rotated BEV IoU",
             inputs: &["anchors", "gt"],
             outputs: &["labels", "weights", "targets", "matched"],
-            attrs: &[AttrSpec { name: "pos_iou", doc: "float = 0.6" }, AttrSpec { name: "neg_iou", doc: "float = 0.45" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(AnchorTargets { pos_iou: a.float("pos_iou", 0.6)? as f32, neg_iou: a.float("neg_iou", 0.45)? as f32 })) },
+            attrs: &[
+                AttrSpec { name: "pos_iou", doc: "float = 0.6" },
+                AttrSpec { name: "neg_iou", doc: "float = 0.45" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(AnchorTargets {
+                    pos_iou: a.float("pos_iou", 0.6)? as f32,
+                    neg_iou: a.float("neg_iou", 0.45)? as f32,
+                }))
+            },
         },
     ]
 }
 
 /// Anchors of a small grid and ground-truth boxes near them (some padding rows).
 pub fn scene_sample(nx: usize, ny: usize, g: usize, pad: usize, seed: u64) -> (Tensor, Tensor) {
-    let anchors = anchor_grid([0.0, -0.4 * ny as f32], [0.8, 0.8], nx, ny, [3.9, 1.6, 1.56], -1.0, &[0.0, std::f32::consts::FRAC_PI_2]).expect("anchors");
+    let anchors = anchor_grid(
+        [0.0, -0.4 * ny as f32],
+        [0.8, 0.8],
+        nx,
+        ny,
+        [3.9, 1.6, 1.56],
+        -1.0,
+        &[0.0, std::f32::consts::FRAC_PI_2],
+    )
+    .expect("anchors");
     let u = uniform([g, 7], 0.0, 1.0, seed);
     let u = u.as_f32().expect("f32");
     let mut v = Vec::new();
@@ -413,10 +521,30 @@ pub fn samples() -> Vec<Sample> {
             // Labels and indices exact; codes to float rounding (log, division).
             tol: Tol::new(1e-5, 1e-5),
         });
-        let boxes = Tensor::from_f32([a, 7], (0..a).flat_map(|i| decode_row(&anchors.as_f32().expect("f32")[i * 7..][..7], &codes(a, 2400 + seed).as_f32().expect("f32")[i * 7..][..7])).collect())
-            .expect("boxes");
-        v.push(Sample { name: format!("box_encode {a}"), op: Arc::new(BoxEncode), inputs: vec![anchors.clone(), boxes], tol: Tol::new(1e-5, 1e-5) });
-        v.push(Sample { name: format!("box_decode {a}"), op: Arc::new(BoxDecode), inputs: vec![anchors.clone(), codes(a, 2500 + seed)], tol: Tol::new(1e-5, 1e-5) });
+        let boxes = Tensor::from_f32(
+            [a, 7],
+            (0..a)
+                .flat_map(|i| {
+                    decode_row(
+                        &anchors.as_f32().expect("f32")[i * 7..][..7],
+                        &codes(a, 2400 + seed).as_f32().expect("f32")[i * 7..][..7],
+                    )
+                })
+                .collect(),
+        )
+        .expect("boxes");
+        v.push(Sample {
+            name: format!("box_encode {a}"),
+            op: Arc::new(BoxEncode),
+            inputs: vec![anchors.clone(), boxes],
+            tol: Tol::new(1e-5, 1e-5),
+        });
+        v.push(Sample {
+            name: format!("box_decode {a}"),
+            op: Arc::new(BoxDecode),
+            inputs: vec![anchors.clone(), codes(a, 2500 + seed)],
+            tol: Tol::new(1e-5, 1e-5),
+        });
         v.push(Sample {
             name: format!("box_decode_backward {a}"),
             op: Arc::new(BoxDecodeBackward),
@@ -424,8 +552,18 @@ pub fn samples() -> Vec<Sample> {
             tol: Tol::new(1e-5, 1e-5),
         });
         let (p, t) = (uniform([a, 7], -4.0, 4.0, 2700 + seed), uniform([a, 7], -4.0, 4.0, 2750 + seed));
-        v.push(Sample { name: format!("box_residual_delta {a}"), op: Arc::new(BoxResidualDelta), inputs: vec![p.clone(), t.clone()], tol: Tol::new(1e-5, 1e-5) });
-        v.push(Sample { name: format!("box_residual_delta_backward {a}"), op: Arc::new(BoxResidualDeltaBackward), inputs: vec![p, t, codes(a, 2800 + seed)], tol: Tol::new(1e-5, 1e-5) });
+        v.push(Sample {
+            name: format!("box_residual_delta {a}"),
+            op: Arc::new(BoxResidualDelta),
+            inputs: vec![p.clone(), t.clone()],
+            tol: Tol::new(1e-5, 1e-5),
+        });
+        v.push(Sample {
+            name: format!("box_residual_delta_backward {a}"),
+            op: Arc::new(BoxResidualDeltaBackward),
+            inputs: vec![p, t, codes(a, 2800 + seed)],
+            tol: Tol::new(1e-5, 1e-5),
+        });
     }
     v
 }

@@ -72,7 +72,9 @@ impl Attrs {
     pub fn parse(op: &str, items: &[String]) -> Result<Attrs> {
         let mut a = Attrs::new(op);
         for item in items {
-            let (k, v) = item.split_once('=').ok_or_else(|| Error::Attr(format!("{op}: attribute '{item}' is not NAME=VALUE")))?;
+            let (k, v) = item
+                .split_once('=')
+                .ok_or_else(|| Error::Attr(format!("{op}: attribute '{item}' is not NAME=VALUE")))?;
             let k = k.trim();
             if a.values.insert(k.to_string(), AttrValue::parse(v)).is_some() {
                 return Err(Error::Attr(format!("{op}: attribute '{k}' is given twice")));

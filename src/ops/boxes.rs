@@ -154,7 +154,8 @@ pub fn box_iou(a: &[f32], b: &[f32]) -> f32 {
     }
     let s = pair_scale(a, b);
     let yaw = a.len() - 1;
-    let scaled = |r: &[f32]| -> Vec<f32> { r.iter().enumerate().map(|(k, &v)| if k == yaw { v } else { v * s }).collect() };
+    let scaled =
+        |r: &[f32]| -> Vec<f32> { r.iter().enumerate().map(|(k, &v)| if k == yaw { v } else { v * s }).collect() };
     let (a, b) = (&scaled(a)[..], &scaled(b)[..]);
     let (ra, rb) = (Rect::of(a), Rect::of(b));
     let inter = intersection_area(&ra, &rb);
@@ -212,8 +213,25 @@ impl Op for IouRotated {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, m) = (cx.inputs[0].shape.dims()[0], cx.inputs[1].shape.dims()[0]);
-        let p = Params::new().u32(n as u32).u32(m as u32).u32(self.dims as u32).u32(0).f32(0.0).u32(0).u32(0).u32(0).f32(1.0).align4();
-        Ok(vec![Dispatch::new("boxes", "iou_matrix").params(p).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(n * m, 64))])
+        let p = Params::new()
+            .u32(n as u32)
+            .u32(m as u32)
+            .u32(self.dims as u32)
+            .u32(0)
+            .f32(0.0)
+            .u32(0)
+            .u32(0)
+            .u32(0)
+            .f32(1.0)
+            .align4();
+        Ok(vec![
+            Dispatch::new("boxes", "iou_matrix")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n * m, 64)),
+        ])
     }
 }
 
@@ -230,7 +248,19 @@ impl NmsRotated {
 
     /// `m` carries the block count, `c0` the loop budget a dispatch may start a candidate within.
     fn params(&self, n: usize, blocks: usize, limit: usize, first: bool, last: bool) -> Params {
-        Params::new().u32(n as u32).u32(blocks as u32).u32(5).u32(0).f32(self.iou_threshold).u32(self.max_out as u32).u32(limit as u32).u32(0).f32(1.0).u32(first as u32).u32(last as u32).align4()
+        Params::new()
+            .u32(n as u32)
+            .u32(blocks as u32)
+            .u32(5)
+            .u32(0)
+            .f32(self.iou_threshold)
+            .u32(self.max_out as u32)
+            .u32(limit as u32)
+            .u32(0)
+            .f32(1.0)
+            .u32(first as u32)
+            .u32(last as u32)
+            .align4()
     }
     /// The greedy order: by score descending, NaN last, ties to the lowest index.
     pub fn order(scores: &[f32]) -> Vec<usize> {
@@ -254,10 +284,16 @@ impl Op for NmsRotated {
         }
         u32_of(n * 12, "box elements")?;
         if n > NmsRotated::MAX_BOXES {
-            return Err(shape_err!("nms_rotated: {n} boxes exceed the limit of {} (take the top-scoring ones first)", NmsRotated::MAX_BOXES));
+            return Err(shape_err!(
+                "nms_rotated: {n} boxes exceed the limit of {} (take the top-scoring ones first)",
+                NmsRotated::MAX_BOXES
+            ));
         }
         if self.max_out == 0 || !self.iou_threshold.is_finite() {
-            return Err(Error::Attr(format!("nms_rotated: max_out must be at least 1 and iou_threshold finite, got {} and {}", self.max_out, self.iou_threshold)));
+            return Err(Error::Attr(format!(
+                "nms_rotated: max_out must be at least 1 and iou_threshold finite, got {} and {}",
+                self.max_out, self.iou_threshold
+            )));
         }
         Ok(vec![TensorInfo::new(DType::U32, [self.max_out]), TensorInfo::new(DType::U32, [1])])
     }
@@ -316,14 +352,42 @@ impl Op for NmsRotated {
         let (keep, count) = (Slot::Out(0), Slot::Out(1));
         let mut v = Vec::new();
         if n > 0 {
-            v.push(Dispatch::new("boxes", "nms_keys").params(p.clone()).read(Slot::In(1)).write(keys).groups(cx.grid(n, 256)));
+            v.push(
+                Dispatch::new("boxes", "nms_keys")
+                    .params(p.clone())
+                    .read(Slot::In(1))
+                    .write(keys)
+                    .groups(cx.grid(n, 256)),
+            );
             v.extend(sort_rows(cx, n, n, KeyKind::F32, true, 32, keys, 1, order)?);
-            v.push(Dispatch::new("boxes", "nms_rects").params(p.clone()).read(Slot::In(0)).read(order).write(rects).groups(cx.grid(n, 256)));
+            v.push(
+                Dispatch::new("boxes", "nms_rects")
+                    .params(p.clone())
+                    .read(Slot::In(0))
+                    .read(order)
+                    .write(rects)
+                    .groups(cx.grid(n, 256)),
+            );
             // The spatial blocks: Morton order of the circle centres.
             v.push(Dispatch::new("boxes", "nms_bounds").params(p.clone()).read(rects).write(bounds).groups([1, 1, 1]));
-            v.push(Dispatch::new("boxes", "nms_morton").params(p.clone()).read(rects).read(bounds).write(mkeys).groups(cx.grid(n, 256)));
+            v.push(
+                Dispatch::new("boxes", "nms_morton")
+                    .params(p.clone())
+                    .read(rects)
+                    .read(bounds)
+                    .write(mkeys)
+                    .groups(cx.grid(n, 256)),
+            );
             v.extend(sort_rows(cx, n, n, KeyKind::U32, false, 32, mkeys, 1, morder)?);
-            v.push(Dispatch::new("boxes", "nms_blocks").params(p).read(rects).read(morder).write(entries).write(boxes).groups(cx.grid(blocks, 64)));
+            v.push(
+                Dispatch::new("boxes", "nms_blocks")
+                    .params(p)
+                    .read(rects)
+                    .read(morder)
+                    .write(entries)
+                    .write(boxes)
+                    .groups(cx.grid(blocks, 64)),
+            );
         }
         // The greedy pass stops a dispatch before a candidate whose worst case
         // (block tests, then every block in reach, each pair clipped) could
@@ -337,7 +401,13 @@ impl Op for NmsRotated {
         let dispatches = work.div_ceil(limit - 1) + 1;
         for d in 0..dispatches {
             let p = self.params(n, blocks, limit, d == 0, d + 1 == dispatches);
-            let greedy = Dispatch::new("boxes", "nms_greedy").params(p).read(order).read(rects).write(removed).write(keep).write(count);
+            let greedy = Dispatch::new("boxes", "nms_greedy")
+                .params(p)
+                .read(order)
+                .read(rects)
+                .write(removed)
+                .write(keep)
+                .write(count);
             v.push(greedy.read(entries).read(boxes).write(state).groups([1, 1, 1]));
         }
         Ok(v)
@@ -350,7 +420,13 @@ impl Graph {
         self.apply1(Arc::new(IouRotated { dims: 5 }), &[a, b])
     }
     /// (keep [max_out], count [1]) of greedy rotated NMS.
-    pub fn nms_rotated(&mut self, boxes: ValueId, scores: ValueId, iou_threshold: f32, max_out: usize) -> Result<(ValueId, ValueId)> {
+    pub fn nms_rotated(
+        &mut self,
+        boxes: ValueId,
+        scores: ValueId,
+        iou_threshold: f32,
+        max_out: usize,
+    ) -> Result<(ValueId, ValueId)> {
         let v = self.apply(Arc::new(NmsRotated { iou_threshold, max_out }), &[boxes, scores])?;
         Ok((v[0], v[1]))
     }
@@ -379,8 +455,16 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "greedy rotated NMS by score (ties to the lowest index)",
             inputs: &["boxes", "scores"],
             outputs: &["keep", "count"],
-            attrs: &[AttrSpec { name: "iou_threshold", doc: "float = 0.5 (suppress when IoU > it)" }, AttrSpec { name: "max_out", doc: "integer = 100" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(NmsRotated { iou_threshold: a.float("iou_threshold", 0.5)? as f32, max_out: a.usize("max_out", 100)? })) },
+            attrs: &[
+                AttrSpec { name: "iou_threshold", doc: "float = 0.5 (suppress when IoU > it)" },
+                AttrSpec { name: "max_out", doc: "integer = 100" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(NmsRotated {
+                    iou_threshold: a.float("iou_threshold", 0.5)? as f32,
+                    max_out: a.usize("max_out", 100)?,
+                }))
+            },
         },
     ]
 }
@@ -392,7 +476,8 @@ pub fn random_boxes(n: usize, dims: usize, span: f32, seed: u64) -> Tensor {
     let mut v = Vec::with_capacity(n * dims);
     for i in 0..n {
         let r = &u[i * dims..][..dims];
-        let (x, y, l, w, yaw) = (r[0] * span, r[1] * span, 1.0 + 4.0 * r[2], 0.5 + 2.0 * r[3], (r[dims - 1] - 0.5) * 7.0);
+        let (x, y, l, w, yaw) =
+            (r[0] * span, r[1] * span, 1.0 + 4.0 * r[2], 0.5 + 2.0 * r[3], (r[dims - 1] - 0.5) * 7.0);
         if dims == 7 {
             v.extend([x, y, -1.0 + r[4], l, w, 1.0 + r[5], yaw]);
         } else {
@@ -405,10 +490,20 @@ pub fn random_boxes(n: usize, dims: usize, span: f32, seed: u64) -> Tensor {
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     // Coincident, contained, touching, rotated copies and degenerate boxes first.
-    let special =
-        Tensor::from_f32([6, 5], vec![0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 2.0, 1.0, 0.3, 4.0, 0.0, 4.0, 2.0, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5707964, 1.0, 1.0, 0.0, 2.0, 0.0])
-            .expect("special");
-    v.push(Sample { name: "bev_iou_rotated special cases".into(), op: Arc::new(IouRotated { dims: 5 }), inputs: vec![special.clone(), special], tol: Tol::new(1e-5, 1e-5) });
+    let special = Tensor::from_f32(
+        [6, 5],
+        vec![
+            0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 4.0, 2.0, 0.3, 0.0, 0.0, 2.0, 1.0, 0.3, 4.0, 0.0, 4.0, 2.0, 0.0, 0.0,
+            0.0, 4.0, 2.0, 1.5707964, 1.0, 1.0, 0.0, 2.0, 0.0,
+        ],
+    )
+    .expect("special");
+    v.push(Sample {
+        name: "bev_iou_rotated special cases".into(),
+        op: Arc::new(IouRotated { dims: 5 }),
+        inputs: vec![special.clone(), special],
+        tol: Tol::new(1e-5, 1e-5),
+    });
     for (n, m, seed) in [(1, 1, 1), (40, 30, 2), (200, 150, 3)] {
         v.push(Sample {
             name: format!("bev_iou_rotated {n}x{m}"),
@@ -426,8 +521,17 @@ pub fn samples() -> Vec<Sample> {
     for (n, thr, max_out, seed) in [(1, 0.5, 4, 1), (50, 0.3, 100, 2), (500, 0.5, 64, 3), (4096, 0.7, 500, 4)] {
         let boxes = random_boxes(n, 5, (n as f32).sqrt() * 3.0, 1980 + seed);
         // Quantised scores: many ties (the lowest index must win).
-        let scores = Tensor::from_f32([n], uniform([n], 0.0, 10.0, 1990 + seed).as_f32().expect("f32").iter().map(|x| x.floor()).collect()).expect("n");
-        v.push(Sample { name: format!("nms_rotated N={n} thr={thr} max_out={max_out}"), op: Arc::new(NmsRotated { iou_threshold: thr, max_out }), inputs: vec![boxes, scores], tol: Tol::EXACT });
+        let scores = Tensor::from_f32(
+            [n],
+            uniform([n], 0.0, 10.0, 1990 + seed).as_f32().expect("f32").iter().map(|x| x.floor()).collect(),
+        )
+        .expect("n");
+        v.push(Sample {
+            name: format!("nms_rotated N={n} thr={thr} max_out={max_out}"),
+            op: Arc::new(NmsRotated { iou_threshold: thr, max_out }),
+            inputs: vec![boxes, scores],
+            tol: Tol::EXACT,
+        });
     }
     // Every box within reach of every other (all blocks tested, most pairs
     // clipped, few suppressed): the greedy pass stops and resumes over

@@ -85,14 +85,17 @@ impl Conv2d {
         self.geom.check("conv2d")?;
         let (x, wt) = (&inputs[0], &inputs[1]);
         if x.dtype != DType::F32 || wt.dtype != DType::F32 || x.shape.rank() != 4 || wt.shape.rank() != 4 {
-            return Err(shape_err!("conv2d: x must be f32 [N, C, H, W] and weight f32 [O, C/groups, kh, kw], got {x} and {wt}"));
+            return Err(shape_err!(
+                "conv2d: x must be f32 [N, C, H, W] and weight f32 [O, C/groups, kh, kw], got {x} and {wt}"
+            ));
         }
         let [n, c, h, w] = [x.shape.dims()[0], x.shape.dims()[1], x.shape.dims()[2], x.shape.dims()[3]];
         let [o, cg, kh, kw] = [wt.shape.dims()[0], wt.shape.dims()[1], wt.shape.dims()[2], wt.shape.dims()[3]];
         let g = self.geom.groups;
         if c % g != 0 || o % g != 0 || cg != c / g {
             return Err(shape_err!(
-                "conv2d: with groups = {g}, x {} needs C divisible by groups and weight [O, C/groups = {}, kh, kw] with O divisible by groups; weight is {}",
+                "conv2d: with groups = {g}, x {} needs C divisible by groups and weight [O, C/groups = {}, kh, kw] \
+                    with O divisible by groups; weight is {}",
                 x.shape,
                 c / g.max(1),
                 wt.shape
@@ -108,7 +111,13 @@ impl Conv2d {
         }
         let (ho, wo) = match (self.geom.out_len(0, h, kh), self.geom.out_len(1, w, kw)) {
             (Some(a), Some(b)) => (a, b),
-            _ => return Err(shape_err!("conv2d: kernel {kh}x{kw} (dilation {:?}) does not fit the padded input of x {}", self.geom.dilation, x.shape)),
+            _ => {
+                return Err(shape_err!(
+                    "conv2d: kernel {kh}x{kw} (dilation {:?}) does not fit the padded input of x {}",
+                    self.geom.dilation,
+                    x.shape
+                ));
+            }
         };
         Ok(ConvDims { n, c, h, w, o, kh, kw, ho, wo })
     }
@@ -133,7 +142,8 @@ pub fn conv2d_ref(x: &[f32], wt: &[f32], bias: Option<&[f32]>, d: [usize; 9], ge
                                 continue;
                             }
                             for kx in 0..kw {
-                                let ix = (ox * geom.stride[1] + kx * geom.dilation[1]) as isize - geom.padding[1] as isize;
+                                let ix =
+                                    (ox * geom.stride[1] + kx * geom.dilation[1]) as isize - geom.padding[1] as isize;
                                 if ix < 0 || ix >= w as isize {
                                     continue;
                                 }
@@ -151,9 +161,17 @@ pub fn conv2d_ref(x: &[f32], wt: &[f32], bias: Option<&[f32]>, d: [usize; 9], ge
     out
 }
 
-/// (rows = output channels, columns = pixels, entry) per invocation, biggest first; must match CONV_TILES in tools/gen_conv.py.
-const CONV_TILES: [(usize, usize, &str); 7] =
-    [(16, 4, "conv2d_r16c4"), (8, 8, "conv2d_r8c8"), (8, 4, "conv2d_r8c4"), (4, 4, "conv2d_r4c4"), (1, 8, "conv2d_r1c8"), (1, 4, "conv2d_r1c4"), (1, 1, "conv2d_r1c1")];
+/// (rows = output channels, columns = pixels, entry) per invocation, biggest first; must match CONV_TILES in
+/// tools/gen_conv.py.
+const CONV_TILES: [(usize, usize, &str); 7] = [
+    (16, 4, "conv2d_r16c4"),
+    (8, 8, "conv2d_r8c8"),
+    (8, 4, "conv2d_r8c4"),
+    (4, 4, "conv2d_r4c4"),
+    (1, 8, "conv2d_r1c8"),
+    (1, 4, "conv2d_r1c4"),
+    (1, 1, "conv2d_r1c1"),
+];
 const CONV_WGX: usize = 16;
 
 /// (rows, vec4 pixel groups, entry) of the vec4 kernels; must match CONV_V4_TILES in tools/gen_conv.py.
@@ -183,8 +201,13 @@ const CONV_V4_K3_TILES: [(usize, usize, &str); 10] = [
     (1, 1, "conv2d_v4_k3x3_r1c1"),
 ];
 /// The 5x5 unrolled tiles (depthwise convolutions, mostly).
-const CONV_V4_K5_TILES: [(usize, usize, &str); 5] =
-    [(4, 4, "conv2d_v4_k5x5_r4c4"), (1, 8, "conv2d_v4_k5x5_r1c8"), (1, 4, "conv2d_v4_k5x5_r1c4"), (1, 2, "conv2d_v4_k5x5_r1c2"), (1, 1, "conv2d_v4_k5x5_r1c1")];
+const CONV_V4_K5_TILES: [(usize, usize, &str); 5] = [
+    (4, 4, "conv2d_v4_k5x5_r4c4"),
+    (1, 8, "conv2d_v4_k5x5_r1c8"),
+    (1, 4, "conv2d_v4_k5x5_r1c4"),
+    (1, 2, "conv2d_v4_k5x5_r1c2"),
+    (1, 1, "conv2d_v4_k5x5_r1c1"),
+];
 const CONV_V4_WGX: usize = 8;
 /// The smallest max_storage_buffer_binding_size WebGPU allows: the shifted
 /// copies of the vec4 path must fit it on every adapter.
@@ -217,7 +240,13 @@ fn v4_tiles(kernel: (usize, usize)) -> &'static [(usize, usize, &'static str)] {
 }
 
 /// Like `choose_conv_tile`, for the vec4 kernels (the unrolled ones for 3x3 and 5x5 kernels).
-fn choose_v4_tile(o_per_group: usize, o: usize, groups: usize, batch: usize, kernel: (usize, usize)) -> (usize, usize, &'static str) {
+fn choose_v4_tile(
+    o_per_group: usize,
+    o: usize,
+    groups: usize,
+    batch: usize,
+    kernel: (usize, usize),
+) -> (usize, usize, &'static str) {
     let tiles = v4_tiles(kernel);
     for &(rows, cols, entry) in tiles {
         if !o_per_group.is_multiple_of(rows) {
@@ -294,7 +323,13 @@ impl Op for Conv2d {
             Some(b) => Some(b.as_f32()?),
             None => None,
         };
-        let out = conv2d_ref(inputs[0].as_f32()?, inputs[1].as_f32()?, bias, [d.n, d.c, d.h, d.w, d.o, d.kh, d.kw, d.ho, d.wo], &self.geom);
+        let out = conv2d_ref(
+            inputs[0].as_f32()?,
+            inputs[1].as_f32()?,
+            bias,
+            [d.n, d.c, d.h, d.w, d.o, d.kh, d.kw, d.ho, d.wo],
+            &self.geom,
+        );
         Ok(vec![Tensor::from_f32([d.n, d.o, d.ho, d.wo], out)?])
     }
     /// The direct kernels (f32, no dilation) apply an epilogue as they store.
@@ -304,9 +339,20 @@ impl Op for Conv2d {
     }
     fn encode_with_epilogue(&self, cx: &EncodeCtx, epilogue: &super::fused::Epilogue) -> Result<Vec<Dispatch>> {
         let d = self.dims(cx.inputs)?;
-        let direct = self.direct(&d).filter(|_| !self.is_pointwise(&d)).ok_or_else(|| shape_err!("conv2d: no direct kernel for these shapes, so no epilogue"))?;
+        let direct = self
+            .direct(&d)
+            .filter(|_| !self.is_pointwise(&d))
+            .ok_or_else(|| shape_err!("conv2d: no direct kernel for these shapes, so no epilogue"))?;
         let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
-        conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), caps_for(self.force, cx.caps), Some(epilogue))
+        conv_direct::encode_forward(
+            &direct,
+            Slot::In(0),
+            Slot::In(1),
+            bias,
+            Slot::Out(0),
+            caps_for(self.force, cx.caps),
+            Some(epilogue),
+        )
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         if super::half::is_f16("conv2d", cx.inputs)? {
@@ -318,7 +364,15 @@ impl Op for Conv2d {
         }
         if let Some(direct) = self.direct(&d) {
             let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
-            return conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), caps_for(self.force, cx.caps), None);
+            return conv_direct::encode_forward(
+                &direct,
+                Slot::In(0),
+                Slot::In(1),
+                bias,
+                Slot::Out(0),
+                caps_for(self.force, cx.caps),
+                None,
+            );
         }
         if self.use_vec4(&d) {
             return self.encode_vec4(cx, d);
@@ -333,7 +387,15 @@ impl Op for Conv2d {
                 return Err(shape_err!("conv2d: {planes} images x channels exceed the dispatch grid"));
             }
             u32_of(planes * hp * wp, "padded elements")?;
-            let pp = Params::new().u32(u32_of(d.h, "H")?).u32(u32_of(d.w, "W")?).u32(u32_of(hp, "H")?).u32(u32_of(wp, "W")?).u32(g.padding[0] as u32).u32(g.padding[1] as u32).u32(0).u32(0);
+            let pp = Params::new()
+                .u32(u32_of(d.h, "H")?)
+                .u32(u32_of(d.w, "W")?)
+                .u32(u32_of(hp, "H")?)
+                .u32(u32_of(wp, "W")?)
+                .u32(g.padding[0] as u32)
+                .u32(g.padding[1] as u32)
+                .u32(0)
+                .u32(0);
             let groups = [wp.div_ceil(8) as u32, hp.div_ceil(8) as u32, planes as u32];
             v.push(Dispatch::new("conv", "pad2d").params(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups(groups));
             x_slot = Slot::Scratch(0);
@@ -362,21 +424,29 @@ impl Op for Conv2d {
             .u32((cg * d.kh * d.kw) as u32);
         let (rows, cols, entry) = match self.forced(&CONV_TILES) {
             Some(t) => t,
-            None if self.force.is_some() => return Err(shape_err!("conv2d: unknown kernel '{}'", self.force.unwrap_or_default())),
+            None if self.force.is_some() => {
+                return Err(shape_err!("conv2d: unknown kernel '{}'", self.force.unwrap_or_default()));
+            }
             None => choose_conv_tile(og, d.o, pixels, d.n),
         };
         if pixels == 0 || d.n == 0 {
             return Ok(v);
         }
-        v.push(Dispatch::new("conv", entry).constant("WGX", CONV_WGX as f64).params(params).read(x_slot).read(Slot::In(1)).read(bias_slot).write(Slot::Out(0)).groups([
-            pixels.div_ceil(cols * CONV_WGX) as u32,
-            d.o.div_ceil(rows) as u32,
-            u32_of(d.n, "batch")?,
-        ]));
+        v.push(
+            Dispatch::new("conv", entry)
+                .constant("WGX", CONV_WGX as f64)
+                .params(params)
+                .read(x_slot)
+                .read(Slot::In(1))
+                .read(bias_slot)
+                .write(Slot::Out(0))
+                .groups([pixels.div_ceil(cols * CONV_WGX) as u32, d.o.div_ceil(rows) as u32, u32_of(d.n, "batch")?]),
+        );
         Ok(v)
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
-        self.dims(&super::half::as_f32(inputs)).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
+        self.dims(&super::half::as_f32(inputs))
+            .map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
     }
     /// A pointwise convolution with a bias runs as the matmul and a separate
     /// bias add: as an elementwise node, the add fuses with what follows
@@ -393,7 +463,13 @@ impl Op for Conv2d {
     }
     /// dx = conv_transpose2d(dy, W) (output_padding restores x's size),
     /// dW = conv2d_weight_grad(x, dy), db = dy summed over N, H, W.
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
         if g.dtype(inputs[0]) == DType::F16 {
             return Err(Error::Invalid("conv2d: f16 storage is for inference; train in f32".into()));
@@ -402,10 +478,14 @@ impl Op for Conv2d {
         let xs = g.shape(x).dims().to_vec();
         let ks = g.shape(w).dims().to_vec();
         let geo = self.geom;
-        let op = |a: usize, len: usize, k: usize| (len + 2 * geo.padding[a] - geo.dilation[a] * (k - 1) - 1) % geo.stride[a];
+        let op =
+            |a: usize, len: usize, k: usize| (len + 2 * geo.padding[a] - geo.dilation[a] * (k - 1) - 1) % geo.stride[a];
         let t = ConvTranspose2d { geom: geo, output_padding: [op(0, xs[2], ks[2]), op(1, xs[3], ks[3])] };
         let dx = g.apply1(Arc::new(t), &[dy, w])?;
-        let grads = g.apply(Arc::new(Conv2dWeightGrad { geom: geo, kernel: [ks[2], ks[3]], bias: inputs.len() == 3, force: None }), &[x, dy])?;
+        let grads = g.apply(
+            Arc::new(Conv2dWeightGrad { geom: geo, kernel: [ks[2], ks[3]], bias: inputs.len() == 3, force: None }),
+            &[x, dy],
+        )?;
         let mut out = vec![Some(dx), Some(grads[0])];
         if inputs.len() == 3 {
             out.push(Some(grads[1]));
@@ -489,9 +569,19 @@ impl Conv2d {
             .collect();
         if cx.inputs.len() == 3 && !v.is_empty() {
             let n = d.n * d.o * pixels;
-            let p = Params::new().u32(u32_of(n, "output elements")?).u32(u32_of(pixels.max(1), "pixels")?).u32(d.o as u32).u32(0);
+            let p = Params::new()
+                .u32(u32_of(n, "output elements")?)
+                .u32(u32_of(pixels.max(1), "pixels")?)
+                .u32(d.o as u32)
+                .u32(0);
             let groups = super::elementwise::row_grid_3d(d.n * d.o, pixels, cx.caps.max_workgroups_per_dim)?;
-            v.push(Dispatch::new("conv", "bias_add_inplace").params(p).read(Slot::In(2)).write(Slot::Out(0)).groups(groups));
+            v.push(
+                Dispatch::new("conv", "bias_add_inplace")
+                    .params(p)
+                    .read(Slot::In(2))
+                    .write(Slot::Out(0))
+                    .groups(groups),
+            );
         }
         Ok(v)
     }
@@ -501,7 +591,13 @@ impl Conv2d {
         if cx.inputs.len() == 3 {
             return Slot::In(2);
         }
-        v.push(Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Scratch(1)).groups([o.div_ceil(64) as u32, 1, 1]));
+        v.push(
+            Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Scratch(1)).groups([
+                o.div_ceil(64) as u32,
+                1,
+                1,
+            ]),
+        );
         Slot::Scratch(1)
     }
 
@@ -556,16 +652,29 @@ impl Conv2d {
         // A forced kernel: the general ones take any size, the unrolled ones only theirs.
         let (rows, cols, entry) = match self.forced(&CONV_V4_TILES).or_else(|| self.forced(v4_tiles((d.kh, d.kw)))) {
             Some(t) => t,
-            None if self.force.is_some() => return Err(shape_err!("conv2d: kernel '{}' does not fit a {}x{} kernel", self.force.unwrap_or_default(), d.kh, d.kw)),
+            None if self.force.is_some() => {
+                return Err(shape_err!(
+                    "conv2d: kernel '{}' does not fit a {}x{} kernel",
+                    self.force.unwrap_or_default(),
+                    d.kh,
+                    d.kw
+                ));
+            }
             None => choose_v4_tile(og, d.o, n_groups, d.n, (d.kh, d.kw)),
         };
-        // Depthwise-like tiles (one channel per invocation) do little work per lane: wider workgroups amortise their start-up.
+        // Depthwise-like tiles (one channel per invocation) do little work per lane: wider workgroups amortise their
+        // start-up.
         let wgx = if rows == 1 { 32 } else { CONV_V4_WGX };
-        v.push(Dispatch::new("conv", entry).constant("WGX", wgx as f64).params(params).read(Slot::Scratch(0)).read(Slot::In(1)).read(bias).write(Slot::Out(0)).groups([
-            n_groups.div_ceil(cols * wgx) as u32,
-            d.o.div_ceil(rows) as u32,
-            u32_of(d.n, "batch")?,
-        ]));
+        v.push(
+            Dispatch::new("conv", entry)
+                .constant("WGX", wgx as f64)
+                .params(params)
+                .read(Slot::Scratch(0))
+                .read(Slot::In(1))
+                .read(bias)
+                .write(Slot::Out(0))
+                .groups([n_groups.div_ceil(cols * wgx) as u32, d.o.div_ceil(rows) as u32, u32_of(d.n, "batch")?]),
+        );
         Ok(v)
     }
 }
@@ -587,12 +696,28 @@ pub struct Conv2dWeightGrad {
     pub force: Option<&'static str>,
 }
 
-const WGRAD_TILES: [(usize, usize, &str); 5] = [(8, 4, "conv2d_wgrad_r8c4"), (4, 4, "conv2d_wgrad_r4c4"), (4, 2, "conv2d_wgrad_r4c2"), (1, 4, "conv2d_wgrad_r1c4"), (1, 1, "conv2d_wgrad_r1c1")];
-const WGRAD_S_TILES: [(usize, usize, &str); 5] =
-    [(8, 4, "conv2d_wgrad_s_r8c4"), (4, 4, "conv2d_wgrad_s_r4c4"), (4, 2, "conv2d_wgrad_s_r4c2"), (1, 4, "conv2d_wgrad_s_r1c4"), (1, 1, "conv2d_wgrad_s_r1c1")];
+const WGRAD_TILES: [(usize, usize, &str); 5] = [
+    (8, 4, "conv2d_wgrad_r8c4"),
+    (4, 4, "conv2d_wgrad_r4c4"),
+    (4, 2, "conv2d_wgrad_r4c2"),
+    (1, 4, "conv2d_wgrad_r1c4"),
+    (1, 1, "conv2d_wgrad_r1c1"),
+];
+const WGRAD_S_TILES: [(usize, usize, &str); 5] = [
+    (8, 4, "conv2d_wgrad_s_r8c4"),
+    (4, 4, "conv2d_wgrad_s_r4c4"),
+    (4, 2, "conv2d_wgrad_s_r4c2"),
+    (1, 4, "conv2d_wgrad_s_r1c4"),
+    (1, 1, "conv2d_wgrad_s_r1c1"),
+];
 const WGRAD_WGX: usize = 8;
 
-fn choose_wgrad_tile(tiles: &[(usize, usize, &'static str)], o_per_group: usize, o: usize, k: usize) -> (usize, usize, &'static str) {
+fn choose_wgrad_tile(
+    tiles: &[(usize, usize, &'static str)],
+    o_per_group: usize,
+    o: usize,
+    k: usize,
+) -> (usize, usize, &'static str) {
     for &(rows, cols, entry) in tiles {
         if !o_per_group.is_multiple_of(rows) {
             continue;
@@ -618,13 +743,25 @@ impl Conv2dWeightGrad {
         let c = xd[1];
         let g = self.geom.groups;
         if c % g != 0 || o % g != 0 || xd[0] != yd[0] {
-            return Err(shape_err!("conv2d_weight_grad: x {} and dy {} do not match with groups = {g}", x.shape, dy.shape));
+            return Err(shape_err!(
+                "conv2d_weight_grad: x {} and dy {} do not match with groups = {g}",
+                x.shape,
+                dy.shape
+            ));
         }
         let fwd = Conv2d { geom: self.geom, force: None };
         let w = TensorInfo::new(DType::F32, [o, c / g, self.kernel[0], self.kernel[1]]);
         let d = fwd.dims(&[x.clone(), w])?;
         if [d.n, d.o, d.ho, d.wo] != [yd[0], yd[1], yd[2], yd[3]] {
-            return Err(shape_err!("conv2d_weight_grad: dy is {} but the convolution of x {} gives [{}, {}, {}, {}]", dy.shape, x.shape, d.n, d.o, d.ho, d.wo));
+            return Err(shape_err!(
+                "conv2d_weight_grad: dy is {} but the convolution of x {} gives [{}, {}, {}, {}]",
+                dy.shape,
+                x.shape,
+                d.n,
+                d.o,
+                d.ho,
+                d.wo
+            ));
         }
         Ok(d)
     }
@@ -653,7 +790,13 @@ impl Conv2dWeightGrad {
     /// plan lowering so that every plan of a graph gives the same bits.
     fn pointwise(&self, d: &ConvDims) -> bool {
         let g = self.geom;
-        self.force.is_none() && self.kernel == [1, 1] && g.stride == [1, 1] && g.padding == [0, 0] && g.dilation == [1, 1] && g.groups == 1 && d.n * d.h * d.w > 0
+        self.force.is_none()
+            && self.kernel == [1, 1]
+            && g.stride == [1, 1]
+            && g.padding == [0, 0]
+            && g.dilation == [1, 1]
+            && g.groups == 1
+            && d.n * d.h * d.w > 0
     }
 
     /// The matmul: dy [N, O, P] x x [N, C, P]^T -> [N, O, C] (summed over N after).
@@ -661,7 +804,11 @@ impl Conv2dWeightGrad {
         let pixels = d.h * d.w;
         let a = TensorInfo::new(DType::F32, [d.n, d.o, pixels]);
         let b = TensorInfo::new(DType::F32, [d.n, d.c, pixels]);
-        (super::matmul::Matmul { transpose_a: false, transpose_b: true, plain: false }, [a, b], TensorInfo::new(DType::F32, [d.n, d.o, d.c]))
+        (
+            super::matmul::Matmul { transpose_a: false, transpose_b: true, plain: false },
+            [a, b],
+            TensorInfo::new(DType::F32, [d.n, d.o, d.c]),
+        )
     }
 
     /// The tiled matmul's dispatches (the direct kernel gave every output
@@ -690,8 +837,17 @@ impl Conv2dWeightGrad {
                 dispatch
             })
             .collect();
-        let sum_into = |x: TensorInfo, to: [usize; 3], out_shape: Vec<usize>, src: Slot, dst: Slot, v: &mut Vec<Dispatch>| -> Result<()> {
-            let sum = super::reduce::SumTo { shape: crate::tensor::Shape::new(to), out: crate::tensor::Shape::new(out_shape.clone()) };
+        let sum_into = |x: TensorInfo,
+                        to: [usize; 3],
+                        out_shape: Vec<usize>,
+                        src: Slot,
+                        dst: Slot,
+                        v: &mut Vec<Dispatch>|
+         -> Result<()> {
+            let sum = super::reduce::SumTo {
+                shape: crate::tensor::Shape::new(to),
+                out: crate::tensor::Shape::new(out_shape.clone()),
+            };
             let ins = [x];
             let outs = [TensorInfo::new(DType::F32, out_shape)];
             for mut dispatch in sum.encode(&EncodeCtx { inputs: &ins, outputs: &outs, caps: cx.caps })? {
@@ -724,18 +880,58 @@ impl Conv2dWeightGrad {
         let mut v = Vec::new();
         if d.n * d.ho * d.wo == 0 {
             // No pixels: the gradient is zero.
-            v.push(Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Out(0)).groups([(d.o * k_total).div_ceil(64) as u32, 1, 1]));
+            v.push(
+                Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Out(0)).groups([
+                    (d.o * k_total).div_ceil(64) as u32,
+                    1,
+                    1,
+                ]),
+            );
             return Ok(v);
         }
         if self.vec4_path(&d) {
             let pitch = d.pitch();
             let planes = d.n * d.c;
-            let copy = |src: Slot, dst: Slot, h: usize, w: usize, rows: usize, pad: [usize; 2], sx: usize, dx: usize, kw: usize, planes: usize| {
-                let p =
-                    Params::new().u32(h as u32).u32(w as u32).u32(rows as u32).u32(pitch as u32).u32(pad[0] as u32).u32(pad[1] as u32).u32(sx as u32).u32(dx as u32).u32(planes as u32).u32(0).align4();
-                Dispatch::new("conv", "shift_copy").params(p).read(src).write(dst).groups([(pitch / 4).div_ceil(8) as u32, rows.div_ceil(8) as u32, (kw * planes) as u32])
+            let copy = |src: Slot,
+                        dst: Slot,
+                        h: usize,
+                        w: usize,
+                        rows: usize,
+                        pad: [usize; 2],
+                        sx: usize,
+                        dx: usize,
+                        kw: usize,
+                        planes: usize| {
+                let p = Params::new()
+                    .u32(h as u32)
+                    .u32(w as u32)
+                    .u32(rows as u32)
+                    .u32(pitch as u32)
+                    .u32(pad[0] as u32)
+                    .u32(pad[1] as u32)
+                    .u32(sx as u32)
+                    .u32(dx as u32)
+                    .u32(planes as u32)
+                    .u32(0)
+                    .align4();
+                Dispatch::new("conv", "shift_copy").params(p).read(src).write(dst).groups([
+                    (pitch / 4).div_ceil(8) as u32,
+                    rows.div_ceil(8) as u32,
+                    (kw * planes) as u32,
+                ])
             };
-            v.push(copy(Slot::In(0), Slot::Scratch(0), d.h, d.w, hp, g.padding, g.stride[1], g.dilation[1], d.kw, planes));
+            v.push(copy(
+                Slot::In(0),
+                Slot::Scratch(0),
+                d.h,
+                d.w,
+                hp,
+                g.padding,
+                g.stride[1],
+                g.dilation[1],
+                d.kw,
+                planes,
+            ));
             // dy with its rows padded to whole vec4s (a shifted copy with one tap, no shift).
             v.push(copy(Slot::In(1), Slot::Scratch(1), d.ho, d.wo, d.ho, [0, 0], 1, 0, 1, d.n * d.o));
             let pitch4 = pitch / 4;
@@ -757,14 +953,22 @@ impl Conv2dWeightGrad {
                 .u32(0)
                 .u32(0);
             let (rows, cols, entry) = match self.force {
-                Some(f) => WGRAD_TILES.iter().copied().find(|t| t.2 == f).ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
+                Some(f) => WGRAD_TILES
+                    .iter()
+                    .copied()
+                    .find(|t| t.2 == f)
+                    .ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
                 None => choose_wgrad_tile(&WGRAD_TILES, og, d.o, k_total),
             };
-            v.push(Dispatch::new("conv", entry).constant("WGX", WGRAD_WGX as f64).params(params).read(Slot::Scratch(0)).read(Slot::Scratch(1)).write(Slot::Out(0)).groups([
-                k_total.div_ceil(cols * WGRAD_WGX) as u32,
-                d.o.div_ceil(rows) as u32,
-                1,
-            ]));
+            v.push(
+                Dispatch::new("conv", entry)
+                    .constant("WGX", WGRAD_WGX as f64)
+                    .params(params)
+                    .read(Slot::Scratch(0))
+                    .read(Slot::Scratch(1))
+                    .write(Slot::Out(0))
+                    .groups([k_total.div_ceil(cols * WGRAD_WGX) as u32, d.o.div_ceil(rows) as u32, 1]),
+            );
             return Ok(v);
         }
         // Scalar path: pad x, read dy directly.
@@ -774,8 +978,20 @@ impl Conv2dWeightGrad {
             return Err(shape_err!("conv2d_weight_grad: {planes} images x channels exceed the dispatch grid"));
         }
         u32_of(planes * hp * wp, "padded elements")?;
-        let pp = Params::new().u32(d.h as u32).u32(d.w as u32).u32(hp as u32).u32(wp as u32).u32(g.padding[0] as u32).u32(g.padding[1] as u32).u32(0).u32(0);
-        v.push(Dispatch::new("conv", "pad2d").params(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups([wp.div_ceil(8) as u32, hp.div_ceil(8) as u32, planes as u32]));
+        let pp = Params::new()
+            .u32(d.h as u32)
+            .u32(d.w as u32)
+            .u32(hp as u32)
+            .u32(wp as u32)
+            .u32(g.padding[0] as u32)
+            .u32(g.padding[1] as u32)
+            .u32(0)
+            .u32(0);
+        v.push(Dispatch::new("conv", "pad2d").params(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups([
+            wp.div_ceil(8) as u32,
+            hp.div_ceil(8) as u32,
+            planes as u32,
+        ]));
         let params = Params::new()
             .u32(d.c as u32)
             .u32(hp as u32)
@@ -794,14 +1010,22 @@ impl Conv2dWeightGrad {
             .u32(u32_of(k_total, "weight elements")?)
             .u32(d.n as u32);
         let (rows, cols, entry) = match self.force {
-            Some(f) => WGRAD_S_TILES.iter().copied().find(|t| t.2 == f).ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
+            Some(f) => WGRAD_S_TILES
+                .iter()
+                .copied()
+                .find(|t| t.2 == f)
+                .ok_or_else(|| shape_err!("conv2d_weight_grad: unknown kernel {f}"))?,
             None => choose_wgrad_tile(&WGRAD_S_TILES, og, d.o, k_total),
         };
-        v.push(Dispatch::new("conv", entry).constant("WGX", WGRAD_WGX as f64).params(params).read(Slot::Scratch(0)).read(Slot::In(1)).write(Slot::Out(0)).groups([
-            k_total.div_ceil(cols * WGRAD_WGX) as u32,
-            d.o.div_ceil(rows) as u32,
-            1,
-        ]));
+        v.push(
+            Dispatch::new("conv", entry)
+                .constant("WGX", WGRAD_WGX as f64)
+                .params(params)
+                .read(Slot::Scratch(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups([k_total.div_ceil(cols * WGRAD_WGX) as u32, d.o.div_ceil(rows) as u32, 1]),
+        );
         Ok(v)
     }
 }
@@ -863,7 +1087,8 @@ impl Op for Conv2dWeightGrad {
                                     if ix < 0 || ix >= d.w as isize {
                                         continue;
                                     }
-                                    let xv = x[((n * d.c + grp * cg + ci) * d.h + iy as usize) * d.w + ix as usize] as f64;
+                                    let xv =
+                                        x[((n * d.c + grp * cg + ci) * d.h + iy as usize) * d.w + ix as usize] as f64;
                                     acc += xv * dy[((n * d.o + o) * d.ho + oy) * d.wo + ox] as f64;
                                 }
                             }
@@ -876,7 +1101,11 @@ impl Op for Conv2dWeightGrad {
         let mut out = vec![Tensor::from_f32([d.o, cg, d.kh, d.kw], dw)?];
         if self.bias {
             let hw = d.ho * d.wo;
-            let db = (0..d.o).map(|o| (0..d.n).flat_map(|n| dy[(n * d.o + o) * hw..][..hw].iter()).map(|&v| v as f64).sum::<f64>() as f32).collect();
+            let db = (0..d.o)
+                .map(|o| {
+                    (0..d.n).flat_map(|n| dy[(n * d.o + o) * hw..][..hw].iter()).map(|&v| v as f64).sum::<f64>() as f32
+                })
+                .collect();
             out.push(Tensor::from_f32([d.o], db)?);
         }
         Ok(out)
@@ -889,12 +1118,23 @@ impl Op for Conv2dWeightGrad {
         if d.n * d.ho * d.wo > 0
             && let Some(direct) = self.direct(&d)
         {
-            return conv_direct::encode_wgrad(&direct, Slot::In(0), Slot::In(1), Slot::Out(0), self.bias.then_some(Slot::Out(1)), Slot::Scratch(0), caps_for(self.force, cx.caps));
+            return conv_direct::encode_wgrad(
+                &direct,
+                Slot::In(0),
+                Slot::In(1),
+                Slot::Out(0),
+                self.bias.then_some(Slot::Out(1)),
+                Slot::Scratch(0),
+                caps_for(self.force, cx.caps),
+            );
         }
         let mut v = self.encode_weights(cx, d)?;
         if self.bias {
             // The other kernels leave the bias gradient to one sum_to pass over dy.
-            let sum = super::reduce::SumTo { shape: crate::tensor::Shape::new([d.o, 1, 1]), out: crate::tensor::Shape::new([d.o]) };
+            let sum = super::reduce::SumTo {
+                shape: crate::tensor::Shape::new([d.o, 1, 1]),
+                out: crate::tensor::Shape::new([d.o]),
+            };
             let dy = std::slice::from_ref(&cx.inputs[1]);
             let db = std::slice::from_ref(&cx.outputs[1]);
             for mut dispatch in sum.encode(&EncodeCtx { inputs: dy, outputs: db, caps: cx.caps })? {
@@ -911,7 +1151,8 @@ impl Op for Conv2dWeightGrad {
         Ok(v)
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
-        self.dims(inputs).map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
+        self.dims(inputs)
+            .map_or(0.0, |d| 2.0 * (d.n * d.o * d.ho * d.wo * (d.c / self.geom.groups) * d.kh * d.kw) as f64)
     }
 }
 
@@ -951,13 +1192,20 @@ impl ConvTranspose2d {
         self.geom.check("conv_transpose2d")?;
         let (x, wt) = (&inputs[0], &inputs[1]);
         if x.dtype != DType::F32 || wt.dtype != DType::F32 || x.shape.rank() != 4 || wt.shape.rank() != 4 {
-            return Err(shape_err!("conv_transpose2d: x must be f32 [N, Cin, H, W] and weight f32 [Cin, Cout/groups, kh, kw], got {x} and {wt}"));
+            return Err(shape_err!(
+                "conv_transpose2d: x must be f32 [N, Cin, H, W] and weight f32 [Cin, Cout/groups, kh, kw], got {x} and \
+                    {wt}"
+            ));
         }
         let [n, cin, h, w] = [x.shape.dims()[0], x.shape.dims()[1], x.shape.dims()[2], x.shape.dims()[3]];
         let [wc, cog, kh, kw] = [wt.shape.dims()[0], wt.shape.dims()[1], wt.shape.dims()[2], wt.shape.dims()[3]];
         let gr = self.geom.groups;
         if wc != cin || cin % gr != 0 || kh == 0 || kw == 0 {
-            return Err(shape_err!("conv_transpose2d: weight {} must be [Cin = {cin}, Cout/groups, kh, kw] with Cin divisible by groups = {gr}", wt.shape));
+            return Err(shape_err!(
+                "conv_transpose2d: weight {} must be [Cin = {cin}, Cout/groups, kh, kw] with Cin divisible by groups = \
+                    {gr}",
+                wt.shape
+            ));
         }
         let cout = cog * gr;
         if let Some(b) = inputs.get(2)
@@ -968,19 +1216,47 @@ impl ConvTranspose2d {
         let g = &self.geom;
         for a in 0..2 {
             if self.output_padding[a] >= g.stride[a].max(g.dilation[a]) {
-                return Err(shape_err!("conv_transpose2d: output_padding {:?} must be smaller than stride or dilation", self.output_padding));
+                return Err(shape_err!(
+                    "conv_transpose2d: output_padding {:?} must be smaller than stride or dilation",
+                    self.output_padding
+                ));
             }
         }
         let out = |a: usize, len: usize, k: usize| -> Option<usize> {
-            let v = (len as i64 - 1) * g.stride[a] as i64 - 2 * g.padding[a] as i64 + (g.dilation[a] * (k - 1)) as i64 + self.output_padding[a] as i64 + 1;
+            let v = (len as i64 - 1) * g.stride[a] as i64 - 2 * g.padding[a] as i64
+                + (g.dilation[a] * (k - 1)) as i64
+                + self.output_padding[a] as i64
+                + 1;
             (v > 0 && len > 0).then_some(v as usize)
         };
         let (ho, wo) = match (out(0, h, kh), out(1, w, kw)) {
             (Some(a), Some(b)) => (a, b),
-            _ => return Err(shape_err!("conv_transpose2d: x {} with weight {} and {g:?} gives an empty output", x.shape, wt.shape)),
+            _ => {
+                return Err(shape_err!(
+                    "conv_transpose2d: x {} with weight {} and {g:?} gives an empty output",
+                    x.shape,
+                    wt.shape
+                ));
+            }
         };
-        let off = [(g.dilation[0] * (kh - 1)) as i64 - g.padding[0] as i64, (g.dilation[1] * (kw - 1)) as i64 - g.padding[1] as i64];
-        Ok(TransposeDims { n, cin, h, w, cout, kh, kw, ho, wo, hz: ho + g.dilation[0] * (kh - 1), wz: wo + g.dilation[1] * (kw - 1), off })
+        let off = [
+            (g.dilation[0] * (kh - 1)) as i64 - g.padding[0] as i64,
+            (g.dilation[1] * (kw - 1)) as i64 - g.padding[1] as i64,
+        ];
+        Ok(TransposeDims {
+            n,
+            cin,
+            h,
+            w,
+            cout,
+            kh,
+            kw,
+            ho,
+            wo,
+            hz: ho + g.dilation[0] * (kh - 1),
+            wz: wo + g.dilation[1] * (kw - 1),
+            off,
+        })
     }
 
     /// Kernel equal to stride, no padding or dilation, one group: every output
@@ -989,7 +1265,11 @@ impl ConvTranspose2d {
     /// (PillarFlowNet's 2x2 stride-2 upsampling; 6x faster than zero insertion).
     fn is_shuffle(&self, d: &TransposeDims) -> bool {
         let g = &self.geom;
-        g.stride == [d.kh, d.kw] && g.padding == [0, 0] && g.dilation == [1, 1] && g.groups == 1 && self.output_padding == [0, 0]
+        g.stride == [d.kh, d.kw]
+            && g.padding == [0, 0]
+            && g.dilation == [1, 1]
+            && g.groups == 1
+            && self.output_padding == [0, 0]
     }
 
     /// The direct upsampling kernel for kernel = stride > 1 (1x1 kernels stay a
@@ -1012,7 +1292,11 @@ impl ConvTranspose2d {
         let (kk, hw) = (d.kh * d.kw, d.h * d.w);
         let a = TensorInfo::new(DType::F32, [d.cin, d.cout * kk]);
         let b = TensorInfo::new(DType::F32, [d.n, d.cin, hw]);
-        (super::matmul::Matmul { transpose_a: true, transpose_b: false, plain: false }, [a, b], TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]))
+        (
+            super::matmul::Matmul { transpose_a: true, transpose_b: false, plain: false },
+            [a, b],
+            TensorInfo::new(DType::F32, [d.n, d.cout * kk, hw]),
+        )
     }
 
     fn encode_shuffle(&self, cx: &EncodeCtx, d: &TransposeDims) -> Result<Vec<Dispatch>> {
@@ -1044,10 +1328,25 @@ impl ConvTranspose2d {
             return Err(shape_err!("conv_transpose2d: {nc} images x channels exceed the dispatch grid"));
         }
         let has_bias = cx.inputs.len() == 3;
-        let p = Params::new().u32(d.h as u32).u32(d.w as u32).u32(d.kh as u32).u32(d.kw as u32).u32(d.cout as u32).u32(has_bias as u32).u32(0).u32(0);
+        let p = Params::new()
+            .u32(d.h as u32)
+            .u32(d.w as u32)
+            .u32(d.kh as u32)
+            .u32(d.kw as u32)
+            .u32(d.cout as u32)
+            .u32(has_bias as u32)
+            .u32(0)
+            .u32(0);
         // Without a bias, the binding is the weight (any buffer; the kernel does not read it).
         let bias = if has_bias { Slot::In(2) } else { Slot::In(1) };
-        v.push(Dispatch::new("conv", "pixel_shuffle").params(p).read(Slot::Scratch(0)).read(bias).write(Slot::Out(0)).groups([d.wo.div_ceil(8) as u32, d.ho.div_ceil(8) as u32, nc as u32]));
+        v.push(
+            Dispatch::new("conv", "pixel_shuffle")
+                .params(p)
+                .read(Slot::Scratch(0))
+                .read(bias)
+                .write(Slot::Out(0))
+                .groups([d.wo.div_ceil(8) as u32, d.ho.div_ceil(8) as u32, nc as u32]),
+        );
         Ok(v)
     }
 
@@ -1058,14 +1357,21 @@ impl ConvTranspose2d {
         if g.dilation != [1, 1] {
             return None;
         }
-        let direct = Direct::transposed(d.n, d.cin, d.h, d.w, d.cout, d.kh, d.kw, d.ho, d.wo, g.stride, g.padding, g.groups)?;
+        let direct =
+            Direct::transposed(d.n, d.cin, d.h, d.w, d.cout, d.kh, d.kw, d.ho, d.wo, g.stride, g.padding, g.groups)?;
         direct.supported().then_some(direct)
     }
 
     /// The conv2d over the zero-inserted input, and the infos it sees.
     fn inner(&self, d: &TransposeDims, with_bias: bool) -> (Conv2d, Vec<TensorInfo>) {
-        let conv = Conv2d { geom: ConvGeom { stride: [1, 1], padding: [0, 0], dilation: self.geom.dilation, groups: self.geom.groups }, force: None };
-        let mut infos = vec![TensorInfo::new(DType::F32, [d.n, d.cin, d.hz, d.wz]), TensorInfo::new(DType::F32, [d.cout, d.cin / self.geom.groups, d.kh, d.kw])];
+        let conv = Conv2d {
+            geom: ConvGeom { stride: [1, 1], padding: [0, 0], dilation: self.geom.dilation, groups: self.geom.groups },
+            force: None,
+        };
+        let mut infos = vec![
+            TensorInfo::new(DType::F32, [d.n, d.cin, d.hz, d.wz]),
+            TensorInfo::new(DType::F32, [d.cout, d.cin / self.geom.groups, d.kh, d.kw]),
+        ];
         if with_bias {
             infos.push(TensorInfo::new(DType::F32, [d.cout]));
         }
@@ -1146,16 +1452,33 @@ impl Op for ConvTranspose2d {
     }
     /// The direct and upsampling kernels apply an epilogue as they store.
     fn takes_epilogue(&self, inputs: &[TensorInfo]) -> bool {
-        self.dims(inputs).is_ok_and(|d| self.upsample(&d).is_some() || (!self.is_shuffle(&d) && self.direct(&d).is_some()))
+        self.dims(inputs)
+            .is_ok_and(|d| self.upsample(&d).is_some() || (!self.is_shuffle(&d) && self.direct(&d).is_some()))
     }
     fn encode_with_epilogue(&self, cx: &EncodeCtx, epilogue: &super::fused::Epilogue) -> Result<Vec<Dispatch>> {
         let d = self.dims(cx.inputs)?;
         let bias = (cx.inputs.len() == 3).then_some(Slot::In(2));
         if let Some(up) = self.upsample(&d) {
-            return conv_direct::encode_upsample(&up, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps, Some(epilogue));
+            return conv_direct::encode_upsample(
+                &up,
+                Slot::In(0),
+                Slot::In(1),
+                bias,
+                Slot::Out(0),
+                cx.caps,
+                Some(epilogue),
+            );
         }
         match self.direct(&d).filter(|_| !self.is_shuffle(&d)) {
-            Some(direct) => conv_direct::encode_forward(&direct, Slot::In(0), Slot::In(1), bias, Slot::Out(0), cx.caps, Some(epilogue)),
+            Some(direct) => conv_direct::encode_forward(
+                &direct,
+                Slot::In(0),
+                Slot::In(1),
+                bias,
+                Slot::Out(0),
+                cx.caps,
+                Some(epilogue),
+            ),
             None => Err(shape_err!("conv_transpose2d: no direct kernel for these shapes, so no epilogue")),
         }
     }
@@ -1179,18 +1502,43 @@ impl Op for ConvTranspose2d {
         }
         u32_of(planes * d.hz * d.wz, "zero-inserted input elements")?;
         // yo + bias is never negative: bias = stride B - offset, B = ceil(max(offset, 0) / stride).
-        let (base_y, base_x) = ((d.off[0].max(0) as usize).div_ceil(g.stride[0]), (d.off[1].max(0) as usize).div_ceil(g.stride[1]));
+        let (base_y, base_x) =
+            ((d.off[0].max(0) as usize).div_ceil(g.stride[0]), (d.off[1].max(0) as usize).div_ceil(g.stride[1]));
         let (bias_y, bias_x) = ((g.stride[0] * base_y) as i64 - d.off[0], (g.stride[1] * base_x) as i64 - d.off[1]);
-        let zp = Params::new().u32(d.h as u32).u32(d.w as u32).u32(d.hz as u32).u32(d.wz as u32).u32(bias_y as u32).u32(bias_x as u32).u32(base_y as u32).u32(base_x as u32);
-        let mut v = vec![Dispatch::new("conv", "zero_insert").params(zp).constant("ZSY", g.stride[0] as f64).constant("ZSX", g.stride[1] as f64).read(Slot::In(0)).write(Slot::Scratch(0)).groups([
-            d.wz.div_ceil(8) as u32,
-            d.hz.div_ceil(8) as u32,
-            planes as u32,
-        ])];
+        let zp = Params::new()
+            .u32(d.h as u32)
+            .u32(d.w as u32)
+            .u32(d.hz as u32)
+            .u32(d.wz as u32)
+            .u32(bias_y as u32)
+            .u32(bias_x as u32)
+            .u32(base_y as u32)
+            .u32(base_x as u32);
+        let mut v = vec![
+            Dispatch::new("conv", "zero_insert")
+                .params(zp)
+                .constant("ZSY", g.stride[0] as f64)
+                .constant("ZSX", g.stride[1] as f64)
+                .read(Slot::In(0))
+                .write(Slot::Scratch(0))
+                .groups([d.wz.div_ceil(8) as u32, d.hz.div_ceil(8) as u32, planes as u32]),
+        ];
         let taps = d.kh * d.kw;
         let nw = d.cout * (d.cin / g.groups) * taps;
-        let fp = Params::new().u32(d.cin as u32).u32((d.cout / g.groups) as u32).u32((d.cin / g.groups) as u32).u32(taps as u32).u32(u32_of(nw, "weight elements")?).align4();
-        v.push(Dispatch::new("conv", "flip_weights").params(fp).read(Slot::In(1)).write(Slot::Scratch(1)).groups(cx.grid(nw, 256)));
+        let fp = Params::new()
+            .u32(d.cin as u32)
+            .u32((d.cout / g.groups) as u32)
+            .u32((d.cin / g.groups) as u32)
+            .u32(taps as u32)
+            .u32(u32_of(nw, "weight elements")?)
+            .align4();
+        v.push(
+            Dispatch::new("conv", "flip_weights")
+                .params(fp)
+                .read(Slot::In(1))
+                .write(Slot::Scratch(1))
+                .groups(cx.grid(nw, 256)),
+        );
         let (conv, infos) = self.inner(&d, cx.inputs.len() == 3);
         let inner_cx = EncodeCtx { inputs: &infos, outputs: cx.outputs, caps: cx.caps };
         // The inner conv2d reads the zero-inserted input and flipped weight from our scratch.
@@ -1209,15 +1557,25 @@ impl Op for ConvTranspose2d {
         Ok(v)
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
-        self.dims(inputs).map_or(0.0, |d| 2.0 * (d.n * d.cin * d.h * d.w * (d.cout / self.geom.groups) * d.kh * d.kw) as f64)
+        self.dims(inputs)
+            .map_or(0.0, |d| 2.0 * (d.n * d.cin * d.h * d.w * (d.cout / self.geom.groups) * d.kh * d.kw) as f64)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
         let (x, w) = (inputs[0], inputs[1]);
         let ks = g.shape(w).dims().to_vec();
         // The transposed convolution's adjoint is the convolution with the same weight.
         let dx = g.conv2d(dy, w, None, self.geom)?;
-        let dw = g.apply1(Arc::new(Conv2dWeightGrad { geom: self.geom, kernel: [ks[2], ks[3]], bias: false, force: None }), &[dy, x])?;
+        let dw = g.apply1(
+            Arc::new(Conv2dWeightGrad { geom: self.geom, kernel: [ks[2], ks[3]], bias: false, force: None }),
+            &[dy, x],
+        )?;
         let mut out = vec![Some(dx), Some(dw)];
         if inputs.len() == 3 {
             out.push(Some(channel_sum(g, dy)?));
@@ -1247,7 +1605,14 @@ impl Graph {
         self.apply1(Arc::new(Conv2d { geom, force: None }), &ins)
     }
     /// conv_transpose2d(x, weight [, bias]).
-    pub fn conv_transpose2d(&mut self, x: ValueId, weight: ValueId, bias: Option<ValueId>, geom: ConvGeom, output_padding: [usize; 2]) -> Result<ValueId> {
+    pub fn conv_transpose2d(
+        &mut self,
+        x: ValueId,
+        weight: ValueId,
+        bias: Option<ValueId>,
+        geom: ConvGeom,
+        output_padding: [usize; 2],
+    ) -> Result<ValueId> {
         let ins: Vec<ValueId> = [x, weight].into_iter().chain(bias).collect();
         self.apply1(Arc::new(ConvTranspose2d { geom, output_padding }), &ins)
     }
@@ -1255,7 +1620,10 @@ impl Graph {
 
 fn pair(a: &Attrs, name: &str, default: usize) -> Result<[usize; 2]> {
     let v = a.ints(name, &[default as i64, default as i64])?;
-    let v: Vec<usize> = v.into_iter().map(|x| usize::try_from(x).map_err(|_| Error::Attr(format!("{name} must be non-negative")))).collect::<Result<_>>()?;
+    let v: Vec<usize> = v
+        .into_iter()
+        .map(|x| usize::try_from(x).map_err(|_| Error::Attr(format!("{name} must be non-negative"))))
+        .collect::<Result<_>>()?;
     match v.as_slice() {
         [s] => Ok([*s, *s]),
         [a, b] => Ok([*a, *b]),
@@ -1264,7 +1632,12 @@ fn pair(a: &Attrs, name: &str, default: usize) -> Result<[usize; 2]> {
 }
 
 fn geom_attrs(a: &Attrs) -> Result<ConvGeom> {
-    Ok(ConvGeom { stride: pair(a, "stride", 1)?, padding: pair(a, "padding", 0)?, dilation: pair(a, "dilation", 1)?, groups: a.usize("groups", 1)? })
+    Ok(ConvGeom {
+        stride: pair(a, "stride", 1)?,
+        padding: pair(a, "padding", 0)?,
+        dilation: pair(a, "dilation", 1)?,
+        groups: a.usize("groups", 1)?,
+    })
 }
 
 const CONV_ATTRS: &[AttrSpec] = &[
@@ -1307,7 +1680,9 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["x", "weight", "bias?"],
             outputs: &["y"],
             attrs: TRANSPOSE_ATTRS,
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(ConvTranspose2d { geom: geom_attrs(a)?, output_padding: pair(a, "output_padding", 0)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(ConvTranspose2d { geom: geom_attrs(a)?, output_padding: pair(a, "output_padding", 0)? }))
+            },
         },
         OpSpec {
             name: "conv2d_weight_grad",
@@ -1320,7 +1695,12 @@ pub fn specs() -> Vec<OpSpec> {
                 if kernel.contains(&0) {
                     return Err(Error::Attr("conv2d_weight_grad: attribute 'kernel' (kh,kw) is required".into()));
                 }
-                Ok(Arc::new(Conv2dWeightGrad { geom: geom_attrs(a)?, kernel, bias: a.bool("bias", false)?, force: None }))
+                Ok(Arc::new(Conv2dWeightGrad {
+                    geom: geom_attrs(a)?,
+                    kernel,
+                    bias: a.bool("bias", false)?,
+                    force: None,
+                }))
             },
         },
     ]
@@ -1328,7 +1708,12 @@ pub fn specs() -> Vec<OpSpec> {
 
 /// (x shape, weight shape, geometry, bias) cases shared by the conv samples.
 pub fn conv_cases() -> Vec<([usize; 4], [usize; 4], ConvGeom, bool)> {
-    let g = |s: usize, p: usize, d: usize, groups: usize| ConvGeom { stride: [s, s], padding: [p, p], dilation: [d, d], groups };
+    let g = |s: usize, p: usize, d: usize, groups: usize| ConvGeom {
+        stride: [s, s],
+        padding: [p, p],
+        dilation: [d, d],
+        groups,
+    };
     vec![
         ([1, 1, 5, 5], [1, 1, 3, 3], g(1, 0, 1, 1), false),
         ([1, 3, 7, 9], [4, 3, 3, 3], g(1, 1, 1, 1), true),
@@ -1363,7 +1748,10 @@ pub fn samples() -> Vec<Sample> {
     }
     for (k, (xs, ws, geom, _)) in conv_cases().into_iter().enumerate() {
         // The weight gradient of each conv case (x, dy of the conv's output shape).
-        let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
+        let d = Conv2d { geom, force: None }
+            .infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)])
+            .expect("valid case")
+            .remove(0);
         let pixels = (d.shape.dims()[0] * d.shape.dims()[2] * d.shape.dims()[3]) as f64;
         for force in [None, Some("conv2d_wgrad_s_r1c1")] {
             let op = Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], bias: k % 2 == 1, force };
@@ -1381,9 +1769,21 @@ pub fn samples() -> Vec<Sample> {
         ([1, 32, 3, 9], [32, 12, 2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], true),
         ([1, 2, 4, 4], [2, 3, 2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], false),
         ([2, 4, 5, 3], [4, 6, 3, 3], ConvGeom { stride: [2, 2], padding: [1, 1], ..ConvGeom::default() }, [1, 0], true),
-        ([1, 6, 4, 7], [6, 2, 3, 3], ConvGeom { stride: [1, 2], padding: [1, 2], dilation: [2, 1], groups: 3 }, [0, 1], false),
+        (
+            [1, 6, 4, 7],
+            [6, 2, 3, 3],
+            ConvGeom { stride: [1, 2], padding: [1, 2], dilation: [2, 1], groups: 3 },
+            [0, 1],
+            false,
+        ),
         ([1, 3, 6, 6], [3, 5, 1, 1], ConvGeom::default(), [0, 0], true),
-        ([1, 4, 3, 5], [4, 4, 5, 5], ConvGeom { stride: [3, 3], padding: [4, 4], ..ConvGeom::default() }, [2, 2], false),
+        (
+            [1, 4, 3, 5],
+            [4, 4, 5, 5],
+            ConvGeom { stride: [3, 3], padding: [4, 4], ..ConvGeom::default() },
+            [2, 2],
+            false,
+        ),
         ([1, 8, 10, 9], [8, 1, 3, 3], ConvGeom { padding: [1, 1], groups: 8, ..ConvGeom::default() }, [0, 0], true),
         ([1, 16, 7, 6], [16, 16, 2, 2], ConvGeom { stride: [2, 2], ..ConvGeom::default() }, [0, 0], true),
     ];
@@ -1418,7 +1818,10 @@ pub fn samples() -> Vec<Sample> {
         if bias {
             inputs.push(normal([ws[0]], 1420 + k as u64));
         }
-        let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
+        let d = Conv2d { geom, force: None }
+            .infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)])
+            .expect("valid case")
+            .remove(0);
         let pixels = (d.shape.dims()[0] * d.shape.dims()[2] * d.shape.dims()[3]) as f64;
         for force in ["direct", "direct-plain"] {
             v.push(Sample {
@@ -1435,12 +1838,20 @@ pub fn samples() -> Vec<Sample> {
             });
         }
     }
-    // Stride-1 transposed convolutions (the input gradients of those convs) take the direct kernel with a flipped weight.
-    for (k, (xs, ws, pad, groups)) in
-        [([2usize, 6, 7, 5], [6usize, 4, 3, 3], 1usize, 1usize), ([1, 8, 10, 9], [8, 1, 5, 5], 2, 8), ([1, 4, 5, 5], [4, 2, 3, 3], 0, 1), ([3, 20, 4, 4], [20, 16, 3, 3], 1, 1)].into_iter().enumerate()
+    // Stride-1 transposed convolutions (the input gradients of those convs) take the direct kernel with a flipped
+    // weight.
+    for (k, (xs, ws, pad, groups)) in [
+        ([2usize, 6, 7, 5], [6usize, 4, 3, 3], 1usize, 1usize),
+        ([1, 8, 10, 9], [8, 1, 5, 5], 2, 8),
+        ([1, 4, 5, 5], [4, 2, 3, 3], 0, 1),
+        ([3, 20, 4, 4], [20, 16, 3, 3], 1, 1),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let geom = ConvGeom { padding: [pad, pad], groups, ..ConvGeom::default() };
-        let inputs = vec![normal(xs, 1450 + k as u64), normal(ws, 1460 + k as u64), normal([ws[1] * groups], 1470 + k as u64)];
+        let inputs =
+            vec![normal(xs, 1450 + k as u64), normal(ws, 1460 + k as u64), normal([ws[1] * groups], 1470 + k as u64)];
         v.push(Sample {
             name: format!("conv_transpose2d direct x{xs:?} w{ws:?} {geom:?}"),
             op: Arc::new(ConvTranspose2d { geom, output_padding: [0, 0] }),
@@ -1460,7 +1871,8 @@ pub fn samples() -> Vec<Sample> {
     .enumerate()
     {
         let geom = ConvGeom { stride, padding: [pad, pad], groups, ..ConvGeom::default() };
-        let inputs = vec![normal(xs, 1480 + k as u64), normal(ws, 1490 + k as u64), normal([ws[1] * groups], 1500 + k as u64)];
+        let inputs =
+            vec![normal(xs, 1480 + k as u64), normal(ws, 1490 + k as u64), normal([ws[1] * groups], 1500 + k as u64)];
         v.push(Sample {
             name: format!("conv_transpose2d direct dilated x{xs:?} w{ws:?} {geom:?} output_padding={out_pad:?}"),
             op: Arc::new(ConvTranspose2d { geom, output_padding: out_pad }),
@@ -1470,20 +1882,29 @@ pub fn samples() -> Vec<Sample> {
     }
     // f16 storage (inference).
     for (k, (xs, ws, geom, bias)) in conv_cases().into_iter().enumerate().filter(|(k, _)| k % 3 == 1) {
-        let half = |t: Tensor| super::half::cpu(&super::elementwise::Cast { to: DType::F16 }, &[&t]).expect("cast").remove(0);
+        let half =
+            |t: Tensor| super::half::cpu(&super::elementwise::Cast { to: DType::F16 }, &[&t]).expect("cast").remove(0);
         let mut inputs = vec![half(normal(xs, 1300 + k as u64)), half(normal(ws, 1310 + k as u64))];
         if bias {
             inputs.push(half(normal([ws[0]], 1320 + k as u64)));
         }
         let taps = (ws[1] * ws[2] * ws[3]) as f64;
-        v.push(Sample { name: format!("conv2d f16 x{xs:?} w{ws:?} {geom:?}"), op: Arc::new(Conv2d { geom, force: None }), inputs, tol: Tol::new(1e-3 * taps.sqrt(), 2e-3) });
+        v.push(Sample {
+            name: format!("conv2d f16 x{xs:?} w{ws:?} {geom:?}"),
+            op: Arc::new(Conv2d { geom, force: None }),
+            inputs,
+            tol: Tol::new(1e-3 * taps.sqrt(), 2e-3),
+        });
     }
     // Every weight-gradient kernel once.
     for (k, &(rows, _, entry)) in WGRAD_TILES.iter().chain(&WGRAD_S_TILES).enumerate() {
         let o = rows.max(8) * 2;
         let geom = ConvGeom { stride: [1 + k % 2, 1], padding: [1, 1], dilation: [1, 1 + (k / 2) % 2], groups: 1 };
         let (xs, ws) = ([2usize, 5, 9, 10], [o, 5, 3, 3]);
-        let d = Conv2d { geom, force: None }.infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)]).expect("valid case").remove(0);
+        let d = Conv2d { geom, force: None }
+            .infer(&[TensorInfo::new(DType::F32, xs), TensorInfo::new(DType::F32, ws)])
+            .expect("valid case")
+            .remove(0);
         v.push(Sample {
             name: format!("conv2d_weight_grad kernel {entry} {geom:?}"),
             op: Arc::new(Conv2dWeightGrad { geom, kernel: [3, 3], bias: false, force: Some(entry) }),
@@ -1492,7 +1913,8 @@ pub fn samples() -> Vec<Sample> {
         });
     }
     // Every tile kernel once, on a case its rows divide.
-    let tables: [(&[(usize, usize, &'static str)], (usize, usize)); 4] = [(&CONV_TILES, (3, 3)), (&CONV_V4_TILES, (2, 3)), (&CONV_V4_K3_TILES, (3, 3)), (&CONV_V4_K5_TILES, (5, 5))];
+    let tables: [(&[(usize, usize, &'static str)], (usize, usize)); 4] =
+        [(&CONV_TILES, (3, 3)), (&CONV_V4_TILES, (2, 3)), (&CONV_V4_K3_TILES, (3, 3)), (&CONV_V4_K5_TILES, (5, 5))];
     for (t, (tiles, (kh, kw))) in tables.into_iter().enumerate() {
         for (k, &(rows, _, entry)) in tiles.iter().enumerate() {
             let o = rows.max(16) * 2;
@@ -1519,13 +1941,23 @@ mod tests {
         for s in samples() {
             let ins: Vec<TensorInfo> = s.inputs.iter().map(|t| t.info()).collect();
             let outs = s.op.infer(&ins).unwrap();
-            for d in s.op.encode(&EncodeCtx { inputs: &ins, outputs: &outs, caps: crate::ops::Caps::default() }).unwrap() {
+            for d in
+                s.op.encode(&EncodeCtx { inputs: &ins, outputs: &outs, caps: crate::ops::Caps::default() }).unwrap()
+            {
                 used.insert(d.entry);
             }
         }
-        let all = CONV_TILES.iter().chain(&CONV_V4_TILES).chain(&CONV_V4_K3_TILES).chain(&CONV_V4_K5_TILES).chain(&WGRAD_TILES).chain(&WGRAD_S_TILES);
+        let all = CONV_TILES
+            .iter()
+            .chain(&CONV_V4_TILES)
+            .chain(&CONV_V4_K3_TILES)
+            .chain(&CONV_V4_K5_TILES)
+            .chain(&WGRAD_TILES)
+            .chain(&WGRAD_S_TILES);
         let mut missing: Vec<&str> = all.map(|t| t.2).filter(|e| !used.contains(e)).collect();
-        for e in ["bias_add_inplace", "zero_fill", "pad2d", "shift_copy", "pixel_shuffle", "zero_insert", "flip_weights"] {
+        for e in
+            ["bias_add_inplace", "zero_fill", "pad2d", "shift_copy", "pixel_shuffle", "zero_insert", "flip_weights"]
+        {
             if !used.contains(e) {
                 missing.push(e);
             }

@@ -63,9 +63,40 @@ pub struct Direct {
 impl Direct {
     /// conv2d's own weight [O, C/g, kh, kw].
     #[allow(clippy::too_many_arguments)]
-    pub fn conv(n: usize, c: usize, h: usize, w: usize, o: usize, kh: usize, kw: usize, ho: usize, wo: usize, stride: [usize; 2], pad: [usize; 2], groups: usize) -> Direct {
+    pub fn conv(
+        n: usize,
+        c: usize,
+        h: usize,
+        w: usize,
+        o: usize,
+        kh: usize,
+        kw: usize,
+        ho: usize,
+        wo: usize,
+        stride: [usize; 2],
+        pad: [usize; 2],
+        groups: usize,
+    ) -> Direct {
         let (cg, og, t) = (c / groups, o / groups, kh * kw);
-        Direct { n, c_in: c, h, w, c_out: o, h_out: ho, w_out: wo, kh, kw, stride, pad, groups, s_out: cg * t, s_in: t, s_g: og * cg * t, flip: false, dilate: [1, 1] }
+        Direct {
+            n,
+            c_in: c,
+            h,
+            w,
+            c_out: o,
+            h_out: ho,
+            w_out: wo,
+            kh,
+            kw,
+            stride,
+            pad,
+            groups,
+            s_out: cg * t,
+            s_in: t,
+            s_g: og * cg * t,
+            flip: false,
+            dilate: [1, 1],
+        }
     }
 
     /// A transposed convolution of x [n, cin, h, w] with weight [cin,
@@ -74,11 +105,42 @@ impl Direct {
     /// output channels swapped (out[o] = sum_k w[k - 1 - j] V[o + j - (k - 1 - p)]
     /// with V[t] = x[t / s] where s divides t).
     #[allow(clippy::too_many_arguments)]
-    pub fn transposed(n: usize, cin: usize, h: usize, w: usize, cout: usize, kh: usize, kw: usize, ho: usize, wo: usize, stride: [usize; 2], pad: [usize; 2], groups: usize) -> Option<Direct> {
+    pub fn transposed(
+        n: usize,
+        cin: usize,
+        h: usize,
+        w: usize,
+        cout: usize,
+        kh: usize,
+        kw: usize,
+        ho: usize,
+        wo: usize,
+        stride: [usize; 2],
+        pad: [usize; 2],
+        groups: usize,
+    ) -> Option<Direct> {
         let (cig, cog, t) = (cin / groups, cout / groups, kh * kw);
         let py = (kh - 1).checked_sub(pad[0])?;
         let px = (kw - 1).checked_sub(pad[1])?;
-        Some(Direct { n, c_in: cin, h, w, c_out: cout, h_out: ho, w_out: wo, kh, kw, stride: [1, 1], pad: [py, px], groups, s_out: t, s_in: cog * t, s_g: cig * cog * t, flip: true, dilate: stride })
+        Some(Direct {
+            n,
+            c_in: cin,
+            h,
+            w,
+            c_out: cout,
+            h_out: ho,
+            w_out: wo,
+            kh,
+            kw,
+            stride: [1, 1],
+            pad: [py, px],
+            groups,
+            s_out: t,
+            s_in: cog * t,
+            s_g: cig * cog * t,
+            flip: true,
+            dilate: stride,
+        })
     }
 
     fn cin_g(&self) -> usize {
@@ -92,9 +154,13 @@ impl Direct {
     /// the loops within llvmpipe's loop budget.
     pub fn supported(&self) -> bool {
         let in_range = |v: [usize; 2]| v.iter().all(|s| (1..=4).contains(s));
-        let ok_k = (1..=7).contains(&self.kh) && (1..=7).contains(&self.kw) && in_range(self.stride) && in_range(self.dilate);
+        let ok_k =
+            (1..=7).contains(&self.kh) && (1..=7).contains(&self.kw) && in_range(self.stride) && in_range(self.dilate);
         let sizes = [self.n * self.c_in * self.h * self.w, self.n * self.c_out * self.h_out * self.w_out];
-        ok_k && self.cin_g() <= LOOP_BUDGET && sizes.iter().all(|&s| s > 0 && s < u32::MAX as usize) && self.c_in.is_multiple_of(self.groups) && self.c_out.is_multiple_of(self.groups)
+        ok_k && self.cin_g() <= LOOP_BUDGET
+            && sizes.iter().all(|&s| s > 0 && s < u32::MAX as usize)
+            && self.c_in.is_multiple_of(self.groups)
+            && self.c_out.is_multiple_of(self.groups)
     }
 }
 
@@ -200,23 +266,52 @@ fn params(d: &Direct, t: &Tile, chunk: usize) -> Result<Params> {
 
 /// Per-lane pixel coordinates and the row/column bounds of its input window.
 fn window(s: &mut String, t: &Tile, gi: &str) {
-    writeln!(s, "    let tq = udiv({gi}, q.div_gx);\n    let gx = {gi} - tq * q.groups_x;\n    let n = udiv(tq, q.div_hg);\n    let oy = (tq - n * q.div_hg.x) * {}u;", t.orows).ok();
-    writeln!(s, "    let ox0 = gx * {}u;\n    let iy0 = i32(oy * {}u) - i32(q.pad_y);\n    let ix0 = i32(ox0 * {}u) - i32(q.pad_x);", t.cols, t.sy, t.sx).ok();
+    writeln!(
+        s,
+        "    let tq = udiv({gi}, q.div_gx);\n    let gx = {gi} - tq * q.groups_x;\n    let n = udiv(tq, \
+        q.div_hg);\n    let oy = (tq - n * q.div_hg.x) * {}u;",
+        t.orows
+    )
+    .ok();
+    writeln!(
+        s,
+        "    let ox0 = gx * {}u;\n    let iy0 = i32(oy * {}u) - i32(q.pad_y);\n    let ix0 = i32(ox0 * {}u) - \
+        i32(q.pad_x);",
+        t.cols, t.sy, t.sx
+    )
+    .ok();
     for j in 0..span(t) {
         if t.dx == 1 {
-            writeln!(s, "    let cx{j} = ix0 + {j};\n    let okx{j} = (cx{j} >= 0) & (cx{j} < i32(q.w));\n    let xj{j} = u32(clamp(cx{j}, 0, i32(q.w) - 1));").ok();
+            writeln!(
+                s,
+                "    let cx{j} = ix0 + {j};\n    let okx{j} = (cx{j} >= 0) & (cx{j} < i32(q.w));\n    let \
+                xj{j} = u32(clamp(cx{j}, 0, i32(q.w) - 1));"
+            )
+            .ok();
         } else {
             // A dilated input: column c holds x[c / d] where d divides c, zero elsewhere.
             let d = t.dx;
-            writeln!(s, "    let cx{j} = ix0 + {j};\n    let ux{j} = u32(max(cx{j}, 0));\n    let okx{j} = (cx{j} >= 0) & (ux{j} % {d}u == 0u) & (ux{j} / {d}u < q.w);\n    let xj{j} = min(ux{j} / {d}u, q.w - 1u);").ok();
+            writeln!(
+                s,
+                "    let cx{j} = ix0 + {j};\n    let ux{j} = u32(max(cx{j}, 0));\n    let okx{j} = (cx{j} >= \
+                0) & (ux{j} % {d}u == 0u) & (ux{j} / {d}u < q.w);\n    let xj{j} = min(ux{j} / {d}u, q.w - 1u);"
+            )
+            .ok();
         }
     }
     for jy in 0..span_y(t) {
         if t.dy == 1 {
-            writeln!(s, "    let cy{jy} = iy0 + {jy};\n    let oky{jy} = (cy{jy} >= 0) & (cy{jy} < i32(q.h));\n    let yo{jy} = u32(clamp(cy{jy}, 0, i32(q.h) - 1)) * q.w;").ok();
+            writeln!(
+                s,
+                "    let cy{jy} = iy0 + {jy};\n    let oky{jy} = (cy{jy} >= 0) & (cy{jy} < i32(q.h));\n    let \
+                yo{jy} = u32(clamp(cy{jy}, 0, i32(q.h) - 1)) * q.w;"
+            )
+            .ok();
         } else {
             let d = t.dy;
-            writeln!(s, "    let cy{jy} = iy0 + {jy};\n    let uy{jy} = u32(max(cy{jy}, 0));\n    let oky{jy} = (cy{jy} >= 0) & (uy{jy} % {d}u == 0u) & (uy{jy} / {d}u < q.h);\n    let yo{jy} = min(uy{jy} / {d}u, q.h - 1u) * q.w;").ok();
+            writeln!(s, "    let cy{jy} = iy0 + {jy};\n    let uy{jy} = u32(max(cy{jy}, 0));").ok();
+            writeln!(s, "    let oky{jy} = (cy{jy} >= 0) & (uy{jy} % {d}u == 0u) & (uy{jy} / {d}u < q.h);").ok();
+            writeln!(s, "    let yo{jy} = min(uy{jy} / {d}u, q.h - 1u) * q.w;").ok();
         }
     }
 }
@@ -232,7 +327,14 @@ fn load_row(s: &mut String, t: &Tile, jy: usize, plane: &str) {
 /// load of element e), or with `share` lanes each loading one element per
 /// round (`lane_load(expr)` loads the element whose index is expr, clamped
 /// to the last) and `subgroupBroadcast` handing each to every lane.
-fn shared_loads(s: &mut String, share: usize, count: usize, prefix: &str, one: impl Fn(usize) -> String, lane_load: impl Fn(&str) -> String) {
+fn shared_loads(
+    s: &mut String,
+    share: usize,
+    count: usize,
+    prefix: &str,
+    one: impl Fn(usize) -> String,
+    lane_load: impl Fn(&str) -> String,
+) {
     if share == 0 {
         for e in 0..count {
             writeln!(s, "        let {prefix}{e} = {};", one(e)).ok();
@@ -254,7 +356,10 @@ fn shared_loads(s: &mut String, share: usize, count: usize, prefix: &str, one: i
 fn input_weight_output_header(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
     let mut s = crate::shaders::source(if epilogue.is_some() { "fused" } else { "common" })?;
     s.push_str(PARAMS_STRUCT);
-    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: array<f32>;\n");
+    s.push_str(
+        "@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: \
+        array<f32>;\n",
+    );
     let out_binding = if t.bias {
         s.push_str("@group(0) @binding(3) var<storage, read> bias: array<f32>;\n");
         4
@@ -269,7 +374,14 @@ fn input_weight_output_header(t: &Tile, epilogue: Option<&Epilogue>) -> Result<S
 }
 
 /// The bindings of `input_weight_output_header`, in its order.
-fn bind_header(d: Dispatch, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, epilogue: Option<&Epilogue>) -> Dispatch {
+fn bind_header(
+    d: Dispatch,
+    x: Slot,
+    weight: Slot,
+    bias: Option<Slot>,
+    out: Slot,
+    epilogue: Option<&Epilogue>,
+) -> Dispatch {
     let mut d = d.read(x).read(weight);
     if let Some(b) = bias {
         d = d.read(b);
@@ -294,11 +406,27 @@ fn stored(epilogue: Option<&Epilogue>, value: String, prefix: &str, at: &str) ->
 pub fn forward_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
     let mut s = input_weight_output_header(t, epilogue)?;
     let wg = t.wg;
-    writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
-    writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
+    writeln!(
+        s,
+        "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, \
+        @builtin(local_invocation_id) lid: vec3<u32>{}) {{",
+        subgroup_arg(t)
+    )
+    .ok();
+    writeln!(
+        s,
+        "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, \
+        q.n_groups - 1u);"
+    )
+    .ok();
     window(&mut s, t, "gi");
     writeln!(s, "    let o0 = wid.y * {}u;\n    let grp = o0 / q.cout_g;", t.rows).ok();
-    writeln!(s, "    let plane = q.h * q.w;\n    let xbase = (n * q.c_in + grp * q.cin_g) * plane;\n    let wbase = grp * q.s_g + (o0 - grp * q.cout_g) * q.s_out;").ok();
+    writeln!(
+        s,
+        "    let plane = q.h * q.w;\n    let xbase = (n * q.c_in + grp * q.cin_g) * plane;\n    let wbase = \
+        grp * q.s_g + (o0 - grp * q.cout_g) * q.s_out;"
+    )
+    .ok();
     for r in 0..t.rows {
         for py in 0..t.orows {
             for p in 0..t.cols {
@@ -306,7 +434,10 @@ pub fn forward_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
             }
         }
     }
-    s.push_str("    for (var c = 0u; c < q.cin_g; c = c + 1u) {\n        let xp = xbase + c * plane;\n        let wc = wbase + c * q.s_in;\n");
+    s.push_str(
+        "    for (var c = 0u; c < q.cin_g; c = c + 1u) \
+        {\n        let xp = xbase + c * plane;\n        let wc = wbase + c * q.s_in;\n",
+    );
     // This channel's weights, R x kh kw of them: element e = r T + tap (in
     // the window's order; `tap` maps it to memory, flipped or not).
     let taps = t.kh * t.kw;
@@ -340,7 +471,8 @@ pub fn forward_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
             }
         }
     }
-    s.push_str("    }\n    if (live) {\n        let hw = q.h_out * q.w_out;\n        let ob = ((n * q.c_out + o0) * q.h_out + oy) * q.w_out + ox0;\n");
+    s.push_str("    }\n    if (live) {\n        let hw = q.h_out * q.w_out;\n");
+    s.push_str("        let ob = ((n * q.c_out + o0) * q.h_out + oy) * q.w_out + ox0;\n");
     for r in 0..t.rows {
         let b = if t.bias { format!(" + bias[o0 + {r}u]") } else { String::new() };
         let prefix = format!("e{r}_");
@@ -352,7 +484,8 @@ pub fn forward_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
                 let at = format!("ob + {r}u * hw + {py}u * q.w_out + {p}u");
                 let value = format!("a{r}_{py}_{p}{b}");
                 let value = stored(epilogue, value, &prefix, &at);
-                writeln!(s, "        if ((oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out)) {{ y[{at}] = {value}; }}").ok();
+                writeln!(s, "        if ((oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out)) {{ y[{at}] = {value}; }}")
+                    .ok();
             }
         }
     }
@@ -366,14 +499,40 @@ pub fn forward_tile(d: &Direct, bias: bool, share: usize) -> Tile {
     let rows = [16, 8, 4, 2, 1].into_iter().find(|r| og.is_multiple_of(*r)).unwrap_or(1);
     // One channel per group (depthwise): more pixels per lane instead.
     let cols = if rows == 1 && d.w_out >= 8 { 8 } else { 4 };
-    let orows = if d.h_out >= 4 && d.kh > d.stride[0] { if rows == 1 { if d.h_out >= 16 { 8 } else { 4 } } else { 2 } } else { 1 };
+    let orows = if d.h_out >= 4 && d.kh > d.stride[0] {
+        if rows == 1 { if d.h_out >= 16 { 8 } else { 4 } } else { 2 }
+    } else {
+        1
+    };
     let wg = forward_wg(d.n * d.h_out.div_ceil(orows) * d.w_out.div_ceil(cols));
-    Tile { rows, cols, orows, wg, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], dy: d.dilate[0], dx: d.dilate[1], flip: d.flip, bias, share }
+    Tile {
+        rows,
+        cols,
+        orows,
+        wg,
+        kh: d.kh,
+        kw: d.kw,
+        sy: d.stride[0],
+        sx: d.stride[1],
+        dy: d.dilate[0],
+        dx: d.dilate[1],
+        flip: d.flip,
+        bias,
+        share,
+    }
 }
 
 /// The forward dispatch: x (input), weight, optional bias, output, and an
 /// optional epilogue applied to each output value before it is stored.
-pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps, epilogue: Option<&Epilogue>) -> Result<Vec<Dispatch>> {
+pub fn encode_forward(
+    d: &Direct,
+    x: Slot,
+    weight: Slot,
+    bias: Option<Slot>,
+    out: Slot,
+    caps: Caps,
+    epilogue: Option<&Epilogue>,
+) -> Result<Vec<Dispatch>> {
     let max_dim = caps.max_workgroups_per_dim;
     let t = forward_tile(d, bias.is_some(), caps.broadcast_lanes());
     let p = params(d, &t, 0)?;
@@ -385,7 +544,10 @@ pub fn encode_forward(d: &Direct, x: Slot, weight: Slot, bias: Option<Slot>, out
         return Err(shape_err!("conv2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
     }
     let src: Arc<str> = Arc::from(forward_source(&t, epilogue)?);
-    Ok(vec![bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue).groups([gx as u32, gy as u32, 1])])
+    Ok(vec![
+        bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue)
+            .groups([gx as u32, gy as u32, 1]),
+    ])
 }
 
 // ------------------------------------------------------ weight gradient --
@@ -402,7 +564,21 @@ pub fn wgrad_tile(d: &Direct, share: usize) -> Tile {
     // R x taps accumulators per lane: at most ~80 (spilling beyond that cost more than it saved).
     let rows = [8, 4, 2, 1].into_iter().find(|&r| og.is_multiple_of(r) && r * taps <= 80).unwrap_or(1);
     let orows = if d.h_out >= 4 && d.kh > d.stride[0] { 2 } else { 1 };
-    Tile { rows, cols: 4, orows, wg: WGRAD_WG, kh: d.kh, kw: d.kw, sy: d.stride[0], sx: d.stride[1], dy: 1, dx: 1, flip: false, bias: false, share }
+    Tile {
+        rows,
+        cols: 4,
+        orows,
+        wg: WGRAD_WG,
+        kh: d.kh,
+        kw: d.kw,
+        sy: d.stride[0],
+        sx: d.stride[1],
+        dy: 1,
+        dx: 1,
+        flip: false,
+        bias: false,
+        share,
+    }
 }
 
 /// Pixel groups per chunk and the number of chunks (the grid's z).
@@ -439,19 +615,43 @@ fn wgrad_grid(d: &Direct, t: &Tile) -> (usize, usize) {
 pub fn wgrad_source(t: &Tile, depthwise: bool, chunked: bool) -> Result<String> {
     let mut s = crate::shaders::source("common")?;
     s.push_str(PARAMS_STRUCT);
-    s.push_str("@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> dy: array<f32>;\n@group(0) @binding(3) var<storage, read_write> dw: array<f32>;\n");
+    s.push_str(
+        "@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> dy: \
+        array<f32>;\n@group(0) @binding(3) var<storage, read_write> dw: array<f32>;\n",
+    );
     if t.bias && !chunked {
         s.push_str("@group(0) @binding(4) var<storage, read_write> dbias: array<f32>;\n");
     }
     s.push('\n');
-    writeln!(s, "@compute @workgroup_size({WGRAD_WG})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
+    writeln!(
+        s,
+        "@compute @workgroup_size({WGRAD_WG})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, \
+        @builtin(local_invocation_id) lid: vec3<u32>{}) {{",
+        subgroup_arg(t)
+    )
+    .ok();
     let taps = t.kh * t.kw;
     if depthwise {
         // Lanes over groups: channel = group, one output channel each.
-        writeln!(s, "    let lane = wid.x * {WGRAD_WG}u + lid.x;\n    let live = lane < q.c_out;\n    let o0 = min(lane, q.c_out - 1u);\n    let cl = 0u;\n    let cin = o0;").ok();
+        writeln!(
+            s,
+            "    let lane = wid.x * {WGRAD_WG}u + lid.x;\n    let live = lane < q.c_out;\n    let o0 = \
+            min(lane, q.c_out - 1u);\n    let cl = 0u;\n    let cin = o0;"
+        )
+        .ok();
     } else {
-        writeln!(s, "    let lane = wid.x * {WGRAD_WG}u + lid.x;\n    let live = lane < q.cin_g;\n    let cl = min(lane, q.cin_g - 1u);").ok();
-        writeln!(s, "    let o0 = wid.y * {}u;\n    let grp = o0 / q.cout_g;\n    let cin = grp * q.cin_g + cl;", t.rows).ok();
+        writeln!(
+            s,
+            "    let lane = wid.x * {WGRAD_WG}u + lid.x;\n    let live = lane < q.cin_g;\n    let cl = \
+            min(lane, q.cin_g - 1u);"
+        )
+        .ok();
+        writeln!(
+            s,
+            "    let o0 = wid.y * {}u;\n    let grp = o0 / q.cout_g;\n    let cin = grp * q.cin_g + cl;",
+            t.rows
+        )
+        .ok();
     }
     for r in 0..t.rows {
         for k in 0..taps {
@@ -470,26 +670,42 @@ pub fn wgrad_source(t: &Tile, depthwise: bool, chunked: bool) -> Result<String> 
     for line in w.lines() {
         writeln!(s, "    {line}").ok();
     }
-    s.push_str("        let xp = (n * q.c_in + cin) * plane;\n        let db = (n * q.c_out + o0) * hw_out + oy * q.w_out + ox0;\n");
+    s.push_str(
+        "        let xp = (n * q.c_in + cin) * plane;\n        let db = (n * q.c_out + o0) * hw_out + oy * \
+        q.w_out + ox0;\n",
+    );
     // R x PY x P output-gradient values, element e = (r PY + py) P + p, the
     // same on every lane (except for depthwise kernels, whose lanes are
     // channels). Pixels past the image's edge read its last row / column
     // and then count 0.
     let (cols, orows) = (t.cols, t.orows);
     let share = if depthwise { 0 } else { t.share };
-    let at = |r: String, py: String, p: String| format!("dy[db + {r} * hw_out + min({py}, q.h_out - 1u - oy) * q.w_out + min({p}, q.w_out - 1u - ox0)]");
+    let at = |r: String, py: String, p: String| {
+        format!("dy[db + {r} * hw_out + min({py}, q.h_out - 1u - oy) * q.w_out + min({p}, q.w_out - 1u - ox0)]")
+    };
     shared_loads(
         &mut s,
         share,
         t.rows * orows * cols,
         "dl",
         |e| at(format!("{}u", e / (orows * cols)), format!("{}u", e / cols % orows), format!("{}u", e % cols)),
-        |lane| at(format!("({lane} / {}u)", orows * cols), format!("({lane} / {cols}u % {orows}u)"), format!("({lane} % {cols}u)")),
+        |lane| {
+            at(
+                format!("({lane} / {}u)", orows * cols),
+                format!("({lane} / {cols}u % {orows}u)"),
+                format!("({lane} % {cols}u)"),
+            )
+        },
     );
     for r in 0..t.rows {
         for py in 0..orows {
             for p in 0..cols {
-                writeln!(s, "        let d{r}_{py}_{p} = select(0.0, dl{}, (oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out));", (r * orows + py) * cols + p).ok();
+                writeln!(
+                    s,
+                    "        let d{r}_{py}_{p} = select(0.0, dl{}, (oy + {py}u < q.h_out) & (ox0 + {p}u < q.w_out));",
+                    (r * orows + py) * cols + p
+                )
+                .ok();
                 if t.bias {
                     writeln!(s, "        b{r} = b{r} + d{r}_{py}_{p};").ok();
                 }
@@ -537,7 +753,15 @@ pub fn wgrad_source(t: &Tile, depthwise: bool, chunked: bool) -> Result<String> 
 /// The weight-gradient dispatches: x, dy -> dW [O, C/g, kh, kw] (and the
 /// bias gradient into `bias` when given), through `partial` (scratch of
 /// `wgrad_scratch` elements) when the pixels are chunked.
-pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, bias: Option<Slot>, partial: Slot, caps: Caps) -> Result<Vec<Dispatch>> {
+pub fn encode_wgrad(
+    d: &Direct,
+    x: Slot,
+    dy: Slot,
+    out: Slot,
+    bias: Option<Slot>,
+    partial: Slot,
+    caps: Caps,
+) -> Result<Vec<Dispatch>> {
     let max_dim = caps.max_workgroups_per_dim;
     let t = Tile { bias: bias.is_some(), ..wgrad_tile(d, caps.broadcast_lanes()) };
     let depthwise = wgrad_depthwise(d);
@@ -549,7 +773,8 @@ pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, bias: Option<Slot>
     let p = params(d, &t, per)?;
     let chunked = chunks > 1;
     let src: Arc<str> = Arc::from(wgrad_source(&t, depthwise, chunked)?);
-    let mut first = Dispatch::generated("conv", src, "main").params(p).read(x).read(dy).write(if chunked { partial } else { out });
+    let mut first =
+        Dispatch::generated("conv", src, "main").params(p).read(x).read(dy).write(if chunked { partial } else { out });
     if let (Some(b), false) = (bias, chunked) {
         first = first.write(b);
     }
@@ -557,8 +782,15 @@ pub fn encode_wgrad(d: &Direct, x: Slot, dy: Slot, out: Slot, bias: Option<Slot>
     if chunked {
         let mw = d.c_out * d.cin_g() * d.kh * d.kw;
         let m = mw + if bias.is_some() { d.c_out } else { 0 };
-        let p = Params::new().u32(u32_of(m, "weight elements")?).u32(chunks as u32).u32(u32_of(mw, "weight elements")?).u32(0);
-        let second = Dispatch::new("conv_direct", if bias.is_some() { "sum_chunks_bias" } else { "sum_chunks" }).params(p).read(partial).write(out);
+        let p = Params::new()
+            .u32(u32_of(m, "weight elements")?)
+            .u32(chunks as u32)
+            .u32(u32_of(mw, "weight elements")?)
+            .u32(0);
+        let second = Dispatch::new("conv_direct", if bias.is_some() { "sum_chunks_bias" } else { "sum_chunks" })
+            .params(p)
+            .read(partial)
+            .write(out);
         let second = match bias {
             Some(b) => second.write(b),
             None => second,
@@ -614,7 +846,10 @@ impl Upsample {
 
     /// Whether the kernel takes it (sizes in range, loops within the budget).
     pub fn supported(&self) -> bool {
-        (1..=4).contains(&self.k) && self.c_in <= LOOP_BUDGET && self.n * self.c_in * self.h * self.w > 0 && self.n * self.c_out * self.h * self.w * self.k * self.k < u32::MAX as usize
+        (1..=4).contains(&self.k)
+            && self.c_in <= LOOP_BUDGET
+            && self.n * self.c_in * self.h * self.w > 0
+            && self.n * self.c_out * self.h * self.w * self.k * self.k < u32::MAX as usize
     }
 
     fn tile(&self, bias: bool, share: usize) -> Tile {
@@ -623,7 +858,21 @@ impl Upsample {
         let rows = [16, 8, 4, 2, 1].into_iter().find(|&r| self.c_out.is_multiple_of(r) && r * kk <= 64).unwrap_or(1);
         let cols = if rows * kk * 4 <= 128 { 4 } else { 2 };
         let wg = forward_wg(self.n * self.h * self.w.div_ceil(cols));
-        Tile { rows, cols, orows: 1, wg, kh: self.k, kw: self.k, sy: self.k, sx: self.k, dy: 1, dx: 1, flip: false, bias, share }
+        Tile {
+            rows,
+            cols,
+            orows: 1,
+            wg,
+            kh: self.k,
+            kw: self.k,
+            sy: self.k,
+            sx: self.k,
+            dy: 1,
+            dx: 1,
+            flip: false,
+            bias,
+            share,
+        }
     }
 }
 
@@ -631,17 +880,43 @@ impl Upsample {
 pub fn upsample_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
     let mut s = input_weight_output_header(t, epilogue)?;
     let (wg, k, kk) = (t.wg, t.kh, t.kh * t.kw);
-    writeln!(s, "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>{}) {{", subgroup_arg(t)).ok();
-    writeln!(s, "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, q.n_groups - 1u);").ok();
-    writeln!(s, "    let tq = udiv(gi, q.div_gx);\n    let gx = gi - tq * q.groups_x;\n    let n = udiv(tq, q.div_hg);\n    let iy = tq - n * q.div_hg.x;\n    let ix0 = gx * {}u;", t.cols).ok();
-    writeln!(s, "    let o0 = wid.y * {}u;\n    let plane = q.h * q.w;\n    let xrow = n * q.c_in * plane + iy * q.w;\n    let wbase = o0 * {kk}u;", t.rows).ok();
+    writeln!(
+        s,
+        "@compute @workgroup_size({wg})\nfn main(@builtin(workgroup_id) wid: vec3<u32>, \
+        @builtin(local_invocation_id) lid: vec3<u32>{}) {{",
+        subgroup_arg(t)
+    )
+    .ok();
+    writeln!(
+        s,
+        "    let lane = wid.x * {wg}u + lid.x;\n    let live = lane < q.n_groups;\n    let gi = min(lane, \
+        q.n_groups - 1u);"
+    )
+    .ok();
+    writeln!(
+        s,
+        "    let tq = udiv(gi, q.div_gx);\n    let gx = gi - tq * q.groups_x;\n    let n = udiv(tq, \
+        q.div_hg);\n    let iy = tq - n * q.div_hg.x;\n    let ix0 = gx * {}u;",
+        t.cols
+    )
+    .ok();
+    writeln!(
+        s,
+        "    let o0 = wid.y * {}u;\n    let plane = q.h * q.w;\n    let xrow = n * q.c_in * plane + iy * \
+        q.w;\n    let wbase = o0 * {kk}u;",
+        t.rows
+    )
+    .ok();
     for p in 0..t.cols {
         writeln!(s, "    let okx{p} = ix0 + {p}u < q.w;\n    let xj{p} = min(ix0 + {p}u, q.w - 1u);").ok();
     }
     for e in 0..t.rows * kk * t.cols {
         writeln!(s, "    var a{e} = 0.0;").ok();
     }
-    s.push_str("    for (var c = 0u; c < q.c_in; c = c + 1u) {\n        let xp = xrow + c * plane;\n        let wc = wbase + c * q.s_in;\n");
+    s.push_str(
+        "    for (var c = 0u; c < q.c_in; c = c + 1u) \
+        {\n        let xp = xrow + c * plane;\n        let wc = wbase + c * q.s_in;\n",
+    );
     for p in 0..t.cols {
         writeln!(s, "        let v{p} = select(0.0, x[xp + xj{p}], okx{p});").ok();
     }
@@ -681,7 +956,15 @@ pub fn upsample_source(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> 
 
 /// The upsampling dispatch: x, weight [Cin, Cout, k, k], optional bias,
 /// output, and an optional epilogue applied to each value before it is stored.
-pub fn encode_upsample(u: &Upsample, x: Slot, weight: Slot, bias: Option<Slot>, out: Slot, caps: Caps, epilogue: Option<&Epilogue>) -> Result<Vec<Dispatch>> {
+pub fn encode_upsample(
+    u: &Upsample,
+    x: Slot,
+    weight: Slot,
+    bias: Option<Slot>,
+    out: Slot,
+    caps: Caps,
+    epilogue: Option<&Epilogue>,
+) -> Result<Vec<Dispatch>> {
     let t = u.tile(bias.is_some(), caps.broadcast_lanes());
     // The pixel decomposition runs over the input pixels; the output sizes
     // (words 4 and 5) are k times larger.
@@ -692,8 +975,13 @@ pub fn encode_upsample(u: &Upsample, x: Slot, weight: Slot, bias: Option<Slot>, 
     let (gx, gy) = (lanes.div_ceil(t.wg), u.c_out / t.rows);
     let max = caps.max_workgroups_per_dim as usize;
     if gx > max || gy > max {
-        return Err(shape_err!("conv_transpose2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"));
+        return Err(shape_err!(
+            "conv_transpose2d: {lanes} pixel groups x {gy} channel blocks exceed the dispatch grid"
+        ));
     }
     let src: Arc<str> = Arc::from(upsample_source(&t, epilogue)?);
-    Ok(vec![bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue).groups([gx as u32, gy as u32, 1])])
+    Ok(vec![
+        bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue)
+            .groups([gx as u32, gy as u32, 1]),
+    ])
 }

@@ -133,7 +133,9 @@ impl Op for Unary {
         let data = match x.data() {
             Data::F32(v) => Data::F32(v.iter().map(|&a| unary_ref(self.op, a)).collect()),
             // f16 storage: computed in f32, rounded to nearest even.
-            Data::F16(v) => Data::F16(v.iter().map(|&a| f16::from_bits(f32_to_f16_bits(unary_ref(self.op, a.to_f32())))).collect()),
+            Data::F16(v) => {
+                Data::F16(v.iter().map(|&a| f16::from_bits(f32_to_f16_bits(unary_ref(self.op, a.to_f32())))).collect())
+            }
             Data::I32(v) => Data::I32(
                 v.iter()
                     .map(|&a| match self.op {
@@ -169,11 +171,22 @@ impl Op for Unary {
     fn elementwise(&self) -> Option<Elementwise> {
         Some(Elementwise::Unary(self.op))
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         match g.dtype(inputs[0]) {
             DType::F32 => {}
-            DType::F16 => return Err(crate::Error::Invalid(format!("{}: f16 storage is for inference; train in f32", self.name()))),
+            DType::F16 => {
+                return Err(crate::Error::Invalid(format!(
+                    "{}: f16 storage is for inference; train in f32",
+                    self.name()
+                )));
+            }
             _ => return Ok(vec![None]),
         }
         let dx = g.apply1(Arc::new(UnaryBackward { f: UnaryFn::Op(self.op) }), &[inputs[0], outputs[0], dy])?;
@@ -241,7 +254,13 @@ impl Op for Pow {
     fn elementwise(&self) -> Option<Elementwise> {
         Some(Elementwise::Pow(self.exponent))
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let dx = g.apply1(Arc::new(UnaryBackward { f: UnaryFn::Pow(self.exponent) }), &[inputs[0], outputs[0], dy])?;
         Ok(vec![Some(dx)])
@@ -307,7 +326,12 @@ impl Op for UnaryBackward {
         expect_inputs("unary_backward", inputs, 3, 3)?;
         let x = &inputs[0];
         if x.dtype != DType::F32 || inputs.iter().any(|i| i != x) {
-            return Err(shape_err!("unary_backward: x, y and dy must be f32 of one shape, got {}, {}, {}", inputs[0], inputs[1], inputs[2]));
+            return Err(shape_err!(
+                "unary_backward: x, y and dy must be f32 of one shape, got {}, {}, {}",
+                inputs[0],
+                inputs[1],
+                inputs[2]
+            ));
         }
         Ok(vec![x.clone()])
     }
@@ -456,7 +480,8 @@ pub fn coalesce(dims: &[usize], strides: &[Vec<usize>]) -> (Vec<usize>, Vec<Vec<
         if dims[i] == 1 {
             continue;
         }
-        let mergeable = !d.is_empty() && strides.iter().zip(&s).all(|(st, acc)| *acc.last().expect("non-empty") == st[i] * dims[i]);
+        let mergeable =
+            !d.is_empty() && strides.iter().zip(&s).all(|(st, acc)| *acc.last().expect("non-empty") == st[i] * dims[i]);
         if mergeable {
             let last = d.len() - 1;
             d[last] *= dims[i];
@@ -527,12 +552,14 @@ impl Op for Binary {
         if a.dtype != b.dtype {
             return Err(shape_err!("{}: inputs a ({a}) and b ({b}) have different dtypes", self.name()));
         }
-        let out = broadcast_shape(&a.shape, &b.shape).ok_or_else(|| shape_err!("{}: shapes a {} and b {} do not broadcast", self.name(), a.shape, b.shape))?;
+        let out = broadcast_shape(&a.shape, &b.shape)
+            .ok_or_else(|| shape_err!("{}: shapes a {} and b {} do not broadcast", self.name(), a.shape, b.shape))?;
         Ok(vec![TensorInfo::new(a.dtype, out)])
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (a, b) = (inputs[0], inputs[1]);
-        let out = broadcast_shape(a.shape(), b.shape()).ok_or_else(|| shape_err!("{}: shapes do not broadcast", self.name()))?;
+        let out = broadcast_shape(a.shape(), b.shape())
+            .ok_or_else(|| shape_err!("{}: shapes do not broadcast", self.name()))?;
         let (sa, sb) = (broadcast_strides(a.shape(), &out), broadcast_strides(b.shape(), &out));
         let dims = out.dims().to_vec();
         let offsets = |i: usize| {
@@ -610,10 +637,20 @@ impl Op for Binary {
                 .groups(groups),
             _ => {
                 if dims.len() > super::kernel::MAX_RANK {
-                    return Err(shape_err!("{}: broadcast of rank {} exceeds {}", self.name(), dims.len(), super::kernel::MAX_RANK));
+                    return Err(shape_err!(
+                        "{}: broadcast of rank {} exceeds {}",
+                        self.name(),
+                        dims.len(),
+                        super::kernel::MAX_RANK
+                    ));
                 }
                 let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
-                let params = Params::new().u32(u32_of(n, "elements")?).u32(dims.len() as u32).dims(&to32(&dims)?).dims(&to32(&st[0])?).dims(&to32(&st[1])?);
+                let params = Params::new()
+                    .u32(u32_of(n, "elements")?)
+                    .u32(dims.len() as u32)
+                    .dims(&to32(&dims)?)
+                    .dims(&to32(&st[0])?)
+                    .dims(&to32(&st[1])?);
                 // f16: one output word (two elements) per invocation.
                 let d = if f16 { d.entry_point("binary_f16_main") } else { d };
                 d.params(params).groups(cx.grid(if f16 { n.div_ceil(2) } else { n }, 256))
@@ -627,12 +664,23 @@ impl Op for Binary {
     fn elementwise(&self) -> Option<Elementwise> {
         Some(Elementwise::Binary(self.op))
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let (a, b) = (inputs[0], inputs[1]);
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
         match g.dtype(a) {
             DType::F32 => {}
-            DType::F16 => return Err(crate::Error::Invalid(format!("{}: f16 storage is for inference; train in f32", self.name()))),
+            DType::F16 => {
+                return Err(crate::Error::Invalid(format!(
+                    "{}: f16 storage is for inference; train in f32",
+                    self.name()
+                )));
+            }
             _ => return Ok(vec![None, None]),
         }
         let (sa, sb) = (g.shape(a).clone(), g.shape(b).clone());
@@ -672,7 +720,9 @@ impl Op for MaxMinBackward {
         if !matches!(self.op, BinaryOp::Max | BinaryOp::Min) {
             return Err(shape_err!("maxmin_backward: op must be max or min"));
         }
-        let out = broadcast_shape(&inputs[0].shape, &inputs[1].shape).ok_or_else(|| shape_err!("maxmin_backward: a {} and b {} do not broadcast", inputs[0].shape, inputs[1].shape))?;
+        let out = broadcast_shape(&inputs[0].shape, &inputs[1].shape).ok_or_else(|| {
+            shape_err!("maxmin_backward: a {} and b {} do not broadcast", inputs[0].shape, inputs[1].shape)
+        })?;
         let g = &inputs[2];
         if inputs.iter().any(|i| i.dtype != DType::F32) || g.shape != out {
             return Err(shape_err!("maxmin_backward: needs f32 a, b and dy of the broadcast shape {out}, got dy {g}"));
@@ -706,10 +756,19 @@ impl Op for MaxMinBackward {
         let strides = vec![broadcast_strides(&cx.inputs[0].shape, out), broadcast_strides(&cx.inputs[1].shape, out)];
         let (dims, st) = coalesce(out.dims(), &strides);
         if dims.len() > super::kernel::MAX_RANK {
-            return Err(shape_err!("maxmin_backward: broadcast of rank {} exceeds {}", dims.len(), super::kernel::MAX_RANK));
+            return Err(shape_err!(
+                "maxmin_backward: broadcast of rank {} exceeds {}",
+                dims.len(),
+                super::kernel::MAX_RANK
+            ));
         }
         let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
-        let params = Params::new().u32(u32_of(n, "elements")?).u32(dims.len() as u32).dims(&to32(&dims)?).dims(&to32(&st[0])?).dims(&to32(&st[1])?);
+        let params = Params::new()
+            .u32(u32_of(n, "elements")?)
+            .u32(dims.len() as u32)
+            .dims(&to32(&dims)?)
+            .dims(&to32(&st[0])?)
+            .dims(&to32(&st[1])?);
         Ok(vec![
             Dispatch::new("elementwise", "maxmin_backward_f32")
                 .constant("OP", self.op as u32 as f64)
@@ -751,8 +810,12 @@ fn cast_elems(t: &Tensor, to: DType) -> Data {
         (DType::F32, Data::U32(v), _) => Data::F32(v.iter().map(|&x| x as f32).collect()),
         (DType::F32, Data::I32(v), _) => Data::F32(v.iter().map(|&x| x as f32).collect()),
         (DType::F32, _, Some(f)) => Data::F32(f),
-        (DType::F16, Data::U32(v), _) => Data::F16(v.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x as f32))).collect()),
-        (DType::F16, Data::I32(v), _) => Data::F16(v.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x as f32))).collect()),
+        (DType::F16, Data::U32(v), _) => {
+            Data::F16(v.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x as f32))).collect())
+        }
+        (DType::F16, Data::I32(v), _) => {
+            Data::F16(v.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x as f32))).collect())
+        }
         (DType::F16, Data::F16(v), _) => Data::F16(v.clone()),
         (DType::F16, _, Some(f)) => Data::F16(f.iter().map(|&x| f16::from_bits(f32_to_f16_bits(x))).collect()),
         (DType::U32, Data::U32(v), _) => Data::U32(v.clone()),
@@ -789,7 +852,13 @@ impl Op for Cast {
                 .groups(cx.grid(words, 256)),
         ])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let from = g.dtype(inputs[0]);
         match d[0] {
             Some(dy) if from.is_float() && self.to.is_float() => {
@@ -869,8 +938,20 @@ impl Graph {
 
 // ------------------------------------------------------------- registry --
 
-const UNARY: [UnaryOp; 10] = [UnaryOp::Neg, UnaryOp::Exp, UnaryOp::Log, UnaryOp::Sqrt, UnaryOp::Abs, UnaryOp::Relu, UnaryOp::Sigmoid, UnaryOp::Tanh, UnaryOp::Silu, UnaryOp::Softplus];
-const BINARY: [BinaryOp; 6] = [BinaryOp::Add, BinaryOp::Sub, BinaryOp::Mul, BinaryOp::Div, BinaryOp::Max, BinaryOp::Min];
+const UNARY: [UnaryOp; 10] = [
+    UnaryOp::Neg,
+    UnaryOp::Exp,
+    UnaryOp::Log,
+    UnaryOp::Sqrt,
+    UnaryOp::Abs,
+    UnaryOp::Relu,
+    UnaryOp::Sigmoid,
+    UnaryOp::Tanh,
+    UnaryOp::Silu,
+    UnaryOp::Softplus,
+];
+const BINARY: [BinaryOp; 6] =
+    [BinaryOp::Add, BinaryOp::Sub, BinaryOp::Mul, BinaryOp::Div, BinaryOp::Max, BinaryOp::Min];
 
 fn unary_from_name(name: &str) -> Option<UnaryOp> {
     if name == "swish" {
@@ -887,14 +968,23 @@ macro_rules! unary_spec {
             inputs: &["x"],
             outputs: &["y"],
             attrs: &[],
-            build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(Unary { op: unary_from_name($name).expect("registered unary op") })) },
+            build: |_: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Unary { op: unary_from_name($name).expect("registered unary op") }))
+            },
         }
     };
 }
 
 macro_rules! binary_spec {
     ($op:expr, $name:literal, $summary:literal) => {
-        OpSpec { name: $name, summary: $summary, inputs: &["a", "b"], outputs: &["out"], attrs: &[], build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(Binary { op: $op })) } }
+        OpSpec {
+            name: $name,
+            summary: $summary,
+            inputs: &["a", "b"],
+            outputs: &["out"],
+            attrs: &[],
+            build: |_: &Attrs| -> Result<OpRef> { Ok(Arc::new(Binary { op: $op })) },
+        }
     };
 }
 
@@ -936,14 +1026,20 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "dx = f'(x) dy for a unary op f (inputs x, y = f(x), dy)",
             inputs: &["x", "y", "dy"],
             outputs: &["dx"],
-            attrs: &[AttrSpec { name: "op", doc: "a unary op name, or pow (required)" }, AttrSpec { name: "exponent", doc: "number: the exponent when op=pow" }],
+            attrs: &[
+                AttrSpec { name: "op", doc: "a unary op name, or pow (required)" },
+                AttrSpec { name: "exponent", doc: "number: the exponent when op=pow" },
+            ],
             build: |a: &Attrs| -> Result<OpRef> {
                 let name = a.string("op", "")?;
-                let f = if name == "pow" {
-                    UnaryFn::Pow(a.float("exponent", 1.0)? as f32)
-                } else {
-                    UnaryFn::Op(unary_from_name(&name).ok_or_else(|| crate::Error::Attr(format!("unary_backward: op={name} is not a unary op")))?)
-                };
+                let f =
+                    if name == "pow" {
+                        UnaryFn::Pow(a.float("exponent", 1.0)? as f32)
+                    } else {
+                        UnaryFn::Op(unary_from_name(&name).ok_or_else(|| {
+                            crate::Error::Attr(format!("unary_backward: op={name} is not a unary op"))
+                        })?)
+                    };
                 Ok(Arc::new(UnaryBackward { f }))
             },
         },
@@ -957,7 +1053,9 @@ pub fn specs() -> Vec<OpSpec> {
                 let op = match a.string("op", "")?.as_str() {
                     "max" => BinaryOp::Max,
                     "min" => BinaryOp::Min,
-                    other => return Err(crate::Error::Attr(format!("maxmin_backward: op={other} (expected max or min)"))),
+                    other => {
+                        return Err(crate::Error::Attr(format!("maxmin_backward: op={other} (expected max or min)")));
+                    }
                 };
                 Ok(Arc::new(MaxMinBackward { op }))
             },
@@ -995,12 +1093,27 @@ pub fn samples() -> Vec<Sample> {
             _ => (-20.0, 20.0),
         };
         for (k, s) in shapes.iter().enumerate() {
-            v.push(Sample { name: format!("{} {:?}", op.name(), s), op: Arc::new(Unary { op }), inputs: vec![uniform(*s, lo, hi, 10 + k as u64)], tol });
+            v.push(Sample {
+                name: format!("{} {:?}", op.name(), s),
+                op: Arc::new(Unary { op }),
+                inputs: vec![uniform(*s, lo, hi, 10 + k as u64)],
+                tol,
+            });
         }
-        v.push(Sample { name: format!("{} extremes", op.name()), op: Arc::new(Unary { op }), inputs: vec![extremes()], tol });
+        v.push(Sample {
+            name: format!("{} extremes", op.name()),
+            op: Arc::new(Unary { op }),
+            inputs: vec![extremes()],
+            tol,
+        });
         if op.int_ok() {
             let x = Tensor::from_i32([5], vec![i32::MIN, -7, 0, 7, i32::MAX]).expect("5 values");
-            v.push(Sample { name: format!("{} i32", op.name()), op: Arc::new(Unary { op }), inputs: vec![x], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("{} i32", op.name()),
+                op: Arc::new(Unary { op }),
+                inputs: vec![x],
+                tol: Tol::EXACT,
+            });
         }
     }
     // f16 storage: the same ops on half inputs, checked at f16's precision.
@@ -1011,12 +1124,26 @@ pub fn samples() -> Vec<Sample> {
     for op in UNARY {
         let (lo, hi) = if matches!(op, UnaryOp::Log | UnaryOp::Sqrt) { (0.0, 50.0) } else { (-8.0, 8.0) };
         for (k, s) in [vec![7usize], vec![3, 5, 17], vec![1]].into_iter().enumerate() {
-            v.push(Sample { name: format!("{} f16 {s:?}", op.name()), op: Arc::new(Unary { op }), inputs: vec![half(uniform(s, lo, hi, 15 + k as u64))], tol: Tol::new(1e-3, 2e-3) });
+            v.push(Sample {
+                name: format!("{} f16 {s:?}", op.name()),
+                op: Arc::new(Unary { op }),
+                inputs: vec![half(uniform(s, lo, hi, 15 + k as u64))],
+                tol: Tol::new(1e-3, 2e-3),
+            });
         }
-        v.push(Sample { name: format!("{} f16 extremes", op.name()), op: Arc::new(Unary { op }), inputs: vec![half(extremes())], tol: Tol::new(1e-3, 2e-3) });
+        v.push(Sample {
+            name: format!("{} f16 extremes", op.name()),
+            op: Arc::new(Unary { op }),
+            inputs: vec![half(extremes())],
+            tol: Tol::new(1e-3, 2e-3),
+        });
     }
     for op in BINARY {
-        for (k, (sa, sb)) in [(vec![7usize], vec![7usize]), (vec![3, 5], vec![5]), (vec![2, 1, 3], vec![4, 1]), (vec![9], vec![])].into_iter().enumerate() {
+        for (k, (sa, sb)) in
+            [(vec![7usize], vec![7usize]), (vec![3, 5], vec![5]), (vec![2, 1, 3], vec![4, 1]), (vec![9], vec![])]
+                .into_iter()
+                .enumerate()
+        {
             v.push(Sample {
                 name: format!("{} f16 {sa:?} {sb:?}", op.name()),
                 op: Arc::new(Binary { op }),
@@ -1039,28 +1166,58 @@ pub fn samples() -> Vec<Sample> {
     for op in BINARY {
         let tol = if op == BinaryOp::Div { Tol::new(0.0, 4e-7) } else { Tol::EXACT };
         for (k, (sa, sb)) in pairs.iter().enumerate() {
-            v.push(Sample { name: format!("{} {:?} {:?}", op.name(), sa, sb), op: Arc::new(Binary { op }), inputs: vec![normal(*sa, 30 + k as u64), uniform(*sb, 0.5, 2.0, 40 + k as u64)], tol });
+            v.push(Sample {
+                name: format!("{} {:?} {:?}", op.name(), sa, sb),
+                op: Arc::new(Binary { op }),
+                inputs: vec![normal(*sa, 30 + k as u64), uniform(*sb, 0.5, 2.0, 40 + k as u64)],
+                tol,
+            });
         }
         // Every extreme against every extreme.
         let e = extremes();
         let n = e.numel();
         let ea = e.clone().reshape([n, 1]).expect("same numel");
         let eb = e.reshape([1, n]).expect("same numel");
-        v.push(Sample { name: format!("{} extremes", op.name()), op: Arc::new(Binary { op }), inputs: vec![ea, eb], tol });
+        v.push(Sample {
+            name: format!("{} extremes", op.name()),
+            op: Arc::new(Binary { op }),
+            inputs: vec![ea, eb],
+            tol,
+        });
         let ia = Tensor::from_i32([6], vec![i32::MIN, i32::MIN, -7, 7, i32::MAX, 5]).expect("6 values");
         let ib = Tensor::from_i32([6], vec![-1, 0, 2, -2, 1, 0]).expect("6 values");
-        v.push(Sample { name: format!("{} i32 edges", op.name()), op: Arc::new(Binary { op }), inputs: vec![ia, ib], tol: Tol::EXACT });
-        v.push(Sample { name: format!("{} i32 broadcast", op.name()), op: Arc::new(Binary { op }), inputs: vec![ints([4, 9], -1000, 1000, 50), ints([9], -5, 5, 51)], tol: Tol::EXACT });
-        v.push(Sample { name: format!("{} u32", op.name()), op: Arc::new(Binary { op }), inputs: vec![uints([33], u32::MAX, 52), uints([33], 7, 53)], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("{} i32 edges", op.name()),
+            op: Arc::new(Binary { op }),
+            inputs: vec![ia, ib],
+            tol: Tol::EXACT,
+        });
+        v.push(Sample {
+            name: format!("{} i32 broadcast", op.name()),
+            op: Arc::new(Binary { op }),
+            inputs: vec![ints([4, 9], -1000, 1000, 50), ints([9], -5, 5, 51)],
+            tol: Tol::EXACT,
+        });
+        v.push(Sample {
+            name: format!("{} u32", op.name()),
+            op: Arc::new(Binary { op }),
+            inputs: vec![uints([33], u32::MAX, 52), uints([33], 7, 53)],
+            tol: Tol::EXACT,
+        });
     }
     for (k, e) in [2.0f32, 3.0, 0.5, -1.0, 0.0, 2.5].into_iter().enumerate() {
         let tol = Tol::new(1e-6, 1e-5);
-        let x = if e.fract() == 0.0 { uniform([257], -4.0, 4.0, 70 + k as u64) } else { uniform([257], 0.0, 4.0, 70 + k as u64) };
+        let x = if e.fract() == 0.0 {
+            uniform([257], -4.0, 4.0, 70 + k as u64)
+        } else {
+            uniform([257], 0.0, 4.0, 70 + k as u64)
+        };
         v.push(Sample { name: format!("pow {e}"), op: Arc::new(Pow { exponent: e }), inputs: vec![x], tol });
         let edges = Tensor::from_f32([7], vec![0.0, -0.0, -2.0, 2.0, f32::NAN, f32::INFINITY, -3.0]).expect("7");
         v.push(Sample { name: format!("pow {e} edges"), op: Arc::new(Pow { exponent: e }), inputs: vec![edges], tol });
     }
-    let fns: Vec<UnaryFn> = UNARY.iter().map(|&u| UnaryFn::Op(u)).chain([UnaryFn::Pow(3.0), UnaryFn::Pow(0.5)]).collect();
+    let fns: Vec<UnaryFn> =
+        UNARY.iter().map(|&u| UnaryFn::Op(u)).chain([UnaryFn::Pow(3.0), UnaryFn::Pow(0.5)]).collect();
     for (k, f) in fns.into_iter().enumerate() {
         for shape in [vec![1usize], vec![33, 17]] {
             let (lo, hi) = match f {
@@ -1074,7 +1231,12 @@ pub fn samples() -> Vec<Sample> {
             }
             .expect("forward runs")
             .remove(0);
-            v.push(Sample { name: format!("unary_backward {f:?} {shape:?}"), op: Arc::new(UnaryBackward { f }), inputs: vec![x, y, normal(shape.clone(), 90 + k as u64)], tol: Tol::new(1e-6, 2e-5) });
+            v.push(Sample {
+                name: format!("unary_backward {f:?} {shape:?}"),
+                op: Arc::new(UnaryBackward { f }),
+                inputs: vec![x, y, normal(shape.clone(), 90 + k as u64)],
+                tol: Tol::new(1e-6, 2e-5),
+            });
         }
     }
     for op in [BinaryOp::Max, BinaryOp::Min] {
@@ -1082,7 +1244,13 @@ pub fn samples() -> Vec<Sample> {
         for (k, (sa, sb)) in cases.iter().enumerate() {
             let out = broadcast_shape(&Shape::new(*sa), &Shape::new(*sb)).expect("broadcasts");
             // Values on a coarse grid, so ties occur and must go to a.
-            let q = |t: Tensor| Tensor::from_f32(t.shape().clone(), t.as_f32().expect("f32").iter().map(|x| (x * 2.0).round()).collect()).expect("same");
+            let q = |t: Tensor| {
+                Tensor::from_f32(
+                    t.shape().clone(),
+                    t.as_f32().expect("f32").iter().map(|x| (x * 2.0).round()).collect(),
+                )
+                .expect("same")
+            };
             v.push(Sample {
                 name: format!("maxmin_backward {} {sa:?} {sb:?}", op.name()),
                 op: Arc::new(MaxMinBackward { op }),
@@ -1092,7 +1260,12 @@ pub fn samples() -> Vec<Sample> {
         }
     }
     for to in DType::ALL {
-        let sources = [("f32", extremes()), ("f32 range", uniform([1001], -3e9, 3e9, 60)), ("i32", ints([31], i32::MIN, i32::MAX, 61)), ("u32", uints([31], u32::MAX, 62))];
+        let sources = [
+            ("f32", extremes()),
+            ("f32 range", uniform([1001], -3e9, 3e9, 60)),
+            ("i32", ints([31], i32::MIN, i32::MAX, 61)),
+            ("u32", uints([31], u32::MAX, 62)),
+        ];
         for (what, x) in sources {
             // Integers above 2^24 round when they become floats; WGSL does not fix the direction.
             let tol = if to.is_float() && !x.dtype().is_float() { Tol::new(0.0, 1.2e-7) } else { Tol::EXACT };
@@ -1100,7 +1273,12 @@ pub fn samples() -> Vec<Sample> {
             v.push(Sample { name: format!("cast {what} -> {to}"), op: Arc::new(Cast { to }), inputs: vec![x], tol });
         }
         let h = Cast { to: DType::F16 }.cpu(&[&uniform([9], -70000.0, 70000.0, 63)]).expect("cast works").remove(0);
-        v.push(Sample { name: format!("cast f16 (odd count) -> {to}"), op: Arc::new(Cast { to }), inputs: vec![h], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("cast f16 (odd count) -> {to}"),
+            op: Arc::new(Cast { to }),
+            inputs: vec![h],
+            tol: Tol::EXACT,
+        });
     }
     v
 }

@@ -45,7 +45,15 @@ impl WithEpilogue {
     pub fn reads(&self, inputs: &[TensorInfo]) -> Result<Option<Vec<EpilogueRead>>> {
         let y = self.main_output(inputs)?;
         let chain_in = self.chain_inputs(inputs, y.clone());
-        Ok(chain_in.iter().enumerate().map(|(k, info)| if k == self.value_input { Some(EpilogueRead::Value) } else { EpilogueRead::of(info, &y.shape) }).collect())
+        Ok(chain_in
+            .iter()
+            .enumerate()
+            .map(
+                |(k, info)| {
+                    if k == self.value_input { Some(EpilogueRead::Value) } else { EpilogueRead::of(info, &y.shape) }
+                },
+            )
+            .collect())
     }
 }
 
@@ -107,12 +115,20 @@ pub fn samples() -> Vec<super::Sample> {
     // One chain step: (op, kind) and its operands.
     let step = |(op, e): (super::OpRef, super::fused::Elementwise), args: Vec<super::fused::Operand>| (op, e, args);
     let mut v = Vec::new();
-    for (k, &(n, c, h, w, o)) in [(2usize, 8usize, 12usize, 10usize, 16usize), (1, 3, 5, 7, 4), (3, 16, 9, 9, 8)].iter().enumerate() {
+    for (k, &(n, c, h, w, o)) in
+        [(2usize, 8usize, 12usize, 10usize, 16usize), (1, 3, 5, 7, 4), (3, 16, 9, 9, 8)].iter().enumerate()
+    {
         let conv = Conv2d { geom: ConvGeom { padding: [1, 1], ..ConvGeom::default() }, force: None };
         let y = TensorInfo::new(crate::tensor::DType::F32, [n, o, h, w]);
         let ch = [1, o, 1, 1];
         // relu((y - mean) * invstd * gamma + beta): the lowered inference batch norm.
-        let infos = [y.clone(), TensorInfo::new(y.dtype, ch), TensorInfo::new(y.dtype, ch), TensorInfo::new(y.dtype, ch), TensorInfo::new(y.dtype, ch)];
+        let infos = [
+            y.clone(),
+            TensorInfo::new(y.dtype, ch),
+            TensorInfo::new(y.dtype, ch),
+            TensorInfo::new(y.dtype, ch),
+            TensorInfo::new(y.dtype, ch),
+        ];
         let bn = chain(
             &infos,
             &[],
@@ -125,31 +141,89 @@ pub fn samples() -> Vec<super::Sample> {
             ],
         );
         let seed = 40 + 10 * k as u64;
-        let inputs = vec![normal([n, c, h, w], seed), normal([o, c, 3, 3], seed + 1), normal(ch, seed + 2), normal(ch, seed + 3), normal(ch, seed + 4), normal(ch, seed + 5)];
+        let inputs = vec![
+            normal([n, c, h, w], seed),
+            normal([o, c, 3, 3], seed + 1),
+            normal(ch, seed + 2),
+            normal(ch, seed + 3),
+            normal(ch, seed + 4),
+            normal(ch, seed + 5),
+        ];
         let op = WithEpilogue { main: Arc::new(conv), main_inputs: 2, chain: bn, value_input: 0 };
-        v.push(super::Sample { name: format!("epilogue conv2d 3x3 [{n}, {c}, {h}, {w}] -> {o} + batch norm + relu"), op: Arc::new(op), inputs, tol: super::Tol::new(1e-4, 1e-5) });
+        v.push(super::Sample {
+            name: format!("epilogue conv2d 3x3 [{n}, {c}, {h}, {w}] -> {o} + batch norm + relu"),
+            op: Arc::new(op),
+            inputs,
+            tol: super::Tol::new(1e-4, 1e-5),
+        });
         // r + 0.5 * (y + bias): a scaled residual on a biased conv.
         let infos = [TensorInfo::new(y.dtype, [n, o, h, w]), y.clone()];
-        let res = chain(&infos, &[(0.5, Shape::scalar())], vec![step(binary(BinaryOp::Mul), vec![Input(1), Const(0)]), step(binary(BinaryOp::Add), vec![Input(0), Step(0)])]);
-        let inputs = vec![normal([n, c, h, w], seed + 6), normal([o, c, 3, 3], seed + 7), normal([o], seed + 8), normal([n, o, h, w], seed + 9)];
+        let res = chain(
+            &infos,
+            &[(0.5, Shape::scalar())],
+            vec![
+                step(binary(BinaryOp::Mul), vec![Input(1), Const(0)]),
+                step(binary(BinaryOp::Add), vec![Input(0), Step(0)]),
+            ],
+        );
+        let inputs = vec![
+            normal([n, c, h, w], seed + 6),
+            normal([o, c, 3, 3], seed + 7),
+            normal([o], seed + 8),
+            normal([n, o, h, w], seed + 9),
+        ];
         let op = WithEpilogue { main: Arc::new(conv), main_inputs: 3, chain: res, value_input: 1 };
-        v.push(super::Sample { name: format!("epilogue conv2d 3x3 [{n}, {c}, {h}, {w}] -> {o} with bias + scaled residual"), op: Arc::new(op), inputs, tol: super::Tol::new(1e-4, 1e-5) });
+        v.push(super::Sample {
+            name: format!("epilogue conv2d 3x3 [{n}, {c}, {h}, {w}] -> {o} with bias + scaled residual"),
+            op: Arc::new(op),
+            inputs,
+            tol: super::Tol::new(1e-4, 1e-5),
+        });
     }
     // conv_transpose2d: the upsampling kernel (kernel = stride 2) and the direct
     // kernel over a dilated input (3x3 stride 2), each with a channel affine + ReLU.
-    for (k, (geom, ks, out_pad)) in
-        [(ConvGeom { stride: [2, 2], ..ConvGeom::default() }, 2usize, [0usize, 0usize]), (ConvGeom { stride: [2, 2], padding: [1, 1], ..ConvGeom::default() }, 3, [1, 1])].into_iter().enumerate()
+    for (k, (geom, ks, out_pad)) in [
+        (ConvGeom { stride: [2, 2], ..ConvGeom::default() }, 2usize, [0usize, 0usize]),
+        (ConvGeom { stride: [2, 2], padding: [1, 1], ..ConvGeom::default() }, 3, [1, 1]),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let (n, c, h, w, o) = (2usize, 8usize, 5usize, 6usize, 4usize);
         let conv = super::conv::ConvTranspose2d { geom, output_padding: out_pad };
-        let y = conv.infer(&[TensorInfo::new(crate::tensor::DType::F32, [n, c, h, w]), TensorInfo::new(crate::tensor::DType::F32, [c, o, ks, ks])]).expect("valid case").remove(0);
+        let y = conv
+            .infer(&[
+                TensorInfo::new(crate::tensor::DType::F32, [n, c, h, w]),
+                TensorInfo::new(crate::tensor::DType::F32, [c, o, ks, ks]),
+            ])
+            .expect("valid case")
+            .remove(0);
         let ch = [1, o, 1, 1];
         let infos = [y.clone(), TensorInfo::new(y.dtype, ch), TensorInfo::new(y.dtype, ch)];
-        let affine = chain(&infos, &[], vec![step(binary(BinaryOp::Mul), vec![Input(0), Input(1)]), step(binary(BinaryOp::Add), vec![Step(0), Input(2)]), step(unary(UnaryOp::Relu), vec![Step(1)])]);
+        let affine = chain(
+            &infos,
+            &[],
+            vec![
+                step(binary(BinaryOp::Mul), vec![Input(0), Input(1)]),
+                step(binary(BinaryOp::Add), vec![Step(0), Input(2)]),
+                step(unary(UnaryOp::Relu), vec![Step(1)]),
+            ],
+        );
         let seed = 90 + 10 * k as u64;
-        let inputs = vec![normal([n, c, h, w], seed), normal([c, o, ks, ks], seed + 1), normal([o], seed + 2), normal(ch, seed + 3), normal(ch, seed + 4)];
+        let inputs = vec![
+            normal([n, c, h, w], seed),
+            normal([c, o, ks, ks], seed + 1),
+            normal([o], seed + 2),
+            normal(ch, seed + 3),
+            normal(ch, seed + 4),
+        ];
         let op = WithEpilogue { main: Arc::new(conv), main_inputs: 3, chain: affine, value_input: 0 };
-        v.push(super::Sample { name: format!("epilogue conv_transpose2d {ks}x{ks} stride 2 [{n}, {c}, {h}, {w}] -> {o} + affine + relu"), op: Arc::new(op), inputs, tol: super::Tol::new(1e-4, 1e-5) });
+        v.push(super::Sample {
+            name: format!("epilogue conv_transpose2d {ks}x{ks} stride 2 [{n}, {c}, {h}, {w}] -> {o} + affine + relu"),
+            op: Arc::new(op),
+            inputs,
+            tol: super::Tol::new(1e-4, 1e-5),
+        });
     }
     v
 }

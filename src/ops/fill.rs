@@ -62,7 +62,10 @@ impl Op for Fill {
         let b = bits_of(self.value, self.dtype);
         let (words, word) = if self.dtype == DType::F16 { (n.div_ceil(2), b | (b << 16)) } else { (n, b) };
         Ok(vec![
-            Dispatch::new("fill", "fill_main").params(Params::new().u32(u32_of(words, "words")?).u32(u32_of(n, "elements")?).u32(word).u32(0).u32(0)).write(Slot::Out(0)).groups(cx.grid(words, 256)),
+            Dispatch::new("fill", "fill_main")
+                .params(Params::new().u32(u32_of(words, "words")?).u32(u32_of(n, "elements")?).u32(word).u32(0).u32(0))
+                .write(Slot::Out(0))
+                .groups(cx.grid(words, 256)),
         ])
     }
     fn elementwise(&self) -> Option<super::fused::Elementwise> {
@@ -103,8 +106,19 @@ impl Op for Arange {
         let words = if self.dtype == DType::F16 { self.n.div_ceil(2) } else { self.n };
         // f16 output is computed in f32, so its start/step travel as f32 bits.
         let bits_dtype = if self.dtype == DType::F16 { DType::F32 } else { self.dtype };
-        let params = Params::new().u32(u32_of(words, "words")?).u32(u32_of(self.n, "elements")?).u32(0).u32(bits_of(self.start, bits_dtype)).u32(bits_of(self.step, bits_dtype));
-        Ok(vec![Dispatch::new("fill", "arange_main").constant("DST", dtype_code(self.dtype)).params(params).write(Slot::Out(0)).groups(cx.grid(words, 256))])
+        let params = Params::new()
+            .u32(u32_of(words, "words")?)
+            .u32(u32_of(self.n, "elements")?)
+            .u32(0)
+            .u32(bits_of(self.start, bits_dtype))
+            .u32(bits_of(self.step, bits_dtype));
+        Ok(vec![
+            Dispatch::new("fill", "arange_main")
+                .constant("DST", dtype_code(self.dtype))
+                .params(params)
+                .write(Slot::Out(0))
+                .groups(cx.grid(words, 256)),
+        ])
     }
 }
 
@@ -159,7 +173,12 @@ pub fn specs() -> Vec<OpSpec> {
                 if n < 0 {
                     return Err(Error::Attr("arange: attribute 'n' (a non-negative count) is required".into()));
                 }
-                Ok(Arc::new(Arange { start: a.float("start", 0.0)?, step: a.float("step", 1.0)?, n: n as usize, dtype: dtype_attr(a)? }))
+                Ok(Arc::new(Arange {
+                    start: a.float("start", 0.0)?,
+                    step: a.float("step", 1.0)?,
+                    n: n as usize,
+                    dtype: dtype_attr(a)?,
+                }))
             },
         },
     ]
@@ -169,7 +188,12 @@ pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     for dtype in DType::ALL {
         for (value, shape) in [(1.5, vec![7usize]), (-3.0, vec![2, 3, 5]), (0.0, vec![0]), (7.0, vec![1])] {
-            v.push(Sample { name: format!("fill {value} {dtype} {shape:?}"), op: Arc::new(Fill { value, dtype, shape: Shape::new(shape) }), inputs: vec![], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("fill {value} {dtype} {shape:?}"),
+                op: Arc::new(Fill { value, dtype, shape: Shape::new(shape) }),
+                inputs: vec![],
+                tol: Tol::EXACT,
+            });
         }
         for (start, step, n) in [(0.0, 1.0, 10), (-2.5, 0.25, 1001), (5.0, -3.0, 3), (0.0, 1.0, 0)] {
             let float_tol = Tol::new(1e-6, 1e-6); // the GPU may fuse i * step + start

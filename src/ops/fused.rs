@@ -171,9 +171,19 @@ impl Layout {
 
 /// Whether a chain with this output shape, these inputs and `outputs`
 /// outputs fits one kernel of at most `max_bindings` storage bindings.
-pub fn fits(out: &Shape, inputs: &[TensorInfo], outputs: usize, consts: usize, steps: usize, max_bindings: usize) -> bool {
+pub fn fits(
+    out: &Shape,
+    inputs: &[TensorInfo],
+    outputs: usize,
+    consts: usize,
+    steps: usize,
+    max_bindings: usize,
+) -> bool {
     let layout = Layout::new(out, inputs);
-    inputs.len() + outputs <= max_bindings && steps <= MAX_STEPS && layout.rank() <= MAX_RANK && layout.words(consts) * 4 <= PARAMS_BYTES
+    inputs.len() + outputs <= max_bindings
+        && steps <= MAX_STEPS
+        && layout.rank() <= MAX_RANK
+        && layout.words(consts) * 4 <= PARAMS_BYTES
 }
 
 /// Granlund-Montgomery magic numbers for exact u32 division by `d` (see `udiv` in fused.wgsl).
@@ -207,7 +217,9 @@ impl Elementwise {
             Elementwise::Pow(e) => format!("pow_signed({}, {})", a(0), f32_literal(e)),
             Elementwise::Binary(op) => format!("ew_{}({}, {})", op.name(), a(0), a(1)),
             Elementwise::UnaryGrad(UnaryFn::Op(op)) => format!("ew_grad_{}({}, {}, {})", op.name(), a(0), a(1), a(2)),
-            Elementwise::UnaryGrad(UnaryFn::Pow(e)) => format!("ew_grad_pow({}, {}, {}, {})", a(0), a(1), a(2), f32_literal(e)),
+            Elementwise::UnaryGrad(UnaryFn::Pow(e)) => {
+                format!("ew_grad_pow({}, {}, {}, {})", a(0), a(1), a(2), f32_literal(e))
+            }
             Elementwise::Constant(_) => unreachable!("constants are operands, not steps"),
             // The kernel reads every operand under broadcasting already.
             Elementwise::Broadcast => a(0).to_string(),
@@ -266,14 +278,33 @@ impl Fused {
         writeln!(s, "@group(0) @binding(0) var<uniform> p: array<vec4<u32>, {words}>;").ok();
         let ty = |wide: bool| if wide { "vec4<f32>" } else { "f32" };
         for k in 0..n_in {
-            writeln!(s, "@group(0) @binding({}) var<storage, read> x{k}: array<{}>;", 1 + k, ty(layout.vec4 && layout.varies_inside(k))).ok();
+            writeln!(
+                s,
+                "@group(0) @binding({}) var<storage, read> x{k}: array<{}>;",
+                1 + k,
+                ty(layout.vec4 && layout.varies_inside(k))
+            )
+            .ok();
         }
         for k in 0..self.output_steps().len() {
-            writeln!(s, "@group(0) @binding({}) var<storage, read_write> y{k}: array<{}>;", 1 + n_in + k, ty(layout.vec4)).ok();
+            writeln!(
+                s,
+                "@group(0) @binding({}) var<storage, read_write> y{k}: array<{}>;",
+                1 + n_in + k,
+                ty(layout.vec4)
+            )
+            .ok();
         }
-        s.push_str("\n@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
+        s.push_str(
+            "\n@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, \
+            @builtin(num_workgroups) nwg: vec3<u32>) {\n",
+        );
         // j: the lane's index (of a vec4 in vec4 mode), i: its first element.
-        writeln!(s, "    let j = linear_index(gid, nwg, 256u);\n    if (j >= p[0].x) {{ return; }}\n    let i = j * {w}u;").ok();
+        writeln!(
+            s,
+            "    let j = linear_index(gid, nwg, 256u);\n    if (j >= p[0].x) {{ return; }}\n    let i = j * {w}u;"
+        )
+        .ok();
         // Coordinates over the coalesced dims, innermost first. In vec4 mode
         // the first division is of j by d / 4 (the host's magic numbers).
         let r = layout.rank();
@@ -282,7 +313,11 @@ impl Fused {
             for k in (1..r).rev() {
                 let slot = r - k; // division slot: 1 for the innermost dim
                 let scale = if slot == 1 { w } else { 1 };
-                writeln!(s, "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = ({q} - q{k} * p[{slot}].x) * {scale}u;").ok();
+                writeln!(
+                    s,
+                    "    let q{k} = udiv({q}, p[{slot}]);\n    let c{k} = ({q} - q{k} * p[{slot}].x) * {scale}u;"
+                )
+                .ok();
                 q = format!("q{k}");
             }
             let scale = if r == 1 { w } else { 1 };
@@ -299,7 +334,11 @@ impl Fused {
                     next_stride_vec += 1;
                     let terms: Vec<String> = (0..r).map(|d| format!("c{d} * p[{v}][{d}]")).collect();
                     // A vec4 load indexes vec4s: the offset is a multiple of 4.
-                    if wide && !matches!(a, Access::Full) { format!("({}) / 4u", terms.join(" + ")) } else { terms.join(" + ") }
+                    if wide && !matches!(a, Access::Full) {
+                        format!("({}) / 4u", terms.join(" + "))
+                    } else {
+                        terms.join(" + ")
+                    }
                 }
             };
             writeln!(s, "    let a{k} = x{k}[{index}];").ok();
@@ -414,7 +453,9 @@ impl EpilogueRead {
         if info.shape.numel() == 1 {
             return Some(EpilogueRead::Single);
         }
-        let channel_only = out.rank() == 4 && broadcast_strides(&info.shape, out) == [0, 1, 0, 0] && info.shape.numel() == out.dims()[1];
+        let channel_only = out.rank() == 4
+            && broadcast_strides(&info.shape, out) == [0, 1, 0, 0]
+            && info.shape.numel() == out.dims()[1];
         channel_only.then_some(EpilogueRead::Channel)
     }
 }
@@ -437,7 +478,8 @@ impl Fused {
                 binding += 1;
             }
         }
-        let params: Vec<String> = reads.iter().enumerate().filter(|(_, r)| r.is_parameter()).map(|(k, _)| format!("c{k}: f32, ")).collect();
+        let params: Vec<String> =
+            reads.iter().enumerate().filter(|(_, r)| r.is_parameter()).map(|(k, _)| format!("c{k}: f32, ")).collect();
         writeln!(s, "\nfn epilogue(v: f32, {}idx: u32) -> f32 {{", params.concat()).ok();
         for (k, r) in reads.iter().enumerate() {
             let read = match r {
@@ -484,13 +526,27 @@ impl Op for Fused {
         let out = self.out_info()?.clone();
         for (j, st) in self.steps.iter().enumerate() {
             if st.args.len() != st.kind.arity() {
-                return Err(shape_err!("fused: step {j} ({}) has {} operands, needs {}", st.op.name(), st.args.len(), st.kind.arity()));
+                return Err(shape_err!(
+                    "fused: step {j} ({}) has {} operands, needs {}",
+                    st.op.name(),
+                    st.args.len(),
+                    st.kind.arity()
+                ));
             }
             let mut infos = Vec::new();
             for &a in &st.args {
                 infos.push(match a {
-                    Operand::Input(k) => inputs.get(k).cloned().ok_or_else(|| shape_err!("fused: step {j} reads input {k} of {}", inputs.len()))?,
-                    Operand::Const(k) => self.consts.get(k).ok_or_else(|| shape_err!("fused: step {j} reads constant {k}"))?.op.infer(&[])?.remove(0),
+                    Operand::Input(k) => inputs
+                        .get(k)
+                        .cloned()
+                        .ok_or_else(|| shape_err!("fused: step {j} reads input {k} of {}", inputs.len()))?,
+                    Operand::Const(k) => self
+                        .consts
+                        .get(k)
+                        .ok_or_else(|| shape_err!("fused: step {j} reads constant {k}"))?
+                        .op
+                        .infer(&[])?
+                        .remove(0),
                     Operand::Step(k) if k < j => self.steps[k].out.clone(),
                     Operand::Step(k) => return Err(shape_err!("fused: step {j} reads step {k}, which is not earlier")),
                 });
@@ -514,7 +570,8 @@ impl Op for Fused {
         Ok(outs)
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-        let consts: Vec<Tensor> = self.consts.iter().map(|c| c.op.cpu(&[]).map(|mut v| v.remove(0))).collect::<Result<_>>()?;
+        let consts: Vec<Tensor> =
+            self.consts.iter().map(|c| c.op.cpu(&[]).map(|mut v| v.remove(0))).collect::<Result<_>>()?;
         let mut done: Vec<Tensor> = Vec::with_capacity(self.steps.len());
         for st in &self.steps {
             let args: Vec<&Tensor> = st
@@ -536,7 +593,11 @@ impl Op for Fused {
         let n = out.numel();
         let layout = Layout::new(&out.shape, cx.inputs);
         if layout.rank() > MAX_RANK || layout.words(self.consts.len()) * 4 > PARAMS_BYTES {
-            return Err(shape_err!("fused: {} does not fit one kernel ({} dims after coalescing)", self.describe(), layout.rank()));
+            return Err(shape_err!(
+                "fused: {} does not fit one kernel ({} dims after coalescing)",
+                self.describe(),
+                layout.rank()
+            ));
         }
         let lanes = n / layout.width();
         let mut p = Params::new().u32(u32_of(lanes, "elements")?).align4();
@@ -576,8 +637,18 @@ impl Op for Fused {
 // ---------------------------------------------------------------- samples --
 
 /// Builds a chain for the samples: `steps` as (op, args) with shapes inferred.
-pub(super) fn chain(inputs: &[TensorInfo], consts: &[(f64, Shape)], steps: Vec<(OpRef, Elementwise, Vec<Operand>)>) -> Fused {
-    let consts: Vec<FusedConst> = consts.iter().map(|(v, s)| FusedConst { op: Arc::new(super::fill::Fill { value: *v, dtype: DType::F32, shape: s.clone() }), value: *v }).collect();
+pub(super) fn chain(
+    inputs: &[TensorInfo],
+    consts: &[(f64, Shape)],
+    steps: Vec<(OpRef, Elementwise, Vec<Operand>)>,
+) -> Fused {
+    let consts: Vec<FusedConst> = consts
+        .iter()
+        .map(|(v, s)| FusedConst {
+            op: Arc::new(super::fill::Fill { value: *v, dtype: DType::F32, shape: s.clone() }),
+            value: *v,
+        })
+        .collect();
     let mut f = Fused { steps: Vec::new(), consts, extra: Vec::new() };
     for (op, kind, args) in steps {
         let infos: Vec<TensorInfo> = args
@@ -605,7 +676,11 @@ pub(super) fn binary(op: BinaryOp) -> (OpRef, Elementwise) {
 pub fn samples() -> Vec<Sample> {
     use Operand::{Const, Input, Step};
     let mut v = Vec::new();
-    let mut push = |name: &str, inputs: Vec<Tensor>, consts: &[(f64, Shape)], steps: Vec<((OpRef, Elementwise), Vec<Operand>)>, tol: Tol| {
+    let mut push = |name: &str,
+                    inputs: Vec<Tensor>,
+                    consts: &[(f64, Shape)],
+                    steps: Vec<((OpRef, Elementwise), Vec<Operand>)>,
+                    tol: Tol| {
         let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
         let f = chain(&infos, consts, steps.into_iter().map(|((op, k), a)| (op, k, a)).collect());
         v.push(Sample { name: format!("fused {name}: {}", f.describe()), op: Arc::new(f), inputs, tol });
@@ -648,7 +723,11 @@ pub fn samples() -> Vec<Sample> {
         "reuse [100003] with a single element",
         vec![normal([100_003], 8), normal([1], 9)],
         &[],
-        vec![(binary(BinaryOp::Sub), vec![Input(0), Input(1)]), (binary(BinaryOp::Mul), vec![Step(0), Step(0)]), (unary(UnaryOp::Exp), vec![Step(1)])],
+        vec![
+            (binary(BinaryOp::Sub), vec![Input(0), Input(1)]),
+            (binary(BinaryOp::Mul), vec![Step(0), Step(0)]),
+            (unary(UnaryOp::Exp), vec![Step(1)]),
+        ],
         Tol::new(1e-6, 2e-5),
     );
     // Extremes (NaN, infinities, signed zeros) through max/min and tanh.
@@ -656,11 +735,16 @@ pub fn samples() -> Vec<Sample> {
         "extremes",
         vec![extremes(), extremes()],
         &[(0.0, Shape::scalar())],
-        vec![(binary(BinaryOp::Max), vec![Input(0), Const(0)]), (binary(BinaryOp::Min), vec![Step(0), Input(1)]), (unary(UnaryOp::Tanh), vec![Step(1)])],
+        vec![
+            (binary(BinaryOp::Max), vec![Input(0), Const(0)]),
+            (binary(BinaryOp::Min), vec![Step(0), Input(1)]),
+            (unary(UnaryOp::Tanh), vec![Step(1)]),
+        ],
         Tol::new(1e-6, 2e-5),
     );
     // Rank 4 after coalescing (every input broadcasts differently), seven inputs.
-    let shapes: [&[usize]; 7] = [&[2, 3, 4, 5], &[2, 1, 4, 1], &[1, 3, 1, 5], &[2, 3, 1, 1], &[1, 1, 4, 5], &[5], &[2, 3, 4, 5]];
+    let shapes: [&[usize]; 7] =
+        [&[2, 3, 4, 5], &[2, 1, 4, 1], &[1, 3, 1, 5], &[2, 3, 1, 1], &[1, 1, 4, 5], &[5], &[2, 3, 4, 5]];
     push(
         "rank 4, seven inputs",
         shapes.iter().enumerate().map(|(k, s)| normal(*s, 20 + k as u64)).collect(),
@@ -682,10 +766,22 @@ pub fn samples() -> Vec<Sample> {
         &[],
         vec![
             (unary(UnaryOp::Silu), vec![Input(0)]),
-            ((Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Op(UnaryOp::Silu) }), Elementwise::UnaryGrad(UnaryFn::Op(UnaryOp::Silu))), vec![Input(0), Step(0), Input(1)]),
+            (
+                (
+                    Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Op(UnaryOp::Silu) }),
+                    Elementwise::UnaryGrad(UnaryFn::Op(UnaryOp::Silu)),
+                ),
+                vec![Input(0), Step(0), Input(1)],
+            ),
             (binary(BinaryOp::Mul), vec![Step(1), Input(2)]),
             (unary(UnaryOp::Tanh), vec![Step(2)]),
-            ((Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Op(UnaryOp::Tanh) }), Elementwise::UnaryGrad(UnaryFn::Op(UnaryOp::Tanh))), vec![Step(2), Step(3), Input(1)]),
+            (
+                (
+                    Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Op(UnaryOp::Tanh) }),
+                    Elementwise::UnaryGrad(UnaryFn::Op(UnaryOp::Tanh)),
+                ),
+                vec![Step(2), Step(3), Input(1)],
+            ),
         ],
         Tol::new(1e-6, 2e-5),
     );
@@ -695,12 +791,24 @@ pub fn samples() -> Vec<Sample> {
         &[],
         vec![
             ((Arc::new(super::elementwise::Pow { exponent: 2.5 }), Elementwise::Pow(2.5)), vec![Input(0)]),
-            ((Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Pow(2.5) }), Elementwise::UnaryGrad(UnaryFn::Pow(2.5))), vec![Input(0), Step(0), Input(1)]),
+            (
+                (
+                    Arc::new(super::elementwise::UnaryBackward { f: UnaryFn::Pow(2.5) }),
+                    Elementwise::UnaryGrad(UnaryFn::Pow(2.5)),
+                ),
+                vec![Input(0), Step(0), Input(1)],
+            ),
         ],
         Tol::new(1e-5, 1e-5),
     );
     // Empty output: no dispatch, an empty tensor.
-    push("empty", vec![normal([0, 3], 50), normal([3], 51)], &[], vec![(binary(BinaryOp::Add), vec![Input(0), Input(1)]), (unary(UnaryOp::Exp), vec![Step(0)])], Tol::EXACT);
+    push(
+        "empty",
+        vec![normal([0, 3], 50), normal([3], 51)],
+        &[],
+        vec![(binary(BinaryOp::Add), vec![Input(0), Input(1)]), (unary(UnaryOp::Exp), vec![Step(0)])],
+        Tol::EXACT,
+    );
     // Two outputs: BN-apply and its swish (both read later, as in training).
     {
         let ins = vec![normal([3, 8, 5, 5], 60), normal([1, 8, 1, 1], 61), normal([1, 8, 1, 1], 62)];
@@ -724,7 +832,12 @@ pub fn samples() -> Vec<Sample> {
             ],
         );
         f.extra = vec![1];
-        v.push(Sample { name: format!("fused two outputs: {}", f.describe()), op: Arc::new(f), inputs: ins, tol: Tol::new(1e-6, 2e-5) });
+        v.push(Sample {
+            name: format!("fused two outputs: {}", f.describe()),
+            op: Arc::new(f),
+            inputs: ins,
+            tol: Tol::new(1e-6, 2e-5),
+        });
     }
     v
 }
@@ -748,7 +861,17 @@ mod tests {
         }
         for &d in &divisors {
             let q = division_magic(d);
-            let mut ns = vec![0u32, 1, d - 1, d, d.wrapping_add(1), u32::MAX, u32::MAX - 1, u32::MAX / d * d, (u32::MAX / d * d).wrapping_sub(1)];
+            let mut ns = vec![
+                0u32,
+                1,
+                d - 1,
+                d,
+                d.wrapping_add(1),
+                u32::MAX,
+                u32::MAX - 1,
+                u32::MAX / d * d,
+                (u32::MAX / d * d).wrapping_sub(1),
+            ];
             for _ in 0..64 {
                 ns.push(next());
             }

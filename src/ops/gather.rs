@@ -117,11 +117,24 @@ impl Op for Gather {
             .u32(u32_of(n, "elements")?)
             .u32((cx.inputs[1].dtype == DType::I32) as u32)
             .align4();
-        Ok(vec![Dispatch::new("gather", "gather_main").params(params).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(n, 256))])
+        Ok(vec![
+            Dispatch::new("gather", "gather_main")
+                .params(params)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
     }
     /// d data = dy scattered (added) back to the rows it was read from,
     /// deterministically; indices get no gradient.
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
         let (data, idx) = (inputs[0], inputs[1]);
         if g.dtype(data) != DType::F32 {
@@ -143,7 +156,9 @@ pub const SORTED_SCATTER_MIN_WORK: usize = 1 << 24;
 
 impl Scatter {
     fn sorted(&self, inputs: &[TensorInfo]) -> bool {
-        self.add && inputs[1].dtype == DType::U32 && inputs[0].numel().saturating_mul(inputs[1].numel()) > SORTED_SCATTER_MIN_WORK
+        self.add
+            && inputs[1].dtype == DType::U32
+            && inputs[0].numel().saturating_mul(inputs[1].numel()) > SORTED_SCATTER_MIN_WORK
     }
 }
 
@@ -159,7 +174,11 @@ impl Op for Scatter {
         let axis = data.shape.axis(self.axis, "scatter")?;
         let want = indexed_shape(&data.shape, axis, &idx.shape);
         if upd.dtype != data.dtype || upd.shape != want {
-            return Err(shape_err!("scatter: updates are {upd}, expected {}{want} (data.shape[:axis] + indices.shape + data.shape[axis+1:])", data.dtype));
+            return Err(shape_err!(
+                "scatter: updates are {upd}, expected {}{want} (data.shape[:axis] + indices.shape + \
+                    data.shape[axis+1:])",
+                data.dtype
+            ));
         }
         Ok(vec![data.clone()])
     }
@@ -248,7 +267,13 @@ impl Op for Scatter {
             .map(Ok)
             .collect()
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None, None]) };
         let (data, idx, upd) = (inputs[0], inputs[1], inputs[2]);
         if g.dtype(data) != DType::F32 {
@@ -332,7 +357,10 @@ impl Op for ScatterBackward {
                 }
             }
         }
-        Ok(vec![Tensor::from_f32(inputs[1].shape().clone(), d_data)?, Tensor::from_f32(inputs[2].shape().clone(), d_upd)?])
+        Ok(vec![
+            Tensor::from_f32(inputs[1].shape().clone(), d_data)?,
+            Tensor::from_f32(inputs[2].shape().clone(), d_upd)?,
+        ])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let axis = cx.inputs[1].shape.axis(self.axis, "scatter_backward")?;
@@ -353,11 +381,28 @@ impl Op for ScatterBackward {
         for (k0, k1) in index_chunks(k) {
             let mut p = base(len)?;
             p.0[6..8].copy_from_slice(&[k0 as u32, k1 as u32]);
-            v.push(Dispatch::new("gather", "scatter_winners").params(p).read(Slot::In(0)).write(Slot::Scratch(0)).groups(cx.grid(len, 256)));
+            v.push(
+                Dispatch::new("gather", "scatter_winners")
+                    .params(p)
+                    .read(Slot::In(0))
+                    .write(Slot::Scratch(0))
+                    .groups(cx.grid(len, 256)),
+            );
         }
         v.extend([
-            Dispatch::new("gather", "scatter_backward_data").params(base(nd)?).read(Slot::Scratch(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(nd, 256)),
-            Dispatch::new("gather", "scatter_backward_updates").params(base(nu)?).read(Slot::In(0)).read(Slot::Scratch(0)).read(Slot::In(1)).write(Slot::Out(1)).groups(cx.grid(nu, 256)),
+            Dispatch::new("gather", "scatter_backward_data")
+                .params(base(nd)?)
+                .read(Slot::Scratch(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(nd, 256)),
+            Dispatch::new("gather", "scatter_backward_updates")
+                .params(base(nu)?)
+                .read(Slot::In(0))
+                .read(Slot::Scratch(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(1))
+                .groups(cx.grid(nu, 256)),
         ]);
         Ok(v)
     }
@@ -411,7 +456,13 @@ impl Op for OneHot {
             .u32(u32_of(n, "elements")?)
             .u32((cx.inputs[0].dtype == DType::I32) as u32)
             .align4();
-        Ok(vec![Dispatch::new("gather", "one_hot").params(params).read(Slot::In(0)).write(Slot::Out(0)).groups(cx.grid(n, 256))])
+        Ok(vec![
+            Dispatch::new("gather", "one_hot")
+                .params(params)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
     }
 }
 
@@ -424,7 +475,14 @@ impl Graph {
         self.apply1(Arc::new(OneHot { classes }), &[indices])
     }
     /// data with updates written (add = false) or added (add = true) at indices along axis.
-    pub fn scatter(&mut self, data: ValueId, indices: ValueId, updates: ValueId, axis: i64, add: bool) -> Result<ValueId> {
+    pub fn scatter(
+        &mut self,
+        data: ValueId,
+        indices: ValueId,
+        updates: ValueId,
+        axis: i64,
+        add: bool,
+    ) -> Result<ValueId> {
         self.apply1(Arc::new(Scatter { axis, add }), &[data, indices, updates])
     }
 }
@@ -466,7 +524,10 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "data with updates written or added at indices along an axis",
             inputs: &["data", "indices", "updates"],
             outputs: &["out"],
-            attrs: &[AttrSpec { name: "axis", doc: "integer = 0" }, AttrSpec { name: "reduction", doc: "none | add = none (none: the last index wins)" }],
+            attrs: &[
+                AttrSpec { name: "axis", doc: "integer = 0" },
+                AttrSpec { name: "reduction", doc: "none | add = none (none: the last index wins)" },
+            ],
             build: |a: &Attrs| -> Result<OpRef> {
                 let add = match a.string("reduction", "none")?.as_str() {
                     "none" => false,
@@ -501,7 +562,11 @@ pub fn samples() -> Vec<Sample> {
     v.push(Sample {
         name: "scatter add=true sorted: one target of 120000 indices (chunked segment)".into(),
         op: Arc::new(Scatter { axis: 0, add: true }),
-        inputs: vec![normal([200, 1], 698), Tensor::from_u32([120_000], vec![3; 120_000]).expect("idx"), normal([120_000, 1], 699)],
+        inputs: vec![
+            normal([200, 1], 698),
+            Tensor::from_u32([120_000], vec![3; 120_000]).expect("idx"),
+            normal([120_000, 1], 699),
+        ],
         tol: Tol::EXACT,
     });
     v.push(Sample {
@@ -510,7 +575,14 @@ pub fn samples() -> Vec<Sample> {
         inputs: vec![many, normal([50, 2], 693), normal([120_000, 2], 694)],
         tol: Tol::EXACT,
     });
-    let gathers: [(&[usize], i64, &[usize]); 6] = [(&[10], 0, &[4]), (&[5, 7], 1, &[3, 2]), (&[5, 7], 0, &[9]), (&[3, 4, 5], 1, &[1]), (&[6, 3], 0, &[0]), (&[2, 300], -1, &[1000])];
+    let gathers: [(&[usize], i64, &[usize]); 6] = [
+        (&[10], 0, &[4]),
+        (&[5, 7], 1, &[3, 2]),
+        (&[5, 7], 0, &[9]),
+        (&[3, 4, 5], 1, &[1]),
+        (&[6, 3], 0, &[0]),
+        (&[2, 300], -1, &[1000]),
+    ];
     for (k, (shape, axis, ishape)) in gathers.iter().enumerate() {
         let len = shape[(*axis).rem_euclid(shape.len() as i64) as usize] as i32;
         let seed = 600 + k as u64;
@@ -522,15 +594,34 @@ pub fn samples() -> Vec<Sample> {
                 inputs: vec![normal(*shape, seed), idx.clone()],
                 tol: Tol::EXACT,
             });
-            v.push(Sample { name: format!("gather i32 data {shape:?} axis={axis}"), op: Arc::new(Gather { axis: *axis }), inputs: vec![ints(*shape, -100, 100, seed), idx], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("gather i32 data {shape:?} axis={axis}"),
+                op: Arc::new(Gather { axis: *axis }),
+                inputs: vec![ints(*shape, -100, 100, seed), idx],
+                tol: Tol::EXACT,
+            });
         }
     }
     for (k, (ishape, classes)) in [(vec![7usize], 5usize), (vec![3, 4], 10), (vec![0], 3)].into_iter().enumerate() {
         let c = classes as i32;
-        v.push(Sample { name: format!("one_hot {ishape:?} classes={classes}"), op: Arc::new(OneHot { classes }), inputs: vec![ints(ishape.clone(), -2, c + 2, 670 + k as u64)], tol: Tol::EXACT });
-        v.push(Sample { name: format!("one_hot u32 {ishape:?}"), op: Arc::new(OneHot { classes }), inputs: vec![uints(ishape, classes as u32, 675 + k as u64)], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("one_hot {ishape:?} classes={classes}"),
+            op: Arc::new(OneHot { classes }),
+            inputs: vec![ints(ishape.clone(), -2, c + 2, 670 + k as u64)],
+            tol: Tol::EXACT,
+        });
+        v.push(Sample {
+            name: format!("one_hot u32 {ishape:?}"),
+            op: Arc::new(OneHot { classes }),
+            inputs: vec![uints(ishape, classes as u32, 675 + k as u64)],
+            tol: Tol::EXACT,
+        });
     }
-    for (k, (shape, axis, ishape)) in [(vec![10usize], 0i64, vec![6usize]), (vec![4, 6], 1, vec![9]), (vec![5, 3], 0, vec![12])].into_iter().enumerate() {
+    for (k, (shape, axis, ishape)) in
+        [(vec![10usize], 0i64, vec![6usize]), (vec![4, 6], 1, vec![9]), (vec![5, 3], 0, vec![12])]
+            .into_iter()
+            .enumerate()
+    {
         let ax = axis.rem_euclid(shape.len() as i64) as usize;
         let len = shape[ax] as i32;
         let idx = ints(ishape.clone(), -len - 1, len + 1, 680 + k as u64);
@@ -542,7 +633,8 @@ pub fn samples() -> Vec<Sample> {
             tol: Tol::EXACT,
         });
     }
-    let scatters: [(&[usize], i64, &[usize]); 4] = [(&[10], 0, &[6]), (&[4, 6], 1, &[9]), (&[5, 3], 0, &[12]), (&[2, 3, 4], 2, &[0])];
+    let scatters: [(&[usize], i64, &[usize]); 4] =
+        [(&[10], 0, &[6]), (&[4, 6], 1, &[9]), (&[5, 3], 0, &[12]), (&[2, 3, 4], 2, &[0])];
     for (k, (shape, axis, ishape)) in scatters.iter().enumerate() {
         let ax = (*axis).rem_euclid(shape.len() as i64) as usize;
         let len = shape[ax] as i32;
@@ -559,7 +651,11 @@ pub fn samples() -> Vec<Sample> {
             v.push(Sample {
                 name: format!("scatter u32 {shape:?} axis={axis} add={add}"),
                 op: Arc::new(Scatter { axis: *axis, add }),
-                inputs: vec![uints(*shape, 1000, seed), uints(*ishape, len as u32, seed + 2), uints(ushape.clone(), 1000, seed + 3)],
+                inputs: vec![
+                    uints(*shape, 1000, seed),
+                    uints(*ishape, len as u32, seed + 2),
+                    uints(ushape.clone(), 1000, seed + 3),
+                ],
                 tol: Tol::EXACT,
             });
         }

@@ -75,7 +75,17 @@ impl MeanShift {
     fn params(&self, b: usize, n: usize, has_mask: bool, iter: usize) -> Params {
         let bw2 = self.bandwidth * self.bandwidth;
         let stop = self.bandwidth * 1e-3;
-        Params::new().u32(b as u32).u32(n as u32).u32(has_mask as u32).u32(self.blurring as u32).f32(1.0 / (2.0 * bw2)).f32(bw2).f32(stop * stop).f32(1.0).u32(iter as u32).align4()
+        Params::new()
+            .u32(b as u32)
+            .u32(n as u32)
+            .u32(has_mask as u32)
+            .u32(self.blurring as u32)
+            .f32(1.0 / (2.0 * bw2))
+            .f32(bw2)
+            .f32(stop * stop)
+            .f32(1.0)
+            .u32(iter as u32)
+            .align4()
     }
 }
 
@@ -91,8 +101,16 @@ impl Op for MeanShift {
         {
             return Err(shape_err!("mean_shift: mask is {m}, expected u32 [{b}, {n}] (nonzero = valid)"));
         }
-        if !(self.bandwidth > 0.0 && self.bandwidth.is_finite()) || self.max_iter == 0 || self.max_iter > MeanShift::MAX_ITER {
-            return Err(Error::Attr(format!("mean_shift: bandwidth must be positive and max_iter 1..{}, got {} and {}", MeanShift::MAX_ITER, self.bandwidth, self.max_iter)));
+        if !(self.bandwidth > 0.0 && self.bandwidth.is_finite())
+            || self.max_iter == 0
+            || self.max_iter > MeanShift::MAX_ITER
+        {
+            return Err(Error::Attr(format!(
+                "mean_shift: bandwidth must be positive and max_iter 1..{}, got {} and {}",
+                MeanShift::MAX_ITER,
+                self.bandwidth,
+                self.max_iter
+            )));
         }
         budget("mean_shift", "points per cloud", n)?;
         u32_of(b * n * 4, "elements")?;
@@ -119,7 +137,9 @@ impl Op for MeanShift {
         let (mut modes_out, mut inliers) = (Vec::with_capacity(b * 3), vec![0u32; b * n]);
         for bi in 0..b {
             // Non-finite votes are invalid, like masked ones.
-            let valid: Vec<bool> = (0..n).map(|j| mask.is_none_or(|m| m[bi * n + j] != 0) && at3(pts, bi * n + j).iter().all(|v| v.is_finite())).collect();
+            let valid: Vec<bool> = (0..n)
+                .map(|j| mask.is_none_or(|m| m[bi * n + j] != 0) && at3(pts, bi * n + j).iter().all(|v| v.is_finite()))
+                .collect();
             let input: Vec<[f32; 3]> = (0..n).map(|j| at3(pts, bi * n + j)).collect();
             let mut cur = input.clone();
             for _ in 0..self.max_iter {
@@ -174,17 +194,58 @@ impl Op for MeanShift {
         let s = Slot::Scratch;
         let (shift, done, counts) = (s(2), s(3), s(4));
         let p0 = self.params(b, n, has_mask, 0);
-        let mut v = vec![Dispatch::new("geometry", "mean_shift_init").params(p0.clone()).read(pts).read(mask).write(s(0)).write(done).groups(cx.grid(b * n, 256))];
+        let mut v = vec![
+            Dispatch::new("geometry", "mean_shift_init")
+                .params(p0.clone())
+                .read(pts)
+                .read(mask)
+                .write(s(0))
+                .write(done)
+                .groups(cx.grid(b * n, 256)),
+        ];
         // One dispatch per iteration (the loop budget); converged clouds copy through.
         for it in 0..self.max_iter {
             let (cur, next) = if it % 2 == 0 { (s(0), s(1)) } else { (s(1), s(0)) };
             let p = self.params(b, n, has_mask, it);
-            v.push(Dispatch::new("geometry", "mean_shift_step").params(p.clone()).read(pts).read(cur).write(next).write(shift).read(done).groups(cx.grid(b * n, 64)));
-            v.push(Dispatch::new("geometry", "mean_shift_check").params(p).read(shift).write(done).groups([b as u32, 1, 1]));
+            v.push(
+                Dispatch::new("geometry", "mean_shift_step")
+                    .params(p.clone())
+                    .read(pts)
+                    .read(cur)
+                    .write(next)
+                    .write(shift)
+                    .read(done)
+                    .groups(cx.grid(b * n, 64)),
+            );
+            v.push(
+                Dispatch::new("geometry", "mean_shift_check")
+                    .params(p)
+                    .read(shift)
+                    .write(done)
+                    .groups([b as u32, 1, 1]),
+            );
         }
         let modes = if self.max_iter.is_multiple_of(2) { s(0) } else { s(1) };
-        v.push(Dispatch::new("geometry", "mean_shift_count").params(p0.clone()).read(pts).read(mask).read(modes).write(counts).groups(cx.grid(b * n, 64)));
-        v.push(Dispatch::new("geometry", "mean_shift_select").params(p0).read(pts).read(mask).read(modes).read(counts).write(Slot::Out(0)).write(Slot::Out(1)).groups([b as u32, 1, 1]));
+        v.push(
+            Dispatch::new("geometry", "mean_shift_count")
+                .params(p0.clone())
+                .read(pts)
+                .read(mask)
+                .read(modes)
+                .write(counts)
+                .groups(cx.grid(b * n, 64)),
+        );
+        v.push(
+            Dispatch::new("geometry", "mean_shift_select")
+                .params(p0)
+                .read(pts)
+                .read(mask)
+                .read(modes)
+                .read(counts)
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .groups([b as u32, 1, 1]),
+        );
         Ok(v)
     }
 }
@@ -200,8 +261,12 @@ pub fn horn_fit(src: &[[f64; 3]], dst: &[[f64; 3]], w: Option<&[f64]>) -> ([f64;
     let k = src.len();
     // A correspondence with a non-finite coordinate or weight takes no part
     // (weight 0, points read as 0), as in the kernel.
-    let ok: Vec<bool> = (0..k).map(|i| src[i].iter().chain(&dst[i]).all(|v| v.is_finite()) && w.is_none_or(|w| w[i].is_finite())).collect();
-    let zeroed = |p: &[[f64; 3]]| -> Vec<[f64; 3]> { p.iter().zip(&ok).map(|(q, &ok)| if ok { *q } else { [0.0; 3] }).collect() };
+    let ok: Vec<bool> = (0..k)
+        .map(|i| src[i].iter().chain(&dst[i]).all(|v| v.is_finite()) && w.is_none_or(|w| w[i].is_finite()))
+        .collect();
+    let zeroed = |p: &[[f64; 3]]| -> Vec<[f64; 3]> {
+        p.iter().zip(&ok).map(|(q, &ok)| if ok { *q } else { [0.0; 3] }).collect()
+    };
     let (src, dst) = (&zeroed(src)[..], &zeroed(dst)[..]);
     let wt = |i: usize| if ok[i] { w.map_or(1.0, |w| w[i].max(0.0)) } else { 0.0 };
     let ws: f64 = (0..k).map(wt).sum();
@@ -237,7 +302,9 @@ pub fn horn_fit(src: &[[f64; 3]], dst: &[[f64; 3]], w: Option<&[f64]>) -> ([f64;
     }
     let rank_below_2 = |m: &[[f64; 3]; 3]| {
         let tr = m[0][0] + m[1][1] + m[2][2];
-        let i2 = (m[0][0] * m[1][1] - m[0][1] * m[0][1]) + (m[0][0] * m[2][2] - m[0][2] * m[0][2]) + (m[1][1] * m[2][2] - m[1][2] * m[1][2]);
+        let i2 = (m[0][0] * m[1][1] - m[0][1] * m[0][1])
+            + (m[0][0] * m[2][2] - m[0][2] * m[0][2])
+            + (m[1][1] * m[2][2] - m[1][2] * m[1][2]);
         !(i2 > 1e-6 * tr * tr)
     };
     let degenerate = ws <= 0.0 || rank_below_2(&ss) || rank_below_2(&sd);
@@ -324,7 +391,11 @@ impl Op for Kabsch {
         }
         budget("kabsch", "points per problem", 2 * k)?;
         u32_of(b * k * 3, "elements")?;
-        Ok(vec![TensorInfo::new(DType::F32, [b, 3, 3]), TensorInfo::new(DType::F32, [b, 3]), TensorInfo::new(DType::U32, [b])])
+        Ok(vec![
+            TensorInfo::new(DType::F32, [b, 3, 3]),
+            TensorInfo::new(DType::F32, [b, 3]),
+            TensorInfo::new(DType::U32, [b]),
+        ])
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (src, dst) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
@@ -346,7 +417,17 @@ impl Op for Kabsch {
         let has_w = cx.inputs.len() == 3;
         let p = Params::new().u32(b as u32).u32(k as u32).u32(has_w as u32).f32(1.0);
         let w = if has_w { Slot::In(2) } else { Slot::In(0) };
-        Ok(vec![Dispatch::new("geometry", "kabsch").params(p).read(Slot::In(0)).read(Slot::In(1)).read(w).write(Slot::Out(0)).write(Slot::Out(1)).write(Slot::Out(2)).groups(cx.grid(b, 64))])
+        Ok(vec![
+            Dispatch::new("geometry", "kabsch")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(w)
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .write(Slot::Out(2))
+                .groups(cx.grid(b, 64)),
+        ])
     }
 }
 
@@ -368,9 +449,12 @@ impl Op for PoseDistance {
             return Err(shape_err!("pose_distance: model points are {m}, expected f32 [P, 3] with P >= 1"));
         }
         let b = inputs[1].shape.dims().first().copied().unwrap_or(0);
-        for (what, t, dims) in
-            [("pred rotation", &inputs[1], vec![b, 3, 3]), ("pred translation", &inputs[2], vec![b, 3]), ("gt rotation", &inputs[3], vec![b, 3, 3]), ("gt translation", &inputs[4], vec![b, 3])]
-        {
+        for (what, t, dims) in [
+            ("pred rotation", &inputs[1], vec![b, 3, 3]),
+            ("pred translation", &inputs[2], vec![b, 3]),
+            ("gt rotation", &inputs[3], vec![b, 3, 3]),
+            ("gt translation", &inputs[4], vec![b, 3]),
+        ] {
             check_f32("pose_distance", what, t, &dims)?;
         }
         let pts = m.shape.dims()[0];
@@ -388,7 +472,9 @@ impl Op for PoseDistance {
         let (rp, tp, rg, tg) = (rp?, tp?, rg?, tg?);
         let pts = inputs[0].dims()[0];
         let b = inputs[1].dims()[0];
-        let tf = |r: &[f32], t: &[f32], x: [f32; 3]| -> [f32; 3] { [0, 1, 2].map(|a| ((r[a * 3] * x[0] + r[a * 3 + 1] * x[1]) + r[a * 3 + 2] * x[2]) + t[a]) };
+        let tf = |r: &[f32], t: &[f32], x: [f32; 3]| -> [f32; 3] {
+            [0, 1, 2].map(|a| ((r[a * 3] * x[0] + r[a * 3 + 1] * x[1]) + r[a * 3 + 2] * x[2]) + t[a])
+        };
         let mut out = Vec::with_capacity(b);
         for bi in 0..b {
             let (r1, t1, r2, t2) = (&rp[bi * 9..][..9], &tp[bi * 3..][..3], &rg[bi * 9..][..9], &tg[bi * 3..][..3]);
@@ -419,7 +505,11 @@ impl Op for PoseDistance {
         }
         Ok(vec![
             t.write(moved).groups(cx.grid(b * pts, 64)),
-            Dispatch::new("geometry", "pose_terms").params(p.clone()).read(moved).write(terms).groups(cx.grid(b * pts, 64)),
+            Dispatch::new("geometry", "pose_terms")
+                .params(p.clone())
+                .read(moved)
+                .write(terms)
+                .groups(cx.grid(b * pts, 64)),
             Dispatch::new("geometry", "pose_mean").params(p).read(terms).write(Slot::Out(0)).groups(cx.grid(b, 64)),
         ])
     }
@@ -495,7 +585,16 @@ impl Op for UnprojectDepth {
         let d = cx.inputs[0].shape.dims();
         let n = d[0] * d[1] * d[2];
         let p = Params::new().u32(d[0] as u32).u32(d[1] as u32).u32(d[2] as u32).f32(1.0);
-        Ok(vec![Dispatch::new("geometry", "unproject_depth").params(p).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).write(Slot::Out(1)).groups(cx.grid(n, 256))])
+        Ok(vec![
+            Dispatch::new("geometry", "unproject_depth")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .groups(cx.grid(n, 256)),
+        ])
     }
 }
 
@@ -507,7 +606,12 @@ impl Graph {
         Ok((v[0], v[1]))
     }
     /// (rotation [B, 3, 3], translation [B, 3], degenerate [B]) minimising sum w |dst - (R src + t)|^2.
-    pub fn kabsch(&mut self, src: ValueId, dst: ValueId, weights: Option<ValueId>) -> Result<(ValueId, ValueId, ValueId)> {
+    pub fn kabsch(
+        &mut self,
+        src: ValueId,
+        dst: ValueId,
+        weights: Option<ValueId>,
+    ) -> Result<(ValueId, ValueId, ValueId)> {
         let inputs: Vec<ValueId> = [src, dst].into_iter().chain(weights).collect();
         let v = self.apply(Arc::new(Kabsch), &inputs)?;
         Ok((v[0], v[1], v[2]))
@@ -530,9 +634,17 @@ pub fn specs() -> Vec<OpSpec> {
                 let blurring = match a.string("variant", "standard")?.as_str() {
                     "standard" => false,
                     "blurring" => true,
-                    other => return Err(Error::Attr(format!("mean_shift: variant must be standard or blurring, got '{other}'"))),
+                    other => {
+                        return Err(Error::Attr(format!(
+                            "mean_shift: variant must be standard or blurring, got '{other}'"
+                        )));
+                    }
                 };
-                Ok(Arc::new(MeanShift { bandwidth: a.float("bandwidth", 0.0)? as f32, max_iter: a.usize("max_iter", 300)?, blurring }))
+                Ok(Arc::new(MeanShift {
+                    bandwidth: a.float("bandwidth", 0.0)? as f32,
+                    max_iter: a.usize("max_iter", 300)?,
+                    blurring,
+                }))
             },
         },
         OpSpec {
@@ -549,7 +661,9 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["model_points", "pred_rotation", "pred_translation", "gt_rotation", "gt_translation"],
             outputs: &["distance"],
             attrs: &[AttrSpec { name: "symmetric", doc: "bool = false (true: ADD-S)" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(PoseDistance { symmetric: a.bool("symmetric", false)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(PoseDistance { symmetric: a.bool("symmetric", false)? }))
+            },
         },
         OpSpec {
             name: "unproject_depth",
@@ -565,7 +679,17 @@ pub fn specs() -> Vec<OpSpec> {
 /// A rotation from Euler angles (z, y, x), row-major.
 pub fn rotation_zyx(z: f64, y: f64, x: f64) -> [f64; 9] {
     let (cz, sz, cy, sy, cx, sx) = (z.cos(), z.sin(), y.cos(), y.sin(), x.cos(), x.sin());
-    [cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx, sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx, -sy, cy * sx, cy * cx]
+    [
+        cz * cy,
+        cz * sy * sx - sz * cx,
+        cz * sy * cx + sz * sx,
+        sz * cy,
+        sz * sy * sx + cz * cx,
+        sz * sy * cx - cz * sx,
+        -sy,
+        cy * sx,
+        cy * cx,
+    ]
 }
 
 /// Clusters of votes around `centres` (spread `sigma`), plus uniform outliers.
@@ -604,7 +728,8 @@ pub fn samples() -> Vec<Sample> {
         });
     }
     let pts = vote_clusters(2, 200, &centres, 0.05, 1810);
-    let mask = Tensor::from_u32([2, 200], (0..400).map(|i| if i >= 200 { 0 } else { (i % 3 != 0) as u32 }).collect()).expect("mask");
+    let mask = Tensor::from_u32([2, 200], (0..400).map(|i| if i >= 200 { 0 } else { (i % 3 != 0) as u32 }).collect())
+        .expect("mask");
     v.push(Sample {
         name: "mean_shift masked (one cloud empty)".into(),
         op: Arc::new(MeanShift { bandwidth: 0.3, max_iter: 300, blurring: false }),
@@ -638,7 +763,8 @@ pub fn samples() -> Vec<Sample> {
         for i in 0..8 {
             let x = at3(s, bi * 8 + i);
             for a in 0..3 {
-                let mut y = (r[a * 3] * x[0] as f64 + r[a * 3 + 1] * x[1] as f64 + r[a * 3 + 2] * x[2] as f64) as f32 + [0.5, -1.0, 2.0][a];
+                let mut y = (r[a * 3] * x[0] as f64 + r[a * 3 + 1] * x[1] as f64 + r[a * 3 + 2] * x[2] as f64) as f32
+                    + [0.5, -1.0, 2.0][a];
                 if bi == 3 && a == 0 {
                     y = -y; // a reflection: the best proper rotation, not a mirror
                 }
@@ -656,11 +782,36 @@ pub fn samples() -> Vec<Sample> {
     let src = Tensor::from_f32([6, 8, 3], src_v).expect("src");
     let dst = Tensor::from_f32([6, 8, 3], dst).expect("dst");
     let w = uniform([6, 8], 0.0, 2.0, 1821);
-    v.push(Sample { name: "kabsch rigid, reflection, collinear, coincident".into(), op: Arc::new(Kabsch), inputs: vec![src.clone(), dst.clone()], tol: Tol::new(2e-5, 1e-4) });
-    v.push(Sample { name: "kabsch weighted".into(), op: Arc::new(Kabsch), inputs: vec![src, dst, w], tol: Tol::new(2e-5, 1e-4) });
+    v.push(Sample {
+        name: "kabsch rigid, reflection, collinear, coincident".into(),
+        op: Arc::new(Kabsch),
+        inputs: vec![src.clone(), dst.clone()],
+        tol: Tol::new(2e-5, 1e-4),
+    });
+    v.push(Sample {
+        name: "kabsch weighted".into(),
+        op: Arc::new(Kabsch),
+        inputs: vec![src, dst, w],
+        tol: Tol::new(2e-5, 1e-4),
+    });
     let big_src = normal([64, 8, 3], 1822);
-    let big_dst = Tensor::from_f32([64, 8, 3], big_src.as_f32().expect("f32").iter().zip(normal([64, 8, 3], 1823).as_f32().expect("f32")).map(|(a, b)| a + 0.01 * b).collect()).expect("dst");
-    v.push(Sample { name: "kabsch 64 objects x 8 keypoints".into(), op: Arc::new(Kabsch), inputs: vec![big_src, big_dst], tol: Tol::new(2e-5, 1e-4) });
+    let big_dst = Tensor::from_f32(
+        [64, 8, 3],
+        big_src
+            .as_f32()
+            .expect("f32")
+            .iter()
+            .zip(normal([64, 8, 3], 1823).as_f32().expect("f32"))
+            .map(|(a, b)| a + 0.01 * b)
+            .collect(),
+    )
+    .expect("dst");
+    v.push(Sample {
+        name: "kabsch 64 objects x 8 keypoints".into(),
+        op: Arc::new(Kabsch),
+        inputs: vec![big_src, big_dst],
+        tol: Tol::new(2e-5, 1e-4),
+    });
     // Pose distances.
     let model = uniform([300, 3], -0.1, 0.1, 1830);
     let mut rp = Vec::new();
@@ -686,12 +837,23 @@ pub fn samples() -> Vec<Sample> {
     for (i, x) in [(0, 0.0), (5, -1.0), (40, f32::NAN), (700, f32::INFINITY)] {
         depth[i] = x;
     }
-    let k = Tensor::from_f32([2, 3, 3], vec![30.0, 0.0, 16.0, 0.0, 31.0, 12.0, 0.0, 0.0, 1.0, 28.0, 0.5, 15.5, 0.0, 29.0, 11.5, 0.0, 0.0, 1.0]).expect("k");
+    let k = Tensor::from_f32(
+        [2, 3, 3],
+        vec![30.0, 0.0, 16.0, 0.0, 31.0, 12.0, 0.0, 0.0, 1.0, 28.0, 0.5, 15.5, 0.0, 29.0, 11.5, 0.0, 0.0, 1.0],
+    )
+    .expect("k");
     let mut pose = vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0];
     let r = rotation_zyx(0.4, -0.2, 0.1);
-    pose.extend([r[0], r[1], r[2], 0.3, r[3], r[4], r[5], -0.1, r[6], r[7], r[8], 0.05, 0.0, 0.0, 0.0, 1.0].map(|x| x as f32));
+    pose.extend(
+        [r[0], r[1], r[2], 0.3, r[3], r[4], r[5], -0.1, r[6], r[7], r[8], 0.05, 0.0, 0.0, 0.0, 1.0].map(|x| x as f32),
+    );
     let depth = Tensor::from_f32([2, 24, 32], depth).expect("depth");
     let pose = Tensor::from_f32([2, 4, 4], pose).expect("pose");
-    v.push(Sample { name: "unproject_depth 2 views with invalid depths".into(), op: Arc::new(UnprojectDepth), inputs: vec![depth, k, pose], tol: Tol::new(1e-6, 1e-6) });
+    v.push(Sample {
+        name: "unproject_depth 2 views with invalid depths".into(),
+        op: Arc::new(UnprojectDepth),
+        inputs: vec![depth, k, pose],
+        tol: Tol::new(1e-6, 1e-6),
+    });
     v
 }

@@ -12,7 +12,10 @@ use crate::{Error, Result};
 
 /// The same infos with f16 replaced by f32.
 pub fn as_f32(infos: &[TensorInfo]) -> Vec<TensorInfo> {
-    infos.iter().map(|i| if i.dtype == DType::F16 { TensorInfo::new(DType::F32, i.shape.clone()) } else { i.clone() }).collect()
+    infos
+        .iter()
+        .map(|i| if i.dtype == DType::F16 { TensorInfo::new(DType::F32, i.shape.clone()) } else { i.clone() })
+        .collect()
 }
 
 /// True when the op runs on f16 storage; every float input must then be f16.
@@ -34,7 +37,8 @@ pub fn outputs_f16(outputs: Vec<TensorInfo>) -> Vec<TensorInfo> {
 /// outputs, then the inner op's own scratch.
 pub fn scratch(inner: &dyn Op, inputs: &[TensorInfo], outputs: &[TensorInfo]) -> Vec<TensorInfo> {
     let (ins, outs) = (as_f32(inputs), as_f32(outputs));
-    let mut v: Vec<TensorInfo> = inputs.iter().zip(&ins).filter(|(i, _)| i.dtype == DType::F16).map(|(_, f)| f.clone()).collect();
+    let mut v: Vec<TensorInfo> =
+        inputs.iter().zip(&ins).filter(|(i, _)| i.dtype == DType::F16).map(|(_, f)| f.clone()).collect();
     v.extend(outs.iter().cloned());
     v.extend(inner.scratch(&ins, &outs));
     v
@@ -62,7 +66,11 @@ pub fn encode(inner: &dyn Op, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
     let mut v = Vec::new();
     let to32 = Cast { to: DType::F32 };
     for (k, &i) in halves.iter().enumerate() {
-        let c = EncodeCtx { inputs: std::slice::from_ref(&cx.inputs[i]), outputs: std::slice::from_ref(&ins[i]), caps: cx.caps };
+        let c = EncodeCtx {
+            inputs: std::slice::from_ref(&cx.inputs[i]),
+            outputs: std::slice::from_ref(&ins[i]),
+            caps: cx.caps,
+        };
         for d in to32.encode(&c)? {
             v.push(remap(d, |s| match s {
                 Slot::In(0) => Slot::In(i),
@@ -83,7 +91,8 @@ pub fn encode(inner: &dyn Op, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
     }
     let to16 = Cast { to: DType::F16 };
     for (j, o) in outs.iter().enumerate() {
-        let c = EncodeCtx { inputs: std::slice::from_ref(o), outputs: std::slice::from_ref(&cx.outputs[j]), caps: cx.caps };
+        let c =
+            EncodeCtx { inputs: std::slice::from_ref(o), outputs: std::slice::from_ref(&cx.outputs[j]), caps: cx.caps };
         for d in to16.encode(&c)? {
             v.push(remap(d, |s| match s {
                 Slot::In(0) => Slot::Scratch(first_out + j),
@@ -96,7 +105,26 @@ pub fn encode(inner: &dyn Op, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
 
 /// The CPU reference on f16 storage: widen, run the f32 reference, round.
 pub fn cpu(inner: &dyn Op, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
-    let widened: Vec<Tensor> = inputs.iter().map(|t| if t.dtype() == DType::F16 { Cast { to: DType::F32 }.cpu(&[t]).map(|mut v| v.remove(0)) } else { Ok((*t).clone()) }).collect::<Result<_>>()?;
+    let widened: Vec<Tensor> = inputs
+        .iter()
+        .map(|t| {
+            if t.dtype() == DType::F16 {
+                Cast { to: DType::F32 }.cpu(&[t]).map(|mut v| v.remove(0))
+            } else {
+                Ok((*t).clone())
+            }
+        })
+        .collect::<Result<_>>()?;
     let refs: Vec<&Tensor> = widened.iter().collect();
-    inner.cpu(&refs)?.iter().map(|o| if o.dtype() == DType::F32 { Cast { to: DType::F16 }.cpu(&[o]).map(|mut v| v.remove(0)) } else { Ok(o.clone()) }).collect()
+    inner
+        .cpu(&refs)?
+        .iter()
+        .map(|o| {
+            if o.dtype() == DType::F32 {
+                Cast { to: DType::F16 }.cpu(&[o]).map(|mut v| v.remove(0))
+            } else {
+                Ok(o.clone())
+            }
+        })
+        .collect()
 }

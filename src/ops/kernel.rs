@@ -94,7 +94,15 @@ pub struct Dispatch {
 
 impl Dispatch {
     pub fn new(shader: &'static str, entry: &'static str) -> Dispatch {
-        Dispatch { shader, generated: None, entry, constants: Vec::new(), params: Vec::new(), bindings: Vec::new(), workgroups: [1, 1, 1] }
+        Dispatch {
+            shader,
+            generated: None,
+            entry,
+            constants: Vec::new(),
+            params: Vec::new(),
+            bindings: Vec::new(),
+            workgroups: [1, 1, 1],
+        }
     }
     /// A dispatch of a kernel generated at run time: `source` is its whole WGSL.
     pub fn generated(family: &'static str, source: Arc<str>, entry: &'static str) -> Dispatch {

@@ -52,7 +52,10 @@ impl StridedCopy {
     }
 
     fn src_strides_i32(&self) -> Result<Vec<u32>> {
-        self.src_strides.iter().map(|&s| i32::try_from(s).map(|v| v as u32).map_err(|_| shape_err!("stride {s} exceeds the 32-bit range"))).collect()
+        self.src_strides
+            .iter()
+            .map(|&s| i32::try_from(s).map(|v| v as u32).map_err(|_| shape_err!("stride {s} exceeds the 32-bit range")))
+            .collect()
     }
 
     /// Merges neighbouring dims that are contiguous in both source and
@@ -129,7 +132,13 @@ impl StridedCopy {
         let r = c.dims.len();
         let n: usize = c.dims.iter().product();
         let fits32 = |v: i64| i32::try_from(v).is_ok();
-        if r > 4 || n == 0 || n > u32::MAX as usize || !c.src_strides.iter().all(|&v| fits32(v)) || !fits32(c.src_base) || c.dst_strides.iter().chain([&c.dst_base]).any(|&v| v > u32::MAX as usize) {
+        if r > 4
+            || n == 0
+            || n > u32::MAX as usize
+            || !c.src_strides.iter().all(|&v| fits32(v))
+            || !fits32(c.src_base)
+            || c.dst_strides.iter().chain([&c.dst_base]).any(|&v| v > u32::MAX as usize)
+        {
             return None;
         }
         let mut p = Params::new().u32(n as u32).i32(c.src_base as i32).u32(c.dst_base as u32).u32(0);
@@ -146,11 +155,20 @@ impl StridedCopy {
             }
             a
         };
-        for w in stride(&c.src_strides).into_iter().chain(stride(&c.dst_strides.iter().map(|&v| v as i64).collect::<Vec<_>>())) {
+        for w in stride(&c.src_strides)
+            .into_iter()
+            .chain(stride(&c.dst_strides.iter().map(|&v| v as i64).collect::<Vec<_>>()))
+        {
             p = p.u32(w);
         }
         let src_code = lanes_copy_source(r).ok()?;
-        Some(Dispatch::generated("layout", Arc::from(src_code), "main").params(p).read(src).write(dst).groups(cx.grid(n, 256)))
+        Some(
+            Dispatch::generated("layout", Arc::from(src_code), "main")
+                .params(p)
+                .read(src)
+                .write(dst)
+                .groups(cx.grid(n, 256)),
+        )
     }
 
     /// The copy as a 32-bit dispatch over its own index space.
@@ -211,7 +229,11 @@ impl StridedCopy {
     fn encode(&self, cx: &EncodeCtx, dtype: DType, op: &str) -> Result<Vec<Dispatch>> {
         self.check_rank(op)?;
         let first = self.dims.first().copied().unwrap_or(1);
-        Ok(vec![if dtype == DType::F16 { self.x16(cx, Slot::In(0), Slot::Out(0), 0, 0, first)? } else { self.x32(cx, Slot::In(0), Slot::Out(0))? }])
+        Ok(vec![if dtype == DType::F16 {
+            self.x16(cx, Slot::In(0), Slot::Out(0), 0, 0, first)?
+        } else {
+            self.x32(cx, Slot::In(0), Slot::Out(0))?
+        }])
     }
 }
 
@@ -234,15 +256,27 @@ fn lanes_copy_source(rank: usize) -> Result<String> {
     let mut s = crate::shaders::source("common")?;
     let vecs = 1 + rank.saturating_sub(1) + 2;
     writeln!(s, "@group(0) @binding(0) var<uniform> p: array<vec4<u32>, {vecs}>;").ok();
-    s.push_str("@group(0) @binding(1) var<storage, read> src: array<u32>;\n@group(0) @binding(2) var<storage, read_write> dst: array<u32>;\n");
-    s.push_str("@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
+    s.push_str(
+        "@group(0) @binding(1) var<storage, read> src: array<u32>;\n@group(0) @binding(2) var<storage, \
+        read_write> dst: array<u32>;\n",
+    );
+    s.push_str(
+        "@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, \
+        @builtin(num_workgroups) nwg: vec3<u32>) {\n",
+    );
     s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
     write_coords(&mut s, rank);
     let (sv, dv) = (rank.max(1), rank.max(1) + 1);
     let src_terms: Vec<String> = (0..rank).map(|k| format!("i32(c{k}) * bitcast<i32>(p[{sv}][{k}])")).collect();
     let dst_terms: Vec<String> = (0..rank).map(|k| format!("c{k} * p[{dv}][{k}]")).collect();
-    writeln!(s, "    let si = bitcast<i32>(p[0].y) + {};", if src_terms.is_empty() { "0".into() } else { src_terms.join(" + ") }).ok();
-    writeln!(s, "    let di = p[0].z + {};", if dst_terms.is_empty() { "0u".into() } else { dst_terms.join(" + ") }).ok();
+    writeln!(
+        s,
+        "    let si = bitcast<i32>(p[0].y) + {};",
+        if src_terms.is_empty() { "0".into() } else { src_terms.join(" + ") }
+    )
+    .ok();
+    writeln!(s, "    let di = p[0].z + {};", if dst_terms.is_empty() { "0u".into() } else { dst_terms.join(" + ") })
+        .ok();
     s.push_str("    dst[di] = src[u32(si)];\n}\n");
     Ok(s)
 }
@@ -282,7 +316,8 @@ impl Slice {
         if self.starts.len() != self.ends.len() {
             return Err(shape_err!("slice: {} starts but {} ends", self.starts.len(), self.ends.len()));
         }
-        let axes: Vec<i64> = if self.axes.is_empty() { (0..self.starts.len() as i64).collect() } else { self.axes.clone() };
+        let axes: Vec<i64> =
+            if self.axes.is_empty() { (0..self.starts.len() as i64).collect() } else { self.axes.clone() };
         if axes.len() != self.starts.len() || (!self.steps.is_empty() && self.steps.len() != self.starts.len()) {
             return Err(shape_err!("slice: starts, ends, axes and steps must have equal lengths"));
         }
@@ -337,11 +372,22 @@ impl Op for Slice {
         if out.numel() == 0 || c.src_base < 0 {
             return None;
         }
-        let contiguous = Shape::new(c.dims.clone()).strides().iter().zip(&c.src_strides).zip(&c.dims).all(|((&d, &s), &n)| n == 1 || d as i64 == s);
+        let contiguous = Shape::new(c.dims.clone())
+            .strides()
+            .iter()
+            .zip(&c.src_strides)
+            .zip(&c.dims)
+            .all(|((&d, &s), &n)| n == 1 || d as i64 == s);
         let offset = c.src_base as u64 * inputs[0].dtype.size() as u64;
         (contiguous && offset.is_multiple_of(crate::graph::VIEW_ALIGN)).then_some(offset)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let shape = g.shape(inputs[0]).clone();
         Ok(vec![Some(g.apply1(Arc::new(SliceBackward { slice: self.clone(), shape }), &[dy])?)])
@@ -417,7 +463,13 @@ impl SliceBackward {
             p = p.u32(w);
         }
         let src: Arc<str> = Arc::from(slice_backward_source(r)?);
-        Ok(Some(Dispatch::generated("layout", src, "main").params(p).read(Slot::In(0)).write(Slot::Out(0)).groups(cx.grid(n, 256))))
+        Ok(Some(
+            Dispatch::generated("layout", src, "main")
+                .params(p)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ))
     }
 }
 
@@ -427,8 +479,14 @@ fn slice_backward_source(rank: usize) -> Result<String> {
     let mut s = crate::shaders::source("common")?;
     let base = rank.max(1); // vec4 of the starts; lengths and dy strides follow
     writeln!(s, "@group(0) @binding(0) var<uniform> p: array<vec4<u32>, {}>;", base + 3).ok();
-    s.push_str("@group(0) @binding(1) var<storage, read> dy: array<u32>;\n@group(0) @binding(2) var<storage, read_write> dx: array<u32>;\n");
-    s.push_str("@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {\n");
+    s.push_str(
+        "@group(0) @binding(1) var<storage, read> dy: array<u32>;\n@group(0) @binding(2) var<storage, \
+        read_write> dx: array<u32>;\n",
+    );
+    s.push_str(
+        "@compute @workgroup_size(256)\nfn main(@builtin(global_invocation_id) gid: vec3<u32>, \
+        @builtin(num_workgroups) nwg: vec3<u32>) {\n",
+    );
     s.push_str("    let i = linear_index(gid, nwg, 256u);\n    if (i >= p[0].x) { return; }\n");
     write_coords(&mut s, rank);
     // Inside iff start <= c < start + len on every dim (as u32: c - start wraps below start).
@@ -449,7 +507,10 @@ impl Op for SliceBackward {
         let fwd = self.slice.plan(&self.shape)?;
         let dy = &inputs[0];
         if dy.shape.dims() != fwd.dims.as_slice() || dy.dtype == DType::F16 {
-            return Err(shape_err!("slice_backward: dy is {dy}, expected a 32-bit tensor of shape {}", Shape::new(fwd.dims)));
+            return Err(shape_err!(
+                "slice_backward: dy is {dy}, expected a 32-bit tensor of shape {}",
+                Shape::new(fwd.dims)
+            ));
         }
         Ok(vec![TensorInfo::new(dy.dtype, self.shape.clone())])
     }
@@ -472,7 +533,10 @@ impl Op for SliceBackward {
             return Ok(vec![d]);
         }
         let n = self.shape.numel();
-        let zero = Dispatch::new("fill", "fill_main").params(Params::new().u32(u32_of(n, "elements")?).u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0)).write(Slot::Out(0)).groups(cx.grid(n, 256));
+        let zero = Dispatch::new("fill", "fill_main")
+            .params(Params::new().u32(u32_of(n, "elements")?).u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0))
+            .write(Slot::Out(0))
+            .groups(cx.grid(n, 256));
         let c = self.plan()?;
         c.check_rank("slice_backward")?;
         Ok(vec![zero, c.x32(cx, Slot::In(0), Slot::Out(0))?])
@@ -517,7 +581,13 @@ impl Op for Permute {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.plan(&cx.inputs[0].shape)?.encode(cx, cx.inputs[0].dtype, "permute")
     }
-    fn backward(&self, g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        _inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let mut inverse = vec![0; self.perm.len()];
         for (i, &p) in self.perm.iter().enumerate() {
@@ -579,7 +649,13 @@ impl Op for Reshape {
     fn view(&self, _inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Option<u64> {
         Some(0)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let back: Vec<i64> = g.shape(inputs[0]).dims().iter().map(|&x| x as i64).collect();
         Ok(vec![Some(g.reshape(dy, &back)?)])
@@ -599,7 +675,8 @@ impl Expand {
         if super::elementwise::broadcast_shape(from, &self.shape).as_ref() != Some(&self.shape) {
             return Err(shape_err!("expand: {from} does not broadcast to {}", self.shape));
         }
-        let src_strides = super::elementwise::broadcast_strides(from, &self.shape).into_iter().map(|s| s as i64).collect();
+        let src_strides =
+            super::elementwise::broadcast_strides(from, &self.shape).into_iter().map(|s| s as i64).collect();
         let dims = self.shape.dims().to_vec();
         Ok(StridedCopy { dst_strides: Shape::new(dims.clone()).strides(), dims, src_base: 0, src_strides, dst_base: 0 })
     }
@@ -630,7 +707,13 @@ impl Op for Expand {
     fn elementwise(&self) -> Option<super::fused::Elementwise> {
         Some(super::fused::Elementwise::Broadcast)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let s = g.shape(inputs[0]).clone();
         Ok(vec![Some(g.sum_to_shape(dy, &s)?)])
@@ -656,9 +739,14 @@ impl Concat {
             if x.dtype != first.dtype {
                 return Err(shape_err!("concat: input {i} is {x} but input 0 is {first}"));
             }
-            let same = x.shape.rank() == first.shape.rank() && (0..x.shape.rank()).all(|d| d == axis || x.shape.dims()[d] == first.shape.dims()[d]);
+            let same = x.shape.rank() == first.shape.rank()
+                && (0..x.shape.rank()).all(|d| d == axis || x.shape.dims()[d] == first.shape.dims()[d]);
             if !same {
-                return Err(shape_err!("concat: input {i} has shape {} but input 0 has {} (only axis {axis} may differ)", x.shape, first.shape));
+                return Err(shape_err!(
+                    "concat: input {i} has shape {} but input 0 has {} (only axis {axis} may differ)",
+                    x.shape,
+                    first.shape
+                ));
             }
             total += x.shape.dims()[axis];
         }
@@ -704,7 +792,13 @@ impl Op for Concat {
         let mut offset = 0;
         for (i, x) in cx.inputs.iter().enumerate() {
             let len = x.shape.dims()[axis];
-            let c = StridedCopy { dims: x.shape.dims().to_vec(), src_base: 0, src_strides: contiguous(x.shape.dims()), dst_base: offset * out_strides[axis], dst_strides: out_strides.clone() };
+            let c = StridedCopy {
+                dims: x.shape.dims().to_vec(),
+                src_base: 0,
+                src_strides: contiguous(x.shape.dims()),
+                dst_base: offset * out_strides[axis],
+                dst_strides: out_strides.clone(),
+            };
             c.check_rank("concat")?;
             if len > 0 {
                 if x.dtype == DType::F16 {
@@ -733,7 +827,13 @@ impl Op for Concat {
         }
         Some(offsets)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
         let axis = g.shape(inputs[0]).axis(self.axis, "concat")? as i64;
         let mut start = 0i64;
@@ -807,7 +907,13 @@ impl Op for StopGradient {
         Some(0)
     }
     /// Deliberately none: the input is treated as a constant.
-    fn backward(&self, _g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], _d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        _g: &mut Graph,
+        _inputs: &[ValueId],
+        _outputs: &[ValueId],
+        _d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         Ok(vec![None])
     }
 }
@@ -834,7 +940,13 @@ impl Op for Copy {
         let c = StridedCopy { dims: vec![n], src_base: 0, src_strides: vec![1], dst_base: 0, dst_strides: vec![1] };
         c.encode(cx, cx.inputs[0].dtype, "copy")
     }
-    fn backward(&self, _g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        _g: &mut Graph,
+        _inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         Ok(vec![d[0]])
     }
 }
@@ -842,13 +954,30 @@ impl Op for Copy {
 // ------------------------------------------------------------- registry --
 
 fn usizes(a: &Attrs, name: &str, op: &str) -> Result<Vec<usize>> {
-    a.ints(name, &[])?.into_iter().map(|v| usize::try_from(v).map_err(|_| Error::Attr(format!("{op}: {name} must be non-negative")))).collect()
+    a.ints(name, &[])?
+        .into_iter()
+        .map(|v| usize::try_from(v).map_err(|_| Error::Attr(format!("{op}: {name} must be non-negative"))))
+        .collect()
 }
 
 pub fn specs() -> Vec<OpSpec> {
     vec![
-        OpSpec { name: "stop_gradient", summary: "identity through which no gradient flows (detach)", inputs: &["x"], outputs: &["y"], attrs: &[], build: |_| Ok(Arc::new(StopGradient)) },
-        OpSpec { name: "copy", summary: "identity as a copy into a buffer of its own (never a view)", inputs: &["x"], outputs: &["y"], attrs: &[], build: |_| Ok(Arc::new(Copy)) },
+        OpSpec {
+            name: "stop_gradient",
+            summary: "identity through which no gradient flows (detach)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[],
+            build: |_| Ok(Arc::new(StopGradient)),
+        },
+        OpSpec {
+            name: "copy",
+            summary: "identity as a copy into a buffer of its own (never a view)",
+            inputs: &["x"],
+            outputs: &["y"],
+            attrs: &[],
+            build: |_| Ok(Arc::new(Copy)),
+        },
         OpSpec {
             name: "slice",
             summary: "x[start:end:step] on some axes (Python/ONNX rules)",
@@ -865,7 +994,12 @@ pub fn specs() -> Vec<OpSpec> {
                 if starts.is_empty() {
                     return Err(Error::Attr("slice: attributes 'starts' and 'ends' are required".into()));
                 }
-                Ok(Arc::new(Slice { starts, ends: a.ints("ends", &[])?, axes: a.ints("axes", &[])?, steps: a.ints("steps", &[])? }))
+                Ok(Arc::new(Slice {
+                    starts,
+                    ends: a.ints("ends", &[])?,
+                    axes: a.ints("axes", &[])?,
+                    steps: a.ints("steps", &[])?,
+                }))
             },
         },
         OpSpec {
@@ -882,7 +1016,9 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["x"],
             outputs: &["y"],
             attrs: &[AttrSpec { name: "dim0", doc: "integer = -2" }, AttrSpec { name: "dim1", doc: "integer = -1" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Transpose { dim0: a.int("dim0", -2)?, dim1: a.int("dim1", -1)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Transpose { dim0: a.int("dim0", -2)?, dim1: a.int("dim1", -1)? }))
+            },
         },
         OpSpec {
             name: "reshape",
@@ -898,7 +1034,9 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["x"],
             outputs: &["y"],
             attrs: &[AttrSpec { name: "shape", doc: "list (required)" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Expand { shape: Shape::new(usizes(a, "shape", "expand")?) })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Expand { shape: Shape::new(usizes(a, "shape", "expand")?) }))
+            },
         },
         OpSpec {
             name: "slice_backward",
@@ -913,7 +1051,12 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "steps", doc: "list = all 1" },
             ],
             build: |a: &Attrs| -> Result<OpRef> {
-                let slice = Slice { starts: a.ints("starts", &[])?, ends: a.ints("ends", &[])?, axes: a.ints("axes", &[])?, steps: a.ints("steps", &[])? };
+                let slice = Slice {
+                    starts: a.ints("starts", &[])?,
+                    ends: a.ints("ends", &[])?,
+                    axes: a.ints("axes", &[])?,
+                    steps: a.ints("steps", &[])?,
+                };
                 Ok(Arc::new(SliceBackward { slice, shape: Shape::new(usizes(a, "shape", "slice_backward")?) }))
             },
         },
@@ -959,7 +1102,13 @@ impl Op for Transpose {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         self.permute(&cx.inputs[0].shape)?.encode(cx)
     }
-    fn backward(&self, g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        _inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         Ok(vec![Some(g.transpose(dy, self.dim0, self.dim1)?)])
     }
@@ -976,11 +1125,23 @@ fn half_tensor(shape: &[usize], seed: u64) -> Tensor {
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     for (shape, seed) in [(vec![5], 1u64), (vec![3, 4, 5], 2), (vec![0], 3)] {
-        v.push(Sample { name: format!("stop_gradient {shape:?}"), op: Arc::new(StopGradient), inputs: vec![normal(shape.clone(), 40 + seed)], tol: Tol::EXACT });
-        v.push(Sample { name: format!("copy {shape:?}"), op: Arc::new(Copy), inputs: vec![normal(shape.clone(), 50 + seed)], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("stop_gradient {shape:?}"),
+            op: Arc::new(StopGradient),
+            inputs: vec![normal(shape.clone(), 40 + seed)],
+            tol: Tol::EXACT,
+        });
+        v.push(Sample {
+            name: format!("copy {shape:?}"),
+            op: Arc::new(Copy),
+            inputs: vec![normal(shape.clone(), 50 + seed)],
+            tol: Tol::EXACT,
+        });
     }
     // Each layout case is run for f32, i32 and f16 (odd sizes exercise the half-word path).
-    let inputs = |shape: &[usize], seed: u64| -> Vec<(&'static str, Tensor)> { vec![("f32", normal(shape, seed)), ("i32", ints(shape, -1000, 1000, seed)), ("f16", half_tensor(shape, seed))] };
+    let inputs = |shape: &[usize], seed: u64| -> Vec<(&'static str, Tensor)> {
+        vec![("f32", normal(shape, seed)), ("i32", ints(shape, -1000, 1000, seed)), ("f16", half_tensor(shape, seed))]
+    };
     let slices: Vec<(&[usize], Slice)> = vec![
         (&[10], Slice { starts: vec![2], ends: vec![7], axes: vec![], steps: vec![] }),
         (&[10], Slice { starts: vec![-3], ends: vec![100], axes: vec![], steps: vec![] }),
@@ -992,26 +1153,58 @@ pub fn samples() -> Vec<Sample> {
     ];
     for (k, (shape, s)) in slices.into_iter().enumerate() {
         for (d, x) in inputs(shape, 500 + k as u64) {
-            v.push(Sample { name: format!("slice {shape:?} {s:?} {d}"), op: Arc::new(s.clone()), inputs: vec![x], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("slice {shape:?} {s:?} {d}"),
+                op: Arc::new(s.clone()),
+                inputs: vec![x],
+                tol: Tol::EXACT,
+            });
         }
     }
-    let perms: [(&[usize], &[usize]); 6] =
-        [(&[2, 3, 2, 3, 2], &[4, 2, 0, 3, 1]), (&[3, 5], &[1, 0]), (&[2, 3, 4], &[2, 0, 1]), (&[2, 3, 4, 5], &[3, 1, 0, 2]), (&[7], &[0]), (&[1, 33, 1], &[2, 1, 0])];
+    let perms: [(&[usize], &[usize]); 6] = [
+        (&[2, 3, 2, 3, 2], &[4, 2, 0, 3, 1]),
+        (&[3, 5], &[1, 0]),
+        (&[2, 3, 4], &[2, 0, 1]),
+        (&[2, 3, 4, 5], &[3, 1, 0, 2]),
+        (&[7], &[0]),
+        (&[1, 33, 1], &[2, 1, 0]),
+    ];
     for (k, (shape, perm)) in perms.iter().enumerate() {
         for (d, x) in inputs(shape, 520 + k as u64) {
-            v.push(Sample { name: format!("permute {shape:?} {perm:?} {d}"), op: Arc::new(Permute { perm: perm.to_vec() }), inputs: vec![x], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("permute {shape:?} {perm:?} {d}"),
+                op: Arc::new(Permute { perm: perm.to_vec() }),
+                inputs: vec![x],
+                tol: Tol::EXACT,
+            });
         }
     }
     for (d, x) in inputs(&[2, 3, 5], 530) {
-        v.push(Sample { name: format!("transpose [2, 3, 5] {d}"), op: Arc::new(Transpose { dim0: 0, dim1: -1 }), inputs: vec![x], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("transpose [2, 3, 5] {d}"),
+            op: Arc::new(Transpose { dim0: 0, dim1: -1 }),
+            inputs: vec![x],
+            tol: Tol::EXACT,
+        });
     }
     for (d, x) in inputs(&[3, 7], 531) {
-        v.push(Sample { name: format!("reshape [3, 7] -> [7, -1] {d}"), op: Arc::new(Reshape { shape: vec![7, -1] }), inputs: vec![x], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("reshape [3, 7] -> [7, -1] {d}"),
+            op: Arc::new(Reshape { shape: vec![7, -1] }),
+            inputs: vec![x],
+            tol: Tol::EXACT,
+        });
     }
-    let expands: [(&[usize], &[usize]); 4] = [(&[3, 1], &[3, 4]), (&[5], &[2, 3, 5]), (&[1], &[7]), (&[2, 1, 3], &[2, 4, 3])];
+    let expands: [(&[usize], &[usize]); 4] =
+        [(&[3, 1], &[3, 4]), (&[5], &[2, 3, 5]), (&[1], &[7]), (&[2, 1, 3], &[2, 4, 3])];
     for (k, (from, to)) in expands.iter().enumerate() {
         for (d, x) in inputs(from, 535 + k as u64) {
-            v.push(Sample { name: format!("expand {from:?} -> {to:?} {d}"), op: Arc::new(Expand { shape: Shape::new(*to) }), inputs: vec![x], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("expand {from:?} -> {to:?} {d}"),
+                op: Arc::new(Expand { shape: Shape::new(*to) }),
+                inputs: vec![x],
+                tol: Tol::EXACT,
+            });
         }
     }
     let backs: Vec<(&[usize], Slice)> = vec![
@@ -1027,14 +1220,33 @@ pub fn samples() -> Vec<Sample> {
     for (k, (shape, s)) in backs.into_iter().enumerate() {
         let fwd = s.plan(&Shape::new(shape)).expect("valid slice");
         let dy = normal(fwd.dims.clone(), 560 + k as u64);
-        v.push(Sample { name: format!("slice_backward {shape:?} {s:?}"), op: Arc::new(SliceBackward { slice: s, shape: Shape::new(shape) }), inputs: vec![dy], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("slice_backward {shape:?} {s:?}"),
+            op: Arc::new(SliceBackward { slice: s, shape: Shape::new(shape) }),
+            inputs: vec![dy],
+            tol: Tol::EXACT,
+        });
     }
-    let concats: [(&[&[usize]], i64); 5] =
-        [(&[&[3], &[4]], 0), (&[&[2, 3], &[2, 1], &[2, 5]], 1), (&[&[1, 3], &[3, 3]], 0), (&[&[2, 3, 3], &[2, 0, 3], &[2, 1, 3]], 1), (&[&[3, 2, 5], &[3, 2, 5]], -1)];
+    let concats: [(&[&[usize]], i64); 5] = [
+        (&[&[3], &[4]], 0),
+        (&[&[2, 3], &[2, 1], &[2, 5]], 1),
+        (&[&[1, 3], &[3, 3]], 0),
+        (&[&[2, 3, 3], &[2, 0, 3], &[2, 1, 3]], 1),
+        (&[&[3, 2, 5], &[3, 2, 5]], -1),
+    ];
     for (k, (shapes, axis)) in concats.iter().enumerate() {
         for (di, d) in ["f32", "i32", "f16"].iter().enumerate() {
-            let xs: Vec<Tensor> = shapes.iter().enumerate().map(|(j, s)| inputs(s, 540 + 10 * k as u64 + j as u64).swap_remove(di).1).collect();
-            v.push(Sample { name: format!("concat {shapes:?} axis={axis} {d}"), op: Arc::new(Concat { axis: *axis }), inputs: xs, tol: Tol::EXACT });
+            let xs: Vec<Tensor> = shapes
+                .iter()
+                .enumerate()
+                .map(|(j, s)| inputs(s, 540 + 10 * k as u64 + j as u64).swap_remove(di).1)
+                .collect();
+            v.push(Sample {
+                name: format!("concat {shapes:?} axis={axis} {d}"),
+                op: Arc::new(Concat { axis: *axis }),
+                inputs: xs,
+                tol: Tol::EXACT,
+            });
         }
     }
     v

@@ -89,11 +89,17 @@ impl Op for Linear {
         let mm = Matmul { transpose_a: false, transpose_b: true, plain: false };
         let a = TensorInfo::new(DType::F32, [rows, inn]);
         let y = TensorInfo::new(DType::F32, [rows, out]);
-        let mut v = mm.encode(&EncodeCtx { inputs: &[a, cx.inputs[1].clone()], outputs: std::slice::from_ref(&y), caps: cx.caps })?;
+        let mut v = mm.encode(&EncodeCtx {
+            inputs: &[a, cx.inputs[1].clone()],
+            outputs: std::slice::from_ref(&y),
+            caps: cx.caps,
+        })?;
         if cx.inputs.len() == 3 && rows * out > 0 {
             let groups = super::elementwise::row_grid_3d(rows, out, cx.caps.max_workgroups_per_dim)?;
             let p = Params::new().u32(u32_of(rows, "rows")?).u32(u32_of(out, "features")?).u32(0).u32(0);
-            v.push(Dispatch::new("linear", "linear_bias").params(p).read(Slot::In(2)).write(Slot::Out(0)).groups(groups));
+            v.push(
+                Dispatch::new("linear", "linear_bias").params(p).read(Slot::In(2)).write(Slot::Out(0)).groups(groups),
+            );
         }
         Ok(v)
     }
@@ -101,7 +107,13 @@ impl Op for Linear {
         dims(&super::half::as_f32(inputs)).map_or(0.0, |(r, i, o)| 2.0 * (r * i * o) as f64)
     }
     /// dx = dy W, dW = dy^T x (rows flattened), db = dy summed over rows.
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; inputs.len()]) };
         if g.dtype(inputs[0]) == DType::F16 {
             return Err(crate::Error::Invalid("linear: f16 storage is for inference; train in f32".into()));
@@ -142,16 +154,36 @@ pub fn specs() -> Vec<OpSpec> {
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
-    let cases: [(&[usize], usize, bool); 6] = [(&[1, 1], 1, true), (&[8, 64], 10, true), (&[3, 5, 7], 12, false), (&[33, 17], 130, true), (&[1, 1024], 100, true), (&[0, 4], 3, true)];
+    let cases: [(&[usize], usize, bool); 6] = [
+        (&[1, 1], 1, true),
+        (&[8, 64], 10, true),
+        (&[3, 5, 7], 12, false),
+        (&[33, 17], 130, true),
+        (&[1, 1024], 100, true),
+        (&[0, 4], 3, true),
+    ];
     for (k, (xs, out, bias)) in cases.iter().enumerate() {
         let inn = *xs.last().expect("rank >= 1");
         let mut inputs = vec![normal(*xs, 1200 + k as u64), normal([*out, inn], 1210 + k as u64)];
         if *bias {
             inputs.push(normal([*out], 1220 + k as u64));
         }
-        let half: Vec<Tensor> = inputs.iter().map(|t| super::half::cpu(&super::elementwise::Cast { to: DType::F16 }, &[t]).expect("cast").remove(0)).collect();
-        v.push(Sample { name: format!("linear x{xs:?} out={out} bias={bias}"), op: Arc::new(Linear), inputs, tol: Tol::new(1e-5 * (inn as f64).sqrt(), 1e-5) });
-        v.push(Sample { name: format!("linear f16 x{xs:?} out={out} bias={bias}"), op: Arc::new(Linear), inputs: half, tol: Tol::new(1e-3 * (inn as f64).sqrt(), 2e-3) });
+        let half: Vec<Tensor> = inputs
+            .iter()
+            .map(|t| super::half::cpu(&super::elementwise::Cast { to: DType::F16 }, &[t]).expect("cast").remove(0))
+            .collect();
+        v.push(Sample {
+            name: format!("linear x{xs:?} out={out} bias={bias}"),
+            op: Arc::new(Linear),
+            inputs,
+            tol: Tol::new(1e-5 * (inn as f64).sqrt(), 1e-5),
+        });
+        v.push(Sample {
+            name: format!("linear f16 x{xs:?} out={out} bias={bias}"),
+            op: Arc::new(Linear),
+            inputs: half,
+            tol: Tol::new(1e-3 * (inn as f64).sqrt(), 2e-3),
+        });
     }
     v
 }

@@ -43,11 +43,15 @@ struct Dims {
 impl Matmul {
     fn dims(&self, a: &Shape, b: &Shape) -> Result<Dims> {
         if a.rank() < 2 || b.rank() < 2 {
-            return Err(shape_err!("matmul: inputs need at least 2 dims (a is {a}, b is {b}); reshape vectors to [1, K] or [K, 1]"));
+            return Err(shape_err!(
+                "matmul: inputs need at least 2 dims (a is {a}, b is {b}); reshape vectors to [1, K] or [K, 1]"
+            ));
         }
         let (ra, rb) = (a.rank(), b.rank());
-        let (m, ka) = if self.transpose_a { (a.dims()[ra - 1], a.dims()[ra - 2]) } else { (a.dims()[ra - 2], a.dims()[ra - 1]) };
-        let (kb, n) = if self.transpose_b { (b.dims()[rb - 1], b.dims()[rb - 2]) } else { (b.dims()[rb - 2], b.dims()[rb - 1]) };
+        let (m, ka) =
+            if self.transpose_a { (a.dims()[ra - 1], a.dims()[ra - 2]) } else { (a.dims()[ra - 2], a.dims()[ra - 1]) };
+        let (kb, n) =
+            if self.transpose_b { (b.dims()[rb - 1], b.dims()[rb - 2]) } else { (b.dims()[rb - 2], b.dims()[rb - 1]) };
         if ka != kb {
             return Err(shape_err!(
                 "matmul: inner dims differ: a {a}{} has K = {ka}, b {b}{} has K = {kb}",
@@ -57,7 +61,8 @@ impl Matmul {
         }
         let a_batch = Shape::new(&a.dims()[..ra - 2]);
         let b_batch = Shape::new(&b.dims()[..rb - 2]);
-        let batch = broadcast_shape(&a_batch, &b_batch).ok_or_else(|| shape_err!("matmul: batch dims of a {a} and b {b} do not broadcast"))?;
+        let batch = broadcast_shape(&a_batch, &b_batch)
+            .ok_or_else(|| shape_err!("matmul: batch dims of a {a} and b {b} do not broadcast"))?;
         Ok(Dims { m, k: ka, n, batch, a_batch, b_batch })
     }
 }
@@ -139,11 +144,13 @@ impl Op for Matmul {
             // [.., N, K] -> [.., K, N] into scratch.
             let batches = d.b_batch.numel();
             let tp = Params::new().u32(u32_of(n, "N")?).u32(u32_of(k, "K")?).u32(u32_of(batches, "batches")?).u32(0);
-            dispatches.push(Dispatch::new("matmul", "transpose_batched").params(tp).read(Slot::In(1)).write(Slot::Scratch(0)).groups([
-                k.div_ceil(16) as u32,
-                n.div_ceil(16) as u32,
-                u32_of(batches, "batches")?,
-            ]));
+            dispatches.push(
+                Dispatch::new("matmul", "transpose_batched")
+                    .params(tp)
+                    .read(Slot::In(1))
+                    .write(Slot::Scratch(0))
+                    .groups([k.div_ceil(16) as u32, n.div_ceil(16) as u32, u32_of(batches, "batches")?]),
+            );
             b_slot = Slot::Scratch(0);
         }
         let strides = vec![broadcast_strides(&d.a_batch, &d.batch), broadcast_strides(&d.b_batch, &d.batch)];
@@ -159,7 +166,10 @@ impl Op for Matmul {
             // Blocks of at most max_dim rows fit whichever tile is chosen below.
             let split = (2..=m).find(|s| m % s == 0 && m / s <= max_dim).filter(|_| !self.transpose_a);
             let Some(split) = split else {
-                return Err(shape_err!("matmul: M = {m} rows need more than {max_dim} workgroups and cannot be split evenly (use a multiple of a power of two)"));
+                return Err(shape_err!(
+                    "matmul: M = {m} rows need more than {max_dim} workgroups and cannot be split evenly (use a \
+                        multiple of a power of two)"
+                ));
             };
             for s in bstrides.iter_mut().flat_map(|v| v.iter_mut()) {
                 *s *= split;
@@ -173,7 +183,8 @@ impl Op for Matmul {
         if bdims.len() > MAX_RANK {
             return Err(shape_err!("matmul: {} batch dims after merging exceed {MAX_RANK}", bdims.len()));
         }
-        let scale = |v: &[usize], by: usize| v.iter().map(|&s| u32_of(s * by, "batch stride")).collect::<Result<Vec<u32>>>();
+        let scale =
+            |v: &[usize], by: usize| v.iter().map(|&s| u32_of(s * by, "batch stride")).collect::<Result<Vec<u32>>>();
         let (a_rs, a_ks) = if self.transpose_a { (1, m) } else { (k, 1) };
         let (a_bs, b_bs) = (scale(&bstrides[0], m * k)?, scale(&bstrides[1], k * n)?);
         // Split-K: a long K becomes `chunks` products of at most K_CHUNK steps,
@@ -184,7 +195,10 @@ impl Op for Matmul {
         // ones in three z workgroups summed to 65533).
         let chunks = k.div_ceil(K_CHUNK).max(1);
         if chunks > MAX_K_CHUNKS {
-            return Err(shape_err!("matmul: K = {k} exceeds {} (the longest inner dim a product sums)", K_CHUNK * MAX_K_CHUNKS));
+            return Err(shape_err!(
+                "matmul: K = {k} exceeds {} (the longest inner dim a product sums)",
+                K_CHUNK * MAX_K_CHUNKS
+            ));
         }
         let k_step = k.div_ceil(chunks);
         // B^T read in place: rows of B (k) one element apart, columns K apart; scalar kernels.
@@ -194,7 +208,8 @@ impl Op for Matmul {
         u32_of(total * chunks, "output elements")?;
         let (entry, rows, cols) = choose_tile(m, n, nb, vec4);
         let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rows) as u32, u32_of(nb, "batch")?];
-        let product = if chunks > 1 { Slot::Scratch((self.transpose_b && !bt_in_place) as usize) } else { Slot::Out(0) };
+        let product =
+            if chunks > 1 { Slot::Scratch((self.transpose_b && !bt_in_place) as usize) } else { Slot::Out(0) };
         // A loaded once per 8 lanes and broadcast where subgroups have 8+ lanes (the workgroup is one).
         let family = if cx.caps.broadcast_lanes() == WGX && !self.plain { "matmul_shared" } else { "matmul" };
         for c in 0..chunks {
@@ -215,11 +230,25 @@ impl Op for Matmul {
                 .dims(&bdims.iter().map(|&x| x as u32).collect::<Vec<_>>())
                 .dims(&a_bs)
                 .dims(&b_bs);
-            dispatches.push(Dispatch::new(family, entry).constant("WGX", WGX as f64).params(params).read(Slot::In(0)).read(b_slot).write(product).groups(groups));
+            dispatches.push(
+                Dispatch::new(family, entry)
+                    .constant("WGX", WGX as f64)
+                    .params(params)
+                    .read(Slot::In(0))
+                    .read(b_slot)
+                    .write(product)
+                    .groups(groups),
+            );
         }
         if chunks > 1 {
             let sp = Params::new().u32(u32_of(total, "output elements")?).u32(chunks as u32).u32(0).u32(0);
-            dispatches.push(Dispatch::new("matmul", "matmul_sum_chunks").params(sp).read(product).write(Slot::Out(0)).groups(cx.grid(total, 256)));
+            dispatches.push(
+                Dispatch::new("matmul", "matmul_sum_chunks")
+                    .params(sp)
+                    .read(product)
+                    .write(Slot::Out(0))
+                    .groups(cx.grid(total, 256)),
+            );
         }
         Ok(dispatches)
     }
@@ -230,7 +259,13 @@ impl Op for Matmul {
     /// With C = op(A) op(B): d op(A) = dC op(B)^T and d op(B) = op(A)^T dC,
     /// transposed back where A or B was stored transposed, then summed over
     /// broadcast batch dims.
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dc) = d[0] else { return Ok(vec![None, None]) };
         let (a, b) = (inputs[0], inputs[1]);
         let (ta, tb) = (self.transpose_a, self.transpose_b);
@@ -280,14 +315,21 @@ const VEC4_TILES: [(usize, usize, &str); 12] = [
     (1, 1, "matmul_v4_r1c1"),
 ];
 /// (rows, columns, entry) of the scalar kernels (N % 4 != 0).
-const SCALAR_TILES: [(usize, usize, &str); 6] =
-    [(16, 4, "matmul_s_r16c4"), (8, 4, "matmul_s_r8c4"), (4, 4, "matmul_s_r4c4"), (4, 1, "matmul_s_r4c1"), (1, 4, "matmul_s_r1c4"), (1, 1, "matmul_s_r1c1")];
+const SCALAR_TILES: [(usize, usize, &str); 6] = [
+    (16, 4, "matmul_s_r16c4"),
+    (8, 4, "matmul_s_r8c4"),
+    (4, 4, "matmul_s_r4c4"),
+    (4, 1, "matmul_s_r4c1"),
+    (1, 4, "matmul_s_r1c4"),
+    (1, 1, "matmul_s_r1c1"),
+];
 
 /// The biggest tile that still gives the adapter enough workgroups to share
 /// out (at least 16) and wastes at most 30% of its work on padding.
 /// Returns (entry, rows, columns) per invocation.
 fn choose_tile(m: usize, n: usize, batches: usize, vec4: bool) -> (&'static str, usize, usize) {
-    let tiles: Vec<(usize, usize, &'static str)> = if vec4 { VEC4_TILES.iter().map(|&(r, cv, e)| (r, 4 * cv, e)).collect() } else { SCALAR_TILES.to_vec() };
+    let tiles: Vec<(usize, usize, &'static str)> =
+        if vec4 { VEC4_TILES.iter().map(|&(r, cv, e)| (r, 4 * cv, e)).collect() } else { SCALAR_TILES.to_vec() };
     for &(rows, cols, entry) in &tiles {
         let (gx, gy) = (n.div_ceil(cols * WGX), m.div_ceil(rows));
         let groups = gx * gy * batches;
@@ -317,8 +359,17 @@ pub fn specs() -> Vec<OpSpec> {
         summary: "batched a @ b over leading (broadcast) dims",
         inputs: &["a", "b"],
         outputs: &["out"],
-        attrs: &[AttrSpec { name: "transpose_a", doc: "bool = false: use a^T (last two dims)" }, AttrSpec { name: "transpose_b", doc: "bool = false: use b^T (last two dims)" }],
-        build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Matmul { transpose_a: a.bool("transpose_a", false)?, transpose_b: a.bool("transpose_b", false)?, plain: false })) },
+        attrs: &[
+            AttrSpec { name: "transpose_a", doc: "bool = false: use a^T (last two dims)" },
+            AttrSpec { name: "transpose_b", doc: "bool = false: use b^T (last two dims)" },
+        ],
+        build: |a: &Attrs| -> Result<OpRef> {
+            Ok(Arc::new(Matmul {
+                transpose_a: a.bool("transpose_a", false)?,
+                transpose_b: a.bool("transpose_b", false)?,
+                plain: false,
+            }))
+        },
     }]
 }
 
@@ -340,8 +391,24 @@ pub fn samples() -> Vec<Sample> {
         (&[5, 0], &[0, 4]),
     ];
     // (M, N) that reach each tile kernel (see choose_tile), at K = 9, no transposes.
-    let tiles: [(usize, usize); 16] =
-        [(4, 99), (7, 57), (31, 51), (27, 117), (64, 99), (4, 200), (8, 200), (17, 200), (16, 100), (16, 200), (24, 300), (25, 256), (64, 200), (25, 1024), (256, 200), (128, 1024)];
+    let tiles: [(usize, usize); 16] = [
+        (4, 99),
+        (7, 57),
+        (31, 51),
+        (27, 117),
+        (64, 99),
+        (4, 200),
+        (8, 200),
+        (17, 200),
+        (16, 100),
+        (16, 200),
+        (24, 300),
+        (25, 256),
+        (64, 200),
+        (25, 1024),
+        (256, 200),
+        (128, 1024),
+    ];
     for (i, &(m, n)) in tiles.iter().enumerate() {
         // Each tile with A shared by subgroup broadcasts (where the adapter has them) and without.
         for plain in [false, true] {

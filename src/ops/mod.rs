@@ -89,7 +89,13 @@ pub trait Op: Send + Sync + fmt::Debug {
     /// gradients of the outputs (None: that output gets no gradient).
     /// Returns one entry per input: None where the input gets no gradient
     /// (integer inputs, indices). Ops without a backward keep this default.
-    fn backward(&self, _g: &mut Graph, _inputs: &[ValueId], _outputs: &[ValueId], _d_outputs: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        _g: &mut Graph,
+        _inputs: &[ValueId],
+        _outputs: &[ValueId],
+        _d_outputs: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         Err(Error::NotDifferentiable(self.name()))
     }
 
@@ -188,7 +194,11 @@ impl OpSpec {
         for name in attrs.names() {
             if !self.attrs.iter().any(|a| a.name == name) {
                 let known: Vec<&str> = self.attrs.iter().map(|a| a.name).collect();
-                return Err(Error::Attr(format!("{}: unknown attribute '{name}' (known: {})", self.name, if known.is_empty() { "none".to_string() } else { known.join(", ") })));
+                return Err(Error::Attr(format!(
+                    "{}: unknown attribute '{name}' (known: {})",
+                    self.name,
+                    if known.is_empty() { "none".to_string() } else { known.join(", ") }
+                )));
             }
         }
         (self.build)(attrs)
@@ -228,7 +238,10 @@ pub fn registry() -> Vec<OpSpec> {
 
 /// Looks an op up by name.
 pub fn spec(name: &str) -> Result<OpSpec> {
-    registry().into_iter().find(|s| s.name == name).ok_or_else(|| Error::Invalid(format!("unknown op '{name}' (percept op --list shows them all)")))
+    registry()
+        .into_iter()
+        .find(|s| s.name == name)
+        .ok_or_else(|| Error::Invalid(format!("unknown op '{name}' (percept op --list shows them all)")))
 }
 
 /// A conformance case: one op applied to fixed inputs, GPU checked against CPU.

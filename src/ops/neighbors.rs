@@ -127,7 +127,11 @@ fn query_dims(op: &str, inputs: &[TensorInfo]) -> Result<(usize, usize, usize)> 
     let (b, m) = cloud_dims(op, "queries", &inputs[0])?;
     let (bp, n) = cloud_dims(op, "points", &inputs[1])?;
     if b != bp {
-        return Err(shape_err!("{op}: queries {} and points {} have different batch sizes", inputs[0].shape, inputs[1].shape));
+        return Err(shape_err!(
+            "{op}: queries {} and points {} have different batch sizes",
+            inputs[0].shape,
+            inputs[1].shape
+        ));
     }
     check_count(op, inputs.get(2), b)?;
     u32_of(b * n.max(m) * 4, "coordinates")?;
@@ -143,7 +147,10 @@ fn check_work(op: &str, search: Search, knn: bool, (b, m, n): (usize, usize, usi
     let pairs = (b as u64) * (m as u64) * (n as u64);
     if (cpu || !search.grid(n, knn)) && pairs > MAX_SEARCH_VISITS {
         let how = if cpu { "the CPU reference (brute force)" } else { "brute force" };
-        return Err(Error::Attr(format!("{op}: {how} would compare {b} x {m} x {n} = {pairs} query-point pairs, more than the limit of {MAX_SEARCH_VISITS}; use fewer queries or points")));
+        return Err(Error::Attr(format!(
+            "{op}: {how} would compare {b} x {m} x {n} = {pairs} query-point pairs, more than the limit of \
+                {MAX_SEARCH_VISITS}; use fewer queries or points"
+        )));
     }
     Ok(())
 }
@@ -152,9 +159,14 @@ fn check_work(op: &str, search: Search, knn: bool, (b, m, n): (usize, usize, usi
 fn grid_fault(op: &str, code: u32) -> String {
     match code {
         FAULT_WORK => format!(
-            "{op}: the grid search would visit more than {MAX_SEARCH_VISITS} points: the queries' own grid cells alone hold more (a pile of identical or densely clustered points); use fewer queries, or spread or subsample the points"
+            "{op}: the grid search would visit more than {MAX_SEARCH_VISITS} points: the queries' own grid cells alone \
+                hold more (a pile of identical or densely clustered points); use fewer queries, or spread or \
+                subsample the points"
         ),
-        FAULT_UNFINISHED => format!("{op}: a grid search did not finish within its dispatches (an engine bug: please report it); no result was returned"),
+        FAULT_UNFINISHED => format!(
+            "{op}: a grid search did not finish within its dispatches (an engine bug: please report it); no result was \
+                returned"
+        ),
         _ => format!("{op}: the grid search failed with fault code {code}"),
     }
 }
@@ -206,7 +218,8 @@ fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
 /// the sort with its cell segments, the points in cell order.
 fn grid_scratch(b: usize, n: usize, m: usize) -> Vec<TensorInfo> {
     let cap = grid_cap(n);
-    let mut v = vec![TensorInfo::new(DType::U32, [b.max(1) * 8 + b * m * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
+    let mut v =
+        vec![TensorInfo::new(DType::U32, [b.max(1) * 8 + b * m * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
     v.extend(segments_scratch(b * n, b * cap));
     v.push(TensorInfo::new(DType::F32, [(b * n).max(1) * 4]));
     // The queries' cell keys and their sort (slots 10..14).
@@ -223,7 +236,10 @@ fn grid_cap(n: usize) -> usize {
 /// (grid, sorted points, seg_start, seg_end) the query kernels read.
 fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Vec<Dispatch>, [Slot; 4])> {
     if b > cx.caps.max_workgroups_per_dim as usize {
-        return Err(shape_err!("batch {b} exceeds the adapter's {} workgroups per dimension", cx.caps.max_workgroups_per_dim));
+        return Err(shape_err!(
+            "batch {b} exceeds the adapter's {} workgroups per dimension",
+            cx.caps.max_workgroups_per_dim
+        ));
     }
     let cap = grid_cap(n);
     u32_of(b * cap, "grid cells")?;
@@ -231,13 +247,31 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Ve
     let points = Slot::In(1);
     let count = if cx.inputs.len() == 3 { Slot::In(2) } else { points };
     let mut v = vec![
-        Dispatch::new("spatial_grid", "grid_bounds").params(params.clone()).read(points).read(count).write(s(0)).groups([b as u32, 1, 1]),
-        Dispatch::new("spatial_grid", "grid_keys").params(params.clone()).read(points).read(count).read(s(0)).write(s(1)).groups(cx.grid(b * n, 256)),
+        Dispatch::new("spatial_grid", "grid_bounds")
+            .params(params.clone())
+            .read(points)
+            .read(count)
+            .write(s(0))
+            .groups([b as u32, 1, 1]),
+        Dispatch::new("spatial_grid", "grid_keys")
+            .params(params.clone())
+            .read(points)
+            .read(count)
+            .read(s(0))
+            .write(s(1))
+            .groups(cx.grid(b * n, 256)),
     ];
     let (sort, order) = sort_segments(cx, b * n, b * cap, s(1), 2)?;
     v.extend(sort);
     let sorted = s(9);
-    v.push(Dispatch::new("spatial_grid", "grid_gather").params(params.clone()).read(points).read(order).write(sorted).groups(cx.grid(b * n, 256)));
+    v.push(
+        Dispatch::new("spatial_grid", "grid_gather")
+            .params(params.clone())
+            .read(points)
+            .read(order)
+            .write(sorted)
+            .groups(cx.grid(b * n, 256)),
+    );
     Ok((v, [s(0), sorted, s(7), s(8)]))
 }
 
@@ -280,15 +314,41 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         // Queries in cell order (see grid_query_keys).
         let s = Slot::Scratch;
         let queries = cx.grid(b * m, 256);
-        v.push(Dispatch::new("spatial_grid", "grid_query_keys").params(p.clone()).read(Slot::In(0)).read(grid).write(s(10)).read(start).read(end).write(Slot::Fault).groups(queries));
+        v.push(
+            Dispatch::new("spatial_grid", "grid_query_keys")
+                .params(p.clone())
+                .read(Slot::In(0))
+                .read(grid)
+                .write(s(10))
+                .read(start)
+                .read(end)
+                .write(Slot::Fault)
+                .groups(queries),
+        );
         let bits = 32 - ((b * grid_cap(n)) as u32).leading_zeros();
         let (passes, in_b) = radix_passes(cx, b * m, bits.max(1), [s(10), s(11), s(12), s(13), s(14)], true)?;
         v.extend(passes);
         let order = if in_b { s(13) } else { s(11) };
-        v.push(Dispatch::new("spatial_grid", "grid_cursor_init").params(p.clone()).read(Slot::Fault).write(grid).groups(queries));
+        v.push(
+            Dispatch::new("spatial_grid", "grid_cursor_init")
+                .params(p.clone())
+                .read(Slot::Fault)
+                .write(grid)
+                .groups(queries),
+        );
         // The search resumes from the cursors for a query's worst case.
         let entry = if knn { "knn_grid" } else { "ball_query_grid" };
-        let search = Dispatch::new("spatial_grid", entry).params(p.clone()).read(Slot::In(0)).read(sorted).write(grid).read(start).read(end).write(o0).write(o1).read(order).groups(cx.grid(b * m, 64));
+        let search = Dispatch::new("spatial_grid", entry)
+            .params(p.clone())
+            .read(Slot::In(0))
+            .read(sorted)
+            .write(grid)
+            .read(start)
+            .read(end)
+            .write(o0)
+            .write(o1)
+            .read(order)
+            .groups(cx.grid(b * m, 64));
         v.extend(std::iter::repeat_n(search, grid_search_dispatches(n)));
         v.push(Dispatch::new("spatial_grid", "grid_check").params(p).write(Slot::Fault).read(grid).groups(queries));
         return Ok(v);
@@ -300,7 +360,16 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
     let base = PointParams { b, n, m, k, radius, has_count, ..Default::default() };
     base.chunks(n, LOOP_BUDGET - 4 * KMAX)
         .into_iter()
-        .map(|c| Ok(Dispatch::new("points", entry).params(c.build()?).read(Slot::In(1)).read(count).read(Slot::In(0)).write(o0).write(o1).groups(cx.grid(b * m, 64))))
+        .map(|c| {
+            Ok(Dispatch::new("points", entry)
+                .params(c.build()?)
+                .read(Slot::In(1))
+                .read(count)
+                .read(Slot::In(0))
+                .write(o0)
+                .write(o1)
+                .groups(cx.grid(b * m, 64)))
+        })
         .collect()
 }
 
@@ -410,7 +479,11 @@ impl Op for BallQuery {
         for (bi, &nv) in counts.iter().enumerate() {
             for qi in 0..m {
                 let qq = &q[(bi * m + qi) * 3..][..3];
-                let hits: Vec<u32> = (0..nv).filter(|&j| dist2(&p[(bi * n + j) * 3..][..3], qq) < r2).take(k).map(|j| j as u32).collect();
+                let hits: Vec<u32> = (0..nv)
+                    .filter(|&j| dist2(&p[(bi * n + j) * 3..][..3], qq) < r2)
+                    .take(k)
+                    .map(|j| j as u32)
+                    .collect();
                 let first = hits.first().copied().unwrap_or(0);
                 idx.extend((0..k).map(|s| hits.get(s).copied().unwrap_or(first)));
                 cnt.push(hits.len() as u32);
@@ -428,19 +501,37 @@ impl Op for BallQuery {
 
 impl Graph {
     /// (indices [B, M, k], d2 [B, M, k]) of the k nearest points of each query.
-    pub fn knn(&mut self, queries: ValueId, points: ValueId, count: Option<ValueId>, k: usize) -> Result<(ValueId, ValueId)> {
+    pub fn knn(
+        &mut self,
+        queries: ValueId,
+        points: ValueId,
+        count: Option<ValueId>,
+        k: usize,
+    ) -> Result<(ValueId, ValueId)> {
         let inputs: Vec<ValueId> = [queries, points].into_iter().chain(count).collect();
         let v = self.apply(Arc::new(Knn { k, search: Search::Auto }), &inputs)?;
         Ok((v[0], v[1]))
     }
     /// (indices [B, M, k], count [B, M]) of the first k points within `radius`.
-    pub fn ball_query(&mut self, queries: ValueId, points: ValueId, count: Option<ValueId>, radius: f32, k: usize) -> Result<(ValueId, ValueId)> {
+    pub fn ball_query(
+        &mut self,
+        queries: ValueId,
+        points: ValueId,
+        count: Option<ValueId>,
+        radius: f32,
+        k: usize,
+    ) -> Result<(ValueId, ValueId)> {
         let inputs: Vec<ValueId> = [queries, points].into_iter().chain(count).collect();
         let v = self.apply(Arc::new(BallQuery { radius, k, search: Search::Auto }), &inputs)?;
         Ok((v[0], v[1]))
     }
     /// (indices [B, M, 3], d2 [B, M, 3]) of the three nearest points.
-    pub fn three_nn(&mut self, queries: ValueId, points: ValueId, count: Option<ValueId>) -> Result<(ValueId, ValueId)> {
+    pub fn three_nn(
+        &mut self,
+        queries: ValueId,
+        points: ValueId,
+        count: Option<ValueId>,
+    ) -> Result<(ValueId, ValueId)> {
         let inputs: Vec<ValueId> = [queries, points].into_iter().chain(count).collect();
         let v = self.apply(Arc::new(ThreeNn { search: Search::Auto }), &inputs)?;
         Ok((v[0], v[1]))
@@ -457,15 +548,27 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["queries", "points", "count?"],
             outputs: &["indices", "dist2"],
             attrs: &[AttrSpec { name: "k", doc: "integer 1..64" }, AttrSpec { name: "algorithm", doc: SEARCH_DOC }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Knn { k: a.usize("k", 0)?, search: Search::parse(&a.string("algorithm", "auto")?)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Knn { k: a.usize("k", 0)?, search: Search::parse(&a.string("algorithm", "auto")?)? }))
+            },
         },
         OpSpec {
             name: "ball_query",
             summary: "first k points (index order) with d2 < radius^2 of each query",
             inputs: &["queries", "points", "count?"],
             outputs: &["indices", "count"],
-            attrs: &[AttrSpec { name: "radius", doc: "float > 0" }, AttrSpec { name: "k", doc: "integer 1..64" }, AttrSpec { name: "algorithm", doc: SEARCH_DOC }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(BallQuery { radius: a.float("radius", 0.0)? as f32, k: a.usize("k", 0)?, search: Search::parse(&a.string("algorithm", "auto")?)? })) },
+            attrs: &[
+                AttrSpec { name: "radius", doc: "float > 0" },
+                AttrSpec { name: "k", doc: "integer 1..64" },
+                AttrSpec { name: "algorithm", doc: SEARCH_DOC },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(BallQuery {
+                    radius: a.float("radius", 0.0)? as f32,
+                    k: a.usize("k", 0)?,
+                    search: Search::parse(&a.string("algorithm", "auto")?)?,
+                }))
+            },
         },
         OpSpec {
             name: "three_nn",
@@ -473,7 +576,9 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["queries", "points", "count?"],
             outputs: &["indices", "dist2"],
             attrs: &[AttrSpec { name: "algorithm", doc: SEARCH_DOC }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(ThreeNn { search: Search::parse(&a.string("algorithm", "auto")?)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(ThreeNn { search: Search::parse(&a.string("algorithm", "auto")?)? }))
+            },
         },
     ]
 }
@@ -507,14 +612,24 @@ pub fn samples() -> Vec<Sample> {
         ("flat".into(), normal([1, 40, 3], 1506), degenerate([1, 500, 3], 1507, false), None),
         ("collinear".into(), normal([1, 40, 3], 1508), degenerate([1, 300, 3], 1509, true), None),
         ("one point".into(), normal([1, 5, 3], 1510), normal([1, 1, 3], 1511), None),
-        ("identical points".into(), normal([1, 6, 3], 1512), Tensor::from_f32([1, 70, 3], vec![0.5; 210]).expect("70"), None),
+        (
+            "identical points".into(),
+            normal([1, 6, 3], 1512),
+            Tensor::from_f32([1, 70, 3], vec![0.5; 210]).expect("70"),
+            None,
+        ),
         ("queries outside".into(), uniform([1, 30, 3], 5.0, 9.0, 1513), uniform([1, 400, 3], -1.0, 1.0, 1514), None),
     ];
     // Queries that are cloud points: the query itself is its first neighbour.
     let big = uniform([1, 5000, 3], -10.0, 10.0, 1515);
     let some = Tensor::from_f32([1, 300, 3], big.as_f32().expect("f32")[..900].to_vec()).expect("300");
     clouds.push(("self queries, 5000 points".into(), some, big, None));
-    clouds.push(("lidar-like 4000 points".into(), normal([1, 200, 3], 1516), degenerate([1, 4000, 3], 1517, false), None));
+    clouds.push((
+        "lidar-like 4000 points".into(),
+        normal([1, 200, 3], 1516),
+        degenerate([1, 4000, 3], 1517, false),
+        None,
+    ));
     // Brute force over more points than one dispatch's loop budget (chunked).
     let wide = uniform([1, 60_000, 3], -10.0, 10.0, 1518);
     for k in [8, 64] {
@@ -536,12 +651,27 @@ pub fn samples() -> Vec<Sample> {
         let inputs: Vec<Tensor> = [q, p].into_iter().chain(c).collect();
         for search in [Search::Brute, Search::Grid] {
             for k in [1, 3, 16, 64] {
-                v.push(Sample { name: format!("knn k={k} {search:?} {name}"), op: Arc::new(Knn { k, search }), inputs: inputs.clone(), tol: Tol::EXACT });
+                v.push(Sample {
+                    name: format!("knn k={k} {search:?} {name}"),
+                    op: Arc::new(Knn { k, search }),
+                    inputs: inputs.clone(),
+                    tol: Tol::EXACT,
+                });
             }
             for (radius, k) in [(0.5, 8), (1.5, 32), (1.0, 64)] {
-                v.push(Sample { name: format!("ball_query r={radius} k={k} {search:?} {name}"), op: Arc::new(BallQuery { radius, k, search }), inputs: inputs.clone(), tol: Tol::EXACT });
+                v.push(Sample {
+                    name: format!("ball_query r={radius} k={k} {search:?} {name}"),
+                    op: Arc::new(BallQuery { radius, k, search }),
+                    inputs: inputs.clone(),
+                    tol: Tol::EXACT,
+                });
             }
-            v.push(Sample { name: format!("three_nn {search:?} {name}"), op: Arc::new(ThreeNn { search }), inputs: inputs.clone(), tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("three_nn {search:?} {name}"),
+                op: Arc::new(ThreeNn { search }),
+                inputs: inputs.clone(),
+                tol: Tol::EXACT,
+            });
         }
     }
     v
@@ -563,20 +693,36 @@ fn crowded_samples() -> Vec<Sample> {
     let mut v = Vec::new();
     let mut push = |name: String, inputs: Vec<Tensor>, ks: &[usize], balls: &[(f32, usize)]| {
         for &k in ks {
-            v.push(Sample { name: format!("knn k={k} Grid {name}"), op: Arc::new(Knn { k, search: Search::Grid }), inputs: inputs.clone(), tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("knn k={k} Grid {name}"),
+                op: Arc::new(Knn { k, search: Search::Grid }),
+                inputs: inputs.clone(),
+                tol: Tol::EXACT,
+            });
         }
         for &(radius, k) in balls {
-            v.push(Sample { name: format!("ball_query r={radius} k={k} Grid {name}"), op: Arc::new(BallQuery { radius, k, search: Search::Grid }), inputs: inputs.clone(), tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("ball_query r={radius} k={k} Grid {name}"),
+                op: Arc::new(BallQuery { radius, k, search: Search::Grid }),
+                inputs: inputs.clone(),
+                tol: Tol::EXACT,
+            });
         }
     };
     // A LiDAR-like flat sweep of 134k points (40 m spread) and one point at (5000, 5000, 0).
-    let mut sweep: Vec<f32> = degenerate([1, 134_000, 3], 1530, false).as_f32().expect("f32").iter().map(|x| x * 40.0).collect();
+    let mut sweep: Vec<f32> =
+        degenerate([1, 134_000, 3], 1530, false).as_f32().expect("f32").iter().map(|x| x * 40.0).collect();
     sweep.extend([5000.0, 5000.0, 0.0]);
     let sweep = Tensor::from_f32([1, 134_001, 3], sweep).expect("134001");
     let sweep_q: Vec<f32> = normal([1, 64, 3], 1531).as_f32().expect("f32").iter().map(|x| x * 40.0).collect();
     let mut sweep_q = sweep_q;
     sweep_q.extend([4999.0, 5000.5, 0.0]);
-    push("134000-point sweep with one far outlier".into(), vec![Tensor::from_f32([1, 65, 3], sweep_q).expect("65"), sweep], &[1, 16], &[(2.0, 32)]);
+    push(
+        "134000-point sweep with one far outlier".into(),
+        vec![Tensor::from_f32([1, 65, 3], sweep_q).expect("65"), sweep],
+        &[1, 16],
+        &[(2.0, 32)],
+    );
     for dense in [50_000, 200_000] {
         // Queries in and next to the dense cube, and far away.
         let mut q = uniform([1, 12, 3], -0.01, 0.03, 1532).as_f32().expect("f32").to_vec();

@@ -47,9 +47,20 @@ fn nchw(op: &str, inputs: &[TensorInfo], per_channel: &[usize]) -> Result<(usize
 
 fn params(n: usize, c: usize, hw: usize, training: bool, eps: f32, momentum: f32) -> Result<Params> {
     u32_of(n * c * hw, "elements")?;
-    let mut p = Params::new().u32(n as u32).u32(c as u32).u32(hw as u32).u32(training as u32).f32(eps).f32(momentum).u32(0).u32(0);
+    let mut p = Params::new()
+        .u32(n as u32)
+        .u32(c as u32)
+        .u32(hw as u32)
+        .u32(training as u32)
+        .f32(eps)
+        .f32(momentum)
+        .u32(0)
+        .u32(0);
     // The reductions split a (batch, pixel) index by hw (or hw / 4) without a division per element.
-    for w in super::fused::division_magic(hw.max(1) as u32).into_iter().chain(super::fused::division_magic((hw / 4).max(1) as u32)) {
+    for w in super::fused::division_magic(hw.max(1) as u32)
+        .into_iter()
+        .chain(super::fused::division_magic((hw / 4).max(1) as u32))
+    {
         p = p.u32(w);
     }
     Ok(p)
@@ -77,7 +88,11 @@ fn channel_stats(x: &[f32], n: usize, c: usize, hw: usize) -> (Vec<f64>, Vec<f64
     let mut var = vec![0f64; c];
     for ch in 0..c {
         mean[ch] = (0..n).flat_map(|b| (0..hw).map(move |p| (b, p))).map(|(b, p)| at(b, ch, p)).sum::<f64>() / m;
-        var[ch] = (0..n).flat_map(|b| (0..hw).map(move |p| (b, p))).map(|(b, p)| (at(b, ch, p) - mean[ch]).powi(2)).sum::<f64>() / m;
+        var[ch] = (0..n)
+            .flat_map(|b| (0..hw).map(move |p| (b, p)))
+            .map(|(b, p)| (at(b, ch, p) - mean[ch]).powi(2))
+            .sum::<f64>()
+            / m;
     }
     (mean, var)
 }
@@ -90,10 +105,17 @@ impl Op for BatchNorm2d {
         expect_inputs("batch_norm2d", inputs, 5, 5)?;
         let (n, c, hw) = nchw("batch_norm2d", inputs, &[1, 2, 3, 4])?;
         if self.training && n * hw == 0 {
-            return Err(shape_err!("batch_norm2d: training needs at least one value per channel, x is {}", inputs[0].shape));
+            return Err(shape_err!(
+                "batch_norm2d: training needs at least one value per channel, x is {}",
+                inputs[0].shape
+            ));
         }
         let per = TensorInfo::new(DType::F32, [c]);
-        Ok(if self.training { vec![inputs[0].clone(), per.clone(), per.clone(), per.clone(), per] } else { vec![inputs[0].clone()] })
+        Ok(if self.training {
+            vec![inputs[0].clone(), per.clone(), per.clone(), per.clone(), per]
+        } else {
+            vec![inputs[0].clone()]
+        })
     }
     fn inplace(&self) -> Vec<(usize, usize)> {
         if self.training { vec![(1, 3), (2, 4)] } else { Vec::new() }
@@ -102,13 +124,17 @@ impl Op for BatchNorm2d {
         let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
         let (n, c, hw) = nchw("batch_norm2d", &infos, &[1, 2, 3, 4])?;
         let x = inputs[0].as_f32()?;
-        let (gamma, beta, rm, rv) = (inputs[1].as_f32()?, inputs[2].as_f32()?, inputs[3].as_f32()?, inputs[4].as_f32()?);
+        let (gamma, beta, rm, rv) =
+            (inputs[1].as_f32()?, inputs[2].as_f32()?, inputs[3].as_f32()?, inputs[4].as_f32()?);
         let (mean, invstd): (Vec<f64>, Vec<f64>) = if self.training {
             let (m, v) = channel_stats(x, n, c, hw);
             let inv = v.iter().map(|v| 1.0 / (v + self.eps as f64).sqrt()).collect();
             (m, inv)
         } else {
-            (rm.iter().map(|&v| v as f64).collect(), rv.iter().map(|&v| 1.0 / (v as f64 + self.eps as f64).sqrt()).collect())
+            (
+                rm.iter().map(|&v| v as f64).collect(),
+                rv.iter().map(|&v| 1.0 / (v as f64 + self.eps as f64).sqrt()).collect(),
+            )
         };
         let mut y = vec![0f32; x.len()];
         for (i, out) in y.iter_mut().enumerate() {
@@ -123,7 +149,8 @@ impl Op for BatchNorm2d {
         let m = (n * hw) as f64;
         let mom = self.momentum as f64;
         let new_rm = (0..c).map(|ch| ((1.0 - mom) * rm[ch] as f64 + mom * mean[ch]) as f32).collect();
-        let new_rv = (0..c).map(|ch| ((1.0 - mom) * rv[ch] as f64 + mom * var[ch] * m / (m.max(2.0) - 1.0)) as f32).collect();
+        let new_rv =
+            (0..c).map(|ch| ((1.0 - mom) * rv[ch] as f64 + mom * var[ch] * m / (m.max(2.0) - 1.0)) as f32).collect();
         Ok(vec![
             Tensor::from_f32(shape, y)?,
             Tensor::from_f32([c], new_rm)?,
@@ -135,9 +162,15 @@ impl Op for BatchNorm2d {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d", cx.inputs, &[1, 2, 3, 4])?;
         let p = params(n, c, hw, self.training, self.eps, self.momentum)?;
-        let norm = Dispatch::new("norm", "bn_normalize").params(p.clone()).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2));
+        let norm = Dispatch::new("norm", "bn_normalize")
+            .params(p.clone())
+            .read(Slot::In(0))
+            .read(Slot::In(1))
+            .read(Slot::In(2));
         if !self.training {
-            return Ok(vec![norm.read(Slot::In(3)).read(Slot::In(4)).write(Slot::Out(0)).groups(pixel_grid(cx, n, c, hw)?)]);
+            return Ok(vec![
+                norm.read(Slot::In(3)).read(Slot::In(4)).write(Slot::Out(0)).groups(pixel_grid(cx, n, c, hw)?),
+            ]);
         }
         Ok(vec![
             Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4"))
@@ -163,14 +196,25 @@ impl Op for BatchNorm2d {
         let invstd = invstd_of(g, rv, self.eps)?;
         Ok(Some(vec![normalize(g, x, gamma, beta, rm, invstd)?]))
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         if d.len() > 1 && d[1..].iter().any(|o| o.is_some()) {
-            return Err(crate::Error::Invalid("batch_norm2d: gradients flow through y only, not through its statistics outputs".into()));
+            return Err(crate::Error::Invalid(
+                "batch_norm2d: gradients flow through y only, not through its statistics outputs".into(),
+            ));
         }
         let Some(dy) = d[0] else { return Ok(vec![None; 5]) };
         let (x, gamma) = (inputs[0], inputs[1]);
         let (mean, stat) = if self.training { (outputs[3], outputs[4]) } else { (inputs[3], inputs[4]) };
-        let v = g.apply(Arc::new(BatchNormBackward { batch_stats: self.training, eps: self.eps }), &[x, dy, gamma, mean, stat])?;
+        let v = g.apply(
+            Arc::new(BatchNormBackward { batch_stats: self.training, eps: self.eps }),
+            &[x, dy, gamma, mean, stat],
+        )?;
         if self.training {
             // The running statistics are state: no gradient.
             return Ok(vec![Some(v[0]), Some(v[1]), Some(v[2]), None, None]);
@@ -201,8 +245,16 @@ fn per_channel(g: &mut Graph, v: ValueId) -> Result<ValueId> {
 
 /// gamma ((x - mean) invstd) + beta, per-channel values of shape [C]: the
 /// operations of bn_normalize in its order (so the bits are the same).
-fn normalize(g: &mut Graph, x: ValueId, gamma: ValueId, beta: ValueId, mean: ValueId, invstd: ValueId) -> Result<ValueId> {
-    let (gamma, beta, mean, invstd) = (per_channel(g, gamma)?, per_channel(g, beta)?, per_channel(g, mean)?, per_channel(g, invstd)?);
+fn normalize(
+    g: &mut Graph,
+    x: ValueId,
+    gamma: ValueId,
+    beta: ValueId,
+    mean: ValueId,
+    invstd: ValueId,
+) -> Result<ValueId> {
+    let (gamma, beta, mean, invstd) =
+        (per_channel(g, gamma)?, per_channel(g, beta)?, per_channel(g, mean)?, per_channel(g, invstd)?);
     let centred = g.sub(x, mean)?;
     let xhat = g.mul(centred, invstd)?;
     let scaled = g.mul(gamma, xhat)?;
@@ -235,7 +287,10 @@ impl Op for BatchNormStats {
         expect_inputs("batch_norm2d_stats", inputs, 3, 3)?;
         let (n, c, hw) = nchw("batch_norm2d_stats", inputs, &[1, 2])?;
         if n * hw == 0 {
-            return Err(shape_err!("batch_norm2d_stats: needs at least one value per channel, x is {}", inputs[0].shape));
+            return Err(shape_err!(
+                "batch_norm2d_stats: needs at least one value per channel, x is {}",
+                inputs[0].shape
+            ));
         }
         Ok(vec![TensorInfo::new(DType::F32, [c]); 4])
     }
@@ -255,11 +310,16 @@ impl Op for BatchNormStats {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d_stats", cx.inputs, &[1, 2])?;
         let p = params(n, c, hw, true, self.eps, self.momentum)?;
-        Ok(vec![Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4")).params(p).read(Slot::In(0)).write(Slot::Out(0)).write(Slot::Out(1)).write(Slot::Out(2)).write(Slot::Out(3)).groups([
-            u32_of(c, "channels")?,
-            1,
-            1,
-        ])])
+        Ok(vec![
+            Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4"))
+                .params(p)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .write(Slot::Out(2))
+                .write(Slot::Out(3))
+                .groups([u32_of(c, "channels")?, 1, 1]),
+        ])
     }
 }
 
@@ -328,13 +388,21 @@ impl Op for BatchNormBackward {
         Ok(vec![inputs[0].clone(), per.clone(), per])
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
-        if self.batch_stats { Vec::new() } else { vec![TensorInfo::new(DType::F32, [inputs[0].shape.dims().get(1).copied().unwrap_or(1)])] }
+        if self.batch_stats {
+            Vec::new()
+        } else {
+            vec![TensorInfo::new(DType::F32, [inputs[0].shape.dims().get(1).copied().unwrap_or(1)])]
+        }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
         let (n, c, hw) = nchw("batch_norm2d_backward", &infos, &[2, 3, 4])?;
-        let (x, dy, gamma, mean, stat) = (inputs[0].as_f32()?, inputs[1].as_f32()?, inputs[2].as_f32()?, inputs[3].as_f32()?, inputs[4].as_f32()?);
-        let invstd: Vec<f64> = stat.iter().map(|&s| if self.batch_stats { s as f64 } else { 1.0 / (s as f64 + self.eps as f64).sqrt() }).collect();
+        let (x, dy, gamma, mean, stat) =
+            (inputs[0].as_f32()?, inputs[1].as_f32()?, inputs[2].as_f32()?, inputs[3].as_f32()?, inputs[4].as_f32()?);
+        let invstd: Vec<f64> = stat
+            .iter()
+            .map(|&s| if self.batch_stats { s as f64 } else { 1.0 / (s as f64 + self.eps as f64).sqrt() })
+            .collect();
         let (mut db, mut dg) = (vec![0f64; c], vec![0f64; c]);
         for (i, (&xv, &dv)) in x.iter().zip(dy).enumerate() {
             let ch = (i / hw) % c;
@@ -357,7 +425,11 @@ impl Op for BatchNormBackward {
                 }
             })
             .collect();
-        Ok(vec![Tensor::from_f32(inputs[0].shape().clone(), dx)?, Tensor::from_f32([c], dg.iter().map(|&v| v as f32).collect())?, Tensor::from_f32([c], db.iter().map(|&v| v as f32).collect())?])
+        Ok(vec![
+            Tensor::from_f32(inputs[0].shape().clone(), dx)?,
+            Tensor::from_f32([c], dg.iter().map(|&v| v as f32).collect())?,
+            Tensor::from_f32([c], db.iter().map(|&v| v as f32).collect())?,
+        ])
     }
     /// The reduction (dweight, dbias), then an elementwise dx that fusion can join.
     fn lower(&self, g: &mut Graph, inputs: &[ValueId]) -> Result<Option<Vec<ValueId>>> {
@@ -374,7 +446,13 @@ impl Op for BatchNormBackward {
         let invstd = if self.batch_stats {
             Slot::In(4)
         } else {
-            v.push(Dispatch::new("norm", "bn_invstd").params(p.clone()).read(Slot::In(4)).write(Slot::Scratch(0)).groups([c.div_ceil(64) as u32, 1, 1]));
+            v.push(
+                Dispatch::new("norm", "bn_invstd")
+                    .params(p.clone())
+                    .read(Slot::In(4))
+                    .write(Slot::Scratch(0))
+                    .groups([c.div_ceil(64) as u32, 1, 1]),
+            );
             Slot::Scratch(0)
         };
         v.push(
@@ -408,7 +486,16 @@ impl Op for BatchNormBackward {
 impl BatchNormBackward {
     /// dx from per-channel values of shape [C], with bn_backward_dx's operations in its order.
     #[allow(clippy::too_many_arguments)]
-    fn dx(&self, g: &mut Graph, x: ValueId, dy: ValueId, gamma: ValueId, mean: ValueId, invstd: ValueId, sums: Option<(ValueId, ValueId)>) -> Result<ValueId> {
+    fn dx(
+        &self,
+        g: &mut Graph,
+        x: ValueId,
+        dy: ValueId,
+        gamma: ValueId,
+        mean: ValueId,
+        invstd: ValueId,
+        sums: Option<(ValueId, ValueId)>,
+    ) -> Result<ValueId> {
         let (gamma, invstd_c) = (per_channel(g, gamma)?, per_channel(g, invstd)?);
         let scale = g.mul(gamma, invstd_c)?;
         let Some((dgamma, dbeta)) = sums else { return g.mul(scale, dy) };
@@ -429,7 +516,15 @@ impl BatchNormBackward {
 impl Graph {
     /// batch_norm2d; in training mode `running_mean` and `running_var` must be
     /// state values (they are updated in place). Returns y.
-    pub fn batch_norm2d(&mut self, x: ValueId, weight: ValueId, bias: ValueId, running_mean: ValueId, running_var: ValueId, bn: BatchNorm2d) -> Result<ValueId> {
+    pub fn batch_norm2d(
+        &mut self,
+        x: ValueId,
+        weight: ValueId,
+        bias: ValueId,
+        running_mean: ValueId,
+        running_var: ValueId,
+        bn: BatchNorm2d,
+    ) -> Result<ValueId> {
         Ok(self.apply(Arc::new(bn), &[x, weight, bias, running_mean, running_var])?[0])
     }
 }
@@ -446,39 +541,69 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "momentum", doc: "number = 0.1" },
                 AttrSpec { name: "training", doc: "bool = true (false: running statistics, one output)" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(BatchNorm2d { eps: a.float("eps", 1e-5)? as f32, momentum: a.float("momentum", 0.1)? as f32, training: a.bool("training", true)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(BatchNorm2d {
+                    eps: a.float("eps", 1e-5)? as f32,
+                    momentum: a.float("momentum", 0.1)? as f32,
+                    training: a.bool("training", true)?,
+                }))
+            },
         },
         OpSpec {
             name: "batch_norm2d_backward",
             summary: "backward of batch_norm2d: (dx, dweight, dbias) from x, dy, weight, mean, invstd or running var",
             inputs: &["x", "dy", "weight", "mean", "invstd_or_running_var"],
             outputs: &["dx", "dweight", "dbias"],
-            attrs: &[AttrSpec { name: "batch_stats", doc: "bool = true" }, AttrSpec { name: "eps", doc: "number = 1e-5" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(BatchNormBackward { batch_stats: a.bool("batch_stats", true)?, eps: a.float("eps", 1e-5)? as f32 })) },
+            attrs: &[
+                AttrSpec { name: "batch_stats", doc: "bool = true" },
+                AttrSpec { name: "eps", doc: "number = 1e-5" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(BatchNormBackward {
+                    batch_stats: a.bool("batch_stats", true)?,
+                    eps: a.float("eps", 1e-5)? as f32,
+                }))
+            },
         },
     ]
 }
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
-    let shapes: [[usize; 4]; 6] = [[2, 3, 4, 5], [1, 4, 7, 7], [3, 1, 2, 2], [2, 16, 33, 17], [1, 8, 1, 1], [4, 5, 1, 3]];
+    let shapes: [[usize; 4]; 6] =
+        [[2, 3, 4, 5], [1, 4, 7, 7], [3, 1, 2, 2], [2, 16, 33, 17], [1, 8, 1, 1], [4, 5, 1, 3]];
     for (k, s) in shapes.into_iter().enumerate() {
         let c = s[1];
         let seed = 950 + 10 * k as u64;
         // Offset and scaled inputs: the statistics must not rely on mean 0, variance 1.
-        let x = Tensor::from_f32(s, normal(s, seed).as_f32().expect("f32").iter().map(|v| 3.0 + 2.5 * v).collect()).expect("same");
+        let x = Tensor::from_f32(s, normal(s, seed).as_f32().expect("f32").iter().map(|v| 3.0 + 2.5 * v).collect())
+            .expect("same");
         let per = |seed: u64, lo: f32, hi: f32| uniform([c], lo, hi, seed);
         for training in [true, false] {
             let bn = BatchNorm2d { eps: 1e-5, momentum: 0.1, training };
             v.push(Sample {
                 name: format!("batch_norm2d {s:?} training={training}"),
                 op: Arc::new(bn),
-                inputs: vec![x.clone(), per(seed + 1, 0.5, 1.5), per(seed + 2, -1.0, 1.0), per(seed + 3, -1.0, 1.0), per(seed + 4, 0.5, 2.0)],
+                inputs: vec![
+                    x.clone(),
+                    per(seed + 1, 0.5, 1.5),
+                    per(seed + 2, -1.0, 1.0),
+                    per(seed + 3, -1.0, 1.0),
+                    per(seed + 4, 0.5, 2.0),
+                ],
                 tol: Tol::new(2e-5, 1e-4),
             });
         }
         // Backward from the statistics the forward computes.
-        let fwd = BatchNorm2d::default().cpu(&[&x, &per(seed + 1, 0.5, 1.5), &per(seed + 2, -1.0, 1.0), &per(seed + 3, 0.0, 1.0), &per(seed + 4, 0.5, 2.0)]).expect("forward runs");
+        let fwd = BatchNorm2d::default()
+            .cpu(&[
+                &x,
+                &per(seed + 1, 0.5, 1.5),
+                &per(seed + 2, -1.0, 1.0),
+                &per(seed + 3, 0.0, 1.0),
+                &per(seed + 4, 0.5, 2.0),
+            ])
+            .expect("forward runs");
         for batch_stats in [true, false] {
             let stat = if batch_stats { fwd[4].clone() } else { per(seed + 4, 0.5, 2.0) };
             v.push(Sample {

@@ -119,7 +119,14 @@ impl Op for DepthNormals {
         let d = cx.inputs[0].shape.dims();
         let n = d[0] * d[1] * d[2];
         let p = Params::new().u32(d[0] as u32).u32(d[1] as u32).u32(d[2] as u32).f32(1.0);
-        Ok(vec![Dispatch::new("normals", "depth_normals").params(p).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(n, 256))])
+        Ok(vec![
+            Dispatch::new("normals", "depth_normals")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 256)),
+        ])
     }
 }
 
@@ -156,7 +163,9 @@ pub fn samples() -> Vec<Sample> {
             }
         }
     }
-    for (i, z) in [(0, 0.0), (33, f32::NAN), (70, f32::INFINITY), (100, -1.0), (101, 0.0), (133, 0.0), (69, 0.0), (800, 0.0)] {
+    for (i, z) in
+        [(0, 0.0), (33, f32::NAN), (70, f32::INFINITY), (100, -1.0), (101, 0.0), (133, 0.0), (69, 0.0), (800, 0.0)]
+    {
         depth[i] = z;
     }
     // A lone pixel with depth among holes.
@@ -164,8 +173,17 @@ pub fn samples() -> Vec<Sample> {
         depth[i] = 0.0;
     }
     let depth = Tensor::from_f32([v, h, w], depth).expect("depth");
-    let k = Tensor::from_f32([2, 3, 3], vec![30.0, 0.0, 16.0, 0.0, 31.0, 12.0, 0.0, 0.0, 1.0, 28.0, 0.5, 15.5, 0.0, 29.0, 11.5, 0.0, 0.0, 1.0]).expect("k");
-    vec![Sample { name: "depth_normals 2 views, a bump, holes and a lone pixel".into(), op: Arc::new(DepthNormals), inputs: vec![depth, k], tol: Tol::new(1e-5, 1e-5) }]
+    let k = Tensor::from_f32(
+        [2, 3, 3],
+        vec![30.0, 0.0, 16.0, 0.0, 31.0, 12.0, 0.0, 0.0, 1.0, 28.0, 0.5, 15.5, 0.0, 29.0, 11.5, 0.0, 0.0, 1.0],
+    )
+    .expect("k");
+    vec![Sample {
+        name: "depth_normals 2 views, a bump, holes and a lone pixel".into(),
+        op: Arc::new(DepthNormals),
+        inputs: vec![depth, k],
+        tol: Tol::new(1e-5, 1e-5),
+    }]
 }
 
 #[cfg(test)]

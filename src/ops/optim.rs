@@ -71,7 +71,16 @@ impl Update {
 
     /// The reference update of every element: returns (param, states).
     #[allow(clippy::too_many_arguments)]
-    fn reference(&self, w: &[f32], g: &[f32], states: &[&[f32]], t: u32, bias: &[f32], lr: f32, scale: f32) -> (Vec<f32>, Vec<Vec<f32>>) {
+    fn reference(
+        &self,
+        w: &[f32],
+        g: &[f32],
+        states: &[&[f32]],
+        t: u32,
+        bias: &[f32],
+        lr: f32,
+        scale: f32,
+    ) -> (Vec<f32>, Vec<Vec<f32>>) {
         let wd = self.weight_decay;
         let n = w.len();
         let mut p = w.to_vec();
@@ -138,7 +147,11 @@ impl Op for Update {
             for role in 1..2 + k {
                 let x = &inputs[self.input(role, j)];
                 if x != p {
-                    return Err(shape_err!("{}: input {} is {x} but param {j} is {p}", self.name(), self.input(role, j)));
+                    return Err(shape_err!(
+                        "{}: input {} is {x} but param {j} is {p}",
+                        self.name(),
+                        self.input(role, j)
+                    ));
                 }
             }
         }
@@ -146,7 +159,11 @@ impl Op for Update {
         let (step, bias, hyper) = (&inputs[t], &inputs[t + 1], &inputs[t + 2]);
         let f32x2 = |t: &TensorInfo| t.dtype == DType::F32 && t.numel() == 2;
         if step.dtype != DType::U32 || step.numel() != 1 || !f32x2(bias) || !f32x2(hyper) {
-            return Err(shape_err!("{}: step must be u32[1], bias f32[2] and hyper f32[2] (lr, grad scale), got {step}, {bias} and {hyper}", self.name()));
+            return Err(shape_err!(
+                "{}: step must be u32[1], bias f32[2] and hyper f32[2] (lr, grad scale), got {step}, {bias} and \
+                    {hyper}",
+                self.name()
+            ));
         }
         let mut out = inputs[..m].to_vec();
         for s in 0..k {
@@ -198,13 +215,29 @@ impl Op for Update {
             ((bytes / 4) as usize, Slot::Pack(0), Slot::Pack(1), Box::new(|s| Slot::Pack(2 + s)))
         };
         let (entry, b1, b2, eps, nesterov, decoupled) = match self.rule {
-            Rule::Sgd { momentum, dampening, nesterov } => (if k == 0 { "sgd_plain_update" } else { "sgd_update" }, momentum, dampening, 0.0, nesterov, false),
+            Rule::Sgd { momentum, dampening, nesterov } => {
+                (if k == 0 { "sgd_plain_update" } else { "sgd_update" }, momentum, dampening, 0.0, nesterov, false)
+            }
             Rule::Adam { beta1, beta2, eps, decoupled } => ("adam_update", beta1, beta2, eps, false, decoupled),
             Rule::Adamax { beta1, beta2, eps } => ("adamax_update", beta1, beta2, eps, false, false),
         };
-        let params = Params::new().u32(u32_of(n, "elements")?).u32(nesterov as u32).u32(decoupled as u32).u32(0).f32(b1).f32(b2).f32(eps).f32(self.weight_decay);
+        let params = Params::new()
+            .u32(u32_of(n, "elements")?)
+            .u32(nesterov as u32)
+            .u32(decoupled as u32)
+            .u32(0)
+            .f32(b1)
+            .f32(b2)
+            .f32(eps)
+            .f32(self.weight_decay);
         let t = self.tail();
-        let mut d = Dispatch::new("optim", entry).params(params).read(grad).read(Slot::In(t)).read(Slot::In(t + 1)).read(Slot::In(t + 2)).write(param);
+        let mut d = Dispatch::new("optim", entry)
+            .params(params)
+            .read(grad)
+            .read(Slot::In(t))
+            .read(Slot::In(t + 1))
+            .read(Slot::In(t + 2))
+            .write(param);
         for s in 0..k {
             d = d.write(state(s));
         }
@@ -266,10 +299,20 @@ impl Op for SumSquares {
             return Err(shape_err!("sum_squares: {n} elements exceed {} x {SUM_SQUARES_CHUNK}", LOOP_BUDGET));
         }
         let x = if self.members == 1 { Slot::In(0) } else { Slot::Pack(0) };
-        let p = |count: usize| -> Result<Params> { Ok(Params::new().u32(u32_of(count, "elements")?).u32(0).u32(0).u32(0).f32(0.0).f32(0.0).f32(0.0).f32(0.0)) };
+        let p = |count: usize| -> Result<Params> {
+            Ok(Params::new().u32(u32_of(count, "elements")?).u32(0).u32(0).u32(0).f32(0.0).f32(0.0).f32(0.0).f32(0.0))
+        };
         Ok(vec![
-            Dispatch::new("optim", "sum_squares_partial").params(p(n)?).read(x).write(Slot::Scratch(0)).groups(super::kernel::grid_1d(parts, 1, cx.caps.max_workgroups_per_dim)),
-            Dispatch::new("optim", "sum_squares_final").params(p(parts)?).read(Slot::Scratch(0)).write(Slot::Out(0)).groups([1, 1, 1]),
+            Dispatch::new("optim", "sum_squares_partial")
+                .params(p(n)?)
+                .read(x)
+                .write(Slot::Scratch(0))
+                .groups(super::kernel::grid_1d(parts, 1, cx.caps.max_workgroups_per_dim)),
+            Dispatch::new("optim", "sum_squares_final")
+                .params(p(parts)?)
+                .read(Slot::Scratch(0))
+                .write(Slot::Out(0))
+                .groups([1, 1, 1]),
         ])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
@@ -311,15 +354,30 @@ impl Op for StepIncrement {
     }
     fn encode(&self, _cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let params = Params::new().u32(1).u32(0).u32(0).u32(0).f32(self.beta1).f32(self.beta2).f32(0.0).f32(0.0);
-        Ok(vec![Dispatch::new("optim", "step_increment").params(params).write(Slot::Out(0)).write(Slot::Out(1)).groups([1, 1, 1])])
+        Ok(vec![
+            Dispatch::new("optim", "step_increment")
+                .params(params)
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .groups([1, 1, 1]),
+        ])
     }
 }
 
 fn rule_attrs(a: &Attrs, kind: &str) -> Result<Rule> {
     let f = |n: &str, d: f64| a.float(n, d).map(|v| v as f32);
     Ok(match kind {
-        "sgd" => Rule::Sgd { momentum: f("momentum", 0.0)?, dampening: f("dampening", 0.0)?, nesterov: a.bool("nesterov", false)? },
-        "adam" => Rule::Adam { beta1: f("beta1", 0.9)?, beta2: f("beta2", 0.999)?, eps: f("eps", 1e-8)?, decoupled: a.bool("decoupled", false)? },
+        "sgd" => Rule::Sgd {
+            momentum: f("momentum", 0.0)?,
+            dampening: f("dampening", 0.0)?,
+            nesterov: a.bool("nesterov", false)?,
+        },
+        "adam" => Rule::Adam {
+            beta1: f("beta1", 0.9)?,
+            beta2: f("beta2", 0.999)?,
+            eps: f("eps", 1e-8)?,
+            decoupled: a.bool("decoupled", false)?,
+        },
         _ => Rule::Adamax { beta1: f("beta1", 0.9)?, beta2: f("beta2", 0.999)?, eps: f("eps", 1e-8)? },
     })
 }
@@ -334,7 +392,10 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["param", "grad", "momentum_buffer", "step", "bias", "hyper"],
             outputs: &["param", "momentum_buffer"],
             attrs: &[
-                AttrSpec { name: "momentum", doc: "number = 0 (must be > 0: with 0 there is no buffer, use the graph API)" },
+                AttrSpec {
+                    name: "momentum",
+                    doc: "number = 0 (must be > 0: with 0 there is no buffer, use the graph API)",
+                },
                 AttrSpec { name: "dampening", doc: "number = 0" },
                 AttrSpec { name: "nesterov", doc: "bool = false" },
                 AttrSpec { name: "weight_decay", doc: "number = 0" },
@@ -342,7 +403,9 @@ pub fn specs() -> Vec<OpSpec> {
             build: |a: &Attrs| -> Result<OpRef> {
                 let rule = rule_attrs(a, "sgd")?;
                 if rule.state_names().is_empty() {
-                    return Err(Error::Attr("sgd_update: the CLI form needs momentum > 0 (it takes a momentum buffer)".into()));
+                    return Err(Error::Attr(
+                        "sgd_update: the CLI form needs momentum > 0 (it takes a momentum buffer)".into(),
+                    ));
                 }
                 Ok(Arc::new(Update::single(rule, a.float("weight_decay", 0.0)? as f32)))
             },
@@ -359,7 +422,9 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "weight_decay", doc: "number = 0" },
                 AttrSpec { name: "decoupled", doc: "bool = false (true: AdamW)" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Update::single(rule_attrs(a, "adam")?, a.float("weight_decay", 0.0)? as f32))) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Update::single(rule_attrs(a, "adam")?, a.float("weight_decay", 0.0)? as f32)))
+            },
         },
         OpSpec {
             name: "adamax_update",
@@ -372,15 +437,25 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "eps", doc: "number = 1e-8" },
                 AttrSpec { name: "weight_decay", doc: "number = 0" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Update::single(rule_attrs(a, "adamax")?, a.float("weight_decay", 0.0)? as f32))) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Update::single(rule_attrs(a, "adamax")?, a.float("weight_decay", 0.0)? as f32)))
+            },
         },
         OpSpec {
             name: "step_increment",
             summary: "counter += 1 in place (u32[1]); also (1 - beta1^t, 1 - beta2^t)",
             inputs: &["counter"],
             outputs: &["counter", "bias"],
-            attrs: &[AttrSpec { name: "beta1", doc: "number = 0.9" }, AttrSpec { name: "beta2", doc: "number = 0.999" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(StepIncrement { beta1: a.float("beta1", 0.9)? as f32, beta2: a.float("beta2", 0.999)? as f32 })) },
+            attrs: &[
+                AttrSpec { name: "beta1", doc: "number = 0.9" },
+                AttrSpec { name: "beta2", doc: "number = 0.999" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(StepIncrement {
+                    beta1: a.float("beta1", 0.9)? as f32,
+                    beta2: a.float("beta2", 0.999)? as f32,
+                }))
+            },
         },
     ]
 }
@@ -401,7 +476,11 @@ pub fn samples() -> Vec<Sample> {
             let mut inputs = vec![normal(shape.clone(), 700 + k as u64), normal(shape.clone(), 710 + k as u64)];
             for (s, name) in rule.state_names().iter().enumerate() {
                 // Second moments and infinity norms are non-negative.
-                let t = if *name == "momentum_buffer" || *name == "exp_avg" { normal(shape.clone(), 720 + s as u64) } else { uniform(shape.clone(), 0.0, 2.0, 730 + s as u64) };
+                let t = if *name == "momentum_buffer" || *name == "exp_avg" {
+                    normal(shape.clone(), 720 + s as u64)
+                } else {
+                    uniform(shape.clone(), 0.0, 2.0, 730 + s as u64)
+                };
                 inputs.push(t);
             }
             inputs.push(Tensor::from_u32([1], vec![step]).expect("1"));
@@ -412,7 +491,12 @@ pub fn samples() -> Vec<Sample> {
             inputs.push(Tensor::from_f32([2], vec![bias_correction(b1, step), bias_correction(b2, step)]).expect("2"));
             inputs.push(Tensor::from_f32([2], vec![1e-2, 0.5]).expect("2"));
             // WGSL's sqrt and division may be a few ulp off; an Adam step divides by a small sqrt(v).
-            v.push(Sample { name: format!("{} {rule:?} wd={wd} {shape:?} step={step}", op.name()), op: Arc::new(op.clone()), inputs, tol: Tol::new(2e-6, 1e-5) });
+            v.push(Sample {
+                name: format!("{} {rule:?} wd={wd} {shape:?} step={step}", op.name()),
+                op: Arc::new(op.clone()),
+                inputs,
+                tol: Tol::new(2e-6, 1e-5),
+            });
         }
     }
     // Several parameters in one packed update (one dispatch over the packs).
@@ -423,7 +507,11 @@ pub fn samples() -> Vec<Sample> {
         inputs.extend(shapes.iter().enumerate().map(|(j, s)| normal(*s, 810 + j as u64)));
         for name in rule.state_names() {
             for (j, s) in shapes.iter().enumerate() {
-                inputs.push(if *name == "momentum_buffer" || *name == "exp_avg" { normal(*s, 820 + j as u64) } else { uniform(*s, 0.0, 2.0, 830 + j as u64) });
+                inputs.push(if *name == "momentum_buffer" || *name == "exp_avg" {
+                    normal(*s, 820 + j as u64)
+                } else {
+                    uniform(*s, 0.0, 2.0, 830 + j as u64)
+                });
             }
         }
         let (b1, b2) = match rule {
@@ -433,13 +521,25 @@ pub fn samples() -> Vec<Sample> {
         inputs.push(Tensor::from_u32([1], vec![3]).expect("1"));
         inputs.push(Tensor::from_f32([2], vec![bias_correction(b1, 3), bias_correction(b2, 3)]).expect("2"));
         inputs.push(Tensor::from_f32([2], vec![1e-2, 0.5]).expect("2"));
-        v.push(Sample { name: format!("{} packed x{} #{k}", op.name(), shapes.len()), op: Arc::new(op), inputs, tol: Tol::new(2e-6, 1e-5) });
+        v.push(Sample {
+            name: format!("{} packed x{} #{k}", op.name(), shapes.len()),
+            op: Arc::new(op),
+            inputs,
+            tol: Tol::new(2e-6, 1e-5),
+        });
     }
     // Sums of squares: one tensor, several packed (gaps and an empty member), many workgroups.
-    let cases: [&[&[usize]]; 4] = [&[&[5]], &[&[100_003]], &[&[7], &[0], &[33, 65], &[1]], &[&[4096], &[4097], &[3, 3, 3]]];
+    let cases: [&[&[usize]]; 4] =
+        [&[&[5]], &[&[100_003]], &[&[7], &[0], &[33, 65], &[1]], &[&[4096], &[4097], &[3, 3, 3]]];
     for (k, shapes) in cases.iter().enumerate() {
-        let inputs: Vec<Tensor> = shapes.iter().enumerate().map(|(j, s)| normal(*s, 900 + 10 * k as u64 + j as u64)).collect();
-        v.push(Sample { name: format!("sum_squares {shapes:?}"), op: Arc::new(SumSquares { members: shapes.len() }), inputs, tol: Tol::new(0.0, 2e-6) });
+        let inputs: Vec<Tensor> =
+            shapes.iter().enumerate().map(|(j, s)| normal(*s, 900 + 10 * k as u64 + j as u64)).collect();
+        v.push(Sample {
+            name: format!("sum_squares {shapes:?}"),
+            op: Arc::new(SumSquares { members: shapes.len() }),
+            inputs,
+            tol: Tol::new(0.0, 2e-6),
+        });
     }
     for t in [0u32, 41, 999, 100_000] {
         v.push(Sample {

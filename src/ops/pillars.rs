@@ -48,9 +48,17 @@ impl PillarGrid {
     /// (nx, ny), checked.
     pub fn dims(&self) -> Result<(usize, usize)> {
         let r = self.range;
-        let ok = r.iter().chain(&self.size).all(|v| v.is_finite()) && self.size[0] > 0.0 && self.size[1] > 0.0 && r[0] < r[3] && r[1] < r[4] && r[2] < r[5];
+        let ok = r.iter().chain(&self.size).all(|v| v.is_finite())
+            && self.size[0] > 0.0
+            && self.size[1] > 0.0
+            && r[0] < r[3]
+            && r[1] < r[4]
+            && r[2] < r[5];
         if !ok {
-            return Err(Error::Attr(format!("pillarize: range {r:?} must have min < max and pillar_size {:?} must be positive", self.size)));
+            return Err(Error::Attr(format!(
+                "pillarize: range {r:?} must have min < max and pillar_size {:?} must be positive",
+                self.size
+            )));
         }
         let nx = ((r[3] - r[0]) as f64 / self.size[0] as f64).round().max(1.0) as usize;
         let ny = ((r[4] - r[1]) as f64 / self.size[1] as f64).round().max(1.0) as usize;
@@ -123,7 +131,10 @@ impl Op for Pillarize {
         }
         self.grid.dims()?;
         if self.max_points == 0 || self.max_points > MAX_POINTS_PER_PILLAR {
-            return Err(Error::Attr(format!("pillarize: max_points must be 1..{MAX_POINTS_PER_PILLAR}, got {}", self.max_points)));
+            return Err(Error::Attr(format!(
+                "pillarize: max_points must be 1..{MAX_POINTS_PER_PILLAR}, got {}",
+                self.max_points
+            )));
         }
         let n = x.shape.dims()[0];
         u32_of(n * 9, "feature elements")?;
@@ -196,12 +207,21 @@ impl Op for Pillarize {
         let p = self.params(n)?;
         let s = Slot::Scratch;
         let g = cx.grid(n, 256);
-        let mut v = vec![Dispatch::new("pillars", "pillar_cells").params(p.clone()).read(Slot::In(0)).write(s(0)).write(s(1)).groups(g)];
+        let mut v = vec![
+            Dispatch::new("pillars", "pillar_cells")
+                .params(p.clone())
+                .read(Slot::In(0))
+                .write(s(0))
+                .write(s(1))
+                .groups(g),
+        ];
         // Sort by random key, then stably by cell: (cell, key, index) order.
         let (passes, in_b) = radix_passes(cx, n, 32, [s(1), s(2), s(3), s(4), s(5)], true)?;
         v.extend(passes);
         let (keys, vals, free_keys, free_vals) = if in_b { (s(3), s(4), s(1), s(2)) } else { (s(1), s(2), s(3), s(4)) };
-        v.push(Dispatch::new("pillars", "pillar_rekey").params(p.clone()).read(s(0)).read(vals).write(free_keys).groups(g));
+        v.push(
+            Dispatch::new("pillars", "pillar_rekey").params(p.clone()).read(s(0)).read(vals).write(free_keys).groups(g),
+        );
         let cell_bits = 32 - (cells as u32).leading_zeros();
         let slots = [free_keys, vals, keys, free_vals, s(5)];
         let (passes, in_b) = radix_passes(cx, n, cell_bits, slots, false)?;
@@ -213,10 +233,36 @@ impl Op for Pillarize {
         v.push(Dispatch::new("sort", "segments_clear").params(clear).write(end).groups(cx.grid(cells, 256)));
         let sp = Params::new().u32(n as u32).u32(cells as u32).u32(0).u32(0);
         v.push(Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(g));
-        v.push(Dispatch::new("pillars", "pillar_assign").params(p.clone()).read(keys).read(vals).read(start).write(Slot::Out(1)).groups(g));
+        v.push(
+            Dispatch::new("pillars", "pillar_assign")
+                .params(p.clone())
+                .read(keys)
+                .read(vals)
+                .read(start)
+                .write(Slot::Out(1))
+                .groups(g),
+        );
         let mean = s(8);
-        v.push(Dispatch::new("pillars", "pillar_means").params(p.clone()).read(Slot::In(0)).read(keys).read(vals).read(end).write(mean).groups(g));
-        v.push(Dispatch::new("pillars", "pillar_features").params(p).read(Slot::In(0)).read(Slot::Out(1)).read(mean).read(start).write(Slot::Out(0)).groups(g));
+        v.push(
+            Dispatch::new("pillars", "pillar_means")
+                .params(p.clone())
+                .read(Slot::In(0))
+                .read(keys)
+                .read(vals)
+                .read(end)
+                .write(mean)
+                .groups(g),
+        );
+        v.push(
+            Dispatch::new("pillars", "pillar_features")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::Out(1))
+                .read(mean)
+                .read(start)
+                .write(Slot::Out(0))
+                .groups(g),
+        );
         Ok(v)
     }
 }
@@ -240,7 +286,10 @@ fn point_grid(cx: &EncodeCtx, n: usize, c: usize) -> Result<[u32; 3]> {
 fn scatter_dims(op: &str, f: &TensorInfo, pillar: &TensorInfo, channels_first: bool) -> Result<(usize, usize)> {
     let d = f.shape.dims();
     if f.dtype != DType::F32 || d.len() != 2 {
-        return Err(shape_err!("{op}: features are {f}, expected f32 {}", if channels_first { "[C, N]" } else { "[N, C]" }));
+        return Err(shape_err!(
+            "{op}: features are {f}, expected f32 {}",
+            if channels_first { "[C, N]" } else { "[N, C]" }
+        ));
     }
     let (n, c) = if channels_first { (d[1], d[0]) } else { (d[0], d[1]) };
     if pillar.dtype != DType::U32 || pillar.shape.dims() != [n] {
@@ -266,7 +315,10 @@ pub struct PillarScatterMax {
 impl PillarScatterMax {
     fn cells(&self) -> Result<usize> {
         if self.nx == 0 || self.ny == 0 {
-            return Err(Error::Attr(format!("pillar_scatter_max: grid must be positive, got ({}, {})", self.nx, self.ny)));
+            return Err(Error::Attr(format!(
+                "pillar_scatter_max: grid must be positive, got ({}, {})",
+                self.nx, self.ny
+            )));
         }
         u32_of(self.nx * self.ny, "cells").map(|c| c as usize)
     }
@@ -315,7 +367,11 @@ impl Op for PillarScatterMax {
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (f, pillar) = (inputs[0].as_f32()?, inputs[1].as_u32()?);
         let (n, c) = scatter_dims("pillar_scatter_max", &inputs[0].info(), &inputs[1].info(), self.channels_first)?;
-        let out = self.max_ref(f, pillar, n, c).into_iter().map(|v| v.map_or(0.0, |v| if v.is_nan() { f32::NAN } else { v })).collect();
+        let out = self
+            .max_ref(f, pillar, n, c)
+            .into_iter()
+            .map(|v| v.map_or(0.0, |v| if v.is_nan() { f32::NAN } else { v }))
+            .collect();
         Ok(vec![Tensor::from_f32([c, self.ny, self.nx], out)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
@@ -325,13 +381,27 @@ impl Op for PillarScatterMax {
         let out = Slot::Out(0);
         Ok(vec![
             Dispatch::new("pillars", "scatter_max_clear").params(p.clone()).write(out).groups(cx.grid(c * cells, 256)),
-            Dispatch::new("pillars", "scatter_max_points").params(p.clone()).read(Slot::In(0)).read(Slot::In(1)).write(out).groups(point_grid(cx, n, c)?),
+            Dispatch::new("pillars", "scatter_max_points")
+                .params(p.clone())
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(out)
+                .groups(point_grid(cx, n, c)?),
             Dispatch::new("pillars", "scatter_max_finish").params(p).write(out).groups(cx.grid(c * cells, 256)),
         ])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
-        let dx = g.apply1(Arc::new(PillarScatterMaxBackward { nx: self.nx, ny: self.ny, channels_first: self.channels_first }), &[inputs[0], inputs[1], outputs[0], dy])?;
+        let dx = g.apply1(
+            Arc::new(PillarScatterMaxBackward { nx: self.nx, ny: self.ny, channels_first: self.channels_first }),
+            &[inputs[0], inputs[1], outputs[0], dy],
+        )?;
         Ok(vec![Some(dx), None])
     }
 }
@@ -366,7 +436,8 @@ impl Op for PillarScatterMaxBackward {
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (f, pillar, bev, dy) = (inputs[0].as_f32()?, inputs[1].as_u32()?, inputs[2].as_f32()?, inputs[3].as_f32()?);
-        let (n, c) = scatter_dims("pillar_scatter_max_backward", &inputs[0].info(), &inputs[1].info(), self.channels_first)?;
+        let (n, c) =
+            scatter_dims("pillar_scatter_max_backward", &inputs[0].info(), &inputs[1].info(), self.channels_first)?;
         let fi = |e: usize, ch: usize| if self.channels_first { ch * n + e } else { e * c + ch };
         let cells = self.nx * self.ny;
         let mut winner = vec![u32::MAX; c * cells];
@@ -403,16 +474,37 @@ impl Op for PillarScatterMaxBackward {
         let p = scatter_params(n, c, cells, self.channels_first)?;
         let arg = Slot::Scratch(0);
         Ok(vec![
-            Dispatch::new("pillars", "scatter_max_arg_clear").params(p.clone()).write(arg).groups(cx.grid(c * cells, 256)),
-            Dispatch::new("pillars", "scatter_max_argmin").params(p.clone()).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(arg).groups(point_grid(cx, n, c)?),
-            Dispatch::new("pillars", "scatter_max_grad").params(p).read(Slot::In(1)).read(arg).read(Slot::In(3)).write(Slot::Out(0)).groups(point_grid(cx, n, c)?),
+            Dispatch::new("pillars", "scatter_max_arg_clear")
+                .params(p.clone())
+                .write(arg)
+                .groups(cx.grid(c * cells, 256)),
+            Dispatch::new("pillars", "scatter_max_argmin")
+                .params(p.clone())
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(arg)
+                .groups(point_grid(cx, n, c)?),
+            Dispatch::new("pillars", "scatter_max_grad")
+                .params(p)
+                .read(Slot::In(1))
+                .read(arg)
+                .read(Slot::In(3))
+                .write(Slot::Out(0))
+                .groups(point_grid(cx, n, c)?),
         ])
     }
 }
 
 impl Graph {
     /// (features [N, 9], pillar [N]) of a sweep [N, 4].
-    pub fn pillarize(&mut self, points: ValueId, grid: PillarGrid, max_points: usize, seed: u64) -> Result<(ValueId, ValueId)> {
+    pub fn pillarize(
+        &mut self,
+        points: ValueId,
+        grid: PillarGrid,
+        max_points: usize,
+        seed: u64,
+    ) -> Result<(ValueId, ValueId)> {
         let v = self.apply(Arc::new(Pillarize { grid, max_points, seed }), &[points])?;
         Ok((v[0], v[1]))
     }
@@ -421,7 +513,13 @@ impl Graph {
         self.apply1(Arc::new(PillarScatterMax { nx, ny, channels_first: false }), &[features, pillar])
     }
     /// The same from channels-first features [C, N].
-    pub fn pillar_scatter_max_cf(&mut self, features: ValueId, pillar: ValueId, nx: usize, ny: usize) -> Result<ValueId> {
+    pub fn pillar_scatter_max_cf(
+        &mut self,
+        features: ValueId,
+        pillar: ValueId,
+        nx: usize,
+        ny: usize,
+    ) -> Result<ValueId> {
         self.apply1(Arc::new(PillarScatterMax { nx, ny, channels_first: true }), &[features, pillar])
     }
 }
@@ -457,13 +555,20 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "per-cell max of point features [N,C] into the BEV image [C,ny,nx]; empty cells 0",
             inputs: &["features", "pillar"],
             outputs: &["bev"],
-            attrs: &[AttrSpec { name: "grid", doc: "nx,ny" }, AttrSpec { name: "channels_first", doc: "bool = false (features [C,N])" }],
+            attrs: &[
+                AttrSpec { name: "grid", doc: "nx,ny" },
+                AttrSpec { name: "channels_first", doc: "bool = false (features [C,N])" },
+            ],
             build: |a: &Attrs| -> Result<OpRef> {
                 let g = a.ints("grid", &[])?;
                 let channels_first = a.bool("channels_first", false)?;
                 match g[..] {
-                    [nx, ny] if nx > 0 && ny > 0 => Ok(Arc::new(PillarScatterMax { nx: nx as usize, ny: ny as usize, channels_first })),
-                    _ => Err(Error::Attr(format!("pillar_scatter_max: grid needs two positive integers nx,ny, got {g:?}"))),
+                    [nx, ny] if nx > 0 && ny > 0 => {
+                        Ok(Arc::new(PillarScatterMax { nx: nx as usize, ny: ny as usize, channels_first }))
+                    }
+                    _ => Err(Error::Attr(format!(
+                        "pillar_scatter_max: grid needs two positive integers nx,ny, got {g:?}"
+                    ))),
                 }
             },
         },
@@ -503,22 +608,51 @@ pub fn samples() -> Vec<Sample> {
         });
     }
     // Boundary values: exactly min (in) and exactly max (out).
-    let edges = Tensor::from_f32([4, 4], vec![0.0, -4.0, -3.0, 1.0, 10.0, 0.0, 0.0, 1.0, 9.999_999, 3.999_999, 0.999_999, 0.5, f32::NAN, 0.0, 0.0, 0.0]).expect("4");
-    v.push(Sample { name: "pillarize range edges and NaN".into(), op: Arc::new(Pillarize { grid, max_points: 4, seed: 0 }), inputs: vec![edges], tol: Tol::EXACT });
+    let edges = Tensor::from_f32(
+        [4, 4],
+        vec![0.0, -4.0, -3.0, 1.0, 10.0, 0.0, 0.0, 1.0, 9.999_999, 3.999_999, 0.999_999, 0.5, f32::NAN, 0.0, 0.0, 0.0],
+    )
+    .expect("4");
+    v.push(Sample {
+        name: "pillarize range edges and NaN".into(),
+        op: Arc::new(Pillarize { grid, max_points: 4, seed: 0 }),
+        inputs: vec![edges],
+        tol: Tol::EXACT,
+    });
     for (n, c, nx, ny) in [(1, 1, 1, 1), (500, 8, 20, 16), (3000, 64, 40, 30)] {
         let cells = (nx * ny) as u32;
         // Some points share cells, some have none (NO_PILLAR and out-of-grid values).
-        let pillar: Vec<u32> = super::testdata::uints([n], cells + 3, 1710 + n as u64).as_u32().expect("u32").iter().map(|&p| if p == cells + 2 { NO_PILLAR } else { p }).collect();
+        let pillar: Vec<u32> = super::testdata::uints([n], cells + 3, 1710 + n as u64)
+            .as_u32()
+            .expect("u32")
+            .iter()
+            .map(|&p| if p == cells + 2 { NO_PILLAR } else { p })
+            .collect();
         let pillar = Tensor::from_u32([n], pillar).expect("n");
         // Quantised features: ties inside cells (the lowest index gets the gradient).
-        let f = Tensor::from_f32([n, c], uniform([n, c], -3.0, 3.0, 1711 + n as u64).as_f32().expect("f32").iter().map(|x| x.round()).collect()).expect("same");
+        let f = Tensor::from_f32(
+            [n, c],
+            uniform([n, c], -3.0, 3.0, 1711 + n as u64).as_f32().expect("f32").iter().map(|x| x.round()).collect(),
+        )
+        .expect("same");
         for channels_first in [false, true] {
             // The same values in the other layout: [C, N].
-            let layout = |t: &Tensor| if channels_first { super::layout::Permute { perm: vec![1, 0] }.cpu(&[t]).expect("transpose").remove(0) } else { t.clone() };
+            let layout = |t: &Tensor| {
+                if channels_first {
+                    super::layout::Permute { perm: vec![1, 0] }.cpu(&[t]).expect("transpose").remove(0)
+                } else {
+                    t.clone()
+                }
+            };
             let tag = if channels_first { " channels first" } else { "" };
             let op = PillarScatterMax { nx, ny, channels_first };
             let fl = layout(&f);
-            v.push(Sample { name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny} ties{tag}"), op: Arc::new(op), inputs: vec![fl.clone(), pillar.clone()], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny} ties{tag}"),
+                op: Arc::new(op),
+                inputs: vec![fl.clone(), pillar.clone()],
+                tol: Tol::EXACT,
+            });
             v.push(Sample {
                 name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}{tag}"),
                 op: Arc::new(op),
@@ -536,6 +670,11 @@ pub fn samples() -> Vec<Sample> {
     }
     let special = Tensor::from_f32([4, 1], vec![-0.0, 0.0, f32::NAN, -5.0]).expect("4");
     let pil = Tensor::from_u32([4], vec![0, 0, 1, 1]).expect("4");
-    v.push(Sample { name: "pillar_scatter_max signed zeros and NaN".into(), op: Arc::new(PillarScatterMax { nx: 3, ny: 1, channels_first: false }), inputs: vec![special, pil], tol: Tol::EXACT });
+    v.push(Sample {
+        name: "pillar_scatter_max signed zeros and NaN".into(),
+        op: Arc::new(PillarScatterMax { nx: 3, ny: 1, channels_first: false }),
+        inputs: vec![special, pil],
+        tol: Tol::EXACT,
+    });
     v
 }

@@ -74,7 +74,9 @@ impl PointParams {
     pub fn chunks(&self, total: usize, size: usize) -> Vec<PointParams> {
         let size = size.max(1);
         let n = total.div_ceil(size).max(1);
-        (0..n).map(|c| PointParams { j0: c * size, j1: ((c + 1) * size).min(total), first: c == 0, ..self.clone() }).collect()
+        (0..n)
+            .map(|c| PointParams { j0: c * size, j1: ((c + 1) * size).min(total), first: c == 0, ..self.clone() })
+            .collect()
     }
 }
 
@@ -157,13 +159,20 @@ impl Op for Fps {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (b, n) = cloud_dims("fps", "points", &cx.inputs[0])?;
         if b > cx.caps.max_workgroups_per_dim as usize {
-            return Err(shape_err!("fps: batch {b} exceeds the adapter's {} workgroups per dimension", cx.caps.max_workgroups_per_dim));
+            return Err(shape_err!(
+                "fps: batch {b} exceeds the adapter's {} workgroups per dimension",
+                cx.caps.max_workgroups_per_dim
+            ));
         }
         let has_count = cx.inputs.len() == 2;
         let count = if has_count { Slot::In(1) } else { Slot::In(0) };
         // Non-finite coordinates fail the run (fault_message names the first).
         let check = finite_check(cx, b, n, has_count, count)?;
-        let mut v = if Fps::bucketed(n) { self.encode_bucketed(cx, b, n, has_count, count)? } else { self.encode_brute(b, n, has_count, count)? };
+        let mut v = if Fps::bucketed(n) {
+            self.encode_bucketed(cx, b, n, has_count, count)?
+        } else {
+            self.encode_brute(b, n, has_count, count)?
+        };
         v.insert(0, check);
         Ok(v)
     }
@@ -176,7 +185,12 @@ impl Op for Fps {
 /// have a non-finite coordinate: `Slot::Fault` words as points_finite writes them.
 pub(crate) fn finite_check(cx: &EncodeCtx, b: usize, n: usize, has_count: bool, count: Slot) -> Result<Dispatch> {
     let p = PointParams { b, n, has_count, ..Default::default() }.build()?;
-    Ok(Dispatch::new("points", "points_finite").params(p).read(Slot::In(0)).read(count).write(Slot::Fault).groups(cx.grid(b * n, 256)))
+    Ok(Dispatch::new("points", "points_finite")
+        .params(p)
+        .read(Slot::In(0))
+        .read(count)
+        .write(Slot::Fault)
+        .groups(cx.grid(b * n, 256)))
 }
 
 /// The CPU side of `finite_check`: the same refusal, the same message.
@@ -190,7 +204,10 @@ pub(crate) fn check_finite(op: &str, points: &[f32], counts: &[usize], n: usize)
 }
 
 fn non_finite_text(op: &str, b: usize, i: usize) -> String {
-    format!("{op}: point {i} of cloud {b} has a non-finite coordinate (NaN or infinity); remove it, or leave it out with the count input")
+    format!(
+        "{op}: point {i} of cloud {b} has a non-finite coordinate (NaN or infinity); remove it, or leave it out with \
+            the count input"
+    )
 }
 
 /// The message of points_finite's fault words.
@@ -207,7 +224,15 @@ impl Fps {
         let base = PointParams { b, n, m: self.m, has_count, ..Default::default() };
         base.chunks(self.m, steps_per_dispatch)
             .into_iter()
-            .map(|c| Ok(Dispatch::new("points", "fps").params(c.build()?).read(Slot::In(0)).read(count).write(Slot::Scratch(0)).write(Slot::Out(0)).groups([b as u32, 1, 1])))
+            .map(|c| {
+                Ok(Dispatch::new("points", "fps")
+                    .params(c.build()?)
+                    .read(Slot::In(0))
+                    .read(count)
+                    .write(Slot::Scratch(0))
+                    .write(Slot::Out(0))
+                    .groups([b as u32, 1, 1]))
+            })
             .collect()
     }
 }
@@ -233,26 +258,59 @@ impl Fps {
     }
 
     /// Bounds, Morton keys, a per-cloud sort, the bucket layout, then the steps.
-    fn encode_bucketed(&self, cx: &EncodeCtx, b: usize, n: usize, has_count: bool, count: Slot) -> Result<Vec<Dispatch>> {
+    fn encode_bucketed(
+        &self,
+        cx: &EncodeCtx,
+        b: usize,
+        n: usize,
+        has_count: bool,
+        count: Slot,
+    ) -> Result<Vec<Dispatch>> {
         let s = Slot::Scratch;
-        let (soa, idx, boxes, stat, keys, order, bounds, gboxes, gstat) = (s(0), s(1), s(2), s(3), s(4), s(10), s(11), s(12), s(13));
+        let (soa, idx, boxes, stat, keys, order, bounds, gboxes, gstat) =
+            (s(0), s(1), s(2), s(3), s(4), s(10), s(11), s(12), s(13));
         let nb = Fps::buckets(n);
         let ng = nb / FPS_GROUP;
         let base = PointParams { b, n, m: self.m, k: nb, has_count, ..Default::default() };
         let p = base.build()?;
         let mut v = vec![
-            Dispatch::new("points", "fps_bounds").params(p.clone()).read(Slot::In(0)).read(count).write(bounds).groups([b as u32, 1, 1]),
-            Dispatch::new("points", "fps_keys").params(p.clone()).read(Slot::In(0)).read(count).read(bounds).write(keys).groups(cx.grid(b * n, 256)),
+            Dispatch::new("points", "fps_bounds")
+                .params(p.clone())
+                .read(Slot::In(0))
+                .read(count)
+                .write(bounds)
+                .groups([b as u32, 1, 1]),
+            Dispatch::new("points", "fps_keys")
+                .params(p.clone())
+                .read(Slot::In(0))
+                .read(count)
+                .read(bounds)
+                .write(keys)
+                .groups(cx.grid(b * n, 256)),
         ];
         v.extend(sort_rows(cx, b * n, n, KeyKind::U32, false, 32, keys, 5, order)?);
         let prepare = Dispatch::new("points", "fps_prepare").params(p).read(Slot::In(0)).read(count).read(order);
-        v.push(prepare.write(soa).write(idx).write(boxes).write(stat).write(gboxes).write(gstat).groups(cx.grid(b * ng, 64)));
+        v.push(
+            prepare
+                .write(soa)
+                .write(idx)
+                .write(boxes)
+                .write(stat)
+                .write(gboxes)
+                .write(gstat)
+                .groups(cx.grid(b * ng, 64)),
+        );
         // Per step and lane, worst case: its groups, each with 8 bucket tests,
         // 8 vec4 scans and a 4-way merge per bucket; then 3 reduction rounds.
         let per_group = 1 + FPS_GROUP * (1 + FPS_BUCKET / 4 + 3);
         let steps_per_dispatch = LOOP_BUDGET / (ng.div_ceil(FPS_BUCKET_LANES) * per_group + 4);
         for c in base.chunks(self.m, steps_per_dispatch) {
-            let step = Dispatch::new("points", "fps_buckets").params(c.build()?).read(Slot::In(0)).read(count).write(soa).write(Slot::Out(0));
+            let step = Dispatch::new("points", "fps_buckets")
+                .params(c.build()?)
+                .read(Slot::In(0))
+                .read(count)
+                .write(soa)
+                .write(Slot::Out(0));
             v.push(step.read(idx).read(boxes).write(stat).read(gboxes).write(gstat).groups([b as u32, 1, 1]));
         }
         Ok(v)
@@ -285,7 +343,12 @@ impl Op for RandomSample {
             return Err(shape_err!("random_sample: count is {c}, expected u32 [B]"));
         }
         if self.n == 0 || self.m == 0 || self.n > Fps::MAX_SAMPLES * 64 || self.m > Fps::MAX_SAMPLES * 64 {
-            return Err(Error::Attr(format!("random_sample: n and m must be 1..{}, got n={} m={}", Fps::MAX_SAMPLES * 64, self.n, self.m)));
+            return Err(Error::Attr(format!(
+                "random_sample: n and m must be 1..{}, got n={} m={}",
+                Fps::MAX_SAMPLES * 64,
+                self.n,
+                self.m
+            )));
         }
         let b = Self::batch(inputs);
         u32_of(b * self.n, "keys")?;
@@ -320,10 +383,23 @@ impl Op for RandomSample {
         let (keys, sorted) = (Slot::Scratch(0), Slot::Scratch(6));
         // Without a count input the count binding gets a buffer it never reads.
         let count = if has_count { Slot::In(0) } else { sorted };
-        let mut v = vec![Dispatch::new("points", "random_keys").params(p.clone()).read(count).write(keys).groups(cx.grid(total, 256))];
+        let mut v = vec![
+            Dispatch::new("points", "random_keys")
+                .params(p.clone())
+                .read(count)
+                .write(keys)
+                .groups(cx.grid(total, 256)),
+        ];
         v.extend(sort_rows(cx, total, self.n, KeyKind::U32, false, 32, keys, 1, sorted)?);
         let count = if has_count { Slot::In(0) } else { keys };
-        v.push(Dispatch::new("points", "random_finish").params(p).read(count).read(sorted).write(Slot::Out(0)).groups(cx.grid(b * self.m, 256)));
+        v.push(
+            Dispatch::new("points", "random_finish")
+                .params(p)
+                .read(count)
+                .read(sorted)
+                .write(Slot::Out(0))
+                .groups(cx.grid(b * self.m, 256)),
+        );
         Ok(v)
     }
 }
@@ -384,9 +460,22 @@ impl Op for GroupPoints {
         let (b, c, n) = feature_dims("group_points", &cx.inputs[0])?;
         let (m, k) = index_dims("group_points", &cx.inputs[1], b, None)?;
         let p = PointParams { b, n, m, k, c, ..Default::default() }.build()?;
-        Ok(vec![Dispatch::new("points", "group_points").params(p).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(b * c * m * k, 256))])
+        Ok(vec![
+            Dispatch::new("points", "group_points")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(b * c * m * k, 256)),
+        ])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
         let n = g.shape(inputs[0]).dims()[2];
         Ok(vec![Some(g.apply1(Arc::new(GatherBackward { n, weighted: false }), &[dy, inputs[1]])?), None])
@@ -435,10 +524,24 @@ impl Op for ThreeInterpolate {
         let (b, c, n) = feature_dims("three_interpolate", &cx.inputs[0])?;
         let m = cx.inputs[1].shape.dims()[1];
         let p = PointParams { b, n, m, k: 3, c, ..Default::default() }.build()?;
-        Ok(vec![Dispatch::new("points", "three_interpolate").params(p).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(cx.grid(b * c * m, 256))])
+        Ok(vec![
+            Dispatch::new("points", "three_interpolate")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(cx.grid(b * c * m, 256)),
+        ])
     }
     /// Differentiable in the features and the weights; indices get none.
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None, None]) };
         let n = g.shape(inputs[0]).dims()[2];
         let df = g.apply1(Arc::new(GatherBackward { n, weighted: true }), &[dy, inputs[1], inputs[2]])?;
@@ -491,7 +594,15 @@ impl Op for ThreeInterpolateWeightGrad {
         let (b, c, n) = feature_dims("three_interpolate_weight_grad", &cx.inputs[1])?;
         let m = cx.inputs[2].shape.dims()[1];
         let p = PointParams { b, n, m, k: 3, c, ..Default::default() }.build()?;
-        Ok(vec![Dispatch::new("points", "three_interpolate_weight_grad").params(p).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(cx.grid(b * m * 3, 256))])
+        Ok(vec![
+            Dispatch::new("points", "three_interpolate_weight_grad")
+                .params(p)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(cx.grid(b * m * 3, 256)),
+        ])
     }
 }
 
@@ -561,7 +672,11 @@ impl Op for GatherBackward {
                         continue;
                     }
                     let at = (bi * c + ci) * n + i;
-                    out[at] += if self.weighted { inputs[2].as_f32()?[flat] * dy[(bi * c + ci) * m + s / 3] } else { dy[(bi * c + ci) * m * k + s] };
+                    out[at] += if self.weighted {
+                        inputs[2].as_f32()?[flat] * dy[(bi * c + ci) * m + s / 3]
+                    } else {
+                        dy[(bi * c + ci) * m * k + s]
+                    };
                 }
             }
         }
@@ -572,14 +687,25 @@ impl Op for GatherBackward {
         let slots = b * m * k;
         let p = PointParams { b, n: self.n, m, k, c, ..Default::default() }.build()?;
         let s = Slot::Scratch;
-        let mut v = vec![Dispatch::new("points", "slot_keys").params(p.clone()).read(Slot::In(1)).write(s(0)).groups(cx.grid(slots, 256))];
+        let mut v = vec![
+            Dispatch::new("points", "slot_keys")
+                .params(p.clone())
+                .read(Slot::In(1))
+                .write(s(0))
+                .groups(cx.grid(slots, 256)),
+        ];
         let (sort, order) = sort_segments(cx, slots, b * self.n, s(0), 1)?;
         v.extend(sort);
         let (start, end) = (s(6), s(7));
         // A point may be read by every slot: chunks of segment positions bound the loop.
         let base = PointParams { b, n: self.n, m, k, c, ..Default::default() };
         for chunk in base.chunks(slots, LOOP_BUDGET) {
-            let d = Dispatch::new("points", self.op_name()).params(chunk.build()?).read(Slot::In(0)).read(order).read(start).read(end);
+            let d = Dispatch::new("points", self.op_name())
+                .params(chunk.build()?)
+                .read(Slot::In(0))
+                .read(order)
+                .read(start)
+                .read(end);
             let d = if self.weighted { d.read(Slot::In(2)) } else { d };
             v.push(d.write(Slot::Out(0)).groups(cx.grid(b * c * self.n, 256)));
         }
@@ -634,7 +760,9 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "m", doc: "integer 1..67108864 (samples)" },
                 AttrSpec { name: "seed", doc: "integer = 0" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(RandomSample { n: a.usize("n", 0)?, m: a.usize("m", 0)?, seed: a.u64("seed", 0)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(RandomSample { n: a.usize("n", 0)?, m: a.usize("m", 0)?, seed: a.u64("seed", 0)? }))
+            },
         },
         OpSpec {
             name: "group_points",
@@ -670,29 +798,67 @@ pub fn samples() -> Vec<Sample> {
         ("m > n, two dispatches", normal([1, 1500, 3], 1606), None, 4000),
         // Clouds of 2048 points and more take the bucketed kernels.
         ("buckets: lattice ties, batch 2", lattice([2, 2500, 3], 1607), None, 300),
-        ("buckets: padded, empty-ish and m > count", normal([3, 2100, 3], 1608), Some(Tensor::from_u32([3], vec![2100, 1, 2047]).expect("3")), 2090),
+        (
+            "buckets: padded, empty-ish and m > count",
+            normal([3, 2100, 3], 1608),
+            Some(Tensor::from_u32([3], vec![2100, 1, 2047]).expect("3")),
+            2090,
+        ),
         ("buckets: identical points", Tensor::from_f32([1, 2048, 3], vec![0.5; 2048 * 3]).expect("2048"), None, 10),
     ];
     for (name, pts, count, m) in fps_cases {
-        v.push(Sample { name: format!("fps m={m} {name}"), op: Arc::new(Fps { m }), inputs: [pts].into_iter().chain(count).collect(), tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("fps m={m} {name}"),
+            op: Arc::new(Fps { m }),
+            inputs: [pts].into_iter().chain(count).collect(),
+            tol: Tol::EXACT,
+        });
     }
-    for (n, m, count) in [(10, 10, None), (1000, 37, None), (64, 20, Some(counts.clone())), (1, 3, None), (300, 300, Some(Tensor::from_u32([2], vec![300, 299]).expect("2")))] {
-        v.push(Sample { name: format!("random_sample n={n} m={m} count={}", count.is_some()), op: Arc::new(RandomSample { n, m, seed: 7 }), inputs: count.into_iter().collect(), tol: Tol::EXACT });
+    for (n, m, count) in [
+        (10, 10, None),
+        (1000, 37, None),
+        (64, 20, Some(counts.clone())),
+        (1, 3, None),
+        (300, 300, Some(Tensor::from_u32([2], vec![300, 299]).expect("2"))),
+    ] {
+        v.push(Sample {
+            name: format!("random_sample n={n} m={m} count={}", count.is_some()),
+            op: Arc::new(RandomSample { n, m, seed: 7 }),
+            inputs: count.into_iter().collect(),
+            tol: Tol::EXACT,
+        });
     }
     // Indices with repeats and out-of-range entries (n + 5); the last case
     // reads 3 points from 65536 slots, so its segments span several chunks.
-    for (b, c, n, m, k, hi) in [(2, 3, 40, 16, 8, 45), (1, 1, 5, 3, 1, 10), (1, 70, 1000, 128, 32, 1005), (1, 2, 3, 2048, 32, 3)] {
+    for (b, c, n, m, k, hi) in
+        [(2, 3, 40, 16, 8, 45), (1, 1, 5, 3, 1, 10), (1, 70, 1000, 128, 32, 1005), (1, 2, 3, 2048, 32, 3)]
+    {
         let f = normal([b, c, n], 1610 + n as u64);
         let idx = uints([b, m, k], hi, 1611 + n as u64);
-        v.push(Sample { name: format!("group_points [{b},{c},{n}] [{b},{m},{k}]"), op: Arc::new(GroupPoints), inputs: vec![f, idx.clone()], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("group_points [{b},{c},{n}] [{b},{m},{k}]"),
+            op: Arc::new(GroupPoints),
+            inputs: vec![f, idx.clone()],
+            tol: Tol::EXACT,
+        });
         let dy = normal([b, c, m, k], 1612 + n as u64);
-        v.push(Sample { name: format!("group_points_backward [{b},{c},{n}] [{b},{m},{k}]"), op: Arc::new(GatherBackward { n, weighted: false }), inputs: vec![dy, idx], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("group_points_backward [{b},{c},{n}] [{b},{m},{k}]"),
+            op: Arc::new(GatherBackward { n, weighted: false }),
+            inputs: vec![dy, idx],
+            tol: Tol::EXACT,
+        });
     }
     for (b, c, n, m) in [(2, 3, 40, 16), (1, 1, 3, 10), (1, 64, 512, 2048)] {
         let f = normal([b, c, n], 1620 + n as u64);
         let idx = uints([b, m, 3], n as u32 + 2, 1621 + n as u64);
         let w = uniform([b, m, 3], 0.0, 1.0, 1622 + n as u64);
-        v.push(Sample { name: format!("three_interpolate [{b},{c},{n}] m={m}"), op: Arc::new(ThreeInterpolate), inputs: vec![f.clone(), idx.clone(), w.clone()], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("three_interpolate [{b},{c},{n}] m={m}"),
+            op: Arc::new(ThreeInterpolate),
+            inputs: vec![f.clone(), idx.clone(), w.clone()],
+            tol: Tol::EXACT,
+        });
         let dy = normal([b, c, m], 1623 + n as u64);
         v.push(Sample {
             name: format!("three_interpolate_weight_grad [{b},{c},{n}] m={m}"),
@@ -700,7 +866,12 @@ pub fn samples() -> Vec<Sample> {
             inputs: vec![dy.clone(), f, idx.clone()],
             tol: Tol::new(1e-6, 1e-6),
         });
-        v.push(Sample { name: format!("three_interpolate_backward [{b},{c},{n}] m={m}"), op: Arc::new(GatherBackward { n, weighted: true }), inputs: vec![dy, idx, w], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("three_interpolate_backward [{b},{c},{n}] m={m}"),
+            op: Arc::new(GatherBackward { n, weighted: true }),
+            inputs: vec![dy, idx, w],
+            tol: Tol::EXACT,
+        });
     }
     v
 }

@@ -38,7 +38,11 @@ impl PoolGeom {
             return Err(shape_err!("{op}: kernel, stride and dilation must be positive, got {self:?}"));
         }
         if self.padding[0] * 2 > self.kernel[0] || self.padding[1] * 2 > self.kernel[1] {
-            return Err(shape_err!("{op}: padding {:?} must be at most half the kernel {:?}", self.padding, self.kernel));
+            return Err(shape_err!(
+                "{op}: padding {:?} must be at most half the kernel {:?}",
+                self.padding,
+                self.kernel
+            ));
         }
         let d = x.shape.dims();
         let out = |a: usize| -> Option<usize> {
@@ -139,9 +143,22 @@ impl Op for MaxPool2d {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.geom.dims("max_pool2d", &cx.inputs[0])?;
-        Ok(vec![Dispatch::new("pool", "max_pool2d").params(self.geom.params(&d, false)?).read(Slot::In(0)).write(Slot::Out(0)).write(Slot::Out(1)).groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?)])
+        Ok(vec![
+            Dispatch::new("pool", "max_pool2d")
+                .params(self.geom.params(&d, false)?)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .write(Slot::Out(1))
+                .groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?),
+        ])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         Ok(vec![Some(g.apply1(Arc::new(MaxPoolBackward { geom: self.geom }), &[inputs[0], outputs[1], dy])?)])
     }
@@ -161,8 +178,17 @@ impl Op for MaxPoolBackward {
         expect_inputs("max_pool2d_backward", inputs, 3, 3)?;
         let d = self.geom.dims("max_pool2d_backward", &inputs[0])?;
         let s = [d[0], d[1], d[4], d[5]];
-        if inputs[1].dtype != DType::U32 || inputs[1].shape.dims() != s || inputs[2].dtype != DType::F32 || inputs[2].shape.dims() != s {
-            return Err(shape_err!("max_pool2d_backward: indices must be u32 and dy f32 of shape {:?}, got {} and {}", s, inputs[1], inputs[2]));
+        if inputs[1].dtype != DType::U32
+            || inputs[1].shape.dims() != s
+            || inputs[2].dtype != DType::F32
+            || inputs[2].shape.dims() != s
+        {
+            return Err(shape_err!(
+                "max_pool2d_backward: indices must be u32 and dy f32 of shape {:?}, got {} and {}",
+                s,
+                inputs[1],
+                inputs[2]
+            ));
         }
         Ok(vec![inputs[0].clone()])
     }
@@ -185,12 +211,14 @@ impl Op for MaxPoolBackward {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.geom.dims("max_pool2d_backward", &cx.inputs[0])?;
-        Ok(vec![Dispatch::new("pool", "max_pool2d_backward").params(self.geom.params(&d, false)?).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(plane_grid(
-            cx,
-            d[0] * d[1],
-            d[2],
-            d[3],
-        )?)])
+        Ok(vec![
+            Dispatch::new("pool", "max_pool2d_backward")
+                .params(self.geom.params(&d, false)?)
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(plane_grid(cx, d[0] * d[1], d[2], d[3])?),
+        ])
     }
 }
 
@@ -241,9 +269,21 @@ impl Op for AvgPool2d {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.check(&cx.inputs[0])?;
-        Ok(vec![Dispatch::new("pool", "avg_pool2d").params(self.geom.params(&d, self.count_include_pad)?).read(Slot::In(0)).write(Slot::Out(0)).groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?)])
+        Ok(vec![
+            Dispatch::new("pool", "avg_pool2d")
+                .params(self.geom.params(&d, self.count_include_pad)?)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?),
+        ])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         Ok(vec![Some(g.apply1(Arc::new(AvgPoolBackward { pool: *self }), &[inputs[0], dy])?)])
     }
@@ -263,7 +303,14 @@ impl Op for AvgPoolBackward {
         expect_inputs("avg_pool2d_backward", inputs, 2, 2)?;
         let d = self.pool.check(&inputs[0])?;
         if inputs[1].dtype != DType::F32 || inputs[1].shape.dims() != [d[0], d[1], d[4], d[5]] {
-            return Err(shape_err!("avg_pool2d_backward: dy is {}, expected f32[{}, {}, {}, {}]", inputs[1], d[0], d[1], d[4], d[5]));
+            return Err(shape_err!(
+                "avg_pool2d_backward: dy is {}, expected f32[{}, {}, {}, {}]",
+                inputs[1],
+                d[0],
+                d[1],
+                d[4],
+                d[5]
+            ));
         }
         Ok(vec![inputs[0].clone()])
     }
@@ -285,12 +332,13 @@ impl Op for AvgPoolBackward {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = self.pool.check(&cx.inputs[0])?;
-        Ok(vec![Dispatch::new("pool", "avg_pool2d_backward").params(self.pool.geom.params(&d, self.pool.count_include_pad)?).read(Slot::In(1)).write(Slot::Out(0)).groups(plane_grid(
-            cx,
-            d[0] * d[1],
-            d[2],
-            d[3],
-        )?)])
+        Ok(vec![
+            Dispatch::new("pool", "avg_pool2d_backward")
+                .params(self.pool.geom.params(&d, self.pool.count_include_pad)?)
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(plane_grid(cx, d[0] * d[1], d[2], d[3])?),
+        ])
     }
 }
 
@@ -320,7 +368,9 @@ impl Op for GlobalAvgPool2d {
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (n, c, hw) = Self::rows(&inputs[0].info())?;
         let x = inputs[0].as_f32()?;
-        let y = (0..n * c).map(|r| (x[r * hw..(r + 1) * hw].iter().map(|&v| v as f64).sum::<f64>() / hw as f64) as f32).collect();
+        let y = (0..n * c)
+            .map(|r| (x[r * hw..(r + 1) * hw].iter().map(|&v| v as f64).sum::<f64>() / hw as f64) as f32)
+            .collect();
         Ok(vec![Tensor::from_f32([n, c, 1, 1], y)?])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
@@ -333,7 +383,13 @@ impl Op for GlobalAvgPool2d {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let s = g.shape(inputs[0]).clone();
         let inv = g.scalar(1.0 / (s.dims()[2] * s.dims()[3]).max(1) as f64)?;
@@ -359,7 +415,10 @@ impl Graph {
 fn pair(a: &Attrs, name: &str, default: Option<[usize; 2]>) -> Result<[usize; 2]> {
     let d: Vec<i64> = default.map(|p| p.iter().map(|&x| x as i64).collect()).unwrap_or_default();
     let v = a.ints(name, &d)?;
-    let v: Vec<usize> = v.into_iter().map(|x| usize::try_from(x).map_err(|_| Error::Attr(format!("{name} must be non-negative")))).collect::<Result<_>>()?;
+    let v: Vec<usize> = v
+        .into_iter()
+        .map(|x| usize::try_from(x).map_err(|_| Error::Attr(format!("{name} must be non-negative"))))
+        .collect::<Result<_>>()?;
     match v.as_slice() {
         [s] => Ok([*s, *s]),
         [a, b] => Ok([*a, *b]),
@@ -370,7 +429,12 @@ fn pair(a: &Attrs, name: &str, default: Option<[usize; 2]>) -> Result<[usize; 2]
 
 fn geom_attrs(a: &Attrs) -> Result<PoolGeom> {
     let kernel = pair(a, "kernel", None)?;
-    Ok(PoolGeom { kernel, stride: pair(a, "stride", Some(kernel))?, padding: pair(a, "padding", Some([0, 0]))?, dilation: pair(a, "dilation", Some([1, 1]))? })
+    Ok(PoolGeom {
+        kernel,
+        stride: pair(a, "stride", Some(kernel))?,
+        padding: pair(a, "padding", Some([0, 0]))?,
+        dilation: pair(a, "dilation", Some([1, 1]))?,
+    })
 }
 
 const POOL_ATTRS: &[AttrSpec] = &[
@@ -401,7 +465,9 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "padding", doc: "pair = 0,0 (at most kernel / 2)" },
                 AttrSpec { name: "count_include_pad", doc: "bool = true" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? }))
+            },
         },
         OpSpec {
             name: "global_avg_pool2d",
@@ -430,14 +496,23 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "padding", doc: "pair = 0,0" },
                 AttrSpec { name: "count_include_pad", doc: "bool = true" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(AvgPoolBackward { pool: AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? } })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(AvgPoolBackward {
+                    pool: AvgPool2d { geom: geom_attrs(a)?, count_include_pad: a.bool("count_include_pad", true)? },
+                }))
+            },
         },
     ]
 }
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
-    let g = |k: usize, s: usize, p: usize, d: usize| PoolGeom { kernel: [k, k], stride: [s, s], padding: [p, p], dilation: [d, d] };
+    let g = |k: usize, s: usize, p: usize, d: usize| PoolGeom {
+        kernel: [k, k],
+        stride: [s, s],
+        padding: [p, p],
+        dilation: [d, d],
+    };
     let cases: [([usize; 4], PoolGeom); 6] = [
         ([1, 1, 4, 4], g(2, 2, 0, 1)),
         ([2, 3, 7, 9], g(3, 2, 1, 1)),
@@ -450,9 +525,18 @@ pub fn samples() -> Vec<Sample> {
         let seed = 1000 + 10 * k as u64;
         let x = normal(s, seed);
         // Quantised inputs so that windows have ties (the first maximum must win).
-        let q = Tensor::from_f32(s, uniform(s, 0.0, 3.0, seed + 1).as_f32().expect("f32").iter().map(|v| v.floor()).collect()).expect("same");
+        let q = Tensor::from_f32(
+            s,
+            uniform(s, 0.0, 3.0, seed + 1).as_f32().expect("f32").iter().map(|v| v.floor()).collect(),
+        )
+        .expect("same");
         for (what, input) in [("normal", x.clone()), ("ties", q)] {
-            v.push(Sample { name: format!("max_pool2d {s:?} {geom:?} {what}"), op: Arc::new(MaxPool2d { geom }), inputs: vec![input.clone()], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("max_pool2d {s:?} {geom:?} {what}"),
+                op: Arc::new(MaxPool2d { geom }),
+                inputs: vec![input.clone()],
+                tol: Tol::EXACT,
+            });
             let fwd = MaxPool2d { geom }.cpu(&[&input]).expect("forward");
             v.push(Sample {
                 name: format!("max_pool2d_backward {s:?} {geom:?} {what}"),
@@ -464,7 +548,12 @@ pub fn samples() -> Vec<Sample> {
         if geom.dilation == [1, 1] {
             for count_include_pad in [true, false] {
                 let pool = AvgPool2d { geom, count_include_pad };
-                v.push(Sample { name: format!("avg_pool2d {s:?} {geom:?} include_pad={count_include_pad}"), op: Arc::new(pool), inputs: vec![x.clone()], tol: Tol::new(1e-6, 1e-5) });
+                v.push(Sample {
+                    name: format!("avg_pool2d {s:?} {geom:?} include_pad={count_include_pad}"),
+                    op: Arc::new(pool),
+                    inputs: vec![x.clone()],
+                    tol: Tol::new(1e-6, 1e-5),
+                });
                 let y = pool.cpu(&[&x]).expect("forward").remove(0);
                 v.push(Sample {
                     name: format!("avg_pool2d_backward {s:?} {geom:?} include_pad={count_include_pad}"),
@@ -474,9 +563,19 @@ pub fn samples() -> Vec<Sample> {
                 });
             }
         }
-        v.push(Sample { name: format!("global_avg_pool2d {s:?}"), op: Arc::new(GlobalAvgPool2d), inputs: vec![x], tol: Tol::new(1e-6, 1e-5) });
+        v.push(Sample {
+            name: format!("global_avg_pool2d {s:?}"),
+            op: Arc::new(GlobalAvgPool2d),
+            inputs: vec![x],
+            tol: Tol::new(1e-6, 1e-5),
+        });
     }
     let nan = Tensor::from_f32([1, 1, 2, 2], vec![1.0, f32::NAN, 3.0, f32::NAN]).expect("4");
-    v.push(Sample { name: "max_pool2d NaN is the maximum".into(), op: Arc::new(MaxPool2d { geom: g(2, 2, 0, 1) }), inputs: vec![nan], tol: Tol::EXACT });
+    v.push(Sample {
+        name: "max_pool2d NaN is the maximum".into(),
+        op: Arc::new(MaxPool2d { geom: g(2, 2, 0, 1) }),
+        inputs: vec![nan],
+        tol: Tol::EXACT,
+    });
     v
 }

@@ -92,8 +92,17 @@ impl Op for RandomFill {
             .u32(with_offset as u32)
             .align4();
         let normal = matches!(self.dist, Distribution::Normal { .. });
-        let d = if with_offset { Dispatch::new("random", "random_offset_main").read(Slot::In(0)) } else { Dispatch::new("random", "random_main") };
-        Ok(vec![d.constant("NORMAL", if normal { 1.0 } else { 0.0 }).params(params).write(Slot::Out(0)).groups(cx.grid(blocks, 64))])
+        let d = if with_offset {
+            Dispatch::new("random", "random_offset_main").read(Slot::In(0))
+        } else {
+            Dispatch::new("random", "random_main")
+        };
+        Ok(vec![
+            d.constant("NORMAL", if normal { 1.0 } else { 0.0 })
+                .params(params)
+                .write(Slot::Out(0))
+                .groups(cx.grid(blocks, 64)),
+        ])
     }
 }
 
@@ -102,7 +111,14 @@ impl Graph {
         self.apply1(Arc::new(RandomFill { dist, shape: shape.into(), seed, stream, offset: 0 }), &[])
     }
     /// Like `random`, with a u32[2] counter offset read at run time.
-    pub fn random_with_offset(&mut self, dist: Distribution, shape: impl Into<Shape>, seed: u64, stream: u32, offset: ValueId) -> Result<ValueId> {
+    pub fn random_with_offset(
+        &mut self,
+        dist: Distribution,
+        shape: impl Into<Shape>,
+        seed: u64,
+        stream: u32,
+        offset: ValueId,
+    ) -> Result<ValueId> {
         self.apply1(Arc::new(RandomFill { dist, shape: shape.into(), seed, stream, offset: 0 }), &[offset])
     }
 }
@@ -112,8 +128,15 @@ fn common(a: &Attrs, dist: Distribution) -> Result<OpRef> {
     if dims.is_empty() || dims.iter().any(|&d| d < 0) {
         return Err(Error::Attr("random: attribute 'shape' (non-negative dims) is required".into()));
     }
-    let stream = u32::try_from(a.u64("stream", 0)?).map_err(|_| Error::Attr("random: stream must fit in 32 bits".into()))?;
-    Ok(Arc::new(RandomFill { dist, shape: Shape::new(dims.into_iter().map(|d| d as usize).collect::<Vec<_>>()), seed: a.u64("seed", 0)?, stream, offset: a.u64("offset", 0)? }))
+    let stream =
+        u32::try_from(a.u64("stream", 0)?).map_err(|_| Error::Attr("random: stream must fit in 32 bits".into()))?;
+    Ok(Arc::new(RandomFill {
+        dist,
+        shape: Shape::new(dims.into_iter().map(|d| d as usize).collect::<Vec<_>>()),
+        seed: a.u64("seed", 0)?,
+        stream,
+        offset: a.u64("offset", 0)?,
+    }))
 }
 
 const ATTRS_U: &[AttrSpec] = &[
@@ -141,7 +164,12 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["offset?"],
             outputs: &["out"],
             attrs: ATTRS_U,
-            build: |a: &Attrs| -> Result<OpRef> { common(a, Distribution::Uniform { low: a.float("low", 0.0)? as f32, high: a.float("high", 1.0)? as f32 }) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                common(
+                    a,
+                    Distribution::Uniform { low: a.float("low", 0.0)? as f32, high: a.float("high", 1.0)? as f32 },
+                )
+            },
         },
         OpSpec {
             name: "random_normal",
@@ -149,23 +177,45 @@ pub fn specs() -> Vec<OpSpec> {
             inputs: &["offset?"],
             outputs: &["out"],
             attrs: ATTRS_N,
-            build: |a: &Attrs| -> Result<OpRef> { common(a, Distribution::Normal { mean: a.float("mean", 0.0)? as f32, std: a.float("std", 1.0)? as f32 }) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                common(a, Distribution::Normal { mean: a.float("mean", 0.0)? as f32, std: a.float("std", 1.0)? as f32 })
+            },
         },
     ]
 }
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
-    let dists =
-        [Distribution::Uniform { low: 0.0, high: 1.0 }, Distribution::Uniform { low: -3.0, high: 5.0 }, Distribution::Normal { mean: 0.0, std: 1.0 }, Distribution::Normal { mean: 2.0, std: 0.5 }];
+    let dists = [
+        Distribution::Uniform { low: 0.0, high: 1.0 },
+        Distribution::Uniform { low: -3.0, high: 5.0 },
+        Distribution::Normal { mean: 0.0, std: 1.0 },
+        Distribution::Normal { mean: 2.0, std: 0.5 },
+    ];
     for (k, dist) in dists.into_iter().enumerate() {
-        for (shape, seed, stream, offset) in [(vec![7], 1, 0, 0), (vec![1], 2, 3, 0), (vec![33, 65], 0xDEAD_BEEF_1234, 7, 1 << 40), (vec![100_003], 9, 1, 5), (vec![0], 1, 0, 0)] {
+        for (shape, seed, stream, offset) in [
+            (vec![7], 1, 0, 0),
+            (vec![1], 2, 3, 0),
+            (vec![33, 65], 0xDEAD_BEEF_1234, 7, 1 << 40),
+            (vec![100_003], 9, 1, 5),
+            (vec![0], 1, 0, 0),
+        ] {
             let op = RandomFill { dist, shape: Shape::new(shape.clone()), seed, stream, offset };
-            v.push(Sample { name: format!("{} {shape:?} seed={seed} stream={stream} offset={offset}", op.name()), op: Arc::new(op), inputs: vec![], tol: Tol::EXACT });
+            v.push(Sample {
+                name: format!("{} {shape:?} seed={seed} stream={stream} offset={offset}", op.name()),
+                op: Arc::new(op),
+                inputs: vec![],
+                tol: Tol::EXACT,
+            });
         }
         let op = RandomFill { dist, shape: Shape::new([1000]), seed: 5, stream: k as u32, offset: u64::MAX - 1 };
         let off = Tensor::from_u32([2], vec![3, 0]).expect("2 words"); // carries into the high word
-        v.push(Sample { name: format!("{} with offset input (carry)", op.name()), op: Arc::new(op), inputs: vec![off], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("{} with offset input (carry)", op.name()),
+            op: Arc::new(op),
+            inputs: vec![off],
+            tol: Tol::EXACT,
+        });
     }
     v
 }

@@ -132,22 +132,44 @@ impl Op for Reduce {
         let axis = cx.inputs[0].shape.axis(self.axis, self.op.name())?;
         let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
         let n_out = outer * inner;
-        let params = Params::new().u32(u32_of(outer, "outer")?).u32(u32_of(len, "axis length")?).u32(u32_of(inner.max(1), "inner")?).u32(u32_of(n_out, "outputs")?);
+        let params = Params::new()
+            .u32(u32_of(outer, "outer")?)
+            .u32(u32_of(len, "axis length")?)
+            .u32(u32_of(inner.max(1), "inner")?)
+            .u32(u32_of(n_out, "outputs")?);
         u32_of(cx.inputs[0].numel(), "elements")?;
         // Few outputs over a long axis: a workgroup each, so the axis is split
         // over the lanes; also for any axis too long for one invocation's loop
         // budget (kernel.rs LOOP_BUDGET).
         if len.div_ceil(REDUCE_TREE_LANES) > LOOP_BUDGET {
-            return Err(shape_err!("{}: axis length {len} exceeds {} (the kernels' loop budget); reduce in two steps", self.op.name(), REDUCE_TREE_LANES * LOOP_BUDGET));
+            return Err(shape_err!(
+                "{}: axis length {len} exceeds {} (the kernels' loop budget); reduce in two steps",
+                self.op.name(),
+                REDUCE_TREE_LANES * LOOP_BUDGET
+            ));
         }
         let tree = (n_out < 2048 && len >= 256) || len > LOOP_BUDGET;
-        let (entry, groups) = if tree { ("reduce_tree", cx.grid(n_out, 1)) } else { ("reduce_rows", cx.grid(n_out, 256)) };
-        Ok(vec![Dispatch::new("reduce", entry).constant("OP", self.op as u32 as f64).params(params).read(Slot::In(0)).write(Slot::Out(0)).groups(groups)])
+        let (entry, groups) =
+            if tree { ("reduce_tree", cx.grid(n_out, 1)) } else { ("reduce_rows", cx.grid(n_out, 256)) };
+        Ok(vec![
+            Dispatch::new("reduce", entry)
+                .constant("OP", self.op as u32 as f64)
+                .params(params)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(groups),
+        ])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let x = inputs[0];
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let shape = g.shape(x).clone();
@@ -156,7 +178,11 @@ impl Op for Reduce {
             ReduceOp::Sum | ReduceOp::Mean => {
                 let mut kept = shape.dims().to_vec();
                 kept[axis] = 1;
-                let dy = if self.keepdims { dy } else { g.reshape(dy, &kept.iter().map(|&d| d as i64).collect::<Vec<_>>())? };
+                let dy = if self.keepdims {
+                    dy
+                } else {
+                    g.reshape(dy, &kept.iter().map(|&d| d as i64).collect::<Vec<_>>())?
+                };
                 let dy = if self.op == ReduceOp::Mean {
                     let inv = g.scalar(1.0 / shape.dims()[axis] as f64)?;
                     g.mul(dy, inv)?
@@ -196,7 +222,8 @@ impl Op for ArgScatter {
         if self.axis >= x.shape.rank() {
             return Err(shape_err!("arg_scatter: axis {} is out of range for {}", self.axis, x.shape));
         }
-        let (_, reduced) = Reduce { op: ReduceOp::Sum, axis: self.axis as i64, keepdims: self.keepdims }.out_shape(&x.shape)?;
+        let (_, reduced) =
+            Reduce { op: ReduceOp::Sum, axis: self.axis as i64, keepdims: self.keepdims }.out_shape(&x.shape)?;
         if idx.dtype != DType::U32 || idx.shape != reduced || g.dtype != DType::F32 || g.shape != reduced {
             return Err(shape_err!("arg_scatter: needs u32 indices and f32 dy of shape {reduced}, got {idx} and {g}"));
         }
@@ -222,7 +249,13 @@ impl Op for ArgScatter {
         let n = cx.outputs[0].numel();
         Ok(vec![
             Dispatch::new("reduce", "arg_scatter")
-                .params(Params::new().u32(u32_of(len.max(1), "axis length")?).u32(u32_of(inner.max(1), "inner")?).u32(u32_of(n, "elements")?).u32(0))
+                .params(
+                    Params::new()
+                        .u32(u32_of(len.max(1), "axis length")?)
+                        .u32(u32_of(inner.max(1), "inner")?)
+                        .u32(u32_of(n, "elements")?)
+                        .u32(0),
+                )
                 .read(Slot::In(1))
                 .read(Slot::In(2))
                 .write(Slot::Out(0))
@@ -293,7 +326,9 @@ impl SumTo {
 
     /// Whether one dispatch can do it: at most three kept and three summed runs, within the loop budget.
     pub fn fits(x: &Shape, shape: &Shape) -> bool {
-        SumTo::new(shape.clone()).layout(x).is_ok_and(|l| l.kept.len() <= 3 && l.red.len() <= 3 && l.count.div_ceil(64) <= LOOP_BUDGET && l.count <= u32::MAX as usize)
+        SumTo::new(shape.clone()).layout(x).is_ok_and(|l| {
+            l.kept.len() <= 3 && l.red.len() <= 3 && l.count.div_ceil(64) <= LOOP_BUDGET && l.count <= u32::MAX as usize
+        })
     }
 }
 
@@ -308,7 +343,12 @@ impl Op for SumTo {
         }
         self.layout(&inputs[0].shape)?;
         if self.out.numel() != self.shape.numel() {
-            return Err(shape_err!("sum_to: output {} does not hold the {} elements of {}", self.out, self.shape.numel(), self.shape));
+            return Err(shape_err!(
+                "sum_to: output {} does not hold the {} elements of {}",
+                self.out,
+                self.shape.numel(),
+                self.shape
+            ));
         }
         Ok(vec![TensorInfo::new(DType::F32, self.out.clone())])
     }
@@ -355,20 +395,37 @@ impl Op for SumTo {
             }
         }
         let lanes = l.count <= SUM_TO_LANE_MAX;
-        let (entry, groups) = if lanes { ("sum_to_lanes", cx.grid(l.outputs, 64)) } else { ("sum_to_groups", super::kernel::grid_1d(l.outputs, 1, cx.caps.max_workgroups_per_dim)) };
+        let (entry, groups) = if lanes {
+            ("sum_to_lanes", cx.grid(l.outputs, 64))
+        } else {
+            ("sum_to_groups", super::kernel::grid_1d(l.outputs, 1, cx.caps.max_workgroups_per_dim))
+        };
         if l.outputs == 0 {
             return Ok(Vec::new());
         }
         // One run of consecutive summands (e.g. [N, C, H, W] -> [N, C, 1, 1]):
         // a pipeline constant lets the kernel skip the two divisions per summand.
         let contiguous = l.red.len() == 1 && l.red[0].1 == 1;
-        Ok(vec![Dispatch::new("reduce", entry).params(p).constant("ST_CONTIGUOUS", contiguous as u32 as f64).read(Slot::In(0)).write(Slot::Out(0)).groups(groups)])
+        Ok(vec![
+            Dispatch::new("reduce", entry)
+                .params(p)
+                .constant("ST_CONTIGUOUS", contiguous as u32 as f64)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(groups),
+        ])
     }
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         inputs[0].numel() as f64
     }
     /// Every summand gets the gradient of its sum: dy broadcast back.
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         let xs = g.shape(inputs[0]).clone();
         let dims: Vec<i64> = self.shape.dims().iter().map(|&d| d as i64).collect();
@@ -401,9 +458,13 @@ impl Graph {
     }
 }
 
-const ALL: [ReduceOp; 6] = [ReduceOp::Sum, ReduceOp::Mean, ReduceOp::Max, ReduceOp::Min, ReduceOp::ArgMax, ReduceOp::ArgMin];
+const ALL: [ReduceOp; 6] =
+    [ReduceOp::Sum, ReduceOp::Mean, ReduceOp::Max, ReduceOp::Min, ReduceOp::ArgMax, ReduceOp::ArgMin];
 
-const REDUCE_ATTRS: &[AttrSpec] = &[AttrSpec { name: "axis", doc: "integer = -1 (negative counts from the end)" }, AttrSpec { name: "keepdims", doc: "bool = false" }];
+const REDUCE_ATTRS: &[AttrSpec] = &[
+    AttrSpec { name: "axis", doc: "integer = -1 (negative counts from the end)" },
+    AttrSpec { name: "keepdims", doc: "bool = false" },
+];
 
 macro_rules! reduce_spec {
     ($op:expr, $name:literal, $summary:literal) => {
@@ -413,7 +474,9 @@ macro_rules! reduce_spec {
             inputs: &["x"],
             outputs: &["y"],
             attrs: REDUCE_ATTRS,
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Reduce { op: $op, axis: a.int("axis", -1)?, keepdims: a.bool("keepdims", false)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Reduce { op: $op, axis: a.int("axis", -1)?, keepdims: a.bool("keepdims", false)? }))
+            },
         }
     };
 }
@@ -425,7 +488,10 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "backward of reduce_max/min: dy at the picked indices, 0 elsewhere (inputs x, indices, dy)",
             inputs: &["x", "indices", "dy"],
             outputs: &["dx"],
-            attrs: &[AttrSpec { name: "axis", doc: "integer (required)" }, AttrSpec { name: "keepdims", doc: "bool = false" }],
+            attrs: &[
+                AttrSpec { name: "axis", doc: "integer (required)" },
+                AttrSpec { name: "keepdims", doc: "bool = false" },
+            ],
             build: |a: &Attrs| -> Result<OpRef> {
                 let axis = a.int("axis", -1)?;
                 if axis < 0 {
@@ -461,28 +527,73 @@ pub fn samples() -> Vec<Sample> {
     ];
     for (k, (x, to)) in cases.into_iter().enumerate() {
         let count = (x.iter().product::<usize>() / to.iter().product::<usize>().max(1)) as f64;
-        v.push(Sample { name: format!("sum_to {x:?} -> {to:?}"), op: Arc::new(SumTo::new(Shape::new(to))), inputs: vec![normal(x, 600 + k as u64)], tol: Tol::new(1e-6 * count.sqrt(), 1e-6) });
+        v.push(Sample {
+            name: format!("sum_to {x:?} -> {to:?}"),
+            op: Arc::new(SumTo::new(Shape::new(to))),
+            inputs: vec![normal(x, 600 + k as u64)],
+            tol: Tol::new(1e-6 * count.sqrt(), 1e-6),
+        });
     }
-    for (k, (shape, axis, keepdims)) in [(vec![7usize], 0usize, false), (vec![3, 5], 1, true), (vec![4, 6, 3], 1, false), (vec![5, 300], 0, false)].into_iter().enumerate() {
+    for (k, (shape, axis, keepdims)) in
+        [(vec![7usize], 0usize, false), (vec![3, 5], 1, true), (vec![4, 6, 3], 1, false), (vec![5, 300], 0, false)]
+            .into_iter()
+            .enumerate()
+    {
         let x = normal(shape.clone(), 330 + k as u64);
         let idx = Reduce { op: ReduceOp::ArgMax, axis: axis as i64, keepdims }.cpu(&[&x]).expect("argmax").remove(0);
         let dy = normal(idx.shape().clone(), 340 + k as u64);
-        v.push(Sample { name: format!("arg_scatter {shape:?} axis={axis}"), op: Arc::new(ArgScatter { axis, keepdims }), inputs: vec![x, idx, dy], tol: Tol::EXACT });
+        v.push(Sample {
+            name: format!("arg_scatter {shape:?} axis={axis}"),
+            op: Arc::new(ArgScatter { axis, keepdims }),
+            inputs: vec![x, idx, dy],
+            tol: Tol::EXACT,
+        });
     }
-    let cases: [(&[usize], i64); 9] = [(&[7], 0), (&[1], 0), (&[3, 5], -1), (&[3, 5], 0), (&[2, 3, 4], 1), (&[5, 100_003], 1), (&[1000, 37], 1), (&[4, 300, 3], 1), (&[0, 4], 1)];
+    let cases: [(&[usize], i64); 9] = [
+        (&[7], 0),
+        (&[1], 0),
+        (&[3, 5], -1),
+        (&[3, 5], 0),
+        (&[2, 3, 4], 1),
+        (&[5, 100_003], 1),
+        (&[1000, 37], 1),
+        (&[4, 300, 3], 1),
+        (&[0, 4], 1),
+    ];
     for op in ALL {
-        let tol = if op.is_arg() || matches!(op, ReduceOp::Max | ReduceOp::Min) { Tol::EXACT } else { Tol::new(1e-5, 1e-5) };
+        let tol =
+            if op.is_arg() || matches!(op, ReduceOp::Max | ReduceOp::Min) { Tol::EXACT } else { Tol::new(1e-5, 1e-5) };
         for (k, (s, axis)) in cases.iter().enumerate() {
-            v.push(Sample { name: format!("{} {s:?} axis={axis}", op.name()), op: Arc::new(Reduce { op, axis: *axis, keepdims: k % 2 == 0 }), inputs: vec![normal(*s, 300 + k as u64)], tol });
+            v.push(Sample {
+                name: format!("{} {s:?} axis={axis}", op.name()),
+                op: Arc::new(Reduce { op, axis: *axis, keepdims: k % 2 == 0 }),
+                inputs: vec![normal(*s, 300 + k as u64)],
+                tol,
+            });
         }
         if !matches!(op, ReduceOp::Sum | ReduceOp::Mean) {
             // Ties: values quantised to a few levels, so the first index must win.
             let q = uniform([6, 50], 0.0, 4.0, 320).to_f64_vec().iter().map(|x| x.floor() as f32).collect();
             let tied = Tensor::from_f32([6, 50], q).expect("300 values");
-            v.push(Sample { name: format!("{} ties", op.name()), op: Arc::new(Reduce { op, axis: 1, keepdims: false }), inputs: vec![tied.clone()], tol });
-            v.push(Sample { name: format!("{} ties (tree)", op.name()), op: Arc::new(Reduce { op, axis: 0, keepdims: false }), inputs: vec![tied.reshape([300, 1]).expect("same")], tol });
+            v.push(Sample {
+                name: format!("{} ties", op.name()),
+                op: Arc::new(Reduce { op, axis: 1, keepdims: false }),
+                inputs: vec![tied.clone()],
+                tol,
+            });
+            v.push(Sample {
+                name: format!("{} ties (tree)", op.name()),
+                op: Arc::new(Reduce { op, axis: 0, keepdims: false }),
+                inputs: vec![tied.reshape([300, 1]).expect("same")],
+                tol,
+            });
         }
-        v.push(Sample { name: format!("{} extremes", op.name()), op: Arc::new(Reduce { op, axis: 0, keepdims: false }), inputs: vec![extremes()], tol });
+        v.push(Sample {
+            name: format!("{} extremes", op.name()),
+            op: Arc::new(Reduce { op, axis: 0, keepdims: false }),
+            inputs: vec![extremes()],
+            tol,
+        });
     }
     v
 }

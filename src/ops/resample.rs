@@ -70,7 +70,15 @@ impl Upsample2d {
 
     fn params(&self, g: &Geometry) -> Result<Params> {
         u32_of(g.d[0] * g.d[1] * g.d[4] * g.d[5], "output elements")?;
-        Ok(Params::new().u32(g.d[2] as u32).u32(g.d[3] as u32).u32(g.d[4] as u32).u32(g.d[5] as u32).u32(self.align_corners as u32).u32(0).f32(g.scale[0]).f32(g.scale[1]))
+        Ok(Params::new()
+            .u32(g.d[2] as u32)
+            .u32(g.d[3] as u32)
+            .u32(g.d[4] as u32)
+            .u32(g.d[5] as u32)
+            .u32(self.align_corners as u32)
+            .u32(0)
+            .f32(g.scale[0])
+            .f32(g.scale[1]))
     }
 
     /// (lower index, upper index, weight of the upper) of output o, as the shader computes it.
@@ -88,7 +96,12 @@ impl Upsample2d {
         }
         let (y0, y1, ly) = self.linear_src(oy, h, g.scale[0]);
         let (x0, x1, lx) = self.linear_src(ox, w, g.scale[1]);
-        vec![(y0 * w + x0, (1.0 - ly) * (1.0 - lx)), (y0 * w + x1, (1.0 - ly) * lx), (y1 * w + x0, ly * (1.0 - lx)), (y1 * w + x1, ly * lx)]
+        vec![
+            (y0 * w + x0, (1.0 - ly) * (1.0 - lx)),
+            (y0 * w + x1, (1.0 - ly) * lx),
+            (y1 * w + x0, ly * (1.0 - lx)),
+            (y1 * w + x1, ly * lx),
+        ]
     }
 
     fn grid(cx: &EncodeCtx, planes: usize, h: usize, w: usize) -> Result<[u32; 3]> {
@@ -137,9 +150,21 @@ impl Op for Upsample2d {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let g = self.geometry(&cx.inputs[0])?;
         let entry = if self.bilinear { "upsample_bilinear" } else { "upsample_nearest" };
-        Ok(vec![Dispatch::new("resample", entry).params(self.params(&g)?).read(Slot::In(0)).write(Slot::Out(0)).groups(Self::grid(cx, g.d[0] * g.d[1], g.d[4], g.d[5])?)])
+        Ok(vec![
+            Dispatch::new("resample", entry)
+                .params(self.params(&g)?)
+                .read(Slot::In(0))
+                .write(Slot::Out(0))
+                .groups(Self::grid(cx, g.d[0] * g.d[1], g.d[4], g.d[5])?),
+        ])
     }
-    fn backward(&self, gr: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        gr: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         Ok(vec![Some(gr.apply1(Arc::new(UpsampleBackward { up: *self }), &[inputs[0], dy])?)])
     }
@@ -159,7 +184,15 @@ impl Op for UpsampleBackward {
         expect_inputs(self.name(), inputs, 2, 2)?;
         let g = self.up.geometry(&inputs[0])?;
         if inputs[1].dtype != DType::F32 || inputs[1].shape.dims() != [g.d[0], g.d[1], g.d[4], g.d[5]] {
-            return Err(shape_err!("{}: dy is {}, expected f32[{}, {}, {}, {}]", self.name(), inputs[1], g.d[0], g.d[1], g.d[4], g.d[5]));
+            return Err(shape_err!(
+                "{}: dy is {}, expected f32[{}, {}, {}, {}]",
+                self.name(),
+                inputs[1],
+                g.d[0],
+                g.d[1],
+                g.d[4],
+                g.d[5]
+            ));
         }
         Ok(vec![inputs[0].clone()])
     }
@@ -194,7 +227,13 @@ impl Op for UpsampleBackward {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let g = self.up.geometry(&cx.inputs[0])?;
         let entry = if self.up.bilinear { "upsample_bilinear_backward" } else { "upsample_nearest_backward" };
-        Ok(vec![Dispatch::new("resample", entry).params(self.up.params(&g)?).read(Slot::In(1)).write(Slot::Out(0)).groups(Upsample2d::grid(cx, g.d[0] * g.d[1], g.d[2], g.d[3])?)])
+        Ok(vec![
+            Dispatch::new("resample", entry)
+                .params(self.up.params(&g)?)
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(Upsample2d::grid(cx, g.d[0] * g.d[1], g.d[2], g.d[3])?),
+        ])
     }
 }
 
@@ -226,8 +265,17 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "nearest-neighbour upsampling, NCHW",
             inputs: &["x"],
             outputs: &["y"],
-            attrs: &[AttrSpec { name: "size", doc: "pair: output H,W" }, AttrSpec { name: "scale", doc: "one or two factors (instead of size)" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Upsample2d { target: target_attrs(a, "upsample_nearest2d")?, bilinear: false, align_corners: false })) },
+            attrs: &[
+                AttrSpec { name: "size", doc: "pair: output H,W" },
+                AttrSpec { name: "scale", doc: "one or two factors (instead of size)" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Upsample2d {
+                    target: target_attrs(a, "upsample_nearest2d")?,
+                    bilinear: false,
+                    align_corners: false,
+                }))
+            },
         },
         OpSpec {
             name: "upsample_bilinear2d",
@@ -239,7 +287,13 @@ pub fn specs() -> Vec<OpSpec> {
                 AttrSpec { name: "scale", doc: "one or two factors (instead of size)" },
                 AttrSpec { name: "align_corners", doc: "bool = false" },
             ],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(Upsample2d { target: target_attrs(a, "upsample_bilinear2d")?, bilinear: true, align_corners: a.bool("align_corners", false)? })) },
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(Upsample2d {
+                    target: target_attrs(a, "upsample_bilinear2d")?,
+                    bilinear: true,
+                    align_corners: a.bool("align_corners", false)?,
+                }))
+            },
         },
     ]
 }
@@ -261,7 +315,12 @@ pub fn samples() -> Vec<Sample> {
             let name = format!("{} {s:?} {target:?} align_corners={align_corners}", up.name_str());
             v.push(Sample { name: name.clone(), op: Arc::new(up), inputs: vec![x.clone()], tol: Tol::new(1e-6, 1e-5) });
             let y = up.cpu(&[&x]).expect("forward").remove(0);
-            v.push(Sample { name: format!("{name} backward"), op: Arc::new(UpsampleBackward { up }), inputs: vec![x.clone(), normal(y.shape().clone(), 1150 + k as u64)], tol: Tol::new(2e-6, 1e-5) });
+            v.push(Sample {
+                name: format!("{name} backward"),
+                op: Arc::new(UpsampleBackward { up }),
+                inputs: vec![x.clone(), normal(y.shape().clone(), 1150 + k as u64)],
+                tol: Tol::new(2e-6, 1e-5),
+            });
         }
     }
     v

@@ -36,7 +36,8 @@ fn weight_dims(op: &str, inputs: &[TensorInfo], n: usize, c: usize) -> Result<(u
         return Err(shape_err!("{op}: fc1 weight is {w1}, expected f32 [S, {c}, 1, 1]"));
     }
     let s = wd[0];
-    let want = [TensorInfo::new(DType::F32, [s]), TensorInfo::new(DType::F32, [c, s, 1, 1]), TensorInfo::new(DType::F32, [c])];
+    let want =
+        [TensorInfo::new(DType::F32, [s]), TensorInfo::new(DType::F32, [c, s, 1, 1]), TensorInfo::new(DType::F32, [c])];
     for (k, (got, what)) in inputs[2..5].iter().zip(["fc1 bias", "fc2 weight", "fc2 bias"]).enumerate() {
         if *got != want[k] {
             return Err(shape_err!("{op}: {what} is {got}, expected {}", want[k]));
@@ -56,7 +57,8 @@ fn gate_dims(inputs: &[TensorInfo]) -> Result<(usize, usize, usize, usize)> {
     let (_, _, s) = weight_dims("se_gate", inputs, n, c)?;
     if !SeGate::fits(n, c, s, hw) {
         return Err(shape_err!(
-            "se_gate: N = {n}, C = {c}, S = {s}, H W = {hw} is beyond the fused kernels (C, S <= {}, C S <= {}, loops within the budget); use the unfused layers",
+            "se_gate: N = {n}, C = {c}, S = {s}, H W = {hw} is beyond the fused kernels (C, S <= {}, C S <= {}, loops \
+                within the budget); use the unfused layers",
             SeGate::MAX_CHANNELS,
             SeGate::MAX_WEIGHTS
         ));
@@ -88,7 +90,14 @@ impl SeGate {
         let lanes = |k: usize| k.div_ceil(SE_LANES);
         let forward = c.next_multiple_of(16) * lanes(hw) + c.div_ceil(16) * 64 + lanes(s) * c + lanes(c) * s;
         let backward = (4 * cs + 2 * c + 2 * s).max(n);
-        n > 0 && c > 0 && s > 0 && hw > 0 && c <= Self::MAX_CHANNELS && s <= Self::MAX_CHANNELS && cs <= Self::MAX_WEIGHTS && forward.max(backward) + 16 <= LOOP_BUDGET
+        n > 0
+            && c > 0
+            && s > 0
+            && hw > 0
+            && c <= Self::MAX_CHANNELS
+            && s <= Self::MAX_CHANNELS
+            && cs <= Self::MAX_WEIGHTS
+            && forward.max(backward) + 16 <= LOOP_BUDGET
     }
 }
 
@@ -111,7 +120,8 @@ impl Op for SeGate {
         let (n, c, hw, s) = gate_dims(&infos)?;
         let [x, w1, b1, w2, b2] = [0, 1, 2, 3, 4].map(|k| inputs[k].as_f32());
         let (x, w1, b1, w2, b2) = (x?, w1?, b1?, w2?, b2?);
-        let pooled: Vec<f32> = (0..n * c).map(|e| (x[e * hw..][..hw].iter().map(|&v| v as f64).sum::<f64>() / hw as f64) as f32).collect();
+        let pooled: Vec<f32> =
+            (0..n * c).map(|e| (x[e * hw..][..hw].iter().map(|&v| v as f64).sum::<f64>() / hw as f64) as f32).collect();
         let mut gate = Vec::with_capacity(n * c);
         for k in 0..n {
             gate.extend(excite(&pooled[k * c..][..c], w1, b1, w2, b2, c, s).1);
@@ -131,7 +141,13 @@ impl Op for SeGate {
     }
     /// d x = expand(d pooled / (H W)), where d pooled comes from the gate
     /// (`se_gate_backward`) and from any other use of the pooled output.
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let x_shape = g.shape(inputs[0]).clone();
         let mut grads = vec![None; 5];
         let mut d_pooled = d[1];
@@ -197,7 +213,8 @@ impl Op for SeGateBackward {
         let (n, c, s) = backward_dims(&infos)?;
         let [p, w1, b1, w2, b2, dg] = [0, 1, 2, 3, 4, 5].map(|k| inputs[k].as_f32());
         let (p, w1, b1, w2, b2, dg) = (p?, w1?, b1?, w2?, b2?, dg?);
-        let (mut h, mut dz1, mut dz2, mut dp) = (vec![0f32; n * s], vec![0f32; n * s], vec![0f32; n * c], vec![0f32; n * c]);
+        let (mut h, mut dz1, mut dz2, mut dp) =
+            (vec![0f32; n * s], vec![0f32; n * s], vec![0f32; n * c], vec![0f32; n * c]);
         for k in 0..n {
             // The gate again: nothing but the pooled features is kept from the forward pass.
             let (hk, gate) = excite(&p[k * c..][..c], w1, b1, w2, b2, c, s);
@@ -219,7 +236,13 @@ impl Op for SeGateBackward {
         let db1: Vec<f32> = (0..s).map(|j| sum_n(&|k| dz1[k * s + j])).collect();
         let dw2: Vec<f32> = (0..c * s).map(|e| sum_n(&|k| dz2[k * c + e / s] * h[k * s + e % s])).collect();
         let db2: Vec<f32> = (0..c).map(|i| sum_n(&|k| dz2[k * c + i])).collect();
-        Ok(vec![Tensor::from_f32([n, c, 1, 1], dp)?, Tensor::from_f32([s, c, 1, 1], dw1)?, Tensor::from_f32([s], db1)?, Tensor::from_f32([c, s, 1, 1], dw2)?, Tensor::from_f32([c], db2)?])
+        Ok(vec![
+            Tensor::from_f32([n, c, 1, 1], dp)?,
+            Tensor::from_f32([s, c, 1, 1], dw1)?,
+            Tensor::from_f32([s], db1)?,
+            Tensor::from_f32([c, s, 1, 1], dw2)?,
+            Tensor::from_f32([c], db2)?,
+        ])
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, s) = backward_dims(cx.inputs)?;
@@ -245,7 +268,14 @@ impl Op for SeGateBackward {
 impl Graph {
     /// (gate, pooled) of an SE block: pooled = mean_hw(x) and gate =
     /// sigmoid(W2 relu(W1 pooled + b1) + b2), each [N, C, 1, 1].
-    pub fn se_gate(&mut self, x: ValueId, w1: ValueId, b1: ValueId, w2: ValueId, b2: ValueId) -> Result<(ValueId, ValueId)> {
+    pub fn se_gate(
+        &mut self,
+        x: ValueId,
+        w1: ValueId,
+        b1: ValueId,
+        w2: ValueId,
+        b2: ValueId,
+    ) -> Result<(ValueId, ValueId)> {
         let v = self.apply(Arc::new(SeGate), &[x, w1, b1, w2, b2])?;
         Ok((v[0], v[1]))
     }
@@ -255,7 +285,8 @@ pub fn specs() -> Vec<OpSpec> {
     vec![
         OpSpec {
             name: "se_gate",
-            summary: "SE squeeze + excitation: pooled = mean_hw(x), gate = sigmoid(W2 relu(W1 pooled + b1) + b2); W1 [S,C,1,1], W2 [C,S,1,1]",
+            summary: "SE squeeze + excitation: pooled = mean_hw(x), gate = sigmoid(W2 relu(W1 pooled + b1) + b2); W1 \
+                [S,C,1,1], W2 [C,S,1,1]",
             inputs: &["x", "fc1_weight", "fc1_bias", "fc2_weight", "fc2_bias"],
             outputs: &["gate", "pooled"],
             attrs: &[],
@@ -276,21 +307,43 @@ pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     // FusionVAE's shapes, one sample, a wide layer, 4x4 maps and negative
     // biases (many hidden units at 0: relu's zero gradient).
-    for (k, (n, c, hw, s, bias)) in
-        [(48usize, 16usize, [16usize, 16usize], 4usize, 0.0f32), (1, 8, [3, 5], 2, 0.0), (70, 64, [8, 8], 16, 0.0), (16, 16, [4, 4], 4, -1.5), (2, 8, [32, 32], 4, 0.0), (3, 6, [2, 3], 3, -0.3)]
-            .into_iter()
-            .enumerate()
+    for (k, (n, c, hw, s, bias)) in [
+        (48usize, 16usize, [16usize, 16usize], 4usize, 0.0f32),
+        (1, 8, [3, 5], 2, 0.0),
+        (70, 64, [8, 8], 16, 0.0),
+        (16, 16, [4, 4], 4, -1.5),
+        (2, 8, [32, 32], 4, 0.0),
+        (3, 6, [2, 3], 3, -0.3),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let seed = 1900 + 10 * k as u64;
         let b1: Vec<f32> = normal([s], seed + 2).as_f32().expect("f32").iter().map(|x| x + bias).collect();
-        let weights = vec![normal([s, c, 1, 1], seed + 1), Tensor::from_f32([s], b1).expect("s"), normal([c, s, 1, 1], seed + 3), normal([c], seed + 4)];
+        let weights = vec![
+            normal([s, c, 1, 1], seed + 1),
+            Tensor::from_f32([s], b1).expect("s"),
+            normal([c, s, 1, 1], seed + 3),
+            normal([c], seed + 4),
+        ];
         let x = normal([n, c, hw[0], hw[1]], seed);
-        let pooled = SeGate.cpu(&[&x, &weights[0], &weights[1], &weights[2], &weights[3]]).expect("the reference").remove(1);
+        let pooled =
+            SeGate.cpu(&[&x, &weights[0], &weights[1], &weights[2], &weights[3]]).expect("the reference").remove(1);
         let name = format!("N={n} C={c} HW={}x{} S={s} b1{bias:+}", hw[0], hw[1]);
         let inputs: Vec<Tensor> = [x].into_iter().chain(weights.iter().cloned()).collect();
-        v.push(Sample { name: format!("se_gate {name}"), op: Arc::new(SeGate), inputs, tol: Tol::new(2e-6 * (c as f64).sqrt(), 1e-5) });
+        v.push(Sample {
+            name: format!("se_gate {name}"),
+            op: Arc::new(SeGate),
+            inputs,
+            tol: Tol::new(2e-6 * (c as f64).sqrt(), 1e-5),
+        });
         let back: Vec<Tensor> = [pooled].into_iter().chain(weights).chain([normal([n, c, 1, 1], seed + 5)]).collect();
-        v.push(Sample { name: format!("se_gate_backward {name}"), op: Arc::new(SeGateBackward), inputs: back, tol: Tol::new(1e-5 * (n as f64).sqrt(), 1e-4) });
+        v.push(Sample {
+            name: format!("se_gate_backward {name}"),
+            op: Arc::new(SeGateBackward),
+            inputs: back,
+            tol: Tol::new(1e-5 * (n as f64).sqrt(), 1e-4),
+        });
     }
     v
 }

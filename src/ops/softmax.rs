@@ -65,7 +65,13 @@ impl Op for Softmax {
         Ok(vec![
             Dispatch::new("softmax", "softmax_rows")
                 .constant("LOG", if self.log { 1.0 } else { 0.0 })
-                .params(Params::new().u32(u32_of(len, "axis length")?).u32(u32_of(inner.max(1), "inner")?).u32(u32_of(rows, "rows")?).u32(0))
+                .params(
+                    Params::new()
+                        .u32(u32_of(len, "axis length")?)
+                        .u32(u32_of(inner.max(1), "inner")?)
+                        .u32(u32_of(rows, "rows")?)
+                        .u32(0),
+                )
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(cx.grid(rows, 256)),
@@ -74,7 +80,13 @@ impl Op for Softmax {
     fn flops(&self, inputs: &[TensorInfo]) -> f64 {
         5.0 * inputs[0].numel() as f64
     }
-    fn backward(&self, g: &mut Graph, _inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        _inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None]) };
         Ok(vec![Some(g.apply1(Arc::new(SoftmaxBackward { axis: self.axis, log: self.log }), &[outputs[0], dy])?)])
     }
@@ -84,7 +96,9 @@ impl Op for Softmax {
 fn check_row_len(op: &str, len: usize) -> Result<()> {
     let max = LOOP_BUDGET / 3;
     if len > max {
-        return Err(shape_err!("{op}: rows of {len} exceed the GPU kernel's {max} (the loop budget of kernel.rs); split the axis"));
+        return Err(shape_err!(
+            "{op}: rows of {len} exceed the GPU kernel's {max} (the loop budget of kernel.rs); split the axis"
+        ));
     }
     Ok(())
 }
@@ -103,7 +117,11 @@ impl Op for SoftmaxBackward {
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         expect_inputs("softmax_backward", inputs, 2, 2)?;
         if inputs[0].dtype != DType::F32 || inputs[0] != inputs[1] {
-            return Err(shape_err!("softmax_backward: y and dy must be f32 of one shape, got {} and {}", inputs[0], inputs[1]));
+            return Err(shape_err!(
+                "softmax_backward: y and dy must be f32 of one shape, got {} and {}",
+                inputs[0],
+                inputs[1]
+            ));
         }
         inputs[0].shape.axis(self.axis, "softmax_backward")?;
         Ok(vec![inputs[0].clone()])
@@ -116,7 +134,8 @@ impl Op for SoftmaxBackward {
         for o in 0..outer {
             for i in 0..inner {
                 let at = |j: usize| (o * len + j) * inner + i;
-                let s: f64 = (0..len).map(|j| if self.log { g[at(j)] as f64 } else { (g[at(j)] * y[at(j)]) as f64 }).sum();
+                let s: f64 =
+                    (0..len).map(|j| if self.log { g[at(j)] as f64 } else { (g[at(j)] * y[at(j)]) as f64 }).sum();
                 for j in 0..len {
                     let (yv, gv) = (y[at(j)] as f64, g[at(j)] as f64);
                     dx[at(j)] = if self.log { gv - yv.exp() * s } else { yv * (gv - s) } as f32;
@@ -133,7 +152,13 @@ impl Op for SoftmaxBackward {
         Ok(vec![
             Dispatch::new("softmax", "softmax_backward_rows")
                 .constant("LOG", if self.log { 1.0 } else { 0.0 })
-                .params(Params::new().u32(u32_of(len, "axis length")?).u32(u32_of(inner.max(1), "inner")?).u32(u32_of(rows, "rows")?).u32(0))
+                .params(
+                    Params::new()
+                        .u32(u32_of(len, "axis length")?)
+                        .u32(u32_of(inner.max(1), "inner")?)
+                        .u32(u32_of(rows, "rows")?)
+                        .u32(0),
+                )
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
@@ -160,8 +185,13 @@ pub fn specs() -> Vec<OpSpec> {
             summary: "backward of softmax / log_softmax from y and dy",
             inputs: &["y", "dy"],
             outputs: &["dx"],
-            attrs: &[AttrSpec { name: "axis", doc: "integer = -1" }, AttrSpec { name: "log", doc: "bool = false (true: log_softmax)" }],
-            build: |a: &Attrs| -> Result<OpRef> { Ok(Arc::new(SoftmaxBackward { axis: a.int("axis", -1)?, log: a.bool("log", false)? })) },
+            attrs: &[
+                AttrSpec { name: "axis", doc: "integer = -1" },
+                AttrSpec { name: "log", doc: "bool = false (true: log_softmax)" },
+            ],
+            build: |a: &Attrs| -> Result<OpRef> {
+                Ok(Arc::new(SoftmaxBackward { axis: a.int("axis", -1)?, log: a.bool("log", false)? }))
+            },
         },
         OpSpec {
             name: "softmax",
@@ -185,7 +215,8 @@ pub fn specs() -> Vec<OpSpec> {
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     for log in [false, true] {
-        for (k, (shape, axis)) in [(vec![7usize], 0i64), (vec![3, 10], -1), (vec![2, 5, 3], 1)].into_iter().enumerate() {
+        for (k, (shape, axis)) in [(vec![7usize], 0i64), (vec![3, 10], -1), (vec![2, 5, 3], 1)].into_iter().enumerate()
+        {
             let x = normal(shape.clone(), 420 + k as u64);
             let y = Softmax { axis, log }.cpu(&[&x]).expect("softmax").remove(0);
             v.push(Sample {
@@ -197,7 +228,8 @@ pub fn samples() -> Vec<Sample> {
         }
     }
     for log in [false, true] {
-        let cases: [(&[usize], i64); 6] = [(&[7], 0), (&[1], 0), (&[3, 10], -1), (&[3, 10], 0), (&[2, 5, 3], 1), (&[1000, 37], 1)];
+        let cases: [(&[usize], i64); 6] =
+            [(&[7], 0), (&[1], 0), (&[3, 10], -1), (&[3, 10], 0), (&[2, 5, 3], 1), (&[1000, 37], 1)];
         for (k, (s, axis)) in cases.iter().enumerate() {
             v.push(Sample {
                 name: format!("{} {s:?} axis={axis}", if log { "log_softmax" } else { "softmax" }),
@@ -220,8 +252,17 @@ pub fn samples() -> Vec<Sample> {
             inputs: vec![e.reshape([n, 1]).expect("same")],
             tol: Tol::new(1e-6, 1e-5),
         });
-        let neg_inf = Tensor::from_f32([2, 3], vec![f32::NEG_INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY, 0.0, f32::NEG_INFINITY, 1.0]).expect("6");
-        v.push(Sample { name: format!("{} -inf rows", if log { "log_softmax" } else { "softmax" }), op: Arc::new(Softmax { axis: 1, log }), inputs: vec![neg_inf], tol: Tol::new(1e-6, 1e-5) });
+        let neg_inf = Tensor::from_f32(
+            [2, 3],
+            vec![f32::NEG_INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY, 0.0, f32::NEG_INFINITY, 1.0],
+        )
+        .expect("6");
+        v.push(Sample {
+            name: format!("{} -inf rows", if log { "log_softmax" } else { "softmax" }),
+            op: Arc::new(Softmax { axis: 1, log }),
+            inputs: vec![neg_inf],
+            tol: Tol::new(1e-6, 1e-5),
+        });
     }
     v
 }

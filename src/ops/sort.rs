@@ -46,18 +46,37 @@ impl Argsort {
 /// Radix passes over `bits` bits of keys in scratch (keys_a, vals_a), ping-ponging
 /// with (keys_b, vals_b); returns the dispatches and whether the result ended in the b pair.
 /// `first` marks whether the first pass should take payloads as element indices.
-pub fn radix_passes(cx: &EncodeCtx, n: usize, bits: u32, slots: [Slot; 5], first: bool) -> Result<(Vec<Dispatch>, bool)> {
+pub fn radix_passes(
+    cx: &EncodeCtx,
+    n: usize,
+    bits: u32,
+    slots: [Slot; 5],
+    first: bool,
+) -> Result<(Vec<Dispatch>, bool)> {
     let [ka, va, kb, vb, counts] = slots;
     let n_blocks = n.div_ceil(BLOCK);
     let groups = cx.grid(n_blocks, 1);
     let mut v = Vec::new();
     let mut in_b = false;
     for pass in 0..bits.div_ceil(8) {
-        let p = Params::new().u32(u32_of(n, "elements")?).u32(8 * pass).u32(n_blocks as u32).u32((first && pass == 0) as u32);
+        let p = Params::new()
+            .u32(u32_of(n, "elements")?)
+            .u32(8 * pass)
+            .u32(n_blocks as u32)
+            .u32((first && pass == 0) as u32);
         let (sk, sv, dk, dv) = if in_b { (kb, vb, ka, va) } else { (ka, va, kb, vb) };
         v.push(Dispatch::new("sort", "radix_count").params(p.clone()).read(sk).write(counts).groups(groups));
         v.push(Dispatch::new("sort", "radix_scan").params(p.clone()).write(counts).groups([1, 1, 1]));
-        v.push(Dispatch::new("sort", "radix_scatter").params(p).read(sk).read(sv).read(counts).write(dk).write(dv).groups(groups));
+        v.push(
+            Dispatch::new("sort", "radix_scatter")
+                .params(p)
+                .read(sk)
+                .read(sv)
+                .read(counts)
+                .write(dk)
+                .write(dv)
+                .groups(groups),
+        );
         in_b = !in_b;
     }
     Ok((v, in_b))
@@ -76,12 +95,24 @@ pub fn radix_scratch(n: usize) -> Vec<TensorInfo> {
 /// from `base`: the radix buffers (`radix_scratch(n)`), then seg_start and
 /// seg_end (`n_keys` each). Returns the dispatches and the slot of the sorted
 /// payloads (original positions).
-pub fn sort_segments(cx: &EncodeCtx, n: usize, n_keys: usize, keys_slot: Slot, base: usize) -> Result<(Vec<Dispatch>, Slot)> {
+pub fn sort_segments(
+    cx: &EncodeCtx,
+    n: usize,
+    n_keys: usize,
+    keys_slot: Slot,
+    base: usize,
+) -> Result<(Vec<Dispatch>, Slot)> {
     let s = |i: usize| Slot::Scratch(base + i);
     let bits = (32 - (n_keys as u32).leading_zeros()).max(1);
     let mut v = Vec::new();
     // The radix passes read their keys from scratch 0: copy them there (payloads start as indices).
-    v.push(Dispatch::new("sort", "sort_prepare").params(Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(1)).read(keys_slot).write(s(0)).groups(cx.grid(n, 256)));
+    v.push(
+        Dispatch::new("sort", "sort_prepare")
+            .params(Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(1))
+            .read(keys_slot)
+            .write(s(0))
+            .groups(cx.grid(n, 256)),
+    );
     let (passes, in_b) = radix_passes(cx, n, bits, [s(0), s(1), s(2), s(3), s(4)], true)?;
     v.extend(passes);
     let (keys, vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
@@ -90,7 +121,9 @@ pub fn sort_segments(cx: &EncodeCtx, n: usize, n_keys: usize, keys_slot: Slot, b
     v.push(Dispatch::new("sort", "segments_clear").params(clear.clone()).write(start).groups(cx.grid(n_keys, 256)));
     v.push(Dispatch::new("sort", "segments_clear").params(clear).write(end).groups(cx.grid(n_keys, 256)));
     let sp = Params::new().u32(n as u32).u32(u32_of(n_keys, "keys")?).u32(0).u32(0);
-    v.push(Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(cx.grid(n, 256)));
+    v.push(
+        Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(cx.grid(n, 256)),
+    );
     Ok((v, vals))
 }
 
@@ -160,9 +193,20 @@ pub enum KeyKind {
 /// `keys` into `out` (indices within each row), with `radix_scratch(n)` at
 /// scratch `base`.
 #[allow(clippy::too_many_arguments)]
-pub fn sort_rows(cx: &EncodeCtx, n: usize, row: usize, kind: KeyKind, descending: bool, bits: u32, keys: Slot, base: usize, out: Slot) -> Result<Vec<Dispatch>> {
+pub fn sort_rows(
+    cx: &EncodeCtx,
+    n: usize,
+    row: usize,
+    kind: KeyKind,
+    descending: bool,
+    bits: u32,
+    keys: Slot,
+    base: usize,
+    out: Slot,
+) -> Result<Vec<Dispatch>> {
     let rows = n / row.max(1);
-    let prep = Params::new().u32(u32_of(n, "elements")?).u32(kind as u32).u32(descending as u32).u32(u32_of(row, "row")?);
+    let prep =
+        Params::new().u32(u32_of(n, "elements")?).u32(kind as u32).u32(descending as u32).u32(u32_of(row, "row")?);
     let s = |i| Slot::Scratch(base + i);
     let mut v = vec![Dispatch::new("sort", "sort_prepare").params(prep).read(keys).write(s(0)).groups(cx.grid(n, 256))];
     let (passes, in_b) = radix_passes(cx, n, bits, [s(0), s(1), s(2), s(3), s(4)], true)?;
@@ -181,7 +225,13 @@ pub fn sort_rows(cx: &EncodeCtx, n: usize, row: usize, kind: KeyKind, descending
         v.extend(passes);
         vals = if ended_in_b { slots[3] } else { slots[1] };
     }
-    v.push(Dispatch::new("sort", "sort_finish").params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32)).read(vals).write(out).groups(cx.grid(n, 256)));
+    v.push(
+        Dispatch::new("sort", "sort_finish")
+            .params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32))
+            .read(vals)
+            .write(out)
+            .groups(cx.grid(n, 256)),
+    );
     Ok(v)
 }
 
@@ -198,7 +248,10 @@ pub fn specs() -> Vec<OpSpec> {
         summary: "stable order of keys along the last axis (radix sort; u32, i32, f32)",
         inputs: &["keys"],
         outputs: &["indices"],
-        attrs: &[AttrSpec { name: "descending", doc: "bool = false" }, AttrSpec { name: "key_bits", doc: "integer = 32 (u32 keys: only the low bits count)" }],
+        attrs: &[
+            AttrSpec { name: "descending", doc: "bool = false" },
+            AttrSpec { name: "key_bits", doc: "integer = 32 (u32 keys: only the low bits count)" },
+        ],
         build: |a: &Attrs| -> Result<OpRef> {
             let bits = a.usize("key_bits", 32)?;
             if bits == 0 || bits > 32 {
@@ -216,14 +269,32 @@ pub fn samples() -> Vec<Sample> {
         for descending in [false, true] {
             let seed = 1400 + 10 * k as u64;
             // Few distinct values, so stability is exercised.
-            let cases = [("u32", uints(*s, 50, seed)), ("i32", ints(*s, -20, 20, seed + 1)), ("f32", normal(*s, seed + 2))];
+            let cases =
+                [("u32", uints(*s, 50, seed)), ("i32", ints(*s, -20, 20, seed + 1)), ("f32", normal(*s, seed + 2))];
             for (what, keys) in cases {
-                v.push(Sample { name: format!("argsort {what} {s:?} descending={descending}"), op: Arc::new(Argsort { descending, key_bits: 32 }), inputs: vec![keys], tol: Tol::EXACT });
+                v.push(Sample {
+                    name: format!("argsort {what} {s:?} descending={descending}"),
+                    op: Arc::new(Argsort { descending, key_bits: 32 }),
+                    inputs: vec![keys],
+                    tol: Tol::EXACT,
+                });
             }
         }
     }
-    let special = Tensor::from_f32([8], vec![0.0, -0.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1.0, -f32::NAN, -1.0]).expect("8");
-    v.push(Sample { name: "argsort f32 specials".into(), op: Arc::new(Argsort { descending: false, key_bits: 32 }), inputs: vec![special], tol: Tol::EXACT });
-    v.push(Sample { name: "argsort u32 12-bit keys".into(), op: Arc::new(Argsort { descending: false, key_bits: 12 }), inputs: vec![uints([5000], 4096, 1490)], tol: Tol::EXACT });
+    let special =
+        Tensor::from_f32([8], vec![0.0, -0.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 1.0, -f32::NAN, -1.0])
+            .expect("8");
+    v.push(Sample {
+        name: "argsort f32 specials".into(),
+        op: Arc::new(Argsort { descending: false, key_bits: 32 }),
+        inputs: vec![special],
+        tol: Tol::EXACT,
+    });
+    v.push(Sample {
+        name: "argsort u32 12-bit keys".into(),
+        op: Arc::new(Argsort { descending: false, key_bits: 12 }),
+        inputs: vec![uints([5000], 4096, 1490)],
+        tol: Tol::EXACT,
+    });
     v
 }

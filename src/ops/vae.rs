@@ -133,9 +133,23 @@ impl Op for GaussianSample {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.numel();
         let params = VaeParams { stream: self.stream, seed: self.seed, ..VaeParams::elementwise(n) }.build()?;
-        Ok(vec![Dispatch::new("vae", "gaussian_sample").params(params).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2)).write(Slot::Out(0)).groups(cx.grid(n.div_ceil(4), 64))])
+        Ok(vec![
+            Dispatch::new("vae", "gaussian_sample")
+                .params(params)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .read(Slot::In(2))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n.div_ceil(4), 64)),
+        ])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dz) = d[0] else { return Ok(vec![None, None, None]) };
         // z - mu = sigma * eps: the noise need not be kept.
         let scaled = g.sub(outputs[0], inputs[0])?;
@@ -184,7 +198,13 @@ impl Op for GaussianKl {
         }
         Ok(vec![d.write(Slot::Out(0)).groups(cx.grid(n, 64))])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None; 4]) };
         let grads = g.apply(Arc::new(GaussianKlBackward), &[inputs[0], inputs[1], inputs[2], inputs[3], dy])?;
         Ok(grads.into_iter().map(Some).collect())
@@ -256,9 +276,22 @@ impl Op for BernoulliNll {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.numel();
-        Ok(vec![Dispatch::new("vae", "bernoulli_nll").params(elementwise_params(n)?).read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0)).groups(cx.grid(n, 64))])
+        Ok(vec![
+            Dispatch::new("vae", "bernoulli_nll")
+                .params(elementwise_params(n)?)
+                .read(Slot::In(0))
+                .read(Slot::In(1))
+                .write(Slot::Out(0))
+                .groups(cx.grid(n, 64)),
+        ])
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
         let grads = g.apply(Arc::new(BernoulliNllBackward), &[inputs[0], inputs[1], dy])?;
         Ok(grads.into_iter().map(Some).collect())
@@ -318,7 +351,13 @@ pub fn mixture_params(m: usize, c: usize) -> usize {
     m * (1 + 2 * c + if c == 3 { 3 } else { 0 })
 }
 
-fn mixture_dims(op: &str, mixtures: usize, bins: u32, params: &TensorInfo, x: &TensorInfo) -> Result<(usize, usize, usize)> {
+fn mixture_dims(
+    op: &str,
+    mixtures: usize,
+    bins: u32,
+    params: &TensorInfo,
+    x: &TensorInfo,
+) -> Result<(usize, usize, usize)> {
     if mixtures == 0 || mixtures > MAX_MIXTURE {
         return Err(Error::Attr(format!("{op}: mixtures must be 1..={MAX_MIXTURE}, got {mixtures}")));
     }
@@ -332,7 +371,9 @@ fn mixture_dims(op: &str, mixtures: usize, bins: u32, params: &TensorInfo, x: &T
     let (n, c, h, w) = (xd[0], xd[1], xd[2], xd[3]);
     let want = [n, mixture_params(mixtures, c), h, w];
     if params.dtype != DType::F32 || params.shape.dims() != want {
-        return Err(shape_err!("{op}: params are {params}, expected f32 {want:?} for {mixtures} components over {c} channels"));
+        return Err(shape_err!(
+            "{op}: params are {params}, expected f32 {want:?} for {mixtures} components over {c} channels"
+        ));
     }
     u32_of(params.shape.numel(), "parameter elements")?;
     Ok((n, c, h * w))
@@ -387,7 +428,8 @@ impl MixPixel<'_> {
     }
     fn components(&self) -> (Vec<f32>, f32, f32) {
         let lse = self.logit_lse();
-        let comp: Vec<f32> = (0..self.m).map(|k| self.par(k) - lse + (0..self.c).map(|ch| self.channel(ch, k).0).sum::<f32>()).collect();
+        let comp: Vec<f32> =
+            (0..self.m).map(|k| self.par(k) - lse + (0..self.c).map(|ch| self.channel(ch, k).0).sum::<f32>()).collect();
         let mx = comp.iter().copied().fold(-3.4e38f32, f32::max);
         let total = mx + comp.iter().map(|v| (v - mx).exp()).sum::<f32>().ln();
         (comp, lse, total)
@@ -435,7 +477,13 @@ fn channel_logp(xc: f32, mu: f32, ls_raw: f32, bins: f32) -> (f32, f32, f32) {
     (l, dmu, dls)
 }
 
-fn mixture_encode(cx: &EncodeCtx, mixtures: usize, bins: u32, entry: &'static str, reads: usize) -> Result<Vec<Dispatch>> {
+fn mixture_encode(
+    cx: &EncodeCtx,
+    mixtures: usize,
+    bins: u32,
+    entry: &'static str,
+    reads: usize,
+) -> Result<Vec<Dispatch>> {
     let (n, c, plane) = mixture_dims(entry, mixtures, bins, &cx.inputs[0], &cx.inputs[1])?;
     let pixels = n * plane;
     let params = VaeParams { mix: mixtures, chans: c, plane, bins, ..VaeParams::elementwise(pixels) }.build()?;
@@ -478,9 +526,18 @@ impl Op for LogisticMixtureNll {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         mixture_encode(cx, self.mixtures, self.bins, "logistic_mixture_nll", 2)
     }
-    fn backward(&self, g: &mut Graph, inputs: &[ValueId], _outputs: &[ValueId], d: &[Option<ValueId>]) -> Result<Vec<Option<ValueId>>> {
+    fn backward(
+        &self,
+        g: &mut Graph,
+        inputs: &[ValueId],
+        _outputs: &[ValueId],
+        d: &[Option<ValueId>],
+    ) -> Result<Vec<Option<ValueId>>> {
         let Some(dy) = d[0] else { return Ok(vec![None, None]) };
-        let dp = g.apply1(Arc::new(LogisticMixtureNllBackward { mixtures: self.mixtures, bins: self.bins }), &[inputs[0], inputs[1], dy])?;
+        let dp = g.apply1(
+            Arc::new(LogisticMixtureNllBackward { mixtures: self.mixtures, bins: self.bins }),
+            &[inputs[0], inputs[1], dy],
+        )?;
         // The data is discretised: no gradient flows to it.
         Ok(vec![Some(dp), None])
     }
@@ -548,11 +605,24 @@ impl Op for LogisticMixtureNllBackward {
 
 impl Graph {
     /// mu + exp(log_sigma) * eps, eps from Philox (seed, stream) at the run's `offset` (u32[2]).
-    pub fn gaussian_sample(&mut self, mu: ValueId, log_sigma: ValueId, offset: ValueId, seed: u64, stream: u32) -> Result<ValueId> {
+    pub fn gaussian_sample(
+        &mut self,
+        mu: ValueId,
+        log_sigma: ValueId,
+        offset: ValueId,
+        seed: u64,
+        stream: u32,
+    ) -> Result<ValueId> {
         self.apply1(Arc::new(GaussianSample { seed, stream }), &[mu, log_sigma, offset])
     }
     /// Elementwise KL(q || p) of diagonal Gaussians given by means and log standard deviations.
-    pub fn gaussian_kl(&mut self, mu_q: ValueId, log_sigma_q: ValueId, mu_p: ValueId, log_sigma_p: ValueId) -> Result<ValueId> {
+    pub fn gaussian_kl(
+        &mut self,
+        mu_q: ValueId,
+        log_sigma_q: ValueId,
+        mu_p: ValueId,
+        log_sigma_p: ValueId,
+    ) -> Result<ValueId> {
         self.apply1(Arc::new(GaussianKl), &[mu_q, log_sigma_q, mu_p, log_sigma_p])
     }
     /// Elementwise -log Bernoulli(x | sigmoid(logits)).
@@ -567,7 +637,10 @@ impl Graph {
 
 // ---------------------------------------------------------------- registry
 
-const MIX_ATTRS: &[AttrSpec] = &[AttrSpec { name: "mixtures", doc: "integer (required): components M" }, AttrSpec { name: "bins", doc: "integer = 256: discretisation levels" }];
+const MIX_ATTRS: &[AttrSpec] = &[
+    AttrSpec { name: "mixtures", doc: "integer (required): components M" },
+    AttrSpec { name: "bins", doc: "integer = 256: discretisation levels" },
+];
 
 fn mix_attrs(a: &Attrs) -> Result<(usize, u32)> {
     let m = a.u64("mixtures", 0)? as usize;
@@ -584,7 +657,8 @@ pub fn specs() -> Vec<OpSpec> {
             outputs: &["z"],
             attrs: &[AttrSpec { name: "seed", doc: "integer = 0" }, AttrSpec { name: "stream", doc: "integer = 0" }],
             build: |a: &Attrs| -> Result<OpRef> {
-                let stream = u32::try_from(a.u64("stream", 0)?).map_err(|_| Error::Attr("gaussian_sample: stream must fit in 32 bits".into()))?;
+                let stream = u32::try_from(a.u64("stream", 0)?)
+                    .map_err(|_| Error::Attr("gaussian_sample: stream must fit in 32 bits".into()))?;
                 Ok(Arc::new(GaussianSample { seed: a.u64("seed", 0)?, stream }))
             },
         },
@@ -675,7 +749,9 @@ fn scaled(t: Tensor, s: f32, shift: f32) -> Tensor {
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
     let tol = Tol::new(1e-5, 1e-5);
-    for (shape, seed) in [(vec![7], 1u64), (vec![4, 10, 4, 4], 2), (vec![2, 10, 8, 8], 3), (vec![0], 4), (vec![100_001], 5)] {
+    for (shape, seed) in
+        [(vec![7], 1u64), (vec![4, 10, 4, 4], 2), (vec![2, 10, 8, 8], 3), (vec![0], 4), (vec![100_001], 5)]
+    {
         let n = shape.iter().product::<usize>();
         let mu = normal(shape.clone(), 60 + seed);
         let ls = scaled(normal(shape.clone(), 70 + seed), 0.5, -0.3);
@@ -688,32 +764,74 @@ pub fn samples() -> Vec<Sample> {
         });
         let mp = normal(shape.clone(), 80 + seed);
         let lp = scaled(normal(shape.clone(), 90 + seed), 0.5, 0.1);
-        v.push(Sample { name: format!("gaussian_kl {shape:?}"), op: Arc::new(GaussianKl), inputs: vec![mu.clone(), ls.clone(), mp.clone(), lp.clone()], tol: Tol::new(1e-5, 1e-5) });
+        v.push(Sample {
+            name: format!("gaussian_kl {shape:?}"),
+            op: Arc::new(GaussianKl),
+            inputs: vec![mu.clone(), ls.clone(), mp.clone(), lp.clone()],
+            tol: Tol::new(1e-5, 1e-5),
+        });
         if n < 10_000 {
             let dy = normal(shape.clone(), 95 + seed);
-            v.push(Sample { name: format!("gaussian_kl_backward {shape:?}"), op: Arc::new(GaussianKlBackward), inputs: vec![mu.clone(), ls.clone(), mp, lp, dy.clone()], tol });
+            v.push(Sample {
+                name: format!("gaussian_kl_backward {shape:?}"),
+                op: Arc::new(GaussianKlBackward),
+                inputs: vec![mu.clone(), ls.clone(), mp, lp, dy.clone()],
+                tol,
+            });
             let logits = scaled(normal(shape.clone(), 99 + seed), 4.0, 0.0);
             let x = uniform(shape.clone(), 0.0, 1.0, 98 + seed);
-            v.push(Sample { name: format!("bernoulli_nll {shape:?}"), op: Arc::new(BernoulliNll), inputs: vec![logits.clone(), x.clone()], tol });
-            v.push(Sample { name: format!("bernoulli_nll_backward {shape:?}"), op: Arc::new(BernoulliNllBackward), inputs: vec![logits, x, dy], tol });
+            v.push(Sample {
+                name: format!("bernoulli_nll {shape:?}"),
+                op: Arc::new(BernoulliNll),
+                inputs: vec![logits.clone(), x.clone()],
+                tol,
+            });
+            v.push(Sample {
+                name: format!("bernoulli_nll_backward {shape:?}"),
+                op: Arc::new(BernoulliNllBackward),
+                inputs: vec![logits, x, dy],
+                tol,
+            });
         }
     }
     // Saturated logits: softplus must neither overflow nor lose the linear part.
     let big = Tensor::from_f32([6], vec![-100.0, -30.0, 0.0, 30.0, 100.0, 1e-8]).expect("6");
     let x = Tensor::from_f32([6], vec![0.0, 1.0, 0.5, 0.0, 1.0, 0.5]).expect("6");
-    v.push(Sample { name: "bernoulli_nll large logits".into(), op: Arc::new(BernoulliNll), inputs: vec![big, x], tol: Tol::new(1e-5, 1e-6) });
-    for (m, c, shape, seed, bins) in [(1, 1, [1, 1, 3, 3], 1u64, 256), (5, 1, [2, 1, 8, 8], 2, 256), (3, 3, [2, 3, 4, 5], 3, 256), (10, 3, [1, 3, 8, 8], 4, 256), (4, 1, [1, 1, 6, 6], 5, 16)] {
+    v.push(Sample {
+        name: "bernoulli_nll large logits".into(),
+        op: Arc::new(BernoulliNll),
+        inputs: vec![big, x],
+        tol: Tol::new(1e-5, 1e-6),
+    });
+    for (m, c, shape, seed, bins) in [
+        (1, 1, [1, 1, 3, 3], 1u64, 256),
+        (5, 1, [2, 1, 8, 8], 2, 256),
+        (3, 3, [2, 3, 4, 5], 3, 256),
+        (10, 3, [1, 3, 8, 8], 4, 256),
+        (4, 1, [1, 1, 6, 6], 5, 16),
+    ] {
         let x = image_data(shape, 110 + seed);
         let p = mixture_params(m, c);
         let mut par = scaled(normal([shape[0], p, shape[2], shape[3]], 120 + seed), 0.8, 0.0);
         if seed == 2 {
             // Very sharp components: the tiny-mass fallback branch and the clamp at -7.
-            let pv: Vec<f32> = par.as_f32().expect("f32").iter().enumerate().map(|(i, &v)| if (i / 64) % p >= m + m { v * 4.0 - 6.0 } else { v }).collect();
+            let pv: Vec<f32> = par
+                .as_f32()
+                .expect("f32")
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| if (i / 64) % p >= m + m { v * 4.0 - 6.0 } else { v })
+                .collect();
             par = Tensor::from_f32(par.shape().clone(), pv).expect("numel");
         }
         let dy = normal([shape[0], shape[2], shape[3]], 130 + seed);
         let tol = Tol::new(2e-4, 2e-4);
-        v.push(Sample { name: format!("logistic_mixture_nll M={m} C={c} {shape:?} bins={bins}"), op: Arc::new(LogisticMixtureNll { mixtures: m, bins }), inputs: vec![par.clone(), x.clone()], tol });
+        v.push(Sample {
+            name: format!("logistic_mixture_nll M={m} C={c} {shape:?} bins={bins}"),
+            op: Arc::new(LogisticMixtureNll { mixtures: m, bins }),
+            inputs: vec![par.clone(), x.clone()],
+            tol,
+        });
         v.push(Sample {
             name: format!("logistic_mixture_nll_backward M={m} C={c} {shape:?} bins={bins}"),
             op: Arc::new(LogisticMixtureNllBackward { mixtures: m, bins }),

@@ -35,7 +35,8 @@ impl Checkpoint {
     pub fn to_bytes(&self) -> Vec<u8> {
         let mut header = serde_json::Map::new();
         if !self.metadata.is_empty() {
-            let m: serde_json::Map<String, serde_json::Value> = self.metadata.iter().map(|(k, v)| (k.clone(), serde_json::Value::String(v.clone()))).collect();
+            let m: serde_json::Map<String, serde_json::Value> =
+                self.metadata.iter().map(|(k, v)| (k.clone(), serde_json::Value::String(v.clone()))).collect();
             header.insert("__metadata__".into(), serde_json::Value::Object(m));
         }
         let mut data = Vec::new();
@@ -44,7 +45,11 @@ impl Checkpoint {
             bytes.truncate(t.numel() * t.dtype().size());
             let begin = data.len();
             data.extend_from_slice(&bytes);
-            header.insert(name.clone(), serde_json::json!({"dtype": dtype_name(t.dtype()), "shape": t.dims(), "data_offsets": [begin, data.len()]}));
+            header.insert(
+                name.clone(),
+                serde_json::json!({"dtype": dtype_name(t.dtype()), "shape": t.dims(),
+                "data_offsets": [begin, data.len()]}),
+            );
         }
         // serde_json's map is a BTreeMap here (no preserve_order feature): keys come out sorted.
         let mut h = serde_json::Value::Object(header).to_string().into_bytes();
@@ -68,8 +73,10 @@ impl Checkpoint {
     }
 
     pub fn from_bytes(bytes: &[u8]) -> Result<Checkpoint, String> {
-        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| format!("not a valid safetensors file: {e}"))?;
-        let (_, meta) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| format!("not a valid safetensors file: {e}"))?;
+        let st =
+            safetensors::SafeTensors::deserialize(bytes).map_err(|e| format!("not a valid safetensors file: {e}"))?;
+        let (_, meta) =
+            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| format!("not a valid safetensors file: {e}"))?;
         let mut ck = Checkpoint::new();
         if let Some(m) = meta.metadata() {
             ck.metadata = m.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
@@ -83,7 +90,9 @@ impl Checkpoint {
                 safetensors::Dtype::U32 => Data::U32(bytemuck::pod_collect_to_vec(b)),
                 safetensors::Dtype::I32 => Data::I32(bytemuck::pod_collect_to_vec(b)),
                 other => {
-                    bad.push(format!("{name}: dtype {other:?} is not supported (F32, F16, U32, I32 are; convert it before loading)"));
+                    bad.push(format!(
+                        "{name}: dtype {other:?} is not supported (F32, F16, U32, I32 are; convert it before loading)"
+                    ));
                     continue;
                 }
             };
@@ -108,7 +117,9 @@ impl Checkpoint {
         for (name, info) in expected {
             match self.tensors.get(name) {
                 None => problems.push(format!("missing {name} ({info})")),
-                Some(t) if t.info() != *info => problems.push(format!("{name} is {} but the model needs {info}", t.info())),
+                Some(t) if t.info() != *info => {
+                    problems.push(format!("{name} is {} but the model needs {info}", t.info()))
+                }
                 Some(_) => {}
             }
         }
@@ -117,6 +128,10 @@ impl Checkpoint {
                 problems.push(format!("unexpected {name}"));
             }
         }
-        if problems.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("checkpoint does not match the model: {}", problems.join("; ")))) }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(Error::Invalid(format!("checkpoint does not match the model: {}", problems.join("; "))))
+        }
     }
 }

@@ -97,7 +97,11 @@ impl Graph {
     pub fn softmax_cross_entropy(&mut self, logits: ValueId, labels: ValueId) -> Result<ValueId> {
         let s = self.shape(logits).clone();
         if s.rank() != 2 || self.shape(labels).dims() != [s.dims()[0]] {
-            return Err(shape_err!("softmax_cross_entropy: logits must be [N, C] and labels [N], got {} and {}", s, self.shape(labels)));
+            return Err(shape_err!(
+                "softmax_cross_entropy: logits must be [N, C] and labels [N], got {} and {}",
+                s,
+                self.shape(labels)
+            ));
         }
         let lp = self.log_softmax(logits, -1)?;
         let onehot = self.one_hot(labels, s.dims()[1])?;
@@ -112,12 +116,27 @@ impl Graph {
     /// with p = sigmoid(logit), targets 1 (positive) / 0 (negative) and a
     /// weight per anchor (1 to count it, 0 to ignore it). N_pos and N_neg are
     /// the weighted counts, at least 1.
-    pub fn focal_loss(&mut self, logits: ValueId, targets: ValueId, weights: ValueId, alpha: f32, gamma: f32) -> Result<ValueId> {
+    pub fn focal_loss(
+        &mut self,
+        logits: ValueId,
+        targets: ValueId,
+        weights: ValueId,
+        alpha: f32,
+        gamma: f32,
+    ) -> Result<ValueId> {
         self.focal_loss_with(logits, targets, weights, alpha, gamma, FocalNorm::PerClass)
     }
 
     /// Focal loss with the choice of normaliser (see `FocalNorm`).
-    pub fn focal_loss_with(&mut self, logits: ValueId, targets: ValueId, weights: ValueId, alpha: f32, gamma: f32, norm: FocalNorm) -> Result<ValueId> {
+    pub fn focal_loss_with(
+        &mut self,
+        logits: ValueId,
+        targets: ValueId,
+        weights: ValueId,
+        alpha: f32,
+        gamma: f32,
+        norm: FocalNorm,
+    ) -> Result<ValueId> {
         self.same_shape("focal_loss", logits, targets)?;
         self.same_shape("focal_loss", logits, weights)?;
         let p = self.sigmoid(logits)?;
@@ -159,7 +178,11 @@ impl Graph {
     /// with each sigma_i a learnable scalar parameter (initialise it to 1).
     pub fn uncertainty_weighted(&mut self, losses: &[ValueId], sigmas: &[ValueId]) -> Result<ValueId> {
         if losses.len() != sigmas.len() || losses.is_empty() {
-            return Err(shape_err!("uncertainty_weighted: needs one sigma per loss, got {} losses and {} sigmas", losses.len(), sigmas.len()));
+            return Err(shape_err!(
+                "uncertainty_weighted: needs one sigma per loss, got {} losses and {} sigmas",
+                losses.len(),
+                sigmas.len()
+            ));
         }
         let mut total = self.scalar(0.0)?;
         let mut log_prod = self.scalar(0.0)?;
@@ -186,7 +209,11 @@ impl Graph {
     pub fn softmax_focal_loss(&mut self, logits: ValueId, labels: ValueId, gamma: f32) -> Result<ValueId> {
         let s = self.shape(logits).clone();
         if s.rank() != 2 || self.shape(labels).dims() != [s.dims()[0]] {
-            return Err(shape_err!("softmax_focal_loss: logits must be [N, C] and labels [N], got {} and {}", s, self.shape(labels)));
+            return Err(shape_err!(
+                "softmax_focal_loss: logits must be [N, C] and labels [N], got {} and {}",
+                s,
+                self.shape(labels)
+            ));
         }
         let lp = self.log_softmax(logits, -1)?;
         let onehot = self.one_hot(labels, s.dims()[1])?;

@@ -55,15 +55,27 @@ pub struct Optimizer {
 
 impl Optimizer {
     pub fn sgd(momentum: f32) -> Optimizer {
-        Optimizer { rule: Rule::Sgd { momentum, dampening: 0.0, nesterov: false }, weight_decay: 0.0, clip_grad_norm: None }
+        Optimizer {
+            rule: Rule::Sgd { momentum, dampening: 0.0, nesterov: false },
+            weight_decay: 0.0,
+            clip_grad_norm: None,
+        }
     }
     /// Adam with torch's defaults (betas 0.9, 0.999, eps 1e-8).
     pub fn adam() -> Optimizer {
-        Optimizer { rule: Rule::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8, decoupled: false }, weight_decay: 0.0, clip_grad_norm: None }
+        Optimizer {
+            rule: Rule::Adam { beta1: 0.9, beta2: 0.999, eps: 1e-8, decoupled: false },
+            weight_decay: 0.0,
+            clip_grad_norm: None,
+        }
     }
     /// AdaMax with torch's defaults (as FusionVAE trains).
     pub fn adamax() -> Optimizer {
-        Optimizer { rule: Rule::Adamax { beta1: 0.9, beta2: 0.999, eps: 1e-8 }, weight_decay: 0.0, clip_grad_norm: None }
+        Optimizer {
+            rule: Rule::Adamax { beta1: 0.9, beta2: 0.999, eps: 1e-8 },
+            weight_decay: 0.0,
+            clip_grad_norm: None,
+        }
     }
     pub fn with_weight_decay(mut self, wd: f32) -> Optimizer {
         self.weight_decay = wd;
@@ -135,7 +147,10 @@ impl Optimizer {
                 }
             }
             ins.extend([step, bias, hyper]);
-            g.apply(Arc::new(Update { rule: self.rule, weight_decay: self.weight_decay, members: members.len() }), &ins)?;
+            g.apply(
+                Arc::new(Update { rule: self.rule, weight_decay: self.weight_decay, members: members.len() }),
+                &ins,
+            )?;
         }
         Ok(())
     }

@@ -77,12 +77,16 @@ pub fn checkpoint_of<E: Executor>(exe: &E, metadata: &BTreeMap<String, String>) 
 /// is reported at once. Without `with_state`, optimizer and other state
 /// entries in the file are ignored (for inference from a training checkpoint).
 pub fn load_into<E: Executor>(exe: &mut E, ck: &Checkpoint, with_state: bool) -> Result<()> {
-    let wanted: Vec<(String, crate::TensorInfo, ValueKind)> = exe.persistent_values().into_iter().filter(|(_, _, k)| with_state || *k == ValueKind::Parameter).collect();
+    let wanted: Vec<(String, crate::TensorInfo, ValueKind)> =
+        exe.persistent_values().into_iter().filter(|(_, _, k)| with_state || *k == ValueKind::Parameter).collect();
     let expected: Vec<(String, crate::TensorInfo)> = wanted.iter().map(|(n, i, _)| (n.clone(), i.clone())).collect();
     let mut view = ck.clone();
     if !with_state {
-        // A training checkpoint holds more than the model needs: keep what the model names, plus strays it does not know.
-        view.tensors.retain(|n, _| expected.iter().any(|(e, _)| e == n) || !n.starts_with("optimizer.") && !is_state_name(exe, n));
+        // A training checkpoint holds more than the model needs: keep what the model names, plus strays it does not
+        // know.
+        view.tensors.retain(|n, _| {
+            expected.iter().any(|(e, _)| e == n) || !n.starts_with("optimizer.") && !is_state_name(exe, n)
+        });
     }
     view.check(&expected)?;
     for (name, _, kind) in &wanted {
@@ -147,14 +151,22 @@ impl<'a, E: Executor> Trainer<'a, E> {
     pub fn resume(&mut self, ck: &Checkpoint) -> Result<()> {
         load_into(self.exe, ck, true)?;
         let get = |k: &str| -> Result<usize> {
-            ck.metadata.get(k).and_then(|v| v.parse().ok()).ok_or_else(|| Error::Invalid(format!("checkpoint metadata has no '{k}': it was not written by a percept training run")))
+            ck.metadata.get(k).and_then(|v| v.parse().ok()).ok_or_else(|| {
+                Error::Invalid(format!(
+                    "checkpoint metadata has no '{k}': it was not written by a percept training run"
+                ))
+            })
         };
         self.state = TrainState { epoch: get("epoch")?, step: get("step")? };
         // The optimizer's own counter must agree with the run's step count.
         if let Ok(t) = self.exe.read_value(STEP_STATE)
             && t.as_u32()?[0] as usize != self.state.step
         {
-            return Err(Error::Invalid(format!("checkpoint step {} disagrees with {STEP_STATE} = {}", self.state.step, t.as_u32()?[0])));
+            return Err(Error::Invalid(format!(
+                "checkpoint step {} disagrees with {STEP_STATE} = {}",
+                self.state.step,
+                t.as_u32()?[0]
+            )));
         }
         Ok(())
     }
@@ -162,14 +174,22 @@ impl<'a, E: Executor> Trainer<'a, E> {
     /// Continues the run of the checkpoint at `resume` when given (its
     /// metadata must agree with this run's on every key of `same`), else
     /// starts from `init`. Returns the step resumed after (None: a fresh start).
-    pub fn resume_or_init(&mut self, resume: Option<&std::path::Path>, same: &[&str], init: impl FnOnce() -> Result<Vec<(String, Tensor)>>) -> Result<Option<usize>> {
+    pub fn resume_or_init(
+        &mut self,
+        resume: Option<&std::path::Path>,
+        same: &[&str],
+        init: impl FnOnce() -> Result<Vec<(String, Tensor)>>,
+    ) -> Result<Option<usize>> {
         let Some(path) = resume else {
             set_values(self.exe, &init()?)?;
             return Ok(None);
         };
         let ck = Checkpoint::load(path)?;
         if let Some(k) = same.iter().find(|k| ck.metadata.get(**k) != self.cfg.metadata.get(**k)) {
-            return Err(Error::file(path, format!("cannot resume a different run: its '{k}' differs ({} must all agree)", same.join(", "))));
+            return Err(Error::file(
+                path,
+                format!("cannot resume a different run: its '{k}' differs ({} must all agree)", same.join(", ")),
+            ));
         }
         self.resume(&ck)?;
         Ok(Some(self.state.step))
@@ -188,7 +208,9 @@ impl<'a, E: Executor> Trainer<'a, E> {
         let total = ((self.cfg.epochs - self.state.epoch.min(self.cfg.epochs)) * data.batches()) as u64;
         let bar = indicatif::ProgressBar::new(total);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed}<{eta} {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "),
+            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed}<{eta} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
         );
         bar
     }
@@ -196,9 +218,16 @@ impl<'a, E: Executor> Trainer<'a, E> {
     /// Trains from the current state to `cfg.epochs`, calling `eval` after
     /// every epoch (its metrics go to the log and the report) and then
     /// `on_epoch` with the epoch's report.
-    pub fn run(&mut self, data: &dyn DataSource, mut eval: impl FnMut(usize, &mut E) -> Result<Vec<(String, f64)>>, mut on_epoch: impl FnMut(&EpochReport)) -> Result<Vec<EpochReport>> {
+    pub fn run(
+        &mut self,
+        data: &dyn DataSource,
+        mut eval: impl FnMut(usize, &mut E) -> Result<Vec<(String, f64)>>,
+        mut on_epoch: impl FnMut(&EpochReport),
+    ) -> Result<Vec<EpochReport>> {
         if data.batches() == 0 {
-            return Err(Error::Invalid("the training data gives no batch: is --batch larger than the training set?".into()));
+            return Err(Error::Invalid(
+                "the training data gives no batch: is --batch larger than the training set?".into(),
+            ));
         }
         let bar = self.bar(data);
         let mut reports = Vec::new();
@@ -216,12 +245,16 @@ impl<'a, E: Executor> Trainer<'a, E> {
                 let loss = out.get("loss")?.as_f32()?[0];
                 let grad_norm = out.get(GRAD_NORM_OUTPUT).ok().and_then(|t| t.as_f32().ok().map(|v| v[0]));
                 if !loss.is_finite() {
-                    return Err(Error::Invalid(format!("the loss became {loss} at epoch {epoch}, step {}", self.state.step)));
+                    return Err(Error::Invalid(format!(
+                        "the loss became {loss} at epoch {epoch}, step {}",
+                        self.state.step
+                    )));
                 }
                 self.state.step += 1;
                 self.losses.push(loss);
                 sum += loss as f64;
-                let mut line = json!({"kind": "step", "epoch": epoch, "batch": i, "step": self.state.step, "lr": lr, "loss": loss, "grad_norm": grad_norm});
+                let mut line = json!({"kind": "step", "epoch": epoch, "batch": i, "step": self.state.step, "lr": lr,
+                    "loss": loss, "grad_norm": grad_norm});
                 // The step graph's other small f32 outputs (FusionVAE's recon, kl, kl_groups) go along.
                 for (name, t) in &out.0 {
                     if name != "loss"
@@ -239,8 +272,14 @@ impl<'a, E: Executor> Trainer<'a, E> {
             }
             self.state.epoch += 1;
             let metrics = eval(epoch, self.exe)?;
-            let report = EpochReport { epoch, mean_loss: sum / data.batches() as f64, metrics, seconds: t0.elapsed().as_secs_f64() };
-            let mut line = json!({"kind": "epoch", "epoch": epoch, "step": self.state.step, "loss": report.mean_loss, "seconds": report.seconds});
+            let report = EpochReport {
+                epoch,
+                mean_loss: sum / data.batches() as f64,
+                metrics,
+                seconds: t0.elapsed().as_secs_f64(),
+            };
+            let mut line = json!({"kind": "epoch", "epoch": epoch, "step": self.state.step, "loss": report.mean_loss,
+                "seconds": report.seconds});
             for (k, v) in &report.metrics {
                 line[k] = json!(v);
             }

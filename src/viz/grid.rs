@@ -27,7 +27,8 @@ pub fn grid(rows: &[Vec<Option<&[f32]>>], side: usize, split: usize) -> RgbImage
                 for x in 0..tile {
                     let px = match t {
                         Some(im) => {
-                            let v = (im[(y / ZOOM) as usize * side + (x / ZOOM) as usize].clamp(0.0, 1.0) * 255.0).round() as u8;
+                            let v = (im[(y / ZOOM) as usize * side + (x / ZOOM) as usize].clamp(0.0, 1.0) * 255.0)
+                                .round() as u8;
                             Rgb([v, v, v])
                         }
                         None => EMPTY,
@@ -43,6 +44,7 @@ pub fn grid(rows: &[Vec<Option<&[f32]>>], side: usize, split: usize) -> RgbImage
 /// Writes a PNG atomically (never a half-written file).
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
     let mut bytes = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut bytes, image::ImageFormat::Png).map_err(|e| Error::file(path, format!("cannot encode PNG: {e}")))?;
+    img.write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|e| Error::file(path, format!("cannot encode PNG: {e}")))?;
     crate::fsutil::write_atomic(path, bytes.get_ref())
 }

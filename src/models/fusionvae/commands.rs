@@ -38,14 +38,21 @@ impl TrainArgs {
         if self.steps == 0 || self.batch == 0 {
             return Err(Error::Invalid("--steps and --batch must be positive".into()));
         }
-        let mut cfg = Config::new(FusionKind::parse(&self.dataset)?, Arch::parse(&self.arch)?, Size::parse(&self.config)?, self.steps)?;
+        let mut cfg = Config::new(
+            FusionKind::parse(&self.dataset)?,
+            Arch::parse(&self.arch)?,
+            Size::parse(&self.config)?,
+            self.steps,
+        )?;
         cfg.agg = Aggregation::parse(&self.agg)?;
         cfg.posterior = Posterior::parse(&self.posterior)?;
         cfg.likelihood = Likelihood::parse(&self.likelihood)?;
         cfg.batch = self.batch;
         cfg.seed = self.seed;
         if cfg.arch != Arch::FusionVae && (cfg.agg != Aggregation::MAX_ADD || cfg.posterior != Posterior::Target) {
-            return Err(Error::Invalid("--agg and --posterior are FusionVAE ablations; the baselines use max aggregation".into()));
+            return Err(Error::Invalid(
+                "--agg and --posterior are FusionVAE ablations; the baselines use max aggregation".into(),
+            ));
         }
         Ok(cfg)
     }
@@ -53,11 +60,14 @@ impl TrainArgs {
 
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     let cfg = args.config()?;
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("{}-{}.safetensors", cfg.arch.name(), cfg.dataset.name())));
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!("{}-{}.safetensors", cfg.arch.name(), cfg.dataset.name()))
+    });
     crate::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
     let built = graph::build(&cfg, Mode::Train, cfg.batch)?;
     println!(
-        "training {} ({}, {} parameters, width {}) on {} with {}: {} steps of batch {}, AdaMax {} -> {} (cosine), KL warm-up {} steps, seed {}",
+        "training {} ({}, {} parameters, width {}) on {} with {}: {} steps of batch {}, AdaMax {} -> {} (cosine), KL \
+            warm-up {} steps, seed {}",
         cfg.arch.label(),
         cfg.size.name,
         built.parameters,
@@ -73,7 +83,8 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     );
     let plan = Plan::new(&built.graph)?;
     let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;
-    let job = TrainJob { cfg, out: out.clone(), metrics: args.metrics.clone(), resume: args.resume.clone(), progress: true };
+    let job =
+        TrainJob { cfg, out: out.clone(), metrics: args.metrics.clone(), resume: args.resume.clone(), progress: true };
     let outcome = job.run(&mut exe, |s| println!("{s}"))?;
     println!("{} steps in {:.1} s; weights {}", outcome.losses.len(), outcome.seconds, out.display());
     Ok(())
@@ -97,7 +108,14 @@ pub fn load(path: &Path) -> Result<(Checkpoint, Config)> {
 }
 
 /// Executors of one graph mode with a checkpoint's weights.
-fn loaded(cfg: &Config, ck: &Checkpoint, path: &Path, mode: Mode, batch: usize, device: Option<&Arc<Device>>) -> Result<AnyExecutor> {
+fn loaded(
+    cfg: &Config,
+    ck: &Checkpoint,
+    path: &Path,
+    mode: Mode,
+    batch: usize,
+    device: Option<&Arc<Device>>,
+) -> Result<AnyExecutor> {
     let plan = Plan::new(&graph::build(cfg, mode, batch)?.graph)?;
     let mut exe = AnyExecutor::new(device, &plan)?;
     load_for_inference(&mut exe, ck, mode == Mode::Generate).map_err(|e| Error::file(path, e.to_string()))?;
@@ -120,7 +138,10 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         return Err(Error::Invalid("--samples and --images must be positive".into()));
     }
     if args.samples > MAX_EVAL_SAMPLES {
-        return Err(Error::Invalid(format!("--samples is at most {MAX_EVAL_SAMPLES} per task (the dissertation's FusionMNIST used 1000), got {}", args.samples)));
+        return Err(Error::Invalid(format!(
+            "--samples is at most {MAX_EVAL_SAMPLES} per task (the dissertation's FusionMNIST used 1000), got {}",
+            args.samples
+        )));
     }
     let mut rows: Vec<Row> = Vec::new();
     let mut pictures = Vec::new();
@@ -141,7 +162,11 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         let mut score = loaded(&cfg, &ck, path, Mode::Score, batch, device.as_ref())?;
         let mut generate = loaded(&cfg, &ck, path, Mode::Generate, batch, device.as_ref())?;
         let runs = 4 * tasks.len().div_ceil(batch) * args.samples * if cfg.arch.latent() { 2 } else { 1 };
-        let bar = if args.json || !std::io::stderr().is_terminal() { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(runs as u64) };
+        let bar = if args.json || !std::io::stderr().is_terminal() {
+            indicatif::ProgressBar::hidden()
+        } else {
+            indicatif::ProgressBar::new(runs as u64)
+        };
         bar.set_message(cfg.arch.label());
         let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || bar.inc(1))?;
         bar.finish_and_clear();
@@ -162,7 +187,8 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
     let kind = dataset.expect("one checkpoint at least");
     let images = args.images.min(FusionSource::load(kind, Split::Test)?.target_count());
     if args.json {
-        let v = json!({"dataset": kind.name(), "images": images, "samples": args.samples, "adapter": adapter_label(device.as_ref()), "rows": rows.iter().map(Row::to_json).collect::<Vec<_>>()});
+        let v = json!({"dataset": kind.name(), "images": images, "samples": args.samples,
+            "adapter": adapter_label(device.as_ref()), "rows": rows.iter().map(Row::to_json).collect::<Vec<_>>()});
         println!("{v}");
     } else {
         print!("{}", eval::table(&rows, args.samples, images, kind.name()));
@@ -181,16 +207,29 @@ fn suffixed(path: &Path, tag: &str) -> PathBuf {
 /// `percept fuse`: completions of up to three user images.
 pub fn fuse(weights: &Path, inputs: &[PathBuf], samples: usize, out: &Path, device: Option<Arc<Device>>) -> Result<()> {
     if samples == 0 || samples > MAX_FUSE_SAMPLES {
-        return Err(Error::Invalid(format!("--samples must be 1..{MAX_FUSE_SAMPLES} (the picture shows each one), got {samples}")));
+        return Err(Error::Invalid(format!(
+            "--samples must be 1..{MAX_FUSE_SAMPLES} (the picture shows each one), got {samples}"
+        )));
     }
     if inputs.len() > crate::data::fusion::MAX_VIEWS {
-        return Err(Error::Invalid(format!("at most {} --in images, got {}", crate::data::fusion::MAX_VIEWS, inputs.len())));
+        return Err(Error::Invalid(format!(
+            "at most {} --in images, got {}",
+            crate::data::fusion::MAX_VIEWS,
+            inputs.len()
+        )));
     }
     let views: Vec<_> = inputs.iter().map(|p| picture::load_view(p)).collect::<Result<_>>()?;
     let (ck, cfg) = load(weights)?;
     let mut generate = loaded(&cfg, &ck, weights, Mode::Generate, 1, device.as_ref())?;
     let (img, _) = picture::fuse(&mut generate, &views, samples)?;
     picture::save_png(&img, out)?;
-    println!("{} samples from {} view(s) with {} ({}): {}", samples, views.len(), cfg.arch.label(), weights.display(), out.display());
+    println!(
+        "{} samples from {} view(s) with {} ({}): {}",
+        samples,
+        views.len(),
+        cfg.arch.label(),
+        weights.display(),
+        out.display()
+    );
     Ok(())
 }

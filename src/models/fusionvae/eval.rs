@@ -43,7 +43,8 @@ pub struct Row {
 
 impl Row {
     pub fn to_json(&self) -> serde_json::Value {
-        json!({"model": self.label, "parameters": self.parameters, "nll_bpd": self.nll_bpd.map(|v| v.to_vec()), "mse_min": self.mse_min.to_vec()})
+        json!({"model": self.label, "parameters": self.parameters, "nll_bpd": self.nll_bpd.map(|v| v.to_vec()),
+            "mse_min": self.mse_min.to_vec()})
     }
 }
 
@@ -62,7 +63,14 @@ fn with_average(v: [f64; 4]) -> [f64; 5] {
 /// Runs both metrics. `score` and `generate` are executors of the Score and
 /// Generate graphs for `opts.batch` tasks with the weights loaded; `tick`
 /// is called after every graph run (progress).
-pub fn evaluate<S: Executor, G: Executor>(cfg: &Config, score: &mut S, generate: &mut G, tasks: &[Task], opts: EvalOptions, mut tick: impl FnMut()) -> Result<Row> {
+pub fn evaluate<S: Executor, G: Executor>(
+    cfg: &Config,
+    score: &mut S,
+    generate: &mut G,
+    tasks: &[Task],
+    opts: EvalOptions,
+    mut tick: impl FnMut(),
+) -> Result<Row> {
     let mut nll = [0.0f64; 4];
     let mut mse_min = [0.0f64; 4];
     let b = opts.batch;
@@ -99,7 +107,12 @@ pub fn evaluate<S: Executor, G: Executor>(cfg: &Config, score: &mut S, generate:
         nll[k] /= count as f64;
         mse_min[k] /= count as f64;
     }
-    Ok(Row { label: label(cfg), parameters: graph::parameter_count(cfg)?, nll_bpd: cfg.arch.latent().then(|| with_average(nll)), mse_min: with_average(mse_min) })
+    Ok(Row {
+        label: label(cfg),
+        parameters: graph::parameter_count(cfg)?,
+        nll_bpd: cfg.arch.latent().then(|| with_average(nll)),
+        mse_min: with_average(mse_min),
+    })
 }
 
 /// The table's name for a configuration: the architecture, plus the ablation

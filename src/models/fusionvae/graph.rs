@@ -176,7 +176,14 @@ fn per_sample_sum(g: &mut Graph, x: ValueId) -> Result<ValueId> {
 /// Bayesian aggregation (Volpp et al. 2021) of per-view Gaussians with a base
 /// Gaussian (mu0, ls0; N(0, I) when None): precisions add, means are
 /// precision-weighted. Per-view params come from one conv applied to every view.
-fn bayes_prior(net: &mut Net, name: &str, per_view_in: ValueId, base: Option<(ValueId, ValueId)>, inp: &Inputs, z: usize) -> Result<(ValueId, ValueId)> {
+fn bayes_prior(
+    net: &mut Net,
+    name: &str,
+    per_view_in: ValueId,
+    base: Option<(ValueId, ValueId)>,
+    inp: &Inputs,
+    z: usize,
+) -> Result<(ValueId, ValueId)> {
     let t = net.g.silu(per_view_in)?;
     let raw = net.conv(name, t, 2 * z, 3, 1, 1)?;
     let raw = per_view(net.g, raw)?;
@@ -382,7 +389,8 @@ pub fn build(cfg: &Config, mode: Mode, batch: usize) -> Result<Built> {
     let views = g.input(VIEWS, DType::F32, [batch * MAX_VIEWS, 1, SIDE, SIDE])?;
     let present = g.input(PRESENT, DType::F32, [batch, MAX_VIEWS, 1, 1, 1])?;
     let offset = g.input(OFFSET, DType::U32, [2])?;
-    let target = if mode == Mode::Generate { None } else { Some(g.input(TARGET, DType::F32, [batch, 1, SIDE, SIDE])?) };
+    let target =
+        if mode == Mode::Generate { None } else { Some(g.input(TARGET, DType::F32, [batch, 1, SIDE, SIDE])?) };
     let any = g.reduce_max(present, 1, false)?;
     let inp = Inputs { views, present, any, offset, target };
     let noise_seed = if mode == Mode::Train { cfg.seed } else { EVAL_NOISE_SEED };
@@ -417,7 +425,8 @@ pub fn build(cfg: &Config, mode: Mode, batch: usize) -> Result<Built> {
             if !fwd.kls.is_empty() {
                 let beta = g.input(BETA, DType::F32, Shape::scalar())?;
                 let balance = g.input(BALANCE, DType::F32, Shape::scalar())?;
-                let cols: Vec<ValueId> = fwd.kls.iter().map(|&k| g.reshape(k, &[batch as i64, 1])).collect::<Result<_>>()?;
+                let cols: Vec<ValueId> =
+                    fwd.kls.iter().map(|&k| g.reshape(k, &[batch as i64, 1])).collect::<Result<_>>()?;
                 let kl = g.concat(&cols, 1)?;
                 // alpha_l (eq. 5.5): per-group KL share relative to NVAE's size prior,
                 // normalised to mean 1, without gradient; blended with 1 by `balance`.
@@ -425,7 +434,8 @@ pub fn build(cfg: &Config, mode: Mode, batch: usize) -> Result<Built> {
                 let floor = g.scalar(0.01)?;
                 let share = g.add(kl_mean, floor)?;
                 let share = g.stop_gradient(share)?;
-                let priors: Vec<ValueId> = balance_prior(cfg).into_iter().map(|p| g.fill(p, DType::F32, [1])).collect::<Result<_>>()?;
+                let priors: Vec<ValueId> =
+                    balance_prior(cfg).into_iter().map(|p| g.fill(p, DType::F32, [1])).collect::<Result<_>>()?;
                 let prior = g.concat(&priors, 0)?;
                 let coeff = g.div(share, prior)?;
                 let mc = g.mean(coeff, 0, false)?;

@@ -43,7 +43,14 @@ pub fn task_inputs(tasks: &[Task], k: usize, offset: u64, with_target: bool) -> 
 
 /// Runs `exe` on `tasks` (at most `batch`; the graph's static batch is filled
 /// with copies of the first task, whose results the caller ignores).
-pub fn run_tasks<E: Executor>(exe: &mut E, batch: usize, tasks: &[Task], k: usize, offset: u64, with_target: bool) -> Result<crate::graph::Outputs> {
+pub fn run_tasks<E: Executor>(
+    exe: &mut E,
+    batch: usize,
+    tasks: &[Task],
+    k: usize,
+    offset: u64,
+    with_target: bool,
+) -> Result<crate::graph::Outputs> {
     let mut padded = tasks.to_vec();
     padded.resize(batch, tasks[0].clone());
     let inputs = task_inputs(&padded, k, offset, with_target)?;
@@ -123,7 +130,12 @@ impl TrainJob {
         meta.insert("parameters".into(), graph::parameter_count(&self.cfg)?.to_string());
         let tcfg = TrainConfig {
             epochs: self.cfg.steps / spe,
-            schedule: LrSchedule::WarmupCosine { warmup_steps: lr_warmup(self.cfg.steps), from: self.cfg.lr_max, to: self.cfg.lr_min, total_steps: self.cfg.steps },
+            schedule: LrSchedule::WarmupCosine {
+                warmup_steps: lr_warmup(self.cfg.steps),
+                from: self.cfg.lr_max,
+                to: self.cfg.lr_min,
+                total_steps: self.cfg.steps,
+            },
             metrics: self.metrics.clone(),
             checkpoint: Some(self.out.clone()),
             progress: self.progress,
@@ -149,7 +161,15 @@ impl TrainJob {
                 let (beta, _) = TaskStream::warmup(&stream.cfg, (epoch + 1) * spe - 1);
                 Ok(vec![("beta".to_string(), beta as f64)])
             },
-            |r| say(&format!("step {:>6}/{steps}  loss {:.4} nats/dim  beta {:.2}  {:.1} s", (r.epoch + 1) * spe, r.mean_loss, r.metrics[0].1, r.seconds)),
+            |r| {
+                say(&format!(
+                    "step {:>6}/{steps}  loss {:.4} nats/dim  beta {:.2}  {:.1} s",
+                    (r.epoch + 1) * spe,
+                    r.mean_loss,
+                    r.metrics[0].1,
+                    r.seconds
+                ))
+            },
         )?;
         let mut final_meta = meta;
         final_meta.insert("epoch".into(), trainer.state.epoch.to_string());
@@ -162,10 +182,15 @@ impl TrainJob {
 
 fn check_same_run(cfg: &Config, meta: &std::collections::BTreeMap<String, String>) -> Result<()> {
     let want = cfg.metadata();
-    let diff: Vec<String> = ["arch", "agg", "posterior", "likelihood", "config", "width", "batch", "steps", "seed", "dataset"]
-        .iter()
-        .filter(|k| meta.get(**k) != want.get(**k))
-        .map(|k| format!("{k}: checkpoint {:?}, now {:?}", meta.get(*k), want.get(*k)))
-        .collect();
-    if diff.is_empty() { Ok(()) } else { Err(Error::Invalid(format!("cannot resume a different run: {}", diff.join("; ")))) }
+    let diff: Vec<String> =
+        ["arch", "agg", "posterior", "likelihood", "config", "width", "batch", "steps", "seed", "dataset"]
+            .iter()
+            .filter(|k| meta.get(**k) != want.get(**k))
+            .map(|k| format!("{k}: checkpoint {:?}, now {:?}", meta.get(*k), want.get(*k)))
+            .collect();
+    if diff.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::Invalid(format!("cannot resume a different run: {}", diff.join("; "))))
+    }
 }

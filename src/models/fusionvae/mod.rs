@@ -55,7 +55,10 @@ impl Arch {
         }
     }
     pub fn parse(s: &str) -> Result<Arch> {
-        Arch::ALL.into_iter().find(|a| a.name() == s).ok_or_else(|| Error::Invalid(format!("unknown architecture '{s}' (fusionvae, cvae, cvae-s, fcn, fcn-s)")))
+        Arch::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| Error::Invalid(format!("unknown architecture '{s}' (fusionvae, cvae, cvae-s, fcn, fcn-s)")))
     }
     /// Has latent variables (and so an NLL estimate).
     pub fn latent(self) -> bool {
@@ -96,8 +99,14 @@ impl Aggregation {
         }
     }
     pub fn parse(s: &str) -> Result<Aggregation> {
-        let all = [AggKind::Max, AggKind::Mean, AggKind::Bayes].into_iter().flat_map(|kind| [false, true].map(|all| Aggregation { kind, all }));
-        all.into_iter().find(|a| a.name() == s).ok_or_else(|| Error::Invalid(format!("unknown aggregation '{s}' (max-add, mean-add, bayes-add, max-all, mean-all, bayes-all)")))
+        let all = [AggKind::Max, AggKind::Mean, AggKind::Bayes]
+            .into_iter()
+            .flat_map(|kind| [false, true].map(|all| Aggregation { kind, all }));
+        all.into_iter().find(|a| a.name() == s).ok_or_else(|| {
+            Error::Invalid(format!(
+                "unknown aggregation '{s}' (max-add, mean-add, bayes-add, max-all, mean-all, bayes-all)"
+            ))
+        })
     }
 }
 
@@ -149,7 +158,9 @@ impl Likelihood {
             .and_then(|m| if m.is_empty() { Some(5) } else { m.parse().ok() })
             .filter(|&m| (1..=crate::ops::vae::MAX_MIXTURE).contains(&m))
             .map(Likelihood::Logistic)
-            .ok_or_else(|| Error::Invalid(format!("unknown likelihood '{s}' (bernoulli, logistic, logisticM with M components)")))
+            .ok_or_else(|| {
+                Error::Invalid(format!("unknown likelihood '{s}' (bernoulli, logistic, logisticM with M components)"))
+            })
     }
     /// Decoder output channels for one grey image.
     pub fn channels(self) -> usize {
@@ -252,11 +263,18 @@ impl Config {
 
     pub fn from_metadata(meta: &BTreeMap<String, String>) -> Result<Config> {
         if meta.get("model").map(String::as_str) != Some(NAME) {
-            return Err(Error::Invalid(format!("not a {NAME} checkpoint (its model is {})", meta.get("model").map_or("not recorded".to_string(), |m| format!("'{m}'")))));
+            return Err(Error::Invalid(format!(
+                "not a {NAME} checkpoint (its model is {})",
+                meta.get("model").map_or("not recorded".to_string(), |m| format!("'{m}'"))
+            )));
         }
         let get = |k: &str| meta.get(k).ok_or_else(|| Error::Invalid(format!("checkpoint metadata has no '{k}'")));
-        let num = |k: &str| -> Result<usize> { get(k)?.parse().map_err(|_| Error::Invalid(format!("checkpoint metadata '{k}' is not a number"))) };
-        let flt = |k: &str| -> Result<f32> { get(k)?.parse().map_err(|_| Error::Invalid(format!("checkpoint metadata '{k}' is not a number"))) };
+        let num = |k: &str| -> Result<usize> {
+            get(k)?.parse().map_err(|_| Error::Invalid(format!("checkpoint metadata '{k}' is not a number")))
+        };
+        let flt = |k: &str| -> Result<f32> {
+            get(k)?.parse().map_err(|_| Error::Invalid(format!("checkpoint metadata '{k}' is not a number")))
+        };
         Ok(Config {
             dataset: FusionKind::parse(get("dataset")?)?,
             arch: Arch::parse(get("arch")?)?,
@@ -270,14 +288,18 @@ impl Config {
             warmup: num("warmup")?,
             lr_max: flt("lr_max")?,
             lr_min: flt("lr_min")?,
-            seed: get("seed")?.parse().map_err(|_| Error::Invalid("checkpoint metadata 'seed' is not a number".into()))?,
+            seed: get("seed")?
+                .parse()
+                .map_err(|_| Error::Invalid("checkpoint metadata 'seed' is not a number".into()))?,
         })
     }
 
     /// Latent groups in generation order (4x4 first), with their spatial side.
     pub fn groups(&self) -> Vec<usize> {
         match self.arch {
-            Arch::FusionVae => std::iter::repeat_n(4, self.size.groups[0]).chain(std::iter::repeat_n(8, self.size.groups[1])).collect(),
+            Arch::FusionVae => {
+                std::iter::repeat_n(4, self.size.groups[0]).chain(std::iter::repeat_n(8, self.size.groups[1])).collect()
+            }
             Arch::Cvae | Arch::CvaeS => vec![4],
             Arch::Fcn | Arch::FcnS => vec![],
         }

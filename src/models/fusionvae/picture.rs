@@ -12,14 +12,21 @@ use image::RgbImage;
 use std::path::Path;
 
 fn tiles(rows: &[Vec<Option<[f32; PIXELS]>>], split: usize) -> RgbImage {
-    let refs: Vec<Vec<Option<&[f32]>>> = rows.iter().map(|r| r.iter().map(|t| t.as_ref().map(|a| &a[..])).collect()).collect();
+    let refs: Vec<Vec<Option<&[f32]>>> =
+        rows.iter().map(|r| r.iter().map(|t| t.as_ref().map(|a| &a[..])).collect()).collect();
     viz::grid(&refs, SIDE, split)
 }
 
 pub use viz::save_png;
 
 /// `samples` mean images for each task given its first `k` views (offsets 0..samples).
-pub fn sample_means<G: Executor>(generate: &mut G, batch: usize, tasks: &[Task], k: usize, samples: usize) -> Result<Vec<Vec<[f32; PIXELS]>>> {
+pub fn sample_means<G: Executor>(
+    generate: &mut G,
+    batch: usize,
+    tasks: &[Task],
+    k: usize,
+    samples: usize,
+) -> Result<Vec<Vec<[f32; PIXELS]>>> {
     let mut out = vec![Vec::new(); tasks.len()];
     for (ci, chunk) in tasks.chunks(batch).enumerate() {
         for s in 0..samples {
@@ -67,13 +74,18 @@ pub fn load_view(path: &Path) -> Result<[f32; PIXELS]> {
 pub fn view_from_bytes(bytes: &[u8]) -> std::result::Result<[f32; PIXELS], String> {
     // The size first, from the header: a view is shrunk to 32x32 anyway, so
     // a huge image is refused before it is decoded.
-    let reader = || image::ImageReader::new(std::io::Cursor::new(bytes)).with_guessed_format().map_err(|e| format!("not a readable image: {e}"));
+    let reader = || {
+        image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| format!("not a readable image: {e}"))
+    };
     let (w, h) = reader()?.into_dimensions().map_err(|e| format!("not a readable image: {e}"))?;
     if w.max(h) > MAX_VIEW_SIDE {
         return Err(format!("is {w}x{h} pixels; views may be at most {MAX_VIEW_SIDE} pixels on a side"));
     }
     let img = reader()?.decode().map_err(|e| format!("not a readable image: {e}"))?;
-    let grey = image::imageops::resize(&img.to_luma8(), SIDE as u32, SIDE as u32, image::imageops::FilterType::Triangle);
+    let grey =
+        image::imageops::resize(&img.to_luma8(), SIDE as u32, SIDE as u32, image::imageops::FilterType::Triangle);
     let mut out = [0.0f32; PIXELS];
     for (o, p) in out.iter_mut().zip(grey.pixels()) {
         *o = p.0[0] as f32 / 255.0;
@@ -83,7 +95,11 @@ pub fn view_from_bytes(bytes: &[u8]) -> std::result::Result<[f32; PIXELS], Strin
 
 /// `percept fuse`: completions of 0-3 user views. Row 1: the views; then
 /// the samples, four per row.
-pub fn fuse<G: Executor>(generate: &mut G, views: &[[f32; PIXELS]], samples: usize) -> Result<(RgbImage, Vec<[f32; PIXELS]>)> {
+pub fn fuse<G: Executor>(
+    generate: &mut G,
+    views: &[[f32; PIXELS]],
+    samples: usize,
+) -> Result<(RgbImage, Vec<[f32; PIXELS]>)> {
     if views.len() > MAX_VIEWS {
         return Err(Error::Invalid(format!("at most {MAX_VIEWS} input images, got {}", views.len())));
     }

@@ -32,8 +32,14 @@ pub fn config_for(size: &str, data: &std::path::Path, seed: u64) -> Result<Confi
     let cam = data.join("camera.json");
     if cam.exists() {
         let text = std::fs::read_to_string(&cam).map_err(|e| Error::io(&cam, e))?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::file(&cam, format!("is not valid JSON: {e}")))?;
-        let dim = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize).ok_or_else(|| Error::file(&cam, format!("field '{k}' is missing")));
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| Error::file(&cam, format!("is not valid JSON: {e}")))?;
+        let dim = |k: &str| {
+            v.get(k)
+                .and_then(|x| x.as_u64())
+                .map(|x| x as usize)
+                .ok_or_else(|| Error::file(&cam, format!("field '{k}' is missing")))
+        };
         cfg.width = dim("width")?;
         cfg.height = dim("height")?;
     }
@@ -72,7 +78,8 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     let per_step = super::job::scenes_per_step(&counts);
     let steps: Vec<String> = counts.iter().zip(&per_step).map(|(c, b)| format!("{b} x {c}")).collect();
     println!(
-        "training MV6D {} ({} parameters; {} classes, {}x{} images, {} points per view, {} {}) on {} scenes of {}, {} steps per epoch of {} scenes x views, with {}: {} epochs, Adam {} x0.9 every 10 epochs, seed {}",
+        "training MV6D {} ({} parameters; {} classes, {}x{} images, {} points per view, {} {}) on {} scenes of {}, {} \
+            steps per epoch of {} scenes x views, with {}: {} epochs, Adam {} x0.9 every 10 epochs, seed {}",
         cfg.size,
         built.parameters,
         cfg.classes(),
@@ -92,7 +99,10 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     );
     let mut members = Vec::new();
     for (&c, &b) in counts.iter().zip(&per_step) {
-        members.push(AnyExecutor::new(device.as_ref(), &Plan::new(&graph::build_batched(&cfg, b, c, Purpose::Train)?.graph)?)?);
+        members.push(AnyExecutor::new(
+            device.as_ref(),
+            &Plan::new(&graph::build_batched(&cfg, b, c, Purpose::Train)?.graph)?,
+        )?);
     }
     let mut exe = PlanFamily::new(members)?;
     let outcome = job.run(&mut exe, &stream, |s| println!("{s}"))?;
@@ -102,7 +112,8 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     let first = mean(&outcome.losses[..window.min(outcome.losses.len())]);
     let last = mean(&outcome.losses[outcome.losses.len().saturating_sub(window)..]);
     println!(
-        "trained {} steps in {:.0} s ({:.2} s per step); loss over the first and last {window} step{} {first:.4} -> {last:.4}; wrote {}",
+        "trained {} steps in {:.0} s ({:.2} s per step); loss over the first and last {window} step{} {first:.4} -> \
+            {last:.4}; wrote {}",
         outcome.losses.len(),
         outcome.seconds,
         outcome.seconds / outcome.losses.len().max(1) as f64,
@@ -136,7 +147,9 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         (Some(p), false) => eval::Baselines::Weights(p),
         (None, false) => eval::Baselines::SameWeights,
     };
-    let report = eval::evaluate(&args.weights, &args.data, &scenes, &args.views, baselines, device.clone(), |d| b.set_position(d as u64))?;
+    let report = eval::evaluate(&args.weights, &args.data, &scenes, &args.views, baselines, device.clone(), |d| {
+        b.set_position(d as u64)
+    })?;
     b.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report.json()).unwrap_or_default());
@@ -168,7 +181,11 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
         return Err(Error::Invalid("--views needs at least one view index, e.g. 0,1,2".into()));
     }
     if let Some(&v) = args.views.iter().find(|&&v| v >= scene.views.len()) {
-        return Err(Error::Invalid(format!("--views: scene {} has views 0..{}, not {v}", args.scene.display(), scene.views.len() - 1)));
+        return Err(Error::Invalid(format!(
+            "--views: scene {} has views 0..{}, not {v}",
+            args.scene.display(),
+            scene.views.len() - 1
+        )));
     }
     let mut unique = args.views.clone();
     unique.sort_unstable();
@@ -176,7 +193,11 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
     if unique.len() != args.views.len() {
         return Err(Error::Invalid("--views names a view twice".into()));
     }
-    let dataset = args.scene.parent().and_then(|p| p.parent()).ok_or_else(|| Error::file(&args.scene, "is not inside a BOP dataset (DATASET/SPLIT/SCENE)"))?;
+    let dataset = args
+        .scene
+        .parent()
+        .and_then(|p| p.parent())
+        .ok_or_else(|| Error::file(&args.scene, "is not inside a BOP dataset (DATASET/SPLIT/SCENE)"))?;
     super::sample::check_object_ids(dataset, std::slice::from_ref(&scene))?;
     let models = load_models(dataset, &cfg.objects)?;
     let meshes = super::picture::load_meshes(dataset, &cfg.objects)?;
@@ -203,8 +224,16 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
     for &v in &args.views {
         let view = &scene.views[v];
         let to_view = view.w2c.after(&reference.w2c.inverse());
-        let cam = Pinhole { fx: view.k[0], fy: view.k[1], cx: view.k[2], cy: view.k[3], width: view.width, height: view.height };
-        let est: Vec<(u32, crate::data::rgbd_scene::Rigid)> = estimates.iter().map(|e| (e.obj_id, to_view.after(&e.pose))).collect();
+        let cam = Pinhole {
+            fx: view.k[0],
+            fy: view.k[1],
+            cx: view.k[2],
+            cy: view.k[3],
+            width: view.width,
+            height: view.height,
+        };
+        let est: Vec<(u32, crate::data::rgbd_scene::Rigid)> =
+            estimates.iter().map(|e| (e.obj_id, to_view.after(&e.pose))).collect();
         let rgb = crate::data::bop::Rgb8 { width: view.width, height: view.height, data: view.rgb.clone() };
         let img = super::picture::overlay(&rgb, &cam, &meshes, &view.gt, &est);
         crate::data::bop::write_rgb(&set.path(format!("overlay_{v:06}.png"))?, &img)?;
@@ -213,7 +242,8 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
     crate::data::bop::write_rgb(&set.path("overlays.png")?, &super::picture::side_by_side(&overlays)?)?;
     set.commit()?;
     println!(
-        "{} objects in scene {} from views {:?} in {:.0} ms ({}, after {:.1} s of set-up); wrote {}/results.csv, {} overlays and overlays.png (green: ground truth)",
+        "{} objects in scene {} from views {:?} in {:.0} ms ({}, after {:.1} s of set-up); wrote {}/results.csv, {} \
+            overlays and overlays.png (green: ground truth)",
         estimates.len(),
         scene.id,
         args.views,

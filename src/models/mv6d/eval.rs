@@ -59,12 +59,22 @@ impl Network {
     }
 
     /// The per-point votes of `views` of a scene (their count must be `self.views`).
-    pub fn votes(&mut self, scene: &LoadedScene, views: &[usize], models: &BTreeMap<u32, ObjectModel>) -> Result<PointVotes> {
+    pub fn votes(
+        &mut self,
+        scene: &LoadedScene,
+        views: &[usize],
+        models: &BTreeMap<u32, ObjectModel>,
+    ) -> Result<PointVotes> {
         let s = build_sample(&self.cfg, scene, views, models, EVAL_DRAW, false)?;
         let feed_t = inputs(&self.cfg, &s, false)?;
         let feed: Vec<(&str, &Tensor)> = feed_t.iter().map(|(k, t)| (k.as_str(), t)).collect();
         let out = self.exe.run(&feed)?;
-        Ok(PointVotes { xyz: s.xyz, kp_offsets: out.get("kp_offsets")?.as_f32()?.to_vec(), ctr_offsets: out.get("ctr_offsets")?.as_f32()?.to_vec(), class: out.get("class")?.as_u32()?.to_vec() })
+        Ok(PointVotes {
+            xyz: s.xyz,
+            kp_offsets: out.get("kp_offsets")?.as_f32()?.to_vec(),
+            ctr_offsets: out.get("ctr_offsets")?.as_f32()?.to_vec(),
+            class: out.get("class")?.as_u32()?.to_vec(),
+        })
     }
 }
 
@@ -85,7 +95,8 @@ pub fn scene_objects(scene: &LoadedScene, cfg: &Config) -> Vec<(u32, Rigid)> {
         .filter(|(id, _)| {
             scene.views.iter().any(|v| {
                 let Some(gi) = v.gt.iter().position(|(g, _)| g == id) else { return false };
-                v.instance.iter().filter(|&&p| p as usize == gi + 1).count() as f64 >= MIN_VISIBLE_SHARE * v.instance.len() as f64
+                v.instance.iter().filter(|&&p| p as usize == gi + 1).count() as f64
+                    >= MIN_VISIBLE_SHARE * v.instance.len() as f64
             })
         })
         .copied()
@@ -111,28 +122,47 @@ pub fn distances(model: &ObjectModel, pred: &Rigid, truth: &Rigid) -> Result<(f3
 }
 
 /// Late fusion of per-view estimates (each in its own camera) into the reference camera 0.
-pub fn late_fusion(scene: &LoadedScene, per_view: &[(usize, Vec<Estimate>)], models: &BTreeMap<u32, ObjectModel>) -> Vec<Estimate> {
+pub fn late_fusion(
+    scene: &LoadedScene,
+    per_view: &[(usize, Vec<Estimate>)],
+    models: &BTreeMap<u32, ObjectModel>,
+) -> Vec<Estimate> {
     let ref_w2c = scene.views[per_view[0].0].w2c;
     let mut by_obj: BTreeMap<u32, Vec<Estimate>> = BTreeMap::new();
     for (v, ests) in per_view {
         let to_ref = ref_w2c.after(&scene.views[*v].w2c.inverse());
         for e in ests {
-            let moved = Estimate { pose: to_ref.after(&e.pose), voted: e.voted.iter().map(|p| to_ref.r * *p + to_ref.t).collect(), ..e.clone() };
+            let moved = Estimate {
+                pose: to_ref.after(&e.pose),
+                voted: e.voted.iter().map(|p| to_ref.r * *p + to_ref.t).collect(),
+                ..e.clone()
+            };
             by_obj.entry(e.obj_id).or_default().push(moved);
         }
     }
     let mut out = Vec::new();
     for (obj, hyps) in by_obj {
         let Some(model) = models.get(&obj) else { continue };
-        let kp = |r: &Rigid| -> Vec<Vec3> { model.keypoints.iter().chain(std::iter::once(&model.centre)).map(|p| r.r * *p + r.t).collect() };
-        let gap = |a: &Rigid, b: &Rigid| -> f32 { kp(a).iter().zip(kp(b)).map(|(x, y)| x.distance(y)).sum::<f32>() / (KEYPOINTS + 1) as f32 };
+        let kp = |r: &Rigid| -> Vec<Vec3> {
+            model.keypoints.iter().chain(std::iter::once(&model.centre)).map(|p| r.r * *p + r.t).collect()
+        };
+        let gap = |a: &Rigid, b: &Rigid| -> f32 {
+            kp(a).iter().zip(kp(b)).map(|(x, y)| x.distance(y)).sum::<f32>() / (KEYPOINTS + 1) as f32
+        };
         let best = (0..hyps.len())
             .min_by(|&i, &j| {
-                let cost = |k: usize| hyps.iter().enumerate().filter(|(m, _)| *m != k).map(|(_, h)| gap(&hyps[k].pose, &h.pose)).sum::<f32>();
+                let cost = |k: usize| {
+                    hyps.iter()
+                        .enumerate()
+                        .filter(|(m, _)| *m != k)
+                        .map(|(_, h)| gap(&hyps[k].pose, &h.pose))
+                        .sum::<f32>()
+                };
                 cost(i).total_cmp(&cost(j)).then(i.cmp(&j))
             })
             .unwrap_or(0);
-        let agreeing: Vec<Vec<Vec3>> = hyps.iter().filter(|h| gap(&h.pose, &hyps[best].pose) < AGREE).map(|h| h.voted.clone()).collect();
+        let agreeing: Vec<Vec<Vec3>> =
+            hyps.iter().filter(|h| gap(&h.pose, &hyps[best].pose) < AGREE).map(|h| h.voted.clone()).collect();
         let pose = if agreeing.len() > 1 { fit_all(model, &agreeing) } else { hyps[best].pose };
         out.push(Estimate { pose, ..hyps[best].clone() });
     }
@@ -170,7 +200,11 @@ impl MethodScores {
                 adds_or.push(if sym { s } else { a });
             }
         }
-        let close = if adds_or.is_empty() { 0.0 } else { adds_or.iter().filter(|&&d| d < CLOSE).count() as f32 / adds_or.len() as f32 };
+        let close = if adds_or.is_empty() {
+            0.0
+        } else {
+            adds_or.iter().filter(|&&d| d < CLOSE).count() as f32 / adds_or.len() as f32
+        };
         [add_auc(&adds, AUC_MAX) * 100.0, add_auc(&adds_or, AUC_MAX) * 100.0, close * 100.0]
     }
 }
@@ -189,8 +223,11 @@ pub struct Report {
 
 fn names(dataset: &Path) -> BTreeMap<u32, String> {
     let p = dataset.join("models/keypoints.json");
-    let v: serde_json::Value = std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
-    v.as_object().map(|m| m.iter().filter_map(|(k, e)| Some((k.parse().ok()?, e.get("name")?.as_str()?.to_string()))).collect()).unwrap_or_default()
+    let v: serde_json::Value =
+        std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
+    v.as_object()
+        .map(|m| m.iter().filter_map(|(k, e)| Some((k.parse().ok()?, e.get("name")?.as_str()?.to_string()))).collect())
+        .unwrap_or_default()
 }
 
 /// Which networks the baselines run: none, the evaluated one on single
@@ -203,7 +240,15 @@ pub enum Baselines<'a> {
 }
 
 /// Evaluates `weights` on `scenes` for each view count; `progress(done)` after every scene and view count.
-pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_counts: &[usize], baselines: Baselines, device: Option<Arc<Device>>, mut progress: impl FnMut(usize)) -> Result<Report> {
+pub fn evaluate(
+    weights: &Path,
+    dataset: &Path,
+    scenes: &[LoadedScene],
+    view_counts: &[usize],
+    baselines: Baselines,
+    device: Option<Arc<Device>>,
+    mut progress: impl FnMut(usize),
+) -> Result<Report> {
     let (ck, cfg) = open_weights(weights)?;
     if scenes.is_empty() {
         return Err(Error::file(dataset.join("test"), "holds no scenes to evaluate"));
@@ -223,7 +268,10 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
             if bcfg.objects != cfg.objects || (bcfg.width, bcfg.height) != (cfg.width, cfg.height) {
                 return Err(Error::file(
                     path,
-                    format!("the baseline weights are for objects {:?} at {}x{}, the evaluated ones for {:?} at {}x{}", bcfg.objects, bcfg.width, bcfg.height, cfg.objects, cfg.width, cfg.height),
+                    format!(
+                        "the baseline weights are for objects {:?} at {}x{}, the evaluated ones for {:?} at {}x{}",
+                        bcfg.objects, bcfg.width, bcfg.height, cfg.objects, cfg.width, cfg.height
+                    ),
                 ));
             }
             (Some(Network::load(&bck, &bcfg, 1, device.as_ref())?), Some(path.display().to_string()))
@@ -279,16 +327,30 @@ pub fn evaluate(weights: &Path, dataset: &Path, scenes: &[LoadedScene], view_cou
         let methods = if baselines && k > 1 { vec![sv, lf, mv] } else { vec![mv] };
         rows.push((k, methods));
     }
-    Ok(Report { scenes: scenes.len(), objects: cfg.objects.clone(), names: names(dataset), models, rows, weights: weights.display().to_string(), baseline_weights })
+    Ok(Report {
+        scenes: scenes.len(),
+        objects: cfg.objects.clone(),
+        names: names(dataset),
+        models,
+        rows,
+        weights: weights.display().to_string(),
+        baseline_weights,
+    })
 }
 
 impl Report {
     pub fn table(&self, adapter: &str) -> String {
-        let mut s = format!("MV6D evaluation of {} on {} test scenes ({adapter}); ADD(-S): ADD-S for symmetric objects\n", self.weights, self.scenes);
+        let mut s = format!(
+            "MV6D evaluation of {} on {} test scenes ({adapter}); ADD(-S): ADD-S for symmetric objects\n",
+            self.weights, self.scenes
+        );
         if let Some(b) = &self.baseline_weights {
             s += &format!("single view and late fusion run the single-view network {b}\n");
         }
-        s += &format!("{:<46} {:>6} {:>12} {:>13} {:>14}\n", "method", "views", "ADD-S AUC", "ADD(-S) AUC", "ADD(-S) <2cm");
+        s += &format!(
+            "{:<46} {:>6} {:>12} {:>13} {:>14}\n",
+            "method", "views", "ADD-S AUC", "ADD(-S) AUC", "ADD(-S) <2cm"
+        );
         for (k, methods) in &self.rows {
             for m in methods {
                 let [a, b, c] = m.metrics(&self.models, None);
@@ -326,10 +388,15 @@ impl Report {
                         .iter()
                         .map(|o| {
                             let [x, y, z] = m.metrics(&self.models, Some(*o));
-                            (o.to_string(), json!({"adds_auc": x, "add_s_auc": y, "add_s_below_2cm": z, "instances": m.per_object.get(o).map_or(0, Vec::len)}))
+                            (
+                                o.to_string(),
+                                json!({"adds_auc": x, "add_s_auc": y, "add_s_below_2cm": z,
+                                "instances": m.per_object.get(o).map_or(0, Vec::len)}),
+                            )
                         })
                         .collect();
-                    json!({"views": k, "method": m.name, "adds_auc": a, "add_s_auc": b, "add_s_below_2cm": c, "per_object": per})
+                    json!({"views": k, "method": m.name, "adds_auc": a, "add_s_auc": b, "add_s_below_2cm": c,
+                        "per_object": per})
                 })
             })
             .collect();

@@ -152,8 +152,15 @@ pub fn visual_branch(net: &mut Net, cfg: &Config, images: ValueId) -> Result<Val
     net.conv_bn_relu("visual.out", x, cfg.branch, 1, 1)
 }
 
-/// DenseFusion (Fig. 4.3): geometric [B, C, N], pixel features [B V, C, h, w], each point's pixel [B N] -> [B, D, N, 1].
-pub fn dense_fusion(net: &mut Net, cfg: &Config, geometric: ValueId, pixels: ValueId, pixel_of_point: ValueId) -> Result<ValueId> {
+/// DenseFusion (Fig. 4.3): geometric [B, C, N], pixel features [B V, C, h, w], each point's pixel [B N] -> [B, D, N,
+/// 1].
+pub fn dense_fusion(
+    net: &mut Net,
+    cfg: &Config,
+    geometric: ValueId,
+    pixels: ValueId,
+    pixel_of_point: ValueId,
+) -> Result<ValueId> {
     let gd = net.g.shape(geometric).dims().to_vec();
     let (b, n) = (gd[0] as i64, gd[2] as i64);
     let d = net.g.shape(pixels).dims().to_vec();
@@ -221,7 +228,14 @@ fn offset_l1(g: &mut Graph, pred: ValueId, target: ValueId, weight: ValueId, row
 }
 
 /// Eq. 4.1 and its terms.
-pub fn loss(g: &mut Graph, h: &Heads, label: ValueId, kp_target: ValueId, ctr_target: ValueId, weight: ValueId) -> Result<(ValueId, [ValueId; 3])> {
+pub fn loss(
+    g: &mut Graph,
+    h: &Heads,
+    label: ValueId,
+    kp_target: ValueId,
+    ctr_target: ValueId,
+    weight: ValueId,
+) -> Result<(ValueId, [ValueId; 3])> {
     let l_kp = offset_l1(g, h.kp_offsets, kp_target, weight, KEYPOINTS)?;
     let l_ctr = offset_l1(g, h.ctr_offsets, ctr_target, weight, 1)?;
     let l_sem = g.softmax_focal_loss(h.semantic, label, FOCAL_GAMMA)?;
@@ -246,7 +260,8 @@ pub fn build_batched(cfg: &Config, batch: usize, views: usize, purpose: Purpose)
     let m = 1usize << cfg.cnn.len();
     if !cfg.width.is_multiple_of(m) || !cfg.height.is_multiple_of(m) || cfg.width == 0 || cfg.height == 0 {
         return Err(crate::Error::Invalid(format!(
-            "mv6d {}: the visual branch halves the image {} times, so width and height must be multiples of {m}; got {}x{}",
+            "mv6d {}: the visual branch halves the image {} times, so width and height must be multiples of {m}; got \
+                {}x{}",
             cfg.size,
             cfg.cnn.len(),
             cfg.width,

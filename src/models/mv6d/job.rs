@@ -32,7 +32,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Reads the scenes of `dataset/split` (progress after each).
-pub fn load_split(dataset: &Path, split: &str, limit: Option<usize>, mut progress: impl FnMut(usize, usize)) -> Result<Vec<LoadedScene>> {
+pub fn load_split(
+    dataset: &Path,
+    split: &str,
+    limit: Option<usize>,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<LoadedScene>> {
     let dirs = scene_dirs(&dataset.join(split))?;
     let n = limit.unwrap_or(usize::MAX).min(dirs.len());
     let mut out = Vec::with_capacity(n);
@@ -48,9 +53,18 @@ pub fn dataset_objects(dataset: &Path) -> Result<Vec<u32>> {
     let info = dataset.join("dataset_info.json");
     if info.exists() {
         let text = std::fs::read_to_string(&info).map_err(|e| Error::io(&info, e))?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::file(&info, format!("is not valid JSON: {e}")))?;
-        let ids = v.get("objects").and_then(|o| o.as_array()).ok_or_else(|| Error::file(&info, "field 'objects' is missing"))?;
-        return ids.iter().map(|x| x.as_u64().map(|x| x as u32).ok_or_else(|| Error::file(&info, "field 'objects' must list object ids"))).collect();
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| Error::file(&info, format!("is not valid JSON: {e}")))?;
+        let ids = v
+            .get("objects")
+            .and_then(|o| o.as_array())
+            .ok_or_else(|| Error::file(&info, "field 'objects' is missing"))?;
+        return ids
+            .iter()
+            .map(|x| {
+                x.as_u64().map(|x| x as u32).ok_or_else(|| Error::file(&info, "field 'objects' must list object ids"))
+            })
+            .collect();
     }
     Ok(crate::data::bop::read_models_info(&dataset.join("models/models_info.json"))?.keys().copied().collect())
 }
@@ -79,25 +93,41 @@ pub fn view_counts(counts: &[usize]) -> Result<Vec<usize>> {
     c.sort_unstable();
     c.dedup();
     if c.is_empty() || c[0] == 0 || c.len() != counts.len() {
-        return Err(Error::Invalid(format!("--views must list distinct positive view counts, e.g. 3 or 1,2,3; got {counts:?}")));
+        return Err(Error::Invalid(format!(
+            "--views must list distinct positive view counts, e.g. 3 or 1,2,3; got {counts:?}"
+        )));
     }
     Ok(c)
 }
 
 impl SampleStream {
-    pub fn new(cfg: &Config, scenes: Vec<LoadedScene>, models: BTreeMap<u32, ObjectModel>, counts: &[usize], augment: bool) -> Result<SampleStream> {
+    pub fn new(
+        cfg: &Config,
+        scenes: Vec<LoadedScene>,
+        models: BTreeMap<u32, ObjectModel>,
+        counts: &[usize],
+        augment: bool,
+    ) -> Result<SampleStream> {
         let counts = view_counts(counts)?;
         let most = *counts.last().expect("view_counts is never empty");
         let mut items = Vec::new();
         for s in &scenes {
             if s.views.len() < most {
-                return Err(Error::Invalid(format!("scene {} has {} views, fewer than --views {most}", s.id, s.views.len())));
+                return Err(Error::Invalid(format!(
+                    "scene {} has {} views, fewer than --views {most}",
+                    s.id,
+                    s.views.len()
+                )));
             }
             items.push(counts.iter().map(|&c| view_lists(s.views.len(), c)).collect());
         }
         let scenes_per_step = scenes_per_step(&counts);
         if scenes.len() < scenes_per_step.iter().sum() {
-            return Err(Error::Invalid(format!("--views {counts:?} deals {} scenes per round of steps, but the split has {}", scenes_per_step.iter().sum::<usize>(), scenes.len())));
+            return Err(Error::Invalid(format!(
+                "--views {counts:?} deals {} scenes per round of steps, but the split has {}",
+                scenes_per_step.iter().sum::<usize>(),
+                scenes.len()
+            )));
         }
         Ok(SampleStream { cfg: cfg.clone(), scenes, models, counts, scenes_per_step, items, augment })
     }
@@ -114,7 +144,8 @@ impl SampleStream {
         // One count: the list turns with the epoch (as the shipped fixcam run had it).
         let count_of = |i: usize| if k == 1 { 0 } else { (i + epoch) % k };
         let round = index / k;
-        let first = round * self.scenes_per_step.iter().sum::<usize>() + (round * k..index).map(|i| self.scenes_per_step[count_of(i)]).sum::<usize>();
+        let first = round * self.scenes_per_step.iter().sum::<usize>()
+            + (round * k..index).map(|i| self.scenes_per_step[count_of(i)]).sum::<usize>();
         let count = count_of(index);
         let order = self.order(epoch);
         let picks = (first..first + self.scenes_per_step[count])
@@ -177,11 +208,15 @@ pub struct TrainJob {
 pub fn init_from(path: &Path, cfg: &Config, fresh: Vec<(String, Tensor)>) -> Result<Vec<(String, Tensor)>> {
     let ck = crate::train::Checkpoint::load(path)?;
     let theirs = Config::from_metadata(&ck.metadata, path)?;
-    if theirs.size != cfg.size || theirs.objects != cfg.objects || (theirs.width, theirs.height) != (cfg.width, cfg.height) {
+    if theirs.size != cfg.size
+        || theirs.objects != cfg.objects
+        || (theirs.width, theirs.height) != (cfg.width, cfg.height)
+    {
         return Err(Error::file(
             path,
             format!(
-                "--init needs a checkpoint of the same network: it is {} for objects {:?} at {}x{}, this run is {} for {:?} at {}x{}",
+                "--init needs a checkpoint of the same network: it is {} for objects {:?} at {}x{}, this run is {} for \
+                    {:?} at {}x{}",
                 theirs.size, theirs.objects, theirs.width, theirs.height, cfg.size, cfg.objects, cfg.width, cfg.height
             ),
         ));
@@ -211,7 +246,12 @@ impl TrainJob {
         SampleStream::new(&self.cfg, scenes, models, &self.views, true)
     }
 
-    pub fn run<T: Executor>(&self, exe: &mut T, stream: &SampleStream, mut say: impl FnMut(&str)) -> Result<TrainOutcome> {
+    pub fn run<T: Executor>(
+        &self,
+        exe: &mut T,
+        stream: &SampleStream,
+        mut say: impl FnMut(&str),
+    ) -> Result<TrainOutcome> {
         let t0 = std::time::Instant::now();
         let mut meta: BTreeMap<String, String> = self.cfg.metadata().into_iter().collect();
         meta.insert("views".into(), self.views.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(","));
@@ -235,22 +275,38 @@ impl TrainJob {
             metadata: meta.clone(),
         };
         let mut trainer = Trainer::new(exe, tcfg);
-        if let Some(step) = trainer.resume_or_init(self.resume.as_deref(), &["model", "config", "objects", "width", "height", "seed", "views"], || {
-            let fresh = graph::build(&self.cfg, self.views[0], Purpose::Train)?.init;
-            match &self.init {
-                Some(path) => init_from(path, &self.cfg, fresh),
-                None => Ok(fresh),
-            }
-        })? {
-            say(&format!("resumed from {} after step {step}", self.resume.as_ref().map(|p| p.display().to_string()).unwrap_or_default()));
+        if let Some(step) = trainer.resume_or_init(
+            self.resume.as_deref(),
+            &["model", "config", "objects", "width", "height", "seed", "views"],
+            || {
+                let fresh = graph::build(&self.cfg, self.views[0], Purpose::Train)?.init;
+                match &self.init {
+                    Some(path) => init_from(path, &self.cfg, fresh),
+                    None => Ok(fresh),
+                }
+            },
+        )? {
+            say(&format!(
+                "resumed from {} after step {step}",
+                self.resume.as_ref().map(|p| p.display().to_string()).unwrap_or_default()
+            ));
         }
         let epochs = self.epochs;
-        let reports = trainer.run(stream, |_, _| Ok(Vec::new()), |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)))?;
+        let reports = trainer.run(
+            stream,
+            |_, _| Ok(Vec::new()),
+            |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)),
+        )?;
         let mut final_meta = meta;
         final_meta.insert("epoch".into(), trainer.state.epoch.to_string());
         final_meta.insert("step".into(), trainer.state.step.to_string());
         final_meta.insert("train_seconds".into(), format!("{:.0}", t0.elapsed().as_secs_f64()));
         checkpoint_of(trainer.exe, &final_meta)?.save(&self.out)?;
-        Ok(TrainOutcome { reports, losses: trainer.losses.clone(), seconds: t0.elapsed().as_secs_f64(), samples: stream.rounds() * stream.scenes_per_step.iter().sum::<usize>() })
+        Ok(TrainOutcome {
+            reports,
+            losses: trainer.losses.clone(),
+            seconds: t0.elapsed().as_secs_f64(),
+            samples: stream.rounds() * stream.scenes_per_step.iter().sum::<usize>(),
+        })
     }
 }

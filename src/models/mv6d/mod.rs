@@ -73,7 +73,10 @@ impl Config {
                 width: 160,
                 height: 120,
                 points_per_view: 1024,
-                sa: vec![(512, vec![(0.02, 16), (0.05, 16)], vec![32, 32]), (128, vec![(0.06, 16), (0.14, 16)], vec![64, 64])],
+                sa: vec![
+                    (512, vec![(0.02, 16), (0.05, 16)], vec![32, 32]),
+                    (128, vec![(0.06, 16), (0.14, 16)], vec![64, 64]),
+                ],
                 fp: vec![vec![64], vec![64]],
                 branch: 64,
                 cnn: vec![32, 64, 128],
@@ -143,10 +146,21 @@ impl Config {
 
     pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>, path: &std::path::Path) -> Result<Config> {
         if meta.get("model").map(String::as_str) != Some(NAME) {
-            return Err(Error::file(path, format!("is not a {NAME} checkpoint (its metadata names model '{}')", meta.get("model").map(String::as_str).unwrap_or("none"))));
+            return Err(Error::file(
+                path,
+                format!(
+                    "is not a {NAME} checkpoint (its metadata names model '{}')",
+                    meta.get("model").map(String::as_str).unwrap_or("none")
+                ),
+            ));
         }
-        let get = |k: &str| meta.get(k).cloned().ok_or_else(|| Error::file(path, format!("checkpoint metadata has no '{k}'")));
-        let objects: Vec<u32> = get("objects")?.split(',').map(|s| s.parse().map_err(|_| Error::file(path, "checkpoint metadata 'objects' is not a list of ids"))).collect::<Result<_>>()?;
+        let get = |k: &str| {
+            meta.get(k).cloned().ok_or_else(|| Error::file(path, format!("checkpoint metadata has no '{k}'")))
+        };
+        let objects: Vec<u32> = get("objects")?
+            .split(',')
+            .map(|s| s.parse().map_err(|_| Error::file(path, "checkpoint metadata 'objects' is not a list of ids")))
+            .collect::<Result<_>>()?;
         let mut cfg = Config::new(&get("config")?, objects)?;
         cfg.width = get("width")?.parse().map_err(|_| Error::file(path, "bad 'width' in the metadata"))?;
         cfg.height = get("height")?.parse().map_err(|_| Error::file(path, "bad 'height' in the metadata"))?;

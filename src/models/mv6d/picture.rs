@@ -13,18 +13,35 @@ use std::path::Path;
 
 const GT_COLOUR: [u8; 3] = [40, 230, 60];
 /// Estimate colours, by object id.
-const PALETTE: [[u8; 3]; 8] = [[255, 60, 60], [60, 140, 255], [255, 200, 40], [230, 80, 230], [40, 230, 230], [255, 140, 40], [160, 100, 255], [255, 255, 255]];
+const PALETTE: [[u8; 3]; 8] = [
+    [255, 60, 60],
+    [60, 140, 255],
+    [255, 200, 40],
+    [230, 80, 230],
+    [40, 230, 230],
+    [255, 140, 40],
+    [160, 100, 255],
+    [255, 255, 255],
+];
 
 /// The models of a dataset as meshes in metres, for drawing.
 pub fn load_meshes(dataset: &Path, ids: &[u32]) -> Result<BTreeMap<u32, Mesh>> {
-    ids.iter().map(|&id| Ok((id, crate::data::mesh::read_ply(&dataset.join("models").join(format!("obj_{id:06}.ply")))?.scaled(0.001)))).collect()
+    ids.iter()
+        .map(|&id| {
+            Ok((
+                id,
+                crate::data::mesh::read_ply(&dataset.join("models").join(format!("obj_{id:06}.ply")))?.scaled(0.001),
+            ))
+        })
+        .collect()
 }
 
 /// The silhouette boundary of a mesh placed in a camera: pixels of the mask with a neighbour outside it.
 fn contour(cam: &Pinhole, mesh: &Mesh, pose: &Rigid) -> Vec<usize> {
     let f = rasterize(cam, &[Placed { mesh, r: pose.r, t: pose.t, id: 1 }], 2);
     let (w, h) = (cam.width, cam.height);
-    let inside = |x: i64, y: i64| x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && f.ids[y as usize * w + x as usize] == 1;
+    let inside =
+        |x: i64, y: i64| x >= 0 && y >= 0 && x < w as i64 && y < h as i64 && f.ids[y as usize * w + x as usize] == 1;
     (0..w * h)
         .filter(|&i| {
             let (x, y) = ((i % w) as i64, (i / w) as i64);
@@ -34,7 +51,13 @@ fn contour(cam: &Pinhole, mesh: &Mesh, pose: &Rigid) -> Vec<usize> {
 }
 
 /// One view with contours: `truth` and `estimates` are (object id, model to this camera).
-pub fn overlay(rgb: &Rgb8, cam: &Pinhole, meshes: &BTreeMap<u32, Mesh>, truth: &[(u32, Rigid)], estimates: &[(u32, Rigid)]) -> Rgb8 {
+pub fn overlay(
+    rgb: &Rgb8,
+    cam: &Pinhole,
+    meshes: &BTreeMap<u32, Mesh>,
+    truth: &[(u32, Rigid)],
+    estimates: &[(u32, Rigid)],
+) -> Rgb8 {
     let mut img = rgb.clone();
     // Dim the photo a little so that the contours stand out.
     for x in img.data.iter_mut() {
@@ -99,9 +122,19 @@ pub fn scene_sheet(scene: &super::sample::LoadedScene) -> Result<Rgb8> {
         rows[0].push(enlarge(&Rgb8 { width: w, height: h, data: v.rgb.clone() }, 320));
         let valid: Vec<f32> = v.depth.iter().copied().filter(|&d| d > 0.0).collect();
         let (lo, hi) = valid.iter().fold((f32::INFINITY, 0.0f32), |(a, b), &d| (a.min(d), b.max(d)));
-        let depth: Vec<u8> = v.depth.iter().flat_map(|&d| if d > 0.0 { crate::viz::bev::hsv(0.66 * (d - lo) / (hi - lo).max(1e-6), 0.8, 1.0) } else { [0; 3] }).collect();
+        let depth: Vec<u8> = v
+            .depth
+            .iter()
+            .flat_map(|&d| {
+                if d > 0.0 { crate::viz::bev::hsv(0.66 * (d - lo) / (hi - lo).max(1e-6), 0.8, 1.0) } else { [0; 3] }
+            })
+            .collect();
         rows[1].push(enlarge(&Rgb8 { width: w, height: h, data: depth }, 320));
-        let masks: Vec<u8> = v.instance.iter().flat_map(|&i| if i == 0 { [30; 3] } else { crate::viz::bev::hsv((i as f32 * 0.618).fract(), 0.7, 1.0) }).collect();
+        let masks: Vec<u8> = v
+            .instance
+            .iter()
+            .flat_map(|&i| if i == 0 { [30; 3] } else { crate::viz::bev::hsv((i as f32 * 0.618).fract(), 0.7, 1.0) })
+            .collect();
         rows[2].push(enlarge(&Rgb8 { width: w, height: h, data: masks }, 320));
     }
     let rows: Vec<Rgb8> = rows.iter().map(|r| side_by_side(r)).collect::<Result<_>>()?;

@@ -87,7 +87,12 @@ impl PoseStage {
     }
 
     /// Poses of every class (object id `objects[class - 1]`) with enough points.
-    pub fn run(&mut self, votes: &PointVotes, objects: &[u32], models: &BTreeMap<u32, ObjectModel>) -> Result<Vec<Estimate>> {
+    pub fn run(
+        &mut self,
+        votes: &PointVotes,
+        objects: &[u32],
+        models: &BTreeMap<u32, ObjectModel>,
+    ) -> Result<Vec<Estimate>> {
         let n = votes.class.len();
         let mut present: Vec<(usize, u32, usize)> = Vec::new();
         for (ci, &obj) in objects.iter().enumerate() {
@@ -103,9 +108,17 @@ impl PoseStage {
         // shift costs rows x width^2 per iteration, so rows of all N points
         // would cost (N / class size)^2 times more for the same answer.
         let m = present.len();
-        let members: Vec<Vec<usize>> = present.iter().map(|&(class, _, _)| (0..n).filter(|&i| votes.class[i] as usize == class).collect()).collect();
+        let members: Vec<Vec<usize>> = present
+            .iter()
+            .map(|&(class, _, _)| (0..n).filter(|&i| votes.class[i] as usize == class).collect())
+            .collect();
         let width = members.iter().map(Vec::len).max().unwrap_or(1).next_multiple_of(64);
-        let (mut ctr, mut mask, mut kps, mut model) = (Vec::with_capacity(m * width * 3), Vec::with_capacity(m * width), Vec::with_capacity(m * KEYPOINTS * width * 3), Vec::new());
+        let (mut ctr, mut mask, mut kps, mut model) = (
+            Vec::with_capacity(m * width * 3),
+            Vec::with_capacity(m * width),
+            Vec::with_capacity(m * KEYPOINTS * width * 3),
+            Vec::new(),
+        );
         let p = |i: usize| Vec3::new(votes.xyz[i * 3], votes.xyz[i * 3 + 1], votes.xyz[i * 3 + 2]);
         for (j, &(_, obj, _)) in present.iter().enumerate() {
             let idx = &members[j];
@@ -152,18 +165,27 @@ impl PoseStage {
         ];
         let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(k, t)| (*k, t)).collect();
         let out = exe.run(&feed)?;
-        let (r, t, voted, inl) = (out.get("rotation")?.as_f32()?.to_vec(), out.get("translation")?.as_f32()?.to_vec(), out.get("voted")?.as_f32()?.to_vec(), out.get("inliers")?.as_u32()?.to_vec());
+        let (r, t, voted, inl) = (
+            out.get("rotation")?.as_f32()?.to_vec(),
+            out.get("translation")?.as_f32()?.to_vec(),
+            out.get("voted")?.as_f32()?.to_vec(),
+            out.get("inliers")?.as_u32()?.to_vec(),
+        );
         Ok(present
             .iter()
             .enumerate()
             .map(|(j, &(_, obj, count))| {
                 let rows = &r[j * 9..j * 9 + 9];
-                let rot = Mat3::from_cols_array(&[rows[0], rows[3], rows[6], rows[1], rows[4], rows[7], rows[2], rows[5], rows[8]]);
+                let rot = Mat3::from_cols_array(&[
+                    rows[0], rows[3], rows[6], rows[1], rows[4], rows[7], rows[2], rows[5], rows[8],
+                ]);
                 let kept = inl[j * n..(j + 1) * n].iter().filter(|&&x| x != 0).count();
                 Estimate {
                     obj_id: obj,
                     pose: Rigid { r: rot, t: Vec3::from_slice(&t[j * 3..j * 3 + 3]) },
-                    voted: (0..KEYPOINTS + 1).map(|k| Vec3::from_slice(&voted[(j * (KEYPOINTS + 1) + k) * 3..][..3])).collect(),
+                    voted: (0..KEYPOINTS + 1)
+                        .map(|k| Vec3::from_slice(&voted[(j * (KEYPOINTS + 1) + k) * 3..][..3]))
+                        .collect(),
                     score: kept as f32 / count as f32,
                     points: count,
                 }
@@ -174,8 +196,16 @@ impl PoseStage {
 
 /// Horn's fit of model keypoints to several views' voted keypoints at once (late fusion's refinement).
 pub fn fit_all(model: &ObjectModel, voted: &[Vec<Vec3>]) -> Rigid {
-    let src: Vec<[f64; 3]> = voted.iter().flat_map(|_| model.keypoints.iter().chain(std::iter::once(&model.centre)).map(|p| p.to_array().map(|x| x as f64))).collect();
+    let src: Vec<[f64; 3]> = voted
+        .iter()
+        .flat_map(|_| {
+            model.keypoints.iter().chain(std::iter::once(&model.centre)).map(|p| p.to_array().map(|x| x as f64))
+        })
+        .collect();
     let dst: Vec<[f64; 3]> = voted.iter().flat_map(|v| v.iter().map(|p| p.to_array().map(|x| x as f64))).collect();
     let (r, t, _) = crate::ops::geometry::horn_fit(&src, &dst, None);
-    Rigid { r: Mat3::from_cols_array(&[r[0], r[3], r[6], r[1], r[4], r[7], r[2], r[5], r[8]].map(|x| x as f32)), t: Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32) }
+    Rigid {
+        r: Mat3::from_cols_array(&[r[0], r[3], r[6], r[1], r[4], r[7], r[2], r[5], r[8]].map(|x| x as f32)),
+        t: Vec3::new(t[0] as f32, t[1] as f32, t[2] as f32),
+    }
 }

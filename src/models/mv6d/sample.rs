@@ -59,16 +59,31 @@ pub fn load_models(dataset: &Path, ids: &[u32]) -> Result<BTreeMap<u32, ObjectMo
     };
     let mut out = BTreeMap::new();
     for &id in ids {
-        let i = info.get(&id).ok_or_else(|| Error::file(mdir.join("models_info.json"), format!("has no entry for object id {id}")))?;
+        let i = info
+            .get(&id)
+            .ok_or_else(|| Error::file(mdir.join("models_info.json"), format!("has no entry for object id {id}")))?;
         let ply = mdir.join(format!("obj_{id:06}.ply"));
         let mesh = read_ply(&ply)?.scaled(0.001);
         let stored = kp_json.as_ref().and_then(|j| j.get(id.to_string()));
         let (kps, centre) = match stored {
             Some(e) => {
                 let pts = |v: Option<&serde_json::Value>| -> Option<Vec<Vec3>> {
-                    v?.as_array()?.iter().map(|p| Some(Vec3::new(p.get(0)?.as_f64()? as f32, p.get(1)?.as_f64()? as f32, p.get(2)?.as_f64()? as f32) * 0.001)).collect()
+                    v?.as_array()?
+                        .iter()
+                        .map(|p| {
+                            Some(
+                                Vec3::new(
+                                    p.get(0)?.as_f64()? as f32,
+                                    p.get(1)?.as_f64()? as f32,
+                                    p.get(2)?.as_f64()? as f32,
+                                ) * 0.001,
+                            )
+                        })
+                        .collect()
                 };
-                let k = pts(e.get("keypoints")).filter(|k| k.len() == KEYPOINTS).ok_or_else(|| Error::file(&kp_path, format!("entry '{id}': field 'keypoints' must be {KEYPOINTS} points")))?;
+                let k = pts(e.get("keypoints")).filter(|k| k.len() == KEYPOINTS).ok_or_else(|| {
+                    Error::file(&kp_path, format!("entry '{id}': field 'keypoints' must be {KEYPOINTS} points"))
+                })?;
                 let c = e
                     .get("center")
                     .and_then(|c| pts(Some(&serde_json::json!([c]))))
@@ -106,7 +121,13 @@ pub fn catalog_model(o: &crate::data::ycb_objects::CatalogObject) -> ObjectModel
 
 /// Scene `index` of a preset rendered in memory, as `load_scene` would read it from disk
 /// (depth not quantised to 0.1 mm), with the catalogue's models.
-pub fn synthetic_scene(preset: crate::data::rgbd_scene::Preset, seed: u64, index: u64, width: usize, height: usize) -> Result<(LoadedScene, BTreeMap<u32, ObjectModel>)> {
+pub fn synthetic_scene(
+    preset: crate::data::rgbd_scene::Preset,
+    seed: u64,
+    index: u64,
+    width: usize,
+    height: usize,
+) -> Result<(LoadedScene, BTreeMap<u32, ObjectModel>)> {
     use crate::data::rgbd_sim::{pinhole, render_view};
     use crate::data::ycb_objects::{ALL_OBJECTS, catalog_object};
     let catalog: Vec<_> = ALL_OBJECTS.filter_map(catalog_object).collect();
@@ -167,7 +188,10 @@ pub fn load_scene(dir: &Path) -> Result<LoadedScene> {
         let (w, h) = (v.rgb.width, v.rgb.height);
         // A dataset of single views (YCB-V, LM-O) may give no camera poses: fine for one view.
         let known_pose = v.camera.r_w2c.is_some() && v.camera.t_w2c_m.is_some();
-        let (r, t) = (v.camera.r_w2c.unwrap_or([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]), v.camera.t_w2c_m.unwrap_or([0.0; 3]));
+        let (r, t) = (
+            v.camera.r_w2c.unwrap_or([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
+            v.camera.t_w2c_m.unwrap_or([0.0; 3]),
+        );
         let mut instance = vec![0u16; w * h];
         for (gi, _) in v.gt.iter().enumerate() {
             let p = dir.join("mask_visib").join(bop::mask_name(im, gi));
@@ -204,7 +228,10 @@ pub fn check_object_ids(dataset: &Path, scenes: &[LoadedScene]) -> Result<()> {
     for s in scenes {
         for (vi, v) in s.views.iter().enumerate() {
             if let Some((id, _)) = v.gt.iter().find(|(id, _)| !known.contains_key(id)) {
-                return Err(Error::file(&path, format!("has no object {id}, which scene {} view {vi} names in its scene_gt.json", s.id)));
+                return Err(Error::file(
+                    &path,
+                    format!("has no object {id}, which scene {} view {vi} names in its scene_gt.json", s.id),
+                ));
             }
         }
     }
@@ -266,9 +293,20 @@ fn augment(img: &mut [f32], w: usize, h: usize, d: &mut Draws) {
         1 => {
             let len = d.int(2, 4) as i64;
             let horizontal = d.uniform() < 0.5;
-            Some((-len..=len).map(|k| if horizontal { (k, 0, 1.0 / (2 * len + 1) as f32) } else { (0, k, 1.0 / (2 * len + 1) as f32) }).collect())
+            Some(
+                (-len..=len)
+                    .map(|k| {
+                        if horizontal { (k, 0, 1.0 / (2 * len + 1) as f32) } else { (0, k, 1.0 / (2 * len + 1) as f32) }
+                    })
+                    .collect(),
+            )
         }
-        2 => Some([(-1, 1.0), (0, 2.0), (1, 1.0)].iter().flat_map(|&(dx, wx)| [(-1, 1.0), (0, 2.0), (1, 1.0)].map(|(dy, wy)| (dx, dy, wx * wy / 16.0))).collect()),
+        2 => Some(
+            [(-1, 1.0), (0, 2.0), (1, 1.0)]
+                .iter()
+                .flat_map(|&(dx, wx)| [(-1, 1.0), (0, 2.0), (1, 1.0)].map(|(dy, wy)| (dx, dy, wx * wy / 16.0)))
+                .collect(),
+        ),
         _ => None,
     };
     if let Some(k) = kernel {
@@ -299,7 +337,14 @@ fn augment(img: &mut [f32], w: usize, h: usize, d: &mut Draws) {
 
 /// Builds the sample of `scene` seen by `views` (the first is the reference).
 /// `draw` separates the point draws of different epochs; `augment_rgb` switches the RGB augmentation on.
-pub fn build_sample(cfg: &Config, scene: &LoadedScene, views: &[usize], models: &BTreeMap<u32, ObjectModel>, draw: u64, augment_rgb: bool) -> Result<Sample> {
+pub fn build_sample(
+    cfg: &Config,
+    scene: &LoadedScene,
+    views: &[usize],
+    models: &BTreeMap<u32, ObjectModel>,
+    draw: u64,
+    augment_rgb: bool,
+) -> Result<Sample> {
     if views.is_empty() {
         return Err(Error::Invalid("a sample needs at least one view".into()));
     }
@@ -308,7 +353,11 @@ pub fn build_sample(cfg: &Config, scene: &LoadedScene, views: &[usize], models: 
             return Err(Error::Invalid(format!("scene {}: has no view {v} (it has {})", scene.id, scene.views.len())));
         };
         if views.len() > 1 && !view.known_pose {
-            return Err(Error::Invalid(format!("scene {} view {v} has no camera pose (cam_R_w2c, cam_t_w2c in scene_camera.json): fusing several views needs known cameras", scene.id)));
+            return Err(Error::Invalid(format!(
+                "scene {} view {v} has no camera pose (cam_R_w2c, cam_t_w2c in scene_camera.json): fusing several \
+                    views needs known cameras",
+                scene.id
+            )));
         }
         if (view.width, view.height) != (cfg.width, cfg.height) {
             return Err(Error::Invalid(format!(
@@ -354,7 +403,8 @@ pub fn build_sample(cfg: &Config, scene: &LoadedScene, views: &[usize], models: 
             return Err(Error::Invalid(format!("scene {} view {vi} has no pixel with depth", scene.id)));
         }
         let rng = RngStream { seed: draw, stream: SAMPLE_STREAM, offset: ((scene.id as u64) << 8) | vi as u64 };
-        let mut keyed: Vec<(u32, usize)> = candidates.iter().enumerate().map(|(i, &p)| (rng.word(i as u64), p)).collect();
+        let mut keyed: Vec<(u32, usize)> =
+            candidates.iter().enumerate().map(|(i, &p)| (rng.word(i as u64), p)).collect();
         keyed.sort_unstable();
         for j in 0..ppv {
             let p = keyed[j % keyed.len()].1;
@@ -371,7 +421,9 @@ pub fn build_sample(cfg: &Config, scene: &LoadedScene, views: &[usize], models: 
             s.pixel.push((slot * fh * fw + (y / 2).min(fh - 1) * fw + (x / 2).min(fw - 1)) as u32);
             // The object at this pixel, matched to the reference view's instance of the same id.
             let inst = v.instance[p] as usize;
-            let obj = (inst > 0).then(|| v.gt[inst - 1].0).and_then(|id| gt_ref.iter().position(|(g, _)| *g == id).map(|k| (id, k)));
+            let obj = (inst > 0)
+                .then(|| v.gt[inst - 1].0)
+                .and_then(|id| gt_ref.iter().position(|(g, _)| *g == id).map(|k| (id, k)));
             match obj.and_then(|(id, k)| Some((cfg.class_of(id)?, models.get(&id)?, k))) {
                 Some((class, model, k)) => {
                     seen[k] = true;
@@ -392,7 +444,8 @@ pub fn build_sample(cfg: &Config, scene: &LoadedScene, views: &[usize], models: 
             }
         }
     }
-    s.gt = gt_ref.into_iter().zip(seen).filter(|(g, seen)| *seen && cfg.class_of(g.0).is_some()).map(|(g, _)| g).collect();
+    s.gt =
+        gt_ref.into_iter().zip(seen).filter(|(g, seen)| *seen && cfg.class_of(g.0).is_some()).map(|(g, _)| g).collect();
     Ok(s)
 }
 
@@ -413,8 +466,10 @@ pub fn batch_inputs(cfg: &Config, samples: &[&Sample], training: bool) -> Result
     let b = samples.len();
     let (fw, fh) = cfg.feature_dims();
     let maps = (v * fw * fh) as u32;
-    let cat = |f: &dyn Fn(&Sample) -> &Vec<f32>| samples.iter().flat_map(|s| f(s).iter().copied()).collect::<Vec<f32>>();
-    let pixel: Vec<u32> = samples.iter().enumerate().flat_map(|(i, s)| s.pixel.iter().map(move |&p| p + i as u32 * maps)).collect();
+    let cat =
+        |f: &dyn Fn(&Sample) -> &Vec<f32>| samples.iter().flat_map(|s| f(s).iter().copied()).collect::<Vec<f32>>();
+    let pixel: Vec<u32> =
+        samples.iter().enumerate().flat_map(|(i, s)| s.pixel.iter().map(move |&p| p + i as u32 * maps)).collect();
     let mut out = vec![
         ("xyz".to_string(), Tensor::from_f32([b, n, 3], cat(&|s| &s.xyz))?),
         ("feats".to_string(), Tensor::from_f32([b, 6, n], cat(&|s| &s.feats))?),
@@ -422,7 +477,10 @@ pub fn batch_inputs(cfg: &Config, samples: &[&Sample], training: bool) -> Result
         ("images".to_string(), Tensor::from_f32([b * v, 3, cfg.height, cfg.width], cat(&|s| &s.images))?),
     ];
     if training {
-        out.push(("label".to_string(), Tensor::from_u32([b * n], samples.iter().flat_map(|s| s.label.iter().copied()).collect())?));
+        out.push((
+            "label".to_string(),
+            Tensor::from_u32([b * n], samples.iter().flat_map(|s| s.label.iter().copied()).collect())?,
+        ));
         out.push(("kp_target".to_string(), Tensor::from_f32([b * n, KEYPOINTS, 3], cat(&|s| &s.kp_target))?));
         out.push(("ctr_target".to_string(), Tensor::from_f32([b * n, 3], cat(&|s| &s.ctr_target))?));
         out.push(("obj_weight".to_string(), Tensor::from_f32([b * n], cat(&|s| &s.obj_weight))?));
@@ -481,7 +539,17 @@ mod tests {
                 depth[y * w + x] = 1.0 / (1.0 - 0.5 * a);
             }
         }
-        let v = LoadedView { width: w, height: h, rgb: vec![0; w * h * 3], depth, instance: vec![0; w * h], k, w2c: Rigid { r: glam::Mat3::IDENTITY, t: Vec3::ZERO }, known_pose: true, gt: vec![] };
+        let v = LoadedView {
+            width: w,
+            height: h,
+            rgb: vec![0; w * h * 3],
+            depth,
+            instance: vec![0; w * h],
+            k,
+            w2c: Rigid { r: glam::Mat3::IDENTITY, t: Vec3::ZERO },
+            known_pose: true,
+            gt: vec![],
+        };
         let want = Vec3::new(0.5, 0.0, -1.0).normalize();
         for (x, y) in [(20, 15), (0, 0), (39, 29)] {
             let n = depth_normal(&v, x, y);

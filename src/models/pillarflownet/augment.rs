@@ -41,12 +41,21 @@ pub fn database(set: &PairSet, stride: usize, max: usize) -> Result<Vec<Cutout>>
             if !super::in_range(&o.box0) || moved < MOVING {
                 continue;
             }
-            let idx: Vec<usize> = (0..pair.points0.len()).filter(|&k| inside_box(&o.box0, [pair.points0[k][0], pair.points0[k][1], pair.points0[k][2]])).collect();
-            let p1: Vec<[f32; 4]> = pair.points1.iter().filter(|p| inside_box(&b1, [p[0], p[1], p[2]])).copied().collect();
+            let idx: Vec<usize> = (0..pair.points0.len())
+                .filter(|&k| inside_box(&o.box0, [pair.points0[k][0], pair.points0[k][1], pair.points0[k][2]]))
+                .collect();
+            let p1: Vec<[f32; 4]> =
+                pair.points1.iter().filter(|p| inside_box(&b1, [p[0], p[1], p[2]])).copied().collect();
             if idx.len() < 10 || p1.len() < 10 {
                 continue;
             }
-            out.push(Cutout { object: o.clone(), box1: b1, points0: idx.iter().map(|&k| pair.points0[k]).collect(), flow: idx.iter().map(|&k| pair.flow[k]).collect(), points1: p1 });
+            out.push(Cutout {
+                object: o.clone(),
+                box1: b1,
+                points0: idx.iter().map(|&k| pair.points0[k]).collect(),
+                flow: idx.iter().map(|&k| pair.flow[k]).collect(),
+                points1: p1,
+            });
             if out.len() >= max {
                 return Ok(out);
             }

@@ -38,12 +38,15 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     }
     let mut cfg = Config::new(&args.config, Mode::parse(&args.mode)?)?;
     cfg.seed = args.seed;
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(format!("pillarflownet-{}-{}.safetensors", cfg.size, cfg.mode.name())));
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!("pillarflownet-{}-{}.safetensors", cfg.size, cfg.mode.name()))
+    });
     crate::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
     let built = graph::build(&cfg, Purpose::Train)?;
     let (nx, ny) = cfg.dims();
     println!(
-        "training PillarFlowNet {} ({}, {} parameters; {nx} x {ny} pillars of {} m, {} anchors) on {} with {}: {} epochs, Adam {} x0.85 every 10 epochs, seed {}",
+        "training PillarFlowNet {} ({}, {} parameters; {nx} x {ny} pillars of {} m, {} anchors) on {} with {}: {} \
+            epochs, Adam {} x0.85 every 10 epochs, seed {}",
         cfg.size,
         cfg.mode.label(),
         built.parameters,
@@ -73,7 +76,8 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     let first = outcome.losses.iter().take(20).sum::<f32>() / outcome.losses.len().clamp(1, 20) as f32;
     let last = outcome.losses.iter().rev().take(20).sum::<f32>() / outcome.losses.len().clamp(1, 20) as f32;
     println!(
-        "trained {} steps in {:.0} s ({:.2} s per pair); loss over the first and last 20 steps {first:.4} -> {last:.4}; wrote {}",
+        "trained {} steps in {:.0} s ({:.2} s per pair); loss over the first and last 20 steps {first:.4} -> \
+            {last:.4}; wrote {}",
         outcome.losses.len(),
         outcome.seconds,
         outcome.seconds / outcome.losses.len().max(1) as f64,
@@ -101,13 +105,18 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
     }
     let n = args.max_pairs.unwrap_or(set.pairs.len()).min(set.pairs.len());
     let b = bar(n, "pairs");
-    let report = eval::evaluate(&args.weights, &set, args.max_pairs, !args.no_baselines, device.as_ref(), |d, _| b.set_position(d as u64))?;
+    let report = eval::evaluate(&args.weights, &set, args.max_pairs, !args.no_baselines, device.as_ref(), |d, _| {
+        b.set_position(d as u64)
+    })?;
     b.finish_and_clear();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report.json()).map_err(|e| Error::Invalid(e.to_string()))?);
     } else {
         print!("{}", report.tables());
-        println!("\ntime per pair on {} (network: submit to read-back, host crop and post-processing excluded):", adapter_label(device.as_ref()));
+        println!(
+            "\ntime per pair on {} (network: submit to read-back, host crop and post-processing excluded):",
+            adapter_label(device.as_ref())
+        );
         for m in &report.methods {
             if m.ms_per_pair > 0.0 {
                 println!("  {:<40} {:.0} ms", m.method, m.ms_per_pair);
@@ -130,8 +139,16 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
 /// with a score) or tracking format (17/18; the lines of `frame`).
 pub fn read_gt(path: &Path, frame: usize, calib: &kitti::Calib) -> Result<Vec<Box7>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    let object_format = text.lines().find(|l| !l.trim().is_empty()).is_some_and(|l| matches!(l.split_whitespace().count(), 15 | 16));
-    let text = if object_format { text.lines().map(|l| if l.trim().is_empty() { String::new() } else { format!("{frame} -1 {l}") }).collect::<Vec<_>>().join("\n") } else { text };
+    let object_format =
+        text.lines().find(|l| !l.trim().is_empty()).is_some_and(|l| matches!(l.split_whitespace().count(), 15 | 16));
+    let text = if object_format {
+        text.lines()
+            .map(|l| if l.trim().is_empty() { String::new() } else { format!("{frame} -1 {l}") })
+            .collect::<Vec<_>>()
+            .join("\n")
+    } else {
+        text
+    };
     let labels = kitti::parse_labels(&text, &path.display().to_string())?;
     Ok(labels.iter().filter(|l| l.frame == frame && l.is_vehicle()).map(|l| calib.label_to_box(l)).collect())
 }
@@ -147,7 +164,10 @@ pub struct InferArgs {
 
 pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
     if args.frames.len() != 2 {
-        return Err(Error::Invalid(format!("infer takes two sweeps (--frame t0.bin --frame t1.bin), got {}", args.frames.len())));
+        return Err(Error::Invalid(format!(
+            "infer takes two sweeps (--frame t0.bin --frame t1.bin), got {}",
+            args.frames.len()
+        )));
     }
     let sweep0 = kitti::read_velodyne(&args.frames[0])?;
     let sweep1 = kitti::read_velodyne(&args.frames[1])?;
@@ -158,7 +178,9 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
     let gt = args.gt.as_ref().map(|p| read_gt(p, args.gt_frame, &calib)).transpose()?;
     let mut det = Detector::load(&args.weights, device.as_ref())?;
     // Remember which file rows survive the crop, to write the flow back in file order.
-    let inside: Vec<usize> = (0..sweep0.len()).filter(|&i| (0..3).all(|a| sweep0[i][a] >= super::RANGE[a] && sweep0[i][a] < super::RANGE[a + 3])).collect();
+    let inside: Vec<usize> = (0..sweep0.len())
+        .filter(|&i| (0..3).all(|a| sweep0[i][a] >= super::RANGE[a] && sweep0[i][a] < super::RANGE[a + 3]))
+        .collect();
     let mut pair = FramePair {
         name: args.frames[0].display().to_string(),
         points0: sweep0.clone(),
@@ -170,7 +192,8 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
     pair.crop();
     if pair.points0.is_empty() || pair.points1.is_empty() {
         return Err(Error::Invalid(format!(
-            "no points of {} lie in the crop [0, 70.4] x [-40, 40] x [-3, 1] m (LiDAR frame: x forward, z up, sensor at the origin)",
+            "no points of {} lie in the crop [0, 70.4] x [-40, 40] x [-3, 1] m (LiDAR frame: x forward, z up, sensor \
+                at the origin)",
             if pair.points0.is_empty() { args.frames[0].display() } else { args.frames[1].display() }
         )));
     }
@@ -201,7 +224,8 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
     let gt_flow = vec![[0.0f32; 3]; 0];
     let truth = gt.as_ref().map(|g| (gt_flow.as_slice(), g.as_slice()));
     picture::write(&set.path("bev.png")?, &pair.points0, &pred.flow, &boxes, truth)?;
-    let (boxes_path, flow_path, bev_path) = (set.final_path("boxes.txt"), set.final_path("flow.npy"), set.final_path("bev.png"));
+    let (boxes_path, flow_path, bev_path) =
+        (set.final_path("boxes.txt"), set.final_path("flow.npy"), set.final_path("bev.png"));
     set.commit()?;
     println!(
         "{} detections and the flow of the {} of {} points in the crop, in {ms:.0} ms on {}; wrote {}, {} and {}",
@@ -214,7 +238,10 @@ pub fn infer(args: &InferArgs, device: Option<Arc<Device>>) -> Result<()> {
         bev_path.display()
     );
     if subsampled {
-        println!("note: more than {} points in the crop; the network saw a subset and flow.npy is NaN for every row", det.cfg.max_points);
+        println!(
+            "note: more than {} points in the crop; the network saw a subset and flow.npy is NaN for every row",
+            det.cfg.max_points
+        );
     }
     Ok(())
 }

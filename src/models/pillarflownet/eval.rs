@@ -36,20 +36,41 @@ pub struct Report {
 
 /// Evaluates the checkpoints (and the baselines when `baselines`) on every
 /// pair of `set` (the first `max_pairs` when given); `progress(done, total)`.
-pub fn evaluate(weights: &[PathBuf], set: &PairSet, max_pairs: Option<usize>, baselines: bool, device: Option<&Arc<Device>>, mut progress: impl FnMut(usize, usize)) -> Result<Report> {
+pub fn evaluate(
+    weights: &[PathBuf],
+    set: &PairSet,
+    max_pairs: Option<usize>,
+    baselines: bool,
+    device: Option<&Arc<Device>>,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Report> {
     let pairs = max_pairs.unwrap_or(usize::MAX).min(set.pairs.len());
     let mut detectors: Vec<(String, Detector)> = Vec::new();
     for w in weights {
         let d = Detector::load(w, device)?;
-        let label = format!("PillarFlowNet {} ({})", d.cfg.size, w.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+        let label = format!(
+            "PillarFlowNet {} ({})",
+            d.cfg.size,
+            w.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+        );
         detectors.push((label, d));
     }
-    let capacity = detectors.iter().map(|(_, d)| d.cfg.max_points).max().unwrap_or(Config::new("tiny", super::Mode::MultiTask)?.max_points);
+    let capacity = detectors
+        .iter()
+        .map(|(_, d)| d.cfg.max_points)
+        .max()
+        .unwrap_or(Config::new("tiny", super::Mode::MultiTask)?.max_points);
     let mut icp = if baselines { Some(Icp::new(device)?) } else { None };
     let mut methods: Vec<MethodResult> = Vec::new();
     if baselines {
         for name in ["Zero flow", "ICP (rigid ego-motion)"] {
-            methods.push(MethodResult { method: name.into(), mode: "-".into(), flow: Some(FlowMetrics::default()), detection: None, ms_per_pair: 0.0 });
+            methods.push(MethodResult {
+                method: name.into(),
+                mode: "-".into(),
+                flow: Some(FlowMetrics::default()),
+                detection: None,
+                ms_per_pair: 0.0,
+            });
         }
     }
     for (label, d) in &detectors {
@@ -90,7 +111,11 @@ pub fn evaluate(weights: &[PathBuf], set: &PairSet, max_pairs: Option<usize>, ba
                 f.add_frame(&p.flow, &pair.flow, &pair.dynamic);
             }
             if let Some(frames) = r.detection.as_mut() {
-                frames.push(FrameBoxes { detections: p.detections.iter().map(|d| (d.bbox, d.score)).collect(), truth: truth.clone(), ignored: ignored.clone() });
+                frames.push(FrameBoxes {
+                    detections: p.detections.iter().map(|d| (d.bbox, d.score)).collect(),
+                    truth: truth.clone(),
+                    ignored: ignored.clone(),
+                });
             }
             if first.is_none() {
                 first = Some((pair.clone(), p));
@@ -117,7 +142,12 @@ fn ap_pct(v: Option<f64>) -> String {
 
 /// AP at (3D 0.7, 3D 0.5, BEV 0.7, BEV 0.5).
 pub fn aps(frames: &[FrameBoxes]) -> [Option<f64>; 4] {
-    [average_precision(frames, IouKind::Full3d, 0.7), average_precision(frames, IouKind::Full3d, 0.5), average_precision(frames, IouKind::Bev, 0.7), average_precision(frames, IouKind::Bev, 0.5)]
+    [
+        average_precision(frames, IouKind::Full3d, 0.7),
+        average_precision(frames, IouKind::Full3d, 0.5),
+        average_precision(frames, IouKind::Bev, 0.7),
+        average_precision(frames, IouKind::Bev, 0.5),
+    ]
 }
 
 impl Report {
@@ -133,7 +163,10 @@ impl Report {
         );
         let w = self.methods.iter().map(|m| m.method.len()).max().unwrap_or(10).max(10);
         s.push_str("\nScene flow (Table 3.2): average endpoint error and average cosine distance (eps 0.05 m)\n");
-        s.push_str(&format!("{:<w$} {:<4} {:>9} {:>9} {:>9} {:>7} {:>7} {:>7}\n", "method", "mode", "AEE all", "static", "dynamic", "ACD all", "static", "dynamic"));
+        s.push_str(&format!(
+            "{:<w$} {:<4} {:>9} {:>9} {:>9} {:>7} {:>7} {:>7}\n",
+            "method", "mode", "AEE all", "static", "dynamic", "ACD all", "static", "dynamic"
+        ));
         for m in &self.methods {
             if let Some(f) = &m.flow {
                 s.push_str(&format!(
@@ -150,7 +183,10 @@ impl Report {
             }
         }
         s.push_str("\nScene flow (Table 3.3): inliers (EE < 10 cm) and outliers (EE > 30 cm)\n");
-        s.push_str(&format!("{:<w$} {:<4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}\n", "method", "mode", "in all", "static", "dynamic", "out all", "static", "dynamic"));
+        s.push_str(&format!(
+            "{:<w$} {:<4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}\n",
+            "method", "mode", "in all", "static", "dynamic", "out all", "static", "dynamic"
+        ));
         for m in &self.methods {
             if let Some(f) = &m.flow {
                 s.push_str(&format!(
@@ -167,11 +203,22 @@ impl Report {
             }
         }
         s.push_str("\n3D detection of cars and vans (Table 3.4): AP over 40 recall points\n");
-        s.push_str(&format!("{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n", "method", "mode", "3D @0.7", "3D @0.5", "BEV @0.7", "BEV @0.5"));
+        s.push_str(&format!(
+            "{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n",
+            "method", "mode", "3D @0.7", "3D @0.5", "BEV @0.7", "BEV @0.5"
+        ));
         for m in &self.methods {
             if let Some(frames) = &m.detection {
                 let a = aps(frames);
-                s.push_str(&format!("{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n", m.method, m.mode, ap_pct(a[0]), ap_pct(a[1]), ap_pct(a[2]), ap_pct(a[3])));
+                s.push_str(&format!(
+                    "{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n",
+                    m.method,
+                    m.mode,
+                    ap_pct(a[0]),
+                    ap_pct(a[1]),
+                    ap_pct(a[2]),
+                    ap_pct(a[3])
+                ));
             }
         }
         s
@@ -187,16 +234,19 @@ impl Report {
                 let mut o = json!({"method": m.method, "mode": m.mode});
                 if let Some(f) = &m.flow {
                     for (name, g) in [("all", &f.all), ("static", &f.stat), ("dynamic", &f.dynamic)] {
-                        o["flow"][name] = json!({"aee": num(g.aee()), "acd": num(g.acd()), "inliers": num(g.inlier_rate()), "outliers": num(g.outlier_rate()), "points": g.points});
+                        o["flow"][name] = json!({"aee": num(g.aee()), "acd": num(g.acd()),
+                            "inliers": num(g.inlier_rate()), "outliers": num(g.outlier_rate()), "points": g.points});
                     }
                 }
                 if let Some(frames) = &m.detection {
                     let a = aps(frames);
-                    o["detection"] = json!({"ap3d_0.7": a[0], "ap3d_0.5": a[1], "ap_bev_0.7": a[2], "ap_bev_0.5": a[3]});
+                    o["detection"] = json!({"ap3d_0.7": a[0], "ap3d_0.5": a[1], "ap_bev_0.7": a[2],
+                        "ap_bev_0.5": a[3]});
                 }
                 o
             })
             .collect();
-        json!({"data": self.data.display().to_string(), "pairs": self.pairs, "points": self.points, "dynamic_points": self.dynamic_points, "vehicles": self.vehicles, "methods": methods})
+        json!({"data": self.data.display().to_string(), "pairs": self.pairs, "points": self.points,
+            "dynamic_points": self.dynamic_points, "vehicles": self.vehicles, "methods": methods})
     }
 }

@@ -95,7 +95,14 @@ impl FramePair {
 
 /// The first frame's objects with their boxes in the second frame (same track id).
 fn objects_of(b0: &[(i64, String, Box7)], b1: &[(i64, String, Box7)]) -> Vec<Object> {
-    b0.iter().map(|(id, kind, b)| Object { track: *id, kind: kind.clone(), box0: *b, box1: b1.iter().find(|(j, _, _)| j == id).map(|(_, _, x)| *x) }).collect()
+    b0.iter()
+        .map(|(id, kind, b)| Object {
+            track: *id,
+            kind: kind.clone(),
+            box0: *b,
+            box1: b1.iter().find(|(j, _, _)| j == id).map(|(_, _, x)| *x),
+        })
+        .collect()
 }
 
 /// Keeps v[i] where keep[i] (rows past the mask are dropped).
@@ -115,7 +122,11 @@ impl PairSet {
     pub fn open(path: &Path) -> Result<PairSet> {
         let dir = KittiDir::open(path)?;
         let sequences: Vec<Sequence> = dir.sequences()?.iter().map(|s| dir.load(s)).collect::<Result<_>>()?;
-        let pairs: Vec<(usize, usize)> = sequences.iter().enumerate().flat_map(|(s, q)| (0..q.frames.saturating_sub(1)).map(move |f| (s, f))).collect();
+        let pairs: Vec<(usize, usize)> = sequences
+            .iter()
+            .enumerate()
+            .flat_map(|(s, q)| (0..q.frames.saturating_sub(1)).map(move |f| (s, f)))
+            .collect();
         if pairs.is_empty() {
             return Err(Error::file(path, "has no sequence with two or more sweeps"));
         }
@@ -130,7 +141,14 @@ impl PairSet {
         let points1 = seq.sweep(f + 1)?;
         let (b0, b1) = (seq.boxes(f), seq.boxes(f + 1));
         let (flow, dynamic) = scene_flow(&points0, &b0, &b1, &seq.poses[f], &seq.poses[f + 1]);
-        Ok(FramePair { name: format!("{}/{:06}", seq.name, f), points0, points1, flow, dynamic, objects: objects_of(&b0, &b1) })
+        Ok(FramePair {
+            name: format!("{}/{:06}", seq.name, f),
+            points0,
+            points1,
+            flow,
+            dynamic,
+            objects: objects_of(&b0, &b1),
+        })
     }
 }
 
@@ -141,13 +159,24 @@ impl FramePair {
         use crate::data::lidar_sim;
         let scene = lidar_sim::scene(seed, sequence, f + 2);
         let labelled = |frame: usize| -> Vec<(i64, String, Box7)> {
-            lidar_sim::boxes_at(&scene, frame).into_iter().zip(&scene.actors).filter_map(|(b, a)| a.kind.label().map(|k| (a.track, k.to_string(), b))).collect()
+            lidar_sim::boxes_at(&scene, frame)
+                .into_iter()
+                .zip(&scene.actors)
+                .filter_map(|(b, a)| a.kind.label().map(|k| (a.track, k.to_string(), b)))
+                .collect()
         };
         let (b0, b1) = (labelled(f), labelled(f + 1));
         let points0 = lidar_sim::sweep(&scene, f, seed, sequence);
         let points1 = lidar_sim::sweep(&scene, f + 1, seed, sequence);
         let (flow, dynamic) = scene_flow(&points0, &b0, &b1, &scene.ego_pose(f), &scene.ego_pose(f + 1));
-        FramePair { name: format!("simulated {sequence}/{f}"), points0, points1, flow, dynamic, objects: objects_of(&b0, &b1) }
+        FramePair {
+            name: format!("simulated {sequence}/{f}"),
+            points0,
+            points1,
+            flow,
+            dynamic,
+            objects: objects_of(&b0, &b1),
+        }
     }
 }
 
@@ -164,7 +193,11 @@ pub fn network_inputs(cfg: &Config, pair: &FramePair) -> Result<Vec<(String, Ten
     let grid = cfg.grid();
     let mut cells: Vec<u32> = pair.points0.iter().map(|p| grid.cell(&p[..3]).unwrap_or(u32::MAX)).collect();
     cells.resize(n, u32::MAX);
-    Ok(vec![(POINTS0.to_string(), sweep_tensor(&pair.points0, n)?), (POINTS1.to_string(), sweep_tensor(&pair.points1, n)?), (CELLS0.to_string(), Tensor::from_u32([n], cells)?)])
+    Ok(vec![
+        (POINTS0.to_string(), sweep_tensor(&pair.points0, n)?),
+        (POINTS1.to_string(), sweep_tensor(&pair.points1, n)?),
+        (CELLS0.to_string(), Tensor::from_u32([n], cells)?),
+    ])
 }
 
 /// Network inputs plus the training targets.

@@ -21,7 +21,9 @@
 //! homoscedastic uncertainties (eq. 3.2) in the multi-task mode; Adam.
 //! Inference: sigmoid scores, box decoding, top-k, rotated NMS on the GPU.
 
-use super::{Config, FOCAL_ALPHA, FOCAL_GAMMA, LAMBDA_CLS, LAMBDA_REG, MAX_BOXES, Mode, NEG_IOU, POS_IOU, SMOOTH_L1_BETA};
+use super::{
+    Config, FOCAL_ALPHA, FOCAL_GAMMA, LAMBDA_CLS, LAMBDA_REG, MAX_BOXES, Mode, NEG_IOU, POS_IOU, SMOOTH_L1_BETA,
+};
 use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::nn::Net;
@@ -84,7 +86,14 @@ fn encoder(net: &mut Net, cfg: &Config, name: &str, points: ValueId) -> Result<V
     net.pillar_net(name, features, pillar, cfg.channels, nx, ny)
 }
 
-fn forward(net: &mut Net, cfg: &Config, points0: ValueId, points1: ValueId, cells0: ValueId, stages: &mut Vec<(usize, &'static str)>) -> Result<Heads> {
+fn forward(
+    net: &mut Net,
+    cfg: &Config,
+    points0: ValueId,
+    points1: ValueId,
+    cells0: ValueId,
+    stages: &mut Vec<(usize, &'static str)>,
+) -> Result<Heads> {
     let (nx, ny) = cfg.dims();
     let mut mark = |net: &Net, stage: &'static str| stages.push((net.g.nodes().len(), stage));
     mark(net, "encoders");
@@ -173,8 +182,11 @@ pub fn build(cfg: &Config, purpose: Purpose) -> Result<Built> {
     let mut net = Net::new(&mut g, purpose == Purpose::Train);
     let mut stages = Vec::new();
     let heads = forward(&mut net, cfg, points0, points1, cells0, &mut stages)?;
-    let sigmas =
-        if purpose == Purpose::Train && cfg.mode == Mode::MultiTask { Some((net.filled_parameter("loss.sigma_od", &[1], 1.0)?, net.filled_parameter("loss.sigma_sf", &[1], 1.0)?)) } else { None };
+    let sigmas = if purpose == Purpose::Train && cfg.mode == Mode::MultiTask {
+        Some((net.filled_parameter("loss.sigma_od", &[1], 1.0)?, net.filled_parameter("loss.sigma_sf", &[1], 1.0)?))
+    } else {
+        None
+    };
     let params = net.parameters();
     let init = net.init(cfg.seed)?;
     drop(net);

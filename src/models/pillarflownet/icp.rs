@@ -87,7 +87,15 @@ impl Icp {
 
     /// `iterations` ICP steps from `start`, the pair radius going linearly
     /// from radius[0] to radius[1]; returns the pose and the final pairs within the radius.
-    fn iterate(&mut self, src: &[[f32; 3]], dst: &[[f32; 3]], dst_t: &Tensor, start: Pose, iterations: usize, radius: [f32; 2]) -> Result<(Pose, usize)> {
+    fn iterate(
+        &mut self,
+        src: &[[f32; 3]],
+        dst: &[[f32; 3]],
+        dst_t: &Tensor,
+        start: Pose,
+        iterations: usize,
+        radius: [f32; 2],
+    ) -> Result<(Pose, usize)> {
         let (mut rot, mut tr) = start;
         let mut inliers = 0;
         for it in 0..iterations {
@@ -103,7 +111,11 @@ impl Icp {
                 break;
             }
             // Fit the increment from the moved source, then compose it onto the estimate.
-            let out = self.fit.run(&[("src", &src_t), ("dst", &Tensor::from_f32([1, SOURCE_POINTS, 3], matched)?), ("w", &Tensor::from_f32([1, SOURCE_POINTS], w)?)])?;
+            let out = self.fit.run(&[
+                ("src", &src_t),
+                ("dst", &Tensor::from_f32([1, SOURCE_POINTS, 3], matched)?),
+                ("w", &Tensor::from_f32([1, SOURCE_POINTS], w)?),
+            ])?;
             let (dr, dt) = (out.get("r")?.as_f32()?, out.get("t")?.as_f32()?);
             let dr: [f64; 9] = std::array::from_fn(|k| dr[k] as f64);
             let mut nr = [0.0; 9];

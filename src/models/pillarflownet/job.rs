@@ -95,7 +95,13 @@ impl TrainJob {
     pub fn run<T: Executor>(&self, exe: &mut T, mut say: impl FnMut(&str)) -> Result<TrainOutcome> {
         let t0 = std::time::Instant::now();
         let stream = self.stream()?;
-        say(&format!("{} training pairs from {} sequences in {}; {} moving objects to paste", stream.batches(), stream.set.sequences.len(), self.data.display(), stream.db.len()));
+        say(&format!(
+            "{} training pairs from {} sequences in {}; {} moving objects to paste",
+            stream.batches(),
+            stream.set.sequences.len(),
+            self.data.display(),
+            stream.db.len()
+        ));
         let mut meta: std::collections::BTreeMap<String, String> = self.cfg.metadata().into_iter().collect();
         meta.insert("epochs".into(), self.epochs.to_string());
         meta.insert("augment".into(), self.augment.to_string());
@@ -109,16 +115,32 @@ impl TrainJob {
             metadata: meta.clone(),
         };
         let mut trainer = Trainer::new(exe, tcfg);
-        if let Some(step) = trainer.resume_or_init(self.resume.as_deref(), &["model", "config", "mode", "seed"], || Ok(graph::build(&self.cfg, Purpose::Train)?.init))? {
-            say(&format!("resumed from {} after step {step}", self.resume.as_ref().map(|p| p.display().to_string()).unwrap_or_default()));
+        if let Some(step) =
+            trainer.resume_or_init(self.resume.as_deref(), &["model", "config", "mode", "seed"], || {
+                Ok(graph::build(&self.cfg, Purpose::Train)?.init)
+            })?
+        {
+            say(&format!(
+                "resumed from {} after step {step}",
+                self.resume.as_ref().map(|p| p.display().to_string()).unwrap_or_default()
+            ));
         }
         let epochs = self.epochs;
-        let reports = trainer.run(&stream, |_, _| Ok(Vec::new()), |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)))?;
+        let reports = trainer.run(
+            &stream,
+            |_, _| Ok(Vec::new()),
+            |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)),
+        )?;
         let mut final_meta = meta;
         final_meta.insert("epoch".into(), trainer.state.epoch.to_string());
         final_meta.insert("step".into(), trainer.state.step.to_string());
         final_meta.insert("train_seconds".into(), format!("{:.0}", t0.elapsed().as_secs_f64()));
         checkpoint_of(trainer.exe, &final_meta)?.save(&self.out)?;
-        Ok(TrainOutcome { reports, losses: trainer.losses.clone(), seconds: t0.elapsed().as_secs_f64(), pairs: stream.batches() })
+        Ok(TrainOutcome {
+            reports,
+            losses: trainer.losses.clone(),
+            seconds: t0.elapsed().as_secs_f64(),
+            pairs: stream.batches(),
+        })
     }
 }

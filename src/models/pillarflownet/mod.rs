@@ -128,7 +128,16 @@ impl Config {
         };
         match size {
             "paper" => Ok(base),
-            "tiny" => Ok(Config { size: "tiny", pillar: 0.4, max_points_per_pillar: 32, channels: 16, blocks: [(16, 1), (32, 3), (64, 4)], up_channels: 16, max_points: 81_920, ..base }),
+            "tiny" => Ok(Config {
+                size: "tiny",
+                pillar: 0.4,
+                max_points_per_pillar: 32,
+                channels: 16,
+                blocks: [(16, 1), (32, 3), (64, 4)],
+                up_channels: 16,
+                max_points: 81_920,
+                ..base
+            }),
             _ => Err(Error::Invalid(format!("unknown --config '{size}' (tiny or paper)"))),
         }
     }
@@ -153,19 +162,40 @@ impl Config {
     pub fn anchor_tensor(&self) -> Result<crate::Tensor> {
         let (hx, hy) = self.head_dims();
         let cell = 2.0 * self.pillar;
-        crate::ops::anchors::anchor_grid([RANGE[0], RANGE[1]], [cell, cell], hx, hy, ANCHOR_SIZE, ANCHOR_Z, &ANCHOR_ROTATIONS)
+        crate::ops::anchors::anchor_grid(
+            [RANGE[0], RANGE[1]],
+            [cell, cell],
+            hx,
+            hy,
+            ANCHOR_SIZE,
+            ANCHOR_Z,
+            &ANCHOR_ROTATIONS,
+        )
     }
 
     /// The metadata a checkpoint carries so that eval and infer rebuild the same network.
     pub fn metadata(&self) -> Vec<(String, String)> {
-        vec![("model".into(), NAME.into()), ("config".into(), self.size.into()), ("mode".into(), self.mode.name().into()), ("seed".into(), self.seed.to_string())]
+        vec![
+            ("model".into(), NAME.into()),
+            ("config".into(), self.size.into()),
+            ("mode".into(), self.mode.name().into()),
+            ("seed".into(), self.seed.to_string()),
+        ]
     }
 
     pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>, path: &std::path::Path) -> Result<Config> {
         if meta.get("model").map(String::as_str) != Some(NAME) {
-            return Err(Error::file(path, format!("is not a {NAME} checkpoint (its metadata names model '{}')", meta.get("model").map(String::as_str).unwrap_or("none"))));
+            return Err(Error::file(
+                path,
+                format!(
+                    "is not a {NAME} checkpoint (its metadata names model '{}')",
+                    meta.get("model").map(String::as_str).unwrap_or("none")
+                ),
+            ));
         }
-        let get = |k: &str| meta.get(k).cloned().ok_or_else(|| Error::file(path, format!("checkpoint metadata has no '{k}'")));
+        let get = |k: &str| {
+            meta.get(k).cloned().ok_or_else(|| Error::file(path, format!("checkpoint metadata has no '{k}'")))
+        };
         let mut cfg = Config::new(&get("config")?, Mode::parse(&get("mode")?)?)?;
         cfg.seed = get("seed")?.parse().unwrap_or(0);
         Ok(cfg)

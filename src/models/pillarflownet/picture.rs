@@ -40,7 +40,13 @@ pub fn panel(points: &[[f32; 4]], flow: &[[f32; 3]], boxes: &[(Box7, [u8; 3])]) 
 }
 
 /// Side by side: [truth | prediction] (truth only when given).
-pub fn write(path: &Path, points: &[[f32; 4]], flow: &[[f32; 3]], boxes: &[Box7], truth: Option<(&[[f32; 3]], &[Box7])>) -> Result<()> {
+pub fn write(
+    path: &Path,
+    points: &[[f32; 4]],
+    flow: &[[f32; 3]],
+    boxes: &[Box7],
+    truth: Option<(&[[f32; 3]], &[Box7])>,
+) -> Result<()> {
     let pred_boxes: Vec<(Box7, [u8; 3])> = boxes.iter().map(|b| (*b, PREDICTED)).collect();
     let right = panel(points, flow, &pred_boxes);
     let img = match truth {

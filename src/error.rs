@@ -41,6 +41,24 @@ impl Error {
     pub fn io(path: impl AsRef<Path>, e: std::io::Error) -> Self {
         Error::file(path, e.to_string())
     }
+
+    /// The same error with `what` (the node, file or step it happened in) in
+    /// front of its message. The kind stays: a caller that tells a shape
+    /// error from an adapter limit still can after an executor added the node.
+    pub fn context(self, what: impl std::fmt::Display) -> Self {
+        match self {
+            Error::Shape(m) => Error::Shape(format!("{what}: {m}")),
+            Error::Attr(m) => Error::Attr(format!("{what}: {m}")),
+            Error::File { path, msg } => Error::File { path, msg: format!("{what}: {msg}") },
+            Error::NoAdapter(m) => Error::NoAdapter(format!("{what}: {m}")),
+            Error::Device(m) => Error::Device(format!("{what}: {m}")),
+            Error::Limit(m) => Error::Limit(format!("{what}: {m}")),
+            // The op's name is the whole message; an executor that meets it
+            // has a graph bug to report, so the node matters more than the kind.
+            Error::NotDifferentiable(op) => Error::Invalid(format!("{what}: {op} is not differentiable")),
+            Error::Invalid(m) => Error::Invalid(format!("{what}: {m}")),
+        }
+    }
 }
 
 /// Shorthand for returning an `Error::Invalid` with a formatted message.

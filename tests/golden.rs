@@ -17,7 +17,7 @@ use std::sync::Arc;
 
 /// Runs `op` on the CPU and (if present) the GPU; returns every result.
 fn run(op: OpRef, inputs: Vec<Tensor>) -> Vec<Tensor> {
-    let s = Sample { name: "golden".into(), op, inputs, tol: Tol::EXACT };
+    let s = Sample { name: "golden".into(), op, inputs, tol: Tol::EXACT, edge_case: false };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
     let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();
@@ -249,7 +249,7 @@ fn max_pool_takes_the_first_maximum_and_its_index() {
     use percept::ops::pool::{MaxPool2d, PoolGeom};
     let x = Tensor::from_f32([1, 1, 2, 4], vec![5.0, 5.0, 1.0, f32::NAN, 2.0, 5.0, f32::NAN, 3.0]).unwrap();
     let op: OpRef = Arc::new(MaxPool2d { geom: PoolGeom::square(2) });
-    let s = Sample { name: "golden".into(), op, inputs: vec![x], tol: Tol::EXACT };
+    let s = Sample { name: "golden".into(), op, inputs: vec![x], tol: Tol::EXACT, edge_case: false };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let feed = [("in0", &s.inputs[0])];
     let mut results = vec![CpuExecutor::new(&plan).run(&feed).unwrap()];

@@ -10,73 +10,40 @@ use percept::ops::{Op, OpRef, Sample};
 use percept::{CpuExecutor, DType, Error, GpuExecutor, Graph, Plan, Tensor};
 use std::collections::BTreeSet;
 
-/// Ops whose gradients must be checked (everything differentiable in the engine core).
-const DIFFERENTIABLE: &[&str] = &[
-    "se_gate",
-    "neg",
-    "exp",
-    "log",
-    "sqrt",
-    "abs",
-    "relu",
-    "sigmoid",
-    "tanh",
-    "silu",
-    "softplus",
-    "pow",
-    "add",
-    "sub",
-    "mul",
-    "div",
-    "max",
-    "min",
-    "matmul",
-    "sum",
-    "mean",
-    "reduce_max",
-    "reduce_min",
-    "softmax",
-    "log_softmax",
-    "slice",
-    "concat",
-    "permute",
-    "transpose",
-    "reshape",
-    "expand",
-    "gather",
-    "scatter",
-    "conv2d",
-    "conv_transpose2d",
-    "batch_norm2d",
-    "max_pool2d",
-    "avg_pool2d",
-    "adaptive_avg_pool2d",
-    "global_avg_pool2d",
-    "upsample_nearest2d",
-    "upsample_bilinear2d",
-    "linear",
-    "group_points",
-    "three_interpolate",
-    "pillar_scatter_max",
-    "gaussian_sample",
-    "gaussian_kl",
-    "bernoulli_nll",
-    "logistic_mixture_nll",
-    "box_decode",
-    "box_residual_delta",
-];
-
 /// Float inputs an op deliberately gives no gradient: (op, input). The
 /// mixture likelihood's data is discretised, so it is not differentiated;
 /// box_decode's anchors are constants of the head.
 const NOT_DIFFERENTIATED: &[(&str, usize)] = &[("logistic_mixture_nll", 1), ("box_decode", 0)];
 
 fn suitable(s: &Sample) -> bool {
-    let bad_name = ["extremes", "ties", "edges", "large logits", "-inf", "tile"].iter().any(|w| s.name.contains(w));
     let finite = s.inputs.iter().all(|t| t.to_f64_vec().iter().all(|v| v.is_finite()));
     let small = s.inputs.iter().all(|t| t.numel() <= 4000);
     let has_float = s.inputs.iter().any(|t| t.dtype() == DType::F32 && t.numel() > 0);
-    !bad_name && finite && small && has_float && DIFFERENTIABLE.contains(&s.op.name())
+    !s.edge_case && finite && small && has_float && has_backward(s)
+}
+
+/// Whether the sample's op passes gradients back: the trait's default
+/// `backward` refuses with `NotDifferentiable` and stop_gradient's returns no
+/// gradient at all, so probing it on the sample's shapes tells, and no hand
+/// list can fall behind the ops. The outputs stand in for their own upstream
+/// gradients (only the shapes matter to the probe); a backward that fails the
+/// probe for another reason counts as differentiable, so the check runs and
+/// reports it.
+fn has_backward(s: &Sample) -> bool {
+    let mut g = Graph::new();
+    let Ok(ins) = (s.inputs.iter().enumerate())
+        .map(|(i, t)| g.input(&format!("in{i}"), t.dtype(), t.shape().clone()))
+        .collect::<Result<Vec<_>, _>>()
+    else {
+        return false;
+    };
+    let Ok(outs) = g.apply(s.op.clone(), &ins) else { return false };
+    let d: Vec<_> = outs.iter().map(|&o| Some(o)).collect();
+    match s.op.backward(&mut g, &ins, &outs, &d) {
+        Err(Error::NotDifferentiable(_)) => false,
+        Ok(grads) => grads.iter().any(Option::is_some),
+        Err(_) => true,
+    }
 }
 
 /// Inputs an op updates in place (batch norm's running statistics): state
@@ -234,8 +201,13 @@ fn gradients_match_finite_differences_and_gpu_matches_cpu() {
         }
     }
     assert!(failures.is_empty(), "{} gradient failures:\n{}", failures.len(), failures.join("\n"));
-    let missing: Vec<&&str> = DIFFERENTIABLE.iter().filter(|op| !checked.contains(**op)).collect();
+    // Every op with a backward has a sample the check could use.
+    let differentiable: BTreeSet<&str> =
+        percept::ops::samples().iter().filter(|s| has_backward(s)).map(|s| s.op.name()).collect();
+    let missing: Vec<&&str> = differentiable.iter().filter(|op| !checked.contains(**op)).collect();
     assert!(missing.is_empty(), "no gradient check ran for {missing:?}");
+    assert!(differentiable.len() >= 50, "only {} differentiable ops found: the probe is broken", differentiable.len());
+    eprintln!("gradient checks ran for {} ops: {checked:?}", checked.len());
 }
 
 #[test]

@@ -197,3 +197,33 @@ fn debug_mode_runs_node_by_node_checks_and_dumps() {
     assert_eq!(&dumped, normal_run.get("y").unwrap());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// An executor names the node an op's error came from and keeps the error's
+/// kind: a refused work size stays an attribute error on the CPU, a loop
+/// budget stays an adapter limit on the GPU, a bad shape stays a shape error.
+#[test]
+fn errors_keep_their_kind_and_gain_the_node() {
+    let mut g = Graph::new();
+    // 70,000 x 70,000 query-point pairs: more than the brute-force work limit of 2^32.
+    let q = g.input("q", DType::F32, [1, 70_000, 3]).unwrap();
+    let (idx, _) = g.knn(q, q, None, 4).unwrap();
+    g.output("idx", idx).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    let e = CpuExecutor::new(&plan).run(&[("q", &Tensor::zeros(DType::F32, [1, 70_000, 3]))]).unwrap_err();
+    assert!(matches!(e, Error::Attr(_)), "{e:?}");
+    assert!(e.to_string().starts_with("node 0 (knn): knn: the CPU reference"), "{e}");
+
+    let mut g = Graph::new();
+    let a = g.input("a", DType::F32, [2, 3]).unwrap();
+    let e = g.matmul(a, a).unwrap_err();
+    assert!(matches!(e, Error::Shape(_)) && e.to_string().starts_with("node 0 (matmul)"), "{e:?}");
+
+    let Some(dev) = common::device() else { return };
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [1, 1, 480, 640]).unwrap();
+    let y = g.adaptive_avg_pool2d(x, 1, 1).unwrap();
+    g.output("y", y).unwrap();
+    let e = GpuExecutor::new(dev, &Plan::new(&g).unwrap()).err().expect("a 480 x 640 window exceeds the loop budget");
+    assert!(matches!(e, Error::Limit(_)), "{e:?}");
+    assert!(e.to_string().contains("node 0 (adaptive_avg_pool2d") && e.to_string().contains("loop budget"), "{e}");
+}

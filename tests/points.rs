@@ -20,7 +20,7 @@ use std::sync::Arc;
 
 /// Every output of `op` from the CPU reference and (if present) the GPU.
 fn run(op: OpRef, inputs: Vec<Tensor>) -> Vec<Vec<Tensor>> {
-    let s = Sample { name: "points".into(), op, inputs, tol: Tol::EXACT };
+    let s = Sample { name: "points".into(), op, inputs, tol: Tol::EXACT, edge_case: false };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
     let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();
@@ -577,6 +577,7 @@ fn grid_search_refuses_a_pile_too_large_to_search_and_brute_force_beyond_the_lim
         op: Arc::new(Knn { k: 4, search: Search::Grid }),
         inputs: vec![pile.clone(), pile],
         tol: Tol::EXACT,
+        edge_case: true,
     };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let feed: Vec<(&str, &Tensor)> = vec![("in0", &s.inputs[0]), ("in1", &s.inputs[1])];
@@ -616,7 +617,13 @@ fn fps_refuses_a_non_finite_valid_point_and_names_it() {
             big[n * 3..n * 3 + 120].copy_from_slice(&w.split_off(120));
             Tensor::from_f32([2, n, 3], big).unwrap()
         };
-        let s = Sample { name: "fps".into(), op: Arc::new(Fps { m: 8 }), inputs: vec![p], tol: Tol::EXACT };
+        let s = Sample {
+            name: "fps".into(),
+            op: Arc::new(Fps { m: 8 }),
+            inputs: vec![p],
+            tol: Tol::EXACT,
+            edge_case: false,
+        };
         let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
         let feed: Vec<(&str, &Tensor)> = vec![("in0", &s.inputs[0])];
         let want = "fps: point 5 of cloud 1 has a non-finite coordinate";

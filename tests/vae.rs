@@ -11,7 +11,7 @@ use percept::{CpuExecutor, DType, GpuExecutor, Graph, Plan, Shape, Tensor};
 use std::sync::Arc;
 
 fn run(op: OpRef, inputs: Vec<Tensor>) -> Vec<Tensor> {
-    let s = Sample { name: "golden".into(), op, inputs, tol: Tol::EXACT };
+    let s = Sample { name: "golden".into(), op, inputs, tol: Tol::EXACT, edge_case: false };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
     let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();

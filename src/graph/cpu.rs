@@ -91,8 +91,7 @@ impl CpuExecutor {
                 .ok_or_else(|| {
                     Error::Invalid(format!("node {} ({}) has an input with no value", nid.0, node.op.name()))
                 })?;
-            let outs =
-                node.op.cpu(&ins).map_err(|e| Error::Invalid(format!("node {} ({}): {e}", nid.0, node.op.name())))?;
+            let outs = node.op.cpu(&ins).map_err(|e| e.context(format_args!("node {} ({})", nid.0, node.op.name())))?;
             for (&v, t) in node.outputs.iter().zip(outs) {
                 // An in-place update replaces its parameter or state for the next run too.
                 if let Some(base) = g.value(v).updates {

@@ -141,7 +141,7 @@ impl GpuExecutor {
             let ins: Vec<TensorInfo> = node.inputs.iter().map(|&v| g.info(v).clone()).collect();
             let outs: Vec<TensorInfo> = node.outputs.iter().map(|&v| g.info(v).clone()).collect();
             let cx = EncodeCtx { inputs: &ins, outputs: &outs, caps };
-            let here = |e: Error| Error::Invalid(format!("node {} ({}): {e}", nid.0, node.op.label()));
+            let here = |e: Error| e.context(format_args!("node {} ({})", nid.0, node.op.label()));
             for d in node.op.encode(&cx).map_err(here)? {
                 if d.is_empty() {
                     continue;

@@ -164,7 +164,7 @@ impl Graph {
         let node = NodeId(self.nodes.len());
         let out_infos = op.infer(&infos).map_err(|e| {
             let shapes: Vec<String> = infos.iter().map(|i| i.to_string()).collect();
-            Error::Shape(format!("node {} ({}) with inputs ({}): {e}", node.0, op.name(), shapes.join(", ")))
+            e.context(format_args!("node {} ({}) with inputs ({})", node.0, op.name(), shapes.join(", ")))
         })?;
         // Bounded memory: no value larger than the kernels can index (a size
         // attribute such as n = 10^9 is refused here, before any allocation).

@@ -264,12 +264,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(pool),
             inputs: vec![x.clone()],
             tol: Tol::new(1e-6, 1e-5),
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("adaptive_avg_pool2d_backward {s:?} -> {out:?}"),
             op: Arc::new(AdaptiveAvgPoolBackward { pool }),
             inputs: vec![x, normal([s[0], s[1], out[0], out[1]], seed + 1)],
             tol: Tol::new(1e-6, 1e-5),
+            edge_case: false,
         });
     }
     v

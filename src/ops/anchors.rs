@@ -520,6 +520,7 @@ pub fn samples() -> Vec<Sample> {
             inputs: vec![anchors.clone(), gt],
             // Labels and indices exact; codes to float rounding (log, division).
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
         let boxes = Tensor::from_f32(
             [a, 7],
@@ -538,18 +539,21 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(BoxEncode),
             inputs: vec![anchors.clone(), boxes],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("box_decode {a}"),
             op: Arc::new(BoxDecode),
             inputs: vec![anchors.clone(), codes(a, 2500 + seed)],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("box_decode_backward {a}"),
             op: Arc::new(BoxDecodeBackward),
             inputs: vec![anchors.clone(), codes(a, 2600 + seed), codes(a, 2650 + seed)],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
         let (p, t) = (uniform([a, 7], -4.0, 4.0, 2700 + seed), uniform([a, 7], -4.0, 4.0, 2750 + seed));
         v.push(Sample {
@@ -557,12 +561,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(BoxResidualDelta),
             inputs: vec![p.clone(), t.clone()],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("box_residual_delta_backward {a}"),
             op: Arc::new(BoxResidualDeltaBackward),
             inputs: vec![p, t, codes(a, 2800 + seed)],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
     }
     v

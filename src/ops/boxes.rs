@@ -503,6 +503,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(IouRotated { dims: 5 }),
         inputs: vec![special.clone(), special],
         tol: Tol::new(1e-5, 1e-5),
+        edge_case: false,
     });
     for (n, m, seed) in [(1, 1, 1), (40, 30, 2), (200, 150, 3)] {
         v.push(Sample {
@@ -510,12 +511,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(IouRotated { dims: 5 }),
             inputs: vec![random_boxes(n, 5, 12.0, 1900 + seed), random_boxes(m, 5, 12.0, 1950 + seed)],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("iou3d_rotated {n}x{m}"),
             op: Arc::new(IouRotated { dims: 7 }),
             inputs: vec![random_boxes(n, 7, 12.0, 1910 + seed), random_boxes(m, 7, 12.0, 1960 + seed)],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
     }
     for (n, thr, max_out, seed) in [(1, 0.5, 4, 1), (50, 0.3, 100, 2), (500, 0.5, 64, 3), (4096, 0.7, 500, 4)] {
@@ -531,6 +534,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(NmsRotated { iou_threshold: thr, max_out }),
             inputs: vec![boxes, scores],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     // Every box within reach of every other (all blocks tested, most pairs
@@ -542,6 +546,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(NmsRotated { iou_threshold: 0.9, max_out: 300 }),
         inputs: vec![crowded, uniform([6000], 0.0, 1.0, 1986)],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     // Non-finite coordinates: their blocks are always tested, their pairs never meet.
     let mut odd = random_boxes(300, 5, 40.0, 1987).as_f32().expect("f32").to_vec();
@@ -553,6 +558,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(NmsRotated { iou_threshold: 0.2, max_out: 400 }),
         inputs: vec![Tensor::from_f32([300, 5], odd).expect("300"), uniform([300], 0.0, 1.0, 1988)],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v
 }

@@ -1743,6 +1743,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Conv2d { geom, force }),
                 inputs: inputs.clone(),
                 tol: Tol::new(2e-6 * taps.sqrt().max(1.0), 1e-5),
+                edge_case: false,
             });
         }
     }
@@ -1760,6 +1761,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(op),
                 inputs: vec![normal(xs, 830 + k as u64), normal(d.shape.clone(), 840 + k as u64)],
                 tol: Tol::new(3e-6 * pixels.sqrt().max(1.0), 1e-5),
+                edge_case: false,
             });
         }
     }
@@ -1797,6 +1799,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ConvTranspose2d { geom, output_padding: op }),
             inputs,
             tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+            edge_case: false,
         });
     }
     // The direct kernels on the shapes they were made for (FusionVAE's cells,
@@ -1829,12 +1832,14 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Conv2d { geom, force: Some(force) }),
                 inputs: inputs.clone(),
                 tol: Tol::new(2e-6 * ((ws[1] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+                edge_case: false,
             });
             v.push(Sample {
                 name: format!("conv2d_weight_grad {force} x{xs:?} w{ws:?} {geom:?}"),
                 op: Arc::new(Conv2dWeightGrad { geom, kernel: [ws[2], ws[3]], bias: k % 2 == 0, force: Some(force) }),
                 inputs: vec![normal(xs, 1430 + k as u64), normal(d.shape.clone(), 1440 + k as u64)],
                 tol: Tol::new(3e-6 * pixels.sqrt().max(1.0), 1e-5),
+                edge_case: false,
             });
         }
     }
@@ -1857,6 +1862,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ConvTranspose2d { geom, output_padding: [0, 0] }),
             inputs,
             tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+            edge_case: false,
         });
     }
     // Strided transposed convolutions (the input gradients of strided convs)
@@ -1878,6 +1884,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ConvTranspose2d { geom, output_padding: out_pad }),
             inputs,
             tol: Tol::new(2e-6 * ((ws[0] * ws[2] * ws[3]) as f64).sqrt(), 1e-5),
+            edge_case: false,
         });
     }
     // f16 storage (inference).
@@ -1894,6 +1901,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Conv2d { geom, force: None }),
             inputs,
             tol: Tol::new(1e-3 * taps.sqrt(), 2e-3),
+            edge_case: false,
         });
     }
     // Every weight-gradient kernel once.
@@ -1910,6 +1918,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Conv2dWeightGrad { geom, kernel: [3, 3], bias: false, force: Some(entry) }),
             inputs: vec![normal(xs, 900 + k as u64), normal(d.shape.clone(), 920 + k as u64)],
             tol: Tol::new(3e-6 * ((d.shape.numel() / o) as f64).sqrt(), 1e-5),
+            edge_case: false,
         });
     }
     // Every tile kernel once, on a case its rows divide.
@@ -1925,6 +1934,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Conv2d { geom, force: Some(entry) }),
                 inputs: vec![normal([2, 6, 9, 11], seed), normal([o, 6, kh, kw], seed + 1), normal([o], seed + 2)],
                 tol: Tol::new(2e-6 * ((6 * kh * kw) as f64).sqrt(), 1e-5),
+                edge_case: false,
             });
         }
     }

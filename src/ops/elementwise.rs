@@ -1098,6 +1098,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Unary { op }),
                 inputs: vec![uniform(*s, lo, hi, 10 + k as u64)],
                 tol,
+                edge_case: false,
             });
         }
         v.push(Sample {
@@ -1105,6 +1106,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Unary { op }),
             inputs: vec![extremes()],
             tol,
+            edge_case: true,
         });
         if op.int_ok() {
             let x = Tensor::from_i32([5], vec![i32::MIN, -7, 0, 7, i32::MAX]).expect("5 values");
@@ -1113,6 +1115,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Unary { op }),
                 inputs: vec![x],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }
@@ -1129,6 +1132,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Unary { op }),
                 inputs: vec![half(uniform(s, lo, hi, 15 + k as u64))],
                 tol: Tol::new(1e-3, 2e-3),
+                edge_case: false,
             });
         }
         v.push(Sample {
@@ -1136,6 +1140,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Unary { op }),
             inputs: vec![half(extremes())],
             tol: Tol::new(1e-3, 2e-3),
+            edge_case: true,
         });
     }
     for op in BINARY {
@@ -1149,6 +1154,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Binary { op }),
                 inputs: vec![half(normal(sa, 34 + k as u64)), half(uniform(sb, 0.5, 2.0, 44 + k as u64))],
                 tol: Tol::new(1e-3, 2e-3),
+                edge_case: false,
             });
         }
     }
@@ -1171,6 +1177,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Binary { op }),
                 inputs: vec![normal(*sa, 30 + k as u64), uniform(*sb, 0.5, 2.0, 40 + k as u64)],
                 tol,
+                edge_case: false,
             });
         }
         // Every extreme against every extreme.
@@ -1183,6 +1190,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Binary { op }),
             inputs: vec![ea, eb],
             tol,
+            edge_case: true,
         });
         let ia = Tensor::from_i32([6], vec![i32::MIN, i32::MIN, -7, 7, i32::MAX, 5]).expect("6 values");
         let ib = Tensor::from_i32([6], vec![-1, 0, 2, -2, 1, 0]).expect("6 values");
@@ -1191,18 +1199,21 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Binary { op }),
             inputs: vec![ia, ib],
             tol: Tol::EXACT,
+            edge_case: true,
         });
         v.push(Sample {
             name: format!("{} i32 broadcast", op.name()),
             op: Arc::new(Binary { op }),
             inputs: vec![ints([4, 9], -1000, 1000, 50), ints([9], -5, 5, 51)],
             tol: Tol::EXACT,
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("{} u32", op.name()),
             op: Arc::new(Binary { op }),
             inputs: vec![uints([33], u32::MAX, 52), uints([33], 7, 53)],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     for (k, e) in [2.0f32, 3.0, 0.5, -1.0, 0.0, 2.5].into_iter().enumerate() {
@@ -1212,9 +1223,21 @@ pub fn samples() -> Vec<Sample> {
         } else {
             uniform([257], 0.0, 4.0, 70 + k as u64)
         };
-        v.push(Sample { name: format!("pow {e}"), op: Arc::new(Pow { exponent: e }), inputs: vec![x], tol });
+        v.push(Sample {
+            name: format!("pow {e}"),
+            op: Arc::new(Pow { exponent: e }),
+            inputs: vec![x],
+            tol,
+            edge_case: false,
+        });
         let edges = Tensor::from_f32([7], vec![0.0, -0.0, -2.0, 2.0, f32::NAN, f32::INFINITY, -3.0]).expect("7");
-        v.push(Sample { name: format!("pow {e} edges"), op: Arc::new(Pow { exponent: e }), inputs: vec![edges], tol });
+        v.push(Sample {
+            name: format!("pow {e} edges"),
+            op: Arc::new(Pow { exponent: e }),
+            inputs: vec![edges],
+            tol,
+            edge_case: true,
+        });
     }
     let fns: Vec<UnaryFn> =
         UNARY.iter().map(|&u| UnaryFn::Op(u)).chain([UnaryFn::Pow(3.0), UnaryFn::Pow(0.5)]).collect();
@@ -1236,6 +1259,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(UnaryBackward { f }),
                 inputs: vec![x, y, normal(shape.clone(), 90 + k as u64)],
                 tol: Tol::new(1e-6, 2e-5),
+                edge_case: false,
             });
         }
     }
@@ -1256,6 +1280,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(MaxMinBackward { op }),
                 inputs: vec![q(normal(*sa, 95 + k as u64)), q(normal(*sb, 96 + k as u64)), normal(out, 97)],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }
@@ -1270,7 +1295,13 @@ pub fn samples() -> Vec<Sample> {
             // Integers above 2^24 round when they become floats; WGSL does not fix the direction.
             let tol = if to.is_float() && !x.dtype().is_float() { Tol::new(0.0, 1.2e-7) } else { Tol::EXACT };
             let tol = if to == DType::F16 && !x.dtype().is_float() { Tol::new(0.0, 1e-3) } else { tol };
-            v.push(Sample { name: format!("cast {what} -> {to}"), op: Arc::new(Cast { to }), inputs: vec![x], tol });
+            v.push(Sample {
+                name: format!("cast {what} -> {to}"),
+                op: Arc::new(Cast { to }),
+                inputs: vec![x],
+                tol,
+                edge_case: false,
+            });
         }
         let h = Cast { to: DType::F16 }.cpu(&[&uniform([9], -70000.0, 70000.0, 63)]).expect("cast works").remove(0);
         v.push(Sample {
@@ -1278,6 +1309,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Cast { to }),
             inputs: vec![h],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     v

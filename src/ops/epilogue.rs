@@ -155,6 +155,7 @@ pub fn samples() -> Vec<super::Sample> {
             op: Arc::new(op),
             inputs,
             tol: super::Tol::new(1e-4, 1e-5),
+            edge_case: false,
         });
         // r + 0.5 * (y + bias): a scaled residual on a biased conv.
         let infos = [TensorInfo::new(y.dtype, [n, o, h, w]), y.clone()];
@@ -178,6 +179,7 @@ pub fn samples() -> Vec<super::Sample> {
             op: Arc::new(op),
             inputs,
             tol: super::Tol::new(1e-4, 1e-5),
+            edge_case: false,
         });
     }
     // conv_transpose2d: the upsampling kernel (kernel = stride 2) and the direct
@@ -223,6 +225,7 @@ pub fn samples() -> Vec<super::Sample> {
             op: Arc::new(op),
             inputs,
             tol: super::Tol::new(1e-4, 1e-5),
+            edge_case: false,
         });
     }
     v

@@ -193,6 +193,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Fill { value, dtype, shape: Shape::new(shape) }),
                 inputs: vec![],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
         for (start, step, n) in [(0.0, 1.0, 10), (-2.5, 0.25, 1001), (5.0, -3.0, 3), (0.0, 1.0, 0)] {
@@ -202,6 +203,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Arange { start, step, n, dtype }),
                 inputs: vec![],
                 tol: if dtype == DType::F32 { float_tol } else { Tol::EXACT },
+                edge_case: false,
             });
         }
     }

@@ -683,7 +683,13 @@ pub fn samples() -> Vec<Sample> {
                     tol: Tol| {
         let infos: Vec<TensorInfo> = inputs.iter().map(|t| t.info()).collect();
         let f = chain(&infos, consts, steps.into_iter().map(|((op, k), a)| (op, k, a)).collect());
-        v.push(Sample { name: format!("fused {name}: {}", f.describe()), op: Arc::new(f), inputs, tol });
+        v.push(Sample {
+            name: format!("fused {name}: {}", f.describe()),
+            op: Arc::new(f),
+            inputs,
+            tol,
+            edge_case: false,
+        });
     };
     // BN-apply + swish + residual, the NVAE cell's tail: x * s + b, silu, * 0.1, + r.
     for (k, s) in [[16usize, 8, 32, 32], [3, 5, 7, 11], [1, 1, 1, 1]].iter().enumerate() {
@@ -837,6 +843,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(f),
             inputs: ins,
             tol: Tol::new(1e-6, 2e-5),
+            edge_case: false,
         });
     }
     v

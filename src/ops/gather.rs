@@ -550,6 +550,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Scatter { axis: 0, add }),
             inputs: vec![normal([50, 2], 691), many.clone(), normal([120_000, 2], 692)],
             tol: Tol::new(1e-4, 1e-5),
+            edge_case: false,
         });
     }
     // Large u32 scatter-adds take the sorted path; its sums keep index order, so they match the CPU exactly.
@@ -558,6 +559,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(Scatter { axis: 0, add: true }),
         inputs: vec![normal([35_200, 3], 695), uints([131_072], 36_000, 696), normal([131_072, 3], 697)],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v.push(Sample {
         name: "scatter add=true sorted: one target of 120000 indices (chunked segment)".into(),
@@ -568,12 +570,14 @@ pub fn samples() -> Vec<Sample> {
             normal([120_000, 1], 699),
         ],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v.push(Sample {
         name: "scatter_backward 120000 indices (chunked)".into(),
         op: Arc::new(ScatterBackward { axis: 0 }),
         inputs: vec![many, normal([50, 2], 693), normal([120_000, 2], 694)],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     let gathers: [(&[usize], i64, &[usize]); 6] = [
         (&[10], 0, &[4]),
@@ -593,12 +597,14 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Gather { axis: *axis }),
                 inputs: vec![normal(*shape, seed), idx.clone()],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
             v.push(Sample {
                 name: format!("gather i32 data {shape:?} axis={axis}"),
                 op: Arc::new(Gather { axis: *axis }),
                 inputs: vec![ints(*shape, -100, 100, seed), idx],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }
@@ -609,12 +615,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(OneHot { classes }),
             inputs: vec![ints(ishape.clone(), -2, c + 2, 670 + k as u64)],
             tol: Tol::EXACT,
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("one_hot u32 {ishape:?}"),
             op: Arc::new(OneHot { classes }),
             inputs: vec![uints(ishape, classes as u32, 675 + k as u64)],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     for (k, (shape, axis, ishape)) in
@@ -631,6 +639,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ScatterBackward { axis }),
             inputs: vec![idx, normal(shape, 690 + k as u64), normal(ushape, 695 + k as u64)],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     let scatters: [(&[usize], i64, &[usize]); 4] =
@@ -647,6 +656,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Scatter { axis: *axis, add }),
                 inputs: vec![normal(*shape, seed), idx.clone(), normal(ushape.clone(), seed + 1)],
                 tol: Tol::new(1e-6, 1e-6),
+                edge_case: false,
             });
             v.push(Sample {
                 name: format!("scatter u32 {shape:?} axis={axis} add={add}"),
@@ -657,6 +667,7 @@ pub fn samples() -> Vec<Sample> {
                     uints(ushape.clone(), 1000, seed + 3),
                 ],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }

@@ -725,6 +725,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(MeanShift { bandwidth: bw, max_iter: 300, blurring }),
             inputs: vec![pts],
             tol: Tol::new(1e-4, 1e-4),
+            edge_case: false,
         });
     }
     let pts = vote_clusters(2, 200, &centres, 0.05, 1810);
@@ -735,6 +736,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(MeanShift { bandwidth: 0.3, max_iter: 300, blurring: false }),
         inputs: vec![pts, mask],
         tol: Tol::new(1e-4, 1e-4),
+        edge_case: false,
     });
     // Non-finite votes are ignored like masked ones (both modes); a cloud of
     // nothing but NaN has no valid point: mode 0, no inliers.
@@ -752,6 +754,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(MeanShift { bandwidth: 0.3, max_iter: 300, blurring }),
             inputs: vec![bad.clone()],
             tol: Tol::new(1e-4, 1e-4),
+            edge_case: false,
         });
     }
     // Fits: exact rigid motions with noise, weights, a reflection, collinear and coincident points.
@@ -787,12 +790,14 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(Kabsch),
         inputs: vec![src.clone(), dst.clone()],
         tol: Tol::new(2e-5, 1e-4),
+        edge_case: false,
     });
     v.push(Sample {
         name: "kabsch weighted".into(),
         op: Arc::new(Kabsch),
         inputs: vec![src, dst, w],
         tol: Tol::new(2e-5, 1e-4),
+        edge_case: false,
     });
     let big_src = normal([64, 8, 3], 1822);
     let big_dst = Tensor::from_f32(
@@ -811,6 +816,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(Kabsch),
         inputs: vec![big_src, big_dst],
         tol: Tol::new(2e-5, 1e-4),
+        edge_case: false,
     });
     // Pose distances.
     let model = uniform([300, 3], -0.1, 0.1, 1830);
@@ -830,6 +836,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(PoseDistance { symmetric }),
             inputs: vec![model.clone(), rp.clone(), tp.clone(), rg.clone(), tg.clone()],
             tol: Tol::new(1e-6, 1e-5),
+            edge_case: false,
         });
     }
     // Two views with invalid (0, negative, NaN, inf) depths.
@@ -854,6 +861,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(UnprojectDepth),
         inputs: vec![depth, k, pose],
         tol: Tol::new(1e-6, 1e-6),
+        edge_case: false,
     });
     v
 }

@@ -1130,12 +1130,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(StopGradient),
             inputs: vec![normal(shape.clone(), 40 + seed)],
             tol: Tol::EXACT,
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("copy {shape:?}"),
             op: Arc::new(Copy),
             inputs: vec![normal(shape.clone(), 50 + seed)],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     // Each layout case is run for f32, i32 and f16 (odd sizes exercise the half-word path).
@@ -1158,6 +1160,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(s.clone()),
                 inputs: vec![x],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }
@@ -1176,6 +1179,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Permute { perm: perm.to_vec() }),
                 inputs: vec![x],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }
@@ -1185,6 +1189,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Transpose { dim0: 0, dim1: -1 }),
             inputs: vec![x],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     for (d, x) in inputs(&[3, 7], 531) {
@@ -1193,6 +1198,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Reshape { shape: vec![7, -1] }),
             inputs: vec![x],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     let expands: [(&[usize], &[usize]); 4] =
@@ -1204,6 +1210,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Expand { shape: Shape::new(*to) }),
                 inputs: vec![x],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }
@@ -1225,6 +1232,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(SliceBackward { slice: s, shape: Shape::new(shape) }),
             inputs: vec![dy],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     let concats: [(&[&[usize]], i64); 5] = [
@@ -1246,6 +1254,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Concat { axis: *axis }),
                 inputs: xs,
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }

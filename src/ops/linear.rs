@@ -177,12 +177,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Linear),
             inputs,
             tol: Tol::new(1e-5 * (inn as f64).sqrt(), 1e-5),
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("linear f16 x{xs:?} out={out} bias={bias}"),
             op: Arc::new(Linear),
             inputs: half,
             tol: Tol::new(1e-3 * (inn as f64).sqrt(), 2e-3),
+            edge_case: false,
         });
     }
     v

@@ -417,6 +417,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Matmul { plain, ..Matmul::default() }),
                 inputs: vec![normal([m, 9], 150 + i as u64), normal([9, n], 250 + i as u64)],
                 tol: Tol::new(3e-5, 1e-5),
+                edge_case: true,
             });
         }
     }
@@ -426,6 +427,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(Matmul::default()),
         inputs: vec![normal([131072, 9], 177), normal([9, 16], 277)],
         tol: Tol::new(3e-5, 1e-5),
+        edge_case: false,
     });
     // K longer than one dispatch may loop (split-K: one dispatch per chunk,
     // summed in order). An f32 running sum of 70001 unit-variance products
@@ -438,6 +440,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Matmul { transpose_a: ta, transpose_b: tb, plain: false }),
             inputs: vec![normal(sa, 180 + i as u64), normal(sb, 280 + i as u64)],
             tol: Tol::new(8e-3, 1e-5),
+            edge_case: false,
         });
     }
     for (i, (sa, sb)) in cases.iter().enumerate() {
@@ -456,6 +459,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Matmul { transpose_a: ta, transpose_b: tb, plain: false }),
                 inputs: vec![normal(tr(sa, ta), 100 + i as u64), normal(tr(sb, tb), 200 + i as u64)],
                 tol: Tol::new(1e-5 * k.sqrt().max(1.0), 1e-5),
+                edge_case: false,
             });
         }
     }

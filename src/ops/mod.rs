@@ -250,6 +250,12 @@ pub struct Sample {
     pub op: OpRef,
     pub inputs: Vec<Tensor>,
     pub tol: Tol,
+    /// The sample probes a pinned edge behaviour (extremes, ties, infinities,
+    /// huge logits, a forced kernel tile) rather than a typical input: the
+    /// conformance suite runs it; the gradient check, which needs a smooth
+    /// point away from kinks and ties, skips it. Only samples of
+    /// differentiable ops need to say so.
+    pub edge_case: bool,
 }
 
 /// |gpu - cpu| <= abs + rel * |cpu| per element; NaN matches NaN, inf matches inf.

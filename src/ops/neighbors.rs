@@ -638,6 +638,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Knn { k, search: Search::Brute }),
             inputs: vec![normal([1, 40, 3], 1519), wide.clone()],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     v.push(Sample {
@@ -645,6 +646,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(BallQuery { radius: 0.8, k: 64, search: Search::Brute }),
         inputs: vec![normal([1, 40, 3], 1520), wide],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v.extend(crowded_samples());
     for (name, q, p, c) in clouds {
@@ -656,6 +658,7 @@ pub fn samples() -> Vec<Sample> {
                     op: Arc::new(Knn { k, search }),
                     inputs: inputs.clone(),
                     tol: Tol::EXACT,
+                    edge_case: false,
                 });
             }
             for (radius, k) in [(0.5, 8), (1.5, 32), (1.0, 64)] {
@@ -664,6 +667,7 @@ pub fn samples() -> Vec<Sample> {
                     op: Arc::new(BallQuery { radius, k, search }),
                     inputs: inputs.clone(),
                     tol: Tol::EXACT,
+                    edge_case: false,
                 });
             }
             v.push(Sample {
@@ -671,6 +675,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(ThreeNn { search }),
                 inputs: inputs.clone(),
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     }
@@ -698,6 +703,7 @@ fn crowded_samples() -> Vec<Sample> {
                 op: Arc::new(Knn { k, search: Search::Grid }),
                 inputs: inputs.clone(),
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
         for &(radius, k) in balls {
@@ -706,6 +712,7 @@ fn crowded_samples() -> Vec<Sample> {
                 op: Arc::new(BallQuery { radius, k, search: Search::Grid }),
                 inputs: inputs.clone(),
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
     };

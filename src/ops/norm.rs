@@ -592,6 +592,7 @@ pub fn samples() -> Vec<Sample> {
                     per(seed + 4, 0.5, 2.0),
                 ],
                 tol: Tol::new(2e-5, 1e-4),
+                edge_case: false,
             });
         }
         // Backward from the statistics the forward computes.
@@ -611,6 +612,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(BatchNormBackward { batch_stats, eps: 1e-5 }),
                 inputs: vec![x.clone(), normal(s, seed + 5), per(seed + 1, 0.5, 1.5), fwd[3].clone(), stat],
                 tol: Tol::new(2e-5, 1e-4),
+                edge_case: false,
             });
         }
     }

@@ -183,6 +183,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(DepthNormals),
         inputs: vec![depth, k],
         tol: Tol::new(1e-5, 1e-5),
+        edge_case: false,
     }]
 }
 

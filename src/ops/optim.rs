@@ -496,6 +496,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(op.clone()),
                 inputs,
                 tol: Tol::new(2e-6, 1e-5),
+                edge_case: false,
             });
         }
     }
@@ -526,6 +527,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(op),
             inputs,
             tol: Tol::new(2e-6, 1e-5),
+            edge_case: false,
         });
     }
     // Sums of squares: one tensor, several packed (gaps and an empty member), many workgroups.
@@ -539,6 +541,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(SumSquares { members: shapes.len() }),
             inputs,
             tol: Tol::new(0.0, 2e-6),
+            edge_case: false,
         });
     }
     for t in [0u32, 41, 999, 100_000] {
@@ -546,7 +549,8 @@ pub fn samples() -> Vec<Sample> {
             name: format!("step_increment from {t}"),
             op: Arc::new(StepIncrement { beta1: 0.9, beta2: 0.999 }),
             inputs: vec![Tensor::from_u32([1], vec![t]).expect("1")],
-            tol: Tol::new(0.0, 1e-6), // f32 expm1(t ln b) (GPU) vs f64 powf (CPU)
+            tol: Tol::new(0.0, 1e-6), // f32 expm1(t ln b) (GPU) vs f64 powf (CPU),
+            edge_case: false,
         });
     }
     v

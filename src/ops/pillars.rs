@@ -605,6 +605,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Pillarize { grid, max_points: t, seed }),
             inputs: vec![synthetic_sweep(n, 1700 + n as u64)],
             tol: Tol::new(1e-6, 1e-6),
+            edge_case: false,
         });
     }
     // Boundary values: exactly min (in) and exactly max (out).
@@ -618,6 +619,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(Pillarize { grid, max_points: 4, seed: 0 }),
         inputs: vec![edges],
         tol: Tol::EXACT,
+        edge_case: true,
     });
     for (n, c, nx, ny) in [(1, 1, 1, 1), (500, 8, 20, 16), (3000, 64, 40, 30)] {
         let cells = (nx * ny) as u32;
@@ -652,12 +654,14 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(op),
                 inputs: vec![fl.clone(), pillar.clone()],
                 tol: Tol::EXACT,
+                edge_case: true,
             });
             v.push(Sample {
                 name: format!("pillar_scatter_max N={n} C={c} grid {nx}x{ny}{tag}"),
                 op: Arc::new(op),
                 inputs: vec![layout(&normal([n, c], 1713 + n as u64)), pillar.clone()],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
             let bev = op.cpu(&[&fl, &pillar]).expect("forward").remove(0);
             v.push(Sample {
@@ -665,6 +669,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(PillarScatterMaxBackward { nx, ny, channels_first }),
                 inputs: vec![fl, pillar.clone(), bev.clone(), normal(bev.shape().clone(), 1712 + n as u64)],
                 tol: Tol::EXACT,
+                edge_case: true,
             });
         }
     }
@@ -675,6 +680,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(PillarScatterMax { nx: 3, ny: 1, channels_first: false }),
         inputs: vec![special, pil],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v
 }

@@ -812,6 +812,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Fps { m }),
             inputs: [pts].into_iter().chain(count).collect(),
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     for (n, m, count) in [
@@ -826,6 +827,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(RandomSample { n, m, seed: 7 }),
             inputs: count.into_iter().collect(),
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     // Indices with repeats and out-of-range entries (n + 5); the last case
@@ -840,6 +842,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(GroupPoints),
             inputs: vec![f, idx.clone()],
             tol: Tol::EXACT,
+            edge_case: false,
         });
         let dy = normal([b, c, m, k], 1612 + n as u64);
         v.push(Sample {
@@ -847,6 +850,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(GatherBackward { n, weighted: false }),
             inputs: vec![dy, idx],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     for (b, c, n, m) in [(2, 3, 40, 16), (1, 1, 3, 10), (1, 64, 512, 2048)] {
@@ -858,6 +862,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ThreeInterpolate),
             inputs: vec![f.clone(), idx.clone(), w.clone()],
             tol: Tol::EXACT,
+            edge_case: false,
         });
         let dy = normal([b, c, m], 1623 + n as u64);
         v.push(Sample {
@@ -865,12 +870,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ThreeInterpolateWeightGrad),
             inputs: vec![dy.clone(), f, idx.clone()],
             tol: Tol::new(1e-6, 1e-6),
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("three_interpolate_backward [{b},{c},{n}] m={m}"),
             op: Arc::new(GatherBackward { n, weighted: true }),
             inputs: vec![dy, idx, w],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     v

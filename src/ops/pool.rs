@@ -536,6 +536,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(MaxPool2d { geom }),
                 inputs: vec![input.clone()],
                 tol: Tol::EXACT,
+                edge_case: what == "ties",
             });
             let fwd = MaxPool2d { geom }.cpu(&[&input]).expect("forward");
             v.push(Sample {
@@ -543,6 +544,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(MaxPoolBackward { geom }),
                 inputs: vec![input, fwd[1].clone(), normal(fwd[0].shape().clone(), seed + 2)],
                 tol: Tol::new(1e-6, 1e-6),
+                edge_case: what == "ties",
             });
         }
         if geom.dilation == [1, 1] {
@@ -553,6 +555,7 @@ pub fn samples() -> Vec<Sample> {
                     op: Arc::new(pool),
                     inputs: vec![x.clone()],
                     tol: Tol::new(1e-6, 1e-5),
+                    edge_case: false,
                 });
                 let y = pool.cpu(&[&x]).expect("forward").remove(0);
                 v.push(Sample {
@@ -560,6 +563,7 @@ pub fn samples() -> Vec<Sample> {
                     op: Arc::new(AvgPoolBackward { pool }),
                     inputs: vec![x.clone(), normal(y.shape().clone(), seed + 3)],
                     tol: Tol::new(1e-6, 1e-5),
+                    edge_case: false,
                 });
             }
         }
@@ -568,6 +572,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(GlobalAvgPool2d),
             inputs: vec![x],
             tol: Tol::new(1e-6, 1e-5),
+            edge_case: false,
         });
     }
     let nan = Tensor::from_f32([1, 1, 2, 2], vec![1.0, f32::NAN, 3.0, f32::NAN]).expect("4");
@@ -576,6 +581,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(MaxPool2d { geom: g(2, 2, 0, 1) }),
         inputs: vec![nan],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v
 }

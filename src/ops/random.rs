@@ -206,6 +206,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(op),
                 inputs: vec![],
                 tol: Tol::EXACT,
+                edge_case: false,
             });
         }
         let op = RandomFill { dist, shape: Shape::new([1000]), seed: 5, stream: k as u32, offset: u64::MAX - 1 };
@@ -215,6 +216,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(op),
             inputs: vec![off],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     v

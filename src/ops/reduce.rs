@@ -532,6 +532,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(SumTo::new(Shape::new(to))),
             inputs: vec![normal(x, 600 + k as u64)],
             tol: Tol::new(1e-6 * count.sqrt(), 1e-6),
+            edge_case: false,
         });
     }
     for (k, (shape, axis, keepdims)) in
@@ -547,6 +548,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(ArgScatter { axis, keepdims }),
             inputs: vec![x, idx, dy],
             tol: Tol::EXACT,
+            edge_case: false,
         });
     }
     let cases: [(&[usize], i64); 9] = [
@@ -569,6 +571,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Reduce { op, axis: *axis, keepdims: k % 2 == 0 }),
                 inputs: vec![normal(*s, 300 + k as u64)],
                 tol,
+                edge_case: false,
             });
         }
         if !matches!(op, ReduceOp::Sum | ReduceOp::Mean) {
@@ -580,12 +583,14 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Reduce { op, axis: 1, keepdims: false }),
                 inputs: vec![tied.clone()],
                 tol,
+                edge_case: true,
             });
             v.push(Sample {
                 name: format!("{} ties (tree)", op.name()),
                 op: Arc::new(Reduce { op, axis: 0, keepdims: false }),
                 inputs: vec![tied.reshape([300, 1]).expect("same")],
                 tol,
+                edge_case: true,
             });
         }
         v.push(Sample {
@@ -593,6 +598,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Reduce { op, axis: 0, keepdims: false }),
             inputs: vec![extremes()],
             tol,
+            edge_case: true,
         });
     }
     v

@@ -313,13 +313,20 @@ pub fn samples() -> Vec<Sample> {
         for (bilinear, align_corners) in [(false, false), (true, false), (true, true)] {
             let up = Upsample2d { target, bilinear, align_corners };
             let name = format!("{} {s:?} {target:?} align_corners={align_corners}", up.name_str());
-            v.push(Sample { name: name.clone(), op: Arc::new(up), inputs: vec![x.clone()], tol: Tol::new(1e-6, 1e-5) });
+            v.push(Sample {
+                name: name.clone(),
+                op: Arc::new(up),
+                inputs: vec![x.clone()],
+                tol: Tol::new(1e-6, 1e-5),
+                edge_case: false,
+            });
             let y = up.cpu(&[&x]).expect("forward").remove(0);
             v.push(Sample {
                 name: format!("{name} backward"),
                 op: Arc::new(UpsampleBackward { up }),
                 inputs: vec![x.clone(), normal(y.shape().clone(), 1150 + k as u64)],
                 tol: Tol::new(2e-6, 1e-5),
+                edge_case: false,
             });
         }
     }

@@ -336,6 +336,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(SeGate),
             inputs,
             tol: Tol::new(2e-6 * (c as f64).sqrt(), 1e-5),
+            edge_case: false,
         });
         let back: Vec<Tensor> = [pooled].into_iter().chain(weights).chain([normal([n, c, 1, 1], seed + 5)]).collect();
         v.push(Sample {
@@ -343,6 +344,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(SeGateBackward),
             inputs: back,
             tol: Tol::new(1e-5 * (n as f64).sqrt(), 1e-4),
+            edge_case: false,
         });
     }
     v

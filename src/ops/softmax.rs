@@ -224,6 +224,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(SoftmaxBackward { axis, log }),
                 inputs: vec![y, normal(shape, 430 + k as u64)],
                 tol: Tol::new(1e-6, 1e-5),
+                edge_case: false,
             });
         }
     }
@@ -236,6 +237,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(Softmax { axis: *axis, log }),
                 inputs: vec![normal(*s, 400 + k as u64)],
                 tol: Tol::new(1e-6, 1e-5),
+                edge_case: false,
             });
         }
         v.push(Sample {
@@ -243,6 +245,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Softmax { axis: -1, log }),
             inputs: vec![uniform([4, 33], -1e4, 1e4, 410)],
             tol: Tol::new(1e-6, 1e-5),
+            edge_case: true,
         });
         let e = extremes();
         let n = e.numel();
@@ -251,6 +254,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Softmax { axis: 0, log }),
             inputs: vec![e.reshape([n, 1]).expect("same")],
             tol: Tol::new(1e-6, 1e-5),
+            edge_case: true,
         });
         let neg_inf = Tensor::from_f32(
             [2, 3],
@@ -262,6 +266,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(Softmax { axis: 1, log }),
             inputs: vec![neg_inf],
             tol: Tol::new(1e-6, 1e-5),
+            edge_case: true,
         });
     }
     v

@@ -277,6 +277,7 @@ pub fn samples() -> Vec<Sample> {
                     op: Arc::new(Argsort { descending, key_bits: 32 }),
                     inputs: vec![keys],
                     tol: Tol::EXACT,
+                    edge_case: false,
                 });
             }
         }
@@ -289,12 +290,14 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(Argsort { descending: false, key_bits: 32 }),
         inputs: vec![special],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v.push(Sample {
         name: "argsort u32 12-bit keys".into(),
         op: Arc::new(Argsort { descending: false, key_bits: 12 }),
         inputs: vec![uints([5000], 4096, 1490)],
         tol: Tol::EXACT,
+        edge_case: false,
     });
     v
 }

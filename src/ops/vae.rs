@@ -761,6 +761,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(GaussianSample { seed: 0xFACE + seed, stream: seed as u32 }),
             inputs: vec![mu.clone(), ls.clone(), off],
             tol,
+            edge_case: false,
         });
         let mp = normal(shape.clone(), 80 + seed);
         let lp = scaled(normal(shape.clone(), 90 + seed), 0.5, 0.1);
@@ -769,6 +770,7 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(GaussianKl),
             inputs: vec![mu.clone(), ls.clone(), mp.clone(), lp.clone()],
             tol: Tol::new(1e-5, 1e-5),
+            edge_case: false,
         });
         if n < 10_000 {
             let dy = normal(shape.clone(), 95 + seed);
@@ -777,6 +779,7 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(GaussianKlBackward),
                 inputs: vec![mu.clone(), ls.clone(), mp, lp, dy.clone()],
                 tol,
+                edge_case: false,
             });
             let logits = scaled(normal(shape.clone(), 99 + seed), 4.0, 0.0);
             let x = uniform(shape.clone(), 0.0, 1.0, 98 + seed);
@@ -785,12 +788,14 @@ pub fn samples() -> Vec<Sample> {
                 op: Arc::new(BernoulliNll),
                 inputs: vec![logits.clone(), x.clone()],
                 tol,
+                edge_case: false,
             });
             v.push(Sample {
                 name: format!("bernoulli_nll_backward {shape:?}"),
                 op: Arc::new(BernoulliNllBackward),
                 inputs: vec![logits, x, dy],
                 tol,
+                edge_case: false,
             });
         }
     }
@@ -802,6 +807,7 @@ pub fn samples() -> Vec<Sample> {
         op: Arc::new(BernoulliNll),
         inputs: vec![big, x],
         tol: Tol::new(1e-5, 1e-6),
+        edge_case: true,
     });
     for (m, c, shape, seed, bins) in [
         (1, 1, [1, 1, 3, 3], 1u64, 256),
@@ -831,12 +837,14 @@ pub fn samples() -> Vec<Sample> {
             op: Arc::new(LogisticMixtureNll { mixtures: m, bins }),
             inputs: vec![par.clone(), x.clone()],
             tol,
+            edge_case: false,
         });
         v.push(Sample {
             name: format!("logistic_mixture_nll_backward M={m} C={c} {shape:?} bins={bins}"),
             op: Arc::new(LogisticMixtureNllBackward { mixtures: m, bins }),
             inputs: vec![par, x, dy],
             tol,
+            edge_case: false,
         });
     }
     v

@@ -20,6 +20,7 @@ pub mod models;
 pub mod nn;
 pub mod npy;
 pub mod ops;
+pub mod progress;
 pub mod rng;
 pub mod shaders;
 pub mod tensor;

@@ -79,7 +79,7 @@ fn both_ways(device: Option<&std::sync::Arc<percept::Device>>) -> (Values, Value
         let i = b - 1;
         if i != holder {
             let ck = checkpoint_of(&by_hand[holder], &Default::default()).unwrap();
-            load_into(&mut by_hand[i], &ck, true).unwrap();
+            load_into(&mut by_hand[i], &ck).unwrap();
             holder = i;
         }
         by_hand[i].run(&refs(&feed(b, s as u64))).unwrap();

@@ -6,7 +6,7 @@ mod common;
 use percept::graph::Executor;
 use percept::models::digits_mlp::{self, Config, TrainJob};
 use percept::ops::testdata::{normal, uniform};
-use percept::train::trainer::{checkpoint_of, load_into};
+use percept::train::trainer::{checkpoint_of, load_for_inference};
 use percept::train::{Checkpoint, LrSchedule, Optimizer};
 use percept::{CpuExecutor, DType, GpuExecutor, Graph, Plan, Tensor};
 use std::path::PathBuf;
@@ -413,7 +413,7 @@ fn digits_mlp_reaches_95_percent_on_the_test_split() {
     // The checkpoint reloads into an inference plan and gives the same accuracy.
     let ck = Checkpoint::load(dir.join("d.st")).unwrap();
     let mut exe = CpuExecutor::new(&eval_plan);
-    load_into(&mut exe, &ck, false).unwrap();
+    load_for_inference(&mut exe, &ck, false).unwrap();
     let data = percept::data::digits::load().unwrap();
     let (_, test) = percept::data::digits::split();
     let (acc, _) = digits_mlp::accuracy(&mut exe, &data, &test).unwrap();

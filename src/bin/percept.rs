@@ -3,12 +3,12 @@
 use clap::{Parser, Subcommand};
 use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
-use percept::graph::{AnyExecutor, CpuExecutor, Executor, GpuExecutor, Graph, Plan};
+use percept::graph::{AnyExecutor, Executor, Graph, Plan};
+use percept::models::cli_support::backend_device;
 use percept::models::{digits_mlp, fusionvae, mv6d, pillarflownet};
 use percept::ops::{self, Attrs};
-use percept::{Error, Result, Tensor, bench, npy};
+use percept::{Error, Result, Tensor, bench, npy, progress};
 use serde_json::json;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -431,7 +431,11 @@ fn main() -> ExitCode {
             backend_device(&backend).and_then(|d| mv6d::commands::train(&args, d))
         }
         Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => {
-            train_cmd(&model, epochs, batch, lr, hidden, seed, out, metrics, resume, &backend)
+            check_model(&model).and_then(|()| {
+                let out = out.unwrap_or_else(|| default_run_output(&model));
+                let args = digits_mlp::commands::TrainArgs { epochs, batch, lr, hidden, seed, out, metrics, resume };
+                backend_device(&backend).and_then(|d| digits_mlp::commands::train(&args, d))
+            })
         }
         Command::Eval {
             model,
@@ -498,7 +502,10 @@ fn main() -> ExitCode {
             if weights.len() > 1 {
                 Err(Error::Invalid(format!("{model} takes one --weights")))
             } else {
-                eval_cmd(&model, weights.into_iter().next(), &backend)
+                check_model(&model).and_then(|()| {
+                    let path = weights.into_iter().next().unwrap_or_else(|| default_weights(&model));
+                    backend_device(&backend).and_then(|d| digits_mlp::commands::evaluate(&path, d))
+                })
             }
         }
         Command::Fuse { weights, inputs, samples, out, backend } => {
@@ -511,15 +518,6 @@ fn main() -> ExitCode {
             eprintln!("percept: error: {e}");
             ExitCode::FAILURE
         }
-    }
-}
-
-/// The device for `--backend gpu`, None for `--backend cpu` (the reference).
-fn backend_device(backend: &str) -> Result<Option<Arc<Device>>> {
-    match backend {
-        "gpu" => Ok(Some(device()?)),
-        "cpu" => Ok(None),
-        other => Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
     }
 }
 
@@ -656,11 +654,7 @@ fn run_op(
         .filter(|(i, _)| !in_place.contains(i))
         .map(|(_, f)| f)
         .collect();
-    let mut exe = match backend {
-        "gpu" => AnyExecutor::Gpu(GpuExecutor::new(device()?, &plan)?),
-        "cpu" => AnyExecutor::Cpu(CpuExecutor::new(&plan)),
-        other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
-    };
+    let mut exe = AnyExecutor::new(backend_device(backend)?.as_ref(), &plan)?;
     for &i in &in_place {
         exe.set_state(&names[i], &tensors[i])?;
     }
@@ -680,25 +674,10 @@ fn run_op(
     Ok(())
 }
 
-/// A one-line progress bar on stderr when it is a terminal.
-fn progress(label: &str, n: u64) -> indicatif::ProgressBar {
-    if !std::io::stderr().is_terminal() {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(n);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_prefix(label.to_string());
-    bar
-}
-
 fn conformance_cmd(filter: Option<&str>, as_json: bool, timings: bool) -> Result<()> {
     let dev = device()?;
-    let total = ops::samples().len() as u64;
-    let bar = progress("conformance", total);
+    let total = ops::samples().len();
+    let bar = progress::bar(total, "conformance");
     let t0 = std::time::Instant::now();
     let results = conformance::run_all(&dev, filter, |i, n, r: &SampleResult| {
         bar.set_length(n as u64);
@@ -941,7 +920,7 @@ fn bench_points_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Resul
         println!("{:<58} {:>11} {:>11} {:>8} {:>22}", "kernel", "GPU", "CPU ref", "CPU/GPU", "kiddo build + queries");
     }
     let ms = |s: f64| if s < 1e-3 { format!("{:.1} us", s * 1e6) } else { format!("{:.2} ms", s * 1e3) };
-    let bar = progress_bar(cases.len() as u64, as_json);
+    let bar = progress::bar_unless(as_json, cases.len(), "points");
     for c in &cases {
         bar.set_message(c.name.clone());
         let r = points::run_point_case(&dev, c)?;
@@ -973,16 +952,6 @@ fn bench_points_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Resul
     Ok(())
 }
 
-/// A progress bar on stderr (hidden for JSON output and when stderr is not a terminal).
-fn progress_bar(len: u64, hidden: bool) -> indicatif::ProgressBar {
-    if hidden {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(len);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg}").expect("template"));
-    bar
-}
-
 fn check_model(model: &str) -> Result<()> {
     if model != digits_mlp::NAME {
         return Err(Error::Invalid(format!(
@@ -1005,118 +974,9 @@ fn default_run_output(model: &str) -> PathBuf {
     PathBuf::from("runs").join(format!("{model}.safetensors"))
 }
 
-#[allow(clippy::too_many_arguments)]
-fn train_cmd(
-    model: &str,
-    epochs: Option<usize>,
-    batch: Option<usize>,
-    lr: Option<f32>,
-    hidden: Option<usize>,
-    seed: u64,
-    out: Option<PathBuf>,
-    metrics: Option<PathBuf>,
-    resume: Option<PathBuf>,
-    backend: &str,
-) -> Result<()> {
-    check_model(model)?;
-    let d = digits_mlp::Config::default();
-    let cfg = digits_mlp::Config {
-        epochs: epochs.unwrap_or(d.epochs),
-        batch: batch.unwrap_or(d.batch),
-        lr: lr.unwrap_or(d.lr),
-        hidden: hidden.unwrap_or(d.hidden),
-        seed,
-    };
-    if cfg.batch == 0 || cfg.hidden == 0 || cfg.epochs == 0 || cfg.lr.is_nan() || cfg.lr <= 0.0 {
-        return Err(Error::Invalid("--epochs, --batch and --hidden must be positive and --lr > 0".into()));
-    }
-    let train_digits = percept::data::digits::split().0.len();
-    if cfg.batch > train_digits {
-        return Err(Error::Invalid(format!("--batch {} is larger than the {train_digits} training digits", cfg.batch)));
-    }
-    let out = out.unwrap_or_else(|| default_run_output(model));
-    percept::fsutil::check_writable_file(&out, "the checkpoint (--out)")?;
-    let job = digits_mlp::TrainJob { cfg: cfg.clone(), out: out.clone(), metrics, resume, progress: true };
-    let train_plan = Plan::new(&digits_mlp::train_graph(&cfg)?)?;
-    let eval_plan = Plan::new(&digits_mlp::eval_graph(cfg.hidden, percept::data::digits::TEST_IMAGES)?)?;
-    let t0 = std::time::Instant::now();
-    let say = |s: &str| println!("{s}");
-    let (outcome, label) = match backend {
-        "gpu" => {
-            let dev = device()?;
-            let label = dev.label();
-            println!(
-                "training {model} on {label}: {} epochs, batch {}, Adam lr {}, seed {}",
-                cfg.epochs, cfg.batch, cfg.lr, cfg.seed
-            );
-            let mut exe = GpuExecutor::new(dev.clone(), &train_plan)?;
-            let mut eval = GpuExecutor::new(dev, &eval_plan)?;
-            (job.run(&mut exe, &mut eval, say)?, label)
-        }
-        "cpu" => {
-            println!(
-                "training {model} on the CPU reference: {} epochs, batch {}, Adam lr {}, seed {}",
-                cfg.epochs, cfg.batch, cfg.lr, cfg.seed
-            );
-            (
-                job.run(&mut CpuExecutor::new(&train_plan), &mut CpuExecutor::new(&eval_plan), say)?,
-                "CPU reference".to_string(),
-            )
-        }
-        other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
-    };
-    println!(
-        "test accuracy {:.2}% after {} steps in {:.1} s on {label}; checkpoint {}",
-        outcome.test_accuracy * 100.0,
-        outcome.losses.len(),
-        t0.elapsed().as_secs_f64(),
-        out.display()
-    );
-    Ok(())
-}
-
-fn eval_cmd(model: &str, weights: Option<PathBuf>, backend: &str) -> Result<()> {
-    check_model(model)?;
-    let path = weights.unwrap_or_else(|| default_weights(model));
-    let ck = percept::train::Checkpoint::load(&path)?;
-    let cfg = digits_mlp::Config::from_metadata(&ck.metadata).map_err(|e| Error::file(&path, e.to_string()))?;
-    let data = percept::data::digits::load()?;
-    let (_, test) = percept::data::digits::split();
-    let plan = Plan::new(&digits_mlp::eval_graph(cfg.hidden, test.len())?)?;
-    let (acc, confusion) = match backend {
-        "gpu" => {
-            let mut exe = GpuExecutor::new(device()?, &plan)?;
-            percept::train::trainer::load_into(&mut exe, &ck, false).map_err(|e| Error::file(&path, e.to_string()))?;
-            digits_mlp::accuracy(&mut exe, &data, &test)?
-        }
-        "cpu" => {
-            let mut exe = CpuExecutor::new(&plan);
-            percept::train::trainer::load_into(&mut exe, &ck, false).map_err(|e| Error::file(&path, e.to_string()))?;
-            digits_mlp::accuracy(&mut exe, &data, &test)?
-        }
-        other => return Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
-    };
-    println!("{model} ({}): test accuracy {:.2}% on {} held-out digits", path.display(), acc * 100.0, test.len());
-    println!("confusion matrix (rows: true digit, columns: predicted)");
-    println!("     {}", (0..10).map(|c| format!("{c:>4}")).collect::<String>());
-    for (t, row) in confusion.iter().enumerate() {
-        println!("  {t}: {}", row.iter().map(|n| format!("{n:>4}")).collect::<String>());
-    }
-    Ok(())
-}
-
 fn synth_lidar(out: &std::path::Path, sequences: usize, frames: usize, seed: u64, first: usize) -> Result<()> {
     use percept::data::lidar_sim::{SynthOptions, write_dataset};
-    let bar = if std::io::stderr().is_terminal() {
-        indicatif::ProgressBar::new((sequences * frames) as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("sweeps [{bar:30}] {pos}/{len} {elapsed}<{eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    let bar = progress::bar(sequences * frames, "sweeps");
     let t0 = std::time::Instant::now();
     let points =
         write_dataset(out, SynthOptions { sequences, frames, seed, first }, |done, _| bar.set_position(done as u64))?;
@@ -1158,16 +1018,7 @@ fn synth_rgbd(
         Some("test") => Some("test"),
         Some(other) => return Err(Error::Invalid(format!("--only '{other}': expected train or test"))),
     };
-    let bar = if std::io::stderr().is_terminal() {
-        indicatif::ProgressBar::new(scenes as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("scenes [{bar:30}] {pos}/{len} {elapsed}<{eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
+    let bar = progress::bar(scenes, "scenes");
     let t0 = std::time::Instant::now();
     let objects = if objects.is_empty() { None } else { Some(objects) };
     write_dataset(out, SynthOptions { preset, scenes, seed, width, height, only, objects }, |done, _| {

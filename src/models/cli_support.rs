@@ -1,8 +1,7 @@
-//! What the models' commands share: the adapter's name in reports and the
-//! progress bar of long loops (hidden when stderr is not a terminal).
+//! What the models' commands share: the backend choice, the adapter's name in
+//! reports and the progress bar of long loops.
 
-use crate::Device;
-use std::io::IsTerminal;
+use crate::{Device, Error, Result};
 use std::sync::Arc;
 
 /// The adapter's label, or "the CPU reference" for the CPU executor.
@@ -10,16 +9,31 @@ pub fn adapter_label(device: Option<&Arc<Device>>) -> String {
     device.map(|d| d.label()).unwrap_or_else(|| "the CPU reference".to_string())
 }
 
-/// A bar of `len` steps labelled `what`.
-pub fn bar(len: usize, what: &str) -> indicatif::ProgressBar {
-    if !std::io::stderr().is_terminal() {
-        return indicatif::ProgressBar::hidden();
+pub use crate::progress::bar;
+
+/// Where a command runs: the GPU through Vulkan (the default), or the CPU
+/// reference executor. The one place `--backend`'s words are read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    Gpu,
+    Cpu,
+}
+
+impl Backend {
+    pub fn parse(word: &str) -> Result<Backend> {
+        match word {
+            "gpu" => Ok(Backend::Gpu),
+            "cpu" => Ok(Backend::Cpu),
+            other => Err(Error::Invalid(format!("--backend {other}: expected gpu or cpu"))),
+        }
     }
-    let b = indicatif::ProgressBar::new(len as u64);
-    b.set_style(
-        indicatif::ProgressStyle::with_template(&format!("{what} [{{bar:30}}] {{pos}}/{{len}} {{elapsed}}<{{eta}}"))
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    b
+}
+
+/// The device for `--backend gpu`, None for `--backend cpu` (the reference);
+/// `AnyExecutor::new` takes either.
+pub fn backend_device(backend: &str) -> Result<Option<Arc<Device>>> {
+    Ok(match Backend::parse(backend)? {
+        Backend::Gpu => Some(Arc::new(Device::new()?)),
+        Backend::Cpu => None,
+    })
 }

@@ -12,7 +12,7 @@ use crate::tensor::Tensor;
 use crate::{Error, Result};
 use serde_json::json;
 use std::collections::BTreeMap;
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -72,25 +72,16 @@ pub fn checkpoint_of<E: Executor>(exe: &E, metadata: &BTreeMap<String, String>) 
     Ok(ck)
 }
 
-/// Sets an executor's parameters (and, with `with_state`, its state values)
-/// from a checkpoint after checking names, dtypes and shapes; every mismatch
-/// is reported at once. Without `with_state`, optimizer and other state
-/// entries in the file are ignored (for inference from a training checkpoint).
-pub fn load_into<E: Executor>(exe: &mut E, ck: &Checkpoint, with_state: bool) -> Result<()> {
-    let wanted: Vec<(String, crate::TensorInfo, ValueKind)> =
-        exe.persistent_values().into_iter().filter(|(_, _, k)| with_state || *k == ValueKind::Parameter).collect();
+/// Sets every parameter and state value of an executor (optimizer moments
+/// and step included) from a checkpoint after checking names, dtypes and
+/// shapes; every mismatch is reported at once. The rule for resuming
+/// training; inference loads with `load_for_inference`.
+pub fn load_into<E: Executor>(exe: &mut E, ck: &Checkpoint) -> Result<()> {
+    let wanted = exe.persistent_values();
     let expected: Vec<(String, crate::TensorInfo)> = wanted.iter().map(|(n, i, _)| (n.clone(), i.clone())).collect();
-    let mut view = ck.clone();
-    if !with_state {
-        // A training checkpoint holds more than the model needs: keep what the model names, plus strays it does not
-        // know.
-        view.tensors.retain(|n, _| {
-            expected.iter().any(|(e, _)| e == n) || !n.starts_with("optimizer.") && !is_state_name(exe, n)
-        });
-    }
-    view.check(&expected)?;
+    ck.check(&expected)?;
     for (name, _, kind) in &wanted {
-        let t = &view.tensors[name];
+        let t = &ck.tensors[name];
         match kind {
             ValueKind::Parameter => exe.set_parameter(name, t)?,
             _ => exe.set_state(name, t)?,
@@ -101,7 +92,8 @@ pub fn load_into<E: Executor>(exe: &mut E, ck: &Checkpoint, with_state: bool) ->
 
 /// Loads a checkpoint (training or inference) into an evaluation executor:
 /// parameters and BN statistics; optimizer state is ignored; every other
-/// mismatch is reported at once. `partial`: the graph uses only part of the
+/// mismatch is reported at once. The one rule for inference: every model's
+/// `eval`, `infer`, `pose` and `fuse` loads through it. `partial`: the graph uses only part of the
 /// model (generation has no target encoder), so unused tensors are fine.
 pub fn load_for_inference<E: Executor>(exe: &mut E, ck: &Checkpoint, partial: bool) -> Result<()> {
     let wanted = exe.persistent_values();
@@ -138,10 +130,6 @@ pub fn set_values<E: Executor>(exe: &mut E, values: &[(String, Tensor)]) -> Resu
     Ok(())
 }
 
-fn is_state_name<E: Executor>(exe: &E, name: &str) -> bool {
-    exe.persistent_values().iter().any(|(n, _, k)| n == name && *k == ValueKind::State)
-}
-
 impl<'a, E: Executor> Trainer<'a, E> {
     pub fn new(exe: &'a mut E, cfg: TrainConfig) -> Trainer<'a, E> {
         Trainer { exe, cfg, state: TrainState::default(), losses: Vec::new() }
@@ -149,7 +137,7 @@ impl<'a, E: Executor> Trainer<'a, E> {
 
     /// Restores parameters, optimizer state and progress from a checkpoint.
     pub fn resume(&mut self, ck: &Checkpoint) -> Result<()> {
-        load_into(self.exe, ck, true)?;
+        load_into(self.exe, ck)?;
         let get = |k: &str| -> Result<usize> {
             ck.metadata.get(k).and_then(|v| v.parse().ok()).ok_or_else(|| {
                 Error::Invalid(format!(
@@ -202,17 +190,8 @@ impl<'a, E: Executor> Trainer<'a, E> {
     }
 
     fn bar(&self, data: &dyn DataSource) -> indicatif::ProgressBar {
-        if !self.cfg.progress || !std::io::stderr().is_terminal() {
-            return indicatif::ProgressBar::hidden();
-        }
-        let total = ((self.cfg.epochs - self.state.epoch.min(self.cfg.epochs)) * data.batches()) as u64;
-        let bar = indicatif::ProgressBar::new(total);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {elapsed}<{eta} {msg}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        bar
+        let total = (self.cfg.epochs - self.state.epoch.min(self.cfg.epochs)) * data.batches();
+        crate::progress::bar_unless(!self.cfg.progress, total, "training")
     }
 
     /// Trains from the current state to `cfg.epochs`, calling `eval` after

@@ -12,7 +12,6 @@ use crate::models::cli_support::adapter_label;
 use crate::train::Checkpoint;
 use crate::{Device, Error, Result};
 use serde_json::json;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -162,11 +161,7 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         let mut score = loaded(&cfg, &ck, path, Mode::Score, batch, device.as_ref())?;
         let mut generate = loaded(&cfg, &ck, path, Mode::Generate, batch, device.as_ref())?;
         let runs = 4 * tasks.len().div_ceil(batch) * args.samples * if cfg.arch.latent() { 2 } else { 1 };
-        let bar = if args.json || !std::io::stderr().is_terminal() {
-            indicatif::ProgressBar::hidden()
-        } else {
-            indicatif::ProgressBar::new(runs as u64)
-        };
+        let bar = crate::progress::bar_unless(args.json, runs, "evaluating");
         bar.set_message(cfg.arch.label());
         let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || bar.inc(1))?;
         bar.finish_and_clear();

@@ -26,7 +26,7 @@ use crate::ops::Op;
 use crate::ops::geometry::{PoseDistance, add_auc};
 use crate::tensor::Tensor;
 use crate::train::Checkpoint;
-use crate::train::trainer::{inference_checkpoint, load_into};
+use crate::train::trainer::load_for_inference;
 use crate::{Device, Error, Result};
 use glam::Vec3;
 use serde_json::json;
@@ -54,7 +54,7 @@ impl Network {
     pub fn load(ck: &Checkpoint, cfg: &Config, views: usize, device: Option<&Arc<Device>>) -> Result<Network> {
         let built = graph::build(cfg, views, Purpose::Infer)?;
         let mut exe = AnyExecutor::new(device, &Plan::new(&built.graph)?)?;
-        load_into(&mut exe, &inference_checkpoint(ck), true)?;
+        load_for_inference(&mut exe, ck, false)?;
         Ok(Network { cfg: cfg.clone(), views, exe })
     }
 

@@ -12,6 +12,8 @@ use crate::train::{Checkpoint, LrSchedule, Optimizer};
 use crate::{Error, Result};
 use std::collections::BTreeMap;
 
+pub mod commands;
+
 pub const NAME: &str = "digits-mlp";
 
 #[derive(Clone, Debug, PartialEq)]

@@ -11,6 +11,7 @@
 
 use crate::ops::kernel::{Caps, PARAMS_BYTES};
 use crate::{Error, Result, shaders};
+use std::borrow::Cow;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -46,11 +47,14 @@ struct PipelineKey {
     writes: Vec<bool>,
 }
 
-/// A shader module: a file of shaders/ by stem, or WGSL generated at run
-/// time (fused kernels), keyed by its text.
+/// A shader module: a file of shaders/ by stem, one of the small modules of
+/// a generated family (`shaders::modules`, by index: only the kernel an entry
+/// needs gets parsed), or WGSL generated at run time (fused kernels), keyed
+/// by its text.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 enum ModuleKey {
     File(&'static str),
+    Part(&'static str, usize),
     Generated(Arc<str>),
 }
 
@@ -282,14 +286,18 @@ impl Device {
         if let Some(m) = caches.modules.get(key) {
             return Ok(m.clone());
         }
-        let (src, what) = match key {
-            ModuleKey::File(stem) => (shaders::source(stem)?, format!("shaders/{stem}.wgsl")),
-            ModuleKey::Generated(text) => (text.to_string(), format!("generated {shader} kernel")),
+        let (src, what): (Cow<'static, str>, String) = match key {
+            ModuleKey::File(stem) => (shaders::source(stem)?.into(), format!("shaders/{stem}.wgsl")),
+            ModuleKey::Part(stem, i) => {
+                let m = &shaders::modules(stem)[*i];
+                (m.source.as_str().into(), format!("generated {stem} module of {}", m.entries.join(", ")))
+            }
+            ModuleKey::Generated(text) => (text.to_string().into(), format!("generated {shader} kernel")),
         };
         let m = self.scoped(&what, || {
             self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
                 label: Some(shader),
-                source: wgpu::ShaderSource::Wgsl(src.into()),
+                source: wgpu::ShaderSource::Wgsl(src),
             })
         })?;
         let m = Arc::new(m);
@@ -350,7 +358,10 @@ impl Device {
         let mut caches = self.caches.lock().map_err(|_| Error::Device("pipeline cache poisoned".into()))?;
         let module_key = match generated {
             Some(text) => ModuleKey::Generated(text.clone()),
-            None => ModuleKey::File(shader),
+            None => match shaders::module_of(shader, entry)? {
+                Some(i) => ModuleKey::Part(shader, i),
+                None => ModuleKey::File(shader),
+            },
         };
         let key = PipelineKey {
             module: module_key.clone(),

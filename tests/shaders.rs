@@ -88,3 +88,18 @@ fn every_generated_kernel_validates_with_naga() {
     assert!(seen.len() > 50, "only {} generated kernels", seen.len());
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+/// TEMPORARY (removed with the files): the Rust generators reproduce the
+/// committed shaders/{conv,matmul,matmul_shared,topk}.wgsl byte for byte.
+/// Also writes the generated text to $TMPDIR/percept-gen/ for `cmp`.
+#[test]
+fn generated_families_match_the_committed_files() {
+    let out = std::env::temp_dir().join("percept-gen");
+    std::fs::create_dir_all(&out).unwrap();
+    for stem in ["conv", "matmul", "matmul_shared", "topk"] {
+        let file = std::fs::read(format!("{}/shaders/{stem}.wgsl", env!("CARGO_MANIFEST_DIR"))).unwrap();
+        let generated = shaders::generated_text(stem).unwrap();
+        std::fs::write(out.join(format!("{stem}.wgsl")), generated).unwrap();
+        assert!(generated.as_bytes() == file.as_slice(), "{stem}: the generated text differs from shaders/{stem}.wgsl");
+    }
+}

@@ -1,5 +1,8 @@
-// Embeds every shaders/*.wgsl into the binary: src/shaders.rs includes the
-// generated table, so adding a shader file needs no code change.
+// Embeds every hand-written shaders/*.wgsl into the binary: src/shaders/mod.rs
+// includes the generated table, so adding a shader file needs no code change.
+// (The tiled conv, matmul and topk families are generated in Rust, at run
+// time, by src/shaders/gen_*.rs; their fixed WGSL parts under src/shaders/ are
+// include_str!'d there.)
 use std::fmt::Write;
 
 fn main() {

@@ -1,6 +1,7 @@
 // Loops: llvmpipe ends all loops of an invocation after 65535 iterations in
-// total (see topk.wgsl), and a query's visits to cells and points grow with
-// the data (a pile of identical points puts the whole cloud in one cell).
+// total (see src/shaders/gen_topk.rs), and a query's visits to cells and
+// points grow with the data (a pile of identical points puts the whole cloud
+// in one cell).
 // So the query kernels are resumable: each dispatch runs at most `budget`
 // iterations (one point or one step to the next cell each) and leaves a
 // cursor and the list so far in buffers; the executor encodes enough

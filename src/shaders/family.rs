@@ -3,9 +3,10 @@
 //!
 //! Why: naga parses and validates a whole module before the first pipeline of
 //! it compiles, and the conv family is 21k lines (1 MB), so the first conv
-//! pipeline of a process took 470-646 ms on llvmpipe, nearly all of it for
-//! kernels it never runs. A module with only the shared declarations and one
-//! kernel is a few hundred lines.
+//! pipeline of a process took 470-646 ms on llvmpipe (670-910 ms on a loaded
+//! machine), nearly all of it for kernels it never runs. A module with only
+//! the shared declarations and one kernel is a few hundred lines: 18-47 ms on
+//! the same loaded machine; the first matmul 50-72 -> 7-17 ms.
 
 /// A piece of a family's text, in the order of the whole family.
 pub(crate) enum Part {

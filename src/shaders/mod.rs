@@ -114,10 +114,3 @@ pub fn module_of(stem: &str, entry: &str) -> Result<Option<usize>> {
         None => Err(invalid!("the generated shader family '{stem}' has no entry point '{entry}'")),
     }
 }
-
-/// TEMPORARY: a generated family's text exactly as generated (no include
-/// expansion), for the byte-identity test against the committed files.
-#[doc(hidden)]
-pub fn generated_text(stem: &str) -> Option<&'static str> {
-    generated(stem).map(|f| f.source.as_str())
-}

@@ -261,3 +261,52 @@ fn se_gate_equals_the_layer_chain_keeps_nan_and_refuses_sizes_beyond_its_kernels
     assert!(err.contains("beyond the fused kernels") && err.contains("use the unfused layers"), "{err}");
     assert!(!SeGate::fits(1, big, 1, 1) && SeGate::fits(48, 16, 4, 1024));
 }
+
+/// The collector's name scopes nest like PyTorch's module paths and close
+/// again; every layer kind (here a conv, a batch norm, a linear layer and a
+/// filled parameter) gives its parameters and initial values through one
+/// trait, and the values depend on the name, not on the layer order.
+#[test]
+fn collector_scopes_nest_names_and_init_follows_names() {
+    let build = |swap: bool| {
+        let mut g = Graph::new();
+        let x = g.input("x", DType::F32, [2, 3, 8, 8]).unwrap();
+        let f = g.input("f", DType::F32, [2, 12]).unwrap();
+        let mut net = percept::nn::Net::new(&mut g, true);
+        let mut conv = |net: &mut percept::nn::Net| {
+            net.scoped("enc", |n| n.scoped("cell", |n| n.conv_bn_relu("0", x, 4, 3, 1))).unwrap();
+        };
+        if !swap {
+            conv(&mut net);
+        }
+        net.linear("head", f, 5, true).unwrap();
+        net.scoped("gen", |n| n.filled_parameter("h", &[1, 2], 0.5)).unwrap();
+        if swap {
+            conv(&mut net);
+        }
+        let params = net.parameters().len();
+        let mut init = net.init(7).unwrap();
+        init.sort_by(|a, b| a.0.cmp(&b.0));
+        (params, init)
+    };
+    let (params, init) = build(false);
+    let names: Vec<&str> = init.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "enc.cell.0.bn.bias",
+            "enc.cell.0.bn.running_mean",
+            "enc.cell.0.bn.running_var",
+            "enc.cell.0.bn.weight",
+            "enc.cell.0.conv.weight",
+            "gen.h",
+            "head.bias",
+            "head.weight"
+        ]
+    );
+    assert_eq!(params, 6, "running statistics are state, not parameters");
+    assert_eq!(init[5].1.as_f32().unwrap(), &[0.5, 0.5]);
+    let bound = 1.0 / 12f32.sqrt();
+    assert!(init[7].1.as_f32().unwrap().iter().all(|v| v.abs() <= bound) && init[7].1.dims() == [5, 12]);
+    assert_eq!(build(true).1, init, "the same names draw the same values in any order");
+}

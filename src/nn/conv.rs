@@ -3,18 +3,11 @@
 //! default initialisation (kaiming_uniform with a = sqrt(5): uniform in
 //! +-1/sqrt(fan_in), the bias too).
 
+use super::module::{Module, uniform_init};
 use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::conv::ConvGeom;
-use crate::rng::RngStream;
-use crate::tensor::{DType, Shape, Tensor};
-
-/// Uniform in (-bound, bound) from Philox (seed, stream).
-pub(crate) fn uniform_init(shape: impl Into<Shape>, bound: f32, seed: u64, stream: u32) -> Result<Tensor> {
-    let shape = shape.into();
-    let v = RngStream::new(seed, stream).uniform(shape.numel()).into_iter().map(|u| (2.0 * u - 1.0) * bound).collect();
-    Tensor::from_f32(shape, v)
-}
+use crate::tensor::{DType, Tensor};
 
 #[derive(Clone, Debug)]
 pub struct Conv2d {
@@ -109,5 +102,29 @@ impl ConvTranspose2d {
             v.push((format!("{}.bias", self.name), uniform_init([out], bound, seed, 2 * stream + 1)?));
         }
         Ok(v)
+    }
+}
+
+impl Module for Conv2d {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn parameters(&self) -> Vec<ValueId> {
+        Conv2d::parameters(self)
+    }
+    fn initial_values(&self, g: &Graph, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        self.init(g, seed, stream)
+    }
+}
+
+impl Module for ConvTranspose2d {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn parameters(&self) -> Vec<ValueId> {
+        ConvTranspose2d::parameters(self)
+    }
+    fn initial_values(&self, g: &Graph, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        self.init(g, seed, stream)
     }
 }

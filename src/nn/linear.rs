@@ -1,9 +1,9 @@
 //! A fully connected layer, torch.nn.Linear: y = x W^T + b with W [out, in]
 //! (`<name>.weight`) and b [out] (`<name>.bias`).
 
+use super::module::{Module, uniform_init};
 use crate::Result;
 use crate::graph::{Graph, ValueId};
-use crate::rng::RngStream;
 use crate::tensor::{DType, Tensor};
 
 #[derive(Clone, Debug)]
@@ -37,22 +37,23 @@ impl Linear {
     /// from Philox (seed, stream) so that it is reproducible everywhere.
     pub fn init(&self, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
         let bound = 1.0 / (self.in_features as f32).sqrt();
-        let draw = |n: usize, s: u32| -> Vec<f32> {
-            RngStream::new(seed, s).uniform(n).into_iter().map(|u| (2.0 * u - 1.0) * bound).collect()
-        };
-        let mut out = vec![(
-            format!("{}.weight", self.name),
-            Tensor::from_f32(
-                [self.out_features, self.in_features],
-                draw(self.out_features * self.in_features, 2 * stream),
-            )?,
-        )];
+        let (o, i) = (self.out_features, self.in_features);
+        let mut out = vec![(format!("{}.weight", self.name), uniform_init([o, i], bound, seed, 2 * stream)?)];
         if self.bias.is_some() {
-            out.push((
-                format!("{}.bias", self.name),
-                Tensor::from_f32([self.out_features], draw(self.out_features, 2 * stream + 1))?,
-            ));
+            out.push((format!("{}.bias", self.name), uniform_init([o], bound, seed, 2 * stream + 1)?));
         }
         Ok(out)
+    }
+}
+
+impl Module for Linear {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn parameters(&self) -> Vec<ValueId> {
+        Linear::parameters(self)
+    }
+    fn initial_values(&self, _g: &Graph, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        self.init(seed, stream)
     }
 }

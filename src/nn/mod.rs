@@ -6,6 +6,7 @@
 pub mod collector;
 pub mod conv;
 pub mod linear;
+pub mod module;
 pub mod norm;
 pub mod pillar;
 pub mod se;
@@ -13,6 +14,7 @@ pub mod se;
 pub use collector::Net;
 pub use conv::{Conv2d, ConvTranspose2d};
 pub use linear::Linear;
+pub use module::{FilledParameter, Module, uniform_init};
 pub use norm::BatchNorm2d;
 pub use pillar::PillarFeatureNet;
 pub use se::SqueezeExcitation;

@@ -3,6 +3,7 @@
 //! `<name>.running_var` (ones). A training graph uses batch statistics and
 //! updates the running ones in place; an evaluation graph reads them.
 
+use super::module::Module;
 use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::norm::BatchNorm2d as BatchNormOp;
@@ -51,5 +52,18 @@ impl BatchNorm2d {
             (format!("{}.running_mean", self.name), Tensor::from_f32([self.channels], vec![0.0; self.channels])?),
             (format!("{}.running_var", self.name), Tensor::from_f32([self.channels], vec![1.0; self.channels])?),
         ])
+    }
+}
+
+impl Module for BatchNorm2d {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn parameters(&self) -> Vec<ValueId> {
+        BatchNorm2d::parameters(self)
+    }
+    /// Parameters, then the running statistics (nothing random).
+    fn initial_values(&self, _g: &Graph, _seed: u64, _stream: u32) -> Result<Vec<(String, Tensor)>> {
+        Ok(self.init()?.into_iter().chain(self.init_state()?).collect())
     }
 }

@@ -9,6 +9,7 @@
 //! dropped points carry zero features (as OpenPCDet's zero-padded pillar
 //! slots do) and are masked out of the maximum.
 
+use super::module::Module;
 use super::{BatchNorm2d, Linear};
 use crate::Result;
 use crate::graph::{Graph, ValueId};
@@ -67,5 +68,18 @@ impl PillarFeatureNet {
 
     pub fn init_state(&self) -> Result<Vec<(String, Tensor)>> {
         self.norm.init_state()
+    }
+}
+
+impl Module for PillarFeatureNet {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn parameters(&self) -> Vec<ValueId> {
+        PillarFeatureNet::parameters(self)
+    }
+    /// The linear layer's weights, the norm's, then its running statistics.
+    fn initial_values(&self, _g: &Graph, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        Ok(self.init(seed, stream)?.into_iter().chain(self.init_state()?).collect())
     }
 }

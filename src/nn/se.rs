@@ -4,6 +4,7 @@
 //! Parameter names and shapes match torchvision's, so its weights load by name.
 
 use super::conv::Conv2d;
+use super::module::Module;
 use crate::Result;
 use crate::graph::{Graph, ValueId};
 use crate::ops::conv::ConvGeom;
@@ -54,5 +55,17 @@ impl SqueezeExcitation {
         let mut v = self.fc1.init(g, seed, 2 * stream)?;
         v.extend(self.fc2.init(g, seed, 2 * stream + 1)?);
         Ok(v)
+    }
+}
+
+impl Module for SqueezeExcitation {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn parameters(&self) -> Vec<ValueId> {
+        SqueezeExcitation::parameters(self)
+    }
+    fn initial_values(&self, g: &Graph, seed: u64, stream: u32) -> Result<Vec<(String, Tensor)>> {
+        self.init(g, seed, stream)
     }
 }

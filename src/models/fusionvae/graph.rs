@@ -82,15 +82,17 @@ fn widths(width: usize) -> [usize; 4] {
 
 fn encoder(net: &mut Net, name: &str, x: ValueId, width: usize) -> Result<[ValueId; 4]> {
     let w = widths(width);
-    let f32_ = net.conv(&format!("{name}.stem"), x, w[0], 3, 1, 1)?;
-    let f32_ = net.encoder_cell(&format!("{name}.cell32"), f32_)?;
-    let f16 = net.conv(&format!("{name}.down16"), f32_, w[1], 3, 2, 1)?;
-    let f16 = net.encoder_cell(&format!("{name}.cell16"), f16)?;
-    let f8 = net.conv(&format!("{name}.down8"), f16, w[2], 3, 2, 1)?;
-    let f8 = net.encoder_cell(&format!("{name}.cell8"), f8)?;
-    let f4 = net.conv(&format!("{name}.down4"), f8, w[3], 3, 2, 1)?;
-    let f4 = net.encoder_cell(&format!("{name}.cell4"), f4)?;
-    Ok([f32_, f16, f8, f4])
+    net.scoped(name, |net| {
+        let f32_ = net.conv("stem", x, w[0], 3, 1, 1)?;
+        let f32_ = net.encoder_cell("cell32", f32_)?;
+        let f16 = net.conv("down16", f32_, w[1], 3, 2, 1)?;
+        let f16 = net.encoder_cell("cell16", f16)?;
+        let f8 = net.conv("down8", f16, w[2], 3, 2, 1)?;
+        let f8 = net.encoder_cell("cell8", f8)?;
+        let f4 = net.conv("down4", f8, w[3], 3, 2, 1)?;
+        let f4 = net.encoder_cell("cell4", f4)?;
+        Ok([f32_, f16, f8, f4])
+    })
 }
 
 fn dims_i64(g: &Graph, v: ValueId) -> Vec<i64> {

@@ -9,14 +9,16 @@ impl Net<'_> {
     /// NVAE encoder cell: x + 0.1 SE(conv3(swish(BN(conv3(swish(BN(x))))))).
     pub fn encoder_cell(&mut self, name: &str, x: ValueId) -> Result<ValueId> {
         let c = self.channels(x);
-        let t = self.bn(&format!("{name}.bn0"), x)?;
-        let t = self.g.silu(t)?;
-        let t = self.conv(&format!("{name}.conv0"), t, c, 3, 1, 1)?;
-        let t = self.bn(&format!("{name}.bn1"), t)?;
-        let t = self.g.silu(t)?;
-        let t = self.conv(&format!("{name}.conv1"), t, c, 3, 1, 1)?;
-        let t = self.se(&format!("{name}.se"), t)?;
-        self.residual(x, t)
+        self.scoped(name, |net| {
+            let t = net.bn("bn0", x)?;
+            let t = net.g.silu(t)?;
+            let t = net.conv("conv0", t, c, 3, 1, 1)?;
+            let t = net.bn("bn1", t)?;
+            let t = net.g.silu(t)?;
+            let t = net.conv("conv1", t, c, 3, 1, 1)?;
+            let t = net.se("se", t)?;
+            net.residual(x, t)
+        })
     }
 
     /// NVAE generator cell: BN, 1x1 expand, BN, swish, depthwise 5x5, BN,
@@ -24,17 +26,19 @@ impl Net<'_> {
     pub fn decoder_cell(&mut self, name: &str, x: ValueId, expand: usize) -> Result<ValueId> {
         let c = self.channels(x);
         let e = c * expand;
-        let t = self.bn(&format!("{name}.bn0"), x)?;
-        let t = self.conv(&format!("{name}.expand"), t, e, 1, 1, 1)?;
-        let t = self.bn(&format!("{name}.bn1"), t)?;
-        let t = self.g.silu(t)?;
-        let t = self.conv(&format!("{name}.depthwise"), t, e, 5, 1, e)?;
-        let t = self.bn(&format!("{name}.bn2"), t)?;
-        let t = self.g.silu(t)?;
-        let t = self.conv(&format!("{name}.project"), t, c, 1, 1, 1)?;
-        let t = self.bn(&format!("{name}.bn3"), t)?;
-        let t = self.se(&format!("{name}.se"), t)?;
-        self.residual(x, t)
+        self.scoped(name, |net| {
+            let t = net.bn("bn0", x)?;
+            let t = net.conv("expand", t, e, 1, 1, 1)?;
+            let t = net.bn("bn1", t)?;
+            let t = net.g.silu(t)?;
+            let t = net.conv("depthwise", t, e, 5, 1, e)?;
+            let t = net.bn("bn2", t)?;
+            let t = net.g.silu(t)?;
+            let t = net.conv("project", t, c, 1, 1, 1)?;
+            let t = net.bn("bn3", t)?;
+            let t = net.se("se", t)?;
+            net.residual(x, t)
+        })
     }
 
     fn residual(&mut self, x: ValueId, t: ValueId) -> Result<ValueId> {

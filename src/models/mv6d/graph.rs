@@ -39,20 +39,24 @@ pub const GRAD_CLIP: f32 = 10.0;
 
 /// A point-wise MLP over [1, C, N, K] (1x1 convolutions + BN + ReLU).
 fn shared_mlp(net: &mut Net, name: &str, mut x: ValueId, widths: &[usize]) -> Result<ValueId> {
-    for (i, &w) in widths.iter().enumerate() {
-        x = net.conv_bn_relu(&format!("{name}.{i}"), x, w, 1, 1)?;
-    }
-    Ok(x)
+    net.scoped(name, |net| {
+        for (i, &w) in widths.iter().enumerate() {
+            x = net.conv_bn_relu(&i.to_string(), x, w, 1, 1)?;
+        }
+        Ok(x)
+    })
 }
 
 /// A ResNet basic block at constant width.
 fn residual_block(net: &mut Net, name: &str, x: ValueId) -> Result<ValueId> {
     let c = net.channels(x);
-    let t = net.conv_bn_relu(&format!("{name}.0"), x, c, 3, 1)?;
-    let t = net.conv_with(&format!("{name}.1.conv"), t, c, 3, 1, 1, false)?;
-    let t = net.bn(&format!("{name}.1.bn"), t)?;
-    let t = net.g.add(t, x)?;
-    net.g.relu(t)
+    net.scoped(name, |net| {
+        let t = net.conv_bn_relu("0", x, c, 3, 1)?;
+        let t = net.conv_with("1.conv", t, c, 3, 1, 1, false)?;
+        let t = net.bn("1.bn", t)?;
+        let t = net.g.add(t, x)?;
+        net.g.relu(t)
+    })
 }
 
 /// PointNet++ MSG (sec. 4.4.1): xyz [B, N, 3], features [B, C, N] -> [B, branch, N].
@@ -186,7 +190,7 @@ pub fn dense_fusion(
 /// One head: the MLP then a plain 1x1 convolution to `out` channels -> [B N, out].
 fn head(net: &mut Net, cfg: &Config, name: &str, x: ValueId, out: usize) -> Result<ValueId> {
     let h = shared_mlp(net, name, x, &cfg.head)?;
-    let y = net.conv(&format!("{name}.out"), h, out, 1, 1, 1)?;
+    let y = net.scoped(name, |net| net.conv("out", h, out, 1, 1, 1))?;
     let d = net.g.shape(y).dims().to_vec();
     let (b, n) = (d[0] as i64, d[2] as i64);
     let y = net.g.reshape(y, &[b, out as i64, n])?;

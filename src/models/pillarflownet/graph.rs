@@ -75,9 +75,11 @@ struct Heads {
 }
 
 fn up_bn_relu(net: &mut Net, name: &str, x: ValueId, out: usize, k: usize) -> Result<ValueId> {
-    let t = net.up_by(&format!("{name}.deconv"), x, out, k, false)?;
-    let t = net.bn(&format!("{name}.bn"), t)?;
-    net.g.relu(t)
+    net.scoped(name, |net| {
+        let t = net.up_by("deconv", x, out, k, false)?;
+        let t = net.bn("bn", t)?;
+        net.g.relu(t)
+    })
 }
 
 fn encoder(net: &mut Net, cfg: &Config, name: &str, points: ValueId) -> Result<ValueId> {

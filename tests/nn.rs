@@ -273,7 +273,7 @@ fn collector_scopes_nest_names_and_init_follows_names() {
         let x = g.input("x", DType::F32, [2, 3, 8, 8]).unwrap();
         let f = g.input("f", DType::F32, [2, 12]).unwrap();
         let mut net = percept::nn::Net::new(&mut g, true);
-        let mut conv = |net: &mut percept::nn::Net| {
+        let conv = |net: &mut percept::nn::Net| {
             net.scoped("enc", |n| n.scoped("cell", |n| n.conv_bn_relu("0", x, 4, 3, 1))).unwrap();
         };
         if !swap {

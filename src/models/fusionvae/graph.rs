@@ -15,6 +15,13 @@
 //!
 //! Scales: 32x32 (width/2 channels), 16x16, 8x8 and 4x4 (width channels).
 //! Latent groups sit at 4x4 and 8x8 (Table 5.1).
+//!
+//! Fig. 5.2's boxes by function: `encoder` (the context encoder shared by
+//! the views, and the target encoder), `aggregate` and `bayes_prior` (the
+//! aggregation of the views), `generator_top` (h), `latent_group` with its
+//! `prior` p_l(z_l | x, z_<l) and `posterior` q_l(z_l | y, z_<l), the NVAE
+//! cells `encoder_cell` and `decoder_cell` (net.rs), `generator_tail`, and
+//! the loss `objective_eq_5_5` with `kl_balancing_alpha`.
 
 use super::{AggKind, Arch, Config, Likelihood, Posterior};
 use crate::Result;
@@ -227,103 +234,198 @@ fn add_to_views(g: &mut Graph, f: ValueId, feat: ValueId) -> Result<ValueId> {
     g.reshape(s, &[d[0] * MAX_VIEWS as i64, d[1], d[2], d[3]])
 }
 
+/// A diagonal Gaussian over one latent group's elements.
+#[derive(Clone, Copy)]
+struct Gaussian {
+    mu: ValueId,
+    log_sigma: ValueId,
+}
+
+/// Fig. 5.2 from left to right: the context encoder over the views (and,
+/// where the model has a posterior, the target encoder), the top of the
+/// generator, one latent group after the other, then the generator's
+/// upsampling path to the output distribution's parameters.
 fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u64) -> Result<Forward> {
     let width = cfg.width;
-    let w = widths(width);
     let batch = net.g.shape(inp.present).dims()[0];
     let ctx = encoder(net, "context", inp.views, width)?;
     let tgt = match (mode, inp.target) {
         (Mode::Train | Mode::Score, Some(t)) if cfg.arch.latent() => Some(encoder(net, "target", t, width)?),
         _ => None,
     };
-    let h = net.zeros_parameter("h", &[1, width, 4, 4])?;
-    // `feat`: the generator's feature map, grown from h group by group.
-    let mut feat = net.g.expand(h, &Shape::new([batch, width, 4, 4]))?;
-    let agg_kind = cfg.agg.kind;
-    if cfg.arch != Arch::FusionVae {
-        // The baselines' decoders see the aggregated views directly.
-        let a = aggregate(net.g, AggKind::Max, ctx[3], None, inp)?;
-        feat = net.g.add(feat, a)?;
-    }
-    let (mut kls, mut log_ratio) = (Vec::new(), None::<ValueId>);
+    let mut feat = generator_top(net, cfg, inp, &ctx, batch)?;
+    let mut fwd = Forward { out: feat, kls: Vec::new(), log_ratio: None };
     let mut side = 4;
-    let groups = cfg.groups();
-    for (l, &gside) in groups.iter().enumerate() {
+    for (l, &gside) in cfg.groups().iter().enumerate() {
         if gside != side {
-            feat = net.decoder_cell("gen.cell4", feat, 2)?;
-            feat = net.up("gen.up8", feat, w[2])?;
+            feat = generator_up8(net, cfg, feat)?;
             side = gside;
         }
         let fi = if side == 4 { 3 } else { 2 };
-        let name = format!("group{l}");
-        let first = l == 0;
-        let z_ch = cfg.size.latent;
-        let a = aggregate(net.g, agg_kind, ctx[fi], None, inp)?;
-        // The prior p_l(z | x, z_<l).
-        let (mu_p, ls_p) = if agg_kind == AggKind::Bayes {
-            // Add: each view's features plus the generator's; All (and the first group): the views alone.
-            let per_view_in = if first || cfg.agg.all { ctx[fi] } else { add_to_views(net.g, ctx[fi], feat)? };
-            let base = if !first && cfg.agg.all {
-                let t = net.g.silu(feat)?;
-                let raw = net.conv(&format!("{name}.prior_gen"), t, 2 * z_ch, 3, 1, 1)?;
-                Some(gaussian_params(net.g, raw, 1)?)
-            } else {
-                None
-            };
-            bayes_prior(net, &format!("{name}.prior"), per_view_in, base, inp, z_ch)?
-        } else {
-            let prior_in = if first {
-                a
-            } else if cfg.agg.all {
-                aggregate(net.g, agg_kind, ctx[fi], Some(feat), inp)?
-            } else {
-                net.g.add(a, feat)?
-            };
-            let t = net.g.silu(prior_in)?;
-            let raw = net.conv(&format!("{name}.prior"), t, 2 * z_ch, 3, 1, 1)?;
-            let (mu, ls) = gaussian_params(net.g, raw, 1)?;
-            if first {
-                // No view: p_1 = N(0, I).
-                (net.g.mul(mu, inp.any)?, net.g.mul(ls, inp.any)?)
-            } else {
-                (mu, ls)
-            }
-        };
-        let stream = 1 + l as u32;
-        let z = match &tgt {
-            Some(tf) => {
-                // The approximate posterior q_l(z | y, z_<l) (or q(z | x, y)).
-                let mut post_in = if first { tf[fi] } else { net.g.add(tf[fi], feat)? };
-                if cfg.posterior == Posterior::TargetAndViews {
-                    post_in = net.g.add(post_in, a)?;
-                }
-                let t = net.g.silu(post_in)?;
-                let raw = net.conv(&format!("{name}.posterior"), t, 2 * z_ch, 3, 1, 1)?;
-                let (mu_q, ls_q) = gaussian_params(net.g, raw, 1)?;
-                let z = net.g.gaussian_sample(mu_q, ls_q, inp.offset, noise_seed, stream)?;
-                let kl = net.g.gaussian_kl(mu_q, ls_q, mu_p, ls_p)?;
-                kls.push(per_sample_sum(net.g, kl)?);
-                if mode == Mode::Score {
-                    let lq = log_density(net.g, z, mu_q, ls_q)?;
-                    let lp = log_density(net.g, z, mu_p, ls_p)?;
-                    let r = net.g.sub(lq, lp)?;
-                    log_ratio = Some(match log_ratio {
-                        Some(acc) => net.g.add(acc, r)?,
-                        None => r,
-                    });
-                }
-                z
-            }
-            None => net.g.gaussian_sample(mu_p, ls_p, inp.offset, noise_seed, stream)?,
-        };
-        let zf = net.conv(&format!("{name}.z"), z, width, 1, 1, 1)?;
-        feat = net.g.add(feat, zf)?;
-        feat = net.decoder_cell(&format!("{name}.cell"), feat, 2)?;
+        let group = LatentGroup { index: l, z_ch: cfg.size.latent, stream: 1 + l as u32 };
+        feat = net.scoped(&format!("group{l}"), |net| {
+            latent_group(net, cfg, mode, inp, &group, ctx[fi], tgt.map(|t| t[fi]), feat, noise_seed, &mut fwd)
+        })?;
     }
     if side == 4 {
-        feat = net.decoder_cell("gen.cell4", feat, 2)?;
-        feat = net.up("gen.up8", feat, w[2])?;
+        feat = generator_up8(net, cfg, feat)?;
     }
+    fwd.out = generator_tail(net, cfg, inp, &ctx, feat)?;
+    Ok(fwd)
+}
+
+/// The generator's first feature map: the learned 4x4 vector h, and for the
+/// baselines (no latent groups to carry the views) the aggregated views.
+fn generator_top(net: &mut Net, cfg: &Config, inp: &Inputs, ctx: &[ValueId; 4], batch: usize) -> Result<ValueId> {
+    let width = cfg.width;
+    let h = net.zeros_parameter("h", &[1, width, 4, 4])?;
+    let feat = net.g.expand(h, &Shape::new([batch, width, 4, 4]))?;
+    if cfg.arch == Arch::FusionVae {
+        return Ok(feat);
+    }
+    let a = aggregate(net.g, AggKind::Max, ctx[3], None, inp)?;
+    net.g.add(feat, a)
+}
+
+/// From the 4x4 groups to the 8x8 ones: a generator cell, then 2x up.
+fn generator_up8(net: &mut Net, cfg: &Config, feat: ValueId) -> Result<ValueId> {
+    let feat = net.decoder_cell("gen.cell4", feat, 2)?;
+    net.up("gen.up8", feat, widths(cfg.width)[2])
+}
+
+/// One latent group l of the hierarchy.
+struct LatentGroup {
+    index: usize,
+    /// Latent channels.
+    z_ch: usize,
+    /// The Philox stream of its noise.
+    stream: u32,
+}
+
+impl LatentGroup {
+    fn first(&self) -> bool {
+        self.index == 0
+    }
+}
+
+/// Latent group l (inside its name scope `group<l>`): the prior
+/// p_l(z_l | x, z_<l) from the aggregated views and the generator's features,
+/// z_l sampled from the posterior q_l(z_l | y, z_<l) where there is a target
+/// (recording KL(q_l || p_l), and for scoring log q - log p), else from the
+/// prior; then z_l joins the generator's features through a 1x1 conv and a
+/// generator cell.
+#[allow(clippy::too_many_arguments)]
+fn latent_group(
+    net: &mut Net,
+    cfg: &Config,
+    mode: Mode,
+    inp: &Inputs,
+    group: &LatentGroup,
+    ctx_f: ValueId,
+    tgt_f: Option<ValueId>,
+    feat: ValueId,
+    noise_seed: u64,
+    fwd: &mut Forward,
+) -> Result<ValueId> {
+    let views = aggregate(net.g, cfg.agg.kind, ctx_f, None, inp)?;
+    let p = prior(net, cfg, inp, group, ctx_f, views, feat)?;
+    let z = match tgt_f {
+        Some(tf) => {
+            let q = posterior(net, cfg, group, tf, views, feat)?;
+            let z = net.g.gaussian_sample(q.mu, q.log_sigma, inp.offset, noise_seed, group.stream)?;
+            let kl = net.g.gaussian_kl(q.mu, q.log_sigma, p.mu, p.log_sigma)?;
+            fwd.kls.push(per_sample_sum(net.g, kl)?);
+            if mode == Mode::Score {
+                let lq = log_density(net.g, z, q.mu, q.log_sigma)?;
+                let lp = log_density(net.g, z, p.mu, p.log_sigma)?;
+                let r = net.g.sub(lq, lp)?;
+                fwd.log_ratio = Some(match fwd.log_ratio {
+                    Some(acc) => net.g.add(acc, r)?,
+                    None => r,
+                });
+            }
+            z
+        }
+        None => net.g.gaussian_sample(p.mu, p.log_sigma, inp.offset, noise_seed, group.stream)?,
+    };
+    let zf = net.conv("z", z, cfg.width, 1, 1, 1)?;
+    let feat = net.g.add(feat, zf)?;
+    net.decoder_cell("cell", feat, 2)
+}
+
+/// The prior p_l(z_l | x, z_<l) (sec. 5.3.2). With Bayesian aggregation
+/// each view gives a Gaussian and they are fused with a base Gaussian (the
+/// generator's, for the `All` variants after the first group). Otherwise one
+/// conv reads the aggregated views (`views`), plus the generator's features
+/// after the first group: added (`Add`) or as one more member of the
+/// aggregate (`All`). Without any view the first prior is N(0, I).
+fn prior(
+    net: &mut Net,
+    cfg: &Config,
+    inp: &Inputs,
+    group: &LatentGroup,
+    ctx_f: ValueId,
+    views: ValueId,
+    feat: ValueId,
+) -> Result<Gaussian> {
+    let (first, z_ch) = (group.first(), group.z_ch);
+    if cfg.agg.kind == AggKind::Bayes {
+        // Add: each view's features plus the generator's; All (and the first group): the views alone.
+        let per_view_in = if first || cfg.agg.all { ctx_f } else { add_to_views(net.g, ctx_f, feat)? };
+        let base = if !first && cfg.agg.all {
+            let t = net.g.silu(feat)?;
+            let raw = net.conv("prior_gen", t, 2 * z_ch, 3, 1, 1)?;
+            Some(gaussian_params(net.g, raw, 1)?)
+        } else {
+            None
+        };
+        let (mu, log_sigma) = bayes_prior(net, "prior", per_view_in, base, inp, z_ch)?;
+        return Ok(Gaussian { mu, log_sigma });
+    }
+    let prior_in = if first {
+        views
+    } else if cfg.agg.all {
+        aggregate(net.g, cfg.agg.kind, ctx_f, Some(feat), inp)?
+    } else {
+        net.g.add(views, feat)?
+    };
+    let t = net.g.silu(prior_in)?;
+    let raw = net.conv("prior", t, 2 * z_ch, 3, 1, 1)?;
+    let (mu, ls) = gaussian_params(net.g, raw, 1)?;
+    if first {
+        // No view: p_1 = N(0, I).
+        return Ok(Gaussian { mu: net.g.mul(mu, inp.any)?, log_sigma: net.g.mul(ls, inp.any)? });
+    }
+    Ok(Gaussian { mu, log_sigma: ls })
+}
+
+/// The approximate posterior q_l(z_l | y, z_<l) from the target's features
+/// and the generator's (after the first group); `TargetAndViews` (Table
+/// 5.5's ablation) adds the aggregated views: q(z | x, y).
+fn posterior(
+    net: &mut Net,
+    cfg: &Config,
+    group: &LatentGroup,
+    tgt_f: ValueId,
+    views: ValueId,
+    feat: ValueId,
+) -> Result<Gaussian> {
+    let mut post_in = if group.first() { tgt_f } else { net.g.add(tgt_f, feat)? };
+    if cfg.posterior == Posterior::TargetAndViews {
+        post_in = net.g.add(post_in, views)?;
+    }
+    let t = net.g.silu(post_in)?;
+    let raw = net.conv("posterior", t, 2 * group.z_ch, 3, 1, 1)?;
+    let (mu, log_sigma) = gaussian_params(net.g, raw, 1)?;
+    Ok(Gaussian { mu, log_sigma })
+}
+
+/// The generator from 8x8 up to 32x32 (with the `+S` baselines' skip
+/// connections from the aggregated views at every scale), then the output
+/// distribution's parameters.
+fn generator_tail(net: &mut Net, cfg: &Config, inp: &Inputs, ctx: &[ValueId; 4], feat: ValueId) -> Result<ValueId> {
+    let w = widths(cfg.width);
+    let mut feat = feat;
     if cfg.arch.skips() {
         let a = aggregate(net.g, AggKind::Max, ctx[2], None, inp)?;
         feat = net.g.add(feat, a)?;
@@ -339,8 +441,7 @@ fn forward(net: &mut Net, cfg: &Config, mode: Mode, inp: &Inputs, noise_seed: u6
     }
     let t = net.bn("out.bn", feat)?;
     let t = net.g.silu(t)?;
-    let out = net.conv("out.conv", t, cfg.likelihood.channels(), 3, 1, 1)?;
-    Ok(Forward { out, kls, log_ratio })
+    net.conv("out.conv", t, cfg.likelihood.channels(), 3, 1, 1)
 }
 
 /// -log p(target | decoder output) summed per sample: [B] (nats).
@@ -370,6 +471,59 @@ fn mean_image(g: &mut Graph, likelihood: Likelihood, out: ValueId) -> Result<Val
             g.minimum(e, one)
         }
     }
+}
+
+/// The training objective, eq. 5.5, per data dimension: the reconstruction
+/// NLL plus beta times the alpha_l-weighted KL terms of the latent groups,
+/// averaged over the batch. beta (the KL warm-up) and the blend of the KL
+/// balancing (NVAE's alpha_l, normalised to mean 1, without gradient) are
+/// inputs, so one graph serves the whole schedule. Also outputs the
+/// reconstruction, the KL and each group's KL (per dimension) for the log.
+fn objective_eq_5_5(g: &mut Graph, cfg: &Config, fwd: &Forward, target: ValueId, batch: usize) -> Result<ValueId> {
+    let recon = reconstruction(g, cfg.likelihood, fwd.out, target)?;
+    let per_dim = g.scalar(1.0 / PIXELS as f64)?;
+    let mut total = recon;
+    let recon_mean = g.mean(recon, 0, false)?;
+    let recon_dim = g.mul(recon_mean, per_dim)?;
+    g.output("recon", recon_dim)?;
+    if !fwd.kls.is_empty() {
+        let beta = g.input(BETA, DType::F32, Shape::scalar())?;
+        let balance = g.input(BALANCE, DType::F32, Shape::scalar())?;
+        let cols: Vec<ValueId> = fwd.kls.iter().map(|&k| g.reshape(k, &[batch as i64, 1])).collect::<Result<_>>()?;
+        let kl = g.concat(&cols, 1)?;
+        let kl_mean = g.mean(kl, 0, false)?;
+        let alpha = kl_balancing_alpha(g, cfg, kl_mean, balance)?;
+        let weighted = g.mul(kl, alpha)?;
+        let weighted = g.sum(weighted, 1, false)?;
+        let weighted = g.mul(weighted, beta)?;
+        total = g.add(total, weighted)?;
+        let kl_total = g.sum(kl, 1, false)?;
+        let kl_m = g.mean(kl_total, 0, false)?;
+        let kl_dim = g.mul(kl_m, per_dim)?;
+        g.output("kl", kl_dim)?;
+        g.output("kl_groups", kl_mean)?;
+    }
+    let mean_total = g.mean(total, 0, false)?;
+    g.mul(mean_total, per_dim)
+}
+
+/// alpha_l of eq. 5.5: each group's share of the batch's KL (`kl_mean` [L])
+/// relative to NVAE's size prior, normalised to mean 1, without gradient;
+/// blended with 1 by `balance` (0 at the start of training, 1 after it).
+fn kl_balancing_alpha(g: &mut Graph, cfg: &Config, kl_mean: ValueId, balance: ValueId) -> Result<ValueId> {
+    let floor = g.scalar(0.01)?;
+    let share = g.add(kl_mean, floor)?;
+    let share = g.stop_gradient(share)?;
+    let priors: Vec<ValueId> =
+        balance_prior(cfg).into_iter().map(|p| g.fill(p, DType::F32, [1])).collect::<Result<_>>()?;
+    let prior = g.concat(&priors, 0)?;
+    let coeff = g.div(share, prior)?;
+    let mc = g.mean(coeff, 0, false)?;
+    let coeff = g.div(coeff, mc)?;
+    let one = g.scalar(1.0)?;
+    let coeff_m1 = g.sub(coeff, one)?;
+    let shift = g.mul(coeff_m1, balance)?;
+    g.add(shift, one)
 }
 
 /// NVAE's KL balancing weights per group before normalisation: bigger
@@ -418,46 +572,8 @@ pub fn build(cfg: &Config, mode: Mode, batch: usize) -> Result<Built> {
             g.output("recon", recon)?;
         }
         Mode::Train => {
-            let recon = reconstruction(&mut g, cfg.likelihood, fwd.out, target.expect("train has a target"))?;
-            let per_dim = g.scalar(1.0 / PIXELS as f64)?;
-            let mut total = recon;
-            let recon_mean = g.mean(recon, 0, false)?;
-            let recon_dim = g.mul(recon_mean, per_dim)?;
-            g.output("recon", recon_dim)?;
-            if !fwd.kls.is_empty() {
-                let beta = g.input(BETA, DType::F32, Shape::scalar())?;
-                let balance = g.input(BALANCE, DType::F32, Shape::scalar())?;
-                let cols: Vec<ValueId> =
-                    fwd.kls.iter().map(|&k| g.reshape(k, &[batch as i64, 1])).collect::<Result<_>>()?;
-                let kl = g.concat(&cols, 1)?;
-                // alpha_l (eq. 5.5): per-group KL share relative to NVAE's size prior,
-                // normalised to mean 1, without gradient; blended with 1 by `balance`.
-                let kl_mean = g.mean(kl, 0, false)?;
-                let floor = g.scalar(0.01)?;
-                let share = g.add(kl_mean, floor)?;
-                let share = g.stop_gradient(share)?;
-                let priors: Vec<ValueId> =
-                    balance_prior(cfg).into_iter().map(|p| g.fill(p, DType::F32, [1])).collect::<Result<_>>()?;
-                let prior = g.concat(&priors, 0)?;
-                let coeff = g.div(share, prior)?;
-                let mc = g.mean(coeff, 0, false)?;
-                let coeff = g.div(coeff, mc)?;
-                let one = g.scalar(1.0)?;
-                let coeff_m1 = g.sub(coeff, one)?;
-                let shift = g.mul(coeff_m1, balance)?;
-                let alpha = g.add(shift, one)?;
-                let weighted = g.mul(kl, alpha)?;
-                let weighted = g.sum(weighted, 1, false)?;
-                let weighted = g.mul(weighted, beta)?;
-                total = g.add(total, weighted)?;
-                let kl_total = g.sum(kl, 1, false)?;
-                let kl_m = g.mean(kl_total, 0, false)?;
-                let kl_dim = g.mul(kl_m, per_dim)?;
-                g.output("kl", kl_dim)?;
-                g.output("kl_groups", kl_mean)?;
-            }
-            let mean_total = g.mean(total, 0, false)?;
-            let loss = g.mul(mean_total, per_dim)?;
+            let target = target.expect("train has a target");
+            let loss = objective_eq_5_5(&mut g, cfg, &fwd, target, batch)?;
             g.output("loss", loss)?;
             Optimizer::adamax().with_clip_grad_norm(GRAD_CLIP).minimize(&mut g, loss, &params)?;
         }

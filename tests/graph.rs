@@ -227,3 +227,34 @@ fn errors_keep_their_kind_and_gain_the_node() {
     assert!(matches!(e, Error::Limit(_)), "{e:?}");
     assert!(e.to_string().contains("node 0 (adaptive_avg_pool2d") && e.to_string().contains("loop budget"), "{e}");
 }
+
+/// A graph constant travels with the graph: both executors load it when they
+/// are made, a run neither needs nor takes it, and it is not a persistent
+/// value (no checkpoint holds it).
+#[test]
+fn constants_are_loaded_once_and_never_fed() {
+    use percept::graph::Executor;
+    let mut g = Graph::new();
+    let x = g.input("x", DType::F32, [3]).unwrap();
+    let c = g.constant("c", Tensor::from_f32([3], vec![1.0, 2.0, 3.0]).unwrap()).unwrap();
+    let idx = g.constant("idx", Tensor::from_u32([2], vec![2, 0]).unwrap()).unwrap();
+    let y = g.add(x, c).unwrap();
+    let y = g.gather(y, idx, 0).unwrap();
+    g.output("y", y).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    let xt = Tensor::from_f32([3], vec![10.0, 20.0, 30.0]).unwrap();
+    let mut cpu = CpuExecutor::new(&plan);
+    for _ in 0..2 {
+        assert_eq!(cpu.run(&[("x", &xt)]).unwrap().get("y").unwrap().as_f32().unwrap(), &[33.0, 11.0]);
+    }
+    let fed = cpu.run(&[("x", &xt), ("c", &xt)]).unwrap_err().to_string();
+    assert!(fed.contains("no Input named 'c'"), "{fed}");
+    assert!(cpu.persistent_values().is_empty());
+    let Some(dev) = common::device() else { return };
+    let mut gpu = GpuExecutor::new(dev, &plan).unwrap();
+    for _ in 0..2 {
+        assert_eq!(gpu.run(&[("x", &xt)]).unwrap().get("y").unwrap().as_f32().unwrap(), &[33.0, 11.0]);
+    }
+    assert!(gpu.run(&[("x", &xt), ("c", &xt)]).is_err());
+    assert!(gpu.persistent_values().is_empty());
+}

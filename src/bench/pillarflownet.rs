@@ -89,15 +89,13 @@ pub fn cases() -> Result<Vec<Case>> {
     let tiny = Config::new("tiny", Mode::MultiTask)?;
     let mut train = graph::build(&tiny, Purpose::Train)?;
     let mut feed = training_inputs(&tiny, &pair)?;
-    feed.extend(graph::constant_inputs(&tiny, Purpose::Train)?);
     feed.push((crate::train::optimizer::LR_INPUT.to_string(), Tensor::from_f32([1], vec![0.0])?));
     let params = std::mem::take(&mut train.init);
     v.push(model_case("pillarflownet tiny: training step (MT)", train.graph, feed, params)?);
     for size in ["tiny", "paper"] {
         let cfg = Config::new(size, Mode::MultiTask)?;
         let mut infer = graph::build(&cfg, Purpose::Infer)?;
-        let mut feed = network_inputs(&cfg, &pair)?;
-        feed.extend(graph::constant_inputs(&cfg, Purpose::Infer)?);
+        let feed = network_inputs(&cfg, &pair)?;
         let params = std::mem::take(&mut infer.init);
         v.push(model_case(&format!("pillarflownet {size}: forward + decoding + NMS"), infer.graph, feed, params)?);
     }
@@ -128,8 +126,7 @@ pub fn stage_reports(device: &std::sync::Arc<crate::Device>) -> Result<Vec<Stage
         let plan = Plan::new(&built.graph)?;
         let mut exe = GpuExecutor::new(device.clone(), &plan)?;
         crate::train::trainer::set_values(&mut exe, &built.init)?;
-        let mut inputs = network_inputs(&cfg, &pair)?;
-        inputs.extend(graph::constant_inputs(&cfg, Purpose::Infer)?);
+        let inputs = network_inputs(&cfg, &pair)?;
         let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
         exe.run(&feed)?;
         let runs = if size == "tiny" { 5 } else { 2 };

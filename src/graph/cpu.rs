@@ -9,7 +9,7 @@ use std::collections::HashMap;
 
 pub struct CpuExecutor {
     plan: Plan,
-    /// Parameters and state (state starts as zeros).
+    /// Parameters, state (starting as zeros) and the graph's constants.
     persistent: HashMap<ValueId, Tensor>,
 }
 
@@ -20,6 +20,7 @@ impl CpuExecutor {
             .map(ValueId)
             .filter(|&v| g.value(v).kind == ValueKind::State)
             .map(|v| (v, Tensor::zeros(g.dtype(v), g.shape(v).clone())))
+            .chain(g.constants().map(|(v, t)| (v, t.clone())))
             .collect();
         CpuExecutor { plan: plan.clone(), persistent }
     }

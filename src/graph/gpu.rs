@@ -261,7 +261,7 @@ impl GpuExecutor {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        Ok(GpuExecutor {
+        let exe = GpuExecutor {
             device,
             plan,
             buffers,
@@ -270,7 +270,11 @@ impl GpuExecutor {
             staging,
             fault_staging,
             parameters_set: HashSet::new(),
-        })
+        };
+        for (v, t) in exe.plan.gpu_graph().constants() {
+            exe.write(v, t)?;
+        }
+        Ok(exe)
     }
 
     pub fn plan(&self) -> &Plan {

@@ -28,6 +28,7 @@ use crate::ops::OpRef;
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};
 use crate::{Error, Result};
 use std::fmt;
+use std::sync::Arc;
 
 /// A value of a graph.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -47,6 +48,10 @@ pub enum ValueKind {
     State,
     /// Produced by a node; lives only while needed.
     Intermediate,
+    /// Fixed data the graph carries (anchors, an index list): an executor
+    /// loads it once when it is made; no run takes it and no checkpoint
+    /// holds it.
+    Constant,
 }
 
 #[derive(Clone, Debug)]
@@ -60,6 +65,8 @@ pub struct Value {
     /// For the output of an in-place update: the parameter or state value
     /// whose buffer it overwrites (this value is its new version).
     pub updates: Option<ValueId>,
+    /// The data of a `Constant`.
+    pub data: Option<Arc<Tensor>>,
 }
 
 #[derive(Clone, Debug)]
@@ -114,8 +121,20 @@ impl Graph {
         if self.find(name).is_some() {
             return Err(Error::Invalid(format!("the graph already has a value named '{name}'")));
         }
-        self.values.push(Value { info, kind, name: Some(name.to_string()), producer: None, updates: None });
+        self.values.push(Value { info, kind, name: Some(name.to_string()), producer: None, updates: None, data: None });
         Ok(ValueId(self.values.len() - 1))
+    }
+
+    /// Fixed data every run reads (see `ValueKind::Constant`).
+    pub fn constant(&mut self, name: &str, t: Tensor) -> Result<ValueId> {
+        let v = self.named(name, t.info(), ValueKind::Constant)?;
+        self.values[v.0].data = Some(Arc::new(t));
+        Ok(v)
+    }
+
+    /// Every constant with its data.
+    pub fn constants(&self) -> impl Iterator<Item = (ValueId, &Tensor)> {
+        self.values.iter().enumerate().filter_map(|(i, v)| v.data.as_deref().map(|t| (ValueId(i), t)))
     }
 
     /// A value given anew on every run.
@@ -213,6 +232,7 @@ impl Graph {
                     name: None,
                     producer: Some((node, k)),
                     updates: updates[k],
+                    data: None,
                 });
                 ValueId(self.values.len() - 1)
             })

@@ -99,6 +99,7 @@ pub fn separate(lowered: &mut Lowered) -> Result<()> {
                         name: None,
                         producer: None,
                         updates: None,
+                        data: None,
                     });
                     claimed.push(false);
                     nodes.push(Node { op: Arc::new(Copy), inputs: vec![v], outputs: vec![c] });

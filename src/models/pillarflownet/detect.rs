@@ -35,7 +35,6 @@ pub struct Prediction {
 pub struct Detector {
     pub cfg: Config,
     pub exe: AnyExecutor,
-    constants: Vec<(String, Tensor)>,
 }
 
 impl Detector {
@@ -43,7 +42,7 @@ impl Detector {
         let Built { graph, .. } = graph::build(cfg, Purpose::Infer)?;
         let plan = Plan::new(&graph)?;
         let exe = AnyExecutor::new(device, &plan)?;
-        Ok(Detector { cfg: cfg.clone(), exe, constants: graph::constant_inputs(cfg, Purpose::Infer)? })
+        Ok(Detector { cfg: cfg.clone(), exe })
     }
 
     /// A detector with a checkpoint's weights (config and mode from its metadata);
@@ -58,8 +57,7 @@ impl Detector {
 
     /// Runs a cropped, limited pair.
     pub fn predict(&mut self, pair: &FramePair) -> Result<Prediction> {
-        let mut inputs = network_inputs(&self.cfg, pair)?;
-        inputs.extend(self.constants.iter().cloned());
+        let inputs = network_inputs(&self.cfg, pair)?;
         let feed: Vec<(&str, &Tensor)> = inputs.iter().map(|(n, t)| (n.as_str(), t)).collect();
         let out = self.exe.run(&feed)?;
         let mut p = Prediction::default();

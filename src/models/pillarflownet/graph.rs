@@ -180,7 +180,7 @@ pub fn build(cfg: &Config, purpose: Purpose) -> Result<Built> {
     let points0 = g.input(POINTS0, DType::F32, [n, 4])?;
     let points1 = g.input(POINTS1, DType::F32, [n, 4])?;
     let cells0 = g.input(CELLS0, DType::U32, [n])?;
-    let anchors = if cfg.mode.detects() { Some(g.input(ANCHORS, DType::F32, [cfg.anchors(), 7])?) } else { None };
+    let anchors = if cfg.mode.detects() { Some(g.constant(ANCHORS, cfg.anchor_tensor()?)?) } else { None };
     let mut net = Net::new(&mut g, purpose == Purpose::Train);
     let mut stages = Vec::new();
     let heads = forward(&mut net, cfg, points0, points1, cells0, &mut stages)?;
@@ -243,7 +243,8 @@ pub fn build(cfg: &Config, purpose: Purpose) -> Result<Built> {
                 let top = g.slice(order, 0, 0, k, 1)?;
                 let top_scores = g.gather(scores, top, 0)?;
                 let top_boxes = g.gather(boxes, top, 0)?;
-                let cols = g.input("bev_columns", DType::U32, [5])?;
+                // The BEV box of a 7-vector: x, y, l, w, yaw.
+                let cols = g.constant("bev_columns", Tensor::from_u32([5], vec![0, 1, 3, 4, 6])?)?;
                 let bev = g.gather(top_boxes, cols, 1)?;
                 let (keep, count) = g.nms_rotated(bev, top_scores, NMS_IOU, MAX_DETECTIONS)?;
                 g.output("top_boxes", top_boxes)?;
@@ -254,16 +255,4 @@ pub fn build(cfg: &Config, purpose: Purpose) -> Result<Built> {
         }
     }
     Ok(Built { graph: g, parameters, init, stages })
-}
-
-/// The constant inputs every run of a graph takes: anchors and the BEV columns (x, y, l, w, yaw).
-pub fn constant_inputs(cfg: &Config, purpose: Purpose) -> Result<Vec<(String, Tensor)>> {
-    let mut v = Vec::new();
-    if cfg.mode.detects() {
-        v.push((ANCHORS.to_string(), cfg.anchor_tensor()?));
-        if purpose == Purpose::Infer {
-            v.push(("bev_columns".to_string(), Tensor::from_u32([5], vec![0, 1, 3, 4, 6])?));
-        }
-    }
-    Ok(v)
 }

@@ -26,8 +26,6 @@ pub struct PairStream {
     pub augment: bool,
     /// Use only the first this many pairs of each epoch's order (quick runs, tests).
     pub limit: Option<usize>,
-    /// The anchors: the same every step.
-    pub constants: Vec<(String, Tensor)>,
 }
 
 impl PairStream {
@@ -55,9 +53,7 @@ impl DataSource for PairStream {
         }
         pair.crop();
         pair.limit(self.cfg.max_points);
-        let mut inputs = training_inputs(&self.cfg, &pair)?;
-        inputs.extend(self.constants.iter().cloned());
-        Ok(inputs)
+        training_inputs(&self.cfg, &pair)
     }
 }
 
@@ -85,8 +81,7 @@ impl TrainJob {
     pub fn stream(&self) -> Result<PairStream> {
         let set = PairSet::open(&self.data)?;
         let db = if self.augment { augment::database(&set, DATABASE_STRIDE, DATABASE_MAX)? } else { Vec::new() };
-        let constants = graph::constant_inputs(&self.cfg, Purpose::Train)?;
-        Ok(PairStream { set, cfg: self.cfg.clone(), db, augment: self.augment, limit: self.limit, constants })
+        Ok(PairStream { set, cfg: self.cfg.clone(), db, augment: self.augment, limit: self.limit })
     }
 
     /// Trains on `exe` (a plan of `graph::build(cfg, Purpose::Train)`),

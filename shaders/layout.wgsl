@@ -38,6 +38,9 @@ struct GridParams {
     src_strides: vec4<i32>, // along (d2, d1, d0)
     dst_strides: vec4<u32>,
     dst_base: u32,
+    _p0: u32,               // the struct rounds up to 16 bytes: spelt out, as in the Rust struct
+    _p1: u32,
+    _p2: u32,
 }
 @group(0) @binding(0) var<uniform> g: GridParams;
 

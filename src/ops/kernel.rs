@@ -1,13 +1,15 @@
 //! What an op hands the GPU executor: dispatches of WGSL entry points with
 //! their uniforms and buffer bindings.
 
+use super::uniforms::UniformBlock;
 use crate::Result;
 use crate::shape_err;
 use crate::tensor::TensorInfo;
 use std::sync::Arc;
 
 /// Bytes reserved for one dispatch's uniforms (64 words). Every shader's
-/// uniform struct must fit; the executor checks the words it is given.
+/// uniform struct must fit (tests/uniforms.rs checks the structs); the
+/// executor checks the words it is given.
 pub const PARAMS_BYTES: usize = 256;
 /// Most dims a kernel's uniforms carry (two vec4<u32>).
 pub const MAX_RANK: usize = 8;
@@ -117,8 +119,29 @@ impl Dispatch {
         self.constants.push((name, v));
         self
     }
+    /// The dispatch's uniforms: the shader's uniform block as its Rust struct.
+    /// Panics when the block is not one of this dispatch's shader (a slip
+    /// that would otherwise feed one struct's words to another's fields).
+    pub fn uniforms<T: UniformBlock>(mut self, p: T) -> Dispatch {
+        assert!(
+            T::LAYOUT.shaders.contains(&self.shader),
+            "{} is a uniform block of {:?}, not of {}",
+            T::LAYOUT.rust_name,
+            T::LAYOUT.shaders,
+            self.shader
+        );
+        self.params = bytemuck::cast_slice(std::slice::from_ref(&p)).to_vec();
+        self
+    }
+    /// Transitional: positional uniform words (being replaced by `uniforms`).
     pub fn params(mut self, p: Params) -> Dispatch {
         self.params = p.0;
+        self
+    }
+    /// Uniforms of a kernel whose block is an `array<vec4<u32>, N>` that
+    /// varies with the kernel (generated at run time), word by word.
+    pub fn uniform_words(mut self, w: UniformWords) -> Dispatch {
+        self.params = w.0;
         self
     }
     pub fn read(mut self, slot: Slot) -> Dispatch {
@@ -189,6 +212,37 @@ pub fn grid_1d(threads: usize, wg: u32, max_dim: u32) -> [u32; 3] {
     let x = groups.min(max_dim as u64);
     let y = groups.div_ceil(x);
     [x as u32, y.min(u32::MAX as u64) as u32, 1]
+}
+
+/// The uniform words of a generated kernel whose block is an
+/// `array<vec4<u32>, N>` with N depending on the kernel (fused chains, the
+/// strided copies and slice gradients of layout.rs): its layout is the
+/// generator's, word by word, so there is no struct to name it. Every other
+/// kernel takes its typed block (`ops::uniforms`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct UniformWords(pub Vec<u32>);
+
+impl UniformWords {
+    pub fn new() -> UniformWords {
+        UniformWords(Vec::new())
+    }
+    pub fn u32(mut self, v: u32) -> UniformWords {
+        self.0.push(v);
+        self
+    }
+    pub fn i32(self, v: i32) -> UniformWords {
+        self.u32(v as u32)
+    }
+    pub fn f32(self, v: f32) -> UniformWords {
+        self.u32(v.to_bits())
+    }
+    /// Pads to a 16-byte boundary (the next vec4).
+    pub fn align4(mut self) -> UniformWords {
+        while !self.0.len().is_multiple_of(4) {
+            self.0.push(0);
+        }
+        self
+    }
 }
 
 /// Builder for the uniform words of a dispatch, following WGSL's uniform

@@ -11,6 +11,7 @@ pub mod conv;
 pub mod conv_direct;
 pub mod kernel;
 pub mod testdata;
+pub mod uniforms;
 
 pub mod adaptive_pool;
 pub mod elementwise;

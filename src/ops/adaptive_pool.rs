@@ -11,9 +11,10 @@
 //! larger than the kernels' loop budget is refused (llvmpipe would cut it
 //! short silently), so pool such maps in two steps.
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::pool::plane_grid;
 use super::testdata::normal;
+use super::uniforms::AdaptivePoolParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -59,9 +60,9 @@ impl AdaptiveAvgPool2d {
         Ok(())
     }
 
-    fn params(d: &[usize; 6]) -> Result<Params> {
+    fn params(d: &[usize; 6]) -> Result<AdaptivePoolParams> {
         u32_of(d[0] * d[1] * d[2] * d[3], "elements")?;
-        Ok(Params::new().u32(d[2] as u32).u32(d[3] as u32).u32(d[4] as u32).u32(d[5] as u32))
+        Ok(AdaptivePoolParams { h: d[2] as u32, w: d[3] as u32, h_out: d[4] as u32, w_out: d[5] as u32 })
     }
 }
 
@@ -101,7 +102,7 @@ impl Op for AdaptiveAvgPool2d {
         self.check_budget("adaptive_avg_pool2d", &d)?;
         Ok(vec![
             Dispatch::new("adaptive_pool", "adaptive_avg_pool2d")
-                .params(Self::params(&d)?)
+                .uniforms(Self::params(&d)?)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?),
@@ -192,7 +193,7 @@ impl Op for AdaptiveAvgPoolBackward {
         }
         Ok(vec![
             Dispatch::new("adaptive_pool", "adaptive_avg_pool2d_backward")
-                .params(AdaptiveAvgPool2d::params(&d)?)
+                .uniforms(AdaptiveAvgPool2d::params(&d)?)
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
                 .groups(plane_grid(cx, d[0] * d[1], d[2], d[3])?),

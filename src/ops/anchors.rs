@@ -21,8 +21,9 @@
 //!   positive) and matched (box index, 0xFFFFFFFF unless positive).
 
 use super::boxes::{Rect, intersection_area, iou_of};
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::testdata::uniform;
+use super::uniforms::AnchorParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -51,8 +52,17 @@ fn rows7(op: &str, inputs: &[TensorInfo], names: &[&str]) -> Result<usize> {
     Ok(a)
 }
 
-fn params(n: usize, m: usize, c: (usize, usize), pos: f32, neg: f32) -> Params {
-    Params::new().u32(n as u32).u32(m as u32).u32(c.0 as u32).u32(c.1 as u32).f32(pos).f32(neg).f32(1.0).u32(0)
+fn params(n: usize, m: usize, c: (usize, usize), pos: f32, neg: f32) -> AnchorParams {
+    AnchorParams {
+        n: n as u32,
+        m: m as u32,
+        c0: c.0 as u32,
+        c1: c.1 as u32,
+        pos_iou: pos,
+        neg_iou: neg,
+        one: 1.0,
+        _p0: 0,
+    }
 }
 
 /// The residual code of `b` against anchor `a` (eq. 3.1).
@@ -91,7 +101,7 @@ fn map_rows(a: &Tensor, b: &Tensor, f: impl Fn(&[f32], &[f32]) -> [f32; 7]) -> R
 
 /// One invocation per item (rows for the coding kernels, elements for the delta kernels).
 fn per_item(entry: &'static str, cx: &EncodeCtx, items: usize, reads: usize, writes: usize) -> Result<Vec<Dispatch>> {
-    let mut d = Dispatch::new("anchors", entry).params(params(items, 0, (0, 0), 0.0, 0.0));
+    let mut d = Dispatch::new("anchors", entry).uniforms(params(items, 0, (0, 0), 0.0, 0.0));
     for i in 0..reads {
         d = d.read(Slot::In(i));
     }
@@ -346,7 +356,7 @@ impl Op for AnchorTargets {
         let p = |c: (usize, usize)| params(a, m, c, self.pos_iou, self.neg_iou);
         let mut v = vec![
             Dispatch::new("anchors", "anchor_iou")
-                .params(p((0, 0)))
+                .uniforms(p((0, 0)))
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Scratch(0))
@@ -358,7 +368,7 @@ impl Op for AnchorTargets {
             let c1 = (c0 + LOOP_BUDGET).min(a);
             v.push(
                 Dispatch::new("anchors", "gt_best")
-                    .params(p((c0, c1)))
+                    .uniforms(p((c0, c1)))
                     .read(Slot::Scratch(0))
                     .write(Slot::Scratch(1))
                     .groups(cx.grid(m, 64)),
@@ -367,7 +377,7 @@ impl Op for AnchorTargets {
         }
         v.push(
             Dispatch::new("anchors", "assign")
-                .params(p((0, 0)))
+                .uniforms(p((0, 0)))
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::Scratch(0))

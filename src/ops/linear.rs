@@ -2,9 +2,10 @@
 //! W [out, in], b [out] optional. The matmul kernels (transpose_b) then the
 //! bias in place (shaders/linear.wgsl).
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::matmul::Matmul;
 use super::testdata::normal;
+use super::uniforms::LinearParams;
 use super::{Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -96,9 +97,9 @@ impl Op for Linear {
         })?;
         if cx.inputs.len() == 3 && rows * out > 0 {
             let groups = super::elementwise::row_grid_3d(rows, out, cx.caps.max_workgroups_per_dim)?;
-            let p = Params::new().u32(u32_of(rows, "rows")?).u32(u32_of(out, "features")?).u32(0).u32(0);
+            let p = LinearParams { rows: u32_of(rows, "rows")?, cols: u32_of(out, "features")?, _p0: 0, _p1: 0 };
             v.push(
-                Dispatch::new("linear", "linear_bias").params(p).read(Slot::In(2)).write(Slot::Out(0)).groups(groups),
+                Dispatch::new("linear", "linear_bias").uniforms(p).read(Slot::In(2)).write(Slot::Out(0)).groups(groups),
             );
         }
         Ok(v)

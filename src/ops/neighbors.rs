@@ -27,10 +27,11 @@
 //!   scans) already exceed it. `algorithm=grid` takes clouds of at most
 //!   `GRID_MAX_POINTS`; `auto` uses brute force beyond.
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::points::PointParams;
 use super::sort::{radix_passes, radix_scratch, segments_scratch, sort_segments};
 use super::testdata::{normal, uniform};
+use super::uniforms::SpatialGridParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -234,7 +235,7 @@ fn grid_cap(n: usize) -> usize {
 
 /// The dispatches that build the grids; returns them and the scratch slots
 /// (grid, sorted points, seg_start, seg_end) the query kernels read.
-fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Vec<Dispatch>, [Slot; 4])> {
+fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &SpatialGridParams) -> Result<(Vec<Dispatch>, [Slot; 4])> {
     if b > cx.caps.max_workgroups_per_dim as usize {
         return Err(shape_err!(
             "batch {b} exceeds the adapter's {} workgroups per dimension",
@@ -248,13 +249,13 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Ve
     let count = if cx.inputs.len() == 3 { Slot::In(2) } else { points };
     let mut v = vec![
         Dispatch::new("spatial_grid", "grid_bounds")
-            .params(params.clone())
+            .uniforms(*params)
             .read(points)
             .read(count)
             .write(s(0))
             .groups([b as u32, 1, 1]),
         Dispatch::new("spatial_grid", "grid_keys")
-            .params(params.clone())
+            .uniforms(*params)
             .read(points)
             .read(count)
             .read(s(0))
@@ -266,7 +267,7 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Ve
     let sorted = s(9);
     v.push(
         Dispatch::new("spatial_grid", "grid_gather")
-            .params(params.clone())
+            .uniforms(*params)
             .read(points)
             .read(order)
             .write(sorted)
@@ -275,21 +276,22 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &Params) -> Result<(Ve
     Ok((v, [s(0), sorted, s(7), s(8)]))
 }
 
-fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: bool) -> Params {
+fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: bool) -> SpatialGridParams {
     let work_limit = (MAX_SEARCH_VISITS / 16) as u32;
-    Params::new()
-        .u32(b as u32)
-        .u32(n as u32)
-        .u32(m as u32)
-        .u32(k as u32)
-        .f32(radius * radius)
-        .f32(1.0)
-        .u32(has_count as u32)
-        .u32(grid_cap(n) as u32)
-        .f32(radius)
-        .u32(GRID_QUERY_BUDGET as u32)
-        .u32(work_limit)
-        .align4()
+    SpatialGridParams {
+        b: b as u32,
+        n: n as u32,
+        m: m as u32,
+        k: k as u32,
+        radius2: radius * radius,
+        one: 1.0,
+        has_count: has_count as u32,
+        cap: grid_cap(n) as u32,
+        radius,
+        budget: GRID_QUERY_BUDGET as u32,
+        work_limit,
+        _p2: 0,
+    }
 }
 
 /// Dispatches of a grid search: a query's iterations (one point, or one
@@ -316,7 +318,7 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         let queries = cx.grid(b * m, 256);
         v.push(
             Dispatch::new("spatial_grid", "grid_query_keys")
-                .params(p.clone())
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(grid)
                 .write(s(10))
@@ -330,16 +332,12 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         v.extend(passes);
         let order = if in_b { s(13) } else { s(11) };
         v.push(
-            Dispatch::new("spatial_grid", "grid_cursor_init")
-                .params(p.clone())
-                .read(Slot::Fault)
-                .write(grid)
-                .groups(queries),
+            Dispatch::new("spatial_grid", "grid_cursor_init").uniforms(p).read(Slot::Fault).write(grid).groups(queries),
         );
         // The search resumes from the cursors for a query's worst case.
         let entry = if knn { "knn_grid" } else { "ball_query_grid" };
         let search = Dispatch::new("spatial_grid", entry)
-            .params(p.clone())
+            .uniforms(p)
             .read(Slot::In(0))
             .read(sorted)
             .write(grid)
@@ -350,7 +348,7 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
             .read(order)
             .groups(cx.grid(b * m, 64));
         v.extend(std::iter::repeat_n(search, grid_search_dispatches(n)));
-        v.push(Dispatch::new("spatial_grid", "grid_check").params(p).write(Slot::Fault).read(grid).groups(queries));
+        v.push(Dispatch::new("spatial_grid", "grid_check").uniforms(p).write(Slot::Fault).read(grid).groups(queries));
         return Ok(v);
     }
     let count = if has_count { Slot::In(2) } else { Slot::In(1) };
@@ -362,7 +360,7 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         .into_iter()
         .map(|c| {
             Ok(Dispatch::new("points", entry)
-                .params(c.build()?)
+                .uniforms(c.build()?)
                 .read(Slot::In(1))
                 .read(count)
                 .read(Slot::In(0))

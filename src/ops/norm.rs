@@ -7,8 +7,9 @@
 //! (y, running_mean, running_var, batch mean, batch 1/sqrt(var + eps)), the
 //! running statistics written in place; inference output (y).
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::{normal, uniform};
+use super::uniforms::BatchNormParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -45,25 +46,21 @@ fn nchw(op: &str, inputs: &[TensorInfo], per_channel: &[usize]) -> Result<(usize
     Ok((d[0], d[1], d[2] * d[3]))
 }
 
-fn params(n: usize, c: usize, hw: usize, training: bool, eps: f32, momentum: f32) -> Result<Params> {
+fn params(n: usize, c: usize, hw: usize, training: bool, eps: f32, momentum: f32) -> Result<BatchNormParams> {
     u32_of(n * c * hw, "elements")?;
-    let mut p = Params::new()
-        .u32(n as u32)
-        .u32(c as u32)
-        .u32(hw as u32)
-        .u32(training as u32)
-        .f32(eps)
-        .f32(momentum)
-        .u32(0)
-        .u32(0);
-    // The reductions split a (batch, pixel) index by hw (or hw / 4) without a division per element.
-    for w in super::fused::division_magic(hw.max(1) as u32)
-        .into_iter()
-        .chain(super::fused::division_magic((hw / 4).max(1) as u32))
-    {
-        p = p.u32(w);
-    }
-    Ok(p)
+    Ok(BatchNormParams {
+        n: n as u32,
+        c: c as u32,
+        hw: hw as u32,
+        training: training as u32,
+        eps,
+        momentum,
+        _p0: 0,
+        _p1: 0,
+        // The reductions split a (batch, pixel) index by hw (or hw / 4) without a division per element.
+        div_hw: super::fused::division_magic(hw.max(1) as u32),
+        div_hw4: super::fused::division_magic((hw / 4).max(1) as u32),
+    })
 }
 
 /// The statistics kernels read four pixels per load when planes allow.
@@ -162,11 +159,8 @@ impl Op for BatchNorm2d {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw) = nchw("batch_norm2d", cx.inputs, &[1, 2, 3, 4])?;
         let p = params(n, c, hw, self.training, self.eps, self.momentum)?;
-        let norm = Dispatch::new("norm", "bn_normalize")
-            .params(p.clone())
-            .read(Slot::In(0))
-            .read(Slot::In(1))
-            .read(Slot::In(2));
+        let norm =
+            Dispatch::new("norm", "bn_normalize").uniforms(p).read(Slot::In(0)).read(Slot::In(1)).read(Slot::In(2));
         if !self.training {
             return Ok(vec![
                 norm.read(Slot::In(3)).read(Slot::In(4)).write(Slot::Out(0)).groups(pixel_grid(cx, n, c, hw)?),
@@ -174,7 +168,7 @@ impl Op for BatchNorm2d {
         }
         Ok(vec![
             Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4"))
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .write(Slot::Out(1))
                 .write(Slot::Out(2))
@@ -312,7 +306,7 @@ impl Op for BatchNormStats {
         let p = params(n, c, hw, true, self.eps, self.momentum)?;
         Ok(vec![
             Dispatch::new("norm", reduce_entry(hw, "bn_stats", "bn_stats4"))
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .write(Slot::Out(1))
@@ -353,7 +347,7 @@ impl Op for BatchNormBackwardReduce {
         let p = params(n, c, hw, true, 0.0, 0.0)?;
         Ok(vec![
             Dispatch::new("norm", reduce_entry(hw, "bn_backward_reduce", "bn_backward_reduce4"))
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
@@ -446,18 +440,16 @@ impl Op for BatchNormBackward {
         let invstd = if self.batch_stats {
             Slot::In(4)
         } else {
-            v.push(
-                Dispatch::new("norm", "bn_invstd")
-                    .params(p.clone())
-                    .read(Slot::In(4))
-                    .write(Slot::Scratch(0))
-                    .groups([c.div_ceil(64) as u32, 1, 1]),
-            );
+            v.push(Dispatch::new("norm", "bn_invstd").uniforms(p).read(Slot::In(4)).write(Slot::Scratch(0)).groups([
+                c.div_ceil(64) as u32,
+                1,
+                1,
+            ]));
             Slot::Scratch(0)
         };
         v.push(
             Dispatch::new("norm", reduce_entry(hw, "bn_backward_reduce", "bn_backward_reduce4"))
-                .params(p.clone())
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(3))
@@ -468,7 +460,7 @@ impl Op for BatchNormBackward {
         );
         v.push(
             Dispatch::new("norm", "bn_backward_dx")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))

@@ -15,8 +15,9 @@
 //!   normal faces the camera along the ray, -p / |p|.
 
 use super::Attrs;
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::uniform;
+use super::uniforms::NormalParams;
 use super::{Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -118,10 +119,10 @@ impl Op for DepthNormals {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = cx.inputs[0].shape.dims();
         let n = d[0] * d[1] * d[2];
-        let p = Params::new().u32(d[0] as u32).u32(d[1] as u32).u32(d[2] as u32).f32(1.0);
+        let p = NormalParams { v: d[0] as u32, h: d[1] as u32, w: d[2] as u32, one: 1.0 };
         Ok(vec![
             Dispatch::new("normals", "depth_normals")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))

@@ -17,10 +17,11 @@
 //!   sorted index (CSR): deterministic, no float atomics.
 //! - three_interpolate_weights: 1 / (sqrt(d2) + 1e-8), normalised (PointNet++).
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::neighbors::{check_count, cloud_dims, dist2, lattice, valid_counts};
 use super::sort::{KeyKind, radix_scratch, segments_scratch, sort_rows, sort_segments};
 use super::testdata::{normal, uints, uniform};
+use super::uniforms::PointKernelParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::rng::RngStream;
@@ -52,23 +53,25 @@ pub(crate) struct PointParams {
 }
 
 impl PointParams {
-    pub fn build(&self) -> Result<Params> {
-        Ok(Params::new()
-            .u32(u32_of(self.b, "batch")?)
-            .u32(u32_of(self.n, "points")?)
-            .u32(u32_of(self.m, "queries")?)
-            .u32(u32_of(self.k, "slots")?)
-            .f32(self.radius * self.radius)
-            .f32(1.0)
-            .u32(self.has_count as u32)
-            .u32(u32_of(self.c, "channels")?)
-            .u32(self.seed as u32)
-            .u32((self.seed >> 32) as u32)
-            .u32(RANDOM_SAMPLE_STREAM)
-            .u32(u32_of(self.j0, "chunk start")?)
-            .u32(u32_of(self.j1, "chunk end")?)
-            .u32(self.first as u32)
-            .align4())
+    pub fn build(&self) -> Result<PointKernelParams> {
+        Ok(PointKernelParams {
+            b: u32_of(self.b, "batch")?,
+            n: u32_of(self.n, "points")?,
+            m: u32_of(self.m, "queries")?,
+            k: u32_of(self.k, "slots")?,
+            radius2: self.radius * self.radius,
+            one: 1.0,
+            has_count: self.has_count as u32,
+            c: u32_of(self.c, "channels")?,
+            seed_lo: self.seed as u32,
+            seed_hi: (self.seed >> 32) as u32,
+            stream: RANDOM_SAMPLE_STREAM,
+            j0: u32_of(self.j0, "chunk start")?,
+            j1: u32_of(self.j1, "chunk end")?,
+            first: self.first as u32,
+            _p0: 0,
+            _p1: 0,
+        })
     }
     /// One copy per chunk of `0..total` in pieces of `size` (at least one chunk).
     pub fn chunks(&self, total: usize, size: usize) -> Vec<PointParams> {
@@ -186,7 +189,7 @@ impl Op for Fps {
 pub(crate) fn finite_check(cx: &EncodeCtx, b: usize, n: usize, has_count: bool, count: Slot) -> Result<Dispatch> {
     let p = PointParams { b, n, has_count, ..Default::default() }.build()?;
     Ok(Dispatch::new("points", "points_finite")
-        .params(p)
+        .uniforms(p)
         .read(Slot::In(0))
         .read(count)
         .write(Slot::Fault)
@@ -226,7 +229,7 @@ impl Fps {
             .into_iter()
             .map(|c| {
                 Ok(Dispatch::new("points", "fps")
-                    .params(c.build()?)
+                    .uniforms(c.build()?)
                     .read(Slot::In(0))
                     .read(count)
                     .write(Slot::Scratch(0))
@@ -275,13 +278,13 @@ impl Fps {
         let p = base.build()?;
         let mut v = vec![
             Dispatch::new("points", "fps_bounds")
-                .params(p.clone())
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(count)
                 .write(bounds)
                 .groups([b as u32, 1, 1]),
             Dispatch::new("points", "fps_keys")
-                .params(p.clone())
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(count)
                 .read(bounds)
@@ -289,7 +292,7 @@ impl Fps {
                 .groups(cx.grid(b * n, 256)),
         ];
         v.extend(sort_rows(cx, b * n, n, KeyKind::U32, false, 32, keys, 5, order)?);
-        let prepare = Dispatch::new("points", "fps_prepare").params(p).read(Slot::In(0)).read(count).read(order);
+        let prepare = Dispatch::new("points", "fps_prepare").uniforms(p).read(Slot::In(0)).read(count).read(order);
         v.push(
             prepare
                 .write(soa)
@@ -306,7 +309,7 @@ impl Fps {
         let steps_per_dispatch = LOOP_BUDGET / (ng.div_ceil(FPS_BUCKET_LANES) * per_group + 4);
         for c in base.chunks(self.m, steps_per_dispatch) {
             let step = Dispatch::new("points", "fps_buckets")
-                .params(c.build()?)
+                .uniforms(c.build()?)
                 .read(Slot::In(0))
                 .read(count)
                 .write(soa)
@@ -384,17 +387,13 @@ impl Op for RandomSample {
         // Without a count input the count binding gets a buffer it never reads.
         let count = if has_count { Slot::In(0) } else { sorted };
         let mut v = vec![
-            Dispatch::new("points", "random_keys")
-                .params(p.clone())
-                .read(count)
-                .write(keys)
-                .groups(cx.grid(total, 256)),
+            Dispatch::new("points", "random_keys").uniforms(p).read(count).write(keys).groups(cx.grid(total, 256)),
         ];
         v.extend(sort_rows(cx, total, self.n, KeyKind::U32, false, 32, keys, 1, sorted)?);
         let count = if has_count { Slot::In(0) } else { keys };
         v.push(
             Dispatch::new("points", "random_finish")
-                .params(p)
+                .uniforms(p)
                 .read(count)
                 .read(sorted)
                 .write(Slot::Out(0))
@@ -462,7 +461,7 @@ impl Op for GroupPoints {
         let p = PointParams { b, n, m, k, c, ..Default::default() }.build()?;
         Ok(vec![
             Dispatch::new("points", "group_points")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
@@ -526,7 +525,7 @@ impl Op for ThreeInterpolate {
         let p = PointParams { b, n, m, k: 3, c, ..Default::default() }.build()?;
         Ok(vec![
             Dispatch::new("points", "three_interpolate")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
@@ -596,7 +595,7 @@ impl Op for ThreeInterpolateWeightGrad {
         let p = PointParams { b, n, m, k: 3, c, ..Default::default() }.build()?;
         Ok(vec![
             Dispatch::new("points", "three_interpolate_weight_grad")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
@@ -688,11 +687,7 @@ impl Op for GatherBackward {
         let p = PointParams { b, n: self.n, m, k, c, ..Default::default() }.build()?;
         let s = Slot::Scratch;
         let mut v = vec![
-            Dispatch::new("points", "slot_keys")
-                .params(p.clone())
-                .read(Slot::In(1))
-                .write(s(0))
-                .groups(cx.grid(slots, 256)),
+            Dispatch::new("points", "slot_keys").uniforms(p).read(Slot::In(1)).write(s(0)).groups(cx.grid(slots, 256)),
         ];
         let (sort, order) = sort_segments(cx, slots, b * self.n, s(0), 1)?;
         v.extend(sort);
@@ -701,7 +696,7 @@ impl Op for GatherBackward {
         let base = PointParams { b, n: self.n, m, k, c, ..Default::default() };
         for chunk in base.chunks(slots, LOOP_BUDGET) {
             let d = Dispatch::new("points", self.op_name())
-                .params(chunk.build()?)
+                .uniforms(chunk.build()?)
                 .read(Slot::In(0))
                 .read(order)
                 .read(start)

@@ -7,8 +7,9 @@
 //! counts as the maximum (as torch); padding is implicit (never a maximum);
 //! padding must be at most half the kernel (as torch requires); no ceil mode.
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::{normal, uniform};
+use super::uniforms::PoolParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};
@@ -56,26 +57,27 @@ impl PoolGeom {
         }
     }
 
-    fn params(&self, d: &[usize; 6], count_include_pad: bool) -> Result<Params> {
+    fn params(&self, d: &[usize; 6], count_include_pad: bool) -> Result<PoolParams> {
         u32_of(d[0] * d[1] * d[2] * d[3], "elements")?;
         let [kh, kw] = self.kernel;
-        Ok(Params::new()
-            .u32(d[2] as u32)
-            .u32(d[3] as u32)
-            .u32(d[4] as u32)
-            .u32(d[5] as u32)
-            .u32(kh as u32)
-            .u32(kw as u32)
-            .u32(self.stride[0] as u32)
-            .u32(self.stride[1] as u32)
-            .u32(self.padding[0] as u32)
-            .u32(self.padding[1] as u32)
-            .u32(self.dilation[0] as u32)
-            .u32(self.dilation[1] as u32)
-            .u32(count_include_pad as u32)
-            .u32(0)
-            .u32(0)
-            .u32(0))
+        Ok(PoolParams {
+            h: d[2] as u32,
+            w: d[3] as u32,
+            h_out: d[4] as u32,
+            w_out: d[5] as u32,
+            kh: kh as u32,
+            kw: kw as u32,
+            stride_y: self.stride[0] as u32,
+            stride_x: self.stride[1] as u32,
+            pad_y: self.padding[0] as u32,
+            pad_x: self.padding[1] as u32,
+            dil_y: self.dilation[0] as u32,
+            dil_x: self.dilation[1] as u32,
+            count_include_pad: count_include_pad as u32,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        })
     }
 }
 
@@ -145,7 +147,7 @@ impl Op for MaxPool2d {
         let d = self.geom.dims("max_pool2d", &cx.inputs[0])?;
         Ok(vec![
             Dispatch::new("pool", "max_pool2d")
-                .params(self.geom.params(&d, false)?)
+                .uniforms(self.geom.params(&d, false)?)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .write(Slot::Out(1))
@@ -213,7 +215,7 @@ impl Op for MaxPoolBackward {
         let d = self.geom.dims("max_pool2d_backward", &cx.inputs[0])?;
         Ok(vec![
             Dispatch::new("pool", "max_pool2d_backward")
-                .params(self.geom.params(&d, false)?)
+                .uniforms(self.geom.params(&d, false)?)
                 .read(Slot::In(1))
                 .read(Slot::In(2))
                 .write(Slot::Out(0))
@@ -271,7 +273,7 @@ impl Op for AvgPool2d {
         let d = self.check(&cx.inputs[0])?;
         Ok(vec![
             Dispatch::new("pool", "avg_pool2d")
-                .params(self.geom.params(&d, self.count_include_pad)?)
+                .uniforms(self.geom.params(&d, self.count_include_pad)?)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(plane_grid(cx, d[0] * d[1], d[4], d[5])?),
@@ -334,7 +336,7 @@ impl Op for AvgPoolBackward {
         let d = self.pool.check(&cx.inputs[0])?;
         Ok(vec![
             Dispatch::new("pool", "avg_pool2d_backward")
-                .params(self.pool.geom.params(&d, self.pool.count_include_pad)?)
+                .uniforms(self.pool.geom.params(&d, self.pool.count_include_pad)?)
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
                 .groups(plane_grid(cx, d[0] * d[1], d[2], d[3])?),

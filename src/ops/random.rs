@@ -4,7 +4,8 @@
 //! exact. An optional u32[2] `offset` input is added to the counter offset, so
 //! a training loop draws fresh numbers each step without recompiling.
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
+use super::uniforms::RandomParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::rng::RngStream;
@@ -79,18 +80,18 @@ impl Op for RandomFill {
         u32_of(blocks, "Philox blocks")?;
         let (a, b) = self.ab();
         let with_offset = !cx.inputs.is_empty();
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(self.stream)
-            .u32(self.seed as u32)
-            .u32((self.seed >> 32) as u32)
-            .u32(self.offset as u32)
-            .u32((self.offset >> 32) as u32)
-            .f32(a)
-            .f32(b)
-            .f32(1.0)
-            .u32(with_offset as u32)
-            .align4();
+        let params = RandomParams {
+            n: u32_of(n, "elements")?,
+            stream: self.stream,
+            seed_lo: self.seed as u32,
+            seed_hi: (self.seed >> 32) as u32,
+            offset_lo: self.offset as u32,
+            offset_hi: (self.offset >> 32) as u32,
+            a,
+            b,
+            one: 1.0,
+            has_offset_input: with_offset as u32,
+        };
         let normal = matches!(self.dist, Distribution::Normal { .. });
         let d = if with_offset {
             Dispatch::new("random", "random_offset_main").read(Slot::In(0))
@@ -99,7 +100,7 @@ impl Op for RandomFill {
         };
         Ok(vec![
             d.constant("NORMAL", if normal { 1.0 } else { 0.0 })
-                .params(params)
+                .uniforms(params)
                 .write(Slot::Out(0))
                 .groups(cx.grid(blocks, 64)),
         ])

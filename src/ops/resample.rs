@@ -9,8 +9,9 @@
 //! max((o + 0.5) r - 0.5, 0) with r = 1 / factor when a scale is given and
 //! H / Ho when a size is.
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::normal;
+use super::uniforms::ResampleParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -68,17 +69,18 @@ impl Upsample2d {
         Ok(Geometry { d: [s[0], s[1], h, w, out[0], out[1]], scale })
     }
 
-    fn params(&self, g: &Geometry) -> Result<Params> {
+    fn params(&self, g: &Geometry) -> Result<ResampleParams> {
         u32_of(g.d[0] * g.d[1] * g.d[4] * g.d[5], "output elements")?;
-        Ok(Params::new()
-            .u32(g.d[2] as u32)
-            .u32(g.d[3] as u32)
-            .u32(g.d[4] as u32)
-            .u32(g.d[5] as u32)
-            .u32(self.align_corners as u32)
-            .u32(0)
-            .f32(g.scale[0])
-            .f32(g.scale[1]))
+        Ok(ResampleParams {
+            h: g.d[2] as u32,
+            w: g.d[3] as u32,
+            h_out: g.d[4] as u32,
+            w_out: g.d[5] as u32,
+            align_corners: self.align_corners as u32,
+            _p0: 0,
+            scale_y: g.scale[0],
+            scale_x: g.scale[1],
+        })
     }
 
     /// (lower index, upper index, weight of the upper) of output o, as the shader computes it.
@@ -152,7 +154,7 @@ impl Op for Upsample2d {
         let entry = if self.bilinear { "upsample_bilinear" } else { "upsample_nearest" };
         Ok(vec![
             Dispatch::new("resample", entry)
-                .params(self.params(&g)?)
+                .uniforms(self.params(&g)?)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(Self::grid(cx, g.d[0] * g.d[1], g.d[4], g.d[5])?),
@@ -229,7 +231,7 @@ impl Op for UpsampleBackward {
         let entry = if self.up.bilinear { "upsample_bilinear_backward" } else { "upsample_nearest_backward" };
         Ok(vec![
             Dispatch::new("resample", entry)
-                .params(self.up.params(&g)?)
+                .uniforms(self.up.params(&g)?)
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
                 .groups(Upsample2d::grid(cx, g.d[0] * g.d[1], g.d[2], g.d[3])?),

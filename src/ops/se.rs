@@ -16,8 +16,9 @@
 //! unfused chain.
 
 use super::elementwise::sigmoid_ref;
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::testdata::normal;
+use super::uniforms::SeParams;
 use super::{Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -101,8 +102,8 @@ impl SeGate {
     }
 }
 
-fn params(n: usize, c: usize, s: usize, hw: usize) -> Result<Params> {
-    Ok(Params::new().u32(u32_of(n, "batch")?).u32(c as u32).u32(s as u32).u32(u32_of(hw, "pixels")?))
+fn params(n: usize, c: usize, s: usize, hw: usize) -> Result<SeParams> {
+    Ok(SeParams { n: u32_of(n, "batch")?, c: c as u32, s: s as u32, hw: u32_of(hw, "pixels")? })
 }
 
 impl Op for SeGate {
@@ -130,7 +131,7 @@ impl Op for SeGate {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, hw, s) = gate_dims(cx.inputs)?;
-        let mut d = Dispatch::new("se", "se_gate").params(params(n, c, s, hw)?);
+        let mut d = Dispatch::new("se", "se_gate").uniforms(params(n, c, s, hw)?);
         for k in 0..5 {
             d = d.read(Slot::In(k));
         }
@@ -247,13 +248,13 @@ impl Op for SeGateBackward {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, c, s) = backward_dims(cx.inputs)?;
         let p = params(n, c, s, 1)?;
-        let mut samples = Dispatch::new("se", "se_backward_samples").params(p.clone());
+        let mut samples = Dispatch::new("se", "se_backward_samples").uniforms(p);
         for k in 0..6 {
             samples = samples.read(Slot::In(k));
         }
         let samples = samples.write(Slot::Out(0)).write(Slot::Scratch(0)).groups(cx.grid(n, SE_LANES as u32));
         let weights = Dispatch::new("se", "se_backward_weights")
-            .params(p)
+            .uniforms(p)
             .read(Slot::In(0))
             .read(Slot::Scratch(0))
             .write(Slot::Out(1))

@@ -7,8 +7,9 @@
 //! likelihood ops return the negative log-likelihood in nats per element
 //! (Bernoulli) or per pixel (mixture), so losses sum them.
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::{normal, uniform};
+use super::uniforms::VaeKernelParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::rng::RngStream;
@@ -57,22 +58,22 @@ impl VaeParams {
     fn elementwise(n: usize) -> VaeParams {
         VaeParams { n, stream: 0, seed: 0, mix: 0, chans: 0, plane: 1, bins: 0 }
     }
-    fn build(&self) -> Result<Params> {
-        Ok(Params::new()
-            .u32(u32_of(self.n, "elements")?)
-            .u32(self.stream)
-            .u32(self.seed as u32)
-            .u32((self.seed >> 32) as u32)
-            .f32(1.0)
-            .u32(self.mix as u32)
-            .u32(self.chans as u32)
-            .u32(u32_of(self.plane, "plane")?)
-            .f32(self.bins as f32)
-            .align4())
+    fn build(&self) -> Result<VaeKernelParams> {
+        Ok(VaeKernelParams {
+            n: u32_of(self.n, "elements")?,
+            stream: self.stream,
+            seed_lo: self.seed as u32,
+            seed_hi: (self.seed >> 32) as u32,
+            one: 1.0,
+            mix: self.mix as u32,
+            chans: self.chans as u32,
+            plane: u32_of(self.plane, "plane")?,
+            bins: self.bins as f32,
+        })
     }
 }
 
-fn elementwise_params(n: usize) -> Result<Params> {
+fn elementwise_params(n: usize) -> Result<VaeKernelParams> {
     VaeParams::elementwise(n).build()
 }
 
@@ -135,7 +136,7 @@ impl Op for GaussianSample {
         let params = VaeParams { stream: self.stream, seed: self.seed, ..VaeParams::elementwise(n) }.build()?;
         Ok(vec![
             Dispatch::new("vae", "gaussian_sample")
-                .params(params)
+                .uniforms(params)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
@@ -192,7 +193,7 @@ impl Op for GaussianKl {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.numel();
-        let mut d = Dispatch::new("vae", "gaussian_kl").params(elementwise_params(n)?);
+        let mut d = Dispatch::new("vae", "gaussian_kl").uniforms(elementwise_params(n)?);
         for i in 0..4 {
             d = d.read(Slot::In(i));
         }
@@ -241,7 +242,7 @@ impl Op for GaussianKlBackward {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.inputs[0].shape.numel();
-        let mut d = Dispatch::new("vae", "gaussian_kl_backward").params(elementwise_params(n)?);
+        let mut d = Dispatch::new("vae", "gaussian_kl_backward").uniforms(elementwise_params(n)?);
         for i in 0..5 {
             d = d.read(Slot::In(i));
         }
@@ -278,7 +279,7 @@ impl Op for BernoulliNll {
         let n = cx.inputs[0].shape.numel();
         Ok(vec![
             Dispatch::new("vae", "bernoulli_nll")
-                .params(elementwise_params(n)?)
+                .uniforms(elementwise_params(n)?)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
@@ -321,7 +322,7 @@ impl Op for BernoulliNllBackward {
         let n = cx.inputs[0].shape.numel();
         Ok(vec![
             Dispatch::new("vae", "bernoulli_nll_backward")
-                .params(elementwise_params(n)?)
+                .uniforms(elementwise_params(n)?)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
@@ -487,7 +488,7 @@ fn mixture_encode(
     let (n, c, plane) = mixture_dims(entry, mixtures, bins, &cx.inputs[0], &cx.inputs[1])?;
     let pixels = n * plane;
     let params = VaeParams { mix: mixtures, chans: c, plane, bins, ..VaeParams::elementwise(pixels) }.build()?;
-    let mut d = Dispatch::new("vae", entry).params(params);
+    let mut d = Dispatch::new("vae", entry).uniforms(params);
     for i in 0..reads {
         d = d.read(Slot::In(i));
     }

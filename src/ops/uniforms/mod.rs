@@ -60,7 +60,7 @@ pub use norm::BatchNormParams;
 pub use normals::NormalParams;
 pub use optim::OptimParams;
 pub use pillars::{PillarParams, PillarScatterParams};
-pub use points::PointParams;
+pub use points::PointKernelParams;
 pub use pool::PoolParams;
 pub use random::RandomParams;
 pub use reduce::{ArgScatterParams, ReduceParams, SumToParams};
@@ -69,7 +69,7 @@ pub use se::SeParams;
 pub use softmax::SoftmaxParams;
 pub use sort::{RadixParams, SegmentParams, SortPrepParams};
 pub use spatial_grid::SpatialGridParams;
-pub use vae::VaeParams;
+pub use vae::VaeKernelParams;
 
 /// Every uniform block (the shader test walks this list).
 pub const BLOCKS: &[UniformLayout] = &[
@@ -109,7 +109,7 @@ pub const BLOCKS: &[UniformLayout] = &[
     OptimParams::LAYOUT,
     PillarParams::LAYOUT,
     PillarScatterParams::LAYOUT,
-    PointParams::LAYOUT,
+    PointKernelParams::LAYOUT,
     PoolParams::LAYOUT,
     RandomParams::LAYOUT,
     ReduceParams::LAYOUT,
@@ -122,5 +122,5 @@ pub const BLOCKS: &[UniformLayout] = &[
     SortPrepParams::LAYOUT,
     SegmentParams::LAYOUT,
     SpatialGridParams::LAYOUT,
-    VaeParams::LAYOUT,
+    VaeKernelParams::LAYOUT,
 ];

@@ -4,7 +4,7 @@ use crate::uniform_block;
 
 uniform_block! {
     /// shaders/points.wgsl `Params`.
-    pub struct PointParams: "Params" in "points" {
+    pub struct PointKernelParams: "Params" in "points" {
         /// batch
         b: u32,
         /// points per cloud

@@ -4,7 +4,7 @@ use crate::uniform_block;
 
 uniform_block! {
     /// shaders/vae.wgsl `Params`.
-    pub struct VaeParams: "Params" in "vae" {
+    pub struct VaeKernelParams: "Params" in "vae" {
         /// elements (sample, kl, bernoulli) or pixels (mixture)
         n: u32,
         stream: u32,

@@ -27,9 +27,10 @@
 //! reach, so its work is kept x nearby boxes; the pairs it tests get the same
 //! circle test and clipping as the CPU's, so the result is the same bits.
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::sort::{KeyKind, radix_scratch, sort_rows};
 use super::testdata::uniform;
+use super::uniforms::BoxParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -213,20 +214,10 @@ impl Op for IouRotated {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (n, m) = (cx.inputs[0].shape.dims()[0], cx.inputs[1].shape.dims()[0]);
-        let p = Params::new()
-            .u32(n as u32)
-            .u32(m as u32)
-            .u32(self.dims as u32)
-            .u32(0)
-            .f32(0.0)
-            .u32(0)
-            .u32(0)
-            .u32(0)
-            .f32(1.0)
-            .align4();
+        let p = BoxParams { n: n as u32, m: m as u32, dims: self.dims as u32, one: 1.0, ..Default::default() };
         Ok(vec![
             Dispatch::new("boxes", "iou_matrix")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
@@ -247,20 +238,21 @@ impl NmsRotated {
     pub const MAX_BOXES: usize = 2048 * NMS_BLOCK;
 
     /// `m` carries the block count, `c0` the loop budget a dispatch may start a candidate within.
-    fn params(&self, n: usize, blocks: usize, limit: usize, first: bool, last: bool) -> Params {
-        Params::new()
-            .u32(n as u32)
-            .u32(blocks as u32)
-            .u32(5)
-            .u32(0)
-            .f32(self.iou_threshold)
-            .u32(self.max_out as u32)
-            .u32(limit as u32)
-            .u32(0)
-            .f32(1.0)
-            .u32(first as u32)
-            .u32(last as u32)
-            .align4()
+    fn params(&self, n: usize, blocks: usize, limit: usize, first: bool, last: bool) -> BoxParams {
+        BoxParams {
+            n: n as u32,
+            m: blocks as u32,
+            dims: 5,
+            _words: 0,
+            threshold: self.iou_threshold,
+            max_out: self.max_out as u32,
+            c0: limit as u32,
+            c1: 0,
+            one: 1.0,
+            first: first as u32,
+            last: last as u32,
+            _p0: 0,
+        }
     }
     /// The greedy order: by score descending, NaN last, ties to the lowest index.
     pub fn order(scores: &[f32]) -> Vec<usize> {
@@ -353,26 +345,22 @@ impl Op for NmsRotated {
         let mut v = Vec::new();
         if n > 0 {
             v.push(
-                Dispatch::new("boxes", "nms_keys")
-                    .params(p.clone())
-                    .read(Slot::In(1))
-                    .write(keys)
-                    .groups(cx.grid(n, 256)),
+                Dispatch::new("boxes", "nms_keys").uniforms(p).read(Slot::In(1)).write(keys).groups(cx.grid(n, 256)),
             );
             v.extend(sort_rows(cx, n, n, KeyKind::F32, true, 32, keys, 1, order)?);
             v.push(
                 Dispatch::new("boxes", "nms_rects")
-                    .params(p.clone())
+                    .uniforms(p)
                     .read(Slot::In(0))
                     .read(order)
                     .write(rects)
                     .groups(cx.grid(n, 256)),
             );
             // The spatial blocks: Morton order of the circle centres.
-            v.push(Dispatch::new("boxes", "nms_bounds").params(p.clone()).read(rects).write(bounds).groups([1, 1, 1]));
+            v.push(Dispatch::new("boxes", "nms_bounds").uniforms(p).read(rects).write(bounds).groups([1, 1, 1]));
             v.push(
                 Dispatch::new("boxes", "nms_morton")
-                    .params(p.clone())
+                    .uniforms(p)
                     .read(rects)
                     .read(bounds)
                     .write(mkeys)
@@ -381,7 +369,7 @@ impl Op for NmsRotated {
             v.extend(sort_rows(cx, n, n, KeyKind::U32, false, 32, mkeys, 1, morder)?);
             v.push(
                 Dispatch::new("boxes", "nms_blocks")
-                    .params(p)
+                    .uniforms(p)
                     .read(rects)
                     .read(morder)
                     .write(entries)
@@ -402,7 +390,7 @@ impl Op for NmsRotated {
         for d in 0..dispatches {
             let p = self.params(n, blocks, limit, d == 0, d + 1 == dispatches);
             let greedy = Dispatch::new("boxes", "nms_greedy")
-                .params(p)
+                .uniforms(p)
                 .read(order)
                 .read(rects)
                 .write(removed)

@@ -14,8 +14,9 @@
 //!   keeps the bits.
 
 use super::fused::Elementwise;
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::{extremes, ints, normal, uints, uniform};
+use super::uniforms::{BinaryGridParams, CastParams, ElementwiseParams, vec4x2};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo, f32_to_f16_bits};
@@ -159,7 +160,7 @@ impl Op for Unary {
         Ok(vec![
             Dispatch::new("elementwise", entry)
                 .constant("OP", self.op as u32 as f64)
-                .params(Params::new().u32(u32_of(n, "elements")?).align4())
+                .uniforms(ElementwiseParams { n: u32_of(n, "elements")?, ..Default::default() })
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(cx.grid(threads, 256)),
@@ -245,7 +246,7 @@ impl Op for Pow {
         Ok(vec![
             Dispatch::new("elementwise", "unary_f32_main")
                 .constant("OP", 10.0)
-                .params(Params::new().u32(u32_of(n, "elements")?).u32(0).f32(self.exponent).align4())
+                .uniforms(ElementwiseParams { n: u32_of(n, "elements")?, alpha: self.exponent, ..Default::default() })
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(cx.grid(n, 256)),
@@ -349,7 +350,7 @@ impl Op for UnaryBackward {
         Ok(vec![
             Dispatch::new("elementwise", "unary_backward_f32")
                 .constant("OP", code as f64)
-                .params(Params::new().u32(u32_of(n, "elements")?).u32(0).f32(alpha).align4())
+                .uniforms(ElementwiseParams { n: u32_of(n, "elements")?, alpha, ..Default::default() })
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
@@ -515,9 +516,10 @@ pub fn row_grid_3d(rows: usize, inner: usize, max_dim: u32) -> Result<[u32; 3]> 
 }
 
 /// The uniforms and workgroups of a `_grid` kernel: up to three (coalesced)
-/// dims laid onto x (in 256-lane chunks), y and z, with two operands'
-/// strides. None when the dims do not fit the grid (then `_main` is used).
-pub fn grid_3d(dims: &[usize], strides: &[Vec<usize>], max_dim: u32) -> Option<(Params, [u32; 3])> {
+/// dims laid onto x (in 256-lane chunks), y and z, with the two operands'
+/// strides (`strides[0]` of a, `strides[1]` of b). None when the dims do not
+/// fit the grid (then `_main` is used).
+pub fn grid_3d(dims: &[usize], strides: &[Vec<usize>], max_dim: u32) -> Option<(BinaryGridParams, [u32; 3])> {
     if dims.len() > 3 {
         return None;
     }
@@ -529,10 +531,15 @@ pub fn grid_3d(dims: &[usize], strides: &[Vec<usize>], max_dim: u32) -> Option<(
     if x > max || d1 > max || d0 > max || d2 * d1 * d0 > u32::MAX as usize {
         return None;
     }
-    let mut p = Params::new().u32(d2 as u32).u32(d1 as u32).u32(d0 as u32).u32(0);
-    for s in strides {
-        p = p.u32(at(s, 0) as u32).u32(at(s, 1) as u32).u32(at(s, 2) as u32).u32(0);
-    }
+    let along = |s: &[usize]| [at(s, 0) as u32, at(s, 1) as u32, at(s, 2) as u32, 0];
+    let p = BinaryGridParams {
+        d2: d2 as u32,
+        d1: d1 as u32,
+        d0: d0 as u32,
+        _pad: 0,
+        a_strides: along(&strides[0]),
+        b_strides: along(&strides[1]),
+    };
     let groups = if d2 * d1 * d0 == 0 { [0, 1, 1] } else { [x as u32, d1 as u32, d0 as u32] };
     Some((p, groups))
 }
@@ -633,7 +640,7 @@ impl Op for Binary {
                     DType::I32 => "binary_i32_grid",
                     _ => "binary_u32_grid",
                 })
-                .params(params)
+                .uniforms(params)
                 .groups(groups),
             _ => {
                 if dims.len() > super::kernel::MAX_RANK {
@@ -645,15 +652,18 @@ impl Op for Binary {
                     ));
                 }
                 let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
-                let params = Params::new()
-                    .u32(u32_of(n, "elements")?)
-                    .u32(dims.len() as u32)
-                    .dims(&to32(&dims)?)
-                    .dims(&to32(&st[0])?)
-                    .dims(&to32(&st[1])?);
+                let params = ElementwiseParams {
+                    n: u32_of(n, "elements")?,
+                    rank: dims.len() as u32,
+                    alpha: 0.0,
+                    _pad1: 0,
+                    out_shape: vec4x2(&to32(&dims)?),
+                    a_strides: vec4x2(&to32(&st[0])?),
+                    b_strides: vec4x2(&to32(&st[1])?),
+                };
                 // f16: one output word (two elements) per invocation.
                 let d = if f16 { d.entry_point("binary_f16_main") } else { d };
-                d.params(params).groups(cx.grid(if f16 { n.div_ceil(2) } else { n }, 256))
+                d.uniforms(params).groups(cx.grid(if f16 { n.div_ceil(2) } else { n }, 256))
             }
         };
         Ok(vec![d.read(Slot::In(0)).read(Slot::In(1)).write(Slot::Out(0))])
@@ -763,16 +773,19 @@ impl Op for MaxMinBackward {
             ));
         }
         let to32 = |v: &[usize]| v.iter().map(|&x| u32_of(x, "dimension")).collect::<Result<Vec<u32>>>();
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(dims.len() as u32)
-            .dims(&to32(&dims)?)
-            .dims(&to32(&st[0])?)
-            .dims(&to32(&st[1])?);
+        let params = ElementwiseParams {
+            n: u32_of(n, "elements")?,
+            rank: dims.len() as u32,
+            alpha: 0.0,
+            _pad1: 0,
+            out_shape: vec4x2(&to32(&dims)?),
+            a_strides: vec4x2(&to32(&st[0])?),
+            b_strides: vec4x2(&to32(&st[1])?),
+        };
         Ok(vec![
             Dispatch::new("elementwise", "maxmin_backward_f32")
                 .constant("OP", self.op as u32 as f64)
-                .params(params)
+                .uniforms(params)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
@@ -846,7 +859,7 @@ impl Op for Cast {
             Dispatch::new("elementwise", "cast_main")
                 .constant("SRC", dtype_code(cx.inputs[0].dtype) as f64)
                 .constant("DST", dtype_code(self.to) as f64)
-                .params(Params::new().u32(u32_of(words, "words")?).u32(u32_of(n, "elements")?).align4())
+                .uniforms(CastParams { n_words: u32_of(words, "words")?, n_elems: u32_of(n, "elements")? })
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(cx.grid(words, 256)),

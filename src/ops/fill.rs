@@ -4,7 +4,8 @@
 //! Pinned: float arange computes start + f32(i) * step in f32 (not by repeated
 //! addition); integer arange wraps.
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
+use super::uniforms::FillParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo, f32_to_f16_bits};
@@ -63,7 +64,13 @@ impl Op for Fill {
         let (words, word) = if self.dtype == DType::F16 { (n.div_ceil(2), b | (b << 16)) } else { (n, b) };
         Ok(vec![
             Dispatch::new("fill", "fill_main")
-                .params(Params::new().u32(u32_of(words, "words")?).u32(u32_of(n, "elements")?).u32(word).u32(0).u32(0))
+                .uniforms(FillParams {
+                    n_words: u32_of(words, "words")?,
+                    n: u32_of(n, "elements")?,
+                    word,
+                    start_bits: 0,
+                    step_bits: 0,
+                })
                 .write(Slot::Out(0))
                 .groups(cx.grid(words, 256)),
         ])
@@ -106,16 +113,17 @@ impl Op for Arange {
         let words = if self.dtype == DType::F16 { self.n.div_ceil(2) } else { self.n };
         // f16 output is computed in f32, so its start/step travel as f32 bits.
         let bits_dtype = if self.dtype == DType::F16 { DType::F32 } else { self.dtype };
-        let params = Params::new()
-            .u32(u32_of(words, "words")?)
-            .u32(u32_of(self.n, "elements")?)
-            .u32(0)
-            .u32(bits_of(self.start, bits_dtype))
-            .u32(bits_of(self.step, bits_dtype));
+        let params = FillParams {
+            n_words: u32_of(words, "words")?,
+            n: u32_of(self.n, "elements")?,
+            word: 0,
+            start_bits: bits_of(self.start, bits_dtype),
+            step_bits: bits_of(self.step, bits_dtype),
+        };
         Ok(vec![
             Dispatch::new("fill", "arange_main")
                 .constant("DST", dtype_code(self.dtype))
-                .params(params)
+                .uniforms(params)
                 .write(Slot::Out(0))
                 .groups(cx.grid(words, 256)),
         ])

@@ -15,10 +15,11 @@
 //! sort the indices first (stable radix sort, `sort_segments`) and sum each
 //! target's segment, in the same index order: the bits are the same.
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::reduce::split_axis;
 use super::sort::{segments_scratch, sort_segments};
 use super::testdata::{ints, normal, uints};
+use super::uniforms::GatherParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo};
@@ -109,17 +110,19 @@ impl Op for Gather {
         let k = cx.inputs[1].numel();
         let n = cx.outputs[0].numel();
         u32_of(cx.inputs[0].numel(), "data elements")?;
-        let params = Params::new()
-            .u32(u32_of(outer, "outer")?)
-            .u32(u32_of(len, "axis length")?)
-            .u32(u32_of(inner.max(1), "inner")?)
-            .u32(u32_of(k.max(1), "indices")?)
-            .u32(u32_of(n, "elements")?)
-            .u32((cx.inputs[1].dtype == DType::I32) as u32)
-            .align4();
+        let params = GatherParams {
+            outer: u32_of(outer, "outer")?,
+            len: u32_of(len, "axis length")?,
+            inner: u32_of(inner.max(1), "inner")?,
+            k_count: u32_of(k.max(1), "indices")?,
+            n: u32_of(n, "elements")?,
+            signed_idx: (cx.inputs[1].dtype == DType::I32) as u32,
+            k0: 0,
+            k1: 0,
+        };
         Ok(vec![
             Dispatch::new("gather", "gather_main")
-                .params(params)
+                .uniforms(params)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
@@ -224,13 +227,16 @@ impl Op for Scatter {
             DType::U32 => 2.0,
             _ => 3.0,
         };
-        let params = Params::new()
-            .u32(u32_of(outer, "outer")?)
-            .u32(u32_of(len, "axis length")?)
-            .u32(u32_of(inner.max(1), "inner")?)
-            .u32(u32_of(k, "indices")?)
-            .u32(u32_of(n, "elements")?)
-            .u32((cx.inputs[1].dtype == DType::I32) as u32);
+        let params = GatherParams {
+            outer: u32_of(outer, "outer")?,
+            len: u32_of(len, "axis length")?,
+            inner: u32_of(inner.max(1), "inner")?,
+            k_count: u32_of(k, "indices")?,
+            n: u32_of(n, "elements")?,
+            signed_idx: (cx.inputs[1].dtype == DType::I32) as u32,
+            k0: 0,
+            k1: 0,
+        };
         if self.sorted(cx.inputs) {
             // Sort the indices, then each output element sums its target's segment
             // (chunks of LOOP_BUDGET segment positions per dispatch).
@@ -239,7 +245,7 @@ impl Op for Scatter {
                 v.push(
                     Dispatch::new("gather", "scatter_add_sorted")
                         .constant("DT", dt)
-                        .params(params.clone().u32(k0 as u32).u32(k1 as u32))
+                        .uniforms(GatherParams { k0: k0 as u32, k1: k1 as u32, ..params })
                         .read(Slot::In(0))
                         .read(order)
                         .read(Slot::In(2))
@@ -257,7 +263,7 @@ impl Op for Scatter {
                 Dispatch::new("gather", "scatter_main")
                     .constant("ADD", if self.add { 1.0 } else { 0.0 })
                     .constant("DT", dt)
-                    .params(params.clone().u32(k0 as u32).u32(k1 as u32))
+                    .uniforms(GatherParams { k0: k0 as u32, k1: k1 as u32, ..params })
                     .read(Slot::In(0))
                     .read(Slot::In(1))
                     .read(Slot::In(2))
@@ -366,24 +372,25 @@ impl Op for ScatterBackward {
         let axis = cx.inputs[1].shape.axis(self.axis, "scatter_backward")?;
         let (outer, len, inner) = split_axis(&cx.inputs[1].shape, axis);
         let k = cx.inputs[0].numel();
-        let base = |n: usize| -> Result<Params> {
-            Ok(Params::new()
-                .u32(u32_of(outer, "outer")?)
-                .u32(u32_of(len, "axis length")?)
-                .u32(u32_of(inner.max(1), "inner")?)
-                .u32(u32_of(k, "indices")?)
-                .u32(u32_of(n, "elements")?)
-                .u32((cx.inputs[0].dtype == DType::I32) as u32)
-                .align4())
+        let base = |n: usize| -> Result<GatherParams> {
+            Ok(GatherParams {
+                outer: u32_of(outer, "outer")?,
+                len: u32_of(len, "axis length")?,
+                inner: u32_of(inner.max(1), "inner")?,
+                k_count: u32_of(k, "indices")?,
+                n: u32_of(n, "elements")?,
+                signed_idx: (cx.inputs[0].dtype == DType::I32) as u32,
+                k0: 0,
+                k1: 0,
+            })
         };
         let (nd, nu) = (cx.outputs[0].numel(), cx.outputs[1].numel());
         let mut v = Vec::new();
         for (k0, k1) in index_chunks(k) {
-            let mut p = base(len)?;
-            p.0[6..8].copy_from_slice(&[k0 as u32, k1 as u32]);
+            let p = GatherParams { k0: k0 as u32, k1: k1 as u32, ..base(len)? };
             v.push(
                 Dispatch::new("gather", "scatter_winners")
-                    .params(p)
+                    .uniforms(p)
                     .read(Slot::In(0))
                     .write(Slot::Scratch(0))
                     .groups(cx.grid(len, 256)),
@@ -391,13 +398,13 @@ impl Op for ScatterBackward {
         }
         v.extend([
             Dispatch::new("gather", "scatter_backward_data")
-                .params(base(nd)?)
+                .uniforms(base(nd)?)
                 .read(Slot::Scratch(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
                 .groups(cx.grid(nd, 256)),
             Dispatch::new("gather", "scatter_backward_updates")
-                .params(base(nu)?)
+                .uniforms(base(nu)?)
                 .read(Slot::In(0))
                 .read(Slot::Scratch(0))
                 .read(Slot::In(1))
@@ -448,17 +455,19 @@ impl Op for OneHot {
     }
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.outputs[0].numel();
-        let params = Params::new()
-            .u32(1)
-            .u32(u32_of(self.classes.max(1), "classes")?)
-            .u32(1)
-            .u32(u32_of(cx.inputs[0].numel(), "indices")?)
-            .u32(u32_of(n, "elements")?)
-            .u32((cx.inputs[0].dtype == DType::I32) as u32)
-            .align4();
+        let params = GatherParams {
+            outer: 1,
+            len: u32_of(self.classes.max(1), "classes")?,
+            inner: 1,
+            k_count: u32_of(cx.inputs[0].numel(), "indices")?,
+            n: u32_of(n, "elements")?,
+            signed_idx: (cx.inputs[0].dtype == DType::I32) as u32,
+            k0: 0,
+            k1: 0,
+        };
         Ok(vec![
             Dispatch::new("gather", "one_hot")
-                .params(params)
+                .uniforms(params)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(cx.grid(n, 256)),

@@ -27,8 +27,9 @@
 //!   x_n = (u - cx - skew y_n) / fx, p = cam_to_ref (x_n z, y_n z, z); depth
 //!   not positive or not finite: point 0, valid 0.
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::testdata::{normal, uniform};
+use super::uniforms::{FitParams, MeanShiftParams, PoseParams, UnprojectParams};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -72,20 +73,23 @@ impl MeanShift {
     /// shift converges in tens; PVN3D stops at 300.
     pub const MAX_ITER: usize = 10_000;
 
-    fn params(&self, b: usize, n: usize, has_mask: bool, iter: usize) -> Params {
+    fn params(&self, b: usize, n: usize, has_mask: bool, iter: usize) -> MeanShiftParams {
         let bw2 = self.bandwidth * self.bandwidth;
         let stop = self.bandwidth * 1e-3;
-        Params::new()
-            .u32(b as u32)
-            .u32(n as u32)
-            .u32(has_mask as u32)
-            .u32(self.blurring as u32)
-            .f32(1.0 / (2.0 * bw2))
-            .f32(bw2)
-            .f32(stop * stop)
-            .f32(1.0)
-            .u32(iter as u32)
-            .align4()
+        MeanShiftParams {
+            b: b as u32,
+            n: n as u32,
+            has_mask: has_mask as u32,
+            blurring: self.blurring as u32,
+            inv_2bw2: 1.0 / (2.0 * bw2),
+            bw2,
+            stop2: stop * stop,
+            one: 1.0,
+            iter: iter as u32,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        }
     }
 }
 
@@ -196,7 +200,7 @@ impl Op for MeanShift {
         let p0 = self.params(b, n, has_mask, 0);
         let mut v = vec![
             Dispatch::new("geometry", "mean_shift_init")
-                .params(p0.clone())
+                .uniforms(p0)
                 .read(pts)
                 .read(mask)
                 .write(s(0))
@@ -209,7 +213,7 @@ impl Op for MeanShift {
             let p = self.params(b, n, has_mask, it);
             v.push(
                 Dispatch::new("geometry", "mean_shift_step")
-                    .params(p.clone())
+                    .uniforms(p)
                     .read(pts)
                     .read(cur)
                     .write(next)
@@ -219,7 +223,7 @@ impl Op for MeanShift {
             );
             v.push(
                 Dispatch::new("geometry", "mean_shift_check")
-                    .params(p)
+                    .uniforms(p)
                     .read(shift)
                     .write(done)
                     .groups([b as u32, 1, 1]),
@@ -228,7 +232,7 @@ impl Op for MeanShift {
         let modes = if self.max_iter.is_multiple_of(2) { s(0) } else { s(1) };
         v.push(
             Dispatch::new("geometry", "mean_shift_count")
-                .params(p0.clone())
+                .uniforms(p0)
                 .read(pts)
                 .read(mask)
                 .read(modes)
@@ -237,7 +241,7 @@ impl Op for MeanShift {
         );
         v.push(
             Dispatch::new("geometry", "mean_shift_select")
-                .params(p0)
+                .uniforms(p0)
                 .read(pts)
                 .read(mask)
                 .read(modes)
@@ -415,11 +419,11 @@ impl Op for Kabsch {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (b, k) = (cx.inputs[0].shape.dims()[0], cx.inputs[0].shape.dims()[1]);
         let has_w = cx.inputs.len() == 3;
-        let p = Params::new().u32(b as u32).u32(k as u32).u32(has_w as u32).f32(1.0);
+        let p = FitParams { b: b as u32, k: k as u32, has_weights: has_w as u32, one: 1.0 };
         let w = if has_w { Slot::In(2) } else { Slot::In(0) };
         Ok(vec![
             Dispatch::new("geometry", "kabsch")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(w)
@@ -497,20 +501,16 @@ impl Op for PoseDistance {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let pts = cx.inputs[0].shape.dims()[0];
         let b = cx.inputs[1].shape.dims()[0];
-        let p = Params::new().u32(b as u32).u32(pts as u32).u32(self.symmetric as u32).f32(1.0);
+        let p = PoseParams { b: b as u32, pts: pts as u32, symmetric: self.symmetric as u32, one: 1.0 };
         let (moved, terms) = (Slot::Scratch(0), Slot::Scratch(1));
-        let mut t = Dispatch::new("geometry", "pose_transform").params(p.clone());
+        let mut t = Dispatch::new("geometry", "pose_transform").uniforms(p);
         for i in 0..5 {
             t = t.read(Slot::In(i));
         }
         Ok(vec![
             t.write(moved).groups(cx.grid(b * pts, 64)),
-            Dispatch::new("geometry", "pose_terms")
-                .params(p.clone())
-                .read(moved)
-                .write(terms)
-                .groups(cx.grid(b * pts, 64)),
-            Dispatch::new("geometry", "pose_mean").params(p).read(terms).write(Slot::Out(0)).groups(cx.grid(b, 64)),
+            Dispatch::new("geometry", "pose_terms").uniforms(p).read(moved).write(terms).groups(cx.grid(b * pts, 64)),
+            Dispatch::new("geometry", "pose_mean").uniforms(p).read(terms).write(Slot::Out(0)).groups(cx.grid(b, 64)),
         ])
     }
 }
@@ -584,10 +584,10 @@ impl Op for UnprojectDepth {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let d = cx.inputs[0].shape.dims();
         let n = d[0] * d[1] * d[2];
-        let p = Params::new().u32(d[0] as u32).u32(d[1] as u32).u32(d[2] as u32).f32(1.0);
+        let p = UnprojectParams { v: d[0] as u32, h: d[1] as u32, w: d[2] as u32, one: 1.0 };
         Ok(vec![
             Dispatch::new("geometry", "unproject_depth")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))

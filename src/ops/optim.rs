@@ -8,8 +8,9 @@
 //! the counter and produces `bias` once per step. The host side that wires
 //! these into a training step is src/train/optimizer.rs.
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::testdata::{normal, uniform};
+use super::uniforms::OptimParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::tensor::{DType, Tensor, TensorInfo};
 use crate::{Error, Result, shape_err};
@@ -221,18 +222,19 @@ impl Op for Update {
             Rule::Adam { beta1, beta2, eps, decoupled } => ("adam_update", beta1, beta2, eps, false, decoupled),
             Rule::Adamax { beta1, beta2, eps } => ("adamax_update", beta1, beta2, eps, false, false),
         };
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(nesterov as u32)
-            .u32(decoupled as u32)
-            .u32(0)
-            .f32(b1)
-            .f32(b2)
-            .f32(eps)
-            .f32(self.weight_decay);
+        let params = OptimParams {
+            n: u32_of(n, "elements")?,
+            nesterov: nesterov as u32,
+            decoupled: decoupled as u32,
+            _pad: 0,
+            beta1: b1,
+            beta2: b2,
+            eps,
+            weight_decay: self.weight_decay,
+        };
         let t = self.tail();
         let mut d = Dispatch::new("optim", entry)
-            .params(params)
+            .uniforms(params)
             .read(grad)
             .read(Slot::In(t))
             .read(Slot::In(t + 1))
@@ -299,17 +301,17 @@ impl Op for SumSquares {
             return Err(shape_err!("sum_squares: {n} elements exceed {} x {SUM_SQUARES_CHUNK}", LOOP_BUDGET));
         }
         let x = if self.members == 1 { Slot::In(0) } else { Slot::Pack(0) };
-        let p = |count: usize| -> Result<Params> {
-            Ok(Params::new().u32(u32_of(count, "elements")?).u32(0).u32(0).u32(0).f32(0.0).f32(0.0).f32(0.0).f32(0.0))
+        let p = |count: usize| -> Result<OptimParams> {
+            Ok(OptimParams { n: u32_of(count, "elements")?, ..Default::default() })
         };
         Ok(vec![
             Dispatch::new("optim", "sum_squares_partial")
-                .params(p(n)?)
+                .uniforms(p(n)?)
                 .read(x)
                 .write(Slot::Scratch(0))
                 .groups(super::kernel::grid_1d(parts, 1, cx.caps.max_workgroups_per_dim)),
             Dispatch::new("optim", "sum_squares_final")
-                .params(p(parts)?)
+                .uniforms(p(parts)?)
                 .read(Slot::Scratch(0))
                 .write(Slot::Out(0))
                 .groups([1, 1, 1]),
@@ -353,10 +355,10 @@ impl Op for StepIncrement {
         Ok(vec![Tensor::from_u32(inputs[0].shape().clone(), vec![t])?, Tensor::from_f32([2], bias)?])
     }
     fn encode(&self, _cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
-        let params = Params::new().u32(1).u32(0).u32(0).u32(0).f32(self.beta1).f32(self.beta2).f32(0.0).f32(0.0);
+        let params = OptimParams { n: 1, beta1: self.beta1, beta2: self.beta2, ..Default::default() };
         Ok(vec![
             Dispatch::new("optim", "step_increment")
-                .params(params)
+                .uniforms(params)
                 .write(Slot::Out(0))
                 .write(Slot::Out(1))
                 .groups([1, 1, 1]),

@@ -18,9 +18,10 @@
 //!   lowest-index point holding its maximum (deterministic).
 //! - no limit on the number of pillars: the work grows with the points.
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::sort::{radix_passes, radix_scratch};
 use super::testdata::{normal, uniform};
+use super::uniforms::{PillarParams, PillarScatterParams, SegmentParams};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::rng::RngStream;
@@ -91,31 +92,23 @@ pub struct Pillarize {
 }
 
 impl Pillarize {
-    fn params(&self, n: usize) -> Result<Params> {
+    fn params(&self, n: usize) -> Result<PillarParams> {
         let (nx, ny) = self.grid.dims()?;
         let [a, b, c, d, e, f] = self.grid.range;
         let inv = self.grid.inv();
-        Ok(Params::new()
-            .u32(u32_of(n, "points")?)
-            .u32(nx as u32)
-            .u32(ny as u32)
-            .u32(self.max_points as u32)
-            .f32(a)
-            .f32(b)
-            .f32(c)
-            .f32(0.0)
-            .f32(d)
-            .f32(e)
-            .f32(f)
-            .f32(0.0)
-            .f32(self.grid.size[0])
-            .f32(self.grid.size[1])
-            .f32(inv[0])
-            .f32(inv[1])
-            .u32(self.seed as u32)
-            .u32((self.seed >> 32) as u32)
-            .u32(PILLAR_STREAM)
-            .f32(1.0))
+        Ok(PillarParams {
+            n: u32_of(n, "points")?,
+            nx: nx as u32,
+            ny: ny as u32,
+            t_max: self.max_points as u32,
+            lo: [a, b, c, 0.0],
+            hi: [d, e, f, 0.0],
+            size: [self.grid.size[0], self.grid.size[1], inv[0], inv[1]],
+            seed_lo: self.seed as u32,
+            seed_hi: (self.seed >> 32) as u32,
+            stream: PILLAR_STREAM,
+            one: 1.0,
+        })
     }
 }
 
@@ -208,34 +201,28 @@ impl Op for Pillarize {
         let s = Slot::Scratch;
         let g = cx.grid(n, 256);
         let mut v = vec![
-            Dispatch::new("pillars", "pillar_cells")
-                .params(p.clone())
-                .read(Slot::In(0))
-                .write(s(0))
-                .write(s(1))
-                .groups(g),
+            Dispatch::new("pillars", "pillar_cells").uniforms(p).read(Slot::In(0)).write(s(0)).write(s(1)).groups(g),
         ];
         // Sort by random key, then stably by cell: (cell, key, index) order.
         let (passes, in_b) = radix_passes(cx, n, 32, [s(1), s(2), s(3), s(4), s(5)], true)?;
         v.extend(passes);
         let (keys, vals, free_keys, free_vals) = if in_b { (s(3), s(4), s(1), s(2)) } else { (s(1), s(2), s(3), s(4)) };
-        v.push(
-            Dispatch::new("pillars", "pillar_rekey").params(p.clone()).read(s(0)).read(vals).write(free_keys).groups(g),
-        );
+        v.push(Dispatch::new("pillars", "pillar_rekey").uniforms(p).read(s(0)).read(vals).write(free_keys).groups(g));
         let cell_bits = 32 - (cells as u32).leading_zeros();
         let slots = [free_keys, vals, keys, free_vals, s(5)];
         let (passes, in_b) = radix_passes(cx, n, cell_bits, slots, false)?;
         v.extend(passes);
         let (keys, vals) = if in_b { (slots[2], slots[3]) } else { (slots[0], slots[1]) };
         let (start, end) = (s(6), s(7));
-        let clear = Params::new().u32(0).u32(0).u32(0).u32(0);
-        v.push(Dispatch::new("sort", "segments_clear").params(clear.clone()).write(start).groups(cx.grid(cells, 256)));
-        v.push(Dispatch::new("sort", "segments_clear").params(clear).write(end).groups(cx.grid(cells, 256)));
-        let sp = Params::new().u32(n as u32).u32(cells as u32).u32(0).u32(0);
-        v.push(Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(g));
+        // segments_clear reads no uniforms.
+        let clear = SegmentParams::default();
+        v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(start).groups(cx.grid(cells, 256)));
+        v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(end).groups(cx.grid(cells, 256)));
+        let sp = SegmentParams { n: n as u32, n_keys: cells as u32, _p0: 0, _p1: 0 };
+        v.push(Dispatch::new("sort", "segments_mark").uniforms(sp).read(keys).write(start).write(end).groups(g));
         v.push(
             Dispatch::new("pillars", "pillar_assign")
-                .params(p.clone())
+                .uniforms(p)
                 .read(keys)
                 .read(vals)
                 .read(start)
@@ -245,7 +232,7 @@ impl Op for Pillarize {
         let mean = s(8);
         v.push(
             Dispatch::new("pillars", "pillar_means")
-                .params(p.clone())
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(keys)
                 .read(vals)
@@ -255,7 +242,7 @@ impl Op for Pillarize {
         );
         v.push(
             Dispatch::new("pillars", "pillar_features")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::Out(1))
                 .read(mean)
@@ -267,10 +254,10 @@ impl Op for Pillarize {
     }
 }
 
-fn scatter_params(n: usize, c: usize, cells: usize, channels_first: bool) -> Result<Params> {
+fn scatter_params(n: usize, c: usize, cells: usize, channels_first: bool) -> Result<PillarScatterParams> {
     u32_of(c * cells, "BEV elements")?;
     u32_of(n * c, "feature elements")?;
-    Ok(Params::new().u32(n as u32).u32(c as u32).u32(cells as u32).u32(channels_first as u32))
+    Ok(PillarScatterParams { n: n as u32, c: c as u32, cells: cells as u32, cf: channels_first as u32 })
 }
 
 /// The 2-D grid of the per-(point, channel) kernels: points along x, channels along y.
@@ -380,14 +367,14 @@ impl Op for PillarScatterMax {
         let p = scatter_params(n, c, cells, self.channels_first)?;
         let out = Slot::Out(0);
         Ok(vec![
-            Dispatch::new("pillars", "scatter_max_clear").params(p.clone()).write(out).groups(cx.grid(c * cells, 256)),
+            Dispatch::new("pillars", "scatter_max_clear").uniforms(p).write(out).groups(cx.grid(c * cells, 256)),
             Dispatch::new("pillars", "scatter_max_points")
-                .params(p.clone())
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(out)
                 .groups(point_grid(cx, n, c)?),
-            Dispatch::new("pillars", "scatter_max_finish").params(p).write(out).groups(cx.grid(c * cells, 256)),
+            Dispatch::new("pillars", "scatter_max_finish").uniforms(p).write(out).groups(cx.grid(c * cells, 256)),
         ])
     }
     fn backward(
@@ -474,19 +461,16 @@ impl Op for PillarScatterMaxBackward {
         let p = scatter_params(n, c, cells, self.channels_first)?;
         let arg = Slot::Scratch(0);
         Ok(vec![
-            Dispatch::new("pillars", "scatter_max_arg_clear")
-                .params(p.clone())
-                .write(arg)
-                .groups(cx.grid(c * cells, 256)),
+            Dispatch::new("pillars", "scatter_max_arg_clear").uniforms(p).write(arg).groups(cx.grid(c * cells, 256)),
             Dispatch::new("pillars", "scatter_max_argmin")
-                .params(p.clone())
+                .uniforms(p)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .read(Slot::In(2))
                 .write(arg)
                 .groups(point_grid(cx, n, c)?),
             Dispatch::new("pillars", "scatter_max_grad")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::In(1))
                 .read(arg)
                 .read(Slot::In(3))

@@ -6,8 +6,9 @@
 //! over an empty axis give 0 and NaN; max/min/arg* over an empty axis are refused.
 //! GPU sums are Kahan-compensated in f32 (the reference sums in f64).
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::testdata::{extremes, normal, uniform};
+use super::uniforms::{ArgScatterParams, ReduceParams, SumToParams};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};
@@ -132,11 +133,12 @@ impl Op for Reduce {
         let axis = cx.inputs[0].shape.axis(self.axis, self.op.name())?;
         let (outer, len, inner) = split_axis(&cx.inputs[0].shape, axis);
         let n_out = outer * inner;
-        let params = Params::new()
-            .u32(u32_of(outer, "outer")?)
-            .u32(u32_of(len, "axis length")?)
-            .u32(u32_of(inner.max(1), "inner")?)
-            .u32(u32_of(n_out, "outputs")?);
+        let params = ReduceParams {
+            outer: u32_of(outer, "outer")?,
+            len: u32_of(len, "axis length")?,
+            inner: u32_of(inner.max(1), "inner")?,
+            n_out: u32_of(n_out, "outputs")?,
+        };
         u32_of(cx.inputs[0].numel(), "elements")?;
         // Few outputs over a long axis: a workgroup each, so the axis is split
         // over the lanes; also for any axis too long for one invocation's loop
@@ -154,7 +156,7 @@ impl Op for Reduce {
         Ok(vec![
             Dispatch::new("reduce", entry)
                 .constant("OP", self.op as u32 as f64)
-                .params(params)
+                .uniforms(params)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(groups),
@@ -249,13 +251,12 @@ impl Op for ArgScatter {
         let n = cx.outputs[0].numel();
         Ok(vec![
             Dispatch::new("reduce", "arg_scatter")
-                .params(
-                    Params::new()
-                        .u32(u32_of(len.max(1), "axis length")?)
-                        .u32(u32_of(inner.max(1), "inner")?)
-                        .u32(u32_of(n, "elements")?)
-                        .u32(0),
-                )
+                .uniforms(ArgScatterParams {
+                    len: u32_of(len.max(1), "axis length")?,
+                    inner: u32_of(inner.max(1), "inner")?,
+                    n: u32_of(n, "elements")?,
+                    _pad: 0,
+                })
                 .read(Slot::In(1))
                 .read(Slot::In(2))
                 .write(Slot::Out(0))
@@ -385,15 +386,22 @@ impl Op for SumTo {
         };
         let (kd, ks) = slots(&l.kept);
         let (rd, rs) = slots(&l.red);
-        let mut p = Params::new().u32(u32_of(l.outputs, "outputs")?).u32(u32_of(l.count, "summands")?).u32(0).u32(0);
-        for v in [kd, ks, rd, rs] {
-            p = p.u32(v[0]).u32(v[1]).u32(v[2]).u32(0);
-        }
-        for d in [kd[2], kd[1], rd[2], rd[1]] {
-            for w in super::fused::division_magic(d) {
-                p = p.u32(w);
-            }
-        }
+        let quad = |v: [u32; 3]| [v[0], v[1], v[2], 0];
+        let magic = super::fused::division_magic;
+        let p = SumToParams {
+            outputs: u32_of(l.outputs, "outputs")?,
+            count: u32_of(l.count, "summands")?,
+            _p0: 0,
+            _p1: 0,
+            kept: quad(kd),
+            kept_stride: quad(ks),
+            red: quad(rd),
+            red_stride: quad(rs),
+            div_k2: magic(kd[2]),
+            div_k1: magic(kd[1]),
+            div_r2: magic(rd[2]),
+            div_r1: magic(rd[1]),
+        };
         let lanes = l.count <= SUM_TO_LANE_MAX;
         let (entry, groups) = if lanes {
             ("sum_to_lanes", cx.grid(l.outputs, 64))
@@ -408,7 +416,7 @@ impl Op for SumTo {
         let contiguous = l.red.len() == 1 && l.red[0].1 == 1;
         Ok(vec![
             Dispatch::new("reduce", entry)
-                .params(p)
+                .uniforms(p)
                 .constant("ST_CONTIGUOUS", contiguous as u32 as f64)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))

@@ -3,9 +3,10 @@
 //! Pinned: computed as exp(x - max) / sum and (x - max) - log(sum); a row with
 //! a NaN, or with every element -inf, is all NaN (torch gives NaN too).
 
-use super::kernel::{LOOP_BUDGET, Params, u32_of};
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::reduce::split_axis;
 use super::testdata::{extremes, normal, uniform};
+use super::uniforms::SoftmaxParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -65,13 +66,12 @@ impl Op for Softmax {
         Ok(vec![
             Dispatch::new("softmax", "softmax_rows")
                 .constant("LOG", if self.log { 1.0 } else { 0.0 })
-                .params(
-                    Params::new()
-                        .u32(u32_of(len, "axis length")?)
-                        .u32(u32_of(inner.max(1), "inner")?)
-                        .u32(u32_of(rows, "rows")?)
-                        .u32(0),
-                )
+                .uniforms(SoftmaxParams {
+                    len: u32_of(len, "axis length")?,
+                    inner: u32_of(inner.max(1), "inner")?,
+                    n_rows: u32_of(rows, "rows")?,
+                    _pad: 0,
+                })
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(cx.grid(rows, 256)),
@@ -152,13 +152,12 @@ impl Op for SoftmaxBackward {
         Ok(vec![
             Dispatch::new("softmax", "softmax_backward_rows")
                 .constant("LOG", if self.log { 1.0 } else { 0.0 })
-                .params(
-                    Params::new()
-                        .u32(u32_of(len, "axis length")?)
-                        .u32(u32_of(inner.max(1), "inner")?)
-                        .u32(u32_of(rows, "rows")?)
-                        .u32(0),
-                )
+                .uniforms(SoftmaxParams {
+                    len: u32_of(len, "axis length")?,
+                    inner: u32_of(inner.max(1), "inner")?,
+                    n_rows: u32_of(rows, "rows")?,
+                    _pad: 0,
+                })
                 .read(Slot::In(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))

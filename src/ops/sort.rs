@@ -6,8 +6,9 @@
 //! Pinned: stable (equal keys keep index order, also when descending); f32
 //! order is -inf < ... < -0 < +0 < ... < +inf < NaN (every NaN equal).
 
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::{ints, normal, uints};
+use super::uniforms::{RadixParams, SegmentParams, SortPrepParams};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Tensor, TensorInfo};
@@ -59,17 +60,18 @@ pub fn radix_passes(
     let mut v = Vec::new();
     let mut in_b = false;
     for pass in 0..bits.div_ceil(8) {
-        let p = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(8 * pass)
-            .u32(n_blocks as u32)
-            .u32((first && pass == 0) as u32);
+        let p = RadixParams {
+            n: u32_of(n, "elements")?,
+            shift: 8 * pass,
+            n_blocks: n_blocks as u32,
+            first: (first && pass == 0) as u32,
+        };
         let (sk, sv, dk, dv) = if in_b { (kb, vb, ka, va) } else { (ka, va, kb, vb) };
-        v.push(Dispatch::new("sort", "radix_count").params(p.clone()).read(sk).write(counts).groups(groups));
-        v.push(Dispatch::new("sort", "radix_scan").params(p.clone()).write(counts).groups([1, 1, 1]));
+        v.push(Dispatch::new("sort", "radix_count").uniforms(p).read(sk).write(counts).groups(groups));
+        v.push(Dispatch::new("sort", "radix_scan").uniforms(p).write(counts).groups([1, 1, 1]));
         v.push(
             Dispatch::new("sort", "radix_scatter")
-                .params(p)
+                .uniforms(p)
                 .read(sk)
                 .read(sv)
                 .read(counts)
@@ -108,7 +110,12 @@ pub fn sort_segments(
     // The radix passes read their keys from scratch 0: copy them there (payloads start as indices).
     v.push(
         Dispatch::new("sort", "sort_prepare")
-            .params(Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(1))
+            .uniforms(SortPrepParams {
+                n: u32_of(n, "elements")?,
+                kind: KeyKind::U32 as u32,
+                descending: 0,
+                row_len: 1,
+            })
             .read(keys_slot)
             .write(s(0))
             .groups(cx.grid(n, 256)),
@@ -117,12 +124,13 @@ pub fn sort_segments(
     v.extend(passes);
     let (keys, vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
     let (start, end) = (s(5), s(6));
-    let clear = Params::new().u32(0).u32(0).u32(0).u32(0);
-    v.push(Dispatch::new("sort", "segments_clear").params(clear.clone()).write(start).groups(cx.grid(n_keys, 256)));
-    v.push(Dispatch::new("sort", "segments_clear").params(clear).write(end).groups(cx.grid(n_keys, 256)));
-    let sp = Params::new().u32(n as u32).u32(u32_of(n_keys, "keys")?).u32(0).u32(0);
+    // segments_clear reads no uniforms.
+    let clear = SegmentParams::default();
+    v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(start).groups(cx.grid(n_keys, 256)));
+    v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(end).groups(cx.grid(n_keys, 256)));
+    let sp = SegmentParams { n: n as u32, n_keys: u32_of(n_keys, "keys")?, _p0: 0, _p1: 0 };
     v.push(
-        Dispatch::new("sort", "segments_mark").params(sp).read(keys).write(start).write(end).groups(cx.grid(n, 256)),
+        Dispatch::new("sort", "segments_mark").uniforms(sp).read(keys).write(start).write(end).groups(cx.grid(n, 256)),
     );
     Ok((v, vals))
 }
@@ -205,10 +213,15 @@ pub fn sort_rows(
     out: Slot,
 ) -> Result<Vec<Dispatch>> {
     let rows = n / row.max(1);
-    let prep =
-        Params::new().u32(u32_of(n, "elements")?).u32(kind as u32).u32(descending as u32).u32(u32_of(row, "row")?);
+    let prep = SortPrepParams {
+        n: u32_of(n, "elements")?,
+        kind: kind as u32,
+        descending: descending as u32,
+        row_len: u32_of(row, "row")?,
+    };
     let s = |i| Slot::Scratch(base + i);
-    let mut v = vec![Dispatch::new("sort", "sort_prepare").params(prep).read(keys).write(s(0)).groups(cx.grid(n, 256))];
+    let mut v =
+        vec![Dispatch::new("sort", "sort_prepare").uniforms(prep).read(keys).write(s(0)).groups(cx.grid(n, 256))];
     let (passes, in_b) = radix_passes(cx, n, bits, [s(0), s(1), s(2), s(3), s(4)], true)?;
     v.extend(passes);
     // Where the sorted (keys, payloads) are now, and the free pair.
@@ -217,8 +230,8 @@ pub fn sort_rows(
     if rows > 1 {
         // Then by row, stably, so each row's elements stay in key order:
         // the row of each payload becomes the key in the free key buffer.
-        let p = Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32);
-        v.push(Dispatch::new("sort", "sort_rekey").params(p).read(vals).write(free_keys).groups(cx.grid(n, 256)));
+        let p = SortPrepParams { n: n as u32, kind: 0, descending: 0, row_len: row as u32 };
+        v.push(Dispatch::new("sort", "sort_rekey").uniforms(p).read(vals).write(free_keys).groups(cx.grid(n, 256)));
         let row_bits = (32 - ((rows - 1) as u32).leading_zeros()).max(1);
         let slots = [free_keys, vals, sorted_keys, free_vals, s(4)];
         let (passes, ended_in_b) = radix_passes(cx, n, row_bits, slots, false)?;
@@ -227,7 +240,7 @@ pub fn sort_rows(
     }
     v.push(
         Dispatch::new("sort", "sort_finish")
-            .params(Params::new().u32(n as u32).u32(0).u32(0).u32(row as u32))
+            .uniforms(SortPrepParams { n: n as u32, kind: 0, descending: 0, row_len: row as u32 })
             .read(vals)
             .write(out)
             .groups(cx.grid(n, 256)),

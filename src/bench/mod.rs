@@ -15,6 +15,7 @@ use crate::device::Device;
 use crate::graph::{GpuExecutor, Graph, Plan};
 use crate::ops::kernel::{PARAMS_BYTES, grid_1d};
 use crate::ops::testdata::{normal, uints};
+use crate::ops::uniforms::BenchParams;
 use crate::tensor::{DType, Tensor};
 use crate::{Error, Result};
 use std::sync::Arc;
@@ -116,14 +117,14 @@ impl<'a> Probe<'a> {
     fn new(
         device: &'a Device,
         entry: &'static str,
-        params: [u32; 4],
+        params: BenchParams,
         buffers: &[(u64, bool)],
         groups: [u32; 3],
     ) -> Result<Probe<'a>> {
         let writes: Vec<bool> = buffers.iter().map(|b| b.1).collect();
         let (pipeline, bgl) = device.pipeline("bench", None, entry, &[], &writes)?;
         let mut words = [0u8; PARAMS_BYTES];
-        words[..16].copy_from_slice(bytemuck::cast_slice(&params));
+        words[..size_of::<BenchParams>()].copy_from_slice(bytemuck::bytes_of(&params));
         let uniform = device.device.create_buffer(&wgpu::BufferDescriptor {
             label: None,
             size: PARAMS_BYTES as u64,
@@ -173,14 +174,20 @@ impl<'a> Probe<'a> {
 /// Measures the FMA peak and the copy bandwidth of `device`.
 pub fn roofline(device: &Device) -> Result<Roofline> {
     let (threads, iters) = (64 * 1024u32, 256u32);
-    let fma = Probe::new(device, "fma_peak", [iters, 0, 0, 0], &[(threads as u64 * 16, true)], [threads / 64, 1, 1])?;
+    let fma = Probe::new(
+        device,
+        "fma_peak",
+        BenchParams { iters, ..Default::default() },
+        &[(threads as u64 * 16, true)],
+        [threads / 64, 1, 1],
+    )?;
     let t = time_per_run(4, 5, |r| fma.run(r))?;
     let flops = threads as f64 * iters as f64 * 16.0 * 4.0 * 2.0;
     let n4 = 4 << 20; // 64 MiB per side
     let copy = Probe::new(
         device,
         "copy_bandwidth",
-        [0, n4, 0, 0],
+        BenchParams { n4, ..Default::default() },
         &[(n4 as u64 * 16, false), (n4 as u64 * 16, true)],
         grid_1d(n4 as usize, 256, device.limits.max_compute_workgroups_per_dimension),
     )?;

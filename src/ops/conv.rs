@@ -8,8 +8,12 @@
 //! registers. Weights are PyTorch's: [O, C / groups, kh, kw].
 
 use super::conv_direct::{self, Direct};
-use super::kernel::{Params, u32_of};
+use super::kernel::u32_of;
 use super::testdata::normal;
+use super::uniforms::{
+    ConvBiasParams, ConvDilateParams, ConvFlipParams, ConvGradParams, ConvGradScalarParams, ConvPadParams, ConvParams,
+    ConvShiftParams, ConvShuffleParams, ConvV4Params,
+};
 use super::{AttrSpec, Attrs, Caps, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Tensor, TensorInfo};
@@ -387,17 +391,20 @@ impl Op for Conv2d {
                 return Err(shape_err!("conv2d: {planes} images x channels exceed the dispatch grid"));
             }
             u32_of(planes * hp * wp, "padded elements")?;
-            let pp = Params::new()
-                .u32(u32_of(d.h, "H")?)
-                .u32(u32_of(d.w, "W")?)
-                .u32(u32_of(hp, "H")?)
-                .u32(u32_of(wp, "W")?)
-                .u32(g.padding[0] as u32)
-                .u32(g.padding[1] as u32)
-                .u32(0)
-                .u32(0);
+            let pp = ConvPadParams {
+                h: u32_of(d.h, "H")?,
+                w: u32_of(d.w, "W")?,
+                h_p: u32_of(hp, "H")?,
+                w_p: u32_of(wp, "W")?,
+                pad_y: g.padding[0] as u32,
+                pad_x: g.padding[1] as u32,
+                _p0: 0,
+                _p1: 0,
+            };
             let groups = [wp.div_ceil(8) as u32, hp.div_ceil(8) as u32, planes as u32];
-            v.push(Dispatch::new("conv", "pad2d").params(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups(groups));
+            v.push(
+                Dispatch::new("conv", "pad2d").uniforms(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups(groups),
+            );
             x_slot = Slot::Scratch(0);
         }
         let bias_slot = self.bias_slot(cx, d.o, &mut v);
@@ -405,23 +412,24 @@ impl Op for Conv2d {
         u32_of(d.n * d.c * hp * wp, "padded input elements")?;
         u32_of(d.n * d.o * pixels, "output elements")?;
         let (cg, og) = (d.c / g.groups, d.o / g.groups);
-        let params = Params::new()
-            .u32(d.c as u32)
-            .u32(hp as u32)
-            .u32(wp as u32)
-            .u32(d.o as u32)
-            .u32(d.ho as u32)
-            .u32(d.wo as u32)
-            .u32(d.kh as u32)
-            .u32(d.kw as u32)
-            .u32(g.stride[0] as u32)
-            .u32(g.stride[1] as u32)
-            .u32(g.dilation[0] as u32)
-            .u32(g.dilation[1] as u32)
-            .u32(cg as u32)
-            .u32(og as u32)
-            .u32(pixels as u32)
-            .u32((cg * d.kh * d.kw) as u32);
+        let params = ConvParams {
+            c_in: d.c as u32,
+            h_p: hp as u32,
+            w_p: wp as u32,
+            c_out: d.o as u32,
+            h_out: d.ho as u32,
+            w_out: d.wo as u32,
+            kh: d.kh as u32,
+            kw: d.kw as u32,
+            stride_y: g.stride[0] as u32,
+            stride_x: g.stride[1] as u32,
+            dil_y: g.dilation[0] as u32,
+            dil_x: g.dilation[1] as u32,
+            cin_per_group: cg as u32,
+            cout_per_group: og as u32,
+            n_pix: pixels as u32,
+            k_total: (cg * d.kh * d.kw) as u32,
+        };
         let (rows, cols, entry) = match self.forced(&CONV_TILES) {
             Some(t) => t,
             None if self.force.is_some() => {
@@ -435,7 +443,7 @@ impl Op for Conv2d {
         v.push(
             Dispatch::new("conv", entry)
                 .constant("WGX", CONV_WGX as f64)
-                .params(params)
+                .uniforms(params)
                 .read(x_slot)
                 .read(Slot::In(1))
                 .read(bias_slot)
@@ -569,15 +577,16 @@ impl Conv2d {
             .collect();
         if cx.inputs.len() == 3 && !v.is_empty() {
             let n = d.n * d.o * pixels;
-            let p = Params::new()
-                .u32(u32_of(n, "output elements")?)
-                .u32(u32_of(pixels.max(1), "pixels")?)
-                .u32(d.o as u32)
-                .u32(0);
+            let p = ConvBiasParams {
+                n: u32_of(n, "output elements")?,
+                pixels: u32_of(pixels.max(1), "pixels")?,
+                c_out: d.o as u32,
+                _p: 0,
+            };
             let groups = super::elementwise::row_grid_3d(d.n * d.o, pixels, cx.caps.max_workgroups_per_dim)?;
             v.push(
                 Dispatch::new("conv", "bias_add_inplace")
-                    .params(p)
+                    .uniforms(p)
                     .read(Slot::In(2))
                     .write(Slot::Out(0))
                     .groups(groups),
@@ -591,13 +600,8 @@ impl Conv2d {
         if cx.inputs.len() == 3 {
             return Slot::In(2);
         }
-        v.push(
-            Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Scratch(1)).groups([
-                o.div_ceil(64) as u32,
-                1,
-                1,
-            ]),
-        );
+        // zero_fill reads no uniforms.
+        v.push(Dispatch::new("conv", "zero_fill").write(Slot::Scratch(1)).groups([o.div_ceil(64) as u32, 1, 1]));
         Slot::Scratch(1)
     }
 
@@ -609,20 +613,24 @@ impl Conv2d {
         let planes = d.n * d.c;
         let total = d.shifted_elems(&g);
         let mut v = Vec::new();
-        let sp = Params::new()
-            .u32(d.h as u32)
-            .u32(d.w as u32)
-            .u32(hp as u32)
-            .u32(pitch as u32)
-            .u32(g.padding[0] as u32)
-            .u32(g.padding[1] as u32)
-            .u32(g.stride[1] as u32)
-            .u32(g.dilation[1] as u32)
-            .u32(planes as u32)
-            .u32(total as u32)
-            .align4();
+        let sp = ConvShiftParams {
+            h: d.h as u32,
+            w: d.w as u32,
+            h_p: hp as u32,
+            pitch: pitch as u32,
+            pad_y: g.padding[0] as u32,
+            pad_x: g.padding[1] as u32,
+            stride_x: g.stride[1] as u32,
+            dil_x: g.dilation[1] as u32,
+            planes: planes as u32,
+            total: total as u32,
+            _p1: 0,
+            _p2: 0,
+        };
         let groups = [(pitch / 4).div_ceil(8) as u32, hp.div_ceil(8) as u32, (d.kw * planes) as u32];
-        v.push(Dispatch::new("conv", "shift_copy").params(sp).read(Slot::In(0)).write(Slot::Scratch(0)).groups(groups));
+        v.push(
+            Dispatch::new("conv", "shift_copy").uniforms(sp).read(Slot::In(0)).write(Slot::Scratch(0)).groups(groups),
+        );
         let bias = self.bias_slot(cx, d.o, &mut v);
         let pixels = d.ho * d.wo;
         if pixels == 0 || d.n == 0 {
@@ -632,23 +640,24 @@ impl Conv2d {
         let (cg, og) = (d.c / g.groups, d.o / g.groups);
         let pitch4 = pitch / 4;
         let n_groups = d.ho * pitch4;
-        let params = Params::new()
-            .u32(d.c as u32)
-            .u32(hp as u32)
-            .u32(pitch4 as u32)
-            .u32(d.o as u32)
-            .u32(d.ho as u32)
-            .u32(d.wo as u32)
-            .u32(d.kh as u32)
-            .u32(d.kw as u32)
-            .u32(g.stride[0] as u32)
-            .u32(g.dilation[0] as u32)
-            .u32(cg as u32)
-            .u32(og as u32)
-            .u32(pixels as u32)
-            .u32((cg * d.kh * d.kw) as u32)
-            .u32(n_groups as u32)
-            .u32((planes * hp * pitch4) as u32);
+        let params = ConvV4Params {
+            c_in: d.c as u32,
+            h_p: hp as u32,
+            pitch4: pitch4 as u32,
+            c_out: d.o as u32,
+            h_out: d.ho as u32,
+            w_out: d.wo as u32,
+            kh: d.kh as u32,
+            kw: d.kw as u32,
+            stride_y: g.stride[0] as u32,
+            dil_y: g.dilation[0] as u32,
+            cin_per_group: cg as u32,
+            cout_per_group: og as u32,
+            n_pix: pixels as u32,
+            k_total: (cg * d.kh * d.kw) as u32,
+            n_groups: n_groups as u32,
+            copy_stride4: (planes * hp * pitch4) as u32,
+        };
         // A forced kernel: the general ones take any size, the unrolled ones only theirs.
         let (rows, cols, entry) = match self.forced(&CONV_V4_TILES).or_else(|| self.forced(v4_tiles((d.kh, d.kw)))) {
             Some(t) => t,
@@ -668,7 +677,7 @@ impl Conv2d {
         v.push(
             Dispatch::new("conv", entry)
                 .constant("WGX", wgx as f64)
-                .params(params)
+                .uniforms(params)
                 .read(Slot::Scratch(0))
                 .read(Slot::In(1))
                 .read(bias)
@@ -879,14 +888,12 @@ impl Conv2dWeightGrad {
         let hp = d.h + 2 * g.padding[0];
         let mut v = Vec::new();
         if d.n * d.ho * d.wo == 0 {
-            // No pixels: the gradient is zero.
-            v.push(
-                Dispatch::new("conv", "zero_fill").params(Params::new().u32(0).align4()).write(Slot::Out(0)).groups([
-                    (d.o * k_total).div_ceil(64) as u32,
-                    1,
-                    1,
-                ]),
-            );
+            // No pixels: the gradient is zero (zero_fill reads no uniforms).
+            v.push(Dispatch::new("conv", "zero_fill").write(Slot::Out(0)).groups([
+                (d.o * k_total).div_ceil(64) as u32,
+                1,
+                1,
+            ]));
             return Ok(v);
         }
         if self.vec4_path(&d) {
@@ -902,19 +909,21 @@ impl Conv2dWeightGrad {
                         dx: usize,
                         kw: usize,
                         planes: usize| {
-                let p = Params::new()
-                    .u32(h as u32)
-                    .u32(w as u32)
-                    .u32(rows as u32)
-                    .u32(pitch as u32)
-                    .u32(pad[0] as u32)
-                    .u32(pad[1] as u32)
-                    .u32(sx as u32)
-                    .u32(dx as u32)
-                    .u32(planes as u32)
-                    .u32(0)
-                    .align4();
-                Dispatch::new("conv", "shift_copy").params(p).read(src).write(dst).groups([
+                let p = ConvShiftParams {
+                    h: h as u32,
+                    w: w as u32,
+                    h_p: rows as u32,
+                    pitch: pitch as u32,
+                    pad_y: pad[0] as u32,
+                    pad_x: pad[1] as u32,
+                    stride_x: sx as u32,
+                    dil_x: dx as u32,
+                    planes: planes as u32,
+                    total: 0,
+                    _p1: 0,
+                    _p2: 0,
+                };
+                Dispatch::new("conv", "shift_copy").uniforms(p).read(src).write(dst).groups([
                     (pitch / 4).div_ceil(8) as u32,
                     rows.div_ceil(8) as u32,
                     (kw * planes) as u32,
@@ -935,23 +944,24 @@ impl Conv2dWeightGrad {
             // dy with its rows padded to whole vec4s (a shifted copy with one tap, no shift).
             v.push(copy(Slot::In(1), Slot::Scratch(1), d.ho, d.wo, d.ho, [0, 0], 1, 0, 1, d.n * d.o));
             let pitch4 = pitch / 4;
-            let params = Params::new()
-                .u32(d.c as u32)
-                .u32(hp as u32)
-                .u32(pitch4 as u32)
-                .u32(d.o as u32)
-                .u32(d.ho as u32)
-                .u32(d.kh as u32)
-                .u32(d.kw as u32)
-                .u32(g.stride[0] as u32)
-                .u32(g.dilation[0] as u32)
-                .u32(cg as u32)
-                .u32(og as u32)
-                .u32(u32_of(k_total, "weight elements")?)
-                .u32(d.n as u32)
-                .u32(u32_of(planes * hp * pitch4, "copy size")?)
-                .u32(0)
-                .u32(0);
+            let params = ConvGradParams {
+                c_in: d.c as u32,
+                h_p: hp as u32,
+                pitch4: pitch4 as u32,
+                c_out: d.o as u32,
+                h_out: d.ho as u32,
+                kh: d.kh as u32,
+                kw: d.kw as u32,
+                stride_y: g.stride[0] as u32,
+                dil_y: g.dilation[0] as u32,
+                cin_per_group: cg as u32,
+                cout_per_group: og as u32,
+                k_total: u32_of(k_total, "weight elements")?,
+                batch: d.n as u32,
+                copy_stride4: u32_of(planes * hp * pitch4, "copy size")?,
+                _p0: 0,
+                _p1: 0,
+            };
             let (rows, cols, entry) = match self.force {
                 Some(f) => WGRAD_TILES
                     .iter()
@@ -963,7 +973,7 @@ impl Conv2dWeightGrad {
             v.push(
                 Dispatch::new("conv", entry)
                     .constant("WGX", WGRAD_WGX as f64)
-                    .params(params)
+                    .uniforms(params)
                     .read(Slot::Scratch(0))
                     .read(Slot::Scratch(1))
                     .write(Slot::Out(0))
@@ -978,37 +988,39 @@ impl Conv2dWeightGrad {
             return Err(shape_err!("conv2d_weight_grad: {planes} images x channels exceed the dispatch grid"));
         }
         u32_of(planes * hp * wp, "padded elements")?;
-        let pp = Params::new()
-            .u32(d.h as u32)
-            .u32(d.w as u32)
-            .u32(hp as u32)
-            .u32(wp as u32)
-            .u32(g.padding[0] as u32)
-            .u32(g.padding[1] as u32)
-            .u32(0)
-            .u32(0);
-        v.push(Dispatch::new("conv", "pad2d").params(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups([
+        let pp = ConvPadParams {
+            h: d.h as u32,
+            w: d.w as u32,
+            h_p: hp as u32,
+            w_p: wp as u32,
+            pad_y: g.padding[0] as u32,
+            pad_x: g.padding[1] as u32,
+            _p0: 0,
+            _p1: 0,
+        };
+        v.push(Dispatch::new("conv", "pad2d").uniforms(pp).read(Slot::In(0)).write(Slot::Scratch(0)).groups([
             wp.div_ceil(8) as u32,
             hp.div_ceil(8) as u32,
             planes as u32,
         ]));
-        let params = Params::new()
-            .u32(d.c as u32)
-            .u32(hp as u32)
-            .u32(wp as u32)
-            .u32(d.o as u32)
-            .u32(d.ho as u32)
-            .u32(d.wo as u32)
-            .u32(d.kh as u32)
-            .u32(d.kw as u32)
-            .u32(g.stride[0] as u32)
-            .u32(g.stride[1] as u32)
-            .u32(g.dilation[0] as u32)
-            .u32(g.dilation[1] as u32)
-            .u32(cg as u32)
-            .u32(og as u32)
-            .u32(u32_of(k_total, "weight elements")?)
-            .u32(d.n as u32);
+        let params = ConvGradScalarParams {
+            c_in: d.c as u32,
+            h_p: hp as u32,
+            w_p: wp as u32,
+            c_out: d.o as u32,
+            h_out: d.ho as u32,
+            w_out: d.wo as u32,
+            kh: d.kh as u32,
+            kw: d.kw as u32,
+            stride_y: g.stride[0] as u32,
+            stride_x: g.stride[1] as u32,
+            dil_y: g.dilation[0] as u32,
+            dil_x: g.dilation[1] as u32,
+            cin_per_group: cg as u32,
+            cout_per_group: og as u32,
+            k_total: u32_of(k_total, "weight elements")?,
+            batch: d.n as u32,
+        };
         let (rows, cols, entry) = match self.force {
             Some(f) => WGRAD_S_TILES
                 .iter()
@@ -1020,7 +1032,7 @@ impl Conv2dWeightGrad {
         v.push(
             Dispatch::new("conv", entry)
                 .constant("WGX", WGRAD_WGX as f64)
-                .params(params)
+                .uniforms(params)
                 .read(Slot::Scratch(0))
                 .read(Slot::In(1))
                 .write(Slot::Out(0))
@@ -1328,20 +1340,21 @@ impl ConvTranspose2d {
             return Err(shape_err!("conv_transpose2d: {nc} images x channels exceed the dispatch grid"));
         }
         let has_bias = cx.inputs.len() == 3;
-        let p = Params::new()
-            .u32(d.h as u32)
-            .u32(d.w as u32)
-            .u32(d.kh as u32)
-            .u32(d.kw as u32)
-            .u32(d.cout as u32)
-            .u32(has_bias as u32)
-            .u32(0)
-            .u32(0);
+        let p = ConvShuffleParams {
+            h: d.h as u32,
+            w: d.w as u32,
+            kh: d.kh as u32,
+            kw: d.kw as u32,
+            c_out: d.cout as u32,
+            has_bias: has_bias as u32,
+            _p0: 0,
+            _p1: 0,
+        };
         // Without a bias, the binding is the weight (any buffer; the kernel does not read it).
         let bias = if has_bias { Slot::In(2) } else { Slot::In(1) };
         v.push(
             Dispatch::new("conv", "pixel_shuffle")
-                .params(p)
+                .uniforms(p)
                 .read(Slot::Scratch(0))
                 .read(bias)
                 .write(Slot::Out(0))
@@ -1505,18 +1518,19 @@ impl Op for ConvTranspose2d {
         let (base_y, base_x) =
             ((d.off[0].max(0) as usize).div_ceil(g.stride[0]), (d.off[1].max(0) as usize).div_ceil(g.stride[1]));
         let (bias_y, bias_x) = ((g.stride[0] * base_y) as i64 - d.off[0], (g.stride[1] * base_x) as i64 - d.off[1]);
-        let zp = Params::new()
-            .u32(d.h as u32)
-            .u32(d.w as u32)
-            .u32(d.hz as u32)
-            .u32(d.wz as u32)
-            .u32(bias_y as u32)
-            .u32(bias_x as u32)
-            .u32(base_y as u32)
-            .u32(base_x as u32);
+        let zp = ConvDilateParams {
+            h: d.h as u32,
+            w: d.w as u32,
+            h_z: d.hz as u32,
+            w_z: d.wz as u32,
+            bias_y: bias_y as u32,
+            bias_x: bias_x as u32,
+            base_y: base_y as u32,
+            base_x: base_x as u32,
+        };
         let mut v = vec![
             Dispatch::new("conv", "zero_insert")
-                .params(zp)
+                .uniforms(zp)
                 .constant("ZSY", g.stride[0] as f64)
                 .constant("ZSX", g.stride[1] as f64)
                 .read(Slot::In(0))
@@ -1525,16 +1539,19 @@ impl Op for ConvTranspose2d {
         ];
         let taps = d.kh * d.kw;
         let nw = d.cout * (d.cin / g.groups) * taps;
-        let fp = Params::new()
-            .u32(d.cin as u32)
-            .u32((d.cout / g.groups) as u32)
-            .u32((d.cin / g.groups) as u32)
-            .u32(taps as u32)
-            .u32(u32_of(nw, "weight elements")?)
-            .align4();
+        let fp = ConvFlipParams {
+            c_in: d.cin as u32,
+            cout_per_group: (d.cout / g.groups) as u32,
+            cin_per_group: (d.cin / g.groups) as u32,
+            taps: taps as u32,
+            n: u32_of(nw, "weight elements")?,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        };
         v.push(
             Dispatch::new("conv", "flip_weights")
-                .params(fp)
+                .uniforms(fp)
                 .read(Slot::In(1))
                 .write(Slot::Scratch(1))
                 .groups(cx.grid(nw, 256)),

@@ -26,7 +26,8 @@
 //! the WGSL generator read the same `Tile`.
 
 use super::fused::{Epilogue, division_magic};
-use super::kernel::{Caps, Dispatch, LOOP_BUDGET, Params, Slot, u32_of};
+use super::kernel::{Caps, Dispatch, LOOP_BUDGET, Slot, u32_of};
+use super::uniforms::{ChunkSumParams, DirectConvParams, UniformBlock, wgsl_struct};
 use crate::{Result, shape_err};
 use std::fmt::Write;
 use std::sync::Arc;
@@ -224,44 +225,39 @@ fn span_y(t: &Tile) -> usize {
     (t.orows - 1) * t.sy + t.kh
 }
 
-const PARAMS_STRUCT: &str = "struct DirectParams {
-    c_in: u32, h: u32, w: u32, c_out: u32,
-    h_out: u32, w_out: u32, cin_g: u32, cout_g: u32,
-    pad_y: u32, pad_x: u32, groups_x: u32, n_groups: u32,
-    s_out: u32, s_in: u32, s_g: u32, chunk: u32,
-    div_gx: vec4<u32>,   // magic numbers of / groups_x
-    div_hg: vec4<u32>,   // ... of / row groups (h_out / orows, rounded up); .x is the count
+/// The uniform block of the generated kernels, `q`: its WGSL struct is
+/// rendered from `DirectConvParams` (src/ops/uniforms/conv_direct.rs).
+fn params_struct(s: &mut String) {
+    s.push_str(&wgsl_struct(&DirectConvParams::LAYOUT));
+    s.push_str("@group(0) @binding(0) var<uniform> q: DirectParams;\n");
 }
-@group(0) @binding(0) var<uniform> q: DirectParams;
-";
 
 /// The uniforms both kernels share.
-fn params(d: &Direct, t: &Tile, chunk: usize) -> Result<Params> {
+fn params(d: &Direct, t: &Tile, chunk: usize) -> Result<DirectConvParams> {
     let groups_x = d.w_out.div_ceil(t.cols);
     let row_groups = d.h_out.div_ceil(t.orows);
     let n_groups = d.n * row_groups * groups_x;
     let u = |v: usize, what: &str| u32_of(v, what);
-    let mut p = Params::new()
-        .u32(u(d.c_in, "channels")?)
-        .u32(u(d.h, "height")?)
-        .u32(u(d.w, "width")?)
-        .u32(u(d.c_out, "channels")?)
-        .u32(u(d.h_out, "height")?)
-        .u32(u(d.w_out, "width")?)
-        .u32(u(d.cin_g(), "channels")?)
-        .u32(u(d.cout_g(), "channels")?)
-        .u32(u(d.pad[0], "padding")?)
-        .u32(u(d.pad[1], "padding")?)
-        .u32(u(groups_x, "pixel groups")?)
-        .u32(u(n_groups, "pixel groups")?)
-        .u32(u(d.s_out, "weight stride")?)
-        .u32(u(d.s_in, "weight stride")?)
-        .u32(u(d.s_g, "weight stride")?)
-        .u32(u(chunk, "chunk")?);
-    for v in division_magic(groups_x as u32).into_iter().chain(division_magic(row_groups as u32)) {
-        p = p.u32(v);
-    }
-    Ok(p)
+    Ok(DirectConvParams {
+        c_in: u(d.c_in, "channels")?,
+        h: u(d.h, "height")?,
+        w: u(d.w, "width")?,
+        c_out: u(d.c_out, "channels")?,
+        h_out: u(d.h_out, "height")?,
+        w_out: u(d.w_out, "width")?,
+        cin_g: u(d.cin_g(), "channels")?,
+        cout_g: u(d.cout_g(), "channels")?,
+        pad_y: u(d.pad[0], "padding")?,
+        pad_x: u(d.pad[1], "padding")?,
+        groups_x: u(groups_x, "pixel groups")?,
+        n_groups: u(n_groups, "pixel groups")?,
+        s_out: u(d.s_out, "weight stride")?,
+        s_in: u(d.s_in, "weight stride")?,
+        s_g: u(d.s_g, "weight stride")?,
+        chunk: u(chunk, "chunk")?,
+        div_gx: division_magic(groups_x as u32),
+        div_hg: division_magic(row_groups as u32),
+    })
 }
 
 /// Per-lane pixel coordinates and the row/column bounds of its input window.
@@ -355,7 +351,7 @@ fn shared_loads(
 /// elementwise functions it calls).
 fn input_weight_output_header(t: &Tile, epilogue: Option<&Epilogue>) -> Result<String> {
     let mut s = crate::shaders::source(if epilogue.is_some() { "fused" } else { "common" })?;
-    s.push_str(PARAMS_STRUCT);
+    params_struct(&mut s);
     s.push_str(
         "@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> wt: \
         array<f32>;\n",
@@ -545,7 +541,7 @@ pub fn encode_forward(
     }
     let src: Arc<str> = Arc::from(forward_source(&t, epilogue)?);
     Ok(vec![
-        bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue)
+        bind_header(Dispatch::generated("conv", src, "main").uniforms(p), x, weight, bias, out, epilogue)
             .groups([gx as u32, gy as u32, 1]),
     ])
 }
@@ -614,7 +610,7 @@ fn wgrad_grid(d: &Direct, t: &Tile) -> (usize, usize) {
 /// chunk when `chunked`, else into the two outputs).
 pub fn wgrad_source(t: &Tile, depthwise: bool, chunked: bool) -> Result<String> {
     let mut s = crate::shaders::source("common")?;
-    s.push_str(PARAMS_STRUCT);
+    params_struct(&mut s);
     s.push_str(
         "@group(0) @binding(1) var<storage, read> x: array<f32>;\n@group(0) @binding(2) var<storage, read> dy: \
         array<f32>;\n@group(0) @binding(3) var<storage, read_write> dw: array<f32>;\n",
@@ -773,8 +769,11 @@ pub fn encode_wgrad(
     let p = params(d, &t, per)?;
     let chunked = chunks > 1;
     let src: Arc<str> = Arc::from(wgrad_source(&t, depthwise, chunked)?);
-    let mut first =
-        Dispatch::generated("conv", src, "main").params(p).read(x).read(dy).write(if chunked { partial } else { out });
+    let mut first = Dispatch::generated("conv", src, "main").uniforms(p).read(x).read(dy).write(if chunked {
+        partial
+    } else {
+        out
+    });
     if let (Some(b), false) = (bias, chunked) {
         first = first.write(b);
     }
@@ -782,13 +781,13 @@ pub fn encode_wgrad(
     if chunked {
         let mw = d.c_out * d.cin_g() * d.kh * d.kw;
         let m = mw + if bias.is_some() { d.c_out } else { 0 };
-        let p = Params::new()
-            .u32(u32_of(m, "weight elements")?)
-            .u32(chunks as u32)
-            .u32(u32_of(mw, "weight elements")?)
-            .u32(0);
+        let p = ChunkSumParams {
+            m: u32_of(m, "weight elements")?,
+            chunks: chunks as u32,
+            m_w: u32_of(mw, "weight elements")?,
+        };
         let second = Dispatch::new("conv_direct", if bias.is_some() { "sum_chunks_bias" } else { "sum_chunks" })
-            .params(p)
+            .uniforms(p)
             .read(partial)
             .write(out);
         let second = match bias {
@@ -967,10 +966,10 @@ pub fn encode_upsample(
 ) -> Result<Vec<Dispatch>> {
     let t = u.tile(bias.is_some(), caps.broadcast_lanes());
     // The pixel decomposition runs over the input pixels; the output sizes
-    // (words 4 and 5) are k times larger.
+    // (h_out, w_out) are k times larger.
     let mut p = params(&u.direct(), &t, 0)?;
-    p.0[4] = u32_of(u.h * u.k, "height")?;
-    p.0[5] = u32_of(u.w * u.k, "width")?;
+    p.h_out = u32_of(u.h * u.k, "height")?;
+    p.w_out = u32_of(u.w * u.k, "width")?;
     let lanes = u.n * u.h * u.w.div_ceil(t.cols);
     let (gx, gy) = (lanes.div_ceil(t.wg), u.c_out / t.rows);
     let max = caps.max_workgroups_per_dim as usize;
@@ -981,7 +980,7 @@ pub fn encode_upsample(
     }
     let src: Arc<str> = Arc::from(upsample_source(&t, epilogue)?);
     Ok(vec![
-        bind_header(Dispatch::generated("conv", src, "main").params(p), x, weight, bias, out, epilogue)
+        bind_header(Dispatch::generated("conv", src, "main").uniforms(p), x, weight, bias, out, epilogue)
             .groups([gx as u32, gy as u32, 1]),
     ])
 }

@@ -19,7 +19,7 @@
 //!   own strides.
 
 use super::elementwise::{BinaryOp, UnaryFn, UnaryOp, broadcast_strides, coalesce};
-use super::kernel::{PARAMS_BYTES, Params, u32_of};
+use super::kernel::{PARAMS_BYTES, UniformWords, u32_of};
 use super::testdata::{extremes, normal, uniform};
 use super::{Dispatch, EncodeCtx, Op, OpRef, Sample, Slot, Tol};
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};
@@ -600,7 +600,8 @@ impl Op for Fused {
             ));
         }
         let lanes = n / layout.width();
-        let mut p = Params::new().u32(u32_of(lanes, "elements")?).align4();
+        // The block is this kernel's own (`Layout::words`), so it goes word by word.
+        let mut p = UniformWords::new().u32(u32_of(lanes, "elements")?).align4();
         let r = layout.rank();
         // Divisors innermost first (slot 1 divides by the innermost dim, in vec4s in vec4 mode).
         for k in (1..r).rev() {
@@ -620,7 +621,7 @@ impl Op for Fused {
             p = p.f32(c.value as f32);
         }
         let source: Arc<str> = Arc::from(self.source(&layout)?);
-        let mut d = Dispatch::generated("fused", source, "main").params(p).groups(cx.grid(lanes, 256));
+        let mut d = Dispatch::generated("fused", source, "main").uniform_words(p).groups(cx.grid(lanes, 256));
         for k in 0..cx.inputs.len() {
             d = d.read(Slot::In(k));
         }

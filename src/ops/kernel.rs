@@ -133,11 +133,6 @@ impl Dispatch {
         self.params = bytemuck::cast_slice(std::slice::from_ref(&p)).to_vec();
         self
     }
-    /// Transitional: positional uniform words (being replaced by `uniforms`).
-    pub fn params(mut self, p: Params) -> Dispatch {
-        self.params = p.0;
-        self
-    }
     /// Uniforms of a kernel whose block is an `array<vec4<u32>, N>` that
     /// varies with the kernel (generated at run time), word by word.
     pub fn uniform_words(mut self, w: UniformWords) -> Dispatch {
@@ -242,43 +237,6 @@ impl UniformWords {
             self.0.push(0);
         }
         self
-    }
-}
-
-/// Builder for the uniform words of a dispatch, following WGSL's uniform
-/// layout: scalars take one word; `dims` arrays are `array<vec4<u32>, 2>` and
-/// start on a 16-byte boundary.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Params(pub Vec<u32>);
-
-impl Params {
-    pub fn new() -> Params {
-        Params(Vec::new())
-    }
-    pub fn u32(mut self, v: u32) -> Params {
-        self.0.push(v);
-        self
-    }
-    pub fn i32(self, v: i32) -> Params {
-        self.u32(v as u32)
-    }
-    pub fn f32(self, v: f32) -> Params {
-        self.u32(v.to_bits())
-    }
-    /// Pads to a 16-byte boundary (before a vec4 array, or at the end).
-    pub fn align4(mut self) -> Params {
-        while !self.0.len().is_multiple_of(4) {
-            self.0.push(0);
-        }
-        self
-    }
-    /// `MAX_RANK` words holding `dims` (zero-filled), 16-byte aligned.
-    pub fn dims(self, dims: &[u32]) -> Params {
-        let mut p = self.align4();
-        for i in 0..MAX_RANK {
-            p.0.push(dims.get(i).copied().unwrap_or(0));
-        }
-        p
     }
 }
 

@@ -7,8 +7,9 @@
 //! results are legal); reshape accepts one -1; concat needs equal dtypes and
 //! equal dims off the axis.
 
-use super::kernel::{MAX_RANK, Params, u32_of};
+use super::kernel::{MAX_RANK, UniformWords, u32_of};
 use super::testdata::{ints, normal, uniform};
+use super::uniforms::{FillParams, GridCopyParams, StridedCopyParams, vec4x2};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo};
@@ -51,10 +52,10 @@ impl StridedCopy {
         Ok(())
     }
 
-    fn src_strides_i32(&self) -> Result<Vec<u32>> {
+    fn src_strides_i32(&self) -> Result<Vec<i32>> {
         self.src_strides
             .iter()
-            .map(|&s| i32::try_from(s).map(|v| v as u32).map_err(|_| shape_err!("stride {s} exceeds the 32-bit range")))
+            .map(|&s| i32::try_from(s).map_err(|_| shape_err!("stride {s} exceeds the 32-bit range")))
             .collect()
     }
 
@@ -103,23 +104,20 @@ impl StridedCopy {
         if (0..3).any(|k| dd(k) > u32::MAX as usize) || c.dst_base > u32::MAX as usize {
             return None;
         }
-        let p = Params::new()
-            .u32(d2 as u32)
-            .u32(d1 as u32)
-            .u32(d0 as u32)
-            .i32(c.src_base as i32)
-            .i32(ss(0) as i32)
-            .i32(ss(1) as i32)
-            .i32(ss(2) as i32)
-            .u32(0)
-            .u32(dd(0) as u32)
-            .u32(dd(1) as u32)
-            .u32(dd(2) as u32)
-            .u32(0)
-            .u32(c.dst_base as u32)
-            .align4();
+        let p = GridCopyParams {
+            d2: d2 as u32,
+            d1: d1 as u32,
+            d0: d0 as u32,
+            src_base: c.src_base as i32,
+            src_strides: [ss(0) as i32, ss(1) as i32, ss(2) as i32, 0],
+            dst_strides: [dd(0) as u32, dd(1) as u32, dd(2) as u32, 0],
+            dst_base: c.dst_base as u32,
+            _p0: 0,
+            _p1: 0,
+            _p2: 0,
+        };
         let groups = if d2 * d1 * d0 == 0 { [0, 1, 1] } else { [d2.div_ceil(256) as u32, d1 as u32, d0 as u32] };
-        Some(Dispatch::new("layout", "copy_x32_grid").params(p).read(src).write(dst).groups(groups))
+        Some(Dispatch::new("layout", "copy_x32_grid").uniforms(p).read(src).write(dst).groups(groups))
     }
 
     /// The copy as one lane per element with the coordinates split by
@@ -141,7 +139,8 @@ impl StridedCopy {
         {
             return None;
         }
-        let mut p = Params::new().u32(n as u32).i32(c.src_base as i32).u32(c.dst_base as u32).u32(0);
+        // The generated kernel's block: n, src_base, dst_base; a division per dim; source and destination strides.
+        let mut p = UniformWords::new().u32(n as u32).i32(c.src_base as i32).u32(c.dst_base as u32).u32(0);
         // Divisors innermost first; then source and destination strides (vec4 each).
         for k in (1..r).rev() {
             for w in super::fused::division_magic(c.dims[k] as u32) {
@@ -164,7 +163,7 @@ impl StridedCopy {
         let src_code = lanes_copy_source(r).ok()?;
         Some(
             Dispatch::generated("layout", Arc::from(src_code), "main")
-                .params(p)
+                .uniform_words(p)
                 .read(src)
                 .write(dst)
                 .groups(cx.grid(n, 256)),
@@ -188,19 +187,20 @@ impl StridedCopy {
         let n: usize = self.dims.iter().product();
         let dims: Vec<u32> = self.dims.iter().map(|&d| u32_of(d, "dim")).collect::<Result<_>>()?;
         let dst_strides: Vec<u32> = self.dst_strides.iter().map(|&d| u32_of(d, "stride")).collect::<Result<_>>()?;
-        let params = Params::new()
-            .u32(u32_of(n, "elements")?)
-            .u32(dims.len() as u32)
-            .i32(self.src_base as i32)
-            .u32(u32_of(self.dst_base, "offset")?)
-            .u32(0)
-            .u32(0)
-            .u32(0)
-            .u32(0)
-            .dims(&dims)
-            .dims(&self.src_strides_i32()?)
-            .dims(&dst_strides);
-        Ok(Dispatch::new("layout", "copy_x32").params(params).read(src).write(dst).groups(cx.grid(n, 256)))
+        let params = StridedCopyParams {
+            n: u32_of(n, "elements")?,
+            rank: dims.len() as u32,
+            src_base: self.src_base as i32,
+            dst_base: u32_of(self.dst_base, "offset")?,
+            axis: 0,
+            lo: 0,
+            hi: 0,
+            n_elems: 0,
+            dims: vec4x2(&dims),
+            src_strides: vec4x2(&self.src_strides_i32()?),
+            dst_strides: vec4x2(&dst_strides),
+        };
+        Ok(Dispatch::new("layout", "copy_x32").uniforms(params).read(src).write(dst).groups(cx.grid(n, 256)))
     }
 
     /// The copy as a 16-bit dispatch over every word of a contiguous
@@ -210,19 +210,20 @@ impl StridedCopy {
         let n: usize = self.dims.iter().product();
         let words = n.div_ceil(2);
         let dims: Vec<u32> = self.dims.iter().map(|&d| u32_of(d, "dim")).collect::<Result<_>>()?;
-        let params = Params::new()
-            .u32(u32_of(words, "words")?)
-            .u32(dims.len() as u32)
-            .i32(self.src_base as i32)
-            .u32(0)
-            .u32(axis as u32)
-            .u32(u32_of(lo, "offset")?)
-            .u32(u32_of(hi, "offset")?)
-            .u32(u32_of(n, "elements")?)
-            .dims(&dims)
-            .dims(&self.src_strides_i32()?)
-            .dims(&[]);
-        Ok(Dispatch::new("layout", "copy_x16").params(params).read(src).write(dst).groups(cx.grid(words, 256)))
+        let params = StridedCopyParams {
+            n: u32_of(words, "words")?,
+            rank: dims.len() as u32,
+            src_base: self.src_base as i32,
+            dst_base: 0,
+            axis: axis as u32,
+            lo: u32_of(lo, "offset")?,
+            hi: u32_of(hi, "offset")?,
+            n_elems: u32_of(n, "elements")?,
+            dims: vec4x2(&dims),
+            src_strides: vec4x2(&self.src_strides_i32()?),
+            dst_strides: [[0; 4]; 2],
+        };
+        Ok(Dispatch::new("layout", "copy_x16").uniforms(params).read(src).write(dst).groups(cx.grid(words, 256)))
     }
 
     /// The whole copy for a contiguous destination, in the dtype's kernel.
@@ -450,7 +451,8 @@ impl SliceBackward {
             rem %= in_strides[k];
         }
         let dy_strides = contiguous(&fwd.dims);
-        let mut p = Params::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0);
+        // The generated kernel's block: n; a division per dim; the slice's starts, lengths and dy strides.
+        let mut p = UniformWords::new().u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0);
         for k in (1..r).rev() {
             for w in super::fused::division_magic(u32_of(self.shape.dims()[k], "dim")?) {
                 p = p.u32(w);
@@ -465,7 +467,7 @@ impl SliceBackward {
         let src: Arc<str> = Arc::from(slice_backward_source(r)?);
         Ok(Some(
             Dispatch::generated("layout", src, "main")
-                .params(p)
+                .uniform_words(p)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
                 .groups(cx.grid(n, 256)),
@@ -534,7 +536,13 @@ impl Op for SliceBackward {
         }
         let n = self.shape.numel();
         let zero = Dispatch::new("fill", "fill_main")
-            .params(Params::new().u32(u32_of(n, "elements")?).u32(u32_of(n, "elements")?).u32(0).u32(0).u32(0))
+            .uniforms(FillParams {
+                n_words: u32_of(n, "elements")?,
+                n: u32_of(n, "elements")?,
+                word: 0,
+                start_bits: 0,
+                step_bits: 0,
+            })
             .write(Slot::Out(0))
             .groups(cx.grid(n, 256));
         let c = self.plan()?;

@@ -13,8 +13,9 @@
 //! 512^3). K > 32768 is split into one dispatch per chunk (the loop limiter).
 
 use super::elementwise::{broadcast_shape, broadcast_strides, coalesce};
-use super::kernel::{MAX_RANK, Params, u32_of};
+use super::kernel::{MAX_RANK, u32_of};
 use super::testdata::normal;
+use super::uniforms::{MatmulParams, SplitKSumParams, TransposeParams, vec4x2};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};
@@ -143,10 +144,15 @@ impl Op for Matmul {
         if self.transpose_b && !bt_in_place {
             // [.., N, K] -> [.., K, N] into scratch.
             let batches = d.b_batch.numel();
-            let tp = Params::new().u32(u32_of(n, "N")?).u32(u32_of(k, "K")?).u32(u32_of(batches, "batches")?).u32(0);
+            let tp = TransposeParams {
+                rows: u32_of(n, "N")?,
+                cols: u32_of(k, "K")?,
+                batches: u32_of(batches, "batches")?,
+                _pad: 0,
+            };
             dispatches.push(
                 Dispatch::new("matmul", "transpose_batched")
-                    .params(tp)
+                    .uniforms(tp)
                     .read(Slot::In(1))
                     .write(Slot::Scratch(0))
                     .groups([k.div_ceil(16) as u32, n.div_ceil(16) as u32, u32_of(batches, "batches")?]),
@@ -214,26 +220,27 @@ impl Op for Matmul {
         let family = if cx.caps.broadcast_lanes() == WGX && !self.plain { "matmul_shared" } else { "matmul" };
         for c in 0..chunks {
             let (k0, k1) = (c * k_step, ((c + 1) * k_step).min(k));
-            let params = Params::new()
-                .u32(u32_of(m, "M")?)
-                .u32(u32_of(n, "N")?)
-                .u32(u32_of(k1 - k0, "K")?)
-                .u32(bdims.len() as u32)
-                .u32(u32_of(a_rs, "stride")?)
-                .u32(u32_of(a_ks, "stride")?)
-                .u32(u32_of(b_rs, "stride")?)
-                .u32(u32_of(n / 4, "N/4")?)
-                .u32(u32_of(k0 * a_ks, "A offset")?)
-                .u32(u32_of(k0 * b_rs, "B offset")?)
-                .u32(u32_of(c * total, "C offset")?)
-                .u32(u32_of(b_cs, "stride")?)
-                .dims(&bdims.iter().map(|&x| x as u32).collect::<Vec<_>>())
-                .dims(&a_bs)
-                .dims(&b_bs);
+            let params = MatmulParams {
+                m: u32_of(m, "M")?,
+                n: u32_of(n, "N")?,
+                k: u32_of(k1 - k0, "K")?,
+                batch_rank: bdims.len() as u32,
+                a_row_stride: u32_of(a_rs, "stride")?,
+                a_k_stride: u32_of(a_ks, "stride")?,
+                b_row_stride: u32_of(b_rs, "stride")?,
+                n4: u32_of(n / 4, "N/4")?,
+                a_base: u32_of(k0 * a_ks, "A offset")?,
+                b_base: u32_of(k0 * b_rs, "B offset")?,
+                c_base: u32_of(c * total, "C offset")?,
+                b_col_stride: u32_of(b_cs, "stride")?,
+                batch_dims: vec4x2(&bdims.iter().map(|&x| x as u32).collect::<Vec<_>>()),
+                a_batch_strides: vec4x2(&a_bs),
+                b_batch_strides: vec4x2(&b_bs),
+            };
             dispatches.push(
                 Dispatch::new(family, entry)
                     .constant("WGX", WGX as f64)
-                    .params(params)
+                    .uniforms(params)
                     .read(Slot::In(0))
                     .read(b_slot)
                     .write(product)
@@ -241,10 +248,11 @@ impl Op for Matmul {
             );
         }
         if chunks > 1 {
-            let sp = Params::new().u32(u32_of(total, "output elements")?).u32(chunks as u32).u32(0).u32(0);
+            let sp =
+                SplitKSumParams { total: u32_of(total, "output elements")?, chunks: chunks as u32, _pad0: 0, _pad1: 0 };
             dispatches.push(
                 Dispatch::new("matmul", "matmul_sum_chunks")
-                    .params(sp)
+                    .uniforms(sp)
                     .read(product)
                     .write(Slot::Out(0))
                     .groups(cx.grid(total, 256)),

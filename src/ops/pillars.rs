@@ -215,9 +215,8 @@ impl Op for Pillarize {
         let (keys, vals) = if in_b { (slots[2], slots[3]) } else { (slots[0], slots[1]) };
         let (start, end) = (s(6), s(7));
         // segments_clear reads no uniforms.
-        let clear = SegmentParams::default();
-        v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(start).groups(cx.grid(cells, 256)));
-        v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(end).groups(cx.grid(cells, 256)));
+        v.push(Dispatch::new("sort", "segments_clear").write(start).groups(cx.grid(cells, 256)));
+        v.push(Dispatch::new("sort", "segments_clear").write(end).groups(cx.grid(cells, 256)));
         let sp = SegmentParams { n: n as u32, n_keys: cells as u32, _p0: 0, _p1: 0 };
         v.push(Dispatch::new("sort", "segments_mark").uniforms(sp).read(keys).write(start).write(end).groups(g));
         v.push(

@@ -125,9 +125,8 @@ pub fn sort_segments(
     let (keys, vals) = if in_b { (s(2), s(3)) } else { (s(0), s(1)) };
     let (start, end) = (s(5), s(6));
     // segments_clear reads no uniforms.
-    let clear = SegmentParams::default();
-    v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(start).groups(cx.grid(n_keys, 256)));
-    v.push(Dispatch::new("sort", "segments_clear").uniforms(clear).write(end).groups(cx.grid(n_keys, 256)));
+    v.push(Dispatch::new("sort", "segments_clear").write(start).groups(cx.grid(n_keys, 256)));
+    v.push(Dispatch::new("sort", "segments_clear").write(end).groups(cx.grid(n_keys, 256)));
     let sp = SegmentParams { n: n as u32, n_keys: u32_of(n_keys, "keys")?, _p0: 0, _p1: 0 };
     v.push(
         Dispatch::new("sort", "segments_mark").uniforms(sp).read(keys).write(start).write(end).groups(cx.grid(n, 256)),

@@ -1,6 +1,8 @@
 // Elementwise ops: unary maps, binary maps with NumPy broadcasting, casts.
 // The op is a pipeline constant (OP), so each op compiles to its own
-// branch-free pipeline. Codes match UnaryOp / BinaryOp in src/ops/elementwise.rs.
+// branch-free pipeline. The codes are named constants (UNARY_*, BINARY_*,
+// DTYPE_*) that shaders::source prepends from UnaryCode, BinaryOp and
+// DTypeCode (src/shader_codes.rs).
 //!include common
 //!include elementwise_math
 
@@ -46,17 +48,17 @@ const WG: u32 = 256u;
 
 fn unary_f32(x: f32) -> f32 {
     switch OP {
-        case 0u: { return ew_neg(x); }
-        case 1u: { return ew_exp(x); }
-        case 2u: { return ew_log(x); }
-        case 3u: { return ew_sqrt(x); }
-        case 4u: { return ew_abs(x); }
-        case 5u: { return ew_relu(x); }
-        case 6u: { return sigmoid(x); }
-        case 7u: { return tanh_stable(x); }
-        case 8u: { return ew_silu(x); }
-        case 9u: { return ew_softplus(x); }
-        case 10u: { return pow_signed(x, p.alpha); }
+        case UNARY_NEG: { return ew_neg(x); }
+        case UNARY_EXP: { return ew_exp(x); }
+        case UNARY_LOG: { return ew_log(x); }
+        case UNARY_SQRT: { return ew_sqrt(x); }
+        case UNARY_ABS: { return ew_abs(x); }
+        case UNARY_RELU: { return ew_relu(x); }
+        case UNARY_SIGMOID: { return sigmoid(x); }
+        case UNARY_TANH: { return tanh_stable(x); }
+        case UNARY_SILU: { return ew_silu(x); }
+        case UNARY_SOFTPLUS: { return ew_softplus(x); }
+        case UNARY_POW: { return pow_signed(x, p.alpha); }
         default: { return x; }
     }
 }
@@ -74,9 +76,9 @@ fn unary_i32_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     if (i >= p.n) { return; }
     let x = xi[i];
     switch OP {
-        case 0u: { yi[i] = -x; }
-        case 4u: { yi[i] = select(x, -x, x < 0); }
-        case 5u: { yi[i] = select(x, 0, x < 0); }
+        case UNARY_NEG: { yi[i] = -x; }
+        case UNARY_ABS: { yi[i] = select(x, -x, x < 0); }
+        case UNARY_RELU: { yi[i] = select(x, 0, x < 0); }
         default: { yi[i] = x; }
     }
 }
@@ -129,17 +131,17 @@ fn binary_f16_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
 
 fn unary_grad(x: f32, y: f32, g: f32) -> f32 {
     switch OP {
-        case 0u: { return ew_grad_neg(x, y, g); }
-        case 1u: { return ew_grad_exp(x, y, g); }
-        case 2u: { return ew_grad_log(x, y, g); }
-        case 3u: { return ew_grad_sqrt(x, y, g); }
-        case 4u: { return ew_grad_abs(x, y, g); }
-        case 5u: { return ew_grad_relu(x, y, g); }
-        case 6u: { return ew_grad_sigmoid(x, y, g); }
-        case 7u: { return ew_grad_tanh(x, y, g); }
-        case 8u: { return ew_grad_silu(x, y, g); }
-        case 9u: { return ew_grad_softplus(x, y, g); }
-        case 10u: { return ew_grad_pow(x, y, g, p.alpha); }
+        case UNARY_NEG: { return ew_grad_neg(x, y, g); }
+        case UNARY_EXP: { return ew_grad_exp(x, y, g); }
+        case UNARY_LOG: { return ew_grad_log(x, y, g); }
+        case UNARY_SQRT: { return ew_grad_sqrt(x, y, g); }
+        case UNARY_ABS: { return ew_grad_abs(x, y, g); }
+        case UNARY_RELU: { return ew_grad_relu(x, y, g); }
+        case UNARY_SIGMOID: { return ew_grad_sigmoid(x, y, g); }
+        case UNARY_TANH: { return ew_grad_tanh(x, y, g); }
+        case UNARY_SILU: { return ew_grad_silu(x, y, g); }
+        case UNARY_SOFTPLUS: { return ew_grad_softplus(x, y, g); }
+        case UNARY_POW: { return ew_grad_pow(x, y, g, p.alpha); }
         default: { return g; }
     }
 }
@@ -194,12 +196,12 @@ fn broadcast_offsets(i: u32) -> vec2<u32> {
 
 fn binary_f32(a: f32, b: f32) -> f32 {
     switch OP {
-        case 0u: { return ew_add(a, b); }
-        case 1u: { return ew_sub(a, b); }
-        case 2u: { return ew_mul(a, b); }
-        case 3u: { return ew_div(a, b); }
-        case 4u: { return ew_max(a, b); }
-        case 5u: { return ew_min(a, b); }
+        case BINARY_ADD: { return ew_add(a, b); }
+        case BINARY_SUB: { return ew_sub(a, b); }
+        case BINARY_MUL: { return ew_mul(a, b); }
+        case BINARY_DIV: { return ew_div(a, b); }
+        case BINARY_MAX: { return ew_max(a, b); }
+        case BINARY_MIN: { return ew_min(a, b); }
         default: { return a; }
     }
 }
@@ -207,30 +209,30 @@ fn binary_f32(a: f32, b: f32) -> f32 {
 // WGSL integer semantics: wrapping +, -, *; x / 0 = x and MIN / -1 = MIN.
 fn binary_i32(a: i32, b: i32) -> i32 {
     switch OP {
-        case 0u: { return a + b; }
-        case 1u: { return a - b; }
-        case 2u: { return a * b; }
-        case 3u: {
+        case BINARY_ADD: { return a + b; }
+        case BINARY_SUB: { return a - b; }
+        case BINARY_MUL: { return a * b; }
+        case BINARY_DIV: {
             if ((b == 0) | ((a == i32(-2147483648)) & (b == -1))) { return a; }
             return a / b;
         }
-        case 4u: { return select(a, b, b > a); }
-        case 5u: { return select(a, b, b < a); }
+        case BINARY_MAX: { return select(a, b, b > a); }
+        case BINARY_MIN: { return select(a, b, b < a); }
         default: { return a; }
     }
 }
 
 fn binary_u32(a: u32, b: u32) -> u32 {
     switch OP {
-        case 0u: { return a + b; }
-        case 1u: { return a - b; }
-        case 2u: { return a * b; }
-        case 3u: {
+        case BINARY_ADD: { return a + b; }
+        case BINARY_SUB: { return a - b; }
+        case BINARY_MUL: { return a * b; }
+        case BINARY_DIV: {
             if (b == 0u) { return a; }
             return a / b;
         }
-        case 4u: { return select(a, b, b > a); }
-        case 5u: { return select(a, b, b < a); }
+        case BINARY_MAX: { return select(a, b, b > a); }
+        case BINARY_MIN: { return select(a, b, b < a); }
         default: { return a; }
     }
 }
@@ -305,8 +307,8 @@ fn maxmin_backward_f32(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
     let o = broadcast_offsets(i);
     let a = mb_a[o.x];
     let b = mb_b[o.y];
-    // OP 4 = max, 5 = min (BinaryOp codes).
-    var pick_b = select((b < a), (b > a), OP == 4u);
+    // OP is BINARY_MAX or BINARY_MIN.
+    var pick_b = select((b < a), (b > a), OP == BINARY_MAX);
     pick_b = pick_b & !(is_nan(a) | is_nan(b));
     let g = mb_g[i];
     mb_da[i] = select(g, 0.0, pick_b);
@@ -314,14 +316,14 @@ fn maxmin_backward_f32(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
 }
 
 // ---- cast --------------------------------------------------------------
-// Codes (SRC, DST): 0 f32, 1 f16, 2 u32, 3 i32. Every element goes through
+// SRC, DST: DTYPE_* codes (DTypeCode). Every element goes through
 // f32 or stays integral; float -> int truncates toward zero and saturates,
 // NaN -> 0 (Rust's `as`); i32 <-> u32 keeps the bits.
 override SRC: u32 = 0u;
 override DST: u32 = 0u;
 
 fn load_src(j: u32) -> u32 {
-    if (SRC == 1u) {
+    if (SRC == DTYPE_F16) {
         return (cast_in[j / 2u] >> (16u * (j % 2u))) & 0xffffu;
     }
     return cast_in[j];
@@ -329,10 +331,10 @@ fn load_src(j: u32) -> u32 {
 
 fn to_f32(bits: u32) -> f32 {
     switch SRC {
-        case 0u: { return bitcast<f32>(bits); }
-        case 1u: { return f16_bits_to_f32(bits); }
-        case 2u: { return f32(bits); }
-        default: { return f32(bitcast<i32>(bits)); }
+        case DTYPE_F32: { return bitcast<f32>(bits); }
+        case DTYPE_F16: { return f16_bits_to_f32(bits); }
+        case DTYPE_U32: { return f32(bits); }
+        case DTYPE_I32, default: { return f32(bitcast<i32>(bits)); }
     }
 }
 
@@ -351,17 +353,17 @@ fn f32_to_u32_sat(x: f32) -> u32 {
 
 // One source element converted to the 32-bit destination dtype.
 fn convert32(bits: u32) -> u32 {
-    let int_src = SRC >= 2u;
-    if (DST == 0u) { return bitcast<u32>(to_f32(bits)); }
+    let int_src = (SRC == DTYPE_U32) | (SRC == DTYPE_I32);
+    if (DST == DTYPE_F32) { return bitcast<u32>(to_f32(bits)); }
     if (int_src) {
         return bits; // i32 <-> u32 (and identity): two's complement bits
     }
-    if (DST == 2u) { return f32_to_u32_sat(to_f32(bits)); }
+    if (DST == DTYPE_U32) { return f32_to_u32_sat(to_f32(bits)); }
     return bitcast<u32>(f32_to_i32_sat(to_f32(bits)));
 }
 
 fn convert16(bits: u32) -> u32 {
-    if (SRC == 1u) { return bits; }
+    if (SRC == DTYPE_F16) { return bits; }
     return f32_to_f16_bits(to_f32(bits));
 }
 
@@ -370,7 +372,7 @@ fn convert16(bits: u32) -> u32 {
 fn cast_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let w = linear_index(gid, nwg, WG);
     if (w >= pc.n_words) { return; }
-    if (DST == 1u) {
+    if (DST == DTYPE_F16) {
         let lo = convert16(load_src(2u * w));
         var hi = 0u;
         if (2u * w + 1u < pc.n_elems) {

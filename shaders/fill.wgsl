@@ -12,7 +12,7 @@ struct Params {
 @group(0) @binding(1) var<storage, read_write> out: array<u32>;
 
 const WG: u32 = 256u;
-// Output dtype: 0 f32, 1 f16, 2 u32, 3 i32.
+// Output dtype: a DTypeCode (DTYPE_*, src/shader_codes.rs).
 override DST: u32 = 0u;
 
 @compute @workgroup_size(WG)
@@ -31,13 +31,14 @@ fn arange_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let w = linear_index(gid, nwg, WG);
     if (w >= p.n_words) { return; }
     switch DST {
-        case 0u: { out[w] = bitcast<u32>(arange_f32(w)); }
-        case 1u: {
+        case DTYPE_F32: { out[w] = bitcast<u32>(arange_f32(w)); }
+        case DTYPE_F16: {
             let lo = f32_to_f16_bits(arange_f32(2u * w));
             var hi = 0u;
             if (2u * w + 1u < p.n) { hi = f32_to_f16_bits(arange_f32(2u * w + 1u)); }
             out[w] = lo | (hi << 16u);
         }
-        default: { out[w] = p.start_bits + w * p.step_bits; } // wrapping, same bits for u32 and i32
+        // Wrapping, the same bits for u32 and i32.
+        case DTYPE_U32, DTYPE_I32, default: { out[w] = p.start_bits + w * p.step_bits; }
     }
 }

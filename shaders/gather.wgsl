@@ -25,7 +25,7 @@ struct Params {
 const WG: u32 = 256u;
 // scatter: 0 = assign (last index wins), 1 = add in index order.
 override ADD: u32 = 0u;
-// scatter-add arithmetic: 0 f32, 2 u32, 3 i32.
+// scatter-add arithmetic: a DTypeCode (DTYPE_F32, DTYPE_U32 or DTYPE_I32; src/shader_codes.rs).
 override DT: u32 = 0u;
 
 // Index k resolved against the axis length; 0xffffffff when out of range.
@@ -61,8 +61,8 @@ fn gather_main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
 
 fn add_bits(a: u32, b: u32) -> u32 {
     switch DT {
-        case 0u: { return bitcast<u32>(bitcast<f32>(a) + bitcast<f32>(b)); }
-        default: { return a + b; } // two's complement: the same for i32 and u32
+        case DTYPE_F32: { return bitcast<u32>(bitcast<f32>(a) + bitcast<f32>(b)); }
+        case DTYPE_U32, DTYPE_I32, default: { return a + b; } // two's complement: the same for i32 and u32
     }
 }
 

@@ -1,6 +1,6 @@
 // Reductions over one axis of x viewed as [outer, len, inner]: sum, mean,
 // max, min (NaN-propagating), argmax, argmin (first index of the extreme; NaN
-// counts as the extreme). Codes match ReduceOp in src/ops/reduce.rs.
+// counts as the extreme). OP is a ReduceOp code (REDUCE_*, src/shader_codes.rs).
 // Deterministic: fixed summation order, Kahan-compensated sums.
 //!include common
 
@@ -28,9 +28,9 @@ struct Acc {
 
 fn acc_init() -> Acc {
     switch OP {
-        case 2u, 4u: { return Acc(bitcast<f32>(0xff800000u), 0.0, 0xffffffffu); } // -inf
-        case 3u, 5u: { return Acc(bitcast<f32>(0x7f800000u), 0.0, 0xffffffffu); } // +inf
-        default: { return Acc(0.0, 0.0, 0u); }
+        case REDUCE_MAX, REDUCE_ARGMAX: { return Acc(bitcast<f32>(0xff800000u), 0.0, 0xffffffffu); } // -inf
+        case REDUCE_MIN, REDUCE_ARGMIN: { return Acc(bitcast<f32>(0x7f800000u), 0.0, 0xffffffffu); } // +inf
+        case REDUCE_SUM, REDUCE_MEAN, default: { return Acc(0.0, 0.0, 0u); }
     }
 }
 
@@ -49,17 +49,17 @@ fn beats(v: f32, i: u32, av: f32, ai: u32, want_max: bool) -> bool {
 
 fn acc_add(a: Acc, v: f32, i: u32) -> Acc {
     switch OP {
-        case 0u, 1u: {
+        case REDUCE_SUM, REDUCE_MEAN: {
             // Kahan: c carries the low bits lost by the last addition.
             let yv = v - a.c;
             let t = a.v + yv;
             return Acc(t, (t - a.v) - yv, 0u);
         }
-        case 2u, 4u: {
+        case REDUCE_MAX, REDUCE_ARGMAX: {
             if (beats(v, i, a.v, a.i, true)) { return Acc(v, 0.0, i); }
             return a;
         }
-        default: {
+        case REDUCE_MIN, REDUCE_ARGMIN, default: {
             if (beats(v, i, a.v, a.i, false)) { return Acc(v, 0.0, i); }
             return a;
         }
@@ -69,12 +69,12 @@ fn acc_add(a: Acc, v: f32, i: u32) -> Acc {
 // Merges two partial states; index ties resolve by index, so merge order does not matter for arg ops.
 fn acc_merge(a: Acc, b: Acc) -> Acc {
     switch OP {
-        case 0u, 1u: {
+        case REDUCE_SUM, REDUCE_MEAN: {
             let yv = b.v - a.c - b.c;
             let t = a.v + yv;
             return Acc(t, (t - a.v) - yv, 0u);
         }
-        default: {
+        case REDUCE_MAX, REDUCE_MIN, REDUCE_ARGMAX, REDUCE_ARGMIN, default: {
             if (b.i == 0xffffffffu) { return a; }
             return acc_add(a, b.v, b.i);
         }
@@ -83,10 +83,10 @@ fn acc_merge(a: Acc, b: Acc) -> Acc {
 
 fn store(o: u32, a: Acc) {
     switch OP {
-        case 0u: { y[o] = bitcast<u32>(a.v); }
-        case 1u: { y[o] = bitcast<u32>(a.v / f32(p.len)); }
-        case 2u, 3u: { y[o] = bitcast<u32>(a.v); }
-        default: { y[o] = a.i; }
+        case REDUCE_SUM: { y[o] = bitcast<u32>(a.v); }
+        case REDUCE_MEAN: { y[o] = bitcast<u32>(a.v / f32(p.len)); }
+        case REDUCE_MAX, REDUCE_MIN: { y[o] = bitcast<u32>(a.v); }
+        case REDUCE_ARGMAX, REDUCE_ARGMIN, default: { y[o] = a.i; }
     }
 }
 

@@ -177,7 +177,7 @@ fn radix_scatter(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocatio
 // ---- key preparation and finishing (one element per invocation) ----
 struct PrepParams {
     n: u32,
-    kind: u32,        // 0 u32, 1 i32, 2 f32
+    kind: u32,        // a KeyKind code (KEY_*, src/shader_codes.rs)
     descending: u32,
     row_len: u32,     // elements per sorted row
 }
@@ -194,13 +194,13 @@ fn sort_prepare(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     if (i >= pq.n) { return; }
     var k = prep_in[i];
     switch pq.kind {
-        case 1u: { k = k ^ 0x80000000u; }
-        case 2u: {
+        case KEY_I32: { k = k ^ 0x80000000u; }
+        case KEY_F32: {
             // Every NaN becomes the canonical quiet NaN first, so all NaNs are equal.
             if ((k & 0x7fffffffu) > 0x7f800000u) { k = 0x7fc00000u; }
             k = select(k | 0x80000000u, ~k, (k & 0x80000000u) != 0u);
         }
-        default: {}
+        case KEY_U32, default: {}
     }
     prep_out[i] = select(k, ~k, pq.descending == 1u);
 }

@@ -21,6 +21,7 @@ pub mod nn;
 pub mod npy;
 pub mod ops;
 pub mod rng;
+pub mod shader_codes;
 pub mod shaders;
 pub mod tensor;
 pub mod train;

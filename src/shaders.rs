@@ -20,10 +20,12 @@ fn raw(stem: &str) -> Result<&'static str> {
         .ok_or_else(|| invalid!("no shader named '{stem}' (shaders/{stem}.wgsl)"))
 }
 
-/// The source of shaders/STEM.wgsl with its includes expanded (each at most once).
+/// The source of shaders/STEM.wgsl with its includes expanded (each at most
+/// once), after the named op codes it switches on (`shader_codes`).
 pub fn source(stem: &str) -> Result<String> {
     let mut seen = vec![stem.to_string()];
-    expand(stem, &mut seen)
+    let body = expand(stem, &mut seen)?;
+    Ok(crate::shader_codes::wgsl_constants(stem) + &body)
 }
 
 fn expand(stem: &str, seen: &mut Vec<String>) -> Result<String> {

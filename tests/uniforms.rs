@@ -137,3 +137,80 @@ fn blocks_fit_the_uniform_slot_and_are_named_once() {
         }
     }
 }
+
+/// The uniform variables an entry point reads (through the functions it calls).
+fn read_uniforms(module: &naga::Module, info: &naga::valid::ModuleInfo, entry: &str) -> Vec<naga::Handle<naga::Type>> {
+    let Some(k) = module.entry_points.iter().position(|e| e.name == entry) else {
+        panic!("no entry point {entry}");
+    };
+    let used = info.get_entry_point(k);
+    module
+        .global_variables
+        .iter()
+        .filter(|(h, v)| v.space == naga::AddressSpace::Uniform && !used[*h].is_empty())
+        .map(|(_, v)| v.ty)
+        .collect()
+}
+
+fn validated(what: &str, src: &str) -> (naga::Module, naga::valid::ModuleInfo) {
+    let module = parse(what, src);
+    let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+    let info = v.validate(&module).unwrap_or_else(|e| panic!("{what}: {}", e.emit_to_string(src)));
+    (module, info)
+}
+
+/// Every dispatch of every conformance sample (encoded for the WebGPU
+/// defaults and for an adapter with subgroups, without a device) fills the
+/// uniform block its entry point reads: the Rust struct of that WGSL struct,
+/// nothing for an entry point that reads none, and for the generated
+/// kernels whose block is an `array<vec4<u32>, N>` at most N vec4s of words.
+#[test]
+fn every_dispatch_fills_the_block_its_entry_point_reads() {
+    use percept::ops::{Caps, EncodeCtx};
+    use std::collections::HashMap;
+    let with_subgroups = Caps { subgroups: true, subgroup_min: 8, ..Caps::default() };
+    let mut modules: HashMap<String, (naga::Module, naga::valid::ModuleInfo)> = HashMap::new();
+    let mut failures = HashSet::new();
+    let (mut checked, mut typed) = (0, 0);
+    for s in percept::ops::samples() {
+        let ins: Vec<percept::TensorInfo> = s.inputs.iter().map(|t| t.info()).collect();
+        let Ok(outs) = s.op.infer(&ins) else { continue };
+        for caps in [Caps::default(), with_subgroups] {
+            let Ok(dispatches) = s.op.encode(&EncodeCtx { inputs: &ins, outputs: &outs, caps }) else { continue };
+            for d in dispatches {
+                let (key, src) = match &d.generated {
+                    Some(g) => (g.to_string(), g.to_string()),
+                    None => (d.shader.to_string(), shaders::source(d.shader).unwrap()),
+                };
+                let (module, info) = modules.entry(key).or_insert_with(|| validated(d.shader, &src));
+                let at = format!("{} ({}::{})", s.name, d.shader, d.entry);
+                checked += 1;
+                let read = read_uniforms(module, info, d.entry);
+                let Some(&ty) = read.first() else {
+                    if d.uniform_block.is_some() || !d.params.is_empty() {
+                        failures.insert(format!("{at}: the entry point reads no uniforms, but it is given some"));
+                    }
+                    continue;
+                };
+                if let naga::TypeInner::Array { size: naga::ArraySize::Constant(n), .. } = module.types[ty].inner {
+                    if d.generated.is_none() || d.uniform_block.is_some() || d.params.len() > 4 * n.get() as usize {
+                        failures.insert(format!("{at}: {} words for an array<vec4<u32>, {n}>", d.params.len()));
+                    }
+                    continue;
+                }
+                let name = module.types[ty].name.clone().unwrap_or_default();
+                let block = BLOCKS.iter().find(|b| Some(b.rust_name) == d.uniform_block);
+                match block {
+                    Some(b) if b.wgsl_name == name && b.generated == d.generated.is_some() => typed += 1,
+                    _ => {
+                        failures.insert(format!("{at} reads {name} but is given {:?}", d.uniform_block));
+                    }
+                }
+            }
+        }
+    }
+    assert!(checked > 1000 && typed > 500, "only {checked} dispatches ({typed} typed) checked");
+    let mut failures: Vec<String> = failures.into_iter().collect();
+    failures.sort();
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}

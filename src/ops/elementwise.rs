@@ -13,6 +13,7 @@
 //!   `as`); f32 -> f16 rounds to nearest even (overflow -> inf); i32 <-> u32
 //!   keeps the bits.
 
+use super::codes::{DTypeCode, UnaryCode};
 use super::fused::Elementwise;
 use super::kernel::u32_of;
 use super::testdata::{extremes, ints, normal, uints, uniform};
@@ -20,24 +21,25 @@ use super::uniforms::{BinaryGridParams, CastParams, ElementwiseParams, vec4x2};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo, f32_to_f16_bits};
-use crate::{Result, shape_err};
+use crate::{Result, shader_codes, shape_err};
 use half::f16;
 use std::sync::Arc;
 
 // ---------------------------------------------------------------- unary --
 
+/// A unary map; its kernel code is `UnaryCode::from(op)` (src/ops/codes.rs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum UnaryOp {
-    Neg = 0,
-    Exp = 1,
-    Log = 2,
-    Sqrt = 3,
-    Abs = 4,
-    Relu = 5,
-    Sigmoid = 6,
-    Tanh = 7,
-    Silu = 8,
-    Softplus = 9,
+    Neg,
+    Exp,
+    Log,
+    Sqrt,
+    Abs,
+    Relu,
+    Sigmoid,
+    Tanh,
+    Silu,
+    Softplus,
 }
 
 impl UnaryOp {
@@ -159,7 +161,7 @@ impl Op for Unary {
         };
         Ok(vec![
             Dispatch::new("elementwise", entry)
-                .constant("OP", self.op as u32 as f64)
+                .code("OP", UnaryCode::from(self.op))
                 .uniforms(ElementwiseParams { n: u32_of(n, "elements")?, ..Default::default() })
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
@@ -245,7 +247,7 @@ impl Op for Pow {
         let n = cx.outputs[0].numel();
         Ok(vec![
             Dispatch::new("elementwise", "unary_f32_main")
-                .constant("OP", 10.0)
+                .code("OP", UnaryCode::Pow)
                 .uniforms(ElementwiseParams { n: u32_of(n, "elements")?, alpha: self.exponent, ..Default::default() })
                 .read(Slot::In(0))
                 .write(Slot::Out(0))
@@ -344,12 +346,12 @@ impl Op for UnaryBackward {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let n = cx.outputs[0].numel();
         let (code, alpha) = match self.f {
-            UnaryFn::Op(op) => (op as u32, 0.0),
-            UnaryFn::Pow(e) => (10, e),
+            UnaryFn::Op(op) => (UnaryCode::from(op), 0.0),
+            UnaryFn::Pow(e) => (UnaryCode::Pow, e),
         };
         Ok(vec![
             Dispatch::new("elementwise", "unary_backward_f32")
-                .constant("OP", code as f64)
+                .code("OP", code)
                 .uniforms(ElementwiseParams { n: u32_of(n, "elements")?, alpha, ..Default::default() })
                 .read(Slot::In(0))
                 .read(Slot::In(1))
@@ -365,14 +367,17 @@ impl Op for UnaryBackward {
 
 // --------------------------------------------------------------- binary --
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BinaryOp {
-    Add = 0,
-    Sub = 1,
-    Mul = 2,
-    Div = 3,
-    Max = 4,
-    Min = 5,
+shader_codes! {
+    /// A binary map; also the `OP` override of elementwise.wgsl's binary kernels.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub enum BinaryOp in "elementwise" {
+        Add = 0 => "BINARY_ADD",
+        Sub = 1 => "BINARY_SUB",
+        Mul = 2 => "BINARY_MUL",
+        Div = 3 => "BINARY_DIV",
+        Max = 4 => "BINARY_MAX",
+        Min = 5 => "BINARY_MIN",
+    }
 }
 
 impl BinaryOp {
@@ -631,7 +636,7 @@ impl Op for Binary {
         };
         let strides = vec![broadcast_strides(&a.shape, &out.shape), broadcast_strides(&b.shape, &out.shape)];
         let (dims, st) = coalesce(out.shape.dims(), &strides);
-        let d = Dispatch::new("elementwise", entry).constant("OP", self.op as u32 as f64);
+        let d = Dispatch::new("elementwise", entry).code("OP", self.op);
         let f16 = a.dtype == DType::F16;
         let d = match grid_3d(&dims, &st, cx.caps.max_workgroups_per_dim) {
             Some((params, groups)) if !flat && !f16 => d
@@ -784,7 +789,7 @@ impl Op for MaxMinBackward {
         };
         Ok(vec![
             Dispatch::new("elementwise", "maxmin_backward_f32")
-                .constant("OP", self.op as u32 as f64)
+                .code("OP", self.op)
                 .uniforms(params)
                 .read(Slot::In(0))
                 .read(Slot::In(1))
@@ -801,15 +806,6 @@ impl Op for MaxMinBackward {
 #[derive(Debug, Clone)]
 pub struct Cast {
     pub to: DType,
-}
-
-fn dtype_code(d: DType) -> u32 {
-    match d {
-        DType::F32 => 0,
-        DType::F16 => 1,
-        DType::U32 => 2,
-        DType::I32 => 3,
-    }
 }
 
 /// The f32 -> i32 conversion of the kernels (Rust's saturating `as`).
@@ -857,8 +853,8 @@ impl Op for Cast {
         let words = if self.to == DType::F16 { n.div_ceil(2) } else { n };
         Ok(vec![
             Dispatch::new("elementwise", "cast_main")
-                .constant("SRC", dtype_code(cx.inputs[0].dtype) as f64)
-                .constant("DST", dtype_code(self.to) as f64)
+                .code("SRC", DTypeCode::from(cx.inputs[0].dtype))
+                .code("DST", DTypeCode::from(self.to))
                 .uniforms(CastParams { n_words: u32_of(words, "words")?, n_elems: u32_of(n, "elements")? })
                 .read(Slot::In(0))
                 .write(Slot::Out(0))

@@ -4,6 +4,7 @@
 //! Pinned: float arange computes start + f32(i) * step in f32 (not by repeated
 //! addition); integer arange wraps.
 
+use super::codes::DTypeCode;
 use super::kernel::u32_of;
 use super::uniforms::FillParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
@@ -12,15 +13,6 @@ use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo, f32_to_f16_bits};
 use crate::{Error, Result};
 use half::f16;
 use std::sync::Arc;
-
-fn dtype_code(d: DType) -> f64 {
-    match d {
-        DType::F32 => 0.0,
-        DType::F16 => 1.0,
-        DType::U32 => 2.0,
-        DType::I32 => 3.0,
-    }
-}
 
 /// The bits of `v` in dtype `d` (the low half for f16).
 fn bits_of(v: f64, d: DType) -> u32 {
@@ -122,7 +114,7 @@ impl Op for Arange {
         };
         Ok(vec![
             Dispatch::new("fill", "arange_main")
-                .constant("DST", dtype_code(self.dtype))
+                .code("DST", DTypeCode::from(self.dtype))
                 .uniforms(params)
                 .write(Slot::Out(0))
                 .groups(cx.grid(words, 256)),

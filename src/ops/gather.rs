@@ -15,6 +15,7 @@
 //! sort the indices first (stable radix sort, `sort_segments`) and sum each
 //! target's segment, in the same index order: the bits are the same.
 
+use super::codes::DTypeCode;
 use super::kernel::{LOOP_BUDGET, u32_of};
 use super::reduce::split_axis;
 use super::sort::{segments_scratch, sort_segments};
@@ -222,11 +223,7 @@ impl Op for Scatter {
         let k = cx.inputs[1].numel();
         let n = cx.outputs[0].numel();
         u32_of(cx.inputs[2].numel(), "update elements")?;
-        let dt = match cx.inputs[0].dtype {
-            DType::F32 => 0.0,
-            DType::U32 => 2.0,
-            _ => 3.0,
-        };
+        let dt = DTypeCode::from(cx.inputs[0].dtype);
         let params = GatherParams {
             outer: u32_of(outer, "outer")?,
             len: u32_of(len, "axis length")?,
@@ -244,7 +241,7 @@ impl Op for Scatter {
             for (k0, k1) in index_chunks(k) {
                 v.push(
                     Dispatch::new("gather", "scatter_add_sorted")
-                        .constant("DT", dt)
+                        .code("DT", dt)
                         .uniforms(GatherParams { k0: k0 as u32, k1: k1 as u32, ..params })
                         .read(Slot::In(0))
                         .read(order)
@@ -262,7 +259,7 @@ impl Op for Scatter {
             .map(|(k0, k1)| {
                 Dispatch::new("gather", "scatter_main")
                     .constant("ADD", if self.add { 1.0 } else { 0.0 })
-                    .constant("DT", dt)
+                    .code("DT", dt)
                     .uniforms(GatherParams { k0: k0 as u32, k1: k1 as u32, ..params })
                     .read(Slot::In(0))
                     .read(Slot::In(1))

@@ -3,6 +3,7 @@
 
 use super::uniforms::UniformBlock;
 use crate::Result;
+use crate::shader_codes::ShaderCode;
 use crate::shape_err;
 use crate::tensor::TensorInfo;
 use std::sync::Arc;
@@ -89,7 +90,12 @@ pub struct Dispatch {
     pub entry: &'static str,
     /// Pipeline-overridable constants; part of the pipeline key.
     pub constants: Vec<(&'static str, f64)>,
+    /// The uniform words (bound at `@binding(0)`).
     pub params: Vec<u32>,
+    /// The Rust struct `params` came from (`uniforms`); None for word-by-word
+    /// uniforms and for entry points that read none. tests/uniforms.rs checks
+    /// it is the block each entry point reads.
+    pub uniform_block: Option<&'static str>,
     pub bindings: Vec<Binding>,
     pub workgroups: [u32; 3],
 }
@@ -102,6 +108,7 @@ impl Dispatch {
             entry,
             constants: Vec::new(),
             params: Vec::new(),
+            uniform_block: None,
             bindings: Vec::new(),
             workgroups: [1, 1, 1],
         }
@@ -119,6 +126,11 @@ impl Dispatch {
         self.constants.push((name, v));
         self
     }
+    /// Sets the override constant `name` to an op code (a `shader_codes!`
+    /// enum, whose values the shader knows by name).
+    pub fn code<C: ShaderCode>(self, name: &'static str, c: C) -> Dispatch {
+        self.constant(name, c.code() as f64)
+    }
     /// The dispatch's uniforms: the shader's uniform block as its Rust struct.
     /// Panics when the block is not one of this dispatch's shader (a slip
     /// that would otherwise feed one struct's words to another's fields).
@@ -131,6 +143,7 @@ impl Dispatch {
             self.shader
         );
         self.params = bytemuck::cast_slice(std::slice::from_ref(&p)).to_vec();
+        self.uniform_block = Some(T::LAYOUT.rust_name);
         self
     }
     /// Uniforms of a kernel whose block is an `array<vec4<u32>, N>` that

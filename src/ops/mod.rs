@@ -7,6 +7,7 @@
 pub mod anchors;
 pub mod attrs;
 pub mod boxes;
+pub mod codes;
 pub mod conv;
 pub mod conv_direct;
 pub mod kernel;

@@ -12,17 +12,20 @@ use super::uniforms::{ArgScatterParams, ReduceParams, SumToParams};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};
-use crate::{Result, shape_err};
+use crate::{Result, shader_codes, shape_err};
 use std::sync::Arc;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum ReduceOp {
-    Sum = 0,
-    Mean = 1,
-    Max = 2,
-    Min = 3,
-    ArgMax = 4,
-    ArgMin = 5,
+shader_codes! {
+    /// A reduction; also the `OP` override of reduce.wgsl.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub enum ReduceOp in "reduce" {
+        Sum = 0 => "REDUCE_SUM",
+        Mean = 1 => "REDUCE_MEAN",
+        Max = 2 => "REDUCE_MAX",
+        Min = 3 => "REDUCE_MIN",
+        ArgMax = 4 => "REDUCE_ARGMAX",
+        ArgMin = 5 => "REDUCE_ARGMIN",
+    }
 }
 
 impl ReduceOp {
@@ -155,7 +158,7 @@ impl Op for Reduce {
             if tree { ("reduce_tree", cx.grid(n_out, 1)) } else { ("reduce_rows", cx.grid(n_out, 256)) };
         Ok(vec![
             Dispatch::new("reduce", entry)
-                .constant("OP", self.op as u32 as f64)
+                .code("OP", self.op)
                 .uniforms(params)
                 .read(Slot::In(0))
                 .write(Slot::Out(0))

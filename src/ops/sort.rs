@@ -11,8 +11,9 @@ use super::testdata::{ints, normal, uints};
 use super::uniforms::{RadixParams, SegmentParams, SortPrepParams};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
+use crate::shader_codes::ShaderCode;
 use crate::tensor::{DType, Data, Tensor, TensorInfo};
-use crate::{Result, shape_err};
+use crate::{Result, shader_codes, shape_err};
 use std::sync::Arc;
 
 /// Elements per radix block (shaders/sort.wgsl: BLOCK).
@@ -112,7 +113,7 @@ pub fn sort_segments(
         Dispatch::new("sort", "sort_prepare")
             .uniforms(SortPrepParams {
                 n: u32_of(n, "elements")?,
-                kind: KeyKind::U32 as u32,
+                kind: KeyKind::U32.code(),
                 descending: 0,
                 row_len: 1,
             })
@@ -188,12 +189,14 @@ impl Op for Argsort {
     }
 }
 
-/// How `sort_rows` reads its keys.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum KeyKind {
-    U32 = 0,
-    I32 = 1,
-    F32 = 2,
+shader_codes! {
+    /// How `sort_rows` reads its keys (sort.wgsl's `PrepParams.kind`).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub enum KeyKind in "sort" {
+        U32 = 0 => "KEY_U32",
+        I32 = 1 => "KEY_I32",
+        F32 = 2 => "KEY_F32",
+    }
 }
 
 /// The dispatches of a stable argsort of `n` keys (rows of `row`) from
@@ -214,7 +217,7 @@ pub fn sort_rows(
     let rows = n / row.max(1);
     let prep = SortPrepParams {
         n: u32_of(n, "elements")?,
-        kind: kind as u32,
+        kind: kind.code(),
         descending: descending as u32,
         row_len: u32_of(row, "row")?,
     };
@@ -229,7 +232,7 @@ pub fn sort_rows(
     if rows > 1 {
         // Then by row, stably, so each row's elements stay in key order:
         // the row of each payload becomes the key in the free key buffer.
-        let p = SortPrepParams { n: n as u32, kind: 0, descending: 0, row_len: row as u32 };
+        let p = SortPrepParams { n: n as u32, row_len: row as u32, ..Default::default() };
         v.push(Dispatch::new("sort", "sort_rekey").uniforms(p).read(vals).write(free_keys).groups(cx.grid(n, 256)));
         let row_bits = (32 - ((rows - 1) as u32).leading_zeros()).max(1);
         let slots = [free_keys, vals, sorted_keys, free_vals, s(4)];
@@ -239,7 +242,7 @@ pub fn sort_rows(
     }
     v.push(
         Dispatch::new("sort", "sort_finish")
-            .uniforms(SortPrepParams { n: n as u32, kind: 0, descending: 0, row_len: row as u32 })
+            .uniforms(SortPrepParams { n: n as u32, row_len: row as u32, ..Default::default() })
             .read(vals)
             .write(out)
             .groups(cx.grid(n, 256)),

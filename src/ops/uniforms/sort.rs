@@ -19,7 +19,7 @@ uniform_block! {
     /// shaders/sort.wgsl `PrepParams`.
     pub struct SortPrepParams: "PrepParams" in "sort" {
         n: u32,
-        /// 0 u32, 1 i32, 2 f32
+        /// a `KeyKind` code
         kind: u32,
         descending: u32,
         /// elements per sorted row

@@ -22,6 +22,7 @@ pub mod npy;
 pub mod ops;
 pub mod progress;
 pub mod rng;
+pub mod shader_codes;
 pub mod shaders;
 pub mod tensor;
 pub mod train;

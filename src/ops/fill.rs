@@ -4,22 +4,15 @@
 //! Pinned: float arange computes start + f32(i) * step in f32 (not by repeated
 //! addition); integer arange wraps.
 
-use super::kernel::{Params, u32_of};
+use super::codes::DTypeCode;
+use super::kernel::u32_of;
+use super::uniforms::FillParams;
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};
 use crate::graph::{Graph, ValueId};
 use crate::tensor::{DType, Data, Shape, Tensor, TensorInfo, f32_to_f16_bits};
 use crate::{Error, Result};
 use half::f16;
 use std::sync::Arc;
-
-fn dtype_code(d: DType) -> f64 {
-    match d {
-        DType::F32 => 0.0,
-        DType::F16 => 1.0,
-        DType::U32 => 2.0,
-        DType::I32 => 3.0,
-    }
-}
 
 /// The bits of `v` in dtype `d` (the low half for f16).
 fn bits_of(v: f64, d: DType) -> u32 {
@@ -63,7 +56,13 @@ impl Op for Fill {
         let (words, word) = if self.dtype == DType::F16 { (n.div_ceil(2), b | (b << 16)) } else { (n, b) };
         Ok(vec![
             Dispatch::new("fill", "fill_main")
-                .params(Params::new().u32(u32_of(words, "words")?).u32(u32_of(n, "elements")?).u32(word).u32(0).u32(0))
+                .uniforms(FillParams {
+                    n_words: u32_of(words, "words")?,
+                    n: u32_of(n, "elements")?,
+                    word,
+                    start_bits: 0,
+                    step_bits: 0,
+                })
                 .write(Slot::Out(0))
                 .groups(cx.grid(words, 256)),
         ])
@@ -106,16 +105,17 @@ impl Op for Arange {
         let words = if self.dtype == DType::F16 { self.n.div_ceil(2) } else { self.n };
         // f16 output is computed in f32, so its start/step travel as f32 bits.
         let bits_dtype = if self.dtype == DType::F16 { DType::F32 } else { self.dtype };
-        let params = Params::new()
-            .u32(u32_of(words, "words")?)
-            .u32(u32_of(self.n, "elements")?)
-            .u32(0)
-            .u32(bits_of(self.start, bits_dtype))
-            .u32(bits_of(self.step, bits_dtype));
+        let params = FillParams {
+            n_words: u32_of(words, "words")?,
+            n: u32_of(self.n, "elements")?,
+            word: 0,
+            start_bits: bits_of(self.start, bits_dtype),
+            step_bits: bits_of(self.step, bits_dtype),
+        };
         Ok(vec![
             Dispatch::new("fill", "arange_main")
-                .constant("DST", dtype_code(self.dtype))
-                .params(params)
+                .code("DST", DTypeCode::from(self.dtype))
+                .uniforms(params)
                 .write(Slot::Out(0))
                 .groups(cx.grid(words, 256)),
         ])

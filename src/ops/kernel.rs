@@ -1,13 +1,16 @@
 //! What an op hands the GPU executor: dispatches of WGSL entry points with
 //! their uniforms and buffer bindings.
 
+use super::uniforms::UniformBlock;
 use crate::Result;
+use crate::shader_codes::ShaderCode;
 use crate::shape_err;
 use crate::tensor::TensorInfo;
 use std::sync::Arc;
 
 /// Bytes reserved for one dispatch's uniforms (64 words). Every shader's
-/// uniform struct must fit; the executor checks the words it is given.
+/// uniform struct must fit (tests/uniforms.rs checks the structs); the
+/// executor checks the words it is given.
 pub const PARAMS_BYTES: usize = 256;
 /// Most dims a kernel's uniforms carry (two vec4<u32>).
 pub const MAX_RANK: usize = 8;
@@ -87,7 +90,12 @@ pub struct Dispatch {
     pub entry: &'static str,
     /// Pipeline-overridable constants; part of the pipeline key.
     pub constants: Vec<(&'static str, f64)>,
+    /// The uniform words (bound at `@binding(0)`).
     pub params: Vec<u32>,
+    /// The Rust struct `params` came from (`uniforms`); None for word-by-word
+    /// uniforms and for entry points that read none. tests/uniforms.rs checks
+    /// it is the block each entry point reads.
+    pub uniform_block: Option<&'static str>,
     pub bindings: Vec<Binding>,
     pub workgroups: [u32; 3],
 }
@@ -100,6 +108,7 @@ impl Dispatch {
             entry,
             constants: Vec::new(),
             params: Vec::new(),
+            uniform_block: None,
             bindings: Vec::new(),
             workgroups: [1, 1, 1],
         }
@@ -117,8 +126,30 @@ impl Dispatch {
         self.constants.push((name, v));
         self
     }
-    pub fn params(mut self, p: Params) -> Dispatch {
-        self.params = p.0;
+    /// Sets the override constant `name` to an op code (a `shader_codes!`
+    /// enum, whose values the shader knows by name).
+    pub fn code<C: ShaderCode>(self, name: &'static str, c: C) -> Dispatch {
+        self.constant(name, c.code() as f64)
+    }
+    /// The dispatch's uniforms: the shader's uniform block as its Rust struct.
+    /// Panics when the block is not one of this dispatch's shader (a slip
+    /// that would otherwise feed one struct's words to another's fields).
+    pub fn uniforms<T: UniformBlock>(mut self, p: T) -> Dispatch {
+        assert!(
+            T::LAYOUT.shaders.contains(&self.shader),
+            "{} is a uniform block of {:?}, not of {}",
+            T::LAYOUT.rust_name,
+            T::LAYOUT.shaders,
+            self.shader
+        );
+        self.params = bytemuck::cast_slice(std::slice::from_ref(&p)).to_vec();
+        self.uniform_block = Some(T::LAYOUT.rust_name);
+        self
+    }
+    /// Uniforms of a kernel whose block is an `array<vec4<u32>, N>` that
+    /// varies with the kernel (generated at run time), word by word.
+    pub fn uniform_words(mut self, w: UniformWords) -> Dispatch {
+        self.params = w.0;
         self
     }
     pub fn read(mut self, slot: Slot) -> Dispatch {
@@ -191,40 +222,34 @@ pub fn grid_1d(threads: usize, wg: u32, max_dim: u32) -> [u32; 3] {
     [x as u32, y.min(u32::MAX as u64) as u32, 1]
 }
 
-/// Builder for the uniform words of a dispatch, following WGSL's uniform
-/// layout: scalars take one word; `dims` arrays are `array<vec4<u32>, 2>` and
-/// start on a 16-byte boundary.
+/// The uniform words of a generated kernel whose block is an
+/// `array<vec4<u32>, N>` with N depending on the kernel (fused chains, the
+/// strided copies and slice gradients of layout.rs): its layout is the
+/// generator's, word by word, so there is no struct to name it. Every other
+/// kernel takes its typed block (`ops::uniforms`).
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct Params(pub Vec<u32>);
+pub struct UniformWords(pub Vec<u32>);
 
-impl Params {
-    pub fn new() -> Params {
-        Params(Vec::new())
+impl UniformWords {
+    pub fn new() -> UniformWords {
+        UniformWords(Vec::new())
     }
-    pub fn u32(mut self, v: u32) -> Params {
+    pub fn u32(mut self, v: u32) -> UniformWords {
         self.0.push(v);
         self
     }
-    pub fn i32(self, v: i32) -> Params {
+    pub fn i32(self, v: i32) -> UniformWords {
         self.u32(v as u32)
     }
-    pub fn f32(self, v: f32) -> Params {
+    pub fn f32(self, v: f32) -> UniformWords {
         self.u32(v.to_bits())
     }
-    /// Pads to a 16-byte boundary (before a vec4 array, or at the end).
-    pub fn align4(mut self) -> Params {
+    /// Pads to a 16-byte boundary (the next vec4).
+    pub fn align4(mut self) -> UniformWords {
         while !self.0.len().is_multiple_of(4) {
             self.0.push(0);
         }
         self
-    }
-    /// `MAX_RANK` words holding `dims` (zero-filled), 16-byte aligned.
-    pub fn dims(self, dims: &[u32]) -> Params {
-        let mut p = self.align4();
-        for i in 0..MAX_RANK {
-            p.0.push(dims.get(i).copied().unwrap_or(0));
-        }
-        p
     }
 }
 

@@ -7,10 +7,12 @@
 pub mod anchors;
 pub mod attrs;
 pub mod boxes;
+pub mod codes;
 pub mod conv;
 pub mod conv_direct;
 pub mod kernel;
 pub mod testdata;
+pub mod uniforms;
 
 pub mod adaptive_pool;
 pub mod elementwise;

@@ -75,10 +75,12 @@ fn raw(stem: &str) -> Result<&'static str> {
 }
 
 /// The source of shader STEM (a file of shaders/, or a whole generated
-/// family) with its includes expanded (each at most once).
+/// family) with its includes expanded (each at most once), after the named
+/// op codes it switches on (`shader_codes`).
 pub fn source(stem: &str) -> Result<String> {
     let mut seen = vec![stem.to_string()];
-    expand(stem, &mut seen)
+    let body = expand(stem, &mut seen)?;
+    Ok(crate::shader_codes::wgsl_constants(stem) + &body)
 }
 
 fn expand(stem: &str, seen: &mut Vec<String>) -> Result<String> {

@@ -18,8 +18,9 @@
 //!   and each input that is neither full-shape nor a single value gets its
 //!   own strides.
 
-use super::elementwise::{BinaryOp, UnaryFn, UnaryOp, broadcast_strides, coalesce};
+use super::elementwise::{BinaryOp, UnaryFn, UnaryOp};
 use super::kernel::{PARAMS_BYTES, UniformWords, u32_of};
+use super::kernel::{broadcast_strides, coalesce};
 use super::testdata::{extremes, normal, uniform};
 use super::{Dispatch, EncodeCtx, Op, OpRef, Sample, Slot, Tol};
 use crate::tensor::{DType, Shape, Tensor, TensorInfo};

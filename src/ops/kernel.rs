@@ -1,11 +1,12 @@
 //! What an op hands the GPU executor: dispatches of WGSL entry points with
-//! their uniforms and buffer bindings.
+//! their uniforms and buffer bindings; and the shape helpers the encoders of
+//! several families share (NumPy broadcasting, dim coalescing, grids).
 
 use super::uniforms::UniformBlock;
 use crate::Result;
 use crate::shader_codes::ShaderCode;
 use crate::shape_err;
-use crate::tensor::TensorInfo;
+use crate::tensor::{Shape, TensorInfo};
 use std::sync::Arc;
 
 /// Bytes reserved for one dispatch's uniforms (64 words). Every shader's
@@ -210,6 +211,81 @@ impl EncodeCtx<'_> {
     pub fn grid(&self, threads: usize, wg: u32) -> [u32; 3] {
         grid_1d(threads, wg, self.caps.max_workgroups_per_dim)
     }
+}
+
+/// NumPy broadcasting of two shapes.
+pub fn broadcast_shape(a: &Shape, b: &Shape) -> Option<Shape> {
+    let r = a.rank().max(b.rank());
+    let mut out = vec![0; r];
+    for i in 0..r {
+        let da = if i + a.rank() >= r { a.dims()[i + a.rank() - r] } else { 1 };
+        let db = if i + b.rank() >= r { b.dims()[i + b.rank() - r] } else { 1 };
+        out[i] = match (da, db) {
+            (x, y) if x == y => x,
+            (1, y) => y,
+            (x, 1) => x,
+            _ => return None,
+        };
+    }
+    Some(Shape::new(out))
+}
+
+/// Element strides of `input` read under broadcasting to `out` (0 on broadcast dims).
+pub fn broadcast_strides(input: &Shape, out: &Shape) -> Vec<usize> {
+    let r = out.rank();
+    let s = input.strides();
+    (0..r)
+        .map(|i| {
+            if i + input.rank() < r {
+                return 0;
+            }
+            let k = i + input.rank() - r;
+            if input.dims()[k] == 1 { 0 } else { s[k] }
+        })
+        .collect()
+}
+
+/// Drops size-1 dims and merges neighbours that are contiguous in every
+/// operand, so that most broadcasts index with one or two dims.
+pub fn coalesce(dims: &[usize], strides: &[Vec<usize>]) -> (Vec<usize>, Vec<Vec<usize>>) {
+    let mut d: Vec<usize> = Vec::new();
+    let mut s: Vec<Vec<usize>> = vec![Vec::new(); strides.len()];
+    for i in 0..dims.len() {
+        if dims[i] == 1 {
+            continue;
+        }
+        let mergeable =
+            !d.is_empty() && strides.iter().zip(&s).all(|(st, acc)| *acc.last().expect("non-empty") == st[i] * dims[i]);
+        if mergeable {
+            let last = d.len() - 1;
+            d[last] *= dims[i];
+            for (k, st) in strides.iter().enumerate() {
+                s[k][last] = st[i];
+            }
+        } else {
+            d.push(dims[i]);
+            for (k, st) in strides.iter().enumerate() {
+                s[k].push(st[i]);
+            }
+        }
+    }
+    (d, s)
+}
+
+/// Workgroups for a row kernel with 256-lane workgroups: x spans a row of
+/// `inner` elements, y and z hold the `rows` rows (row = y + z * groups_y).
+pub fn row_grid_3d(rows: usize, inner: usize, max_dim: u32) -> Result<[u32; 3]> {
+    if rows == 0 || inner == 0 {
+        return Ok([0, 1, 1]);
+    }
+    let max = max_dim as usize;
+    let x = inner.div_ceil(256);
+    let y = rows.min(max);
+    let z = rows.div_ceil(y);
+    if x > max || z > max {
+        return Err(shape_err!("{rows} rows of {inner} exceed the dispatch grid"));
+    }
+    Ok([x as u32, y as u32, z as u32])
 }
 
 pub fn grid_1d(threads: usize, wg: u32, max_dim: u32) -> [u32; 3] {

@@ -680,11 +680,10 @@ pub struct Expand {
 
 impl Expand {
     fn plan(&self, from: &Shape) -> Result<StridedCopy> {
-        if super::elementwise::broadcast_shape(from, &self.shape).as_ref() != Some(&self.shape) {
+        if super::kernel::broadcast_shape(from, &self.shape).as_ref() != Some(&self.shape) {
             return Err(shape_err!("expand: {from} does not broadcast to {}", self.shape));
         }
-        let src_strides =
-            super::elementwise::broadcast_strides(from, &self.shape).into_iter().map(|s| s as i64).collect();
+        let src_strides = super::kernel::broadcast_strides(from, &self.shape).into_iter().map(|s| s as i64).collect();
         let dims = self.shape.dims().to_vec();
         Ok(StridedCopy { dst_strides: Shape::new(dims.clone()).strides(), dims, src_base: 0, src_strides, dst_base: 0 })
     }

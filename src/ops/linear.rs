@@ -96,7 +96,7 @@ impl Op for Linear {
             caps: cx.caps,
         })?;
         if cx.inputs.len() == 3 && rows * out > 0 {
-            let groups = super::elementwise::row_grid_3d(rows, out, cx.caps.max_workgroups_per_dim)?;
+            let groups = super::kernel::row_grid_3d(rows, out, cx.caps.max_workgroups_per_dim)?;
             let p = LinearParams { rows: u32_of(rows, "rows")?, cols: u32_of(out, "features")?, _p0: 0, _p1: 0 };
             v.push(
                 Dispatch::new("linear", "linear_bias").uniforms(p).read(Slot::In(2)).write(Slot::Out(0)).groups(groups),

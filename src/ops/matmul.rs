@@ -13,8 +13,8 @@
 //! broadcast (a uniform load costs like a gather on llvmpipe: 1.5x at
 //! 512^3). K > 32768 is split into one dispatch per chunk (the loop limiter).
 
-use super::elementwise::{broadcast_shape, broadcast_strides, coalesce};
 use super::kernel::{MAX_RANK, u32_of};
+use super::kernel::{broadcast_shape, broadcast_strides, coalesce};
 use super::testdata::normal;
 use super::uniforms::{MatmulParams, SplitKSumParams, TransposeParams, vec4x2};
 use super::{AttrSpec, Attrs, Dispatch, EncodeCtx, Op, OpRef, OpSpec, Sample, Slot, Tol, expect_inputs};

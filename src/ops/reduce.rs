@@ -301,7 +301,7 @@ const SUM_TO_LANE_MAX: usize = 64;
 impl SumTo {
     fn layout(&self, x: &Shape) -> Result<SumToLayout> {
         let r = x.rank();
-        if self.shape.rank() > r || super::elementwise::broadcast_shape(&self.shape, x).as_ref() != Some(x) {
+        if self.shape.rank() > r || super::kernel::broadcast_shape(&self.shape, x).as_ref() != Some(x) {
             return Err(shape_err!("sum_to: {x} is not a broadcast of {}", self.shape));
         }
         let lead = r - self.shape.rank();
@@ -359,7 +359,7 @@ impl Op for SumTo {
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let x = inputs[0];
         let xs = x.shape();
-        let strides = super::elementwise::broadcast_strides(&self.shape, xs);
+        let strides = super::kernel::broadcast_strides(&self.shape, xs);
         let v = x.as_f32()?;
         let mut acc = vec![0f64; self.shape.numel()];
         let dims = xs.dims();

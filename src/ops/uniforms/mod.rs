@@ -1,6 +1,6 @@
 //! Typed uniform blocks: one `#[repr(C)]` Pod struct per WGSL uniform
 //! struct, declared with `uniform_block!` in the file named after its shader
-//! (the blocks of shaders/conv.wgsl are in conv.rs). A dispatch takes one
+//! (the blocks of the generated conv family are in conv.rs). A dispatch takes one
 //! (`Dispatch::uniforms`); tests/uniforms.rs checks every struct in `BLOCKS`
 //! against the WGSL that naga parses, and that every uniform struct of every
 //! shader is here.

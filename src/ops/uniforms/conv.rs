@@ -1,9 +1,9 @@
-//! The uniform blocks of shaders/conv.wgsl.
+//! The uniform blocks of the generated conv family.
 
 use crate::uniform_block;
 
 uniform_block! {
-    /// shaders/conv.wgsl `Params`.
+    /// The `Params` of the generated conv family.
     pub struct ConvParams: "Params" in "conv" {
         /// input channels (whole tensor)
         c_in: u32,
@@ -30,7 +30,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `V4Params`.
+    /// The `V4Params` of the generated conv family.
     pub struct ConvV4Params: "V4Params" in "conv" {
         c_in: u32,
         /// rows of a copy (padded input height)
@@ -58,7 +58,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `GradParams`.
+    /// The `GradParams` of the generated conv family.
     pub struct ConvGradParams: "GradParams" in "conv" {
         c_in: u32,
         h_p: u32,
@@ -80,7 +80,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `GradScalarParams`.
+    /// The `GradScalarParams` of the generated conv family.
     pub struct ConvGradScalarParams: "GradScalarParams" in "conv" {
         c_in: u32,
         h_p: u32,
@@ -102,7 +102,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `DilateParams`.
+    /// The `DilateParams` of the generated conv family.
     pub struct ConvDilateParams: "DilateParams" in "conv" {
         h: u32,
         w: u32,
@@ -118,7 +118,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `FlipParams`.
+    /// The `FlipParams` of the generated conv family.
     pub struct ConvFlipParams: "FlipParams" in "conv" {
         /// the transposed convolution's input channels
         c_in: u32,
@@ -135,7 +135,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `ShiftParams`.
+    /// The `ShiftParams` of the generated conv family.
     pub struct ConvShiftParams: "ShiftParams" in "conv" {
         h: u32,
         w: u32,
@@ -154,7 +154,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `PadParams`.
+    /// The `PadParams` of the generated conv family.
     pub struct ConvPadParams: "PadParams" in "conv" {
         h: u32,
         w: u32,
@@ -168,7 +168,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `ShuffleParams`.
+    /// The `ShuffleParams` of the generated conv family.
     pub struct ConvShuffleParams: "ShuffleParams" in "conv" {
         h: u32,
         w: u32,
@@ -182,7 +182,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/conv.wgsl `BiasParams`.
+    /// The `BiasParams` of the generated conv family.
     pub struct ConvBiasParams: "BiasParams" in "conv" {
         n: u32,
         pixels: u32,

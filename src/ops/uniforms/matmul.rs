@@ -1,9 +1,9 @@
-//! The uniform blocks of shaders/matmul.wgsl and matmul_shared.wgsl.
+//! The uniform blocks of the generated matmul and matmul_shared families.
 
 use crate::uniform_block;
 
 uniform_block! {
-    /// shaders/matmul.wgsl and matmul_shared.wgsl `Params` (the same struct in both).
+    /// The `Params` of the generated matmul and matmul_shared families (the same struct in both).
     pub struct MatmulParams: "Params" in "matmul", "matmul_shared" {
         m: u32,
         n: u32,
@@ -30,7 +30,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/matmul.wgsl `ChunkParams`.
+    /// The `ChunkParams` of the generated matmul family.
     pub struct SplitKSumParams: "ChunkParams" in "matmul" {
         /// elements of the product
         total: u32,
@@ -41,7 +41,7 @@ uniform_block! {
 }
 
 uniform_block! {
-    /// shaders/matmul.wgsl `TransposeParams`.
+    /// The `TransposeParams` of the generated matmul family.
     pub struct TransposeParams: "TransposeParams" in "matmul" {
         /// N
         rows: u32,

@@ -970,3 +970,23 @@ fn mv6d_synth_train_eval_pose_and_bad_input() {
     );
     std::fs::remove_dir_all(d).unwrap();
 }
+
+/// Output piped into a reader that has gone (`percept op --list | head`)
+/// ends the program quietly, never with a panic on the broken pipe. (On
+/// Windows a closed pipe gives a different error; the test is for Unix.)
+#[test]
+#[cfg(unix)]
+fn a_closed_stdout_ends_quietly() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_percept"))
+        .args(["op", "--list"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the binary runs");
+    // Close the read end before the first line is written.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    // 141: the shell's code for a SIGPIPE death (128 + 13), with nothing on stderr.
+    assert!(out.status.code() == Some(141) && err.is_empty(), "{:?}: {err}", out.status);
+}

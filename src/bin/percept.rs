@@ -341,7 +341,32 @@ fn quiet_runtime_dir() {
     unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
 }
 
+/// Whether a panic is `println!` meeting a closed stdout (`percept op --list
+/// | head`): std's message for it, "failed printing to stdout: Broken pipe".
+fn is_closed_stdout(payload: &(dyn std::any::Any + Send)) -> bool {
+    let text = payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied());
+    text.is_some_and(|t| t.starts_with("failed printing to stdout") && t.contains("Broken pipe"))
+}
+
+/// A reader that went away ends the program quietly, with the shell's code
+/// for SIGPIPE (128 + 13), as it ends `cat`. It unwinds rather than dying
+/// of the signal, so a half-written output set is still removed (the
+/// `OutputSet`'s drop) and the last complete checkpoint stays.
 fn main() -> ExitCode {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !is_closed_stdout(info.payload()) {
+            report(info)
+        }
+    }));
+    match std::panic::catch_unwind(run) {
+        Ok(code) => code,
+        Err(payload) if is_closed_stdout(payload.as_ref()) => ExitCode::from(141),
+        Err(payload) => std::panic::resume_unwind(payload),
+    }
+}
+
+fn run() -> ExitCode {
     quiet_runtime_dir();
     let cli = Cli::parse();
     let result = match cli.command {

@@ -1,5 +1,5 @@
 //! Generates the conv family: direct (implicit-GEMM) convolution kernels, one
-//! per entry of the tile tables in ops/conv.rs, between the hand-written
+//! per entry of the tile tables in ops/conv/tiles.rs, between the hand-written
 //! declarations and helper kernels of src/shaders/conv/.
 //!
 //! Why generated: as for matmul (gen_matmul.rs), llvmpipe keeps accumulators

@@ -1,7 +1,7 @@
 //! The WGSL sources. Hand-written shaders are the files shaders/*.wgsl,
 //! embedded at build time (see build.rs). The register-tiled families are
 //! generated here at first use, from the same tile tables their dispatch code
-//! chooses from: conv (gen_conv.rs, tables in ops/conv.rs), matmul and
+//! chooses from: conv (gen_conv.rs, tables in ops/conv/tiles.rs), matmul and
 //! matmul_shared (gen_matmul.rs, tables in ops/matmul.rs) and the top-k list
 //! fragment topk (gen_topk.rs, neighbors::KMAX slots).
 //!

@@ -258,3 +258,29 @@ fn constants_are_loaded_once_and_never_fed() {
     assert!(gpu.run(&[("x", &xt), ("c", &xt)]).is_err());
     assert!(gpu.persistent_values().is_empty());
 }
+
+/// A concat whose inputs are written in place into its output must not place
+/// an input whose producer reads a sibling: that producer would bind the one
+/// buffer for reading and writing in one dispatch, which the API refuses
+/// (RandLA-Net's position encoding concatenates p_i, p_i - p_k and p_k).
+#[test]
+fn a_concat_of_a_value_and_a_function_of_it_runs_on_the_gpu() {
+    let Some(dev) = common::device() else { return };
+    let mut g = Graph::new();
+    // Each part a multiple of the binding alignment (3 x 16 x 4 floats), so that the concat is placed.
+    let x = g.input("x", DType::F32, [1, 3, 16, 1]).unwrap();
+    let idx = g.input("idx", DType::U32, [1, 16, 4]).unwrap();
+    let xt = g.reshape(x, &[1, 3, 16]).unwrap();
+    let nbr = g.group_points(xt, idx).unwrap();
+    let centre = g.expand(x, &percept::Shape::new(vec![1, 3, 16, 4])).unwrap();
+    let rel = g.sub(centre, nbr).unwrap();
+    let y = g.concat(&[rel, centre, nbr], 1).unwrap();
+    g.output("y", y).unwrap();
+    let plan = Plan::new(&g).unwrap();
+    let xv = normal([1, 3, 16, 1], 3);
+    let iv = Tensor::from_u32([1, 16, 4], (0..64).map(|i| (i * 5 % 16) as u32).collect()).unwrap();
+    let feed = [("x", &xv), ("idx", &iv)];
+    let want = CpuExecutor::new(&plan).run(&feed).unwrap().get("y").unwrap().clone();
+    let got = GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap().get("y").unwrap().clone();
+    assert_eq!(got.as_f32().unwrap(), want.as_f32().unwrap());
+}

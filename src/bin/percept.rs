@@ -5,7 +5,7 @@ use percept::conformance::{self, SampleResult};
 use percept::device::{Device, DeviceOptions};
 use percept::graph::{AnyExecutor, Executor, Graph, Plan};
 use percept::models::cli_support::backend_device;
-use percept::models::{digits_mlp, fusionvae, mv6d, pillarflownet};
+use percept::models::{digits_mlp, fusionvae, mv6d, pillarflownet, symfm6d};
 use percept::ops::{self, Attrs};
 use percept::{Error, Result, Tensor, bench, npy, progress};
 use serde_json::json;
@@ -80,6 +80,9 @@ struct PoseTrainArgs {
     /// instead).
     #[arg(long, conflicts_with = "resume")]
     init: Option<PathBuf>,
+    /// symfm6d: train with the plain keypoint loss (the identity alone in eq. 4.5) instead of the symmetry-aware one.
+    #[arg(long)]
+    no_symmetry_loss: bool,
 }
 
 // Parsed once per process: the size difference of its variants does not matter.
@@ -201,6 +204,12 @@ enum Command {
         /// trained with --views 1) instead of the evaluated weights.
         #[arg(long, conflicts_with = "no_baselines")]
         baseline_weights: Option<PathBuf>,
+        /// symfm6d: the same network trained without the symmetry loss (the FFB6D-like and "no sym. loss" columns).
+        #[arg(long)]
+        plain_weights: Option<PathBuf>,
+        /// symfm6d: an MV6D checkpoint of the same objects for the MV6D column.
+        #[arg(long)]
+        mv6d_weights: Option<PathBuf>,
     },
     /// Runs a trained model on your own data: pillarflownet on two KITTI velodyne sweeps.
     Infer {
@@ -260,7 +269,11 @@ enum Command {
     },
     /// Estimates the 6D pose of every object of a BOP scene from several RGB-D views (MV6D).
     Pose {
-        /// An mv6d checkpoint (default weights/mv6d-tiny.safetensors).
+        /// mv6d or symfm6d (default: the one the weights are of).
+        #[arg(long)]
+        model: Option<String>,
+        /// An mv6d or symfm6d checkpoint (default weights/MODEL-tiny.safetensors, MODEL mv6d when --model is not
+        /// given).
         #[arg(long)]
         weights: Option<PathBuf>,
         /// A scene directory of a BOP dataset (DATASET/SPLIT/000123) with known camera poses.
@@ -383,14 +396,8 @@ fn run() -> ExitCode {
         Command::SynthLidar { out, sequences, frames, seed, first } => {
             synth_lidar(&out, sequences, frames, seed, first)
         }
-        Command::Pose { weights, scene, views, out, backend } => {
-            let args = mv6d::commands::PoseArgs {
-                weights: weights.unwrap_or_else(|| default_weights("mv6d-tiny")),
-                scene,
-                views,
-                out,
-            };
-            backend_device(&backend).and_then(|d| mv6d::commands::pose(&args, d))
+        Command::Pose { model, weights, scene, views, out, backend } => {
+            pose_cmd(model, weights, scene, views, out, &backend)
         }
         Command::SynthRgbd { out, preset, scenes, seed, size, only, picture, objects } => {
             synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref(), objects)
@@ -455,6 +462,28 @@ fn run() -> ExitCode {
             };
             backend_device(&backend).and_then(|d| mv6d::commands::train(&args, d))
         }
+        Command::Train { model, fusion, pillar, pose, epochs, lr, seed, out, metrics, resume, backend, .. }
+            if model == symfm6d::NAME =>
+        {
+            let args = symfm6d::commands::TrainArgs {
+                data: pillar.data.unwrap_or_else(|| PathBuf::from("data/rgbd/symmovcam")),
+                config: fusion.config.unwrap_or_else(|| "tiny".into()),
+                views: if pose.views.is_empty() { vec![3] } else { pose.views },
+                epochs: epochs.unwrap_or(10),
+                lr: lr.unwrap_or(1e-3),
+                seed,
+                max_scenes: pose.max_scenes,
+                symmetric_loss: !pose.no_symmetry_loss,
+                out,
+                metrics,
+                resume,
+            };
+            if pose.init.is_some() {
+                Err(Error::Invalid("symfm6d: --init is not supported; train from scratch or --resume".into()))
+            } else {
+                backend_device(&backend).and_then(|d| symfm6d::commands::train(&args, d))
+            }
+        }
         Command::Train { model, epochs, batch, lr, hidden, seed, out, metrics, resume, backend, .. } => {
             check_model(&model).and_then(|()| {
                 let out = out.unwrap_or_else(|| default_run_output(&model));
@@ -486,6 +515,37 @@ fn run() -> ExitCode {
                 baseline_weights,
             };
             backend_device(&backend).and_then(|d| mv6d::commands::evaluate(&args, d))
+        }
+        Command::Eval {
+            model,
+            weights,
+            backend,
+            json,
+            picture,
+            data,
+            views,
+            max_scenes,
+            plain_weights,
+            mv6d_weights,
+            ..
+        } if model == symfm6d::NAME => {
+            let args = symfm6d::commands::EvalArgs {
+                weights: weights.into_iter().next().unwrap_or_else(|| default_weights("symfm6d-tiny")),
+                data: data.unwrap_or_else(|| PathBuf::from("data/rgbd/symmovcam")),
+                views: views.first().copied().unwrap_or(3),
+                max_scenes,
+                json,
+                plain_weights,
+                mv6d_weights,
+                picture,
+            };
+            if views.len() > 1 {
+                Err(Error::Invalid(
+                    "symfm6d: --views takes one multi-view count (Table 4.6: 3); single views always run".into(),
+                ))
+            } else {
+                backend_device(&backend).and_then(|d| symfm6d::commands::evaluate(&args, d))
+            }
         }
         Command::Eval { model, weights, backend, json, picture, data, max_pairs, no_baselines, .. }
             if model == pillarflownet::NAME =>
@@ -975,6 +1035,33 @@ fn bench_points_cmd(filter: Option<&str>, as_json: bool, profile: bool) -> Resul
     }
     bar.finish_and_clear();
     Ok(())
+}
+
+/// `percept pose`: MV6D or SyMFM6D, as --model or the weights say.
+fn pose_cmd(
+    model: Option<String>,
+    weights: Option<PathBuf>,
+    scene: PathBuf,
+    views: Vec<usize>,
+    out: PathBuf,
+    backend: &str,
+) -> Result<()> {
+    if let Some(m) = &model
+        && m != mv6d::NAME
+        && m != symfm6d::NAME
+    {
+        return Err(Error::Invalid(format!("pose: --model must be {} or {}, not '{m}'", mv6d::NAME, symfm6d::NAME)));
+    }
+    let weights = weights.unwrap_or_else(|| default_weights(&format!("{}-tiny", model.as_deref().unwrap_or("mv6d"))));
+    let of = percept::train::Checkpoint::load(&weights)?.metadata.get("model").cloned().unwrap_or_default();
+    if let Some(m) = &model
+        && *m != of
+    {
+        return Err(Error::file(&weights, format!("is a '{of}' checkpoint, not {m}")));
+    }
+    let args = mv6d::commands::PoseArgs { weights, scene, views, out };
+    let device = backend_device(backend)?;
+    if of == symfm6d::NAME { symfm6d::commands::pose(&args, device) } else { mv6d::commands::pose(&args, device) }
 }
 
 fn check_model(model: &str) -> Result<()> {

@@ -409,7 +409,10 @@ impl Views {
     /// output at its offset and the concat runs nothing. An input qualifies
     /// when a step writes it, it lives nowhere else yet (not a view, a pack
     /// member, a graph output, persistent, or placed by another concat),
-    /// appears once, and its offset is aligned for binding.
+    /// appears once, and its offset is aligned for binding; and no input's
+    /// producer reads another input of the concat (it would bind the one
+    /// buffer for reading and for writing in one dispatch, which the API
+    /// refuses: e.g. concat([a, f(a)])).
     fn place_inputs(&mut self, g: &Graph, steps: &[NodeId], packed: &[Option<(usize, u64)>]) {
         let mut written = vec![false; g.values().len()];
         for &nid in steps {
@@ -436,7 +439,10 @@ impl Views {
                     && node.inputs.iter().filter(|&&u| u == v).count() == 1
                     && offsets[i].is_multiple_of(VIEW_ALIGN)
             };
-            if out_free && node.inputs.iter().enumerate().all(|(i, &v)| placeable(i, v)) {
+            let reads_sibling = node.inputs.iter().any(|&v| {
+                g.value(v).producer.is_some_and(|(p, _)| g.node(p).inputs.iter().any(|u| node.inputs.contains(u)))
+            });
+            if out_free && !reads_sibling && node.inputs.iter().enumerate().all(|(i, &v)| placeable(i, v)) {
                 for (&v, &at) in node.inputs.iter().zip(&offsets) {
                     self.alias[v.0] = Some((*out, at));
                 }

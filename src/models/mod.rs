@@ -5,6 +5,7 @@ pub mod digits_mlp;
 pub mod fusionvae;
 pub mod mv6d;
 pub mod pillarflownet;
+pub mod symfm6d;
 
 /// What a model's graph is built for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -29,6 +29,7 @@ pub mod neighbors;
 pub mod norm;
 pub mod normals;
 pub mod optim;
+pub mod pending_ops;
 pub mod pillars;
 pub mod points;
 pub mod pool;

@@ -3,11 +3,14 @@
 
 use super::graph::{self, Purpose};
 use super::job::{TrainJob, dataset_objects, load_split};
+use super::pose::PointVotes;
+use super::sample::{LoadedScene, ObjectModel};
 use super::{Config, eval};
 use crate::graph::{AnyExecutor, Plan, PlanFamily};
 use crate::models::cli_support::{adapter_label, bar};
 use crate::train::trainer::DataSource;
 use crate::{Device, Error, Result};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -171,11 +174,60 @@ pub struct PoseArgs {
 /// score, R row-major, t in mm, time in s; poses in the first chosen view's
 /// camera), OUT/overlay_IM.png per view and OUT/overlays.png (all views
 /// side by side), all or nothing.
+/// What `pose` needs of a network: MV6D's or SyMFM6D's.
+pub trait PoseNet {
+    /// Its classes' object ids.
+    fn objects(&self) -> &[u32];
+    /// The dataset's models with this network's keypoints.
+    fn models(&self, dataset: &std::path::Path) -> Result<BTreeMap<u32, ObjectModel>>;
+    /// Builds the network for `views` views.
+    fn prepare(&mut self, views: usize, device: Option<&Arc<Device>>) -> Result<()>;
+    fn votes(
+        &mut self,
+        scene: &LoadedScene,
+        views: &[usize],
+        models: &BTreeMap<u32, ObjectModel>,
+    ) -> Result<PointVotes>;
+}
+
+/// MV6D as `pose` runs it.
+struct Mv6dPoseNet {
+    ck: crate::train::Checkpoint,
+    cfg: Config,
+    net: Option<eval::Network>,
+}
+
+impl PoseNet for Mv6dPoseNet {
+    fn objects(&self) -> &[u32] {
+        &self.cfg.objects
+    }
+    fn models(&self, dataset: &std::path::Path) -> Result<BTreeMap<u32, ObjectModel>> {
+        super::sample::load_models(dataset, &self.cfg.objects)
+    }
+    fn prepare(&mut self, views: usize, device: Option<&Arc<Device>>) -> Result<()> {
+        self.net = Some(eval::Network::load(&self.ck, &self.cfg, views, device)?);
+        Ok(())
+    }
+    fn votes(
+        &mut self,
+        scene: &LoadedScene,
+        views: &[usize],
+        models: &BTreeMap<u32, ObjectModel>,
+    ) -> Result<PointVotes> {
+        self.net.as_mut().ok_or_else(|| Error::Invalid("mv6d: pose before prepare".into()))?.votes(scene, views, models)
+    }
+}
+
+/// `percept pose` with MV6D weights.
 pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
-    use super::pose::PoseStage;
-    use super::sample::{load_models, load_scene};
-    use crate::data::raster::Pinhole;
     let (ck, cfg) = eval::open_weights(&args.weights)?;
+    pose_with(args, device, &mut Mv6dPoseNet { ck, cfg, net: None })
+}
+
+pub fn pose_with(args: &PoseArgs, device: Option<Arc<Device>>, net: &mut dyn PoseNet) -> Result<()> {
+    use super::pose::PoseStage;
+    use super::sample::load_scene;
+    use crate::data::raster::Pinhole;
     let scene = load_scene(&args.scene)?;
     if args.views.is_empty() {
         return Err(Error::Invalid("--views needs at least one view index, e.g. 0,1,2".into()));
@@ -199,18 +251,19 @@ pub fn pose(args: &PoseArgs, device: Option<Arc<Device>>) -> Result<()> {
         .and_then(|p| p.parent())
         .ok_or_else(|| Error::file(&args.scene, "is not inside a BOP dataset (DATASET/SPLIT/SCENE)"))?;
     super::sample::check_object_ids(dataset, std::slice::from_ref(&scene))?;
-    let models = load_models(dataset, &cfg.objects)?;
-    let meshes = super::picture::load_meshes(dataset, &cfg.objects)?;
+    let objects = net.objects().to_vec();
+    let models = net.models(dataset)?;
+    let meshes = super::picture::load_meshes(dataset, &objects)?;
     let set = crate::fsutil::OutputSet::create(&args.out)?;
     let t0 = std::time::Instant::now();
-    let mut net = eval::Network::load(&ck, &cfg, args.views.len(), device.as_ref())?;
+    net.prepare(args.views.len(), device.as_ref())?;
     let mut stage = PoseStage::new(device.clone());
     // One untimed run builds the pipelines; the reported time is a second run.
     let warm = net.votes(&scene, &args.views, &models)?;
-    stage.run(&warm, &cfg.objects, &models)?;
+    stage.run(&warm, &objects, &models)?;
     let t1 = std::time::Instant::now();
     let votes = net.votes(&scene, &args.views, &models)?;
-    let estimates = stage.run(&votes, &cfg.objects, &models)?;
+    let estimates = stage.run(&votes, &objects, &models)?;
     let seconds = t1.elapsed().as_secs_f64();
     let reference = &scene.views[args.views[0]];
     let mut csv = String::from("scene_id,im_id,obj_id,score,R,t,time\n");

@@ -178,7 +178,7 @@ pub struct MethodScores {
 }
 
 impl MethodScores {
-    fn push(&mut self, model: &ObjectModel, obj: u32, est: Option<&Estimate>, truth: &Rigid) -> Result<()> {
+    pub fn push(&mut self, model: &ObjectModel, obj: u32, est: Option<&Estimate>, truth: &Rigid) -> Result<()> {
         let d = match est {
             Some(e) => distances(model, &e.pose, truth)?,
             None => (f32::INFINITY, f32::INFINITY),
@@ -189,9 +189,16 @@ impl MethodScores {
 
     /// (ADD-S AUC, ADD(-S) AUC, ADD(-S) < 2 cm) in percent for `objects` (None: all).
     pub fn metrics(&self, models: &BTreeMap<u32, ObjectModel>, only: Option<u32>) -> [f32; 3] {
+        let [a, b, _, d] = self.table_metrics(models, |o| only.is_none_or(|x| x == o));
+        [a, b, d]
+    }
+
+    /// Table 4.6's rows in percent: ADD-S AUC, ADD(-S) AUC, ADD-S < 2 cm,
+    /// ADD(-S) < 2 cm over the objects `keep` accepts.
+    pub fn table_metrics(&self, models: &BTreeMap<u32, ObjectModel>, keep: impl Fn(u32) -> bool) -> [f32; 4] {
         let (mut adds, mut adds_or) = (Vec::new(), Vec::new());
         for (obj, ds) in &self.per_object {
-            if only.is_some_and(|o| o != *obj) {
+            if !keep(*obj) {
                 continue;
             }
             let sym = models.get(obj).is_some_and(|m| m.symmetric);
@@ -200,12 +207,10 @@ impl MethodScores {
                 adds_or.push(if sym { s } else { a });
             }
         }
-        let close = if adds_or.is_empty() {
-            0.0
-        } else {
-            adds_or.iter().filter(|&&d| d < CLOSE).count() as f32 / adds_or.len() as f32
+        let close = |v: &[f32]| {
+            if v.is_empty() { 0.0 } else { v.iter().filter(|&&d| d < CLOSE).count() as f32 / v.len() as f32 * 100.0 }
         };
-        [add_auc(&adds, AUC_MAX) * 100.0, add_auc(&adds_or, AUC_MAX) * 100.0, close * 100.0]
+        [add_auc(&adds, AUC_MAX) * 100.0, add_auc(&adds_or, AUC_MAX) * 100.0, close(&adds), close(&adds_or)]
     }
 }
 
@@ -221,7 +226,8 @@ pub struct Report {
     pub baseline_weights: Option<String>,
 }
 
-fn names(dataset: &Path) -> BTreeMap<u32, String> {
+/// Object names from models/keypoints.json (empty where it has none).
+pub fn names(dataset: &Path) -> BTreeMap<u32, String> {
     let p = dataset.join("models/keypoints.json");
     let v: serde_json::Value =
         std::fs::read_to_string(p).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();

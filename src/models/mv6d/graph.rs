@@ -38,7 +38,7 @@ pub use crate::models::{Built, Purpose};
 pub const GRAD_CLIP: f32 = 10.0;
 
 /// A point-wise MLP over [1, C, N, K] (1x1 convolutions + BN + ReLU).
-fn shared_mlp(net: &mut Net, name: &str, mut x: ValueId, widths: &[usize]) -> Result<ValueId> {
+pub fn shared_mlp(net: &mut Net, name: &str, mut x: ValueId, widths: &[usize]) -> Result<ValueId> {
     net.scoped(name, |net| {
         for (i, &w) in widths.iter().enumerate() {
             x = net.conv_bn_relu(&i.to_string(), x, w, 1, 1)?;
@@ -48,7 +48,7 @@ fn shared_mlp(net: &mut Net, name: &str, mut x: ValueId, widths: &[usize]) -> Re
 }
 
 /// A ResNet basic block at constant width.
-fn residual_block(net: &mut Net, name: &str, x: ValueId) -> Result<ValueId> {
+pub fn residual_block(net: &mut Net, name: &str, x: ValueId) -> Result<ValueId> {
     let c = net.channels(x);
     net.scoped(name, |net| {
         let t = net.conv_bn_relu("0", x, c, 3, 1)?;
@@ -188,8 +188,8 @@ pub fn dense_fusion(
 }
 
 /// One head: the MLP then a plain 1x1 convolution to `out` channels -> [B N, out].
-fn head(net: &mut Net, cfg: &Config, name: &str, x: ValueId, out: usize) -> Result<ValueId> {
-    let h = shared_mlp(net, name, x, &cfg.head)?;
+fn head(net: &mut Net, widths: &[usize], name: &str, x: ValueId, out: usize) -> Result<ValueId> {
+    let h = shared_mlp(net, name, x, widths)?;
     let y = net.scoped(name, |net| net.conv("out", h, out, 1, 1, 1))?;
     let d = net.g.shape(y).dims().to_vec();
     let (b, n) = (d[0] as i64, d[2] as i64);
@@ -206,16 +206,21 @@ pub struct Heads {
 }
 
 pub fn heads(net: &mut Net, cfg: &Config, fused: ValueId) -> Result<Heads> {
-    let kp = head(net, cfg, "head.keypoints", fused, KEYPOINTS * 3)?;
+    heads_with(net, &cfg.head, cfg.classes(), fused)
+}
+
+/// The three heads on fused features [B, D, N, 1], each an MLP of `widths` (SyMFM6D: Table B.3's 128-128-128).
+pub fn heads_with(net: &mut Net, widths: &[usize], classes: usize, fused: ValueId) -> Result<Heads> {
+    let kp = head(net, widths, "head.keypoints", fused, KEYPOINTS * 3)?;
     let n = net.g.shape(kp).dims()[0] as i64;
     let kp_offsets = net.g.reshape(kp, &[n, KEYPOINTS as i64, 3])?;
-    let ctr_offsets = head(net, cfg, "head.centre", fused, 3)?;
-    let semantic = head(net, cfg, "head.semantic", fused, cfg.classes())?;
+    let ctr_offsets = head(net, widths, "head.centre", fused, 3)?;
+    let semantic = head(net, widths, "head.semantic", fused, classes)?;
     Ok(Heads { kp_offsets, ctr_offsets, semantic })
 }
 
 /// Sum of |pred - target| over the last axes, weighted per point, over (sum of weights x rows): PVN3D's of_l1_loss.
-fn offset_l1(g: &mut Graph, pred: ValueId, target: ValueId, weight: ValueId, rows: usize) -> Result<ValueId> {
+pub fn offset_l1(g: &mut Graph, pred: ValueId, target: ValueId, weight: ValueId, rows: usize) -> Result<ValueId> {
     let d = g.sub(pred, target)?;
     let d = g.abs(d)?;
     let n = g.shape(d).dims()[0] as i64;

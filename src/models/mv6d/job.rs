@@ -69,8 +69,39 @@ pub fn dataset_objects(dataset: &Path) -> Result<Vec<u32>> {
     Ok(crate::data::bop::read_models_info(&dataset.join("models/models_info.json"))?.keys().copied().collect())
 }
 
+/// How a step's scenes become the graph's inputs: MV6D's `build_sample` +
+/// `batch_inputs`; SyMFM6D adds its XYZ maps and symmetric targets.
+pub trait Batcher: Send + Sync {
+    /// The inputs of one step: (scene, its views, its point draw) per scene.
+    fn batch(
+        &self,
+        picks: &[(&LoadedScene, &[usize], u64)],
+        models: &BTreeMap<u32, ObjectModel>,
+        augment: bool,
+    ) -> Result<Vec<(String, Tensor)>>;
+}
+
+/// MV6D's inputs.
+pub struct Mv6dBatcher(pub Config);
+
+impl Batcher for Mv6dBatcher {
+    fn batch(
+        &self,
+        picks: &[(&LoadedScene, &[usize], u64)],
+        models: &BTreeMap<u32, ObjectModel>,
+        augment: bool,
+    ) -> Result<Vec<(String, Tensor)>> {
+        let mut samples = Vec::with_capacity(picks.len());
+        for &(scene, views, draw) in picks {
+            samples.push(build_sample(&self.0, scene, views, models, draw, augment)?);
+        }
+        batch_inputs(&self.0, &samples.iter().collect::<Vec<_>>(), true)
+    }
+}
+
 pub struct SampleStream {
     pub cfg: Config,
+    pub batcher: Box<dyn Batcher>,
     pub scenes: Vec<LoadedScene>,
     pub models: BTreeMap<u32, ObjectModel>,
     /// The view counts that take turns, ascending, and the scenes a step of each holds.
@@ -129,7 +160,8 @@ impl SampleStream {
                 scenes.len()
             )));
         }
-        Ok(SampleStream { cfg: cfg.clone(), scenes, models, counts, scenes_per_step, items, augment })
+        let batcher = Box::new(Mv6dBatcher(cfg.clone()));
+        Ok(SampleStream { cfg: cfg.clone(), batcher, scenes, models, counts, scenes_per_step, items, augment })
     }
 
     /// Steps per view count in an epoch.
@@ -175,13 +207,15 @@ impl DataSource for SampleStream {
     }
     fn batch(&self, epoch: usize, index: usize) -> Result<Vec<(String, Tensor)>> {
         let (_, picks) = self.pick(epoch, index);
-        let mut samples = Vec::with_capacity(picks.len());
-        for (pos, si, views) in picks {
-            // Each scene's draws follow from its place in the epoch (for one scene per step: the step).
-            let draw = self.cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((epoch as u64) << 32) ^ pos as u64;
-            samples.push(build_sample(&self.cfg, &self.scenes[si], views, &self.models, draw, self.augment)?);
-        }
-        batch_inputs(&self.cfg, &samples.iter().collect::<Vec<_>>(), true)
+        let picks: Vec<(&LoadedScene, &[usize], u64)> = picks
+            .into_iter()
+            .map(|(pos, si, views)| {
+                // Each scene's draws follow from its place in the epoch (for one scene per step: the step).
+                let draw = self.cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ ((epoch as u64) << 32) ^ pos as u64;
+                (&self.scenes[si], views, draw)
+            })
+            .collect();
+        self.batcher.batch(&picks, &self.models, self.augment)
     }
 }
 

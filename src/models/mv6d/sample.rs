@@ -43,14 +43,56 @@ pub struct ObjectModel {
     pub points: Vec<Vec3>,
     pub diameter: f32,
     pub symmetric: bool,
+    /// The rotations (with translations, metres) that map the model onto
+    /// itself, the identity first: models_info.json's discrete ones, its
+    /// continuous ones discretised to `CONTINUOUS_STEPS` turns (sec. 4.5.6),
+    /// and their products. SyMFM6D's symmetry-aware loss takes the minimum over them.
+    pub symmetries: Vec<Rigid>,
+}
+
+/// A continuous rotational symmetry becomes this many rotations (sec. 4.5.6: 16).
+pub const CONTINUOUS_STEPS: usize = 16;
+
+/// The symmetry set of `ObjectModel::symmetries` from models_info.json's
+/// form: discrete 4x4 row-major matrices (mm) and continuous (axis, offset mm).
+pub fn symmetry_set(discrete: &[[f64; 16]], continuous: &[([f64; 3], [f64; 3])]) -> Vec<Rigid> {
+    let identity = Rigid { r: glam::Mat3::IDENTITY, t: Vec3::ZERO };
+    let mut turns = vec![identity];
+    for (axis, offset) in continuous {
+        let a = Vec3::new(axis[0] as f32, axis[1] as f32, axis[2] as f32).normalize_or_zero();
+        let o = Vec3::new(offset[0] as f32, offset[1] as f32, offset[2] as f32) * 0.001;
+        for k in 1..CONTINUOUS_STEPS {
+            let r = glam::Mat3::from_axis_angle(a, std::f32::consts::TAU * k as f32 / CONTINUOUS_STEPS as f32);
+            turns.push(Rigid { r, t: o - r * o });
+        }
+    }
+    let mut out = turns.clone();
+    for m in discrete {
+        let d = Rigid::from_rows(
+            &[m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]],
+            &[m[3] * 0.001, m[7] * 0.001, m[11] * 0.001],
+        );
+        out.extend(turns.iter().map(|c| d.after(c)));
+    }
+    out
 }
 
 /// The models of a dataset: models_info.json, obj_*.ply and keypoints.json
 /// (computed by FPS from the PLY where a dataset has none, as a real BOP copy).
 pub fn load_models(dataset: &Path, ids: &[u32]) -> Result<BTreeMap<u32, ObjectModel>> {
+    load_models_with(dataset, ids, KEYPOINTS_FPS)
+}
+
+/// MV6D's keypoints (PVN3D's FPS) and SyMFM6D's (FFB6D's SIFT-FPS), in models/.
+pub const KEYPOINTS_FPS: &str = "keypoints.json";
+pub const KEYPOINTS_SIFT_FPS: &str = "keypoints_sift.json";
+
+/// `load_models` with the keypoints of `keypoints_file` in models/ (FPS over
+/// the PLY's vertices where the file is missing).
+pub fn load_models_with(dataset: &Path, ids: &[u32], keypoints_file: &str) -> Result<BTreeMap<u32, ObjectModel>> {
     let mdir = dataset.join("models");
     let info = bop::read_models_info(&mdir.join("models_info.json"))?;
-    let kp_path = mdir.join("keypoints.json");
+    let kp_path = mdir.join(keypoints_file);
     let kp_json: Option<serde_json::Value> = if kp_path.exists() {
         let text = std::fs::read_to_string(&kp_path).map_err(|e| Error::io(&kp_path, e))?;
         Some(serde_json::from_str(&text).map_err(|e| Error::file(&kp_path, format!("is not valid JSON: {e}")))?)
@@ -101,7 +143,9 @@ pub fn load_models(dataset: &Path, ids: &[u32]) -> Result<BTreeMap<u32, ObjectMo
         let stride = mesh.vertices.len().div_ceil(EVAL_MODEL_POINTS).max(1);
         let points = mesh.vertices.iter().step_by(stride).map(|&p| Vec3::from(p)).collect();
         let symmetric = !i.symmetries_discrete.is_empty() || !i.symmetries_continuous.is_empty();
-        out.insert(id, ObjectModel { keypoints: kps, centre, points, diameter: i.diameter as f32 / 1000.0, symmetric });
+        let symmetries = symmetry_set(&i.symmetries_discrete, &i.symmetries_continuous);
+        let diameter = i.diameter as f32 / 1000.0;
+        out.insert(id, ObjectModel { keypoints: kps, centre, points, diameter, symmetric, symmetries });
     }
     Ok(out)
 }
@@ -116,7 +160,23 @@ pub fn catalog_model(o: &crate::data::ycb_objects::CatalogObject) -> ObjectModel
         points: o.mesh.vertices.iter().step_by(stride).map(|&p| Vec3::from(p)).collect(),
         diameter: o.mesh.diameter(),
         symmetric: o.symmetries.is_symmetric(),
+        symmetries: catalog_symmetries(&o.symmetries),
     }
+}
+
+/// A catalogue object's symmetries as `symmetry_set` has them (no files).
+pub fn catalog_symmetries(s: &crate::data::ycb_objects::Symmetries) -> Vec<Rigid> {
+    let discrete: Vec<[f64; 16]> = s
+        .discrete
+        .iter()
+        .map(|d| {
+            let (r, t) = (d.rotation.map(|x| x as f64), d.translation.map(|x| x as f64 * 1000.0));
+            [r[0], r[1], r[2], t[0], r[3], r[4], r[5], t[1], r[6], r[7], r[8], t[2], 0.0, 0.0, 0.0, 1.0]
+        })
+        .collect();
+    let continuous: Vec<([f64; 3], [f64; 3])> =
+        s.continuous.iter().map(|c| (c.axis.map(|x| x as f64), c.offset.map(|x| x as f64 * 1000.0))).collect();
+    symmetry_set(&discrete, &continuous)
 }
 
 /// Scene `index` of a preset rendered in memory, as `load_scene` would read it from disk
@@ -266,7 +326,8 @@ fn k_matrix(v: &LoadedView) -> [f32; 9] {
     [v.k[0], 0.0, v.k[2], 0.0, v.k[1], v.k[3], 0.0, 0.0, 1.0]
 }
 
-fn unproject(v: &LoadedView, x: usize, y: usize) -> Option<Vec3> {
+/// The pixel's 3D point in the view's frame (None without depth).
+pub fn unproject(v: &LoadedView, x: usize, y: usize) -> Option<Vec3> {
     let z = *v.depth.get(y * v.width + x)?;
     (z > 0.0).then(|| Vec3::from(crate::ops::normals::point_at(&k_matrix(v), x, y, z)))
 }

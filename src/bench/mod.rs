@@ -8,6 +8,7 @@
 //! batches is reported.
 
 pub mod mv6d;
+pub mod symfm6d;
 pub mod pillarflownet;
 pub mod points;
 
@@ -488,6 +489,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.extend(vae_cases()?);
     v.extend(pillarflownet::cases()?);
     v.extend(mv6d::cases()?);
+    v.extend(symfm6d::cases()?);
     Ok(v)
 }
 

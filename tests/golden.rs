@@ -383,3 +383,129 @@ fn adaptive_avg_pool_overlaps_windows_as_torch_and_refuses_huge_ones() {
         assert!(e.contains("loop budget") && e.contains("two steps"), "{e}");
     }
 }
+
+/// Every output of `op` on the CPU and (if present) the GPU.
+fn run_outputs(op: OpRef, inputs: Vec<Tensor>) -> Vec<Vec<Tensor>> {
+    let s = Sample { name: "golden".into(), op, inputs, tol: Tol::EXACT, edge_case: false };
+    let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
+    let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
+    let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();
+    let mut out = vec![CpuExecutor::new(&plan).run(&feed).unwrap().into_tensors()];
+    if let Some(dev) = common::device() {
+        out.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap().into_tensors());
+    }
+    out
+}
+
+/// Equal bits (any NaN for a NaN) of an f32 output, on every executor.
+fn assert_bits(what: &str, got: &Tensor, want: &[f32]) {
+    let got = got.as_f32().unwrap();
+    assert_eq!(got.len(), want.len(), "{what}");
+    for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
+        assert!((g.is_nan() && w.is_nan()) || g.to_bits() == w.to_bits(), "{what} element {i}: got {g:?}, want {w:?}");
+    }
+}
+
+/// attentive_pool: equal scores average (also at 1000, so the max is
+/// subtracted), a -inf score takes no weight, a -inf row or a NaN score is
+/// NaN, a zero-weight infinite feature is NaN (0 x inf), K = 1 passes the
+/// feature through; the vec4 kernel (K = 4) likewise. The backward's hand
+/// values: w = 1/2 each, y = 2, g = 2 -> df = 1, ds = w g (f - y) = -1, 1.
+#[test]
+fn attentive_pool_weights_by_softmax_and_pins_nan_rows() {
+    use percept::ops::attentive_pool::{AttentivePool, AttentivePoolBackward};
+    let (inf, nan) = (f32::INFINITY, f32::NAN);
+    let t = |shape: [usize; 4], v: &[f32]| Tensor::from_f32(shape, v.to_vec()).unwrap();
+    let f = t([1, 1, 6, 2], &[1.0, 3.0, 1.0, 3.0, 5.0, 7.0, 1.0, 2.0, 1.0, 2.0, 4.0, inf]);
+    let s = t([1, 1, 6, 2], &[5.0, 5.0, 1000.0, 1000.0, 0.0, -inf, -inf, -inf, nan, 0.0, 0.0, -inf]);
+    for (k, out) in run_outputs(Arc::new(AttentivePool), vec![f, s]).iter().enumerate() {
+        assert_bits(&format!("attentive_pool K=2 executor {k}"), &out[0], &[2.0, 2.0, 5.0, nan, nan, nan]);
+    }
+    let f4 = t([1, 1, 2, 4], &[1.0, 2.0, 100.0, 6.0, -3.0, 0.5, 0.5, 0.5]);
+    let s4 = t([1, 1, 2, 4], &[100.0, 100.0, -inf, 100.0, 0.0, -inf, -inf, -inf]);
+    for (k, out) in run_outputs(Arc::new(AttentivePool), vec![f4, s4]).iter().enumerate() {
+        assert_bits(&format!("attentive_pool K=4 executor {k}"), &out[0], &[3.0, -3.0]);
+    }
+    let f1 = t([1, 2, 1, 1], &[-7.5, 0.25]);
+    let s1 = t([1, 2, 1, 1], &[123.0, -4.0]);
+    for (k, out) in run_outputs(Arc::new(AttentivePool), vec![f1, s1]).iter().enumerate() {
+        assert_bits(&format!("attentive_pool K=1 executor {k}"), &out[0], &[-7.5, 0.25]);
+    }
+    let f = t([1, 1, 2, 2], &[1.0, 3.0, 5.0, 7.0]);
+    let s = t([1, 1, 2, 2], &[0.0, 0.0, 0.0, -inf]);
+    let dy = t([1, 1, 2, 1], &[2.0, 1.0]);
+    for (k, out) in run_outputs(Arc::new(AttentivePoolBackward), vec![f, s, dy]).iter().enumerate() {
+        assert_bits(&format!("d features executor {k}"), &out[0], &[1.0, 1.0, 1.0, 0.0]);
+        assert_bits(&format!("d scores executor {k}"), &out[1], &[-1.0, 1.0, 0.0, 0.0]);
+    }
+    if let Some(dev) = common::device() {
+        let mut g = percept::Graph::new();
+        let f = g.input("f", DType::F32, [1, 1, 2, 20_000]).unwrap();
+        let s = g.input("s", DType::F32, [1, 1, 2, 20_000]).unwrap();
+        let y = g.attentive_pool(f, s).unwrap();
+        g.output("y", y).unwrap();
+        let e = GpuExecutor::new(dev, &Plan::new(&g).unwrap()).err().expect("K = 20000 is refused").to_string();
+        assert!(e.contains("attentive_pool") && e.contains("loop budget"), "{e}");
+    }
+}
+
+/// symmetric_kp_loss on 7 points, M = 1, S = 3, I = 5 (symmetries 3, 2, 0, 5, 1):
+/// instance 0 (points 0, 1) sums 2, 1, 2 over its slots: slot 1 wins, not
+/// the identity, loss 1 / 2; instance 1 ties slots 0 and 1 at 1 (slot 2
+/// would be 0 but is not valid): slot 0, loss 1; instance 2 has no valid
+/// slot and instance 4 no points: loss 0, choice 0; instance 3's count 5 is
+/// clamped to 3, so slot 2 (0.125) wins; points 5 and 6 (instances 5 and
+/// u32::MAX) are background. Backward with dloss = 2, 3, 5, 7, 11: g / (N_I M)
+/// times sign(pred - target of the chosen slot), sign(0) = 0, zero elsewhere.
+#[test]
+fn symmetric_kp_loss_picks_the_closest_valid_slot_and_ignores_the_rest() {
+    use percept::ops::symmetric_kp_loss::{SymmetricKpLoss, SymmetricKpLossBackward};
+    #[rustfmt::skip]
+    let pred = [
+        1.0f32, 0.0, 0.0,   0.0, 1.0, 0.0,   0.0, 0.0, 0.0,   9.0, 9.0, 9.0,   2.0, 2.0, 2.0,
+        100.0, 100.0, 100.0,   -50.0, 0.0, 50.0,
+    ];
+    #[rustfmt::skip]
+    let targets = [
+        0.0f32, 0.0, 0.0,   1.0, 0.0, 0.5,   1.0, 2.0, 0.0, // point 0: errors 1, 0.5, 2
+        0.0, 1.0, 1.0,   0.0, 1.5, 0.0,   0.0, 1.0, 0.0,    // point 1: 1, 0.5, 0
+        1.0, 0.0, 0.0,   0.0, -1.0, 0.0,   0.0, 0.0, 0.0,   // point 2: 1, 1, (0)
+        0.0, 0.0, 0.0,   0.0, 0.0, 0.0,   0.0, 0.0, 0.0,    // point 3: no valid slot
+        2.0, 2.0, 3.0,   2.0, 2.0, 2.25,   2.0, 2.0, 2.125, // point 4: 1, 0.25, 0.125
+        0.0, 0.0, 0.0,   0.0, 0.0, 0.0,   0.0, 0.0, 0.0,    // background
+        0.0, 0.0, 0.0,   0.0, 0.0, 0.0,   0.0, 0.0, 0.0,    // background
+    ];
+    let inputs = vec![
+        Tensor::from_f32([7, 1, 3], pred.to_vec()).unwrap(),
+        Tensor::from_f32([7, 3, 1, 3], targets.to_vec()).unwrap(),
+        Tensor::from_u32([7], vec![0, 0, 1, 2, 3, 5, u32::MAX]).unwrap(),
+        Tensor::from_u32([5], vec![3, 2, 0, 5, 1]).unwrap(),
+    ];
+    for (k, out) in run_outputs(Arc::new(SymmetricKpLoss), inputs.clone()).iter().enumerate() {
+        assert_bits(&format!("loss executor {k}"), &out[0], &[0.5, 1.0, 0.0, 0.125, 0.0]);
+        assert_eq!(out[1].as_u32().unwrap(), &[1, 0, 0, 2, 0], "choice executor {k}");
+    }
+    let mut back = inputs;
+    back.push(Tensor::from_u32([5], vec![1, 0, 0, 2, 0]).unwrap());
+    back.push(Tensor::from_f32([5], vec![2.0, 3.0, 5.0, 7.0, 11.0]).unwrap());
+    #[rustfmt::skip]
+    let want = [
+        0.0f32, 0.0, -1.0,   0.0, -1.0, 0.0,   -3.0, 0.0, 0.0,   0.0, 0.0, 0.0,   0.0, 0.0, -7.0,
+        0.0, 0.0, 0.0,   0.0, 0.0, 0.0,
+    ];
+    for (k, out) in run_outputs(Arc::new(SymmetricKpLossBackward), back).iter().enumerate() {
+        assert_bits(&format!("d pred executor {k}"), &out[0], &want);
+    }
+    // 100k points x 32 slots exceed the reduction's loop budget: refused before anything runs.
+    if let Some(dev) = common::device() {
+        let mut g = percept::Graph::new();
+        let pred = g.input("pred", DType::F32, [100_000, 1, 3]).unwrap();
+        let targets = g.input("targets", DType::F32, [100_000, 32, 1, 3]).unwrap();
+        let inst = g.input("instance", DType::U32, [100_000]).unwrap();
+        let sym = g.input("symmetries", DType::U32, [4]).unwrap();
+        let (loss, _) = g.symmetric_kp_loss(pred, targets, inst, sym).unwrap();
+        g.output("loss", loss).unwrap();
+        let e = GpuExecutor::new(dev, &Plan::new(&g).unwrap()).err().expect("refused").to_string();
+        assert!(e.contains("symmetric_kp_loss") && e.contains("loop budget"), "{e}");
+    }
+}

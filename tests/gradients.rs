@@ -12,8 +12,10 @@ use std::collections::BTreeSet;
 
 /// Float inputs an op deliberately gives no gradient: (op, input). The
 /// mixture likelihood's data is discretised, so it is not differentiated;
-/// box_decode's anchors are constants of the head.
-const NOT_DIFFERENTIATED: &[(&str, usize)] = &[("logistic_mixture_nll", 1), ("box_decode", 0)];
+/// box_decode's anchors are constants of the head; the symmetric keypoint
+/// loss's targets are data.
+const NOT_DIFFERENTIATED: &[(&str, usize)] =
+    &[("logistic_mixture_nll", 1), ("box_decode", 0), ("symmetric_kp_loss", 1)];
 
 fn suitable(s: &Sample) -> bool {
     let finite = s.inputs.iter().all(|t| t.to_f64_vec().iter().all(|v| v.is_finite()));

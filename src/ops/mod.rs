@@ -15,6 +15,7 @@ pub mod testdata;
 pub mod uniforms;
 
 pub mod adaptive_pool;
+pub mod attentive_pool;
 pub mod elementwise;
 pub mod epilogue;
 pub mod fill;
@@ -38,6 +39,7 @@ pub mod resample;
 pub mod se;
 pub mod softmax;
 pub mod sort;
+pub mod symmetric_kp_loss;
 pub mod vae;
 
 pub use attrs::{AttrValue, Attrs};
@@ -223,6 +225,8 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(norm::specs());
     v.extend(pool::specs());
     v.extend(adaptive_pool::specs());
+    v.extend(attentive_pool::specs());
+    v.extend(symmetric_kp_loss::specs());
     v.extend(resample::specs());
     v.extend(linear::specs());
     v.extend(sort::specs());
@@ -290,6 +294,8 @@ pub fn samples() -> Vec<Sample> {
     v.extend(norm::samples());
     v.extend(pool::samples());
     v.extend(adaptive_pool::samples());
+    v.extend(attentive_pool::samples());
+    v.extend(symmetric_kp_loss::samples());
     v.extend(resample::samples());
     v.extend(linear::samples());
     v.extend(sort::samples());

@@ -12,6 +12,7 @@
 
 mod adaptive_pool;
 mod anchors;
+mod attentive_pool;
 mod bench;
 mod block;
 mod boxes;
@@ -37,10 +38,12 @@ mod se;
 mod softmax;
 mod sort;
 mod spatial_grid;
+mod symmetric_kp_loss;
 mod vae;
 
 pub use adaptive_pool::AdaptivePoolParams;
 pub use anchors::AnchorParams;
+pub use attentive_pool::AttentivePoolParams;
 pub use bench::BenchParams;
 pub use block::{UniformBlock, UniformField, UniformLayout, WgslType, vec4, vec4x2, wgsl_struct};
 pub use boxes::BoxParams;
@@ -69,12 +72,14 @@ pub use se::SeParams;
 pub use softmax::SoftmaxParams;
 pub use sort::{RadixParams, SegmentParams, SortPrepParams};
 pub use spatial_grid::SpatialGridParams;
+pub use symmetric_kp_loss::SymKpLossParams;
 pub use vae::VaeKernelParams;
 
 /// Every uniform block (the shader test walks this list).
 pub const BLOCKS: &[UniformLayout] = &[
     AdaptivePoolParams::LAYOUT,
     AnchorParams::LAYOUT,
+    AttentivePoolParams::LAYOUT,
     BenchParams::LAYOUT,
     BoxParams::LAYOUT,
     ConvParams::LAYOUT,
@@ -122,5 +127,6 @@ pub const BLOCKS: &[UniformLayout] = &[
     SortPrepParams::LAYOUT,
     SegmentParams::LAYOUT,
     SpatialGridParams::LAYOUT,
+    SymKpLossParams::LAYOUT,
     VaeKernelParams::LAYOUT,
 ];

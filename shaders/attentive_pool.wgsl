@@ -140,3 +140,64 @@ fn attentive_pool_backward4(@builtin(global_invocation_id) gid: vec3<u32>, @buil
         ab4_ds[at] = wg * (ab4_f[at] - vec4<f32>(y));
     }
 }
+
+// ---- K = 16 (RandLA-Net's neighbours): the row's four vec4s of scores and
+// features stay in named registers, so each is loaded once instead of two
+// (forward) or three (backward) times. The operations and their order are the
+// *4 kernels'.
+@compute @workgroup_size(WG)
+fn attentive_pool16(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let r = linear_index(gid, nwg, WG);
+    if (r >= p.rows) { return; }
+    let base = r * 4u;
+    let s0 = ap4_s[base];
+    let s1 = ap4_s[base + 1u];
+    let s2 = ap4_s[base + 2u];
+    let s3 = ap4_s[base + 3u];
+    let m = vec4<f32>(max(max(max(max(bitcast<f32>(0xff800000u), max4(s0)), max4(s1)), max4(s2)), max4(s3)));
+    let e0 = exp(s0 - m);
+    let e1 = exp(s1 - m);
+    let e2 = exp(s2 - m);
+    let e3 = exp(s3 - m);
+    let sum = (((0.0 + sum4(e0)) + sum4(e1)) + sum4(e2)) + sum4(e3);
+    let acc = (((0.0 + sum4(e0 * ap4_f[base])) + sum4(e1 * ap4_f[base + 1u])) + sum4(e2 * ap4_f[base + 2u]))
+        + sum4(e3 * ap4_f[base + 3u]);
+    ap_y[r] = acc / sum;
+}
+
+@compute @workgroup_size(WG)
+fn attentive_pool_backward16(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let r = linear_index(gid, nwg, WG);
+    if (r >= p.rows) { return; }
+    let base = r * 4u;
+    let s0 = ab4_s[base];
+    let s1 = ab4_s[base + 1u];
+    let s2 = ab4_s[base + 2u];
+    let s3 = ab4_s[base + 3u];
+    let f0 = ab4_f[base];
+    let f1 = ab4_f[base + 1u];
+    let f2 = ab4_f[base + 2u];
+    let f3 = ab4_f[base + 3u];
+    let m = vec4<f32>(max(max(max(max(bitcast<f32>(0xff800000u), max4(s0)), max4(s1)), max4(s2)), max4(s3)));
+    let e0 = exp(s0 - m);
+    let e1 = exp(s1 - m);
+    let e2 = exp(s2 - m);
+    let e3 = exp(s3 - m);
+    let sum = (((0.0 + sum4(e0)) + sum4(e1)) + sum4(e2)) + sum4(e3);
+    let acc = (((0.0 + sum4(e0 * f0)) + sum4(e1 * f1)) + sum4(e2 * f2)) + sum4(e3 * f3);
+    let y = vec4<f32>(acc / sum);
+    let g = ab_g[r];
+    let sv = vec4<f32>(sum);
+    let w0 = e0 / sv * g;
+    let w1 = e1 / sv * g;
+    let w2 = e2 / sv * g;
+    let w3 = e3 / sv * g;
+    ab4_df[base] = w0;
+    ab4_df[base + 1u] = w1;
+    ab4_df[base + 2u] = w2;
+    ab4_df[base + 3u] = w3;
+    ab4_ds[base] = w0 * (f0 - y);
+    ab4_ds[base + 1u] = w1 * (f1 - y);
+    ab4_ds[base + 2u] = w2 * (f2 - y);
+    ab4_ds[base + 3u] = w3 * (f3 - y);
+}

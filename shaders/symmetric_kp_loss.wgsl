@@ -57,6 +57,34 @@ fn skl_point_errors(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     if (s == 0u) { pe_keys[i] = min(inst, p.instances); }
 }
 
+// The same with M a multiple of 4: a (point, slot)'s 3 M values are 3 M / 4
+// vec4s (on llvmpipe a vec4 load costs about two scalar ones, not four).
+@group(0) @binding(1) var<storage, read> pe4_pred: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> pe4_targets: array<vec4<f32>>;
+
+fn sum4(v: vec4<f32>) -> f32 {
+    return (v.x + v.y) + (v.z + v.w);
+}
+
+@compute @workgroup_size(WG)
+fn skl_point_errors4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_index(gid, nwg, WG);
+    if (i >= p.n) { return; }
+    let s = gid.z;
+    let inst = pe_instance[i];
+    let slots = select(min(pe_sym[min(inst, p.instances - 1u)], p.s), 0u, inst >= p.instances);
+    let q = (p.m >> 2u) * 3u;
+    let qs = select(0u, q, s < slots);
+    let pb = i * q;
+    let tb = (i * p.s + s) * q;
+    var e = 0.0;
+    for (var j = 0u; j < qs; j = j + 1u) {
+        e = e + sum4(abs(pe4_pred[pb + j] - pe4_targets[tb + j]));
+    }
+    pe_err[i * p.s + s] = e;
+    if (s == 0u) { pe_keys[i] = min(inst, p.instances); }
+}
+
 // ---- forward 2: per instance ----
 @group(0) @binding(1) var<storage, read> rd_err: array<f32>;
 @group(0) @binding(2) var<storage, read> rd_order: array<u32>;

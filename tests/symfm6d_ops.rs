@@ -140,3 +140,38 @@ fn symmetric_kp_loss_with_the_identity_only_is_the_per_instance_l1() {
         assert!(zeros >= n * m * 3 / 7, "{at}: sign(0) = 0 where the target equals the prediction ({zeros} zeros)");
     }
 }
+
+/// Shapes and dtypes that do not fit are refused while the graph is built, in one line that names the op.
+#[test]
+fn bad_inputs_are_refused_in_one_line() {
+    let mut g = Graph::new();
+    let f = g.input("f", DType::F32, [1, 2, 3, 4]).unwrap();
+    let s5 = g.input("s5", DType::F32, [1, 2, 3, 5]).unwrap();
+    let f0 = g.input("f0", DType::F32, [1, 2, 3, 0]).unwrap();
+    let f3 = g.input("f3", DType::F32, [2, 3, 4]).unwrap();
+    let pred = g.input("pred", DType::F32, [5, 8, 3]).unwrap();
+    let targets = g.input("targets", DType::F32, [5, 2, 8, 3]).unwrap();
+    let inst = g.input("instance", DType::U32, [5]).unwrap();
+    let sym = g.input("symmetries", DType::U32, [2]).unwrap();
+    let sym_i32 = g.input("sym_i32", DType::I32, [2]).unwrap();
+    let no_sym = g.input("no_sym", DType::U32, [0]).unwrap();
+    let inst4 = g.input("inst4", DType::U32, [4]).unwrap();
+    let no_slots = g.input("no_slots", DType::F32, [5, 0, 8, 3]).unwrap();
+    let pred2 = g.input("pred2", DType::F32, [5, 8, 2]).unwrap();
+    let cases: Vec<(Result<ValueId, percept::Error>, &str)> = vec![
+        (g.attentive_pool(f, s5), "scores"),
+        (g.attentive_pool(f0, f0), "K = 0"),
+        (g.attentive_pool(f3, f3), "[B, C, N, K]"),
+        (g.symmetric_kp_loss(pred, targets, inst, sym_i32).map(|r| r.0), "symmetries"),
+        (g.symmetric_kp_loss(pred, targets, inst, no_sym).map(|r| r.0), "at least one instance"),
+        (g.symmetric_kp_loss(pred, targets, inst4, sym).map(|r| r.0), "instance"),
+        (g.symmetric_kp_loss(pred, no_slots, inst, sym).map(|r| r.0), "S = 0"),
+        (g.symmetric_kp_loss(pred2, targets, inst, sym).map(|r| r.0), "[N, M, 3]"),
+        (g.symmetric_kp_loss(pred, pred, inst, sym).map(|r| r.0), "targets"),
+    ];
+    for (k, (r, want)) in cases.into_iter().enumerate() {
+        let e = r.err().unwrap_or_else(|| panic!("case {k} was accepted")).to_string();
+        assert!(e.contains(want) && !e.contains('\n'), "case {k}: {e}");
+        assert!(e.contains("attentive_pool") || e.contains("symmetric_kp_loss"), "case {k}: {e}");
+    }
+}

@@ -28,6 +28,21 @@ pub fn cases() -> Result<Vec<Case>> {
             },
             false,
         )?);
+        if k == 0 {
+            // The graph ops the kernel replaces, for comparison.
+            let composed = feed.clone();
+            v.push(single(
+                &format!("attentive_pool {b}x{c}x{n}x{nb} as softmax, mul, sum"),
+                |g| {
+                    let f = g.input("f", DType::F32, shape)?;
+                    let s = g.input("s", DType::F32, shape)?;
+                    let w = g.softmax(s, 3)?;
+                    let wf = g.mul(w, f)?;
+                    Ok((composed, g.sum(wf, 3, true)?))
+                },
+                false,
+            )?);
+        }
         // Two outputs: a case of its own rather than `single`.
         let mut g = Graph::new();
         let f = g.input("f", DType::F32, shape)?;

@@ -60,9 +60,12 @@ fn attentive_pool_equals_softmax_times_features_summed() {
         g.output("composed", composed).unwrap();
         loss_and_grads(&mut g, fused, p, &[f, s], "d_fused");
         loss_and_grads(&mut g, composed, p, &[f, s], "d_composed");
-        for (e, out) in run_both(&g, &[("f", &fv), ("s", &sv), ("p", &pv)]).iter().enumerate() {
+        let runs = run_both(&g, &[("f", &fv), ("s", &sv), ("p", &pv)]);
+        for (e, out) in runs.iter().enumerate() {
             let at = format!("{shape:?} executor {e}");
             assert_close(&at, out.get("fused").unwrap(), out.get("composed").unwrap(), 2e-6, 1e-5);
+            // The kernel against the CPU run of the nodes it replaces, too.
+            assert_close(&at, out.get("fused").unwrap(), runs[0].get("composed").unwrap(), 2e-6, 1e-5);
             for d in 0..2 {
                 let (a, b) = (out.get(&format!("d_fused{d}")).unwrap(), out.get(&format!("d_composed{d}")).unwrap());
                 assert_close(&format!("{at} gradient {d}"), a, b, 2e-6, 1e-5);
@@ -128,10 +131,12 @@ fn symmetric_kp_loss_with_the_identity_only_is_the_per_instance_l1() {
     loss_and_grads(&mut g, fused, proj, &[pred], "d_fused");
     loss_and_grads(&mut g, composed, proj, &[pred], "d_composed");
     let feed: Vec<(&str, &Tensor)> = feeds.iter().map(|(k, t)| (*k, t)).collect();
-    for (e, out) in run_both(&g, &feed).iter().enumerate() {
+    let runs = run_both(&g, &feed);
+    for (e, out) in runs.iter().enumerate() {
         let at = format!("executor {e}");
         let (fused, composed) = (out.get("fused").unwrap(), out.get("composed").unwrap());
         assert_close(&at, fused, composed, 1e-6, 1e-5);
+        assert_close(&at, fused, runs[0].get("composed").unwrap(), 1e-6, 1e-5);
         assert!(fused.as_f32().unwrap().iter().enumerate().all(|(k, &v)| (v > 0.5) == (k != 4)), "{at}: {fused:?}");
         assert_eq!(out.get("choice").unwrap().as_u32().unwrap(), &[0; 6], "{at}");
         let (a, b) = (out.get("d_fused0").unwrap(), out.get("d_composed0").unwrap());
@@ -173,5 +178,47 @@ fn bad_inputs_are_refused_in_one_line() {
         let e = r.err().unwrap_or_else(|| panic!("case {k} was accepted")).to_string();
         assert!(e.contains(want) && !e.contains('\n'), "case {k}: {e}");
         assert!(e.contains("attentive_pool") || e.contains("symmetric_kp_loss"), "case {k}: {e}");
+    }
+}
+
+/// The same inputs give the same bits run after run on the GPU: both ops and
+/// their backward passes sum in fixed orders (the loss's points sorted by
+/// instance, stable) and use no float atomics.
+#[test]
+fn both_ops_repeat_their_bits_on_the_gpu() {
+    use percept::ops::symmetric_kp_loss::clear_problem;
+    let Some(dev) = common::device() else { return };
+    let mut g = Graph::new();
+    let f = g.input("f", DType::F32, [1, 16, 300, 16]).unwrap();
+    let s = g.input("s", DType::F32, [1, 16, 300, 16]).unwrap();
+    let pooled = g.attentive_pool(f, s).unwrap();
+    let (n, m, slots, sym) = (3000usize, 8usize, 16usize, [16u32, 1, 16, 4, 2, 16, 8, 1]);
+    let pred = g.input("pred", DType::F32, [n, m, 3]).unwrap();
+    let targets = g.input("targets", DType::F32, [n, slots, m, 3]).unwrap();
+    let inst = g.input("instance", DType::U32, [n]).unwrap();
+    let symmetries = g.input("symmetries", DType::U32, [sym.len()]).unwrap();
+    let (loss, choice) = g.symmetric_kp_loss(pred, targets, inst, symmetries).unwrap();
+    let a = g.reshape(pooled, &[-1]).unwrap();
+    let a = g.sum(a, 0, false).unwrap();
+    let b = g.sum(loss, 0, false).unwrap();
+    let total = g.add(a, b).unwrap();
+    let d = g.grad(total, &[f, s, pred]).unwrap();
+    for (name, v) in [("pooled", pooled), ("loss", loss), ("choice", choice), ("df", d[0]), ("ds", d[1]), ("dp", d[2])]
+    {
+        g.output(name, v).unwrap();
+    }
+    let problem = clear_problem(n, m, slots, &sym, 5200);
+    let (fv, sv) = (normal([1, 16, 300, 16], 5201), normal([1, 16, 300, 16], 5202));
+    let names = ["pred", "targets", "instance", "symmetries"];
+    let mut feed: Vec<(&str, &Tensor)> = names.iter().copied().zip(problem.iter()).collect();
+    feed.extend([("f", &fv), ("s", &sv)]);
+    let mut exe = GpuExecutor::new(dev, &Plan::new(&g).unwrap()).unwrap();
+    let first = exe.run(&feed).unwrap();
+    for _ in 0..3 {
+        let again = exe.run(&feed).unwrap();
+        for (name, t) in &first.0 {
+            let u = again.get(name).unwrap();
+            assert!(t.info() == u.info() && (0..t.numel()).all(|i| t.bits(i) == u.bits(i)), "{name} changed bits");
+        }
     }
 }

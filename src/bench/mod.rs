@@ -11,6 +11,7 @@ pub mod mv6d;
 pub mod symfm6d;
 pub mod pillarflownet;
 pub mod points;
+pub mod symfm6d_ops;
 
 use crate::device::Device;
 use crate::graph::{GpuExecutor, Graph, Plan};
@@ -490,6 +491,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.extend(pillarflownet::cases()?);
     v.extend(mv6d::cases()?);
     v.extend(symfm6d::cases()?);
+    v.extend(symfm6d_ops::cases()?);
     Ok(v)
 }
 

@@ -96,10 +96,10 @@ impl Config {
                 cnn_down: vec![
                     CnnStage::Res { stride: 4, layers: vec![(32, 1)] },
                     CnnStage::Res { stride: 8, layers: vec![(64, 1)] },
+                    CnnStage::Res { stride: 8, layers: vec![(96, 1)] },
                     CnnStage::Res { stride: 8, layers: vec![(128, 1)] },
-                    CnnStage::Res { stride: 8, layers: vec![(256, 1)] },
                 ],
-                cnn_up: vec![(4, 128), (2, 32), (2, 32)],
+                cnn_up: vec![(4, 64), (2, 32), (2, 32)],
                 c_i: 32,
                 k_i: 16,
                 k_p: 1,

@@ -383,3 +383,71 @@ fn adaptive_avg_pool_overlaps_windows_as_torch_and_refuses_huge_ones() {
         assert!(e.contains("loop budget") && e.contains("two steps"), "{e}");
     }
 }
+
+/// One [S = 3, 5, 5] stack of zeros with `cells` set: ((s, y, x), value).
+fn dog_stack(cells: &[((usize, usize, usize), f32)]) -> Vec<f32> {
+    let mut v = vec![0.0f32; 3 * 5 * 5];
+    for &((s, y, x), d) in cells {
+        v[(s * 5 + y) * 5 + x] = d;
+    }
+    v
+}
+
+/// The keypoints dog_extrema finds in each stack, as (b, s, y, x), on every executor.
+fn dog_keypoints(stacks: &[Vec<f32>], contrast: f32, edge: f32) -> Vec<Vec<(usize, usize, usize, usize)>> {
+    use percept::ops::dog::DogExtrema;
+    let x = Tensor::from_f32([stacks.len(), 3, 5, 5], stacks.concat()).unwrap();
+    run(Arc::new(DogExtrema::new(contrast, edge).unwrap()), vec![x])
+        .iter()
+        .map(|t| {
+            let u = t.as_u32().unwrap();
+            assert!(u.iter().all(|&k| k <= 1), "outputs are 0 or 1");
+            (0..u.len()).filter(|&i| u[i] == 1).map(|i| (i / 75, i / 25 % 3, i / 5 % 5, i % 5)).collect()
+        })
+        .collect()
+}
+
+/// dog_extrema's pinned rules on hand-made stacks (module notes of ops::dog):
+/// a lone bump (Dxx = Dyy = -2, Dxy = 0: tr^2 / det = 4) is a keypoint, and
+/// so is a lone dip; equal neighbours (a plateau of two) are no extremum; a
+/// ridge (neighbours 0.95 along y: tr^2 / det ~ 22) fails edge = 10
+/// ((r + 1)^2 / r = 12.1) and passes edge = 30 (32.03); a bump whose corners
+/// twist it (Dxy = 5.45, det < 0) fails; |D| must exceed the contrast
+/// strictly; borders in scale and space, and NaN in the cube, give 0.
+#[test]
+fn dog_extrema_keeps_bumps_and_rejects_plateaus_ridges_saddles_borders_and_nan() {
+    let bump = dog_stack(&[((1, 2, 2), 1.0)]);
+    let dip = dog_stack(&[((1, 1, 3), -0.5)]);
+    let plateau = dog_stack(&[((1, 2, 2), 1.0), ((1, 2, 3), 1.0)]);
+    let ridge = dog_stack(&[((1, 2, 2), 1.0), ((1, 1, 2), 0.95), ((1, 3, 2), 0.95)]);
+    // (The -10 corners have -10 beside them on the border, so they are no strict minima themselves.)
+    let twisted = dog_stack(&[
+        ((1, 2, 2), 1.0),
+        ((1, 3, 3), 0.9),
+        ((1, 1, 1), 0.9),
+        ((1, 3, 1), -10.0),
+        ((1, 1, 3), -10.0),
+        ((1, 3, 0), -10.0),
+        ((1, 0, 3), -10.0),
+    ]);
+    let faint = dog_stack(&[((1, 2, 2), 0.004)]);
+    let borders = dog_stack(&[((0, 2, 2), 1.0), ((2, 2, 2), -1.0), ((1, 0, 2), 1.0), ((1, 2, 4), 1.0)]);
+    let nan_above = dog_stack(&[((1, 2, 2), 1.0), ((2, 3, 1), f32::NAN)]);
+    let nan_centre = dog_stack(&[((1, 2, 2), f32::NAN)]);
+    let all = [bump, dip, plateau, ridge.clone(), twisted, faint.clone(), borders, nan_above, nan_centre];
+    for found in dog_keypoints(&all, 0.0, 10.0) {
+        assert_eq!(found, vec![(0, 1, 2, 2), (1, 1, 1, 3), (5, 1, 2, 2)], "bump, dip and the faint bump only");
+    }
+    // OpenCV's default contrast for S = 3 on [0, 1] images: 0.5 * 0.04 / 3 = 0.00667 removes the faint bump.
+    for found in dog_keypoints(std::slice::from_ref(&faint), 0.5 * 0.04 / 3.0, 10.0) {
+        assert!(found.is_empty(), "{found:?}");
+    }
+    // Strict: |D| = contrast is not enough.
+    for found in dog_keypoints(&[dog_stack(&[((1, 2, 2), 0.25)])], 0.25, 10.0) {
+        assert!(found.is_empty(), "{found:?}");
+    }
+    // A looser edge ratio lets the ridge through.
+    for found in dog_keypoints(&[ridge], 0.0, 30.0) {
+        assert_eq!(found, vec![(0, 1, 2, 2)]);
+    }
+}

@@ -15,6 +15,7 @@ pub mod testdata;
 pub mod uniforms;
 
 pub mod adaptive_pool;
+pub mod dog;
 pub mod elementwise;
 pub mod epilogue;
 pub mod fill;
@@ -223,6 +224,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(norm::specs());
     v.extend(pool::specs());
     v.extend(adaptive_pool::specs());
+    v.extend(dog::specs());
     v.extend(resample::specs());
     v.extend(linear::specs());
     v.extend(sort::specs());
@@ -290,6 +292,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(norm::samples());
     v.extend(pool::samples());
     v.extend(adaptive_pool::samples());
+    v.extend(dog::samples());
     v.extend(resample::samples());
     v.extend(linear::samples());
     v.extend(sort::samples());

@@ -17,6 +17,7 @@ mod block;
 mod boxes;
 mod conv;
 mod conv_direct;
+mod dog;
 mod elementwise;
 mod fill;
 mod gather;
@@ -49,6 +50,7 @@ pub use conv::{
     ConvShiftParams, ConvShuffleParams, ConvV4Params,
 };
 pub use conv_direct::{ChunkSumParams, DirectConvParams};
+pub use dog::DogParams;
 pub use elementwise::{BinaryGridParams, CastParams, ElementwiseParams};
 pub use fill::FillParams;
 pub use gather::GatherParams;
@@ -89,6 +91,7 @@ pub const BLOCKS: &[UniformLayout] = &[
     ConvBiasParams::LAYOUT,
     ChunkSumParams::LAYOUT,
     DirectConvParams::LAYOUT,
+    DogParams::LAYOUT,
     ElementwiseParams::LAYOUT,
     CastParams::LAYOUT,
     BinaryGridParams::LAYOUT,

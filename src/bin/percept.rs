@@ -302,6 +302,18 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         objects: Vec<u32>,
     },
+    /// Adds SyMFM6D's SIFT-FPS keypoints to a BOP dataset: models/keypoints_sift.json from models/obj_*.ply.
+    Keypoints {
+        /// The dataset directory (models/obj_NNNNNN.ply in mm; vertex colours are the texture).
+        #[arg(long, value_name = "DIR")]
+        data: PathBuf,
+        /// Also draw four views of some models with their SIFT detections and keypoints as PNG.
+        #[arg(long)]
+        picture: Option<PathBuf>,
+        /// The object ids the picture shows (default: the first three), e.g. 1,10,22.
+        #[arg(long, value_delimiter = ',')]
+        show: Vec<u32>,
+    },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
         #[arg(long)]
@@ -395,6 +407,7 @@ fn run() -> ExitCode {
         Command::SynthRgbd { out, preset, scenes, seed, size, only, picture, objects } => {
             synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref(), objects)
         }
+        Command::Keypoints { data, picture, show } => keypoints_cmd(&data, picture.as_deref(), &show),
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
         Command::Bench { filter, json, profile, points: true, .. } => {
             bench_points_cmd(filter.as_deref(), json, profile)
@@ -1071,6 +1084,41 @@ fn synth_rgbd(
         let sheet = mv6d::picture::scene_sheet(&mv6d::sample::load_scene(&first)?)?;
         percept::data::bop::write_rgb(p, &sheet)?;
         println!("wrote {} (scene {}: RGB, depth and visible masks of every view)", p.display(), first.display());
+    }
+    Ok(())
+}
+
+fn keypoints_cmd(data: &std::path::Path, picture: Option<&std::path::Path>, show: &[u32]) -> Result<()> {
+    use percept::data::sift_fps::write_dataset_keypoints;
+    if let Some(p) = picture.filter(|p| p.is_dir()) {
+        return Err(Error::file(p, "is a directory; --picture is a PNG file to write"));
+    }
+    if picture.is_none() && !show.is_empty() {
+        return Err(Error::Invalid("--show picks the models of the picture: give --picture FILE too".into()));
+    }
+    let t0 = std::time::Instant::now();
+    let results = write_dataset_keypoints(data)?;
+    let detections: usize = results.iter().map(|(_, _, s)| s.detections).sum();
+    println!(
+        "wrote {} (SIFT-FPS keypoints of {} models from {detections} detections) in {:.1} s",
+        data.join("models/keypoints_sift.json").display(),
+        results.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    if let Some(p) = picture {
+        let chosen: Vec<&percept::data::sift_fps::SiftFps> = if show.is_empty() {
+            results.iter().take(3).map(|(_, _, s)| s).collect()
+        } else {
+            show.iter()
+                .map(|id| {
+                    results.iter().find(|(i, _, _)| i == id).map(|(_, _, s)| s).ok_or_else(|| {
+                        Error::Invalid(format!("--show: object {id} is not among the models of {}", data.display()))
+                    })
+                })
+                .collect::<Result<_>>()?
+        };
+        percept::viz::save_png(&percept::viz::keypoints::sift_fps_picture(&chosen, 4), p)?;
+        println!("wrote {} ({} models, four views each)", p.display(), chosen.len());
     }
     Ok(())
 }

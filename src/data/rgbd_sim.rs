@@ -152,10 +152,12 @@ fn bbox(mask: impl Iterator<Item = bool>, w: usize) -> [i64; 4] {
     if x1 < 0 { [-1; 4] } else { [x0, y0, x1 - x0 + 1, y1 - y0 + 1] }
 }
 
-/// models/: PLY files in mm, models_info.json, keypoints.json (mm).
+/// models/: PLY files in mm, models_info.json, keypoints.json (mm, PVN3D's FPS: MV6D's) and keypoints_sift.json
+/// (mm, SIFT-FPS: SyMFM6D's).
 fn write_models(set: &OutputSet, catalog: &[CatalogObject]) -> Result<()> {
     let mut infos = BTreeMap::new();
     let mut kps = serde_json::Map::new();
+    let mut meshes_mm = Vec::with_capacity(catalog.len());
     for o in catalog {
         let mm: Mesh = o.mesh.scaled(1000.0);
         write_ply(&set.path(format!("models/obj_{:06}.ply", o.id))?, &mm)?;
@@ -197,11 +199,30 @@ fn write_models(set: &OutputSet, catalog: &[CatalogObject]) -> Result<()> {
         );
         let k = keypoints(&mm, [0.0; 3]);
         kps.insert(o.id.to_string(), json!({"name": o.name, "keypoints": k[..k.len() - 1], "center": k[k.len() - 1]}));
+        meshes_mm.push((o.id, o.name.to_string(), mm));
     }
+    crate::fsutil::write_atomic(&set.path("models/keypoints_sift.json")?, catalogue_sift_json(&meshes_mm)?.as_bytes())?;
     bop::write_models_info(&set.path("models/models_info.json")?, &infos)?;
     let text =
         serde_json::to_string_pretty(&serde_json::Value::Object(kps)).map_err(|e| Error::Invalid(e.to_string()))?;
     crate::fsutil::write_atomic(&set.path("models/keypoints.json")?, text.as_bytes())
+}
+
+/// keypoints_sift.json of the catalogue: a function of the catalogue alone (about 3 s of CPU), so one process
+/// computes it once however many datasets it writes (the tests write a dozen).
+fn catalogue_sift_json(meshes_mm: &[(u32, String, Mesh)]) -> Result<String> {
+    static TEXT: std::sync::OnceLock<std::result::Result<String, String>> = std::sync::OnceLock::new();
+    let all: Vec<u32> = ALL_OBJECTS.collect();
+    if meshes_mm.iter().map(|m| m.0).ne(all.iter().copied()) {
+        return super::sift_fps::keypoints_sift_json(&super::sift_fps::sift_fps_all(meshes_mm)?);
+    }
+    TEXT.get_or_init(|| {
+        super::sift_fps::sift_fps_all(meshes_mm)
+            .and_then(|r| super::sift_fps::keypoints_sift_json(&r))
+            .map_err(|e| e.to_string())
+    })
+    .clone()
+    .map_err(Error::Invalid)
 }
 
 /// Writes one scene's directory `rel` (e.g. train/000003).

@@ -355,20 +355,31 @@ pub fn catalog_object(id: u32) -> Option<CatalogObject> {
 /// PVN3D's keypoints: `KEYPOINTS` by farthest-point sampling over the
 /// vertices starting from the centre, then the centre (last).
 pub fn keypoints(mesh: &Mesh, centre: [f32; 3]) -> Vec<[f32; 3]> {
+    let mut out: Vec<[f32; 3]> =
+        farthest_points(&mesh.vertices, centre, KEYPOINTS).into_iter().map(|i| mesh.vertices[i]).collect();
+    out.push(centre);
+    out
+}
+
+/// Farthest-point sampling as PVN3D seeds it: the first pick is the point
+/// farthest from `centre`, each next one the point farthest from all picked
+/// so far (squared distances in f32, ties to the lowest index); `count`
+/// indices, fewer when there are fewer points. SIFT-FPS runs the same
+/// sampling over its detections (`sift_fps`).
+pub fn farthest_points(points: &[[f32; 3]], centre: [f32; 3], count: usize) -> Vec<usize> {
     let c = Vec3::from(centre);
-    let pts: Vec<Vec3> = mesh.vertices.iter().map(|&v| Vec3::from(v)).collect();
+    let pts: Vec<Vec3> = points.iter().map(|&v| Vec3::from(v)).collect();
     let mut dist: Vec<f32> = pts.iter().map(|p| p.distance_squared(c)).collect();
-    let mut out = Vec::with_capacity(KEYPOINTS + 1);
-    for _ in 0..KEYPOINTS.min(pts.len()) {
+    let mut out = Vec::with_capacity(count.min(pts.len()));
+    for _ in 0..count.min(pts.len()) {
         // Ties to the lowest index, so the choice is deterministic.
         let (best, _) =
             dist.iter().enumerate().fold((0, -1.0f32), |(bi, bd), (i, &d)| if d > bd { (i, d) } else { (bi, bd) });
-        out.push(pts[best].into());
+        out.push(best);
         for (d, p) in dist.iter_mut().zip(&pts) {
             *d = d.min(p.distance_squared(pts[best]));
         }
     }
-    out.push(centre);
     out
 }
 

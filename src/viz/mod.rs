@@ -1,7 +1,9 @@
 //! PNG pictures: image grids (FusionVAE's Fig. 5.3, `percept fuse`) and
-//! bird's-eye views of LiDAR scenes (PillarFlowNet's Fig. 3.1).
+//! bird's-eye views of LiDAR scenes (PillarFlowNet's Fig. 3.1), SIFT-FPS
+//! keypoints on rendered views of objects.
 
 pub mod bev;
 pub mod grid;
+pub mod keypoints;
 
 pub use grid::{grid, save_png};

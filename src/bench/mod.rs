@@ -12,6 +12,7 @@ pub mod symfm6d;
 pub mod pillarflownet;
 pub mod points;
 pub mod symfm6d_ops;
+pub mod sift;
 
 use crate::device::Device;
 use crate::graph::{GpuExecutor, Graph, Plan};
@@ -492,6 +493,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.extend(mv6d::cases()?);
     v.extend(symfm6d::cases()?);
     v.extend(symfm6d_ops::cases()?);
+    v.extend(sift::cases()?);
     Ok(v)
 }
 

@@ -16,6 +16,7 @@ pub mod uniforms;
 
 pub mod adaptive_pool;
 pub mod attentive_pool;
+pub mod dog;
 pub mod elementwise;
 pub mod epilogue;
 pub mod fill;
@@ -228,6 +229,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(adaptive_pool::specs());
     v.extend(attentive_pool::specs());
     v.extend(symmetric_kp_loss::specs());
+    v.extend(dog::specs());
     v.extend(resample::specs());
     v.extend(linear::specs());
     v.extend(sort::specs());
@@ -297,6 +299,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(adaptive_pool::samples());
     v.extend(attentive_pool::samples());
     v.extend(symmetric_kp_loss::samples());
+    v.extend(dog::samples());
     v.extend(resample::samples());
     v.extend(linear::samples());
     v.extend(sort::samples());

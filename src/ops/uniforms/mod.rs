@@ -18,6 +18,7 @@ mod block;
 mod boxes;
 mod conv;
 mod conv_direct;
+mod dog;
 mod elementwise;
 mod fill;
 mod gather;
@@ -52,6 +53,7 @@ pub use conv::{
     ConvShiftParams, ConvShuffleParams, ConvV4Params,
 };
 pub use conv_direct::{ChunkSumParams, DirectConvParams};
+pub use dog::DogParams;
 pub use elementwise::{BinaryGridParams, CastParams, ElementwiseParams};
 pub use fill::FillParams;
 pub use gather::GatherParams;
@@ -94,6 +96,7 @@ pub const BLOCKS: &[UniformLayout] = &[
     ConvBiasParams::LAYOUT,
     ChunkSumParams::LAYOUT,
     DirectConvParams::LAYOUT,
+    DogParams::LAYOUT,
     ElementwiseParams::LAYOUT,
     CastParams::LAYOUT,
     BinaryGridParams::LAYOUT,

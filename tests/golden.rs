@@ -17,13 +17,18 @@ use std::sync::Arc;
 
 /// Runs `op` on the CPU and (if present) the GPU; returns every result.
 fn run(op: OpRef, inputs: Vec<Tensor>) -> Vec<Tensor> {
+    run_outputs(op, inputs).into_iter().map(|mut o| o.remove(0)).collect()
+}
+
+/// `run` keeping every output: per executor (CPU, then GPU if present), the op's outputs.
+fn run_outputs(op: OpRef, inputs: Vec<Tensor>) -> Vec<Vec<Tensor>> {
     let s = Sample { name: "golden".into(), op, inputs, tol: Tol::EXACT, edge_case: false };
     let plan = Plan::new(&sample_graph(&s).unwrap()).unwrap();
     let names: Vec<String> = (0..s.inputs.len()).map(|i| format!("in{i}")).collect();
     let feed: Vec<(&str, &Tensor)> = names.iter().map(|n| n.as_str()).zip(s.inputs.iter()).collect();
-    let mut out = vec![CpuExecutor::new(&plan).run(&feed).unwrap().into_tensors().remove(0)];
+    let mut out = vec![CpuExecutor::new(&plan).run(&feed).unwrap().into_tensors()];
     if let Some(dev) = common::device() {
-        out.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap().into_tensors().remove(0));
+        out.push(GpuExecutor::new(dev, &plan).unwrap().run(&feed).unwrap().into_tensors());
     }
     out
 }
@@ -382,4 +387,153 @@ fn adaptive_avg_pool_overlaps_windows_as_torch_and_refuses_huge_ones() {
             .to_string();
         assert!(e.contains("loop budget") && e.contains("two steps"), "{e}");
     }
+}
+
+/// xyz_resize takes pixel (s i, s j) (the receptive-field centre of s = 2^k
+/// stride-2 3x3 convolutions, FFB6D's xyz[:, ::s, ::s]) and copies its bits:
+/// a NaN payload, -0 and inf survive; stride 1 is the identity; a stride
+/// past the map keeps pixel (0, 0); stride 0 and non-4-D maps are refused.
+#[test]
+fn xyz_resize_keeps_pixel_s_i_s_j_bit_for_bit() {
+    use percept::ops::xyz_maps::XyzResize;
+    let payload = f32::from_bits(0x7fc0_0123);
+    let mut x: Vec<f32> = (0..50).map(|v| v as f32).collect();
+    x[2] = -0.0;
+    x[12] = payload;
+    x[24] = f32::INFINITY;
+    let x = Tensor::from_f32([1, 2, 5, 5], x).unwrap();
+    let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+    let cases: [(usize, [usize; 2], Vec<f32>); 4] = [
+        (2, [3, 3], vec![0.0, -0.0, 4.0, 10.0, payload, 14.0, 20.0, 22.0, f32::INFINITY]),
+        (4, [2, 2], vec![0.0, 4.0, 20.0, f32::INFINITY]),
+        (8, [1, 1], vec![0.0]),
+        (usize::MAX, [1, 1], vec![0.0]),
+    ];
+    for (stride, [ho, wo], c0) in cases {
+        // Channel 1 holds 25 + 5 y + x, untouched.
+        let s = stride.min(5);
+        let c1: Vec<f32> = (0..ho * wo).map(|k| (25 + (k / wo) * s * 5 + (k % wo) * s) as f32).collect();
+        let want = [c0, c1].concat();
+        for (which, t) in run(Arc::new(XyzResize { stride }), vec![x.clone()]).iter().enumerate() {
+            assert_eq!(t.dims(), [1, 2, ho, wo], "stride {stride}, executor {which}");
+            assert_eq!(bits(t.as_f32().unwrap()), bits(&want), "stride {stride}, executor {which}");
+        }
+    }
+    for t in run(Arc::new(XyzResize { stride: 1 }), vec![x.clone()]) {
+        assert_eq!(bits(t.as_f32().unwrap()), bits(x.as_f32().unwrap()), "stride 1 is the identity");
+    }
+    let mut g = percept::Graph::new();
+    let m = g.input("m", DType::F32, [1, 3, 4, 4]).unwrap();
+    let e = g.xyz_resize(m, 0).unwrap_err();
+    assert!(matches!(e, percept::Error::Attr(_)) && e.to_string().contains("stride"), "{e}");
+    let flat = g.input("flat", DType::F32, [3, 4, 4]).unwrap();
+    let e = g.xyz_resize(flat, 2).unwrap_err();
+    assert!(matches!(e, percept::Error::Shape(_)) && e.to_string().contains("[B, C, H, W]"), "{e}");
+}
+
+/// Three scenes of two 1 x 3 views (6 pixels each), points along x:
+/// scene 0 has 4 valid pixels (x = 0, 1 | 5, 2; a NaN and an infinite y
+/// are never neighbours), scene 1 none, scene 2 one (global index 16).
+fn pixel_knn_scenes() -> (Tensor, Tensor) {
+    let (nan, inf) = (f32::NAN, f32::INFINITY);
+    // [B V = 6, 3, 1, 3]: per view the x, y and z rows of its three pixels.
+    #[rustfmt::skip]
+    let maps = vec![
+        0.0, 1.0, nan,   0.0, 0.0, 0.0,   0.0, 0.0, 0.0, // scene 0, view 0: pixels 0, 1, 2
+        5.0, 2.0, 0.0,   0.0, 0.0, inf,   0.0, 0.0, 0.0, // scene 0, view 1: pixels 3, 4, 5
+        nan, nan, nan,   nan, nan, nan,   nan, nan, nan, // scene 1: no depth
+        nan, 1.0, nan,   0.0, nan, 0.0,   0.0, 0.0, 0.0, // scene 1, view 1: pixel 10 = (1, NaN, 0)
+        nan, nan, nan,   nan, nan, nan,   nan, nan, nan, // scene 2, view 0
+        nan, 0.0, -inf,  nan, 0.0, 0.0,   nan, 1.0, 0.0, // scene 2, view 1: pixel 16 = (0, 0, 1)
+    ];
+    #[rustfmt::skip]
+    let points = vec![
+        1.0, 0.0, 0.0,   nan, 0.0, 0.0,   3.5, 0.0, 0.0,
+        0.0, 0.0, 0.0,   1.0, 1.0, 1.0,   nan, nan, nan,
+        0.0, 0.0, 0.0,   0.0, 0.0, 3.0,   inf, 0.0, 0.0,
+    ];
+    (Tensor::from_f32([3, 3, 3], points).unwrap(), Tensor::from_f32([6, 3, 1, 3], maps).unwrap())
+}
+
+/// pixel_knn: global indices ascending by (d2, index) across views; invalid
+/// pixels never appear; a NaN or infinite point gets the lowest-index valid
+/// pixels at d2 = +inf; fewer than k valid pixels repeat the last; a scene
+/// without valid pixels gives its first pixel, b V h w, at +inf. Brute force
+/// and the grid alike, CPU and GPU.
+#[test]
+fn pixel_knn_ranks_valid_pixels_of_all_views_by_distance_then_global_index() {
+    use percept::ops::neighbors::Search;
+    use percept::ops::xyz_maps::PixelKnn;
+    let inf = f32::INFINITY;
+    let (points, maps) = pixel_knn_scenes();
+    #[rustfmt::skip]
+    let want_idx: Vec<u32> = vec![
+        1, 0, 4, 3, 3,   0, 1, 3, 4, 4,   3, 4, 1, 0, 0,
+        6, 6, 6, 6, 6,   6, 6, 6, 6, 6,   6, 6, 6, 6, 6,
+        16, 16, 16, 16, 16,   16, 16, 16, 16, 16,   16, 16, 16, 16, 16,
+    ];
+    #[rustfmt::skip]
+    let want_d2: Vec<f32> = vec![
+        0.0, 1.0, 1.0, 16.0, 16.0,   inf, inf, inf, inf, inf,   2.25, 2.25, 6.25, 12.25, 12.25,
+        inf, inf, inf, inf, inf,   inf, inf, inf, inf, inf,   inf, inf, inf, inf, inf,
+        1.0, 1.0, 1.0, 1.0, 1.0,   4.0, 4.0, 4.0, 4.0, 4.0,   inf, inf, inf, inf, inf,
+    ];
+    for search in [Search::Brute, Search::Grid] {
+        let op = Arc::new(PixelKnn { views: 2, k: 5, search });
+        for (which, out) in run_outputs(op, vec![points.clone(), maps.clone()]).iter().enumerate() {
+            assert_eq!(out[0].dims(), [3, 3, 5]);
+            assert_eq!(out[0].as_u32().unwrap(), want_idx, "{search:?}, executor {which}");
+            let d2: Vec<u32> = out[1].as_f32().unwrap().iter().map(|v| v.to_bits()).collect();
+            assert_eq!(d2, want_d2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{search:?}, executor {which}");
+        }
+    }
+    // Pixel 3, point 2's nearest, lies in view (3 / (h w)) % V = 1.
+    assert_eq!((3 / 3) % 2, 1);
+}
+
+/// pixel_knn's d2 is neighbors::dist2(pixel, point) to the bit (random data),
+/// every neighbour is a valid pixel of the point's own scene, and bad input
+/// is refused with one clear line: maps not [B V, 3, h, w], k out of 1..64,
+/// no views, and brute force beyond knn's work limit.
+#[test]
+fn pixel_knn_distances_are_dist2_and_bad_input_is_refused() {
+    use percept::ops::neighbors::{Search, dist2};
+    use percept::ops::testdata::uniform;
+    use percept::ops::xyz_maps::{PixelKnn, maps_with_holes};
+    let points = uniform([2, 30, 3], -0.7, 0.7, 2100);
+    let maps = maps_with_holes([4, 3, 6, 9], -0.7, 0.7, 20, 2101);
+    let m = maps.as_f32().unwrap();
+    let pixel = |e: usize| {
+        let at = (e / 54) * 162 + e % 54;
+        [m[at], m[at + 54], m[at + 108]]
+    };
+    for out in
+        run_outputs(Arc::new(PixelKnn { views: 2, k: 16, search: Search::Auto }), vec![points.clone(), maps.clone()])
+    {
+        let (idx, d2) = (out[0].as_u32().unwrap(), out[1].as_f32().unwrap());
+        for (slot, (&i, &d)) in idx.iter().zip(d2).enumerate() {
+            let q = &points.as_f32().unwrap()[(slot / 16) * 3..][..3];
+            let c = pixel(i as usize);
+            assert!(c.iter().all(|v| v.is_finite()) && i as usize / 108 == slot / (30 * 16), "slot {slot}: pixel {i}");
+            assert_eq!(d.to_bits(), dist2(&c, q).to_bits(), "slot {slot}");
+        }
+    }
+    let mut g = percept::Graph::new();
+    let p = g.input("p", DType::F32, [2, 10, 3]).unwrap();
+    let five = g.input("five", DType::F32, [5, 3, 4, 4]).unwrap();
+    let e = g.pixel_knn(p, five, 3, 16).unwrap_err();
+    assert!(matches!(e, percept::Error::Shape(_)) && e.to_string().contains("B x V = 2 x 3 = 6"), "{e}");
+    let six = g.input("six", DType::F32, [6, 3, 4, 4]).unwrap();
+    for (k, views) in [(0, 3), (65, 3), (16, 0)] {
+        let e = g.pixel_knn(p, six, views, k).unwrap_err();
+        assert!(matches!(e, percept::Error::Attr(_)), "k {k}, views {views}: {e}");
+    }
+    let rgb = g.input("rgb", DType::F32, [6, 4, 4, 4]).unwrap();
+    assert!(g.pixel_knn(p, rgb, 3, 16).unwrap_err().to_string().contains("[B*V, 3, h, w]"));
+    // 2 x 12288 points against 3 views of 480 x 640: 2.3e10 pairs, beyond 2^32 for brute force and the CPU.
+    let many = g.input("many", DType::F32, [2, 12288, 3]).unwrap();
+    let full = g.input("full", DType::F32, [6, 3, 480, 640]).unwrap();
+    let brute = Arc::new(PixelKnn { views: 3, k: 16, search: Search::Brute });
+    let e = g.apply(brute, &[many, full]).unwrap_err().to_string();
+    assert!(e.contains("pixel_knn") && e.contains("pairs") && e.contains("limit"), "{e}");
 }

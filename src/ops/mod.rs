@@ -39,6 +39,7 @@ pub mod se;
 pub mod softmax;
 pub mod sort;
 pub mod vae;
+pub mod xyz_maps;
 
 pub use attrs::{AttrValue, Attrs};
 pub use kernel::{Binding, Caps, Dispatch, EncodeCtx, Slot};
@@ -235,6 +236,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(anchors::specs());
     v.extend(vae::specs());
     v.extend(se::specs());
+    v.extend(xyz_maps::specs());
     v
 }
 
@@ -302,6 +304,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(anchors::samples());
     v.extend(vae::samples());
     v.extend(se::samples());
+    v.extend(xyz_maps::samples());
     v.extend(fused::samples());
     v.extend(epilogue::samples());
     v

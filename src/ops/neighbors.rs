@@ -82,7 +82,7 @@ impl Search {
             _ => Err(Error::Attr(format!("algorithm must be auto, brute or grid, got '{s}'"))),
         }
     }
-    fn grid(self, n: usize, knn: bool) -> bool {
+    pub(crate) fn grid(self, n: usize, knn: bool) -> bool {
         match self {
             Search::Auto => n >= if knn { GRID_MIN_POINTS_KNN } else { GRID_MIN_POINTS_BALL } && n <= GRID_MAX_POINTS,
             Search::Brute => false,
@@ -143,7 +143,13 @@ fn query_dims(op: &str, inputs: &[TensorInfo]) -> Result<(usize, usize, usize)> 
 
 /// Refuses a grid over a cloud larger than the grid takes, and brute force
 /// (the GPU's or the CPU reference's) over more pairs than the work limit.
-fn check_work(op: &str, search: Search, knn: bool, (b, m, n): (usize, usize, usize), cpu: bool) -> Result<()> {
+pub(crate) fn check_work(
+    op: &str,
+    search: Search,
+    knn: bool,
+    (b, m, n): (usize, usize, usize),
+    cpu: bool,
+) -> Result<()> {
     if search == Search::Grid && n > GRID_MAX_POINTS {
         return Err(shape_err!("{op}: algorithm=grid takes clouds of at most {GRID_MAX_POINTS} points, got {n}"));
     }
@@ -159,7 +165,7 @@ fn check_work(op: &str, search: Search, knn: bool, (b, m, n): (usize, usize, usi
 }
 
 /// The error of a grid search that failed its run (spatial_grid.wgsl's codes).
-fn grid_fault(op: &str, code: u32) -> String {
+pub(crate) fn grid_fault(op: &str, code: u32) -> String {
     match code {
         FAULT_WORK => format!(
             "{op}: the grid search would visit more than {MAX_SEARCH_VISITS} points: the queries' own grid cells alone \
@@ -174,7 +180,7 @@ fn grid_fault(op: &str, code: u32) -> String {
     }
 }
 
-fn check_k(op: &str, k: usize) -> Result<()> {
+pub(crate) fn check_k(op: &str, k: usize) -> Result<()> {
     if k == 0 || k > KMAX {
         return Err(Error::Attr(format!("{op}: k must be 1..{KMAX}, got {k}")));
     }
@@ -192,34 +198,34 @@ fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
     for (bi, &nv) in counts.iter().enumerate() {
         for qi in 0..m {
             let qq = &q[(bi * m + qi) * 3..][..3];
-            let mut all: Vec<(f32, u32)> = (0..nv)
-                .map(|j| {
-                    let d = dist2(&p[(bi * n + j) * 3..][..3], qq);
-                    (if d.is_nan() { f32::INFINITY } else { d }, j as u32)
-                })
-                .collect();
-            all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            for s in 0..k {
-                match all.get(s.min(all.len().saturating_sub(1))) {
-                    Some(&(dd, j)) => {
-                        idx.push(j);
-                        dist.push(dd);
-                    }
-                    None => {
-                        idx.push(0);
-                        dist.push(f32::INFINITY);
-                    }
-                }
-            }
+            let all = (0..nv).map(|j| (dist2(&p[(bi * n + j) * 3..][..3], qq), j as u32)).collect();
+            push_nearest(all, k, 0, &mut idx, &mut dist);
         }
     }
     Ok((idx, dist))
 }
 
+/// Appends the k nearest of `all` (d2, index) to `idx` and `dist`, ascending
+/// by (d2, index) with NaN ranked as +inf; with fewer than k the slots repeat
+/// the last one, with none they hold (`empty`, +inf). The kNN references' ranking.
+pub(crate) fn push_nearest(mut all: Vec<(f32, u32)>, k: usize, empty: u32, idx: &mut Vec<u32>, dist: &mut Vec<f32>) {
+    for c in &mut all {
+        if c.0.is_nan() {
+            c.0 = f32::INFINITY;
+        }
+    }
+    all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    for s in 0..k {
+        let (i, d) = all.get(s.min(all.len().saturating_sub(1))).map_or((empty, f32::INFINITY), |&(d, i)| (i, d));
+        idx.push(i);
+        dist.push(d);
+    }
+}
+
 /// Scratch of the grid path for B clouds of N points and M queries: the
 /// per-cloud grid followed by the query cursors (8 words each), cell keys,
 /// the sort with its cell segments, the points in cell order.
-fn grid_scratch(b: usize, n: usize, m: usize) -> Vec<TensorInfo> {
+pub(crate) fn grid_scratch(b: usize, n: usize, m: usize) -> Vec<TensorInfo> {
     let cap = grid_cap(n);
     let mut v =
         vec![TensorInfo::new(DType::U32, [b.max(1) * 8 + b * m * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
@@ -237,7 +243,13 @@ fn grid_cap(n: usize) -> usize {
 
 /// The dispatches that build the grids; returns them and the scratch slots
 /// (grid, sorted points, seg_start, seg_end) the query kernels read.
-fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &SpatialGridParams) -> Result<(Vec<Dispatch>, [Slot; 4])> {
+fn grid_build(
+    cx: &EncodeCtx,
+    io: &SearchSlots,
+    b: usize,
+    n: usize,
+    params: &SpatialGridParams,
+) -> Result<(Vec<Dispatch>, [Slot; 4])> {
     if b > cx.caps.max_workgroups_per_dim as usize {
         return Err(shape_err!(
             "batch {b} exceeds the adapter's {} workgroups per dimension",
@@ -246,9 +258,9 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &SpatialGridParams) ->
     }
     let cap = grid_cap(n);
     u32_of(b * cap, "grid cells")?;
-    let s = Slot::Scratch;
-    let points = Slot::In(1);
-    let count = if cx.inputs.len() == 3 { Slot::In(2) } else { points };
+    let s = |i| io.scratch_at(i);
+    let points = io.points;
+    let count = io.count.unwrap_or(points);
     let mut v = vec![
         Dispatch::new("spatial_grid", "grid_bounds")
             .uniforms(*params)
@@ -264,7 +276,7 @@ fn grid_build(cx: &EncodeCtx, b: usize, n: usize, params: &SpatialGridParams) ->
             .write(s(1))
             .groups(cx.grid(b * n, 256)),
     ];
-    let (sort, order) = sort_segments(cx, b * n, b * cap, s(1), 2)?;
+    let (sort, order) = sort_segments(cx, b * n, b * cap, s(1), io.scratch + 2)?;
     v.extend(sort);
     let sorted = s(9);
     v.push(
@@ -304,24 +316,70 @@ fn grid_search_dispatches(n: usize) -> usize {
     (n + 2 * grid_cap(n) + 1024 + 8).div_ceil(GRID_QUERY_BUDGET)
 }
 
+/// Where a search's buffers are bound: the node's own inputs and outputs for
+/// knn and ball_query; buffers of its own for an op that searches a cloud it
+/// builds first (pixel_knn searches the valid pixels of its maps).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct SearchSlots {
+    pub queries: Slot,
+    pub points: Slot,
+    /// The valid points per cloud (u32 [B]); None: all N.
+    pub count: Option<Slot>,
+    /// (indices, d2 or count).
+    pub out: [Slot; 2],
+    /// The first of the grid path's scratch buffers (`grid_scratch`).
+    pub scratch: usize,
+}
+
+impl SearchSlots {
+    /// knn's and ball_query's own bindings: queries, points, count? in, their outputs out.
+    fn of_node(has_count: bool) -> SearchSlots {
+        SearchSlots {
+            queries: Slot::In(0),
+            points: Slot::In(1),
+            count: has_count.then_some(Slot::In(2)),
+            out: [Slot::Out(0), Slot::Out(1)],
+            scratch: 0,
+        }
+    }
+    /// Scratch buffer i of the grid path.
+    fn scratch_at(&self, i: usize) -> Slot {
+        Slot::Scratch(self.scratch + i)
+    }
+}
+
 /// The dispatches of a kNN (entry knn_*) or ball query (ball_query_*).
 fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f32) -> Result<Vec<Dispatch>> {
-    let (b, m, n) = query_dims(if knn { "knn" } else { "ball_query" }, cx.inputs)?;
+    let dims = query_dims(if knn { "knn" } else { "ball_query" }, cx.inputs)?;
+    search_dispatches(cx, &SearchSlots::of_node(cx.inputs.len() == 3), dims, search, knn, k, radius)
+}
+
+/// The dispatches of a search of B clouds of N points by M queries each,
+/// bound as `io` says (the grid path needs `grid_scratch(b, n, m)` there).
+pub(crate) fn search_dispatches(
+    cx: &EncodeCtx,
+    io: &SearchSlots,
+    (b, m, n): (usize, usize, usize),
+    search: Search,
+    knn: bool,
+    k: usize,
+    radius: f32,
+) -> Result<Vec<Dispatch>> {
     if b * m == 0 {
         return Ok(Vec::new());
     }
-    let has_count = cx.inputs.len() == 3;
-    let (o0, o1) = (Slot::Out(0), Slot::Out(1));
+    let has_count = io.count.is_some();
+    let [o0, o1] = io.out;
     if search.grid(n, knn) {
         let p = grid_params(b, m, n, k, radius, has_count);
-        let (mut v, [grid, sorted, start, end]) = grid_build(cx, b, n, &p)?;
+        let (mut v, [grid, sorted, start, end]) = grid_build(cx, io, b, n, &p)?;
         // Queries in cell order (see grid_query_keys).
-        let s = Slot::Scratch;
+        let s = |i| io.scratch_at(i);
         let queries = cx.grid(b * m, 256);
         v.push(
             Dispatch::new("spatial_grid", "grid_query_keys")
                 .uniforms(p)
-                .read(Slot::In(0))
+                .read(io.queries)
                 .read(grid)
                 .write(s(10))
                 .read(start)
@@ -340,7 +398,7 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         let entry = if knn { "knn_grid" } else { "ball_query_grid" };
         let search = Dispatch::new("spatial_grid", entry)
             .uniforms(p)
-            .read(Slot::In(0))
+            .read(io.queries)
             .read(sorted)
             .write(grid)
             .read(start)
@@ -353,7 +411,7 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         v.push(Dispatch::new("spatial_grid", "grid_check").uniforms(p).write(Slot::Fault).read(grid).groups(queries));
         return Ok(v);
     }
-    let count = if has_count { Slot::In(2) } else { Slot::In(1) };
+    let count = io.count.unwrap_or(io.points);
     let entry = if knn { "knn_brute" } else { "ball_query_brute" };
     // Chunks of points, one dispatch each (llvmpipe's loop budget); the lists
     // carry over in the outputs.
@@ -363,9 +421,9 @@ fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f3
         .map(|c| {
             Ok(Dispatch::new("points", entry)
                 .uniforms(c.build()?)
-                .read(Slot::In(1))
+                .read(io.points)
                 .read(count)
-                .read(Slot::In(0))
+                .read(io.queries)
                 .write(o0)
                 .write(o1)
                 .groups(cx.grid(b * m, 64)))

@@ -38,6 +38,7 @@ mod softmax;
 mod sort;
 mod spatial_grid;
 mod vae;
+mod xyz_maps;
 
 pub use adaptive_pool::AdaptivePoolParams;
 pub use anchors::AnchorParams;
@@ -70,6 +71,7 @@ pub use softmax::SoftmaxParams;
 pub use sort::{RadixParams, SegmentParams, SortPrepParams};
 pub use spatial_grid::SpatialGridParams;
 pub use vae::VaeKernelParams;
+pub use xyz_maps::XyzMapParams;
 
 /// Every uniform block (the shader test walks this list).
 pub const BLOCKS: &[UniformLayout] = &[
@@ -123,4 +125,5 @@ pub const BLOCKS: &[UniformLayout] = &[
     SegmentParams::LAYOUT,
     SpatialGridParams::LAYOUT,
     VaeKernelParams::LAYOUT,
+    XyzMapParams::LAYOUT,
 ];

@@ -38,7 +38,7 @@ struct Params {
     radius: f32,
     budget: u32,     // loop iterations per query and dispatch
     work_limit: u32, // most own-cell points of all queries, in units of 16
-    _p2: u32,
+    cell_hint: u32,  // 1: grid word 4 of each cloud holds the cell size to use
 }
 @group(0) @binding(0) var<uniform> p: Params;
 
@@ -189,13 +189,19 @@ fn grid_bounds(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     mn = select(vec3<f32>(0.0), mn, finite);
     ext = select(vec3<f32>(0.0), ext, finite);
     let e = max(ext.x, max(ext.y, ext.z));
+    let o = b * 8u;
+    // A cell size the op wrote (pixel_knn: from the pixel spacing of its
+    // maps, since surfaces put far more points in the cells they cross than
+    // the volume rule assumes); read before the words are written below.
+    let hint = bitcast<f32>(grid_out[o + 4u]);
+    let hinted = (p.cell_hint == 1u) & is_finite(hint) & (hint > 0.0);
     var h = 1.0;
     var g = vec3<u32>(1u);
     if (e > 0.0) {
         // Flat axes count as a thousandth of the largest for the volume.
         let vol_ext = max(ext, vec3<f32>(e * 1e-3));
         let target_cells = f32(min(max(nv / 8u, 1u), p.cap));
-        h = pow(vol_ext.x * vol_ext.y * vol_ext.z / target_cells, 1.0 / 3.0);
+        h = select(pow(vol_ext.x * vol_ext.y * vol_ext.z / target_cells, 1.0 / 3.0), hint, hinted);
         h = max(h, e / 1024.0);
         for (var tries = 0u; tries < 64u; tries = tries + 1u) {
             g = vec3<u32>(clamp(ceil(ext / h), vec3<f32>(1.0), vec3<f32>(1024.0)));
@@ -203,7 +209,6 @@ fn grid_bounds(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
             h = h * 1.25;
         }
     }
-    let o = b * 8u;
     grid_out[o] = bitcast<u32>(mn.x);
     grid_out[o + 1u] = bitcast<u32>(mn.y);
     grid_out[o + 2u] = bitcast<u32>(mn.z);

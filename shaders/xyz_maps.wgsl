@@ -1,8 +1,10 @@
 // Per-view XYZ maps (SyMFM6D's multi-directional fusion, src/ops/xyz_maps.rs):
 // xyz_resize, and the steps of pixel_knn around the spatial grid's kNN:
 // the valid pixels of each scene (every coordinate finite) as a padded cloud
-// with its count, and the remap of the cloud's indices to global pixel
-// indices. No loops: one element per lane.
+// with its count, the grid's cell size from the maps' pixel spacing, and the
+// remap of the cloud's indices to global pixel indices. One element per lane
+// but for pixel_spacing, whose lanes loop over pixels / 256 (the op checks
+// that against the loop budget).
 //!include common
 
 struct Params {
@@ -14,6 +16,10 @@ struct Params {
     scenes: u32,  // B
     pixels: u32,  // pixels per scene: V h w
     slots: u32,   // remap: index slots per scene (N k)
+    cell_scale: f32, // pixel_spacing: grid cell size / pixel spacing
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
 
@@ -90,4 +96,47 @@ fn pixel_remap(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     let e = linear_index(gid, nwg, 256u);
     if (e >= p.scenes * p.slots) { return; }
     pr_idx[e] = pr_order[(e / p.slots) * p.pixels + pr_idx[e]];
+}
+
+// ---- the grid cell size of each scene, written into word 4 of its grid
+// words (neighbors::GridCells): cell_scale times the maps' pixel spacing,
+// the geometric mean distance of horizontally adjacent valid pixels (the
+// geometric mean shrugs off the few pairs across depth edges); 0 (the
+// volume rule) without such pairs. The cell size changes the search's cost,
+// never its result. One workgroup per scene; fixed-order sums ----
+@group(0) @binding(2) var<storage, read_write> ps_grid: array<u32>;
+var<workgroup> ps_sum: array<f32, 256>;
+var<workgroup> ps_pairs: array<u32, 256>;
+
+@compute @workgroup_size(256)
+fn pixel_spacing(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let b = wid.x;
+    let t = lid.x;
+    let last = p.scenes * p.pixels - 1u;
+    var sum = 0.0;
+    var pairs = 0u;
+    for (var i = t; i < p.pixels; i = i + 256u) {
+        let e = b * p.pixels + i;
+        let d = pixel(e) - pixel(min(e + 1u, last));
+        let d2 = dot(d, d);
+        // Non-finite pixels give a non-finite d2; identical neighbours have no spacing.
+        let ok = (i % p.w + 1u < p.w) & is_finite(d2) & (d2 > 0.0);
+        sum = sum + select(0.0, log2(select(1.0, d2, ok)), ok);
+        pairs = pairs + select(0u, 1u, ok);
+    }
+    ps_sum[t] = sum;
+    ps_pairs[t] = pairs;
+    workgroupBarrier();
+    for (var w = 128u; w > 0u; w = w / 2u) {
+        if (t < w) {
+            ps_sum[t] = ps_sum[t] + ps_sum[t + w];
+            ps_pairs[t] = ps_pairs[t] + ps_pairs[t + w];
+        }
+        workgroupBarrier();
+    }
+    if (t == 0u) {
+        let n = ps_pairs[0];
+        let h = exp2(0.5 * ps_sum[0] / f32(max(n, 1u))) * p.cell_scale;
+        ps_grid[b * 8u + 4u] = bitcast<u32>(select(0.0, h, n > 0u));
+    }
 }

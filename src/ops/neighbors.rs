@@ -222,11 +222,11 @@ pub(crate) fn push_nearest(mut all: Vec<(f32, u32)>, k: usize, empty: u32, idx: 
     }
 }
 
-/// Scratch of the grid path for B clouds of N points and M queries: the
-/// per-cloud grid followed by the query cursors (8 words each), cell keys,
-/// the sort with its cell segments, the points in cell order.
-pub(crate) fn grid_scratch(b: usize, n: usize, m: usize) -> Vec<TensorInfo> {
-    let cap = grid_cap(n);
+/// Scratch of the grid path for B clouds of N points and M queries with
+/// `cap` cells per cloud in the key space: the per-cloud grid followed by the
+/// query cursors (8 words each), cell keys, the sort with its cell segments,
+/// the points in cell order.
+pub(crate) fn grid_scratch(b: usize, n: usize, m: usize, cap: usize) -> Vec<TensorInfo> {
     let mut v =
         vec![TensorInfo::new(DType::U32, [b.max(1) * 8 + b * m * 8]), TensorInfo::new(DType::U32, [(b * n).max(1)])];
     v.extend(segments_scratch(b * n, b * cap));
@@ -239,6 +239,26 @@ pub(crate) fn grid_scratch(b: usize, n: usize, m: usize) -> Vec<TensorInfo> {
 /// Cells per cloud in the key space: about two points per cell.
 fn grid_cap(n: usize) -> usize {
     (n / 2).max(1)
+}
+
+/// How the grid path sizes its cells.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct GridCells {
+    /// Cells per cloud in the key space (the grid has at most this many).
+    pub cap: usize,
+    /// Word 4 of each cloud's grid words (grid scratch 0), written by the op
+    /// before the search, holds the cell size to use instead of the volume
+    /// rule (about 8 points per cell of the box, which puts far more in the
+    /// cells a surface crosses); 0 or a non-finite word keeps the rule. The
+    /// cells grow past it where `cap` or 1024 per axis demand.
+    pub hinted: bool,
+}
+
+impl GridCells {
+    /// knn's and ball_query's: the volume rule, `grid_cap(n)` cells.
+    fn volume(n: usize) -> GridCells {
+        GridCells { cap: grid_cap(n), hinted: false }
+    }
 }
 
 /// The dispatches that build the grids; returns them and the scratch slots
@@ -256,7 +276,7 @@ fn grid_build(
             cx.caps.max_workgroups_per_dim
         ));
     }
-    let cap = grid_cap(n);
+    let cap = io.cells.cap;
     u32_of(b * cap, "grid cells")?;
     let s = |i| io.scratch_at(i);
     let points = io.points;
@@ -290,7 +310,7 @@ fn grid_build(
     Ok((v, [s(0), sorted, s(7), s(8)]))
 }
 
-fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: bool) -> SpatialGridParams {
+fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, io: &SearchSlots) -> SpatialGridParams {
     let work_limit = (MAX_SEARCH_VISITS / 16) as u32;
     SpatialGridParams {
         b: b as u32,
@@ -299,12 +319,12 @@ fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: b
         k: k as u32,
         radius2: radius * radius,
         one: 1.0,
-        has_count: has_count as u32,
-        cap: grid_cap(n) as u32,
+        has_count: io.count.is_some() as u32,
+        cap: io.cells.cap as u32,
         radius,
         budget: GRID_QUERY_BUDGET as u32,
         work_limit,
-        _p2: 0,
+        cell_hint: io.cells.hinted as u32,
     }
 }
 
@@ -312,8 +332,8 @@ fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, has_count: b
 /// step to the next cell or row) are at most its cloud's n points plus the
 /// cells and the rows of all shells (each at most `cap`, the walk's x axis
 /// being the grid's longest) plus one shell step per axis cell.
-fn grid_search_dispatches(n: usize) -> usize {
-    (n + 2 * grid_cap(n) + 1024 + 8).div_ceil(GRID_QUERY_BUDGET)
+fn grid_search_dispatches(n: usize, cap: usize) -> usize {
+    (n + 2 * cap + 1024 + 8).div_ceil(GRID_QUERY_BUDGET)
 }
 
 /// Where a search's buffers are bound: the node's own inputs and outputs for
@@ -329,17 +349,20 @@ pub(crate) struct SearchSlots {
     pub out: [Slot; 2],
     /// The first of the grid path's scratch buffers (`grid_scratch`).
     pub scratch: usize,
+    /// The grid's cell rule (the grid path only).
+    pub cells: GridCells,
 }
 
 impl SearchSlots {
     /// knn's and ball_query's own bindings: queries, points, count? in, their outputs out.
-    fn of_node(has_count: bool) -> SearchSlots {
+    fn of_node(inputs: &[TensorInfo]) -> SearchSlots {
         SearchSlots {
             queries: Slot::In(0),
             points: Slot::In(1),
-            count: has_count.then_some(Slot::In(2)),
+            count: (inputs.len() == 3).then_some(Slot::In(2)),
             out: [Slot::Out(0), Slot::Out(1)],
             scratch: 0,
+            cells: GridCells::volume(inputs[1].shape.dims()[1]),
         }
     }
     /// Scratch buffer i of the grid path.
@@ -351,11 +374,11 @@ impl SearchSlots {
 /// The dispatches of a kNN (entry knn_*) or ball query (ball_query_*).
 fn encode_search(cx: &EncodeCtx, search: Search, knn: bool, k: usize, radius: f32) -> Result<Vec<Dispatch>> {
     let dims = query_dims(if knn { "knn" } else { "ball_query" }, cx.inputs)?;
-    search_dispatches(cx, &SearchSlots::of_node(cx.inputs.len() == 3), dims, search, knn, k, radius)
+    search_dispatches(cx, &SearchSlots::of_node(cx.inputs), dims, search, knn, k, radius)
 }
 
 /// The dispatches of a search of B clouds of N points by M queries each,
-/// bound as `io` says (the grid path needs `grid_scratch(b, n, m)` there).
+/// bound as `io` says (the grid path needs `grid_scratch(b, n, m, io.cells.cap)` there).
 pub(crate) fn search_dispatches(
     cx: &EncodeCtx,
     io: &SearchSlots,
@@ -371,7 +394,7 @@ pub(crate) fn search_dispatches(
     let has_count = io.count.is_some();
     let [o0, o1] = io.out;
     if search.grid(n, knn) {
-        let p = grid_params(b, m, n, k, radius, has_count);
+        let p = grid_params(b, m, n, k, radius, io);
         let (mut v, [grid, sorted, start, end]) = grid_build(cx, io, b, n, &p)?;
         // Queries in cell order (see grid_query_keys).
         let s = |i| io.scratch_at(i);
@@ -387,7 +410,7 @@ pub(crate) fn search_dispatches(
                 .write(Slot::Fault)
                 .groups(queries),
         );
-        let bits = 32 - ((b * grid_cap(n)) as u32).leading_zeros();
+        let bits = 32 - ((b * io.cells.cap) as u32).leading_zeros();
         let (passes, in_b) = radix_passes(cx, b * m, bits.max(1), [s(10), s(11), s(12), s(13), s(14)], true)?;
         v.extend(passes);
         let order = if in_b { s(13) } else { s(11) };
@@ -407,7 +430,7 @@ pub(crate) fn search_dispatches(
             .write(o1)
             .read(order)
             .groups(cx.grid(b * m, 64));
-        v.extend(std::iter::repeat_n(search, grid_search_dispatches(n)));
+        v.extend(std::iter::repeat_n(search, grid_search_dispatches(n, io.cells.cap)));
         v.push(Dispatch::new("spatial_grid", "grid_check").uniforms(p).write(Slot::Fault).read(grid).groups(queries));
         return Ok(v);
     }
@@ -451,7 +474,8 @@ impl Op for Knn {
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
-        if self.search.grid(d[1], true) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
+        let (b, n, m) = (d[0], d[1], inputs[0].shape.dims()[1]);
+        if self.search.grid(n, true) { grid_scratch(b, n, m, grid_cap(n)) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let d = inputs[0].dims();
@@ -524,7 +548,8 @@ impl Op for BallQuery {
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
-        if self.search.grid(d[1], false) { grid_scratch(d[0], d[1], inputs[0].shape.dims()[1]) } else { Vec::new() }
+        let (b, n, m) = (d[0], d[1], inputs[0].shape.dims()[1]);
+        if self.search.grid(n, false) { grid_scratch(b, n, m, grid_cap(n)) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);

@@ -42,9 +42,9 @@
 //!   any search when the queries' own cells hold more; the grid and brute
 //!   force give the same bits.
 
-use super::kernel::u32_of;
+use super::kernel::{LOOP_BUDGET, u32_of};
 use super::neighbors::{
-    Search, SearchSlots, check_k, check_work, cloud_dims, dist2, grid_fault, grid_scratch, push_nearest,
+    GridCells, Search, SearchSlots, check_k, check_work, cloud_dims, dist2, grid_fault, grid_scratch, push_nearest,
     search_dispatches,
 };
 use super::sort::{radix_passes, radix_scratch};
@@ -188,8 +188,24 @@ impl PixelKnn {
             scenes: d.b as u32,
             pixels: d.pixels as u32,
             slots: (d.n * k) as u32,
+            cell_scale: PixelKnn::cell_scale(k),
             ..XyzMapParams::default()
         }
+    }
+
+    /// The grid's cell size over the maps' pixel spacing: the fewest loop
+    /// iterations per query (points plus cell steps) in a model of the search
+    /// on SyMFM6D-like maps (3 overlapping views of a table scene) were at
+    /// about 1 (k <= 4), 2 (k = 16) and 4 (k = 64) spacings.
+    fn cell_scale(k: usize) -> f32 {
+        ((k as f32).sqrt() / 2.0).max(1.0)
+    }
+
+    /// The grid's cells: sized from the pixel spacing (pixel_spacing writes
+    /// it before the search) where its loop fits the budget, with room for 16
+    /// cells per pixel (a surface crosses few of a box's cells), at most 4M.
+    fn cells(d: &PixelDims) -> GridCells {
+        GridCells { cap: (16 * d.pixels).clamp(1, 1 << 22), hinted: d.pixels.div_ceil(256) <= LOOP_BUDGET }
     }
 }
 
@@ -218,7 +234,7 @@ impl Op for PixelKnn {
         v.push(TensorInfo::new(DType::F32, [total.max(1) * 3]));
         v.push(TensorInfo::new(DType::U32, [d.b.max(1)]));
         if self.search.grid(d.pixels, true) {
-            v.extend(grid_scratch(d.b, d.pixels, d.n));
+            v.extend(grid_scratch(d.b, d.pixels, d.n, PixelKnn::cells(&d).cap));
         }
         v
     }
@@ -280,7 +296,18 @@ impl Op for PixelKnn {
             count: Some(count),
             out: [Slot::Out(0), Slot::Out(1)],
             scratch: 7,
+            cells: PixelKnn::cells(&d),
         };
+        if self.search.grid(d.pixels, true) && io.cells.hinted {
+            // Into word 4 of each scene's grid words (grid scratch 0), read by grid_bounds.
+            v.push(
+                Dispatch::new("xyz_maps", "pixel_spacing")
+                    .uniforms(p)
+                    .read(Slot::In(1))
+                    .write(s(7))
+                    .groups([d.b as u32, 1, 1]),
+            );
+        }
         v.extend(search_dispatches(cx, &io, (d.b, d.n, d.pixels), self.search, true, self.k, 0.0)?);
         v.push(
             Dispatch::new("xyz_maps", "pixel_remap")

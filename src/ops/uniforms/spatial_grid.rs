@@ -23,6 +23,7 @@ uniform_block! {
         budget: u32,
         /// most own-cell points of all queries, in units of 16
         work_limit: u32,
-        _p2: u32,
+        /// 1: word 4 of each cloud's grid words holds the cell size to use (neighbors::GridCells)
+        cell_hint: u32,
     }
 }

@@ -16,5 +16,10 @@ uniform_block! {
         pixels: u32,
         /// remap: index slots per scene (N k)
         slots: u32,
+        /// pixel_spacing: grid cell size / pixel spacing
+        cell_scale: f32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
     }
 }

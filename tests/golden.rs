@@ -483,12 +483,13 @@ fn pixel_knn_ranks_valid_pixels_of_all_views_by_distance_then_global_index() {
         for (which, out) in run_outputs(op, vec![points.clone(), maps.clone()]).iter().enumerate() {
             assert_eq!(out[0].dims(), [3, 3, 5]);
             assert_eq!(out[0].as_u32().unwrap(), want_idx, "{search:?}, executor {which}");
+            // A neighbour's view is (index / (h w)) % V: point 2's nearest two lie in view 1.
+            let views: Vec<u32> = out[0].as_u32().unwrap()[10..15].iter().map(|i| (i / 3) % 2).collect();
+            assert_eq!(views, [1, 1, 0, 0, 0]);
             let d2: Vec<u32> = out[1].as_f32().unwrap().iter().map(|v| v.to_bits()).collect();
             assert_eq!(d2, want_d2.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "{search:?}, executor {which}");
         }
     }
-    // Pixel 3, point 2's nearest, lies in view (3 / (h w)) % V = 1.
-    assert_eq!((3 / 3) % 2, 1);
 }
 
 /// pixel_knn's d2 is neighbors::dist2(pixel, point) to the bit (random data),

@@ -173,6 +173,67 @@ fn knn_and_ball_query_agree_exactly_with_kiddo() {
     }
 }
 
+/// pixel_knn on the XYZ maps of a rendered scene (3 views of 80 x 60, in the
+/// first camera's frame, NaN without depth; two copies as two scenes, the
+/// second with its left half blanked) gives kiddo's neighbours among the
+/// valid pixels, as global pixel indices, on the grid and by brute force.
+#[test]
+fn pixel_knn_agrees_exactly_with_kiddo_on_rendered_maps() {
+    use percept::ops::xyz_maps::PixelKnn;
+    let one = percept::bench::xyz_maps::scene_maps(80, 60).unwrap();
+    let (hw, pixels) = (80 * 60, 3 * 80 * 60);
+    let mut m = one.as_f32().unwrap().to_vec();
+    m.extend_from_slice(one.as_f32().unwrap());
+    for e in pixels..2 * pixels {
+        if e % 80 < 40 {
+            let at = (e / hw) * 3 * hw + e % hw;
+            m[at] = f32::NAN;
+        }
+    }
+    let maps = Tensor::from_f32([6, 3, 60, 80], m.clone()).unwrap();
+    let pixel = |e: usize| {
+        let at = (e / hw) * 3 * hw + e % hw;
+        [m[at], m[at + hw], m[at + 2 * hw]]
+    };
+    // Points near the surfaces: pixels of the first scene, moved by up to 1 cm.
+    let n = 400;
+    let jitter = uniform([2, n, 3], -0.01, 0.01, 3110);
+    let q: Vec<f32> = (0..2 * n)
+        .flat_map(|i| {
+            let c = (0..).map(|j| pixel((i * 97 + j) % pixels)).find(|c| c[0].is_finite()).unwrap();
+            (0..3).map(move |a| c[a]).collect::<Vec<_>>()
+        })
+        .zip(jitter.as_f32().unwrap())
+        .map(|(c, d)| c + d)
+        .collect();
+    let points = Tensor::from_f32([2, n, 3], q.clone()).unwrap();
+    let k = 16;
+    let grid = run(Arc::new(PixelKnn { views: 3, k, search: Search::Auto }), vec![points.clone(), maps.clone()]);
+    let brute = run(Arc::new(PixelKnn { views: 3, k, search: Search::Brute }), vec![points, maps]);
+    for b in 0..2 {
+        let valid: Vec<u32> = (b * pixels..(b + 1) * pixels)
+            .filter(|&e| pixel(e).iter().all(|v| v.is_finite()))
+            .map(|e| e as u32)
+            .collect();
+        let entries: Vec<[f32; 3]> = valid.iter().map(|&e| pixel(e as usize)).collect();
+        let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&entries).unwrap();
+        for qi in 0..n {
+            let p = [q[(b * n + qi) * 3], q[(b * n + qi) * 3 + 1], q[(b * n + qi) * 3 + 2]];
+            let want: Vec<u32> = tree
+                .query(&p)
+                .nearest_n::<SquaredEuclidean<f32>>(NonZero::new(k).unwrap())
+                .execute()
+                .iter()
+                .map(|r| valid[r.item as usize])
+                .collect();
+            let o = (b * n + qi) * k;
+            for (who, res) in grid.iter().chain(&brute).enumerate() {
+                assert_eq!(&u32s(&res[0])[o..o + k], want.as_slice(), "scene {b} point {qi} ({who})");
+            }
+        }
+    }
+}
+
 #[test]
 fn random_sample_draws_without_replacement_and_repeats_the_first_past_the_count() {
     let count = Tensor::from_u32([3], vec![100, 3, 0]).unwrap();

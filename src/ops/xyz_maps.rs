@@ -24,6 +24,10 @@
 //! order, one kernel copies them into a padded cloud with its count, the
 //! existing kNN (grid or brute force) searches it, and a remap turns cloud
 //! slots back into global indices; the order is kept, so ties stay by index.
+//! The grid's cells are sized from the maps' pixel spacing (`pixel_spacing`,
+//! `neighbors::GridCells`): depth maps are surfaces, and knn's volume rule
+//! (about 8 points per cell of the box) put ~60 pixels in each cell a table
+//! scene crosses, 1600 visits per query where these cells need ~200.
 //! Not differentiable (indices; d2 has no backward either).
 //!
 //! Pinned (tests/golden.rs):
@@ -38,9 +42,10 @@
 //!   neighbour (as knn); a scene without valid pixels gives index b V h w
 //!   (its first pixel) and d2 = +inf in every slot.
 //! - Work is bounded as knn's: brute force (and the CPU reference) is refused
-//!   when B N V h w exceeds `neighbors::MAX_SEARCH_VISITS`; the grid fails the run before
-//!   any search when the queries' own cells hold more; the grid and brute
-//!   force give the same bits.
+//!   when B N V h w exceeds `neighbors::MAX_SEARCH_VISITS`; the grid fails
+//!   the run before any search when the queries' own cells hold more; the
+//!   grid and brute force give the same bits (`algorithm=auto`: the grid
+//!   from 512 pixels per scene, as knn).
 
 use super::kernel::{LOOP_BUDGET, u32_of};
 use super::neighbors::{
@@ -66,7 +71,7 @@ impl XyzResize {
     /// (B, C, H, W, Ho, Wo).
     fn dims(&self, x: &TensorInfo) -> Result<[usize; 6]> {
         if self.stride == 0 {
-            return Err(Error::Attr("xyz_resize: stride must be at least 1, got 0".into()));
+            return Err(Error::Attr("xyz_resize: stride (required) must be at least 1, got 0".into()));
         }
         if x.dtype != DType::F32 || x.shape.rank() != 4 {
             return Err(shape_err!("xyz_resize: x is {x}, expected f32 [B, C, H, W]"));
@@ -158,7 +163,9 @@ impl PixelKnn {
             return Err(shape_err!("pixel_knn: maps are {m}, expected f32 [B*V, 3, h, w]"));
         }
         if self.views == 0 {
-            return Err(Error::Attr("pixel_knn: views must be at least 1, got 0".into()));
+            return Err(Error::Attr(
+                "pixel_knn: views (required: the views per scene) must be at least 1, got 0".into(),
+            ));
         }
         if d[0] != b * self.views {
             return Err(shape_err!(

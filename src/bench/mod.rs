@@ -8,11 +8,12 @@
 //! batches is reported.
 
 pub mod mv6d;
-pub mod symfm6d;
 pub mod pillarflownet;
 pub mod points;
-pub mod symfm6d_ops;
 pub mod sift;
+pub mod symfm6d;
+pub mod symfm6d_ops;
+pub mod xyz_maps;
 
 use crate::device::Device;
 use crate::graph::{GpuExecutor, Graph, Plan};
@@ -494,6 +495,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.extend(symfm6d::cases()?);
     v.extend(symfm6d_ops::cases()?);
     v.extend(sift::cases()?);
+    v.extend(xyz_maps::cases()?);
     Ok(v)
 }
 

@@ -31,7 +31,6 @@ pub mod neighbors;
 pub mod norm;
 pub mod normals;
 pub mod optim;
-pub mod pending_ops;
 pub mod pillars;
 pub mod points;
 pub mod pool;
@@ -43,6 +42,7 @@ pub mod softmax;
 pub mod sort;
 pub mod symmetric_kp_loss;
 pub mod vae;
+pub mod xyz_maps;
 
 pub use attrs::{AttrValue, Attrs};
 pub use kernel::{Binding, Caps, Dispatch, EncodeCtx, Slot};
@@ -242,6 +242,7 @@ pub fn registry() -> Vec<OpSpec> {
     v.extend(anchors::specs());
     v.extend(vae::specs());
     v.extend(se::specs());
+    v.extend(xyz_maps::specs());
     v
 }
 
@@ -312,6 +313,7 @@ pub fn samples() -> Vec<Sample> {
     v.extend(anchors::samples());
     v.extend(vae::samples());
     v.extend(se::samples());
+    v.extend(xyz_maps::samples());
     v.extend(fused::samples());
     v.extend(epilogue::samples());
     v

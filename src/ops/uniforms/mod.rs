@@ -41,6 +41,7 @@ mod sort;
 mod spatial_grid;
 mod symmetric_kp_loss;
 mod vae;
+mod xyz_maps;
 
 pub use adaptive_pool::AdaptivePoolParams;
 pub use anchors::AnchorParams;
@@ -76,6 +77,7 @@ pub use sort::{RadixParams, SegmentParams, SortPrepParams};
 pub use spatial_grid::SpatialGridParams;
 pub use symmetric_kp_loss::SymKpLossParams;
 pub use vae::VaeKernelParams;
+pub use xyz_maps::XyzMapParams;
 
 /// Every uniform block (the shader test walks this list).
 pub const BLOCKS: &[UniformLayout] = &[
@@ -132,4 +134,5 @@ pub const BLOCKS: &[UniformLayout] = &[
     SpatialGridParams::LAYOUT,
     SymKpLossParams::LAYOUT,
     VaeKernelParams::LAYOUT,
+    XyzMapParams::LAYOUT,
 ];

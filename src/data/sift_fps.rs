@@ -24,10 +24,15 @@
 //!    the detection farthest from the model centre (the bounding-box
 //!    centre), each next the one farthest from those chosen.
 //!
-//! Deterministic: the result is a function of the mesh. Cost: measured on
-//! this machine's 2 shared cores, all 22 catalogue objects take about the
-//! time `synth-rgbd` reports for its models (see tests/sift_fps.rs); `VIEWS`
-//! and `SIDE` are kept small for that (FFB6D renders more and larger views).
+//! Deterministic: the result is a function of the mesh. Cost: FFB6D
+//! renders many more and larger views; here 16 views of 96 x 96 (128 x 128
+//! found more detections for twice the time) keep all 22 catalogue objects
+//! at about 2.7 s of CPU (2.4-2.6 s user + 0.3-0.4 s system, measured with
+//! `percept keypoints` on this 2-core machine while others were building:
+//! 3.8-4.5 s wall on both cores), almost all of it the reference
+//! convolutions of the scale space; `synth-rgbd` computes it once per
+//! process (`rgbd_sim`). Detections per object: 11 (the plain bowl) to 120
+//! (the bunny).
 //! Fewer distinct detections than keypoints asked for is an error, not a
 //! silent fallback to plain FPS.
 

@@ -88,10 +88,15 @@ impl DogExtrema {
 
     /// Whether interior element (s, y, x) of one [S, H, W] stack passes (see the module notes).
     fn detect(&self, d: &[f32], hw: [usize; 2], s: usize, y: usize, x: usize) -> bool {
-        let [h, w] = hw;
+        self.is_extremum(d, hw, s, y, x) && self.passes_edge(d, hw, s, y, x)
+    }
+
+    /// The contrast test and the strict 3x3x3 extremum test.
+    fn is_extremum(&self, d: &[f32], [h, w]: [usize; 2], s: usize, y: usize, x: usize) -> bool {
         let at = |ss: usize, yy: usize, xx: usize| d[(ss * h + yy) * w + xx];
         let c = at(s, y, x);
-        if !(c.abs() > self.contrast) {
+        // (NaN fails every test below too; saying so keeps the CPU's reason next to the kernel's.)
+        if c.is_nan() || c.abs() <= self.contrast {
             return false;
         }
         let (mut max, mut min) = (true, true);
@@ -106,12 +111,16 @@ impl DogExtrema {
                 }
             }
         }
-        if !(max || min) {
-            return false;
-        }
-        let dxx = (at(s, y, x + 1) + at(s, y, x - 1)) - (c + c);
-        let dyy = (at(s, y + 1, x) + at(s, y - 1, x)) - (c + c);
-        let dxy = ((at(s, y + 1, x + 1) - at(s, y + 1, x - 1)) - (at(s, y - 1, x + 1) - at(s, y - 1, x - 1))) * 0.25;
+        max || min
+    }
+
+    /// Lowe's edge test on the spatial Hessian of scale s.
+    fn passes_edge(&self, d: &[f32], [h, w]: [usize; 2], s: usize, y: usize, x: usize) -> bool {
+        let at = |yy: usize, xx: usize| d[(s * h + yy) * w + xx];
+        let c = at(y, x);
+        let dxx = (at(y, x + 1) + at(y, x - 1)) - (c + c);
+        let dyy = (at(y + 1, x) + at(y - 1, x)) - (c + c);
+        let dxy = ((at(y + 1, x + 1) - at(y + 1, x - 1)) - (at(y - 1, x + 1) - at(y - 1, x - 1))) * 0.25;
         let tr = dxx + dyy;
         let det = dxx * dyy - dxy * dxy;
         det > 0.0 && (tr * tr) * self.edge < self.edge_limit() * det
@@ -207,29 +216,42 @@ pub fn specs() -> Vec<OpSpec> {
     }]
 }
 
-/// A smooth stack: a sum of Gaussian blobs of random sign, centre and width over (s, y, x), so that extrema
-/// pass the edge test (random noise has ridges everywhere).
+/// A smooth stack: a sum of Gaussian blobs of random sign, centre and widths over (s, y, x), elongated up to
+/// 6:1 in x or y, so that some extrema pass the edge test and some fail it (random noise has ridges everywhere).
 fn blobs(shape: [usize; 4], count: usize, seed: u64) -> Tensor {
     let [b, s, h, w] = shape;
-    let r = uniform([b * count * 5], 0.0, 1.0, seed);
+    let r = uniform([b * count * 6], 0.0, 1.0, seed);
     let r = r.as_f32().expect("f32");
     let mut v = vec![0f32; b * s * h * w];
     for bi in 0..b {
         for k in 0..count {
-            let q = &r[(bi * count + k) * 5..][..5];
-            let (amp, cs, cy, cx, sig) =
-                (q[0] * 2.0 - 1.0, q[1] * s as f32, q[2] * h as f32, q[3] * w as f32, 1.0 + 3.0 * q[4]);
+            let q = &r[(bi * count + k) * 6..][..6];
+            // Peaks in the scales that can hold keypoints (1..S-2).
+            let cs = 1.0 + q[1] * (s - 2) as f32;
+            let (amp, cy, cx) = (q[0] * 2.0 - 1.0, q[2] * h as f32, q[3] * w as f32);
+            let sy = 1.0 + 2.0 * q[4];
+            let sx = sy * (1.0 / 6.0 + q[5] * (6.0 - 1.0 / 6.0));
             for si in 0..s {
                 for y in 0..h {
                     for x in 0..w {
-                        let d2 = ((si as f32 - cs) * 2.0).powi(2) + (y as f32 - cy).powi(2) + (x as f32 - cx).powi(2);
-                        v[((bi * s + si) * h + y) * w + x] += amp * (-d2 / (2.0 * sig * sig)).exp();
+                        let d2 = ((si as f32 - cs) * 2.0).powi(2)
+                            + ((y as f32 - cy) / sy).powi(2)
+                            + ((x as f32 - cx) / sx).powi(2);
+                        v[((bi * s + si) * h + y) * w + x] += amp * (-d2 / 2.0).exp();
                     }
                 }
             }
         }
     }
     Tensor::from_f32(shape, v).expect("numel matches")
+}
+
+/// The smooth samples' shapes: odd sizes, not multiples of the 8 x 8 workgroup, several batches and scales.
+const BLOB_SHAPES: [[usize; 4]; 4] = [[1, 3, 9, 11], [2, 5, 17, 23], [1, 4, 33, 8], [3, 3, 64, 64]];
+
+/// About one blob per 30 pixels of an image.
+fn blob_count(shape: [usize; 4]) -> usize {
+    (shape[2] * shape[3]).div_ceil(30)
 }
 
 pub fn samples() -> Vec<Sample> {
@@ -239,8 +261,8 @@ pub fn samples() -> Vec<Sample> {
     };
     let lowe = DogExtrema { contrast: 0.0, edge: DEFAULT_EDGE };
     // Smooth stacks: extrema that pass and fail the edge test; odd sizes, not multiples of the 8 x 8 workgroup.
-    for (k, shape) in [[1, 3, 9, 11], [2, 5, 17, 23], [1, 4, 33, 8], [3, 3, 64, 64]].into_iter().enumerate() {
-        let x = blobs(shape, 6 + 2 * k, 2000 + k as u64);
+    for (k, shape) in BLOB_SHAPES.into_iter().enumerate() {
+        let x = blobs(shape, blob_count(shape), 2040 + k as u64);
         push(format!("dog_extrema blobs {shape:?}"), lowe, x.clone());
         push(format!("dog_extrema blobs {shape:?} contrast 0.3"), DogExtrema { contrast: 0.3, edge: 10.0 }, x);
     }
@@ -249,10 +271,10 @@ pub fn samples() -> Vec<Sample> {
     push("dog_extrema noise [2, 5, 13, 29]".into(), lowe, noise.clone());
     // r = 1 is the strictest ratio: tr^2 / det >= 4 always, so only rounding could let an extremum through.
     push("dog_extrema noise edge 1".into(), DogExtrema { contrast: 0.0, edge: 1.0 }, noise.clone());
-    push("dog_extrema noise edge 1e6".into(), DogExtrema { contrast: 0.5, edge: 1e6 }, noise);
-    // Ties: small integers give plateaus and equal neighbours.
-    let ties = uniform([1, 4, 15, 15], 0.0, 3.0, 2020);
-    let ties = Tensor::from_f32([1, 4, 15, 15], ties.as_f32().expect("f32").iter().map(|x| x.floor()).collect())
+    push("dog_extrema noise contrast 2, edge 1e6".into(), DogExtrema { contrast: 2.0, edge: 1e6 }, noise);
+    // Ties: integers 0..9 give equal neighbours everywhere and a few strict extrema among them.
+    let ties = uniform([1, 4, 23, 23], 0.0, 10.0, 2020);
+    let ties = Tensor::from_f32([1, 4, 23, 23], ties.as_f32().expect("f32").iter().map(|x| x.floor()).collect())
         .expect("numel matches");
     push("dog_extrema integer plateaus".into(), lowe, ties);
     // Extreme values: NaN, infinities, signed zeros, f32::MAX scattered through a smooth stack.
@@ -291,12 +313,42 @@ mod tests {
     }
 
     #[test]
-    fn smooth_samples_have_extrema_that_pass_and_fail() {
+    fn smooth_samples_have_extrema_that_pass_and_fail_the_edge_test() {
         // The conformance samples must exercise both outcomes of the edge test, or they prove little.
-        let x = blobs([3, 3, 64, 64], 12, 2003);
-        let lowe = DogExtrema { contrast: 0.0, edge: 10.0 };
-        let kept: u32 = lowe.cpu(&[&x]).unwrap()[0].as_u32().unwrap().iter().sum();
-        let loose: u32 = DogExtrema { contrast: 0.0, edge: 1e6 }.cpu(&[&x]).unwrap()[0].as_u32().unwrap().iter().sum();
-        assert!(kept > 0 && loose > kept, "kept {kept}, without the edge test {loose}");
+        let lowe = DogExtrema { contrast: 0.0, edge: DEFAULT_EDGE };
+        let (mut kept, mut rejected) = (0, 0);
+        for (k, shape) in BLOB_SHAPES.into_iter().enumerate() {
+            let x = blobs(shape, blob_count(shape), 2040 + k as u64);
+            let x = x.as_f32().unwrap();
+            let [b, s, h, w] = shape;
+            for bi in 0..b {
+                let d = &x[bi * s * h * w..(bi + 1) * s * h * w];
+                for si in 1..s - 1 {
+                    for y in 1..h - 1 {
+                        for xi in 1..w - 1 {
+                            if lowe.is_extremum(d, [h, w], si, y, xi) {
+                                if lowe.passes_edge(d, [h, w], si, y, xi) { kept += 1 } else { rejected += 1 }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(kept >= 5 && rejected >= 5, "kept {kept}, rejected by the edge test {rejected}");
+    }
+
+    #[test]
+    fn the_samples_find_keypoints_where_they_should_and_none_on_borders() {
+        // An all-zero output would match any kernel that writes zeros: each sample's count is pinned loosely.
+        let mut wrong = Vec::new();
+        for smp in samples() {
+            let ones: u32 =
+                smp.op.cpu(&smp.inputs.iter().collect::<Vec<_>>()).unwrap()[0].as_u32().unwrap().iter().sum();
+            let none = smp.name.contains("borders") || smp.name.contains("1 x 1") || smp.name.ends_with("edge 1");
+            if (ones == 0) != none {
+                wrong.push(format!("{}: {ones}", smp.name));
+            }
+        }
+        assert!(wrong.is_empty(), "keypoint counts: {wrong:?}");
     }
 }

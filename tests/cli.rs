@@ -990,3 +990,90 @@ fn a_closed_stdout_ends_quietly() {
     // 141: the shell's code for a SIGPIPE death (128 + 13), with nothing on stderr.
     assert!(out.status.code() == Some(141) && err.is_empty(), "{:?}: {err}", out.status);
 }
+
+/// SyMFM6D as a user runs it: synth-rgbd (symmovcam, with SIFT-FPS
+/// keypoints), train with and without the symmetry loss (one epoch on three
+/// scenes, one view), eval with the plain network beside and Fig. 4.10's
+/// picture, pose with --model, and bad input.
+#[test]
+fn symfm6d_synth_train_eval_pose_and_bad_input() {
+    let d = tmp("symfm6d");
+    let data = d.join("symmovcam");
+    let _ = std::fs::remove_dir_all(&data);
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let out = percept(&["synth-rgbd", "--out", &s(&data), "--preset", "symmovcam", "--scenes", "4", "--seed", "5"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(data.join("models/keypoints_sift.json").exists());
+    let (w, plain) = (d.join("sym.safetensors"), d.join("plain.safetensors"));
+    for (out_path, extra) in [(&w, None), (&plain, Some("--no-symmetry-loss"))] {
+        let mut args =
+            vec!["train", "symfm6d", "--data", data.to_str().unwrap(), "--epochs", "1", "--views", "1", "--out"];
+        args.push(out_path.to_str().unwrap());
+        args.extend(extra);
+        let out = percept(&args);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains("trained 3 steps"), "{stdout}");
+        let want = if extra.is_some() { "plain (the identity alone)" } else { "symmetry-aware (eq. 4.5" };
+        assert!(stdout.contains(want), "{stdout}");
+    }
+    let ck = percept::train::Checkpoint::load(&plain).unwrap();
+    assert_eq!(ck.metadata["symmetric_loss"], "false");
+    let pic = d.join("fig.png");
+    let out = percept(&[
+        "eval",
+        "symfm6d",
+        "--weights",
+        &s(&w),
+        "--plain-weights",
+        &s(&plain),
+        "--data",
+        &s(&data),
+        "--views",
+        "2",
+        "--picture",
+        &s(&pic),
+    ]);
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for want in ["FFB6D-like", "SyMFM6D, no sym. loss", "symmetric objects only", "ADD(-S) < 2 cm", "*"] {
+        assert!(table.contains(want), "'{want}' missing: {table}");
+    }
+    assert!(pic.exists());
+    let scene = data.join("test/000003");
+    let poses = d.join("poses");
+    let out = percept(&[
+        "pose",
+        "--model",
+        "symfm6d",
+        "--weights",
+        &s(&w),
+        "--scene",
+        &s(&scene),
+        "--views",
+        "0,1",
+        "--out",
+        &s(&poses),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(poses.join("results.csv").exists() && poses.join("overlays.png").exists());
+    // Bad input: one line each, nothing left behind.
+    assert_clean_failure(
+        &percept(&["pose", "--model", "mv6d", "--weights", &s(&w), "--scene", &s(&scene), "--out", &s(&d.join("p2"))]),
+        "is a 'symfm6d' checkpoint, not mv6d",
+    );
+    assert!(!d.join("p2").exists());
+    assert_clean_failure(
+        &percept(&["eval", "symfm6d", "--weights", &s(&w), "--plain-weights", &s(&w), "--data", &s(&data)]),
+        "was trained with the symmetry loss",
+    );
+    assert_clean_failure(
+        &percept(&["eval", "symfm6d", "--weights", &s(&w), "--data", &s(&data), "--views", "1,2"]),
+        "one multi-view count",
+    );
+    assert_clean_failure(
+        &percept(&["train", "symfm6d", "--data", &s(&data), "--epochs", "1", "--init", &s(&w), "--out", &s(&plain)]),
+        "--init is not supported",
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}

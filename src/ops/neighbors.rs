@@ -189,16 +189,23 @@ fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
     check_work("knn", Search::Brute, true, (b, m, n), true)?;
     let counts = valid_counts(inputs.get(2).copied(), b, n)?;
     let (mut idx, mut dist) = (Vec::with_capacity(b * m * k), Vec::with_capacity(b * m * k));
+    let rank = |a: &(f32, u32), b: &(f32, u32)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    let mut all: Vec<(f32, u32)> = Vec::with_capacity(n);
     for (bi, &nv) in counts.iter().enumerate() {
         for qi in 0..m {
             let qq = &q[(bi * m + qi) * 3..][..3];
-            let mut all: Vec<(f32, u32)> = (0..nv)
-                .map(|j| {
-                    let d = dist2(&p[(bi * n + j) * 3..][..3], qq);
-                    (if d.is_nan() { f32::INFINITY } else { d }, j as u32)
-                })
-                .collect();
-            all.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            all.clear();
+            all.extend((0..nv).map(|j| {
+                let d = dist2(&p[(bi * n + j) * 3..][..3], qq);
+                (if d.is_nan() { f32::INFINITY } else { d }, j as u32)
+            }));
+            // (d2, index) is a strict total order, so selecting the k smallest and
+            // sorting them gives exactly the first k of the fully sorted list.
+            if all.len() > k {
+                all.select_nth_unstable_by(k - 1, rank);
+                all.truncate(k);
+            }
+            all.sort_by(rank);
             for s in 0..k {
                 match all.get(s.min(all.len().saturating_sub(1))) {
                     Some(&(dd, j)) => {

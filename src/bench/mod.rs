@@ -10,6 +10,7 @@
 pub mod mv6d;
 pub mod pillarflownet;
 pub mod points;
+pub mod symmetry;
 
 use crate::device::Device;
 use crate::graph::{GpuExecutor, Graph, Plan};
@@ -488,6 +489,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.extend(vae_cases()?);
     v.extend(pillarflownet::cases()?);
     v.extend(mv6d::cases()?);
+    v.extend(symmetry::cases()?);
     Ok(v)
 }
 

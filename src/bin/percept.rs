@@ -1,7 +1,8 @@
-//! The `percept` command line: info, op, conformance, bench.
+//! The `percept` command line: info, op, conformance, bench, the models' commands, symmetries.
 
 use clap::{Parser, Subcommand};
 use percept::conformance::{self, SampleResult};
+use percept::data::symmetry_search::{self, SearchOptions};
 use percept::device::{Device, DeviceOptions};
 use percept::graph::{AnyExecutor, Executor, Graph, Plan};
 use percept::models::cli_support::backend_device;
@@ -302,6 +303,29 @@ enum Command {
         #[arg(long, value_delimiter = ',')]
         objects: Vec<u32>,
     },
+    /// Estimates each model's symmetries by gradient descent on ADD-S (SyMFM6D, sec. 4.5.6) and writes them
+    /// models_info.json-shaped.
+    Symmetries {
+        /// A BOP dataset directory (reads models/obj_*.ply, millimetres, with vertex colours).
+        #[arg(long)]
+        data: PathBuf,
+        /// Output file (default DATA/models/models_info_estimated.json; the dataset's models_info.json is
+        /// overwritten only when this names it).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Only these object ids, e.g. 1,13,16.
+        #[arg(long, value_delimiter = ',')]
+        objects: Vec<u32>,
+        /// A rotation is a symmetry when its ADD-S exceeds the sampling floor by less than this, in diameters.
+        #[arg(long, default_value_t = SearchOptions::default().threshold)]
+        threshold: f64,
+        /// The colour term's weight: diameters per unit of RGB distance (0 ignores texture).
+        #[arg(long, default_value_t = SearchOptions::default().colour_weight)]
+        colour_weight: f32,
+        /// cpu (default: the same result on every machine) or gpu.
+        #[arg(long, default_value = "cpu")]
+        backend: String,
+    },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
         #[arg(long)]
@@ -394,6 +418,11 @@ fn run() -> ExitCode {
         }
         Command::SynthRgbd { out, preset, scenes, seed, size, only, picture, objects } => {
             synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref(), objects)
+        }
+        Command::Symmetries { data, out, objects, threshold, colour_weight, backend } => {
+            let options = SearchOptions { threshold, colour_weight, ..SearchOptions::default() };
+            let args = symmetry_search::command::SymmetriesArgs { data, out, objects, options };
+            backend_device(&backend).and_then(|d| symmetry_search::command::symmetries(&args, d))
         }
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
         Command::Bench { filter, json, profile, points: true, .. } => {

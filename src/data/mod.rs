@@ -14,4 +14,5 @@ pub mod rgbd_scene;
 pub mod rgbd_sim;
 pub mod scanned_meshes;
 pub mod shapes;
+pub mod symmetry_search;
 pub mod ycb_objects;

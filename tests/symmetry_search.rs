@@ -6,7 +6,7 @@ mod common;
 use percept::data::bop::{self, ModelInfo};
 use percept::data::mesh::{Mesh, write_ply};
 use percept::data::symmetry_search::{
-    Estimated, Order, SearchOptions, compare, estimate_symmetries, estimate_symmetries_on, rotation_distance,
+    Estimated, Order, SearchOptions, Stage, compare, estimate_symmetries, estimate_symmetries_on, rotation_distance,
     symmetry_axes,
 };
 use percept::data::ycb_objects::{ALL_OBJECTS, CatalogObject, box_symmetries, catalog_object};
@@ -89,11 +89,8 @@ fn the_plain_boxes_have_the_groups_of_box_symmetries() {
     }
 }
 
-#[test]
-fn labelled_cans_printed_boxes_and_irregular_shapes_have_no_symmetry() {
-    // The cans and the pitcher are bodies of revolution broken by their texture or a handle; the scissors and the
-    // clamp-like banana are nearly symmetric shapes: the closest calls of the catalogue (see the survey).
-    for id in [1, 4, 6, 2, 3, 7, 10, 11, 17, 22] {
+fn check_not_symmetric(ids: &[u32]) {
+    for &id in ids {
         let o = catalog_object(id).unwrap();
         let e = estimate_symmetries(&o.mesh, &SearchOptions::default()).unwrap();
         assert!(!e.is_symmetric() && e.axes.is_empty(), "{}: {:?}", o.name, e.axes);
@@ -102,7 +99,23 @@ fn labelled_cans_printed_boxes_and_irregular_shapes_have_no_symmetry() {
 }
 
 #[test]
+fn labelled_cans_and_a_pitcher_with_a_handle_have_no_symmetry() {
+    // Bodies of revolution broken by their texture (the cans) or by a handle and a spout (the pitcher).
+    check_not_symmetric(&[1, 4, 6, 11]);
+}
+
+#[test]
+fn printed_boxes_the_banana_the_scissors_and_the_bunny_have_no_symmetry() {
+    // Boxes whose print breaks their D2 shape, and the nearest calls of the catalogue's shapes: the scissors'
+    // flip about their long axis and the banana's half turn (see the survey).
+    check_not_symmetric(&[2, 3, 7, 10, 17, 22]);
+}
+
+#[test]
 fn the_estimate_is_the_same_bits_twice_and_agrees_on_the_gpu() {
+    let banana = catalog_object(10).unwrap();
+    let a = estimate_symmetries(&banana.mesh, &SearchOptions::default()).unwrap();
+    assert_eq!(a, estimate_symmetries(&banana.mesh, &SearchOptions::default()).unwrap());
     let o = catalog_object(19).unwrap();
     let a = estimate_symmetries(&o.mesh, &SearchOptions::default()).unwrap();
     let b = estimate_symmetries(&o.mesh, &SearchOptions::default()).unwrap();
@@ -126,21 +139,17 @@ fn bad_options_and_meshes_are_refused_with_one_line() {
         (SearchOptions { neighbours: 65, ..d.clone() }, "neighbours"),
         (SearchOptions { colour_weight: f32::NAN, ..d.clone() }, "colour weight"),
         (SearchOptions { extra_axes: vec![[0.0; 3]], ..d.clone() }, "extra axis"),
-        (
-            SearchOptions {
-                fine: percept::data::symmetry_search::Stage { targets: 1 << 20, ..d.fine.clone() },
-                ..d.clone()
-            },
-            "targets",
-        ),
-        (
-            SearchOptions {
-                coarse: percept::data::symmetry_search::Stage { queries: 4, ..d.coarse.clone() },
-                ..d.clone()
-            },
-            "queries",
-        ),
+        (SearchOptions { fine: Stage { targets: 1 << 20, ..d.fine.clone() }, ..d.clone() }, "targets"),
+        (SearchOptions { coarse: Stage { queries: 4, ..d.coarse.clone() }, ..d.clone() }, "queries"),
         (SearchOptions { merge_degrees: 90.0, ..d.clone() }, "merge"),
+        (
+            SearchOptions {
+                extra_axes: (0..64).map(|i| [(0.1 * i as f64).cos(), (0.1 * i as f64).sin(), 0.5]).collect(),
+                fine: Stage { queries: 4096, ..d.fine.clone() },
+                ..d.clone()
+            },
+            "kNN's limit",
+        ),
     ];
     for (opts, want) in cases {
         let e = estimate_symmetries(&o.mesh, &opts).unwrap_err().to_string();
@@ -260,7 +269,7 @@ fn survey_of_the_catalogue() {
             let fine = c.filter_map(|c| c.fine.map(|f| f.excess)).fold(f64::INFINITY, f64::min);
             line += &format!(" {n}:{:.3}/{}", coarse, if fine.is_finite() { format!("{fine:.4}") } else { "-".into() });
         }
-        println!("{line} floors {:.4} {:.4}", e.floors[0], e.floors[1]);
+        println!("{line} floors {:.4} {:.4}", e.coarse_floor, e.fine_floor.unwrap_or(f64::NAN));
         println!(
             "     found {:?} discrete {} closed {}",
             e.axes.iter().map(|a| (a.axis.map(|x| (x * 1000.0).round() / 1000.0), a.order)).collect::<Vec<_>>(),

@@ -316,7 +316,8 @@ enum Command {
         /// Only these object ids, e.g. 1,13,16.
         #[arg(long, value_delimiter = ',')]
         objects: Vec<u32>,
-        /// A rotation is a symmetry when its ADD-S exceeds the sampling floor by less than this, in diameters.
+        /// A rotation is a symmetry when its ADD-S exceeds the sampling floor by less than this, in diameters
+        /// (the coarse stage keeps candidates below 5 times this, at least 0.02).
         #[arg(long, default_value_t = SearchOptions::default().threshold)]
         threshold: f64,
         /// The colour term's weight: diameters per unit of RGB distance (0 ignores texture).
@@ -420,7 +421,9 @@ fn run() -> ExitCode {
             synth_rgbd(&out, &preset, scenes, seed, &size, only.as_deref(), picture.as_deref(), objects)
         }
         Command::Symmetries { data, out, objects, threshold, colour_weight, backend } => {
-            let options = SearchOptions { threshold, colour_weight, ..SearchOptions::default() };
+            // The coarse screen stays five times as loose as the threshold (the default's ratio), at least 0.02.
+            let screen = (5.0 * threshold).clamp(SearchOptions::default().screen, 0.99);
+            let options = SearchOptions { threshold, screen, colour_weight, ..SearchOptions::default() };
             let args = symmetry_search::command::SymmetriesArgs { data, out, objects, options };
             backend_device(&backend).and_then(|d| symmetry_search::command::symmetries(&args, d))
         }

@@ -1,44 +1,65 @@
 //! Symmetry estimation by gradient descent (dissertation sec. 4.5.6): the
 //! rotations that map an object model onto itself, in BOP's models_info.json
-//! form, for SyMFM6D's symmetry-aware keypoint loss.
+//! form, for SyMFM6D's symmetry-aware keypoint loss (eq. 4.5).
 //!
-//! Given the mesh and initial axis guesses, each guess is turned by a
-//! candidate angle and its axis optimised by Adam on the ADD-S between the
-//! model and the turned model (`objective.rs`: Rodrigues, kNN and the
-//! distances are engine ops, the gradient comes from `Graph::grad`). The
-//! candidates: the surface's three principal axes, the coordinate axes, the
-//! six bisectors of pairs of principal axes (where two principal variances
-//! are equal, the principal axes in that plane are arbitrary and the true
-//! axes lie somewhere in it) and any axes the caller adds; each with the
-//! angles 2 pi / n for n = 2..=8 and a generic angle (13/28 turn, 12.9
-//! degrees from every rotation of order <= 8). All candidates run as one
-//! graph (`objective.rs`), by the CPU executor (the same bits on every
-//! machine) or on a GPU.
+//! As the dissertation does it: given the mesh and an initial axis, turn the
+//! model about the axis and optimise the axis by minimising the ADD-S
+//! between the model and the turned model; several initial axes find several
+//! symmetry axes. Here (`objective.rs`) the rotation is Rodrigues' formula
+//! built from graph ops, the nearest points come from the engine's `knn`,
+//! the distances and their colour term are graph ops, the gradient comes
+//! from `Graph::grad` and Adam (`Optimizer::minimize`) takes the steps; all
+//! candidates of a stage run as one graph, by the CPU executor (the same
+//! bits on every machine) or on a GPU.
+//!
+//! The candidates: the surface's three principal axes, the coordinate axes,
+//! the two bisectors of each pair of principal axes whose variances are
+//! within 25% (there the principal axes are arbitrary and the true axes lie
+//! anywhere in their plane: a square cross-section, a body of revolution)
+//! and the caller's axes; each turned by 2 pi / n for n = 2..=8 and by a
+//! generic angle (13/28 of a turn, 12.9 degrees from every rotation of order
+//! <= 8). Two stages: 25 Adam steps on 64 points matched against 512, then
+//! the candidates that fit go on for 15 steps with 256 points against 4096
+//! (`SearchOptions::default()`; about 1-5 s per object on the CPU executor
+//! with 2 cores).
 //!
 //! Decisions, pinned:
-//! - A candidate passes when its final ADD-S, in diameters, is below
-//!   `threshold` (measured on the catalogue: see `notes/symm-readme.md` and
-//!   the test `thresholds_separate_the_catalogue`).
-//! - Passing axes within `merge_degrees` of each other (as lines) are one
-//!   axis; it is continuous when the generic angle and the orders 5, 7 and
-//!   8 all pass, else of the largest order n that passes together with
-//!   every divisor of n.
+//! - The turned points are a sample independent of the points they are
+//!   matched against, and every stage also runs the angle 0: its ADD-S is the
+//!   sampling floor (what any exact symmetry scores too, in expectation; see
+//!   `sampling.rs`). A candidate's *excess* is its ADD-S less the floor, in
+//!   diameters; it passes the coarse stage below `screen` (0.02) and the
+//!   search below `threshold` (0.004). Measured on the catalogue (test
+//!   `survey_of_the_catalogue`, table in notes/symm-readme.md): exact
+//!   symmetries score |excess| <= 0.0008, the nearest non-symmetry 0.0100
+//!   (the wood block's generic angle, 12.9 degrees from a half turn), then
+//!   the scissors' flip 0.0122 and the pitcher 0.015.
+//! - Passing axes within `merge_degrees` (5) of each other, as lines, are one
+//!   axis, its direction the mean of theirs; it is continuous when the generic
+//!   angle and the orders 5, 7 and 8 all pass, else of the largest order n
+//!   that passes together with every divisor of n; an axis with no such n is
+//!   dropped.
 //! - Every axis passes through the area-weighted surface centroid (a
 //!   rotation that maps the surface onto itself fixes its centroid), so only
-//!   directions are optimised and translations are c - R c.
+//!   directions are optimised, and a rotation's BOP translation is c - R c.
 //! - The discrete rotations are the group the found ones generate (closed
-//!   under composition within `merge_degrees`: three half turns make D2's 3,
-//!   a quarter and a half turn D4's 7), identity excluded. With one
-//!   continuous axis, its rotations are represented by the continuous entry
+//!   under composition, rotations within `merge_degrees` taken as one: three
+//!   half turns give D2's 3, a quarter and a half turn D4's 7), identity
+//!   excluded. With one continuous axis its turns are the continuous entry
 //!   and the discrete list holds one rotation per coset (a plain cylinder:
-//!   one half turn about a horizontal axis), as BOP's toolkit composes them;
-//!   `rotations` lists the whole set with the continuous axis discretised to
-//!   `continuous_steps` (16, as the loss uses). If the found rotations
-//!   generate no group of at most `MAX_GROUP` elements at that tolerance,
-//!   `closed` is false and the list holds the found rotations' powers only.
-//! - Colour matters: model points carry their vertex colours, and a match
-//!   costs lambda per unit of RGB distance (`colour_weight`), so a labelled
-//!   can is not symmetric about its axis while a plain bowl is.
+//!   one half turn about one horizontal axis), as BOP's toolkit composes
+//!   them; `rotations` lists the whole set with the continuous axis
+//!   discretised to `continuous_steps` (16, as the loss uses). If the found
+//!   rotations generate no group of at most `MAX_GROUP` classes, or there are
+//!   two continuous axes, `closed` is false and the discrete list holds the
+//!   found rotations' powers only.
+//! - Colour matters: points carry the vertex colours (interpolated), and a
+//!   match costs `colour_weight` (1) diameters per unit of RGB distance, so a
+//!   labelled can is not symmetric about its axis while a plain bowl is
+//!   (`objective.rs` says why the minimum runs over 8 geometric neighbours).
+//! - Work is bounded: point sets, steps, extra axes and neighbours have
+//!   documented limits, and a stage's candidates x queries x targets must
+//!   stay within the kNN's `MAX_SEARCH_VISITS`; all checked before any work.
 
 use crate::data::bop::ModelInfo;
 use crate::data::mesh::Mesh;
@@ -257,8 +278,10 @@ pub struct Estimated {
     pub candidates: Vec<Candidate>,
     /// Whether `discrete` is the whole group the found rotations generate.
     pub closed: bool,
-    /// The sampling floors (ADD-S of the unturned queries, diameters) of the coarse and fine stages.
-    pub floors: [f64; 2],
+    /// The sampling floor (ADD-S of the unturned queries, diameters) of the coarse stage.
+    pub coarse_floor: f64,
+    /// And of the fine stage; None when no candidate got there.
+    pub fine_floor: Option<f64>,
     /// Of the surface samples, mesh units.
     pub diameter: f64,
     pub centroid: [f64; 3],

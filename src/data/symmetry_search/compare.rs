@@ -56,8 +56,12 @@ impl Comparison {
     pub fn matches(&self) -> bool {
         self.extra.is_empty() && self.axes.iter().all(|a| a.estimated.is_some())
     }
-    /// The largest angle between a known axis and its partner (degrees; 0 with no axes).
+    /// The largest angle between a known axis and its partner (degrees); None with no known axes or when one
+    /// has no partner.
     pub fn worst_error_deg(&self) -> Option<f64> {
+        if self.axes.is_empty() {
+            return None;
+        }
         self.axes.iter().map(|a| a.estimated.map(|e| e.1)).try_fold(0.0, |m: f64, e| e.map(|e| m.max(e)))
     }
 }

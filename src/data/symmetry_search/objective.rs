@@ -63,6 +63,14 @@ pub fn objective_graph(pts: &SurfacePoints, obj: &Objective, angles: &[f64], tra
     let b = angles.len();
     let nt = obj.targets.min(pts.points.len());
     let (nq, k) = (obj.queries.min(pts.queries.len()), obj.neighbours);
+    if b == 0 || nt == 0 || nq == 0 || pts.colours.len() < nt || pts.query_colours.len() < nq {
+        return Err(crate::Error::Shape(format!(
+            "symmetry objective: needs candidates, targets and queries with colours, got {b} angles, {nt} targets \
+                ({} colours), {nq} queries ({} colours)",
+            pts.colours.len(),
+            pts.query_colours.len()
+        )));
+    }
     let mut g = Graph::new();
     let flat = |v: &[[f32; 3]]| v.iter().flatten().copied().collect::<Vec<f32>>();
     let targets = g.constant("symmetry.targets", Tensor::from_f32([nt, 3], flat(&pts.points[..nt]))?)?;
@@ -107,7 +115,9 @@ pub fn objective_graph(pts: &SurfacePoints, obj: &Objective, angles: &[f64], tra
     let q_flat = g.reshape(q, &[1, (b * nq) as i64, 3])?;
     let cloud = g.reshape(targets, &[1, nt as i64, 3])?;
     let (idx, _) = g.knn(q_flat, cloud, None, k)?;
+    // The matched targets and their colours are data: the gradient moves the turned points only.
     let near = g.gather(targets, idx, 0)?;
+    let near = g.stop_gradient(near)?;
     let near = g.reshape(near, &[b as i64, nq as i64, k as i64, 3])?;
     let q4 = g.reshape(q, &[b as i64, nq as i64, 1, 3])?;
     let diff = g.sub(near, q4)?;
@@ -117,6 +127,7 @@ pub fn objective_graph(pts: &SurfacePoints, obj: &Objective, angles: &[f64], tra
     let d2 = g.add(d2, eps)?;
     let dist = g.sqrt(d2)?;
     let near_c = g.gather(target_colours, idx, 0)?;
+    let near_c = g.stop_gradient(near_c)?;
     let near_c = g.reshape(near_c, &[b as i64, nq as i64, k as i64, 3])?;
     let dc = g.sub(near_c, query_colours)?;
     let dc2 = g.mul(dc, dc)?;

@@ -7,7 +7,8 @@ use super::objective::{Objective, optimise_axes};
 use super::sampling::{SurfacePoints, surface_points};
 use super::{Candidate, Estimated, Fit, FoundAxis, GENERIC_TURN, MAX_GROUP, ORDERS, Order, SearchOptions, Stage};
 use crate::data::mesh::Mesh;
-use crate::{Device, Result};
+use crate::ops::neighbors::MAX_SEARCH_VISITS;
+use crate::{Device, Error, Result};
 use std::f64::consts::TAU;
 use std::sync::Arc;
 
@@ -74,6 +75,19 @@ fn stage(
 }
 
 pub fn run(mesh: &Mesh, opts: &SearchOptions, device: Option<&Arc<Device>>) -> Result<Estimated> {
+    // The worst case of both stages before any work: at most 12 initial axes of our own, every candidate kept,
+    // plus the floor.
+    let most = (12 + opts.extra_axes.len()) * ORDERS.len() + 1;
+    for (what, st) in [("coarse", &opts.coarse), ("fine", &opts.fine)] {
+        let pairs = most as u64 * st.queries as u64 * st.targets as u64;
+        if pairs > MAX_SEARCH_VISITS {
+            return Err(Error::Attr(format!(
+                "symmetry search: the {what} stage could compare {} candidates x {} queries x {} targets = {pairs} \
+                    pairs, more than the kNN's limit of {MAX_SEARCH_VISITS}; use fewer points or extra axes",
+                most, st.queries, st.targets
+            )));
+        }
+    }
     let pts = surface_points(mesh, opts.fine.targets, opts.fine.queries, opts.seed)?;
     let starts = initial_axes(&pts, &opts.extra_axes);
     let (mut start, mut orders) = (Vec::new(), Vec::new());
@@ -89,12 +103,12 @@ pub fn run(mesh: &Mesh, opts: &SearchOptions, device: Option<&Arc<Device>>) -> R
     let kept: Vec<usize> = (0..start.len()).filter(|&i| coarse_excess[i] < opts.screen).collect();
     let mut fine: Vec<Option<Fit>> = vec![None; start.len()];
     let mut axes = coarse_axes.clone();
-    let mut floor = f64::NAN;
+    let mut fine_floor = None;
     if !kept.is_empty() {
         let from: Vec<[f64; 3]> = kept.iter().map(|&i| coarse_axes[i]).collect();
         let at: Vec<f64> = kept.iter().map(|&i| angles[i]).collect();
-        let (fine_axes, add_s, f) = stage(&pts, opts, &opts.fine, &from, &at, device)?;
-        floor = f;
+        let (fine_axes, add_s, floor) = stage(&pts, opts, &opts.fine, &from, &at, device)?;
+        fine_floor = Some(floor);
         for (k, &i) in kept.iter().enumerate() {
             fine[i] = Some(Fit { order: orders[i], add_s: add_s[k], excess: add_s[k] - floor });
             axes[i] = fine_axes[k];
@@ -118,7 +132,8 @@ pub fn run(mesh: &Mesh, opts: &SearchOptions, device: Option<&Arc<Device>>) -> R
         axes: found,
         candidates,
         closed,
-        floors: [coarse_floor, floor],
+        coarse_floor,
+        fine_floor,
         diameter: pts.diameter,
         centroid: pts.centroid,
         continuous_steps: opts.continuous_steps,

@@ -13,6 +13,7 @@ pub mod points;
 pub mod sift;
 pub mod symfm6d;
 pub mod symfm6d_ops;
+pub mod symmetry;
 pub mod xyz_maps;
 
 use crate::device::Device;
@@ -496,6 +497,7 @@ pub fn cases() -> Result<Vec<Case>> {
     v.extend(symfm6d_ops::cases()?);
     v.extend(sift::cases()?);
     v.extend(xyz_maps::cases()?);
+    v.extend(symmetry::cases()?);
     Ok(v)
 }
 

@@ -15,4 +15,5 @@ pub mod rgbd_sim;
 pub mod scanned_meshes;
 pub mod shapes;
 pub mod sift_fps;
+pub mod symmetry_search;
 pub mod ycb_objects;

@@ -109,21 +109,26 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     }
     let mut exe = PlanFamily::new(members)?;
     let outcome = job.run(&mut exe, &stream, |s| println!("{s}"))?;
-    // The first and last 50 steps, or halves of a shorter run, so that they never share a step.
-    let window = (outcome.losses.len() / 2).clamp(1, 50);
+    println!("{}", trained_line(&outcome.losses, outcome.seconds, &out));
+    Ok(())
+}
+
+/// The closing line of a pose model's training: steps, time, the loss over
+/// the first and last 50 steps (or halves of a shorter run, so that they never
+/// share a step), the checkpoint.
+pub fn trained_line(losses: &[f32], seconds: f64, out: &std::path::Path) -> String {
+    let window = (losses.len() / 2).clamp(1, 50);
     let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
-    let first = mean(&outcome.losses[..window.min(outcome.losses.len())]);
-    let last = mean(&outcome.losses[outcome.losses.len().saturating_sub(window)..]);
-    println!(
-        "trained {} steps in {:.0} s ({:.2} s per step); loss over the first and last {window} step{} {first:.4} -> \
-            {last:.4}; wrote {}",
-        outcome.losses.len(),
-        outcome.seconds,
-        outcome.seconds / outcome.losses.len().max(1) as f64,
+    let first = mean(&losses[..window.min(losses.len())]);
+    let last = mean(&losses[losses.len().saturating_sub(window)..]);
+    format!(
+        "trained {} steps in {seconds:.0} s ({:.2} s per step); loss over the first and last {window} step{} \
+            {first:.4} -> {last:.4}; wrote {}",
+        losses.len(),
+        seconds / losses.len().max(1) as f64,
         if window == 1 { "" } else { "s" },
         out.display()
-    );
-    Ok(())
+    )
 }
 
 pub struct EvalArgs {

@@ -133,23 +133,57 @@ impl Config {
     }
 
     pub fn metadata(&self) -> Vec<(String, String)> {
-        let objects = self.objects.iter().map(|o| o.to_string()).collect::<Vec<_>>().join(",");
-        vec![
-            ("model".into(), NAME.into()),
-            ("config".into(), self.size.into()),
-            ("objects".into(), objects),
-            ("width".into(), self.width.to_string()),
-            ("height".into(), self.height.to_string()),
-            ("seed".into(), self.seed.to_string()),
-        ]
+        pose_metadata(NAME, self.size, &self.objects, self.width, self.height, self.seed)
     }
 
     pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>, path: &std::path::Path) -> Result<Config> {
-        if meta.get("model").map(String::as_str) != Some(NAME) {
+        let f = PoseFields::read(meta, path, NAME)?;
+        let mut cfg = Config::new(&f.config, f.objects)?;
+        (cfg.width, cfg.height, cfg.seed) = (f.width, f.height, f.seed);
+        Ok(cfg)
+    }
+}
+
+/// The checkpoint metadata both pose models (MV6D, SyMFM6D) write.
+pub fn pose_metadata(
+    model: &str,
+    size: &str,
+    objects: &[u32],
+    width: usize,
+    height: usize,
+    seed: u64,
+) -> Vec<(String, String)> {
+    let objects = objects.iter().map(|o| o.to_string()).collect::<Vec<_>>().join(",");
+    vec![
+        ("model".into(), model.into()),
+        ("config".into(), size.into()),
+        ("objects".into(), objects),
+        ("width".into(), width.to_string()),
+        ("height".into(), height.to_string()),
+        ("seed".into(), seed.to_string()),
+    ]
+}
+
+/// `pose_metadata` read back, checked to be of `model`.
+pub struct PoseFields {
+    pub config: String,
+    pub objects: Vec<u32>,
+    pub width: usize,
+    pub height: usize,
+    pub seed: u64,
+}
+
+impl PoseFields {
+    pub fn read(
+        meta: &std::collections::BTreeMap<String, String>,
+        path: &std::path::Path,
+        model: &str,
+    ) -> Result<PoseFields> {
+        if meta.get("model").map(String::as_str) != Some(model) {
             return Err(Error::file(
                 path,
                 format!(
-                    "is not a {NAME} checkpoint (its metadata names model '{}')",
+                    "is not a {model} checkpoint (its metadata names model '{}')",
                     meta.get("model").map(String::as_str).unwrap_or("none")
                 ),
             ));
@@ -161,10 +195,12 @@ impl Config {
             .split(',')
             .map(|s| s.parse().map_err(|_| Error::file(path, "checkpoint metadata 'objects' is not a list of ids")))
             .collect::<Result<_>>()?;
-        let mut cfg = Config::new(&get("config")?, objects)?;
-        cfg.width = get("width")?.parse().map_err(|_| Error::file(path, "bad 'width' in the metadata"))?;
-        cfg.height = get("height")?.parse().map_err(|_| Error::file(path, "bad 'height' in the metadata"))?;
-        cfg.seed = get("seed")?.parse().unwrap_or(0);
-        Ok(cfg)
+        Ok(PoseFields {
+            config: get("config")?,
+            objects,
+            width: get("width")?.parse().map_err(|_| Error::file(path, "bad 'width' in the metadata"))?,
+            height: get("height")?.parse().map_err(|_| Error::file(path, "bad 'height' in the metadata"))?,
+            seed: get("seed")?.parse().unwrap_or(0),
+        })
     }
 }

@@ -5,7 +5,7 @@ use super::graph::{self, Purpose};
 use super::{Config, eval};
 use crate::graph::{AnyExecutor, Plan, PlanFamily};
 use crate::models::cli_support::{adapter_label, bar};
-use crate::models::mv6d::commands::{PoseArgs, PoseNet, pose_with};
+use crate::models::mv6d::commands::{PoseArgs, PoseNet, pose_with, trained_line};
 use crate::models::mv6d::job::{dataset_objects, load_split, scenes_per_step, view_counts};
 use crate::models::mv6d::pose::PointVotes;
 use crate::models::mv6d::sample::{LoadedScene, ObjectModel};
@@ -105,19 +105,7 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     );
     let mut exe = PlanFamily::new(members)?;
     let outcome = job.run(&mut exe, &stream, slots, |s| println!("{s}"))?;
-    let window = (outcome.losses.len() / 2).clamp(1, 50);
-    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
-    let first = mean(&outcome.losses[..window.min(outcome.losses.len())]);
-    let last = mean(&outcome.losses[outcome.losses.len().saturating_sub(window)..]);
-    println!(
-        "trained {} steps in {:.0} s ({:.2} s per step); loss over the first and last {window} step{} {first:.4} -> \
-            {last:.4}; wrote {}",
-        outcome.losses.len(),
-        outcome.seconds,
-        outcome.seconds / outcome.losses.len().max(1) as f64,
-        if window == 1 { "" } else { "s" },
-        out.display()
-    );
+    println!("{}", trained_line(&outcome.losses, outcome.seconds, &out));
     Ok(())
 }
 

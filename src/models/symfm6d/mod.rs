@@ -194,38 +194,13 @@ impl Config {
     }
 
     pub fn metadata(&self) -> Vec<(String, String)> {
-        let objects = self.objects.iter().map(|o| o.to_string()).collect::<Vec<_>>().join(",");
-        vec![
-            ("model".into(), NAME.into()),
-            ("config".into(), self.size.into()),
-            ("objects".into(), objects),
-            ("width".into(), self.width.to_string()),
-            ("height".into(), self.height.to_string()),
-            ("seed".into(), self.seed.to_string()),
-        ]
+        crate::models::mv6d::pose_metadata(NAME, self.size, &self.objects, self.width, self.height, self.seed)
     }
 
     pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>, path: &std::path::Path) -> Result<Config> {
-        if meta.get("model").map(String::as_str) != Some(NAME) {
-            return Err(Error::file(
-                path,
-                format!(
-                    "is not a {NAME} checkpoint (its metadata names model '{}')",
-                    meta.get("model").map(String::as_str).unwrap_or("none")
-                ),
-            ));
-        }
-        let get = |k: &str| {
-            meta.get(k).cloned().ok_or_else(|| Error::file(path, format!("checkpoint metadata has no '{k}'")))
-        };
-        let objects: Vec<u32> = get("objects")?
-            .split(',')
-            .map(|s| s.parse().map_err(|_| Error::file(path, "checkpoint metadata 'objects' is not a list of ids")))
-            .collect::<Result<_>>()?;
-        let mut cfg = Config::new(&get("config")?, objects)?;
-        cfg.width = get("width")?.parse().map_err(|_| Error::file(path, "bad 'width' in the metadata"))?;
-        cfg.height = get("height")?.parse().map_err(|_| Error::file(path, "bad 'height' in the metadata"))?;
-        cfg.seed = get("seed")?.parse().unwrap_or(0);
+        let f = crate::models::mv6d::PoseFields::read(meta, path, NAME)?;
+        let mut cfg = Config::new(&f.config, f.objects)?;
+        (cfg.width, cfg.height, cfg.seed) = (f.width, f.height, f.seed);
         Ok(cfg)
     }
 }

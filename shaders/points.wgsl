@@ -488,7 +488,10 @@ fn knn_brute(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     let nv = valid_count(b);
     topk_clear();
     if (p.first == 0u) { knn_load(o); }
-    for (var j = p.j0; j < min(p.j1, nv); j = j + 1u) {
+    // Every distance from a non-finite query ranks as +inf: only the first k
+    // points of a chunk can enter its list (ties go by index).
+    let end = select(min(p.j1, nv), min(min(p.j1, nv), p.j0 + p.k), !is_finite3(q));
+    for (var j = p.j0; j < end; j = j + 1u) {
         topk_insert(rank_d2(point(b, j), q), j, p.k);
     }
     knn_store(o);

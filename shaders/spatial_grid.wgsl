@@ -39,6 +39,10 @@ struct Params {
     budget: u32,     // loop iterations per query and dispatch
     work_limit: u32, // most own-cell points of all queries, in units of 16
     cell_hint: u32,  // 1: grid word 4 of each cloud holds the cell size to use
+    per_cell: u32,   // points per cell of the box the volume rule aims at
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 @group(0) @binding(0) var<uniform> p: Params;
 
@@ -200,7 +204,7 @@ fn grid_bounds(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     if (e > 0.0) {
         // Flat axes count as a thousandth of the largest for the volume.
         let vol_ext = max(ext, vec3<f32>(e * 1e-3));
-        let target_cells = f32(min(max(nv / 8u, 1u), p.cap));
+        let target_cells = f32(min(max(nv / max(p.per_cell, 1u), 1u), p.cap));
         h = select(pow(vol_ext.x * vol_ext.y * vol_ext.z / target_cells, 1.0 / 3.0), hint, hinted);
         h = max(h, e / 1024.0);
         for (var tries = 0u; tries < 64u; tries = tries + 1u) {
@@ -317,6 +321,8 @@ fn grid_gather(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
 @group(0) @binding(6) var<storage, read_write> out_idx: array<u32>;
 @group(0) @binding(7) var<storage, read_write> out_val: array<u32>;
 @group(0) @binding(8) var<storage, read> query_order: array<u32>;
+// knn_grid: the valid points per cloud (the points themselves when there is no count: then unread).
+@group(0) @binding(9) var<storage, read> search_count: array<u32>;
 
 fn query(b: u32, i: u32) -> vec3<f32> {
     let at = (b * p.m + i) * 3u;
@@ -377,6 +383,17 @@ fn knn_grid(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     if (state == DONE) { return; }
     let b = o / p.m;
     let q = query(b, o % p.m);
+    if (!is_finite3(q)) {
+        // Every distance from a non-finite query ranks as +inf, so its list
+        // is the first k valid indices (ties go by index), without a walk.
+        let nv = select(p.n, min(search_count[b], p.n), p.has_count == 1u);
+        for (var j = 0u; j < p.k; j = j + 1u) {
+            out_idx[o * p.k + j] = select(0u, min(j, nv - 1u), nv > 0u);
+            out_val[o * p.k + j] = INF;
+        }
+        grid_out[cur + 6u] = DONE;
+        return;
+    }
     let gr = load_grid_rw(b);
     let a = select(select(0u, 1u, (gr.g.y > gr.g.x) & (gr.g.y >= gr.g.z)), 2u, (gr.g.z > gr.g.x) & (gr.g.z > gr.g.y));
     let c = swap_axes(cell_in(gr, q), a);

@@ -80,6 +80,41 @@ fn knn_orders_by_distance_then_index_and_repeats_the_last_neighbour() {
 }
 
 #[test]
+fn knn_of_a_non_finite_query_lists_the_first_valid_indices_at_infinity() {
+    // Every distance from a query with a NaN or infinite coordinate ranks as +inf, so the tie rule leaves the
+    // first k valid indices; the kernels write that list without a search (grid) or a scan (brute force).
+    let (nan, inf) = (f32::NAN, f32::INFINITY);
+    let cloud = pts(1, &[[2.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0; 3], [0.0, 0.0, -1.0], [5.0; 3]]);
+    let q = pts(1, &[[nan, 0.0, 0.0], [0.0; 3], [inf, 0.0, 0.0], [0.0, nan, -inf]]);
+    for search in [Search::Brute, Search::Grid] {
+        for (k, out) in run(Arc::new(Knn { k: 3, search }), vec![q.clone(), cloud.clone()]).iter().enumerate() {
+            assert_eq!(u32s(&out[0]), [0, 1, 2, 2, 1, 3, 0, 1, 2, 0, 1, 2], "{} {search:?}", WHO[k]);
+            let d = f32v(&out[1]);
+            assert_eq!(d[3..6], [0.0, 1.0, 1.0], "{} {search:?}", WHO[k]);
+            assert!(d[..3].iter().chain(&d[6..]).all(|&v| v == inf), "{} {search:?}: {d:?}", WHO[k]);
+        }
+        // Two valid points: the list repeats the last of them.
+        let count = Tensor::from_u32([1], vec![2]).unwrap();
+        for out in run(Arc::new(Knn { k: 3, search }), vec![q.clone(), cloud.clone(), count]) {
+            assert_eq!(u32s(&out[0]), [0, 1, 1, 1, 0, 0, 0, 1, 1, 0, 1, 1], "{search:?}");
+        }
+    }
+    // A cloud longer than one brute-force dispatch (its chunks carry the list over): the later chunks add nothing.
+    let n = 70_000;
+    let big: Vec<[f32; 3]> = (0..n).map(|i| [(i % 97) as f32, (i % 89) as f32, (i / 97) as f32 * 0.01]).collect();
+    let q = pts(1, &[[nan; 3], [3.0, 4.0, 0.5]]);
+    let outs: Vec<Vec<Tensor>> = [Search::Brute, Search::Grid]
+        .into_iter()
+        .flat_map(|search| run(Arc::new(Knn { k: 4, search }), vec![q.clone(), pts(1, &big)]))
+        .collect();
+    for out in &outs {
+        assert_eq!(u32s(&out[0])[..4], [0, 1, 2, 3]);
+        assert_eq!(u32s(&out[0]), u32s(&outs[0][0]));
+        assert_eq!(f32v(&out[1]), f32v(&outs[0][1]));
+    }
+}
+
+#[test]
 fn ball_query_is_strict_in_index_order_and_fills_with_the_first_hit() {
     // radius 1: index 0 at distance exactly 1 is outside; 1, 3, 4 inside.
     let cloud = pts(1, &[[1.0, 0.0, 0.0], [0.5, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0; 3]]);

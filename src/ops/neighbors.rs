@@ -49,6 +49,15 @@ pub const KMAX: usize = 64;
 pub const GRID_MIN_POINTS_KNN: usize = 512;
 pub const GRID_MIN_POINTS_BALL: usize = 2048;
 
+/// kNN of at most `FEW_NEIGHBOURS` takes the grid from `GRID_MIN_POINTS_FEW`
+/// points when queries x points reach `GRID_MIN_PAIRS_FEW`: its cells are
+/// small then (`points_per_cell`), so the walks are short. Measured on
+/// SyMFM6D's clouds (bench --filter symfm6d --profile, llvmpipe): 1-NN of
+/// 14400 pixels in 192 points 76 -> 41 ms, of 3600 in 48 points 6.6 -> 5.2 ms.
+pub const FEW_NEIGHBOURS: usize = 4;
+pub const GRID_MIN_POINTS_FEW: usize = 32;
+pub const GRID_MIN_PAIRS_FEW: usize = 1 << 16;
+
 /// The most points (with repeats) all the queries of one search may visit:
 /// 2^32, about a minute of brute-force kNN on llvmpipe (2 cores).
 pub const MAX_SEARCH_VISITS: u64 = 1 << 32;
@@ -82,9 +91,18 @@ impl Search {
             _ => Err(Error::Attr(format!("algorithm must be auto, brute or grid, got '{s}'"))),
         }
     }
-    pub(crate) fn grid(self, n: usize, knn: bool) -> bool {
+    /// Whether a search of m queries per cloud of n points for k neighbours
+    /// (None: a ball query) runs on the grid.
+    pub(crate) fn grid(self, m: usize, n: usize, knn_k: Option<usize>) -> bool {
         match self {
-            Search::Auto => n >= if knn { GRID_MIN_POINTS_KNN } else { GRID_MIN_POINTS_BALL } && n <= GRID_MAX_POINTS,
+            Search::Auto => {
+                let min = match knn_k {
+                    Some(k) if k <= FEW_NEIGHBOURS && m * n >= GRID_MIN_PAIRS_FEW => GRID_MIN_POINTS_FEW,
+                    Some(_) => GRID_MIN_POINTS_KNN,
+                    None => GRID_MIN_POINTS_BALL,
+                };
+                n >= min && n <= GRID_MAX_POINTS
+            }
             Search::Brute => false,
             Search::Grid => n > 0,
         }
@@ -146,7 +164,7 @@ fn query_dims(op: &str, inputs: &[TensorInfo]) -> Result<(usize, usize, usize)> 
 pub(crate) fn check_work(
     op: &str,
     search: Search,
-    knn: bool,
+    knn_k: Option<usize>,
     (b, m, n): (usize, usize, usize),
     cpu: bool,
 ) -> Result<()> {
@@ -154,7 +172,7 @@ pub(crate) fn check_work(
         return Err(shape_err!("{op}: algorithm=grid takes clouds of at most {GRID_MAX_POINTS} points, got {n}"));
     }
     let pairs = (b as u64) * (m as u64) * (n as u64);
-    if (cpu || !search.grid(n, knn)) && pairs > MAX_SEARCH_VISITS {
+    if (cpu || !search.grid(m, n, knn_k)) && pairs > MAX_SEARCH_VISITS {
         let how = if cpu { "the CPU reference (brute force)" } else { "brute force" };
         return Err(Error::Attr(format!(
             "{op}: {how} would compare {b} x {m} x {n} = {pairs} query-point pairs, more than the limit of \
@@ -192,7 +210,7 @@ fn knn_ref(inputs: &[&Tensor], k: usize) -> Result<(Vec<u32>, Vec<f32>)> {
     let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
     let d = inputs[0].dims();
     let (b, m, n) = (d[0], d[1], inputs[1].dims()[1]);
-    check_work("knn", Search::Brute, true, (b, m, n), true)?;
+    check_work("knn", Search::Brute, Some(k), (b, m, n), true)?;
     let counts = valid_counts(inputs.get(2).copied(), b, n)?;
     let (mut idx, mut dist) = (Vec::with_capacity(b * m * k), Vec::with_capacity(b * m * k));
     for (bi, &nv) in counts.iter().enumerate() {
@@ -256,7 +274,7 @@ pub(crate) struct GridCells {
     pub cap: usize,
     /// Word 4 of each cloud's grid words (grid scratch 0), written by the op
     /// before the search, holds the cell size to use instead of the volume
-    /// rule (about 8 points per cell of the box, which puts far more in the
+    /// rule (`points_per_cell` per cell of the box, which puts far more in the
     /// cells a surface crosses); 0 or a non-finite word keeps the rule. The
     /// cells grow past it where `cap` or 1024 per axis demand.
     pub hinted: bool,
@@ -318,7 +336,21 @@ fn grid_build(
     Ok((v, [s(0), sorted, s(7), s(8)]))
 }
 
-fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, io: &SearchSlots) -> SpatialGridParams {
+/// Points per cell of the box the volume rule aims at. A kNN walk stops
+/// after the shell whose distance passes the k-th neighbour's, so its cost is
+/// the cells of about 3 x 3 x 3 shells plus the points in them, and fewer
+/// neighbours want smaller cells; surfaces put several times the box's
+/// average into the cells they cross. Measured on SyMFM6D's scene clouds
+/// (llvmpipe, bench --filter symfm6d --profile): 16-NN of 3072 points in
+/// 3072 took 40-45 ms at 4 per cell against 57-87 ms at 8; 1-NN of 14400
+/// pixels in 768 points 200 -> 106-118 ms at 2 (the cap: `grid_cap`).
+/// Ball queries keep 8.
+fn points_per_cell(knn: bool, k: usize) -> u32 {
+    if knn { (k as u32 / 4).clamp(1, 8) } else { 8 }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, knn: bool, io: &SearchSlots) -> SpatialGridParams {
     let work_limit = (MAX_SEARCH_VISITS / 16) as u32;
     SpatialGridParams {
         b: b as u32,
@@ -333,6 +365,8 @@ fn grid_params(b: usize, m: usize, n: usize, k: usize, radius: f32, io: &SearchS
         budget: GRID_QUERY_BUDGET as u32,
         work_limit,
         cell_hint: io.cells.hinted as u32,
+        per_cell: points_per_cell(knn, k),
+        ..Default::default()
     }
 }
 
@@ -401,8 +435,8 @@ pub(crate) fn search_dispatches(
     }
     let has_count = io.count.is_some();
     let [o0, o1] = io.out;
-    if search.grid(n, knn) {
-        let p = grid_params(b, m, n, k, radius, io);
+    if search.grid(m, n, knn.then_some(k)) {
+        let p = grid_params(b, m, n, k, radius, knn, io);
         let (mut v, [grid, sorted, start, end]) = grid_build(cx, io, b, n, &p)?;
         // Queries in cell order (see grid_query_keys).
         let s = |i| io.scratch_at(i);
@@ -427,7 +461,7 @@ pub(crate) fn search_dispatches(
         );
         // The search resumes from the cursors for a query's worst case.
         let entry = if knn { "knn_grid" } else { "ball_query_grid" };
-        let search = Dispatch::new("spatial_grid", entry)
+        let mut search = Dispatch::new("spatial_grid", entry)
             .uniforms(p)
             .read(io.queries)
             .read(sorted)
@@ -436,8 +470,12 @@ pub(crate) fn search_dispatches(
             .read(end)
             .write(o0)
             .write(o1)
-            .read(order)
-            .groups(cx.grid(b * m, 64));
+            .read(order);
+        if knn {
+            // The valid counts, for the lists of non-finite queries (no walk).
+            search = search.read(io.count.unwrap_or(io.points));
+        }
+        let search = search.groups(cx.grid(b * m, 64));
         v.extend(std::iter::repeat_n(search, grid_search_dispatches(n, io.cells.cap)));
         v.push(Dispatch::new("spatial_grid", "grid_check").uniforms(p).write(Slot::Fault).read(grid).groups(queries));
         return Ok(v);
@@ -476,14 +514,14 @@ impl Op for Knn {
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         let (b, m, n) = query_dims("knn", inputs)?;
         check_k("knn", self.k)?;
-        check_work("knn", self.search, true, (b, m, n), false)?;
+        check_work("knn", self.search, Some(self.k), (b, m, n), false)?;
         u32_of(b * m * self.k, "output elements")?;
         Ok(vec![TensorInfo::new(DType::U32, [b, m, self.k]), TensorInfo::new(DType::F32, [b, m, self.k])])
     }
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
         let (b, n, m) = (d[0], d[1], inputs[0].shape.dims()[1]);
-        if self.search.grid(n, true) { grid_scratch(b, n, m, grid_cap(n)) } else { Vec::new() }
+        if self.search.grid(m, n, Some(self.k)) { grid_scratch(b, n, m, grid_cap(n)) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let d = inputs[0].dims();
@@ -547,7 +585,7 @@ impl Op for BallQuery {
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         let (b, m, n) = query_dims("ball_query", inputs)?;
         check_k("ball_query", self.k)?;
-        check_work("ball_query", self.search, false, (b, m, n), false)?;
+        check_work("ball_query", self.search, None, (b, m, n), false)?;
         if !(self.radius > 0.0 && self.radius.is_finite()) {
             return Err(Error::Attr(format!("ball_query: radius must be positive and finite, got {}", self.radius)));
         }
@@ -557,13 +595,13 @@ impl Op for BallQuery {
     fn scratch(&self, inputs: &[TensorInfo], _outputs: &[TensorInfo]) -> Vec<TensorInfo> {
         let d = inputs[1].shape.dims();
         let (b, n, m) = (d[0], d[1], inputs[0].shape.dims()[1]);
-        if self.search.grid(n, false) { grid_scratch(b, n, m, grid_cap(n)) } else { Vec::new() }
+        if self.search.grid(m, n, None) { grid_scratch(b, n, m, grid_cap(n)) } else { Vec::new() }
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let (q, p) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
         let d = inputs[0].dims();
         let (b, m, n, k) = (d[0], d[1], inputs[1].dims()[1], self.k);
-        check_work("ball_query", Search::Brute, false, (b, m, n), true)?;
+        check_work("ball_query", Search::Brute, None, (b, m, n), true)?;
         let counts = valid_counts(inputs.get(2).copied(), b, n)?;
         let r2 = self.radius * self.radius;
         let (mut idx, mut cnt) = (Vec::with_capacity(b * m * k), Vec::with_capacity(b * m));

@@ -228,7 +228,7 @@ impl Op for PixelKnn {
     }
     fn infer(&self, inputs: &[TensorInfo]) -> Result<Vec<TensorInfo>> {
         let d = self.dims(inputs)?;
-        check_work("pixel_knn", self.search, true, (d.b, d.n, d.pixels), false)?;
+        check_work("pixel_knn", self.search, Some(self.k), (d.b, d.n, d.pixels), false)?;
         let out = [d.b, d.n, self.k];
         Ok(vec![TensorInfo::new(DType::U32, out), TensorInfo::new(DType::F32, out)])
     }
@@ -240,14 +240,14 @@ impl Op for PixelKnn {
         let mut v = radix_scratch(total);
         v.push(TensorInfo::new(DType::F32, [total.max(1) * 3]));
         v.push(TensorInfo::new(DType::U32, [d.b.max(1)]));
-        if self.search.grid(d.pixels, true) {
+        if self.search.grid(d.n, d.pixels, Some(self.k)) {
             v.extend(grid_scratch(d.b, d.pixels, d.n, PixelKnn::cells(&d).cap));
         }
         v
     }
     fn cpu(&self, inputs: &[&Tensor]) -> Result<Vec<Tensor>> {
         let d = self.dims(&[inputs[0].info(), inputs[1].info()])?;
-        check_work("pixel_knn", Search::Brute, true, (d.b, d.n, d.pixels), true)?;
+        check_work("pixel_knn", Search::Brute, Some(self.k), (d.b, d.n, d.pixels), true)?;
         let (q, maps) = (inputs[0].as_f32()?, inputs[1].as_f32()?);
         let hw = d.h * d.w;
         let (mut idx, mut dist) = (Vec::with_capacity(d.b * d.n * self.k), Vec::with_capacity(d.b * d.n * self.k));
@@ -305,7 +305,7 @@ impl Op for PixelKnn {
             scratch: 7,
             cells: PixelKnn::cells(&d),
         };
-        if self.search.grid(d.pixels, true) && io.cells.hinted {
+        if self.search.grid(d.n, d.pixels, Some(self.k)) && io.cells.hinted {
             // Into word 4 of each scene's grid words (grid scratch 0), read by grid_bounds.
             v.push(
                 Dispatch::new("xyz_maps", "pixel_spacing")

@@ -25,5 +25,10 @@ uniform_block! {
         work_limit: u32,
         /// 1: word 4 of each cloud's grid words holds the cell size to use (neighbors::GridCells)
         cell_hint: u32,
+        /// points per cell of the box the volume rule aims at (neighbors::points_per_cell)
+        per_cell: u32,
+        _pad0: u32,
+        _pad1: u32,
+        _pad2: u32,
     }
 }

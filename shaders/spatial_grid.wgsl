@@ -362,10 +362,10 @@ fn cursor_save(cur: u32, r: i32, c: vec3<i32>, s: u32, e: u32) {
 }
 
 // kNN by shells of cells at Chebyshev distance r = 0, 1, 2, ... around the
-// query's cell. After shell r every point not yet visited is at least r h
-// away (also for queries and points outside the box: clamping is a
-// projection), so the search stops once the k-th distance is below
-// (r - 0.01)^2 h^2: the margin covers the rounding of the cell assignment.
+// query's cell. After shell r every point not yet visited lies beyond a
+// face of the shells' block, at least r h away (also for queries and points
+// outside the box: clamping is a projection), so the search stops once the
+// k-th distance is below the nearest such face's (`unvisited_bound`).
 // Unfilled slots repeat the last neighbour; an empty cloud gives index 0
 // and distance +inf (as knn_brute).
 //
@@ -373,6 +373,21 @@ fn cursor_save(cur: u32, r: i32, c: vec3<i32>, s: u32, e: u32) {
 // below): then the rows (v, w) of all shells number at most the cells, and
 // a query's iterations stay under n + 2 cap (neighbors.rs sizes the chain).
 // Each iteration inserts one point or steps to the next cell.
+// A lower bound on the distance from q (in cell c, original axes) to every
+// point outside the block of shells 0..r: the nearest face of the block with
+// cells behind it (at least r h away; points outside the box sit in edge
+// cells, so faces at the grid's edge have nothing behind them). Less 0.01 h
+// for the rounding of the cell assignment.
+fn unvisited_bound(gr: Grid, q: vec3<f32>, c: vec3<i32>, r: i32) -> f32 {
+    let far = vec3<f32>(bitcast<f32>(INF));
+    let lo = gr.mn + vec3<f32>(c - vec3<i32>(r)) * gr.h;
+    let hi = gr.mn + vec3<f32>(c + vec3<i32>(r + 1)) * gr.h;
+    let d_lo = select(far, q - lo, c - vec3<i32>(r) > vec3<i32>(0));
+    let d_hi = select(far, hi - q, c + vec3<i32>(r) < gr.g - vec3<i32>(1));
+    let d = min(d_lo, d_hi);
+    return min(d.x, min(d.y, d.z)) - 0.01 * gr.h;
+}
+
 @compute @workgroup_size(64)
 fn knn_grid(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let sorted_o = linear_index(gid, nwg, 64u);
@@ -396,7 +411,8 @@ fn knn_grid(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     }
     let gr = load_grid_rw(b);
     let a = select(select(0u, 1u, (gr.g.y > gr.g.x) & (gr.g.y >= gr.g.z)), 2u, (gr.g.z > gr.g.x) & (gr.g.z > gr.g.y));
-    let c = swap_axes(cell_in(gr, q), a);
+    let c0 = cell_in(gr, q);
+    let c = swap_axes(c0, a);
     let g = swap_axes(gr.g, a);
     let reach = max(max(c.x, g.x - 1 - c.x), max(max(c.y, g.y - 1 - c.y), max(c.z, g.z - 1 - c.z)));
     topk_clear();
@@ -442,9 +458,9 @@ fn knn_grid(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
                 at.y = max(c.y - r, 0);
             }
             if (at.z > min(c.z + r, g.z - 1)) {
-                // Shells 0..r are done: every other point is more than r h away.
-                let bound = (f32(r) - 0.01) * gr.h;
-                if ((r >= reach) | ((top_n >= p.k) & (r > 0) & (top_wd < bound * bound))) {
+                // Shells 0..r are done: every other point lies beyond a face of their block.
+                let bound = unvisited_bound(gr, q, c0, r);
+                if ((r >= reach) | ((top_n >= p.k) & (bound > 0.0) & (top_wd < bound * bound))) {
                     done = true;
                     break;
                 }

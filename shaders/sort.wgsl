@@ -180,6 +180,10 @@ struct PrepParams {
     kind: u32,        // a KeyKind code (KEY_*, src/shader_codes.rs)
     descending: u32,
     row_len: u32,     // elements per sorted row
+    key_limit: u32,   // u32 keys: larger ones become this (0: none)
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
 }
 @group(0) @binding(0) var<uniform> pq: PrepParams;
 @group(0) @binding(1) var<storage, read> prep_in: array<u32>;
@@ -200,7 +204,9 @@ fn sort_prepare(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
             if ((k & 0x7fffffffu) > 0x7f800000u) { k = 0x7fc00000u; }
             k = select(k | 0x80000000u, ~k, (k & 0x80000000u) != 0u);
         }
-        case KEY_U32, default: {}
+        case KEY_U32, default: {
+            if (pq.key_limit != 0u) { k = min(k, pq.key_limit); }
+        }
     }
     prep_out[i] = select(k, ~k, pq.descending == 1u);
 }

@@ -364,7 +364,7 @@ enum Command {
         /// The point-cloud and geometry suite (N = 1k..128k, CPU reference and kiddo beside).
         #[arg(long)]
         points: bool,
-        /// PillarFlowNet's forward pass by stage (tiny and paper configs) with the memory plan.
+        /// PillarFlowNet's forward pass by stage (tiny and paper configs) with the memory plan, MV6D's and SyMFM6D's per view count.
         #[arg(long)]
         stages: bool,
     },
@@ -933,6 +933,38 @@ fn bench_stages_cmd(as_json: bool) -> Result<()> {
             r.pose_seconds * 1e3,
             r.objects,
             stages.join(", ")
+        );
+    }
+    let sym = bench::symfm6d::view_times(&dev, 4)?;
+    if !as_json {
+        println!(
+            "\nSyMFM6D tiny next to MV6D tiny on {} (Tables 4.7 / 4.8's shape), one symmovcam scene at 160x120, \
+                network forward pass, wall clock per run:",
+            dev.label()
+        );
+        println!(
+            "  {:>5} {:>7} {:>12} {:>15} {:>9} {:>22}",
+            "views", "points", "MV6D (ms)", "SyMFM6D (ms)", "ratio", "SyMFM6D's kNN share"
+        );
+    }
+    for r in &sym {
+        if as_json {
+            println!(
+                "{}",
+                json!({"adapter": dev.label(), "model": "symfm6d tiny vs mv6d tiny", "views": r.views,
+                    "points": r.points, "mv6d_ms": r.mv6d_seconds * 1e3, "symfm6d_ms": r.symfm6d_seconds * 1e3,
+                        "symfm6d_search_share": r.symfm6d_search_share})
+            );
+            continue;
+        }
+        println!(
+            "  {:>5} {:>7} {:>12.1} {:>15.1} {:>8.2}x {:>21.0}%",
+            r.views,
+            r.points,
+            r.mv6d_seconds * 1e3,
+            r.symfm6d_seconds * 1e3,
+            r.symfm6d_seconds / r.mv6d_seconds,
+            100.0 * r.symfm6d_search_share
         );
     }
     Ok(())

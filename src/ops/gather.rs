@@ -567,6 +567,23 @@ pub fn samples() -> Vec<Sample> {
         tol: Tol::EXACT,
         edge_case: false,
     });
+    // Indices far past the axis (above every bit the sort's passes look at): they must neither land among the
+    // segments nor split them. Before keys were clamped to the axis length, these sums came out wrong.
+    let mut far = uints([131_072], 35_200, 699).as_u32().expect("u32").to_vec();
+    for (i, v) in far.iter_mut().enumerate().filter(|(i, _)| i % 7 == 3) {
+        *v = [u32::MAX, 1 << 31, 65_536 + (i as u32 % 1000), 35_200][i % 4];
+    }
+    v.push(Sample {
+        name: "scatter add=true sorted: [35200, 3] <- 131072 indices, every 7th far out of range".into(),
+        op: Arc::new(Scatter { axis: 0, add: true }),
+        inputs: vec![
+            normal([35_200, 3], 700),
+            Tensor::from_u32([131_072], far).expect("idx"),
+            normal([131_072, 3], 701),
+        ],
+        tol: Tol::EXACT,
+        edge_case: true,
+    });
     v.push(Sample {
         name: "scatter add=true sorted: one target of 120000 indices (chunked segment)".into(),
         op: Arc::new(Scatter { axis: 0, add: true }),

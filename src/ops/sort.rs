@@ -116,6 +116,10 @@ pub fn sort_segments(
                 kind: KeyKind::U32.code(),
                 descending: 0,
                 row_len: 1,
+                // Keys past the segments all become n_keys, which the passes' bits still hold: a larger
+                // key sorted by its low bits alone would land among (and split) the segments.
+                key_limit: u32_of(n_keys, "keys")?,
+                ..Default::default()
             })
             .read(keys_slot)
             .write(s(0))
@@ -220,6 +224,7 @@ pub fn sort_rows(
         kind: kind.code(),
         descending: descending as u32,
         row_len: u32_of(row, "row")?,
+        ..Default::default()
     };
     let s = |i| Slot::Scratch(base + i);
     let mut v =

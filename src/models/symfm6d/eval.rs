@@ -164,7 +164,7 @@ pub fn evaluate(
     };
     if let Some((pck, pcfg, p)) = &plain {
         let net = AnyNet::Sym(Network::load(pck, pcfg, 1, device.as_ref())?);
-        plan.push(("FFB6D-like (SyMFM6D, no sym. loss)".into(), 1, label(p), net, &sym_models));
+        plan.push(("FFB6D-like".into(), 1, label(p), net, &sym_models));
     }
     plan.push((
         "SyMFM6D".into(),
@@ -240,7 +240,10 @@ impl Report {
             self.scenes
         );
         for c in &self.columns {
-            s += &format!("  {} ({} view{}): {}\n", c.method, c.views, if c.views == 1 { "" } else { "s" }, c.weights);
+            // The single-view baseline is SyMFM6D's network without the symmetry loss (sec. 4.8.4).
+            let what = if c.method == "FFB6D-like" { ", SyMFM6D without the symmetry loss" } else { "" };
+            let plural = if c.views == 1 { "" } else { "s" };
+            s += &format!("  {} ({} view{plural}{what}): {}\n", c.method, c.views, c.weights);
         }
         s += "\n";
         self.header(&mut s, "all objects");

@@ -24,6 +24,11 @@ uniform_block! {
         descending: u32,
         /// elements per sorted row
         row_len: u32,
+        /// u32 keys: larger ones become this (0: none), so that the passes over its bits order them all
+        key_limit: u32,
+        _p0: u32,
+        _p1: u32,
+        _p2: u32,
     }
 }
 

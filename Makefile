@@ -21,8 +21,10 @@ FASHION_DIR := /usr/share/datasets/fashion-mnist
 # of the training set's generator run): Table 4.4's metrics with the
 # single-view and late-fusion baselines (from the network trained on single
 # views), and one scene's poses (BOP CSV and
-# overlays); and the MV6D fine-tuned on movingcam with 1-4 views on 4 of its
-# held-out scenes, by view count.
+# overlays); the MV6D fine-tuned on movingcam with 1-4 views on 4 of its
+# held-out scenes, by view count; and SyMFM6D on 4 held-out symmovcam scenes
+# (Table 4.6's columns: with and without the symmetry loss, 1 and 3 views,
+# MV6D trained on the same scenes), Fig. 4.10's picture and one scene's poses.
 demo: vulkan-driver toolchain
 	$(CARGO) build --release --bin percept
 	$(PERCEPT) info
@@ -42,6 +44,12 @@ demo: vulkan-driver toolchain
 	    --out target/demo/mv6d-pose
 	$(PERCEPT) synth-rgbd --out target/demo/movingcam --preset movingcam --scenes 300 --seed 0 --size 160x120 --only test
 	$(PERCEPT) eval mv6d --weights weights/mv6d-tiny-movingcam.safetensors --data target/demo/movingcam --views 1,2,4 --max-scenes 4
+	$(PERCEPT) synth-rgbd --out target/demo/symmovcam --preset symmovcam --scenes 300 --seed 0 --size 160x120 --only test
+	$(PERCEPT) eval symfm6d --weights weights/symfm6d-tiny.safetensors --plain-weights weights/symfm6d-tiny-plain.safetensors \
+	    --mv6d-weights weights/mv6d-tiny-symmovcam.safetensors --data target/demo/symmovcam --views 3 --max-scenes 4 \
+	    --picture target/demo/symfm6d-keypoints.png
+	$(PERCEPT) pose --weights weights/symfm6d-tiny.safetensors --scene target/demo/symmovcam/test/000270 --views 0,1,2 \
+	    --out target/demo/symfm6d-pose
 
 # The lint gates, then the whole test suite (unit, integration, CLI, examples,
 # README doctest).

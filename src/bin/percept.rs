@@ -364,7 +364,8 @@ enum Command {
         /// The point-cloud and geometry suite (N = 1k..128k, CPU reference and kiddo beside).
         #[arg(long)]
         points: bool,
-        /// PillarFlowNet's forward pass by stage (tiny and paper configs) with the memory plan, MV6D's and SyMFM6D's per view count.
+        /// PillarFlowNet's forward pass by stage (tiny and paper configs) with the memory plan; MV6D's and
+        /// SyMFM6D's per view count
         #[arg(long)]
         stages: bool,
     },

@@ -361,18 +361,6 @@ fn cursor_save(cur: u32, r: i32, c: vec3<i32>, s: u32, e: u32) {
     grid_out[cur + 7u] = top_n;
 }
 
-// kNN by shells of cells at Chebyshev distance r = 0, 1, 2, ... around the
-// query's cell. After shell r every point not yet visited lies beyond a
-// face of the shells' block, at least r h away (also for queries and points
-// outside the box: clamping is a projection), so the search stops once the
-// k-th distance is below the nearest such face's (`unvisited_bound`).
-// Unfilled slots repeat the last neighbour; an empty cloud gives index 0
-// and distance +inf (as knn_brute).
-//
-// The walk runs in coordinates whose x axis is the grid's longest (u, v, w
-// below): then the rows (v, w) of all shells number at most the cells, and
-// a query's iterations stay under n + 2 cap (neighbors.rs sizes the chain).
-// Each iteration inserts one point or steps to the next cell.
 // A lower bound on the distance from q (in cell c, original axes) to every
 // point outside the block of shells 0..r: the nearest face of the block with
 // cells behind it (at least r h away; points outside the box sit in edge
@@ -388,6 +376,18 @@ fn unvisited_bound(gr: Grid, q: vec3<f32>, c: vec3<i32>, r: i32) -> f32 {
     return min(d.x, min(d.y, d.z)) - 0.01 * gr.h;
 }
 
+// kNN by shells of cells at Chebyshev distance r = 0, 1, 2, ... around the
+// query's cell. After shell r every point not yet visited lies beyond a
+// face of the shells' block, at least r h away (also for queries and points
+// outside the box: clamping is a projection), so the search stops once the
+// k-th distance is below the nearest such face's (`unvisited_bound`).
+// Unfilled slots repeat the last neighbour; an empty cloud gives index 0
+// and distance +inf (as knn_brute).
+//
+// The walk runs in coordinates whose x axis is the grid's longest (u, v, w
+// below): then the rows (v, w) of all shells number at most the cells, and
+// a query's iterations stay under n + 2 cap (neighbors.rs sizes the chain).
+// Each iteration inserts one point or steps to the next cell.
 @compute @workgroup_size(64)
 fn knn_grid(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let sorted_o = linear_index(gid, nwg, 64u);

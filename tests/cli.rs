@@ -2,6 +2,7 @@
 
 mod common;
 
+use common::assert_clean_failure;
 use percept::ops::testdata::normal;
 use percept::{Tensor, npy};
 use std::path::{Path, PathBuf};
@@ -15,16 +16,6 @@ fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("percept-cli-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// A failure is one line on stderr, exit code 1, and never a panic.
-fn assert_clean_failure(out: &Output, want: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("percept:")).collect();
-    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(lines[0].starts_with("percept: error: ") && lines[0].contains(want), "want '{want}' in: {err}");
 }
 
 #[test]

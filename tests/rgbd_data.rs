@@ -2,6 +2,9 @@
 //! through the BOP reader: layout, conventions (depth, intrinsics, poses
 //! agree with each other), presets and determinism.
 
+mod common;
+
+use common::distance_to_triangle;
 use glam::{Mat3, Vec3};
 use percept::data::bop::{self, Scene};
 use percept::data::mesh::read_ply;
@@ -18,40 +21,6 @@ fn generate(preset: Preset, scenes: usize, seed: u64, tag: &str) -> PathBuf {
 
 fn scene(dir: &Path, split: &str, id: u32) -> Scene {
     Scene::load(&dir.join(split).join(format!("{id:06}"))).unwrap()
-}
-
-/// The distance from p to the triangle t (Ericson, Real-Time Collision Detection 5.1.5).
-fn distance_to_triangle(p: Vec3, t: &[Vec3; 3]) -> f32 {
-    let [a, b, c] = *t;
-    let (ab, ac, ap) = (b - a, c - a, p - a);
-    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return p.distance(a);
-    }
-    let bp = p - b;
-    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
-    if d3 >= 0.0 && d4 <= d3 {
-        return p.distance(b);
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return p.distance(a + ab * (d1 / (d1 - d3)));
-    }
-    let cp = p - c;
-    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
-    if d6 >= 0.0 && d5 <= d6 {
-        return p.distance(c);
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return p.distance(a + ac * (d2 / (d2 - d6)));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return p.distance(b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))));
-    }
-    let den = 1.0 / (va + vb + vc);
-    p.distance(a + ab * (vb * den) + ac * (vc * den))
 }
 
 fn world_from_camera(s: &Scene, im: u32) -> Rigid {

@@ -2,6 +2,9 @@
 //! surface, spread and deterministic keypoints that are not PVN3D's, the
 //! files synth-rgbd writes (keypoints.json unchanged) and `percept keypoints`.
 
+mod common;
+
+use common::{assert_clean_failure, distance_to_triangle};
 use glam::Vec3;
 use percept::data::mesh::Mesh;
 use percept::data::rgbd_scene::Preset;
@@ -10,40 +13,6 @@ use percept::data::sift_fps::{SiftFps, sift_fps_keypoints};
 use percept::data::ycb_objects::{ALL_OBJECTS, KEYPOINTS, catalog_object, keypoints};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-
-/// The distance from p to the triangle t (Ericson, Real-Time Collision Detection 5.1.5; as tests/rgbd_data.rs).
-fn distance_to_triangle(p: Vec3, t: &[Vec3; 3]) -> f32 {
-    let [a, b, c] = *t;
-    let (ab, ac, ap) = (b - a, c - a, p - a);
-    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
-    if d1 <= 0.0 && d2 <= 0.0 {
-        return p.distance(a);
-    }
-    let bp = p - b;
-    let (d3, d4) = (ab.dot(bp), ac.dot(bp));
-    if d3 >= 0.0 && d4 <= d3 {
-        return p.distance(b);
-    }
-    let vc = d1 * d4 - d3 * d2;
-    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
-        return p.distance(a + ab * (d1 / (d1 - d3)));
-    }
-    let cp = p - c;
-    let (d5, d6) = (ab.dot(cp), ac.dot(cp));
-    if d6 >= 0.0 && d5 <= d6 {
-        return p.distance(c);
-    }
-    let vb = d5 * d2 - d1 * d6;
-    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
-        return p.distance(a + ac * (d2 / (d2 - d6)));
-    }
-    let va = d3 * d6 - d5 * d4;
-    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
-        return p.distance(b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6))));
-    }
-    let den = 1.0 / (va + vb + vc);
-    p.distance(a + ab * (vb * den) + ac * (vc * den))
-}
 
 fn distance_to_mesh(p: Vec3, m: &Mesh) -> f32 {
     m.faces
@@ -153,16 +122,6 @@ fn synth_rgbd_writes_sift_keypoints_beside_an_unchanged_keypoints_json() {
 
 fn percept(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_percept")).args(args).output().expect("the binary runs")
-}
-
-/// A failure is one line on stderr, exit code 1, and never a panic.
-fn assert_clean_failure(out: &Output, want: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("percept:")).collect();
-    assert_eq!(out.status.code(), Some(1), "stderr: {err}");
-    assert!(!err.contains("panicked"), "{err}");
-    assert_eq!(lines.len(), 1, "{err}");
-    assert!(lines[0].starts_with("percept: error: ") && lines[0].contains(want), "want '{want}' in: {err}");
 }
 
 #[test]

@@ -214,7 +214,14 @@ fn tiny_training_improves_the_elbo_and_is_deterministic() {
             let ck = percept::train::trainer::checkpoint_of(&exe, &cfg.metadata()).unwrap();
             neg_elbo(&cfg, &ck, &tasks)
         };
-        let job = TrainJob { cfg: cfg.clone(), out: out.clone(), metrics: None, resume: None, progress: false };
+        let job = TrainJob {
+            cfg: cfg.clone(),
+            out: out.clone(),
+            metrics: None,
+            resume: None,
+            progress: false,
+            held_out: None,
+        };
         let outcome = job.run(&mut exe, |_| {}).unwrap();
         assert_eq!(outcome.losses.len(), 60);
         let ck = Checkpoint::load(&out).unwrap();
@@ -260,4 +267,40 @@ fn kl_warm_up_ramps_beta_and_balances_only_meanwhile() {
     assert_eq!(TaskStream::warmup(&cfg, 14), (0.5, 1.0));
     assert_eq!(TaskStream::warmup(&cfg, 29), (1.0, 1.0));
     assert_eq!(TaskStream::warmup(&cfg, 30), (1.0, 0.0));
+}
+
+#[test]
+fn held_out_curve_logs_what_eval_says_of_the_weights() {
+    use percept::models::fusionvae::curve::HeldOut;
+    let cfg = tiny(Arch::FusionVae, 100);
+    let dir = std::env::temp_dir().join(format!("percept-fusionvae-curve-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (out, log) = (dir.join("run.safetensors"), dir.join("run.metrics.jsonl"));
+    let mut exe = executor(&cfg, Mode::Train, cfg.batch);
+    let held_out = Some(HeldOut { every_steps: 50, images: 6, samples: 2, device: common::device() });
+    let job = TrainJob {
+        cfg: cfg.clone(),
+        out: out.clone(),
+        metrics: Some(log.clone()),
+        resume: None,
+        progress: false,
+        held_out,
+    };
+    job.run(&mut exe, |_| {}).unwrap();
+    let curve = percept::train::curves::read_curve(&log, "eval_mse_min").unwrap();
+    assert_eq!(curve.iter().map(|p| p.0).collect::<Vec<_>>(), vec![400.0, 800.0], "samples after steps 50 and 100");
+    assert_ne!(curve[0].1, curve[1].1, "the weights moved between the evaluations");
+    // The last point is what `percept eval fusionvae` computes from the final weights.
+    let ck = Checkpoint::load(&out).unwrap();
+    let tasks = eval::eval_tasks(&FusionSource::load(FusionKind::Mnist, Split::Test).unwrap(), 6);
+    let mut score = executor(&cfg, Mode::Score, 6);
+    load_for_inference(&mut score, &ck, false).unwrap();
+    let mut generate = executor(&cfg, Mode::Generate, 6);
+    load_for_inference(&mut generate, &ck, true).unwrap();
+    let opts = EvalOptions { images: 6, samples: 2, batch: 6 };
+    let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || {}).unwrap();
+    assert_eq!(curve[1].1, row.mse_min[4]);
+    let nll = percept::train::curves::read_curve(&log, "eval_nll_k3").unwrap();
+    assert_eq!(nll[1].1, row.nll_bpd.unwrap()[3]);
+    std::fs::remove_dir_all(&dir).ok();
 }

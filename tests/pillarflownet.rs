@@ -7,6 +7,7 @@ mod common;
 use percept::data::kitti::{self, Box7, Rigid};
 use percept::data::lidar_sim::{self, SynthOptions};
 use percept::graph::{CpuExecutor, GpuExecutor, Graph, Plan};
+use percept::models::pillarflownet::curve::HeldOut;
 use percept::models::pillarflownet::frames::{FramePair, PairSet};
 use percept::models::pillarflownet::graph::{self as pgraph, Purpose};
 use percept::models::pillarflownet::job::TrainJob;
@@ -283,8 +284,18 @@ fn small_dataset(name: &str, sequences: usize, frames: usize) -> PathBuf {
 }
 
 fn train(data: &std::path::Path, epochs: usize, out: &str) -> Vec<f32> {
+    train_with(data, epochs, out, Config::new("tiny", Mode::MultiTask).unwrap(), None, None)
+}
+
+fn train_with(
+    data: &std::path::Path,
+    epochs: usize,
+    out: &str,
+    cfg: Config,
+    metrics: Option<PathBuf>,
+    held_out: Option<HeldOut>,
+) -> Vec<f32> {
     let dev = common::device();
-    let cfg = Config::new("tiny", Mode::MultiTask).unwrap();
     let built = pgraph::build(&cfg, Purpose::Train).unwrap();
     let plan = Plan::new(&built.graph).unwrap();
     let job = TrainJob {
@@ -295,9 +306,10 @@ fn train(data: &std::path::Path, epochs: usize, out: &str) -> Vec<f32> {
         augment: false,
         limit: None,
         out: data.join(out),
-        metrics: None,
+        metrics,
         resume: None,
         progress: false,
+        held_out,
     };
     match dev {
         Some(d) => job.run(&mut GpuExecutor::new(d, &plan).unwrap(), |_| {}).unwrap().losses,
@@ -326,4 +338,46 @@ fn tiny_training_lowers_the_loss_and_repeats_bit_for_bit() {
     let r2 = eval::evaluate(&w, &set, Some(1), true, dev.as_ref(), |_, _| {}).unwrap().json();
     assert_eq!(r1, r2);
     assert_eq!(r1["methods"].as_array().unwrap().len(), 3);
+}
+
+#[test]
+fn the_global_context_branch_is_recorded_and_old_checkpoints_are_without_it() {
+    let mut cfg = Config::new("tiny", Mode::MultiTask).unwrap();
+    let plain = pgraph::build(&cfg, Purpose::Infer).unwrap().parameters;
+    cfg.global_context = true;
+    let with = pgraph::build(&cfg, Purpose::Infer).unwrap().parameters;
+    // Two linear layers from block 3's 64 channels to the flow head's 16: 64 x 16 + 16 + 16 x 16 + 16.
+    assert_eq!(with - plain, 64 * 16 + 16 + 16 * 16 + 16);
+    let path = std::path::Path::new("x.safetensors");
+    let mut meta: std::collections::BTreeMap<String, String> = cfg.metadata().into_iter().collect();
+    assert_eq!(Config::from_metadata(&meta, path).unwrap(), cfg);
+    assert_eq!(cfg.label(), "tiny+GC");
+    meta.remove("global_context");
+    assert!(!Config::from_metadata(&meta, path).unwrap().global_context, "a checkpoint from before the branch");
+    meta.insert("global_context".into(), "yes".into());
+    let e = Config::from_metadata(&meta, path).unwrap_err().to_string();
+    assert!(e.contains("x.safetensors") && e.contains("'yes'"), "{e}");
+}
+
+#[test]
+fn the_held_out_curve_logs_what_eval_says_of_the_weights() {
+    let Some(dev) = common::device() else { return };
+    let data = small_dataset("curve", 1, 3);
+    let log = data.join("run.metrics.jsonl");
+    let mut cfg = Config::new("tiny", Mode::MultiTask).unwrap();
+    cfg.global_context = true;
+    let held = HeldOut { every_epochs: 1, data: data.clone(), pairs: 1, device: Some(dev.clone()) };
+    let losses = train_with(&data, 2, "gc.safetensors", cfg, Some(log.clone()), Some(held));
+    assert_eq!(losses.len(), 4);
+    let curve = percept::train::curves::read_curve(&log, "eval_aee_static").unwrap();
+    assert_eq!(curve.iter().map(|p| p.0).collect::<Vec<_>>(), vec![2.0, 4.0], "after each epoch of 2 pairs");
+    let set = PairSet::open(&data).unwrap();
+    let w = vec![data.join("gc.safetensors")];
+    let report = eval::evaluate(&w, &set, Some(1), true, Some(&dev), |_, _| {}).unwrap().json();
+    let methods = report["methods"].as_array().unwrap();
+    assert!(methods[2]["method"].as_str().unwrap().contains("tiny+GC"), "{}", methods[2]["method"]);
+    assert_eq!(curve[1].1, methods[2]["flow"]["static"]["aee"].as_f64().unwrap(), "the last point is eval's number");
+    let icp = percept::train::curves::read_curve(&log, "eval_icp_aee_static").unwrap();
+    assert_eq!(icp[1].1, methods[1]["flow"]["static"]["aee"].as_f64().unwrap(), "ICP on the same pair");
+    assert!(percept::train::curves::read_curve(&log, "eval_ap_bev_0.5").is_ok());
 }

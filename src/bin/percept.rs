@@ -67,6 +67,31 @@ struct PillarTrainArgs {
     /// pillarflownet: use only this many (shuffled) pairs per epoch.
     #[arg(long)]
     max_pairs: Option<usize>,
+    /// pillarflownet: add the global-context branch to the flow head (the sweep's mean feature, so that every
+    /// pillar can read the ego-motion from the whole sweep; not in the dissertation's Fig. 3.5).
+    #[arg(long)]
+    global_context: bool,
+}
+
+/// Held-out evaluation during training: the learning curve, into the --metrics log.
+#[derive(clap::Args)]
+struct CurveArgs {
+    /// Evaluate on held-out data every N steps (fusionvae; a multiple of 50) or epochs (pillarflownet), and after
+    /// the last; the numbers go to the --metrics log (`percept curves` draws them).
+    #[arg(long, value_name = "N")]
+    eval_every: Option<usize>,
+    /// fusionvae: test targets of the held-out evaluation.
+    #[arg(long, default_value_t = 100)]
+    eval_images: usize,
+    /// fusionvae: samples per task of the held-out evaluation.
+    #[arg(long, default_value_t = 10)]
+    eval_samples: usize,
+    /// pillarflownet: the held-out KITTI tracking directory (default data/lidar/test).
+    #[arg(long)]
+    eval_data: Option<PathBuf>,
+    /// pillarflownet: frame pairs of the held-out evaluation (the first ones).
+    #[arg(long, default_value_t = 10)]
+    eval_pairs: usize,
 }
 
 #[derive(clap::Args)]
@@ -161,6 +186,8 @@ enum Command {
         pillar: PillarTrainArgs,
         #[command(flatten)]
         pose: PoseTrainArgs,
+        #[command(flatten)]
+        curve: CurveArgs,
     },
     /// Evaluates a trained model on its test split.
     Eval {
@@ -352,6 +379,31 @@ enum Command {
         #[arg(long, default_value = "cpu")]
         backend: String,
     },
+    /// Draws learning curves (a metric of training metrics logs against the samples seen) as a PNG line chart.
+    Curves {
+        /// A run: LABEL=METRICS.jsonl (one line each; repeat).
+        #[arg(long = "run", value_name = "LABEL=FILE")]
+        runs: Vec<String>,
+        /// The metric: a key of the logs' epoch lines, e.g. eval_mse_min, eval_aee_static or loss.
+        #[arg(long)]
+        y: String,
+        /// Multiplies every value (100: metres to cm, or values in 10^-2).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+        /// LABEL=KEY: a dashed line at the key's last value in the first run's log (e.g. ICP=eval_icp_aee_static).
+        #[arg(long = "reference", value_name = "LABEL=KEY")]
+        references: Vec<String>,
+        #[arg(long)]
+        title: Option<String>,
+        /// The y axis's label (default: the metric's key).
+        #[arg(long)]
+        y_label: Option<String>,
+        /// The y range as LO,HI (default: the data's).
+        #[arg(long, value_name = "LO,HI")]
+        y_range: Option<String>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Measures the FMA peak and copy bandwidth, then every kernel against them.
     Bench {
         #[arg(long)]
@@ -448,12 +500,15 @@ fn run() -> ExitCode {
             let args = symmetry_search::command::SymmetriesArgs { data, out, objects, options };
             backend_device(&backend).and_then(|d| symmetry_search::command::symmetries(&args, d))
         }
+        Command::Curves { runs, y, scale, references, title, y_label, y_range, out } => {
+            curves_cmd(runs, y, scale, references, title, y_label, y_range, out)
+        }
         Command::Bench { stages: true, json, .. } => bench_stages_cmd(json),
         Command::Bench { filter, json, profile, points: true, .. } => {
             bench_points_cmd(filter.as_deref(), json, profile)
         }
         Command::Bench { filter, json, profile, points: false, .. } => bench_cmd(filter.as_deref(), json, profile),
-        Command::Train { model, fusion, batch, seed, out, metrics, resume, backend, .. }
+        Command::Train { model, fusion, batch, seed, out, metrics, resume, backend, curve, .. }
             if model == fusionvae::NAME =>
         {
             let args = fusionvae::commands::TrainArgs {
@@ -469,10 +524,13 @@ fn run() -> ExitCode {
                 out,
                 metrics,
                 resume,
+                eval_every: curve.eval_every,
+                eval_images: curve.eval_images,
+                eval_samples: curve.eval_samples,
             };
             backend_device(&backend).and_then(|d| fusionvae::commands::train(&args, d))
         }
-        Command::Train { model, fusion, pillar, epochs, lr, seed, out, metrics, resume, backend, .. }
+        Command::Train { model, fusion, pillar, epochs, lr, seed, out, metrics, resume, backend, curve, .. }
             if model == pillarflownet::NAME =>
         {
             let args = pillarflownet::commands::TrainArgs {
@@ -484,9 +542,13 @@ fn run() -> ExitCode {
                 seed,
                 no_augment: pillar.no_augment,
                 max_pairs: pillar.max_pairs,
+                global_context: pillar.global_context,
                 out,
                 metrics,
                 resume,
+                eval_every: curve.eval_every,
+                eval_data: curve.eval_data.unwrap_or_else(|| PathBuf::from("data/lidar/test")),
+                eval_pairs: curve.eval_pairs,
             };
             backend_device(&backend).and_then(|d| pillarflownet::commands::train(&args, d))
         }
@@ -1273,4 +1335,34 @@ fn keypoints_cmd(data: &std::path::Path, picture: Option<&std::path::Path>, show
         println!("wrote {} ({} models, four views each)", p.display(), chosen.len());
     }
     Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn curves_cmd(
+    runs: Vec<String>,
+    y: String,
+    scale: f64,
+    references: Vec<String>,
+    title: Option<String>,
+    y_label: Option<String>,
+    y_range: Option<String>,
+    out: PathBuf,
+) -> Result<()> {
+    use percept::train::curves::{CurvesArgs, curves, labelled};
+    let runs =
+        runs.iter().map(|r| labelled(r, "--run").map(|(l, p)| (l, PathBuf::from(p)))).collect::<Result<Vec<_>>>()?;
+    let references = references.iter().map(|r| labelled(r, "--reference")).collect::<Result<Vec<_>>>()?;
+    let y_range = match y_range {
+        None => None,
+        Some(r) => {
+            let bad = || Error::Invalid(format!("--y-range must be LO,HI with LO < HI, got '{r}'"));
+            let (lo, hi) = r.split_once(',').ok_or_else(bad)?;
+            let (lo, hi): (f64, f64) = (lo.trim().parse().map_err(|_| bad())?, hi.trim().parse().map_err(|_| bad())?);
+            if lo >= hi || !lo.is_finite() || !hi.is_finite() {
+                return Err(bad());
+            }
+            Some((lo, hi))
+        }
+    };
+    curves(&CurvesArgs { runs, y, scale, references, title, y_label, y_range, out })
 }

@@ -3,6 +3,7 @@
 //! in-place optimizer updates) compiled to one Plan and run as one submit.
 
 pub mod checkpoint;
+pub mod curves;
 pub mod losses;
 pub mod optimizer;
 pub mod schedule;

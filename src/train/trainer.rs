@@ -257,8 +257,10 @@ impl<'a, E: Executor> Trainer<'a, E> {
                 metrics,
                 seconds: t0.elapsed().as_secs_f64(),
             };
-            let mut line = json!({"kind": "epoch", "epoch": epoch, "step": self.state.step, "loss": report.mean_loss,
-                "seconds": report.seconds});
+            // Samples seen so far: the x axis of a learning curve (`percept curves`).
+            let samples = self.state.step * data.batch_size();
+            let mut line = json!({"kind": "epoch", "epoch": epoch, "step": self.state.step, "samples": samples,
+                "loss": report.mean_loss, "seconds": report.seconds});
             for (k, v) in &report.metrics {
                 line[k] = json!(v);
             }

@@ -1,8 +1,9 @@
 //! PNG pictures: image grids (FusionVAE's Fig. 5.3, `percept fuse`) and
 //! bird's-eye views of LiDAR scenes (PillarFlowNet's Fig. 3.1), SIFT-FPS
-//! keypoints on rendered views of objects.
+//! keypoints on rendered views of objects, line charts (learning curves).
 
 pub mod bev;
+pub mod chart;
 pub mod grid;
 pub mod keypoints;
 

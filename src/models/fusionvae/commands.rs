@@ -1,6 +1,7 @@
 //! What `percept train fusionvae`, `percept eval fusionvae` and `percept
 //! fuse` do, behind the command line's argument parsing.
 
+use super::curve::HeldOut;
 use super::eval::{self, EvalOptions, Row};
 use super::graph::{self, Mode};
 use super::job::{TrainJob, load_for_inference};
@@ -30,6 +31,10 @@ pub struct TrainArgs {
     pub out: Option<PathBuf>,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
+    /// Held-out evaluation every this many steps (the learning curve in the metrics log).
+    pub eval_every: Option<usize>,
+    pub eval_images: usize,
+    pub eval_samples: usize,
 }
 
 impl TrainArgs {
@@ -82,8 +87,23 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     );
     let plan = Plan::new(&built.graph)?;
     let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;
-    let job =
-        TrainJob { cfg, out: out.clone(), metrics: args.metrics.clone(), resume: args.resume.clone(), progress: true };
+    if args.eval_every.is_some() && args.metrics.is_none() {
+        return Err(Error::Invalid("--eval-every writes the learning curve to the --metrics log: give one".into()));
+    }
+    let held_out = args.eval_every.map(|every_steps| HeldOut {
+        every_steps,
+        images: args.eval_images,
+        samples: args.eval_samples,
+        device: device.clone(),
+    });
+    let job = TrainJob {
+        cfg,
+        out: out.clone(),
+        metrics: args.metrics.clone(),
+        resume: args.resume.clone(),
+        progress: true,
+        held_out,
+    };
     let outcome = job.run(&mut exe, |s| println!("{s}"))?;
     println!("{} steps in {:.1} s; weights {}", outcome.losses.len(), outcome.seconds, out.display());
     Ok(())

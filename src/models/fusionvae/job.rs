@@ -4,6 +4,7 @@
 //! KL balancing during the warm-up. A step is one graph, one submit.
 
 use super::Config;
+use super::curve::{CurveEvaluator, HeldOut, row_metrics};
 use super::graph::{self, BALANCE, BETA, Mode, OFFSET, PRESENT, TARGET, VIEWS};
 use crate::data::fusion::{FusionSource, MAX_VIEWS, Task, views_of_batch};
 use crate::data::mnist::{PIXELS, SIDE, Split};
@@ -109,6 +110,8 @@ pub struct TrainJob {
     pub metrics: Option<std::path::PathBuf>,
     pub resume: Option<std::path::PathBuf>,
     pub progress: bool,
+    /// Held-out evaluation every N steps (the learning curve), into the metrics log.
+    pub held_out: Option<HeldOut>,
 }
 
 pub struct TrainOutcome {
@@ -155,15 +158,27 @@ impl TrainJob {
             }
         }
         let steps = self.cfg.steps;
+        let mut curve = self.held_out.as_ref().map(|h| CurveEvaluator::new(&self.cfg, h)).transpose()?;
         let reports = trainer.run(
             &stream,
-            |epoch, _| {
-                let (beta, _) = TaskStream::warmup(&stream.cfg, (epoch + 1) * spe - 1);
-                Ok(vec![("beta".to_string(), beta as f64)])
+            |epoch, exe| {
+                let step = (epoch + 1) * spe;
+                let (beta, _) = TaskStream::warmup(&stream.cfg, step - 1);
+                let mut metrics = vec![("beta".to_string(), beta as f64)];
+                if let Some(c) = curve.as_mut().filter(|c| c.due(step)) {
+                    metrics.extend(row_metrics(&c.evaluate(exe)?));
+                }
+                Ok(metrics)
             },
             |r| {
+                let held: String = r
+                    .metrics
+                    .iter()
+                    .filter(|(k, _)| k == "eval_mse_min" || k == "eval_nll")
+                    .map(|(k, v)| format!("  held-out {} {:.2}e-2", &k[5..], v * 100.0))
+                    .collect();
                 say(&format!(
-                    "step {:>6}/{steps}  loss {:.4} nats/dim  beta {:.2}  {:.1} s",
+                    "step {:>6}/{steps}  loss {:.4} nats/dim  beta {:.2}  {:.1} s{held}",
                     (r.epoch + 1) * spe,
                     r.mean_loss,
                     r.metrics[0].1,

@@ -11,6 +11,7 @@
 //! - `picture.rs`: the Fig. 5.3-style grid and `percept fuse`.
 
 pub mod commands;
+pub mod curve;
 pub mod eval;
 pub mod graph;
 pub mod job;

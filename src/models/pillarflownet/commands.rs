@@ -1,6 +1,7 @@
 //! What `percept train pillarflownet`, `percept eval pillarflownet` and
 //! `percept infer pillarflownet` do, behind the command line's parsing.
 
+use super::curve::HeldOut;
 use super::detect::Detector;
 use super::frames::{FramePair, Object};
 use super::graph::{self, Purpose};
@@ -24,9 +25,14 @@ pub struct TrainArgs {
     pub seed: u64,
     pub no_augment: bool,
     pub max_pairs: Option<usize>,
+    pub global_context: bool,
     pub out: Option<PathBuf>,
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
+    /// Held-out evaluation every this many epochs on the first `eval_pairs` pairs of `eval_data`.
+    pub eval_every: Option<usize>,
+    pub eval_data: PathBuf,
+    pub eval_pairs: usize,
 }
 
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
@@ -38,6 +44,10 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     }
     let mut cfg = Config::new(&args.config, Mode::parse(&args.mode)?)?;
     cfg.seed = args.seed;
+    cfg.global_context = args.global_context;
+    if args.eval_every.is_some() && args.metrics.is_none() {
+        return Err(Error::Invalid("--eval-every writes the learning curve to the --metrics log: give one".into()));
+    }
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!("pillarflownet-{}-{}.safetensors", cfg.size, cfg.mode.name()))
     });
@@ -47,7 +57,7 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     println!(
         "training PillarFlowNet {} ({}, {} parameters; {nx} x {ny} pillars of {} m, {} anchors) on {} with {}: {} \
             epochs, Adam {} x0.85 every 10 epochs, seed {}",
-        cfg.size,
+        cfg.label(),
         cfg.mode.label(),
         built.parameters,
         cfg.pillar,
@@ -71,6 +81,12 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
         metrics: args.metrics.clone(),
         resume: args.resume.clone(),
         progress: true,
+        held_out: args.eval_every.map(|every_epochs| HeldOut {
+            every_epochs,
+            data: args.eval_data.clone(),
+            pairs: args.eval_pairs,
+            device: device.clone(),
+        }),
     };
     let outcome = job.run(&mut exe, |s| println!("{s}"))?;
     let first = outcome.losses.iter().take(20).sum::<f32>() / outcome.losses.len().clamp(1, 20) as f32;

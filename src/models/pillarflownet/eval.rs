@@ -42,19 +42,31 @@ pub fn evaluate(
     max_pairs: Option<usize>,
     baselines: bool,
     device: Option<&Arc<Device>>,
-    mut progress: impl FnMut(usize, usize),
+    progress: impl FnMut(usize, usize),
 ) -> Result<Report> {
-    let pairs = max_pairs.unwrap_or(usize::MAX).min(set.pairs.len());
     let mut detectors: Vec<(String, Detector)> = Vec::new();
     for w in weights {
         let d = Detector::load(w, device)?;
         let label = format!(
             "PillarFlowNet {} ({})",
-            d.cfg.size,
+            d.cfg.label(),
             w.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
         );
         detectors.push((label, d));
     }
+    evaluate_detectors(&mut detectors, set, max_pairs, baselines, device, progress)
+}
+
+/// As `evaluate`, for detectors (named as the tables print them) that hold their weights already.
+pub fn evaluate_detectors(
+    detectors: &mut [(String, Detector)],
+    set: &PairSet,
+    max_pairs: Option<usize>,
+    baselines: bool,
+    device: Option<&Arc<Device>>,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Report> {
+    let pairs = max_pairs.unwrap_or(usize::MAX).min(set.pairs.len());
     let capacity = detectors
         .iter()
         .map(|(_, d)| d.cfg.max_points)
@@ -73,7 +85,7 @@ pub fn evaluate(
             });
         }
     }
-    for (label, d) in &detectors {
+    for (label, d) in detectors.iter() {
         methods.push(MethodResult {
             method: label.clone(),
             mode: d.cfg.mode.label().into(),

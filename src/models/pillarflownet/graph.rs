@@ -82,6 +82,25 @@ fn up_bn_relu(net: &mut Net, name: &str, x: ValueId, out: usize, k: usize) -> Re
     })
 }
 
+/// The global-context branch (`Config::global_context`): block 3's features
+/// averaged over the whole grid, through two linear layers (ReLU between) to
+/// a [1, u, 1, 1] vector that the flow head adds to every pillar before its
+/// ReLU. The static world's flow is the ego-motion, one rigid motion for the
+/// sweep; the 16-m receptive field of a pillar cannot read it where the
+/// scene looks the same in both sweeps (ground rings, facades along the
+/// road), the mean over the sweep can.
+fn global_context(net: &mut Net, block3: ValueId, u: usize) -> Result<ValueId> {
+    net.scoped("flow_context", |net| {
+        let c3 = net.channels(block3);
+        let m = net.g.global_avg_pool2d(block3)?;
+        let m = net.g.reshape(m, &[1, c3 as i64])?;
+        let h = net.linear("0", m, u, true)?;
+        let h = net.g.relu(h)?;
+        let c = net.linear("1", h, u, true)?;
+        net.g.reshape(c, &[1, u as i64, 1, 1])
+    })
+}
+
 fn encoder(net: &mut Net, cfg: &Config, name: &str, points: ValueId) -> Result<ValueId> {
     let (nx, ny) = cfg.dims();
     let (features, pillar) = net.g.pillarize(points, cfg.grid(), cfg.max_points_per_pillar, PILLAR_SEED)?;
@@ -119,7 +138,16 @@ fn forward(
         let u3 = up_bn_relu(net, "flow_up.2", outs[2], u, 4)?;
         let f = net.g.concat(&[outs[0], u2, u3], 1)?;
         mark(net, "heads");
-        let f = net.conv_bn_relu("flow_head.0", f, u, 3, 1)?;
+        let context = if cfg.global_context { Some(global_context(net, outs[2], u)?) } else { None };
+        let f = net.scoped("flow_head.0", |net| {
+            let t = net.conv_with("conv", f, u, 3, 1, 1, false)?;
+            let t = net.bn("bn", t)?;
+            let t = match context {
+                Some(c) => net.g.add(t, c)?,
+                None => t,
+            };
+            net.g.relu(t)
+        })?;
         let f = net.conv("flow_head.out", f, 3, 1, 1, 1)?;
         // [1, 3, ny, nx] -> [ny * nx, 3] -> each point's pillar row (0 outside the grid).
         let f = net.g.reshape(f, &[3, (ny * nx) as i64])?;

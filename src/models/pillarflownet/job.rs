@@ -4,6 +4,7 @@
 
 use super::Config;
 use super::augment::{self, Cutout};
+use super::curve::{CurveEvaluator, HeldOut};
 use super::frames::{PairSet, training_inputs};
 use super::graph::{self, Purpose};
 use crate::Result;
@@ -11,7 +12,7 @@ use crate::graph::Executor;
 use crate::rng::RngStream;
 use crate::tensor::Tensor;
 use crate::train::trainer::{DataSource, EpochReport, checkpoint_of};
-use crate::train::{LrSchedule, TrainConfig, Trainer};
+use crate::train::{Checkpoint, LrSchedule, TrainConfig, Trainer};
 use std::path::PathBuf;
 
 /// Every this many training pairs one is scanned for moving objects to paste.
@@ -68,6 +69,8 @@ pub struct TrainJob {
     pub metrics: Option<PathBuf>,
     pub resume: Option<PathBuf>,
     pub progress: bool,
+    /// Held-out evaluation every N epochs (the learning curve), into the metrics log.
+    pub held_out: Option<HeldOut>,
 }
 
 pub struct TrainOutcome {
@@ -109,6 +112,20 @@ impl TrainJob {
             progress: self.progress,
             metadata: meta.clone(),
         };
+        if let Some(path) = &self.resume {
+            // The branch changes the parameter set: say so rather than list the missing tensors.
+            let theirs = Config::from_metadata(&Checkpoint::load(path)?.metadata, path)?;
+            if theirs.global_context != self.cfg.global_context {
+                return Err(crate::Error::file(
+                    path,
+                    format!(
+                        "cannot resume a different run: it was trained {} the global-context branch",
+                        if theirs.global_context { "with" } else { "without" }
+                    ),
+                ));
+            }
+        }
+        let mut curve = self.held_out.as_ref().map(|h| CurveEvaluator::new(&self.cfg, h, self.epochs)).transpose()?;
         let mut trainer = Trainer::new(exe, tcfg);
         if let Some(step) =
             trainer.resume_or_init(self.resume.as_deref(), &["model", "config", "mode", "seed"], || {
@@ -123,8 +140,21 @@ impl TrainJob {
         let epochs = self.epochs;
         let reports = trainer.run(
             &stream,
-            |_, _| Ok(Vec::new()),
-            |r| say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s", r.epoch + 1, r.mean_loss, r.seconds)),
+            |epoch, exe| match curve.as_mut().filter(|c| c.due(epoch)) {
+                Some(c) => c.evaluate(exe),
+                None => Ok(Vec::new()),
+            },
+            |r| {
+                let held: String = r
+                    .metrics
+                    .iter()
+                    .filter(|(k, _)| {
+                        ["eval_aee_static", "eval_aee_dynamic", "eval_icp_aee_static"].contains(&k.as_str())
+                    })
+                    .map(|(k, v)| format!("  {} {:.1} cm", &k[5..], v * 100.0))
+                    .collect();
+                say(&format!("epoch {:>3}/{epochs}  loss {:.4}  {:.1} s{held}", r.epoch + 1, r.mean_loss, r.seconds))
+            },
         )?;
         let mut final_meta = meta;
         final_meta.insert("epoch".into(), trainer.state.epoch.to_string());

@@ -14,6 +14,7 @@
 
 pub mod augment;
 pub mod commands;
+pub mod curve;
 pub mod detect;
 pub mod eval;
 pub mod frames;
@@ -107,6 +108,10 @@ pub struct Config {
     pub up_channels: usize,
     /// Points per sweep the graph takes after the crop (padding beyond; more are subsampled).
     pub max_points: usize,
+    /// The flow head also sees the mean of block 3's features over the whole grid (`graph::global_context`):
+    /// the static world's flow is the ego-motion, one number for the sweep, which local features cannot read
+    /// where the scene repeats itself (ground rings, facades along the road). Not in the dissertation's Fig. 3.5.
+    pub global_context: bool,
     pub seed: u64,
 }
 
@@ -124,6 +129,7 @@ impl Config {
             // than lavapipe's 128 MiB storage-binding limit.
             up_channels: 64,
             max_points: 1 << 17,
+            global_context: false,
             seed: 0,
         };
         match size {
@@ -179,8 +185,14 @@ impl Config {
             ("model".into(), NAME.into()),
             ("config".into(), self.size.into()),
             ("mode".into(), self.mode.name().into()),
+            ("global_context".into(), self.global_context.to_string()),
             ("seed".into(), self.seed.to_string()),
         ]
+    }
+
+    /// The name tables and pictures give the network: config, plus "+GC" with the global-context branch.
+    pub fn label(&self) -> String {
+        format!("{}{}", self.size, if self.global_context { "+GC" } else { "" })
     }
 
     pub fn from_metadata(meta: &std::collections::BTreeMap<String, String>, path: &std::path::Path) -> Result<Config> {
@@ -198,6 +210,17 @@ impl Config {
         };
         let mut cfg = Config::new(&get("config")?, Mode::parse(&get("mode")?)?)?;
         cfg.seed = get("seed")?.parse().unwrap_or(0);
+        // Checkpoints from before the branch existed have no such key: they are without it.
+        cfg.global_context = match meta.get("global_context").map(String::as_str) {
+            None | Some("false") => false,
+            Some("true") => true,
+            Some(other) => {
+                return Err(Error::file(
+                    path,
+                    format!("checkpoint metadata 'global_context' is '{other}', not true/false"),
+                ));
+            }
+        };
         Ok(cfg)
     }
 }

@@ -388,6 +388,40 @@ fn training_is_reproducible_and_resumes_exactly() {
 }
 
 #[test]
+fn a_resumed_run_purges_the_log_lines_its_checkpoint_does_not_hold() {
+    let dir = tmp("purge");
+    let run = |epochs: usize, out: &str, log: &str, resume: Option<&str>| {
+        let cfg = quick(epochs);
+        let job = TrainJob {
+            cfg: cfg.clone(),
+            out: dir.join(out),
+            metrics: Some(dir.join(log)),
+            resume: resume.map(|r| dir.join(r)),
+            progress: false,
+        };
+        let plan = Plan::new(&digits_mlp::train_graph(&cfg).unwrap()).unwrap();
+        let eval = Plan::new(&digits_mlp::eval_graph(cfg.hidden, 360).unwrap()).unwrap();
+        job.run(&mut CpuExecutor::new(&plan), &mut CpuExecutor::new(&eval), |_| {}).unwrap();
+    };
+    let steps = |log: &str| -> Vec<String> {
+        let text = std::fs::read_to_string(dir.join(log)).unwrap();
+        // Step lines carry no wall time: an uninterrupted run and a resumed one log the same text.
+        text.lines().filter(|l| l.contains(r#""kind":"step""#)).map(str::to_string).collect()
+    };
+    run(3, "full.st", "full.jsonl", None);
+    // A run that logged two epochs but whose last checkpoint (copied aside) holds one: an interruption.
+    run(1, "part.st", "cut.jsonl", None);
+    std::fs::copy(dir.join("part.st"), dir.join("after1.st")).unwrap();
+    run(2, "part.st", "cut.jsonl", Some("part.st"));
+    assert!(steps("cut.jsonl").len() > steps("full.jsonl").len() / 2);
+    run(3, "resumed.st", "cut.jsonl", Some("after1.st"));
+    assert_eq!(steps("cut.jsonl"), steps("full.jsonl"), "every step logged once, in order");
+    let epochs = |log: &str| std::fs::read_to_string(dir.join(log)).unwrap().matches(r#""kind":"epoch""#).count();
+    assert_eq!(epochs("cut.jsonl"), 3);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn digits_mlp_reaches_95_percent_on_the_test_split() {
     let dir = tmp("digits");
     let cfg = Config::default();

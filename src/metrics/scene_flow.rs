@@ -53,12 +53,21 @@ impl FlowSums {
     }
 }
 
-/// All, static and dynamic points.
+/// Static points below this height in the sensor frame (m) are "ground
+/// level": the KITTI-mounted sensor sits 1.73 m above the road, so these are
+/// returns from the road and the first 30 cm above it (curbs, wheels of
+/// parked cars). A diagnostic split, not one of the dissertation's metrics.
+pub const GROUND_LEVEL_Z: f32 = -1.43;
+
+/// All, static and dynamic points; the static ones also split at ground level.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct FlowMetrics {
     pub all: FlowSums,
     pub stat: FlowSums,
     pub dynamic: FlowSums,
+    /// Static points with z < GROUND_LEVEL_Z, and the others (filled by `add_frame_at`).
+    pub static_ground: FlowSums,
+    pub static_above: FlowSums,
 }
 
 impl FlowMetrics {
@@ -66,6 +75,16 @@ impl FlowMetrics {
         for ((p, t), &d) in pred.iter().zip(truth).zip(dynamic) {
             self.all.add(*p, *t);
             if d { self.dynamic.add(*p, *t) } else { self.stat.add(*p, *t) }
+        }
+    }
+
+    /// As `add_frame`, with the points' heights for the ground-level split of the static points.
+    pub fn add_frame_at(&mut self, pred: &[[f32; 3]], truth: &[[f32; 3]], dynamic: &[bool], z: &[f32]) {
+        self.add_frame(pred, truth, dynamic);
+        for (((p, t), &d), &z) in pred.iter().zip(truth).zip(dynamic).zip(z) {
+            if !d {
+                if z < GROUND_LEVEL_Z { self.static_ground.add(*p, *t) } else { self.static_above.add(*p, *t) }
+            }
         }
     }
 }
@@ -89,5 +108,10 @@ mod tests {
         let cos1 = 1.0 / (1.0f64 + 0.04).sqrt();
         assert!((m.all.acd() - (1.0 - cos1) / 3.0).abs() < 1e-7);
         assert!(FlowSums::default().aee().is_nan());
+        let mut at = FlowMetrics::default();
+        at.add_frame_at(&pred, &truth, &[false, false, true, false], &[-1.7, 0.5, -1.7, -1.5]);
+        assert_eq!((at.all, at.stat, at.dynamic), (m.all, m.stat, m.dynamic), "the same three groups");
+        assert_eq!((at.static_ground.points, at.static_above.points), (2, 1), "the dynamic point is in neither");
+        assert!((at.static_ground.aee() - 0.005).abs() < 1e-7 && (at.static_above.aee() - 0.2).abs() < 1e-7);
     }
 }

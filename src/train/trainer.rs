@@ -146,6 +146,7 @@ impl<'a, E: Executor> Trainer<'a, E> {
             })
         };
         self.state = TrainState { epoch: get("epoch")?, step: get("step")? };
+        self.purge_metrics_after(self.state.step)?;
         // The optimizer's own counter must agree with the run's step count.
         if let Ok(t) = self.exe.read_value(STEP_STATE)
             && t.as_u32()?[0] as usize != self.state.step
@@ -181,6 +182,29 @@ impl<'a, E: Executor> Trainer<'a, E> {
         }
         self.resume(&ck)?;
         Ok(Some(self.state.step))
+    }
+
+    /// Drops the metrics log's lines of steps after `step`: an interrupted
+    /// run logged steps its last checkpoint does not hold, which the resumed
+    /// run logs again (TensorBoard's purge_step). Lines without a step stay.
+    fn purge_metrics_after(&self, step: usize) -> Result<()> {
+        let Some(path) = &self.cfg.metrics else { return Ok(()) };
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(e) => return Err(Error::io(path, e)),
+        };
+        let later = |line: &str| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|v| v["step"].as_u64())
+                .is_some_and(|s| s as usize > step)
+        };
+        if !text.lines().any(later) {
+            return Ok(());
+        }
+        let kept: String = text.lines().filter(|l| !later(l)).map(|l| format!("{l}\n")).collect();
+        crate::fsutil::write_atomic(path, kept.as_bytes())
     }
 
     fn log(&self, line: serde_json::Value) -> Result<()> {

@@ -56,6 +56,8 @@ impl CurveEvaluator {
             baselines.push((format!("eval_{key}_aee"), f.all.aee()));
             baselines.push((format!("eval_{key}_aee_static"), f.stat.aee()));
             baselines.push((format!("eval_{key}_aee_dynamic"), f.dynamic.aee()));
+            baselines.push((format!("eval_{key}_aee_static_ground"), f.static_ground.aee()));
+            baselines.push((format!("eval_{key}_aee_static_above"), f.static_above.aee()));
         }
         let detector = vec![(cfg.label(), Detector::new(cfg, device)?)];
         Ok(CurveEvaluator { set, held: held.clone(), epochs, detector, baselines })
@@ -90,7 +92,14 @@ fn report_metrics(report: &Report) -> Vec<(String, f64)> {
     let m = &report.methods[0];
     let mut out = Vec::new();
     if let Some(f) = &m.flow {
-        for (name, g) in [("", &f.all), ("_static", &f.stat), ("_dynamic", &f.dynamic)] {
+        let groups = [
+            ("", &f.all),
+            ("_static", &f.stat),
+            ("_dynamic", &f.dynamic),
+            ("_static_ground", &f.static_ground),
+            ("_static_above", &f.static_above),
+        ];
+        for (name, g) in groups {
             out.push((format!("eval_aee{name}"), g.aee()));
             out.push((format!("eval_inliers{name}"), g.inlier_rate()));
         }

@@ -104,14 +104,15 @@ pub fn evaluate_detectors(
         dynamic_points += pair.dynamic.iter().filter(|d| **d).count() as u64;
         let (truth, ignored) = pair.vehicles();
         vehicles += truth.len();
+        let z: Vec<f32> = pair.points0.iter().map(|p| p[2]).collect();
         let mut m = 0;
         if let Some(icp) = icp.as_mut() {
             let zero = vec![[0.0f32; 3]; pair.points0.len()];
-            methods[0].flow.as_mut().expect("flow").add_frame(&zero, &pair.flow, &pair.dynamic);
+            methods[0].flow.as_mut().expect("flow").add_frame_at(&zero, &pair.flow, &pair.dynamic, &z);
             let t0 = std::time::Instant::now();
             let f = icp.flow(&pair.points0, &pair.points1)?;
             methods[1].ms_per_pair += t0.elapsed().as_secs_f64() * 1e3;
-            methods[1].flow.as_mut().expect("flow").add_frame(&f, &pair.flow, &pair.dynamic);
+            methods[1].flow.as_mut().expect("flow").add_frame_at(&f, &pair.flow, &pair.dynamic, &z);
             m = 2;
         }
         for (_, d) in detectors.iter_mut() {
@@ -120,7 +121,7 @@ pub fn evaluate_detectors(
             let r = &mut methods[m];
             r.ms_per_pair += t0.elapsed().as_secs_f64() * 1e3;
             if let Some(f) = r.flow.as_mut() {
-                f.add_frame(&p.flow, &pair.flow, &pair.dynamic);
+                f.add_frame_at(&p.flow, &pair.flow, &pair.dynamic, &z);
             }
             if let Some(frames) = r.detection.as_mut() {
                 frames.push(FrameBoxes {
@@ -214,6 +215,30 @@ impl Report {
                 ));
             }
         }
+        let ground = self
+            .methods
+            .iter()
+            .filter_map(|m| m.flow.as_ref())
+            .next()
+            .map(|f| f.static_ground.points as f64 / f.stat.points.max(1) as f64);
+        s.push_str(&format!(
+            "\nStatic points by height (diagnostic, not in the dissertation): AEE at ground level (z < {} m, {:.0}% \
+             of static points) and above\n",
+            crate::metrics::scene_flow::GROUND_LEVEL_Z,
+            100.0 * ground.unwrap_or(f64::NAN)
+        ));
+        s.push_str(&format!("{:<w$} {:<4} {:>9} {:>9}\n", "method", "mode", "ground", "above"));
+        for m in &self.methods {
+            if let Some(f) = &m.flow {
+                s.push_str(&format!(
+                    "{:<w$} {:<4} {:>9} {:>9}\n",
+                    m.method,
+                    m.mode,
+                    cm(f.static_ground.aee()),
+                    cm(f.static_above.aee())
+                ));
+            }
+        }
         s.push_str("\n3D detection of cars and vans (Table 3.4): AP over 40 recall points\n");
         s.push_str(&format!(
             "{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n",
@@ -245,7 +270,14 @@ impl Report {
                 // No timings here: the JSON must reproduce bit for bit.
                 let mut o = json!({"method": m.method, "mode": m.mode});
                 if let Some(f) = &m.flow {
-                    for (name, g) in [("all", &f.all), ("static", &f.stat), ("dynamic", &f.dynamic)] {
+                    let groups = [
+                        ("all", &f.all),
+                        ("static", &f.stat),
+                        ("dynamic", &f.dynamic),
+                        ("static_ground", &f.static_ground),
+                        ("static_above", &f.static_above),
+                    ];
+                    for (name, g) in groups {
                         o["flow"][name] = json!({"aee": num(g.aee()), "acd": num(g.acd()),
                             "inliers": num(g.inlier_rate()), "outliers": num(g.outlier_rate()), "points": g.points});
                     }

@@ -87,40 +87,41 @@ fn put(img: &mut RgbImage, x: i64, y: i64, c: Rgb<u8>) {
     }
 }
 
-/// Text with its top-left corner at (x, y); characters outside ASCII print as '?'.
-fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
+/// Calls `dot(i, row, col)` for every set pixel of the 8x8 glyphs of `s`
+/// (character `i`); characters outside ASCII print as '?'.
+fn glyph_dots(s: &str, mut dot: impl FnMut(i64, i64, i64)) {
     for (i, ch) in s.chars().enumerate() {
         let glyph = font8x8::legacy::BASIC_LEGACY[if ch.is_ascii() { ch as usize } else { b'?' as usize }];
         for (row, bits) in glyph.iter().enumerate() {
             for col in 0..8 {
                 if bits >> col & 1 == 1 {
-                    for dy in 0..SCALE {
-                        for dx in 0..SCALE {
-                            put(img, x + i as i64 * CHAR + col * SCALE + dx, y + row as i64 * SCALE + dy, c);
-                        }
-                    }
+                    dot(i as i64, row as i64, col);
                 }
             }
         }
     }
 }
 
-/// Text rotated a quarter turn counter-clockwise (the y label): it starts at (x, y) and reads upwards.
-fn text_up(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
-    for (i, ch) in s.chars().enumerate() {
-        let glyph = font8x8::legacy::BASIC_LEGACY[if ch.is_ascii() { ch as usize } else { b'?' as usize }];
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits >> col & 1 == 1 {
-                    for dy in 0..SCALE {
-                        for dx in 0..SCALE {
-                            put(img, x + row as i64 * SCALE + dx, y - i as i64 * CHAR - col * SCALE - dy, c);
-                        }
-                    }
-                }
+/// Text with its top-left corner at (x, y), each glyph pixel a SCALE x SCALE square.
+fn text(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
+    glyph_dots(s, |i, row, col| {
+        for dy in 0..SCALE {
+            for dx in 0..SCALE {
+                put(img, x + i * CHAR + col * SCALE + dx, y + row * SCALE + dy, c);
             }
         }
-    }
+    });
+}
+
+/// Text rotated a quarter turn counter-clockwise (the y label): it starts at (x, y) and reads upwards.
+fn text_up(img: &mut RgbImage, x: i64, y: i64, s: &str, c: Rgb<u8>) {
+    glyph_dots(s, |i, row, col| {
+        for dy in 0..SCALE {
+            for dx in 0..SCALE {
+                put(img, x + row * SCALE + dx, y - i * CHAR - col * SCALE - dy, c);
+            }
+        }
+    });
 }
 
 fn text_width(s: &str) -> i64 {

@@ -255,8 +255,42 @@ fn evaluation_is_deterministic_and_covers_every_k() {
     let fcn = tiny(Arch::Fcn, 10);
     let mut score = executor(&fcn, Mode::Score, 4);
     let mut generate = executor(&fcn, Mode::Generate, 4);
-    let row = eval::evaluate(&fcn, &mut score, &mut generate, &tasks, opts, || {}).unwrap();
+    let mut ticks = 0;
+    let row = eval::evaluate(&fcn, &mut score, &mut generate, &tasks, opts, || ticks += 1).unwrap();
     assert!(row.nll_bpd.is_none(), "an FCN has no likelihood estimate");
+    assert_eq!(ticks, eval::graph_runs(&fcn, opts, tasks.len()));
+    assert_eq!(row.by_samples.len(), 1);
+    assert_eq!(row.by_samples[0].mse_min, row.mse_min, "an FCN's samples are all one image");
+}
+
+#[test]
+fn more_samples_never_raise_mse_min_and_an_fcn_draws_nothing() {
+    // The prefixes: 1, 10, ... below the evaluated count.
+    assert_eq!(eval::prefix_counts(1), Vec::<usize>::new());
+    assert_eq!(eval::prefix_counts(10), vec![1]);
+    assert_eq!(eval::prefix_counts(1000), vec![1, 10, 100]);
+    assert_eq!(eval::prefix_counts(1001), vec![1, 10, 100, 1000]);
+    let cfg = tiny(Arch::FusionVae, 10);
+    let tasks = some_tasks(3);
+    let opts = EvalOptions { images: 3, samples: 12, batch: 3 };
+    let mut score = executor(&cfg, Mode::Score, 3);
+    let mut generate = executor(&cfg, Mode::Generate, 3);
+    let mut ticks = 0;
+    let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || ticks += 1).unwrap();
+    assert_eq!(ticks, eval::graph_runs(&cfg, opts, tasks.len()));
+    let counts: Vec<usize> = row.by_samples.iter().map(|a| a.samples).collect();
+    assert_eq!(counts, vec![1, 10]);
+    let mse: Vec<[f64; 5]> = row.by_samples.iter().map(|a| a.mse_min).chain([row.mse_min]).collect();
+    for w in mse.windows(2) {
+        assert!((0..5).all(|k| w[1][k] <= w[0][k]), "MSE_min rose with more samples: {mse:?}");
+    }
+    assert!(mse[0][0] > mse[2][0], "a prior's samples differ, so more of them must help: {mse:?}");
+    assert!(row.by_samples.iter().all(|a| a.nll_bpd.is_some_and(|v| v.iter().all(|x| x.is_finite()))));
+    // Why an FCN is run once per task: its mean image ignores the noise offset.
+    let fcn = tiny(Arch::Fcn, 10);
+    let mut generate = executor(&fcn, Mode::Generate, 3);
+    let at = |exe: &mut AnyExecutor, offset| run(exe, &task_inputs(&tasks, 2, offset, false).unwrap(), "mean");
+    assert_eq!(at(&mut generate, 0), at(&mut generate, 77));
 }
 
 #[test]

@@ -180,7 +180,7 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         let opts = EvalOptions { images: tasks.len(), samples: args.samples, batch };
         let mut score = loaded(&cfg, &ck, path, Mode::Score, batch, device.as_ref())?;
         let mut generate = loaded(&cfg, &ck, path, Mode::Generate, batch, device.as_ref())?;
-        let runs = 4 * tasks.len().div_ceil(batch) * args.samples * if cfg.arch.latent() { 2 } else { 1 };
+        let runs = eval::graph_runs(&cfg, opts, tasks.len());
         let bar = crate::progress::bar_unless(args.json, runs, "evaluating");
         bar.set_message(cfg.arch.label());
         let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || bar.inc(1))?;

@@ -6,6 +6,14 @@
 //! - MSE_min: the smallest mean squared error over S samples from the prior
 //!   (the decoder's mean image), against the target.
 //!
+//! Both depend on S: MSE_min falls as S grows for the latent models and not
+//! for the deterministic FCNs, so a table at S = 10 favours the FCNs against
+//! the dissertation's S = 1000. Every row therefore also carries both
+//! metrics over the first 1, 10, 100, ... of its S samples (one run: the
+//! prefixes of the same samples), which shows how far a table at a smaller S
+//! is from the limit. An FCN's generation graph draws nothing, so its mean
+//! image is computed once per task, not S times.
+//!
 //! The test tasks are fixed: targets spread evenly over the test split, views
 //! from (EVAL_TASK_SEED, i), the same for every K and every architecture.
 
@@ -39,13 +47,34 @@ pub struct Row {
     pub parameters: usize,
     pub nll_bpd: Option<[f64; 5]>,
     pub mse_min: [f64; 5],
+    /// The same metrics over the first 1, 10, 100, ... samples, for each
+    /// power of ten below the evaluated count, ascending.
+    pub by_samples: Vec<AtSamples>,
+}
+
+/// Both metrics over the first `samples` samples of each task.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AtSamples {
+    pub samples: usize,
+    pub nll_bpd: Option<[f64; 5]>,
+    pub mse_min: [f64; 5],
 }
 
 impl Row {
     pub fn to_json(&self) -> serde_json::Value {
+        let by: Vec<_> = self
+            .by_samples
+            .iter()
+            .map(|a| json!({"samples": a.samples, "nll_bpd": a.nll_bpd.map(|v| v.to_vec()), "mse_min": a.mse_min.to_vec()}))
+            .collect();
         json!({"model": self.label, "parameters": self.parameters, "nll_bpd": self.nll_bpd.map(|v| v.to_vec()),
-            "mse_min": self.mse_min.to_vec()})
+            "mse_min": self.mse_min.to_vec(), "by_samples": by})
     }
+}
+
+/// The prefix sample counts reported beside `samples`: 1, 10, 100, ... below it.
+pub fn prefix_counts(samples: usize) -> Vec<usize> {
+    std::iter::successors(Some(1usize), |p| p.checked_mul(10)).take_while(|&p| p < samples).collect()
 }
 
 /// The fixed evaluation tasks: `images` targets spread evenly over the test
@@ -62,7 +91,7 @@ fn with_average(v: [f64; 4]) -> [f64; 5] {
 
 /// Runs both metrics. `score` and `generate` are executors of the Score and
 /// Generate graphs for `opts.batch` tasks with the weights loaded; `tick`
-/// is called after every graph run (progress).
+/// is called after every graph run (progress; `graph_runs` says how many).
 pub fn evaluate<S: Executor, G: Executor>(
     cfg: &Config,
     score: &mut S,
@@ -71,17 +100,21 @@ pub fn evaluate<S: Executor, G: Executor>(
     opts: EvalOptions,
     mut tick: impl FnMut(),
 ) -> Result<Row> {
-    let mut nll = [0.0f64; 4];
-    let mut mse_min = [0.0f64; 4];
+    let prefixes = prefix_counts(opts.samples);
+    let counts: Vec<usize> = prefixes.iter().copied().chain([opts.samples]).collect();
+    // Sums over the tasks, per reported sample count and K.
+    let mut nll = vec![[0.0f64; 4]; counts.len()];
+    let mut mse_min = vec![[0.0f64; 4]; counts.len()];
     let b = opts.batch;
     let count = tasks.len();
+    let latent = cfg.arch.latent();
     for k in 0..4 {
         for chunk in tasks.chunks(b) {
             let mut log_w = vec![Vec::with_capacity(opts.samples); chunk.len()];
             let mut best = vec![f64::INFINITY; chunk.len()];
             for s in 0..opts.samples {
                 let offset = (k * opts.samples + s) as u64;
-                if cfg.arch.latent() {
+                if latent {
                     let out = run_tasks(score, b, chunk, k, offset, true)?;
                     let lw = out.get("log_weight")?.as_f32()?;
                     for (i, w) in log_w.iter_mut().enumerate() {
@@ -89,30 +122,51 @@ pub fn evaluate<S: Executor, G: Executor>(
                     }
                     tick();
                 }
-                let out = run_tasks(generate, b, chunk, k, offset, false)?;
-                let mean = out.get("mean")?.as_f32()?;
-                for (i, t) in chunk.iter().enumerate() {
-                    let m = &mean[i * PIXELS..(i + 1) * PIXELS];
-                    best[i] = best[i].min(mse(m, &t.target));
+                // Without latents every sample is the same image.
+                if latent || s == 0 {
+                    let out = run_tasks(generate, b, chunk, k, offset, false)?;
+                    let mean = out.get("mean")?.as_f32()?;
+                    for (i, t) in chunk.iter().enumerate() {
+                        let m = &mean[i * PIXELS..(i + 1) * PIXELS];
+                        best[i] = best[i].min(mse(m, &t.target));
+                    }
+                    tick();
                 }
-                tick();
-            }
-            for i in 0..chunk.len() {
-                if cfg.arch.latent() {
-                    nll[k] += nll_bits_per_dim(&log_w[i], PIXELS);
+                if let Some(c) = counts.iter().position(|&n| n == s + 1) {
+                    for i in 0..chunk.len() {
+                        if latent {
+                            nll[c][k] += nll_bits_per_dim(&log_w[i], PIXELS);
+                        }
+                        mse_min[c][k] += best[i];
+                    }
                 }
-                mse_min[k] += best[i];
             }
         }
-        nll[k] /= count as f64;
-        mse_min[k] /= count as f64;
     }
+    let mean_of = |sums: &[f64; 4]| with_average(sums.map(|x| x / count as f64));
+    let at: Vec<AtSamples> = counts
+        .iter()
+        .enumerate()
+        .map(|(c, &samples)| AtSamples {
+            samples,
+            nll_bpd: latent.then(|| mean_of(&nll[c])),
+            mse_min: mean_of(&mse_min[c]),
+        })
+        .collect();
+    let (full, by_samples) = at.split_last().expect("counts ends with opts.samples");
     Ok(Row {
         label: label(cfg),
         parameters: graph::parameter_count(cfg)?,
-        nll_bpd: cfg.arch.latent().then(|| with_average(nll)),
-        mse_min: with_average(mse_min),
+        nll_bpd: full.nll_bpd,
+        mse_min: full.mse_min,
+        by_samples: by_samples.to_vec(),
     })
+}
+
+/// Graph runs of `evaluate` for one architecture (the progress bar's length).
+pub fn graph_runs(cfg: &Config, opts: EvalOptions, tasks: usize) -> usize {
+    let per_chunk = if cfg.arch.latent() { 2 * opts.samples } else { 1 };
+    4 * tasks.div_ceil(opts.batch) * per_chunk
 }
 
 /// The table's name for a configuration: the architecture, plus the ablation
@@ -150,6 +204,34 @@ pub fn table(rows: &[Row], samples: usize, images: usize, dataset: &str) -> Stri
         s.push_str(" |");
         r.mse_min.iter().for_each(|x| s.push_str(&format!(" {:>7.2}", x * 100.0)));
         s.push_str(" |\n");
+    }
+    s.push_str(&by_samples_table(rows, samples));
+    s
+}
+
+/// The averages over K with the first 1, 10, ... samples beside the full
+/// count: how far the table is from a larger S (empty for S = 1).
+fn by_samples_table(rows: &[Row], samples: usize) -> String {
+    let counts: Vec<usize> = prefix_counts(samples).into_iter().chain([samples]).collect();
+    if counts.len() < 2 {
+        return String::new();
+    }
+    let lw = rows.iter().map(|r| r.label.len()).max().unwrap_or(0).max(10);
+    let mut s = String::from("averages over K with the first S samples of each task:\n");
+    s.push_str(&format!("{:<lw$} {:<8}", "model", "metric"));
+    counts.iter().for_each(|c| s.push_str(&format!(" {:>8}", format!("S={c}"))));
+    s.push('\n');
+    for r in rows {
+        let at: Vec<(Option<[f64; 5]>, [f64; 5])> =
+            r.by_samples.iter().map(|a| (a.nll_bpd, a.mse_min)).chain([(r.nll_bpd, r.mse_min)]).collect();
+        if r.nll_bpd.is_some() {
+            s.push_str(&format!("{:<lw$} {:<8}", r.label, "NLL"));
+            at.iter().for_each(|(n, _)| s.push_str(&format!(" {:>8.2}", n.map_or(f64::NAN, |v| v[4]) * 100.0)));
+            s.push('\n');
+        }
+        s.push_str(&format!("{:<lw$} {:<8}", r.label, "MSE_min"));
+        at.iter().for_each(|(_, m)| s.push_str(&format!(" {:>8.2}", m[4] * 100.0)));
+        s.push('\n');
     }
     s
 }

@@ -751,6 +751,16 @@ fn pillarflownet_synth_train_eval_infer_and_bad_sweeps() {
         &percept(&["train", "pillarflownet", "--data", &d, "--mode", "both", "--out", &n]),
         "unknown --mode",
     );
+    for bad in ["-1", "9", "NaN"] {
+        assert_clean_failure(
+            &percept(&["train", "pillarflownet", "--data", &d, &format!("--ego-augment={bad}"), "--out", &n]),
+            "--ego-augment",
+        );
+    }
+    assert_clean_failure(
+        &percept(&["train", "pillarflownet", "--data", &d, "--ego-augment", "1", "--no-augment", "--out", &n]),
+        "cannot go with --no-augment",
+    );
     assert_clean_failure(&percept(&["eval", "pillarflownet", "--weights", &t0, "--data", &d]), "");
 }
 

@@ -156,6 +156,48 @@ fn augmentations_transform_points_flow_and_boxes_together() {
 }
 
 #[test]
+fn the_ego_shift_moves_sweep_one_and_every_flow_alike() {
+    let mut pair = FramePair::simulated(3, 0, 0);
+    pair.crop();
+    let before = pair.clone();
+    // Where each flow lands, against the nearest point of sweep 1 (a few, for speed).
+    let landing_gap = |p: &FramePair| -> Vec<f32> {
+        (0..p.points0.len())
+            .step_by(997)
+            .map(|i| {
+                let t = [p.points0[i][0] + p.flow[i][0], p.points0[i][1] + p.flow[i][1]];
+                p.points1.iter().map(|q| (q[0] - t[0]).hypot(q[1] - t[1])).fold(f32::INFINITY, f32::min)
+            })
+            .collect()
+    };
+    let gaps = landing_gap(&pair);
+    augment::shift_ego(&mut pair, 0.7, -0.2, 0.01);
+    // A rigid motion of sweep 1 and of the flows' ends keeps every landing gap.
+    for (a, b) in landing_gap(&pair).iter().zip(&gaps) {
+        assert!((a - b).abs() < 1e-3, "{a} vs {b}");
+    }
+    // Sweep 0, its boxes and the dynamic flags stay; frame-1 boxes keep their points.
+    assert_eq!(pair.points0, before.points0);
+    assert_eq!(pair.dynamic, before.dynamic);
+    for (o, b) in pair.objects.iter().zip(&before.objects) {
+        assert_eq!(o.box0, b.box0);
+        if let (Some(new), Some(old)) = (o.box1, b.box1) {
+            let count = |bx: &[f32; 7], pts: &[[f32; 4]]| {
+                pts.iter().filter(|p| kitti::inside_box(bx, [p[0], p[1], p[2]])).count()
+            };
+            assert!(count(&new, &pair.points1).abs_diff(count(&old, &before.points1)) <= 1);
+        }
+    }
+    // A pure shift adds itself to every flow (the sign: sweep 1 moves by +dx).
+    let mut plain = before.clone();
+    augment::shift_ego(&mut plain, 0.5, 0.0, 0.0);
+    for (f, g) in plain.flow.iter().zip(&before.flow) {
+        // (Up to the rounding of p0 + f - p0 at ranges of tens of metres.)
+        assert!((f[0] - g[0] - 0.5).abs() < 1e-4 && (f[1] - g[1]).abs() < 1e-4 && f[2] == g[2]);
+    }
+}
+
+#[test]
 fn box_coding_is_seconds_residual_code_and_inverts() {
     // An anchor and a box 1 m ahead, 0.4 m up, 10% longer, turned by 0.3 rad.
     let anchor = [10.0f32, 2.0, -1.0, 3.9, 1.6, 1.56, 0.0];
@@ -304,6 +346,7 @@ fn train_with(
         epochs,
         lr: 1e-3,
         augment: false,
+        ego_shift: 0.0,
         limit: None,
         out: data.join(out),
         metrics,

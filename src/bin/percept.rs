@@ -64,6 +64,11 @@ struct PillarTrainArgs {
     /// pillarflownet: train without mirroring, rotation and object pasting.
     #[arg(long)]
     no_augment: bool,
+    /// pillarflownet: also shift the second sweep's sensor by a random planar motion, up to this many metres
+    /// along the driving direction (a quarter across, 0.01 rad of yaw per metre), so the static flow must be read
+    /// from the sweeps, not from the few speeds a training set drives at; 0: off (not in the dissertation).
+    #[arg(long, default_value_t = 0.0)]
+    ego_augment: f32,
     /// pillarflownet: use only this many (shuffled) pairs per epoch.
     #[arg(long)]
     max_pairs: Option<usize>,
@@ -541,6 +546,7 @@ fn run() -> ExitCode {
                 lr: lr.unwrap_or(1e-3),
                 seed,
                 no_augment: pillar.no_augment,
+                ego_augment: pillar.ego_augment,
                 max_pairs: pillar.max_pairs,
                 global_context: pillar.global_context,
                 out,

@@ -5,6 +5,16 @@
 //! original range, rotated about the sensor to a free spot in front of it.
 //! As in OpenPCDet's ground-truth sampling, scene points inside a pasted box
 //! are removed and pasted objects cast no shadows.
+//!
+//! Not in the dissertation, and off unless asked for (`--ego-augment`): the
+//! ego-motion shift moves the second sweep's sensor by a random planar rigid
+//! motion. A training set drives at a few speeds only, and a network can
+//! then lower its static-flow loss by predicting their mean step instead of
+//! reading the motion from the sweeps (what the tiny runs did: README,
+//! PillarFlowNet). With the shift, the static world's flow of a pair is no
+//! longer a value the sequence implies, so it has to be read off the sweeps.
+//! Its draws come from their own stream: without it, a run's bits are those
+//! of before.
 
 use super::frames::{FramePair, Object, PairSet};
 use crate::Result;
@@ -14,6 +24,10 @@ use crate::ops::anchors::bev_iou7;
 
 pub const MAX_ROTATION: f32 = std::f32::consts::FRAC_PI_4;
 const AUGMENT_STREAM: u32 = 0xa06;
+const EGO_STREAM: u32 = 0xa07;
+/// The ego-motion shift's yaw range per metre of its translation range (radians):
+/// 0.01 rad at 1 m, about the simulated weave's largest turn per sweep.
+const EGO_YAW_PER_METRE: f32 = 0.01;
 /// Objects pasted into a pair at most, and tries to place them.
 pub const PASTE_OBJECTS: usize = 6;
 const PASTE_TRIES: usize = 12;
@@ -157,13 +171,47 @@ pub fn paste(pair: &mut FramePair, db: &[Cutout], d: &mut Draws) {
     }
 }
 
-/// All three augmentations with the draws of (seed, epoch, pair).
-pub fn augment(pair: &mut FramePair, db: &[Cutout], seed: u64, epoch: usize, index: usize) {
-    let mut d = Draws::new(seed, AUGMENT_STREAM, ((epoch as u64) << 32) | index as u64);
+/// Moves the second sweep's sensor: every second-sweep coordinate q becomes
+/// R(yaw) q + (dx, dy), as if the ego had also moved by the inverse motion
+/// between the sweeps. The points of sweep 1, the boxes of frame 1 and every
+/// flow vector (which ends in frame-1 coordinates) move alike; sweep 0 and
+/// its boxes, hence the detection targets and the dynamic flags, do not.
+pub fn shift_ego(pair: &mut FramePair, dx: f32, dy: f32, yaw: f32) {
+    let (s, c) = yaw.sin_cos();
+    let moved = |x: f32, y: f32| (c * x - s * y + dx, s * x + c * y + dy);
+    for p in &mut pair.points1 {
+        (p[0], p[1]) = moved(p[0], p[1]);
+    }
+    for (p, f) in pair.points0.iter().zip(pair.flow.iter_mut()) {
+        let (x, y) = moved(p[0] + f[0], p[1] + f[1]);
+        (f[0], f[1]) = (x - p[0], y - p[1]);
+    }
+    for o in &mut pair.objects {
+        o.box1 = o.box1.map(|b| {
+            let (x, y) = moved(b[0], b[1]);
+            [x, y, b[2], b[3], b[4], b[5], wrap_angle(b[6] + yaw)]
+        });
+    }
+}
+
+/// The augmentations with the draws of (seed, epoch, pair): pasting,
+/// mirroring and rotation always; the ego-motion shift when `ego_shift`
+/// (its translation range in metres along the driving direction, a quarter
+/// of it across) is positive.
+pub fn augment(pair: &mut FramePair, db: &[Cutout], seed: u64, epoch: usize, index: usize, ego_shift: f32) {
+    let key = ((epoch as u64) << 32) | index as u64;
+    let mut d = Draws::new(seed, AUGMENT_STREAM, key);
     paste(pair, db, &mut d);
     if d.uniform() < 0.5 {
         mirror(pair);
     }
     let angle = d.range(-MAX_ROTATION, MAX_ROTATION);
     rotate(pair, angle);
+    if ego_shift > 0.0 {
+        let mut e = Draws::new(seed, EGO_STREAM, key);
+        let dx = e.range(-ego_shift, ego_shift);
+        let dy = e.range(-0.25 * ego_shift, 0.25 * ego_shift);
+        let yaw_range = EGO_YAW_PER_METRE * ego_shift;
+        shift_ego(pair, dx, dy, e.range(-yaw_range, yaw_range));
+    }
 }

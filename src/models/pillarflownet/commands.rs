@@ -16,6 +16,10 @@ use crate::{Device, Error, Result};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// The largest `--ego-augment`: a shift beyond the crop's margin would move
+/// much of the second sweep out of the pillar grid.
+pub const MAX_EGO_AUGMENT: f32 = 5.0;
+
 pub struct TrainArgs {
     pub data: PathBuf,
     pub config: String,
@@ -24,6 +28,8 @@ pub struct TrainArgs {
     pub lr: f32,
     pub seed: u64,
     pub no_augment: bool,
+    /// The ego-motion shift's range in metres (0: off).
+    pub ego_augment: f32,
     pub max_pairs: Option<usize>,
     pub global_context: bool,
     pub out: Option<PathBuf>,
@@ -38,6 +44,15 @@ pub struct TrainArgs {
 pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     if args.epochs == 0 {
         return Err(Error::Invalid("--epochs must be positive".into()));
+    }
+    if !(0.0..=MAX_EGO_AUGMENT).contains(&args.ego_augment) {
+        return Err(Error::Invalid(format!(
+            "--ego-augment is a range in metres, 0 to {MAX_EGO_AUGMENT}, got {}",
+            args.ego_augment
+        )));
+    }
+    if args.ego_augment > 0.0 && args.no_augment {
+        return Err(Error::Invalid("--ego-augment is an augmentation: it cannot go with --no-augment".into()));
     }
     if args.max_pairs == Some(0) {
         return Err(Error::Invalid("--max-pairs must be positive (it limits the training pairs)".into()));
@@ -76,6 +91,7 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
         epochs: args.epochs,
         lr: args.lr,
         augment: !args.no_augment,
+        ego_shift: args.ego_augment,
         limit: args.max_pairs,
         out: out.clone(),
         metrics: args.metrics.clone(),

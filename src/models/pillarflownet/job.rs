@@ -18,6 +18,8 @@ use std::path::PathBuf;
 /// Every this many training pairs one is scanned for moving objects to paste.
 const DATABASE_STRIDE: usize = 4;
 const DATABASE_MAX: usize = 400;
+/// The checkpoint metadata key of `--ego-augment` (absent: 0, off).
+pub const EGO_AUGMENT_KEY: &str = "ego_augment";
 
 /// Frame pairs in a per-epoch order, augmented, as graph inputs.
 pub struct PairStream {
@@ -25,6 +27,8 @@ pub struct PairStream {
     pub cfg: Config,
     pub db: Vec<Cutout>,
     pub augment: bool,
+    /// The ego-motion shift's range in metres (`augment::shift_ego`; 0: off).
+    pub ego_shift: f32,
     /// Use only the first this many pairs of each epoch's order (quick runs, tests).
     pub limit: Option<usize>,
 }
@@ -50,7 +54,7 @@ impl DataSource for PairStream {
         let i = self.order(epoch)[index];
         let mut pair = self.set.load(i)?;
         if self.augment {
-            augment::augment(&mut pair, &self.db, self.cfg.seed, epoch, i);
+            augment::augment(&mut pair, &self.db, self.cfg.seed, epoch, i, self.ego_shift);
         }
         pair.crop();
         pair.limit(self.cfg.max_points);
@@ -64,6 +68,8 @@ pub struct TrainJob {
     pub epochs: usize,
     pub lr: f32,
     pub augment: bool,
+    /// See `PairStream::ego_shift`; only with `augment`.
+    pub ego_shift: f32,
     pub limit: Option<usize>,
     pub out: PathBuf,
     pub metrics: Option<PathBuf>,
@@ -84,7 +90,8 @@ impl TrainJob {
     pub fn stream(&self) -> Result<PairStream> {
         let set = PairSet::open(&self.data)?;
         let db = if self.augment { augment::database(&set, DATABASE_STRIDE, DATABASE_MAX)? } else { Vec::new() };
-        Ok(PairStream { set, cfg: self.cfg.clone(), db, augment: self.augment, limit: self.limit })
+        let ego_shift = if self.augment { self.ego_shift } else { 0.0 };
+        Ok(PairStream { set, cfg: self.cfg.clone(), db, augment: self.augment, ego_shift, limit: self.limit })
     }
 
     /// Trains on `exe` (a plan of `graph::build(cfg, Purpose::Train)`),
@@ -103,6 +110,9 @@ impl TrainJob {
         let mut meta: std::collections::BTreeMap<String, String> = self.cfg.metadata().into_iter().collect();
         meta.insert("epochs".into(), self.epochs.to_string());
         meta.insert("augment".into(), self.augment.to_string());
+        if self.ego_shift > 0.0 {
+            meta.insert(EGO_AUGMENT_KEY.into(), self.ego_shift.to_string());
+        }
         meta.insert("data".into(), self.data.display().to_string());
         let tcfg = TrainConfig {
             epochs: self.epochs,
@@ -121,6 +131,17 @@ impl TrainJob {
                     format!(
                         "cannot resume a different run: it was trained {} the global-context branch",
                         if theirs.global_context { "with" } else { "without" }
+                    ),
+                ));
+            }
+            let meta = Checkpoint::load(path)?.metadata;
+            let theirs = meta.get(EGO_AUGMENT_KEY).map(String::as_str).unwrap_or("0");
+            if theirs.parse::<f32>().ok() != Some(self.ego_shift) {
+                return Err(crate::Error::file(
+                    path,
+                    format!(
+                        "cannot resume a different run: it was trained with --ego-augment {theirs}, not {}",
+                        self.ego_shift
                     ),
                 ));
             }

@@ -71,7 +71,7 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     let (nx, ny) = cfg.dims();
     println!(
         "training PillarFlowNet {} ({}, {} parameters; {nx} x {ny} pillars of {} m, {} anchors) on {} with {}: {} \
-            epochs, Adam {} x0.85 every 10 epochs, seed {}",
+            epochs, Adam {} x0.85 every 10 epochs, seed {}{}",
         cfg.label(),
         cfg.mode.label(),
         built.parameters,
@@ -81,7 +81,8 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
         adapter_label(device.as_ref()),
         args.epochs,
         args.lr,
-        cfg.seed
+        cfg.seed,
+        if args.ego_augment > 0.0 { format!(", ego-motion shift up to {} m", args.ego_augment) } else { String::new() }
     );
     let plan = Plan::new(&built.graph)?;
     let mut exe = AnyExecutor::new(device.as_ref(), &plan)?;

@@ -7,6 +7,7 @@ use super::detect::{Detector, Prediction};
 use super::frames::{FramePair, PairSet};
 use super::icp::Icp;
 use crate::metrics::detection::{FrameBoxes, IouKind, average_precision};
+use crate::metrics::ego_readout::EgoReadout;
 use crate::metrics::scene_flow::FlowMetrics;
 use crate::{Device, Result};
 use serde_json::{Value, json};
@@ -18,6 +19,8 @@ pub struct MethodResult {
     pub method: String,
     pub mode: String,
     pub flow: Option<FlowMetrics>,
+    /// How well the static flow reads the ego-motion (with `flow`).
+    pub readout: Option<EgoReadout>,
     pub detection: Option<Vec<FrameBoxes>>,
     /// Mean network time per pair (ms), submit to read-back (printed, never in the JSON).
     pub ms_per_pair: f64,
@@ -80,6 +83,7 @@ pub fn evaluate_detectors(
                 method: name.into(),
                 mode: "-".into(),
                 flow: Some(FlowMetrics::default()),
+                readout: Some(EgoReadout::default()),
                 detection: None,
                 ms_per_pair: 0.0,
             });
@@ -90,6 +94,7 @@ pub fn evaluate_detectors(
             method: label.clone(),
             mode: d.cfg.mode.label().into(),
             flow: d.cfg.mode.flows().then(FlowMetrics::default),
+            readout: d.cfg.mode.flows().then(EgoReadout::default),
             detection: d.cfg.mode.detects().then(Vec::new),
             ms_per_pair: 0.0,
         });
@@ -105,14 +110,18 @@ pub fn evaluate_detectors(
         let (truth, ignored) = pair.vehicles();
         vehicles += truth.len();
         let z: Vec<f32> = pair.points0.iter().map(|p| p[2]).collect();
+        let sequence = pair.name.rsplit_once('/').map_or(pair.name.as_str(), |(s, _)| s).to_string();
+        let add = |r: &mut MethodResult, f: &[[f32; 3]]| {
+            r.flow.as_mut().expect("a flow method").add_frame_at(f, &pair.flow, &pair.dynamic, &z);
+            r.readout.as_mut().expect("a flow method").add(&sequence, f, &pair.flow, &pair.dynamic);
+        };
         let mut m = 0;
         if let Some(icp) = icp.as_mut() {
-            let zero = vec![[0.0f32; 3]; pair.points0.len()];
-            methods[0].flow.as_mut().expect("flow").add_frame_at(&zero, &pair.flow, &pair.dynamic, &z);
+            add(&mut methods[0], &vec![[0.0f32; 3]; pair.points0.len()]);
             let t0 = std::time::Instant::now();
             let f = icp.flow(&pair.points0, &pair.points1)?;
             methods[1].ms_per_pair += t0.elapsed().as_secs_f64() * 1e3;
-            methods[1].flow.as_mut().expect("flow").add_frame_at(&f, &pair.flow, &pair.dynamic, &z);
+            add(&mut methods[1], &f);
             m = 2;
         }
         for (_, d) in detectors.iter_mut() {
@@ -120,8 +129,8 @@ pub fn evaluate_detectors(
             let p = d.predict(&pair)?;
             let r = &mut methods[m];
             r.ms_per_pair += t0.elapsed().as_secs_f64() * 1e3;
-            if let Some(f) = r.flow.as_mut() {
-                f.add_frame_at(&p.flow, &pair.flow, &pair.dynamic, &z);
+            if r.flow.is_some() {
+                add(r, &p.flow);
             }
             if let Some(frames) = r.detection.as_mut() {
                 frames.push(FrameBoxes {
@@ -239,6 +248,7 @@ impl Report {
                 ));
             }
         }
+        s.push_str(&self.readout_table(w));
         s.push_str("\n3D detection of cars and vans (Table 3.4): AP over 40 recall points\n");
         s.push_str(&format!(
             "{:<w$} {:<4} {:>9} {:>9} {:>9} {:>9}\n",
@@ -257,6 +267,35 @@ impl Report {
                     ap_pct(a[3])
                 ));
             }
+        }
+        s
+    }
+
+    /// The ego-motion readout (`metrics::ego_readout`): error and gain per
+    /// method, then each sequence's true step beside each method's.
+    fn readout_table(&self, w: usize) -> String {
+        let flows: Vec<(&MethodResult, &EgoReadout)> =
+            self.methods.iter().filter_map(|m| m.readout.as_ref().map(|r| (m, r))).collect();
+        let Some((_, first)) = flows.first() else { return String::new() };
+        let mut s = String::from(
+            "\nStatic flow as an ego-motion readout (diagnostic, not in the dissertation): per pair the mean flow of \
+             the static points, predicted against true; ego error = mean distance between the two, gain = slope of \
+             the predicted on the true (1: follows the motion, 0: one step for every pair)\n",
+        );
+        s.push_str(&format!("{:<w$} {:<4} {:>9} {:>6}\n", "method", "mode", "ego error", "gain"));
+        for (m, r) in &flows {
+            let gain = r.gain();
+            let gain = if gain.is_nan() { "-".to_string() } else { format!("{gain:.2}") };
+            s.push_str(&format!("{:<w$} {:<4} {:>9} {:>6}\n", m.method, m.mode, cm(r.ego_error()), gain));
+        }
+        s.push_str("mean step per sequence (m per sweep): true, then each method's in the order above\n");
+        let per: Vec<_> = flows.iter().map(|(_, r)| r.sequences()).collect();
+        for (i, seq) in first.sequences().iter().enumerate() {
+            s.push_str(&format!("  {:<12} {:>3} pairs  true {:>5.2} |", seq.sequence, seq.pairs, seq.truth));
+            for p in &per {
+                s.push_str(&format!(" {:>5.2}", p[i].predicted));
+            }
+            s.push('\n');
         }
         s
     }
@@ -281,6 +320,18 @@ impl Report {
                         o["flow"][name] = json!({"aee": num(g.aee()), "acd": num(g.acd()),
                             "inliers": num(g.inlier_rate()), "outliers": num(g.outlier_rate()), "points": g.points});
                     }
+                }
+                if let Some(r) = &m.readout {
+                    let seqs: Vec<Value> = r
+                        .sequences()
+                        .iter()
+                        .map(|q| {
+                            json!({"sequence": q.sequence, "pairs": q.pairs, "true_step": q.truth,
+                            "predicted_step": q.predicted})
+                        })
+                        .collect();
+                    o["ego_readout"] =
+                        json!({"ego_error": num(r.ego_error()), "gain": num(r.gain()), "sequences": seqs});
                 }
                 if let Some(frames) = &m.detection {
                     let a = aps(frames);

@@ -423,4 +423,6 @@ fn the_held_out_curve_logs_what_eval_says_of_the_weights() {
     let icp = percept::train::curves::read_curve(&log, "eval_icp_aee_static").unwrap();
     assert_eq!(icp[1].1, methods[1]["flow"]["static"]["aee"].as_f64().unwrap(), "ICP on the same pair");
     assert!(percept::train::curves::read_curve(&log, "eval_ap_bev_0.5").is_ok());
+    let ego = percept::train::curves::read_curve(&log, "eval_ego_error").unwrap();
+    assert_eq!(ego[1].1, methods[2]["ego_readout"]["ego_error"].as_f64().unwrap(), "the ego-motion readout too");
 }

@@ -58,6 +58,9 @@ impl CurveEvaluator {
             baselines.push((format!("eval_{key}_aee_dynamic"), f.dynamic.aee()));
             baselines.push((format!("eval_{key}_aee_static_ground"), f.static_ground.aee()));
             baselines.push((format!("eval_{key}_aee_static_above"), f.static_above.aee()));
+            let r = m.readout.as_ref().expect("the baselines estimate flow");
+            baselines.push((format!("eval_{key}_ego_error"), r.ego_error()));
+            baselines.push((format!("eval_{key}_ego_gain"), r.gain()));
         }
         let detector = vec![(cfg.label(), Detector::new(cfg, device)?)];
         Ok(CurveEvaluator { set, held: held.clone(), epochs, detector, baselines })
@@ -103,6 +106,10 @@ fn report_metrics(report: &Report) -> Vec<(String, f64)> {
             out.push((format!("eval_aee{name}"), g.aee()));
             out.push((format!("eval_inliers{name}"), g.inlier_rate()));
         }
+    }
+    if let Some(r) = &m.readout {
+        out.push(("eval_ego_error".into(), r.ego_error()));
+        out.push(("eval_ego_gain".into(), r.gain()));
     }
     if let Some(frames) = &m.detection {
         let a = aps(frames);

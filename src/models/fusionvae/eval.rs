@@ -65,7 +65,10 @@ impl Row {
         let by: Vec<_> = self
             .by_samples
             .iter()
-            .map(|a| json!({"samples": a.samples, "nll_bpd": a.nll_bpd.map(|v| v.to_vec()), "mse_min": a.mse_min.to_vec()}))
+            .map(|a| {
+                json!({"samples": a.samples, "nll_bpd": a.nll_bpd.map(|v| v.to_vec()),
+                    "mse_min": a.mse_min.to_vec()})
+            })
             .collect();
         json!({"model": self.label, "parameters": self.parameters, "nll_bpd": self.nll_bpd.map(|v| v.to_vec()),
             "mse_min": self.mse_min.to_vec(), "by_samples": by})

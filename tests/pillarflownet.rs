@@ -304,6 +304,26 @@ fn anchor_assignment_follows_the_pinned_rules() {
     }
 }
 
+/// anchor_iou skips the pairs whose bounding circles are apart: a box that
+/// overlaps its only nearby anchor by a corner sliver (1 cm x 1 cm) still
+/// gets that anchor as its forced positive, on the CPU reference and the GPU.
+#[test]
+fn a_corner_sliver_still_makes_the_box_s_best_anchor_positive() {
+    let anchors = anchor_grid([-0.5, -0.5], [1.0, 1.0], 1, 1, [3.9, 1.6, 1.56], -1.0, &[0.0]).unwrap();
+    let mut rows = anchors.as_f32().unwrap().to_vec();
+    rows.extend([30.0, 0.0, -1.0, 3.9, 1.6, 1.56, 0.0]);
+    let anchors = Tensor::from_f32([2, 7], rows).unwrap();
+    // Corner (1.95, 0.8) of anchor 0 meets corner (1.94, 0.79) of the box; a second box far from both.
+    let gt =
+        Tensor::from_f32([2, 7], vec![3.89, 1.59, -1.0, 3.9, 1.6, 1.56, 0.0, 60.0, 20.0, -1.0, 3.9, 1.6, 1.56, 0.0])
+            .unwrap();
+    for out in assign(&anchors, &gt) {
+        let (labels, matched) = (out[0].as_f32().unwrap(), out[3].as_u32().unwrap());
+        assert_eq!(labels, &[1.0, 0.0], "the sliver's anchor is its box's best, the far box matches nothing");
+        assert_eq!(matched, &[0, UNMATCHED]);
+    }
+}
+
 #[test]
 fn icp_recovers_the_ego_motion_of_a_static_scene() {
     let Some(dev) = common::device() else { return };

@@ -20,7 +20,7 @@
 //!   or negative, 0 ignored), targets (the code of the matched box, 0 unless
 //!   positive) and matched (box index, 0xFFFFFFFF unless positive).
 
-use super::boxes::{Rect, intersection_area, iou_of};
+use super::boxes::{LOOPS_PER_CLIP, Rect, intersection_area, iou_of};
 use super::kernel::{LOOP_BUDGET, u32_of};
 use super::testdata::uniform;
 use super::uniforms::AnchorParams;
@@ -354,14 +354,25 @@ impl Op for AnchorTargets {
     fn encode(&self, cx: &EncodeCtx) -> Result<Vec<Dispatch>> {
         let (a, m) = (cx.inputs[0].shape.dims()[0], cx.inputs[1].shape.dims()[0]);
         let p = |c: (usize, usize)| params(a, m, c, self.pos_iou, self.neg_iou);
-        let mut v = vec![
-            Dispatch::new("anchors", "anchor_iou")
-                .uniforms(p((0, 0)))
-                .read(Slot::In(0))
-                .read(Slot::In(1))
-                .write(Slot::Scratch(0))
-                .groups(cx.grid(a * m, 64)),
-        ];
+        // One invocation per anchor runs through the boxes c0..c1 of its
+        // dispatch (llvmpipe's loop limiter): its own corners once (4 loop
+        // steps), then per box a skip or an outer step, the box's corners and
+        // one clipping.
+        let mut v = Vec::new();
+        let boxes_per_dispatch = (LOOP_BUDGET - 4) / (2 + 4 + LOOPS_PER_CLIP);
+        let mut c0 = 0;
+        while c0 < m {
+            let c1 = (c0 + boxes_per_dispatch).min(m);
+            v.push(
+                Dispatch::new("anchors", "anchor_iou")
+                    .uniforms(p((c0, c1)))
+                    .read(Slot::In(0))
+                    .read(Slot::In(1))
+                    .write(Slot::Scratch(0))
+                    .groups(cx.grid(a, 64)),
+            );
+            c0 = c1;
+        }
         // Each box's best IoU, LOOP_BUDGET anchors per dispatch (llvmpipe's loop limiter).
         let mut c0 = 0;
         while c0 < a {
@@ -521,7 +532,8 @@ fn codes(a: usize, seed: u64) -> Tensor {
 
 pub fn samples() -> Vec<Sample> {
     let mut v = Vec::new();
-    for (nx, ny, g, pad, seed) in [(4, 3, 1, 0, 1u64), (30, 20, 12, 4, 2), (60, 50, 30, 10, 3)] {
+    // The last: 700 boxes on 24 anchors, every pair clipped, over two anchor_iou dispatches.
+    for (nx, ny, g, pad, seed) in [(4, 3, 1, 0, 1u64), (30, 20, 12, 4, 2), (60, 50, 30, 10, 3), (4, 3, 700, 0, 4)] {
         let (anchors, gt) = scene_sample(nx, ny, g, pad, 2300 + seed);
         let a = anchors.dims()[0];
         v.push(Sample {

@@ -38,7 +38,7 @@ use crate::{Error, Result, shape_err};
 use std::sync::Arc;
 
 /// Loop iterations of one clipping in shaders/boxes.wgsl at most.
-const LOOPS_PER_CLIP: usize = 4 + 4 * (8 + 9) + 8;
+pub(crate) const LOOPS_PER_CLIP: usize = 4 + 4 * (8 + 9) + 8;
 
 /// Candidates per spatial block of NMS, and lanes of its greedy workgroup
 /// (NMS_BLOCK, NMS_WG in shaders/boxes.wgsl).

@@ -167,7 +167,7 @@ impl Op for Matmul {
         // workgroups than an adapter allows along y: split the rows into
         // `split` equal blocks that become an innermost batch dim (A and C are
         // contiguous row-major, B is shared by the blocks).
-        let (_, rows, _) = choose_tile(m, n, nb, n % 4 == 0);
+        let (_, rows, _) = choose_tile(m, n, nb, k, n % 4 == 0);
         let max_dim = cx.caps.max_workgroups_per_dim as usize;
         if m.div_ceil(rows) > max_dim {
             // Blocks of at most max_dim rows fit whichever tile is chosen below.
@@ -213,7 +213,7 @@ impl Op for Matmul {
         let vec4 = n % 4 == 0 && !bt_in_place;
         let total = nb * m * n;
         u32_of(total * chunks, "output elements")?;
-        let (entry, rows, cols) = choose_tile(m, n, nb, vec4);
+        let (entry, rows, cols) = choose_tile(m, n, nb, k, vec4);
         let groups = [n.div_ceil(cols * WGX) as u32, m.div_ceil(rows) as u32, u32_of(nb, "batch")?];
         let product =
             if chunks > 1 { Slot::Scratch((self.transpose_b && !bt_in_place) as usize) } else { Slot::Out(0) };
@@ -334,21 +334,41 @@ pub const SCALAR_TILES: [(usize, usize, &str); 6] = [
     (1, 1, "matmul_s_r1c1"),
 ];
 
+/// K from which a product that no tile covers well (too few outputs: a
+/// linear layer's weight gradient over 81920 points, [16, 9]) takes the tile
+/// of fewest workgroups. Every workgroup streams its rows of A and columns of
+/// B over all of K, so 32 small tiles read the operands 32 times: PillarFlowNet's
+/// two pillar-encoder weight gradients took 1 s of a 5.9 s training step
+/// that way on llvmpipe (one thread). Every tile sums each output over k in
+/// the same order, so the choice never changes a bit of the result.
+const LONG_K: usize = 4096;
+
 /// The biggest tile that still gives the adapter enough workgroups to share
-/// out (at least 16) and wastes at most 30% of its work on padding.
-/// Returns (entry, rows, columns) per invocation.
-fn choose_tile(m: usize, n: usize, batches: usize, vec4: bool) -> (&'static str, usize, usize) {
+/// out (at least 16) and wastes at most 30% of its work on padding; failing
+/// that, for a long K the tile of fewest workgroups (then least padding),
+/// else the smallest tile. Returns (entry, rows, columns) per invocation.
+fn choose_tile(m: usize, n: usize, batches: usize, k: usize, vec4: bool) -> (&'static str, usize, usize) {
     let tiles: Vec<(usize, usize, &'static str)> =
         if vec4 { VEC4_TILES.iter().map(|&(r, cv, e)| (r, 4 * cv, e)).collect() } else { SCALAR_TILES.to_vec() };
-    for &(rows, cols, entry) in &tiles {
+    let fit = |rows: usize, cols: usize| {
         let (gx, gy) = (n.div_ceil(cols * WGX), m.div_ceil(rows));
-        let groups = gx * gy * batches;
-        let waste = (gx * cols * WGX * gy * rows) as f64 / (m * n) as f64;
+        (gx * gy * batches, (gx * cols * WGX * gy * rows) as f64 / (m * n).max(1) as f64)
+    };
+    for &(rows, cols, entry) in &tiles {
+        let (groups, waste) = fit(rows, cols);
         if groups >= 16 && waste <= 1.3 {
             return (entry, rows, cols);
         }
     }
-    let &(rows, cols, entry) = tiles.last().expect("tiles");
+    let fallback = if k >= LONG_K {
+        tiles.iter().min_by(|a, b| {
+            let (fa, fb) = (fit(a.0, a.1), fit(b.0, b.1));
+            fa.0.cmp(&fb.0).then(fa.1.total_cmp(&fb.1))
+        })
+    } else {
+        tiles.last()
+    };
+    let &(rows, cols, entry) = fallback.expect("tiles");
     (entry, rows, cols)
 }
 
@@ -479,6 +499,16 @@ pub fn samples() -> Vec<Sample> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A long K with few outputs reads its operands once (one workgroup), a short one spreads out.
+    #[test]
+    fn a_long_k_with_few_outputs_takes_the_tile_of_fewest_workgroups() {
+        assert_eq!(choose_tile(16, 9, 1, 81920, false).0, "matmul_s_r16c4");
+        assert_eq!(choose_tile(3, 5, 1, 70001, false).0, "matmul_s_r4c1");
+        assert_eq!(choose_tile(16, 9, 1, 9, false).0, "matmul_s_r1c1");
+        // Enough outputs: the usual rule, whatever K.
+        assert_eq!(choose_tile(512, 512, 1, 81920, true), choose_tile(512, 512, 1, 9, true));
+    }
 
     /// Every generated kernel must be reached by some conformance sample.
     #[test]

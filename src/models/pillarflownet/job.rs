@@ -110,8 +110,10 @@ impl TrainJob {
         let mut meta: std::collections::BTreeMap<String, String> = self.cfg.metadata().into_iter().collect();
         meta.insert("epochs".into(), self.epochs.to_string());
         meta.insert("augment".into(), self.augment.to_string());
-        if self.ego_shift > 0.0 {
-            meta.insert(EGO_AUGMENT_KEY.into(), self.ego_shift.to_string());
+        // The shift in effect (the stream applies none without augmentation), so that
+        // the metadata never claims a shift the run did not train with.
+        if stream.ego_shift > 0.0 {
+            meta.insert(EGO_AUGMENT_KEY.into(), stream.ego_shift.to_string());
         }
         meta.insert("data".into(), self.data.display().to_string());
         let tcfg = TrainConfig {
@@ -123,8 +125,9 @@ impl TrainJob {
             metadata: meta.clone(),
         };
         if let Some(path) = &self.resume {
+            let meta = Checkpoint::load(path)?.metadata;
             // The branch changes the parameter set: say so rather than list the missing tensors.
-            let theirs = Config::from_metadata(&Checkpoint::load(path)?.metadata, path)?;
+            let theirs = Config::from_metadata(&meta, path)?;
             if theirs.global_context != self.cfg.global_context {
                 return Err(crate::Error::file(
                     path,
@@ -134,14 +137,13 @@ impl TrainJob {
                     ),
                 ));
             }
-            let meta = Checkpoint::load(path)?.metadata;
             let theirs = meta.get(EGO_AUGMENT_KEY).map(String::as_str).unwrap_or("0");
-            if theirs.parse::<f32>().ok() != Some(self.ego_shift) {
+            if theirs.parse::<f32>().ok() != Some(stream.ego_shift) {
                 return Err(crate::Error::file(
                     path,
                     format!(
                         "cannot resume a different run: it was trained with --ego-augment {theirs}, not {}",
-                        self.ego_shift
+                        stream.ego_shift
                     ),
                 ));
             }

@@ -149,8 +149,9 @@ fn circles_apart(ac: vec2<f32>, ra: f32, j: u32) -> bool {
 // anchors, which meet the same few boxes. The far boxes are skipped in a
 // loop, not a branch: llvmpipe runs a branch for every lane (masked) but
 // ends a loop as soon as no lane has work left, so the clipping runs once
-// per box that some lane meets, not once per box (as a branch it cost as
-// much as clipping every pair).
+// per box that some lane meets, not once per box (as a branch it saved
+// little: 319 ms against 703 ms for clipping every pair, and 93 ms as a
+// loop; docs/engine.md rule 18).
 @compute @workgroup_size(64)
 fn anchor_iou(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_index(gid, nwg, 64u);

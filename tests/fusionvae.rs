@@ -156,13 +156,62 @@ fn absent_views_do_not_matter_and_no_view_means_a_standard_normal_prior() {
                 }
             }
             let mut inputs = task_inputs(&scrambled, k, 7, false).unwrap();
-            // task_inputs zeroes absent views; write the scrambled content in anyway.
+            // task_inputs fills absent slots with real views; write the scrambled content in instead.
             let views: Vec<f32> = scrambled.iter().flat_map(|t| t.views.iter().flatten().copied()).collect();
             inputs[0].1 = Tensor::from_f32(inputs[0].1.shape().clone(), views).unwrap();
             let b = run(&mut exe, &inputs, "mean");
             assert_eq!(a, b, "{agg}: K={k} output depends on absent views");
         }
     }
+}
+
+#[test]
+fn absent_view_slots_hold_real_views_and_only_the_mask_says_which_are_present() {
+    let tasks = some_tasks(3);
+    for k in 0..=MAX_VIEWS {
+        let inputs = task_inputs(&tasks, k, 0, false).unwrap();
+        let views = inputs[0].1.as_f32().unwrap();
+        let present = inputs[1].1.as_f32().unwrap();
+        for (i, t) in tasks.iter().enumerate() {
+            for v in 0..MAX_VIEWS {
+                let slot = &views[(i * MAX_VIEWS + v) * PIXELS..][..PIXELS];
+                let want = if k == 0 { &tasks[(i + 1) % 3].views[v] } else { &t.views[v % k] };
+                assert_eq!(slot, &want[..], "K={k}: task {i} slot {v}");
+                assert!(slot.iter().any(|&p| p > 0.0), "K={k}: task {i} slot {v} is blank");
+                assert_eq!(present[i * MAX_VIEWS + v], if v < k { 1.0 } else { 0.0 }, "K={k}: mask of slot {v}");
+            }
+        }
+    }
+}
+
+/// One training step at K views from the initial weights on `tasks`; the
+/// context encoder's first running mean afterwards.
+fn context_running_mean_after_a_step(cfg: &Config, tasks: &[Task], k: usize) -> Vec<f32> {
+    let mut exe = executor(cfg, Mode::Train, tasks.len());
+    let mut inputs = task_inputs(tasks, k, 0, true).unwrap();
+    for name in [graph::BETA, graph::BALANCE] {
+        inputs.push((name.to_string(), Tensor::from_f32(percept::Shape::scalar(), vec![1.0]).unwrap()));
+    }
+    inputs.push((percept::train::optimizer::LR_INPUT.to_string(), Tensor::from_f32([1], vec![1e-3]).unwrap()));
+    run(&mut exe, &inputs, "loss");
+    exe.read_value("context.cell32.bn0.running_mean").unwrap().as_f32().unwrap().to_vec()
+}
+
+#[test]
+fn the_context_encoder_s_statistics_see_real_views_at_every_k() {
+    // At K = 0 the slots hold the next task's views: over the batch, the
+    // same images as at K = 3, in another order. With blank slots the
+    // K = 0 step would have pulled the running mean to the stem's bias.
+    let cfg = tiny(Arch::FusionVae, 10);
+    let tasks = some_tasks(cfg.batch);
+    let at0 = context_running_mean_after_a_step(&cfg, &tasks, 0);
+    let at3 = context_running_mean_after_a_step(&cfg, &tasks, 3);
+    for (c, (a, b)) in at0.iter().zip(&at3).enumerate() {
+        assert!((a - b).abs() <= 1e-6 + 1e-5 * b.abs(), "channel {c}: running mean {a} after K=0, {b} after K=3");
+    }
+    let blank: Vec<Task> = tasks.iter().map(|t| Task { target: t.target, views: [[0.0; PIXELS]; MAX_VIEWS] }).collect();
+    let at_blank = context_running_mean_after_a_step(&cfg, &blank, 3);
+    assert!(at_blank.iter().zip(&at3).any(|(a, b)| (a - b).abs() > 1e-3), "the check can tell blank views apart");
 }
 
 #[test]

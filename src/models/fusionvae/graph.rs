@@ -11,7 +11,9 @@
 //! three view slots and a `present` mask [B, 3, 1, 1, 1]. Absent views are
 //! excluded from the aggregation (max: a -1e4 bias; mean: weights 0); with
 //! no view at all the aggregate is 0 and the first prior is N(0, I), as the
-//! dissertation sets it.
+//! dissertation sets it. The absent slots still pass through the context
+//! encoder, so they hold real views (job.rs::task_inputs): its batch
+//! statistics must not depend on K.
 //!
 //! Scales: 32x32 (width/2 channels), 16x16, 8x8 and 4x4 (width channels).
 //! Latent groups sit at 4x4 and 8x8 (Table 5.1).

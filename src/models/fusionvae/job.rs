@@ -20,14 +20,26 @@ pub const STEPS_PER_EPOCH: usize = 50;
 
 /// The graph inputs for a list of tasks with the first `k` views present;
 /// `offset` selects the latent noise.
+///
+/// No view slot is left blank. The context encoder's batch normalisation
+/// takes its statistics over every slot, so blank slots would make them
+/// depend on K (a batch at K = 1 is two-thirds blank images, one at K = 0
+/// all blank), and the running statistics that evaluation uses would be a
+/// mix of those, matching no K. So an absent slot repeats the task's
+/// present views (slot v holds view v mod K), and at K = 0 holds the views
+/// of the next task in the list. The present mask keeps every absent slot
+/// out of every aggregation, whatever it holds, so the slots change only
+/// the statistics, never what a model sees of its task.
 pub fn task_inputs(tasks: &[Task], k: usize, offset: u64, with_target: bool) -> Result<Vec<(String, Tensor)>> {
     let b = tasks.len();
+    let k = k.min(MAX_VIEWS);
     let mut views = vec![0.0f32; b * MAX_VIEWS * PIXELS];
     let mut present = vec![0.0f32; b * MAX_VIEWS];
     for (i, t) in tasks.iter().enumerate() {
-        for v in 0..k.min(MAX_VIEWS) {
-            views[(i * MAX_VIEWS + v) * PIXELS..][..PIXELS].copy_from_slice(&t.views[v]);
-            present[i * MAX_VIEWS + v] = 1.0;
+        for v in 0..MAX_VIEWS {
+            let shown = if k == 0 { &tasks[(i + 1) % b].views[v] } else { &t.views[v % k] };
+            views[(i * MAX_VIEWS + v) * PIXELS..][..PIXELS].copy_from_slice(shown);
+            present[i * MAX_VIEWS + v] = if v < k { 1.0 } else { 0.0 };
         }
     }
     let mut out = vec![
@@ -131,6 +143,22 @@ impl TrainJob {
         let spe = TaskStream::steps_per_epoch(&self.cfg);
         let mut meta = self.cfg.metadata();
         meta.insert("parameters".into(), graph::parameter_count(&self.cfg)?.to_string());
+        let resumed = self.resume.as_ref().map(|p| Checkpoint::load(p).map(|ck| (p, ck))).transpose()?;
+        let filled_from = match &resumed {
+            Some((path, ck)) => {
+                check_same_run(&self.cfg, &ck.metadata)?;
+                let from = views_filled_from(ck)?;
+                if ck.metadata.get(VIEWS_FILLED_FROM).is_none() {
+                    say(&format!(
+                        "{} was trained with blank absent-view slots; from step {from} on they hold real views (task_inputs)",
+                        path.display()
+                    ));
+                }
+                from
+            }
+            None => 0,
+        };
+        meta.insert(VIEWS_FILLED_FROM.into(), filled_from.to_string());
         let tcfg = TrainConfig {
             epochs: self.cfg.steps / spe,
             schedule: LrSchedule::WarmupCosine {
@@ -145,11 +173,9 @@ impl TrainJob {
             metadata: meta.clone(),
         };
         let mut trainer = Trainer::new(exe, tcfg);
-        match &self.resume {
-            Some(path) => {
-                let ck = Checkpoint::load(path)?;
-                check_same_run(&self.cfg, &ck.metadata)?;
-                trainer.resume(&ck)?;
+        match &resumed {
+            Some((path, ck)) => {
+                trainer.resume(ck)?;
                 say(&format!("resumed from {} after step {}", path.display(), trainer.state.step));
             }
             None => {
@@ -193,6 +219,20 @@ impl TrainJob {
         inference_checkpoint(&checkpoint_of(trainer.exe, &final_meta)?).save(&self.out)?;
         Ok(TrainOutcome { reports, losses: trainer.losses.clone(), seconds: t0.elapsed().as_secs_f64() })
     }
+}
+
+/// Metadata key: the first step whose batches had no blank view slot
+/// (task_inputs). Runs begun before that fix record the step they resumed at.
+pub const VIEWS_FILLED_FROM: &str = "views_filled_from_step";
+
+/// The step from which a checkpoint's run filled its absent view slots: as
+/// recorded, else (a run begun before the fix) the checkpoint's own step.
+fn views_filled_from(ck: &Checkpoint) -> Result<usize> {
+    let key = if ck.metadata.contains_key(VIEWS_FILLED_FROM) { VIEWS_FILLED_FROM } else { "step" };
+    ck.metadata
+        .get(key)
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| Error::Invalid(format!("checkpoint metadata has no numeric '{key}'")))
 }
 
 fn check_same_run(cfg: &Config, meta: &std::collections::BTreeMap<String, String>) -> Result<()> {

@@ -301,12 +301,21 @@ fn evaluation_is_deterministic_and_covers_every_k() {
     let nll = rows[0].nll_bpd.unwrap();
     assert!(nll.iter().all(|v| v.is_finite() && *v > 0.0), "{nll:?}");
     assert!((nll[4] - nll[..4].iter().sum::<f64>() / 4.0).abs() < 1e-12);
+    // Jensen: the importance-sampled NLL is at most the mean negative ELBO,
+    // recon + KL term (both in nats per image), and the KL term is positive on average.
+    let elbo = rows[0].elbo.as_ref().expect("a CVAE has ELBO terms");
+    for k in 0..5 {
+        let nll_nats = nll[k] * PIXELS as f64 * std::f64::consts::LN_2;
+        let neg_elbo = elbo.recon[k] + elbo.kl[k];
+        assert!(nll_nats <= neg_elbo + 1e-6 * neg_elbo, "K={k}: NLL {nll_nats} nats above -ELBO {neg_elbo}");
+        assert!(elbo.recon[k] > 0.0 && elbo.kl[k] > 0.0, "K={k}: {elbo:?}");
+    }
     let fcn = tiny(Arch::Fcn, 10);
     let mut score = executor(&fcn, Mode::Score, 4);
     let mut generate = executor(&fcn, Mode::Generate, 4);
     let mut ticks = 0;
     let row = eval::evaluate(&fcn, &mut score, &mut generate, &tasks, opts, || ticks += 1).unwrap();
-    assert!(row.nll_bpd.is_none(), "an FCN has no likelihood estimate");
+    assert!(row.nll_bpd.is_none() && row.elbo.is_none(), "an FCN has no likelihood estimate");
     assert_eq!(ticks, eval::graph_runs(&fcn, opts, tasks.len()));
     assert_eq!(row.by_samples.len(), 1);
     assert_eq!(row.by_samples[0].mse_min, row.mse_min, "an FCN's samples are all one image");

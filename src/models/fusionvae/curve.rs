@@ -81,7 +81,8 @@ impl CurveEvaluator {
 }
 
 /// A row as metrics-log entries: `eval_mse_min` (the average over K),
-/// `eval_mse_min_k0`..`k3`, and the same for `eval_nll` (bits/dim) where the model has one.
+/// `eval_mse_min_k0`..`k3`, and the same for `eval_nll` (bits/dim),
+/// `eval_recon_nats` and `eval_kl_nats` (the negative ELBO's terms) where the model has them.
 pub fn row_metrics(row: &Row) -> Vec<(String, f64)> {
     let mut out = Vec::new();
     let mut push = |name: &str, v: &[f64; 5]| {
@@ -93,6 +94,10 @@ pub fn row_metrics(row: &Row) -> Vec<(String, f64)> {
     push("mse_min", &row.mse_min);
     if let Some(nll) = &row.nll_bpd {
         push("nll", nll);
+    }
+    if let Some(e) = &row.elbo {
+        push("recon_nats", &e.recon);
+        push("kl_nats", &e.kl);
     }
     out
 }

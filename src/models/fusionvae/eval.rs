@@ -4,7 +4,11 @@
 //!   posterior samples: log p(y|x) ~ logsumexp_s [log p(y|z_s) + log p(z_s|x)
 //!   - log q(z_s|y)] - log S (FCNs have no latent variables: no NLL);
 //! - MSE_min: the smallest mean squared error over S samples from the prior
-//!   (the decoder's mean image), against the target.
+//!   (the decoder's mean image), against the target;
+//! - the two terms of the negative ELBO, averaged over the S posterior
+//!   samples: the reconstruction -log p(y|z) and the KL term log q(z|y) -
+//!   log p(z|x), in nats per image. Where a model's NLL lags, they say
+//!   whether its decoder or its prior is the weaker part.
 //!
 //! Both depend on S: MSE_min falls as S grows for the latent models and not
 //! for the deterministic FCNs, so a table at S = 10 favours the FCNs against
@@ -47,9 +51,21 @@ pub struct Row {
     pub parameters: usize,
     pub nll_bpd: Option<[f64; 5]>,
     pub mse_min: [f64; 5],
+    /// The negative ELBO's terms (latent models only).
+    pub elbo: Option<ElboTerms>,
     /// The same metrics over the first 1, 10, 100, ... samples, for each
     /// power of ten below the evaluated count, ascending.
     pub by_samples: Vec<AtSamples>,
+}
+
+/// The negative ELBO's two terms per K (then the average), in nats per
+/// image, averaged over the posterior samples of every task.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ElboTerms {
+    /// -log p(y | z), z from the posterior.
+    pub recon: [f64; 5],
+    /// log q(z | y) - log p(z | x) at the same z: a one-sample estimate of KL(q || p).
+    pub kl: [f64; 5],
 }
 
 /// Both metrics over the first `samples` samples of each task.
@@ -70,8 +86,9 @@ impl Row {
                     "mse_min": a.mse_min.to_vec()})
             })
             .collect();
+        let elbo = self.elbo.as_ref().map(|e| json!({"recon_nats": e.recon.to_vec(), "kl_nats": e.kl.to_vec()}));
         json!({"model": self.label, "parameters": self.parameters, "nll_bpd": self.nll_bpd.map(|v| v.to_vec()),
-            "mse_min": self.mse_min.to_vec(), "by_samples": by})
+            "mse_min": self.mse_min.to_vec(), "elbo": elbo, "by_samples": by})
     }
 }
 
@@ -108,6 +125,7 @@ pub fn evaluate<S: Executor, G: Executor>(
     // Sums over the tasks, per reported sample count and K.
     let mut nll = vec![[0.0f64; 4]; counts.len()];
     let mut mse_min = vec![[0.0f64; 4]; counts.len()];
+    let (mut recon, mut kl) = ([0.0f64; 4], [0.0f64; 4]);
     let b = opts.batch;
     let count = tasks.len();
     let latent = cfg.arch.latent();
@@ -120,8 +138,12 @@ pub fn evaluate<S: Executor, G: Executor>(
                 if latent {
                     let out = run_tasks(score, b, chunk, k, offset, true)?;
                     let lw = out.get("log_weight")?.as_f32()?;
+                    let rc = out.get("recon")?.as_f32()?;
                     for (i, w) in log_w.iter_mut().enumerate() {
                         w.push(lw[i] as f64);
+                        // log_weight = -recon - (log q - log p).
+                        recon[k] += rc[i] as f64;
+                        kl[k] += -(lw[i] as f64) - rc[i] as f64;
                     }
                     tick();
                 }
@@ -157,11 +179,13 @@ pub fn evaluate<S: Executor, G: Executor>(
         })
         .collect();
     let (full, by_samples) = at.split_last().expect("counts ends with opts.samples");
+    let per_draw = |sums: &[f64; 4]| with_average(sums.map(|x| x / (count * opts.samples) as f64));
     Ok(Row {
         label: label(cfg),
         parameters: graph::parameter_count(cfg)?,
         nll_bpd: full.nll_bpd,
         mse_min: full.mse_min,
+        elbo: latent.then(|| ElboTerms { recon: per_draw(&recon), kl: per_draw(&kl) }),
         by_samples: by_samples.to_vec(),
     })
 }
@@ -208,7 +232,38 @@ pub fn table(rows: &[Row], samples: usize, images: usize, dataset: &str) -> Stri
         r.mse_min.iter().for_each(|x| s.push_str(&format!(" {:>7.2}", x * 100.0)));
         s.push_str(" |\n");
     }
+    s.push_str(&elbo_table(rows, samples));
     s.push_str(&by_samples_table(rows, samples));
+    s
+}
+
+/// The negative ELBO's terms of the latent models (empty without one).
+fn elbo_table(rows: &[Row], samples: usize) -> String {
+    let with: Vec<(&Row, &ElboTerms)> = rows.iter().filter_map(|r| r.elbo.as_ref().map(|e| (r, e))).collect();
+    if with.is_empty() {
+        return String::new();
+    }
+    let lw = rows.iter().map(|r| r.label.len()).max().unwrap_or(0).max(10);
+    let mut s = format!(
+        "negative ELBO terms, nats per image (mean of {samples} posterior samples): \
+         -log p(y|z) | log q(z|y) - log p(z|x)\n"
+    );
+    s.push_str(&format!("{:<lw$} {:>9} |", "model", ""));
+    for _ in 0..2 {
+        for h in ["K=0", "K=1", "K=2", "K=3", "avg"] {
+            s.push_str(&format!(" {h:>7}"));
+        }
+        s.push_str(" |");
+    }
+    s.push('\n');
+    for (r, e) in with {
+        s.push_str(&format!("{:<lw$} {:>9} |", r.label, ""));
+        for v in [&e.recon, &e.kl] {
+            v.iter().for_each(|x| s.push_str(&format!(" {x:>7.1}")));
+            s.push_str(" |");
+        }
+        s.push('\n');
+    }
     s
 }
 

@@ -164,6 +164,7 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
     }
     let mut rows: Vec<Row> = Vec::new();
     let mut pictures = Vec::new();
+    let mut tags: Vec<(&str, &PathBuf)> = Vec::new();
     let mut dataset = None;
     for path in &args.weights {
         let (ck, cfg) = load(path)?;
@@ -185,13 +186,25 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         bar.set_message(cfg.arch.label());
         let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || bar.inc(1))?;
         bar.finish_and_clear();
-        if let Some(pic) = &args.picture {
-            let img = picture::figure(&mut generate, batch, &tasks, 2)?;
-            let file = if args.weights.len() == 1 { pic.clone() } else { suffixed(pic, cfg.arch.name()) };
-            pictures.push((file, img));
+        if args.picture.is_some() {
+            pictures.push(picture::figure(&mut generate, batch, &tasks, 2)?);
         }
+        tags.push((cfg.arch.name(), path));
         rows.push(row);
     }
+    // Two checkpoints of one architecture (two steps of a run, say) would
+    // share a row label and a picture file: such rows carry their file's name.
+    let tags = distinct_tags(&tags);
+    for (row, (tag, shared)) in rows.iter_mut().zip(&tags) {
+        if *shared {
+            row.label = format!("{} ({tag})", row.label);
+        }
+    }
+    let pictures: Vec<(PathBuf, _)> = match &args.picture {
+        Some(pic) if args.weights.len() == 1 => pictures.into_iter().map(|img| (pic.clone(), img)).collect(),
+        Some(pic) => pictures.into_iter().zip(&tags).map(|(img, (tag, _))| (suffixed(pic, tag), img)).collect(),
+        None => Vec::new(),
+    };
     // Pictures only once every model is evaluated: a failed run writes none.
     for (file, img) in &pictures {
         picture::save_png(img, file)?;
@@ -213,6 +226,29 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
 }
 
 /// grid.png + "cvae" -> grid-cvae.png
+/// Per checkpoint, the tag that names its picture and whether its
+/// architecture is shared with another checkpoint: the architecture's name
+/// where it is unique, else the checkpoint's file stem (with its position
+/// where stems repeat too).
+fn distinct_tags(items: &[(&str, &PathBuf)]) -> Vec<(String, bool)> {
+    let count = |f: &dyn Fn(&(&str, &PathBuf)) -> String, x: &String| items.iter().filter(|i| &f(i) == x).count();
+    let stem = |i: &(&str, &PathBuf)| i.1.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+    let arch = |i: &(&str, &PathBuf)| i.0.to_string();
+    items
+        .iter()
+        .enumerate()
+        .map(|(n, item)| {
+            if count(&arch, &arch(item)) == 1 {
+                (arch(item), false)
+            } else if count(&stem, &stem(item)) == 1 {
+                (stem(item), true)
+            } else {
+                (format!("{}-{}", stem(item), n + 1), true)
+            }
+        })
+        .collect()
+}
+
 fn suffixed(path: &Path, tag: &str) -> PathBuf {
     let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
     let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
@@ -247,4 +283,26 @@ pub fn fuse(weights: &Path, inputs: &[PathBuf], samples: usize, out: &Path, devi
         out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn checkpoints_of_one_architecture_are_told_apart_by_their_files() {
+        let (a, b, c, d) = (
+            PathBuf::from("runs/fusionvae-3000.safetensors"),
+            PathBuf::from("runs/fusionvae-4000.safetensors"),
+            PathBuf::from("runs/cvae.safetensors"),
+            PathBuf::from("other/fusionvae-4000.safetensors"),
+        );
+        let tags = distinct_tags(&[("fusionvae", &a), ("fusionvae", &b), ("cvae", &c)]);
+        assert_eq!(
+            tags,
+            [("fusionvae-3000".to_string(), true), ("fusionvae-4000".to_string(), true), ("cvae".to_string(), false)]
+        );
+        let tags = distinct_tags(&[("fusionvae", &b), ("fusionvae", &d)]);
+        assert_eq!(tags, [("fusionvae-4000-1".to_string(), true), ("fusionvae-4000-2".to_string(), true)]);
+    }
 }

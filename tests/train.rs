@@ -414,8 +414,14 @@ fn a_resumed_run_purges_the_log_lines_its_checkpoint_does_not_hold() {
     std::fs::copy(dir.join("part.st"), dir.join("after1.st")).unwrap();
     run(2, "part.st", "cut.jsonl", Some("part.st"));
     assert!(steps("cut.jsonl").len() > steps("full.jsonl").len() / 2);
+    // The interruption also cut the last write short: half a line, no newline.
+    let mut f = std::fs::OpenOptions::new().append(true).open(dir.join("cut.jsonl")).unwrap();
+    std::io::Write::write_all(&mut f, br#"{"kind":"step","loss":0.1,"st"#).unwrap();
+    drop(f);
     run(3, "resumed.st", "cut.jsonl", Some("after1.st"));
     assert_eq!(steps("cut.jsonl"), steps("full.jsonl"), "every step logged once, in order");
+    let text = std::fs::read_to_string(dir.join("cut.jsonl")).unwrap();
+    assert!(text.lines().all(|l| serde_json::from_str::<serde_json::Value>(l).is_ok()), "no torn line is left");
     let epochs = |log: &str| std::fs::read_to_string(dir.join(log)).unwrap().matches(r#""kind":"epoch""#).count();
     assert_eq!(epochs("cut.jsonl"), 3);
     std::fs::remove_dir_all(&dir).unwrap();

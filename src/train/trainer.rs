@@ -186,7 +186,9 @@ impl<'a, E: Executor> Trainer<'a, E> {
 
     /// Drops the metrics log's lines of steps after `step`: an interrupted
     /// run logged steps its last checkpoint does not hold, which the resumed
-    /// run logs again (TensorBoard's purge_step). Lines without a step stay.
+    /// run logs again (TensorBoard's purge_step). Lines without a step stay,
+    /// except a last line without its newline: a write the interruption cut
+    /// short, which the next line logged would otherwise run into.
     fn purge_metrics_after(&self, step: usize) -> Result<()> {
         let Some(path) = &self.cfg.metrics else { return Ok(()) };
         let text = match std::fs::read_to_string(path) {
@@ -194,16 +196,18 @@ impl<'a, E: Executor> Trainer<'a, E> {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
             Err(e) => return Err(Error::io(path, e)),
         };
+        let torn = !text.is_empty() && !text.ends_with('\n');
+        let whole = if torn { &text[..text.rfind('\n').map_or(0, |i| i + 1)] } else { &text[..] };
         let later = |line: &str| {
             serde_json::from_str::<serde_json::Value>(line)
                 .ok()
                 .and_then(|v| v["step"].as_u64())
                 .is_some_and(|s| s as usize > step)
         };
-        if !text.lines().any(later) {
+        if !torn && !whole.lines().any(later) {
             return Ok(());
         }
-        let kept: String = text.lines().filter(|l| !later(l)).map(|l| format!("{l}\n")).collect();
+        let kept: String = whole.lines().filter(|l| !later(l)).map(|l| format!("{l}\n")).collect();
         crate::fsutil::write_atomic(path, kept.as_bytes())
     }
 

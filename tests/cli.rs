@@ -610,6 +610,20 @@ fn fusionvae_train_eval_fuse_and_refuse_bad_input() {
     assert!(again.stdout == out.stdout, "eval --json differs between two runs");
     assert_eq!(v["rows"][0]["model"], "FusionVAE");
     assert_eq!(v["rows"][0]["mse_min"].as_array().unwrap().len(), 5);
+    // Two checkpoints of one architecture: a row and a picture each, named after their files.
+    let other = dir.join("other.safetensors");
+    std::fs::copy(&ck, &other).unwrap();
+    let pic = dir.join("p.png");
+    let args = ["--images", "2", "--samples", "1", "--json", "--picture", pic.to_str().unwrap()];
+    let out =
+        percept(&[&["eval", "fusionvae", "--weights", ck_s, "--weights", other.to_str().unwrap()], &args[..]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (v["rows"][0]["model"].as_str(), v["rows"][1]["model"].as_str()),
+        (Some("FusionVAE (tiny)"), Some("FusionVAE (other)"))
+    );
+    assert!(dir.join("p-tiny.png").exists() && dir.join("p-other.png").exists() && !pic.exists());
     // fuse: a user's PNG of any size and colour type.
     let png = dir.join("view.png");
     let img = image::RgbImage::from_fn(57, 41, |x, y| image::Rgb([(x * 4) as u8, (y * 6) as u8, 200]));

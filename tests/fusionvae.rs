@@ -304,8 +304,8 @@ fn evaluation_is_deterministic_and_covers_every_k() {
     // Jensen: the importance-sampled NLL is at most the mean negative ELBO,
     // recon + KL term (both in nats per image), and the KL term is positive on average.
     let elbo = rows[0].elbo.as_ref().expect("a CVAE has ELBO terms");
-    for k in 0..5 {
-        let nll_nats = nll[k] * PIXELS as f64 * std::f64::consts::LN_2;
+    for (k, bits) in nll.iter().enumerate() {
+        let nll_nats = bits * PIXELS as f64 * std::f64::consts::LN_2;
         let neg_elbo = elbo.recon[k] + elbo.kl[k];
         assert!(nll_nats <= neg_elbo + 1e-6 * neg_elbo, "K={k}: NLL {nll_nats} nats above -ELBO {neg_elbo}");
         assert!(elbo.recon[k] > 0.0 && elbo.kl[k] > 0.0, "K={k}: {elbo:?}");

@@ -148,9 +148,10 @@ impl TrainJob {
             Some((path, ck)) => {
                 check_same_run(&self.cfg, &ck.metadata)?;
                 let from = views_filled_from(ck)?;
-                if ck.metadata.get(VIEWS_FILLED_FROM).is_none() {
+                if !ck.metadata.contains_key(VIEWS_FILLED_FROM) {
                     say(&format!(
-                        "{} was trained with blank absent-view slots; from step {from} on they hold real views (task_inputs)",
+                        "{} was trained with blank absent-view slots; from step {from} on they hold real views \
+                         (task_inputs)",
                         path.display()
                     ));
                 }

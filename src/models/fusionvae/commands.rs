@@ -225,7 +225,6 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
     Ok(())
 }
 
-/// grid.png + "cvae" -> grid-cvae.png
 /// Per checkpoint, the tag that names its picture and whether its
 /// architecture is shared with another checkpoint: the architecture's name
 /// where it is unique, else the checkpoint's file stem (with its position
@@ -249,6 +248,7 @@ fn distinct_tags(items: &[(&str, &PathBuf)]) -> Vec<(String, bool)> {
         .collect()
 }
 
+/// grid.png + "cvae" -> grid-cvae.png
 fn suffixed(path: &Path, tag: &str) -> PathBuf {
     let stem = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
     let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();

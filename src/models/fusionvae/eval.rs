@@ -215,13 +215,7 @@ pub fn table(rows: &[Row], samples: usize, images: usize, dataset: &str) -> Stri
     let mut s = format!("{dataset}: {images} test targets, {samples} samples each; values in 10^-2\n");
     s.push_str(&format!("{:<lw$} {:>9} | {:^39} | {:^39}\n", "", "", "NLL (bits/dim)", "MSE_min"));
     s.push_str(&format!("{:<lw$} {:>9} |", "model", "params"));
-    for _ in 0..2 {
-        for h in ["K=0", "K=1", "K=2", "K=3", "avg"] {
-            s.push_str(&format!(" {h:>7}"));
-        }
-        s.push_str(" |");
-    }
-    s.push('\n');
+    push_k_headers(&mut s);
     for r in rows {
         s.push_str(&format!("{:<lw$} {:>9} |", r.label, r.parameters));
         match r.nll_bpd {
@@ -237,6 +231,19 @@ pub fn table(rows: &[Row], samples: usize, images: usize, dataset: &str) -> Stri
     s
 }
 
+/// The headers of a table's two per-K column blocks (K = 0..3 and their
+/// average; NLL and MSE_min, or the two ELBO terms), each closed by a bar,
+/// then the end of the header line.
+fn push_k_headers(s: &mut String) {
+    for _ in 0..2 {
+        for h in ["K=0", "K=1", "K=2", "K=3", "avg"] {
+            s.push_str(&format!(" {h:>7}"));
+        }
+        s.push_str(" |");
+    }
+    s.push('\n');
+}
+
 /// The negative ELBO's terms of the latent models (empty without one).
 fn elbo_table(rows: &[Row], samples: usize) -> String {
     let with: Vec<(&Row, &ElboTerms)> = rows.iter().filter_map(|r| r.elbo.as_ref().map(|e| (r, e))).collect();
@@ -249,13 +256,7 @@ fn elbo_table(rows: &[Row], samples: usize) -> String {
          -log p(y|z) | log q(z|y) - log p(z|x)\n"
     );
     s.push_str(&format!("{:<lw$} {:>9} |", "model", ""));
-    for _ in 0..2 {
-        for h in ["K=0", "K=1", "K=2", "K=3", "avg"] {
-            s.push_str(&format!(" {h:>7}"));
-        }
-        s.push_str(" |");
-    }
-    s.push('\n');
+    push_k_headers(&mut s);
     for (r, e) in with {
         s.push_str(&format!("{:<lw$} {:>9} |", r.label, ""));
         for v in [&e.recon, &e.kl] {

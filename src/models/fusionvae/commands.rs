@@ -72,7 +72,7 @@ pub fn train(args: &TrainArgs, device: Option<Arc<Device>>) -> Result<()> {
     println!(
         "training {} ({}, {} parameters, width {}) on {} with {}: {} steps of batch {}, AdaMax {} -> {} (cosine), KL \
             warm-up {} steps, seed {}",
-        cfg.arch.label(),
+        eval::label(&cfg),
         cfg.size.name,
         built.parameters,
         cfg.width,
@@ -183,7 +183,7 @@ pub fn evaluate(args: &EvalArgs, device: Option<Arc<Device>>) -> Result<()> {
         let mut generate = loaded(&cfg, &ck, path, Mode::Generate, batch, device.as_ref())?;
         let runs = eval::graph_runs(&cfg, opts, tasks.len());
         let bar = crate::progress::bar_unless(args.json, runs, "evaluating");
-        bar.set_message(cfg.arch.label());
+        bar.set_message(eval::label(&cfg));
         let row = eval::evaluate(&cfg, &mut score, &mut generate, &tasks, opts, || bar.inc(1))?;
         bar.finish_and_clear();
         if args.picture.is_some() {
@@ -278,7 +278,7 @@ pub fn fuse(weights: &Path, inputs: &[PathBuf], samples: usize, out: &Path, devi
         "{} samples from {} view(s) with {} ({}): {}",
         samples,
         views.len(),
-        cfg.arch.label(),
+        eval::label(&cfg),
         weights.display(),
         out.display()
     );

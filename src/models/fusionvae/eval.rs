@@ -64,7 +64,8 @@ pub struct Row {
 pub struct ElboTerms {
     /// -log p(y | z), z from the posterior.
     pub recon: [f64; 5],
-    /// log q(z | y) - log p(z | x) at the same z: a one-sample estimate of KL(q || p).
+    /// log q(z | y) - log p(z | x) at the same z (q(z | x, y) under Table 5.5's
+    /// `Posterior::TargetAndViews`): a one-sample estimate of KL(q || p).
     pub kl: [f64; 5],
 }
 
@@ -203,8 +204,8 @@ pub fn label(cfg: &Config) -> String {
     if cfg.agg != super::Aggregation::MAX_ADD {
         extra.push(cfg.agg.name().to_string());
     }
-    if cfg.posterior != super::Posterior::Target {
-        extra.push(format!("q({})", if cfg.posterior == super::Posterior::TargetAndViews { "x,y" } else { "y" }));
+    if cfg.posterior == super::Posterior::TargetAndViews {
+        extra.push("q(x,y)".to_string());
     }
     if extra.is_empty() { cfg.arch.label().to_string() } else { format!("{} {}", cfg.arch.label(), extra.join(" ")) }
 }
@@ -253,7 +254,7 @@ fn elbo_table(rows: &[Row], samples: usize) -> String {
     let lw = rows.iter().map(|r| r.label.len()).max().unwrap_or(0).max(10);
     let mut s = format!(
         "negative ELBO terms, nats per image (mean of {samples} posterior samples): \
-         -log p(y|z) | log q(z|y) - log p(z|x)\n"
+         -log p(y|z) | log q(z|y) - log p(z|x) (q(z|x,y) in rows marked q(x,y))\n"
     );
     s.push_str(&format!("{:<lw$} {:>9} |", "model", ""));
     push_k_headers(&mut s);
@@ -293,4 +294,24 @@ fn by_samples_table(rows: &[Row], samples: usize) -> String {
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::fusion::FusionKind;
+    use crate::models::fusionvae::{Aggregation, Arch, Posterior, Size};
+
+    #[test]
+    fn labels_name_the_ablation_settings_that_differ_from_fusionvae() {
+        let mut cfg = Config::new(FusionKind::Mnist, Arch::FusionVae, Size::TINY, 10).unwrap();
+        assert_eq!(label(&cfg), "FusionVAE");
+        cfg.posterior = Posterior::TargetAndViews;
+        assert_eq!(label(&cfg), "FusionVAE q(x,y)");
+        cfg.agg = Aggregation::parse("mean-all").unwrap();
+        assert_eq!(label(&cfg), "FusionVAE mean-all q(x,y)");
+        cfg.arch = Arch::Cvae;
+        cfg.posterior = Posterior::Target;
+        assert_eq!(label(&cfg), "CVAE mean-all");
+    }
 }

@@ -12,7 +12,7 @@ use percept::graph::{AnyExecutor, Executor, Plan};
 use percept::models::fusionvae::eval::{self, EvalOptions};
 use percept::models::fusionvae::graph::{self, Mode};
 use percept::models::fusionvae::job::{TaskStream, TrainJob, load_for_inference, task_inputs};
-use percept::models::fusionvae::{Aggregation, Arch, Config, Size};
+use percept::models::fusionvae::{Aggregation, Arch, Config, Posterior, Size};
 use percept::train::Checkpoint;
 
 #[test]
@@ -215,6 +215,33 @@ fn the_context_encoder_s_statistics_see_real_views_at_every_k() {
 }
 
 #[test]
+fn only_a_posterior_that_depends_on_the_views_lets_them_reach_the_reconstruction() {
+    // Under q(z | y) the posterior sample, and so the reconstruction
+    // -log p(y | z), cannot depend on the views: the generator of FusionVAE
+    // reads nothing but z. Under q(z | x, y), and under the residual
+    // posterior (through the prior's mean and sigma), it must.
+    let tasks = some_tasks(4);
+    let recon_at = |posterior: Posterior, k: usize| {
+        let mut cfg = tiny(Arch::FusionVae, 10);
+        cfg.posterior = posterior;
+        let mut exe = executor(&cfg, Mode::Score, tasks.len());
+        run(&mut exe, &task_inputs(&tasks, k, 3, true).unwrap(), "recon")
+    };
+    for posterior in [Posterior::Target, Posterior::TargetAndViews, Posterior::Residual] {
+        let (one, three) = (recon_at(posterior, 1), recon_at(posterior, 3));
+        assert!(one.iter().chain(&three).all(|v| v.is_finite() && *v > 0.0), "{posterior:?}: {one:?} {three:?}");
+        if posterior == Posterior::Target {
+            assert_eq!(one, three, "q(z|y): the reconstruction moved with the views");
+        } else {
+            // At the initial weights the decoder barely reacts to z (about
+            // 1e-5 relative), so any change at all is the evidence.
+            let moved = one.iter().zip(&three).all(|(a, b)| a != b);
+            assert!(moved, "{posterior:?}: the reconstruction ignores the views: {one:?} vs {three:?}");
+        }
+    }
+}
+
+#[test]
 fn every_architecture_builds_with_matched_sizes() {
     let reference = graph::parameter_count(&tiny(Arch::FusionVae, 1)).unwrap();
     for arch in Arch::ALL {
@@ -232,6 +259,12 @@ fn metadata_round_trips() {
     let mut cfg = tiny(Arch::CvaeS, 40);
     cfg.seed = 12;
     assert_eq!(Config::from_metadata(&cfg.metadata()).unwrap(), cfg);
+    for posterior in ["y", "xy", "residual"] {
+        let mut fv = tiny(Arch::FusionVae, 40);
+        fv.posterior = Posterior::parse(posterior).unwrap();
+        assert_eq!(Config::from_metadata(&fv.metadata()).unwrap(), fv);
+    }
+    assert!(Posterior::parse("x").unwrap_err().to_string().contains("unknown posterior 'x'"));
     let mut meta = cfg.metadata();
     meta.insert("arch".into(), "resnet".into());
     assert!(Config::from_metadata(&meta).unwrap_err().to_string().contains("unknown architecture 'resnet'"));

@@ -37,7 +37,7 @@ struct FusionTrainArgs {
     /// fusionvae: max-add, mean-add, bayes-add, max-all, mean-all or bayes-all (Table 5.6).
     #[arg(long, default_value = "max-add")]
     agg: String,
-    /// fusionvae: y (q(z|y)) or xy (q(z|x,y)) (Table 5.5).
+    /// fusionvae: y (q(z|y)) or xy (q(z|x,y)) (Table 5.5), or residual (q(z|y) as NVAE's residual normal on the prior).
     #[arg(long, default_value = "y")]
     posterior: String,
     /// fusionvae: bernoulli, or logistic[M] (discretised logistic mixture).

@@ -204,8 +204,10 @@ pub fn label(cfg: &Config) -> String {
     if cfg.agg != super::Aggregation::MAX_ADD {
         extra.push(cfg.agg.name().to_string());
     }
-    if cfg.posterior == super::Posterior::TargetAndViews {
-        extra.push("q(x,y)".to_string());
+    match cfg.posterior {
+        super::Posterior::Target => {}
+        super::Posterior::TargetAndViews => extra.push("q(x,y)".to_string()),
+        super::Posterior::Residual => extra.push("residual q(y)".to_string()),
     }
     if extra.is_empty() { cfg.arch.label().to_string() } else { format!("{} {}", cfg.arch.label(), extra.join(" ")) }
 }
@@ -310,6 +312,8 @@ mod tests {
         assert_eq!(label(&cfg), "FusionVAE q(x,y)");
         cfg.agg = Aggregation::parse("mean-all").unwrap();
         assert_eq!(label(&cfg), "FusionVAE mean-all q(x,y)");
+        cfg.posterior = Posterior::Residual;
+        assert_eq!(label(&cfg), "FusionVAE mean-all residual q(y)");
         cfg.arch = Arch::Cvae;
         cfg.posterior = Posterior::Target;
         assert_eq!(label(&cfg), "CVAE mean-all");

@@ -157,12 +157,16 @@ fn gaussian_params(g: &mut Graph, raw: ValueId, axis: i64) -> Result<(ValueId, V
     let two_z = g.shape(raw).dims()[axis as usize] as i64;
     let mu = g.slice(raw, axis, 0, two_z / 2, 1)?;
     let ls = g.slice(raw, axis, two_z / 2, two_z, 1)?;
+    Ok((mu, bounded(g, ls)?))
+}
+
+/// A log sigma squashed into (-BOUND, BOUND): BOUND tanh(x / BOUND).
+fn bounded(g: &mut Graph, log_sigma: ValueId) -> Result<ValueId> {
     let inv = g.scalar(1.0 / LOG_SIGMA_BOUND)?;
     let bound = g.scalar(LOG_SIGMA_BOUND)?;
-    let ls = g.mul(ls, inv)?;
+    let ls = g.mul(log_sigma, inv)?;
     let ls = g.tanh(ls)?;
-    let ls = g.mul(ls, bound)?;
-    Ok((mu, ls))
+    g.mul(ls, bound)
 }
 
 /// log N(z; mu, sigma) up to the constant -0.5 ln(2 pi), summed per sample: [B].
@@ -333,7 +337,7 @@ fn latent_group(
     let p = prior(net, cfg, inp, group, ctx_f, views, feat)?;
     let z = match tgt_f {
         Some(tf) => {
-            let q = posterior(net, cfg, group, tf, views, feat)?;
+            let q = posterior(net, cfg, group, tf, views, feat, p)?;
             let z = net.g.gaussian_sample(q.mu, q.log_sigma, inp.offset, noise_seed, group.stream)?;
             let kl = net.g.gaussian_kl(q.mu, q.log_sigma, p.mu, p.log_sigma)?;
             fwd.kls.push(per_sample_sum(net.g, kl)?);
@@ -403,7 +407,11 @@ fn prior(
 
 /// The approximate posterior q_l(z_l | y, z_<l) from the target's features
 /// and the generator's (after the first group); `TargetAndViews` (Table
-/// 5.5's ablation) adds the aggregated views: q(z | x, y).
+/// 5.5's ablation) adds the aggregated views: q(z | x, y). `Residual`
+/// reads what q(z | y) reads but states it relative to the prior `p`
+/// (NVAE's residual normal): the conv gives the shift of the prior's mean
+/// and log sigma, and the sum is bounded as every log sigma is.
+#[allow(clippy::too_many_arguments)]
 fn posterior(
     net: &mut Net,
     cfg: &Config,
@@ -411,6 +419,7 @@ fn posterior(
     tgt_f: ValueId,
     views: ValueId,
     feat: ValueId,
+    p: Gaussian,
 ) -> Result<Gaussian> {
     let mut post_in = if group.first() { tgt_f } else { net.g.add(tgt_f, feat)? };
     if cfg.posterior == Posterior::TargetAndViews {
@@ -418,6 +427,14 @@ fn posterior(
     }
     let t = net.g.silu(post_in)?;
     let raw = net.conv("posterior", t, 2 * group.z_ch, 3, 1, 1)?;
+    if cfg.posterior == Posterior::Residual {
+        let z = group.z_ch as i64;
+        let d_mu = net.g.slice(raw, 1, 0, z, 1)?;
+        let d_ls = net.g.slice(raw, 1, z, 2 * z, 1)?;
+        let mu = net.g.add(p.mu, d_mu)?;
+        let ls = net.g.add(p.log_sigma, d_ls)?;
+        return Ok(Gaussian { mu, log_sigma: bounded(net.g, ls)? });
+    }
     let (mu, log_sigma) = gaussian_params(net.g, raw, 1)?;
     Ok(Gaussian { mu, log_sigma })
 }

@@ -118,6 +118,12 @@ pub enum Posterior {
     Target,
     /// q(z | x, y): the target and the aggregated views.
     TargetAndViews,
+    /// q(z | y) as NVAE's residual normal on the prior p(z | x):
+    /// mu_q = mu_p + dmu(y, z_<l), log sigma_q = log sigma_p + dlog sigma(y, z_<l).
+    /// The target encoder still sees only y, but the sample z moves with the
+    /// views through the prior, so the generator learns to use them. Not in
+    /// the dissertation's text; NVAE (which FusionVAE builds on) uses it.
+    Residual,
 }
 
 impl Posterior {
@@ -125,13 +131,17 @@ impl Posterior {
         match self {
             Posterior::Target => "y",
             Posterior::TargetAndViews => "xy",
+            Posterior::Residual => "residual",
         }
     }
     pub fn parse(s: &str) -> Result<Posterior> {
         match s {
             "y" => Ok(Posterior::Target),
             "xy" => Ok(Posterior::TargetAndViews),
-            _ => Err(Error::Invalid(format!("unknown posterior '{s}' (y: q(z|y), xy: q(z|x,y))"))),
+            "residual" => Ok(Posterior::Residual),
+            _ => Err(Error::Invalid(format!(
+                "unknown posterior '{s}' (y: q(z|y), xy: q(z|x,y), residual: q(z|y) as a residual on the prior)"
+            ))),
         }
     }
 }

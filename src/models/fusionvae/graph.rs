@@ -411,7 +411,6 @@ fn prior(
 /// reads what q(z | y) reads but states it relative to the prior `p`
 /// (NVAE's residual normal): the conv gives the shift of the prior's mean
 /// and log sigma, and the sum is bounded as every log sigma is.
-#[allow(clippy::too_many_arguments)]
 fn posterior(
     net: &mut Net,
     cfg: &Config,

@@ -65,7 +65,9 @@ pub struct ElboTerms {
     /// -log p(y | z), z from the posterior.
     pub recon: [f64; 5],
     /// log q(z | y) - log p(z | x) at the same z (q(z | x, y) under Table 5.5's
-    /// `Posterior::TargetAndViews`): a one-sample estimate of KL(q || p).
+    /// `Posterior::TargetAndViews`; under `Posterior::Residual` q is stated
+    /// as a shift of the prior, so it too depends on x): a one-sample
+    /// estimate of KL(q || p).
     pub kl: [f64; 5],
 }
 

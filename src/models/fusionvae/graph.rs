@@ -154,10 +154,16 @@ fn aggregate(g: &mut Graph, kind: AggKind, f: ValueId, with: Option<ValueId>, in
 
 /// Splits [.., 2Z, ..] (axis `axis`) into a mean and a bounded log sigma.
 fn gaussian_params(g: &mut Graph, raw: ValueId, axis: i64) -> Result<(ValueId, ValueId)> {
-    let two_z = g.shape(raw).dims()[axis as usize] as i64;
-    let mu = g.slice(raw, axis, 0, two_z / 2, 1)?;
-    let ls = g.slice(raw, axis, two_z / 2, two_z, 1)?;
+    let (mu, ls) = halves(g, raw, axis)?;
     Ok((mu, bounded(g, ls)?))
+}
+
+/// Splits [.., 2Z, ..] (axis `axis`) into its first and second Z channels.
+fn halves(g: &mut Graph, raw: ValueId, axis: i64) -> Result<(ValueId, ValueId)> {
+    let two_z = g.shape(raw).dims()[axis as usize] as i64;
+    let first = g.slice(raw, axis, 0, two_z / 2, 1)?;
+    let second = g.slice(raw, axis, two_z / 2, two_z, 1)?;
+    Ok((first, second))
 }
 
 /// A log sigma squashed into (-BOUND, BOUND): BOUND tanh(x / BOUND).
@@ -427,9 +433,7 @@ fn posterior(
     let t = net.g.silu(post_in)?;
     let raw = net.conv("posterior", t, 2 * group.z_ch, 3, 1, 1)?;
     if cfg.posterior == Posterior::Residual {
-        let z = group.z_ch as i64;
-        let d_mu = net.g.slice(raw, 1, 0, z, 1)?;
-        let d_ls = net.g.slice(raw, 1, z, 2 * z, 1)?;
+        let (d_mu, d_ls) = halves(net.g, raw, 1)?;
         let mu = net.g.add(p.mu, d_mu)?;
         let ls = net.g.add(p.log_sigma, d_ls)?;
         return Ok(Gaussian { mu, log_sigma: bounded(net.g, ls)? });

@@ -82,8 +82,10 @@ bench: vulkan-driver toolchain
 	$(CARGO) bench --bench kernels
 
 # A Vulkan ICD manifest plus the loader (libvulkan.so.1) means a driver is there.
+# (ls fails when either glob matches nothing, e.g. an empty /etc/vulkan/icd.d,
+# so the test is whether it lists any manifest at all.)
 vulkan-driver:
-	@if ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json >/dev/null 2>&1 \
+	@if ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json 2>/dev/null | grep -q . \
 	    && /sbin/ldconfig -p | grep -q 'libvulkan.so.1'; then \
 	  echo "percept: Vulkan driver present"; \
 	else \

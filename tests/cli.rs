@@ -1092,3 +1092,55 @@ fn symfm6d_synth_train_eval_pose_and_bad_input() {
     );
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn export_drops_the_optimizer_state_and_keeps_every_weight_bit_for_bit() {
+    use percept::train::Checkpoint;
+    let d = tmp("export");
+    let s = |p: &Path| p.to_string_lossy().into_owned();
+    // The shipped digits MLP is a full training checkpoint: Adam's moments and step included.
+    let full = d.join("full.safetensors");
+    std::fs::copy("weights/digits-mlp.safetensors", &full).unwrap();
+    let before = std::fs::read(&full).unwrap();
+    let out = d.join("inference.safetensors");
+    let run = percept(&["export", "--weights", &s(&full), "--out", &s(&out)]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let said = String::from_utf8_lossy(&run.stdout);
+    assert!(said.contains("4 tensors of the digits-mlp model") && said.contains("dropped 9 optimizer tensors"), "{said}");
+    let (a, b) = (Checkpoint::load(&full).unwrap(), Checkpoint::load(&out).unwrap());
+    assert!(a.tensors.keys().any(|n| n.starts_with("optimizer.")));
+    assert!(b.tensors.keys().all(|n| !n.starts_with("optimizer.")));
+    assert_eq!(b.metadata, a.metadata);
+    assert_eq!(b.tensors.len(), 4);
+    for (name, t) in &b.tensors {
+        assert_eq!(t.to_gpu_bytes(), a.tensors[name].to_gpu_bytes(), "{name}");
+    }
+    // The exported file evaluates exactly as the checkpoint does.
+    let eval = |w: &Path| {
+        let out = percept(&["eval", "digits-mlp", "--weights", &s(w), "--backend", "cpu"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).replace(&s(w), "WEIGHTS")
+    };
+    assert_eq!(eval(&out), eval(&full));
+    // The checkpoint itself is never written over, whatever the path says.
+    let same = d.join(".").join("full.safetensors");
+    assert_clean_failure(
+        &percept(&["export", "--weights", &s(&full), "--out", &s(&same)]),
+        "writing over it would lose its optimizer state",
+    );
+    assert_eq!(std::fs::read(&full).unwrap(), before);
+    let stray = d.join("stray.safetensors");
+    assert_clean_failure(
+        &percept(&["export", "--weights", &s(&d.join("missing.safetensors")), "--out", &s(&stray)]),
+        "missing.safetensors",
+    );
+    let mut anonymous = Checkpoint::new();
+    anonymous.tensors.insert("w".into(), Tensor::from_f32([2], vec![1.0, 2.0]).unwrap());
+    anonymous.save(d.join("anonymous.safetensors")).unwrap();
+    assert_clean_failure(
+        &percept(&["export", "--weights", &s(&d.join("anonymous.safetensors")), "--out", &s(&stray)]),
+        "names no 'model'",
+    );
+    assert!(!stray.exists(), "nothing written on failure");
+    std::fs::remove_dir_all(&d).unwrap();
+}

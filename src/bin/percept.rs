@@ -384,6 +384,15 @@ enum Command {
         #[arg(long, default_value = "cpu")]
         backend: String,
     },
+    /// Writes a training checkpoint's inference weights (parameters and state, without the optimizer's moments):
+    /// the file a run's final write gives, for a run stopped or snapshotted before its end.
+    Export {
+        /// A checkpoint written by `percept train` (it stays as it is).
+        #[arg(long)]
+        weights: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Draws learning curves (a metric of training metrics logs against the samples seen) as a PNG line chart.
     Curves {
         /// A run: LABEL=METRICS.jsonl (one line each; repeat).
@@ -505,6 +514,9 @@ fn run() -> ExitCode {
             let args = symmetry_search::command::SymmetriesArgs { data, out, objects, options };
             backend_device(&backend).and_then(|d| symmetry_search::command::symmetries(&args, d))
         }
+        Command::Export { weights, out } => percept::train::export::export(&weights, &out).map(|(ck, report)| {
+            println!("{}", report.summary(&out, &ck));
+        }),
         Command::Curves { runs, y, scale, references, title, y_label, y_range, out } => {
             curves_cmd(runs, y, scale, references, title, y_label, y_range, out)
         }

@@ -4,6 +4,7 @@
 
 pub mod checkpoint;
 pub mod curves;
+pub mod export;
 pub mod losses;
 pub mod optimizer;
 pub mod schedule;

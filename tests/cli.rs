@@ -220,6 +220,11 @@ fn work_is_bounded_by_documented_limits() {
         ]),
         "--samples must be 1..256",
     );
+    let grid = dir.join("f.png").to_string_lossy().into_owned();
+    let fuse = |weights: &str, t: &str| percept(&["fuse", "--weights", weights, "--temperature", t, "--out", &grid]);
+    assert_clean_failure(&fuse("weights/fusionvae-fusion-mnist.safetensors", "0"), "--temperature must be in (0, 2]");
+    assert_clean_failure(&fuse("weights/fusionvae-fusion-mnist.safetensors", "NaN"), "--temperature must be in");
+    assert_clean_failure(&fuse("weights/fcn-fusion-mnist.safetensors", "0.7"), "--temperature does not apply");
     assert_clean_failure(&percept(&["eval", "fusionvae", "--samples", "1000000"]), "--samples is at most 10000");
     assert_clean_failure(
         &percept(&["eval", "pillarflownet", "--data", &dir.to_string_lossy(), "--max-pairs", "0"]),
@@ -1106,7 +1111,10 @@ fn export_drops_the_optimizer_state_and_keeps_every_weight_bit_for_bit() {
     let run = percept(&["export", "--weights", &s(&full), "--out", &s(&out)]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let said = String::from_utf8_lossy(&run.stdout);
-    assert!(said.contains("4 tensors of the digits-mlp model") && said.contains("dropped 9 optimizer tensors"), "{said}");
+    assert!(
+        said.contains("4 tensors of the digits-mlp model") && said.contains("dropped 9 optimizer tensors"),
+        "{said}"
+    );
     let (a, b) = (Checkpoint::load(&full).unwrap(), Checkpoint::load(&out).unwrap());
     assert!(a.tensors.keys().any(|n| n.starts_with("optimizer.")));
     assert!(b.tensors.keys().all(|n| !n.starts_with("optimizer.")));

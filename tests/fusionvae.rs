@@ -429,3 +429,22 @@ fn held_out_curve_logs_what_eval_says_of_the_weights() {
     assert_eq!(nll[1].1, row.nll_bpd.unwrap()[3]);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn prior_temperature_scales_how_far_samples_spread() {
+    // Two noise offsets at K = 0 (every latent from the prior): how much do the mean images differ?
+    let tasks = some_tasks(4);
+    let spread = |t: f32| {
+        let mut cfg = tiny(Arch::FusionVae, 10);
+        cfg.temperature = t;
+        let mut exe = executor(&cfg, Mode::Generate, 4);
+        let a = run(&mut exe, &task_inputs(&tasks, 0, 7, false).unwrap(), "mean");
+        let b = run(&mut exe, &task_inputs(&tasks, 0, 8, false).unwrap(), "mean");
+        a.iter().zip(&b).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / a.len() as f64
+    };
+    let (full, cold) = (spread(1.0), spread(0.01));
+    assert!(full > 1e-4, "samples of the prior must differ: {full}");
+    // sigma x 0.01: the samples gather at the prior's mean (about linearly this close to it).
+    assert!(cold < 0.05 * full, "temperature 0.01 spread {cold}, temperature 1 spread {full}");
+    assert!(spread(0.5) < full && spread(0.5) > cold);
+}

@@ -278,6 +278,10 @@ enum Command {
         inputs: Vec<PathBuf>,
         #[arg(long, default_value_t = 4)]
         samples: usize,
+        /// Scales the prior's standard deviations (NVAE's sampling temperature): below 1 gives cleaner, less varied
+        /// samples; 1 samples the model's prior, as `eval` does.
+        #[arg(long, default_value_t = 1.0)]
+        temperature: f32,
         /// The output grid (PNG): the inputs, then the samples.
         #[arg(long)]
         out: PathBuf,
@@ -719,9 +723,8 @@ fn run() -> ExitCode {
                 })
             }
         }
-        Command::Fuse { weights, inputs, samples, out, backend } => {
-            backend_device(&backend).and_then(|d| fusionvae::commands::fuse(&weights, &inputs, samples, &out, d))
-        }
+        Command::Fuse { weights, inputs, samples, temperature, out, backend } => backend_device(&backend)
+            .and_then(|d| fusionvae::commands::fuse(&weights, &inputs, samples, temperature, &out, d)),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -256,7 +256,22 @@ fn suffixed(path: &Path, tag: &str) -> PathBuf {
 }
 
 /// `percept fuse`: completions of up to three user images.
-pub fn fuse(weights: &Path, inputs: &[PathBuf], samples: usize, out: &Path, device: Option<Arc<Device>>) -> Result<()> {
+/// Sampling temperatures `percept fuse` accepts: (0, MAX_TEMPERATURE].
+pub const MAX_TEMPERATURE: f32 = 2.0;
+
+pub fn fuse(
+    weights: &Path,
+    inputs: &[PathBuf],
+    samples: usize,
+    temperature: f32,
+    out: &Path,
+    device: Option<Arc<Device>>,
+) -> Result<()> {
+    if !(temperature > 0.0 && temperature <= MAX_TEMPERATURE) {
+        return Err(Error::Invalid(format!(
+            "--temperature must be in (0, {MAX_TEMPERATURE}] (1 samples the model's prior), got {temperature}"
+        )));
+    }
     if samples == 0 || samples > MAX_FUSE_SAMPLES {
         return Err(Error::Invalid(format!(
             "--samples must be 1..{MAX_FUSE_SAMPLES} (the picture shows each one), got {samples}"
@@ -270,12 +285,20 @@ pub fn fuse(weights: &Path, inputs: &[PathBuf], samples: usize, out: &Path, devi
         )));
     }
     let views: Vec<_> = inputs.iter().map(|p| picture::load_view(p)).collect::<Result<_>>()?;
-    let (ck, cfg) = load(weights)?;
+    let (ck, mut cfg) = load(weights)?;
+    if temperature != 1.0 && cfg.groups().is_empty() {
+        return Err(Error::file(
+            weights,
+            format!("is a {} with no latent groups to sample: --temperature does not apply", eval::label(&cfg)),
+        ));
+    }
+    cfg.temperature = temperature;
     let mut generate = loaded(&cfg, &ck, weights, Mode::Generate, 1, device.as_ref())?;
     let (img, _) = picture::fuse(&mut generate, &views, samples)?;
     picture::save_png(&img, out)?;
+    let at = if temperature == 1.0 { String::new() } else { format!(" at temperature {temperature}") };
     println!(
-        "{} samples from {} view(s) with {} ({}): {}",
+        "{} samples{at} from {} view(s) with {} ({}): {}",
         samples,
         views.len(),
         eval::label(&cfg),

@@ -358,7 +358,16 @@ fn latent_group(
             }
             z
         }
-        None => net.g.gaussian_sample(p.mu, p.log_sigma, inp.offset, noise_seed, group.stream)?,
+        None => {
+            // Temperature t: sigma -> t sigma, as log sigma + ln t (no node at t = 1, so the bits stay).
+            let log_sigma = if cfg.temperature == 1.0 {
+                p.log_sigma
+            } else {
+                let ln_t = net.g.scalar(f64::from(cfg.temperature).ln())?;
+                net.g.add(p.log_sigma, ln_t)?
+            };
+            net.g.gaussian_sample(p.mu, log_sigma, inp.offset, noise_seed, group.stream)?
+        }
     };
     let zf = net.conv("z", z, cfg.width, 1, 1, 1)?;
     let feat = net.g.add(feat, zf)?;

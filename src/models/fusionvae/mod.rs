@@ -225,6 +225,10 @@ pub struct Config {
     pub lr_max: f32,
     pub lr_min: f32,
     pub seed: u64,
+    /// Generate graphs only: the prior's standard deviations are scaled by
+    /// this (NVAE's sampling temperature; 1 samples the model's prior). A
+    /// sampling choice, not part of the model: never recorded in metadata.
+    pub temperature: f32,
 }
 
 impl Config {
@@ -243,6 +247,7 @@ impl Config {
             lr_max: 1e-2,
             lr_min: 1e-4,
             seed: 0,
+            temperature: 1.0,
         };
         cfg.width = graph::matched_width(&cfg)?;
         Ok(cfg)
@@ -302,6 +307,7 @@ impl Config {
             seed: get("seed")?
                 .parse()
                 .map_err(|_| Error::Invalid("checkpoint metadata 'seed' is not a number".into()))?,
+            temperature: 1.0,
         })
     }
 

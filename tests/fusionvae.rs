@@ -448,3 +448,31 @@ fn prior_temperature_scales_how_far_samples_spread() {
     assert!(cold < 0.05 * full, "temperature 0.01 spread {cold}, temperature 1 spread {full}");
     assert!(spread(0.5) < full && spread(0.5) > cold);
 }
+
+#[test]
+fn batch_norm_readjustment_re_estimates_the_generators_statistics_only() {
+    use percept::models::fusionvae::temperature::readjust_batch_norm;
+    use percept::train::Checkpoint;
+    let cfg = tiny(Arch::FusionVae, 10);
+    let mut ck = Checkpoint::new();
+    ck.tensors.extend(graph::build(&cfg, Mode::Score, 1).unwrap().init);
+    let dev = common::device();
+    let at = |t: f32| readjust_batch_norm(&Config { temperature: t, ..cfg.clone() }, &ck, 12, dev.as_ref()).unwrap();
+    let (warm, cold) = (at(1.0), at(0.01));
+    let stat = |n: &str| n.ends_with(".running_mean") || n.ends_with(".running_var");
+    let generator_var = |c: &Checkpoint| -> f64 {
+        c.tensors
+            .iter()
+            .filter(|(n, _)| n.ends_with(".running_var") && !n.starts_with("context."))
+            .flat_map(|(_, t)| t.as_f32().unwrap().iter().map(|&v| v as f64).collect::<Vec<_>>())
+            .sum()
+    };
+    for (name, t) in &ck.tensors {
+        let kept = !stat(name) || name.starts_with("context.") || name.starts_with("target.");
+        // Parameters and the encoders' statistics (the views', and the target's, which generation does not run)
+        // stay bit for bit; the generator's are re-estimated.
+        assert_eq!(kept, warm.tensors[name].to_gpu_bytes() == t.to_gpu_bytes(), "{name}");
+    }
+    // Colder samples spread less, so the generator's activations do too.
+    assert!(generator_var(&cold) < generator_var(&warm), "{} vs {}", generator_var(&cold), generator_var(&warm));
+}

@@ -293,10 +293,21 @@ pub fn fuse(
         ));
     }
     cfg.temperature = temperature;
+    let ck = if temperature == 1.0 {
+        ck
+    } else {
+        super::temperature::readjust_batch_norm(&cfg, &ck, super::temperature::READJUST_RUNS, device.as_ref())
+            .map_err(|e| Error::file(weights, e.to_string()))?
+    };
     let mut generate = loaded(&cfg, &ck, weights, Mode::Generate, 1, device.as_ref())?;
     let (img, _) = picture::fuse(&mut generate, &views, samples)?;
     picture::save_png(&img, out)?;
-    let at = if temperature == 1.0 { String::new() } else { format!(" at temperature {temperature}") };
+    let at = if temperature == 1.0 {
+        String::new()
+    } else {
+        let n = super::temperature::READJUST_RUNS * super::temperature::READJUST_BATCH;
+        format!(" at temperature {temperature} (batch norm readjusted on {n} prior samples)")
+    };
     println!(
         "{} samples{at} from {} view(s) with {} ({}): {}",
         samples,

@@ -581,7 +581,9 @@ pub fn build(cfg: &Config, mode: Mode, batch: usize) -> Result<Built> {
     let any = g.reduce_max(present, 1, false)?;
     let inp = Inputs { views, present, any, offset, target };
     let noise_seed = if mode == Mode::Train { cfg.seed } else { EVAL_NOISE_SEED };
-    let mut net = Net::new(&mut g, mode == Mode::Train);
+    // Batch statistics when training, and when generating to readjust the running ones (temperature.rs).
+    let batch_stats = mode == Mode::Train || (mode == Mode::Generate && cfg.bn_batch_stats);
+    let mut net = Net::new(&mut g, batch_stats);
     let fwd = forward(&mut net, cfg, mode, &inp, noise_seed)?;
     let params = net.parameters();
     let init = net.init(cfg.seed)?;

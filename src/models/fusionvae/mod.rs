@@ -9,6 +9,7 @@
 //!   cosine learning rate) and checkpoints.
 //! - `eval.rs`: NLL in bits/dim by importance sampling and MSE_min, per K.
 //! - `picture.rs`: the Fig. 5.3-style grid and `percept fuse`.
+//! - `temperature.rs`: sampling below temperature 1 (NVAE's batch-norm readjustment).
 
 pub mod commands;
 pub mod curve;
@@ -17,6 +18,7 @@ pub mod graph;
 pub mod job;
 pub mod net;
 pub mod picture;
+pub mod temperature;
 
 use crate::data::fusion::FusionKind;
 use crate::{Error, Result};
@@ -229,6 +231,9 @@ pub struct Config {
     /// this (NVAE's sampling temperature; 1 samples the model's prior). A
     /// sampling choice, not part of the model: never recorded in metadata.
     pub temperature: f32,
+    /// Generate graphs only: batch norm from each batch's statistics,
+    /// updating the running ones in place (`temperature.rs`). Never recorded.
+    pub bn_batch_stats: bool,
 }
 
 impl Config {
@@ -248,6 +253,7 @@ impl Config {
             lr_min: 1e-4,
             seed: 0,
             temperature: 1.0,
+            bn_batch_stats: false,
         };
         cfg.width = graph::matched_width(&cfg)?;
         Ok(cfg)
@@ -308,6 +314,7 @@ impl Config {
                 .parse()
                 .map_err(|_| Error::Invalid("checkpoint metadata 'seed' is not a number".into()))?,
             temperature: 1.0,
+            bn_batch_stats: false,
         })
     }
 

@@ -255,10 +255,11 @@ fn suffixed(path: &Path, tag: &str) -> PathBuf {
     path.with_file_name(format!("{stem}-{tag}{ext}"))
 }
 
-/// `percept fuse`: completions of up to three user images.
 /// Sampling temperatures `percept fuse` accepts: (0, MAX_TEMPERATURE].
 pub const MAX_TEMPERATURE: f32 = 2.0;
 
+/// `percept fuse`: completions of up to three user images, sampled at
+/// `temperature` (below 1 with the generator's batch norm readjusted).
 pub fn fuse(
     weights: &Path,
     inputs: &[PathBuf],

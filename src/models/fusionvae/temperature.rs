@@ -4,10 +4,11 @@
 //! re-estimated from samples at that temperature. The statistics a model
 //! learned belong to t = 1; at t < 1 the generator's activations spread
 //! less, so normalising them with the old statistics washes the samples out
-//! (NVAE, sec. 5 "readjusting BN statistics"). The readjustment samples the
-//! unconditional prior (K = 0), the distribution the running statistics of
-//! a generator describe; the context encoder's statistics (the views' path)
-//! are left as trained.
+//! (NVAE re-estimates them before drawing its samples; here t = 0.6
+//! without it only blurred the strokes: the README's K = 0 pictures). The
+//! readjustment samples the unconditional prior (K = 0), the distribution
+//! the running statistics of a generator describe; the context encoder's
+//! statistics (the views' path) are left as trained.
 
 use super::Config;
 use super::graph::{self, Mode};

@@ -442,11 +442,11 @@ fn prior_temperature_scales_how_far_samples_spread() {
         let b = run(&mut exe, &task_inputs(&tasks, 0, 8, false).unwrap(), "mean");
         a.iter().zip(&b).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / a.len() as f64
     };
-    let (full, cold) = (spread(1.0), spread(0.01));
+    let (full, half, cold) = (spread(1.0), spread(0.5), spread(0.01));
     assert!(full > 1e-4, "samples of the prior must differ: {full}");
     // sigma x 0.01: the samples gather at the prior's mean (about linearly this close to it).
     assert!(cold < 0.05 * full, "temperature 0.01 spread {cold}, temperature 1 spread {full}");
-    assert!(spread(0.5) < full && spread(0.5) > cold);
+    assert!(half < full && half > cold, "{cold} < {half} < {full}");
 }
 
 #[test]

@@ -1021,7 +1021,20 @@ fn symfm6d_synth_train_eval_pose_and_bad_input() {
     let data = d.join("symmovcam");
     let _ = std::fs::remove_dir_all(&data);
     let s = |p: &std::path::Path| p.to_str().unwrap().to_string();
-    let out = percept(&["synth-rgbd", "--out", &s(&data), "--preset", "symmovcam", "--scenes", "4", "--seed", "5"]);
+    // 160x120 images: a training step at 640x480 takes about 20 s on llvmpipe, six times longer.
+    let out = percept(&[
+        "synth-rgbd",
+        "--out",
+        &s(&data),
+        "--preset",
+        "symmovcam",
+        "--scenes",
+        "4",
+        "--size",
+        "160x120",
+        "--seed",
+        "5",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(data.join("models/keypoints_sift.json").exists());
     let (w, plain) = (d.join("sym.safetensors"), d.join("plain.safetensors"));

@@ -156,9 +156,9 @@ enum Command {
         #[arg(long)]
         timings: bool,
     },
-    /// Trains a model (digits-mlp or fusionvae) and checkpoints it after every epoch.
+    /// Trains a model and checkpoints it after every epoch (fusionvae: every 50 steps).
     Train {
-        /// The model: digits-mlp or fusionvae.
+        /// The model: digits-mlp, fusionvae, pillarflownet, mv6d or symfm6d.
         model: String,
         /// digits-mlp: epochs over the training split.
         #[arg(long)]
@@ -196,7 +196,7 @@ enum Command {
     },
     /// Evaluates a trained model on its test split.
     Eval {
-        /// The model: digits-mlp or fusionvae.
+        /// The model: digits-mlp, fusionvae, pillarflownet, mv6d or symfm6d.
         model: String,
         /// Checkpoint to read (default weights/MODEL.safetensors); fusionvae takes several for one table.
         #[arg(long)]
@@ -1228,10 +1228,12 @@ fn pose_cmd(
 fn check_model(model: &str) -> Result<()> {
     if model != digits_mlp::NAME {
         return Err(Error::Invalid(format!(
-            "unknown model '{model}' (models: {}, {}, {})",
+            "unknown model '{model}' (models: {}, {}, {}, {}, {})",
             digits_mlp::NAME,
             fusionvae::NAME,
-            pillarflownet::NAME
+            pillarflownet::NAME,
+            mv6d::NAME,
+            symfm6d::NAME
         )));
     }
     Ok(())

@@ -1165,3 +1165,38 @@ fn export_drops_the_optimizer_state_and_keeps_every_weight_bit_for_bit() {
     assert!(!stray.exists(), "nothing written on failure");
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+/// `percept curves` from a metrics log: a PNG with every run, and a text
+/// that would be cut off is refused before anything is written.
+#[test]
+fn curves_draw_a_png_and_refuse_a_title_that_would_be_cut_off() {
+    let d = tmp("curves");
+    let log = d.join("run.metrics.jsonl");
+    let lines = [
+        r#"{"kind":"step","step":1,"loss":2.0}"#,
+        r#"{"kind":"epoch","step":50,"samples":800,"eval_mse_min":0.031,"eval_ref":0.02}"#,
+        r#"{"kind":"epoch","step":100,"samples":1600,"eval_mse_min":0.027,"eval_ref":0.02}"#,
+    ];
+    std::fs::write(&log, lines.join("\n") + "\n").unwrap();
+    let run = format!("run a={}", log.display());
+    let png = d.join("curve.png");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let out =
+        percept(&["curves", "--run", &run, "--y", "eval_mse_min", "--reference", "ref=eval_ref", "--out", &s(&png)]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("run a") && stdout.contains("2 points"), "{stdout}");
+    assert_eq!(image::open(&png).unwrap().to_rgb8().dimensions(), (960, 560));
+    let long = d.join("long.png");
+    let title = "t".repeat(59);
+    assert_clean_failure(
+        &percept(&["curves", "--run", &run, "--y", "eval_mse_min", "--title", &title, "--out", &s(&long)]),
+        "--title 'ttt",
+    );
+    assert_clean_failure(
+        &percept(&["curves", "--run", &run, "--y", "eval_nll", "--out", &s(&long)]),
+        "has no epoch line with 'eval_nll'",
+    );
+    assert!(!long.exists(), "nothing written on failure");
+    std::fs::remove_dir_all(&d).unwrap();
+}

@@ -90,6 +90,17 @@ pub fn curves(args: &CurvesArgs) -> Result<()> {
         series,
         y_range: args.y_range,
     };
+    if let Some((what, text, most)) = chart.text_too_long() {
+        let flag = match what {
+            "title" => "--title",
+            "y label" => "--y-label",
+            _ => "a --run or --reference label",
+        };
+        return Err(Error::Invalid(format!(
+            "{flag} '{text}' is {} characters; at most {most} fit the chart",
+            text.chars().count()
+        )));
+    }
     crate::viz::save_png(&chart.render(), &args.out)?;
     for s in &chart.series {
         let last = s.points.last().map(|p| p.1).unwrap_or(f64::NAN);

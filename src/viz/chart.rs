@@ -165,6 +165,21 @@ impl Chart {
         (lo - pad, hi + pad)
     }
 
+    /// The first text that would be cut off by the image's edge or the
+    /// plot's frame: (which text, the text, the most characters that fit).
+    /// `render` draws such a text clipped, so callers check first.
+    pub fn text_too_long(&self) -> Option<(&'static str, &str, usize)> {
+        let (w, h) = (WIDTH as i64, HEIGHT as i64);
+        let (plot_w, plot_h) = (w - RIGHT - LEFT, h - BOTTOM - TOP);
+        // The legend box: 48 px of line sample and gap, 12 px from the frame, 8 px of margin.
+        let legend = plot_w - 48 - 12 - 8;
+        let texts = [("title", self.title.as_str(), w - 2 * CHAR), ("x label", &self.x_label, plot_w)]
+            .into_iter()
+            .chain([("y label", self.y_label.as_str(), plot_h)])
+            .chain(self.series.iter().map(|s| ("legend label", s.label.as_str(), legend)));
+        texts.map(|(what, t, room)| (what, t, (room / CHAR) as usize)).find(|(_, t, most)| t.chars().count() > *most)
+    }
+
     pub fn render(&self) -> RgbImage {
         let mut img = RgbImage::from_pixel(WIDTH, HEIGHT, WHITE);
         let (w, h) = (WIDTH as i64, HEIGHT as i64);
@@ -254,6 +269,26 @@ mod tests {
         assert_eq!(tick_label(1_500_000.0, 500_000.0), "1.5M");
         assert_eq!(tick_label(0.035, 0.005), "0.035");
         assert_eq!(tick_label(35.0, 5.0), "35");
+    }
+
+    #[test]
+    fn texts_that_would_be_cut_off_are_named() {
+        let mut chart = Chart {
+            title: "t".repeat(58),
+            x_label: "x".into(),
+            y_label: "y".repeat(27),
+            series: vec![Series { label: "a".repeat(45), points: vec![(0.0, 1.0)], dashed: false }],
+            y_range: None,
+        };
+        assert_eq!(chart.text_too_long(), None);
+        chart.title.push('t');
+        assert_eq!(chart.text_too_long(), Some(("title", "t".repeat(59).as_str(), 58)));
+        chart.title.pop();
+        chart.y_label.push('y');
+        assert_eq!(chart.text_too_long().map(|t| (t.0, t.2)), Some(("y label", 27)));
+        chart.y_label.pop();
+        chart.series[0].label.push('a');
+        assert_eq!(chart.text_too_long().map(|t| (t.0, t.2)), Some(("legend label", 45)));
     }
 
     #[test]

@@ -173,10 +173,12 @@ impl Chart {
         let (plot_w, plot_h) = (w - RIGHT - LEFT, h - BOTTOM - TOP);
         // The legend box: 48 px of line sample and gap, 12 px from the frame, 8 px of margin.
         let legend = plot_w - 48 - 12 - 8;
-        let texts = [("title", self.title.as_str(), w - 2 * CHAR), ("x label", &self.x_label, plot_w)]
-            .into_iter()
-            .chain([("y label", self.y_label.as_str(), plot_h)])
-            .chain(self.series.iter().map(|s| ("legend label", s.label.as_str(), legend)));
+        let axes = [
+            ("title", self.title.as_str(), w - 2 * CHAR),
+            ("x label", self.x_label.as_str(), plot_w),
+            ("y label", self.y_label.as_str(), plot_h),
+        ];
+        let texts = axes.into_iter().chain(self.series.iter().map(|s| ("legend label", s.label.as_str(), legend)));
         texts.map(|(what, t, room)| (what, t, (room / CHAR) as usize)).find(|(_, t, most)| t.chars().count() > *most)
     }
 

@@ -411,9 +411,10 @@ enum Command {
         /// LABEL=KEY: a dashed line at the key's last value in the first run's log (e.g. ICP=eval_icp_aee_static).
         #[arg(long = "reference", value_name = "LABEL=KEY")]
         references: Vec<String>,
+        /// The chart's title (default: the metric's key; at most 58 characters fit).
         #[arg(long)]
         title: Option<String>,
-        /// The y axis's label (default: the metric's key).
+        /// The y axis's label (default: the metric's key; at most 27 characters fit).
         #[arg(long)]
         y_label: Option<String>,
         /// The y range as LO,HI (default: the data's).
